@@ -1,0 +1,417 @@
+//! The scene model: a workspace box and sphere obstacles, static or moving, with exact
+//! clearance queries used by every planner and every metric.
+//!
+//! Everything here is in SI units (metres, seconds). A moving obstacle's centre is a pure
+//! function of time ([`Motion::center_at`]), so "the obstacle at the time the point is reached"
+//! is a query, not a simulation.
+//!
+//! Clearance is the signed distance between a point (or the surface of an agent of some radius,
+//! see [`Scene::inflated`]) and the nearest obstacle surface: positive outside, negative inside.
+
+mod motion;
+
+pub use motion::Motion;
+
+use nalgebra::{Point3, Vector3};
+
+/// Axis-aligned workspace box, in metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Workspace {
+    pub min: Point3<f64>,
+    pub max: Point3<f64>,
+}
+
+impl Workspace {
+    /// True when `p` is inside the box or on its boundary.
+    pub fn contains(&self, p: &Point3<f64>) -> bool {
+        (0..3).all(|k| p[k] >= self.min[k] && p[k] <= self.max[k])
+    }
+
+    /// Length of the box's diagonal.
+    pub fn diagonal_m(&self) -> f64 {
+        (self.max - self.min).norm()
+    }
+}
+
+/// A sphere obstacle: its radius and how its centre moves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Obstacle {
+    pub radius_m: f64,
+    pub motion: Motion,
+}
+
+impl Obstacle {
+    /// A sphere that never moves.
+    pub fn fixed(center: Point3<f64>, radius_m: f64) -> Self {
+        Self {
+            radius_m,
+            motion: Motion::Static { center },
+        }
+    }
+
+    /// Centre at time `t_s`.
+    pub fn center_at(&self, t_s: f64) -> Point3<f64> {
+        self.motion.center_at(t_s)
+    }
+
+    pub fn is_static(&self) -> bool {
+        matches!(self.motion, Motion::Static { .. })
+    }
+
+    /// Signed distance from `p` to this sphere's surface at time `t_s`.
+    pub fn clearance_at(&self, p: &Point3<f64>, t_s: f64) -> f64 {
+        (p - self.center_at(t_s)).norm() - self.radius_m
+    }
+}
+
+/// The nearest obstacle surface: signed distance and which obstacle (index into
+/// [`Scene::obstacles`]); `obstacle` is `None` (and `distance_m` infinite) in an empty scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clearance {
+    pub distance_m: f64,
+    pub obstacle: Option<usize>,
+}
+
+impl Clearance {
+    pub const NONE: Clearance = Clearance {
+        distance_m: f64::INFINITY,
+        obstacle: None,
+    };
+
+    fn keep_min(&mut self, distance_m: f64, obstacle: usize) {
+        if distance_m < self.distance_m {
+            self.distance_m = distance_m;
+            self.obstacle = Some(obstacle);
+        }
+    }
+}
+
+/// A workspace and its obstacles.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    pub workspace: Workspace,
+    pub obstacles: Vec<Obstacle>,
+}
+
+impl Scene {
+    /// The same scene with every obstacle radius grown by `extra_m` (the agent's radius plus any
+    /// safety margin, SPEC §1): clearance to the inflated scene is the clearance of the agent's
+    /// surface.
+    pub fn inflated(&self, extra_m: f64) -> Scene {
+        Scene {
+            workspace: self.workspace,
+            obstacles: self
+                .obstacles
+                .iter()
+                .map(|o| Obstacle {
+                    radius_m: o.radius_m + extra_m,
+                    motion: o.motion.clone(),
+                })
+                .collect(),
+        }
+    }
+
+    /// The scene frozen at time `t_s`: every obstacle static at its centre at that time.
+    pub fn frozen_at(&self, t_s: f64) -> Scene {
+        Scene {
+            workspace: self.workspace,
+            obstacles: self
+                .obstacles
+                .iter()
+                .map(|o| Obstacle::fixed(o.center_at(t_s), o.radius_m))
+                .collect(),
+        }
+    }
+
+    /// Smallest obstacle radius, if there is an obstacle.
+    pub fn min_radius_m(&self) -> Option<f64> {
+        self.obstacles.iter().map(|o| o.radius_m).reduce(f64::min)
+    }
+
+    /// Nearest obstacle surface to the point `p` at time `t_s` (exact).
+    pub fn clearance_at(&self, p: &Point3<f64>, t_s: f64) -> Clearance {
+        let mut best = Clearance::NONE;
+        for (j, o) in self.obstacles.iter().enumerate() {
+            best.keep_min(o.clearance_at(p, t_s), j);
+        }
+        best
+    }
+
+    /// Nearest obstacle surface to the straight segment `a`–`b`, every obstacle frozen at time
+    /// `t_s` (exact: point–segment distance to each centre, minus the radius).
+    pub fn segment_clearance(&self, a: &Point3<f64>, b: &Point3<f64>, t_s: f64) -> Clearance {
+        let mut best = Clearance::NONE;
+        for (j, o) in self.obstacles.iter().enumerate() {
+            let c = o.center_at(t_s);
+            best.keep_min(point_segment_distance(&c, a, b) - o.radius_m, j);
+        }
+        best
+    }
+
+    /// Nearest approach between a point moving at constant velocity from `a` (at `t_a_s`) to `b`
+    /// (at `t_b_s`) and every obstacle moving along its own motion over the same interval.
+    ///
+    /// Exact: each motion is piecewise linear in time ([`Motion::breakpoints`]), so the relative
+    /// motion on each piece is linear and its closest approach is a clamped quadratic minimum.
+    /// With `t_a_s == t_b_s` this is [`Scene::segment_clearance`] at that time.
+    pub fn swept_clearance(
+        &self,
+        a: &Point3<f64>,
+        t_a_s: f64,
+        b: &Point3<f64>,
+        t_b_s: f64,
+    ) -> Clearance {
+        let duration = t_b_s - t_a_s;
+        if duration.abs() <= f64::EPSILON * t_a_s.abs().max(1.0) {
+            return self.segment_clearance(a, b, t_a_s);
+        }
+        let velocity = (b - a) / duration;
+        let mut best = Clearance::NONE;
+        for (j, o) in self.obstacles.iter().enumerate() {
+            let breakpoints = o.motion.breakpoints(t_a_s, t_b_s);
+            if breakpoints.count_remaining() > MAX_SWEPT_PIECES {
+                // The obstacle runs its whole track many times within the interval: the
+                // distance between the agent's segment and the track is a lower bound of the
+                // true closest approach (conservative, never optimistic).
+                if let Motion::Shuttle { from, to, .. } = &o.motion {
+                    best.keep_min(segment_segment_distance(a, b, from, to) - o.radius_m, j);
+                    continue;
+                }
+            }
+            let mut t0 = t_a_s;
+            let mut d = f64::INFINITY;
+            // Pieces between consecutive breakpoints; the last piece ends at t_b_s.
+            for t1 in breakpoints.chain(std::iter::once(t_b_s)) {
+                if t1 <= t0 {
+                    continue;
+                }
+                let p0 = a + velocity * (t0 - t_a_s);
+                let p1 = a + velocity * (t1 - t_a_s);
+                let rel0 = p0 - o.center_at(t0);
+                let rel1 = p1 - o.center_at(t1);
+                d = d.min(closest_approach(&rel0, &rel1));
+                t0 = t1;
+            }
+            best.keep_min(d - o.radius_m, j);
+        }
+        best
+    }
+}
+
+/// Above this many direction changes of one obstacle within one swept interval,
+/// [`Scene::swept_clearance`] switches to its conservative bound (keeps a query's cost bounded
+/// for absurd speeds).
+const MAX_SWEPT_PIECES: f64 = 64.0;
+
+/// Distance between the segments `p0`–`p1` and `q0`–`q1` (closest points clamped to both).
+pub fn segment_segment_distance(
+    p0: &Point3<f64>,
+    p1: &Point3<f64>,
+    q0: &Point3<f64>,
+    q1: &Point3<f64>,
+) -> f64 {
+    let d1 = p1 - p0;
+    let d2 = q1 - q0;
+    let r = p0 - q0;
+    let a = d1.norm_squared();
+    let e = d2.norm_squared();
+    let f = d2.dot(&r);
+    if a == 0.0 {
+        return point_segment_distance(p0, q0, q1);
+    }
+    if e == 0.0 {
+        return point_segment_distance(q0, p0, p1);
+    }
+    let c = d1.dot(&r);
+    let b = d1.dot(&d2);
+    let denom = a * e - b * b;
+    let mut s = if denom > 0.0 {
+        ((b * f - c * e) / denom).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mut t = (b * s + f) / e;
+    if t < 0.0 {
+        t = 0.0;
+        s = (-c / a).clamp(0.0, 1.0);
+    } else if t > 1.0 {
+        t = 1.0;
+        s = ((b - c) / a).clamp(0.0, 1.0);
+    }
+    ((p0 + d1 * s) - (q0 + d2 * t)).norm()
+}
+
+/// Distance from `p` to the segment `a`–`b`.
+pub fn point_segment_distance(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+    let ab = b - a;
+    let len_sq = ab.norm_squared();
+    if len_sq == 0.0 {
+        return (p - a).norm();
+    }
+    let s = ((p - a).dot(&ab) / len_sq).clamp(0.0, 1.0);
+    (p - (a + ab * s)).norm()
+}
+
+/// Minimum norm of `rel0 + s (rel1 − rel0)` for `s ∈ [0, 1]`: the closest approach of a
+/// relative position that changes linearly in time.
+fn closest_approach(rel0: &Vector3<f64>, rel1: &Vector3<f64>) -> f64 {
+    let d = rel1 - rel0;
+    let len_sq = d.norm_squared();
+    if len_sq == 0.0 {
+        return rel0.norm();
+    }
+    let s = (-rel0.dot(&d) / len_sq).clamp(0.0, 1.0);
+    (rel0 + d * s).norm()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene(obstacles: Vec<Obstacle>) -> Scene {
+        Scene {
+            workspace: Workspace {
+                min: Point3::origin(),
+                max: Point3::new(10.0, 10.0, 10.0),
+            },
+            obstacles,
+        }
+    }
+
+    #[test]
+    fn point_clearance_is_signed_distance_to_the_nearest_surface() {
+        let s = scene(vec![
+            Obstacle::fixed(Point3::new(5.0, 5.0, 5.0), 1.0),
+            Obstacle::fixed(Point3::new(8.0, 5.0, 5.0), 0.5),
+        ]);
+        let c = s.clearance_at(&Point3::new(7.0, 5.0, 5.0), 0.0);
+        assert_eq!(c.obstacle, Some(1));
+        assert!((c.distance_m - 0.5).abs() < 1e-12);
+        let inside = s.clearance_at(&Point3::new(5.0, 5.0, 5.5), 0.0);
+        assert_eq!(inside.obstacle, Some(0));
+        assert!((inside.distance_m + 0.5).abs() < 1e-12);
+        assert_eq!(
+            scene(vec![]).clearance_at(&Point3::origin(), 0.0),
+            Clearance::NONE
+        );
+    }
+
+    #[test]
+    fn segment_clearance_sees_a_sphere_between_clear_endpoints() {
+        let s = scene(vec![Obstacle::fixed(Point3::new(5.0, 5.0, 5.0), 1.0)]);
+        let a = Point3::new(2.0, 5.0, 5.5);
+        let b = Point3::new(8.0, 5.0, 5.5);
+        assert!(s.clearance_at(&a, 0.0).distance_m > 0.0);
+        assert!(s.clearance_at(&b, 0.0).distance_m > 0.0);
+        let c = s.segment_clearance(&a, &b, 0.0);
+        assert!((c.distance_m + 0.5).abs() < 1e-12, "{c:?}");
+    }
+
+    #[test]
+    fn swept_clearance_catches_a_crossing_that_endpoint_checks_miss() {
+        // An obstacle moving along +y crosses the agent's x-line at t = 1 s, exactly when the
+        // agent passes x = 5; at t = 0 and t = 2 both are far apart.
+        let mover = Obstacle {
+            radius_m: 0.5,
+            motion: Motion::ConstantVelocity {
+                start: Point3::new(5.0, 3.0, 5.0),
+                velocity_m_s: Vector3::new(0.0, 2.0, 0.0),
+            },
+        };
+        let s = scene(vec![mover]);
+        let a = Point3::new(3.0, 5.0, 5.0);
+        let b = Point3::new(7.0, 5.0, 5.0);
+        assert!(s.clearance_at(&a, 0.0).distance_m > 1.0);
+        assert!(s.clearance_at(&b, 2.0).distance_m > 1.0);
+        let c = s.swept_clearance(&a, 0.0, &b, 2.0);
+        assert!((c.distance_m + 0.5).abs() < 1e-12, "{c:?}");
+        // The same path a second later misses it.
+        let late = s.swept_clearance(&a, 1.0, &b, 3.0);
+        assert!(late.distance_m > 0.0, "{late:?}");
+    }
+
+    #[test]
+    fn swept_clearance_splits_a_shuttle_at_its_turning_point() {
+        // Shuttle between y = 0 and y = 4 at 2 m/s: at y = 4 at t = 2 s, back at y = 2 at t = 3 s.
+        let shuttle = Obstacle {
+            radius_m: 0.25,
+            motion: Motion::Shuttle {
+                from: Point3::new(5.0, 0.0, 5.0),
+                to: Point3::new(5.0, 4.0, 5.0),
+                speed_m_s: 2.0,
+                phase_m: 0.0,
+            },
+        };
+        let s = scene(vec![shuttle]);
+        // A point resting at (5, 4.5, 5) from t = 1 to t = 3: the sphere touches 0.5 away at t = 2.
+        let p = Point3::new(5.0, 4.5, 5.0);
+        let c = s.swept_clearance(&p, 1.0, &p, 3.0);
+        assert!((c.distance_m - 0.25).abs() < 1e-12, "{c:?}");
+        // Endpoint-only checks would see 1.5 and 2.5 m to the centre.
+        assert!(s.clearance_at(&p, 1.0).distance_m > 1.0);
+        assert!(s.clearance_at(&p, 3.0).distance_m > 1.0);
+    }
+
+    #[test]
+    fn segment_segment_distance_matches_known_cases() {
+        let o = Point3::origin();
+        let x = Point3::new(2.0, 0.0, 0.0);
+        // Skew lines one unit apart in z.
+        let d = segment_segment_distance(
+            &o,
+            &x,
+            &Point3::new(1.0, -1.0, 1.0),
+            &Point3::new(1.0, 1.0, 1.0),
+        );
+        assert!((d - 1.0).abs() < 1e-12);
+        // Parallel, overlapping.
+        let d = segment_segment_distance(
+            &o,
+            &x,
+            &Point3::new(1.0, 0.5, 0.0),
+            &Point3::new(3.0, 0.5, 0.0),
+        );
+        assert!((d - 0.5).abs() < 1e-12);
+        // Endpoint to endpoint.
+        let d = segment_segment_distance(
+            &o,
+            &x,
+            &Point3::new(3.0, 0.0, 0.0),
+            &Point3::new(4.0, 0.0, 0.0),
+        );
+        assert!((d - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn swept_clearance_of_an_absurdly_fast_shuttle_is_conservative() {
+        let fast = Obstacle {
+            radius_m: 0.1,
+            motion: Motion::Shuttle {
+                from: Point3::new(5.0, 0.0, 5.0),
+                to: Point3::new(5.0, 10.0, 5.0),
+                speed_m_s: 1e9,
+                phase_m: 0.0,
+            },
+        };
+        let s = scene(vec![fast]);
+        let c = s.swept_clearance(
+            &Point3::new(4.0, 5.0, 5.0),
+            0.0,
+            &Point3::new(4.0, 6.0, 5.0),
+            1.0,
+        );
+        assert!((c.distance_m - 0.9).abs() < 1e-12, "{c:?}");
+    }
+
+    #[test]
+    fn inflating_shrinks_clearance_by_the_same_amount() {
+        let s = scene(vec![Obstacle::fixed(Point3::new(5.0, 5.0, 5.0), 1.0)]);
+        let p = Point3::new(7.0, 5.0, 5.0);
+        let grown = s.inflated(0.25);
+        assert!(
+            (s.clearance_at(&p, 0.0).distance_m - grown.clearance_at(&p, 0.0).distance_m - 0.25)
+                .abs()
+                < 1e-12
+        );
+    }
+}

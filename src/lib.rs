@@ -1,0 +1,8 @@
+#![doc = include_str!("../README.md")]
+#![forbid(unsafe_code)]
+
+pub mod export;
+pub mod geometry;
+pub mod plan;
+pub mod scenario;
+pub mod validate;

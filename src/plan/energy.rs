@@ -1,0 +1,217 @@
+//! The obstacle energy network of §2.1 (eqs. 1–3), as SPEC §1 reads it.
+//!
+//! A point `p` is the input layer. Each sphere obstacle `j` (already inflated by the agent's
+//! radius and the safety margin) is one **first-layer** neuron, the dimensionless constraint
+//!
+//! ```text
+//! u_j(p) = 1 − |p − C_j|² / R_j²          (eq. 1 with the typo R_c³ → R_j², made dimensionless)
+//! ```
+//!
+//! positive inside the sphere. A sphere is one inequality (k = 1, σ = 0.5), and its
+//! **second-layer** penalty neuron squashes that constraint before the threshold, so that it
+//! outputs exactly 0.5 on the surface:
+//!
+//! ```text
+//! o_j(p) = sig((sig(u_j / T) − 0.5) / T),   sig(x) = 1 / (1 + e^−x)        (eq. 2)
+//! ```
+//!
+//! and the **output layer** sums them: `q(p) = Σ_j o_j(p)` (eq. 3).
+//!
+//! Because `u_j` is dimensionless, the energy field of a scene scaled by any factor is the same
+//! field scaled: metres and millimetres give the same energies.
+//!
+//! # Performance
+//!
+//! Far from a sphere `sig(u_j / T)` is below `e^−30 ≈ 1e−13`, so `o_j` is within `1e−13` of
+//! its far-field floor `sig(−0.5 / T)`. Each neuron stores the squared distance beyond which
+//! that holds and returns the floor there without evaluating either exponential (the two
+//! exponentials are most of SDS's run time). The floor is a constant, so this changes no
+//! comparison between nearby positions by more than `1e−13` per obstacle.
+
+use nalgebra::Point3;
+
+/// The logistic function.
+#[inline]
+pub fn sig(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// `u / T` below which a neuron returns its floor (within `1e−13` of the exact value).
+const CUTOFF_U_OVER_T: f64 = -30.0;
+
+/// One obstacle's pair of neurons (first-layer constraint, second-layer penalty).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PenaltyNeuron {
+    pub center: Point3<f64>,
+    inv_radius_sq: f64,
+    /// Squared distance from the centre beyond which the output is taken as the floor.
+    cutoff_dist_sq: f64,
+}
+
+impl PenaltyNeuron {
+    fn new(center: Point3<f64>, radius: f64, temperature: f64) -> Self {
+        let inv_radius_sq = 1.0 / (radius * radius);
+        // u < CUTOFF·T  ⇔  |p − c|² > R² (1 − CUTOFF·T)
+        let cutoff_dist_sq = radius * radius * (1.0 - CUTOFF_U_OVER_T * temperature);
+        Self {
+            center,
+            inv_radius_sq,
+            cutoff_dist_sq,
+        }
+    }
+
+    /// First hidden layer (eq. 1): `1 − |p − C|² / R²`.
+    #[inline]
+    pub fn first_layer(&self, p: &Point3<f64>) -> f64 {
+        1.0 - (p - self.center).norm_squared() * self.inv_radius_sq
+    }
+}
+
+/// Second hidden layer (eq. 2) for one constraint `u` at temperature `t`.
+#[inline]
+pub fn second_layer(u: f64, t: f64) -> f64 {
+    sig((sig(u / t) - 0.5) / t)
+}
+
+/// The whole network: one [`PenaltyNeuron`] per obstacle and the temperature `T`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnergyNetwork {
+    neurons: Vec<PenaltyNeuron>,
+    radii: Vec<f64>,
+    temperature: f64,
+    floor: f64,
+}
+
+impl EnergyNetwork {
+    /// A network over spheres `(centre, radius)`; radii must be > 0 and `temperature` > 0
+    /// (callers validate, see [`crate::plan::sds::SdsParams::validate`]).
+    pub fn new(spheres: impl IntoIterator<Item = (Point3<f64>, f64)>, temperature: f64) -> Self {
+        let (centers, radii): (Vec<_>, Vec<_>) = spheres.into_iter().unzip();
+        let neurons = centers
+            .iter()
+            .zip(&radii)
+            .map(|(c, r)| PenaltyNeuron::new(*c, *r, temperature))
+            .collect();
+        Self {
+            neurons,
+            radii,
+            temperature,
+            floor: second_layer(f64::NEG_INFINITY, temperature),
+        }
+    }
+
+    pub fn temperature(&self) -> f64 {
+        self.temperature
+    }
+
+    pub fn neurons(&self) -> &[PenaltyNeuron] {
+        &self.neurons
+    }
+
+    /// Changes `T` (for annealing), keeping the obstacles.
+    pub fn set_temperature(&mut self, temperature: f64) {
+        if temperature == self.temperature {
+            return;
+        }
+        for (n, r) in self.neurons.iter_mut().zip(&self.radii) {
+            *n = PenaltyNeuron::new(n.center, *r, temperature);
+        }
+        self.temperature = temperature;
+        self.floor = second_layer(f64::NEG_INFINITY, temperature);
+    }
+
+    /// Output of neuron `j`'s second layer at `p` (eq. 2).
+    pub fn neuron_output(&self, j: usize, p: &Point3<f64>) -> f64 {
+        let n = &self.neurons[j];
+        second_layer(n.first_layer(p), self.temperature)
+    }
+
+    /// Output layer (eq. 3): the collision energy `q(p) = Σ_j o_j(p)`. Allocation-free.
+    #[inline]
+    pub fn energy(&self, p: &Point3<f64>) -> f64 {
+        let t = self.temperature;
+        let mut q = 0.0;
+        for n in &self.neurons {
+            let d_sq = (p - n.center).norm_squared();
+            q += if d_sq > n.cutoff_dist_sq {
+                self.floor
+            } else {
+                second_layer(1.0 - d_sq * n.inv_radius_sq, t)
+            };
+        }
+        q
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn one(t: f64) -> EnergyNetwork {
+        EnergyNetwork::new([(Point3::new(1.0, 2.0, 3.0), 2.0)], t)
+    }
+
+    #[test]
+    fn surface_energy_is_one_half() {
+        for t in [0.1, 0.25, 0.5] {
+            let net = one(t);
+            for dir in [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.6, 0.0, 0.8]] {
+                let p = Point3::new(1.0 + 2.0 * dir[0], 2.0 + 2.0 * dir[1], 3.0 + 2.0 * dir[2]);
+                assert!((net.energy(&p) - 0.5).abs() < 1e-12, "T = {t}");
+            }
+        }
+    }
+
+    #[test]
+    fn energy_is_larger_inside_and_decays_outside() {
+        let net = one(0.25);
+        let at = |d: f64| net.energy(&Point3::new(1.0 + d, 2.0, 3.0));
+        assert!(at(0.0) > at(1.0) && at(1.0) > 0.5);
+        let mut last = at(2.0);
+        for k in 1..40 {
+            let e = at(2.0 + 0.1 * k as f64);
+            assert!(e <= last, "non-increasing outside");
+            last = e;
+        }
+        assert!(at(2.05) < 0.5);
+        assert!((at(100.0) - second_layer(f64::NEG_INFINITY, 0.25)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn culled_energy_is_within_1e13_of_the_full_evaluation() {
+        let net = EnergyNetwork::new(
+            [
+                (Point3::new(0.0, 0.0, 0.0), 1.0),
+                (Point3::new(3.0, 0.0, 0.0), 0.5),
+            ],
+            0.2,
+        );
+        for k in 0..2000 {
+            let x = -6.0 + 0.0071 * k as f64;
+            let p = Point3::new(x, 0.3, -0.2);
+            let full: f64 = (0..2).map(|j| net.neuron_output(j, &p)).sum();
+            assert!((net.energy(&p) - full).abs() < 2e-13, "at x = {x}");
+        }
+    }
+
+    #[test]
+    fn energy_is_invariant_to_scaling_the_scene() {
+        let metres = EnergyNetwork::new([(Point3::new(4.0, 4.0, 4.0), 1.0)], 0.25);
+        let millimetres = EnergyNetwork::new([(Point3::new(4000.0, 4000.0, 4000.0), 1000.0)], 0.25);
+        for p in [[4.5, 4.2, 3.9], [5.5, 4.0, 4.0], [3.0, 3.1, 5.2]] {
+            let m = metres.energy(&Point3::from(p));
+            let mm = millimetres.energy(&Point3::new(p[0] * 1e3, p[1] * 1e3, p[2] * 1e3));
+            assert!((m - mm).abs() < 1e-12, "{m} vs {mm}");
+        }
+    }
+
+    #[test]
+    fn annealing_changes_the_temperature_but_not_the_surface_value() {
+        let mut net = one(0.5);
+        let inside = Point3::new(1.5, 2.0, 3.0);
+        let hot = net.energy(&inside);
+        net.set_temperature(0.1);
+        assert!(net.energy(&inside) > hot, "colder is steeper inside");
+        assert!((net.energy(&Point3::new(3.0, 2.0, 3.0)) - 0.5).abs() < 1e-12);
+    }
+}

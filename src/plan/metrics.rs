@@ -1,0 +1,89 @@
+//! The metrics every planner is judged by (SPEC §6), computed the same way for all of them.
+//!
+//! - **Path length**: length of the polyline.
+//! - **Minimum clearance**: the smallest distance between the agent's surface and any obstacle
+//!   surface over the whole path, each obstacle at the time that point is reached. It is exact
+//!   rather than sampled: a timed path is checked segment by segment with
+//!   [`Scene::swept_clearance`]; a static plan (no times) against the obstacles at t = 0.
+
+use nalgebra::Point3;
+
+use crate::geometry::{Clearance, Scene};
+
+/// Metrics of one path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Metrics {
+    pub path_length_m: f64,
+    /// Minimum clearance (negative: the path collides) and the obstacle it is to.
+    pub min_clearance: Clearance,
+}
+
+/// Length of the polyline.
+pub fn path_length(path: &[Point3<f64>]) -> f64 {
+    path.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+}
+
+/// Exact minimum clearance of `path` in `scene` (pass the agent-inflated scene for surface to
+/// surface distances). With `times_s`, point `i` is reached at `times_s[i]`; without, every
+/// obstacle is taken at t = 0. A single-point path is checked as a point.
+pub fn min_clearance(scene: &Scene, path: &[Point3<f64>], times_s: Option<&[f64]>) -> Clearance {
+    let mut best = Clearance::NONE;
+    let mut keep = |c: Clearance| {
+        if c.distance_m < best.distance_m {
+            best = c;
+        }
+    };
+    match path {
+        [] => {}
+        [p] => keep(scene.clearance_at(p, times_s.and_then(|t| t.first().copied()).unwrap_or(0.0))),
+        _ => {
+            for (i, w) in path.windows(2).enumerate() {
+                keep(match times_s {
+                    Some(t) => scene.swept_clearance(&w[0], t[i], &w[1], t[i + 1]),
+                    None => scene.segment_clearance(&w[0], &w[1], 0.0),
+                });
+            }
+        }
+    }
+    best
+}
+
+/// Both metrics at once.
+pub fn evaluate(scene: &Scene, path: &[Point3<f64>], times_s: Option<&[f64]>) -> Metrics {
+    Metrics {
+        path_length_m: path_length(path),
+        min_clearance: min_clearance(scene, path, times_s),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Motion, Obstacle, Workspace};
+    use nalgebra::Vector3;
+
+    #[test]
+    fn timed_paths_see_obstacles_where_they_are_when_reached() {
+        let scene = Scene {
+            workspace: Workspace {
+                min: Point3::origin(),
+                max: Point3::new(10.0, 10.0, 10.0),
+            },
+            obstacles: vec![Obstacle {
+                radius_m: 0.5,
+                motion: Motion::ConstantVelocity {
+                    start: Point3::new(5.0, 0.0, 5.0),
+                    velocity_m_s: Vector3::new(0.0, 1.0, 0.0),
+                },
+            }],
+        };
+        let path = [Point3::new(0.0, 5.0, 5.0), Point3::new(10.0, 5.0, 5.0)];
+        assert!((path_length(&path) - 10.0).abs() < 1e-12);
+        // At t = 0 the obstacle is 5 m away from the line.
+        let frozen = min_clearance(&scene, &path, None);
+        assert!((frozen.distance_m - 4.5).abs() < 1e-12);
+        // Crossing x = 5 at t = 5 s, exactly when the obstacle arrives.
+        let timed = min_clearance(&scene, &path, Some(&[0.0, 10.0]));
+        assert!((timed.distance_m + 0.5).abs() < 1e-12, "{timed:?}");
+    }
+}

@@ -1,0 +1,218 @@
+//! Planners and what they share: the [`Planner`] contract, the [`PlanContext`] (deadline,
+//! cancel flag, seed), the [`Plan`] they return and the [`PlanError`] they fail with.
+//!
+//! | name | module | paper |
+//! | --- | --- | --- |
+//! | `sds` | [`sds`] | §2, eqs. 1–6 (global, static: obstacles at t = 0) |
+
+pub mod energy;
+pub mod metrics;
+pub mod problem;
+pub mod sds;
+
+use std::fmt;
+use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use nalgebra::Point3;
+
+pub use problem::{AgentParams, Problem};
+
+/// A planner: the same problem and context seed give the same plan, byte for byte.
+pub trait Planner {
+    /// The name users select it by (`armplan run --planner NAME`).
+    fn name(&self) -> &'static str;
+    /// Plans `problem`. Every loop honours `ctx` (deadline, cancel flag) and its own cap.
+    fn plan(&self, problem: &Problem, ctx: &mut PlanContext) -> Result<Plan, PlanError>;
+}
+
+/// Run-time limits and inputs that are not part of the problem.
+#[derive(Debug, Clone, Default)]
+pub struct PlanContext {
+    /// Wall-clock deadline; planners return [`PlanError::TimedOut`] after it.
+    pub deadline: Option<Instant>,
+    /// Set from another thread to stop a plan ([`PlanError::Cancelled`]).
+    pub cancel: Option<Arc<AtomicBool>>,
+    /// Seed for planners that sample (each builds its own named RNG from it).
+    pub seed: u64,
+    started: Option<Instant>,
+}
+
+impl PlanContext {
+    /// A context with a seed and an optional time budget starting now.
+    pub fn new(seed: u64, budget: Option<Duration>) -> Self {
+        let now = Instant::now();
+        Self {
+            deadline: budget.map(|b| now + b),
+            cancel: None,
+            seed,
+            started: Some(now),
+        }
+    }
+
+    /// `Err` once the deadline has passed or the cancel flag is set.
+    pub fn check(&self) -> Result<(), PlanError> {
+        if let Some(flag) = &self.cancel
+            && flag.load(Ordering::Relaxed)
+        {
+            return Err(PlanError::Cancelled);
+        }
+        if let Some(deadline) = self.deadline {
+            let now = Instant::now();
+            if now >= deadline {
+                let after_ms = self
+                    .started
+                    .map(|s| now.duration_since(s).as_secs_f64() * 1e3)
+                    .unwrap_or(0.0);
+                return Err(PlanError::TimedOut { after_ms });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A successful plan, in SI units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The path from start to goal.
+    pub path: Vec<Point3<f64>>,
+    /// When each point of `path` is reached; `None` for static planners, whose path is checked
+    /// against the obstacles at t = 0.
+    pub times_s: Option<Vec<f64>>,
+    /// The planner's own iteration count (SDS: sweeps).
+    pub iterations: usize,
+    /// False when the planner stopped at its iteration cap with a valid path.
+    pub converged: bool,
+    /// SDS: total energy before the first and after every iteration; empty otherwise.
+    pub energy: Vec<f64>,
+    /// SDS: key nodes (sub-goals for a local planner), the goal last; empty otherwise.
+    pub key_nodes: Vec<Point3<f64>>,
+}
+
+/// Why a plan failed. [`PlanError::code`] is stable and machine-readable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    #[error("the start is inside obstacle {obstacle} (by {depth_m:.6} m)")]
+    StartInCollision { obstacle: usize, depth_m: f64 },
+    #[error("the goal is inside obstacle {obstacle} (by {depth_m:.6} m)")]
+    GoalInCollision { obstacle: usize, depth_m: f64 },
+    #[error(
+        "no collision-free path: after {iterations} iterations segment {segment} still reaches \
+         obstacle {obstacle} (clearance {clearance_m:.6} m)"
+    )]
+    PathInCollision {
+        segment: usize,
+        obstacle: usize,
+        clearance_m: f64,
+        iterations: usize,
+    },
+    #[error("the returned path reaches obstacle {obstacle} (clearance {clearance_m:.6} m)")]
+    Unsafe { obstacle: usize, clearance_m: f64 },
+    #[error("the returned path does not end at the goal")]
+    GoalNotReached,
+    #[error("timed out after {after_ms:.1} ms")]
+    TimedOut { after_ms: f64 },
+    #[error("cancelled")]
+    Cancelled,
+}
+
+impl PlanError {
+    /// Stable code (MoveIt-style vocabulary), used in reports and HTTP problems.
+    pub fn code(&self) -> &'static str {
+        match self {
+            PlanError::StartInCollision { .. } => "START_IN_COLLISION",
+            PlanError::GoalInCollision { .. } => "GOAL_IN_COLLISION",
+            PlanError::PathInCollision { .. }
+            | PlanError::Unsafe { .. }
+            | PlanError::GoalNotReached => "PLANNING_FAILED",
+            PlanError::TimedOut { .. } => "TIMED_OUT",
+            PlanError::Cancelled => "CANCELLED",
+        }
+    }
+}
+
+/// Every planner armplan knows, by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum PlannerKind {
+    Sds,
+}
+
+impl PlannerKind {
+    pub const ALL: [PlannerKind; 1] = [PlannerKind::Sds];
+
+    pub fn name(self) -> &'static str {
+        self.planner().name()
+    }
+
+    /// The planner behind the name.
+    pub fn planner(self) -> &'static dyn Planner {
+        match self {
+            PlannerKind::Sds => &sds::Sds,
+        }
+    }
+
+    /// Static planners plan against the obstacles at t = 0 (reports say so).
+    pub fn is_static(self) -> bool {
+        matches!(self, PlannerKind::Sds)
+    }
+}
+
+impl fmt::Display for PlannerKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// An unknown planner name, with the list of known ones.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("unknown planner `{name}`; known planners: {known}")]
+pub struct UnknownPlanner {
+    pub name: String,
+    pub known: String,
+}
+
+impl FromStr for PlannerKind {
+    type Err = UnknownPlanner;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        PlannerKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| UnknownPlanner {
+                name: s.to_owned(),
+                known: PlannerKind::ALL
+                    .iter()
+                    .map(|k| k.name())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn planner_names_round_trip_and_unknown_names_list_the_known() {
+        for k in PlannerKind::ALL {
+            assert_eq!(k.name().parse::<PlannerKind>(), Ok(k));
+        }
+        let e = "astar".parse::<PlannerKind>().unwrap_err();
+        assert!(e.to_string().contains("astar") && e.to_string().contains("sds"));
+    }
+
+    #[test]
+    fn an_expired_deadline_and_a_cancel_flag_stop_a_plan() {
+        let ctx = PlanContext::new(0, Some(Duration::ZERO));
+        assert!(matches!(ctx.check(), Err(PlanError::TimedOut { .. })));
+        let mut ctx = PlanContext::new(0, None);
+        let flag = Arc::new(AtomicBool::new(false));
+        ctx.cancel = Some(flag.clone());
+        assert!(ctx.check().is_ok());
+        flag.store(true, Ordering::Relaxed);
+        assert_eq!(ctx.check(), Err(PlanError::Cancelled));
+    }
+}

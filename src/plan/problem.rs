@@ -1,0 +1,195 @@
+//! A validated planning problem: the scene, start and goal, the agent and the planner
+//! parameters, all in SI units. Built once (from a scenario file or a request) and then only
+//! read by the planners.
+
+use nalgebra::Point3;
+
+use crate::geometry::{Scene, Workspace};
+use crate::plan::sds::SdsParams;
+use crate::validate::{self, FieldError};
+
+/// The mobile agent of the paper's simulations (Table 3) — for the arm, the tool tip.
+/// Defaults are Table 3 at the paper's scale (metres); SPEC §7 gives the arm-scale values,
+/// which the arm scenarios set explicitly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentParams {
+    /// Radius of the agent itself; obstacles are inflated by it (SPEC §1). Default 0 (a point).
+    pub radius_m: f64,
+    /// Distance at which the final goal counts as reached (SPEC §3; default 0.5 m).
+    pub goal_tolerance_m: f64,
+    pub v_min_m_s: f64,
+    pub v_max_m_s: f64,
+    pub accel_m_s2: f64,
+    pub yaw_rate_max_rad_s: f64,
+    pub yaw_accel_rad_s2: f64,
+    pub pitch_rate_max_rad_s: f64,
+    pub pitch_accel_rad_s2: f64,
+    pub v_resolution_m_s: f64,
+    pub rate_resolution_rad_s: f64,
+    pub predict_time_s: f64,
+    pub dt_s: f64,
+}
+
+impl Default for AgentParams {
+    /// Table 3.
+    fn default() -> Self {
+        let deg = std::f64::consts::PI / 180.0;
+        Self {
+            radius_m: 0.0,
+            goal_tolerance_m: 0.5,
+            v_min_m_s: 0.0,
+            v_max_m_s: 2.0,
+            accel_m_s2: 0.8,
+            yaw_rate_max_rad_s: 20.0 * deg,
+            yaw_accel_rad_s2: 20.0 * deg,
+            pitch_rate_max_rad_s: 20.0 * deg,
+            pitch_accel_rad_s2: 20.0 * deg,
+            v_resolution_m_s: 0.05,
+            rate_resolution_rad_s: 2.0 * deg,
+            predict_time_s: 3.0,
+            dt_s: 0.1,
+        }
+    }
+}
+
+impl AgentParams {
+    /// Checks every field; errors name the field (without a parent prefix).
+    pub fn validate(&self) -> Result<(), FieldError> {
+        validate::non_negative("radius", self.radius_m)?;
+        validate::positive("goal_tolerance", self.goal_tolerance_m)?;
+        validate::non_negative("v_min", self.v_min_m_s)?;
+        validate::positive("v_max", self.v_max_m_s)?;
+        if self.v_min_m_s > self.v_max_m_s {
+            return Err(FieldError::new(
+                "v_min",
+                format!(
+                    "must not exceed v_max ({} > {})",
+                    self.v_min_m_s, self.v_max_m_s
+                ),
+            ));
+        }
+        validate::positive("accel", self.accel_m_s2)?;
+        validate::positive("yaw_rate_max", self.yaw_rate_max_rad_s)?;
+        validate::positive("yaw_accel", self.yaw_accel_rad_s2)?;
+        validate::positive("pitch_rate_max", self.pitch_rate_max_rad_s)?;
+        validate::positive("pitch_accel", self.pitch_accel_rad_s2)?;
+        validate::positive("v_resolution", self.v_resolution_m_s)?;
+        validate::positive("rate_resolution", self.rate_resolution_rad_s)?;
+        validate::positive("dt", self.dt_s)?;
+        validate::positive("predict_time", self.predict_time_s)?;
+        if self.predict_time_s < self.dt_s {
+            return Err(FieldError::new(
+                "predict_time",
+                format!(
+                    "must be at least dt ({} < {})",
+                    self.predict_time_s, self.dt_s
+                ),
+            ));
+        }
+        // Sample counts per axis and prediction steps stay bounded (no hang on huge counts).
+        let per_axis = [
+            (
+                "v_resolution",
+                (self.v_max_m_s - self.v_min_m_s) / self.v_resolution_m_s,
+            ),
+            (
+                "rate_resolution",
+                2.0 * self.yaw_rate_max_rad_s.max(self.pitch_rate_max_rad_s)
+                    / self.rate_resolution_rad_s,
+            ),
+            ("dt", self.predict_time_s / self.dt_s),
+        ];
+        for (field, n) in per_axis {
+            if n > 10_000.0 {
+                return Err(FieldError::new(
+                    field,
+                    format!("gives {n:.0} samples; at most 10000 are allowed"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Everything a planner needs, validated and in SI units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// Obstacles with their true radii (not inflated).
+    pub scene: Scene,
+    pub start: Point3<f64>,
+    pub goal: Point3<f64>,
+    pub agent: AgentParams,
+    pub sds: SdsParams,
+}
+
+/// Largest number of obstacles a problem may have.
+pub const MAX_OBSTACLES: usize = 100_000;
+
+impl Problem {
+    /// Validates and builds a problem. Errors name the field: `workspace`, `start`, `goal`,
+    /// `obstacles[j]...`, `agent.*`, `sds.*`. Start or goal inside an obstacle is *not* a
+    /// validation error — it is a planning outcome with its own reason
+    /// ([`crate::plan::PlanError::StartInCollision`]).
+    pub fn new(
+        scene: Scene,
+        start: Point3<f64>,
+        goal: Point3<f64>,
+        agent: AgentParams,
+        sds: SdsParams,
+    ) -> Result<Problem, FieldError> {
+        validate_workspace(&scene.workspace)?;
+        validate::point("start", start.into())?;
+        validate::point("goal", goal.into())?;
+        if !scene.workspace.contains(&start) {
+            return Err(FieldError::new("start", "is outside the workspace"));
+        }
+        if !scene.workspace.contains(&goal) {
+            return Err(FieldError::new("goal", "is outside the workspace"));
+        }
+        if scene.obstacles.len() > MAX_OBSTACLES {
+            return Err(FieldError::new(
+                "obstacles",
+                format!(
+                    "has {} obstacles; at most {MAX_OBSTACLES} are allowed",
+                    scene.obstacles.len()
+                ),
+            ));
+        }
+        for (j, o) in scene.obstacles.iter().enumerate() {
+            validate::positive("radius", o.radius_m)
+                .map_err(|e| e.within(&format!("obstacles[{j}]")))?;
+        }
+        agent.validate().map_err(|e| e.within("agent"))?;
+        sds.validate().map_err(|e| e.within("sds"))?;
+        Ok(Problem {
+            scene,
+            start,
+            goal,
+            agent,
+            sds,
+        })
+    }
+
+    /// The scene as the agent sees it: every obstacle grown by the agent's radius, so that
+    /// clearances are surface to surface.
+    pub fn agent_scene(&self) -> Scene {
+        self.scene.inflated(self.agent.radius_m)
+    }
+}
+
+fn validate_workspace(w: &Workspace) -> Result<(), FieldError> {
+    let min = validate::point("workspace.min", w.min.into())?;
+    let max = validate::point("workspace.max", w.max.into())?;
+    for k in 0..3 {
+        if min[k] >= max[k] {
+            return Err(FieldError::new(
+                format!("workspace.max[{k}]"),
+                format!(
+                    "must be greater than workspace.min[{k}] ({} <= {})",
+                    max[k], min[k]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,652 @@
+//! The six-direction search (SDS) of §2.2–2.3 (eqs. 4–6), as SPEC §2 reads it.
+//!
+//! The initial path is the straight start–goal segment split into `s` segments (`s + 1`
+//! nodes, endpoints fixed). One **iteration** is one Gauss–Seidel sweep over the interior
+//! nodes: node `i` (seeing the already moved node `i − 1`) tries the six moves `±δx̂, ±δŷ,
+//! ±δẑ` (eq. 4 reduced, SPEC §2) and keeps the best one if it lowers its local energy
+//!
+//! ```text
+//! E_i(p) = ζ q(p) + η (|p − p_{i−1}|² + |p_{i+1} − p|²) / L₀²
+//! ```
+//!
+//! where `q` is the obstacle energy network ([`super::energy`], eqs. 1–3) and the path energy
+//! (eq. 5) is divided by the nominal segment length squared `L₀² = (|G − S| / s)²` so that it is
+//! dimensionless. Moving one node changes only its own collision term and its two segments, so
+//! a lowered local energy is a lowered total energy (eq. 6, index typos fixed):
+//!
+//! ```text
+//! Q = ζ Σ_{i=1}^{s−1} q(p_i) + η Σ_{i=0}^{s−1} |p_{i+1} − p_i|² / L₀²
+//! ```
+//!
+//! which is therefore non-increasing over iterations at a fixed temperature.
+//!
+//! **Dynamic step length**: the step starts at `δ0` and halves whenever a sweep moves nothing;
+//! the search stops when it falls below `δ_min` or at `max_iterations`.
+//!
+//! **Scale**: lengths are measured in the reference length `ℓ` = the smallest inflated obstacle
+//! radius (the straight start–goal distance when there is no obstacle): `δ0 = step0 · ℓ`,
+//! `δ_min = step_min · ℓ`, and the automatic segment count gives `L₀ ≈ ℓ / 2`. The search runs in
+//! coordinates normalised by `ℓ`, so a scene in millimetres gives the same path as the scene in
+//! metres, scaled.
+//!
+//! The energy alone does not guarantee safety: the final polyline gets an exact
+//! segment–sphere check against the inflated radii (agent radius, no margin), and a path that
+//! fails it is an error ([`PlanError::PathInCollision`]), never a success.
+//!
+//! **Key nodes** (§3.3.3 leaves them undefined): greedy line-of-sight pruning of the final
+//! path. From the last key node, the next is the farthest node whose straight shortcut is no
+//! closer to any obstacle than the SDS path it replaces and no longer than the maximum spacing.
+//! The key-node polyline is therefore at least as safe as the SDS path.
+//!
+//! SDS is a static planner: moving obstacles are taken at their position at t = 0.
+//!
+//! # Caps
+//!
+//! `max_iterations` sweeps (validated ≤ 1 000 000), `s ≤ 4096` segments; each sweep costs at
+//! most `6 (s − 1) n` neuron evaluations. Nodes whose neighbourhood did not change since their
+//! last evaluation are skipped (their result would be the same), which makes late sweeps cheap.
+
+use nalgebra::{Point3, Vector3};
+
+use super::energy::EnergyNetwork;
+use super::{Plan, PlanContext, PlanError, Planner, Problem};
+use crate::geometry::{Clearance, Scene};
+use crate::validate::{self, FieldError};
+
+/// Annealing schedule (optional): the temperature starts at `start` and is multiplied by
+/// `factor` after every iteration until it reaches [`SdsParams::temperature`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Anneal {
+    pub start: f64,
+    pub factor: f64,
+}
+
+/// SDS parameters. Lengths are dimensionless multiples of the reference length `ℓ` (module
+/// docs) except `safety_margin_m`, a physical distance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SdsParams {
+    /// Number of segments `s`; `None` picks `ceil(|G − S| / (ℓ / 2))`, clamped to 8..=256.
+    pub segments: Option<usize>,
+    /// Initial step `δ0 / ℓ`. Default 0.25.
+    pub step0: f64,
+    /// Final step `δ_min / ℓ`: the search stops when the step falls below it. Default 0.01.
+    pub step_min: f64,
+    /// Temperature `T` of the penalty neurons (SPEC §1). Default 0.25: at the surface the
+    /// energy's slope is `1 / (8 T² R)`, steep enough at 0.25 to push a node out against the
+    /// path energy's pull; at 0.1 a node deep inside sees an almost flat field and stays stuck,
+    /// at 0.5 the field spreads beyond 2 R and bends paths around obstacles they would clear.
+    pub temperature: f64,
+    /// Optional annealing schedule (off by default).
+    pub anneal: Option<Anneal>,
+    /// Weight `ζ` of the collision energy. Default 1.
+    pub zeta: f64,
+    /// Weight `η` of the (normalised) path energy. Default 0.05, chosen on seeded random
+    /// scenes (radius-1 spheres in a 10 m cube): lower values push paths farther out and make
+    /// them longer; higher ones let the path's pull hold nodes inside spheres. Escape stages
+    /// lower it where a path stays stuck.
+    pub eta: f64,
+    /// Iteration (sweep) cap. Default 1000.
+    pub max_iterations: usize,
+    /// Extra inflation of every obstacle in the energy (m), on top of the agent radius: the
+    /// field then pushes the path that much farther out. Default 0. The exact final check
+    /// uses the agent-inflated radius without it (a margin shapes the path; contact is what
+    /// fails it).
+    pub safety_margin_m: f64,
+    /// Maximum distance between consecutive key nodes, `/ ℓ`. Default 3.
+    pub key_node_spacing: f64,
+    /// Escape stages (default 2): when the converged path fails the exact check, the search
+    /// continues from it with `η` multiplied by [`SdsParams::escape_eta_factor`] and the step
+    /// reset to `δ0`. A node caught deep inside a sphere sees an almost flat field (the double
+    /// sigmoid saturates, and a path through a centre is a saddle), so only a stiffer
+    /// obstacle-to-path ratio pushes it out. Lowering `η` lowers `Q`, so the energy history
+    /// stays non-increasing across stages.
+    pub escape_stages: usize,
+    /// Factor applied to `η` at each escape stage. Default 0.2.
+    pub escape_eta_factor: f64,
+}
+
+impl Default for SdsParams {
+    fn default() -> Self {
+        Self {
+            segments: None,
+            step0: 0.25,
+            step_min: 0.01,
+            temperature: 0.25,
+            anneal: None,
+            zeta: 1.0,
+            eta: 0.05,
+            max_iterations: 1000,
+            safety_margin_m: 0.0,
+            key_node_spacing: 3.0,
+            escape_stages: 2,
+            escape_eta_factor: 0.2,
+        }
+    }
+}
+
+/// Largest accepted segment count.
+pub const MAX_SEGMENTS: usize = 4096;
+/// Largest accepted iteration cap.
+pub const MAX_ITERATIONS: usize = 1_000_000;
+
+impl SdsParams {
+    /// Checks every field; errors name the field (without a parent prefix).
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if let Some(s) = self.segments {
+            validate::count_in_range("segments", s, 2, MAX_SEGMENTS)?;
+        }
+        validate::in_range("step0", self.step0, 1e-6, 100.0)?;
+        validate::in_range("step_min", self.step_min, 1e-9, 100.0)?;
+        if self.step_min > self.step0 {
+            return Err(FieldError::new(
+                "step_min",
+                format!("must not exceed step0 ({} > {})", self.step_min, self.step0),
+            ));
+        }
+        validate::in_range("temperature", self.temperature, 1e-3, 100.0)?;
+        if let Some(a) = self.anneal {
+            validate::in_range("anneal.start", a.start, self.temperature, 100.0)?;
+            validate::in_range("anneal.factor", a.factor, 1e-3, 1.0 - 1e-9)?;
+        }
+        validate::non_negative("zeta", self.zeta)?;
+        validate::non_negative("eta", self.eta)?;
+        if self.zeta == 0.0 && self.eta == 0.0 {
+            return Err(FieldError::new("zeta", "zeta and eta must not both be 0"));
+        }
+        validate::count_in_range("max_iterations", self.max_iterations, 1, MAX_ITERATIONS)?;
+        validate::non_negative("safety_margin", self.safety_margin_m)?;
+        validate::in_range("key_node_spacing", self.key_node_spacing, 1e-3, 1e6)?;
+        validate::count_in_range("escape_stages", self.escape_stages, 0, 16)?;
+        validate::in_range("escape_eta_factor", self.escape_eta_factor, 1e-6, 1.0)?;
+        Ok(())
+    }
+}
+
+/// The six moves of eq. 4 (SPEC §2), in a fixed order: ties go to the earlier move.
+const MOVES: [Vector3<f64>; 6] = [
+    Vector3::new(1.0, 0.0, 0.0),
+    Vector3::new(-1.0, 0.0, 0.0),
+    Vector3::new(0.0, 1.0, 0.0),
+    Vector3::new(0.0, -1.0, 0.0),
+    Vector3::new(0.0, 0.0, 1.0),
+    Vector3::new(0.0, 0.0, -1.0),
+];
+
+/// The SDS global planner (`sds`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Sds;
+
+impl Planner for Sds {
+    fn name(&self) -> &'static str {
+        "sds"
+    }
+
+    fn plan(&self, problem: &Problem, ctx: &mut PlanContext) -> Result<Plan, PlanError> {
+        let result = search(problem, ctx)?;
+        Ok(Plan {
+            path: result.path,
+            times_s: None,
+            iterations: result.iterations,
+            converged: result.converged,
+            energy: result.energy,
+            key_nodes: result.key_nodes,
+        })
+    }
+}
+
+/// What [`search`] returns: the collision-free path (metres), its key nodes (excluding the
+/// start, ending at the goal), the total energy before the first and after every iteration
+/// (`energy[k]` is `Q` after `k` iterations), and whether the step fell below `δ_min` before
+/// the iteration cap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SdsResult {
+    pub path: Vec<Point3<f64>>,
+    pub key_nodes: Vec<Point3<f64>>,
+    pub energy: Vec<f64>,
+    pub iterations: usize,
+    pub converged: bool,
+    /// Escape stages used ([`SdsParams::escape_stages`]).
+    pub escape_stages: usize,
+}
+
+/// Checks that the start and goal are outside every (agent-inflated) obstacle at time `t_s`.
+pub fn check_endpoints(problem: &Problem, scene: &Scene, t_s: f64) -> Result<(), PlanError> {
+    let c = scene.clearance_at(&problem.start, t_s);
+    if let (Some(obstacle), true) = (c.obstacle, c.distance_m <= 0.0) {
+        return Err(PlanError::StartInCollision {
+            obstacle,
+            depth_m: -c.distance_m,
+        });
+    }
+    let c = scene.clearance_at(&problem.goal, t_s);
+    if let (Some(obstacle), true) = (c.obstacle, c.distance_m <= 0.0) {
+        return Err(PlanError::GoalInCollision {
+            obstacle,
+            depth_m: -c.distance_m,
+        });
+    }
+    Ok(())
+}
+
+/// Runs SDS on `problem` against its obstacles at t = 0.
+///
+/// # Errors
+/// [`PlanError::StartInCollision`] / [`PlanError::GoalInCollision`] when an endpoint is inside
+/// an (agent-inflated) obstacle; [`PlanError::PathInCollision`] when the converged path fails
+/// the exact check; [`PlanError::TimedOut`] / [`PlanError::Cancelled`] from the context.
+pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, PlanError> {
+    let params = &problem.sds;
+    // Exact checks use the agent-inflated radii; the energy also adds the safety margin.
+    let checked = problem.agent_scene().frozen_at(0.0);
+    check_endpoints(problem, &checked, 0.0)?;
+    let energised = checked.inflated(params.safety_margin_m);
+
+    let start = problem.start;
+    let goal = problem.goal;
+    let straight = (goal - start).norm();
+    let ell = energised
+        .min_radius_m()
+        .unwrap_or(straight)
+        .max(f64::MIN_POSITIVE);
+    if straight <= ell * 1e-9 {
+        return Ok(SdsResult {
+            path: vec![start, goal],
+            key_nodes: vec![goal],
+            energy: vec![0.0],
+            iterations: 0,
+            converged: true,
+            escape_stages: 0,
+        });
+    }
+    let s = params
+        .segments
+        .unwrap_or_else(|| auto_segments(straight, ell));
+
+    // Normalised frame: x' = (x − S) / ℓ.
+    let to_norm = |p: &Point3<f64>| Point3::from((p - start) / ell);
+    let from_norm = |p: &Point3<f64>| start + p.coords * ell;
+    let t_final = params.temperature;
+    let temperature_at = |k: usize| match params.anneal {
+        Some(a) => (a.start * a.factor.powi(k.min(100_000) as i32)).max(t_final),
+        None => t_final,
+    };
+    let net = EnergyNetwork::new(
+        energised
+            .obstacles
+            .iter()
+            .map(|o| (to_norm(&o.center_at(0.0)), o.radius_m / ell)),
+        temperature_at(0),
+    );
+
+    let goal_n = to_norm(&goal);
+    let seg_n = straight / ell / s as f64;
+    let mut chain = Chain::new(
+        net,
+        goal_n,
+        s,
+        params.zeta,
+        params.eta / (seg_n * seg_n),
+        (
+            to_norm(&energised.workspace.min),
+            to_norm(&energised.workspace.max),
+        ),
+    );
+
+    let mut energy = Vec::with_capacity(params.max_iterations.min(4096) + 1);
+    energy.push(chain.total());
+    let mut iterations = 0;
+    let mut stage = 0;
+    loop {
+        let mut delta = params.step0;
+        let mut converged = false;
+        while iterations < params.max_iterations {
+            ctx.check()?;
+            chain.set_temperature(temperature_at(iterations));
+            let moved = chain.sweep(delta);
+            iterations += 1;
+            energy.push(chain.total());
+            if !moved {
+                delta *= 0.5;
+                if delta < params.step_min {
+                    converged = true;
+                    break;
+                }
+                chain.invalidate();
+            }
+        }
+
+        let mut path: Vec<Point3<f64>> = chain.nodes.iter().map(from_norm).collect();
+        path[0] = start;
+        path[s] = goal;
+        let clearances = segment_clearances(&checked, &path);
+        let Some((segment, c)) = clearances
+            .iter()
+            .enumerate()
+            .find(|(_, c)| c.distance_m <= 0.0)
+        else {
+            let key_nodes = key_nodes(&checked, &path, &clearances, params.key_node_spacing * ell);
+            return Ok(SdsResult {
+                path,
+                key_nodes,
+                energy,
+                iterations,
+                converged,
+                escape_stages: stage,
+            });
+        };
+        if stage == params.escape_stages || iterations >= params.max_iterations {
+            return Err(PlanError::PathInCollision {
+                segment,
+                obstacle: c.obstacle.unwrap_or(0),
+                clearance_m: c.distance_m,
+                iterations,
+            });
+        }
+        stage += 1;
+        chain.w *= params.escape_eta_factor;
+        chain.invalidate();
+    }
+}
+
+/// The search state in normalised coordinates: the nodes, their collision energies and the
+/// caches that let a sweep skip work whose result is known. Allocated once per search.
+struct Chain {
+    net: EnergyNetwork,
+    nodes: Vec<Point3<f64>>,
+    /// `q(p_i)` for every node.
+    q: Vec<f64>,
+    /// Node `i` must be re-examined (it, a neighbour, δ or T changed since its last look).
+    dirty: Vec<bool>,
+    /// Collision energy at each node's six candidate positions: it depends only on the node's
+    /// own position, δ and T, not on its neighbours, so a node re-examined because a neighbour
+    /// moved reuses it (same numbers, no exponentials).
+    candidate_q: Vec<Option<[f64; 6]>>,
+    zeta: f64,
+    /// `η / L₀²` (normalised).
+    w: f64,
+    lo: Point3<f64>,
+    hi: Point3<f64>,
+}
+
+impl Chain {
+    fn new(
+        net: EnergyNetwork,
+        goal: Point3<f64>,
+        s: usize,
+        zeta: f64,
+        w: f64,
+        (lo, hi): (Point3<f64>, Point3<f64>),
+    ) -> Self {
+        let mut nodes: Vec<Point3<f64>> = (0..=s)
+            .map(|i| Point3::from(goal.coords * (i as f64 / s as f64)))
+            .collect();
+        nodes[0] = Point3::origin();
+        nodes[s] = goal;
+        let q = nodes.iter().map(|p| net.energy(p)).collect();
+        Self {
+            net,
+            nodes,
+            q,
+            dirty: vec![true; s + 1],
+            candidate_q: vec![None; s + 1],
+            zeta,
+            w,
+            lo,
+            hi,
+        }
+    }
+
+    /// Total energy `Q` (eq. 6 as SPEC §2 fixes it).
+    fn total(&self) -> f64 {
+        let s = self.nodes.len() - 1;
+        let collision: f64 = self.q[1..s].iter().sum();
+        let path: f64 = self
+            .nodes
+            .windows(2)
+            .map(|p| (p[1] - p[0]).norm_squared())
+            .sum();
+        self.zeta * collision + self.w * path
+    }
+
+    /// Forgets every cached result (δ or a weight changed).
+    fn invalidate(&mut self) {
+        self.dirty.fill(true);
+        self.candidate_q.fill(None);
+    }
+
+    fn set_temperature(&mut self, t: f64) {
+        if t == self.net.temperature() {
+            return;
+        }
+        self.net.set_temperature(t);
+        for (qi, p) in self.q.iter_mut().zip(&self.nodes) {
+            *qi = self.net.energy(p);
+        }
+        self.invalidate();
+    }
+
+    fn inside(&self, p: &Point3<f64>) -> bool {
+        (0..3).all(|k| p[k] >= self.lo[k] && p[k] <= self.hi[k])
+    }
+
+    /// One Gauss–Seidel sweep at step `delta`: every interior node, in order, takes the best of
+    /// its six moves if that lowers its local energy. Returns whether any node moved.
+    /// Allocation-free.
+    fn sweep(&mut self, delta: f64) -> bool {
+        let s = self.nodes.len() - 1;
+        let (zeta, w) = (self.zeta, self.w);
+        let mut moved = false;
+        for i in 1..s {
+            if !self.dirty[i] {
+                continue;
+            }
+            self.dirty[i] = false;
+            let prev = self.nodes[i - 1];
+            let next = self.nodes[i + 1];
+            let local = |p: &Point3<f64>, qp: f64| {
+                zeta * qp + w * ((p - prev).norm_squared() + (next - p).norm_squared())
+            };
+            let here = self.nodes[i];
+            let current = local(&here, self.q[i]);
+            let tolerance = 1e-12 * current.abs().max(1.0);
+            let cq = match self.candidate_q[i] {
+                Some(cq) => cq,
+                None => {
+                    let cq = MOVES.map(|m| {
+                        let candidate = here + m * delta;
+                        if self.inside(&candidate) {
+                            self.net.energy(&candidate)
+                        } else {
+                            f64::INFINITY
+                        }
+                    });
+                    self.candidate_q[i] = Some(cq);
+                    cq
+                }
+            };
+            let mut best = (current - tolerance, None);
+            for (m, qc) in MOVES.iter().zip(cq) {
+                if qc == f64::INFINITY {
+                    continue;
+                }
+                let candidate = here + m * delta;
+                let e = local(&candidate, qc);
+                if e < best.0 {
+                    best = (e, Some((candidate, qc)));
+                }
+            }
+            if let (_, Some((p, qp))) = best {
+                self.nodes[i] = p;
+                self.q[i] = qp;
+                self.candidate_q[i] = None;
+                self.dirty[i - 1] = true;
+                self.dirty[i] = true;
+                self.dirty[i + 1] = true;
+                moved = true;
+            }
+        }
+        moved
+    }
+}
+
+/// `ceil(|G − S| / (ℓ / 2))`, clamped to 8..=256: nodes about half the smallest radius apart,
+/// so that no segment can cut through a sphere between two clear nodes by much.
+fn auto_segments(straight: f64, ell: f64) -> usize {
+    let n = (straight / (0.5 * ell)).ceil();
+    if n.is_finite() {
+        (n as usize).clamp(8, 256)
+    } else {
+        256
+    }
+}
+
+/// Exact clearance of every segment of `path` (obstacles frozen in `scene`).
+fn segment_clearances(scene: &Scene, path: &[Point3<f64>]) -> Vec<Clearance> {
+    path.windows(2)
+        .map(|p| scene.segment_clearance(&p[0], &p[1], 0.0))
+        .collect()
+}
+
+/// Greedy line-of-sight pruning (module docs). Returns the key nodes after the start, the goal
+/// last.
+pub fn key_nodes(
+    scene: &Scene,
+    path: &[Point3<f64>],
+    clearances: &[Clearance],
+    max_spacing_m: f64,
+) -> Vec<Point3<f64>> {
+    let last = path.len() - 1;
+    let mut keys = Vec::new();
+    let mut anchor = 0;
+    while anchor < last {
+        let mut chosen = anchor + 1;
+        let mut stretch = f64::INFINITY;
+        for j in anchor + 1..=last {
+            stretch = stretch.min(clearances[j - 1].distance_m);
+            if j > anchor + 1 && (path[j] - path[anchor]).norm() > max_spacing_m {
+                break;
+            }
+            let shortcut = scene.segment_clearance(&path[anchor], &path[j], 0.0);
+            if shortcut.distance_m >= stretch {
+                chosen = j;
+            }
+        }
+        keys.push(path[chosen]);
+        anchor = chosen;
+    }
+    keys
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Obstacle, Workspace};
+    use crate::plan::problem::AgentParams;
+
+    fn problem(obstacles: Vec<Obstacle>, start: [f64; 3], goal: [f64; 3]) -> Problem {
+        Problem::new(
+            Scene {
+                workspace: Workspace {
+                    min: Point3::origin(),
+                    max: Point3::new(10.0, 10.0, 10.0),
+                },
+                obstacles,
+            },
+            Point3::from(start),
+            Point3::from(goal),
+            AgentParams::default(),
+            SdsParams::default(),
+        )
+        .expect("valid problem")
+    }
+
+    #[test]
+    fn free_space_keeps_the_straight_line() {
+        let p = problem(vec![], [1.0, 1.0, 1.0], [8.0, 2.0, 5.0]);
+        let r = search(&p, &mut PlanContext::default()).expect("plans");
+        let straight = (p.goal - p.start).norm();
+        let length: f64 = r.path.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        assert!((length - straight).abs() < 1e-9);
+        assert_eq!(r.key_nodes, vec![p.goal], "one shortcut covers free space");
+    }
+
+    #[test]
+    fn one_sphere_on_the_line_is_avoided() {
+        let p = problem(
+            vec![Obstacle::fixed(Point3::new(5.0, 5.0, 5.0), 1.0)],
+            [1.0, 5.0, 5.0],
+            [9.0, 5.0, 5.0],
+        );
+        let r = search(&p, &mut PlanContext::default()).expect("plans");
+        let min = segment_clearances(&p.scene, &r.path)
+            .iter()
+            .map(|c| c.distance_m)
+            .fold(f64::INFINITY, f64::min);
+        assert!(min > 0.0, "clearance {min}");
+        assert!(r.converged);
+        assert!(r.energy.windows(2).all(|e| e[1] <= e[0]));
+        assert!(r.key_nodes.len() >= 2, "the detour needs a corner");
+    }
+
+    #[test]
+    fn endpoints_inside_obstacles_are_their_own_errors() {
+        let o = || vec![Obstacle::fixed(Point3::new(5.0, 5.0, 5.0), 1.0)];
+        let e = search(
+            &problem(o(), [5.2, 5.0, 5.0], [9.0, 9.0, 9.0]),
+            &mut PlanContext::default(),
+        );
+        assert!(
+            matches!(e, Err(PlanError::StartInCollision { obstacle: 0, .. })),
+            "{e:?}"
+        );
+        let e = search(
+            &problem(o(), [1.0, 1.0, 1.0], [5.0, 5.5, 5.0]),
+            &mut PlanContext::default(),
+        );
+        assert!(
+            matches!(e, Err(PlanError::GoalInCollision { obstacle: 0, .. })),
+            "{e:?}"
+        );
+    }
+
+    #[test]
+    fn an_enclosed_goal_is_an_error_not_a_success() {
+        // Goal in the middle of a tight shell of spheres: no path exists.
+        let mut shell = Vec::new();
+        for dx in [-1.0, 0.0, 1.0] {
+            for dy in [-1.0, 0.0, 1.0] {
+                for dz in [-1.0, 0.0, 1.0] {
+                    if (dx, dy, dz) != (0.0, 0.0, 0.0) {
+                        shell.push(Obstacle::fixed(
+                            Point3::new(5.0 + dx, 5.0 + dy, 5.0 + dz),
+                            0.8,
+                        ));
+                    }
+                }
+            }
+        }
+        let e = search(
+            &problem(shell, [1.0, 1.0, 1.0], [5.0, 5.0, 5.0]),
+            &mut PlanContext::default(),
+        );
+        assert!(matches!(e, Err(PlanError::PathInCollision { .. })), "{e:?}");
+    }
+
+    #[test]
+    fn the_iteration_cap_is_enforced() {
+        let mut p = problem(
+            vec![Obstacle::fixed(Point3::new(5.0, 5.0, 5.0), 1.0)],
+            [1.0, 5.0, 5.0],
+            [9.0, 5.0, 5.0],
+        );
+        p.sds.max_iterations = 3;
+        match search(&p, &mut PlanContext::default()) {
+            Ok(r) => {
+                assert_eq!(r.iterations, 3);
+                assert!(!r.converged);
+            }
+            Err(PlanError::PathInCollision { iterations, .. }) => assert_eq!(iterations, 3),
+            Err(e) => panic!("{e:?}"),
+        }
+    }
+}

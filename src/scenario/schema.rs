@@ -1,0 +1,438 @@
+//! The raw scenario file, as written (serde), and its one conversion into a validated
+//! [`Scenario`] in SI units.
+
+use std::collections::BTreeMap;
+
+use nalgebra::Point3;
+use serde::Deserialize;
+
+use super::{Expectation, Scenario};
+use crate::geometry::{Motion, Obstacle, Scene, Workspace};
+use crate::plan::sds::{Anneal, SdsParams};
+use crate::plan::{AgentParams, PlannerKind, Problem};
+use crate::validate::{self, FieldError};
+
+/// Units of every length in a scenario file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Units {
+    #[serde(rename = "m")]
+    Metres,
+    #[serde(rename = "mm")]
+    Millimetres,
+}
+
+impl Units {
+    /// Metres per file unit.
+    pub fn to_si(self) -> f64 {
+        match self {
+            Units::Metres => 1.0,
+            Units::Millimetres => 1e-3,
+        }
+    }
+
+    pub fn symbol(self) -> &'static str {
+        match self {
+            Units::Metres => "m",
+            Units::Millimetres => "mm",
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawScenario {
+    name: String,
+    #[serde(default)]
+    description: String,
+    units: Units,
+    #[serde(default)]
+    planner: Option<String>,
+    start: [f64; 3],
+    goal: [f64; 3],
+    workspace: RawWorkspace,
+    #[serde(default)]
+    obstacles: Vec<RawObstacle>,
+    #[serde(default)]
+    agent: RawAgent,
+    #[serde(default)]
+    sds: RawSds,
+    #[serde(default)]
+    expect: BTreeMap<String, Expectation>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawWorkspace {
+    min: [f64; 3],
+    max: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawObstacle {
+    center: [f64; 3],
+    radius: f64,
+    #[serde(default)]
+    motion: Option<RawMotion>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+enum RawMotion {
+    /// Back and forth: either about `center` along `axis` by `amplitude`, or from `center` to
+    /// `to`.
+    Shuttle {
+        speed: f64,
+        #[serde(default)]
+        axis: Option<[f64; 3]>,
+        #[serde(default)]
+        amplitude: Option<f64>,
+        #[serde(default)]
+        to: Option<[f64; 3]>,
+    },
+    Velocity {
+        velocity: [f64; 3],
+    },
+}
+
+/// Table 3 fields; `None` keeps the default. Angles in degrees, lengths in the file's units.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAgent {
+    radius: Option<f64>,
+    goal_tolerance: Option<f64>,
+    v_min: Option<f64>,
+    v_max: Option<f64>,
+    accel: Option<f64>,
+    yaw_rate_max_deg: Option<f64>,
+    yaw_accel_deg: Option<f64>,
+    pitch_rate_max_deg: Option<f64>,
+    pitch_accel_deg: Option<f64>,
+    v_resolution: Option<f64>,
+    rate_resolution_deg: Option<f64>,
+    predict_time: Option<f64>,
+    dt: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSds {
+    segments: Option<usize>,
+    step0: Option<f64>,
+    step_min: Option<f64>,
+    temperature: Option<f64>,
+    anneal: Option<RawAnneal>,
+    zeta: Option<f64>,
+    eta: Option<f64>,
+    max_iterations: Option<usize>,
+    safety_margin: Option<f64>,
+    key_node_spacing: Option<f64>,
+    escape_stages: Option<usize>,
+    escape_eta_factor: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAnneal {
+    start: f64,
+    factor: f64,
+}
+
+impl RawScenario {
+    pub(super) fn validate(self, file: &str) -> Result<Scenario, FieldError> {
+        if self.name.trim().is_empty() {
+            return Err(FieldError::new("name", "must not be empty"));
+        }
+        let k = self.units.to_si();
+        let si = |field: &str, v: [f64; 3]| -> Result<Point3<f64>, FieldError> {
+            Ok(validate::point(field, v)? * k)
+        };
+        let workspace = Workspace {
+            min: si("workspace.min", self.workspace.min)?,
+            max: si("workspace.max", self.workspace.max)?,
+        };
+        let obstacles = self
+            .obstacles
+            .iter()
+            .enumerate()
+            .map(|(j, o)| {
+                o.to_obstacle(k)
+                    .map_err(|e| e.within(&format!("obstacles[{j}]")))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let agent = self.agent.to_agent(k);
+        let sds = self.sds.to_params(k);
+        let problem = Problem::new(
+            Scene {
+                workspace,
+                obstacles,
+            },
+            si("start", self.start)?,
+            si("goal", self.goal)?,
+            agent,
+            sds,
+        )?;
+        let planner = match &self.planner {
+            Some(name) => name
+                .parse::<PlannerKind>()
+                .map_err(|e| FieldError::new("planner", e.to_string()))?,
+            None => PlannerKind::Sds,
+        };
+        let mut expectations = Vec::new();
+        for (name, e) in self.expect {
+            let kind = name
+                .parse::<PlannerKind>()
+                .map_err(|err| FieldError::new(format!("expect.{name}"), err.to_string()))?;
+            e.validate()
+                .map_err(|err| err.within(&format!("expect.{name}")))?;
+            expectations.push((kind, e));
+        }
+        expectations.sort_by_key(|(k, _)| *k);
+        Ok(Scenario {
+            name: self.name,
+            description: self.description,
+            units: self.units,
+            problem,
+            planner,
+            expectations,
+            source: file.to_owned(),
+        })
+    }
+}
+
+impl RawObstacle {
+    fn to_obstacle(&self, k: f64) -> Result<Obstacle, FieldError> {
+        let center = validate::point("center", self.center)? * k;
+        let radius_m = validate::positive("radius", self.radius)? * k;
+        let motion = match &self.motion {
+            None => Motion::Static { center },
+            Some(m) => m.to_motion(center, k).map_err(|e| e.within("motion"))?,
+        };
+        Ok(Obstacle { radius_m, motion })
+    }
+}
+
+impl RawMotion {
+    fn to_motion(&self, center: Point3<f64>, k: f64) -> Result<Motion, FieldError> {
+        match self {
+            RawMotion::Velocity { velocity } => Ok(Motion::ConstantVelocity {
+                start: center,
+                velocity_m_s: validate::point("velocity", *velocity)?.coords * k,
+            }),
+            RawMotion::Shuttle {
+                speed,
+                axis,
+                amplitude,
+                to,
+            } => {
+                let speed_m_s = validate::positive("speed", *speed)? * k;
+                match (axis, amplitude, to) {
+                    (Some(axis), Some(amplitude), None) => {
+                        let axis = validate::point("axis", *axis)?.coords;
+                        let norm = axis.norm();
+                        if norm == 0.0 {
+                            return Err(FieldError::new("axis", "must not be the zero vector"));
+                        }
+                        let amplitude_m = validate::positive("amplitude", *amplitude)? * k;
+                        Ok(Motion::shuttle_about(
+                            center,
+                            axis / norm,
+                            amplitude_m,
+                            speed_m_s,
+                        ))
+                    }
+                    (None, None, Some(to)) => {
+                        let to = validate::point("to", *to)? * k;
+                        if (to - center).norm() == 0.0 {
+                            return Err(FieldError::new("to", "must differ from the centre"));
+                        }
+                        Ok(Motion::Shuttle {
+                            from: center,
+                            to,
+                            speed_m_s,
+                            phase_m: 0.0,
+                        })
+                    }
+                    _ => Err(FieldError::new(
+                        "kind",
+                        "a shuttle needs either `axis` and `amplitude`, or `to` (not both)",
+                    )),
+                }
+            }
+        }
+    }
+}
+
+impl RawAgent {
+    fn to_agent(&self, k: f64) -> AgentParams {
+        let d = AgentParams::default();
+        let deg = std::f64::consts::PI / 180.0;
+        let len = |v: Option<f64>, default_si: f64| v.map_or(default_si, |v| v * k);
+        let ang = |v: Option<f64>, default_rad: f64| v.map_or(default_rad, |v| v * deg);
+        AgentParams {
+            radius_m: len(self.radius, d.radius_m),
+            goal_tolerance_m: len(self.goal_tolerance, d.goal_tolerance_m),
+            v_min_m_s: len(self.v_min, d.v_min_m_s),
+            v_max_m_s: len(self.v_max, d.v_max_m_s),
+            accel_m_s2: len(self.accel, d.accel_m_s2),
+            yaw_rate_max_rad_s: ang(self.yaw_rate_max_deg, d.yaw_rate_max_rad_s),
+            yaw_accel_rad_s2: ang(self.yaw_accel_deg, d.yaw_accel_rad_s2),
+            pitch_rate_max_rad_s: ang(self.pitch_rate_max_deg, d.pitch_rate_max_rad_s),
+            pitch_accel_rad_s2: ang(self.pitch_accel_deg, d.pitch_accel_rad_s2),
+            v_resolution_m_s: len(self.v_resolution, d.v_resolution_m_s),
+            rate_resolution_rad_s: ang(self.rate_resolution_deg, d.rate_resolution_rad_s),
+            predict_time_s: self.predict_time.unwrap_or(d.predict_time_s),
+            dt_s: self.dt.unwrap_or(d.dt_s),
+        }
+    }
+}
+
+impl RawSds {
+    fn to_params(&self, k: f64) -> SdsParams {
+        let d = SdsParams::default();
+        SdsParams {
+            segments: self.segments.or(d.segments),
+            step0: self.step0.unwrap_or(d.step0),
+            step_min: self.step_min.unwrap_or(d.step_min),
+            temperature: self.temperature.unwrap_or(d.temperature),
+            anneal: self
+                .anneal
+                .as_ref()
+                .map(|a| Anneal {
+                    start: a.start,
+                    factor: a.factor,
+                })
+                .or(d.anneal),
+            zeta: self.zeta.unwrap_or(d.zeta),
+            eta: self.eta.unwrap_or(d.eta),
+            max_iterations: self.max_iterations.unwrap_or(d.max_iterations),
+            safety_margin_m: self.safety_margin.map_or(d.safety_margin_m, |v| v * k),
+            key_node_spacing: self.key_node_spacing.unwrap_or(d.key_node_spacing),
+            escape_stages: self.escape_stages.unwrap_or(d.escape_stages),
+            escape_eta_factor: self.escape_eta_factor.unwrap_or(d.escape_eta_factor),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::ScenarioError;
+
+    const BASE: &str = r#"
+name = "t"
+units = "mm"
+start = [100, 100, 100]
+goal = [900, 900, 900]
+[workspace]
+min = [0, 0, 0]
+max = [1000, 1000, 1000]
+[[obstacles]]
+center = [500, 500, 500]
+radius = 50
+"#;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse("t.toml", text)
+    }
+
+    fn invalid_field(text: &str) -> (String, String) {
+        match parse(text) {
+            Err(ScenarioError::Invalid { file, error }) => {
+                assert_eq!(file, "t.toml");
+                (error.field, error.reason)
+            }
+            other => panic!("expected a validation error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn millimetres_become_metres() {
+        let s = parse(BASE).expect("valid");
+        assert_eq!(s.units, Units::Millimetres);
+        assert!((s.problem.start.x - 0.1).abs() < 1e-15);
+        assert!((s.problem.scene.obstacles[0].radius_m - 0.05).abs() < 1e-15);
+        assert_eq!(s.planner, PlannerKind::Sds);
+    }
+
+    #[test]
+    fn bad_values_name_the_field_and_the_reason() {
+        let (f, r) = invalid_field(&BASE.replace("radius = 50", "radius = -5"));
+        assert_eq!(f, "obstacles[0].radius");
+        assert!(r.contains("greater than 0"), "{r}");
+        let (f, r) =
+            invalid_field(&BASE.replace("goal = [900, 900, 900]", "goal = [900, 900, 1900]"));
+        assert_eq!(f, "goal");
+        assert!(r.contains("outside the workspace"), "{r}");
+        let (f, _) =
+            invalid_field(&BASE.replace("max = [1000, 1000, 1000]", "max = [1000, 0, 1000]"));
+        assert_eq!(f, "workspace.max[1]");
+        let (f, r) = invalid_field(&format!("{BASE}\n[sds]\nsegments = 100000000\n"));
+        assert_eq!(f, "sds.segments");
+        assert!(r.contains("between"), "{r}");
+        let (f, _) = invalid_field(&format!("{BASE}\n[agent]\ndt = 0\n"));
+        assert_eq!(f, "agent.dt");
+        let (f, r) = invalid_field(&format!("{BASE}\n[expect.astar]\nsuccess = true\n"));
+        assert_eq!(f, "expect.astar");
+        assert!(r.contains("unknown planner"), "{r}");
+        let (f, _) = invalid_field(&BASE.replace(
+            "radius = 50",
+            "radius = 50\nmotion = { kind = \"shuttle\", speed = 10, to = [500, 500, 500] }",
+        ));
+        assert_eq!(f, "obstacles[0].motion.to");
+        let (f, _) = invalid_field(&BASE.replace(
+            "radius = 50",
+            "radius = 50\nmotion = { kind = \"shuttle\", speed = 10 }",
+        ));
+        assert_eq!(f, "obstacles[0].motion.kind");
+    }
+
+    #[test]
+    fn malformed_files_name_the_problem() {
+        for (text, needle) in [
+            (
+                BASE.replace("radius = 50", "radius = 50\ncolour = \"red\""),
+                "colour",
+            ),
+            (
+                BASE.replace("units = \"mm\"", "units = \"furlong\""),
+                "furlong",
+            ),
+            (
+                BASE.replace("start = [100, 100, 100]", "start = [100, 100]"),
+                "start",
+            ),
+            ("name = ".to_owned(), "line 1"),
+            (BASE.replace("radius = 50", "radius = nan"), "finite"),
+        ] {
+            match parse(&text) {
+                Err(e @ (ScenarioError::Parse { .. } | ScenarioError::Invalid { .. })) => {
+                    let msg = e.to_string();
+                    assert!(msg.starts_with("t.toml: "), "{msg}");
+                    assert!(msg.contains(needle), "`{needle}` not in: {msg}");
+                }
+                other => panic!("expected an error for {text}, got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn shuttles_read_both_ways() {
+        let about = parse(&BASE.replace(
+            "radius = 50",
+            "radius = 50\nmotion = { kind = \"shuttle\", axis = [0, 0, 2], amplitude = 100, speed = 50 }",
+        ))
+        .expect("valid");
+        let m = &about.problem.scene.obstacles[0].motion;
+        assert!((m.center_at(2.0).z - 0.6).abs() < 1e-12, "up 100 mm in 2 s");
+        let to = parse(&BASE.replace(
+            "radius = 50",
+            "radius = 50\nmotion = { kind = \"shuttle\", to = [300, 500, 500], speed = 100 }",
+        ))
+        .expect("valid");
+        let m = &to.problem.scene.obstacles[0].motion;
+        assert!((m.center_at(2.0).x - 0.3).abs() < 1e-12);
+        assert!((m.center_at(4.0).x - 0.5).abs() < 1e-12);
+    }
+}

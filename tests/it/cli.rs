@@ -1,0 +1,171 @@
+//! The `armplan` binary end to end: exit codes, messages, the JSON report.
+
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+use crate::fixture;
+
+fn armplan(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_armplan"))
+        .args(args)
+        .current_dir(std::env::temp_dir())
+        .output()
+        .expect("armplan runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+#[test]
+fn run_prints_a_summary_and_a_json_report_on_stdout() {
+    let o = armplan(&["run", "paper-dynamic", "--json", "-"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary = stderr(&o);
+    for line in [
+        "sds",
+        "success",
+        "iterations",
+        "path length",
+        "min clearance",
+        "planning time",
+    ] {
+        assert!(summary.contains(line), "summary lacks {line}: {summary}");
+    }
+    let report: Value = serde_json::from_str(&stdout(&o)).expect("stdout is the JSON report");
+    assert_eq!(report["scenario"], "paper-dynamic");
+    assert_eq!(report["planner"], "sds");
+    assert_eq!(report["success"], true);
+    assert_eq!(report["units"], "m");
+    assert_eq!(report["obstacles_frozen_at_t0"], true);
+    let iterations = report["iterations"].as_u64().expect("iterations");
+    let energy = report["energy"].as_array().expect("energy");
+    assert_eq!(energy.len() as u64, iterations + 1);
+    let path = report["path"].as_array().expect("path");
+    assert_eq!(path[0], serde_json::json!([1.0, 1.0, 1.0]));
+    assert_eq!(path[path.len() - 1], serde_json::json!([6.0, 6.0, 6.0]));
+    assert!(report["path_length"].as_f64().expect("length") > 8.66);
+    assert!(report["min_clearance"].as_f64().expect("clearance") > 0.0);
+    assert!(report["plan_time_ms"].as_f64().expect("time") >= 0.0);
+    assert!(
+        !report["key_nodes"]
+            .as_array()
+            .expect("key nodes")
+            .is_empty()
+    );
+}
+
+#[test]
+fn run_writes_the_json_report_to_a_file_in_the_scenario_units() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("arm.json");
+    let o = armplan(&[
+        "run",
+        "arm-paper",
+        "--json",
+        out.to_str().expect("utf-8 path"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("mm"), "summary in mm: {}", stdout(&o));
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("report written"))
+            .expect("JSON");
+    assert_eq!(report["units"], "mm");
+    assert_eq!(report["path"][0], serde_json::json!([110.0, -155.0, 230.0]));
+    assert!(report["path_length"].as_f64().expect("length") > 400.0);
+}
+
+#[test]
+fn a_goal_inside_an_obstacle_fails_with_its_own_code() {
+    let file = fixture("goal-in-obstacle.toml");
+    let o = armplan(&["run", file.to_str().expect("utf-8"), "--json", "-"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let report: Value = serde_json::from_str(&stdout(&o)).expect("JSON");
+    assert_eq!(report["success"], false);
+    assert_eq!(report["failure"]["code"], "GOAL_IN_COLLISION");
+    assert!(report["path"].as_array().expect("path").is_empty());
+    let file = fixture("start-in-obstacle.toml");
+    let o = armplan(&["run", file.to_str().expect("utf-8"), "--json", "-"]);
+    assert_eq!(o.status.code(), Some(1));
+    let report: Value = serde_json::from_str(&stdout(&o)).expect("JSON");
+    assert_eq!(report["failure"]["code"], "START_IN_COLLISION");
+}
+
+#[test]
+fn input_errors_exit_2_with_a_clear_message_and_no_panic() {
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["run", "paper-dynamic", "--planner", "astar"],
+            "unknown planner `astar`",
+        ),
+        (
+            &["run", "/no/such/dir/scene.toml"],
+            "/no/such/dir/scene.toml: cannot read",
+        ),
+        (
+            &["run", "no-such-scene"],
+            "no scenario file or bundled scenario named `no-such-scene`",
+        ),
+        (&["check", "no-such-scene"], "no-such-scene"),
+    ];
+    for (args, needle) in cases {
+        let o = armplan(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        let err = stderr(&o);
+        assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}
+
+#[test]
+fn an_invalid_scenario_file_names_the_file_and_the_field() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let bad = dir.path().join("bad.toml");
+    let text = std::fs::read_to_string(fixture("goal-in-obstacle.toml"))
+        .expect("fixture")
+        .replace("radius = 1", "radius = -1");
+    std::fs::write(&bad, text).expect("write");
+    let o = armplan(&["run", bad.to_str().expect("utf-8")]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(err.contains("bad.toml"), "{err}");
+    assert!(err.contains("obstacles[0].radius"), "{err}");
+    assert!(err.contains("greater than 0"), "{err}");
+}
+
+#[test]
+fn scenarios_lists_the_bundled_scenes() {
+    let o = armplan(&["scenarios"]);
+    assert!(o.status.success());
+    let out = stdout(&o);
+    for name in ["paper-dynamic", "dense-static", "arm-paper"] {
+        assert!(out.contains(name), "{out}");
+    }
+}
+
+#[test]
+fn check_passes_the_bundled_scenarios_and_fails_on_a_miss() {
+    let o = armplan(&["check"]);
+    assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
+    assert!(stdout(&o).contains("0 failed"), "{}", stdout(&o));
+    let wrong = fixture("wrong-expectation.toml");
+    let goal = fixture("goal-in-obstacle.toml");
+    let o = armplan(&[
+        "check",
+        goal.to_str().expect("utf-8"),
+        wrong.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stdout(&o));
+    let out = stdout(&o);
+    assert!(
+        out.contains("PASS goal-in-obstacle"),
+        "expected failure is a pass: {out}"
+    );
+    assert!(out.contains("FAIL wrong-expectation"), "{out}");
+    assert!(out.contains("path_length_le"), "{out}");
+}
