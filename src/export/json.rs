@@ -6,11 +6,34 @@ use serde::Serialize;
 
 use crate::scenario::runner::Run;
 
-/// Why a run failed: stable `code` plus a human message.
+/// Why a run failed: stable `code`, finer `reason`, and a human message.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Failure {
     pub code: &'static str,
+    pub reason: &'static str,
     pub message: String,
+}
+
+/// One control step of a local planner (the paper's Figs. 6, 10, 11). Lengths in the report's
+/// units, angles in radians.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Step {
+    pub t_s: f64,
+    pub position: [f64; 3],
+    pub yaw_rad: f64,
+    pub pitch_rad: f64,
+    /// Speed, in report units per second.
+    pub v: f64,
+    pub r_rad_s: f64,
+    pub q_rad_s: f64,
+    pub alpha: f64,
+    pub beta: f64,
+    pub gamma: f64,
+    pub mu: f64,
+    /// Clearance to the nearest obstacle at `t_s` (`null` without obstacles).
+    pub clearance: Option<f64>,
+    pub target: usize,
+    pub admissible: usize,
 }
 
 /// The report. `None` fields are written as `null`.
@@ -31,6 +54,9 @@ pub struct Report {
     /// Index (in the scenario's `obstacles`) of the obstacle nearest to the path.
     pub min_clearance_obstacle: Option<usize>,
     pub plan_time_ms: f64,
+    /// Simulated duration of a dynamic plan (local planners).
+    pub duration_s: Option<f64>,
+    /// The path; on a failed local run, what was executed up to the failure.
     pub path: Vec<[f64; 3]>,
     /// When each `path` point is reached (dynamic planners).
     pub times_s: Option<Vec<f64>>,
@@ -38,6 +64,11 @@ pub struct Report {
     /// SDS: total energy before the first iteration and after each one (`iterations + 1`
     /// values, the paper's Fig. 8 curve).
     pub energy: Vec<f64>,
+    /// `sds-fcdwa`: the SDS global path that guided it, and its SDS iterations.
+    pub global_path: Vec<[f64; 3]>,
+    pub global_iterations: Option<usize>,
+    /// Local planners: one entry per control step.
+    pub steps: Vec<Step>,
 }
 
 impl Report {
@@ -60,15 +91,20 @@ impl Report {
             min_clearance: None,
             min_clearance_obstacle: None,
             plan_time_ms: run.plan_time.as_secs_f64() * 1e3,
+            duration_s: None,
             path: Vec::new(),
             times_s: None,
             key_nodes: Vec::new(),
             energy: Vec::new(),
+            global_path: Vec::new(),
+            global_iterations: None,
+            steps: Vec::new(),
         };
-        match &run.result {
+        let mut report = match &run.result {
             Err(e) => Report {
                 failure: Some(Failure {
                     code: e.code(),
+                    reason: e.reason(),
                     message: e.to_string(),
                 }),
                 ..base
@@ -79,12 +115,40 @@ impl Report {
                 path_length: Some(done.metrics.path_length_m * k),
                 min_clearance: Some(done.metrics.min_clearance.distance_m * k),
                 min_clearance_obstacle: done.metrics.min_clearance.obstacle,
-                path: pts(&done.plan.path),
-                times_s: done.plan.times_s.clone(),
-                key_nodes: pts(&done.plan.key_nodes),
-                energy: done.plan.energy.clone(),
                 ..base
             },
+        };
+        // A failed local run still shows what it executed (path and steps up to the failure).
+        if let Some(plan) = run.outcome().ok().map(|d| &d.plan).or(run.partial.as_deref()) {
+            report.path = pts(&plan.path);
+            report.times_s = plan.times_s.clone();
+            report.duration_s = plan.times_s.as_ref().and_then(|t| t.last().copied());
+            report.key_nodes = pts(&plan.key_nodes);
+            report.energy = plan.energy.clone();
+            report.global_path = pts(&plan.global_path);
+            report.global_iterations =
+                (!plan.global_path.is_empty()).then_some(plan.global_iterations);
+            report.steps = plan
+                .trace
+                .iter()
+                .map(|r| Step {
+                    t_s: r.t_s,
+                    position: [r.position.x * k, r.position.y * k, r.position.z * k],
+                    yaw_rad: r.yaw_rad,
+                    pitch_rad: r.pitch_rad,
+                    v: r.v_m_s * k,
+                    r_rad_s: r.r_rad_s,
+                    q_rad_s: r.q_rad_s,
+                    alpha: r.weights.alpha,
+                    beta: r.weights.beta,
+                    gamma: r.weights.gamma,
+                    mu: r.weights.mu,
+                    clearance: r.clearance_m.is_finite().then_some(r.clearance_m * k),
+                    target: r.target,
+                    admissible: r.admissible,
+                })
+                .collect();
         }
+        report
     }
 }

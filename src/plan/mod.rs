@@ -3,9 +3,17 @@
 //!
 //! | name | module | paper |
 //! | --- | --- | --- |
+//! | `sds-fcdwa` (default) | [`local`], [`guided`] | §3.3.3, eq. 17: FC-DWA towards the SDS key nodes |
+//! | `fcdwa` | [`local`], [`fuzzy`] | §3.3.2: DWA with the fuzzy weights of Table 2 |
+//! | `dwa` | [`local`], [`dwa`] | §3.2, eqs. 7–16: fixed weights (SPEC §3) |
+//! | `dwa-yaw`, `dwa-pitch`, `dwa-obstacle`, `dwa-speed` | [`local`] | Table 1: one term primary |
 //! | `sds` | [`sds`] | §2, eqs. 1–6 (global, static: obstacles at t = 0) |
 
+pub mod dwa;
 pub mod energy;
+pub mod fuzzy;
+pub mod guided;
+pub mod local;
 pub mod metrics;
 pub mod problem;
 pub mod sds;
@@ -37,6 +45,10 @@ pub struct PlanContext {
     pub cancel: Option<Arc<AtomicBool>>,
     /// Seed for planners that sample (each builds its own named RNG from it).
     pub seed: u64,
+    /// Set by a planner that fails after doing work: what it had when it failed (the
+    /// executed path and trace up to a collision, say), for reports and diagnosis. Never a
+    /// success.
+    pub partial: Option<Box<Plan>>,
     started: Option<Instant>,
 }
 
@@ -48,6 +60,7 @@ impl PlanContext {
             deadline: budget.map(|b| now + b),
             cancel: None,
             seed,
+            partial: None,
             started: Some(now),
         }
     }
@@ -87,8 +100,14 @@ pub struct Plan {
     pub converged: bool,
     /// SDS: total energy before the first and after every iteration; empty otherwise.
     pub energy: Vec<f64>,
-    /// SDS: key nodes (sub-goals for a local planner), the goal last; empty otherwise.
+    /// SDS and `sds-fcdwa`: key nodes (sub-goals for a local planner), the goal last.
     pub key_nodes: Vec<Point3<f64>>,
+    /// `sds-fcdwa`: the SDS global path it followed (empty otherwise).
+    pub global_path: Vec<Point3<f64>>,
+    /// `sds-fcdwa`: the SDS iterations spent on the global path (not in `iterations`).
+    pub global_iterations: usize,
+    /// Local planners: one record per control step.
+    pub trace: Vec<local::StepRecord>,
 }
 
 /// Why a plan failed. [`PlanError::code`] is stable and machine-readable.
@@ -112,6 +131,12 @@ pub enum PlanError {
     Unsafe { obstacle: usize, clearance_m: f64 },
     #[error("the returned path does not end at the goal")]
     GoalNotReached,
+    #[error("collision with obstacle {obstacle} at t = {t_s:.2} s")]
+    Collision { t_s: f64, obstacle: usize },
+    #[error("stuck: no admissible velocity for {steps} consecutive steps (at t = {t_s:.2} s)")]
+    Stuck { t_s: f64, steps: usize },
+    #[error("the goal was not reached within the step cap ({steps} steps)")]
+    StepCap { steps: usize },
     #[error("timed out after {after_ms:.1} ms")]
     TimedOut { after_ms: f64 },
     #[error("cancelled")]
@@ -126,7 +151,26 @@ impl PlanError {
             PlanError::GoalInCollision { .. } => "GOAL_IN_COLLISION",
             PlanError::PathInCollision { .. }
             | PlanError::Unsafe { .. }
-            | PlanError::GoalNotReached => "PLANNING_FAILED",
+            | PlanError::GoalNotReached
+            | PlanError::Collision { .. }
+            | PlanError::Stuck { .. }
+            | PlanError::StepCap { .. } => "PLANNING_FAILED",
+            PlanError::TimedOut { .. } => "TIMED_OUT",
+            PlanError::Cancelled => "CANCELLED",
+        }
+    }
+
+    /// Finer, stable name of the reason (`COLLISION`, `STUCK`, `STEP_CAP`, ...).
+    pub fn reason(&self) -> &'static str {
+        match self {
+            PlanError::StartInCollision { .. } => "START_IN_COLLISION",
+            PlanError::GoalInCollision { .. } => "GOAL_IN_COLLISION",
+            PlanError::PathInCollision { .. } => "NO_COLLISION_FREE_PATH",
+            PlanError::Unsafe { .. } => "UNSAFE_PATH",
+            PlanError::GoalNotReached => "GOAL_NOT_REACHED",
+            PlanError::Collision { .. } => "COLLISION",
+            PlanError::Stuck { .. } => "STUCK",
+            PlanError::StepCap { .. } => "STEP_CAP",
             PlanError::TimedOut { .. } => "TIMED_OUT",
             PlanError::Cancelled => "CANCELLED",
         }
@@ -136,11 +180,30 @@ impl PlanError {
 /// Every planner armplan knows, by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum PlannerKind {
+    SdsFcDwa,
+    FcDwa,
+    Dwa,
+    DwaYaw,
+    DwaPitch,
+    DwaObstacle,
+    DwaSpeed,
     Sds,
 }
 
 impl PlannerKind {
-    pub const ALL: [PlannerKind; 1] = [PlannerKind::Sds];
+    pub const ALL: [PlannerKind; 8] = [
+        PlannerKind::SdsFcDwa,
+        PlannerKind::FcDwa,
+        PlannerKind::Dwa,
+        PlannerKind::DwaYaw,
+        PlannerKind::DwaPitch,
+        PlannerKind::DwaObstacle,
+        PlannerKind::DwaSpeed,
+        PlannerKind::Sds,
+    ];
+
+    /// The default planner.
+    pub const DEFAULT: PlannerKind = PlannerKind::SdsFcDwa;
 
     pub fn name(self) -> &'static str {
         self.planner().name()
@@ -148,7 +211,46 @@ impl PlannerKind {
 
     /// The planner behind the name.
     pub fn planner(self) -> &'static dyn Planner {
+        use local::{Guidance, LocalPlanner, PRIMARY_WEIGHT as P, SECONDARY_WEIGHT as S, Weighting};
+        const fn primary(name: &'static str, w: [f64; 4]) -> LocalPlanner {
+            LocalPlanner {
+                name,
+                weighting: Weighting::Given(fuzzy::Weights {
+                    alpha: w[0],
+                    beta: w[1],
+                    gamma: w[2],
+                    mu: w[3],
+                }),
+                guidance: Guidance::Goal,
+            }
+        }
+        static SDS_FCDWA: LocalPlanner = LocalPlanner {
+            name: "sds-fcdwa",
+            weighting: Weighting::Fuzzy,
+            guidance: Guidance::SdsKeyNodes,
+        };
+        static FCDWA: LocalPlanner = LocalPlanner {
+            name: "fcdwa",
+            weighting: Weighting::Fuzzy,
+            guidance: Guidance::Goal,
+        };
+        static DWA: LocalPlanner = LocalPlanner {
+            name: "dwa",
+            weighting: Weighting::Fixed,
+            guidance: Guidance::Goal,
+        };
+        static DWA_YAW: LocalPlanner = primary("dwa-yaw", [P, S, S, S]);
+        static DWA_PITCH: LocalPlanner = primary("dwa-pitch", [S, P, S, S]);
+        static DWA_OBSTACLE: LocalPlanner = primary("dwa-obstacle", [S, S, P, S]);
+        static DWA_SPEED: LocalPlanner = primary("dwa-speed", [S, S, S, P]);
         match self {
+            PlannerKind::SdsFcDwa => &SDS_FCDWA,
+            PlannerKind::FcDwa => &FCDWA,
+            PlannerKind::Dwa => &DWA,
+            PlannerKind::DwaYaw => &DWA_YAW,
+            PlannerKind::DwaPitch => &DWA_PITCH,
+            PlannerKind::DwaObstacle => &DWA_OBSTACLE,
+            PlannerKind::DwaSpeed => &DWA_SPEED,
             PlannerKind::Sds => &sds::Sds,
         }
     }

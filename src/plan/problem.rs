@@ -5,13 +5,14 @@
 use nalgebra::Point3;
 
 use crate::geometry::{Scene, Workspace};
+use crate::plan::dwa::DwaParams;
 use crate::plan::sds::SdsParams;
 use crate::validate::{self, FieldError};
 
 /// The mobile agent of the paper's simulations (Table 3) — for the arm, the tool tip.
 /// Defaults are Table 3 at the paper's scale (metres); SPEC §7 gives the arm-scale values,
 /// which the arm scenarios set explicitly.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AgentParams {
     /// Radius of the agent itself; obstacles are inflated by it (SPEC §1). Default 0 (a point).
     pub radius_m: f64,
@@ -120,6 +121,7 @@ pub struct Problem {
     pub goal: Point3<f64>,
     pub agent: AgentParams,
     pub sds: SdsParams,
+    pub dwa: DwaParams,
 }
 
 /// Largest number of obstacles a problem may have.
@@ -127,7 +129,7 @@ pub const MAX_OBSTACLES: usize = 100_000;
 
 impl Problem {
     /// Validates and builds a problem. Errors name the field: `workspace`, `start`, `goal`,
-    /// `obstacles[j]...`, `agent.*`, `sds.*`. Start or goal inside an obstacle is *not* a
+    /// `obstacles[j]...`, `agent.*`, `sds.*`, `dwa.*`. Start or goal inside an obstacle is *not* a
     /// validation error — it is a planning outcome with its own reason
     /// ([`crate::plan::PlanError::StartInCollision`]).
     pub fn new(
@@ -136,6 +138,7 @@ impl Problem {
         goal: Point3<f64>,
         agent: AgentParams,
         sds: SdsParams,
+        dwa: DwaParams,
     ) -> Result<Problem, FieldError> {
         validate_workspace(&scene.workspace)?;
         validate::point("start", start.into())?;
@@ -156,17 +159,22 @@ impl Problem {
             ));
         }
         for (j, o) in scene.obstacles.iter().enumerate() {
-            validate::positive("radius", o.radius_m)
-                .map_err(|e| e.within(&format!("obstacles[{j}]")))?;
+            let within = |e: FieldError| e.within(&format!("obstacles[{j}]"));
+            validate::positive("radius", o.radius_m).map_err(within)?;
+            validate::point("center", o.center_at(0.0).into()).map_err(within)?;
+            validate::in_range("motion.speed", o.motion.max_speed_m_s(), 0.0, 1e6)
+                .map_err(within)?;
         }
         agent.validate().map_err(|e| e.within("agent"))?;
         sds.validate().map_err(|e| e.within("sds"))?;
+        dwa.validate().map_err(|e| e.within("dwa"))?;
         Ok(Problem {
             scene,
             start,
             goal,
             agent,
             sds,
+            dwa,
         })
     }
 

@@ -190,6 +190,9 @@ impl Planner for Sds {
             converged: result.converged,
             energy: result.energy,
             key_nodes: result.key_nodes,
+            global_path: Vec::new(),
+            global_iterations: 0,
+            trace: Vec::new(),
         })
     }
 }
@@ -556,6 +559,7 @@ mod tests {
             Point3::from(goal),
             AgentParams::default(),
             SdsParams::default(),
+            crate::plan::dwa::DwaParams::default(),
         )
         .expect("valid problem")
     }

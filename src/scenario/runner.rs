@@ -21,6 +21,8 @@ pub struct Run {
     pub seed: u64,
     pub units: Units,
     pub result: Result<Done, PlanError>,
+    /// On failure, what the planner had done (never counted as a plan).
+    pub partial: Option<Box<Plan>>,
     /// Wall-clock planning time (planner plus safety gate).
     pub plan_time: Duration,
 }
@@ -45,6 +47,7 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
         planner,
         seed: ctx.seed,
         units: scenario.units,
+        partial: if result.is_err() { ctx.partial.take() } else { None },
         result,
         plan_time: started.elapsed(),
     }

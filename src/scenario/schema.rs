@@ -8,6 +8,8 @@ use serde::Deserialize;
 
 use super::{Expectation, Scenario};
 use crate::geometry::{Motion, Obstacle, Scene, Workspace};
+use crate::plan::dwa::{DwaParams, ObstaclePrediction};
+use crate::plan::fuzzy::Weights;
 use crate::plan::sds::{Anneal, SdsParams};
 use crate::plan::{AgentParams, PlannerKind, Problem};
 use crate::validate::{self, FieldError};
@@ -57,6 +59,8 @@ pub(super) struct RawScenario {
     agent: RawAgent,
     #[serde(default)]
     sds: RawSds,
+    #[serde(default)]
+    dwa: RawDwa,
     #[serde(default)]
     expect: BTreeMap<String, Expectation>,
 }
@@ -132,6 +136,30 @@ struct RawSds {
     escape_eta_factor: Option<f64>,
 }
 
+/// Local-planner parameters; `None` keeps the default. Lengths in the file's units.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDwa {
+    alpha: Option<f64>,
+    beta: Option<f64>,
+    gamma: Option<f64>,
+    mu: Option<f64>,
+    dist_cap: Option<f64>,
+    d_sense: Option<f64>,
+    subgoal_tolerance: Option<f64>,
+    obstacle_prediction: Option<RawPrediction>,
+    max_steps: Option<usize>,
+    stuck_steps: Option<usize>,
+    pitch_limit_deg: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum RawPrediction {
+    Predicted,
+    None,
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawAnneal {
@@ -163,6 +191,7 @@ impl RawScenario {
             .collect::<Result<Vec<_>, _>>()?;
         let agent = self.agent.to_agent(k);
         let sds = self.sds.to_params(k);
+        let dwa = self.dwa.to_params(k);
         let problem = Problem::new(
             Scene {
                 workspace,
@@ -172,12 +201,13 @@ impl RawScenario {
             si("goal", self.goal)?,
             agent,
             sds,
+            dwa,
         )?;
         let planner = match &self.planner {
             Some(name) => name
                 .parse::<PlannerKind>()
                 .map_err(|e| FieldError::new("planner", e.to_string()))?,
-            None => PlannerKind::Sds,
+            None => PlannerKind::DEFAULT,
         };
         let mut expectations = Vec::new();
         for (name, e) in self.expect {
@@ -288,6 +318,34 @@ impl RawAgent {
     }
 }
 
+impl RawDwa {
+    fn to_params(&self, k: f64) -> DwaParams {
+        let d = DwaParams::default();
+        let w = d.weights;
+        DwaParams {
+            weights: Weights {
+                alpha: self.alpha.unwrap_or(w.alpha),
+                beta: self.beta.unwrap_or(w.beta),
+                gamma: self.gamma.unwrap_or(w.gamma),
+                mu: self.mu.unwrap_or(w.mu),
+            },
+            dist_cap_m: self.dist_cap.map(|v| v * k).or(d.dist_cap_m),
+            d_sense_m: self.d_sense.map(|v| v * k).or(d.d_sense_m),
+            subgoal_tolerance_m: self.subgoal_tolerance.map(|v| v * k).or(d.subgoal_tolerance_m),
+            obstacle_prediction: match self.obstacle_prediction {
+                Some(RawPrediction::Predicted) => ObstaclePrediction::Predicted,
+                Some(RawPrediction::None) => ObstaclePrediction::None,
+                None => d.obstacle_prediction,
+            },
+            max_steps: self.max_steps.unwrap_or(d.max_steps),
+            stuck_steps: self.stuck_steps.unwrap_or(d.stuck_steps),
+            pitch_limit_rad: self
+                .pitch_limit_deg
+                .map_or(d.pitch_limit_rad, f64::to_radians),
+        }
+    }
+}
+
 impl RawSds {
     fn to_params(&self, k: f64) -> SdsParams {
         let d = SdsParams::default();
@@ -353,7 +411,7 @@ radius = 50
         assert_eq!(s.units, Units::Millimetres);
         assert!((s.problem.start.x - 0.1).abs() < 1e-15);
         assert!((s.problem.scene.obstacles[0].radius_m - 0.05).abs() < 1e-15);
-        assert_eq!(s.planner, PlannerKind::Sds);
+        assert_eq!(s.planner, PlannerKind::SdsFcDwa);
     }
 
     #[test]

@@ -4,6 +4,7 @@
 use std::time::Duration;
 
 use armplan::geometry::{Obstacle, Scene, Workspace, point_segment_distance};
+use armplan::plan::dwa::DwaParams;
 use armplan::plan::sds::{self, SdsParams};
 use armplan::plan::{AgentParams, PlanContext, PlanError, Problem};
 use armplan::scenario::Scenario;
@@ -92,6 +93,7 @@ fn cube_problem(
         goal,
         AgentParams::default(),
         SdsParams::default(),
+        DwaParams::default(),
     )
     .expect("valid problem")
 }

@@ -1,0 +1,615 @@
+//! The 3D dynamic window of §3.1–3.2 (eqs. 7–16), as SPEC §3 reads it.
+//!
+//! **State**: position, yaw φ, pitch θ, speed v, yaw rate r, pitch rate q; z is up and roll is
+//! held at 0. One step of `dt` (eq. 7 with eq. 8 reduced to roll 0, eqs. 9–11):
+//! `φ += r dt`, `θ += q dt`, `p += v dt (cos θ cos φ, cos θ sin φ, sin θ)`. Pitch is kept
+//! within ±[`DwaParams::pitch_limit_rad`] (ours: the agent never loops over the vertical).
+//!
+//! **Window**: the velocity space `V_s` (eq. 12) ∩ the dynamic window `V_d` (eq. 13), sampled
+//! inclusively on a grid from each lower bound at the configured resolutions (with Table 3:
+//! 4 speeds × 3 yaw rates × 3 pitch rates = 36 candidates).
+//!
+//! **Prediction**: each candidate is held for `predict_time` and simulated at `dt`; every
+//! predicted point is checked against the obstacles at the time it is reached (moving ones at
+//! their predicted positions), or at their current positions with
+//! [`ObstaclePrediction::None`] (the paper's reading).
+//!
+//! **Admissible** (`V_a`, eqs. 14–15): no predicted point inside an (agent-inflated) obstacle,
+//! and the braking distance `L` of eq. 14 is less than the clearance along the trajectory.
+//! Ours: no predicted point outside the workspace either (the paper's agent stays in its map).
+//!
+//! **Score** (eq. 16, maximised): `heading_yaw = π − |wrap(bearing_yaw − φ_end)|`,
+//! `heading_pitch = π − |bearing_pitch − θ_end|` (bearings from the trajectory's end to the
+//! target), `dist` = clearance along the trajectory capped at `dist_cap`, `speed = v`; each term
+//! is divided by its sum over the admissible candidates before weighting.
+//!
+//! # Performance
+//!
+//! [`Dwa`] owns every buffer (candidates, the obstacle centres at each predicted time) and
+//! reuses them: a control step allocates nothing. Obstacles that cannot come within reach of
+//! any predicted point during the horizon — farther than the agent can travel plus the distance
+//! the obstacle can travel plus the largest clearance that can still matter — are culled once
+//! per step; the result is identical to checking them. The predicted headings advance by
+//! rotation recurrences, so a candidate costs four trigonometric calls, not four per point.
+
+use std::f64::consts::PI;
+
+use nalgebra::{Point3, Vector3};
+
+use super::fuzzy::Weights;
+use super::problem::AgentParams;
+use crate::geometry::Scene;
+use crate::validate::{self, FieldError};
+
+/// How predicted points see moving obstacles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObstaclePrediction {
+    /// At the time each predicted point is reached (default).
+    Predicted,
+    /// At their current positions, as the paper does.
+    None,
+}
+
+/// Local-planner parameters beyond the agent's Table 3 limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DwaParams {
+    /// Fixed weights of traditional DWA (SPEC §3): α = β = 0.05, γ = 0.2, μ = 0.1.
+    pub weights: Weights,
+    /// Cap of the `dist` term (m); `None`: twice the smallest obstacle radius (SPEC §3).
+    pub dist_cap_m: Option<f64>,
+    /// Sensing range that normalises `DistObstacle` (m); `None`: the dist cap (SPEC §4).
+    pub d_sense_m: Option<f64>,
+    /// Distance at which a sub-goal counts as reached (m); `None`: twice the goal tolerance.
+    pub subgoal_tolerance_m: Option<f64>,
+    pub obstacle_prediction: ObstaclePrediction,
+    /// Control-step cap of a run. Default 3000 (300 s at Table 3's dt).
+    pub max_steps: usize,
+    /// A run fails as stuck after this many consecutive steps without an admissible velocity.
+    /// Default 30 (3 s at Table 3's dt).
+    pub stuck_steps: usize,
+    /// Largest |pitch|. Default 80°.
+    pub pitch_limit_rad: f64,
+}
+
+/// Traditional DWA's fixed weights (SPEC §3).
+pub const TRADITIONAL_WEIGHTS: Weights = Weights {
+    alpha: 0.05,
+    beta: 0.05,
+    gamma: 0.2,
+    mu: 0.1,
+};
+
+impl Default for DwaParams {
+    fn default() -> Self {
+        Self {
+            weights: TRADITIONAL_WEIGHTS,
+            dist_cap_m: None,
+            d_sense_m: None,
+            subgoal_tolerance_m: None,
+            obstacle_prediction: ObstaclePrediction::Predicted,
+            max_steps: 3000,
+            stuck_steps: 30,
+            pitch_limit_rad: 80f64.to_radians(),
+        }
+    }
+}
+
+/// Largest accepted step cap.
+pub const MAX_STEPS: usize = 1_000_000;
+
+impl DwaParams {
+    /// Checks every field; errors name the field (without a parent prefix).
+    pub fn validate(&self) -> Result<(), FieldError> {
+        for (field, w) in [
+            ("alpha", self.weights.alpha),
+            ("beta", self.weights.beta),
+            ("gamma", self.weights.gamma),
+            ("mu", self.weights.mu),
+        ] {
+            validate::in_range(field, w, 0.0, 1.0)?;
+        }
+        if let Some(v) = self.dist_cap_m {
+            validate::positive("dist_cap", v)?;
+        }
+        if let Some(v) = self.d_sense_m {
+            validate::positive("d_sense", v)?;
+        }
+        if let Some(v) = self.subgoal_tolerance_m {
+            validate::positive("subgoal_tolerance", v)?;
+        }
+        validate::count_in_range("max_steps", self.max_steps, 1, MAX_STEPS)?;
+        validate::count_in_range("stuck_steps", self.stuck_steps, 1, MAX_STEPS)?;
+        validate::in_range(
+            "pitch_limit_deg",
+            self.pitch_limit_rad,
+            1f64.to_radians(),
+            89f64.to_radians(),
+        )?;
+        Ok(())
+    }
+
+    /// The `dist` cap for a scene: the configured one, else twice its smallest obstacle
+    /// radius (1 m when there is no obstacle).
+    pub fn dist_cap_for(&self, scene: &Scene) -> f64 {
+        self.dist_cap_m
+            .unwrap_or_else(|| 2.0 * scene.min_radius_m().unwrap_or(0.5))
+    }
+}
+
+/// The agent's kinematic state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentState {
+    pub position: Point3<f64>,
+    pub yaw_rad: f64,
+    pub pitch_rad: f64,
+    pub v_m_s: f64,
+    pub r_rad_s: f64,
+    pub q_rad_s: f64,
+}
+
+/// A velocity command `(v, r, q)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    pub v_m_s: f64,
+    pub r_rad_s: f64,
+    pub q_rad_s: f64,
+}
+
+impl AgentState {
+    /// At rest at `position`, facing `target`.
+    pub fn at_rest_facing(position: Point3<f64>, target: &Point3<f64>, pitch_limit: f64) -> Self {
+        let (yaw, pitch) = bearing(&position, target);
+        Self {
+            position,
+            yaw_rad: yaw,
+            pitch_rad: pitch.clamp(-pitch_limit, pitch_limit),
+            v_m_s: 0.0,
+            r_rad_s: 0.0,
+            q_rad_s: 0.0,
+        }
+    }
+
+    /// One step of `dt` under `cmd` (eqs. 7–11 with roll 0). At the pitch limit the pitch rate
+    /// becomes 0 (the agent cannot keep pitching), so the next window is centred on 0.
+    pub fn advance(&self, cmd: Command, dt: f64, pitch_limit: f64) -> AgentState {
+        let yaw = wrap(self.yaw_rad + cmd.r_rad_s * dt);
+        let unclamped = self.pitch_rad + cmd.q_rad_s * dt;
+        let pitch = unclamped.clamp(-pitch_limit, pitch_limit);
+        let q_rad_s = if pitch == unclamped { cmd.q_rad_s } else { 0.0 };
+        let dir = Vector3::new(
+            pitch.cos() * yaw.cos(),
+            pitch.cos() * yaw.sin(),
+            pitch.sin(),
+        );
+        AgentState {
+            position: self.position + dir * (cmd.v_m_s * dt),
+            yaw_rad: yaw,
+            pitch_rad: pitch,
+            v_m_s: cmd.v_m_s,
+            r_rad_s: cmd.r_rad_s,
+            q_rad_s,
+        }
+    }
+}
+
+/// Yaw and pitch of the direction from `from` to `to` (yaw 0, pitch 0 for a zero vector).
+pub fn bearing(from: &Point3<f64>, to: &Point3<f64>) -> (f64, f64) {
+    let d = to - from;
+    let horizontal = d.x.hypot(d.y);
+    (d.y.atan2(d.x), d.z.atan2(horizontal))
+}
+
+/// Angle wrapped into (−π, π].
+pub fn wrap(a: f64) -> f64 {
+    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if w == -PI { PI } else { w }
+}
+
+/// Braking distance of eq. 14: `v(t+1) = v(t) − a dt`, `L = Σ_{t=1}^{m} v(t) dt` over the steps
+/// while the speed is still positive.
+pub fn braking_distance(v: f64, accel: f64, dt: f64) -> f64 {
+    if v <= 0.0 {
+        return 0.0;
+    }
+    let dv = accel * dt;
+    // v(t) = v − t dv > 0 for t = 1..=m.
+    let m = ((v / dv).ceil() - 1.0).max(0.0);
+    dt * (m * v - dv * m * (m + 1.0) / 2.0)
+}
+
+/// An inclusive interval `[lo, hi]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Interval {
+    pub lo: f64,
+    pub hi: f64,
+}
+
+impl Interval {
+    /// Samples `lo, lo + res, …` up to `hi` (inclusive, with a tolerance of 1e-9 res).
+    pub fn samples(self, res: f64) -> impl Iterator<Item = f64> {
+        let n = if self.hi >= self.lo {
+            ((self.hi - self.lo) / res + 1e-9).floor() as usize + 1
+        } else {
+            0
+        };
+        (0..n).map(move |k| self.lo + k as f64 * res)
+    }
+
+    pub fn contains(&self, x: f64) -> bool {
+        x >= self.lo - 1e-12 && x <= self.hi + 1e-12
+    }
+}
+
+/// `V_s ∩ V_d` (eqs. 12–13) for speed, yaw rate and pitch rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Window {
+    pub v: Interval,
+    pub r: Interval,
+    pub q: Interval,
+}
+
+/// The window reachable from `state` within one `dt`.
+pub fn dynamic_window(state: &AgentState, agent: &AgentParams) -> Window {
+    let dt = agent.dt_s;
+    let clip = |c: f64, acc: f64, lo: f64, hi: f64| Interval {
+        lo: (c - acc * dt).max(lo),
+        hi: (c + acc * dt).min(hi),
+    };
+    Window {
+        v: clip(state.v_m_s, agent.accel_m_s2, agent.v_min_m_s, agent.v_max_m_s),
+        r: clip(
+            state.r_rad_s,
+            agent.yaw_accel_rad_s2,
+            -agent.yaw_rate_max_rad_s,
+            agent.yaw_rate_max_rad_s,
+        ),
+        q: clip(
+            state.q_rad_s,
+            agent.pitch_accel_rad_s2,
+            -agent.pitch_rate_max_rad_s,
+            agent.pitch_rate_max_rad_s,
+        ),
+    }
+}
+
+/// One evaluated candidate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Candidate {
+    pub command: Command,
+    /// Minimum clearance along the predicted trajectory (∞ when no obstacle is in reach).
+    pub clearance_m: f64,
+    pub admissible: bool,
+    pub end: Point3<f64>,
+    pub end_yaw_rad: f64,
+    pub end_pitch_rad: f64,
+}
+
+/// The outcome of one control step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// The chosen command, or `None` when no candidate was admissible.
+    pub command: Option<Command>,
+    pub candidates: usize,
+    pub admissible: usize,
+}
+
+/// The dynamic-window evaluator, with its reusable buffers. One per run (or per thread).
+#[derive(Debug, Clone)]
+pub struct Dwa {
+    scene: Scene,
+    agent: AgentParams,
+    params: DwaParams,
+    dist_cap_m: f64,
+    horizon: usize,
+    /// Obstacle indices in reach this step.
+    active: Vec<usize>,
+    /// `centres[k * active.len() + a]`: centre of active obstacle `a` at predicted step `k`.
+    centres: Vec<Point3<f64>>,
+    radii: Vec<f64>,
+    candidates: Vec<Candidate>,
+}
+
+impl Dwa {
+    /// An evaluator for `scene` (pass it agent-inflated: clearances are surface to surface).
+    pub fn new(scene: Scene, agent: AgentParams, params: DwaParams) -> Self {
+        let horizon = ((agent.predict_time_s / agent.dt_s) + 1e-9).floor().max(1.0) as usize;
+        let n = scene.obstacles.len();
+        let per_axis = |span: f64, res: f64| ((span / res) + 1e-9).floor() as usize + 1;
+        let max_candidates = per_axis(2.0 * agent.accel_m_s2 * agent.dt_s, agent.v_resolution_m_s)
+            * per_axis(2.0 * agent.yaw_accel_rad_s2 * agent.dt_s, agent.rate_resolution_rad_s)
+            * per_axis(2.0 * agent.pitch_accel_rad_s2 * agent.dt_s, agent.rate_resolution_rad_s);
+        let dist_cap_m = params.dist_cap_for(&scene);
+        Self {
+            scene,
+            agent,
+            params,
+            dist_cap_m,
+            horizon,
+            active: Vec::with_capacity(n),
+            centres: Vec::with_capacity(n * (horizon + 1)),
+            radii: Vec::with_capacity(n),
+            candidates: Vec::with_capacity(max_candidates),
+        }
+    }
+
+    pub fn dist_cap_m(&self) -> f64 {
+        self.dist_cap_m
+    }
+
+    /// The candidates of the last step, in sampling order.
+    pub fn candidates(&self) -> &[Candidate] {
+        &self.candidates
+    }
+
+    /// Evaluates the window at `state` (time `t_s`) towards `target` with `weights` and
+    /// returns the best admissible command. Allocation-free once warmed up.
+    pub fn step(
+        &mut self,
+        state: &AgentState,
+        t_s: f64,
+        target: &Point3<f64>,
+        weights: &Weights,
+    ) -> Decision {
+        let agent = self.agent;
+        let dt = agent.dt_s;
+        let pitch_limit = self.params.pitch_limit_rad;
+        self.prepare_obstacles(state, t_s);
+        let window = dynamic_window(state, &agent);
+        self.candidates.clear();
+        let (cos_yaw0, sin_yaw0) = (state.yaw_rad.cos(), state.yaw_rad.sin());
+        for v in window.v.samples(agent.v_resolution_m_s) {
+            let braking = braking_distance(v, agent.accel_m_s2, dt);
+            for r in window.r.samples(agent.rate_resolution_rad_s) {
+                let (cos_dyaw, sin_dyaw) = ((r * dt).cos(), (r * dt).sin());
+                for q in window.q.samples(agent.rate_resolution_rad_s) {
+                    let command = Command {
+                        v_m_s: v,
+                        r_rad_s: r,
+                        q_rad_s: q,
+                    };
+                    let c = self.predict(
+                        state,
+                        command,
+                        (cos_yaw0, sin_yaw0, cos_dyaw, sin_dyaw),
+                        braking,
+                        pitch_limit,
+                    );
+                    self.candidates.push(c);
+                }
+            }
+        }
+        self.choose(target, weights)
+    }
+
+    /// Finds the obstacles in reach and tabulates their centres at every predicted time.
+    fn prepare_obstacles(&mut self, state: &AgentState, t_s: f64) {
+        let agent = &self.agent;
+        let horizon_s = self.horizon as f64 * agent.dt_s;
+        let reach = agent.v_max_m_s * horizon_s;
+        let matters = self
+            .dist_cap_m
+            .max(braking_distance(agent.v_max_m_s, agent.accel_m_s2, agent.dt_s));
+        self.active.clear();
+        self.radii.clear();
+        self.centres.clear();
+        for (j, o) in self.scene.obstacles.iter().enumerate() {
+            let moves = match self.params.obstacle_prediction {
+                ObstaclePrediction::Predicted => o.motion.max_speed_m_s() * horizon_s,
+                ObstaclePrediction::None => 0.0,
+            };
+            let gap = (o.center_at(t_s) - state.position).norm() - o.radius_m;
+            if gap - reach - moves <= matters {
+                self.active.push(j);
+                self.radii.push(o.radius_m);
+            }
+        }
+        for k in 0..=self.horizon {
+            let t = match self.params.obstacle_prediction {
+                ObstaclePrediction::Predicted => t_s + k as f64 * agent.dt_s,
+                ObstaclePrediction::None => t_s,
+            };
+            for &j in &self.active {
+                self.centres.push(self.scene.obstacles[j].center_at(t));
+            }
+        }
+    }
+
+    /// Simulates one candidate over the horizon.
+    fn predict(
+        &self,
+        state: &AgentState,
+        command: Command,
+        (cos_yaw0, sin_yaw0, cos_dyaw, sin_dyaw): (f64, f64, f64, f64),
+        braking: f64,
+        pitch_limit: f64,
+    ) -> Candidate {
+        let dt = self.agent.dt_s;
+        let n = self.active.len();
+        let step = command.v_m_s * dt;
+        let dpitch = command.q_rad_s * dt;
+        let (mut cy, mut sy) = (cos_yaw0, sin_yaw0);
+        let mut pitch = state.pitch_rad;
+        let mut p = state.position;
+        let mut clearance = f64::INFINITY;
+        let mut admissible = true;
+        for k in 1..=self.horizon {
+            (cy, sy) = (cy * cos_dyaw - sy * sin_dyaw, sy * cos_dyaw + cy * sin_dyaw);
+            pitch = (pitch + dpitch).clamp(-pitch_limit, pitch_limit);
+            let (sp, cp) = pitch.sin_cos();
+            p += Vector3::new(cp * cy, cp * sy, sp) * step;
+            if !self.scene.workspace.contains(&p) {
+                admissible = false;
+                break;
+            }
+            let row = &self.centres[k * n..(k + 1) * n];
+            for (c, r) in row.iter().zip(&self.radii) {
+                let d = (p - c).norm() - r;
+                if d < clearance {
+                    clearance = d;
+                }
+            }
+            if clearance <= 0.0 {
+                admissible = false;
+                break;
+            }
+        }
+        if braking >= clearance {
+            admissible = false;
+        }
+        Candidate {
+            command,
+            clearance_m: clearance,
+            admissible,
+            end: p,
+            end_yaw_rad: wrap(sy.atan2(cy)),
+            end_pitch_rad: pitch,
+        }
+    }
+
+    /// Normalised evaluation (eq. 16) and maximisation over the admissible candidates; ties go
+    /// to the earlier candidate in sampling order.
+    fn choose(&self, target: &Point3<f64>, w: &Weights) -> Decision {
+        let cap = self.dist_cap_m;
+        let terms = |c: &Candidate| {
+            let (yaw, pitch) = bearing(&c.end, target);
+            [
+                PI - wrap(yaw - c.end_yaw_rad).abs(),
+                PI - (pitch - c.end_pitch_rad).abs(),
+                c.clearance_m.min(cap),
+                c.command.v_m_s,
+            ]
+        };
+        let mut sums = [0.0; 4];
+        let mut admissible = 0;
+        for c in self.candidates.iter().filter(|c| c.admissible) {
+            admissible += 1;
+            for (s, t) in sums.iter_mut().zip(terms(c)) {
+                *s += t;
+            }
+        }
+        let scale = sums.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
+        let mut best: Option<(f64, Command)> = None;
+        for c in self.candidates.iter().filter(|c| c.admissible) {
+            let t = terms(c);
+            let g = w.alpha * t[0] * scale[0]
+                + w.beta * t[1] * scale[1]
+                + w.gamma * t[2] * scale[2]
+                + w.mu * t[3] * scale[3];
+            if best.is_none_or(|(b, _)| g > b) {
+                best = Some((g, c.command));
+            }
+        }
+        Decision {
+            command: best.map(|(_, c)| c),
+            candidates: self.candidates.len(),
+            admissible,
+        }
+    }
+
+    /// The fallback when nothing is admissible: full deceleration, angular rates brought
+    /// towards zero within their acceleration limits (SPEC §3: brake and keep heading).
+    pub fn brake(&self, state: &AgentState) -> Command {
+        let dt = self.agent.dt_s;
+        let towards_zero = |x: f64, acc: f64| x.signum() * (x.abs() - acc * dt).max(0.0);
+        Command {
+            v_m_s: (state.v_m_s - self.agent.accel_m_s2 * dt).max(self.agent.v_min_m_s),
+            r_rad_s: towards_zero(state.r_rad_s, self.agent.yaw_accel_rad_s2),
+            q_rad_s: towards_zero(state.q_rad_s, self.agent.pitch_accel_rad_s2),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Obstacle, Workspace};
+
+    fn rest(p: [f64; 3]) -> AgentState {
+        AgentState {
+            position: Point3::from(p),
+            yaw_rad: 0.0,
+            pitch_rad: 0.0,
+            v_m_s: 0.0,
+            r_rad_s: 0.0,
+            q_rad_s: 0.0,
+        }
+    }
+
+    fn empty() -> Scene {
+        Scene {
+            workspace: Workspace {
+                min: Point3::origin(),
+                max: Point3::new(10.0, 10.0, 10.0),
+            },
+            obstacles: vec![],
+        }
+    }
+
+    #[test]
+    fn table_3_gives_36_candidates_in_mid_flight() {
+        let agent = AgentParams::default();
+        let state = AgentState {
+            v_m_s: 1.0,
+            ..rest([5.0, 5.0, 5.0])
+        };
+        let mut dwa = Dwa::new(empty(), agent.clone(), DwaParams::default());
+        let d = dwa.step(&state, 0.0, &Point3::new(9.0, 5.0, 5.0), &TRADITIONAL_WEIGHTS);
+        assert_eq!(d.candidates, 36);
+        assert_eq!(d.admissible, 36);
+        // From rest the speed window is [0, 0.08]: speeds 0 and 0.05.
+        let d = dwa.step(&rest([5.0, 5.0, 5.0]), 0.0, &Point3::new(9.0, 5.0, 5.0), &TRADITIONAL_WEIGHTS);
+        assert_eq!(d.candidates, 18);
+    }
+
+    #[test]
+    fn braking_distance_follows_eq_14() {
+        // v = 0.2, a dt = 0.08: v(1) = 0.12, v(2) = 0.04, then stopped.
+        assert!((braking_distance(0.2, 0.8, 0.1) - 0.016).abs() < 1e-12);
+        assert_eq!(braking_distance(0.0, 0.8, 0.1), 0.0);
+        // At 2 m/s: 24 positive steps, L = 0.1 (24·2 − 0.08·300) = 2.4 m.
+        assert!((braking_distance(2.0, 0.8, 0.1) - 2.4).abs() < 1e-9);
+    }
+
+    #[test]
+    fn advancing_moves_along_the_heading_with_z_up() {
+        let s = AgentState {
+            pitch_rad: PI / 2.0 - 0.2,
+            ..rest([0.0, 0.0, 0.0])
+        };
+        let n = s.advance(
+            Command {
+                v_m_s: 1.0,
+                r_rad_s: 0.0,
+                q_rad_s: 0.0,
+            },
+            1.0,
+            80f64.to_radians(),
+        );
+        assert!((n.pitch_rad - 80f64.to_radians()).abs() < 1e-12, "pitch clamped");
+        assert!(n.position.z > 0.98 && n.position.x > 0.0 && n.position.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_chosen_command_heads_for_the_target_and_avoids_a_sphere() {
+        let mut scene = empty();
+        scene
+            .obstacles
+            .push(Obstacle::fixed(Point3::new(7.0, 5.0, 5.0), 1.0));
+        let agent = AgentParams::default();
+        let mut dwa = Dwa::new(scene, agent, DwaParams::default());
+        let state = AgentState {
+            v_m_s: 1.5,
+            ..rest([3.0, 5.0, 5.0])
+        };
+        let d = dwa.step(&state, 0.0, &Point3::new(9.0, 5.0, 5.0), &TRADITIONAL_WEIGHTS);
+        let cmd = d.command.expect("something is admissible");
+        // Straight ahead hits the sphere within 3 s at 1.5 m/s: that candidate is excluded.
+        let straight = dwa
+            .candidates()
+            .iter()
+            .find(|c| c.command.r_rad_s.abs() < 1e-12 && c.command.q_rad_s.abs() < 1e-12)
+            .expect("a straight candidate");
+        assert!(!straight.admissible);
+        assert!(cmd.r_rad_s.abs() > 0.0 || cmd.q_rad_s.abs() > 0.0, "it turns: {cmd:?}");
+    }
+}
