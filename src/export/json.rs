@@ -119,7 +119,12 @@ impl Report {
             },
         };
         // A failed local run still shows what it executed (path and steps up to the failure).
-        if let Some(plan) = run.outcome().ok().map(|d| &d.plan).or(run.partial.as_deref()) {
+        if let Some(plan) = run
+            .outcome()
+            .ok()
+            .map(|d| &d.plan)
+            .or(run.partial.as_deref())
+        {
             report.path = pts(&plan.path);
             report.times_s = plan.times_s.clone();
             report.duration_s = plan.times_s.as_ref().and_then(|t| t.last().copied());

@@ -154,7 +154,10 @@ fn shuttle_point(
     if len == 0.0 {
         return *from;
     }
-    let d = travelled_m.rem_euclid(2.0 * len);
+    // Fold into one period with floor rather than `rem_euclid` (fmod is several times slower
+    // and this runs for every obstacle at every predicted time).
+    let period = 2.0 * len;
+    let d = (travelled_m - (travelled_m / period).floor() * period).clamp(0.0, period);
     let s = if d <= len { d } else { 2.0 * len - d };
     from + along * (s / len)
 }

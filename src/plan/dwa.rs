@@ -256,7 +256,12 @@ pub fn dynamic_window(state: &AgentState, agent: &AgentParams) -> Window {
         hi: (c + acc * dt).min(hi),
     };
     Window {
-        v: clip(state.v_m_s, agent.accel_m_s2, agent.v_min_m_s, agent.v_max_m_s),
+        v: clip(
+            state.v_m_s,
+            agent.accel_m_s2,
+            agent.v_min_m_s,
+            agent.v_max_m_s,
+        ),
         r: clip(
             state.r_rad_s,
             agent.yaw_accel_rad_s2,
@@ -272,11 +277,22 @@ pub fn dynamic_window(state: &AgentState, agent: &AgentParams) -> Window {
     }
 }
 
+/// `(sin, cos)` of the start headings and of the per-step increments of one candidate.
+#[derive(Debug, Clone, Copy)]
+struct Rotations {
+    yaw: (f64, f64),
+    pitch: (f64, f64),
+    dyaw: (f64, f64),
+    dpitch: (f64, f64),
+}
+
 /// One evaluated candidate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Candidate {
     pub command: Command,
-    /// Minimum clearance along the predicted trajectory (∞ when no obstacle is in reach).
+    /// Minimum clearance along the predicted trajectory where it is below the dist cap or the
+    /// braking distance (the values that can matter), exact; ∞ when it stays above both. For
+    /// an inadmissible candidate, up to the point where it failed.
     pub clearance_m: f64,
     pub admissible: bool,
     pub end: Point3<f64>,
@@ -306,18 +322,31 @@ pub struct Dwa {
     /// `centres[k * active.len() + a]`: centre of active obstacle `a` at predicted step `k`.
     centres: Vec<Point3<f64>>,
     radii: Vec<f64>,
+    /// Per-candidate scratch: squared centre distance below which each active obstacle is
+    /// nearer than the clearance found so far.
+    thresholds: std::cell::RefCell<Vec<f64>>,
     candidates: Vec<Candidate>,
+    /// Unnormalised score terms of each candidate (heading yaw, heading pitch, dist, speed).
+    terms: Vec<[f64; 4]>,
 }
 
 impl Dwa {
     /// An evaluator for `scene` (pass it agent-inflated: clearances are surface to surface).
     pub fn new(scene: Scene, agent: AgentParams, params: DwaParams) -> Self {
-        let horizon = ((agent.predict_time_s / agent.dt_s) + 1e-9).floor().max(1.0) as usize;
+        let horizon = ((agent.predict_time_s / agent.dt_s) + 1e-9)
+            .floor()
+            .max(1.0) as usize;
         let n = scene.obstacles.len();
         let per_axis = |span: f64, res: f64| ((span / res) + 1e-9).floor() as usize + 1;
         let max_candidates = per_axis(2.0 * agent.accel_m_s2 * agent.dt_s, agent.v_resolution_m_s)
-            * per_axis(2.0 * agent.yaw_accel_rad_s2 * agent.dt_s, agent.rate_resolution_rad_s)
-            * per_axis(2.0 * agent.pitch_accel_rad_s2 * agent.dt_s, agent.rate_resolution_rad_s);
+            * per_axis(
+                2.0 * agent.yaw_accel_rad_s2 * agent.dt_s,
+                agent.rate_resolution_rad_s,
+            )
+            * per_axis(
+                2.0 * agent.pitch_accel_rad_s2 * agent.dt_s,
+                agent.rate_resolution_rad_s,
+            );
         let dist_cap_m = params.dist_cap_for(&scene);
         Self {
             scene,
@@ -328,7 +357,9 @@ impl Dwa {
             active: Vec::with_capacity(n),
             centres: Vec::with_capacity(n * (horizon + 1)),
             radii: Vec::with_capacity(n),
+            thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
+            terms: Vec::with_capacity(max_candidates),
         }
     }
 
@@ -356,24 +387,28 @@ impl Dwa {
         self.prepare_obstacles(state, t_s);
         let window = dynamic_window(state, &agent);
         self.candidates.clear();
-        let (cos_yaw0, sin_yaw0) = (state.yaw_rad.cos(), state.yaw_rad.sin());
+        let heading0 = Rotations {
+            yaw: state.yaw_rad.sin_cos(),
+            pitch: state.pitch_rad.sin_cos(),
+            dyaw: (0.0, 1.0),
+            dpitch: (0.0, 1.0),
+        };
         for v in window.v.samples(agent.v_resolution_m_s) {
             let braking = braking_distance(v, agent.accel_m_s2, dt);
             for r in window.r.samples(agent.rate_resolution_rad_s) {
-                let (cos_dyaw, sin_dyaw) = ((r * dt).cos(), (r * dt).sin());
+                let dyaw = (r * dt).sin_cos();
                 for q in window.q.samples(agent.rate_resolution_rad_s) {
                     let command = Command {
                         v_m_s: v,
                         r_rad_s: r,
                         q_rad_s: q,
                     };
-                    let c = self.predict(
-                        state,
-                        command,
-                        (cos_yaw0, sin_yaw0, cos_dyaw, sin_dyaw),
-                        braking,
-                        pitch_limit,
-                    );
+                    let rotations = Rotations {
+                        dyaw,
+                        dpitch: (q * dt).sin_cos(),
+                        ..heading0
+                    };
+                    let c = self.predict(state, command, rotations, braking, pitch_limit);
                     self.candidates.push(c);
                 }
             }
@@ -386,9 +421,11 @@ impl Dwa {
         let agent = &self.agent;
         let horizon_s = self.horizon as f64 * agent.dt_s;
         let reach = agent.v_max_m_s * horizon_s;
-        let matters = self
-            .dist_cap_m
-            .max(braking_distance(agent.v_max_m_s, agent.accel_m_s2, agent.dt_s));
+        let matters = self.dist_cap_m.max(braking_distance(
+            agent.v_max_m_s,
+            agent.accel_m_s2,
+            agent.dt_s,
+        ));
         self.active.clear();
         self.radii.clear();
         self.centres.clear();
@@ -419,7 +456,7 @@ impl Dwa {
         &self,
         state: &AgentState,
         command: Command,
-        (cos_yaw0, sin_yaw0, cos_dyaw, sin_dyaw): (f64, f64, f64, f64),
+        rotations: Rotations,
         braking: f64,
         pitch_limit: f64,
     ) -> Candidate {
@@ -427,35 +464,63 @@ impl Dwa {
         let n = self.active.len();
         let step = command.v_m_s * dt;
         let dpitch = command.q_rad_s * dt;
-        let (mut cy, mut sy) = (cos_yaw0, sin_yaw0);
+        let (mut sy, mut cy) = rotations.yaw;
+        let (sin_dyaw, cos_dyaw) = rotations.dyaw;
+        let (sin_dpitch, cos_dpitch) = rotations.dpitch;
         let mut pitch = state.pitch_rad;
+        let (mut sp, mut cp) = rotations.pitch;
+        let mut pitching = dpitch != 0.0;
         let mut p = state.position;
         let mut clearance = f64::INFINITY;
         let mut admissible = true;
+        // Clearances above this change neither the score (capped) nor admissibility: only
+        // nearer spheres are measured exactly.
+        let relevant = self.dist_cap_m.max(braking);
+        let mut thresholds = std::mem::take(&mut *self.thresholds.borrow_mut());
+        thresholds.clear();
+        thresholds.extend(self.radii.iter().map(|r| (relevant + r) * (relevant + r)));
         for k in 1..=self.horizon {
             (cy, sy) = (cy * cos_dyaw - sy * sin_dyaw, sy * cos_dyaw + cy * sin_dyaw);
-            pitch = (pitch + dpitch).clamp(-pitch_limit, pitch_limit);
-            let (sp, cp) = pitch.sin_cos();
+            if pitching {
+                let next = pitch + dpitch;
+                if next.abs() >= pitch_limit {
+                    // At the limit the pitch stops (as in `AgentState::advance`).
+                    pitch = next.clamp(-pitch_limit, pitch_limit);
+                    (sp, cp) = pitch.sin_cos();
+                    pitching = false;
+                } else {
+                    pitch = next;
+                    (cp, sp) = (
+                        cp * cos_dpitch - sp * sin_dpitch,
+                        sp * cos_dpitch + cp * sin_dpitch,
+                    );
+                }
+            }
             p += Vector3::new(cp * cy, cp * sy, sp) * step;
             if !self.scene.workspace.contains(&p) {
                 admissible = false;
                 break;
             }
             let row = &self.centres[k * n..(k + 1) * n];
-            for (c, r) in row.iter().zip(&self.radii) {
-                let d = (p - c).norm() - r;
-                if d < clearance {
-                    clearance = d;
+            for (a, c) in row.iter().enumerate() {
+                // Squared compare against the threshold; a square root only when this sphere
+                // is nearer than everything seen so far (rare).
+                if (p - c).norm_squared() < thresholds[a] {
+                    clearance = (p - c).norm() - self.radii[a];
+                    for (t, r) in thresholds.iter_mut().zip(&self.radii) {
+                        let reach = (clearance + r).max(0.0);
+                        *t = reach * reach;
+                    }
                 }
             }
-            if clearance <= 0.0 {
+            // Clearance only falls along the trajectory: once it is within the braking
+            // distance (or inside an obstacle) the candidate is out.
+            if clearance <= 0.0 || braking >= clearance {
                 admissible = false;
                 break;
             }
         }
-        if braking >= clearance {
-            admissible = false;
-        }
+        *self.thresholds.borrow_mut() = thresholds;
         Candidate {
             command,
             clearance_m: clearance,
@@ -468,29 +533,35 @@ impl Dwa {
 
     /// Normalised evaluation (eq. 16) and maximisation over the admissible candidates; ties go
     /// to the earlier candidate in sampling order.
-    fn choose(&self, target: &Point3<f64>, w: &Weights) -> Decision {
+    fn choose(&mut self, target: &Point3<f64>, w: &Weights) -> Decision {
         let cap = self.dist_cap_m;
-        let terms = |c: &Candidate| {
+        let mut sums = [0.0; 4];
+        let mut admissible = 0;
+        self.terms.clear();
+        for c in &self.candidates {
+            if !c.admissible {
+                self.terms.push([0.0; 4]);
+                continue;
+            }
             let (yaw, pitch) = bearing(&c.end, target);
-            [
+            let t = [
                 PI - wrap(yaw - c.end_yaw_rad).abs(),
                 PI - (pitch - c.end_pitch_rad).abs(),
                 c.clearance_m.min(cap),
                 c.command.v_m_s,
-            ]
-        };
-        let mut sums = [0.0; 4];
-        let mut admissible = 0;
-        for c in self.candidates.iter().filter(|c| c.admissible) {
+            ];
             admissible += 1;
-            for (s, t) in sums.iter_mut().zip(terms(c)) {
-                *s += t;
+            for (s, x) in sums.iter_mut().zip(t) {
+                *s += x;
             }
+            self.terms.push(t);
         }
         let scale = sums.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
         let mut best: Option<(f64, Command)> = None;
-        for c in self.candidates.iter().filter(|c| c.admissible) {
-            let t = terms(c);
+        for (c, t) in self.candidates.iter().zip(&self.terms) {
+            if !c.admissible {
+                continue;
+            }
             let g = w.alpha * t[0] * scale[0]
                 + w.beta * t[1] * scale[1]
                 + w.gamma * t[2] * scale[2]
@@ -552,12 +623,22 @@ mod tests {
             v_m_s: 1.0,
             ..rest([5.0, 5.0, 5.0])
         };
-        let mut dwa = Dwa::new(empty(), agent.clone(), DwaParams::default());
-        let d = dwa.step(&state, 0.0, &Point3::new(9.0, 5.0, 5.0), &TRADITIONAL_WEIGHTS);
+        let mut dwa = Dwa::new(empty(), agent, DwaParams::default());
+        let d = dwa.step(
+            &state,
+            0.0,
+            &Point3::new(9.0, 5.0, 5.0),
+            &TRADITIONAL_WEIGHTS,
+        );
         assert_eq!(d.candidates, 36);
         assert_eq!(d.admissible, 36);
         // From rest the speed window is [0, 0.08]: speeds 0 and 0.05.
-        let d = dwa.step(&rest([5.0, 5.0, 5.0]), 0.0, &Point3::new(9.0, 5.0, 5.0), &TRADITIONAL_WEIGHTS);
+        let d = dwa.step(
+            &rest([5.0, 5.0, 5.0]),
+            0.0,
+            &Point3::new(9.0, 5.0, 5.0),
+            &TRADITIONAL_WEIGHTS,
+        );
         assert_eq!(d.candidates, 18);
     }
 
@@ -573,43 +654,64 @@ mod tests {
     #[test]
     fn advancing_moves_along_the_heading_with_z_up() {
         let s = AgentState {
-            pitch_rad: PI / 2.0 - 0.2,
+            pitch_rad: 1.3,
             ..rest([0.0, 0.0, 0.0])
         };
         let n = s.advance(
             Command {
                 v_m_s: 1.0,
                 r_rad_s: 0.0,
-                q_rad_s: 0.0,
+                q_rad_s: 0.5,
             },
             1.0,
             80f64.to_radians(),
         );
-        assert!((n.pitch_rad - 80f64.to_radians()).abs() < 1e-12, "pitch clamped");
+        assert!(
+            (n.pitch_rad - 80f64.to_radians()).abs() < 1e-12,
+            "pitch clamped"
+        );
+        assert_eq!(n.q_rad_s, 0.0, "no pitch rate left at the limit");
         assert!(n.position.z > 0.98 && n.position.x > 0.0 && n.position.y.abs() < 1e-12);
+        let level = rest([0.0, 0.0, 0.0]).advance(
+            Command {
+                v_m_s: 2.0,
+                r_rad_s: 0.0,
+                q_rad_s: 0.0,
+            },
+            0.5,
+            1.0,
+        );
+        assert!((level.position - Point3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
     }
 
     #[test]
-    fn the_chosen_command_heads_for_the_target_and_avoids_a_sphere() {
+    fn a_blocked_way_ahead_excludes_the_fast_candidates() {
         let mut scene = empty();
         scene
             .obstacles
-            .push(Obstacle::fixed(Point3::new(7.0, 5.0, 5.0), 1.0));
+            .push(Obstacle::fixed(Point3::new(5.4, 5.0, 5.0), 1.0));
         let agent = AgentParams::default();
         let mut dwa = Dwa::new(scene, agent, DwaParams::default());
         let state = AgentState {
-            v_m_s: 1.5,
+            v_m_s: 0.5,
             ..rest([3.0, 5.0, 5.0])
         };
-        let d = dwa.step(&state, 0.0, &Point3::new(9.0, 5.0, 5.0), &TRADITIONAL_WEIGHTS);
-        let cmd = d.command.expect("something is admissible");
-        // Straight ahead hits the sphere within 3 s at 1.5 m/s: that candidate is excluded.
-        let straight = dwa
-            .candidates()
-            .iter()
-            .find(|c| c.command.r_rad_s.abs() < 1e-12 && c.command.q_rad_s.abs() < 1e-12)
-            .expect("a straight candidate");
-        assert!(!straight.admissible);
-        assert!(cmd.r_rad_s.abs() > 0.0 || cmd.q_rad_s.abs() > 0.0, "it turns: {cmd:?}");
+        let d = dwa.step(
+            &state,
+            0.0,
+            &Point3::new(9.0, 5.0, 5.0),
+            &TRADITIONAL_WEIGHTS,
+        );
+        let cmd = d
+            .command
+            .expect("the slowest candidates stop short of the sphere");
+        // Within 3 s, anything at 0.47 m/s or more reaches the sphere's surface at x = 4.4.
+        for c in dwa.candidates() {
+            if c.command.v_m_s >= 0.47 {
+                assert!(!c.admissible, "{c:?}");
+            }
+        }
+        assert!(cmd.v_m_s < 0.47, "it slows down: {cmd:?}");
+        assert!(d.admissible > 0 && d.admissible < d.candidates);
     }
 }

@@ -185,15 +185,13 @@ mod tests {
 
     #[test]
     fn the_exact_centroid_matches_a_fine_riemann_sum() {
-        let levels = [0.3, 0.0, 0.7, 0.45, 0.1];
+        let levels: [f64; 5] = [0.3, 0.0, 0.7, 0.45, 0.1];
         let n = 200_000;
         let (mut area, mut moment) = (0.0, 0.0);
         for i in 0..n {
             let x = (i as f64 + 0.5) / n as f64;
             let g = (0..5)
-                .map(|k| {
-                    levels[k].min((1.0 - (x - PEAKS[k]).abs() / HALF_WIDTH).max(0.0))
-                })
+                .map(|k| levels[k].min((1.0 - (x - PEAKS[k]).abs() / HALF_WIDTH).max(0.0)))
                 .fold(0.0, f64::max);
             area += g;
             moment += x * g;

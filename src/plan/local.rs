@@ -161,7 +161,7 @@ pub fn simulate(
     let subgoal_tolerance = params
         .subgoal_tolerance_m
         .unwrap_or(2.0 * agent.goal_tolerance_m);
-    let mut dwa = Dwa::new(scene.clone(), agent.clone(), *params);
+    let mut dwa = Dwa::new(scene.clone(), *agent, *params);
     let d_sense = params.d_sense_m.unwrap_or(dwa.dist_cap_m());
     let pitch_limit = params.pitch_limit_rad;
 

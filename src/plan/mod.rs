@@ -211,7 +211,9 @@ impl PlannerKind {
 
     /// The planner behind the name.
     pub fn planner(self) -> &'static dyn Planner {
-        use local::{Guidance, LocalPlanner, PRIMARY_WEIGHT as P, SECONDARY_WEIGHT as S, Weighting};
+        use local::{
+            Guidance, LocalPlanner, PRIMARY_WEIGHT as P, SECONDARY_WEIGHT as S, Weighting,
+        };
         const fn primary(name: &'static str, w: [f64; 4]) -> LocalPlanner {
             LocalPlanner {
                 name,

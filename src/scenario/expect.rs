@@ -12,8 +12,10 @@ use crate::validate::{self, FieldError};
 pub struct Expectation {
     /// The run succeeds (or, with `false`, fails).
     pub success: Option<bool>,
-    /// The failure code when it fails (`GOAL_IN_COLLISION`, ...).
+    /// The failure code when it fails (`GOAL_IN_COLLISION`, `PLANNING_FAILED`, ...).
     pub failure: Option<String>,
+    /// The finer failure reason (`STEP_CAP`, `COLLISION`, `STUCK`, ...).
+    pub reason: Option<String>,
     /// Minimum clearance at least this.
     pub min_clearance_ge: Option<f64>,
     /// Path length at most this.
@@ -50,10 +52,10 @@ impl Expectation {
         if let Some(v) = self.path_length_le {
             validate::positive("path_length_le", v)?;
         }
-        if self.success == Some(true) && self.failure.is_some() {
+        if self.success == Some(true) && (self.failure.is_some() || self.reason.is_some()) {
             return Err(FieldError::new(
                 "failure",
-                "cannot be given together with success = true",
+                "failure and reason cannot be given together with success = true",
             ));
         }
         Ok(())
@@ -71,7 +73,9 @@ impl Expectation {
         };
         let outcome = run.outcome();
         let success = outcome.is_ok();
-        let expected_success = self.success.unwrap_or(self.failure.is_none());
+        let expected_success = self
+            .success
+            .unwrap_or(self.failure.is_none() && self.reason.is_none());
         if expected_success != success {
             miss(
                 "success",
@@ -86,6 +90,11 @@ impl Expectation {
             && e.code() != code
         {
             miss("failure", code.clone(), format!("{} ({e})", e.code()));
+        }
+        if let (Some(reason), Err(e)) = (&self.reason, &outcome)
+            && e.reason() != reason
+        {
+            miss("reason", reason.clone(), format!("{} ({e})", e.reason()));
         }
         let Ok(done) = outcome else {
             return misses;

@@ -100,6 +100,7 @@ pub const BUNDLED: &[(&str, &str)] = &[
         include_str!("../../scenarios/paper-dynamic-fast.toml"),
     ),
     ("arm-paper", include_str!("../../scenarios/arm-paper.toml")),
+    ("crossing", include_str!("../../scenarios/crossing.toml")),
 ];
 
 fn bundled_names() -> String {

@@ -47,7 +47,11 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
         planner,
         seed: ctx.seed,
         units: scenario.units,
-        partial: if result.is_err() { ctx.partial.take() } else { None },
+        partial: if result.is_err() {
+            ctx.partial.take()
+        } else {
+            None
+        },
         result,
         plan_time: started.elapsed(),
     }

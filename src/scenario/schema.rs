@@ -331,7 +331,10 @@ impl RawDwa {
             },
             dist_cap_m: self.dist_cap.map(|v| v * k).or(d.dist_cap_m),
             d_sense_m: self.d_sense.map(|v| v * k).or(d.d_sense_m),
-            subgoal_tolerance_m: self.subgoal_tolerance.map(|v| v * k).or(d.subgoal_tolerance_m),
+            subgoal_tolerance_m: self
+                .subgoal_tolerance
+                .map(|v| v * k)
+                .or(d.subgoal_tolerance_m),
             obstacle_prediction: match self.obstacle_prediction {
                 Some(RawPrediction::Predicted) => ObstaclePrediction::Predicted,
                 Some(RawPrediction::None) => ObstaclePrediction::None,

@@ -24,7 +24,7 @@ fn stdout(o: &Output) -> String {
 
 #[test]
 fn run_prints_a_summary_and_a_json_report_on_stdout() {
-    let o = armplan(&["run", "paper-dynamic", "--json", "-"]);
+    let o = armplan(&["run", "paper-dynamic", "--planner", "sds", "--json", "-"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let summary = stderr(&o);
     for line in [
@@ -58,6 +58,63 @@ fn run_prints_a_summary_and_a_json_report_on_stdout() {
             .expect("key nodes")
             .is_empty()
     );
+}
+
+#[test]
+fn the_default_planner_reports_its_steps_weights_and_guidance() {
+    let o = armplan(&["run", "paper-dynamic", "--json", "-"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: Value = serde_json::from_str(&stdout(&o)).expect("JSON");
+    assert_eq!(r["planner"], "sds-fcdwa");
+    assert_eq!(r["obstacles_frozen_at_t0"], false);
+    let steps = r["steps"].as_array().expect("steps");
+    assert_eq!(
+        steps.len() as u64,
+        r["iterations"].as_u64().expect("iterations")
+    );
+    for key in [
+        "t_s",
+        "position",
+        "yaw_rad",
+        "pitch_rad",
+        "v",
+        "r_rad_s",
+        "q_rad_s",
+        "alpha",
+        "beta",
+        "gamma",
+        "mu",
+        "clearance",
+        "target",
+    ] {
+        assert!(!steps[0][key].is_null(), "step field {key}");
+    }
+    let duration = r["duration_s"].as_f64().expect("duration");
+    let last_t = steps[steps.len() - 1]["t_s"].as_f64().expect("t");
+    assert!(
+        duration > last_t && duration - last_t < 0.11,
+        "{duration} vs {last_t}"
+    );
+    let times = r["times_s"].as_array().expect("times");
+    assert_eq!(times.len(), r["path"].as_array().expect("path").len());
+    assert!(r["global_path"].as_array().expect("global path").len() > 2);
+    assert!(r["global_iterations"].as_u64().expect("SDS iterations") > 0);
+    assert!(r["min_clearance"].as_f64().expect("clearance") > 0.0);
+}
+
+#[test]
+fn a_failed_local_run_reports_its_reason_and_what_it_executed() {
+    let o = armplan(&["run", "paper-dynamic", "--planner", "dwa", "--json", "-"]);
+    assert_eq!(o.status.code(), Some(1));
+    let r: Value = serde_json::from_str(&stdout(&o)).expect("JSON");
+    assert_eq!(r["success"], false);
+    assert_eq!(r["failure"]["code"], "PLANNING_FAILED");
+    assert_eq!(r["failure"]["reason"], "STEP_CAP");
+    assert!(
+        r["path"].as_array().expect("path").len() > 100,
+        "the executed path is kept"
+    );
+    assert!(r["path_length"].is_null(), "no metrics for a failure");
 }
 
 #[test]

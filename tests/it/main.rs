@@ -1,6 +1,7 @@
 //! Integration tests, one binary grouped by topic.
 
 mod cli;
+mod dwa;
 mod scenarios;
 mod sds;
 
