@@ -67,6 +67,10 @@ pub struct DwaParams {
     /// A run fails as stuck after this many consecutive steps without an admissible velocity.
     /// Default 30 (3 s at Table 3's dt).
     pub stuck_steps: usize,
+    /// A run fails as stalled after this many consecutive steps at rest without moving (a
+    /// local minimum of the evaluation). Default 100 (10 s at Table 3's dt): waiting for a
+    /// moving obstacle to pass is slower than that only in contrived scenes.
+    pub stall_steps: usize,
     /// Largest |pitch|. Default 80°.
     pub pitch_limit_rad: f64,
 }
@@ -89,6 +93,7 @@ impl Default for DwaParams {
             obstacle_prediction: ObstaclePrediction::Predicted,
             max_steps: 3000,
             stuck_steps: 30,
+            stall_steps: 100,
             pitch_limit_rad: 80f64.to_radians(),
         }
     }
@@ -119,6 +124,7 @@ impl DwaParams {
         }
         validate::count_in_range("max_steps", self.max_steps, 1, MAX_STEPS)?;
         validate::count_in_range("stuck_steps", self.stuck_steps, 1, MAX_STEPS)?;
+        validate::count_in_range("stall_steps", self.stall_steps, 1, MAX_STEPS)?;
         validate::in_range(
             "pitch_limit_deg",
             self.pitch_limit_rad,

@@ -6,8 +6,9 @@
 //! control steps of `dt` with the moving obstacles moving, until it is within the goal tolerance
 //! of the goal. Each executed step is checked exactly against the obstacles over the time it
 //! takes ([`crate::geometry::Scene::swept_clearance`]). A run ends in success or in a named
-//! failure: collision, stuck (no admissible velocity for `stuck_steps` steps), step cap, or the
-//! context's time budget — never in a silent stop.
+//! failure: collision, stuck (no admissible velocity for `stuck_steps` steps), stalled (at rest
+//! for `stall_steps` steps: a local minimum), step cap, or the context's time budget — never in
+//! a silent stop.
 //!
 //! Table 1's primary-weight planners (the paper gives no numbers): the primary term weighs
 //! [`PRIMARY_WEIGHT`] and the other three [`SECONDARY_WEIGHT`] each.
@@ -132,7 +133,8 @@ fn global_path(problem: &Problem, ctx: &mut PlanContext) -> Result<sds::SdsResul
 /// # Errors
 /// [`PlanError::StartInCollision`] (at t = 0), [`PlanError::GoalInCollision`] (inside a static
 /// obstacle), the SDS errors for guided runs, [`PlanError::Collision`], [`PlanError::Stuck`],
-/// [`PlanError::StepCap`], [`PlanError::TimedOut`], [`PlanError::Cancelled`].
+/// [`PlanError::Stalled`], [`PlanError::StepCap`], [`PlanError::TimedOut`],
+/// [`PlanError::Cancelled`].
 pub fn simulate(
     problem: &Problem,
     ctx: &mut PlanContext,
@@ -180,6 +182,7 @@ pub fn simulate(
     };
     let mut times = vec![0.0];
     let mut braked_for = 0;
+    let mut resting_for = 0;
     let fail = |ctx: &mut PlanContext, mut plan: Plan, times: Vec<f64>, step: usize, e| {
         plan.times_s = Some(times);
         plan.iterations = step;
@@ -244,6 +247,17 @@ pub fn simulate(
             let e = PlanError::Collision {
                 t_s: t_next,
                 obstacle: swept.obstacle.unwrap_or(0),
+            };
+            return fail(ctx, plan, times, step, e);
+        }
+        resting_for = if next.v_m_s == 0.0 && next.position == state.position {
+            resting_for + 1
+        } else {
+            0
+        };
+        if resting_for >= params.stall_steps {
+            let e = PlanError::Stalled {
+                since_s: t_next - resting_for as f64 * agent.dt_s,
             };
             return fail(ctx, plan, times, step, e);
         }

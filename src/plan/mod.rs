@@ -135,6 +135,8 @@ pub enum PlanError {
     Collision { t_s: f64, obstacle: usize },
     #[error("stuck: no admissible velocity for {steps} consecutive steps (at t = {t_s:.2} s)")]
     Stuck { t_s: f64, steps: usize },
+    #[error("stalled: at rest and not moving since t = {since_s:.2} s (a local minimum)")]
+    Stalled { since_s: f64 },
     #[error("the goal was not reached within the step cap ({steps} steps)")]
     StepCap { steps: usize },
     #[error("timed out after {after_ms:.1} ms")]
@@ -154,6 +156,7 @@ impl PlanError {
             | PlanError::GoalNotReached
             | PlanError::Collision { .. }
             | PlanError::Stuck { .. }
+            | PlanError::Stalled { .. }
             | PlanError::StepCap { .. } => "PLANNING_FAILED",
             PlanError::TimedOut { .. } => "TIMED_OUT",
             PlanError::Cancelled => "CANCELLED",
@@ -170,6 +173,7 @@ impl PlanError {
             PlanError::GoalNotReached => "GOAL_NOT_REACHED",
             PlanError::Collision { .. } => "COLLISION",
             PlanError::Stuck { .. } => "STUCK",
+            PlanError::Stalled { .. } => "STALLED",
             PlanError::StepCap { .. } => "STEP_CAP",
             PlanError::TimedOut { .. } => "TIMED_OUT",
             PlanError::Cancelled => "CANCELLED",

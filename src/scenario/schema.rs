@@ -150,6 +150,7 @@ struct RawDwa {
     obstacle_prediction: Option<RawPrediction>,
     max_steps: Option<usize>,
     stuck_steps: Option<usize>,
+    stall_steps: Option<usize>,
     pitch_limit_deg: Option<f64>,
 }
 
@@ -342,6 +343,7 @@ impl RawDwa {
             },
             max_steps: self.max_steps.unwrap_or(d.max_steps),
             stuck_steps: self.stuck_steps.unwrap_or(d.stuck_steps),
+            stall_steps: self.stall_steps.unwrap_or(d.stall_steps),
             pitch_limit_rad: self
                 .pitch_limit_deg
                 .map_or(d.pitch_limit_rad, f64::to_radians),

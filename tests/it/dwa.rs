@@ -98,7 +98,12 @@ fn fcdwa_and_dwa_succeed_safely_or_fail_with_a_named_reason() {
                 Ok(p) => assert_safe_arrival(&s, &p),
                 Err(e) => {
                     assert!(
-                        matches!(e, PlanError::StepCap { .. } | PlanError::Stuck { .. }),
+                        matches!(
+                            e,
+                            PlanError::StepCap { .. }
+                                | PlanError::Stuck { .. }
+                                | PlanError::Stalled { .. }
+                        ),
                         "{name} · {planner}: {e}"
                     );
                     // What it did before failing is kept, and was safe.
@@ -169,7 +174,10 @@ fn every_planner_name_runs_end_to_end() {
         match planner.planner().plan(&s.problem, &mut ctx) {
             Ok(p) => assert!(p.path.len() >= 2, "{planner}"),
             Err(e) => assert!(
-                matches!(e, PlanError::StepCap { .. } | PlanError::Stuck { .. }),
+                matches!(
+                    e,
+                    PlanError::StepCap { .. } | PlanError::Stuck { .. } | PlanError::Stalled { .. }
+                ),
                 "{planner}: {e}"
             ),
         }
