@@ -32,7 +32,7 @@ fn cruising(at: Point3<f64>, towards: &Point3<f64>) -> AgentState {
 fn bench_step(c: &mut Criterion) {
     let s = bundled("paper-dynamic");
     let p = &s.problem;
-    let mut dwa = Dwa::new(p.agent_scene(), p.agent, p.dwa);
+    let mut dwa = Dwa::new(p.agent_scene(), p.agent, p.params.dwa);
     let state = cruising(Point3::new(2.5, 2.0, 2.0), &p.goal);
     let w = fuzzy::weights(0.8, 0.5);
     c.bench_function("dwa/step/paper-dynamic", |b| {
@@ -60,7 +60,7 @@ fn bench_step(c: &mut Criterion) {
         },
         obstacles,
     };
-    let mut dwa = Dwa::new(scene, AgentParams::default(), p.dwa);
+    let mut dwa = Dwa::new(scene, AgentParams::default(), p.params.dwa);
     let goal = Point3::new(90.0, 90.0, 90.0);
     let state = cruising(centre, &goal);
     c.bench_function("dwa/step/1000-obstacles", |b| {

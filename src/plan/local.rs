@@ -142,7 +142,7 @@ pub fn simulate(
     guidance: Guidance,
 ) -> Result<Plan, PlanError> {
     let agent = &problem.agent;
-    let params = &problem.dwa;
+    let params = &problem.params.dwa;
     let scene: Scene = problem.agent_scene();
     sds::check_endpoints(problem, &scene, 0.0).or_else(|e| match e {
         // A goal inside a moving obstacle at t = 0 is fine: it will have moved on.

@@ -8,7 +8,10 @@
 //! | `dwa` | [`local`], [`dwa`] | §3.2, eqs. 7–16: fixed weights (SPEC §3) |
 //! | `dwa-yaw`, `dwa-pitch`, `dwa-obstacle`, `dwa-speed` | [`local`] | Table 1: one term primary |
 //! | `sds` | [`sds`] | §2, eqs. 1–6 (global, static: obstacles at t = 0) |
+//! | `apf` | [`apf`] | Table 4 baseline (static) |
+//! | `rrt`, `rrt-star` | [`rrt`] | Table 4 baselines (static, seeded) |
 
+pub mod apf;
 pub mod dwa;
 pub mod energy;
 pub mod fuzzy;
@@ -16,6 +19,7 @@ pub mod guided;
 pub mod local;
 pub mod metrics;
 pub mod problem;
+pub mod rrt;
 pub mod sds;
 
 use std::fmt;
@@ -26,7 +30,7 @@ use std::time::{Duration, Instant};
 
 use nalgebra::Point3;
 
-pub use problem::{AgentParams, Problem};
+pub use problem::{AgentParams, PlannerParams, Problem};
 
 /// A planner: the same problem and context seed give the same plan, byte for byte.
 pub trait Planner {
@@ -87,7 +91,7 @@ impl PlanContext {
 }
 
 /// A successful plan, in SI units.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Plan {
     /// The path from start to goal.
     pub path: Vec<Point3<f64>>,
@@ -137,6 +141,13 @@ pub enum PlanError {
     Stuck { t_s: f64, steps: usize },
     #[error("stalled: at rest and not moving since t = {since_s:.2} s (a local minimum)")]
     Stalled { since_s: f64 },
+    #[error(
+        "local minimum of the potential at ({:.3}, {:.3}, {:.3}) m after {iterations} steps",
+        at_m[0], at_m[1], at_m[2]
+    )]
+    LocalMinimum { at_m: [f64; 3], iterations: usize },
+    #[error("no path found within {samples} samples")]
+    SampleCap { samples: usize },
     #[error("the goal was not reached within the step cap ({steps} steps)")]
     StepCap { steps: usize },
     #[error("timed out after {after_ms:.1} ms")]
@@ -146,6 +157,13 @@ pub enum PlanError {
 }
 
 impl PlanError {
+    pub fn local_minimum(at: &Point3<f64>, iterations: usize) -> PlanError {
+        PlanError::LocalMinimum {
+            at_m: [at.x, at.y, at.z],
+            iterations,
+        }
+    }
+
     /// Stable code (MoveIt-style vocabulary), used in reports and HTTP problems.
     pub fn code(&self) -> &'static str {
         match self {
@@ -157,6 +175,8 @@ impl PlanError {
             | PlanError::Collision { .. }
             | PlanError::Stuck { .. }
             | PlanError::Stalled { .. }
+            | PlanError::LocalMinimum { .. }
+            | PlanError::SampleCap { .. }
             | PlanError::StepCap { .. } => "PLANNING_FAILED",
             PlanError::TimedOut { .. } => "TIMED_OUT",
             PlanError::Cancelled => "CANCELLED",
@@ -174,6 +194,8 @@ impl PlanError {
             PlanError::Collision { .. } => "COLLISION",
             PlanError::Stuck { .. } => "STUCK",
             PlanError::Stalled { .. } => "STALLED",
+            PlanError::LocalMinimum { .. } => "LOCAL_MINIMUM",
+            PlanError::SampleCap { .. } => "SAMPLE_CAP",
             PlanError::StepCap { .. } => "STEP_CAP",
             PlanError::TimedOut { .. } => "TIMED_OUT",
             PlanError::Cancelled => "CANCELLED",
@@ -192,10 +214,13 @@ pub enum PlannerKind {
     DwaObstacle,
     DwaSpeed,
     Sds,
+    Apf,
+    Rrt,
+    RrtStar,
 }
 
 impl PlannerKind {
-    pub const ALL: [PlannerKind; 8] = [
+    pub const ALL: [PlannerKind; 11] = [
         PlannerKind::SdsFcDwa,
         PlannerKind::FcDwa,
         PlannerKind::Dwa,
@@ -204,6 +229,27 @@ impl PlannerKind {
         PlannerKind::DwaObstacle,
         PlannerKind::DwaSpeed,
         PlannerKind::Sds,
+        PlannerKind::Apf,
+        PlannerKind::Rrt,
+        PlannerKind::RrtStar,
+    ];
+
+    /// The six planners of the paper's Table 4, in its order.
+    pub const TABLE4: [PlannerKind; 6] = [
+        PlannerKind::Dwa,
+        PlannerKind::FcDwa,
+        PlannerKind::SdsFcDwa,
+        PlannerKind::Apf,
+        PlannerKind::Rrt,
+        PlannerKind::RrtStar,
+    ];
+
+    /// The four primary-weight planners of Table 1, in its order.
+    pub const TABLE1: [PlannerKind; 4] = [
+        PlannerKind::DwaYaw,
+        PlannerKind::DwaObstacle,
+        PlannerKind::DwaSpeed,
+        PlannerKind::DwaPitch,
     ];
 
     /// The default planner.
@@ -258,12 +304,18 @@ impl PlannerKind {
             PlannerKind::DwaObstacle => &DWA_OBSTACLE,
             PlannerKind::DwaSpeed => &DWA_SPEED,
             PlannerKind::Sds => &sds::Sds,
+            PlannerKind::Apf => &apf::Apf,
+            PlannerKind::Rrt => &rrt::Rrt { star: false },
+            PlannerKind::RrtStar => &rrt::Rrt { star: true },
         }
     }
 
     /// Static planners plan against the obstacles at t = 0 (reports say so).
     pub fn is_static(self) -> bool {
-        matches!(self, PlannerKind::Sds)
+        matches!(
+            self,
+            PlannerKind::Sds | PlannerKind::Apf | PlannerKind::Rrt | PlannerKind::RrtStar
+        )
     }
 }
 

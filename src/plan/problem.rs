@@ -5,7 +5,9 @@
 use nalgebra::Point3;
 
 use crate::geometry::{Scene, Workspace};
+use crate::plan::apf::ApfParams;
 use crate::plan::dwa::DwaParams;
+use crate::plan::rrt::RrtParams;
 use crate::plan::sds::SdsParams;
 use crate::validate::{self, FieldError};
 
@@ -112,6 +114,26 @@ impl AgentParams {
     }
 }
 
+/// The parameters of every planner (each reads its own).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlannerParams {
+    pub sds: SdsParams,
+    pub dwa: DwaParams,
+    pub apf: ApfParams,
+    pub rrt: RrtParams,
+}
+
+impl PlannerParams {
+    /// Checks every planner's parameters; errors are prefixed `sds.`, `dwa.`, `apf.`, `rrt.`.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        self.sds.validate().map_err(|e| e.within("sds"))?;
+        self.dwa.validate().map_err(|e| e.within("dwa"))?;
+        self.apf.validate().map_err(|e| e.within("apf"))?;
+        self.rrt.validate().map_err(|e| e.within("rrt"))?;
+        Ok(())
+    }
+}
+
 /// Everything a planner needs, validated and in SI units.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Problem {
@@ -120,8 +142,7 @@ pub struct Problem {
     pub start: Point3<f64>,
     pub goal: Point3<f64>,
     pub agent: AgentParams,
-    pub sds: SdsParams,
-    pub dwa: DwaParams,
+    pub params: PlannerParams,
 }
 
 /// Largest number of obstacles a problem may have.
@@ -129,7 +150,7 @@ pub const MAX_OBSTACLES: usize = 100_000;
 
 impl Problem {
     /// Validates and builds a problem. Errors name the field: `workspace`, `start`, `goal`,
-    /// `obstacles[j]...`, `agent.*`, `sds.*`, `dwa.*`. Start or goal inside an obstacle is *not* a
+    /// `obstacles[j]...`, `agent.*`, `sds.*`, `dwa.*`, `apf.*`, `rrt.*`. Start or goal inside an obstacle is *not* a
     /// validation error — it is a planning outcome with its own reason
     /// ([`crate::plan::PlanError::StartInCollision`]).
     pub fn new(
@@ -137,8 +158,7 @@ impl Problem {
         start: Point3<f64>,
         goal: Point3<f64>,
         agent: AgentParams,
-        sds: SdsParams,
-        dwa: DwaParams,
+        params: PlannerParams,
     ) -> Result<Problem, FieldError> {
         validate_workspace(&scene.workspace)?;
         validate::point("start", start.into())?;
@@ -166,15 +186,13 @@ impl Problem {
                 .map_err(within)?;
         }
         agent.validate().map_err(|e| e.within("agent"))?;
-        sds.validate().map_err(|e| e.within("sds"))?;
-        dwa.validate().map_err(|e| e.within("dwa"))?;
+        params.validate()?;
         Ok(Problem {
             scene,
             start,
             goal,
             agent,
-            sds,
-            dwa,
+            params,
         })
     }
 

@@ -238,7 +238,7 @@ pub fn check_endpoints(problem: &Problem, scene: &Scene, t_s: f64) -> Result<(),
 /// an (agent-inflated) obstacle; [`PlanError::PathInCollision`] when the converged path fails
 /// the exact check; [`PlanError::TimedOut`] / [`PlanError::Cancelled`] from the context.
 pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, PlanError> {
-    let params = &problem.sds;
+    let params = &problem.params.sds;
     // Exact checks use the agent-inflated radii; the energy also adds the safety margin.
     let checked = problem.agent_scene().frozen_at(0.0);
     check_endpoints(problem, &checked, 0.0)?;
@@ -558,8 +558,7 @@ mod tests {
             Point3::from(start),
             Point3::from(goal),
             AgentParams::default(),
-            SdsParams::default(),
-            crate::plan::dwa::DwaParams::default(),
+            crate::plan::PlannerParams::default(),
         )
         .expect("valid problem")
     }
@@ -643,7 +642,7 @@ mod tests {
             [1.0, 5.0, 5.0],
             [9.0, 5.0, 5.0],
         );
-        p.sds.max_iterations = 3;
+        p.params.sds.max_iterations = 3;
         match search(&p, &mut PlanContext::default()) {
             Ok(r) => {
                 assert_eq!(r.iterations, 3);

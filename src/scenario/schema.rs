@@ -8,10 +8,12 @@ use serde::Deserialize;
 
 use super::{Expectation, Scenario};
 use crate::geometry::{Motion, Obstacle, Scene, Workspace};
+use crate::plan::apf::ApfParams;
 use crate::plan::dwa::{DwaParams, ObstaclePrediction};
 use crate::plan::fuzzy::Weights;
+use crate::plan::rrt::RrtParams;
 use crate::plan::sds::{Anneal, SdsParams};
-use crate::plan::{AgentParams, PlannerKind, Problem};
+use crate::plan::{AgentParams, PlannerKind, PlannerParams, Problem};
 use crate::validate::{self, FieldError};
 
 /// Units of every length in a scenario file.
@@ -61,6 +63,10 @@ pub(super) struct RawScenario {
     sds: RawSds,
     #[serde(default)]
     dwa: RawDwa,
+    #[serde(default)]
+    apf: RawApf,
+    #[serde(default)]
+    rrt: RawRrt,
     #[serde(default)]
     expect: BTreeMap<String, Expectation>,
 }
@@ -154,6 +160,29 @@ struct RawDwa {
     pitch_limit_deg: Option<f64>,
 }
 
+/// APF parameters (multiples of the smallest inflated radius, see `ApfParams`).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawApf {
+    step: Option<f64>,
+    k_att: Option<f64>,
+    k_rep: Option<f64>,
+    influence: Option<f64>,
+    stall_window: Option<usize>,
+    max_steps: Option<usize>,
+}
+
+/// RRT / RRT* parameters (see `RrtParams`).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRrt {
+    step: Option<f64>,
+    goal_bias: Option<f64>,
+    max_samples: Option<usize>,
+    rewire_max: Option<f64>,
+    refine: Option<f64>,
+}
+
 #[derive(Debug, Clone, Copy, Deserialize)]
 #[serde(rename_all = "lowercase")]
 enum RawPrediction {
@@ -191,8 +220,12 @@ impl RawScenario {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let agent = self.agent.to_agent(k);
-        let sds = self.sds.to_params(k);
-        let dwa = self.dwa.to_params(k);
+        let params = PlannerParams {
+            sds: self.sds.to_params(k),
+            dwa: self.dwa.to_params(k),
+            apf: self.apf.to_params(),
+            rrt: self.rrt.to_params(),
+        };
         let problem = Problem::new(
             Scene {
                 workspace,
@@ -201,8 +234,7 @@ impl RawScenario {
             si("start", self.start)?,
             si("goal", self.goal)?,
             agent,
-            sds,
-            dwa,
+            params,
         )?;
         let planner = match &self.planner {
             Some(name) => name
@@ -315,6 +347,33 @@ impl RawAgent {
             rate_resolution_rad_s: ang(self.rate_resolution_deg, d.rate_resolution_rad_s),
             predict_time_s: self.predict_time.unwrap_or(d.predict_time_s),
             dt_s: self.dt.unwrap_or(d.dt_s),
+        }
+    }
+}
+
+impl RawApf {
+    fn to_params(&self) -> ApfParams {
+        let d = ApfParams::default();
+        ApfParams {
+            step: self.step.unwrap_or(d.step),
+            k_att: self.k_att.unwrap_or(d.k_att),
+            k_rep: self.k_rep.unwrap_or(d.k_rep),
+            influence: self.influence.unwrap_or(d.influence),
+            stall_window: self.stall_window.unwrap_or(d.stall_window),
+            max_steps: self.max_steps.unwrap_or(d.max_steps),
+        }
+    }
+}
+
+impl RawRrt {
+    fn to_params(&self) -> RrtParams {
+        let d = RrtParams::default();
+        RrtParams {
+            step: self.step.unwrap_or(d.step),
+            goal_bias: self.goal_bias.unwrap_or(d.goal_bias),
+            max_samples: self.max_samples.unwrap_or(d.max_samples),
+            rewire_max: self.rewire_max.unwrap_or(d.rewire_max),
+            refine: self.refine.unwrap_or(d.refine),
         }
     }
 }

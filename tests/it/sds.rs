@@ -4,9 +4,8 @@
 use std::time::Duration;
 
 use armplan::geometry::{Obstacle, Scene, Workspace, point_segment_distance};
-use armplan::plan::dwa::DwaParams;
-use armplan::plan::sds::{self, SdsParams};
-use armplan::plan::{AgentParams, PlanContext, PlanError, Problem};
+use armplan::plan::sds;
+use armplan::plan::{AgentParams, PlanContext, PlanError, PlannerParams, Problem};
 use armplan::scenario::Scenario;
 use nalgebra::Point3;
 use proptest::prelude::*;
@@ -92,8 +91,7 @@ fn cube_problem(
         start,
         goal,
         AgentParams::default(),
-        SdsParams::default(),
-        DwaParams::default(),
+        PlannerParams::default(),
     )
     .expect("valid problem")
 }
