@@ -118,7 +118,7 @@ impl Planner for Apf {
                 }
             }
             let norm = force.norm();
-            if !(norm > 1e-12) {
+            if norm.is_nan() || norm <= 1e-12 {
                 return Err(PlanError::local_minimum(&p, k));
             }
             let length = step.min(0.5 * clearance).min(to_goal.norm());
