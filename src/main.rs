@@ -45,6 +45,9 @@ enum Command {
     },
     /// List the bundled scenarios.
     Scenarios,
+    /// Compare planners over scenarios × seeds (the paper's Tables 1 and 4), or over a seeded
+    /// random suite.
+    Bench(BenchArgs),
     /// Run scenarios (default: every bundled one) and check their `[expect]` tables.
     Check {
         /// Scenario files or bundled names.
@@ -54,6 +57,52 @@ enum Command {
         seed: u64,
     },
 }
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Planners, comma-separated (default: the six of Table 4).
+    #[arg(long, value_delimiter = ',')]
+    planners: Vec<String>,
+    /// Scenarios (files or bundled names), comma-separated (default: dense-static,
+    /// paper-dynamic; ignored with --random).
+    #[arg(long, value_delimiter = ',')]
+    scenarios: Vec<String>,
+    /// Seeds per sampling planner (RRT, RRT*); the others are deterministic and run once.
+    #[arg(long, default_value_t = 5)]
+    seeds: u64,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Md)]
+    format: Format,
+    /// Write the output to PATH instead of standard output.
+    #[arg(long, value_name = "PATH")]
+    out: Option<PathBuf>,
+    /// The primary-weight test of Table 1 (dwa-yaw, dwa-obstacle, dwa-speed, dwa-pitch and
+    /// fcdwa on dense-static).
+    #[arg(long)]
+    table1: bool,
+    /// Run every planner on N seeded random scenes instead of the named scenarios.
+    #[arg(long, value_name = "N")]
+    random: Option<usize>,
+    /// Seed of the random suite.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Spheres per random scene.
+    #[arg(long, default_value_t = 12)]
+    density: usize,
+    /// Fraction of the random spheres that move.
+    #[arg(long, default_value_t = 0.25)]
+    moving_share: f64,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Format {
+    Md,
+    Csv,
+    Json,
+}
+
+/// Largest random suite (a guard against typos that would run for hours).
+const MAX_RANDOM_SCENES: usize = 100_000;
 
 /// Exit code for input errors (bad file, unknown planner): like clap's usage errors.
 const EXIT_INPUT: u8 = 2;
@@ -118,6 +167,7 @@ fn execute(command: Command) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Bench(args) => bench(args),
         Command::Check { scenarios, seed } => {
             let scenarios = if scenarios.is_empty() {
                 Scenario::all_bundled()?
@@ -157,6 +207,162 @@ fn execute(command: Command) -> Result<ExitCode> {
             })
         }
     }
+}
+
+fn bench(args: BenchArgs) -> Result<ExitCode> {
+    use armplan::bench::{self, PaperTable, Sample, random::RandomSuite};
+    use std::io::IsTerminal;
+
+    let planners: Vec<PlannerKind> = if !args.planners.is_empty() {
+        args.planners
+            .iter()
+            .map(|p| p.parse::<PlannerKind>())
+            .collect::<Result<_, _>>()?
+    } else if args.table1 {
+        let mut p = PlannerKind::TABLE1.to_vec();
+        p.push(PlannerKind::FcDwa);
+        p
+    } else {
+        PlannerKind::TABLE4.to_vec()
+    };
+    if !(0.0..=1.0).contains(&args.moving_share) {
+        anyhow::bail!(
+            "--moving-share must be between 0 and 1, got {}",
+            args.moving_share
+        );
+    }
+    let random = args.random.map(|count| RandomSuite {
+        count,
+        seed: args.seed,
+        obstacles: args.density,
+        moving_share: args.moving_share,
+    });
+    if let Some(r) = &random {
+        if r.count == 0 || r.count > MAX_RANDOM_SCENES {
+            anyhow::bail!(
+                "--random must be between 1 and {MAX_RANDOM_SCENES}, got {}",
+                r.count
+            );
+        }
+        if r.obstacles > 200 {
+            anyhow::bail!(
+                "--density must be at most 200 spheres per scene, got {}",
+                r.obstacles
+            );
+        }
+    }
+    let scenarios: Vec<Scenario> = match &random {
+        Some(suite) => bench::random::generate(suite),
+        None => {
+            let names = if !args.scenarios.is_empty() {
+                args.scenarios.clone()
+            } else if args.table1 {
+                vec!["dense-static".to_owned()]
+            } else {
+                vec!["dense-static".to_owned(), "paper-dynamic".to_owned()]
+            };
+            names
+                .iter()
+                .map(|n| Scenario::resolve(n))
+                .collect::<Result<_, _>>()?
+        }
+    };
+    let jobs = bench::jobs(&scenarios, &planners, args.seeds);
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    if std::io::stderr().is_terminal() {
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} runs, {elapsed} ({eta} left)",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+    } else {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let started = std::time::Instant::now();
+    let runs = bench::run_all(&scenarios, &jobs, &|| bar.inc(1));
+    bar.finish_and_clear();
+    let wall = started.elapsed();
+    let samples: Vec<Sample> = runs.iter().map(Sample::of).collect();
+
+    let random_group = random.map(|r| format!("random ({} scenes, seed {})", r.count, r.seed));
+    let group_of = |name: &str| match &random_group {
+        Some(g) => g.clone(),
+        None => name.to_owned(),
+    };
+    let table1 = args.table1;
+    let table_of = |group: &str| match group {
+        "dense-static" if table1 => Some(PaperTable::Table1),
+        "dense-static" => Some(PaperTable::Table4),
+        "paper-dynamic" => Some(PaperTable::Dynamic),
+        _ => None,
+    };
+    let rows = bench::summarise(&samples, &planners, &group_of, &table_of);
+    let claims =
+        if !table1 && scenarios.iter().any(|s| s.name == "dense-static") && random.is_none() {
+            bench::claims(&rows, "dense-static")
+        } else {
+            Vec::new()
+        };
+    let unsolved: Vec<&str> = scenarios
+        .iter()
+        .filter(|s| !samples.iter().any(|x| x.scenario == s.name && x.success))
+        .map(|s| s.name.as_str())
+        .collect();
+
+    let text = match args.format {
+        Format::Csv => bench::csv(&rows),
+        Format::Json => {
+            serde_json::to_string_pretty(&serde_json::json!({
+                "planners": planners.iter().map(|p| p.name()).collect::<Vec<_>>(),
+                "scenarios": scenarios.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(),
+                "seeds": args.seeds,
+                "runs": samples.len(),
+                "wall_time_s": wall.as_secs_f64(),
+                "rows": rows,
+                "claims": claims,
+                "unsolved_scenarios": unsolved,
+                "samples": samples,
+            }))? + "\n"
+        }
+        Format::Md => {
+            let mut s = format!(
+                "# armplan bench\n\n{} runs ({} scenarios × {} planners, {} seeds for RRT/RRT*) in {:.1} s.\n\
+                 Median (p90): iterations, path length and min clearance over successful runs, plan time over all.\n\
+                 Paper columns: Table 4 and Table 1 were measured on the paper's own §4.1/§3.3 scene, which it does not give; \
+                 `dense-static` is ours in that spirit (SPEC §7), so they are a reference, not a target.\n\n",
+                samples.len(),
+                scenarios.len(),
+                planners.len(),
+                args.seeds,
+                wall.as_secs_f64()
+            );
+            s += &bench::markdown(&rows);
+            if !claims.is_empty() {
+                s += "\n## The paper's claims on dense-static (medians)\n\n";
+                s += &bench::claims_markdown(&claims);
+            }
+            if random.is_some() {
+                s += &format!(
+                    "\n{} of {} scenes were solved by no planner{}\n",
+                    unsolved.len(),
+                    scenarios.len(),
+                    if unsolved.is_empty() {
+                        ".".to_owned()
+                    } else {
+                        format!(": {}", unsolved.join(", "))
+                    }
+                );
+            }
+            s
+        }
+    };
+    match &args.out {
+        Some(path) => std::fs::write(path, &text)
+            .with_context(|| format!("cannot write {}", path.display()))?,
+        None => print!("{text}"),
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn summary(run: &Run) -> String {

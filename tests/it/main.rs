@@ -1,5 +1,6 @@
 //! Integration tests, one binary grouped by topic.
 
+mod bench;
 mod cli;
 mod dwa;
 mod scenarios;

@@ -1,0 +1,174 @@
+//! `armplan bench`: the random suite never yields a colliding success, and the tables carry
+//! every planner of Table 4 beside the paper's figures.
+
+use std::process::Command;
+
+use armplan::bench::{self, random::RandomSuite};
+use armplan::geometry::point_segment_distance;
+use armplan::plan::{PlanContext, PlannerKind};
+use armplan::scenario::runner;
+use serde_json::Value;
+
+#[test]
+fn no_planner_reports_a_colliding_success_on_a_random_suite() {
+    let suite = RandomSuite {
+        count: 12,
+        seed: 3,
+        obstacles: 18,
+        moving_share: 0.3,
+    };
+    let mut successes = 0;
+    for s in bench::random::generate(&suite) {
+        let scene = s.problem.agent_scene();
+        for planner in PlannerKind::ALL {
+            let run = runner::run(&s, planner, PlanContext::new(1, None));
+            let Ok(done) = run.outcome() else { continue };
+            successes += 1;
+            let path = &done.plan.path;
+            let mut min = f64::INFINITY;
+            match &done.plan.times_s {
+                // Static planners: the obstacles where they are at t = 0, exactly.
+                None => {
+                    for w in path.windows(2) {
+                        for o in &scene.obstacles {
+                            let c = o.center_at(0.0);
+                            min = min.min(point_segment_distance(&c, &w[0], &w[1]) - o.radius_m);
+                        }
+                    }
+                }
+                // Dynamic planners: each obstacle where it is when the point is reached,
+                // sampled densely along every segment.
+                Some(t) => {
+                    for i in 1..path.len() {
+                        for k in 0..=16 {
+                            let f = k as f64 / 16.0;
+                            let p = path[i - 1] + (path[i] - path[i - 1]) * f;
+                            let at = t[i - 1] + (t[i] - t[i - 1]) * f;
+                            for o in &scene.obstacles {
+                                min = min.min((p - o.center_at(at)).norm() - o.radius_m);
+                            }
+                        }
+                    }
+                }
+            }
+            assert!(
+                min > 0.0,
+                "{} · {planner}: success with clearance {min}",
+                s.name
+            );
+            assert!(
+                path.iter().all(|p| scene.workspace.contains(p)),
+                "{} · {planner}",
+                s.name
+            );
+        }
+    }
+    assert!(
+        successes > 12 * PlannerKind::ALL.len() / 2,
+        "most runs succeed: {successes}"
+    );
+}
+
+fn armplan(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_armplan"))
+        .args(args)
+        .current_dir(std::env::temp_dir())
+        .output()
+        .expect("armplan runs")
+}
+
+#[test]
+fn the_bench_table_has_all_six_planners_beside_the_paper() {
+    let o = armplan(&["bench", "--seeds", "2", "--format", "json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    let rows = r["rows"].as_array().expect("rows");
+    for group in ["dense-static", "paper-dynamic"] {
+        let planners: Vec<&str> = rows
+            .iter()
+            .filter(|row| row["group"] == group)
+            .map(|row| row["planner"].as_str().expect("name"))
+            .collect();
+        assert_eq!(
+            planners,
+            ["dwa", "fcdwa", "sds-fcdwa", "apf", "rrt", "rrt-star"],
+            "{group}"
+        );
+    }
+    let ours = rows
+        .iter()
+        .find(|row| row["group"] == "dense-static" && row["planner"] == "sds-fcdwa")
+        .expect("row");
+    assert_eq!(ours["paper"]["path_length_m"], 12.41);
+    assert_eq!(ours["success_rate"], 1.0);
+    assert!(!r["claims"].as_array().expect("claims").is_empty());
+    // RRT runs once per seed, the deterministic planners once.
+    let rrt = rows
+        .iter()
+        .find(|row| row["planner"] == "rrt")
+        .expect("rrt");
+    assert_eq!(rrt["runs"], 2);
+    assert_eq!(ours["runs"], 1);
+}
+
+#[test]
+fn bench_writes_csv_and_markdown_and_rejects_bad_options() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("t.csv");
+    let o = armplan(&[
+        "bench",
+        "--table1",
+        "--format",
+        "csv",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(o.stdout.is_empty(), "the table goes to the file");
+    let text = std::fs::read_to_string(&out).expect("written");
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(lines[0].starts_with("group,planner,runs,successes,success_rate"));
+    assert_eq!(
+        lines.len(),
+        1 + 5,
+        "Table 1's four planners and FC-DWA: {text}"
+    );
+    assert!(
+        text.contains("dwa-yaw") && text.contains(",219,14.15,"),
+        "{text}"
+    );
+
+    let o = armplan(&[
+        "bench",
+        "--random",
+        "3",
+        "--seed",
+        "5",
+        "--planners",
+        "sds-fcdwa,rrt",
+    ]);
+    assert!(o.status.success());
+    let md = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        md.contains("| random (3 scenes, seed 5) | sds-fcdwa |"),
+        "{md}"
+    );
+    assert!(md.contains("solved by no planner"), "{md}");
+
+    for (args, needle) in [
+        (&["bench", "--planners", "astar"][..], "unknown planner"),
+        (&["bench", "--random", "0"][..], "--random"),
+        (
+            &["bench", "--random", "2", "--moving-share", "2"][..],
+            "--moving-share",
+        ),
+        (&["bench", "--format", "xml"][..], "xml"),
+    ] {
+        let o = armplan(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(needle),
+            "{args:?}"
+        );
+    }
+}
