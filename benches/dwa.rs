@@ -4,7 +4,7 @@
 
 use std::hint::black_box;
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -35,9 +35,41 @@ fn bench_step(c: &mut Criterion) {
     let mut dwa = Dwa::new(p.agent_scene(), p.agent, p.params.dwa);
     let state = cruising(Point3::new(2.5, 2.0, 2.0), &p.goal);
     let w = fuzzy::weights(0.8, 0.5);
-    c.bench_function("dwa/step/paper-dynamic", |b| {
+    c.bench_function("dwa/step/paper-dynamic/one-state", |b| {
         b.iter(|| black_box(dwa.step(black_box(&state), 3.0, &p.goal, &w)))
     });
+
+    // Every state of an actual sds-fcdwa run, replayed: the mean cost of a control step.
+    let run = PlannerKind::SdsFcDwa
+        .planner()
+        .plan(p, &mut PlanContext::default())
+        .expect("paper-dynamic plans");
+    let targets = run.key_nodes.clone();
+    let replay: Vec<_> = run
+        .trace
+        .iter()
+        .map(|r| {
+            let state = AgentState {
+                position: r.position,
+                yaw_rad: r.yaw_rad,
+                pitch_rad: r.pitch_rad,
+                v_m_s: r.v_m_s,
+                r_rad_s: r.r_rad_s,
+                q_rad_s: r.q_rad_s,
+            };
+            (state, r.t_s, targets[r.target], r.weights)
+        })
+        .collect();
+    let mut group = c.benchmark_group("dwa/step/paper-dynamic");
+    group.throughput(Throughput::Elements(replay.len() as u64));
+    group.bench_function("replayed-run", |b| {
+        b.iter(|| {
+            for (state, t, target, w) in &replay {
+                black_box(dwa.step(state, *t, target, w));
+            }
+        })
+    });
+    group.finish();
 
     // 1000 radius-1 spheres in a 100 m cube, the agent in the middle.
     let mut rng = ChaCha8Rng::seed_from_u64(1);

@@ -205,6 +205,26 @@ pub fn bearing(from: &Point3<f64>, to: &Point3<f64>) -> (f64, f64) {
     (d.y.atan2(d.x), d.z.atan2(horizontal))
 }
 
+/// `|wrap(bearing_yaw − φ_end)|` from the candidate's end to `target`, as the angle between the
+/// two horizontal directions (one `atan2` rather than three).
+fn yaw_error(c: &Candidate, target: &Point3<f64>) -> f64 {
+    let d = target - c.end;
+    let (s, co) = (c.end_yaw_sin_cos.0, c.end_yaw_sin_cos.1);
+    if d.x == 0.0 && d.y == 0.0 {
+        // Straight above or below: bearing yaw 0, as `bearing` has it.
+        return wrap(-c.end_yaw_rad).abs();
+    }
+    (co * d.y - s * d.x).abs().atan2(co * d.x + s * d.y)
+}
+
+/// `|bearing_pitch − θ_end|` from the candidate's end to `target`.
+fn pitch_error(c: &Candidate, target: &Point3<f64>) -> f64 {
+    let d = target - c.end;
+    let h = (d.x * d.x + d.y * d.y).sqrt();
+    let (s, co) = c.end_pitch_rad.sin_cos();
+    (d.z * co - h * s).atan2(h * co + d.z * s).abs()
+}
+
 /// Angle wrapped into (−π, π].
 pub fn wrap(a: f64) -> f64 {
     let w = (a + PI).rem_euclid(2.0 * PI) - PI;
@@ -303,6 +323,8 @@ pub struct Candidate {
     pub admissible: bool,
     pub end: Point3<f64>,
     pub end_yaw_rad: f64,
+    /// `(sin, cos)` of the end yaw.
+    pub end_yaw_sin_cos: (f64, f64),
     pub end_pitch_rad: f64,
 }
 
@@ -328,6 +350,12 @@ pub struct Dwa {
     /// `centres[k * active.len() + a]`: centre of active obstacle `a` at predicted step `k`.
     centres: Vec<Point3<f64>>,
     radii: Vec<f64>,
+    /// Clearance of each active obstacle from the agent now, and how far it can move within
+    /// the horizon.
+    gaps: Vec<f64>,
+    moves: Vec<f64>,
+    /// Active obstacles that matter at the speed being sampled.
+    nearby: Vec<usize>,
     /// Per-candidate scratch: squared centre distance below which each active obstacle is
     /// nearer than the clearance found so far.
     thresholds: std::cell::RefCell<Vec<f64>>,
@@ -363,6 +391,9 @@ impl Dwa {
             active: Vec::with_capacity(n),
             centres: Vec::with_capacity(n * (horizon + 1)),
             radii: Vec::with_capacity(n),
+            gaps: Vec::with_capacity(n),
+            moves: Vec::with_capacity(n),
+            nearby: Vec::with_capacity(n),
             thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
             terms: Vec::with_capacity(max_candidates),
@@ -399,8 +430,18 @@ impl Dwa {
             dyaw: (0.0, 1.0),
             dpitch: (0.0, 1.0),
         };
+        let horizon_s = self.horizon as f64 * dt;
         for v in window.v.samples(agent.v_resolution_m_s) {
             let braking = braking_distance(v, agent.accel_m_s2, dt);
+            // Spheres that stay farther than what can matter from every point reachable at
+            // this speed are left out of this speed's candidates (exact: see `predict`).
+            let relevant = self.dist_cap_m.max(braking);
+            self.nearby.clear();
+            for (a, (gap, moves)) in self.gaps.iter().zip(&self.moves).enumerate() {
+                if gap - v * horizon_s - moves <= relevant {
+                    self.nearby.push(a);
+                }
+            }
             for r in window.r.samples(agent.rate_resolution_rad_s) {
                 let dyaw = (r * dt).sin_cos();
                 for q in window.q.samples(agent.rate_resolution_rad_s) {
@@ -434,6 +475,8 @@ impl Dwa {
         ));
         self.active.clear();
         self.radii.clear();
+        self.gaps.clear();
+        self.moves.clear();
         self.centres.clear();
         for (j, o) in self.scene.obstacles.iter().enumerate() {
             let moves = match self.params.obstacle_prediction {
@@ -444,6 +487,8 @@ impl Dwa {
             if gap - reach - moves <= matters {
                 self.active.push(j);
                 self.radii.push(o.radius_m);
+                self.gaps.push(gap);
+                self.moves.push(moves);
             }
         }
         for k in 0..=self.horizon {
@@ -484,7 +529,11 @@ impl Dwa {
         let relevant = self.dist_cap_m.max(braking);
         let mut thresholds = std::mem::take(&mut *self.thresholds.borrow_mut());
         thresholds.clear();
-        thresholds.extend(self.radii.iter().map(|r| (relevant + r) * (relevant + r)));
+        thresholds.extend(
+            self.nearby
+                .iter()
+                .map(|&a| (relevant + self.radii[a]) * (relevant + self.radii[a])),
+        );
         for k in 1..=self.horizon {
             (cy, sy) = (cy * cos_dyaw - sy * sin_dyaw, sy * cos_dyaw + cy * sin_dyaw);
             if pitching {
@@ -508,13 +557,14 @@ impl Dwa {
                 break;
             }
             let row = &self.centres[k * n..(k + 1) * n];
-            for (a, c) in row.iter().enumerate() {
+            for (i, &a) in self.nearby.iter().enumerate() {
                 // Squared compare against the threshold; a square root only when this sphere
                 // is nearer than everything seen so far (rare).
-                if (p - c).norm_squared() < thresholds[a] {
+                let c = &row[a];
+                if (p - c).norm_squared() < thresholds[i] {
                     clearance = (p - c).norm() - self.radii[a];
-                    for (t, r) in thresholds.iter_mut().zip(&self.radii) {
-                        let reach = (clearance + r).max(0.0);
+                    for (t, &b) in thresholds.iter_mut().zip(&self.nearby) {
+                        let reach = (clearance + self.radii[b]).max(0.0);
                         *t = reach * reach;
                     }
                 }
@@ -533,6 +583,7 @@ impl Dwa {
             admissible,
             end: p,
             end_yaw_rad: wrap(sy.atan2(cy)),
+            end_yaw_sin_cos: (sy, cy),
             end_pitch_rad: pitch,
         }
     }
@@ -549,10 +600,9 @@ impl Dwa {
                 self.terms.push([0.0; 4]);
                 continue;
             }
-            let (yaw, pitch) = bearing(&c.end, target);
             let t = [
-                PI - wrap(yaw - c.end_yaw_rad).abs(),
-                PI - (pitch - c.end_pitch_rad).abs(),
+                PI - yaw_error(c, target),
+                PI - pitch_error(c, target),
                 c.clearance_m.min(cap),
                 c.command.v_m_s,
             ];
