@@ -5,5 +5,6 @@ pub mod bench;
 pub mod export;
 pub mod geometry;
 pub mod plan;
+pub mod robot;
 pub mod scenario;
 pub mod validate;

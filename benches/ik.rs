@@ -1,0 +1,96 @@
+//! DLS IK on the bundled arm: cold solves of random reachable poses (with restarts) and
+//! warm-started solves along a 1 mm-step Cartesian line (target under 5 µs per waypoint).
+//! Run with `cargo bench --bench ik`; it also prints the mean and p99 of 10 000 cold solves.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use nalgebra::{Isometry3, Translation3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use armplan::robot::ik::IkOptions;
+use armplan::robot::{HOME_RAD, Robot};
+
+fn random_targets(r: &Robot, n: usize) -> Vec<Isometry3<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    (0..n)
+        .map(|_| {
+            let q: [f64; 6] = std::array::from_fn(|j| {
+                let (lo, hi) = (r.joints[j].lower_rad, r.joints[j].upper_rad);
+                rng.random_range(lo.max(-3.1)..=hi.min(3.1))
+            });
+            r.tcp_pose(&q)
+        })
+        .collect()
+}
+
+fn bench_ik(c: &mut Criterion) {
+    let r = Robot::bundled().expect("bundled robot");
+    let opts = IkOptions::default();
+
+    // Mean and p99 of individual cold solves (printed once; criterion gives the median below).
+    let targets = random_targets(&r, 10_000);
+    let mut times: Vec<f64> = targets
+        .iter()
+        .map(|t| {
+            let start = Instant::now();
+            let _ = black_box(r.solve_ik(t, &HOME_RAD, &opts));
+            start.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let mean = times.iter().sum::<f64>() / times.len() as f64;
+    println!(
+        "ik/cold over 10000 random poses: mean {mean:.1} µs, median {:.1} µs, p99 {:.1} µs",
+        times[times.len() / 2],
+        times[times.len() * 99 / 100]
+    );
+
+    let few = &targets[..100];
+    let mut group = c.benchmark_group("ik/cold");
+    group.throughput(Throughput::Elements(few.len() as u64));
+    group.bench_function("100-random-poses", |b| {
+        b.iter(|| {
+            for t in few {
+                black_box(r.solve_ik(t, &HOME_RAD, &opts).ok());
+            }
+        })
+    });
+    group.finish();
+
+    // Warm start along a line in 1 mm steps, orientation kept.
+    let start = r.tcp_pose(&HOME_RAD);
+    let line: Vec<Isometry3<f64>> = (1..=200)
+        .map(|k| {
+            Isometry3::from_parts(
+                Translation3::from(
+                    start.translation.vector + Vector3::new(0.0, 0.001, 0.0005) * k as f64,
+                ),
+                start.rotation,
+            )
+        })
+        .collect();
+    let warm = IkOptions {
+        restarts: 0,
+        ..opts
+    };
+    let mut group = c.benchmark_group("ik/warm");
+    group.throughput(Throughput::Elements(line.len() as u64));
+    group.bench_function("1mm-line-200-waypoints", |b| {
+        b.iter(|| {
+            let mut q = HOME_RAD;
+            for t in &line {
+                if let Ok(s) = r.solve_ik(t, &q, &warm) {
+                    q = s.q;
+                }
+            }
+            black_box(q)
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench_ik);
+criterion_main!(benches);
