@@ -17,7 +17,9 @@
 //! the tests; armplan's own chain is what the planners call (k mutates through locks and
 //! allocates).
 
+pub mod collision;
 pub mod ik;
+pub mod trajectory;
 
 use std::path::Path;
 

@@ -74,3 +74,64 @@ fn warm_started_ik_follows_a_millimetre_line_without_jumps() {
     };
     assert!(r.solve_ik(&start, &q, &opts).is_ok());
 }
+
+#[test]
+fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances() {
+    use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::robot::collision::{ArmClearance, ArmShapes, Nearest};
+    use armplan::robot::trajectory::{self, PathOptions};
+    use armplan::scenario::Scenario;
+
+    let s = match Scenario::bundled("arm-paper") {
+        Some(Ok(s)) => s,
+        other => panic!("{other:?}"),
+    };
+    let plan = PlannerKind::SdsFcDwa
+        .planner()
+        .plan(&s.problem, &mut PlanContext::default())
+        .expect("the TCP plan");
+    let r = Robot::bundled().expect("loads");
+    // The tool points down, as at home, from the start.
+    let down = r.tcp_pose(&HOME).rotation;
+    let start = Isometry3::from_parts(Translation3::from(s.problem.start.coords), down);
+    let q0 = r
+        .solve_ik(&start, &HOME, &IkOptions::default())
+        .expect("start pose")
+        .q;
+    let times = plan.times_s.as_ref().expect("timed");
+    let jp = trajectory::to_joint_path(&r, &plan.path, times, &down, q0, &PathOptions::default())
+        .expect("converts");
+    assert!(jp.q.len() >= plan.path.len());
+    for (q, p) in jp.q.iter().zip(&jp.tcp) {
+        assert!(r.within_limits(q));
+        assert!((r.tcp_pose(q).translation.vector - p.coords).norm() < 1e-5);
+    }
+    for w in jp.q.windows(2) {
+        assert!(trajectory::largest_step(&w[0], &w[1]).1 <= 0.1);
+    }
+    // Whole-arm clearance at every sample, each obstacle where it is at that time. The scene is
+    // built so that the moving sphere reaches the tool above a tip that stays clear: only a
+    // whole-arm check sees it (the re-planning that avoids it is still to come).
+    let shapes = ArmShapes::new(&r);
+    let mut per_link = vec![
+        ArmClearance {
+            distance_m: 0.0,
+            link: 0,
+            nearest: Nearest::Floor
+        };
+        r.links.len()
+    ];
+    let worst =
+        jp.q.iter()
+            .zip(&jp.t_s)
+            .map(|(q, t)| shapes.clearances(&r, q, &s.problem.scene, *t, &mut per_link))
+            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+            .expect("samples");
+    assert!(
+        plan.trace.iter().all(|step| step.clearance_m > 0.0),
+        "the tip is clear"
+    );
+    assert!(worst.distance_m < 0.0, "a link is hit: {worst:?}");
+    assert_eq!(r.links[worst.link].name, "tool");
+    assert_eq!(worst.nearest, Nearest::Obstacle(2), "by the moving sphere");
+}

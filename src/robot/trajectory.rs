@@ -1,0 +1,222 @@
+//! Cartesian TCP path → joint path: every waypoint solved in order by the DLS IK, warm-started
+//! from the previous solution, the tool keeping one orientation (the start's, by default).
+//!
+//! The joint-jump guard: where any joint would move more than `max_joint_step_rad` between two
+//! consecutive samples, the Cartesian segment is subdivided (halved, up to `max_subdivisions`
+//! times) and its pieces solved in order; if that cannot bring every step under the threshold
+//! the conversion fails naming the waypoint and the joint ([`PathError::JointJump`]) — a wrist
+//! flip is never returned. Subdivided samples get times interpolated linearly.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+
+use super::ik::{IkError, IkOptions};
+use super::{DOF, Robot};
+
+/// Settings of the conversion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathOptions {
+    pub ik: IkOptions,
+    /// Largest change of any joint between consecutive samples (rad). Default 0.1.
+    pub max_joint_step_rad: f64,
+    /// Halvings allowed per segment. Default 6 (64 pieces).
+    pub max_subdivisions: u32,
+}
+
+impl Default for PathOptions {
+    fn default() -> Self {
+        Self {
+            ik: IkOptions {
+                restarts: 0,
+                ..IkOptions::default()
+            },
+            max_joint_step_rad: 0.1,
+            max_subdivisions: 6,
+        }
+    }
+}
+
+/// Why a path could not be turned into joint positions.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PathError {
+    #[error("no IK solution at waypoint {waypoint}: {error}")]
+    NoIkSolution { waypoint: usize, error: IkError },
+    #[error(
+        "joint {joint} would jump {jump_rad:.3} rad before waypoint {waypoint} (limit {limit_rad} rad per step), even after subdividing"
+    )]
+    JointJump {
+        waypoint: usize,
+        joint: String,
+        jump_rad: f64,
+        limit_rad: f64,
+    },
+}
+
+/// Joint positions along a path, with the TCP position and time of every sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointPath {
+    pub q: Vec<[f64; DOF]>,
+    pub tcp: Vec<Point3<f64>>,
+    pub t_s: Vec<f64>,
+    /// For each sample, the index of the input waypoint it reaches or precedes.
+    pub waypoint: Vec<usize>,
+}
+
+/// Converts `path` (TCP positions, m, base frame; `times_s` when each is reached) with the tool
+/// at `orientation` throughout, starting from `q0` (which must reach `path[0]`).
+///
+/// # Errors
+/// [`PathError::NoIkSolution`] with the waypoint and the IK's reason, [`PathError::JointJump`]
+/// with the waypoint and the joint.
+pub fn to_joint_path(
+    robot: &Robot,
+    path: &[Point3<f64>],
+    times_s: &[f64],
+    orientation: &UnitQuaternion<f64>,
+    q0: [f64; DOF],
+    opts: &PathOptions,
+) -> Result<JointPath, PathError> {
+    let pose = |p: &Point3<f64>| Isometry3::from_parts(Translation3::from(p.coords), *orientation);
+    let mut out = JointPath {
+        q: vec![q0],
+        tcp: vec![path[0]],
+        t_s: vec![times_s.first().copied().unwrap_or(0.0)],
+        waypoint: vec![0],
+    };
+    let mut q = q0;
+    for i in 1..path.len() {
+        let (a, b) = (path[i - 1], path[i]);
+        let (ta, tb) = (times_s[i - 1], times_s[i]);
+        let mut pieces = 1u32;
+        let samples = loop {
+            let segment = Segment {
+                from: (a, ta),
+                to: (b, tb),
+                waypoint: i,
+            };
+            match solve_pieces(robot, &pose, &segment, q, pieces, opts)? {
+                Pieces::Solved(samples) => break samples,
+                Pieces::Jump { joint, jump_rad } if pieces >= 1 << opts.max_subdivisions => {
+                    return Err(PathError::JointJump {
+                        waypoint: i,
+                        joint: robot.joints[joint].name.clone(),
+                        jump_rad,
+                        limit_rad: opts.max_joint_step_rad,
+                    });
+                }
+                Pieces::Jump { .. } => pieces *= 2,
+            }
+        };
+        for (qs, p, t) in samples {
+            out.q.push(qs);
+            out.tcp.push(p);
+            out.t_s.push(t);
+            out.waypoint.push(i);
+            q = qs;
+        }
+    }
+    Ok(out)
+}
+
+/// A segment solved in equal pieces, or the first joint step over the threshold.
+enum Pieces {
+    Solved(Vec<([f64; DOF], Point3<f64>, f64)>),
+    Jump { joint: usize, jump_rad: f64 },
+}
+
+/// One Cartesian segment: its end points with their times, and the waypoint it ends at.
+struct Segment {
+    from: (Point3<f64>, f64),
+    to: (Point3<f64>, f64),
+    waypoint: usize,
+}
+
+/// Solves `segment` in `pieces` equal steps from `q`, stopping at the first joint step over
+/// the threshold.
+fn solve_pieces(
+    robot: &Robot,
+    pose: &dyn Fn(&Point3<f64>) -> Isometry3<f64>,
+    segment: &Segment,
+    q: [f64; DOF],
+    pieces: u32,
+    opts: &PathOptions,
+) -> Result<Pieces, PathError> {
+    let ((a, ta), (b, tb)) = (segment.from, segment.to);
+    let mut samples = Vec::with_capacity(pieces as usize);
+    let mut qk = q;
+    for k in 1..=pieces {
+        let f = k as f64 / pieces as f64;
+        let p = a + (b - a) * f;
+        let s =
+            robot
+                .solve_ik(&pose(&p), &qk, &opts.ik)
+                .map_err(|error| PathError::NoIkSolution {
+                    waypoint: segment.waypoint,
+                    error,
+                })?;
+        let (joint, jump_rad) = largest_step(&qk, &s.q);
+        if jump_rad > opts.max_joint_step_rad {
+            return Ok(Pieces::Jump { joint, jump_rad });
+        }
+        samples.push((s.q, p, ta + (tb - ta) * f));
+        qk = s.q;
+    }
+    Ok(Pieces::Solved(samples))
+}
+
+/// The joint that changes most between `a` and `b`, and by how much.
+pub fn largest_step(a: &[f64; DOF], b: &[f64; DOF]) -> (usize, f64) {
+    (0..DOF)
+        .map(|j| (j, (a[j] - b[j]).abs()))
+        .fold((0, 0.0), |m, x| if x.1 > m.1 { x } else { m })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::HOME_RAD;
+
+    #[test]
+    fn a_straight_line_becomes_small_joint_steps() {
+        let r = Robot::bundled().expect("loads");
+        let start = r.tcp_pose(&HOME_RAD);
+        let a = Point3::from(start.translation.vector);
+        let b = a + nalgebra::Vector3::new(0.0, 0.25, -0.1);
+        let jp = to_joint_path(
+            &r,
+            &[a, b],
+            &[0.0, 2.0],
+            &start.rotation,
+            HOME_RAD,
+            &PathOptions::default(),
+        )
+        .expect("converts");
+        assert!(jp.q.len() > 2, "the 27 cm segment was subdivided");
+        for w in jp.q.windows(2) {
+            assert!(largest_step(&w[0], &w[1]).1 <= 0.1);
+        }
+        for (q, p) in jp.q.iter().zip(&jp.tcp) {
+            assert!((r.tcp_pose(q).translation.vector - p.coords).norm() < 1e-5);
+        }
+        assert!(jp.t_s.windows(2).all(|t| t[1] > t[0]));
+        assert_eq!(jp.t_s.last(), Some(&2.0));
+    }
+
+    #[test]
+    fn an_unreachable_waypoint_is_named() {
+        let r = Robot::bundled().expect("loads");
+        let start = r.tcp_pose(&HOME_RAD);
+        let a = Point3::from(start.translation.vector);
+        let e = to_joint_path(
+            &r,
+            &[a, Point3::new(2.0, 0.0, 0.5)],
+            &[0.0, 1.0],
+            &start.rotation,
+            HOME_RAD,
+            &PathOptions::default(),
+        );
+        assert!(
+            matches!(e, Err(PathError::NoIkSolution { waypoint: 1, .. })),
+            "{e:?}"
+        );
+    }
+}
