@@ -149,26 +149,12 @@ impl Planner for Apf {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Obstacle, Scene, Workspace};
+    use crate::geometry::Obstacle;
     use crate::plan::metrics;
-    use crate::plan::{AgentParams, PlannerParams};
     use nalgebra::Point3;
 
     fn problem(obstacles: Vec<Obstacle>, start: [f64; 3], goal: [f64; 3]) -> Problem {
-        Problem::new(
-            Scene {
-                workspace: Workspace {
-                    min: Point3::origin(),
-                    max: Point3::new(10.0, 10.0, 10.0),
-                },
-                obstacles,
-            },
-            Point3::from(start),
-            Point3::from(goal),
-            AgentParams::default(),
-            PlannerParams::default(),
-        )
-        .expect("valid")
+        Problem::in_paper_cube(obstacles, Point3::from(start), Point3::from(goal)).expect("valid")
     }
 
     #[test]

@@ -196,6 +196,31 @@ impl Problem {
         })
     }
 
+    /// A problem in the paper's 10 m cube (corner at the origin) with every default: the
+    /// setting of the paper's simulations and of many tests.
+    ///
+    /// # Errors
+    /// As [`Problem::new`].
+    pub fn in_paper_cube(
+        obstacles: Vec<crate::geometry::Obstacle>,
+        start: Point3<f64>,
+        goal: Point3<f64>,
+    ) -> Result<Problem, FieldError> {
+        Problem::new(
+            Scene {
+                workspace: Workspace {
+                    min: Point3::origin(),
+                    max: Point3::new(10.0, 10.0, 10.0),
+                },
+                obstacles,
+            },
+            start,
+            goal,
+            AgentParams::default(),
+            PlannerParams::default(),
+        )
+    }
+
     /// The scene as the agent sees it: every obstacle grown by the agent's radius, so that
     /// clearances are surface to surface.
     pub fn agent_scene(&self) -> Scene {

@@ -280,8 +280,8 @@ pub fn path_is_clear(scene: &Scene, path: &[Point3<f64>]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Obstacle, Workspace};
-    use crate::plan::{AgentParams, PlannerParams, metrics};
+    use crate::geometry::Obstacle;
+    use crate::plan::metrics;
 
     /// A wall of touching spheres across x = 5 with one gap at (5, 7, 5).
     fn wall_with_a_gap() -> Problem {
@@ -295,18 +295,10 @@ mod tests {
                 obstacles.push(Obstacle::fixed(Point3::new(5.0, y, z), 0.75));
             }
         }
-        Problem::new(
-            Scene {
-                workspace: Workspace {
-                    min: Point3::origin(),
-                    max: Point3::new(10.0, 10.0, 10.0),
-                },
-                obstacles,
-            },
+        Problem::in_paper_cube(
+            obstacles,
             Point3::new(1.0, 2.0, 5.0),
             Point3::new(9.0, 2.0, 5.0),
-            AgentParams::default(),
-            PlannerParams::default(),
         )
         .expect("valid")
     }

@@ -543,24 +543,10 @@ pub fn key_nodes(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Obstacle, Workspace};
-    use crate::plan::problem::AgentParams;
+    use crate::geometry::Obstacle;
 
     fn problem(obstacles: Vec<Obstacle>, start: [f64; 3], goal: [f64; 3]) -> Problem {
-        Problem::new(
-            Scene {
-                workspace: Workspace {
-                    min: Point3::origin(),
-                    max: Point3::new(10.0, 10.0, 10.0),
-                },
-                obstacles,
-            },
-            Point3::from(start),
-            Point3::from(goal),
-            AgentParams::default(),
-            crate::plan::PlannerParams::default(),
-        )
-        .expect("valid problem")
+        Problem::in_paper_cube(obstacles, Point3::from(start), Point3::from(goal)).expect("valid")
     }
 
     #[test]

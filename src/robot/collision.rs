@@ -65,6 +65,18 @@ impl ArmShapes {
         }
     }
 
+    /// A per-link buffer for [`ArmShapes::clearances`].
+    pub fn scratch(robot: &Robot) -> Vec<ArmClearance> {
+        vec![
+            ArmClearance {
+                distance_m: PREDICTION_M,
+                link: 0,
+                nearest: Nearest::Floor,
+            };
+            robot.links.len()
+        ]
+    }
+
     /// Minimum clearance of every link at joint positions `q`, obstacles at time `t_s`, into
     /// `per_link` (one entry per link; links without shapes get `PREDICTION_M`). Returns the
     /// overall minimum. Allocation-free.
@@ -165,14 +177,7 @@ mod tests {
     fn a_sphere_touching_the_forearm_is_seen_by_the_forearm() {
         let r = Robot::bundled().expect("loads");
         let shapes = ArmShapes::new(&r);
-        let mut per_link = vec![
-            ArmClearance {
-                distance_m: 0.0,
-                link: 0,
-                nearest: Nearest::Floor
-            };
-            r.links.len()
-        ];
+        let mut per_link = ArmShapes::scratch(&r);
         // Arm straight up: the forearm capsule's axis is the line x = −0.05, z 0.72 … 0.995.
         let q = [0.0; 6];
         let forearm = r
@@ -196,14 +201,7 @@ mod tests {
     fn the_floor_counts_for_every_link_but_the_base() {
         let r = Robot::bundled().expect("loads");
         let shapes = ArmShapes::new(&r);
-        let mut per_link = vec![
-            ArmClearance {
-                distance_m: 0.0,
-                link: 0,
-                nearest: Nearest::Floor
-            };
-            r.links.len()
-        ];
+        let mut per_link = ArmShapes::scratch(&r);
         let c = shapes.clearances(&r, &[0.0; 6], &scene(vec![]), 0.0, &mut per_link);
         // Straight up, the lowest checked shape is the shoulder capsule (z 0.20 − r 0.12).
         assert!((c.distance_m - 0.08).abs() < 1e-9, "{c:?}");

@@ -38,18 +38,7 @@ fn no_planner_reports_a_colliding_success_on_a_random_suite() {
                 }
                 // Dynamic planners: each obstacle where it is when the point is reached,
                 // sampled densely along every segment.
-                Some(t) => {
-                    for i in 1..path.len() {
-                        for k in 0..=16 {
-                            let f = k as f64 / 16.0;
-                            let p = path[i - 1] + (path[i] - path[i - 1]) * f;
-                            let at = t[i - 1] + (t[i] - t[i - 1]) * f;
-                            for o in &scene.obstacles {
-                                min = min.min((p - o.center_at(at)).norm() - o.radius_m);
-                            }
-                        }
-                    }
-                }
+                Some(t) => min = crate::sampled_min_clearance(&scene, path, t, 0.0),
             }
             assert!(
                 min > 0.0,

@@ -6,6 +6,8 @@ use armplan::plan::dwa::{AgentState, Command, Dwa, DwaParams, dynamic_window};
 use armplan::plan::fuzzy;
 use armplan::plan::{AgentParams, Plan, PlanContext, PlanError, PlannerKind};
 use armplan::scenario::Scenario;
+
+use crate::sampled_min_clearance;
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
 
@@ -14,23 +16,6 @@ fn bundled(name: &str) -> Scenario {
         Some(Ok(s)) => s,
         other => panic!("{name}: {other:?}"),
     }
-}
-
-/// Smallest surface distance between a timed polyline and the (agent-inflated) obstacles,
-/// sampled densely in time — independent of the library's exact swept check.
-fn sampled_min_clearance(scene: &Scene, path: &[Point3<f64>], times: &[f64], extra: f64) -> f64 {
-    let mut min = f64::INFINITY;
-    for i in 1..path.len() {
-        for k in 0..=20 {
-            let s = k as f64 / 20.0;
-            let p = path[i - 1] + (path[i] - path[i - 1]) * s;
-            let t = times[i - 1] + (times[i] - times[i - 1]) * s;
-            for o in &scene.obstacles {
-                min = min.min((p - o.center_at(t)).norm() - o.radius_m - extra);
-            }
-        }
-    }
-    min
 }
 
 fn plan(s: &Scenario, planner: PlannerKind) -> Result<Plan, PlanError> {

@@ -78,7 +78,7 @@ fn warm_started_ik_follows_a_millimetre_line_without_jumps() {
 #[test]
 fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances() {
     use armplan::plan::{PlanContext, PlannerKind};
-    use armplan::robot::collision::{ArmClearance, ArmShapes, Nearest};
+    use armplan::robot::collision::{ArmShapes, Nearest};
     use armplan::robot::trajectory::{self, PathOptions};
     use armplan::scenario::Scenario;
 
@@ -113,14 +113,7 @@ fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances()
     // built so that the moving sphere reaches the tool above a tip that stays clear: only a
     // whole-arm check sees it (the re-planning that avoids it is still to come).
     let shapes = ArmShapes::new(&r);
-    let mut per_link = vec![
-        ArmClearance {
-            distance_m: 0.0,
-            link: 0,
-            nearest: Nearest::Floor
-        };
-        r.links.len()
-    ];
+    let mut per_link = ArmShapes::scratch(&r);
     let worst =
         jp.q.iter()
             .zip(&jp.t_s)
