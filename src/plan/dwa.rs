@@ -38,7 +38,7 @@ use nalgebra::{Point3, Vector3};
 
 use super::fuzzy::Weights;
 use super::problem::AgentParams;
-use crate::geometry::Scene;
+use crate::geometry::{Motion, Scene};
 use crate::validate::{self, FieldError};
 
 /// How predicted points see moving obstacles.
@@ -212,7 +212,7 @@ fn yaw_error(c: &Candidate, target: &Point3<f64>) -> f64 {
     let (s, co) = (c.end_yaw_sin_cos.0, c.end_yaw_sin_cos.1);
     if d.x == 0.0 && d.y == 0.0 {
         // Straight above or below: bearing yaw 0, as `bearing` has it.
-        return wrap(-c.end_yaw_rad).abs();
+        return wrap(-c.end_yaw_rad()).abs();
     }
     (co * d.y - s * d.x).abs().atan2(co * d.x + s * d.y)
 }
@@ -221,7 +221,7 @@ fn yaw_error(c: &Candidate, target: &Point3<f64>) -> f64 {
 fn pitch_error(c: &Candidate, target: &Point3<f64>) -> f64 {
     let d = target - c.end;
     let h = (d.x * d.x + d.y * d.y).sqrt();
-    let (s, co) = c.end_pitch_rad.sin_cos();
+    let (s, co) = c.end_pitch_sin_cos;
     (d.z * co - h * s).atan2(h * co + d.z * s).abs()
 }
 
@@ -322,10 +322,18 @@ pub struct Candidate {
     pub clearance_m: f64,
     pub admissible: bool,
     pub end: Point3<f64>,
-    pub end_yaw_rad: f64,
-    /// `(sin, cos)` of the end yaw.
+    /// `(sin, cos)` of the yaw at the end (see [`Candidate::end_yaw_rad`]).
     pub end_yaw_sin_cos: (f64, f64),
     pub end_pitch_rad: f64,
+    /// `(sin, cos)` of the pitch at the end.
+    pub end_pitch_sin_cos: (f64, f64),
+}
+
+impl Candidate {
+    /// Yaw at the end of the predicted trajectory.
+    pub fn end_yaw_rad(&self) -> f64 {
+        self.end_yaw_sin_cos.0.atan2(self.end_yaw_sin_cos.1)
+    }
 }
 
 /// The outcome of one control step.
@@ -354,8 +362,11 @@ pub struct Dwa {
     /// the horizon.
     gaps: Vec<f64>,
     moves: Vec<f64>,
-    /// Active obstacles that matter at the speed being sampled.
+    /// Active obstacles that matter at the speed being sampled, their centres at every
+    /// predicted step (`near_centres[k * nearby.len() + i]`) and their radii.
     nearby: Vec<usize>,
+    near_centres: Vec<Point3<f64>>,
+    near_radii: Vec<f64>,
     /// Per-candidate scratch: squared centre distance below which each active obstacle is
     /// nearer than the clearance found so far.
     thresholds: std::cell::RefCell<Vec<f64>>,
@@ -394,6 +405,8 @@ impl Dwa {
             gaps: Vec::with_capacity(n),
             moves: Vec::with_capacity(n),
             nearby: Vec::with_capacity(n),
+            near_centres: Vec::with_capacity(n * (horizon + 1)),
+            near_radii: Vec::with_capacity(n),
             thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
             terms: Vec::with_capacity(max_candidates),
@@ -442,6 +455,17 @@ impl Dwa {
                     self.nearby.push(a);
                 }
             }
+            // Their centres at every predicted step, contiguous, and their radii.
+            let n = self.active.len();
+            self.near_centres.clear();
+            for k in 0..=self.horizon {
+                let row = &self.centres[k * n..(k + 1) * n];
+                self.near_centres
+                    .extend(self.nearby.iter().map(|&a| row[a]));
+            }
+            self.near_radii.clear();
+            self.near_radii
+                .extend(self.nearby.iter().map(|&a| self.radii[a]));
             for r in window.r.samples(agent.rate_resolution_rad_s) {
                 let dyaw = (r * dt).sin_cos();
                 for q in window.q.samples(agent.rate_resolution_rad_s) {
@@ -497,7 +521,11 @@ impl Dwa {
                 ObstaclePrediction::None => t_s,
             };
             for &j in &self.active {
-                self.centres.push(self.scene.obstacles[j].center_at(t));
+                let centre = match &self.scene.obstacles[j].motion {
+                    Motion::Static { center } => *center,
+                    moving => moving.center_at(t),
+                };
+                self.centres.push(centre);
             }
         }
     }
@@ -512,7 +540,6 @@ impl Dwa {
         pitch_limit: f64,
     ) -> Candidate {
         let dt = self.agent.dt_s;
-        let n = self.active.len();
         let step = command.v_m_s * dt;
         let dpitch = command.q_rad_s * dt;
         let (mut sy, mut cy) = rotations.yaw;
@@ -529,10 +556,11 @@ impl Dwa {
         let relevant = self.dist_cap_m.max(braking);
         let mut thresholds = std::mem::take(&mut *self.thresholds.borrow_mut());
         thresholds.clear();
+        let m = self.near_radii.len();
         thresholds.extend(
-            self.nearby
+            self.near_radii
                 .iter()
-                .map(|&a| (relevant + self.radii[a]) * (relevant + self.radii[a])),
+                .map(|r| (relevant + r) * (relevant + r)),
         );
         for k in 1..=self.horizon {
             (cy, sy) = (cy * cos_dyaw - sy * sin_dyaw, sy * cos_dyaw + cy * sin_dyaw);
@@ -556,15 +584,14 @@ impl Dwa {
                 admissible = false;
                 break;
             }
-            let row = &self.centres[k * n..(k + 1) * n];
-            for (i, &a) in self.nearby.iter().enumerate() {
+            let row = &self.near_centres[k * m..(k + 1) * m];
+            for (i, c) in row.iter().enumerate() {
                 // Squared compare against the threshold; a square root only when this sphere
                 // is nearer than everything seen so far (rare).
-                let c = &row[a];
                 if (p - c).norm_squared() < thresholds[i] {
-                    clearance = (p - c).norm() - self.radii[a];
-                    for (t, &b) in thresholds.iter_mut().zip(&self.nearby) {
-                        let reach = (clearance + self.radii[b]).max(0.0);
+                    clearance = (p - c).norm() - self.near_radii[i];
+                    for (t, r) in thresholds.iter_mut().zip(&self.near_radii) {
+                        let reach = (clearance + r).max(0.0);
                         *t = reach * reach;
                     }
                 }
@@ -582,9 +609,9 @@ impl Dwa {
             clearance_m: clearance,
             admissible,
             end: p,
-            end_yaw_rad: wrap(sy.atan2(cy)),
             end_yaw_sin_cos: (sy, cy),
             end_pitch_rad: pitch,
+            end_pitch_sin_cos: (sp, cp),
         }
     }
 
