@@ -19,6 +19,7 @@
 
 pub mod collision;
 pub mod ik;
+pub mod timing;
 pub mod trajectory;
 
 use std::path::Path;

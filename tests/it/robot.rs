@@ -128,3 +128,57 @@ fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances()
     assert_eq!(r.links[worst.link].name, "tool");
     assert_eq!(worst.nearest, Nearest::Obstacle(2), "by the moving sphere");
 }
+
+#[test]
+fn a_static_arm_plan_is_timed_within_the_joint_limits_from_rest_to_rest() {
+    use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::robot::timing::{self, JointLimits};
+    use armplan::robot::trajectory::{self, PathOptions};
+    use armplan::scenario::Scenario;
+
+    let s = match Scenario::bundled("arm-paper") {
+        Some(Ok(s)) => s,
+        other => panic!("{other:?}"),
+    };
+    let plan = PlannerKind::Sds
+        .planner()
+        .plan(&s.problem, &mut PlanContext::default())
+        .expect("SDS path");
+    let r = Robot::bundled().expect("loads");
+    let down = r.tcp_pose(&HOME).rotation;
+    let start = Isometry3::from_parts(Translation3::from(s.problem.start.coords), down);
+    let q0 = r
+        .solve_ik(&start, &HOME, &IkOptions::default())
+        .expect("start")
+        .q;
+    let untimed = vec![0.0; plan.path.len()];
+    let jp =
+        trajectory::to_joint_path(&r, &plan.path, &untimed, &down, q0, &PathOptions::default())
+            .expect("joint path");
+    let limits = JointLimits {
+        velocity_rad_s: std::array::from_fn(|j| r.joints[j].velocity_rad_s),
+        acceleration_rad_s2: std::array::from_fn(|j| {
+            r.joints[j].acceleration_rad_s2.expect("side file")
+        }),
+    };
+    let t = timing::time_optimal(&jp.q, &limits).expect("timed");
+    assert_eq!(t[0], 0.0);
+    assert!(t.windows(2).all(|w| w[1] >= w[0]));
+    let (rv, ra) = timing::limit_ratios(&jp.q, &t, &limits);
+    assert!(
+        rv <= 1.0 + 1e-9 && ra <= 1.0 + 1e-9,
+        "velocity {rv}, acceleration {ra}"
+    );
+    assert!(
+        rv > 0.5 || ra > 0.5,
+        "as fast as the limits allow: {rv} {ra}"
+    );
+    let (v, _) = timing::finite_differences(&jp.q, &t);
+    let first = v.first().expect("segments");
+    assert!(
+        first
+            .iter()
+            .all(|x| x.abs() < 0.5 * limits.velocity_rad_s[0]),
+        "starts gently from rest"
+    );
+}

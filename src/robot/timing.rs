@@ -1,0 +1,286 @@
+//! Time parameterisation of a joint path within the joint velocity and acceleration limits,
+//! starting and ending at rest — as fast as the limits allow along the path (the target for
+//! static, SDS-only plans).
+//!
+//! The path is the polyline through the joint samples, parameterised by its cumulative joint-space
+//! length `s`. At each sample the path tangent `q′` and curvature `q″` are finite differences;
+//! with `b = ṡ²` the limits read `|q′ⱼ| √b ≤ vⱼ` and `|q′ⱼ s̈ + q″ⱼ b| ≤ aⱼ`, and `s̈` between two
+//! samples is `(b₊ − b)/(2 Δs)`. The classic forward–backward pass (as in TOPP by numerical
+//! integration) then finds the largest admissible `b` at every sample: forward, the most each
+//! step may accelerate; backward, the most it may need to brake. Times follow from
+//! `Δt = 2 Δs / (√b + √b₊)`. The finite-difference velocities and accelerations of the result
+//! ([`limit_ratios`]) are then brought within the limits exactly by a uniform stretch (a few
+//! per cent on curved paths, none on straight ones).
+//!
+//! Allocation: one vector per pass, proportional to the samples. No iteration cap is needed:
+//! each pass is one sweep.
+
+use super::DOF;
+
+/// Joint limits for timing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointLimits {
+    pub velocity_rad_s: [f64; DOF],
+    pub acceleration_rad_s2: [f64; DOF],
+}
+
+/// Why a path could not be timed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TimingError {
+    #[error("joint {joint}: limit must be finite and > 0, got {value}")]
+    BadLimit { joint: usize, value: f64 },
+}
+
+/// Times (s, from 0) at which each sample of `q` is reached, as fast as `limits` allow, at
+/// rest at both ends. Repeated samples get the same time.
+///
+/// # Errors
+/// [`TimingError::BadLimit`] for a non-positive or non-finite limit.
+pub fn time_optimal(q: &[[f64; DOF]], limits: &JointLimits) -> Result<Vec<f64>, TimingError> {
+    for j in 0..DOF {
+        for value in [limits.velocity_rad_s[j], limits.acceleration_rad_s2[j]] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(TimingError::BadLimit { joint: j, value });
+            }
+        }
+    }
+    let n = q.len();
+    if n < 2 {
+        return Ok(vec![0.0; n]);
+    }
+    // Arc length between samples (Euclidean in joint space).
+    let ds: Vec<f64> = q
+        .windows(2)
+        .map(|w| {
+            (0..DOF)
+                .map(|j| (w[1][j] - w[0][j]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .collect();
+    // Tangent and curvature at each sample (one-sided at the ends).
+    let tangent = |k: usize| -> [f64; DOF] {
+        let (a, b) = (k.saturating_sub(1), (k + 1).min(n - 1));
+        let len: f64 = ds[a.min(n - 2)..b.min(n - 1)]
+            .iter()
+            .sum::<f64>()
+            .max(f64::MIN_POSITIVE);
+        std::array::from_fn(|j| (q[b][j] - q[a][j]) / len)
+    };
+    let curvature = |k: usize| -> [f64; DOF] {
+        if k == 0 || k == n - 1 || ds[k - 1] == 0.0 || ds[k] == 0.0 {
+            return [0.0; DOF];
+        }
+        let (h0, h1) = (ds[k - 1], ds[k]);
+        std::array::from_fn(|j| {
+            2.0 * ((q[k + 1][j] - q[k][j]) / h1 - (q[k][j] - q[k - 1][j]) / h0) / (h0 + h1)
+        })
+    };
+    let tangents: Vec<[f64; DOF]> = (0..n).map(tangent).collect();
+    let curvatures: Vec<[f64; DOF]> = (0..n).map(curvature).collect();
+
+    // The velocity limit curve: b ≤ (vⱼ / |dⱼ|)² for the directions d of both adjacent
+    // segments (so that the speed on every segment, the mean of its end speeds, keeps every
+    // joint within its limit) and, from |q″ⱼ b| ≤ aⱼ, b ≤ aⱼ / |q″ⱼ|.
+    let direction = |i: usize, j: usize| {
+        if ds[i] > 0.0 {
+            ((q[i + 1][j] - q[i][j]) / ds[i]).abs()
+        } else {
+            0.0
+        }
+    };
+    let mut b: Vec<f64> = (0..n)
+        .map(|k| {
+            let mut m = f64::INFINITY;
+            for j in 0..DOF {
+                let mut t = tangents[k][j].abs();
+                if k > 0 {
+                    t = t.max(direction(k - 1, j));
+                }
+                if k < n - 1 {
+                    t = t.max(direction(k, j));
+                }
+                let c = curvatures[k][j].abs();
+                if t > 0.0 {
+                    m = m.min((limits.velocity_rad_s[j] / t).powi(2));
+                }
+                if c > 0.0 {
+                    m = m.min(limits.acceleration_rad_s2[j] / c);
+                }
+            }
+            m
+        })
+        .collect();
+    b[0] = 0.0;
+    b[n - 1] = 0.0;
+    // Largest |s̈| at sample k for the given b (sign: +1 accelerate, −1 brake).
+    let accel = |k: usize, bk: f64, sign: f64| -> f64 {
+        let mut m = f64::INFINITY;
+        for j in 0..DOF {
+            let (t, c) = (tangents[k][j], curvatures[k][j]);
+            if t.abs() < 1e-12 {
+                continue;
+            }
+            // |t s̈ + c b| ≤ a  ⇒  s̈ within [(-a − c b)/t, (a − c b)/t] (ordered by sign of t).
+            let a = limits.acceleration_rad_s2[j];
+            let (lo, hi) = {
+                let x = (-a - c * bk) / t;
+                let y = (a - c * bk) / t;
+                (x.min(y), x.max(y))
+            };
+            m = m.min(if sign > 0.0 { hi } else { -lo });
+        }
+        m.max(0.0)
+    };
+    for k in 0..n - 1 {
+        let limit = b[k] + 2.0 * ds[k] * accel(k, b[k], 1.0);
+        if b[k + 1] > limit {
+            b[k + 1] = limit;
+        }
+    }
+    for k in (1..n).rev() {
+        let limit = b[k] + 2.0 * ds[k - 1] * accel(k, b[k], -1.0);
+        if b[k - 1] > limit {
+            b[k - 1] = limit;
+        }
+    }
+    let mut t = vec![0.0; n];
+    for k in 1..n {
+        let v = b[k - 1].max(0.0).sqrt() + b[k].max(0.0).sqrt();
+        t[k] = t[k - 1]
+            + if ds[k - 1] == 0.0 {
+                0.0
+            } else {
+                2.0 * ds[k - 1] / v.max(1e-300)
+            };
+    }
+    // The model's tangents and curvatures are estimates: stretch uniformly by exactly what
+    // brings the finite-difference velocities and accelerations (what a controller replaying
+    // the samples sees) within the limits. Scaling time by k divides velocities by k and
+    // accelerations by k².
+    let (rv, ra) = limit_ratios(q, &t, limits);
+    let k = rv.max(ra.sqrt()).max(1.0);
+    if k > 1.0 {
+        for x in &mut t {
+            *x *= k * (1.0 + 1e-12);
+        }
+    }
+    Ok(t)
+}
+
+/// Finite-difference joint velocities (per segment) and accelerations (per interior sample,
+/// from the neighbouring segment velocities; the first and last from rest) of the timed samples
+/// `q` at times `t`. Samples sharing a time are skipped.
+pub fn finite_differences(q: &[[f64; DOF]], t: &[f64]) -> (Vec<[f64; DOF]>, Vec<[f64; DOF]>) {
+    let mut v = Vec::with_capacity(q.len());
+    let mut mid = Vec::with_capacity(q.len());
+    for (w, tt) in q.windows(2).zip(t.windows(2)) {
+        let dt = tt[1] - tt[0];
+        if dt <= 0.0 {
+            continue;
+        }
+        v.push(std::array::from_fn(|j| (w[1][j] - w[0][j]) / dt));
+        mid.push(0.5 * (tt[0] + tt[1]));
+    }
+    let mut a = Vec::with_capacity(v.len() + 1);
+    let zero = [0.0; DOF];
+    let t_end = t.last().copied().unwrap_or(0.0);
+    for k in 0..=v.len() {
+        let (v0, t0) = if k == 0 {
+            (&zero, t.first().copied().unwrap_or(0.0))
+        } else {
+            (&v[k - 1], mid[k - 1])
+        };
+        let (v1, t1) = if k == v.len() {
+            (&zero, t_end)
+        } else {
+            (&v[k], mid[k])
+        };
+        let dt = t1 - t0;
+        a.push(if dt > 0.0 {
+            std::array::from_fn(|j| (v1[j] - v0[j]) / dt)
+        } else {
+            [0.0; DOF]
+        });
+    }
+    (v, a)
+}
+
+/// The largest ratio of finite-difference joint velocity and acceleration to the limits
+/// (≤ 1 means within them).
+pub fn limit_ratios(q: &[[f64; DOF]], t: &[f64], limits: &JointLimits) -> (f64, f64) {
+    let (v, a) = finite_differences(q, t);
+    let ratio = |xs: &[[f64; DOF]], l: &[f64; DOF]| {
+        xs.iter()
+            .flat_map(|x| (0..DOF).map(move |j| x[j].abs() / l[j]))
+            .fold(0.0, f64::max)
+    };
+    (
+        ratio(&v, &limits.velocity_rad_s),
+        ratio(&a, &limits.acceleration_rad_s2),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn limits() -> JointLimits {
+        JointLimits {
+            velocity_rad_s: [1.0, 2.0, 1.0, 3.0, 3.0, 4.0],
+            acceleration_rad_s2: [2.0, 4.0, 2.0, 6.0, 6.0, 8.0],
+        }
+    }
+
+    #[test]
+    fn a_straight_joint_move_is_a_bang_bang_profile_within_the_limits() {
+        // J1 moves 2 rad in 200 samples: with v 1 rad/s and a 2 rad/s², the optimum is
+        // 0.5 s accelerating, 1.5 s cruising, 0.5 s braking = 2.5 s.
+        let q: Vec<[f64; DOF]> = (0..=200)
+            .map(|k| {
+                let mut x = [0.0; DOF];
+                x[0] = 2.0 * k as f64 / 200.0;
+                x
+            })
+            .collect();
+        let t = time_optimal(&q, &limits()).expect("times");
+        let total = t[t.len() - 1];
+        assert!((total - 2.5).abs() < 0.02, "{total}");
+        let (v, a) = limit_ratios(&q, &t, &limits());
+        assert!(v <= 1.0 + 1e-9 && a <= 1.0 + 1e-9, "{v} {a}");
+        assert!(v > 0.99, "reaches the velocity limit");
+    }
+
+    #[test]
+    fn a_curved_path_respects_every_joint() {
+        let q: Vec<[f64; DOF]> = (0..=300)
+            .map(|k| {
+                let s = k as f64 / 300.0 * std::f64::consts::PI;
+                [
+                    s.sin(),
+                    0.5 * s,
+                    (2.0 * s).cos() - 1.0,
+                    0.2 * s,
+                    -0.3 * s.sin(),
+                    s,
+                ]
+            })
+            .collect();
+        let t = time_optimal(&q, &limits()).expect("times");
+        assert!(t.windows(2).all(|w| w[1] > w[0]));
+        let (v, a) = limit_ratios(&q, &t, &limits());
+        assert!(v <= 1.0 + 1e-9, "velocity {v}");
+        assert!(a <= 1.0 + 1e-9, "acceleration {a}");
+        assert!(v > 0.9 || a > 0.9, "some limit is active: {v} {a}");
+        assert!(
+            time_optimal(
+                &q,
+                &JointLimits {
+                    velocity_rad_s: [0.0; DOF],
+                    ..limits()
+                }
+            )
+            .is_err()
+        );
+    }
+}
