@@ -15,7 +15,98 @@
 //! Allocation: one vector per pass, proportional to the samples. No iteration cap is needed:
 //! each pass is one sweep.
 
+use nalgebra::Point3;
+use serde::Serialize;
+
 use super::DOF;
+
+/// A timed joint trajectory: positions, velocities and accelerations per point (in chain
+/// order), the TCP position and the whole-arm clearance at each point's time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointTrajectory {
+    pub joint_names: Vec<String>,
+    pub t_s: Vec<f64>,
+    pub positions_rad: Vec<[f64; DOF]>,
+    pub velocities_rad_s: Vec<[f64; DOF]>,
+    pub accelerations_rad_s2: Vec<[f64; DOF]>,
+    pub tcp_m: Vec<Point3<f64>>,
+    /// Whole-arm clearance (m) at each point; infinite when nothing is in reach.
+    pub clearance_m: Vec<f64>,
+}
+
+/// One point of the JSON form (`points` of the report).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrajectoryPoint {
+    pub t_s: f64,
+    pub positions_rad: [f64; DOF],
+    pub velocities_rad_s: [f64; DOF],
+    pub accelerations_rad_s2: [f64; DOF],
+}
+
+impl JointTrajectory {
+    /// Velocities and accelerations from the samples: the velocity at a point is the mean of
+    /// the adjacent segment velocities (0 at both ends: at rest), the acceleration the change of
+    /// velocity over the time between the neighbouring points.
+    pub fn from_samples(
+        joint_names: Vec<String>,
+        q: &[[f64; DOF]],
+        t: &[f64],
+        tcp_m: Vec<Point3<f64>>,
+        clearance_m: Vec<f64>,
+    ) -> Self {
+        let n = q.len();
+        let segment = |k: usize| -> [f64; DOF] {
+            let dt = t[k + 1] - t[k];
+            if dt > 0.0 {
+                std::array::from_fn(|j| (q[k + 1][j] - q[k][j]) / dt)
+            } else {
+                [0.0; DOF]
+            }
+        };
+        let velocities: Vec<[f64; DOF]> = (0..n)
+            .map(|k| {
+                if k == 0 || k + 1 >= n {
+                    [0.0; DOF]
+                } else {
+                    let (a, b) = (segment(k - 1), segment(k));
+                    std::array::from_fn(|j| 0.5 * (a[j] + b[j]))
+                }
+            })
+            .collect();
+        let accelerations = (0..n)
+            .map(|k| {
+                let (lo, hi) = (k.saturating_sub(1), (k + 1).min(n.saturating_sub(1)));
+                let dt = t[hi] - t[lo];
+                if dt > 0.0 {
+                    std::array::from_fn(|j| (velocities[hi][j] - velocities[lo][j]) / dt)
+                } else {
+                    [0.0; DOF]
+                }
+            })
+            .collect();
+        Self {
+            joint_names,
+            t_s: t.to_vec(),
+            positions_rad: q.to_vec(),
+            velocities_rad_s: velocities,
+            accelerations_rad_s2: accelerations,
+            tcp_m,
+            clearance_m,
+        }
+    }
+
+    /// The points in the report's JSON form.
+    pub fn points(&self) -> Vec<TrajectoryPoint> {
+        (0..self.t_s.len())
+            .map(|k| TrajectoryPoint {
+                t_s: self.t_s[k],
+                positions_rad: self.positions_rad[k],
+                velocities_rad_s: self.velocities_rad_s[k],
+                accelerations_rad_s2: self.accelerations_rad_s2[k],
+            })
+            .collect()
+    }
+}
 
 /// Joint limits for timing.
 #[derive(Debug, Clone, Copy, PartialEq)]
