@@ -42,6 +42,9 @@ enum Command {
         /// Wall-clock budget for planning, in milliseconds.
         #[arg(long, value_name = "MS")]
         time_budget_ms: Option<u64>,
+        /// Arm scenarios: write the joint trajectory as CSV to PATH.
+        #[arg(long, value_name = "PATH")]
+        csv: Option<PathBuf>,
     },
     /// List the bundled scenarios.
     Scenarios,
@@ -128,8 +131,15 @@ fn execute(command: Command) -> Result<ExitCode> {
             seed,
             json,
             time_budget_ms,
+            csv,
         } => {
             let scenario = Scenario::resolve(&scenario)?;
+            if csv.is_some() && scenario.robot.is_none() {
+                anyhow::bail!(
+                    "--csv needs an arm scenario (with `robot = ...`); `{}` has no robot",
+                    scenario.name
+                );
+            }
             let planner = match planner {
                 Some(name) => name.parse::<PlannerKind>()?,
                 None => scenario.planner,
@@ -153,6 +163,17 @@ fn execute(command: Command) -> Result<ExitCode> {
                     std::fs::write(&path, text + "\n")
                         .with_context(|| format!("cannot write the JSON report to {target}"))?;
                 }
+            }
+            if let (Some(path), Ok(done)) = (&csv, run.outcome())
+                && let Some(arm) = &done.arm
+            {
+                let mut file = std::io::BufWriter::new(
+                    std::fs::File::create(path)
+                        .with_context(|| format!("cannot create {}", path.display()))?,
+                );
+                armplan::export::csv::write(&arm.trajectory, &mut file)
+                    .and_then(|()| file.flush())
+                    .with_context(|| format!("cannot write {}", path.display()))?;
             }
             Ok(if run.result.is_ok() {
                 ExitCode::SUCCESS
@@ -384,6 +405,15 @@ fn summary(run: &Run) -> String {
                 }
             );
             s += &format!("  path length     {:.3} {u}\n", m.path_length_m * k);
+            if let Some(arm) = &done.arm {
+                s += &format!(
+                    "  arm clearance   {:.1} mm ({}), {} trajectory points over {:.2} s\n",
+                    arm.min_clearance.distance_m * 1e3,
+                    run.robot_link_name(arm.min_clearance.link).unwrap_or("?"),
+                    arm.trajectory.t_s.len(),
+                    arm.trajectory.t_s.last().copied().unwrap_or(0.0)
+                );
+            }
             match m.min_clearance.obstacle {
                 Some(j) => {
                     s += &format!(

@@ -128,6 +128,7 @@ pub fn scene(suite: &RandomSuite, i: usize) -> Scenario {
                 planner: PlannerKind::DEFAULT,
                 expectations: Vec::new(),
                 source: format!("random:{}:{i}", suite.seed),
+                robot: None,
             };
         }
     }

@@ -36,6 +36,13 @@ pub struct Step {
     pub admissible: usize,
 }
 
+/// An arm plan's joint trajectory in the report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct JointTrajectoryReport {
+    pub joint_names: Vec<String>,
+    pub points: Vec<crate::robot::timing::TrajectoryPoint>,
+}
+
 /// The report. `None` fields are written as `null`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Report {
@@ -69,6 +76,11 @@ pub struct Report {
     pub global_iterations: Option<usize>,
     /// Local planners: one entry per control step.
     pub steps: Vec<Step>,
+    /// Arm scenarios: the smallest whole-arm clearance (mm) and the link it is on.
+    pub min_arm_clearance_mm: Option<f64>,
+    pub min_arm_clearance_link: Option<String>,
+    /// Arm scenarios: the timed joint trajectory.
+    pub joint_trajectory: Option<JointTrajectoryReport>,
 }
 
 impl Report {
@@ -99,6 +111,9 @@ impl Report {
             global_path: Vec::new(),
             global_iterations: None,
             steps: Vec::new(),
+            min_arm_clearance_mm: None,
+            min_arm_clearance_link: None,
+            joint_trajectory: None,
         };
         let mut report = match &run.result {
             Err(e) => Report {
@@ -118,6 +133,16 @@ impl Report {
                 ..base
             },
         };
+        if let Some(arm) = run.outcome().ok().and_then(|d| d.arm.as_ref()) {
+            report.min_arm_clearance_mm = Some(arm.min_clearance.distance_m * 1e3);
+            report.min_arm_clearance_link = run
+                .robot_link_name(arm.min_clearance.link)
+                .map(str::to_owned);
+            report.joint_trajectory = Some(JointTrajectoryReport {
+                joint_names: arm.trajectory.joint_names.clone(),
+                points: arm.trajectory.points(),
+            });
+        }
         // A failed local run still shows what it executed (path and steps up to the failure).
         if let Some(plan) = run
             .outcome()

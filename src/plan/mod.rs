@@ -150,6 +150,8 @@ pub enum PlanError {
     SampleCap { samples: usize },
     #[error("the goal was not reached within the step cap ({steps} steps)")]
     StepCap { steps: usize },
+    #[error("arm: {0}")]
+    Arm(crate::robot::arm::ArmError),
     #[error("timed out after {after_ms:.1} ms")]
     TimedOut { after_ms: f64 },
     #[error("cancelled")]
@@ -180,6 +182,7 @@ impl PlanError {
             | PlanError::StepCap { .. } => "PLANNING_FAILED",
             PlanError::TimedOut { .. } => "TIMED_OUT",
             PlanError::Cancelled => "CANCELLED",
+            PlanError::Arm(e) => e.code(),
         }
     }
 
@@ -199,6 +202,7 @@ impl PlanError {
             PlanError::StepCap { .. } => "STEP_CAP",
             PlanError::TimedOut { .. } => "TIMED_OUT",
             PlanError::Cancelled => "CANCELLED",
+            PlanError::Arm(e) => e.reason(),
         }
     }
 }

@@ -17,6 +17,7 @@
 //! the tests; armplan's own chain is what the planners call (k mutates through locks and
 //! allocates).
 
+pub mod arm;
 pub mod collision;
 pub mod ik;
 pub mod timing;

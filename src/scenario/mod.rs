@@ -66,6 +66,9 @@ pub struct Scenario {
     pub expectations: Vec<(PlannerKind, Expectation)>,
     /// Where it came from (file path or `bundled:<name>`).
     pub source: String,
+    /// The arm whose TCP the problem is for (`robot = "bundled"` or a URDF path relative to the
+    /// file); `None` for point-agent scenes.
+    pub robot: Option<std::sync::Arc<crate::robot::Robot>>,
 }
 
 /// Why a scenario could not be loaded.

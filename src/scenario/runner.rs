@@ -5,12 +5,15 @@ use std::time::{Duration, Instant};
 use super::{Scenario, Units};
 use crate::plan::metrics::{self, Metrics};
 use crate::plan::{Plan, PlanContext, PlanError, PlannerKind};
+use crate::robot::arm::{self, ArmPlan};
 
-/// A plan that passed the safety gate, with its metrics.
+/// A plan that passed the safety gate, with its metrics (and, for an arm scenario, the arm
+/// plan that passed the whole-arm check).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Done {
     pub plan: Plan,
     pub metrics: Metrics,
+    pub arm: Option<ArmPlan>,
 }
 
 /// One run of one planner on one scenario.
@@ -23,6 +26,8 @@ pub struct Run {
     pub result: Result<Done, PlanError>,
     /// On failure, what the planner had done (never counted as a plan).
     pub partial: Option<Box<Plan>>,
+    /// The arm of an arm scenario.
+    pub robot: Option<std::sync::Arc<crate::robot::Robot>>,
     /// Wall-clock planning time (planner plus safety gate).
     pub plan_time: Duration,
 }
@@ -31,11 +36,21 @@ impl Run {
     pub fn outcome(&self) -> Result<&Done, &PlanError> {
         self.result.as_ref()
     }
+
+    /// Name of link `link` of the run's robot.
+    pub fn robot_link_name(&self, link: usize) -> Option<&str> {
+        self.robot
+            .as_ref()
+            .and_then(|r| r.links.get(link))
+            .map(|l| l.name.as_str())
+    }
 }
 
 /// Plans `scenario` with `planner` in `ctx`, then checks the plan independently of the planner:
 /// a path whose exact minimum clearance (agent-inflated obstacles, each at the time the point is
-/// reached) is not positive becomes [`PlanError::Unsafe`], never a success.
+/// reached) is not positive becomes [`PlanError::Unsafe`], never a success. For an arm scenario
+/// the TCP plan then becomes a timed joint trajectory checked link by link
+/// ([`arm::arm_plan`]); its failure is the run's.
 pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> Run {
     let started = Instant::now();
     let result = planner
@@ -52,6 +67,7 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
         } else {
             None
         },
+        robot: scenario.robot.clone(),
         result,
         plan_time: started.elapsed(),
     }
@@ -73,5 +89,11 @@ fn gate(scenario: &Scenario, plan: Plan) -> Result<Done, PlanError> {
     if !ends_at_goal {
         return Err(PlanError::GoalNotReached);
     }
-    Ok(Done { plan, metrics })
+    let arm = match &scenario.robot {
+        Some(robot) => {
+            Some(arm::arm_plan(robot, &scenario.problem.scene, &plan).map_err(PlanError::Arm)?)
+        }
+        None => None,
+    };
+    Ok(Done { plan, metrics, arm })
 }

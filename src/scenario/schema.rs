@@ -52,6 +52,8 @@ pub(super) struct RawScenario {
     units: Units,
     #[serde(default)]
     planner: Option<String>,
+    #[serde(default)]
+    robot: Option<String>,
     start: [f64; 3],
     goal: [f64; 3],
     workspace: RawWorkspace,
@@ -252,7 +254,35 @@ impl RawScenario {
             expectations.push((kind, e));
         }
         expectations.sort_by_key(|(k, _)| *k);
+        let robot = match self.robot.as_deref() {
+            None => None,
+            Some("bundled" | "melfa-rv4fl") => Some(std::sync::Arc::new(
+                crate::robot::Robot::bundled()
+                    .map_err(|e| FieldError::new("robot", e.to_string()))?,
+            )),
+            Some(path) => {
+                let base = std::path::Path::new(file)
+                    .parent()
+                    .unwrap_or(std::path::Path::new("."));
+                let robot = crate::robot::Robot::load(&base.join(path))
+                    .map_err(|e| FieldError::new("robot", e.to_string()))?;
+                Some(std::sync::Arc::new(robot))
+            }
+        };
+        if let Some(r) = &robot
+            && (problem.agent.radius_m - r.tool_radius_m).abs() > 1e-12
+        {
+            return Err(FieldError::new(
+                "agent.radius",
+                format!(
+                    "must be the robot's tool radius ({} {}) for an arm scenario",
+                    r.tool_radius_m / k,
+                    self.units.symbol()
+                ),
+            ));
+        }
         Ok(Scenario {
+            robot,
             name: self.name,
             description: self.description,
             units: self.units,

@@ -118,23 +118,98 @@ fn a_failed_local_run_reports_its_reason_and_what_it_executed() {
 }
 
 #[test]
-fn run_writes_the_json_report_to_a_file_in_the_scenario_units() {
+fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("arm.json");
+    let csv = dir.path().join("arm.csv");
     let o = armplan(&[
         "run",
         "arm-paper",
+        "--planner",
+        "sds",
         "--json",
         out.to_str().expect("utf-8 path"),
+        "--csv",
+        csv.to_str().expect("utf-8 path"),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains("mm"), "summary in mm: {}", stdout(&o));
+    assert!(stdout(&o).contains("arm clearance"), "{}", stdout(&o));
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(&out).expect("report written"))
             .expect("JSON");
     assert_eq!(report["units"], "mm");
     assert_eq!(report["path"][0], serde_json::json!([110.0, -155.0, 230.0]));
     assert!(report["path_length"].as_f64().expect("length") > 400.0);
+    assert!(
+        report["min_arm_clearance_mm"]
+            .as_f64()
+            .expect("arm clearance")
+            > 0.0
+    );
+    let jt = &report["joint_trajectory"];
+    assert_eq!(
+        jt["joint_names"],
+        serde_json::json!(["J1", "J2", "J3", "J4", "J5", "J6"])
+    );
+    let points = jt["points"].as_array().expect("points");
+    assert!(points.len() > 10);
+    for key in [
+        "t_s",
+        "positions_rad",
+        "velocities_rad_s",
+        "accelerations_rad_s2",
+    ] {
+        assert!(!points[0][key].is_null(), "{key}");
+    }
+    // The CSV: the documented header, one row per point, within the joint limits.
+    let text = std::fs::read_to_string(&csv).expect("CSV written");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    assert_eq!(header[0], "t_s");
+    assert_eq!(header[1], "J1_rad");
+    assert_eq!(header[7], "J1_rad_s");
+    assert_eq!(&header[13..], ["x_mm", "y_mm", "z_mm", "clearance_mm"]);
+    let robot = armplan::robot::Robot::bundled().expect("robot");
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| {
+            l.split(',')
+                .map(|x| x.parse::<f64>().expect("number"))
+                .collect()
+        })
+        .collect();
+    assert_eq!(rows.len(), points.len());
+    for row in &rows {
+        for (j, joint) in robot.joints.iter().enumerate() {
+            assert!(joint.contains(row[1 + j]), "{} out of limits", joint.name);
+            assert!(
+                row[7 + j].abs() <= joint.velocity_rad_s * (1.0 + 1e-9),
+                "{} too fast",
+                joint.name
+            );
+        }
+        assert!(row[16] > 0.0, "whole-arm clearance at every row");
+    }
+    assert!((rows[0][13] - 110.0).abs() < 1e-6 && (rows[0][14] + 155.0).abs() < 1e-6);
+}
+
+#[test]
+fn an_arm_collision_is_a_named_failure_and_csv_needs_a_robot() {
+    let o = armplan(&["run", "arm-paper", "--json", "-"]);
+    assert_eq!(o.status.code(), Some(1));
+    let r: Value = serde_json::from_str(&stdout(&o)).expect("JSON");
+    assert_eq!(r["failure"]["reason"], "ARM_COLLISION");
+    let message = r["failure"]["message"].as_str().expect("message");
+    assert!(
+        message.contains("link tool") && message.contains("obstacle 2"),
+        "{message}"
+    );
+    let o = armplan(&["run", "paper-dynamic", "--csv", "/tmp/never.csv"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("--csv needs an arm scenario"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
