@@ -73,6 +73,7 @@ pub fn scene(suite: &RandomSuite, i: usize) -> Scenario {
                     Motion::Static { center }
                 };
                 Obstacle {
+                    axis_m: nalgebra::Vector3::zeros(),
                     radius_m: RADIUS_M,
                     motion,
                 }

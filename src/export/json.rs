@@ -79,6 +79,8 @@ pub struct Report {
     /// Arm scenarios: the smallest whole-arm clearance (mm) and the link it is on.
     pub min_arm_clearance_mm: Option<f64>,
     pub min_arm_clearance_link: Option<String>,
+    /// Arm scenarios: whether the TCP plan was redone with the links taken into account.
+    pub arm_replanned: Option<bool>,
     /// Arm scenarios: the timed joint trajectory.
     pub joint_trajectory: Option<JointTrajectoryReport>,
 }
@@ -113,6 +115,7 @@ impl Report {
             steps: Vec::new(),
             min_arm_clearance_mm: None,
             min_arm_clearance_link: None,
+            arm_replanned: None,
             joint_trajectory: None,
         };
         let mut report = match &run.result {
@@ -138,6 +141,7 @@ impl Report {
             report.min_arm_clearance_link = run
                 .robot_link_name(arm.min_clearance.link)
                 .map(str::to_owned);
+            report.arm_replanned = Some(arm.replanned);
             report.joint_trajectory = Some(JointTrajectoryReport {
                 joint_names: arm.trajectory.joint_names.clone(),
                 points: arm.trajectory.points(),

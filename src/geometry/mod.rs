@@ -33,23 +33,33 @@ impl Workspace {
     }
 }
 
-/// A sphere obstacle: its radius and how its centre moves.
+/// An obstacle: a sphere of `radius_m` about its moving centre, or, with a non-zero `axis_m`,
+/// a capsule (the segment from the centre to centre + `axis_m`, swept by the radius) that moves
+/// with it. Scenario files give spheres; capsules are what a sphere becomes for the TCP of an
+/// arm whose tool hangs below its wrist ([`crate::robot::arm`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Obstacle {
     pub radius_m: f64,
     pub motion: Motion,
+    pub axis_m: Vector3<f64>,
 }
 
 impl Obstacle {
     /// A sphere that never moves.
     pub fn fixed(center: Point3<f64>, radius_m: f64) -> Self {
+        Self::sphere(radius_m, Motion::Static { center })
+    }
+
+    /// A sphere moving as `motion` says.
+    pub fn sphere(radius_m: f64, motion: Motion) -> Self {
         Self {
             radius_m,
-            motion: Motion::Static { center },
+            motion,
+            axis_m: Vector3::zeros(),
         }
     }
 
-    /// Centre at time `t_s`.
+    /// Centre at time `t_s` (for a capsule, the end the axis starts from).
     pub fn center_at(&self, t_s: f64) -> Point3<f64> {
         self.motion.center_at(t_s)
     }
@@ -58,9 +68,30 @@ impl Obstacle {
         matches!(self.motion, Motion::Static { .. })
     }
 
-    /// Signed distance from `p` to this sphere's surface at time `t_s`.
+    /// The point of the obstacle's core (centre, or axis segment) nearest to `p` at time `t_s`.
+    pub fn core_point_nearest(&self, p: &Point3<f64>, t_s: f64) -> Point3<f64> {
+        let c = self.center_at(t_s);
+        let len_sq = self.axis_m.norm_squared();
+        if len_sq == 0.0 {
+            return c;
+        }
+        let s = ((p - c).dot(&self.axis_m) / len_sq).clamp(0.0, 1.0);
+        c + self.axis_m * s
+    }
+
+    /// Signed distance from `p` to this obstacle's surface at time `t_s`.
     pub fn clearance_at(&self, p: &Point3<f64>, t_s: f64) -> f64 {
-        (p - self.center_at(t_s)).norm() - self.radius_m
+        (p - self.core_point_nearest(p, t_s)).norm() - self.radius_m
+    }
+
+    /// Distance from the segment `a`–`b` to the obstacle's core at time `t_s`.
+    fn core_distance_to_segment(&self, a: &Point3<f64>, b: &Point3<f64>, t_s: f64) -> f64 {
+        let c = self.center_at(t_s);
+        if self.axis_m == Vector3::zeros() {
+            point_segment_distance(&c, a, b)
+        } else {
+            segment_segment_distance(a, b, &c, &(c + self.axis_m))
+        }
     }
 }
 
@@ -105,7 +136,7 @@ impl Scene {
                 .iter()
                 .map(|o| Obstacle {
                     radius_m: o.radius_m + extra_m,
-                    motion: o.motion.clone(),
+                    ..o.clone()
                 })
                 .collect(),
         }
@@ -118,7 +149,12 @@ impl Scene {
             obstacles: self
                 .obstacles
                 .iter()
-                .map(|o| Obstacle::fixed(o.center_at(t_s), o.radius_m))
+                .map(|o| Obstacle {
+                    motion: Motion::Static {
+                        center: o.center_at(t_s),
+                    },
+                    ..o.clone()
+                })
                 .collect(),
         }
     }
@@ -142,8 +178,7 @@ impl Scene {
     pub fn segment_clearance(&self, a: &Point3<f64>, b: &Point3<f64>, t_s: f64) -> Clearance {
         let mut best = Clearance::NONE;
         for (j, o) in self.obstacles.iter().enumerate() {
-            let c = o.center_at(t_s);
-            best.keep_min(point_segment_distance(&c, a, b) - o.radius_m, j);
+            best.keep_min(o.core_distance_to_segment(a, b, t_s) - o.radius_m, j);
         }
         best
     }
@@ -174,7 +209,10 @@ impl Scene {
                 // distance between the agent's segment and the track is a lower bound of the
                 // true closest approach (conservative, never optimistic).
                 if let Motion::Shuttle { from, to, .. } = &o.motion {
-                    best.keep_min(segment_segment_distance(a, b, from, to) - o.radius_m, j);
+                    // The capsule's core sweeps the parallelogram of its track and axis; its
+                    // distance is bounded below by the track's minus the axis length.
+                    let d = segment_segment_distance(a, b, from, to) - o.axis_m.norm();
+                    best.keep_min(d - o.radius_m, j);
                     continue;
                 }
             }
@@ -189,7 +227,18 @@ impl Scene {
                 let p1 = a + velocity * (t1 - t_a_s);
                 let rel0 = p0 - o.center_at(t0);
                 let rel1 = p1 - o.center_at(t1);
-                d = d.min(closest_approach(&rel0, &rel1));
+                // In the obstacle's frame the point moves linearly from rel0 to rel1: its
+                // closest approach to the core (the centre, or the axis segment) is exact.
+                d = d.min(if o.axis_m == Vector3::zeros() {
+                    closest_approach(&rel0, &rel1)
+                } else {
+                    segment_segment_distance(
+                        &Point3::from(rel0),
+                        &Point3::from(rel1),
+                        &Point3::origin(),
+                        &Point3::from(o.axis_m),
+                    )
+                });
                 t0 = t1;
             }
             best.keep_min(d - o.radius_m, j);
@@ -312,6 +361,7 @@ mod tests {
         // An obstacle moving along +y crosses the agent's x-line at t = 1 s, exactly when the
         // agent passes x = 5; at t = 0 and t = 2 both are far apart.
         let mover = Obstacle {
+            axis_m: Vector3::zeros(),
             radius_m: 0.5,
             motion: Motion::ConstantVelocity {
                 start: Point3::new(5.0, 3.0, 5.0),
@@ -334,6 +384,7 @@ mod tests {
     fn swept_clearance_splits_a_shuttle_at_its_turning_point() {
         // Shuttle between y = 0 and y = 4 at 2 m/s: at y = 4 at t = 2 s, back at y = 2 at t = 3 s.
         let shuttle = Obstacle {
+            axis_m: Vector3::zeros(),
             radius_m: 0.25,
             motion: Motion::Shuttle {
                 from: Point3::new(5.0, 0.0, 5.0),
@@ -385,6 +436,7 @@ mod tests {
     #[test]
     fn swept_clearance_of_an_absurdly_fast_shuttle_is_conservative() {
         let fast = Obstacle {
+            axis_m: Vector3::zeros(),
             radius_m: 0.1,
             motion: Motion::Shuttle {
                 from: Point3::new(5.0, 0.0, 5.0),
@@ -401,6 +453,36 @@ mod tests {
             1.0,
         );
         assert!((c.distance_m - 0.9).abs() < 1e-12, "{c:?}");
+    }
+
+    #[test]
+    fn capsule_obstacles_measure_to_their_axis() {
+        let capsule = Obstacle {
+            axis_m: Vector3::new(0.0, 0.0, -2.0),
+            ..Obstacle::fixed(Point3::new(5.0, 5.0, 5.0), 0.5)
+        };
+        let s = scene(vec![capsule]);
+        // Beside the middle of the axis (z 3 … 5).
+        let c = s.clearance_at(&Point3::new(6.0, 5.0, 4.0), 0.0);
+        assert!((c.distance_m - 0.5).abs() < 1e-12);
+        // Below the lower end.
+        let c = s.clearance_at(&Point3::new(5.0, 5.0, 1.0), 0.0);
+        assert!((c.distance_m - 1.5).abs() < 1e-12);
+        // A segment passing under the centre but through the axis.
+        let c = s.segment_clearance(
+            &Point3::new(3.0, 5.0, 4.0),
+            &Point3::new(7.0, 5.0, 4.0),
+            0.0,
+        );
+        assert!((c.distance_m + 0.5).abs() < 1e-12, "{c:?}");
+        // Swept: a point resting beside the axis.
+        let p = Point3::new(5.8, 5.0, 3.5);
+        let c = s.swept_clearance(&p, 0.0, &p, 1.0);
+        assert!((c.distance_m - 0.3).abs() < 1e-12, "{c:?}");
+        assert_eq!(
+            s.frozen_at(1.0).obstacles[0].axis_m,
+            Vector3::new(0.0, 0.0, -2.0)
+        );
     }
 
     #[test]

@@ -68,6 +68,31 @@ impl Motion {
         }
     }
 
+    /// The same motion displaced by `d`.
+    pub fn shifted(&self, d: &Vector3<f64>) -> Motion {
+        match self {
+            Motion::Static { center } => Motion::Static { center: center + d },
+            Motion::Shuttle {
+                from,
+                to,
+                speed_m_s,
+                phase_m,
+            } => Motion::Shuttle {
+                from: from + d,
+                to: to + d,
+                speed_m_s: *speed_m_s,
+                phase_m: *phase_m,
+            },
+            Motion::ConstantVelocity {
+                start,
+                velocity_m_s,
+            } => Motion::ConstantVelocity {
+                start: start + d,
+                velocity_m_s: *velocity_m_s,
+            },
+        }
+    }
+
     /// Largest speed of the centre (m/s): used to cull obstacles that cannot come near within
     /// a time horizon.
     pub fn max_speed_m_s(&self) -> f64 {

@@ -106,7 +106,7 @@ impl Planner for Apf {
             let mut force = to_goal / to_goal.norm() * params.k_att;
             let mut clearance = f64::INFINITY;
             for o in &scene.obstacles {
-                let away = p - o.center_at(0.0);
+                let away = p - o.core_point_nearest(&p, 0.0);
                 let dist = away.norm();
                 let rho = dist - o.radius_m;
                 clearance = clearance.min(rho);

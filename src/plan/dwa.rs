@@ -367,6 +367,8 @@ pub struct Dwa {
     nearby: Vec<usize>,
     near_centres: Vec<Point3<f64>>,
     near_radii: Vec<f64>,
+    near_axes: Vec<Vector3<f64>>,
+    near_capsules: bool,
     /// Per-candidate scratch: squared centre distance below which each active obstacle is
     /// nearer than the clearance found so far.
     thresholds: std::cell::RefCell<Vec<f64>>,
@@ -407,6 +409,8 @@ impl Dwa {
             nearby: Vec::with_capacity(n),
             near_centres: Vec::with_capacity(n * (horizon + 1)),
             near_radii: Vec::with_capacity(n),
+            near_axes: Vec::with_capacity(n),
+            near_capsules: false,
             thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
             terms: Vec::with_capacity(max_candidates),
@@ -466,6 +470,13 @@ impl Dwa {
             self.near_radii.clear();
             self.near_radii
                 .extend(self.nearby.iter().map(|&a| self.radii[a]));
+            self.near_axes.clear();
+            self.near_axes.extend(
+                self.nearby
+                    .iter()
+                    .map(|&a| self.scene.obstacles[self.active[a]].axis_m),
+            );
+            self.near_capsules = self.near_axes.iter().any(|a| *a != Vector3::zeros());
             for r in window.r.samples(agent.rate_resolution_rad_s) {
                 let dyaw = (r * dt).sin_cos();
                 for q in window.q.samples(agent.rate_resolution_rad_s) {
@@ -507,7 +518,8 @@ impl Dwa {
                 ObstaclePrediction::Predicted => o.motion.max_speed_m_s() * horizon_s,
                 ObstaclePrediction::None => 0.0,
             };
-            let gap = (o.center_at(t_s) - state.position).norm() - o.radius_m;
+            // For a capsule, a lower bound: the centre's distance less the axis length.
+            let gap = (o.center_at(t_s) - state.position).norm() - o.radius_m - o.axis_m.norm();
             if gap - reach - moves <= matters {
                 self.active.push(j);
                 self.radii.push(o.radius_m);
@@ -530,8 +542,24 @@ impl Dwa {
         }
     }
 
-    /// Simulates one candidate over the horizon.
+    /// Simulates one candidate over the horizon (monomorphised for sphere-only neighbourhoods,
+    /// the common case, and for ones with capsules).
     fn predict(
+        &self,
+        state: &AgentState,
+        command: Command,
+        rotations: Rotations,
+        braking: f64,
+        pitch_limit: f64,
+    ) -> Candidate {
+        if !self.near_capsules {
+            self.predict_with::<false>(state, command, rotations, braking, pitch_limit)
+        } else {
+            self.predict_with::<true>(state, command, rotations, braking, pitch_limit)
+        }
+    }
+
+    fn predict_with<const CAPSULES: bool>(
         &self,
         state: &AgentState,
         command: Command,
@@ -587,9 +615,17 @@ impl Dwa {
             let row = &self.near_centres[k * m..(k + 1) * m];
             for (i, c) in row.iter().enumerate() {
                 // Squared compare against the threshold; a square root only when this sphere
-                // is nearer than everything seen so far (rare).
-                if (p - c).norm_squared() < thresholds[i] {
-                    clearance = (p - c).norm() - self.near_radii[i];
+                // is nearer than everything seen so far (rare). Capsules measure to their axis.
+                let w = p - c;
+                let d_sq = if CAPSULES && self.near_axes[i] != Vector3::zeros() {
+                    let axis = &self.near_axes[i];
+                    let s = (w.dot(axis) / axis.norm_squared()).clamp(0.0, 1.0);
+                    (w - axis * s).norm_squared()
+                } else {
+                    w.norm_squared()
+                };
+                if d_sq < thresholds[i] {
+                    clearance = d_sq.sqrt() - self.near_radii[i];
                     for (t, r) in thresholds.iter_mut().zip(&self.near_radii) {
                         let reach = (clearance + r).max(0.0);
                         *t = reach * reach;

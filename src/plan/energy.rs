@@ -28,7 +28,7 @@
 //! exponentials are most of SDS's run time). The floor is a constant, so this changes no
 //! comparison between nearby positions by more than `1e−13` per obstacle.
 
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 
 /// The logistic function.
 #[inline]
@@ -39,31 +39,49 @@ pub fn sig(x: f64) -> f64 {
 /// `u / T` below which a neuron returns its floor (within `1e−13` of the exact value).
 const CUTOFF_U_OVER_T: f64 = -30.0;
 
-/// One obstacle's pair of neurons (first-layer constraint, second-layer penalty).
+/// One obstacle's pair of neurons (first-layer constraint, second-layer penalty). For a
+/// capsule obstacle the first layer measures to its axis segment (`center` to `center + axis`)
+/// instead of its centre: the same constraint, one dimension up.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PenaltyNeuron {
     pub center: Point3<f64>,
+    pub axis: Vector3<f64>,
     inv_radius_sq: f64,
+    inv_axis_sq: f64,
     /// Squared distance from the centre beyond which the output is taken as the floor.
     cutoff_dist_sq: f64,
 }
 
 impl PenaltyNeuron {
-    fn new(center: Point3<f64>, radius: f64, temperature: f64) -> Self {
+    fn new(center: Point3<f64>, axis: Vector3<f64>, radius: f64, temperature: f64) -> Self {
         let inv_radius_sq = 1.0 / (radius * radius);
         // u < CUTOFF·T  ⇔  |p − c|² > R² (1 − CUTOFF·T)
         let cutoff_dist_sq = radius * radius * (1.0 - CUTOFF_U_OVER_T * temperature);
+        let axis_sq = axis.norm_squared();
         Self {
             center,
+            axis,
             inv_radius_sq,
+            inv_axis_sq: if axis_sq > 0.0 { 1.0 / axis_sq } else { 0.0 },
             cutoff_dist_sq,
         }
     }
 
-    /// First hidden layer (eq. 1): `1 − |p − C|² / R²`.
+    /// Squared distance from `p` to the core (the centre, or the axis segment).
+    #[inline]
+    fn core_dist_sq(&self, p: &Point3<f64>) -> f64 {
+        let w = p - self.center;
+        if self.inv_axis_sq == 0.0 {
+            return w.norm_squared();
+        }
+        let s = (w.dot(&self.axis) * self.inv_axis_sq).clamp(0.0, 1.0);
+        (w - self.axis * s).norm_squared()
+    }
+
+    /// First hidden layer (eq. 1): `1 − |p − C|² / R²` (`C` the nearest core point).
     #[inline]
     pub fn first_layer(&self, p: &Point3<f64>) -> f64 {
-        1.0 - (p - self.center).norm_squared() * self.inv_radius_sq
+        1.0 - self.core_dist_sq(p) * self.inv_radius_sq
     }
 }
 
@@ -86,12 +104,23 @@ impl EnergyNetwork {
     /// A network over spheres `(centre, radius)`; radii must be > 0 and `temperature` > 0
     /// (callers validate, see [`crate::plan::sds::SdsParams::validate`]).
     pub fn new(spheres: impl IntoIterator<Item = (Point3<f64>, f64)>, temperature: f64) -> Self {
-        let (centers, radii): (Vec<_>, Vec<_>) = spheres.into_iter().unzip();
-        let neurons = centers
-            .iter()
-            .zip(&radii)
-            .map(|(c, r)| PenaltyNeuron::new(*c, *r, temperature))
-            .collect();
+        Self::with_capsules(
+            spheres.into_iter().map(|(c, r)| (c, Vector3::zeros(), r)),
+            temperature,
+        )
+    }
+
+    /// A network over capsules `(centre, axis, radius)` (a zero axis is a sphere).
+    pub fn with_capsules(
+        capsules: impl IntoIterator<Item = (Point3<f64>, Vector3<f64>, f64)>,
+        temperature: f64,
+    ) -> Self {
+        let mut neurons = Vec::new();
+        let mut radii = Vec::new();
+        for (c, axis, r) in capsules {
+            neurons.push(PenaltyNeuron::new(c, axis, r, temperature));
+            radii.push(r);
+        }
         Self {
             neurons,
             radii,
@@ -114,7 +143,7 @@ impl EnergyNetwork {
             return;
         }
         for (n, r) in self.neurons.iter_mut().zip(&self.radii) {
-            *n = PenaltyNeuron::new(n.center, *r, temperature);
+            *n = PenaltyNeuron::new(n.center, n.axis, *r, temperature);
         }
         self.temperature = temperature;
         self.floor = second_layer(f64::NEG_INFINITY, temperature);
@@ -132,7 +161,7 @@ impl EnergyNetwork {
         let t = self.temperature;
         let mut q = 0.0;
         for n in &self.neurons {
-            let d_sq = (p - n.center).norm_squared();
+            let d_sq = n.core_dist_sq(p);
             q += if d_sq > n.cutoff_dist_sq {
                 self.floor
             } else {

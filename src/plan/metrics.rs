@@ -70,6 +70,7 @@ mod tests {
                 max: Point3::new(10.0, 10.0, 10.0),
             },
             obstacles: vec![Obstacle {
+                axis_m: nalgebra::Vector3::zeros(),
                 radius_m: 0.5,
                 motion: Motion::ConstantVelocity {
                     start: Point3::new(5.0, 0.0, 5.0),

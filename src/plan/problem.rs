@@ -182,6 +182,7 @@ impl Problem {
             let within = |e: FieldError| e.within(&format!("obstacles[{j}]"));
             validate::positive("radius", o.radius_m).map_err(within)?;
             validate::point("center", o.center_at(0.0).into()).map_err(within)?;
+            validate::point("axis", o.axis_m.into()).map_err(within)?;
             validate::in_range("motion.speed", o.motion.max_speed_m_s(), 0.0, 1e6)
                 .map_err(within)?;
         }

@@ -273,11 +273,11 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
         Some(a) => (a.start * a.factor.powi(k.min(100_000) as i32)).max(t_final),
         None => t_final,
     };
-    let net = EnergyNetwork::new(
+    let net = EnergyNetwork::with_capsules(
         energised
             .obstacles
             .iter()
-            .map(|o| (to_norm(&o.center_at(0.0)), o.radius_m / ell)),
+            .map(|o| (to_norm(&o.center_at(0.0)), o.axis_m / ell, o.radius_m / ell)),
         temperature_at(0),
     );
 

@@ -5,18 +5,28 @@
 //! whole-arm check of every pose against every obstacle at the time it is reached, with the
 //! minimum clearance per link.
 //!
-//! Re-planning with the links taken into account is not done here: a link that collides is a
-//! failure naming the link, the obstacle and the time ([`ArmError::Collision`]).
+//! A link that collides is a failure naming the link, the obstacle and the time
+//! ([`ArmError::Collision`]); the runner then re-plans with the links taken into account
+//! ([`with_distal_links`]) and fails only if that fails too.
+//!
+//! **Distal links.** With the tool orientation kept, the links after the last joint (flange,
+//! tool) move rigidly with the TCP, and so does a shape of the link before it that lies on the
+//! last joint's axis (the wrist capsule). For the TCP point, a sphere `(c, R)` meets such a
+//! shape — the segment `[p + a, p + b]` of radius `r` — exactly when `p` is within `R + r` of the
+//! segment `[c − a, c − b]`: each (sphere, distal shape) pair becomes a capsule obstacle moving
+//! with the sphere, and every point planner then avoids the distal links as it avoids spheres.
+//! The proximal links (forearm, upper arm) depend on the IK solution; the whole-arm check still
+//! covers them.
 
-use nalgebra::{Isometry3, Translation3};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
 use super::collision::{ArmClearance, ArmShapes, Nearest};
 use super::ik::{IkError, IkOptions};
 use super::timing::{self, JointLimits, JointTrajectory};
 use super::trajectory::{self, PathError, PathOptions};
 use super::{DOF, HOME_RAD, Robot};
-use crate::geometry::Scene;
-use crate::plan::Plan;
+use crate::geometry::{Obstacle, Scene};
+use crate::plan::{Plan, Problem};
 
 /// A checked arm plan.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,6 +36,9 @@ pub struct ArmPlan {
     pub min_clearance: ArmClearance,
     /// The smallest clearance of each link over the trajectory (index: link).
     pub per_link: Vec<ArmClearance>,
+    /// Whether the TCP plan had to be redone with the distal links taken into account (or
+    /// slowed down for the joint limits).
+    pub replanned: bool,
 }
 
 /// Why a TCP plan did not become an arm plan.
@@ -49,6 +62,11 @@ pub enum ArmError {
         t_s: f64,
         clearance_m: f64,
     },
+    #[error("{first}; re-planning with the links taken into account failed too: {replan}")]
+    ReplanFailed {
+        first: Box<ArmError>,
+        replan: String,
+    },
 }
 
 impl ArmError {
@@ -68,8 +86,108 @@ impl ArmError {
             ArmError::Path(PathError::JointJump { .. }) => "JOINT_JUMP",
             ArmError::JointLimits { .. } => "JOINT_LIMITS",
             ArmError::Collision { .. } => "ARM_COLLISION",
+            ArmError::ReplanFailed { first, .. } => first.reason(),
         }
     }
+}
+
+/// The start configuration and kept tool orientation for a TCP starting at `start`.
+fn start_configuration(
+    robot: &Robot,
+    start: &Point3<f64>,
+) -> Result<([f64; DOF], nalgebra::UnitQuaternion<f64>), ArmError> {
+    let home = robot.clamp(&HOME_RAD);
+    let orientation = robot.tcp_pose(&home).rotation;
+    let q0 = robot
+        .solve_ik(
+            &Isometry3::from_parts(Translation3::from(start.coords), orientation),
+            &home,
+            &IkOptions::default(),
+        )
+        .map_err(ArmError::Start)?
+        .q;
+    Ok((q0, orientation))
+}
+
+/// A shape that moves rigidly with the TCP: the segment `a`–`b` (offsets from the TCP in the
+/// base frame) swept by `radius_m`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DistalShape {
+    pub a: Vector3<f64>,
+    pub b: Vector3<f64>,
+    pub radius_m: f64,
+}
+
+/// The shapes that move rigidly with the TCP (module docs), at the start configuration for
+/// `start`.
+pub fn distal_shapes(robot: &Robot, start: &Point3<f64>) -> Result<Vec<DistalShape>, ArmError> {
+    let (q0, _) = start_configuration(robot, start)?;
+    let mut frames = [Isometry3::identity(); 32];
+    let n = robot.frame_count().min(frames.len());
+    robot.frames(&q0, &mut frames[..n]);
+    let tcp = frames[robot.links[robot.tcp_link].frame].translation.vector;
+    // The frame of the last joint's child: links from there on are rigid with the TCP.
+    let last_joint_frame = robot.last_joint_frame();
+    let axis_origin = frames[last_joint_frame].translation.vector;
+    let axis = robot.last_joint_axis_world(&frames[..n]);
+    let on_axis = |p: &Vector3<f64>| (p - axis_origin).cross(&axis).norm() < 1e-9;
+    let mut out = Vec::new();
+    for link in &robot.links {
+        let rigid = link.frame >= last_joint_frame;
+        let parent_of_last = link.frame + 1 == last_joint_frame;
+        for shape in &link.shapes {
+            let pose = frames[link.frame];
+            let (a, b, r) = match shape {
+                super::Shape::Capsule { a, b, radius_m } => {
+                    ((pose * a).coords, (pose * b).coords, *radius_m)
+                }
+                super::Shape::Sphere { center, radius_m } => {
+                    let c = (pose * center).coords;
+                    (c, c, *radius_m)
+                }
+            };
+            if rigid || (parent_of_last && on_axis(&a) && on_axis(&b)) {
+                out.push(DistalShape {
+                    a: a - tcp,
+                    b: b - tcp,
+                    radius_m: r,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// `problem` for the TCP point with the distal links taken into account: every sphere becomes
+/// one capsule obstacle per distal shape (module docs), plus itself inflated by the agent
+/// radius; the agent radius becomes 0. Returns the problem and, for each new obstacle, the
+/// index of the sphere it came from.
+pub fn with_distal_links(
+    robot: &Robot,
+    problem: &Problem,
+) -> Result<(Problem, Vec<usize>), ArmError> {
+    let distal = distal_shapes(robot, &problem.start)?;
+    let mut obstacles = Vec::new();
+    let mut origin = Vec::new();
+    for (j, o) in problem.scene.obstacles.iter().enumerate() {
+        obstacles.push(Obstacle {
+            radius_m: o.radius_m + problem.agent.radius_m,
+            ..o.clone()
+        });
+        origin.push(j);
+        for d in &distal {
+            obstacles.push(Obstacle {
+                radius_m: o.radius_m + d.radius_m,
+                motion: o.motion.shifted(&-d.a),
+                axis_m: o.axis_m + d.a - d.b,
+            });
+            origin.push(j);
+        }
+    }
+    let mut derived = problem.clone();
+    derived.scene.obstacles = obstacles;
+    derived.agent.radius_m = 0.0;
+    Ok((derived, origin))
 }
 
 /// The robot's joint limits for timing (velocity from the URDF, acceleration from the side
@@ -92,17 +210,8 @@ pub fn joint_limits(robot: &Robot) -> JointLimits {
 /// # Errors
 /// [`ArmError`], naming the waypoint, joint, link, obstacle or time.
 pub fn arm_plan(robot: &Robot, scene: &Scene, plan: &Plan) -> Result<ArmPlan, ArmError> {
-    let home = robot.clamp(&HOME_RAD);
-    let orientation = robot.tcp_pose(&home).rotation;
     let start = plan.path.first().copied().unwrap_or_default();
-    let q0 = robot
-        .solve_ik(
-            &Isometry3::from_parts(Translation3::from(start.coords), orientation),
-            &home,
-            &IkOptions::default(),
-        )
-        .map_err(ArmError::Start)?
-        .q;
+    let (q0, orientation) = start_configuration(robot, &start)?;
     let limits = joint_limits(robot);
     let (path, t) = match &plan.times_s {
         Some(times) => {
@@ -180,5 +289,6 @@ pub fn arm_plan(robot: &Robot, scene: &Scene, plan: &Plan) -> Result<ArmPlan, Ar
         ),
         min_clearance,
         per_link,
+        replanned: false,
     })
 }

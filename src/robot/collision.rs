@@ -7,7 +7,7 @@
 //! primitives; the floor clearance is the height of a shape's lowest point (exact, and simpler
 //! than a half-space query). The shapes are built once per robot ([`ArmShapes::new`]) and only posed per query.
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point3};
 use parry3d_f64::query;
 use parry3d_f64::shape::{Ball, Capsule, SharedShape};
 
@@ -103,12 +103,14 @@ impl ArmShapes {
             let entry = &mut per_link[*l];
             for (j, o) in scene.obstacles.iter().enumerate() {
                 let c = o.center_at(t_s);
-                let d = signed(
-                    &pose,
-                    shape.as_ref(),
-                    &Isometry3::translation(c.x, c.y, c.z),
-                    &Ball::new(o.radius_m),
-                );
+                let at = Isometry3::translation(c.x, c.y, c.z);
+                let d = if o.axis_m == nalgebra::Vector3::zeros() {
+                    signed(&pose, shape.as_ref(), &at, &Ball::new(o.radius_m))
+                } else {
+                    let capsule =
+                        Capsule::new(Point3::origin(), Point3::from(o.axis_m), o.radius_m);
+                    signed(&pose, shape.as_ref(), &at, &capsule)
+                };
                 if d < entry.distance_m {
                     entry.distance_m = d;
                     entry.nearest = Nearest::Obstacle(j);
@@ -161,7 +163,6 @@ fn signed(
 mod tests {
     use super::*;
     use crate::geometry::{Obstacle, Workspace};
-    use nalgebra::Point3;
 
     fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {

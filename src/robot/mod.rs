@@ -441,6 +441,24 @@ impl Robot {
         (tcp, jac)
     }
 
+    /// The frame index of the last movable joint's child link.
+    pub fn last_joint_frame(&self) -> usize {
+        self.segments
+            .iter()
+            .rposition(|s| s.axis.is_some())
+            .map_or(0, |k| k + 1)
+    }
+
+    /// The last movable joint's axis in the base frame, for frames computed by
+    /// [`Robot::frames`].
+    pub fn last_joint_axis_world(&self, frames: &[Isometry3<f64>]) -> Vector3<f64> {
+        let k = self.last_joint_frame();
+        match k.checked_sub(1).and_then(|i| self.segments[i].axis) {
+            Some((axis, _)) => frames[k].rotation * axis.into_inner(),
+            None => Vector3::z(),
+        }
+    }
+
     /// Joint positions clamped into their limits.
     pub fn clamp(&self, q: &[f64; DOF]) -> [f64; DOF] {
         std::array::from_fn(|j| self.joints[j].clamp(q[j]))

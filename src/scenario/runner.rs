@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use super::{Scenario, Units};
 use crate::plan::metrics::{self, Metrics};
 use crate::plan::{Plan, PlanContext, PlanError, PlannerKind};
-use crate::robot::arm::{self, ArmPlan};
+use crate::robot::arm::{self, ArmError, ArmPlan};
 
 /// A plan that passed the safety gate, with its metrics (and, for an arm scenario, the arm
 /// plan that passed the whole-arm check).
@@ -56,7 +56,8 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
     let result = planner
         .planner()
         .plan(&scenario.problem, &mut ctx)
-        .and_then(|plan| gate(scenario, plan));
+        .and_then(|plan| gate(scenario, plan))
+        .and_then(|done| arm_stage(scenario, planner, &mut ctx, done));
     Run {
         scenario: scenario.name.clone(),
         planner,
@@ -89,11 +90,77 @@ fn gate(scenario: &Scenario, plan: Plan) -> Result<Done, PlanError> {
     if !ends_at_goal {
         return Err(PlanError::GoalNotReached);
     }
-    let arm = match &scenario.robot {
-        Some(robot) => {
-            Some(arm::arm_plan(robot, &scenario.problem.scene, &plan).map_err(PlanError::Arm)?)
-        }
-        None => None,
+    Ok(Done {
+        plan,
+        metrics,
+        arm: None,
+    })
+}
+
+/// Re-plans with the distal links taken into account (and slower, when the joint limits
+/// were exceeded) this many times at most.
+const ARM_REPLANS: usize = 3;
+
+/// For an arm scenario: the arm plan of `done`'s TCP plan; when a link collides or the joint
+/// limits are exceeded, the TCP plan is redone with the distal links as obstacles
+/// ([`arm::with_distal_links`]) and, for joint limits, lower speed limits. Fails only if that
+/// fails too, with both reasons.
+fn arm_stage(
+    scenario: &Scenario,
+    planner: PlannerKind,
+    ctx: &mut PlanContext,
+    done: Done,
+) -> Result<Done, PlanError> {
+    let Some(robot) = &scenario.robot else {
+        return Ok(done);
     };
-    Ok(Done { plan, metrics, arm })
+    let scene = &scenario.problem.scene;
+    let first = match arm::arm_plan(robot, scene, &done.plan) {
+        Ok(a) => {
+            return Ok(Done {
+                arm: Some(a),
+                ..done
+            });
+        }
+        Err(e @ (ArmError::Collision { .. } | ArmError::JointLimits { .. })) => e,
+        Err(e) => return Err(PlanError::Arm(e)),
+    };
+    let failed = |replan: String| {
+        PlanError::Arm(ArmError::ReplanFailed {
+            first: Box::new(first.clone()),
+            replan,
+        })
+    };
+    let (mut derived, _) =
+        arm::with_distal_links(robot, &scenario.problem).map_err(|e| failed(e.to_string()))?;
+    let mut last = first.to_string();
+    for _ in 0..ARM_REPLANS {
+        let plan = planner
+            .planner()
+            .plan(&derived, ctx)
+            .map_err(|e| failed(e.to_string()))?;
+        let checked = gate(scenario, plan).map_err(|e| failed(e.to_string()))?;
+        match arm::arm_plan(robot, scene, &checked.plan) {
+            Ok(mut a) => {
+                a.replanned = true;
+                return Ok(Done {
+                    arm: Some(a),
+                    ..checked
+                });
+            }
+            Err(ArmError::JointLimits {
+                velocity_ratio,
+                acceleration_ratio,
+            }) => {
+                // Time scales by k: speeds by 1/k, accelerations by 1/k².
+                let k = velocity_ratio.max(acceleration_ratio.sqrt()).max(1.0) * 1.05;
+                derived.agent.v_max_m_s /= k;
+                derived.agent.accel_m_s2 /= k * k;
+                derived.agent.v_resolution_m_s /= k;
+                last = format!("joint limits exceeded {k:.2}×");
+            }
+            Err(e) => return Err(failed(e.to_string())),
+        }
+    }
+    Err(failed(last))
 }

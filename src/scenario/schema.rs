@@ -302,7 +302,7 @@ impl RawObstacle {
             None => Motion::Static { center },
             Some(m) => m.to_motion(center, k).map_err(|e| e.within("motion"))?,
         };
-        Ok(Obstacle { radius_m, motion })
+        Ok(Obstacle::sphere(radius_m, motion))
     }
 }
 

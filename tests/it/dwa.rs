@@ -219,6 +219,7 @@ prop_compose! {
             obstacles: spheres
                 .into_iter()
                 .map(|((x, y, z), radius_m, (vx, vy, vz))| Obstacle {
+ axis_m: nalgebra::Vector3::zeros(),
                     radius_m,
                     motion: Motion::ConstantVelocity {
                         start: Point3::new(x, y, z),

@@ -182,3 +182,41 @@ fn a_static_arm_plan_is_timed_within_the_joint_limits_from_rest_to_rest() {
         "starts gently from rest"
     );
 }
+
+#[test]
+fn a_tool_hit_that_the_tip_misses_is_re_planned_with_the_distal_links() {
+    use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::robot::arm;
+    use armplan::scenario::{Scenario, runner};
+
+    let s = Scenario::load(&crate::fixture("tool-under-sphere.toml")).expect("fixture");
+    let r = s.robot.clone().expect("an arm scenario");
+    // The straight tip path is clear, but the tool above it is not.
+    let straight = PlannerKind::Sds
+        .planner()
+        .plan(&s.problem, &mut PlanContext::default())
+        .expect("SDS keeps the straight line");
+    let straight_length = armplan::plan::metrics::path_length(&straight.path);
+    assert!(
+        (straight_length - 0.3).abs() < 1e-3,
+        "straight: {straight_length}"
+    );
+    let first = arm::arm_plan(&r, &s.problem.scene, &straight);
+    assert!(
+        matches!(&first, Err(arm::ArmError::Collision { link, .. }) if link == "tool" || link == "flange" || link == "wrist"),
+        "{first:?}"
+    );
+    // The distal links: the tool, flange and wrist, all above the tip.
+    let distal = arm::distal_shapes(&r, &s.problem.start).expect("start pose");
+    assert!(distal.len() >= 3);
+    for d in &distal {
+        assert!(d.a.z >= -1e-9 && d.b.z >= -1e-9, "above the tip: {d:?}");
+    }
+    // The runner re-plans and the arm plan clears every link.
+    let run = runner::run(&s, PlannerKind::Sds, PlanContext::default());
+    let done = run.outcome().expect("re-planned");
+    let arm_plan = done.arm.as_ref().expect("arm plan");
+    assert!(arm_plan.replanned);
+    assert!(arm_plan.min_clearance.distance_m > 0.0);
+    assert!(done.metrics.path_length_m > 0.3 + 1e-3, "the tip detours");
+}

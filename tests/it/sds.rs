@@ -143,6 +143,7 @@ fn moving_obstacles_are_taken_where_they_are_at_t0() {
     use armplan::geometry::Motion;
     use nalgebra::Vector3;
     let arriving = Obstacle {
+        axis_m: nalgebra::Vector3::zeros(),
         radius_m: 1.0,
         motion: Motion::ConstantVelocity {
             start: Point3::new(5.0, 8.0, 5.0),
