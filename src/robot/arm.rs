@@ -122,7 +122,7 @@ pub struct DistalShape {
 /// `start`.
 pub fn distal_shapes(robot: &Robot, start: &Point3<f64>) -> Result<Vec<DistalShape>, ArmError> {
     let (q0, _) = start_configuration(robot, start)?;
-    let mut frames = [Isometry3::identity(); 32];
+    let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
     let n = robot.frame_count().min(frames.len());
     robot.frames(&q0, &mut frames[..n]);
     let tcp = frames[robot.links[robot.tcp_link].frame].translation.vector;

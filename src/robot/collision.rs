@@ -88,7 +88,7 @@ impl ArmShapes {
         t_s: f64,
         per_link: &mut [ArmClearance],
     ) -> ArmClearance {
-        let mut frames = [Isometry3::identity(); 32];
+        let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
         let n = robot.frame_count().min(frames.len());
         robot.frames(q, &mut frames[..n]);
         for (l, c) in per_link.iter_mut().enumerate() {

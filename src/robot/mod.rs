@@ -30,6 +30,10 @@ use nalgebra::{Isometry3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, V
 /// Number of movable joints armplan plans for.
 pub const DOF: usize = 6;
 
+/// Frames (base plus one per joint, fixed ones included) the allocation-free kinematics hold
+/// on the stack; longer chains are refused when loading.
+pub const MAX_FRAMES: usize = 32;
+
 /// Why a robot could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
@@ -317,6 +321,13 @@ impl Robot {
             link = joint.child.link.clone();
             chain_links.push((link.clone(), segments.len()));
         }
+        if segments.len() >= MAX_FRAMES {
+            return Err(unsupported(format!(
+                "the chain has {} links; at most {} are supported",
+                segments.len() + 1,
+                MAX_FRAMES - 1
+            )));
+        }
         if joints.len() != DOF {
             return Err(unsupported(format!(
                 "the chain has {} movable joints; armplan plans for {DOF}",
@@ -403,15 +414,9 @@ impl Robot {
 
     /// World pose of link `link` (index into `links`).
     pub fn link_pose(&self, q: &[f64; DOF], link: usize) -> Isometry3<f64> {
-        let mut frames = [Isometry3::identity(); 32];
-        if self.frame_count() <= frames.len() {
-            self.frames(q, &mut frames[..self.frame_count()]);
-            frames[self.links[link].frame]
-        } else {
-            let mut v = vec![Isometry3::identity(); self.frame_count()];
-            self.frames(q, &mut v);
-            v[self.links[link].frame]
-        }
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        self.frames(q, &mut frames[..self.frame_count()]);
+        frames[self.links[link].frame]
     }
 
     /// The TCP pose.
@@ -420,12 +425,11 @@ impl Robot {
     }
 
     /// The TCP pose and the geometric Jacobian at it (rows: linear velocity, then angular;
-    /// columns: joints in chain order). Allocation-free for chains of up to 31 segments.
+    /// columns: joints in chain order). Allocation-free.
     pub fn jacobian(&self, q: &[f64; DOF]) -> (Isometry3<f64>, Matrix6<f64>) {
-        let mut frames = [Isometry3::identity(); 32];
-        let n = self.frame_count().min(frames.len());
-        self.frames(q, &mut frames[..n]);
-        let tcp = frames[self.tcp_frame.min(n - 1)];
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        self.frames(q, &mut frames[..self.frame_count()]);
+        let tcp = frames[self.tcp_frame];
         let p = tcp.translation.vector;
         let mut jac = Matrix6::zeros();
         for (k, s) in self.segments.iter().enumerate().take(self.tcp_frame) {
@@ -600,6 +604,20 @@ mod tests {
         }
     }
 
+    fn long_chain(links: usize) -> String {
+        let mut s = String::from("<robot name=\"long\">");
+        for i in 0..links {
+            s += &format!("<link name=\"l{i}\"/>");
+        }
+        for i in 1..links {
+            s += &format!(
+                "<joint name=\"j{i}\" type=\"fixed\"><parent link=\"l{}\"/><child link=\"l{i}\"/></joint>",
+                i - 1
+            );
+        }
+        s + "</robot>"
+    }
+
     #[test]
     fn unsupported_urdfs_say_why() {
         let cases = [
@@ -626,6 +644,7 @@ mod tests {
                 "branches at link `wrist`",
             ),
             ("<robot name=\"x\"><link name=\"a\"/></robot>".to_owned(), "0 movable joints"),
+            (long_chain(40), "at most 31"),
             ("not xml at all".to_owned(), "not a valid URDF"),
         ];
         for (text, needle) in cases {
