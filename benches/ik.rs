@@ -48,6 +48,8 @@ fn bench_ik(c: &mut Criterion) {
         times[times.len() * 99 / 100]
     );
 
+    peer(&r, &targets[..1000]);
+
     let few = &targets[..100];
     let mut group = c.benchmark_group("ik/cold");
     group.throughput(Throughput::Elements(few.len() as u64));
@@ -90,6 +92,53 @@ fn bench_ik(c: &mut Criterion) {
         })
     });
     group.finish();
+}
+
+/// The peer, measured in the same run on the same targets: k's `JacobianIkSolver` (undamped
+/// Newton steps) with the same tolerances and iteration cap as ours, both from home without
+/// restarts. k's types (nalgebra 0.30) are converted here only.
+fn peer(r: &Robot, targets: &[Isometry3<f64>]) {
+    use k::InverseKinematicsSolver;
+    let urdf = urdf_rs::read_from_string(armplan::robot::BUNDLED_URDF).expect("bundled URDF");
+    let chain = k::Chain::<f64>::from(&urdf);
+    let arm = k::SerialChain::from_end(chain.find("tcp").expect("tcp joint"));
+    let solver = k::JacobianIkSolver::new(1e-5, 1e-4, 1.0, 100);
+    let ours = IkOptions {
+        restarts: 0,
+        ..IkOptions::default()
+    };
+    let to_k = |t: &Isometry3<f64>| {
+        let v = t.translation.vector;
+        let q = t.rotation.quaternion();
+        k::nalgebra::Isometry3::from_parts(
+            k::nalgebra::Translation3::new(v.x, v.y, v.z),
+            k::nalgebra::UnitQuaternion::from_quaternion(k::nalgebra::Quaternion::new(
+                q.w, q.i, q.j, q.k,
+            )),
+        )
+    };
+    let (mut ok_ours, mut ok_k) = (0, 0);
+    let start = Instant::now();
+    for t in targets {
+        ok_ours += r.solve_ik(t, &HOME_RAD, &ours).is_ok() as usize;
+    }
+    let t_ours = start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    for t in targets {
+        if arm.set_joint_positions(&HOME_RAD).is_ok() {
+            ok_k += solver.solve(&arm, &to_k(t)).is_ok() as usize;
+        }
+    }
+    let t_k = start.elapsed().as_secs_f64();
+    println!(
+        "ik/peer over {} random poses, from home, no restarts: armplan DLS {} solved, {:.1} µs each; k JacobianIkSolver {} solved, {:.1} µs each; time ratio k/armplan {:.2}",
+        targets.len(),
+        ok_ours,
+        t_ours / targets.len() as f64 * 1e6,
+        ok_k,
+        t_k / targets.len() as f64 * 1e6,
+        t_k / t_ours
+    );
 }
 
 criterion_group!(benches, bench_ik);
