@@ -75,29 +75,39 @@ fn warm_started_ik_follows_a_millimetre_line_without_jumps() {
     assert!(r.solve_ik(&start, &q, &opts).is_ok());
 }
 
-#[test]
-fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances() {
-    use armplan::plan::{PlanContext, PlannerKind};
-    use armplan::robot::collision::{ArmShapes, Nearest};
-    use armplan::robot::trajectory::{self, PathOptions};
-    use armplan::scenario::Scenario;
-
-    let s = match Scenario::bundled("arm-paper") {
+/// The bundled arm-paper scene, the bundled robot, the kept (downward) tool orientation and the
+/// start configuration reaching the scene's start with it.
+fn arm_paper_setup() -> (
+    armplan::scenario::Scenario,
+    Robot,
+    nalgebra::UnitQuaternion<f64>,
+    [f64; 6],
+) {
+    let s = match armplan::scenario::Scenario::bundled("arm-paper") {
         Some(Ok(s)) => s,
         other => panic!("{other:?}"),
     };
-    let plan = PlannerKind::SdsFcDwa
-        .planner()
-        .plan(&s.problem, &mut PlanContext::default())
-        .expect("the TCP plan");
     let r = Robot::bundled().expect("loads");
-    // The tool points down, as at home, from the start.
     let down = r.tcp_pose(&HOME).rotation;
     let start = Isometry3::from_parts(Translation3::from(s.problem.start.coords), down);
     let q0 = r
         .solve_ik(&start, &HOME, &IkOptions::default())
         .expect("start pose")
         .q;
+    (s, r, down, q0)
+}
+
+#[test]
+fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances() {
+    use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::robot::collision::{ArmShapes, Nearest};
+    use armplan::robot::trajectory::{self, PathOptions};
+
+    let (s, r, down, q0) = arm_paper_setup();
+    let plan = PlannerKind::SdsFcDwa
+        .planner()
+        .plan(&s.problem, &mut PlanContext::default())
+        .expect("the TCP plan");
     let times = plan.times_s.as_ref().expect("timed");
     let jp = trajectory::to_joint_path(&r, &plan.path, times, &down, q0, &PathOptions::default())
         .expect("converts");
@@ -134,23 +144,12 @@ fn a_static_arm_plan_is_timed_within_the_joint_limits_from_rest_to_rest() {
     use armplan::plan::{PlanContext, PlannerKind};
     use armplan::robot::timing::{self, JointLimits};
     use armplan::robot::trajectory::{self, PathOptions};
-    use armplan::scenario::Scenario;
 
-    let s = match Scenario::bundled("arm-paper") {
-        Some(Ok(s)) => s,
-        other => panic!("{other:?}"),
-    };
+    let (s, r, down, q0) = arm_paper_setup();
     let plan = PlannerKind::Sds
         .planner()
         .plan(&s.problem, &mut PlanContext::default())
         .expect("SDS path");
-    let r = Robot::bundled().expect("loads");
-    let down = r.tcp_pose(&HOME).rotation;
-    let start = Isometry3::from_parts(Translation3::from(s.problem.start.coords), down);
-    let q0 = r
-        .solve_ik(&start, &HOME, &IkOptions::default())
-        .expect("start")
-        .q;
     let untimed = vec![0.0; plan.path.len()];
     let jp =
         trajectory::to_joint_path(&r, &plan.path, &untimed, &down, q0, &PathOptions::default())
