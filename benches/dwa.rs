@@ -48,17 +48,7 @@ fn bench_step(c: &mut Criterion) {
     let replay: Vec<_> = run
         .trace
         .iter()
-        .map(|r| {
-            let state = AgentState {
-                position: r.position,
-                yaw_rad: r.yaw_rad,
-                pitch_rad: r.pitch_rad,
-                v_m_s: r.v_m_s,
-                r_rad_s: r.r_rad_s,
-                q_rad_s: r.q_rad_s,
-            };
-            (state, r.t_s, targets[r.target], r.weights)
-        })
+        .map(|r| (r.state, r.t_s, targets[r.target], r.weights))
         .collect();
     let mut group = c.benchmark_group("dwa/step/paper-dynamic");
     group.throughput(Throughput::Elements(replay.len() as u64));

@@ -167,12 +167,16 @@ impl Report {
                 .iter()
                 .map(|r| Step {
                     t_s: r.t_s,
-                    position: [r.position.x * k, r.position.y * k, r.position.z * k],
-                    yaw_rad: r.yaw_rad,
-                    pitch_rad: r.pitch_rad,
-                    v: r.v_m_s * k,
-                    r_rad_s: r.r_rad_s,
-                    q_rad_s: r.q_rad_s,
+                    position: [
+                        r.state.position.x * k,
+                        r.state.position.y * k,
+                        r.state.position.z * k,
+                    ],
+                    yaw_rad: r.state.yaw_rad,
+                    pitch_rad: r.state.pitch_rad,
+                    v: r.state.v_m_s * k,
+                    r_rad_s: r.state.r_rad_s,
+                    q_rad_s: r.state.q_rad_s,
                     alpha: r.weights.alpha,
                     beta: r.weights.beta,
                     gamma: r.weights.gamma,

@@ -13,8 +13,6 @@
 //! Table 1's primary-weight planners (the paper gives no numbers): the primary term weighs
 //! [`PRIMARY_WEIGHT`] and the other three [`SECONDARY_WEIGHT`] each.
 
-use nalgebra::Point3;
-
 use super::dwa::{AgentState, Dwa};
 use super::fuzzy::{self, Weights};
 use super::guided::Targets;
@@ -51,12 +49,8 @@ pub enum Guidance {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepRecord {
     pub t_s: f64,
-    pub position: Point3<f64>,
-    pub yaw_rad: f64,
-    pub pitch_rad: f64,
-    pub v_m_s: f64,
-    pub r_rad_s: f64,
-    pub q_rad_s: f64,
+    /// The agent's state at `t_s` (position, yaw, pitch, v, r, q).
+    pub state: AgentState,
     pub weights: Weights,
     /// Clearance to the nearest obstacle at `t_s` (∞ without obstacles).
     pub clearance_m: f64,
@@ -212,12 +206,7 @@ pub fn simulate(
         let decision = dwa.step(&state, t, &target, &weights);
         plan.trace.push(StepRecord {
             t_s: t,
-            position: state.position,
-            yaw_rad: state.yaw_rad,
-            pitch_rad: state.pitch_rad,
-            v_m_s: state.v_m_s,
-            r_rad_s: state.r_rad_s,
-            q_rad_s: state.q_rad_s,
+            state,
             weights,
             clearance_m: clearance,
             target: targets.index(),
