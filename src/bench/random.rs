@@ -130,6 +130,7 @@ pub fn scene(suite: &RandomSuite, i: usize) -> Scenario {
                 expectations: Vec::new(),
                 source: format!("random:{}:{i}", suite.seed),
                 robot: None,
+                arm: Default::default(),
             };
         }
     }

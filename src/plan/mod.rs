@@ -21,6 +21,7 @@ pub mod metrics;
 pub mod problem;
 pub mod rrt;
 pub mod sds;
+pub mod straight;
 
 use std::fmt;
 use std::str::FromStr;
@@ -151,7 +152,7 @@ pub enum PlanError {
     #[error("the goal was not reached within the step cap ({steps} steps)")]
     StepCap { steps: usize },
     #[error("arm: {0}")]
-    Arm(crate::robot::arm::ArmError),
+    Arm(Box<crate::robot::arm::ArmError>),
     #[error("timed out after {after_ms:.1} ms")]
     TimedOut { after_ms: f64 },
     #[error("cancelled")]

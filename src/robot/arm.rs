@@ -28,6 +28,19 @@ use super::{DOF, HOME_RAD, Robot};
 use crate::geometry::{Obstacle, Scene};
 use crate::plan::{Plan, Problem};
 
+/// How an arm plan is checked.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ArmOptions {
+    /// Whole-arm clearance (m) every trajectory point must keep from every obstacle and the
+    /// floor; between trajectory points the arm must be contact-free (certified, see
+    /// [`arm_plan`]). The re-plan with the distal links inflates the obstacles by it.
+    pub safety_margin_m: f64,
+}
+
+/// Bisection depth of the continuous check between two trajectory points (a segment is split
+/// into at most 2¹² pieces before the check gives up and reports the bound as a collision).
+const SWEEP_DEPTH: u32 = 12;
+
 /// A checked arm plan.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmPlan {
@@ -55,12 +68,20 @@ pub enum ArmError {
         velocity_ratio: f64,
         acceleration_ratio: f64,
     },
-    #[error("link {link} reaches {nearest} at t = {t_s:.2} s (clearance {clearance_m:.4} m)")]
+    #[error(
+        "link {link} reaches {nearest} at t = {t_s:.2} s (clearance {clearance_m:.4} m, safety margin {margin_m:.4} m)"
+    )]
     Collision {
         link: String,
         nearest: String,
         t_s: f64,
         clearance_m: f64,
+        margin_m: f64,
+        /// Where it happens, for the re-plan: the link's index, the obstacle's (`None`: the
+        /// floor) and the joint positions.
+        link_index: usize,
+        obstacle: Option<usize>,
+        q_rad: Box<[f64; DOF]>,
     },
     #[error("{first}; re-planning with the links taken into account failed too: {replan}")]
     ReplanFailed {
@@ -160,24 +181,26 @@ pub fn distal_shapes(robot: &Robot, start: &Point3<f64>) -> Result<Vec<DistalSha
 
 /// `problem` for the TCP point with the distal links taken into account: every sphere becomes
 /// one capsule obstacle per distal shape (module docs), plus itself inflated by the agent
-/// radius; the agent radius becomes 0. Returns the problem and, for each new obstacle, the
+/// radius; the agent radius becomes 0. Every new obstacle is inflated by the safety margin too. Returns the problem and, for each new obstacle, the
 /// index of the sphere it came from.
 pub fn with_distal_links(
     robot: &Robot,
     problem: &Problem,
+    options: &ArmOptions,
 ) -> Result<(Problem, Vec<usize>), ArmError> {
+    let margin = options.safety_margin_m;
     let distal = distal_shapes(robot, &problem.start)?;
     let mut obstacles = Vec::new();
     let mut origin = Vec::new();
     for (j, o) in problem.scene.obstacles.iter().enumerate() {
         obstacles.push(Obstacle {
-            radius_m: o.radius_m + problem.agent.radius_m,
+            radius_m: o.radius_m + problem.agent.radius_m + margin,
             ..o.clone()
         });
         origin.push(j);
         for d in &distal {
             obstacles.push(Obstacle {
-                radius_m: o.radius_m + d.radius_m,
+                radius_m: o.radius_m + d.radius_m + margin,
                 motion: o.motion.shifted(&-d.a),
                 axis_m: o.axis_m + d.a - d.b,
             });
@@ -188,6 +211,99 @@ pub fn with_distal_links(
     derived.scene.obstacles = obstacles;
     derived.agent.radius_m = 0.0;
     Ok((derived, origin))
+}
+
+/// Whether link `link` is one of the distal links (module docs): rigid with the TCP, or the
+/// link before the last joint (whose on-axis shapes are).
+pub fn is_distal(robot: &Robot, link: usize) -> bool {
+    robot
+        .links
+        .get(link)
+        .is_some_and(|l| l.frame + 1 >= robot.last_joint_frame())
+}
+
+/// For a link hit that the distal capsules do not cover (a proximal link: forearm, elbow,
+/// upper arm — their pose depends on the IK solution, not only on the TCP), a **keep-out
+/// sphere for the TCP** that the next plan avoids, or `None` when `hit` is not a collision
+/// with an obstacle or its clearance cannot be differentiated there.
+///
+/// The link's clearance to the obstacle, `f(p)`, as a function of the TCP position `p` (IK
+/// warm-started from the colliding pose, the tool kept at `orientation`), is linearised at
+/// the colliding TCP point `p₀` by central differences (`h` = 2 mm): the TCP must move
+/// `ρ = (m − f(p₀)) / |∇f|` along `∇f` to clear by the margin `m` (at least 10 mm more than
+/// the safety margin). The keep-out sphere has the obstacle's size seen through that gain,
+/// `R = (r_obstacle + r_link) / |∇f|`, and its surface at `p₀ + ρ·∇f/|∇f|`; it moves with the
+/// obstacle (its motion shifted). Repeated for each remaining hit, the re-plans converge on a
+/// TCP path whose whole arm is clear — or the runner gives up and names the hit.
+pub fn keep_out(
+    robot: &Robot,
+    scene: &Scene,
+    hit: &ArmError,
+    start: &Point3<f64>,
+    options: &ArmOptions,
+) -> Option<Obstacle> {
+    let ArmError::Collision {
+        link_index,
+        obstacle: Some(j),
+        q_rad,
+        t_s,
+        ..
+    } = hit
+    else {
+        return None;
+    };
+    let obstacle = scene.obstacles.get(*j)?;
+    let (_, orientation) = start_configuration(robot, start).ok()?;
+    let orientation = &orientation;
+    let one = Scene {
+        workspace: scene.workspace,
+        obstacles: vec![obstacle.clone()],
+    };
+    let shapes = ArmShapes::new(robot);
+    let mut scratch = ArmShapes::scratch(robot);
+    let ik = IkOptions {
+        restarts: 0,
+        ..IkOptions::default()
+    };
+    let mut f = |p: Point3<f64>| -> Option<f64> {
+        let pose = Isometry3::from_parts(Translation3::from(p.coords), *orientation);
+        let q = robot.solve_ik(&pose, q_rad, &ik).ok()?.q;
+        shapes.clearances(robot, &q, &one, *t_s, &mut scratch);
+        Some(scratch[*link_index].distance_m)
+    };
+    let p0 = Point3::from(robot.tcp_pose(q_rad).translation.vector);
+    let f0 = f(p0)?;
+    const H: f64 = 2e-3;
+    let mut grad = Vector3::zeros();
+    for axis in 0..3 {
+        let mut d = Vector3::zeros();
+        d[axis] = H;
+        grad[axis] = (f(p0 + d)? - f(p0 - d)?) / (2.0 * H);
+    }
+    let gain = grad.norm();
+    if !(gain.is_finite() && gain > 1e-3) {
+        return None;
+    }
+    let link_radius = robot.links[*link_index]
+        .shapes
+        .iter()
+        .map(|s| match s {
+            super::Shape::Capsule { radius_m, .. } | super::Shape::Sphere { radius_m, .. } => {
+                *radius_m
+            }
+        })
+        .fold(0.0, f64::max);
+    let wanted = options.safety_margin_m + 0.01;
+    let rho = (wanted - f0).max(0.0) / gain;
+    let radius = (obstacle.radius_m + link_radius) / gain;
+    let away = grad / gain;
+    let center = p0 + away * (rho - radius);
+    let now = obstacle.center_at(*t_s);
+    Some(Obstacle {
+        radius_m: radius,
+        motion: obstacle.motion.shifted(&(center - now)),
+        axis_m: Vector3::zeros(),
+    })
 }
 
 /// The robot's joint limits for timing (velocity from the URDF, acceleration from the side
@@ -207,9 +323,19 @@ pub fn joint_limits(robot: &Robot) -> JointLimits {
 /// Turns `plan` (TCP positions in the base frame, SI) into a checked arm plan. `scene` has the
 /// obstacles' true radii (the links have their own shapes).
 ///
+/// Every trajectory point keeps `options.safety_margin_m` from every obstacle (at the time the
+/// point is reached) and the floor, and the motion between two points — joint-space linear,
+/// obstacles moving — is certified contact-free by [`Sweep::certify`]; the first violation is
+/// an [`ArmError::Collision`].
+///
 /// # Errors
 /// [`ArmError`], naming the waypoint, joint, link, obstacle or time.
-pub fn arm_plan(robot: &Robot, scene: &Scene, plan: &Plan) -> Result<ArmPlan, ArmError> {
+pub fn arm_plan(
+    robot: &Robot,
+    scene: &Scene,
+    plan: &Plan,
+    options: &ArmOptions,
+) -> Result<ArmPlan, ArmError> {
     let start = plan.path.first().copied().unwrap_or_default();
     let (q0, orientation) = start_configuration(robot, &start)?;
     let limits = joint_limits(robot);
@@ -253,7 +379,8 @@ pub fn arm_plan(robot: &Robot, scene: &Scene, plan: &Plan) -> Result<ArmPlan, Ar
     let mut scratch = ArmShapes::scratch(robot);
     let mut per_link = ArmShapes::scratch(robot);
     let mut clearance = Vec::with_capacity(path.q.len());
-    let mut worst: Option<(ArmClearance, f64)> = None;
+    let mut sampled = Vec::with_capacity(path.q.len());
+    let mut worst: Option<(ArmClearance, f64, [f64; DOF])> = None;
     for (q, t_s) in path.q.iter().zip(&t) {
         let c = shapes.clearances(robot, q, scene, *t_s, &mut scratch);
         for (best, now) in per_link.iter_mut().zip(&scratch) {
@@ -261,22 +388,57 @@ pub fn arm_plan(robot: &Robot, scene: &Scene, plan: &Plan) -> Result<ArmPlan, Ar
                 *best = *now;
             }
         }
-        if worst.is_none_or(|(w, _)| c.distance_m < w.distance_m) {
-            worst = Some((c, *t_s));
+        if worst.is_none_or(|(w, _, _)| c.distance_m < w.distance_m) {
+            worst = Some((c, *t_s, *q));
         }
         clearance.push(c.distance_m);
+        sampled.push(c);
     }
-    let (min_clearance, at) = worst.unwrap_or((scratch[0], 0.0));
-    if min_clearance.distance_m <= 0.0 {
-        return Err(ArmError::Collision {
-            link: robot.links[min_clearance.link].name.clone(),
-            nearest: match min_clearance.nearest {
-                Nearest::Obstacle(j) => format!("obstacle {j}"),
-                Nearest::Floor => "the floor".to_owned(),
-            },
-            t_s: at,
-            clearance_m: min_clearance.distance_m,
-        });
+    let collision = |c: ArmClearance, t_s: f64, q: [f64; DOF]| ArmError::Collision {
+        link: robot.links[c.link].name.clone(),
+        nearest: match c.nearest {
+            Nearest::Obstacle(j) => format!("obstacle {j}"),
+            Nearest::Floor => "the floor".to_owned(),
+        },
+        t_s,
+        clearance_m: c.distance_m,
+        margin_m: options.safety_margin_m,
+        link_index: c.link,
+        obstacle: match c.nearest {
+            Nearest::Obstacle(j) => Some(j),
+            Nearest::Floor => None,
+        },
+        q_rad: Box::new(q),
+    };
+    let (min_clearance, at, at_q) = worst.unwrap_or((scratch[0], 0.0, q0));
+    if !(min_clearance.distance_m >= options.safety_margin_m && min_clearance.distance_m > 0.0) {
+        return Err(collision(min_clearance, at, at_q));
+    }
+    // Between trajectory points: certified contact-free (module docs of `Sweep`).
+    let sweep = Sweep {
+        robot,
+        shapes: &shapes,
+        scene,
+        obstacle_speed_m_s: scene
+            .obstacles
+            .iter()
+            .map(|o| o.motion.max_speed_m_s())
+            .fold(0.0, f64::max),
+    };
+    for i in 1..path.q.len() {
+        let a = Pose {
+            q: path.q[i - 1],
+            t_s: t[i - 1],
+            clearance: sampled[i - 1],
+        };
+        let b = Pose {
+            q: path.q[i],
+            t_s: t[i],
+            clearance: sampled[i],
+        };
+        sweep
+            .certify(&a, &b, SWEEP_DEPTH, &mut scratch)
+            .map_err(|(c, t_s, q)| collision(c, t_s, q))?;
     }
     let q: Vec<[f64; DOF]> = path.q;
     Ok(ArmPlan {
@@ -291,4 +453,194 @@ pub fn arm_plan(robot: &Robot, scene: &Scene, plan: &Plan) -> Result<ArmPlan, Ar
         per_link,
         replanned: false,
     })
+}
+
+/// A trajectory point for the continuous check.
+struct Pose {
+    q: [f64; DOF],
+    t_s: f64,
+    clearance: ArmClearance,
+}
+
+/// The continuous whole-arm check between trajectory points.
+///
+/// Between two poses `a` and `b` (joints interpolated linearly, time too), no point of the arm
+/// moves farther than `D_arm = Σ_j |Δq_j| · R_j` ([`Robot::sweep_radius_m`]) and no obstacle
+/// farther than `D_obs = v_max · Δt`, so the clearance at any intermediate pose is at least
+/// `max(c_a − s·D, c_b − (1 − s)·D)` with `D = D_arm + D_obs`, whose minimum over `s` is
+/// `(c_a + c_b − D) / 2`. When that is positive the segment is certified contact-free; otherwise
+/// it is split at its midpoint (a real clearance query there) and both halves are certified, to
+/// [`SWEEP_DEPTH`] levels. A segment that cannot be certified is reported as a collision with
+/// its bound — conservative, never silently accepted.
+struct Sweep<'a> {
+    robot: &'a Robot,
+    shapes: &'a ArmShapes,
+    scene: &'a Scene,
+    obstacle_speed_m_s: f64,
+}
+
+impl Sweep<'_> {
+    fn certify(
+        &self,
+        a: &Pose,
+        b: &Pose,
+        depth: u32,
+        scratch: &mut [ArmClearance],
+    ) -> Result<(), (ArmClearance, f64, [f64; DOF])> {
+        let arm_m: f64 = (0..DOF)
+            .map(|j| (b.q[j] - a.q[j]).abs() * self.robot.sweep_radius_m[j])
+            .sum();
+        let reach = arm_m + self.obstacle_speed_m_s * (b.t_s - a.t_s).abs();
+        let bound = 0.5 * (a.clearance.distance_m + b.clearance.distance_m - reach);
+        if bound > 0.0 {
+            return Ok(());
+        }
+        let t_mid = 0.5 * (a.t_s + b.t_s);
+        if depth == 0 {
+            let nearer = if a.clearance.distance_m <= b.clearance.distance_m {
+                a.clearance
+            } else {
+                b.clearance
+            };
+            let q = if a.clearance.distance_m <= b.clearance.distance_m {
+                a.q
+            } else {
+                b.q
+            };
+            return Err((
+                ArmClearance {
+                    distance_m: bound,
+                    ..nearer
+                },
+                t_mid,
+                q,
+            ));
+        }
+        let q: [f64; DOF] = std::array::from_fn(|j| 0.5 * (a.q[j] + b.q[j]));
+        let clearance = self
+            .shapes
+            .clearances(self.robot, &q, self.scene, t_mid, scratch);
+        if clearance.distance_m <= 0.0 {
+            return Err((clearance, t_mid, q));
+        }
+        let mid = Pose {
+            q,
+            t_s: t_mid,
+            clearance,
+        };
+        self.certify(a, &mid, depth - 1, scratch)?;
+        self.certify(&mid, b, depth - 1, scratch)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Workspace;
+    use rand::{Rng, SeedableRng};
+
+    fn scene(obstacles: Vec<Obstacle>) -> Scene {
+        Scene {
+            workspace: Workspace {
+                min: Point3::new(-1.0, -1.0, 0.0),
+                max: Point3::new(1.0, 1.0, 1.5),
+            },
+            obstacles,
+        }
+    }
+
+    #[test]
+    fn no_shape_point_moves_farther_than_the_sweep_bound() {
+        let r = Robot::bundled().expect("loads");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut frames_a = [Isometry3::identity(); super::super::MAX_FRAMES];
+        let mut frames_b = frames_a;
+        let n = r.frame_count();
+        for _ in 0..2000 {
+            let qa: [f64; DOF] = std::array::from_fn(|_| rng.random_range(-2.0..2.0));
+            let qb: [f64; DOF] = std::array::from_fn(|j| qa[j] + rng.random_range(-0.2..0.2));
+            r.frames(&qa, &mut frames_a[..n]);
+            r.frames(&qb, &mut frames_b[..n]);
+            let bound: f64 = (0..DOF)
+                .map(|j| (qb[j] - qa[j]).abs() * r.sweep_radius_m[j])
+                .sum();
+            for link in &r.links {
+                for shape in &link.shapes {
+                    let (p, radius) = match shape {
+                        super::super::Shape::Capsule { b, radius_m, .. } => (b, radius_m),
+                        super::super::Shape::Sphere { center, radius_m } => (center, radius_m),
+                    };
+                    // The shape's far point, out along the radius in every axis direction.
+                    for d in [Vector3::x(), Vector3::y(), Vector3::z()] {
+                        let local = p + d * *radius;
+                        let moved =
+                            (frames_b[link.frame] * local - frames_a[link.frame] * local).norm();
+                        assert!(moved <= bound + 1e-12, "{}: {moved} > {bound}", link.name);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_collision_between_two_clear_samples_is_caught() {
+        let r = Robot::bundled().expect("loads");
+        let shapes = ArmShapes::new(&r);
+        let mut scratch = ArmShapes::scratch(&r);
+        // Home: the forearm reaches out along +x. Turning J1 from −30° to +30° sweeps it through
+        // a sphere at azimuth 0 that neither end pose touches.
+        let a_q = [
+            -std::f64::consts::FRAC_PI_6,
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+            0.0,
+        ];
+        let b_q = [
+            std::f64::consts::FRAC_PI_6,
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+            0.0,
+        ];
+        let s = scene(vec![Obstacle::fixed(Point3::new(0.2, 0.0, 0.66), 0.03)]);
+        let pose = |q: [f64; DOF], t_s: f64, scratch: &mut [ArmClearance]| Pose {
+            q,
+            t_s,
+            clearance: shapes.clearances(&r, &q, &s, t_s, scratch),
+        };
+        let a = pose(a_q, 0.0, &mut scratch);
+        let b = pose(b_q, 1.0, &mut scratch);
+        assert!(a.clearance.distance_m > 0.0 && b.clearance.distance_m > 0.0);
+        let mid_q: [f64; DOF] = std::array::from_fn(|j| 0.5 * (a_q[j] + b_q[j]));
+        assert!(pose(mid_q, 0.5, &mut scratch).clearance.distance_m < 0.0);
+        let sweep = Sweep {
+            robot: &r,
+            shapes: &shapes,
+            scene: &s,
+            obstacle_speed_m_s: 0.0,
+        };
+        let hit = sweep.certify(&a, &b, SWEEP_DEPTH, &mut scratch);
+        assert!(
+            matches!(hit, Err((c, _, _)) if c.distance_m <= 0.0),
+            "{hit:?}"
+        );
+        // Without the sphere the same sweep is certified.
+        let free = scene(vec![]);
+        let sweep = Sweep {
+            scene: &free,
+            ..sweep
+        };
+        let a = Pose {
+            clearance: shapes.clearances(&r, &a_q, &free, 0.0, &mut scratch),
+            ..a
+        };
+        let b = Pose {
+            clearance: shapes.clearances(&r, &b_q, &free, 1.0, &mut scratch),
+            ..b
+        };
+        assert!(sweep.certify(&a, &b, SWEEP_DEPTH, &mut scratch).is_ok());
+    }
 }

@@ -118,10 +118,49 @@ pub struct Robot {
     pub tcp_link: usize,
     /// Tool radius (m), the agent radius of the arm scenes.
     pub tool_radius_m: f64,
+    /// The whole-arm clearance every trajectory point must keep from every obstacle (m; side
+    /// file `[collision] safety_margin`, default 0). Scenarios and requests may override it.
+    pub safety_margin_m: f64,
+    /// For each joint, an upper bound on the distance from its axis to any point of the
+    /// collision shapes it moves (m; [`Robot::sweep_radii`]).
+    pub sweep_radius_m: [f64; DOF],
     /// Frames 1..: one per segment (frame 0 is the base).
     segments: Vec<Segment>,
     /// The segment whose frame is the TCP.
     tcp_frame: usize,
+}
+
+/// For each joint `j`, an upper bound `R_j` on the distance from its axis to any point of the
+/// shapes it moves, for every configuration: the lengths of the fixed offsets from the joint's
+/// frame to the link's frame, plus the farthest point of the link's shapes in its frame.
+///
+/// Under a joint-space linear motion from `q_a` to `q_b`, no point of the arm moves farther
+/// than `Σ_j |q_b,j − q_a,j| · R_j` (each joint turns the points it carries on arcs of radius
+/// at most `R_j`). The continuous whole-arm check uses this bound.
+fn sweep_radii(segments: &[Segment], links: &[LinkInfo]) -> [f64; DOF] {
+    let mut out = [0.0; DOF];
+    for (k, s) in segments.iter().enumerate() {
+        let Some((_, j)) = s.axis else { continue };
+        // The joint's axis passes through the origin of frame k + 1.
+        for link in links.iter().filter(|l| l.frame > k) {
+            let offsets: f64 = segments[k + 1..link.frame]
+                .iter()
+                .map(|s| s.origin.translation.vector.norm())
+                .sum();
+            let extent = link
+                .shapes
+                .iter()
+                .map(|shape| match shape {
+                    Shape::Capsule { a, b, radius_m } => {
+                        a.coords.norm().max(b.coords.norm()) + radius_m
+                    }
+                    Shape::Sphere { center, radius_m } => center.coords.norm() + radius_m,
+                })
+                .fold(0.0, f64::max);
+            out[j] = f64::max(out[j], offsets + extent);
+        }
+    }
+    out
 }
 
 /// The bundled arm's home configuration (ROBOT.md): elbow and wrist at 90°, the flange
@@ -146,6 +185,15 @@ struct SideFile {
     acceleration_limits: std::collections::BTreeMap<String, f64>,
     #[serde(default)]
     tool: Option<SideTool>,
+    #[serde(default)]
+    collision: Option<SideCollision>,
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SideCollision {
+    /// m; see [`Robot::safety_margin_m`].
+    safety_margin: Option<f64>,
 }
 
 #[derive(Debug, serde::Deserialize)]
@@ -383,6 +431,15 @@ impl Robot {
                 reason: format!("must be 0 or more, got {tool_radius_m}"),
             });
         }
+        let safety_margin_m = side.collision.and_then(|c| c.safety_margin).unwrap_or(0.0);
+        if !(safety_margin_m.is_finite() && safety_margin_m >= 0.0) {
+            return Err(RobotError::Invalid {
+                file: format!("{file} (side file)"),
+                field: "collision.safety_margin".into(),
+                reason: format!("must be 0 or more, got {safety_margin_m}"),
+            });
+        }
+        let sweep_radius_m = sweep_radii(&segments, &links);
         Ok(Robot {
             name: robot.name.clone(),
             tcp_frame: links[tcp_link].frame,
@@ -390,6 +447,8 @@ impl Robot {
             links,
             tcp_link,
             tool_radius_m,
+            safety_margin_m,
+            sweep_radius_m,
             segments,
         })
     }

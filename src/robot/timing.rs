@@ -44,6 +44,19 @@ pub struct TrajectoryPoint {
 }
 
 impl JointTrajectory {
+    /// The largest total travel `Σ |Δq|` of a wrist joint (the last three) along the
+    /// trajectory (rad).
+    pub fn wrist_travel_rad(&self) -> f64 {
+        (DOF - 3..DOF)
+            .map(|j| {
+                self.positions_rad
+                    .windows(2)
+                    .map(|w| (w[1][j] - w[0][j]).abs())
+                    .sum::<f64>()
+            })
+            .fold(0.0, f64::max)
+    }
+
     /// Velocities and accelerations from the samples: the velocity at a point is the mean of
     /// the adjacent segment velocities (0 at both ends: at rest), the acceleration the change of
     /// velocity over the time between the neighbouring points.

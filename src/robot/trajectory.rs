@@ -87,14 +87,21 @@ pub fn to_joint_path(
         let (a, b) = (path[i - 1], path[i]);
         let (ta, tb) = (times_s[i - 1], times_s[i]);
         let mut pieces = 1u32;
+        // The IK failure that started the subdivision, if one did: the root cause to report.
+        let mut unsolved: Option<IkError> = None;
         let samples = loop {
             let segment = Segment {
                 from: (a, ta),
                 to: (b, tb),
-                waypoint: i,
             };
             match solve_pieces(robot, &pose, &segment, q, pieces, opts)? {
                 Pieces::Solved(samples) => break samples,
+                Pieces::Jump { .. }
+                    if pieces >= 1 << opts.max_subdivisions && unsolved.is_some() =>
+                {
+                    let error = unsolved.take().expect("checked");
+                    return Err(PathError::NoIkSolution { waypoint: i, error });
+                }
                 Pieces::Jump { joint, jump_rad } if pieces >= 1 << opts.max_subdivisions => {
                     return Err(PathError::JointJump {
                         waypoint: i,
@@ -103,7 +110,14 @@ pub fn to_joint_path(
                         limit_rad: opts.max_joint_step_rad,
                     });
                 }
+                Pieces::NoSolution(error) if pieces >= 1 << opts.max_subdivisions => {
+                    return Err(PathError::NoIkSolution { waypoint: i, error });
+                }
                 Pieces::Jump { .. } => pieces *= 2,
+                Pieces::NoSolution(error) => {
+                    unsolved.get_or_insert(error);
+                    pieces *= 2;
+                }
             }
         };
         for (qs, p, t) in samples {
@@ -120,14 +134,18 @@ pub fn to_joint_path(
 /// A segment solved in equal pieces, or the first joint step over the threshold.
 enum Pieces {
     Solved(Vec<([f64; DOF], Point3<f64>, f64)>),
-    Jump { joint: usize, jump_rad: f64 },
+    Jump {
+        joint: usize,
+        jump_rad: f64,
+    },
+    /// The warm-started IK did not converge on a piece (a smaller piece starts closer).
+    NoSolution(IkError),
 }
 
-/// One Cartesian segment: its end points with their times, and the waypoint it ends at.
+/// One Cartesian segment: its end points with their times.
 struct Segment {
     from: (Point3<f64>, f64),
     to: (Point3<f64>, f64),
-    waypoint: usize,
 }
 
 /// Solves `segment` in `pieces` equal steps from `q`, stopping at the first joint step over
@@ -146,13 +164,10 @@ fn solve_pieces(
     for k in 1..=pieces {
         let f = k as f64 / pieces as f64;
         let p = a + (b - a) * f;
-        let s =
-            robot
-                .solve_ik(&pose(&p), &qk, &opts.ik)
-                .map_err(|error| PathError::NoIkSolution {
-                    waypoint: segment.waypoint,
-                    error,
-                })?;
+        let s = match robot.solve_ik(&pose(&p), &qk, &opts.ik) {
+            Ok(s) => s,
+            Err(error) => return Ok(Pieces::NoSolution(error)),
+        };
         let (joint, jump_rad) = largest_step(&qk, &s.q);
         if jump_rad > opts.max_joint_step_rad {
             return Ok(Pieces::Jump { joint, jump_rad });

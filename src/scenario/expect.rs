@@ -24,6 +24,14 @@ pub struct Expectation {
     pub iterations_le: Option<usize>,
     /// The SDS energy history never increases.
     pub energy_non_increasing: Option<bool>,
+    /// Arm scenarios: the whole-arm clearance (every link, every obstacle, the floor) at least
+    /// this.
+    pub min_arm_clearance_ge: Option<f64>,
+    /// Arm scenarios: whether the TCP plan had to be redone with the links taken into account.
+    pub arm_replanned: Option<bool>,
+    /// Arm scenarios: the largest total travel of any wrist joint (the last three; degrees)
+    /// at least this.
+    pub wrist_travel_deg_ge: Option<f64>,
 }
 
 /// One expectation the run did not meet.
@@ -48,6 +56,12 @@ impl Expectation {
     pub(super) fn validate(&self) -> Result<(), FieldError> {
         if let Some(v) = self.min_clearance_ge {
             validate::finite("min_clearance_ge", v)?;
+        }
+        if let Some(v) = self.min_arm_clearance_ge {
+            validate::finite("min_arm_clearance_ge", v)?;
+        }
+        if let Some(v) = self.wrist_travel_deg_ge {
+            validate::finite("wrist_travel_deg_ge", v)?;
         }
         if let Some(v) = self.path_length_le {
             validate::positive("path_length_le", v)?;
@@ -120,6 +134,36 @@ impl Expectation {
                 max.to_string(),
                 done.plan.iterations.to_string(),
             );
+        }
+        let arm_wanted = self.min_arm_clearance_ge.is_some()
+            || self.arm_replanned.is_some()
+            || self.wrist_travel_deg_ge.is_some();
+        match &done.arm {
+            None if arm_wanted => miss(
+                "arm",
+                "an arm plan".to_owned(),
+                "none (not an arm scenario)".to_owned(),
+            ),
+            None => {}
+            Some(arm) => {
+                if let Some(min) = self.min_arm_clearance_ge {
+                    let got = arm.min_clearance.distance_m * k;
+                    if got.is_nan() || got < min {
+                        miss("min_arm_clearance_ge", min.to_string(), format!("{got:.6}"));
+                    }
+                }
+                if let Some(want) = self.arm_replanned
+                    && arm.replanned != want
+                {
+                    miss("arm_replanned", want.to_string(), arm.replanned.to_string());
+                }
+                if let Some(min) = self.wrist_travel_deg_ge {
+                    let got = arm.trajectory.wrist_travel_rad().to_degrees();
+                    if got.is_nan() || got < min {
+                        miss("wrist_travel_deg_ge", min.to_string(), format!("{got:.3}"));
+                    }
+                }
+            }
         }
         if self.energy_non_increasing == Some(true) {
             let e = &done.plan.energy;

@@ -69,6 +69,8 @@ pub struct Scenario {
     /// The arm whose TCP the problem is for (`robot = "bundled"` or a URDF path relative to the
     /// file); `None` for point-agent scenes.
     pub robot: Option<std::sync::Arc<crate::robot::Robot>>,
+    /// How the arm plan is checked (`[arm]`; the robot's defaults).
+    pub arm: crate::robot::arm::ArmOptions,
 }
 
 /// Why a scenario could not be loaded.
@@ -103,6 +105,11 @@ pub const BUNDLED: &[(&str, &str)] = &[
         include_str!("../../scenarios/paper-dynamic-fast.toml"),
     ),
     ("arm-paper", include_str!("../../scenarios/arm-paper.toml")),
+    (
+        "arm-forearm",
+        include_str!("../../scenarios/arm-forearm.toml"),
+    ),
+    ("arm-wrist", include_str!("../../scenarios/arm-wrist.toml")),
     ("crossing", include_str!("../../scenarios/crossing.toml")),
 ];
 

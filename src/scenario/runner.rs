@@ -97,9 +97,9 @@ fn gate(scenario: &Scenario, plan: Plan) -> Result<Done, PlanError> {
     })
 }
 
-/// Re-plans with the distal links taken into account (and slower, when the joint limits
-/// were exceeded) this many times at most.
-const ARM_REPLANS: usize = 3;
+/// Re-plans with the links taken into account (distal capsules, keep-out spheres for the
+/// proximal links, slower when the joint limits were exceeded) this many times at most.
+const ARM_REPLANS: usize = 4;
 
 /// For an arm scenario: the arm plan of `done`'s TCP plan; when a link collides or the joint
 /// limits are exceeded, the TCP plan is redone with the distal links as obstacles
@@ -115,32 +115,48 @@ fn arm_stage(
         return Ok(done);
     };
     let scene = &scenario.problem.scene;
-    let first = match arm::arm_plan(robot, scene, &done.plan) {
+    let first = match arm::arm_plan(robot, scene, &done.plan, &scenario.arm) {
         Ok(a) => {
             return Ok(Done {
                 arm: Some(a),
                 ..done
             });
         }
+        // At t = 0 the arm is at its start pose, which no TCP re-plan changes.
+        Err(e @ ArmError::Collision { t_s, .. }) if t_s <= 0.0 => {
+            return Err(PlanError::Arm(Box::new(e)));
+        }
         Err(e @ (ArmError::Collision { .. } | ArmError::JointLimits { .. })) => e,
-        Err(e) => return Err(PlanError::Arm(e)),
+        Err(e) => return Err(PlanError::Arm(Box::new(e))),
     };
     let failed = |replan: String| {
-        PlanError::Arm(ArmError::ReplanFailed {
+        PlanError::Arm(Box::new(ArmError::ReplanFailed {
             first: Box::new(first.clone()),
             replan,
-        })
+        }))
     };
-    let (mut derived, _) =
-        arm::with_distal_links(robot, &scenario.problem).map_err(|e| failed(e.to_string()))?;
+    let (mut derived, _) = arm::with_distal_links(robot, &scenario.problem, &scenario.arm)
+        .map_err(|e| failed(e.to_string()))?;
     let mut last = first.to_string();
+    let mut hit = Some(first.clone());
     for _ in 0..ARM_REPLANS {
+        // A proximal link's hit becomes a keep-out sphere for the TCP (the distal links are
+        // covered exactly by the capsules of `with_distal_links`).
+        if let Some(e @ ArmError::Collision { link_index, .. }) = hit.take()
+            && !arm::is_distal(robot, link_index)
+            && let Some(k) = arm::keep_out(robot, scene, &e, &scenario.problem.start, &scenario.arm)
+        {
+            let clear = |p: &nalgebra::Point3<f64>| k.clearance_at(p, 0.0) > 0.0;
+            if clear(&derived.start) && clear(&derived.goal) {
+                derived.scene.obstacles.push(k);
+            }
+        }
         let plan = planner
             .planner()
             .plan(&derived, ctx)
             .map_err(|e| failed(e.to_string()))?;
         let checked = gate(scenario, plan).map_err(|e| failed(e.to_string()))?;
-        match arm::arm_plan(robot, scene, &checked.plan) {
+        match arm::arm_plan(robot, scene, &checked.plan, &scenario.arm) {
             Ok(mut a) => {
                 a.replanned = true;
                 return Ok(Done {
@@ -158,6 +174,10 @@ fn arm_stage(
                 derived.agent.accel_m_s2 /= k * k;
                 derived.agent.v_resolution_m_s /= k;
                 last = format!("joint limits exceeded {k:.2}×");
+            }
+            Err(e @ ArmError::Collision { .. }) => {
+                last = e.to_string();
+                hit = Some(e);
             }
             Err(e) => return Err(failed(e.to_string())),
         }

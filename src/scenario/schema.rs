@@ -70,7 +70,17 @@ pub(super) struct RawScenario {
     #[serde(default)]
     rrt: RawRrt,
     #[serde(default)]
+    arm: RawArm,
+    #[serde(default)]
     expect: BTreeMap<String, Expectation>,
+}
+
+/// `[arm]`: whole-arm check options of an arm scenario.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawArm {
+    /// Whole-arm clearance every trajectory point keeps (file units; default: the robot's).
+    safety_margin: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -281,8 +291,24 @@ impl RawScenario {
                 ),
             ));
         }
+        let arm = match (&robot, self.arm.safety_margin) {
+            (None, Some(_)) => {
+                return Err(FieldError::new(
+                    "arm.safety_margin",
+                    "only an arm scenario (`robot = ...`) has an arm",
+                ));
+            }
+            (None, None) => crate::robot::arm::ArmOptions::default(),
+            (Some(r), margin) => crate::robot::arm::ArmOptions {
+                safety_margin_m: match margin {
+                    Some(v) => validate::non_negative("arm.safety_margin", v)? * k,
+                    None => r.safety_margin_m,
+                },
+            },
+        };
         Ok(Scenario {
             robot,
+            arm,
             name: self.name,
             description: self.description,
             units: self.units,

@@ -122,11 +122,10 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("arm.json");
     let csv = dir.path().join("arm.csv");
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/arm-paper.toml");
     let o = armplan(&[
         "run",
-        "arm-paper",
-        "--planner",
-        "sds",
+        scenario,
         "--json",
         out.to_str().expect("utf-8 path"),
         "--csv",
@@ -137,14 +136,16 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(&out).expect("report written"))
             .expect("JSON");
+    assert_eq!(
+        report["planner"], "sds-fcdwa",
+        "the scene's default planner"
+    );
     assert_eq!(report["units"], "mm");
     assert_eq!(report["path"][0], serde_json::json!([110.0, -155.0, 230.0]));
     assert!(report["path_length"].as_f64().expect("length") > 400.0);
-    assert!(
-        report["min_arm_clearance_mm"]
-            .as_f64()
-            .expect("arm clearance")
-            > 0.0
+    assert_eq!(
+        report["arm_replanned"], true,
+        "the first plan hits the tool"
     );
     let jt = &report["joint_trajectory"];
     assert_eq!(
@@ -161,7 +162,7 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
     ] {
         assert!(!points[0][key].is_null(), "{key}");
     }
-    // The CSV: the documented header, one row per point, within the joint limits.
+    // The CSV: the documented header, one row per point.
     let text = std::fs::read_to_string(&csv).expect("CSV written");
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().expect("header").split(',').collect();
@@ -178,31 +179,59 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
         })
         .collect();
     assert_eq!(rows.len(), points.len());
+    let scene = armplan::scenario::Scenario::load(std::path::Path::new(scenario))
+        .expect("scenario")
+        .problem
+        .scene;
+    let margin_m = robot.safety_margin_m;
+    assert!(margin_m > 0.0, "the bundled robot keeps a margin");
     for row in &rows {
+        let q: [f64; 6] = std::array::from_fn(|j| row[1 + j]);
         for (j, joint) in robot.joints.iter().enumerate() {
-            assert!(joint.contains(row[1 + j]), "{} out of limits", joint.name);
+            assert!(joint.contains(q[j]), "{} out of limits", joint.name);
             assert!(
                 row[7 + j].abs() <= joint.velocity_rad_s * (1.0 + 1e-9),
                 "{} too fast",
                 joint.name
             );
         }
-        assert!(row[16] > 0.0, "whole-arm clearance at every row");
+        // Independent whole-arm check at the row's time (k + the URDF's geometry).
+        let (clearance, link) = crate::independent_arm_clearance(&q, &scene, row[0]);
+        assert!(
+            clearance >= margin_m - 1e-9,
+            "t = {}: {link} at {clearance} m",
+            row[0]
+        );
+        assert!((row[16] * 1e-3 - clearance).abs() < 1e-6, "CSV clearance");
+    }
+    for w in rows.windows(2) {
+        assert!(w[1][0] > w[0][0], "time increases");
+        for j in 0..6 {
+            assert!(
+                (w[1][1 + j] - w[0][1 + j]).abs() <= 0.1 + 1e-12,
+                "J{} jumps at t = {}",
+                j + 1,
+                w[1][0]
+            );
+        }
     }
     assert!((rows[0][13] - 110.0).abs() < 1e-6 && (rows[0][14] + 155.0).abs() < 1e-6);
 }
 
 #[test]
 fn an_arm_collision_is_a_named_failure_and_csv_needs_a_robot() {
-    let o = armplan(&["run", "arm-paper", "--json", "-"]);
+    // The forearm overlaps a sphere at the start pose: no re-plan can fix that.
+    let scene = crate::fixture("forearm-at-start.toml");
+    let o = armplan(&["run", scene.to_str().expect("utf-8"), "--json", "-"]);
     assert_eq!(o.status.code(), Some(1));
     let r: Value = serde_json::from_str(&stdout(&o)).expect("JSON");
     assert_eq!(r["failure"]["reason"], "ARM_COLLISION");
     let message = r["failure"]["message"].as_str().expect("message");
     assert!(
-        message.contains("link tool") && message.contains("obstacle 2"),
+        message.contains("link forearm") && message.contains("obstacle 0"),
         "{message}"
     );
+    assert!(message.contains("t = 0.00 s"), "{message}");
     let o = armplan(&["run", "paper-dynamic", "--csv", "/tmp/never.csv"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(

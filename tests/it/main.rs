@@ -40,3 +40,78 @@ pub fn sampled_min_clearance(
     }
     min
 }
+
+/// Whole-arm clearance of the bundled arm at joint positions `q`, obstacles at time `t_s`,
+/// computed independently of armplan's robot module: link frames from `k` (the URDF's own
+/// chain), collision geometry read from the URDF by `urdf-rs` (cylinders as capsules, as
+/// robots/README.md says), point–segment distances by hand. The floor counts for every link
+/// but the base. Returns (clearance m, link name).
+pub fn independent_arm_clearance(q: &[f64; 6], scene: &Scene, t_s: f64) -> (f64, String) {
+    use k::nalgebra as na;
+    let urdf = urdf_rs::read_from_string(armplan::robot::BUNDLED_URDF).expect("bundled URDF");
+    let chain = k::Chain::<f64>::from(&urdf);
+    chain.set_joint_positions_clamped(q);
+    chain.update_transforms();
+    let root = urdf
+        .links
+        .iter()
+        .find(|l| !urdf.joints.iter().any(|j| j.child.link == l.name))
+        .expect("a root link")
+        .name
+        .clone();
+    let mut best = (f64::INFINITY, String::new());
+    for link in &urdf.links {
+        let frame = match urdf.joints.iter().find(|j| j.child.link == link.name) {
+            None => na::Isometry3::identity(),
+            Some(j) => chain
+                .find(&j.name)
+                .expect("joint node")
+                .world_transform()
+                .expect("updated"),
+        };
+        for c in &link.collision {
+            let o = &c.origin;
+            let local = na::Isometry3::from_parts(
+                na::Translation3::new(o.xyz[0], o.xyz[1], o.xyz[2]),
+                na::UnitQuaternion::from_euler_angles(o.rpy[0], o.rpy[1], o.rpy[2]),
+            );
+            let pose = frame * local;
+            let (a, b, r) = match &c.geometry {
+                urdf_rs::Geometry::Cylinder { radius, length } => (
+                    pose * na::Point3::new(0.0, 0.0, -length / 2.0),
+                    pose * na::Point3::new(0.0, 0.0, length / 2.0),
+                    *radius,
+                ),
+                urdf_rs::Geometry::Sphere { radius } => {
+                    let p = pose * na::Point3::origin();
+                    (p, p, *radius)
+                }
+                other => panic!("unexpected geometry {other:?}"),
+            };
+            let a = Point3::new(a.x, a.y, a.z);
+            let b = Point3::new(b.x, b.y, b.z);
+            for ob in &scene.obstacles {
+                let c = ob.center_at(t_s);
+                // Obstacles of the bundled scenes are spheres (no capsule axis).
+                assert_eq!(ob.axis_m, nalgebra::Vector3::zeros());
+                let ab = b - a;
+                let s = if ab.norm_squared() > 0.0 {
+                    ((c - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let d = (a + ab * s - c).norm() - r - ob.radius_m;
+                if d < best.0 {
+                    best = (d, link.name.clone());
+                }
+            }
+            if link.name != root {
+                let d = a.z.min(b.z) - r;
+                if d < best.0 {
+                    best = (d, format!("{} (floor)", link.name));
+                }
+            }
+        }
+    }
+    best
+}

@@ -100,7 +100,6 @@ fn arm_paper_setup() -> (
 #[test]
 fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances() {
     use armplan::plan::{PlanContext, PlannerKind};
-    use armplan::robot::collision::{ArmShapes, Nearest};
     use armplan::robot::trajectory::{self, PathOptions};
 
     let (s, r, down, q0) = arm_paper_setup();
@@ -119,24 +118,150 @@ fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances()
     for w in jp.q.windows(2) {
         assert!(trajectory::largest_step(&w[0], &w[1]).1 <= 0.1);
     }
-    // Whole-arm clearance at every sample, each obstacle where it is at that time. The scene is
-    // built so that the moving sphere reaches the tool above a tip that stays clear: only a
-    // whole-arm check sees it (the re-planning that avoids it is still to come).
-    let shapes = ArmShapes::new(&r);
-    let mut per_link = ArmShapes::scratch(&r);
-    let worst =
-        jp.q.iter()
-            .zip(&jp.t_s)
-            .map(|(q, t)| shapes.clearances(&r, q, &s.problem.scene, *t, &mut per_link))
-            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
-            .expect("samples");
-    assert!(
-        plan.trace.iter().all(|step| step.clearance_m > 0.0),
-        "the tip is clear"
+}
+
+#[test]
+fn on_arm_paper_the_straight_motion_hits_the_tool_and_the_runner_re_plans_around_it() {
+    use armplan::plan::PlanContext;
+    use armplan::plan::straight::straight_motion;
+    use armplan::robot::arm::{self, ArmError};
+    use armplan::scenario::runner;
+
+    let (s, r, _, _) = arm_paper_setup();
+    // SPEC §7: the moving sphere must really cross the straight-line motion.
+    let straight = straight_motion(s.problem.start, s.problem.goal, &s.problem.agent);
+    let tip = crate::sampled_min_clearance(
+        &s.problem.scene,
+        &straight.path,
+        straight.times_s.as_deref().expect("timed"),
+        s.problem.agent.radius_m,
     );
-    assert!(worst.distance_m < 0.0, "a link is hit: {worst:?}");
-    assert_eq!(r.links[worst.link].name, "tool");
-    assert_eq!(worst.nearest, Nearest::Obstacle(2), "by the moving sphere");
+    assert!(tip > 0.0, "the tip passes below the sphere: {tip}");
+    match arm::arm_plan(&r, &s.problem.scene, &straight, &s.arm) {
+        Err(ArmError::Collision {
+            link,
+            obstacle,
+            t_s,
+            clearance_m,
+            ..
+        }) => {
+            assert_eq!(link, "tool");
+            assert_eq!(obstacle, Some(2), "the moving sphere");
+            assert!(clearance_m < 0.0, "a real contact: {clearance_m}");
+            assert!(t_s > 1.0 && t_s < 4.0, "early in the motion: {t_s}");
+        }
+        other => panic!("the straight motion must hit the arm: {other:?}"),
+    }
+    // The default planner's run: re-planned, every link clear by the margin at every point.
+    let run = runner::run(&s, s.planner, PlanContext::default());
+    let done = run.outcome().expect("a plan");
+    let a = done.arm.as_ref().expect("arm plan");
+    assert!(a.replanned);
+    assert!(a.min_clearance.distance_m >= s.arm.safety_margin_m);
+    let jt = &a.trajectory;
+    for (q, t) in jt.positions_rad.iter().zip(&jt.t_s) {
+        let (c, link) = crate::independent_arm_clearance(q, &s.problem.scene, *t);
+        assert!(
+            c >= s.arm.safety_margin_m - 1e-9,
+            "{link} at {c} m, t = {t}"
+        );
+    }
+}
+
+#[test]
+fn the_forearm_scene_collides_on_the_straight_motion_and_its_plan_does_not() {
+    use armplan::plan::straight::straight_motion;
+    use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::robot::arm::{self, ArmError};
+    use armplan::scenario::{Scenario, runner};
+
+    let s = match Scenario::bundled("arm-forearm") {
+        Some(Ok(s)) => s,
+        other => panic!("{other:?}"),
+    };
+    let r = s.robot.clone().expect("arm scene");
+    let straight = straight_motion(s.problem.start, s.problem.goal, &s.problem.agent);
+    // The tip and the distal links are clear of the sphere on the straight motion...
+    let (derived, _) =
+        arm::with_distal_links(&r, &s.problem, &Default::default()).expect("derived");
+    let distal = crate::sampled_min_clearance(
+        &derived.scene,
+        &straight.path,
+        straight.times_s.as_deref().expect("timed"),
+        0.0,
+    );
+    assert!(
+        distal > 0.0,
+        "tip, tool, flange and wrist are clear: {distal}"
+    );
+    // ... the forearm is not.
+    match arm::arm_plan(&r, &s.problem.scene, &straight, &s.arm) {
+        Err(ArmError::Collision { link, obstacle, .. }) => {
+            assert_eq!(link, "forearm");
+            assert_eq!(obstacle, Some(0));
+        }
+        other => panic!("the forearm must be hit: {other:?}"),
+    }
+    for planner in [
+        PlannerKind::Sds,
+        PlannerKind::SdsFcDwa,
+        PlannerKind::RrtStar,
+    ] {
+        let run = runner::run(&s, planner, PlanContext::default());
+        let done = run.outcome().unwrap_or_else(|e| panic!("{planner}: {e}"));
+        let a = done.arm.as_ref().expect("arm plan");
+        assert!(a.replanned, "{planner}: the first plan hits the forearm");
+        let forearm = r
+            .links
+            .iter()
+            .position(|l| l.name == "forearm")
+            .expect("forearm");
+        assert!(
+            a.per_link[forearm].distance_m >= s.arm.safety_margin_m,
+            "{planner}"
+        );
+        let jt = &a.trajectory;
+        for (q, t) in jt.positions_rad.iter().zip(&jt.t_s) {
+            let (c, link) = crate::independent_arm_clearance(q, &s.problem.scene, *t);
+            assert!(
+                c >= s.arm.safety_margin_m - 1e-9,
+                "{planner}: {link} at {c} m"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_wrist_scene_turns_the_wrist_past_90_degrees_without_a_jump() {
+    use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::scenario::{Scenario, runner};
+
+    let s = match Scenario::bundled("arm-wrist") {
+        Some(Ok(s)) => s,
+        other => panic!("{other:?}"),
+    };
+    let run = runner::run(&s, PlannerKind::Sds, PlanContext::default());
+    let done = run.outcome().expect("a plan");
+    let jt = &done.arm.as_ref().expect("arm plan").trajectory;
+    let first = jt.positions_rad.first().expect("points");
+    let last = jt.positions_rad.last().expect("points");
+    // J6 follows J1 to keep the tool pointing down: both turn by more than 90°.
+    assert!(
+        (last[5] - first[5]).abs() > 90f64.to_radians(),
+        "J6 {first:?} -> {last:?}"
+    );
+    assert!((last[0] - first[0]).abs() > 90f64.to_radians());
+    for w in jt.positions_rad.windows(2) {
+        for (j, (b, a)) in w[1].iter().zip(&w[0]).enumerate() {
+            assert!((b - a).abs() <= 0.1 + 1e-12, "J{} jumps", j + 1);
+        }
+    }
+    // The tool keeps its orientation at every point.
+    let r = s.robot.clone().expect("arm");
+    let down = r.tcp_pose(first).rotation;
+    for q in &jt.positions_rad {
+        assert!((r.tcp_pose(q).rotation.inverse() * down).angle() < 1e-3);
+    }
 }
 
 #[test]
@@ -200,7 +325,7 @@ fn a_tool_hit_that_the_tip_misses_is_re_planned_with_the_distal_links() {
         (straight_length - 0.3).abs() < 1e-3,
         "straight: {straight_length}"
     );
-    let first = arm::arm_plan(&r, &s.problem.scene, &straight);
+    let first = arm::arm_plan(&r, &s.problem.scene, &straight, &s.arm);
     assert!(
         matches!(&first, Err(arm::ArmError::Collision { link, .. }) if link == "tool" || link == "flange" || link == "wrist"),
         "{first:?}"
