@@ -7,4 +7,5 @@ pub mod geometry;
 pub mod plan;
 pub mod robot;
 pub mod scenario;
+pub mod serve;
 pub mod validate;

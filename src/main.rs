@@ -48,6 +48,8 @@ enum Command {
     },
     /// List the bundled scenarios.
     Scenarios,
+    /// Serve the HTTP motion service (POST /v1/plans, GET /openapi.json, ...).
+    Serve(ServeArgs),
     /// Compare planners over scenarios × seeds (the paper's Tables 1 and 4), or over a seeded
     /// random suite.
     Bench(BenchArgs),
@@ -59,6 +61,37 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// Address to listen on (port 0: any free port).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    addr: std::net::SocketAddr,
+    /// More robots to serve (URDF, with its optional `<stem>.toml` side file); the id is the
+    /// file stem. The bundled arm is always there (`melfa-rv4fl`).
+    #[arg(long, value_name = "PATH")]
+    robot: Vec<PathBuf>,
+    /// Plans running at once (default: the number of cores).
+    #[arg(long)]
+    concurrency: Option<usize>,
+    /// Plans waiting for a slot before requests are refused with 503.
+    #[arg(long, default_value_t = 64)]
+    queue: usize,
+    /// Most obstacles in one request.
+    #[arg(long, default_value_t = 256)]
+    max_obstacles: usize,
+    /// Default and largest time budget of a plan (ms).
+    #[arg(long, default_value_t = 2000)]
+    default_time_budget_ms: u64,
+    #[arg(long, default_value_t = 30_000)]
+    max_time_budget_ms: u64,
+    /// Largest request body (bytes).
+    #[arg(long, default_value_t = 262_144)]
+    max_body_bytes: usize,
+    /// Plans kept for GET /v1/plans/{id}.
+    #[arg(long, default_value_t = 256)]
+    store: usize,
 }
 
 #[derive(clap::Args)]
@@ -123,8 +156,49 @@ fn main() -> ExitCode {
     }
 }
 
+fn serve(args: ServeArgs) -> Result<ExitCode> {
+    use armplan::serve::{AppState, ServeConfig};
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let mut extra = Vec::new();
+    for path in &args.robot {
+        let robot = armplan::robot::Robot::load(path)?;
+        let id = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .context("a robot path needs a file name")?
+            .to_owned();
+        extra.push((id, robot));
+    }
+    let defaults = ServeConfig::default();
+    let config = ServeConfig {
+        concurrency: args.concurrency.unwrap_or(defaults.concurrency).max(1),
+        queue: args.queue,
+        max_obstacles: args.max_obstacles,
+        default_time_budget_ms: args.default_time_budget_ms.min(args.max_time_budget_ms),
+        max_time_budget_ms: args.max_time_budget_ms,
+        max_body_bytes: args.max_body_bytes,
+        store_capacity: args.store,
+    };
+    let state = std::sync::Arc::new(AppState::new(config, extra).map_err(|e| anyhow::anyhow!(e))?);
+    let robots: Vec<String> = state.robots.keys().cloned().collect();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    runtime.block_on(armplan::serve::serve(args.addr, state, |addr| {
+        tracing::info!(%addr, robots = %robots.join(","), "armplan listening: open http://{addr}/healthz or http://{addr}/openapi.json");
+    }))?;
+    Ok(ExitCode::SUCCESS)
+}
+
 fn execute(command: Command) -> Result<ExitCode> {
     match command {
+        Command::Serve(args) => serve(args),
         Command::Run {
             scenario,
             planner,

@@ -18,7 +18,7 @@
 //! The proximal links (forearm, upper arm) depend on the IK solution; the whole-arm check still
 //! covers them.
 
-use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use super::collision::{ArmClearance, ArmShapes, Nearest};
 use super::ik::{IkError, IkOptions};
@@ -28,13 +28,19 @@ use super::{DOF, HOME_RAD, Robot};
 use crate::geometry::{Obstacle, Scene};
 use crate::plan::{Plan, Problem};
 
-/// How an arm plan is checked.
+/// How an arm plan is made and checked.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ArmOptions {
     /// Whole-arm clearance (m) every trajectory point must keep from every obstacle and the
     /// floor; between trajectory points the arm must be contact-free (certified, see
     /// [`arm_plan`]). The re-plan with the distal links inflates the obstacles by it.
     pub safety_margin_m: f64,
+    /// The tool orientation kept along the path (base frame); `None`: the orientation at the
+    /// start joints if given, else the robot's home orientation (pointing down for the bundled
+    /// arm).
+    pub orientation: Option<UnitQuaternion<f64>>,
+    /// The arm's start configuration; `None`: solved by IK from the home configuration.
+    pub start_joints_rad: Option<[f64; DOF]>,
 }
 
 /// Bisection depth of the continuous check between two trajectory points (a segment is split
@@ -59,6 +65,12 @@ pub struct ArmPlan {
 pub enum ArmError {
     #[error("no IK solution for the start: {0}")]
     Start(IkError),
+    #[error(
+        "the start joints do not reach the start pose ({position_m:.2e} m, {orientation_rad:.2e} rad off)"
+    )]
+    StartMismatch { position_m: f64, orientation_rad: f64 },
+    #[error("no IK solution for the goal: {0}")]
+    Goal(IkError),
     #[error(transparent)]
     Path(#[from] PathError),
     #[error(
@@ -95,6 +107,11 @@ impl ArmError {
     pub fn code(&self) -> &'static str {
         match self {
             ArmError::Start(_) | ArmError::Path(PathError::NoIkSolution { .. }) => "NO_IK_SOLUTION",
+            ArmError::Goal(IkError::Unreachable { .. }) => "GOAL_UNREACHABLE",
+            ArmError::Goal(_) => "NO_IK_SOLUTION",
+            ArmError::StartMismatch { .. } => "INVALID_REQUEST",
+            // At t = 0 the arm is at its start pose.
+            ArmError::Collision { t_s, .. } if *t_s <= 0.0 => "START_IN_COLLISION",
             _ => "PLANNING_FAILED",
         }
     }
@@ -102,7 +119,8 @@ impl ArmError {
     /// Finer reason.
     pub fn reason(&self) -> &'static str {
         match self {
-            ArmError::Start(_) => "NO_IK_SOLUTION",
+            ArmError::Start(_) | ArmError::Goal(_) => "NO_IK_SOLUTION",
+            ArmError::StartMismatch { .. } => "START_MISMATCH",
             ArmError::Path(PathError::NoIkSolution { .. }) => "NO_IK_SOLUTION",
             ArmError::Path(PathError::JointJump { .. }) => "JOINT_JUMP",
             ArmError::JointLimits { .. } => "JOINT_LIMITS",
@@ -112,13 +130,30 @@ impl ArmError {
     }
 }
 
-/// The start configuration and kept tool orientation for a TCP starting at `start`.
-fn start_configuration(
+/// The start configuration and kept tool orientation for a TCP starting at `start`
+/// ([`ArmOptions`]).
+pub fn start_configuration(
     robot: &Robot,
     start: &Point3<f64>,
-) -> Result<([f64; DOF], nalgebra::UnitQuaternion<f64>), ArmError> {
+    options: &ArmOptions,
+) -> Result<([f64; DOF], UnitQuaternion<f64>), ArmError> {
     let home = robot.clamp(&HOME_RAD);
-    let orientation = robot.tcp_pose(&home).rotation;
+    if let Some(q) = options.start_joints_rad {
+        let pose = robot.tcp_pose(&q);
+        let orientation = options.orientation.unwrap_or(pose.rotation);
+        let off_m = (pose.translation.vector - start.coords).norm();
+        let turned_rad = (pose.rotation.inverse() * orientation).angle();
+        if off_m > 1e-6 || turned_rad > 1e-6 {
+            return Err(ArmError::StartMismatch {
+                position_m: off_m,
+                orientation_rad: turned_rad,
+            });
+        }
+        return Ok((q, orientation));
+    }
+    let orientation = options
+        .orientation
+        .unwrap_or(robot.tcp_pose(&home).rotation);
     let q0 = robot
         .solve_ik(
             &Isometry3::from_parts(Translation3::from(start.coords), orientation),
@@ -141,8 +176,12 @@ pub struct DistalShape {
 
 /// The shapes that move rigidly with the TCP (module docs), at the start configuration for
 /// `start`.
-pub fn distal_shapes(robot: &Robot, start: &Point3<f64>) -> Result<Vec<DistalShape>, ArmError> {
-    let (q0, _) = start_configuration(robot, start)?;
+pub fn distal_shapes(
+    robot: &Robot,
+    start: &Point3<f64>,
+    options: &ArmOptions,
+) -> Result<Vec<DistalShape>, ArmError> {
+    let (q0, _) = start_configuration(robot, start, options)?;
     let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
     let n = robot.frame_count().min(frames.len());
     robot.frames(&q0, &mut frames[..n]);
@@ -189,7 +228,7 @@ pub fn with_distal_links(
     options: &ArmOptions,
 ) -> Result<(Problem, Vec<usize>), ArmError> {
     let margin = options.safety_margin_m;
-    let distal = distal_shapes(robot, &problem.start)?;
+    let distal = distal_shapes(robot, &problem.start, options)?;
     let mut obstacles = Vec::new();
     let mut origin = Vec::new();
     for (j, o) in problem.scene.obstacles.iter().enumerate() {
@@ -211,6 +250,25 @@ pub fn with_distal_links(
     derived.scene.obstacles = obstacles;
     derived.agent.radius_m = 0.0;
     Ok((derived, origin))
+}
+
+/// Whether the goal can be reached with the kept tool orientation (IK with restarts from the
+/// start configuration), before any planning: [`ArmError::Goal`] when not.
+pub fn check_goal(
+    robot: &Robot,
+    start: &Point3<f64>,
+    goal: &Point3<f64>,
+    options: &ArmOptions,
+) -> Result<(), ArmError> {
+    let (q0, orientation) = start_configuration(robot, start, options)?;
+    robot
+        .solve_ik(
+            &Isometry3::from_parts(Translation3::from(goal.coords), orientation),
+            &q0,
+            &IkOptions::default(),
+        )
+        .map(|_| ())
+        .map_err(ArmError::Goal)
 }
 
 /// Whether link `link` is one of the distal links (module docs): rigid with the TCP, or the
@@ -253,7 +311,7 @@ pub fn keep_out(
         return None;
     };
     let obstacle = scene.obstacles.get(*j)?;
-    let (_, orientation) = start_configuration(robot, start).ok()?;
+    let (_, orientation) = start_configuration(robot, start, options).ok()?;
     let orientation = &orientation;
     let one = Scene {
         workspace: scene.workspace,
@@ -337,7 +395,7 @@ pub fn arm_plan(
     options: &ArmOptions,
 ) -> Result<ArmPlan, ArmError> {
     let start = plan.path.first().copied().unwrap_or_default();
-    let (q0, orientation) = start_configuration(robot, &start)?;
+    let (q0, orientation) = start_configuration(robot, &start, options)?;
     let limits = joint_limits(robot);
     let (path, t) = match &plan.times_s {
         Some(times) => {

@@ -53,9 +53,18 @@ impl Run {
 /// ([`arm::arm_plan`]); its failure is the run's.
 pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> Run {
     let started = Instant::now();
-    let result = planner
-        .planner()
-        .plan(&scenario.problem, &mut ctx)
+    let reachable = match &scenario.robot {
+        Some(robot) => arm::check_goal(
+            robot,
+            &scenario.problem.start,
+            &scenario.problem.goal,
+            &scenario.arm,
+        )
+        .map_err(|e| PlanError::Arm(Box::new(e))),
+        None => Ok(()),
+    };
+    let result = reachable
+        .and_then(|()| planner.planner().plan(&scenario.problem, &mut ctx))
         .and_then(|plan| gate(scenario, plan))
         .and_then(|done| arm_stage(scenario, planner, &mut ctx, done));
     Run {
@@ -122,7 +131,8 @@ fn arm_stage(
                 ..done
             });
         }
-        // At t = 0 the arm is at its start pose, which no TCP re-plan changes.
+        // At t = 0 the arm is at its start pose, which no TCP re-plan changes (its code says
+        // START_IN_COLLISION).
         Err(e @ ArmError::Collision { t_s, .. }) if t_s <= 0.0 => {
             return Err(PlanError::Arm(Box::new(e)));
         }

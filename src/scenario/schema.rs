@@ -304,6 +304,7 @@ impl RawScenario {
                     Some(v) => validate::non_negative("arm.safety_margin", v)? * k,
                     None => r.safety_margin_m,
                 },
+                ..Default::default()
             },
         };
         Ok(Scenario {

@@ -331,7 +331,7 @@ fn a_tool_hit_that_the_tip_misses_is_re_planned_with_the_distal_links() {
         "{first:?}"
     );
     // The distal links: the tool, flange and wrist, all above the tip.
-    let distal = arm::distal_shapes(&r, &s.problem.start).expect("start pose");
+    let distal = arm::distal_shapes(&r, &s.problem.start, &s.arm).expect("start pose");
     assert!(distal.len() >= 3);
     for d in &distal {
         assert!(d.a.z >= -1e-9 && d.b.z >= -1e-9, "above the tip: {d:?}");

@@ -1,0 +1,653 @@
+//! The HTTP API's request and response bodies (JSON; units in the field names) and their one
+//! conversion into a validated [`Scenario`]. The OpenAPI description is generated from these
+//! same types.
+
+use std::sync::Arc;
+
+use nalgebra::{Point3, Quaternion, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value, json};
+use utoipa::ToSchema;
+
+use super::error::ApiError;
+use crate::plan::PlannerKind;
+use crate::robot::arm::ArmOptions;
+use crate::robot::{DOF, Robot};
+use crate::scenario::Scenario;
+use crate::scenario::runner::Run;
+
+/// `POST /v1/plans`.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlanRequest {
+    /// Robot id (`GET /v1/robots`); default the bundled arm.
+    #[serde(default)]
+    pub robot: Option<String>,
+    pub start: StartSpec,
+    /// TCP goal in the robot's base frame.
+    pub goal_mm: [f64; 3],
+    /// `"keep"` (default: the start's tool orientation — the home orientation, pointing down,
+    /// for a `tcp_mm` start) or `{"quaternion_xyzw": [x, y, z, w]}` in the base frame.
+    #[serde(default)]
+    pub orientation: Option<OrientationSpec>,
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleSpec>,
+    /// Any planner name of the CLI; default `sds-fcdwa`.
+    #[serde(default)]
+    pub planner: Option<String>,
+    /// Seed of the sampling planners; default 0.
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Wall-clock budget; default and maximum are the server's (`GET /healthz` shows them).
+    #[serde(default)]
+    pub time_budget_ms: Option<u64>,
+    /// Whole-arm clearance every trajectory point keeps; default the robot's.
+    #[serde(default)]
+    pub safety_margin_mm: Option<f64>,
+    /// The box the TCP stays in; default the robot's reach box.
+    #[serde(default)]
+    pub workspace: Option<WorkspaceSpec>,
+    /// Overrides of planner parameters, with the scenario files' names and the millimetre
+    /// units: `agent` (Table 3 at arm scale by default), `sds`, `dwa`, `apf`, `rrt`.
+    #[serde(default)]
+    pub params: Option<ParamOverrides>,
+}
+
+/// Where the arm starts: exactly one of the two.
+#[derive(Debug, Clone, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct StartSpec {
+    #[serde(default)]
+    pub tcp_mm: Option<[f64; 3]>,
+    #[serde(default)]
+    pub joints_rad: Option<[f64; DOF]>,
+}
+
+/// `"keep"` or a quaternion.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(untagged)]
+pub enum OrientationSpec {
+    Keyword(String),
+    Quaternion { quaternion_xyzw: [f64; 4] },
+}
+
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSpec {
+    pub center_mm: [f64; 3],
+    pub radius_mm: f64,
+    #[serde(default)]
+    pub motion: Option<MotionSpec>,
+}
+
+/// Obstacle motion, as in scenario files.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum MotionSpec {
+    /// Back and forth: from `center_mm` to `to_mm`, or about `center_mm` along `axis` by
+    /// `amplitude_mm`.
+    Shuttle {
+        speed_mm_s: f64,
+        #[serde(default)]
+        to_mm: Option<[f64; 3]>,
+        #[serde(default)]
+        axis: Option<[f64; 3]>,
+        #[serde(default)]
+        amplitude_mm: Option<f64>,
+    },
+    /// Constant velocity from `center_mm`.
+    Velocity { velocity_mm_s: [f64; 3] },
+}
+
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WorkspaceSpec {
+    pub min_mm: [f64; 3],
+    pub max_mm: [f64; 3],
+}
+
+/// Parameter tables as in scenario files (mm, degrees as the names say).
+#[derive(Debug, Clone, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ParamOverrides {
+    #[serde(default)]
+    #[schema(value_type = Option<Object>)]
+    pub agent: Option<Map<String, Value>>,
+    #[serde(default)]
+    #[schema(value_type = Option<Object>)]
+    pub sds: Option<Map<String, Value>>,
+    #[serde(default)]
+    #[schema(value_type = Option<Object>)]
+    pub dwa: Option<Map<String, Value>>,
+    #[serde(default)]
+    #[schema(value_type = Option<Object>)]
+    pub apf: Option<Map<String, Value>>,
+    #[serde(default)]
+    #[schema(value_type = Option<Object>)]
+    pub rrt: Option<Map<String, Value>>,
+}
+
+/// `POST /v1/scenarios/{name}/plan` (the body is optional).
+#[derive(Debug, Clone, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioPlanRequest {
+    #[serde(default)]
+    pub planner: Option<String>,
+    #[serde(default)]
+    pub seed: Option<u64>,
+    #[serde(default)]
+    pub time_budget_ms: Option<u64>,
+}
+
+/// A plan (200 of `POST /v1/plans`, `POST /v1/scenarios/{name}/plan`, `GET /v1/plans/{id}`).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct PlanResponse {
+    pub plan_id: String,
+    pub request_id: String,
+    pub scenario: String,
+    pub planner: String,
+    pub seed: u64,
+    pub success: bool,
+    pub metrics: PlanMetrics,
+    pub tcp_path_mm: Vec<[f64; 3]>,
+    /// When each `tcp_path_mm` point is reached (local planners).
+    pub tcp_times_s: Option<Vec<f64>>,
+    /// `sds-fcdwa`: the SDS global path; SDS and `sds-fcdwa`: its key nodes.
+    pub global_path_mm: Vec<[f64; 3]>,
+    pub key_nodes_mm: Vec<[f64; 3]>,
+    /// SDS: the total energy before the first iteration and after each.
+    pub energy: Vec<f64>,
+    /// Local planners: one entry per control step.
+    pub steps: Vec<StepReport>,
+    /// Arm plans: whether the TCP plan was redone with the links taken into account.
+    pub arm_replanned: Option<bool>,
+    pub joint_trajectory: Option<JointTrajectoryBody>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct PlanMetrics {
+    pub iterations: usize,
+    pub path_length_mm: f64,
+    /// TCP to the nearest (tool-inflated) obstacle.
+    pub min_clearance_mm: f64,
+    /// Whole arm (every link) to the nearest obstacle or the floor.
+    pub min_arm_clearance_mm: Option<f64>,
+    pub min_arm_clearance_link: Option<String>,
+    /// Duration of the joint trajectory (arm plans) or of the simulated run.
+    pub duration_s: Option<f64>,
+    pub plan_time_ms: f64,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct StepReport {
+    pub t_s: f64,
+    pub v_mm_s: f64,
+    pub alpha: f64,
+    pub beta: f64,
+    pub gamma: f64,
+    pub mu: f64,
+    pub clearance_mm: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct JointTrajectoryBody {
+    pub joint_names: Vec<String>,
+    pub points: Vec<TrajectoryPointBody>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct TrajectoryPointBody {
+    pub t_s: f64,
+    pub positions_rad: [f64; DOF],
+    pub velocities_rad_s: [f64; DOF],
+    pub accelerations_rad_s2: [f64; DOF],
+}
+
+/// `GET /v1/robots`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct RobotSummary {
+    pub id: String,
+    pub name: String,
+    pub joints: usize,
+}
+
+/// `GET /v1/robots/{id}`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct RobotBody {
+    pub id: String,
+    pub name: String,
+    pub joints: Vec<JointBody>,
+    pub tcp_link: String,
+    pub tool_radius_mm: f64,
+    pub safety_margin_mm: f64,
+    pub links: Vec<LinkBody>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct JointBody {
+    pub name: String,
+    pub lower_rad: f64,
+    pub upper_rad: f64,
+    pub velocity_rad_s: f64,
+    pub acceleration_rad_s2: Option<f64>,
+}
+
+/// A link and its collision shapes in the link's frame.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct LinkBody {
+    pub name: String,
+    pub shapes: Vec<ShapeBody>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum ShapeBody {
+    Capsule {
+        a_mm: [f64; 3],
+        b_mm: [f64; 3],
+        radius_mm: f64,
+    },
+    Sphere {
+        center_mm: [f64; 3],
+        radius_mm: f64,
+    },
+}
+
+/// `GET /v1/scenarios`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ScenarioSummary {
+    pub name: String,
+    pub description: String,
+    pub units: String,
+    pub planner: String,
+    pub arm: bool,
+}
+
+/// `GET /healthz`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Health {
+    pub status: String,
+    pub version: String,
+    pub robots: usize,
+    pub plans_stored: usize,
+    pub max_obstacles: usize,
+    pub default_time_budget_ms: u64,
+    pub max_time_budget_ms: u64,
+    pub max_body_bytes: usize,
+}
+
+/// The server's limits on requests.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    pub max_obstacles: usize,
+    pub default_time_budget_ms: u64,
+    pub max_time_budget_ms: u64,
+}
+
+/// A JSON pointer from a scenario-file field path (`obstacles[2].motion.speed`) back into the
+/// request (`/obstacles/2/motion/speed_mm_s`).
+fn pointer(field: &str) -> String {
+    let mut out = String::new();
+    let parts: Vec<String> = field
+        .replace('[', ".")
+        .replace(']', "")
+        .split('.')
+        .filter(|s| !s.is_empty())
+        .map(str::to_owned)
+        .collect();
+    let first = parts.first().map(String::as_str);
+    for (i, part) in parts.iter().enumerate() {
+        let renamed = match (first, i, part.as_str()) {
+            (Some("start"), 0, _) => "start/tcp_mm".to_owned(),
+            (Some("goal"), 0, _) => "goal_mm".to_owned(),
+            (Some("workspace"), 1, "min" | "max") => format!("{part}_mm"),
+            (Some("obstacles"), 2, "center" | "radius") => format!("{part}_mm"),
+            (Some("obstacles"), 3, "speed") => "speed_mm_s".to_owned(),
+            (Some("obstacles"), 3, "to" | "amplitude") => format!("{part}_mm"),
+            (Some("obstacles"), 3, "velocity") => "velocity_mm_s".to_owned(),
+            (Some("agent" | "sds" | "dwa" | "apf" | "rrt"), 0, _) => format!("params/{part}"),
+            (Some("arm"), 0, _) => "safety_margin_mm".to_owned(),
+            (Some("arm"), _, _) => continue,
+            _ => part.clone(),
+        };
+        out.push('/');
+        out.push_str(&renamed);
+    }
+    out
+}
+
+fn invalid(pointer: &str, reason: impl Into<String>) -> ApiError {
+    ApiError::invalid(pointer, reason)
+}
+
+fn finite(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(invalid(&format!("{pointer}/{i}"), "must be a finite number")),
+        None => Ok(()),
+    }
+}
+
+impl PlanRequest {
+    /// The validated scenario, the planner, the seed and the time budget of this request for
+    /// `robot` (id `robot_id`).
+    pub fn to_scenario(
+        &self,
+        robot_id: &str,
+        robot: &Arc<Robot>,
+        limits: &Limits,
+    ) -> Result<(Scenario, PlannerKind, u64, u64), ApiError> {
+        if self.obstacles.len() > limits.max_obstacles {
+            return Err(invalid(
+                "/obstacles",
+                format!(
+                    "{} obstacles; at most {} are accepted",
+                    self.obstacles.len(),
+                    limits.max_obstacles
+                ),
+            ));
+        }
+        let budget = self.time_budget_ms.unwrap_or(limits.default_time_budget_ms);
+        if budget == 0 || budget > limits.max_time_budget_ms {
+            return Err(invalid(
+                "/time_budget_ms",
+                format!(
+                    "must be 1 ..= {} ms, got {budget}",
+                    limits.max_time_budget_ms
+                ),
+            ));
+        }
+        let planner = match &self.planner {
+            None => PlannerKind::DEFAULT,
+            Some(name) => name
+                .parse()
+                .map_err(|e: crate::plan::UnknownPlanner| invalid("/planner", e.to_string()))?,
+        };
+        let (start_mm, start_joints) = match (&self.start.tcp_mm, &self.start.joints_rad) {
+            (Some(p), None) => {
+                finite("/start/tcp_mm", p)?;
+                (*p, None)
+            }
+            (None, Some(q)) => {
+                finite("/start/joints_rad", q)?;
+                for (j, joint) in robot.joints.iter().enumerate() {
+                    if !joint.contains(q[j]) {
+                        return Err(invalid(
+                            &format!("/start/joints_rad/{j}"),
+                            format!(
+                                "{} = {} rad is outside its limits {} ..= {} rad",
+                                joint.name, q[j], joint.lower_rad, joint.upper_rad
+                            ),
+                        ));
+                    }
+                }
+                let p = robot.tcp_pose(q).translation.vector * 1e3;
+                ([p.x, p.y, p.z], Some(*q))
+            }
+            _ => {
+                return Err(invalid(
+                    "/start",
+                    "give exactly one of `tcp_mm` and `joints_rad`",
+                ));
+            }
+        };
+        finite("/goal_mm", &self.goal_mm)?;
+        let orientation = match &self.orientation {
+            None => None,
+            Some(OrientationSpec::Keyword(k)) if k == "keep" => None,
+            Some(OrientationSpec::Keyword(k)) => {
+                return Err(invalid(
+                    "/orientation",
+                    format!("`{k}` is not an orientation: use \"keep\" or {{\"quaternion_xyzw\": [x, y, z, w]}}"),
+                ));
+            }
+            Some(OrientationSpec::Quaternion { quaternion_xyzw: q }) => {
+                finite("/orientation/quaternion_xyzw", q)?;
+                let raw = Quaternion::new(q[3], q[0], q[1], q[2]);
+                if raw.norm() < 1e-9 {
+                    return Err(invalid(
+                        "/orientation/quaternion_xyzw",
+                        "must not be the zero quaternion",
+                    ));
+                }
+                Some(UnitQuaternion::from_quaternion(raw))
+            }
+        };
+        let margin_m = match self.safety_margin_mm {
+            None => robot.safety_margin_m,
+            Some(v) if v.is_finite() && v >= 0.0 => v * 1e-3,
+            Some(v) => {
+                return Err(invalid(
+                    "/safety_margin_mm",
+                    format!("must be 0 or more, got {v}"),
+                ));
+            }
+        };
+        let (min, max) = match &self.workspace {
+            Some(w) => (w.min_mm, w.max_mm),
+            None => reach_box_mm(robot),
+        };
+        let obstacles: Vec<Value> = self
+            .obstacles
+            .iter()
+            .map(|o| {
+                let mut v = json!({"center": o.center_mm, "radius": o.radius_mm});
+                if let Some(m) = &o.motion {
+                    v["motion"] = match m {
+                        MotionSpec::Shuttle {
+                            speed_mm_s,
+                            to_mm,
+                            axis,
+                            amplitude_mm,
+                        } => {
+                            let mut m = json!({"kind": "shuttle", "speed": speed_mm_s});
+                            if let Some(t) = to_mm {
+                                m["to"] = json!(t);
+                            }
+                            if let Some(a) = axis {
+                                m["axis"] = json!(a);
+                            }
+                            if let Some(a) = amplitude_mm {
+                                m["amplitude"] = json!(a);
+                            }
+                            m
+                        }
+                        MotionSpec::Velocity { velocity_mm_s } => {
+                            json!({"kind": "velocity", "velocity": velocity_mm_s})
+                        }
+                    };
+                }
+                v
+            })
+            .collect();
+        // Table 3 at arm scale (SPEC §7), the tool radius as the agent radius.
+        let mut agent = json!({
+            "radius": robot.tool_radius_m * 1e3,
+            "goal_tolerance": 15.0,
+            "v_max": 60.0,
+            "accel": 24.0,
+            "v_resolution": 1.5,
+        });
+        let params = self.params.clone().unwrap_or_default();
+        if let Some(overrides) = &params.agent {
+            if overrides.contains_key("radius") {
+                return Err(invalid(
+                    "/params/agent/radius",
+                    "is the robot's tool radius and cannot be overridden",
+                ));
+            }
+            for (k, v) in overrides {
+                agent[k] = v.clone();
+            }
+        }
+        let mut file = json!({
+            "name": "request",
+            "units": "mm",
+            "planner": planner.name(),
+            "start": start_mm,
+            "goal": self.goal_mm,
+            "workspace": {"min": min, "max": max},
+            "obstacles": obstacles,
+            "agent": agent,
+        });
+        for (key, table) in [
+            ("sds", &params.sds),
+            ("dwa", &params.dwa),
+            ("apf", &params.apf),
+            ("rrt", &params.rrt),
+        ] {
+            if let Some(t) = table {
+                file[key] = Value::Object(t.clone());
+            }
+        }
+        let mut scenario = Scenario::from_json(&format!("request for {robot_id}"), file)
+            .map_err(|e| invalid(&pointer(&e.field), e.reason))?;
+        scenario.robot = Some(robot.clone());
+        scenario.arm = ArmOptions {
+            safety_margin_m: margin_m,
+            orientation,
+            start_joints_rad: start_joints,
+        };
+        Ok((scenario, planner, self.seed.unwrap_or(0), budget))
+    }
+}
+
+/// The default workspace: the robot's reach about its base, above the floor (mm).
+fn reach_box_mm(robot: &Robot) -> ([f64; 3], [f64; 3]) {
+    let reach_mm = robot.sweep_radius_m[0] * 1e3;
+    ([-reach_mm, -reach_mm, 0.0], [reach_mm, reach_mm, reach_mm])
+}
+
+fn mm(p: &Point3<f64>, k: f64) -> [f64; 3] {
+    [p.x * k, p.y * k, p.z * k]
+}
+
+impl PlanResponse {
+    /// The response for a successful `run` (`None` for a failed one).
+    pub fn from_run(run: &Run, plan_id: String, request_id: String) -> Option<PlanResponse> {
+        let done = run.outcome().ok()?;
+        // Everything in the API is in millimetres, whatever the scenario's units.
+        let si_mm = 1e3;
+        let plan = &done.plan;
+        let arm = done.arm.as_ref();
+        Some(PlanResponse {
+            plan_id,
+            request_id,
+            scenario: run.scenario.clone(),
+            planner: run.planner.name().to_owned(),
+            seed: run.seed,
+            success: true,
+            metrics: PlanMetrics {
+                iterations: plan.iterations,
+                path_length_mm: done.metrics.path_length_m * si_mm,
+                min_clearance_mm: done.metrics.min_clearance.distance_m * si_mm,
+                min_arm_clearance_mm: arm.map(|a| a.min_clearance.distance_m * si_mm),
+                min_arm_clearance_link: arm
+                    .and_then(|a| run.robot_link_name(a.min_clearance.link))
+                    .map(str::to_owned),
+                duration_s: arm
+                    .and_then(|a| a.trajectory.t_s.last().copied())
+                    .or_else(|| plan.times_s.as_ref().and_then(|t| t.last().copied())),
+                plan_time_ms: run.plan_time.as_secs_f64() * 1e3,
+            },
+            tcp_path_mm: plan.path.iter().map(|p| mm(p, si_mm)).collect(),
+            tcp_times_s: plan.times_s.clone(),
+            global_path_mm: plan.global_path.iter().map(|p| mm(p, si_mm)).collect(),
+            key_nodes_mm: plan.key_nodes.iter().map(|p| mm(p, si_mm)).collect(),
+            energy: plan.energy.clone(),
+            steps: plan
+                .trace
+                .iter()
+                .map(|s| StepReport {
+                    t_s: s.t_s,
+                    v_mm_s: s.state.v_m_s * si_mm,
+                    alpha: s.weights.alpha,
+                    beta: s.weights.beta,
+                    gamma: s.weights.gamma,
+                    mu: s.weights.mu,
+                    clearance_mm: s.clearance_m.is_finite().then_some(s.clearance_m * si_mm),
+                })
+                .collect(),
+            arm_replanned: arm.map(|a| a.replanned),
+            joint_trajectory: arm.map(|a| {
+                let t = &a.trajectory;
+                JointTrajectoryBody {
+                    joint_names: t.joint_names.clone(),
+                    points: (0..t.t_s.len())
+                        .map(|i| TrajectoryPointBody {
+                            t_s: t.t_s[i],
+                            positions_rad: t.positions_rad[i],
+                            velocities_rad_s: t.velocities_rad_s[i],
+                            accelerations_rad_s2: t.accelerations_rad_s2[i],
+                        })
+                        .collect(),
+                }
+            }),
+        })
+    }
+}
+
+impl RobotBody {
+    pub fn new(id: &str, robot: &Robot) -> RobotBody {
+        let mm = |p: &Point3<f64>| [p.x * 1e3, p.y * 1e3, p.z * 1e3];
+        RobotBody {
+            id: id.to_owned(),
+            name: robot.name.clone(),
+            joints: robot
+                .joints
+                .iter()
+                .map(|j| JointBody {
+                    name: j.name.clone(),
+                    lower_rad: j.lower_rad,
+                    upper_rad: j.upper_rad,
+                    velocity_rad_s: j.velocity_rad_s,
+                    acceleration_rad_s2: j.acceleration_rad_s2,
+                })
+                .collect(),
+            tcp_link: robot.links[robot.tcp_link].name.clone(),
+            tool_radius_mm: robot.tool_radius_m * 1e3,
+            safety_margin_mm: robot.safety_margin_m * 1e3,
+            links: robot
+                .links
+                .iter()
+                .map(|l| LinkBody {
+                    name: l.name.clone(),
+                    shapes: l
+                        .shapes
+                        .iter()
+                        .map(|s| match s {
+                            crate::robot::Shape::Capsule { a, b, radius_m } => ShapeBody::Capsule {
+                                a_mm: mm(a),
+                                b_mm: mm(b),
+                                radius_mm: radius_m * 1e3,
+                            },
+                            crate::robot::Shape::Sphere { center, radius_m } => {
+                                ShapeBody::Sphere {
+                                    center_mm: mm(center),
+                                    radius_mm: radius_m * 1e3,
+                                }
+                            }
+                        })
+                        .collect(),
+                })
+                .collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scenario_fields_map_back_to_request_pointers() {
+        assert_eq!(pointer("obstacles[2].radius"), "/obstacles/2/radius_mm");
+        assert_eq!(
+            pointer("obstacles[0].motion.speed"),
+            "/obstacles/0/motion/speed_mm_s"
+        );
+        assert_eq!(pointer("start"), "/start/tcp_mm");
+        assert_eq!(pointer("goal"), "/goal_mm");
+        assert_eq!(pointer("dwa.alpha"), "/params/dwa/alpha");
+        assert_eq!(pointer("workspace.min"), "/workspace/min_mm");
+    }
+}

@@ -1,0 +1,128 @@
+//! Errors as `application/problem+json` (RFC 9457) with a stable `code`.
+
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use crate::plan::PlanError;
+
+/// The problem document.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Problem {
+    /// `urn:armplan:problem:<code>`.
+    #[serde(rename = "type")]
+    pub kind: String,
+    pub title: String,
+    pub status: u16,
+    pub detail: String,
+    /// Stable, machine-readable: `INVALID_REQUEST`, `START_IN_COLLISION`, `GOAL_IN_COLLISION`,
+    /// `GOAL_UNREACHABLE`, `NO_IK_SOLUTION`, `PLANNING_FAILED`, `TIMED_OUT`, `OVERLOADED`,
+    /// `NOT_FOUND`, `INTERNAL`.
+    pub code: String,
+    /// `PLANNING_FAILED`: the planner's finer reason (`STUCK`, `ARM_COLLISION`, ...).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// `INVALID_REQUEST`: the JSON pointer of the bad field.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pointer: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub request_id: Option<String>,
+}
+
+/// An error response.
+#[derive(Debug, Clone)]
+pub struct ApiError {
+    pub status: StatusCode,
+    pub problem: Problem,
+    /// `OVERLOADED`: seconds for `Retry-After`.
+    pub retry_after_s: Option<u64>,
+}
+
+impl ApiError {
+    pub fn new(status: StatusCode, code: &str, detail: impl Into<String>) -> ApiError {
+        ApiError {
+            status,
+            problem: Problem {
+                kind: format!("urn:armplan:problem:{}", code.to_lowercase()),
+                title: status.canonical_reason().unwrap_or("error").to_owned(),
+                status: status.as_u16(),
+                detail: detail.into(),
+                code: code.to_owned(),
+                reason: None,
+                pointer: None,
+                request_id: None,
+            },
+            retry_after_s: None,
+        }
+    }
+
+    /// A field of the request is wrong (422), named by its JSON pointer.
+    pub fn invalid(pointer: &str, reason: impl Into<String>) -> ApiError {
+        let reason = reason.into();
+        let mut e = ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "INVALID_REQUEST",
+            format!("{pointer}: {reason}"),
+        );
+        e.problem.pointer = Some(pointer.to_owned());
+        e
+    }
+
+    pub fn not_found(what: impl Into<String>) -> ApiError {
+        ApiError::new(StatusCode::NOT_FOUND, "NOT_FOUND", what)
+    }
+
+    pub fn overloaded(retry_after_s: u64) -> ApiError {
+        let mut e = ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "OVERLOADED",
+            "every planning slot and queue place is taken; retry later",
+        );
+        e.retry_after_s = Some(retry_after_s);
+        e
+    }
+
+    /// 500; the details go to the log only.
+    pub fn internal() -> ApiError {
+        ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "INTERNAL",
+            "internal error (see the server log for the request id)",
+        )
+    }
+
+    /// A plan that failed: 422 with the plan error's code (and reason).
+    pub fn plan_failed(e: &PlanError) -> ApiError {
+        let code = match e.code() {
+            "CANCELLED" => "TIMED_OUT",
+            c => c,
+        };
+        let mut err = ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, e.to_string());
+        if code == "PLANNING_FAILED" || code == "NO_IK_SOLUTION" {
+            err.problem.reason = Some(e.reason().to_owned());
+        }
+        err
+    }
+
+    pub fn with_request_id(mut self, id: &str) -> ApiError {
+        self.problem.request_id = Some(id.to_owned());
+        self
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let body = serde_json::to_vec(&self.problem).unwrap_or_default();
+        let mut response = (self.status, body).into_response();
+        let headers = response.headers_mut();
+        headers.insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/problem+json"),
+        );
+        if let Some(s) = self.retry_after_s {
+            headers.insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        response
+    }
+}

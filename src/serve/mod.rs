@@ -1,0 +1,650 @@
+//! `armplan serve`: the HTTP motion service (axum on tokio).
+//!
+//! Planning is CPU-bound: it runs on tokio's blocking pool behind a concurrency limit
+//! (`concurrency` plans at once, `queue` more waiting; beyond that `503 OVERLOADED` with
+//! `Retry-After`). Each plan honours its deadline (the request's `time_budget_ms`, capped by the
+//! server) and a cancel flag that is raised when the client goes away. Every request gets an id
+//! (`x-request-id`, taken from the request when it has one), which appears in the log, in the
+//! response headers and in every problem document. Errors are `application/problem+json`
+//! ([`error`]).
+
+pub mod api;
+pub mod error;
+pub mod store;
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{DefaultBodyLimit, Path, Request, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Extension, Json, Router};
+use tokio::sync::Semaphore;
+use utoipa::OpenApi;
+
+use self::api::{
+    Health, Limits, PlanRequest, PlanResponse, RobotBody, RobotSummary, ScenarioPlanRequest,
+    ScenarioSummary,
+};
+use self::error::ApiError;
+use self::store::{PlanStore, StoredPlan};
+use crate::plan::{PlanContext, PlannerKind};
+use crate::robot::Robot;
+use crate::scenario::runner::{self, Run};
+use crate::scenario::{BUNDLED, Scenario};
+
+/// The id of the bundled robot.
+pub const BUNDLED_ROBOT_ID: &str = "melfa-rv4fl";
+
+/// Server settings (`armplan serve` flags).
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    pub concurrency: usize,
+    pub queue: usize,
+    pub max_obstacles: usize,
+    pub default_time_budget_ms: u64,
+    pub max_time_budget_ms: u64,
+    pub max_body_bytes: usize,
+    pub store_capacity: usize,
+}
+
+impl Default for ServeConfig {
+    fn default() -> Self {
+        Self {
+            concurrency: std::thread::available_parallelism().map_or(2, |n| n.get()),
+            queue: 64,
+            max_obstacles: 256,
+            default_time_budget_ms: 2_000,
+            max_time_budget_ms: 30_000,
+            max_body_bytes: 256 * 1024,
+            store_capacity: 256,
+        }
+    }
+}
+
+/// Shared by every request.
+pub struct AppState {
+    pub robots: BTreeMap<String, Arc<Robot>>,
+    pub scenarios: Vec<Scenario>,
+    pub store: PlanStore,
+    pub config: ServeConfig,
+    admission: Arc<Semaphore>,
+    workers: Arc<Semaphore>,
+    next_request: AtomicU64,
+}
+
+impl AppState {
+    /// State with the bundled robot and scenarios plus `extra` robots (id → robot).
+    pub fn new(
+        config: ServeConfig,
+        extra: Vec<(String, Robot)>,
+    ) -> Result<AppState, Box<dyn std::error::Error + Send + Sync>> {
+        let mut robots = BTreeMap::new();
+        robots.insert(BUNDLED_ROBOT_ID.to_owned(), Arc::new(Robot::bundled()?));
+        for (id, robot) in extra {
+            if robots.contains_key(&id) {
+                return Err(format!("two robots have the id `{id}`").into());
+            }
+            robots.insert(id, Arc::new(robot));
+        }
+        let scenarios = Scenario::all_bundled()?;
+        let concurrency = config.concurrency.max(1);
+        Ok(AppState {
+            robots,
+            scenarios,
+            store: PlanStore::new(config.store_capacity),
+            admission: Arc::new(Semaphore::new(concurrency + config.queue)),
+            workers: Arc::new(Semaphore::new(concurrency)),
+            next_request: AtomicU64::new(1),
+            config,
+        })
+    }
+
+    fn limits(&self) -> Limits {
+        Limits {
+            max_obstacles: self.config.max_obstacles,
+            default_time_budget_ms: self.config.default_time_budget_ms,
+            max_time_budget_ms: self.config.max_time_budget_ms,
+        }
+    }
+}
+
+/// The request's id (middleware [`request_id`]).
+#[derive(Debug, Clone)]
+pub struct RequestId(pub String);
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "armplan",
+        description = "Collision-free, dynamically re-planned motion for 6-DOF arms (SDS + FC-DWA). Lengths in mm, angles in rad, times in s unless a field name says otherwise. Errors are application/problem+json."
+    ),
+    paths(
+        create_plan,
+        get_plan,
+        get_plan_csv,
+        list_robots,
+        get_robot,
+        list_scenarios,
+        plan_scenario,
+        healthz
+    ),
+    components(schemas(
+        PlanRequest,
+        PlanResponse,
+        ScenarioPlanRequest,
+        RobotSummary,
+        RobotBody,
+        ScenarioSummary,
+        Health,
+        error::Problem
+    ))
+)]
+pub struct ApiDoc;
+
+/// The router over `state` (every endpoint, the limits, the request ids).
+pub fn router(state: Arc<AppState>) -> Router {
+    let limit = state.config.max_body_bytes;
+    Router::new()
+        .route("/v1/plans", post(create_plan))
+        .route("/v1/plans/{plan_id}", get(get_plan))
+        .route("/v1/plans/{plan_id}/trajectory.csv", get(get_plan_csv))
+        .route("/v1/robots", get(list_robots))
+        .route("/v1/robots/{id}", get(get_robot))
+        .route("/v1/scenarios", get(list_scenarios))
+        .route("/v1/scenarios/{name}/plan", post(plan_scenario))
+        .route("/healthz", get(healthz))
+        .route("/openapi.json", get(openapi))
+        .fallback(fallback)
+        .layer(DefaultBodyLimit::max(limit))
+        .layer(middleware::from_fn_with_state(state.clone(), request_id))
+        .with_state(state)
+}
+
+/// Gives every request an id, logs it with the outcome, and returns it in `x-request-id`.
+async fn request_id(State(state): State<Arc<AppState>>, mut req: Request, next: Next) -> Response {
+    let id = req
+        .headers()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .filter(|s| !s.is_empty() && s.len() <= 128 && s.is_ascii())
+        .map(str::to_owned)
+        .unwrap_or_else(|| {
+            format!(
+                "req-{:08}",
+                state.next_request.fetch_add(1, Ordering::Relaxed)
+            )
+        });
+    let method = req.method().clone();
+    let uri = req.uri().path().to_owned();
+    req.extensions_mut().insert(RequestId(id.clone()));
+    let started = std::time::Instant::now();
+    let mut response = next.run(req).await;
+    tracing::info!(
+        request_id = %id,
+        %method,
+        path = %uri,
+        status = response.status().as_u16(),
+        ms = started.elapsed().as_secs_f64() * 1e3,
+        "request"
+    );
+    if let Ok(v) = HeaderValue::from_str(&id) {
+        response.headers_mut().insert("x-request-id", v);
+    }
+    response
+}
+
+async fn fallback(Extension(id): Extension<RequestId>, req: Request) -> ApiError {
+    ApiError::not_found(format!("no route for {} {}", req.method(), req.uri().path()))
+        .with_request_id(&id.0)
+}
+
+/// The body of a JSON request: the content type, the size limit and the syntax checked, and
+/// deserialised with the JSON pointer of the first bad field.
+fn json_body<T: serde::de::DeserializeOwned>(
+    headers: &HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+    optional: bool,
+) -> Result<Option<T>, ApiError> {
+    let bytes = body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "INVALID_REQUEST",
+                "the body is over the size limit",
+            )
+        } else {
+            ApiError::new(StatusCode::BAD_REQUEST, "INVALID_REQUEST", e.body_text())
+        }
+    })?;
+    if optional && bytes.iter().all(u8::is_ascii_whitespace) {
+        return Ok(None);
+    }
+    let json = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .map(|v| v.trim().eq_ignore_ascii_case("application/json"));
+    if json != Some(true) {
+        return Err(ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "INVALID_REQUEST",
+            "the body must be JSON (Content-Type: application/json)",
+        ));
+    }
+    let mut de = serde_json::Deserializer::from_slice(&bytes);
+    let parsed = serde_path_to_error::deserialize::<_, T>(&mut de);
+    if parsed.is_ok()
+        && let Err(e) = de.end()
+    {
+        return Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "INVALID_REQUEST",
+            format!("malformed JSON: {e}"),
+        ));
+    }
+    match parsed {
+        Ok(v) => Ok(Some(v)),
+        Err(e) => {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            if inner.is_syntax() || inner.is_eof() {
+                Err(ApiError::new(
+                    StatusCode::BAD_REQUEST,
+                    "INVALID_REQUEST",
+                    format!("malformed JSON: {inner}"),
+                ))
+            } else {
+                let pointer = if path == "." {
+                    String::new()
+                } else {
+                    format!("/{}", path.replace('.', "/").replace('[', "/").replace(']', ""))
+                };
+                Err(ApiError::invalid(&pointer, inner.to_string()))
+            }
+        }
+    }
+}
+
+/// Whether the client asked for CSV.
+fn wants_csv(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::ACCEPT)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.split(',').any(|t| t.trim().starts_with("text/csv")))
+}
+
+/// Raises the cancel flag when dropped before [`Armed::disarm`]: a client that goes away
+/// cancels its plan.
+struct Armed(Arc<AtomicBool>, bool);
+
+impl Drop for Armed {
+    fn drop(&mut self) {
+        if self.1 {
+            self.0.store(true, Ordering::Relaxed);
+        }
+    }
+}
+
+/// Plans `scenario` off the async workers, within the limits, and stores it.
+async fn plan_and_store(
+    state: &Arc<AppState>,
+    request_id: &str,
+    scenario: Scenario,
+    planner: PlannerKind,
+    seed: u64,
+    budget_ms: u64,
+) -> Result<(Arc<StoredPlan>, String), ApiError> {
+    let Ok(_ticket) = state.admission.clone().try_acquire_owned() else {
+        return Err(ApiError::overloaded(1));
+    };
+    let permit = state
+        .workers
+        .clone()
+        .acquire_owned()
+        .await
+        .map_err(|_| ApiError::internal())?;
+    let cancel = Arc::new(AtomicBool::new(false));
+    let mut armed = Armed(cancel.clone(), true);
+    let task = tokio::task::spawn_blocking(move || {
+        let _permit = permit;
+        let mut ctx = PlanContext::new(seed, Some(Duration::from_millis(budget_ms)));
+        ctx.cancel = Some(cancel);
+        runner::run(&scenario, planner, ctx)
+    });
+    let run: Run = match task.await {
+        Ok(run) => run,
+        Err(e) => {
+            tracing::error!(request_id, error = %e, "planning task failed");
+            return Err(ApiError::internal());
+        }
+    };
+    armed.1 = false;
+    let plan_id = state.store.next_id();
+    let Some(response) = PlanResponse::from_run(&run, plan_id.clone(), request_id.to_owned())
+    else {
+        let e = run
+            .outcome()
+            .err()
+            .map(ApiError::plan_failed)
+            .unwrap_or_else(ApiError::internal);
+        tracing::info!(request_id, code = %e.problem.code, detail = %e.problem.detail, "plan failed");
+        return Err(e);
+    };
+    let json = serde_json::to_vec(&response).map_err(|e| {
+        tracing::error!(request_id, error = %e, "serialising a plan");
+        ApiError::internal()
+    })?;
+    let csv = match run.outcome().ok().and_then(|d| d.arm.as_ref()) {
+        Some(arm) => {
+            let mut out = Vec::new();
+            crate::export::csv::write(&arm.trajectory, &mut out).map_err(|e| {
+                tracing::error!(request_id, error = %e, "writing CSV");
+                ApiError::internal()
+            })?;
+            Some(String::from_utf8_lossy(&out).into_owned())
+        }
+        None => None,
+    };
+    let stored = StoredPlan { json, csv };
+    state.store.insert(plan_id.clone(), stored);
+    let stored = state.store.get(&plan_id).ok_or_else(ApiError::internal)?;
+    Ok((stored, plan_id))
+}
+
+fn plan_response(stored: &StoredPlan, csv: bool, plan_id: &str) -> Response {
+    if csv {
+        return match &stored.csv {
+            Some(text) => csv_response(text),
+            None => ApiError::new(
+                StatusCode::NOT_ACCEPTABLE,
+                "INVALID_REQUEST",
+                format!("plan {plan_id} has no joint trajectory (not an arm plan): no CSV"),
+            )
+            .into_response(),
+        };
+    }
+    (
+        [(header::CONTENT_TYPE, "application/json")],
+        stored.json.clone(),
+    )
+        .into_response()
+}
+
+fn csv_response(text: &str) -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
+        text.to_owned(),
+    )
+        .into_response()
+}
+
+/// Plan a TCP motion for an arm.
+#[utoipa::path(
+    post,
+    path = "/v1/plans",
+    request_body = PlanRequest,
+    responses(
+        (status = 200, description = "The plan (JSON, or the joint CSV with `Accept: text/csv`)", body = PlanResponse),
+        (status = 400, description = "Malformed JSON", body = error::Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over the size limit", body = error::Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not JSON", body = error::Problem, content_type = "application/problem+json"),
+        (status = 422, description = "INVALID_REQUEST (with `pointer`), START_IN_COLLISION, GOAL_IN_COLLISION, GOAL_UNREACHABLE, NO_IK_SOLUTION, PLANNING_FAILED (with `reason`), TIMED_OUT", body = error::Problem, content_type = "application/problem+json"),
+        (status = 503, description = "OVERLOADED (with Retry-After)", body = error::Problem, content_type = "application/problem+json"),
+    )
+)]
+async fn create_plan(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let result = async {
+        let request: PlanRequest = json_body(&headers, body, false)?
+            .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
+        let robot_id = request.robot.as_deref().unwrap_or(BUNDLED_ROBOT_ID);
+        let robot = state.robots.get(robot_id).ok_or_else(|| {
+            ApiError::invalid(
+                "/robot",
+                format!(
+                    "no robot `{robot_id}` (known: {})",
+                    state.robots.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            )
+        })?;
+        let (scenario, planner, seed, budget) =
+            request.to_scenario(robot_id, robot, &state.limits())?;
+        let (stored, plan_id) = plan_and_store(&state, &id.0, scenario, planner, seed, budget).await?;
+        Ok::<_, ApiError>(plan_response(&stored, wants_csv(&headers), &plan_id))
+    }
+    .await;
+    result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
+}
+
+/// A stored plan.
+#[utoipa::path(
+    get,
+    path = "/v1/plans/{plan_id}",
+    params(("plan_id" = String, Path, description = "From a plan response")),
+    responses(
+        (status = 200, body = PlanResponse),
+        (status = 404, description = "Unknown or evicted", body = error::Problem, content_type = "application/problem+json"),
+    )
+)]
+async fn get_plan(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    headers: HeaderMap,
+    Path(plan_id): Path<String>,
+) -> Response {
+    match state.store.get(&plan_id) {
+        Some(stored) => plan_response(&stored, wants_csv(&headers), &plan_id),
+        None => ApiError::not_found(format!("no plan `{plan_id}` (unknown, or evicted)"))
+            .with_request_id(&id.0)
+            .into_response(),
+    }
+}
+
+/// A stored plan's joint trajectory as CSV.
+#[utoipa::path(
+    get,
+    path = "/v1/plans/{plan_id}/trajectory.csv",
+    params(("plan_id" = String, Path, description = "From a plan response")),
+    responses(
+        (status = 200, description = "t_s, <joint>_rad..., <joint>_rad_s..., x_mm, y_mm, z_mm, clearance_mm", content_type = "text/csv"),
+        (status = 404, body = error::Problem, content_type = "application/problem+json"),
+    )
+)]
+async fn get_plan_csv(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    Path(plan_id): Path<String>,
+) -> Response {
+    match state.store.get(&plan_id) {
+        Some(stored) => plan_response(&stored, true, &plan_id),
+        None => ApiError::not_found(format!("no plan `{plan_id}` (unknown, or evicted)"))
+            .with_request_id(&id.0)
+            .into_response(),
+    }
+}
+
+/// The robots this server plans for.
+#[utoipa::path(get, path = "/v1/robots", responses((status = 200, body = [RobotSummary])))]
+async fn list_robots(State(state): State<Arc<AppState>>) -> Json<Vec<RobotSummary>> {
+    Json(
+        state
+            .robots
+            .iter()
+            .map(|(id, r)| RobotSummary {
+                id: id.clone(),
+                name: r.name.clone(),
+                joints: r.joints.len(),
+            })
+            .collect(),
+    )
+}
+
+/// One robot: joints, limits, TCP, collision shapes.
+#[utoipa::path(
+    get,
+    path = "/v1/robots/{id}",
+    params(("id" = String, Path, description = "Robot id")),
+    responses(
+        (status = 200, body = RobotBody),
+        (status = 404, body = error::Problem, content_type = "application/problem+json"),
+    )
+)]
+async fn get_robot(
+    State(state): State<Arc<AppState>>,
+    Extension(rid): Extension<RequestId>,
+    Path(id): Path<String>,
+) -> Response {
+    match state.robots.get(&id) {
+        Some(r) => Json(RobotBody::new(&id, r)).into_response(),
+        None => ApiError::not_found(format!("no robot `{id}`"))
+            .with_request_id(&rid.0)
+            .into_response(),
+    }
+}
+
+/// The bundled scenarios.
+#[utoipa::path(get, path = "/v1/scenarios", responses((status = 200, body = [ScenarioSummary])))]
+async fn list_scenarios(State(state): State<Arc<AppState>>) -> Json<Vec<ScenarioSummary>> {
+    Json(
+        state
+            .scenarios
+            .iter()
+            .map(|s| ScenarioSummary {
+                name: s.name.clone(),
+                description: s.description.clone(),
+                units: s.units.symbol().to_owned(),
+                planner: s.planner.name().to_owned(),
+                arm: s.robot.is_some(),
+            })
+            .collect(),
+    )
+}
+
+/// Plan a bundled scenario (body optional: planner, seed, time budget).
+#[utoipa::path(
+    post,
+    path = "/v1/scenarios/{name}/plan",
+    params(("name" = String, Path, description = "A name from GET /v1/scenarios")),
+    request_body(content = Option<ScenarioPlanRequest>, description = "Optional"),
+    responses(
+        (status = 200, body = PlanResponse),
+        (status = 404, body = error::Problem, content_type = "application/problem+json"),
+        (status = 422, body = error::Problem, content_type = "application/problem+json"),
+        (status = 503, body = error::Problem, content_type = "application/problem+json"),
+    )
+)]
+async fn plan_scenario(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    Path(name): Path<String>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let result = async {
+        let scenario = state
+            .scenarios
+            .iter()
+            .find(|s| s.name == name)
+            .cloned()
+            .ok_or_else(|| {
+                ApiError::not_found(format!(
+                    "no bundled scenario `{name}` (known: {})",
+                    BUNDLED.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                ))
+            })?;
+        let request: ScenarioPlanRequest = json_body(&headers, body, true)?.unwrap_or_default();
+        let planner = match &request.planner {
+            None => scenario.planner,
+            Some(p) => p
+                .parse()
+                .map_err(|e: crate::plan::UnknownPlanner| ApiError::invalid("/planner", e.to_string()))?,
+        };
+        let budget = request
+            .time_budget_ms
+            .unwrap_or(state.config.default_time_budget_ms);
+        if budget == 0 || budget > state.config.max_time_budget_ms {
+            return Err(ApiError::invalid(
+                "/time_budget_ms",
+                format!(
+                    "must be 1 ..= {} ms, got {budget}",
+                    state.config.max_time_budget_ms
+                ),
+            ));
+        }
+        let seed = request.seed.unwrap_or(0);
+        let (stored, plan_id) = plan_and_store(&state, &id.0, scenario, planner, seed, budget).await?;
+        Ok(plan_response(&stored, wants_csv(&headers), &plan_id))
+    }
+    .await;
+    result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
+}
+
+/// Liveness and the server's limits.
+#[utoipa::path(get, path = "/healthz", responses((status = 200, body = Health)))]
+async fn healthz(State(state): State<Arc<AppState>>) -> Json<Health> {
+    Json(Health {
+        status: "ok".to_owned(),
+        version: env!("CARGO_PKG_VERSION").to_owned(),
+        robots: state.robots.len(),
+        plans_stored: state.store.len(),
+        max_obstacles: state.config.max_obstacles,
+        default_time_budget_ms: state.config.default_time_budget_ms,
+        max_time_budget_ms: state.config.max_time_budget_ms,
+        max_body_bytes: state.config.max_body_bytes,
+    })
+}
+
+async fn openapi() -> Json<utoipa::openapi::OpenApi> {
+    Json(ApiDoc::openapi())
+}
+
+/// Serves `state` on `addr` until SIGINT or SIGTERM; in-flight requests finish first (their
+/// plans are bounded by their deadlines). Calls `ready` with the bound address.
+pub async fn serve(
+    addr: SocketAddr,
+    state: Arc<AppState>,
+    ready: impl FnOnce(SocketAddr),
+) -> std::io::Result<()> {
+    let listener = tokio::net::TcpListener::bind(addr).await?;
+    let bound = listener.local_addr()?;
+    ready(bound);
+    axum::serve(listener, router(state))
+        .with_graceful_shutdown(shutdown_signal())
+        .await
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = terminate => {},
+    }
+    tracing::info!("shutting down: finishing in-flight requests");
+}
