@@ -76,10 +76,7 @@ fn bench_step(c: &mut Criterion) {
     .map(|c| Obstacle::fixed(c, 1.0))
     .collect();
     let scene = Scene {
-        workspace: Workspace {
-            min: Point3::origin(),
-            max: Point3::new(100.0, 100.0, 100.0),
-        },
+        workspace: Workspace::new(Point3::origin(), Point3::new(100.0, 100.0, 100.0)),
         obstacles,
     };
     let mut dwa = Dwa::new(scene, AgentParams::default(), p.params.dwa);

@@ -52,10 +52,7 @@ pub fn generate(suite: &RandomSuite) -> Vec<Scenario> {
 pub fn scene(suite: &RandomSuite, i: usize) -> Scenario {
     let mut rng =
         ChaCha8Rng::seed_from_u64(suite.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    let workspace = Workspace {
-        min: Point3::origin(),
-        max: Point3::new(SIDE_M, SIDE_M, SIDE_M),
-    };
+    let workspace = Workspace::new(Point3::origin(), Point3::new(SIDE_M, SIDE_M, SIDE_M));
     loop {
         let moving = (suite.obstacles as f64 * suite.moving_share).round() as usize;
         let obstacles: Vec<Obstacle> = (0..suite.obstacles)
@@ -219,10 +216,7 @@ mod tests {
             }
         }
         let scene = Scene {
-            workspace: Workspace {
-                min: Point3::origin(),
-                max: Point3::new(10.0, 10.0, 10.0),
-            },
+            workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
             obstacles,
         };
         assert!(!connected(

@@ -19,12 +19,33 @@ use nalgebra::{Point3, Vector3};
 pub struct Workspace {
     pub min: Point3<f64>,
     pub max: Point3<f64>,
+    /// For an arm's TCP: the ball it must also stay in (its reach, [`crate::robot::arm::reach`]).
+    pub reach: Option<Reach>,
+}
+
+/// A ball the agent must stay in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reach {
+    pub center: Point3<f64>,
+    pub radius_m: f64,
 }
 
 impl Workspace {
-    /// True when `p` is inside the box or on its boundary.
+    /// A box without a reach ball.
+    pub fn new(min: Point3<f64>, max: Point3<f64>) -> Workspace {
+        Workspace {
+            min,
+            max,
+            reach: None,
+        }
+    }
+
+    /// True when `p` is inside the box (or on its boundary) and inside the reach ball.
     pub fn contains(&self, p: &Point3<f64>) -> bool {
         (0..3).all(|k| p[k] >= self.min[k] && p[k] <= self.max[k])
+            && self
+                .reach
+                .is_none_or(|r| (p - r.center).norm_squared() <= r.radius_m * r.radius_m)
     }
 
     /// Length of the box's diagonal.
@@ -319,10 +340,7 @@ mod tests {
 
     fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {
-            workspace: Workspace {
-                min: Point3::origin(),
-                max: Point3::new(10.0, 10.0, 10.0),
-            },
+            workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
             obstacles,
         }
     }

@@ -727,10 +727,7 @@ mod tests {
 
     fn empty() -> Scene {
         Scene {
-            workspace: Workspace {
-                min: Point3::origin(),
-                max: Point3::new(10.0, 10.0, 10.0),
-            },
+            workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
             obstacles: vec![],
         }
     }

@@ -65,10 +65,7 @@ mod tests {
     #[test]
     fn timed_paths_see_obstacles_where_they_are_when_reached() {
         let scene = Scene {
-            workspace: Workspace {
-                min: Point3::origin(),
-                max: Point3::new(10.0, 10.0, 10.0),
-            },
+            workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
             obstacles: vec![Obstacle {
                 axis_m: nalgebra::Vector3::zeros(),
                 radius_m: 0.5,

@@ -209,10 +209,7 @@ impl Problem {
     ) -> Result<Problem, FieldError> {
         Problem::new(
             Scene {
-                workspace: Workspace {
-                    min: Point3::origin(),
-                    max: Point3::new(10.0, 10.0, 10.0),
-                },
+                workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
                 obstacles,
             },
             start,

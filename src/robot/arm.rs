@@ -68,7 +68,10 @@ pub enum ArmError {
     #[error(
         "the start joints do not reach the start pose ({position_m:.2e} m, {orientation_rad:.2e} rad off)"
     )]
-    StartMismatch { position_m: f64, orientation_rad: f64 },
+    StartMismatch {
+        position_m: f64,
+        orientation_rad: f64,
+    },
     #[error("no IK solution for the goal: {0}")]
     Goal(IkError),
     #[error(transparent)]
@@ -220,7 +223,11 @@ pub fn distal_shapes(
 
 /// `problem` for the TCP point with the distal links taken into account: every sphere becomes
 /// one capsule obstacle per distal shape (module docs), plus itself inflated by the agent
-/// radius; the agent radius becomes 0. Every new obstacle is inflated by the safety margin too. Returns the problem and, for each new obstacle, the
+/// radius; the agent radius becomes 0. Every new obstacle is inflated by the safety margin too.
+/// Shapes contained in others (the tip's own sphere inside the tool's capsule) are dropped and
+/// collinear touching shapes of one radius (tool and flange) merged first ([`simplify`]):
+/// fewer obstacles, the same free space. Scene obstacles must be spheres (as scenario files
+/// and requests make them): a capsule obstacle against a capsule shape is not a capsule. Returns the problem and, for each new obstacle, the
 /// index of the sphere it came from.
 pub fn with_distal_links(
     robot: &Robot,
@@ -228,16 +235,18 @@ pub fn with_distal_links(
     options: &ArmOptions,
 ) -> Result<(Problem, Vec<usize>), ArmError> {
     let margin = options.safety_margin_m;
-    let distal = distal_shapes(robot, &problem.start, options)?;
+    // The tip itself is the degenerate shape of the agent radius.
+    let mut shapes = distal_shapes(robot, &problem.start, options)?;
+    shapes.push(DistalShape {
+        a: Vector3::zeros(),
+        b: Vector3::zeros(),
+        radius_m: problem.agent.radius_m,
+    });
+    let shapes = simplify(shapes);
     let mut obstacles = Vec::new();
     let mut origin = Vec::new();
     for (j, o) in problem.scene.obstacles.iter().enumerate() {
-        obstacles.push(Obstacle {
-            radius_m: o.radius_m + problem.agent.radius_m + margin,
-            ..o.clone()
-        });
-        origin.push(j);
-        for d in &distal {
+        for d in &shapes {
             obstacles.push(Obstacle {
                 radius_m: o.radius_m + d.radius_m + margin,
                 motion: o.motion.shifted(&-d.a),
@@ -250,6 +259,129 @@ pub fn with_distal_links(
     derived.scene.obstacles = obstacles;
     derived.agent.radius_m = 0.0;
     Ok((derived, origin))
+}
+
+/// `shapes` without those contained in another, and with collinear, touching or overlapping
+/// shapes of equal radius merged into one — the same union.
+///
+/// Capsule `A` lies inside capsule `B` when both of `A`'s end points are within
+/// `r_B − r_A` of `B`'s segment (the distance to a segment is convex along a segment).
+pub fn simplify(mut shapes: Vec<DistalShape>) -> Vec<DistalShape> {
+    const EPS: f64 = 1e-9;
+    let inside = |x: &DistalShape, y: &DistalShape| {
+        let room = y.radius_m - x.radius_m + EPS;
+        room >= 0.0
+            && crate::geometry::point_segment_distance(&x.a.into(), &y.a.into(), &y.b.into())
+                <= room
+            && crate::geometry::point_segment_distance(&x.b.into(), &y.a.into(), &y.b.into())
+                <= room
+    };
+    loop {
+        let mut changed = false;
+        'pairs: for i in 0..shapes.len() {
+            for j in 0..shapes.len() {
+                if i == j {
+                    continue;
+                }
+                if inside(&shapes[i], &shapes[j]) {
+                    shapes.remove(i);
+                    changed = true;
+                    break 'pairs;
+                }
+                if let Some(m) = merged(&shapes[i], &shapes[j]) {
+                    shapes[i] = m;
+                    shapes.remove(j);
+                    changed = true;
+                    break 'pairs;
+                }
+            }
+        }
+        if !changed {
+            return shapes;
+        }
+    }
+}
+
+/// The one capsule that is the union of `x` and `y`, if there is one: equal radii, segments on
+/// one line, touching or overlapping.
+fn merged(x: &DistalShape, y: &DistalShape) -> Option<DistalShape> {
+    const EPS: f64 = 1e-9;
+    if (x.radius_m - y.radius_m).abs() > EPS {
+        return None;
+    }
+    let dir = x.b - x.a;
+    let len = dir.norm();
+    if len < EPS || (y.b - y.a).cross(&dir).norm() > EPS * len.max(1.0) {
+        return None;
+    }
+    let u = dir / len;
+    let on_line = |p: &Vector3<f64>| (p - x.a).cross(&u).norm() <= EPS;
+    if !(on_line(&y.a) && on_line(&y.b)) {
+        return None;
+    }
+    let t = |p: &Vector3<f64>| (p - x.a).dot(&u);
+    let (ya, yb) = (t(&y.a).min(t(&y.b)), t(&y.a).max(t(&y.b)));
+    if ya > len + EPS || yb < -EPS {
+        return None;
+    }
+    let (lo, hi) = (ya.min(0.0), yb.max(len));
+    Some(DistalShape {
+        a: x.a + u * lo,
+        b: x.a + u * hi,
+        radius_m: x.radius_m,
+    })
+}
+
+/// How far inside the wrist's full stretch the TCP is kept (m): the last centimetres are an
+/// elbow singularity where the IK converges slowly and joint speeds blow up.
+pub const REACH_BACKOFF_M: f64 = 0.01;
+
+/// The ball the TCP must stay in for the arm to reach it with the kept orientation, or `None`
+/// when the robot's geometry does not make it one.
+///
+/// With the tool orientation fixed, the wrist centre (J5's frame origin, on J6's axis for a
+/// spherical wrist) is rigid with the TCP: `w = p + o`. It cannot get farther than
+/// [`Robot::wrist_reach_m`] from the shoulder `s` (J2's frame origin), which J1 does not move
+/// when it lies on J1's axis. So `|p − (s − o)| ≤ wrist_reach − REACH_BACKOFF_M` — widened to
+/// contain `start` and `goal` if they are (reachably) in the back-off band. The local planners
+/// and the baselines keep every point they predict or sample in the workspace, so with this
+/// ball they no longer drive the TCP to where the arm is stretched out or cannot follow.
+pub fn reach(
+    robot: &Robot,
+    start: &Point3<f64>,
+    goal: &Point3<f64>,
+    options: &ArmOptions,
+) -> Option<crate::geometry::Reach> {
+    let (q0, _) = start_configuration(robot, start, options).ok()?;
+    let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
+    let n = robot.frame_count().min(frames.len());
+    robot.frames(&q0, &mut frames[..n]);
+    let (shoulder_frame, wrist_frame, base_frame) = (
+        robot.joint_frame(1)?,
+        robot.joint_frame(4)?,
+        robot.joint_frame(0)?,
+    );
+    let on_axis = |p: &Vector3<f64>, frame: usize, axis: Vector3<f64>| {
+        (p - frames[frame].translation.vector).cross(&axis).norm() < 1e-9
+    };
+    let shoulder = frames[shoulder_frame].translation.vector;
+    let wrist = frames[wrist_frame].translation.vector;
+    let last = robot.last_joint_frame();
+    if !on_axis(
+        &shoulder,
+        base_frame,
+        robot.joint_axis_world(0, &frames[..n])?,
+    ) || !on_axis(&wrist, last, robot.last_joint_axis_world(&frames[..n]))
+        || robot.wrist_reach_m <= REACH_BACKOFF_M
+    {
+        return None;
+    }
+    let tcp = frames[robot.links[robot.tcp_link].frame].translation.vector;
+    let center = Point3::from(shoulder - (wrist - tcp));
+    let radius_m = (robot.wrist_reach_m - REACH_BACKOFF_M)
+        .max((start - center).norm() + 1e-9)
+        .max((goal - center).norm() + 1e-9);
+    Some(crate::geometry::Reach { center, radius_m })
 }
 
 /// Whether the goal can be reached with the kept tool orientation (IK with restarts from the
@@ -599,10 +731,7 @@ mod tests {
 
     fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {
-            workspace: Workspace {
-                min: Point3::new(-1.0, -1.0, 0.0),
-                max: Point3::new(1.0, 1.0, 1.5),
-            },
+            workspace: Workspace::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(1.0, 1.0, 1.5)),
             obstacles,
         }
     }
@@ -700,5 +829,69 @@ mod tests {
             ..b
         };
         assert!(sweep.certify(&a, &b, SWEEP_DEPTH, &mut scratch).is_ok());
+    }
+
+    #[test]
+    fn contained_shapes_are_dropped_and_collinear_ones_merged() {
+        let z = |a: f64, b: f64, r: f64| DistalShape {
+            a: Vector3::new(0.0, 0.0, a),
+            b: Vector3::new(0.0, 0.0, b),
+            radius_m: r,
+        };
+        // Tip sphere (inside the tool), tool, flange (touching the tool, same radius), wrist.
+        let out = simplify(vec![
+            z(0.0, 0.0, 0.02),
+            z(0.0, 0.1, 0.02),
+            z(0.1, 0.107, 0.02),
+            z(0.125, 0.205, 0.05),
+        ]);
+        assert_eq!(out.len(), 2, "{out:?}");
+        assert!(out.contains(&z(0.0, 0.107, 0.02)), "{out:?}");
+        assert!(out.contains(&z(0.125, 0.205, 0.05)));
+        // Parallel but off the line, or of another radius: kept apart.
+        let apart = simplify(vec![
+            z(0.0, 0.1, 0.02),
+            DistalShape {
+                a: Vector3::new(0.05, 0.0, 0.1),
+                b: Vector3::new(0.05, 0.0, 0.2),
+                radius_m: 0.02,
+            },
+            z(0.1, 0.2, 0.03),
+        ]);
+        assert_eq!(apart.len(), 3, "{apart:?}");
+    }
+
+    #[test]
+    fn the_reach_ball_keeps_the_tcp_where_the_arm_can_follow() {
+        let r = Robot::bundled().expect("loads");
+        // ROBOT.md: shoulder to wrist centre at most a2 + sqrt(a3² + d4²).
+        let full = 0.31 + (0.05f64 * 0.05 + 0.335 * 0.335).sqrt();
+        assert!((r.wrist_reach_m - full).abs() < 1e-4, "{}", r.wrist_reach_m);
+        let start = Point3::new(0.11, -0.155, 0.23);
+        let goal = Point3::new(0.405, 0.185, 0.325);
+        let ball = reach(&r, &start, &goal, &ArmOptions::default()).expect("a spherical wrist");
+        assert!((ball.radius_m - (full - REACH_BACKOFF_M)).abs() < 1e-4);
+        // The tool points down: the wrist centre is 185 mm above the TCP, so the ball's centre
+        // is 185 mm below the shoulder.
+        assert!((ball.center - Point3::new(0.0, 0.0, 0.35 - 0.185)).norm() < 1e-9);
+        let (q0, down) = start_configuration(&r, &start, &ArmOptions::default()).expect("start");
+        for dir in [
+            Vector3::x(),
+            Vector3::y(),
+            Vector3::new(1.0, 1.0, 0.5).normalize(),
+        ] {
+            let inside = ball.center + dir * (ball.radius_m - 1e-3);
+            let pose = Isometry3::from_parts(Translation3::from(inside.coords), down);
+            assert!(
+                r.solve_ik(&pose, &q0, &IkOptions::default()).is_ok(),
+                "{inside:?}"
+            );
+            let beyond = ball.center + dir * (full + 1e-3);
+            let pose = Isometry3::from_parts(Translation3::from(beyond.coords), down);
+            assert!(
+                r.solve_ik(&pose, &q0, &IkOptions::default()).is_err(),
+                "{beyond:?}"
+            );
+        }
     }
 }

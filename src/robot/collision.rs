@@ -166,10 +166,7 @@ mod tests {
 
     fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {
-            workspace: Workspace {
-                min: Point3::new(-1.0, -1.0, 0.0),
-                max: Point3::new(1.0, 1.0, 1.5),
-            },
+            workspace: Workspace::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(1.0, 1.0, 1.5)),
             obstacles,
         }
     }

@@ -124,6 +124,10 @@ pub struct Robot {
     /// For each joint, an upper bound on the distance from its axis to any point of the
     /// collision shapes it moves (m; [`Robot::sweep_radii`]).
     pub sweep_radius_m: [f64; DOF],
+    /// The shoulder (J2's frame) to wrist centre (J5's frame) distance's largest value over
+    /// the joint limits (m), sampled at load: how far the wrist centre can get from the
+    /// shoulder ([`arm::reach`]).
+    pub wrist_reach_m: f64,
     /// Frames 1..: one per segment (frame 0 is the base).
     segments: Vec<Segment>,
     /// The segment whose frame is the TCP.
@@ -440,7 +444,7 @@ impl Robot {
             });
         }
         let sweep_radius_m = sweep_radii(&segments, &links);
-        Ok(Robot {
+        let mut robot_out = Robot {
             name: robot.name.clone(),
             tcp_frame: links[tcp_link].frame,
             joints,
@@ -449,8 +453,55 @@ impl Robot {
             tool_radius_m,
             safety_margin_m,
             sweep_radius_m,
+            wrist_reach_m: 0.0,
             segments,
-        })
+        };
+        robot_out.wrist_reach_m = robot_out.sampled_wrist_reach_m();
+        Ok(robot_out)
+    }
+
+    /// The frame whose origin is on joint `j`'s axis (the child frame of its segment).
+    pub fn joint_frame(&self, j: usize) -> Option<usize> {
+        self.segments
+            .iter()
+            .position(|s| s.axis.is_some_and(|(_, k)| k == j))
+            .map(|k| k + 1)
+    }
+
+    /// The world axis of joint `j` for frames from [`Robot::frames`].
+    pub fn joint_axis_world(&self, j: usize, frames: &[Isometry3<f64>]) -> Option<Vector3<f64>> {
+        let k = self.joint_frame(j)?;
+        let (axis, _) = self.segments[k - 1].axis?;
+        Some(frames[k].rotation * axis.into_inner())
+    }
+
+    /// Largest shoulder–wrist-centre distance over 4096 seeded configurations within the
+    /// limits (continuous joints within ±π).
+    fn sampled_wrist_reach_m(&self) -> f64 {
+        use rand::{Rng, SeedableRng};
+        let (Some(shoulder), Some(wrist)) = (self.joint_frame(1), self.joint_frame(4)) else {
+            return 0.0;
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        let n = self.frame_count();
+        let mut best: f64 = 0.0;
+        for _ in 0..4096 {
+            let q: [f64; DOF] = std::array::from_fn(|j| {
+                let lo = self.joints[j].lower_rad.max(-std::f64::consts::PI);
+                let hi = self.joints[j].upper_rad.min(std::f64::consts::PI);
+                if hi > lo {
+                    rng.random_range(lo..=hi)
+                } else {
+                    lo
+                }
+            });
+            self.frames(&q, &mut frames[..n]);
+            best = best.max(
+                (frames[wrist].translation.vector - frames[shoulder].translation.vector).norm(),
+            );
+        }
+        best
     }
 
     /// Number of frames (the base and one per segment).

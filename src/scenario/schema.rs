@@ -218,10 +218,10 @@ impl RawScenario {
         let si = |field: &str, v: [f64; 3]| -> Result<Point3<f64>, FieldError> {
             Ok(validate::point(field, v)? * k)
         };
-        let workspace = Workspace {
-            min: si("workspace.min", self.workspace.min)?,
-            max: si("workspace.max", self.workspace.max)?,
-        };
+        let workspace = Workspace::new(
+            si("workspace.min", self.workspace.min)?,
+            si("workspace.max", self.workspace.max)?,
+        );
         let obstacles = self
             .obstacles
             .iter()
@@ -307,6 +307,11 @@ impl RawScenario {
                 ..Default::default()
             },
         };
+        let mut problem = problem;
+        if let Some(r) = &robot {
+            problem.scene.workspace.reach =
+                crate::robot::arm::reach(r, &problem.start, &problem.goal, &arm);
+        }
         Ok(Scenario {
             robot,
             arm,

@@ -322,7 +322,10 @@ fn invalid(pointer: &str, reason: impl Into<String>) -> ApiError {
 
 fn finite(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
     match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(invalid(&format!("{pointer}/{i}"), "must be a finite number")),
+        Some(i) => Err(invalid(
+            &format!("{pointer}/{i}"),
+            "must be a finite number",
+        )),
         None => Ok(()),
     }
 }
@@ -397,7 +400,9 @@ impl PlanRequest {
             Some(OrientationSpec::Keyword(k)) => {
                 return Err(invalid(
                     "/orientation",
-                    format!("`{k}` is not an orientation: use \"keep\" or {{\"quaternion_xyzw\": [x, y, z, w]}}"),
+                    format!(
+                        "`{k}` is not an orientation: use \"keep\" or {{\"quaternion_xyzw\": [x, y, z, w]}}"
+                    ),
                 ));
             }
             Some(OrientationSpec::Quaternion { quaternion_xyzw: q }) => {
@@ -507,6 +512,9 @@ impl PlanRequest {
             orientation,
             start_joints_rad: start_joints,
         };
+        let p = &scenario.problem;
+        let reach = crate::robot::arm::reach(robot, &p.start, &p.goal, &scenario.arm);
+        scenario.problem.scene.workspace.reach = reach;
         Ok((scenario, planner, self.seed.unwrap_or(0), budget))
     }
 }
@@ -620,12 +628,10 @@ impl RobotBody {
                                 b_mm: mm(b),
                                 radius_mm: radius_m * 1e3,
                             },
-                            crate::robot::Shape::Sphere { center, radius_m } => {
-                                ShapeBody::Sphere {
-                                    center_mm: mm(center),
-                                    radius_mm: radius_m * 1e3,
-                                }
-                            }
+                            crate::robot::Shape::Sphere { center, radius_m } => ShapeBody::Sphere {
+                                center_mm: mm(center),
+                                radius_mm: radius_m * 1e3,
+                            },
                         })
                         .collect(),
                 })

@@ -34,7 +34,7 @@ pub struct Problem {
 #[derive(Debug, Clone)]
 pub struct ApiError {
     pub status: StatusCode,
-    pub problem: Problem,
+    pub problem: Box<Problem>,
     /// `OVERLOADED`: seconds for `Retry-After`.
     pub retry_after_s: Option<u64>,
 }
@@ -43,7 +43,7 @@ impl ApiError {
     pub fn new(status: StatusCode, code: &str, detail: impl Into<String>) -> ApiError {
         ApiError {
             status,
-            problem: Problem {
+            problem: Box::new(Problem {
                 kind: format!("urn:armplan:problem:{}", code.to_lowercase()),
                 title: status.canonical_reason().unwrap_or("error").to_owned(),
                 status: status.as_u16(),
@@ -52,7 +52,7 @@ impl ApiError {
                 reason: None,
                 pointer: None,
                 request_id: None,
-            },
+            }),
             retry_after_s: None,
         }
     }

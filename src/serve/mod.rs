@@ -202,8 +202,12 @@ async fn request_id(State(state): State<Arc<AppState>>, mut req: Request, next: 
 }
 
 async fn fallback(Extension(id): Extension<RequestId>, req: Request) -> ApiError {
-    ApiError::not_found(format!("no route for {} {}", req.method(), req.uri().path()))
-        .with_request_id(&id.0)
+    ApiError::not_found(format!(
+        "no route for {} {}",
+        req.method(),
+        req.uri().path()
+    ))
+    .with_request_id(&id.0)
 }
 
 /// The body of a JSON request: the content type, the size limit and the syntax checked, and
@@ -265,7 +269,10 @@ fn json_body<T: serde::de::DeserializeOwned>(
                 let pointer = if path == "." {
                     String::new()
                 } else {
-                    format!("/{}", path.replace('.', "/").replace('[', "/").replace(']', ""))
+                    format!(
+                        "/{}",
+                        path.replace(['.', '['], "/").replace(']', "")
+                    )
                 };
                 Err(ApiError::invalid(&pointer, inner.to_string()))
             }
@@ -421,7 +428,8 @@ async fn create_plan(
         })?;
         let (scenario, planner, seed, budget) =
             request.to_scenario(robot_id, robot, &state.limits())?;
-        let (stored, plan_id) = plan_and_store(&state, &id.0, scenario, planner, seed, budget).await?;
+        let (stored, plan_id) =
+            plan_and_store(&state, &id.0, scenario, planner, seed, budget).await?;
         Ok::<_, ApiError>(plan_response(&stored, wants_csv(&headers), &plan_id))
     }
     .await;
@@ -561,15 +569,19 @@ async fn plan_scenario(
             .ok_or_else(|| {
                 ApiError::not_found(format!(
                     "no bundled scenario `{name}` (known: {})",
-                    BUNDLED.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                    BUNDLED
+                        .iter()
+                        .map(|(n, _)| *n)
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 ))
             })?;
         let request: ScenarioPlanRequest = json_body(&headers, body, true)?.unwrap_or_default();
         let planner = match &request.planner {
             None => scenario.planner,
-            Some(p) => p
-                .parse()
-                .map_err(|e: crate::plan::UnknownPlanner| ApiError::invalid("/planner", e.to_string()))?,
+            Some(p) => p.parse().map_err(|e: crate::plan::UnknownPlanner| {
+                ApiError::invalid("/planner", e.to_string())
+            })?,
         };
         let budget = request
             .time_budget_ms
@@ -584,7 +596,8 @@ async fn plan_scenario(
             ));
         }
         let seed = request.seed.unwrap_or(0);
-        let (stored, plan_id) = plan_and_store(&state, &id.0, scenario, planner, seed, budget).await?;
+        let (stored, plan_id) =
+            plan_and_store(&state, &id.0, scenario, planner, seed, budget).await?;
         Ok(plan_response(&stored, wants_csv(&headers), &plan_id))
     }
     .await;

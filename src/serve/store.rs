@@ -1,8 +1,8 @@
 //! Recent plans, kept in memory up to a capacity (the oldest evicted first).
 
 use std::collections::{HashMap, VecDeque};
-use std::sync::Mutex;
 use std::sync::Arc;
+use std::sync::Mutex;
 
 /// What is kept of a plan: its JSON response and, for arm plans, its CSV.
 #[derive(Debug)]

@@ -215,7 +215,7 @@ prop_compose! {
         t in 0.0f64..20.0,
     ) -> (Scene, AgentState, f64) {
         let scene = Scene {
-            workspace: Workspace { min: Point3::origin(), max: Point3::new(10.0, 10.0, 10.0) },
+            workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
             obstacles: spheres
                 .into_iter()
                 .map(|((x, y, z), radius_m, (vx, vy, vz))| Obstacle {

@@ -82,10 +82,7 @@ fn cube_problem(
 ) -> Problem {
     Problem::new(
         Scene {
-            workspace: Workspace {
-                min: Point3::origin(),
-                max: Point3::new(10.0 * k, 10.0 * k, 10.0 * k),
-            },
+            workspace: Workspace::new(Point3::origin(), Point3::new(10.0 * k, 10.0 * k, 10.0 * k)),
             obstacles,
         },
         start,
