@@ -266,13 +266,11 @@ fn json_body<T: serde::de::DeserializeOwned>(
                     format!("malformed JSON: {inner}"),
                 ))
             } else {
+                // The path names the bad field (an unknown one included).
                 let pointer = if path == "." {
                     String::new()
                 } else {
-                    format!(
-                        "/{}",
-                        path.replace(['.', '['], "/").replace(']', "")
-                    )
+                    format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
                 };
                 Err(ApiError::invalid(&pointer, inner.to_string()))
             }

@@ -330,3 +330,44 @@ fn check_passes_the_bundled_scenarios_and_fails_on_a_miss() {
     assert!(out.contains("FAIL wrong-expectation"), "{out}");
     assert!(out.contains("path_length_le"), "{out}");
 }
+
+#[test]
+fn serve_listens_answers_and_shuts_down_gracefully_on_sigterm() {
+    use std::io::{BufRead, BufReader, Read, Write};
+    use std::process::{Command, Stdio};
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_armplan"))
+        .args(["serve", "--addr", "127.0.0.1:0"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starts");
+    let mut log = BufReader::new(child.stderr.take().expect("stderr"));
+    let mut line = String::new();
+    let addr = loop {
+        line.clear();
+        assert!(log.read_line(&mut line).expect("log") > 0, "exited early");
+        if let Some(rest) = line.split("http://").nth(1) {
+            break rest.split('/').next().expect("address").to_owned();
+        }
+    };
+    let mut stream = std::net::TcpStream::connect(&addr).expect("connect");
+    stream
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        .expect("write");
+    let mut reply = String::new();
+    stream.read_to_string(&mut reply).expect("read");
+    assert!(reply.starts_with("HTTP/1.1 200"), "{reply}");
+    assert!(reply.contains("\"status\":\"ok\""));
+    let pid = i32::try_from(child.id()).expect("pid");
+    // SAFETY: sending a signal to our own child process.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    let status = child.wait().expect("exits");
+    assert!(status.success(), "{status:?}");
+    let mut rest = String::new();
+    log.read_to_string(&mut rest).expect("log");
+    assert!(rest.contains("shutting down"), "{rest}");
+    assert!(
+        !rest.contains('\u{1b}'),
+        "no terminal colours in a piped log"
+    );
+}

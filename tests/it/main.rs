@@ -6,6 +6,7 @@ mod dwa;
 mod robot;
 mod scenarios;
 mod sds;
+mod serve;
 
 use std::path::PathBuf;
 

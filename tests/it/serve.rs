@@ -1,0 +1,586 @@
+//! The HTTP service: every endpoint and error code over the router (`oneshot`), and a real
+//! server on 127.0.0.1:0.
+
+use std::sync::Arc;
+
+use armplan::serve::{AppState, ServeConfig, router};
+use axum::body::Body;
+use axum::http::{Request, StatusCode, header};
+use http_body_util::BodyExt;
+use serde_json::{Value, json};
+use tower::ServiceExt;
+
+fn state(config: ServeConfig) -> Arc<AppState> {
+    Arc::new(AppState::new(config, Vec::new()).expect("state"))
+}
+
+fn app() -> axum::Router {
+    router(state(ServeConfig::default()))
+}
+
+/// The §5 arm scene as a request.
+fn arm_paper_request(planner: &str) -> Value {
+    json!({
+        "start": {"tcp_mm": [110, -155, 230]},
+        "goal_mm": [405, 185, 325],
+        "obstacles": [
+            {"center_mm": [435, 42, 375], "radius_mm": 30},
+            {"center_mm": [475, 175, 350], "radius_mm": 30},
+            {"center_mm": [530, -135, 295], "radius_mm": 30,
+             "motion": {"kind": "shuttle", "to_mm": [180, -135, 295], "speed_mm_s": 160}}
+        ],
+        "planner": planner,
+        "seed": 7
+    })
+}
+
+struct Reply {
+    status: StatusCode,
+    content_type: String,
+    request_id: Option<String>,
+    retry_after: Option<String>,
+    body: Vec<u8>,
+}
+
+impl Reply {
+    fn json(&self) -> Value {
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("JSON body ({e}): {}", String::from_utf8_lossy(&self.body)))
+    }
+
+    /// A problem document with `code`; returns it.
+    fn problem(&self, status: StatusCode, code: &str) -> Value {
+        assert_eq!(
+            self.status,
+            status,
+            "{}",
+            String::from_utf8_lossy(&self.body)
+        );
+        assert_eq!(self.content_type, "application/problem+json");
+        let p = self.json();
+        assert_eq!(p["code"], code, "{p}");
+        assert_eq!(p["status"], status.as_u16());
+        assert!(p["detail"].as_str().is_some_and(|d| !d.is_empty()));
+        assert_eq!(
+            p["request_id"].as_str(),
+            self.request_id.as_deref(),
+            "the problem carries the request id"
+        );
+        p
+    }
+}
+
+async fn send(app: &axum::Router, req: Request<Body>) -> Reply {
+    let response = app.clone().oneshot(req).await.expect("infallible");
+    let status = response.status();
+    let headers = response.headers().clone();
+    let body = response
+        .into_body()
+        .collect()
+        .await
+        .expect("body")
+        .to_bytes()
+        .to_vec();
+    let get = |h: header::HeaderName| {
+        headers
+            .get(h)
+            .and_then(|v| v.to_str().ok())
+            .map(str::to_owned)
+    };
+    Reply {
+        status,
+        content_type: get(header::CONTENT_TYPE).unwrap_or_default(),
+        request_id: headers
+            .get("x-request-id")
+            .and_then(|v| v.to_str().ok())
+            .map(str::to_owned),
+        retry_after: get(header::RETRY_AFTER),
+        body,
+    }
+}
+
+fn get(uri: &str) -> Request<Body> {
+    Request::get(uri).body(Body::empty()).expect("request")
+}
+
+fn post_json(uri: &str, body: &Value) -> Request<Body> {
+    Request::post(uri)
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(Body::from(body.to_string()))
+        .expect("request")
+}
+
+#[tokio::test]
+async fn health_robots_and_scenarios_describe_the_server() {
+    let app = app();
+    let r = send(&app, get("/healthz")).await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.json()["status"], "ok");
+    assert!(r.request_id.is_some(), "every response has a request id");
+
+    let robots = send(&app, get("/v1/robots")).await.json();
+    assert_eq!(robots[0]["id"], "melfa-rv4fl");
+    assert_eq!(robots[0]["joints"], 6);
+    let robot = send(&app, get("/v1/robots/melfa-rv4fl")).await.json();
+    assert_eq!(robot["joints"].as_array().expect("joints").len(), 6);
+    assert_eq!(robot["joints"][0]["name"], "J1");
+    assert!(robot["joints"][2]["upper_rad"].as_f64().expect("limit") > 2.8);
+    assert_eq!(robot["tcp_link"], "tool");
+    assert_eq!(robot["tool_radius_mm"], 20.0);
+    let forearm = robot["links"]
+        .as_array()
+        .expect("links")
+        .iter()
+        .find(|l| l["name"] == "forearm")
+        .expect("forearm");
+    assert_eq!(forearm["shapes"][0]["kind"], "capsule");
+    assert!((forearm["shapes"][0]["radius_mm"].as_f64().expect("r") - 70.0).abs() < 1e-9);
+    send(&app, get("/v1/robots/nope"))
+        .await
+        .problem(StatusCode::NOT_FOUND, "NOT_FOUND");
+
+    let scenarios = send(&app, get("/v1/scenarios")).await.json();
+    let names: Vec<&str> = scenarios
+        .as_array()
+        .expect("list")
+        .iter()
+        .filter_map(|s| s["name"].as_str())
+        .collect();
+    assert!(names.contains(&"arm-paper") && names.contains(&"paper-dynamic"));
+}
+
+#[tokio::test]
+async fn a_plan_is_returned_stored_and_served_as_csv_and_is_deterministic() {
+    let app = app();
+    let body = arm_paper_request("sds");
+    let a = send(&app, post_json("/v1/plans", &body)).await;
+    assert_eq!(
+        a.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&a.body)
+    );
+    let a = a.json();
+    assert_eq!(a["success"], true);
+    assert_eq!(a["planner"], "sds");
+    assert_eq!(a["seed"], 7);
+    let m = &a["metrics"];
+    for key in [
+        "iterations",
+        "path_length_mm",
+        "min_clearance_mm",
+        "min_arm_clearance_mm",
+        "duration_s",
+        "plan_time_ms",
+    ] {
+        assert!(m[key].is_number(), "metrics.{key}: {m}");
+    }
+    assert!(m["min_arm_clearance_mm"].as_f64().expect("arm") >= 2.0 - 1e-9);
+    assert_eq!(a["tcp_path_mm"][0], json!([110.0, -155.0, 230.0]));
+    let points = a["joint_trajectory"]["points"].as_array().expect("points");
+    assert!(points.len() > 10);
+    assert_eq!(a["joint_trajectory"]["joint_names"][5], "J6");
+
+    // The same request again: the same trajectory (a new plan id).
+    let b = send(&app, post_json("/v1/plans", &body)).await.json();
+    assert_eq!(a["joint_trajectory"], b["joint_trajectory"]);
+    assert_eq!(a["tcp_path_mm"], b["tcp_path_mm"]);
+    assert_ne!(a["plan_id"], b["plan_id"]);
+
+    // Stored: JSON and CSV.
+    let id = a["plan_id"].as_str().expect("id");
+    let stored = send(&app, get(&format!("/v1/plans/{id}"))).await;
+    assert_eq!(stored.status, StatusCode::OK);
+    assert_eq!(stored.json()["joint_trajectory"], a["joint_trajectory"]);
+    let csv = send(&app, get(&format!("/v1/plans/{id}/trajectory.csv"))).await;
+    assert_eq!(csv.status, StatusCode::OK);
+    assert!(csv.content_type.starts_with("text/csv"));
+    let text = String::from_utf8(csv.body).expect("utf-8");
+    assert!(text.starts_with("t_s,J1_rad,"));
+    assert_eq!(text.lines().count(), points.len() + 1);
+
+    // Accept: text/csv on the plan request itself.
+    let req = Request::post("/v1/plans")
+        .header(header::CONTENT_TYPE, "application/json")
+        .header(header::ACCEPT, "text/csv")
+        .body(Body::from(body.to_string()))
+        .expect("request");
+    let direct = send(&app, req).await;
+    assert!(direct.content_type.starts_with("text/csv"));
+    assert_eq!(String::from_utf8(direct.body).expect("utf-8"), text);
+
+    send(&app, get("/v1/plans/plan-99999999"))
+        .await
+        .problem(StatusCode::NOT_FOUND, "NOT_FOUND");
+}
+
+#[tokio::test]
+async fn the_default_planner_plans_the_moving_sphere_scene_from_joints_too() {
+    let app = app();
+    let mut body = arm_paper_request("sds-fcdwa");
+    body.as_object_mut().expect("object").remove("planner");
+    let r = send(&app, post_json("/v1/plans", &body)).await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
+    let r = r.json();
+    assert_eq!(r["planner"], "sds-fcdwa", "the default");
+    assert_eq!(r["arm_replanned"], true);
+    assert!(!r["steps"].as_array().expect("steps").is_empty());
+    // Starting from joint positions: the first point is exactly them.
+    let q0 = r["joint_trajectory"]["points"][0]["positions_rad"].clone();
+    let from_joints = json!({
+        "start": {"joints_rad": q0},
+        "goal_mm": [405, 185, 325],
+        "obstacles": [{"center_mm": [435, 42, 375], "radius_mm": 30}],
+        "planner": "sds"
+    });
+    let j = send(&app, post_json("/v1/plans", &from_joints)).await;
+    assert_eq!(
+        j.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&j.body)
+    );
+    assert_eq!(
+        j.json()["joint_trajectory"]["points"][0]["positions_rad"],
+        q0
+    );
+}
+
+#[tokio::test]
+async fn bundled_scenarios_are_planned_by_name() {
+    let app = app();
+    let r = send(
+        &app,
+        Request::post("/v1/scenarios/arm-forearm/plan")
+            .body(Body::empty())
+            .expect("request"),
+    )
+    .await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
+    let r = r.json();
+    assert_eq!(r["scenario"], "arm-forearm");
+    assert_eq!(r["arm_replanned"], true);
+    // A point-agent scene: lengths in mm all the same, no joint trajectory.
+    let p = send(
+        &app,
+        post_json(
+            "/v1/scenarios/paper-dynamic/plan",
+            &json!({"planner": "sds"}),
+        ),
+    )
+    .await
+    .json();
+    assert!(p["joint_trajectory"].is_null());
+    assert!(p["metrics"]["path_length_mm"].as_f64().expect("length") > 8000.0);
+    send(&app, post_json("/v1/scenarios/nope/plan", &json!({})))
+        .await
+        .problem(StatusCode::NOT_FOUND, "NOT_FOUND");
+    let bad = send(
+        &app,
+        post_json("/v1/scenarios/arm-paper/plan", &json!({"planner": "astar"})),
+    )
+    .await
+    .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+    assert_eq!(bad["pointer"], "/planner");
+}
+
+#[tokio::test]
+async fn malformed_and_invalid_requests_name_the_field() {
+    let app = app();
+    // Malformed JSON.
+    let r = send(
+        &app,
+        Request::post("/v1/plans")
+            .header(header::CONTENT_TYPE, "application/json")
+            .body(Body::from("{\"start\": "))
+            .expect("request"),
+    )
+    .await;
+    r.problem(StatusCode::BAD_REQUEST, "INVALID_REQUEST");
+    // Not JSON.
+    let r = send(
+        &app,
+        Request::post("/v1/plans")
+            .header(header::CONTENT_TYPE, "text/plain")
+            .body(Body::from(arm_paper_request("sds").to_string()))
+            .expect("request"),
+    )
+    .await;
+    r.problem(StatusCode::UNSUPPORTED_MEDIA_TYPE, "INVALID_REQUEST");
+    // Each bad field: its pointer.
+    let cases: Vec<(Value, &str)> = vec![
+        (json!({"colour": "red"}), "/colour"),
+        (
+            json!({"obstacles": [{"center_mm": [0, 0, 0], "radius_mm": -5}]}),
+            "/obstacles/0/radius_mm",
+        ),
+        (
+            json!({"obstacles": [{"center_mm": [0, 0], "radius_mm": 5}]}),
+            "/obstacles/0/center_mm",
+        ),
+        (json!({"goal_mm": [405, "far", 325]}), "/goal_mm/1"),
+        (
+            json!({"start": {"tcp_mm": [1, 2, 3], "joints_rad": [0, 0, 0, 0, 0, 0]}}),
+            "/start",
+        ),
+        (
+            json!({"start": {"joints_rad": [0, 0, 9, 0, 0, 0]}}),
+            "/start/joints_rad/2",
+        ),
+        (json!({"planner": "astar"}), "/planner"),
+        (json!({"time_budget_ms": 10_000_000}), "/time_budget_ms"),
+        (json!({"orientation": "sideways"}), "/orientation"),
+        (
+            json!({"orientation": {"quaternion_xyzw": [0, 0, 0, 0]}}),
+            "/orientation/quaternion_xyzw",
+        ),
+        (json!({"safety_margin_mm": -1}), "/safety_margin_mm"),
+        (
+            json!({"obstacles": [{"center_mm": [0, 0, 900], "radius_mm": 5,
+                "motion": {"kind": "shuttle", "speed_mm_s": -3, "to_mm": [0, 0, 800]}}]}),
+            "/obstacles/0/motion/speed_mm_s",
+        ),
+        (
+            json!({"params": {"dwa": {"alpha": 7}}}),
+            "/params/dwa/alpha",
+        ),
+        (
+            json!({"params": {"agent": {"radius": 1}}}),
+            "/params/agent/radius",
+        ),
+        (json!({"goal_mm": [5000, 0, 300]}), "/goal_mm"),
+    ];
+    for (patch, pointer) in cases {
+        let mut body = arm_paper_request("sds");
+        for (k, v) in patch.as_object().expect("patch") {
+            body[k] = v.clone();
+        }
+        let r = send(&app, post_json("/v1/plans", &body)).await;
+        let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+        assert_eq!(p["pointer"], pointer, "{patch}: {p}");
+    }
+    // Non-finite numbers are not JSON; out-of-range ones are refused too.
+    for raw in [
+        r#"{"start": {"tcp_mm": [NaN, 0, 0]}, "goal_mm": [1, 2, 3]}"#,
+        r#"{"start": {"tcp_mm": [1e999, 0, 0]}, "goal_mm": [1, 2, 3]}"#,
+    ] {
+        let r = send(
+            &app,
+            Request::post("/v1/plans")
+                .header(header::CONTENT_TYPE, "application/json")
+                .body(Body::from(raw))
+                .expect("request"),
+        )
+        .await;
+        assert!(r.status.is_client_error(), "{raw}: {}", r.status);
+        assert_eq!(r.json()["code"], "INVALID_REQUEST");
+    }
+}
+
+#[tokio::test]
+async fn limits_on_obstacles_and_body_size_are_enforced() {
+    let app = router(state(ServeConfig {
+        max_obstacles: 3,
+        max_body_bytes: 4096,
+        ..ServeConfig::default()
+    }));
+    let mut body = arm_paper_request("sds");
+    body["obstacles"] = json!(
+        (0..4)
+            .map(|i| json!({"center_mm": [0, 0, 800 + 10 * i], "radius_mm": 1}))
+            .collect::<Vec<_>>()
+    );
+    let p = send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+    assert_eq!(p["pointer"], "/obstacles");
+    body["obstacles"] = json!(
+        (0..200)
+            .map(|i| json!({"center_mm": [0, 0, 800 + i], "radius_mm": 1}))
+            .collect::<Vec<_>>()
+    );
+    send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::PAYLOAD_TOO_LARGE, "INVALID_REQUEST");
+}
+
+#[tokio::test]
+async fn impossible_plans_have_their_own_codes() {
+    let app = app();
+    let with = |patch: Value| {
+        let mut body = arm_paper_request("sds");
+        for (k, v) in patch.as_object().expect("patch") {
+            body[k] = v.clone();
+        }
+        body
+    };
+    // The TCP starts inside a sphere.
+    let body = with(json!({"obstacles": [{"center_mm": [110, -155, 240], "radius_mm": 30}]}));
+    send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "START_IN_COLLISION");
+    // The forearm starts inside a sphere the TCP is far from.
+    let body = json!({
+        "start": {"tcp_mm": [380, 0, 150]}, "goal_mm": [380, 200, 150], "planner": "sds",
+        "obstacles": [{"center_mm": [330, 0, 480], "radius_mm": 40}]
+    });
+    let p = send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "START_IN_COLLISION");
+    assert!(
+        p["detail"].as_str().expect("detail").contains("forearm"),
+        "{p}"
+    );
+    // The goal inside a sphere.
+    let body = with(json!({"obstacles": [{"center_mm": [405, 185, 325], "radius_mm": 30}]}));
+    send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "GOAL_IN_COLLISION");
+    // Out of the arm's reach (inside the default workspace box).
+    let body = with(json!({"goal_mm": [1000, 0, 300]}));
+    send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "GOAL_UNREACHABLE");
+    // FC-DWA alone stalls in front of the sphere of the wrist scene.
+    let body = json!({
+        "start": {"tcp_mm": [400, -100, 250]}, "goal_mm": [-100, 400, 250], "planner": "fcdwa",
+        "obstacles": [{"center_mm": [150, 150, 250], "radius_mm": 40}],
+        "time_budget_ms": 20000
+    });
+    let p = send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "PLANNING_FAILED");
+    assert_eq!(p["reason"], "STALLED");
+    // A budget too small for the default planner.
+    let mut body = arm_paper_request("sds-fcdwa");
+    body["time_budget_ms"] = json!(1);
+    send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "TIMED_OUT");
+    // Unknown routes.
+    send(&app, get("/v2/everything"))
+        .await
+        .problem(StatusCode::NOT_FOUND, "NOT_FOUND");
+}
+
+#[tokio::test]
+async fn beyond_the_concurrency_limit_and_queue_requests_are_refused_with_503() {
+    let app = router(state(ServeConfig {
+        concurrency: 1,
+        queue: 0,
+        ..ServeConfig::default()
+    }));
+    let body = arm_paper_request("sds-fcdwa");
+    let first = send(&app, post_json("/v1/plans", &body));
+    let second = send(&app, post_json("/v1/plans", &body));
+    let (first, second) = tokio::join!(first, second);
+    assert_eq!(first.status, StatusCode::OK);
+    second.problem(StatusCode::SERVICE_UNAVAILABLE, "OVERLOADED");
+    assert_eq!(second.retry_after.as_deref(), Some("1"));
+    // Once the first is done, there is room again.
+    let again = send(&app, post_json("/v1/plans", &arm_paper_request("sds"))).await;
+    assert_eq!(again.status, StatusCode::OK);
+}
+
+#[tokio::test]
+async fn request_ids_are_echoed_and_the_openapi_document_covers_every_endpoint() {
+    let app = app();
+    let r = send(
+        &app,
+        Request::get("/v1/robots/nope")
+            .header("x-request-id", "cell-7-42")
+            .body(Body::empty())
+            .expect("request"),
+    )
+    .await;
+    assert_eq!(r.request_id.as_deref(), Some("cell-7-42"));
+    r.problem(StatusCode::NOT_FOUND, "NOT_FOUND");
+
+    let doc = send(&app, get("/openapi.json")).await.json();
+    assert!(doc["openapi"].as_str().expect("version").starts_with("3."));
+    for path in [
+        "/v1/plans",
+        "/v1/plans/{plan_id}",
+        "/v1/plans/{plan_id}/trajectory.csv",
+        "/v1/robots",
+        "/v1/robots/{id}",
+        "/v1/scenarios",
+        "/v1/scenarios/{name}/plan",
+        "/healthz",
+    ] {
+        assert!(doc["paths"][path].is_object(), "{path} documented");
+    }
+    let schemas = &doc["components"]["schemas"];
+    for name in ["PlanRequest", "PlanResponse", "Problem", "RobotBody"] {
+        assert!(schemas[name].is_object(), "{name} in the components");
+    }
+    assert!(
+        schemas["PlanRequest"]["properties"]["goal_mm"].is_object(),
+        "generated from the handler's own type"
+    );
+}
+
+/// A real server on an ephemeral port, spoken to over TCP: plan the §5 arm scene and read the
+/// CSV back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_real_server_plans_the_arm_scene_and_serves_its_csv() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+    let state = state(ServeConfig::default());
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    let server = tokio::spawn(armplan::serve::serve(
+        "127.0.0.1:0".parse().expect("addr"),
+        state,
+        move |addr| {
+            let _ = tx.send(addr);
+        },
+    ));
+    let addr = rx.await.expect("the server binds");
+    let http = |request: String| async move {
+        let mut stream = tokio::net::TcpStream::connect(addr).await.expect("connect");
+        stream.write_all(request.as_bytes()).await.expect("write");
+        let mut out = Vec::new();
+        stream.read_to_end(&mut out).await.expect("read");
+        let text = String::from_utf8(out).expect("utf-8");
+        let (head, body) = text.split_once("\r\n\r\n").expect("a response");
+        (head.to_owned(), body.to_owned())
+    };
+    let body = arm_paper_request("sds-fcdwa").to_string();
+    let (head, json) = http(format!(
+        "POST /v1/plans HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    ))
+    .await;
+    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+    let plan: Value = serde_json::from_str(&json).expect("JSON");
+    let id = plan["plan_id"].as_str().expect("id").to_owned();
+    let (head, csv) = http(format!(
+        "GET /v1/plans/{id}/trajectory.csv HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
+    ))
+    .await;
+    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
+        .collect();
+    let points = plan["joint_trajectory"]["points"]
+        .as_array()
+        .expect("points");
+    assert_eq!(rows.len(), points.len());
+    for (row, point) in rows.iter().zip(points) {
+        assert_eq!(row[0], point["t_s"].as_f64().expect("t"));
+        assert_eq!(row[1], point["positions_rad"][0].as_f64().expect("J1"));
+    }
+    server.abort();
+}
