@@ -1,0 +1,317 @@
+//! HTTP load generator for `armplan serve` (used by `scripts/load.sh`; not part of CI).
+//!
+//! Keep-alive HTTP/1.1 connections send a weighted mix of requests — valid static (`sds`) and
+//! dynamic (`sds-fcdwa`) plans of the §5 arm scene, invalid bodies, malformed JSON, impossible
+//! plans — either closed-loop (`--concurrency C`: each connection sends its next request when
+//! the last is answered) or open-loop (`--rate R`: requests scheduled at a fixed rate, latency
+//! measured from the scheduled time so that a slow server is not hidden). Prints throughput,
+//! p50/p99 latency per request kind and the status counts; exits 1 if the server answered any
+//! 5xx other than 503 or stopped answering.
+//!
+//! ```sh
+//! cargo run --release --example loadgen -- --addr 127.0.0.1:8080 --concurrency 8 --seconds 10
+//! cargo run --release --example loadgen -- --addr 127.0.0.1:8080 --rate 150 --seconds 10
+//! ```
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::net::TcpStream;
+use tokio::sync::Mutex;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Kind {
+    Static,
+    Dynamic,
+    Invalid,
+    Malformed,
+    Impossible,
+}
+
+impl Kind {
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Static => "valid sds",
+            Kind::Dynamic => "valid sds-fcdwa",
+            Kind::Invalid => "invalid",
+            Kind::Malformed => "malformed",
+            Kind::Impossible => "impossible",
+        }
+    }
+
+    fn body(self) -> String {
+        let scene = |planner: &str, goal: &str, extra: &str| {
+            format!(
+                r#"{{"start":{{"tcp_mm":[110,-155,230]}},"goal_mm":{goal},"planner":"{planner}","obstacles":[{{"center_mm":[435,42,375],"radius_mm":30}},{{"center_mm":[475,175,350],"radius_mm":30}},{{"center_mm":[530,-135,295],"radius_mm":30,"motion":{{"kind":"shuttle","to_mm":[180,-135,295],"speed_mm_s":160}}}}{extra}]}}"#
+            )
+        };
+        match self {
+            Kind::Static => scene("sds", "[405,185,325]", ""),
+            Kind::Dynamic => scene("sds-fcdwa", "[405,185,325]", ""),
+            Kind::Invalid => scene(
+                "sds",
+                "[405,185,325]",
+                r#",{"center_mm":[0,0,900],"radius_mm":-4}"#,
+            ),
+            Kind::Malformed => r#"{"start":{"tcp_mm":[110,-155"#.to_owned(),
+            // The goal inside a sphere.
+            Kind::Impossible => scene(
+                "sds",
+                "[405,185,325]",
+                r#",{"center_mm":[405,185,325],"radius_mm":25}"#,
+            ),
+        }
+    }
+}
+
+struct Args {
+    addr: SocketAddr,
+    concurrency: usize,
+    rate: Option<f64>,
+    seconds: f64,
+    mix: Vec<(Kind, u32)>,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let mut args = Args {
+        addr: "127.0.0.1:8080".parse().map_err(|e| format!("{e}"))?,
+        concurrency: 4,
+        rate: None,
+        seconds: 10.0,
+        mix: vec![
+            (Kind::Static, 6),
+            (Kind::Dynamic, 1),
+            (Kind::Invalid, 1),
+            (Kind::Malformed, 1),
+            (Kind::Impossible, 1),
+        ],
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--addr" => args.addr = value()?.parse().map_err(|e| format!("--addr: {e}"))?,
+            "--concurrency" => {
+                args.concurrency = value()?.parse().map_err(|e| format!("--concurrency: {e}"))?
+            }
+            "--rate" => args.rate = Some(value()?.parse().map_err(|e| format!("--rate: {e}"))?),
+            "--seconds" => args.seconds = value()?.parse().map_err(|e| format!("--seconds: {e}"))?,
+            "--mix" => {
+                args.mix = value()?
+                    .split(',')
+                    .map(|part| {
+                        let (k, w) = part.split_once(':').ok_or("--mix: kind:weight,...")?;
+                        let kind = match k {
+                            "static" => Kind::Static,
+                            "dynamic" => Kind::Dynamic,
+                            "invalid" => Kind::Invalid,
+                            "malformed" => Kind::Malformed,
+                            "impossible" => Kind::Impossible,
+                            other => return Err(format!("--mix: unknown kind `{other}`")),
+                        };
+                        Ok((kind, w.parse().map_err(|e| format!("--mix: {e}"))?))
+                    })
+                    .collect::<Result<_, String>>()?
+            }
+            other => return Err(format!("unknown flag `{other}`")),
+        }
+    }
+    if args.concurrency == 0 || args.seconds <= 0.0 || args.mix.iter().all(|(_, w)| *w == 0) {
+        return Err("concurrency, seconds and the mix's weights must be positive".into());
+    }
+    Ok(args)
+}
+
+/// One HTTP/1.1 exchange on a keep-alive connection: the status and the latency.
+async fn exchange(
+    conn: &mut BufReader<TcpStream>,
+    addr: SocketAddr,
+    body: &str,
+) -> std::io::Result<u16> {
+    let request = format!(
+        "POST /v1/plans HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    conn.get_mut().write_all(request.as_bytes()).await?;
+    let mut line = String::new();
+    conn.read_line(&mut line).await?;
+    let status: u16 = line
+        .split_whitespace()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| std::io::Error::other(format!("bad status line `{line}`")))?;
+    let mut length = 0usize;
+    loop {
+        line.clear();
+        conn.read_line(&mut line).await?;
+        if line == "\r\n" || line.is_empty() {
+            break;
+        }
+        if let Some((k, v)) = line.split_once(':')
+            && k.eq_ignore_ascii_case("content-length")
+        {
+            length = v.trim().parse().map_err(std::io::Error::other)?;
+        }
+    }
+    let mut body = vec![0; length];
+    conn.read_exact(&mut body).await?;
+    Ok(status)
+}
+
+#[derive(Default)]
+struct Results {
+    /// Per kind: latencies (s) and status counts.
+    latency: BTreeMap<Kind, Vec<f64>>,
+    status: BTreeMap<(Kind, u16), usize>,
+    errors: usize,
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+#[tokio::main(flavor = "current_thread")]
+async fn main() {
+    let args = match parse_args() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("loadgen: {e}");
+            std::process::exit(2);
+        }
+    };
+    let schedule: Vec<Kind> = args
+        .mix
+        .iter()
+        .flat_map(|(k, w)| std::iter::repeat_n(*k, *w as usize))
+        .collect();
+    let bodies: Arc<Vec<(Kind, String)>> =
+        Arc::new(schedule.iter().map(|k| (*k, k.body())).collect());
+    let results = Arc::new(Mutex::new(Results::default()));
+    let started = Instant::now();
+    let end = started + Duration::from_secs_f64(args.seconds);
+    // Open loop: enough connections that a slow answer does not delay the next send much.
+    let connections = match args.rate {
+        Some(rate) => ((rate * 0.25).ceil() as usize).clamp(4, 256),
+        None => args.concurrency,
+    };
+    let interval = args.rate.map(|r| Duration::from_secs_f64(connections as f64 / r));
+    let mut tasks = Vec::new();
+    for c in 0..connections {
+        let bodies = bodies.clone();
+        let results = results.clone();
+        let addr = args.addr;
+        tasks.push(tokio::spawn(async move {
+            let mut conn = match TcpStream::connect(addr).await {
+                Ok(s) => BufReader::new(s),
+                Err(_) => {
+                    results.lock().await.errors += 1;
+                    return;
+                }
+            };
+            // A per-connection xorshift picks from the weighted schedule, so every connection
+            // sends the whole mix.
+            let mut rng = 0x9E37_79B9_7F4A_7C15u64 ^ ((c as u64 + 1) << 17);
+            let mut next = started
+                + interval.map_or(Duration::ZERO, |i| i.mul_f64(c as f64 / connections as f64));
+            loop {
+                if interval.is_some() {
+                    tokio::time::sleep_until(next.into()).await;
+                }
+                let now = Instant::now();
+                if now >= end {
+                    break;
+                }
+                let scheduled = if interval.is_some() { next } else { now };
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                let (kind, body) = &bodies[(rng % bodies.len() as u64) as usize];
+                let outcome = exchange(&mut conn, addr, body).await;
+                let latency = scheduled.elapsed().as_secs_f64();
+                let mut r = results.lock().await;
+                match outcome {
+                    Ok(status) => {
+                        r.latency.entry(*kind).or_default().push(latency);
+                        *r.status.entry((*kind, status)).or_default() += 1;
+                    }
+                    Err(_) => {
+                        r.errors += 1;
+                        drop(r);
+                        match TcpStream::connect(addr).await {
+                            Ok(s) => conn = BufReader::new(s),
+                            Err(_) => return,
+                        }
+                    }
+                }
+                if let Some(i) = interval {
+                    next += i;
+                }
+            }
+        }));
+    }
+    for t in tasks {
+        let _ = t.await;
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    let r = results.lock().await;
+    let total: usize = r.status.values().sum();
+    let mode = match args.rate {
+        Some(rate) => format!("open loop at {rate} req/s"),
+        None => format!("closed loop, {} connections", args.concurrency),
+    };
+    println!(
+        "{mode}: {total} answers in {elapsed:.1} s = {:.1} req/s; transport errors {}",
+        total as f64 / elapsed,
+        r.errors
+    );
+    let mut all: Vec<f64> = r.latency.values().flatten().copied().collect();
+    all.sort_by(f64::total_cmp);
+    println!(
+        "  {:<16} {:>7} {:>9} {:>9} {:>9}   statuses",
+        "kind", "n", "per s", "p50 ms", "p99 ms"
+    );
+    for (kind, lat) in &r.latency {
+        let mut lat = lat.clone();
+        lat.sort_by(f64::total_cmp);
+        let statuses: Vec<String> = r
+            .status
+            .iter()
+            .filter(|((k, _), _)| k == kind)
+            .map(|((_, s), n)| format!("{s}×{n}"))
+            .collect();
+        println!(
+            "  {:<16} {:>7} {:>9.1} {:>9.2} {:>9.2}   {}",
+            kind.name(),
+            lat.len(),
+            lat.len() as f64 / elapsed,
+            percentile(&lat, 0.5) * 1e3,
+            percentile(&lat, 0.99) * 1e3,
+            statuses.join(" ")
+        );
+    }
+    println!(
+        "  {:<16} {:>7} {:>9.1} {:>9.2} {:>9.2}",
+        "all",
+        all.len(),
+        all.len() as f64 / elapsed,
+        percentile(&all, 0.5) * 1e3,
+        percentile(&all, 0.99) * 1e3
+    );
+    let bad: usize = r
+        .status
+        .iter()
+        .filter(|((_, s), _)| *s >= 500 && *s != 503)
+        .map(|(_, n)| n)
+        .sum();
+    if bad > 0 || total == 0 {
+        println!("FAIL: {bad} answers were 5xx other than 503 (or nothing answered)");
+        std::process::exit(1);
+    }
+}
