@@ -45,6 +45,10 @@ enum Command {
         /// Arm scenarios: write the joint trajectory as CSV to PATH.
         #[arg(long, value_name = "PATH")]
         csv: Option<PathBuf>,
+        /// Write SVG plots into DIR: weights.svg (Fig. 6), speed.svg (Fig. 10),
+        /// clearance.svg, energy.svg (Fig. 8), path.svg (three projections).
+        #[arg(long, value_name = "DIR")]
+        plot: Option<PathBuf>,
     },
     /// List the bundled scenarios.
     Scenarios,
@@ -128,6 +132,9 @@ struct BenchArgs {
     /// Fraction of the random spheres that move.
     #[arg(long, default_value_t = 0.25)]
     moving_share: f64,
+    /// Write bar charts into DIR: path_length.svg, min_clearance.svg, iterations.svg.
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -207,6 +214,7 @@ fn execute(command: Command) -> Result<ExitCode> {
             json,
             time_budget_ms,
             csv,
+            plot,
         } => {
             let scenario = Scenario::resolve(&scenario)?;
             if csv.is_some() && scenario.robot.is_none() {
@@ -249,6 +257,22 @@ fn execute(command: Command) -> Result<ExitCode> {
                 armplan::export::csv::write(&arm.trajectory, &mut file)
                     .and_then(|()| file.flush())
                     .with_context(|| format!("cannot write {}", path.display()))?;
+            }
+            if let Some(dir) = &plot {
+                let nothing = armplan::plan::Plan::default();
+                let (plan, trajectory) = match run.outcome() {
+                    Ok(done) => (&done.plan, done.arm.as_ref().map(|a| &a.trajectory)),
+                    Err(_) => (run.partial.as_deref().unwrap_or(&nothing), None),
+                };
+                let plot = armplan::export::plot::RunPlot {
+                    title: format!("{} · {}", run.scenario, run.planner),
+                    plan,
+                    trajectory,
+                    scene: &scenario.problem.scene,
+                    units: scenario.units,
+                };
+                let files = armplan::export::plot::write_run_plots(dir, &plot)?;
+                eprintln!("plots: {} files in {}", files.len(), dir.display());
             }
             Ok(if run.result.is_ok() {
                 ExitCode::SUCCESS
@@ -394,6 +418,10 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
         _ => None,
     };
     let rows = bench::summarise(&samples, &planners, &group_of, &table_of);
+    if let Some(dir) = &args.plot {
+        let files = armplan::export::plot::write_bench_plots(dir, &rows)?;
+        eprintln!("plots: {} files in {}", files.len(), dir.display());
+    }
     let claims =
         if !table1 && scenarios.iter().any(|s| s.name == "dense-static") && random.is_none() {
             bench::claims(&rows, "dense-static")

@@ -73,6 +73,10 @@ pub struct DwaParams {
     pub stall_steps: usize,
     /// Largest |pitch|. Default 80°.
     pub pitch_limit_rad: f64,
+    /// Ours: near the final goal, no faster than the agent can still turn into it
+    /// ([`arrival_speed_cap`]). Default on; off reproduces the paper's plain window, whose
+    /// agent orbits a goal it arrives at off-heading.
+    pub arrival_limit: bool,
 }
 
 /// Traditional DWA's fixed weights (SPEC §3).
@@ -95,6 +99,7 @@ impl Default for DwaParams {
             stuck_steps: 30,
             stall_steps: 100,
             pitch_limit_rad: 80f64.to_radians(),
+            arrival_limit: true,
         }
     }
 }
@@ -243,6 +248,39 @@ pub fn braking_distance(v: f64, accel: f64, dt: f64) -> f64 {
     dt * (m * v - dv * m * (m + 1.0) / 2.0)
 }
 
+/// Ours: the largest speed from which the agent at `state` can still reach `goal` on its
+/// tightest turn. At speed `v` and turn rate `ω` the tightest circle has radius `v / ω`; the
+/// circle tangent to the heading through a goal at distance `d` and bearing error `θ` has radius
+/// `d / (2 sin θ)` (`d / 2` once `θ ≥ 90°`). Faster than `ω d / (2 sin θ)` the goal lies inside
+/// every reachable circle and the agent orbits it — what the plain window does with Table 3's
+/// 20°/s rates (a 5.7 m turn radius at 2 m/s). Taken separately in yaw (horizontal distance)
+/// and pitch (the vertical plane), the smaller cap wins. Headed at the goal, there is no cap.
+pub fn arrival_speed_cap(state: &AgentState, goal: &Point3<f64>, agent: &AgentParams) -> f64 {
+    let d = goal - state.position;
+    let horizontal = d.x.hypot(d.y);
+    let cap = |distance: f64, error: f64, rate: f64| {
+        let s = if error >= std::f64::consts::FRAC_PI_2 {
+            1.0
+        } else {
+            error.sin()
+        };
+        if s <= 1e-9 {
+            f64::INFINITY
+        } else {
+            rate * distance / (2.0 * s)
+        }
+    };
+    let (yaw, pitch) = bearing(&state.position, goal);
+    let yaw_error = wrap(yaw - state.yaw_rad).abs();
+    let pitch_error = (pitch - state.pitch_rad).abs();
+    let by_yaw = if horizontal > 1e-12 {
+        cap(horizontal, yaw_error, agent.yaw_rate_max_rad_s)
+    } else {
+        f64::INFINITY
+    };
+    by_yaw.min(cap(d.norm(), pitch_error, agent.pitch_rate_max_rad_s))
+}
+
 /// An inclusive interval `[lo, hi]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Interval {
@@ -375,6 +413,8 @@ pub struct Dwa {
     candidates: Vec<Candidate>,
     /// Unnormalised score terms of each candidate (heading yaw, heading pitch, dist, speed).
     terms: Vec<[f64; 4]>,
+    /// The final goal, when [`DwaParams::arrival_limit`] applies ([`Dwa::set_goal`]).
+    arrival: Option<Point3<f64>>,
 }
 
 impl Dwa {
@@ -414,7 +454,14 @@ impl Dwa {
             thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
             terms: Vec::with_capacity(max_candidates),
+            arrival: None,
         }
+    }
+
+    /// The final goal: while it is the target, the speed is capped by [`arrival_speed_cap`]
+    /// (when [`DwaParams::arrival_limit`] is on).
+    pub fn set_goal(&mut self, goal: Point3<f64>) {
+        self.arrival = self.params.arrival_limit.then_some(goal);
     }
 
     pub fn dist_cap_m(&self) -> f64 {
@@ -439,7 +486,12 @@ impl Dwa {
         let dt = agent.dt_s;
         let pitch_limit = self.params.pitch_limit_rad;
         self.prepare_obstacles(state, t_s);
-        let window = dynamic_window(state, &agent);
+        let mut window = dynamic_window(state, &agent);
+        if let Some(goal) = self.arrival.filter(|g| g == target) {
+            // Never below what full braking leaves (the window's lower bound).
+            let cap = arrival_speed_cap(state, &goal, &agent).max(agent.v_resolution_m_s);
+            window.v.hi = window.v.hi.min(cap).max(window.v.lo);
+        }
         self.candidates.clear();
         let heading0 = Rotations {
             yaw: state.yaw_rad.sin_cos(),

@@ -146,11 +146,11 @@ pub fn simulate(
         e => Err(e),
     })?;
 
-    let (targets, global, key_nodes, sds_iterations) = match guidance {
-        Guidance::Goal => (vec![problem.goal], Vec::new(), Vec::new(), 0),
+    let (targets, global, key_nodes, sds_iterations, global_energy) = match guidance {
+        Guidance::Goal => (vec![problem.goal], Vec::new(), Vec::new(), 0, Vec::new()),
         Guidance::SdsKeyNodes => {
             let g = global_path(problem, ctx)?;
-            (g.key_nodes.clone(), g.path, g.key_nodes, g.iterations)
+            (g.key_nodes.clone(), g.path, g.key_nodes, g.iterations, g.energy)
         }
     };
     let mut targets = Targets::new(targets, &problem.start);
@@ -158,6 +158,7 @@ pub fn simulate(
         .subgoal_tolerance_m
         .unwrap_or(2.0 * agent.goal_tolerance_m);
     let mut dwa = Dwa::new(scene.clone(), *agent, *params);
+    dwa.set_goal(problem.goal);
     let d_sense = params.d_sense_m.unwrap_or(dwa.dist_cap_m());
     let pitch_limit = params.pitch_limit_rad;
 
@@ -168,7 +169,7 @@ pub fn simulate(
         times_s: Some(vec![0.0]),
         iterations: 0,
         converged: true,
-        energy: Vec::new(),
+        energy: global_energy,
         key_nodes,
         global_path: global,
         global_iterations: sds_iterations,

@@ -103,7 +103,8 @@ pub struct Plan {
     pub iterations: usize,
     /// False when the planner stopped at its iteration cap with a valid path.
     pub converged: bool,
-    /// SDS: total energy before the first and after every iteration; empty otherwise.
+    /// SDS (and `sds-fcdwa`, of its global path): total energy before the first and after
+    /// every iteration; empty otherwise.
     pub energy: Vec<f64>,
     /// SDS and `sds-fcdwa`: key nodes (sub-goals for a local planner), the goal last.
     pub key_nodes: Vec<Point3<f64>>,

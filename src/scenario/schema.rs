@@ -170,6 +170,7 @@ struct RawDwa {
     stuck_steps: Option<usize>,
     stall_steps: Option<usize>,
     pitch_limit_deg: Option<f64>,
+    arrival_limit: Option<bool>,
 }
 
 /// APF parameters (multiples of the smallest inflated radius, see `ApfParams`).
@@ -468,6 +469,7 @@ impl RawDwa {
             pitch_limit_rad: self
                 .pitch_limit_deg
                 .map_or(d.pitch_limit_rad, f64::to_radians),
+            arrival_limit: self.arrival_limit.unwrap_or(d.arrival_limit),
         }
     }
 }
