@@ -95,10 +95,14 @@ fn parse_args() -> Result<Args, String> {
         match flag.as_str() {
             "--addr" => args.addr = value()?.parse().map_err(|e| format!("--addr: {e}"))?,
             "--concurrency" => {
-                args.concurrency = value()?.parse().map_err(|e| format!("--concurrency: {e}"))?
+                args.concurrency = value()?
+                    .parse()
+                    .map_err(|e| format!("--concurrency: {e}"))?
             }
             "--rate" => args.rate = Some(value()?.parse().map_err(|e| format!("--rate: {e}"))?),
-            "--seconds" => args.seconds = value()?.parse().map_err(|e| format!("--seconds: {e}"))?,
+            "--seconds" => {
+                args.seconds = value()?.parse().map_err(|e| format!("--seconds: {e}"))?
+            }
             "--mix" => {
                 args.mix = value()?
                     .split(',')
@@ -201,7 +205,9 @@ async fn main() {
         Some(rate) => ((rate * 0.25).ceil() as usize).clamp(4, 256),
         None => args.concurrency,
     };
-    let interval = args.rate.map(|r| Duration::from_secs_f64(connections as f64 / r));
+    let interval = args
+        .rate
+        .map(|r| Duration::from_secs_f64(connections as f64 / r));
     let mut tasks = Vec::new();
     for c in 0..connections {
         let bodies = bodies.clone();

@@ -108,10 +108,15 @@ fn line_chart(
     for s in series.iter().filter(|s| !s.points.is_empty()) {
         let color = s.color;
         chart
-            .draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                s.points.iter().copied(),
+                color.stroke_width(2),
+            ))
             .map_err(|e| fail(file, e))?
             .label(s.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
     }
     if !empty {
         chart
@@ -163,7 +168,12 @@ pub fn write_run_plots(dir: &Path, run: &RunPlot) -> Result<Vec<PathBuf>, PlotEr
             .windows(2)
             .zip(t.t_s.windows(2))
             .filter(|(_, dt)| dt[1] > dt[0])
-            .map(|(p, dt)| (0.5 * (dt[0] + dt[1]), (p[1] - p[0]).norm() / (dt[1] - dt[0]) * k))
+            .map(|(p, dt)| {
+                (
+                    0.5 * (dt[0] + dt[1]),
+                    (p[1] - p[0]).norm() / (dt[1] - dt[0]) * k,
+                )
+            })
             .collect()
     } else {
         Vec::new()
@@ -256,7 +266,10 @@ fn path_view(file: &Path, run: &RunPlot, k: f64, unit: &str) -> Result<(), PlotE
         .titled(&format!("{}: path", run.title), ("sans-serif", 18))
         .map_err(|e| fail(file, e))?;
     let panels = root.split_evenly((1, 3));
-    for (panel, (a, b, name)) in panels.iter().zip([(0, 1, "xy"), (0, 2, "xz"), (1, 2, "yz")]) {
+    for (panel, (a, b, name)) in panels
+        .iter()
+        .zip([(0, 1, "xy"), (0, 2, "xz"), (1, 2, "yz")])
+    {
         projection(file, panel, run, k, unit, (a, b, name))?;
     }
     root.present().map_err(|e| fail(file, e))
@@ -275,7 +288,12 @@ fn projection(
     // The view: everything drawn, with the same scale on both axes.
     let mut xs: Vec<f64> = Vec::new();
     let mut ys: Vec<f64> = Vec::new();
-    for p in plan.path.iter().chain(&plan.global_path).chain(&plan.key_nodes) {
+    for p in plan
+        .path
+        .iter()
+        .chain(&plan.global_path)
+        .chain(&plan.key_nodes)
+    {
         xs.push(p[a] * k);
         ys.push(p[b] * k);
     }
@@ -349,7 +367,9 @@ fn projection(
             ))
             .map_err(|e| fail(file, e))?
             .label("SDS global path")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
     }
     if !plan.key_nodes.is_empty() {
         let color = PALETTE[2];
@@ -372,7 +392,9 @@ fn projection(
             ))
             .map_err(|e| fail(file, e))?
             .label("executed path")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()
@@ -415,31 +437,37 @@ pub fn write_bench_plots(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, PlotE
         let root = SVGBackend::new(&file, (960, 440)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| fail(&file, e))?;
         let top = rows.iter().filter_map(value).fold(0.0, f64::max);
-        let groups_for_labels = groups.clone();
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 18))
             .margin(12)
-            .x_label_area_size(40)
+            .x_label_area_size(20)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..(groups.len() * slots) as f64, 0.0..(top * 1.1).max(1e-9))
+            .build_cartesian_2d(
+                0.0..(groups.len() * slots) as f64,
+                0.0..(top * 1.12).max(1e-9),
+            )
             .map_err(|e| fail(&file, e))?;
         chart
             .configure_mesh()
             .disable_x_mesh()
-            .x_labels(groups.len() * slots * 2)
-            .x_label_formatter(&|x| {
-                // The group's name under the middle of its bars.
-                let slot = x / slots as f64;
-                let g = slot.floor() as usize;
-                let within = slot - g as f64;
-                if (within - 0.5 * planners.len() as f64 / slots as f64).abs() < 0.5 / slots as f64
-                {
-                    groups_for_labels.get(g).map(|s| s.to_string()).unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&|_| String::new())
             .draw()
+            .map_err(|e| fail(&file, e))?;
+        // Each scenario's name above its group of bars.
+        chart
+            .draw_series(groups.iter().enumerate().map(|(g, name)| {
+                let x = (g * slots) as f64 + 0.5 * planners.len() as f64;
+                Text::new(
+                    name.to_string(),
+                    (x, top * 1.06),
+                    ("sans-serif", 13).into_font().color(&BLACK).pos(
+                        plotters::style::text_anchor::Pos::new(
+                            plotters::style::text_anchor::HPos::Center,
+                            plotters::style::text_anchor::VPos::Center,
+                        ),
+                    ),
+                )
+            }))
             .map_err(|e| fail(&file, e))?;
         for (j, planner) in planners.iter().enumerate() {
             let color = PALETTE[j % PALETTE.len()];
@@ -457,7 +485,9 @@ pub fn write_bench_plots(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, PlotE
                 .draw_series(bars)
                 .map_err(|e| fail(&file, e))?
                 .label(*planner)
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled())
+                });
         }
         chart
             .configure_series_labels()

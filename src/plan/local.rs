@@ -150,7 +150,13 @@ pub fn simulate(
         Guidance::Goal => (vec![problem.goal], Vec::new(), Vec::new(), 0, Vec::new()),
         Guidance::SdsKeyNodes => {
             let g = global_path(problem, ctx)?;
-            (g.key_nodes.clone(), g.path, g.key_nodes, g.iterations, g.energy)
+            (
+                g.key_nodes.clone(),
+                g.path,
+                g.key_nodes,
+                g.iterations,
+                g.energy,
+            )
         }
     };
     let mut targets = Targets::new(targets, &problem.start);

@@ -104,12 +104,13 @@ fn the_default_planner_reports_its_steps_weights_and_guidance() {
 
 #[test]
 fn a_failed_local_run_reports_its_reason_and_what_it_executed() {
-    let o = armplan(&["run", "paper-dynamic", "--planner", "dwa", "--json", "-"]);
+    // FC-DWA alone stops in front of the wrist scene's sphere.
+    let o = armplan(&["run", "arm-wrist", "--planner", "fcdwa", "--json", "-"]);
     assert_eq!(o.status.code(), Some(1));
     let r: Value = serde_json::from_str(&stdout(&o)).expect("JSON");
     assert_eq!(r["success"], false);
     assert_eq!(r["failure"]["code"], "PLANNING_FAILED");
-    assert_eq!(r["failure"]["reason"], "STEP_CAP");
+    assert_eq!(r["failure"]["reason"], "STALLED");
     assert!(
         r["path"].as_array().expect("path").len() > 100,
         "the executed path is kept"
@@ -370,4 +371,127 @@ fn serve_listens_answers_and_shuts_down_gracefully_on_sigterm() {
         !rest.contains('\u{1b}'),
         "no terminal colours in a piped log"
     );
+}
+
+/// The data lines of a plotters SVG (polylines drawn 2 px wide with more than the legend
+/// swatch's 2 points: stroke colour and point count) and every text in it.
+fn svg_series(path: &std::path::Path) -> (Vec<(String, usize)>, Vec<String>) {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let doc = roxmltree::Document::parse(&text).expect("well-formed SVG");
+    let lines = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("polyline") && n.attribute("stroke-width") == Some("2"))
+        .map(|n| {
+            let points = n
+                .attribute("points")
+                .unwrap_or("")
+                .split_whitespace()
+                .count();
+            (n.attribute("stroke").unwrap_or("").to_owned(), points)
+        })
+        .filter(|(_, points)| *points > 2)
+        .collect();
+    let texts = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .filter_map(|n| n.text())
+        .map(|t| t.trim().to_owned())
+        .collect();
+    (lines, texts)
+}
+
+#[test]
+fn run_and_bench_write_svg_plots_with_their_series() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let o = armplan(&[
+        "run",
+        "arm-paper",
+        "--plot",
+        dir.path().to_str().expect("utf-8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Fig. 6: four weight series over the whole run.
+    let (lines, texts) = svg_series(&dir.path().join("weights.svg"));
+    assert_eq!(lines.len(), 4, "{lines:?}");
+    assert!(lines.iter().all(|(_, n)| *n > 50));
+    for label in [
+        "alpha (yaw heading)",
+        "beta (pitch heading)",
+        "gamma (obstacle)",
+        "mu (speed)",
+    ] {
+        assert!(texts.iter().any(|t| t == label), "{label} in the legend");
+    }
+    // Fig. 10 and the clearance: the TCP's speed; TCP and whole-arm clearance.
+    let (lines, _) = svg_series(&dir.path().join("speed.svg"));
+    assert_eq!(lines.len(), 1);
+    let (lines, texts) = svg_series(&dir.path().join("clearance.svg"));
+    assert_eq!(lines.len(), 2, "{lines:?}");
+    assert!(texts.iter().any(|t| t == "whole arm (every link)"));
+    // Fig. 8: the global SDS energy, one point per iteration and the start.
+    let (lines, _) = svg_series(&dir.path().join("energy.svg"));
+    assert_eq!(lines.len(), 1);
+    assert!(lines[0].1 >= 3);
+    // Three projections, each with the global path and the executed path.
+    let (lines, texts) = svg_series(&dir.path().join("path.svg"));
+    for name in ["xy", "xz", "yz"] {
+        assert!(texts.iter().any(|t| t == name), "{name} panel");
+    }
+    assert_eq!(
+        lines.len(),
+        6,
+        "global + executed path in 3 panels: {lines:?}"
+    );
+    assert!(texts.iter().any(|t| t == "key nodes"));
+
+    // A static planner has no weights: the file says so instead of plotting nothing silently.
+    let o = armplan(&[
+        "run",
+        "dense-static",
+        "--planner",
+        "sds",
+        "--plot",
+        dir.path().to_str().expect("utf-8"),
+    ]);
+    assert!(o.status.success());
+    let (lines, texts) = svg_series(&dir.path().join("weights.svg"));
+    assert!(lines.is_empty());
+    assert!(texts.iter().any(|t| t.ends_with("no data")), "{texts:?}");
+
+    // Bench: one bar per planner and scenario, the planners in the legend.
+    let o = armplan(&[
+        "bench",
+        "--planners",
+        "sds,rrt",
+        "--scenarios",
+        "arm-paper,arm-wrist",
+        "--seeds",
+        "1",
+        "--plot",
+        dir.path().to_str().expect("utf-8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for name in ["path_length.svg", "min_clearance.svg", "iterations.svg"] {
+        let text = std::fs::read_to_string(dir.path().join(name)).expect("written");
+        let doc = roxmltree::Document::parse(&text).expect("SVG");
+        let bars = doc
+            .descendants()
+            .filter(|n| {
+                n.has_tag_name("rect")
+                    && n.attribute("fill")
+                        .is_some_and(|f| f == "#1F77B4" || f == "#FF7F0E")
+            })
+            .count();
+        // 2 planners × 2 scenarios, plus the 2 legend swatches.
+        assert_eq!(bars, 6, "{name}");
+        let texts: Vec<&str> = doc
+            .descendants()
+            .filter_map(|n| n.text())
+            .map(str::trim)
+            .collect();
+        assert!(
+            texts.contains(&"arm-wrist") && texts.contains(&"rrt"),
+            "{name}"
+        );
+    }
 }

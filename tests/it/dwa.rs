@@ -279,3 +279,44 @@ proptest! {
         prop_assert_eq!(a.alpha, a.beta);
     }
 }
+
+#[test]
+fn the_arrival_limit_turns_the_orbit_of_traditional_dwa_into_an_arrival() {
+    // The paper's plain window: traditional DWA arrives off-heading, cannot turn in at speed
+    // and circles until the step cap.
+    let mut s = bundled("paper-dynamic");
+    s.problem.params.dwa.arrival_limit = false;
+    match plan(&s, PlannerKind::Dwa) {
+        Err(PlanError::StepCap { .. }) => {}
+        other => panic!("the plain window orbits: {other:?}"),
+    }
+    // With the limit (the default), the same planner slows down near the goal and arrives.
+    let s = bundled("paper-dynamic");
+    let p = plan(&s, PlannerKind::Dwa).expect("arrives");
+    assert_safe_arrival(&s, &p);
+    // ... and never runs faster than it can still turn into the goal.
+    for r in &p.trace {
+        let cap =
+            armplan::plan::dwa::arrival_speed_cap(&r.state, &s.problem.goal, &s.problem.agent);
+        let a = s.problem.agent.accel_m_s2 * s.problem.agent.dt_s;
+        assert!(r.state.v_m_s <= cap.max(s.problem.agent.v_resolution_m_s) + a + 1e-9);
+    }
+}
+
+#[test]
+fn the_arrival_cap_is_the_tightest_turn_through_the_goal() {
+    let agent = AgentParams::default();
+    let at = |yaw_deg: f64| AgentState {
+        yaw_rad: yaw_deg.to_radians(),
+        ..AgentState::at_rest_facing(Point3::origin(), &Point3::new(1.0, 0.0, 0.0), 1.0)
+    };
+    let goal = Point3::new(2.0, 0.0, 0.0);
+    // Headed straight at it: no cap.
+    assert!(armplan::plan::dwa::arrival_speed_cap(&at(0.0), &goal, &agent).is_infinite());
+    // 30° off: radius d / (2 sin 30°) = 2 m, so v <= ω · 2 m.
+    let cap = armplan::plan::dwa::arrival_speed_cap(&at(30.0), &goal, &agent);
+    assert!((cap - agent.yaw_rate_max_rad_s * 2.0).abs() < 1e-9, "{cap}");
+    // Facing away: a half turn, radius d / 2.
+    let cap = armplan::plan::dwa::arrival_speed_cap(&at(180.0), &goal, &agent);
+    assert!((cap - agent.yaw_rate_max_rad_s * 1.0).abs() < 1e-9, "{cap}");
+}
