@@ -405,11 +405,14 @@ fn projection(
         .map_err(|e| fail(file, e))
 }
 
+/// A bar chart's value of a row.
+type Metric = fn(&Row) -> Option<f64>;
+
 /// Writes `path_length.svg`, `min_clearance.svg` and `iterations.svg` (medians per planner,
 /// grouped by scenario) into `dir`; returns their paths.
 pub fn write_bench_plots(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, PlotError> {
     std::fs::create_dir_all(dir).map_err(|e| fail(dir, e))?;
-    let metrics: [(&str, &str, fn(&Row) -> Option<f64>); 3] = [
+    let metrics: [(&str, &str, Metric); 3] = [
         ("path_length.svg", "path length (median)", |r| {
             r.path_length.map(|s| s.median)
         }),
