@@ -460,6 +460,16 @@ impl Robot {
         Ok(robot_out)
     }
 
+    /// The chain, segment by segment: the fixed transform from the previous frame, then the
+    /// joint's unit axis and index (`None` for a fixed joint). Frame `k + 1` is frame `k` times
+    /// the transform times the rotation about the axis by that joint's position.
+    pub fn chain(&self) -> Vec<(Isometry3<f64>, Option<(Vector3<f64>, usize)>)> {
+        self.segments
+            .iter()
+            .map(|s| (s.origin, s.axis.map(|(a, j)| (a.into_inner(), j))))
+            .collect()
+    }
+
     /// The frame whose origin is on joint `j`'s axis (the child frame of its segment).
     pub fn joint_frame(&self, j: usize) -> Option<usize> {
         self.segments

@@ -162,6 +162,19 @@ pub struct PlanResponse {
     /// Arm plans: whether the TCP plan was redone with the links taken into account.
     pub arm_replanned: Option<bool>,
     pub joint_trajectory: Option<JointTrajectoryBody>,
+    /// Arm plans: the robot's id (`GET /v1/robots/{id}` has its shapes and chain).
+    pub robot: Option<String>,
+    /// The obstacles over the plan: each one's centre at every time of `obstacle_times_s`
+    /// (the joint trajectory's, else the TCP path's, else t = 0).
+    pub obstacle_times_s: Vec<f64>,
+    pub obstacles: Vec<ObstacleTrack>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ObstacleTrack {
+    pub radius_mm: f64,
+    pub moving: bool,
+    pub centers_mm: Vec<[f64; 3]>,
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -201,6 +214,9 @@ pub struct TrajectoryPointBody {
     pub positions_rad: [f64; DOF],
     pub velocities_rad_s: [f64; DOF],
     pub accelerations_rad_s2: [f64; DOF],
+    pub tcp_mm: [f64; 3],
+    /// Whole arm, every link, to the nearest obstacle or the floor (`null`: nothing in reach).
+    pub clearance_mm: Option<f64>,
 }
 
 /// `GET /v1/robots`.
@@ -221,6 +237,17 @@ pub struct RobotBody {
     pub tool_radius_mm: f64,
     pub safety_margin_mm: f64,
     pub links: Vec<LinkBody>,
+    /// The kinematic chain: frame `k + 1` = frame `k` · origin · rotation about `axis` by joint
+    /// `joint` (none for a fixed joint); frame 0 is the base.
+    pub chain: Vec<ChainSegment>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ChainSegment {
+    pub origin_mm: [f64; 3],
+    pub origin_quaternion_xyzw: [f64; 4],
+    pub axis: Option<[f64; 3]>,
+    pub joint: Option<usize>,
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -236,6 +263,8 @@ pub struct JointBody {
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct LinkBody {
     pub name: String,
+    /// Index of the link's frame in the chain (0: the base).
+    pub frame: usize,
     pub shapes: Vec<ShapeBody>,
 }
 
@@ -531,8 +560,32 @@ fn mm(p: &Point3<f64>, k: f64) -> [f64; 3] {
 
 impl PlanResponse {
     /// The response for a successful `run` (`None` for a failed one).
-    pub fn from_run(run: &Run, plan_id: String, request_id: String) -> Option<PlanResponse> {
+    pub fn from_run(
+        run: &Run,
+        scene: &crate::geometry::Scene,
+        robot_id: Option<&str>,
+        plan_id: String,
+        request_id: String,
+    ) -> Option<PlanResponse> {
         let done = run.outcome().ok()?;
+        let times: Vec<f64> = match (&done.arm, &done.plan.times_s) {
+            (Some(a), _) => a.trajectory.t_s.clone(),
+            (None, Some(t)) => t.clone(),
+            (None, None) => vec![0.0],
+        };
+        let obstacles = scene
+            .obstacles
+            .iter()
+            .map(|o| ObstacleTrack {
+                radius_mm: o.radius_m * 1e3,
+                moving: !o.is_static(),
+                centers_mm: if o.is_static() {
+                    vec![mm(&o.center_at(0.0), 1e3)]
+                } else {
+                    times.iter().map(|t| mm(&o.center_at(*t), 1e3)).collect()
+                },
+            })
+            .collect();
         // Everything in the API is in millimetres, whatever the scenario's units.
         let si_mm = 1e3;
         let plan = &done.plan;
@@ -586,10 +639,19 @@ impl PlanResponse {
                             positions_rad: t.positions_rad[i],
                             velocities_rad_s: t.velocities_rad_s[i],
                             accelerations_rad_s2: t.accelerations_rad_s2[i],
+                            tcp_mm: mm(&t.tcp_m[i], si_mm),
+                            clearance_mm: t
+                                .clearance_m
+                                .get(i)
+                                .filter(|c| c.is_finite())
+                                .map(|c| c * si_mm),
                         })
                         .collect(),
                 }
             }),
+            robot: arm.and(robot_id).map(str::to_owned),
+            obstacle_times_s: times,
+            obstacles,
         })
     }
 }
@@ -619,6 +681,7 @@ impl RobotBody {
                 .iter()
                 .map(|l| LinkBody {
                     name: l.name.clone(),
+                    frame: l.frame,
                     shapes: l
                         .shapes
                         .iter()
@@ -634,6 +697,20 @@ impl RobotBody {
                             },
                         })
                         .collect(),
+                })
+                .collect(),
+            chain: robot
+                .chain()
+                .into_iter()
+                .map(|(origin, axis)| {
+                    let t = origin.translation.vector * 1e3;
+                    let q = origin.rotation.coords;
+                    ChainSegment {
+                        origin_mm: [t.x, t.y, t.z],
+                        origin_quaternion_xyzw: [q.x, q.y, q.z, q.w],
+                        axis: axis.map(|(a, _)| [a.x, a.y, a.z]),
+                        joint: axis.map(|(_, j)| j),
+                    }
                 })
                 .collect(),
         }

@@ -162,6 +162,9 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/v1/scenarios/{name}/plan", post(plan_scenario))
         .route("/healthz", get(healthz))
         .route("/openapi.json", get(openapi))
+        .route("/", get(viewer_page))
+        .route("/viewer.js", get(viewer_js))
+        .route("/viewer.css", get(viewer_css))
         .fallback(fallback)
         .layer(DefaultBodyLimit::max(limit))
         .layer(middleware::from_fn_with_state(state.clone(), request_id))
@@ -302,6 +305,7 @@ impl Drop for Armed {
 async fn plan_and_store(
     state: &Arc<AppState>,
     request_id: &str,
+    robot_id: Option<String>,
     scenario: Scenario,
     planner: PlannerKind,
     seed: u64,
@@ -322,19 +326,26 @@ async fn plan_and_store(
         let _permit = permit;
         let mut ctx = PlanContext::new(seed, Some(Duration::from_millis(budget_ms)));
         ctx.cancel = Some(cancel);
-        runner::run(&scenario, planner, ctx)
+        let run = runner::run(&scenario, planner, ctx);
+        (run, scenario)
     });
-    let run: Run = match task.await {
-        Ok(run) => run,
+    let (run, scenario): (Run, Scenario) = match task.await {
+        Ok(done) => done,
         Err(e) => {
             tracing::error!(request_id, error = %e, "planning task failed");
             return Err(ApiError::internal());
         }
     };
     armed.1 = false;
+    let scene = scenario.problem.scene;
     let plan_id = state.store.next_id();
-    let Some(response) = PlanResponse::from_run(&run, plan_id.clone(), request_id.to_owned())
-    else {
+    let Some(response) = PlanResponse::from_run(
+        &run,
+        &scene,
+        robot_id.as_deref(),
+        plan_id.clone(),
+        request_id.to_owned(),
+    ) else {
         let e = run
             .outcome()
             .err()
@@ -426,8 +437,9 @@ async fn create_plan(
         })?;
         let (scenario, planner, seed, budget) =
             request.to_scenario(robot_id, robot, &state.limits())?;
+        let robot_id = Some(robot_id.to_owned());
         let (stored, plan_id) =
-            plan_and_store(&state, &id.0, scenario, planner, seed, budget).await?;
+            plan_and_store(&state, &id.0, robot_id, scenario, planner, seed, budget).await?;
         Ok::<_, ApiError>(plan_response(&stored, wants_csv(&headers), &plan_id))
     }
     .await;
@@ -594,8 +606,10 @@ async fn plan_scenario(
             ));
         }
         let seed = request.seed.unwrap_or(0);
+        // Bundled arm scenarios use the bundled arm.
+        let robot_id = scenario.robot.as_ref().map(|_| BUNDLED_ROBOT_ID.to_owned());
         let (stored, plan_id) =
-            plan_and_store(&state, &id.0, scenario, planner, seed, budget).await?;
+            plan_and_store(&state, &id.0, robot_id, scenario, planner, seed, budget).await?;
         Ok(plan_response(&stored, wants_csv(&headers), &plan_id))
     }
     .await;
@@ -615,6 +629,35 @@ async fn healthz(State(state): State<Arc<AppState>>) -> Json<Health> {
         max_time_budget_ms: state.config.max_time_budget_ms,
         max_body_bytes: state.config.max_body_bytes,
     })
+}
+
+/// The viewer (issue 7): static files embedded in the binary, no CDN.
+const VIEWER_HTML: &str = include_str!("static/index.html");
+const VIEWER_JS: &str = include_str!("static/viewer.js");
+const VIEWER_CSS: &str = include_str!("static/viewer.css");
+
+async fn viewer_page() -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/html; charset=utf-8")],
+        VIEWER_HTML,
+    )
+        .into_response()
+}
+
+async fn viewer_js() -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/javascript; charset=utf-8")],
+        VIEWER_JS,
+    )
+        .into_response()
+}
+
+async fn viewer_css() -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/css; charset=utf-8")],
+        VIEWER_CSS,
+    )
+        .into_response()
 }
 
 async fn openapi() -> Json<utoipa::openapi::OpenApi> {

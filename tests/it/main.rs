@@ -7,6 +7,7 @@ mod robot;
 mod scenarios;
 mod sds;
 mod serve;
+mod viewer;
 
 use std::path::PathBuf;
 

@@ -1,0 +1,181 @@
+//! The web viewer in a real headless Chromium, served by a real `armplan serve`: plan
+//! `arm-paper` from the form, play it back, and check the 3D canvas, the four plots, the
+//! JavaScript error log and a failing request's message. Saves a screenshot
+//! (`target/tmp/viewer.png`).
+//!
+//! Chromium comes from Debian's `chromium` package (`.ci/run` installs it); `ARMPLAN_CHROMIUM`
+//! names another binary. Without one the test fails — unless `ARMPLAN_SKIP_BROWSER=1` says to
+//! skip it on purpose.
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn chromium() -> Option<PathBuf> {
+    if let Ok(p) = std::env::var("ARMPLAN_CHROMIUM") {
+        return Some(PathBuf::from(p));
+    }
+    ["chromium", "chromium-browser", "google-chrome"]
+        .iter()
+        .flat_map(|name| {
+            std::env::var_os("PATH")
+                .map(|paths| {
+                    std::env::split_paths(&paths)
+                        .map(|d| d.join(name))
+                        .collect::<Vec<_>>()
+                })
+                .unwrap_or_default()
+        })
+        .find(|p| p.is_file())
+}
+
+/// `armplan serve` on a free port; returns the child and its address.
+fn server() -> (Child, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_armplan"))
+        .args(["serve", "--addr", "127.0.0.1:0"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starts");
+    let mut log = BufReader::new(child.stderr.take().expect("stderr"));
+    let mut line = String::new();
+    loop {
+        line.clear();
+        assert!(
+            log.read_line(&mut line).expect("log") > 0,
+            "the server exited"
+        );
+        if let Some(rest) = line.split("http://").nth(1) {
+            let addr = rest.split('/').next().expect("address").to_owned();
+            // Keep draining the log so that the server never blocks on a full pipe.
+            std::thread::spawn(move || for _ in log.lines() {});
+            return (child, addr);
+        }
+    }
+}
+
+/// Runs Chromium headless on `url` with `extra` flags, killing it after two minutes.
+fn headless(chromium: &PathBuf, url: &str, extra: &[&str]) -> String {
+    let mut child = Command::new(chromium)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-dev-shm-usage",
+            "--hide-scrollbars",
+            "--window-size=1640,1000",
+            "--virtual-time-budget=60000",
+        ])
+        .args(extra)
+        .arg(url)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("chromium starts");
+    let mut out = child.stdout.take().expect("stdout");
+    let reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut out, &mut s).map(|_| s)
+    });
+    let started = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            assert!(status.success(), "chromium failed: {status:?}");
+            break;
+        }
+        if started.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("chromium did not finish within 2 minutes");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    reader.join().expect("reader").expect("stdout")
+}
+
+fn unescape(s: &str) -> String {
+    s.replace("&lt;", "<")
+        .replace("&gt;", ">")
+        .replace("&quot;", "\"")
+        .replace("&amp;", "&")
+}
+
+#[test]
+fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
+    let Some(chromium) = chromium() else {
+        if std::env::var("ARMPLAN_SKIP_BROWSER").as_deref() == Ok("1") {
+            eprintln!("skipped on purpose: ARMPLAN_SKIP_BROWSER=1");
+            return;
+        }
+        panic!("no Chromium: install Debian's `chromium` (.ci/run does) or set ARMPLAN_CHROMIUM");
+    };
+    let (mut server, addr) = server();
+    let url = format!("http://{addr}/?selftest=1");
+    let dom = headless(&chromium, &url, &["--dump-dom"]);
+    let start = dom
+        .find("<pre id=\"selftest-result\"")
+        .unwrap_or_else(|| panic!("the page has its result element: {dom}"));
+    let body = &dom[start..];
+    let open = body.find('>').expect("tag end") + 1;
+    let close = body.find("</pre>").expect("closing tag");
+    let text = unescape(&body[open..close]);
+    let r: Value = serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("the self-test finished ({e}): `{text}`"));
+
+    assert_eq!(r["ok"], true, "{r}");
+    assert_eq!(
+        r["errors"],
+        serde_json::json!([]),
+        "no JavaScript error: {r}"
+    );
+    assert_eq!(r["planned"], true, "{r}");
+    assert!(
+        r["played_to_s"].as_f64().expect("time") > 1.0,
+        "played back: {r}"
+    );
+    // The 3D canvas is not blank: the arm (8 link shapes), the spheres and the paths drawn.
+    assert!(r["canvas_pixels"].as_u64().expect("pixels") > 5000, "{r}");
+    assert!(
+        r["drawn"]["capsules"].as_u64().expect("capsules") >= 7,
+        "{r}"
+    );
+    assert!(r["drawn"]["spheres"].as_u64().expect("spheres") >= 3, "{r}");
+    assert!(
+        r["drawn"]["segments"].as_u64().expect("segments") > 10,
+        "{r}"
+    );
+    for plot in [
+        "plot-weights",
+        "plot-speed",
+        "plot-clearance",
+        "plot-energy",
+    ] {
+        assert!(
+            r["plots"][plot].as_u64().unwrap_or(0) > 2,
+            "{plot} has data: {r}"
+        );
+    }
+    assert_eq!(r["failure_shown"], true, "{r}");
+    let message = r["failure_message"].as_str().expect("message");
+    assert!(message.contains("GOAL_IN_COLLISION"), "{message}");
+
+    // The screenshot, kept as an artifact.
+    let shot = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("viewer.png");
+    let _ = std::fs::remove_file(&shot);
+    headless(
+        &chromium,
+        &url,
+        &[&format!("--screenshot={}", shot.display())],
+    );
+    let png = std::fs::read(&shot).expect("screenshot written");
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 20_000,
+        "{} bytes",
+        png.len()
+    );
+    eprintln!("viewer screenshot: {}", shot.display());
+
+    let _ = server.kill();
+    let _ = server.wait();
+}
