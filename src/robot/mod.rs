@@ -108,6 +108,9 @@ struct Segment {
     axis: Option<(Unit<Vector3<f64>>, usize)>,
 }
 
+/// One step of [`Robot::chain`]: the fixed transform, then the joint's axis and index.
+pub type ChainStep = (Isometry3<f64>, Option<(Vector3<f64>, usize)>);
+
 /// A loaded, validated robot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Robot {
@@ -463,7 +466,7 @@ impl Robot {
     /// The chain, segment by segment: the fixed transform from the previous frame, then the
     /// joint's unit axis and index (`None` for a fixed joint). Frame `k + 1` is frame `k` times
     /// the transform times the rotation about the axis by that joint's position.
-    pub fn chain(&self) -> Vec<(Isometry3<f64>, Option<(Vector3<f64>, usize)>)> {
+    pub fn chain(&self) -> Vec<ChainStep> {
         self.segments
             .iter()
             .map(|s| (s.origin, s.axis.map(|(a, j)| (a.into_inner(), j))))
