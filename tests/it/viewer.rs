@@ -32,7 +32,9 @@ fn chromium() -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
-/// `armplan serve` on a free port; returns the child and its address.
+/// `armplan serve` on a free port; returns the child (the caller kills and waits for it) and
+/// its address.
+#[allow(clippy::zombie_processes)] // the child is returned, and waited for by the caller
 fn server() -> (Child, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_armplan"))
         .args(["serve", "--addr", "127.0.0.1:0"])
