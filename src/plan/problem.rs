@@ -89,6 +89,18 @@ impl AgentParams {
                 ),
             ));
         }
+        // From rest the window spans [0, accel·dt]: with a coarser speed grid its only sample
+        // is 0 and the agent could never start.
+        if self.v_resolution_m_s > self.accel_m_s2 * self.dt_s * (1.0 + 1e-9) {
+            return Err(FieldError::new(
+                "v_resolution",
+                format!(
+                    "must be at most accel · dt ({} > {} · {}): otherwise the dynamic window \
+                     from rest holds only v = 0",
+                    self.v_resolution_m_s, self.accel_m_s2, self.dt_s
+                ),
+            ));
+        }
         // Sample counts per axis and prediction steps stay bounded (no hang on huge counts).
         let per_axis = [
             (
@@ -241,4 +253,22 @@ fn validate_workspace(w: &Workspace) -> Result<(), FieldError> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_speed_grid_coarser_than_one_step_of_acceleration_is_refused() {
+        let ok = AgentParams::default();
+        assert!(ok.validate().is_ok());
+        let coarse = AgentParams {
+            v_resolution_m_s: ok.accel_m_s2 * ok.dt_s * 1.5,
+            ..ok
+        };
+        let e = coarse.validate().expect_err("refused");
+        assert_eq!(e.field, "v_resolution");
+        assert!(e.reason.contains("accel"), "{}", e.reason);
+    }
 }

@@ -344,3 +344,46 @@ fn a_tool_hit_that_the_tip_misses_is_re_planned_with_the_distal_links() {
     assert!(arm_plan.min_clearance.distance_m > 0.0);
     assert!(done.metrics.path_length_m > 0.3 + 1e-3, "the tip detours");
 }
+
+#[test]
+fn a_dynamic_plan_too_fast_for_the_joints_is_slowed_down_and_redone() {
+    use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::robot::arm;
+    use armplan::robot::timing;
+    use armplan::scenario::{Scenario, runner};
+
+    // The bundled arm with joints that accelerate at 0.05 rad/s² only.
+    let side = "[acceleration_limits]\nJ1 = 0.05\nJ2 = 0.05\nJ3 = 0.05\nJ4 = 0.05\nJ5 = 0.05\nJ6 = 0.05\n\
+                [tool]\nlink = \"tool\"\nradius = 0.02\n[collision]\nsafety_margin = 0.002\n";
+    let slow =
+        Robot::from_urdf_str("slow", armplan::robot::BUNDLED_URDF, Some(side)).expect("loads");
+    let mut s = match Scenario::bundled("arm-forearm") {
+        Some(Ok(s)) => s,
+        other => panic!("{other:?}"),
+    };
+    let fast = runner::run(&s, PlannerKind::FcDwa, PlanContext::default());
+    let fast_s = fast
+        .outcome()
+        .expect("plans")
+        .arm
+        .as_ref()
+        .expect("arm")
+        .trajectory
+        .t_s
+        .last()
+        .copied()
+        .expect("points");
+    s.robot = Some(std::sync::Arc::new(slow.clone()));
+    let run = runner::run(&s, PlannerKind::FcDwa, PlanContext::default());
+    let done = run.outcome().expect("re-planned slower");
+    let a = done.arm.as_ref().expect("arm plan");
+    assert!(a.replanned);
+    let limits = arm::joint_limits(&slow);
+    let (rv, ra) = timing::limit_ratios(&a.trajectory.positions_rad, &a.trajectory.t_s, &limits);
+    assert!(
+        rv <= 1.0 && ra <= 1.0,
+        "within the slow joints' limits: {rv} {ra}"
+    );
+    let slow_s = a.trajectory.t_s.last().copied().expect("points");
+    assert!(slow_s > fast_s, "slower: {slow_s} s against {fast_s} s");
+}
