@@ -192,6 +192,7 @@ fn serve(args: ServeArgs) -> Result<ExitCode> {
         max_time_budget_ms: args.max_time_budget_ms,
         max_body_bytes: args.max_body_bytes,
         store_capacity: args.store,
+        panic_in_planning: false,
     };
     let state = std::sync::Arc::new(AppState::new(config, extra).map_err(|e| anyhow::anyhow!(e))?);
     let robots: Vec<String> = state.robots.keys().cloned().collect();

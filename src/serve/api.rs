@@ -168,6 +168,14 @@ pub struct PlanResponse {
     /// (the joint trajectory's, else the TCP path's, else t = 0).
     pub obstacle_times_s: Vec<f64>,
     pub obstacles: Vec<ObstacleTrack>,
+    /// The box the TCP stayed in.
+    pub workspace_mm: WorkspaceBody,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct WorkspaceBody {
+    pub min_mm: [f64; 3],
+    pub max_mm: [f64; 3],
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -652,6 +660,10 @@ impl PlanResponse {
             robot: arm.and(robot_id).map(str::to_owned),
             obstacle_times_s: times,
             obstacles,
+            workspace_mm: WorkspaceBody {
+                min_mm: mm(&scene.workspace.min, 1e3),
+                max_mm: mm(&scene.workspace.max, 1e3),
+            },
         })
     }
 }

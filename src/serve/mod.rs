@@ -53,6 +53,9 @@ pub struct ServeConfig {
     pub max_time_budget_ms: u64,
     pub max_body_bytes: usize,
     pub store_capacity: usize,
+    /// Test hook: every planning task panics (to exercise the `INTERNAL` path).
+    #[doc(hidden)]
+    pub panic_in_planning: bool,
 }
 
 impl Default for ServeConfig {
@@ -65,6 +68,7 @@ impl Default for ServeConfig {
             max_time_budget_ms: 30_000,
             max_body_bytes: 256 * 1024,
             store_capacity: 256,
+            panic_in_planning: false,
         }
     }
 }
@@ -322,8 +326,10 @@ async fn plan_and_store(
         .map_err(|_| ApiError::internal())?;
     let cancel = Arc::new(AtomicBool::new(false));
     let mut armed = Armed(cancel.clone(), true);
+    let panic_in_planning = state.config.panic_in_planning;
     let task = tokio::task::spawn_blocking(move || {
         let _permit = permit;
+        assert!(!panic_in_planning, "injected planning failure");
         let mut ctx = PlanContext::new(seed, Some(Duration::from_millis(budget_ms)));
         ctx.cancel = Some(cancel);
         let run = runner::run(&scenario, planner, ctx);

@@ -584,3 +584,26 @@ async fn a_real_server_plans_the_arm_scene_and_serves_its_csv() {
     }
     server.abort();
 }
+
+#[tokio::test]
+async fn a_failure_inside_the_server_is_a_500_without_details_and_the_server_carries_on() {
+    let app = router(state(ServeConfig {
+        panic_in_planning: true,
+        ..ServeConfig::default()
+    }));
+    let p = send(&app, post_json("/v1/plans", &arm_paper_request("sds")))
+        .await
+        .problem(StatusCode::INTERNAL_SERVER_ERROR, "INTERNAL");
+    let detail = p["detail"].as_str().expect("detail");
+    assert!(
+        !detail.contains("injected"),
+        "details stay in the log: {detail}"
+    );
+    assert!(detail.contains("request id"), "{detail}");
+    // The planning slot was released: the server still answers, and plans fail the same way.
+    let r = send(&app, get("/healthz")).await;
+    assert_eq!(r.status, StatusCode::OK);
+    send(&app, post_json("/v1/plans", &arm_paper_request("sds")))
+        .await
+        .problem(StatusCode::INTERNAL_SERVER_ERROR, "INTERNAL");
+}

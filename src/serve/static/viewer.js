@@ -175,6 +175,16 @@ function render() {
       drawn.segments += 1;
     }
   };
+  if (plan.workspace_mm) {
+    // The workspace box, as thin edges.
+    const [lo, hi] = [plan.workspace_mm.min_mm, plan.workspace_mm.max_mm];
+    const corner = (i) => [i & 1 ? hi[0] : lo[0], i & 2 ? hi[1] : lo[1], i & 4 ? hi[2] : lo[2]];
+    for (let i = 0; i < 8; i++) {
+      for (const bit of [1, 2, 4]) {
+        if (!(i & bit)) polyline([corner(i), corner(i | bit)], 'rgba(120,130,150,0.35)', 1);
+      }
+    }
+  }
   for (const o of plan.obstacles) sphere(obstacleAt(plan, o, t), o.radius_mm, o.moving ? [200, 120, 120] : [150, 155, 165], 0.85);
   polyline(plan.global_path_mm, '#ff7f0e', 2);
   polyline(plan.tcp_path_mm, '#1f77b4', 2.5);
@@ -432,8 +442,10 @@ function nonBackgroundPixels() {
 async function selftest() {
   const out = { ok: false };
   try {
+    // Through the form, as a user would.
     $('scenario').value = 'arm-paper';
-    await planScenario();
+    $('plan-scenario').click();
+    for (let i = 0; i < 600 && !(view.plan && view.plan.scenario === 'arm-paper'); i++) await sleep(50);
     out.planned = view.plan !== null && view.plan.scenario === 'arm-paper';
     out.message_after_plan = $('message').textContent;
     $('rate').value = '16';
@@ -447,7 +459,8 @@ async function selftest() {
     // A failing request: the goal inside a sphere.
     const failing = { ...EXAMPLE, planner: 'sds', obstacles: [{ center_mm: [405, 185, 325], radius_mm: 30 }] };
     $('request').value = JSON.stringify(failing);
-    await planRequest();
+    $('plan-request').click();
+    for (let i = 0; i < 600 && $('message').className !== 'error'; i++) await sleep(50);
     out.failure_message = $('message').textContent;
     out.failure_shown = $('message').className === 'error';
     out.ok = true;
