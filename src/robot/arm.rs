@@ -725,16 +725,9 @@ impl Sweep<'_> {
 
 #[cfg(test)]
 mod tests {
+    use super::super::collision::tests::scene;
     use super::*;
-    use crate::geometry::Workspace;
     use rand::{Rng, SeedableRng};
-
-    fn scene(obstacles: Vec<Obstacle>) -> Scene {
-        Scene {
-            workspace: Workspace::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(1.0, 1.0, 1.5)),
-            obstacles,
-        }
-    }
 
     #[test]
     fn no_shape_point_moves_farther_than_the_sweep_bound() {

@@ -160,11 +160,12 @@ fn signed(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::geometry::{Obstacle, Workspace};
 
-    fn scene(obstacles: Vec<Obstacle>) -> Scene {
+    /// A scene around the bundled arm (also for the arm module's tests).
+    pub(crate) fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {
             workspace: Workspace::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(1.0, 1.0, 1.5)),
             obstacles,

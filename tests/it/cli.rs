@@ -334,23 +334,9 @@ fn check_passes_the_bundled_scenarios_and_fails_on_a_miss() {
 
 #[test]
 fn serve_listens_answers_and_shuts_down_gracefully_on_sigterm() {
-    use std::io::{BufRead, BufReader, Read, Write};
-    use std::process::{Command, Stdio};
+    use std::io::{Read, Write};
 
-    let mut child = Command::new(env!("CARGO_BIN_EXE_armplan"))
-        .args(["serve", "--addr", "127.0.0.1:0"])
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("starts");
-    let mut log = BufReader::new(child.stderr.take().expect("stderr"));
-    let mut line = String::new();
-    let addr = loop {
-        line.clear();
-        assert!(log.read_line(&mut line).expect("log") > 0, "exited early");
-        if let Some(rest) = line.split("http://").nth(1) {
-            break rest.split('/').next().expect("address").to_owned();
-        }
-    };
+    let (mut child, addr, mut log) = crate::spawn_server();
     let mut stream = std::net::TcpStream::connect(&addr).expect("connect");
     stream
         .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")

@@ -9,7 +9,9 @@ mod sds;
 mod serve;
 mod viewer;
 
+use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
+use std::process::{Child, ChildStderr, Command, Stdio};
 
 use armplan::geometry::Scene;
 use nalgebra::Point3;
@@ -116,4 +118,29 @@ pub fn independent_arm_clearance(q: &[f64; 6], scene: &Scene, t_s: f64) -> (f64,
         }
     }
     best
+}
+
+/// `armplan serve` on a free port: the child (the caller kills and waits for it), its
+/// address, and the rest of its log.
+#[allow(clippy::zombie_processes)] // the child is returned, and waited for by the caller
+pub fn spawn_server() -> (Child, String, BufReader<ChildStderr>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_armplan"))
+        .args(["serve", "--addr", "127.0.0.1:0"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starts");
+    let mut log = BufReader::new(child.stderr.take().expect("stderr"));
+    let mut line = String::new();
+    loop {
+        line.clear();
+        if !matches!(log.read_line(&mut line), Ok(n) if n > 0) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the server exited before listening");
+        }
+        if let Some(rest) = line.split("http://").nth(1) {
+            let addr = rest.split('/').next().expect("address").to_owned();
+            return (child, addr, log);
+        }
+    }
 }

@@ -34,6 +34,15 @@ fn arm_paper_request(planner: &str) -> Value {
     })
 }
 
+/// The §5 request with the `sds` planner and `patch`'s top-level fields replaced.
+fn patched(patch: &Value) -> Value {
+    let mut body = arm_paper_request("sds");
+    for (k, v) in patch.as_object().expect("patch") {
+        body[k] = v.clone();
+    }
+    body
+}
+
 struct Reply {
     status: StatusCode,
     content_type: String,
@@ -361,11 +370,7 @@ async fn malformed_and_invalid_requests_name_the_field() {
         (json!({"goal_mm": [5000, 0, 300]}), "/goal_mm"),
     ];
     for (patch, pointer) in cases {
-        let mut body = arm_paper_request("sds");
-        for (k, v) in patch.as_object().expect("patch") {
-            body[k] = v.clone();
-        }
-        let r = send(&app, post_json("/v1/plans", &body)).await;
+        let r = send(&app, post_json("/v1/plans", &patched(&patch))).await;
         let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
         assert_eq!(p["pointer"], pointer, "{patch}: {p}");
     }
@@ -417,15 +422,8 @@ async fn limits_on_obstacles_and_body_size_are_enforced() {
 #[tokio::test]
 async fn impossible_plans_have_their_own_codes() {
     let app = app();
-    let with = |patch: Value| {
-        let mut body = arm_paper_request("sds");
-        for (k, v) in patch.as_object().expect("patch") {
-            body[k] = v.clone();
-        }
-        body
-    };
     // The TCP starts inside a sphere.
-    let body = with(json!({"obstacles": [{"center_mm": [110, -155, 240], "radius_mm": 30}]}));
+    let body = patched(&json!({"obstacles": [{"center_mm": [110, -155, 240], "radius_mm": 30}]}));
     send(&app, post_json("/v1/plans", &body))
         .await
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "START_IN_COLLISION");
@@ -442,12 +440,12 @@ async fn impossible_plans_have_their_own_codes() {
         "{p}"
     );
     // The goal inside a sphere.
-    let body = with(json!({"obstacles": [{"center_mm": [405, 185, 325], "radius_mm": 30}]}));
+    let body = patched(&json!({"obstacles": [{"center_mm": [405, 185, 325], "radius_mm": 30}]}));
     send(&app, post_json("/v1/plans", &body))
         .await
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "GOAL_IN_COLLISION");
     // Out of the arm's reach (inside the default workspace box).
-    let body = with(json!({"goal_mm": [1000, 0, 300]}));
+    let body = patched(&json!({"goal_mm": [1000, 0, 300]}));
     send(&app, post_json("/v1/plans", &body))
         .await
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "GOAL_UNREACHABLE");

@@ -7,7 +7,7 @@
 //! names another binary. Without one the test fails — unless `ARMPLAN_SKIP_BROWSER=1` says to
 //! skip it on purpose.
 
-use std::io::{BufRead, BufReader};
+use std::io::BufRead;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -32,30 +32,11 @@ fn chromium() -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
-/// `armplan serve` on a free port; returns the child (the caller kills and waits for it) and
-/// its address.
-#[allow(clippy::zombie_processes)] // the child is returned, and waited for by the caller
+/// `armplan serve` on a free port, its log drained so that it never blocks on a full pipe.
 fn server() -> (Child, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_armplan"))
-        .args(["serve", "--addr", "127.0.0.1:0"])
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("starts");
-    let mut log = BufReader::new(child.stderr.take().expect("stderr"));
-    let mut line = String::new();
-    loop {
-        line.clear();
-        assert!(
-            log.read_line(&mut line).expect("log") > 0,
-            "the server exited"
-        );
-        if let Some(rest) = line.split("http://").nth(1) {
-            let addr = rest.split('/').next().expect("address").to_owned();
-            // Keep draining the log so that the server never blocks on a full pipe.
-            std::thread::spawn(move || for _ in log.lines() {});
-            return (child, addr);
-        }
-    }
+    let (child, addr, log) = crate::spawn_server();
+    std::thread::spawn(move || for _ in log.lines() {});
+    (child, addr)
 }
 
 /// Runs Chromium headless on `url` with `extra` flags, killing it after two minutes.
