@@ -52,6 +52,17 @@ struct Reply {
 }
 
 impl Reply {
+    /// A 200; its JSON body.
+    fn ok(&self) -> Value {
+        assert_eq!(
+            self.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&self.body)
+        );
+        self.json()
+    }
+
     fn json(&self) -> Value {
         serde_json::from_slice(&self.body)
             .unwrap_or_else(|e| panic!("JSON body ({e}): {}", String::from_utf8_lossy(&self.body)))
@@ -163,13 +174,7 @@ async fn a_plan_is_returned_stored_and_served_as_csv_and_is_deterministic() {
     let app = app();
     let body = arm_paper_request("sds");
     let a = send(&app, post_json("/v1/plans", &body)).await;
-    assert_eq!(
-        a.status,
-        StatusCode::OK,
-        "{}",
-        String::from_utf8_lossy(&a.body)
-    );
-    let a = a.json();
+    let a = a.ok();
     assert_eq!(a["success"], true);
     assert_eq!(a["planner"], "sds");
     assert_eq!(a["seed"], 7);
@@ -229,13 +234,7 @@ async fn the_default_planner_plans_the_moving_sphere_scene_from_joints_too() {
     let mut body = arm_paper_request("sds-fcdwa");
     body.as_object_mut().expect("object").remove("planner");
     let r = send(&app, post_json("/v1/plans", &body)).await;
-    assert_eq!(
-        r.status,
-        StatusCode::OK,
-        "{}",
-        String::from_utf8_lossy(&r.body)
-    );
-    let r = r.json();
+    let r = r.ok();
     assert_eq!(r["planner"], "sds-fcdwa", "the default");
     assert_eq!(r["arm_replanned"], true);
     assert!(!r["steps"].as_array().expect("steps").is_empty());
@@ -247,17 +246,8 @@ async fn the_default_planner_plans_the_moving_sphere_scene_from_joints_too() {
         "obstacles": [{"center_mm": [435, 42, 375], "radius_mm": 30}],
         "planner": "sds"
     });
-    let j = send(&app, post_json("/v1/plans", &from_joints)).await;
-    assert_eq!(
-        j.status,
-        StatusCode::OK,
-        "{}",
-        String::from_utf8_lossy(&j.body)
-    );
-    assert_eq!(
-        j.json()["joint_trajectory"]["points"][0]["positions_rad"],
-        q0
-    );
+    let j = send(&app, post_json("/v1/plans", &from_joints)).await.ok();
+    assert_eq!(j["joint_trajectory"]["points"][0]["positions_rad"], q0);
 }
 
 #[tokio::test]
@@ -270,13 +260,7 @@ async fn bundled_scenarios_are_planned_by_name() {
             .expect("request"),
     )
     .await;
-    assert_eq!(
-        r.status,
-        StatusCode::OK,
-        "{}",
-        String::from_utf8_lossy(&r.body)
-    );
-    let r = r.json();
+    let r = r.ok();
     assert_eq!(r["scenario"], "arm-forearm");
     assert_eq!(r["arm_replanned"], true);
     // A point-agent scene: lengths in mm all the same, no joint trajectory.
