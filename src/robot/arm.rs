@@ -74,6 +74,15 @@ pub enum ArmError {
     },
     #[error("no IK solution for the goal: {0}")]
     Goal(IkError),
+    #[error(
+        "at the goal, link {link} reaches {nearest} (clearance {clearance_m:.4} m, safety margin {margin_m:.4} m)"
+    )]
+    GoalCollision {
+        link: String,
+        nearest: String,
+        clearance_m: f64,
+        margin_m: f64,
+    },
     #[error(transparent)]
     Path(#[from] PathError),
     #[error(
@@ -112,6 +121,7 @@ impl ArmError {
             ArmError::Start(_) | ArmError::Path(PathError::NoIkSolution { .. }) => "NO_IK_SOLUTION",
             ArmError::Goal(IkError::Unreachable { .. }) => "GOAL_UNREACHABLE",
             ArmError::Goal(_) => "NO_IK_SOLUTION",
+            ArmError::GoalCollision { .. } => "GOAL_IN_COLLISION",
             ArmError::StartMismatch { .. } => "INVALID_REQUEST",
             // At t = 0 the arm is at its start pose.
             ArmError::Collision { t_s, .. } if *t_s <= 0.0 => "START_IN_COLLISION",
@@ -124,6 +134,7 @@ impl ArmError {
         match self {
             ArmError::Start(_) | ArmError::Goal(_) => "NO_IK_SOLUTION",
             ArmError::StartMismatch { .. } => "START_MISMATCH",
+            ArmError::GoalCollision { .. } => "GOAL_IN_COLLISION",
             ArmError::Path(PathError::NoIkSolution { .. }) => "NO_IK_SOLUTION",
             ArmError::Path(PathError::JointJump { .. }) => "JOINT_JUMP",
             ArmError::JointLimits { .. } => "JOINT_LIMITS",
@@ -384,23 +395,84 @@ pub fn reach(
     Some(crate::geometry::Reach { center, radius_m })
 }
 
-/// Whether the goal can be reached with the kept tool orientation (IK with restarts from the
-/// start configuration), before any planning: [`ArmError::Goal`] when not.
-pub fn check_goal(
+/// Before any planning: the arm at the start keeps the safety margin from every obstacle (at
+/// t = 0) and the floor — else [`ArmError::Collision`] at t = 0 (`START_IN_COLLISION`); the
+/// goal can be reached with the kept tool orientation (IK with restarts from the start
+/// configuration) — else [`ArmError::Goal`]; and the arm there keeps the margin from the static
+/// obstacles — else [`ArmError::GoalCollision`] (`GOAL_IN_COLLISION`). The goal pose checked is
+/// the IK solution nearest the start configuration, the branch a warm-started path follows.
+pub fn check_endpoints(
     robot: &Robot,
+    scene: &Scene,
     start: &Point3<f64>,
     goal: &Point3<f64>,
     options: &ArmOptions,
 ) -> Result<(), ArmError> {
     let (q0, orientation) = start_configuration(robot, start, options)?;
-    robot
+    let shapes = ArmShapes::new(robot);
+    let mut scratch = ArmShapes::scratch(robot);
+    let name = |c: &ArmClearance| match c.nearest {
+        Nearest::Obstacle(j) => format!("obstacle {j}"),
+        Nearest::Floor => "the floor".to_owned(),
+    };
+    let at_start = shapes.clearances(robot, &q0, scene, 0.0, &mut scratch);
+    if !(at_start.distance_m >= options.safety_margin_m && at_start.distance_m > 0.0) {
+        return Err(ArmError::Collision {
+            link: robot.links[at_start.link].name.clone(),
+            nearest: name(&at_start),
+            t_s: 0.0,
+            clearance_m: at_start.distance_m,
+            margin_m: options.safety_margin_m,
+            link_index: at_start.link,
+            obstacle: match at_start.nearest {
+                Nearest::Obstacle(j) => Some(j),
+                Nearest::Floor => None,
+            },
+            q_rad: Box::new(q0),
+        });
+    }
+    let qg = robot
         .solve_ik(
             &Isometry3::from_parts(Translation3::from(goal.coords), orientation),
             &q0,
             &IkOptions::default(),
         )
-        .map(|_| ())
-        .map_err(ArmError::Goal)
+        .map_err(ArmError::Goal)?
+        .q;
+    // Only the static obstacles: a moving one may pass the goal pose before or after.
+    let fixed = Scene {
+        workspace: scene.workspace,
+        obstacles: scene
+            .obstacles
+            .iter()
+            .filter(|o| o.is_static())
+            .cloned()
+            .collect(),
+    };
+    let at_goal = shapes.clearances(robot, &qg, &fixed, 0.0, &mut scratch);
+    if !(at_goal.distance_m >= options.safety_margin_m && at_goal.distance_m > 0.0) {
+        // Index into the full scene's obstacles.
+        let nearest = match at_goal.nearest {
+            Nearest::Obstacle(j) => {
+                let full = scene
+                    .obstacles
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, o)| o.is_static());
+                full.map(|(i, _)| i)
+                    .nth(j)
+                    .map_or_else(|| "an obstacle".to_owned(), |i| format!("obstacle {i}"))
+            }
+            Nearest::Floor => "the floor".to_owned(),
+        };
+        return Err(ArmError::GoalCollision {
+            link: robot.links[at_goal.link].name.clone(),
+            nearest,
+            clearance_m: at_goal.distance_m,
+            margin_m: options.safety_margin_m,
+        });
+    }
+    Ok(())
 }
 
 /// Whether link `link` is one of the distal links (module docs): rigid with the TCP, or the

@@ -54,8 +54,9 @@ impl Run {
 pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> Run {
     let started = Instant::now();
     let reachable = match &scenario.robot {
-        Some(robot) => arm::check_goal(
+        Some(robot) => arm::check_endpoints(
             robot,
+            &scenario.problem.scene,
             &scenario.problem.start,
             &scenario.problem.goal,
             &scenario.arm,
@@ -169,18 +170,29 @@ fn arm_stage(
         .map_err(|e| failed(e.to_string()))?;
     let mut last = first.to_string();
     let mut hit = Some(first.clone());
+    // The first re-plan has the distal links; later ones only run when something changed.
+    let mut changed = true;
     for _ in 0..ARM_REPLANS {
         // A proximal link's hit becomes a keep-out sphere for the TCP (the distal links are
-        // covered exactly by the capsules of `with_distal_links`).
+        // covered exactly by the capsules of `with_distal_links`). One that would swallow the
+        // start or the goal is shrunk to leave them out.
         if let Some(e @ ArmError::Collision { link_index, .. }) = hit.take()
             && !arm::is_distal(robot, link_index)
-            && let Some(k) = arm::keep_out(robot, scene, &e, &scenario.problem.start, &scenario.arm)
+            && let Some(mut k) =
+                arm::keep_out(robot, scene, &e, &scenario.problem.start, &scenario.arm)
         {
-            let clear = |p: &nalgebra::Point3<f64>| k.clearance_at(p, 0.0) > 0.0;
-            if clear(&derived.start) && clear(&derived.goal) {
+            let c = k.center_at(0.0);
+            let room = (c - derived.start).norm().min((c - derived.goal).norm()) - 1e-3;
+            k.radius_m = k.radius_m.min(room);
+            if k.radius_m > 1e-3 {
                 derived.scene.obstacles.push(k);
+                changed = true;
             }
         }
+        if !changed {
+            break;
+        }
+        changed = false;
         let plan = planner
             .planner()
             .plan(&derived, ctx)
@@ -200,6 +212,7 @@ fn arm_stage(
             }) => {
                 let k = velocity_ratio.max(acceleration_ratio.sqrt()).max(1.0) * 1.05;
                 slow_down(&mut derived.agent, k);
+                changed = true;
                 last = format!("joint limits exceeded {k:.2}×");
             }
             Err(e @ ArmError::Collision { .. }) => {

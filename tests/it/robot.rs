@@ -387,3 +387,95 @@ fn a_dynamic_plan_too_fast_for_the_joints_is_slowed_down_and_redone() {
     let slow_s = a.trajectory.t_s.last().copied().expect("points");
     assert!(slow_s > fast_s, "slower: {slow_s} s against {fast_s} s");
 }
+
+/// Seeded random arm scenes: a returned plan is safe at every trajectory point (by the
+/// margin) and between points (joint-space interpolation, obstacles moving), by the
+/// independent check; a plan that cannot be made safe is a named failure.
+#[test]
+fn random_arm_scenes_return_safe_plans_or_named_failures() {
+    use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::scenario::{Scenario, runner};
+    use rand::Rng;
+
+    let mut rng = ChaCha8Rng::seed_from_u64(2026);
+    let mut successes = 0;
+    let mut runs = 0;
+    for i in 0..24 {
+        let mut p = |lo: f64, hi: f64| rng.random_range(lo..hi);
+        let start = [p(150.0, 450.0), p(-300.0, 300.0), p(150.0, 400.0)];
+        let goal = [p(150.0, 450.0), p(-300.0, 300.0), p(150.0, 400.0)];
+        let mut obstacles = String::new();
+        for k in 0..(1 + i % 4) {
+            let c = [p(100.0, 550.0), p(-350.0, 350.0), p(100.0, 600.0)];
+            let r = p(20.0, 50.0);
+            obstacles += &format!(
+                "[[obstacles]]\ncenter = [{}, {}, {}]\nradius = {r}\n",
+                c[0], c[1], c[2]
+            );
+            if k == 0 && i % 2 == 0 {
+                obstacles += &format!(
+                    "motion = {{ kind = \"shuttle\", to = [{}, {}, {}], speed = {} }}\n",
+                    c[0] - 200.0,
+                    c[1],
+                    c[2],
+                    p(40.0, 160.0)
+                );
+            }
+        }
+        let text = format!(
+            "name = \"random-arm-{i}\"\nunits = \"mm\"\nrobot = \"bundled\"\n\
+             start = [{}, {}, {}]\ngoal = [{}, {}, {}]\n\
+             [workspace]\nmin = [-650, -650, 0]\nmax = [650, 650, 1100]\n{obstacles}\
+             [agent]\nradius = 20\ngoal_tolerance = 15\nv_max = 60\naccel = 24\nv_resolution = 1.5\n",
+            start[0], start[1], start[2], goal[0], goal[1], goal[2]
+        );
+        let s = match Scenario::parse("random", &text) {
+            Ok(s) => s,
+            Err(e) => panic!("scene {i}: {e}\n{text}"),
+        };
+        let planners: &[PlannerKind] = if i % 3 == 0 {
+            &[PlannerKind::Sds, PlannerKind::SdsFcDwa]
+        } else {
+            &[PlannerKind::Sds]
+        };
+        for &planner in planners {
+            runs += 1;
+            let run = runner::run(&s, planner, PlanContext::new(0, None));
+            let done = match run.outcome() {
+                Ok(d) => d,
+                Err(e) => {
+                    assert!(!e.code().is_empty() && !e.to_string().is_empty());
+                    eprintln!("scene {i} {planner}: {}", e);
+                    continue;
+                }
+            };
+            successes += 1;
+            let jt = &done.arm.as_ref().expect("an arm plan").trajectory;
+            let margin = s.arm.safety_margin_m;
+            for (k, (q, t)) in jt.positions_rad.iter().zip(&jt.t_s).enumerate() {
+                let (c, link) = crate::independent_arm_clearance(q, &s.problem.scene, *t);
+                assert!(
+                    c >= margin - 1e-9,
+                    "scene {i} {planner}: {link} at {c} m, t = {t}"
+                );
+                if k > 0 {
+                    let (q0, t0) = (&jt.positions_rad[k - 1], jt.t_s[k - 1]);
+                    for f in [0.25, 0.5, 0.75] {
+                        let qm: [f64; 6] = std::array::from_fn(|j| q0[j] + (q[j] - q0[j]) * f);
+                        let tm = t0 + (t - t0) * f;
+                        let (c, link) = crate::independent_arm_clearance(&qm, &s.problem.scene, tm);
+                        assert!(
+                            c > 0.0,
+                            "scene {i} {planner}: {link} at {c} m between points"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("random arm scenes: {successes} of {runs} runs planned");
+    assert!(
+        successes * 2 >= runs,
+        "most random scenes are planned: {successes}/{runs}"
+    );
+}

@@ -423,6 +423,18 @@ async fn impossible_plans_have_their_own_codes() {
         p["detail"].as_str().expect("detail").contains("forearm"),
         "{p}"
     );
+    // ... and the same sphere where the forearm would be at the goal.
+    let body = json!({
+        "start": {"tcp_mm": [380, 200, 150]}, "goal_mm": [380, 0, 150], "planner": "sds",
+        "obstacles": [{"center_mm": [330, 0, 480], "radius_mm": 40}]
+    });
+    let p = send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "GOAL_IN_COLLISION");
+    assert!(
+        p["detail"].as_str().expect("detail").contains("forearm"),
+        "{p}"
+    );
     // The goal inside a sphere.
     let body = patched(&json!({"obstacles": [{"center_mm": [405, 185, 325], "radius_mm": 30}]}));
     send(&app, post_json("/v1/plans", &body))
