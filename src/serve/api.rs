@@ -199,6 +199,10 @@ pub struct PlanMetrics {
     pub plan_time_ms: f64,
 }
 
+/// One control step of a local planner: time, speed, the four evaluation weights (α yaw
+/// heading, β pitch heading, γ obstacle, μ speed) and the clearance the planner saw — to its
+/// own obstacles, which after a re-plan with the links include the tool, flange and wrist
+/// (`joint_trajectory.points[].clearance_mm` is the whole arm's).
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct StepReport {
     pub t_s: f64,
