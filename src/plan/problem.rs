@@ -112,7 +112,7 @@ impl AgentParams {
                 2.0 * self.yaw_rate_max_rad_s.max(self.pitch_rate_max_rad_s)
                     / self.rate_resolution_rad_s,
             ),
-            ("dt", self.predict_time_s / self.dt_s),
+            ("predict_time", self.predict_time_s / self.dt_s),
         ];
         for (field, n) in per_axis {
             if n > 10_000.0 {
