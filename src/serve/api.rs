@@ -189,8 +189,8 @@ pub struct ObstacleTrack {
 pub struct PlanMetrics {
     pub iterations: usize,
     pub path_length_mm: f64,
-    /// TCP to the nearest (tool-inflated) obstacle.
-    pub min_clearance_mm: f64,
+    /// TCP to the nearest (tool-inflated) obstacle (`null` without obstacles).
+    pub min_clearance_mm: Option<f64>,
     /// Whole arm (every link) to the nearest obstacle or the floor.
     pub min_arm_clearance_mm: Option<f64>,
     pub min_arm_clearance_link: Option<String>,
@@ -612,7 +612,8 @@ impl PlanResponse {
             metrics: PlanMetrics {
                 iterations: plan.iterations,
                 path_length_mm: done.metrics.path_length_m * si_mm,
-                min_clearance_mm: done.metrics.min_clearance.distance_m * si_mm,
+                min_clearance_mm: Some(done.metrics.min_clearance.distance_m * si_mm)
+                    .filter(|c| c.is_finite()),
                 min_arm_clearance_mm: arm.map(|a| a.min_clearance.distance_m * si_mm),
                 min_arm_clearance_link: arm
                     .and_then(|a| run.robot_link_name(a.min_clearance.link))

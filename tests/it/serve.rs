@@ -440,6 +440,27 @@ async fn impossible_plans_have_their_own_codes() {
     send(&app, post_json("/v1/plans", &body))
         .await
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "GOAL_IN_COLLISION");
+    // A tool orientation the arm cannot take at the start (pointing straight up).
+    let body = json!({
+        "start": {"tcp_mm": [300, 0, 400]}, "goal_mm": [300, 100, 400], "planner": "sds",
+        "orientation": {"quaternion_xyzw": [0, 0, 0, 1]}
+    });
+    let p = send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "NO_IK_SOLUTION");
+    assert_eq!(p["reason"], "NO_IK_SOLUTION");
+    assert!(
+        p["detail"].as_str().expect("detail").contains("start"),
+        "{p}"
+    );
+    // Pointing down given as a quaternion (180° about x) is the default orientation's plan.
+    let mut down = arm_paper_request("sds");
+    down["orientation"] = json!({"quaternion_xyzw": [1, 0, 0, 0]});
+    let given = send(&app, post_json("/v1/plans", &down)).await.ok();
+    let kept = send(&app, post_json("/v1/plans", &arm_paper_request("sds")))
+        .await
+        .ok();
+    assert_eq!(given["tcp_path_mm"], kept["tcp_path_mm"]);
     // Out of the arm's reach (inside the default workspace box).
     let body = patched(&json!({"goal_mm": [1000, 0, 300]}));
     send(&app, post_json("/v1/plans", &body))

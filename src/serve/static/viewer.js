@@ -371,7 +371,7 @@ async function show(plan) {
   $('summary').textContent = [
     `${plan.scenario} · ${plan.planner} (seed ${plan.seed}) — ${plan.plan_id}`,
     `path ${m.path_length_mm.toFixed(1)} mm, ${m.iterations} iterations, planned in ${m.plan_time_ms.toFixed(1)} ms`,
-    `TCP clearance ${m.min_clearance_mm.toFixed(1)} mm` + (m.min_arm_clearance_mm !== null ? `, arm ${m.min_arm_clearance_mm.toFixed(1)} mm (${m.min_arm_clearance_link})` : ''),
+    (m.min_clearance_mm !== null ? `TCP clearance ${m.min_clearance_mm.toFixed(1)} mm` : 'no obstacles') + (m.min_arm_clearance_mm !== null ? `, arm ${m.min_arm_clearance_mm.toFixed(1)} mm (${m.min_arm_clearance_link})` : ''),
     m.duration_s !== null ? `duration ${m.duration_s.toFixed(2)} s` + (plan.arm_replanned ? ', re-planned with the links' : '') : '',
   ].join('\n');
   const csv = $('csv');
