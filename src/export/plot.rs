@@ -61,6 +61,11 @@ fn fail(file: &Path, e: impl std::fmt::Display) -> PlotError {
     }
 }
 
+fn create_dir(dir: &Path) -> Result<(), PlotError> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| fail(dir, format!("cannot create the plot directory: {e}")))
+}
+
 /// The range of `values` with a margin; `0..1` when there are none.
 fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
@@ -132,7 +137,7 @@ fn line_chart(
 /// Writes `weights.svg`, `speed.svg`, `clearance.svg`, `energy.svg` and `path.svg` into `dir`
 /// (created if needed); returns their paths.
 pub fn write_run_plots(dir: &Path, run: &RunPlot) -> Result<Vec<PathBuf>, PlotError> {
-    std::fs::create_dir_all(dir).map_err(|e| fail(dir, e))?;
+    create_dir(dir)?;
     let k = 1.0 / run.units.to_si();
     let unit = run.units.symbol();
     let trace = &run.plan.trace;
@@ -411,7 +416,7 @@ type Metric = fn(&Row) -> Option<f64>;
 /// Writes `path_length.svg`, `min_clearance.svg` and `iterations.svg` (medians per planner,
 /// grouped by scenario) into `dir`; returns their paths.
 pub fn write_bench_plots(dir: &Path, rows: &[Row]) -> Result<Vec<PathBuf>, PlotError> {
-    std::fs::create_dir_all(dir).map_err(|e| fail(dir, e))?;
+    create_dir(dir)?;
     let metrics: [(&str, &str, Metric); 3] = [
         ("path_length.svg", "path length (median)", |r| {
             r.path_length.map(|s| s.median)
