@@ -260,7 +260,8 @@ fn a_goal_inside_an_obstacle_fails_with_its_own_code() {
 
 #[test]
 fn input_errors_exit_2_with_a_clear_message_and_no_panic() {
-    let cases: [(&[&str], &str); 4] = [
+    let file = concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml");
+    let cases: [(&[&str], &str); 6] = [
         (
             &["run", "paper-dynamic", "--planner", "astar"],
             "unknown planner `astar`",
@@ -274,6 +275,20 @@ fn input_errors_exit_2_with_a_clear_message_and_no_panic() {
             "no scenario file or bundled scenario named `no-such-scene`",
         ),
         (&["check", "no-such-scene"], "no-such-scene"),
+        (
+            &["run", "crossing", "--plot", file],
+            "cannot create the plot directory",
+        ),
+        (
+            &[
+                "serve",
+                "--addr",
+                "127.0.0.1:0",
+                "--robot",
+                "/no/such/arm.urdf",
+            ],
+            "/no/such/arm.urdf",
+        ),
     ];
     for (args, needle) in cases {
         let o = armplan(args);
