@@ -406,6 +406,8 @@ pub struct Dwa {
     near_centres: Vec<Point3<f64>>,
     near_radii: Vec<f64>,
     near_axes: Vec<Vector3<f64>>,
+    /// `1 / |axis|²` of each nearby capsule (0 for a sphere: its axis is the zero vector).
+    near_axis_inv: Vec<f64>,
     near_capsules: bool,
     /// Per-candidate scratch: squared centre distance below which each active obstacle is
     /// nearer than the clearance found so far.
@@ -450,6 +452,7 @@ impl Dwa {
             near_centres: Vec::with_capacity(n * (horizon + 1)),
             near_radii: Vec::with_capacity(n),
             near_axes: Vec::with_capacity(n),
+            near_axis_inv: Vec::with_capacity(n),
             near_capsules: false,
             thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
@@ -529,6 +532,11 @@ impl Dwa {
                     .map(|&a| self.scene.obstacles[self.active[a]].axis_m),
             );
             self.near_capsules = self.near_axes.iter().any(|a| *a != Vector3::zeros());
+            self.near_axis_inv.clear();
+            self.near_axis_inv.extend(self.near_axes.iter().map(|a| {
+                let l2 = a.norm_squared();
+                if l2 > 0.0 { 1.0 / l2 } else { 0.0 }
+            }));
             for r in window.r.samples(agent.rate_resolution_rad_s) {
                 let dyaw = (r * dt).sin_cos();
                 for q in window.q.samples(agent.rate_resolution_rad_s) {
@@ -669,9 +677,10 @@ impl Dwa {
                 // Squared compare against the threshold; a square root only when this sphere
                 // is nearer than everything seen so far (rare). Capsules measure to their axis.
                 let w = p - c;
-                let d_sq = if CAPSULES && self.near_axes[i] != Vector3::zeros() {
+                let d_sq = if CAPSULES {
+                    // Branch-free: a sphere's axis is zero, so its s is 0.
                     let axis = &self.near_axes[i];
-                    let s = (w.dot(axis) / axis.norm_squared()).clamp(0.0, 1.0);
+                    let s = (w.dot(axis) * self.near_axis_inv[i]).clamp(0.0, 1.0);
                     (w - axis * s).norm_squared()
                 } else {
                     w.norm_squared()
