@@ -447,7 +447,7 @@ impl Robot {
             });
         }
         let sweep_radius_m = sweep_radii(&segments, &links);
-        let mut robot_out = Robot {
+        let mut loaded = Robot {
             name: robot.name.clone(),
             tcp_frame: links[tcp_link].frame,
             joints,
@@ -459,8 +459,8 @@ impl Robot {
             wrist_reach_m: 0.0,
             segments,
         };
-        robot_out.wrist_reach_m = robot_out.sampled_wrist_reach_m();
-        Ok(robot_out)
+        loaded.wrist_reach_m = loaded.sampled_wrist_reach_m();
+        Ok(loaded)
     }
 
     /// The chain, segment by segment: the fixed transform from the previous frame, then the

@@ -107,6 +107,12 @@ fn gate(scenario: &Scenario, plan: Plan) -> Result<Done, PlanError> {
     })
 }
 
+/// How much slower a motion must be to bring joint velocities `velocity_ratio` and
+/// accelerations `acceleration_ratio` times over their limits within them (with 5 % to spare).
+fn slowdown_factor(velocity_ratio: f64, acceleration_ratio: f64) -> f64 {
+    velocity_ratio.max(acceleration_ratio.sqrt()).max(1.0) * 1.05
+}
+
 /// The local planner's limits for the same motion `k` times slower: speeds and turn rates by
 /// `1/k`, accelerations by `1/k²`, the control step and the prediction horizon by `k` (the
 /// grids by `1/k`, so the window keeps its samples). Against static obstacles the local planner
@@ -170,6 +176,16 @@ fn arm_stage(
         .map_err(|e| failed(e.to_string()))?;
     let mut last = first.to_string();
     let mut hit = Some(first.clone());
+    if let ArmError::JointLimits {
+        velocity_ratio,
+        acceleration_ratio,
+    } = first
+    {
+        slow_down(
+            &mut derived.agent,
+            slowdown_factor(velocity_ratio, acceleration_ratio),
+        );
+    }
     // The first re-plan has the distal links; later ones only run when something changed.
     let mut changed = true;
     for _ in 0..ARM_REPLANS {
@@ -193,10 +209,11 @@ fn arm_stage(
             break;
         }
         changed = false;
-        let plan = planner
-            .planner()
-            .plan(&derived, ctx)
-            .map_err(|e| failed(e.to_string()))?;
+        let plan = planner.planner().plan(&derived, ctx).map_err(|e| match e {
+            // Out of time is out of time, whichever plan it happened in.
+            PlanError::TimedOut { .. } | PlanError::Cancelled => e,
+            e => failed(e.to_string()),
+        })?;
         let checked = gate(scenario, plan).map_err(|e| failed(e.to_string()))?;
         match arm::arm_plan(robot, scene, &checked.plan, &scenario.arm) {
             Ok(mut a) => {
@@ -210,7 +227,7 @@ fn arm_stage(
                 velocity_ratio,
                 acceleration_ratio,
             }) => {
-                let k = velocity_ratio.max(acceleration_ratio.sqrt()).max(1.0) * 1.05;
+                let k = slowdown_factor(velocity_ratio, acceleration_ratio);
                 slow_down(&mut derived.agent, k);
                 changed = true;
                 last = format!("joint limits exceeded {k:.2}×");
