@@ -80,15 +80,7 @@ pub fn scene(suite: &RandomSuite, i: usize) -> Scenario {
             workspace,
             obstacles,
         };
-        let statics = Scene {
-            workspace,
-            obstacles: scene
-                .obstacles
-                .iter()
-                .filter(|o| o.is_static())
-                .cloned()
-                .collect(),
-        };
+        let statics = scene.static_only();
         let free = |p: &Point3<f64>| scene.clearance_at(p, 0.0).distance_m >= 0.5;
         for _ in 0..200 {
             let mut pick = || {

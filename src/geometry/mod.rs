@@ -163,6 +163,19 @@ impl Scene {
         }
     }
 
+    /// The same workspace with the static obstacles only.
+    pub fn static_only(&self) -> Scene {
+        Scene {
+            workspace: self.workspace,
+            obstacles: self
+                .obstacles
+                .iter()
+                .filter(|o| o.is_static())
+                .cloned()
+                .collect(),
+        }
+    }
+
     /// The scene frozen at time `t_s`: every obstacle static at its centre at that time.
     pub fn frozen_at(&self, t_s: f64) -> Scene {
         Scene {

@@ -440,15 +440,7 @@ pub fn check_endpoints(
         .map_err(ArmError::Goal)?
         .q;
     // Only the static obstacles: a moving one may pass the goal pose before or after.
-    let fixed = Scene {
-        workspace: scene.workspace,
-        obstacles: scene
-            .obstacles
-            .iter()
-            .filter(|o| o.is_static())
-            .cloned()
-            .collect(),
-    };
+    let fixed = scene.static_only();
     let at_goal = shapes.clearances(robot, &qg, &fixed, 0.0, &mut scratch);
     if !(at_goal.distance_m >= options.safety_margin_m && at_goal.distance_m > 0.0) {
         // Index into the full scene's obstacles.
