@@ -325,6 +325,20 @@ pub struct Limits {
     pub max_time_budget_ms: u64,
 }
 
+impl Limits {
+    /// The time budget of a request: its own (1 ..= the maximum) or the default.
+    pub fn budget_ms(&self, requested: Option<u64>) -> Result<u64, ApiError> {
+        let budget = requested.unwrap_or(self.default_time_budget_ms);
+        if budget == 0 || budget > self.max_time_budget_ms {
+            return Err(invalid(
+                "/time_budget_ms",
+                format!("must be 1 ..= {} ms, got {budget}", self.max_time_budget_ms),
+            ));
+        }
+        Ok(budget)
+    }
+}
+
 /// A JSON pointer from a scenario-file field path (`obstacles[2].motion.speed`) back into the
 /// request (`/obstacles/2/motion/speed_mm_s`).
 fn pointer(field: &str) -> String {
@@ -390,16 +404,7 @@ impl PlanRequest {
                 ),
             ));
         }
-        let budget = self.time_budget_ms.unwrap_or(limits.default_time_budget_ms);
-        if budget == 0 || budget > limits.max_time_budget_ms {
-            return Err(invalid(
-                "/time_budget_ms",
-                format!(
-                    "must be 1 ..= {} ms, got {budget}",
-                    limits.max_time_budget_ms
-                ),
-            ));
-        }
+        let budget = limits.budget_ms(self.time_budget_ms)?;
         let planner = match &self.planner {
             None => PlannerKind::DEFAULT,
             Some(name) => name

@@ -452,6 +452,16 @@ async fn create_plan(
     result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
 }
 
+/// The stored plan `plan_id` as JSON or CSV, or 404.
+fn stored_plan(state: &AppState, id: &RequestId, plan_id: &str, csv: bool) -> Response {
+    match state.store.get(plan_id) {
+        Some(stored) => plan_response(&stored, csv, plan_id),
+        None => ApiError::not_found(format!("no plan `{plan_id}` (unknown, or evicted)"))
+            .with_request_id(&id.0)
+            .into_response(),
+    }
+}
+
 /// A stored plan.
 #[utoipa::path(
     get,
@@ -468,12 +478,7 @@ async fn get_plan(
     headers: HeaderMap,
     Path(plan_id): Path<String>,
 ) -> Response {
-    match state.store.get(&plan_id) {
-        Some(stored) => plan_response(&stored, wants_csv(&headers), &plan_id),
-        None => ApiError::not_found(format!("no plan `{plan_id}` (unknown, or evicted)"))
-            .with_request_id(&id.0)
-            .into_response(),
-    }
+    stored_plan(&state, &id, &plan_id, wants_csv(&headers))
 }
 
 /// A stored plan's joint trajectory as CSV.
@@ -491,12 +496,7 @@ async fn get_plan_csv(
     Extension(id): Extension<RequestId>,
     Path(plan_id): Path<String>,
 ) -> Response {
-    match state.store.get(&plan_id) {
-        Some(stored) => plan_response(&stored, true, &plan_id),
-        None => ApiError::not_found(format!("no plan `{plan_id}` (unknown, or evicted)"))
-            .with_request_id(&id.0)
-            .into_response(),
-    }
+    stored_plan(&state, &id, &plan_id, true)
 }
 
 /// The robots this server plans for.
@@ -599,24 +599,13 @@ async fn plan_scenario(
                 ApiError::invalid("/planner", e.to_string())
             })?,
         };
-        let budget = request
-            .time_budget_ms
-            .unwrap_or(state.config.default_time_budget_ms);
-        if budget == 0 || budget > state.config.max_time_budget_ms {
-            return Err(ApiError::invalid(
-                "/time_budget_ms",
-                format!(
-                    "must be 1 ..= {} ms, got {budget}",
-                    state.config.max_time_budget_ms
-                ),
-            ));
-        }
+        let budget = state.limits().budget_ms(request.time_budget_ms)?;
         let seed = request.seed.unwrap_or(0);
         // Bundled arm scenarios use the bundled arm.
         let robot_id = scenario.robot.as_ref().map(|_| BUNDLED_ROBOT_ID.to_owned());
         let (stored, plan_id) =
             plan_and_store(&state, &id.0, robot_id, scenario, planner, seed, budget).await?;
-        Ok(plan_response(&stored, wants_csv(&headers), &plan_id))
+        Ok::<_, ApiError>(plan_response(&stored, wants_csv(&headers), &plan_id))
     }
     .await;
     result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
