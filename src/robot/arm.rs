@@ -20,11 +20,11 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
-use super::collision::{ArmClearance, ArmShapes, Nearest};
+use super::collision::{ArmClearance, ArmShapes, Nearest, PREDICTION_M, SelfClearance};
 use super::ik::{IkError, IkOptions};
 use super::timing::{self, JointLimits, JointTrajectory};
 use super::trajectory::{self, PathError, PathOptions};
-use super::{DOF, HOME_RAD, Robot};
+use super::{DOF, Robot};
 use crate::geometry::{Obstacle, Scene};
 use crate::plan::{Plan, Problem};
 
@@ -107,6 +107,22 @@ pub enum ArmError {
         obstacle: Option<usize>,
         q_rad: Box<[f64; DOF]>,
     },
+    #[error(
+        "links {link_a} and {link_b} collide with each other at t = {t_s:.2} s (distance {distance_m:.4} m, self margin {margin_m:.4} m)"
+    )]
+    SelfCollision {
+        link_a: String,
+        link_b: String,
+        t_s: f64,
+        distance_m: f64,
+        margin_m: f64,
+        /// At the goal pose (checked before planning), not along the motion.
+        at_goal: bool,
+        /// For the re-plan: the links' indices and the joint positions.
+        link_a_index: usize,
+        link_b_index: usize,
+        q_rad: Box<[f64; DOF]>,
+    },
     #[error("{first}; re-planning with the links taken into account failed too: {replan}")]
     ReplanFailed {
         first: Box<ArmError>,
@@ -125,6 +141,8 @@ impl ArmError {
             ArmError::StartMismatch { .. } => "INVALID_REQUEST",
             // At t = 0 the arm is at its start pose.
             ArmError::Collision { t_s, .. } if *t_s <= 0.0 => "START_IN_COLLISION",
+            ArmError::SelfCollision { at_goal: true, .. } => "GOAL_IN_COLLISION",
+            ArmError::SelfCollision { t_s, .. } if *t_s <= 0.0 => "START_IN_COLLISION",
             _ => "PLANNING_FAILED",
         }
     }
@@ -139,6 +157,7 @@ impl ArmError {
             ArmError::Path(PathError::JointJump { .. }) => "JOINT_JUMP",
             ArmError::JointLimits { .. } => "JOINT_LIMITS",
             ArmError::Collision { .. } => "ARM_COLLISION",
+            ArmError::SelfCollision { .. } => "SELF_COLLISION",
             ArmError::ReplanFailed { first, .. } => first.reason(),
         }
     }
@@ -151,7 +170,7 @@ pub fn start_configuration(
     start: &Point3<f64>,
     options: &ArmOptions,
 ) -> Result<([f64; DOF], UnitQuaternion<f64>), ArmError> {
-    let home = robot.clamp(&HOME_RAD);
+    let home = robot.home();
     if let Some(q) = options.start_joints_rad {
         let pose = robot.tcp_pose(&q);
         let orientation = options.orientation.unwrap_or(pose.rotation);
@@ -211,15 +230,10 @@ pub fn distal_shapes(
         let parent_of_last = link.frame + 1 == last_joint_frame;
         for shape in &link.shapes {
             let pose = frames[link.frame];
-            let (a, b, r) = match shape {
-                super::Shape::Capsule { a, b, radius_m } => {
-                    ((pose * a).coords, (pose * b).coords, *radius_m)
-                }
-                super::Shape::Sphere { center, radius_m } => {
-                    let c = (pose * center).coords;
-                    (c, c, *radius_m)
-                }
-            };
+            // A convex mesh piece is covered by its bounding capsule (conservative for the
+            // planner; the whole-arm check uses the piece itself).
+            let (a, b, r) = shape.bounding_capsule();
+            let (a, b) = ((pose * a).coords, (pose * b).coords);
             if rigid || (parent_of_last && on_axis(&a) && on_axis(&b)) {
                 out.push(DistalShape {
                     a: a - tcp,
@@ -396,7 +410,8 @@ pub fn reach(
 }
 
 /// Before any planning: the arm at the start keeps the safety margin from every obstacle (at
-/// t = 0) and the floor — else [`ArmError::Collision`] at t = 0 (`START_IN_COLLISION`); the
+/// t = 0) and the floor — else [`ArmError::Collision`] at t = 0 (`START_IN_COLLISION`) — and is
+/// free of self-collision, as at the goal ([`ArmError::SelfCollision`]); the
 /// goal can be reached with the kept tool orientation (IK with restarts from the start
 /// configuration) — else [`ArmError::Goal`]; and the arm there keeps the margin from the static
 /// obstacles — else [`ArmError::GoalCollision`] (`GOAL_IN_COLLISION`). The goal pose checked is
@@ -431,6 +446,11 @@ pub fn check_endpoints(
             q_rad: Box::new(q0),
         });
     }
+    if let Some(s) = shapes.self_clearance(robot, &q0)
+        && !self_clear(robot, &s)
+    {
+        return Err(self_collision(robot, &s, &q0, 0.0, false));
+    }
     let qg = robot
         .solve_ik(
             &Isometry3::from_parts(Translation3::from(goal.coords), orientation),
@@ -439,6 +459,11 @@ pub fn check_endpoints(
         )
         .map_err(ArmError::Goal)?
         .q;
+    if let Some(s) = shapes.self_clearance(robot, &qg)
+        && !self_clear(robot, &s)
+    {
+        return Err(self_collision(robot, &s, &qg, 0.0, true));
+    }
     // Only the static obstacles: a moving one may pass the goal pose before or after.
     let fixed = scene.static_only();
     let at_goal = shapes.clearances(robot, &qg, &fixed, 0.0, &mut scratch);
@@ -496,25 +521,88 @@ pub fn keep_out(
     start: &Point3<f64>,
     options: &ArmOptions,
 ) -> Option<Obstacle> {
-    let ArmError::Collision {
-        link_index,
-        obstacle: Some(j),
-        q_rad,
-        t_s,
-        ..
-    } = hit
-    else {
-        return None;
-    };
-    let obstacle = scene.obstacles.get(*j)?;
     let (_, orientation) = start_configuration(robot, start, options).ok()?;
-    let orientation = &orientation;
-    let one = Scene {
-        workspace: scene.workspace,
-        obstacles: vec![obstacle.clone()],
-    };
     let shapes = ArmShapes::new(robot);
-    let mut scratch = ArmShapes::scratch(robot);
+    let thickness = |link: usize| {
+        robot.links[link]
+            .shapes
+            .iter()
+            .map(super::Shape::thickness_m)
+            .fold(0.0, f64::max)
+    };
+    match hit {
+        ArmError::Collision {
+            link_index,
+            obstacle: Some(j),
+            q_rad,
+            t_s,
+            ..
+        } => {
+            let obstacle = scene.obstacles.get(*j)?;
+            let one = Scene {
+                workspace: scene.workspace,
+                obstacles: vec![obstacle.clone()],
+            };
+            let mut scratch = ArmShapes::scratch(robot);
+            let (center, radius) = linearised_keep_out(
+                robot,
+                &orientation,
+                q_rad,
+                |q| {
+                    shapes.clearances(robot, q, &one, *t_s, &mut scratch);
+                    scratch[*link_index].distance_m
+                },
+                options.safety_margin_m + 0.01,
+                obstacle.radius_m + thickness(*link_index),
+            )?;
+            let now = obstacle.center_at(*t_s);
+            Some(Obstacle {
+                radius_m: radius,
+                motion: obstacle.motion.shifted(&(center - now)),
+                axis_m: Vector3::zeros(),
+            })
+        }
+        // Two links too close: the same construction on their distance, a static keep-out
+        // (self-collision does not depend on time).
+        ArmError::SelfCollision {
+            link_a_index,
+            link_b_index,
+            q_rad,
+            at_goal: false,
+            ..
+        } => {
+            let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
+            let n = robot.frame_count();
+            let (center, radius) = linearised_keep_out(
+                robot,
+                &orientation,
+                q_rad,
+                |q| {
+                    robot.frames(q, &mut frames[..n]);
+                    shapes.pair_distance(&frames[..n], *link_a_index, *link_b_index)
+                },
+                robot.self_margin_m + 0.01,
+                thickness(*link_a_index) + thickness(*link_b_index),
+            )?;
+            Some(Obstacle::fixed(center, radius))
+        }
+        _ => None,
+    }
+}
+
+/// The keep-out sphere (centre, radius) for the TCP from a clearance `f(q)` that is too small
+/// at `q_rad` ([`keep_out`]): `f` as a function of the TCP position (IK warm-started from
+/// `q_rad`, the tool at `orientation`) linearised by central differences (h = 2 mm); the
+/// surface `(wanted − f₀)/|∇f|` along `∇f` from the TCP, the radius `size / |∇f|`. `None` when
+/// the IK fails nearby or `f` does not change with the TCP.
+fn linearised_keep_out(
+    robot: &Robot,
+    orientation: &UnitQuaternion<f64>,
+    q_rad: &[f64; DOF],
+    mut clearance: impl FnMut(&[f64; DOF]) -> f64,
+    wanted_m: f64,
+    size_m: f64,
+) -> Option<(Point3<f64>, f64)> {
     let ik = IkOptions {
         restarts: 0,
         ..IkOptions::default()
@@ -522,8 +610,7 @@ pub fn keep_out(
     let mut f = |p: Point3<f64>| -> Option<f64> {
         let pose = Isometry3::from_parts(Translation3::from(p.coords), *orientation);
         let q = robot.solve_ik(&pose, q_rad, &ik).ok()?.q;
-        shapes.clearances(robot, &q, &one, *t_s, &mut scratch);
-        Some(scratch[*link_index].distance_m)
+        Some(clearance(&q))
     };
     let p0 = Point3::from(robot.tcp_pose(q_rad).translation.vector);
     let f0 = f(p0)?;
@@ -538,39 +625,17 @@ pub fn keep_out(
     if !(gain.is_finite() && gain > 1e-3) {
         return None;
     }
-    let link_radius = robot.links[*link_index]
-        .shapes
-        .iter()
-        .map(|s| match s {
-            super::Shape::Capsule { radius_m, .. } | super::Shape::Sphere { radius_m, .. } => {
-                *radius_m
-            }
-        })
-        .fold(0.0, f64::max);
-    let wanted = options.safety_margin_m + 0.01;
-    let rho = (wanted - f0).max(0.0) / gain;
-    let radius = (obstacle.radius_m + link_radius) / gain;
-    let away = grad / gain;
-    let center = p0 + away * (rho - radius);
-    let now = obstacle.center_at(*t_s);
-    Some(Obstacle {
-        radius_m: radius,
-        motion: obstacle.motion.shifted(&(center - now)),
-        axis_m: Vector3::zeros(),
-    })
+    let rho = (wanted_m - f0).max(0.0) / gain;
+    let radius = size_m / gain;
+    Some((p0 + grad / gain * (rho - radius), radius))
 }
 
 /// The robot's joint limits for timing (velocity from the URDF, acceleration from the side
-/// file; a joint without one is given ten times its velocity limit per second, and says so in
-/// the docs of the robot's README).
+/// file, else the visible default of [`Robot::acceleration_limit`]).
 pub fn joint_limits(robot: &Robot) -> JointLimits {
     JointLimits {
         velocity_rad_s: std::array::from_fn(|j| robot.joints[j].velocity_rad_s),
-        acceleration_rad_s2: std::array::from_fn(|j| {
-            robot.joints[j]
-                .acceleration_rad_s2
-                .unwrap_or(10.0 * robot.joints[j].velocity_rad_s)
-        }),
+        acceleration_rad_s2: std::array::from_fn(|j| robot.acceleration_limit(j).0),
     }
 }
 
@@ -645,25 +710,16 @@ pub fn arm_plan(
         if worst.is_none_or(|(w, _, _)| c.distance_m < w.distance_m) {
             worst = Some((c, *t_s, *q));
         }
+        let own = shapes.self_clearance(robot, q);
+        if let Some(s) = own
+            && !self_clear(robot, &s)
+        {
+            return Err(self_collision(robot, &s, q, *t_s, false));
+        }
         clearance.push(c.distance_m);
-        sampled.push(c);
+        sampled.push((c, own.map_or(PREDICTION_M, |s| s.distance_m)));
     }
-    let collision = |c: ArmClearance, t_s: f64, q: [f64; DOF]| ArmError::Collision {
-        link: robot.links[c.link].name.clone(),
-        nearest: match c.nearest {
-            Nearest::Obstacle(j) => format!("obstacle {j}"),
-            Nearest::Floor => "the floor".to_owned(),
-        },
-        t_s,
-        clearance_m: c.distance_m,
-        margin_m: options.safety_margin_m,
-        link_index: c.link,
-        obstacle: match c.nearest {
-            Nearest::Obstacle(j) => Some(j),
-            Nearest::Floor => None,
-        },
-        q_rad: Box::new(q),
-    };
+    let collision = |c: ArmClearance, t_s: f64, q: [f64; DOF]| collision_error(robot, options, c, t_s, q);
     let (min_clearance, at, at_q) = worst.unwrap_or((scratch[0], 0.0, q0));
     if !(min_clearance.distance_m >= options.safety_margin_m && min_clearance.distance_m > 0.0) {
         return Err(collision(min_clearance, at, at_q));
@@ -680,19 +736,18 @@ pub fn arm_plan(
             .fold(0.0, f64::max),
     };
     for i in 1..path.q.len() {
-        let a = Pose {
-            q: path.q[i - 1],
-            t_s: t[i - 1],
-            clearance: sampled[i - 1],
-        };
-        let b = Pose {
-            q: path.q[i],
-            t_s: t[i],
-            clearance: sampled[i],
+        let pose = |k: usize| Pose {
+            q: path.q[k],
+            t_s: t[k],
+            clearance: sampled[k].0,
+            self_m: sampled[k].1,
         };
         sweep
-            .certify(&a, &b, SWEEP_DEPTH, &mut scratch)
-            .map_err(|(c, t_s, q)| collision(c, t_s, q))?;
+            .certify(&pose(i - 1), &pose(i), SWEEP_DEPTH, &mut scratch)
+            .map_err(|hit| match hit {
+                Hit::Environment(c, t_s, q) => collision(c, t_s, q),
+                Hit::SelfPair(s, t_s, q) => self_collision(robot, &s, &q, t_s, false),
+            })?;
     }
     let q: Vec<[f64; DOF]> = path.q;
     Ok(ArmPlan {
@@ -709,11 +764,70 @@ pub fn arm_plan(
     })
 }
 
+/// Whether a self-clearance keeps the robot's self margin (and is contact-free).
+fn self_clear(robot: &Robot, s: &SelfClearance) -> bool {
+    s.distance_m > 0.0 && s.distance_m >= robot.self_margin_m
+}
+
+fn self_collision(
+    robot: &Robot,
+    s: &SelfClearance,
+    q: &[f64; DOF],
+    t_s: f64,
+    at_goal: bool,
+) -> ArmError {
+    ArmError::SelfCollision {
+        link_a_index: s.link_a,
+        link_b_index: s.link_b,
+        q_rad: Box::new(*q),
+        link_a: robot.links[s.link_a].name.clone(),
+        link_b: robot.links[s.link_b].name.clone(),
+        t_s,
+        distance_m: s.distance_m,
+        margin_m: robot.self_margin_m,
+        at_goal,
+    }
+}
+
+fn collision_error(
+    robot: &Robot,
+    options: &ArmOptions,
+    c: ArmClearance,
+    t_s: f64,
+    q: [f64; DOF],
+) -> ArmError {
+    ArmError::Collision {
+        link: robot.links[c.link].name.clone(),
+        nearest: match c.nearest {
+            Nearest::Obstacle(j) => format!("obstacle {j}"),
+            Nearest::Floor => "the floor".to_owned(),
+        },
+        t_s,
+        clearance_m: c.distance_m,
+        margin_m: options.safety_margin_m,
+        link_index: c.link,
+        obstacle: match c.nearest {
+            Nearest::Obstacle(j) => Some(j),
+            Nearest::Floor => None,
+        },
+        q_rad: Box::new(q),
+    }
+}
+
 /// A trajectory point for the continuous check.
 struct Pose {
     q: [f64; DOF],
     t_s: f64,
     clearance: ArmClearance,
+    /// The self-clearance (m; [`PREDICTION_M`] when no pair is checked).
+    self_m: f64,
+}
+
+/// What the continuous check could not certify.
+#[derive(Debug)]
+enum Hit {
+    Environment(ArmClearance, f64, [f64; DOF]),
+    SelfPair(SelfClearance, f64, [f64; DOF]),
 }
 
 /// The continuous whole-arm check between trajectory points.
@@ -722,10 +836,12 @@ struct Pose {
 /// moves farther than `D_arm = Σ_j |Δq_j| · R_j` ([`Robot::sweep_radius_m`]) and no obstacle
 /// farther than `D_obs = v_max · Δt`, so the clearance at any intermediate pose is at least
 /// `max(c_a − s·D, c_b − (1 − s)·D)` with `D = D_arm + D_obs`, whose minimum over `s` is
-/// `(c_a + c_b − D) / 2`. When that is positive the segment is certified contact-free; otherwise
-/// it is split at its midpoint (a real clearance query there) and both halves are certified, to
-/// [`SWEEP_DEPTH`] levels. A segment that cannot be certified is reported as a collision with
-/// its bound — conservative, never silently accepted.
+/// `(c_a + c_b − D) / 2`. Two links move at most `2·D_arm` relative to each other, so the
+/// self-clearance is bounded the same way with `D = 2·D_arm`. When both bounds are positive the
+/// segment is certified contact-free; otherwise it is split at its midpoint (real queries
+/// there) and both halves are certified, to [`SWEEP_DEPTH`] levels. A segment that cannot be
+/// certified is reported as a collision with its bound — conservative, never silently
+/// accepted.
 struct Sweep<'a> {
     robot: &'a Robot,
     shapes: &'a ArmShapes,
@@ -740,47 +856,68 @@ impl Sweep<'_> {
         b: &Pose,
         depth: u32,
         scratch: &mut [ArmClearance],
-    ) -> Result<(), (ArmClearance, f64, [f64; DOF])> {
+    ) -> Result<(), Hit> {
         let arm_m: f64 = (0..DOF)
             .map(|j| (b.q[j] - a.q[j]).abs() * self.robot.sweep_radius_m[j])
             .sum();
         let reach = arm_m + self.obstacle_speed_m_s * (b.t_s - a.t_s).abs();
         let bound = 0.5 * (a.clearance.distance_m + b.clearance.distance_m - reach);
-        if bound > 0.0 {
+        let self_bound = 0.5 * (a.self_m + b.self_m - 2.0 * arm_m);
+        if bound > 0.0 && self_bound > 0.0 {
             return Ok(());
         }
         let t_mid = 0.5 * (a.t_s + b.t_s);
+        let q: [f64; DOF] = std::array::from_fn(|j| 0.5 * (a.q[j] + b.q[j]));
         if depth == 0 {
-            let nearer = if a.clearance.distance_m <= b.clearance.distance_m {
-                a.clearance
-            } else {
-                b.clearance
-            };
-            let q = if a.clearance.distance_m <= b.clearance.distance_m {
-                a.q
-            } else {
-                b.q
-            };
-            return Err((
-                ArmClearance {
-                    distance_m: bound,
-                    ..nearer
+            if bound <= 0.0 {
+                let nearer = if a.clearance.distance_m <= b.clearance.distance_m {
+                    a
+                } else {
+                    b
+                };
+                return Err(Hit::Environment(
+                    ArmClearance {
+                        distance_m: bound,
+                        ..nearer.clearance
+                    },
+                    t_mid,
+                    nearer.q,
+                ));
+            }
+            let s = self
+                .shapes
+                .self_clearance(self.robot, &q)
+                .unwrap_or(SelfClearance {
+                    distance_m: self_bound,
+                    link_a: 0,
+                    link_b: 0,
+                });
+            return Err(Hit::SelfPair(
+                SelfClearance {
+                    distance_m: self_bound,
+                    ..s
                 },
                 t_mid,
                 q,
             ));
         }
-        let q: [f64; DOF] = std::array::from_fn(|j| 0.5 * (a.q[j] + b.q[j]));
         let clearance = self
             .shapes
             .clearances(self.robot, &q, self.scene, t_mid, scratch);
         if clearance.distance_m <= 0.0 {
-            return Err((clearance, t_mid, q));
+            return Err(Hit::Environment(clearance, t_mid, q));
+        }
+        let own = self.shapes.self_clearance(self.robot, &q);
+        if let Some(s) = own
+            && s.distance_m <= 0.0
+        {
+            return Err(Hit::SelfPair(s, t_mid, q));
         }
         let mid = Pose {
             q,
             t_s: t_mid,
             clearance,
+            self_m: own.map_or(PREDICTION_M, |s| s.distance_m),
         };
         self.certify(a, &mid, depth - 1, scratch)?;
         self.certify(&mid, b, depth - 1, scratch)
@@ -810,13 +947,20 @@ mod tests {
                 .sum();
             for link in &r.links {
                 for shape in &link.shapes {
-                    let (p, radius) = match shape {
-                        super::super::Shape::Capsule { b, radius_m, .. } => (b, radius_m),
-                        super::super::Shape::Sphere { center, radius_m } => (center, radius_m),
+                    // The shape's far points: out along the radius in every axis direction,
+                    // or a convex piece's vertices.
+                    let far: Vec<Point3<f64>> = match shape {
+                        super::super::Shape::Capsule { b: p, radius_m, .. }
+                        | super::super::Shape::Sphere {
+                            center: p,
+                            radius_m,
+                        } => [Vector3::x(), Vector3::y(), Vector3::z()]
+                            .iter()
+                            .map(|d| p + d * *radius_m)
+                            .collect(),
+                        super::super::Shape::Convex { piece, .. } => piece.points.clone(),
                     };
-                    // The shape's far point, out along the radius in every axis direction.
-                    for d in [Vector3::x(), Vector3::y(), Vector3::z()] {
-                        let local = p + d * *radius;
+                    for local in far {
                         let moved =
                             (frames_b[link.frame] * local - frames_a[link.frame] * local).norm();
                         assert!(moved <= bound + 1e-12, "{}: {moved} > {bound}", link.name);
@@ -854,6 +998,7 @@ mod tests {
             q,
             t_s,
             clearance: shapes.clearances(&r, &q, &s, t_s, scratch),
+            self_m: PREDICTION_M,
         };
         let a = pose(a_q, 0.0, &mut scratch);
         let b = pose(b_q, 1.0, &mut scratch);
@@ -868,7 +1013,7 @@ mod tests {
         };
         let hit = sweep.certify(&a, &b, SWEEP_DEPTH, &mut scratch);
         assert!(
-            matches!(hit, Err((c, _, _)) if c.distance_m <= 0.0),
+            matches!(hit, Err(Hit::Environment(c, _, _)) if c.distance_m <= 0.0),
             "{hit:?}"
         );
         // Without the sphere the same sweep is certified.

@@ -1,15 +1,17 @@
-//! Whole-arm collision (parry3d): every link's collision shapes (capsules and spheres, see
-//! [`super::Shape`]) against every sphere obstacle at a given time, and against the floor
-//! (z = 0; the base link, which stands on it, is exempt).
+//! Whole-arm collision (parry3d): every link's collision shapes (capsules, spheres and convex
+//! mesh pieces, see [`super::Shape`]) against every obstacle at a given time, against the floor
+//! (z = 0; links rigid with the base, which stands on it, are exempt), and against each other
+//! for the link pairs of the self-collision matrix ([`super::self_collision`]).
 //!
 //! Distances are signed (negative: penetration depth) and come from parry's `contact` query
-//! with a prediction distance large enough to cover the workspace, so they are exact for these
-//! primitives; the floor clearance is the height of a shape's lowest point (exact, and simpler
-//! than a half-space query). The shapes are built once per robot ([`ArmShapes::new`]) and only posed per query.
+//! (GJK/EPA for the convex pieces) with a prediction distance large enough to cover the
+//! workspace, so they are exact for these shapes; the floor clearance is the height of a
+//! shape's lowest point (exact, and simpler than a half-space query). The shapes are built once
+//! per robot, when it loads ([`ArmShapes::build`]), and only posed per query.
 
 use nalgebra::{Isometry3, Point3};
 use parry3d_f64::query;
-use parry3d_f64::shape::{Ball, Capsule, SharedShape};
+use parry3d_f64::shape::{Ball, Capsule, ConvexPolyhedron, SharedShape};
 
 use super::{DOF, Robot, Shape};
 use crate::geometry::Scene;
@@ -29,24 +31,62 @@ pub struct ArmClearance {
     pub nearest: Nearest,
 }
 
-/// The arm's collision shapes, built once.
+/// The smallest distance between two links checked for self-collision (m, negative inside).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SelfClearance {
+    pub distance_m: f64,
+    pub link_a: usize,
+    pub link_b: usize,
+}
+
+/// One posable shape: its link, the link's frame, the parry shape and its pose in the frame.
 #[derive(Debug, Clone)]
+struct Posable {
+    link: usize,
+    frame: usize,
+    shape: SharedShape,
+    local: Isometry3<f64>,
+    primitive: Shape,
+}
+
+/// The arm's collision shapes, built once per robot.
+#[derive(Debug, Clone, Default)]
 pub struct ArmShapes {
-    /// (link index, frame index, shape, pose of the shape in the link frame, the primitive).
-    shapes: Vec<(usize, usize, SharedShape, Isometry3<f64>, Shape)>,
-    /// Links exempt from the floor check (the root link).
-    floor_exempt: usize,
+    shapes: Vec<Posable>,
+    /// For each link, the range of its shapes in `shapes`.
+    by_link: Vec<std::ops::Range<usize>>,
+    /// Frames at or below this index stand with the base: exempt from the floor check.
+    base_rigid_frame: usize,
+}
+
+impl PartialEq for ArmShapes {
+    fn eq(&self, other: &Self) -> bool {
+        self.by_link == other.by_link
+            && self.base_rigid_frame == other.base_rigid_frame
+            && self.shapes.len() == other.shapes.len()
+            && self.shapes.iter().zip(&other.shapes).all(|(a, b)| {
+                a.link == b.link && a.frame == b.frame && a.primitive == b.primitive
+            })
+    }
 }
 
 /// Reach of the signed-distance queries (m): beyond it, a distance is reported as this.
-const PREDICTION_M: f64 = 1e3;
+pub const PREDICTION_M: f64 = 1e3;
 
 impl ArmShapes {
+    /// The robot's shapes, as built when it loaded (a cheap clone: the shapes are shared).
     pub fn new(robot: &Robot) -> Self {
+        (*robot.collision).clone()
+    }
+
+    /// Builds the posable shapes of `robot`'s links.
+    pub fn build(robot: &Robot) -> Self {
         let mut shapes = Vec::new();
+        let mut by_link = Vec::new();
         for (l, link) in robot.links.iter().enumerate() {
+            let first = shapes.len();
             for s in &link.shapes {
-                let (shape, pose) = match s {
+                let (shape, local) = match s {
                     Shape::Capsule { a, b, radius_m } => (
                         SharedShape::new(Capsule::new(*a, *b, *radius_m)),
                         Isometry3::identity(),
@@ -55,13 +95,39 @@ impl ArmShapes {
                         SharedShape::new(Ball::new(*radius_m)),
                         Isometry3::translation(center.x, center.y, center.z),
                     ),
+                    Shape::Convex { piece, .. } => {
+                        // Built from a hull at load: `from_convex_mesh` only fails on
+                        // degenerate input, where the hull is recomputed (and a flat piece,
+                        // refused by the mesh module, cannot occur).
+                        let convex = ConvexPolyhedron::from_convex_mesh(
+                            piece.points.clone(),
+                            &piece.triangles,
+                        )
+                        .or_else(|| ConvexPolyhedron::from_convex_hull(&piece.points));
+                        match convex {
+                            Some(c) => (SharedShape::new(c), Isometry3::identity()),
+                            None => {
+                                // Degenerate beyond repair: its bounding capsule (contains it).
+                                let (a, b, r) = s.bounding_capsule();
+                                (SharedShape::new(Capsule::new(a, b, r)), Isometry3::identity())
+                            }
+                        }
+                    }
                 };
-                shapes.push((l, link.frame, shape, pose, s.clone()));
+                shapes.push(Posable {
+                    link: l,
+                    frame: link.frame,
+                    shape,
+                    local,
+                    primitive: s.clone(),
+                });
             }
+            by_link.push(first..shapes.len());
         }
         Self {
             shapes,
-            floor_exempt: 0,
+            by_link,
+            base_rigid_frame: robot.base_rigid_frame(),
         }
     }
 
@@ -98,26 +164,26 @@ impl ArmShapes {
                 nearest: Nearest::Floor,
             };
         }
-        for (l, frame, shape, local, primitive) in &self.shapes {
-            let pose = frames[*frame] * local;
-            let entry = &mut per_link[*l];
+        for s in &self.shapes {
+            let pose = frames[s.frame] * s.local;
+            let entry = &mut per_link[s.link];
             for (j, o) in scene.obstacles.iter().enumerate() {
                 let c = o.center_at(t_s);
                 let at = Isometry3::translation(c.x, c.y, c.z);
                 let d = if o.axis_m == nalgebra::Vector3::zeros() {
-                    signed(&pose, shape.as_ref(), &at, &Ball::new(o.radius_m))
+                    signed(&pose, s.shape.as_ref(), &at, &Ball::new(o.radius_m))
                 } else {
                     let capsule =
                         Capsule::new(Point3::origin(), Point3::from(o.axis_m), o.radius_m);
-                    signed(&pose, shape.as_ref(), &at, &capsule)
+                    signed(&pose, s.shape.as_ref(), &at, &capsule)
                 };
                 if d < entry.distance_m {
                     entry.distance_m = d;
                     entry.nearest = Nearest::Obstacle(j);
                 }
             }
-            if *l != self.floor_exempt {
-                let d = floor_clearance(&frames[*frame], primitive);
+            if s.frame > self.base_rigid_frame {
+                let d = s.primitive.lowest_z(&frames[s.frame]);
                 if d < entry.distance_m {
                     entry.distance_m = d;
                     entry.nearest = Nearest::Floor;
@@ -134,13 +200,41 @@ impl ArmShapes {
                 nearest: Nearest::Floor,
             })
     }
-}
 
-/// Height of the lowest point of `shape` (posed by its link frame `frame`) above z = 0.
-fn floor_clearance(frame: &Isometry3<f64>, shape: &Shape) -> f64 {
-    match shape {
-        Shape::Capsule { a, b, radius_m } => (frame * a).z.min((frame * b).z) - radius_m,
-        Shape::Sphere { center, radius_m } => (frame * center).z - radius_m,
+    /// The smallest distance between the link pairs `robot.self_collision` checks, at joint
+    /// positions `q` (`None` when no pair is checked). Allocation-free.
+    pub fn self_clearance(&self, robot: &Robot, q: &[f64; DOF]) -> Option<SelfClearance> {
+        let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
+        let n = robot.frame_count().min(frames.len());
+        robot.frames(q, &mut frames[..n]);
+        let mut best: Option<SelfClearance> = None;
+        for &(la, lb) in &robot.self_collision.checked {
+            let d = self.pair_distance(&frames[..n], la, lb);
+            if best.is_none_or(|b| d < b.distance_m) {
+                best = Some(SelfClearance {
+                    distance_m: d,
+                    link_a: la,
+                    link_b: lb,
+                });
+            }
+        }
+        best
+    }
+
+    /// The signed distance between links `la` and `lb` posed by `frames`.
+    pub fn pair_distance(&self, frames: &[Isometry3<f64>], la: usize, lb: usize) -> f64 {
+        let (Some(ra), Some(rb)) = (self.by_link.get(la), self.by_link.get(lb)) else {
+            return PREDICTION_M;
+        };
+        let mut best = PREDICTION_M;
+        for a in &self.shapes[ra.clone()] {
+            let pa = frames[a.frame] * a.local;
+            for b in &self.shapes[rb.clone()] {
+                let pb = frames[b.frame] * b.local;
+                best = best.min(signed(&pa, a.shape.as_ref(), &pb, b.shape.as_ref()));
+            }
+        }
+        best
     }
 }
 
@@ -154,7 +248,7 @@ fn signed(
     match query::contact(a, sa, b, sb, PREDICTION_M) {
         Ok(Some(c)) => c.dist,
         Ok(None) => PREDICTION_M,
-        // Unsupported pairs do not occur for capsules, balls and half-spaces; be safe.
+        // Unsupported pairs do not occur for these convex shapes; be safe.
         Err(_) => f64::NEG_INFINITY,
     }
 }

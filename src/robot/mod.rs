@@ -1,17 +1,13 @@
-//! The arm: a serial 6-DOF robot loaded from URDF (urdf-rs), compiled into a chain of fixed
-//! transforms and joint rotations for allocation-free forward kinematics and Jacobians, with
-//! the joint limits, the tool (TCP) and the collision shapes of every link.
-//!
-//! Loading validates once and says why a file is not supported: xacro (expand it first),
-//! mimic joints, prismatic / planar / floating joints, branching trees, and anything but six
-//! movable joints. Continuous joints are revolute joints without position limits.
+//! The arm: a serial 6-DOF robot loaded from URDF ([`urdf`]: urdf-rs, meshes by
+//! [`mesh`]), compiled into a chain of fixed transforms and joint rotations for allocation-free
+//! forward kinematics and Jacobians, with the joint limits, the tool (TCP), the collision
+//! shapes of every link (capsules, spheres and convex mesh pieces) and the self-collision
+//! matrix ([`self_collision`]).
 //!
 //! Frames: the base frame is the URDF root link's; link `L`'s frame is the frame of the joint
-//! whose child it is (URDF convention). The TCP is the frame of the tool link (the chain's tip
-//! unless the side file names another link of the chain). Units: metres, radians (URDF's).
-//!
-//! A side file next to the URDF (same stem, `.toml`) may give what URDF cannot carry:
-//! `[acceleration_limits]` per joint (rad/s²) and `[tool]` with `link` and `radius` (m).
+//! whose child it is (URDF convention); a fixed side link has the frame of the chain link it
+//! hangs from, its shapes posed into it. The TCP is the frame of the tool link. Units: metres,
+//! radians (URDF's).
 //!
 //! `k` (urdf-rs + k, as the rest of the ecosystem) is used to cross-check the compiled chain in
 //! the tests; armplan's own chain is what the planners call (k mutates through locks and
@@ -20,12 +16,19 @@
 pub mod arm;
 pub mod collision;
 pub mod ik;
+pub mod mesh;
+pub mod self_collision;
 pub mod timing;
 pub mod trajectory;
+pub mod urdf;
 
 use std::path::Path;
+use std::sync::Arc;
 
-use nalgebra::{Isometry3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix6, Point3, Unit, UnitQuaternion, Vector3};
+
+pub use mesh::ConvexPiece;
+pub use urdf::LoadOptions;
 
 /// Number of movable joints armplan plans for.
 pub const DOF: usize = 6;
@@ -53,6 +56,14 @@ pub enum RobotError {
         field: String,
         reason: String,
     },
+    /// Collision geometry that cannot be loaded (never skipped silently).
+    #[error("{file}: link `{link}`: {}{reason}", mesh.as_ref().map(|m| format!("collision mesh `{m}`: ")).unwrap_or_default())]
+    Geometry {
+        file: String,
+        link: String,
+        mesh: Option<String>,
+        reason: String,
+    },
 }
 
 /// One movable joint of the chain.
@@ -62,7 +73,8 @@ pub struct JointInfo {
     pub lower_rad: f64,
     pub upper_rad: f64,
     pub velocity_rad_s: f64,
-    /// From the side file; `None` when not given.
+    /// From the side file; `None` when not given ([`Robot::acceleration_limit`] has the
+    /// default).
     pub acceleration_rad_s2: Option<f64>,
 }
 
@@ -77,7 +89,8 @@ impl JointInfo {
 }
 
 /// A collision primitive in its link's frame (URDF cylinders are treated as capsules: the
-/// segment between the end-cap centres, swept by the radius).
+/// segment between the end-cap centres, swept by the radius; boxes and meshes are convex
+/// pieces).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Shape {
     Capsule {
@@ -89,6 +102,83 @@ pub enum Shape {
         center: Point3<f64>,
         radius_m: f64,
     },
+    /// A convex piece of a box or mesh (its hull, or a piece of its decomposition); `source`
+    /// is the mesh URI.
+    Convex {
+        piece: Arc<ConvexPiece>,
+        source: Arc<str>,
+    },
+}
+
+impl Shape {
+    /// The largest distance from `origin` (link frame) of any point of the shape (m).
+    pub fn extent_from(&self, origin: &Point3<f64>) -> f64 {
+        match self {
+            Shape::Capsule { a, b, radius_m } => (a - origin).norm().max((b - origin).norm()) + radius_m,
+            Shape::Sphere { center, radius_m } => (center - origin).norm() + radius_m,
+            Shape::Convex { piece, .. } => piece.extent_from(origin),
+        }
+    }
+
+    /// Height above z = 0 of the shape's lowest point, posed by its link frame `frame` (exact
+    /// for every kind: a convex piece's lowest point is a vertex).
+    pub fn lowest_z(&self, frame: &Isometry3<f64>) -> f64 {
+        match self {
+            Shape::Capsule { a, b, radius_m } => (frame * a).z.min((frame * b).z) - radius_m,
+            Shape::Sphere { center, radius_m } => (frame * center).z - radius_m,
+            Shape::Convex { piece, .. } => piece
+                .points
+                .iter()
+                .map(|p| (frame * p).z)
+                .fold(f64::INFINITY, f64::min),
+        }
+    }
+
+    /// A capsule (segment `a`–`b`, radius) that contains the shape, in the link frame: the
+    /// shape itself for capsules and spheres; for a convex piece, the segment along the
+    /// longest side of its bounding box through its middle, with the largest vertex distance
+    /// from that segment as radius.
+    pub fn bounding_capsule(&self) -> (Point3<f64>, Point3<f64>, f64) {
+        match self {
+            Shape::Capsule { a, b, radius_m } => (*a, *b, *radius_m),
+            Shape::Sphere { center, radius_m } => (*center, *center, *radius_m),
+            Shape::Convex { piece, .. } => {
+                let (lo, hi) = piece.points.iter().fold(
+                    (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)),
+                    |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+                );
+                let mid = (lo + hi) / 2.0;
+                let size = hi - lo;
+                let axis = size.imax();
+                let mut a = mid;
+                let mut b = mid;
+                a[axis] = lo[axis];
+                b[axis] = hi[axis];
+                let (a, b) = (Point3::from(a), Point3::from(b));
+                let r = piece
+                    .points
+                    .iter()
+                    .map(|p| crate::geometry::point_segment_distance(p, &a, &b))
+                    .fold(0.0, f64::max);
+                (a, b, r)
+            }
+        }
+    }
+
+    /// A typical thickness (m): the radius of a capsule or sphere, the smallest half-side of a
+    /// convex piece's bounding box (for the re-plan's keep-out size, a heuristic).
+    pub fn thickness_m(&self) -> f64 {
+        match self {
+            Shape::Capsule { radius_m, .. } | Shape::Sphere { radius_m, .. } => *radius_m,
+            Shape::Convex { piece, .. } => {
+                let (lo, hi) = piece.points.iter().fold(
+                    (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)),
+                    |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+                );
+                (hi - lo).min() / 2.0
+            }
+        }
+    }
 }
 
 /// A link: its name, the chain segment whose frame it has, and its collision shapes.
@@ -98,6 +188,8 @@ pub struct LinkInfo {
     /// Index into the chain's segments of the frame this link has (0: the base frame).
     pub frame: usize,
     pub shapes: Vec<Shape>,
+    /// For a fixed side link (off the chain): the chain link it hangs from.
+    pub attached_to: Option<String>,
 }
 
 /// One step of the chain: a fixed transform, then a rotation about `axis` by joint `joint`
@@ -116,6 +208,7 @@ pub type ChainStep = (Isometry3<f64>, Option<(Vector3<f64>, usize)>);
 pub struct Robot {
     pub name: String,
     pub joints: Vec<JointInfo>,
+    /// The chain's links in chain order, then the fixed side links.
     pub links: Vec<LinkInfo>,
     /// Index into `links` of the TCP link.
     pub tcp_link: usize,
@@ -124,6 +217,11 @@ pub struct Robot {
     /// The whole-arm clearance every trajectory point must keep from every obstacle (m; side
     /// file `[collision] safety_margin`, default 0). Scenarios and requests may override it.
     pub safety_margin_m: f64,
+    /// The clearance two links checked for self-collision must keep (m; side file
+    /// `[collision] self_margin`, default 0: contact-free).
+    pub self_margin_m: f64,
+    /// The reference configuration (side file `home_rad`, default all zeros).
+    pub home_rad: [f64; DOF],
     /// For each joint, an upper bound on the distance from its axis to any point of the
     /// collision shapes it moves (m; [`Robot::sweep_radii`]).
     pub sweep_radius_m: [f64; DOF],
@@ -131,6 +229,13 @@ pub struct Robot {
     /// the joint limits (m), sampled at load: how far the wrist centre can get from the
     /// shoulder ([`arm::reach`]).
     pub wrist_reach_m: f64,
+    /// What loading accepted but could not check or had to assume (geometry not loaded with
+    /// `--allow-missing-geometry`, default limits): shown with the robot and every plan.
+    pub warnings: Vec<String>,
+    /// Which link pairs are checked for self-collision.
+    pub self_collision: self_collision::Matrix,
+    /// The collision shapes ready to pose (built once at load).
+    pub collision: Arc<collision::ArmShapes>,
     /// Frames 1..: one per segment (frame 0 is the base).
     segments: Vec<Segment>,
     /// The segment whose frame is the TCP.
@@ -157,12 +262,7 @@ fn sweep_radii(segments: &[Segment], links: &[LinkInfo]) -> [f64; DOF] {
             let extent = link
                 .shapes
                 .iter()
-                .map(|shape| match shape {
-                    Shape::Capsule { a, b, radius_m } => {
-                        a.coords.norm().max(b.coords.norm()) + radius_m
-                    }
-                    Shape::Sphere { center, radius_m } => center.coords.norm() + radius_m,
-                })
+                .map(|shape| shape.extent_from(&Point3::origin()))
                 .fold(0.0, f64::max);
             out[j] = f64::max(out[j], offsets + extent);
         }
@@ -184,283 +284,99 @@ pub const HOME_RAD: [f64; DOF] = [
 /// The bundled robot's URDF and side file, embedded.
 pub const BUNDLED_URDF: &str = include_str!("../../robots/melfa-rv4fl.urdf");
 pub const BUNDLED_SIDE: &str = include_str!("../../robots/melfa-rv4fl.toml");
-
-#[derive(Debug, Default, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SideFile {
-    #[serde(default)]
-    acceleration_limits: std::collections::BTreeMap<String, f64>,
-    #[serde(default)]
-    tool: Option<SideTool>,
-    #[serde(default)]
-    collision: Option<SideCollision>,
-}
-
-#[derive(Debug, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SideCollision {
-    /// m; see [`Robot::safety_margin_m`].
-    safety_margin: Option<f64>,
-}
-
-#[derive(Debug, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SideTool {
-    link: Option<String>,
-    radius: Option<f64>,
-}
+pub const BUNDLED_SRDF: &str = include_str!("../../robots/melfa-rv4fl.srdf");
 
 impl Robot {
-    /// The bundled RV-4FL stand-in.
+    /// The bundled RV-4FL stand-in (built once per process, then cloned).
     pub fn bundled() -> Result<Robot, RobotError> {
-        Robot::from_urdf_str("bundled:melfa-rv4fl", BUNDLED_URDF, Some(BUNDLED_SIDE))
-    }
-
-    /// Loads `path` and, if present, its side file (same stem, `.toml`).
-    pub fn load(path: &Path) -> Result<Robot, RobotError> {
-        let file = path.display().to_string();
-        if path.extension().is_some_and(|e| e == "xacro") {
-            return Err(RobotError::Unsupported {
-                file,
-                reason: "xacro files must be expanded first (`xacro file.urdf.xacro > file.urdf`)"
-                    .into(),
-            });
-        }
-        let text = std::fs::read_to_string(path).map_err(|source| RobotError::Read {
-            file: file.clone(),
-            source,
-        })?;
-        let side_path = path.with_extension("toml");
-        let side = match std::fs::read_to_string(&side_path) {
-            Ok(s) => Some(s),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-            Err(source) => {
-                return Err(RobotError::Read {
-                    file: side_path.display().to_string(),
-                    source,
-                });
-            }
-        };
-        Robot::from_urdf_str(&file, &text, side.as_deref())
-    }
-
-    /// Parses and validates URDF text (`file` names it in errors) with an optional side file.
-    pub fn from_urdf_str(file: &str, urdf: &str, side: Option<&str>) -> Result<Robot, RobotError> {
-        let unsupported = |reason: String| RobotError::Unsupported {
-            file: file.to_owned(),
-            reason,
-        };
-        if urdf.contains("xmlns:xacro") || urdf.contains("<xacro:") {
-            return Err(unsupported(
-                "xacro macros must be expanded first (`xacro file.urdf.xacro > file.urdf`)".into(),
-            ));
-        }
-        let robot = urdf_rs::read_from_string(urdf).map_err(|e| RobotError::Parse {
-            file: file.to_owned(),
-            message: e.to_string(),
-        })?;
-        let side: SideFile = match side {
-            Some(text) => toml::from_str(text).map_err(|e| RobotError::Invalid {
-                file: format!("{file} (side file)"),
-                field: "side file".into(),
-                reason: e.message().to_owned(),
-            })?,
-            None => SideFile::default(),
-        };
-
-        // The chain: from the root link, follow the single child joint of each link.
-        let children = |link: &str| -> Vec<&urdf_rs::Joint> {
-            robot
-                .joints
-                .iter()
-                .filter(|j| j.parent.link == link)
-                .collect()
-        };
-        let roots: Vec<&urdf_rs::Link> = robot
-            .links
-            .iter()
-            .filter(|l| !robot.joints.iter().any(|j| j.child.link == l.name))
-            .collect();
-        let [root] = roots.as_slice() else {
-            return Err(unsupported(format!(
-                "expected one root link, found {}",
-                roots.len()
-            )));
-        };
-        let mut segments = Vec::new();
-        let mut joints = Vec::new();
-        let mut chain_links = vec![(root.name.clone(), 0usize)];
-        let mut link = root.name.clone();
-        loop {
-            let next = children(&link);
-            let joint = match next.as_slice() {
-                [] => break,
-                [j] => *j,
-                _ => {
-                    return Err(unsupported(format!(
-                        "the kinematic tree branches at link `{link}` (joints {}); only serial chains are supported",
-                        next.iter()
-                            .map(|j| j.name.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    )));
-                }
-            };
-            if joint.mimic.is_some() {
-                return Err(unsupported(format!(
-                    "joint `{}` is a mimic joint",
-                    joint.name
-                )));
-            }
-            let origin = pose(&joint.origin);
-            let axis = match &joint.joint_type {
-                urdf_rs::JointType::Fixed => None,
-                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
-                    let a = Vector3::from(joint.axis.xyz.0);
-                    let Some(axis) = Unit::try_new(a, 1e-12) else {
-                        return Err(RobotError::Invalid {
-                            file: file.to_owned(),
-                            field: format!("joint {}.axis", joint.name),
-                            reason: "must not be the zero vector".into(),
-                        });
-                    };
-                    let continuous = matches!(joint.joint_type, urdf_rs::JointType::Continuous);
-                    let (lower, upper) = if continuous {
-                        (f64::NEG_INFINITY, f64::INFINITY)
-                    } else {
-                        (joint.limit.lower, joint.limit.upper)
-                    };
-                    let ordered = lower.is_finite() && upper.is_finite() && lower <= upper;
-                    if !(continuous || ordered) {
-                        return Err(RobotError::Invalid {
-                            file: file.to_owned(),
-                            field: format!("joint {}.limit", joint.name),
-                            reason: format!("needs finite lower <= upper, got {lower} .. {upper}"),
-                        });
-                    }
-                    if !(joint.limit.velocity.is_finite() && joint.limit.velocity > 0.0) {
-                        return Err(RobotError::Invalid {
-                            file: file.to_owned(),
-                            field: format!("joint {}.limit.velocity", joint.name),
-                            reason: format!("must be > 0, got {}", joint.limit.velocity),
-                        });
-                    }
-                    let acceleration = side.acceleration_limits.get(&joint.name).copied();
-                    if let Some(a) = acceleration
-                        && !(a.is_finite() && a > 0.0)
-                    {
-                        return Err(RobotError::Invalid {
-                            file: format!("{file} (side file)"),
-                            field: format!("acceleration_limits.{}", joint.name),
-                            reason: format!("must be > 0, got {a}"),
-                        });
-                    }
-                    joints.push(JointInfo {
-                        name: joint.name.clone(),
-                        lower_rad: lower,
-                        upper_rad: upper,
-                        velocity_rad_s: joint.limit.velocity,
-                        acceleration_rad_s2: acceleration,
-                    });
-                    Some((axis, joints.len() - 1))
-                }
-                other => {
-                    return Err(unsupported(format!(
-                        "joint `{}` is {}; only revolute, continuous and fixed joints are supported",
-                        joint.name,
-                        format!("{other:?}").to_lowercase()
-                    )));
-                }
-            };
-            segments.push(Segment { origin, axis });
-            link = joint.child.link.clone();
-            chain_links.push((link.clone(), segments.len()));
-        }
-        if segments.len() >= MAX_FRAMES {
-            return Err(unsupported(format!(
-                "the chain has {} links; at most {} are supported",
-                segments.len() + 1,
-                MAX_FRAMES - 1
-            )));
-        }
-        if joints.len() != DOF {
-            return Err(unsupported(format!(
-                "the chain has {} movable joints; armplan plans for {DOF}",
-                joints.len()
-            )));
-        }
-        for name in side.acceleration_limits.keys() {
-            if !joints.iter().any(|j| &j.name == name) {
-                return Err(RobotError::Invalid {
-                    file: format!("{file} (side file)"),
-                    field: format!("acceleration_limits.{name}"),
-                    reason: "no movable joint has that name".into(),
-                });
-            }
-        }
-
-        let links = chain_links
-            .iter()
-            .map(|(name, frame)| {
-                let shapes = robot
-                    .links
-                    .iter()
-                    .find(|l| &l.name == name)
-                    .map(|l| l.collision.iter().filter_map(shape).collect())
-                    .unwrap_or_default();
-                LinkInfo {
-                    name: name.clone(),
-                    frame: *frame,
-                    shapes,
-                }
+        static BUNDLED: std::sync::OnceLock<Result<Robot, String>> = std::sync::OnceLock::new();
+        BUNDLED
+            .get_or_init(|| {
+                urdf::from_str_embedded(
+                    "bundled:melfa-rv4fl",
+                    BUNDLED_URDF,
+                    Some(BUNDLED_SIDE),
+                    None,
+                    &LoadOptions::default(),
+                    Some(BUNDLED_SRDF),
+                )
+                .map_err(|e| e.to_string())
             })
-            .collect::<Vec<_>>();
-        let tool = side.tool.unwrap_or(SideTool {
-            link: None,
-            radius: None,
-        });
-        let tcp_link =
-            match &tool.link {
-                Some(name) => links.iter().position(|l| &l.name == name).ok_or_else(|| {
-                    RobotError::Invalid {
-                        file: format!("{file} (side file)"),
-                        field: "tool.link".into(),
-                        reason: format!("`{name}` is not a link of the chain"),
-                    }
-                })?,
-                None => links.len() - 1,
-            };
-        let tool_radius_m = tool.radius.unwrap_or(0.0);
-        if !(tool_radius_m.is_finite() && tool_radius_m >= 0.0) {
-            return Err(RobotError::Invalid {
-                file: format!("{file} (side file)"),
-                field: "tool.radius".into(),
-                reason: format!("must be 0 or more, got {tool_radius_m}"),
-            });
+            .clone()
+            .map_err(|reason| RobotError::Unsupported {
+                file: "bundled:melfa-rv4fl".into(),
+                reason,
+            })
+    }
+
+    /// Loads `path` and, if present, its side file (same stem, `.toml`), with the default
+    /// [`LoadOptions`] (`ROS_PACKAGE_PATH` and the URDF's directories for meshes).
+    pub fn load(path: &Path) -> Result<Robot, RobotError> {
+        urdf::load(path, &LoadOptions::with_package_paths(Vec::new()))
+    }
+
+    /// Loads `path` with `options` ([`urdf`]).
+    pub fn load_with(path: &Path, options: &LoadOptions) -> Result<Robot, RobotError> {
+        urdf::load(path, options)
+    }
+
+    /// Parses and validates URDF text (`file` names it in errors) with an optional side file;
+    /// mesh paths resolve as for a file in the current directory.
+    pub fn from_urdf_str(file: &str, urdf: &str, side: Option<&str>) -> Result<Robot, RobotError> {
+        urdf::from_str(file, urdf, side, None, &LoadOptions::default())
+    }
+
+    /// [`Robot::from_urdf_str`] whose side file's `[collision] srdf` is given as text (an
+    /// embedded description has no directory to read it from).
+    pub fn from_urdf_str_with_srdf(
+        file: &str,
+        urdf: &str,
+        side: Option<&str>,
+        srdf: &str,
+    ) -> Result<Robot, RobotError> {
+        urdf::from_str_embedded(file, urdf, side, None, &LoadOptions::default(), Some(srdf))
+    }
+
+    /// What loading derives from the chain and the shapes: the sweep radii, the wrist reach
+    /// and the posable collision shapes.
+    fn finish(&mut self) {
+        self.sweep_radius_m = sweep_radii(&self.segments, &self.links);
+        self.wrist_reach_m = self.sampled_wrist_reach_m();
+        self.collision = std::sync::Arc::new(collision::ArmShapes::build(self));
+    }
+
+    /// The home configuration within the limits: the IK seed for TCP starts and the pose whose
+    /// tool orientation is the default.
+    pub fn home(&self) -> [f64; DOF] {
+        self.clamp(&self.home_rad)
+    }
+
+    /// The largest frame index rigid with the base (no movable joint before it): links with
+    /// such frames stand with the base and are exempt from the floor check.
+    pub fn base_rigid_frame(&self) -> usize {
+        self.segments
+            .iter()
+            .position(|s| s.axis.is_some())
+            .unwrap_or(self.segments.len())
+    }
+
+    /// Number of movable joints before frame `frame`: links with equal counts are one rigid
+    /// body.
+    pub fn body_of_frame(&self, frame: usize) -> usize {
+        self.segments[..frame.min(self.segments.len())]
+            .iter()
+            .filter(|s| s.axis.is_some())
+            .count()
+    }
+
+    /// Joint `j`'s acceleration limit (rad/s²) and whether it is the default
+    /// ([`urdf::DEFAULT_ACCELERATION_PER_S`]).
+    pub fn acceleration_limit(&self, j: usize) -> (f64, bool) {
+        let joint = &self.joints[j];
+        match joint.acceleration_rad_s2 {
+            Some(a) => (a, false),
+            None => (joint.velocity_rad_s * urdf::DEFAULT_ACCELERATION_PER_S, true),
         }
-        let safety_margin_m = side.collision.and_then(|c| c.safety_margin).unwrap_or(0.0);
-        if !(safety_margin_m.is_finite() && safety_margin_m >= 0.0) {
-            return Err(RobotError::Invalid {
-                file: format!("{file} (side file)"),
-                field: "collision.safety_margin".into(),
-                reason: format!("must be 0 or more, got {safety_margin_m}"),
-            });
-        }
-        let sweep_radius_m = sweep_radii(&segments, &links);
-        let mut loaded = Robot {
-            name: robot.name.clone(),
-            tcp_frame: links[tcp_link].frame,
-            joints,
-            links,
-            tcp_link,
-            tool_radius_m,
-            safety_margin_m,
-            sweep_radius_m,
-            wrist_reach_m: 0.0,
-            segments,
-        };
-        loaded.wrist_reach_m = loaded.sampled_wrist_reach_m();
-        Ok(loaded)
     }
 
     /// The chain, segment by segment: the fixed transform from the previous frame, then the
@@ -597,44 +513,6 @@ impl Robot {
     }
 }
 
-fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
-    let [x, y, z] = p.xyz.0;
-    let [r, pi, ya] = p.rpy.0;
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(r, pi, ya),
-    )
-}
-
-fn shape(c: &urdf_rs::Collision) -> Option<Shape> {
-    let o = pose(&c.origin);
-    match c.geometry {
-        urdf_rs::Geometry::Cylinder { radius, length }
-        | urdf_rs::Geometry::Capsule { radius, length } => {
-            let half = Vector3::new(0.0, 0.0, length / 2.0);
-            Some(Shape::Capsule {
-                a: o * Point3::from(-half),
-                b: o * Point3::from(half),
-                radius_m: radius,
-            })
-        }
-        urdf_rs::Geometry::Sphere { radius } => Some(Shape::Sphere {
-            center: o * Point3::origin(),
-            radius_m: radius,
-        }),
-        // Boxes and meshes: bounded by a sphere around the box / ignored for meshes (no
-        // geometry without loading the mesh file).
-        urdf_rs::Geometry::Box { ref size } => {
-            let [x, y, z] = size.0;
-            Some(Shape::Sphere {
-                center: o * Point3::origin(),
-                radius_m: 0.5 * (x * x + y * y + z * z).sqrt(),
-            })
-        }
-        urdf_rs::Geometry::Mesh { .. } => None,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -733,8 +611,9 @@ mod tests {
             s += &format!("<link name=\"l{i}\"/>");
         }
         for i in 1..links {
+            let kind = if i + 6 >= links { "continuous" } else { "fixed" };
             s += &format!(
-                "<joint name=\"j{i}\" type=\"fixed\"><parent link=\"l{}\"/><child link=\"l{i}\"/></joint>",
+                "<joint name=\"j{i}\" type=\"{kind}\"><parent link=\"l{}\"/><child link=\"l{i}\"/><axis xyz=\"0 0 1\"/><limit velocity=\"1\" effort=\"0\"/></joint>",
                 i - 1
             );
         }
@@ -747,10 +626,10 @@ mod tests {
             (BUNDLED_URDF.replace("type=\"revolute\"", "type=\"prismatic\""), "prismatic"),
             (
                 BUNDLED_URDF.replace(
-                    "<robot name=\"melfa-rv4fl\">",
-                    "<robot name=\"x\" xmlns:xacro=\"http://www.ros.org/wiki/xacro\">",
+                    "</robot>",
+                    "<xacro:macro name=\"m\" params=\"\"/></robot>",
                 ),
-                "xacro",
+                "contains xacro elements",
             ),
             (
                 BUNDLED_URDF.replace(
@@ -762,14 +641,39 @@ mod tests {
             (
                 BUNDLED_URDF.replace(
                     "</robot>",
-                    "  <link name=\"extra\"/>\n  <joint name=\"side\" type=\"fixed\"><parent link=\"wrist\"/><child link=\"extra\"/></joint>\n</robot>",
+                    "  <link name=\"finger\"/>\n  <joint name=\"grip\" type=\"revolute\"><parent link=\"wrist\"/><child link=\"finger\"/><axis xyz=\"0 0 1\"/><limit lower=\"0\" upper=\"1\" velocity=\"1\" effort=\"0\"/></joint>\n</robot>",
                 ),
-                "branches at link `wrist`",
+                "joint `grip` (revolute) is movable but off the chain",
             ),
             ("<robot name=\"x\"><link name=\"a\"/></robot>".to_owned(), "0 movable joints"),
             (long_chain(40), "at most 31"),
             ("not xml at all".to_owned(), "not a valid URDF"),
         ];
+        // `xmlns:xacro` alone is an expanded file; a fixed side branch is not part of the chain,
+        // but its shapes move with its parent.
+        let expanded = BUNDLED_URDF.replace(
+            "<robot name=\"melfa-rv4fl\">",
+            "<robot name=\"x\" xmlns:xacro=\"http://www.ros.org/wiki/xacro\">",
+        );
+        assert!(Robot::from_urdf_str_with_srdf("t.urdf", &expanded, Some(BUNDLED_SIDE), BUNDLED_SRDF).is_ok());
+        let branched = BUNDLED_URDF.replace(
+            "</robot>",
+            "  <link name=\"camera\"><collision><origin xyz=\"0.1 0 0\"/><geometry><sphere radius=\"0.03\"/></geometry></collision></link>\n  <joint name=\"bracket\" type=\"fixed\"><origin xyz=\"0 0 0.05\"/><parent link=\"wrist\"/><child link=\"camera\"/></joint>\n</robot>",
+        );
+        let r = Robot::from_urdf_str_with_srdf("t.urdf", &branched, Some(BUNDLED_SIDE), BUNDLED_SRDF)
+            .expect("side branch");
+        assert_eq!(r.links[r.tcp_link].name, "tool");
+        let camera = r.links.iter().find(|l| l.name == "camera").expect("camera");
+        let wrist = r.links.iter().find(|l| l.name == "wrist").expect("wrist");
+        assert_eq!(camera.frame, wrist.frame);
+        assert_eq!(camera.attached_to.as_deref(), Some("wrist"));
+        assert_eq!(
+            camera.shapes,
+            vec![Shape::Sphere {
+                center: Point3::new(0.1, 0.0, 0.05),
+                radius_m: 0.03
+            }]
+        );
         for (text, needle) in cases {
             let e = Robot::from_urdf_str("t.urdf", &text, None).expect_err(needle);
             let msg = e.to_string();

@@ -160,10 +160,16 @@ fn arm_stage(
         }
         // At t = 0 the arm is at its start pose, which no TCP re-plan changes (its code says
         // START_IN_COLLISION).
-        Err(e @ ArmError::Collision { t_s, .. }) if t_s <= 0.0 => {
+        Err(e @ (ArmError::Collision { t_s, .. } | ArmError::SelfCollision { t_s, .. }))
+            if t_s <= 0.0 =>
+        {
             return Err(PlanError::Arm(Box::new(e)));
         }
-        Err(e @ (ArmError::Collision { .. } | ArmError::JointLimits { .. })) => e,
+        Err(
+            e @ (ArmError::Collision { .. }
+            | ArmError::SelfCollision { .. }
+            | ArmError::JointLimits { .. }),
+        ) => e,
         Err(e) => return Err(PlanError::Arm(Box::new(e))),
     };
     let failed = |replan: String| {
@@ -192,8 +198,13 @@ fn arm_stage(
         // A proximal link's hit becomes a keep-out sphere for the TCP (the distal links are
         // covered exactly by the capsules of `with_distal_links`). One that would swallow the
         // start or the goal is shrunk to leave them out.
-        if let Some(e @ ArmError::Collision { link_index, .. }) = hit.take()
-            && !arm::is_distal(robot, link_index)
+        let needs_keep_out = |e: &ArmError| match e {
+            ArmError::Collision { link_index, .. } => !arm::is_distal(robot, *link_index),
+            ArmError::SelfCollision { .. } => true,
+            _ => false,
+        };
+        if let Some(e) = hit.take()
+            && needs_keep_out(&e)
             && let Some(mut k) =
                 arm::keep_out(robot, scene, &e, &scenario.problem.start, &scenario.arm)
         {
@@ -232,7 +243,7 @@ fn arm_stage(
                 changed = true;
                 last = format!("joint limits exceeded {k:.2}×");
             }
-            Err(e @ ArmError::Collision { .. }) => {
+            Err(e @ (ArmError::Collision { .. } | ArmError::SelfCollision { .. })) => {
                 last = e.to_string();
                 hit = Some(e);
             }

@@ -292,6 +292,14 @@ pub enum ShapeBody {
         center_mm: [f64; 3],
         radius_mm: f64,
     },
+    /// A convex piece of a mesh or box (the mesh's hull, or a piece of its decomposition): the
+    /// geometry the checks use, to draw as triangles.
+    Convex {
+        vertices_mm: Vec<[f64; 3]>,
+        triangles: Vec<[u32; 3]>,
+        /// The collision element's mesh URI (`box` for a box).
+        source: String,
+    },
 }
 
 /// `GET /v1/scenarios`.
@@ -716,6 +724,11 @@ impl RobotBody {
                             crate::robot::Shape::Sphere { center, radius_m } => ShapeBody::Sphere {
                                 center_mm: mm(center),
                                 radius_mm: radius_m * 1e3,
+                            },
+                            crate::robot::Shape::Convex { piece, source } => ShapeBody::Convex {
+                                vertices_mm: piece.points.iter().map(mm).collect(),
+                                triangles: piece.triangles.clone(),
+                                source: source.to_string(),
                             },
                         })
                         .collect(),

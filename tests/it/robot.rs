@@ -353,10 +353,16 @@ fn a_dynamic_plan_too_fast_for_the_joints_is_slowed_down_and_redone() {
     use armplan::scenario::{Scenario, runner};
 
     // The bundled arm with joints that accelerate at 0.05 rad/s² only.
-    let side = "[acceleration_limits]\nJ1 = 0.05\nJ2 = 0.05\nJ3 = 0.05\nJ4 = 0.05\nJ5 = 0.05\nJ6 = 0.05\n\
-                [tool]\nlink = \"tool\"\nradius = 0.02\n[collision]\nsafety_margin = 0.002\n";
-    let slow =
-        Robot::from_urdf_str("slow", armplan::robot::BUNDLED_URDF, Some(side)).expect("loads");
+    let side = "home_rad = [0.0, 0.0, 1.5707963267948966, 0.0, 1.5707963267948966, 0.0]\n\
+                [acceleration_limits]\nJ1 = 0.05\nJ2 = 0.05\nJ3 = 0.05\nJ4 = 0.05\nJ5 = 0.05\nJ6 = 0.05\n\
+                [tool]\nlink = \"tool\"\nradius = 0.02\n[collision]\nsafety_margin = 0.002\nsrdf = \"melfa-rv4fl.srdf\"\n";
+    let slow = Robot::from_urdf_str_with_srdf(
+        "slow",
+        armplan::robot::BUNDLED_URDF,
+        Some(side),
+        armplan::robot::BUNDLED_SRDF,
+    )
+    .expect("loads");
     let mut s = match Scenario::bundled("arm-forearm") {
         Some(Ok(s)) => s,
         other => panic!("{other:?}"),
