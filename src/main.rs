@@ -49,6 +49,17 @@ enum Command {
         /// clearance.svg, energy.svg (Fig. 8), path.svg (three projections).
         #[arg(long, value_name = "DIR")]
         plot: Option<PathBuf>,
+        #[command(flatten)]
+        robots: RobotArgs,
+    },
+    /// Load a robot file (URDF and its side file) and describe it: chain, joints and limits,
+    /// collision geometry per link, self-collision matrix, warnings. Exit 2 if it cannot be
+    /// loaded, with the reason.
+    Robot {
+        /// The URDF.
+        path: PathBuf,
+        #[command(flatten)]
+        robots: RobotArgs,
     },
     /// List the bundled scenarios.
     Scenarios,
@@ -64,11 +75,42 @@ enum Command {
         /// Seed for planners that sample.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        #[command(flatten)]
+        robots: RobotArgs,
     },
+}
+
+/// How robot files (`--robot`, a scenario's `robot = "path"`) are loaded.
+#[derive(clap::Args, Clone, Default)]
+struct RobotArgs {
+    /// Where `package://NAME/...` mesh URIs are looked up (DIR/NAME/..., repeatable; then
+    /// ROS_PACKAGE_PATH, then the URDF's directory and its parents).
+    #[arg(long = "package-path", value_name = "DIR")]
+    package_path: Vec<PathBuf>,
+    /// Load a robot whose collision geometry cannot all be loaded, with a warning (shown in
+    /// GET /v1/robots/{id} and every plan) instead of refusing it. That geometry is NOT checked.
+    #[arg(long)]
+    allow_missing_geometry: bool,
+    /// An SRDF whose `disable_collisions` is the allowed self-collision matrix (default: the
+    /// side file's `[collision] srdf`, else computed by sampling).
+    #[arg(long, value_name = "PATH")]
+    srdf: Option<PathBuf>,
+}
+
+impl RobotArgs {
+    fn options(&self) -> armplan::robot::LoadOptions {
+        armplan::robot::LoadOptions {
+            allow_missing_geometry: self.allow_missing_geometry,
+            srdf: self.srdf.clone(),
+            ..armplan::robot::LoadOptions::with_package_paths(self.package_path.clone())
+        }
+    }
 }
 
 #[derive(clap::Args)]
 struct ServeArgs {
+    #[command(flatten)]
+    robots: RobotArgs,
     /// Address to listen on (port 0: any free port).
     #[arg(long, default_value = "127.0.0.1:8080")]
     addr: std::net::SocketAddr,
@@ -100,6 +142,8 @@ struct ServeArgs {
 
 #[derive(clap::Args)]
 struct BenchArgs {
+    #[command(flatten)]
+    robots: RobotArgs,
     /// Planners, comma-separated (default: the six of Table 4).
     #[arg(long, value_delimiter = ',')]
     planners: Vec<String>,
@@ -174,8 +218,12 @@ fn serve(args: ServeArgs) -> Result<ExitCode> {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let mut extra = Vec::new();
+    let options = args.robots.options();
     for path in &args.robot {
-        let robot = armplan::robot::Robot::load(path)?;
+        let robot = armplan::robot::Robot::load_with(path, &options)?;
+        for w in &robot.warnings {
+            tracing::warn!(robot = %path.display(), "{w}");
+        }
         let id = path
             .file_stem()
             .and_then(|s| s.to_str())
@@ -216,8 +264,14 @@ fn execute(command: Command) -> Result<ExitCode> {
             time_budget_ms,
             csv,
             plot,
+            robots,
         } => {
-            let scenario = Scenario::resolve(&scenario)?;
+            let scenario = Scenario::resolve_with(&scenario, &robots.options())?;
+            if let Some(r) = &scenario.robot {
+                for w in &r.warnings {
+                    eprintln!("warning: robot {}: {w}", r.name);
+                }
+            }
             if csv.is_some() && scenario.robot.is_none() {
                 anyhow::bail!(
                     "--csv needs an arm scenario (with `robot = ...`); `{}` has no robot",
@@ -289,13 +343,23 @@ fn execute(command: Command) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench(args) => bench(args),
-        Command::Check { scenarios, seed } => {
+        Command::Robot { path, robots } => {
+            let started = std::time::Instant::now();
+            let robot = armplan::robot::Robot::load_with(&path, &robots.options())?;
+            print!("{}", armplan::robot::describe(&robot, started.elapsed()));
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Check {
+            scenarios,
+            seed,
+            robots,
+        } => {
             let scenarios = if scenarios.is_empty() {
                 Scenario::all_bundled()?
             } else {
                 scenarios
                     .iter()
-                    .map(|s| Scenario::resolve(s))
+                    .map(|s| Scenario::resolve_with(s, &robots.options()))
                     .collect::<Result<Vec<_>, _>>()?
             };
             let mut failed = 0;
@@ -384,7 +448,7 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
             };
             names
                 .iter()
-                .map(|n| Scenario::resolve(n))
+                .map(|n| Scenario::resolve_with(n, &args.robots.options()))
                 .collect::<Result<_, _>>()?
         }
     };

@@ -22,7 +22,9 @@ pub fn write(trajectory: &JointTrajectory, out: &mut impl Write) -> io::Result<(
         let p = trajectory.tcp_m[k];
         row.extend([p.x, p.y, p.z].map(|v| (v * 1e3).to_string()));
         row.push(match trajectory.clearance_m.get(k) {
-            Some(c) if c.is_finite() => (c * 1e3).to_string(),
+            Some(c) if c.is_finite() && *c < crate::robot::collision::PREDICTION_M => {
+                (c * 1e3).to_string()
+            }
             _ => String::new(),
         });
         writeln!(out, "{}", row.join(","))?;

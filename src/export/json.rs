@@ -137,7 +137,9 @@ impl Report {
             },
         };
         if let Some(arm) = run.outcome().ok().and_then(|d| d.arm.as_ref()) {
-            report.min_arm_clearance_mm = Some(arm.min_clearance.distance_m * 1e3);
+            report.min_arm_clearance_mm = Some(arm.min_clearance.distance_m)
+                .filter(|d| *d < crate::robot::collision::PREDICTION_M)
+                .map(|d| d * 1e3);
             report.min_arm_clearance_link = run
                 .robot_link_name(arm.min_clearance.link)
                 .map(str::to_owned);

@@ -719,7 +719,8 @@ pub fn arm_plan(
         clearance.push(c.distance_m);
         sampled.push((c, own.map_or(PREDICTION_M, |s| s.distance_m)));
     }
-    let collision = |c: ArmClearance, t_s: f64, q: [f64; DOF]| collision_error(robot, options, c, t_s, q);
+    let collision =
+        |c: ArmClearance, t_s: f64, q: [f64; DOF]| collision_error(robot, options, c, t_s, q);
     let (min_clearance, at, at_q) = worst.unwrap_or((scratch[0], 0.0, q0));
     if !(min_clearance.distance_m >= options.safety_margin_m && min_clearance.distance_m > 0.0) {
         return Err(collision(min_clearance, at, at_q));

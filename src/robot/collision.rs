@@ -47,6 +47,10 @@ struct Posable {
     shape: SharedShape,
     local: Isometry3<f64>,
     primitive: Shape,
+    /// A sphere containing the shape (centre in the link frame, radius): distances between
+    /// bounding spheres are lower bounds that skip exact queries which cannot lower a minimum.
+    bound_center: Point3<f64>,
+    bound_radius_m: f64,
 }
 
 /// The arm's collision shapes, built once per robot.
@@ -64,9 +68,11 @@ impl PartialEq for ArmShapes {
         self.by_link == other.by_link
             && self.base_rigid_frame == other.base_rigid_frame
             && self.shapes.len() == other.shapes.len()
-            && self.shapes.iter().zip(&other.shapes).all(|(a, b)| {
-                a.link == b.link && a.frame == b.frame && a.primitive == b.primitive
-            })
+            && self
+                .shapes
+                .iter()
+                .zip(&other.shapes)
+                .all(|(a, b)| a.link == b.link && a.frame == b.frame && a.primitive == b.primitive)
     }
 }
 
@@ -109,17 +115,24 @@ impl ArmShapes {
                             None => {
                                 // Degenerate beyond repair: its bounding capsule (contains it).
                                 let (a, b, r) = s.bounding_capsule();
-                                (SharedShape::new(Capsule::new(a, b, r)), Isometry3::identity())
+                                (
+                                    SharedShape::new(Capsule::new(a, b, r)),
+                                    Isometry3::identity(),
+                                )
                             }
                         }
                     }
                 };
+                let (a, b, r) = s.bounding_capsule();
+                let bound_center = nalgebra::center(&a, &b);
                 shapes.push(Posable {
                     link: l,
                     frame: link.frame,
                     shape,
                     local,
                     primitive: s.clone(),
+                    bound_center,
+                    bound_radius_m: (b - a).norm() / 2.0 + r,
                 });
             }
             by_link.push(first..shapes.len());
@@ -167,8 +180,16 @@ impl ArmShapes {
         for s in &self.shapes {
             let pose = frames[s.frame] * s.local;
             let entry = &mut per_link[s.link];
+            let bound_at = frames[s.frame] * s.bound_center;
             for (j, o) in scene.obstacles.iter().enumerate() {
                 let c = o.center_at(t_s);
+                // A lower bound from the bounding sphere: skip what cannot be nearer.
+                let lower = crate::geometry::point_segment_distance(&bound_at, &c, &(c + o.axis_m))
+                    - s.bound_radius_m
+                    - o.radius_m;
+                if lower >= entry.distance_m {
+                    continue;
+                }
                 let at = Isometry3::translation(c.x, c.y, c.z);
                 let d = if o.axis_m == nalgebra::Vector3::zeros() {
                     signed(&pose, s.shape.as_ref(), &at, &Ball::new(o.radius_m))
@@ -209,7 +230,8 @@ impl ArmShapes {
         robot.frames(q, &mut frames[..n]);
         let mut best: Option<SelfClearance> = None;
         for &(la, lb) in &robot.self_collision.checked {
-            let d = self.pair_distance(&frames[..n], la, lb);
+            let cutoff = best.map_or(PREDICTION_M, |b| b.distance_m);
+            let d = self.pair_distance_below(&frames[..n], la, lb, cutoff);
             if best.is_none_or(|b| d < b.distance_m) {
                 best = Some(SelfClearance {
                     distance_m: d,
@@ -223,13 +245,33 @@ impl ArmShapes {
 
     /// The signed distance between links `la` and `lb` posed by `frames`.
     pub fn pair_distance(&self, frames: &[Isometry3<f64>], la: usize, lb: usize) -> f64 {
+        self.pair_distance_below(frames, la, lb, PREDICTION_M)
+    }
+
+    /// [`ArmShapes::pair_distance`] where it is below `cutoff`; otherwise some value of at
+    /// least `cutoff` (shape pairs whose bounding spheres are `cutoff` or more apart are not
+    /// queried exactly).
+    pub fn pair_distance_below(
+        &self,
+        frames: &[Isometry3<f64>],
+        la: usize,
+        lb: usize,
+        cutoff: f64,
+    ) -> f64 {
         let (Some(ra), Some(rb)) = (self.by_link.get(la), self.by_link.get(lb)) else {
             return PREDICTION_M;
         };
         let mut best = PREDICTION_M;
         for a in &self.shapes[ra.clone()] {
-            let pa = frames[a.frame] * a.local;
+            let ca = frames[a.frame] * a.bound_center;
             for b in &self.shapes[rb.clone()] {
+                let cb = frames[b.frame] * b.bound_center;
+                let lower = (ca - cb).norm() - a.bound_radius_m - b.bound_radius_m;
+                if lower >= best.min(cutoff) {
+                    best = best.min(lower.max(cutoff));
+                    continue;
+                }
+                let pa = frames[a.frame] * a.local;
                 let pb = frames[b.frame] * b.local;
                 best = best.min(signed(&pa, a.shape.as_ref(), &pb, b.shape.as_ref()));
             }

@@ -47,6 +47,9 @@ impl ConvexPiece {
     }
 }
 
+/// A triangle mesh: vertices and vertex-index triangles.
+pub type TriangleMesh = (Vec<Point3<f64>>, Vec<[u32; 3]>);
+
 /// A hull may hold at most this many times the mesh's volume before the mesh is decomposed.
 pub const OVER_COVER_MAX: f64 = 1.6;
 
@@ -116,7 +119,7 @@ pub fn load(path: &Path, scale: [f64; 3]) -> Result<Processed, MeshError> {
 }
 
 /// The vertices and triangles of every mesh in the file, merged.
-fn parse(path: &Path, bytes: &[u8]) -> Result<(Vec<Point3<f64>>, Vec<[u32; 3]>), MeshError> {
+fn parse(path: &Path, bytes: &[u8]) -> Result<TriangleMesh, MeshError> {
     let file = path.display().to_string();
     let scene = mesh_loader::Loader::default()
         .merge_meshes(true)
@@ -179,7 +182,10 @@ pub fn process(
         .iter()
         .map(|p| Point3::new(p.x * scale[0], p.y * scale[1], p.z * scale[2]))
         .collect();
-    if scaled.iter().any(|p| !p.coords.iter().all(|c| c.is_finite())) {
+    if scaled
+        .iter()
+        .any(|p| !p.coords.iter().all(|c| c.is_finite()))
+    {
         return Err(degenerate("non-finite vertex coordinates"));
     }
     let (hull_points, hull_triangles) = parry3d_f64::transformation::try_convex_hull(&scaled)
@@ -190,9 +196,12 @@ pub fn process(
     };
     let hull_volume_m3 = hull.volume_m3();
     if hull_volume_m3 <= 0.0 || hull.triangles.len() < 4 {
-        return Err(degenerate("the convex hull has no volume: the mesh is flat"));
+        return Err(degenerate(
+            "the convex hull has no volume: the mesh is flat",
+        ));
     }
-    let mesh_volume_m3 = is_closed(&scaled, triangles).then(|| mesh_volume(&scaled, triangles).abs());
+    let mesh_volume_m3 =
+        is_closed(&scaled, triangles).then(|| mesh_volume(&scaled, triangles).abs());
     let mut out = Processed {
         pieces: vec![hull],
         triangles: triangles.len(),
@@ -411,9 +420,12 @@ pub fn write_atomically(dir: &Path, key: &str, bytes: &[u8]) {
     }
 }
 
+type CachedPiece = (Vec<[f64; 3]>, Vec<[u32; 3]>);
+
 #[derive(serde::Serialize, serde::Deserialize)]
 struct CacheEntry {
-    pieces: Vec<(Vec<[f64; 3]>, Vec<[u32; 3]>)>,
+    /// (vertices, triangles) per piece.
+    pieces: Vec<CachedPiece>,
     triangles: usize,
     mesh_volume_m3: Option<f64>,
     hull_volume_m3: f64,
@@ -434,7 +446,9 @@ fn read_cache(path: &Path) -> Option<Processed> {
     let valid = !pieces.is_empty()
         && pieces.iter().all(|p| {
             p.points.len() >= 4
-                && p.points.iter().all(|q| q.coords.iter().all(|c| c.is_finite()))
+                && p.points
+                    .iter()
+                    .all(|q| q.coords.iter().all(|c| c.is_finite()))
                 && p.triangles
                     .iter()
                     .all(|t| t.iter().all(|&i| (i as usize) < p.points.len()))
@@ -472,7 +486,7 @@ fn write_cache(dir: &Path, key: &str, p: &Processed) {
 
 /// A box mesh (12 outward triangles) of half-extents `h` centred at `c`: test geometry and
 /// the building block of the self-modelled test robots.
-pub fn box_mesh(c: Vector3<f64>, h: Vector3<f64>) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+pub fn box_mesh(c: Vector3<f64>, h: Vector3<f64>) -> TriangleMesh {
     let points = (0..8)
         .map(|i| {
             let s = |bit: u32| if i & bit != 0 { 1.0 } else { -1.0 };
@@ -500,11 +514,14 @@ pub fn box_mesh(c: Vector3<f64>, h: Vector3<f64>) -> (Vec<Point3<f64>>, Vec<[u32
 mod tests {
     use super::*;
 
-    fn l_shape() -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+    fn l_shape() -> TriangleMesh {
         // Two boxes sharing no faces but touching along an edge region would not be closed as
         // one surface; an L as two closed boxes is two closed components: still closed.
         let (mut p, mut t) = box_mesh(Vector3::new(0.1, 0.0, 0.0), Vector3::new(0.1, 0.02, 0.02));
-        let (p2, t2) = box_mesh(Vector3::new(-0.02, 0.0, 0.12), Vector3::new(0.02, 0.02, 0.1));
+        let (p2, t2) = box_mesh(
+            Vector3::new(-0.02, 0.0, 0.12),
+            Vector3::new(0.02, 0.02, 0.1),
+        );
         let base = p.len() as u32;
         p.extend(p2);
         t.extend(t2.into_iter().map(|f| f.map(|i| i + base)));
@@ -533,15 +550,22 @@ mod tests {
         assert!(out.hull_volume_m3 > OVER_COVER_MAX * mesh, "{out:?}");
         assert!(out.decomposed, "{} pieces", out.pieces.len());
         let total: f64 = out.pieces.iter().map(ConvexPiece::volume_m3).sum();
-        assert!(total < 0.9 * out.hull_volume_m3, "{total} vs {}", out.hull_volume_m3);
+        assert!(
+            total < 0.9 * out.hull_volume_m3,
+            "{total} vs {}",
+            out.hull_volume_m3
+        );
         // Every mesh vertex lies in (or on) some piece.
         use parry3d_f64::query::PointQuery;
         let shapes: Vec<_> = out
             .pieces
             .iter()
             .map(|c| {
-                parry3d_f64::shape::ConvexPolyhedron::from_convex_mesh(c.points.clone(), &c.triangles)
-                    .expect("convex")
+                parry3d_f64::shape::ConvexPolyhedron::from_convex_mesh(
+                    c.points.clone(),
+                    &c.triangles,
+                )
+                .expect("convex")
             })
             .collect();
         for v in &p {
@@ -596,9 +620,10 @@ mod tests {
         // From the URDF's directory's parents.
         let urdf_dir = dir.path().join("pkgs").join("my_robot").join("urdf");
         let none = Resolver::default();
-        assert!(none
-            .resolve("package://my_robot/meshes/a.stl", Some(&urdf_dir))
-            .is_ok());
+        assert!(
+            none.resolve("package://my_robot/meshes/a.stl", Some(&urdf_dir))
+                .is_ok()
+        );
         let e = none
             .resolve("package://other/meshes/a.stl", None)
             .expect_err("missing");

@@ -114,7 +114,9 @@ impl Shape {
     /// The largest distance from `origin` (link frame) of any point of the shape (m).
     pub fn extent_from(&self, origin: &Point3<f64>) -> f64 {
         match self {
-            Shape::Capsule { a, b, radius_m } => (a - origin).norm().max((b - origin).norm()) + radius_m,
+            Shape::Capsule { a, b, radius_m } => {
+                (a - origin).norm().max((b - origin).norm()) + radius_m
+            }
             Shape::Sphere { center, radius_m } => (center - origin).norm() + radius_m,
             Shape::Convex { piece, .. } => piece.extent_from(origin),
         }
@@ -144,7 +146,10 @@ impl Shape {
             Shape::Sphere { center, radius_m } => (*center, *center, *radius_m),
             Shape::Convex { piece, .. } => {
                 let (lo, hi) = piece.points.iter().fold(
-                    (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)),
+                    (
+                        Vector3::repeat(f64::INFINITY),
+                        Vector3::repeat(f64::NEG_INFINITY),
+                    ),
                     |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
                 );
                 let mid = (lo + hi) / 2.0;
@@ -172,7 +177,10 @@ impl Shape {
             Shape::Capsule { radius_m, .. } | Shape::Sphere { radius_m, .. } => *radius_m,
             Shape::Convex { piece, .. } => {
                 let (lo, hi) = piece.points.iter().fold(
-                    (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)),
+                    (
+                        Vector3::repeat(f64::INFINITY),
+                        Vector3::repeat(f64::NEG_INFINITY),
+                    ),
                     |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
                 );
                 (hi - lo).min() / 2.0
@@ -375,7 +383,10 @@ impl Robot {
         let joint = &self.joints[j];
         match joint.acceleration_rad_s2 {
             Some(a) => (a, false),
-            None => (joint.velocity_rad_s * urdf::DEFAULT_ACCELERATION_PER_S, true),
+            None => (
+                joint.velocity_rad_s * urdf::DEFAULT_ACCELERATION_PER_S,
+                true,
+            ),
         }
     }
 
@@ -513,6 +524,90 @@ impl Robot {
     }
 }
 
+/// A human-readable description of a loaded robot (`armplan robot`): joints and limits with
+/// their sources, links with their collision geometry, the self-collision matrix, warnings.
+pub fn describe(robot: &Robot, load_time: std::time::Duration) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "robot {} · loaded in {:.1} ms · TCP link `{}` · tool radius {} mm · safety margin {} mm · self margin {} mm",
+        robot.name,
+        load_time.as_secs_f64() * 1e3,
+        robot.links[robot.tcp_link].name,
+        robot.tool_radius_m * 1e3,
+        robot.safety_margin_m * 1e3,
+        robot.self_margin_m * 1e3,
+    );
+    let _ = writeln!(out, "joints (home_rad {:?}):", robot.home_rad);
+    for (j, joint) in robot.joints.iter().enumerate() {
+        let (a, default) = robot.acceleration_limit(j);
+        let _ = writeln!(
+            out,
+            "  {:<24} {:>9.4} .. {:<9.4} rad  v {:.4} rad/s  a {:.4} rad/s² ({})",
+            joint.name,
+            joint.lower_rad,
+            joint.upper_rad,
+            joint.velocity_rad_s,
+            a,
+            if default { "default" } else { "side file" }
+        );
+    }
+    let _ = writeln!(out, "links:");
+    for link in &robot.links {
+        let mut capsules = 0;
+        let mut spheres = 0;
+        let mut pieces = 0;
+        let mut vertices = 0;
+        for s in &link.shapes {
+            match s {
+                Shape::Capsule { .. } => capsules += 1,
+                Shape::Sphere { .. } => spheres += 1,
+                Shape::Convex { piece, .. } => {
+                    pieces += 1;
+                    vertices += piece.points.len();
+                }
+            }
+        }
+        let _ = writeln!(
+            out,
+            "  {:<24} frame {:>2}{} · {capsules} capsules, {spheres} spheres, {pieces} convex pieces ({vertices} vertices)",
+            link.name,
+            link.frame,
+            link.attached_to
+                .as_ref()
+                .map(|p| format!(" (fixed to `{p}`)"))
+                .unwrap_or_default(),
+        );
+    }
+    let m = &robot.self_collision;
+    let _ = writeln!(
+        out,
+        "self-collision: {} pairs checked, {} allowed ({:?})",
+        m.checked.len(),
+        m.allowed.len(),
+        m.source
+    );
+    for &(a, b) in &m.checked {
+        let _ = writeln!(
+            out,
+            "  checked  {} – {}",
+            robot.links[a].name, robot.links[b].name
+        );
+    }
+    for &(a, b, why) in &m.allowed {
+        let _ = writeln!(
+            out,
+            "  allowed  {} – {} ({why:?})",
+            robot.links[a].name, robot.links[b].name
+        );
+    }
+    for w in &robot.warnings {
+        let _ = writeln!(out, "warning: {w}");
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -611,7 +706,11 @@ mod tests {
             s += &format!("<link name=\"l{i}\"/>");
         }
         for i in 1..links {
-            let kind = if i + 6 >= links { "continuous" } else { "fixed" };
+            let kind = if i + 6 >= links {
+                "continuous"
+            } else {
+                "fixed"
+            };
             s += &format!(
                 "<joint name=\"j{i}\" type=\"{kind}\"><parent link=\"l{}\"/><child link=\"l{i}\"/><axis xyz=\"0 0 1\"/><limit velocity=\"1\" effort=\"0\"/></joint>",
                 i - 1
@@ -655,13 +754,17 @@ mod tests {
             "<robot name=\"melfa-rv4fl\">",
             "<robot name=\"x\" xmlns:xacro=\"http://www.ros.org/wiki/xacro\">",
         );
-        assert!(Robot::from_urdf_str_with_srdf("t.urdf", &expanded, Some(BUNDLED_SIDE), BUNDLED_SRDF).is_ok());
+        assert!(
+            Robot::from_urdf_str_with_srdf("t.urdf", &expanded, Some(BUNDLED_SIDE), BUNDLED_SRDF)
+                .is_ok()
+        );
         let branched = BUNDLED_URDF.replace(
             "</robot>",
             "  <link name=\"camera\"><collision><origin xyz=\"0.1 0 0\"/><geometry><sphere radius=\"0.03\"/></geometry></collision></link>\n  <joint name=\"bracket\" type=\"fixed\"><origin xyz=\"0 0 0.05\"/><parent link=\"wrist\"/><child link=\"camera\"/></joint>\n</robot>",
         );
-        let r = Robot::from_urdf_str_with_srdf("t.urdf", &branched, Some(BUNDLED_SIDE), BUNDLED_SRDF)
-            .expect("side branch");
+        let r =
+            Robot::from_urdf_str_with_srdf("t.urdf", &branched, Some(BUNDLED_SIDE), BUNDLED_SRDF)
+                .expect("side branch");
         assert_eq!(r.links[r.tcp_link].name, "tool");
         let camera = r.links.iter().find(|l| l.name == "camera").expect("camera");
         let wrist = r.links.iter().find(|l| l.name == "wrist").expect("wrist");

@@ -99,7 +99,10 @@ impl Matrix {
         let index = |name: &str| robot.links.iter().position(|l| l.name == name);
         let mut disabled = Vec::new();
         let mut unknown = Vec::new();
-        for node in doc.descendants().filter(|n| n.has_tag_name("disable_collisions")) {
+        for node in doc
+            .descendants()
+            .filter(|n| n.has_tag_name("disable_collisions"))
+        {
             let (Some(l1), Some(l2)) = (node.attribute("link1"), node.attribute("link2")) else {
                 return Err("a <disable_collisions> element needs link1 and link2".into());
             };
@@ -155,11 +158,16 @@ impl Matrix {
             let q: [f64; DOF] = std::array::from_fn(|j| {
                 let lo = robot.joints[j].lower_rad.max(-std::f64::consts::PI);
                 let hi = robot.joints[j].upper_rad.min(std::f64::consts::PI);
-                if hi > lo { rng.random_range(lo..=hi) } else { lo }
+                if hi > lo {
+                    rng.random_range(lo..=hi)
+                } else {
+                    lo
+                }
             });
             robot.frames(&q, &mut frames[..n]);
             for (k, &(a, b)) in open.iter().enumerate() {
-                let d = shapes.pair_distance(&frames[..n], a, b);
+                // Exact only below the "never" clearance: farther is all the matrix needs.
+                let d = shapes.pair_distance_below(&frames[..n], a, b, NEVER_CLEARANCE_M + 1e-9);
                 if d <= 0.0 {
                     hits[k] += 1;
                 }
@@ -269,7 +277,11 @@ mod tests {
             .collect();
         // The tool can reach back to the base and the shoulder; the upper arm and the wrist
         // come close when the elbow folds.
-        for pair in [("base", "tool"), ("shoulder", "tool"), ("upper_arm", "wrist")] {
+        for pair in [
+            ("base", "tool"),
+            ("shoulder", "tool"),
+            ("upper_arm", "wrist"),
+        ] {
             assert!(checked.contains(&pair), "{pair:?} not in {checked:?}");
         }
         // Neighbours across one joint are never checked.
@@ -279,10 +291,9 @@ mod tests {
         // allows because they always overlap.
         let sampled = Matrix::sampled(&r);
         assert_eq!(Matrix::sampled(&r).checked, sampled.checked);
-        assert!(sampled
-            .allowed
-            .iter()
-            .any(|&(a, b, why)| (name(a), name(b), why) == ("upper_arm", "forearm", Allowed::Always)));
+        assert!(sampled.allowed.iter().any(
+            |&(a, b, why)| (name(a), name(b), why) == ("upper_arm", "forearm", Allowed::Always)
+        ));
     }
 
     #[test]

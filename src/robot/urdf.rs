@@ -244,7 +244,9 @@ pub fn from_str_embedded(
         message: e.to_string(),
     })?;
     let side: SideFile = match side_text {
-        Some(text) => toml::from_str(text).map_err(|e| side_invalid("side file", e.message().to_owned()))?,
+        Some(text) => {
+            toml::from_str(text).map_err(|e| side_invalid("side file", e.message().to_owned()))?
+        }
         None => SideFile::default(),
     };
 
@@ -279,7 +281,11 @@ pub fn from_str_embedded(
         return Err(unsupported(format!(
             "expected one root link, found {} ({})",
             roots.len(),
-            roots.iter().map(|l| l.name.as_str()).collect::<Vec<_>>().join(", ")
+            roots
+                .iter()
+                .map(|l| l.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
         )));
     };
     // A cycle would leave no root or loop forever in `depth`; one root and one parent per link
@@ -330,7 +336,10 @@ pub fn from_str_embedded(
     let mut chain_links = vec![(root.name.clone(), 0usize)];
     for joint in &chain_joints {
         if joint.mimic.is_some() {
-            return Err(unsupported(format!("joint `{}` is a mimic joint", joint.name)));
+            return Err(unsupported(format!(
+                "joint `{}` is a mimic joint",
+                joint.name
+            )));
         }
         let origin = pose(&joint.origin);
         let axis = match &joint.joint_type {
@@ -430,14 +439,20 @@ pub fn from_str_embedded(
     // Links: the chain's, then the fixed side links posed into the chain link they hang from.
     let mut warnings = Vec::new();
     let mut links = Vec::new();
-    let mut geometry = |link: &urdf_rs::Link, to_frame: &Isometry3<f64>| -> Result<Vec<Shape>, RobotError> {
+    let mut geometry = |link: &urdf_rs::Link,
+                        to_frame: &Isometry3<f64>|
+     -> Result<Vec<Shape>, RobotError> {
         let mut shapes = Vec::new();
         let body = !link.visual.is_empty() || link.inertial.mass.value > 0.0;
         if link.collision.is_empty() && body {
             let reason = format!(
                 "link `{}` has {} but no <collision> element: it would be unchecked",
                 link.name,
-                if link.visual.is_empty() { "a mass" } else { "a <visual>" }
+                if link.visual.is_empty() {
+                    "a mass"
+                } else {
+                    "a <visual>"
+                }
             );
             if options.allow_missing_geometry {
                 warnings.push(reason);
@@ -618,19 +633,20 @@ pub fn from_str_embedded(
     loaded.finish();
     let matrix = match &srdf_text {
         Some((name, text)) => {
-            let (m, unknown) = self_collision::Matrix::from_srdf(&loaded, text).map_err(|reason| {
-                RobotError::Invalid {
-                    file: name.clone(),
-                    field: "disable_collisions".into(),
-                    reason,
-                }
-            })?;
+            let (m, unknown) =
+                self_collision::Matrix::from_srdf(&loaded, text).map_err(|reason| {
+                    RobotError::Invalid {
+                        file: name.clone(),
+                        field: "disable_collisions".into(),
+                        reason,
+                    }
+                })?;
             let mut m = m;
             m.source = self_collision::Source::Srdf(name.clone());
             for l in unknown {
-                loaded
-                    .warnings
-                    .push(format!("{name}: disable_collisions names `{l}`, not a link of the robot"));
+                loaded.warnings.push(format!(
+                    "{name}: disable_collisions names `{l}`, not a link of the robot"
+                ));
             }
             m
         }
@@ -674,8 +690,7 @@ fn collision_shapes(
         }],
         urdf_rs::Geometry::Box { size } => {
             let [x, y, z] = size.0;
-            let (points, triangles) =
-                mesh::box_mesh(Vector3::zeros(), Vector3::new(x, y, z) / 2.0);
+            let (points, triangles) = mesh::box_mesh(Vector3::zeros(), Vector3::new(x, y, z) / 2.0);
             let processed = mesh::process("box", &points, &triangles, [1.0; 3])
                 .map_err(|e| ("<box>".to_owned(), e.to_string()))?;
             convex(&processed.pieces, &o, "box")

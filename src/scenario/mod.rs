@@ -121,17 +121,30 @@ fn bundled_names() -> String {
         .join(", ")
 }
 
+use crate::robot::LoadOptions;
+
 impl Scenario {
     /// Parses and validates TOML `text`; `file` names it in errors.
     pub fn parse(file: &str, text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse_with(file, text, &LoadOptions::with_package_paths(Vec::new()))
+    }
+
+    /// [`Scenario::parse`], loading a `robot = "path"` with `robot` options (package paths,
+    /// missing geometry, SRDF).
+    pub fn parse_with(
+        file: &str,
+        text: &str,
+        robot: &LoadOptions,
+    ) -> Result<Scenario, ScenarioError> {
         let raw: schema::RawScenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
             file: file.to_owned(),
             message: describe_toml_error(text, &e),
         })?;
-        raw.validate(file).map_err(|error| ScenarioError::Invalid {
-            file: file.to_owned(),
-            error,
-        })
+        raw.validate(file, robot)
+            .map_err(|error| ScenarioError::Invalid {
+                file: file.to_owned(),
+                error,
+            })
     }
 
     /// Validates a scenario given as a JSON value of the file's shape (the HTTP service builds
@@ -142,17 +155,22 @@ impl Scenario {
             let reason = e.into_inner().to_string();
             FieldError::new(if field == "." { String::new() } else { field }, reason)
         })?;
-        raw.validate(source)
+        raw.validate(source, &LoadOptions::default())
     }
 
     /// Reads and validates a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        Scenario::load_with(path, &LoadOptions::with_package_paths(Vec::new()))
+    }
+
+    /// [`Scenario::load`] with robot-loading options.
+    pub fn load_with(path: &Path, robot: &LoadOptions) -> Result<Scenario, ScenarioError> {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
             file: file.clone(),
             source,
         })?;
-        Scenario::parse(&file, &text)
+        Scenario::parse_with(&file, &text, robot)
     }
 
     /// A bundled scenario by name.
@@ -174,9 +192,14 @@ impl Scenario {
     /// Resolves a command-line argument: an existing file path, else a bundled name (also
     /// accepted as `name.toml` or `scenarios/name.toml` when no such file exists).
     pub fn resolve(arg: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::resolve_with(arg, &LoadOptions::with_package_paths(Vec::new()))
+    }
+
+    /// [`Scenario::resolve`] with robot-loading options for scenario files.
+    pub fn resolve_with(arg: &str, robot: &LoadOptions) -> Result<Scenario, ScenarioError> {
         let path = PathBuf::from(arg);
         if path.exists() {
-            return Scenario::load(&path);
+            return Scenario::load_with(&path, robot);
         }
         let stem = path
             .file_stem()
@@ -187,7 +210,7 @@ impl Scenario {
             return found;
         }
         if path.extension().is_some() || arg.contains('/') {
-            return Scenario::load(&path);
+            return Scenario::load_with(&path, robot);
         }
         Err(ScenarioError::NotFound(arg.to_owned()))
     }

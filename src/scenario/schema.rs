@@ -211,7 +211,11 @@ struct RawAnneal {
 }
 
 impl RawScenario {
-    pub(super) fn validate(self, file: &str) -> Result<Scenario, FieldError> {
+    pub(super) fn validate(
+        self,
+        file: &str,
+        robot_options: &crate::robot::LoadOptions,
+    ) -> Result<Scenario, FieldError> {
         if self.name.trim().is_empty() {
             return Err(FieldError::new("name", "must not be empty"));
         }
@@ -275,7 +279,7 @@ impl RawScenario {
                 let base = std::path::Path::new(file)
                     .parent()
                     .unwrap_or(std::path::Path::new("."));
-                let robot = crate::robot::Robot::load(&base.join(path))
+                let robot = crate::robot::Robot::load_with(&base.join(path), robot_options)
                     .map_err(|e| FieldError::new("robot", e.to_string()))?;
                 Some(std::sync::Arc::new(robot))
             }

@@ -162,6 +162,9 @@ pub struct PlanResponse {
     /// Arm plans: whether the TCP plan was redone with the links taken into account.
     pub arm_replanned: Option<bool>,
     pub joint_trajectory: Option<JointTrajectoryBody>,
+    /// What the robot's loading could not check or had to assume (geometry not loaded under
+    /// `--allow-missing-geometry`, default acceleration limits): repeated with every plan.
+    pub warnings: Vec<String>,
     /// Arm plans: the robot's id (`GET /v1/robots/{id}` has its shapes and chain).
     pub robot: Option<String>,
     /// The obstacles over the plan: each one's centre at every time of `obstacle_times_s`
@@ -248,7 +251,13 @@ pub struct RobotBody {
     pub tcp_link: String,
     pub tool_radius_mm: f64,
     pub safety_margin_mm: f64,
+    pub self_margin_mm: f64,
+    /// The reference configuration: IK seed of `tcp_mm` starts, default tool orientation.
+    pub home_rad: [f64; DOF],
     pub links: Vec<LinkBody>,
+    pub self_collision: SelfCollisionBody,
+    /// What loading could not check or had to assume (also in every plan for this robot).
+    pub warnings: Vec<String>,
     /// The kinematic chain: frame `k + 1` = frame `k` · origin · rotation about `axis` by joint
     /// `joint` (none for a fixed joint); frame 0 is the base.
     pub chain: Vec<ChainSegment>,
@@ -268,13 +277,34 @@ pub struct JointBody {
     pub lower_rad: f64,
     pub upper_rad: f64,
     pub velocity_rad_s: f64,
-    pub acceleration_rad_s2: Option<f64>,
+    /// The acceleration limit used (rad/s²).
+    pub acceleration_rad_s2: f64,
+    /// Where it comes from: `side_file`, or `default` (the velocity limit per second).
+    pub acceleration_source: String,
+}
+
+/// Which link pairs are checked for self-collision, and why the others are not.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct SelfCollisionBody {
+    /// `srdf:PATH`, `sampled` or `sampled (cached)`.
+    pub source: String,
+    pub checked: Vec<[String; 2]>,
+    pub allowed: Vec<AllowedPair>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct AllowedPair {
+    pub links: [String; 2],
+    /// `same_body`, `adjacent`, `always`, `default`, `never` or `srdf`.
+    pub reason: String,
 }
 
 /// A link and its collision shapes in the link's frame.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct LinkBody {
     pub name: String,
+    /// For a fixed side link: the chain link it hangs from (its shapes are in that frame).
+    pub attached_to: Option<String>,
     /// Index of the link's frame in the chain (0: the base).
     pub frame: usize,
     pub shapes: Vec<ShapeBody>,
@@ -627,7 +657,12 @@ impl PlanResponse {
                 path_length_mm: done.metrics.path_length_m * si_mm,
                 min_clearance_mm: Some(done.metrics.min_clearance.distance_m * si_mm)
                     .filter(|c| c.is_finite()),
-                min_arm_clearance_mm: arm.map(|a| a.min_clearance.distance_m * si_mm),
+                // Nothing within the query reach (no obstacle, no floor-checked link) is not a
+                // number: `null`.
+                min_arm_clearance_mm: arm
+                    .map(|a| a.min_clearance.distance_m)
+                    .filter(|d| *d < crate::robot::collision::PREDICTION_M)
+                    .map(|d| d * si_mm),
                 min_arm_clearance_link: arm
                     .and_then(|a| run.robot_link_name(a.min_clearance.link))
                     .map(str::to_owned),
@@ -669,13 +704,20 @@ impl PlanResponse {
                             clearance_mm: t
                                 .clearance_m
                                 .get(i)
-                                .filter(|c| c.is_finite())
+                                .filter(|c| {
+                                    c.is_finite() && **c < crate::robot::collision::PREDICTION_M
+                                })
                                 .map(|c| c * si_mm),
                         })
                         .collect(),
                 }
             }),
             robot: arm.and(robot_id).map(str::to_owned),
+            warnings: run
+                .robot
+                .as_ref()
+                .map(|r| r.warnings.clone())
+                .unwrap_or_default(),
             obstacle_times_s: times,
             obstacles,
             workspace_mm: WorkspaceBody {
@@ -695,22 +737,56 @@ impl RobotBody {
             joints: robot
                 .joints
                 .iter()
-                .map(|j| JointBody {
-                    name: j.name.clone(),
-                    lower_rad: j.lower_rad,
-                    upper_rad: j.upper_rad,
-                    velocity_rad_s: j.velocity_rad_s,
-                    acceleration_rad_s2: j.acceleration_rad_s2,
+                .enumerate()
+                .map(|(i, j)| {
+                    let (a, default) = robot.acceleration_limit(i);
+                    JointBody {
+                        name: j.name.clone(),
+                        lower_rad: j.lower_rad,
+                        upper_rad: j.upper_rad,
+                        velocity_rad_s: j.velocity_rad_s,
+                        acceleration_rad_s2: a,
+                        acceleration_source: if default { "default" } else { "side_file" }.into(),
+                    }
                 })
                 .collect(),
             tcp_link: robot.links[robot.tcp_link].name.clone(),
             tool_radius_mm: robot.tool_radius_m * 1e3,
             safety_margin_mm: robot.safety_margin_m * 1e3,
+            self_margin_mm: robot.self_margin_m * 1e3,
+            home_rad: robot.home_rad,
+            self_collision: {
+                let name = |l: usize| robot.links[l].name.clone();
+                let m = &robot.self_collision;
+                SelfCollisionBody {
+                    source: match &m.source {
+                        crate::robot::self_collision::Source::Srdf(p) => format!("srdf:{p}"),
+                        crate::robot::self_collision::Source::Sampled { cached: true, .. } => {
+                            "sampled (cached)".into()
+                        }
+                        _ => "sampled".into(),
+                    },
+                    checked: m.checked.iter().map(|&(a, b)| [name(a), name(b)]).collect(),
+                    allowed: m
+                        .allowed
+                        .iter()
+                        .map(|&(a, b, why)| AllowedPair {
+                            links: [name(a), name(b)],
+                            reason: serde_json::to_value(why)
+                                .ok()
+                                .and_then(|v| v.as_str().map(str::to_owned))
+                                .unwrap_or_default(),
+                        })
+                        .collect(),
+                }
+            },
+            warnings: robot.warnings.clone(),
             links: robot
                 .links
                 .iter()
                 .map(|l| LinkBody {
                     name: l.name.clone(),
+                    attached_to: l.attached_to.clone(),
                     frame: l.frame,
                     shapes: l
                         .shapes

@@ -3,6 +3,7 @@
 mod bench;
 mod cli;
 mod dwa;
+mod real_robots;
 mod robot;
 mod scenarios;
 mod sds;

@@ -121,7 +121,7 @@ function render() {
   ctx.fillRect(0, 0, canvas.width, canvas.height);
   const project = camera();
   const items = [];
-  const drawn = { spheres: 0, capsules: 0, segments: 0 };
+  const drawn = { spheres: 0, capsules: 0, segments: 0, triangles: 0 };
   // The floor: a 100 mm grid around the base.
   ctx.strokeStyle = '#e1e4ea';
   ctx.lineWidth = 1;
@@ -164,6 +164,26 @@ function render() {
     } });
     drawn.capsules += 1;
   };
+  // A convex mesh piece: its triangles posed by frame `f`, flat-shaded by their normal.
+  const convex = (f, s, rgb) => {
+    const world = s.vertices_mm.map((v) => apply(f, v));
+    const light = [0.3, -0.4, 0.87];
+    for (const [i, j, k] of s.triangles) {
+      const [a, b, c] = [world[i], world[j], world[k]];
+      const pa = project(a), pb = project(b), pc = project(c);
+      if (!pa || !pb || !pc) continue;
+      const u = sub(b, a), w = sub(c, a);
+      const n = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+      const len = norm(n) || 1;
+      const lit = 0.55 + 0.45 * Math.abs((n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / len);
+      items.push({ z: (pa.z + pb.z + pc.z) / 3, draw: () => {
+        ctx.fillStyle = shade(rgb, lit);
+        ctx.beginPath(); ctx.moveTo(pa.x, pa.y); ctx.lineTo(pb.x, pb.y); ctx.lineTo(pc.x, pc.y);
+        ctx.closePath(); ctx.fill();
+      } });
+      drawn.triangles += 1;
+    }
+  };
   const polyline = (points, color, width) => {
     for (let i = 1; i < points.length; i++) {
       const pa = project(points[i - 1]), pb = project(points[i]);
@@ -197,6 +217,7 @@ function render() {
       const rgb = link.name === robot.tcp_link ? [230, 150, 40] : [90, 110, 160];
       for (const s of link.shapes) {
         if (s.kind === 'capsule') capsule(apply(f, s.a_mm), apply(f, s.b_mm), s.radius_mm, rgb);
+        else if (s.kind === 'convex') convex(f, s, rgb);
         else sphere(apply(f, s.center_mm), s.radius_mm, rgb, 1);
       }
     }

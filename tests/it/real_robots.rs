@@ -1,0 +1,483 @@
+//! Real robots as vendors publish them: the UR5e URDF with its STL collision meshes, loaded
+//! unmodified, and judged by an oracle that measures distance to the **raw triangles** (not
+//! the hulls armplan checks), with link poses from `k`.
+
+use std::path::{Path, PathBuf};
+
+use armplan::plan::{PlanContext, PlannerKind};
+use armplan::robot::arm::{self, ArmOptions};
+use armplan::robot::{LoadOptions, Robot, Shape};
+use armplan::scenario::{Scenario, runner};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+
+use crate::fixture;
+
+fn ur5e_dir() -> PathBuf {
+    fixture("ur5e")
+}
+
+fn ur5e_options() -> LoadOptions {
+    LoadOptions::with_package_paths(vec![ur5e_dir().join("packages")])
+}
+
+fn ur5e() -> Robot {
+    Robot::load_with(&ur5e_dir().join("ur5e.urdf"), &ur5e_options()).expect("UR5e loads")
+}
+
+/// The raw collision triangles of every link of a URDF, in each link's frame (metres),
+/// read with mesh-loader directly from the files the URDF names.
+struct RawArm {
+    chain: k::Chain<f64>,
+    /// (link name, triangles in the link frame).
+    links: Vec<(String, Vec<[Point3<f64>; 3]>)>,
+}
+
+fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]),
+        nalgebra::UnitQuaternion::from_euler_angles(p.rpy[0], p.rpy[1], p.rpy[2]),
+    )
+}
+
+impl RawArm {
+    fn load(urdf_path: &Path, packages: &Path) -> RawArm {
+        let urdf = urdf_rs::read_file(urdf_path).expect("urdf");
+        let chain = k::Chain::<f64>::from(&urdf);
+        let mut links = Vec::new();
+        for link in &urdf.links {
+            let mut tris = Vec::new();
+            for c in &link.collision {
+                let urdf_rs::Geometry::Mesh { filename, .. } = &c.geometry else {
+                    continue;
+                };
+                let rel = filename.strip_prefix("package://").expect("package uri");
+                let scene = mesh_loader::Loader::default()
+                    .merge_meshes(true)
+                    .load(packages.join(rel))
+                    .expect("mesh");
+                let o = pose(&c.origin);
+                for m in &scene.meshes {
+                    let v = |i: u32| {
+                        let p = m.vertices[i as usize];
+                        o * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+                    };
+                    for f in &m.faces {
+                        tris.push([v(f[0]), v(f[1]), v(f[2])]);
+                    }
+                }
+            }
+            links.push((link.name.clone(), tris));
+        }
+        RawArm { chain, links }
+    }
+
+    /// The triangles of every link in the world at joint positions `q`.
+    fn posed(&self, q: &[f64; 6]) -> Vec<(String, Vec<[Point3<f64>; 3]>)> {
+        self.chain.set_joint_positions_clamped(q);
+        self.chain.update_transforms();
+        self.links
+            .iter()
+            .map(|(name, tris)| {
+                let t = self
+                    .chain
+                    .find_link(name)
+                    .and_then(|n| n.world_transform())
+                    .expect("link in k");
+                let world = Isometry3::from_parts(
+                    Translation3::new(t.translation.x, t.translation.y, t.translation.z),
+                    nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        t.rotation.w,
+                        t.rotation.i,
+                        t.rotation.j,
+                        t.rotation.k,
+                    )),
+                );
+                (
+                    name.clone(),
+                    tris.iter().map(|tr| tr.map(|p| world * p)).collect(),
+                )
+            })
+            .collect()
+    }
+}
+
+/// Distance from `p` to triangle `abc` (Ericson, Real-Time Collision Detection, 5.1.5).
+fn point_triangle_distance(p: &Point3<f64>, [a, b, c]: &[Point3<f64>; 3]) -> f64 {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return (p - a).norm();
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return (p - b).norm();
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return (p - (a + ab * (d1 / (d1 - d3)))).norm();
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return (p - c).norm();
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return (p - (a + ac * (d2 / (d2 - d6)))).norm();
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return (p - (b + (c - b) * w)).norm();
+    }
+    let denom = 1.0 / (va + vb + vc);
+    let (v, w) = (vb * denom, vc * denom);
+    (p - (a + ab * v + ac * w)).norm()
+}
+
+/// Whether `p` is inside the closed triangle surface (ray parity along a skewed direction).
+fn inside(p: &Point3<f64>, tris: &[[Point3<f64>; 3]]) -> bool {
+    let dir = Vector3::new(0.5773, 0.5774, 0.5775).normalize();
+    let mut crossings = 0;
+    for [a, b, c] in tris {
+        // Möller–Trumbore.
+        let (e1, e2) = (b - a, c - a);
+        let h = dir.cross(&e2);
+        let det = e1.dot(&h);
+        if det.abs() < 1e-15 {
+            continue;
+        }
+        let s = p - a;
+        let u = s.dot(&h) / det;
+        let q = s.cross(&e1);
+        let v = dir.dot(&q) / det;
+        let t = e2.dot(&q) / det;
+        if (0.0..=1.0).contains(&u) && v >= 0.0 && u + v <= 1.0 && t > 0.0 {
+            crossings += 1;
+        }
+    }
+    crossings % 2 == 1
+}
+
+/// Signed clearance of a sphere to every link's raw mesh at `q` (negative: penetrating), with
+/// the nearest link's name.
+fn raw_sphere_clearance(raw: &RawArm, q: &[f64; 6], c: &Point3<f64>, r: f64) -> (f64, String) {
+    let mut best = (f64::INFINITY, String::new());
+    for (name, tris) in raw.posed(q) {
+        if tris.is_empty() {
+            continue;
+        }
+        let d = tris
+            .iter()
+            .map(|t| point_triangle_distance(c, t))
+            .fold(f64::INFINITY, f64::min);
+        let signed = if inside(c, &tris) { -d - r } else { d - r };
+        if signed < best.0 {
+            best = (signed, name);
+        }
+    }
+    best
+}
+
+#[test]
+fn the_ur5e_loads_unmodified_with_geometry_on_every_moving_link() {
+    let r = ur5e();
+    assert_eq!(r.joints.len(), 6);
+    // The chain ends at tool0 (the deepest link below the six joints); `base`, the
+    // ROS-Industrial side frame, hangs off the root.
+    assert_eq!(r.links[r.tcp_link].name, "tool0");
+    let base = r
+        .links
+        .iter()
+        .find(|l| l.name == "base")
+        .expect("side link");
+    assert_eq!(base.attached_to.as_deref(), Some("base_link"));
+    for name in [
+        "base_link_inertia",
+        "shoulder_link",
+        "upper_arm_link",
+        "forearm_link",
+        "wrist_1_link",
+        "wrist_2_link",
+        "wrist_3_link",
+    ] {
+        let link = r.links.iter().find(|l| l.name == name).expect(name);
+        assert!(
+            link.shapes
+                .iter()
+                .any(|s| matches!(s, Shape::Convex { .. })),
+            "{name} has mesh geometry"
+        );
+    }
+    // The sweep bound covers every mesh vertex (the forearm mesh reaches ~0.45 m from the
+    // elbow; shoulder pan carries everything).
+    assert!(r.sweep_radius_m[0] > 0.9, "{:?}", r.sweep_radius_m);
+    // No acceleration limits in the URDF: a visible default, and the side file's home.
+    assert!(
+        r.warnings.iter().any(|w| w.contains("acceleration")),
+        "{:?}",
+        r.warnings
+    );
+    assert!((r.home_rad[1] + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    // Self-collision pairs: the wrist can fold onto the shoulder and the base.
+    let name = |l: usize| r.links[l].name.as_str();
+    let checked: Vec<(&str, &str)> = r
+        .self_collision
+        .checked
+        .iter()
+        .map(|&(a, b)| (name(a), name(b)))
+        .collect();
+    assert!(
+        checked.contains(&("shoulder_link", "wrist_2_link")),
+        "{checked:?}"
+    );
+}
+
+#[test]
+fn hulls_contain_the_raw_meshes() {
+    // Every raw vertex lies inside its link's convex pieces: no distance armplan computes can
+    // exceed the distance to the real mesh.
+    use parry3d_f64::query::PointQuery;
+    let r = ur5e();
+    let raw = RawArm::load(&ur5e_dir().join("ur5e.urdf"), &ur5e_dir().join("packages"));
+    for (name, tris) in &raw.links {
+        let Some(link) = r.links.iter().find(|l| &l.name == name) else {
+            continue;
+        };
+        let pieces: Vec<_> = link
+            .shapes
+            .iter()
+            .filter_map(|s| match s {
+                Shape::Convex { piece, .. } => {
+                    parry3d_f64::shape::ConvexPolyhedron::from_convex_mesh(
+                        piece.points.clone(),
+                        &piece.triangles,
+                    )
+                }
+                _ => None,
+            })
+            .collect();
+        for t in tris {
+            for v in t {
+                let d = pieces
+                    .iter()
+                    .map(|p| p.distance_to_local_point(v, true))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(d < 1e-7, "{name}: a raw vertex is {d} m outside the hull");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_sphere_in_the_forearms_straight_sweep_is_avoided_or_refused_never_passed_through() {
+    let r = ur5e();
+    let raw = RawArm::load(&ur5e_dir().join("ur5e.urdf"), &ur5e_dir().join("packages"));
+    let home = r.home();
+    let tcp_home = r.tcp_pose(&home);
+    // A sideways sweep of the tool, pointing down, 200 mm below and in front of home.
+    let p = tcp_home.translation.vector;
+    let start = Point3::new(p.x - 0.05, p.y - 0.25, p.z - 0.2);
+    let goal = Point3::new(p.x - 0.05, p.y + 0.25, p.z - 0.2);
+    let mid = nalgebra::center(&start, &goal);
+    let q_mid = r
+        .solve_ik(
+            &Isometry3::from_parts(Translation3::from(mid.coords), tcp_home.rotation),
+            &home,
+            &armplan::robot::ik::IkOptions::default(),
+        )
+        .expect("mid reachable")
+        .q;
+    // The sphere sits on the forearm mesh's centroid at the middle of the straight sweep.
+    let (_, forearm) = raw
+        .posed(&q_mid)
+        .into_iter()
+        .find(|(n, _)| n == "forearm_link")
+        .expect("forearm");
+    let n = (forearm.len() * 3) as f64;
+    let centroid = Point3::from(
+        forearm
+            .iter()
+            .flat_map(|t| t.iter().map(|p| p.coords))
+            .sum::<Vector3<f64>>()
+            / n,
+    );
+    let radius = 0.04;
+    // The oracle agrees the straight sweep's forearm hits it, while the tip line is clear.
+    let (c, link) = raw_sphere_clearance(&raw, &q_mid, &centroid, radius);
+    assert!(c < 0.0 && link == "forearm_link", "{c} {link}");
+    let tip_line = armplan::geometry::point_segment_distance(&centroid, &start, &goal);
+    assert!(tip_line > radius + 0.05, "tip line {tip_line}");
+
+    let mm = |p: &Point3<f64>| format!("[{:.3}, {:.3}, {:.3}]", p.x * 1e3, p.y * 1e3, p.z * 1e3);
+    let text = format!(
+        r#"name = "ur5e-forearm"
+description = "a sphere in the UR5e forearm's straight sweep"
+units = "mm"
+robot = "ur5e.urdf"
+start = {}
+goal = {}
+[workspace]
+min = [-900, -900, 0]
+max = [900, 900, 1200]
+[[obstacles]]
+center = {}
+radius = {}
+[agent]
+radius = 0
+goal_tolerance = 15
+v_max = 60
+accel = 24
+v_resolution = 1.5
+"#,
+        mm(&start),
+        mm(&goal),
+        mm(&centroid),
+        radius * 1e3
+    );
+    let file = ur5e_dir().join("ur5e-forearm.toml").display().to_string();
+    let scenario = Scenario::parse_with(&file, &text, &ur5e_options()).expect("scenario");
+    let obstacle = scenario.problem.scene.obstacles[0].center_at(0.0);
+    let mut outcomes = Vec::new();
+    for planner in [
+        PlannerKind::Sds,
+        PlannerKind::SdsFcDwa,
+        PlannerKind::RrtStar,
+    ] {
+        let run = runner::run(&scenario, planner, PlanContext::new(1, None));
+        match run.outcome() {
+            Ok(done) => {
+                let a = done.arm.as_ref().expect("arm plan");
+                let q = &a.trajectory.positions_rad;
+                // Every point and three poses between each pair, against the raw triangles.
+                for i in 0..q.len() {
+                    let steps = if i + 1 < q.len() { 4 } else { 1 };
+                    for k in 0..steps {
+                        let s = k as f64 / steps as f64;
+                        let qi: [f64; 6] = std::array::from_fn(|j| {
+                            let next = q.get(i + 1).map_or(q[i][j], |n| n[j]);
+                            q[i][j] + (next - q[i][j]) * s
+                        });
+                        let (c, link) = raw_sphere_clearance(&raw, &qi, &obstacle, radius);
+                        assert!(c > 0.0, "{planner}: {link} {c} m at point {i}+{s}");
+                    }
+                }
+                outcomes.push(format!("{planner}: success"));
+            }
+            Err(e) => {
+                // A refusal names its reason; never a panic or an unnamed failure.
+                assert!(!e.code().is_empty(), "{e}");
+                outcomes.push(format!("{planner}: {} {}", e.code(), e.reason()));
+            }
+        }
+    }
+    eprintln!("{outcomes:?}");
+}
+
+#[test]
+fn floor_and_self_collision_poses_are_refused_naming_the_links() {
+    let r = ur5e();
+    let raw = RawArm::load(&ur5e_dir().join("ur5e.urdf"), &ur5e_dir().join("packages"));
+    let scene = armplan::geometry::Scene {
+        workspace: armplan::geometry::Workspace::new(
+            Point3::new(-1.0, -1.0, -1.0),
+            Point3::new(1.0, 1.0, 1.5),
+        ),
+        obstacles: vec![],
+    };
+    let refuse = |q: [f64; 6]| {
+        let tcp = Point3::from(r.tcp_pose(&q).translation.vector);
+        let options = ArmOptions {
+            start_joints_rad: Some(q),
+            ..ArmOptions::default()
+        };
+        arm::check_endpoints(&r, &scene, &tcp, &tcp, &options).expect_err("refused")
+    };
+    // Shoulder lift down by 60°: the stretched arm points into the floor; the raw meshes agree.
+    let down = [0.0, std::f64::consts::FRAC_PI_3, 0.0, 0.0, 0.0, 0.0];
+    let lowest = raw
+        .posed(&down)
+        .iter()
+        .filter(|(n, _)| n != "base_link_inertia")
+        .flat_map(|(_, t)| t.iter().flat_map(|tr| tr.iter().map(|p| p.z)))
+        .fold(f64::INFINITY, f64::min);
+    assert!(lowest < -0.1, "{lowest}");
+    let e = refuse(down);
+    assert_eq!(e.code(), "START_IN_COLLISION", "{e}");
+    assert!(e.to_string().contains("the floor"), "{e}");
+    // Elbow folded fully back: the wrist goes through the upper arm / shoulder. Find such a
+    // pose where a raw vertex of one link is inside another's raw mesh (a deep contact the
+    // hulls cannot invent), and check it is refused naming both links.
+    let mut found = false;
+    for elbow in [3.0, -3.0, 2.9, -2.9] {
+        let q = [0.0, -std::f64::consts::FRAC_PI_2, elbow, 0.0, 0.0, 0.0];
+        let posed = raw.posed(&q);
+        let deep = posed.iter().enumerate().any(|(i, (na, ta))| {
+            posed.iter().enumerate().any(|(k, (nb, tb))| {
+                k.abs_diff(i) >= 2
+                    && !ta.is_empty()
+                    && !tb.is_empty()
+                    && na != nb
+                    && ta.iter().any(|t| inside(&t[0], tb))
+            })
+        });
+        if !deep {
+            continue;
+        }
+        found = true;
+        let e = refuse(q);
+        assert_eq!(e.code(), "START_IN_COLLISION", "{e}");
+        assert!(e.to_string().contains("collide with each other"), "{e}");
+        break;
+    }
+    assert!(found, "no deep self-contact pose found to test");
+}
+
+#[test]
+fn a_missing_mesh_is_a_load_error_naming_the_link_and_file_unless_allowed() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let urdf = dir.path().join("ur5e.urdf");
+    std::fs::copy(ur5e_dir().join("ur5e.urdf"), &urdf).expect("copy");
+    // No package path, no packages beside it: nothing resolves.
+    let e = Robot::load_with(&urdf, &LoadOptions::default()).expect_err("refused");
+    let msg = e.to_string();
+    assert!(msg.contains("link `base_link_inertia`"), "{msg}");
+    assert!(
+        msg.contains("package://ur_description/meshes/ur5e/collision/base.stl"),
+        "{msg}"
+    );
+    assert!(msg.contains("package `ur_description` not found"), "{msg}");
+    // An empty mesh file is refused too.
+    let pkg = dir.path().join("pkgs/ur_description/meshes/ur5e/collision");
+    std::fs::create_dir_all(&pkg).expect("mkdir");
+    for entry in std::fs::read_dir(ur5e_dir().join("packages/ur_description/meshes/ur5e/collision"))
+        .expect("meshes")
+    {
+        let entry = entry.expect("entry");
+        std::fs::copy(entry.path(), pkg.join(entry.file_name())).expect("copy mesh");
+    }
+    std::fs::write(pkg.join("forearm.stl"), b"").expect("truncate");
+    let options = LoadOptions::with_package_paths(vec![dir.path().join("pkgs")]);
+    let e = Robot::load_with(&urdf, &options).expect_err("empty mesh");
+    assert!(e.to_string().contains("link `forearm_link`"), "{e}");
+    // Allowed: a warning that says the geometry is not checked, on the robot.
+    let allowed = LoadOptions {
+        allow_missing_geometry: true,
+        ..options
+    };
+    let r = Robot::load_with(&urdf, &allowed).expect("loads with a warning");
+    let forearm = r
+        .links
+        .iter()
+        .find(|l| l.name == "forearm_link")
+        .expect("forearm");
+    assert!(forearm.shapes.is_empty());
+    assert!(
+        r.warnings
+            .iter()
+            .any(|w| w.contains("forearm_link") && w.contains("NOT checked")),
+        "{:?}",
+        r.warnings
+    );
+}
