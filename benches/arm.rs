@@ -47,5 +47,70 @@ fn bench_arm(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_arm);
+/// Real-robot geometry: the UR5e with its STL meshes (hulls) against the bundled capsules —
+/// one whole-arm check per pose (obstacles, floor and self-collision), loading cold (hulls and
+/// the self-collision matrix computed) and cached, and the README's UR5e example plan.
+fn bench_real_robots(c: &mut Criterion) {
+    use armplan::geometry::{Obstacle, Scene, Workspace};
+    use armplan::robot::{LoadOptions, Robot};
+    use nalgebra::Point3;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/ur5e");
+    let options = LoadOptions::with_package_paths(vec![dir.join("packages")]);
+    let urdf = dir.join("ur5e.urdf");
+    let ur5e = Robot::load_with(&urdf, &options).expect("UR5e loads");
+    let bundled = Robot::bundled().expect("bundled");
+    for (name, robot) in [("bundled-capsules", &bundled), ("ur5e-hulls", &ur5e)] {
+        let q = robot.home();
+        let tcp = robot.tcp_pose(&q).translation.vector;
+        // Three spheres near the arm, as in the arm scenes.
+        let scene = Scene {
+            workspace: Workspace::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(1.0, 1.0, 1.5)),
+            obstacles: (0..3)
+                .map(|i| {
+                    let k = f64::from(i);
+                    Obstacle::fixed(
+                        Point3::new(tcp.x - 0.1 * k, tcp.y + 0.15, tcp.z + 0.1 * k),
+                        0.04,
+                    )
+                })
+                .collect(),
+        };
+        let shapes = armplan::robot::collision::ArmShapes::new(robot);
+        let mut scratch = armplan::robot::collision::ArmShapes::scratch(robot);
+        c.bench_function(&format!("arm/pose-check/{name}"), |b| {
+            b.iter(|| {
+                let env = shapes.clearances(robot, black_box(&q), &scene, 0.0, &mut scratch);
+                let own = shapes.self_clearance(robot, black_box(&q));
+                black_box((env, own))
+            })
+        });
+    }
+    let mut group = c.benchmark_group("robot/load");
+    group.sample_size(10);
+    group.bench_function("ur5e-cold", |b| {
+        b.iter(|| {
+            let cache = tempfile::tempdir().expect("tmp");
+            // SAFETY: the benchmark is single-threaded; no other thread reads the environment.
+            unsafe { std::env::set_var("ARMPLAN_CACHE_DIR", cache.path()) };
+            black_box(Robot::load_with(&urdf, &options).expect("loads"))
+        })
+    });
+    let cache = tempfile::tempdir().expect("tmp");
+    // SAFETY: as above.
+    unsafe { std::env::set_var("ARMPLAN_CACHE_DIR", cache.path()) };
+    let _ = Robot::load_with(&urdf, &options);
+    group.bench_function("ur5e-cached", |b| {
+        b.iter(|| black_box(Robot::load_with(&urdf, &options).expect("loads")))
+    });
+    group.finish();
+    let example =
+        Scenario::load_with(&dir.join("example.toml"), &options).expect("README's UR5e example");
+    for planner in [PlannerKind::Sds, PlannerKind::SdsFcDwa] {
+        c.bench_function(&format!("arm/ur5e-example/{planner}"), |b| {
+            b.iter(|| black_box(runner::run(&example, planner, PlanContext::default())))
+        });
+    }
+}
+
+criterion_group!(benches, bench_arm, bench_real_robots);
 criterion_main!(benches);

@@ -539,7 +539,12 @@ pub fn describe(robot: &Robot, load_time: std::time::Duration) -> String {
         robot.safety_margin_m * 1e3,
         robot.self_margin_m * 1e3,
     );
-    let _ = writeln!(out, "joints (home_rad {:?}):", robot.home_rad);
+    let home_tcp = robot.tcp_pose(&robot.home()).translation.vector * 1e3;
+    let _ = writeln!(
+        out,
+        "joints (home_rad {:?}; TCP there at [{:.1}, {:.1}, {:.1}] mm):",
+        robot.home_rad, home_tcp.x, home_tcp.y, home_tcp.z
+    );
     for (j, joint) in robot.joints.iter().enumerate() {
         let (a, default) = robot.acceleration_limit(j);
         let _ = writeln!(

@@ -527,14 +527,17 @@ pub fn from_str_embedded(
         .unwrap_or(links.len().saturating_sub(1));
 
     // Limits and margins.
-    for j in &joints {
-        if j.acceleration_rad_s2.is_none() {
-            warnings.push(format!(
-                "joint `{}` has no acceleration limit (side file [acceleration_limits]): using the default {:.3} rad/s² ({DEFAULT_ACCELERATION_PER_S} × its velocity limit per second)",
-                j.name,
-                j.velocity_rad_s * DEFAULT_ACCELERATION_PER_S
-            ));
-        }
+    let defaulted: Vec<String> = joints
+        .iter()
+        .filter(|j| j.acceleration_rad_s2.is_none())
+        .map(|j| format!("{} {:.3}", j.name, j.velocity_rad_s * DEFAULT_ACCELERATION_PER_S))
+        .collect();
+    if !defaulted.is_empty() {
+        warnings.push(format!(
+            "no acceleration limit in the side file ([acceleration_limits]) for {}: using the default, {DEFAULT_ACCELERATION_PER_S} × the velocity limit per second (rad/s²: {})",
+            if defaulted.len() == joints.len() { "any joint".to_owned() } else { format!("{} joints", defaulted.len()) },
+            defaulted.join(", ")
+        ));
     }
     let reach_m: f64 = segments
         .iter()
