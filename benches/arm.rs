@@ -77,6 +77,12 @@ fn bench_real_robots(c: &mut Criterion) {
         };
         let shapes = armplan::robot::collision::ArmShapes::new(robot);
         let mut scratch = armplan::robot::collision::ArmShapes::scratch(robot);
+        c.bench_function(&format!("arm/pose-check/{name}/obstacles-and-floor"), |b| {
+            b.iter(|| shapes.clearances(robot, black_box(&q), &scene, 0.0, &mut scratch))
+        });
+        c.bench_function(&format!("arm/pose-check/{name}/self"), |b| {
+            b.iter(|| shapes.self_clearance(robot, black_box(&q)))
+        });
         c.bench_function(&format!("arm/pose-check/{name}"), |b| {
             b.iter(|| {
                 let env = shapes.clearances(robot, black_box(&q), &scene, 0.0, &mut scratch);

@@ -3,18 +3,26 @@
 //! (z = 0; links rigid with the base, which stands on it, are exempt), and against each other
 //! for the link pairs of the self-collision matrix ([`super::self_collision`]).
 //!
-//! Distances are signed (negative: penetration depth) and come from parry's `contact` query
-//! (GJK/EPA for the convex pieces) with a prediction distance large enough to cover the
-//! workspace, so they are exact for these shapes; the floor clearance is the height of a
-//! shape's lowest point (exact, and simpler than a half-space query). The shapes are built once
-//! per robot, when it loads ([`ArmShapes::build`]), and only posed per query.
+//! Every shape is a **core** — a point (sphere), a segment (capsule) or a convex hull — swept by
+//! a radius, and so is every obstacle (a sphere, or the capsule a moving sphere sweeps). The
+//! signed distance (negative: penetration depth) of two such shapes is the distance of their
+//! cores minus both radii: closed form for points and segments, parry's GJK/EPA
+//! (`contact_support_map_support_map`) where a hull is involved — exact for all of them. A hull
+//! answers GJK's support queries by hill climbing on its vertex graph from the best of fourteen
+//! extreme seeds along the axes and diagonals (a local maximum of a linear function over a convex polytope's skeleton is
+//! the global one), instead of parry's scan over every vertex: the meshes' hulls have hundreds
+//! of vertices. Bounding capsules skip exact queries that cannot lower a minimum. The floor
+//! clearance is the height of a shape's lowest point (exact). The shapes are built once per
+//! robot, when it loads ([`ArmShapes::build`]), and only posed per query.
 
-use nalgebra::{Isometry3, Point3};
-use parry3d_f64::query;
-use parry3d_f64::shape::{Ball, Capsule, ConvexPolyhedron, SharedShape};
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use parry3d_f64::query::details::contact_support_map_support_map;
+use parry3d_f64::shape::{Ball, Segment, SupportMap};
 
 use super::{DOF, Robot, Shape};
-use crate::geometry::Scene;
+use crate::geometry::{Scene, point_segment_distance, segment_segment_distance};
 
 /// What a link is nearest to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -39,18 +47,192 @@ pub struct SelfClearance {
     pub link_b: usize,
 }
 
-/// One posable shape: its link, the link's frame, the parry shape and its pose in the frame.
+/// A convex hull with its vertex graph, for hill-climbing support queries (module docs).
+#[derive(Debug)]
+struct Hull {
+    points: Vec<Point3<f64>>,
+    /// Neighbours of vertex `i`: `adjacency[offsets[i]..offsets[i + 1]]`.
+    offsets: Vec<u32>,
+    adjacency: Vec<u32>,
+    /// The vertices extreme along ±x, ±y, ±z and the eight diagonals: where climbs start.
+    seeds: [u32; 14],
+}
+
+impl Hull {
+    fn new(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Hull {
+        let n = points.len();
+        let mut edges: Vec<(u32, u32)> = Vec::with_capacity(triangles.len() * 6);
+        for t in triangles {
+            for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+                if (a as usize) < n && (b as usize) < n && a != b {
+                    edges.push((a, b));
+                    edges.push((b, a));
+                }
+            }
+        }
+        edges.sort_unstable();
+        edges.dedup();
+        let mut offsets = vec![0u32; n + 1];
+        for &(a, _) in &edges {
+            offsets[a as usize + 1] += 1;
+        }
+        for i in 0..n {
+            offsets[i + 1] += offsets[i];
+        }
+        let adjacency = edges.iter().map(|e| e.1).collect();
+        let extreme = |dir: Vector3<f64>| {
+            (0..n)
+                .max_by(|&i, &j| {
+                    points[i]
+                        .coords
+                        .dot(&dir)
+                        .total_cmp(&points[j].coords.dot(&dir))
+                })
+                .unwrap_or(0) as u32
+        };
+        let mut seeds = [0u32; 14];
+        let axes = [Vector3::x(), Vector3::y(), Vector3::z()];
+        for (k, axis) in axes.iter().enumerate() {
+            seeds[2 * k] = extreme(*axis);
+            seeds[2 * k + 1] = extreme(-axis);
+        }
+        for (k, seed) in seeds[6..].iter_mut().enumerate() {
+            let sign = |bit: usize| if k & bit != 0 { -1.0 } else { 1.0 };
+            *seed = extreme(Vector3::new(sign(1), sign(2), sign(4)));
+        }
+        Hull {
+            points: points.to_vec(),
+            offsets,
+            adjacency,
+            seeds,
+        }
+    }
+}
+
+impl SupportMap for Hull {
+    fn local_support_point(&self, dir: &Vector3<f64>) -> Point3<f64> {
+        let dot = |i: u32| self.points[i as usize].coords.dot(dir);
+        let mut best = self.seeds[0];
+        let mut best_dot = dot(best);
+        for &s in &self.seeds[1..] {
+            let d = dot(s);
+            if d > best_dot {
+                best = s;
+                best_dot = d;
+            }
+        }
+        // Each step strictly increases the dot product, so a climb visits every vertex at most
+        // once: `points.len()` steps bound it.
+        for _ in 0..self.points.len() {
+            let (lo, hi) = (
+                self.offsets[best as usize] as usize,
+                self.offsets[best as usize + 1] as usize,
+            );
+            let mut next = best;
+            for &k in &self.adjacency[lo..hi] {
+                let d = dot(k);
+                if d > best_dot {
+                    best_dot = d;
+                    next = k;
+                }
+            }
+            if next == best {
+                break;
+            }
+            best = next;
+        }
+        self.points[best as usize]
+    }
+}
+
+/// What a shape is around its radius: a point, a segment or a convex hull, in its link frame.
+#[derive(Debug, Clone)]
+enum Core {
+    Point(Point3<f64>),
+    Segment(Point3<f64>, Point3<f64>),
+    Hull(Arc<Hull>),
+}
+
+/// A core posed in the world, borrowed for one query.
+#[derive(Clone, Copy)]
+enum Posed<'a> {
+    Point(Point3<f64>),
+    Segment(Point3<f64>, Point3<f64>),
+    Hull(&'a Hull, Isometry3<f64>),
+}
+
+impl Core {
+    /// Height of the core's lowest point posed by `frame` (a hull's is its support point
+    /// towards −z, found by climbing, not by posing every vertex).
+    fn lowest_z(&self, frame: &Isometry3<f64>) -> f64 {
+        match self {
+            Core::Point(p) => (frame * p).z,
+            Core::Segment(a, b) => (frame * a).z.min((frame * b).z),
+            Core::Hull(h) => {
+                let down = frame.rotation.inverse() * -Vector3::z();
+                (frame * h.local_support_point(&down)).z
+            }
+        }
+    }
+
+    fn posed(&self, frame: &Isometry3<f64>) -> Posed<'_> {
+        match self {
+            Core::Point(p) => Posed::Point(frame * p),
+            Core::Segment(a, b) => Posed::Segment(frame * a, frame * b),
+            Core::Hull(h) => Posed::Hull(h, *frame),
+        }
+    }
+}
+
+/// Distance between two posed cores (signed: negative is penetration, for hulls; points and
+/// segments have no inside). Allocation-free.
+fn core_distance(a: Posed<'_>, b: Posed<'_>) -> f64 {
+    let origin = Ball::new(0.0);
+    match (a, b) {
+        (Posed::Point(p), Posed::Point(q)) => (p - q).norm(),
+        (Posed::Point(p), Posed::Segment(q0, q1)) | (Posed::Segment(q0, q1), Posed::Point(p)) => {
+            point_segment_distance(&p, &q0, &q1)
+        }
+        (Posed::Segment(p0, p1), Posed::Segment(q0, q1)) => {
+            segment_segment_distance(&p0, &p1, &q0, &q1)
+        }
+        (Posed::Hull(h, pose), Posed::Point(p)) | (Posed::Point(p), Posed::Hull(h, pose)) => {
+            let pos12 = pose.inverse() * Isometry3::translation(p.x, p.y, p.z);
+            gjk(&pos12, h, &origin)
+        }
+        (Posed::Hull(h, pose), Posed::Segment(q0, q1))
+        | (Posed::Segment(q0, q1), Posed::Hull(h, pose)) => {
+            let inv = pose.inverse();
+            let segment = Segment::new(inv * q0, inv * q1);
+            gjk(&Isometry3::identity(), h, &segment)
+        }
+        (Posed::Hull(h1, p1), Posed::Hull(h2, p2)) => gjk(&(p1.inverse() * p2), h1, h2),
+    }
+}
+
+fn gjk<A: SupportMap + ?Sized, B: SupportMap + ?Sized>(
+    pos12: &Isometry3<f64>,
+    a: &A,
+    b: &B,
+) -> f64 {
+    contact_support_map_support_map(pos12, a, b, PREDICTION_M).map_or(PREDICTION_M, |c| c.dist)
+}
+
+/// One posable shape: its link, the link's frame, its core and radius, and the primitive.
 #[derive(Debug, Clone)]
 struct Posable {
     link: usize,
     frame: usize,
-    shape: SharedShape,
-    local: Isometry3<f64>,
+    core: Core,
+    radius_m: f64,
     primitive: Shape,
-    /// A sphere containing the shape (centre in the link frame, radius): distances between
-    /// bounding spheres are lower bounds that skip exact queries which cannot lower a minimum.
-    bound_center: Point3<f64>,
+    /// A capsule containing the shape (segment in the link frame, radius): distances between
+    /// bounding capsules are lower bounds that skip exact queries which cannot lower a minimum.
+    bound_a: Point3<f64>,
+    bound_b: Point3<f64>,
     bound_radius_m: f64,
+    /// Whether the bound is cheaper than the shape (a hull), so worth testing first.
+    bounded: bool,
 }
 
 /// The arm's collision shapes, built once per robot.
@@ -76,6 +258,10 @@ impl PartialEq for ArmShapes {
     }
 }
 
+/// Self-clearances at or above this (m) may be reported as a lower bound instead of exactly
+/// ([`ArmShapes::self_clearance`]).
+pub const SELF_EXACT_M: f64 = 0.02;
+
 /// Reach of the signed-distance queries (m): beyond it, a distance is reported as this.
 pub const PREDICTION_M: f64 = 1e3;
 
@@ -92,47 +278,25 @@ impl ArmShapes {
         for (l, link) in robot.links.iter().enumerate() {
             let first = shapes.len();
             for s in &link.shapes {
-                let (shape, local) = match s {
-                    Shape::Capsule { a, b, radius_m } => (
-                        SharedShape::new(Capsule::new(*a, *b, *radius_m)),
-                        Isometry3::identity(),
+                let (core, radius_m) = match s {
+                    Shape::Capsule { a, b, radius_m } => (Core::Segment(*a, *b), *radius_m),
+                    Shape::Sphere { center, radius_m } => (Core::Point(*center), *radius_m),
+                    Shape::Convex { piece, .. } => (
+                        Core::Hull(Arc::new(Hull::new(&piece.points, &piece.triangles))),
+                        0.0,
                     ),
-                    Shape::Sphere { center, radius_m } => (
-                        SharedShape::new(Ball::new(*radius_m)),
-                        Isometry3::translation(center.x, center.y, center.z),
-                    ),
-                    Shape::Convex { piece, .. } => {
-                        // Built from a hull at load: `from_convex_mesh` only fails on
-                        // degenerate input, where the hull is recomputed (and a flat piece,
-                        // refused by the mesh module, cannot occur).
-                        let convex = ConvexPolyhedron::from_convex_mesh(
-                            piece.points.clone(),
-                            &piece.triangles,
-                        )
-                        .or_else(|| ConvexPolyhedron::from_convex_hull(&piece.points));
-                        match convex {
-                            Some(c) => (SharedShape::new(c), Isometry3::identity()),
-                            None => {
-                                // Degenerate beyond repair: its bounding capsule (contains it).
-                                let (a, b, r) = s.bounding_capsule();
-                                (
-                                    SharedShape::new(Capsule::new(a, b, r)),
-                                    Isometry3::identity(),
-                                )
-                            }
-                        }
-                    }
                 };
-                let (a, b, r) = s.bounding_capsule();
-                let bound_center = nalgebra::center(&a, &b);
+                let (bound_a, bound_b, bound_radius_m) = s.bounding_capsule();
                 shapes.push(Posable {
                     link: l,
                     frame: link.frame,
-                    shape,
-                    local,
+                    core,
+                    radius_m,
                     primitive: s.clone(),
-                    bound_center,
-                    bound_radius_m: (b - a).norm() / 2.0 + r,
+                    bound_a,
+                    bound_b,
+                    bound_radius_m,
+                    bounded: matches!(s, Shape::Convex { .. }),
                 });
             }
             by_link.push(first..shapes.len());
@@ -178,33 +342,35 @@ impl ArmShapes {
             };
         }
         for s in &self.shapes {
-            let pose = frames[s.frame] * s.local;
+            let posed = s.core.posed(&frames[s.frame]);
             let entry = &mut per_link[s.link];
-            let bound_at = frames[s.frame] * s.bound_center;
+            let (bound_a, bound_b) = (frames[s.frame] * s.bound_a, frames[s.frame] * s.bound_b);
             for (j, o) in scene.obstacles.iter().enumerate() {
                 let c = o.center_at(t_s);
-                // A lower bound from the bounding sphere: skip what cannot be nearer.
-                let lower = crate::geometry::point_segment_distance(&bound_at, &c, &(c + o.axis_m))
-                    - s.bound_radius_m
-                    - o.radius_m;
-                if lower >= entry.distance_m {
+                let end = c + o.axis_m;
+                // A lower bound from the bounding capsule (hulls only: for a capsule or a
+                // sphere it is the exact query): skip what cannot be nearer.
+                if s.bounded
+                    && segment_segment_distance(&bound_a, &bound_b, &c, &end)
+                        - s.bound_radius_m
+                        - o.radius_m
+                        >= entry.distance_m
+                {
                     continue;
                 }
-                let at = Isometry3::translation(c.x, c.y, c.z);
-                let d = if o.axis_m == nalgebra::Vector3::zeros() {
-                    signed(&pose, s.shape.as_ref(), &at, &Ball::new(o.radius_m))
+                let obstacle = if o.axis_m == Vector3::zeros() {
+                    Posed::Point(c)
                 } else {
-                    let capsule =
-                        Capsule::new(Point3::origin(), Point3::from(o.axis_m), o.radius_m);
-                    signed(&pose, s.shape.as_ref(), &at, &capsule)
+                    Posed::Segment(c, end)
                 };
+                let d = core_distance(posed, obstacle) - s.radius_m - o.radius_m;
                 if d < entry.distance_m {
                     entry.distance_m = d;
                     entry.nearest = Nearest::Obstacle(j);
                 }
             }
             if s.frame > self.base_rigid_frame {
-                let d = s.primitive.lowest_z(&frames[s.frame]);
+                let d = s.core.lowest_z(&frames[s.frame]) - s.radius_m;
                 if d < entry.distance_m {
                     entry.distance_m = d;
                     entry.nearest = Nearest::Floor;
@@ -223,14 +389,16 @@ impl ArmShapes {
     }
 
     /// The smallest distance between the link pairs `robot.self_collision` checks, at joint
-    /// positions `q` (`None` when no pair is checked). Allocation-free.
+    /// positions `q` (`None` when no pair is checked): exact below [`SELF_EXACT_M`], else a
+    /// lower bound of at least that (from bounding capsules; the continuous check only needs a
+    /// lower bound). Allocation-free.
     pub fn self_clearance(&self, robot: &Robot, q: &[f64; DOF]) -> Option<SelfClearance> {
         let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
         let n = robot.frame_count().min(frames.len());
         robot.frames(q, &mut frames[..n]);
         let mut best: Option<SelfClearance> = None;
         for &(la, lb) in &robot.self_collision.checked {
-            let cutoff = best.map_or(PREDICTION_M, |b| b.distance_m);
+            let cutoff = best.map_or(SELF_EXACT_M, |b| b.distance_m.min(SELF_EXACT_M));
             let d = self.pair_distance_below(&frames[..n], la, lb, cutoff);
             if best.is_none_or(|b| d < b.distance_m) {
                 best = Some(SelfClearance {
@@ -263,35 +431,27 @@ impl ArmShapes {
         };
         let mut best = PREDICTION_M;
         for a in &self.shapes[ra.clone()] {
-            let ca = frames[a.frame] * a.bound_center;
+            let (a0, a1) = (frames[a.frame] * a.bound_a, frames[a.frame] * a.bound_b);
             for b in &self.shapes[rb.clone()] {
-                let cb = frames[b.frame] * b.bound_center;
-                let lower = (ca - cb).norm() - a.bound_radius_m - b.bound_radius_m;
-                if lower >= best.min(cutoff) {
-                    best = best.min(lower.max(cutoff));
-                    continue;
+                let (b0, b1) = (frames[b.frame] * b.bound_a, frames[b.frame] * b.bound_b);
+                if a.bounded || b.bounded {
+                    let lower = segment_segment_distance(&a0, &a1, &b0, &b1)
+                        - a.bound_radius_m
+                        - b.bound_radius_m;
+                    if lower >= best.min(cutoff) {
+                        best = best.min(lower.max(cutoff));
+                        continue;
+                    }
                 }
-                let pa = frames[a.frame] * a.local;
-                let pb = frames[b.frame] * b.local;
-                best = best.min(signed(&pa, a.shape.as_ref(), &pb, b.shape.as_ref()));
+                let d = core_distance(
+                    a.core.posed(&frames[a.frame]),
+                    b.core.posed(&frames[b.frame]),
+                ) - a.radius_m
+                    - b.radius_m;
+                best = best.min(d);
             }
         }
         best
-    }
-}
-
-/// Signed distance between two posed shapes. Allocation-free.
-fn signed(
-    a: &Isometry3<f64>,
-    sa: &dyn parry3d_f64::shape::Shape,
-    b: &Isometry3<f64>,
-    sb: &dyn parry3d_f64::shape::Shape,
-) -> f64 {
-    match query::contact(a, sa, b, sb, PREDICTION_M) {
-        Ok(Some(c)) => c.dist,
-        Ok(None) => PREDICTION_M,
-        // Unsupported pairs do not occur for these convex shapes; be safe.
-        Err(_) => f64::NEG_INFINITY,
     }
 }
 
@@ -299,6 +459,7 @@ fn signed(
 pub(crate) mod tests {
     use super::*;
     use crate::geometry::{Obstacle, Workspace};
+    use nalgebra::Vector3;
 
     /// A scene around the bundled arm (also for the arm module's tests).
     pub(crate) fn scene(obstacles: Vec<Obstacle>) -> Scene {
@@ -330,6 +491,78 @@ pub(crate) mod tests {
         let s = scene(vec![Obstacle::fixed(Point3::new(0.0, 0.0, 0.85), 0.05)]);
         let c = shapes.clearances(&r, &q, &s, 0.0, &mut per_link);
         assert!(c.distance_m < 0.0, "{c:?}");
+    }
+
+    #[test]
+    fn hull_distances_match_parrys_generic_queries() {
+        use parry3d_f64::query;
+        use parry3d_f64::shape::{Capsule, ConvexPolyhedron};
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        // A hull of many vertices (points on a squashed sphere), as meshes give.
+        let cloud: Vec<Point3<f64>> = (0..400)
+            .map(|_| {
+                let v = Vector3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                )
+                .normalize();
+                Point3::new(0.2 * v.x, 0.05 * v.y, 0.08 * v.z)
+            })
+            .collect();
+        let (points, triangles) =
+            parry3d_f64::transformation::try_convex_hull(&cloud).expect("hull");
+        let ours = Hull::new(&points, &triangles);
+        let theirs =
+            ConvexPolyhedron::from_convex_mesh(points.clone(), &triangles).expect("convex");
+        let random_pose = |rng: &mut rand_chacha::ChaCha8Rng| {
+            Isometry3::new(
+                Vector3::new(
+                    rng.random_range(-0.3..0.3),
+                    rng.random_range(-0.3..0.3),
+                    rng.random_range(-0.3..0.3),
+                ),
+                Vector3::new(
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                ),
+            )
+        };
+        let reference = |a: &Isometry3<f64>,
+                         sa: &dyn parry3d_f64::shape::Shape,
+                         b: &Isometry3<f64>,
+                         sb: &dyn parry3d_f64::shape::Shape| {
+            query::contact(a, sa, b, sb, PREDICTION_M)
+                .expect("supported")
+                .map_or(PREDICTION_M, |c| c.dist)
+        };
+        for _ in 0..300 {
+            let pa = random_pose(&mut rng);
+            let pb = random_pose(&mut rng);
+            let c = Point3::from(pb.translation.vector);
+            let r = rng.random_range(0.01..0.1);
+            // Hull against a sphere (inside included).
+            let d = core_distance(Posed::Hull(&ours, pa), Posed::Point(c)) - r;
+            let want = reference(
+                &pa,
+                &theirs,
+                &Isometry3::translation(c.x, c.y, c.z),
+                &Ball::new(r),
+            );
+            assert!((d - want).abs() < 1e-6, "sphere {d} vs {want}");
+            // Against a capsule.
+            let (a, b) = (c, c + Vector3::new(0.1, -0.05, 0.2));
+            let d = core_distance(Posed::Hull(&ours, pa), Posed::Segment(a, b)) - r;
+            let want = reference(&pa, &theirs, &Isometry3::identity(), &Capsule::new(a, b, r));
+            // GJK stops within its tolerance; parry sweeps the capsule as a curved support map.
+            assert!((d - want).abs() < 5e-5, "capsule {d} vs {want}");
+            // Against another posed hull.
+            let d = core_distance(Posed::Hull(&ours, pa), Posed::Hull(&ours, pb));
+            let want = reference(&pa, &theirs, &pb, &theirs);
+            assert!((d - want).abs() < 5e-5, "hull {d} vs {want}");
+        }
     }
 
     #[test]

@@ -530,7 +530,13 @@ pub fn from_str_embedded(
     let defaulted: Vec<String> = joints
         .iter()
         .filter(|j| j.acceleration_rad_s2.is_none())
-        .map(|j| format!("{} {:.3}", j.name, j.velocity_rad_s * DEFAULT_ACCELERATION_PER_S))
+        .map(|j| {
+            format!(
+                "{} {:.3}",
+                j.name,
+                j.velocity_rad_s * DEFAULT_ACCELERATION_PER_S
+            )
+        })
         .collect();
     if !defaulted.is_empty() {
         warnings.push(format!(
