@@ -496,3 +496,37 @@ fn run_and_bench_write_svg_plots_with_their_series() {
         );
     }
 }
+
+#[test]
+fn a_robot_with_unloadable_meshes_is_refused_by_serve_and_described_by_robot() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let urdf = dir.path().join("ur5e.urdf");
+    std::fs::copy(crate::fixture("ur5e/ur5e.urdf"), &urdf).expect("copy");
+    let urdf = urdf.display().to_string();
+    // `serve` does not start with geometry it cannot check.
+    let o = armplan(&["serve", "--addr", "127.0.0.1:0", "--robot", &urdf]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("link `base_link_inertia`"), "{err}");
+    assert!(err.contains("package `ur_description` not found"), "{err}");
+    // With the package path, `armplan robot` describes it: meshes, side frames, pairs.
+    let packages = crate::fixture("ur5e/packages").display().to_string();
+    let fixture = crate::fixture("ur5e/ur5e.urdf").display().to_string();
+    let o = armplan(&["robot", &fixture, "--package-path", &packages]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("TCP link `tool0`"), "{out}");
+    assert!(
+        out.contains("base                     frame  0 (fixed to `base_link`)"),
+        "{out}"
+    );
+    assert!(
+        out.contains("checked  shoulder_link – wrist_2_link"),
+        "{out}"
+    );
+    assert!(out.contains("warning: no acceleration limit"), "{out}");
+    // Allowed with a warning.
+    let o = armplan(&["robot", &urdf, "--allow-missing-geometry"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("NOT checked"), "{}", stdout(&o));
+}

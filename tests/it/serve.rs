@@ -622,3 +622,68 @@ async fn a_failure_inside_the_server_is_a_500_without_details_and_the_server_car
         .await
         .problem(StatusCode::INTERNAL_SERVER_ERROR, "INTERNAL");
 }
+
+#[tokio::test]
+async fn a_mesh_robot_is_described_with_its_geometry_and_plans_with_its_warnings() {
+    let dir = crate::fixture("ur5e");
+    let options = armplan::robot::LoadOptions::with_package_paths(vec![dir.join("packages")]);
+    let ur5e =
+        armplan::robot::Robot::load_with(&dir.join("ur5e.urdf"), &options).expect("UR5e loads");
+    let app = router(Arc::new(
+        AppState::new(ServeConfig::default(), vec![("ur5e".to_owned(), ur5e)]).expect("state"),
+    ));
+    let robot = send(&app, get("/v1/robots/ur5e")).await.json();
+    let links = robot["links"].as_array().expect("links");
+    let forearm = links
+        .iter()
+        .find(|l| l["name"] == "forearm_link")
+        .expect("forearm");
+    let shape = &forearm["shapes"][0];
+    assert_eq!(shape["kind"], "convex");
+    assert!(shape["vertices_mm"].as_array().expect("vertices").len() > 100);
+    assert!(shape["triangles"].as_array().expect("triangles").len() > 100);
+    assert_eq!(
+        shape["source"],
+        "package://ur_description/meshes/ur5e/collision/forearm.stl"
+    );
+    let base = links
+        .iter()
+        .find(|l| l["name"] == "base")
+        .expect("side frame");
+    assert_eq!(base["attached_to"], "base_link");
+    assert_eq!(robot["joints"][0]["acceleration_source"], "default");
+    assert!(
+        robot["warnings"][0]
+            .as_str()
+            .expect("warning")
+            .contains("acceleration")
+    );
+    let checked = robot["self_collision"]["checked"]
+        .as_array()
+        .expect("pairs");
+    assert!(
+        checked.contains(&json!(["shoulder_link", "wrist_2_link"])),
+        "{checked:?}"
+    );
+    // The README's UR5e example as a request: planned, every link clear, the warnings repeated.
+    let body = json!({
+        "robot": "ur5e",
+        "start": {"tcp_mm": [440, -150, 280]},
+        "goal_mm": [440, 350, 280],
+        "obstacles": [{"center_mm": [440, 100, 300], "radius_mm": 50}],
+        "planner": "sds"
+    });
+    let plan = send(&app, post_json("/v1/plans", &body)).await.ok();
+    assert_eq!(plan["success"], true);
+    assert!(
+        plan["metrics"]["min_arm_clearance_mm"]
+            .as_f64()
+            .expect("clearance")
+            >= 5.0
+    );
+    assert_eq!(plan["warnings"], robot["warnings"]);
+    assert_eq!(
+        plan["joint_trajectory"]["joint_names"][0],
+        "shoulder_pan_joint"
+    );
+}
