@@ -125,8 +125,14 @@ pub fn independent_arm_clearance(q: &[f64; 6], scene: &Scene, t_s: f64) -> (f64,
 /// address, and the rest of its log.
 #[allow(clippy::zombie_processes)] // the child is returned, and waited for by the caller
 pub fn spawn_server() -> (Child, String, BufReader<ChildStderr>) {
+    spawn_server_with(&[])
+}
+
+/// [`spawn_server`] with more command-line arguments (robots, package paths).
+pub fn spawn_server_with(extra: &[&str]) -> (Child, String, BufReader<ChildStderr>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_armplan"))
         .args(["serve", "--addr", "127.0.0.1:0"])
+        .args(extra)
         .stderr(Stdio::piped())
         .spawn()
         .expect("starts");

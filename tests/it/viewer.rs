@@ -34,7 +34,10 @@ fn chromium() -> Option<PathBuf> {
 
 /// `armplan serve` on a free port, its log drained so that it never blocks on a full pipe.
 fn server() -> (Child, String) {
-    let (child, addr, log) = crate::spawn_server();
+    let urdf = crate::fixture("ur5e/ur5e.urdf").display().to_string();
+    let packages = crate::fixture("ur5e/packages").display().to_string();
+    let (child, addr, log) =
+        crate::spawn_server_with(&["--robot", &urdf, "--package-path", &packages]);
     std::thread::spawn(move || for _ in log.lines() {});
     (child, addr)
 }
@@ -94,7 +97,7 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
         panic!("no Chromium: install Debian's `chromium` (.ci/run does) or set ARMPLAN_CHROMIUM");
     };
     let (mut server, addr) = server();
-    let url = format!("http://{addr}/?selftest=1");
+    let url = format!("http://{addr}/?selftest=1&mesh_robot=ur5e");
     let dom = headless(&chromium, &url, &["--dump-dom"]);
     let start = dom
         .find("<pre id=\"selftest-result\"")
@@ -142,6 +145,12 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
     assert_eq!(r["failure_shown"], true, "{r}");
     let message = r["failure_message"].as_str().expect("message");
     assert!(message.contains("GOAL_IN_COLLISION"), "{message}");
+    // The UR5e, a mesh robot, is drawn from its hulls' triangles.
+    assert_eq!(r["mesh_robot"]["planned"], true, "{r}");
+    assert!(
+        r["mesh_robot"]["drawn"]["triangles"].as_u64().unwrap_or(0) > 1000,
+        "{r}"
+    );
 
     // The screenshot, kept as an artifact.
     let shot = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("viewer.png");

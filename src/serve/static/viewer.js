@@ -484,6 +484,20 @@ async function selftest() {
     for (let i = 0; i < 600 && $('message').className !== 'error'; i++) await sleep(50);
     out.failure_message = $('message').textContent;
     out.failure_shown = $('message').className === 'error';
+    // A mesh robot (`?selftest=1&mesh_robot=ID`): its plan drawn from its convex pieces.
+    const meshRobot = new URLSearchParams(location.search).get('mesh_robot');
+    if (meshRobot) {
+      const request = {
+        robot: meshRobot, planner: 'sds', start: { tcp_mm: [440, -150, 280] }, goal_mm: [440, 350, 280],
+        obstacles: [{ center_mm: [440, 100, 300], radius_mm: 50 }],
+      };
+      $('request').value = JSON.stringify(request);
+      $('plan-request').click();
+      for (let i = 0; i < 600 && !(view.plan && view.plan.robot === meshRobot); i++) await sleep(50);
+      view.t = view.duration / 2;
+      render();
+      out.mesh_robot = { planned: view.plan !== null && view.plan.robot === meshRobot, drawn: { ...probe.drawn } };
+    }
     out.ok = true;
   } catch (e) {
     out.exception = String(e && e.stack || e);
