@@ -60,7 +60,7 @@ pub const VHACD_RESOLUTION: u32 = 48;
 pub const MAX_PIECES: u32 = 24;
 
 /// Bumped whenever the processing changes, so stale cache entries are not used.
-pub const CACHE_VERSION: u32 = 1;
+pub const CACHE_VERSION: u32 = 2;
 
 /// Triangles beyond this in one mesh file are refused (a collision mesh is meant to be coarse;
 /// this bounds load time and memory).
@@ -256,7 +256,9 @@ fn mesh_volume(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> f64 {
         / 6.0
 }
 
-/// Whether every edge (vertices welded by position) borders exactly two triangles.
+/// Whether every edge (vertices welded by position) borders an even, non-zero number of
+/// triangles: one closed surface, or closed components touching along edges (their volumes
+/// add; overlapping components count twice, which only makes decomposition rarer).
 fn is_closed(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> bool {
     use std::collections::HashMap;
     let key = |p: &Point3<f64>| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
@@ -278,7 +280,7 @@ fn is_closed(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> bool {
             *edges.entry((u.min(v), u.max(v))).or_insert(0) += 1;
         }
     }
-    !edges.is_empty() && edges.values().all(|&n| n == 2)
+    !edges.is_empty() && edges.values().all(|&n| n % 2 == 0)
 }
 
 /// The pieces posed by `origin` (the collision element's origin in the link frame).

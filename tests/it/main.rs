@@ -129,6 +129,7 @@ pub fn spawn_server() -> (Child, String, BufReader<ChildStderr>) {
 }
 
 /// [`spawn_server`] with more command-line arguments (robots, package paths).
+#[allow(clippy::zombie_processes)] // the child is returned, and waited for by the caller
 pub fn spawn_server_with(extra: &[&str]) -> (Child, String, BufReader<ChildStderr>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_armplan"))
         .args(["serve", "--addr", "127.0.0.1:0"])

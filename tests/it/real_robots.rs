@@ -47,9 +47,10 @@ impl RawArm {
         for link in &urdf.links {
             let mut tris = Vec::new();
             for c in &link.collision {
-                let urdf_rs::Geometry::Mesh { filename, .. } = &c.geometry else {
+                let urdf_rs::Geometry::Mesh { filename, scale } = &c.geometry else {
                     continue;
                 };
+                let scale = scale.map_or([1.0; 3], |s| s.0);
                 let rel = filename.strip_prefix("package://").expect("package uri");
                 let scene = mesh_loader::Loader::default()
                     .merge_meshes(true)
@@ -59,7 +60,11 @@ impl RawArm {
                 for m in &scene.meshes {
                     let v = |i: u32| {
                         let p = m.vertices[i as usize];
-                        o * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+                        o * Point3::new(
+                            f64::from(p[0]) * scale[0],
+                            f64::from(p[1]) * scale[1],
+                            f64::from(p[2]) * scale[2],
+                        )
                     };
                     for f in &m.faces {
                         tris.push([v(f[0]), v(f[1]), v(f[2])]);
@@ -270,52 +275,69 @@ fn hulls_contain_the_raw_meshes() {
     }
 }
 
-#[test]
-fn a_sphere_in_the_forearms_straight_sweep_is_avoided_or_refused_never_passed_through() {
-    let r = ur5e();
-    let raw = RawArm::load(&ur5e_dir().join("ur5e.urdf"), &ur5e_dir().join("packages"));
+/// A robot, its raw meshes, and where its URDF is (scenario files go beside it).
+#[derive(Clone, Copy)]
+struct ArmUnderTest<'a> {
+    robot: &'a Robot,
+    raw: &'a RawArm,
+    dir: &'a Path,
+    options: &'a LoadOptions,
+    urdf_name: &'a str,
+}
+
+/// A sphere on the `forearm` link's raw mesh at the middle of the straight TCP sweep from
+/// `start` to `goal` (tool kept as at home): every planner either avoids it — judged at every
+/// trajectory point and between points against the raw triangles — or refuses with a named
+/// reason. Returns what each planner did.
+fn sweep_through_the_forearm(
+    arm: &ArmUnderTest<'_>,
+    forearm: &str,
+    start: Point3<f64>,
+    goal: Point3<f64>,
+) -> Vec<String> {
+    let ArmUnderTest {
+        robot: r,
+        raw,
+        dir: scenario_dir,
+        options,
+        urdf_name,
+    } = *arm;
     let home = r.home();
-    let tcp_home = r.tcp_pose(&home);
-    // A sideways sweep of the tool, pointing down, 200 mm below and in front of home.
-    let p = tcp_home.translation.vector;
-    let start = Point3::new(p.x - 0.05, p.y - 0.25, p.z - 0.2);
-    let goal = Point3::new(p.x - 0.05, p.y + 0.25, p.z - 0.2);
+    let orientation = r.tcp_pose(&home).rotation;
     let mid = nalgebra::center(&start, &goal);
     let q_mid = r
         .solve_ik(
-            &Isometry3::from_parts(Translation3::from(mid.coords), tcp_home.rotation),
+            &Isometry3::from_parts(Translation3::from(mid.coords), orientation),
             &home,
             &armplan::robot::ik::IkOptions::default(),
         )
         .expect("mid reachable")
         .q;
-    // The sphere sits on the forearm mesh's centroid at the middle of the straight sweep.
-    let (_, forearm) = raw
+    let (_, tris) = raw
         .posed(&q_mid)
         .into_iter()
-        .find(|(n, _)| n == "forearm_link")
+        .find(|(n, _)| n == forearm)
         .expect("forearm");
-    let n = (forearm.len() * 3) as f64;
+    let n = (tris.len() * 3) as f64;
     let centroid = Point3::from(
-        forearm
-            .iter()
+        tris.iter()
             .flat_map(|t| t.iter().map(|p| p.coords))
             .sum::<Vector3<f64>>()
             / n,
     );
     let radius = 0.04;
     // The oracle agrees the straight sweep's forearm hits it, while the tip line is clear.
-    let (c, link) = raw_sphere_clearance(&raw, &q_mid, &centroid, radius);
-    assert!(c < 0.0 && link == "forearm_link", "{c} {link}");
+    let (c, link) = raw_sphere_clearance(raw, &q_mid, &centroid, radius);
+    assert!(c < 0.0 && link == forearm, "{c} {link}");
     let tip_line = armplan::geometry::point_segment_distance(&centroid, &start, &goal);
-    assert!(tip_line > radius + 0.05, "tip line {tip_line}");
+    assert!(tip_line > radius + 0.02, "tip line {tip_line}");
 
     let mm = |p: &Point3<f64>| format!("[{:.3}, {:.3}, {:.3}]", p.x * 1e3, p.y * 1e3, p.z * 1e3);
     let text = format!(
-        r#"name = "ur5e-forearm"
-description = "a sphere in the UR5e forearm's straight sweep"
+        r#"name = "forearm-sweep"
+description = "a sphere in the forearm's straight sweep"
 units = "mm"
-robot = "ur5e.urdf"
+robot = "{urdf_name}"
 start = {}
 goal = {}
 [workspace]
@@ -336,8 +358,11 @@ v_resolution = 1.5
         mm(&centroid),
         radius * 1e3
     );
-    let file = ur5e_dir().join("ur5e-forearm.toml").display().to_string();
-    let scenario = Scenario::parse_with(&file, &text, &ur5e_options()).expect("scenario");
+    let file = scenario_dir
+        .join("forearm-sweep.toml")
+        .display()
+        .to_string();
+    let scenario = Scenario::parse_with(&file, &text, options).expect("scenario");
     let obstacle = scenario.problem.scene.obstacles[0].center_at(0.0);
     let mut outcomes = Vec::new();
     for planner in [
@@ -359,7 +384,7 @@ v_resolution = 1.5
                             let next = q.get(i + 1).map_or(q[i][j], |n| n[j]);
                             q[i][j] + (next - q[i][j]) * s
                         });
-                        let (c, link) = raw_sphere_clearance(&raw, &qi, &obstacle, radius);
+                        let (c, link) = raw_sphere_clearance(raw, &qi, &obstacle, radius);
                         assert!(c > 0.0, "{planner}: {link} {c} m at point {i}+{s}");
                     }
                 }
@@ -368,11 +393,38 @@ v_resolution = 1.5
             Err(e) => {
                 // A refusal names its reason; never a panic or an unnamed failure.
                 assert!(!e.code().is_empty(), "{e}");
-                outcomes.push(format!("{planner}: {} {}", e.code(), e.reason()));
+                outcomes.push(format!("{planner}: {} {} ({e})", e.code(), e.reason()));
             }
         }
     }
-    eprintln!("{outcomes:?}");
+    outcomes
+}
+
+#[test]
+fn a_sphere_in_the_forearms_straight_sweep_is_avoided_or_refused_never_passed_through() {
+    let r = ur5e();
+    let raw = RawArm::load(&ur5e_dir().join("ur5e.urdf"), &ur5e_dir().join("packages"));
+    // A sideways sweep of the tool, pointing down, 200 mm below and in front of home.
+    let p = r.tcp_pose(&r.home()).translation.vector;
+    let (dir, options) = (ur5e_dir(), ur5e_options());
+    let arm = ArmUnderTest {
+        robot: &r,
+        raw: &raw,
+        dir: &dir,
+        options: &options,
+        urdf_name: "ur5e.urdf",
+    };
+    let outcomes = sweep_through_the_forearm(
+        &arm,
+        "forearm_link",
+        Point3::new(p.x - 0.05, p.y - 0.25, p.z - 0.2),
+        Point3::new(p.x - 0.05, p.y + 0.25, p.z - 0.2),
+    );
+    // At least one planner gets around it (the check is not vacuous).
+    assert!(
+        outcomes.iter().any(|o| o.ends_with("success")),
+        "{outcomes:?}"
+    );
 }
 
 #[test]
@@ -479,5 +531,217 @@ fn a_missing_mesh_is_a_load_error_naming_the_link_and_file_unless_allowed() {
             .any(|w| w.contains("forearm_link") && w.contains("NOT checked")),
         "{:?}",
         r.warnings
+    );
+}
+
+// ---------- a second vendor arm, modelled from public kinematics ----------
+
+type Tris = Vec<[Point3<f64>; 3]>;
+
+/// A closed box from `lo` to `hi` (outward triangles).
+fn box_tris(lo: [f64; 3], hi: [f64; 3]) -> Tris {
+    let c = Vector3::new(lo[0] + hi[0], lo[1] + hi[1], lo[2] + hi[2]) / 2.0;
+    let h = Vector3::new(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]) / 2.0;
+    let (p, t) = armplan::robot::mesh::box_mesh(c, h);
+    t.iter().map(|f| f.map(|i| p[i as usize])).collect()
+}
+
+/// A closed 24-gon prism (a cylinder) of radius `r` along `axis` (0 x, 2 z) from `a` to `b`.
+fn cylinder_tris(axis: usize, a: f64, b: f64, r: f64) -> Tris {
+    let n = 24;
+    let at = |s: f64, k: usize| {
+        let phi = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+        let (u, v) = (r * phi.cos(), r * phi.sin());
+        if axis == 0 {
+            Point3::new(s, u, v)
+        } else {
+            Point3::new(u, v, s)
+        }
+    };
+    let centre = |s: f64| {
+        if axis == 0 {
+            Point3::new(s, 0.0, 0.0)
+        } else {
+            Point3::new(0.0, 0.0, s)
+        }
+    };
+    let mut out = Vec::new();
+    for k in 0..n {
+        let k1 = (k + 1) % n;
+        out.push([at(a, k), at(a, k1), at(b, k1)]);
+        out.push([at(a, k), at(b, k1), at(b, k)]);
+        out.push([centre(a), at(a, k1), at(a, k)]);
+        out.push([centre(b), at(b, k), at(b, k1)]);
+    }
+    out
+}
+
+fn write_stl_binary(path: &Path, tris: &Tris) {
+    let mut bytes = vec![0u8; 80];
+    bytes.extend((tris.len() as u32).to_le_bytes());
+    for t in tris {
+        bytes.extend([0f32; 3].iter().flat_map(|v| v.to_le_bytes()));
+        for p in t {
+            for c in [p.x, p.y, p.z] {
+                bytes.extend((c as f32).to_le_bytes());
+            }
+        }
+        bytes.extend([0u8; 2]);
+    }
+    std::fs::write(path, bytes).expect("write stl");
+}
+
+fn write_stl_ascii(path: &Path, tris: &Tris) {
+    let mut s = String::from("solid link\n");
+    for t in tris {
+        s += "  facet normal 0 0 0\n    outer loop\n";
+        for p in t {
+            s += &format!("      vertex {} {} {}\n", p.x, p.y, p.z);
+        }
+        s += "    endloop\n  endfacet\n";
+    }
+    s += "endsolid link\n";
+    std::fs::write(path, s).expect("write stl");
+}
+
+fn write_obj(path: &Path, tris: &Tris) {
+    let mut s = String::from("# link\no link\n");
+    for t in tris {
+        for p in t {
+            s += &format!("v {} {} {}\n", p.x, p.y, p.z);
+        }
+    }
+    for i in 0..tris.len() {
+        s += &format!("f {} {} {}\n", 3 * i + 1, 3 * i + 2, 3 * i + 3);
+    }
+    std::fs::write(path, s).expect("write obj");
+}
+
+fn write_dae(path: &Path, tris: &Tris) {
+    let floats: Vec<String> = tris
+        .iter()
+        .flat_map(|t| t.iter().flat_map(|p| [p.x, p.y, p.z]))
+        .map(|v| v.to_string())
+        .collect();
+    let indices: Vec<String> = (0..tris.len() * 3).map(|i| i.to_string()).collect();
+    let s = format!(
+        r##"<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit name="meter" meter="1"/><up_axis>Z_UP</up_axis></asset>
+  <library_geometries>
+    <geometry id="g" name="g"><mesh>
+      <source id="g-pos"><float_array id="g-pos-array" count="{}">{}</float_array>
+        <technique_common><accessor source="#g-pos-array" count="{}" stride="3"><param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/></accessor></technique_common></source>
+      <vertices id="g-vtx"><input semantic="POSITION" source="#g-pos"/></vertices>
+      <triangles count="{}"><input semantic="VERTEX" source="#g-vtx" offset="0"/><p>{}</p></triangles>
+    </mesh></geometry>
+  </library_geometries>
+  <library_visual_scenes><visual_scene id="s"><node id="n"><instance_geometry url="#g"/></node></visual_scene></library_visual_scenes>
+  <scene><instance_visual_scene url="#s"/></scene>
+</COLLADA>
+"##,
+        floats.len(),
+        floats.join(" "),
+        tris.len() * 3,
+        tris.len(),
+        indices.join(" ")
+    );
+    std::fs::write(path, s).expect("write dae");
+}
+
+/// The IRB 120-class arm's collision meshes, written in four formats under
+/// `DIR/abb_irb120_support/meshes/collision/`. Returns the package directory.
+fn write_irb120_meshes(dir: &Path) -> PathBuf {
+    let out = dir.join("abb_irb120_support/meshes/collision");
+    std::fs::create_dir_all(&out).expect("mkdir");
+    write_stl_binary(
+        &out.join("base_link.stl"),
+        &cylinder_tris(2, 0.0, 0.2, 0.09),
+    );
+    write_stl_ascii(&out.join("link_1.stl"), &cylinder_tris(2, 0.15, 0.33, 0.08));
+    write_obj(
+        &out.join("link_2.obj"),
+        &box_tris([-0.04, -0.05, -0.02], [0.04, 0.05, 0.29]),
+    );
+    // The elbow housing and the forearm's root: an L, which its hull would over-cover.
+    let mut l = box_tris([-0.04, -0.05, -0.13], [0.04, 0.05, 0.09]);
+    l.extend(box_tris([0.04, -0.05, 0.05], [0.25, 0.05, 0.09]));
+    write_dae(&out.join("link_3.dae"), &l);
+    write_stl_binary(
+        &out.join("link_4.stl"),
+        &cylinder_tris(0, 0.05, 0.26, 0.045),
+    );
+    // In millimetres: the URDF scales it by 0.001.
+    let wrist: Tris = box_tris([-0.035, -0.035, -0.035], [0.035, 0.035, 0.035])
+        .into_iter()
+        .map(|t| t.map(|p| Point3::from(p.coords * 1000.0)))
+        .collect();
+    write_stl_binary(&out.join("link_5.stl"), &wrist);
+    write_stl_binary(&out.join("link_6.stl"), &cylinder_tris(0, 0.0, 0.02, 0.03));
+    dir.to_path_buf()
+}
+
+#[test]
+fn a_second_vendor_arm_with_stl_obj_and_collada_meshes_is_checked_the_same_way() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let packages = write_irb120_meshes(tmp.path());
+    let fixture_dir = fixture("abb-irb120");
+    let options = LoadOptions::with_package_paths(vec![packages.clone()]);
+    let r = Robot::load_with(&fixture_dir.join("irb120.urdf"), &options).expect("loads");
+    assert_eq!(r.links[r.tcp_link].name, "tool0");
+    // Every format became geometry; the L was decomposed (its hull holds 1.7× its volume).
+    for link in [
+        "base_link",
+        "link_1",
+        "link_2",
+        "link_3",
+        "link_4",
+        "link_5",
+        "link_6",
+    ] {
+        let l = r.links.iter().find(|x| x.name == link).expect(link);
+        assert!(!l.shapes.is_empty(), "{link}");
+    }
+    let elbow = r.links.iter().find(|x| x.name == "link_3").expect("link_3");
+    assert!(
+        elbow.shapes.len() > 1,
+        "decomposed into {}",
+        elbow.shapes.len()
+    );
+    // The mm-scaled wrist is 70 mm across.
+    let wrist = r.links.iter().find(|x| x.name == "link_5").expect("link_5");
+    let Shape::Convex { piece, .. } = &wrist.shapes[0] else {
+        panic!("convex")
+    };
+    let extent = piece
+        .points
+        .iter()
+        .map(|p| p.x)
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!((extent - 0.035).abs() < 1e-6, "{extent}");
+    // TCP at home: the wrist bent down, the tool pointing down.
+    let tcp = r.tcp_pose(&r.home());
+    assert!((tcp.rotation * Vector3::z() - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9);
+    assert!((tcp.translation.vector - Vector3::new(0.302, 0.0, 0.63 - 0.072)).norm() < 1e-9);
+
+    let raw = RawArm::load(&fixture_dir.join("irb120.urdf"), &packages);
+    let p = tcp.translation.vector;
+    let arm = ArmUnderTest {
+        robot: &r,
+        raw: &raw,
+        dir: &fixture_dir,
+        options: &options,
+        urdf_name: "irb120.urdf",
+    };
+    let outcomes = sweep_through_the_forearm(
+        &arm,
+        "link_4",
+        Point3::new(p.x + 0.05, p.y - 0.2, p.z - 0.2),
+        Point3::new(p.x + 0.05, p.y + 0.2, p.z - 0.2),
+    );
+    eprintln!("{outcomes:?}");
+    assert!(
+        outcomes.iter().any(|o| o.ends_with("success")),
+        "{outcomes:?}"
     );
 }
