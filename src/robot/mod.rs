@@ -725,6 +725,64 @@ mod tests {
     }
 
     #[test]
+    fn a_side_file_base_link_below_a_world_root_is_the_planning_frame() {
+        // A cell: `world`, the arm's base 0.5 m up on a pedestal that hangs off `world`.
+        let urdf = BUNDLED_URDF.replace(
+            "</robot>",
+            "  <link name=\"world\"/>\n  <link name=\"pedestal\"><collision><origin xyz=\"0 0 0.25\"/><geometry><sphere radius=\"0.1\"/></geometry></collision></link>\n  <joint name=\"mount\" type=\"fixed\"><origin xyz=\"0 0 0.5\"/><parent link=\"world\"/><child link=\"base\"/></joint>\n  <joint name=\"stand\" type=\"fixed\"><parent link=\"world\"/><child link=\"pedestal\"/></joint>\n</robot>",
+        );
+        let side = format!("base_link = \"base\"\n{BUNDLED_SIDE}");
+        let r = Robot::from_urdf_str_with_srdf("cell.urdf", &urdf, Some(&side), BUNDLED_SRDF)
+            .expect("loads");
+        let bundled = Robot::bundled().expect("bundled");
+        let q = [0.3, -0.2, 1.1, 0.4, 0.8, -0.6];
+        assert!(
+            (r.tcp_pose(&q).translation.vector - bundled.tcp_pose(&q).translation.vector).norm()
+                < 1e-12
+        );
+        // The pedestal stands with the base, 0.5 m below it.
+        let pedestal = r
+            .links
+            .iter()
+            .find(|l| l.name == "pedestal")
+            .expect("pedestal");
+        assert_eq!(pedestal.frame, 0);
+        assert_eq!(
+            pedestal.shapes,
+            vec![Shape::Sphere {
+                center: Point3::new(0.0, 0.0, -0.25),
+                radius_m: 0.1
+            }]
+        );
+        // Without the side file's base, the root `world` is the frame.
+        let side = BUNDLED_SIDE.to_owned();
+        let w = Robot::from_urdf_str_with_srdf("cell.urdf", &urdf, Some(&side), BUNDLED_SRDF)
+            .expect("loads");
+        assert!(
+            (w.tcp_pose(&q).translation.vector.z - bundled.tcp_pose(&q).translation.vector.z - 0.5)
+                .abs()
+                < 1e-12
+        );
+        // A base that is not on the way to the tool is refused.
+        let bad = format!("base_link = \"pedestal\"\n{BUNDLED_SIDE}");
+        let e = Robot::from_urdf_str_with_srdf("cell.urdf", &urdf, Some(&bad), BUNDLED_SRDF)
+            .expect_err("off the chain");
+        assert!(e.to_string().contains("base_link"), "{e}");
+    }
+
+    #[test]
+    fn an_absurd_tool_radius_is_refused_with_the_unit_hint() {
+        let side = BUNDLED_SIDE.replace("radius = 0.02", "radius = 30");
+        let e = Robot::from_urdf_str_with_srdf("t.urdf", BUNDLED_URDF, Some(&side), BUNDLED_SRDF)
+            .expect_err("30 m tool");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("tool.radius") && msg.contains("metres"),
+            "{msg}"
+        );
+    }
+
+    #[test]
     fn unsupported_urdfs_say_why() {
         let cases = [
             (BUNDLED_URDF.replace("type=\"revolute\"", "type=\"prismatic\""), "prismatic"),

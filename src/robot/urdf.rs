@@ -1,7 +1,8 @@
 //! URDF loading: a published robot description (urdf-rs) and its optional side file, validated
 //! once into a [`Robot`].
 //!
-//! **The chain.** armplan plans for the serial chain from the root link to the tool link (side
+//! **The chain.** armplan plans for the serial chain from the root link (or the side file's
+//! `base_link`) to the tool link (side
 //! file `[tool] link`, else the deepest link below the deepest movable joint, reached through
 //! fixed joints only; ties go to the link first in the file). Fixed side branches — ROS-
 //! Industrial's `base`, `flange` and `tool0`, UR's `ft_frame`, sensor frames, Panda's `*_sc`
@@ -24,7 +25,8 @@
 //! `xmlns:xacro` on `<robot>` is harmless (expanded files keep it); files that still contain
 //! `<xacro:...>` elements are refused (expand them first).
 //!
-//! **Side file** (`<stem>.toml` next to the URDF; URDF cannot carry these): `home_rad` (the
+//! **Side file** (`<stem>.toml` next to the URDF; URDF cannot carry these): `base_link` (the
+//! planning base frame, default the root; links above it, fixed to it, stand with it), `home_rad` (the
 //! reference configuration: the IK seed of `tcp_mm` starts and the default tool orientation),
 //! `[acceleration_limits]` per joint (rad/s²; without one a joint gets
 //! [`DEFAULT_ACCELERATION_PER_S`] × its velocity limit, a visible default), `[tool]` `link` and
@@ -74,6 +76,9 @@ impl LoadOptions {
 #[derive(Debug, Default, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SideFile {
+    /// The link whose frame is the planning base frame (default: the URDF's root).
+    #[serde(default)]
+    base_link: Option<String>,
     #[serde(default)]
     home_rad: Option<Vec<f64>>,
     #[serde(default)]
@@ -329,11 +334,51 @@ pub fn from_str_embedded(
             }
         }
     };
-    let chain_joints = tree.path_to(tool_name);
+    let mut chain_joints = tree.path_to(tool_name);
+    // The base: the root, or the side file's `base_link` on the way to the tool, reached from
+    // the root through fixed joints only (a `world` link, a mounting plate).
+    let mut base_from_root = Isometry3::identity();
+    let base_name: &str = match &side.base_link {
+        None => root.name.as_str(),
+        Some(name) => {
+            let at = if name == &root.name {
+                Some(0)
+            } else {
+                chain_joints
+                    .iter()
+                    .position(|j| &j.child.link == name)
+                    .map(|k| k + 1)
+            };
+            let Some(k) = at else {
+                return Err(side_invalid(
+                    "base_link",
+                    format!(
+                        "`{name}` is not a link between the root `{}` and the tool link `{tool_name}`",
+                        root.name
+                    ),
+                ));
+            };
+            if let Some(j) = chain_joints[..k].iter().find(|j| movable(j)) {
+                return Err(side_invalid(
+                    "base_link",
+                    format!(
+                        "joint `{}` between the root and `{name}` is movable: the base must be fixed to the root",
+                        j.name
+                    ),
+                ));
+            }
+            let root_from_base = chain_joints[..k]
+                .iter()
+                .fold(Isometry3::identity(), |t, j| t * pose(&j.origin));
+            base_from_root = root_from_base.inverse();
+            chain_joints.drain(..k);
+            name.as_str()
+        }
+    };
 
     let mut segments = Vec::new();
     let mut joints = Vec::new();
-    let mut chain_links = vec![(root.name.clone(), 0usize)];
+    let mut chain_links = vec![(base_name.to_owned(), 0usize)];
     for joint in &chain_joints {
         if joint.mimic.is_some() {
             return Err(unsupported(format!(
@@ -409,8 +454,7 @@ pub fn from_str_embedded(
     }
     if joints.len() != DOF {
         return Err(unsupported(format!(
-            "the chain from `{}` to `{tool_name}` has {} movable joints; armplan plans for {DOF}",
-            root.name,
+            "the chain from `{base_name}` to `{tool_name}` has {} movable joints; armplan plans for {DOF}",
             joints.len()
         )));
     }
@@ -421,10 +465,9 @@ pub fn from_str_embedded(
         .find(|j| movable(j) && !on_chain(&j.child.link))
     {
         return Err(unsupported(format!(
-            "joint `{}` ({}) is movable but off the chain from `{}` to `{tool_name}`: only serial chains (with fixed side branches) are supported",
+            "joint `{}` ({}) is movable but off the chain from `{base_name}` to `{tool_name}`: only serial chains (with fixed side branches) are supported",
             off.name,
             format!("{:?}", off.joint_type).to_lowercase(),
-            root.name
         )));
     }
     for name in side.acceleration_limits.keys() {
@@ -503,6 +546,8 @@ pub fn from_str_embedded(
             continue;
         }
         // Up through fixed joints (guaranteed: no movable joint is off the chain) to the chain.
+        // A link above or beside a side-file base reaches the root instead: it is posed into
+        // the base frame, rigid with the base.
         let mut to_frame = Isometry3::identity();
         let mut at = link.name.as_str();
         while !on_chain(at) {
@@ -510,8 +555,13 @@ pub fn from_str_embedded(
             to_frame = pose(&j.origin) * to_frame;
             at = j.parent.link.as_str();
         }
-        let Some(&(_, frame)) = chain_links.iter().find(|(l, _)| l == at) else {
-            continue;
+        let frame = match chain_links.iter().find(|(l, _)| l == at) {
+            Some(&(_, frame)) => frame,
+            None => {
+                to_frame = base_from_root * to_frame;
+                at = base_name;
+                0
+            }
         };
         let shapes = geometry(link, &to_frame)?;
         links.push(LinkInfo {

@@ -745,3 +745,30 @@ fn a_second_vendor_arm_with_stl_obj_and_collada_meshes_is_checked_the_same_way()
         "{outcomes:?}"
     );
 }
+
+#[test]
+fn the_certification_bound_covers_every_mesh_vertex() {
+    // Between two poses no point of the arm may move farther than Σ|Δq_j|·R_j: checked on
+    // every hull vertex of the UR5e (the sweep radii include the mesh extents).
+    use rand::{Rng, SeedableRng};
+    let r = ur5e();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    for _ in 0..300 {
+        let qa: [f64; 6] = std::array::from_fn(|_| rng.random_range(-3.0..3.0));
+        let qb: [f64; 6] = std::array::from_fn(|j| qa[j] + rng.random_range(-0.2..0.2));
+        let bound: f64 = (0..6)
+            .map(|j| (qb[j] - qa[j]).abs() * r.sweep_radius_m[j])
+            .sum();
+        for (l, link) in r.links.iter().enumerate() {
+            let (pa, pb) = (r.link_pose(&qa, l), r.link_pose(&qb, l));
+            for shape in &link.shapes {
+                if let Shape::Convex { piece, .. } = shape {
+                    for v in &piece.points {
+                        let moved = (pb * v - pa * v).norm();
+                        assert!(moved <= bound + 1e-12, "{}: {moved} > {bound}", link.name);
+                    }
+                }
+            }
+        }
+    }
+}
