@@ -28,6 +28,10 @@ pub struct Problem {
     pub pointer: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub request_id: Option<String>,
+    /// A failed plan for a robot loaded with warnings (geometry not checked, default limits):
+    /// the robot's warnings, as a successful plan would carry them.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// An error response.
@@ -52,6 +56,7 @@ impl ApiError {
                 reason: None,
                 pointer: None,
                 request_id: None,
+                warnings: Vec::new(),
             }),
             retry_after_s: None,
         }

@@ -352,11 +352,14 @@ async fn plan_and_store(
         plan_id.clone(),
         request_id.to_owned(),
     ) else {
-        let e = run
+        let mut e = run
             .outcome()
             .err()
             .map(ApiError::plan_failed)
             .unwrap_or_else(ApiError::internal);
+        if let Some(r) = &run.robot {
+            e.problem.warnings = r.warnings.clone();
+        }
         tracing::info!(request_id, code = %e.problem.code, detail = %e.problem.detail, "plan failed");
         return Err(e);
     };

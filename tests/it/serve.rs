@@ -686,4 +686,10 @@ async fn a_mesh_robot_is_described_with_its_geometry_and_plans_with_its_warnings
         plan["joint_trajectory"]["joint_names"][0],
         "shoulder_pan_joint"
     );
+    // A failed plan for it carries them too.
+    let mut failing = body.clone();
+    failing["obstacles"] = json!([{"center_mm": [440, 350, 280], "radius_mm": 30}]);
+    let r = send(&app, post_json("/v1/plans", &failing)).await;
+    let problem = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "GOAL_IN_COLLISION");
+    assert_eq!(problem["warnings"], robot["warnings"]);
 }
