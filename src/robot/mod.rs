@@ -418,7 +418,7 @@ impl Robot {
     /// Largest shoulder–wrist-centre distance over 4096 seeded configurations within the
     /// limits (continuous joints within ±π).
     fn sampled_wrist_reach_m(&self) -> f64 {
-        use rand::{Rng, SeedableRng};
+        use rand::SeedableRng;
         let (Some(shoulder), Some(wrist)) = (self.joint_frame(1), self.joint_frame(4)) else {
             return 0.0;
         };
@@ -427,21 +427,27 @@ impl Robot {
         let n = self.frame_count();
         let mut best: f64 = 0.0;
         for _ in 0..4096 {
-            let q: [f64; DOF] = std::array::from_fn(|j| {
-                let lo = self.joints[j].lower_rad.max(-std::f64::consts::PI);
-                let hi = self.joints[j].upper_rad.min(std::f64::consts::PI);
-                if hi > lo {
-                    rng.random_range(lo..=hi)
-                } else {
-                    lo
-                }
-            });
+            let q = self.random_configuration(&mut rng);
             self.frames(&q, &mut frames[..n]);
             best = best.max(
                 (frames[wrist].translation.vector - frames[shoulder].translation.vector).norm(),
             );
         }
         best
+    }
+
+    /// A configuration uniform within the joint limits, continuous joints and wider ranges
+    /// within ±π (which covers every pose).
+    pub fn random_configuration(&self, rng: &mut impl rand::Rng) -> [f64; DOF] {
+        std::array::from_fn(|j| {
+            let lo = self.joints[j].lower_rad.max(-std::f64::consts::PI);
+            let hi = self.joints[j].upper_rad.min(std::f64::consts::PI);
+            if hi > lo {
+                rng.random_range(lo..=hi)
+            } else {
+                lo
+            }
+        })
     }
 
     /// Number of frames (the base and one per segment).

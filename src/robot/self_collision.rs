@@ -18,9 +18,9 @@
 //! The sampled matrix is a pure function of the robot's chain, limits and shapes; it is cached
 //! on disk beside the mesh cache ([`super::mesh`]) under a key of those.
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 
-use super::{DOF, MAX_FRAMES, Robot};
+use super::{MAX_FRAMES, Robot};
 use nalgebra::Isometry3;
 
 /// Configurations sampled to compute the matrix.
@@ -89,6 +89,15 @@ fn candidate_pairs(robot: &Robot) -> Vec<(usize, usize, Option<Allowed>)> {
 }
 
 impl Matrix {
+    /// The checked pairs by link name.
+    pub fn checked_names<'a>(&self, robot: &'a Robot) -> Vec<(&'a str, &'a str)> {
+        let name = |l: usize| robot.links[l].name.as_str();
+        self.checked
+            .iter()
+            .map(|&(a, b)| (name(a), name(b)))
+            .collect()
+    }
+
     /// The matrix from an SRDF's `disable_collisions`; also returns the link names it gave
     /// that the robot does not have.
     ///
@@ -155,15 +164,7 @@ impl Matrix {
         let mut hits = vec![0usize; open.len()];
         let mut closest = vec![f64::INFINITY; open.len()];
         for _ in 0..SAMPLES {
-            let q: [f64; DOF] = std::array::from_fn(|j| {
-                let lo = robot.joints[j].lower_rad.max(-std::f64::consts::PI);
-                let hi = robot.joints[j].upper_rad.min(std::f64::consts::PI);
-                if hi > lo {
-                    rng.random_range(lo..=hi)
-                } else {
-                    lo
-                }
-            });
+            let q = robot.random_configuration(&mut rng);
             robot.frames(&q, &mut frames[..n]);
             for (k, &(a, b)) in open.iter().enumerate() {
                 // Exact only below the "never" clearance: farther is all the matrix needs.
@@ -269,12 +270,7 @@ mod tests {
     fn the_bundled_arm_checks_its_distant_links_against_each_other() {
         let r = Robot::bundled().expect("loads");
         let name = |l: usize| r.links[l].name.as_str();
-        let checked: Vec<(&str, &str)> = r
-            .self_collision
-            .checked
-            .iter()
-            .map(|&(a, b)| (name(a), name(b)))
-            .collect();
+        let checked = r.self_collision.checked_names(&r);
         // The tool can reach back to the base and the shoulder; the upper arm and the wrist
         // come close when the elbow folds.
         for pair in [

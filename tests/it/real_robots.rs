@@ -226,13 +226,7 @@ fn the_ur5e_loads_unmodified_with_geometry_on_every_moving_link() {
     );
     assert!((r.home_rad[1] + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
     // Self-collision pairs: the wrist can fold onto the shoulder and the base.
-    let name = |l: usize| r.links[l].name.as_str();
-    let checked: Vec<(&str, &str)> = r
-        .self_collision
-        .checked
-        .iter()
-        .map(|&(a, b)| (name(a), name(b)))
-        .collect();
+    let checked = r.self_collision.checked_names(&r);
     assert!(
         checked.contains(&("shoulder_link", "wrist_2_link")),
         "{checked:?}"
