@@ -144,6 +144,11 @@ struct ServeArgs {
 struct BenchArgs {
     #[command(flatten)]
     robots: RobotArgs,
+    /// Parameter overrides for every scenario (also with --random): a TOML file with the
+    /// scenario files' [agent], [sds], [dwa], [apf], [rrt] tables (lengths in its `units`,
+    /// default m). Compares a reading or a parameter without code changes.
+    #[arg(long, value_name = "FILE.toml")]
+    params: Option<PathBuf>,
     /// Planners, comma-separated (default: the six of Table 4).
     #[arg(long, value_delimiter = ',')]
     planners: Vec<String>,
@@ -450,6 +455,23 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
                 .iter()
                 .map(|n| Scenario::resolve_with(n, &args.robots.options()))
                 .collect::<Result<_, _>>()?
+        }
+    };
+    let scenarios: Vec<Scenario> = match &args.params {
+        None => scenarios,
+        Some(path) => {
+            let file = path.display().to_string();
+            let text =
+                std::fs::read_to_string(path).with_context(|| format!("{file}: cannot read"))?;
+            let overrides = armplan::scenario::Overrides::parse(&file, &text)?;
+            scenarios
+                .iter()
+                .map(|s| {
+                    overrides
+                        .apply(s)
+                        .map_err(|e| anyhow::anyhow!("{file}: `{}`: {}", e.field, e.reason))
+                })
+                .collect::<Result<_>>()?
         }
     };
     let jobs = bench::jobs(&scenarios, &planners, args.seeds);

@@ -50,6 +50,18 @@ pub enum ObstaclePrediction {
     None,
 }
 
+/// How the `dist` term of the score is measured (SPEC §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DistMode {
+    /// Along the candidate's **path** (Fox et al. 1997): the curve of the constant command
+    /// traced by arc length, every `ds` up to `dist_length`, obstacles where they are now —
+    /// the same for every speed with the same rates (default).
+    Path,
+    /// Over the timed rollout of `predict_time` (this project's earlier reading, kept so the
+    /// difference stays measurable): a speed penalty that makes FC-DWA stall.
+    Rollout,
+}
+
 /// Local-planner parameters beyond the agent's Table 3 limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DwaParams {
@@ -59,6 +71,12 @@ pub struct DwaParams {
     pub dist_cap_m: Option<f64>,
     /// Sensing range that normalises `DistObstacle` (m); `None`: the dist cap (SPEC §4).
     pub d_sense_m: Option<f64>,
+    /// How `dist` is measured. Default [`DistMode::Path`].
+    pub dist_mode: DistMode,
+    /// Arc length of the path `dist` is measured along (m); `None`: the dist cap.
+    pub dist_length_m: Option<f64>,
+    /// Spacing of the points along that path (m); `None`: a sixteenth of its length.
+    pub ds_m: Option<f64>,
     /// Distance at which a sub-goal counts as reached (m); `None`: twice the goal tolerance.
     pub subgoal_tolerance_m: Option<f64>,
     pub obstacle_prediction: ObstaclePrediction,
@@ -93,6 +111,9 @@ impl Default for DwaParams {
             weights: TRADITIONAL_WEIGHTS,
             dist_cap_m: None,
             d_sense_m: None,
+            dist_mode: DistMode::Rollout,
+            dist_length_m: None,
+            ds_m: None,
             subgoal_tolerance_m: None,
             obstacle_prediction: ObstaclePrediction::Predicted,
             max_steps: 3000,
@@ -103,6 +124,9 @@ impl Default for DwaParams {
         }
     }
 }
+
+/// Most points a candidate's `dist` path may have (bounds `dist_length / ds`).
+pub const MAX_PATH_POINTS: usize = 1024;
 
 /// Largest accepted step cap.
 pub const MAX_STEPS: usize = 1_000_000;
@@ -124,6 +148,16 @@ impl DwaParams {
         if let Some(v) = self.d_sense_m {
             validate::positive("d_sense", v)?;
         }
+        if let Some(v) = self.dist_length_m {
+            validate::positive("dist_length", v)?;
+        }
+        if let Some(v) = self.ds_m {
+            validate::positive("ds", v)?;
+        }
+        if let (Some(ds), Some(length)) = (self.ds_m, self.dist_length_m) {
+            // Bounds the points a candidate traces.
+            validate::in_range("ds", ds, length / MAX_PATH_POINTS as f64, length)?;
+        }
         if let Some(v) = self.subgoal_tolerance_m {
             validate::positive("subgoal_tolerance", v)?;
         }
@@ -144,6 +178,20 @@ impl DwaParams {
     pub fn dist_cap_for(&self, scene: &Scene) -> f64 {
         self.dist_cap_m
             .unwrap_or_else(|| 2.0 * scene.min_radius_m().unwrap_or(0.5))
+    }
+
+    /// The `dist` path's length and point spacing for a scene (SPEC §3): `dist_length`
+    /// (default the dist cap) and `ds` (default a sixteenth of it, at most
+    /// [`MAX_PATH_POINTS`] points).
+    pub fn dist_path_for(&self, scene: &Scene) -> (f64, f64) {
+        let length = self
+            .dist_length_m
+            .unwrap_or_else(|| self.dist_cap_for(scene));
+        let ds = self
+            .ds_m
+            .unwrap_or(length / 16.0)
+            .max(length / MAX_PATH_POINTS as f64);
+        (length, ds)
     }
 }
 
@@ -273,7 +321,9 @@ pub fn arrival_speed_cap(state: &AgentState, goal: &Point3<f64>, agent: &AgentPa
     let (yaw, pitch) = bearing(&state.position, goal);
     let yaw_error = wrap(yaw - state.yaw_rad).abs();
     let pitch_error = (pitch - state.pitch_rad).abs();
-    let by_yaw = if horizontal > 1e-12 {
+    // Only while the goal is farther than the tolerance horizontally: a goal almost straight
+    // above or below would otherwise pin the speed at its lowest (SPEC §3).
+    let by_yaw = if horizontal > agent.goal_tolerance_m.max(1e-12) {
         cap(horizontal, yaw_error, agent.yaw_rate_max_rad_s)
     } else {
         f64::INFINITY
@@ -358,6 +408,9 @@ pub struct Candidate {
     /// braking distance (the values that can matter), exact; ∞ when it stays above both. For
     /// an inadmissible candidate, up to the point where it failed.
     pub clearance_m: f64,
+    /// The score's `dist` term before the cap: the clearance along the candidate's path
+    /// ([`DistMode::Path`]) or `clearance_m` ([`DistMode::Rollout`]).
+    pub dist_m: f64,
     pub admissible: bool,
     pub end: Point3<f64>,
     /// `(sin, cos)` of the yaw at the end (see [`Candidate::end_yaw_rad`]).
@@ -390,6 +443,14 @@ pub struct Dwa {
     agent: AgentParams,
     params: DwaParams,
     dist_cap_m: f64,
+    /// The `dist` path's length and spacing ([`DwaParams::dist_path_for`]).
+    dist_length_m: f64,
+    ds_m: f64,
+    /// Active obstacles that can lower the capped `dist` of a path from here (their centres
+    /// now, radii and axes).
+    path_centres: Vec<Point3<f64>>,
+    path_radii: Vec<f64>,
+    path_axes: Vec<Vector3<f64>>,
     horizon: usize,
     /// Obstacle indices in reach this step.
     active: Vec<usize>,
@@ -437,11 +498,17 @@ impl Dwa {
                 agent.rate_resolution_rad_s,
             );
         let dist_cap_m = params.dist_cap_for(&scene);
+        let (dist_length_m, ds_m) = params.dist_path_for(&scene);
         Self {
             scene,
             agent,
             params,
             dist_cap_m,
+            dist_length_m,
+            ds_m,
+            path_centres: Vec::with_capacity(n),
+            path_radii: Vec::with_capacity(n),
+            path_axes: Vec::with_capacity(n),
             horizon,
             active: Vec::with_capacity(n),
             centres: Vec::with_capacity(n * (horizon + 1)),
@@ -550,12 +617,63 @@ impl Dwa {
                         dpitch: (q * dt).sin_cos(),
                         ..heading0
                     };
-                    let c = self.predict(state, command, rotations, braking, pitch_limit);
+                    let mut c = self.predict(state, command, rotations, braking, pitch_limit);
+                    if self.params.dist_mode == DistMode::Path && c.admissible {
+                        c.dist_m = self.path_dist(state, command, pitch_limit);
+                    }
                     self.candidates.push(c);
                 }
             }
         }
         self.choose(target, weights)
+    }
+
+    /// The clearance along the path of `command` from `state` (SPEC §3, Fox et al. 1997): the
+    /// curve traced by arc length every `ds` up to `dist_length`, yaw and pitch advancing by
+    /// `(r / v̂) ds` and `(q / v̂) ds` with `v̂ = max(v, v_resolution)` (so the same rates give the
+    /// same path at every speed), the pitch limit applied, obstacles where they are now; a
+    /// point outside the workspace counts as clearance 0. Capped at the dist cap (nothing
+    /// beyond it changes the score). Allocation-free; at most [`MAX_PATH_POINTS`] points.
+    fn path_dist(&self, state: &AgentState, command: Command, pitch_limit: f64) -> f64 {
+        let ds = self.ds_m;
+        let points = ((self.dist_length_m / ds).ceil() as usize).clamp(1, MAX_PATH_POINTS);
+        let v_hat = command.v_m_s.max(self.agent.v_resolution_m_s);
+        let (dyaw, dpitch) = (command.r_rad_s / v_hat * ds, command.q_rad_s / v_hat * ds);
+        let (mut yaw, mut pitch) = (state.yaw_rad, state.pitch_rad);
+        let mut p = state.position;
+        let mut best = self.dist_cap_m;
+        for _ in 0..points {
+            yaw += dyaw;
+            pitch = (pitch + dpitch).clamp(-pitch_limit, pitch_limit);
+            let (sp, cp) = pitch.sin_cos();
+            let (sy, cy) = yaw.sin_cos();
+            p += Vector3::new(cp * cy, cp * sy, sp) * ds;
+            if !self.scene.workspace.contains(&p) {
+                return 0.0;
+            }
+            for ((c, r), axis) in self
+                .path_centres
+                .iter()
+                .zip(&self.path_radii)
+                .zip(&self.path_axes)
+            {
+                let w = p - c;
+                let l2 = axis.norm_squared();
+                let s = if l2 > 0.0 {
+                    (w.dot(axis) / l2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let d = (w - axis * s).norm() - r;
+                if d < best {
+                    best = d;
+                }
+            }
+            if best <= 0.0 {
+                return best.max(0.0);
+            }
+        }
+        best
     }
 
     /// Finds the obstacles in reach and tabulates their centres at every predicted time.
@@ -580,11 +698,27 @@ impl Dwa {
             };
             // For a capsule, a lower bound: the centre's distance less the axis length.
             let gap = (o.center_at(t_s) - state.position).norm() - o.radius_m - o.axis_m.norm();
-            if gap - reach - moves <= matters {
+            let on_path = gap - self.dist_length_m <= self.dist_cap_m;
+            if gap - reach - moves <= matters || on_path {
                 self.active.push(j);
                 self.radii.push(o.radius_m);
                 self.gaps.push(gap);
                 self.moves.push(moves);
+            }
+        }
+        // The `dist` path sees the obstacles where they are now (SPEC §3).
+        self.path_centres.clear();
+        self.path_radii.clear();
+        self.path_axes.clear();
+        if self.params.dist_mode == DistMode::Path {
+            for &j in &self.active {
+                let o = &self.scene.obstacles[j];
+                let gap = (o.center_at(t_s) - state.position).norm() - o.radius_m - o.axis_m.norm();
+                if gap - self.dist_length_m <= self.dist_cap_m {
+                    self.path_centres.push(o.center_at(t_s));
+                    self.path_radii.push(o.radius_m);
+                    self.path_axes.push(o.axis_m);
+                }
             }
         }
         for k in 0..=self.horizon {
@@ -704,6 +838,7 @@ impl Dwa {
         Candidate {
             command,
             clearance_m: clearance,
+            dist_m: clearance,
             admissible,
             end: p,
             end_yaw_sin_cos: (sy, cy),
@@ -727,7 +862,7 @@ impl Dwa {
             let t = [
                 PI - yaw_error(c, target),
                 PI - pitch_error(c, target),
-                c.clearance_m.min(cap),
+                c.dist_m.min(cap),
                 c.command.v_m_s,
             ];
             admissible += 1;
@@ -791,6 +926,48 @@ mod tests {
             workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
             obstacles: vec![],
         }
+    }
+
+    #[test]
+    fn along_the_path_dist_does_not_penalise_speed_and_the_rollout_reading_does() {
+        // A sphere (radius 1, dist cap 2 m) beside the way: the straight line passes 0.3 m from
+        // it 1.5 m ahead.
+        let scene = Scene {
+            obstacles: vec![Obstacle::fixed(Point3::new(6.5, 6.3, 5.0), 1.0)],
+            ..empty()
+        };
+        let state = AgentState {
+            v_m_s: 0.5,
+            ..rest([5.0, 5.0, 5.0])
+        };
+        let straight = |mode: DistMode| {
+            let params = DwaParams {
+                dist_mode: mode,
+                ..DwaParams::default()
+            };
+            let mut dwa = Dwa::new(scene.clone(), AgentParams::default(), params);
+            dwa.step(
+                &state,
+                0.0,
+                &Point3::new(9.0, 5.0, 5.0),
+                &TRADITIONAL_WEIGHTS,
+            );
+            dwa.candidates()
+                .iter()
+                .filter(|c| c.admissible && c.command.r_rad_s == 0.0 && c.command.q_rad_s == 0.0)
+                .map(|c| (c.command.v_m_s, c.dist_m))
+                .collect::<Vec<_>>()
+        };
+        let path = straight(DistMode::Path);
+        assert!(path.len() >= 2, "{path:?}");
+        // Along the straight path the closest approach, 0.3 m, at every speed.
+        for (_, d) in &path {
+            assert!((d - 0.3).abs() < 1e-9, "{path:?}");
+        }
+        // Over the timed rollout, faster is nearer: the speed penalty SPEC §3 removed.
+        let rollout = straight(DistMode::Rollout);
+        let (slow, fast) = (rollout[0], rollout[rollout.len() - 1]);
+        assert!(fast.0 > slow.0 && fast.1 < slow.1, "{rollout:?}");
     }
 
     #[test]

@@ -246,11 +246,12 @@ pub fn simulate(
             };
             return fail(ctx, plan, times, step, e);
         }
-        resting_for = if next.v_m_s == 0.0 && next.position == state.position {
-            resting_for + 1
-        } else {
-            0
-        };
+        // At rest: not moving and not turning (rotating in place is progress, SPEC §3).
+        let at_rest = next.v_m_s == 0.0
+            && next.position == state.position
+            && next.yaw_rad == state.yaw_rad
+            && next.pitch_rad == state.pitch_rad;
+        resting_for = if at_rest { resting_for + 1 } else { 0 };
         if resting_for >= params.stall_steps {
             let e = PlanError::Stalled {
                 since_s: t_next - resting_for as f64 * agent.dt_s,

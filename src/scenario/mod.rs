@@ -49,7 +49,7 @@ use crate::plan::{PlannerKind, Problem};
 use crate::validate::FieldError;
 
 pub use expect::Expectation;
-pub use schema::Units;
+pub use schema::{Overrides, Units};
 
 /// A validated scenario.
 #[derive(Debug, Clone, PartialEq)]

@@ -9,7 +9,7 @@ use serde::Deserialize;
 use super::{Expectation, Scenario};
 use crate::geometry::{Motion, Obstacle, Scene, Workspace};
 use crate::plan::apf::ApfParams;
-use crate::plan::dwa::{DwaParams, ObstaclePrediction};
+use crate::plan::dwa::{DistMode, DwaParams, ObstaclePrediction};
 use crate::plan::fuzzy::Weights;
 use crate::plan::rrt::RrtParams;
 use crate::plan::sds::{Anneal, SdsParams};
@@ -164,6 +164,9 @@ struct RawDwa {
     mu: Option<f64>,
     dist_cap: Option<f64>,
     d_sense: Option<f64>,
+    dist_mode: Option<RawDistMode>,
+    dist_length: Option<f64>,
+    ds: Option<f64>,
     subgoal_tolerance: Option<f64>,
     obstacle_prediction: Option<RawPrediction>,
     max_steps: Option<usize>,
@@ -201,6 +204,14 @@ struct RawRrt {
 enum RawPrediction {
     Predicted,
     None,
+}
+
+/// `[dwa] dist_mode`: `"path"` (default, SPEC §3) or `"rollout"` (the earlier reading).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum RawDistMode {
+    Path,
+    Rollout,
 }
 
 #[derive(Debug, Deserialize)]
@@ -396,7 +407,12 @@ impl RawMotion {
 
 impl RawAgent {
     fn to_agent(&self, k: f64) -> AgentParams {
-        let d = AgentParams::default();
+        self.over_agent(&AgentParams::default(), k)
+    }
+
+    /// `base` with the fields this table gives replaced (file units × `k`).
+    fn over_agent(&self, base: &AgentParams, k: f64) -> AgentParams {
+        let d = *base;
         let deg = std::f64::consts::PI / 180.0;
         let len = |v: Option<f64>, default_si: f64| v.map_or(default_si, |v| v * k);
         let ang = |v: Option<f64>, default_rad: f64| v.map_or(default_rad, |v| v * deg);
@@ -420,7 +436,11 @@ impl RawAgent {
 
 impl RawApf {
     fn to_params(&self) -> ApfParams {
-        let d = ApfParams::default();
+        self.over(&ApfParams::default())
+    }
+
+    fn over(&self, base: &ApfParams) -> ApfParams {
+        let d = *base;
         ApfParams {
             step: self.step.unwrap_or(d.step),
             k_att: self.k_att.unwrap_or(d.k_att),
@@ -434,7 +454,11 @@ impl RawApf {
 
 impl RawRrt {
     fn to_params(&self) -> RrtParams {
-        let d = RrtParams::default();
+        self.over(&RrtParams::default())
+    }
+
+    fn over(&self, base: &RrtParams) -> RrtParams {
+        let d = *base;
         RrtParams {
             step: self.step.unwrap_or(d.step),
             goal_bias: self.goal_bias.unwrap_or(d.goal_bias),
@@ -447,7 +471,11 @@ impl RawRrt {
 
 impl RawDwa {
     fn to_params(&self, k: f64) -> DwaParams {
-        let d = DwaParams::default();
+        self.over(&DwaParams::default(), k)
+    }
+
+    fn over(&self, base: &DwaParams, k: f64) -> DwaParams {
+        let d = *base;
         let w = d.weights;
         DwaParams {
             weights: Weights {
@@ -458,6 +486,13 @@ impl RawDwa {
             },
             dist_cap_m: self.dist_cap.map(|v| v * k).or(d.dist_cap_m),
             d_sense_m: self.d_sense.map(|v| v * k).or(d.d_sense_m),
+            dist_mode: match self.dist_mode {
+                Some(RawDistMode::Path) => DistMode::Path,
+                Some(RawDistMode::Rollout) => DistMode::Rollout,
+                None => d.dist_mode,
+            },
+            dist_length_m: self.dist_length.map(|v| v * k).or(d.dist_length_m),
+            ds_m: self.ds.map(|v| v * k).or(d.ds_m),
             subgoal_tolerance_m: self
                 .subgoal_tolerance
                 .map(|v| v * k)
@@ -480,7 +515,11 @@ impl RawDwa {
 
 impl RawSds {
     fn to_params(&self, k: f64) -> SdsParams {
-        let d = SdsParams::default();
+        self.over(&SdsParams::default(), k)
+    }
+
+    fn over(&self, base: &SdsParams, k: f64) -> SdsParams {
+        let d = *base;
         SdsParams {
             segments: self.segments.or(d.segments),
             step0: self.step0.unwrap_or(d.step0),
@@ -502,6 +541,57 @@ impl RawSds {
             escape_stages: self.escape_stages.unwrap_or(d.escape_stages),
             escape_eta_factor: self.escape_eta_factor.unwrap_or(d.escape_eta_factor),
         }
+    }
+}
+
+/// Parameter overrides for every scenario of a run (`armplan bench --params FILE.toml`): the
+/// scenario files' `[agent]`, `[sds]`, `[dwa]`, `[apf]` and `[rrt]` tables, lengths in the
+/// file's `units` (default metres). Only the keys given change.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Overrides {
+    #[serde(default)]
+    units: Option<Units>,
+    #[serde(default)]
+    agent: RawAgent,
+    #[serde(default)]
+    sds: RawSds,
+    #[serde(default)]
+    dwa: RawDwa,
+    #[serde(default)]
+    apf: RawApf,
+    #[serde(default)]
+    rrt: RawRrt,
+}
+
+impl Overrides {
+    /// Parses an overrides file (`file` names it in errors).
+    pub fn parse(file: &str, text: &str) -> Result<Overrides, super::ScenarioError> {
+        toml::from_str(text).map_err(|e| super::ScenarioError::Parse {
+            file: file.to_owned(),
+            message: super::describe_toml_error(text, &e),
+        })
+    }
+
+    /// `scenario` with the overrides applied, validated like a file's parameters.
+    ///
+    /// # Errors
+    /// The field an override makes invalid (`dwa.ds`, `agent.v_max`, ...).
+    pub fn apply(&self, scenario: &Scenario) -> Result<Scenario, FieldError> {
+        let k = self.units.unwrap_or(Units::Metres).to_si();
+        let p = &scenario.problem;
+        let agent = self.agent.over_agent(&p.agent, k);
+        let params = PlannerParams {
+            sds: self.sds.over(&p.params.sds, k),
+            dwa: self.dwa.over(&p.params.dwa, k),
+            apf: self.apf.over(&p.params.apf),
+            rrt: self.rrt.over(&p.params.rrt),
+        };
+        let problem = Problem::new(p.scene.clone(), p.start, p.goal, agent, params)?;
+        Ok(Scenario {
+            problem,
+            ..scenario.clone()
+        })
     }
 }
 

@@ -530,3 +530,47 @@ fn a_robot_with_unloadable_meshes_is_refused_by_serve_and_described_by_robot() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("NOT checked"), "{}", stdout(&o));
 }
+
+#[test]
+fn bench_takes_parameter_overrides_and_names_a_bad_one() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let run = |params: &str| {
+        let file = dir.path().join("p.toml");
+        std::fs::write(&file, params).expect("write");
+        let file = file.display().to_string();
+        armplan(&[
+            "bench",
+            "--random",
+            "3",
+            "--seed",
+            "2",
+            "--planners",
+            "fcdwa",
+            "--format",
+            "json",
+            "--params",
+            &file,
+        ])
+    };
+    let path = run("[dwa]\ndist_mode = \"path\"\n");
+    let rollout = run("[dwa]\ndist_mode = \"rollout\"\n");
+    assert!(
+        path.status.success() && rollout.status.success(),
+        "{}",
+        stderr(&path)
+    );
+    // The reading changes the runs: the lengths and clearances differ.
+    let figures = |o: &Output| {
+        let v: serde_json::Value = serde_json::from_str(&stdout(o)).expect("json");
+        let row = &v["rows"][0];
+        (row["path_length"].clone(), row["min_clearance"].clone())
+    };
+    assert_ne!(figures(&path), figures(&rollout));
+    // An override that makes a parameter invalid is an input error naming it.
+    let bad = run("[dwa]\nds = -1\n");
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+    assert!(stderr(&bad).contains("dwa.ds"), "{}", stderr(&bad));
+    let unknown = run("[dwa]\nnope = 1\n");
+    assert_eq!(unknown.status.code(), Some(2));
+    assert!(stderr(&unknown).contains("nope"), "{}", stderr(&unknown));
+}

@@ -294,12 +294,21 @@ fn the_arrival_limit_turns_the_orbit_of_traditional_dwa_into_an_arrival() {
     let s = bundled("paper-dynamic");
     let p = plan(&s, PlannerKind::Dwa).expect("arrives");
     assert_safe_arrival(&s, &p);
-    // ... and never runs faster than it can still turn into the goal.
-    for r in &p.trace {
-        let cap =
-            armplan::plan::dwa::arrival_speed_cap(&r.state, &s.problem.goal, &s.problem.agent);
-        let a = s.problem.agent.accel_m_s2 * s.problem.agent.dt_s;
-        assert!(r.state.v_m_s <= cap.max(s.problem.agent.v_resolution_m_s) + a + 1e-9);
+    // ... and, while the goal is farther than the tolerance horizontally (SPEC §3), never
+    // chooses a speed above what can still turn into it (or what braking leaves).
+    let agent = &s.problem.agent;
+    for pair in p.trace.windows(2) {
+        let (before, after) = (&pair[0].state, &pair[1].state);
+        let d = s.problem.goal - before.position;
+        if d.x.hypot(d.y) <= agent.goal_tolerance_m {
+            continue;
+        }
+        let cap = armplan::plan::dwa::arrival_speed_cap(before, &s.problem.goal, agent);
+        let floor = (before.v_m_s - agent.accel_m_s2 * agent.dt_s).max(agent.v_resolution_m_s);
+        assert!(
+            after.v_m_s <= cap.max(floor) + 1e-9,
+            "{before:?} -> {after:?} cap {cap}"
+        );
     }
 }
 
