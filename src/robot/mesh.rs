@@ -62,6 +62,9 @@ pub const MAX_PIECES: u32 = 24;
 /// Bumped whenever the processing changes, so stale cache entries are not used.
 pub const CACHE_VERSION: u32 = 2;
 
+/// Largest vertex coordinate accepted after scaling (m).
+pub const MAX_EXTENT_M: f64 = 1000.0;
+
 /// Triangles beyond this in one mesh file are refused (a collision mesh is meant to be coarse;
 /// this bounds load time and memory).
 pub const MAX_TRIANGLES: usize = 2_000_000;

@@ -51,6 +51,10 @@ use super::{
 /// falls back to a similarly low 1 rad/s².
 pub const DEFAULT_ACCELERATION_PER_S: f64 = 1.0;
 
+/// Largest coordinate (m, or rad for rpy) accepted in a joint origin or a mesh after scaling:
+/// an arm is metres across, so anything beyond is a unit mistake.
+pub const MAX_COORDINATE_M: f64 = 1000.0;
+
 /// How a robot file is loaded.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LoadOptions {
@@ -171,10 +175,19 @@ impl<'a> Tree<'a> {
         out
     }
 
-    /// The deepest link below `link` through fixed joints only (itself if none; ties: the
-    /// first in the file).
+    /// The deepest link below `link` through fixed joints only (itself if none); ties go to
+    /// a pure frame (no geometry, no mass: `tool0`, `flange`, Panda's `link8`) over a link
+    /// carrying shapes (Panda's `*_sc`), then to the first in the file.
     fn deepest_fixed_descendant(&self, link: &'a str) -> &'a str {
-        let mut best = (0usize, link);
+        let is_frame = |name: &str| {
+            self.robot.links.iter().any(|l| {
+                l.name == name
+                    && l.collision.is_empty()
+                    && l.visual.is_empty()
+                    && l.inertial.mass.value <= 0.0
+            })
+        };
+        let mut best = (0usize, is_frame(link), link);
         for l in &self.robot.links {
             let mut at = l.name.as_str();
             let mut d = 0;
@@ -190,11 +203,12 @@ impl<'a> Tree<'a> {
                     _ => break false,
                 }
             };
-            if reaches && d > best.0 {
-                best = (d, l.name.as_str());
+            let candidate = (d, is_frame(&l.name));
+            if reaches && candidate > (best.0, best.1) {
+                best = (d, candidate.1, l.name.as_str());
             }
         }
-        best.1
+        best.2
     }
 }
 
@@ -265,6 +279,12 @@ pub fn from_str_embedded(
                     format!("no link is named `{name}`"),
                 ));
             }
+        }
+        if !finite_pose(&j.origin) {
+            return Err(invalid(
+                format!("joint {}.origin", j.name),
+                format!("xyz and rpy must be finite and within ±{MAX_COORDINATE_M}"),
+            ));
         }
         if parent.insert(j.child.link.as_str(), j).is_some() {
             return Err(unsupported(format!(
@@ -513,15 +533,18 @@ pub fn from_str_embedded(
                 Ok(s) => shapes.extend(s),
                 Err((mesh, reason)) => {
                     if options.allow_missing_geometry {
+                        let what = mesh.as_ref().map_or("a collision element".to_owned(), |m| {
+                            format!("collision mesh `{m}`")
+                        });
                         warnings.push(format!(
-                            "link `{}`: collision mesh `{mesh}` not loaded ({reason}): that geometry is NOT checked",
+                            "link `{}`: {what} not loaded ({reason}): that geometry is NOT checked",
                             link.name
                         ));
                     } else {
                         return Err(RobotError::Geometry {
                             file: file.to_owned(),
                             link: link.name.clone(),
-                            mesh: Some(mesh),
+                            mesh,
                             reason,
                         });
                     }
@@ -715,6 +738,14 @@ pub fn from_str_embedded(
     Ok(loaded)
 }
 
+/// Whether a URDF origin is finite and within [`MAX_COORDINATE_M`].
+fn finite_pose(p: &urdf_rs::Pose) -> bool {
+    p.xyz
+        .iter()
+        .chain(p.rpy.iter())
+        .all(|v| v.is_finite() && v.abs() <= MAX_COORDINATE_M)
+}
+
 pub(super) fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
     let [x, y, z] = p.xyz.0;
     let [r, pi, ya] = p.rpy.0;
@@ -725,13 +756,35 @@ pub(super) fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
 }
 
 /// The shapes of one collision element in the frame `to_frame` maps its link's frame into.
-/// A mesh that cannot be loaded is `Err((uri, reason))`.
+/// Geometry that cannot be used is `Err((mesh URI if a mesh, reason))`.
 fn collision_shapes(
     c: &urdf_rs::Collision,
     to_frame: &Isometry3<f64>,
     dir: Option<&Path>,
     resolver: &Resolver,
-) -> Result<Vec<Shape>, (String, String)> {
+) -> Result<Vec<Shape>, (Option<String>, String)> {
+    if !finite_pose(&c.origin) {
+        return Err((
+            None,
+            format!("the collision origin must be finite and within ±{MAX_COORDINATE_M}"),
+        ));
+    }
+    let size_ok = |v: f64| v.is_finite() && v > 0.0 && v <= MAX_COORDINATE_M;
+    let sizes: Vec<f64> = match &c.geometry {
+        urdf_rs::Geometry::Cylinder { radius, length }
+        | urdf_rs::Geometry::Capsule { radius, length } => vec![*radius, *length],
+        urdf_rs::Geometry::Sphere { radius } => vec![*radius],
+        urdf_rs::Geometry::Box { size } => size.0.to_vec(),
+        urdf_rs::Geometry::Mesh { .. } => vec![],
+    };
+    if !sizes.iter().all(|v| size_ok(*v)) {
+        return Err((
+            None,
+            format!(
+                "collision sizes {sizes:?} must be finite, positive and at most {MAX_COORDINATE_M} m"
+            ),
+        ));
+    }
     let o = to_frame * pose(&c.origin);
     Ok(match &c.geometry {
         urdf_rs::Geometry::Cylinder { radius, length }
@@ -751,16 +804,27 @@ fn collision_shapes(
             let [x, y, z] = size.0;
             let (points, triangles) = mesh::box_mesh(Vector3::zeros(), Vector3::new(x, y, z) / 2.0);
             let processed = mesh::process("box", &points, &triangles, [1.0; 3])
-                .map_err(|e| ("<box>".to_owned(), e.to_string()))?;
+                .map_err(|e| (None, e.to_string()))?;
             convex(&processed.pieces, &o, "box")
         }
         urdf_rs::Geometry::Mesh { filename, scale } => {
             let scale = scale.map_or([1.0; 3], |s| s.0);
+            if !scale
+                .iter()
+                .all(|s| s.is_finite() && *s != 0.0 && s.abs() <= MAX_COORDINATE_M)
+            {
+                return Err((
+                    Some(filename.clone()),
+                    format!(
+                        "scale {scale:?} must be finite, non-zero and at most {MAX_COORDINATE_M}"
+                    ),
+                ));
+            }
             let path = resolver
                 .resolve(filename, dir)
-                .map_err(|reason| (filename.clone(), reason))?;
+                .map_err(|reason| (Some(filename.clone()), reason))?;
             let processed =
-                mesh::load(&path, scale).map_err(|e| (filename.clone(), e.to_string()))?;
+                mesh::load(&path, scale).map_err(|e| (Some(filename.clone()), e.to_string()))?;
             convex(&processed.pieces, &o, filename)
         }
     })

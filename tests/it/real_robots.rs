@@ -766,3 +766,66 @@ fn the_certification_bound_covers_every_mesh_vertex() {
         }
     }
 }
+
+#[test]
+fn the_panda_is_refused_for_its_seven_joints_and_hostile_files_name_what_is_wrong() {
+    let panda = fixture("panda");
+    let options = LoadOptions::with_package_paths(vec![panda.join("packages")]);
+    let e = Robot::load_with(&panda.join("panda.urdf"), &options).expect_err("7 joints");
+    let msg = e.to_string();
+    // The chain ends at the flange frame `panda_link8`, not at the `*_sc` collision sub-link.
+    assert!(
+        msg.contains("from `panda_link0` to `panda_link8` has 7 movable joints"),
+        "{msg}"
+    );
+    // Hostile variants of the UR5e: each a load error naming the joint or link and the reason.
+    let text = std::fs::read_to_string(ur5e_dir().join("ur5e.urdf")).expect("urdf");
+    let cases = [
+        (
+            text.replace(r#"xyz="-0.425 0 0""#, r#"xyz="NaN 0 0""#),
+            "joint elbow_joint.origin",
+        ),
+        (
+            text.replace(
+                r#"collision/wrist3.stl"/>"#,
+                r#"collision/wrist3.stl" scale="0 0 0"/>"#,
+            ),
+            "must be finite, non-zero",
+        ),
+        (
+            text.replace(
+                r#"collision/wrist3.stl"/>"#,
+                r#"collision/wrist3.stl" scale="1e308 1e308 1e308"/>"#,
+            ),
+            "must be finite, non-zero",
+        ),
+    ];
+    let dir = tempfile::tempdir().expect("tmp");
+    for (i, (urdf, needle)) in cases.iter().enumerate() {
+        let path = dir.path().join(format!("hostile{i}.urdf"));
+        std::fs::write(&path, urdf).expect("write");
+        let e = Robot::load_with(&path, &ur5e_options()).expect_err(needle);
+        assert!(e.to_string().contains(needle), "{e}");
+    }
+    // A mesh file of random bytes.
+    let pkg = dir.path().join("pkgs/ur_description/meshes/ur5e/collision");
+    std::fs::create_dir_all(&pkg).expect("mkdir");
+    for entry in std::fs::read_dir(ur5e_dir().join("packages/ur_description/meshes/ur5e/collision"))
+        .expect("meshes")
+    {
+        let entry = entry.expect("entry");
+        std::fs::copy(entry.path(), pkg.join(entry.file_name())).expect("copy");
+    }
+    let noise: Vec<u8> = (0..3001u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
+    std::fs::write(pkg.join("forearm.stl"), noise).expect("noise");
+    let urdf = dir.path().join("ur5e.urdf");
+    std::fs::write(&urdf, &text).expect("write");
+    let e = Robot::load_with(
+        &urdf,
+        &LoadOptions::with_package_paths(vec![dir.path().join("pkgs")]),
+    )
+    .expect_err("garbage mesh");
+    assert!(e.to_string().contains("link `forearm_link`"), "{e}");
+}
