@@ -777,6 +777,46 @@ mod tests {
     }
 
     #[test]
+    fn a_body_without_collision_geometry_is_an_error_or_a_visible_warning() {
+        // The wrist drawn (a visual) but given no collision element: it would go unchecked.
+        let urdf = BUNDLED_URDF.replace(
+            "<link name=\"wrist\">\n    <collision>\n      <origin xyz=\"0 0 0.02\" rpy=\"0 0 0\"/>\n      <geometry><cylinder radius=\"0.05\" length=\"0.08\"/></geometry>\n    </collision>",
+            "<link name=\"wrist\">\n    <visual><geometry><sphere radius=\"0.05\"/></geometry></visual>",
+        );
+        assert_ne!(
+            urdf, BUNDLED_URDF,
+            "the wrist's collision element was replaced"
+        );
+        let e = Robot::from_urdf_str_with_srdf("t.urdf", &urdf, Some(BUNDLED_SIDE), BUNDLED_SRDF)
+            .expect_err("unchecked body");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("link `wrist`") && msg.contains("no <collision>"),
+            "{msg}"
+        );
+        let allowed = LoadOptions {
+            allow_missing_geometry: true,
+            ..LoadOptions::default()
+        };
+        let r = urdf::from_str_embedded(
+            "t.urdf",
+            &urdf,
+            Some(BUNDLED_SIDE),
+            None,
+            &allowed,
+            Some(BUNDLED_SRDF),
+        )
+        .expect("allowed");
+        assert!(
+            r.warnings.iter().any(|w| w.contains("link `wrist`")),
+            "{:?}",
+            r.warnings
+        );
+        // A pure frame (no visual, no mass, no collision) needs no geometry: the bundled
+        // arm has none, and UR's `tool0` loads (tests/it/real_robots.rs).
+    }
+
+    #[test]
     fn an_absurd_tool_radius_is_refused_with_the_unit_hint() {
         let side = BUNDLED_SIDE.replace("radius = 0.02", "radius = 30");
         let e = Robot::from_urdf_str_with_srdf("t.urdf", BUNDLED_URDF, Some(&side), BUNDLED_SRDF)
