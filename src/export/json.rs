@@ -57,6 +57,8 @@ pub struct Report {
     pub iterations: Option<usize>,
     pub converged: Option<bool>,
     pub path_length: Option<f64>,
+    /// Distance from the path's last point to the goal (file units).
+    pub goal_error: Option<f64>,
     pub min_clearance: Option<f64>,
     /// Index (in the scenario's `obstacles`) of the obstacle nearest to the path.
     pub min_clearance_obstacle: Option<usize>,
@@ -102,6 +104,7 @@ impl Report {
             iterations: None,
             converged: None,
             path_length: None,
+            goal_error: None,
             min_clearance: None,
             min_clearance_obstacle: None,
             plan_time_ms: run.plan_time.as_secs_f64() * 1e3,
@@ -131,6 +134,7 @@ impl Report {
                 iterations: Some(done.plan.iterations),
                 converged: Some(done.plan.converged),
                 path_length: Some(done.metrics.path_length_m * k),
+                goal_error: done.metrics.goal_error_m.map(|e| e * k),
                 min_clearance: Some(done.metrics.min_clearance.distance_m * k),
                 min_clearance_obstacle: done.metrics.min_clearance.obstacle,
                 ..base

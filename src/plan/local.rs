@@ -13,9 +13,12 @@
 //! Table 1's primary-weight planners (the paper gives no numbers): the primary term weighs
 //! [`PRIMARY_WEIGHT`] and the other three [`SECONDARY_WEIGHT`] each.
 
+use nalgebra::{Point3, Vector3};
+
 use super::dwa::{AgentState, Dwa};
 use super::fuzzy::{self, Weights};
 use super::guided::Targets;
+use super::problem::AgentParams;
 use super::sds;
 use super::{Plan, PlanContext, PlanError, Planner, Problem};
 use crate::geometry::Scene;
@@ -193,6 +196,17 @@ pub fn simulate(
     };
     for step in 0..params.max_steps {
         if (state.position - problem.goal).norm() <= agent.goal_tolerance_m {
+            // Within the tolerance: the final approach takes the agent to the goal itself, at
+            // rest (`goal_tolerance` only switches to it).
+            match final_approach(&state, t, &problem.goal, agent, &scene) {
+                Ok(approach) => {
+                    for (p, ta) in approach {
+                        plan.path.push(p);
+                        times.push(ta);
+                    }
+                }
+                Err(e) => return fail(ctx, plan, times, step, e),
+            }
             plan.times_s = Some(times);
             plan.iterations = step;
             return Ok(plan);
@@ -267,4 +281,139 @@ pub fn simulate(
         steps: params.max_steps,
     };
     fail(ctx, plan, times, params.max_steps, e)
+}
+
+/// Most control steps a final approach may take.
+const MAX_APPROACH_STEPS: usize = 100_000;
+
+/// The final approach from `state` (at time `t0`, within the goal tolerance) to `goal`, at rest:
+/// a cubic Hermite curve from the position and velocity now to the goal at zero velocity over
+/// the shortest duration `T` (a whole number of control steps) whose acceleration — linear in
+/// time on a cubic, so largest at an end — stays within `accel` and whose speed stays within
+/// `v_max` at every control step. Returned as the points after `state`, one per control step,
+/// the last exactly `goal`; each step is checked exactly against the obstacles over the time
+/// it takes (as every executed step is), else [`PlanError::GoalApproachBlocked`].
+///
+/// The curve leaves the dynamic window's heading model (it is a short Cartesian blend inside
+/// the goal tolerance); the arm pipeline checks its joint limits like the rest of the motion.
+fn final_approach(
+    state: &AgentState,
+    t0: f64,
+    goal: &Point3<f64>,
+    agent: &AgentParams,
+    scene: &Scene,
+) -> Result<Vec<(Point3<f64>, f64)>, PlanError> {
+    let dt = agent.dt_s;
+    let p0 = state.position;
+    let (sp, cp) = state.pitch_rad.sin_cos();
+    let (sy, cy) = state.yaw_rad.sin_cos();
+    let v0 = Vector3::new(cp * cy, cp * sy, sp) * state.v_m_s;
+    let delta = goal - p0;
+    if delta.norm() == 0.0 && state.v_m_s == 0.0 {
+        return Ok(Vec::new());
+    }
+    // p(s) = h00 p0 + h10 T v0 + h01 goal, s = τ / T.
+    let at = |s: f64, big_t: f64| {
+        let (s2, s3) = (s * s, s * s * s);
+        p0 + v0 * (big_t * (s3 - 2.0 * s2 + s)) + delta * (3.0 * s2 - 2.0 * s3)
+    };
+    let speed = |s: f64, big_t: f64| {
+        ((v0 * (big_t * (3.0 * s * s - 4.0 * s + 1.0))) + delta * (6.0 * s - 6.0 * s * s)).norm()
+            / big_t
+    };
+    let feasible = |steps: usize| {
+        let big_t = steps as f64 * dt;
+        let a_start = (delta * 6.0 - v0 * (4.0 * big_t)).norm() / (big_t * big_t);
+        let a_end = (-delta * 6.0 + v0 * (2.0 * big_t)).norm() / (big_t * big_t);
+        let tol = 1e-9 * agent.accel_m_s2.max(agent.v_max_m_s);
+        a_start <= agent.accel_m_s2 + tol
+            && a_end <= agent.accel_m_s2 + tol
+            && (1..steps).all(|k| speed(k as f64 / steps as f64, big_t) <= agent.v_max_m_s + tol)
+    };
+    let steps = (1..=MAX_APPROACH_STEPS)
+        .find(|&k| feasible(k))
+        .unwrap_or(MAX_APPROACH_STEPS);
+    let big_t = steps as f64 * dt;
+    let mut out = Vec::with_capacity(steps);
+    let (mut prev, mut t_prev) = (p0, t0);
+    for k in 1..=steps {
+        let p = if k == steps {
+            *goal
+        } else {
+            at(k as f64 / steps as f64, big_t)
+        };
+        let t = t0 + k as f64 * dt;
+        let swept = scene.swept_clearance(&prev, t_prev, &p, t);
+        if swept.distance_m <= 0.0 {
+            return Err(PlanError::GoalApproachBlocked {
+                t_s: t,
+                obstacle: swept.obstacle.unwrap_or(0),
+            });
+        }
+        out.push((p, t));
+        (prev, t_prev) = (p, t);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Obstacle, Workspace};
+
+    fn scene(obstacles: Vec<Obstacle>) -> Scene {
+        Scene {
+            workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
+            obstacles,
+        }
+    }
+
+    fn moving_at(p: [f64; 3], v: f64) -> AgentState {
+        AgentState {
+            position: Point3::from(p),
+            yaw_rad: 0.0,
+            pitch_rad: 0.0,
+            v_m_s: v,
+            r_rad_s: 0.0,
+            q_rad_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_final_approach_ends_at_the_goal_at_rest_within_the_limits() {
+        let agent = AgentParams::default();
+        // 0.4 m short of the goal, at 1 m/s, heading 90° off (along x, the goal along y).
+        let state = moving_at([5.0, 5.0, 5.0], 1.0);
+        let goal = Point3::new(5.0, 5.4, 5.0);
+        let out = final_approach(&state, 3.0, &goal, &agent, &scene(vec![])).expect("free");
+        let (last, t_last) = *out.last().expect("points");
+        assert_eq!(last, goal);
+        assert!((t_last - (3.0 + out.len() as f64 * agent.dt_s)).abs() < 1e-9);
+        // Second differences of the samples stay within the acceleration limit (a cubic's
+        // acceleration is linear: largest at the ends), and the speed within v_max.
+        let mut points = vec![state.position];
+        points.extend(out.iter().map(|(p, _)| *p));
+        let dt = agent.dt_s;
+        for w in points.windows(2) {
+            assert!((w[1] - w[0]).norm() / dt <= agent.v_max_m_s + 1e-9);
+        }
+        for w in points.windows(3) {
+            let a = (w[2].coords - w[1].coords * 2.0 + w[0].coords).norm() / (dt * dt);
+            assert!(a <= agent.accel_m_s2 * 1.05 + 1e-9, "{a}");
+        }
+    }
+
+    #[test]
+    fn a_blocked_final_approach_is_its_own_failure() {
+        let agent = AgentParams::default();
+        let state = moving_at([5.0, 5.0, 5.0], 0.0);
+        let goal = Point3::new(5.4, 5.0, 5.0);
+        let wall = scene(vec![Obstacle::fixed(Point3::new(5.2, 5.0, 5.0), 0.05)]);
+        let e = final_approach(&state, 0.0, &goal, &agent, &wall).expect_err("blocked");
+        assert!(
+            matches!(e, PlanError::GoalApproachBlocked { obstacle: 0, .. }),
+            "{e}"
+        );
+        assert_eq!(e.reason(), "GOAL_APPROACH_BLOCKED");
+    }
 }

@@ -16,6 +16,8 @@ pub struct Metrics {
     pub path_length_m: f64,
     /// Minimum clearance (negative: the path collides) and the obstacle it is to.
     pub min_clearance: Clearance,
+    /// Distance from the path's last point to the goal (m; `None` until the runner sets it).
+    pub goal_error_m: Option<f64>,
 }
 
 /// Length of the polyline.
@@ -53,6 +55,7 @@ pub fn evaluate(scene: &Scene, path: &[Point3<f64>], times_s: Option<&[f64]>) ->
     Metrics {
         path_length_m: path_length(path),
         min_clearance: min_clearance(scene, path, times_s),
+        goal_error_m: None,
     }
 }
 

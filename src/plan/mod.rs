@@ -152,6 +152,8 @@ pub enum PlanError {
     SampleCap { samples: usize },
     #[error("the goal was not reached within the step cap ({steps} steps)")]
     StepCap { steps: usize },
+    #[error("the final approach to the goal is blocked by obstacle {obstacle} at t = {t_s:.2} s")]
+    GoalApproachBlocked { t_s: f64, obstacle: usize },
     #[error("arm: {0}")]
     Arm(Box<crate::robot::arm::ArmError>),
     #[error("timed out after {after_ms:.1} ms")]
@@ -181,7 +183,8 @@ impl PlanError {
             | PlanError::Stalled { .. }
             | PlanError::LocalMinimum { .. }
             | PlanError::SampleCap { .. }
-            | PlanError::StepCap { .. } => "PLANNING_FAILED",
+            | PlanError::StepCap { .. }
+            | PlanError::GoalApproachBlocked { .. } => "PLANNING_FAILED",
             PlanError::TimedOut { .. } => "TIMED_OUT",
             PlanError::Cancelled => "CANCELLED",
             PlanError::Arm(e) => e.code(),
@@ -202,6 +205,7 @@ impl PlanError {
             PlanError::LocalMinimum { .. } => "LOCAL_MINIMUM",
             PlanError::SampleCap { .. } => "SAMPLE_CAP",
             PlanError::StepCap { .. } => "STEP_CAP",
+            PlanError::GoalApproachBlocked { .. } => "GOAL_APPROACH_BLOCKED",
             PlanError::TimedOut { .. } => "TIMED_OUT",
             PlanError::Cancelled => "CANCELLED",
             PlanError::Arm(e) => e.reason(),

@@ -86,7 +86,8 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
 
 fn gate(scenario: &Scenario, plan: Plan) -> Result<Done, PlanError> {
     let scene = scenario.problem.agent_scene();
-    let metrics = metrics::evaluate(&scene, &plan.path, plan.times_s.as_deref());
+    let mut metrics = metrics::evaluate(&scene, &plan.path, plan.times_s.as_deref());
+    metrics.goal_error_m = plan.path.last().map(|p| (p - scenario.problem.goal).norm());
     let c = metrics.min_clearance;
     let ends_at_goal = plan.path.last().is_some_and(|p| {
         (p - scenario.problem.goal).norm() <= scenario.problem.agent.goal_tolerance_m

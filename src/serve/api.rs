@@ -197,6 +197,9 @@ pub struct PlanMetrics {
     /// Whole arm (every link) to the nearest obstacle or the floor.
     pub min_arm_clearance_mm: Option<f64>,
     pub min_arm_clearance_link: Option<String>,
+    /// Distance from the plan's last TCP point to `goal_mm` (the local planners finish with a
+    /// final approach: ≈ 0).
+    pub goal_error_mm: Option<f64>,
     /// Duration of the joint trajectory (arm plans) or of the simulated run.
     pub duration_s: Option<f64>,
     pub plan_time_ms: f64,
@@ -655,6 +658,7 @@ impl PlanResponse {
             metrics: PlanMetrics {
                 iterations: plan.iterations,
                 path_length_mm: done.metrics.path_length_m * si_mm,
+                goal_error_mm: done.metrics.goal_error_m.map(|e| e * si_mm),
                 min_clearance_mm: Some(done.metrics.min_clearance.distance_m * si_mm)
                     .filter(|c| c.is_finite()),
                 // Nothing within the query reach (no obstacle, no floor-checked link) is not a

@@ -91,12 +91,20 @@ fn the_default_planner_reports_its_steps_weights_and_guidance() {
     }
     let duration = r["duration_s"].as_f64().expect("duration");
     let last_t = steps[steps.len() - 1]["t_s"].as_f64().expect("t");
-    assert!(
-        duration > last_t && duration - last_t < 0.11,
-        "{duration} vs {last_t}"
-    );
+    // The control steps end where the goal tolerance is entered; the final approach to the
+    // goal itself, at rest, follows (it is in the path and its times, not in the steps).
     let times = r["times_s"].as_array().expect("times");
     assert_eq!(times.len(), r["path"].as_array().expect("path").len());
+    let end = times.last().and_then(|t| t.as_f64()).expect("end");
+    assert!(
+        duration > last_t && (duration - end).abs() < 1e-9,
+        "{duration} vs {last_t}, {end}"
+    );
+    assert!(
+        r["goal_error"].as_f64().expect("goal error") < 1e-9,
+        "{}",
+        r["goal_error"]
+    );
     assert!(r["global_path"].as_array().expect("global path").len() > 2);
     assert!(r["global_iterations"].as_u64().expect("SDS iterations") > 0);
     assert!(r["min_clearance"].as_f64().expect("clearance") > 0.0);

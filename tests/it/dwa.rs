@@ -28,7 +28,33 @@ fn assert_safe_arrival(s: &Scenario, p: &Plan) {
     let times = p.times_s.as_ref().expect("a dynamic plan is timed");
     assert_eq!(times.len(), p.path.len());
     let last = p.path.last().expect("a path");
-    assert!((last - s.problem.goal).norm() <= s.problem.agent.goal_tolerance_m);
+    // The final approach ends at the goal itself (not just within the tolerance), at rest: the
+    // last step is the shortest of the approach, and no step accelerates beyond the limit.
+    assert!(
+        (last - s.problem.goal).norm() <= 1e-12 * s.problem.agent.goal_tolerance_m.max(1.0),
+        "{}: {}",
+        s.name,
+        (last - s.problem.goal).norm()
+    );
+    let a = &s.problem.agent;
+    let n = p.path.len();
+    if n >= 3 {
+        let (step_in, step_last) = (
+            (p.path[n - 2] - p.path[n - 3]).norm(),
+            (p.path[n - 1] - p.path[n - 2]).norm(),
+        );
+        assert!(
+            step_last <= step_in + 1e-12,
+            "{}: decelerates to rest",
+            s.name
+        );
+        // Arriving at rest: the last step is no longer than braking from a standstill allows.
+        assert!(
+            step_last <= a.accel_m_s2 * a.dt_s * a.dt_s + 1e-12,
+            "{}: {step_last}",
+            s.name
+        );
+    }
     let c = sampled_min_clearance(&s.problem.scene, &p.path, times, s.problem.agent.radius_m);
     assert!(c > 0.0, "{}: clearance {c}", s.name);
     assert!(

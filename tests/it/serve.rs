@@ -238,6 +238,17 @@ async fn the_default_planner_plans_the_moving_sphere_scene_from_joints_too() {
     assert_eq!(r["planner"], "sds-fcdwa", "the default");
     assert_eq!(r["arm_replanned"], true);
     assert!(!r["steps"].as_array().expect("steps").is_empty());
+    // The tool ends at the goal itself (the final approach), at rest.
+    assert!(
+        r["metrics"]["goal_error_mm"].as_f64().expect("goal error") <= 0.1,
+        "{}",
+        r["metrics"]
+    );
+    let points = r["joint_trajectory"]["points"].as_array().expect("points");
+    let tcp = &points[points.len() - 1]["tcp_mm"];
+    for (k, g) in [405.0, 185.0, 325.0].iter().enumerate() {
+        assert!((tcp[k].as_f64().expect("tcp") - g).abs() <= 0.1, "{tcp}");
+    }
     // Starting from joint positions: the first point is exactly them.
     let q0 = r["joint_trajectory"]["points"][0]["positions_rad"].clone();
     let from_joints = json!({
