@@ -22,6 +22,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use super::collision::{ArmClearance, ArmShapes, Nearest, PREDICTION_M, SelfClearance};
 use super::ik::{IkError, IkOptions};
+use super::spline::Spline;
 use super::timing::{self, JointLimits, JointTrajectory};
 use super::trajectory::{self, PathError, PathOptions};
 use super::{DOF, Robot};
@@ -108,6 +109,10 @@ pub enum ArmError {
         q_rad: Box<[f64; DOF]>,
     },
     #[error(
+        "joint {joint} would leave its position limits by {excess_rad:.2e} rad between trajectory points"
+    )]
+    PositionLimits { joint: String, excess_rad: f64 },
+    #[error(
         "links {link_a} and {link_b} collide with each other at t = {t_s:.2} s (distance {distance_m:.4} m, self margin {margin_m:.4} m)"
     )]
     SelfCollision {
@@ -155,7 +160,7 @@ impl ArmError {
             ArmError::GoalCollision { .. } => "GOAL_IN_COLLISION",
             ArmError::Path(PathError::NoIkSolution { .. }) => "NO_IK_SOLUTION",
             ArmError::Path(PathError::JointJump { .. }) => "JOINT_JUMP",
-            ArmError::JointLimits { .. } => "JOINT_LIMITS",
+            ArmError::JointLimits { .. } | ArmError::PositionLimits { .. } => "JOINT_LIMITS",
             ArmError::Collision { .. } => "ARM_COLLISION",
             ArmError::SelfCollision { .. } => "SELF_COLLISION",
             ArmError::ReplanFailed { first, .. } => first.reason(),
@@ -658,6 +663,7 @@ pub fn arm_plan(
     let start = plan.path.first().copied().unwrap_or_default();
     let (q0, orientation) = start_configuration(robot, &start, options)?;
     let limits = joint_limits(robot);
+    let dynamic = plan.times_s.is_some();
     let (path, t) = match &plan.times_s {
         Some(times) => {
             let jp = trajectory::to_joint_path(
@@ -668,14 +674,6 @@ pub fn arm_plan(
                 q0,
                 &PathOptions::default(),
             )?;
-            let (velocity_ratio, acceleration_ratio) =
-                timing::limit_ratios(&jp.q, &jp.t_s, &limits);
-            if velocity_ratio > 1.0 || acceleration_ratio > 1.0 {
-                return Err(ArmError::JointLimits {
-                    velocity_ratio,
-                    acceleration_ratio,
-                });
-            }
             let t = jp.t_s.clone();
             (jp, t)
         }
@@ -694,13 +692,54 @@ pub fn arm_plan(
             (jp, t)
         }
     };
+    // Strictly increasing times: a point at its predecessor's time is the same pose again
+    // (a zero-length step of the path) and is dropped — never a velocity step.
+    let mut q_pts = Vec::with_capacity(path.q.len());
+    let mut t_pts = Vec::with_capacity(path.q.len());
+    let mut tcp_pts = Vec::with_capacity(path.q.len());
+    for ((q, t), p) in path.q.iter().zip(&t).zip(&path.tcp) {
+        if t_pts.last().is_some_and(|last: &f64| *t <= *last) {
+            continue;
+        }
+        q_pts.push(*q);
+        t_pts.push(*t);
+        tcp_pts.push(*p);
+    }
+    // The interpolation a controller replays (`spline`): its limits hold over the whole motion.
+    let mut motion = Spline::through(&q_pts, &t_pts);
+    let (velocity_ratio, acceleration_ratio) =
+        motion.limit_ratios(&limits.velocity_rad_s, &limits.acceleration_rad_s2);
+    if velocity_ratio > 1.0 || acceleration_ratio > 1.0 {
+        if dynamic {
+            // The local planner's timing is kept: the runner re-plans slower.
+            return Err(ArmError::JointLimits {
+                velocity_ratio,
+                acceleration_ratio,
+            });
+        }
+        // A static plan is stretched uniformly into the limits (a little: the time-optimal
+        // timing is within them for its finite differences).
+        motion = motion.slowed(velocity_ratio.max(acceleration_ratio.sqrt()) * (1.0 + 1e-9));
+    }
+    let t_pts = motion.times().to_vec();
+    let lower = std::array::from_fn(|j| robot.joints[j].lower_rad);
+    let upper = std::array::from_fn(|j| robot.joints[j].upper_rad);
+    let (excess_rad, joint) = motion.position_excess(&lower, &upper);
+    if excess_rad > 1e-9 {
+        return Err(ArmError::PositionLimits {
+            joint: robot.joints[joint].name.clone(),
+            excess_rad,
+        });
+    }
+    let path_q = q_pts;
+    let t = t_pts;
     let shapes = ArmShapes::new(robot);
     let mut scratch = ArmShapes::scratch(robot);
     let mut per_link = ArmShapes::scratch(robot);
-    let mut clearance = Vec::with_capacity(path.q.len());
-    let mut sampled = Vec::with_capacity(path.q.len());
+    let mut clearance = Vec::with_capacity(path_q.len());
+    let mut sampled = Vec::with_capacity(path_q.len());
     let mut worst: Option<(ArmClearance, f64, [f64; DOF])> = None;
-    for (q, t_s) in path.q.iter().zip(&t) {
+    for (q, t_s) in path_q.iter().zip(&t) {
         let c = shapes.clearances(robot, q, scene, *t_s, &mut scratch);
         for (best, now) in per_link.iter_mut().zip(&scratch) {
             if now.distance_m < best.distance_m {
@@ -730,36 +769,43 @@ pub fn arm_plan(
         robot,
         shapes: &shapes,
         scene,
+        motion: &motion,
+        margin_m: options.safety_margin_m,
         obstacle_speed_m_s: scene
             .obstacles
             .iter()
             .map(|o| o.motion.max_speed_m_s())
             .fold(0.0, f64::max),
     };
-    for i in 1..path.q.len() {
+    let mut continuous = min_clearance;
+    for i in 1..path_q.len() {
         let pose = |k: usize| Pose {
-            q: path.q[k],
+            q: path_q[k],
             t_s: t[k],
             clearance: sampled[k].0,
             self_m: sampled[k].1,
         };
         sweep
-            .certify(&pose(i - 1), &pose(i), SWEEP_DEPTH, &mut scratch)
+            .certify(
+                &pose(i - 1),
+                &pose(i),
+                SWEEP_DEPTH,
+                &mut scratch,
+                &mut continuous,
+            )
             .map_err(|hit| match hit {
                 Hit::Environment(c, t_s, q) => collision(c, t_s, q),
                 Hit::SelfPair(s, t_s, q) => self_collision(robot, &s, &q, t_s, false),
             })?;
     }
-    let q: Vec<[f64; DOF]> = path.q;
     Ok(ArmPlan {
-        trajectory: JointTrajectory::from_samples(
+        trajectory: JointTrajectory::from_spline(
             robot.joints.iter().map(|j| j.name.clone()).collect(),
-            &q,
-            &t,
-            path.tcp,
+            &motion,
+            tcp_pts,
             clearance,
         ),
-        min_clearance,
+        min_clearance: continuous,
         per_link,
         replanned: false,
     })
@@ -831,22 +877,28 @@ enum Hit {
     SelfPair(SelfClearance, f64, [f64; DOF]),
 }
 
-/// The continuous whole-arm check between trajectory points.
+/// The continuous whole-arm check between trajectory points, on the motion a controller
+/// replays (the joint spline, [`Spline`]).
 ///
-/// Between two poses `a` and `b` (joints interpolated linearly, time too), no point of the arm
-/// moves farther than `D_arm = Σ_j |Δq_j| · R_j` ([`Robot::sweep_radius_m`]) and no obstacle
-/// farther than `D_obs = v_max · Δt`, so the clearance at any intermediate pose is at least
+/// Between two times `t_a` and `t_b`, joint `j` travels at most `T_j` (the spline's largest
+/// speed there times the duration, [`Spline::travel`]), so no point of the arm moves farther
+/// than `D_arm = Σ_j T_j · R_j` ([`Robot::sweep_radius_m`]) and no obstacle farther than
+/// `D_obs = v_max · Δt`; the clearance anywhere between is at least
 /// `max(c_a − s·D, c_b − (1 − s)·D)` with `D = D_arm + D_obs`, whose minimum over `s` is
 /// `(c_a + c_b − D) / 2`. Two links move at most `2·D_arm` relative to each other, so the
-/// self-clearance is bounded the same way with `D = 2·D_arm`. When both bounds are positive the
-/// segment is certified contact-free; otherwise it is split at its midpoint (real queries
-/// there) and both halves are certified, to [`SWEEP_DEPTH`] levels. A segment that cannot be
-/// certified is reported as a collision with its bound — conservative, never silently
-/// accepted.
+/// self-clearance is bounded the same way with `D = 2·D_arm`. A piece is certified when its
+/// obstacle bound keeps the **safety margin** (the margin holds on the whole motion, not only at
+/// the points) and its self bound is positive; otherwise it is split at its midpoint (real
+/// queries at the spline's pose there) and both halves are certified, to [`SWEEP_DEPTH`]
+/// levels. A piece that cannot be certified is reported as a collision with its bound —
+/// conservative, never silently accepted. The smallest certified bound is a lower bound on the
+/// clearance over the whole motion (what `min_arm_clearance` reports).
 struct Sweep<'a> {
     robot: &'a Robot,
     shapes: &'a ArmShapes,
     scene: &'a Scene,
+    motion: &'a Spline,
+    margin_m: f64,
     obstacle_speed_m_s: f64,
 }
 
@@ -857,25 +909,33 @@ impl Sweep<'_> {
         b: &Pose,
         depth: u32,
         scratch: &mut [ArmClearance],
+        lowest: &mut ArmClearance,
     ) -> Result<(), Hit> {
+        let travel = self.motion.travel(a.t_s, b.t_s);
         let arm_m: f64 = (0..DOF)
-            .map(|j| (b.q[j] - a.q[j]).abs() * self.robot.sweep_radius_m[j])
+            .map(|j| travel[j] * self.robot.sweep_radius_m[j])
             .sum();
         let reach = arm_m + self.obstacle_speed_m_s * (b.t_s - a.t_s).abs();
         let bound = 0.5 * (a.clearance.distance_m + b.clearance.distance_m - reach);
         let self_bound = 0.5 * (a.self_m + b.self_m - 2.0 * arm_m);
-        if bound > 0.0 && self_bound > 0.0 {
+        let nearer = if a.clearance.distance_m <= b.clearance.distance_m {
+            a
+        } else {
+            b
+        };
+        if bound >= self.margin_m && bound > 0.0 && self_bound > 0.0 {
+            if bound < lowest.distance_m {
+                *lowest = ArmClearance {
+                    distance_m: bound,
+                    ..nearer.clearance
+                };
+            }
             return Ok(());
         }
         let t_mid = 0.5 * (a.t_s + b.t_s);
-        let q: [f64; DOF] = std::array::from_fn(|j| 0.5 * (a.q[j] + b.q[j]));
+        let q = self.motion.at(t_mid).q;
         if depth == 0 {
-            if bound <= 0.0 {
-                let nearer = if a.clearance.distance_m <= b.clearance.distance_m {
-                    a
-                } else {
-                    b
-                };
+            if !(bound >= self.margin_m && bound > 0.0) {
                 return Err(Hit::Environment(
                     ArmClearance {
                         distance_m: bound,
@@ -905,7 +965,7 @@ impl Sweep<'_> {
         let clearance = self
             .shapes
             .clearances(self.robot, &q, self.scene, t_mid, scratch);
-        if clearance.distance_m <= 0.0 {
+        if !(clearance.distance_m >= self.margin_m && clearance.distance_m > 0.0) {
             return Err(Hit::Environment(clearance, t_mid, q));
         }
         let own = self.shapes.self_clearance(self.robot, &q);
@@ -920,8 +980,8 @@ impl Sweep<'_> {
             clearance,
             self_m: own.map_or(PREDICTION_M, |s| s.distance_m),
         };
-        self.certify(a, &mid, depth - 1, scratch)?;
-        self.certify(&mid, b, depth - 1, scratch)
+        self.certify(a, &mid, depth - 1, scratch, lowest)?;
+        self.certify(&mid, b, depth - 1, scratch, lowest)
     }
 }
 
@@ -1006,13 +1066,18 @@ mod tests {
         assert!(a.clearance.distance_m > 0.0 && b.clearance.distance_m > 0.0);
         let mid_q: [f64; DOF] = std::array::from_fn(|j| 0.5 * (a_q[j] + b_q[j]));
         assert!(pose(mid_q, 0.5, &mut scratch).clearance.distance_m < 0.0);
+        // The replayed motion between the two poses (its midpoint is their mean).
+        let motion = Spline::through(&[a_q, b_q], &[0.0, 1.0]);
         let sweep = Sweep {
             robot: &r,
             shapes: &shapes,
             scene: &s,
+            motion: &motion,
+            margin_m: 0.0,
             obstacle_speed_m_s: 0.0,
         };
-        let hit = sweep.certify(&a, &b, SWEEP_DEPTH, &mut scratch);
+        let mut lowest = a.clearance;
+        let hit = sweep.certify(&a, &b, SWEEP_DEPTH, &mut scratch, &mut lowest);
         assert!(
             matches!(hit, Err(Hit::Environment(c, _, _)) if c.distance_m <= 0.0),
             "{hit:?}"
@@ -1031,7 +1096,14 @@ mod tests {
             clearance: shapes.clearances(&r, &b_q, &free, 1.0, &mut scratch),
             ..b
         };
-        assert!(sweep.certify(&a, &b, SWEEP_DEPTH, &mut scratch).is_ok());
+        let mut lowest = a.clearance;
+        assert!(
+            sweep
+                .certify(&a, &b, SWEEP_DEPTH, &mut scratch, &mut lowest)
+                .is_ok()
+        );
+        // The certified lower bound is below both end clearances and positive.
+        assert!(lowest.distance_m > 0.0 && lowest.distance_m <= a.clearance.distance_m);
     }
 
     #[test]

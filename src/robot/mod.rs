@@ -18,6 +18,7 @@ pub mod collision;
 pub mod ik;
 pub mod mesh;
 pub mod self_collision;
+pub mod spline;
 pub mod timing;
 pub mod trajectory;
 pub mod urdf;

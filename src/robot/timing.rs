@@ -108,6 +108,30 @@ impl JointTrajectory {
         }
     }
 
+    /// The trajectory a controller replays: the spline's knots with its positions,
+    /// velocities and accelerations there ([`super::spline`]), the TCP and the clearance at
+    /// each.
+    pub fn from_spline(
+        joint_names: Vec<String>,
+        motion: &super::spline::Spline,
+        tcp_m: Vec<Point3<f64>>,
+        clearance_m: Vec<f64>,
+    ) -> Self {
+        let states: Vec<super::spline::State> =
+            (0..motion.len()).map(|k| motion.at_knot(k)).collect();
+        Self {
+            joint_names,
+            t_s: motion.times().to_vec(),
+            // The samples themselves (the spline passes through them; evaluating it there
+            // would only add rounding).
+            positions_rad: motion.positions().to_vec(),
+            velocities_rad_s: states.iter().map(|s| s.v).collect(),
+            accelerations_rad_s2: states.iter().map(|s| s.a).collect(),
+            tcp_m,
+            clearance_m,
+        }
+    }
+
     /// The points in the report's JSON form.
     pub fn points(&self) -> Vec<TrajectoryPoint> {
         (0..self.t_s.len())

@@ -400,6 +400,9 @@ fn a_dynamic_plan_too_fast_for_the_joints_is_slowed_down_and_redone() {
 #[test]
 fn random_arm_scenes_return_safe_plans_or_named_failures() {
     use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::robot::arm;
+    let done_robot =
+        |run: &armplan::scenario::runner::Run| run.robot.clone().expect("an arm scene");
     use armplan::scenario::{Scenario, runner};
     use rand::Rng;
 
@@ -440,9 +443,14 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
             Err(e) => panic!("scene {i}: {e}\n{text}"),
         };
         let planners: &[PlannerKind] = if i % 3 == 0 {
-            &[PlannerKind::Sds, PlannerKind::SdsFcDwa]
+            &[
+                PlannerKind::Sds,
+                PlannerKind::SdsFcDwa,
+                PlannerKind::FcDwa,
+                PlannerKind::RrtStar,
+            ]
         } else {
-            &[PlannerKind::Sds]
+            &[PlannerKind::Sds, PlannerKind::RrtStar]
         };
         for &planner in planners {
             runs += 1;
@@ -458,25 +466,81 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
             successes += 1;
             let jt = &done.arm.as_ref().expect("an arm plan").trajectory;
             let margin = s.arm.safety_margin_m;
-            for (k, (q, t)) in jt.positions_rad.iter().zip(&jt.t_s).enumerate() {
+            let limits = arm::joint_limits(&done_robot(&run));
+            let (qs, vs, accs, ts) = (
+                &jt.positions_rad,
+                &jt.velocities_rad_s,
+                &jt.accelerations_rad_s2,
+                &jt.t_s,
+            );
+            // At rest at both ends, times strictly increasing.
+            let last = qs.len() - 1;
+            assert!(
+                vs[0].iter().chain(&vs[last]).all(|v| v.abs() < 1e-9),
+                "scene {i} {planner}: rest"
+            );
+            assert!(
+                ts.windows(2).all(|w| w[1] > w[0]),
+                "scene {i} {planner}: times increase"
+            );
+            for (k, (q, t)) in qs.iter().zip(ts).enumerate() {
                 let (c, link) = crate::independent_arm_clearance(q, &s.problem.scene, *t);
                 assert!(
                     c >= margin - 1e-9,
                     "scene {i} {planner}: {link} at {c} m, t = {t}"
                 );
-                if k > 0 {
-                    let (q0, t0) = (&jt.positions_rad[k - 1], jt.t_s[k - 1]);
-                    for f in [0.25, 0.5, 0.75] {
-                        let qm: [f64; 6] = std::array::from_fn(|j| q0[j] + (q[j] - q0[j]) * f);
-                        let tm = t0 + (t - t0) * f;
-                        let (c, link) = crate::independent_arm_clearance(&qm, &s.problem.scene, tm);
-                        assert!(
-                            c > 0.0,
-                            "scene {i} {planner}: {link} at {c} m between points"
-                        );
+                if k == 0 {
+                    continue;
+                }
+                // The stated interpolation (README): a cubic per interval whose acceleration
+                // is linear between the reported points. Integrating the reported (q, v, a)
+                // reproduces the next point, and the motion keeps the limits and the safety
+                // margin everywhere on a fine resampling.
+                let (q0, v0, a0, t0) = (&qs[k - 1], &vs[k - 1], &accs[k - 1], ts[k - 1]);
+                let h = t - t0;
+                let jerk: [f64; 6] = std::array::from_fn(|j| (accs[k][j] - a0[j]) / h);
+                let at = |s: f64| -> ([f64; 6], [f64; 6], [f64; 6]) {
+                    (
+                        std::array::from_fn(|j| {
+                            q0[j] + v0[j] * s + a0[j] * s * s / 2.0 + jerk[j] * s * s * s / 6.0
+                        }),
+                        std::array::from_fn(|j| v0[j] + a0[j] * s + jerk[j] * s * s / 2.0),
+                        std::array::from_fn(|j| a0[j] + jerk[j] * s),
+                    )
+                };
+                let (q1, v1, _) = at(h);
+                for j in 0..6 {
+                    assert!(
+                        (q1[j] - q[j]).abs() < 1e-7,
+                        "scene {i} {planner}: position {k} {j}"
+                    );
+                    assert!(
+                        (v1[j] - vs[k][j]).abs() < 1e-5,
+                        "scene {i} {planner}: velocity {k} {j}"
+                    );
+                }
+                for f in 1..8 {
+                    let (qm, vm, am) = at(h * f as f64 / 8.0);
+                    for j in 0..6 {
+                        assert!(vm[j].abs() <= limits.velocity_rad_s[j] * (1.0 + 1e-6));
+                        assert!(am[j].abs() <= limits.acceleration_rad_s2[j] * (1.0 + 1e-6));
                     }
+                    let tm = t0 + h * f as f64 / 8.0;
+                    let (c, link) = crate::independent_arm_clearance(&qm, &s.problem.scene, tm);
+                    assert!(
+                        c >= margin - 1e-6,
+                        "scene {i} {planner}: {link} at {c} m between points (margin {margin})"
+                    );
                 }
             }
+            // `min_arm_clearance` is a lower bound over the whole motion, and keeps the margin.
+            let a = done.arm.as_ref().expect("arm");
+            assert!(a.min_clearance.distance_m >= margin - 1e-9);
+            assert!(
+                jt.clearance_m
+                    .iter()
+                    .all(|c| *c >= a.min_clearance.distance_m - 1e-12)
+            );
         }
     }
     eprintln!("random arm scenes: {successes} of {runs} runs planned");
