@@ -180,15 +180,15 @@ impl Spline {
     pub fn limit_ratios(&self, velocity: &[f64; DOF], acceleration: &[f64; DOF]) -> (f64, f64) {
         let mut rv: f64 = 0.0;
         let mut ra: f64 = 0.0;
-        for k in 0..self.len() {
-            for j in 0..DOF {
-                ra = ra.max(self.m[k][j].abs() / acceleration[j]);
+        for m in &self.m {
+            for (x, limit) in m.iter().zip(acceleration) {
+                ra = ra.max(x.abs() / limit);
             }
         }
         for k in 0..self.len().saturating_sub(1) {
             let h = self.t[k + 1] - self.t[k];
-            for j in 0..DOF {
-                rv = rv.max(self.max_speed_on(k, 0.0, h, j) / velocity[j]);
+            for (j, limit) in velocity.iter().enumerate() {
+                rv = rv.max(self.max_speed_on(k, 0.0, h, j) / limit);
             }
         }
         (rv, ra)
@@ -302,17 +302,15 @@ mod tests {
         for n in [2, 3, 7, 40] {
             let (q, t) = random_samples(&mut rng, n);
             let s = Spline::through(&q, &t);
-            for k in 0..n {
+            for (k, qk) in q.iter().enumerate() {
                 let st = s.at_knot(k);
-                for j in 0..DOF {
-                    assert!((st.q[j] - q[k][j]).abs() < 1e-9);
-                }
+                assert!(st.q.iter().zip(qk).all(|(a, b)| (a - b).abs() < 1e-9));
             }
             assert!(s.at_knot(0).v.iter().all(|v| v.abs() < 1e-9));
             assert!(s.at_knot(n - 1).v.iter().all(|v| v.abs() < 1e-9));
             // Continuity of velocity and acceleration across every inner knot.
-            for k in 1..n - 1 {
-                let (before, after) = (s.at(t[k] - 1e-9), s.at(t[k] + 1e-9));
+            for tk in &t[1..n - 1] {
+                let (before, after) = (s.at(tk - 1e-9), s.at(tk + 1e-9));
                 for j in 0..DOF {
                     assert!((before.v[j] - after.v[j]).abs() < 1e-5);
                     assert!((before.a[j] - after.a[j]).abs() < 1e-3);
