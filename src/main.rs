@@ -45,6 +45,10 @@ enum Command {
         /// Arm scenarios: write the joint trajectory as CSV to PATH.
         #[arg(long, value_name = "PATH")]
         csv: Option<PathBuf>,
+        /// Arm scenarios: resample the joint trajectory uniformly at this period (s, e.g. 0.008
+        /// for a 125 Hz controller) from the same interpolation, for the CSV and the JSON.
+        #[arg(long, value_name = "S")]
+        sample_period: Option<f64>,
         /// Write SVG plots into DIR: weights.svg (Fig. 6), speed.svg (Fig. 10),
         /// clearance.svg, energy.svg (Fig. 8), path.svg (three projections).
         #[arg(long, value_name = "DIR")]
@@ -268,9 +272,17 @@ fn execute(command: Command) -> Result<ExitCode> {
             json,
             time_budget_ms,
             csv,
+            sample_period,
             plot,
             robots,
         } => {
+            if let Some(p) = sample_period
+                && !(p.is_finite() && (1e-4..=10.0).contains(&p))
+            {
+                anyhow::bail!(
+                    "--sample-period: {p} s is not a controller period: give 0.0001 … 10 s"
+                );
+            }
             let scenario = Scenario::resolve_with(&scenario, &robots.options())?;
             if let Some(r) = &scenario.robot {
                 for w in &r.warnings {
@@ -288,7 +300,13 @@ fn execute(command: Command) -> Result<ExitCode> {
                 None => scenario.planner,
             };
             let budget = time_budget_ms.map(Duration::from_millis);
-            let run = runner::run(&scenario, planner, PlanContext::new(seed, budget));
+            let mut run = runner::run(&scenario, planner, PlanContext::new(seed, budget));
+            if let (Some(period), Ok(done), Some(robot)) =
+                (sample_period, run.result.as_mut(), scenario.robot.as_ref())
+                && let Some(arm) = done.arm.as_mut()
+            {
+                arm.trajectory = arm.resampled(robot, &scenario.problem.scene, period);
+            }
             let to_stdout = json.as_deref() == Some("-");
             let summary = summary(&run);
             if to_stdout {

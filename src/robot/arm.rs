@@ -59,6 +59,60 @@ pub struct ArmPlan {
     /// Whether the TCP plan had to be redone with the distal links taken into account (or
     /// slowed down for the joint limits).
     pub replanned: bool,
+    /// The motion itself: the joint spline through the trajectory's points (what a controller
+    /// replays between them).
+    pub motion: Spline,
+}
+
+/// Most points a resampled trajectory may have.
+pub const MAX_RESAMPLED_POINTS: usize = 1_000_000;
+
+impl ArmPlan {
+    /// The trajectory resampled uniformly every `period_s` from the start, plus the final
+    /// point, from the same interpolation: positions, velocities and accelerations of the
+    /// spline, the TCP by forward kinematics and the whole-arm clearance at each time. The
+    /// period is clamped so that there are at most [`MAX_RESAMPLED_POINTS`] points.
+    pub fn resampled(&self, robot: &Robot, scene: &Scene, period_s: f64) -> JointTrajectory {
+        let times = self.motion.times();
+        let (t0, t1) = (
+            times.first().copied().unwrap_or(0.0),
+            times.last().copied().unwrap_or(0.0),
+        );
+        let span = t1 - t0;
+        let period = period_s.max(span / MAX_RESAMPLED_POINTS as f64).max(1e-9);
+        let steps = (span / period).floor() as usize;
+        let mut t: Vec<f64> = (0..=steps).map(|k| t0 + k as f64 * period).collect();
+        if t.last()
+            .is_none_or(|last| t1 - last > 1e-9 * period.max(1.0))
+        {
+            t.push(t1);
+        } else if let Some(last) = t.last_mut() {
+            *last = t1;
+        }
+        let shapes = ArmShapes::new(robot);
+        let mut scratch = ArmShapes::scratch(robot);
+        let states: Vec<_> = t.iter().map(|ti| self.motion.at(*ti)).collect();
+        JointTrajectory {
+            joint_names: self.trajectory.joint_names.clone(),
+            positions_rad: states.iter().map(|s| s.q).collect(),
+            velocities_rad_s: states.iter().map(|s| s.v).collect(),
+            accelerations_rad_s2: states.iter().map(|s| s.a).collect(),
+            tcp_m: states
+                .iter()
+                .map(|s| Point3::from(robot.tcp_pose(&s.q).translation.vector))
+                .collect(),
+            clearance_m: states
+                .iter()
+                .zip(&t)
+                .map(|(s, ti)| {
+                    shapes
+                        .clearances(robot, &s.q, scene, *ti, &mut scratch)
+                        .distance_m
+                })
+                .collect(),
+            t_s: t,
+        }
+    }
 }
 
 /// Why a TCP plan did not become an arm plan.
@@ -808,6 +862,7 @@ pub fn arm_plan(
         min_clearance: continuous,
         per_link,
         replanned: false,
+        motion,
     })
 }
 

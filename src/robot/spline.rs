@@ -107,13 +107,19 @@ impl Spline {
         &self.q
     }
 
-    /// The state at knot `k`.
+    /// The state at knot `k` (its position exactly the sample's).
     pub fn at_knot(&self, k: usize) -> State {
         if k + 1 < self.len() {
-            self.on_interval(k, 0.0)
+            State {
+                q: self.q[k],
+                ..self.on_interval(k, 0.0)
+            }
         } else if k > 0 {
             let h = self.t[k] - self.t[k - 1];
-            self.on_interval(k - 1, h)
+            State {
+                q: self.q[k],
+                ..self.on_interval(k - 1, h)
+            }
         } else {
             State {
                 q: self.q[0],
@@ -132,11 +138,10 @@ impl Spline {
         if t >= self.t[n - 1] {
             return self.at_knot(n - 1);
         }
-        let k = match self.t.binary_search_by(|x| x.total_cmp(&t)) {
-            Ok(k) => k.min(n - 2),
-            Err(k) => k - 1,
-        };
-        self.on_interval(k, t - self.t[k])
+        match self.t.binary_search_by(|x| x.total_cmp(&t)) {
+            Ok(k) => self.at_knot(k),
+            Err(k) => self.on_interval(k - 1, t - self.t[k - 1]),
+        }
     }
 
     fn on_interval(&self, k: usize, s: f64) -> State {

@@ -51,6 +51,11 @@ pub struct PlanRequest {
     /// units: `agent` (Table 3 at arm scale by default), `sds`, `dwa`, `apf`, `rrt`.
     #[serde(default)]
     pub params: Option<ParamOverrides>,
+    /// Resample the joint trajectory uniformly at this period (s; e.g. 0.008 for a 125 Hz
+    /// controller), from the same interpolation, plus the final point: 0.0001 … 10, and at
+    /// most 1,000,000 points.
+    #[serde(default)]
+    pub sample_period_s: Option<f64>,
 }
 
 /// Where the arm starts: exactly one of the two.
@@ -220,6 +225,13 @@ pub struct StepReport {
     pub clearance_mm: Option<f64>,
 }
 
+/// The joint trajectory. **Interpolation between points**: per joint, the clamped cubic spline
+/// through the points — on each interval the cubic whose position, velocity and acceleration at
+/// its start are the point's and whose acceleration changes linearly to the next point's
+/// (C²: no velocity or acceleration steps). Times strictly increase; it starts and ends at
+/// rest; velocities and accelerations stay within every joint's limits, and positions within
+/// the position limits, everywhere on that motion (not only at the points), and the whole-arm
+/// check certifies that same motion against the obstacles, the floor and self-collision.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct JointTrajectoryBody {
     pub joint_names: Vec<String>,
@@ -446,6 +458,14 @@ impl PlanRequest {
             ));
         }
         let budget = limits.budget_ms(self.time_budget_ms)?;
+        if let Some(p) = self.sample_period_s
+            && !(p.is_finite() && (1e-4..=10.0).contains(&p))
+        {
+            return Err(invalid(
+                "/sample_period_s",
+                format!("{p} s is not a controller period: give 0.0001 … 10 s"),
+            ));
+        }
         let planner = match &self.planner {
             None => PlannerKind::DEFAULT,
             Some(name) => name

@@ -306,15 +306,29 @@ impl Drop for Armed {
 }
 
 /// Plans `scenario` off the async workers, within the limits, and stores it.
-async fn plan_and_store(
-    state: &Arc<AppState>,
-    request_id: &str,
-    robot_id: Option<String>,
+/// One plan to make: the scenario, the planner and its seed, the budget, and the controller
+/// period to resample the trajectory at (if asked).
+struct Job {
     scenario: Scenario,
     planner: PlannerKind,
     seed: u64,
     budget_ms: u64,
+    sample_period_s: Option<f64>,
+}
+
+async fn plan_and_store(
+    state: &Arc<AppState>,
+    request_id: &str,
+    robot_id: Option<String>,
+    job: Job,
 ) -> Result<(Arc<StoredPlan>, String), ApiError> {
+    let Job {
+        scenario,
+        planner,
+        seed,
+        budget_ms,
+        sample_period_s,
+    } = job;
     let Ok(_ticket) = state.admission.clone().try_acquire_owned() else {
         return Err(ApiError::overloaded(1));
     };
@@ -332,7 +346,15 @@ async fn plan_and_store(
         assert!(!panic_in_planning, "injected planning failure");
         let mut ctx = PlanContext::new(seed, Some(Duration::from_millis(budget_ms)));
         ctx.cancel = Some(cancel);
-        let run = runner::run(&scenario, planner, ctx);
+        let mut run = runner::run(&scenario, planner, ctx);
+        if let (Some(period), Ok(done), Some(robot)) = (
+            sample_period_s,
+            run.result.as_mut(),
+            scenario.robot.as_ref(),
+        ) && let Some(arm) = done.arm.as_mut()
+        {
+            arm.trajectory = arm.resampled(robot, &scenario.problem.scene, period);
+        }
         (run, scenario)
     });
     let (run, scenario): (Run, Scenario) = match task.await {
@@ -447,8 +469,14 @@ async fn create_plan(
         let (scenario, planner, seed, budget) =
             request.to_scenario(robot_id, robot, &state.limits())?;
         let robot_id = Some(robot_id.to_owned());
-        let (stored, plan_id) =
-            plan_and_store(&state, &id.0, robot_id, scenario, planner, seed, budget).await?;
+        let job = Job {
+            scenario,
+            planner,
+            seed,
+            budget_ms: budget,
+            sample_period_s: request.sample_period_s,
+        };
+        let (stored, plan_id) = plan_and_store(&state, &id.0, robot_id, job).await?;
         Ok::<_, ApiError>(plan_response(&stored, wants_csv(&headers), &plan_id))
     }
     .await;
@@ -606,8 +634,14 @@ async fn plan_scenario(
         let seed = request.seed.unwrap_or(0);
         // Bundled arm scenarios use the bundled arm.
         let robot_id = scenario.robot.as_ref().map(|_| BUNDLED_ROBOT_ID.to_owned());
-        let (stored, plan_id) =
-            plan_and_store(&state, &id.0, robot_id, scenario, planner, seed, budget).await?;
+        let job = Job {
+            scenario,
+            planner,
+            seed,
+            budget_ms: budget,
+            sample_period_s: None,
+        };
+        let (stored, plan_id) = plan_and_store(&state, &id.0, robot_id, job).await?;
         Ok::<_, ApiError>(plan_response(&stored, wants_csv(&headers), &plan_id))
     }
     .await;

@@ -704,3 +704,55 @@ async fn a_mesh_robot_is_described_with_its_geometry_and_plans_with_its_warnings
     let problem = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "GOAL_IN_COLLISION");
     assert_eq!(problem["warnings"], robot["warnings"]);
 }
+
+#[tokio::test]
+async fn a_plan_resampled_at_the_controller_period_is_the_same_motion() {
+    let app = app();
+    let mut body = patched(&json!({}));
+    let coarse = send(&app, post_json("/v1/plans", &body)).await.ok();
+    body["sample_period_s"] = json!(0.008);
+    let fine = send(&app, post_json("/v1/plans", &body)).await.ok();
+    let pts = |r: &Value| {
+        r["joint_trajectory"]["points"]
+            .as_array()
+            .expect("points")
+            .clone()
+    };
+    let (c, f) = (pts(&coarse), pts(&fine));
+    let t = |p: &Value| p["t_s"].as_f64().expect("t");
+    assert!(f.len() > c.len());
+    // Uniform at 8 ms, then the final point; the same start and end, at rest.
+    for w in f.windows(2).take(f.len() - 2) {
+        assert!((t(&w[1]) - t(&w[0]) - 0.008).abs() < 1e-9);
+    }
+    assert_eq!(t(&f[f.len() - 1]), t(&c[c.len() - 1]));
+    assert_eq!(f[0]["positions_rad"], c[0]["positions_rad"]);
+    let last = &f[f.len() - 1]["velocities_rad_s"];
+    assert!(
+        last.as_array()
+            .expect("v")
+            .iter()
+            .all(|v| v.as_f64().expect("v").abs() < 1e-9)
+    );
+    // The coarse points lie on the resampled motion: the fine samples around each coarse time
+    // bracket it (positions continuous, within a step's travel).
+    for p in &c {
+        let k = f
+            .iter()
+            .position(|x| t(x) >= t(p) - 1e-12)
+            .expect("covered");
+        for j in 0..6 {
+            let (a, b) = (
+                p["positions_rad"][j].as_f64().expect("q"),
+                f[k]["positions_rad"][j].as_f64().expect("q"),
+            );
+            assert!((a - b).abs() < 0.05, "joint {j} at {}: {a} vs {b}", t(p));
+        }
+    }
+    // A period that is no controller's is refused with its pointer.
+    body["sample_period_s"] = json!(0.0);
+    let problem = send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+    assert_eq!(problem["pointer"], "/sample_period_s");
+}
