@@ -48,6 +48,39 @@ fn bench_ik(c: &mut Criterion) {
         times[times.len() * 99 / 100]
     );
 
+    // Success from the mid-limits seed (with restarts), every solution verified by FK.
+    let mid: [f64; 6] = std::array::from_fn(|j| {
+        let (lo, hi) = (r.joints[j].lower_rad.max(-3.1), r.joints[j].upper_rad.min(3.1));
+        0.5 * (lo + hi)
+    });
+    let mut solved = 0;
+    let mut failed_reasons = std::collections::BTreeMap::new();
+    for t in &targets {
+        match r.solve_ik(t, &mid, &opts) {
+            Ok(s) => {
+                let got = r.tcp_pose(&s.q);
+                let dp = (got.translation.vector - t.translation.vector).norm();
+                let dr = (got.rotation.inverse() * t.rotation).angle();
+                if dp <= 1e-5 && dr <= 1e-4 && r.within_limits(&s.q) {
+                    solved += 1;
+                }
+            }
+            Err(e) => {
+                let key = match e {
+                    armplan::robot::ik::IkError::Unreachable { .. } => "unreachable",
+                    armplan::robot::ik::IkError::NotConverged { .. } => "not converged",
+                    armplan::robot::ik::IkError::NotFinite => "not finite",
+                };
+                *failed_reasons.entry(key).or_insert(0) += 1;
+            }
+        }
+    }
+    println!(
+        "ik/success from mid-limits over {} random reachable poses: {:.2} % solved and verified; failures {failed_reasons:?}",
+        targets.len(),
+        100.0 * solved as f64 / targets.len() as f64
+    );
+
     peer(&r, &targets[..1000]);
 
     let few = &targets[..100];

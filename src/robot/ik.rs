@@ -187,6 +187,26 @@ impl Robot {
                 best = (ep, er, q);
             }
         }
+        // The best attempt came close: polish it with a longer descent (slow convergence near
+        // a singularity or a limit, not a wrong branch).
+        if best.0 < 1e-3 {
+            let polish = IkOptions {
+                max_iterations: opts.max_iterations * 4,
+                ..*opts
+            };
+            let (q, its, ep, er) = self.descend(target, best.2, &polish);
+            iterations += its;
+            if ep <= opts.tolerance_m && (opts.mode == IkMode::Position || er <= opts.tolerance_rad)
+            {
+                return Ok(IkSolution {
+                    q,
+                    iterations,
+                    restarts: opts.restarts,
+                    position_error_m: ep,
+                    orientation_error_rad: er,
+                });
+            }
+        }
         Err(IkError::NotConverged {
             attempts: opts.restarts + 1,
             position_m: best.0,
@@ -211,29 +231,50 @@ impl Robot {
             if done {
                 return (q, it, ep, er);
             }
-            let dq: Vector6<f64> = match opts.mode {
-                IkMode::Pose => {
-                    let jjt: Matrix6<f64> = jac * jac.transpose();
-                    let w = jjt.determinant().max(0.0).sqrt();
-                    let lambda_sq = damping(w, ep + 0.1 * er, opts);
-                    let e = Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
-                    let Some(chol) = (jjt + Matrix6::identity() * lambda_sq).cholesky() else {
-                        break;
-                    };
-                    jac.transpose() * chol.solve(&e)
+            // Joints held at a limit by the step's direction are taken out of the Jacobian
+            // (their columns zeroed) and the step solved again: clamping them afterwards would
+            // leave the others solving for a motion that cannot happen, and the descent stalls.
+            let mut jac = jac;
+            let mut dq = Vector6::zeros();
+            for _ in 0..DOF {
+                dq = match opts.mode {
+                    IkMode::Pose => {
+                        let jjt: Matrix6<f64> = jac * jac.transpose();
+                        let w = jjt.determinant().max(0.0).sqrt();
+                        let lambda_sq = damping(w, ep + 0.1 * er, opts);
+                        let e = Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
+                        let Some(chol) = (jjt + Matrix6::identity() * lambda_sq).cholesky() else {
+                            break;
+                        };
+                        jac.transpose() * chol.solve(&e)
+                    }
+                    IkMode::Position => {
+                        let jp: Matrix3x6<f64> = jac.fixed_rows::<3>(0).into_owned();
+                        let jjt = jp * jp.transpose();
+                        let w = jjt.determinant().max(0.0).sqrt();
+                        let lambda_sq = damping(w, ep, opts);
+                        let Some(chol) =
+                            (jjt + nalgebra::Matrix3::identity() * lambda_sq).cholesky()
+                        else {
+                            break;
+                        };
+                        jp.transpose() * chol.solve(&dp)
+                    }
+                };
+                let mut held = false;
+                for j in 0..DOF {
+                    let joint = &self.joints[j];
+                    let pushes_out = (q[j] <= joint.lower_rad && dq[j] < 0.0)
+                        || (q[j] >= joint.upper_rad && dq[j] > 0.0);
+                    if pushes_out && jac.column(j).iter().any(|x| *x != 0.0) {
+                        jac.column_mut(j).fill(0.0);
+                        held = true;
+                    }
                 }
-                IkMode::Position => {
-                    let jp: Matrix3x6<f64> = jac.fixed_rows::<3>(0).into_owned();
-                    let jjt = jp * jp.transpose();
-                    let w = jjt.determinant().max(0.0).sqrt();
-                    let lambda_sq = damping(w, ep, opts);
-                    let Some(chol) = (jjt + nalgebra::Matrix3::identity() * lambda_sq).cholesky()
-                    else {
-                        break;
-                    };
-                    jp.transpose() * chol.solve(&dp)
+                if !held {
+                    break;
                 }
-            };
+            }
             let largest = dq.amax();
             let scale = if largest > opts.max_step_rad {
                 opts.max_step_rad / largest
