@@ -50,7 +50,10 @@ fn bench_ik(c: &mut Criterion) {
 
     // Success from the mid-limits seed (with restarts), every solution verified by FK.
     let mid: [f64; 6] = std::array::from_fn(|j| {
-        let (lo, hi) = (r.joints[j].lower_rad.max(-3.1), r.joints[j].upper_rad.min(3.1));
+        let (lo, hi) = (
+            r.joints[j].lower_rad.max(-3.1),
+            r.joints[j].upper_rad.min(3.1),
+        );
         0.5 * (lo + hi)
     });
     let mut solved = 0;
