@@ -1,6 +1,7 @@
 //! DLS IK on the bundled arm: cold solves of random reachable poses (with restarts) and
-//! warm-started solves along a 1 mm-step Cartesian line (target under 5 µs per waypoint).
-//! Run with `cargo bench --bench ik`; it also prints the mean and p99 of 10 000 cold solves.
+//! warm-started solves along a 1 mm-step Cartesian line (target ≤ 1 µs per waypoint).
+//! Run with `cargo bench --bench ik`; it also prints the success, mean and p99 of 10 000 cold
+//! solves from the mid-limits seed (targets ≥ 99.97 %, ≤ 60 µs, ≤ 600 µs).
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -30,25 +31,10 @@ fn bench_ik(c: &mut Criterion) {
     let r = Robot::bundled().expect("bundled robot");
     let opts = IkOptions::default();
 
-    // Mean and p99 of individual cold solves (printed once; criterion gives the median below).
+    // The measure: the 10 000 poses solved cold from the mid-limits seed (with the
+    // restarts); the mean and p99 of one solve, and the share solved and verified by FK
+    // (1e-5 m, 1e-5 rad, within the limits). Criterion gives the median below.
     let targets = random_targets(&r, 10_000);
-    let mut times: Vec<f64> = targets
-        .iter()
-        .map(|t| {
-            let start = Instant::now();
-            let _ = black_box(r.solve_ik(t, &HOME_RAD, &opts));
-            start.elapsed().as_secs_f64() * 1e6
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    let mean = times.iter().sum::<f64>() / times.len() as f64;
-    println!(
-        "ik/cold over 10000 random poses: mean {mean:.1} µs, median {:.1} µs, p99 {:.1} µs",
-        times[times.len() / 2],
-        times[times.len() * 99 / 100]
-    );
-
-    // Success from the mid-limits seed (with restarts), every solution verified by FK.
     let mid: [f64; 6] = std::array::from_fn(|j| {
         let (lo, hi) = (
             r.joints[j].lower_rad.max(-3.1),
@@ -56,32 +42,33 @@ fn bench_ik(c: &mut Criterion) {
         );
         0.5 * (lo + hi)
     });
+    let mut times = Vec::with_capacity(targets.len());
     let mut solved = 0;
     let mut failed_reasons = std::collections::BTreeMap::new();
     for t in &targets {
-        match r.solve_ik(t, &mid, &opts) {
+        let start = Instant::now();
+        let result = black_box(r.solve_ik(t, &mid, &opts));
+        times.push(start.elapsed().as_secs_f64() * 1e6);
+        match result {
             Ok(s) => {
                 let got = r.tcp_pose(&s.q);
                 let dp = (got.translation.vector - t.translation.vector).norm();
                 let dr = (got.rotation.inverse() * t.rotation).angle();
-                if dp <= 1e-5 && dr <= 1e-4 && r.within_limits(&s.q) {
+                if dp <= 1e-5 && dr <= 1e-5 && r.within_limits(&s.q) {
                     solved += 1;
                 }
             }
-            Err(e) => {
-                let key = match e {
-                    armplan::robot::ik::IkError::Unreachable { .. } => "unreachable",
-                    armplan::robot::ik::IkError::NotConverged { .. } => "not converged",
-                    armplan::robot::ik::IkError::NotFinite => "not finite",
-                };
-                *failed_reasons.entry(key).or_insert(0) += 1;
-            }
+            Err(e) => *failed_reasons.entry(e.to_string()).or_insert(0) += 1,
         }
     }
+    times.sort_by(f64::total_cmp);
+    let mean = times.iter().sum::<f64>() / times.len() as f64;
     println!(
-        "ik/success from mid-limits over {} random reachable poses: {:.2} % solved and verified; failures {failed_reasons:?}",
+        "ik/cold from mid-limits over {} random reachable poses: {:.2} % solved and verified; mean {mean:.1} µs, median {:.1} µs, p99 {:.1} µs; failures {failed_reasons:?}",
         targets.len(),
-        100.0 * solved as f64 / targets.len() as f64
+        100.0 * solved as f64 / targets.len() as f64,
+        times[times.len() / 2],
+        times[times.len() * 99 / 100]
     );
 
     peer(&r, &targets[..1000]);

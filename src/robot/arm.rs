@@ -21,7 +21,7 @@
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use super::collision::{ArmClearance, ArmShapes, Nearest, PREDICTION_M, SelfClearance};
-use super::ik::{IkError, IkOptions};
+use super::ik::{IkError, IkFailure, IkOptions};
 use super::spline::Spline;
 use super::timing::{self, JointLimits, JointTrajectory};
 use super::trajectory::{self, PathError, PathOptions};
@@ -194,7 +194,13 @@ impl ArmError {
     pub fn code(&self) -> &'static str {
         match self {
             ArmError::Start(_) | ArmError::Path(PathError::NoIkSolution { .. }) => "NO_IK_SOLUTION",
-            ArmError::Goal(IkError::Unreachable { .. }) => "GOAL_UNREACHABLE",
+            ArmError::Goal(
+                IkError::Unreachable { .. }
+                | IkError::NotConverged {
+                    cause: IkFailure::PositionOutOfReach,
+                    ..
+                },
+            ) => "GOAL_UNREACHABLE",
             ArmError::Goal(_) => "NO_IK_SOLUTION",
             ArmError::GoalCollision { .. } => "GOAL_IN_COLLISION",
             ArmError::StartMismatch { .. } => "INVALID_REQUEST",

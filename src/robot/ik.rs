@@ -37,11 +37,11 @@ pub struct IkOptions {
     pub mode: IkMode,
     /// Converged when the position error is below this (m). Default 1e-5.
     pub tolerance_m: f64,
-    /// ... and the orientation error below this (rad). Default 1e-4.
+    /// ... and the orientation error below this (rad). Default 1e-5.
     pub tolerance_rad: f64,
     /// Iterations per attempt. Default 100.
     pub max_iterations: usize,
-    /// Random restarts after the seeded attempt. Default 30.
+    /// Random restarts after the seeded attempt. Default 60.
     pub restarts: usize,
     /// Largest change of any joint per iteration (rad). Default 0.3.
     pub max_step_rad: f64,
@@ -58,9 +58,9 @@ impl Default for IkOptions {
         Self {
             mode: IkMode::Pose,
             tolerance_m: 1e-5,
-            tolerance_rad: 1e-4,
+            tolerance_rad: 1e-5,
             max_iterations: 100,
-            restarts: 30,
+            restarts: 60,
             max_step_rad: 0.3,
             lambda_max: 0.05,
             manipulability_threshold: 0.002,
@@ -75,7 +75,7 @@ pub enum IkError {
     #[error("the target is out of reach: {distance_m:.4} m beyond the arm's reach")]
     Unreachable { distance_m: f64 },
     #[error(
-        "did not converge after {attempts} attempts: best residual {position_m:.2e} m, {orientation_rad:.2e} rad"
+        "{cause} (no solution after {attempts} attempts: best residual {position_m:.2e} m, {orientation_rad:.2e} rad)"
     )]
     NotConverged {
         attempts: usize,
@@ -83,9 +83,38 @@ pub enum IkError {
         orientation_rad: f64,
         /// The best configuration found.
         best: [f64; DOF],
+        /// What the diagnosis found when the solve failed ([`IkFailure`]).
+        cause: IkFailure,
     },
     #[error("the target is not finite")]
     NotFinite,
+}
+
+/// Why a target within the reach bound has no solution, found by solving relaxed problems
+/// after the real one failed ([`Robot::solve_ik`]): the position alone within the joint
+/// limits, then the whole pose with the joint limits lifted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IkFailure {
+    /// Even the position alone cannot be reached within the joint limits.
+    #[error("the position is out of the arm's reach within its joint limits")]
+    PositionOutOfReach,
+    /// The pose is reached only with a joint outside its limits: the one that would leave
+    /// them furthest, and the value it would need.
+    #[error(
+        "the pose needs joint {joint} at {needed_rad:.3} rad, outside its limits [{lower_rad:.3}, {upper_rad:.3}] rad"
+    )]
+    JointLimits {
+        joint: String,
+        needed_rad: f64,
+        lower_rad: f64,
+        upper_rad: f64,
+    },
+    /// The position is reachable, but not with this orientation, even without joint limits.
+    #[error("the position is reachable, but not with the requested orientation")]
+    Orientation,
+    /// Neither relaxed problem told (both solved: the solver missed a solution).
+    #[error("the solver found no solution although the relaxed problems have one")]
+    Missed,
 }
 
 /// A solution and how it was found.
@@ -158,11 +187,7 @@ impl Robot {
                 self.clamp(seed)
             } else {
                 let rng = rng.get_or_insert_with(|| ChaCha8Rng::seed_from_u64(opts.seed));
-                std::array::from_fn(|j| {
-                    let (lo, hi) = (self.joints[j].lower_rad, self.joints[j].upper_rad);
-                    let (lo, hi) = (lo.max(-std::f64::consts::PI), hi.min(std::f64::consts::PI));
-                    rng.random_range(lo..=hi)
-                })
+                self.random_start(rng)
             };
             let (q, its, ep, er) = self.descend(target, start, opts);
             iterations += its;
@@ -212,16 +237,119 @@ impl Robot {
             position_m: best.0,
             orientation_rad: best.1,
             best: best.2,
+            cause: self.diagnose(target, &best.2, opts),
         })
     }
 
-    /// One damped descent from `q`; returns the final configuration, iterations and residuals.
+    /// Why `target` has no solution: solves the position alone within the limits, then the
+    /// pose with the limits lifted, from `seed` with the same restarts ([`IkFailure`]). Only
+    /// called after a failed solve.
+    fn diagnose(&self, target: &Isometry3<f64>, seed: &[f64; DOF], opts: &IkOptions) -> IkFailure {
+        let position_only = IkOptions {
+            mode: IkMode::Position,
+            ..*opts
+        };
+        let position_reached = opts.mode == IkMode::Pose
+            && self
+                .attempts(target, seed, &position_only, Limits::Joint)
+                .is_some();
+        if opts.mode == IkMode::Pose && !position_reached {
+            return IkFailure::PositionOutOfReach;
+        }
+        let Some(q) = self.attempts(target, seed, opts, Limits::Lifted) else {
+            return if opts.mode == IkMode::Pose {
+                IkFailure::Orientation
+            } else {
+                IkFailure::PositionOutOfReach
+            };
+        };
+        // A revolute joint's value is equivalent modulo a full turn: report the excess left
+        // after the best wrap.
+        let mut worst: Option<(usize, f64, f64)> = None;
+        for (j, joint) in self.joints.iter().enumerate() {
+            let excess = |v: f64| (joint.lower_rad - v).max(v - joint.upper_rad).max(0.0);
+            let turn = std::f64::consts::TAU;
+            let needed = [q[j], q[j] - turn, q[j] + turn]
+                .into_iter()
+                .min_by(|a, b| excess(*a).total_cmp(&excess(*b)))
+                .unwrap_or(q[j]);
+            let e = excess(needed);
+            if e > 0.0 && worst.is_none_or(|(_, _, w)| e > w) {
+                worst = Some((j, needed, e));
+            }
+        }
+        match worst {
+            Some((j, needed_rad, _)) => IkFailure::JointLimits {
+                joint: self.joints[j].name.clone(),
+                needed_rad,
+                lower_rad: self.joints[j].lower_rad,
+                upper_rad: self.joints[j].upper_rad,
+            },
+            None => IkFailure::Missed,
+        }
+    }
+
+    /// The seeded attempt and the random restarts, without the polish; the first converged
+    /// configuration.
+    fn attempts(
+        &self,
+        target: &Isometry3<f64>,
+        seed: &[f64; DOF],
+        opts: &IkOptions,
+        limits: Limits,
+    ) -> Option<[f64; DOF]> {
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        for attempt in 0..=opts.restarts {
+            let start = if attempt == 0 {
+                *seed
+            } else {
+                self.random_start(&mut rng)
+            };
+            let (q, _, ep, er) = self.descend_within(target, start, opts, limits);
+            if ep <= opts.tolerance_m && (opts.mode == IkMode::Position || er <= opts.tolerance_rad)
+            {
+                return Some(q);
+            }
+        }
+        None
+    }
+
+    /// A random configuration within the limits (revolute ranges capped at ±π).
+    fn random_start(&self, rng: &mut ChaCha8Rng) -> [f64; DOF] {
+        std::array::from_fn(|j| {
+            let (lo, hi) = (self.joints[j].lower_rad, self.joints[j].upper_rad);
+            let (lo, hi) = (lo.max(-std::f64::consts::PI), hi.min(std::f64::consts::PI));
+            rng.random_range(lo..=hi)
+        })
+    }
+
+    /// One damped descent from `q` within the joint limits; returns the final configuration,
+    /// iterations and residuals.
     fn descend(
+        &self,
+        target: &Isometry3<f64>,
+        q: [f64; DOF],
+        opts: &IkOptions,
+    ) -> ([f64; DOF], usize, f64, f64) {
+        self.descend_within(target, q, opts, Limits::Joint)
+    }
+
+    /// [`Robot::descend`] with the joint limits enforced or lifted (for the diagnosis).
+    fn descend_within(
         &self,
         target: &Isometry3<f64>,
         mut q: [f64; DOF],
         opts: &IkOptions,
+        limits: Limits,
     ) -> ([f64; DOF], usize, f64, f64) {
+        let (lower, upper): ([f64; DOF], [f64; DOF]) = match limits {
+            Limits::Joint => (
+                std::array::from_fn(|j| self.joints[j].lower_rad),
+                std::array::from_fn(|j| self.joints[j].upper_rad),
+            ),
+            Limits::Lifted => ([f64::NEG_INFINITY; DOF], [f64::INFINITY; DOF]),
+        };
+        let mut checkpoint = f64::INFINITY;
         for it in 0..opts.max_iterations {
             let (tcp, jac) = self.jacobian(&q);
             let (dp, dr) = error(&tcp, target);
@@ -230,6 +358,16 @@ impl Robot {
                 && (opts.mode == IkMode::Position || er <= opts.tolerance_rad);
             if done {
                 return (q, it, ep, er);
+            }
+            // Stagnation: a descent that has not reduced its error by a tenth over the last
+            // STAGNATION_WINDOW iterations sits in a local minimum (or at a limit) far from the
+            // target; a restart costs less than the remaining iterations.
+            let e = ep + 0.1 * er;
+            if it % STAGNATION_WINDOW == 0 {
+                if it > 0 && e > 0.9 * checkpoint && e > STAGNATION_FLOOR_M {
+                    return (q, it, ep, er);
+                }
+                checkpoint = e;
             }
             // Joints held at a limit by the step's direction are taken out of the Jacobian
             // (their columns zeroed) and the step solved again: clamping them afterwards would
@@ -240,13 +378,27 @@ impl Robot {
                 dq = match opts.mode {
                     IkMode::Pose => {
                         let jjt: Matrix6<f64> = jac * jac.transpose();
-                        let w = jjt.determinant().max(0.0).sqrt();
-                        let lambda_sq = damping(w, ep + 0.1 * er, opts);
                         let e = Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
-                        let Some(chol) = (jjt + Matrix6::identity() * lambda_sq).cholesky() else {
+                        // One factorisation at the floor damping gives the manipulability
+                        // too (det = Π Lᵢᵢ²); a second only when the singularity term adds
+                        // damping.
+                        let floor = damping(f64::INFINITY, 0.0, opts);
+                        let Some(chol) = (jjt + Matrix6::identity() * floor).cholesky() else {
                             break;
                         };
-                        jac.transpose() * chol.solve(&e)
+                        let w = chol.l_dirty().diagonal().iter().product::<f64>().abs();
+                        let lambda_sq = damping(w, ep + 0.1 * er, opts);
+                        let solved = if lambda_sq > floor {
+                            let Some(chol) =
+                                (jjt + Matrix6::identity() * lambda_sq).cholesky()
+                            else {
+                                break;
+                            };
+                            chol.solve(&e)
+                        } else {
+                            chol.solve(&e)
+                        };
+                        jac.transpose() * solved
                     }
                     IkMode::Position => {
                         let jp: Matrix3x6<f64> = jac.fixed_rows::<3>(0).into_owned();
@@ -263,9 +415,8 @@ impl Robot {
                 };
                 let mut held = false;
                 for j in 0..DOF {
-                    let joint = &self.joints[j];
-                    let pushes_out = (q[j] <= joint.lower_rad && dq[j] < 0.0)
-                        || (q[j] >= joint.upper_rad && dq[j] > 0.0);
+                    let pushes_out =
+                        (q[j] <= lower[j] && dq[j] < 0.0) || (q[j] >= upper[j] && dq[j] > 0.0);
                     if pushes_out && jac.column(j).iter().any(|x| *x != 0.0) {
                         jac.column_mut(j).fill(0.0);
                         held = true;
@@ -285,7 +436,7 @@ impl Robot {
                 break;
             }
             for j in 0..DOF {
-                q[j] = self.joints[j].clamp(q[j] + dq[j] * scale);
+                q[j] = (q[j] + dq[j] * scale).clamp(lower[j], upper[j]);
             }
         }
         let (tcp, _) = self.jacobian(&q);
@@ -294,6 +445,19 @@ impl Robot {
     }
 }
 
+/// Whether a descent keeps the joints within their limits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Limits {
+    Joint,
+    /// Lifted: only for [`Robot::diagnose`].
+    Lifted,
+}
+
+/// Iterations over which a descent must reduce its error by a tenth (see [`Robot::descend`]).
+const STAGNATION_WINDOW: usize = 10;
+/// Below this error (m, rotation weighted 0.1 m/rad) a slow descent is converging, not stuck.
+const STAGNATION_FLOOR_M: f64 = 1e-3;
+
 /// `λ²` for manipulability `w` and error size `e` (m, with rotation weighted 0.1 m/rad):
 /// the singularity term fades as the error falls below 1 cm, so the last iterations are
 /// Gauss–Newton steps and converge quadratically (module docs).
@@ -301,7 +465,7 @@ fn damping(w: f64, e: f64, opts: &IkOptions) -> f64 {
     let floor = 1e-12;
     if w < opts.manipulability_threshold {
         let f = 1.0 - w / opts.manipulability_threshold;
-        floor + opts.lambda_max * opts.lambda_max * f * f * (e / 0.01).min(1.0)
+        floor + opts.lambda_max * opts.lambda_max * f * f * (e / 0.01).min(1.0).powi(2)
     } else {
         floor
     }
@@ -310,6 +474,7 @@ fn damping(w: f64, e: f64, opts: &IkOptions) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Translation3;
 
     #[test]
     fn ik_recovers_a_known_pose_and_reports_unreachable_ones() {
@@ -333,6 +498,53 @@ mod tests {
             r.solve_ik(&nan, &home, &IkOptions::default()),
             Err(IkError::NotFinite)
         );
+    }
+
+    #[test]
+    fn a_failure_says_whether_the_reach_or_a_joint_limit_is_the_cause() {
+        let mut r = Robot::bundled().expect("loads");
+        let home = crate::robot::HOME_RAD;
+        let opts = IkOptions::default();
+        // The flange joint narrowed to ±0.1 rad: the tool's position is still reachable, the
+        // pose turned 1 rad about the flange only with J6 (or its wrist-flipped twin at
+        // 1 − π) outside the limits.
+        r.joints[5].lower_rad = -0.1;
+        r.joints[5].upper_rad = 0.1;
+        let turned = [0.3, 0.4, 1.2, 0.2, 0.8, 1.0];
+        match r.solve_ik(&r.tcp_pose(&turned), &home, &opts) {
+            Err(IkError::NotConverged {
+                cause:
+                    IkFailure::JointLimits {
+                        joint,
+                        needed_rad,
+                        lower_rad,
+                        ..
+                    },
+                ..
+            }) => {
+                assert_eq!(joint, r.joints[5].name);
+                assert!(needed_rad.abs() > 0.9, "{needed_rad} {lower_rad}");
+            }
+            other => panic!("expected a joint-limit failure, got {other:?}"),
+        }
+        // With the base joint narrowed to ±0.2 rad, a point to the arm's side is inside the
+        // reach bound, yet no configuration within the limits puts the tool there.
+        r.joints[0].lower_rad = -0.2;
+        r.joints[0].upper_rad = 0.2;
+        let inside =
+            Isometry3::from_parts(Translation3::new(0.0, 0.4, 0.3), r.tcp_pose(&home).rotation);
+        let e = r.solve_ik(&inside, &home, &opts).expect_err("unreachable");
+        assert!(
+            matches!(
+                e,
+                IkError::NotConverged {
+                    cause: IkFailure::PositionOutOfReach,
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("out of the arm's reach"), "{e}");
     }
 
     #[test]

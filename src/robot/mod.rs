@@ -459,8 +459,14 @@ impl Robot {
     /// World (base) pose of every frame at joint positions `q`, into `out` (length
     /// [`Robot::frame_count`]). Allocation-free.
     pub fn frames(&self, q: &[f64; DOF], out: &mut [Isometry3<f64>]) {
+        self.frames_to(q, out);
+    }
+
+    /// The first `out.len()` frames of [`Robot::frames`] (at most [`Robot::frame_count`]).
+    pub fn frames_to(&self, q: &[f64; DOF], out: &mut [Isometry3<f64>]) {
         out[0] = Isometry3::identity();
-        for (k, s) in self.segments.iter().enumerate() {
+        let n = out.len().saturating_sub(1).min(self.segments.len());
+        for (k, s) in self.segments.iter().enumerate().take(n) {
             let mut t = out[k] * s.origin;
             if let Some((axis, j)) = s.axis {
                 t *= UnitQuaternion::from_axis_angle(&axis, q[j]);
@@ -485,7 +491,8 @@ impl Robot {
     /// columns: joints in chain order). Allocation-free.
     pub fn jacobian(&self, q: &[f64; DOF]) -> (Isometry3<f64>, Matrix6<f64>) {
         let mut frames = [Isometry3::identity(); MAX_FRAMES];
-        self.frames(q, &mut frames[..self.frame_count()]);
+        // Only the frames up to the TCP's matter (side branches come after it or not at all).
+        self.frames_to(q, &mut frames[..=self.tcp_frame]);
         let tcp = frames[self.tcp_frame];
         let p = tcp.translation.vector;
         let mut jac = Matrix6::zeros();

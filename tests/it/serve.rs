@@ -460,8 +460,11 @@ async fn impossible_plans_have_their_own_codes() {
         .await
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "NO_IK_SOLUTION");
     assert_eq!(p["reason"], "NO_IK_SOLUTION");
+    let detail = p["detail"].as_str().expect("detail");
+    assert!(detail.contains("start"), "{p}");
+    // ... and says why: a joint limit or the orientation, not just "did not converge".
     assert!(
-        p["detail"].as_str().expect("detail").contains("start"),
+        detail.contains("outside its limits") || detail.contains("requested orientation"),
         "{p}"
     );
     // Pointing down given as a quaternion (180° about x) is the default orientation's plan.
