@@ -194,13 +194,12 @@ impl ArmError {
     pub fn code(&self) -> &'static str {
         match self {
             ArmError::Start(_) | ArmError::Path(PathError::NoIkSolution { .. }) => "NO_IK_SOLUTION",
-            ArmError::Goal(
-                IkError::Unreachable { .. }
-                | IkError::NotConverged {
-                    cause: IkFailure::PositionOutOfReach,
-                    ..
-                },
-            ) => "GOAL_UNREACHABLE",
+            ArmError::Goal(IkError::Unreachable { .. }) => "GOAL_UNREACHABLE",
+            ArmError::Goal(IkError::NotConverged { cause, .. })
+                if **cause == IkFailure::PositionOutOfReach =>
+            {
+                "GOAL_UNREACHABLE"
+            }
             ArmError::Goal(_) => "NO_IK_SOLUTION",
             ArmError::GoalCollision { .. } => "GOAL_IN_COLLISION",
             ArmError::StartMismatch { .. } => "INVALID_REQUEST",

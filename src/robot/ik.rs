@@ -84,7 +84,7 @@ pub enum IkError {
         /// The best configuration found.
         best: [f64; DOF],
         /// What the diagnosis found when the solve failed ([`IkFailure`]).
-        cause: IkFailure,
+        cause: Box<IkFailure>,
     },
     #[error("the target is not finite")]
     NotFinite,
@@ -237,7 +237,7 @@ impl Robot {
             position_m: best.0,
             orientation_rad: best.1,
             best: best.2,
-            cause: self.diagnose(target, &best.2, opts),
+            cause: Box::new(self.diagnose(target, &best.2, opts)),
         })
     }
 
@@ -389,8 +389,7 @@ impl Robot {
                         let w = chol.l_dirty().diagonal().iter().product::<f64>().abs();
                         let lambda_sq = damping(w, ep + 0.1 * er, opts);
                         let solved = if lambda_sq > floor {
-                            let Some(chol) =
-                                (jjt + Matrix6::identity() * lambda_sq).cholesky()
+                            let Some(chol) = (jjt + Matrix6::identity() * lambda_sq).cholesky()
                             else {
                                 break;
                             };
@@ -512,19 +511,15 @@ mod tests {
         r.joints[5].upper_rad = 0.1;
         let turned = [0.3, 0.4, 1.2, 0.2, 0.8, 1.0];
         match r.solve_ik(&r.tcp_pose(&turned), &home, &opts) {
-            Err(IkError::NotConverged {
-                cause:
-                    IkFailure::JointLimits {
-                        joint,
-                        needed_rad,
-                        lower_rad,
-                        ..
-                    },
-                ..
-            }) => {
-                assert_eq!(joint, r.joints[5].name);
-                assert!(needed_rad.abs() > 0.9, "{needed_rad} {lower_rad}");
-            }
+            Err(IkError::NotConverged { cause, .. }) => match *cause {
+                IkFailure::JointLimits {
+                    joint, needed_rad, ..
+                } => {
+                    assert_eq!(joint, r.joints[5].name);
+                    assert!(needed_rad.abs() > 0.9, "{needed_rad}");
+                }
+                other => panic!("expected a joint-limit failure, got {other:?}"),
+            },
             other => panic!("expected a joint-limit failure, got {other:?}"),
         }
         // With the base joint narrowed to ±0.2 rad, a point to the arm's side is inside the
@@ -535,13 +530,7 @@ mod tests {
             Isometry3::from_parts(Translation3::new(0.0, 0.4, 0.3), r.tcp_pose(&home).rotation);
         let e = r.solve_ik(&inside, &home, &opts).expect_err("unreachable");
         assert!(
-            matches!(
-                e,
-                IkError::NotConverged {
-                    cause: IkFailure::PositionOutOfReach,
-                    ..
-                }
-            ),
+            matches!(&e, IkError::NotConverged { cause, .. } if **cause == IkFailure::PositionOutOfReach),
             "{e:?}"
         );
         assert!(e.to_string().contains("out of the arm's reach"), "{e}");
