@@ -182,9 +182,15 @@ struct BenchArgs {
     /// Spheres per random scene.
     #[arg(long, default_value_t = 12)]
     density: usize,
-    /// Fraction of the random spheres that move.
+    /// Fraction of the random spheres that move (--random), or the probability that one moves
+    /// (--random-arm).
     #[arg(long, default_value_t = 0.25)]
     moving_share: f64,
+    /// Run the arm planners (default: sds-fcdwa, sds, fcdwa, rrt-star) on N seeded random
+    /// requests for the bundled arm and print the arm report: goal errors, the limit and
+    /// interpolation checks of the returned trajectories, NO_IK_SOLUTION share, failures.
+    #[arg(long, value_name = "N", conflicts_with_all = ["random", "scenarios", "table1"])]
+    random_arm: Option<usize>,
     /// Write bar charts into DIR: path_length.svg, min_clearance.svg, iterations.svg.
     #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
@@ -426,6 +432,13 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
             .iter()
             .map(|p| p.parse::<PlannerKind>())
             .collect::<Result<_, _>>()?
+    } else if args.random_arm.is_some() {
+        vec![
+            PlannerKind::SdsFcDwa,
+            PlannerKind::Sds,
+            PlannerKind::FcDwa,
+            PlannerKind::RrtStar,
+        ]
     } else if args.table1 {
         let mut p = PlannerKind::TABLE1.to_vec();
         p.push(PlannerKind::FcDwa);
@@ -459,9 +472,25 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
             );
         }
     }
-    let scenarios: Vec<Scenario> = match &random {
-        Some(suite) => bench::random::generate(suite),
-        None => {
+    let random_arm = args
+        .random_arm
+        .map(|count| bench::random_arm::RandomArmSuite {
+            count,
+            seed: args.seed,
+            moving_share: args.moving_share,
+        });
+    if let Some(r) = &random_arm
+        && (r.count == 0 || r.count > MAX_RANDOM_SCENES)
+    {
+        anyhow::bail!(
+            "--random-arm must be between 1 and {MAX_RANDOM_SCENES}, got {}",
+            r.count
+        );
+    }
+    let scenarios: Vec<Scenario> = match (&random, &random_arm) {
+        (Some(suite), _) => bench::random::generate(suite),
+        (None, Some(suite)) => bench::random_arm::generate(suite)?,
+        (None, None) => {
             let names = if !args.scenarios.is_empty() {
                 args.scenarios.clone()
             } else if args.table1 {
@@ -510,7 +539,12 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
     let wall = started.elapsed();
     let samples: Vec<Sample> = runs.iter().map(Sample::of).collect();
 
-    let random_group = random.map(|r| format!("random ({} scenes, seed {})", r.count, r.seed));
+    let arm_report = random_arm
+        .as_ref()
+        .map(|_| bench::random_arm::report(&scenarios, &jobs, &runs, &planners));
+    let random_group = random
+        .map(|r| format!("random ({} scenes, seed {})", r.count, r.seed))
+        .or(random_arm.map(|r| format!("random arm ({} requests, seed {})", r.count, r.seed)));
     let group_of = |name: &str| match &random_group {
         Some(g) => g.clone(),
         None => name.to_owned(),
@@ -551,6 +585,7 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
                 "rows": rows,
                 "claims": claims,
                 "unsolved_scenarios": unsolved,
+                "arm_report": arm_report,
                 "samples": samples,
             }))? + "\n"
         }
@@ -571,7 +606,11 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
                 s += "\n## The paper's claims on dense-static (medians)\n\n";
                 s += &bench::claims_markdown(&claims);
             }
-            if random.is_some() {
+            if let (Some(rows), Some(suite)) = (&arm_report, &random_arm) {
+                s += "\n";
+                s += &bench::random_arm::markdown(rows, suite);
+            }
+            if random.is_some() || random_arm.is_some() {
                 s += &format!(
                     "\n{} of {} scenes were solved by no planner{}\n",
                     unsolved.len(),

@@ -9,6 +9,7 @@
 //! says (more seeds would repeat the same run).
 
 pub mod random;
+pub mod random_arm;
 
 use serde::Serialize;
 

@@ -1,7 +1,10 @@
 //! The joint-trajectory CSV of `armplan run --csv` (issue 5's format): one row per trajectory
 //! point; header `t_s`, then `<joint>_rad` for each joint in chain order, then `<joint>_rad_s`,
 //! then the TCP `x_mm,y_mm,z_mm`, then `clearance_mm` (whole arm: the minimum over links and
-//! obstacles at that point's time).
+//! obstacles at that point's time), then `<joint>_rad_s2` (appended last so that the older
+//! columns keep their places). Between rows the motion is the clamped cubic joint spline of
+//! README's "The trajectory a controller replays": each interval is the cubic Hermite of its
+//! end rows' positions and velocities, whose accelerations are the rows' `_rad_s2`.
 
 use std::io::{self, Write};
 
@@ -14,6 +17,7 @@ pub fn write(trajectory: &JointTrajectory, out: &mut impl Write) -> io::Result<(
     header.extend(names.iter().map(|n| format!("{n}_rad")));
     header.extend(names.iter().map(|n| format!("{n}_rad_s")));
     header.extend(["x_mm", "y_mm", "z_mm", "clearance_mm"].map(str::to_owned));
+    header.extend(names.iter().map(|n| format!("{n}_rad_s2")));
     writeln!(out, "{}", header.join(","))?;
     for (k, t) in trajectory.t_s.iter().enumerate() {
         let mut row = vec![t.to_string()];
@@ -27,6 +31,11 @@ pub fn write(trajectory: &JointTrajectory, out: &mut impl Write) -> io::Result<(
             }
             _ => String::new(),
         });
+        row.extend(
+            trajectory.accelerations_rad_s2[k]
+                .iter()
+                .map(f64::to_string),
+        );
         writeln!(out, "{}", row.join(","))?;
     }
     Ok(())
@@ -60,12 +69,12 @@ mod tests {
         assert_eq!(
             lines.next(),
             Some(
-                "t_s,J1_rad,J2_rad,J3_rad,J4_rad,J5_rad,J6_rad,J1_rad_s,J2_rad_s,J3_rad_s,J4_rad_s,J5_rad_s,J6_rad_s,x_mm,y_mm,z_mm,clearance_mm"
+                "t_s,J1_rad,J2_rad,J3_rad,J4_rad,J5_rad,J6_rad,J1_rad_s,J2_rad_s,J3_rad_s,J4_rad_s,J5_rad_s,J6_rad_s,x_mm,y_mm,z_mm,clearance_mm,J1_rad_s2,J2_rad_s2,J3_rad_s2,J4_rad_s2,J5_rad_s2,J6_rad_s2"
             )
         );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
         assert_eq!(rows.len(), 3);
-        assert!(rows.iter().all(|r| r.len() == 17));
+        assert!(rows.iter().all(|r| r.len() == 23));
         let num = |s: &str| s.parse::<f64>().expect("number");
         assert_eq!(num(rows[1][1]), 0.1);
         assert!((num(rows[1][7]) - 0.2).abs() < 1e-12, "J1 velocity mid-way");

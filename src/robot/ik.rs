@@ -51,6 +51,10 @@ pub struct IkOptions {
     pub manipulability_threshold: f64,
     /// Seed of the restarts.
     pub seed: u64,
+    /// Whether a failure is diagnosed ([`IkFailure`]; a few more solves, only on failure).
+    /// Default true; off for warm-started steps along a path, which diagnose only their final
+    /// failure.
+    pub diagnose: bool,
 }
 
 impl Default for IkOptions {
@@ -65,6 +69,7 @@ impl Default for IkOptions {
             lambda_max: 0.05,
             manipulability_threshold: 0.002,
             seed: 0,
+            diagnose: true,
         }
     }
 }
@@ -109,12 +114,25 @@ pub enum IkFailure {
         lower_rad: f64,
         upper_rad: f64,
     },
+    /// No solution even without limits, but the closest configuration within them holds a
+    /// joint at a limit: the pose lies just beyond it (at the edge of what the limits allow).
+    #[error(
+        "the pose lies beyond joint {joint}'s limits [{lower_rad:.3}, {upper_rad:.3}] rad: the closest configuration within them has it at a limit"
+    )]
+    AtJointLimit {
+        joint: String,
+        lower_rad: f64,
+        upper_rad: f64,
+    },
     /// The position is reachable, but not with this orientation, even without joint limits.
     #[error("the position is reachable, but not with the requested orientation")]
     Orientation,
     /// Neither relaxed problem told (both solved: the solver missed a solution).
     #[error("the solver found no solution although the relaxed problems have one")]
     Missed,
+    /// Not diagnosed ([`IkOptions::diagnose`] off).
+    #[error("the solve did not converge")]
+    NotDiagnosed,
 }
 
 /// A solution and how it was found.
@@ -237,7 +255,11 @@ impl Robot {
             position_m: best.0,
             orientation_rad: best.1,
             best: best.2,
-            cause: Box::new(self.diagnose(target, &best.2, opts)),
+            cause: Box::new(if opts.diagnose {
+                self.diagnose(target, &best.2, opts)
+            } else {
+                IkFailure::NotDiagnosed
+            }),
         })
     }
 
@@ -257,10 +279,19 @@ impl Robot {
             return IkFailure::PositionOutOfReach;
         }
         let Some(q) = self.attempts(target, seed, opts, Limits::Lifted) else {
-            return if opts.mode == IkMode::Pose {
-                IkFailure::Orientation
-            } else {
-                IkFailure::PositionOutOfReach
+            // The best configuration within the limits (`seed`) against a limit: that joint.
+            let at_limit =
+                self.joints.iter().zip(seed).find(|(j, v)| {
+                    (*v - j.lower_rad).abs() < 1e-9 || (*v - j.upper_rad).abs() < 1e-9
+                });
+            return match at_limit {
+                Some((j, _)) => IkFailure::AtJointLimit {
+                    joint: j.name.clone(),
+                    lower_rad: j.lower_rad,
+                    upper_rad: j.upper_rad,
+                },
+                None if opts.mode == IkMode::Pose => IkFailure::Orientation,
+                None => IkFailure::PositionOutOfReach,
             };
         };
         // A revolute joint's value is equivalent modulo a full turn: report the excess left

@@ -5,7 +5,10 @@
 //! consecutive samples, the Cartesian segment is subdivided (halved, up to `max_subdivisions`
 //! times) and its pieces solved in order; if that cannot bring every step under the threshold
 //! the conversion fails naming the waypoint and the joint ([`PathError::JointJump`]) — a wrist
-//! flip is never returned. Subdivided samples get times interpolated linearly.
+//! flip is never returned. Subdivided samples get times interpolated linearly. Where the warm
+//! start misses, a cold solve with restarts is tried (its solution held to the same guard); a
+//! waypoint without any solution fails with the IK's diagnosis ([`super::ik::IkFailure`]: out
+//! of reach within the limits, a named joint limit, or the orientation).
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 
@@ -27,6 +30,7 @@ impl Default for PathOptions {
         Self {
             ik: IkOptions {
                 restarts: 0,
+                diagnose: false,
                 ..IkOptions::default()
             },
             max_joint_step_rad: 0.1,
@@ -164,9 +168,23 @@ fn solve_pieces(
     for k in 1..=pieces {
         let f = k as f64 / pieces as f64;
         let p = a + (b - a) * f;
-        let s = match robot.solve_ik(&pose(&p), &qk, &opts.ik) {
+        let target = pose(&p);
+        let s = match robot.solve_ik(&target, &qk, &opts.ik) {
             Ok(s) => s,
-            Err(error) => return Ok(Pieces::NoSolution(error)),
+            // The warm start missed: a cold solve with the default restarts, diagnosed when it
+            // fails too (so NO_IK_SOLUTION says why); a solution it finds is still held to
+            // the joint-jump guard below.
+            Err(_) => {
+                let cold = IkOptions {
+                    restarts: IkOptions::default().restarts.max(opts.ik.restarts),
+                    diagnose: true,
+                    ..opts.ik
+                };
+                match robot.solve_ik(&target, &qk, &cold) {
+                    Ok(s) => s,
+                    Err(error) => return Ok(Pieces::NoSolution(error)),
+                }
+            }
         };
         let (joint, jump_rad) = largest_step(&qk, &s.q);
         if jump_rad > opts.max_joint_step_rad {

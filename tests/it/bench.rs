@@ -161,3 +161,50 @@ fn bench_writes_csv_and_markdown_and_rejects_bad_options() {
         );
     }
 }
+
+/// `bench --random-arm`: random requests for the bundled arm, every returned trajectory
+/// independently checked (goal within 0.1 mm, the stated interpolation, the limits on it).
+#[test]
+fn the_random_arm_report_checks_every_returned_trajectory() {
+    let o = armplan(&[
+        "bench",
+        "--random-arm",
+        "8",
+        "--seeds",
+        "1",
+        "--planners",
+        "sds,sds-fcdwa",
+        "--format",
+        "json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    let rows = v["arm_report"].as_array().expect("an arm report");
+    assert_eq!(rows.len(), 2);
+    let mut plans = 0;
+    for r in rows {
+        let planned =
+            r["planned_static"].as_u64().expect("n") + r["planned_moving"].as_u64().expect("n");
+        let valid = r["valid_static"].as_u64().expect("n") + r["valid_moving"].as_u64().expect("n");
+        assert!(planned <= valid && valid <= 8, "{r}");
+        assert_eq!(
+            r["checks_passed"].as_u64(),
+            Some(planned),
+            "every plan passes: {r}"
+        );
+        if planned > 0 {
+            assert!(
+                r["goal_error_max_mm"].as_f64().expect("error") <= 0.1,
+                "{r}"
+            );
+            assert!(r["velocity_ratio_max"].as_f64().expect("ratio") <= 1.0 + 1e-6);
+            assert!(r["acceleration_ratio_max"].as_f64().expect("ratio") <= 1.0 + 1e-6);
+        }
+        plans += planned;
+    }
+    assert!(plans > 0, "some random requests are planned");
+    // Out-of-range counts are refused with the flag named.
+    let o = armplan(&["bench", "--random-arm", "0"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--random-arm"));
+}

@@ -178,7 +178,9 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
     assert_eq!(header[0], "t_s");
     assert_eq!(header[1], "J1_rad");
     assert_eq!(header[7], "J1_rad_s");
-    assert_eq!(&header[13..], ["x_mm", "y_mm", "z_mm", "clearance_mm"]);
+    assert_eq!(&header[13..17], ["x_mm", "y_mm", "z_mm", "clearance_mm"]);
+    assert_eq!(header[17], "J1_rad_s2");
+    assert_eq!(header.len(), 23);
     let robot = armplan::robot::Robot::bundled().expect("robot");
     let rows: Vec<Vec<f64>> = lines
         .map(|l| {
@@ -225,6 +227,63 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
         }
     }
     assert!((rows[0][13] - 110.0).abs() < 1e-6 && (rows[0][14] + 155.0).abs() < 1e-6);
+    // Issue 12's guarantees, from the CSV alone. At rest at both ends, and the last row's TCP
+    // (by FK of its joints, not only the reported column) at the goal within 0.1 mm.
+    let (first, last) = (&rows[0], &rows[rows.len() - 1]);
+    assert!(
+        first[7..13]
+            .iter()
+            .chain(&last[7..13])
+            .all(|v| v.abs() < 1e-9)
+    );
+    let goal_mm = [405.0, 185.0, 325.0];
+    let q_end: [f64; 6] = std::array::from_fn(|j| last[1 + j]);
+    let tcp_end = robot.tcp_pose(&q_end).translation.vector * 1e3;
+    let off_mm = (0..3)
+        .map(|k| (tcp_end[k] - goal_mm[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(off_mm <= 0.1, "ends {off_mm} mm from the goal");
+    // ... with the start's (kept) orientation.
+    let q_start: [f64; 6] = std::array::from_fn(|j| first[1 + j]);
+    let turned =
+        (robot.tcp_pose(&q_start).rotation.inverse() * robot.tcp_pose(&q_end).rotation).angle();
+    assert!(turned < 1e-4, "orientation kept: {turned} rad");
+    // Each interval is the cubic Hermite of its rows' positions and velocities; its end
+    // accelerations are the rows' `_rad_s2` (so the motion is C2 and the columns agree), and
+    // velocity and acceleration stay within the limits everywhere on it.
+    let limits = armplan::robot::arm::joint_limits(&robot);
+    for w in rows.windows(2) {
+        let h = w[1][0] - w[0][0];
+        for (j, joint) in robot.joints.iter().enumerate() {
+            let (v_max, a_max) = (limits.velocity_rad_s[j], limits.acceleration_rad_s2[j]);
+            let (q0, q1, v0, v1) = (w[0][1 + j], w[1][1 + j], w[0][7 + j], w[1][7 + j]);
+            let d = (q1 - q0) / h;
+            let a0 = (6.0 * d - 4.0 * v0 - 2.0 * v1) / h;
+            let a1 = (-6.0 * d + 2.0 * v0 + 4.0 * v1) / h;
+            let scale = a_max.max(1.0);
+            assert!(
+                (a0 - w[0][17 + j]).abs() <= 1e-5 * scale
+                    && (a1 - w[1][17 + j]).abs() <= 1e-5 * scale,
+                "{} at t = {}: Hermite accelerations {a0} {a1}, reported {} {}",
+                joint.name,
+                w[0][0],
+                w[0][17 + j],
+                w[1][17 + j]
+            );
+            for f in 0..=16 {
+                let s = h * f as f64 / 16.0;
+                let v = v0 + a0 * s + (a1 - a0) / h * s * s / 2.0;
+                let a = a0 + (a1 - a0) / h * s;
+                assert!(v.abs() <= v_max * (1.0 + 1e-6), "{} too fast", joint.name);
+                assert!(
+                    a.abs() <= a_max * (1.0 + 1e-6),
+                    "{} accelerates too hard",
+                    joint.name
+                );
+            }
+        }
+    }
 }
 
 #[test]

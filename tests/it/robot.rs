@@ -483,6 +483,15 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
                 ts.windows(2).all(|w| w[1] > w[0]),
                 "scene {i} {planner}: times increase"
             );
+            // Exactly at the goal (0.1 mm), with the start's kept orientation.
+            let robot = done_robot(&run);
+            let (p_start, p_end) = (robot.tcp_pose(&qs[0]), robot.tcp_pose(&qs[last]));
+            let off_mm = (p_end.translation.vector * 1e3 - nalgebra::Vector3::from(goal)).norm();
+            assert!(off_mm <= 0.1, "scene {i} {planner}: {off_mm} mm short");
+            assert!(
+                (p_start.rotation.inverse() * p_end.rotation).angle() < 1e-4,
+                "scene {i} {planner}: orientation kept"
+            );
             for (k, (q, t)) in qs.iter().zip(ts).enumerate() {
                 let (c, link) = crate::independent_arm_clearance(q, &s.problem.scene, *t);
                 assert!(
