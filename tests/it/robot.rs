@@ -442,7 +442,10 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
             Ok(s) => s,
             Err(e) => panic!("scene {i}: {e}\n{text}"),
         };
-        let planners: &[PlannerKind] = if i % 3 == 0 {
+        // Every planner on a quarter of the scenes, the four arm defaults on more.
+        let planners: &[PlannerKind] = if i % 4 == 0 {
+            &PlannerKind::ALL
+        } else if i % 4 == 2 {
             &[
                 PlannerKind::Sds,
                 PlannerKind::SdsFcDwa,
