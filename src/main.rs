@@ -142,6 +142,27 @@ struct ServeArgs {
     /// Plans kept for GET /v1/plans/{id}.
     #[arg(long, default_value_t = 256)]
     store: usize,
+    /// Most open connections; a new one beyond them is answered 503 and closed.
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    max_connections: u32,
+    /// Seconds a request head may take to arrive (also the idle keep-alive timeout).
+    #[arg(long, default_value_t = 10.0, value_parser = positive_seconds)]
+    header_timeout_s: f64,
+    /// Seconds a request body may take to arrive (408 after it).
+    #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
+    body_timeout_s: f64,
+}
+
+/// A timeout in seconds: finite, above 0 and at most a day.
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|e| format!("`{s}` is not a number: {e}"))?;
+    if v.is_finite() && v > 0.0 && v <= 86_400.0 {
+        Ok(v)
+    } else {
+        Err(format!("{v} s: give a time above 0 and at most 86400 s"))
+    }
 }
 
 #[derive(clap::Args)]
@@ -255,7 +276,10 @@ fn serve(args: ServeArgs) -> Result<ExitCode> {
         max_time_budget_ms: args.max_time_budget_ms,
         max_body_bytes: args.max_body_bytes,
         store_capacity: args.store,
-        panic_in_planning: false,
+        max_connections: args.max_connections as usize,
+        header_timeout_s: args.header_timeout_s,
+        body_timeout_s: args.body_timeout_s,
+        ..defaults
     };
     let state = std::sync::Arc::new(AppState::new(config, extra).map_err(|e| anyhow::anyhow!(e))?);
     let robots: Vec<String> = state.robots.keys().cloned().collect();

@@ -53,6 +53,15 @@ pub struct ServeConfig {
     pub max_time_budget_ms: u64,
     pub max_body_bytes: usize,
     pub store_capacity: usize,
+    /// Most open connections; beyond them a new one gets `503` and is closed. Default 512.
+    pub max_connections: usize,
+    /// A request head must arrive within this of the connection waiting for one (also the
+    /// idle keep-alive timeout), s. Default 10.
+    pub header_timeout_s: f64,
+    /// A request body must arrive within this, s (`408` after it). Default 30.
+    pub body_timeout_s: f64,
+    /// On shutdown, how long open connections may finish, s. Default 30.
+    pub shutdown_grace_s: f64,
     /// Test hook: every planning task panics (to exercise the `INTERNAL` path).
     #[doc(hidden)]
     pub panic_in_planning: bool,
@@ -68,6 +77,10 @@ impl Default for ServeConfig {
             max_time_budget_ms: 30_000,
             max_body_bytes: 256 * 1024,
             store_capacity: 256,
+            max_connections: 512,
+            header_timeout_s: 10.0,
+            body_timeout_s: 30.0,
+            shutdown_grace_s: 30.0,
             panic_in_planning: false,
         }
     }
@@ -156,6 +169,7 @@ pub struct ApiDoc;
 /// The router over `state` (every endpoint, the limits, the request ids).
 pub fn router(state: Arc<AppState>) -> Router {
     let limit = state.config.max_body_bytes;
+    let body_timeout_s = state.config.body_timeout_s;
     Router::new()
         .route("/v1/plans", post(create_plan))
         .route("/v1/plans/{plan_id}", get(get_plan))
@@ -171,8 +185,23 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/viewer.css", get(viewer_css))
         .fallback(fallback)
         .layer(DefaultBodyLimit::max(limit))
+        .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(
+            Duration::from_secs_f64(body_timeout_s),
+        ))
         .layer(middleware::from_fn_with_state(state.clone(), request_id))
         .with_state(state)
+}
+
+/// Whether a body rejection comes from the body timeout ([`ServeConfig::body_timeout_s`]).
+fn timed_out(e: &BytesRejection) -> bool {
+    let mut source: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(err) = source {
+        if err.is::<tower_http::timeout::TimeoutError>() {
+            return true;
+        }
+        source = err.source();
+    }
+    false
 }
 
 /// Gives every request an id, logs it with the outcome, and returns it in `x-request-id`.
@@ -230,6 +259,12 @@ fn json_body<T: serde::de::DeserializeOwned>(
                 StatusCode::PAYLOAD_TOO_LARGE,
                 "INVALID_REQUEST",
                 "the body is over the size limit",
+            )
+        } else if timed_out(&e) {
+            ApiError::new(
+                StatusCode::REQUEST_TIMEOUT,
+                "INVALID_REQUEST",
+                "the request body did not arrive within the body timeout",
             )
         } else {
             ApiError::new(StatusCode::BAD_REQUEST, "INVALID_REQUEST", e.body_text())
@@ -697,18 +732,92 @@ async fn openapi() -> Json<utoipa::openapi::OpenApi> {
 }
 
 /// Serves `state` on `addr` until SIGINT or SIGTERM; in-flight requests finish first (their
-/// plans are bounded by their deadlines). Calls `ready` with the bound address.
+/// plans are bounded by their deadlines; connections still open after
+/// [`ServeConfig::shutdown_grace_s`] are dropped). Calls `ready` with the bound address.
+///
+/// Connections (HTTP/1.1, hyper) are bounded: at most [`ServeConfig::max_connections`] at once
+/// (beyond it a new connection gets an immediate `503 OVERLOADED` problem document and is
+/// closed); a request head must arrive within [`ServeConfig::header_timeout_s`] of the
+/// connection waiting for one — which also closes an idle keep-alive connection after that
+/// long — and a body within [`ServeConfig::body_timeout_s`] (`408`). An accept error (e.g. out
+/// of file descriptors) is logged and retried after a short pause instead of spinning.
 pub async fn serve(
     addr: SocketAddr,
     state: Arc<AppState>,
     ready: impl FnOnce(SocketAddr),
 ) -> std::io::Result<()> {
+    use hyper_util::rt::{TokioIo, TokioTimer};
     let listener = tokio::net::TcpListener::bind(addr).await?;
     let bound = listener.local_addr()?;
     ready(bound);
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown_signal())
-        .await
+    let config = state.config.clone();
+    let app = router(state);
+    let connections = Arc::new(Semaphore::new(config.max_connections.max(1)));
+    let graceful = hyper_util::server::graceful::GracefulShutdown::new();
+    let mut shutdown = std::pin::pin!(shutdown_signal());
+    loop {
+        let (stream, peer) = tokio::select! {
+            accepted = listener.accept() => match accepted {
+                Ok(pair) => pair,
+                Err(e) => {
+                    tracing::warn!("accept error: {e}; retrying in 50 ms");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+            },
+            _ = &mut shutdown => break,
+        };
+        let Ok(permit) = connections.clone().try_acquire_owned() else {
+            tracing::warn!(%peer, max = config.max_connections, "connection refused: at the connection cap");
+            tokio::spawn(refuse_connection(stream));
+            continue;
+        };
+        let service = hyper_util::service::TowerToHyperService::new(app.clone());
+        let mut builder = hyper::server::conn::http1::Builder::new();
+        builder
+            .timer(TokioTimer::new())
+            .header_read_timeout(Duration::from_secs_f64(config.header_timeout_s))
+            .keep_alive(true);
+        let connection = builder.serve_connection(TokioIo::new(stream), service);
+        let connection = graceful.watch(connection);
+        tokio::spawn(async move {
+            if let Err(e) = connection.await {
+                tracing::debug!(%peer, "connection closed: {e}");
+            }
+            drop(permit);
+        });
+    }
+    drop(listener);
+    tokio::select! {
+        _ = graceful.shutdown() => {}
+        _ = tokio::time::sleep(Duration::from_secs_f64(config.shutdown_grace_s)) => {
+            tracing::warn!("shutdown: connections still open after {} s are dropped", config.shutdown_grace_s);
+        }
+    }
+    Ok(())
+}
+
+/// The answer to a connection over the cap: a short `503 OVERLOADED` problem document, written
+/// within a second, then the connection is closed.
+async fn refuse_connection(mut stream: tokio::net::TcpStream) {
+    use tokio::io::AsyncWriteExt;
+    let body = serde_json::json!({
+        "type": "about:blank",
+        "title": "Service Unavailable",
+        "status": 503,
+        "code": "OVERLOADED",
+        "detail": "the server is at its connection cap; retry shortly",
+    })
+    .to_string();
+    let response = format!(
+        "HTTP/1.1 503 Service Unavailable\r\ncontent-type: application/problem+json\r\nretry-after: 1\r\nconnection: close\r\ncontent-length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    let _ = tokio::time::timeout(Duration::from_secs(1), async {
+        let _ = stream.write_all(response.as_bytes()).await;
+        let _ = stream.shutdown().await;
+    })
+    .await;
 }
 
 async fn shutdown_signal() {

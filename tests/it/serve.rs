@@ -759,3 +759,139 @@ async fn a_plan_resampled_at_the_controller_period_is_the_same_motion() {
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
     assert_eq!(problem["pointer"], "/sample_period_s");
 }
+
+/// Starts a real server with `config` on an ephemeral port.
+async fn real_server(config: ServeConfig) -> std::net::SocketAddr {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    tokio::spawn(armplan::serve::serve(
+        "127.0.0.1:0".parse().expect("addr"),
+        state(config),
+        move |addr| {
+            let _ = tx.send(addr);
+        },
+    ));
+    rx.await.expect("the server binds")
+}
+
+/// One request on a fresh connection; the status line and the body.
+async fn http_once(addr: std::net::SocketAddr, request: &str) -> (String, String) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut stream = tokio::net::TcpStream::connect(addr).await.expect("connect");
+    stream.write_all(request.as_bytes()).await.expect("write");
+    let mut out = Vec::new();
+    let _ = stream.read_to_end(&mut out).await;
+    let text = String::from_utf8_lossy(&out).into_owned();
+    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    (
+        head.lines().next().unwrap_or("").to_owned(),
+        body.to_owned(),
+    )
+}
+
+/// Whether the server closes `stream` within `within` (reads EOF or a reset), collecting what
+/// it sent.
+async fn closed_within(
+    stream: &mut tokio::net::TcpStream,
+    within: std::time::Duration,
+) -> Option<String> {
+    use tokio::io::AsyncReadExt;
+    let mut out = Vec::new();
+    match tokio::time::timeout(within, stream.read_to_end(&mut out)).await {
+        Ok(_) => Some(String::from_utf8_lossy(&out).into_owned()),
+        Err(_) => None,
+    }
+}
+
+/// Issue 13, item 1: idle, trickled-header and half-sent-body connections are closed after the
+/// header and body timeouts, `/healthz` stays responsive while they are open, and beyond the
+/// connection cap a new connection gets a quick 503 problem document.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
+    use std::time::{Duration, Instant};
+    use tokio::io::AsyncWriteExt;
+    let addr = real_server(ServeConfig {
+        max_connections: 12,
+        header_timeout_s: 0.5,
+        body_timeout_s: 0.5,
+        ..ServeConfig::default()
+    })
+    .await;
+    let connect = || async move { tokio::net::TcpStream::connect(addr).await.expect("connect") };
+    let mut idle = Vec::new();
+    for _ in 0..4 {
+        idle.push(connect().await);
+    }
+    let mut trickled = Vec::new();
+    for _ in 0..3 {
+        let mut s = connect().await;
+        s.write_all(b"GET /healthz HTTP/1.1\r\nHo")
+            .await
+            .expect("write");
+        trickled.push(s);
+    }
+    let mut half_body = Vec::new();
+    for _ in 0..3 {
+        let mut s = connect().await;
+        s.write_all(
+            b"POST /v1/plans HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 400\r\n\r\n{\"goal",
+        )
+        .await
+        .expect("write");
+        half_body.push(s);
+    }
+    // 10 of 12 connections held: /healthz still answers at once.
+    let started = Instant::now();
+    let (status, _) = http_once(
+        addr,
+        "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+    )
+    .await;
+    assert!(status.starts_with("HTTP/1.1 200"), "{status}");
+    assert!(started.elapsed() < Duration::from_secs(2));
+    // One byte more does not restart the head's timeout.
+    for s in &mut trickled {
+        s.write_all(b"s").await.expect("write");
+    }
+    for s in &mut idle {
+        assert!(
+            closed_within(s, Duration::from_secs(3)).await.is_some(),
+            "idle closed"
+        );
+    }
+    for s in &mut trickled {
+        assert!(
+            closed_within(s, Duration::from_secs(3)).await.is_some(),
+            "trickled closed"
+        );
+    }
+    for s in &mut half_body {
+        let reply = closed_within(s, Duration::from_secs(3))
+            .await
+            .expect("half body answered");
+        assert!(reply.starts_with("HTTP/1.1 408"), "{reply}");
+        assert!(reply.contains("application/problem+json"), "{reply}");
+    }
+    // The cap: 12 idle connections, the 13th is refused quickly with a problem document.
+    let mut held = Vec::new();
+    for _ in 0..12 {
+        held.push(connect().await);
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let started = Instant::now();
+    let (status, body) = http_once(addr, "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n").await;
+    assert!(status.starts_with("HTTP/1.1 503"), "{status}");
+    assert!(started.elapsed() < Duration::from_secs(2));
+    let problem: Value = serde_json::from_str(&body).expect("problem JSON");
+    assert_eq!(problem["code"], "OVERLOADED");
+    // Once the held connections time out, the server takes new ones again.
+    for s in &mut held {
+        assert!(closed_within(s, Duration::from_secs(3)).await.is_some());
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let (status, _) = http_once(
+        addr,
+        "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+    )
+    .await;
+    assert!(status.starts_with("HTTP/1.1 200"), "{status}");
+}
