@@ -54,20 +54,84 @@ pub struct PlanContext {
     /// executed path and trace up to a collision, say), for reports and diagnosis. Never a
     /// success.
     pub partial: Option<Box<Plan>>,
+    /// What is running now, for [`PlanError::TimedOut`]'s message ([`Stage`]).
+    pub stage: Stage,
     started: Option<Instant>,
+}
+
+/// The stage of a request that was running when its deadline passed (`TIMED_OUT`'s `stage`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    /// Waiting for a planning slot.
+    Queue,
+    /// The TCP planner.
+    #[default]
+    Planning,
+    /// Inverse kinematics along the TCP path.
+    Ik,
+    /// Timing the joint path within the limits.
+    Timing,
+    /// The whole-arm check (points and between them).
+    ArmCheck,
+    /// A TCP re-plan with the links taken into account.
+    Replan,
+    /// Writing the response.
+    Serialisation,
+}
+
+impl Stage {
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Queue => "queue wait",
+            Stage::Planning => "planning",
+            Stage::Ik => "inverse kinematics",
+            Stage::Timing => "timing",
+            Stage::ArmCheck => "the whole-arm check",
+            Stage::Replan => "re-planning",
+            Stage::Serialisation => "serialisation",
+        }
+    }
+
+    /// The stable name (`queue`, `planning`, `ik`, ...).
+    pub fn code(self) -> &'static str {
+        match self {
+            Stage::Queue => "queue",
+            Stage::Planning => "planning",
+            Stage::Ik => "ik",
+            Stage::Timing => "timing",
+            Stage::ArmCheck => "arm_check",
+            Stage::Replan => "replan",
+            Stage::Serialisation => "serialisation",
+        }
+    }
 }
 
 impl PlanContext {
     /// A context with a seed and an optional time budget starting now.
     pub fn new(seed: u64, budget: Option<Duration>) -> Self {
-        let now = Instant::now();
+        Self::since(seed, Instant::now(), budget)
+    }
+
+    /// A context whose budget started at `started` (a request's arrival: the queue wait and
+    /// everything after it count).
+    pub fn since(seed: u64, started: Instant, budget: Option<Duration>) -> Self {
         Self {
-            deadline: budget.map(|b| now + b),
+            deadline: budget.map(|b| started + b),
             cancel: None,
             seed,
             partial: None,
-            started: Some(now),
+            stage: Stage::default(),
+            started: Some(started),
         }
+    }
+
+    /// [`PlanContext::check`] with `stage` as the running stage.
+    pub fn check_at(&self, stage: Stage) -> Result<(), PlanError> {
+        self.check().map_err(|e| match e {
+            PlanError::TimedOut { after_ms, .. } => PlanError::TimedOut { after_ms, stage },
+            e => e,
+        })
     }
 
     /// `Err` once the deadline has passed or the cancel flag is set.
@@ -84,7 +148,10 @@ impl PlanContext {
                     .started
                     .map(|s| now.duration_since(s).as_secs_f64() * 1e3)
                     .unwrap_or(0.0);
-                return Err(PlanError::TimedOut { after_ms });
+                return Err(PlanError::TimedOut {
+                    after_ms,
+                    stage: self.stage,
+                });
             }
         }
         Ok(())
@@ -156,8 +223,8 @@ pub enum PlanError {
     GoalApproachBlocked { t_s: f64, obstacle: usize },
     #[error("arm: {0}")]
     Arm(Box<crate::robot::arm::ArmError>),
-    #[error("timed out after {after_ms:.1} ms")]
-    TimedOut { after_ms: f64 },
+    #[error("timed out after {after_ms:.1} ms, during {}", stage.name())]
+    TimedOut { after_ms: f64, stage: Stage },
     #[error("cancelled")]
     Cancelled,
 }

@@ -27,7 +27,7 @@ use super::timing::{self, JointLimits, JointTrajectory};
 use super::trajectory::{self, PathError, PathOptions};
 use super::{DOF, Robot};
 use crate::geometry::{Obstacle, Scene};
-use crate::plan::{Plan, Problem};
+use crate::plan::{Plan, PlanContext, Problem, Stage};
 
 /// How an arm plan is made and checked.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -182,6 +182,9 @@ pub enum ArmError {
         link_b_index: usize,
         q_rad: Box<[f64; DOF]>,
     },
+    /// The deadline passed (or the plan was cancelled) during the arm stages.
+    #[error(transparent)]
+    Stopped(crate::plan::PlanError),
     #[error("{first}; re-planning with the links taken into account failed too: {replan}")]
     ReplanFailed {
         first: Box<ArmError>,
@@ -207,6 +210,7 @@ impl ArmError {
             ArmError::Collision { t_s, .. } if *t_s <= 0.0 => "START_IN_COLLISION",
             ArmError::SelfCollision { at_goal: true, .. } => "GOAL_IN_COLLISION",
             ArmError::SelfCollision { t_s, .. } if *t_s <= 0.0 => "START_IN_COLLISION",
+            ArmError::Stopped(e) => e.code(),
             _ => "PLANNING_FAILED",
         }
     }
@@ -223,6 +227,7 @@ impl ArmError {
             ArmError::Collision { .. } => "ARM_COLLISION",
             ArmError::SelfCollision { .. } => "SELF_COLLISION",
             ArmError::ReplanFailed { first, .. } => first.reason(),
+            ArmError::Stopped(e) | ArmError::Path(PathError::Stopped(e)) => e.reason(),
         }
     }
 }
@@ -719,33 +724,59 @@ pub fn arm_plan(
     plan: &Plan,
     options: &ArmOptions,
 ) -> Result<ArmPlan, ArmError> {
+    arm_plan_within(robot, scene, plan, options, &PlanContext::default())
+}
+
+/// [`arm_plan`] within `ctx`'s deadline and cancel flag, checked at every waypoint of the IK,
+/// after the timing and at every point and interval of the whole-arm check
+/// ([`ArmError::Stopped`] naming the stage).
+///
+/// # Errors
+/// As [`arm_plan`], and [`ArmError::Stopped`].
+pub fn arm_plan_within(
+    robot: &Robot,
+    scene: &Scene,
+    plan: &Plan,
+    options: &ArmOptions,
+    ctx: &PlanContext,
+) -> Result<ArmPlan, ArmError> {
+    let stopped = |e: PathError| match e {
+        PathError::Stopped(p) => ArmError::Stopped(p),
+        e => ArmError::Path(e),
+    };
+    ctx.check_at(Stage::Ik).map_err(ArmError::Stopped)?;
     let start = plan.path.first().copied().unwrap_or_default();
     let (q0, orientation) = start_configuration(robot, &start, options)?;
     let limits = joint_limits(robot);
     let dynamic = plan.times_s.is_some();
     let (path, t) = match &plan.times_s {
         Some(times) => {
-            let jp = trajectory::to_joint_path(
+            let jp = trajectory::to_joint_path_within(
                 robot,
                 &plan.path,
                 times,
                 &orientation,
                 q0,
                 &PathOptions::default(),
-            )?;
+                ctx,
+            )
+            .map_err(stopped)?;
             let t = jp.t_s.clone();
             (jp, t)
         }
         None => {
             let zeros = vec![0.0; plan.path.len()];
-            let jp = trajectory::to_joint_path(
+            let jp = trajectory::to_joint_path_within(
                 robot,
                 &plan.path,
                 &zeros,
                 &orientation,
                 q0,
                 &PathOptions::default(),
-            )?;
+                ctx,
+            )
+            .map_err(stopped)?;
+            ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
             // Limits are validated when the robot loads, so timing cannot fail here.
             let t = timing::time_optimal(&jp.q, &limits).unwrap_or(zeros);
             (jp, t)
@@ -798,7 +829,9 @@ pub fn arm_plan(
     let mut clearance = Vec::with_capacity(path_q.len());
     let mut sampled = Vec::with_capacity(path_q.len());
     let mut worst: Option<(ArmClearance, f64, [f64; DOF])> = None;
+    ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
     for (q, t_s) in path_q.iter().zip(&t) {
+        ctx.check_at(Stage::ArmCheck).map_err(ArmError::Stopped)?;
         let c = shapes.clearances(robot, q, scene, *t_s, &mut scratch);
         for (best, now) in per_link.iter_mut().zip(&scratch) {
             if now.distance_m < best.distance_m {
@@ -838,6 +871,7 @@ pub fn arm_plan(
     };
     let mut continuous = min_clearance;
     for i in 1..path_q.len() {
+        ctx.check_at(Stage::ArmCheck).map_err(ArmError::Stopped)?;
         let pose = |k: usize| Pose {
             q: path_q[k],
             t_s: t[k],

@@ -14,6 +14,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 
 use super::ik::{IkError, IkOptions};
 use super::{DOF, Robot};
+use crate::plan::{PlanContext, Stage};
 
 /// Settings of the conversion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -53,6 +54,9 @@ pub enum PathError {
         jump_rad: f64,
         limit_rad: f64,
     },
+    /// The deadline passed or the plan was cancelled.
+    #[error(transparent)]
+    Stopped(crate::plan::PlanError),
 }
 
 /// Joint positions along a path, with the TCP position and time of every sample.
@@ -79,6 +83,28 @@ pub fn to_joint_path(
     q0: [f64; DOF],
     opts: &PathOptions,
 ) -> Result<JointPath, PathError> {
+    to_joint_path_within(
+        robot,
+        path,
+        times_s,
+        orientation,
+        q0,
+        opts,
+        &PlanContext::default(),
+    )
+}
+
+/// [`to_joint_path`] within `ctx`'s deadline and cancel flag (checked at every waypoint;
+/// [`PathError::Stopped`] with the stage [`Stage::Ik`]).
+pub fn to_joint_path_within(
+    robot: &Robot,
+    path: &[Point3<f64>],
+    times_s: &[f64],
+    orientation: &UnitQuaternion<f64>,
+    q0: [f64; DOF],
+    opts: &PathOptions,
+    ctx: &PlanContext,
+) -> Result<JointPath, PathError> {
     let pose = |p: &Point3<f64>| Isometry3::from_parts(Translation3::from(p.coords), *orientation);
     let mut out = JointPath {
         q: vec![q0],
@@ -88,6 +114,7 @@ pub fn to_joint_path(
     };
     let mut q = q0;
     for i in 1..path.len() {
+        ctx.check_at(Stage::Ik).map_err(PathError::Stopped)?;
         let (a, b) = (path[i - 1], path[i]);
         let (ta, tb) = (times_s[i - 1], times_s[i]);
         let mut pieces = 1u32;

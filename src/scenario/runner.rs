@@ -4,7 +4,7 @@ use std::time::{Duration, Instant};
 
 use super::{Scenario, Units};
 use crate::plan::metrics::{self, Metrics};
-use crate::plan::{Plan, PlanContext, PlanError, PlannerKind};
+use crate::plan::{Plan, PlanContext, PlanError, PlannerKind, Stage};
 use crate::robot::arm::{self, ArmError, ArmPlan};
 
 /// A plan that passed the safety gate, with its metrics (and, for an arm scenario, the arm
@@ -65,7 +65,11 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
         None => Ok(()),
     };
     let result = reachable
-        .and_then(|()| planner.planner().plan(&scenario.problem, &mut ctx))
+        .and_then(|()| ctx.check_at(Stage::Ik))
+        .and_then(|()| {
+            ctx.stage = Stage::Planning;
+            planner.planner().plan(&scenario.problem, &mut ctx)
+        })
         .and_then(|plan| gate(scenario, plan))
         .and_then(|done| arm_stage(scenario, planner, &mut ctx, done));
     Run {
@@ -152,7 +156,8 @@ fn arm_stage(
         return Ok(done);
     };
     let scene = &scenario.problem.scene;
-    let first = match arm::arm_plan(robot, scene, &done.plan, &scenario.arm) {
+    ctx.stage = Stage::Ik;
+    let first = match arm::arm_plan_within(robot, scene, &done.plan, &scenario.arm, ctx) {
         Ok(a) => {
             return Ok(Done {
                 arm: Some(a),
@@ -171,6 +176,7 @@ fn arm_stage(
             | ArmError::SelfCollision { .. }
             | ArmError::JointLimits { .. }),
         ) => e,
+        Err(ArmError::Stopped(e)) => return Err(e),
         Err(e) => return Err(PlanError::Arm(Box::new(e))),
     };
     let failed = |replan: String| {
@@ -221,13 +227,15 @@ fn arm_stage(
             break;
         }
         changed = false;
+        ctx.stage = Stage::Replan;
         let plan = planner.planner().plan(&derived, ctx).map_err(|e| match e {
             // Out of time is out of time, whichever plan it happened in.
             PlanError::TimedOut { .. } | PlanError::Cancelled => e,
             e => failed(e.to_string()),
         })?;
         let checked = gate(scenario, plan).map_err(|e| failed(e.to_string()))?;
-        match arm::arm_plan(robot, scene, &checked.plan, &scenario.arm) {
+        ctx.stage = Stage::Replan;
+        match arm::arm_plan_within(robot, scene, &checked.plan, &scenario.arm, ctx) {
             Ok(mut a) => {
                 a.replanned = true;
                 return Ok(Done {
@@ -248,6 +256,7 @@ fn arm_stage(
                 last = e.to_string();
                 hit = Some(e);
             }
+            Err(ArmError::Stopped(e)) => return Err(e),
             Err(e) => return Err(failed(e.to_string())),
         }
     }

@@ -23,6 +23,10 @@ pub struct Problem {
     /// `PLANNING_FAILED`: the planner's finer reason (`STUCK`, `ARM_COLLISION`, ...).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// `TIMED_OUT`: the stage that was running when the deadline passed (`queue`, `planning`,
+    /// `ik`, `timing`, `arm_check`, `replan`, `serialisation`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stage: Option<String>,
     /// `INVALID_REQUEST`: the JSON pointer of the bad field.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub pointer: Option<String>,
@@ -54,6 +58,7 @@ impl ApiError {
                 detail: detail.into(),
                 code: code.to_owned(),
                 reason: None,
+                stage: None,
                 pointer: None,
                 request_id: None,
                 warnings: Vec::new(),
@@ -106,6 +111,9 @@ impl ApiError {
         let mut err = ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, e.to_string());
         if code == "PLANNING_FAILED" || code == "NO_IK_SOLUTION" {
             err.problem.reason = Some(e.reason().to_owned());
+        }
+        if let PlanError::TimedOut { stage, .. } = e {
+            err.problem.stage = Some(stage.code().to_owned());
         }
         err
     }

@@ -65,6 +65,10 @@ pub struct ServeConfig {
     /// Test hook: every planning task panics (to exercise the `INTERNAL` path).
     #[doc(hidden)]
     pub panic_in_planning: bool,
+    /// Test hook: every planning task holds its worker this long first (a slow plan, to
+    /// exercise the queue's share of the deadline).
+    #[doc(hidden)]
+    pub planning_delay_ms: u64,
 }
 
 impl Default for ServeConfig {
@@ -82,6 +86,7 @@ impl Default for ServeConfig {
             body_timeout_s: 30.0,
             shutdown_grace_s: 30.0,
             panic_in_planning: false,
+            planning_delay_ms: 0,
         }
     }
 }
@@ -136,6 +141,11 @@ impl AppState {
 /// The request's id (middleware [`request_id`]).
 #[derive(Debug, Clone)]
 pub struct RequestId(pub String);
+
+/// When the request's head arrived (middleware [`request_id`]): its time budget starts here,
+/// so queue wait, planning, the arm stages and serialisation all count.
+#[derive(Debug, Clone, Copy)]
+pub struct Arrival(pub std::time::Instant);
 
 #[derive(OpenApi)]
 #[openapi(
@@ -220,8 +230,9 @@ async fn request_id(State(state): State<Arc<AppState>>, mut req: Request, next: 
         });
     let method = req.method().clone();
     let uri = req.uri().path().to_owned();
-    req.extensions_mut().insert(RequestId(id.clone()));
     let started = std::time::Instant::now();
+    req.extensions_mut().insert(RequestId(id.clone()));
+    req.extensions_mut().insert(Arrival(started));
     let mut response = next.run(req).await;
     tracing::info!(
         request_id = %id,
@@ -344,6 +355,8 @@ impl Drop for Armed {
 /// One plan to make: the scenario, the planner and its seed, the budget, and the controller
 /// period to resample the trajectory at (if asked).
 struct Job {
+    /// When the request arrived (its budget starts there).
+    arrival: std::time::Instant,
     scenario: Scenario,
     planner: PlannerKind,
     seed: u64,
@@ -358,6 +371,7 @@ async fn plan_and_store(
     job: Job,
 ) -> Result<(Arc<StoredPlan>, String), ApiError> {
     let Job {
+        arrival,
         scenario,
         planner,
         seed,
@@ -367,19 +381,33 @@ async fn plan_and_store(
     let Ok(_ticket) = state.admission.clone().try_acquire_owned() else {
         return Err(ApiError::overloaded(1));
     };
-    let permit = state
-        .workers
-        .clone()
-        .acquire_owned()
-        .await
-        .map_err(|_| ApiError::internal())?;
+    let budget = Duration::from_millis(budget_ms);
+    let deadline = arrival + budget;
+    let timed_out = |stage: crate::plan::Stage| {
+        ApiError::plan_failed(&crate::plan::PlanError::TimedOut {
+            after_ms: arrival.elapsed().as_secs_f64() * 1e3,
+            stage,
+        })
+    };
+    let permit = match tokio::time::timeout_at(
+        tokio::time::Instant::from_std(deadline),
+        state.workers.clone().acquire_owned(),
+    )
+    .await
+    {
+        Ok(Ok(permit)) => permit,
+        Ok(Err(_)) => return Err(ApiError::internal()),
+        Err(_) => return Err(timed_out(crate::plan::Stage::Queue)),
+    };
     let cancel = Arc::new(AtomicBool::new(false));
     let mut armed = Armed(cancel.clone(), true);
     let panic_in_planning = state.config.panic_in_planning;
+    let planning_delay_ms = state.config.planning_delay_ms;
     let task = tokio::task::spawn_blocking(move || {
         let _permit = permit;
         assert!(!panic_in_planning, "injected planning failure");
-        let mut ctx = PlanContext::new(seed, Some(Duration::from_millis(budget_ms)));
+        std::thread::sleep(Duration::from_millis(planning_delay_ms));
+        let mut ctx = PlanContext::since(seed, arrival, Some(budget));
         ctx.cancel = Some(cancel);
         let mut run = runner::run(&scenario, planner, ctx);
         if let (Some(period), Ok(done), Some(robot)) = (
@@ -435,6 +463,10 @@ async fn plan_and_store(
         }
         None => None,
     };
+    // Serialisation counts too: an answer past the deadline is a TIMED_OUT, not a late 200.
+    if std::time::Instant::now() > deadline {
+        return Err(timed_out(crate::plan::Stage::Serialisation));
+    }
     let stored = StoredPlan { json, csv };
     state.store.insert(plan_id.clone(), stored);
     let stored = state.store.get(&plan_id).ok_or_else(ApiError::internal)?;
@@ -485,6 +517,7 @@ fn csv_response(text: &str) -> Response {
 async fn create_plan(
     State(state): State<Arc<AppState>>,
     Extension(id): Extension<RequestId>,
+    Extension(Arrival(arrival)): Extension<Arrival>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
@@ -505,6 +538,7 @@ async fn create_plan(
             request.to_scenario(robot_id, robot, &state.limits())?;
         let robot_id = Some(robot_id.to_owned());
         let job = Job {
+            arrival,
             scenario,
             planner,
             seed,
@@ -638,6 +672,7 @@ async fn list_scenarios(State(state): State<Arc<AppState>>) -> Json<Vec<Scenario
 async fn plan_scenario(
     State(state): State<Arc<AppState>>,
     Extension(id): Extension<RequestId>,
+    Extension(Arrival(arrival)): Extension<Arrival>,
     Path(name): Path<String>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
@@ -670,6 +705,7 @@ async fn plan_scenario(
         // Bundled arm scenarios use the bundled arm.
         let robot_id = scenario.robot.as_ref().map(|_| BUNDLED_ROBOT_ID.to_owned());
         let job = Job {
+            arrival,
             scenario,
             planner,
             seed,

@@ -493,13 +493,63 @@ async fn impossible_plans_have_their_own_codes() {
     // A budget too small for the default planner.
     let mut body = arm_paper_request("sds-fcdwa");
     body["time_budget_ms"] = json!(1);
-    send(&app, post_json("/v1/plans", &body))
+    let p = send(&app, post_json("/v1/plans", &body))
         .await
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "TIMED_OUT");
+    // ... naming the stage that was running.
+    let stage = p["stage"].as_str().expect("a stage");
+    assert!(
+        [
+            "queue",
+            "planning",
+            "ik",
+            "timing",
+            "arm_check",
+            "replan",
+            "serialisation"
+        ]
+        .contains(&stage),
+        "{p}"
+    );
+    assert!(
+        p["detail"].as_str().expect("detail").contains("during"),
+        "{p}"
+    );
     // Unknown routes.
     send(&app, get("/v2/everything"))
         .await
         .problem(StatusCode::NOT_FOUND, "NOT_FOUND");
+}
+
+/// Issue 13, item 3: the budget starts when the request arrives; a plan that waits in the
+/// queue behind a slow one times out there (stage `queue`) instead of being answered late.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_time_budget_counts_the_queue_wait() {
+    let app = router(state(ServeConfig {
+        concurrency: 1,
+        queue: 4,
+        planning_delay_ms: 900,
+        ..ServeConfig::default()
+    }));
+    let mut slow = arm_paper_request("sds");
+    slow["time_budget_ms"] = json!(10_000);
+    let mut quick = arm_paper_request("sds");
+    quick["time_budget_ms"] = json!(300);
+    let first = send(&app, post_json("/v1/plans", &slow));
+    let second = async {
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        let started = std::time::Instant::now();
+        let r = send(&app, post_json("/v1/plans", &quick)).await;
+        (r, started.elapsed())
+    };
+    let (first, (second, waited)) = tokio::join!(first, second);
+    assert_eq!(first.status, StatusCode::OK);
+    let p = second.problem(StatusCode::UNPROCESSABLE_ENTITY, "TIMED_OUT");
+    assert_eq!(p["stage"], "queue", "{p}");
+    assert!(
+        waited < std::time::Duration::from_millis(850),
+        "answered at its deadline, not after the slow plan: {waited:?}"
+    );
 }
 
 #[tokio::test]
