@@ -142,6 +142,12 @@ struct ServeArgs {
     /// Plans kept for GET /v1/plans/{id}.
     #[arg(long, default_value_t = 256)]
     store: usize,
+    /// Most bytes of plan text (JSON + CSV) kept for GET /v1/plans/{id} (the oldest evicted).
+    #[arg(long, default_value_t = 256 << 20)]
+    store_bytes: usize,
+    /// Largest plan response in bytes (JSON + CSV); a larger plan is answered RESPONSE_TOO_LARGE.
+    #[arg(long, default_value_t = 32 << 20)]
+    max_response_bytes: usize,
     /// Most open connections; a new one beyond them is answered 503 and closed.
     #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     max_connections: u32,
@@ -276,6 +282,8 @@ fn serve(args: ServeArgs) -> Result<ExitCode> {
         max_time_budget_ms: args.max_time_budget_ms,
         max_body_bytes: args.max_body_bytes,
         store_capacity: args.store,
+        store_bytes: args.store_bytes,
+        max_response_bytes: args.max_response_bytes,
         max_connections: args.max_connections as usize,
         header_timeout_s: args.header_timeout_s,
         body_timeout_s: args.body_timeout_s,

@@ -173,7 +173,8 @@ pub struct PlanResponse {
     /// Arm plans: the robot's id (`GET /v1/robots/{id}` has its shapes and chain).
     pub robot: Option<String>,
     /// The obstacles over the plan: each one's centre at every time of `obstacle_times_s`
-    /// (the joint trajectory's, else the TCP path's, else t = 0).
+    /// (the joint trajectory's, else the TCP path's, else t = 0; at most 241 of them, uniform
+    /// over the motion when it has more points).
     pub obstacle_times_s: Vec<f64>,
     pub obstacles: Vec<ObstacleTrack>,
     /// The box the TCP stayed in.
@@ -626,6 +627,26 @@ impl PlanRequest {
     }
 }
 
+/// Most times at which moving obstacles' centres are reported (`obstacle_times_s`): one
+/// response stays small whatever the number of trajectory points and obstacles (256 moving
+/// spheres over a 1000-point trajectory were 15 MB), and a viewer interpolating linearly
+/// between 241 samples of a motion is exact to well under a millimetre for the speeds the API
+/// accepts over the usual seconds-long plans. The motions themselves are exact in the request.
+pub const MAX_TRACK_SAMPLES: usize = 241;
+
+/// The times of `obstacle_times_s`: the motion's own when there are few enough, else
+/// [`MAX_TRACK_SAMPLES`] uniform ones over the same span (first and last included).
+fn track_times(motion: &[f64]) -> Vec<f64> {
+    if motion.len() <= MAX_TRACK_SAMPLES {
+        return motion.to_vec();
+    }
+    let (t0, t1) = (motion[0], motion[motion.len() - 1]);
+    let n = MAX_TRACK_SAMPLES - 1;
+    (0..=n)
+        .map(|k| t0 + (t1 - t0) * k as f64 / n as f64)
+        .collect()
+}
+
 /// The default workspace: the robot's reach about its base, above the floor (mm).
 fn reach_box_mm(robot: &Robot) -> ([f64; 3], [f64; 3]) {
     let reach_mm = robot.sweep_radius_m[0] * 1e3;
@@ -646,11 +667,12 @@ impl PlanResponse {
         request_id: String,
     ) -> Option<PlanResponse> {
         let done = run.outcome().ok()?;
-        let times: Vec<f64> = match (&done.arm, &done.plan.times_s) {
-            (Some(a), _) => a.trajectory.t_s.clone(),
-            (None, Some(t)) => t.clone(),
-            (None, None) => vec![0.0],
+        let motion_times: &[f64] = match (&done.arm, &done.plan.times_s) {
+            (Some(a), _) => &a.trajectory.t_s,
+            (None, Some(t)) => t,
+            (None, None) => &[0.0],
         };
+        let times = track_times(motion_times);
         let obstacles = scene
             .obstacles
             .iter()
@@ -660,7 +682,13 @@ impl PlanResponse {
                 centers_mm: if o.is_static() {
                     vec![mm(&o.center_at(0.0), 1e3)]
                 } else {
-                    times.iter().map(|t| mm(&o.center_at(*t), 1e3)).collect()
+                    // To the micrometre: half the text of full precision, far below what a
+                    // viewer shows.
+                    let um = |v: f64| (v * 1e3).round() / 1e3;
+                    times
+                        .iter()
+                        .map(|t| mm(&o.center_at(*t), 1e3).map(um))
+                        .collect()
                 },
             })
             .collect();

@@ -53,6 +53,11 @@ pub struct ServeConfig {
     pub max_time_budget_ms: u64,
     pub max_body_bytes: usize,
     pub store_capacity: usize,
+    /// Most bytes of plan text (JSON and CSV) the store keeps. Default 256 MiB.
+    pub store_bytes: usize,
+    /// Largest plan response (JSON plus CSV text): a plan that would be larger is answered
+    /// `RESPONSE_TOO_LARGE` (predicted before resampling for `sample_period_s`). Default 32 MiB.
+    pub max_response_bytes: usize,
     /// Most open connections; beyond them a new one gets `503` and is closed. Default 512.
     pub max_connections: usize,
     /// A request head must arrive within this of the connection waiting for one (also the
@@ -81,6 +86,8 @@ impl Default for ServeConfig {
             max_time_budget_ms: 30_000,
             max_body_bytes: 256 * 1024,
             store_capacity: 256,
+            store_bytes: 256 << 20,
+            max_response_bytes: 32 << 20,
             max_connections: 512,
             header_timeout_s: 10.0,
             body_timeout_s: 30.0,
@@ -121,7 +128,7 @@ impl AppState {
         Ok(AppState {
             robots,
             scenarios,
-            store: PlanStore::new(config.store_capacity),
+            store: PlanStore::new(config.store_capacity, config.store_bytes),
             admission: Arc::new(Semaphore::new(concurrency + config.queue)),
             workers: Arc::new(Semaphore::new(concurrency)),
             next_request: AtomicU64::new(1),
@@ -403,6 +410,7 @@ async fn plan_and_store(
     let mut armed = Armed(cancel.clone(), true);
     let panic_in_planning = state.config.panic_in_planning;
     let planning_delay_ms = state.config.planning_delay_ms;
+    let max_response_bytes = state.config.max_response_bytes;
     let task = tokio::task::spawn_blocking(move || {
         let _permit = permit;
         assert!(!panic_in_planning, "injected planning failure");
@@ -416,12 +424,20 @@ async fn plan_and_store(
             scenario.robot.as_ref(),
         ) && let Some(arm) = done.arm.as_mut()
         {
+            // Refused before the points exist when they could not be sent.
+            let times = arm.motion.times();
+            let span = times.last().copied().unwrap_or(0.0) - times.first().copied().unwrap_or(0.0);
+            let points = (span / period).floor() + 2.0;
+            let predicted = points * RESPONSE_BYTES_PER_POINT as f64;
+            if predicted > max_response_bytes as f64 {
+                return Err(too_large(predicted as usize, max_response_bytes));
+            }
             arm.trajectory = arm.resampled(robot, &scenario.problem.scene, period);
         }
-        (run, scenario)
+        Ok((run, scenario))
     });
     let (run, scenario): (Run, Scenario) = match task.await {
-        Ok(done) => done,
+        Ok(done) => done?,
         Err(e) => {
             tracing::error!(request_id, error = %e, "planning task failed");
             return Err(ApiError::internal());
@@ -468,9 +484,29 @@ async fn plan_and_store(
         return Err(timed_out(crate::plan::Stage::Serialisation));
     }
     let stored = StoredPlan { json, csv };
-    state.store.insert(plan_id.clone(), stored);
-    let stored = state.store.get(&plan_id).ok_or_else(ApiError::internal)?;
+    if stored.bytes() > state.config.max_response_bytes {
+        return Err(too_large(stored.bytes(), state.config.max_response_bytes));
+    }
+    let stored = state.store.insert(plan_id.clone(), stored);
     Ok((stored, plan_id))
+}
+
+/// A safe upper estimate of what one trajectory point costs in a response (JSON point and CSV
+/// row, 23 numbers each, up to ~20 characters per number).
+const RESPONSE_BYTES_PER_POINT: usize = 1000;
+
+/// `RESPONSE_TOO_LARGE` (422): a plan of `bytes` over the limit.
+fn too_large(bytes: usize, limit: usize) -> ApiError {
+    let mib = |b: usize| b as f64 / (1 << 20) as f64;
+    ApiError::new(
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "RESPONSE_TOO_LARGE",
+        format!(
+            "the plan would take {:.1} MiB, over the server's response limit of {:.1} MiB: ask for a longer sample_period_s (or fewer points)",
+            mib(bytes),
+            mib(limit)
+        ),
+    )
 }
 
 fn plan_response(stored: &StoredPlan, csv: bool, plan_id: &str) -> Response {

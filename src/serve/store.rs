@@ -1,4 +1,4 @@
-//! Recent plans, kept in memory up to a capacity (the oldest evicted first).
+//! Recent plans, kept in memory up to a count and a byte budget (the oldest evicted first).
 
 use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
@@ -15,6 +15,7 @@ pub struct StoredPlan {
 #[derive(Debug)]
 pub struct PlanStore {
     capacity: usize,
+    max_bytes: usize,
     inner: Mutex<Inner>,
 }
 
@@ -23,14 +24,31 @@ struct Inner {
     next: u64,
     order: VecDeque<String>,
     plans: HashMap<String, Arc<StoredPlan>>,
+    /// Sum of [`StoredPlan::bytes`] over `plans`.
+    bytes: usize,
+}
+
+impl StoredPlan {
+    /// What it holds in memory (JSON and CSV text).
+    pub fn bytes(&self) -> usize {
+        self.json.len() + self.csv.as_ref().map_or(0, String::len)
+    }
 }
 
 impl PlanStore {
-    pub fn new(capacity: usize) -> PlanStore {
+    /// A store of at most `capacity` plans and `max_bytes` of their text.
+    pub fn new(capacity: usize, max_bytes: usize) -> PlanStore {
         PlanStore {
             capacity: capacity.max(1),
+            max_bytes,
             inner: Mutex::new(Inner::default()),
         }
+    }
+
+    /// Bytes held now.
+    pub fn bytes(&self) -> usize {
+        let inner = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+        inner.bytes
     }
 
     /// A fresh plan id.
@@ -40,16 +58,27 @@ impl PlanStore {
         format!("plan-{:08}", inner.next)
     }
 
-    /// Keeps `plan` under `id`, evicting the oldest beyond the capacity.
-    pub fn insert(&self, id: String, plan: StoredPlan) {
+    /// Keeps `plan` under `id`, evicting the oldest beyond the count or the bytes; returns it
+    /// (shared). A plan larger than the whole byte budget is returned but not kept.
+    pub fn insert(&self, id: String, plan: StoredPlan) -> Arc<StoredPlan> {
+        let plan = Arc::new(plan);
+        let size = plan.bytes();
+        if size > self.max_bytes {
+            return plan;
+        }
         let mut inner = self.inner.lock().unwrap_or_else(|p| p.into_inner());
         inner.order.push_back(id.clone());
-        inner.plans.insert(id, Arc::new(plan));
-        while inner.order.len() > self.capacity {
-            if let Some(old) = inner.order.pop_front() {
-                inner.plans.remove(&old);
+        inner.bytes += size;
+        inner.plans.insert(id, plan.clone());
+        while inner.order.len() > self.capacity || inner.bytes > self.max_bytes {
+            let Some(old) = inner.order.pop_front() else {
+                break;
+            };
+            if let Some(gone) = inner.plans.remove(&old) {
+                inner.bytes -= gone.bytes();
             }
         }
+        plan
     }
 
     pub fn get(&self, id: &str) -> Option<Arc<StoredPlan>> {
@@ -73,7 +102,7 @@ mod tests {
 
     #[test]
     fn the_oldest_plan_is_evicted_beyond_the_capacity() {
-        let store = PlanStore::new(2);
+        let store = PlanStore::new(2, 1 << 20);
         let ids: Vec<String> = (0..3).map(|_| store.next_id()).collect();
         for id in &ids {
             store.insert(
@@ -86,6 +115,28 @@ mod tests {
         }
         assert!(store.get(&ids[0]).is_none());
         assert_eq!(store.get(&ids[2]).expect("kept").json, ids[2].as_bytes());
+        assert_eq!(store.len(), 2);
+    }
+
+    #[test]
+    fn the_store_is_bounded_in_bytes_too() {
+        let store = PlanStore::new(100, 250);
+        let plan = |n: usize| StoredPlan {
+            json: vec![b'x'; n],
+            csv: Some("y".repeat(n / 2)),
+        };
+        let ids: Vec<String> = (0..4).map(|_| store.next_id()).collect();
+        for id in &ids {
+            store.insert(id.clone(), plan(60)); // 90 bytes each
+        }
+        assert_eq!(store.len(), 2, "two of 90 bytes fit in 250");
+        assert_eq!(store.bytes(), 180);
+        assert!(store.get(&ids[1]).is_none() && store.get(&ids[3]).is_some());
+        // One larger than the whole budget is handed back but not kept, and evicts nothing.
+        let big = store.next_id();
+        let back = store.insert(big.clone(), plan(400));
+        assert_eq!(back.json.len(), 400);
+        assert!(store.get(&big).is_none());
         assert_eq!(store.len(), 2);
     }
 }

@@ -945,3 +945,98 @@ async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
     .await;
     assert!(status.starts_with("HTTP/1.1 200"), "{status}");
 }
+
+/// 256 slowly moving spheres away from the arm (the amplifying request of issue 13: a small
+/// request whose answer is large), with `sample_period_s` when given.
+fn amplifying_request(spheres: usize, sample_period_s: Option<f64>) -> Value {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let obstacles: Vec<Value> = (0..spheres)
+        .map(|_| {
+            let c = [
+                rng.random_range(-600.0..-380.0),
+                rng.random_range(-500.0..500.0),
+                rng.random_range(100.0..800.0),
+            ];
+            json!({"center_mm": c, "radius_mm": 10,
+                   "motion": {"kind": "shuttle", "to_mm": [c[0], c[1], c[2] + 50.0], "speed_mm_s": 5}})
+        })
+        .collect();
+    let mut body = json!({
+        "start": {"tcp_mm": [110, -155, 230]}, "goal_mm": [405, 185, 325],
+        "obstacles": obstacles, "time_budget_ms": 30000
+    });
+    if let Some(p) = sample_period_s {
+        body["sample_period_s"] = json!(p);
+    }
+    body
+}
+
+/// Issue 13, item 4: the plan store is bounded in bytes as well as count, one response is
+/// bounded (predicted before resampling when it can be), and the obstacle tracks of a response
+/// do not grow with the trajectory.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_store_and_each_response_are_bounded_in_bytes() {
+    let store_bytes = 6 << 20;
+    let state = state(ServeConfig {
+        store_bytes,
+        max_response_bytes: 8 << 20,
+        ..ServeConfig::default()
+    });
+    let app = router(state.clone());
+    let body = amplifying_request(64, Some(0.004));
+    let mut sizes = Vec::new();
+    for _ in 0..5 {
+        let plan = send(&app, post_json("/v1/plans", &body)).await.ok();
+        let tracks = plan["obstacle_times_s"].as_array().expect("times").len();
+        assert!(tracks <= 241, "{tracks} obstacle samples");
+        assert!(
+            plan["joint_trajectory"]["points"]
+                .as_array()
+                .expect("points")
+                .len()
+                > 241
+        );
+        sizes.push(serde_json::to_vec(&plan).expect("json").len());
+        assert!(
+            state.store.bytes() <= store_bytes,
+            "{} bytes kept",
+            state.store.bytes()
+        );
+    }
+    assert!(
+        sizes[0] > 512 << 10,
+        "an amplifying answer: {} bytes",
+        sizes[0]
+    );
+    assert!(
+        (1..5).contains(&state.store.len()),
+        "the oldest were evicted by bytes: {} kept",
+        state.store.len()
+    );
+    // A period that would make a trajectory larger than the limit is refused before it exists.
+    let r = send(
+        &app,
+        post_json("/v1/plans", &amplifying_request(4, Some(1e-4))),
+    )
+    .await;
+    let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "RESPONSE_TOO_LARGE");
+    assert!(
+        p["detail"]
+            .as_str()
+            .expect("detail")
+            .contains("sample_period_s"),
+        "{p}"
+    );
+    // And a plan over a small limit is refused after serialisation (not kept).
+    let small = router(self::state(ServeConfig {
+        max_response_bytes: 64 << 10,
+        ..ServeConfig::default()
+    }));
+    send(
+        &small,
+        post_json("/v1/plans", &amplifying_request(64, Some(0.002))),
+    )
+    .await
+    .problem(StatusCode::UNPROCESSABLE_ENTITY, "RESPONSE_TOO_LARGE");
+}
