@@ -116,9 +116,77 @@ pub fn point(field: &str, xyz: [f64; 3]) -> Result<Point3<f64>, FieldError> {
     Ok(Point3::from(xyz))
 }
 
+/// A unit direction from three finite numbers, normalised without overflow (scaled by the
+/// largest component first, so `[1e200, 1e200, 0]` is the diagonal, not a zero vector).
+pub fn direction(
+    field: &str,
+    xyz: [f64; 3],
+) -> Result<nalgebra::Unit<nalgebra::Vector3<f64>>, FieldError> {
+    let v = point(field, xyz)?.coords;
+    let scale = v.amax();
+    if scale == 0.0 {
+        return Err(FieldError::new(field, "must not be the zero vector"));
+    }
+    let scaled = v / scale;
+    Ok(nalgebra::Unit::new_normalize(scaled))
+}
+
+/// A unit quaternion from `[x, y, z, w]`, finite, normalised without overflow (scaled by the
+/// largest component first).
+pub fn unit_quaternion(
+    field: &str,
+    xyzw: [f64; 4],
+) -> Result<nalgebra::UnitQuaternion<f64>, FieldError> {
+    for (k, v) in xyzw.iter().enumerate() {
+        finite(&format!("{field}[{k}]"), *v)?;
+    }
+    let scale = xyzw.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if scale == 0.0 {
+        return Err(FieldError::new(field, "must not be the zero quaternion"));
+    }
+    let [x, y, z, w] = xyzw.map(|v| v / scale);
+    Ok(nalgebra::UnitQuaternion::from_quaternion(
+        nalgebra::Quaternion::new(w, x, y, z),
+    ))
+}
+
+/// `text` cut to at most `max` characters for a message, saying how long it was.
+pub fn truncated(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
+    match text.char_indices().nth(max) {
+        None => std::borrow::Cow::Borrowed(text),
+        Some((cut, _)) => std::borrow::Cow::Owned(format!(
+            "{}… ({} characters)",
+            &text[..cut],
+            text.chars().count()
+        )),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn huge_directions_and_quaternions_normalise_without_overflow() {
+        let d = direction("axis", [1e200, 1e200, 0.0]).expect("a direction");
+        assert!((d.x - 0.5f64.sqrt()).abs() < 1e-12 && (d.y - 0.5f64.sqrt()).abs() < 1e-12);
+        assert!(direction("axis", [0.0; 3]).is_err());
+        assert!(direction("axis", [f64::INFINITY, 0.0, 0.0]).is_err());
+        let q = unit_quaternion("q", [1e200, 1e200, 0.0, 0.0]).expect("a rotation");
+        assert!(
+            (q.angle() - std::f64::consts::PI).abs() < 1e-9,
+            "180° about the xy diagonal"
+        );
+        assert!(unit_quaternion("q", [0.0; 4]).is_err());
+        assert!(
+            unit_quaternion("q", [1e-300, 0.0, 0.0, 0.0]).is_ok(),
+            "tiny is fine"
+        );
+        let long = "x".repeat(1000);
+        let t = truncated(&long, 40);
+        assert!(t.len() < 80 && t.contains("1000 characters"), "{t}");
+        assert_eq!(truncated("short", 40), "short");
+    }
 
     #[test]
     fn errors_name_the_field_and_the_reason() {

@@ -418,7 +418,8 @@ impl FromStr for PlannerKind {
             .into_iter()
             .find(|k| k.name() == s)
             .ok_or_else(|| UnknownPlanner {
-                name: s.to_owned(),
+                // An input echoed in a message is cut (a 200 KB name stays a short message).
+                name: crate::validate::truncated(s, 64).into_owned(),
                 known: PlannerKind::ALL
                     .iter()
                     .map(|k| k.name())

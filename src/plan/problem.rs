@@ -195,8 +195,11 @@ impl Problem {
             validate::positive("radius", o.radius_m).map_err(within)?;
             validate::point("center", o.center_at(0.0).into()).map_err(within)?;
             validate::point("axis", o.axis_m.into()).map_err(within)?;
-            validate::in_range("motion.speed", o.motion.max_speed_m_s(), 0.0, 1e6)
-                .map_err(within)?;
+            let speed_field = match o.motion {
+                crate::geometry::Motion::ConstantVelocity { .. } => "motion.velocity",
+                _ => "motion.speed",
+            };
+            validate::in_range(speed_field, o.motion.max_speed_m_s(), 0.0, 1e6).map_err(within)?;
         }
         agent.validate().map_err(|e| e.within("agent"))?;
         params.validate()?;

@@ -370,15 +370,11 @@ impl RawMotion {
                 let speed_m_s = validate::positive("speed", *speed)? * k;
                 match (axis, amplitude, to) {
                     (Some(axis), Some(amplitude), None) => {
-                        let axis = validate::point("axis", *axis)?.coords;
-                        let norm = axis.norm();
-                        if norm == 0.0 {
-                            return Err(FieldError::new("axis", "must not be the zero vector"));
-                        }
+                        let axis = validate::direction("axis", *axis)?;
                         let amplitude_m = validate::positive("amplitude", *amplitude)? * k;
                         Ok(Motion::shuttle_about(
                             center,
-                            axis / norm,
+                            axis.into_inner(),
                             amplitude_m,
                             speed_m_s,
                         ))

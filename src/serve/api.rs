@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::{Point3, Quaternion, UnitQuaternion};
+use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 use utoipa::ToSchema;
@@ -425,6 +425,9 @@ fn pointer(field: &str) -> String {
     out
 }
 
+/// Fastest obstacle a request may describe (10 m/s: faster than anything an arm could avoid).
+pub const MAX_OBSTACLE_SPEED_MM_S: f64 = 10_000.0;
+
 fn invalid(pointer: &str, reason: impl Into<String>) -> ApiError {
     ApiError::invalid(pointer, reason)
 }
@@ -515,14 +518,10 @@ impl PlanRequest {
             }
             Some(OrientationSpec::Quaternion { quaternion_xyzw: q }) => {
                 finite("/orientation/quaternion_xyzw", q)?;
-                let raw = Quaternion::new(q[3], q[0], q[1], q[2]);
-                if raw.norm() < 1e-9 {
-                    return Err(invalid(
-                        "/orientation/quaternion_xyzw",
-                        "must not be the zero quaternion",
-                    ));
-                }
-                Some(UnitQuaternion::from_quaternion(raw))
+                Some(
+                    crate::validate::unit_quaternion("", *q)
+                        .map_err(|e| invalid("/orientation/quaternion_xyzw", e.reason))?,
+                )
             }
         };
         let margin_m = match self.safety_margin_mm {
@@ -536,9 +535,47 @@ impl PlanRequest {
             }
         };
         let (min, max) = match &self.workspace {
-            Some(w) => (w.min_mm, w.max_mm),
+            Some(w) => {
+                finite("/workspace/min_mm", &w.min_mm)?;
+                finite("/workspace/max_mm", &w.max_mm)?;
+                for k in 0..3 {
+                    if w.min_mm[k] >= w.max_mm[k] {
+                        return Err(invalid(
+                            &format!("/workspace/max_mm/{k}"),
+                            format!(
+                                "must be greater than min_mm[{k}] ({} mm <= {} mm)",
+                                w.max_mm[k], w.min_mm[k]
+                            ),
+                        ));
+                    }
+                }
+                (w.min_mm, w.max_mm)
+            }
             None => reach_box_mm(robot),
         };
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let at = format!("/obstacles/{i}");
+            finite(&format!("{at}/center_mm"), &o.center_mm)?;
+            let speed_mm_s = match &o.motion {
+                Some(MotionSpec::Velocity { velocity_mm_s }) => {
+                    finite(&format!("{at}/motion/velocity_mm_s"), velocity_mm_s)?;
+                    Some((
+                        "velocity_mm_s",
+                        nalgebra::Vector3::from(*velocity_mm_s).norm(),
+                    ))
+                }
+                Some(MotionSpec::Shuttle { speed_mm_s, .. }) => Some(("speed_mm_s", *speed_mm_s)),
+                None => None,
+            };
+            if let Some((field, v)) = speed_mm_s
+                && !(v.is_finite() && v <= MAX_OBSTACLE_SPEED_MM_S)
+            {
+                return Err(invalid(
+                    &format!("{at}/motion/{field}"),
+                    format!("{v} mm/s: at most {MAX_OBSTACLE_SPEED_MM_S} mm/s"),
+                ));
+            }
+        }
         let obstacles: Vec<Value> = self
             .obstacles
             .iter()

@@ -38,6 +38,10 @@ pub struct Problem {
     pub warnings: Vec<String>,
 }
 
+/// Longest `detail` (characters): longer ones are cut, saying their length, so that no input
+/// is echoed whole.
+pub const MAX_DETAIL_CHARS: usize = 2000;
+
 /// An error response.
 #[derive(Debug, Clone)]
 pub struct ApiError {
@@ -49,13 +53,15 @@ pub struct ApiError {
 
 impl ApiError {
     pub fn new(status: StatusCode, code: &str, detail: impl Into<String>) -> ApiError {
+        let detail = detail.into();
+        let detail = crate::validate::truncated(&detail, MAX_DETAIL_CHARS).into_owned();
         ApiError {
             status,
             problem: Box::new(Problem {
                 kind: format!("urn:armplan:problem:{}", code.to_lowercase()),
                 title: status.canonical_reason().unwrap_or("error").to_owned(),
                 status: status.as_u16(),
-                detail: detail.into(),
+                detail,
                 code: code.to_owned(),
                 reason: None,
                 stage: None,

@@ -10,6 +10,7 @@
 
 pub mod api;
 pub mod error;
+pub mod shape;
 pub mod store;
 
 use std::collections::BTreeMap;
@@ -201,6 +202,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/viewer.js", get(viewer_js))
         .route("/viewer.css", get(viewer_css))
         .fallback(fallback)
+        .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limit))
         .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(
             Duration::from_secs_f64(body_timeout_s),
@@ -255,6 +257,46 @@ async fn request_id(State(state): State<Arc<AppState>>, mut req: Request, next: 
     response
 }
 
+/// 405 as a problem document (with the route's `Allow` header kept by the router).
+async fn method_not_allowed(Extension(id): Extension<RequestId>, req: Request) -> ApiError {
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "METHOD_NOT_ALLOWED",
+        format!("{} is not allowed on {}", req.method(), req.uri().path()),
+    )
+    .with_request_id(&id.0)
+}
+
+/// axum's [`Path`] whose rejection (a segment that is not valid UTF-8 once percent-decoded,
+/// `%ff`) is a problem document like every other error.
+struct ProblemPath<T>(T);
+
+impl<S: Send + Sync, T: serde::de::DeserializeOwned + Send> axum::extract::FromRequestParts<S>
+    for ProblemPath<T>
+{
+    type Rejection = ApiError;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        state: &S,
+    ) -> Result<Self, ApiError> {
+        match Path::<T>::from_request_parts(parts, state).await {
+            Ok(Path(v)) => Ok(ProblemPath(v)),
+            Err(e) => {
+                let err = ApiError::new(
+                    StatusCode::BAD_REQUEST,
+                    "INVALID_REQUEST",
+                    format!("the path is not valid: {}", e.body_text()),
+                );
+                Err(match parts.extensions.get::<RequestId>() {
+                    Some(id) => err.with_request_id(&id.0),
+                    None => err,
+                })
+            }
+        }
+    }
+}
+
 async fn fallback(Extension(id): Extension<RequestId>, req: Request) -> ApiError {
     ApiError::not_found(format!(
         "no route for {} {}",
@@ -270,6 +312,7 @@ fn json_body<T: serde::de::DeserializeOwned>(
     headers: &HeaderMap,
     body: Result<Bytes, BytesRejection>,
     optional: bool,
+    shape: fn(&serde_json::Value) -> Result<(), ApiError>,
 ) -> Result<Option<T>, ApiError> {
     let bytes = body.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
@@ -303,37 +346,25 @@ fn json_body<T: serde::de::DeserializeOwned>(
             "the body must be JSON (Content-Type: application/json)",
         ));
     }
-    let mut de = serde_json::Deserializer::from_slice(&bytes);
-    let parsed = serde_path_to_error::deserialize::<_, T>(&mut de);
-    if parsed.is_ok()
-        && let Err(e) = de.end()
-    {
-        return Err(ApiError::new(
+    let value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
+        ApiError::new(
             StatusCode::BAD_REQUEST,
             "INVALID_REQUEST",
             format!("malformed JSON: {e}"),
-        ));
-    }
-    match parsed {
+        )
+    })?;
+    shape(&value)?;
+    match serde_path_to_error::deserialize::<_, T>(value) {
         Ok(v) => Ok(Some(v)),
         Err(e) => {
+            // The path names the bad field (an unknown one included).
             let path = e.path().to_string();
-            let inner = e.into_inner();
-            if inner.is_syntax() || inner.is_eof() {
-                Err(ApiError::new(
-                    StatusCode::BAD_REQUEST,
-                    "INVALID_REQUEST",
-                    format!("malformed JSON: {inner}"),
-                ))
+            let pointer = if path == "." {
+                String::new()
             } else {
-                // The path names the bad field (an unknown one included).
-                let pointer = if path == "." {
-                    String::new()
-                } else {
-                    format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
-                };
-                Err(ApiError::invalid(&pointer, inner.to_string()))
-            }
+                format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
+            };
+            Err(ApiError::invalid(&pointer, e.into_inner().to_string()))
         }
     }
 }
@@ -558,7 +589,7 @@ async fn create_plan(
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
     let result = async {
-        let request: PlanRequest = json_body(&headers, body, false)?
+        let request: PlanRequest = json_body(&headers, body, false, shape::plan_request)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
         let robot_id = request.robot.as_deref().unwrap_or(BUNDLED_ROBOT_ID);
         let robot = state.robots.get(robot_id).ok_or_else(|| {
@@ -612,7 +643,7 @@ async fn get_plan(
     State(state): State<Arc<AppState>>,
     Extension(id): Extension<RequestId>,
     headers: HeaderMap,
-    Path(plan_id): Path<String>,
+    ProblemPath(plan_id): ProblemPath<String>,
 ) -> Response {
     stored_plan(&state, &id, &plan_id, wants_csv(&headers))
 }
@@ -630,7 +661,7 @@ async fn get_plan(
 async fn get_plan_csv(
     State(state): State<Arc<AppState>>,
     Extension(id): Extension<RequestId>,
-    Path(plan_id): Path<String>,
+    ProblemPath(plan_id): ProblemPath<String>,
 ) -> Response {
     stored_plan(&state, &id, &plan_id, true)
 }
@@ -664,7 +695,7 @@ async fn list_robots(State(state): State<Arc<AppState>>) -> Json<Vec<RobotSummar
 async fn get_robot(
     State(state): State<Arc<AppState>>,
     Extension(rid): Extension<RequestId>,
-    Path(id): Path<String>,
+    ProblemPath(id): ProblemPath<String>,
 ) -> Response {
     match state.robots.get(&id) {
         Some(r) => Json(RobotBody::new(&id, r)).into_response(),
@@ -709,7 +740,7 @@ async fn plan_scenario(
     State(state): State<Arc<AppState>>,
     Extension(id): Extension<RequestId>,
     Extension(Arrival(arrival)): Extension<Arrival>,
-    Path(name): Path<String>,
+    ProblemPath(name): ProblemPath<String>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
@@ -729,7 +760,8 @@ async fn plan_scenario(
                         .join(", ")
                 ))
             })?;
-        let request: ScenarioPlanRequest = json_body(&headers, body, true)?.unwrap_or_default();
+        let request: ScenarioPlanRequest =
+            json_body(&headers, body, true, shape::scenario_request)?.unwrap_or_default();
         let planner = match &request.planner {
             None => scenario.planner,
             Some(p) => p.parse().map_err(|e: crate::plan::UnknownPlanner| {

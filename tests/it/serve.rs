@@ -1040,3 +1040,99 @@ async fn the_store_and_each_response_are_bounded_in_bytes() {
     .await
     .problem(StatusCode::UNPROCESSABLE_ENTITY, "RESPONSE_TOO_LARGE");
 }
+
+/// Issue 13, items 5–7: huge components normalise safely, fixed arrays have exact lengths and
+/// objects are objects (with pointers), every error the server produces is a problem document,
+/// long inputs are cut in messages, and messages speak millimetres.
+#[tokio::test]
+async fn hostile_shapes_and_values_get_pointed_problem_documents() {
+    let app = app();
+    // A quaternion of huge components is the rotation it denotes, not "keep".
+    let mut huge = arm_paper_request("sds");
+    huge["orientation"] = json!({"quaternion_xyzw": [1e200, 0, 0, 1e-100]});
+    let mut plain = arm_paper_request("sds");
+    plain["orientation"] = json!({"quaternion_xyzw": [1, 0, 0, 0]});
+    let (a, b) = (
+        send(&app, post_json("/v1/plans", &huge)).await.ok(),
+        send(&app, post_json("/v1/plans", &plain)).await.ok(),
+    );
+    assert_eq!(a["joint_trajectory"], b["joint_trajectory"]);
+    // A shuttle axis of huge components moves the obstacle.
+    let mut body = arm_paper_request("sds");
+    body["obstacles"] = json!([{"center_mm": [-400, 0, 500], "radius_mm": 20,
+        "motion": {"kind": "shuttle", "axis": [1e200, 1e200, 0], "amplitude_mm": 50, "speed_mm_s": 100}}]);
+    let plan = send(&app, post_json("/v1/plans", &body)).await.ok();
+    let track = &plan["obstacles"][0];
+    assert_eq!(track["moving"], true);
+    let centers = track["centers_mm"].as_array().expect("centres");
+    assert_ne!(centers.first(), centers.last(), "it moves: {track}");
+    // One element too many, or an array where an object belongs: 422 with the pointer.
+    for (patch, pointer) in [
+        (json!({"goal_mm": [405, 185, 325, 1]}), "/goal_mm"),
+        (
+            json!({"start": {"tcp_mm": [110, -155, 230, 0]}}),
+            "/start/tcp_mm",
+        ),
+        (
+            json!({"start": {"joints_rad": [0, 0, 1, 0, 1, 0, 0]}}),
+            "/start/joints_rad",
+        ),
+        (
+            json!({"obstacles": [{"center_mm": [1, 2, 3, 4], "radius_mm": 5}]}),
+            "/obstacles/0/center_mm",
+        ),
+        (
+            json!({"workspace": {"min_mm": [-500, -500, 0, 0], "max_mm": [500, 500, 900]}}),
+            "/workspace/min_mm",
+        ),
+        (json!({"start": [[110, -155, 230], null]}), "/start"),
+        (json!({"obstacles": [[[1, 2, 3], 5]]}), "/obstacles/0"),
+    ] {
+        let p = send(&app, post_json("/v1/plans", &patched(&patch)))
+            .await
+            .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+        assert_eq!(p["pointer"], pointer, "{p}");
+    }
+    let positional = json!([null, {"tcp_mm": [110, -155, 230]}, [405, 185, 325]]);
+    let p = send(&app, post_json("/v1/plans", &positional))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+    assert_eq!(p["pointer"], "", "{p}");
+    // A velocity motion's error points at its velocity; a workspace message speaks mm.
+    let body = patched(
+        &json!({"obstacles": [{"center_mm": [-400, 0, 500], "radius_mm": 20,
+        "motion": {"kind": "velocity", "velocity_mm_s": [1e12, 0, 0]}}]}),
+    );
+    let p = send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+    assert_eq!(p["pointer"], "/obstacles/0/motion/velocity_mm_s", "{p}");
+    let body =
+        patched(&json!({"workspace": {"min_mm": [-650, -650, 0], "max_mm": [650, -650, 900]}}));
+    let p = send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+    assert_eq!(p["pointer"], "/workspace/max_mm/1", "{p}");
+    assert!(
+        p["detail"].as_str().expect("detail").contains("-650 mm"),
+        "{p}"
+    );
+    // A 200 KB planner name is not echoed whole.
+    let body = patched(&json!({"planner": "x".repeat(200_000)}));
+    let p = send(&app, post_json("/v1/plans", &body))
+        .await
+        .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+    assert!(p["detail"].as_str().expect("detail").len() < 3000, "cut");
+    // 405 and an undecodable path segment are problem documents too.
+    let r = send(
+        &app,
+        Request::put("/v1/plans")
+            .body(Body::empty())
+            .expect("request"),
+    )
+    .await;
+    r.problem(StatusCode::METHOD_NOT_ALLOWED, "METHOD_NOT_ALLOWED");
+    send(&app, get("/v1/robots/%ff"))
+        .await
+        .problem(StatusCode::BAD_REQUEST, "INVALID_REQUEST");
+}
