@@ -148,6 +148,9 @@ struct ServeArgs {
     /// Largest plan response in bytes (JSON + CSV); a larger plan is answered RESPONSE_TOO_LARGE.
     #[arg(long, default_value_t = 32 << 20)]
     max_response_bytes: usize,
+    /// Log format on stderr: human-readable text, or one JSON object per line.
+    #[arg(long, value_enum, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
     /// Most open connections; a new one beyond them is answered 503 and closed.
     #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     max_connections: u32,
@@ -224,6 +227,12 @@ struct BenchArgs {
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LogFormat {
+    Text,
+    Json,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum Format {
     Md,
     Csv,
@@ -251,14 +260,19 @@ fn main() -> ExitCode {
 
 fn serve(args: ServeArgs) -> Result<ExitCode> {
     use armplan::serve::{AppState, ServeConfig};
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let logs = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    match args.log_format {
+        LogFormat::Text => logs
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .init(),
+        // One JSON object per line: the request log's fields (request_id, method, path,
+        // status, ms) as keys.
+        LogFormat::Json => logs.json().flatten_event(true).init(),
+    }
     let mut extra = Vec::new();
     let options = args.robots.options();
     for path in &args.robot {

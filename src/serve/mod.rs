@@ -10,6 +10,7 @@
 
 pub mod api;
 pub mod error;
+pub mod metrics;
 pub mod shape;
 pub mod store;
 
@@ -105,6 +106,7 @@ pub struct AppState {
     pub scenarios: Vec<Scenario>,
     pub store: PlanStore,
     pub config: ServeConfig,
+    pub metrics: metrics::Metrics,
     admission: Arc<Semaphore>,
     workers: Arc<Semaphore>,
     next_request: AtomicU64,
@@ -133,6 +135,7 @@ impl AppState {
             admission: Arc::new(Semaphore::new(concurrency + config.queue)),
             workers: Arc::new(Semaphore::new(concurrency)),
             next_request: AtomicU64::new(1),
+            metrics: metrics::Metrics::default(),
             config,
         })
     }
@@ -169,6 +172,7 @@ pub struct Arrival(pub std::time::Instant);
         get_robot,
         list_scenarios,
         plan_scenario,
+        metrics_text,
         healthz
     ),
     components(schemas(
@@ -198,6 +202,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/v1/scenarios/{name}/plan", post(plan_scenario))
         .route("/healthz", get(healthz))
         .route("/openapi.json", get(openapi))
+        .route("/metrics", get(metrics_text))
         .route("/", get(viewer_page))
         .route("/viewer.js", get(viewer_js))
         .route("/viewer.css", get(viewer_css))
@@ -243,6 +248,22 @@ async fn request_id(State(state): State<Arc<AppState>>, mut req: Request, next: 
     req.extensions_mut().insert(RequestId(id.clone()));
     req.extensions_mut().insert(Arrival(started));
     let mut response = next.run(req).await;
+    let route = route_of(&uri);
+    state
+        .metrics
+        .requests
+        .get_or_create(&metrics::RouteStatus {
+            route: route.to_owned(),
+            status: response.status().as_u16(),
+        })
+        .inc();
+    state
+        .metrics
+        .request_seconds
+        .get_or_create(&metrics::Route {
+            route: route.to_owned(),
+        })
+        .observe(started.elapsed().as_secs_f64());
     tracing::info!(
         request_id = %id,
         %method,
@@ -255,6 +276,58 @@ async fn request_id(State(state): State<Arc<AppState>>, mut req: Request, next: 
         response.headers_mut().insert("x-request-id", v);
     }
     response
+}
+
+/// The route template of `path` (a metrics label of bounded cardinality).
+fn route_of(path: &str) -> &'static str {
+    let parts: Vec<&str> = path.trim_end_matches('/').split('/').collect();
+    match parts.as_slice() {
+        [""] => "/",
+        ["", "healthz"] => "/healthz",
+        ["", "metrics"] => "/metrics",
+        ["", "openapi.json"] => "/openapi.json",
+        ["", "viewer.js"] => "/viewer.js",
+        ["", "viewer.css"] => "/viewer.css",
+        ["", "v1", "plans"] => "/v1/plans",
+        ["", "v1", "plans", _] => "/v1/plans/{plan_id}",
+        ["", "v1", "plans", _, "trajectory.csv"] => "/v1/plans/{plan_id}/trajectory.csv",
+        ["", "v1", "robots"] => "/v1/robots",
+        ["", "v1", "robots", _] => "/v1/robots/{id}",
+        ["", "v1", "scenarios"] => "/v1/scenarios",
+        ["", "v1", "scenarios", _, "plan"] => "/v1/scenarios/{name}/plan",
+        _ => "unmatched",
+    }
+}
+
+/// The service's metrics in the Prometheus text format ([`metrics`]).
+#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus / OpenMetrics text: requests and plans by route, planner and outcome code, latency histograms per stage, queue depth, store bytes, connections", content_type = "text/plain")))]
+async fn metrics_text(State(state): State<Arc<AppState>>) -> Response {
+    state.metrics.store_bytes.set(state.store.bytes() as i64);
+    state.metrics.store_plans.set(state.store.len() as i64);
+    (
+        [(
+            header::CONTENT_TYPE,
+            "application/openmetrics-text; version=1.0.0; charset=utf-8",
+        )],
+        state.metrics.encode(),
+    )
+        .into_response()
+}
+
+/// Adds 1 to a gauge until dropped.
+struct GaugeGuard(prometheus_client::metrics::gauge::Gauge);
+
+impl GaugeGuard {
+    fn new(g: &prometheus_client::metrics::gauge::Gauge) -> GaugeGuard {
+        g.inc();
+        GaugeGuard(g.clone())
+    }
+}
+
+impl Drop for GaugeGuard {
+    fn drop(&mut self) {
+        self.0.dec();
+    }
 }
 
 /// 405 as a problem document (with the route's `Allow` header kept by the router).
@@ -427,16 +500,25 @@ async fn plan_and_store(
             stage,
         })
     };
-    let permit = match tokio::time::timeout_at(
+    let queued = GaugeGuard::new(&state.metrics.queue_depth);
+    let waited = std::time::Instant::now();
+    let permit = tokio::time::timeout_at(
         tokio::time::Instant::from_std(deadline),
         state.workers.clone().acquire_owned(),
     )
-    .await
-    {
+    .await;
+    drop(queued);
+    state.metrics.stage("queue", waited.elapsed().as_secs_f64());
+    let permit = match permit {
         Ok(Ok(permit)) => permit,
         Ok(Err(_)) => return Err(ApiError::internal()),
-        Err(_) => return Err(timed_out(crate::plan::Stage::Queue)),
+        Err(_) => {
+            state.metrics.plan(planner.name(), "TIMED_OUT");
+            return Err(timed_out(crate::plan::Stage::Queue));
+        }
     };
+    let running = GaugeGuard::new(&state.metrics.plans_running);
+    let planning = std::time::Instant::now();
     let cancel = Arc::new(AtomicBool::new(false));
     let mut armed = Armed(cancel.clone(), true);
     let panic_in_planning = state.config.panic_in_planning;
@@ -475,6 +557,15 @@ async fn plan_and_store(
         }
     };
     armed.1 = false;
+    drop(running);
+    state
+        .metrics
+        .stage("plan", planning.elapsed().as_secs_f64());
+    state.metrics.plan(
+        planner.name(),
+        run.outcome().err().map_or("OK", |e| e.code()),
+    );
+    let serialising = std::time::Instant::now();
     let scene = scenario.problem.scene;
     let plan_id = state.store.next_id();
     let Some(response) = PlanResponse::from_run(
@@ -519,6 +610,11 @@ async fn plan_and_store(
         return Err(too_large(stored.bytes(), state.config.max_response_bytes));
     }
     let stored = state.store.insert(plan_id.clone(), stored);
+    state
+        .metrics
+        .stage("serialisation", serialising.elapsed().as_secs_f64());
+    state.metrics.store_bytes.set(state.store.bytes() as i64);
+    state.metrics.store_plans.set(state.store.len() as i64);
     Ok((stored, plan_id))
 }
 
@@ -855,6 +951,7 @@ pub async fn serve(
     let bound = listener.local_addr()?;
     ready(bound);
     let config = state.config.clone();
+    let metrics_state = state.clone();
     let app = router(state);
     let connections = Arc::new(Semaphore::new(config.max_connections.max(1)));
     let graceful = hyper_util::server::graceful::GracefulShutdown::new();
@@ -872,6 +969,7 @@ pub async fn serve(
             _ = &mut shutdown => break,
         };
         let Ok(permit) = connections.clone().try_acquire_owned() else {
+            metrics_state.metrics.connections_refused.inc();
             tracing::warn!(%peer, max = config.max_connections, "connection refused: at the connection cap");
             tokio::spawn(refuse_connection(stream));
             continue;
@@ -884,7 +982,9 @@ pub async fn serve(
             .keep_alive(true);
         let connection = builder.serve_connection(TokioIo::new(stream), service);
         let connection = graceful.watch(connection);
+        let open = GaugeGuard::new(&metrics_state.metrics.connections_open);
         tokio::spawn(async move {
+            let _open = open;
             if let Err(e) = connection.await {
                 tracing::debug!(%peer, "connection closed: {e}");
             }

@@ -641,3 +641,54 @@ fn bench_takes_parameter_overrides_and_names_a_bad_one() {
     assert_eq!(unknown.status.code(), Some(2));
     assert!(stderr(&unknown).contains("nope"), "{}", stderr(&unknown));
 }
+
+/// `serve --log-format json`: one JSON object per log line, the request log with its fields;
+/// `/metrics` over the real server counts the request.
+#[test]
+fn serve_logs_json_lines_and_exposes_metrics() {
+    use std::io::{BufRead, Read, Write};
+
+    let (mut child, addr, mut log) = crate::spawn_server_with(&["--log-format", "json"]);
+    let get = |path: &str| {
+        let mut stream = std::net::TcpStream::connect(&addr).expect("connect");
+        stream
+            .write_all(
+                format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes(),
+            )
+            .expect("write");
+        let mut reply = String::new();
+        stream.read_to_string(&mut reply).expect("read");
+        reply
+    };
+    assert!(get("/healthz").starts_with("HTTP/1.1 200"));
+    let metrics = get("/metrics");
+    assert!(metrics.starts_with("HTTP/1.1 200"), "{metrics}");
+    assert!(
+        metrics.contains(r#"armplan_http_requests_total{route="/healthz",status="200"} 1"#),
+        "{metrics}"
+    );
+    assert!(metrics.contains("armplan_connections_open"), "{metrics}");
+    let pid = i32::try_from(child.id()).expect("pid");
+    // SAFETY: sending a signal to our own child process.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    assert!(child.wait().expect("exits").success());
+    let mut lines = Vec::new();
+    let mut line = String::new();
+    while matches!(log.read_line(&mut line), Ok(n) if n > 0) {
+        lines.push(std::mem::take(&mut line));
+    }
+    let records: Vec<Value> = lines
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+        .collect();
+    let request = records
+        .iter()
+        .find(|r| r["path"] == "/healthz")
+        .expect("the request is logged");
+    assert_eq!(request["status"], 200);
+    assert!(
+        request["request_id"]
+            .as_str()
+            .is_some_and(|s| s.starts_with("req-"))
+    );
+}

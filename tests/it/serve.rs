@@ -596,6 +596,7 @@ async fn request_ids_are_echoed_and_the_openapi_document_covers_every_endpoint()
         "/v1/scenarios",
         "/v1/scenarios/{name}/plan",
         "/healthz",
+        "/metrics",
     ] {
         assert!(doc["paths"][path].is_object(), "{path} documented");
     }
@@ -1135,4 +1136,42 @@ async fn hostile_shapes_and_values_get_pointed_problem_documents() {
     send(&app, get("/v1/robots/%ff"))
         .await
         .problem(StatusCode::BAD_REQUEST, "INVALID_REQUEST");
+}
+
+/// `GET /metrics`: requests by route and status, plans by planner and outcome code, the stage
+/// histograms and the store's bytes, in the Prometheus text format.
+#[tokio::test]
+async fn metrics_count_requests_plans_and_stages() {
+    let app = app();
+    send(&app, post_json("/v1/plans", &arm_paper_request("sds")))
+        .await
+        .ok();
+    send(&app, get("/v1/plans/nope")).await;
+    let r = send(&app, get("/metrics")).await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert!(
+        r.content_type.starts_with("application/openmetrics-text"),
+        "{}",
+        r.content_type
+    );
+    let text = String::from_utf8(r.body.to_vec()).expect("utf-8");
+    for needle in [
+        r#"armplan_http_requests_total{route="/v1/plans",status="200"} 1"#,
+        r#"armplan_http_requests_total{route="/v1/plans/{plan_id}",status="404"} 1"#,
+        r#"armplan_plans_total{planner="sds",code="OK"} 1"#,
+        r#"armplan_stage_duration_seconds_count{stage="queue"} 1"#,
+        r#"armplan_stage_duration_seconds_count{stage="plan"} 1"#,
+        r#"armplan_stage_duration_seconds_count{stage="serialisation"} 1"#,
+        "armplan_queue_depth 0",
+        "armplan_plans_running 0",
+        "armplan_store_plans 1",
+    ] {
+        assert!(text.contains(needle), "{needle} missing in\n{text}");
+    }
+    let bytes: f64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("armplan_store_bytes "))
+        .and_then(|v| v.parse().ok())
+        .expect("store bytes");
+    assert!(bytes > 1000.0);
 }
