@@ -147,17 +147,6 @@ impl Scenario {
             })
     }
 
-    /// Validates a scenario given as a JSON value of the file's shape (the HTTP service builds
-    /// one from a request). A field the value gets wrong is named by its dotted path.
-    pub fn from_json(source: &str, value: serde_json::Value) -> Result<Scenario, FieldError> {
-        let raw: schema::RawScenario = serde_path_to_error::deserialize(value).map_err(|e| {
-            let field = e.path().to_string();
-            let reason = e.into_inner().to_string();
-            FieldError::new(if field == "." { String::new() } else { field }, reason)
-        })?;
-        raw.validate(source, &LoadOptions::default())
-    }
-
     /// Reads and validates a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
         Scenario::load_with(path, &LoadOptions::with_package_paths(Vec::new()))

@@ -569,6 +569,34 @@ impl Overrides {
         })
     }
 
+    /// Overrides from a JSON object with the same tables (the HTTP API's `params`, with its
+    /// `units`). Errors name the field as in a file (`agent.v_max`).
+    pub fn from_json(value: serde_json::Value) -> Result<Overrides, FieldError> {
+        serde_path_to_error::deserialize(value).map_err(|e| {
+            let field = e.path().to_string();
+            FieldError::new(
+                if field == "." { String::new() } else { field },
+                e.into_inner().to_string(),
+            )
+        })
+    }
+
+    /// The agent and planner parameters with the overrides applied over the defaults (not yet
+    /// validated: [`Problem::new`] does that).
+    pub fn over_defaults(&self) -> (AgentParams, PlannerParams) {
+        let k = self.units.unwrap_or(Units::Metres).to_si();
+        let defaults = PlannerParams::default();
+        (
+            self.agent.over_agent(&AgentParams::default(), k),
+            PlannerParams {
+                sds: self.sds.over(&defaults.sds, k),
+                dwa: self.dwa.over(&defaults.dwa, k),
+                apf: self.apf.over(&defaults.apf),
+                rrt: self.rrt.over(&defaults.rrt),
+            },
+        )
+    }
+
     /// `scenario` with the overrides applied, validated like a file's parameters.
     ///
     /// # Errors

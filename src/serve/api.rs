@@ -1,6 +1,8 @@
 //! The HTTP API's request and response bodies (JSON; units in the field names) and their one
-//! conversion into a validated [`Scenario`]. The OpenAPI description is generated from these
-//! same types.
+//! conversion into a validated [`Scenario`]: every field is checked in the request's own terms
+//! (millimetres, JSON pointers such as `/obstacles/0/radius_mm`) and converted once to SI; the
+//! parameter tables (`params`) are the scenario files' tables, named `/params/<table>/<key>`.
+//! The OpenAPI description is generated from these same types.
 
 use std::sync::Arc;
 
@@ -393,38 +395,6 @@ impl Limits {
     }
 }
 
-/// A JSON pointer from a scenario-file field path (`obstacles[2].motion.speed`) back into the
-/// request (`/obstacles/2/motion/speed_mm_s`).
-fn pointer(field: &str) -> String {
-    let mut out = String::new();
-    let parts: Vec<String> = field
-        .replace('[', ".")
-        .replace(']', "")
-        .split('.')
-        .filter(|s| !s.is_empty())
-        .map(str::to_owned)
-        .collect();
-    let first = parts.first().map(String::as_str);
-    for (i, part) in parts.iter().enumerate() {
-        let renamed = match (first, i, part.as_str()) {
-            (Some("start"), 0, _) => "start/tcp_mm".to_owned(),
-            (Some("goal"), 0, _) => "goal_mm".to_owned(),
-            (Some("workspace"), 1, "min" | "max") => format!("{part}_mm"),
-            (Some("obstacles"), 2, "center" | "radius") => format!("{part}_mm"),
-            (Some("obstacles"), 3, "speed") => "speed_mm_s".to_owned(),
-            (Some("obstacles"), 3, "to" | "amplitude") => format!("{part}_mm"),
-            (Some("obstacles"), 3, "velocity") => "velocity_mm_s".to_owned(),
-            (Some("agent" | "sds" | "dwa" | "apf" | "rrt"), 0, _) => format!("params/{part}"),
-            (Some("arm"), 0, _) => "safety_margin_mm".to_owned(),
-            (Some("arm"), _, _) => continue,
-            _ => part.clone(),
-        };
-        out.push('/');
-        out.push_str(&renamed);
-    }
-    out
-}
-
 /// Fastest obstacle a request may describe (10 m/s: faster than anything an arm could avoid).
 pub const MAX_OBSTACLE_SPEED_MM_S: f64 = 10_000.0;
 
@@ -439,6 +409,98 @@ fn finite(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
             "must be a finite number",
         )),
         None => Ok(()),
+    }
+}
+
+impl ObstacleSpec {
+    /// The obstacle in SI, validated in the request's terms (mm, pointers under `at`).
+    fn to_obstacle(&self, at: &str) -> Result<crate::geometry::Obstacle, ApiError> {
+        use crate::geometry::{Motion, Obstacle};
+        use crate::validate;
+        finite(&format!("{at}/center_mm"), &self.center_mm)?;
+        let center = Point3::from(self.center_mm) * 1e-3;
+        if !(self.radius_mm.is_finite() && self.radius_mm > 0.0) {
+            return Err(invalid(
+                &format!("{at}/radius_mm"),
+                format!("must be a finite number above 0 mm, got {}", self.radius_mm),
+            ));
+        }
+        let speed = |field: &str, v: f64| {
+            if v.is_finite() && v > 0.0 && v <= MAX_OBSTACLE_SPEED_MM_S {
+                Ok(v * 1e-3)
+            } else {
+                Err(invalid(
+                    &format!("{at}/motion/{field}"),
+                    format!(
+                        "{v} mm/s: give a speed above 0 and at most {MAX_OBSTACLE_SPEED_MM_S} mm/s"
+                    ),
+                ))
+            }
+        };
+        let motion = match &self.motion {
+            None => Motion::Static { center },
+            Some(MotionSpec::Velocity { velocity_mm_s }) => {
+                let pointer = format!("{at}/motion/velocity_mm_s");
+                finite(&pointer, velocity_mm_s)?;
+                let v = nalgebra::Vector3::from(*velocity_mm_s);
+                if v.norm() > MAX_OBSTACLE_SPEED_MM_S {
+                    return Err(invalid(
+                        &pointer,
+                        format!("{} mm/s: at most {MAX_OBSTACLE_SPEED_MM_S} mm/s", v.norm()),
+                    ));
+                }
+                Motion::ConstantVelocity {
+                    start: center,
+                    velocity_m_s: v * 1e-3,
+                }
+            }
+            Some(MotionSpec::Shuttle {
+                speed_mm_s,
+                to_mm,
+                axis,
+                amplitude_mm,
+            }) => {
+                let speed_m_s = speed("speed_mm_s", *speed_mm_s)?;
+                match (axis, amplitude_mm, to_mm) {
+                    (Some(axis), Some(amplitude), None) => {
+                        let axis = validate::direction("", *axis)
+                            .map_err(|e| invalid(&format!("{at}/motion/axis"), e.reason))?;
+                        if !(amplitude.is_finite() && *amplitude > 0.0) {
+                            return Err(invalid(
+                                &format!("{at}/motion/amplitude_mm"),
+                                format!("must be a finite number above 0 mm, got {amplitude}"),
+                            ));
+                        }
+                        Motion::shuttle_about(
+                            center,
+                            axis.into_inner(),
+                            amplitude * 1e-3,
+                            speed_m_s,
+                        )
+                    }
+                    (None, None, Some(to)) => {
+                        let pointer = format!("{at}/motion/to_mm");
+                        finite(&pointer, to)?;
+                        if *to == self.center_mm {
+                            return Err(invalid(&pointer, "must differ from center_mm"));
+                        }
+                        Motion::Shuttle {
+                            from: center,
+                            to: Point3::from(*to) * 1e-3,
+                            speed_m_s,
+                            phase_m: 0.0,
+                        }
+                    }
+                    _ => {
+                        return Err(invalid(
+                            &format!("{at}/motion"),
+                            "a shuttle needs either `axis` and `amplitude_mm`, or `to_mm` (not both)",
+                        ));
+                    }
+                }
+            }
+        };
+        Ok(Obstacle::sphere(self.radius_mm * 1e-3, motion))
     }
 }
 
@@ -553,63 +615,14 @@ impl PlanRequest {
             }
             None => reach_box_mm(robot),
         };
-        for (i, o) in self.obstacles.iter().enumerate() {
-            let at = format!("/obstacles/{i}");
-            finite(&format!("{at}/center_mm"), &o.center_mm)?;
-            let speed_mm_s = match &o.motion {
-                Some(MotionSpec::Velocity { velocity_mm_s }) => {
-                    finite(&format!("{at}/motion/velocity_mm_s"), velocity_mm_s)?;
-                    Some((
-                        "velocity_mm_s",
-                        nalgebra::Vector3::from(*velocity_mm_s).norm(),
-                    ))
-                }
-                Some(MotionSpec::Shuttle { speed_mm_s, .. }) => Some(("speed_mm_s", *speed_mm_s)),
-                None => None,
-            };
-            if let Some((field, v)) = speed_mm_s
-                && !(v.is_finite() && v <= MAX_OBSTACLE_SPEED_MM_S)
-            {
-                return Err(invalid(
-                    &format!("{at}/motion/{field}"),
-                    format!("{v} mm/s: at most {MAX_OBSTACLE_SPEED_MM_S} mm/s"),
-                ));
-            }
-        }
-        let obstacles: Vec<Value> = self
+        let obstacles = self
             .obstacles
             .iter()
-            .map(|o| {
-                let mut v = json!({"center": o.center_mm, "radius": o.radius_mm});
-                if let Some(m) = &o.motion {
-                    v["motion"] = match m {
-                        MotionSpec::Shuttle {
-                            speed_mm_s,
-                            to_mm,
-                            axis,
-                            amplitude_mm,
-                        } => {
-                            let mut m = json!({"kind": "shuttle", "speed": speed_mm_s});
-                            if let Some(t) = to_mm {
-                                m["to"] = json!(t);
-                            }
-                            if let Some(a) = axis {
-                                m["axis"] = json!(a);
-                            }
-                            if let Some(a) = amplitude_mm {
-                                m["amplitude"] = json!(a);
-                            }
-                            m
-                        }
-                        MotionSpec::Velocity { velocity_mm_s } => {
-                            json!({"kind": "velocity", "velocity": velocity_mm_s})
-                        }
-                    };
-                }
-                v
-            })
-            .collect();
-        // Table 3 at arm scale (SPEC §7), the tool radius as the agent radius.
+            .enumerate()
+            .map(|(i, o)| o.to_obstacle(&format!("/obstacles/{i}")))
+            .collect::<Result<Vec<_>, _>>()?;
+        // Table 3 at arm scale (SPEC §7), the tool radius as the agent radius; the request's
+        // `params` over it, in mm.
         let mut agent = json!({
             "radius": robot.tool_radius_m * 1e3,
             "goal_tolerance": 15.0,
@@ -629,16 +642,7 @@ impl PlanRequest {
                 agent[k] = v.clone();
             }
         }
-        let mut file = json!({
-            "name": "request",
-            "units": "mm",
-            "planner": planner.name(),
-            "start": start_mm,
-            "goal": self.goal_mm,
-            "workspace": {"min": min, "max": max},
-            "obstacles": obstacles,
-            "agent": agent,
-        });
+        let mut tables = json!({"units": "mm", "agent": agent});
         for (key, table) in [
             ("sds", &params.sds),
             ("dwa", &params.dwa),
@@ -646,16 +650,55 @@ impl PlanRequest {
             ("rrt", &params.rrt),
         ] {
             if let Some(t) = table {
-                file[key] = Value::Object(t.clone());
+                tables[key] = Value::Object(t.clone());
             }
         }
-        let mut scenario = Scenario::from_json(&format!("request for {robot_id}"), file)
-            .map_err(|e| invalid(&pointer(&e.field), e.reason))?;
-        scenario.robot = Some(robot.clone());
-        scenario.arm = ArmOptions {
-            safety_margin_m: margin_m,
-            orientation,
-            start_joints_rad: start_joints,
+        let params_pointer = |field: &str| format!("/params/{}", field.replace('.', "/"));
+        let (agent, planner_params) = crate::scenario::Overrides::from_json(tables)
+            .map_err(|e| invalid(&params_pointer(&e.field), e.reason))?
+            .over_defaults();
+        let mm_to_m = |p: [f64; 3]| Point3::from(p) * 1e-3;
+        let scene = crate::geometry::Scene {
+            workspace: crate::geometry::Workspace::new(mm_to_m(min), mm_to_m(max)),
+            obstacles,
+        };
+        let start_pointer = if start_joints.is_some() {
+            "/start/joints_rad"
+        } else {
+            "/start/tcp_mm"
+        };
+        // Everything the request says was checked above in its own terms; what the problem's
+        // own validation still finds is named here: the endpoints and the parameter tables.
+        let problem = crate::plan::Problem::new(
+            scene,
+            mm_to_m(start_mm),
+            mm_to_m(self.goal_mm),
+            agent,
+            planner_params,
+        )
+        .map_err(|e| {
+            let pointer = match e.field.split(['.', '[']).next().unwrap_or("") {
+                "start" => start_pointer.to_owned(),
+                "goal" => "/goal_mm".to_owned(),
+                "agent" | "sds" | "dwa" | "apf" | "rrt" => params_pointer(&e.field),
+                _ => format!("/{}", e.field.replace(['.', '['], "/").replace(']', "")),
+            };
+            invalid(&pointer, e.reason)
+        })?;
+        let mut scenario = Scenario {
+            name: "request".to_owned(),
+            description: format!("a plan request for {robot_id}"),
+            units: crate::scenario::Units::Millimetres,
+            problem,
+            planner,
+            expectations: Vec::new(),
+            source: format!("request for {robot_id}"),
+            robot: Some(robot.clone()),
+            arm: ArmOptions {
+                safety_margin_m: margin_m,
+                orientation,
+                start_joints_rad: start_joints,
+            },
         };
         let p = &scenario.problem;
         let reach = crate::robot::arm::reach(robot, &p.start, &p.goal, &scenario.arm);
@@ -921,16 +964,67 @@ impl RobotBody {
 mod tests {
     use super::*;
 
+    /// Every field is validated in the request's own terms: the pointer and the reason come
+    /// straight from the check, no mapping back from a scenario file's names.
     #[test]
-    fn scenario_fields_map_back_to_request_pointers() {
-        assert_eq!(pointer("obstacles[2].radius"), "/obstacles/2/radius_mm");
+    fn invalid_fields_are_named_by_their_request_pointer() {
+        let robot = Arc::new(Robot::bundled().expect("bundled"));
+        let limits = Limits {
+            max_obstacles: 16,
+            default_time_budget_ms: 1000,
+            max_time_budget_ms: 1000,
+        };
+        let base = json!({"start": {"tcp_mm": [110, -155, 230]}, "goal_mm": [405, 185, 325]});
+        let pointer_of = |patch: Value| {
+            let mut body = base.clone();
+            for (k, v) in patch.as_object().expect("patch") {
+                body[k] = v.clone();
+            }
+            let request: PlanRequest = serde_json::from_value(body).expect("shape");
+            match request.to_scenario("melfa-rv4fl", &robot, &limits) {
+                Ok(_) => panic!("accepted"),
+                Err(e) => (
+                    e.problem.pointer.clone().unwrap_or_default(),
+                    e.problem.detail.clone(),
+                ),
+            }
+        };
+        let sphere = |extra: Value| {
+            let mut o = json!({"center_mm": [0, 0, 500], "radius_mm": 10});
+            for (k, v) in extra.as_object().expect("extra") {
+                o[k] = v.clone();
+            }
+            json!({"obstacles": [{"center_mm": [0, 0, 900], "radius_mm": 5}, o]})
+        };
         assert_eq!(
-            pointer("obstacles[0].motion.speed"),
-            "/obstacles/0/motion/speed_mm_s"
+            pointer_of(sphere(json!({"radius_mm": -3}))).0,
+            "/obstacles/1/radius_mm"
         );
-        assert_eq!(pointer("start"), "/start/tcp_mm");
-        assert_eq!(pointer("goal"), "/goal_mm");
-        assert_eq!(pointer("dwa.alpha"), "/params/dwa/alpha");
-        assert_eq!(pointer("workspace.min"), "/workspace/min_mm");
+        let (p, detail) = pointer_of(sphere(
+            json!({"motion": {"kind": "shuttle", "to_mm": [0, 0, 600], "speed_mm_s": 0}}),
+        ));
+        assert_eq!(p, "/obstacles/1/motion/speed_mm_s");
+        assert!(detail.contains("mm/s"), "{detail}");
+        assert_eq!(
+            pointer_of(sphere(
+                json!({"motion": {"kind": "shuttle", "axis": [0, 0, 0], "amplitude_mm": 5, "speed_mm_s": 9}})
+            ))
+            .0,
+            "/obstacles/1/motion/axis"
+        );
+        assert_eq!(
+            pointer_of(json!({"workspace": {"min_mm": [0, 0, 0], "max_mm": [500, 500, 500]}})).0,
+            "/start/tcp_mm",
+            "the start is outside the given workspace"
+        );
+        assert_eq!(pointer_of(json!({"goal_mm": [405, 185, -5]})).0, "/goal_mm");
+        assert_eq!(
+            pointer_of(json!({"params": {"dwa": {"nope": 1}}})).0,
+            "/params/dwa/nope"
+        );
+        assert_eq!(
+            pointer_of(json!({"params": {"agent": {"v_max": -5}}})).0,
+            "/params/agent/v_max"
+        );
     }
 }
