@@ -24,7 +24,7 @@ pub struct Sample {
     pub planner: &'static str,
     pub seed: u64,
     pub success: bool,
-    pub reason: Option<&'static str>,
+    pub reason: Option<crate::plan::Reason>,
     pub iterations: Option<usize>,
     pub path_length: Option<f64>,
     pub min_clearance: Option<f64>,
@@ -183,7 +183,7 @@ pub struct Row {
     pub min_clearance: Option<Stat>,
     pub plan_time_ms: Option<Stat>,
     /// The failure reasons and how often each occurred.
-    pub failures: Vec<(&'static str, usize)>,
+    pub failures: Vec<(crate::plan::Reason, usize)>,
     pub paper: Option<PaperFigures>,
 }
 
@@ -217,7 +217,7 @@ pub fn summarise(
             let stat = |f: &dyn Fn(&Sample) -> Option<f64>| {
                 Stat::of(&mut ok.iter().filter_map(|s| f(s)).collect::<Vec<_>>())
             };
-            let mut failures: Vec<(&'static str, usize)> = Vec::new();
+            let mut failures: Vec<(crate::plan::Reason, usize)> = Vec::new();
             for s in &mine {
                 if let Some(r) = s.reason {
                     match failures.iter_mut().find(|(k, _)| *k == r) {

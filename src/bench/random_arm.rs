@@ -23,6 +23,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::plan::{Code, Reason};
 use crate::robot::ik::IkOptions;
 use crate::robot::timing::JointTrajectory;
 use crate::robot::{DOF, Robot, arm};
@@ -274,7 +275,7 @@ pub struct ReportRow {
     /// Runs answered NO_IK_SOLUTION, over the valid ones.
     pub no_ik: usize,
     /// Failure reasons of the valid runs, most frequent first.
-    pub reasons: Vec<(&'static str, usize)>,
+    pub reasons: Vec<(Reason, usize)>,
     /// Over the plans: median and largest goal error (mm).
     pub goal_error_median_mm: Option<f64>,
     pub goal_error_max_mm: Option<f64>,
@@ -293,10 +294,10 @@ pub struct ReportRow {
 }
 
 /// Codes that mean the request itself cannot be satisfied (not counted as valid).
-const INVALID_CODES: [&str; 3] = [
-    "START_IN_COLLISION",
-    "GOAL_IN_COLLISION",
-    "GOAL_UNREACHABLE",
+const INVALID_CODES: [Code; 3] = [
+    Code::StartInCollision,
+    Code::GoalInCollision,
+    Code::GoalUnreachable,
 ];
 
 /// The report over `runs` of `scenarios` (runs in [`super::jobs`] order for `jobs`).
@@ -351,7 +352,7 @@ pub fn report(
                     Err(e) if INVALID_CODES.contains(&e.code()) => {}
                     Err(e) => {
                         *valid += 1;
-                        if e.reason() == "NO_IK_SOLUTION" {
+                        if e.reason() == Reason::NoIkSolution {
                             row.no_ik += 1;
                         }
                         *reasons.entry(e.reason()).or_insert(0) += 1;
@@ -391,7 +392,7 @@ pub fn report(
             row.goal_error_max_mm = goal_errors.last().copied();
             row.plan_time_median_ms = times.get(times.len() / 2).copied().unwrap_or(0.0);
             let mut reasons: Vec<_> = reasons.into_iter().collect();
-            reasons.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(b.0)));
+            reasons.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
             row.reasons = reasons;
             row
         })

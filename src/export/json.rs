@@ -9,8 +9,8 @@ use crate::scenario::runner::Run;
 /// Why a run failed: stable `code`, finer `reason`, and a human message.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Failure {
-    pub code: &'static str,
-    pub reason: &'static str,
+    pub code: crate::plan::Code,
+    pub reason: crate::plan::Reason,
     pub message: String,
 }
 

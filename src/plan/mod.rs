@@ -18,10 +18,13 @@ pub mod fuzzy;
 pub mod guided;
 pub mod local;
 pub mod metrics;
+pub mod outcome;
 pub mod problem;
 pub mod rrt;
 pub mod sds;
 pub mod straight;
+
+pub use outcome::{Code, Reason};
 
 use std::fmt;
 use std::str::FromStr;
@@ -238,10 +241,10 @@ impl PlanError {
     }
 
     /// Stable code (MoveIt-style vocabulary), used in reports and HTTP problems.
-    pub fn code(&self) -> &'static str {
+    pub fn code(&self) -> Code {
         match self {
-            PlanError::StartInCollision { .. } => "START_IN_COLLISION",
-            PlanError::GoalInCollision { .. } => "GOAL_IN_COLLISION",
+            PlanError::StartInCollision { .. } => Code::StartInCollision,
+            PlanError::GoalInCollision { .. } => Code::GoalInCollision,
             PlanError::PathInCollision { .. }
             | PlanError::Unsafe { .. }
             | PlanError::GoalNotReached
@@ -251,30 +254,30 @@ impl PlanError {
             | PlanError::LocalMinimum { .. }
             | PlanError::SampleCap { .. }
             | PlanError::StepCap { .. }
-            | PlanError::GoalApproachBlocked { .. } => "PLANNING_FAILED",
-            PlanError::TimedOut { .. } => "TIMED_OUT",
-            PlanError::Cancelled => "CANCELLED",
+            | PlanError::GoalApproachBlocked { .. } => Code::PlanningFailed,
+            PlanError::TimedOut { .. } => Code::TimedOut,
+            PlanError::Cancelled => Code::Cancelled,
             PlanError::Arm(e) => e.code(),
         }
     }
 
     /// Finer, stable name of the reason (`COLLISION`, `STUCK`, `STEP_CAP`, ...).
-    pub fn reason(&self) -> &'static str {
+    pub fn reason(&self) -> Reason {
         match self {
-            PlanError::StartInCollision { .. } => "START_IN_COLLISION",
-            PlanError::GoalInCollision { .. } => "GOAL_IN_COLLISION",
-            PlanError::PathInCollision { .. } => "NO_COLLISION_FREE_PATH",
-            PlanError::Unsafe { .. } => "UNSAFE_PATH",
-            PlanError::GoalNotReached => "GOAL_NOT_REACHED",
-            PlanError::Collision { .. } => "COLLISION",
-            PlanError::Stuck { .. } => "STUCK",
-            PlanError::Stalled { .. } => "STALLED",
-            PlanError::LocalMinimum { .. } => "LOCAL_MINIMUM",
-            PlanError::SampleCap { .. } => "SAMPLE_CAP",
-            PlanError::StepCap { .. } => "STEP_CAP",
-            PlanError::GoalApproachBlocked { .. } => "GOAL_APPROACH_BLOCKED",
-            PlanError::TimedOut { .. } => "TIMED_OUT",
-            PlanError::Cancelled => "CANCELLED",
+            PlanError::StartInCollision { .. } => Reason::StartInCollision,
+            PlanError::GoalInCollision { .. } => Reason::GoalInCollision,
+            PlanError::PathInCollision { .. } => Reason::NoCollisionFreePath,
+            PlanError::Unsafe { .. } => Reason::UnsafePath,
+            PlanError::GoalNotReached => Reason::GoalNotReached,
+            PlanError::Collision { .. } => Reason::Collision,
+            PlanError::Stuck { .. } => Reason::Stuck,
+            PlanError::Stalled { .. } => Reason::Stalled,
+            PlanError::LocalMinimum { .. } => Reason::LocalMinimum,
+            PlanError::SampleCap { .. } => Reason::SampleCap,
+            PlanError::StepCap { .. } => Reason::StepCap,
+            PlanError::GoalApproachBlocked { .. } => Reason::GoalApproachBlocked,
+            PlanError::TimedOut { .. } => Reason::TimedOut,
+            PlanError::Cancelled => Reason::Cancelled,
             PlanError::Arm(e) => e.reason(),
         }
     }

@@ -27,7 +27,7 @@ use super::timing::{self, JointLimits, JointTrajectory};
 use super::trajectory::{self, PathError, PathOptions};
 use super::{DOF, Robot};
 use crate::geometry::{Obstacle, Scene};
-use crate::plan::{Plan, PlanContext, Problem, Stage};
+use crate::plan::{Code, Plan, PlanContext, Problem, Reason, Stage};
 
 /// How an arm plan is made and checked.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -194,38 +194,40 @@ pub enum ArmError {
 
 impl ArmError {
     /// Stable code (as [`crate::plan::PlanError::code`]).
-    pub fn code(&self) -> &'static str {
+    pub fn code(&self) -> Code {
         match self {
-            ArmError::Start(_) | ArmError::Path(PathError::NoIkSolution { .. }) => "NO_IK_SOLUTION",
-            ArmError::Goal(IkError::Unreachable { .. }) => "GOAL_UNREACHABLE",
+            ArmError::Start(_) | ArmError::Path(PathError::NoIkSolution { .. }) => {
+                Code::NoIkSolution
+            }
+            ArmError::Goal(IkError::Unreachable { .. }) => Code::GoalUnreachable,
             ArmError::Goal(IkError::NotConverged { cause, .. })
                 if **cause == IkFailure::PositionOutOfReach =>
             {
-                "GOAL_UNREACHABLE"
+                Code::GoalUnreachable
             }
-            ArmError::Goal(_) => "NO_IK_SOLUTION",
-            ArmError::GoalCollision { .. } => "GOAL_IN_COLLISION",
-            ArmError::StartMismatch { .. } => "INVALID_REQUEST",
+            ArmError::Goal(_) => Code::NoIkSolution,
+            ArmError::GoalCollision { .. } => Code::GoalInCollision,
+            ArmError::StartMismatch { .. } => Code::InvalidRequest,
             // At t = 0 the arm is at its start pose.
-            ArmError::Collision { t_s, .. } if *t_s <= 0.0 => "START_IN_COLLISION",
-            ArmError::SelfCollision { at_goal: true, .. } => "GOAL_IN_COLLISION",
-            ArmError::SelfCollision { t_s, .. } if *t_s <= 0.0 => "START_IN_COLLISION",
+            ArmError::Collision { t_s, .. } if *t_s <= 0.0 => Code::StartInCollision,
+            ArmError::SelfCollision { at_goal: true, .. } => Code::GoalInCollision,
+            ArmError::SelfCollision { t_s, .. } if *t_s <= 0.0 => Code::StartInCollision,
             ArmError::Stopped(e) => e.code(),
-            _ => "PLANNING_FAILED",
+            _ => Code::PlanningFailed,
         }
     }
 
     /// Finer reason.
-    pub fn reason(&self) -> &'static str {
+    pub fn reason(&self) -> Reason {
         match self {
-            ArmError::Start(_) | ArmError::Goal(_) => "NO_IK_SOLUTION",
-            ArmError::StartMismatch { .. } => "START_MISMATCH",
-            ArmError::GoalCollision { .. } => "GOAL_IN_COLLISION",
-            ArmError::Path(PathError::NoIkSolution { .. }) => "NO_IK_SOLUTION",
-            ArmError::Path(PathError::JointJump { .. }) => "JOINT_JUMP",
-            ArmError::JointLimits { .. } | ArmError::PositionLimits { .. } => "JOINT_LIMITS",
-            ArmError::Collision { .. } => "ARM_COLLISION",
-            ArmError::SelfCollision { .. } => "SELF_COLLISION",
+            ArmError::Start(_) | ArmError::Goal(_) => Reason::NoIkSolution,
+            ArmError::StartMismatch { .. } => Reason::StartMismatch,
+            ArmError::GoalCollision { .. } => Reason::GoalInCollision,
+            ArmError::Path(PathError::NoIkSolution { .. }) => Reason::NoIkSolution,
+            ArmError::Path(PathError::JointJump { .. }) => Reason::JointJump,
+            ArmError::JointLimits { .. } | ArmError::PositionLimits { .. } => Reason::JointLimits,
+            ArmError::Collision { .. } => Reason::ArmCollision,
+            ArmError::SelfCollision { .. } => Reason::SelfCollision,
             ArmError::ReplanFailed { first, .. } => first.reason(),
             ArmError::Stopped(e) | ArmError::Path(PathError::Stopped(e)) => e.reason(),
         }

@@ -13,9 +13,9 @@ pub struct Expectation {
     /// The run succeeds (or, with `false`, fails).
     pub success: Option<bool>,
     /// The failure code when it fails (`GOAL_IN_COLLISION`, `PLANNING_FAILED`, ...).
-    pub failure: Option<String>,
+    pub failure: Option<crate::plan::Code>,
     /// The finer failure reason (`STEP_CAP`, `COLLISION`, `STUCK`, ...).
-    pub reason: Option<String>,
+    pub reason: Option<crate::plan::Reason>,
     /// Minimum clearance at least this.
     pub min_clearance_ge: Option<f64>,
     /// Path length at most this.
@@ -101,14 +101,18 @@ impl Expectation {
             );
         }
         if let (Some(code), Err(e)) = (&self.failure, &outcome)
-            && e.code() != code
+            && e.code() != *code
         {
-            miss("failure", code.clone(), format!("{} ({e})", e.code()));
+            miss("failure", code.to_string(), format!("{} ({e})", e.code()));
         }
         if let (Some(reason), Err(e)) = (&self.reason, &outcome)
-            && e.reason() != reason
+            && e.reason() != *reason
         {
-            miss("reason", reason.clone(), format!("{} ({e})", e.reason()));
+            miss(
+                "reason",
+                reason.to_string(),
+                format!("{} ({e})", e.reason()),
+            );
         }
         let Ok(done) = outcome else {
             return misses;

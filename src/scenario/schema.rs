@@ -693,6 +693,28 @@ radius = 50
     }
 
     #[test]
+    fn expect_tables_take_the_typed_codes_and_refuse_unknown_ones() {
+        let ok = parse(&format!(
+            "{BASE}[expect.sds]\nsuccess = false\nfailure = \"PLANNING_FAILED\"\nreason = \"STALLED\"\n"
+        ))
+        .expect("known codes");
+        let e = &ok.expectations[0].1;
+        assert_eq!(e.failure, Some(crate::plan::Code::PlanningFailed));
+        assert_eq!(e.reason, Some(crate::plan::Reason::Stalled));
+        match parse(&format!(
+            "{BASE}[expect.sds]\nfailure = \"PLANING_FAILED\"\n"
+        )) {
+            Err(ScenarioError::Parse { message, .. }) => {
+                assert!(
+                    message.contains("PLANNING_FAILED"),
+                    "lists the known codes: {message}"
+                )
+            }
+            other => panic!("expected a parse error, got {other:?}"),
+        }
+    }
+
+    #[test]
     fn malformed_files_name_the_problem() {
         for (text, needle) in [
             (

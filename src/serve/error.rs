@@ -5,7 +5,7 @@ use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 use utoipa::ToSchema;
 
-use crate::plan::PlanError;
+use crate::plan::{Code, PlanError, Reason};
 
 /// The problem document.
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -19,10 +19,10 @@ pub struct Problem {
     /// Stable, machine-readable: `INVALID_REQUEST`, `START_IN_COLLISION`, `GOAL_IN_COLLISION`,
     /// `GOAL_UNREACHABLE`, `NO_IK_SOLUTION`, `PLANNING_FAILED`, `TIMED_OUT`, `OVERLOADED`,
     /// `NOT_FOUND`, `INTERNAL`.
-    pub code: String,
+    pub code: Code,
     /// `PLANNING_FAILED`: the planner's finer reason (`STUCK`, `ARM_COLLISION`, ...).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub reason: Option<String>,
+    pub reason: Option<Reason>,
     /// `TIMED_OUT`: the stage that was running when the deadline passed (`queue`, `planning`,
     /// `ik`, `timing`, `arm_check`, `replan`, `serialisation`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -52,17 +52,17 @@ pub struct ApiError {
 }
 
 impl ApiError {
-    pub fn new(status: StatusCode, code: &str, detail: impl Into<String>) -> ApiError {
+    pub fn new(status: StatusCode, code: Code, detail: impl Into<String>) -> ApiError {
         let detail = detail.into();
         let detail = crate::validate::truncated(&detail, MAX_DETAIL_CHARS).into_owned();
         ApiError {
             status,
             problem: Box::new(Problem {
-                kind: format!("urn:armplan:problem:{}", code.to_lowercase()),
+                kind: format!("urn:armplan:problem:{}", code.as_str().to_lowercase()),
                 title: status.canonical_reason().unwrap_or("error").to_owned(),
                 status: status.as_u16(),
                 detail,
-                code: code.to_owned(),
+                code,
                 reason: None,
                 stage: None,
                 pointer: None,
@@ -78,7 +78,7 @@ impl ApiError {
         let reason = reason.into();
         let mut e = ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
-            "INVALID_REQUEST",
+            Code::InvalidRequest,
             format!("{pointer}: {reason}"),
         );
         e.problem.pointer = Some(pointer.to_owned());
@@ -86,13 +86,13 @@ impl ApiError {
     }
 
     pub fn not_found(what: impl Into<String>) -> ApiError {
-        ApiError::new(StatusCode::NOT_FOUND, "NOT_FOUND", what)
+        ApiError::new(StatusCode::NOT_FOUND, Code::NotFound, what)
     }
 
     pub fn overloaded(retry_after_s: u64) -> ApiError {
         let mut e = ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,
-            "OVERLOADED",
+            Code::Overloaded,
             "every planning slot and queue place is taken; retry later",
         );
         e.retry_after_s = Some(retry_after_s);
@@ -103,7 +103,7 @@ impl ApiError {
     pub fn internal() -> ApiError {
         ApiError::new(
             StatusCode::INTERNAL_SERVER_ERROR,
-            "INTERNAL",
+            Code::Internal,
             "internal error (see the server log for the request id)",
         )
     }
@@ -111,12 +111,12 @@ impl ApiError {
     /// A plan that failed: 422 with the plan error's code (and reason).
     pub fn plan_failed(e: &PlanError) -> ApiError {
         let code = match e.code() {
-            "CANCELLED" => "TIMED_OUT",
+            Code::Cancelled => Code::TimedOut,
             c => c,
         };
         let mut err = ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, e.to_string());
-        if code == "PLANNING_FAILED" || code == "NO_IK_SOLUTION" {
-            err.problem.reason = Some(e.reason().to_owned());
+        if matches!(code, Code::PlanningFailed | Code::NoIkSolution) {
+            err.problem.reason = Some(e.reason());
         }
         if let PlanError::TimedOut { stage, .. } = e {
             err.problem.stage = Some(stage.code().to_owned());

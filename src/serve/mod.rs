@@ -37,7 +37,7 @@ use self::api::{
 };
 use self::error::ApiError;
 use self::store::{PlanStore, StoredPlan};
-use crate::plan::{PlanContext, PlannerKind};
+use crate::plan::{Code, PlanContext, PlannerKind};
 use crate::robot::Robot;
 use crate::scenario::runner::{self, Run};
 use crate::scenario::{BUNDLED, Scenario};
@@ -334,7 +334,7 @@ impl Drop for GaugeGuard {
 async fn method_not_allowed(Extension(id): Extension<RequestId>, req: Request) -> ApiError {
     ApiError::new(
         StatusCode::METHOD_NOT_ALLOWED,
-        "METHOD_NOT_ALLOWED",
+        Code::MethodNotAllowed,
         format!("{} is not allowed on {}", req.method(), req.uri().path()),
     )
     .with_request_id(&id.0)
@@ -358,7 +358,7 @@ impl<S: Send + Sync, T: serde::de::DeserializeOwned + Send> axum::extract::FromR
             Err(e) => {
                 let err = ApiError::new(
                     StatusCode::BAD_REQUEST,
-                    "INVALID_REQUEST",
+                    Code::InvalidRequest,
                     format!("the path is not valid: {}", e.body_text()),
                 );
                 Err(match parts.extensions.get::<RequestId>() {
@@ -391,17 +391,17 @@ fn json_body<T: serde::de::DeserializeOwned>(
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             ApiError::new(
                 StatusCode::PAYLOAD_TOO_LARGE,
-                "INVALID_REQUEST",
+                Code::InvalidRequest,
                 "the body is over the size limit",
             )
         } else if timed_out(&e) {
             ApiError::new(
                 StatusCode::REQUEST_TIMEOUT,
-                "INVALID_REQUEST",
+                Code::InvalidRequest,
                 "the request body did not arrive within the body timeout",
             )
         } else {
-            ApiError::new(StatusCode::BAD_REQUEST, "INVALID_REQUEST", e.body_text())
+            ApiError::new(StatusCode::BAD_REQUEST, Code::InvalidRequest, e.body_text())
         }
     })?;
     if optional && bytes.iter().all(u8::is_ascii_whitespace) {
@@ -415,14 +415,14 @@ fn json_body<T: serde::de::DeserializeOwned>(
     if json != Some(true) {
         return Err(ApiError::new(
             StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "INVALID_REQUEST",
+            Code::InvalidRequest,
             "the body must be JSON (Content-Type: application/json)",
         ));
     }
     let value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
         ApiError::new(
             StatusCode::BAD_REQUEST,
-            "INVALID_REQUEST",
+            Code::InvalidRequest,
             format!("malformed JSON: {e}"),
         )
     })?;
@@ -563,7 +563,7 @@ async fn plan_and_store(
         .stage("plan", planning.elapsed().as_secs_f64());
     state.metrics.plan(
         planner.name(),
-        run.outcome().err().map_or("OK", |e| e.code()),
+        run.outcome().err().map_or("OK", |e| e.code().as_str()),
     );
     let serialising = std::time::Instant::now();
     let scene = scenario.problem.scene;
@@ -627,7 +627,7 @@ fn too_large(bytes: usize, limit: usize) -> ApiError {
     let mib = |b: usize| b as f64 / (1 << 20) as f64;
     ApiError::new(
         StatusCode::UNPROCESSABLE_ENTITY,
-        "RESPONSE_TOO_LARGE",
+        Code::ResponseTooLarge,
         format!(
             "the plan would take {:.1} MiB, over the server's response limit of {:.1} MiB: ask for a longer sample_period_s (or fewer points)",
             mib(bytes),
@@ -642,7 +642,7 @@ fn plan_response(stored: &StoredPlan, csv: bool, plan_id: &str) -> Response {
             Some(text) => csv_response(text),
             None => ApiError::new(
                 StatusCode::NOT_ACCEPTABLE,
-                "INVALID_REQUEST",
+                Code::InvalidRequest,
                 format!("plan {plan_id} has no joint trajectory (not an arm plan): no CSV"),
             )
             .into_response(),

@@ -386,7 +386,7 @@ v_resolution = 1.5
             }
             Err(e) => {
                 // A refusal names its reason; never a panic or an unnamed failure.
-                assert!(!e.code().is_empty(), "{e}");
+                assert!(!e.to_string().is_empty(), "a named failure: {}", e.code());
                 outcomes.push(format!("{planner}: {} {} ({e})", e.code(), e.reason()));
             }
         }
