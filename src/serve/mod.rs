@@ -13,6 +13,7 @@ pub mod error;
 pub mod metrics;
 pub mod shape;
 pub mod store;
+pub mod wire;
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -939,7 +940,8 @@ async fn openapi() -> Json<utoipa::openapi::OpenApi> {
 /// (beyond it a new connection gets an immediate `503 OVERLOADED` problem document and is
 /// closed); a request head must arrive within [`ServeConfig::header_timeout_s`] of the
 /// connection waiting for one — which also closes an idle keep-alive connection after that
-/// long — and a body within [`ServeConfig::body_timeout_s`] (`408`). An accept error (e.g. out
+/// long — and a body within [`ServeConfig::body_timeout_s`] (`408`); hyper's own replies to
+/// unparseable requests (`400`, `431`, ...) are problem documents too ([`wire`]). An accept error (e.g. out
 /// of file descriptors) is logged and retried after a short pause instead of spinning.
 pub async fn serve(
     addr: SocketAddr,
@@ -979,8 +981,10 @@ pub async fn serve(
         builder
             .timer(TokioTimer::new())
             .header_read_timeout(Duration::from_secs_f64(config.header_timeout_s))
+            .max_header_size(MAX_HEADER_BYTES)
             .keep_alive(true);
-        let connection = builder.serve_connection(TokioIo::new(stream), service);
+        let connection =
+            builder.serve_connection(TokioIo::new(wire::ProblemIo::new(stream)), service);
         let connection = graceful.watch(connection);
         let open = GaugeGuard::new(&metrics_state.metrics.connections_open);
         tokio::spawn(async move {
@@ -1000,6 +1004,10 @@ pub async fn serve(
     }
     Ok(())
 }
+
+/// Largest request head (request line and headers): beyond it hyper answers `431`, made a
+/// problem document by [`wire::ProblemIo`].
+pub const MAX_HEADER_BYTES: usize = 64 * 1024;
 
 /// The answer to a connection over the cap: a short `503 OVERLOADED` problem document, written
 /// within a second, then the connection is closed.

@@ -692,3 +692,69 @@ fn serve_logs_json_lines_and_exposes_metrics() {
             .is_some_and(|s| s.starts_with("req-"))
     );
 }
+
+/// Issue 13, item 4: the amplifying request (a small body, 256 slowly moving spheres and a
+/// fine `sample_period_s`: megabytes of answer) driven repeatedly at a real server with a small
+/// `--store-bytes` leaves its resident memory flat.
+#[test]
+fn the_servers_memory_stays_bounded_under_the_amplifying_request() {
+    use rand::{Rng, SeedableRng};
+    use std::io::{Read, Write};
+
+    let (mut child, addr, _log) = crate::spawn_server_with(&["--store-bytes", "4194304"]);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let obstacles: Vec<Value> = (0..256)
+        .map(|_| {
+            let c = [
+                rng.random_range(-600.0..-380.0),
+                rng.random_range(-500.0..500.0),
+                rng.random_range(100.0..800.0),
+            ];
+            serde_json::json!({"center_mm": c, "radius_mm": 10, "motion":
+                {"kind": "shuttle", "to_mm": [c[0], c[1], c[2] + 50.0], "speed_mm_s": 5}})
+        })
+        .collect();
+    let body = serde_json::json!({
+        "start": {"tcp_mm": [110, -155, 230]}, "goal_mm": [405, 185, 325],
+        "obstacles": obstacles, "time_budget_ms": 30000, "sample_period_s": 0.002
+    })
+    .to_string();
+    let rss_mib = || {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", child.id()))
+            .expect("the server's /proc status");
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok())
+            .expect("VmRSS")
+            / 1024.0
+    };
+    let mut answer_bytes = 0;
+    let mut after = Vec::new();
+    for k in 0..12 {
+        let mut stream = std::net::TcpStream::connect(&addr).expect("connect");
+        write!(
+            stream,
+            "POST /v1/plans HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            body.len()
+        )
+        .expect("write");
+        let mut reply = Vec::new();
+        stream.read_to_end(&mut reply).expect("read");
+        assert!(reply.starts_with(b"HTTP/1.1 200"), "request {k}");
+        answer_bytes = reply.len();
+        after.push(rss_mib());
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(
+        answer_bytes > 3 << 20,
+        "an amplifying answer: {answer_bytes} bytes"
+    );
+    // Twelve answers of several MB each would be ~50 MB more if kept; the store keeps 4 MiB.
+    let growth = after[11] - after[3];
+    assert!(
+        growth < 32.0,
+        "RSS grew {growth:.0} MiB between the 4th and the 12th request: {after:?}"
+    );
+}

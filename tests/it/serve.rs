@@ -899,6 +899,17 @@ async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
     .await;
     assert!(status.starts_with("HTTP/1.1 200"), "{status}");
     assert!(started.elapsed() < Duration::from_secs(2));
+    // ... and so does a plan.
+    let body = arm_paper_request("sds").to_string();
+    let (status, _) = http_once(
+        addr,
+        &format!(
+            "POST /v1/plans HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            body.len()
+        ),
+    )
+    .await;
+    assert!(status.starts_with("HTTP/1.1 200"), "{status}");
     // One byte more does not restart the head's timeout.
     for s in &mut trickled {
         s.write_all(b"s").await.expect("write");
@@ -1174,4 +1185,34 @@ async fn metrics_count_requests_plans_and_stages() {
         .and_then(|v| v.parse().ok())
         .expect("store bytes");
     assert!(bytes > 1000.0);
+}
+
+/// Issue 13, item 7: the HTTP layer's own replies to requests it cannot parse (a garbage
+/// request line, headers over the limit) are problem documents like every other error.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_http_layers_own_errors_are_problem_documents() {
+    let addr = real_server(ServeConfig::default()).await;
+    let raw = |request: Vec<u8>| async move {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let mut stream = tokio::net::TcpStream::connect(addr).await.expect("connect");
+        let _ = stream.write_all(&request).await;
+        let mut out = Vec::new();
+        let _ = stream.read_to_end(&mut out).await;
+        String::from_utf8_lossy(&out).into_owned()
+    };
+    let garbage = raw(b"GARBAGE\x01 / HTTP/1.1\r\n\r\n".to_vec()).await;
+    let huge = raw(format!(
+        "GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: {}\r\n\r\n",
+        "a".repeat(100_000)
+    )
+    .into_bytes())
+    .await;
+    for (reply, status) in [(&garbage, "400"), (&huge, "431")] {
+        assert!(reply.starts_with(&format!("HTTP/1.1 {status}")), "{reply}");
+        assert!(reply.contains("application/problem+json"), "{reply}");
+        let body = reply.split("\r\n\r\n").nth(1).expect("a body");
+        let p: Value = serde_json::from_str(body).expect("problem JSON");
+        assert_eq!(p["code"], "INVALID_REQUEST");
+        assert_eq!(p["status"].to_string(), status);
+    }
 }
