@@ -234,6 +234,19 @@ impl RawScenario {
         let si = |field: &str, v: [f64; 3]| -> Result<Point3<f64>, FieldError> {
             Ok(validate::point(field, v)? * k)
         };
+        // Checked in the file's own units (the message quotes the file's numbers).
+        for k in 0..3 {
+            let (lo, hi) = (self.workspace.min[k], self.workspace.max[k]);
+            if lo.is_finite() && hi.is_finite() && lo >= hi {
+                return Err(FieldError::new(
+                    format!("workspace.max[{k}]"),
+                    format!(
+                        "must be greater than workspace.min[{k}] ({hi} {u} <= {lo} {u})",
+                        u = self.units.symbol()
+                    ),
+                ));
+            }
+        }
         let workspace = Workspace::new(
             si("workspace.min", self.workspace.min)?,
             si("workspace.max", self.workspace.max)?,
@@ -690,6 +703,14 @@ radius = 50
             "radius = 50\nmotion = { kind = \"shuttle\", speed = 10 }",
         ));
         assert_eq!(f, "obstacles[0].motion.kind");
+    }
+
+    #[test]
+    fn a_workspace_error_quotes_the_files_units() {
+        let text = BASE.replace("max = [1000, 1000, 1000]", "max = [1000, -5, 1000]");
+        let (field, reason) = invalid_field(&text);
+        assert_eq!(field, "workspace.max[1]");
+        assert!(reason.contains("-5 mm <= 0 mm"), "{reason}");
     }
 
     #[test]
