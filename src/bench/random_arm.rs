@@ -183,6 +183,14 @@ pub struct ArmCheck {
     pub acceleration_mismatch: f64,
     /// Whether times strictly increase and the motion starts and ends at rest.
     pub times_and_rest_ok: bool,
+    /// Smallest whole-arm clearance (obstacles at each sample's time, and the floor) on the
+    /// interpolated motion, 8 samples per interval, mm; `None` without a scene to check.
+    pub min_clearance_mm: Option<f64>,
+    /// Smallest distance between links that may collide on the same samples, mm (`None`: no
+    /// pair is checked, or no scene).
+    pub min_self_distance_mm: Option<f64>,
+    /// The margins those must keep (mm): the plan's safety margin and the robot's self margin.
+    pub margins_mm: (f64, f64),
 }
 
 impl ArmCheck {
@@ -195,16 +203,28 @@ impl ArmCheck {
             && self.position_excess_rad <= 1e-9
             && self.acceleration_mismatch <= 1e-5
             && self.times_and_rest_ok
+            && self
+                .min_clearance_mm
+                .is_none_or(|c| c >= self.margins_mm.0 - 1e-6)
+            && self
+                .min_self_distance_mm
+                .is_none_or(|c| c >= self.margins_mm.1 - 1e-6)
     }
 }
 
+/// What the resampled motion is checked against: the scene (obstacles moving) and the safety
+/// margin (m).
+pub type Surroundings<'a> = (&'a crate::geometry::Scene, f64);
+
 /// Checks `trajectory` of `robot` against `goal_m` and the requested tool `orientation` (`None`:
-/// kept from the first point) ([`ArmCheck`]).
+/// kept from the first point), and, with `surroundings`, whole-arm against the obstacles, the
+/// floor and itself on a resampling of the interpolated motion ([`ArmCheck`]).
 pub fn check(
     robot: &Robot,
     trajectory: &JointTrajectory,
     goal_m: &Point3<f64>,
     orientation: Option<&nalgebra::UnitQuaternion<f64>>,
+    surroundings: Option<Surroundings<'_>>,
 ) -> ArmCheck {
     let (q, v, a, t) = (
         &trajectory.positions_rad,
@@ -222,6 +242,12 @@ pub fn check(
         position_excess_rad: 0.0,
         acceleration_mismatch: 0.0,
         times_and_rest_ok: false,
+        min_clearance_mm: None,
+        min_self_distance_mm: None,
+        margins_mm: (
+            surroundings.map_or(0.0, |(_, m)| m * 1e3),
+            robot.self_margin_m * 1e3,
+        ),
     };
     if n == 0 || v.len() != n || a.len() != n || t.len() != n {
         return out;
@@ -260,6 +286,42 @@ pub fn check(
             }
         }
     }
+    if let Some((scene, _)) = surroundings {
+        let shapes = crate::robot::collision::ArmShapes::new(robot);
+        let mut scratch = crate::robot::collision::ArmShapes::scratch(robot);
+        let mut env = f64::INFINITY;
+        let mut own: Option<f64> = None;
+        let mut look = |qs: &[f64; DOF], ts: f64| {
+            env = env.min(
+                shapes
+                    .clearances(robot, qs, scene, ts, &mut scratch)
+                    .distance_m,
+            );
+            if let Some(c) = shapes.self_clearance(robot, qs) {
+                own = Some(own.map_or(c.distance_m, |o| o.min(c.distance_m)));
+            }
+        };
+        look(&q[0], t[0]);
+        for k in 1..n {
+            let h = t[k] - t[k - 1];
+            if h.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                continue;
+            }
+            for f in 1..=8 {
+                let s = h * f as f64 / 8.0;
+                let qs: [f64; DOF] = std::array::from_fn(|j| {
+                    let (q0, q1, v0, v1) = (q[k - 1][j], q[k][j], v[k - 1][j], v[k][j]);
+                    let d = (q1 - q0) / h;
+                    let a0 = (6.0 * d - 4.0 * v0 - 2.0 * v1) / h;
+                    let a1 = (-6.0 * d + 2.0 * v0 + 4.0 * v1) / h;
+                    q0 + v0 * s + a0 * s * s / 2.0 + (a1 - a0) / h * s * s * s / 6.0
+                });
+                look(&qs, t[k - 1] + s);
+            }
+        }
+        out.min_clearance_mm = Some(env * 1e3);
+        out.min_self_distance_mm = own.map(|o| o * 1e3);
+    }
     out
 }
 
@@ -289,8 +351,12 @@ pub struct ReportRow {
     pub acceleration_mismatch_max: f64,
     /// Smallest certified whole-arm clearance over the plans (mm).
     pub min_arm_clearance_mm: Option<f64>,
-    /// Median plan time over all runs (ms).
+    /// Smallest whole-arm clearance found by the check's own resampling (mm): at least the
+    /// certified bound, never below the margin.
+    pub min_resampled_clearance_mm: Option<f64>,
+    /// Median and 90th percentile of the plan time over all runs (ms).
     pub plan_time_median_ms: f64,
+    pub plan_time_p90_ms: f64,
 }
 
 /// Codes that mean the request itself cannot be satisfied (not counted as valid).
@@ -326,7 +392,9 @@ pub fn report(
                 position_excess_max_rad: 0.0,
                 acceleration_mismatch_max: 0.0,
                 min_arm_clearance_mm: None,
+                min_resampled_clearance_mm: None,
                 plan_time_median_ms: 0.0,
+                plan_time_p90_ms: 0.0,
             };
             let mut reasons = std::collections::BTreeMap::new();
             let mut goal_errors = Vec::new();
@@ -368,7 +436,12 @@ pub fn report(
                             &arm.trajectory,
                             &scenario.problem.goal,
                             scenario.arm.orientation.as_ref(),
+                            Some((&scenario.problem.scene, scenario.arm.safety_margin_m)),
                         );
+                        if let Some(m) = c.min_clearance_mm {
+                            row.min_resampled_clearance_mm =
+                                Some(row.min_resampled_clearance_mm.map_or(m, |r: f64| r.min(m)));
+                        }
                         goal_errors.push(c.goal_error_mm);
                         row.checks_passed += c.passes() as usize;
                         row.velocity_ratio_max = row.velocity_ratio_max.max(c.velocity_ratio);
@@ -391,6 +464,10 @@ pub fn report(
             row.goal_error_median_mm = goal_errors.get(goal_errors.len() / 2).copied();
             row.goal_error_max_mm = goal_errors.last().copied();
             row.plan_time_median_ms = times.get(times.len() / 2).copied().unwrap_or(0.0);
+            row.plan_time_p90_ms = times
+                .get((times.len() * 9 / 10).min(times.len().saturating_sub(1)))
+                .copied()
+                .unwrap_or(0.0);
             let mut reasons: Vec<_> = reasons.into_iter().collect();
             reasons.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
             row.reasons = reasons;
@@ -407,8 +484,9 @@ pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite) -> String {
          Valid requests only (neither endpoint in collision nor out of reach). Checks: the last \
          point's TCP by FK within 0.1 mm of the goal with the requested orientation, at rest at \
          both ends, times increasing, and on the stated interpolation (17 samples per interval) \
-         velocity, acceleration and position limits and reported accelerations equal to it.\n\n\
-         | planner | static | moving | NO_IK | goal error median / max (mm) | checks passed | max v / a ratio | min arm clearance (mm) | plan time median (ms) | failures |\n\
+         velocity, acceleration and position limits and reported accelerations equal to it, and \
+         whole-arm clearance (obstacles at each time, floor, self) on 8 samples per interval.\n\n\
+         | planner | static | moving | NO_IK | goal error median / max (mm) | checks passed | max v / a ratio | min arm clearance certified / resampled (mm) | plan time median / p90 (ms) | failures |\n\
          | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
         suite.count, suite.seed, suite.moving_share
     );
@@ -425,7 +503,7 @@ pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite) -> String {
             |v: Option<f64>, digits: usize| v.map_or("–".to_owned(), |v| format!("{v:.digits$}"));
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} / {} | {}/{plans} | {:.3} / {:.3} | {} | {:.1} | {} |",
+            "| {} | {} | {} | {} | {} / {} | {}/{plans} | {:.3} / {:.3} | {} / {} | {:.1} / {:.1} | {} |",
             r.planner,
             pct(r.planned_static, r.valid_static),
             pct(r.planned_moving, r.valid_moving),
@@ -436,7 +514,9 @@ pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite) -> String {
             r.velocity_ratio_max,
             r.acceleration_ratio_max,
             opt(r.min_arm_clearance_mm, 2),
+            opt(r.min_resampled_clearance_mm, 2),
             r.plan_time_median_ms,
+            r.plan_time_p90_ms,
             r.reasons
                 .iter()
                 .map(|(k, n)| format!("{k} {n}"))
@@ -496,8 +576,39 @@ mod tests {
         a1[0] = -6.0 * d;
         traj.accelerations_rad_s2 = vec![a0, a1];
         let turned = robot.tcp_pose(&q1).rotation;
-        let ok = check(&robot, &traj, &goal, Some(&turned));
+        let ok = check(&robot, &traj, &goal, Some(&turned), None);
         assert!(ok.passes(), "{ok:?}");
+        // Whole-arm on the resampled motion: a sphere far away is fine, one where the tool
+        // passes mid-way (between the two points) is found.
+        let scene_with = |center: Point3<f64>| crate::geometry::Scene {
+            workspace: crate::geometry::Workspace::new(
+                Point3::new(-2.0, -2.0, 0.0),
+                Point3::new(2.0, 2.0, 2.0),
+            ),
+            obstacles: vec![crate::geometry::Obstacle::sphere(
+                0.02,
+                crate::geometry::Motion::Static { center },
+            )],
+        };
+        let far = scene_with(Point3::new(-1.5, -1.5, 1.5));
+        let clear = check(&robot, &traj, &goal, Some(&turned), Some((&far, 0.005)));
+        assert!(
+            clear.passes() && clear.min_clearance_mm.is_some_and(|c| c > 50.0),
+            "{clear:?}"
+        );
+        let mid: [f64; DOF] = std::array::from_fn(|j| 0.5 * (q0[j] + q1[j]));
+        let on_the_way = scene_with(Point3::from(robot.tcp_pose(&mid).translation.vector));
+        let hit = check(
+            &robot,
+            &traj,
+            &goal,
+            Some(&turned),
+            Some((&on_the_way, 0.005)),
+        );
+        assert!(
+            !hit.passes() && hit.min_clearance_mm.is_some_and(|c| c < 0.0),
+            "{hit:?}"
+        );
         assert!((ok.velocity_ratio - 1.5 * d / robot.joints[0].velocity_rad_s).abs() < 1e-9);
         // 1 mm short of the goal.
         let short = check(
@@ -505,16 +616,17 @@ mod tests {
             &traj,
             &(goal + Vector3::new(0.001, 0.0, 0.0)),
             Some(&turned),
+            None,
         );
         assert!(!short.passes() && (short.goal_error_mm - 1.0).abs() < 1e-6);
         // A reported acceleration that is not the interpolation's.
         traj.accelerations_rad_s2[0][0] = 0.0;
-        assert!(!check(&robot, &traj, &goal, Some(&turned)).passes());
+        assert!(!check(&robot, &traj, &goal, Some(&turned), None).passes());
         // The kept orientation was not kept (J1 turned the tool).
         traj.accelerations_rad_s2[0][0] = 6.0 * d;
-        assert!(check(&robot, &traj, &goal, None).orientation_change_rad > 0.19);
+        assert!(check(&robot, &traj, &goal, None, None).orientation_change_rad > 0.19);
         // Not at rest at the end.
         traj.velocities_rad_s[1][0] = 0.1;
-        assert!(!check(&robot, &traj, &goal, Some(&turned)).times_and_rest_ok);
+        assert!(!check(&robot, &traj, &goal, Some(&turned), None).times_and_rest_ok);
     }
 }
