@@ -371,6 +371,15 @@ pub struct Health {
     pub default_time_budget_ms: u64,
     pub max_time_budget_ms: u64,
     pub max_body_bytes: usize,
+    /// Largest plan response (JSON + CSV text).
+    pub max_response_bytes: usize,
+    /// Bytes of plan text the store keeps at most, and holds now.
+    pub store_bytes_max: usize,
+    pub store_bytes: usize,
+    /// Connections open at most; a request head and body must arrive within these.
+    pub max_connections: usize,
+    pub header_timeout_s: f64,
+    pub body_timeout_s: f64,
 }
 
 /// The server's limits on requests.

@@ -896,6 +896,12 @@ async fn healthz(State(state): State<Arc<AppState>>) -> Json<Health> {
         default_time_budget_ms: state.config.default_time_budget_ms,
         max_time_budget_ms: state.config.max_time_budget_ms,
         max_body_bytes: state.config.max_body_bytes,
+        max_response_bytes: state.config.max_response_bytes,
+        store_bytes_max: state.config.store_bytes,
+        store_bytes: state.store.bytes(),
+        max_connections: state.config.max_connections,
+        header_timeout_s: state.config.header_timeout_s,
+        body_timeout_s: state.config.body_timeout_s,
     })
 }
 

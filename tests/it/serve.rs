@@ -135,8 +135,16 @@ async fn health_robots_and_scenarios_describe_the_server() {
     let app = app();
     let r = send(&app, get("/healthz")).await;
     assert_eq!(r.status, StatusCode::OK);
-    assert_eq!(r.json()["status"], "ok");
+    let health = r.json();
+    assert_eq!(health["status"], "ok");
     assert!(r.request_id.is_some(), "every response has a request id");
+    // The limits a client must respect are all stated.
+    let defaults = ServeConfig::default();
+    assert_eq!(health["max_connections"], defaults.max_connections);
+    assert_eq!(health["max_response_bytes"], defaults.max_response_bytes);
+    assert_eq!(health["store_bytes_max"], defaults.store_bytes);
+    assert_eq!(health["header_timeout_s"], defaults.header_timeout_s);
+    assert_eq!(health["body_timeout_s"], defaults.body_timeout_s);
 
     let robots = send(&app, get("/v1/robots")).await.json();
     assert_eq!(robots[0]["id"], "melfa-rv4fl");
