@@ -208,3 +208,39 @@ fn the_random_arm_report_checks_every_returned_trajectory() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--random-arm"));
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 8, ..proptest::prelude::ProptestConfig::default() })]
+
+    /// A small seeded random arm suite: every request either plans a trajectory that passes the
+    /// independent check (goal, rest, interpolation, limits, whole-arm clearance on a
+    /// resampling) or fails with a named code; the same request gives the same result.
+    #[test]
+    fn random_arm_requests_plan_safely_or_fail_by_name(seed in 0u64..1_000_000, i in 0usize..50) {
+        use armplan::bench::random_arm::{self, RandomArmSuite};
+        let suite = RandomArmSuite { count: i + 1, seed, moving_share: 0.25 };
+        let robot = std::sync::Arc::new(armplan::robot::Robot::bundled().expect("bundled"));
+        let s = random_arm::scene(&suite, &robot, i);
+        let run = runner::run(&s, PlannerKind::Sds, PlanContext::new(0, None));
+        let again = runner::run(&s, PlannerKind::Sds, PlanContext::new(0, None));
+        match (run.outcome(), again.outcome()) {
+            (Ok(done), Ok(same)) => {
+                let arm = done.arm.as_ref().expect("an arm plan");
+                proptest::prop_assert_eq!(&arm.trajectory.positions_rad, &same.arm.as_ref().expect("arm").trajectory.positions_rad);
+                let c = random_arm::check(
+                    &robot,
+                    &arm.trajectory,
+                    &s.problem.goal,
+                    s.arm.orientation.as_ref(),
+                    Some((&s.problem.scene, s.arm.safety_margin_m)),
+                );
+                proptest::prop_assert!(c.passes(), "{c:?}");
+            }
+            (Err(e), Err(f)) => {
+                proptest::prop_assert_eq!(e.code(), f.code());
+                proptest::prop_assert!(!e.to_string().is_empty());
+            }
+            _ => proptest::prop_assert!(false, "the same request gave two outcomes"),
+        }
+    }
+}
