@@ -212,6 +212,39 @@ impl ArmCheck {
     }
 }
 
+/// One joint on one interval of the stated interpolation: the cubic Hermite of its end
+/// positions and velocities over `h` seconds, with the end accelerations it implies.
+struct Hermite {
+    q0: f64,
+    v0: f64,
+    a0: f64,
+    a1: f64,
+    h: f64,
+}
+
+impl Hermite {
+    fn new(q0: f64, q1: f64, v0: f64, v1: f64, h: f64) -> Hermite {
+        let d = (q1 - q0) / h;
+        Hermite {
+            q0,
+            v0,
+            a0: (6.0 * d - 4.0 * v0 - 2.0 * v1) / h,
+            a1: (-6.0 * d + 2.0 * v0 + 4.0 * v1) / h,
+            h,
+        }
+    }
+
+    /// Position, velocity and acceleration `s` seconds into the interval.
+    fn at(&self, s: f64) -> (f64, f64, f64) {
+        let jerk = (self.a1 - self.a0) / self.h;
+        (
+            self.q0 + self.v0 * s + self.a0 * s * s / 2.0 + jerk * s * s * s / 6.0,
+            self.v0 + self.a0 * s + jerk * s * s / 2.0,
+            self.a0 + jerk * s,
+        )
+    }
+}
+
 /// What the resampled motion is checked against: the scene (obstacles moving) and the safety
 /// margin (m).
 pub type Surroundings<'a> = (&'a crate::geometry::Scene, f64);
@@ -264,19 +297,16 @@ pub fn check(
             continue;
         }
         for j in 0..DOF {
-            let (q0, q1, v0, v1) = (q[k - 1][j], q[k][j], v[k - 1][j], v[k][j]);
-            let d = (q1 - q0) / h;
-            let a0 = (6.0 * d - 4.0 * v0 - 2.0 * v1) / h;
-            let a1 = (-6.0 * d + 2.0 * v0 + 4.0 * v1) / h;
+            let piece = Hermite::new(q[k - 1][j], q[k][j], v[k - 1][j], v[k][j], h);
             let a_max = limits.acceleration_rad_s2[j];
-            let mismatch = (a0 - a[k - 1][j]).abs().max((a1 - a[k][j]).abs()) / a_max.max(1e-9);
+            let mismatch = (piece.a0 - a[k - 1][j])
+                .abs()
+                .max((piece.a1 - a[k][j]).abs())
+                / a_max.max(1e-9);
             out.acceleration_mismatch = out.acceleration_mismatch.max(mismatch);
             let joint = &robot.joints[j];
             for f in 0..=16 {
-                let s = h * f as f64 / 16.0;
-                let pos = q0 + v0 * s + a0 * s * s / 2.0 + (a1 - a0) / h * s * s * s / 6.0;
-                let vel = v0 + a0 * s + (a1 - a0) / h * s * s / 2.0;
-                let acc = a0 + (a1 - a0) / h * s;
+                let (pos, vel, acc) = piece.at(h * f as f64 / 16.0);
                 out.velocity_ratio = out
                     .velocity_ratio
                     .max(vel.abs() / limits.velocity_rad_s[j].max(1e-9));
@@ -310,11 +340,9 @@ pub fn check(
             for f in 1..=8 {
                 let s = h * f as f64 / 8.0;
                 let qs: [f64; DOF] = std::array::from_fn(|j| {
-                    let (q0, q1, v0, v1) = (q[k - 1][j], q[k][j], v[k - 1][j], v[k][j]);
-                    let d = (q1 - q0) / h;
-                    let a0 = (6.0 * d - 4.0 * v0 - 2.0 * v1) / h;
-                    let a1 = (-6.0 * d + 2.0 * v0 + 4.0 * v1) / h;
-                    q0 + v0 * s + a0 * s * s / 2.0 + (a1 - a0) / h * s * s * s / 6.0
+                    Hermite::new(q[k - 1][j], q[k][j], v[k - 1][j], v[k][j], h)
+                        .at(s)
+                        .0
                 });
                 look(&qs, t[k - 1] + s);
             }
