@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod export;
 pub mod geometry;
+pub mod motion;
 pub mod plan;
 pub mod robot;
 pub mod scenario;

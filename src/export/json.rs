@@ -83,6 +83,9 @@ pub struct Report {
     pub min_arm_clearance_link: Option<String>,
     /// Arm scenarios: whether the TCP plan was redone with the links taken into account.
     pub arm_replanned: Option<bool>,
+    /// Arm scenarios: set when the joint-space fallback made the plan (the planner and why the
+    /// requested planner's plan could not be used).
+    pub fallback: Option<crate::motion::Fallback>,
     /// Arm scenarios: the timed joint trajectory.
     pub joint_trajectory: Option<JointTrajectoryReport>,
 }
@@ -119,6 +122,7 @@ impl Report {
             min_arm_clearance_mm: None,
             min_arm_clearance_link: None,
             arm_replanned: None,
+            fallback: None,
             joint_trajectory: None,
         };
         let mut report = match &run.result {
@@ -148,6 +152,7 @@ impl Report {
                 .robot_link_name(arm.min_clearance.link)
                 .map(str::to_owned);
             report.arm_replanned = Some(arm.replanned);
+            report.fallback = arm.fallback.clone();
             report.joint_trajectory = Some(JointTrajectoryReport {
                 joint_names: arm.trajectory.joint_names.clone(),
                 points: arm.trajectory.points(),

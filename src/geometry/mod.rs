@@ -146,6 +146,51 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// A static scene that contains every place the obstacles occupy during `[t_a_s, t_b_s]`:
+    /// a static obstacle as it is; a moving sphere as the capsules its centre sweeps between
+    /// consecutive turning points ([`Motion::breakpoints`]: between them it moves on a line,
+    /// so the capsules are exact); a moving capsule as the sweep of its bounding sphere
+    /// (conservative). At most `max_pieces` capsules per obstacle: a shuttle that turns more
+    /// often is covered by its whole track.
+    pub fn swept(&self, t_a_s: f64, t_b_s: f64, max_pieces: usize) -> Scene {
+        let mut obstacles = Vec::with_capacity(self.obstacles.len());
+        for o in &self.obstacles {
+            if o.is_static() || t_b_s <= t_a_s {
+                obstacles.push(Obstacle {
+                    motion: Motion::Static {
+                        center: o.center_at(t_a_s),
+                    },
+                    ..o.clone()
+                });
+                continue;
+            }
+            // A capsule's bounding sphere: centred on its axis, half the axis more radius.
+            let (offset, radius) = (o.axis_m / 2.0, o.radius_m + o.axis_m.norm() / 2.0);
+            let piece = |a: Point3<f64>, b: Point3<f64>| Obstacle {
+                radius_m: radius,
+                motion: Motion::Static { center: a + offset },
+                axis_m: b - a,
+            };
+            let turns = o.motion.breakpoints(t_a_s, t_b_s);
+            if turns.count_remaining() + 1.0 > max_pieces.max(1) as f64
+                && let Motion::Shuttle { from, to, .. } = &o.motion
+            {
+                obstacles.push(piece(*from, *to));
+                continue;
+            }
+            let mut last = o.center_at(t_a_s);
+            for t in turns.chain(std::iter::once(t_b_s)) {
+                let next = o.center_at(t);
+                obstacles.push(piece(last, next));
+                last = next;
+            }
+        }
+        Scene {
+            workspace: self.workspace,
+            obstacles,
+        }
+    }
+
     /// The same scene with every obstacle radius grown by `extra_m` (the agent's radius plus any
     /// safety margin, SPEC §1): clearance to the inflated scene is the clearance of the agent's
     /// surface.
@@ -349,6 +394,52 @@ fn closest_approach(rel0: &Vector3<f64>, rel1: &Vector3<f64>) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_swept_scene_contains_every_position_the_obstacles_take() {
+        let scene = Scene {
+            workspace: Workspace::new(
+                Point3::new(-10.0, -10.0, -10.0),
+                Point3::new(10.0, 10.0, 10.0),
+            ),
+            obstacles: vec![
+                Obstacle::fixed(Point3::new(1.0, 0.0, 0.0), 0.5),
+                Obstacle::sphere(
+                    0.2,
+                    Motion::shuttle_about(Point3::origin(), Vector3::z(), 1.0, 0.7),
+                ),
+                Obstacle::sphere(
+                    0.3,
+                    Motion::ConstantVelocity {
+                        start: Point3::new(0.0, 2.0, 0.0),
+                        velocity_m_s: Vector3::new(0.4, 0.0, 0.0),
+                    },
+                ),
+            ],
+        };
+        let swept = scene.swept(0.0, 5.0, 16);
+        assert!(swept.obstacles.iter().all(Obstacle::is_static));
+        for k in 0..=500 {
+            let t = k as f64 * 0.01;
+            for o in &scene.obstacles {
+                // The centre at t is inside the swept scene by at least the radius.
+                let c = o.center_at(t);
+                let inside = swept
+                    .obstacles
+                    .iter()
+                    .map(|s| s.clearance_at(&c, 0.0))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(inside <= -o.radius_m + 1e-9, "t {t}: {inside}");
+            }
+        }
+        // ... and no more than that: a point beyond the shuttle's track is outside.
+        assert!(
+            swept
+                .clearance_at(&Point3::new(0.0, 0.0, 1.5), 0.0)
+                .distance_m
+                > 0.0
+        );
+    }
+
     use super::*;
 
     fn scene(obstacles: Vec<Obstacle>) -> Scene {

@@ -62,6 +62,22 @@ pub enum DistMode {
     Rollout,
 }
 
+/// How the yaw heading term treats a target far above or below the agent (SPEC §3 leaves it
+/// open; the issue measures them). Near the vertical the bearing's yaw is ill-defined: a small
+/// move swings it by up to π, and the paper's term then pulls the agent round in circles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum YawHeading {
+    /// The paper's `|wrap(bearing_yaw − φ_end)|`, whatever the bearing's pitch.
+    Paper,
+    /// That error times `cos(bearing pitch)`: it fades as the target nears the vertical.
+    CosPitch,
+    /// What the yaw adds to the 3D angle `ψ` between the heading and the bearing beyond the
+    /// pitch error: `ψ − |bearing_pitch − θ_end|` (≥ 0 by the triangle inequality on the
+    /// sphere). Equal to the paper's error when both directions are horizontal, 0 for a target
+    /// straight above or below, `≈ cos θ |Δφ|` for small errors at a common pitch.
+    Spherical,
+}
+
 /// Local-planner parameters beyond the agent's Table 3 limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DwaParams {
@@ -73,6 +89,8 @@ pub struct DwaParams {
     pub d_sense_m: Option<f64>,
     /// How `dist` is measured. Default [`DistMode::Path`].
     pub dist_mode: DistMode,
+    /// How the yaw heading term treats steep bearings. Default [`YawHeading::CosPitch`].
+    pub yaw_heading: YawHeading,
     /// Arc length of the path `dist` is measured along (m); `None`: the dist cap.
     pub dist_length_m: Option<f64>,
     /// Spacing of the points along that path (m); `None`: a sixteenth of its length.
@@ -111,7 +129,8 @@ impl Default for DwaParams {
             weights: TRADITIONAL_WEIGHTS,
             dist_cap_m: None,
             d_sense_m: None,
-            dist_mode: DistMode::Rollout,
+            dist_mode: DistMode::Path,
+            yaw_heading: YawHeading::CosPitch,
             dist_length_m: None,
             ds_m: None,
             subgoal_tolerance_m: None,
@@ -268,6 +287,30 @@ fn yaw_error(c: &Candidate, target: &Point3<f64>) -> f64 {
         return wrap(-c.end_yaw_rad()).abs();
     }
     (co * d.y - s * d.x).abs().atan2(co * d.x + s * d.y)
+}
+
+/// The yaw heading error of the score from the candidate's end to `target`, as `mode` reads it.
+fn yaw_heading_error(c: &Candidate, target: &Point3<f64>, mode: YawHeading) -> f64 {
+    match mode {
+        YawHeading::Paper => yaw_error(c, target),
+        YawHeading::CosPitch => {
+            let d = target - c.end;
+            let norm = d.norm();
+            if norm == 0.0 {
+                0.0
+            } else {
+                yaw_error(c, target) * d.x.hypot(d.y) / norm
+            }
+        }
+        YawHeading::Spherical => {
+            let d = target - c.end;
+            let (sy, cy) = c.end_yaw_sin_cos;
+            let (sp, cp) = c.end_pitch_sin_cos;
+            let h = Vector3::new(cp * cy, cp * sy, sp);
+            let psi = h.cross(&d).norm().atan2(h.dot(&d));
+            (psi - pitch_error(c, target)).max(0.0)
+        }
+    }
 }
 
 /// `|bearing_pitch − θ_end|` from the candidate's end to `target`.
@@ -476,8 +519,13 @@ pub struct Dwa {
     candidates: Vec<Candidate>,
     /// Unnormalised score terms of each candidate (heading yaw, heading pitch, dist, speed).
     terms: Vec<[f64; 4]>,
-    /// The final goal, when [`DwaParams::arrival_limit`] applies ([`Dwa::set_goal`]).
-    arrival: Option<Point3<f64>>,
+    /// The final goal ([`Dwa::set_goal`]).
+    goal: Option<Point3<f64>>,
+    /// Arc length of this step's `dist` paths: `dist_length_m`, or less towards the final goal
+    /// ([`Dwa::step`]).
+    path_length_m: f64,
+    /// This step's cap of the `dist` term: `dist_cap_m`, or less at the final goal.
+    score_cap_m: f64,
 }
 
 impl Dwa {
@@ -524,14 +572,17 @@ impl Dwa {
             thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
             terms: Vec::with_capacity(max_candidates),
-            arrival: None,
+            goal: None,
+            path_length_m: dist_length_m,
+            score_cap_m: dist_cap_m,
         }
     }
 
-    /// The final goal: while it is the target, the speed is capped by [`arrival_speed_cap`]
-    /// (when [`DwaParams::arrival_limit`] is on).
+    /// The final goal. While it is the target, the speed is capped by [`arrival_speed_cap`]
+    /// (when [`DwaParams::arrival_limit`] is on), and the `dist` path ends at the goal's
+    /// distance ([`Dwa::step`]).
     pub fn set_goal(&mut self, goal: Point3<f64>) {
-        self.arrival = self.params.arrival_limit.then_some(goal);
+        self.goal = Some(goal);
     }
 
     pub fn dist_cap_m(&self) -> f64 {
@@ -557,7 +608,28 @@ impl Dwa {
         let pitch_limit = self.params.pitch_limit_rad;
         self.prepare_obstacles(state, t_s);
         let mut window = dynamic_window(state, &agent);
-        if let Some(goal) = self.arrival.filter(|g| g == target) {
+        let towards_goal = self.goal.filter(|g| g == target);
+        // Ours (SPEC §3 leaves it open): the `dist` path is traced no farther than the current
+        // target — there the agent stops (the goal) or turns to the next target (a key node),
+        // so what lies straight beyond it is not its path. Without this, near a goal by an
+        // obstacle every candidate heading at the goal scores a low `dist` from what lies behind
+        // it, and traditional DWA's large clearance weight keeps the agent circling the goal
+        // until the step cap.
+        self.path_length_m = self
+            .dist_length_m
+            .min((target - state.position).norm())
+            .max(self.ds_m);
+        // Ours, likewise: once the final goal is within the `dist` path's length, the term is
+        // capped at the goal's own clearance — no path that arrives keeps more, so more is not
+        // rewarded (otherwise a goal near an obstacle repels the fixed-weight agent, which then
+        // circles it). Admissibility is unchanged.
+        self.score_cap_m = match towards_goal {
+            Some(goal) if (goal - state.position).norm() <= self.dist_length_m => self
+                .dist_cap_m
+                .min(self.scene.clearance_at(&goal, t_s).distance_m.max(0.0)),
+            _ => self.dist_cap_m,
+        };
+        if let Some(goal) = towards_goal.filter(|_| self.params.arrival_limit) {
             // Never below what full braking leaves (the window's lower bound).
             let cap = arrival_speed_cap(state, &goal, &agent).max(agent.v_resolution_m_s);
             window.v.hi = window.v.hi.min(cap).max(window.v.lo);
@@ -629,14 +701,14 @@ impl Dwa {
     }
 
     /// The clearance along the path of `command` from `state` (SPEC §3, Fox et al. 1997): the
-    /// curve traced by arc length every `ds` up to `dist_length`, yaw and pitch advancing by
-    /// `(r / v̂) ds` and `(q / v̂) ds` with `v̂ = max(v, v_resolution)` (so the same rates give the
-    /// same path at every speed), the pitch limit applied, obstacles where they are now; a
+    /// curve traced by arc length every `ds` up to `dist_length` (no farther than the final
+    /// goal), yaw and pitch advancing by `(r / v̂) ds` and `(q / v̂) ds` with
+    /// `v̂ = max(v, v_resolution)` (the curvature of the command), the pitch limit applied, obstacles where they are now; a
     /// point outside the workspace counts as clearance 0. Capped at the dist cap (nothing
     /// beyond it changes the score). Allocation-free; at most [`MAX_PATH_POINTS`] points.
     fn path_dist(&self, state: &AgentState, command: Command, pitch_limit: f64) -> f64 {
         let ds = self.ds_m;
-        let points = ((self.dist_length_m / ds).ceil() as usize).clamp(1, MAX_PATH_POINTS);
+        let points = ((self.path_length_m / ds).ceil() as usize).clamp(1, MAX_PATH_POINTS);
         let v_hat = command.v_m_s.max(self.agent.v_resolution_m_s);
         let (dyaw, dpitch) = (command.r_rad_s / v_hat * ds, command.q_rad_s / v_hat * ds);
         let (mut yaw, mut pitch) = (state.yaw_rad, state.pitch_rad);
@@ -850,7 +922,7 @@ impl Dwa {
     /// Normalised evaluation (eq. 16) and maximisation over the admissible candidates; ties go
     /// to the earlier candidate in sampling order.
     fn choose(&mut self, target: &Point3<f64>, w: &Weights) -> Decision {
-        let cap = self.dist_cap_m;
+        let cap = self.score_cap_m;
         let mut sums = [0.0; 4];
         let mut admissible = 0;
         self.terms.clear();
@@ -860,7 +932,7 @@ impl Dwa {
                 continue;
             }
             let t = [
-                PI - yaw_error(c, target),
+                PI - yaw_heading_error(c, target, self.params.yaw_heading),
                 PI - pitch_error(c, target),
                 c.dist_m.min(cap),
                 c.command.v_m_s,
@@ -892,8 +964,81 @@ impl Dwa {
         }
     }
 
-    /// The fallback when nothing is admissible: full deceleration, angular rates brought
-    /// towards zero within their acceleration limits (SPEC §3: brake and keep heading).
+    /// The command when the last [`Dwa::step`] (at this `state`) found nothing admissible.
+    ///
+    /// SPEC §3: brake at full deceleration and keep heading ([`Dwa::brake`]). Ours: that is
+    /// right whenever braking is itself safe — but a moving obstacle may be predicted to run
+    /// into the braking agent, which would then wait for it at rest. So the braking motion is
+    /// predicted over the horizon first (obstacles at the times they are reached, as for
+    /// admissibility); only when it makes contact (an obstacle or the workspace's boundary)
+    /// within the horizon does the agent **evade**: it takes the window's command (held over
+    /// the horizon) whose first contact comes latest, ties broken by the larger clearance,
+    /// braking included as a candidate. Nothing changes for static scenes in which braking
+    /// stops in time. Uses the obstacle tables of the last step: allocation-free.
+    pub fn fallback(&self, state: &AgentState) -> Command {
+        let brake = self.brake(state);
+        let braking = self.contact(state, brake, true);
+        if braking.0 > self.horizon {
+            return brake;
+        }
+        let agent = &self.agent;
+        let window = dynamic_window(state, agent);
+        let mut best = (braking, brake);
+        for v in window.v.samples(agent.v_resolution_m_s) {
+            for r in window.r.samples(agent.rate_resolution_rad_s) {
+                for q in window.q.samples(agent.rate_resolution_rad_s) {
+                    let command = Command {
+                        v_m_s: v,
+                        r_rad_s: r,
+                        q_rad_s: q,
+                    };
+                    let c = self.contact(state, command, false);
+                    if c.0 > best.0.0 || (c.0 == best.0.0 && c.1 > best.0.1) {
+                        best = (c, command);
+                    }
+                }
+            }
+        }
+        best.1
+    }
+
+    /// The first predicted step (1..=horizon; `horizon + 1` for none) at which `command` —
+    /// held, or with `braking` re-applied as [`Dwa::brake`] every step — touches an obstacle
+    /// or leaves the workspace, and the smallest clearance before it.
+    fn contact(&self, state: &AgentState, command: Command, braking: bool) -> (usize, f64) {
+        let n = self.active.len();
+        let pitch_limit = self.params.pitch_limit_rad;
+        let (mut s, mut cmd) = (*state, command);
+        let mut clearance = f64::INFINITY;
+        for k in 1..=self.horizon {
+            s = s.advance(cmd, self.agent.dt_s, pitch_limit);
+            if braking {
+                cmd = self.brake(&s);
+            }
+            if !self.scene.workspace.contains(&s.position) {
+                return (k, clearance);
+            }
+            let row = &self.centres[k * n..(k + 1) * n];
+            for (a, c) in row.iter().enumerate() {
+                let axis = self.scene.obstacles[self.active[a]].axis_m;
+                let w = s.position - c;
+                let l2 = axis.norm_squared();
+                let t = if l2 > 0.0 {
+                    (w.dot(&axis) / l2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                clearance = clearance.min((w - axis * t).norm() - self.radii[a]);
+            }
+            if clearance <= 0.0 {
+                return (k, clearance);
+            }
+        }
+        (self.horizon + 1, clearance)
+    }
+
+    /// Full deceleration, angular rates brought towards zero within their acceleration limits
+    /// (SPEC §3: brake and keep heading).
     pub fn brake(&self, state: &AgentState) -> Command {
         let dt = self.agent.dt_s;
         let towards_zero = |x: f64, acc: f64| x.signum() * (x.abs() - acc * dt).max(0.0);
@@ -908,7 +1053,7 @@ impl Dwa {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Obstacle, Workspace};
+    use crate::geometry::{Motion, Obstacle, Workspace};
 
     fn rest(p: [f64; 3]) -> AgentState {
         AgentState {
@@ -1067,5 +1212,107 @@ mod tests {
         }
         assert!(cmd.v_m_s < 0.47, "it slows down: {cmd:?}");
         assert!(d.admissible > 0 && d.admissible < d.candidates);
+    }
+
+    #[test]
+    fn a_sphere_running_into_the_braking_agent_makes_it_evade() {
+        // From the side at 1 m/s, aimed at where braking would stop the agent.
+        let scene = Scene {
+            obstacles: vec![Obstacle::sphere(
+                0.5,
+                Motion::ConstantVelocity {
+                    start: Point3::new(5.05, 7.5, 5.0),
+                    velocity_m_s: Vector3::new(0.0, -1.0, 0.0),
+                },
+            )],
+            ..empty()
+        };
+        let state = AgentState {
+            v_m_s: 0.3,
+            ..rest([5.0, 5.0, 5.0])
+        };
+        let mut dwa = Dwa::new(scene, AgentParams::default(), DwaParams::default());
+        dwa.step(
+            &state,
+            0.0,
+            &Point3::new(9.0, 5.0, 5.0),
+            &TRADITIONAL_WEIGHTS,
+        );
+        let brake = dwa.brake(&state);
+        let braking = dwa.contact(&state, brake, true);
+        assert!(braking.0 <= dwa.horizon, "braking is hit: {braking:?}");
+        let evade = dwa.fallback(&state);
+        assert_ne!(evade, brake);
+        let evading = dwa.contact(&state, evade, false);
+        assert!(evading.0 > braking.0, "{evading:?} vs {braking:?}");
+        // Where braking stops short of everything, the fallback is braking (SPEC §3).
+        let mut calm = Dwa::new(empty(), AgentParams::default(), DwaParams::default());
+        calm.step(
+            &state,
+            0.0,
+            &Point3::new(9.0, 5.0, 5.0),
+            &TRADITIONAL_WEIGHTS,
+        );
+        assert_eq!(calm.fallback(&state), calm.brake(&state));
+    }
+
+    #[test]
+    fn the_yaw_heading_fades_for_a_target_straight_above() {
+        let c = Candidate {
+            command: Command {
+                v_m_s: 0.0,
+                r_rad_s: 0.0,
+                q_rad_s: 0.0,
+            },
+            clearance_m: f64::INFINITY,
+            dist_m: 1.0,
+            admissible: true,
+            end: Point3::new(5.0, 5.0, 5.0),
+            end_yaw_sin_cos: 2.0f64.sin_cos(),
+            end_pitch_rad: 0.3,
+            end_pitch_sin_cos: 0.3f64.sin_cos(),
+        };
+        let above = Point3::new(5.001, 5.0, 9.0);
+        assert!((yaw_heading_error(&c, &above, YawHeading::Paper) - 2.0).abs() < 1e-3);
+        for mode in [YawHeading::CosPitch, YawHeading::Spherical] {
+            assert!(yaw_heading_error(&c, &above, mode) < 1e-3, "{mode:?}");
+        }
+        // Level with the agent, every reading is the paper's.
+        let level = Candidate {
+            end_pitch_rad: 0.0,
+            end_pitch_sin_cos: (0.0, 1.0),
+            ..c
+        };
+        let ahead = Point3::new(9.0, 5.0, 5.0);
+        for mode in [YawHeading::CosPitch, YawHeading::Spherical] {
+            let e = yaw_heading_error(&level, &ahead, mode);
+            assert!((e - 2.0).abs() < 1e-9, "{mode:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn near_a_goal_by_an_obstacle_clearance_beyond_the_goals_own_is_not_rewarded() {
+        // The goal 0.5 m from a sphere's surface, 1.5 m ahead: every candidate's `dist` is
+        // capped at 0.5, so the heading decides and the agent keeps straight on.
+        let scene = Scene {
+            obstacles: vec![Obstacle::fixed(Point3::new(7.0, 5.0, 5.0), 1.0)],
+            ..empty()
+        };
+        let goal = Point3::new(5.5, 5.0, 5.0);
+        let state = AgentState {
+            v_m_s: 0.3,
+            ..rest([4.0, 5.0, 5.0])
+        };
+        let mut dwa = Dwa::new(scene, AgentParams::default(), DwaParams::default());
+        dwa.set_goal(goal);
+        let d = dwa.step(&state, 0.0, &goal, &TRADITIONAL_WEIGHTS);
+        assert!(
+            dwa.candidates()
+                .iter()
+                .filter(|c| c.admissible)
+                .all(|c| c.dist_m.min(dwa.score_cap_m) == 0.5)
+        );
+        let cmd = d.command.expect("admissible");
+        assert_eq!((cmd.r_rad_s, cmd.q_rad_s), (0.0, 0.0), "{cmd:?}");
     }
 }

@@ -247,7 +247,7 @@ pub fn simulate(
                     };
                     return fail(ctx, plan, times, step, e);
                 }
-                dwa.brake(&state)
+                dwa.fallback(&state)
             }
         };
         let next = state.advance(command, agent.dt_s, pitch_limit);

@@ -226,6 +226,13 @@ pub enum PlanError {
     GoalApproachBlocked { t_s: f64, obstacle: usize },
     #[error("arm: {0}")]
     Arm(Box<crate::robot::arm::ArmError>),
+    /// The requested planner's failure (`first`, whose code and reason this keeps) after
+    /// which the joint-space fallback ([`crate::motion::fallback`]) failed too.
+    #[error("{first}; the joint-space fallback failed too: {fallback}")]
+    FallbackFailed {
+        first: Box<PlanError>,
+        fallback: Box<crate::robot::arm::ArmError>,
+    },
     #[error("timed out after {after_ms:.1} ms, during {}", stage.name())]
     TimedOut { after_ms: f64, stage: Stage },
     #[error("cancelled")]
@@ -258,6 +265,7 @@ impl PlanError {
             PlanError::TimedOut { .. } => Code::TimedOut,
             PlanError::Cancelled => Code::Cancelled,
             PlanError::Arm(e) => e.code(),
+            PlanError::FallbackFailed { first, .. } => first.code(),
         }
     }
 
@@ -279,6 +287,7 @@ impl PlanError {
             PlanError::TimedOut { .. } => Reason::TimedOut,
             PlanError::Cancelled => Reason::Cancelled,
             PlanError::Arm(e) => e.reason(),
+            PlanError::FallbackFailed { first, .. } => first.reason(),
         }
     }
 }

@@ -74,6 +74,7 @@ pub enum Reason {
     JointLimits,
     ArmCollision,
     SelfCollision,
+    NoJointPath,
 }
 
 macro_rules! names {
@@ -136,6 +137,7 @@ names!(Reason,
     JointLimits => "JOINT_LIMITS",
     ArmCollision => "ARM_COLLISION",
     SelfCollision => "SELF_COLLISION",
+    NoJointPath => "NO_JOINT_PATH",
 );
 
 #[cfg(test)]

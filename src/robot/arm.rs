@@ -30,7 +30,7 @@ use crate::geometry::{Obstacle, Scene};
 use crate::plan::{Code, Plan, PlanContext, Problem, Reason, Stage};
 
 /// How an arm plan is made and checked.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArmOptions {
     /// Whole-arm clearance (m) every trajectory point must keep from every obstacle and the
     /// floor; between trajectory points the arm must be contact-free (certified, see
@@ -42,6 +42,21 @@ pub struct ArmOptions {
     pub orientation: Option<UnitQuaternion<f64>>,
     /// The arm's start configuration; `None`: solved by IK from the home configuration.
     pub start_joints_rad: Option<[f64; DOF]>,
+    /// Whether the joint-space fallback may make the plan when the requested planner's cannot
+    /// be used ([`crate::motion::fallback`]); it holds the tool orientation at the start and
+    /// the goal only. Default `true`; `false` when the orientation must hold all the way.
+    pub fallback: bool,
+}
+
+impl Default for ArmOptions {
+    fn default() -> Self {
+        Self {
+            safety_margin_m: 0.0,
+            orientation: None,
+            start_joints_rad: None,
+            fallback: true,
+        }
+    }
 }
 
 /// Bisection depth of the continuous check between two trajectory points (a segment is split
@@ -59,6 +74,9 @@ pub struct ArmPlan {
     /// Whether the TCP plan had to be redone with the distal links taken into account (or
     /// slowed down for the joint limits).
     pub replanned: bool,
+    /// Set by the arm-motion pipeline when the requested planner's plan could not be used and
+    /// the joint-space fallback made this one ([`crate::motion::Fallback`]).
+    pub fallback: Option<crate::motion::Fallback>,
     /// The motion itself: the joint spline through the trajectory's points (what a controller
     /// replays between them).
     pub motion: Spline,
@@ -185,6 +203,9 @@ pub enum ArmError {
     /// The deadline passed (or the plan was cancelled) during the arm stages.
     #[error(transparent)]
     Stopped(crate::plan::PlanError),
+    /// The joint-space fallback found no plan ([`crate::motion::fallback`]).
+    #[error("no joint-space plan: {0}")]
+    NoJointPath(String),
     #[error("{first}; re-planning with the links taken into account failed too: {replan}")]
     ReplanFailed {
         first: Box<ArmError>,
@@ -229,6 +250,7 @@ impl ArmError {
             ArmError::Collision { .. } => Reason::ArmCollision,
             ArmError::SelfCollision { .. } => Reason::SelfCollision,
             ArmError::ReplanFailed { first, .. } => first.reason(),
+            ArmError::NoJointPath(_) => Reason::NoJointPath,
             ArmError::Stopped(e) | ArmError::Path(PathError::Stopped(e)) => e.reason(),
         }
     }
@@ -784,12 +806,36 @@ pub fn arm_plan_within(
             (jp, t)
         }
     };
+    checked_motion(robot, scene, &path.q, &t, &path.tcp, dynamic, options, ctx)
+}
+
+/// The checked arm plan of a joint path `q` at times `t` (TCP positions `tcp`): the joint
+/// spline through them, within the joint limits — a `dynamic` plan keeps its times and fails
+/// with [`ArmError::JointLimits`] beyond them, a static one is stretched uniformly into them —
+/// and the whole-arm check of [`arm_plan`] on every point and between them.
+///
+/// # Errors
+/// [`ArmError::JointLimits`], [`ArmError::PositionLimits`], [`ArmError::Collision`],
+/// [`ArmError::SelfCollision`], [`ArmError::Stopped`].
+#[allow(clippy::too_many_arguments)]
+pub fn checked_motion(
+    robot: &Robot,
+    scene: &Scene,
+    q: &[[f64; DOF]],
+    t: &[f64],
+    tcp: &[Point3<f64>],
+    dynamic: bool,
+    options: &ArmOptions,
+    ctx: &PlanContext,
+) -> Result<ArmPlan, ArmError> {
+    let limits = joint_limits(robot);
+    let q0 = q.first().copied().unwrap_or_else(|| robot.home());
     // Strictly increasing times: a point at its predecessor's time is the same pose again
     // (a zero-length step of the path) and is dropped — never a velocity step.
-    let mut q_pts = Vec::with_capacity(path.q.len());
-    let mut t_pts = Vec::with_capacity(path.q.len());
-    let mut tcp_pts = Vec::with_capacity(path.q.len());
-    for ((q, t), p) in path.q.iter().zip(&t).zip(&path.tcp) {
+    let mut q_pts = Vec::with_capacity(q.len());
+    let mut t_pts = Vec::with_capacity(q.len());
+    let mut tcp_pts = Vec::with_capacity(q.len());
+    for ((q, t), p) in q.iter().zip(t).zip(tcp) {
         if t_pts.last().is_some_and(|last: &f64| *t <= *last) {
             continue;
         }
@@ -903,6 +949,7 @@ pub fn arm_plan_within(
         min_clearance: continuous,
         per_link,
         replanned: false,
+        fallback: None,
         motion,
     })
 }

@@ -3,6 +3,7 @@
 use std::time::{Duration, Instant};
 
 use super::{Scenario, Units};
+use crate::motion;
 use crate::plan::metrics::{self, Metrics};
 use crate::plan::{Plan, PlanContext, PlanError, PlannerKind, Stage};
 use crate::robot::arm::{self, ArmError, ArmPlan};
@@ -72,6 +73,12 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
         })
         .and_then(|plan| gate(scenario, plan))
         .and_then(|done| arm_stage(scenario, planner, &mut ctx, done));
+    let result = match (result, &scenario.robot) {
+        (Err(e), Some(robot)) if motion::may_fall_back(&e, &scenario.arm) => {
+            fall_back(scenario, robot, &mut ctx, e)
+        }
+        (result, _) => result,
+    };
     Run {
         scenario: scenario.name.clone(),
         planner,
@@ -85,6 +92,53 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
         robot: scenario.robot.clone(),
         result,
         plan_time: started.elapsed(),
+    }
+}
+
+/// The joint-space fallback of an arm scenario after the requested planner failed with
+/// `first` ([`motion::fallback`]). Its plan's metrics are measured like any other's, except
+/// that the TCP's clearance is to the obstacles' surfaces: the fallback plans the arm, whose
+/// real geometry (the tool's included) the whole-arm check holds to the safety margin.
+fn fall_back(
+    scenario: &Scenario,
+    robot: &crate::robot::Robot,
+    ctx: &mut PlanContext,
+    first: PlanError,
+) -> Result<Done, PlanError> {
+    ctx.stage = Stage::Replan;
+    let (q0, orientation) =
+        match arm::start_configuration(robot, &scenario.problem.start, &scenario.arm) {
+            Ok(start) => start,
+            Err(_) => return Err(first),
+        };
+    let scene = &scenario.problem.scene;
+    match motion::fallback(
+        robot,
+        scene,
+        &q0,
+        &scenario.problem.goal,
+        &orientation,
+        &scenario.arm,
+        ctx,
+    ) {
+        Ok((plan, mut arm)) => {
+            let mut metrics = metrics::evaluate(scene, &plan.path, plan.times_s.as_deref());
+            metrics.goal_error_m = plan.path.last().map(|p| (p - scenario.problem.goal).norm());
+            arm.fallback = Some(motion::Fallback {
+                planner: motion::FALLBACK_PLANNER,
+                cause: first.to_string(),
+            });
+            Ok(Done {
+                plan,
+                metrics,
+                arm: Some(arm),
+            })
+        }
+        Err(ArmError::Stopped(e)) => Err(e),
+        Err(e) => Err(PlanError::FallbackFailed {
+            first: Box::new(first),
+            fallback: Box::new(e),
+        }),
     }
 }
 

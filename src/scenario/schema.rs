@@ -9,7 +9,7 @@ use serde::Deserialize;
 use super::{Expectation, Scenario};
 use crate::geometry::{Motion, Obstacle, Scene, Workspace};
 use crate::plan::apf::ApfParams;
-use crate::plan::dwa::{DistMode, DwaParams, ObstaclePrediction};
+use crate::plan::dwa::{DistMode, DwaParams, ObstaclePrediction, YawHeading};
 use crate::plan::fuzzy::Weights;
 use crate::plan::rrt::RrtParams;
 use crate::plan::sds::{Anneal, SdsParams};
@@ -81,6 +81,8 @@ pub(super) struct RawScenario {
 struct RawArm {
     /// Whole-arm clearance every trajectory point keeps (file units; default: the robot's).
     safety_margin: Option<f64>,
+    /// Whether the joint-space fallback may make the plan (default true; `ArmOptions`).
+    fallback: Option<bool>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -165,6 +167,7 @@ struct RawDwa {
     dist_cap: Option<f64>,
     d_sense: Option<f64>,
     dist_mode: Option<RawDistMode>,
+    yaw_heading: Option<RawYawHeading>,
     dist_length: Option<f64>,
     ds: Option<f64>,
     subgoal_tolerance: Option<f64>,
@@ -212,6 +215,15 @@ enum RawPrediction {
 enum RawDistMode {
     Path,
     Rollout,
+}
+
+/// `[dwa] yaw_heading`: `"paper"`, `"cos_pitch"` or `"spherical"` (see `YawHeading`).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum RawYawHeading {
+    Paper,
+    CosPitch,
+    Spherical,
 }
 
 #[derive(Debug, Deserialize)]
@@ -320,6 +332,12 @@ impl RawScenario {
                 ),
             ));
         }
+        if robot.is_none() && self.arm.fallback.is_some() {
+            return Err(FieldError::new(
+                "arm.fallback",
+                "only an arm scenario (`robot = ...`) has an arm",
+            ));
+        }
         let arm = match (&robot, self.arm.safety_margin) {
             (None, Some(_)) => {
                 return Err(FieldError::new(
@@ -333,6 +351,7 @@ impl RawScenario {
                     Some(v) => validate::non_negative("arm.safety_margin", v)? * k,
                     None => r.safety_margin_m,
                 },
+                fallback: self.arm.fallback.unwrap_or(true),
                 ..Default::default()
             },
         };
@@ -499,6 +518,12 @@ impl RawDwa {
                 Some(RawDistMode::Path) => DistMode::Path,
                 Some(RawDistMode::Rollout) => DistMode::Rollout,
                 None => d.dist_mode,
+            },
+            yaw_heading: match self.yaw_heading {
+                Some(RawYawHeading::Paper) => YawHeading::Paper,
+                Some(RawYawHeading::CosPitch) => YawHeading::CosPitch,
+                Some(RawYawHeading::Spherical) => YawHeading::Spherical,
+                None => d.yaw_heading,
             },
             dist_length_m: self.dist_length.map(|v| v * k).or(d.dist_length_m),
             ds_m: self.ds.map(|v| v * k).or(d.ds_m),

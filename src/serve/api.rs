@@ -46,6 +46,12 @@ pub struct PlanRequest {
     /// Whole-arm clearance every trajectory point keeps; default the robot's.
     #[serde(default)]
     pub safety_margin_mm: Option<f64>,
+    /// Whether the joint-space fallback (`rrt-connect`) may make the plan when the requested
+    /// planner's cannot be used; it holds the tool orientation at the start and the goal only
+    /// (the response's `fallback` says when it did). Default `true`; `false` when the
+    /// orientation must hold all the way.
+    #[serde(default)]
+    pub fallback: Option<bool>,
     /// The box the TCP stays in; default the robot's reach box.
     #[serde(default)]
     pub workspace: Option<WorkspaceSpec>,
@@ -168,6 +174,10 @@ pub struct PlanResponse {
     pub steps: Vec<StepReport>,
     /// Arm plans: whether the TCP plan was redone with the links taken into account.
     pub arm_replanned: Option<bool>,
+    /// Set when the joint-space fallback made the plan because the requested planner's could
+    /// not be used: then `planner` above is the requested one, this names the one that planned
+    /// and why. The tool orientation holds at the start and the goal only.
+    pub fallback: Option<FallbackBody>,
     pub joint_trajectory: Option<JointTrajectoryBody>,
     /// What the robot's loading could not check or had to assume (geometry not loaded under
     /// `--allow-missing-geometry`, default acceleration limits): repeated with every plan.
@@ -181,6 +191,16 @@ pub struct PlanResponse {
     pub obstacles: Vec<ObstacleTrack>,
     /// The box the TCP stayed in.
     pub workspace_mm: WorkspaceBody,
+}
+
+/// The joint-space fallback's plan: which planner made it and why the requested planner's
+/// could not be used.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct FallbackBody {
+    /// `rrt-connect`.
+    pub planner: String,
+    /// The requested planner's failure.
+    pub cause: String,
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -707,6 +727,7 @@ impl PlanRequest {
                 safety_margin_m: margin_m,
                 orientation,
                 start_joints_rad: start_joints,
+                fallback: self.fallback.unwrap_or(true),
             },
         };
         let p = &scenario.problem;
@@ -831,6 +852,10 @@ impl PlanResponse {
                 })
                 .collect(),
             arm_replanned: arm.map(|a| a.replanned),
+            fallback: arm.and_then(|a| a.fallback.as_ref()).map(|f| FallbackBody {
+                planner: f.planner.to_owned(),
+                cause: f.cause.clone(),
+            }),
             joint_trajectory: arm.map(|a| {
                 let t = &a.trajectory;
                 JointTrajectoryBody {

@@ -112,13 +112,27 @@ fn the_default_planner_reports_its_steps_weights_and_guidance() {
 
 #[test]
 fn a_failed_local_run_reports_its_reason_and_what_it_executed() {
-    // FC-DWA alone stops in front of the wrist scene's sphere.
-    let o = armplan(&["run", "arm-wrist", "--planner", "fcdwa", "--json", "-"]);
+    // FC-DWA on the wrist scene, allowed too few control steps to get round its sphere, and
+    // no joint-space fallback (the orientation must hold all the way).
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = dir.path().join("short.toml");
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenarios/arm-wrist.toml"
+    ))
+    .expect("bundled scene");
+    std::fs::write(
+        &scene,
+        format!("{text}\n[dwa]\nmax_steps = 150\n\n[arm]\nfallback = false\n"),
+    )
+    .expect("written");
+    let path = scene.to_str().expect("utf-8 path");
+    let o = armplan(&["run", path, "--planner", "fcdwa", "--json", "-"]);
     assert_eq!(o.status.code(), Some(1));
     let r: Value = serde_json::from_str(&stdout(&o)).expect("JSON");
     assert_eq!(r["success"], false);
     assert_eq!(r["failure"]["code"], "PLANNING_FAILED");
-    assert_eq!(r["failure"]["reason"], "STALLED");
+    assert_eq!(r["failure"]["reason"], "STEP_CAP");
     assert!(
         r["path"].as_array().expect("path").len() > 100,
         "the executed path is kept"

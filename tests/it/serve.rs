@@ -488,16 +488,39 @@ async fn impossible_plans_have_their_own_codes() {
     send(&app, post_json("/v1/plans", &body))
         .await
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "GOAL_UNREACHABLE");
-    // FC-DWA alone stalls in front of the sphere of the wrist scene.
-    let body = json!({
+    // FC-DWA round the sphere of the wrist scene, allowed too few control steps, without the
+    // joint-space fallback.
+    let mut body = json!({
         "start": {"tcp_mm": [400, -100, 250]}, "goal_mm": [-100, 400, 250], "planner": "fcdwa",
         "obstacles": [{"center_mm": [150, 150, 250], "radius_mm": 40}],
+        "params": {"dwa": {"max_steps": 150}},
+        "fallback": false,
         "time_budget_ms": 20000
     });
     let p = send(&app, post_json("/v1/plans", &body))
         .await
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "PLANNING_FAILED");
-    assert_eq!(p["reason"], "STALLED");
+    assert_eq!(p["reason"], "STEP_CAP");
+    // With it (the default), the arm gets there in joint space, and the response says so.
+    body["fallback"] = json!(true);
+    let r = send(&app, post_json("/v1/plans", &body)).await.ok();
+    assert_eq!(r["planner"], "fcdwa", "the requested planner");
+    assert_eq!(r["fallback"]["planner"], "rrt-connect", "{}", r["fallback"]);
+    let cause = r["fallback"]["cause"].as_str().expect("cause");
+    assert!(cause.contains("step cap"), "{cause}");
+    let points = r["joint_trajectory"]["points"].as_array().expect("points");
+    let last = points.last().expect("a point");
+    let tcp = last["tcp_mm"].as_array().expect("tcp");
+    for (k, want) in [-100.0, 400.0, 250.0].iter().enumerate() {
+        let got = tcp[k].as_f64().expect("mm");
+        assert!((got - want).abs() < 0.1, "{tcp:?}");
+    }
+    assert!(
+        r["metrics"]["min_arm_clearance_mm"]
+            .as_f64()
+            .expect("clearance")
+            >= 5.0
+    );
     // A budget too small for the default planner.
     let mut body = arm_paper_request("sds-fcdwa");
     body["time_budget_ms"] = json!(1);

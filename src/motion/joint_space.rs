@@ -1,0 +1,408 @@
+//! The joint-space fallback: RRT-Connect (Kuffner & LaValle 2000) in the arm's configuration
+//! space, every pose and every edge checked whole-arm (obstacles, floor, self) with the robot's
+//! real geometry.
+//!
+//! Not in the paper: its planners plan the tool tip, and the arm follows by IK with the tool
+//! orientation kept. When that cannot work — a forearm in the way of every tip path, an
+//! orientation that cannot be kept between start and goal — the arm can still move in joint
+//! space. The orientation then holds at the start and the goal only, which the response says
+//! (`fallback`).
+//!
+//! **Metric.** The distance between two configurations is the bound on how far any point of
+//! the arm moves between them along the joint-space segment, `D = Σ_j R_j |Δq_j|` with `R_j`
+//! the farthest collision geometry from joint `j`'s axis ([`Robot::sweep_radius_m`]), in
+//! metres. Trees grow by at most [`JointSpaceParams::step_m`] of it.
+//!
+//! **Edges** are certified, not sampled: with clearances `c_a`, `c_b` at the ends, the arm's
+//! clearance anywhere on the segment is at least `(c_a + c_b − D) / 2` (and the
+//! self-clearance at least `(s_a + s_b − 2D) / 2`); a segment whose bound does not keep the
+//! margin is split at its midpoint, to [`EDGE_DEPTH`] levels, and refused beyond.
+//!
+//! **Caps.** At most [`JointSpaceParams::max_samples`] samples, [`JointSpaceParams::shortcuts`]
+//! shortcut attempts; the context's deadline is checked every sample. Deterministic: samples
+//! come from `ChaCha8Rng` seeded with the context's seed.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::geometry::Scene;
+use crate::plan::{PlanContext, PlanError};
+use crate::robot::collision::{ArmClearance, ArmShapes, PREDICTION_M};
+use crate::robot::{DOF, Robot};
+
+/// Bisection depth of an edge check (a segment is split into at most 2¹⁰ pieces).
+pub const EDGE_DEPTH: u32 = 10;
+
+/// Parameters of the joint-space planner.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointSpaceParams {
+    /// Most random samples. Default 4000.
+    pub max_samples: usize,
+    /// Largest extension of a tree, as the arm-travel bound `D` (m). Default 0.1.
+    pub step_m: f64,
+    /// Shortcut attempts on the found path. Default 200.
+    pub shortcuts: usize,
+    /// Clearance kept beyond the safety margin while planning (m), so that the timed motion
+    /// through the path's points — checked again exactly — has room. Default 0.002.
+    pub extra_margin_m: f64,
+}
+
+impl Default for JointSpaceParams {
+    fn default() -> Self {
+        Self {
+            max_samples: 4000,
+            step_m: 0.1,
+            shortcuts: 200,
+            extra_margin_m: 0.002,
+        }
+    }
+}
+
+/// Why no joint-space path was found.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum JointSpaceError {
+    #[error(
+        "the {which} configuration is not clear of the obstacles, the floor or the robot itself"
+    )]
+    Blocked { which: &'static str },
+    #[error("no joint-space path after {samples} samples")]
+    NoPath { samples: usize },
+    #[error(transparent)]
+    Stopped(PlanError),
+}
+
+/// A pose's clearances: to the obstacles and floor, and to the robot itself.
+#[derive(Debug, Clone, Copy)]
+struct Clear {
+    env_m: f64,
+    self_m: f64,
+}
+
+/// The whole-arm validity checks of a static scene.
+struct Checker<'a> {
+    robot: &'a Robot,
+    shapes: &'a ArmShapes,
+    scene: &'a Scene,
+    margin_m: f64,
+    scratch: Vec<ArmClearance>,
+}
+
+impl Checker<'_> {
+    /// The pose's clearances if it keeps the margin (and the robot's self margin).
+    fn pose(&mut self, q: &[f64; DOF]) -> Option<Clear> {
+        if !self.robot.within_limits(q) {
+            return None;
+        }
+        let env_m = self
+            .shapes
+            .clearances(self.robot, q, self.scene, 0.0, &mut self.scratch)
+            .distance_m;
+        if env_m < self.margin_m {
+            return None;
+        }
+        let self_m = self
+            .shapes
+            .self_clearance(self.robot, q)
+            .map_or(PREDICTION_M, |s| s.distance_m);
+        (self_m > 0.0 && self_m >= self.robot.self_margin_m).then_some(Clear { env_m, self_m })
+    }
+
+    /// Whether the joint-space segment between two checked poses is certified clear (module
+    /// docs).
+    fn edge(&mut self, a: &[f64; DOF], ca: Clear, b: &[f64; DOF], cb: Clear, depth: u32) -> bool {
+        let d = travel_m(self.robot, a, b);
+        let env_ok = (ca.env_m + cb.env_m - d) / 2.0 >= self.margin_m;
+        let self_ok = (ca.self_m + cb.self_m - 2.0 * d) / 2.0 > 0.0;
+        if env_ok && self_ok {
+            return true;
+        }
+        if depth == 0 {
+            return false;
+        }
+        let mid: [f64; DOF] = std::array::from_fn(|j| 0.5 * (a[j] + b[j]));
+        match self.pose(&mid) {
+            Some(cm) => {
+                self.edge(a, ca, &mid, cm, depth - 1) && self.edge(&mid, cm, b, cb, depth - 1)
+            }
+            None => false,
+        }
+    }
+}
+
+/// The arm-travel bound `D = Σ_j R_j |Δq_j|` between two configurations (m).
+pub fn travel_m(robot: &Robot, a: &[f64; DOF], b: &[f64; DOF]) -> f64 {
+    (0..DOF)
+        .map(|j| robot.sweep_radius_m[j] * (a[j] - b[j]).abs())
+        .sum()
+}
+
+/// One tree of RRT-Connect.
+struct Tree {
+    q: Vec<[f64; DOF]>,
+    clear: Vec<Clear>,
+    parent: Vec<usize>,
+}
+
+impl Tree {
+    fn rooted(q: [f64; DOF], c: Clear) -> Self {
+        Self {
+            q: vec![q],
+            clear: vec![c],
+            parent: vec![0],
+        }
+    }
+
+    fn nearest(&self, robot: &Robot, q: &[f64; DOF]) -> usize {
+        let mut best = (0, f64::INFINITY);
+        for (i, n) in self.q.iter().enumerate() {
+            let d = travel_m(robot, n, q);
+            if d < best.1 {
+                best = (i, d);
+            }
+        }
+        best.0
+    }
+
+    /// The root-to-node path of node `i`.
+    fn branch(&self, mut i: usize) -> Vec<([f64; DOF], Clear)> {
+        let mut out = vec![(self.q[i], self.clear[i])];
+        while i != 0 {
+            i = self.parent[i];
+            out.push((self.q[i], self.clear[i]));
+        }
+        out.reverse();
+        out
+    }
+}
+
+enum Extend {
+    Reached(usize),
+    Advanced(usize),
+    Trapped,
+}
+
+/// Grows `tree` by one step from its nearest node towards `target`.
+fn extend(checker: &mut Checker<'_>, tree: &mut Tree, target: &[f64; DOF], step_m: f64) -> Extend {
+    let near = tree.nearest(checker.robot, target);
+    let from = tree.q[near];
+    let d = travel_m(checker.robot, &from, target);
+    let (q, reached) = if d <= step_m {
+        (*target, true)
+    } else {
+        let s = step_m / d;
+        (
+            std::array::from_fn(|j| from[j] + (target[j] - from[j]) * s),
+            false,
+        )
+    };
+    let Some(c) = checker.pose(&q) else {
+        return Extend::Trapped;
+    };
+    if !checker.edge(&from, tree.clear[near], &q, c, EDGE_DEPTH) {
+        return Extend::Trapped;
+    }
+    tree.q.push(q);
+    tree.clear.push(c);
+    tree.parent.push(near);
+    let i = tree.q.len() - 1;
+    if reached {
+        Extend::Reached(i)
+    } else {
+        Extend::Advanced(i)
+    }
+}
+
+/// A joint-space path from `start` to `goal` clear of `scene` (static: pass moving obstacles
+/// swept, [`Scene::swept`]) by `margin_m` plus the extra margin, as a sequence of
+/// configurations joined by certified straight segments, shortcut.
+///
+/// # Errors
+/// [`JointSpaceError::Blocked`] when an end is not clear, [`JointSpaceError::NoPath`] after the
+/// sample cap, [`JointSpaceError::Stopped`] at the deadline.
+pub fn rrt_connect(
+    robot: &Robot,
+    scene: &Scene,
+    start: &[f64; DOF],
+    goal: &[f64; DOF],
+    margin_m: f64,
+    params: &JointSpaceParams,
+    ctx: &PlanContext,
+) -> Result<Vec<[f64; DOF]>, JointSpaceError> {
+    let mut checker = Checker {
+        robot,
+        shapes: &robot.collision,
+        scene,
+        margin_m: margin_m + params.extra_margin_m,
+        scratch: ArmShapes::scratch(robot),
+    };
+    let cs = checker
+        .pose(start)
+        .ok_or(JointSpaceError::Blocked { which: "start" })?;
+    let cg = checker
+        .pose(goal)
+        .ok_or(JointSpaceError::Blocked { which: "goal" })?;
+    let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed);
+    let mut path = if checker.edge(start, cs, goal, cg, EDGE_DEPTH) {
+        vec![(*start, cs), (*goal, cg)]
+    } else {
+        connect(
+            &mut checker,
+            (*start, cs),
+            (*goal, cg),
+            params,
+            &mut rng,
+            ctx,
+        )?
+    };
+    shortcut(&mut checker, &mut path, params.shortcuts, &mut rng);
+    Ok(path.into_iter().map(|(q, _)| q).collect())
+}
+
+/// The RRT-Connect loop: two trees, from the start and from the goal, take turns to extend
+/// towards a random sample and to connect the other to the new node.
+fn connect(
+    checker: &mut Checker<'_>,
+    start: ([f64; DOF], Clear),
+    goal: ([f64; DOF], Clear),
+    params: &JointSpaceParams,
+    rng: &mut ChaCha8Rng,
+    ctx: &PlanContext,
+) -> Result<Vec<([f64; DOF], Clear)>, JointSpaceError> {
+    let robot = checker.robot;
+    let mut a = Tree::rooted(start.0, start.1);
+    let mut b = Tree::rooted(goal.0, goal.1);
+    let mut a_is_start = true;
+    for _ in 0..params.max_samples {
+        ctx.check().map_err(JointSpaceError::Stopped)?;
+        let sample: [f64; DOF] = std::array::from_fn(|j| {
+            let joint = &robot.joints[j];
+            rng.random_range(joint.lower_rad..=joint.upper_rad)
+        });
+        if let Extend::Reached(i) | Extend::Advanced(i) =
+            extend(checker, &mut a, &sample, params.step_m)
+        {
+            let target = a.q[i];
+            let met = loop {
+                match extend(checker, &mut b, &target, params.step_m) {
+                    Extend::Advanced(_) => {}
+                    Extend::Reached(j) => break Some(j),
+                    Extend::Trapped => break None,
+                }
+            };
+            if let Some(j) = met {
+                let mut path = a.branch(i);
+                let mut rest = b.branch(j);
+                rest.pop(); // the meeting configuration ends both branches
+                rest.reverse();
+                path.extend(rest);
+                if !a_is_start {
+                    path.reverse();
+                }
+                return Ok(path);
+            }
+        }
+        std::mem::swap(&mut a, &mut b);
+        a_is_start = !a_is_start;
+    }
+    Err(JointSpaceError::NoPath {
+        samples: params.max_samples,
+    })
+}
+
+/// Random shortcuts: a pair of path points whose straight segment is certified clear replaces
+/// the points between them.
+fn shortcut(
+    checker: &mut Checker<'_>,
+    path: &mut Vec<([f64; DOF], Clear)>,
+    attempts: usize,
+    rng: &mut ChaCha8Rng,
+) {
+    for _ in 0..attempts {
+        if path.len() < 3 {
+            return;
+        }
+        let i = rng.random_range(0..path.len() - 2);
+        let j = rng.random_range(i + 2..path.len());
+        let ((qa, ca), (qb, cb)) = (path[i], path[j]);
+        if checker.edge(&qa, ca, &qb, cb, EDGE_DEPTH) {
+            path.drain(i + 1..j);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Obstacle, Workspace};
+    use nalgebra::Point3;
+
+    fn scene(obstacles: Vec<Obstacle>) -> Scene {
+        Scene {
+            workspace: Workspace::new(Point3::new(-2.0, -2.0, 0.0), Point3::new(2.0, 2.0, 2.0)),
+            obstacles,
+        }
+    }
+
+    /// The bundled arm turning J1 by 90°, and a sphere where the straight turn's arm passes.
+    fn blocked_turn() -> (Robot, [f64; DOF], [f64; DOF], Scene) {
+        let r = Robot::bundled().expect("loads");
+        let a = r.home();
+        let mut b = a;
+        b[0] += std::f64::consts::FRAC_PI_2;
+        let mut mid = a;
+        mid[0] += std::f64::consts::FRAC_PI_4;
+        let wrist = r.link_pose(&mid, r.tcp_link).translation.vector;
+        let s = scene(vec![Obstacle::fixed(Point3::from(wrist), 0.05)]);
+        (r, a, b, s)
+    }
+
+    #[test]
+    fn the_path_goes_round_what_blocks_the_straight_motion_and_every_edge_is_clear() {
+        let (r, a, b, s) = blocked_turn();
+        let ctx = PlanContext::new(3, None);
+        let params = JointSpaceParams::default();
+        let mut checker = Checker {
+            robot: &r,
+            shapes: &r.collision,
+            scene: &s,
+            margin_m: 0.005,
+            scratch: ArmShapes::scratch(&r),
+        };
+        let (ca, cb) = (
+            checker.pose(&a).expect("a clear"),
+            checker.pose(&b).expect("b clear"),
+        );
+        assert!(
+            !checker.edge(&a, ca, &b, cb, EDGE_DEPTH),
+            "the straight turn is blocked"
+        );
+        let path = rrt_connect(&r, &s, &a, &b, 0.005, &params, &ctx).expect("a path");
+        assert_eq!(path.first(), Some(&a));
+        assert_eq!(path.last(), Some(&b));
+        assert!(path.len() > 2);
+        // Sampled finely, every pose on every segment keeps the margin.
+        let mut scratch = ArmShapes::scratch(&r);
+        for w in path.windows(2) {
+            for k in 0..=200 {
+                let u = k as f64 / 200.0;
+                let q: [f64; DOF] = std::array::from_fn(|j| w[0][j] + (w[1][j] - w[0][j]) * u);
+                let c = r.collision.clearances(&r, &q, &s, 0.0, &mut scratch);
+                assert!(c.distance_m >= 0.005, "{} at {u}", c.distance_m);
+            }
+        }
+        // Deterministic: the same seed gives the same path.
+        let again = rrt_connect(&r, &s, &a, &b, 0.005, &params, &ctx).expect("a path");
+        assert_eq!(path, again);
+    }
+
+    #[test]
+    fn an_end_inside_an_obstacle_is_refused_by_name() {
+        let (r, a, b, _) = blocked_turn();
+        let tcp = r.tcp_pose(&a).translation.vector;
+        let s = scene(vec![Obstacle::fixed(Point3::from(tcp), 0.05)]);
+        let ctx = PlanContext::new(0, None);
+        let e = rrt_connect(&r, &s, &a, &b, 0.005, &JointSpaceParams::default(), &ctx)
+            .expect_err("blocked");
+        assert_eq!(e, JointSpaceError::Blocked { which: "start" });
+    }
+}
