@@ -607,12 +607,12 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
         let files = armplan::export::plot::write_bench_plots(dir, &rows)?;
         eprintln!("plots: {} files in {}", files.len(), dir.display());
     }
-    let claims =
-        if !table1 && scenarios.iter().any(|s| s.name == "dense-static") && random.is_none() {
-            bench::claims(&rows, "dense-static")
-        } else {
-            Vec::new()
-        };
+    let on_dense_static = scenarios.iter().any(|s| s.name == "dense-static") && random.is_none();
+    let claims = match (on_dense_static, table1) {
+        (true, false) => bench::claims(&rows, "dense-static"),
+        (true, true) => bench::table1_claims(&rows, "dense-static"),
+        (false, _) => Vec::new(),
+    };
     let unsolved: Vec<&str> = scenarios
         .iter()
         .filter(|s| !samples.iter().any(|x| x.scenario == s.name && x.success))
@@ -649,7 +649,14 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
             );
             s += &bench::markdown(&rows);
             if !claims.is_empty() {
-                s += "\n## The paper's claims on dense-static (medians)\n\n";
+                s += &format!(
+                    "\n## The paper's claims on dense-static ({}, medians)\n\n",
+                    if table1 {
+                        "§3.3, Table 1"
+                    } else {
+                        "§4.1, Table 4"
+                    }
+                );
                 s += &bench::claims_markdown(&claims);
             }
             if let (Some(rows), Some(suite)) = (&arm_report, &random_arm) {

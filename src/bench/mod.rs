@@ -250,8 +250,8 @@ pub fn summarise(
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Claim {
     pub claim: String,
-    /// The paper's figure (percent).
-    pub paper_percent: f64,
+    /// The paper's figure (percent); `None` where the paper gives no number to compare.
+    pub paper_percent: Option<f64>,
     /// Ours (percent), when both planners succeeded.
     pub ours_percent: Option<f64>,
     /// `supported`, `not supported` or why it cannot be judged.
@@ -293,7 +293,7 @@ pub fn claims(rows: &[Row], group: &str) -> Vec<Claim> {
         };
         out.push(Claim {
             claim,
-            paper_percent: paper,
+            paper_percent: Some(paper),
             ours_percent,
             verdict,
         });
@@ -347,6 +347,138 @@ pub fn claims(rows: &[Row], group: &str) -> Vec<Claim> {
     out
 }
 
+/// The claims of the paper's primary-weight test (§3.3, Table 1, and FC-DWA's §3.3.2 figures)
+/// on `group`: every primary-weight planner arrives; speed-primary needs the fewest iterations
+/// and makes the longest path, yaw-primary the shortest, obstacle-primary keeps the most
+/// clearance (§3.3's text: "higher safety"); FC-DWA needs fewer iterations and makes a shorter
+/// path than each of them. A ranking claim's percentage is the margin over the best of the
+/// others (positive: the claim holds); the paper's is from Table 1 where it gives the figure.
+pub fn table1_claims(rows: &[Row], group: &str) -> Vec<Claim> {
+    use PlannerKind as K;
+    let fixed = [K::DwaYaw, K::DwaObstacle, K::DwaSpeed, K::DwaPitch];
+    let row = |p: K| {
+        rows.iter()
+            .find(|r| r.group == group && r.planner == p.name())
+    };
+    let mut out = Vec::new();
+    let arrived = fixed
+        .iter()
+        .filter(|p| row(**p).is_some_and(|r| r.successes == r.runs && r.runs > 0))
+        .count();
+    out.push(Claim {
+        claim: "every primary-weight planner arrives".to_owned(),
+        paper_percent: Some(100.0),
+        ours_percent: Some(arrived as f64 / fixed.len() as f64 * 100.0),
+        verdict: if arrived == fixed.len() {
+            "supported"
+        } else {
+            "not supported"
+        }
+        .to_owned(),
+    });
+    type Metric = fn(&Row) -> Option<Stat>;
+    type PaperMetric = fn(&PaperFigures) -> Option<f64>;
+    let iterations: (Metric, PaperMetric) = (|r| r.iterations, |p| p.iterations);
+    let length: (Metric, PaperMetric) = (|r| r.path_length, |p| p.path_length_m);
+    let clearance: (Metric, PaperMetric) = (|r| r.min_clearance, |p| p.min_clearance_m);
+    // (claim, planner, its rivals, metric, lowest wins)
+    let ranked: [(&str, K, &[K], (Metric, PaperMetric), bool); 6] = [
+        (
+            "speed-primary DWA needs the fewest iterations",
+            K::DwaSpeed,
+            &fixed,
+            iterations,
+            true,
+        ),
+        (
+            "speed-primary DWA makes the longest path",
+            K::DwaSpeed,
+            &fixed,
+            length,
+            false,
+        ),
+        (
+            "yaw-primary DWA makes the shortest path",
+            K::DwaYaw,
+            &fixed,
+            length,
+            true,
+        ),
+        (
+            "obstacle-primary DWA keeps the most clearance",
+            K::DwaObstacle,
+            &fixed,
+            clearance,
+            false,
+        ),
+        (
+            "FC-DWA needs fewer iterations than each primary-weight DWA",
+            K::FcDwa,
+            &fixed,
+            iterations,
+            true,
+        ),
+        (
+            "FC-DWA makes a shorter path than each primary-weight DWA",
+            K::FcDwa,
+            &fixed,
+            length,
+            true,
+        ),
+    ];
+    let margin = |x: f64, best: f64, lowest: bool| {
+        if lowest {
+            (best - x) / best.abs() * 100.0
+        } else {
+            (x - best) / best.abs() * 100.0
+        }
+    };
+    for (claim, who, rivals, (ours, paper), lowest) in ranked {
+        let pick = |values: Vec<Option<f64>>| -> Option<f64> {
+            let v: Option<Vec<f64>> = values.into_iter().collect();
+            v.and_then(|v| {
+                v.into_iter()
+                    .reduce(|a, b| if (a < b) == lowest { a } else { b })
+            })
+        };
+        let others: Vec<K> = rivals.iter().copied().filter(|p| *p != who).collect();
+        let mine = row(who).and_then(|r| ours(r)).map(|s| s.median);
+        let best = pick(
+            others
+                .iter()
+                .map(|p| row(*p).and_then(|r| ours(r)).map(|s| s.median))
+                .collect(),
+        );
+        let paper_of = |p: K| paper_figures(PaperTable::Table1, p).and_then(|f| paper(&f));
+        let paper_best = pick(others.iter().map(|p| paper_of(*p)).collect());
+        let paper_percent = paper_of(who)
+            .zip(paper_best)
+            .map(|(x, b)| margin(x, b, lowest));
+        let (ours_percent, verdict) = match (mine, best) {
+            (Some(x), Some(b)) if b != 0.0 => {
+                let pct = margin(x, b, lowest);
+                (
+                    Some(pct),
+                    if pct > 0.0 {
+                        "supported"
+                    } else {
+                        "not supported"
+                    }
+                    .to_owned(),
+                )
+            }
+            _ => (None, "n/a: a planner did not succeed".to_owned()),
+        };
+        out.push(Claim {
+            claim: claim.to_owned(),
+            paper_percent,
+            ours_percent,
+            verdict,
+        });
+    }
+    out
+}
+
 fn cell(s: Option<Stat>, digits: usize) -> String {
     match s {
         Some(s) => format!("{:.*} ({:.*})", digits, s.median, digits, s.p90),
@@ -394,13 +526,13 @@ pub fn markdown(rows: &[Row]) -> String {
 
 /// The claims as a Markdown table.
 pub fn claims_markdown(claims: &[Claim]) -> String {
-    let mut s =
-        String::from("| claim (§4.1) | paper | ours | verdict |\n| --- | --- | --- | --- |\n");
+    let mut s = String::from("| claim | paper | ours | verdict |\n| --- | --- | --- | --- |\n");
     for c in claims {
         s += &format!(
-            "| {} | {:+.1} % | {} | {} |\n",
+            "| {} | {} | {} | {} |\n",
             c.claim,
-            c.paper_percent,
+            c.paper_percent
+                .map_or("–".to_owned(), |p| format!("{p:+.1} %")),
             c.ours_percent
                 .map_or("–".to_owned(), |p| format!("{p:+.1} %")),
             c.verdict

@@ -509,6 +509,8 @@ pub struct Dwa {
     nearby: Vec<usize>,
     near_centres: Vec<Point3<f64>>,
     near_radii: Vec<f64>,
+    /// The fastest of them (m/s), for the sample-to-sample bound of admissibility.
+    near_speed_m_s: f64,
     near_axes: Vec<Vector3<f64>>,
     /// `1 / |axis|²` of each nearby capsule (0 for a sphere: its axis is the zero vector).
     near_axis_inv: Vec<f64>,
@@ -566,6 +568,7 @@ impl Dwa {
             nearby: Vec::with_capacity(n),
             near_centres: Vec::with_capacity(n * (horizon + 1)),
             near_radii: Vec::with_capacity(n),
+            near_speed_m_s: 0.0,
             near_axes: Vec::with_capacity(n),
             near_axis_inv: Vec::with_capacity(n),
             near_capsules: false,
@@ -671,6 +674,14 @@ impl Dwa {
                     .map(|&a| self.scene.obstacles[self.active[a]].axis_m),
             );
             self.near_capsules = self.near_axes.iter().any(|a| *a != Vector3::zeros());
+            self.near_speed_m_s = match self.params.obstacle_prediction {
+                ObstaclePrediction::Predicted => self
+                    .nearby
+                    .iter()
+                    .map(|&a| self.scene.obstacles[self.active[a]].motion.max_speed_m_s())
+                    .fold(0.0, f64::max),
+                ObstaclePrediction::None => 0.0,
+            };
             self.near_axis_inv.clear();
             self.near_axis_inv.extend(self.near_axes.iter().map(|a| {
                 let l2 = a.norm_squared();
@@ -848,6 +859,11 @@ impl Dwa {
         // Clearances above this change neither the score (capped) nor admissibility: only
         // nearer spheres are measured exactly.
         let relevant = self.dist_cap_m.max(braking);
+        // Ours: between two predicted points `dt` apart the agent and an obstacle close in by
+        // at most `D = (v + v_obstacle) dt`, so the clearance there is at least
+        // `(c_a + c_b − D) / 2`; points that keep more than `D / 2` make the continuous motion
+        // contact-free (checking the points alone let a fast sphere pass between them).
+        let gap_m = 0.5 * (command.v_m_s + self.near_speed_m_s) * dt;
         let mut thresholds = std::mem::take(&mut *self.thresholds.borrow_mut());
         thresholds.clear();
         let m = self.near_radii.len();
@@ -900,8 +916,8 @@ impl Dwa {
                 }
             }
             // Clearance only falls along the trajectory: once it is within the braking
-            // distance (or inside an obstacle) the candidate is out.
-            if clearance <= 0.0 || braking >= clearance {
+            // distance (or within the sample-to-sample bound) the candidate is out.
+            if clearance <= gap_m || braking >= clearance {
                 admissible = false;
                 break;
             }
@@ -1314,5 +1330,35 @@ mod tests {
         );
         let cmd = d.command.expect("admissible");
         assert_eq!((cmd.r_rad_s, cmd.q_rad_s), (0.0, 0.0), "{cmd:?}");
+    }
+
+    #[test]
+    fn a_sphere_that_passes_between_two_predicted_points_makes_them_inadmissible() {
+        // Radius 0.1 at 3 m/s along x: 0.05 m clear of the resting agent at t = 0 and at
+        // t = dt, right through it at dt / 2.
+        let scene = Scene {
+            obstacles: vec![Obstacle::sphere(
+                0.1,
+                Motion::ConstantVelocity {
+                    start: Point3::new(4.85, 5.0, 5.0),
+                    velocity_m_s: Vector3::new(3.0, 0.0, 0.0),
+                },
+            )],
+            ..empty()
+        };
+        let mut dwa = Dwa::new(scene, AgentParams::default(), DwaParams::default());
+        dwa.step(
+            &rest([5.0, 5.0, 5.0]),
+            0.0,
+            &Point3::new(9.0, 5.0, 5.0),
+            &TRADITIONAL_WEIGHTS,
+        );
+        let resting: Vec<_> = dwa
+            .candidates()
+            .iter()
+            .filter(|c| c.command.v_m_s == 0.0)
+            .collect();
+        assert!(!resting.is_empty());
+        assert!(resting.iter().all(|c| !c.admissible), "{resting:?}");
     }
 }

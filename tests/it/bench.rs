@@ -244,3 +244,22 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn the_primary_weight_test_judges_table_1s_claims() {
+    let o = armplan(&["bench", "--table1", "--format", "json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    let claims = r["claims"].as_array().expect("claims");
+    assert_eq!(claims.len(), 7, "{claims:?}");
+    for c in claims {
+        let verdict = c["verdict"].as_str().expect("verdict");
+        let ours = c["ours_percent"]
+            .as_f64()
+            .expect("every planner arrived: a figure");
+        assert_eq!(verdict == "supported", ours > 0.0, "{c}");
+    }
+    // With `dist` along the path (SPEC §3) every primary-weight planner arrives, as Table 1 says.
+    assert_eq!(claims[0]["claim"], "every primary-weight planner arrives");
+    assert_eq!(claims[0]["verdict"], "supported");
+}
