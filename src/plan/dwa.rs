@@ -722,14 +722,32 @@ impl Dwa {
         let points = ((self.path_length_m / ds).ceil() as usize).clamp(1, MAX_PATH_POINTS);
         let v_hat = command.v_m_s.max(self.agent.v_resolution_m_s);
         let (dyaw, dpitch) = (command.r_rad_s / v_hat * ds, command.q_rad_s / v_hat * ds);
-        let (mut yaw, mut pitch) = (state.yaw_rad, state.pitch_rad);
+        // Headings advance by rotation recurrences (as in `predict_with`): no trigonometry
+        // per point.
+        let (sin_dyaw, cos_dyaw) = dyaw.sin_cos();
+        let (sin_dpitch, cos_dpitch) = dpitch.sin_cos();
+        let (mut sy, mut cy) = state.yaw_rad.sin_cos();
+        let mut pitch = state.pitch_rad;
+        let (mut sp, mut cp) = pitch.sin_cos();
+        let mut pitching = dpitch != 0.0;
         let mut p = state.position;
         let mut best = self.dist_cap_m;
         for _ in 0..points {
-            yaw += dyaw;
-            pitch = (pitch + dpitch).clamp(-pitch_limit, pitch_limit);
-            let (sp, cp) = pitch.sin_cos();
-            let (sy, cy) = yaw.sin_cos();
+            (cy, sy) = (cy * cos_dyaw - sy * sin_dyaw, sy * cos_dyaw + cy * sin_dyaw);
+            if pitching {
+                let next = pitch + dpitch;
+                if next.abs() >= pitch_limit {
+                    pitch = next.clamp(-pitch_limit, pitch_limit);
+                    (sp, cp) = pitch.sin_cos();
+                    pitching = false;
+                } else {
+                    pitch = next;
+                    (cp, sp) = (
+                        cp * cos_dpitch - sp * sin_dpitch,
+                        sp * cos_dpitch + cp * sin_dpitch,
+                    );
+                }
+            }
             p += Vector3::new(cp * cy, cp * sy, sp) * ds;
             if !self.scene.workspace.contains(&p) {
                 return 0.0;

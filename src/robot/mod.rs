@@ -89,6 +89,13 @@ impl JointInfo {
     }
 }
 
+/// The TCP speed and acceleration the joint limits allow ([`Robot::tcp_limits`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TcpLimits {
+    pub speed_m_s: f64,
+    pub accel_m_s2: f64,
+}
+
 /// A collision primitive in its link's frame (URDF cylinders are treated as capsules: the
 /// segment between the end-cap centres, swept by the radius; boxes and meshes are convex
 /// pieces).
@@ -238,6 +245,10 @@ pub struct Robot {
     /// the joint limits (m), sampled at load: how far the wrist centre can get from the
     /// shoulder ([`arm::reach`]).
     pub wrist_reach_m: f64,
+    /// The TCP speed (m/s) and acceleration (m/s²) the joint limits allow in every direction
+    /// with the tool orientation held, conservatively over the joint space
+    /// ([`Robot::sampled_tcp_limits`]): what the arm's local planner is timed by.
+    pub tcp_limits: TcpLimits,
     /// What loading accepted but could not check or had to assume (geometry not loaded with
     /// `--allow-missing-geometry`, default limits): shown with the robot and every plan.
     pub warnings: Vec<String>,
@@ -351,6 +362,7 @@ impl Robot {
     fn finish(&mut self) {
         self.sweep_radius_m = sweep_radii(&self.segments, &self.links);
         self.wrist_reach_m = self.sampled_wrist_reach_m();
+        self.tcp_limits = self.sampled_tcp_limits();
         self.collision = std::sync::Arc::new(collision::ArmShapes::build(self));
     }
 
@@ -435,6 +447,53 @@ impl Robot {
             );
         }
         best
+    }
+
+    /// The TCP limits of [`Robot::tcp_limits`]. At 1024 seeded configurations uniform within
+    /// the joint limits, the largest TCP speed along each of ±x, ±y, ±z with the orientation
+    /// held that keeps every joint velocity within its limit — `min_j ω_j / |(J⁻¹ [d; 0])_j|`
+    /// over the six directions `d` — and likewise for the acceleration with the joint
+    /// acceleration limits (the velocity-product term `J̇ q̇` left out: it vanishes at rest, and
+    /// the arm check holds the joint limits on the timed motion anyway). The limit is the 10th
+    /// percentile over the configurations: near-singular ones, where it tends to zero, do not
+    /// set it, and the motion that exceeds the joint limits there is slowed by the arm check.
+    pub fn sampled_tcp_limits(&self) -> TcpLimits {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut speeds = Vec::with_capacity(1024);
+        let mut accels = Vec::with_capacity(1024);
+        for _ in 0..1024 {
+            let q = self.random_configuration(&mut rng);
+            let (_, jac) = self.jacobian(&q);
+            let Some(lu) = Some(jac.lu()).filter(|lu| lu.is_invertible()) else {
+                continue;
+            };
+            let (mut v, mut a) = (f64::INFINITY, f64::INFINITY);
+            for axis in 0..3 {
+                let mut twist = nalgebra::Vector6::zeros();
+                twist[axis] = 1.0;
+                let Some(qd) = lu.solve(&twist) else { continue };
+                for (j, joint) in self.joints.iter().enumerate() {
+                    let rate = qd[j].abs();
+                    if rate > 0.0 {
+                        v = v.min(joint.velocity_rad_s / rate);
+                        a = a.min(self.acceleration_limit(j).0 / rate);
+                    }
+                }
+            }
+            if v.is_finite() && a.is_finite() {
+                speeds.push(v);
+                accels.push(a);
+            }
+        }
+        let tenth = |mut x: Vec<f64>| {
+            x.sort_by(f64::total_cmp);
+            x.get(x.len() / 10).copied().unwrap_or(0.0)
+        };
+        TcpLimits {
+            speed_m_s: tenth(speeds),
+            accel_m_s2: tenth(accels),
+        }
     }
 
     /// A configuration uniform within the joint limits, continuous joints and wider ranges

@@ -42,7 +42,8 @@ use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::mesh::{self, Resolver};
 use super::{
-    DOF, JointInfo, LinkInfo, MAX_FRAMES, Robot, RobotError, Segment, Shape, self_collision,
+    DOF, JointInfo, LinkInfo, MAX_FRAMES, Robot, RobotError, Segment, Shape, TcpLimits,
+    self_collision,
 };
 
 /// A joint without an acceleration limit in the side file may accelerate this many times its
@@ -707,6 +708,7 @@ pub fn from_str_embedded(
         home_rad,
         sweep_radius_m: [0.0; DOF],
         wrist_reach_m: 0.0,
+        tcp_limits: TcpLimits::default(),
         warnings,
         self_collision: self_collision::Matrix::default(),
         collision: Arc::default(),
