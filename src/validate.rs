@@ -92,6 +92,18 @@ pub fn in_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<f64, FieldE
 }
 
 /// A count within `[lo, hi]` (guards against huge counts that would hang a planner).
+/// A scaling factor of the joint limits: finite, `0 < f ≤ 1` (MoveIt's convention).
+pub fn scaling(field: &str, value: f64) -> Result<f64, FieldError> {
+    if value.is_finite() && value > 0.0 && value <= 1.0 {
+        Ok(value)
+    } else {
+        Err(FieldError::new(
+            field,
+            format!("must be a fraction of the joint limits, 0 < f <= 1, got {value}"),
+        ))
+    }
+}
+
 pub fn count_in_range(
     field: &str,
     value: usize,

@@ -382,7 +382,8 @@ pub fn table1_claims(rows: &[Row], group: &str) -> Vec<Claim> {
     let length: (Metric, PaperMetric) = (|r| r.path_length, |p| p.path_length_m);
     let clearance: (Metric, PaperMetric) = (|r| r.min_clearance, |p| p.min_clearance_m);
     // (claim, planner, its rivals, metric, lowest wins)
-    let ranked: [(&str, K, &[K], (Metric, PaperMetric), bool); 6] = [
+    type Ranked<'a> = (&'a str, K, &'a [K], (Metric, PaperMetric), bool);
+    let ranked: [Ranked; 6] = [
         (
             "speed-primary DWA needs the fewest iterations",
             K::DwaSpeed,
@@ -442,11 +443,11 @@ pub fn table1_claims(rows: &[Row], group: &str) -> Vec<Claim> {
             })
         };
         let others: Vec<K> = rivals.iter().copied().filter(|p| *p != who).collect();
-        let mine = row(who).and_then(|r| ours(r)).map(|s| s.median);
+        let mine = row(who).and_then(ours).map(|s| s.median);
         let best = pick(
             others
                 .iter()
-                .map(|p| row(*p).and_then(|r| ours(r)).map(|s| s.median))
+                .map(|p| row(*p).and_then(ours).map(|s| s.median))
                 .collect(),
         );
         let paper_of = |p: K| paper_figures(PaperTable::Table1, p).and_then(|f| paper(&f));

@@ -15,7 +15,7 @@ pub mod joint_space;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 
 use crate::geometry::Scene;
-use crate::plan::{Plan, PlanContext, PlanError, Stage};
+use crate::plan::{AgentParams, Plan, PlanContext, PlanError, Stage};
 use crate::robot::arm::{self, ArmError, ArmOptions, ArmPlan};
 use crate::robot::ik::IkOptions;
 use crate::robot::timing;
@@ -39,20 +39,18 @@ pub struct Fallback {
 /// close to the certified straight segments.
 const TIMING_STEP_M: f64 = 0.01;
 
-/// How many times the fallback re-plans with a longer time window when its motion outlasts the
-/// window its moving obstacles were swept over.
-const WINDOW_ROUNDS: usize = 3;
-
 /// Most capsules one moving obstacle's sweep may take ([`Scene::swept`]).
 const SWEEP_PIECES: usize = 32;
 
 /// The joint-space fallback from the start configuration `q_start` to the TCP `goal` with the
-/// tool at `orientation`: RRT-Connect against the scene with its moving obstacles swept over a
-/// time window (first: three times the straight joint-space move's time-optimal duration, plus
-/// a second), the path timed time-optimally within the joint limits and checked whole-arm
-/// against the obstacles at the times they are reached ([`arm::checked_motion`]). When the
-/// motion outlasts the window, the window grows to 1.5 times the motion's duration and the
-/// plan is redone (at most [`WINDOW_ROUNDS`] times).
+/// tool at `orientation`: RRT-Connect ([`joint_space::rrt_connect`]), the path timed
+/// time-optimally within the (scaled) joint limits and checked whole-arm against the obstacles
+/// at the times they are reached ([`arm::checked_motion`]) — the check every plan gets, so
+/// what it returns is safe whichever way it was found. With moving obstacles, first planned
+/// around everywhere they go during a window (1.5 times the straight joint-space move's
+/// time-optimal duration plus 0.2 s, [`Scene::swept`]); if that finds nothing safe, around the
+/// static obstacles only, the path then tried at its fastest and 1.6 and 2.5 times slower
+/// (the moving obstacles are elsewhere at other times).
 ///
 /// Returns the point plan of the TCP (the trajectory's TCP positions and times) and the arm
 /// plan.
@@ -75,32 +73,52 @@ pub fn fallback(
         .solve_ik(&goal_pose, q_start, &IkOptions::default())
         .map_err(ArmError::Goal)?
         .q;
-    let limits = arm::joint_limits(robot);
+    let limits = options.limits(robot);
     let duration = |q: &[[f64; DOF]]| {
         timing::time_optimal(q, &limits)
             .ok()
             .and_then(|t| t.last().copied())
             .unwrap_or(0.0)
     };
-    let moving = scene.obstacles.iter().any(|o| !o.is_static());
-    let mut window_s = 1.5 * duration(&densified(robot, &[*q_start, q_goal])) + 0.2;
+    let window_s = 1.5 * duration(&densified(robot, &[*q_start, q_goal])) + 0.2;
     let params = JointSpaceParams::default();
-    let mut last = None;
-    for _ in 0..WINDOW_ROUNDS {
-        let planning_scene = scene.swept(0.0, window_s, SWEEP_PIECES);
-        let path = joint_space::rrt_connect(
+    let moving = scene.obstacles.iter().any(|o| !o.is_static());
+    // 1. Around where the moving obstacles go during the window; 2. around the static ones
+    // only, the path then timed at its fastest and slower (the moving obstacles arrive
+    // elsewhere at other times). Every candidate motion gets the exact check.
+    let swept = scene.swept(0.0, window_s, SWEEP_PIECES);
+    let fixed = Scene {
+        workspace: scene.workspace,
+        obstacles: scene
+            .obstacles
+            .iter()
+            .filter(|o| o.is_static())
+            .cloned()
+            .collect(),
+    };
+    let strategies: &[(&Scene, &[f64])] = if moving {
+        &[(&swept, &[1.0]), (&fixed, &[1.0, 1.6, 2.5])]
+    } else {
+        &[(scene, &[1.0])]
+    };
+    let mut last = ArmError::NoJointPath("no strategy".to_owned());
+    for (planning_scene, slowdowns) in strategies {
+        let path = match joint_space::rrt_connect(
             robot,
-            &planning_scene,
+            planning_scene,
             q_start,
             &q_goal,
             options.safety_margin_m,
             &params,
             ctx,
-        )
-        .map_err(|e| match e {
-            JointSpaceError::Stopped(p) => ArmError::Stopped(p),
-            e => ArmError::NoJointPath(e.to_string()),
-        })?;
+        ) {
+            Ok(path) => path,
+            Err(JointSpaceError::Stopped(p)) => return Err(ArmError::Stopped(p)),
+            Err(e) => {
+                last = ArmError::NoJointPath(e.to_string());
+                continue;
+            }
+        };
         ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
         let q = densified(robot, &path);
         let t = timing::time_optimal(&q, &limits)
@@ -109,33 +127,69 @@ pub fn fallback(
             .iter()
             .map(|q| Point3::from(robot.tcp_pose(q).translation.vector))
             .collect();
-        let checked = arm::checked_motion(robot, scene, &q, &t, &tcp, false, options, ctx);
-        let outlasts = |a: &ArmPlan| a.motion.times().last().copied().unwrap_or(0.0) > window_s;
-        match checked {
-            Ok(a) if !(moving && outlasts(&a)) => {
-                let plan = Plan {
-                    path: a.trajectory.tcp_m.clone(),
-                    times_s: Some(a.trajectory.t_s.clone()),
-                    iterations: path.len(),
-                    converged: true,
-                    energy: Vec::new(),
-                    key_nodes: Vec::new(),
-                    global_path: Vec::new(),
-                    global_iterations: 0,
-                    trace: Vec::new(),
-                };
-                return Ok((plan, a));
+        for slowdown in *slowdowns {
+            let t_slow: Vec<f64> = t.iter().map(|t| t * slowdown).collect();
+            match arm::checked_motion(robot, scene, &q, &t_slow, &tcp, false, options, ctx) {
+                Ok(a) => {
+                    let plan = Plan {
+                        path: a.trajectory.tcp_m.clone(),
+                        times_s: Some(a.trajectory.t_s.clone()),
+                        iterations: path.len(),
+                        converged: true,
+                        energy: Vec::new(),
+                        key_nodes: Vec::new(),
+                        global_path: Vec::new(),
+                        global_iterations: 0,
+                        trace: Vec::new(),
+                    };
+                    return Ok((plan, a));
+                }
+                Err(e @ ArmError::Stopped(_)) => return Err(e),
+                Err(e) => last = e,
             }
-            Ok(a) => {
-                window_s = 1.5 * a.motion.times().last().copied().unwrap_or(window_s);
-                last = Some(ArmError::NoJointPath(format!(
-                    "the motion outlasts the {window_s:.2} s window its moving obstacles were swept over"
-                )));
-            }
-            Err(e) => return Err(e),
         }
     }
-    Err(last.unwrap_or_else(|| ArmError::NoJointPath("no window".to_owned())))
+    Err(last)
+}
+
+/// The paper's agent at the `arm-paper` scene's scale (SPEC §7: Table 3 with its lengths
+/// times 0.03 — 60 mm/s, 24 mm/s², 1.5 mm/s resolution, angles and times unchanged), the
+/// tool radius as its radius and a 15 mm goal tolerance.
+pub fn arm_paper_agent(robot: &Robot) -> AgentParams {
+    let table3 = AgentParams::default();
+    let scale = 0.03;
+    AgentParams {
+        radius_m: robot.tool_radius_m,
+        goal_tolerance_m: 0.015,
+        v_min_m_s: table3.v_min_m_s * scale,
+        v_max_m_s: table3.v_max_m_s * scale,
+        accel_m_s2: table3.accel_m_s2 * scale,
+        v_resolution_m_s: table3.v_resolution_m_s * scale,
+        ..table3
+    }
+}
+
+/// The local planner's limits for an arm (SPEC §7): the `arm-paper` agent
+/// ([`arm_paper_agent`]) made `k` times faster — speeds and turn rates × k, accelerations × k²,
+/// the control step, the prediction horizon and the grids' spacing in time ÷ k
+/// ([`AgentParams::time_scaled`]) — with `k` the largest factor that keeps the TCP within the
+/// speed and acceleration the joint limits allow ([`Robot::tcp_limits`]) times the request's
+/// `velocity_scaling` and `acceleration_scaling`. So the window keeps its samples (Table 3's
+/// 36 candidates), the horizon keeps covering the braking distance by Table 3's ratio (3 s
+/// against 2.5 s), and against static obstacles the path is the `arm-paper` agent's, `k`
+/// times faster; the turn radius at full speed stays 5.7 obstacle radii of 30 mm. A plan that
+/// still exceeds the joint limits somewhere is re-planned slower by the arm check.
+pub fn arm_agent(robot: &Robot, velocity_scaling: f64, acceleration_scaling: f64) -> AgentParams {
+    let base = arm_paper_agent(robot);
+    let limits = robot.tcp_limits;
+    let by_speed = velocity_scaling * limits.speed_m_s / base.v_max_m_s;
+    let by_accel = (acceleration_scaling * limits.accel_m_s2 / base.accel_m_s2).sqrt();
+    let k = by_speed.min(by_accel);
+    if k.is_finite() && k > 0.0 {
+        base.time_scaled(k)
+    } else {
+        base
+    }
 }
 
 /// `path` with points inserted so that no step moves the arm more than [`TIMING_STEP_M`].
@@ -166,4 +220,38 @@ pub fn may_fall_back(e: &PlanError, options: &ArmOptions) -> bool {
             e,
             PlanError::Arm(a) if matches!(**a, ArmError::Start(_) | ArmError::Goal(_))
         )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_arm_agent_is_the_paper_agent_made_faster_within_the_tcp_limits() {
+        let r = Robot::bundled().expect("loads");
+        let paper = arm_paper_agent(&r);
+        let agent = arm_agent(&r, 1.0, 1.0);
+        let k = agent.v_max_m_s / paper.v_max_m_s;
+        assert!(
+            k > 1.0,
+            "a real arm is faster than the paper's proportions: {k}"
+        );
+        assert!(agent.v_max_m_s <= r.tcp_limits.speed_m_s * (1.0 + 1e-12));
+        assert!(agent.accel_m_s2 <= r.tcp_limits.accel_m_s2 * (1.0 + 1e-12));
+        // Time scaled: accelerations by k², the step and the horizon by 1/k, the same window.
+        assert!((agent.accel_m_s2 / paper.accel_m_s2 - k * k).abs() < 1e-9);
+        assert!((agent.dt_s * k - paper.dt_s).abs() < 1e-12);
+        assert!((agent.predict_time_s * k - paper.predict_time_s).abs() < 1e-12);
+        assert!(
+            (agent.v_resolution_m_s / agent.accel_m_s2 / agent.dt_s
+                - paper.v_resolution_m_s / paper.accel_m_s2 / paper.dt_s)
+                .abs()
+                < 1e-12
+        );
+        assert!(agent.validate().is_ok());
+        // Scaled down by the request's factors.
+        let half = arm_agent(&r, 0.5, 0.25);
+        assert!((half.v_max_m_s - 0.5 * agent.v_max_m_s).abs() < 1e-9 * agent.v_max_m_s);
+        assert!((agent.time_scaled(1.0 / k).v_max_m_s - paper.v_max_m_s).abs() < 1e-12);
+    }
 }

@@ -56,6 +56,27 @@ impl Default for AgentParams {
 }
 
 impl AgentParams {
+    /// The same agent `k` times faster: speeds, turn rates and their grids × `k`,
+    /// accelerations × `k²`, the control step and the prediction horizon ÷ `k`. Against
+    /// static obstacles it drives the same path `k` times faster (every step is the same
+    /// candidate, at `k` times the speed for `1/k` the time); `k < 1` slows it down.
+    pub fn time_scaled(&self, k: f64) -> AgentParams {
+        AgentParams {
+            v_min_m_s: self.v_min_m_s * k,
+            v_max_m_s: self.v_max_m_s * k,
+            accel_m_s2: self.accel_m_s2 * k * k,
+            yaw_rate_max_rad_s: self.yaw_rate_max_rad_s * k,
+            pitch_rate_max_rad_s: self.pitch_rate_max_rad_s * k,
+            yaw_accel_rad_s2: self.yaw_accel_rad_s2 * k * k,
+            pitch_accel_rad_s2: self.pitch_accel_rad_s2 * k * k,
+            v_resolution_m_s: self.v_resolution_m_s * k,
+            rate_resolution_rad_s: self.rate_resolution_rad_s * k,
+            predict_time_s: self.predict_time_s / k,
+            dt_s: self.dt_s / k,
+            ..*self
+        }
+    }
+
     /// Checks every field; errors name the field (without a parent prefix).
     pub fn validate(&self) -> Result<(), FieldError> {
         validate::non_negative("radius", self.radius_m)?;

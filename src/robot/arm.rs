@@ -46,6 +46,11 @@ pub struct ArmOptions {
     /// be used ([`crate::motion::fallback`]); it holds the tool orientation at the start and
     /// the goal only. Default `true`; `false` when the orientation must hold all the way.
     pub fallback: bool,
+    /// Fractions (0 < f ≤ 1, MoveIt's convention) of the joint velocity and acceleration
+    /// limits the trajectory may use ([`ArmOptions::limits`]); the local planner's TCP speed
+    /// and acceleration follow them ([`crate::motion::arm_agent`]). Default 1.
+    pub velocity_scaling: f64,
+    pub acceleration_scaling: f64,
 }
 
 impl Default for ArmOptions {
@@ -55,6 +60,20 @@ impl Default for ArmOptions {
             orientation: None,
             start_joints_rad: None,
             fallback: true,
+            velocity_scaling: 1.0,
+            acceleration_scaling: 1.0,
+        }
+    }
+}
+
+impl ArmOptions {
+    /// The joint limits the trajectory is timed and checked by: the robot's
+    /// ([`joint_limits`]) times the scaling factors.
+    pub fn limits(&self, robot: &Robot) -> JointLimits {
+        let l = joint_limits(robot);
+        JointLimits {
+            velocity_rad_s: l.velocity_rad_s.map(|v| v * self.velocity_scaling),
+            acceleration_rad_s2: l.acceleration_rad_s2.map(|a| a * self.acceleration_scaling),
         }
     }
 }
@@ -771,7 +790,7 @@ pub fn arm_plan_within(
     ctx.check_at(Stage::Ik).map_err(ArmError::Stopped)?;
     let start = plan.path.first().copied().unwrap_or_default();
     let (q0, orientation) = start_configuration(robot, &start, options)?;
-    let limits = joint_limits(robot);
+    let limits = options.limits(robot);
     let dynamic = plan.times_s.is_some();
     let (path, t) = match &plan.times_s {
         Some(times) => {
@@ -828,7 +847,7 @@ pub fn checked_motion(
     options: &ArmOptions,
     ctx: &PlanContext,
 ) -> Result<ArmPlan, ArmError> {
-    let limits = joint_limits(robot);
+    let limits = options.limits(robot);
     let q0 = q.first().copied().unwrap_or_else(|| robot.home());
     // Strictly increasing times: a point at its predecessor's time is the same pose again
     // (a zero-length step of the path) and is dropped — never a velocity step.

@@ -453,10 +453,11 @@ impl Robot {
     /// the joint limits, the largest TCP speed along each of ±x, ±y, ±z with the orientation
     /// held that keeps every joint velocity within its limit — `min_j ω_j / |(J⁻¹ [d; 0])_j|`
     /// over the six directions `d` — and likewise for the acceleration with the joint
-    /// acceleration limits (the velocity-product term `J̇ q̇` left out: it vanishes at rest, and
-    /// the arm check holds the joint limits on the timed motion anyway). The limit is the 10th
-    /// percentile over the configurations: near-singular ones, where it tends to zero, do not
-    /// set it, and the motion that exceeds the joint limits there is slowed by the arm check.
+    /// acceleration limits (the velocity-product term `J̇ q̇` left out: it vanishes at rest).
+    /// The limit is half the median over the configurations: a planning assumption, not a
+    /// guarantee — near-singular configurations, where the bound tends to zero, do not set it,
+    /// and the arm check holds the joint limits on every timed motion (a local plan that
+    /// exceeds them is re-planned slower). For the bundled arm: 0.34 m/s and 7.6 m/s².
     pub fn sampled_tcp_limits(&self) -> TcpLimits {
         use rand::SeedableRng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
@@ -486,13 +487,13 @@ impl Robot {
                 accels.push(a);
             }
         }
-        let tenth = |mut x: Vec<f64>| {
+        let half_median = |mut x: Vec<f64>| {
             x.sort_by(f64::total_cmp);
-            x.get(x.len() / 10).copied().unwrap_or(0.0)
+            0.5 * x.get(x.len() / 2).copied().unwrap_or(0.0)
         };
         TcpLimits {
-            speed_m_s: tenth(speeds),
-            accel_m_s2: tenth(accels),
+            speed_m_s: half_median(speeds),
+            accel_m_s2: half_median(accels),
         }
     }
 

@@ -172,26 +172,6 @@ fn slowdown_factor(velocity_ratio: f64, acceleration_ratio: f64) -> f64 {
     velocity_ratio.max(acceleration_ratio.sqrt()).max(1.0) * 1.05
 }
 
-/// The local planner's limits for the same motion `k` times slower: speeds and turn rates by
-/// `1/k`, accelerations by `1/k²`, the control step and the prediction horizon by `k` (the
-/// grids by `1/k`, so the window keeps its samples). Against static obstacles the local planner
-/// then makes the same path `k` times slower, whose joint velocities fall by `k` and
-/// accelerations by `k²` exactly; moving obstacles may make it choose differently, hence the
-/// check again.
-fn slow_down(agent: &mut crate::plan::AgentParams, k: f64) {
-    agent.v_min_m_s /= k;
-    agent.v_max_m_s /= k;
-    agent.accel_m_s2 /= k * k;
-    agent.yaw_rate_max_rad_s /= k;
-    agent.pitch_rate_max_rad_s /= k;
-    agent.yaw_accel_rad_s2 /= k * k;
-    agent.pitch_accel_rad_s2 /= k * k;
-    agent.v_resolution_m_s /= k;
-    agent.rate_resolution_rad_s /= k;
-    agent.predict_time_s *= k;
-    agent.dt_s *= k;
-}
-
 /// Re-plans with the links taken into account (distal capsules, keep-out spheres for the
 /// proximal links, slower when the joint limits were exceeded) this many times at most.
 const ARM_REPLANS: usize = 4;
@@ -248,10 +228,9 @@ fn arm_stage(
         acceleration_ratio,
     } = first
     {
-        slow_down(
-            &mut derived.agent,
-            slowdown_factor(velocity_ratio, acceleration_ratio),
-        );
+        derived.agent = derived
+            .agent
+            .time_scaled(1.0 / slowdown_factor(velocity_ratio, acceleration_ratio));
     }
     // The first re-plan has the distal links; later ones only run when something changed.
     let mut changed = true;
@@ -302,7 +281,7 @@ fn arm_stage(
                 acceleration_ratio,
             }) => {
                 let k = slowdown_factor(velocity_ratio, acceleration_ratio);
-                slow_down(&mut derived.agent, k);
+                derived.agent = derived.agent.time_scaled(1.0 / k);
                 changed = true;
                 last = format!("joint limits exceeded {k:.2}×");
             }

@@ -83,6 +83,9 @@ struct RawArm {
     safety_margin: Option<f64>,
     /// Whether the joint-space fallback may make the plan (default true; `ArmOptions`).
     fallback: Option<bool>,
+    /// Fractions of the joint velocity and acceleration limits (0 < f <= 1, default 1).
+    velocity_scaling: Option<f64>,
+    acceleration_scaling: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -272,7 +275,46 @@ impl RawScenario {
                     .map_err(|e| e.within(&format!("obstacles[{j}]")))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let agent = self.agent.to_agent(k);
+        let robot = match self.robot.as_deref() {
+            None => None,
+            Some("bundled" | "melfa-rv4fl") => Some(std::sync::Arc::new(
+                crate::robot::Robot::bundled()
+                    .map_err(|e| FieldError::new("robot", e.to_string()))?,
+            )),
+            Some(path) => {
+                let base = std::path::Path::new(file)
+                    .parent()
+                    .unwrap_or(std::path::Path::new("."));
+                let robot = crate::robot::Robot::load_with(&base.join(path), robot_options)
+                    .map_err(|e| FieldError::new("robot", e.to_string()))?;
+                Some(std::sync::Arc::new(robot))
+            }
+        };
+        for (field, v) in [
+            ("arm.velocity_scaling", self.arm.velocity_scaling),
+            ("arm.acceleration_scaling", self.arm.acceleration_scaling),
+        ] {
+            if let Some(f) = v {
+                if robot.is_none() {
+                    return Err(FieldError::new(
+                        field,
+                        "only an arm scenario (`robot = ...`) has an arm",
+                    ));
+                }
+                validate::scaling(field, f)?;
+            }
+        }
+        let velocity_scaling = self.arm.velocity_scaling.unwrap_or(1.0);
+        let acceleration_scaling = self.arm.acceleration_scaling.unwrap_or(1.0);
+        // An arm's agent is derived from the robot (SPEC §7, `motion::arm_agent`); `[agent]`
+        // overrides it field by field (`arm-paper` sets the paper's proportions).
+        let agent = match &robot {
+            Some(r) => self.agent.over_agent(
+                &crate::motion::arm_agent(r, velocity_scaling, acceleration_scaling),
+                k,
+            ),
+            None => self.agent.to_agent(k),
+        };
         let params = PlannerParams {
             sds: self.sds.to_params(k),
             dwa: self.dwa.to_params(k),
@@ -305,21 +347,6 @@ impl RawScenario {
             expectations.push((kind, e));
         }
         expectations.sort_by_key(|(k, _)| *k);
-        let robot = match self.robot.as_deref() {
-            None => None,
-            Some("bundled" | "melfa-rv4fl") => Some(std::sync::Arc::new(
-                crate::robot::Robot::bundled()
-                    .map_err(|e| FieldError::new("robot", e.to_string()))?,
-            )),
-            Some(path) => {
-                let base = std::path::Path::new(file)
-                    .parent()
-                    .unwrap_or(std::path::Path::new("."));
-                let robot = crate::robot::Robot::load_with(&base.join(path), robot_options)
-                    .map_err(|e| FieldError::new("robot", e.to_string()))?;
-                Some(std::sync::Arc::new(robot))
-            }
-        };
         if let Some(r) = &robot
             && (problem.agent.radius_m - r.tool_radius_m).abs() > 1e-12
         {
@@ -352,6 +379,8 @@ impl RawScenario {
                     None => r.safety_margin_m,
                 },
                 fallback: self.arm.fallback.unwrap_or(true),
+                velocity_scaling,
+                acceleration_scaling,
                 ..Default::default()
             },
         };
@@ -622,10 +651,15 @@ impl Overrides {
     /// The agent and planner parameters with the overrides applied over the defaults (not yet
     /// validated: [`Problem::new`] does that).
     pub fn over_defaults(&self) -> (AgentParams, PlannerParams) {
+        self.over(&AgentParams::default())
+    }
+
+    /// As [`Overrides::over_defaults`], the agent's over `agent` (an arm's, say).
+    pub fn over(&self, agent: &AgentParams) -> (AgentParams, PlannerParams) {
         let k = self.units.unwrap_or(Units::Metres).to_si();
         let defaults = PlannerParams::default();
         (
-            self.agent.over_agent(&AgentParams::default(), k),
+            self.agent.over_agent(agent, k),
             PlannerParams {
                 sds: self.sds.over(&defaults.sds, k),
                 dwa: self.dwa.over(&defaults.dwa, k),

@@ -52,6 +52,13 @@ pub struct PlanRequest {
     /// orientation must hold all the way.
     #[serde(default)]
     pub fallback: Option<bool>,
+    /// Fractions (0 < f ≤ 1, MoveIt's convention) of the joint velocity and acceleration
+    /// limits the trajectory may use; the local planner's TCP speed and acceleration follow
+    /// them. Default 1.
+    #[serde(default)]
+    pub velocity_scaling: Option<f64>,
+    #[serde(default)]
+    pub acceleration_scaling: Option<f64>,
     /// The box the TCP stays in; default the robot's reach box.
     #[serde(default)]
     pub workspace: Option<WorkspaceSpec>,
@@ -615,6 +622,14 @@ impl PlanRequest {
                 )
             }
         };
+        let scaling = |field: &str, v: Option<f64>| match v {
+            None => Ok(1.0),
+            Some(f) => {
+                crate::validate::scaling("", f).map_err(|e| invalid(&format!("/{field}"), e.reason))
+            }
+        };
+        let velocity_scaling = scaling("velocity_scaling", self.velocity_scaling)?;
+        let acceleration_scaling = scaling("acceleration_scaling", self.acceleration_scaling)?;
         let margin_m = match self.safety_margin_mm {
             None => robot.safety_margin_m,
             Some(v) if v.is_finite() && v >= 0.0 => v * 1e-3,
@@ -650,15 +665,10 @@ impl PlanRequest {
             .enumerate()
             .map(|(i, o)| o.to_obstacle(&format!("/obstacles/{i}")))
             .collect::<Result<Vec<_>, _>>()?;
-        // Table 3 at arm scale (SPEC §7), the tool radius as the agent radius; the request's
-        // `params` over it, in mm.
-        let mut agent = json!({
-            "radius": robot.tool_radius_m * 1e3,
-            "goal_tolerance": 15.0,
-            "v_max": 60.0,
-            "accel": 24.0,
-            "v_resolution": 1.5,
-        });
+        // The arm's agent (SPEC §7: the TCP speed and acceleration the joint limits allow,
+        // scaled; `motion::arm_agent`), the request's `params` over it, in mm.
+        let base_agent = crate::motion::arm_agent(robot, velocity_scaling, acceleration_scaling);
+        let mut agent = json!({});
         let params = self.params.clone().unwrap_or_default();
         if let Some(overrides) = &params.agent {
             if overrides.contains_key("radius") {
@@ -685,7 +695,7 @@ impl PlanRequest {
         let params_pointer = |field: &str| format!("/params/{}", field.replace('.', "/"));
         let (agent, planner_params) = crate::scenario::Overrides::from_json(tables)
             .map_err(|e| invalid(&params_pointer(&e.field), e.reason))?
-            .over_defaults();
+            .over(&base_agent);
         let mm_to_m = |p: [f64; 3]| Point3::from(p) * 1e-3;
         let scene = crate::geometry::Scene {
             workspace: crate::geometry::Workspace::new(mm_to_m(min), mm_to_m(max)),
@@ -728,6 +738,8 @@ impl PlanRequest {
                 orientation,
                 start_joints_rad: start_joints,
                 fallback: self.fallback.unwrap_or(true),
+                velocity_scaling,
+                acceleration_scaling,
             },
         };
         let p = &scenario.problem;

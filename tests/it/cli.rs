@@ -730,7 +730,8 @@ fn the_servers_memory_stays_bounded_under_the_amplifying_request() {
         .collect();
     let body = serde_json::json!({
         "start": {"tcp_mm": [110, -155, 230]}, "goal_mm": [405, 185, 325],
-        "obstacles": obstacles, "time_budget_ms": 30000, "sample_period_s": 0.002
+        "obstacles": obstacles, "time_budget_ms": 30000, "sample_period_s": 0.002,
+        "velocity_scaling": 0.18
     })
     .to_string();
     let rss_mib = || {

@@ -343,9 +343,6 @@ radius = {}
 [agent]
 radius = 0
 goal_tolerance = 15
-v_max = 60
-accel = 24
-v_resolution = 1.5
 "#,
         mm(&start),
         mm(&goal),

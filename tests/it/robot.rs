@@ -435,7 +435,7 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
             "name = \"random-arm-{i}\"\nunits = \"mm\"\nrobot = \"bundled\"\n\
              start = [{}, {}, {}]\ngoal = [{}, {}, {}]\n\
              [workspace]\nmin = [-650, -650, 0]\nmax = [650, 650, 1100]\n{obstacles}\
-             [agent]\nradius = 20\ngoal_tolerance = 15\nv_max = 60\naccel = 24\nv_resolution = 1.5\n",
+             [agent]\nradius = 20\ngoal_tolerance = 15\n",
             start[0], start[1], start[2], goal[0], goal[1], goal[2]
         );
         let s = match Scenario::parse("random", &text) {

@@ -237,6 +237,57 @@ async fn a_plan_is_returned_stored_and_served_as_csv_and_is_deterministic() {
 }
 
 #[tokio::test]
+async fn velocity_and_acceleration_scaling_bound_the_trajectory_and_bad_factors_are_named() {
+    let app = app();
+    let limits =
+        armplan::robot::arm::joint_limits(&armplan::robot::Robot::bundled().expect("loads"));
+    for (field, bad) in [("velocity_scaling", 1.5), ("acceleration_scaling", 0.0)] {
+        let mut body = patched(&json!({}));
+        body[field] = json!(bad);
+        let p = send(&app, post_json("/v1/plans", &body))
+            .await
+            .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+        assert_eq!(p["pointer"], format!("/{field}"), "{p}");
+        assert!(
+            p["detail"].as_str().expect("detail").contains("0 < f <= 1"),
+            "{p}"
+        );
+    }
+    let duration = |r: &Value| {
+        r["joint_trajectory"]["points"]
+            .as_array()
+            .and_then(|p| p.last())
+            .and_then(|p| p["t_s"].as_f64())
+            .expect("a duration")
+    };
+    let full = send(&app, post_json("/v1/plans", &patched(&json!({}))))
+        .await
+        .ok();
+    let body = patched(&json!({"velocity_scaling": 0.5, "acceleration_scaling": 0.5}));
+    let r = send(&app, post_json("/v1/plans", &body)).await.ok();
+    for p in r["joint_trajectory"]["points"].as_array().expect("points") {
+        for (j, v) in p["velocities_rad_s"]
+            .as_array()
+            .expect("v")
+            .iter()
+            .enumerate()
+        {
+            let v = v.as_f64().expect("rad/s");
+            assert!(
+                v.abs() <= 0.5 * limits.velocity_rad_s[j] * (1.0 + 1e-6),
+                "J{j}: {v}"
+            );
+        }
+    }
+    assert!(
+        duration(&r) > 1.3 * duration(&full),
+        "{} vs {}",
+        duration(&r),
+        duration(&full)
+    );
+}
+
+#[tokio::test]
 async fn the_default_planner_plans_the_moving_sphere_scene_from_joints_too() {
     let app = app();
     let mut body = arm_paper_request("sds-fcdwa");
@@ -244,7 +295,7 @@ async fn the_default_planner_plans_the_moving_sphere_scene_from_joints_too() {
     let r = send(&app, post_json("/v1/plans", &body)).await;
     let r = r.ok();
     assert_eq!(r["planner"], "sds-fcdwa", "the default");
-    assert_eq!(r["arm_replanned"], true);
+    assert!(r["fallback"].is_null(), "the requested planner planned it");
     assert!(!r["steps"].as_array().expect("steps").is_empty());
     // The tool ends at the goal itself (the final approach), at rest.
     assert!(
@@ -1005,9 +1056,10 @@ fn amplifying_request(spheres: usize, sample_period_s: Option<f64>) -> Value {
                    "motion": {"kind": "shuttle", "to_mm": [c[0], c[1], c[2] + 50.0], "speed_mm_s": 5}})
         })
         .collect();
+    // Slowed to about the paper's arm speed (60 mm/s): a long motion, many samples.
     let mut body = json!({
         "start": {"tcp_mm": [110, -155, 230]}, "goal_mm": [405, 185, 325],
-        "obstacles": obstacles, "time_budget_ms": 30000
+        "obstacles": obstacles, "time_budget_ms": 30000, "velocity_scaling": 0.18
     });
     if let Some(p) = sample_period_s {
         body["sample_period_s"] = json!(p);
