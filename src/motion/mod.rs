@@ -1,9 +1,12 @@
 //! The arm-motion pipeline above the point planners (`plan`) and the robot (`robot`): what is
 //! tried, in which order, to turn an arm request into a checked joint trajectory.
 //!
-//! 1. The requested planner plans the tool tip (TCP) and the arm follows by IK with the tool
-//!    orientation kept ([`crate::robot::arm::arm_plan`]), re-planned with the links taken into
-//!    account when a link hits something ([`crate::scenario::runner`]).
+//! 0. The endpoints are checked once ([`arm::check_endpoints`]): the start configuration, the
+//!    goal's IK solution and the kept orientation found there are used by every later stage.
+//! 1. The requested planner plans the tool tip (TCP), the plan passes the point gate
+//!    ([`crate::plan::metrics::gate`]) and the arm follows by IK with the tool orientation kept
+//!    ([`crate::robot::arm::arm_plan`]), re-planned with the links taken into account when a
+//!    link hits something ([`replan`]).
 //! 2. When that fails for any reason but an invalid request (an end in collision or out of
 //!    reach) or the deadline, the **joint-space fallback** ([`fallback`]) is tried within the
 //!    same deadline: RRT-Connect in configuration space ([`joint_space`]), timed within the
@@ -11,16 +14,90 @@
 //!    ([`Fallback`]).
 
 pub mod joint_space;
+mod replan;
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use nalgebra::Point3;
 
 use crate::geometry::Scene;
-use crate::plan::{AgentParams, Plan, PlanContext, PlanError, Stage};
+use crate::plan::metrics::{self, Metrics};
+use crate::plan::{AgentParams, Plan, PlanContext, PlanError, PlannerKind, Problem, Stage};
 use crate::robot::arm::{self, ArmError, ArmOptions, ArmPlan};
-use crate::robot::ik::IkOptions;
 use crate::robot::timing;
 use crate::robot::{DOF, Robot};
 use joint_space::{JointSpaceError, JointSpaceParams};
+
+/// A planned arm motion: the TCP plan with its metrics and the checked arm plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmMotion {
+    pub plan: Plan,
+    pub metrics: Metrics,
+    pub arm: ArmPlan,
+}
+
+/// The arm-motion pipeline (module docs) for `problem` with `robot`, the TCP planned by
+/// `planner`, within `ctx`'s deadline. The CLI, the bench and the HTTP service all plan arms
+/// through it.
+///
+/// # Errors
+/// The endpoints' failure (`START_IN_COLLISION`, `GOAL_UNREACHABLE`, ...), the deadline, or
+/// the requested planner's failure — with the fallback's too when it was tried
+/// ([`PlanError::FallbackFailed`]).
+pub fn plan_arm(
+    problem: &Problem,
+    robot: &Robot,
+    options: &ArmOptions,
+    planner: PlannerKind,
+    ctx: &mut PlanContext,
+) -> Result<ArmMotion, PlanError> {
+    ctx.stage = Stage::Ik;
+    let ends = arm::check_endpoints(
+        robot,
+        &problem.scene,
+        &problem.start,
+        &problem.goal,
+        options,
+    )
+    .map_err(|e| PlanError::Arm(Box::new(e)))?;
+    // Every later stage starts from the configuration and orientation found here.
+    let options = ArmOptions {
+        start_joints_rad: Some(ends.start_rad),
+        orientation: Some(ends.orientation),
+        ..*options
+    };
+    ctx.check_at(Stage::Ik)?;
+    ctx.stage = Stage::Planning;
+    let result = planner
+        .planner()
+        .plan(problem, ctx)
+        .and_then(|plan| metrics::gate(problem, &plan).map(|m| (plan, m)))
+        .and_then(|done| replan::arm_stage(problem, robot, &options, planner, ctx, done));
+    match result {
+        Err(first) if may_fall_back(&first, &options) => {
+            ctx.stage = Stage::Replan;
+            match fallback(robot, &problem.scene, &ends, &options, ctx) {
+                Ok((plan, mut arm)) => {
+                    // The TCP's clearance is to the obstacles' surfaces: the fallback plans the
+                    // arm, whose real geometry (the tool's included) the whole-arm check holds
+                    // to the safety margin.
+                    let mut metrics =
+                        metrics::evaluate(&problem.scene, &plan.path, plan.times_s.as_deref());
+                    metrics.goal_error_m = plan.path.last().map(|p| (p - problem.goal).norm());
+                    arm.fallback = Some(Fallback {
+                        planner: FALLBACK_PLANNER,
+                        cause: first.to_string(),
+                    });
+                    Ok(ArmMotion { plan, metrics, arm })
+                }
+                Err(ArmError::Stopped(e)) => Err(e),
+                Err(e) => Err(PlanError::FallbackFailed {
+                    first: Box::new(first),
+                    fallback: Box::new(e),
+                }),
+            }
+        }
+        result => result,
+    }
+}
 
 /// The name the joint-space fallback goes by in responses and reports.
 pub const FALLBACK_PLANNER: &str = "rrt-connect";
@@ -52,27 +129,22 @@ const SWEEP_PIECES: usize = 32;
 /// static obstacles only, the path then tried at its fastest and 1.6 and 2.5 times slower
 /// (the moving obstacles are elsewhere at other times).
 ///
-/// Returns the point plan of the TCP (the trajectory's TCP positions and times) and the arm
-/// plan.
+/// Between the checked endpoints `ends` ([`arm::check_endpoints`]: the start configuration
+/// and the goal's IK solution with the tool at the kept orientation). Returns the point plan
+/// of the TCP (the trajectory's TCP positions and times) and the arm plan.
 ///
 /// # Errors
-/// [`ArmError::Goal`] when the goal pose has no IK solution; [`ArmError::Stopped`] at the
-/// deadline; otherwise an [`ArmError`] naming why no joint-space plan was found.
+/// [`ArmError::Stopped`] at the deadline; otherwise an [`ArmError`] naming why no
+/// joint-space plan was found.
 pub fn fallback(
     robot: &Robot,
     scene: &Scene,
-    q_start: &[f64; DOF],
-    goal: &Point3<f64>,
-    orientation: &UnitQuaternion<f64>,
+    ends: &arm::Endpoints,
     options: &ArmOptions,
     ctx: &PlanContext,
 ) -> Result<(Plan, ArmPlan), ArmError> {
     ctx.check_at(Stage::Ik).map_err(ArmError::Stopped)?;
-    let goal_pose = Isometry3::from_parts(Translation3::from(goal.coords), *orientation);
-    let q_goal = robot
-        .solve_ik(&goal_pose, q_start, &IkOptions::default())
-        .map_err(ArmError::Goal)?
-        .q;
+    let (q_start, q_goal) = (&ends.start_rad, ends.goal_rad);
     let limits = options.limits(robot);
     let duration = |q: &[[f64; DOF]]| {
         timing::time_optimal(q, &limits)

@@ -8,6 +8,7 @@
 
 use nalgebra::Point3;
 
+use super::{Plan, PlanError, Problem};
 use crate::geometry::{Clearance, Scene};
 
 /// Metrics of one path.
@@ -57,6 +58,34 @@ pub fn evaluate(scene: &Scene, path: &[Point3<f64>], times_s: Option<&[f64]>) ->
         min_clearance: min_clearance(scene, path, times_s),
         goal_error_m: None,
     }
+}
+
+/// The planner-independent safety gate of a TCP plan for `problem`: its exact minimum
+/// clearance (agent-inflated obstacles, each at the time the point is reached) must be
+/// positive — else [`PlanError::Unsafe`], never a success — and it must end within the goal
+/// tolerance — else [`PlanError::GoalNotReached`]. Returns its metrics.
+///
+/// # Errors
+/// As above.
+pub fn gate(problem: &Problem, plan: &Plan) -> Result<Metrics, PlanError> {
+    let scene = problem.agent_scene();
+    let mut metrics = evaluate(&scene, &plan.path, plan.times_s.as_deref());
+    metrics.goal_error_m = plan.path.last().map(|p| (p - problem.goal).norm());
+    let c = metrics.min_clearance;
+    let ends_at_goal = plan
+        .path
+        .last()
+        .is_some_and(|p| (p - problem.goal).norm() <= problem.agent.goal_tolerance_m);
+    if c.distance_m.is_nan() || c.distance_m <= 0.0 {
+        return Err(PlanError::Unsafe {
+            obstacle: c.obstacle.unwrap_or(0),
+            clearance_m: c.distance_m,
+        });
+    }
+    if !ends_at_goal {
+        return Err(PlanError::GoalNotReached);
+    }
+    Ok(metrics)
 }
 
 #[cfg(test)]

@@ -288,7 +288,10 @@ pub fn start_configuration(
         let orientation = options.orientation.unwrap_or(pose.rotation);
         let off_m = (pose.translation.vector - start.coords).norm();
         let turned_rad = (pose.rotation.inverse() * orientation).angle();
-        if off_m > 1e-6 || turned_rad > 1e-6 {
+        // Within twice the IK's own tolerances: joints solved for the start (the pipeline
+        // passes its own on) match, a different pose does not.
+        let ik = IkOptions::default();
+        if off_m > 2.0 * ik.tolerance_m || turned_rad > 2.0 * ik.tolerance_rad {
             return Err(ArmError::StartMismatch {
                 position_m: off_m,
                 orientation_rad: turned_rad,
@@ -521,6 +524,16 @@ pub fn reach(
     Some(crate::geometry::Reach { center, radius_m })
 }
 
+/// The arm at the checked start and goal ([`check_endpoints`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Endpoints {
+    pub start_rad: [f64; DOF],
+    /// The goal's IK solution nearest the start configuration.
+    pub goal_rad: [f64; DOF],
+    /// The tool orientation kept.
+    pub orientation: UnitQuaternion<f64>,
+}
+
 /// Before any planning: the arm at the start keeps the safety margin from every obstacle (at
 /// t = 0) and the floor — else [`ArmError::Collision`] at t = 0 (`START_IN_COLLISION`) — and is
 /// free of self-collision, as at the goal ([`ArmError::SelfCollision`]); the
@@ -534,7 +547,7 @@ pub fn check_endpoints(
     start: &Point3<f64>,
     goal: &Point3<f64>,
     options: &ArmOptions,
-) -> Result<(), ArmError> {
+) -> Result<Endpoints, ArmError> {
     let (q0, orientation) = start_configuration(robot, start, options)?;
     let shapes = ArmShapes::new(robot);
     let mut scratch = ArmShapes::scratch(robot);
@@ -601,7 +614,11 @@ pub fn check_endpoints(
             margin_m: options.safety_margin_m,
         });
     }
-    Ok(())
+    Ok(Endpoints {
+        start_rad: q0,
+        goal_rad: qg,
+        orientation,
+    })
 }
 
 /// Whether link `link` is one of the distal links (module docs): rigid with the TCP, or the
