@@ -258,6 +258,16 @@ pub struct Claim {
     pub verdict: String,
 }
 
+/// A claim's verdict from its margin (positive: it holds).
+fn verdict(pct: f64) -> String {
+    if pct > 0.0 {
+        "supported"
+    } else {
+        "not supported"
+    }
+    .to_owned()
+}
+
 /// The §4.1 claims (FC-DWA + SDS vs DWA and FC-DWA, and vs APF, RRT, RRT*) on `group`.
 pub fn claims(rows: &[Row], group: &str) -> Vec<Claim> {
     let median = |planner: PlannerKind, f: fn(&Row) -> Option<Stat>| {
@@ -278,15 +288,7 @@ pub fn claims(rows: &[Row], group: &str) -> Vec<Claim> {
                 } else {
                     (a - b) / b.abs() * 100.0
                 };
-                (
-                    Some(pct),
-                    if pct > 0.0 {
-                        "supported"
-                    } else {
-                        "not supported"
-                    }
-                    .to_owned(),
-                )
+                (Some(pct), verdict(pct))
             }
             (None, _) => (None, "n/a: FC-DWA + SDS did not succeed".to_owned()),
             _ => (None, "n/a: the other planner did not succeed".to_owned()),
@@ -458,15 +460,7 @@ pub fn table1_claims(rows: &[Row], group: &str) -> Vec<Claim> {
         let (ours_percent, verdict) = match (mine, best) {
             (Some(x), Some(b)) if b != 0.0 => {
                 let pct = margin(x, b, lowest);
-                (
-                    Some(pct),
-                    if pct > 0.0 {
-                        "supported"
-                    } else {
-                        "not supported"
-                    }
-                    .to_owned(),
-                )
+                (Some(pct), verdict(pct))
             }
             _ => (None, "n/a: a planner did not succeed".to_owned()),
         };

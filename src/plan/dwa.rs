@@ -443,6 +443,56 @@ struct Rotations {
     dpitch: (f64, f64),
 }
 
+/// A heading advanced by rotation recurrences: `(sin, cos)` of yaw and pitch, the pitch
+/// itself, and the per-step increments. At the pitch limit the pitch stops (as in
+/// [`AgentState::advance`]). Four multiplications per angle and step, no trigonometry.
+#[derive(Debug, Clone, Copy)]
+struct Heading {
+    yaw: (f64, f64),
+    pitch: (f64, f64),
+    pitch_rad: f64,
+    dyaw: (f64, f64),
+    dpitch: (f64, f64),
+    dpitch_rad: f64,
+    pitching: bool,
+}
+
+impl Heading {
+    fn new(r: Rotations, pitch_rad: f64, dpitch_rad: f64) -> Self {
+        Self {
+            yaw: r.yaw,
+            pitch: r.pitch,
+            pitch_rad,
+            dyaw: r.dyaw,
+            dpitch: r.dpitch,
+            dpitch_rad,
+            pitching: dpitch_rad != 0.0,
+        }
+    }
+
+    fn advance(&mut self, pitch_limit: f64) {
+        let rotate = |(s, c): (f64, f64), (ds, dc): (f64, f64)| (s * dc + c * ds, c * dc - s * ds);
+        self.yaw = rotate(self.yaw, self.dyaw);
+        if self.pitching {
+            let next = self.pitch_rad + self.dpitch_rad;
+            if next.abs() >= pitch_limit {
+                self.pitch_rad = next.clamp(-pitch_limit, pitch_limit);
+                self.pitch = self.pitch_rad.sin_cos();
+                self.pitching = false;
+            } else {
+                self.pitch_rad = next;
+                self.pitch = rotate(self.pitch, self.dpitch);
+            }
+        }
+    }
+
+    /// The unit direction of travel.
+    fn direction(&self) -> Vector3<f64> {
+        let ((sy, cy), (sp, cp)) = (self.yaw, self.pitch);
+        Vector3::new(cp * cy, cp * sy, sp)
+    }
+}
+
 /// One evaluated candidate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Candidate {
@@ -724,31 +774,21 @@ impl Dwa {
         let (dyaw, dpitch) = (command.r_rad_s / v_hat * ds, command.q_rad_s / v_hat * ds);
         // Headings advance by rotation recurrences (as in `predict_with`): no trigonometry
         // per point.
-        let (sin_dyaw, cos_dyaw) = dyaw.sin_cos();
-        let (sin_dpitch, cos_dpitch) = dpitch.sin_cos();
-        let (mut sy, mut cy) = state.yaw_rad.sin_cos();
-        let mut pitch = state.pitch_rad;
-        let (mut sp, mut cp) = pitch.sin_cos();
-        let mut pitching = dpitch != 0.0;
+        let mut heading = Heading::new(
+            Rotations {
+                yaw: state.yaw_rad.sin_cos(),
+                pitch: state.pitch_rad.sin_cos(),
+                dyaw: dyaw.sin_cos(),
+                dpitch: dpitch.sin_cos(),
+            },
+            state.pitch_rad,
+            dpitch,
+        );
         let mut p = state.position;
         let mut best = self.dist_cap_m;
         for _ in 0..points {
-            (cy, sy) = (cy * cos_dyaw - sy * sin_dyaw, sy * cos_dyaw + cy * sin_dyaw);
-            if pitching {
-                let next = pitch + dpitch;
-                if next.abs() >= pitch_limit {
-                    pitch = next.clamp(-pitch_limit, pitch_limit);
-                    (sp, cp) = pitch.sin_cos();
-                    pitching = false;
-                } else {
-                    pitch = next;
-                    (cp, sp) = (
-                        cp * cos_dpitch - sp * sin_dpitch,
-                        sp * cos_dpitch + cp * sin_dpitch,
-                    );
-                }
-            }
-            p += Vector3::new(cp * cy, cp * sy, sp) * ds;
+            heading.advance(pitch_limit);
+            p += heading.direction() * ds;
             if !self.scene.workspace.contains(&p) {
                 return 0.0;
             }
@@ -865,12 +905,7 @@ impl Dwa {
         let dt = self.agent.dt_s;
         let step = command.v_m_s * dt;
         let dpitch = command.q_rad_s * dt;
-        let (mut sy, mut cy) = rotations.yaw;
-        let (sin_dyaw, cos_dyaw) = rotations.dyaw;
-        let (sin_dpitch, cos_dpitch) = rotations.dpitch;
-        let mut pitch = state.pitch_rad;
-        let (mut sp, mut cp) = rotations.pitch;
-        let mut pitching = dpitch != 0.0;
+        let mut heading = Heading::new(rotations, state.pitch_rad, dpitch);
         let mut p = state.position;
         let mut clearance = f64::INFINITY;
         let mut admissible = true;
@@ -891,23 +926,8 @@ impl Dwa {
                 .map(|r| (relevant + r) * (relevant + r)),
         );
         for k in 1..=self.horizon {
-            (cy, sy) = (cy * cos_dyaw - sy * sin_dyaw, sy * cos_dyaw + cy * sin_dyaw);
-            if pitching {
-                let next = pitch + dpitch;
-                if next.abs() >= pitch_limit {
-                    // At the limit the pitch stops (as in `AgentState::advance`).
-                    pitch = next.clamp(-pitch_limit, pitch_limit);
-                    (sp, cp) = pitch.sin_cos();
-                    pitching = false;
-                } else {
-                    pitch = next;
-                    (cp, sp) = (
-                        cp * cos_dpitch - sp * sin_dpitch,
-                        sp * cos_dpitch + cp * sin_dpitch,
-                    );
-                }
-            }
-            p += Vector3::new(cp * cy, cp * sy, sp) * step;
+            heading.advance(pitch_limit);
+            p += heading.direction() * step;
             if !self.scene.workspace.contains(&p) {
                 admissible = false;
                 break;
@@ -947,9 +967,9 @@ impl Dwa {
             dist_m: clearance,
             admissible,
             end: p,
-            end_yaw_sin_cos: (sy, cy),
-            end_pitch_rad: pitch,
-            end_pitch_sin_cos: (sp, cp),
+            end_yaw_sin_cos: heading.yaw,
+            end_pitch_rad: heading.pitch_rad,
+            end_pitch_sin_cos: heading.pitch,
         }
     }
 
