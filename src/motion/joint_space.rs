@@ -42,8 +42,9 @@ pub struct JointSpaceParams {
     pub step_m: f64,
     /// Shortcut attempts on the found path. Default 200.
     pub shortcuts: usize,
-    /// Clearance kept beyond the safety margin while planning (m), so that the timed motion
-    /// through the path's points — checked again exactly — has room. Default 0.002.
+    /// Clearance the trees' nodes keep beyond the safety margin (m), so that the timed motion
+    /// through the path's points — checked again exactly — has room; the ends and the points
+    /// between nodes keep the margin. Default 0.002.
     pub extra_margin_m: f64,
 }
 
@@ -84,10 +85,19 @@ struct Checker<'a> {
     shapes: &'a ArmShapes,
     scene: &'a Scene,
     margin_m: f64,
+    /// Kept beyond the margin by tree nodes (not by the ends, which the caller checked at the
+    /// margin, nor by the points between nodes).
+    extra_margin_m: f64,
     scratch: Vec<ArmClearance>,
 }
 
 impl Checker<'_> {
+    /// The pose's clearances if it keeps the margin plus the extra margin (a tree node).
+    fn node(&mut self, q: &[f64; DOF]) -> Option<Clear> {
+        self.pose(q)
+            .filter(|c| c.env_m >= self.margin_m + self.extra_margin_m)
+    }
+
     /// The pose's clearances if it keeps the margin (and the robot's self margin).
     fn pose(&mut self, q: &[f64; DOF]) -> Option<Clear> {
         if !self.robot.within_limits(q) {
@@ -195,7 +205,12 @@ fn extend(checker: &mut Checker<'_>, tree: &mut Tree, target: &[f64; DOF], step_
             false,
         )
     };
-    let Some(c) = checker.pose(&q) else {
+    let node = if reached {
+        checker.pose(&q)
+    } else {
+        checker.node(&q)
+    };
+    let Some(c) = node else {
         return Extend::Trapped;
     };
     if !checker.edge(&from, tree.clear[near], &q, c, EDGE_DEPTH) {
@@ -232,7 +247,8 @@ pub fn rrt_connect(
         robot,
         shapes: &robot.collision,
         scene,
-        margin_m: margin_m + params.extra_margin_m,
+        margin_m,
+        extra_margin_m: params.extra_margin_m,
         scratch: ArmShapes::scratch(robot),
     };
     let cs = checker
@@ -366,6 +382,7 @@ mod tests {
             shapes: &r.collision,
             scene: &s,
             margin_m: 0.005,
+            extra_margin_m: 0.0,
             scratch: ArmShapes::scratch(&r),
         };
         let (ca, cb) = (

@@ -125,9 +125,10 @@ const SWEEP_PIECES: usize = 32;
 /// at the times they are reached ([`arm::checked_motion`]) — the check every plan gets, so
 /// what it returns is safe whichever way it was found. With moving obstacles, first planned
 /// around everywhere they go during a window (1.5 times the straight joint-space move's
-/// time-optimal duration plus 0.2 s, [`Scene::swept`]); if that finds nothing safe, around the
-/// static obstacles only, the path then tried at its fastest and 1.6 and 2.5 times slower
-/// (the moving obstacles are elsewhere at other times).
+/// time-optimal duration plus 0.2 s, [`Scene::swept`]), then half and a quarter of it (what
+/// they sweep later may have blocked the start, which the arm leaves early); if that finds
+/// nothing safe, around the static obstacles only, the path then tried at its fastest and 1.6
+/// and 2.5 times slower (the moving obstacles are elsewhere at other times).
 ///
 /// Between the checked endpoints `ends` ([`arm::check_endpoints`]: the start configuration
 /// and the goal's IK solution with the tool at the kept orientation). Returns the point plan
@@ -158,7 +159,10 @@ pub fn fallback(
     // 1. Around where the moving obstacles go during the window; 2. around the static ones
     // only, the path then timed at its fastest and slower (the moving obstacles arrive
     // elsewhere at other times). Every candidate motion gets the exact check.
-    let swept = scene.swept(0.0, window_s, SWEEP_PIECES);
+    let swept: Vec<Scene> = [1.0, 0.5, 0.25]
+        .iter()
+        .map(|f| scene.swept(0.0, f * window_s, SWEEP_PIECES))
+        .collect();
     let fixed = Scene {
         workspace: scene.workspace,
         obstacles: scene
@@ -168,13 +172,15 @@ pub fn fallback(
             .cloned()
             .collect(),
     };
-    let strategies: &[(&Scene, &[f64])] = if moving {
-        &[(&swept, &[1.0]), (&fixed, &[1.0, 1.6, 2.5])]
+    let strategies: Vec<(&Scene, &[f64])> = if moving {
+        let mut s: Vec<(&Scene, &[f64])> = swept.iter().map(|w| (w, &[1.0][..])).collect();
+        s.push((&fixed, &[1.0, 1.6, 2.5]));
+        s
     } else {
-        &[(scene, &[1.0])]
+        vec![(scene, &[1.0])]
     };
     let mut last = ArmError::NoJointPath("no strategy".to_owned());
-    for (planning_scene, slowdowns) in strategies {
+    for (planning_scene, slowdowns) in &strategies {
         let path = match joint_space::rrt_connect(
             robot,
             planning_scene,
