@@ -7,6 +7,7 @@ use crate::plan::metrics::{self, Metrics};
 use crate::plan::{Plan, PlanContext, PlanError, PlannerKind, Problem, Stage};
 use crate::robot::Robot;
 use crate::robot::arm::{self, ArmError, ArmOptions};
+use crate::robot::distal;
 
 /// How much slower a motion must be to bring joint velocities `velocity_ratio` and
 /// accelerations `acceleration_ratio` times over their limits within them (with 5 % to spare).
@@ -20,7 +21,7 @@ const ARM_REPLANS: usize = 4;
 
 /// The arm plan of the TCP plan `done` (with its metrics) for `problem`; when a link collides
 /// or the joint limits are exceeded, the TCP plan is redone with the distal links as obstacles
-/// ([`arm::with_distal_links`]) and, for joint limits, lower speed limits. Fails only if that
+/// ([`distal::with_distal_links`]) and, for joint limits, lower speed limits. Fails only if that
 /// fails too, with both reasons.
 pub(super) fn arm_stage(
     problem: &Problem,
@@ -62,7 +63,7 @@ pub(super) fn arm_stage(
         }))
     };
     let (mut derived, _) =
-        arm::with_distal_links(robot, problem, options).map_err(|e| failed(e.to_string()))?;
+        distal::with_distal_links(robot, problem, options).map_err(|e| failed(e.to_string()))?;
     let mut last = first.to_string();
     let mut hit = Some(first.clone());
     if let ArmError::JointLimits {
@@ -81,13 +82,13 @@ pub(super) fn arm_stage(
         // covered exactly by the capsules of `with_distal_links`). One that would swallow the
         // start or the goal is shrunk to leave them out.
         let needs_keep_out = |e: &ArmError| match e {
-            ArmError::Collision { link_index, .. } => !arm::is_distal(robot, *link_index),
+            ArmError::Collision { link_index, .. } => !distal::is_distal(robot, *link_index),
             ArmError::SelfCollision { .. } => true,
             _ => false,
         };
         if let Some(e) = hit.take()
             && needs_keep_out(&e)
-            && let Some(mut k) = arm::keep_out(robot, scene, &e, &problem.start, options)
+            && let Some(mut k) = distal::keep_out(robot, scene, &e, &problem.start, options)
         {
             let c = k.center_at(0.0);
             let room = (c - derived.start).norm().min((c - derived.goal).norm()) - 1e-3;

@@ -6,17 +6,9 @@
 //! minimum clearance per link.
 //!
 //! A link that collides is a failure naming the link, the obstacle and the time
-//! ([`ArmError::Collision`]); the runner then re-plans with the links taken into account
-//! ([`with_distal_links`]) and fails only if that fails too.
-//!
-//! **Distal links.** With the tool orientation kept, the links after the last joint (flange,
-//! tool) move rigidly with the TCP, and so does a shape of the link before it that lies on the
-//! last joint's axis (the wrist capsule). For the TCP point, a sphere `(c, R)` meets such a
-//! shape — the segment `[p + a, p + b]` of radius `r` — exactly when `p` is within `R + r` of the
-//! segment `[c − a, c − b]`: each (sphere, distal shape) pair becomes a capsule obstacle moving
-//! with the sphere, and every point planner then avoids the distal links as it avoids spheres.
-//! The proximal links (forearm, upper arm) depend on the IK solution; the whole-arm check still
-//! covers them.
+//! ([`ArmError::Collision`]); the arm-motion pipeline ([`crate::motion`]) then re-plans with the
+//! links taken into account ([`super::distal`]) or plans in joint space, and fails only if that
+//! fails too.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
@@ -26,8 +18,8 @@ use super::spline::Spline;
 use super::timing::{self, JointLimits, JointTrajectory};
 use super::trajectory::{self, PathError, PathOptions};
 use super::{DOF, Robot};
-use crate::geometry::{Obstacle, Scene};
-use crate::plan::{Code, Plan, PlanContext, Problem, Reason, Stage};
+use crate::geometry::Scene;
+use crate::plan::{Code, Plan, PlanContext, Reason, Stage};
 
 /// How an arm plan is made and checked.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -313,165 +305,6 @@ pub fn start_configuration(
     Ok((q0, orientation))
 }
 
-/// A shape that moves rigidly with the TCP: the segment `a`–`b` (offsets from the TCP in the
-/// base frame) swept by `radius_m`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DistalShape {
-    pub a: Vector3<f64>,
-    pub b: Vector3<f64>,
-    pub radius_m: f64,
-}
-
-/// The shapes that move rigidly with the TCP (module docs), at the start configuration for
-/// `start`.
-pub fn distal_shapes(
-    robot: &Robot,
-    start: &Point3<f64>,
-    options: &ArmOptions,
-) -> Result<Vec<DistalShape>, ArmError> {
-    let (q0, _) = start_configuration(robot, start, options)?;
-    let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
-    let n = robot.frame_count().min(frames.len());
-    robot.frames(&q0, &mut frames[..n]);
-    let tcp = frames[robot.links[robot.tcp_link].frame].translation.vector;
-    // The frame of the last joint's child: links from there on are rigid with the TCP.
-    let last_joint_frame = robot.last_joint_frame();
-    let axis_origin = frames[last_joint_frame].translation.vector;
-    let axis = robot.last_joint_axis_world(&frames[..n]);
-    let on_axis = |p: &Vector3<f64>| (p - axis_origin).cross(&axis).norm() < 1e-9;
-    let mut out = Vec::new();
-    for link in &robot.links {
-        let rigid = link.frame >= last_joint_frame;
-        let parent_of_last = link.frame + 1 == last_joint_frame;
-        for shape in &link.shapes {
-            let pose = frames[link.frame];
-            // A convex mesh piece is covered by its bounding capsule (conservative for the
-            // planner; the whole-arm check uses the piece itself).
-            let (a, b, r) = shape.bounding_capsule();
-            let (a, b) = ((pose * a).coords, (pose * b).coords);
-            if rigid || (parent_of_last && on_axis(&a) && on_axis(&b)) {
-                out.push(DistalShape {
-                    a: a - tcp,
-                    b: b - tcp,
-                    radius_m: r,
-                });
-            }
-        }
-    }
-    Ok(out)
-}
-
-/// `problem` for the TCP point with the distal links taken into account: every sphere becomes
-/// one capsule obstacle per distal shape (module docs), plus itself inflated by the agent
-/// radius; the agent radius becomes 0. Every new obstacle is inflated by the safety margin too.
-/// Shapes contained in others (the tip's own sphere inside the tool's capsule) are dropped and
-/// collinear touching shapes of one radius (tool and flange) merged first ([`simplify`]):
-/// fewer obstacles, the same free space. Scene obstacles must be spheres (as scenario files
-/// and requests make them): a capsule obstacle against a capsule shape is not a capsule. Returns the problem and, for each new obstacle, the
-/// index of the sphere it came from.
-pub fn with_distal_links(
-    robot: &Robot,
-    problem: &Problem,
-    options: &ArmOptions,
-) -> Result<(Problem, Vec<usize>), ArmError> {
-    let margin = options.safety_margin_m;
-    // The tip itself is the degenerate shape of the agent radius.
-    let mut shapes = distal_shapes(robot, &problem.start, options)?;
-    shapes.push(DistalShape {
-        a: Vector3::zeros(),
-        b: Vector3::zeros(),
-        radius_m: problem.agent.radius_m,
-    });
-    let shapes = simplify(shapes);
-    let mut obstacles = Vec::new();
-    let mut origin = Vec::new();
-    for (j, o) in problem.scene.obstacles.iter().enumerate() {
-        for d in &shapes {
-            obstacles.push(Obstacle {
-                radius_m: o.radius_m + d.radius_m + margin,
-                motion: o.motion.shifted(&-d.a),
-                axis_m: o.axis_m + d.a - d.b,
-            });
-            origin.push(j);
-        }
-    }
-    let mut derived = problem.clone();
-    derived.scene.obstacles = obstacles;
-    derived.agent.radius_m = 0.0;
-    Ok((derived, origin))
-}
-
-/// `shapes` without those contained in another, and with collinear, touching or overlapping
-/// shapes of equal radius merged into one — the same union.
-///
-/// Capsule `A` lies inside capsule `B` when both of `A`'s end points are within
-/// `r_B − r_A` of `B`'s segment (the distance to a segment is convex along a segment).
-pub fn simplify(mut shapes: Vec<DistalShape>) -> Vec<DistalShape> {
-    const EPS: f64 = 1e-9;
-    let inside = |x: &DistalShape, y: &DistalShape| {
-        let room = y.radius_m - x.radius_m + EPS;
-        room >= 0.0
-            && crate::geometry::point_segment_distance(&x.a.into(), &y.a.into(), &y.b.into())
-                <= room
-            && crate::geometry::point_segment_distance(&x.b.into(), &y.a.into(), &y.b.into())
-                <= room
-    };
-    loop {
-        let mut changed = false;
-        'pairs: for i in 0..shapes.len() {
-            for j in 0..shapes.len() {
-                if i == j {
-                    continue;
-                }
-                if inside(&shapes[i], &shapes[j]) {
-                    shapes.remove(i);
-                    changed = true;
-                    break 'pairs;
-                }
-                if let Some(m) = merged(&shapes[i], &shapes[j]) {
-                    shapes[i] = m;
-                    shapes.remove(j);
-                    changed = true;
-                    break 'pairs;
-                }
-            }
-        }
-        if !changed {
-            return shapes;
-        }
-    }
-}
-
-/// The one capsule that is the union of `x` and `y`, if there is one: equal radii, segments on
-/// one line, touching or overlapping.
-fn merged(x: &DistalShape, y: &DistalShape) -> Option<DistalShape> {
-    const EPS: f64 = 1e-9;
-    if (x.radius_m - y.radius_m).abs() > EPS {
-        return None;
-    }
-    let dir = x.b - x.a;
-    let len = dir.norm();
-    if len < EPS || (y.b - y.a).cross(&dir).norm() > EPS * len.max(1.0) {
-        return None;
-    }
-    let u = dir / len;
-    let on_line = |p: &Vector3<f64>| (p - x.a).cross(&u).norm() <= EPS;
-    if !(on_line(&y.a) && on_line(&y.b)) {
-        return None;
-    }
-    let t = |p: &Vector3<f64>| (p - x.a).dot(&u);
-    let (ya, yb) = (t(&y.a).min(t(&y.b)), t(&y.a).max(t(&y.b)));
-    if ya > len + EPS || yb < -EPS {
-        return None;
-    }
-    let (lo, hi) = (ya.min(0.0), yb.max(len));
-    Some(DistalShape {
-        a: x.a + u * lo,
-        b: x.a + u * hi,
-        radius_m: x.radius_m,
-    })
-}
-
 /// How far inside the wrist's full stretch the TCP is kept (m): the last centimetres are an
 /// elbow singularity where the IK converges slowly and joint speeds blow up.
 pub const REACH_BACKOFF_M: f64 = 0.01;
@@ -619,144 +452,6 @@ pub fn check_endpoints(
         goal_rad: qg,
         orientation,
     })
-}
-
-/// Whether link `link` is one of the distal links (module docs): rigid with the TCP, or the
-/// link before the last joint (whose on-axis shapes are).
-pub fn is_distal(robot: &Robot, link: usize) -> bool {
-    robot
-        .links
-        .get(link)
-        .is_some_and(|l| l.frame + 1 >= robot.last_joint_frame())
-}
-
-/// For a link hit that the distal capsules do not cover (a proximal link: forearm, elbow,
-/// upper arm — their pose depends on the IK solution, not only on the TCP), a **keep-out
-/// sphere for the TCP** that the next plan avoids, or `None` when `hit` is not a collision
-/// with an obstacle or its clearance cannot be differentiated there.
-///
-/// The link's clearance to the obstacle, `f(p)`, as a function of the TCP position `p` (IK
-/// warm-started from the colliding pose, the tool kept at `orientation`), is linearised at
-/// the colliding TCP point `p₀` by central differences (`h` = 2 mm): the TCP must move
-/// `ρ = (m − f(p₀)) / |∇f|` along `∇f` to clear by the margin `m` (at least 10 mm more than
-/// the safety margin). The keep-out sphere has the obstacle's size seen through that gain,
-/// `R = (r_obstacle + r_link) / |∇f|`, and its surface at `p₀ + ρ·∇f/|∇f|`; it moves with the
-/// obstacle (its motion shifted). Repeated for each remaining hit, the re-plans converge on a
-/// TCP path whose whole arm is clear — or the runner gives up and names the hit.
-pub fn keep_out(
-    robot: &Robot,
-    scene: &Scene,
-    hit: &ArmError,
-    start: &Point3<f64>,
-    options: &ArmOptions,
-) -> Option<Obstacle> {
-    let (_, orientation) = start_configuration(robot, start, options).ok()?;
-    let shapes = ArmShapes::new(robot);
-    let thickness = |link: usize| {
-        robot.links[link]
-            .shapes
-            .iter()
-            .map(super::Shape::thickness_m)
-            .fold(0.0, f64::max)
-    };
-    match hit {
-        ArmError::Collision {
-            link_index,
-            obstacle: Some(j),
-            q_rad,
-            t_s,
-            ..
-        } => {
-            let obstacle = scene.obstacles.get(*j)?;
-            let one = Scene {
-                workspace: scene.workspace,
-                obstacles: vec![obstacle.clone()],
-            };
-            let mut scratch = ArmShapes::scratch(robot);
-            let (center, radius) = linearised_keep_out(
-                robot,
-                &orientation,
-                q_rad,
-                |q| {
-                    shapes.clearances(robot, q, &one, *t_s, &mut scratch);
-                    scratch[*link_index].distance_m
-                },
-                options.safety_margin_m + 0.01,
-                obstacle.radius_m + thickness(*link_index),
-            )?;
-            let now = obstacle.center_at(*t_s);
-            Some(Obstacle {
-                radius_m: radius,
-                motion: obstacle.motion.shifted(&(center - now)),
-                axis_m: Vector3::zeros(),
-            })
-        }
-        // Two links too close: the same construction on their distance, a static keep-out
-        // (self-collision does not depend on time).
-        ArmError::SelfCollision {
-            link_a_index,
-            link_b_index,
-            q_rad,
-            at_goal: false,
-            ..
-        } => {
-            let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
-            let n = robot.frame_count();
-            let (center, radius) = linearised_keep_out(
-                robot,
-                &orientation,
-                q_rad,
-                |q| {
-                    robot.frames(q, &mut frames[..n]);
-                    shapes.pair_distance(&frames[..n], *link_a_index, *link_b_index)
-                },
-                robot.self_margin_m + 0.01,
-                thickness(*link_a_index) + thickness(*link_b_index),
-            )?;
-            Some(Obstacle::fixed(center, radius))
-        }
-        _ => None,
-    }
-}
-
-/// The keep-out sphere (centre, radius) for the TCP from a clearance `f(q)` that is too small
-/// at `q_rad` ([`keep_out`]): `f` as a function of the TCP position (IK warm-started from
-/// `q_rad`, the tool at `orientation`) linearised by central differences (h = 2 mm); the
-/// surface `(wanted − f₀)/|∇f|` along `∇f` from the TCP, the radius `size / |∇f|`. `None` when
-/// the IK fails nearby or `f` does not change with the TCP.
-fn linearised_keep_out(
-    robot: &Robot,
-    orientation: &UnitQuaternion<f64>,
-    q_rad: &[f64; DOF],
-    mut clearance: impl FnMut(&[f64; DOF]) -> f64,
-    wanted_m: f64,
-    size_m: f64,
-) -> Option<(Point3<f64>, f64)> {
-    let ik = IkOptions {
-        restarts: 0,
-        ..IkOptions::default()
-    };
-    let mut f = |p: Point3<f64>| -> Option<f64> {
-        let pose = Isometry3::from_parts(Translation3::from(p.coords), *orientation);
-        let q = robot.solve_ik(&pose, q_rad, &ik).ok()?.q;
-        Some(clearance(&q))
-    };
-    let p0 = Point3::from(robot.tcp_pose(q_rad).translation.vector);
-    let f0 = f(p0)?;
-    const H: f64 = 2e-3;
-    let mut grad = Vector3::zeros();
-    for axis in 0..3 {
-        let mut d = Vector3::zeros();
-        d[axis] = H;
-        grad[axis] = (f(p0 + d)? - f(p0 - d)?) / (2.0 * H);
-    }
-    let gain = grad.norm();
-    if !(gain.is_finite() && gain > 1e-3) {
-        return None;
-    }
-    let rho = (wanted_m - f0).max(0.0) / gain;
-    let radius = size_m / gain;
-    Some((p0 + grad / gain * (rho - radius), radius))
 }
 
 /// The robot's joint limits for timing (velocity from the URDF, acceleration from the side
@@ -1168,6 +863,7 @@ impl Sweep<'_> {
 mod tests {
     use super::super::collision::tests::scene;
     use super::*;
+    use crate::geometry::Obstacle;
     use rand::{Rng, SeedableRng};
 
     #[test]
@@ -1283,36 +979,6 @@ mod tests {
         );
         // The certified lower bound is below both end clearances and positive.
         assert!(lowest.distance_m > 0.0 && lowest.distance_m <= a.clearance.distance_m);
-    }
-
-    #[test]
-    fn contained_shapes_are_dropped_and_collinear_ones_merged() {
-        let z = |a: f64, b: f64, r: f64| DistalShape {
-            a: Vector3::new(0.0, 0.0, a),
-            b: Vector3::new(0.0, 0.0, b),
-            radius_m: r,
-        };
-        // Tip sphere (inside the tool), tool, flange (touching the tool, same radius), wrist.
-        let out = simplify(vec![
-            z(0.0, 0.0, 0.02),
-            z(0.0, 0.1, 0.02),
-            z(0.1, 0.107, 0.02),
-            z(0.125, 0.205, 0.05),
-        ]);
-        assert_eq!(out.len(), 2, "{out:?}");
-        assert!(out.contains(&z(0.0, 0.107, 0.02)), "{out:?}");
-        assert!(out.contains(&z(0.125, 0.205, 0.05)));
-        // Parallel but off the line, or of another radius: kept apart.
-        let apart = simplify(vec![
-            z(0.0, 0.1, 0.02),
-            DistalShape {
-                a: Vector3::new(0.05, 0.0, 0.1),
-                b: Vector3::new(0.05, 0.0, 0.2),
-                radius_m: 0.02,
-            },
-            z(0.1, 0.2, 0.03),
-        ]);
-        assert_eq!(apart.len(), 3, "{apart:?}");
     }
 
     #[test]

@@ -15,6 +15,7 @@
 
 pub mod arm;
 pub mod collision;
+pub mod distal;
 pub mod ik;
 pub mod mesh;
 pub mod self_collision;

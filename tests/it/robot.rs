@@ -183,7 +183,8 @@ fn the_forearm_scene_collides_on_the_straight_motion_and_its_plan_does_not() {
     let straight = straight_motion(s.problem.start, s.problem.goal, &s.problem.agent);
     // The tip and the distal links are clear of the sphere on the straight motion...
     let (derived, _) =
-        arm::with_distal_links(&r, &s.problem, &Default::default()).expect("derived");
+        armplan::robot::distal::with_distal_links(&r, &s.problem, &Default::default())
+            .expect("derived");
     let distal = crate::sampled_min_clearance(
         &derived.scene,
         &straight.path,
@@ -331,7 +332,8 @@ fn a_tool_hit_that_the_tip_misses_is_re_planned_with_the_distal_links() {
         "{first:?}"
     );
     // The distal links: the tool, flange and wrist, all above the tip.
-    let distal = arm::distal_shapes(&r, &s.problem.start, &s.arm).expect("start pose");
+    let distal =
+        armplan::robot::distal::distal_shapes(&r, &s.problem.start, &s.arm).expect("start pose");
     assert!(distal.len() >= 3);
     for d in &distal {
         assert!(d.a.z >= -1e-9 && d.b.z >= -1e-9, "above the tip: {d:?}");
