@@ -364,6 +364,8 @@ pub struct ReportRow {
     pub planned_moving: usize,
     /// Runs answered NO_IK_SOLUTION, over the valid ones.
     pub no_ik: usize,
+    /// Plans the joint-space fallback made ([`crate::motion::fallback`]).
+    pub by_fallback: usize,
     /// Failure reasons of the valid runs, most frequent first.
     pub reasons: Vec<(Reason, usize)>,
     /// Over the plans: median and largest goal error (mm).
@@ -411,6 +413,7 @@ pub fn report(
                 planned_static: 0,
                 planned_moving: 0,
                 no_ik: 0,
+                by_fallback: 0,
                 reasons: Vec::new(),
                 goal_error_median_mm: None,
                 goal_error_max_mm: None,
@@ -459,6 +462,7 @@ pub fn report(
                         let (Some(arm), Some(robot)) = (&done.arm, &run.robot) else {
                             continue;
                         };
+                        row.by_fallback += arm.fallback.is_some() as usize;
                         let c = check(
                             robot,
                             &arm.trajectory,
@@ -514,8 +518,8 @@ pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite) -> String {
          both ends, times increasing, and on the stated interpolation (17 samples per interval) \
          velocity, acceleration and position limits and reported accelerations equal to it, and \
          whole-arm clearance (obstacles at each time, floor, self) on 8 samples per interval.\n\n\
-         | planner | static | moving | NO_IK | goal error median / max (mm) | checks passed | max v / a ratio | min arm clearance certified / resampled (mm) | plan time median / p90 (ms) | failures |\n\
-         | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+         | planner | static | moving | by the fallback | NO_IK | goal error median / max (mm) | checks passed | max v / a ratio | min arm clearance certified / resampled (mm) | plan time median / p90 (ms) | failures |\n\
+         | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
         suite.count, suite.seed, suite.moving_share
     );
     let pct = |a: usize, b: usize| {
@@ -531,10 +535,11 @@ pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite) -> String {
             |v: Option<f64>, digits: usize| v.map_or("–".to_owned(), |v| format!("{v:.digits$}"));
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} / {} | {}/{plans} | {:.3} / {:.3} | {} / {} | {:.1} / {:.1} | {} |",
+            "| {} | {} | {} | {} | {} | {} / {} | {}/{plans} | {:.3} / {:.3} | {} / {} | {:.1} / {:.1} | {} |",
             r.planner,
             pct(r.planned_static, r.valid_static),
             pct(r.planned_moving, r.valid_moving),
+            pct(r.by_fallback, plans),
             pct(r.no_ik, r.valid_static + r.valid_moving),
             opt(r.goal_error_median_mm, 4),
             opt(r.goal_error_max_mm, 4),
