@@ -156,34 +156,38 @@ pub fn fallback(
     let window_s = 1.5 * duration(&densified(robot, &[*q_start, q_goal])) + 0.2;
     let params = JointSpaceParams::default();
     let moving = scene.obstacles.iter().any(|o| !o.is_static());
-    // 1. Around where the moving obstacles go during the window; 2. around the static ones
-    // only, the path then timed at its fastest and slower (the moving obstacles arrive
-    // elsewhere at other times). Every candidate motion gets the exact check.
-    let swept: Vec<Scene> = [1.0, 0.5, 0.25]
-        .iter()
-        .map(|f| scene.swept(0.0, f * window_s, SWEEP_PIECES))
-        .collect();
-    let fixed = Scene {
-        workspace: scene.workspace,
-        obstacles: scene
-            .obstacles
-            .iter()
-            .filter(|o| o.is_static())
-            .cloned()
-            .collect(),
-    };
-    let strategies: Vec<(&Scene, &[f64])> = if moving {
-        let mut s: Vec<(&Scene, &[f64])> = swept.iter().map(|w| (w, &[1.0][..])).collect();
-        s.push((&fixed, &[1.0, 1.6, 2.5]));
-        s
+    // (window fraction, slowdowns): around where the moving obstacles go during the window
+    // and shorter ones; `None`: around the static ones only, the path then timed at its
+    // fastest and slower. Each planning scene is built only when its turn comes, and every
+    // candidate motion gets the exact check.
+    let strategies: &[(Option<f64>, &[f64])] = if moving {
+        &[
+            (Some(1.0), &[1.0]),
+            (Some(0.5), &[1.0]),
+            (Some(0.25), &[1.0]),
+            (None, &[1.0, 1.6, 2.5]),
+        ]
     } else {
-        vec![(scene, &[1.0])]
+        &[(Some(1.0), &[1.0])]
     };
     let mut last = ArmError::NoJointPath("no strategy".to_owned());
-    for (planning_scene, slowdowns) in &strategies {
+    for (fraction, slowdowns) in strategies {
+        let planning_scene = match fraction {
+            _ if !moving => std::borrow::Cow::Borrowed(scene),
+            Some(f) => std::borrow::Cow::Owned(scene.swept(0.0, f * window_s, SWEEP_PIECES)),
+            None => std::borrow::Cow::Owned(Scene {
+                workspace: scene.workspace,
+                obstacles: scene
+                    .obstacles
+                    .iter()
+                    .filter(|o| o.is_static())
+                    .cloned()
+                    .collect(),
+            }),
+        };
         let path = match joint_space::rrt_connect(
             robot,
-            planning_scene,
+            &planning_scene,
             q_start,
             &q_goal,
             options.safety_margin_m,
