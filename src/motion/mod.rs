@@ -13,8 +13,11 @@
 //!    joint limits, and checked whole-arm exactly as any plan is. A plan it makes says so
 //!    ([`Fallback`]).
 
+pub mod body;
 pub mod joint_space;
 mod replan;
+
+use std::sync::Arc;
 
 use nalgebra::Point3;
 
@@ -24,6 +27,7 @@ use crate::plan::{AgentParams, Plan, PlanContext, PlanError, PlannerKind, Proble
 use crate::robot::arm::{self, ArmError, ArmOptions, ArmPlan};
 use crate::robot::timing;
 use crate::robot::{DOF, Robot};
+use body::ArmBody;
 use joint_space::{JointSpaceError, JointSpaceParams};
 
 /// A planned arm motion: the TCP plan with its metrics and the checked arm plan.
@@ -44,7 +48,7 @@ pub struct ArmMotion {
 /// ([`PlanError::FallbackFailed`]).
 pub fn plan_arm(
     problem: &Problem,
-    robot: &Robot,
+    robot: &Arc<Robot>,
     options: &ArmOptions,
     planner: PlannerKind,
     ctx: &mut PlanContext,
@@ -66,11 +70,19 @@ pub fn plan_arm(
     };
     ctx.check_at(Stage::Ik)?;
     ctx.stage = Stage::Planning;
+    // The point planners plan for the whole arm behind the TCP ([`body`]).
+    let outer = ctx.body.replace(Arc::new(ArmBody::new(
+        Arc::clone(robot),
+        ends.start_rad,
+        ends.orientation,
+        options.safety_margin_m,
+    )));
     let result = planner
         .planner()
         .plan(problem, ctx)
         .and_then(|plan| metrics::gate(problem, &plan).map(|m| (plan, m)))
         .and_then(|done| replan::arm_stage(problem, robot, &options, planner, ctx, done));
+    ctx.body = outer;
     match result {
         Err(first) if may_fall_back(&first, &options) => {
             ctx.stage = Stage::Replan;

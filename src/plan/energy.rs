@@ -39,6 +39,9 @@ pub fn sig(x: f64) -> f64 {
 /// `u / T` below which a neuron returns its floor (within `1e−13` of the exact value).
 const CUTOFF_U_OVER_T: f64 = -30.0;
 
+/// `u / T` below which a probe's neuron returns its floor ([`EnergyNetwork::energy_grown`]).
+const PROBE_CUTOFF_U_OVER_T: f64 = -12.0;
+
 /// One obstacle's pair of neurons (first-layer constraint, second-layer penalty). For a
 /// capsule obstacle the first layer measures to its axis segment (`center` to `center + axis`)
 /// instead of its centre: the same constraint, one dimension up.
@@ -76,6 +79,12 @@ impl PenaltyNeuron {
         }
         let s = (w.dot(&self.axis) * self.inv_axis_sq).clamp(0.0, 1.0);
         (w - self.axis * s).norm_squared()
+    }
+
+    /// Distance from the segment `a`–`b` to the core.
+    #[inline]
+    fn core_dist_to_segment(&self, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+        crate::geometry::segment_segment_distance(a, b, &self.center, &(self.center + self.axis))
     }
 
     /// First hidden layer (eq. 1): `1 − |p − C|² / R²` (`C` the nearest core point).
@@ -170,6 +179,52 @@ impl EnergyNetwork {
         }
         q
     }
+
+    /// How far a probe capsule (axis `a`–`b`, radius `grow`) may move before any neuron's
+    /// output in [`EnergyNetwork::energy_grown`] leaves its floor (negative: one already
+    /// has). Beyond it the probe contributes exactly [`EnergyNetwork::probe_floor`].
+    pub fn probe_slack(&self, a: &Point3<f64>, b: &Point3<f64>, grow: f64) -> f64 {
+        let reach = (1.0 - PROBE_CUTOFF_U_OVER_T * self.temperature).sqrt();
+        self.neurons
+            .iter()
+            .zip(&self.radii)
+            .map(|(n, r)| n.core_dist_to_segment(a, b) - (r + grow) * reach)
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// What a probe far from every obstacle contributes: `neurons × floor`.
+    pub fn probe_floor(&self) -> f64 {
+        self.neurons.len() as f64 * self.floor
+    }
+
+    /// The collision energy of a capsule (axis `a`–`b`, radius `grow`; a sphere when `a = b`)
+    /// — a collision shape of the body behind the tip ([`super::body`]): eq. 3 with each
+    /// first-layer neuron measuring from the capsule's axis to the obstacle's core and its
+    /// radius grown by `grow`, so that the capsule touching an obstacle is the surface value
+    /// 0.5, as the tip's is. `energy_grown(p, p, 0)` is [`EnergyNetwork::energy`] (up to the
+    /// cutoff below). Allocation-free.
+    ///
+    /// A probe's neuron returns the floor beyond `u / T < −12` (within `1e−5` of the exact
+    /// output, against `1e−13` for the tip's): the probes shape the path (the exact checks
+    /// decide its safety), and most of their cost is the exponentials this leaves out.
+    #[inline]
+    pub fn energy_grown(&self, a: &Point3<f64>, b: &Point3<f64>, grow: f64) -> f64 {
+        let t = self.temperature;
+        let cutoff = 1.0 - PROBE_CUTOFF_U_OVER_T * t;
+        let mut q = 0.0;
+        for (n, r) in self.neurons.iter().zip(&self.radii) {
+            let big = r + grow;
+            let big_sq = big * big;
+            let d = n.core_dist_to_segment(a, b);
+            let d_sq = d * d;
+            q += if d_sq > big_sq * cutoff {
+                self.floor
+            } else {
+                second_layer(1.0 - d_sq / big_sq, t)
+            };
+        }
+        q
+    }
 }
 
 #[cfg(test)]
@@ -232,6 +287,25 @@ mod tests {
             let mm = millimetres.energy(&Point3::new(p[0] * 1e3, p[1] * 1e3, p[2] * 1e3));
             assert!((m - mm).abs() < 1e-12, "{m} vs {mm}");
         }
+    }
+
+    #[test]
+    fn a_grown_probe_touching_the_surface_has_the_surface_value() {
+        let net = one(0.25);
+        // A probe of radius 0.5 whose centre is 2.5 from the centre touches the sphere.
+        let p = Point3::new(3.5, 2.0, 3.0);
+        assert!((net.energy_grown(&p, &p, 0.5) - 0.5).abs() < 1e-12);
+        let q = Point3::new(2.2, 2.9, 3.1);
+        assert!((net.energy_grown(&q, &q, 0.0) - net.energy(&q)).abs() < 1e-12);
+        assert!(net.energy_grown(&q, &q, 0.5) > net.energy(&q));
+        // A capsule whose axis passes by the sphere at 2.5 touches it with radius 0.5, and
+        // its energy does not depend on where along the axis the nearest point lies.
+        let (a, b) = (Point3::new(3.5, -5.0, 3.0), Point3::new(3.5, 9.0, 3.0));
+        assert!((net.energy_grown(&a, &b, 0.5) - 0.5).abs() < 1e-12);
+        assert!(net.probe_slack(&a, &b, 0.5) < 0.0, "within range");
+        let (a, b) = (Point3::new(13.5, -5.0, 3.0), Point3::new(13.5, 9.0, 3.0));
+        assert!(net.probe_slack(&a, &b, 0.5) > 0.0);
+        assert!((net.energy_grown(&a, &b, 0.5) - net.probe_floor()).abs() < 1e-15);
     }
 
     #[test]

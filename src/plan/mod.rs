@@ -12,6 +12,7 @@
 //! | `rrt`, `rrt-star` | [`rrt`] | Table 4 baselines (static, seeded) |
 
 pub mod apf;
+pub mod body;
 pub mod dwa;
 pub mod energy;
 pub mod fuzzy;
@@ -59,6 +60,9 @@ pub struct PlanContext {
     pub partial: Option<Box<Plan>>,
     /// What is running now, for [`PlanError::TimedOut`]'s message ([`Stage`]).
     pub stage: Stage,
+    /// The body behind the tip (an arm's links), when the agent is more than a point: SDS and
+    /// the dynamic window then plan for it too ([`body`]).
+    pub body: Option<Arc<dyn body::Body>>,
     started: Option<Instant>,
 }
 
@@ -125,6 +129,7 @@ impl PlanContext {
             seed,
             partial: None,
             stage: Stage::default(),
+            body: None,
             started: Some(started),
         }
     }

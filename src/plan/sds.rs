@@ -38,6 +38,22 @@
 //! closer to any obstacle than the SDS path it replaces and no longer than the maximum spacing.
 //! The key-node polyline is therefore at least as safe as the SDS path.
 //!
+//! **The body behind the tip** ([`super::body`]; an arm's links, when
+//! [`PlanContext::body`] is set). Ours, beyond the paper's point agent: once the tip's path has
+//! converged, each node gets the body's posture with the tip there (solved along the path, each
+//! from the one before), and its collision energy becomes the tip's plus the network's output
+//! summed over the body's probe capsules at that posture (each first-layer neuron measuring from
+//! the capsule's axis, its radius grown by the capsule's: [`EnergyNetwork::energy_grown`]); the
+//! search then goes on from the converged path, so the global path is shaped by every link. A
+//! candidate's posture is predicted to first order from the node's ([`Body::tip_rates`]); a
+//! node that moves is solved exactly ([`Body::place`]) and moves only if the exact energy is
+//! still lower, so `Q` stays non-increasing from there. Probes no move can bring within a
+//! neuron's range contribute a constant and are not evaluated. Where no probe is within range
+//! at any node, the term is a constant and is not added at all. The search with the body stops
+//! at `BODY_STEP_MIN_FACTOR × δ_min` (the finest steps refine the tip against the path energy
+//! and cost the most with the body). The body's term shapes the path; the exact check stays the
+//! tip's, and the arm's whole-body check comes after the plan.
+//!
 //! SDS is a static planner: moving obstacles are taken at their position at t = 0.
 //!
 //! # Caps
@@ -48,6 +64,7 @@
 
 use nalgebra::{Point3, Vector3};
 
+use super::body::{Body, Posture, Probe};
 use super::energy::EnergyNetwork;
 use super::{Plan, PlanContext, PlanError, Planner, Problem};
 use crate::geometry::{Clearance, Scene};
@@ -172,6 +189,14 @@ const MOVES: [Vector3<f64>; 6] = [
     Vector3::new(0.0, 0.0, -1.0),
 ];
 
+/// With the body's term, the search stops at this multiple of `δ_min`: the links' energy
+/// moves the path by whole steps where they come near an obstacle, and the finest steps
+/// (which refine the tip's path against the path energy) cost the most with it.
+const BODY_STEP_MIN_FACTOR: f64 = 4.0;
+
+/// The sign of each move along its axis (`MOVES[k]` is axis `k / 2` times it).
+const MOVE_SIGN: [f64; 6] = [1.0, -1.0, 1.0, -1.0, 1.0, -1.0];
+
 /// The SDS global planner (`sds`).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Sds;
@@ -283,6 +308,21 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
 
     let goal_n = to_norm(&goal);
     let seg_n = straight / ell / s as f64;
+    // The body's probes see the obstacles with their own radii (not the tip's), grown by the
+    // body's margin and the energy's safety margin.
+    let frozen = problem.scene.frozen_at(0.0);
+    let body = ctx.body.as_deref().map(|body| {
+        let grown = frozen.inflated(body.margin_m() + params.safety_margin_m);
+        let net = EnergyNetwork::with_capsules(
+            grown
+                .obstacles
+                .iter()
+                .map(|o| (to_norm(&o.center_at(0.0)), o.axis_m / ell, o.radius_m / ell)),
+            temperature_at(0),
+        );
+        BodyTerm::new(body, net, start, ell)
+    });
+    let mut body = body;
     let mut chain = Chain::new(
         net,
         goal_n,
@@ -310,7 +350,14 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
             energy.push(chain.total());
             if !moved {
                 delta *= 0.5;
-                if delta < params.step_min {
+                if delta
+                    < params.step_min
+                        * if chain.body.is_some() {
+                            BODY_STEP_MIN_FACTOR
+                        } else {
+                            1.0
+                        }
+                {
                     converged = true;
                     break;
                 }
@@ -318,6 +365,15 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
             }
         }
 
+        // The body's term joins once the tip's path has converged, where it changes anything
+        // (far from every obstacle it is a constant), and the search goes on from there.
+        if let Some(b) = body.take()
+            && iterations < params.max_iterations
+            && chain.attach(b)
+        {
+            energy.push(chain.total());
+            continue;
+        }
         let mut path: Vec<Point3<f64>> = chain.nodes.iter().map(from_norm).collect();
         path[0] = start;
         path[s] = goal;
@@ -351,12 +407,122 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
     }
 }
 
+/// The body's part of the collision energy ([`super::body`]): each node carries the body's
+/// posture with the tip there (solved from the node's previous posture as it moves, so that
+/// neighbouring nodes stay on one branch of the inverse kinematics), and its collision energy
+/// is the tip's plus the penalty neurons' output summed over the body's probe spheres, each
+/// neuron grown by the probe's radius ([`EnergyNetwork::energy_grown`]).
+struct BodyTerm<'a> {
+    body: &'a dyn Body,
+    /// The obstacles as the probes see them (normalised).
+    net: EnergyNetwork,
+    start: Point3<f64>,
+    ell: f64,
+    /// The posture at every node.
+    postures: Vec<Posture>,
+    /// The posture at each node's six candidate positions (valid with `candidate_q`).
+    candidate_postures: Vec<[Option<Posture>; 6]>,
+    probes: Vec<Probe>,
+    /// Which probes a candidate move can bring within range ([`BodyTerm::mark_near`]).
+    near: Vec<bool>,
+}
+
+impl<'a> BodyTerm<'a> {
+    fn new(body: &'a dyn Body, net: EnergyNetwork, start: Point3<f64>, ell: f64) -> Self {
+        Self {
+            body,
+            net,
+            start,
+            ell,
+            postures: Vec::new(),
+            candidate_postures: Vec::new(),
+            probes: Vec::new(),
+            near: Vec::new(),
+        }
+    }
+
+    /// The body's collision energy at `posture`.
+    fn energy(&mut self, posture: &Posture) -> f64 {
+        self.body.probes(posture, &mut self.probes);
+        let (start, ell) = (self.start, self.ell);
+        let norm = |p: &Point3<f64>| Point3::from((p - start) / ell);
+        self.probes
+            .iter()
+            .map(|(a, b, r)| self.net.energy_grown(&norm(a), &norm(b), r / ell))
+            .sum()
+    }
+
+    /// Marks in `near` the probes at `posture` that a move of at most `reach` (m) can bring
+    /// within a neuron's range ([`EnergyNetwork::probe_slack`]); returns how many there are.
+    /// The others contribute exactly their floor at every posture within that reach.
+    fn mark_near(&mut self, posture: &Posture, reach_m: f64) -> usize {
+        self.body.probes(posture, &mut self.probes);
+        let (start, ell) = (self.start, self.ell);
+        let norm = |p: &Point3<f64>| Point3::from((p - start) / ell);
+        self.near.clear();
+        for (a, b, r) in &self.probes {
+            let slack = self.net.probe_slack(&norm(a), &norm(b), r / ell);
+            self.near.push(slack * ell <= reach_m);
+        }
+        self.near.iter().filter(|n| **n).count()
+    }
+
+    /// [`BodyTerm::energy`] with the probes not marked near taken at their floor.
+    fn energy_near(&mut self, posture: &Posture) -> f64 {
+        self.body.probes(posture, &mut self.probes);
+        let (start, ell) = (self.start, self.ell);
+        let norm = |p: &Point3<f64>| Point3::from((p - start) / ell);
+        let floor = self.net.probe_floor();
+        self.probes
+            .iter()
+            .zip(&self.near)
+            .map(|((a, b, r), near)| {
+                if *near {
+                    self.net.energy_grown(&norm(a), &norm(b), r / ell)
+                } else {
+                    floor
+                }
+            })
+            .sum()
+    }
+
+    /// The posture with the tip at the normalised `p`, from `from`.
+    fn place(&self, p: &Point3<f64>, from: &Posture) -> Option<Posture> {
+        self.body.place(&(self.start + p.coords * self.ell), from)
+    }
+
+    /// The posture rates of node `i` along the three axes, per normalised length (`None` at a
+    /// singularity).
+    fn rates(&self, i: usize) -> Option<[Posture; 3]> {
+        self.body.tip_rates(&self.postures[i])
+    }
+
+    /// Node `i`'s posture moved by `rate × d` (normalised length `d`).
+    fn step(&self, i: usize, rate: &Posture, d: f64) -> Posture {
+        let mut p = self.postures[i];
+        for (x, r) in p.0.iter_mut().zip(rate.0) {
+            *x += r * d * self.ell;
+        }
+        p
+    }
+
+    /// The energy a node gets where the body cannot be placed: every probe as deep inside as
+    /// the network counts (its output's ceiling, 1), so that any placeable move is better.
+    fn unplaced(&mut self) -> f64 {
+        let start = self.body.start();
+        self.body.probes(&start, &mut self.probes);
+        self.probes.len() as f64
+    }
+}
+
 /// The search state in normalised coordinates: the nodes, their collision energies and the
 /// caches that let a sweep skip work whose result is known. Allocated once per search.
-struct Chain {
+struct Chain<'a> {
     net: EnergyNetwork,
+    /// The body behind the tip, when there is one.
+    body: Option<BodyTerm<'a>>,
     nodes: Vec<Point3<f64>>,
-    /// `q(p_i)` for every node.
+    /// `q(p_i)` for every node (the tip's and, with a body, the body's).
     q: Vec<f64>,
     /// Node `i` must be re-examined (it, a neighbour, δ or T changed since its last look).
     dirty: Vec<bool>,
@@ -371,7 +537,7 @@ struct Chain {
     hi: Point3<f64>,
 }
 
-impl Chain {
+impl<'a> Chain<'a> {
     fn new(
         net: EnergyNetwork,
         goal: Point3<f64>,
@@ -385,9 +551,10 @@ impl Chain {
             .collect();
         nodes[0] = Point3::origin();
         nodes[s] = goal;
-        let q = nodes.iter().map(|p| net.energy(p)).collect();
+        let q: Vec<f64> = nodes.iter().map(|p| net.energy(p)).collect();
         Self {
             net,
+            body: None,
             nodes,
             q,
             dirty: vec![true; s + 1],
@@ -397,6 +564,43 @@ impl Chain {
             lo,
             hi,
         }
+    }
+
+    /// Adds the body's term to the collision energy, its postures solved along the current
+    /// nodes, each from the one before, and forgets every cached result. Returns whether the
+    /// term changes anything: whether a probe is within a neuron's range at some node (or the
+    /// body cannot be placed there). When it does not, nothing is added.
+    fn attach(&mut self, mut b: BodyTerm<'a>) -> bool {
+        let s = self.nodes.len() - 1;
+        let mut posture = b.body.start();
+        let unplaced = b.unplaced();
+        b.postures.push(posture);
+        let mut extra = vec![0.0; s + 1];
+        let mut matters = false;
+        for (node, e) in self.nodes.iter().zip(extra.iter_mut()).skip(1) {
+            match b.place(node, &posture) {
+                Some(next) => {
+                    posture = next;
+                    matters |= b.mark_near(&posture, 0.0) > 0;
+                    *e = b.energy(&posture);
+                }
+                None => {
+                    matters = true;
+                    *e = unplaced;
+                }
+            }
+            b.postures.push(posture);
+        }
+        if !matters {
+            return false;
+        }
+        for (qi, e) in self.q.iter_mut().zip(extra) {
+            *qi += e;
+        }
+        b.candidate_postures = vec![[None; 6]; s + 1];
+        self.body = Some(b);
+        self.invalidate();
+        true
     }
 
     /// Total energy `Q` (eq. 6 as SPEC §2 fixes it).
@@ -424,6 +628,13 @@ impl Chain {
         self.net.set_temperature(t);
         for (qi, p) in self.q.iter_mut().zip(&self.nodes) {
             *qi = self.net.energy(p);
+        }
+        if let Some(b) = self.body.as_mut() {
+            b.net.set_temperature(t);
+            for i in 1..self.nodes.len() {
+                let posture = b.postures[i];
+                self.q[i] += b.energy(&posture);
+            }
         }
         self.invalidate();
     }
@@ -455,30 +666,87 @@ impl Chain {
             let cq = match self.candidate_q[i] {
                 Some(cq) => cq,
                 None => {
-                    let cq = MOVES.map(|m| {
+                    let mut cq = [f64::INFINITY; 6];
+                    // The body's postures at the candidates, to first order from the node's.
+                    let rates = self.body.as_ref().map(|b| b.rates(i));
+                    // Only the probes the moves can bring into range are evaluated; with none,
+                    // the body's energy is the same constant at every candidate.
+                    let mut near = 0;
+                    if let (Some(b), Some(Some(rates))) = (self.body.as_mut(), rates) {
+                        let here_posture = b.postures[i];
+                        let reach_m = (0..6)
+                            .map(|k| {
+                                let p = b.step(i, &rates[k / 2], MOVE_SIGN[k] * delta);
+                                b.body.travel_bound_m(&here_posture, &p)
+                            })
+                            .fold(0.0, f64::max);
+                        near = b.mark_near(&here_posture, reach_m);
+                    }
+                    let floor = self
+                        .body
+                        .as_ref()
+                        .map_or(0.0, |b| b.net.probe_floor() * b.near.len() as f64);
+                    for (k, m) in MOVES.iter().enumerate() {
                         let candidate = here + m * delta;
-                        if self.inside(&candidate) {
-                            self.net.energy(&candidate)
-                        } else {
-                            f64::INFINITY
+                        if !self.inside(&candidate) {
+                            continue;
                         }
-                    });
+                        cq[k] = self.net.energy(&candidate);
+                        if let (Some(b), Some(rates)) = (self.body.as_mut(), rates) {
+                            // At a singularity no move is predicted: the node stays.
+                            let predicted =
+                                rates.map(|r| b.step(i, &r[k / 2], MOVE_SIGN[k] * delta));
+                            b.candidate_postures[i][k] = predicted;
+                            cq[k] = match predicted {
+                                Some(_) if near == 0 => cq[k] + floor,
+                                Some(posture) => cq[k] + b.energy_near(&posture),
+                                None => f64::INFINITY,
+                            };
+                        }
+                    }
                     self.candidate_q[i] = Some(cq);
                     cq
                 }
             };
             let mut best = (current - tolerance, None);
-            for (m, qc) in MOVES.iter().zip(cq) {
+            for (k, (m, qc)) in MOVES.iter().zip(cq).enumerate() {
                 if qc == f64::INFINITY {
                     continue;
                 }
                 let candidate = here + m * delta;
                 let e = local(&candidate, qc);
                 if e < best.0 {
-                    best = (e, Some((candidate, qc)));
+                    best = (e, Some((candidate, qc, k)));
                 }
             }
-            if let (_, Some((p, qp))) = best {
+            if let (_, Some((p, mut qp, k))) = best {
+                if let Some(b) = self.body.as_mut()
+                    && let Some(predicted) = b.candidate_postures[i][k]
+                {
+                    // The node moves only if the exactly solved posture there still lowers its
+                    // energy (so that `Q` stays non-increasing); otherwise the candidate's
+                    // cached energy becomes the solved one (∞ if it cannot be solved) and the
+                    // node is looked at again.
+                    let solved = b.place(&p, &predicted);
+                    let exact = solved.map(|posture| {
+                        let tip = qp - b.energy(&predicted);
+                        (posture, tip + b.energy(&posture))
+                    });
+                    match exact {
+                        Some((posture, q_exact)) if local(&p, q_exact) < current - tolerance => {
+                            b.postures[i] = posture;
+                            qp = q_exact;
+                        }
+                        _ => {
+                            if let Some(cq) = self.candidate_q[i].as_mut() {
+                                cq[k] = exact.map_or(f64::INFINITY, |(_, q)| q);
+                            }
+                            b.candidate_postures[i][k] = exact.map(|(posture, _)| posture);
+                            self.dirty[i] = true;
+                            continue;
+                        }
+                    }
+                }
                 self.nodes[i] = p;
                 self.q[i] = qp;
                 self.candidate_q[i] = None;
@@ -547,6 +815,83 @@ mod tests {
 
     fn problem(obstacles: Vec<Obstacle>, start: [f64; 3], goal: [f64; 3]) -> Problem {
         Problem::in_paper_cube(obstacles, Point3::from(start), Point3::from(goal)).expect("valid")
+    }
+
+    /// A body that is a rod of length 1.5 hanging below the tip: its posture is the tip's
+    /// position.
+    #[derive(Debug)]
+    struct Rod;
+
+    impl Rod {
+        fn ends(p: &Posture) -> (Point3<f64>, Point3<f64>) {
+            let tip = Point3::new(p.0[0], p.0[1], p.0[2]);
+            (tip, tip - Vector3::new(0.0, 0.0, 1.5))
+        }
+    }
+
+    impl Body for Rod {
+        fn start(&self) -> Posture {
+            let mut p = Posture([0.0; crate::plan::body::MAX_BODY_JOINTS]);
+            p.0[..3].copy_from_slice(&[1.0, 5.0, 5.0]);
+            p
+        }
+        fn place(&self, tip: &Point3<f64>, _: &Posture) -> Option<Posture> {
+            let mut p = self.start();
+            p.0[..3].copy_from_slice(tip.coords.as_slice());
+            Some(p)
+        }
+        fn tip_rates(&self, _: &Posture) -> Option<[Posture; 3]> {
+            let unit = |k: usize| {
+                let mut p = Posture([0.0; crate::plan::body::MAX_BODY_JOINTS]);
+                p.0[k] = 1.0;
+                p
+            };
+            Some([unit(0), unit(1), unit(2)])
+        }
+        fn probes(&self, posture: &Posture, out: &mut Vec<Probe>) {
+            let (a, b) = Self::ends(posture);
+            out.clear();
+            out.push((a, b, 0.05));
+        }
+        fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64 {
+            let (a, b) = Self::ends(posture);
+            scene.segment_clearance(&a, &b, t_s).distance_m - 0.05
+        }
+        fn travel_bound_m(&self, a: &Posture, b: &Posture) -> f64 {
+            (Self::ends(a).0 - Self::ends(b).0).norm()
+        }
+        fn margin_m(&self) -> f64 {
+            0.0
+        }
+    }
+
+    #[test]
+    fn the_bodys_energy_lifts_the_path_off_an_obstacle_only_the_body_would_hit() {
+        // A sphere 1 below the straight line: the tip clears it, the rod hanging from it not.
+        let p = problem(
+            vec![Obstacle::fixed(Point3::new(5.0, 5.2, 4.0), 0.5)],
+            [1.0, 5.0, 5.0],
+            [9.0, 5.0, 5.0],
+        );
+        let rod_clearance = |path: &[Point3<f64>]| {
+            path.iter()
+                .map(|tip| {
+                    Rod.clearance(&Rod.place(tip, &Rod.start()).expect("rod"), &p.scene, 0.0)
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let point = search(&p, &mut PlanContext::default()).expect("the tip's path");
+        assert!(
+            rod_clearance(&point.path) < 0.0,
+            "the rod hits without its term"
+        );
+        let mut ctx = PlanContext {
+            body: Some(std::sync::Arc::new(Rod)),
+            ..PlanContext::default()
+        };
+        let with_rod = search(&p, &mut ctx).expect("the rod's path");
+        assert!(rod_clearance(&with_rod.path) > 0.0, "the rod clears");
+        assert!(with_rod.path.iter().all(|n| n.z >= 5.0 - 1e-9));
     }
 
     #[test]

@@ -331,6 +331,32 @@ impl ArmShapes {
         t_s: f64,
         per_link: &mut [ArmClearance],
     ) -> ArmClearance {
+        self.nearest(robot, q, scene, t_s, per_link, false)
+    }
+
+    /// The smallest clearance of the whole arm at `q` (obstacles at `t_s`, and the floor) —
+    /// [`ArmShapes::clearances`]' minimum without the per-link table. Allocation-free.
+    pub fn min_clearance(&self, robot: &Robot, q: &[f64; DOF], scene: &Scene, t_s: f64) -> f64 {
+        let mut one = [ArmClearance {
+            distance_m: PREDICTION_M,
+            link: 0,
+            nearest: Nearest::Floor,
+        }];
+        self.nearest(robot, q, scene, t_s, &mut one, true)
+            .distance_m
+    }
+
+    /// [`ArmShapes::clearances`] into `per_link`, or, `single`, into its first entry for
+    /// every link (the overall minimum only; the bounding-capsule skip then uses it).
+    fn nearest(
+        &self,
+        robot: &Robot,
+        q: &[f64; DOF],
+        scene: &Scene,
+        t_s: f64,
+        per_link: &mut [ArmClearance],
+        single: bool,
+    ) -> ArmClearance {
         let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
         let n = robot.frame_count().min(frames.len());
         robot.frames(q, &mut frames[..n]);
@@ -343,7 +369,7 @@ impl ArmShapes {
         }
         for s in &self.shapes {
             let posed = s.core.posed(&frames[s.frame]);
-            let entry = &mut per_link[s.link];
+            let entry = &mut per_link[if single { 0 } else { s.link }];
             let (bound_a, bound_b) = (frames[s.frame] * s.bound_a, frames[s.frame] * s.bound_b);
             for (j, o) in scene.obstacles.iter().enumerate() {
                 let c = o.center_at(t_s);

@@ -1,0 +1,233 @@
+//! The arm as the [`Body`] behind the tool tip ([`crate::plan::body`]): what SDS and the
+//! dynamic window ask about the links, answered with the robot's kinematics and its real
+//! collision geometry.
+//!
+//! - **Placing** the tip is the damped-least-squares IK with the kept tool orientation, warm
+//!   started from the nearby posture, without restarts (a placement that needs one is a
+//!   different branch of the IK, not a neighbour), and refused when a joint would jump more
+//!   than [`MAX_PLACE_STEP_RAD`] (the same kind of guard as the conversion of a whole path,
+//!   [`crate::robot::trajectory`]).
+//! - **Probes** for SDS's energy: every collision shape of a link that moves, as its bounding
+//!   capsule (capsules and spheres exactly, mesh pieces by the capsule that bounds them). They
+//!   shape the path; safety is the exact check's.
+//! - **Clearance** is the exact whole-arm query of the final check
+//!   ([`crate::robot::collision::ArmShapes::min_clearance`]: every shape, meshes included,
+//!   against every obstacle at the time, and the floor).
+//! - **Travel bound** between two postures is `Σ_j |Δq_j| R_j` with the joints' sweep radii
+//!   ([`Robot::sweep_radius_m`]): no point of the arm moves farther on the joint-space linear
+//!   motion between them.
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector6};
+
+use crate::geometry::Scene;
+use crate::plan::body::{Body, MAX_BODY_JOINTS, Posture, Probe};
+use crate::robot::ik::IkOptions;
+use crate::robot::trajectory::largest_step;
+use crate::robot::{DOF, MAX_FRAMES, Robot};
+
+/// Largest joint change (rad) a placement may make from the posture it starts from.
+pub const MAX_PLACE_STEP_RAD: f64 = 0.3;
+
+/// An arm with its tool held at one orientation, as the body behind its TCP.
+#[derive(Debug, Clone)]
+pub struct ArmBody {
+    robot: Arc<Robot>,
+    orientation: UnitQuaternion<f64>,
+    start: [f64; DOF],
+    margin_m: f64,
+    ik: IkOptions,
+    /// Probe capsules in their frames: (frame, axis ends, radius).
+    probes: Vec<(usize, Point3<f64>, Point3<f64>, f64)>,
+}
+
+impl ArmBody {
+    /// `robot` starting at `start_rad`, the tool held at `orientation`, clearances held to
+    /// `margin_m`.
+    pub fn new(
+        robot: Arc<Robot>,
+        start_rad: [f64; DOF],
+        orientation: UnitQuaternion<f64>,
+        margin_m: f64,
+    ) -> Self {
+        let base = robot.base_rigid_frame();
+        let probes = robot
+            .links
+            .iter()
+            .filter(|l| l.frame > base)
+            .flat_map(|link| {
+                link.shapes.iter().map(|shape| {
+                    let (a, b, r) = shape.bounding_capsule();
+                    (link.frame, a, b, r)
+                })
+            })
+            .collect();
+        Self {
+            robot,
+            orientation,
+            start: start_rad,
+            margin_m,
+            ik: IkOptions {
+                restarts: 0,
+                diagnose: false,
+                max_iterations: 30,
+                ..IkOptions::default()
+            },
+            probes,
+        }
+    }
+
+    /// How many probe capsules cover the moving links.
+    pub fn probe_count(&self) -> usize {
+        self.probes.len()
+    }
+
+    /// The joint positions of a posture.
+    pub fn joints(posture: &Posture) -> [f64; DOF] {
+        std::array::from_fn(|j| posture.0[j])
+    }
+
+    /// The posture of joint positions `q`.
+    pub fn posture(q: &[f64; DOF]) -> Posture {
+        let mut p = [0.0; MAX_BODY_JOINTS];
+        p[..DOF].copy_from_slice(q);
+        Posture(p)
+    }
+}
+
+impl Body for ArmBody {
+    fn start(&self) -> Posture {
+        Self::posture(&self.start)
+    }
+
+    fn place(&self, tip: &Point3<f64>, from: &Posture) -> Option<Posture> {
+        let q = Self::joints(from);
+        let target = Isometry3::from_parts(Translation3::from(tip.coords), self.orientation);
+        let s = self.robot.solve_ik(&target, &q, &self.ik).ok()?;
+        (largest_step(&q, &s.q).1 <= MAX_PLACE_STEP_RAD).then(|| Self::posture(&s.q))
+    }
+
+    fn tip_rates(&self, posture: &Posture) -> Option<[Posture; 3]> {
+        let (_, jac) = self.robot.jacobian(&Self::joints(posture));
+        let lu = jac.lu();
+        let rate = |k: usize| {
+            let mut e = Vector6::zeros();
+            e[k] = 1.0;
+            lu.solve(&e).map(|dq| {
+                let q: [f64; DOF] = std::array::from_fn(|j| dq[j]);
+                Self::posture(&q)
+            })
+        };
+        Some([rate(0)?, rate(1)?, rate(2)?])
+    }
+
+    fn probes(&self, posture: &Posture, out: &mut Vec<Probe>) {
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        let n = self.robot.frame_count().min(MAX_FRAMES);
+        self.robot.frames(&Self::joints(posture), &mut frames[..n]);
+        out.clear();
+        out.extend(
+            self.probes
+                .iter()
+                .map(|(f, a, b, r)| (frames[*f] * a, frames[*f] * b, *r)),
+        );
+    }
+
+    fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64 {
+        self.robot
+            .collision
+            .min_clearance(&self.robot, &Self::joints(posture), scene, t_s)
+    }
+
+    fn travel_bound_m(&self, a: &Posture, b: &Posture) -> f64 {
+        (0..DOF)
+            .map(|j| (b.0[j] - a.0[j]).abs() * self.robot.sweep_radius_m[j])
+            .sum()
+    }
+
+    fn margin_m(&self) -> f64 {
+        self.margin_m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Obstacle, Scene, Workspace};
+
+    fn bundled() -> ArmBody {
+        let robot = Arc::new(Robot::bundled().expect("bundled arm"));
+        let home = robot.home();
+        let orientation = robot.tcp_pose(&home).rotation;
+        ArmBody::new(robot, home, orientation, 0.005)
+    }
+
+    #[test]
+    fn placing_the_tip_nearby_reaches_it_and_a_far_jump_is_refused() {
+        let body = bundled();
+        let start = body.start();
+        let tcp = body
+            .robot
+            .tcp_pose(&ArmBody::joints(&start))
+            .translation
+            .vector;
+        let near = Point3::from(tcp + nalgebra::Vector3::new(0.01, -0.01, 0.005));
+        let placed = body.place(&near, &start).expect("1.5 cm away");
+        let reached = body
+            .robot
+            .tcp_pose(&ArmBody::joints(&placed))
+            .translation
+            .vector;
+        assert!((reached - near.coords).norm() < 1e-4);
+        // Behind the base: reachable only by swinging the whole arm round, not from here.
+        let behind = Point3::new(-tcp.x, -tcp.y, tcp.z);
+        assert!(body.place(&behind, &start).is_none());
+    }
+
+    #[test]
+    fn probes_follow_the_links_and_the_clearance_sees_an_obstacle_by_the_forearm() {
+        let body = bundled();
+        let start = body.start();
+        let mut probes = Vec::new();
+        body.probes(&start, &mut probes);
+        assert_eq!(probes.len(), body.probe_count());
+        assert!(!probes.is_empty());
+        // A sphere put on a probe (not at the tip) touches the arm there.
+        let (c, _, r) = probes[probes.len() / 3];
+        let scene = |center: Point3<f64>| Scene {
+            workspace: Workspace::new(Point3::new(-2.0, -2.0, -2.0), Point3::new(2.0, 2.0, 2.0)),
+            obstacles: vec![Obstacle::fixed(center, 0.02)],
+        };
+        assert!(body.clearance(&start, &scene(c), 0.0) < -r);
+        // Far from everything, what is nearest is the floor.
+        let far = body.clearance(&start, &scene(Point3::new(1.9, 1.9, 1.9)), 0.0);
+        let mut floor_only = scene(Point3::origin());
+        floor_only.obstacles.clear();
+        assert!(
+            far > 0.0 && far == body.clearance(&start, &floor_only, 0.0),
+            "{far}"
+        );
+        // No probe moves farther than the travel bound between two postures.
+        let tcp = body
+            .robot
+            .tcp_pose(&ArmBody::joints(&start))
+            .translation
+            .vector;
+        let moved = body
+            .place(
+                &Point3::from(tcp + nalgebra::Vector3::new(-0.03, 0.04, -0.02)),
+                &start,
+            )
+            .expect("5 cm away");
+        let mut after = Vec::new();
+        body.probes(&moved, &mut after);
+        let bound = body.travel_bound_m(&start, &moved);
+        let largest = probes
+            .iter()
+            .zip(&after)
+            .map(|(a, b)| (a.0 - b.0).norm().max((a.1 - b.1).norm()))
+            .fold(0.0, f64::max);
+        assert!(largest > 0.01 && largest <= bound, "{largest} vs {bound}");
+    }
+}

@@ -1,0 +1,68 @@
+//! The body that carries the tip: what the point planners ask about the rest of the agent.
+//!
+//! The paper plans a point. An arm's tool tip is that point, but the links behind it are the
+//! agent too, so the planners take an optional [`Body`] (in [`super::PlanContext::body`]) and
+//! ask it three things, none of which needs them to know what a joint is:
+//!
+//! - **where the body is** with its tip at a point, reached from a nearby posture (for an arm:
+//!   inverse kinematics warm-started from that posture, [`Body::place`]);
+//! - **its probe capsules** there ([`Body::probes`]): SDS sums its penalty neurons (eqs. 1–3)
+//!   over them as it does over the tip, so the global path is shaped by every link
+//!   ([`super::sds`]);
+//! - **its exact clearance** there from the obstacles at a given time ([`Body::clearance`]),
+//!   and a bound on how far any of its points moves between two postures
+//!   ([`Body::travel_bound_m`]): the dynamic window rejects a candidate whose predicted
+//!   postures bring a link within the margin of an obstacle where it will then be, and takes
+//!   the whole body's clearance as its `dist` term ([`super::dwa::Dwa::choose_with_body`]).
+//!
+//! A posture is opaque to the planners: [`MAX_BODY_JOINTS`] numbers, of which the body uses
+//! as many as it has joints.
+
+use std::fmt::Debug;
+
+use nalgebra::Point3;
+
+use crate::geometry::Scene;
+
+/// Most joints a [`Posture`] holds.
+pub const MAX_BODY_JOINTS: usize = 8;
+
+/// A configuration of the body (for an arm: joint positions, rad; unused entries 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Posture(pub [f64; MAX_BODY_JOINTS]);
+
+/// One probe capsule of the body: the ends of its axis and its radius (m, world frame).
+pub type Probe = (Point3<f64>, Point3<f64>, f64);
+
+/// The body behind the tip (module docs). Implemented by the arm-motion pipeline for a robot
+/// (`crate::motion::ArmBody`).
+pub trait Body: Debug + Send + Sync {
+    /// The posture at the problem's start.
+    fn start(&self) -> Posture;
+
+    /// The posture with the tip at `tip` (m), reached from the nearby posture `from`; `None`
+    /// when the tip cannot be placed there from `from` (out of reach, or only by a jump).
+    fn place(&self, tip: &Point3<f64>, from: &Posture) -> Option<Posture>;
+
+    /// The posture's rates along the tip's three axes: `rates[k]` is the change of posture
+    /// that moves the tip by 1 m along axis `k` (x, y, z) to first order, the body's other
+    /// constraints held (for an arm: the Jacobian's inverse, the tool orientation kept).
+    /// `None` at a singularity. SDS predicts its candidates' postures with them and solves
+    /// exactly ([`Body::place`]) only where a node moves.
+    fn tip_rates(&self, posture: &Posture) -> Option<[Posture; 3]>;
+
+    /// The probe capsules (axis ends, radius; m, world frame; a sphere has equal ends)
+    /// covering the parts of the body that move, at `posture`, into `out` (cleared first).
+    fn probes(&self, posture: &Posture, out: &mut Vec<Probe>);
+
+    /// The whole body's signed clearance (m, negative inside) from the obstacles of `scene`
+    /// at `t_s` and from the floor, with the body's exact geometry.
+    fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64;
+
+    /// An upper bound (m) on how far any point of the body moves on the motion from `a` to
+    /// `b` that the body's own checks interpolate.
+    fn travel_bound_m(&self, a: &Posture, b: &Posture) -> f64;
+
+    /// The clearance (m) every posture must keep ([`Body::clearance`] above it).
+    fn margin_m(&self) -> f64;
+}
