@@ -36,7 +36,9 @@
 //! **Key nodes** (§3.3.3 leaves them undefined): greedy line-of-sight pruning of the final
 //! path. From the last key node, the next is the farthest node whose straight shortcut is no
 //! closer to any obstacle than the SDS path it replaces and no longer than the maximum spacing.
-//! The key-node polyline is therefore at least as safe as the SDS path.
+//! The key-node polyline is therefore at least as safe as the SDS path. With a body (below),
+//! a shortcut must also keep the body, sampled along it, at least as clear as at the nodes it
+//! replaces.
 //!
 //! **The body behind the tip** ([`super::body`]; an arm's links, when
 //! [`PlanContext::body`] is set). Ours, beyond the paper's point agent: once the tip's path has
@@ -383,7 +385,16 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
             .enumerate()
             .find(|(_, c)| c.distance_m <= 0.0)
         else {
-            let key_nodes = key_nodes(&checked, &path, &clearances, params.key_node_spacing * ell);
+            let spacing = params.key_node_spacing * ell;
+            let key_nodes = match chain.body.as_mut() {
+                Some(b) => {
+                    let node_clearance = b.node_clearances(&frozen);
+                    key_nodes(&checked, &path, &clearances, spacing, |anchor, j| {
+                        b.shortcut_ok(&path, anchor, j, &node_clearance, &frozen)
+                    })
+                }
+                None => key_nodes(&checked, &path, &clearances, spacing, |_, _| true),
+            };
             return Ok(SdsResult {
                 path,
                 key_nodes,
@@ -484,6 +495,45 @@ impl<'a> BodyTerm<'a> {
                 }
             })
             .sum()
+    }
+
+    /// The body's exact clearance at every node's posture (obstacles of `scene` at t = 0).
+    fn node_clearances(&self, scene: &Scene) -> Vec<f64> {
+        self.postures
+            .iter()
+            .map(|p| self.body.clearance(p, scene, 0.0))
+            .collect()
+    }
+
+    /// Whether the body keeps along the straight shortcut from node `anchor` to node `j`
+    /// (tip positions `path`, metres) at least the smallest clearance it has at the nodes the
+    /// shortcut replaces — the tip's key-node rule, for the body: sampled as densely as the
+    /// nodes, each posture placed from the one before.
+    fn shortcut_ok(
+        &self,
+        path: &[Point3<f64>],
+        anchor: usize,
+        j: usize,
+        node_clearance: &[f64],
+        scene: &Scene,
+    ) -> bool {
+        let replaced = node_clearance[anchor + 1..=j]
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        let (a, b) = (path[anchor], path[j]);
+        let mut posture = self.postures[anchor];
+        let n = j - anchor;
+        (1..=n).all(|k| {
+            let tip = a + (b - a) * (k as f64 / n as f64);
+            match self.body.place(&tip, &posture) {
+                Some(p) => {
+                    posture = p;
+                    self.body.clearance(&p, scene, 0.0) >= replaced
+                }
+                None => false,
+            }
+        })
     }
 
     /// The posture with the tip at the normalised `p`, from `from`.
@@ -779,18 +829,22 @@ fn segment_clearances(scene: &Scene, path: &[Point3<f64>]) -> Vec<Clearance> {
 }
 
 /// Greedy line-of-sight pruning (module docs). Returns the key nodes after the start, the goal
-/// last.
+/// last. From each key node the farthest node whose shortcut passes the tip's test is taken,
+/// if `body_ok(anchor, j)` accepts the shortcut too (else the next farthest; the next node is
+/// always taken: its segment is the path's own).
 pub fn key_nodes(
     scene: &Scene,
     path: &[Point3<f64>],
     clearances: &[Clearance],
     max_spacing_m: f64,
+    mut body_ok: impl FnMut(usize, usize) -> bool,
 ) -> Vec<Point3<f64>> {
     let last = path.len() - 1;
     let mut keys = Vec::new();
+    let mut passing = Vec::new();
     let mut anchor = 0;
     while anchor < last {
-        let mut chosen = anchor + 1;
+        passing.clear();
         let mut stretch = f64::INFINITY;
         for j in anchor + 1..=last {
             stretch = stretch.min(clearances[j - 1].distance_m);
@@ -798,10 +852,16 @@ pub fn key_nodes(
                 break;
             }
             let shortcut = scene.segment_clearance(&path[anchor], &path[j], 0.0);
-            if shortcut.distance_m >= stretch {
-                chosen = j;
+            if j == anchor + 1 || shortcut.distance_m >= stretch {
+                passing.push(j);
             }
         }
+        let chosen = passing
+            .iter()
+            .rev()
+            .copied()
+            .find(|&j| j == anchor + 1 || body_ok(anchor, j))
+            .unwrap_or(anchor + 1);
         keys.push(path[chosen]);
         anchor = chosen;
     }
