@@ -19,32 +19,33 @@ use nalgebra::{Point3, Vector3};
 pub struct Workspace {
     pub min: Point3<f64>,
     pub max: Point3<f64>,
-    /// For an arm's TCP: the ball it must also stay in (its reach, [`crate::robot::arm::reach`]).
-    pub reach: Option<Reach>,
+    /// A ball the agent must also stay in (an arm's TCP: the arm's reach with the kept tool
+    /// orientation, which the arm-motion pipeline sets on the problem it plans).
+    pub ball: Option<Ball>,
 }
 
 /// A ball the agent must stay in.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Reach {
+pub struct Ball {
     pub center: Point3<f64>,
     pub radius_m: f64,
 }
 
 impl Workspace {
-    /// A box without a reach ball.
+    /// A box without a ball.
     pub fn new(min: Point3<f64>, max: Point3<f64>) -> Workspace {
         Workspace {
             min,
             max,
-            reach: None,
+            ball: None,
         }
     }
 
-    /// True when `p` is inside the box (or on its boundary) and inside the reach ball.
+    /// True when `p` is inside the box (or on its boundary) and inside the ball.
     pub fn contains(&self, p: &Point3<f64>) -> bool {
         (0..3).all(|k| p[k] >= self.min[k] && p[k] <= self.max[k])
             && self
-                .reach
+                .ball
                 .is_none_or(|r| (p - r.center).norm_squared() <= r.radius_m * r.radius_m)
     }
 

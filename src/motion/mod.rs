@@ -14,8 +14,11 @@
 //!    ([`Fallback`]).
 
 pub mod body;
+mod error;
 pub mod joint_space;
 mod replan;
+
+pub use error::MotionError;
 
 use std::sync::Arc;
 
@@ -23,7 +26,7 @@ use nalgebra::Point3;
 
 use crate::geometry::Scene;
 use crate::plan::metrics::{self, Metrics};
-use crate::plan::{AgentParams, Plan, PlanContext, PlanError, PlannerKind, Problem, Stage};
+use crate::plan::{AgentParams, Plan, PlanContext, PlannerKind, Problem, Stage};
 use crate::robot::arm::{self, ArmError, ArmOptions, ArmPlan};
 use crate::robot::timing;
 use crate::robot::{DOF, Robot};
@@ -45,14 +48,14 @@ pub struct ArmMotion {
 /// # Errors
 /// The endpoints' failure (`START_IN_COLLISION`, `GOAL_UNREACHABLE`, ...), the deadline, or
 /// the requested planner's failure — with the fallback's too when it was tried
-/// ([`PlanError::FallbackFailed`]).
+/// ([`MotionError::FallbackFailed`]).
 pub fn plan_arm(
     problem: &Problem,
     robot: &Arc<Robot>,
     options: &ArmOptions,
     planner: PlannerKind,
     ctx: &mut PlanContext,
-) -> Result<ArmMotion, PlanError> {
+) -> Result<ArmMotion, MotionError> {
     ctx.stage = Stage::Ik;
     let ends = arm::check_endpoints(
         robot,
@@ -61,7 +64,7 @@ pub fn plan_arm(
         &problem.goal,
         options,
     )
-    .map_err(|e| PlanError::Arm(Box::new(e)))?;
+    .map_err(MotionError::from)?;
     // Every later stage starts from the configuration and orientation found here.
     let options = ArmOptions {
         start_joints_rad: Some(ends.start_rad),
@@ -70,6 +73,10 @@ pub fn plan_arm(
     };
     ctx.check_at(Stage::Ik)?;
     ctx.stage = Stage::Planning;
+    // The TCP is planned within the arm's reach with the kept orientation.
+    let mut tip = problem.clone();
+    tip.scene.workspace.ball = arm::reach(robot, &ends.start_rad, &problem.start, &problem.goal);
+    let problem = &tip;
     // The point planners plan for the whole arm behind the TCP ([`body`]).
     let outer = ctx.body.replace(Arc::new(ArmBody::new(
         Arc::clone(robot),
@@ -81,6 +88,7 @@ pub fn plan_arm(
         .planner()
         .plan(problem, ctx)
         .and_then(|plan| metrics::gate(problem, &plan).map(|m| (plan, m)))
+        .map_err(MotionError::from)
         .and_then(|done| replan::arm_stage(problem, robot, &options, planner, ctx, done));
     ctx.body = outer;
     match result {
@@ -100,8 +108,8 @@ pub fn plan_arm(
                     });
                     Ok(ArmMotion { plan, metrics, arm })
                 }
-                Err(ArmError::Stopped(e)) => Err(e),
-                Err(e) => Err(PlanError::FallbackFailed {
+                Err(ArmError::Stopped(e)) => Err(e.into()),
+                Err(e) => Err(MotionError::FallbackFailed {
                     first: Box::new(first),
                     fallback: Box::new(e),
                 }),
@@ -306,13 +314,13 @@ fn densified(robot: &Robot, path: &[[f64; DOF]]) -> Vec<[f64; DOF]> {
 /// Whether the joint-space fallback may be tried after `e` with `options`: when they allow it
 /// ([`ArmOptions::fallback`]), and not for an invalid request (an end in collision, out of
 /// reach, no IK for an end, mismatched start joints) nor when out of time.
-pub fn may_fall_back(e: &PlanError, options: &ArmOptions) -> bool {
+pub fn may_fall_back(e: &MotionError, options: &ArmOptions) -> bool {
     use crate::plan::Code;
     options.fallback
         && matches!(e.code(), Code::PlanningFailed | Code::NoIkSolution)
         && !matches!(
             e,
-            PlanError::Arm(a) if matches!(**a, ArmError::Start(_) | ArmError::Goal(_))
+            MotionError::Arm(a) if matches!(**a, ArmError::Start(_) | ArmError::Goal(_))
         )
 }
 

@@ -2,7 +2,7 @@
 //! planner (the distal links as exact capsule obstacles for the tip, a proximal link's hit as a
 //! keep-out sphere), slower for the joint limits, at most [`ARM_REPLANS`] times.
 
-use super::ArmMotion;
+use super::{ArmMotion, MotionError};
 use crate::plan::metrics::{self, Metrics};
 use crate::plan::{Plan, PlanContext, PlanError, PlannerKind, Problem, Stage};
 use crate::robot::Robot;
@@ -30,7 +30,7 @@ pub(super) fn arm_stage(
     planner: PlannerKind,
     ctx: &mut PlanContext,
     done: (Plan, Metrics),
-) -> Result<ArmMotion, PlanError> {
+) -> Result<ArmMotion, MotionError> {
     let scene = &problem.scene;
     ctx.stage = Stage::Ik;
     let first = match arm::arm_plan_within(robot, scene, &done.0, options, ctx) {
@@ -46,21 +46,21 @@ pub(super) fn arm_stage(
         Err(e @ (ArmError::Collision { t_s, .. } | ArmError::SelfCollision { t_s, .. }))
             if t_s <= 0.0 =>
         {
-            return Err(PlanError::Arm(Box::new(e)));
+            return Err(e.into());
         }
         Err(
             e @ (ArmError::Collision { .. }
             | ArmError::SelfCollision { .. }
             | ArmError::JointLimits { .. }),
         ) => e,
-        Err(ArmError::Stopped(e)) => return Err(e),
-        Err(e) => return Err(PlanError::Arm(Box::new(e))),
+        Err(e @ ArmError::Stopped(_)) => return Err(e.into()),
+        Err(e) => return Err(e.into()),
     };
     let failed = |replan: String| {
-        PlanError::Arm(Box::new(ArmError::ReplanFailed {
+        MotionError::from(ArmError::ReplanFailed {
             first: Box::new(first.clone()),
             replan,
-        }))
+        })
     };
     let (mut derived, _) =
         distal::with_distal_links(robot, problem, options).map_err(|e| failed(e.to_string()))?;
@@ -103,9 +103,15 @@ pub(super) fn arm_stage(
         }
         changed = false;
         ctx.stage = Stage::Replan;
-        let plan = planner.planner().plan(&derived, ctx).map_err(|e| match e {
+        // The derived problem stands for the arm in the TCP's own terms (capsules and keep-out
+        // spheres that are not real obstacles): the body, which would see them as obstacles
+        // for every link, is left out of the re-plan.
+        let body = ctx.body.take();
+        let replanned = planner.planner().plan(&derived, ctx);
+        ctx.body = body;
+        let plan = replanned.map_err(|e| match e {
             // Out of time is out of time, whichever plan it happened in.
-            PlanError::TimedOut { .. } | PlanError::Cancelled => e,
+            PlanError::TimedOut { .. } | PlanError::Cancelled => e.into(),
             e => failed(e.to_string()),
         })?;
         let metrics = metrics::gate(problem, &plan).map_err(|e| failed(e.to_string()))?;
@@ -128,7 +134,7 @@ pub(super) fn arm_stage(
                 last = e.to_string();
                 hit = Some(e);
             }
-            Err(ArmError::Stopped(e)) => return Err(e),
+            Err(e @ ArmError::Stopped(_)) => return Err(e.into()),
             Err(e) => return Err(failed(e.to_string())),
         }
     }

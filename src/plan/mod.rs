@@ -229,15 +229,6 @@ pub enum PlanError {
     StepCap { steps: usize },
     #[error("the final approach to the goal is blocked by obstacle {obstacle} at t = {t_s:.2} s")]
     GoalApproachBlocked { t_s: f64, obstacle: usize },
-    #[error("arm: {0}")]
-    Arm(Box<crate::robot::arm::ArmError>),
-    /// The requested planner's failure (`first`, whose code and reason this keeps) after
-    /// which the joint-space fallback ([`crate::motion::fallback`]) failed too.
-    #[error("{first}; the joint-space fallback failed too: {fallback}")]
-    FallbackFailed {
-        first: Box<PlanError>,
-        fallback: Box<crate::robot::arm::ArmError>,
-    },
     #[error("timed out after {after_ms:.1} ms, during {}", stage.name())]
     TimedOut { after_ms: f64, stage: Stage },
     #[error("cancelled")]
@@ -269,8 +260,6 @@ impl PlanError {
             | PlanError::GoalApproachBlocked { .. } => Code::PlanningFailed,
             PlanError::TimedOut { .. } => Code::TimedOut,
             PlanError::Cancelled => Code::Cancelled,
-            PlanError::Arm(e) => e.code(),
-            PlanError::FallbackFailed { first, .. } => first.code(),
         }
     }
 
@@ -291,8 +280,6 @@ impl PlanError {
             PlanError::GoalApproachBlocked { .. } => Reason::GoalApproachBlocked,
             PlanError::TimedOut { .. } => Reason::TimedOut,
             PlanError::Cancelled => Reason::Cancelled,
-            PlanError::Arm(e) => e.reason(),
-            PlanError::FallbackFailed { first, .. } => first.reason(),
         }
     }
 }

@@ -41,17 +41,15 @@
 //! replaces.
 //!
 //! **The body behind the tip** ([`super::body`]; an arm's links, when
-//! [`PlanContext::body`] is set). Ours, beyond the paper's point agent: once the tip's path has
-//! converged, each node gets the body's posture with the tip there (solved along the path, each
-//! from the one before), and its collision energy becomes the tip's plus the network's output
-//! summed over the body's probe capsules at that posture (each first-layer neuron measuring from
-//! the capsule's axis, its radius grown by the capsule's: [`EnergyNetwork::energy_grown`]); the
-//! search then goes on from the converged path, so the global path is shaped by every link. A
-//! candidate's posture is predicted to first order from the node's ([`Body::tip_rates`]); a
+//! [`PlanContext::body`] is set). Ours, beyond the paper's point agent: each node carries the
+//! body's posture with the tip there (solved along the initial path, each from the one before),
+//! and its collision energy is the tip's plus the network's output summed over the body's probe
+//! capsules at that posture (each first-layer neuron measuring from the capsule's axis, its
+//! radius grown by the capsule's: [`EnergyNetwork::energy_grown`]), so the global path is shaped
+//! by every link. A candidate's posture is predicted to first order from the node's ([`Body::tip_rates`]); a
 //! node that moves is solved exactly ([`Body::place`]) and moves only if the exact energy is
 //! still lower, so `Q` stays non-increasing from there. Probes no move can bring within a
-//! neuron's range contribute a constant and are not evaluated. Where no probe is within range
-//! at any node, the term is a constant and is not added at all. The search with the body stops
+//! neuron's range contribute a constant and are not evaluated. The search with the body stops
 //! at `BODY_STEP_MIN_FACTOR × δ_min` (the finest steps refine the tip against the path energy
 //! and cost the most with the body). The body's term shapes the path; the exact check stays the
 //! tip's, and the arm's whole-body check comes after the plan.
@@ -324,7 +322,6 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
         );
         BodyTerm::new(body, net, start, ell)
     });
-    let mut body = body;
     let mut chain = Chain::new(
         net,
         goal_n,
@@ -337,6 +334,9 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
         ),
     );
 
+    if let Some(b) = body {
+        chain.attach(b);
+    }
     let mut energy = Vec::with_capacity(params.max_iterations.min(4096) + 1);
     energy.push(chain.total());
     let mut iterations = 0;
@@ -367,15 +367,6 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
             }
         }
 
-        // The body's term joins once the tip's path has converged, where it changes anything
-        // (far from every obstacle it is a constant), and the search goes on from there.
-        if let Some(b) = body.take()
-            && iterations < params.max_iterations
-            && chain.attach(b)
-        {
-            energy.push(chain.total());
-            continue;
-        }
         let mut path: Vec<Point3<f64>> = chain.nodes.iter().map(from_norm).collect();
         path[0] = start;
         path[s] = goal;
@@ -617,40 +608,25 @@ impl<'a> Chain<'a> {
     }
 
     /// Adds the body's term to the collision energy, its postures solved along the current
-    /// nodes, each from the one before, and forgets every cached result. Returns whether the
-    /// term changes anything: whether a probe is within a neuron's range at some node (or the
-    /// body cannot be placed there). When it does not, nothing is added.
-    fn attach(&mut self, mut b: BodyTerm<'a>) -> bool {
+    /// nodes, each from the one before, and forgets every cached result.
+    fn attach(&mut self, mut b: BodyTerm<'a>) {
         let s = self.nodes.len() - 1;
         let mut posture = b.body.start();
         let unplaced = b.unplaced();
         b.postures.push(posture);
-        let mut extra = vec![0.0; s + 1];
-        let mut matters = false;
-        for (node, e) in self.nodes.iter().zip(extra.iter_mut()).skip(1) {
+        for (node, qi) in self.nodes.iter().zip(self.q.iter_mut()).skip(1) {
             match b.place(node, &posture) {
                 Some(next) => {
                     posture = next;
-                    matters |= b.mark_near(&posture, 0.0) > 0;
-                    *e = b.energy(&posture);
+                    *qi += b.energy(&posture);
                 }
-                None => {
-                    matters = true;
-                    *e = unplaced;
-                }
+                None => *qi += unplaced,
             }
             b.postures.push(posture);
-        }
-        if !matters {
-            return false;
-        }
-        for (qi, e) in self.q.iter_mut().zip(extra) {
-            *qi += e;
         }
         b.candidate_postures = vec![[None; 6]; s + 1];
         self.body = Some(b);
         self.invalidate();
-        true
     }
 
     /// Total energy `Q` (eq. 6 as SPEC §2 fixes it).

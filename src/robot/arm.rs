@@ -309,8 +309,8 @@ pub fn start_configuration(
 /// elbow singularity where the IK converges slowly and joint speeds blow up.
 pub const REACH_BACKOFF_M: f64 = 0.01;
 
-/// The ball the TCP must stay in for the arm to reach it with the kept orientation, or `None`
-/// when the robot's geometry does not make it one.
+/// The ball the TCP must stay in for the arm (at `q0` at the start) to reach it with the kept
+/// orientation, or `None` when the robot's geometry does not make it one.
 ///
 /// With the tool orientation fixed, the wrist centre (J5's frame origin, on J6's axis for a
 /// spherical wrist) is rigid with the TCP: `w = p + o`. It cannot get farther than
@@ -321,14 +321,13 @@ pub const REACH_BACKOFF_M: f64 = 0.01;
 /// ball they no longer drive the TCP to where the arm is stretched out or cannot follow.
 pub fn reach(
     robot: &Robot,
+    q0: &[f64; DOF],
     start: &Point3<f64>,
     goal: &Point3<f64>,
-    options: &ArmOptions,
-) -> Option<crate::geometry::Reach> {
-    let (q0, _) = start_configuration(robot, start, options).ok()?;
+) -> Option<crate::geometry::Ball> {
     let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
     let n = robot.frame_count().min(frames.len());
-    robot.frames(&q0, &mut frames[..n]);
+    robot.frames(q0, &mut frames[..n]);
     let (shoulder_frame, wrist_frame, base_frame) = (
         robot.joint_frame(1)?,
         robot.joint_frame(4)?,
@@ -354,7 +353,7 @@ pub fn reach(
     let radius_m = (robot.wrist_reach_m - REACH_BACKOFF_M)
         .max((start - center).norm() + 1e-9)
         .max((goal - center).norm() + 1e-9);
-    Some(crate::geometry::Reach { center, radius_m })
+    Some(crate::geometry::Ball { center, radius_m })
 }
 
 /// The arm at the checked start and goal ([`check_endpoints`]).
@@ -989,7 +988,8 @@ mod tests {
         assert!((r.wrist_reach_m - full).abs() < 1e-4, "{}", r.wrist_reach_m);
         let start = Point3::new(0.11, -0.155, 0.23);
         let goal = Point3::new(0.405, 0.185, 0.325);
-        let ball = reach(&r, &start, &goal, &ArmOptions::default()).expect("a spherical wrist");
+        let (q0, _) = start_configuration(&r, &start, &ArmOptions::default()).expect("reachable");
+        let ball = reach(&r, &q0, &start, &goal).expect("a spherical wrist");
         assert!((ball.radius_m - (full - REACH_BACKOFF_M)).abs() < 1e-4);
         // The tool points down: the wrist centre is 185 mm above the TCP, so the ball's centre
         // is 185 mm below the shoulder.

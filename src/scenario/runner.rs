@@ -4,8 +4,9 @@ use std::time::{Duration, Instant};
 
 use super::{Scenario, Units};
 use crate::motion;
+use crate::motion::MotionError;
 use crate::plan::metrics::{self, Metrics};
-use crate::plan::{Plan, PlanContext, PlanError, PlannerKind};
+use crate::plan::{Plan, PlanContext, PlannerKind};
 use crate::robot::arm::ArmPlan;
 
 /// A plan that passed the safety gate, with its metrics (and, for an arm scenario, the arm
@@ -24,7 +25,7 @@ pub struct Run {
     pub planner: PlannerKind,
     pub seed: u64,
     pub units: Units,
-    pub result: Result<Done, PlanError>,
+    pub result: Result<Done, MotionError>,
     /// On failure, what the planner had done (never counted as a plan).
     pub partial: Option<Box<Plan>>,
     /// The arm of an arm scenario.
@@ -34,7 +35,7 @@ pub struct Run {
 }
 
 impl Run {
-    pub fn outcome(&self) -> Result<&Done, &PlanError> {
+    pub fn outcome(&self) -> Result<&Done, &MotionError> {
         self.result.as_ref()
     }
 
@@ -48,7 +49,7 @@ impl Run {
 }
 
 /// Plans `scenario` with `planner` in `ctx`, then checks the plan independently of the planner
-/// ([`metrics::gate`]: a path that is not clear becomes [`PlanError::Unsafe`], never a
+/// ([`metrics::gate`]: a path that is not clear becomes [`crate::plan::PlanError::Unsafe`], never a
 /// success). An arm scenario goes through the arm-motion pipeline ([`motion::plan_arm`]): its
 /// TCP plan becomes a timed joint trajectory checked link by link, re-planned or planned in
 /// joint space when it must be; its failure is the run's.
@@ -70,7 +71,8 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
                     metrics,
                     arm: None,
                 })
-            }),
+            })
+            .map_err(MotionError::from),
     };
     Run {
         scenario: scenario.name.clone(),

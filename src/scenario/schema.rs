@@ -384,11 +384,6 @@ impl RawScenario {
                 ..Default::default()
             },
         };
-        let mut problem = problem;
-        if let Some(r) = &robot {
-            problem.scene.workspace.reach =
-                crate::robot::arm::reach(r, &problem.start, &problem.goal, &arm);
-        }
         Ok(Scenario {
             robot,
             arm,

@@ -724,7 +724,7 @@ impl PlanRequest {
             };
             invalid(&pointer, e.reason)
         })?;
-        let mut scenario = Scenario {
+        let scenario = Scenario {
             name: "request".to_owned(),
             description: format!("a plan request for {robot_id}"),
             units: crate::scenario::Units::Millimetres,
@@ -742,9 +742,6 @@ impl PlanRequest {
                 acceleration_scaling,
             },
         };
-        let p = &scenario.problem;
-        let reach = crate::robot::arm::reach(robot, &p.start, &p.goal, &scenario.arm);
-        scenario.problem.scene.workspace.reach = reach;
         Ok((scenario, planner, self.seed.unwrap_or(0), budget))
     }
 }

@@ -5,6 +5,7 @@ use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 use utoipa::ToSchema;
 
+use crate::motion::MotionError;
 use crate::plan::{Code, PlanError, Reason};
 
 /// The problem document.
@@ -109,7 +110,7 @@ impl ApiError {
     }
 
     /// A plan that failed: 422 with the plan error's code (and reason).
-    pub fn plan_failed(e: &PlanError) -> ApiError {
+    pub fn plan_failed(e: &MotionError) -> ApiError {
         let code = match e.code() {
             Code::Cancelled => Code::TimedOut,
             c => c,
@@ -118,7 +119,7 @@ impl ApiError {
         if matches!(code, Code::PlanningFailed | Code::NoIkSolution) {
             err.problem.reason = Some(e.reason());
         }
-        if let PlanError::TimedOut { stage, .. } = e {
+        if let Some(PlanError::TimedOut { stage, .. }) = e.stopped() {
             err.problem.stage = Some(stage.code().to_owned());
         }
         err

@@ -496,10 +496,13 @@ async fn plan_and_store(
     let budget = Duration::from_millis(budget_ms);
     let deadline = arrival + budget;
     let timed_out = |stage: crate::plan::Stage| {
-        ApiError::plan_failed(&crate::plan::PlanError::TimedOut {
-            after_ms: arrival.elapsed().as_secs_f64() * 1e3,
-            stage,
-        })
+        ApiError::plan_failed(
+            &crate::plan::PlanError::TimedOut {
+                after_ms: arrival.elapsed().as_secs_f64() * 1e3,
+                stage,
+            }
+            .into(),
+        )
     };
     let queued = GaugeGuard::new(&state.metrics.queue_depth);
     let waited = std::time::Instant::now();

@@ -123,17 +123,41 @@ pub fn independent_arm_clearance(q: &[f64; 6], scene: &Scene, t_s: f64) -> (f64,
 
 /// `armplan serve` on a free port: the child (the caller kills and waits for it), its
 /// address, and the rest of its log.
-#[allow(clippy::zombie_processes)] // the child is returned, and waited for by the caller
-pub fn spawn_server() -> (Child, String, BufReader<ChildStderr>) {
+pub fn spawn_server() -> (Server, String, BufReader<ChildStderr>) {
     spawn_server_with(&[])
 }
 
+/// A spawned server, killed (and reaped) when dropped — also when a test panics, so that a
+/// failing test never leaves a server running (or holding the test run's output open).
+pub struct Server(Child);
+
+impl std::ops::Deref for Server {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Server {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// [`spawn_server`] with more command-line arguments (robots, package paths).
-#[allow(clippy::zombie_processes)] // the child is returned, and waited for by the caller
-pub fn spawn_server_with(extra: &[&str]) -> (Child, String, BufReader<ChildStderr>) {
+#[allow(clippy::zombie_processes)] // the child is returned as a `Server`, which reaps it
+pub fn spawn_server_with(extra: &[&str]) -> (Server, String, BufReader<ChildStderr>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_armplan"))
         .args(["serve", "--addr", "127.0.0.1:0"])
         .args(extra)
+        .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .expect("starts");
@@ -148,7 +172,7 @@ pub fn spawn_server_with(extra: &[&str]) -> (Child, String, BufReader<ChildStder
         }
         if let Some(rest) = line.split("http://").nth(1) {
             let addr = rest.split('/').next().expect("address").to_owned();
-            return (child, addr, log);
+            return (Server(child), addr, log);
         }
     }
 }

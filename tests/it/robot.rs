@@ -211,7 +211,14 @@ fn the_forearm_scene_collides_on_the_straight_motion_and_its_plan_does_not() {
         let run = runner::run(&s, planner, PlanContext::default());
         let done = run.outcome().unwrap_or_else(|e| panic!("{planner}: {e}"));
         let a = done.arm.as_ref().expect("arm plan");
-        assert!(a.replanned, "{planner}: the first plan hits the forearm");
+        assert!(a.fallback.is_none(), "{planner}: a Cartesian plan");
+        // SDS has the whole arm in its energy: its first plan keeps the forearm clear. RRT*
+        // plans the tip only: its first plan hits the forearm and is re-planned.
+        assert_eq!(
+            a.replanned,
+            planner == PlannerKind::RrtStar,
+            "{planner}: re-planned"
+        );
         let forearm = r
             .links
             .iter()
@@ -338,12 +345,20 @@ fn a_tool_hit_that_the_tip_misses_is_re_planned_with_the_distal_links() {
     for d in &distal {
         assert!(d.a.z >= -1e-9 && d.b.z >= -1e-9, "above the tip: {d:?}");
     }
-    // The runner re-plans and the arm plan clears every link.
-    let run = runner::run(&s, PlannerKind::Sds, PlanContext::default());
+    // A planner of the tip alone (RRT*): the runner re-plans with the distal links and the
+    // arm plan clears every link.
+    let run = runner::run(&s, PlannerKind::RrtStar, PlanContext::default());
     let done = run.outcome().expect("re-planned");
     let arm_plan = done.arm.as_ref().expect("arm plan");
-    assert!(arm_plan.replanned);
+    assert!(arm_plan.replanned && arm_plan.fallback.is_none());
     assert!(arm_plan.min_clearance.distance_m > 0.0);
+    assert!(done.metrics.path_length_m > 0.3 + 1e-3, "the tip detours");
+    // SDS, with the whole arm in its energy, detours on its first plan.
+    let run = runner::run(&s, PlannerKind::Sds, PlanContext::default());
+    let done = run.outcome().expect("planned");
+    let arm_plan = done.arm.as_ref().expect("arm plan");
+    assert!(!arm_plan.replanned && arm_plan.fallback.is_none());
+    assert!(arm_plan.min_clearance.distance_m >= s.arm.safety_margin_m);
     assert!(done.metrics.path_length_m > 0.3 + 1e-3, "the tip detours");
 }
 

@@ -332,7 +332,9 @@ async fn bundled_scenarios_are_planned_by_name() {
     .await;
     let r = r.ok();
     assert_eq!(r["scenario"], "arm-forearm");
-    assert_eq!(r["arm_replanned"], true);
+    // Its default planner (SDS, the whole arm in its energy) keeps the forearm clear at once.
+    assert_eq!(r["arm_replanned"], false);
+    assert!(r["fallback"].is_null(), "{r}");
     // A point-agent scene: lengths in mm all the same, no joint trajectory.
     let p = send(
         &app,

@@ -9,7 +9,7 @@
 
 use std::io::BufRead;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
@@ -33,7 +33,7 @@ fn chromium() -> Option<PathBuf> {
 }
 
 /// `armplan serve` on a free port, its log drained so that it never blocks on a full pipe.
-fn server() -> (Child, String) {
+fn server() -> (crate::Server, String) {
     let urdf = crate::fixture("ur5e/ur5e.urdf").display().to_string();
     let packages = crate::fixture("ur5e/packages").display().to_string();
     let (child, addr, log) =
