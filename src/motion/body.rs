@@ -37,19 +37,22 @@ pub struct ArmBody {
     orientation: UnitQuaternion<f64>,
     start: [f64; DOF],
     margin_m: f64,
+    /// The obstacles the arm must keep clear of (true radii).
+    scene: Scene,
     ik: IkOptions,
     /// Probe capsules in their frames: (frame, axis ends, radius).
     probes: Vec<(usize, Point3<f64>, Point3<f64>, f64)>,
 }
 
 impl ArmBody {
-    /// `robot` starting at `start_rad`, the tool held at `orientation`, clearances held to
-    /// `margin_m`.
+    /// `robot` starting at `start_rad`, the tool held at `orientation`, clearances from the
+    /// obstacles of `scene` held to `margin_m`.
     pub fn new(
         robot: Arc<Robot>,
         start_rad: [f64; DOF],
         orientation: UnitQuaternion<f64>,
         margin_m: f64,
+        scene: Scene,
     ) -> Self {
         let base = robot.base_rigid_frame();
         let probes = robot
@@ -68,6 +71,7 @@ impl ArmBody {
             orientation,
             start: start_rad,
             margin_m,
+            scene,
             ik: IkOptions {
                 restarts: 0,
                 diagnose: false,
@@ -149,6 +153,10 @@ impl Body for ArmBody {
     fn margin_m(&self) -> f64 {
         self.margin_m
     }
+
+    fn scene(&self) -> &Scene {
+        &self.scene
+    }
 }
 
 #[cfg(test)]
@@ -160,7 +168,11 @@ mod tests {
         let robot = Arc::new(Robot::bundled().expect("bundled arm"));
         let home = robot.home();
         let orientation = robot.tcp_pose(&home).rotation;
-        ArmBody::new(robot, home, orientation, 0.005)
+        let scene = Scene {
+            workspace: Workspace::new(Point3::new(-2.0, -2.0, 0.0), Point3::new(2.0, 2.0, 2.0)),
+            obstacles: Vec::new(),
+        };
+        ArmBody::new(robot, home, orientation, 0.005, scene)
     }
 
     #[test]

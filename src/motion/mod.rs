@@ -83,6 +83,7 @@ pub fn plan_arm(
         ends.start_rad,
         ends.orientation,
         options.safety_margin_m,
+        problem.scene.clone(),
     )));
     let result = planner
         .planner()

@@ -104,12 +104,8 @@ pub(super) fn arm_stage(
         changed = false;
         ctx.stage = Stage::Replan;
         // The derived problem stands for the arm in the TCP's own terms (capsules and keep-out
-        // spheres that are not real obstacles): the body, which would see them as obstacles
-        // for every link, is left out of the re-plan.
-        let body = ctx.body.take();
-        let replanned = planner.planner().plan(&derived, ctx);
-        ctx.body = body;
-        let plan = replanned.map_err(|e| match e {
+        // spheres that are not real obstacles); the body keeps to the real ones (`Body::scene`).
+        let plan = planner.planner().plan(&derived, ctx).map_err(|e| match e {
             // Out of time is out of time, whichever plan it happened in.
             PlanError::TimedOut { .. } | PlanError::Cancelled => e.into(),
             e => failed(e.to_string()),

@@ -65,4 +65,9 @@ pub trait Body: Debug + Send + Sync {
 
     /// The clearance (m) every posture must keep ([`Body::clearance`] above it).
     fn margin_m(&self) -> f64;
+
+    /// The obstacles the body must keep clear of, with their true radii. A problem planned for
+    /// the tip may hold other shapes (the arm's distal links turned into obstacles for the tip,
+    /// [`crate::robot::distal`]): the body's own terms use these.
+    fn scene(&self) -> &Scene;
 }

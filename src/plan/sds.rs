@@ -308,10 +308,10 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
 
     let goal_n = to_norm(&goal);
     let seg_n = straight / ell / s as f64;
-    // The body's probes see the obstacles with their own radii (not the tip's), grown by the
-    // body's margin and the energy's safety margin.
-    let frozen = problem.scene.frozen_at(0.0);
+    // The body's probes see its own obstacles (true radii, whatever the tip's problem holds:
+    // [`Body::scene`]), grown by the body's margin and the energy's safety margin.
     let body = ctx.body.as_deref().map(|body| {
+        let frozen = body.scene().frozen_at(0.0);
         let grown = frozen.inflated(body.margin_m() + params.safety_margin_m);
         let net = EnergyNetwork::with_capsules(
             grown
@@ -320,7 +320,7 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
                 .map(|o| (to_norm(&o.center_at(0.0)), o.axis_m / ell, o.radius_m / ell)),
             temperature_at(0),
         );
-        BodyTerm::new(body, net, start, ell)
+        BodyTerm::new(body, net, start, ell, frozen)
     });
     let mut chain = Chain::new(
         net,
@@ -379,9 +379,9 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
             let spacing = params.key_node_spacing * ell;
             let key_nodes = match chain.body.as_mut() {
                 Some(b) => {
-                    let node_clearance = b.node_clearances(&frozen);
+                    let node_clearance = b.node_clearances();
                     key_nodes(&checked, &path, &clearances, spacing, |anchor, j| {
-                        b.shortcut_ok(&path, anchor, j, &node_clearance, &frozen)
+                        b.shortcut_ok(&path, anchor, j, &node_clearance)
                     })
                 }
                 None => key_nodes(&checked, &path, &clearances, spacing, |_, _| true),
@@ -418,6 +418,8 @@ struct BodyTerm<'a> {
     body: &'a dyn Body,
     /// The obstacles as the probes see them (normalised).
     net: EnergyNetwork,
+    /// The body's obstacles at t = 0, true radii (metres).
+    scene: Scene,
     start: Point3<f64>,
     ell: f64,
     /// The posture at every node.
@@ -430,10 +432,17 @@ struct BodyTerm<'a> {
 }
 
 impl<'a> BodyTerm<'a> {
-    fn new(body: &'a dyn Body, net: EnergyNetwork, start: Point3<f64>, ell: f64) -> Self {
+    fn new(
+        body: &'a dyn Body,
+        net: EnergyNetwork,
+        start: Point3<f64>,
+        ell: f64,
+        scene: Scene,
+    ) -> Self {
         Self {
             body,
             net,
+            scene,
             start,
             ell,
             postures: Vec::new(),
@@ -488,11 +497,11 @@ impl<'a> BodyTerm<'a> {
             .sum()
     }
 
-    /// The body's exact clearance at every node's posture (obstacles of `scene` at t = 0).
-    fn node_clearances(&self, scene: &Scene) -> Vec<f64> {
+    /// The body's exact clearance at every node's posture (its obstacles at t = 0).
+    fn node_clearances(&self) -> Vec<f64> {
         self.postures
             .iter()
-            .map(|p| self.body.clearance(p, scene, 0.0))
+            .map(|p| self.body.clearance(p, &self.scene, 0.0))
             .collect()
     }
 
@@ -506,7 +515,6 @@ impl<'a> BodyTerm<'a> {
         anchor: usize,
         j: usize,
         node_clearance: &[f64],
-        scene: &Scene,
     ) -> bool {
         let replaced = node_clearance[anchor + 1..=j]
             .iter()
@@ -520,7 +528,7 @@ impl<'a> BodyTerm<'a> {
             match self.body.place(&tip, &posture) {
                 Some(p) => {
                     posture = p;
-                    self.body.clearance(&p, scene, 0.0) >= replaced
+                    self.body.clearance(&p, &self.scene, 0.0) >= replaced
                 }
                 None => false,
             }
@@ -855,8 +863,8 @@ mod tests {
 
     /// A body that is a rod of length 1.5 hanging below the tip: its posture is the tip's
     /// position.
-    #[derive(Debug)]
-    struct Rod;
+    #[derive(Debug, Clone)]
+    struct Rod(Scene);
 
     impl Rod {
         fn ends(p: &Posture) -> (Point3<f64>, Point3<f64>) {
@@ -899,6 +907,9 @@ mod tests {
         fn margin_m(&self) -> f64 {
             0.0
         }
+        fn scene(&self) -> &Scene {
+            &self.0
+        }
     }
 
     #[test]
@@ -909,10 +920,11 @@ mod tests {
             [1.0, 5.0, 5.0],
             [9.0, 5.0, 5.0],
         );
+        let rod = Rod(p.scene.clone());
         let rod_clearance = |path: &[Point3<f64>]| {
             path.iter()
                 .map(|tip| {
-                    Rod.clearance(&Rod.place(tip, &Rod.start()).expect("rod"), &p.scene, 0.0)
+                    rod.clearance(&rod.place(tip, &rod.start()).expect("rod"), &p.scene, 0.0)
                 })
                 .fold(f64::INFINITY, f64::min)
         };
@@ -922,7 +934,7 @@ mod tests {
             "the rod hits without its term"
         );
         let mut ctx = PlanContext {
-            body: Some(std::sync::Arc::new(Rod)),
+            body: Some(std::sync::Arc::new(rod.clone())),
             ..PlanContext::default()
         };
         let with_rod = search(&p, &mut ctx).expect("the rod's path");
