@@ -6,7 +6,7 @@
 //! 1. The requested planner plans the tool tip (TCP), the plan passes the point gate
 //!    ([`crate::plan::metrics::gate`]) and the arm follows by IK with the tool orientation kept
 //!    ([`crate::robot::arm::arm_plan`]), re-planned with the links taken into account when a
-//!    link hits something ([`replan`]).
+//!    link hits something (`replan`).
 //! 2. When that fails for any reason but an invalid request (an end in collision or out of
 //!    reach) or the deadline, the **joint-space fallback** ([`fallback`]) is tried within the
 //!    same deadline: RRT-Connect in configuration space ([`joint_space`]), timed within the

@@ -1,19 +1,33 @@
 //! The body that carries the tip: what the point planners ask about the rest of the agent.
 //!
 //! The paper plans a point. An arm's tool tip is that point, but the links behind it are the
-//! agent too, so the planners take an optional [`Body`] (in [`super::PlanContext::body`]) and
-//! ask it three things, none of which needs them to know what a joint is:
+//! agent too, so SDS takes an optional [`Body`] (in [`super::PlanContext::body`]) and asks it
+//! three things, none of which needs them to know what a joint is:
 //!
 //! - **where the body is** with its tip at a point, reached from a nearby posture (for an arm:
 //!   inverse kinematics warm-started from that posture, [`Body::place`]);
 //! - **its probe capsules** there ([`Body::probes`]): SDS sums its penalty neurons (eqs. 1–3)
 //!   over them as it does over the tip, so the global path is shaped by every link
 //!   ([`super::sds`]);
-//! - **its exact clearance** there from the obstacles at a given time ([`Body::clearance`]),
-//!   and a bound on how far any of its points moves between two postures
-//!   ([`Body::travel_bound_m`]): the dynamic window rejects a candidate whose predicted
-//!   postures bring a link within the margin of an obstacle where it will then be, and takes
-//!   the whole body's clearance as its `dist` term ([`super::dwa::Dwa::choose_with_body`]).
+//! - **its exact clearance** there from the obstacles at a given time ([`Body::clearance`]):
+//!   SDS's key nodes keep the body, sampled along each shortcut, as clear as at the nodes the
+//!   shortcut replaces.
+//!
+//! **The dynamic window does not use the body** (a measured decision, not an omission). Three
+//! ways of putting the whole arm into its admissibility and `dist` term were built and run on
+//! the random arm suite (`armplan bench --random-arm 300 --seed 1`), each against the same
+//! suite without them: (1) the candidates examined best first, each one's body motion over its
+//! stopping steps certified exactly (IK along the predicted tip positions, the exact whole-arm
+//! clearance from the obstacles where they will be, [`Body::travel_bound_m`] between steps),
+//! the search stopped by the upper bound of the tip's score; (2) the same, rejecting only
+//! contact and falling back to the least bad candidate; (3) a first-order model of the body's
+//! clearance in the tip's position and in time (finite differences at the current posture)
+//! at every predicted point of every candidate. None planned more requests in Cartesian space
+//! than the tip's window followed by the arm's check, the re-plan with the distal links and the
+//! joint-space fallback; each cost 2–5 ms more per request, and (1) stalled where the arm
+//! pressed against the margin (a 6-DOF arm with its tool orientation held has no self-motion:
+//! only the tip can move it away, and the window's best candidates all lead in). The window
+//! stays the tip's; the arm's whole-body check of the trajectory proves every plan.
 //!
 //! A posture is opaque to the planners: [`MAX_BODY_JOINTS`] numbers, of which the body uses
 //! as many as it has joints.

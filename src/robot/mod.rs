@@ -16,10 +16,12 @@
 pub mod arm;
 pub mod collision;
 pub mod distal;
+pub mod endpoints;
 pub mod ik;
 pub mod mesh;
 pub mod self_collision;
 pub mod spline;
+pub mod sweep;
 pub mod timing;
 pub mod trajectory;
 pub mod urdf;
@@ -240,7 +242,7 @@ pub struct Robot {
     /// The reference configuration (side file `home_rad`, default all zeros).
     pub home_rad: [f64; DOF],
     /// For each joint, an upper bound on the distance from its axis to any point of the
-    /// collision shapes it moves (m; [`Robot::sweep_radii`]).
+    /// collision shapes it moves (m; `sweep_radii`).
     pub sweep_radius_m: [f64; DOF],
     /// The shoulder (J2's frame) to wrist centre (J5's frame) distance's largest value over
     /// the joint limits (m), sampled at load: how far the wrist centre can get from the

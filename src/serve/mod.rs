@@ -150,11 +150,11 @@ impl AppState {
     }
 }
 
-/// The request's id (middleware [`request_id`]).
+/// The request's id (middleware `request_id`).
 #[derive(Debug, Clone)]
 pub struct RequestId(pub String);
 
-/// When the request's head arrived (middleware [`request_id`]): its time budget starts here,
+/// When the request's head arrived (middleware `request_id`): its time budget starts here,
 /// so queue wait, planning, the arm stages and serialisation all count.
 #[derive(Debug, Clone, Copy)]
 pub struct Arrival(pub std::time::Instant);

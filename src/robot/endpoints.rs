@@ -1,0 +1,239 @@
+//! The ends of an arm request, checked once before any planning: the start configuration and
+//! the tool orientation kept along the motion, the goal's IK solution nearest it, the whole arm
+//! at both (obstacles, floor, self), and the ball the TCP must stay in for the arm to follow
+//! with that orientation ([`reach`]).
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+
+use super::arm::{ArmError, ArmOptions};
+use super::collision::{ArmClearance, ArmShapes, Nearest};
+use super::ik::IkOptions;
+use super::sweep::{self_clear, self_collision};
+use super::{DOF, Robot};
+use crate::geometry::Scene;
+
+/// The start configuration and kept tool orientation for a TCP starting at `start`
+/// ([`ArmOptions`]).
+pub fn start_configuration(
+    robot: &Robot,
+    start: &Point3<f64>,
+    options: &ArmOptions,
+) -> Result<([f64; DOF], UnitQuaternion<f64>), ArmError> {
+    let home = robot.home();
+    if let Some(q) = options.start_joints_rad {
+        let pose = robot.tcp_pose(&q);
+        let orientation = options.orientation.unwrap_or(pose.rotation);
+        let off_m = (pose.translation.vector - start.coords).norm();
+        let turned_rad = (pose.rotation.inverse() * orientation).angle();
+        // Within twice the IK's own tolerances: joints solved for the start (the pipeline
+        // passes its own on) match, a different pose does not.
+        let ik = IkOptions::default();
+        if off_m > 2.0 * ik.tolerance_m || turned_rad > 2.0 * ik.tolerance_rad {
+            return Err(ArmError::StartMismatch {
+                position_m: off_m,
+                orientation_rad: turned_rad,
+            });
+        }
+        return Ok((q, orientation));
+    }
+    let orientation = options
+        .orientation
+        .unwrap_or(robot.tcp_pose(&home).rotation);
+    let q0 = robot
+        .solve_ik(
+            &Isometry3::from_parts(Translation3::from(start.coords), orientation),
+            &home,
+            &IkOptions::default(),
+        )
+        .map_err(ArmError::Start)?
+        .q;
+    Ok((q0, orientation))
+}
+
+/// How far inside the wrist's full stretch the TCP is kept (m): the last centimetres are an
+/// elbow singularity where the IK converges slowly and joint speeds blow up.
+pub const REACH_BACKOFF_M: f64 = 0.01;
+
+/// The ball the TCP must stay in for the arm (at `q0` at the start) to reach it with the kept
+/// orientation, or `None` when the robot's geometry does not make it one.
+///
+/// With the tool orientation fixed, the wrist centre (J5's frame origin, on J6's axis for a
+/// spherical wrist) is rigid with the TCP: `w = p + o`. It cannot get farther than
+/// [`Robot::wrist_reach_m`] from the shoulder `s` (J2's frame origin), which J1 does not move
+/// when it lies on J1's axis. So `|p − (s − o)| ≤ wrist_reach − REACH_BACKOFF_M` — widened to
+/// contain `start` and `goal` if they are (reachably) in the back-off band. The local planners
+/// and the baselines keep every point they predict or sample in the workspace, so with this
+/// ball they no longer drive the TCP to where the arm is stretched out or cannot follow.
+pub fn reach(
+    robot: &Robot,
+    q0: &[f64; DOF],
+    start: &Point3<f64>,
+    goal: &Point3<f64>,
+) -> Option<crate::geometry::Ball> {
+    let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
+    let n = robot.frame_count().min(frames.len());
+    robot.frames(q0, &mut frames[..n]);
+    let (shoulder_frame, wrist_frame, base_frame) = (
+        robot.joint_frame(1)?,
+        robot.joint_frame(4)?,
+        robot.joint_frame(0)?,
+    );
+    let on_axis = |p: &Vector3<f64>, frame: usize, axis: Vector3<f64>| {
+        (p - frames[frame].translation.vector).cross(&axis).norm() < 1e-9
+    };
+    let shoulder = frames[shoulder_frame].translation.vector;
+    let wrist = frames[wrist_frame].translation.vector;
+    let last = robot.last_joint_frame();
+    if !on_axis(
+        &shoulder,
+        base_frame,
+        robot.joint_axis_world(0, &frames[..n])?,
+    ) || !on_axis(&wrist, last, robot.last_joint_axis_world(&frames[..n]))
+        || robot.wrist_reach_m <= REACH_BACKOFF_M
+    {
+        return None;
+    }
+    let tcp = frames[robot.links[robot.tcp_link].frame].translation.vector;
+    let center = Point3::from(shoulder - (wrist - tcp));
+    let radius_m = (robot.wrist_reach_m - REACH_BACKOFF_M)
+        .max((start - center).norm() + 1e-9)
+        .max((goal - center).norm() + 1e-9);
+    Some(crate::geometry::Ball { center, radius_m })
+}
+
+/// The arm at the checked start and goal ([`check_endpoints`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Endpoints {
+    pub start_rad: [f64; DOF],
+    /// The goal's IK solution nearest the start configuration.
+    pub goal_rad: [f64; DOF],
+    /// The tool orientation kept.
+    pub orientation: UnitQuaternion<f64>,
+}
+
+/// Before any planning: the arm at the start keeps the safety margin from every obstacle (at
+/// t = 0) and the floor — else [`ArmError::Collision`] at t = 0 (`START_IN_COLLISION`) — and is
+/// free of self-collision, as at the goal ([`ArmError::SelfCollision`]); the
+/// goal can be reached with the kept tool orientation (IK with restarts from the start
+/// configuration) — else [`ArmError::Goal`]; and the arm there keeps the margin from the static
+/// obstacles — else [`ArmError::GoalCollision`] (`GOAL_IN_COLLISION`). The goal pose checked is
+/// the IK solution nearest the start configuration, the branch a warm-started path follows.
+pub fn check_endpoints(
+    robot: &Robot,
+    scene: &Scene,
+    start: &Point3<f64>,
+    goal: &Point3<f64>,
+    options: &ArmOptions,
+) -> Result<Endpoints, ArmError> {
+    let (q0, orientation) = start_configuration(robot, start, options)?;
+    let shapes = ArmShapes::new(robot);
+    let mut scratch = ArmShapes::scratch(robot);
+    let name = |c: &ArmClearance| match c.nearest {
+        Nearest::Obstacle(j) => format!("obstacle {j}"),
+        Nearest::Floor => "the floor".to_owned(),
+    };
+    let at_start = shapes.clearances(robot, &q0, scene, 0.0, &mut scratch);
+    if !(at_start.distance_m >= options.safety_margin_m && at_start.distance_m > 0.0) {
+        return Err(ArmError::Collision {
+            link: robot.links[at_start.link].name.clone(),
+            nearest: name(&at_start),
+            t_s: 0.0,
+            clearance_m: at_start.distance_m,
+            margin_m: options.safety_margin_m,
+            link_index: at_start.link,
+            obstacle: match at_start.nearest {
+                Nearest::Obstacle(j) => Some(j),
+                Nearest::Floor => None,
+            },
+            q_rad: Box::new(q0),
+        });
+    }
+    if let Some(s) = shapes.self_clearance(robot, &q0)
+        && !self_clear(robot, &s)
+    {
+        return Err(self_collision(robot, &s, &q0, 0.0, false));
+    }
+    let qg = robot
+        .solve_ik(
+            &Isometry3::from_parts(Translation3::from(goal.coords), orientation),
+            &q0,
+            &IkOptions::default(),
+        )
+        .map_err(ArmError::Goal)?
+        .q;
+    if let Some(s) = shapes.self_clearance(robot, &qg)
+        && !self_clear(robot, &s)
+    {
+        return Err(self_collision(robot, &s, &qg, 0.0, true));
+    }
+    // Only the static obstacles: a moving one may pass the goal pose before or after.
+    let fixed = scene.static_only();
+    let at_goal = shapes.clearances(robot, &qg, &fixed, 0.0, &mut scratch);
+    if !(at_goal.distance_m >= options.safety_margin_m && at_goal.distance_m > 0.0) {
+        // Index into the full scene's obstacles.
+        let nearest = match at_goal.nearest {
+            Nearest::Obstacle(j) => {
+                let full = scene
+                    .obstacles
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, o)| o.is_static());
+                full.map(|(i, _)| i)
+                    .nth(j)
+                    .map_or_else(|| "an obstacle".to_owned(), |i| format!("obstacle {i}"))
+            }
+            Nearest::Floor => "the floor".to_owned(),
+        };
+        return Err(ArmError::GoalCollision {
+            link: robot.links[at_goal.link].name.clone(),
+            nearest,
+            clearance_m: at_goal.distance_m,
+            margin_m: options.safety_margin_m,
+        });
+    }
+    Ok(Endpoints {
+        start_rad: q0,
+        goal_rad: qg,
+        orientation,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_reach_ball_keeps_the_tcp_where_the_arm_can_follow() {
+        let r = Robot::bundled().expect("loads");
+        // ROBOT.md: shoulder to wrist centre at most a2 + sqrt(a3² + d4²).
+        let full = 0.31 + (0.05f64 * 0.05 + 0.335 * 0.335).sqrt();
+        assert!((r.wrist_reach_m - full).abs() < 1e-4, "{}", r.wrist_reach_m);
+        let start = Point3::new(0.11, -0.155, 0.23);
+        let goal = Point3::new(0.405, 0.185, 0.325);
+        let (q0, _) = start_configuration(&r, &start, &ArmOptions::default()).expect("reachable");
+        let ball = reach(&r, &q0, &start, &goal).expect("a spherical wrist");
+        assert!((ball.radius_m - (full - REACH_BACKOFF_M)).abs() < 1e-4);
+        // The tool points down: the wrist centre is 185 mm above the TCP, so the ball's centre
+        // is 185 mm below the shoulder.
+        assert!((ball.center - Point3::new(0.0, 0.0, 0.35 - 0.185)).norm() < 1e-9);
+        let (q0, down) = start_configuration(&r, &start, &ArmOptions::default()).expect("start");
+        for dir in [
+            Vector3::x(),
+            Vector3::y(),
+            Vector3::new(1.0, 1.0, 0.5).normalize(),
+        ] {
+            let inside = ball.center + dir * (ball.radius_m - 1e-3);
+            let pose = Isometry3::from_parts(Translation3::from(inside.coords), down);
+            assert!(
+                r.solve_ik(&pose, &q0, &IkOptions::default()).is_ok(),
+                "{inside:?}"
+            );
+            let beyond = ball.center + dir * (full + 1e-3);
+            let pose = Isometry3::from_parts(Translation3::from(beyond.coords), down);
+            assert!(
+                r.solve_ik(&pose, &q0, &IkOptions::default()).is_err(),
+                "{beyond:?}"
+            );
+        }
+    }
+}
