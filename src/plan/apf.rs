@@ -15,50 +15,8 @@
 //! Iterations are steps. APF is a static planner: obstacles are frozen at t = 0.
 
 use super::{Plan, PlanContext, PlanError, Planner, Problem};
-use crate::validate::{self, FieldError};
 
-/// APF parameters; lengths are multiples of `ℓ` (module docs).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ApfParams {
-    /// Step length `/ ℓ`. Default 0.05 (0.05 m in the paper's scenes: a few hundred steps).
-    pub step: f64,
-    /// Attractive gain. Default 1.
-    pub k_att: f64,
-    /// Repulsive gain. Default 0.5.
-    pub k_rep: f64,
-    /// Influence distance `ρ0 / ℓ`. Default 1.
-    pub influence: f64,
-    /// Steps without progress that count as a local minimum. Default 200.
-    pub stall_window: usize,
-    /// Step cap. Default 20 000.
-    pub max_steps: usize,
-}
-
-impl Default for ApfParams {
-    fn default() -> Self {
-        Self {
-            step: 0.05,
-            k_att: 1.0,
-            k_rep: 0.5,
-            influence: 1.0,
-            stall_window: 200,
-            max_steps: 20_000,
-        }
-    }
-}
-
-impl ApfParams {
-    /// Checks every field; errors name the field (without a parent prefix).
-    pub fn validate(&self) -> Result<(), FieldError> {
-        validate::in_range("step", self.step, 1e-6, 10.0)?;
-        validate::positive("k_att", self.k_att)?;
-        validate::non_negative("k_rep", self.k_rep)?;
-        validate::in_range("influence", self.influence, 1e-6, 1e3)?;
-        validate::count_in_range("stall_window", self.stall_window, 1, 1_000_000)?;
-        validate::count_in_range("max_steps", self.max_steps, 1, 1_000_000)?;
-        Ok(())
-    }
-}
+pub use super::params::ApfParams;
 
 /// The APF planner (`apf`).
 #[derive(Debug, Clone, Copy, Default)]

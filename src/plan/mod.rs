@@ -20,6 +20,7 @@ pub mod guided;
 pub mod local;
 pub mod metrics;
 pub mod outcome;
+pub mod params;
 pub mod problem;
 pub mod rrt;
 pub mod sds;

@@ -5,10 +5,7 @@
 use nalgebra::Point3;
 
 use crate::geometry::{Scene, Workspace};
-use crate::plan::apf::ApfParams;
-use crate::plan::dwa::DwaParams;
-use crate::plan::rrt::RrtParams;
-use crate::plan::sds::SdsParams;
+pub use crate::plan::params::PlannerParams;
 use crate::validate::{self, FieldError};
 
 /// The mobile agent of the paper's simulations (Table 3) — for the arm, the tool tip.
@@ -143,26 +140,6 @@ impl AgentParams {
                 ));
             }
         }
-        Ok(())
-    }
-}
-
-/// The parameters of every planner (each reads its own).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct PlannerParams {
-    pub sds: SdsParams,
-    pub dwa: DwaParams,
-    pub apf: ApfParams,
-    pub rrt: RrtParams,
-}
-
-impl PlannerParams {
-    /// Checks every planner's parameters; errors are prefixed `sds.`, `dwa.`, `apf.`, `rrt.`.
-    pub fn validate(&self) -> Result<(), FieldError> {
-        self.sds.validate().map_err(|e| e.within("sds"))?;
-        self.dwa.validate().map_err(|e| e.within("dwa"))?;
-        self.apf.validate().map_err(|e| e.within("apf"))?;
-        self.rrt.validate().map_err(|e| e.within("rrt"))?;
         Ok(())
     }
 }

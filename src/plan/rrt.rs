@@ -25,47 +25,8 @@ use rand_chacha::ChaCha8Rng;
 
 use super::{Plan, PlanContext, PlanError, Planner, Problem};
 use crate::geometry::Scene;
-use crate::validate::{self, FieldError};
 
-/// RRT / RRT* parameters; lengths are multiples of `ℓ`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RrtParams {
-    /// Steering step `/ ℓ`. Default 0.5.
-    pub step: f64,
-    /// Probability of sampling the goal. Default 0.05.
-    pub goal_bias: f64,
-    /// Sample cap. Default 20 000.
-    pub max_samples: usize,
-    /// Largest RRT* neighbourhood radius `/ ℓ`. Default 3.
-    pub rewire_max: f64,
-    /// RRT*: extra samples after the first solution, as a multiple of the samples it took.
-    /// Default 1 (twice the samples in all).
-    pub refine: f64,
-}
-
-impl Default for RrtParams {
-    fn default() -> Self {
-        Self {
-            step: 0.5,
-            goal_bias: 0.05,
-            max_samples: 20_000,
-            rewire_max: 3.0,
-            refine: 1.0,
-        }
-    }
-}
-
-impl RrtParams {
-    /// Checks every field; errors name the field (without a parent prefix).
-    pub fn validate(&self) -> Result<(), FieldError> {
-        validate::in_range("step", self.step, 1e-4, 1e3)?;
-        validate::in_range("goal_bias", self.goal_bias, 0.0, 1.0)?;
-        validate::count_in_range("max_samples", self.max_samples, 1, 1_000_000)?;
-        validate::in_range("rewire_max", self.rewire_max, 1e-4, 1e3)?;
-        validate::in_range("refine", self.refine, 0.0, 100.0)?;
-        Ok(())
-    }
-}
+pub use super::params::RrtParams;
 
 /// RRT (`rrt`) or RRT* (`rrt-star`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
