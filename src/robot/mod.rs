@@ -15,11 +15,14 @@
 
 pub mod arm;
 pub mod collision;
+mod describe;
 pub mod distal;
 pub mod endpoints;
 pub mod ik;
+mod kinematics;
 pub mod mesh;
 pub mod self_collision;
+mod shape;
 pub mod spline;
 pub mod sweep;
 pub mod timing;
@@ -29,9 +32,11 @@ pub mod urdf;
 use std::path::Path;
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Matrix6, Point3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
+pub use describe::describe;
 pub use mesh::ConvexPiece;
+pub use shape::Shape;
 pub use urdf::LoadOptions;
 
 /// Number of movable joints armplan plans for.
@@ -97,107 +102,6 @@ impl JointInfo {
 pub struct TcpLimits {
     pub speed_m_s: f64,
     pub accel_m_s2: f64,
-}
-
-/// A collision primitive in its link's frame (URDF cylinders are treated as capsules: the
-/// segment between the end-cap centres, swept by the radius; boxes and meshes are convex
-/// pieces).
-#[derive(Debug, Clone, PartialEq)]
-pub enum Shape {
-    Capsule {
-        a: Point3<f64>,
-        b: Point3<f64>,
-        radius_m: f64,
-    },
-    Sphere {
-        center: Point3<f64>,
-        radius_m: f64,
-    },
-    /// A convex piece of a box or mesh (its hull, or a piece of its decomposition); `source`
-    /// is the mesh URI.
-    Convex {
-        piece: Arc<ConvexPiece>,
-        source: Arc<str>,
-    },
-}
-
-impl Shape {
-    /// The largest distance from `origin` (link frame) of any point of the shape (m).
-    pub fn extent_from(&self, origin: &Point3<f64>) -> f64 {
-        match self {
-            Shape::Capsule { a, b, radius_m } => {
-                (a - origin).norm().max((b - origin).norm()) + radius_m
-            }
-            Shape::Sphere { center, radius_m } => (center - origin).norm() + radius_m,
-            Shape::Convex { piece, .. } => piece.extent_from(origin),
-        }
-    }
-
-    /// Height above z = 0 of the shape's lowest point, posed by its link frame `frame` (exact
-    /// for every kind: a convex piece's lowest point is a vertex).
-    pub fn lowest_z(&self, frame: &Isometry3<f64>) -> f64 {
-        match self {
-            Shape::Capsule { a, b, radius_m } => (frame * a).z.min((frame * b).z) - radius_m,
-            Shape::Sphere { center, radius_m } => (frame * center).z - radius_m,
-            Shape::Convex { piece, .. } => piece
-                .points
-                .iter()
-                .map(|p| (frame * p).z)
-                .fold(f64::INFINITY, f64::min),
-        }
-    }
-
-    /// A capsule (segment `a`–`b`, radius) that contains the shape, in the link frame: the
-    /// shape itself for capsules and spheres; for a convex piece, the segment along the
-    /// longest side of its bounding box through its middle, with the largest vertex distance
-    /// from that segment as radius.
-    pub fn bounding_capsule(&self) -> (Point3<f64>, Point3<f64>, f64) {
-        match self {
-            Shape::Capsule { a, b, radius_m } => (*a, *b, *radius_m),
-            Shape::Sphere { center, radius_m } => (*center, *center, *radius_m),
-            Shape::Convex { piece, .. } => {
-                let (lo, hi) = piece.points.iter().fold(
-                    (
-                        Vector3::repeat(f64::INFINITY),
-                        Vector3::repeat(f64::NEG_INFINITY),
-                    ),
-                    |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
-                );
-                let mid = (lo + hi) / 2.0;
-                let size = hi - lo;
-                let axis = size.imax();
-                let mut a = mid;
-                let mut b = mid;
-                a[axis] = lo[axis];
-                b[axis] = hi[axis];
-                let (a, b) = (Point3::from(a), Point3::from(b));
-                let r = piece
-                    .points
-                    .iter()
-                    .map(|p| crate::geometry::point_segment_distance(p, &a, &b))
-                    .fold(0.0, f64::max);
-                (a, b, r)
-            }
-        }
-    }
-
-    /// A typical thickness (m): the radius of a capsule or sphere, the smallest half-side of a
-    /// convex piece's bounding box (for the re-plan's keep-out size, a heuristic).
-    pub fn thickness_m(&self) -> f64 {
-        match self {
-            Shape::Capsule { radius_m, .. } | Shape::Sphere { radius_m, .. } => *radius_m,
-            Shape::Convex { piece, .. } => {
-                let (lo, hi) = piece.points.iter().fold(
-                    (
-                        Vector3::repeat(f64::INFINITY),
-                        Vector3::repeat(f64::NEG_INFINITY),
-                    ),
-                    |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
-                );
-                (hi - lo).min() / 2.0
-            }
-        }
-    }
 }
 
 /// A link: its name, the chain segment whose frame it has, and its collision shapes.
@@ -514,82 +418,6 @@ impl Robot {
         })
     }
 
-    /// Number of frames (the base and one per segment).
-    pub fn frame_count(&self) -> usize {
-        self.segments.len() + 1
-    }
-
-    /// World (base) pose of every frame at joint positions `q`, into `out` (length
-    /// [`Robot::frame_count`]). Allocation-free.
-    pub fn frames(&self, q: &[f64; DOF], out: &mut [Isometry3<f64>]) {
-        self.frames_to(q, out);
-    }
-
-    /// The first `out.len()` frames of [`Robot::frames`] (at most [`Robot::frame_count`]).
-    pub fn frames_to(&self, q: &[f64; DOF], out: &mut [Isometry3<f64>]) {
-        out[0] = Isometry3::identity();
-        let n = out.len().saturating_sub(1).min(self.segments.len());
-        for (k, s) in self.segments.iter().enumerate().take(n) {
-            let mut t = out[k] * s.origin;
-            if let Some((axis, j)) = s.axis {
-                t *= UnitQuaternion::from_axis_angle(&axis, q[j]);
-            }
-            out[k + 1] = t;
-        }
-    }
-
-    /// World pose of link `link` (index into `links`).
-    pub fn link_pose(&self, q: &[f64; DOF], link: usize) -> Isometry3<f64> {
-        let mut frames = [Isometry3::identity(); MAX_FRAMES];
-        self.frames(q, &mut frames[..self.frame_count()]);
-        frames[self.links[link].frame]
-    }
-
-    /// The TCP pose.
-    pub fn tcp_pose(&self, q: &[f64; DOF]) -> Isometry3<f64> {
-        self.link_pose(q, self.tcp_link)
-    }
-
-    /// The TCP pose and the geometric Jacobian at it (rows: linear velocity, then angular;
-    /// columns: joints in chain order). Allocation-free.
-    pub fn jacobian(&self, q: &[f64; DOF]) -> (Isometry3<f64>, Matrix6<f64>) {
-        let mut frames = [Isometry3::identity(); MAX_FRAMES];
-        // Only the frames up to the TCP's matter (side branches come after it or not at all).
-        self.frames_to(q, &mut frames[..=self.tcp_frame]);
-        let tcp = frames[self.tcp_frame];
-        let p = tcp.translation.vector;
-        let mut jac = Matrix6::zeros();
-        for (k, s) in self.segments.iter().enumerate().take(self.tcp_frame) {
-            if let Some((axis, j)) = s.axis {
-                let frame = frames[k + 1];
-                let z = frame.rotation * axis.into_inner();
-                let o = frame.translation.vector;
-                let v = z.cross(&(p - o));
-                jac.fixed_view_mut::<3, 1>(0, j).copy_from(&v);
-                jac.fixed_view_mut::<3, 1>(3, j).copy_from(&z);
-            }
-        }
-        (tcp, jac)
-    }
-
-    /// The frame index of the last movable joint's child link.
-    pub fn last_joint_frame(&self) -> usize {
-        self.segments
-            .iter()
-            .rposition(|s| s.axis.is_some())
-            .map_or(0, |k| k + 1)
-    }
-
-    /// The last movable joint's axis in the base frame, for frames computed by
-    /// [`Robot::frames`].
-    pub fn last_joint_axis_world(&self, frames: &[Isometry3<f64>]) -> Vector3<f64> {
-        let k = self.last_joint_frame();
-        match k.checked_sub(1).and_then(|i| self.segments[i].axis) {
-            Some((axis, _)) => frames[k].rotation * axis.into_inner(),
-            None => Vector3::z(),
-        }
-    }
-
     /// Joint positions clamped into their limits.
     pub fn clamp(&self, q: &[f64; DOF]) -> [f64; DOF] {
         std::array::from_fn(|j| self.joints[j].clamp(q[j]))
@@ -599,95 +427,6 @@ impl Robot {
     pub fn within_limits(&self, q: &[f64; DOF]) -> bool {
         q.iter().zip(&self.joints).all(|(q, j)| j.contains(*q))
     }
-}
-
-/// A human-readable description of a loaded robot (`armplan robot`): joints and limits with
-/// their sources, links with their collision geometry, the self-collision matrix, warnings.
-pub fn describe(robot: &Robot, load_time: std::time::Duration) -> String {
-    use std::fmt::Write;
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "robot {} · loaded in {:.1} ms · TCP link `{}` · tool radius {} mm · safety margin {} mm · self margin {} mm",
-        robot.name,
-        load_time.as_secs_f64() * 1e3,
-        robot.links[robot.tcp_link].name,
-        robot.tool_radius_m * 1e3,
-        robot.safety_margin_m * 1e3,
-        robot.self_margin_m * 1e3,
-    );
-    let home_tcp = robot.tcp_pose(&robot.home()).translation.vector * 1e3;
-    let _ = writeln!(
-        out,
-        "joints (home_rad {:?}; TCP there at [{:.1}, {:.1}, {:.1}] mm):",
-        robot.home_rad, home_tcp.x, home_tcp.y, home_tcp.z
-    );
-    for (j, joint) in robot.joints.iter().enumerate() {
-        let (a, default) = robot.acceleration_limit(j);
-        let _ = writeln!(
-            out,
-            "  {:<24} {:>9.4} .. {:<9.4} rad  v {:.4} rad/s  a {:.4} rad/s² ({})",
-            joint.name,
-            joint.lower_rad,
-            joint.upper_rad,
-            joint.velocity_rad_s,
-            a,
-            if default { "default" } else { "side file" }
-        );
-    }
-    let _ = writeln!(out, "links:");
-    for link in &robot.links {
-        let mut capsules = 0;
-        let mut spheres = 0;
-        let mut pieces = 0;
-        let mut vertices = 0;
-        for s in &link.shapes {
-            match s {
-                Shape::Capsule { .. } => capsules += 1,
-                Shape::Sphere { .. } => spheres += 1,
-                Shape::Convex { piece, .. } => {
-                    pieces += 1;
-                    vertices += piece.points.len();
-                }
-            }
-        }
-        let _ = writeln!(
-            out,
-            "  {:<24} frame {:>2}{} · {capsules} capsules, {spheres} spheres, {pieces} convex pieces ({vertices} vertices)",
-            link.name,
-            link.frame,
-            link.attached_to
-                .as_ref()
-                .map(|p| format!(" (fixed to `{p}`)"))
-                .unwrap_or_default(),
-        );
-    }
-    let m = &robot.self_collision;
-    let _ = writeln!(
-        out,
-        "self-collision: {} pairs checked, {} allowed ({:?})",
-        m.checked.len(),
-        m.allowed.len(),
-        m.source
-    );
-    for &(a, b) in &m.checked {
-        let _ = writeln!(
-            out,
-            "  checked  {} – {}",
-            robot.links[a].name, robot.links[b].name
-        );
-    }
-    for &(a, b, why) in &m.allowed {
-        let _ = writeln!(
-            out,
-            "  allowed  {} – {} ({why:?})",
-            robot.links[a].name, robot.links[b].name
-        );
-    }
-    for w in &robot.warnings {
-        let _ = writeln!(out, "warning: {w}");
-    }
-    out
 }
 
 #[cfg(test)]

@@ -1,0 +1,84 @@
+//! Forward kinematics of the chain: every frame's pose, the TCP pose and its geometric
+//! Jacobian, allocation-free.
+
+use nalgebra::{Isometry3, Matrix6, UnitQuaternion, Vector3};
+
+use super::{DOF, MAX_FRAMES, Robot};
+
+impl Robot {
+    /// Number of frames (the base and one per segment).
+    pub fn frame_count(&self) -> usize {
+        self.segments.len() + 1
+    }
+
+    /// World (base) pose of every frame at joint positions `q`, into `out` (length
+    /// [`Robot::frame_count`]). Allocation-free.
+    pub fn frames(&self, q: &[f64; DOF], out: &mut [Isometry3<f64>]) {
+        self.frames_to(q, out);
+    }
+
+    /// The first `out.len()` frames of [`Robot::frames`] (at most [`Robot::frame_count`]).
+    pub fn frames_to(&self, q: &[f64; DOF], out: &mut [Isometry3<f64>]) {
+        out[0] = Isometry3::identity();
+        let n = out.len().saturating_sub(1).min(self.segments.len());
+        for (k, s) in self.segments.iter().enumerate().take(n) {
+            let mut t = out[k] * s.origin;
+            if let Some((axis, j)) = s.axis {
+                t *= UnitQuaternion::from_axis_angle(&axis, q[j]);
+            }
+            out[k + 1] = t;
+        }
+    }
+
+    /// World pose of link `link` (index into `links`).
+    pub fn link_pose(&self, q: &[f64; DOF], link: usize) -> Isometry3<f64> {
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        self.frames(q, &mut frames[..self.frame_count()]);
+        frames[self.links[link].frame]
+    }
+
+    /// The TCP pose.
+    pub fn tcp_pose(&self, q: &[f64; DOF]) -> Isometry3<f64> {
+        self.link_pose(q, self.tcp_link)
+    }
+
+    /// The TCP pose and the geometric Jacobian at it (rows: linear velocity, then angular;
+    /// columns: joints in chain order). Allocation-free.
+    pub fn jacobian(&self, q: &[f64; DOF]) -> (Isometry3<f64>, Matrix6<f64>) {
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        // Only the frames up to the TCP's matter (side branches come after it or not at all).
+        self.frames_to(q, &mut frames[..=self.tcp_frame]);
+        let tcp = frames[self.tcp_frame];
+        let p = tcp.translation.vector;
+        let mut jac = Matrix6::zeros();
+        for (k, s) in self.segments.iter().enumerate().take(self.tcp_frame) {
+            if let Some((axis, j)) = s.axis {
+                let frame = frames[k + 1];
+                let z = frame.rotation * axis.into_inner();
+                let o = frame.translation.vector;
+                let v = z.cross(&(p - o));
+                jac.fixed_view_mut::<3, 1>(0, j).copy_from(&v);
+                jac.fixed_view_mut::<3, 1>(3, j).copy_from(&z);
+            }
+        }
+        (tcp, jac)
+    }
+
+    /// The frame index of the last movable joint's child link.
+    pub fn last_joint_frame(&self) -> usize {
+        self.segments
+            .iter()
+            .rposition(|s| s.axis.is_some())
+            .map_or(0, |k| k + 1)
+    }
+
+    /// The last movable joint's axis in the base frame, for frames computed by
+    /// [`Robot::frames`].
+    pub fn last_joint_axis_world(&self, frames: &[Isometry3<f64>]) -> Vector3<f64> {
+        let k = self.last_joint_frame();
+        match k.checked_sub(1).and_then(|i| self.segments[i].axis) {
+            Some((axis, _)) => frames[k].rotation * axis.into_inner(),
+            None => Vector3::z(),
+        }
+    }
+}

@@ -1,0 +1,108 @@
+//! The collision primitives of a link, in its frame.
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+
+use super::ConvexPiece;
+
+/// A collision primitive in its link's frame (URDF cylinders are treated as capsules: the
+/// segment between the end-cap centres, swept by the radius; boxes and meshes are convex
+/// pieces).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shape {
+    Capsule {
+        a: Point3<f64>,
+        b: Point3<f64>,
+        radius_m: f64,
+    },
+    Sphere {
+        center: Point3<f64>,
+        radius_m: f64,
+    },
+    /// A convex piece of a box or mesh (its hull, or a piece of its decomposition); `source`
+    /// is the mesh URI.
+    Convex {
+        piece: Arc<ConvexPiece>,
+        source: Arc<str>,
+    },
+}
+
+impl Shape {
+    /// The largest distance from `origin` (link frame) of any point of the shape (m).
+    pub fn extent_from(&self, origin: &Point3<f64>) -> f64 {
+        match self {
+            Shape::Capsule { a, b, radius_m } => {
+                (a - origin).norm().max((b - origin).norm()) + radius_m
+            }
+            Shape::Sphere { center, radius_m } => (center - origin).norm() + radius_m,
+            Shape::Convex { piece, .. } => piece.extent_from(origin),
+        }
+    }
+
+    /// Height above z = 0 of the shape's lowest point, posed by its link frame `frame` (exact
+    /// for every kind: a convex piece's lowest point is a vertex).
+    pub fn lowest_z(&self, frame: &Isometry3<f64>) -> f64 {
+        match self {
+            Shape::Capsule { a, b, radius_m } => (frame * a).z.min((frame * b).z) - radius_m,
+            Shape::Sphere { center, radius_m } => (frame * center).z - radius_m,
+            Shape::Convex { piece, .. } => piece
+                .points
+                .iter()
+                .map(|p| (frame * p).z)
+                .fold(f64::INFINITY, f64::min),
+        }
+    }
+
+    /// A capsule (segment `a`–`b`, radius) that contains the shape, in the link frame: the
+    /// shape itself for capsules and spheres; for a convex piece, the segment along the
+    /// longest side of its bounding box through its middle, with the largest vertex distance
+    /// from that segment as radius.
+    pub fn bounding_capsule(&self) -> (Point3<f64>, Point3<f64>, f64) {
+        match self {
+            Shape::Capsule { a, b, radius_m } => (*a, *b, *radius_m),
+            Shape::Sphere { center, radius_m } => (*center, *center, *radius_m),
+            Shape::Convex { piece, .. } => {
+                let (lo, hi) = piece.points.iter().fold(
+                    (
+                        Vector3::repeat(f64::INFINITY),
+                        Vector3::repeat(f64::NEG_INFINITY),
+                    ),
+                    |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+                );
+                let mid = (lo + hi) / 2.0;
+                let size = hi - lo;
+                let axis = size.imax();
+                let mut a = mid;
+                let mut b = mid;
+                a[axis] = lo[axis];
+                b[axis] = hi[axis];
+                let (a, b) = (Point3::from(a), Point3::from(b));
+                let r = piece
+                    .points
+                    .iter()
+                    .map(|p| crate::geometry::point_segment_distance(p, &a, &b))
+                    .fold(0.0, f64::max);
+                (a, b, r)
+            }
+        }
+    }
+
+    /// A typical thickness (m): the radius of a capsule or sphere, the smallest half-side of a
+    /// convex piece's bounding box (for the re-plan's keep-out size, a heuristic).
+    pub fn thickness_m(&self) -> f64 {
+        match self {
+            Shape::Capsule { radius_m, .. } | Shape::Sphere { radius_m, .. } => *radius_m,
+            Shape::Convex { piece, .. } => {
+                let (lo, hi) = piece.points.iter().fold(
+                    (
+                        Vector3::repeat(f64::INFINITY),
+                        Vector3::repeat(f64::NEG_INFINITY),
+                    ),
+                    |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+                );
+                (hi - lo).min() / 2.0
+            }
+        }
+    }
+}
