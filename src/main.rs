@@ -221,6 +221,10 @@ struct BenchArgs {
     /// interpolation checks of the returned trajectories, NO_IK_SOLUTION share, failures.
     #[arg(long, value_name = "N", conflicts_with_all = ["random", "scenarios", "table1"])]
     random_arm: Option<usize>,
+    /// With --random-arm: the robot the requests are for, a URDF (with its optional
+    /// `<stem>.toml` side file; meshes found by --package-path) instead of the bundled arm.
+    #[arg(long, value_name = "URDF", requires = "random_arm")]
+    robot: Option<PathBuf>,
     /// Write bar charts into DIR: path_length.svg, min_clearance.svg, iterations.svg.
     #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
@@ -535,7 +539,16 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
     }
     let scenarios: Vec<Scenario> = match (&random, &random_arm) {
         (Some(suite), _) => bench::random::generate(suite),
-        (None, Some(suite)) => bench::random_arm::generate(suite)?,
+        (None, Some(suite)) => match &args.robot {
+            Some(path) => {
+                let robot = armplan::robot::Robot::load_with(path, &args.robots.options())?;
+                for w in &robot.warnings {
+                    eprintln!("warning: {}: {w}", path.display());
+                }
+                bench::random_arm::generate_for(suite, &std::sync::Arc::new(robot))
+            }
+            None => bench::random_arm::generate(suite)?,
+        },
         (None, None) => {
             let names = if !args.scenarios.is_empty() {
                 args.scenarios.clone()
@@ -661,7 +674,11 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
             }
             if let (Some(rows), Some(suite)) = (&arm_report, &random_arm) {
                 s += "\n";
-                s += &bench::random_arm::markdown(rows, suite);
+                let robot = scenarios
+                    .first()
+                    .and_then(|s| s.robot.as_ref())
+                    .map_or("?", |r| r.name.as_str());
+                s += &bench::random_arm::markdown(rows, suite, robot);
             }
             if random.is_some() || random_arm.is_some() {
                 s += &format!(

@@ -2,7 +2,7 @@
 //! receive (issue 12's report; `armplan bench --random-arm N`).
 //!
 //! Scene `i` of suite seed `s` is drawn from `ChaCha8Rng` seeded with `s` and `i`, on the
-//! bundled arm, as HTTP plan requests turned into scenarios by the service's own conversion (so
+//! bundled arm (or the robot of `armplan bench --random-arm N --robot URDF`), as HTTP plan requests turned into scenarios by the service's own conversion (so
 //! with the defaults a user gets: planner, agent, margin, kept tool orientation):
 //! start and goal uniform in a shell around the base (horizontal radius 0.3–0.75 of the reach,
 //! azimuth within ±100° of +x, height 0.15–0.7 of the reach), at least a quarter of the reach
@@ -56,7 +56,13 @@ impl Default for RandomArmSuite {
 /// When the bundled robot does not load.
 pub fn generate(suite: &RandomArmSuite) -> Result<Vec<Scenario>, crate::robot::RobotError> {
     let robot = Arc::new(Robot::bundled()?);
-    Ok((0..suite.count).map(|i| scene(suite, &robot, i)).collect())
+    Ok(generate_for(suite, &robot))
+}
+
+/// The scenes of the suite for `robot` (any serial arm armplan loads: the requests are drawn
+/// from its own reach and home tool orientation), in order.
+pub fn generate_for(suite: &RandomArmSuite, robot: &Arc<Robot>) -> Vec<Scenario> {
+    (0..suite.count).map(|i| scene(suite, robot, i)).collect()
 }
 
 /// Request `i` of the suite for `robot`, as the service turns it into a scenario (its defaults:
@@ -122,7 +128,7 @@ pub fn scene(suite: &RandomArmSuite, robot: &Arc<Robot>, i: usize) -> Scenario {
             default_time_budget_ms: 60_000,
             max_time_budget_ms: 60_000,
         };
-        if let Ok((mut s, _, _, _)) = request.to_scenario("bundled", robot, &limits) {
+        if let Ok((mut s, _, _, _)) = request.to_scenario(&robot.name, robot, &limits) {
             let moving = s
                 .problem
                 .scene
@@ -509,10 +515,10 @@ pub fn report(
 }
 
 /// The report as a Markdown section.
-pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite) -> String {
+pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite, robot: &str) -> String {
     use std::fmt::Write;
     let mut out = format!(
-        "## Random arm requests ({} requests, seed {}, moving share {})\n\n\
+        "## Random arm requests ({} requests for {robot}, seed {}, moving share {})\n\n\
          Valid requests only (neither endpoint in collision nor out of reach). Checks: the last \
          point's TCP by FK within 0.1 mm of the goal with the requested orientation, at rest at \
          both ends, times increasing, and on the stated interpolation (17 samples per interval) \

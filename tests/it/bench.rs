@@ -209,6 +209,44 @@ fn the_random_arm_report_checks_every_returned_trajectory() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--random-arm"));
 }
 
+/// `bench --random-arm --robot URDF`: the suite drawn for a vendor's robot (UR5e with its
+/// meshes), every returned trajectory checked the same way; `--robot` without the suite and a
+/// missing file are refused.
+#[test]
+fn the_random_arm_suite_runs_on_a_vendors_robot() {
+    let urdf = crate::fixture("ur5e/ur5e.urdf").display().to_string();
+    let packages = crate::fixture("ur5e/packages").display().to_string();
+    let args = [
+        "bench",
+        "--random-arm",
+        "4",
+        "--seeds",
+        "1",
+        "--planners",
+        "sds",
+        "--robot",
+        urdf.as_str(),
+        "--package-path",
+        packages.as_str(),
+    ];
+    let o = armplan(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = String::from_utf8_lossy(&o.stdout);
+    assert!(md.contains("requests for ur5e_robot"), "{md}");
+    let o = armplan(&[&args[..], &["--format", "json"]].concat());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    let r = &v["arm_report"][0];
+    let planned =
+        r["planned_static"].as_u64().expect("n") + r["planned_moving"].as_u64().expect("n");
+    assert!(planned > 0, "{r}");
+    assert_eq!(r["checks_passed"].as_u64(), Some(planned), "{r}");
+    let o = armplan(&["bench", "--robot", urdf.as_str()]);
+    assert!(!o.status.success(), "--robot needs --random-arm");
+    let o = armplan(&["bench", "--random-arm", "2", "--robot", "/nonexistent.urdf"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nonexistent"));
+}
+
 proptest::proptest! {
     #![proptest_config(proptest::prelude::ProptestConfig { cases: 8, ..proptest::prelude::ProptestConfig::default() })]
 
