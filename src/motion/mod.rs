@@ -120,6 +120,45 @@ pub fn plan_arm(
     }
 }
 
+/// How a joint path is timed: (slowdown factor, wait at the start in s).
+type Timing = (f64, f64);
+
+/// How long the fallback may wait at the start before the static-only path, in steps of
+/// [`WAIT_STEP_S`]: up to 10 s.
+const WAIT_STEPS: usize = 40;
+const WAIT_STEP_S: f64 = 0.25;
+
+/// The timed joint path `q` at times `t` (TCP positions `tcp`) slowed down by `slowdown`, after
+/// holding the start configuration for `wait_s` (knots every 0.1 s while it waits, so that the
+/// spline through them stays at the start).
+fn waited(
+    q: &[[f64; DOF]],
+    t: &[f64],
+    tcp: &[Point3<f64>],
+    slowdown: f64,
+    wait_s: f64,
+) -> (Vec<[f64; DOF]>, Vec<f64>, Vec<Point3<f64>>) {
+    let holds = if wait_s > 0.0 {
+        (wait_s / 0.1).ceil() as usize
+    } else {
+        0
+    };
+    let mut qs = Vec::with_capacity(q.len() + holds);
+    let mut ts = Vec::with_capacity(q.len() + holds);
+    let mut ps = Vec::with_capacity(q.len() + holds);
+    if let (Some(q0), Some(p0)) = (q.first(), tcp.first()) {
+        for k in 0..holds {
+            qs.push(*q0);
+            ts.push(wait_s * k as f64 / holds as f64);
+            ps.push(*p0);
+        }
+    }
+    qs.extend_from_slice(q);
+    ts.extend(t.iter().map(|t| wait_s + t * slowdown));
+    ps.extend_from_slice(tcp);
+    (qs, ts, ps)
+}
+
 /// The name the joint-space fallback goes by in responses and reports.
 pub const FALLBACK_PLANNER: &str = "rrt-connect";
 
@@ -181,15 +220,22 @@ pub fn fallback(
     // and shorter ones; `None`: around the static ones only, the path then timed at its
     // fastest and slower. Each planning scene is built only when its turn comes, and every
     // candidate motion gets the exact check.
-    let strategies: &[(Option<f64>, &[f64])] = if moving {
+    //
+    // The static-only path is also tried after waiting at the start: a shuttling obstacle that
+    // crosses its way now has passed a moment later (the wait is checked like the motion).
+    let waits: Vec<Timing> = [(1.0, 0.0), (1.6, 0.0), (2.5, 0.0)]
+        .into_iter()
+        .chain((1..=WAIT_STEPS).map(|k| (1.0, k as f64 * WAIT_STEP_S)))
+        .collect();
+    let strategies: &[(Option<f64>, &[Timing])] = if moving {
         &[
-            (Some(1.0), &[1.0]),
-            (Some(0.5), &[1.0]),
-            (Some(0.25), &[1.0]),
-            (None, &[1.0, 1.6, 2.5]),
+            (Some(1.0), &[(1.0, 0.0)]),
+            (Some(0.5), &[(1.0, 0.0)]),
+            (Some(0.25), &[(1.0, 0.0)]),
+            (None, &waits),
         ]
     } else {
-        &[(Some(1.0), &[1.0])]
+        &[(Some(1.0), &[(1.0, 0.0)])]
     };
     let mut last = ArmError::NoJointPath("no strategy".to_owned());
     for (fraction, slowdowns) in strategies {
@@ -230,8 +276,8 @@ pub fn fallback(
             .iter()
             .map(|q| Point3::from(robot.tcp_pose(q).translation.vector))
             .collect();
-        for slowdown in *slowdowns {
-            let t_slow: Vec<f64> = t.iter().map(|t| t * slowdown).collect();
+        for &(slowdown, wait_s) in *slowdowns {
+            let (q, t_slow, tcp) = waited(&q, &t, &tcp, slowdown, wait_s);
             match arm::checked_motion(robot, scene, &q, &t_slow, &tcp, false, options, ctx) {
                 Ok(a) => {
                     let plan = Plan {
@@ -328,6 +374,29 @@ pub fn may_fall_back(e: &MotionError, options: &ArmOptions) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_waited_path_holds_the_start_then_runs_shifted_and_slowed() {
+        let q = [[0.0; DOF], [0.1; DOF], [0.3; DOF]];
+        let t = [0.0, 0.5, 1.0];
+        let tcp = [
+            Point3::origin(),
+            Point3::new(0.1, 0.0, 0.0),
+            Point3::new(0.2, 0.0, 0.0),
+        ];
+        let (qs, ts, ps) = waited(&q, &t, &tcp, 2.0, 0.75);
+        assert_eq!(qs.len(), ts.len());
+        assert_eq!(qs.len(), ps.len());
+        assert!(ts.windows(2).all(|w| w[1] > w[0]), "times increase: {ts:?}");
+        let start = ts.iter().position(|&x| x >= 0.75).expect("the motion");
+        assert!(start >= 8, "knots while waiting: {start}");
+        assert!(qs[..=start].iter().all(|x| *x == q[0]), "held at the start");
+        assert!((ts.last().copied().expect("end") - (0.75 + 2.0)).abs() < 1e-12);
+        assert_eq!(qs.last(), q.last());
+        // No wait, no slowdown: the path itself.
+        let (qs, ts, _) = waited(&q, &t, &tcp, 1.0, 0.0);
+        assert_eq!((qs.as_slice(), ts.as_slice()), (&q[..], &t[..]));
+    }
 
     #[test]
     fn the_arm_agent_is_the_paper_agent_made_faster_within_the_tcp_limits() {
