@@ -120,8 +120,15 @@ pub fn plan_arm(
     }
 }
 
+/// The waits (s) after which the fallback plans around where the moving obstacles go next.
+const LATER_WAITS_S: [f64; 7] = [0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0];
+
 /// How a joint path is timed: (slowdown factor, wait at the start in s).
 type Timing = (f64, f64);
+
+/// Where the fallback plans around the moving obstacles: from this time (s), this fraction of
+/// the window; `None` in a strategy: around the static obstacles only.
+type Window = (f64, f64);
 
 /// How long the fallback may wait at the start before the static-only path, in steps of
 /// [`WAIT_STEP_S`]: up to 10 s.
@@ -216,7 +223,7 @@ pub fn fallback(
     let window_s = 1.5 * duration(&densified(robot, &[*q_start, q_goal])) + 0.2;
     let params = JointSpaceParams::default();
     let moving = scene.obstacles.iter().any(|o| !o.is_static());
-    // (window fraction, slowdowns): around where the moving obstacles go during the window
+    // (window, timings): around where the moving obstacles go during the window
     // and shorter ones; `None`: around the static ones only, the path then timed at its
     // fastest and slower. Each planning scene is built only when its turn comes, and every
     // candidate motion gets the exact check.
@@ -227,21 +234,30 @@ pub fn fallback(
         .into_iter()
         .chain((1..=WAIT_STEPS).map(|k| (1.0, k as f64 * WAIT_STEP_S)))
         .collect();
-    let strategies: &[(Option<f64>, &[Timing])] = if moving {
-        &[
-            (Some(1.0), &[(1.0, 0.0)]),
-            (Some(0.5), &[(1.0, 0.0)]),
-            (Some(0.25), &[(1.0, 0.0)]),
+    //
+    // Last, around where the moving obstacles go during half the window after a wait at the
+    // start (the wait and the motion timed from it): they may be out of the way later.
+    let later: Vec<[Timing; 1]> = LATER_WAITS_S.iter().map(|&d| [(1.0, d)]).collect();
+    let mut strategies: Vec<(Option<Window>, &[Timing])> = if moving {
+        vec![
+            (Some((0.0, 1.0)), &[(1.0, 0.0)]),
+            (Some((0.0, 0.5)), &[(1.0, 0.0)]),
+            (Some((0.0, 0.25)), &[(1.0, 0.0)]),
             (None, &waits),
         ]
     } else {
-        &[(Some(1.0), &[(1.0, 0.0)])]
+        vec![(Some((0.0, 1.0)), &[(1.0, 0.0)])]
     };
+    if moving {
+        strategies.extend(later.iter().map(|t| (Some((t[0].1, 0.5)), t.as_slice())));
+    }
     let mut last = ArmError::NoJointPath("no strategy".to_owned());
-    for (fraction, slowdowns) in strategies {
-        let planning_scene = match fraction {
+    for (window, slowdowns) in strategies {
+        let planning_scene = match window {
             _ if !moving => std::borrow::Cow::Borrowed(scene),
-            Some(f) => std::borrow::Cow::Owned(scene.swept(0.0, f * window_s, SWEEP_PIECES)),
+            Some((from, f)) => {
+                std::borrow::Cow::Owned(scene.swept(from, from + f * window_s, SWEEP_PIECES))
+            }
             None => std::borrow::Cow::Owned(Scene {
                 workspace: scene.workspace,
                 obstacles: scene
@@ -276,7 +292,7 @@ pub fn fallback(
             .iter()
             .map(|q| Point3::from(robot.tcp_pose(q).translation.vector))
             .collect();
-        for &(slowdown, wait_s) in *slowdowns {
+        for &(slowdown, wait_s) in slowdowns {
             let (q, t_slow, tcp) = waited(&q, &t, &tcp, slowdown, wait_s);
             match arm::checked_motion(robot, scene, &q, &t_slow, &tcp, false, options, ctx) {
                 Ok(a) => {
