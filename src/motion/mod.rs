@@ -121,7 +121,7 @@ pub fn plan_arm(
 }
 
 /// The waits (s) after which the fallback plans around where the moving obstacles go next.
-const LATER_WAITS_S: [f64; 7] = [0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0];
+pub const LATER_WAITS_S: [f64; 7] = [0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0];
 
 /// How a joint path is timed: (slowdown factor, wait at the start in s).
 type Timing = (f64, f64);
@@ -132,8 +132,8 @@ type Window = (f64, f64);
 
 /// How long the fallback may wait at the start before the static-only path, in steps of
 /// [`WAIT_STEP_S`]: up to 10 s.
-const WAIT_STEPS: usize = 40;
-const WAIT_STEP_S: f64 = 0.25;
+pub const WAIT_STEPS: usize = 40;
+pub const WAIT_STEP_S: f64 = 0.25;
 
 /// The timed joint path `q` at times `t` (TCP positions `tcp`) slowed down by `slowdown`, after
 /// holding the start configuration for `wait_s` (knots every 0.1 s while it waits, so that the
@@ -195,7 +195,9 @@ const SWEEP_PIECES: usize = 32;
 /// time-optimal duration plus 0.2 s, [`Scene::swept`]), then half and a quarter of it (what
 /// they sweep later may have blocked the start, which the arm leaves early); if that finds
 /// nothing safe, around the static obstacles only, the path then tried at its fastest and 1.6
-/// and 2.5 times slower (the moving obstacles are elsewhere at other times).
+/// and 2.5 times slower (the moving obstacles are elsewhere at other times) and after waiting
+/// at the start ([`WAIT_STEPS`] × [`WAIT_STEP_S`]); last, around where they go during half the
+/// window after a wait ([`LATER_WAITS_S`]).
 ///
 /// Between the checked endpoints `ends` ([`arm::check_endpoints`]: the start configuration
 /// and the goal's IK solution with the tool at the kept orientation). Returns the point plan
@@ -203,7 +205,8 @@ const SWEEP_PIECES: usize = 32;
 ///
 /// # Errors
 /// [`ArmError::Stopped`] at the deadline; otherwise an [`ArmError`] naming why no
-/// joint-space plan was found.
+/// joint-space plan was found: what the first motion that reached the exact check ran into,
+/// else why no path was found.
 pub fn fallback(
     robot: &Robot,
     scene: &Scene,
@@ -252,6 +255,9 @@ pub fn fallback(
         strategies.extend(later.iter().map(|t| (Some((t[0].1, 0.5)), t.as_slice())));
     }
     let mut last = ArmError::NoJointPath("no strategy".to_owned());
+    // What the first motion that reached the exact check ran into: the most telling failure
+    // (later strategies wait or plan around less; their failures say less about the request).
+    let mut first_checked: Option<ArmError> = None;
     for (window, slowdowns) in strategies {
         let planning_scene = match window {
             _ if !moving => std::borrow::Cow::Borrowed(scene),
@@ -310,11 +316,13 @@ pub fn fallback(
                     return Ok((plan, a));
                 }
                 Err(e @ ArmError::Stopped(_)) => return Err(e),
-                Err(e) => last = e,
+                Err(e) => {
+                    first_checked.get_or_insert(e);
+                }
             }
         }
     }
-    Err(last)
+    Err(first_checked.unwrap_or(last))
 }
 
 /// The paper's agent at the `arm-paper` scene's scale (SPEC §7: Table 3 with its lengths
