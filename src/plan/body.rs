@@ -85,3 +85,75 @@ pub trait Body: Debug + Send + Sync {
     /// [`crate::robot::distal`]): the body's own terms use these.
     fn scene(&self) -> &Scene;
 }
+
+/// A body for tests that is not an arm.
+#[cfg(test)]
+pub(crate) mod testing {
+    use nalgebra::{Point3, Vector3};
+
+    use super::{Body, MAX_BODY_JOINTS, Posture, Probe};
+    use crate::geometry::Scene;
+
+    /// A rod of length [`Rod::LENGTH_M`] and radius [`Rod::RADIUS_M`] hanging straight below
+    /// the tip: its posture is the tip's position.
+    #[derive(Debug, Clone)]
+    pub struct Rod {
+        pub scene: Scene,
+        pub start: Point3<f64>,
+    }
+
+    impl Rod {
+        pub const LENGTH_M: f64 = 1.5;
+        pub const RADIUS_M: f64 = 0.05;
+
+        pub fn new(scene: Scene, start: Point3<f64>) -> Self {
+            Self { scene, start }
+        }
+
+        pub fn at(tip: &Point3<f64>) -> Posture {
+            let mut p = Posture([0.0; MAX_BODY_JOINTS]);
+            p.0[..3].copy_from_slice(tip.coords.as_slice());
+            p
+        }
+
+        pub fn ends(p: &Posture) -> (Point3<f64>, Point3<f64>) {
+            let tip = Point3::new(p.0[0], p.0[1], p.0[2]);
+            (tip, tip - Vector3::new(0.0, 0.0, Self::LENGTH_M))
+        }
+    }
+
+    impl Body for Rod {
+        fn start(&self) -> Posture {
+            Self::at(&self.start)
+        }
+        fn place(&self, tip: &Point3<f64>, _: &Posture) -> Option<Posture> {
+            Some(Self::at(tip))
+        }
+        fn tip_rates(&self, _: &Posture) -> Option<[Posture; 3]> {
+            let unit = |k: usize| {
+                let mut p = Posture([0.0; MAX_BODY_JOINTS]);
+                p.0[k] = 1.0;
+                p
+            };
+            Some([unit(0), unit(1), unit(2)])
+        }
+        fn probes(&self, posture: &Posture, out: &mut Vec<Probe>) {
+            let (a, b) = Self::ends(posture);
+            out.clear();
+            out.push((a, b, Self::RADIUS_M));
+        }
+        fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64 {
+            let (a, b) = Self::ends(posture);
+            scene.segment_clearance(&a, &b, t_s).distance_m - Self::RADIUS_M
+        }
+        fn travel_bound_m(&self, a: &Posture, b: &Posture) -> f64 {
+            (Self::ends(a).0 - Self::ends(b).0).norm()
+        }
+        fn margin_m(&self) -> f64 {
+            0.0
+        }
+        fn scene(&self) -> &Scene {
+            &self.scene
+        }
+    }
+}

@@ -41,7 +41,7 @@ use super::problem::AgentParams;
 use crate::geometry::{Motion, Scene};
 
 pub use super::params::{
-    DistMode, DwaParams, MAX_PATH_POINTS, MAX_STEPS, ObstaclePrediction, TRADITIONAL_WEIGHTS,
+    Aim, DistMode, DwaParams, MAX_PATH_POINTS, MAX_STEPS, ObstaclePrediction, TRADITIONAL_WEIGHTS,
     YawHeading,
 };
 
@@ -402,6 +402,8 @@ pub struct Dwa {
     candidates: Vec<Candidate>,
     /// Unnormalised score terms of each candidate (heading yaw, heading pitch, dist, speed).
     terms: Vec<[f64; 4]>,
+    /// Each candidate's score (eq. 16; −∞ when inadmissible).
+    scores: Vec<f64>,
     /// The final goal ([`Dwa::set_goal`]).
     goal: Option<Point3<f64>>,
     /// Arc length of this step's `dist` paths: `dist_length_m`, or less towards the final goal
@@ -456,6 +458,7 @@ impl Dwa {
             thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
             terms: Vec::with_capacity(max_candidates),
+            scores: Vec::with_capacity(max_candidates),
             goal: None,
             path_length_m: dist_length_m,
             score_cap_m: dist_cap_m,
@@ -476,6 +479,24 @@ impl Dwa {
     /// The candidates of the last step, in sampling order.
     pub fn candidates(&self) -> &[Candidate] {
         &self.candidates
+    }
+
+    /// The admissible candidate of the last step with the highest score (eq. 16) that is not
+    /// in `excluded` (indices into [`Dwa::candidates`]); ties go to the earlier one. With
+    /// nothing excluded, the command [`Dwa::step`] returned.
+    pub fn best_excluding(&self, excluded: &[usize]) -> Option<usize> {
+        let mut best: Option<(f64, usize)> = None;
+        for (i, &g) in self.scores.iter().enumerate() {
+            if g > f64::NEG_INFINITY && !excluded.contains(&i) && best.is_none_or(|(b, _)| g > b) {
+                best = Some((g, i));
+            }
+        }
+        best.map(|(_, i)| i)
+    }
+
+    /// Predicted steps per candidate (`predict_time / dt`).
+    pub fn horizon_steps(&self) -> usize {
+        self.horizon
     }
 
     /// Evaluates the window at `state` (time `t_s`) towards `target` with `weights` and
@@ -830,14 +851,17 @@ impl Dwa {
         }
         let scale = sums.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
         let mut best: Option<(f64, Command)> = None;
+        self.scores.clear();
         for (c, t) in self.candidates.iter().zip(&self.terms) {
             if !c.admissible {
+                self.scores.push(f64::NEG_INFINITY);
                 continue;
             }
             let g = w.alpha * t[0] * scale[0]
                 + w.beta * t[1] * scale[1]
                 + w.gamma * t[2] * scale[2]
                 + w.mu * t[3] * scale[3];
+            self.scores.push(g);
             if best.is_none_or(|(b, _)| g > b) {
                 best = Some((g, c.command));
             }

@@ -55,6 +55,23 @@ impl Targets {
         }
     }
 
+    /// The point `lookahead_m` ahead of `at` along the polyline from `at` through the current
+    /// target and the ones after it (the last target when the polyline is shorter): what
+    /// [`super::params::Aim::Lookahead`] heads for.
+    pub fn ahead(&self, at: &Point3<f64>, lookahead_m: f64) -> Point3<f64> {
+        let mut from = *at;
+        let mut left = lookahead_m;
+        for p in &self.points[self.current..] {
+            let d = (p - from).norm();
+            if d >= left && d > 0.0 {
+                return from + (p - from) * (left / d);
+            }
+            left -= d;
+            from = *p;
+        }
+        from
+    }
+
     /// Moves on past every sub-goal that `at` has reached (within `tolerance_m`) or passed.
     pub fn advance(&mut self, at: &Point3<f64>, tolerance_m: f64) {
         while !self.is_final() {
@@ -94,5 +111,24 @@ mod tests {
         assert!(t.is_final());
         t.advance(&Point3::new(9.0, 9.0, 0.0), 100.0);
         assert_eq!(t.index(), 2, "the final goal is never skipped");
+    }
+
+    #[test]
+    fn the_point_ahead_follows_the_remaining_targets_and_stops_at_the_last() {
+        let pts = vec![
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(1.0, 2.0, 0.0),
+            Point3::new(3.0, 2.0, 0.0),
+        ];
+        let t = Targets::new(pts, &Point3::origin());
+        let at = Point3::origin();
+        assert!((t.ahead(&at, 0.5) - Point3::new(0.5, 0.0, 0.0)).norm() < 1e-12);
+        // Round the first corner: 1 to it, 1.5 up the next leg.
+        assert!((t.ahead(&at, 2.5) - Point3::new(1.0, 1.5, 0.0)).norm() < 1e-12);
+        assert_eq!(t.ahead(&at, 100.0), Point3::new(3.0, 2.0, 0.0));
+        // At a target, on along the next leg.
+        assert!(
+            (t.ahead(&Point3::new(1.0, 0.0, 0.0), 1.0) - Point3::new(1.0, 1.0, 0.0)).norm() < 1e-12
+        );
     }
 }

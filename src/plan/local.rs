@@ -15,8 +15,9 @@
 
 use nalgebra::{Point3, Vector3};
 
-use super::dwa::{AgentState, Dwa};
+use super::dwa::{AgentState, Aim, Dwa};
 use super::fuzzy::{self, Weights};
+use super::guard::BodyGuard;
 use super::guided::Targets;
 use super::problem::AgentParams;
 use super::sds;
@@ -169,10 +170,14 @@ pub fn simulate(
     let mut dwa = Dwa::new(scene.clone(), *agent, *params);
     dwa.set_goal(problem.goal);
     let d_sense = params.d_sense_m.unwrap_or(dwa.dist_cap_m());
+    let lookahead_m = agent.v_max_m_s * agent.predict_time_s;
     let pitch_limit = params.pitch_limit_rad;
 
     let mut state = AgentState::at_rest_facing(problem.start, &targets.current(), pitch_limit);
     let mut t = 0.0;
+    // With a body behind the tip, the window's choices are screened for it (module docs of
+    // `guard`).
+    let mut guard = ctx.body.clone().and_then(BodyGuard::new);
     let mut plan = Plan {
         path: vec![problem.start],
         times_s: Some(vec![0.0]),
@@ -224,7 +229,11 @@ pub fn simulate(
                 fuzzy::weights(targets.dist_goal(&state.position), clearance / d_sense)
             }
         };
-        let decision = dwa.step(&state, t, &target, &weights);
+        let aim = match params.aim {
+            Aim::Target => target,
+            Aim::Lookahead => targets.ahead(&state.position, lookahead_m),
+        };
+        let decision = dwa.step(&state, t, &aim, &weights);
         plan.trace.push(StepRecord {
             t_s: t,
             state,
@@ -236,7 +245,10 @@ pub fn simulate(
         let command = match decision.command {
             Some(c) => {
                 braked_for = 0;
-                c
+                match guard.as_mut() {
+                    Some(g) => g.screen(&dwa, &state, t, c, agent, pitch_limit),
+                    None => c,
+                }
             }
             None => {
                 braked_for += 1;
@@ -274,6 +286,9 @@ pub fn simulate(
         }
         state = next;
         t = t_next;
+        if let Some(g) = guard.as_mut() {
+            g.follow(&state.position);
+        }
         plan.path.push(state.position);
         times.push(t);
     }

@@ -16,6 +16,7 @@ pub mod body;
 pub mod dwa;
 pub mod energy;
 pub mod fuzzy;
+pub mod guard;
 pub mod guided;
 pub mod local;
 pub mod metrics;

@@ -748,60 +748,10 @@ pub fn key_nodes(
 mod tests {
     use super::*;
     use crate::geometry::Obstacle;
+    use crate::plan::body::testing::Rod;
 
     fn problem(obstacles: Vec<Obstacle>, start: [f64; 3], goal: [f64; 3]) -> Problem {
         Problem::in_paper_cube(obstacles, Point3::from(start), Point3::from(goal)).expect("valid")
-    }
-
-    /// A body that is a rod of length 1.5 hanging below the tip: its posture is the tip's
-    /// position.
-    #[derive(Debug, Clone)]
-    struct Rod(Scene);
-
-    impl Rod {
-        fn ends(p: &Posture) -> (Point3<f64>, Point3<f64>) {
-            let tip = Point3::new(p.0[0], p.0[1], p.0[2]);
-            (tip, tip - Vector3::new(0.0, 0.0, 1.5))
-        }
-    }
-
-    impl Body for Rod {
-        fn start(&self) -> Posture {
-            let mut p = Posture([0.0; crate::plan::body::MAX_BODY_JOINTS]);
-            p.0[..3].copy_from_slice(&[1.0, 5.0, 5.0]);
-            p
-        }
-        fn place(&self, tip: &Point3<f64>, _: &Posture) -> Option<Posture> {
-            let mut p = self.start();
-            p.0[..3].copy_from_slice(tip.coords.as_slice());
-            Some(p)
-        }
-        fn tip_rates(&self, _: &Posture) -> Option<[Posture; 3]> {
-            let unit = |k: usize| {
-                let mut p = Posture([0.0; crate::plan::body::MAX_BODY_JOINTS]);
-                p.0[k] = 1.0;
-                p
-            };
-            Some([unit(0), unit(1), unit(2)])
-        }
-        fn probes(&self, posture: &Posture, out: &mut Vec<Probe>) {
-            let (a, b) = Self::ends(posture);
-            out.clear();
-            out.push((a, b, 0.05));
-        }
-        fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64 {
-            let (a, b) = Self::ends(posture);
-            scene.segment_clearance(&a, &b, t_s).distance_m - 0.05
-        }
-        fn travel_bound_m(&self, a: &Posture, b: &Posture) -> f64 {
-            (Self::ends(a).0 - Self::ends(b).0).norm()
-        }
-        fn margin_m(&self) -> f64 {
-            0.0
-        }
-        fn scene(&self) -> &Scene {
-            &self.0
-        }
     }
 
     #[test]
@@ -812,7 +762,7 @@ mod tests {
             [1.0, 5.0, 5.0],
             [9.0, 5.0, 5.0],
         );
-        let rod = Rod(p.scene.clone());
+        let rod = Rod::new(p.scene.clone(), Point3::new(1.0, 5.0, 5.0));
         let rod_clearance = |path: &[Point3<f64>]| {
             path.iter()
                 .map(|tip| {

@@ -9,7 +9,7 @@ use serde::Deserialize;
 use super::{Expectation, Scenario};
 use crate::geometry::{Motion, Obstacle, Scene, Workspace};
 use crate::plan::apf::ApfParams;
-use crate::plan::dwa::{DistMode, DwaParams, ObstaclePrediction, YawHeading};
+use crate::plan::dwa::{Aim, DistMode, DwaParams, ObstaclePrediction, YawHeading};
 use crate::plan::fuzzy::Weights;
 use crate::plan::rrt::RrtParams;
 use crate::plan::sds::{Anneal, SdsParams};
@@ -180,6 +180,16 @@ struct RawDwa {
     stall_steps: Option<usize>,
     pitch_limit_deg: Option<f64>,
     arrival_limit: Option<bool>,
+    aim: Option<RawAim>,
+}
+
+/// `[dwa] aim`: `"target"` (SPEC §5; the default for point scenes) or `"lookahead"` (the
+/// default for arm scenes and requests; see `Aim`).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum RawAim {
+    Target,
+    Lookahead,
 }
 
 /// APF parameters (multiples of the smallest inflated radius, see `ApfParams`).
@@ -317,7 +327,13 @@ impl RawScenario {
         };
         let params = PlannerParams {
             sds: self.sds.to_params(k),
-            dwa: self.dwa.to_params(k),
+            // An arm's TCP aims ahead along its key nodes (`Aim::Lookahead`) unless the file
+            // says otherwise (`arm-paper` keeps the paper's reading).
+            dwa: if robot.is_some() {
+                self.dwa.over(&DwaParams::arm(), k)
+            } else {
+                self.dwa.to_params(k)
+            },
             apf: self.apf.to_params(),
             rrt: self.rrt.to_params(),
         };
@@ -567,6 +583,11 @@ impl RawDwa {
                 .pitch_limit_deg
                 .map_or(d.pitch_limit_rad, f64::to_radians),
             arrival_limit: self.arrival_limit.unwrap_or(d.arrival_limit),
+            aim: match self.aim {
+                Some(RawAim::Target) => Aim::Target,
+                Some(RawAim::Lookahead) => Aim::Lookahead,
+                None => d.aim,
+            },
         }
     }
 }
@@ -646,13 +667,16 @@ impl Overrides {
     /// The agent and planner parameters with the overrides applied over the defaults (not yet
     /// validated: [`Problem::new`] does that).
     pub fn over_defaults(&self) -> (AgentParams, PlannerParams) {
-        self.over(&AgentParams::default())
+        self.over(&AgentParams::default(), &PlannerParams::default())
     }
 
-    /// As [`Overrides::over_defaults`], the agent's over `agent` (an arm's, say).
-    pub fn over(&self, agent: &AgentParams) -> (AgentParams, PlannerParams) {
+    /// As [`Overrides::over_defaults`], over `agent` and `defaults` (an arm's, say).
+    pub fn over(
+        &self,
+        agent: &AgentParams,
+        defaults: &PlannerParams,
+    ) -> (AgentParams, PlannerParams) {
         let k = self.units.unwrap_or(Units::Metres).to_si();
-        let defaults = PlannerParams::default();
         (
             self.agent.over_agent(agent, k),
             PlannerParams {

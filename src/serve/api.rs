@@ -695,7 +695,7 @@ impl PlanRequest {
         let params_pointer = |field: &str| format!("/params/{}", field.replace('.', "/"));
         let (agent, planner_params) = crate::scenario::Overrides::from_json(tables)
             .map_err(|e| invalid(&params_pointer(&e.field), e.reason))?
-            .over(&base_agent);
+            .over(&base_agent, &crate::plan::PlannerParams::arm());
         let mm_to_m = |p: [f64; 3]| Point3::from(p) * 1e-3;
         let scene = crate::geometry::Scene {
             workspace: crate::geometry::Workspace::new(mm_to_m(min), mm_to_m(max)),
