@@ -336,6 +336,9 @@ pub struct Candidate {
     /// ([`DistMode::Path`]) or `clearance_m` ([`DistMode::Rollout`]).
     pub dist_m: f64,
     pub admissible: bool,
+    /// Whether the prediction passes within the goal tolerance of the final goal (computed
+    /// under [`Aim::Lookahead`] only: see [`Dwa::step`]).
+    pub arrives: bool,
     pub end: Point3<f64>,
     /// `(sin, cos)` of the yaw at the end (see [`Candidate::end_yaw_rad`]).
     pub end_yaw_sin_cos: (f64, f64),
@@ -411,6 +414,9 @@ pub struct Dwa {
     path_length_m: f64,
     /// This step's cap of the `dist` term: `dist_cap_m`, or less at the final goal.
     score_cap_m: f64,
+    /// Under [`Aim::Lookahead`], while the final goal is the target: it and the squared goal
+    /// tolerance ([`Dwa::step`]).
+    arrival: Option<(Point3<f64>, f64)>,
 }
 
 impl Dwa {
@@ -462,6 +468,7 @@ impl Dwa {
             goal: None,
             path_length_m: dist_length_m,
             score_cap_m: dist_cap_m,
+            arrival: None,
         }
     }
 
@@ -539,6 +546,24 @@ impl Dwa {
             let cap = arrival_speed_cap(state, &goal, &agent).max(agent.v_resolution_m_s);
             window.v.hi = window.v.hi.min(cap).max(window.v.lo);
         }
+        // Ours, with `Aim::Lookahead`: the heading is measured from a candidate's predicted
+        // end, and a goal nearer than the prediction reaches lies behind the end of every fast
+        // candidate, so the agent would close in on it exponentially (time constant
+        // `predict_time`). Instead, a candidate whose prediction passes within the goal
+        // tolerance of the goal scores perfect headings, and the speed is capped at what can
+        // still stop at the goal (`√(2 a d)`): the approach is as fast as braking allows, and
+        // the final approach (`local::final_approach`) takes over within the tolerance.
+        self.arrival = match (self.params.aim, towards_goal) {
+            (Aim::Lookahead, Some(goal)) => {
+                let d = (goal - state.position).norm();
+                let stop = (2.0 * agent.accel_m_s2 * d)
+                    .sqrt()
+                    .max(agent.v_resolution_m_s);
+                window.v.hi = window.v.hi.min(stop).max(window.v.lo);
+                Some((goal, agent.goal_tolerance_m * agent.goal_tolerance_m))
+            }
+            _ => None,
+        };
         self.candidates.clear();
         let heading0 = Rotations {
             yaw: state.yaw_rad.sin_cos(),
@@ -769,6 +794,7 @@ impl Dwa {
         // `(c_a + c_b − D) / 2`; points that keep more than `D / 2` make the continuous motion
         // contact-free (checking the points alone let a fast sphere pass between them).
         let gap_m = 0.5 * (command.v_m_s + self.near_speed_m_s) * dt;
+        let mut arrives = false;
         let mut thresholds = std::mem::take(&mut *self.thresholds.borrow_mut());
         thresholds.clear();
         let m = self.near_radii.len();
@@ -783,6 +809,9 @@ impl Dwa {
             if !self.scene.workspace.contains(&p) {
                 admissible = false;
                 break;
+            }
+            if let Some((goal, tol_sq)) = &self.arrival {
+                arrives |= (p - goal).norm_squared() <= *tol_sq;
             }
             let row = &self.near_centres[k * m..(k + 1) * m];
             for (i, c) in row.iter().enumerate() {
@@ -818,6 +847,7 @@ impl Dwa {
             clearance_m: clearance,
             dist_m: clearance,
             admissible,
+            arrives,
             end: p,
             end_yaw_sin_cos: heading.yaw,
             end_pitch_rad: heading.pitch_rad,
@@ -838,8 +868,16 @@ impl Dwa {
                 continue;
             }
             let t = [
-                PI - yaw_heading_error(c, target, self.params.yaw_heading),
-                PI - pitch_error(c, target),
+                if c.arrives {
+                    PI
+                } else {
+                    PI - yaw_heading_error(c, target, self.params.yaw_heading)
+                },
+                if c.arrives {
+                    PI
+                } else {
+                    PI - pitch_error(c, target)
+                },
                 c.dist_m.min(cap),
                 c.command.v_m_s,
             ];
@@ -1176,6 +1214,7 @@ mod tests {
             clearance_m: f64::INFINITY,
             dist_m: 1.0,
             admissible: true,
+            arrives: false,
             end: Point3::new(5.0, 5.0, 5.0),
             end_yaw_sin_cos: 2.0f64.sin_cos(),
             end_pitch_rad: 0.3,

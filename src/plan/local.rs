@@ -419,6 +419,32 @@ mod tests {
     }
 
     #[test]
+    fn aiming_ahead_arrives_sooner_than_closing_in_on_the_goal_from_the_predictions_end() {
+        let run = |aim: Aim| {
+            let mut p = Problem::in_paper_cube(
+                vec![],
+                Point3::new(1.0, 1.0, 5.0),
+                Point3::new(6.0, 2.0, 5.0),
+            )
+            .expect("valid");
+            p.params.dwa.aim = aim;
+            let plan = simulate(
+                &p,
+                &mut PlanContext::default(),
+                Weighting::Fuzzy,
+                Guidance::Goal,
+            )
+            .expect("arrives");
+            assert_eq!(plan.path.last(), Some(&p.goal));
+            *plan.times_s.expect("timed").last().expect("times")
+        };
+        let (target, ahead) = (run(Aim::Target), run(Aim::Lookahead));
+        // Table 3's 3 s horizon: from the predictions' end the goal is closed in on with that
+        // time constant; aiming ahead, the agent brakes into it.
+        assert!(ahead < 0.8 * target, "{ahead} s against {target} s");
+    }
+
+    #[test]
     fn a_blocked_final_approach_is_its_own_failure() {
         let agent = AgentParams::default();
         let state = moving_at([5.0, 5.0, 5.0], 0.0);
