@@ -393,6 +393,8 @@ pub struct ReportRow {
     /// Median and 90th percentile of the plan time over all runs (ms).
     pub plan_time_median_ms: f64,
     pub plan_time_p90_ms: f64,
+    /// Median duration of the returned motions (s): how long the arm takes to get there.
+    pub motion_median_s: Option<f64>,
 }
 
 /// Codes that mean the request itself cannot be satisfied (not counted as valid).
@@ -432,10 +434,12 @@ pub fn report(
                 min_resampled_clearance_mm: None,
                 plan_time_median_ms: 0.0,
                 plan_time_p90_ms: 0.0,
+                motion_median_s: None,
             };
             let mut reasons = std::collections::BTreeMap::new();
             let mut goal_errors = Vec::new();
             let mut times = Vec::new();
+            let mut durations = Vec::new();
             for ((s, p, _), run) in jobs.iter().zip(runs) {
                 if *p != planner {
                     continue;
@@ -469,6 +473,7 @@ pub fn report(
                             continue;
                         };
                         row.by_fallback += arm.fallback.is_some() as usize;
+                        durations.extend(arm.trajectory.t_s.last().copied());
                         let c = check(
                             robot,
                             &arm.trajectory,
@@ -499,6 +504,8 @@ pub fn report(
             }
             goal_errors.sort_by(f64::total_cmp);
             times.sort_by(f64::total_cmp);
+            durations.sort_by(f64::total_cmp);
+            row.motion_median_s = durations.get(durations.len() / 2).copied();
             row.goal_error_median_mm = goal_errors.get(goal_errors.len() / 2).copied();
             row.goal_error_max_mm = goal_errors.last().copied();
             row.plan_time_median_ms = times.get(times.len() / 2).copied().unwrap_or(0.0);
@@ -524,8 +531,8 @@ pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite, robot: &str) -> Stri
          both ends, times increasing, and on the stated interpolation (17 samples per interval) \
          velocity, acceleration and position limits and reported accelerations equal to it, and \
          whole-arm clearance (obstacles at each time, floor, self) on 8 samples per interval.\n\n\
-         | planner | static | moving | by the fallback | NO_IK | goal error median / max (mm) | checks passed | max v / a ratio | min arm clearance certified / resampled (mm) | plan time median / p90 (ms) | failures |\n\
-         | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+         | planner | static | moving | by the fallback | NO_IK | goal error median / max (mm) | checks passed | max v / a ratio | min arm clearance certified / resampled (mm) | plan time median / p90 (ms) | motion median (s) | failures |\n\
+         | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
         suite.count, suite.seed, suite.moving_share
     );
     let pct = |a: usize, b: usize| {
@@ -541,7 +548,7 @@ pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite, robot: &str) -> Stri
             |v: Option<f64>, digits: usize| v.map_or("–".to_owned(), |v| format!("{v:.digits$}"));
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} | {} / {} | {}/{plans} | {:.3} / {:.3} | {} / {} | {:.1} / {:.1} | {} |",
+            "| {} | {} | {} | {} | {} | {} / {} | {}/{plans} | {:.3} / {:.3} | {} / {} | {:.1} / {:.1} | {} | {} |",
             r.planner,
             pct(r.planned_static, r.valid_static),
             pct(r.planned_moving, r.valid_moving),
@@ -556,6 +563,7 @@ pub fn markdown(rows: &[ReportRow], suite: &RandomArmSuite, robot: &str) -> Stri
             opt(r.min_resampled_clearance_mm, 2),
             r.plan_time_median_ms,
             r.plan_time_p90_ms,
+            opt(r.motion_median_s, 2),
             r.reasons
                 .iter()
                 .map(|(k, n)| format!("{k} {n}"))
