@@ -13,21 +13,22 @@
 //!   SDS's key nodes keep the body, sampled along each shortcut, as clear as at the nodes the
 //!   shortcut replaces.
 //!
-//! **The dynamic window does not use the body** (a measured decision, not an omission). Three
-//! ways of putting the whole arm into its admissibility and `dist` term were built and run on
-//! the random arm suite (`armplan bench --random-arm 300 --seed 1`), each against the same
-//! suite without them: (1) the candidates examined best first, each one's body motion over its
-//! stopping steps certified exactly (IK along the predicted tip positions, the exact whole-arm
-//! clearance from the obstacles where they will be, [`Body::travel_bound_m`] between steps),
-//! the search stopped by the upper bound of the tip's score; (2) the same, rejecting only
-//! contact and falling back to the least bad candidate; (3) a first-order model of the body's
-//! clearance in the tip's position and in time (finite differences at the current posture)
-//! at every predicted point of every candidate. None planned more requests in Cartesian space
-//! than the tip's window followed by the arm's check, the re-plan with the distal links and the
-//! joint-space fallback; each cost 2–5 ms more per request, and (1) stalled where the arm
-//! pressed against the margin (a 6-DOF arm with its tool orientation held has no self-motion:
-//! only the tip can move it away, and the window's best candidates all lead in). The window
-//! stays the tip's; the arm's whole-body check of the trajectory proves every plan.
+//! **The dynamic window** uses the body through its guard ([`super::guard`]): with moving
+//! obstacles, the window's choices are screened and, where a link could be reached, certified
+//! by placing the body along the candidates' predicted tip positions; candidates that bring a
+//! link into a moving obstacle are passed over. What the window does *not* do is put the
+//! body's clearance into every candidate's `dist` term — a measured decision. Three ways were
+//! built and run on the random arm suite (`armplan bench --random-arm 300 --seed 1`), each
+//! against the same suite without them: (1) every candidate's body motion over its stopping
+//! steps certified exactly, best first, the search stopped by the upper bound of the tip's
+//! score, the margin kept against all obstacles; (2) the same, rejecting only contact and
+//! falling back to the least bad candidate; (3) a first-order model of the body's clearance in
+//! the tip's position and in time at every predicted point of every candidate. None planned
+//! more requests in Cartesian space; each cost 2–5 ms more per request, and (1) stalled where
+//! the arm pressed against the margin of a static obstacle (a 6-DOF arm with its tool
+//! orientation held has no self-motion: only the tip can move it away, and the window's best
+//! candidates all lead in). The guard keeps to moving obstacles, to the best-scored candidates
+//! and to what the arm has now, which avoids all three costs.
 //!
 //! A posture is opaque to the planners: [`MAX_BODY_JOINTS`] numbers, of which the body uses
 //! as many as it has joints.
