@@ -241,14 +241,15 @@ pub struct ArmShapes {
     shapes: Vec<Posable>,
     /// For each link, the range of its shapes in `shapes`.
     by_link: Vec<std::ops::Range<usize>>,
-    /// Frames at or below this index stand with the base: exempt from the floor check.
-    base_rigid_frame: usize,
+    /// Frames at or below this index keep their height: exempt from the floor check
+    /// ([`Robot::floor_level_frame`]).
+    floor_level_frame: usize,
 }
 
 impl PartialEq for ArmShapes {
     fn eq(&self, other: &Self) -> bool {
         self.by_link == other.by_link
-            && self.base_rigid_frame == other.base_rigid_frame
+            && self.floor_level_frame == other.floor_level_frame
             && self.shapes.len() == other.shapes.len()
             && self
                 .shapes
@@ -304,7 +305,7 @@ impl ArmShapes {
         Self {
             shapes,
             by_link,
-            base_rigid_frame: robot.base_rigid_frame(),
+            floor_level_frame: robot.floor_level_frame(),
         }
     }
 
@@ -395,7 +396,7 @@ impl ArmShapes {
                     entry.nearest = Nearest::Obstacle(j);
                 }
             }
-            if s.frame > self.base_rigid_frame {
+            if s.frame > self.floor_level_frame {
                 let d = s.core.lowest_z(&frames[s.frame]) - s.radius_m;
                 if d < entry.distance_m {
                     entry.distance_m = d;
@@ -592,13 +593,16 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn the_floor_counts_for_every_link_but_the_base() {
+    fn the_floor_counts_for_every_link_that_can_move_down() {
         let r = Robot::bundled().expect("loads");
+        // J1 turns about the vertical: the shoulder keeps its height (frame 1); J2 does not.
+        assert_eq!(r.floor_level_frame(), 1);
         let shapes = ArmShapes::new(&r);
         let mut per_link = ArmShapes::scratch(&r);
         let c = shapes.clearances(&r, &[0.0; 6], &scene(vec![]), 0.0, &mut per_link);
-        // Straight up, the lowest checked shape is the shoulder capsule (z 0.20 − r 0.12).
-        assert!((c.distance_m - 0.08).abs() < 1e-9, "{c:?}");
+        // Straight up, the lowest shape is the shoulder capsule (z 0.20 − r 0.12), which no
+        // motion lowers: the floor is measured to the links above it.
+        assert!(c.distance_m > 0.08 + 1e-3, "{c:?}");
         assert_eq!(c.nearest, Nearest::Floor);
         // Folded down (J2 = 120°, J3 = 0): the tool goes below the floor.
         let c = shapes.clearances(

@@ -36,6 +36,9 @@ pub fn describe(robot: &Robot, load_time: std::time::Duration) -> String {
             if default { "default" } else { "side file" }
         );
     }
+    for (name, at) in &robot.locked_joints {
+        let _ = writeln!(out, "  {name:<24} locked at {at:.4} rad (side file)");
+    }
     let _ = writeln!(out, "links:");
     for link in &robot.links {
         let mut capsules = 0;

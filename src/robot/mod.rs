@@ -159,6 +159,9 @@ pub struct Robot {
     /// What loading accepted but could not check or had to assume (geometry not loaded with
     /// `--allow-missing-geometry`, default limits): shown with the robot and every plan.
     pub warnings: Vec<String>,
+    /// Chain joints the side file holds at a position (name, rad): fixed for the planner, so a
+    /// seven-joint arm plans as six (`[locked_joints]`).
+    pub locked_joints: Vec<(String, f64)>,
     /// Which link pairs are checked for self-collision.
     pub self_collision: self_collision::Matrix,
     /// The collision shapes ready to pose (built once at load).
@@ -286,6 +289,25 @@ impl Robot {
             .iter()
             .position(|s| s.axis.is_some())
             .unwrap_or(self.segments.len())
+    }
+
+    /// The largest frame index whose links keep their height whatever the joints do: every
+    /// movable joint before it turns about the vertical (its axis, in the base frame, along z —
+    /// turns about z keep it so). Links with such frames are exempt from the floor check, like
+    /// the base: where they are low (Franka's `panda_link1` reaches down over its base), that
+    /// is the mounting, and no motion brings them nearer the floor.
+    pub fn floor_level_frame(&self) -> usize {
+        let mut rotation = nalgebra::UnitQuaternion::identity();
+        for (i, s) in self.segments.iter().enumerate() {
+            rotation *= s.origin.rotation;
+            if let Some((axis, _)) = &s.axis {
+                let world = rotation * axis.into_inner();
+                if world.x.hypot(world.y) > 1e-9 * world.norm() {
+                    return i;
+                }
+            }
+        }
+        self.segments.len()
     }
 
     /// Number of movable joints before frame `frame`: links with equal counts are one rigid

@@ -28,7 +28,9 @@
 //! **Side file** (`<stem>.toml` next to the URDF; URDF cannot carry these): `base_link` (the
 //! planning base frame, default the root; links above it, fixed to it, stand with it), `home_rad` (the
 //! reference configuration: the IK seed of `tcp_mm` starts and the default tool orientation),
-//! `[acceleration_limits]` per joint (rad/s²; without one a joint gets
+//! `[locked_joints]` (chain joints held at a position, rad, within their limits: fixed joints
+//! for the planner, so a seven-joint arm such as Franka's Panda plans as six with, say,
+//! `panda_joint3 = 0.0`), `[acceleration_limits]` per joint (rad/s²; without one a joint gets
 //! [`DEFAULT_ACCELERATION_PER_S`] × its velocity limit, a visible default), `[tool]` `link` and
 //! `radius` (m; refused beyond a quarter of the arm's reach), `[collision]` `safety_margin` and
 //! `self_margin` (m) and `srdf` (a path relative to the side file: MoveIt's
@@ -88,6 +90,9 @@ struct SideFile {
     home_rad: Option<Vec<f64>>,
     #[serde(default)]
     acceleration_limits: BTreeMap<String, f64>,
+    /// Chain joints held at a position (rad): fixed joints for the planner.
+    #[serde(default)]
+    locked_joints: BTreeMap<String, f64>,
     #[serde(default)]
     tool: Option<SideTool>,
     #[serde(default)]
@@ -399,6 +404,7 @@ pub fn from_str_embedded(
 
     let mut segments = Vec::new();
     let mut joints = Vec::new();
+    let mut locked = Vec::new();
     let mut chain_links = vec![(base_name.to_owned(), 0usize)];
     for joint in &chain_joints {
         if joint.mimic.is_some() {
@@ -437,6 +443,25 @@ pub fn from_str_embedded(
                         format!("must be > 0, got {}", joint.limit.velocity),
                     ));
                 }
+                if let Some(&at) = side.locked_joints.get(&joint.name) {
+                    // Held at `at`: a fixed joint whose origin includes the rotation.
+                    if !(at.is_finite() && at >= lower && at <= upper) {
+                        return Err(side_invalid(
+                            &format!("locked_joints.{}", joint.name),
+                            format!(
+                                "must be within the joint's limits {lower} .. {upper}, got {at}"
+                            ),
+                        ));
+                    }
+                    let held = origin * UnitQuaternion::from_axis_angle(&axis, at);
+                    segments.push(Segment {
+                        origin: held,
+                        axis: None,
+                    });
+                    chain_links.push((joint.child.link.clone(), segments.len()));
+                    locked.push((joint.name.clone(), at));
+                    continue;
+                }
                 let acceleration = side.acceleration_limits.get(&joint.name).copied();
                 if let Some(a) = acceleration
                     && !(a.is_finite() && a > 0.0)
@@ -473,10 +498,27 @@ pub fn from_str_embedded(
             MAX_FRAMES - 1
         )));
     }
+    for name in side.locked_joints.keys() {
+        if !locked.iter().any(|(l, _)| l == name) {
+            return Err(side_invalid(
+                &format!("locked_joints.{name}"),
+                "no movable joint of the chain has that name".into(),
+            ));
+        }
+    }
     if joints.len() != DOF {
         return Err(unsupported(format!(
-            "the chain from `{base_name}` to `{tool_name}` has {} movable joints; armplan plans for {DOF}",
-            joints.len()
+            "the chain from `{base_name}` to `{tool_name}` has {} movable joints; armplan plans for {DOF}{}",
+            joints.len(),
+            if joints.len() > DOF {
+                format!(
+                    " (hold {} of them with the side file's `[locked_joints]`, e.g. `{} = 0.0`)",
+                    joints.len() - DOF,
+                    joints.get(2).map_or("joint", |j| j.name.as_str())
+                )
+            } else {
+                String::new()
+            }
         )));
     }
     let on_chain = |name: &str| chain_links.iter().any(|(l, _)| l == name);
@@ -710,6 +752,7 @@ pub fn from_str_embedded(
         wrist_reach_m: 0.0,
         tcp_limits: TcpLimits::default(),
         warnings,
+        locked_joints: locked,
         self_collision: self_collision::Matrix::default(),
         collision: Arc::default(),
         segments,

@@ -303,9 +303,18 @@ pub struct RobotBody {
     pub self_collision: SelfCollisionBody,
     /// What loading could not check or had to assume (also in every plan for this robot).
     pub warnings: Vec<String>,
+    /// Chain joints the side file holds at a position (`[locked_joints]`): fixed for planning,
+    /// not in `joints` nor in any joint vector.
+    pub locked_joints: Vec<LockedJoint>,
     /// The kinematic chain: frame `k + 1` = frame `k` · origin · rotation about `axis` by joint
     /// `joint` (none for a fixed joint); frame 0 is the base.
     pub chain: Vec<ChainSegment>,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct LockedJoint {
+    pub name: String,
+    pub position_rad: f64,
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -956,6 +965,14 @@ impl RobotBody {
                 }
             },
             warnings: robot.warnings.clone(),
+            locked_joints: robot
+                .locked_joints
+                .iter()
+                .map(|(name, at)| LockedJoint {
+                    name: name.clone(),
+                    position_rad: *at,
+                })
+                .collect(),
             links: robot
                 .links
                 .iter()

@@ -50,7 +50,8 @@ pub fn sampled_min_clearance(
 /// computed independently of armplan's robot module: link frames from `k` (the URDF's own
 /// chain), collision geometry read from the URDF by `urdf-rs` (cylinders as capsules, as
 /// robots/README.md says), point–segment distances by hand. The floor counts for every link
-/// but the base. Returns (clearance m, link name).
+/// a joint can lower (not the base, nor one moved only by turns about the vertical). Returns
+/// (clearance m, link name).
 pub fn independent_arm_clearance(q: &[f64; 6], scene: &Scene, t_s: f64) -> (f64, String) {
     use k::nalgebra as na;
     let urdf = urdf_rs::read_from_string(armplan::robot::BUNDLED_URDF).expect("bundled URDF");
@@ -110,7 +111,27 @@ pub fn independent_arm_clearance(q: &[f64; 6], scene: &Scene, t_s: f64) -> (f64,
                     best = (d, link.name.clone());
                 }
             }
-            if link.name != root {
+            // The floor counts for every link that some joint can lower: one below a joint
+            // whose axis is not vertical (links moved only by turns about the vertical, and
+            // the root, keep their height).
+            let mut lowers = false;
+            let mut at = link.name.clone();
+            while at != root {
+                let j = urdf
+                    .joints
+                    .iter()
+                    .find(|j| j.child.link == at)
+                    .expect("parent joint");
+                if !matches!(j.joint_type, urdf_rs::JointType::Fixed) {
+                    let node = chain.find(&j.name).expect("joint node");
+                    let rotation = node.world_transform().expect("updated").rotation;
+                    let axis =
+                        rotation * na::Vector3::new(j.axis.xyz[0], j.axis.xyz[1], j.axis.xyz[2]);
+                    lowers |= axis.x.hypot(axis.y) > 1e-9 * axis.norm();
+                }
+                at = j.parent.link.clone();
+            }
+            if lowers {
                 let d = a.z.min(b.z) - r;
                 if d < best.0 {
                     best = (d, format!("{} (floor)", link.name));

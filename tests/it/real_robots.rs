@@ -764,17 +764,107 @@ fn the_certification_bound_covers_every_mesh_vertex() {
     }
 }
 
+/// Franka's Panda as published (seven joints, STL collision meshes and the `*_sc` capsule
+/// links fixed to each link), with joint 3 held by its side file's `[locked_joints]`.
 #[test]
-fn the_panda_is_refused_for_its_seven_joints_and_hostile_files_name_what_is_wrong() {
+fn the_panda_plans_with_a_locked_joint_and_without_the_lock_is_refused_saying_how() {
     let panda = fixture("panda");
     let options = LoadOptions::with_package_paths(vec![panda.join("packages")]);
-    let e = Robot::load_with(&panda.join("panda.urdf"), &options).expect_err("7 joints");
+    let r = Robot::load_with(&panda.join("panda.urdf"), &options).expect("Panda loads");
+    assert_eq!(r.locked_joints, vec![("panda_joint3".to_owned(), 0.0)]);
+    let names: Vec<&str> = r.joints.iter().map(|j| j.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "panda_joint1",
+            "panda_joint2",
+            "panda_joint4",
+            "panda_joint5",
+            "panda_joint6",
+            "panda_joint7"
+        ]
+    );
+    // The chain ends at the flange frame `panda_link8`, not at a `*_sc` collision sub-link;
+    // the sub-links' capsules move with their links.
+    assert_eq!(r.links[r.tcp_link].name, "panda_link8");
+    let sc = r
+        .links
+        .iter()
+        .find(|l| l.name == "panda_link5_sc")
+        .expect("sc");
+    assert_eq!(sc.attached_to.as_deref(), Some("panda_link5"));
+    assert!(!sc.shapes.is_empty());
+    // Joint 3 held at 0: FK through the fixed joint equals `k`'s with joint 3 at 0.
+    let urdf = urdf_rs::read_file(panda.join("panda.urdf")).expect("urdf");
+    let chain = k::Chain::<f64>::from(&urdf);
+    let home = r.home();
+    let mut seven = vec![home[0], home[1], 0.0, home[2], home[3], home[4], home[5]];
+    seven.truncate(chain.dof());
+    chain.set_joint_positions(&seven).expect("7 positions");
+    chain.update_transforms();
+    let flange = chain
+        .find_link("panda_link8")
+        .expect("flange")
+        .world_transform()
+        .expect("pose");
+    let ours = r.tcp_pose(&home).translation.vector;
+    let theirs = flange.translation.vector;
+    let gap = (0..3)
+        .map(|i| (theirs[i] - ours[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(gap < 1e-9, "{theirs:?} vs {ours:?}");
+    // A request around a sphere in front of the arm plans, and the trajectory passes the
+    // independent check (goal, rest, limits on the interpolation, whole-arm clearance).
+    let robot = std::sync::Arc::new(r);
+    let suite = armplan::bench::random_arm::RandomArmSuite {
+        count: 12,
+        seed: 3,
+        moving_share: 0.25,
+    };
+    let mut planned = 0;
+    for s in armplan::bench::random_arm::generate_for(&suite, &robot) {
+        let run = runner::run(&s, PlannerKind::SdsFcDwa, PlanContext::new(0, None));
+        let Ok(done) = run.outcome() else { continue };
+        let arm = done.arm.as_ref().expect("an arm plan");
+        let c = armplan::bench::random_arm::check(
+            &robot,
+            &arm.trajectory,
+            &s.problem.goal,
+            s.arm.orientation.as_ref(),
+            Some((&s.problem.scene, s.arm.safety_margin_m)),
+        );
+        assert!(c.passes(), "{}: {c:?}", s.name);
+        planned += 1;
+    }
+    assert!(planned > 0, "some Panda requests are planned");
+    // Without its side file the Panda is refused, and the reason says what to do.
+    let dir = tempfile::tempdir().expect("tmp");
+    let bare = dir.path().join("panda.urdf");
+    std::fs::copy(panda.join("panda.urdf"), &bare).expect("copy");
+    let e = Robot::load_with(&bare, &options).expect_err("7 joints");
     let msg = e.to_string();
-    // The chain ends at the flange frame `panda_link8`, not at the `*_sc` collision sub-link.
     assert!(
-        msg.contains("from `panda_link0` to `panda_link8` has 7 movable joints"),
+        msg.contains("from `panda_link0` to `panda_link8` has 7 movable joints")
+            && msg.contains("[locked_joints]"),
         "{msg}"
     );
+    // A lock outside the joint's limits, or of no chain joint, names the field.
+    for (side, needle) in [
+        (
+            "[locked_joints]\npanda_joint4 = 0.5\n",
+            "locked_joints.panda_joint4",
+        ),
+        ("[locked_joints]\nelbow = 0.0\n", "locked_joints.elbow"),
+    ] {
+        std::fs::write(dir.path().join("panda.toml"), side).expect("side");
+        let e = Robot::load_with(&bare, &options).expect_err(needle);
+        assert!(e.to_string().contains(needle), "{e}");
+    }
+}
+
+#[test]
+fn hostile_files_name_what_is_wrong() {
     // Hostile variants of the UR5e: each a load error naming the joint or link and the reason.
     let text = std::fs::read_to_string(ur5e_dir().join("ur5e.urdf")).expect("urdf");
     let cases = [
