@@ -394,26 +394,9 @@ impl Robot {
         let mut accels = Vec::with_capacity(1024);
         for _ in 0..1024 {
             let q = self.random_configuration(&mut rng);
-            let (_, jac) = self.jacobian(&q);
-            let Some(lu) = Some(jac.lu()).filter(|lu| lu.is_invertible()) else {
-                continue;
-            };
-            let (mut v, mut a) = (f64::INFINITY, f64::INFINITY);
-            for axis in 0..3 {
-                let mut twist = nalgebra::Vector6::zeros();
-                twist[axis] = 1.0;
-                let Some(qd) = lu.solve(&twist) else { continue };
-                for (j, joint) in self.joints.iter().enumerate() {
-                    let rate = qd[j].abs();
-                    if rate > 0.0 {
-                        v = v.min(joint.velocity_rad_s / rate);
-                        a = a.min(self.acceleration_limit(j).0 / rate);
-                    }
-                }
-            }
-            if v.is_finite() && a.is_finite() {
-                speeds.push(v);
-                accels.push(a);
+            if let Some(l) = self.tcp_limits_at(&q) {
+                speeds.push(l.speed_m_s);
+                accels.push(l.accel_m_s2);
             }
         }
         let half_median = |mut x: Vec<f64>| {
@@ -424,6 +407,31 @@ impl Robot {
             speed_m_s: half_median(speeds),
             accel_m_s2: half_median(accels),
         }
+    }
+
+    /// The TCP speed and acceleration along each of ±x, ±y, ±z with the orientation held that
+    /// keep every joint within its velocity and acceleration limits at `q` (the least over the
+    /// three axes: `min_j ω_j / |(J⁻¹ [d; 0])_j|`); `None` at a singularity.
+    pub fn tcp_limits_at(&self, q: &[f64; DOF]) -> Option<TcpLimits> {
+        let (_, jac) = self.jacobian(q);
+        let lu = Some(jac.lu()).filter(|lu| lu.is_invertible())?;
+        let (mut v, mut a) = (f64::INFINITY, f64::INFINITY);
+        for axis in 0..3 {
+            let mut twist = nalgebra::Vector6::zeros();
+            twist[axis] = 1.0;
+            let Some(qd) = lu.solve(&twist) else { continue };
+            for (j, joint) in self.joints.iter().enumerate() {
+                let rate = qd[j].abs();
+                if rate > 0.0 {
+                    v = v.min(joint.velocity_rad_s / rate);
+                    a = a.min(self.acceleration_limit(j).0 / rate);
+                }
+            }
+        }
+        (v.is_finite() && a.is_finite()).then_some(TcpLimits {
+            speed_m_s: v,
+            accel_m_s2: a,
+        })
     }
 
     /// A configuration uniform within the joint limits, continuous joints and wider ranges
