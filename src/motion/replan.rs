@@ -36,7 +36,7 @@ pub(super) fn arm_stage(
     let first = match arm::arm_plan_within(robot, scene, &done.0, options, ctx) {
         Ok(arm) => {
             return Ok(ArmMotion {
-                plan: done.0,
+                plan: as_executed(scene, done.0),
                 metrics: done.1,
                 arm,
             });
@@ -115,6 +115,7 @@ pub(super) fn arm_stage(
         match arm::arm_plan_within(robot, scene, &plan, options, ctx) {
             Ok(mut arm) => {
                 arm.replanned = true;
+                let plan = as_executed(scene, plan);
                 return Ok(ArmMotion { plan, metrics, arm });
             }
             Err(ArmError::JointLimits {
@@ -135,4 +136,14 @@ pub(super) fn arm_stage(
         }
     }
     Err(failed(last))
+}
+
+/// The TCP plan as the arm executes it: among static obstacles the arm times a local planner's
+/// path as fast as the joints allow ([`arm::arm_plan_within`]), so the planner's own times no
+/// longer say when the TCP is where; they are dropped from the path (the trace keeps them).
+fn as_executed(scene: &crate::geometry::Scene, mut plan: Plan) -> Plan {
+    if scene.obstacles.iter().all(|o| o.is_static()) {
+        plan.times_s = None;
+    }
+    plan
 }

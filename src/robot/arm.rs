@@ -1,7 +1,8 @@
 //! From a TCP plan to an arm plan: the start configuration (the tool pointing as at the robot's
 //! home pose, down for the bundled arm), the joint path (warm-started IK with the joint-jump
-//! guard), its timing (static plans: time-optimal within the joint limits, rest to rest;
-//! dynamic plans keep the local planner's timing and must stay within the joint limits) and the
+//! guard), its timing (static plans, and local planners' among static obstacles: time-optimal
+//! within the joint limits, rest to rest; local planners' among moving obstacles keep their
+//! timing and must stay within the joint limits) and the
 //! whole-arm check of every pose against every obstacle at the time it is reached, with the
 //! minimum clearance per link.
 //!
@@ -317,8 +318,11 @@ pub fn arm_plan_within(
     let start = plan.path.first().copied().unwrap_or_default();
     let (q0, orientation) = start_configuration(robot, &start, options)?;
     let limits = options.limits(robot);
-    let dynamic = plan.times_s.is_some();
-    let (path, t) = match &plan.times_s {
+    // A local planner's timing matters only where something moves: among static obstacles its
+    // path is timed as fast as the joints allow, like a static plan's (ours: the dynamic
+    // window's own speed profile slows down near obstacles and sub-goals for the TCP's sake).
+    let dynamic = plan.times_s.is_some() && scene.obstacles.iter().any(|o| !o.is_static());
+    let (path, t) = match plan.times_s.as_ref().filter(|_| dynamic) {
         Some(times) => {
             let jp = trajectory::to_joint_path_within(
                 robot,

@@ -170,7 +170,8 @@ pub struct PlanResponse {
     pub success: bool,
     pub metrics: PlanMetrics,
     pub tcp_path_mm: Vec<[f64; 3]>,
-    /// When each `tcp_path_mm` point is reached (local planners).
+    /// When each `tcp_path_mm` point is reached (local planners among moving obstacles; among
+    /// static ones the arm is timed by its joints and `joint_trajectory` says when).
     pub tcp_times_s: Option<Vec<f64>>,
     /// `sds-fcdwa`: the SDS global path; SDS and `sds-fcdwa`: its key nodes.
     pub global_path_mm: Vec<[f64; 3]>,

@@ -272,6 +272,39 @@ fn the_wrist_scene_turns_the_wrist_past_90_degrees_without_a_jump() {
     }
 }
 
+/// A local planner's arm motion keeps the planner's timing only where something moves: among
+/// static obstacles (`arm-wrist`) FC-DWA's path is timed as fast as the joints allow, and the
+/// TCP path no longer carries the planner's times; with a moving sphere (`arm-paper`) the
+/// trajectory is the planner's timing.
+#[test]
+fn a_local_plan_among_static_obstacles_is_retimed_and_among_moving_ones_keeps_its_timing() {
+    use armplan::plan::{PlanContext, PlannerKind};
+    use armplan::scenario::{Scenario, runner};
+
+    let run = |name: &str| {
+        let s = match Scenario::bundled(name) {
+            Some(Ok(s)) => s,
+            other => panic!("{other:?}"),
+        };
+        let run = runner::run(&s, PlannerKind::FcDwa, PlanContext::default());
+        run.outcome().expect("a plan").clone()
+    };
+    let wrist = run("arm-wrist");
+    let planned_s = wrist.plan.trace.last().expect("trace").t_s;
+    let arm = wrist.arm.as_ref().expect("arm plan");
+    let moved_s = *arm.trajectory.t_s.last().expect("times");
+    assert!(wrist.plan.times_s.is_none());
+    assert!(
+        moved_s < 0.6 * planned_s,
+        "timed by the joints: {moved_s} s against the planner's {planned_s} s"
+    );
+    let paper = run("arm-paper");
+    let times = paper.plan.times_s.as_ref().expect("the planner's times");
+    let arm = paper.arm.as_ref().expect("arm plan");
+    let end = *arm.trajectory.t_s.last().expect("times");
+    assert!((end - times.last().expect("times")).abs() < 1e-6, "{end}");
+}
+
 #[test]
 fn a_static_arm_plan_is_timed_within_the_joint_limits_from_rest_to_rest() {
     use armplan::plan::{PlanContext, PlannerKind};
