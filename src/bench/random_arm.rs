@@ -446,12 +446,7 @@ pub fn report(
                 }
                 let scenario = &scenarios[*s];
                 times.push(run.plan_time.as_secs_f64() * 1e3);
-                let moving = scenario
-                    .problem
-                    .scene
-                    .obstacles
-                    .iter()
-                    .any(|o| !o.is_static());
+                let moving = scenario.problem.scene.has_moving();
                 let (valid, planned) = if moving {
                     (&mut row.valid_moving, &mut row.planned_moving)
                 } else {

@@ -107,7 +107,7 @@ impl Obstacle {
     }
 
     /// Distance from the segment `a`–`b` to the obstacle's core at time `t_s`.
-    fn core_distance_to_segment(&self, a: &Point3<f64>, b: &Point3<f64>, t_s: f64) -> f64 {
+    pub fn core_distance_to_segment(&self, a: &Point3<f64>, b: &Point3<f64>, t_s: f64) -> f64 {
         let c = self.center_at(t_s);
         if self.axis_m == Vector3::zeros() {
             point_segment_distance(&c, a, b)
@@ -205,6 +205,24 @@ impl Scene {
                     radius_m: o.radius_m + extra_m,
                     ..o.clone()
                 })
+                .collect(),
+        }
+    }
+
+    /// Whether some obstacle moves.
+    pub fn has_moving(&self) -> bool {
+        self.obstacles.iter().any(|o| !o.is_static())
+    }
+
+    /// The same workspace with the moving obstacles only.
+    pub fn moving_only(&self) -> Scene {
+        Scene {
+            workspace: self.workspace,
+            obstacles: self
+                .obstacles
+                .iter()
+                .filter(|o| !o.is_static())
+                .cloned()
                 .collect(),
         }
     }

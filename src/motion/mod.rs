@@ -225,7 +225,7 @@ pub fn fallback(
     };
     let window_s = 1.5 * duration(&densified(robot, &[*q_start, q_goal])) + 0.2;
     let params = JointSpaceParams::default();
-    let moving = scene.obstacles.iter().any(|o| !o.is_static());
+    let moving = scene.has_moving();
     // (window, timings): around where the moving obstacles go during the window
     // and shorter ones; `None`: around the static ones only, the path then timed at its
     // fastest and slower. Each planning scene is built only when its turn comes, and every
@@ -264,15 +264,7 @@ pub fn fallback(
             Some((from, f)) => {
                 std::borrow::Cow::Owned(scene.swept(from, from + f * window_s, SWEEP_PIECES))
             }
-            None => std::borrow::Cow::Owned(Scene {
-                workspace: scene.workspace,
-                obstacles: scene
-                    .obstacles
-                    .iter()
-                    .filter(|o| o.is_static())
-                    .cloned()
-                    .collect(),
-            }),
+            None => std::borrow::Cow::Owned(scene.static_only()),
         };
         let path = match joint_space::rrt_connect(
             robot,

@@ -142,7 +142,7 @@ pub(super) fn arm_stage(
 /// path as fast as the joints allow ([`arm::arm_plan_within`]), so the planner's own times no
 /// longer say when the TCP is where; they are dropped from the path (the trace keeps them).
 fn as_executed(scene: &crate::geometry::Scene, mut plan: Plan) -> Plan {
-    if scene.obstacles.iter().all(|o| o.is_static()) {
+    if !scene.has_moving() {
         plan.times_s = None;
     }
     plan

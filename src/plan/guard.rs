@@ -51,7 +51,7 @@ use nalgebra::Point3;
 use super::body::{Body, Posture, Probe};
 use super::dwa::{AgentState, Command, Dwa};
 use super::problem::AgentParams;
-use crate::geometry::{Obstacle, segment_segment_distance};
+use crate::geometry::Scene;
 
 /// Most window candidates certified in one control step (then the window's fallback).
 pub const MAX_CERTIFIED: usize = 4;
@@ -100,18 +100,15 @@ impl Certificate {
     /// ∞ beyond one grid step of the window.
     fn deviation_m(&self, other: &Command, horizon_s: f64) -> f64 {
         let dv = (other.v_m_s - self.command.v_m_s).abs();
-        let dw = (other.r_rad_s - self.command.r_rad_s).abs()
-            + (other.q_rad_s - self.command.q_rad_s).abs();
+        let dr = (other.r_rad_s - self.command.r_rad_s).abs();
+        let dq = (other.q_rad_s - self.command.q_rad_s).abs();
         let (v_res, w_res) = self.resolution;
-        let tol = 1e-9;
-        if dv > v_res * (1.0 + tol)
-            || (other.r_rad_s - self.command.r_rad_s).abs() > w_res * (1.0 + tol)
-            || (other.q_rad_s - self.command.q_rad_s).abs() > w_res * (1.0 + tol)
-        {
+        let within = |d: f64, res: f64| d <= res * (1.0 + 1e-9);
+        if !(within(dv, v_res) && within(dr, w_res) && within(dq, w_res)) {
             return f64::INFINITY;
         }
         let v = other.v_m_s.max(self.command.v_m_s);
-        dv * horizon_s + v * dw * horizon_s * horizon_s / 2.0
+        dv * horizon_s + v * (dr + dq) * horizon_s * horizon_s / 2.0
     }
 }
 
@@ -131,7 +128,7 @@ pub struct BodyGuard {
     quiet_until_s: f64,
     certificate: Option<Certificate>,
     /// The moving obstacles of the body's scene (true radii) and the fastest one's speed.
-    moving: Vec<Obstacle>,
+    moving: Scene,
     moving_speed_m_s: f64,
     /// The largest first-order probe travel per metre of tip travel at the last screen.
     gain: f64,
@@ -147,17 +144,12 @@ pub struct BodyGuard {
 impl BodyGuard {
     /// A guard for `body`, at its start posture; `None` when its scene has no moving obstacle.
     pub fn new(body: Arc<dyn Body>) -> Option<Self> {
-        let moving: Vec<Obstacle> = body
-            .scene()
-            .obstacles
-            .iter()
-            .filter(|o| !o.is_static())
-            .cloned()
-            .collect();
-        if moving.is_empty() {
+        let moving = body.scene().moving_only();
+        if moving.obstacles.is_empty() {
             return None;
         }
         let moving_speed_m_s = moving
+            .obstacles
             .iter()
             .map(|o| o.motion.max_speed_m_s())
             .fold(0.0, f64::max);
@@ -310,14 +302,13 @@ impl BodyGuard {
         self.gain = self.gains_sq.iter().copied().fold(0.0, f64::max).sqrt();
         let margin = self.body.margin_m();
         let travel_m = TRAVEL_SAFETY_FACTOR * tip_speed_m_s * span_s;
-        self.moving.iter().any(|o| {
+        self.moving.obstacles.iter().any(|o| {
             let reach = margin + o.motion.max_speed_m_s() * span_s;
-            let (a, b) = (o.center_at(t_s), o.center_at(t_s) + o.axis_m);
             self.probes
                 .iter()
                 .zip(&self.gains_sq)
                 .any(|((p, q, r), g)| {
-                    segment_segment_distance(p, q, &a, &b) - r - o.radius_m
+                    o.core_distance_to_segment(p, q, t_s) - r - o.radius_m
                         <= reach + g.sqrt() * travel_m
                 })
         })
@@ -370,17 +361,12 @@ impl BodyGuard {
     }
 }
 
-/// The smallest surface distance (m) between `probes` and the obstacles `moving` at `t_s`.
-fn moving_clearance(probes: &[Probe], moving: &[Obstacle], t_s: f64) -> f64 {
-    let mut least = f64::INFINITY;
-    for o in moving {
-        let a = o.center_at(t_s);
-        let b = a + o.axis_m;
-        for (p, q, r) in probes {
-            least = least.min(segment_segment_distance(p, q, &a, &b) - r - o.radius_m);
-        }
-    }
-    least
+/// The smallest surface distance (m) between `probes` and the obstacles of `scene` at `t_s`.
+fn moving_clearance(probes: &[Probe], scene: &Scene, t_s: f64) -> f64 {
+    probes
+        .iter()
+        .map(|(p, q, r)| scene.segment_clearance(p, q, t_s).distance_m - r)
+        .fold(f64::INFINITY, f64::min)
 }
 
 #[cfg(test)]
@@ -388,7 +374,7 @@ mod tests {
     use nalgebra::Vector3;
 
     use super::*;
-    use crate::geometry::Motion;
+    use crate::geometry::{Motion, Obstacle};
     use crate::plan::body::testing::Rod;
     use crate::plan::local::{Guidance, Weighting, simulate};
     use crate::plan::{Plan, PlanContext, Problem};

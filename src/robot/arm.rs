@@ -321,7 +321,7 @@ pub fn arm_plan_within(
     // A local planner's timing matters only where something moves: among static obstacles its
     // path is timed as fast as the joints allow, like a static plan's (ours: the dynamic
     // window's own speed profile slows down near obstacles and sub-goals for the TCP's sake).
-    let dynamic = plan.times_s.is_some() && scene.obstacles.iter().any(|o| !o.is_static());
+    let dynamic = plan.times_s.is_some() && scene.has_moving();
     let (path, t) = match plan.times_s.as_ref().filter(|_| dynamic) {
         Some(times) => {
             let jp = trajectory::to_joint_path_within(
