@@ -1017,7 +1017,17 @@ async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
         assert!(reply.starts_with("HTTP/1.1 408"), "{reply}");
         assert!(reply.contains("application/problem+json"), "{reply}");
     }
-    // The cap: 12 idle connections, the 13th is refused quickly with a problem document.
+    // The cap: 12 idle connections, the 13th is refused quickly with a problem document. On a
+    // server of its own whose header timeout (2 s) outlasts opening the 12 on a loaded machine:
+    // with 0.5 s the first held ones could time out, and free their slots, before the 13th.
+    let addr = real_server(ServeConfig {
+        max_connections: 12,
+        header_timeout_s: 2.0,
+        body_timeout_s: 2.0,
+        ..ServeConfig::default()
+    })
+    .await;
+    let connect = || async move { tokio::net::TcpStream::connect(addr).await.expect("connect") };
     let mut held = Vec::new();
     for _ in 0..12 {
         held.push(connect().await);
@@ -1031,7 +1041,7 @@ async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
     assert_eq!(problem["code"], "OVERLOADED");
     // Once the held connections time out, the server takes new ones again.
     for s in &mut held {
-        assert!(closed_within(s, Duration::from_secs(3)).await.is_some());
+        assert!(closed_within(s, Duration::from_secs(5)).await.is_some());
     }
     tokio::time::sleep(Duration::from_millis(100)).await;
     let (status, _) = http_once(
