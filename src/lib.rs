@@ -5,6 +5,7 @@ pub mod bench;
 pub mod export;
 pub mod geometry;
 pub mod motion;
+pub mod online;
 pub mod plan;
 pub mod robot;
 pub mod scenario;

@@ -120,6 +120,7 @@ pub fn scene(suite: &RandomSuite, i: usize) -> Scenario {
                 source: format!("random:{}:{i}", suite.seed),
                 robot: None,
                 arm: Default::default(),
+                hidden: Vec::new(),
             };
         }
     }

@@ -472,6 +472,19 @@ impl Dwa {
         }
     }
 
+    /// The obstacles are now those of `scene` (agent-inflated, as for [`Dwa::new`]): an
+    /// online session's scene changes as obstacles are observed. The `dist` cap and path
+    /// follow the new scene as they would for a new evaluator; the buffers are reused.
+    pub fn set_scene(&mut self, scene: &Scene) {
+        self.scene.workspace = scene.workspace;
+        self.scene.obstacles.clear();
+        self.scene.obstacles.extend_from_slice(&scene.obstacles);
+        self.dist_cap_m = self.params.dist_cap_for(&self.scene);
+        (self.dist_length_m, self.ds_m) = self.params.dist_path_for(&self.scene);
+        self.path_length_m = self.dist_length_m;
+        self.score_cap_m = self.dist_cap_m;
+    }
+
     /// The final goal. While it is the target, the speed is capped by [`arrival_speed_cap`]
     /// (when [`DwaParams::arrival_limit`] is on), and the `dist` path ends at the goal's
     /// distance ([`Dwa::step`]).
@@ -486,6 +499,13 @@ impl Dwa {
     /// The candidates of the last step, in sampling order.
     pub fn candidates(&self) -> &[Candidate] {
         &self.candidates
+    }
+
+    /// The unnormalised score terms of the last step's candidates (heading yaw, heading
+    /// pitch, dist, speed), in sampling order, and their scores (eq. 16; −∞ when
+    /// inadmissible).
+    pub fn terms(&self) -> (&[[f64; 4]], &[f64]) {
+        (&self.terms, &self.scores)
     }
 
     /// The admissible candidate of the last step with the highest score (eq. 16) that is not

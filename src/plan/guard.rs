@@ -139,6 +139,8 @@ pub struct BodyGuard {
     gains_sq: Vec<f64>,
     points: Vec<(Point3<f64>, f64)>,
     stats: GuardStats,
+    /// What the last screen concluded ([`BodyGuard::last_certified`]).
+    certified: bool,
 }
 
 impl BodyGuard {
@@ -170,7 +172,67 @@ impl BodyGuard {
             gains_sq: Vec::new(),
             points: Vec::new(),
             stats: GuardStats::default(),
+            certified: true,
         })
+    }
+
+    /// A guard for `body` that watches `moving` (true radii) — obstacles seen live, replaced
+    /// as they are observed ([`BodyGuard::observe`]); it may start with none.
+    pub fn watching(body: Arc<dyn Body>, moving: Scene) -> Self {
+        let posture = body.start();
+        let mut guard = Self {
+            body,
+            posture,
+            placed_at: None,
+            tip: None,
+            following: true,
+            quiet_until_s: f64::NEG_INFINITY,
+            certificate: None,
+            moving: Scene {
+                workspace: moving.workspace,
+                obstacles: Vec::new(),
+            },
+            moving_speed_m_s: 0.0,
+            gain: 0.0,
+            probes: Vec::new(),
+            moved: Vec::new(),
+            gains_sq: Vec::new(),
+            points: Vec::new(),
+            stats: GuardStats::default(),
+            certified: true,
+        };
+        guard.observe(&moving.obstacles);
+        guard
+    }
+
+    /// The moving obstacles are now `obstacles` (true radii): what the last screen and
+    /// certificate assumed no longer holds, so both are dropped. Reuses the guard's buffer.
+    pub fn observe(&mut self, obstacles: &[crate::geometry::Obstacle]) {
+        self.moving.obstacles.clear();
+        self.moving.obstacles.extend_from_slice(obstacles);
+        self.moving_speed_m_s = obstacles
+            .iter()
+            .map(|o| o.motion.max_speed_m_s())
+            .fold(0.0, f64::max);
+        self.quiet_until_s = f64::NEG_INFINITY;
+        self.certificate = None;
+    }
+
+    /// The body's posture with its tip at `tip`, placed by the caller (an online session
+    /// solves the arm's IK itself): the guard starts from it and follows again.
+    pub fn placed(&mut self, tip: &Point3<f64>, posture: Posture) {
+        self.posture = posture;
+        self.placed_at = Some(*tip);
+        self.tip = Some(*tip);
+        self.following = true;
+    }
+
+    /// Whether the last [`BodyGuard::screen`] found the command it returned safe for the
+    /// body over the horizon (the screen found nothing in reach, a certificate covered it or
+    /// it was certified); `false` when it returned the clearest of commands none of which
+    /// kept the clearance, or could not place the body.
+    pub fn last_certified(&self) -> bool {
+        self.certified
     }
 
     pub fn stats(&self) -> GuardStats {
@@ -194,7 +256,12 @@ impl BodyGuard {
         agent: &AgentParams,
         pitch_limit_rad: f64,
     ) -> Command {
-        if t_s < self.quiet_until_s || !self.sync() {
+        self.certified = true;
+        if t_s < self.quiet_until_s {
+            return best;
+        }
+        if !self.sync() {
+            self.certified = false;
             return best;
         }
         self.stats.screened_steps += 1;
@@ -254,6 +321,7 @@ impl BodyGuard {
             }
         }
         self.stats.overruled_steps += usize::from(clearest.1 != best);
+        self.certified = false;
         clearest.1
     }
 

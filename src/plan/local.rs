@@ -99,7 +99,10 @@ fn static_only(problem: &Problem) -> (Problem, Vec<usize>) {
 
 /// The SDS global path over the static obstacles (the moving ones are the local planner's
 /// business: where they are at t = 0 says nothing about where they will be).
-fn global_path(problem: &Problem, ctx: &mut PlanContext) -> Result<sds::SdsResult, PlanError> {
+pub(crate) fn global_path(
+    problem: &Problem,
+    ctx: &mut PlanContext,
+) -> Result<sds::SdsResult, PlanError> {
     let (statics, index) = static_only(problem);
     let remap = |j: usize| index.get(j).copied().unwrap_or(j);
     sds::search(&statics, ctx).map_err(|e| match e {
@@ -311,7 +314,7 @@ const MAX_APPROACH_STEPS: usize = 100_000;
 ///
 /// The curve leaves the dynamic window's heading model (it is a short Cartesian blend inside
 /// the goal tolerance); the arm pipeline checks its joint limits like the rest of the motion.
-fn final_approach(
+pub(crate) fn final_approach(
     state: &AgentState,
     t0: f64,
     goal: &Point3<f64>,

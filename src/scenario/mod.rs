@@ -27,6 +27,7 @@
 //! motion = { kind = "shuttle", axis = [0, 0, 1], amplitude = 2, speed = 1 }
 //! # or { kind = "shuttle", to = [x, y, z], speed = 1 }   (from `center` to `to` and back)
 //! # or { kind = "velocity", velocity = [vx, vy, vz] }
+//! known = false               # only observed by an online session (`armplan simulate`)
 //!
 //! [agent]                     # Table 3 by default; angles in degrees
 //! v_max = 2.0
@@ -71,6 +72,9 @@ pub struct Scenario {
     pub robot: Option<std::sync::Arc<crate::robot::Robot>>,
     /// How the arm plan is checked (`[arm]`; the robot's defaults).
     pub arm: crate::robot::arm::ArmOptions,
+    /// Obstacles an online session only observes (`known = false`; indices into the
+    /// problem's obstacles). Offline planners know every motion.
+    pub hidden: Vec<usize>,
 }
 
 /// Why a scenario could not be loaded.

@@ -102,6 +102,10 @@ struct RawObstacle {
     radius: f64,
     #[serde(default)]
     motion: Option<RawMotion>,
+    /// Whether its motion is known to the planner (default); `false`: an online session
+    /// only observes it (`armplan simulate`), offline planners know it as always.
+    #[serde(default)]
+    known: Option<bool>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -285,6 +289,13 @@ impl RawScenario {
                     .map_err(|e| e.within(&format!("obstacles[{j}]")))
             })
             .collect::<Result<Vec<_>, _>>()?;
+        let hidden: Vec<usize> = self
+            .obstacles
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| o.known == Some(false))
+            .map(|(j, _)| j)
+            .collect();
         let robot = match self.robot.as_deref() {
             None => None,
             Some("bundled" | "melfa-rv4fl") => Some(std::sync::Arc::new(
@@ -410,6 +421,7 @@ impl RawScenario {
             planner,
             expectations,
             source: file.to_owned(),
+            hidden,
         })
     }
 }

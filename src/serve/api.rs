@@ -743,6 +743,7 @@ impl PlanRequest {
             expectations: Vec::new(),
             source: format!("request for {robot_id}"),
             robot: Some(robot.clone()),
+            hidden: Vec::new(),
             arm: ArmOptions {
                 safety_margin_m: margin_m,
                 orientation,

@@ -1,0 +1,1847 @@
+//! Online motion sessions: the arm moved one control period at a time among obstacles seen
+//! live — the paper's local planner run as it is meant to run, each step choosing from what is
+//! known now (§3.3), with SDS's global path as guidance (eq. 17) recomputed when it no longer
+//! serves.
+//!
+//! A [`Session`] is created with the robot, the start joints, the goal, the static obstacles
+//! and the options ([`SessionOptions`]); the SDS global path over the static obstacles, shaped
+//! by the whole arm, is planned then. Each control period the controller calls
+//! [`Session::step`] with the time, optionally the measured joints, and the obstacles observed
+//! by id; the session answers the command for the end of the period:
+//!
+//! 1. **Observations** are folded into one constant-velocity track per id ([`track`]); an id
+//!    no longer observed is predicted for `forget_after_s`, then dropped.
+//! 2. **The window** (FC-DWA, or DWA) chooses the TCP's velocity for the period among the
+//!    static obstacles and the tracks predicted along their velocities; with tracks, the
+//!    body guard ([`crate::plan::guard`]) passes over candidates that bring a link into one
+//!    over the prediction horizon.
+//! 3. **The arm** follows by IK (warm-started, the tool orientation held); the joint
+//!    velocity is the Jacobian's inverse of the TCP's; between two commands each joint follows
+//!    the cubic Hermite curve through both ([`segment`]), which must keep the joint velocity,
+//!    acceleration and position limits over the whole period — else the TCP's step is
+//!    shortened, and if no shortening fits, the arm brakes.
+//! 4. **Safety** (ours, in the spirit of speed and separation monitoring, ISO/TS 15066): a
+//!    command is executed only when the arm can still stop safely after it. The pose it
+//!    reaches and the protective stop from there (every joint decelerating together, the
+//!    fastest at its limit, [`segment::braking`]) are checked with the robot's exact geometry
+//!    against the static obstacles, the predicted tracks at the times they are reached, the
+//!    floor and the robot itself; between checked poses the motion is certified contact-free
+//!    by the sum of their clearances against how far the arm and the obstacles can move. The
+//!    clearance kept is the safety margin, or, where something has already come closer, no
+//!    less than now. A command that fails is replaced by the window's next best candidates and
+//!    then by the protective stop: the session says `holding` with the reason, and resumes by
+//!    itself once a candidate passes again.
+//! 5. **Re-planning** (the hybrid): SDS is run again from the arm's TCP when the local planner
+//!    makes no progress for `stall_s`, when a key node ahead is inside a tracked obstacle (one
+//!    that moves slower than [`FROZEN_SPEED_M_S`] is then planned around as static), or when a
+//!    step carries a new goal. After [`MAX_FUTILE_REPLANS`] re-plans without progress the
+//!    session stops (`stopped`, with the reason) until it is given a new goal.
+//!
+//! Deterministic: the same creation and the same sequence of steps give the same commands
+//! (the tracks are kept in id order; the planners sample nothing). A re-plan is given
+//! [`SessionOptions::replan_budget_ms`] of wall-clock time; one that runs out keeps the path it
+//! had, which is the only way wall-clock time can change what a session does.
+
+pub mod segment;
+pub mod simulate;
+pub mod track;
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+
+use crate::geometry::{Motion, Obstacle, Scene};
+use crate::motion::body::ArmBody;
+use crate::plan::dwa::{AgentState, Command, Dwa};
+use crate::plan::fuzzy::{self, Weights};
+use crate::plan::guard::BodyGuard;
+use crate::plan::guided::Targets;
+use crate::plan::local::{self, Guidance, Weighting};
+use crate::plan::params::Aim;
+use crate::plan::{AgentParams, PlanContext, PlanError, PlannerKind, Problem};
+use crate::robot::arm::{self, ArmOptions};
+use crate::robot::collision::SelfClearance;
+use crate::robot::ik::IkOptions;
+use crate::robot::timing::{JointLimits, JointTrajectory};
+use crate::robot::trajectory::largest_step;
+use crate::robot::{DOF, Robot};
+use crate::validate::FieldError;
+use segment::Segment;
+use track::{Observation, Tracker};
+
+/// A tracked obstacle slower than this (m/s) is planned around as static by a re-plan.
+pub const FROZEN_SPEED_M_S: f64 = 0.05;
+/// Progress towards the goal (m) that counts.
+pub const PROGRESS_M: f64 = 0.005;
+/// A joint-space path moves no point of the arm faster than this times the TCP's speed
+/// limit.
+pub const JOINT_PATH_SPEED_FACTOR: f64 = 2.0;
+/// Time between attempts at a joint-space path after one failed (s).
+pub const JOINT_REPLAN_WAIT_S: f64 = 0.5;
+/// Most obstacles one step may report.
+pub const MAX_OBSERVED: usize = 256;
+/// The protective stop is checked at poses at most this far apart (m of arm travel).
+pub const STOP_SPACING_M: f64 = 0.01;
+/// Most checked poses on a protective stop.
+const MAX_STOP_POSES: usize = 8;
+/// Candidates of the window tried beyond the first before the arm brakes.
+const MAX_ALTERNATIVES: usize = 2;
+/// Longest time an arm at rest after its protective stop is checked against the predicted
+/// obstacles (s).
+pub const MAX_DWELL_S: f64 = 0.5;
+/// Candidates tried for an evasion when not even stopping is safe.
+const MAX_EVASIVE: usize = 8;
+/// Shortenings of the TCP's step tried when the joints cannot follow it within their limits.
+const SHORTENINGS: [f64; 5] = [1.0, 0.7, 0.5, 0.35, 0.25];
+
+/// The local planners a session can run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OnlinePlanner {
+    /// FC-DWA guided by SDS key nodes (eq. 17), re-planned online.
+    SdsFcDwa,
+    /// FC-DWA towards the goal.
+    FcDwa,
+    /// Traditional DWA (fixed weights) towards the goal.
+    Dwa,
+}
+
+impl OnlinePlanner {
+    /// The planner of `kind`, when it is one a session can run.
+    pub fn from_kind(kind: PlannerKind) -> Option<OnlinePlanner> {
+        match kind {
+            PlannerKind::SdsFcDwa => Some(OnlinePlanner::SdsFcDwa),
+            PlannerKind::FcDwa => Some(OnlinePlanner::FcDwa),
+            PlannerKind::Dwa => Some(OnlinePlanner::Dwa),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            OnlinePlanner::SdsFcDwa => "sds-fcdwa",
+            OnlinePlanner::FcDwa => "fcdwa",
+            OnlinePlanner::Dwa => "dwa",
+        }
+    }
+
+    fn weighting(self) -> Weighting {
+        match self {
+            OnlinePlanner::Dwa => Weighting::Fixed,
+            _ => Weighting::Fuzzy,
+        }
+    }
+
+    fn guidance(self) -> Guidance {
+        match self {
+            OnlinePlanner::SdsFcDwa => Guidance::SdsKeyNodes,
+            _ => Guidance::Goal,
+        }
+    }
+}
+
+/// How a session runs (the arm's own options — margin, scaling, orientation — are its
+/// [`ArmOptions`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SessionOptions {
+    pub planner: OnlinePlanner,
+    /// The control period (s): each step commands the state one period ahead. Default 0.02
+    /// (50 Hz); 0.001 … 0.1.
+    pub period_s: f64,
+    /// How long an obstacle no longer observed is kept, predicted (s). Default 0.5.
+    pub forget_after_s: f64,
+    /// Largest difference between measured joints and the last command (rad) before a step is
+    /// refused. Default 0.1.
+    pub max_joint_deviation_rad: f64,
+    /// Time without progress towards the goal after which the session re-plans (s). Default
+    /// 1.5.
+    pub stall_s: f64,
+    /// Time without progress towards the goal after which the session stops (s). Default 20.
+    pub give_up_s: f64,
+    /// Wall-clock budget of one re-plan (ms). Default 50.
+    pub replan_budget_ms: u64,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        Self {
+            planner: OnlinePlanner::SdsFcDwa,
+            period_s: 0.02,
+            forget_after_s: 0.5,
+            max_joint_deviation_rad: 0.1,
+            stall_s: 1.5,
+            give_up_s: 20.0,
+            replan_budget_ms: 50,
+        }
+    }
+}
+
+impl SessionOptions {
+    /// Checks the options; errors name the field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        let within = |field: &str, v: f64, lo: f64, hi: f64, unit: &str| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(FieldError::new(
+                    field,
+                    format!("must be {lo} … {hi} {unit}, got {v}"),
+                ))
+            }
+        };
+        within("period_s", self.period_s, 0.001, 0.1, "s")?;
+        within("forget_after_s", self.forget_after_s, 0.0, 10.0, "s")?;
+        within(
+            "max_joint_deviation_rad",
+            self.max_joint_deviation_rad,
+            1e-4,
+            1.0,
+            "rad",
+        )?;
+        within("stall_s", self.stall_s, 0.1, 60.0, "s")?;
+        within("give_up_s", self.give_up_s, self.stall_s, 3600.0, "s")?;
+        if !(1..=5_000).contains(&self.replan_budget_ms) {
+            return Err(FieldError::new(
+                "replan_budget_ms",
+                format!("must be 1 … 5000 ms, got {}", self.replan_budget_ms),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the session is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    /// Executing the planner's command.
+    Moving,
+    /// At the goal, at rest.
+    Arrived,
+    /// The planner's commands were not safe: braking, or at rest, until one is.
+    Holding,
+    /// Given up (the reason says why): brought to rest; a new goal starts it again.
+    Stopped,
+}
+
+/// One step's input (SI units).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepInput {
+    /// The time of the step (s, session time; later than the last step's).
+    pub t_s: f64,
+    /// The joints measured now, when the controller reports them.
+    pub joints_rad: Option<[f64; DOF]>,
+    /// The obstacles observed (by id).
+    pub observed: Vec<Observation>,
+    /// A new goal for the TCP.
+    pub goal: Option<Point3<f64>>,
+}
+
+/// The command for the end of the period, and what the session knows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutput {
+    /// The command's time: the step's plus the period.
+    pub t_s: f64,
+    pub positions_rad: [f64; DOF],
+    pub velocities_rad_s: [f64; DOF],
+    /// The period's Hermite curve's acceleration at its end ([`segment`]).
+    pub accelerations_rad_s2: [f64; DOF],
+    /// The TCP at the command (m).
+    pub tcp_m: Point3<f64>,
+    pub status: Status,
+    /// Why the session is holding or stopped, or what changed (a re-plan).
+    pub reason: Option<String>,
+    /// The evaluation weights the window used (eq. 16; the fuzzy controller's for FC-DWA).
+    pub weights: Option<Weights>,
+    /// The least whole-arm clearance (m) predicted over the checked motion: the period and
+    /// the protective stop after it.
+    pub clearance_m: f64,
+    /// Whether SDS re-planned the global path this step.
+    pub replanned: bool,
+    /// Obstacles tracked now.
+    pub tracked: usize,
+}
+
+/// Why a session could not be created.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CreateError {
+    /// An option (the field named).
+    #[error("{0}")]
+    Invalid(FieldError),
+    /// The arm's endpoint checks or the global path.
+    #[error(transparent)]
+    Motion(crate::motion::MotionError),
+}
+
+/// Why a step was refused (the session is unchanged).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepError {
+    #[error("{0}")]
+    Invalid(FieldError),
+    #[error("t_s = {t_s} s is not after the last step's {last_s} s")]
+    InThePast { t_s: f64, last_s: f64 },
+    #[error(
+        "joints_rad[{joint}] is {deviation_rad:.4} rad from the last command (at most {limit_rad} rad): the arm is not where the session has it"
+    )]
+    JointsFar {
+        joint: usize,
+        deviation_rad: f64,
+        limit_rad: f64,
+    },
+}
+
+impl StepError {
+    /// The field the error is about (JSON-pointer-like, without the leading slash).
+    pub fn field(&self) -> String {
+        match self {
+            StepError::Invalid(e) => e.field.clone(),
+            StepError::InThePast { .. } => "t_s".to_owned(),
+            StepError::JointsFar { joint, .. } => format!("joints_rad/{joint}"),
+        }
+    }
+}
+
+/// Counts over a session.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SessionStats {
+    pub steps: usize,
+    /// Steps that ended holding.
+    pub holding_steps: usize,
+    /// Times the session went from moving to holding.
+    pub holds: usize,
+    pub replans: usize,
+}
+
+/// The executed motion: every command, with its status.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Executed {
+    pub trajectory: JointTrajectory,
+    pub status: Vec<Status>,
+    /// Each change of status: the command's time, the new status and its reason.
+    pub events: Vec<(f64, Status, Option<String>)>,
+}
+
+/// An online session (module docs).
+#[derive(Debug)]
+pub struct Session {
+    robot: Arc<Robot>,
+    options: SessionOptions,
+    arm: ArmOptions,
+    limits: JointLimits,
+    lower: [f64; DOF],
+    upper: [f64; DOF],
+    orientation: UnitQuaternion<f64>,
+    ik: IkOptions,
+    agent: AgentParams,
+    problem: Problem,
+    /// Obstacles known at creation (true radii): the static ones and those whose motion was
+    /// given.
+    known: Vec<Obstacle>,
+    tracker: Tracker,
+    /// This step's scene (true radii): the known obstacles and the tracks.
+    scene: Scene,
+    /// ... and as the window sees it (agent-inflated).
+    agent_scene: Scene,
+    /// Everywhere the scene's obstacles are predicted to be from the end of this period
+    /// until [`Session::dwell_s`] after the arm could be at rest: where a stopped arm must
+    /// not be.
+    dwell: Scene,
+    dwa: Dwa,
+    guard: BodyGuard,
+    targets: Targets,
+    global_path: Vec<Point3<f64>>,
+    /// Remaining points of the final approach to the goal.
+    approach: Vec<Point3<f64>>,
+    /// The joint-space path being followed (module docs, 6).
+    joint_path: Option<JointPath>,
+    /// Whether the session is to change to a joint-space path (once at rest).
+    joint_pending: bool,
+    /// No joint-space path is planned before this time (after one failed).
+    next_joint_plan_s: f64,
+
+    state: AgentState,
+    q: [f64; DOF],
+    v: [f64; DOF],
+    a: [f64; DOF],
+    t_s: f64,
+    last_step_s: Option<f64>,
+    status: Status,
+    reason: Option<String>,
+    best_goal_m: f64,
+    /// Last progress towards the goal, or the last re-plan since (s).
+    progress_s: f64,
+    /// Last progress towards the goal (s).
+    progressed_s: f64,
+    futile_replans: usize,
+    stats: SessionStats,
+    executed: Executed,
+    /// Scratch for checked poses.
+    poses: Vec<([f64; DOF], f64)>,
+}
+
+/// A joint-space path being replayed: its spline (from rest to rest) and when it started.
+#[derive(Debug, Clone)]
+struct JointPath {
+    spline: crate::robot::spline::Spline,
+    t0_s: f64,
+}
+
+/// A safety check that failed: what, where, when.
+#[derive(Debug, Clone, PartialEq)]
+struct Hazard {
+    what: String,
+    clearance_m: f64,
+    /// Whether it is the robot's own (its kinematics or itself): waiting does not help.
+    own: bool,
+}
+
+impl Hazard {
+    /// A motion the joints cannot make (IK, limits): no clearance was measured.
+    fn kinematic(what: String) -> Hazard {
+        Hazard {
+            what,
+            clearance_m: f64::NEG_INFINITY,
+            own: true,
+        }
+    }
+
+    fn obstacle(what: String, clearance_m: f64) -> Hazard {
+        Hazard {
+            what,
+            clearance_m,
+            own: false,
+        }
+    }
+
+    fn is_kinematic(&self) -> bool {
+        self.clearance_m == f64::NEG_INFINITY
+    }
+}
+
+impl Session {
+    /// A session for `robot` at `problem`'s start (its TCP; the start joints and the kept
+    /// orientation are `arm`'s when given) towards its goal, among its obstacles (static, or
+    /// with a known motion in session time).
+    ///
+    /// # Errors
+    /// A field of the options ([`CreateError::Invalid`]), or the arm's endpoint checks (start
+    /// in collision, goal out of reach...) and SDS's failure ([`CreateError::Motion`]).
+    pub fn new(
+        robot: Arc<Robot>,
+        problem: &Problem,
+        arm: &ArmOptions,
+        options: SessionOptions,
+    ) -> Result<Session, CreateError> {
+        use crate::motion::MotionError;
+        options.validate().map_err(CreateError::Invalid)?;
+        let ends = arm::check_endpoints(&robot, &problem.scene, &problem.start, &problem.goal, arm)
+            .map_err(|e| CreateError::Motion(MotionError::from(e)))?;
+        let mut agent = problem.agent;
+        let ratio = options.period_s / agent.dt_s;
+        agent.dt_s = options.period_s;
+        agent.v_resolution_m_s *= ratio;
+        agent.rate_resolution_rad_s *= ratio;
+        let mut problem = problem.clone();
+        problem.agent = agent;
+        let limits = arm.limits(&robot);
+        let known = problem.scene.obstacles.clone();
+        let agent_scene = problem.agent_scene();
+        let mut dwa = Dwa::new(agent_scene.clone(), agent, problem.params.dwa);
+        dwa.set_goal(problem.goal);
+        let body = Arc::new(ArmBody::new(
+            Arc::clone(&robot),
+            ends.start_rad,
+            ends.orientation,
+            arm.safety_margin_m,
+            problem.scene.clone(),
+        ));
+        let guard = BodyGuard::watching(body, problem.scene.moving_only());
+        let mut session = Session {
+            lower: std::array::from_fn(|j| robot.joints[j].lower_rad),
+            upper: std::array::from_fn(|j| robot.joints[j].upper_rad),
+            orientation: ends.orientation,
+            ik: IkOptions {
+                restarts: 0,
+                diagnose: false,
+                max_iterations: 30,
+                ..IkOptions::default()
+            },
+            limits,
+            arm: ArmOptions {
+                start_joints_rad: Some(ends.start_rad),
+                orientation: Some(ends.orientation),
+                ..*arm
+            },
+            options,
+            agent,
+            known,
+            tracker: Tracker::default(),
+            scene: problem.scene.clone(),
+            dwell: problem.scene.clone(),
+            agent_scene,
+            dwa,
+            guard,
+            targets: Targets::new(vec![problem.goal], &problem.start),
+            global_path: Vec::new(),
+            approach: Vec::new(),
+            joint_path: None,
+            joint_pending: false,
+            next_joint_plan_s: 0.0,
+            state: AgentState::at_rest_facing(
+                problem.start,
+                &problem.goal,
+                problem.params.dwa.pitch_limit_rad,
+            ),
+            q: ends.start_rad,
+            v: [0.0; DOF],
+            a: [0.0; DOF],
+            t_s: 0.0,
+            last_step_s: None,
+            status: Status::Moving,
+            reason: None,
+            best_goal_m: (problem.goal - problem.start).norm(),
+            progress_s: 0.0,
+            progressed_s: 0.0,
+            futile_replans: 0,
+            stats: SessionStats::default(),
+            executed: Executed {
+                trajectory: JointTrajectory {
+                    joint_names: robot.joints.iter().map(|j| j.name.clone()).collect(),
+                    t_s: Vec::new(),
+                    positions_rad: Vec::new(),
+                    velocities_rad_s: Vec::new(),
+                    accelerations_rad_s2: Vec::new(),
+                    tcp_m: Vec::new(),
+                    clearance_m: Vec::new(),
+                },
+                status: Vec::new(),
+                events: Vec::new(),
+            },
+            poses: Vec::with_capacity(MAX_STOP_POSES + 2),
+            problem,
+            robot,
+        };
+        if options.planner.guidance() == Guidance::SdsKeyNodes
+            && let Err(e) = session.replan(false)
+        {
+            // As offline: no global path in Cartesian space — a joint-space path, if the
+            // request allows one (`ArmOptions::fallback`).
+            if !session.arm.fallback
+                || matches!(
+                    e,
+                    PlanError::StartInCollision { .. } | PlanError::GoalInCollision { .. }
+                )
+            {
+                return Err(CreateError::Motion(MotionError::from(e)));
+            }
+            session.joint_pending = true;
+        }
+        session.state = AgentState::at_rest_facing(
+            session.problem.start,
+            &session.targets.current(),
+            session.problem.params.dwa.pitch_limit_rad,
+        );
+        let c = session.clearance(&session.q.clone(), 0.0);
+        session.record(0.0, session.problem.start, c.unwrap_or(f64::INFINITY));
+        Ok(session)
+    }
+
+    pub fn robot(&self) -> &Arc<Robot> {
+        &self.robot
+    }
+
+    pub fn options(&self) -> &SessionOptions {
+        &self.options
+    }
+
+    pub fn status(&self) -> Status {
+        self.status
+    }
+
+    pub fn reason(&self) -> Option<&str> {
+        self.reason.as_deref()
+    }
+
+    pub fn stats(&self) -> SessionStats {
+        self.stats
+    }
+
+    /// The commanded state now: its time, joints and velocities.
+    pub fn commanded(&self) -> (f64, [f64; DOF], [f64; DOF]) {
+        (self.t_s, self.q, self.v)
+    }
+
+    /// The TCP now (m).
+    pub fn tcp(&self) -> Point3<f64> {
+        self.state.position
+    }
+
+    pub fn goal(&self) -> Point3<f64> {
+        self.problem.goal
+    }
+
+    /// The SDS global path and its key nodes (empty without SDS guidance).
+    pub fn global_path(&self) -> (&[Point3<f64>], &[Point3<f64>]) {
+        let nodes = if self.global_path.is_empty() {
+            &[][..]
+        } else {
+            self.targets.points()
+        };
+        (&self.global_path, nodes)
+    }
+
+    /// Every command so far (the first point is the start).
+    pub fn executed(&self) -> &Executed {
+        &self.executed
+    }
+
+    /// The tracks now, by id: centre and velocity (m, m/s) at their last observation, and
+    /// their radius grown by their uncertainty now.
+    pub fn tracks(&self) -> Vec<(String, Point3<f64>, Vector3<f64>, f64)> {
+        self.tracker
+            .iter()
+            .map(|(id, t)| {
+                (
+                    id.clone(),
+                    t.center_at(self.t_s),
+                    t.velocity_m_s,
+                    t.obstacle(self.t_s).radius_m,
+                )
+            })
+            .collect()
+    }
+
+    /// One control period (module docs).
+    ///
+    /// # Errors
+    /// A step at or before the last one's time, measured joints far from the last command,
+    /// or an invalid field; the session is then unchanged.
+    pub fn step(&mut self, input: &StepInput) -> Result<StepOutput, StepError> {
+        self.validate(input)?;
+        let t = input.t_s;
+        self.last_step_s = Some(t);
+        for o in &input.observed {
+            self.tracker.observe(o);
+        }
+        self.tracker.forget(t, self.options.forget_after_s);
+        self.rebuild_scene(t);
+        let mut replanned = false;
+        if let Some(goal) = input.goal
+            && goal != self.problem.goal
+        {
+            self.problem.goal = goal;
+            self.dwa.set_goal(goal);
+            self.approach.clear();
+            self.best_goal_m = (goal - self.state.position).norm();
+            self.progress_s = t;
+            self.progressed_s = t;
+            self.futile_replans = 0;
+            self.status = Status::Moving;
+            self.reason = None;
+            replanned = self.try_replan(t, "the goal changed");
+            if !replanned {
+                self.targets = Targets::new(vec![goal], &self.state.position);
+            }
+        }
+        self.t_s = t;
+        let now_q = input.joints_rad.unwrap_or(self.q);
+        let now_c = self.clearance(&now_q, t).unwrap_or(f64::NEG_INFINITY);
+        let keep = self.arm.safety_margin_m.min(now_c);
+        let out = match self.status {
+            Status::Arrived | Status::Stopped => self.rest(t, keep),
+            Status::Moving | Status::Holding => {
+                if !replanned {
+                    replanned = self.replan_if_needed(t);
+                }
+                if self.status == Status::Stopped {
+                    self.rest(t, keep)
+                } else {
+                    self.drive(t, keep)
+                }
+            }
+        };
+        if std::env::var("ARMPLAN_DEBUG").is_ok() {
+            eprintln!(
+                "step {t:.2} {:?} {:?} pending {} v0 {}",
+                self.status,
+                self.reason,
+                self.joint_pending,
+                self.v.iter().all(|x| *x == 0.0)
+            );
+        }
+        self.stats.steps += 1;
+        if self.status == Status::Holding {
+            self.stats.holding_steps += 1;
+        }
+        Ok(StepOutput {
+            replanned,
+            tracked: self.tracker.len(),
+            ..out
+        })
+    }
+
+    fn validate(&self, input: &StepInput) -> Result<(), StepError> {
+        let invalid =
+            |field: String, reason: String| StepError::Invalid(FieldError::new(field, reason));
+        if !input.t_s.is_finite() {
+            return Err(invalid("t_s".into(), "must be a finite number".into()));
+        }
+        let last = self.last_step_s.unwrap_or(self.t_s - f64::EPSILON);
+        if input.t_s <= last {
+            return Err(StepError::InThePast {
+                t_s: input.t_s,
+                last_s: last,
+            });
+        }
+        if input.t_s - last > 3600.0 {
+            return Err(invalid(
+                "t_s".into(),
+                format!(
+                    "{} s after the last step: at most an hour",
+                    input.t_s - last
+                ),
+            ));
+        }
+        if let Some(q) = &input.joints_rad {
+            for (j, x) in q.iter().enumerate() {
+                if !x.is_finite() {
+                    return Err(invalid(
+                        format!("joints_rad/{j}"),
+                        "must be a finite number".into(),
+                    ));
+                }
+                let d = (x - self.q[j]).abs();
+                if d > self.options.max_joint_deviation_rad {
+                    return Err(StepError::JointsFar {
+                        joint: j,
+                        deviation_rad: d,
+                        limit_rad: self.options.max_joint_deviation_rad,
+                    });
+                }
+            }
+        }
+        if input.observed.len() > MAX_OBSERVED {
+            return Err(invalid(
+                "obstacles".into(),
+                format!(
+                    "{} obstacles; at most {MAX_OBSERVED} per step",
+                    input.observed.len()
+                ),
+            ));
+        }
+        for (i, o) in input.observed.iter().enumerate() {
+            let at = |f: &str| format!("obstacles/{i}/{f}");
+            if o.id.is_empty() || o.id.len() > 64 {
+                return Err(invalid(at("id"), "must be 1 … 64 characters".into()));
+            }
+            if input.observed[..i].iter().any(|p| p.id == o.id) {
+                return Err(invalid(
+                    at("id"),
+                    format!("`{}` is observed twice in one step", o.id),
+                ));
+            }
+            if !o
+                .center
+                .coords
+                .iter()
+                .all(|x| x.is_finite() && x.abs() < 1e3)
+            {
+                return Err(invalid(
+                    at("center_mm"),
+                    "must be finite and within 1000 km".into(),
+                ));
+            }
+            if !(o.radius_m.is_finite() && o.radius_m > 0.0 && o.radius_m < 10.0) {
+                return Err(invalid(
+                    at("radius_mm"),
+                    format!("must be above 0 and below 10 m, got {} m", o.radius_m),
+                ));
+            }
+            if let Some(v) = o.velocity_m_s
+                && !(v.iter().all(|x| x.is_finite()) && v.norm() <= 10.0)
+            {
+                return Err(invalid(
+                    at("velocity_mm_s"),
+                    "must be finite and at most 10000 mm/s".into(),
+                ));
+            }
+            if !o.t_s.is_finite() || o.t_s > input.t_s + 1e-9 {
+                return Err(invalid(
+                    at("t_s"),
+                    "an observation cannot be from after the step".into(),
+                ));
+            }
+        }
+        if let Some(g) = input.goal
+            && !g.coords.iter().all(|x| x.is_finite())
+        {
+            return Err(invalid("goal_mm".into(), "must be finite".into()));
+        }
+        Ok(())
+    }
+
+    /// This step's scenes: the known obstacles and the tracks as obstacles from now.
+    fn rebuild_scene(&mut self, t: f64) {
+        self.scene.obstacles.truncate(0);
+        self.scene.obstacles.extend_from_slice(&self.known);
+        self.scene
+            .obstacles
+            .extend(self.tracker.iter().map(|(_, tr)| tr.obstacle(t)));
+        self.agent_scene.obstacles.clear();
+        let r = self.agent.radius_m;
+        self.agent_scene
+            .obstacles
+            .extend(self.scene.obstacles.iter().map(|o| Obstacle {
+                radius_m: o.radius_m + r,
+                ..o.clone()
+            }));
+        self.dwa.set_scene(&self.agent_scene);
+        let to_rest = (0..DOF)
+            .map(|j| self.v[j].abs() / self.limits.acceleration_rad_s2[j])
+            .fold(0.0, f64::max);
+        let from = t + self.options.period_s;
+        self.dwell = self.scene.swept(
+            from,
+            from + to_rest + 2.0 * self.options.period_s + self.dwell_s(),
+            4,
+        );
+        let moving: Vec<Obstacle> = self
+            .scene
+            .obstacles
+            .iter()
+            .filter(|o| !o.is_static())
+            .cloned()
+            .collect();
+        self.guard.observe(&moving);
+    }
+
+    /// The whole-arm clearance at `q` at `t` from the scene and the floor (m); `None` when
+    /// the robot itself is in the way (self-collision), with the pair.
+    fn clearance(&self, q: &[f64; DOF], t: f64) -> Option<f64> {
+        self.self_hazard(q).is_none().then(|| {
+            self.robot
+                .collision
+                .min_clearance(&self.robot, q, &self.scene, t)
+        })
+    }
+
+    fn self_hazard(&self, q: &[f64; DOF]) -> Option<SelfClearance> {
+        self.robot
+            .collision
+            .self_clearance(&self.robot, q)
+            .filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self.robot.self_margin_m))
+    }
+
+    /// At rest (arrived or stopped): brake to rest if still moving, then stay.
+    fn rest(&mut self, t: f64, keep: f64) -> StepOutput {
+        let (seg, _) = segment::braking(
+            &self.q,
+            &self.v,
+            &self.limits.acceleration_rad_s2,
+            self.options.period_s,
+        );
+        let c = self
+            .check_stop(&seg, t, keep)
+            .unwrap_or_else(|h| h.clearance_m);
+        self.execute(seg, t, c, None)
+    }
+
+    /// Moving or holding: the window's command if it is safe, else the protective stop.
+    fn drive(&mut self, t: f64, keep: f64) -> StepOutput {
+        if self.joint_path.is_some() || self.joint_pending {
+            return self.drive_joint(t, keep);
+        }
+        let period = self.options.period_s;
+        let pitch_limit = self.problem.params.dwa.pitch_limit_rad;
+        let goal = self.problem.goal;
+        let at_goal = (self.state.position - goal).norm() <= self.agent.goal_tolerance_m;
+        if at_goal && self.approach.is_empty() {
+            if let Ok(points) = local::final_approach(
+                &self.state,
+                0.0,
+                &goal,
+                &self.agent,
+                &self.agent_scene.frozen_at(t),
+            ) {
+                self.approach = points.into_iter().map(|(p, _)| p).rev().collect();
+            }
+            if self.approach.is_empty() && self.v.iter().all(|x| *x == 0.0) {
+                self.status = Status::Arrived;
+                self.reason = None;
+                return self.rest(t, keep);
+            }
+        }
+        let mut weights = None;
+        let mut hazard: Option<Hazard> = None;
+        if let Some(&next_point) = self.approach.last() {
+            // The final approach: to the goal, at rest (`local::final_approach`).
+            let after = self
+                .approach
+                .get(self.approach.len().wrapping_sub(2))
+                .copied();
+            let velocity = after.map_or(Vector3::zeros(), |p| {
+                (p - self.state.position) / (2.0 * period)
+            });
+            match self.propose(&next_point, &velocity, t, keep) {
+                Ok((seg, c)) => {
+                    self.approach.pop();
+                    let mut s = self.state;
+                    s.position = next_point;
+                    s.v_m_s = velocity.norm();
+                    self.state = s;
+                    if self.approach.is_empty() {
+                        self.status = Status::Arrived;
+                        self.reason = None;
+                    } else {
+                        self.status = Status::Moving;
+                    }
+                    return self.execute(seg, t, c, None);
+                }
+                Err(h) => {
+                    self.approach.clear();
+                    hazard = Some(h);
+                }
+            }
+        } else {
+            self.targets
+                .advance(&self.state.position, self.subgoal_tolerance());
+            let target = self.targets.current();
+            let w = match self.options.planner.weighting() {
+                Weighting::Fixed => self.problem.params.dwa.weights,
+                _ => {
+                    let clearance = self
+                        .agent_scene
+                        .clearance_at(&self.state.position, t)
+                        .distance_m;
+                    let d_sense = self
+                        .problem
+                        .params
+                        .dwa
+                        .d_sense_m
+                        .unwrap_or(self.dwa.dist_cap_m());
+                    fuzzy::weights(
+                        self.targets.dist_goal(&self.state.position),
+                        clearance / d_sense,
+                    )
+                }
+            };
+            weights = Some(w);
+            let aim = match self.problem.params.dwa.aim {
+                Aim::Target => target,
+                Aim::Lookahead => self.targets.ahead(
+                    &self.state.position,
+                    self.agent.v_max_m_s * self.agent.predict_time_s,
+                ),
+            };
+            let decision = self.dwa.step(&self.state, t, &aim, &w);
+            let tip = self.state.position;
+            self.guard.placed(&tip, ArmBody::posture(&self.q));
+            let first = match decision.command {
+                Some(c) => {
+                    self.guard
+                        .screen(&self.dwa, &self.state, t, c, &self.agent, pitch_limit)
+                }
+                None => self.dwa.fallback(&self.state),
+            };
+            let mut tried: [usize; MAX_ALTERNATIVES] = [usize::MAX; MAX_ALTERNATIVES];
+            let mut command = Some(first);
+            let mut n = 0;
+            while let Some(c) = command {
+                match self.try_command(c, t, keep) {
+                    Ok((seg, c_min, next)) => {
+                        self.state = next;
+                        self.status = Status::Moving;
+                        self.reason = None;
+                        self.note_progress(t);
+                        return self.execute(seg, t, c_min, weights);
+                    }
+                    Err(h) => {
+                        hazard.get_or_insert(h);
+                    }
+                }
+                // The window's next best, not yet tried.
+                if n >= MAX_ALTERNATIVES {
+                    break;
+                }
+                let candidates = self.dwa.candidates();
+                command = self
+                    .dwa
+                    .best_excluding(&tried[..n])
+                    .filter(|i| candidates[*i].command != c)
+                    .map(|i| {
+                        tried[n] = i;
+                        candidates[i].command
+                    })
+                    .or_else(|| {
+                        // The best was `c` itself: skip it.
+                        tried[n] = self.dwa.best_excluding(&tried[..n]).unwrap_or(usize::MAX);
+                        self.dwa
+                            .best_excluding(&tried[..=n])
+                            .map(|i| candidates[i].command)
+                    });
+                n += 1;
+            }
+        }
+        self.hold(t, keep, hazard, weights)
+    }
+
+    /// Nothing the planner prefers is safe (`hazard` says why): the protective stop if it is
+    /// safe, else the clearest evasion (module docs, 4).
+    fn hold(
+        &mut self,
+        t: f64,
+        keep: f64,
+        hazard: Option<Hazard>,
+        weights: Option<Weights>,
+    ) -> StepOutput {
+        let period = self.options.period_s;
+        let (stop, _) =
+            segment::braking(&self.q, &self.v, &self.limits.acceleration_rad_s2, period);
+        let stopped = self.check_stop(&stop, t, keep);
+        if self.status != Status::Holding {
+            self.stats.holds += 1;
+        }
+        self.status = Status::Holding;
+        // Held by the robot itself (its reach, limits or links) while following the TCP
+        // plan: the window does not see those, and waiting will not help — a joint-space path
+        // (module docs, 6).
+        if hazard.as_ref().is_some_and(|h| h.own) && self.joint_path.is_none() && self.arm.fallback
+        {
+            self.joint_pending = true;
+        }
+        self.reason = hazard.map(|h| h.what);
+        let stop_c = match stopped {
+            Ok(c) => {
+                let out = self.execute(stop, t, c, weights);
+                self.follow_joints();
+                return out;
+            }
+            // Its least clearance over the whole check, to compare the evasions with.
+            Err(_) => self.score(&stop, t),
+        };
+        // Not even stopping is: evade — the reflex away from where the obstacles are
+        // predicted to be, or one of the window's candidates with the most room (its `dist`
+        // term) — whichever keeps the checked motion clearest, if clearer than the stop.
+        let mut best: Option<(f64, Segment, AgentState)> = self.reflex(t);
+        let pitch_limit = self.problem.params.dwa.pitch_limit_rad;
+        for c in self.evasive_candidates() {
+            let next = self.state.advance(c, period, pitch_limit);
+            let (sp, cp) = next.pitch_rad.sin_cos();
+            let (sy, cy) = next.yaw_rad.sin_cos();
+            let velocity = Vector3::new(cp * cy, cp * sy, sp) * next.v_m_s;
+            let Ok(seg) = self.follow(&next.position, &velocity) else {
+                continue;
+            };
+            let c_min = self.score(&seg, t);
+            if best.as_ref().is_none_or(|b| c_min > b.0) {
+                best = Some((c_min, seg, next));
+            }
+        }
+        match best.filter(|b| b.0 > stop_c) {
+            Some((c, seg, next)) => {
+                self.state = next;
+                self.reason = Some(format!(
+                    "evading: {}",
+                    self.reason.as_deref().unwrap_or("no safe command")
+                ));
+                self.execute(seg, t, c, weights)
+            }
+            None => {
+                let out = self.execute(stop, t, stop_c, weights);
+                self.follow_joints();
+                out
+            }
+        }
+    }
+
+    /// The evasion reflex: the TCP accelerated (at the arm's TCP acceleration, or half or a
+    /// quarter of it) along the gradient of the arm's clearance from everywhere the obstacles
+    /// are predicted to be over the dwell ([`Session::dwell_s`]) — finite differences of the
+    /// exact clearance along the Jacobian inverse's columns. The clearest of those that the
+    /// joints can follow, with its least checked clearance.
+    fn reflex(&mut self, t: f64) -> Option<(f64, Segment, AgentState)> {
+        const STEP_M: f64 = 0.005;
+        let (_, jac) = self.robot.jacobian(&self.q);
+        let lu = jac.lu();
+        let c0 = self
+            .robot
+            .collision
+            .min_clearance(&self.robot, &self.q, &self.dwell, t);
+        let mut gradient = Vector3::zeros();
+        for k in 0..3 {
+            let mut e = Vector6::zeros();
+            e[k] = STEP_M;
+            let dq = lu.solve(&e)?;
+            let q: [f64; DOF] = std::array::from_fn(|j| self.q[j] + dq[j]);
+            let c = self
+                .robot
+                .collision
+                .min_clearance(&self.robot, &q, &self.dwell, t);
+            gradient[k] = (c - c0) / STEP_M;
+        }
+        if std::env::var("ARMPLAN_DEBUG").is_ok() {
+            eprintln!("t {t:.2} c0 {c0:.4} gradient {gradient:?}");
+        }
+        let direction = gradient.try_normalize(1e-9)?;
+        let period = self.options.period_s;
+        let (sp, cp) = self.state.pitch_rad.sin_cos();
+        let (sy, cy) = self.state.yaw_rad.sin_cos();
+        let v_now = Vector3::new(cp * cy, cp * sy, sp) * self.state.v_m_s;
+        let tcp = self.robot.tcp_limits;
+        let speed_max = tcp.speed_m_s * self.arm.velocity_scaling;
+        let accel_max = tcp.accel_m_s2 * self.arm.acceleration_scaling;
+        let mut best: Option<(f64, Segment, AgentState)> = None;
+        for share in [1.0, 0.5, 0.25] {
+            let mut v_next = v_now + direction * (accel_max * share * period);
+            if v_next.norm() > speed_max {
+                v_next *= speed_max / v_next.norm();
+            }
+            let p_next = self.state.position + (v_now + v_next) * (period / 2.0);
+            let seg = match self.follow(&p_next, &v_next) {
+                Ok(seg) => seg,
+                Err(h) => {
+                    if std::env::var("ARMPLAN_DEBUG").is_ok() {
+                        eprintln!("  share {share} {}", h.what);
+                    }
+                    continue;
+                }
+            };
+            let c_min = self.score(&seg, t);
+            if std::env::var("ARMPLAN_DEBUG").is_ok() {
+                eprintln!("  share {share} c_min {c_min:.4}");
+            }
+            if best.as_ref().is_none_or(|b| c_min > b.0) {
+                let speed = v_next.norm();
+                let limit = self.problem.params.dwa.pitch_limit_rad;
+                let next = AgentState {
+                    position: p_next,
+                    yaw_rad: if speed > 1e-12 {
+                        v_next.y.atan2(v_next.x)
+                    } else {
+                        self.state.yaw_rad
+                    },
+                    pitch_rad: if speed > 1e-12 {
+                        (v_next.z / speed).asin().clamp(-limit, limit)
+                    } else {
+                        self.state.pitch_rad
+                    },
+                    v_m_s: speed,
+                    r_rad_s: 0.0,
+                    q_rad_s: 0.0,
+                };
+                best = Some((c_min, seg, next));
+            }
+        }
+        best
+    }
+
+    /// Up to [`MAX_EVASIVE`] admissible candidates of the window's last step, most room
+    /// (`dist` term) first.
+    fn evasive_candidates(&self) -> Vec<Command> {
+        let (terms, scores) = self.dwa.terms();
+        let mut order: Vec<usize> = (0..scores.len())
+            .filter(|&i| scores[i] > f64::NEG_INFINITY)
+            .collect();
+        order.sort_by(|&a, &b| terms[b][2].total_cmp(&terms[a][2]).then(a.cmp(&b)));
+        let candidates = self.dwa.candidates();
+        order
+            .into_iter()
+            .take(MAX_EVASIVE)
+            .map(|i| candidates[i].command)
+            .collect()
+    }
+
+    /// The joint-space path (module docs, 6): replayed while its motion is safe; interrupted,
+    /// the arm brakes, and once at rest a new path is planned from there.
+    fn drive_joint(&mut self, t: f64, keep: f64) -> StepOutput {
+        let period = self.options.period_s;
+        if let Some(path) = &self.joint_path {
+            let end = path.spline.times().last().copied().unwrap_or(0.0);
+            let tau = (t + period - path.t0_s).min(end);
+            let next = path.spline.at(tau);
+            let seg = Segment {
+                q0: self.q,
+                v0: self.v,
+                q1: next.q,
+                v1: if tau >= end { [0.0; DOF] } else { next.v },
+                period_s: period,
+            };
+            let (rv, ra) = seg.limit_ratios(
+                &self.limits.velocity_rad_s,
+                &self.limits.acceleration_rad_s2,
+            );
+            if std::env::var("ARMPLAN_DEBUG").is_ok() {
+                eprintln!(
+                    "joint tau {tau:.3} t0 {:.3} times0 {:?} seg {seg:?} travel {:?}",
+                    path.t0_s,
+                    path.spline.times().first(),
+                    seg.travel()
+                );
+            }
+            let checked = if rv > 1.0 + 1e-6 || ra > 1.0 + 1e-6 {
+                Err(Hazard::kinematic(format!(
+                    "joint limits: the joint-space path needs {:.0} % of a velocity and {:.0} % of an acceleration limit",
+                    rv * 100.0,
+                    ra * 100.0
+                )))
+            } else {
+                self.check_stop(&seg, t, keep)
+            };
+            match checked {
+                Ok(c) => {
+                    self.progress_s = t;
+                    self.progressed_s = t;
+                    let arrived = tau >= end;
+                    self.status = if arrived {
+                        Status::Arrived
+                    } else {
+                        Status::Moving
+                    };
+                    self.reason = Some("following a joint-space path".into());
+                    if arrived {
+                        self.joint_path = None;
+                        self.reason = None;
+                    }
+                    let out = self.execute(seg, t, c, None);
+                    self.follow_joints();
+                    return out;
+                }
+                Err(h) => {
+                    self.joint_path = None;
+                    self.joint_pending = true;
+                    return self.hold(t, keep, Some(h), None);
+                }
+            }
+        }
+        let at_rest = self.v.iter().all(|x| *x == 0.0);
+        if at_rest && t >= self.next_joint_plan_s {
+            match self.plan_joint_path(t, keep) {
+                Ok(spline) => {
+                    self.joint_path = Some(JointPath { spline, t0_s: t });
+                    self.joint_pending = false;
+                    self.stats.replans += 1;
+                    return self.drive_joint(t, keep);
+                }
+                Err(why) => {
+                    if std::env::var("ARMPLAN_DEBUG").is_ok() {
+                        eprintln!("t {t:.2} joint plan failed: {why}");
+                    }
+                    self.next_joint_plan_s = t + JOINT_REPLAN_WAIT_S;
+                    let h = Hazard::kinematic(format!("no joint-space path from here yet: {why}"));
+                    return self.hold(t, keep, Some(h), None);
+                }
+            }
+        }
+        let h = Hazard::kinematic("braking for a joint-space path".into());
+        self.hold(t, keep, Some(h), None)
+    }
+
+    /// A joint-space path from the arm at rest now to the goal (the offline fallback,
+    /// [`crate::motion::fallback`]) among the known static obstacles and the slow tracks where
+    /// they are; the tool orientation is held at both ends only.
+    fn plan_joint_path(
+        &mut self,
+        t: f64,
+        keep: f64,
+    ) -> Result<crate::robot::spline::Spline, String> {
+        let scene = Scene {
+            workspace: self.scene.workspace,
+            obstacles: self.frozen_obstacles(t),
+        };
+        let _ = keep;
+        // The arm starts where it is, in whatever orientation it has; the goal is reached with
+        // the kept one. Where an obstacle has come within the margin, the path keeps what
+        // there is now.
+        let shapes = &self.robot.collision;
+        let now = shapes.min_clearance(&self.robot, &self.q, &scene, t);
+        let own = shapes
+            .self_clearance(&self.robot, &self.q)
+            .map_or(f64::INFINITY, |s| s.distance_m);
+        let margin = self.arm.safety_margin_m.min(now - 1e-3);
+        if margin < 0.0 || own <= self.robot.self_margin_m {
+            return Err("the arm is too close to something to plan from here".into());
+        }
+        let goal = Isometry3::from_parts(
+            Translation3::from(self.problem.goal.coords),
+            self.orientation,
+        );
+        let goal_rad = self
+            .robot
+            .solve_ik(&goal, &self.q, &IkOptions::default())
+            .map_err(|e| e.to_string())?
+            .q;
+        let at_goal = shapes.min_clearance(&self.robot, &goal_rad, &scene, t);
+        if at_goal < margin {
+            return Err(format!(
+                "the arm at the goal would be {:.1} mm from an obstacle",
+                at_goal * 1e3
+            ));
+        }
+        let ends = arm::Endpoints {
+            start_rad: self.q,
+            goal_rad,
+            orientation: self.orientation,
+        };
+        let options = ArmOptions {
+            start_joints_rad: Some(self.q),
+            orientation: Some(self.orientation),
+            safety_margin_m: margin,
+            ..self.arm
+        };
+        let ctx = PlanContext::new(
+            0,
+            Some(Duration::from_millis(self.options.replan_budget_ms)),
+        );
+        let (_, plan) = crate::motion::fallback(&self.robot, &scene, &ends, &options, &ctx)
+            .map_err(|e| e.to_string())?;
+        // Time-optimal offline, it would move the arm faster than anything the session can
+        // react to: no point of the arm faster than [`JOINT_PATH_SPEED_FACTOR`] times the
+        // TCP's speed limit (bound by the joints' sweep radii, at the spline's knots and
+        // between them at the largest knot speeds).
+        let motion = plan.motion;
+        let peak_m_s = (0..motion.len())
+            .map(|k| {
+                let v = motion.at_knot(k).v;
+                (0..DOF)
+                    .map(|j| v[j].abs() * self.robot.sweep_radius_m[j])
+                    .sum::<f64>()
+            })
+            .fold(0.0, f64::max);
+        let cap = JOINT_PATH_SPEED_FACTOR * self.agent.v_max_m_s;
+        Ok(if peak_m_s > cap {
+            motion.slowed(peak_m_s / cap)
+        } else {
+            motion
+        })
+    }
+
+    /// The known static obstacles and, where they are now, the tracks slower than
+    /// [`FROZEN_SPEED_M_S`].
+    fn frozen_obstacles(&self, t: f64) -> Vec<Obstacle> {
+        let mut obstacles: Vec<Obstacle> = self
+            .known
+            .iter()
+            .filter(|o| o.is_static())
+            .cloned()
+            .collect();
+        obstacles.extend(
+            self.tracker
+                .iter()
+                .filter(|(_, tr)| tr.velocity_m_s.norm() < FROZEN_SPEED_M_S)
+                .map(|(_, tr)| {
+                    Obstacle::sphere(
+                        tr.obstacle(t).radius_m,
+                        Motion::Static {
+                            center: tr.center_at(t),
+                        },
+                    )
+                }),
+        );
+        obstacles
+    }
+
+    /// How long an arm at rest after its protective stop must stay clear of the predicted
+    /// obstacles (s): the window's prediction horizon (Table 3's, time-scaled for the arm),
+    /// at most [`MAX_DWELL_S`] — a constant-velocity prediction says little beyond that, and
+    /// the session keeps watching: an obstacle that keeps coming is evaded then.
+    fn dwell_s(&self) -> f64 {
+        self.agent.predict_time_s.min(MAX_DWELL_S)
+    }
+
+    fn subgoal_tolerance(&self) -> f64 {
+        self.problem
+            .params
+            .dwa
+            .subgoal_tolerance_m
+            .unwrap_or(2.0 * self.agent.goal_tolerance_m)
+    }
+
+    /// The window's command `c` for one period: the TCP's next state, followed by the arm
+    /// within its limits (shortened if need be) and checked.
+    fn try_command(
+        &mut self,
+        c: Command,
+        t: f64,
+        keep: f64,
+    ) -> Result<(Segment, f64, AgentState), Hazard> {
+        let period = self.options.period_s;
+        let pitch_limit = self.problem.params.dwa.pitch_limit_rad;
+        let mut first_err = None;
+        for k in SHORTENINGS {
+            let cmd = Command {
+                v_m_s: c.v_m_s * k,
+                ..c
+            };
+            // The window's admissible speeds start at the current speed's reach: a shortened
+            // step slows the TCP by more than the window allows only for the arm's sake.
+            let next = self.state.advance(cmd, period, pitch_limit);
+            let (sp, cp) = next.pitch_rad.sin_cos();
+            let (sy, cy) = next.yaw_rad.sin_cos();
+            let velocity = Vector3::new(cp * cy, cp * sy, sp) * next.v_m_s;
+            match self.propose(&next.position, &velocity, t, keep) {
+                Ok((seg, c_min)) => return Ok((seg, c_min, next)),
+                Err(h) => {
+                    let kinematic = h.is_kinematic();
+                    first_err.get_or_insert(h);
+                    if !kinematic {
+                        break;
+                    }
+                }
+            }
+        }
+        Err(first_err.unwrap_or_else(|| Hazard::kinematic("no command".into())))
+    }
+
+    /// The arm's segment to the TCP at `tip` moving at `velocity`, within the joint limits
+    /// and checked (module docs, 3–4).
+    fn propose(
+        &mut self,
+        tip: &Point3<f64>,
+        velocity: &Vector3<f64>,
+        t: f64,
+        keep: f64,
+    ) -> Result<(Segment, f64), Hazard> {
+        let seg = self.follow(tip, velocity)?;
+        let c = self.check_stop(&seg, t, keep)?;
+        Ok((seg, c))
+    }
+
+    /// The arm's segment to the TCP at `tip` moving at `velocity` (IK warm-started from the
+    /// arm now, the joint velocity by the Jacobian's inverse), if the joints can make it
+    /// within their limits (module docs, 3).
+    fn follow(&self, tip: &Point3<f64>, velocity: &Vector3<f64>) -> Result<Segment, Hazard> {
+        // The kept orientation; off the TCP plan (a joint-space path, which holds it only at
+        // its ends), the tool's orientation now.
+        let orientation = if self.joint_path.is_some() || self.joint_pending {
+            self.robot.tcp_pose(&self.q).rotation
+        } else {
+            self.orientation
+        };
+        let target = Isometry3::from_parts(Translation3::from(tip.coords), orientation);
+        let q1 = self
+            .robot
+            .solve_ik(&target, &self.q, &self.ik)
+            .map_err(|_| {
+                Hazard::kinematic(format!(
+                    "joint motion: no IK solution near the arm for the TCP at ({:.0}, {:.0}, {:.0}) mm",
+                    tip.x * 1e3,
+                    tip.y * 1e3,
+                    tip.z * 1e3
+                ))
+            })?
+            .q;
+        if largest_step(&self.q, &q1).1 > crate::motion::body::MAX_PLACE_STEP_RAD {
+            return Err(Hazard::kinematic(
+                "joint motion: the IK solution jumps (a singularity or the reach's edge)".into(),
+            ));
+        }
+        let (_, jac) = self.robot.jacobian(&q1);
+        let twist = Vector6::new(velocity.x, velocity.y, velocity.z, 0.0, 0.0, 0.0);
+        let v1 = jac
+            .lu()
+            .solve(&twist)
+            .ok_or_else(|| Hazard::kinematic("joint motion: the arm is at a singularity".into()))?;
+        let seg = Segment {
+            q0: self.q,
+            v0: self.v,
+            q1,
+            v1: std::array::from_fn(|j| v1[j]),
+            period_s: self.options.period_s,
+        };
+        let (rv, ra) = seg.limit_ratios(
+            &self.limits.velocity_rad_s,
+            &self.limits.acceleration_rad_s2,
+        );
+        if rv > 1.0 + 1e-9 || ra > 1.0 + 1e-9 {
+            return Err(Hazard::kinematic(format!(
+                "joint limits: the TCP's step needs {:.0} % of a velocity and {:.0} % of an acceleration limit",
+                rv * 100.0,
+                ra * 100.0
+            )));
+        }
+        let (excess, j) = seg.position_excess(&self.lower, &self.upper);
+        if excess > 0.0 {
+            return Err(Hazard::kinematic(format!(
+                "joint limits: {} would pass its limit by {excess:.4} rad",
+                self.robot.joints[j].name
+            )));
+        }
+        Ok(seg)
+    }
+
+    /// How clear the checked motion of `seg` stays, for comparing evasions: the least
+    /// clearance (m) over the poses of [`Session::check_stop`] (a self-collision counts as
+    /// its pair's distance) and at rest against the dwell, without stopping at the first
+    /// that fails.
+    fn score(&mut self, seg: &Segment, t: f64) -> f64 {
+        let mut poses = std::mem::take(&mut self.poses);
+        self.stop_poses(seg, t, &mut poses);
+        let mut least = f64::INFINITY;
+        for (q, tq) in poses.iter().skip(1) {
+            let own = self
+                .robot
+                .collision
+                .self_clearance(&self.robot, q)
+                .map_or(f64::INFINITY, |s| s.distance_m - self.robot.self_margin_m);
+            let c = self
+                .robot
+                .collision
+                .min_clearance(&self.robot, q, &self.scene, *tq);
+            least = least.min(c).min(own);
+        }
+        let rest = poses.last().map_or(seg.q1, |p| p.0);
+        least = least.min(
+            self.robot
+                .collision
+                .min_clearance(&self.robot, &rest, &self.dwell, t),
+        );
+        self.poses = poses;
+        least
+    }
+
+    /// The poses [`Session::check_stop`] checks: now, the end of the period, and the
+    /// protective stop from there at most [`STOP_SPACING_M`] of arm travel apart.
+    fn stop_poses(&self, seg: &Segment, t: f64, poses: &mut Vec<([f64; DOF], f64)>) {
+        let period = seg.period_s;
+        let accel = self.limits.acceleration_rad_s2;
+        poses.clear();
+        poses.push((seg.q0, t));
+        poses.push((seg.q1, t + period));
+        let (end, to_rest) = segment::stop_position(&seg.q1, &seg.v1, &accel, f64::INFINITY);
+        let stop_travel: f64 = (0..DOF)
+            .map(|j| (end[j] - seg.q1[j]).abs() * self.robot.sweep_radius_m[j])
+            .sum();
+        let n = ((stop_travel / STOP_SPACING_M).ceil() as usize).clamp(1, MAX_STOP_POSES);
+        if to_rest > 0.0 {
+            for k in 1..=n {
+                let tau = to_rest * k as f64 / n as f64;
+                let (q, _) = segment::stop_position(&seg.q1, &seg.v1, &accel, tau);
+                poses.push((q, t + period + tau));
+            }
+        }
+    }
+
+    /// Checks the period's segment and the protective stop after it (module docs, 4); the
+    /// least clearance, or what fails.
+    fn check_stop(&mut self, seg: &Segment, t: f64, keep: f64) -> Result<f64, Hazard> {
+        let mut poses = std::mem::take(&mut self.poses);
+        self.stop_poses(seg, t, &mut poses);
+        let result = self.certify(&poses, seg, keep).and_then(|least| {
+            // At rest after the stop, for the dwell time: against everywhere the obstacles
+            // are predicted to be.
+            let rest = poses.last().map_or(seg.q1, |p| p.0);
+            // Contact-free suffices there: the margin is kept by the poses the arm will
+            // pass, the dwell is a prediction of where the obstacles may go.
+            let c = self.robot.collision.min_clearance(&self.robot, &rest, &self.dwell, t);
+            if c <= keep.min(0.0) {
+                Err(Hazard::obstacle(
+                    format!(
+                        "an obstacle is predicted to come within {:.1} mm of the arm within {:.2} s of it stopping",
+                        c * 1e3,
+                        self.dwell_s()
+                    ),
+                    c,
+                ))
+            } else {
+                Ok(least.min(c))
+            }
+        });
+        self.poses = poses;
+        result
+    }
+
+    /// Every pose after the first keeps `keep`, and between consecutive poses the arm is
+    /// contact-free: `c_a + c_b` exceeds how far any point of the arm and of an obstacle can
+    /// move between them.
+    fn certify(
+        &self,
+        poses: &[([f64; DOF], f64)],
+        seg: &Segment,
+        keep: f64,
+    ) -> Result<f64, Hazard> {
+        let obstacle_speed = self
+            .scene
+            .obstacles
+            .iter()
+            .map(|o| o.motion.max_speed_m_s())
+            .fold(0.0, f64::max);
+        let seg_travel = seg.travel();
+        let mut least = f64::INFINITY;
+        let mut prev: Option<(f64, f64)> = None;
+        for (k, (q, tq)) in poses.iter().enumerate() {
+            let own = self.robot.collision.self_clearance(&self.robot, q);
+            if let Some(s) =
+                own.filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self.robot.self_margin_m))
+            {
+                return Err(Hazard {
+                    what: format!(
+                        "self-collision: {} and {} would come within {:.1} mm",
+                        self.robot.links[s.link_a].name,
+                        self.robot.links[s.link_b].name,
+                        s.distance_m * 1e3
+                    ),
+                    clearance_m: s.distance_m,
+                    own: true,
+                });
+            }
+            let own_m = own.map_or(f64::INFINITY, |s| s.distance_m);
+            let (c, link, nearest) = self.nearest(q, *tq);
+            if k > 0 {
+                least = least.min(c);
+                if c < keep {
+                    return Err(Hazard::obstacle(
+                        format!(
+                            "{} would come within {:.1} mm of {} at t = {:.2} s (keeps {:.1} mm)",
+                            link,
+                            c * 1e3,
+                            nearest,
+                            tq,
+                            keep.max(0.0) * 1e3
+                        ),
+                        c,
+                    ));
+                }
+            }
+            if let Some((cp, own_p)) = prev {
+                let (q_prev, t_prev) = poses[k - 1];
+                let travel: f64 = if k == 1 {
+                    (0..DOF)
+                        .map(|j| seg_travel[j] * self.robot.sweep_radius_m[j])
+                        .sum()
+                } else {
+                    (0..DOF)
+                        .map(|j| (q[j] - q_prev[j]).abs() * self.robot.sweep_radius_m[j])
+                        .sum()
+                };
+                let bound = travel + obstacle_speed * (tq - t_prev);
+                if cp + c <= bound {
+                    return Err(Hazard::obstacle(
+                        format!(
+                            "{link} cannot be certified clear of {nearest} between t = {t_prev:.2} and {tq:.2} s"
+                        ),
+                        (cp + c - bound) / 2.0,
+                    ));
+                }
+                // Two links of one chain close in on each other only by the joints between
+                // them: by no more than the arm's travel bound.
+                if own_p + own_m <= travel {
+                    return Err(Hazard {
+                        what: format!(
+                            "self-collision: the arm cannot be certified clear of itself between t = {t_prev:.2} and {tq:.2} s"
+                        ),
+                        clearance_m: (own_p + own_m - travel) / 2.0,
+                        own: true,
+                    });
+                }
+            }
+            prev = Some((c, own_m));
+        }
+        Ok(least)
+    }
+
+    /// The whole-arm clearance at `q` at `t`, the nearest link's name and what it is near.
+    fn nearest(&self, q: &[f64; DOF], t: f64) -> (f64, String, String) {
+        let mut per_link = crate::robot::collision::ArmShapes::scratch(&self.robot);
+        let c = self
+            .robot
+            .collision
+            .clearances(&self.robot, q, &self.scene, t, &mut per_link);
+        let link = self.robot.links[c.link].name.clone();
+        let nearest = match c.nearest {
+            crate::robot::collision::Nearest::Floor => "the floor".to_owned(),
+            crate::robot::collision::Nearest::Obstacle(j) => self.obstacle_name(j),
+        };
+        (c.distance_m, link, nearest)
+    }
+
+    fn obstacle_name(&self, j: usize) -> String {
+        if j < self.known.len() {
+            format!("obstacle {j}")
+        } else {
+            self.tracker
+                .iter()
+                .nth(j - self.known.len())
+                .map_or_else(|| format!("obstacle {j}"), |(id, _)| format!("`{id}`"))
+        }
+    }
+
+    /// Commits `seg` as the command.
+    fn execute(
+        &mut self,
+        seg: Segment,
+        t: f64,
+        clearance_m: f64,
+        weights: Option<Weights>,
+    ) -> StepOutput {
+        let (_, _, a1) = seg.at(1.0);
+        self.q = seg.q1;
+        self.v = seg.v1;
+        self.a = a1;
+        self.t_s = t + seg.period_s;
+        let tcp = Point3::from(self.robot.tcp_pose(&self.q).translation.vector);
+        self.record(self.t_s, tcp, clearance_m);
+        StepOutput {
+            t_s: self.t_s,
+            positions_rad: self.q,
+            velocities_rad_s: self.v,
+            accelerations_rad_s2: self.a,
+            tcp_m: tcp,
+            status: self.status,
+            reason: self.reason.clone(),
+            weights,
+            clearance_m,
+            replanned: false,
+            tracked: 0,
+        }
+    }
+
+    fn record(&mut self, t: f64, tcp: Point3<f64>, clearance_m: f64) {
+        let tr = &mut self.executed.trajectory;
+        tr.t_s.push(t);
+        tr.positions_rad.push(self.q);
+        tr.velocities_rad_s.push(self.v);
+        tr.accelerations_rad_s2.push(self.a);
+        tr.tcp_m.push(tcp);
+        tr.clearance_m.push(clearance_m);
+        self.executed.status.push(self.status);
+        let changed = self
+            .executed
+            .events
+            .last()
+            .is_none_or(|(_, s, _)| *s != self.status);
+        if changed {
+            self.executed
+                .events
+                .push((t, self.status, self.reason.clone()));
+        }
+    }
+
+    /// After a protective stop's period: the TCP's state follows the joints.
+    fn follow_joints(&mut self) {
+        let pose = self.robot.tcp_pose(&self.q);
+        let (_, jac) = self.robot.jacobian(&self.q);
+        let qd = nalgebra::Vector6::from_column_slice(&self.v);
+        let twist = jac * qd;
+        let lin = Vector3::new(twist[0], twist[1], twist[2]);
+        self.state.position = Point3::from(pose.translation.vector);
+        let speed = lin.norm();
+        self.state.v_m_s = speed;
+        self.state.r_rad_s = 0.0;
+        self.state.q_rad_s = 0.0;
+        if speed > 1e-9 {
+            let limit = self.problem.params.dwa.pitch_limit_rad;
+            self.state.yaw_rad = lin.y.atan2(lin.x);
+            self.state.pitch_rad = (lin.z / speed).asin().clamp(-limit, limit);
+        }
+    }
+
+    fn note_progress(&mut self, t: f64) {
+        let d = (self.state.position - self.problem.goal).norm();
+        if d < self.best_goal_m - PROGRESS_M {
+            self.best_goal_m = d;
+            self.progress_s = t;
+            self.progressed_s = t;
+            self.futile_replans = 0;
+        }
+    }
+
+    /// Re-plans when the local planner stalls or a key node ahead is blocked (module docs,
+    /// 5); whether it did.
+    fn replan_if_needed(&mut self, t: f64) -> bool {
+        let d = (self.state.position - self.problem.goal).norm();
+        if d < self.best_goal_m - PROGRESS_M {
+            self.best_goal_m = d;
+            self.progress_s = t;
+            self.progressed_s = t;
+            self.futile_replans = 0;
+        }
+        if t - self.progressed_s >= self.options.give_up_s {
+            self.status = Status::Stopped;
+            self.reason = Some(format!(
+                "no progress towards the goal for {:.1} s ({} re-plans)",
+                self.options.give_up_s, self.futile_replans
+            ));
+            return false;
+        }
+        if t - self.progress_s >= self.options.stall_s {
+            self.progress_s = t;
+            self.futile_replans += 1;
+            // First SDS again from here; then, as offline, a joint-space path.
+            if self.futile_replans == 1
+                && self.options.planner.guidance() == Guidance::SdsKeyNodes
+                && self.try_replan(t, "no progress")
+            {
+                return true;
+            }
+            if self.arm.fallback {
+                self.joint_pending = true;
+                self.joint_path = None;
+            }
+            return false;
+        }
+        if self.options.planner.guidance() != Guidance::SdsKeyNodes || self.global_path.is_empty() {
+            return false;
+        }
+        let margin = self.agent.radius_m + self.arm.safety_margin_m;
+        let blocked = self.targets.points()[self.targets.index()..]
+            .iter()
+            .take(3)
+            .any(|p| {
+                self.tracker
+                    .iter()
+                    .any(|(_, tr)| (tr.center_at(t) - p).norm() < tr.radius_m + margin)
+            });
+        blocked && self.try_replan(t, "a key node ahead is blocked")
+    }
+
+    /// SDS again from the TCP now; keeps the old path when it fails. Whether it re-planned.
+    fn try_replan(&mut self, t: f64, why: &str) -> bool {
+        if self.options.planner.guidance() != Guidance::SdsKeyNodes {
+            return false;
+        }
+        match self.replan(true) {
+            Ok(()) => {
+                self.stats.replans += 1;
+                self.reason = Some(format!("re-planned at t = {t:.2} s: {why}"));
+                true
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// The SDS global path from the TCP now (`from_now`) or the start, over the known static
+    /// obstacles and, from now, the slow tracks frozen where they are.
+    fn replan(&mut self, from_now: bool) -> Result<(), PlanError> {
+        let t = self.t_s;
+        let mut problem = self.problem.clone();
+        problem.start = self.state.position;
+        let obstacles = if from_now {
+            self.frozen_obstacles(t)
+        } else {
+            self.known
+                .iter()
+                .filter(|o| o.is_static())
+                .cloned()
+                .collect()
+        };
+        problem.scene.obstacles = obstacles;
+        let mut ctx = PlanContext::new(
+            0,
+            Some(Duration::from_millis(self.options.replan_budget_ms)),
+        );
+        ctx.body = Some(Arc::new(ArmBody::new(
+            Arc::clone(&self.robot),
+            self.q,
+            self.orientation,
+            self.arm.safety_margin_m,
+            problem.scene.clone(),
+        )));
+        let g = local::global_path(&problem, &mut ctx)?;
+        self.targets = Targets::new(g.key_nodes, &problem.start);
+        self.global_path = g.path;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {}

@@ -1,0 +1,255 @@
+//! The interpolation an online session states between two commands: per joint, the **cubic
+//! Hermite** curve through both commands' positions and velocities over the control period
+//! `T`. With `s = τ / T` and `Δq = q₁ − q₀`:
+//!
+//! ```text
+//! q(τ) = q₀ + v₀ T (s³ − 2s² + s) + Δq (3s² − 2s³) + v₁ T (s³ − s²)
+//! ```
+//!
+//! so the velocity is quadratic and the acceleration linear in time: the limits are checked
+//! over the whole period exactly, not at samples ([`Segment::limit_ratios`],
+//! [`Segment::position_excess`]). The acceleration a command reports is its segment's at its
+//! end. A constant deceleration (the protective stop) is such a curve too: `q₁ = q₀ + (v₀ +
+//! v₁) T / 2` makes the cubic term vanish.
+
+use crate::robot::DOF;
+
+/// One control period of the commanded motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    pub q0: [f64; DOF],
+    pub v0: [f64; DOF],
+    pub q1: [f64; DOF],
+    pub v1: [f64; DOF],
+    pub period_s: f64,
+}
+
+impl Segment {
+    /// Position, velocity and acceleration of joint `j` at `s = τ / T` ∈ [0, 1].
+    pub fn joint_at(&self, j: usize, s: f64) -> (f64, f64, f64) {
+        let t = self.period_s;
+        let (q0, v0, v1) = (self.q0[j], self.v0[j], self.v1[j]);
+        let dq = self.q1[j] - q0;
+        let (s2, s3) = (s * s, s * s * s);
+        let q = q0 + v0 * t * (s3 - 2.0 * s2 + s) + dq * (3.0 * s2 - 2.0 * s3) + v1 * t * (s3 - s2);
+        let v = v0 * (3.0 * s2 - 4.0 * s + 1.0)
+            + dq / t * (6.0 * s - 6.0 * s2)
+            + v1 * (3.0 * s2 - 2.0 * s);
+        let a = (v0 * (6.0 * s - 4.0) + dq / t * (6.0 - 12.0 * s) + v1 * (6.0 * s - 2.0)) / t;
+        (q, v, a)
+    }
+
+    /// All joints at `s`.
+    pub fn at(&self, s: f64) -> ([f64; DOF], [f64; DOF], [f64; DOF]) {
+        let mut out = ([0.0; DOF], [0.0; DOF], [0.0; DOF]);
+        for j in 0..DOF {
+            let (q, v, a) = self.joint_at(j, s);
+            out.0[j] = q;
+            out.1[j] = v;
+            out.2[j] = a;
+        }
+        out
+    }
+
+    /// Where joint `j`'s velocity has an extreme inside the period (its acceleration is 0),
+    /// if it has one.
+    fn velocity_extreme(&self, j: usize) -> Option<f64> {
+        let (_, _, a0) = self.joint_at(j, 0.0);
+        let (_, _, a1) = self.joint_at(j, 1.0);
+        (a0 * a1 < 0.0).then(|| a0 / (a0 - a1))
+    }
+
+    /// The largest ratios of |velocity| and |acceleration| to the limits over the period
+    /// (exact: module docs).
+    pub fn limit_ratios(&self, velocity: &[f64; DOF], acceleration: &[f64; DOF]) -> (f64, f64) {
+        let (mut rv, mut ra) = (0.0f64, 0.0f64);
+        for j in 0..DOF {
+            let ends = [self.joint_at(j, 0.0), self.joint_at(j, 1.0)];
+            for (_, v, a) in ends {
+                rv = rv.max(v.abs() / velocity[j]);
+                ra = ra.max(a.abs() / acceleration[j]);
+            }
+            if let Some(s) = self.velocity_extreme(j) {
+                rv = rv.max(self.joint_at(j, s).1.abs() / velocity[j]);
+            }
+        }
+        (rv, ra)
+    }
+
+    /// How far the motion goes beyond the position limits over the period (rad, ≤ 0 within
+    /// them) and the joint where it does most.
+    pub fn position_excess(&self, lower: &[f64; DOF], upper: &[f64; DOF]) -> (f64, usize) {
+        let mut worst = (f64::NEG_INFINITY, 0);
+        for j in 0..DOF {
+            let t = self.period_s;
+            let dq = self.q1[j] - self.q0[j];
+            // v(s) = A s² + B s + C.
+            let a = -6.0 * dq / t + 3.0 * self.v0[j] + 3.0 * self.v1[j];
+            let b = 6.0 * dq / t - 4.0 * self.v0[j] - 2.0 * self.v1[j];
+            let c = self.v0[j];
+            let mut check = |s: f64| {
+                if (0.0..=1.0).contains(&s) {
+                    let q = self.joint_at(j, s).0;
+                    let e = (q - upper[j]).max(lower[j] - q);
+                    if e > worst.0 {
+                        worst = (e, j);
+                    }
+                }
+            };
+            check(0.0);
+            check(1.0);
+            if a.abs() > 1e-12 {
+                let disc = b * b - 4.0 * a * c;
+                if disc >= 0.0 {
+                    let r = disc.sqrt();
+                    check((-b + r) / (2.0 * a));
+                    check((-b - r) / (2.0 * a));
+                }
+            } else if b.abs() > 1e-12 {
+                check(-c / b);
+            }
+        }
+        worst
+    }
+
+    /// An upper bound on each joint's travel over the period (rad): the integral of |v|,
+    /// bounded by its samples at the ends and the extreme.
+    pub fn travel(&self) -> [f64; DOF] {
+        std::array::from_fn(|j| {
+            let mut v_max = self
+                .joint_at(j, 0.0)
+                .1
+                .abs()
+                .max(self.joint_at(j, 1.0).1.abs());
+            if let Some(s) = self.velocity_extreme(j) {
+                v_max = v_max.max(self.joint_at(j, s).1.abs());
+            }
+            v_max * self.period_s
+        })
+    }
+}
+
+/// The protective stop's next period from `(q, v)`: every joint decelerates at the same rate
+/// relative to its speed, the largest at its acceleration limit, so the arm keeps to its path
+/// in joint space and all joints come to rest together (the stop of shortest duration that
+/// keeps the path). Returns the segment and the time to rest from its start.
+pub fn braking(
+    q: &[f64; DOF],
+    v: &[f64; DOF],
+    acceleration: &[f64; DOF],
+    period_s: f64,
+) -> (Segment, f64) {
+    let to_rest_s = (0..DOF)
+        .map(|j| v[j].abs() / acceleration[j])
+        .fold(0.0, f64::max);
+    let keep = if to_rest_s > period_s {
+        1.0 - period_s / to_rest_s
+    } else {
+        0.0
+    };
+    let v1: [f64; DOF] = std::array::from_fn(|j| v[j] * keep);
+    // Constant deceleration over the period (to rest at its end when that is sooner than
+    // the limits need: `|v| / T ≤ |v| / τ ≤ a`), a quadratic the Hermite curve reproduces.
+    let q1 = std::array::from_fn(|j| q[j] + (v[j] + v1[j]) * period_s / 2.0);
+    (
+        Segment {
+            q0: *q,
+            v0: *v,
+            q1,
+            v1,
+            period_s,
+        },
+        to_rest_s,
+    )
+}
+
+/// The stop from `(q, v)` at the same deceleration as [`braking`] over its whole duration:
+/// the positions `q + v τ − v τ² / (2 τ_stop)` at `τ`, and the duration `τ_stop`.
+pub fn stop_position(
+    q: &[f64; DOF],
+    v: &[f64; DOF],
+    acceleration: &[f64; DOF],
+    tau_s: f64,
+) -> ([f64; DOF], f64) {
+    let to_rest_s = (0..DOF)
+        .map(|j| v[j].abs() / acceleration[j])
+        .fold(0.0, f64::max);
+    let tau = tau_s.clamp(0.0, to_rest_s);
+    let q_at = std::array::from_fn(|j| {
+        if to_rest_s > 0.0 {
+            q[j] + v[j] * tau - v[j] * tau * tau / (2.0 * to_rest_s)
+        } else {
+            q[j]
+        }
+    });
+    (q_at, to_rest_s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seg(q1: f64, v0: f64, v1: f64) -> Segment {
+        Segment {
+            q0: [0.0; DOF],
+            v0: [v0; DOF],
+            q1: [q1; DOF],
+            v1: [v1; DOF],
+            period_s: 0.02,
+        }
+    }
+
+    #[test]
+    fn the_curve_meets_both_commands_and_its_derivatives_are_consistent() {
+        let s = seg(0.01, 0.3, 0.7);
+        let (q, v, _) = s.at(0.0);
+        assert_eq!((q[0], v[0]), (0.0, 0.3));
+        let (q, v, _) = s.at(1.0);
+        assert!((q[0] - 0.01).abs() < 1e-15 && (v[0] - 0.7).abs() < 1e-12);
+        // Velocity is the derivative of position, acceleration of velocity (central differences).
+        let h = 1e-6;
+        for x in [0.1, 0.5, 0.9] {
+            let (qa, va, _) = s.joint_at(0, x - h);
+            let (qb, vb, _) = s.joint_at(0, x + h);
+            let (_, v, a) = s.joint_at(0, x);
+            assert!(((qb - qa) / (2.0 * h * 0.02) - v).abs() < 1e-6);
+            assert!(((vb - va) / (2.0 * h * 0.02) - a).abs() < 1e-3);
+        }
+    }
+
+    #[test]
+    fn limits_are_checked_over_the_whole_period() {
+        // Positions that ask for a velocity bump in the middle of the period.
+        let s = seg(0.02, 0.0, 0.0);
+        let (rv, ra) = s.limit_ratios(&[1.0; DOF], &[1.0; DOF]);
+        // Peak velocity 1.5 Δq / T = 1.5 rad/s at mid-period; acceleration 6 Δq / T² at the ends.
+        assert!((rv - 1.5).abs() < 1e-9, "{rv}");
+        assert!((ra - 300.0).abs() < 1e-6, "{ra}");
+        // An overshoot past the limit inside the period is seen though both ends are within.
+        let s = seg(0.0, 1.0, 1.0);
+        let (excess, _) = s.position_excess(&[-1.0; DOF], &[0.001; DOF]);
+        assert!(excess > 0.0, "{excess}");
+    }
+
+    #[test]
+    fn braking_decelerates_within_the_limit_and_comes_to_rest() {
+        let (q, mut v) = ([0.0; DOF], [2.0, -1.0, 0.5, 0.0, 0.0, 0.0]);
+        let accel = [10.0; DOF];
+        let mut q_now = q;
+        let mut periods = 0;
+        while v.iter().any(|x| *x != 0.0) {
+            let (s, _) = braking(&q_now, &v, &accel, 0.02);
+            let (_, ra) = s.limit_ratios(&[100.0; DOF], &accel);
+            assert!(ra <= 1.0 + 1e-9, "{ra}");
+            q_now = s.q1;
+            v = s.v1;
+            periods += 1;
+            assert!(periods < 100);
+        }
+        // 0.2 s to rest at 10 rad/s² from 2 rad/s: 0.2 rad for the fastest joint.
+        assert!((10..=11).contains(&periods), "{periods}");
+        assert!((q_now[0] - 0.2).abs() < 1e-9 && (q_now[1] + 0.1).abs() < 1e-9);
+        let (end, to_rest) = stop_position(&q, &[2.0, -1.0, 0.5, 0.0, 0.0, 0.0], &accel, 1.0);
+        assert!((to_rest - 0.2).abs() < 1e-12 && (end[0] - q_now[0]).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,404 @@
+//! Closed-loop simulation of an online session (`armplan simulate`): the world moves as a
+//! scenario says, the session only sees what a camera would.
+//!
+//! Every period the obstacles the session is not told about (`known = false`, or all moving
+//! ones with [`SimOptions::hidden`]) are observed where they were `latency` ago, each axis
+//! off by Gaussian noise of `noise` (standard deviation), stamped with the time they were
+//! seen; static obstacles and moving ones with a known motion are given to the session at
+//! creation. The arm is taken to follow each command exactly (the measured joints are the
+//! commanded ones). Each period's motion — the cubic Hermite curve the session states — is
+//! checked independently of the session's own checks against the **true** obstacles, with
+//! the robot's exact geometry, at [`SAMPLES_PER_PERIOD`] times per period, and between them by
+//! the sum of the clearances against how far the arm and the obstacles can move: a run with
+//! a contact, or one that cannot be certified contact-free, is a collision.
+//!
+//! A run succeeds when the session arrives; it fails when the session stops, on a collision,
+//! or after [`SimOptions::max_duration_s`].
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::segment::Segment;
+use super::track::Observation;
+use super::{CreateError, Session, SessionOptions, SessionStats, Status, StepInput};
+use crate::plan::Problem;
+use crate::robot::Robot;
+use crate::robot::arm::ArmOptions;
+
+/// Times per period the true clearance is taken.
+pub const SAMPLES_PER_PERIOD: usize = 4;
+
+/// How a simulated run goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimOptions {
+    pub session: SessionOptions,
+    /// Hide every moving obstacle (not only those with `known = false`).
+    pub hidden: bool,
+    /// Standard deviation of the observation noise per axis (m).
+    pub noise_m: f64,
+    /// Age of each observation (s).
+    pub latency_s: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+    /// Longest run (s of session time). Default 60.
+    pub max_duration_s: f64,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self {
+            session: SessionOptions::default(),
+            hidden: false,
+            noise_m: 0.0,
+            latency_s: 0.0,
+            seed: 0,
+            max_duration_s: 60.0,
+        }
+    }
+}
+
+/// How a simulated run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Ending {
+    Arrived,
+    Stopped,
+    Collision,
+    Timeout,
+}
+
+/// What a simulated run showed.
+#[derive(Debug)]
+pub struct SimReport {
+    pub ending: Ending,
+    /// The session's reason when it stopped, or where the collision was.
+    pub reason: Option<String>,
+    /// The least true whole-arm clearance (m) over the run, and when.
+    pub min_clearance_m: f64,
+    pub min_clearance_at_s: f64,
+    /// Session time to arrival (or to the end).
+    pub duration_s: f64,
+    pub stats: SessionStats,
+    /// Wall-clock time of each step (µs).
+    pub step_us: Vec<f64>,
+    /// How many obstacles were observed rather than known.
+    pub observed: usize,
+    /// The session at the end (its executed motion, global path...).
+    pub session: Session,
+}
+
+impl SimReport {
+    pub fn success(&self) -> bool {
+        self.ending == Ending::Arrived
+    }
+
+    /// Whether the run ended in a contact that no motion of the arm could have avoided (an
+    /// obstacle running into the base or a link that only turns about the vertical).
+    pub fn unavoidable(&self) -> bool {
+        self.ending == Ending::Collision
+            && self
+                .reason
+                .as_deref()
+                .is_some_and(|r| r.contains("(unavoidable"))
+    }
+
+    /// A percentile (0–100) of the step times (µs).
+    pub fn step_percentile_us(&self, p: f64) -> f64 {
+        percentile(&self.step_us, p)
+    }
+}
+
+/// The `p`-th percentile of `xs` (nearest rank; NaN when empty).
+pub fn percentile(xs: &[f64], p: f64) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    let rank = ((p / 100.0) * v.len() as f64).ceil() as usize;
+    v[rank.clamp(1, v.len()) - 1]
+}
+
+/// One standard normal sample (Box–Muller).
+fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// Runs a session on `problem` (the true world) with `robot` (module docs); `hidden` lists
+/// the obstacles (indices) that are only observed.
+///
+/// # Errors
+/// The session could not be created (an option, the endpoints, the global path).
+pub fn run(
+    robot: &Arc<Robot>,
+    problem: &Problem,
+    hidden: &[usize],
+    arm: &ArmOptions,
+    options: &SimOptions,
+) -> Result<SimReport, CreateError> {
+    let truth = problem.scene.clone();
+    let observed: Vec<usize> = (0..truth.obstacles.len())
+        .filter(|j| {
+            let o = &truth.obstacles[*j];
+            !o.is_static() && (options.hidden || hidden.contains(j))
+        })
+        .collect();
+    let mut known = problem.clone();
+    known.scene.obstacles = (0..truth.obstacles.len())
+        .filter(|j| !observed.contains(j))
+        .map(|j| truth.obstacles[j].clone())
+        .collect();
+    let mut session = Session::new(Arc::clone(robot), &known, arm, options.session)?;
+    let period = options.session.period_s;
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+    let obstacle_speed = truth
+        .obstacles
+        .iter()
+        .map(|o| o.motion.max_speed_m_s())
+        .fold(0.0, f64::max);
+    let (mut min_c, mut min_at) = (f64::INFINITY, 0.0);
+    let mut step_us = Vec::new();
+    let mut ending = Ending::Timeout;
+    let mut reason = None;
+    let steps = (options.max_duration_s / period).ceil() as usize;
+    let names: Vec<String> = observed.iter().map(|j| format!("obstacle-{j}")).collect();
+    for k in 0..steps {
+        let t = k as f64 * period;
+        let seen_at = (t - options.latency_s).max(0.0);
+        let observations = observed
+            .iter()
+            .zip(&names)
+            .map(|(j, id)| {
+                let o = &truth.obstacles[*j];
+                let noise = if options.noise_m > 0.0 {
+                    Vector3::new(gaussian(&mut rng), gaussian(&mut rng), gaussian(&mut rng))
+                        * options.noise_m
+                } else {
+                    Vector3::zeros()
+                };
+                Observation {
+                    id: id.clone(),
+                    t_s: seen_at,
+                    center: o.center_at(seen_at) + noise,
+                    radius_m: o.radius_m,
+                    velocity_m_s: None,
+                }
+            })
+            .collect();
+        let (_, q0, v0) = session.commanded();
+        let input = StepInput {
+            t_s: t,
+            joints_rad: Some(q0),
+            observed: observations,
+            goal: None,
+        };
+        let started = Instant::now();
+        let out = match session.step(&input) {
+            Ok(out) => out,
+            Err(e) => {
+                ending = Ending::Stopped;
+                reason = Some(format!("step refused: {e}"));
+                break;
+            }
+        };
+        step_us.push(started.elapsed().as_secs_f64() * 1e6);
+        let seg = Segment {
+            q0,
+            v0,
+            q1: out.positions_rad,
+            v1: out.velocities_rad_s,
+            period_s: period,
+        };
+        match true_clearance(robot, &truth, &seg, t, obstacle_speed) {
+            Ok((c, at)) => {
+                if c < min_c {
+                    (min_c, min_at) = (c, at);
+                }
+            }
+            Err((c, at, what)) => {
+                (min_c, min_at) = (c.min(min_c), at);
+                ending = Ending::Collision;
+                reason = Some(what);
+                break;
+            }
+        }
+        match out.status {
+            Status::Arrived if out.velocities_rad_s.iter().all(|v| *v == 0.0) => {
+                ending = Ending::Arrived;
+                break;
+            }
+            Status::Stopped => {
+                ending = Ending::Stopped;
+                reason = out.reason.clone();
+                break;
+            }
+            _ => {}
+        }
+    }
+    let duration_s = session.commanded().0;
+    Ok(SimReport {
+        ending,
+        reason,
+        min_clearance_m: min_c,
+        min_clearance_at_s: min_at,
+        duration_s,
+        stats: session.stats(),
+        step_us,
+        observed: observed.len(),
+        session,
+    })
+}
+
+/// The least true clearance over one period, or the collision (module docs).
+fn true_clearance(
+    robot: &Robot,
+    truth: &crate::geometry::Scene,
+    seg: &Segment,
+    t0: f64,
+    obstacle_speed: f64,
+) -> Result<(f64, f64), (f64, f64, String)> {
+    // How far any point of the arm moves per unit of `s` (the joints' largest speeds over
+    // the period, by their sweep radii), doubled for two links moving apart or together.
+    let travel: f64 = seg
+        .travel()
+        .iter()
+        .zip(&robot.sweep_radius_m)
+        .map(|(d, r)| d * r)
+        .sum::<f64>()
+        * 2.0;
+    let checker = TrueCheck {
+        robot,
+        truth,
+        seg,
+        t0,
+        rate_m: travel + obstacle_speed * seg.period_s,
+    };
+    let mut least = (f64::INFINITY, t0);
+    let mut prev: Option<(f64, f64)> = None;
+    for i in 0..=SAMPLES_PER_PERIOD {
+        let s = i as f64 / SAMPLES_PER_PERIOD as f64;
+        let c = checker.sample(s)?;
+        if c < least.0 {
+            least = (c, t0 + s * seg.period_s);
+        }
+        if let Some((sp, cp)) = prev {
+            checker.between(sp, cp, s, c, 0, &mut least)?;
+        }
+        prev = Some((s, c));
+    }
+    Ok(least)
+}
+
+/// Whether a contact of link `link` at `q` at `t_s` happens whatever the arm does: the link
+/// turns only about vertical axes (the base, a shoulder that only J1 moves,
+/// [`Robot::floor_level_frame`]) and touches the obstacle at every angle of those joints.
+fn unavoidable(
+    robot: &Robot,
+    q: &[f64; crate::robot::DOF],
+    truth: &crate::geometry::Scene,
+    t_s: f64,
+    link: usize,
+) -> bool {
+    if robot.links[link].frame > robot.floor_level_frame() {
+        return false;
+    }
+    let mut per_link = crate::robot::collision::ArmShapes::scratch(robot);
+    (0..36).all(|k| {
+        let mut turned = *q;
+        // Every joint before the link's frame turns about the vertical; the first is enough
+        // to sweep the link round (the others add to it).
+        turned[0] = -std::f64::consts::PI + k as f64 * std::f64::consts::TAU / 36.0;
+        robot
+            .collision
+            .clearances(robot, &turned, truth, t_s, &mut per_link);
+        per_link[link].distance_m <= 0.0
+    })
+}
+
+/// The independent check of one period against the true world.
+struct TrueCheck<'a> {
+    robot: &'a Robot,
+    truth: &'a crate::geometry::Scene,
+    seg: &'a Segment,
+    t0: f64,
+    /// Bound on how far the arm and an obstacle close in per unit of `s` (m).
+    rate_m: f64,
+}
+
+/// Bisections of a sample interval before it is reported as not certified.
+const TRUE_CHECK_DEPTH: u32 = 8;
+
+impl TrueCheck<'_> {
+    /// The least of the environment and self clearances at `s`, or the contact.
+    fn sample(&self, s: f64) -> Result<f64, (f64, f64, String)> {
+        let (robot, shapes) = (self.robot, &self.robot.collision);
+        let t = self.t0 + s * self.seg.period_s;
+        let (q, _, _) = self.seg.at(s);
+        let c = shapes.min_clearance(robot, &q, self.truth, t);
+        let own = shapes
+            .self_clearance(robot, &q)
+            .map_or(f64::INFINITY, |s| s.distance_m);
+        if c <= 0.0 || own <= 0.0 {
+            let what = if own <= 0.0 {
+                "the robot itself".to_owned()
+            } else {
+                let mut per_link = crate::robot::collision::ArmShapes::scratch(robot);
+                let n = shapes.clearances(robot, &q, self.truth, t, &mut per_link);
+                let with = match n.nearest {
+                    crate::robot::collision::Nearest::Floor => "the floor".to_owned(),
+                    crate::robot::collision::Nearest::Obstacle(j) => format!("obstacle {j}"),
+                };
+                let fixed = unavoidable(robot, &q, self.truth, t, n.link);
+                format!(
+                    "{} with {with}{}",
+                    robot.links[n.link].name,
+                    if fixed {
+                        " (unavoidable: no joint motion moves that link out of the way)"
+                    } else {
+                        ""
+                    }
+                )
+            };
+            return Err((c.min(own), t, format!("contact at t = {t:.3} s: {what}")));
+        }
+        Ok(c.min(own))
+    }
+
+    /// Certifies `(sa, sb)` contact-free from the clearances at its ends, bisecting where
+    /// their sum does not exceed how far things can close in.
+    fn between(
+        &self,
+        sa: f64,
+        ca: f64,
+        sb: f64,
+        cb: f64,
+        depth: u32,
+        least: &mut (f64, f64),
+    ) -> Result<(), (f64, f64, String)> {
+        let bound = self.rate_m * (sb - sa);
+        if ca + cb > bound {
+            return Ok(());
+        }
+        let t = self.t0 + sb * self.seg.period_s;
+        if depth >= TRUE_CHECK_DEPTH {
+            return Err((
+                (ca + cb - bound) / 2.0,
+                t,
+                format!("not certified contact-free just before t = {t:.4} s"),
+            ));
+        }
+        let sm = (sa + sb) / 2.0;
+        let cm = self.sample(sm)?;
+        if cm < least.0 {
+            *least = (cm, self.t0 + sm * self.seg.period_s);
+        }
+        self.between(sa, ca, sm, cm, depth + 1, least)?;
+        self.between(sm, cm, sb, cb, depth + 1, least)
+    }
+}

@@ -1,0 +1,223 @@
+//! Obstacles seen live: one constant-velocity track per observed id.
+//!
+//! A camera reports where things are, not where they go. Each id gets an **α–β filter**
+//! (the steady-state Kalman filter of a constant-velocity target): the position is predicted
+//! with the velocity, the residual `r = z − x̂` corrects it, `x ← x̂ + α r`, `v ← v + β r / Δt`,
+//! with the critically damped gains `α = 1 − θ²`, `β = (1 − θ)²` ([`SMOOTHING`] = θ). The
+//! velocity starts from the first two observations' difference, not from rest, so a hand that
+//! enters at 800 mm/s is predicted to move at once. An observation that carries its own
+//! velocity (`velocity_mm_s`: a tracker upstream knows it) is taken as it is.
+//!
+//! **Uncertainty.** The track's radius is grown by twice the running mean of the residual's
+//! size (the noise it has seen, at most [`MAX_NOISE_M`]) — what the filter's position may be
+//! off by — and, for a track whose velocity is estimated, by the speed it might have that the
+//! estimate has not caught yet, over the time since it was last seen.
+//!
+//! **Ageing.** An id that is no longer observed is kept, predicted along its velocity, for
+//! `forget_after_s`, then dropped. An observation older than the track's last one is ignored
+//! (a late packet), one at the same time replaces it.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Point3, Vector3};
+
+use crate::geometry::{Motion, Obstacle};
+
+/// θ of the critically damped α–β gains (smaller follows faster, larger smooths more).
+pub const SMOOTHING: f64 = 0.5;
+/// Largest noise a track's radius is grown by (m).
+pub const MAX_NOISE_M: f64 = 0.05;
+/// Weight of a new residual in the running mean of its size.
+const NOISE_WEIGHT: f64 = 0.2;
+
+/// One observation of an obstacle (SI units).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    pub id: String,
+    /// When it was seen (s, session time).
+    pub t_s: f64,
+    pub center: Point3<f64>,
+    pub radius_m: f64,
+    /// Its velocity, when the observer knows it.
+    pub velocity_m_s: Option<Vector3<f64>>,
+}
+
+/// What a track believes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Track {
+    /// Time of the last observation (s).
+    pub seen_s: f64,
+    /// Filtered position and velocity at `seen_s`.
+    pub center: Point3<f64>,
+    pub velocity_m_s: Vector3<f64>,
+    pub radius_m: f64,
+    /// Running mean of the residual's size (m).
+    pub noise_m: f64,
+    /// Whether the velocity came with the observations.
+    pub velocity_given: bool,
+    observations: usize,
+}
+
+impl Track {
+    fn new(o: &Observation) -> Track {
+        Track {
+            seen_s: o.t_s,
+            center: o.center,
+            velocity_m_s: o.velocity_m_s.unwrap_or_else(Vector3::zeros),
+            radius_m: o.radius_m,
+            noise_m: 0.0,
+            velocity_given: o.velocity_m_s.is_some(),
+            observations: 1,
+        }
+    }
+
+    fn update(&mut self, o: &Observation) {
+        let dt = o.t_s - self.seen_s;
+        if dt < 0.0 {
+            return;
+        }
+        self.radius_m = o.radius_m;
+        if let Some(v) = o.velocity_m_s {
+            self.center = o.center;
+            self.velocity_m_s = v;
+            self.velocity_given = true;
+        } else if dt == 0.0 {
+            self.center = o.center;
+        } else if self.observations == 1 || self.velocity_given {
+            // The second observation gives the velocity (two-point difference).
+            self.velocity_m_s = (o.center - self.center) / dt;
+            self.center = o.center;
+            self.velocity_given = false;
+        } else {
+            let alpha = 1.0 - SMOOTHING * SMOOTHING;
+            let beta = (1.0 - SMOOTHING) * (1.0 - SMOOTHING);
+            let predicted = self.center + self.velocity_m_s * dt;
+            let r = o.center - predicted;
+            self.center = predicted + r * alpha;
+            self.velocity_m_s += r * (beta / dt);
+            self.noise_m =
+                ((1.0 - NOISE_WEIGHT) * self.noise_m + NOISE_WEIGHT * r.norm()).min(MAX_NOISE_M);
+        }
+        self.seen_s = o.t_s;
+        self.observations += 1;
+    }
+
+    /// The centre predicted at `t_s`.
+    pub fn center_at(&self, t_s: f64) -> Point3<f64> {
+        self.center + self.velocity_m_s * (t_s - self.seen_s)
+    }
+
+    /// The track as an obstacle moving at its velocity from now on (`now_s`), its radius grown
+    /// by its uncertainty (module docs).
+    pub fn obstacle(&self, now_s: f64) -> Obstacle {
+        let age = (now_s - self.seen_s).max(0.0);
+        // What the estimate may miss: a change of speed of up to half the speed seen, for as
+        // long as it has not been observed.
+        let unseen = if self.velocity_given {
+            0.0
+        } else {
+            0.5 * self.velocity_m_s.norm() * age
+        };
+        let radius = self.radius_m + 2.0 * self.noise_m + unseen;
+        let motion = if self.velocity_m_s == Vector3::zeros() {
+            Motion::Static {
+                center: self.center,
+            }
+        } else {
+            Motion::ConstantVelocity {
+                start: self.center - self.velocity_m_s * self.seen_s,
+                velocity_m_s: self.velocity_m_s,
+            }
+        };
+        Obstacle::sphere(radius, motion)
+    }
+}
+
+/// The tracks of one session, by id (ordered: the same observations give the same scene).
+#[derive(Debug, Clone, Default)]
+pub struct Tracker {
+    tracks: BTreeMap<String, Track>,
+}
+
+impl Tracker {
+    /// Folds in one observation.
+    pub fn observe(&mut self, o: &Observation) {
+        match self.tracks.get_mut(&o.id) {
+            Some(t) => t.update(o),
+            None => {
+                self.tracks.insert(o.id.clone(), Track::new(o));
+            }
+        }
+    }
+
+    /// Drops the tracks not seen for more than `forget_after_s` at `now_s`.
+    pub fn forget(&mut self, now_s: f64, forget_after_s: f64) {
+        self.tracks
+            .retain(|_, t| now_s - t.seen_s <= forget_after_s);
+    }
+
+    pub fn len(&self) -> usize {
+        self.tracks.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.tracks.is_empty()
+    }
+
+    /// The tracks in id order.
+    pub fn iter(&self) -> impl Iterator<Item = (&String, &Track)> {
+        self.tracks.iter()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seen(id: &str, t: f64, x: f64) -> Observation {
+        Observation {
+            id: id.to_owned(),
+            t_s: t,
+            center: Point3::new(x, 0.0, 0.5),
+            radius_m: 0.05,
+            velocity_m_s: None,
+        }
+    }
+
+    #[test]
+    fn a_track_learns_a_constant_velocity_and_predicts_it() {
+        let mut tracker = Tracker::default();
+        for k in 0..20 {
+            let t = k as f64 * 0.02;
+            tracker.observe(&seen("hand", t, 0.1 + 0.6 * t));
+        }
+        let (_, track) = tracker.iter().next().expect("one track");
+        assert!((track.velocity_m_s.x - 0.6).abs() < 1e-9, "{track:?}");
+        let t = 0.38 + 0.5;
+        assert!((track.center_at(t).x - (0.1 + 0.6 * t)).abs() < 1e-9);
+        // The obstacle follows it, grown only by what the estimate may miss since seen.
+        let o = track.obstacle(t);
+        assert!((o.center_at(t).x - (0.1 + 0.6 * t)).abs() < 1e-9);
+        assert!((o.radius_m - (0.05 + 0.5 * 0.6 * 0.5)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn noise_grows_the_radius_a_late_observation_is_ignored_and_old_tracks_are_forgotten() {
+        let mut tracker = Tracker::default();
+        for k in 0..50 {
+            let t = k as f64 * 0.02;
+            let jitter = if k % 2 == 0 { 0.002 } else { -0.002 };
+            tracker.observe(&seen("ball", t, 0.3 + jitter));
+        }
+        let track = tracker.iter().next().expect("one track").1.clone();
+        assert!(track.noise_m > 0.001 && track.noise_m < 0.01, "{track:?}");
+        assert!(track.obstacle(track.seen_s).radius_m > 0.05 + 0.002);
+        // A packet from before the last observation changes nothing.
+        tracker.observe(&seen("ball", 0.5, 2.0));
+        assert_eq!(tracker.iter().next().expect("kept").1, &track);
+        tracker.observe(&seen("other", 1.0, 0.0));
+        tracker.forget(1.5, 0.4);
+        assert_eq!(tracker.len(), 1);
+        assert_eq!(tracker.iter().next().expect("kept").0, "other");
+    }
+}
