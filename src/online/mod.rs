@@ -77,6 +77,11 @@ pub const PROGRESS_M: f64 = 0.005;
 /// A joint-space path moves no point of the arm faster than this times the TCP's speed
 /// limit.
 pub const JOINT_PATH_SPEED_FACTOR: f64 = 2.0;
+/// Least clearance (m) an online session keeps the arm from itself.
+pub const MIN_SELF_MARGIN_M: f64 = 0.002;
+/// Bisections of the joint motion between two checked poses before the arm is not certified
+/// clear of itself.
+const SELF_BISECTIONS: u32 = 3;
 /// Time between attempts at a joint-space path after one failed (s).
 pub const JOINT_REPLAN_WAIT_S: f64 = 0.5;
 /// Most obstacles one step may report.
@@ -377,6 +382,8 @@ pub struct Session {
     executed: Executed,
     /// Scratch for checked poses.
     poses: Vec<([f64; DOF], f64)>,
+    /// This step's clearance to keep from the arm itself ([`Session::self_margin_m`]).
+    self_keep_m: f64,
 }
 
 /// A joint-space path being replayed: its spline (from rest to rest) and when it started.
@@ -518,6 +525,7 @@ impl Session {
                 events: Vec::new(),
             },
             poses: Vec::with_capacity(MAX_STOP_POSES + 2),
+            self_keep_m: robot.self_margin_m.max(MIN_SELF_MARGIN_M),
             problem,
             robot,
         };
@@ -645,8 +653,18 @@ impl Session {
         }
         self.t_s = t;
         let now_q = input.joints_rad.unwrap_or(self.q);
-        let now_c = self.clearance(&now_q, t).unwrap_or(f64::NEG_INFINITY);
+        let now_c = self
+            .robot
+            .collision
+            .min_clearance(&self.robot, &now_q, &self.scene, t);
         let keep = self.arm.safety_margin_m.min(now_c);
+        // Likewise from the arm itself: its margin, or no closer than it is.
+        let own_now = self
+            .robot
+            .collision
+            .self_clearance(&self.robot, &now_q)
+            .map_or(f64::INFINITY, |s| s.distance_m);
+        self.self_keep_m = self.robot.self_margin_m.max(MIN_SELF_MARGIN_M).min(own_now);
         let out = match self.status {
             Status::Arrived | Status::Stopped => self.rest(t, keep),
             Status::Moving | Status::Holding => {
@@ -829,7 +847,7 @@ impl Session {
         self.robot
             .collision
             .self_clearance(&self.robot, q)
-            .filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self.robot.self_margin_m))
+            .filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self.self_margin_m()))
     }
 
     /// At rest (arrived or stopped): brake to rest if still moving, then stay.
@@ -1063,21 +1081,26 @@ impl Session {
         const STEP_M: f64 = 0.005;
         let (_, jac) = self.robot.jacobian(&self.q);
         let lu = jac.lu();
-        let c0 = self
-            .robot
-            .collision
-            .min_clearance(&self.robot, &self.q, &self.dwell, t);
+        // The clearance from where the obstacles may be, and from the arm itself.
+        let objective = |q: &[f64; DOF]| {
+            let own = self
+                .robot
+                .collision
+                .self_clearance(&self.robot, q)
+                .map_or(f64::INFINITY, |s| s.distance_m);
+            self.robot
+                .collision
+                .min_clearance(&self.robot, q, &self.dwell, t)
+                .min(own)
+        };
+        let c0 = objective(&self.q);
         let mut gradient = Vector3::zeros();
         for k in 0..3 {
             let mut e = Vector6::zeros();
             e[k] = STEP_M;
             let dq = lu.solve(&e)?;
             let q: [f64; DOF] = std::array::from_fn(|j| self.q[j] + dq[j]);
-            let c = self
-                .robot
-                .collision
-                .min_clearance(&self.robot, &q, &self.dwell, t);
-            gradient[k] = (c - c0) / STEP_M;
+            gradient[k] = (objective(&q) - c0) / STEP_M;
         }
         if std::env::var("ARMPLAN_DEBUG").is_ok() {
             eprintln!("t {t:.2} c0 {c0:.4} gradient {gradient:?}");
@@ -1257,8 +1280,8 @@ impl Session {
         let own = shapes
             .self_clearance(&self.robot, &self.q)
             .map_or(f64::INFINITY, |s| s.distance_m);
-        let margin = self.arm.safety_margin_m.min(now - 1e-3);
-        if margin < 0.0 || own <= self.robot.self_margin_m {
+        let margin = self.arm.safety_margin_m.min(now / 2.0);
+        if now <= 0.0 || own <= self.robot.self_margin_m.max(0.0) {
             return Err("the arm is too close to something to plan from here".into());
         }
         let goal = Isometry3::from_parts(
@@ -1338,6 +1361,14 @@ impl Session {
                 }),
         );
         obstacles
+    }
+
+    /// The clearance the arm keeps from itself (m): the robot's self margin, and online at
+    /// least [`MIN_SELF_MARGIN_M`] — a stop certified to touch nothing by a hair is not one a
+    /// controller tracking the commands within its own error can rely on — or, where the arm
+    /// is nearer itself than that now, no nearer.
+    fn self_margin_m(&self) -> f64 {
+        self.self_keep_m
     }
 
     /// How long an arm at rest after its protective stop must stay clear of the predicted
@@ -1477,12 +1508,32 @@ impl Session {
         let mut poses = std::mem::take(&mut self.poses);
         self.stop_poses(seg, t, &mut poses);
         let mut least = f64::INFINITY;
-        for (q, tq) in poses.iter().skip(1) {
+        let mut own_prev: Option<f64> = None;
+        for (k, (q, tq)) in poses.iter().enumerate() {
             let own = self
                 .robot
                 .collision
                 .self_clearance(&self.robot, q)
-                .map_or(f64::INFINITY, |s| s.distance_m - self.robot.self_margin_m);
+                .map_or(f64::INFINITY, |s| s.distance_m - self.self_margin_m());
+            // The arm into itself is certain, unlike a prediction: never an evasion.
+            let between = |p: f64| {
+                let a = &poses[k - 1].0;
+                self.self_clear_between(
+                    a,
+                    p + self.self_margin_m(),
+                    q,
+                    own + self.self_margin_m(),
+                    SELF_BISECTIONS,
+                )
+            };
+            if own <= 0.0 || own_prev.is_some_and(|p| !between(p)) {
+                least = f64::NEG_INFINITY;
+                break;
+            }
+            own_prev = Some(own);
+            if k == 0 {
+                continue;
+            }
             let c = self
                 .robot
                 .collision
@@ -1497,6 +1548,37 @@ impl Session {
         );
         self.poses = poses;
         least
+    }
+
+    /// Whether the arm stays clear of itself between `a` and `b` (self distances `da`, `db`):
+    /// their sum exceeds the travel bound, or, bisecting the joint motion up to `depth` times,
+    /// each half's does.
+    fn self_clear_between(
+        &self,
+        a: &[f64; DOF],
+        da: f64,
+        b: &[f64; DOF],
+        db: f64,
+        depth: u32,
+    ) -> bool {
+        let travel: f64 = (0..DOF)
+            .map(|j| (b[j] - a[j]).abs() * self.robot.sweep_radius_m[j])
+            .sum();
+        if da + db > travel {
+            return true;
+        }
+        if depth == 0 {
+            return false;
+        }
+        let mid: [f64; DOF] = std::array::from_fn(|j| (a[j] + b[j]) / 2.0);
+        let dm = self
+            .robot
+            .collision
+            .self_clearance(&self.robot, &mid)
+            .map_or(f64::INFINITY, |s| s.distance_m);
+        dm > 0.0
+            && self.self_clear_between(a, da, &mid, dm, depth - 1)
+            && self.self_clear_between(&mid, dm, b, db, depth - 1)
     }
 
     /// The poses [`Session::check_stop`] checks: now, the end of the period, and the
@@ -1571,7 +1653,7 @@ impl Session {
         for (k, (q, tq)) in poses.iter().enumerate() {
             let own = self.robot.collision.self_clearance(&self.robot, q);
             if let Some(s) =
-                own.filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self.robot.self_margin_m))
+                own.filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self.self_margin_m()))
             {
                 return Err(Hazard {
                     what: format!(
@@ -1624,7 +1706,7 @@ impl Session {
                 }
                 // Two links of one chain close in on each other only by the joints between
                 // them: by no more than the arm's travel bound.
-                if own_p + own_m <= travel {
+                if !self.self_clear_between(&q_prev, own_p, q, own_m, SELF_BISECTIONS) {
                     return Err(Hazard {
                         what: format!(
                             "self-collision: the arm cannot be certified clear of itself between t = {t_prev:.2} and {tq:.2} s"
