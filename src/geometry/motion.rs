@@ -1,5 +1,7 @@
 //! How an obstacle's centre moves: a pure function of time.
 
+use std::sync::Arc;
+
 use nalgebra::{Point3, Vector3};
 
 /// Motion of an obstacle's centre. Every variant is piecewise linear in time, which is what
@@ -23,6 +25,13 @@ pub enum Motion {
     ConstantVelocity {
         start: Point3<f64>,
         velocity_m_s: Vector3<f64>,
+    },
+    /// Through timed waypoints, straight between them: at `points[0]` until `times_s[0]`, at
+    /// the last point after the last time (strictly increasing times, as many as points, at
+    /// least one) — something that comes, stops in the way for a while and goes.
+    Waypoints {
+        times_s: Arc<[f64]>,
+        points: Arc<[Point3<f64>]>,
     },
 }
 
@@ -65,6 +74,7 @@ impl Motion {
                 }
                 shuttle_point(from, &along, len, phase_m + speed_m_s * t_s)
             }
+            Motion::Waypoints { times_s, points } => waypoint_at(times_s, points, t_s),
         }
     }
 
@@ -90,6 +100,10 @@ impl Motion {
                 start: start + d,
                 velocity_m_s: *velocity_m_s,
             },
+            Motion::Waypoints { times_s, points } => Motion::Waypoints {
+                times_s: Arc::clone(times_s),
+                points: points.iter().map(|p| p + d).collect(),
+            },
         }
     }
 
@@ -100,6 +114,11 @@ impl Motion {
             Motion::Static { .. } => 0.0,
             Motion::Shuttle { speed_m_s, .. } => speed_m_s.abs(),
             Motion::ConstantVelocity { velocity_m_s, .. } => velocity_m_s.norm(),
+            Motion::Waypoints { times_s, points } => times_s
+                .windows(2)
+                .zip(points.windows(2))
+                .map(|(t, p)| (p[1] - p[0]).norm() / (t[1] - t[0]))
+                .fold(0.0, f64::max),
         }
     }
 
@@ -122,14 +141,38 @@ impl Motion {
                     phase_m: *phase_m,
                     speed_m_s: *speed_m_s,
                     end_s: t_b_s,
+                    list: None,
                 }
             }
+            Motion::Waypoints { times_s, .. } if t_b_s > t_a_s => Breakpoints {
+                list: Some((
+                    Arc::clone(times_s),
+                    times_s.partition_point(|t| *t <= t_a_s),
+                )),
+                end_s: t_b_s,
+                ..Breakpoints::EMPTY
+            },
             _ => Breakpoints::EMPTY,
         }
     }
 }
 
-/// Iterator over the turning times of a [`Motion::Shuttle`] within an interval.
+/// The centre of a [`Motion::Waypoints`] at `t_s`.
+fn waypoint_at(times_s: &[f64], points: &[Point3<f64>], t_s: f64) -> Point3<f64> {
+    let k = times_s.partition_point(|t| *t <= t_s);
+    match (k, points.get(k)) {
+        (0, _) => points.first().copied().unwrap_or_else(Point3::origin),
+        (_, None) => points.last().copied().unwrap_or_else(Point3::origin),
+        (k, Some(next)) => {
+            let (t0, t1) = (times_s[k - 1], times_s[k]);
+            let s = (t_s - t0) / (t1 - t0);
+            points[k - 1] + (next - points[k - 1]) * s
+        }
+    }
+}
+
+/// Iterator over the turning times of a [`Motion::Shuttle`] or the waypoint times of a
+/// [`Motion::Waypoints`] within an interval.
 #[derive(Debug, Clone)]
 pub struct Breakpoints {
     next_k: f64,
@@ -137,6 +180,8 @@ pub struct Breakpoints {
     phase_m: f64,
     speed_m_s: f64,
     end_s: f64,
+    /// Waypoint times and the index of the next one.
+    list: Option<(Arc<[f64]>, usize)>,
 }
 
 impl Breakpoints {
@@ -146,10 +191,17 @@ impl Breakpoints {
         phase_m: 0.0,
         speed_m_s: 1.0,
         end_s: f64::NEG_INFINITY,
+        list: None,
     };
 
     /// Number of turning times left, without walking them.
     pub fn count_remaining(&self) -> f64 {
+        if let Some((times, next)) = &self.list {
+            return times[(*next).min(times.len())..]
+                .iter()
+                .take_while(|t| **t < self.end_s)
+                .count() as f64;
+        }
         let last = ((self.phase_m + self.speed_m_s * self.end_s) / self.len_m).ceil() - 1.0;
         (last - self.next_k + 1.0).max(0.0)
     }
@@ -159,6 +211,11 @@ impl Iterator for Breakpoints {
     type Item = f64;
 
     fn next(&mut self) -> Option<f64> {
+        if let Some((times, next)) = &mut self.list {
+            let t = times.get(*next).copied().filter(|t| *t < self.end_s)?;
+            *next += 1;
+            return Some(t);
+        }
         let t = (self.next_k * self.len_m - self.phase_m) / self.speed_m_s;
         if t < self.end_s {
             self.next_k += 1.0;
@@ -190,6 +247,27 @@ fn shuttle_point(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn waypoints_hold_at_their_ends_move_straight_between_and_turn_at_each() {
+        let m = Motion::Waypoints {
+            times_s: Arc::from([1.0, 2.0, 4.0]),
+            points: Arc::from([
+                Point3::new(0.0, 0.0, 0.0),
+                Point3::new(1.0, 0.0, 0.0),
+                Point3::new(1.0, 0.0, 0.0),
+            ]),
+        };
+        assert_eq!(m.center_at(-5.0), Point3::new(0.0, 0.0, 0.0));
+        assert_eq!(m.center_at(1.5), Point3::new(0.5, 0.0, 0.0));
+        assert_eq!(m.center_at(3.0), Point3::new(1.0, 0.0, 0.0));
+        assert_eq!(m.center_at(9.0), Point3::new(1.0, 0.0, 0.0));
+        assert_eq!(m.max_speed_m_s(), 1.0);
+        let turns: Vec<f64> = m.breakpoints(0.5, 3.0).collect();
+        assert_eq!(turns, vec![1.0, 2.0]);
+        assert_eq!(m.breakpoints(0.5, 3.0).count_remaining(), 2.0);
+        assert_eq!(m.breakpoints(2.0, 5.0).collect::<Vec<_>>(), vec![4.0]);
+    }
 
     fn vertical() -> Motion {
         Motion::shuttle_about(

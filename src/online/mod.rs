@@ -42,6 +42,7 @@
 //! [`SessionOptions::replan_budget_ms`] of wall-clock time; one that runs out keeps the path it
 //! had, which is the only way wall-clock time can change what a session does.
 
+pub mod report;
 pub mod segment;
 pub mod simulate;
 pub mod track;
@@ -324,6 +325,8 @@ pub struct Executed {
     pub status: Vec<Status>,
     /// Each change of status: the command's time, the new status and its reason.
     pub events: Vec<(f64, Status, Option<String>)>,
+    /// The window's steps (Figs. 6, 10 and 11's data, as a local plan's trace).
+    pub trace: Vec<local::StepRecord>,
 }
 
 /// An online session (module docs).
@@ -347,6 +350,8 @@ pub struct Session {
     scene: Scene,
     /// ... and as the window sees it (agent-inflated).
     agent_scene: Scene,
+    /// The known static obstacles alone (true radii).
+    fixed: Scene,
     /// Everywhere the scene's obstacles are predicted to be from the end of this period
     /// until [`Session::dwell_s`] after the arm could be at rest: where a stopped arm must
     /// not be.
@@ -412,6 +417,16 @@ impl Hazard {
         }
     }
 
+    /// A step beyond the joints' velocity or acceleration limits: a slower one may do, so it
+    /// is not the robot's own for re-planning.
+    fn limits(what: String) -> Hazard {
+        Hazard {
+            what,
+            clearance_m: f64::NEG_INFINITY,
+            own: false,
+        }
+    }
+
     fn obstacle(what: String, clearance_m: f64) -> Hazard {
         Hazard {
             what,
@@ -420,6 +435,7 @@ impl Hazard {
         }
     }
 
+    /// No clearance was measured: the joints could not make the motion.
     fn is_kinematic(&self) -> bool {
         self.clearance_m == f64::NEG_INFINITY
     }
@@ -485,6 +501,7 @@ impl Session {
             tracker: Tracker::default(),
             scene: problem.scene.clone(),
             dwell: problem.scene.clone(),
+            fixed: problem.scene.static_only(),
             agent_scene,
             dwa,
             guard,
@@ -523,6 +540,7 @@ impl Session {
                 },
                 status: Vec::new(),
                 events: Vec::new(),
+                trace: Vec::new(),
             },
             poses: Vec::with_capacity(MAX_STOP_POSES + 2),
             self_keep_m: robot.self_margin_m.max(MIN_SELF_MARGIN_M),
@@ -603,6 +621,23 @@ impl Session {
         &self.executed
     }
 
+    /// What was executed as a TCP plan (path and times by forward kinematics of the
+    /// commands, the global path and key nodes, the window's trace), for reports and plots.
+    pub fn plan(&self) -> crate::plan::Plan {
+        let (global, nodes) = self.global_path();
+        crate::plan::Plan {
+            path: self.executed.trajectory.tcp_m.clone(),
+            times_s: Some(self.executed.trajectory.t_s.clone()),
+            iterations: self.stats.steps,
+            converged: self.status == Status::Arrived,
+            energy: Vec::new(),
+            key_nodes: nodes.to_vec(),
+            global_path: global.to_vec(),
+            global_iterations: 0,
+            trace: self.executed.trace.clone(),
+        }
+    }
+
     /// The tracks now, by id: centre and velocity (m, m/s) at their last observation, and
     /// their radius grown by their uncertainty now.
     pub fn tracks(&self) -> Vec<(String, Point3<f64>, Vector3<f64>, f64)> {
@@ -678,15 +713,6 @@ impl Session {
                 }
             }
         };
-        if std::env::var("ARMPLAN_DEBUG").is_ok() {
-            eprintln!(
-                "step {t:.2} {:?} {:?} pending {} v0 {}",
-                self.status,
-                self.reason,
-                self.joint_pending,
-                self.v.iter().all(|x| *x == 0.0)
-            );
-        }
         self.stats.steps += 1;
         if self.status == Status::Holding {
             self.stats.holding_steps += 1;
@@ -952,6 +978,17 @@ impl Session {
                 ),
             };
             let decision = self.dwa.step(&self.state, t, &aim, &w);
+            self.executed.trace.push(local::StepRecord {
+                t_s: t,
+                state: self.state,
+                weights: w,
+                clearance_m: self
+                    .agent_scene
+                    .clearance_at(&self.state.position, t)
+                    .distance_m,
+                target: self.targets.index(),
+                admissible: decision.admissible,
+            });
             let tip = self.state.position;
             self.guard.placed(&tip, ArmBody::posture(&self.q));
             let first = match decision.command {
@@ -1102,9 +1139,6 @@ impl Session {
             let q: [f64; DOF] = std::array::from_fn(|j| self.q[j] + dq[j]);
             gradient[k] = (objective(&q) - c0) / STEP_M;
         }
-        if std::env::var("ARMPLAN_DEBUG").is_ok() {
-            eprintln!("t {t:.2} c0 {c0:.4} gradient {gradient:?}");
-        }
         let direction = gradient.try_normalize(1e-9)?;
         let period = self.options.period_s;
         let (sp, cp) = self.state.pitch_rad.sin_cos();
@@ -1120,19 +1154,10 @@ impl Session {
                 v_next *= speed_max / v_next.norm();
             }
             let p_next = self.state.position + (v_now + v_next) * (period / 2.0);
-            let seg = match self.follow(&p_next, &v_next) {
-                Ok(seg) => seg,
-                Err(h) => {
-                    if std::env::var("ARMPLAN_DEBUG").is_ok() {
-                        eprintln!("  share {share} {}", h.what);
-                    }
-                    continue;
-                }
+            let Ok(seg) = self.follow(&p_next, &v_next) else {
+                continue;
             };
             let c_min = self.score(&seg, t);
-            if std::env::var("ARMPLAN_DEBUG").is_ok() {
-                eprintln!("  share {share} c_min {c_min:.4}");
-            }
             if best.as_ref().is_none_or(|b| c_min > b.0) {
                 let speed = v_next.norm();
                 let limit = self.problem.params.dwa.pitch_limit_rad;
@@ -1193,14 +1218,6 @@ impl Session {
                 &self.limits.velocity_rad_s,
                 &self.limits.acceleration_rad_s2,
             );
-            if std::env::var("ARMPLAN_DEBUG").is_ok() {
-                eprintln!(
-                    "joint tau {tau:.3} t0 {:.3} times0 {:?} seg {seg:?} travel {:?}",
-                    path.t0_s,
-                    path.spline.times().first(),
-                    seg.travel()
-                );
-            }
             let checked = if rv > 1.0 + 1e-6 || ra > 1.0 + 1e-6 {
                 Err(Hazard::kinematic(format!(
                     "joint limits: the joint-space path needs {:.0} % of a velocity and {:.0} % of an acceleration limit",
@@ -1246,9 +1263,6 @@ impl Session {
                     return self.drive_joint(t, keep);
                 }
                 Err(why) => {
-                    if std::env::var("ARMPLAN_DEBUG").is_ok() {
-                        eprintln!("t {t:.2} joint plan failed: {why}");
-                    }
                     self.next_joint_plan_s = t + JOINT_REPLAN_WAIT_S;
                     let h = Hazard::kinematic(format!("no joint-space path from here yet: {why}"));
                     return self.hold(t, keep, Some(h), None);
@@ -1484,7 +1498,7 @@ impl Session {
             &self.limits.acceleration_rad_s2,
         );
         if rv > 1.0 + 1e-9 || ra > 1.0 + 1e-9 {
-            return Err(Hazard::kinematic(format!(
+            return Err(Hazard::limits(format!(
                 "joint limits: the TCP's step needs {:.0} % of a velocity and {:.0} % of an acceleration limit",
                 rv * 100.0,
                 ra * 100.0
@@ -1533,6 +1547,15 @@ impl Session {
             own_prev = Some(own);
             if k == 0 {
                 continue;
+            }
+            // So is a static obstacle, or the floor.
+            let fixed = self
+                .robot
+                .collision
+                .min_clearance(&self.robot, q, &self.fixed, *tq);
+            if fixed <= 0.0 {
+                least = f64::NEG_INFINITY;
+                break;
             }
             let c = self
                 .robot

@@ -27,6 +27,8 @@
 //! motion = { kind = "shuttle", axis = [0, 0, 1], amplitude = 2, speed = 1 }
 //! # or { kind = "shuttle", to = [x, y, z], speed = 1 }   (from `center` to `to` and back)
 //! # or { kind = "velocity", velocity = [vx, vy, vz] }
+//! # or { kind = "waypoints", times = [t1, ...], points = [[x, y, z], ...] }  (from `center`
+//! #    at t = 0 to each point at its time, then held)
 //! known = false               # only observed by an online session (`armplan simulate`)
 //!
 //! [agent]                     # Table 3 by default; angles in degrees
@@ -43,6 +45,7 @@
 pub mod expect;
 pub mod runner;
 mod schema;
+pub use schema::waypoints;
 
 use std::path::{Path, PathBuf};
 
@@ -109,6 +112,18 @@ pub const BUNDLED: &[(&str, &str)] = &[
         include_str!("../../scenarios/paper-dynamic-fast.toml"),
     ),
     ("arm-paper", include_str!("../../scenarios/arm-paper.toml")),
+    (
+        "arm-hand-crossing",
+        include_str!("../../scenarios/arm-hand-crossing.toml"),
+    ),
+    (
+        "arm-two-crossing",
+        include_str!("../../scenarios/arm-two-crossing.toml"),
+    ),
+    (
+        "arm-stops-in-way",
+        include_str!("../../scenarios/arm-stops-in-way.toml"),
+    ),
     (
         "arm-forearm",
         include_str!("../../scenarios/arm-forearm.toml"),

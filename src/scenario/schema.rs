@@ -125,6 +125,12 @@ enum RawMotion {
     Velocity {
         velocity: [f64; 3],
     },
+    /// From `center` at t = 0 straight to each point in turn, arriving at its time (s),
+    /// then held there.
+    Waypoints {
+        times: Vec<f64>,
+        points: Vec<[f64; 3]>,
+    },
 }
 
 /// Table 3 fields; `None` keeps the default. Angles in degrees, lengths in the file's units.
@@ -445,6 +451,14 @@ impl RawMotion {
                 start: center,
                 velocity_m_s: validate::point("velocity", *velocity)?.coords * k,
             }),
+            RawMotion::Waypoints { times, points } => {
+                let raw: Vec<Point3<f64>> = points
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| validate::point(&format!("points[{i}]"), *p).map(|p| p * k))
+                    .collect::<Result<_, _>>()?;
+                waypoints(center, times, raw)
+            }
             RawMotion::Shuttle {
                 speed,
                 axis,
@@ -483,6 +497,46 @@ impl RawMotion {
             }
         }
     }
+}
+
+/// A [`Motion::Waypoints`] from `center` at t = 0 through `points` at `times` (s): as many
+/// of each, 1 … 1000, times finite, above 0 and increasing. Errors name `times[i]` or
+/// `points`.
+pub fn waypoints(
+    center: Point3<f64>,
+    times: &[f64],
+    points: Vec<Point3<f64>>,
+) -> Result<Motion, FieldError> {
+    if times.len() != points.len() || times.is_empty() || times.len() > 1000 {
+        return Err(FieldError::new(
+            "points",
+            format!(
+                "give 1 … 1000 points and as many times ({} points, {} times)",
+                points.len(),
+                times.len()
+            ),
+        ));
+    }
+    let mut last = 0.0;
+    for (i, t) in times.iter().enumerate() {
+        if !(t.is_finite() && *t > last) {
+            return Err(FieldError::new(
+                format!("times[{i}]"),
+                format!("must be finite and later than {last} s, got {t}"),
+            ));
+        }
+        last = *t;
+    }
+    let mut all_times = Vec::with_capacity(times.len() + 1);
+    all_times.push(0.0);
+    all_times.extend_from_slice(times);
+    let mut all_points = Vec::with_capacity(points.len() + 1);
+    all_points.push(center);
+    all_points.extend(points);
+    Ok(Motion::Waypoints {
+        times_s: all_times.into(),
+        points: all_points.into(),
+    })
 }
 
 impl RawAgent {

@@ -117,6 +117,12 @@ pub enum MotionSpec {
     },
     /// Constant velocity from `center_mm`.
     Velocity { velocity_mm_s: [f64; 3] },
+    /// From `center_mm` at t = 0 straight to each of `points_mm` in turn, arriving at its
+    /// time in `times_s`, then held there.
+    Waypoints {
+        times_s: Vec<f64>,
+        points_mm: Vec<[f64; 3]>,
+    },
 }
 
 #[derive(Debug, Clone, Deserialize, ToSchema)]
@@ -499,6 +505,31 @@ impl ObstacleSpec {
                     start: center,
                     velocity_m_s: v * 1e-3,
                 }
+            }
+            Some(MotionSpec::Waypoints { times_s, points_mm }) => {
+                for (i, p) in points_mm.iter().enumerate() {
+                    finite(&format!("{at}/motion/points_mm/{i}"), p)?;
+                }
+                let points = points_mm.iter().map(|p| Point3::from(*p) * 1e-3).collect();
+                let motion = crate::scenario::waypoints(center, times_s, points).map_err(|e| {
+                    let field = e.field.replace('[', "/").replace(']', "");
+                    let field = if field == "points" {
+                        "points_mm".into()
+                    } else {
+                        field.replace("times", "times_s")
+                    };
+                    invalid(&format!("{at}/motion/{field}"), e.reason)
+                })?;
+                if motion.max_speed_m_s() * 1e3 > MAX_OBSTACLE_SPEED_MM_S {
+                    return Err(invalid(
+                        &format!("{at}/motion"),
+                        format!(
+                            "{} mm/s between waypoints: at most {MAX_OBSTACLE_SPEED_MM_S} mm/s",
+                            motion.max_speed_m_s() * 1e3
+                        ),
+                    ));
+                }
+                motion
             }
             Some(MotionSpec::Shuttle {
                 speed_mm_s,
