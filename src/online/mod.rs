@@ -1949,4 +1949,4 @@ impl Session {
 }
 
 #[cfg(test)]
-mod tests {}
+mod tests;

@@ -215,7 +215,7 @@ mod tests {
         // A packet from before the last observation changes nothing.
         tracker.observe(&seen("ball", 0.5, 2.0));
         assert_eq!(tracker.iter().next().expect("kept").1, &track);
-        tracker.observe(&seen("other", 1.0, 0.0));
+        tracker.observe(&seen("other", 1.2, 0.0));
         tracker.forget(1.5, 0.4);
         assert_eq!(tracker.len(), 1);
         assert_eq!(tracker.iter().next().expect("kept").0, "other");

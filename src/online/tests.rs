@@ -1,0 +1,330 @@
+use std::sync::Arc;
+
+use nalgebra::{Point3, Vector3};
+
+use super::simulate::{self, Ending, SimOptions};
+use super::*;
+use crate::scenario::Scenario;
+
+fn bundled(name: &str) -> Scenario {
+    Scenario::bundled(name)
+        .expect("bundled scenario")
+        .expect("loads")
+}
+
+fn session(s: &Scenario) -> Session {
+    let robot = s.robot.clone().expect("arm scenario");
+    let mut known = s.problem.clone();
+    known.scene.obstacles.retain(|o| o.is_static());
+    Session::new(robot, &known, &s.arm, SessionOptions::default()).expect("session starts")
+}
+
+fn seen(id: &str, t: f64, c: Point3<f64>, r: f64) -> Observation {
+    Observation {
+        id: id.to_owned(),
+        t_s: t,
+        center: c,
+        radius_m: r,
+        velocity_m_s: None,
+    }
+}
+
+/// Steps `s` with no observations until it arrives or `limit` steps pass; the outputs.
+fn run_free(s: &mut Session, t0: f64, limit: usize) -> Vec<StepOutput> {
+    let period = s.options().period_s;
+    let mut out = Vec::new();
+    for k in 0..limit {
+        let o = s
+            .step(&StepInput {
+                t_s: t0 + k as f64 * period,
+                ..StepInput::default()
+            })
+            .expect("step");
+        let done = o.status == Status::Arrived && o.velocities_rad_s.iter().all(|v| *v == 0.0);
+        out.push(o);
+        if done {
+            break;
+        }
+    }
+    out
+}
+
+#[test]
+fn a_session_arrives_at_the_goal_at_rest_within_the_limits_on_the_interpolation_it_states() {
+    let s = bundled("arm-wrist");
+    let mut session = session(&s);
+    let robot = Arc::clone(session.robot());
+    let limits = s.arm.limits(&robot);
+    let (_, mut q, mut v) = session.commanded();
+    let out = run_free(&mut session, 0.0, 2_000);
+    let last = out.last().expect("steps");
+    assert_eq!(last.status, Status::Arrived, "{:?}", last.reason);
+    assert!(
+        (last.tcp_m - s.problem.goal).norm() < 1e-4,
+        "{:?}",
+        last.tcp_m
+    );
+    for o in &out {
+        // Each period's Hermite curve keeps the limits, and what a command reports is the
+        // curve's: its end position, velocity and acceleration.
+        let seg = segment::Segment {
+            q0: q,
+            v0: v,
+            q1: o.positions_rad,
+            v1: o.velocities_rad_s,
+            period_s: 0.02,
+        };
+        let (rv, ra) = seg.limit_ratios(&limits.velocity_rad_s, &limits.acceleration_rad_s2);
+        assert!(
+            rv <= 1.0 + 1e-6 && ra <= 1.0 + 1e-6,
+            "{rv} {ra} at {}",
+            o.t_s
+        );
+        let (_, _, a1) = seg.at(1.0);
+        for j in 0..DOF {
+            assert!((a1[j] - o.accelerations_rad_s2[j]).abs() < 1e-9);
+        }
+        // The TCP reported is the forward kinematics of the command.
+        let tcp = robot.tcp_pose(&o.positions_rad).translation.vector;
+        assert!((tcp - o.tcp_m.coords).norm() < 1e-12);
+        (q, v) = (o.positions_rad, o.velocities_rad_s);
+    }
+    // The executed trajectory holds every command, the start first.
+    assert_eq!(session.executed().trajectory.t_s.len(), out.len() + 1);
+}
+
+#[test]
+fn the_same_steps_give_the_same_commands() {
+    let s = bundled("arm-hand-crossing");
+    let options = SimOptions {
+        noise_m: 0.002,
+        latency_s: 0.02,
+        seed: 7,
+        max_duration_s: 6.0,
+        ..SimOptions::default()
+    };
+    let robot = s.robot.clone().expect("arm");
+    let a = simulate::run(&robot, &s.problem, &s.hidden, &s.arm, &options).expect("runs");
+    let b = simulate::run(&robot, &s.problem, &s.hidden, &s.arm, &options).expect("runs");
+    assert_eq!(a.session.executed(), b.session.executed());
+    assert_eq!(a.ending, b.ending);
+}
+
+#[test]
+fn unannounced_crossings_are_survived_with_noise_and_latency_and_the_arm_holds_for_them() {
+    for name in ["arm-hand-crossing", "arm-two-crossing", "arm-stops-in-way"] {
+        let s = bundled(name);
+        assert!(!s.hidden.is_empty(), "{name} hides its moving obstacles");
+        let robot = s.robot.clone().expect("arm");
+        for (noise_m, latency_s) in [(0.0, 0.0), (0.002, 0.02)] {
+            let options = SimOptions {
+                noise_m,
+                latency_s,
+                ..SimOptions::default()
+            };
+            let r = simulate::run(&robot, &s.problem, &s.hidden, &s.arm, &options).expect("runs");
+            assert_eq!(r.ending, Ending::Arrived, "{name}: {:?}", r.reason);
+            assert!(r.min_clearance_m > 0.0, "{name}: {}", r.min_clearance_m);
+            assert_eq!(r.observed, s.hidden.len());
+        }
+    }
+    // The hand reaches across the middle of the sweep: the arm had to wait or give way.
+    let s = bundled("arm-hand-crossing");
+    let robot = s.robot.clone().expect("arm");
+    let r = simulate::run(
+        &robot,
+        &s.problem,
+        &s.hidden,
+        &s.arm,
+        &SimOptions::default(),
+    )
+    .expect("runs");
+    assert!(r.stats.holds > 0, "{:?}", r.stats);
+    let events = &r.session.executed().events;
+    assert!(
+        events
+            .iter()
+            .any(|(_, st, why)| *st == Status::Holding && why.is_some()),
+        "{events:?}"
+    );
+}
+
+#[test]
+fn the_truth_check_sees_a_contact_the_session_could_not_see_coming() {
+    // A sphere appears around the tool from nowhere (no observation before it is there):
+    // the independent check reports the contact, naming the link.
+    let s = bundled("arm-wrist");
+    let mut session = session(&s);
+    let tcp = session.tcp();
+    let out = session
+        .step(&StepInput {
+            t_s: 0.0,
+            observed: vec![seen("surprise", 0.0, tcp, 0.05)],
+            ..StepInput::default()
+        })
+        .expect("step");
+    assert!(out.clearance_m < 0.0, "{}", out.clearance_m);
+    assert_ne!(out.status, Status::Moving);
+}
+
+#[test]
+fn an_obstacle_in_the_way_holds_the_arm_and_it_resumes_when_it_is_gone() {
+    let s = bundled("arm-wrist");
+    let mut session = session(&s);
+    let period = session.options().period_s;
+    // A few periods of motion first.
+    let first = run_free(&mut session, 0.0, 10);
+    assert!(first.iter().all(|o| o.status == Status::Moving));
+    // A 60 mm sphere just ahead of the tool, still.
+    let (t_now, _, _) = session.commanded();
+    let ahead = session.tcp() + Vector3::new(0.0, 0.0, 0.0);
+    let mut held = None;
+    for k in 0..50 {
+        let t = t_now + k as f64 * period;
+        let o = session
+            .step(&StepInput {
+                t_s: t,
+                observed: vec![seen("box", t, ahead + Vector3::new(0.0, 0.0, 0.09), 0.06)],
+                ..StepInput::default()
+            })
+            .expect("step");
+        if o.status == Status::Holding {
+            held = Some(o);
+            break;
+        }
+    }
+    let held = held.expect("the arm holds for an obstacle on it");
+    assert!(held.reason.is_some());
+    assert_eq!(held.tracked, 1);
+    // Gone (no longer observed): forgotten after `forget_after_s`, and the arm goes on.
+    let (t_now, _, _) = session.commanded();
+    let rest = run_free(&mut session, t_now, 2_000);
+    assert_eq!(rest.last().map(|o| o.status), Some(Status::Arrived));
+    assert!(rest.iter().any(|o| o.tracked == 0));
+}
+
+#[test]
+fn a_new_goal_in_a_step_is_planned_for_and_reached() {
+    let s = bundled("arm-forearm");
+    let mut session = session(&s);
+    run_free(&mut session, 0.0, 20);
+    let (t, _, _) = session.commanded();
+    let goal = Point3::new(0.30, 0.25, 0.30);
+    let o = session
+        .step(&StepInput {
+            t_s: t,
+            goal: Some(goal),
+            ..StepInput::default()
+        })
+        .expect("step");
+    assert!(o.replanned, "{o:?}");
+    assert_eq!(session.goal(), goal);
+    let out = run_free(&mut session, t + 0.02, 2_000);
+    let last = out.last().expect("steps");
+    assert_eq!(last.status, Status::Arrived, "{:?}", last.reason);
+    assert!((last.tcp_m - goal).norm() < 1e-4);
+}
+
+#[test]
+fn bad_steps_are_refused_with_the_field_and_change_nothing() {
+    let s = bundled("arm-wrist");
+    let mut session = session(&s);
+    run_free(&mut session, 0.0, 3);
+    let before = session.executed().clone();
+    let (t, q, _) = session.commanded();
+    let past = session.step(&StepInput {
+        t_s: 0.0,
+        ..StepInput::default()
+    });
+    assert!(matches!(past, Err(StepError::InThePast { .. })), "{past:?}");
+    assert_eq!(past.expect_err("refused").field(), "t_s");
+    let mut far = q;
+    far[2] += 0.5;
+    let e = session
+        .step(&StepInput {
+            t_s: t,
+            joints_rad: Some(far),
+            ..StepInput::default()
+        })
+        .expect_err("far joints");
+    assert_eq!(e.field(), "joints_rad/2");
+    let nan = session
+        .step(&StepInput {
+            t_s: f64::NAN,
+            ..StepInput::default()
+        })
+        .expect_err("NaN time");
+    assert_eq!(nan.field(), "t_s");
+    let twice = session
+        .step(&StepInput {
+            t_s: t,
+            observed: vec![
+                seen("a", t, Point3::new(1.0, 1.0, 1.0), 0.05),
+                seen("a", t, Point3::new(1.0, 1.0, 1.2), 0.05),
+            ],
+            ..StepInput::default()
+        })
+        .expect_err("one id twice");
+    assert_eq!(twice.field(), "obstacles/1/id");
+    let bad_radius = session
+        .step(&StepInput {
+            t_s: t,
+            observed: vec![seen("a", t, Point3::new(1.0, 1.0, 1.0), -1.0)],
+            ..StepInput::default()
+        })
+        .expect_err("negative radius");
+    assert_eq!(bad_radius.field(), "obstacles/0/radius_mm");
+    let future = session
+        .step(&StepInput {
+            t_s: t,
+            observed: vec![seen("a", t + 1.0, Point3::new(1.0, 1.0, 1.0), 0.05)],
+            ..StepInput::default()
+        })
+        .expect_err("an observation from the future");
+    assert_eq!(future.field(), "obstacles/0/t_s");
+    let many = session
+        .step(&StepInput {
+            t_s: t,
+            observed: (0..MAX_OBSERVED + 1)
+                .map(|i| seen(&format!("o{i}"), t, Point3::new(1.0, 1.0, 1.0), 0.05))
+                .collect(),
+            ..StepInput::default()
+        })
+        .expect_err("too many");
+    assert_eq!(many.field(), "obstacles");
+    assert_eq!(session.executed(), &before);
+    // And a good step still works.
+    assert!(
+        session
+            .step(&StepInput {
+                t_s: t,
+                joints_rad: Some(q),
+                ..StepInput::default()
+            })
+            .is_ok()
+    );
+}
+
+#[test]
+fn a_session_is_not_started_where_the_arm_is_in_collision_or_with_a_bad_option() {
+    let mut s = bundled("arm-wrist");
+    let robot = s.robot.clone().expect("arm");
+    let bad = SessionOptions {
+        period_s: 0.0,
+        ..SessionOptions::default()
+    };
+    match Session::new(Arc::clone(&robot), &s.problem, &s.arm, bad) {
+        Err(CreateError::Invalid(e)) => assert_eq!(e.field, "period_s"),
+        other => panic!("{other:?}"),
+    }
+    s.problem
+        .scene
+        .obstacles
+        .push(crate::geometry::Obstacle::fixed(s.problem.start, 0.05));
+    match Session::new(robot, &s.problem, &s.arm, SessionOptions::default()) {
+        Err(CreateError::Motion(e)) => {
+            assert_eq!(e.code(), crate::plan::Code::StartInCollision, "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
+}
