@@ -200,6 +200,15 @@ struct ServeArgs {
     /// Seconds a request body may take to arrive (408 after it).
     #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
     body_timeout_s: f64,
+    /// Most online sessions open at once (503 beyond).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    max_sessions: u32,
+    /// Seconds a session may go without a step before it is removed.
+    #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
+    session_idle_s: f64,
+    /// Wall-clock budget of a session step's re-plans (ms).
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=5_000))]
+    step_deadline_ms: u64,
 }
 
 /// A timeout in seconds: finite, above 0 and at most a day.
@@ -345,6 +354,9 @@ fn serve(args: ServeArgs) -> Result<ExitCode> {
         max_connections: args.max_connections as usize,
         header_timeout_s: args.header_timeout_s,
         body_timeout_s: args.body_timeout_s,
+        max_sessions: args.max_sessions as usize,
+        session_idle_s: args.session_idle_s,
+        step_deadline_ms: args.step_deadline_ms,
         ..defaults
     };
     let state = std::sync::Arc::new(AppState::new(config, extra).map_err(|e| anyhow::anyhow!(e))?);

@@ -75,6 +75,9 @@ use track::{Observation, Tracker};
 pub const FROZEN_SPEED_M_S: f64 = 0.05;
 /// Progress towards the goal (m) that counts.
 pub const PROGRESS_M: f64 = 0.005;
+/// A joint-space path is planned around everywhere the tracks are predicted to be for this
+/// long (s), if it can be.
+pub const JOINT_PATH_AVOID_S: f64 = 0.5;
 /// A joint-space path moves no point of the arm faster than this times the TCP's speed
 /// limit.
 pub const JOINT_PATH_SPEED_FACTOR: f64 = 2.0;
@@ -85,6 +88,10 @@ pub const MIN_SELF_MARGIN_M: f64 = 0.002;
 const SELF_BISECTIONS: u32 = 3;
 /// Time between attempts at a joint-space path after one failed (s).
 pub const JOINT_REPLAN_WAIT_S: f64 = 0.5;
+/// Most commands a session keeps (10 minutes at 50 Hz); beyond, the older half is dropped.
+pub const MAX_EXECUTED_POINTS: usize = 30_000;
+/// Most status changes a session keeps (the older half dropped beyond).
+pub const MAX_EVENTS: usize = 1_000;
 /// Most obstacles one step may report.
 pub const MAX_OBSERVED: usize = 256;
 /// The protective stop is checked at poses at most this far apart (m of arm travel).
@@ -327,6 +334,8 @@ pub struct Executed {
     pub events: Vec<(f64, Status, Option<String>)>,
     /// The window's steps (Figs. 6, 10 and 11's data, as a local plan's trace).
     pub trace: Vec<local::StepRecord>,
+    /// Commands dropped from the front to bound memory ([`MAX_EXECUTED_POINTS`]).
+    pub dropped: usize,
 }
 
 /// An online session (module docs).
@@ -541,6 +550,7 @@ impl Session {
                 status: Vec::new(),
                 events: Vec::new(),
                 trace: Vec::new(),
+                dropped: 0,
             },
             poses: Vec::with_capacity(MAX_STOP_POSES + 2),
             self_keep_m: robot.self_margin_m.max(MIN_SELF_MARGIN_M),
@@ -1078,12 +1088,8 @@ impl Session {
         // predicted to be, or one of the window's candidates with the most room (its `dist`
         // term) — whichever keeps the checked motion clearest, if clearer than the stop.
         let mut best: Option<(f64, Segment, AgentState)> = self.reflex(t);
-        let pitch_limit = self.problem.params.dwa.pitch_limit_rad;
         for c in self.evasive_candidates() {
-            let next = self.state.advance(c, period, pitch_limit);
-            let (sp, cp) = next.pitch_rad.sin_cos();
-            let (sy, cy) = next.yaw_rad.sin_cos();
-            let velocity = Vector3::new(cp * cy, cp * sy, sp) * next.v_m_s;
+            let (next, velocity) = self.advance(c);
             let Ok(seg) = self.follow(&next.position, &velocity) else {
                 continue;
             };
@@ -1255,7 +1261,7 @@ impl Session {
         }
         let at_rest = self.v.iter().all(|x| *x == 0.0);
         if at_rest && t >= self.next_joint_plan_s {
-            match self.plan_joint_path(t, keep) {
+            match self.plan_joint_path(t) {
                 Ok(spline) => {
                     self.joint_path = Some(JointPath { spline, t0_s: t });
                     self.joint_pending = false;
@@ -1276,16 +1282,25 @@ impl Session {
     /// A joint-space path from the arm at rest now to the goal (the offline fallback,
     /// [`crate::motion::fallback`]) among the known static obstacles and the slow tracks where
     /// they are; the tool orientation is held at both ends only.
-    fn plan_joint_path(
-        &mut self,
+    fn plan_joint_path(&mut self, t: f64) -> Result<crate::robot::spline::Spline, String> {
+        // Around everywhere the obstacles are predicted to be for a while; if that leaves no
+        // way, around the static ones and the slow tracks where they are.
+        let around = self.scene.swept(t, t + JOINT_PATH_AVOID_S, 4);
+        self.plan_joint_path_in(&around, t).or_else(|first| {
+            let frozen = Scene {
+                workspace: self.scene.workspace,
+                obstacles: self.frozen_obstacles(t),
+            };
+            self.plan_joint_path_in(&frozen, t).map_err(|_| first)
+        })
+    }
+
+    fn plan_joint_path_in(
+        &self,
+        scene: &Scene,
         t: f64,
-        keep: f64,
     ) -> Result<crate::robot::spline::Spline, String> {
-        let scene = Scene {
-            workspace: self.scene.workspace,
-            obstacles: self.frozen_obstacles(t),
-        };
-        let _ = keep;
+        let scene = scene.clone();
         // The arm starts where it is, in whatever orientation it has; the goal is reached with
         // the kept one. Where an obstacle has come within the margin, the path keeps what
         // there is now.
@@ -1401,6 +1416,25 @@ impl Session {
             .unwrap_or(2.0 * self.agent.goal_tolerance_m)
     }
 
+    /// The TCP's state one period after `c` (eqs. 7–11 for the heading and speed) and its
+    /// velocity then. The position moves by the mean of the velocities at both ends — the
+    /// constant acceleration the window's speed change stands for — not by the end one as in
+    /// the window's own prediction: so the arm's curve through the two commands does not
+    /// accelerate one way and then the other within the period.
+    fn advance(&self, c: Command) -> (AgentState, Vector3<f64>) {
+        let pitch_limit = self.problem.params.dwa.pitch_limit_rad;
+        let period = self.options.period_s;
+        let mut next = self.state.advance(c, period, pitch_limit);
+        let heading = |s: &AgentState| {
+            let (sp, cp) = s.pitch_rad.sin_cos();
+            let (sy, cy) = s.yaw_rad.sin_cos();
+            Vector3::new(cp * cy, cp * sy, sp) * s.v_m_s
+        };
+        let (v0, v1) = (heading(&self.state), heading(&next));
+        next.position = self.state.position + (v0 + v1) * (period / 2.0);
+        (next, v1)
+    }
+
     /// The window's command `c` for one period: the TCP's next state, followed by the arm
     /// within its limits (shortened if need be) and checked.
     fn try_command(
@@ -1409,8 +1443,6 @@ impl Session {
         t: f64,
         keep: f64,
     ) -> Result<(Segment, f64, AgentState), Hazard> {
-        let period = self.options.period_s;
-        let pitch_limit = self.problem.params.dwa.pitch_limit_rad;
         let mut first_err = None;
         for k in SHORTENINGS {
             let cmd = Command {
@@ -1419,10 +1451,7 @@ impl Session {
             };
             // The window's admissible speeds start at the current speed's reach: a shortened
             // step slows the TCP by more than the window allows only for the arm's sake.
-            let next = self.state.advance(cmd, period, pitch_limit);
-            let (sp, cp) = next.pitch_rad.sin_cos();
-            let (sy, cy) = next.yaw_rad.sin_cos();
-            let velocity = Vector3::new(cp * cy, cp * sy, sp) * next.v_m_s;
+            let (next, velocity) = self.advance(cmd);
             match self.propose(&next.position, &velocity, t, keep) {
                 Ok((seg, c_min)) => return Ok((seg, c_min, next)),
                 Err(h) => {
@@ -1801,6 +1830,25 @@ impl Session {
     }
 
     fn record(&mut self, t: f64, tcp: Point3<f64>, clearance_m: f64) {
+        // Bounded memory: beyond [`MAX_EXECUTED_POINTS`] the older half is dropped.
+        if self.executed.status.len() >= MAX_EXECUTED_POINTS {
+            let n = MAX_EXECUTED_POINTS / 2;
+            let tr = &mut self.executed.trajectory;
+            tr.t_s.drain(..n);
+            tr.positions_rad.drain(..n);
+            tr.velocities_rad_s.drain(..n);
+            tr.accelerations_rad_s2.drain(..n);
+            tr.tcp_m.drain(..n);
+            tr.clearance_m.drain(..n);
+            self.executed.status.drain(..n);
+            self.executed.dropped += n;
+        }
+        if self.executed.trace.len() >= MAX_EXECUTED_POINTS {
+            self.executed.trace.drain(..MAX_EXECUTED_POINTS / 2);
+        }
+        if self.executed.events.len() >= MAX_EVENTS {
+            self.executed.events.drain(..MAX_EVENTS / 2);
+        }
         let tr = &mut self.executed.trajectory;
         tr.t_s.push(t);
         tr.positions_rad.push(self.q);

@@ -11,6 +11,7 @@
 pub mod api;
 pub mod error;
 pub mod metrics;
+pub mod sessions;
 pub mod shape;
 pub mod store;
 pub mod wire;
@@ -70,6 +71,12 @@ pub struct ServeConfig {
     pub body_timeout_s: f64,
     /// On shutdown, how long open connections may finish, s. Default 30.
     pub shutdown_grace_s: f64,
+    /// Most online sessions open at once ([`sessions`]). Default 256.
+    pub max_sessions: usize,
+    /// A session not stepped for this long is removed, s. Default 60.
+    pub session_idle_s: f64,
+    /// Wall-clock budget of a session step's re-plans, ms. Default 20.
+    pub step_deadline_ms: u64,
     /// Test hook: every planning task panics (to exercise the `INTERNAL` path).
     #[doc(hidden)]
     pub panic_in_planning: bool,
@@ -95,6 +102,9 @@ impl Default for ServeConfig {
             header_timeout_s: 10.0,
             body_timeout_s: 30.0,
             shutdown_grace_s: 30.0,
+            max_sessions: 256,
+            session_idle_s: 60.0,
+            step_deadline_ms: 20,
             panic_in_planning: false,
             planning_delay_ms: 0,
         }
@@ -106,6 +116,7 @@ pub struct AppState {
     pub robots: BTreeMap<String, Arc<Robot>>,
     pub scenarios: Vec<Scenario>,
     pub store: PlanStore,
+    pub sessions: sessions::SessionStore,
     pub config: ServeConfig,
     pub metrics: metrics::Metrics,
     admission: Arc<Semaphore>,
@@ -133,6 +144,7 @@ impl AppState {
             robots,
             scenarios,
             store: PlanStore::new(config.store_capacity, config.store_bytes),
+            sessions: sessions::SessionStore::new(config.max_sessions, config.session_idle_s),
             admission: Arc::new(Semaphore::new(concurrency + config.queue)),
             workers: Arc::new(Semaphore::new(concurrency)),
             next_request: AtomicU64::new(1),
@@ -173,6 +185,12 @@ pub struct Arrival(pub std::time::Instant);
         get_robot,
         list_scenarios,
         plan_scenario,
+        sessions::create_session,
+        sessions::step_session,
+        sessions::session_ws,
+        sessions::get_session,
+        sessions::get_session_csv,
+        sessions::delete_session,
         metrics_text,
         healthz
     ),
@@ -184,6 +202,11 @@ pub struct Arrival(pub std::time::Instant);
         RobotBody,
         ScenarioSummary,
         Health,
+        sessions::SessionRequest,
+        sessions::SessionCreated,
+        sessions::StepRequest,
+        sessions::StepResponse,
+        sessions::SessionState,
         error::Problem
     ))
 )]
@@ -201,6 +224,20 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/v1/robots/{id}", get(get_robot))
         .route("/v1/scenarios", get(list_scenarios))
         .route("/v1/scenarios/{name}/plan", post(plan_scenario))
+        .route("/v1/sessions", post(sessions::create_session))
+        .route(
+            "/v1/sessions/{session_id}",
+            get(sessions::get_session).delete(sessions::delete_session),
+        )
+        .route(
+            "/v1/sessions/{session_id}/step",
+            post(sessions::step_session),
+        )
+        .route("/v1/sessions/{session_id}/ws", get(sessions::session_ws))
+        .route(
+            "/v1/sessions/{session_id}/trajectory.csv",
+            get(sessions::get_session_csv),
+        )
         .route("/healthz", get(healthz))
         .route("/openapi.json", get(openapi))
         .route("/metrics", get(metrics_text))
@@ -296,6 +333,11 @@ fn route_of(path: &str) -> &'static str {
         ["", "v1", "robots", _] => "/v1/robots/{id}",
         ["", "v1", "scenarios"] => "/v1/scenarios",
         ["", "v1", "scenarios", _, "plan"] => "/v1/scenarios/{name}/plan",
+        ["", "v1", "sessions"] => "/v1/sessions",
+        ["", "v1", "sessions", _] => "/v1/sessions/{session_id}",
+        ["", "v1", "sessions", _, "step"] => "/v1/sessions/{session_id}/step",
+        ["", "v1", "sessions", _, "ws"] => "/v1/sessions/{session_id}/ws",
+        ["", "v1", "sessions", _, "trajectory.csv"] => "/v1/sessions/{session_id}/trajectory.csv",
         _ => "unmatched",
     }
 }

@@ -53,6 +53,21 @@ pub fn plan_request(body: &Value) -> Result<(), ApiError> {
     Ok(())
 }
 
+/// `POST /v1/sessions/{id}/step` and each WebSocket message.
+pub fn step_request(body: &Value) -> Result<(), ApiError> {
+    object(Some(body), "")?;
+    fixed(body.get("goal_mm"), "/goal_mm", 3)?;
+    if let Some(Value::Array(obstacles)) = body.get("obstacles") {
+        for (i, o) in obstacles.iter().enumerate() {
+            let at = format!("/obstacles/{i}");
+            object(Some(o), &at)?;
+            fixed(o.get("center_mm"), &format!("{at}/center_mm"), 3)?;
+            fixed(o.get("velocity_mm_s"), &format!("{at}/velocity_mm_s"), 3)?;
+        }
+    }
+    Ok(())
+}
+
 /// `POST /v1/scenarios/{name}/plan` (an object when given).
 pub fn scenario_request(body: &Value) -> Result<(), ApiError> {
     object(Some(body), "")

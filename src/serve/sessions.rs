@@ -1,0 +1,836 @@
+//! Online motion sessions over HTTP and WebSocket ([`crate::online`]).
+//!
+//! `POST /v1/sessions` creates one (201 with its id, the global path and key nodes);
+//! `POST /v1/sessions/{id}/step` — or one text message on `GET /v1/sessions/{id}/ws` — runs a
+//! control period; `GET /v1/sessions/{id}` gives its state and executed trajectory,
+//! `GET /v1/sessions/{id}/trajectory.csv` the trajectory as CSV, `DELETE` ends it.
+//!
+//! Limits: at most [`super::ServeConfig::max_sessions`] at once (`503 OVERLOADED` beyond);
+//! a session not stepped for [`super::ServeConfig::session_idle_s`] is removed (404 after);
+//! each step's re-plans get at most [`super::ServeConfig::step_deadline_ms`]; a step's body is
+//! as small as a plan request's limit allows. Steps run off the async workers, one at a time
+//! per session (a second concurrent step of the same session waits for the first).
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use axum::Extension;
+use axum::body::Bytes;
+use axum::extract::State;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use nalgebra::{Point3, Vector3};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use utoipa::ToSchema;
+
+use super::api::{
+    ObstacleSpec, OrientationSpec, ParamOverrides, PlanRequest, StartSpec, WorkspaceSpec,
+};
+use super::error::ApiError;
+use super::{AppState, ProblemPath, RequestId, json_body};
+use crate::online::track::Observation;
+use crate::online::{
+    CreateError, OnlinePlanner, Session, SessionOptions, Status, StepError, StepInput, StepOutput,
+};
+use crate::plan::Code;
+use crate::robot::DOF;
+
+/// `POST /v1/sessions`: a plan request's fields (obstacles static, or with a known motion in
+/// session time) and the session's options.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SessionRequest {
+    #[serde(default)]
+    pub robot: Option<String>,
+    pub start: StartSpec,
+    pub goal_mm: [f64; 3],
+    #[serde(default)]
+    pub orientation: Option<OrientationSpec>,
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleSpec>,
+    /// `sds-fcdwa` (default), `fcdwa` or `dwa`.
+    #[serde(default)]
+    pub planner: Option<String>,
+    #[serde(default)]
+    pub safety_margin_mm: Option<f64>,
+    /// Whether the session may change to a joint-space path when the TCP plan cannot go on
+    /// (the tool orientation is then held at its ends only). Default `true`.
+    #[serde(default)]
+    pub fallback: Option<bool>,
+    #[serde(default)]
+    pub velocity_scaling: Option<f64>,
+    #[serde(default)]
+    pub acceleration_scaling: Option<f64>,
+    #[serde(default)]
+    pub workspace: Option<WorkspaceSpec>,
+    #[serde(default)]
+    pub params: Option<ParamOverrides>,
+    /// Control period (s): each step commands the state one period ahead. Default 0.02.
+    #[serde(default)]
+    pub period_s: Option<f64>,
+    /// How long an obstacle no longer observed is kept, predicted (s). Default 0.5.
+    #[serde(default)]
+    pub forget_after_s: Option<f64>,
+    /// Largest difference between a step's measured joints and the last command (rad).
+    /// Default 0.1.
+    #[serde(default)]
+    pub max_joint_deviation_rad: Option<f64>,
+    /// Time without progress after which the session re-plans (s). Default 1.5.
+    #[serde(default)]
+    pub stall_s: Option<f64>,
+    /// Time without progress after which the session stops (s). Default 20.
+    #[serde(default)]
+    pub give_up_s: Option<f64>,
+}
+
+/// 201 to `POST /v1/sessions`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct SessionCreated {
+    pub session_id: String,
+    pub robot: String,
+    pub planner: &'static str,
+    pub joint_names: Vec<String>,
+    pub period_s: f64,
+    /// The start: session time 0, the joints and the TCP.
+    pub t_s: f64,
+    pub joints_rad: Vec<f64>,
+    pub tcp_mm: [f64; 3],
+    pub goal_mm: [f64; 3],
+    /// The SDS global path and its key nodes (empty without SDS guidance).
+    pub global_path_mm: Vec<[f64; 3]>,
+    pub key_nodes_mm: Vec<[f64; 3]>,
+    /// What a controller replays between two commands.
+    pub interpolation: &'static str,
+    pub idle_timeout_s: f64,
+    pub step_deadline_ms: u64,
+}
+
+/// One observed obstacle of a step.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ObservedSpec {
+    /// Stable per obstacle across steps (1 … 64 characters).
+    pub id: String,
+    pub center_mm: [f64; 3],
+    pub radius_mm: f64,
+    /// Its velocity when the observer knows it; else estimated from the observations.
+    #[serde(default)]
+    pub velocity_mm_s: Option<[f64; 3]>,
+    /// When it was seen (s, session time; default the step's time).
+    #[serde(default)]
+    pub t_s: Option<f64>,
+}
+
+/// `POST /v1/sessions/{id}/step`, and each WebSocket message.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct StepRequest {
+    /// The step's time (s, session time; later than the last step's).
+    pub t_s: f64,
+    /// The joints measured now (the robot's length).
+    #[serde(default)]
+    pub joints_rad: Option<Vec<f64>>,
+    #[serde(default)]
+    pub obstacles: Vec<ObservedSpec>,
+    /// A new goal for the TCP.
+    #[serde(default)]
+    pub goal_mm: Option<[f64; 3]>,
+}
+
+/// The evaluation weights of eq. 16.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct WeightsBody {
+    pub alpha: f64,
+    pub beta: f64,
+    pub gamma: f64,
+    pub mu: f64,
+}
+
+/// The command for the end of the period.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct StepResponse {
+    /// The command's time: the step's plus the period.
+    pub t_s: f64,
+    pub joints_rad: Vec<f64>,
+    pub velocities_rad_s: Vec<f64>,
+    /// The period's Hermite curve's acceleration at its end.
+    pub accelerations_rad_s2: Vec<f64>,
+    pub tcp_mm: [f64; 3],
+    /// `moving`, `arrived`, `holding` or `stopped`.
+    #[schema(value_type = String)]
+    pub status: Status,
+    pub reason: Option<String>,
+    pub weights: Option<WeightsBody>,
+    /// The least whole-arm clearance predicted over the checked motion (`null`: nothing in
+    /// reach).
+    pub clearance_mm: Option<f64>,
+    pub replanned: bool,
+    pub tracked: usize,
+    /// Server time of the step (µs).
+    pub compute_us: f64,
+}
+
+/// An obstacle as the session tracks it.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct TrackBody {
+    pub id: String,
+    pub center_mm: [f64; 3],
+    pub velocity_mm_s: [f64; 3],
+    /// Grown by the track's uncertainty.
+    pub radius_mm: f64,
+}
+
+/// One executed command.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ExecutedPoint {
+    pub t_s: f64,
+    pub positions_rad: Vec<f64>,
+    pub velocities_rad_s: Vec<f64>,
+    pub accelerations_rad_s2: Vec<f64>,
+    pub tcp_mm: [f64; 3],
+    pub clearance_mm: Option<f64>,
+    #[schema(value_type = String)]
+    pub status: Status,
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct EventBody {
+    pub t_s: f64,
+    #[schema(value_type = String)]
+    pub status: Status,
+    pub reason: Option<String>,
+}
+
+/// `GET /v1/sessions/{id}`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct SessionState {
+    pub session_id: String,
+    pub robot: String,
+    pub planner: &'static str,
+    #[schema(value_type = String)]
+    pub status: Status,
+    pub reason: Option<String>,
+    pub t_s: f64,
+    pub tcp_mm: [f64; 3],
+    pub goal_mm: [f64; 3],
+    pub steps: usize,
+    pub holds: usize,
+    pub holding_steps: usize,
+    pub replans: usize,
+    pub tracks: Vec<TrackBody>,
+    pub events: Vec<EventBody>,
+    pub global_path_mm: Vec<[f64; 3]>,
+    pub key_nodes_mm: Vec<[f64; 3]>,
+    pub joint_names: Vec<String>,
+    /// The executed commands, the start first (the oldest dropped beyond the session's cap:
+    /// `dropped_points`).
+    pub trajectory: Vec<ExecutedPoint>,
+    pub dropped_points: usize,
+}
+
+/// A session and what the server keeps with it.
+struct Slot {
+    session: Mutex<Session>,
+    robot_id: String,
+    last_used: Mutex<Instant>,
+}
+
+/// The live sessions.
+pub struct SessionStore {
+    max: usize,
+    idle: Duration,
+    next: AtomicU64,
+    last_sweep: Mutex<Instant>,
+    slots: Mutex<HashMap<String, Arc<Slot>>>,
+}
+
+impl SessionStore {
+    pub fn new(max: usize, idle_s: f64) -> SessionStore {
+        SessionStore {
+            max: max.max(1),
+            idle: Duration::from_secs_f64(idle_s.max(0.001)),
+            next: AtomicU64::new(1),
+            last_sweep: Mutex::new(Instant::now()),
+            slots: Mutex::new(HashMap::new()),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.slots.lock().unwrap_or_else(|p| p.into_inner()).len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Removes the sessions idle for longer than the timeout (at most once a second unless
+    /// `force`).
+    fn sweep(&self, force: bool) {
+        {
+            let mut last = self.last_sweep.lock().unwrap_or_else(|p| p.into_inner());
+            if !force && last.elapsed() < Duration::from_secs(1).min(self.idle) {
+                return;
+            }
+            *last = Instant::now();
+        }
+        let idle = self.idle;
+        self.slots
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .retain(|_, slot| {
+                slot.last_used
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .elapsed()
+                    <= idle
+            });
+    }
+
+    fn insert(&self, slot: Slot) -> Result<String, ApiError> {
+        self.sweep(true);
+        let mut slots = self.slots.lock().unwrap_or_else(|p| p.into_inner());
+        if slots.len() >= self.max {
+            let mut e = ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                Code::Overloaded,
+                format!(
+                    "{} sessions are open, the most this server keeps; end one (DELETE) or retry when one has timed out",
+                    self.max
+                ),
+            );
+            e.retry_after_s = Some(self.idle.as_secs().max(1));
+            return Err(e);
+        }
+        let id = format!("session-{:08}", self.next.fetch_add(1, Ordering::Relaxed));
+        slots.insert(id.clone(), Arc::new(slot));
+        Ok(id)
+    }
+
+    fn get(&self, id: &str) -> Result<Arc<Slot>, ApiError> {
+        self.sweep(false);
+        let slot = self
+            .slots
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(id)
+            .cloned()
+            .ok_or_else(|| {
+                ApiError::not_found(format!(
+                    "no session `{id}` (never created, ended, or idle for more than {} s)",
+                    self.idle.as_secs_f64()
+                ))
+            })?;
+        *slot.last_used.lock().unwrap_or_else(|p| p.into_inner()) = Instant::now();
+        Ok(slot)
+    }
+
+    fn remove(&self, id: &str) -> bool {
+        self.slots
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(id)
+            .is_some()
+    }
+}
+
+fn mm(p: &Point3<f64>) -> [f64; 3] {
+    [p.x * 1e3, p.y * 1e3, p.z * 1e3]
+}
+
+fn mm_v(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x * 1e3, v.y * 1e3, v.z * 1e3]
+}
+
+fn finite_mm(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x * 1e3)
+}
+
+/// The shape of a session request body (`shape::plan_request`'s rules).
+fn session_shape(body: &Value) -> Result<(), ApiError> {
+    super::shape::plan_request(body)
+}
+
+/// The shape of a step body: an object, fixed-length arrays, each obstacle an object.
+fn step_shape(body: &Value) -> Result<(), ApiError> {
+    super::shape::step_request(body)
+}
+
+/// `POST /v1/sessions`.
+#[utoipa::path(
+    post,
+    path = "/v1/sessions",
+    request_body = SessionRequest,
+    responses(
+        (status = 201, description = "The session, its global path and key nodes", body = SessionCreated),
+        (status = 422, description = "INVALID_REQUEST (with `pointer`), START_IN_COLLISION, GOAL_IN_COLLISION, GOAL_UNREACHABLE, NO_IK_SOLUTION, PLANNING_FAILED", body = super::error::Problem, content_type = "application/problem+json"),
+        (status = 503, description = "OVERLOADED: the session limit (with Retry-After)", body = super::error::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(super) async fn create_session(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let result = async {
+        let r: SessionRequest = json_body(&headers, body, false, session_shape)?
+            .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
+        let robot_id = r.robot.clone().unwrap_or_else(|| super::BUNDLED_ROBOT_ID.to_owned());
+        let robot = state.robots.get(&robot_id).cloned().ok_or_else(|| {
+            ApiError::invalid(
+                "/robot",
+                format!(
+                    "no robot `{robot_id}` (known: {})",
+                    state.robots.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            )
+        })?;
+        let as_plan = PlanRequest {
+            robot: r.robot.clone(),
+            start: r.start.clone(),
+            goal_mm: r.goal_mm,
+            orientation: r.orientation.clone(),
+            obstacles: r.obstacles.clone(),
+            planner: r.planner.clone(),
+            seed: None,
+            time_budget_ms: None,
+            safety_margin_mm: r.safety_margin_mm,
+            fallback: r.fallback,
+            velocity_scaling: r.velocity_scaling,
+            acceleration_scaling: r.acceleration_scaling,
+            workspace: r.workspace.clone(),
+            params: r.params.clone(),
+            sample_period_s: None,
+        };
+        let (scenario, kind, _, _) = as_plan.to_scenario(&robot_id, &robot, &state.limits())?;
+        let planner = OnlinePlanner::from_kind(kind).ok_or_else(|| {
+            ApiError::invalid(
+                "/planner",
+                format!("a session runs sds-fcdwa, fcdwa or dwa, not {}", kind.name()),
+            )
+        })?;
+        let defaults = SessionOptions::default();
+        let options = SessionOptions {
+            planner,
+            period_s: r.period_s.unwrap_or(defaults.period_s),
+            forget_after_s: r.forget_after_s.unwrap_or(defaults.forget_after_s),
+            max_joint_deviation_rad: r
+                .max_joint_deviation_rad
+                .unwrap_or(defaults.max_joint_deviation_rad),
+            stall_s: r.stall_s.unwrap_or(defaults.stall_s),
+            give_up_s: r.give_up_s.unwrap_or(defaults.give_up_s),
+            replan_budget_ms: state.config.step_deadline_ms.max(1),
+        };
+        options
+            .validate()
+            .map_err(|e| ApiError::invalid(&format!("/{}", e.field), e.reason))?;
+        let task = tokio::task::spawn_blocking(move || {
+            Session::new(Arc::clone(&robot), &scenario.problem, &scenario.arm, options)
+        });
+        let session = match task.await {
+            Ok(Ok(s)) => s,
+            Ok(Err(CreateError::Invalid(e))) => {
+                return Err(ApiError::invalid(&format!("/{}", e.field), e.reason));
+            }
+            Ok(Err(CreateError::Motion(e))) => return Err(ApiError::plan_failed(&e)),
+            Err(e) => {
+                tracing::error!(request_id = %id.0, error = %e, "session task failed");
+                return Err(ApiError::internal());
+            }
+        };
+        let (t, q, _) = session.commanded();
+        let (global, nodes) = session.global_path();
+        let created = SessionCreated {
+            session_id: String::new(),
+            robot: robot_id.clone(),
+            planner: planner.name(),
+            joint_names: session.executed().trajectory.joint_names.clone(),
+            period_s: options.period_s,
+            t_s: t,
+            joints_rad: q.to_vec(),
+            tcp_mm: mm(&session.tcp()),
+            goal_mm: mm(&session.goal()),
+            global_path_mm: global.iter().map(mm).collect(),
+            key_nodes_mm: nodes.iter().map(mm).collect(),
+            interpolation: "per joint, the cubic Hermite curve through consecutive commands' positions and velocities",
+            idle_timeout_s: state.sessions.idle.as_secs_f64(),
+            step_deadline_ms: state.config.step_deadline_ms,
+        };
+        let session_id = state.sessions.insert(Slot {
+            session: Mutex::new(session),
+            robot_id,
+            last_used: Mutex::new(Instant::now()),
+        })?;
+        let body = SessionCreated {
+            session_id: session_id.clone(),
+            ..created
+        };
+        let mut response = (StatusCode::CREATED, axum::Json(body)).into_response();
+        if let Ok(v) = HeaderValue::from_str(&format!("/v1/sessions/{session_id}")) {
+            response.headers_mut().insert(header::LOCATION, v);
+        }
+        Ok::<_, ApiError>(response)
+    }
+    .await;
+    result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
+}
+
+/// A step request in the session's SI terms, validated where the session does not (the
+/// joints' length, the robot's limits on ids).
+fn to_input(r: &StepRequest) -> Result<StepInput, ApiError> {
+    let joints_rad = match &r.joints_rad {
+        None => None,
+        Some(q) if q.len() == DOF => Some(std::array::from_fn(|j| q[j])),
+        Some(q) => {
+            return Err(ApiError::invalid(
+                "/joints_rad",
+                format!("{} values; the robot has {DOF} joints", q.len()),
+            ));
+        }
+    };
+    let observed = r
+        .obstacles
+        .iter()
+        .map(|o| Observation {
+            id: o.id.clone(),
+            t_s: o.t_s.unwrap_or(r.t_s),
+            center: Point3::from(o.center_mm) * 1e-3,
+            radius_m: o.radius_mm * 1e-3,
+            velocity_m_s: o.velocity_mm_s.map(|v| Vector3::from(v) * 1e-3),
+        })
+        .collect();
+    Ok(StepInput {
+        t_s: r.t_s,
+        joints_rad,
+        observed,
+        goal: r.goal_mm.map(|g| Point3::from(g) * 1e-3),
+    })
+}
+
+fn step_error(e: &StepError) -> ApiError {
+    ApiError::invalid(&format!("/{}", e.field()), e.to_string())
+}
+
+fn to_response(o: &StepOutput, compute_us: f64) -> StepResponse {
+    StepResponse {
+        t_s: o.t_s,
+        joints_rad: o.positions_rad.to_vec(),
+        velocities_rad_s: o.velocities_rad_s.to_vec(),
+        accelerations_rad_s2: o.accelerations_rad_s2.to_vec(),
+        tcp_mm: mm(&o.tcp_m),
+        status: o.status,
+        reason: o.reason.clone(),
+        weights: o.weights.map(|w| WeightsBody {
+            alpha: w.alpha,
+            beta: w.beta,
+            gamma: w.gamma,
+            mu: w.mu,
+        }),
+        clearance_mm: finite_mm(o.clearance_m),
+        replanned: o.replanned,
+        tracked: o.tracked,
+        compute_us,
+    }
+}
+
+/// One step of `slot`, off the async workers; the serialised response.
+async fn run_step(
+    state: &Arc<AppState>,
+    slot: Arc<Slot>,
+    request: StepRequest,
+) -> Result<Vec<u8>, ApiError> {
+    let input = to_input(&request)?;
+    let task = tokio::task::spawn_blocking(move || {
+        let started = Instant::now();
+        let mut session = slot.session.lock().unwrap_or_else(|p| p.into_inner());
+        let out = session.step(&input);
+        let compute_us = started.elapsed().as_secs_f64() * 1e6;
+        out.map(|o| {
+            let body = to_response(&o, compute_us);
+            (serde_json::to_vec(&body).unwrap_or_default(), compute_us)
+        })
+    });
+    match task.await {
+        Ok(Ok((json, us))) => {
+            state.metrics.stage("session_step", us * 1e-6);
+            Ok(json)
+        }
+        Ok(Err(e)) => Err(step_error(&e)),
+        Err(e) => {
+            tracing::error!(error = %e, "session step failed");
+            Err(ApiError::internal())
+        }
+    }
+}
+
+/// `POST /v1/sessions/{id}/step`.
+#[utoipa::path(
+    post,
+    path = "/v1/sessions/{session_id}/step",
+    request_body = StepRequest,
+    params(("session_id" = String, Path)),
+    responses(
+        (status = 200, description = "The command for the end of the period", body = StepResponse),
+        (status = 404, description = "No such session (or it timed out)", body = super::error::Problem, content_type = "application/problem+json"),
+        (status = 422, description = "INVALID_REQUEST with `pointer`: a step in the past (/t_s), joints far from the last command (/joints_rad/j), the wrong number of joints, a bad obstacle", body = super::error::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(super) async fn step_session(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    ProblemPath(session_id): ProblemPath<String>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let result = async {
+        let slot = state.sessions.get(&session_id)?;
+        let request: StepRequest = json_body(&headers, body, false, step_shape)?
+            .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
+        let json = run_step(&state, slot, request).await?;
+        Ok::<_, ApiError>(([(header::CONTENT_TYPE, "application/json")], json).into_response())
+    }
+    .await;
+    result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
+}
+
+/// `GET /v1/sessions/{id}/ws`: each text message a step request, each answer its response or
+/// a problem document (with `status`).
+#[utoipa::path(
+    get,
+    path = "/v1/sessions/{session_id}/ws",
+    params(("session_id" = String, Path)),
+    responses(
+        (status = 101, description = "WebSocket: send StepRequest JSON text messages, receive StepResponse JSON (or a problem document)"),
+        (status = 404, description = "No such session", body = super::error::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(super) async fn session_ws(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    ProblemPath(session_id): ProblemPath<String>,
+    ws: WebSocketUpgrade,
+) -> Response {
+    match state.sessions.get(&session_id) {
+        Ok(_) => {
+            let limit = state.config.max_body_bytes;
+            ws.max_message_size(limit)
+                .max_frame_size(limit)
+                .on_upgrade(move |socket| stream_steps(state, session_id, socket))
+        }
+        Err(e) => e.with_request_id(&id.0).into_response(),
+    }
+}
+
+async fn stream_steps(state: Arc<AppState>, session_id: String, mut socket: WebSocket) {
+    let idle = state.sessions.idle;
+    loop {
+        let message = match tokio::time::timeout(idle, socket.recv()).await {
+            Ok(Some(Ok(m))) => m,
+            // Idle, closed or broken.
+            _ => break,
+        };
+        let text = match message {
+            Message::Text(t) => t,
+            Message::Close(_) => break,
+            Message::Ping(_) | Message::Pong(_) => continue,
+            Message::Binary(_) => {
+                let e = ApiError::new(
+                    StatusCode::BAD_REQUEST,
+                    Code::InvalidRequest,
+                    "send steps as JSON text messages",
+                );
+                if send_problem(&mut socket, e).await.is_err() {
+                    break;
+                }
+                continue;
+            }
+        };
+        let answer = async {
+            let slot = state.sessions.get(&session_id)?;
+            let value: Value = serde_json::from_str(text.as_str()).map_err(|e| {
+                ApiError::new(
+                    StatusCode::BAD_REQUEST,
+                    Code::InvalidRequest,
+                    format!("malformed JSON: {e}"),
+                )
+            })?;
+            step_shape(&value)?;
+            let request: StepRequest = serde_path_to_error::deserialize(value).map_err(|e| {
+                let path = e.path().to_string();
+                let pointer = if path == "." {
+                    String::new()
+                } else {
+                    format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
+                };
+                ApiError::invalid(&pointer, e.into_inner().to_string())
+            })?;
+            run_step(&state, slot, request).await
+        }
+        .await;
+        let sent = match answer {
+            Ok(json) => {
+                socket
+                    .send(Message::Text(
+                        String::from_utf8_lossy(&json).into_owned().into(),
+                    ))
+                    .await
+            }
+            Err(e) => {
+                let gone = e.status == StatusCode::NOT_FOUND;
+                let sent = send_problem(&mut socket, e).await;
+                if gone {
+                    break;
+                }
+                sent
+            }
+        };
+        if sent.is_err() {
+            break;
+        }
+    }
+}
+
+async fn send_problem(socket: &mut WebSocket, e: ApiError) -> Result<(), axum::Error> {
+    let text = serde_json::to_string(&e.problem).unwrap_or_default();
+    socket.send(Message::Text(text.into())).await
+}
+
+/// `GET /v1/sessions/{id}`.
+#[utoipa::path(
+    get,
+    path = "/v1/sessions/{session_id}",
+    params(("session_id" = String, Path)),
+    responses(
+        (status = 200, description = "The session's state and executed trajectory", body = SessionState),
+        (status = 404, description = "No such session", body = super::error::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(super) async fn get_session(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    ProblemPath(session_id): ProblemPath<String>,
+) -> Response {
+    match state.sessions.get(&session_id) {
+        Ok(slot) => {
+            let session = slot.session.lock().unwrap_or_else(|p| p.into_inner());
+            let body = describe(&session_id, &slot.robot_id, &session);
+            axum::Json(body).into_response()
+        }
+        Err(e) => e.with_request_id(&id.0).into_response(),
+    }
+}
+
+fn describe(session_id: &str, robot_id: &str, s: &Session) -> SessionState {
+    let ex = s.executed();
+    let tr = &ex.trajectory;
+    let (global, nodes) = s.global_path();
+    let stats = s.stats();
+    SessionState {
+        session_id: session_id.to_owned(),
+        robot: robot_id.to_owned(),
+        planner: s.options().planner.name(),
+        status: s.status(),
+        reason: s.reason().map(str::to_owned),
+        t_s: s.commanded().0,
+        tcp_mm: mm(&s.tcp()),
+        goal_mm: mm(&s.goal()),
+        steps: stats.steps,
+        holds: stats.holds,
+        holding_steps: stats.holding_steps,
+        replans: stats.replans,
+        tracks: s
+            .tracks()
+            .into_iter()
+            .map(|(id, c, v, r)| TrackBody {
+                id,
+                center_mm: mm(&c),
+                velocity_mm_s: mm_v(&v),
+                radius_mm: r * 1e3,
+            })
+            .collect(),
+        events: ex
+            .events
+            .iter()
+            .map(|(t, st, r)| EventBody {
+                t_s: *t,
+                status: *st,
+                reason: r.clone(),
+            })
+            .collect(),
+        global_path_mm: global.iter().map(mm).collect(),
+        key_nodes_mm: nodes.iter().map(mm).collect(),
+        joint_names: tr.joint_names.clone(),
+        trajectory: (0..tr.t_s.len())
+            .map(|k| ExecutedPoint {
+                t_s: tr.t_s[k],
+                positions_rad: tr.positions_rad[k].to_vec(),
+                velocities_rad_s: tr.velocities_rad_s[k].to_vec(),
+                accelerations_rad_s2: tr.accelerations_rad_s2[k].to_vec(),
+                tcp_mm: mm(&tr.tcp_m[k]),
+                clearance_mm: finite_mm(tr.clearance_m[k]),
+                status: ex.status[k],
+            })
+            .collect(),
+        dropped_points: ex.dropped,
+    }
+}
+
+/// `GET /v1/sessions/{id}/trajectory.csv`.
+#[utoipa::path(
+    get,
+    path = "/v1/sessions/{session_id}/trajectory.csv",
+    params(("session_id" = String, Path)),
+    responses(
+        (status = 200, description = "The executed commands as CSV (the plan CSV's columns)", content_type = "text/csv"),
+        (status = 404, description = "No such session", body = super::error::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(super) async fn get_session_csv(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    ProblemPath(session_id): ProblemPath<String>,
+) -> Response {
+    match state.sessions.get(&session_id) {
+        Ok(slot) => {
+            let mut out = Vec::new();
+            let written = {
+                let session = slot.session.lock().unwrap_or_else(|p| p.into_inner());
+                crate::export::csv::write(&session.executed().trajectory, &mut out)
+            };
+            match written {
+                Ok(()) => super::csv_response(&String::from_utf8_lossy(&out)),
+                Err(_) => ApiError::internal().with_request_id(&id.0).into_response(),
+            }
+        }
+        Err(e) => e.with_request_id(&id.0).into_response(),
+    }
+}
+
+/// `DELETE /v1/sessions/{id}`.
+#[utoipa::path(
+    delete,
+    path = "/v1/sessions/{session_id}",
+    params(("session_id" = String, Path)),
+    responses(
+        (status = 204, description = "Ended"),
+        (status = 404, description = "No such session", body = super::error::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(super) async fn delete_session(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    ProblemPath(session_id): ProblemPath<String>,
+) -> Response {
+    if state.sessions.remove(&session_id) {
+        StatusCode::NO_CONTENT.into_response()
+    } else {
+        ApiError::not_found(format!("no session `{session_id}`"))
+            .with_request_id(&id.0)
+            .into_response()
+    }
+}
