@@ -1010,7 +1010,7 @@ pub async fn serve(
     let metrics_state = state.clone();
     let app = router(state);
     let connections = Arc::new(Semaphore::new(config.max_connections.max(1)));
-    let graceful = hyper_util::server::graceful::GracefulShutdown::new();
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let mut shutdown = std::pin::pin!(signals.shutdown());
     loop {
         let (stream, peer) = tokio::select! {
@@ -1037,24 +1037,45 @@ pub async fn serve(
             .header_read_timeout(Duration::from_secs_f64(config.header_timeout_s))
             .max_header_size(MAX_HEADER_BYTES)
             .keep_alive(true);
-        let connection =
-            builder.serve_connection(TokioIo::new(wire::ProblemIo::new(stream)), service);
-        let connection = graceful.watch(connection);
+        // With upgrades: a session's WebSocket (`sessions`).
+        let connection = builder
+            .serve_connection(TokioIo::new(wire::ProblemIo::new(stream)), service)
+            .with_upgrades();
         let open = GaugeGuard::new(&metrics_state.metrics.connections_open);
+        let mut stop = stop_rx.clone();
         tokio::spawn(async move {
             let _open = open;
-            if let Err(e) = connection.await {
+            let mut connection = std::pin::pin!(connection);
+            let done = tokio::select! {
+                done = connection.as_mut() => done,
+                // Shutdown: the request in flight finishes, then the connection closes (a
+                // WebSocket is dropped).
+                _ = async { let _ = stop.wait_for(|s| *s).await; } => {
+                    connection.as_mut().graceful_shutdown();
+                    connection.await
+                }
+            };
+            if let Err(e) = done {
                 tracing::debug!(%peer, "connection closed: {e}");
             }
             drop(permit);
         });
     }
     drop(listener);
-    tokio::select! {
-        _ = graceful.shutdown() => {}
-        _ = tokio::time::sleep(Duration::from_secs_f64(config.shutdown_grace_s)) => {
-            tracing::warn!("shutdown: connections still open after {} s are dropped", config.shutdown_grace_s);
-        }
+    let _ = stop_tx.send(true);
+    // Every connection's permit back: all closed.
+    let all = u32::try_from(config.max_connections.max(1)).unwrap_or(u32::MAX);
+    if tokio::time::timeout(
+        Duration::from_secs_f64(config.shutdown_grace_s),
+        connections.acquire_many(all),
+    )
+    .await
+    .is_err()
+    {
+        tracing::warn!(
+            "shutdown: connections still open after {} s are dropped",
+            config.shutdown_grace_s
+        );
     }
     Ok(())
 }

@@ -8,6 +8,7 @@ mod robot;
 mod scenarios;
 mod sds;
 mod serve;
+mod sessions;
 mod viewer;
 
 use std::io::{BufRead, BufReader};

@@ -679,6 +679,11 @@ async fn request_ids_are_echoed_and_the_openapi_document_covers_every_endpoint()
         "/v1/robots/{id}",
         "/v1/scenarios",
         "/v1/scenarios/{name}/plan",
+        "/v1/sessions",
+        "/v1/sessions/{session_id}",
+        "/v1/sessions/{session_id}/step",
+        "/v1/sessions/{session_id}/ws",
+        "/v1/sessions/{session_id}/trajectory.csv",
         "/healthz",
         "/metrics",
     ] {

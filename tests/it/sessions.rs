@@ -1,0 +1,333 @@
+//! Online sessions over HTTP (`oneshot` on the router) and WebSocket (a real server).
+
+use std::sync::Arc;
+
+use armplan::serve::{AppState, ServeConfig, router};
+use axum::body::Body;
+use axum::http::{Request, StatusCode, header};
+use futures_util::{SinkExt, StreamExt};
+use http_body_util::BodyExt;
+use serde_json::{Value, json};
+use tower::ServiceExt;
+
+fn state(config: ServeConfig) -> Arc<AppState> {
+    Arc::new(AppState::new(config, Vec::new()).expect("state"))
+}
+
+async fn call(
+    app: &axum::Router,
+    method: &str,
+    uri: &str,
+    body: Option<Value>,
+) -> (StatusCode, String, Value) {
+    let mut req = Request::builder().method(method).uri(uri);
+    let body = match body {
+        Some(v) => {
+            req = req.header(header::CONTENT_TYPE, "application/json");
+            Body::from(v.to_string())
+        }
+        None => Body::empty(),
+    };
+    let response = app
+        .clone()
+        .oneshot(req.body(body).expect("request"))
+        .await
+        .expect("infallible");
+    let status = response.status();
+    let content_type = response
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or_default()
+        .to_owned();
+    let bytes = response
+        .into_body()
+        .collect()
+        .await
+        .expect("body")
+        .to_bytes();
+    let value = serde_json::from_slice(&bytes)
+        .unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into_owned()));
+    (status, content_type, value)
+}
+
+/// The tool tip across the front of the arm, the tool down.
+fn sweep() -> Value {
+    json!({
+        "start": {"tcp_mm": [380, -250, 260]},
+        "goal_mm": [380, 250, 260]
+    })
+}
+
+#[tokio::test]
+async fn a_session_is_created_stepped_to_the_goal_described_and_ended() {
+    let app = router(state(ServeConfig::default()));
+    let (status, _, created) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
+    assert_eq!(status, StatusCode::CREATED, "{created}");
+    let id = created["session_id"].as_str().expect("id").to_owned();
+    assert_eq!(created["joint_names"].as_array().map(Vec::len), Some(6));
+    assert!(
+        !created["global_path_mm"]
+            .as_array()
+            .expect("path")
+            .is_empty()
+    );
+    assert!(
+        !created["key_nodes_mm"]
+            .as_array()
+            .expect("nodes")
+            .is_empty()
+    );
+    let period = created["period_s"].as_f64().expect("period");
+    let mut joints = created["joints_rad"].clone();
+    let mut last = Value::Null;
+    let mut t = 0.0;
+    let mut seen_hold = false;
+    for k in 0..1500 {
+        // A box in the middle of the sweep for the first second, reported by id.
+        let obstacles = if k < 50 {
+            json!([{"id": "box", "center_mm": [380, 0, 330], "radius_mm": 40, "velocity_mm_s": [0, 0, 0]}])
+        } else {
+            json!([])
+        };
+        let (status, _, step) = call(
+            &app,
+            "POST",
+            &format!("/v1/sessions/{id}/step"),
+            Some(json!({"t_s": t, "joints_rad": joints, "obstacles": obstacles})),
+        )
+        .await;
+        assert_eq!(status, StatusCode::OK, "{step}");
+        assert!((step["t_s"].as_f64().expect("t") - (t + period)).abs() < 1e-12);
+        seen_hold |= step["status"] == "holding";
+        joints = step["joints_rad"].clone();
+        t += period;
+        let done = step["status"] == "arrived"
+            && step["velocities_rad_s"]
+                .as_array()
+                .expect("v")
+                .iter()
+                .all(|v| v.as_f64() == Some(0.0));
+        last = step;
+        if done {
+            break;
+        }
+    }
+    assert_eq!(last["status"], "arrived", "{last}");
+    let tcp = last["tcp_mm"].as_array().expect("tcp");
+    for (k, goal) in [380.0, 250.0, 260.0].iter().enumerate() {
+        assert!((tcp[k].as_f64().expect("mm") - goal).abs() < 0.1, "{tcp:?}");
+    }
+    let _ = seen_hold;
+    let (status, _, state) = call(&app, "GET", &format!("/v1/sessions/{id}"), None).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(state["status"], "arrived");
+    let points = state["trajectory"].as_array().expect("trajectory");
+    assert_eq!(
+        points.len(),
+        state["steps"].as_u64().expect("steps") as usize + 1
+    );
+    let (status, content_type, csv) = call(
+        &app,
+        "GET",
+        &format!("/v1/sessions/{id}/trajectory.csv"),
+        None,
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(content_type.starts_with("text/csv"), "{content_type}");
+    assert_eq!(
+        csv.as_str().expect("text").lines().count(),
+        points.len() + 1
+    );
+    let (status, _, _) = call(&app, "DELETE", &format!("/v1/sessions/{id}"), None).await;
+    assert_eq!(status, StatusCode::NO_CONTENT);
+    let (status, _, p) = call(&app, "GET", &format!("/v1/sessions/{id}"), None).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert_eq!(p["code"], "NOT_FOUND");
+}
+
+#[tokio::test]
+async fn bad_sessions_and_steps_are_problems_with_pointers() {
+    let app = router(state(ServeConfig::default()));
+    let (status, ct, p) = call(
+        &app,
+        "POST",
+        "/v1/sessions/nope/step",
+        Some(json!({"t_s": 0})),
+    )
+    .await;
+    assert_eq!(
+        (status, ct.as_str()),
+        (StatusCode::NOT_FOUND, "application/problem+json")
+    );
+    assert_eq!(p["code"], "NOT_FOUND");
+    let mut bad = sweep();
+    bad["planner"] = json!("rrt-star");
+    let (status, _, p) = call(&app, "POST", "/v1/sessions", Some(bad)).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(p["pointer"], "/planner");
+    let mut bad = sweep();
+    bad["period_s"] = json!(5);
+    let (_, _, p) = call(&app, "POST", "/v1/sessions", Some(bad)).await;
+    assert_eq!(p["pointer"], "/period_s", "{p}");
+    let mut inside = sweep();
+    inside["obstacles"] = json!([{"center_mm": [380, -250, 260], "radius_mm": 30}]);
+    let (status, _, p) = call(&app, "POST", "/v1/sessions", Some(inside)).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(p["code"], "START_IN_COLLISION", "{p}");
+
+    let (_, _, created) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
+    let id = created["session_id"].as_str().expect("id").to_owned();
+    let step = |body: Value| {
+        let app = app.clone();
+        let id = id.clone();
+        async move { call(&app, "POST", &format!("/v1/sessions/{id}/step"), Some(body)).await }
+    };
+    let (status, _, _) = step(json!({"t_s": 0.0})).await;
+    assert_eq!(status, StatusCode::OK);
+    for (body, pointer) in [
+        (json!({"t_s": 0.0}), "/t_s"),
+        (json!({"t_s": 0.02, "joints_rad": [0, 0, 0]}), "/joints_rad"),
+        (
+            json!({"t_s": 0.02, "joints_rad": [3, 3, 3, 3, 3, 3]}),
+            "/joints_rad/0",
+        ),
+        (
+            json!({"t_s": 0.02, "obstacles": [{"id": "a", "center_mm": [1, 2], "radius_mm": 5}]}),
+            "/obstacles/0/center_mm",
+        ),
+        (
+            json!({"t_s": 0.02, "obstacles": [{"id": "a", "center_mm": [1, 2, 3], "radius_mm": -5}]}),
+            "/obstacles/0/radius_mm",
+        ),
+        (
+            json!({"t_s": 0.02, "obstacles": [{"id": "", "center_mm": [1, 2, 3], "radius_mm": 5}]}),
+            "/obstacles/0/id",
+        ),
+        (json!({"t_s": 0.02, "goal_mm": [1, 2]}), "/goal_mm"),
+        (json!({"t_s": 0.02, "surprise": 1}), "/surprise"),
+    ] {
+        let (status, _, p) = step(body.clone()).await;
+        assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}: {p}");
+        assert_eq!(p["code"], "INVALID_REQUEST");
+        assert_eq!(p["pointer"], pointer, "{body}: {p}");
+    }
+    // NaN is not JSON: a malformed body.
+    let (status, _, _) = call(
+        &app,
+        "POST",
+        &format!("/v1/sessions/{id}/step"),
+        Some(Value::String("{\"t_s\": NaN}".into())),
+    )
+    .await;
+    assert!(status == StatusCode::BAD_REQUEST || status == StatusCode::UNPROCESSABLE_ENTITY);
+}
+
+#[tokio::test]
+async fn the_session_limit_answers_503_and_idle_sessions_are_removed() {
+    let app = router(state(ServeConfig {
+        max_sessions: 2,
+        session_idle_s: 0.3,
+        ..ServeConfig::default()
+    }));
+    for _ in 0..2 {
+        let (status, _, _) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
+        assert_eq!(status, StatusCode::CREATED);
+    }
+    let (status, _, p) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
+    assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE);
+    assert_eq!(p["code"], "OVERLOADED");
+    tokio::time::sleep(std::time::Duration::from_millis(400)).await;
+    let (status, _, created) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
+    assert_eq!(
+        status,
+        StatusCode::CREATED,
+        "the idle ones were removed: {created}"
+    );
+    let (status, _, _) = call(&app, "GET", "/v1/sessions/session-00000001", None).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_controller_streams_steps_over_a_websocket() {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    tokio::spawn(armplan::serve::serve(
+        "127.0.0.1:0".parse().expect("addr"),
+        state(ServeConfig::default()),
+        move |addr| {
+            let _ = tx.send(addr);
+        },
+    ));
+    let addr = rx.await.expect("binds");
+    let client = reqwest_free_post(addr, "/v1/sessions", &sweep().to_string()).await;
+    let created: Value = serde_json::from_str(&client).unwrap_or_else(|e| panic!("{e}: {client}"));
+    let id = created["session_id"].as_str().expect("id").to_owned();
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/{id}/ws"))
+        .await
+        .expect("upgrade");
+    use tokio_tungstenite::tungstenite::Message;
+    let mut t = 0.0;
+    let mut last = Value::Null;
+    for _ in 0..60 {
+        ws.send(Message::Text(json!({"t_s": t}).to_string().into()))
+            .await
+            .expect("send");
+        let reply = ws.next().await.expect("a reply").expect("ok");
+        last = serde_json::from_str(reply.to_text().expect("text")).expect("JSON");
+        assert!(last["joints_rad"].is_array(), "{last}");
+        t += 0.02;
+    }
+    assert_eq!(last["status"], "moving");
+    // A bad message gets a problem document on the same socket, which stays open.
+    ws.send(Message::Text(json!({"t_s": 0.0}).to_string().into()))
+        .await
+        .expect("send");
+    let p: Value = serde_json::from_str(
+        ws.next()
+            .await
+            .expect("reply")
+            .expect("ok")
+            .to_text()
+            .expect("text"),
+    )
+    .expect("JSON");
+    assert_eq!(p["status"], 422);
+    assert_eq!(p["pointer"], "/t_s");
+    ws.send(Message::Text(json!({"t_s": t}).to_string().into()))
+        .await
+        .expect("send");
+    let ok: Value = serde_json::from_str(
+        ws.next()
+            .await
+            .expect("reply")
+            .expect("ok")
+            .to_text()
+            .expect("text"),
+    )
+    .expect("JSON");
+    assert!(ok["joints_rad"].is_array(), "{ok}");
+    // An unknown session is refused before the upgrade.
+    assert!(
+        tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/nope/ws"))
+            .await
+            .is_err()
+    );
+}
+
+/// One JSON POST on a fresh connection; the body.
+async fn reqwest_free_post(addr: std::net::SocketAddr, path: &str, body: &str) -> String {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut stream = tokio::net::TcpStream::connect(addr).await.expect("connect");
+    let request = format!(
+        "POST {path} HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    stream.write_all(request.as_bytes()).await.expect("write");
+    let mut out = Vec::new();
+    let _ = stream.read_to_end(&mut out).await;
+    let text = String::from_utf8_lossy(&out).into_owned();
+    text.split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_owned())
+        .unwrap_or_default()
+}
