@@ -270,6 +270,16 @@ struct BenchArgs {
     /// interpolation checks of the returned trajectories, NO_IK_SOLUTION share, failures.
     #[arg(long, value_name = "N", conflicts_with_all = ["random", "scenarios", "table1"])]
     random_arm: Option<usize>,
+    /// With --random-arm: also run every valid moving request online (an `armplan simulate`
+    /// session with the moving obstacles hidden) and compare with offline `sds-fcdwa`.
+    #[arg(long, requires = "random_arm")]
+    online: bool,
+    /// With --online: observation noise, standard deviation per axis (mm).
+    #[arg(long, default_value_t = 0.0, value_name = "MM", requires = "online")]
+    noise_mm: f64,
+    /// With --online: age of each observation (ms).
+    #[arg(long, default_value_t = 0.0, value_name = "MS", requires = "online")]
+    latency_ms: f64,
     /// With --random-arm: the robot the requests are for, a URDF (with its optional
     /// `<stem>.toml` side file; meshes found by --package-path) instead of the bundled arm.
     #[arg(long, value_name = "URDF", requires = "random_arm")]
@@ -561,6 +571,8 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
             .iter()
             .map(|p| p.parse::<PlannerKind>())
             .collect::<Result<_, _>>()?
+    } else if args.online {
+        vec![PlannerKind::SdsFcDwa]
     } else if args.random_arm.is_some() {
         vec![
             PlannerKind::SdsFcDwa,
@@ -680,6 +692,25 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
     let arm_report = random_arm
         .as_ref()
         .map(|_| bench::random_arm::report(&scenarios, &jobs, &runs, &planners));
+    let online = if args.online {
+        for (flag, v) in [
+            ("--noise-mm", args.noise_mm),
+            ("--latency-ms", args.latency_ms),
+        ] {
+            if !(v.is_finite() && (0.0..=1000.0).contains(&v)) {
+                anyhow::bail!("{flag}: give 0 … 1000, got {v}");
+            }
+        }
+        let options = armplan::online::simulate::SimOptions {
+            noise_m: args.noise_mm * 1e-3,
+            latency_s: args.latency_ms * 1e-3,
+            seed: args.seed,
+            ..Default::default()
+        };
+        Some(bench::online::compare(&scenarios, &jobs, &runs, &options))
+    } else {
+        None
+    };
     let random_group = random
         .map(|r| format!("random ({} scenes, seed {})", r.count, r.seed))
         .or(random_arm.map(|r| format!("random arm ({} requests, seed {})", r.count, r.seed)));
@@ -724,6 +755,7 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
                 "claims": claims,
                 "unsolved_scenarios": unsolved,
                 "arm_report": arm_report,
+                "online": online,
                 "samples": samples,
             }))? + "\n"
         }
@@ -758,6 +790,9 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
                     .and_then(|s| s.robot.as_ref())
                     .map_or("?", |r| r.name.as_str());
                 s += &bench::random_arm::markdown(rows, suite, robot);
+            }
+            if let Some(row) = &online {
+                s += &bench::online::markdown(row);
             }
             if random.is_some() || random_arm.is_some() {
                 s += &format!(

@@ -8,6 +8,7 @@
 //! Planners that do not sample are deterministic and run once per scenario whatever `--seeds`
 //! says (more seeds would repeat the same run).
 
+pub mod online;
 pub mod random;
 pub mod random_arm;
 
