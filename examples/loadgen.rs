@@ -8,9 +8,16 @@
 //! p50/p99 latency per request kind and the status counts; exits 1 if the server answered any
 //! 5xx other than 503 or stopped answering.
 //!
+//! **Sessions mode** (`--sessions N --hz H`): N online sessions (`POST /v1/sessions`), each
+//! stepped at H Hz on its own keep-alive HTTP connection — or its own WebSocket with `--ws` —
+//! with the measured joints of its last command and one sphere circling through the arm's
+//! workspace as an observed obstacle. Latency is measured from each step's scheduled time;
+//! the server's own step time (`compute_us`) is reported too.
+//!
 //! ```sh
 //! cargo run --release --example loadgen -- --addr 127.0.0.1:8080 --concurrency 8 --seconds 10
 //! cargo run --release --example loadgen -- --addr 127.0.0.1:8080 --rate 150 --seconds 10
+//! cargo run --release --example loadgen -- --addr 127.0.0.1:8080 --sessions 100 --hz 50 --ws --seconds 10
 //! ```
 
 use std::collections::BTreeMap;
@@ -73,6 +80,9 @@ struct Args {
     rate: Option<f64>,
     seconds: f64,
     mix: Vec<(Kind, u32)>,
+    sessions: Option<usize>,
+    hz: f64,
+    ws: bool,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -88,6 +98,9 @@ fn parse_args() -> Result<Args, String> {
             (Kind::Malformed, 1),
             (Kind::Impossible, 1),
         ],
+        sessions: None,
+        hz: 50.0,
+        ws: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -120,8 +133,16 @@ fn parse_args() -> Result<Args, String> {
                     })
                     .collect::<Result<_, String>>()?
             }
+            "--sessions" => {
+                args.sessions = Some(value()?.parse().map_err(|e| format!("--sessions: {e}"))?)
+            }
+            "--hz" => args.hz = value()?.parse().map_err(|e| format!("--hz: {e}"))?,
+            "--ws" => args.ws = true,
             other => return Err(format!("unknown flag `{other}`")),
         }
+    }
+    if args.sessions == Some(0) || !(args.hz > 0.0 && args.hz <= 1000.0) {
+        return Err("--sessions must be positive and --hz within 0 … 1000".into());
     }
     if args.concurrency == 0 || args.seconds <= 0.0 || args.mix.iter().all(|(_, w)| *w == 0) {
         return Err("concurrency, seconds and the mix's weights must be positive".into());
@@ -129,14 +150,26 @@ fn parse_args() -> Result<Args, String> {
     Ok(args)
 }
 
-/// One HTTP/1.1 exchange on a keep-alive connection: the status and the latency.
+/// One HTTP/1.1 exchange on a keep-alive connection: the status.
 async fn exchange(
     conn: &mut BufReader<TcpStream>,
     addr: SocketAddr,
     body: &str,
 ) -> std::io::Result<u16> {
+    exchange_at(conn, addr, "/v1/plans", body)
+        .await
+        .map(|(s, _)| s)
+}
+
+/// One POST of `body` to `path` on a keep-alive connection: the status and the body.
+async fn exchange_at(
+    conn: &mut BufReader<TcpStream>,
+    addr: SocketAddr,
+    path: &str,
+    body: &str,
+) -> std::io::Result<(u16, Vec<u8>)> {
     let request = format!(
-        "POST /v1/plans HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        "POST {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
         body.len()
     );
     conn.get_mut().write_all(request.as_bytes()).await?;
@@ -162,7 +195,7 @@ async fn exchange(
     }
     let mut body = vec![0; length];
     conn.read_exact(&mut body).await?;
-    Ok(status)
+    Ok((status, body))
 }
 
 #[derive(Default)]
@@ -190,6 +223,10 @@ async fn main() {
             std::process::exit(2);
         }
     };
+    if let Some(n) = args.sessions {
+        sessions_mode(&args, n).await;
+        return;
+    }
     let schedule: Vec<Kind> = args
         .mix
         .iter()
@@ -318,6 +355,230 @@ async fn main() {
         .sum();
     if bad > 0 || total == 0 {
         println!("FAIL: {bad} answers were 5xx other than 503 (or nothing answered)");
+        std::process::exit(1);
+    }
+}
+
+/// A step body at session time `t`: the joints of the last command, a sphere circling in front
+/// of the arm.
+fn step_body(t: f64, joints: &serde_json::Value) -> String {
+    let (s, c) = (t * 1.5).sin_cos();
+    serde_json::json!({
+        "t_s": t,
+        "joints_rad": joints,
+        "obstacles": [{"id": "orbit", "center_mm": [450.0 + 150.0 * c, 300.0 * s, 450.0], "radius_mm": 40.0}],
+    })
+    .to_string()
+}
+
+#[derive(Default)]
+struct SessionResults {
+    /// Steps scheduled in the first second (the sessions' creation still running) apart.
+    warmup_latency_s: Vec<f64>,
+    latency_s: Vec<f64>,
+    compute_us: Vec<f64>,
+    status: BTreeMap<u16, usize>,
+    session_status: BTreeMap<String, usize>,
+    errors: usize,
+    late: usize,
+}
+
+/// `--sessions N --hz H [--ws]` (module docs).
+async fn sessions_mode(args: &Args, n: usize) {
+    let results = Arc::new(Mutex::new(SessionResults::default()));
+    let period = Duration::from_secs_f64(1.0 / args.hz);
+    let mut tasks = Vec::new();
+    let started = Instant::now() + Duration::from_millis(200 + 3 * n as u64);
+    let end = started + Duration::from_secs_f64(args.seconds);
+    for i in 0..n {
+        let results = results.clone();
+        let (addr, ws) = (args.addr, args.ws);
+        tasks.push(tokio::spawn(async move {
+            let Ok(stream) = TcpStream::connect(addr).await else {
+                results.lock().await.errors += 1;
+                return;
+            };
+            let mut conn = BufReader::new(stream);
+            let create = serde_json::json!({
+                "start": {"tcp_mm": [380, -250, 220 + (i % 10) * 10]},
+                "goal_mm": [380, 250, 220 + (i % 10) * 10],
+            })
+            .to_string();
+            let created = match exchange_at(&mut conn, addr, "/v1/sessions", &create).await {
+                Ok((201, body)) => serde_json::from_slice::<serde_json::Value>(&body).ok(),
+                _ => None,
+            };
+            let Some(created) = created else {
+                results.lock().await.errors += 1;
+                return;
+            };
+            let id = created["session_id"].as_str().unwrap_or_default().to_owned();
+            let mut joints = created["joints_rad"].clone();
+            // Spread the sessions' phases over one period.
+            let mut next = started + period.mul_f64(i as f64 / n as f64);
+            let mut socket = if ws {
+                match tokio_tungstenite::client_async(
+                    format!("ws://{addr}/v1/sessions/{id}/ws"),
+                    conn.into_inner(),
+                )
+                .await
+                {
+                    Ok((s, _)) => Some(s),
+                    Err(_) => {
+                        results.lock().await.errors += 1;
+                        return;
+                    }
+                }
+            } else {
+                None
+            };
+            let mut http = if ws {
+                None
+            } else {
+                match TcpStream::connect(addr).await {
+                    Ok(s) => Some(BufReader::new(s)),
+                    Err(_) => None,
+                }
+            };
+            let mut k = 0u64;
+            let mut last_status = String::new();
+            loop {
+                tokio::time::sleep_until(next.into()).await;
+                if Instant::now() >= end {
+                    break;
+                }
+                let t = k as f64 / (1.0 / period.as_secs_f64());
+                let body = step_body(t, &joints);
+                let answer: Option<(u16, Vec<u8>)> = match (&mut socket, &mut http) {
+                    (Some(s), _) => {
+                        use futures_util::{SinkExt, StreamExt};
+                        use tokio_tungstenite::tungstenite::Message;
+                        if s.send(Message::Text(body.into())).await.is_err() {
+                            None
+                        } else {
+                            match s.next().await {
+                                Some(Ok(m)) => Some((200, m.into_data().to_vec())),
+                                _ => None,
+                            }
+                        }
+                    }
+                    (None, Some(c)) => exchange_at(c, addr, &format!("/v1/sessions/{id}/step"), &body)
+                        .await
+                        .ok(),
+                    (None, None) => None,
+                };
+                let latency = next.elapsed().as_secs_f64();
+                let warming = next < started + Duration::from_secs(1);
+                let mut r = results.lock().await;
+                match answer {
+                    Some((status, bytes)) => {
+                        let v: serde_json::Value =
+                            serde_json::from_slice(&bytes).unwrap_or_default();
+                        let status = v["status"].as_u64().map_or(status, |s| s as u16);
+                        *r.status.entry(status).or_default() += 1;
+                        if warming {
+                            r.warmup_latency_s.push(latency);
+                        } else {
+                            r.latency_s.push(latency);
+                            if let Some(us) = v["compute_us"].as_f64() {
+                                r.compute_us.push(us);
+                            }
+                        }
+                        if latency > period.as_secs_f64() {
+                            r.late += 1;
+                        }
+                        if v["joints_rad"].is_array() {
+                            joints = v["joints_rad"].clone();
+                        }
+                        if let Some(s) = v["status"].as_str() {
+                            last_status = s.to_owned();
+                        }
+                    }
+                    None => {
+                        r.errors += 1;
+                        break;
+                    }
+                }
+                drop(r);
+                k += 1;
+                next += period;
+                // Behind by more than a period: skip, as a controller's next tick would.
+                while next + period < Instant::now() {
+                    next += period;
+                    k += 1;
+                }
+            }
+            *results
+                .lock()
+                .await
+                .session_status
+                .entry(last_status)
+                .or_default() += 1;
+            // Ended, not left to time out.
+            if let Ok(mut s) = TcpStream::connect(addr).await {
+                let _ = s
+                    .write_all(
+                        format!(
+                            "DELETE /v1/sessions/{id} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+                        )
+                        .as_bytes(),
+                    )
+                    .await;
+                let mut sink = Vec::new();
+                let _ = s.read_to_end(&mut sink).await;
+            }
+        }));
+    }
+    for t in tasks {
+        let _ = t.await;
+    }
+    let r = results.lock().await;
+    let mut lat = r.latency_s.clone();
+    lat.sort_by(f64::total_cmp);
+    let mut us = r.compute_us.clone();
+    us.sort_by(f64::total_cmp);
+    println!(
+        "{n} sessions at {} Hz over {} for {} s: {} steps ({:.0}/s), {} later than a period, transport errors {}",
+        args.hz,
+        if args.ws {
+            "WebSocket"
+        } else {
+            "keep-alive HTTP"
+        },
+        args.seconds,
+        lat.len() + r.warmup_latency_s.len(),
+        (lat.len() + r.warmup_latency_s.len()) as f64 / args.seconds,
+        r.late,
+        r.errors
+    );
+    let mut warm = r.warmup_latency_s.clone();
+    warm.sort_by(f64::total_cmp);
+    println!(
+        "  after the first second: step latency p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; server step p50 {:.0} µs, p99 {:.0} µs",
+        percentile(&lat, 0.5) * 1e3,
+        percentile(&lat, 0.99) * 1e3,
+        lat.last().copied().unwrap_or(f64::NAN) * 1e3,
+        percentile(&us, 0.5),
+        percentile(&us, 0.99)
+    );
+    println!(
+        "  first second ({} steps, the sessions being created): p50 {:.3} ms, p99 {:.3} ms",
+        warm.len(),
+        percentile(&warm, 0.5) * 1e3,
+        percentile(&warm, 0.99) * 1e3
+    );
+    println!(
+        "  statuses {:?}; sessions ended {:?}",
+        r.status, r.session_status
+    );
+    let bad: usize = r
+        .status
+        .iter()
+        .filter(|(s, _)| **s >= 500)
+        .map(|(_, n)| n)
+        .sum();
+    if bad > 0 || lat.is_empty() || r.errors > 0 {
+        println!("FAIL: {bad} 5xx answers, {} transport errors", r.errors);
         std::process::exit(1);
     }
 }

@@ -86,7 +86,8 @@ pub const MIN_SELF_MARGIN_M: f64 = 0.002;
 /// Bisections of the joint motion between two checked poses before the arm is not certified
 /// clear of itself.
 const SELF_BISECTIONS: u32 = 3;
-/// Time between attempts at a joint-space path after one failed (s).
+/// Time between attempts at a joint-space path after one failed (s), doubled after each
+/// further failure up to eight times as long.
 pub const JOINT_REPLAN_WAIT_S: f64 = 0.5;
 /// Most commands a session keeps (10 minutes at 50 Hz); beyond, the older half is dropped.
 pub const MAX_EXECUTED_POINTS: usize = 30_000;
@@ -377,6 +378,8 @@ pub struct Session {
     joint_pending: bool,
     /// No joint-space path is planned before this time (after one failed).
     next_joint_plan_s: f64,
+    /// Joint-space plans that failed in a row.
+    joint_failures: u32,
 
     state: AgentState,
     q: [f64; DOF],
@@ -520,6 +523,7 @@ impl Session {
             joint_path: None,
             joint_pending: false,
             next_joint_plan_s: 0.0,
+            joint_failures: 0,
             state: AgentState::at_rest_facing(
                 problem.start,
                 &problem.goal,
@@ -1265,11 +1269,16 @@ impl Session {
                 Ok(spline) => {
                     self.joint_path = Some(JointPath { spline, t0_s: t });
                     self.joint_pending = false;
+                    self.joint_failures = 0;
                     self.stats.replans += 1;
                     return self.drive_joint(t, keep);
                 }
                 Err(why) => {
-                    self.next_joint_plan_s = t + JOINT_REPLAN_WAIT_S;
+                    // Each failure in a row doubles the wait (planning is the costly part of
+                    // a session: a blocked arm must not spend the server on it).
+                    let wait = JOINT_REPLAN_WAIT_S * f64::from(1u32 << self.joint_failures.min(3));
+                    self.joint_failures += 1;
+                    self.next_joint_plan_s = t + wait;
                     let h = Hazard::kinematic(format!("no joint-space path from here yet: {why}"));
                     return self.hold(t, keep, Some(h), None);
                 }
@@ -1719,10 +1728,15 @@ impl Session {
                 });
             }
             let own_m = own.map_or(f64::INFINITY, |s| s.distance_m);
-            let (c, link, nearest) = self.nearest(q, *tq);
+            // The fast minimum; the names only for a failure.
+            let c = self
+                .robot
+                .collision
+                .min_clearance(&self.robot, q, &self.scene, *tq);
             if k > 0 {
                 least = least.min(c);
                 if c < keep {
+                    let (_, link, nearest) = self.nearest(q, *tq);
                     return Err(Hazard::obstacle(
                         format!(
                             "{} would come within {:.1} mm of {} at t = {:.2} s (keeps {:.1} mm)",
@@ -1749,6 +1763,7 @@ impl Session {
                 };
                 let bound = travel + obstacle_speed * (tq - t_prev);
                 if cp + c <= bound {
+                    let (_, link, nearest) = self.nearest(q, *tq);
                     return Err(Hazard::obstacle(
                         format!(
                             "{link} cannot be certified clear of {nearest} between t = {t_prev:.2} and {tq:.2} s"

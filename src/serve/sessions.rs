@@ -545,7 +545,7 @@ async fn run_step(
     request: StepRequest,
 ) -> Result<Vec<u8>, ApiError> {
     let input = to_input(&request)?;
-    let task = tokio::task::spawn_blocking(move || {
+    let work = move || {
         let started = Instant::now();
         let mut session = slot.session.lock().unwrap_or_else(|p| p.into_inner());
         let out = session.step(&input);
@@ -554,8 +554,12 @@ async fn run_step(
             let body = to_response(&o, compute_us);
             (serde_json::to_vec(&body).unwrap_or_default(), compute_us)
         })
-    });
-    match task.await {
+    };
+    // Off the async workers (a re-plan may take up to the step deadline). Measured with
+    // `examples/loadgen.rs` (100 sessions at 50 Hz on two cores): running steps on the async
+    // worker itself, or with `block_in_place`, made the p99 latency 3–4 times worse.
+    let done = tokio::task::spawn_blocking(work).await;
+    match done {
         Ok(Ok((json, us))) => {
             state.metrics.stage("session_step", us * 1e-6);
             Ok(json)

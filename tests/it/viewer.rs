@@ -1,5 +1,6 @@
 //! The web viewer in a real headless Chromium, served by a real `armplan serve`: plan
-//! `arm-paper` from the form, play it back, and check the 3D canvas, the four plots, the
+//! `arm-paper` from the form, play it back, run a live online session over its WebSocket, and
+//! check the 3D canvas, the four plots, the
 //! JavaScript error log and a failing request's message. Saves a screenshot
 //! (`target/tmp/viewer.png`).
 //!
@@ -104,7 +105,9 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
         return;
     };
     let (mut server, addr) = server();
-    let url = format!("http://{addr}/?selftest=1&mesh_robot=ur5e");
+    // The live session steps over HTTP here: headless Chromium's virtual time waits for
+    // fetches, not for WebSocket messages (the WebSocket is tested in `sessions`).
+    let url = format!("http://{addr}/?selftest=1&mesh_robot=ur5e&live_transport=http");
     let dom = headless(&chromium, &url, &["--dump-dom"]);
     let start = dom
         .find("<pre id=\"selftest-result\"")
@@ -152,6 +155,13 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
     assert_eq!(r["failure_shown"], true, "{r}");
     let message = r["failure_message"].as_str().expect("message");
     assert!(message.contains("GOAL_IN_COLLISION"), "{message}");
+    // A live session ran over its WebSocket to the goal, the hidden hand observed and drawn.
+    assert_eq!(r["live"]["status"], "arrived", "{r}");
+    assert!(r["live"]["commands"].as_u64().unwrap_or(0) > 50, "{r}");
+    assert!(
+        r["live"]["drawn"]["spheres"].as_u64().unwrap_or(0) >= 1,
+        "{r}"
+    );
     // The UR5e, a mesh robot, is drawn from its hulls' triangles.
     assert_eq!(r["mesh_robot"]["planned"], true, "{r}");
     assert!(

@@ -301,7 +301,7 @@ function drawPlots() {
     { label: 'γ obstacle', color: '#2ca02c', points: at((s) => s.gamma) },
     { label: 'μ speed', color: '#d62728', points: at((s) => s.mu) },
   ], view.t);
-  let speed = at((s) => s.v_mm_s);
+  let speed = at((s) => s.v_mm_s).filter((p) => p[1] !== null);
   if (!speed.length) {
     const track = tcpTrack(plan);
     speed = [];
@@ -422,6 +422,112 @@ async function planRequest() {
     await show(plan);
   } catch (e) { showMessage(String(e.message || e), 'error'); }
 }
+// ---------- a live online session ----------
+// Where a request's moving obstacle is at `t` (the service's motion kinds), for the hidden
+// obstacles of a live session.
+function motionAt(o, t) {
+  const c = o.center_mm, m = o.motion;
+  if (!m) return c;
+  if (m.kind === 'velocity') return add(c, scale(m.velocity_mm_s, t));
+  if (m.kind === 'waypoints') {
+    const times = [0, ...m.times_s], points = [c, ...m.points_mm];
+    const [i, j, s] = bracket(times, t);
+    return lerp3(points[i], points[j], s);
+  }
+  // Shuttle: from `from` to `to` and back at `speed_mm_s`.
+  let from = c, to = m.to_mm, phase = 0;
+  if (!to) { from = sub(c, scale(unit(m.axis), m.amplitude_mm)); to = add(c, scale(unit(m.axis), m.amplitude_mm)); phase = m.amplitude_mm; }
+  const len = norm(sub(to, from));
+  if (!(len > 0)) return from;
+  const d = ((phase + m.speed_mm_s * t) % (2 * len) + 2 * len) % (2 * len);
+  return lerp3(from, to, (d <= len ? d : 2 * len - d) / len);
+}
+const live = { socket: null };
+async function runSession() {
+  if (live.socket) { live.socket.close(); live.socket = null; }
+  let request;
+  try { request = JSON.parse($('request').value); } catch (e) { showMessage(`the request is not JSON: ${e.message}`, 'error'); return; }
+  const hidden = (request.obstacles || []).filter((o) => o.motion);
+  const known = (request.obstacles || []).filter((o) => !o.motion);
+  const body = { ...request, obstacles: known };
+  delete body.seed; delete body.time_budget_ms; delete body.sample_period_s;
+  showMessage('starting a session…', '');
+  let created;
+  try {
+    created = await call('/v1/sessions', { method: 'POST', headers: { 'content-type': 'application/json' }, body: JSON.stringify(body) });
+  } catch (e) { showMessage(String(e.message || e), 'error'); return; }
+  const robotId = created.robot;
+  if (!robots[robotId]) robots[robotId] = await call(`/v1/robots/${encodeURIComponent(robotId)}`);
+  const plan = {
+    scenario: 'live session', planner: created.planner, robot: robotId, live: true,
+    tcp_path_mm: [created.tcp_mm], global_path_mm: created.global_path_mm, key_nodes_mm: created.key_nodes_mm,
+    obstacles: [
+      ...known.map((o) => ({ radius_mm: o.radius_mm, moving: false, centers_mm: [o.center_mm] })),
+      ...hidden.map((o) => ({ radius_mm: o.radius_mm, moving: true, centers_mm: [o.center_mm] })),
+    ],
+    obstacle_times_s: [0],
+    joint_trajectory: { joint_names: created.joint_names, points: [{ t_s: 0, positions_rad: created.joints_rad, tcp_mm: created.tcp_mm, clearance_mm: null }] },
+    steps: [], energy: [], holds: 0, status: 'moving',
+  };
+  view.plan = plan;
+  view.duration = 0;
+  frameView(plan);
+  // Steps over the session's WebSocket (`?live_transport=http`: one POST per step instead —
+  // the browser test's headless Chromium keeps virtual time for fetches only).
+  const overHttp = new URLSearchParams(location.search).get('live_transport') === 'http';
+  let step;
+  if (overHttp) {
+    step = async (body) => {
+      const r = await fetch(`/v1/sessions/${created.session_id}/step`, { method: 'POST', headers: { 'content-type': 'application/json' }, body });
+      return r.json();
+    };
+  } else {
+    const socket = new WebSocket(`${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/v1/sessions/${created.session_id}/ws`);
+    live.socket = socket;
+    await new Promise((resolve, reject) => { socket.onopen = resolve; socket.onerror = () => reject(new Error('the session socket failed')); });
+    let pending = null;
+    socket.onmessage = (e) => { if (pending) { const p = pending; pending = null; p(JSON.parse(e.data)); } };
+    step = (body) => new Promise((resolve) => { pending = resolve; socket.send(body); });
+  }
+  const session = live.socket;
+  showMessage(`session ${created.session_id}: running`, 'ok');
+  let t = 0;
+  try {
+    for (;;) {
+      if (live.socket !== session) return plan; // another run started
+      const obstacles = hidden.map((o, k) => ({ id: `hidden-${k}`, center_mm: motionAt(o, t), radius_mm: o.radius_mm }));
+      const reply = await step(JSON.stringify({ t_s: t, obstacles }));
+      if (reply.code) { showMessage(`${reply.code}: ${reply.detail}`, 'error'); break; }
+      const pts = plan.joint_trajectory.points;
+      pts.push({ t_s: reply.t_s, positions_rad: reply.joints_rad, tcp_mm: reply.tcp_mm, clearance_mm: reply.clearance_mm });
+      plan.tcp_path_mm.push(reply.tcp_mm);
+      plan.obstacle_times_s.push(reply.t_s);
+      hidden.forEach((o, k) => plan.obstacles[known.length + k].centers_mm.push(motionAt(o, reply.t_s)));
+      if (reply.weights) plan.steps.push({ t_s: t, ...reply.weights, v_mm_s: null, clearance_mm: reply.clearance_mm });
+      if (reply.status === 'holding' && plan.status !== 'holding') plan.holds += 1;
+      plan.status = reply.status;
+      view.duration = reply.t_s;
+      setTime(reply.t_s);
+      $('summary').textContent = [
+        `live session ${created.session_id} · ${created.planner} · ${hidden.length} hidden obstacles`,
+        `t = ${reply.t_s.toFixed(2)} s: ${reply.status}${reply.reason ? ` — ${reply.reason}` : ''}`,
+        `holds ${plan.holds}, whole-arm clearance ${reply.clearance_mm === null ? '∞' : reply.clearance_mm.toFixed(1) + ' mm'}, step ${reply.compute_us.toFixed(0)} µs`,
+      ].join('\n');
+      showMessage(reply.status === 'holding' ? `holding: ${reply.reason || ''}` : `session: ${reply.status}`, reply.status === 'holding' ? 'error' : 'ok');
+      const done = (reply.status === 'arrived' && reply.velocities_rad_s.every((v) => v === 0)) || reply.status === 'stopped' || t > 60;
+      if (done) break;
+      t = reply.t_s;
+      await sleep(20);
+    }
+  } catch (e) {
+    showMessage(String(e.message || e), 'error');
+  }
+  if (session) session.close();
+  if (live.socket === session) live.socket = null;
+  return plan;
+}
+$('run-session').addEventListener('click', runSession);
+
 $('plan-scenario').addEventListener('click', planScenario);
 $('plan-request').addEventListener('click', planRequest);
 
@@ -484,6 +590,18 @@ async function selftest() {
     for (let i = 0; i < 600 && $('message').className !== 'error'; i++) await sleep(50);
     out.failure_message = $('message').textContent;
     out.failure_shown = $('message').className === 'error';
+    // A live session: a hand crossing the sweep, hidden from the session.
+    $('request').value = JSON.stringify({
+      start: { tcp_mm: [380, -250, 260] }, goal_mm: [380, 250, 260],
+      obstacles: [{ center_mm: [720, 0, 280], radius_mm: 50, motion: { kind: 'waypoints', times_s: [0.6, 1.2, 1.5, 2.1], points_mm: [[720, 0, 280], [360, 0, 280], [360, 0, 280], [720, 0, 280]] } }],
+    });
+    const session = await runSession();
+    out.live = {
+      status: session ? session.status : null,
+      commands: session ? session.joint_trajectory.points.length : 0,
+      holds: session ? session.holds : 0,
+      drawn: { ...probe.drawn },
+    };
     // A mesh robot (`?selftest=1&mesh_robot=ID`): its plan drawn from its convex pieces.
     const meshRobot = new URLSearchParams(location.search).get('mesh_robot');
     if (meshRobot) {
