@@ -4,17 +4,18 @@
 //! serves.
 //!
 //! A [`Session`] is created with the robot, the start joints, the goal, the static obstacles
-//! and the options ([`SessionOptions`]); the SDS global path over the static obstacles, shaped
-//! by the whole arm, is planned then. Each control period the controller calls
-//! [`Session::step`] with the time, optionally the measured joints, and the obstacles observed
-//! by id; the session answers the command for the end of the period:
+//! (and any whose motion is known) and the options ([`SessionOptions`]); the SDS global path
+//! over the static obstacles, shaped by the whole arm, is planned then. Each control period
+//! the controller calls [`Session::step`] with the time, optionally the measured joints, and
+//! the obstacles observed by id; the session answers the command for the end of the period:
 //!
 //! 1. **Observations** are folded into one constant-velocity track per id ([`track`]); an id
 //!    no longer observed is predicted for `forget_after_s`, then dropped.
 //! 2. **The window** (FC-DWA, or DWA) chooses the TCP's velocity for the period among the
-//!    static obstacles and the tracks predicted along their velocities; with tracks, the
-//!    body guard ([`crate::plan::guard`]) passes over candidates that bring a link into one
-//!    over the prediction horizon.
+//!    static obstacles and the tracks predicted along their velocities; the body guard
+//!    ([`crate::plan::guard`]) passes over candidates that bring a link into a track over the
+//!    prediction horizon. The window's control step is the period (its speed and turn-rate
+//!    grids scaled to keep their sample counts).
 //! 3. **The arm** follows by IK (warm-started, the tool orientation held); the joint
 //!    velocity is the Jacobian's inverse of the TCP's; between two commands each joint follows
 //!    the cubic Hermite curve through both ([`segment`]), which must keep the joint velocity,
@@ -26,21 +27,40 @@
 //!    fastest at its limit, [`segment::braking`]) are checked with the robot's exact geometry
 //!    against the static obstacles, the predicted tracks at the times they are reached, the
 //!    floor and the robot itself; between checked poses the motion is certified contact-free
-//!    by the sum of their clearances against how far the arm and the obstacles can move. The
-//!    clearance kept is the safety margin, or, where something has already come closer, no
-//!    less than now. A command that fails is replaced by the window's next best candidates and
-//!    then by the protective stop: the session says `holding` with the reason, and resumes by
-//!    itself once a candidate passes again.
+//!    by the sum of their clearances against how far the arm and the obstacles can move
+//!    (bisected for the arm against itself). The clearance kept is the safety margin — or,
+//!    where something has already come closer, no less than now — and from itself at least
+//!    [`MIN_SELF_MARGIN_M`]; at rest after the stop the arm must stay contact-free from
+//!    everywhere the tracks are predicted to be for the dwell (the window's horizon, at most
+//!    [`MAX_DWELL_S`]). A command that fails is replaced by the window's next best candidates,
+//!    then by the protective stop; the session says `holding` with the reason, and resumes by
+//!    itself once a candidate passes again. When not even stopping is safe (something is
+//!    coming at the arm), it **evades**: of a reflex along the gradient of the arm's clearance
+//!    from the predicted obstacles and the window's candidates with the most room, the motion
+//!    whose checked clearance is largest — never one into the arm itself or a static obstacle,
+//!    which are certain, unlike a prediction.
 //! 5. **Re-planning** (the hybrid): SDS is run again from the arm's TCP when the local planner
 //!    makes no progress for `stall_s`, when a key node ahead is inside a tracked obstacle (one
 //!    that moves slower than [`FROZEN_SPEED_M_S`] is then planned around as static), or when a
-//!    step carries a new goal. After [`MAX_FUTILE_REPLANS`] re-plans without progress the
-//!    session stops (`stopped`, with the reason) until it is given a new goal.
+//!    step carries a new goal.
+//! 6. **Joint-space paths**, as offline ([`crate::motion::fallback`]): when the TCP plan cannot
+//!    go on — held by the robot itself (IK, a position limit, self-collision), no SDS path, or
+//!    no progress after a re-plan — the arm brakes to rest and follows a joint-space path to
+//!    the goal planned around everywhere the tracks may be within [`JOINT_PATH_AVOID_S`]
+//!    (else around the slow ones where they are), slowed so that no point of the arm moves faster than
+//!    [`JOINT_PATH_SPEED_FACTOR`] times the TCP's limit, with the same checks each period; the
+//!    tool orientation is then held at the path's ends only (as the offline fallback, and only
+//!    when [`ArmOptions::fallback`] allows). A path that is interrupted is planned again from
+//!    where the arm comes to rest.
+//! 7. After `give_up_s` without progress the session stops (`stopped`, with the reason) until
+//!    it is given a new goal.
 //!
 //! Deterministic: the same creation and the same sequence of steps give the same commands
-//! (the tracks are kept in id order; the planners sample nothing). A re-plan is given
+//! (the tracks are kept in id order; the planners sample with fixed seeds). A re-plan is given
 //! [`SessionOptions::replan_budget_ms`] of wall-clock time; one that runs out keeps the path it
 //! had, which is the only way wall-clock time can change what a session does.
+//!
+//! Memory is bounded: a session keeps its last [`MAX_EXECUTED_POINTS`] commands.
 
 pub mod report;
 pub mod segment;

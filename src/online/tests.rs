@@ -81,8 +81,8 @@ fn a_session_arrives_at_the_goal_at_rest_within_the_limits_on_the_interpolation_
             o.t_s
         );
         let (_, _, a1) = seg.at(1.0);
-        for j in 0..DOF {
-            assert!((a1[j] - o.accelerations_rad_s2[j]).abs() < 1e-9);
+        for (a, reported) in a1.iter().zip(&o.accelerations_rad_s2) {
+            assert!((a - reported).abs() < 1e-9);
         }
         // The TCP reported is the forward kinematics of the command.
         let tcp = robot.tcp_pose(&o.positions_rad).translation.vector;

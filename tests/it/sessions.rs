@@ -171,6 +171,12 @@ async fn bad_sessions_and_steps_are_problems_with_pointers() {
     bad["period_s"] = json!(5);
     let (_, _, p) = call(&app, "POST", "/v1/sessions", Some(bad)).await;
     assert_eq!(p["pointer"], "/period_s", "{p}");
+    let mut backwards = sweep();
+    backwards["obstacles"] = json!([{"center_mm": [600, 0, 300], "radius_mm": 30,
+        "motion": {"kind": "waypoints", "times_s": [1.0, 0.5], "points_mm": [[500, 0, 300], [400, 0, 300]]}}]);
+    let (status, _, p) = call(&app, "POST", "/v1/sessions", Some(backwards)).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(p["pointer"], "/obstacles/0/motion/times_s/1", "{p}");
     let mut inside = sweep();
     inside["obstacles"] = json!([{"center_mm": [380, -250, 260], "radius_mm": 30}]);
     let (status, _, p) = call(&app, "POST", "/v1/sessions", Some(inside)).await;
