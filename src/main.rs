@@ -69,42 +69,7 @@ enum Command {
     /// `known = false` (all moving ones with --hidden) are only observed each period, with
     /// noise and latency; report success, the least true whole-arm clearance, duration, holds
     /// and re-plans (and JSON, CSV, plots as `run` does).
-    Simulate {
-        /// Arm scenario file, or the name of a bundled one.
-        scenario: String,
-        /// Hide every moving obstacle from the session (not only `known = false` ones).
-        #[arg(long)]
-        hidden: bool,
-        /// Observation noise, standard deviation per axis (mm).
-        #[arg(long, default_value_t = 0.0, value_name = "MM")]
-        noise_mm: f64,
-        /// Age of each observation (ms).
-        #[arg(long, default_value_t = 0.0, value_name = "MS")]
-        latency_ms: f64,
-        /// Control period (ms).
-        #[arg(long, default_value_t = 20.0, value_name = "MS")]
-        period_ms: f64,
-        /// Local planner: sds-fcdwa (default), fcdwa or dwa.
-        #[arg(long)]
-        planner: Option<String>,
-        /// Seed of the noise.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Longest run (s).
-        #[arg(long, default_value_t = 60.0, value_name = "S")]
-        max_duration: f64,
-        /// Write the JSON report to PATH, or to standard output with `-`.
-        #[arg(long, value_name = "PATH|-")]
-        json: Option<String>,
-        /// Write the executed joint trajectory (one row per command) as CSV to PATH.
-        #[arg(long, value_name = "PATH")]
-        csv: Option<PathBuf>,
-        /// Write SVG plots into DIR (as `run`).
-        #[arg(long, value_name = "DIR")]
-        plot: Option<PathBuf>,
-        #[command(flatten)]
-        robots: RobotArgs,
-    },
+    Simulate(SimulateArgs),
     /// List the bundled scenarios.
     Scenarios,
     /// Serve the HTTP motion service (POST /v1/plans, GET /openapi.json, ...).
@@ -476,33 +441,7 @@ fn execute(command: Command) -> Result<ExitCode> {
                 ExitCode::from(EXIT_FAILED)
             })
         }
-        Command::Simulate {
-            scenario,
-            hidden,
-            noise_mm,
-            latency_ms,
-            period_ms,
-            planner,
-            seed,
-            max_duration,
-            json,
-            csv,
-            plot,
-            robots,
-        } => simulate_command(SimulateArgs {
-            scenario,
-            hidden,
-            noise_mm,
-            latency_ms,
-            period_ms,
-            planner,
-            seed,
-            max_duration,
-            json,
-            csv,
-            plot,
-            robots,
-        }),
+        Command::Simulate(args) => simulate_command(args),
         Command::Scenarios => {
             for (name, _) in BUNDLED {
                 let s = Scenario::resolve(name)?;
@@ -881,18 +820,41 @@ fn one_line(run: &Run) -> String {
 }
 
 /// `armplan simulate`'s arguments.
+#[derive(clap::Args)]
 struct SimulateArgs {
+    /// Arm scenario file, or the name of a bundled one.
     scenario: String,
+    /// Hide every moving obstacle from the session (not only `known = false` ones).
+    #[arg(long)]
     hidden: bool,
+    /// Observation noise, standard deviation per axis (mm).
+    #[arg(long, default_value_t = 0.0, value_name = "MM")]
     noise_mm: f64,
+    /// Age of each observation (ms).
+    #[arg(long, default_value_t = 0.0, value_name = "MS")]
     latency_ms: f64,
+    /// Control period (ms).
+    #[arg(long, default_value_t = 20.0, value_name = "MS")]
     period_ms: f64,
+    /// Local planner: sds-fcdwa (default), fcdwa or dwa.
+    #[arg(long)]
     planner: Option<String>,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Longest run (s).
+    #[arg(long, default_value_t = 60.0, value_name = "S")]
     max_duration: f64,
+    /// Write the JSON report to PATH, or to standard output with `-`.
+    #[arg(long, value_name = "PATH|-")]
     json: Option<String>,
+    /// Write the executed joint trajectory (one row per command) as CSV to PATH.
+    #[arg(long, value_name = "PATH")]
     csv: Option<PathBuf>,
+    /// Write SVG plots into DIR (as `run`).
+    #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
+    #[command(flatten)]
     robots: RobotArgs,
 }
 

@@ -258,6 +258,14 @@ impl Scene {
     }
 
     /// Smallest obstacle radius, if there is an obstacle.
+    /// The fastest obstacle's largest speed (m/s; 0 without moving ones).
+    pub fn max_speed_m_s(&self) -> f64 {
+        self.obstacles
+            .iter()
+            .map(|o| o.motion.max_speed_m_s())
+            .fold(0.0, f64::max)
+    }
+
     pub fn min_radius_m(&self) -> Option<f64> {
         self.obstacles.iter().map(|o| o.radius_m).reduce(f64::min)
     }

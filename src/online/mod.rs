@@ -883,14 +883,8 @@ impl Session {
             from + to_rest + 2.0 * self.options.period_s + self.dwell_s(),
             4,
         );
-        let moving: Vec<Obstacle> = self
-            .scene
-            .obstacles
-            .iter()
-            .filter(|o| !o.is_static())
-            .cloned()
-            .collect();
-        self.guard.observe(&moving);
+        self.guard
+            .observe(self.scene.obstacles.iter().filter(|o| !o.is_static()));
     }
 
     /// The whole-arm clearance at `q` at `t` from the scene and the floor (m); `None` when
@@ -1722,12 +1716,7 @@ impl Session {
         seg: &Segment,
         keep: f64,
     ) -> Result<f64, Hazard> {
-        let obstacle_speed = self
-            .scene
-            .obstacles
-            .iter()
-            .map(|o| o.motion.max_speed_m_s())
-            .fold(0.0, f64::max);
+        let obstacle_speed = self.scene.max_speed_m_s();
         let seg_travel = seg.travel();
         let mut least = f64::INFINITY;
         let mut prev: Option<(f64, f64)> = None;

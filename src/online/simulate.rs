@@ -157,11 +157,7 @@ pub fn run(
     let mut session = Session::new(Arc::clone(robot), &known, arm, options.session)?;
     let period = options.session.period_s;
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
-    let obstacle_speed = truth
-        .obstacles
-        .iter()
-        .map(|o| o.motion.max_speed_m_s())
-        .fold(0.0, f64::max);
+    let obstacle_speed = truth.max_speed_m_s();
     let (mut min_c, mut min_at) = (f64::INFINITY, 0.0);
     let mut step_us = Vec::new();
     let mut ending = Ending::Timeout;

@@ -150,13 +150,15 @@ impl BodyGuard {
         if moving.obstacles.is_empty() {
             return None;
         }
-        let moving_speed_m_s = moving
-            .obstacles
-            .iter()
-            .map(|o| o.motion.max_speed_m_s())
-            .fold(0.0, f64::max);
+        Some(Self::watching(body, moving))
+    }
+
+    /// A guard for `body` that watches `moving` (true radii) — obstacles seen live, replaced
+    /// as they are observed ([`BodyGuard::observe`]); it may start with none.
+    pub fn watching(body: Arc<dyn Body>, moving: Scene) -> Self {
         let posture = body.start();
-        Some(Self {
+        let moving_speed_m_s = moving.max_speed_m_s();
+        Self {
             body,
             posture,
             placed_at: None,
@@ -173,47 +175,18 @@ impl BodyGuard {
             points: Vec::new(),
             stats: GuardStats::default(),
             certified: true,
-        })
-    }
-
-    /// A guard for `body` that watches `moving` (true radii) — obstacles seen live, replaced
-    /// as they are observed ([`BodyGuard::observe`]); it may start with none.
-    pub fn watching(body: Arc<dyn Body>, moving: Scene) -> Self {
-        let posture = body.start();
-        let mut guard = Self {
-            body,
-            posture,
-            placed_at: None,
-            tip: None,
-            following: true,
-            quiet_until_s: f64::NEG_INFINITY,
-            certificate: None,
-            moving: Scene {
-                workspace: moving.workspace,
-                obstacles: Vec::new(),
-            },
-            moving_speed_m_s: 0.0,
-            gain: 0.0,
-            probes: Vec::new(),
-            moved: Vec::new(),
-            gains_sq: Vec::new(),
-            points: Vec::new(),
-            stats: GuardStats::default(),
-            certified: true,
-        };
-        guard.observe(&moving.obstacles);
-        guard
+        }
     }
 
     /// The moving obstacles are now `obstacles` (true radii): what the last screen and
     /// certificate assumed no longer holds, so both are dropped. Reuses the guard's buffer.
-    pub fn observe(&mut self, obstacles: &[crate::geometry::Obstacle]) {
+    pub fn observe<'a>(
+        &mut self,
+        obstacles: impl IntoIterator<Item = &'a crate::geometry::Obstacle>,
+    ) {
         self.moving.obstacles.clear();
-        self.moving.obstacles.extend_from_slice(obstacles);
-        self.moving_speed_m_s = obstacles
-            .iter()
-            .map(|o| o.motion.max_speed_m_s())
-            .fold(0.0, f64::max);
+        self.moving.obstacles.extend(obstacles.into_iter().cloned());
+        self.moving_speed_m_s = self.moving.max_speed_m_s();
         self.quiet_until_s = f64::NEG_INFINITY;
         self.certificate = None;
     }

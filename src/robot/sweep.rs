@@ -118,11 +118,7 @@ pub fn checked_motion(
         scene,
         motion: &motion,
         margin_m: options.safety_margin_m,
-        obstacle_speed_m_s: scene
-            .obstacles
-            .iter()
-            .map(|o| o.motion.max_speed_m_s())
-            .fold(0.0, f64::max),
+        obstacle_speed_m_s: scene.max_speed_m_s(),
     };
     let mut continuous = min_clearance;
     for i in 1..path_q.len() {

@@ -153,6 +153,21 @@ impl AppState {
         })
     }
 
+    /// The robot a request names (`/robot`; default the bundled arm), or the 422 naming the
+    /// known ones.
+    fn robot<'a>(&'a self, id: Option<&'a str>) -> Result<(&'a str, &'a Arc<Robot>), ApiError> {
+        let id = id.unwrap_or(BUNDLED_ROBOT_ID);
+        self.robots.get(id).map(|r| (id, r)).ok_or_else(|| {
+            ApiError::invalid(
+                "/robot",
+                format!(
+                    "no robot `{id}` (known: {})",
+                    self.robots.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            )
+        })
+    }
+
     fn limits(&self) -> Limits {
         Limits {
             max_obstacles: self.config.max_obstacles,
@@ -733,16 +748,7 @@ async fn create_plan(
     let result = async {
         let request: PlanRequest = json_body(&headers, body, false, shape::plan_request)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
-        let robot_id = request.robot.as_deref().unwrap_or(BUNDLED_ROBOT_ID);
-        let robot = state.robots.get(robot_id).ok_or_else(|| {
-            ApiError::invalid(
-                "/robot",
-                format!(
-                    "no robot `{robot_id}` (known: {})",
-                    state.robots.keys().cloned().collect::<Vec<_>>().join(", ")
-                ),
-            )
-        })?;
+        let (robot_id, robot) = state.robot(request.robot.as_deref())?;
         let (scenario, planner, seed, budget) =
             request.to_scenario(robot_id, robot, &state.limits())?;
         let robot_id = Some(robot_id.to_owned());

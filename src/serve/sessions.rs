@@ -380,16 +380,8 @@ pub(super) async fn create_session(
     let result = async {
         let r: SessionRequest = json_body(&headers, body, false, session_shape)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
-        let robot_id = r.robot.clone().unwrap_or_else(|| super::BUNDLED_ROBOT_ID.to_owned());
-        let robot = state.robots.get(&robot_id).cloned().ok_or_else(|| {
-            ApiError::invalid(
-                "/robot",
-                format!(
-                    "no robot `{robot_id}` (known: {})",
-                    state.robots.keys().cloned().collect::<Vec<_>>().join(", ")
-                ),
-            )
-        })?;
+        let (robot_id, robot) = state.robot(r.robot.as_deref())?;
+        let (robot_id, robot) = (robot_id.to_owned(), Arc::clone(robot));
         let as_plan = PlanRequest {
             robot: r.robot.clone(),
             start: r.start.clone(),
