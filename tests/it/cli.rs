@@ -773,3 +773,43 @@ fn the_servers_memory_stays_bounded_under_the_amplifying_request() {
         "RSS grew {growth:.0} MiB between the 4th and the 12th request: {after:?}"
     );
 }
+
+#[test]
+fn simulate_runs_an_online_session_in_closed_loop_and_refuses_what_it_cannot_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let csv = dir.path().join("sim.csv");
+    let o = armplan(&[
+        "simulate",
+        "arm-stops-in-way",
+        "--noise-mm",
+        "2",
+        "--latency-ms",
+        "20",
+        "--json",
+        "-",
+        "--csv",
+        csv.to_str().expect("utf-8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("JSON report");
+    assert_eq!(report["success"], true, "{report}");
+    assert_eq!(report["ending"], "arrived");
+    assert_eq!(report["observed_obstacles"], 1);
+    assert!(report["min_clearance_mm"].as_f64().expect("mm") > 0.0);
+    assert!(stderr(&o).contains("ARRIVED"), "{}", stderr(&o));
+    let rows = std::fs::read_to_string(&csv).expect("CSV written");
+    assert_eq!(
+        rows.lines().count(),
+        report["steps"].as_u64().expect("steps") as usize + 2,
+        "a header, the start and one row per command"
+    );
+    // A point-agent scene has no arm to move; a planner a session cannot run is named.
+    let o = armplan(&["simulate", "paper-dynamic"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("has no robot"), "{}", stderr(&o));
+    let o = armplan(&["simulate", "arm-wrist", "--planner", "rrt-star"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--planner"), "{}", stderr(&o));
+    let o = armplan(&["simulate", "arm-wrist", "--noise-mm", "NaN"]);
+    assert_eq!(o.status.code(), Some(2));
+}
