@@ -24,7 +24,7 @@ use nalgebra::{Point3, Vector3};
 use crate::geometry::{Motion, Obstacle};
 
 /// θ of the critically damped α–β gains (smaller follows faster, larger smooths more).
-pub const SMOOTHING: f64 = 0.5;
+pub const SMOOTHING: f64 = 0.7;
 /// Largest noise a track's radius is grown by (m).
 pub const MAX_NOISE_M: f64 = 0.05;
 /// Weight of a new residual in the running mean of its size.
