@@ -5,7 +5,8 @@
 //! control period; `GET /v1/sessions/{id}` gives its state and executed trajectory,
 //! `GET /v1/sessions/{id}/trajectory.csv` the trajectory as CSV, `DELETE` ends it.
 //!
-//! Limits: at most [`super::ServeConfig::max_sessions`] at once (`503 OVERLOADED` beyond);
+//! Limits: at most [`super::ServeConfig::max_sessions`] at once, and as many session
+//! WebSockets (`503 OVERLOADED` beyond; an upgraded connection leaves the connection cap);
 //! a session not stepped for [`super::ServeConfig::session_idle_s`] is removed (404 after);
 //! each step's re-plans get at most [`super::ServeConfig::step_deadline_ms`]; a step's body is
 //! as small as a plan request's limit allows. Steps run off the async workers, one at a time
@@ -243,6 +244,8 @@ struct Slot {
 /// The live sessions.
 pub struct SessionStore {
     max: usize,
+    /// Session WebSockets open now (at most `max`).
+    sockets: std::sync::atomic::AtomicUsize,
     idle: Duration,
     next: AtomicU64,
     last_sweep: Mutex<Instant>,
@@ -253,6 +256,7 @@ impl SessionStore {
     pub fn new(max: usize, idle_s: f64) -> SessionStore {
         SessionStore {
             max: max.max(1),
+            sockets: std::sync::atomic::AtomicUsize::new(0),
             idle: Duration::from_secs_f64(idle_s.max(0.001)),
             next: AtomicU64::new(1),
             last_sweep: Mutex::new(Instant::now()),
@@ -613,12 +617,54 @@ pub(super) async fn session_ws(
 ) -> Response {
     match state.sessions.get(&session_id) {
         Ok(_) => {
+            // An upgraded connection leaves the server's connection cap: the sockets have
+            // their own, one per session that may be open.
+            let Some(ticket) = SocketTicket::take(&state) else {
+                let mut e = ApiError::new(
+                    StatusCode::SERVICE_UNAVAILABLE,
+                    Code::Overloaded,
+                    format!(
+                        "{} session sockets are open, the most this server keeps",
+                        state.sessions.max
+                    ),
+                );
+                e.retry_after_s = Some(1);
+                return e.with_request_id(&id.0).into_response();
+            };
             let limit = state.config.max_body_bytes;
             ws.max_message_size(limit)
                 .max_frame_size(limit)
-                .on_upgrade(move |socket| stream_steps(state, session_id, socket))
+                .on_upgrade(move |socket| async move {
+                    let _ticket = ticket;
+                    stream_steps(state, session_id, socket).await;
+                })
         }
         Err(e) => e.with_request_id(&id.0).into_response(),
+    }
+}
+
+/// One open session socket, counted until dropped (at most one per session the server keeps).
+struct SocketTicket(Arc<AppState>);
+
+impl SocketTicket {
+    fn take(state: &Arc<AppState>) -> Option<SocketTicket> {
+        let open = &state.sessions.sockets;
+        let mut now = open.load(Ordering::Relaxed);
+        loop {
+            if now >= state.sessions.max {
+                return None;
+            }
+            match open.compare_exchange(now, now + 1, Ordering::AcqRel, Ordering::Relaxed) {
+                Ok(_) => return Some(SocketTicket(Arc::clone(state))),
+                Err(seen) => now = seen,
+            }
+        }
+    }
+}
+
+impl Drop for SocketTicket {
+    fn drop(&mut self) {
+        self.0.sessions.sockets.fetch_sub(1, Ordering::AcqRel);
     }
 }
 

@@ -313,6 +313,44 @@ async fn a_controller_streams_steps_over_a_websocket() {
     )
     .expect("JSON");
     assert!(ok["joints_rad"].is_array(), "{ok}");
+    // No more sockets than the server keeps sessions: on a server keeping one, a second
+    // socket is refused until the first closes.
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    tokio::spawn(armplan::serve::serve(
+        "127.0.0.1:0".parse().expect("addr"),
+        state(ServeConfig {
+            max_sessions: 1,
+            ..ServeConfig::default()
+        }),
+        move |addr| {
+            let _ = tx.send(addr);
+        },
+    ));
+    let small = rx.await.expect("binds");
+    let created: Value =
+        serde_json::from_str(&reqwest_free_post(small, "/v1/sessions", &sweep().to_string()).await)
+            .expect("created");
+    let url = format!(
+        "ws://{small}/v1/sessions/{}/ws",
+        created["session_id"].as_str().expect("id")
+    );
+    let (first, _) = tokio_tungstenite::connect_async(&url)
+        .await
+        .expect("the first socket");
+    assert!(
+        tokio_tungstenite::connect_async(&url).await.is_err(),
+        "a second socket is refused"
+    );
+    drop(first);
+    let mut opened = false;
+    for _ in 0..50 {
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        if tokio_tungstenite::connect_async(&url).await.is_ok() {
+            opened = true;
+            break;
+        }
+    }
+    assert!(opened, "a socket opens again once the first has closed");
     // An unknown session is refused before the upgrade.
     assert!(
         tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/nope/ws"))
