@@ -1165,9 +1165,7 @@ impl Session {
         }
         let direction = gradient.try_normalize(1e-9)?;
         let period = self.options.period_s;
-        let (sp, cp) = self.state.pitch_rad.sin_cos();
-        let (sy, cy) = self.state.yaw_rad.sin_cos();
-        let v_now = Vector3::new(cp * cy, cp * sy, sp) * self.state.v_m_s;
+        let v_now = self.state.velocity();
         let tcp = self.robot.tcp_limits;
         let speed_max = tcp.speed_m_s * self.arm.velocity_scaling;
         let accel_max = tcp.accel_m_s2 * self.arm.acceleration_scaling;
@@ -1183,24 +1181,8 @@ impl Session {
             };
             let c_min = self.score(&seg, t);
             if best.as_ref().is_none_or(|b| c_min > b.0) {
-                let speed = v_next.norm();
                 let limit = self.problem.params.dwa.pitch_limit_rad;
-                let next = AgentState {
-                    position: p_next,
-                    yaw_rad: if speed > 1e-12 {
-                        v_next.y.atan2(v_next.x)
-                    } else {
-                        self.state.yaw_rad
-                    },
-                    pitch_rad: if speed > 1e-12 {
-                        (v_next.z / speed).asin().clamp(-limit, limit)
-                    } else {
-                        self.state.pitch_rad
-                    },
-                    v_m_s: speed,
-                    r_rad_s: 0.0,
-                    q_rad_s: 0.0,
-                };
+                let next = self.state.moving_along(p_next, &v_next, limit);
                 best = Some((c_min, seg, next));
             }
         }
@@ -1448,12 +1430,7 @@ impl Session {
         let pitch_limit = self.problem.params.dwa.pitch_limit_rad;
         let period = self.options.period_s;
         let mut next = self.state.advance(c, period, pitch_limit);
-        let heading = |s: &AgentState| {
-            let (sp, cp) = s.pitch_rad.sin_cos();
-            let (sy, cy) = s.yaw_rad.sin_cos();
-            Vector3::new(cp * cy, cp * sy, sp) * s.v_m_s
-        };
-        let (v0, v1) = (heading(&self.state), heading(&next));
+        let (v0, v1) = (self.state.velocity(), next.velocity());
         next.position = self.state.position + (v0 + v1) * (period / 2.0);
         (next, v1)
     }
@@ -1900,16 +1877,10 @@ impl Session {
         let qd = nalgebra::Vector6::from_column_slice(&self.v);
         let twist = jac * qd;
         let lin = Vector3::new(twist[0], twist[1], twist[2]);
-        self.state.position = Point3::from(pose.translation.vector);
-        let speed = lin.norm();
-        self.state.v_m_s = speed;
-        self.state.r_rad_s = 0.0;
-        self.state.q_rad_s = 0.0;
-        if speed > 1e-9 {
-            let limit = self.problem.params.dwa.pitch_limit_rad;
-            self.state.yaw_rad = lin.y.atan2(lin.x);
-            self.state.pitch_rad = (lin.z / speed).asin().clamp(-limit, limit);
-        }
+        let limit = self.problem.params.dwa.pitch_limit_rad;
+        self.state = self
+            .state
+            .moving_along(Point3::from(pose.translation.vector), &lin, limit);
     }
 
     fn note_progress(&mut self, t: f64) {

@@ -78,6 +78,40 @@ impl AgentState {
         }
     }
 
+    /// The velocity vector (m/s): the speed along the heading of eqs. 7–9.
+    pub fn velocity(&self) -> Vector3<f64> {
+        let (sp, cp) = self.pitch_rad.sin_cos();
+        let (sy, cy) = self.yaw_rad.sin_cos();
+        Vector3::new(cp * cy, cp * sy, sp) * self.v_m_s
+    }
+
+    /// At `position` moving at `velocity` (turn rates 0): its heading, the pitch within
+    /// `pitch_limit`; at rest, this state's heading kept.
+    pub fn moving_along(
+        &self,
+        position: Point3<f64>,
+        velocity: &Vector3<f64>,
+        pitch_limit: f64,
+    ) -> AgentState {
+        let speed = velocity.norm();
+        let (yaw_rad, pitch_rad) = if speed > 1e-12 {
+            (
+                velocity.y.atan2(velocity.x),
+                (velocity.z / speed).asin().clamp(-pitch_limit, pitch_limit),
+            )
+        } else {
+            (self.yaw_rad, self.pitch_rad)
+        };
+        AgentState {
+            position,
+            yaw_rad,
+            pitch_rad,
+            v_m_s: speed,
+            r_rad_s: 0.0,
+            q_rad_s: 0.0,
+        }
+    }
+
     /// One step of `dt` under `cmd` (eqs. 7–11 with roll 0). At the pitch limit the pitch rate
     /// becomes 0 (the agent cannot keep pitching), so the next window is centred on 0.
     pub fn advance(&self, cmd: Command, dt: f64, pitch_limit: f64) -> AgentState {

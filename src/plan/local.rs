@@ -13,7 +13,7 @@
 //! Table 1's primary-weight planners (the paper gives no numbers): the primary term weighs
 //! [`PRIMARY_WEIGHT`] and the other three [`SECONDARY_WEIGHT`] each.
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
 
 use super::dwa::{AgentState, Aim, Dwa};
 use super::fuzzy::{self, Weights};
@@ -323,9 +323,7 @@ pub(crate) fn final_approach(
 ) -> Result<Vec<(Point3<f64>, f64)>, PlanError> {
     let dt = agent.dt_s;
     let p0 = state.position;
-    let (sp, cp) = state.pitch_rad.sin_cos();
-    let (sy, cy) = state.yaw_rad.sin_cos();
-    let v0 = Vector3::new(cp * cy, cp * sy, sp) * state.v_m_s;
+    let v0 = state.velocity();
     let delta = goal - p0;
     if delta.norm() == 0.0 && state.v_m_s == 0.0 {
         return Ok(Vec::new());
