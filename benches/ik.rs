@@ -12,13 +12,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use armplan::robot::ik::IkOptions;
-use armplan::robot::{HOME_RAD, Robot};
+use armplan::robot::{HOME_RAD, Joints, LoadOptions, Robot};
 
 fn random_targets(r: &Robot, n: usize) -> Vec<Isometry3<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     (0..n)
         .map(|_| {
-            let q: [f64; 6] = std::array::from_fn(|j| {
+            let q = Joints::from_fn(r.dof(), |j| {
                 let (lo, hi) = (r.joints[j].lower_rad, r.joints[j].upper_rad);
                 rng.random_range(lo.max(-3.1)..=hi.min(3.1))
             });
@@ -27,15 +27,32 @@ fn random_targets(r: &Robot, n: usize) -> Vec<Isometry3<f64>> {
         .collect()
 }
 
+/// Franka's Panda as published (seven joints, collision meshes), from the test fixtures.
+fn panda() -> Robot {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/panda");
+    Robot::load_with(
+        &dir.join("panda.urdf"),
+        &LoadOptions::with_package_paths(vec![dir.join("packages")]),
+    )
+    .expect("the Panda fixture loads")
+}
+
 fn bench_ik(c: &mut Criterion) {
     let r = Robot::bundled().expect("bundled robot");
+    bench_robot(c, &r, "");
+    peer(&r, &random_targets(&r, 1000));
+    bench_robot(c, &panda(), "-panda");
+}
+
+/// The 10 000-pose summary and the criterion groups `ik/cold{suffix}`, `ik/warm{suffix}`.
+fn bench_robot(c: &mut Criterion, r: &Robot, suffix: &str) {
     let opts = IkOptions::default();
 
     // The measure: the 10 000 poses solved cold from the mid-limits seed (with the
     // restarts); the mean and p99 of one solve, and the share solved and verified by FK
     // (1e-5 m, 1e-5 rad, within the limits). Criterion gives the median below.
-    let targets = random_targets(&r, 10_000);
-    let mid: [f64; 6] = std::array::from_fn(|j| {
+    let targets = random_targets(r, 10_000);
+    let mid = Joints::from_fn(r.dof(), |j| {
         let (lo, hi) = (
             r.joints[j].lower_rad.max(-3.1),
             r.joints[j].upper_rad.min(3.1),
@@ -64,29 +81,30 @@ fn bench_ik(c: &mut Criterion) {
     times.sort_by(f64::total_cmp);
     let mean = times.iter().sum::<f64>() / times.len() as f64;
     println!(
-        "ik/cold from mid-limits over {} random reachable poses: {:.2} % solved and verified; mean {mean:.1} µs, median {:.1} µs, p99 {:.1} µs; failures {failed_reasons:?}",
+        "ik/cold{suffix} ({}, {} joints) from mid-limits over {} random reachable poses: {:.2} % solved and verified; mean {mean:.1} µs, median {:.1} µs, p99 {:.1} µs; failures {failed_reasons:?}",
+        r.name,
+        r.dof(),
         targets.len(),
         100.0 * solved as f64 / targets.len() as f64,
         times[times.len() / 2],
         times[times.len() * 99 / 100]
     );
 
-    peer(&r, &targets[..1000]);
-
     let few = &targets[..100];
-    let mut group = c.benchmark_group("ik/cold");
+    let home = r.home();
+    let mut group = c.benchmark_group(format!("ik/cold{suffix}"));
     group.throughput(Throughput::Elements(few.len() as u64));
     group.bench_function("100-random-poses", |b| {
         b.iter(|| {
             for t in few {
-                black_box(r.solve_ik(t, &HOME_RAD, &opts).ok());
+                black_box(r.solve_ik(t, &home, &opts).ok());
             }
         })
     });
     group.finish();
 
     // Warm start along a line in 1 mm steps, orientation kept.
-    let start = r.tcp_pose(&HOME_RAD);
+    let start = r.tcp_pose(&home);
     let line: Vec<Isometry3<f64>> = (1..=200)
         .map(|k| {
             Isometry3::from_parts(
@@ -101,11 +119,11 @@ fn bench_ik(c: &mut Criterion) {
         restarts: 0,
         ..opts
     };
-    let mut group = c.benchmark_group("ik/warm");
+    let mut group = c.benchmark_group(format!("ik/warm{suffix}"));
     group.throughput(Throughput::Elements(line.len() as u64));
     group.bench_function("1mm-line-200-waypoints", |b| {
         b.iter(|| {
-            let mut q = HOME_RAD;
+            let mut q = home;
             for t in &line {
                 if let Ok(s) = r.solve_ik(t, &q, &warm) {
                     q = s.q;
@@ -143,7 +161,7 @@ fn peer(r: &Robot, targets: &[Isometry3<f64>]) {
     let (mut ok_ours, mut ok_k) = (0, 0);
     let start = Instant::now();
     for t in targets {
-        ok_ours += r.solve_ik(t, &HOME_RAD, &ours).is_ok() as usize;
+        ok_ours += r.solve_ik(t, &Joints::from(HOME_RAD), &ours).is_ok() as usize;
     }
     let t_ours = start.elapsed().as_secs_f64();
     let start = Instant::now();

@@ -17,7 +17,7 @@ use armplan::scenario::{BUNDLED, Scenario};
 #[command(
     name = "armplan",
     version,
-    about = "Collision-free, dynamically re-planned motion for 6-DOF arms (SDS + FC-DWA)"
+    about = "Collision-free, dynamically re-planned motion for 6- and 7-joint arms (SDS + FC-DWA)"
 )]
 struct Cli {
     #[command(subcommand)]

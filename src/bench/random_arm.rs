@@ -26,7 +26,7 @@ use serde::Serialize;
 use crate::plan::{Code, Reason};
 use crate::robot::ik::IkOptions;
 use crate::robot::timing::JointTrajectory;
-use crate::robot::{DOF, Robot, arm};
+use crate::robot::{Joints, Robot, arm};
 use crate::scenario::Scenario;
 use crate::serve::api::{Limits, PlanRequest};
 use std::sync::Arc;
@@ -302,7 +302,7 @@ pub fn check(
         if h.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             continue;
         }
-        for j in 0..DOF {
+        for j in 0..q[k].len() {
             let piece = Hermite::new(q[k - 1][j], q[k][j], v[k - 1][j], v[k][j], h);
             let a_max = limits.acceleration_rad_s2[j];
             let mismatch = (piece.a0 - a[k - 1][j])
@@ -327,7 +327,7 @@ pub fn check(
         let mut scratch = crate::robot::collision::ArmShapes::scratch(robot);
         let mut env = f64::INFINITY;
         let mut own: Option<f64> = None;
-        let mut look = |qs: &[f64; DOF], ts: f64| {
+        let mut look = |qs: &Joints, ts: f64| {
             env = env.min(
                 shapes
                     .clearances(robot, qs, scene, ts, &mut scratch)
@@ -345,7 +345,7 @@ pub fn check(
             }
             for f in 1..=8 {
                 let s = h * f as f64 / 8.0;
-                let qs: [f64; DOF] = std::array::from_fn(|j| {
+                let qs = Joints::from_fn(q[k].len(), |j| {
                     Hermite::new(q[k - 1][j], q[k][j], v[k - 1][j], v[k][j], h)
                         .at(s)
                         .0
@@ -611,10 +611,10 @@ mod tests {
             vec![goal; 2],
             vec![f64::INFINITY; 2],
         );
-        traj.velocities_rad_s = vec![[0.0; DOF]; 2];
-        let mut a0 = [0.0; DOF];
+        traj.velocities_rad_s = vec![Joints::zeros(6); 2];
+        let mut a0 = Joints::zeros(6);
         a0[0] = 6.0 * d;
-        let mut a1 = [0.0; DOF];
+        let mut a1 = Joints::zeros(6);
         a1[0] = -6.0 * d;
         traj.accelerations_rad_s2 = vec![a0, a1];
         let turned = robot.tcp_pose(&q1).rotation;
@@ -638,7 +638,7 @@ mod tests {
             clear.passes() && clear.min_clearance_mm.is_some_and(|c| c > 50.0),
             "{clear:?}"
         );
-        let mid: [f64; DOF] = std::array::from_fn(|j| 0.5 * (q0[j] + q1[j]));
+        let mid: Joints = Joints::from_fn(q0.len(), |j| 0.5 * (q0[j] + q1[j]));
         let on_the_way = scene_with(Point3::from(robot.tcp_pose(&mid).translation.vector));
         let hit = check(
             &robot,

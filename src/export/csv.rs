@@ -44,14 +44,15 @@ pub fn write(trajectory: &JointTrajectory, out: &mut impl Write) -> io::Result<(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::robot::Joints;
     use nalgebra::Point3;
 
     #[test]
     fn the_csv_has_the_documented_header_and_parses_back() {
         let q = vec![
-            [0.0; 6],
-            [0.1, 0.0, 0.0, 0.0, 0.0, -0.1],
-            [0.2, 0.0, 0.0, 0.0, 0.0, -0.2],
+            Joints::zeros(6),
+            Joints::from([0.1, 0.0, 0.0, 0.0, 0.0, -0.1]),
+            Joints::from([0.2, 0.0, 0.0, 0.0, 0.0, -0.2]),
         ];
         let t = vec![0.0, 0.5, 1.0];
         let names: Vec<String> = (1..=6).map(|j| format!("J{j}")).collect();

@@ -24,8 +24,9 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector6};
 use crate::geometry::Scene;
 use crate::plan::body::{Body, MAX_BODY_JOINTS, Posture, Probe};
 use crate::robot::ik::IkOptions;
+use crate::robot::kinematics::JointRates;
 use crate::robot::trajectory::largest_step;
-use crate::robot::{DOF, MAX_FRAMES, Robot};
+use crate::robot::{Joints, MAX_FRAMES, Robot};
 
 /// Largest joint change (rad) a placement may make from the posture it starts from.
 pub const MAX_PLACE_STEP_RAD: f64 = 0.3;
@@ -35,7 +36,7 @@ pub const MAX_PLACE_STEP_RAD: f64 = 0.3;
 pub struct ArmBody {
     robot: Arc<Robot>,
     orientation: UnitQuaternion<f64>,
-    start: [f64; DOF],
+    start: Joints,
     margin_m: f64,
     /// The obstacles the arm must keep clear of (true radii).
     scene: Scene,
@@ -49,7 +50,7 @@ impl ArmBody {
     /// obstacles of `scene` held to `margin_m`.
     pub fn new(
         robot: Arc<Robot>,
-        start_rad: [f64; DOF],
+        start_rad: Joints,
         orientation: UnitQuaternion<f64>,
         margin_m: f64,
         scene: Scene,
@@ -74,6 +75,7 @@ impl ArmBody {
             scene,
             ik: IkOptions {
                 restarts: 0,
+                settle: false,
                 diagnose: false,
                 max_iterations: 30,
                 ..IkOptions::default()
@@ -88,14 +90,14 @@ impl ArmBody {
     }
 
     /// The joint positions of a posture.
-    pub fn joints(posture: &Posture) -> [f64; DOF] {
-        std::array::from_fn(|j| posture.0[j])
+    pub fn joints(&self, posture: &Posture) -> Joints {
+        Joints::from_fn(self.robot.dof(), |j| posture.0[j])
     }
 
     /// The posture of joint positions `q`.
-    pub fn posture(q: &[f64; DOF]) -> Posture {
+    pub fn posture(q: &Joints) -> Posture {
         let mut p = [0.0; MAX_BODY_JOINTS];
-        p[..DOF].copy_from_slice(q);
+        p[..q.len()].copy_from_slice(q);
         Posture(p)
     }
 }
@@ -106,30 +108,27 @@ impl Body for ArmBody {
     }
 
     fn place(&self, tip: &Point3<f64>, from: &Posture) -> Option<Posture> {
-        let q = Self::joints(from);
+        let q = self.joints(from);
         let target = Isometry3::from_parts(Translation3::from(tip.coords), self.orientation);
         let s = self.robot.solve_ik(&target, &q, &self.ik).ok()?;
         (largest_step(&q, &s.q).1 <= MAX_PLACE_STEP_RAD).then(|| Self::posture(&s.q))
     }
 
     fn tip_rates(&self, posture: &Posture) -> Option<[Posture; 3]> {
-        let (_, jac) = self.robot.jacobian(&Self::joints(posture));
-        let lu = jac.lu();
+        let (_, jac) = self.robot.jacobian(&self.joints(posture));
+        let rates = JointRates::new(&jac, self.robot.dof())?;
         let rate = |k: usize| {
             let mut e = Vector6::zeros();
             e[k] = 1.0;
-            lu.solve(&e).map(|dq| {
-                let q: [f64; DOF] = std::array::from_fn(|j| dq[j]);
-                Self::posture(&q)
-            })
+            Self::posture(&rates.solve(&e))
         };
-        Some([rate(0)?, rate(1)?, rate(2)?])
+        Some([rate(0), rate(1), rate(2)])
     }
 
     fn probes(&self, posture: &Posture, out: &mut Vec<Probe>) {
         let mut frames = [Isometry3::identity(); MAX_FRAMES];
         let n = self.robot.frame_count().min(MAX_FRAMES);
-        self.robot.frames(&Self::joints(posture), &mut frames[..n]);
+        self.robot.frames(&self.joints(posture), &mut frames[..n]);
         out.clear();
         out.extend(
             self.probes
@@ -141,11 +140,11 @@ impl Body for ArmBody {
     fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64 {
         self.robot
             .collision
-            .min_clearance(&self.robot, &Self::joints(posture), scene, t_s)
+            .min_clearance(&self.robot, &self.joints(posture), scene, t_s)
     }
 
     fn travel_bound_m(&self, a: &Posture, b: &Posture) -> f64 {
-        (0..DOF)
+        (0..self.robot.dof())
             .map(|j| (b.0[j] - a.0[j]).abs() * self.robot.sweep_radius_m[j])
             .sum()
     }
@@ -179,16 +178,12 @@ mod tests {
     fn placing_the_tip_nearby_reaches_it_and_a_far_jump_is_refused() {
         let body = bundled();
         let start = body.start();
-        let tcp = body
-            .robot
-            .tcp_pose(&ArmBody::joints(&start))
-            .translation
-            .vector;
+        let tcp = body.robot.tcp_pose(&body.joints(&start)).translation.vector;
         let near = Point3::from(tcp + nalgebra::Vector3::new(0.01, -0.01, 0.005));
         let placed = body.place(&near, &start).expect("1.5 cm away");
         let reached = body
             .robot
-            .tcp_pose(&ArmBody::joints(&placed))
+            .tcp_pose(&body.joints(&placed))
             .translation
             .vector;
         assert!((reached - near.coords).norm() < 1e-4);
@@ -221,11 +216,7 @@ mod tests {
             "{far}"
         );
         // No probe moves farther than the travel bound between two postures.
-        let tcp = body
-            .robot
-            .tcp_pose(&ArmBody::joints(&start))
-            .translation
-            .vector;
+        let tcp = body.robot.tcp_pose(&body.joints(&start)).translation.vector;
         let moved = body
             .place(
                 &Point3::from(tcp + nalgebra::Vector3::new(-0.03, 0.04, -0.02)),

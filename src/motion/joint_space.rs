@@ -28,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::geometry::Scene;
 use crate::plan::{PlanContext, PlanError};
 use crate::robot::collision::{ArmClearance, ArmShapes, PREDICTION_M};
-use crate::robot::{DOF, Robot};
+use crate::robot::{Joints, Robot};
 
 /// Bisection depth of an edge check (a segment is split into at most 2¹⁰ pieces).
 pub const EDGE_DEPTH: u32 = 10;
@@ -93,13 +93,13 @@ struct Checker<'a> {
 
 impl Checker<'_> {
     /// The pose's clearances if it keeps the margin plus the extra margin (a tree node).
-    fn node(&mut self, q: &[f64; DOF]) -> Option<Clear> {
+    fn node(&mut self, q: &Joints) -> Option<Clear> {
         self.pose(q)
             .filter(|c| c.env_m >= self.margin_m + self.extra_margin_m)
     }
 
     /// The pose's clearances if it keeps the margin (and the robot's self margin).
-    fn pose(&mut self, q: &[f64; DOF]) -> Option<Clear> {
+    fn pose(&mut self, q: &Joints) -> Option<Clear> {
         if !self.robot.within_limits(q) {
             return None;
         }
@@ -119,7 +119,7 @@ impl Checker<'_> {
 
     /// Whether the joint-space segment between two checked poses is certified clear (module
     /// docs).
-    fn edge(&mut self, a: &[f64; DOF], ca: Clear, b: &[f64; DOF], cb: Clear, depth: u32) -> bool {
+    fn edge(&mut self, a: &Joints, ca: Clear, b: &Joints, cb: Clear, depth: u32) -> bool {
         let d = travel_m(self.robot, a, b);
         let env_ok = (ca.env_m + cb.env_m - d) / 2.0 >= self.margin_m;
         let self_ok = (ca.self_m + cb.self_m - 2.0 * d) / 2.0 > 0.0;
@@ -129,7 +129,7 @@ impl Checker<'_> {
         if depth == 0 {
             return false;
         }
-        let mid: [f64; DOF] = std::array::from_fn(|j| 0.5 * (a[j] + b[j]));
+        let mid: Joints = Joints::from_fn(a.len(), |j| 0.5 * (a[j] + b[j]));
         match self.pose(&mid) {
             Some(cm) => {
                 self.edge(a, ca, &mid, cm, depth - 1) && self.edge(&mid, cm, b, cb, depth - 1)
@@ -140,21 +140,21 @@ impl Checker<'_> {
 }
 
 /// The arm-travel bound `D = Σ_j R_j |Δq_j|` between two configurations (m).
-pub fn travel_m(robot: &Robot, a: &[f64; DOF], b: &[f64; DOF]) -> f64 {
-    (0..DOF)
+pub fn travel_m(robot: &Robot, a: &Joints, b: &Joints) -> f64 {
+    (0..robot.dof())
         .map(|j| robot.sweep_radius_m[j] * (a[j] - b[j]).abs())
         .sum()
 }
 
 /// One tree of RRT-Connect.
 struct Tree {
-    q: Vec<[f64; DOF]>,
+    q: Vec<Joints>,
     clear: Vec<Clear>,
     parent: Vec<usize>,
 }
 
 impl Tree {
-    fn rooted(q: [f64; DOF], c: Clear) -> Self {
+    fn rooted(q: Joints, c: Clear) -> Self {
         Self {
             q: vec![q],
             clear: vec![c],
@@ -162,7 +162,7 @@ impl Tree {
         }
     }
 
-    fn nearest(&self, robot: &Robot, q: &[f64; DOF]) -> usize {
+    fn nearest(&self, robot: &Robot, q: &Joints) -> usize {
         let mut best = (0, f64::INFINITY);
         for (i, n) in self.q.iter().enumerate() {
             let d = travel_m(robot, n, q);
@@ -174,7 +174,7 @@ impl Tree {
     }
 
     /// The root-to-node path of node `i`.
-    fn branch(&self, mut i: usize) -> Vec<([f64; DOF], Clear)> {
+    fn branch(&self, mut i: usize) -> Vec<(Joints, Clear)> {
         let mut out = vec![(self.q[i], self.clear[i])];
         while i != 0 {
             i = self.parent[i];
@@ -192,7 +192,7 @@ enum Extend {
 }
 
 /// Grows `tree` by one step from its nearest node towards `target`.
-fn extend(checker: &mut Checker<'_>, tree: &mut Tree, target: &[f64; DOF], step_m: f64) -> Extend {
+fn extend(checker: &mut Checker<'_>, tree: &mut Tree, target: &Joints, step_m: f64) -> Extend {
     let near = tree.nearest(checker.robot, target);
     let from = tree.q[near];
     let d = travel_m(checker.robot, &from, target);
@@ -201,7 +201,7 @@ fn extend(checker: &mut Checker<'_>, tree: &mut Tree, target: &[f64; DOF], step_
     } else {
         let s = step_m / d;
         (
-            std::array::from_fn(|j| from[j] + (target[j] - from[j]) * s),
+            Joints::from_fn(from.len(), |j| from[j] + (target[j] - from[j]) * s),
             false,
         )
     };
@@ -237,12 +237,12 @@ fn extend(checker: &mut Checker<'_>, tree: &mut Tree, target: &[f64; DOF], step_
 pub fn rrt_connect(
     robot: &Robot,
     scene: &Scene,
-    start: &[f64; DOF],
-    goal: &[f64; DOF],
+    start: &Joints,
+    goal: &Joints,
     margin_m: f64,
     params: &JointSpaceParams,
     ctx: &PlanContext,
-) -> Result<Vec<[f64; DOF]>, JointSpaceError> {
+) -> Result<Vec<Joints>, JointSpaceError> {
     let mut checker = Checker {
         robot,
         shapes: &robot.collision,
@@ -278,19 +278,19 @@ pub fn rrt_connect(
 /// towards a random sample and to connect the other to the new node.
 fn connect(
     checker: &mut Checker<'_>,
-    start: ([f64; DOF], Clear),
-    goal: ([f64; DOF], Clear),
+    start: (Joints, Clear),
+    goal: (Joints, Clear),
     params: &JointSpaceParams,
     rng: &mut ChaCha8Rng,
     ctx: &PlanContext,
-) -> Result<Vec<([f64; DOF], Clear)>, JointSpaceError> {
+) -> Result<Vec<(Joints, Clear)>, JointSpaceError> {
     let robot = checker.robot;
     let mut a = Tree::rooted(start.0, start.1);
     let mut b = Tree::rooted(goal.0, goal.1);
     let mut a_is_start = true;
     for _ in 0..params.max_samples {
         ctx.check().map_err(JointSpaceError::Stopped)?;
-        let sample: [f64; DOF] = std::array::from_fn(|j| {
+        let sample: Joints = Joints::from_fn(robot.dof(), |j| {
             let joint = &robot.joints[j];
             rng.random_range(joint.lower_rad..=joint.upper_rad)
         });
@@ -329,7 +329,7 @@ fn connect(
 /// the points between them.
 fn shortcut(
     checker: &mut Checker<'_>,
-    path: &mut Vec<([f64; DOF], Clear)>,
+    path: &mut Vec<(Joints, Clear)>,
     attempts: usize,
     rng: &mut ChaCha8Rng,
 ) {
@@ -360,7 +360,7 @@ mod tests {
     }
 
     /// The bundled arm turning J1 by 90°, and a sphere where the straight turn's arm passes.
-    fn blocked_turn() -> (Robot, [f64; DOF], [f64; DOF], Scene) {
+    fn blocked_turn() -> (Robot, Joints, Joints, Scene) {
         let r = Robot::bundled().expect("loads");
         let a = r.home();
         let mut b = a;
@@ -402,7 +402,7 @@ mod tests {
         for w in path.windows(2) {
             for k in 0..=200 {
                 let u = k as f64 / 200.0;
-                let q: [f64; DOF] = std::array::from_fn(|j| w[0][j] + (w[1][j] - w[0][j]) * u);
+                let q: Joints = w[0].zip_map(&w[1], |a, b| a + (b - a) * u);
                 let c = r.collision.clearances(&r, &q, &s, 0.0, &mut scratch);
                 assert!(c.distance_m >= 0.005, "{} at {u}", c.distance_m);
             }

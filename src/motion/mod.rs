@@ -29,7 +29,7 @@ use crate::plan::metrics::{self, Metrics};
 use crate::plan::{AgentParams, Plan, PlanContext, PlannerKind, Problem, Stage};
 use crate::robot::arm::{self, ArmError, ArmOptions, ArmPlan};
 use crate::robot::timing;
-use crate::robot::{DOF, Robot};
+use crate::robot::{Joints, Robot};
 use body::ArmBody;
 use joint_space::{JointSpaceError, JointSpaceParams};
 
@@ -139,12 +139,12 @@ pub const WAIT_STEP_S: f64 = 0.25;
 /// holding the start configuration for `wait_s` (knots every 0.1 s while it waits, so that the
 /// spline through them stays at the start).
 fn waited(
-    q: &[[f64; DOF]],
+    q: &[Joints],
     t: &[f64],
     tcp: &[Point3<f64>],
     slowdown: f64,
     wait_s: f64,
-) -> (Vec<[f64; DOF]>, Vec<f64>, Vec<Point3<f64>>) {
+) -> (Vec<Joints>, Vec<f64>, Vec<Point3<f64>>) {
     let holds = if wait_s > 0.0 {
         (wait_s / 0.1).ceil() as usize
     } else {
@@ -217,7 +217,7 @@ pub fn fallback(
     ctx.check_at(Stage::Ik).map_err(ArmError::Stopped)?;
     let (q_start, q_goal) = (&ends.start_rad, ends.goal_rad);
     let limits = options.limits(robot);
-    let duration = |q: &[[f64; DOF]]| {
+    let duration = |q: &[Joints]| {
         timing::time_optimal(q, &limits)
             .ok()
             .and_then(|t| t.last().copied())
@@ -358,7 +358,7 @@ pub fn arm_agent(robot: &Robot, velocity_scaling: f64, acceleration_scaling: f64
 }
 
 /// `path` with points inserted so that no step moves the arm more than [`TIMING_STEP_M`].
-fn densified(robot: &Robot, path: &[[f64; DOF]]) -> Vec<[f64; DOF]> {
+fn densified(robot: &Robot, path: &[Joints]) -> Vec<Joints> {
     let mut out = Vec::with_capacity(path.len());
     for pair in path.windows(2) {
         let (a, b) = (pair[0], pair[1]);
@@ -367,7 +367,7 @@ fn densified(robot: &Robot, path: &[[f64; DOF]]) -> Vec<[f64; DOF]> {
             .max(1.0) as usize;
         for k in 0..pieces {
             let s = k as f64 / pieces as f64;
-            out.push(std::array::from_fn(|j| a[j] + (b[j] - a[j]) * s));
+            out.push(Joints::from_fn(a.len(), |j| a[j] + (b[j] - a[j]) * s));
         }
     }
     out.extend(path.last().copied());
@@ -393,7 +393,11 @@ mod tests {
 
     #[test]
     fn a_waited_path_holds_the_start_then_runs_shifted_and_slowed() {
-        let q = [[0.0; DOF], [0.1; DOF], [0.3; DOF]];
+        let q = [
+            Joints::zeros(6),
+            Joints::splat(6, 0.1),
+            Joints::splat(6, 0.3),
+        ];
         let t = [0.0, 0.5, 1.0];
         let tcp = [
             Point3::origin(),

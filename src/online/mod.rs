@@ -84,9 +84,10 @@ use crate::plan::{AgentParams, PlanContext, PlanError, PlannerKind, Problem};
 use crate::robot::arm::{self, ArmOptions};
 use crate::robot::collision::SelfClearance;
 use crate::robot::ik::IkOptions;
+use crate::robot::kinematics::JointRates;
 use crate::robot::timing::{JointLimits, JointTrajectory};
 use crate::robot::trajectory::largest_step;
-use crate::robot::{DOF, Robot};
+use crate::robot::{Joints, Robot};
 use crate::validate::FieldError;
 use segment::Segment;
 use track::{Observation, Tracker};
@@ -264,7 +265,7 @@ pub struct StepInput {
     /// The time of the step (s, session time; later than the last step's).
     pub t_s: f64,
     /// The joints measured now, when the controller reports them.
-    pub joints_rad: Option<[f64; DOF]>,
+    pub joints_rad: Option<Joints>,
     /// The obstacles observed (by id).
     pub observed: Vec<Observation>,
     /// A new goal for the TCP.
@@ -276,10 +277,10 @@ pub struct StepInput {
 pub struct StepOutput {
     /// The command's time: the step's plus the period.
     pub t_s: f64,
-    pub positions_rad: [f64; DOF],
-    pub velocities_rad_s: [f64; DOF],
+    pub positions_rad: Joints,
+    pub velocities_rad_s: Joints,
     /// The period's Hermite curve's acceleration at its end ([`segment`]).
-    pub accelerations_rad_s2: [f64; DOF],
+    pub accelerations_rad_s2: Joints,
     /// The TCP at the command (m).
     pub tcp_m: Point3<f64>,
     pub status: Status,
@@ -366,8 +367,8 @@ pub struct Session {
     options: SessionOptions,
     arm: ArmOptions,
     limits: JointLimits,
-    lower: [f64; DOF],
-    upper: [f64; DOF],
+    lower: Joints,
+    upper: Joints,
     orientation: UnitQuaternion<f64>,
     ik: IkOptions,
     agent: AgentParams,
@@ -402,9 +403,9 @@ pub struct Session {
     joint_failures: u32,
 
     state: AgentState,
-    q: [f64; DOF],
-    v: [f64; DOF],
-    a: [f64; DOF],
+    q: Joints,
+    v: Joints,
+    a: Joints,
     t_s: f64,
     last_step_s: Option<f64>,
     status: Status,
@@ -418,7 +419,7 @@ pub struct Session {
     stats: SessionStats,
     executed: Executed,
     /// Scratch for checked poses.
-    poses: Vec<([f64; DOF], f64)>,
+    poses: Vec<(Joints, f64)>,
     /// This step's clearance to keep from the arm itself ([`Session::self_margin_m`]).
     self_keep_m: f64,
 }
@@ -512,11 +513,12 @@ impl Session {
         ));
         let guard = BodyGuard::watching(body, problem.scene.moving_only());
         let mut session = Session {
-            lower: std::array::from_fn(|j| robot.joints[j].lower_rad),
-            upper: std::array::from_fn(|j| robot.joints[j].upper_rad),
+            lower: Joints::from_fn(robot.dof(), |j| robot.joints[j].lower_rad),
+            upper: Joints::from_fn(robot.dof(), |j| robot.joints[j].upper_rad),
             orientation: ends.orientation,
             ik: IkOptions {
                 restarts: 0,
+                settle: false,
                 diagnose: false,
                 max_iterations: 30,
                 ..IkOptions::default()
@@ -550,8 +552,8 @@ impl Session {
                 problem.params.dwa.pitch_limit_rad,
             ),
             q: ends.start_rad,
-            v: [0.0; DOF],
-            a: [0.0; DOF],
+            v: robot.zeros(),
+            a: robot.zeros(),
             t_s: 0.0,
             last_step_s: None,
             status: Status::Moving,
@@ -627,7 +629,7 @@ impl Session {
     }
 
     /// The commanded state now: its time, joints and velocities.
-    pub fn commanded(&self) -> (f64, [f64; DOF], [f64; DOF]) {
+    pub fn commanded(&self) -> (f64, Joints, Joints) {
         (self.t_s, self.q, self.v)
     }
 
@@ -874,7 +876,7 @@ impl Session {
                 ..o.clone()
             }));
         self.dwa.set_scene(&self.agent_scene);
-        let to_rest = (0..DOF)
+        let to_rest = (0..self.robot.dof())
             .map(|j| self.v[j].abs() / self.limits.acceleration_rad_s2[j])
             .fold(0.0, f64::max);
         let from = t + self.options.period_s;
@@ -889,7 +891,7 @@ impl Session {
 
     /// The whole-arm clearance at `q` at `t` from the scene and the floor (m); `None` when
     /// the robot itself is in the way (self-collision), with the pair.
-    fn clearance(&self, q: &[f64; DOF], t: f64) -> Option<f64> {
+    fn clearance(&self, q: &Joints, t: f64) -> Option<f64> {
         self.self_hazard(q).is_none().then(|| {
             self.robot
                 .collision
@@ -897,7 +899,7 @@ impl Session {
         })
     }
 
-    fn self_hazard(&self, q: &[f64; DOF]) -> Option<SelfClearance> {
+    fn self_hazard(&self, q: &Joints) -> Option<SelfClearance> {
         self.robot
             .collision
             .self_clearance(&self.robot, q)
@@ -1141,9 +1143,9 @@ impl Session {
     fn reflex(&mut self, t: f64) -> Option<(f64, Segment, AgentState)> {
         const STEP_M: f64 = 0.005;
         let (_, jac) = self.robot.jacobian(&self.q);
-        let lu = jac.lu();
+        let rates = JointRates::new(&jac, self.robot.dof())?;
         // The clearance from where the obstacles may be, and from the arm itself.
-        let objective = |q: &[f64; DOF]| {
+        let objective = |q: &Joints| {
             let own = self
                 .robot
                 .collision
@@ -1159,8 +1161,8 @@ impl Session {
         for k in 0..3 {
             let mut e = Vector6::zeros();
             e[k] = STEP_M;
-            let dq = lu.solve(&e)?;
-            let q: [f64; DOF] = std::array::from_fn(|j| self.q[j] + dq[j]);
+            let dq = rates.solve(&e);
+            let q = self.q.zip_map(&dq, |q, d| q + d);
             gradient[k] = (objective(&q) - c0) / STEP_M;
         }
         let direction = gradient.try_normalize(1e-9)?;
@@ -1217,7 +1219,11 @@ impl Session {
                 q0: self.q,
                 v0: self.v,
                 q1: next.q,
-                v1: if tau >= end { [0.0; DOF] } else { next.v },
+                v1: if tau >= end {
+                    self.robot.zeros()
+                } else {
+                    next.v
+                },
                 period_s: period,
             };
             let (rv, ra) = seg.limit_ratios(
@@ -1359,7 +1365,7 @@ impl Session {
         let peak_m_s = (0..motion.len())
             .map(|k| {
                 let v = motion.at_knot(k).v;
-                (0..DOF)
+                (0..self.robot.dof())
                     .map(|j| v[j].abs() * self.robot.sweep_radius_m[j])
                     .sum::<f64>()
             })
@@ -1511,15 +1517,14 @@ impl Session {
         }
         let (_, jac) = self.robot.jacobian(&q1);
         let twist = Vector6::new(velocity.x, velocity.y, velocity.z, 0.0, 0.0, 0.0);
-        let v1 = jac
-            .lu()
-            .solve(&twist)
-            .ok_or_else(|| Hazard::kinematic("joint motion: the arm is at a singularity".into()))?;
+        let v1 = JointRates::new(&jac, self.robot.dof())
+            .ok_or_else(|| Hazard::kinematic("joint motion: the arm is at a singularity".into()))?
+            .solve(&twist);
         let seg = Segment {
             q0: self.q,
             v0: self.v,
             q1,
-            v1: std::array::from_fn(|j| v1[j]),
+            v1,
             period_s: self.options.period_s,
         };
         let (rv, ra) = seg.limit_ratios(
@@ -1605,15 +1610,8 @@ impl Session {
     /// Whether the arm stays clear of itself between `a` and `b` (self distances `da`, `db`):
     /// their sum exceeds the travel bound, or, bisecting the joint motion up to `depth` times,
     /// each half's does.
-    fn self_clear_between(
-        &self,
-        a: &[f64; DOF],
-        da: f64,
-        b: &[f64; DOF],
-        db: f64,
-        depth: u32,
-    ) -> bool {
-        let travel: f64 = (0..DOF)
+    fn self_clear_between(&self, a: &Joints, da: f64, b: &Joints, db: f64, depth: u32) -> bool {
+        let travel: f64 = (0..self.robot.dof())
             .map(|j| (b[j] - a[j]).abs() * self.robot.sweep_radius_m[j])
             .sum();
         if da + db > travel {
@@ -1622,7 +1620,7 @@ impl Session {
         if depth == 0 {
             return false;
         }
-        let mid: [f64; DOF] = std::array::from_fn(|j| (a[j] + b[j]) / 2.0);
+        let mid: Joints = Joints::from_fn(a.len(), |j| (a[j] + b[j]) / 2.0);
         let dm = self
             .robot
             .collision
@@ -1635,14 +1633,14 @@ impl Session {
 
     /// The poses [`Session::check_stop`] checks: now, the end of the period, and the
     /// protective stop from there at most [`STOP_SPACING_M`] of arm travel apart.
-    fn stop_poses(&self, seg: &Segment, t: f64, poses: &mut Vec<([f64; DOF], f64)>) {
+    fn stop_poses(&self, seg: &Segment, t: f64, poses: &mut Vec<(Joints, f64)>) {
         let period = seg.period_s;
         let accel = self.limits.acceleration_rad_s2;
         poses.clear();
         poses.push((seg.q0, t));
         poses.push((seg.q1, t + period));
         let (end, to_rest) = segment::stop_position(&seg.q1, &seg.v1, &accel, f64::INFINITY);
-        let stop_travel: f64 = (0..DOF)
+        let stop_travel: f64 = (0..self.robot.dof())
             .map(|j| (end[j] - seg.q1[j]).abs() * self.robot.sweep_radius_m[j])
             .sum();
         let n = ((stop_travel / STOP_SPACING_M).ceil() as usize).clamp(1, MAX_STOP_POSES);
@@ -1687,12 +1685,7 @@ impl Session {
     /// Every pose after the first keeps `keep`, and between consecutive poses the arm is
     /// contact-free: `c_a + c_b` exceeds how far any point of the arm and of an obstacle can
     /// move between them.
-    fn certify(
-        &self,
-        poses: &[([f64; DOF], f64)],
-        seg: &Segment,
-        keep: f64,
-    ) -> Result<f64, Hazard> {
+    fn certify(&self, poses: &[(Joints, f64)], seg: &Segment, keep: f64) -> Result<f64, Hazard> {
         let obstacle_speed = self.scene.max_speed_m_s();
         let seg_travel = seg.travel();
         let mut least = f64::INFINITY;
@@ -1739,11 +1732,11 @@ impl Session {
             if let Some((cp, own_p)) = prev {
                 let (q_prev, t_prev) = poses[k - 1];
                 let travel: f64 = if k == 1 {
-                    (0..DOF)
+                    (0..self.robot.dof())
                         .map(|j| seg_travel[j] * self.robot.sweep_radius_m[j])
                         .sum()
                 } else {
-                    (0..DOF)
+                    (0..self.robot.dof())
                         .map(|j| (q[j] - q_prev[j]).abs() * self.robot.sweep_radius_m[j])
                         .sum()
                 };
@@ -1775,7 +1768,7 @@ impl Session {
     }
 
     /// The whole-arm clearance at `q` at `t`, the nearest link's name and what it is near.
-    fn nearest(&self, q: &[f64; DOF], t: f64) -> (f64, String, String) {
+    fn nearest(&self, q: &Joints, t: f64) -> (f64, String, String) {
         let mut per_link = crate::robot::collision::ArmShapes::scratch(&self.robot);
         let c = self
             .robot
@@ -1874,7 +1867,8 @@ impl Session {
     fn follow_joints(&mut self) {
         let pose = self.robot.tcp_pose(&self.q);
         let (_, jac) = self.robot.jacobian(&self.q);
-        let qd = nalgebra::Vector6::from_column_slice(&self.v);
+        let qd =
+            nalgebra::SVector::<f64, { crate::robot::MAX_DOF }>::from_column_slice(self.v.padded());
         let twist = jac * qd;
         let lin = Vector3::new(twist[0], twist[1], twist[2]);
         let limit = self.problem.params.dwa.pitch_limit_rad;

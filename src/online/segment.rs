@@ -12,15 +12,15 @@
 //! end. A constant deceleration (the protective stop) is such a curve too: `q₁ = q₀ + (v₀ +
 //! v₁) T / 2` makes the cubic term vanish.
 
-use crate::robot::DOF;
+use crate::robot::Joints;
 
 /// One control period of the commanded motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Segment {
-    pub q0: [f64; DOF],
-    pub v0: [f64; DOF],
-    pub q1: [f64; DOF],
-    pub v1: [f64; DOF],
+    pub q0: Joints,
+    pub v0: Joints,
+    pub q1: Joints,
+    pub v1: Joints,
     pub period_s: f64,
 }
 
@@ -40,9 +40,10 @@ impl Segment {
     }
 
     /// All joints at `s`.
-    pub fn at(&self, s: f64) -> ([f64; DOF], [f64; DOF], [f64; DOF]) {
-        let mut out = ([0.0; DOF], [0.0; DOF], [0.0; DOF]);
-        for j in 0..DOF {
+    pub fn at(&self, s: f64) -> (Joints, Joints, Joints) {
+        let n = self.q0.len();
+        let mut out = (Joints::zeros(n), Joints::zeros(n), Joints::zeros(n));
+        for j in 0..n {
             let (q, v, a) = self.joint_at(j, s);
             out.0[j] = q;
             out.1[j] = v;
@@ -61,9 +62,9 @@ impl Segment {
 
     /// The largest ratios of |velocity| and |acceleration| to the limits over the period
     /// (exact: module docs).
-    pub fn limit_ratios(&self, velocity: &[f64; DOF], acceleration: &[f64; DOF]) -> (f64, f64) {
+    pub fn limit_ratios(&self, velocity: &Joints, acceleration: &Joints) -> (f64, f64) {
         let (mut rv, mut ra) = (0.0f64, 0.0f64);
-        for j in 0..DOF {
+        for j in 0..self.q0.len() {
             let ends = [self.joint_at(j, 0.0), self.joint_at(j, 1.0)];
             for (_, v, a) in ends {
                 rv = rv.max(v.abs() / velocity[j]);
@@ -78,9 +79,9 @@ impl Segment {
 
     /// How far the motion goes beyond the position limits over the period (rad, ≤ 0 within
     /// them) and the joint where it does most.
-    pub fn position_excess(&self, lower: &[f64; DOF], upper: &[f64; DOF]) -> (f64, usize) {
+    pub fn position_excess(&self, lower: &Joints, upper: &Joints) -> (f64, usize) {
         let mut worst = (f64::NEG_INFINITY, 0);
-        for j in 0..DOF {
+        for j in 0..self.q0.len() {
             let t = self.period_s;
             let dq = self.q1[j] - self.q0[j];
             // v(s) = A s² + B s + C.
@@ -114,8 +115,8 @@ impl Segment {
 
     /// An upper bound on each joint's travel over the period (rad): the integral of |v|,
     /// bounded by its samples at the ends and the extreme.
-    pub fn travel(&self) -> [f64; DOF] {
-        std::array::from_fn(|j| {
+    pub fn travel(&self) -> Joints {
+        Joints::from_fn(self.q0.len(), |j| {
             let mut v_max = self
                 .joint_at(j, 0.0)
                 .1
@@ -133,13 +134,8 @@ impl Segment {
 /// relative to its speed, the largest at its acceleration limit, so the arm keeps to its path
 /// in joint space and all joints come to rest together (the stop of shortest duration that
 /// keeps the path). Returns the segment and the time to rest from its start.
-pub fn braking(
-    q: &[f64; DOF],
-    v: &[f64; DOF],
-    acceleration: &[f64; DOF],
-    period_s: f64,
-) -> (Segment, f64) {
-    let to_rest_s = (0..DOF)
+pub fn braking(q: &Joints, v: &Joints, acceleration: &Joints, period_s: f64) -> (Segment, f64) {
+    let to_rest_s = (0..v.len())
         .map(|j| v[j].abs() / acceleration[j])
         .fold(0.0, f64::max);
     let keep = if to_rest_s > period_s {
@@ -147,10 +143,10 @@ pub fn braking(
     } else {
         0.0
     };
-    let v1: [f64; DOF] = std::array::from_fn(|j| v[j] * keep);
+    let v1: Joints = Joints::from_fn(v.len(), |j| v[j] * keep);
     // Constant deceleration over the period (to rest at its end when that is sooner than
     // the limits need: `|v| / T ≤ |v| / τ ≤ a`), a quadratic the Hermite curve reproduces.
-    let q1 = std::array::from_fn(|j| q[j] + (v[j] + v1[j]) * period_s / 2.0);
+    let q1 = Joints::from_fn(q.len(), |j| q[j] + (v[j] + v1[j]) * period_s / 2.0);
     (
         Segment {
             q0: *q,
@@ -165,17 +161,12 @@ pub fn braking(
 
 /// The stop from `(q, v)` at the same deceleration as [`braking`] over its whole duration:
 /// the positions `q + v τ − v τ² / (2 τ_stop)` at `τ`, and the duration `τ_stop`.
-pub fn stop_position(
-    q: &[f64; DOF],
-    v: &[f64; DOF],
-    acceleration: &[f64; DOF],
-    tau_s: f64,
-) -> ([f64; DOF], f64) {
-    let to_rest_s = (0..DOF)
+pub fn stop_position(q: &Joints, v: &Joints, acceleration: &Joints, tau_s: f64) -> (Joints, f64) {
+    let to_rest_s = (0..v.len())
         .map(|j| v[j].abs() / acceleration[j])
         .fold(0.0, f64::max);
     let tau = tau_s.clamp(0.0, to_rest_s);
-    let q_at = std::array::from_fn(|j| {
+    let q_at = Joints::from_fn(q.len(), |j| {
         if to_rest_s > 0.0 {
             q[j] + v[j] * tau - v[j] * tau * tau / (2.0 * to_rest_s)
         } else {
@@ -191,10 +182,10 @@ mod tests {
 
     fn seg(q1: f64, v0: f64, v1: f64) -> Segment {
         Segment {
-            q0: [0.0; DOF],
-            v0: [v0; DOF],
-            q1: [q1; DOF],
-            v1: [v1; DOF],
+            q0: Joints::splat(6, 0.0),
+            v0: Joints::splat(6, v0),
+            q1: Joints::splat(6, q1),
+            v1: Joints::splat(6, v1),
             period_s: 0.02,
         }
     }
@@ -221,25 +212,28 @@ mod tests {
     fn limits_are_checked_over_the_whole_period() {
         // Positions that ask for a velocity bump in the middle of the period.
         let s = seg(0.02, 0.0, 0.0);
-        let (rv, ra) = s.limit_ratios(&[1.0; DOF], &[1.0; DOF]);
+        let (rv, ra) = s.limit_ratios(&Joints::splat(6, 1.0), &Joints::splat(6, 1.0));
         // Peak velocity 1.5 Δq / T = 1.5 rad/s at mid-period; acceleration 6 Δq / T² at the ends.
         assert!((rv - 1.5).abs() < 1e-9, "{rv}");
         assert!((ra - 300.0).abs() < 1e-6, "{ra}");
         // An overshoot past the limit inside the period is seen though both ends are within.
         let s = seg(0.0, 1.0, 1.0);
-        let (excess, _) = s.position_excess(&[-1.0; DOF], &[0.001; DOF]);
+        let (excess, _) = s.position_excess(&Joints::splat(6, -1.0), &Joints::splat(6, 0.001));
         assert!(excess > 0.0, "{excess}");
     }
 
     #[test]
     fn braking_decelerates_within_the_limit_and_comes_to_rest() {
-        let (q, mut v) = ([0.0; DOF], [2.0, -1.0, 0.5, 0.0, 0.0, 0.0]);
-        let accel = [10.0; DOF];
+        let (q, mut v) = (
+            Joints::splat(6, 0.0),
+            Joints::from([2.0, -1.0, 0.5, 0.0, 0.0, 0.0]),
+        );
+        let accel = Joints::splat(6, 10.0);
         let mut q_now = q;
         let mut periods = 0;
         while v.iter().any(|x| *x != 0.0) {
             let (s, _) = braking(&q_now, &v, &accel, 0.02);
-            let (_, ra) = s.limit_ratios(&[100.0; DOF], &accel);
+            let (_, ra) = s.limit_ratios(&Joints::splat(6, 100.0), &accel);
             assert!(ra <= 1.0 + 1e-9, "{ra}");
             q_now = s.q1;
             v = s.v1;
@@ -249,7 +243,12 @@ mod tests {
         // 0.2 s to rest at 10 rad/s² from 2 rad/s: 0.2 rad for the fastest joint.
         assert!((10..=11).contains(&periods), "{periods}");
         assert!((q_now[0] - 0.2).abs() < 1e-9 && (q_now[1] + 0.1).abs() < 1e-9);
-        let (end, to_rest) = stop_position(&q, &[2.0, -1.0, 0.5, 0.0, 0.0, 0.0], &accel, 1.0);
+        let (end, to_rest) = stop_position(
+            &q,
+            &Joints::from([2.0, -1.0, 0.5, 0.0, 0.0, 0.0]),
+            &accel,
+            1.0,
+        );
         assert!((to_rest - 0.2).abs() < 1e-12 && (end[0] - q_now[0]).abs() < 1e-9);
     }
 }

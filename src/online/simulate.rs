@@ -296,7 +296,7 @@ fn true_clearance(
 /// [`Robot::floor_level_frame`]) and touches the obstacle at every angle of those joints.
 fn unavoidable(
     robot: &Robot,
-    q: &[f64; crate::robot::DOF],
+    q: &crate::robot::Joints,
     truth: &crate::geometry::Scene,
     t_s: f64,
     link: usize,

@@ -18,7 +18,7 @@ use super::ik::{IkError, IkFailure};
 use super::spline::Spline;
 use super::timing::{self, JointLimits, JointTrajectory};
 use super::trajectory::{self, PathError, PathOptions};
-use super::{DOF, Robot};
+use super::{Joints, Robot};
 use crate::geometry::Scene;
 use crate::plan::{Code, Plan, PlanContext, Reason, Stage};
 
@@ -39,7 +39,7 @@ pub struct ArmOptions {
     /// arm).
     pub orientation: Option<UnitQuaternion<f64>>,
     /// The arm's start configuration; `None`: solved by IK from the home configuration.
-    pub start_joints_rad: Option<[f64; DOF]>,
+    pub start_joints_rad: Option<Joints>,
     /// Whether the joint-space fallback may make the plan when the requested planner's cannot
     /// be used ([`crate::motion::fallback`]); it holds the tool orientation at the start and
     /// the goal only. Default `true`; `false` when the orientation must hold all the way.
@@ -191,7 +191,7 @@ pub enum ArmError {
         /// floor) and the joint positions.
         link_index: usize,
         obstacle: Option<usize>,
-        q_rad: Box<[f64; DOF]>,
+        q_rad: Box<Joints>,
     },
     #[error(
         "joint {joint} would leave its position limits by {excess_rad:.2e} rad between trajectory points"
@@ -211,7 +211,7 @@ pub enum ArmError {
         /// For the re-plan: the links' indices and the joint positions.
         link_a_index: usize,
         link_b_index: usize,
-        q_rad: Box<[f64; DOF]>,
+        q_rad: Box<Joints>,
     },
     /// The deadline passed (or the plan was cancelled) during the arm stages.
     #[error(transparent)]
@@ -273,8 +273,8 @@ impl ArmError {
 /// file, else the visible default of [`Robot::acceleration_limit`]).
 pub fn joint_limits(robot: &Robot) -> JointLimits {
     JointLimits {
-        velocity_rad_s: std::array::from_fn(|j| robot.joints[j].velocity_rad_s),
-        acceleration_rad_s2: std::array::from_fn(|j| robot.acceleration_limit(j).0),
+        velocity_rad_s: Joints::from_fn(robot.dof(), |j| robot.joints[j].velocity_rad_s),
+        acceleration_rad_s2: Joints::from_fn(robot.dof(), |j| robot.acceleration_limit(j).0),
     }
 }
 

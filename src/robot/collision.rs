@@ -21,7 +21,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::query::details::contact_support_map_support_map;
 use parry3d_f64::shape::{Ball, Segment, SupportMap};
 
-use super::{DOF, Robot, Shape};
+use super::{Joints, Robot, Shape};
 use crate::geometry::{Scene, point_segment_distance, segment_segment_distance};
 
 /// What a link is nearest to.
@@ -327,7 +327,7 @@ impl ArmShapes {
     pub fn clearances(
         &self,
         robot: &Robot,
-        q: &[f64; DOF],
+        q: &Joints,
         scene: &Scene,
         t_s: f64,
         per_link: &mut [ArmClearance],
@@ -337,7 +337,7 @@ impl ArmShapes {
 
     /// The smallest clearance of the whole arm at `q` (obstacles at `t_s`, and the floor) —
     /// [`ArmShapes::clearances`]' minimum without the per-link table. Allocation-free.
-    pub fn min_clearance(&self, robot: &Robot, q: &[f64; DOF], scene: &Scene, t_s: f64) -> f64 {
+    pub fn min_clearance(&self, robot: &Robot, q: &Joints, scene: &Scene, t_s: f64) -> f64 {
         let mut one = [ArmClearance {
             distance_m: PREDICTION_M,
             link: 0,
@@ -352,7 +352,7 @@ impl ArmShapes {
     fn nearest(
         &self,
         robot: &Robot,
-        q: &[f64; DOF],
+        q: &Joints,
         scene: &Scene,
         t_s: f64,
         per_link: &mut [ArmClearance],
@@ -419,7 +419,7 @@ impl ArmShapes {
     /// positions `q` (`None` when no pair is checked): exact below [`SELF_EXACT_M`], else a
     /// lower bound of at least that (from bounding capsules; the continuous check only needs a
     /// lower bound). Allocation-free.
-    pub fn self_clearance(&self, robot: &Robot, q: &[f64; DOF]) -> Option<SelfClearance> {
+    pub fn self_clearance(&self, robot: &Robot, q: &Joints) -> Option<SelfClearance> {
         let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
         let n = robot.frame_count().min(frames.len());
         robot.frames(q, &mut frames[..n]);
@@ -502,7 +502,7 @@ pub(crate) mod tests {
         let shapes = ArmShapes::new(&r);
         let mut per_link = ArmShapes::scratch(&r);
         // Arm straight up: the forearm capsule's axis is the line x = −0.05, z 0.72 … 0.995.
-        let q = [0.0; 6];
+        let q = Joints::zeros(6);
         let forearm = r
             .links
             .iter()
@@ -599,7 +599,7 @@ pub(crate) mod tests {
         assert_eq!(r.floor_level_frame(), 1);
         let shapes = ArmShapes::new(&r);
         let mut per_link = ArmShapes::scratch(&r);
-        let c = shapes.clearances(&r, &[0.0; 6], &scene(vec![]), 0.0, &mut per_link);
+        let c = shapes.clearances(&r, &Joints::zeros(6), &scene(vec![]), 0.0, &mut per_link);
         // Straight up, the lowest shape is the shoulder capsule (z 0.20 − r 0.12), which no
         // motion lowers: the floor is measured to the links above it.
         assert!(c.distance_m > 0.08 + 1e-3, "{c:?}");
@@ -607,7 +607,7 @@ pub(crate) mod tests {
         // Folded down (J2 = 120°, J3 = 0): the tool goes below the floor.
         let c = shapes.clearances(
             &r,
-            &[0.0, 2.0944, 0.0, 0.0, 0.0, 0.0],
+            &Joints::from([0.0, 2.0944, 0.0, 0.0, 0.0, 0.0]),
             &scene(vec![]),
             0.0,
             &mut per_link,

@@ -18,7 +18,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use super::arm::{ArmError, ArmOptions, start_configuration};
 use super::collision::ArmShapes;
 use super::ik::IkOptions;
-use super::{DOF, Robot};
+use super::{Joints, Robot};
 use crate::geometry::{Obstacle, Scene};
 use crate::plan::Problem;
 
@@ -287,13 +287,14 @@ pub fn keep_out(
 fn linearised_keep_out(
     robot: &Robot,
     orientation: &UnitQuaternion<f64>,
-    q_rad: &[f64; DOF],
-    mut clearance: impl FnMut(&[f64; DOF]) -> f64,
+    q_rad: &Joints,
+    mut clearance: impl FnMut(&Joints) -> f64,
     wanted_m: f64,
     size_m: f64,
 ) -> Option<(Point3<f64>, f64)> {
     let ik = IkOptions {
         restarts: 0,
+        settle: false,
         ..IkOptions::default()
     };
     let mut f = |p: Point3<f64>| -> Option<f64> {

@@ -9,7 +9,7 @@ use super::arm::{ArmError, ArmOptions};
 use super::collision::{ArmClearance, ArmShapes, Nearest};
 use super::ik::IkOptions;
 use super::sweep::{self_clear, self_collision};
-use super::{DOF, Robot};
+use super::{Joints, Robot};
 use crate::geometry::Scene;
 
 /// The start configuration and kept tool orientation for a TCP starting at `start`
@@ -18,7 +18,7 @@ pub fn start_configuration(
     robot: &Robot,
     start: &Point3<f64>,
     options: &ArmOptions,
-) -> Result<([f64; DOF], UnitQuaternion<f64>), ArmError> {
+) -> Result<(Joints, UnitQuaternion<f64>), ArmError> {
     let home = robot.home();
     if let Some(q) = options.start_joints_rad {
         let pose = robot.tcp_pose(&q);
@@ -57,8 +57,8 @@ pub const REACH_BACKOFF_M: f64 = 0.01;
 /// The ball the TCP must stay in for the arm (at `q0` at the start) to reach it with the kept
 /// orientation, or `None` when the robot's geometry does not make it one.
 ///
-/// With the tool orientation fixed, the wrist centre (J5's frame origin, on J6's axis for a
-/// spherical wrist) is rigid with the TCP: `w = p + o`. It cannot get farther than
+/// With the tool orientation fixed, the wrist centre (the last-but-one joint's frame origin —
+/// J5's of six, J6's of seven — on the last axis for a spherical wrist) is rigid with the TCP: `w = p + o`. It cannot get farther than
 /// [`Robot::wrist_reach_m`] from the shoulder `s` (J2's frame origin), which J1 does not move
 /// when it lies on J1's axis. So `|p − (s − o)| ≤ wrist_reach − REACH_BACKOFF_M` — widened to
 /// contain `start` and `goal` if they are (reachably) in the back-off band. The local planners
@@ -66,7 +66,7 @@ pub const REACH_BACKOFF_M: f64 = 0.01;
 /// ball they no longer drive the TCP to where the arm is stretched out or cannot follow.
 pub fn reach(
     robot: &Robot,
-    q0: &[f64; DOF],
+    q0: &Joints,
     start: &Point3<f64>,
     goal: &Point3<f64>,
 ) -> Option<crate::geometry::Ball> {
@@ -75,7 +75,7 @@ pub fn reach(
     robot.frames(q0, &mut frames[..n]);
     let (shoulder_frame, wrist_frame, base_frame) = (
         robot.joint_frame(1)?,
-        robot.joint_frame(4)?,
+        robot.joint_frame(robot.dof() - 2)?,
         robot.joint_frame(0)?,
     );
     let on_axis = |p: &Vector3<f64>, frame: usize, axis: Vector3<f64>| {
@@ -104,9 +104,9 @@ pub fn reach(
 /// The arm at the checked start and goal ([`check_endpoints`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Endpoints {
-    pub start_rad: [f64; DOF],
+    pub start_rad: Joints,
     /// The goal's IK solution nearest the start configuration.
-    pub goal_rad: [f64; DOF],
+    pub goal_rad: Joints,
     /// The tool orientation kept.
     pub orientation: UnitQuaternion<f64>,
 }

@@ -16,11 +16,11 @@
 //! `max_iterations` per attempt, `restarts` random restarts. Allocation-free (6×6 fixed-size
 //! matrices on the stack).
 
-use nalgebra::{Isometry3, Matrix3x6, Matrix6, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::{DOF, Robot};
+use super::{Jacobian, Joints, MAX_DOF, MIN_DOF, Robot};
 
 /// What the solver matches.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,6 +51,17 @@ pub struct IkOptions {
     pub manipulability_threshold: f64,
     /// Seed of the restarts.
     pub seed: u64,
+    /// For an arm of more than six joints, the fraction of the way towards
+    /// [`Robot::preferred_rad`] each iteration moves along the self-motion (the null space of
+    /// the Jacobian) while the task error is above 1 mm. Default 0.2; 0 turns it off.
+    pub null_space_gain: f64,
+    /// For an arm of more than six joints, whether a converged solution then settles: moves
+    /// on along its self-motion towards [`Robot::preferred_rad`] (each step re-converged on the
+    /// pose) until the steps fall below 1e-4 rad, at most 30 steps. Default true: a cold solve
+    /// puts the elbow where the reference has it, whichever attempt converged. Off for
+    /// warm-started steps along a path, which keep the seed's elbow (least-norm steps, no
+    /// self-motion).
+    pub settle: bool,
     /// Whether a failure is diagnosed ([`IkFailure`]; a few more solves, only on failure).
     /// Default true; off for warm-started steps along a path, which diagnose only their final
     /// failure.
@@ -69,6 +80,8 @@ impl Default for IkOptions {
             lambda_max: 0.05,
             manipulability_threshold: 0.002,
             seed: 0,
+            null_space_gain: 0.2,
+            settle: true,
             diagnose: true,
         }
     }
@@ -87,7 +100,7 @@ pub enum IkError {
         position_m: f64,
         orientation_rad: f64,
         /// The best configuration found.
-        best: [f64; DOF],
+        best: Joints,
         /// What the diagnosis found when the solve failed ([`IkFailure`]).
         cause: Box<IkFailure>,
     },
@@ -138,7 +151,7 @@ pub enum IkFailure {
 /// A solution and how it was found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IkSolution {
-    pub q: [f64; DOF],
+    pub q: Joints,
     pub iterations: usize,
     /// 0 when the seed converged.
     pub restarts: usize,
@@ -159,7 +172,7 @@ impl Robot {
     pub fn reach_bound(&self) -> (Vector3<f64>, f64) {
         let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
         let n = self.frame_count().min(frames.len());
-        let q = [0.0; DOF];
+        let q = self.zeros();
         self.frames(&q, &mut frames[..n]);
         // The shoulder: the frame of the second movable joint.
         let second = self
@@ -183,7 +196,7 @@ impl Robot {
     pub fn solve_ik(
         &self,
         target: &Isometry3<f64>,
-        seed: &[f64; DOF],
+        seed: &Joints,
         opts: &IkOptions,
     ) -> Result<IkSolution, IkError> {
         let t = target.translation.vector;
@@ -211,13 +224,17 @@ impl Robot {
             iterations += its;
             if ep <= opts.tolerance_m && (opts.mode == IkMode::Position || er <= opts.tolerance_rad)
             {
-                return Ok(IkSolution {
-                    q,
-                    iterations,
-                    restarts: attempt,
-                    position_error_m: ep,
-                    orientation_error_rad: er,
-                });
+                return Ok(self.settled(
+                    target,
+                    IkSolution {
+                        q,
+                        iterations,
+                        restarts: attempt,
+                        position_error_m: ep,
+                        orientation_error_rad: er,
+                    },
+                    opts,
+                ));
             }
             let score = |p: f64, r: f64| {
                 p + if opts.mode == IkMode::Pose {
@@ -241,13 +258,17 @@ impl Robot {
             iterations += its;
             if ep <= opts.tolerance_m && (opts.mode == IkMode::Position || er <= opts.tolerance_rad)
             {
-                return Ok(IkSolution {
-                    q,
-                    iterations,
-                    restarts: opts.restarts,
-                    position_error_m: ep,
-                    orientation_error_rad: er,
-                });
+                return Ok(self.settled(
+                    target,
+                    IkSolution {
+                        q,
+                        iterations,
+                        restarts: opts.restarts,
+                        position_error_m: ep,
+                        orientation_error_rad: er,
+                    },
+                    opts,
+                ));
             }
         }
         Err(IkError::NotConverged {
@@ -263,10 +284,51 @@ impl Robot {
         })
     }
 
+    /// A redundant arm's converged `solution` moved along its self-motion towards
+    /// [`Robot::preferred_rad`] ([`IkOptions::settle`]): each step is the null-space step of
+    /// [`null_space_step`] then a descent back onto the pose without it; the last step that
+    /// still meets the tolerances within the limits is kept.
+    fn settled(
+        &self,
+        target: &Isometry3<f64>,
+        mut solution: IkSolution,
+        opts: &IkOptions,
+    ) -> IkSolution {
+        if self.dof() <= MIN_DOF || !opts.settle || opts.null_space_gain <= 0.0 {
+            return solution;
+        }
+        let exact = IkOptions {
+            null_space_gain: 0.0,
+            max_iterations: SETTLE_DESCENT_ITERATIONS,
+            ..*opts
+        };
+        for _ in 0..SETTLE_STEPS {
+            let (_, jac) = self.jacobian(&solution.q);
+            let dn = null_space_step(&jac, &solution.q, &self.preferred_rad, opts.null_space_gain);
+            let largest = dn.amax();
+            if !(largest >= SETTLE_FLOOR_RAD && largest.is_finite()) {
+                break;
+            }
+            let scale = (opts.max_step_rad / largest).min(1.0);
+            let moved = self.clamp(&solution.q.map_indexed(|j, q| q + dn[j] * scale));
+            let (q, its, ep, er) = self.descend(target, moved, &exact);
+            solution.iterations += its;
+            if !(ep <= opts.tolerance_m
+                && (opts.mode == IkMode::Position || er <= opts.tolerance_rad))
+            {
+                break;
+            }
+            solution.q = q;
+            solution.position_error_m = ep;
+            solution.orientation_error_rad = er;
+        }
+        solution
+    }
+
     /// Why `target` has no solution: solves the position alone within the limits, then the
     /// pose with the limits lifted, from `seed` with the same restarts ([`IkFailure`]). Only
     /// called after a failed solve.
-    fn diagnose(&self, target: &Isometry3<f64>, seed: &[f64; DOF], opts: &IkOptions) -> IkFailure {
+    fn diagnose(&self, target: &Isometry3<f64>, seed: &Joints, opts: &IkOptions) -> IkFailure {
         let position_only = IkOptions {
             mode: IkMode::Position,
             ..*opts
@@ -325,10 +387,10 @@ impl Robot {
     fn attempts(
         &self,
         target: &Isometry3<f64>,
-        seed: &[f64; DOF],
+        seed: &Joints,
         opts: &IkOptions,
         limits: Limits,
-    ) -> Option<[f64; DOF]> {
+    ) -> Option<Joints> {
         let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
         for attempt in 0..=opts.restarts {
             let start = if attempt == 0 {
@@ -346,8 +408,8 @@ impl Robot {
     }
 
     /// A random configuration within the limits (revolute ranges capped at ±π).
-    fn random_start(&self, rng: &mut ChaCha8Rng) -> [f64; DOF] {
-        std::array::from_fn(|j| {
+    fn random_start(&self, rng: &mut ChaCha8Rng) -> Joints {
+        Joints::from_fn(self.dof(), |j| {
             let (lo, hi) = (self.joints[j].lower_rad, self.joints[j].upper_rad);
             let (lo, hi) = (lo.max(-std::f64::consts::PI), hi.min(std::f64::consts::PI));
             rng.random_range(lo..=hi)
@@ -359,9 +421,9 @@ impl Robot {
     fn descend(
         &self,
         target: &Isometry3<f64>,
-        q: [f64; DOF],
+        q: Joints,
         opts: &IkOptions,
-    ) -> ([f64; DOF], usize, f64, f64) {
+    ) -> (Joints, usize, f64, f64) {
         self.descend_within(target, q, opts, Limits::Joint)
     }
 
@@ -369,16 +431,20 @@ impl Robot {
     fn descend_within(
         &self,
         target: &Isometry3<f64>,
-        mut q: [f64; DOF],
+        mut q: Joints,
         opts: &IkOptions,
         limits: Limits,
-    ) -> ([f64; DOF], usize, f64, f64) {
-        let (lower, upper): ([f64; DOF], [f64; DOF]) = match limits {
+    ) -> (Joints, usize, f64, f64) {
+        let n = self.dof();
+        let (lower, upper): (Joints, Joints) = match limits {
             Limits::Joint => (
-                std::array::from_fn(|j| self.joints[j].lower_rad),
-                std::array::from_fn(|j| self.joints[j].upper_rad),
+                Joints::from_fn(n, |j| self.joints[j].lower_rad),
+                Joints::from_fn(n, |j| self.joints[j].upper_rad),
             ),
-            Limits::Lifted => ([f64::NEG_INFINITY; DOF], [f64::INFINITY; DOF]),
+            Limits::Lifted => (
+                Joints::splat(n, f64::NEG_INFINITY),
+                Joints::splat(n, f64::INFINITY),
+            ),
         };
         let mut checkpoint = f64::INFINITY;
         for it in 0..opts.max_iterations {
@@ -404,8 +470,8 @@ impl Robot {
             // (their columns zeroed) and the step solved again: clamping them afterwards would
             // leave the others solving for a motion that cannot happen, and the descent stalls.
             let mut jac = jac;
-            let mut dq = Vector6::zeros();
-            for _ in 0..DOF {
+            let mut dq = SVector::<f64, MAX_DOF>::zeros();
+            for _ in 0..n {
                 dq = match opts.mode {
                     IkMode::Pose => {
                         let jjt: Matrix6<f64> = jac * jac.transpose();
@@ -431,7 +497,7 @@ impl Robot {
                         jac.transpose() * solved
                     }
                     IkMode::Position => {
-                        let jp: Matrix3x6<f64> = jac.fixed_rows::<3>(0).into_owned();
+                        let jp: SMatrix<f64, 3, MAX_DOF> = jac.fixed_rows::<3>(0).into_owned();
                         let jjt = jp * jp.transpose();
                         let w = jjt.determinant().max(0.0).sqrt();
                         let lambda_sq = damping(w, ep, opts);
@@ -444,7 +510,7 @@ impl Robot {
                     }
                 };
                 let mut held = false;
-                for j in 0..DOF {
+                for j in 0..n {
                     let pushes_out =
                         (q[j] <= lower[j] && dq[j] < 0.0) || (q[j] >= upper[j] && dq[j] > 0.0);
                     if pushes_out && jac.column(j).iter().any(|x| *x != 0.0) {
@@ -456,6 +522,9 @@ impl Robot {
                     break;
                 }
             }
+            if n > MIN_DOF && opts.null_space_gain > 0.0 && e > NULL_SPACE_BELOW_M {
+                dq += null_space_step(&jac, &q, &self.preferred_rad, opts.null_space_gain);
+            }
             let largest = dq.amax();
             let scale = if largest > opts.max_step_rad {
                 opts.max_step_rad / largest
@@ -465,7 +534,7 @@ impl Robot {
             if !(largest * scale).is_finite() {
                 break;
             }
-            for j in 0..DOF {
+            for j in 0..n {
                 q[j] = (q[j] + dq[j] * scale).clamp(lower[j], upper[j]);
             }
         }
@@ -474,6 +543,47 @@ impl Robot {
         (q, opts.max_iterations, dp.norm(), dr.norm())
     }
 }
+
+/// Below this task error (m, rotation weighted 0.1 m/rad) a redundant arm's descent takes no
+/// null-space step: the last iterations converge as for six joints, and a warm start already
+/// this close (the next waypoint of a path) moves by the least-norm step alone — no
+/// self-motion, so the elbow does not jump between neighbouring waypoints.
+const NULL_SPACE_BELOW_M: f64 = 1e-3;
+
+/// The null-space step of a redundant arm: `(I − J⁺ J) k (q_pref − q)` with the damped
+/// pseudo-inverse `J⁺ = Jᵀ (J Jᵀ + λ² I)⁻¹` (Liégeois' gradient projection; the cost is the
+/// squared distance to the preferred configuration). A joint whose column is zero (held at a
+/// limit, or past the joint count) gets no share. It moves the arm along its self-motion
+/// without changing the TCP pose to first order.
+fn null_space_step(
+    jac: &Jacobian,
+    q: &Joints,
+    preferred: &Joints,
+    gain: f64,
+) -> SVector<f64, MAX_DOF> {
+    let mut z = SVector::<f64, MAX_DOF>::zeros();
+    for j in 0..q.len() {
+        if jac.column(j).iter().any(|x| *x != 0.0) {
+            z[j] = gain * (preferred[j] - q[j]);
+        }
+    }
+    let jjt: Matrix6<f64> = jac * jac.transpose() + Matrix6::identity() * NULL_SPACE_DAMPING;
+    match jjt.cholesky() {
+        Some(chol) => z - jac.transpose() * chol.solve(&(jac * z)),
+        None => SVector::zeros(),
+    }
+}
+
+/// Settling ([`IkOptions::settle`]): at most this many null-space steps, each followed by a
+/// descent of at most [`SETTLE_DESCENT_ITERATIONS`]; it stops once a step is below
+/// [`SETTLE_FLOOR_RAD`].
+const SETTLE_STEPS: usize = 30;
+const SETTLE_DESCENT_ITERATIONS: usize = 10;
+const SETTLE_FLOOR_RAD: f64 = 1e-4;
+
+/// Damping `λ²` of the null-space projector: small, so the projection is near exact away from
+/// singularities and bounded at them.
+const NULL_SPACE_DAMPING: f64 = 1e-6;
 
 /// Whether a descent keeps the joints within their limits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -509,9 +619,9 @@ mod tests {
     #[test]
     fn ik_recovers_a_known_pose_and_reports_unreachable_ones() {
         let r = Robot::bundled().expect("loads");
-        let q = [0.4, 0.3, 1.4, -0.5, 0.9, 0.2];
+        let q = Joints::from([0.4, 0.3, 1.4, -0.5, 0.9, 0.2]);
         let target = r.tcp_pose(&q);
-        let home = crate::robot::HOME_RAD;
+        let home = Joints::from(crate::robot::HOME_RAD);
         let s = r
             .solve_ik(&target, &home, &IkOptions::default())
             .expect("solves");
@@ -533,14 +643,14 @@ mod tests {
     #[test]
     fn a_failure_says_whether_the_reach_or_a_joint_limit_is_the_cause() {
         let mut r = Robot::bundled().expect("loads");
-        let home = crate::robot::HOME_RAD;
+        let home = Joints::from(crate::robot::HOME_RAD);
         let opts = IkOptions::default();
         // The flange joint narrowed to ±0.1 rad: the tool's position is still reachable, the
         // pose turned 1 rad about the flange only with J6 (or its wrist-flipped twin at
         // 1 − π) outside the limits.
         r.joints[5].lower_rad = -0.1;
         r.joints[5].upper_rad = 0.1;
-        let turned = [0.3, 0.4, 1.2, 0.2, 0.8, 1.0];
+        let turned = Joints::from([0.3, 0.4, 1.2, 0.2, 0.8, 1.0]);
         match r.solve_ik(&r.tcp_pose(&turned), &home, &opts) {
             Err(IkError::NotConverged { cause, .. }) => match *cause {
                 IkFailure::JointLimits {
@@ -570,7 +680,7 @@ mod tests {
     #[test]
     fn position_mode_ignores_orientation() {
         let r = Robot::bundled().expect("loads");
-        let home = crate::robot::HOME_RAD;
+        let home = Joints::from(crate::robot::HOME_RAD);
         let target = Isometry3::translation(0.4, 0.1, 0.3);
         let opts = IkOptions {
             mode: IkMode::Position,

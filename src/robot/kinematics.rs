@@ -1,9 +1,9 @@
 //! Forward kinematics of the chain: every frame's pose, the TCP pose and its geometric
 //! Jacobian, allocation-free.
 
-use nalgebra::{Isometry3, Matrix6, UnitQuaternion, Vector3};
+use nalgebra::{Cholesky, Isometry3, Matrix6, SMatrix, U6, UnitQuaternion, Vector3, Vector6};
 
-use super::{DOF, MAX_FRAMES, Robot};
+use super::{Jacobian, Joints, MAX_DOF, MAX_FRAMES, Robot};
 
 impl Robot {
     /// Number of frames (the base and one per segment).
@@ -13,12 +13,12 @@ impl Robot {
 
     /// World (base) pose of every frame at joint positions `q`, into `out` (length
     /// [`Robot::frame_count`]). Allocation-free.
-    pub fn frames(&self, q: &[f64; DOF], out: &mut [Isometry3<f64>]) {
+    pub fn frames(&self, q: &Joints, out: &mut [Isometry3<f64>]) {
         self.frames_to(q, out);
     }
 
     /// The first `out.len()` frames of [`Robot::frames`] (at most [`Robot::frame_count`]).
-    pub fn frames_to(&self, q: &[f64; DOF], out: &mut [Isometry3<f64>]) {
+    pub fn frames_to(&self, q: &Joints, out: &mut [Isometry3<f64>]) {
         out[0] = Isometry3::identity();
         let n = out.len().saturating_sub(1).min(self.segments.len());
         for (k, s) in self.segments.iter().enumerate().take(n) {
@@ -31,26 +31,27 @@ impl Robot {
     }
 
     /// World pose of link `link` (index into `links`).
-    pub fn link_pose(&self, q: &[f64; DOF], link: usize) -> Isometry3<f64> {
+    pub fn link_pose(&self, q: &Joints, link: usize) -> Isometry3<f64> {
         let mut frames = [Isometry3::identity(); MAX_FRAMES];
         self.frames(q, &mut frames[..self.frame_count()]);
         frames[self.links[link].frame]
     }
 
     /// The TCP pose.
-    pub fn tcp_pose(&self, q: &[f64; DOF]) -> Isometry3<f64> {
+    pub fn tcp_pose(&self, q: &Joints) -> Isometry3<f64> {
         self.link_pose(q, self.tcp_link)
     }
 
     /// The TCP pose and the geometric Jacobian at it (rows: linear velocity, then angular;
     /// columns: joints in chain order). Allocation-free.
-    pub fn jacobian(&self, q: &[f64; DOF]) -> (Isometry3<f64>, Matrix6<f64>) {
+    /// Columns past the joint count are zero ([`Jacobian`]).
+    pub fn jacobian(&self, q: &Joints) -> (Isometry3<f64>, Jacobian) {
         let mut frames = [Isometry3::identity(); MAX_FRAMES];
         // Only the frames up to the TCP's matter (side branches come after it or not at all).
         self.frames_to(q, &mut frames[..=self.tcp_frame]);
         let tcp = frames[self.tcp_frame];
         let p = tcp.translation.vector;
-        let mut jac = Matrix6::zeros();
+        let mut jac = Jacobian::zeros();
         for (k, s) in self.segments.iter().enumerate().take(self.tcp_frame) {
             if let Some((axis, j)) = s.axis {
                 let frame = frames[k + 1];
@@ -80,5 +81,33 @@ impl Robot {
             Some((axis, _)) => frames[k].rotation * axis.into_inner(),
             None => Vector3::z(),
         }
+    }
+}
+
+/// The joint rates that give a TCP twist (linear, then angular velocity): the least-norm
+/// solution `q̇ = Jᵀ (J Jᵀ)⁻¹ ẋ` — for six joints `J⁻¹ ẋ`; for a seventh, the rates with no
+/// self-motion, the smallest that make the twist. Built once per configuration, solved per
+/// twist; allocation-free.
+pub struct JointRates {
+    jt: SMatrix<f64, MAX_DOF, 6>,
+    jjt: Cholesky<f64, U6>,
+    dof: usize,
+}
+
+impl JointRates {
+    /// `None` at a singularity (`J Jᵀ` not positive definite).
+    pub fn new(jac: &Jacobian, dof: usize) -> Option<Self> {
+        let jjt: Matrix6<f64> = jac * jac.transpose();
+        Some(Self {
+            jt: jac.transpose(),
+            jjt: jjt.cholesky()?,
+            dof,
+        })
+    }
+
+    /// The rates for `twist`.
+    pub fn solve(&self, twist: &Vector6<f64>) -> Joints {
+        let qd = self.jt * self.jjt.solve(twist);
+        Joints::from_fn(self.dof, |j| qd[j])
     }
 }

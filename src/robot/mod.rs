@@ -1,4 +1,4 @@
-//! The arm: a serial 6-DOF robot loaded from URDF ([`urdf`]: urdf-rs, meshes by
+//! The arm: a serial robot of 6 or 7 movable joints loaded from URDF ([`urdf`]: urdf-rs, meshes by
 //! [`mesh`]), compiled into a chain of fixed transforms and joint rotations for allocation-free
 //! forward kinematics and Jacobians, with the joint limits, the tool (TCP), the collision
 //! shapes of every link (capsules, spheres and convex mesh pieces) and the self-collision
@@ -19,7 +19,8 @@ mod describe;
 pub mod distal;
 pub mod endpoints;
 pub mod ik;
-mod kinematics;
+mod joints;
+pub mod kinematics;
 pub mod mesh;
 pub mod self_collision;
 mod shape;
@@ -39,8 +40,7 @@ pub use mesh::ConvexPiece;
 pub use shape::Shape;
 pub use urdf::LoadOptions;
 
-/// Number of movable joints armplan plans for.
-pub const DOF: usize = 6;
+pub use joints::{Jacobian, Joints, MAX_DOF, MIN_DOF};
 
 /// Frames (base plus one per joint, fixed ones included) the allocation-free kinematics hold
 /// on the stack; longer chains are refused when loading.
@@ -144,10 +144,13 @@ pub struct Robot {
     /// `[collision] self_margin`, default 0: contact-free).
     pub self_margin_m: f64,
     /// The reference configuration (side file `home_rad`, default all zeros).
-    pub home_rad: [f64; DOF],
+    pub home_rad: Joints,
+    /// Where a redundant (seven-joint) arm's IK steers its self-motion: the side file's
+    /// `home_rad` if given, else the middle of each joint's range.
+    pub preferred_rad: Joints,
     /// For each joint, an upper bound on the distance from its axis to any point of the
     /// collision shapes it moves (m; `sweep_radii`).
-    pub sweep_radius_m: [f64; DOF],
+    pub sweep_radius_m: Joints,
     /// The shoulder (J2's frame) to wrist centre (J5's frame) distance's largest value over
     /// the joint limits (m), sampled at load: how far the wrist centre can get from the
     /// shoulder ([`arm::reach`]).
@@ -179,8 +182,8 @@ pub struct Robot {
 /// Under a joint-space linear motion from `q_a` to `q_b`, no point of the arm moves farther
 /// than `Σ_j |q_b,j − q_a,j| · R_j` (each joint turns the points it carries on arcs of radius
 /// at most `R_j`). The continuous whole-arm check uses this bound.
-fn sweep_radii(segments: &[Segment], links: &[LinkInfo]) -> [f64; DOF] {
-    let mut out = [0.0; DOF];
+fn sweep_radii(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Joints {
+    let mut out = Joints::zeros(dof);
     for (k, s) in segments.iter().enumerate() {
         let Some((_, j)) = s.axis else { continue };
         // The joint's axis passes through the origin of frame k + 1.
@@ -202,7 +205,7 @@ fn sweep_radii(segments: &[Segment], links: &[LinkInfo]) -> [f64; DOF] {
 
 /// The bundled arm's home configuration (ROBOT.md): elbow and wrist at 90°, the flange
 /// pointing down at (0.335, 0, 0.625).
-pub const HOME_RAD: [f64; DOF] = [
+pub const HOME_RAD: [f64; 6] = [
     0.0,
     0.0,
     std::f64::consts::FRAC_PI_2,
@@ -270,7 +273,7 @@ impl Robot {
     /// What loading derives from the chain and the shapes: the sweep radii, the wrist reach
     /// and the posable collision shapes.
     fn finish(&mut self) {
-        self.sweep_radius_m = sweep_radii(&self.segments, &self.links);
+        self.sweep_radius_m = sweep_radii(&self.segments, &self.links, self.dof());
         self.wrist_reach_m = self.sampled_wrist_reach_m();
         self.tcp_limits = self.sampled_tcp_limits();
         self.collision = std::sync::Arc::new(collision::ArmShapes::build(self));
@@ -278,7 +281,7 @@ impl Robot {
 
     /// The home configuration within the limits: the IK seed for TCP starts and the pose whose
     /// tool orientation is the default.
-    pub fn home(&self) -> [f64; DOF] {
+    pub fn home(&self) -> Joints {
         self.clamp(&self.home_rad)
     }
 
@@ -361,7 +364,8 @@ impl Robot {
     /// limits (continuous joints within ±π).
     fn sampled_wrist_reach_m(&self) -> f64 {
         use rand::SeedableRng;
-        let (Some(shoulder), Some(wrist)) = (self.joint_frame(1), self.joint_frame(4)) else {
+        let (Some(shoulder), Some(wrist)) = (self.joint_frame(1), self.joint_frame(self.dof() - 2))
+        else {
             return 0.0;
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
@@ -412,14 +416,14 @@ impl Robot {
     /// The TCP speed and acceleration along each of ±x, ±y, ±z with the orientation held that
     /// keep every joint within its velocity and acceleration limits at `q` (the least over the
     /// three axes: `min_j ω_j / |(J⁻¹ [d; 0])_j|`); `None` at a singularity.
-    pub fn tcp_limits_at(&self, q: &[f64; DOF]) -> Option<TcpLimits> {
+    pub fn tcp_limits_at(&self, q: &Joints) -> Option<TcpLimits> {
         let (_, jac) = self.jacobian(q);
-        let lu = Some(jac.lu()).filter(|lu| lu.is_invertible())?;
+        let rates = kinematics::JointRates::new(&jac, self.dof())?;
         let (mut v, mut a) = (f64::INFINITY, f64::INFINITY);
         for axis in 0..3 {
             let mut twist = nalgebra::Vector6::zeros();
             twist[axis] = 1.0;
-            let Some(qd) = lu.solve(&twist) else { continue };
+            let qd = rates.solve(&twist);
             for (j, joint) in self.joints.iter().enumerate() {
                 let rate = qd[j].abs();
                 if rate > 0.0 {
@@ -436,8 +440,8 @@ impl Robot {
 
     /// A configuration uniform within the joint limits, continuous joints and wider ranges
     /// within ±π (which covers every pose).
-    pub fn random_configuration(&self, rng: &mut impl rand::Rng) -> [f64; DOF] {
-        std::array::from_fn(|j| {
+    pub fn random_configuration(&self, rng: &mut impl rand::Rng) -> Joints {
+        Joints::from_fn(self.dof(), |j| {
             let lo = self.joints[j].lower_rad.max(-std::f64::consts::PI);
             let hi = self.joints[j].upper_rad.min(std::f64::consts::PI);
             if hi > lo {
@@ -449,13 +453,23 @@ impl Robot {
     }
 
     /// Joint positions clamped into their limits.
-    pub fn clamp(&self, q: &[f64; DOF]) -> [f64; DOF] {
-        std::array::from_fn(|j| self.joints[j].clamp(q[j]))
+    pub fn clamp(&self, q: &Joints) -> Joints {
+        Joints::from_fn(self.dof(), |j| self.joints[j].clamp(q[j]))
     }
 
     /// Whether every joint position is within its limits.
-    pub fn within_limits(&self, q: &[f64; DOF]) -> bool {
-        q.iter().zip(&self.joints).all(|(q, j)| j.contains(*q))
+    pub fn within_limits(&self, q: &Joints) -> bool {
+        q.len() == self.dof() && q.iter().zip(&self.joints).all(|(q, j)| j.contains(*q))
+    }
+
+    /// The number of movable (planned) joints: [`MIN_DOF`] to [`MAX_DOF`].
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// One value per joint, all zero.
+    pub fn zeros(&self) -> Joints {
+        Joints::zeros(self.dof())
     }
 }
 
@@ -471,7 +485,7 @@ mod tests {
             .iter()
             .position(|l| l.name == "flange")
             .expect("flange");
-        r.link_pose(&q, i)
+        r.link_pose(&Joints::from(q), i)
     }
 
     #[test]
@@ -489,7 +503,7 @@ mod tests {
             (z - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9,
             "flange points down"
         );
-        let tcp = r.tcp_pose(&[0.0, 0.0, 90.0 * DEG, 0.0, 90.0 * DEG, 0.0]);
+        let tcp = r.tcp_pose(&Joints::from([0.0, 0.0, 90.0 * DEG, 0.0, 90.0 * DEG, 0.0]));
         assert!((tcp.translation.vector - Vector3::new(0.335, 0.0, 0.525)).norm() < 1e-9);
         assert_eq!(r.joints[2].lower_rad, 0.0);
         assert_eq!(r.joints[5].acceleration_rad_s2, Some(282.6));
@@ -508,7 +522,10 @@ mod tests {
             chain.set_joint_positions(&q).expect("within limits");
             chain.update_transforms();
             for link in &r.links {
-                let ours = r.link_pose(&q, r.links.iter().position(|l| l == link).expect("link"));
+                let ours = r.link_pose(
+                    &Joints::from(q),
+                    r.links.iter().position(|l| l == link).expect("link"),
+                );
                 let theirs = chain
                     .find_link(&link.name)
                     .and_then(|n| n.world_transform())
@@ -531,7 +548,7 @@ mod tests {
     #[test]
     fn the_jacobian_matches_finite_differences() {
         let r = Robot::bundled().expect("loads");
-        let q = [0.3, -0.2, 1.1, 0.4, 0.8, -0.6];
+        let q = Joints::from([0.3, -0.2, 1.1, 0.4, 0.8, -0.6]);
         let (tcp, jac) = r.jacobian(&q);
         let h = 1e-7;
         for j in 0..6 {
@@ -581,7 +598,7 @@ mod tests {
         let r = Robot::from_urdf_str_with_srdf("cell.urdf", &urdf, Some(&side), BUNDLED_SRDF)
             .expect("loads");
         let bundled = Robot::bundled().expect("bundled");
-        let q = [0.3, -0.2, 1.1, 0.4, 0.8, -0.6];
+        let q = Joints::from([0.3, -0.2, 1.1, 0.4, 0.8, -0.6]);
         assert!(
             (r.tcp_pose(&q).translation.vector - bundled.tcp_pose(&q).translation.vector).norm()
                 < 1e-12

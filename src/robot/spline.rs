@@ -16,32 +16,35 @@
 //! The knot accelerations solve the tridiagonal clamped-spline system (Thomas algorithm, one
 //! pass per joint, no iteration).
 
-use super::DOF;
+use super::Joints;
 
 /// A clamped cubic spline per joint through `(t_k, q_k)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Spline {
     t: Vec<f64>,
-    q: Vec<[f64; DOF]>,
+    q: Vec<Joints>,
     /// Knot accelerations (rad/s²).
-    m: Vec<[f64; DOF]>,
+    m: Vec<Joints>,
+    /// Joints per knot.
+    dof: usize,
 }
 
 /// Position, velocity and acceleration at one time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct State {
-    pub q: [f64; DOF],
-    pub v: [f64; DOF],
-    pub a: [f64; DOF],
+    pub q: Joints,
+    pub v: Joints,
+    pub a: Joints,
 }
 
 impl Spline {
     /// The spline through `q` at strictly increasing times `t` (same length, at least one
     /// point), at rest at both ends. Times that do not increase are a caller error: the
     /// interval is skipped (treated as one knot).
-    pub fn through(q: &[[f64; DOF]], t: &[f64]) -> Spline {
+    pub fn through(q: &[Joints], t: &[f64]) -> Spline {
         let n = q.len().min(t.len());
-        let mut m = vec![[0.0; DOF]; n];
+        let dof = q.first().map_or(0, |q| q.len());
+        let mut m = vec![Joints::zeros(dof); n];
         if n >= 2 {
             let h: Vec<f64> = (0..n - 1).map(|k| (t[k + 1] - t[k]).max(1e-12)).collect();
             // Tridiagonal rows: sub[k] M_k-1 + diag[k] M_k + sup[k] M_k+1 = rhs[k].
@@ -57,7 +60,7 @@ impl Spline {
             }
             sub[n - 1] = h[n - 2];
             diag[n - 1] = 2.0 * h[n - 2];
-            for j in 0..DOF {
+            for j in 0..dof {
                 let slope = |k: usize| (q[k + 1][j] - q[k][j]) / h[k];
                 let mut rhs = vec![0.0; n];
                 rhs[0] = 6.0 * slope(0);
@@ -85,6 +88,7 @@ impl Spline {
             t: t[..n].to_vec(),
             q: q[..n].to_vec(),
             m,
+            dof,
         }
     }
 
@@ -103,7 +107,7 @@ impl Spline {
     }
 
     /// The knot positions, exactly the samples the spline was made through.
-    pub fn positions(&self) -> &[[f64; DOF]] {
+    pub fn positions(&self) -> &[Joints] {
         &self.q
     }
 
@@ -123,8 +127,8 @@ impl Spline {
         } else {
             State {
                 q: self.q[0],
-                v: [0.0; DOF],
-                a: self.m.first().copied().unwrap_or([0.0; DOF]),
+                v: Joints::zeros(self.dof),
+                a: self.m.first().copied().unwrap_or(Joints::zeros(self.dof)),
             }
         }
     }
@@ -149,17 +153,17 @@ impl Spline {
         let (m0, m1, q0, q1) = (self.m[k], self.m[k + 1], self.q[k], self.q[k + 1]);
         let r = h - s;
         State {
-            q: std::array::from_fn(|j| {
+            q: Joints::from_fn(m0.len(), |j| {
                 m0[j] * r * r * r / (6.0 * h)
                     + m1[j] * s * s * s / (6.0 * h)
                     + (q0[j] / h - m0[j] * h / 6.0) * r
                     + (q1[j] / h - m1[j] * h / 6.0) * s
             }),
-            v: std::array::from_fn(|j| {
+            v: Joints::from_fn(m0.len(), |j| {
                 -m0[j] * r * r / (2.0 * h) + m1[j] * s * s / (2.0 * h) + (q1[j] - q0[j]) / h
                     - (m1[j] - m0[j]) * h / 6.0
             }),
-            a: std::array::from_fn(|j| (m0[j] * r + m1[j] * s) / h),
+            a: Joints::from_fn(m0.len(), |j| (m0[j] * r + m1[j] * s) / h),
         }
     }
 
@@ -182,7 +186,7 @@ impl Spline {
 
     /// The largest ratios of |velocity| and |acceleration| to the limits over the whole motion
     /// (exact: module docs). ≤ 1 is within them.
-    pub fn limit_ratios(&self, velocity: &[f64; DOF], acceleration: &[f64; DOF]) -> (f64, f64) {
+    pub fn limit_ratios(&self, velocity: &Joints, acceleration: &Joints) -> (f64, f64) {
         let mut rv: f64 = 0.0;
         let mut ra: f64 = 0.0;
         for m in &self.m {
@@ -202,10 +206,10 @@ impl Spline {
     /// The largest excursion of any joint beyond `[lower, upper]` over the whole motion
     /// (rad; 0 when within), with the joint: positions are extreme at the knots or where the
     /// velocity (a quadratic on each interval) is zero.
-    pub fn position_excess(&self, lower: &[f64; DOF], upper: &[f64; DOF]) -> (f64, usize) {
+    pub fn position_excess(&self, lower: &Joints, upper: &Joints) -> (f64, usize) {
         let mut worst = (0.0, 0);
-        let mut consider = |q: &[f64; DOF]| {
-            for j in 0..DOF {
+        let mut consider = |q: &Joints| {
+            for j in 0..self.dof {
                 let e = (lower[j] - q[j]).max(q[j] - upper[j]);
                 if e > worst.0 {
                     worst = (e, j);
@@ -217,7 +221,7 @@ impl Spline {
         }
         for k in 0..self.len().saturating_sub(1) {
             let h = (self.t[k + 1] - self.t[k]).max(1e-12);
-            for j in 0..DOF {
+            for j in 0..self.dof {
                 // v(s) = A s² + B s + C on the interval.
                 let (m0, m1, q0, q1) = (
                     self.m[k][j],
@@ -250,12 +254,12 @@ impl Spline {
 
     /// An upper bound on how far each joint travels on `[ta, tb]` (rad): the largest speed
     /// there times the duration (for the continuous collision check).
-    pub fn travel(&self, ta: f64, tb: f64) -> [f64; DOF] {
+    pub fn travel(&self, ta: f64, tb: f64) -> Joints {
         let n = self.len();
         if n < 2 || tb <= ta {
-            return [0.0; DOF];
+            return Joints::zeros(self.dof);
         }
-        let mut out = [0.0; DOF];
+        let mut out = Joints::zeros(self.dof);
         let first = match self.t.binary_search_by(|x| x.total_cmp(&ta)) {
             Ok(k) => k.min(n - 2),
             Err(k) => k.saturating_sub(1).min(n - 2),
@@ -289,14 +293,14 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    fn random_samples(rng: &mut rand_chacha::ChaCha8Rng, n: usize) -> (Vec<[f64; DOF]>, Vec<f64>) {
+    fn random_samples(rng: &mut rand_chacha::ChaCha8Rng, n: usize) -> (Vec<Joints>, Vec<f64>) {
         let mut t = vec![0.0];
         for _ in 1..n {
             let last = *t.last().expect("t");
             t.push(last + rng.random_range(0.05..0.3));
         }
         let q = (0..n)
-            .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+            .map(|_| Joints::from_fn(7, |_| rng.random_range(-1.0..1.0)))
             .collect();
         (q, t)
     }
@@ -316,7 +320,7 @@ mod tests {
             // Continuity of velocity and acceleration across every inner knot.
             for tk in &t[1..n - 1] {
                 let (before, after) = (s.at(tk - 1e-9), s.at(tk + 1e-9));
-                for j in 0..DOF {
+                for j in 0..7 {
                     assert!((before.v[j] - after.v[j]).abs() < 1e-5);
                     assert!((before.a[j] - after.a[j]).abs() < 1e-3);
                 }
@@ -334,7 +338,7 @@ mod tests {
         for k in 0..q.len() - 1 {
             let (a, b) = (s.at_knot(k), s.at_knot(k + 1));
             let h = t[k + 1] - t[k];
-            for j in 0..DOF {
+            for j in 0..7 {
                 let jerk = (b.a[j] - a.a[j]) / h;
                 let q1 = a.q[j] + a.v[j] * h + a.a[j] * h * h / 2.0 + jerk * h * h * h / 6.0;
                 let v1 = a.v[j] + a.a[j] * h + jerk * h * h / 2.0;
@@ -349,13 +353,13 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let (q, t) = random_samples(&mut rng, 12);
         let s = Spline::through(&q, &t);
-        let ones = [1.0; DOF];
+        let ones = Joints::splat(7, 1.0);
         let (rv, ra) = s.limit_ratios(&ones, &ones);
         let end = *t.last().expect("t");
         let (mut fv, mut fa) = (0.0f64, 0.0f64);
         for i in 0..=20_000 {
             let st = s.at(end * i as f64 / 20_000.0);
-            for j in 0..DOF {
+            for j in 0..7 {
                 fv = fv.max(st.v[j].abs());
                 fa = fa.max(st.a[j].abs());
             }
@@ -368,17 +372,17 @@ mod tests {
         // The travel bound covers the real excursion.
         let bound = s.travel(t[2], t[5]);
         let (qa, qb) = (s.at(t[2]).q, s.at(t[5]).q);
-        for j in 0..DOF {
+        for j in 0..7 {
             assert!((qb[j] - qa[j]).abs() <= bound[j] + 1e-12);
         }
         // Position limits: the extremes between the samples are found.
-        let lo = [-1.0; DOF];
-        let hi = [1.0; DOF];
+        let lo = Joints::splat(7, -1.0);
+        let hi = Joints::splat(7, 1.0);
         let (excess, _) = s.position_excess(&lo, &hi);
         let mut fine: f64 = 0.0;
         for i in 0..=20_000 {
             let st = s.at(end * i as f64 / 20_000.0);
-            for j in 0..DOF {
+            for j in 0..7 {
                 fine = fine.max(st.q[j] - 1.0).max(-1.0 - st.q[j]);
             }
         }

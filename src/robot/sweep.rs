@@ -8,7 +8,7 @@ use super::arm::{ArmError, ArmOptions, ArmPlan};
 use super::collision::{ArmClearance, ArmShapes, Nearest, PREDICTION_M, SelfClearance};
 use super::spline::Spline;
 use super::timing::JointTrajectory;
-use super::{DOF, Robot};
+use super::{Joints, Robot};
 use crate::geometry::Scene;
 use crate::plan::{PlanContext, Stage};
 
@@ -28,7 +28,7 @@ const SWEEP_DEPTH: u32 = 12;
 pub fn checked_motion(
     robot: &Robot,
     scene: &Scene,
-    q: &[[f64; DOF]],
+    q: &[Joints],
     t: &[f64],
     tcp: &[Point3<f64>],
     dynamic: bool,
@@ -67,8 +67,8 @@ pub fn checked_motion(
         motion = motion.slowed(velocity_ratio.max(acceleration_ratio.sqrt()) * (1.0 + 1e-9));
     }
     let t_pts = motion.times().to_vec();
-    let lower = std::array::from_fn(|j| robot.joints[j].lower_rad);
-    let upper = std::array::from_fn(|j| robot.joints[j].upper_rad);
+    let lower = Joints::from_fn(robot.dof(), |j| robot.joints[j].lower_rad);
+    let upper = Joints::from_fn(robot.dof(), |j| robot.joints[j].upper_rad);
     let (excess_rad, joint) = motion.position_excess(&lower, &upper);
     if excess_rad > 1e-9 {
         return Err(ArmError::PositionLimits {
@@ -83,7 +83,7 @@ pub fn checked_motion(
     let mut per_link = ArmShapes::scratch(robot);
     let mut clearance = Vec::with_capacity(path_q.len());
     let mut sampled = Vec::with_capacity(path_q.len());
-    let mut worst: Option<(ArmClearance, f64, [f64; DOF])> = None;
+    let mut worst: Option<(ArmClearance, f64, Joints)> = None;
     ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
     for (q, t_s) in path_q.iter().zip(&t) {
         ctx.check_at(Stage::ArmCheck).map_err(ArmError::Stopped)?;
@@ -106,7 +106,7 @@ pub fn checked_motion(
         sampled.push((c, own.map_or(PREDICTION_M, |s| s.distance_m)));
     }
     let collision =
-        |c: ArmClearance, t_s: f64, q: [f64; DOF]| collision_error(robot, options, c, t_s, q);
+        |c: ArmClearance, t_s: f64, q: Joints| collision_error(robot, options, c, t_s, q);
     let (min_clearance, at, at_q) = worst.unwrap_or((scratch[0], 0.0, q0));
     if !(min_clearance.distance_m >= options.safety_margin_m && min_clearance.distance_m > 0.0) {
         return Err(collision(min_clearance, at, at_q));
@@ -165,7 +165,7 @@ pub(super) fn self_clear(robot: &Robot, s: &SelfClearance) -> bool {
 pub(super) fn self_collision(
     robot: &Robot,
     s: &SelfClearance,
-    q: &[f64; DOF],
+    q: &Joints,
     t_s: f64,
     at_goal: bool,
 ) -> ArmError {
@@ -187,7 +187,7 @@ fn collision_error(
     options: &ArmOptions,
     c: ArmClearance,
     t_s: f64,
-    q: [f64; DOF],
+    q: Joints,
 ) -> ArmError {
     ArmError::Collision {
         link: robot.links[c.link].name.clone(),
@@ -209,7 +209,7 @@ fn collision_error(
 
 /// A trajectory point for the continuous check.
 struct Pose {
-    q: [f64; DOF],
+    q: Joints,
     t_s: f64,
     clearance: ArmClearance,
     /// The self-clearance (m; [`PREDICTION_M`] when no pair is checked).
@@ -219,8 +219,8 @@ struct Pose {
 /// What the continuous check could not certify.
 #[derive(Debug)]
 enum Hit {
-    Environment(ArmClearance, f64, [f64; DOF]),
-    SelfPair(SelfClearance, f64, [f64; DOF]),
+    Environment(ArmClearance, f64, Joints),
+    SelfPair(SelfClearance, f64, Joints),
 }
 
 /// The continuous whole-arm check between trajectory points, on the motion a controller
@@ -258,7 +258,7 @@ impl Sweep<'_> {
         lowest: &mut ArmClearance,
     ) -> Result<(), Hit> {
         let travel = self.motion.travel(a.t_s, b.t_s);
-        let arm_m: f64 = (0..DOF)
+        let arm_m: f64 = (0..self.robot.dof())
             .map(|j| travel[j] * self.robot.sweep_radius_m[j])
             .sum();
         let reach = arm_m + self.obstacle_speed_m_s * (b.t_s - a.t_s).abs();
@@ -347,11 +347,11 @@ mod tests {
         let mut frames_b = frames_a;
         let n = r.frame_count();
         for _ in 0..2000 {
-            let qa: [f64; DOF] = std::array::from_fn(|_| rng.random_range(-2.0..2.0));
-            let qb: [f64; DOF] = std::array::from_fn(|j| qa[j] + rng.random_range(-0.2..0.2));
+            let qa = Joints::from_fn(r.dof(), |_| rng.random_range(-2.0..2.0));
+            let qb: Joints = Joints::from_fn(qa.len(), |j| qa[j] + rng.random_range(-0.2..0.2));
             r.frames(&qa, &mut frames_a[..n]);
             r.frames(&qb, &mut frames_b[..n]);
-            let bound: f64 = (0..DOF)
+            let bound: f64 = (0..r.dof())
                 .map(|j| (qb[j] - qa[j]).abs() * r.sweep_radius_m[j])
                 .sum();
             for link in &r.links {
@@ -386,24 +386,24 @@ mod tests {
         let mut scratch = ArmShapes::scratch(&r);
         // Home: the forearm reaches out along +x. Turning J1 from −30° to +30° sweeps it through
         // a sphere at azimuth 0 that neither end pose touches.
-        let a_q = [
+        let a_q = Joints::from([
             -std::f64::consts::FRAC_PI_6,
             0.0,
             std::f64::consts::FRAC_PI_2,
             0.0,
             std::f64::consts::FRAC_PI_2,
             0.0,
-        ];
-        let b_q = [
+        ]);
+        let b_q = Joints::from([
             std::f64::consts::FRAC_PI_6,
             0.0,
             std::f64::consts::FRAC_PI_2,
             0.0,
             std::f64::consts::FRAC_PI_2,
             0.0,
-        ];
+        ]);
         let s = scene(vec![Obstacle::fixed(Point3::new(0.2, 0.0, 0.66), 0.03)]);
-        let pose = |q: [f64; DOF], t_s: f64, scratch: &mut [ArmClearance]| Pose {
+        let pose = |q: Joints, t_s: f64, scratch: &mut [ArmClearance]| Pose {
             q,
             t_s,
             clearance: shapes.clearances(&r, &q, &s, t_s, scratch),
@@ -412,7 +412,7 @@ mod tests {
         let a = pose(a_q, 0.0, &mut scratch);
         let b = pose(b_q, 1.0, &mut scratch);
         assert!(a.clearance.distance_m > 0.0 && b.clearance.distance_m > 0.0);
-        let mid_q: [f64; DOF] = std::array::from_fn(|j| 0.5 * (a_q[j] + b_q[j]));
+        let mid_q: Joints = Joints::from_fn(a_q.len(), |j| 0.5 * (a_q[j] + b_q[j]));
         assert!(pose(mid_q, 0.5, &mut scratch).clearance.distance_m < 0.0);
         // The replayed motion between the two poses (its midpoint is their mean).
         let motion = Spline::through(&[a_q, b_q], &[0.0, 1.0]);

@@ -18,7 +18,7 @@
 use nalgebra::Point3;
 use serde::Serialize;
 
-use super::DOF;
+use super::Joints;
 
 /// A timed joint trajectory: positions, velocities and accelerations per point (in chain
 /// order), the TCP position and the whole-arm clearance at each point's time.
@@ -26,9 +26,9 @@ use super::DOF;
 pub struct JointTrajectory {
     pub joint_names: Vec<String>,
     pub t_s: Vec<f64>,
-    pub positions_rad: Vec<[f64; DOF]>,
-    pub velocities_rad_s: Vec<[f64; DOF]>,
-    pub accelerations_rad_s2: Vec<[f64; DOF]>,
+    pub positions_rad: Vec<Joints>,
+    pub velocities_rad_s: Vec<Joints>,
+    pub accelerations_rad_s2: Vec<Joints>,
     pub tcp_m: Vec<Point3<f64>>,
     /// Whole-arm clearance (m) at each point; infinite when nothing is in reach.
     pub clearance_m: Vec<f64>,
@@ -38,16 +38,17 @@ pub struct JointTrajectory {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrajectoryPoint {
     pub t_s: f64,
-    pub positions_rad: [f64; DOF],
-    pub velocities_rad_s: [f64; DOF],
-    pub accelerations_rad_s2: [f64; DOF],
+    pub positions_rad: Joints,
+    pub velocities_rad_s: Joints,
+    pub accelerations_rad_s2: Joints,
 }
 
 impl JointTrajectory {
     /// The largest total travel `Σ |Δq|` of a wrist joint (the last three) along the
     /// trajectory (rad).
     pub fn wrist_travel_rad(&self) -> f64 {
-        (DOF - 3..DOF)
+        let dof = self.positions_rad.first().map_or(0, |q| q.len());
+        (dof.saturating_sub(3)..dof)
             .map(|j| {
                 self.positions_rad
                     .windows(2)
@@ -62,27 +63,28 @@ impl JointTrajectory {
     /// velocity over the time between the neighbouring points.
     pub fn from_samples(
         joint_names: Vec<String>,
-        q: &[[f64; DOF]],
+        q: &[Joints],
         t: &[f64],
         tcp_m: Vec<Point3<f64>>,
         clearance_m: Vec<f64>,
     ) -> Self {
         let n = q.len();
-        let segment = |k: usize| -> [f64; DOF] {
+        let dof = q.first().map_or(0, |q| q.len());
+        let segment = |k: usize| -> Joints {
             let dt = t[k + 1] - t[k];
             if dt > 0.0 {
-                std::array::from_fn(|j| (q[k + 1][j] - q[k][j]) / dt)
+                Joints::from_fn(dof, |j| (q[k + 1][j] - q[k][j]) / dt)
             } else {
-                [0.0; DOF]
+                Joints::zeros(dof)
             }
         };
-        let velocities: Vec<[f64; DOF]> = (0..n)
+        let velocities: Vec<Joints> = (0..n)
             .map(|k| {
                 if k == 0 || k + 1 >= n {
-                    [0.0; DOF]
+                    Joints::zeros(dof)
                 } else {
                     let (a, b) = (segment(k - 1), segment(k));
-                    std::array::from_fn(|j| 0.5 * (a[j] + b[j]))
+                    Joints::from_fn(dof, |j| 0.5 * (a[j] + b[j]))
                 }
             })
             .collect();
@@ -91,9 +93,9 @@ impl JointTrajectory {
                 let (lo, hi) = (k.saturating_sub(1), (k + 1).min(n.saturating_sub(1)));
                 let dt = t[hi] - t[lo];
                 if dt > 0.0 {
-                    std::array::from_fn(|j| (velocities[hi][j] - velocities[lo][j]) / dt)
+                    Joints::from_fn(dof, |j| (velocities[hi][j] - velocities[lo][j]) / dt)
                 } else {
-                    [0.0; DOF]
+                    Joints::zeros(dof)
                 }
             })
             .collect();
@@ -148,8 +150,8 @@ impl JointTrajectory {
 /// Joint limits for timing.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointLimits {
-    pub velocity_rad_s: [f64; DOF],
-    pub acceleration_rad_s2: [f64; DOF],
+    pub velocity_rad_s: Joints,
+    pub acceleration_rad_s2: Joints,
 }
 
 /// Why a path could not be timed.
@@ -164,8 +166,9 @@ pub enum TimingError {
 ///
 /// # Errors
 /// [`TimingError::BadLimit`] for a non-positive or non-finite limit.
-pub fn time_optimal(q: &[[f64; DOF]], limits: &JointLimits) -> Result<Vec<f64>, TimingError> {
-    for j in 0..DOF {
+pub fn time_optimal(q: &[Joints], limits: &JointLimits) -> Result<Vec<f64>, TimingError> {
+    let dof = limits.velocity_rad_s.len();
+    for j in 0..dof {
         for value in [limits.velocity_rad_s[j], limits.acceleration_rad_s2[j]] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(TimingError::BadLimit { joint: j, value });
@@ -180,32 +183,32 @@ pub fn time_optimal(q: &[[f64; DOF]], limits: &JointLimits) -> Result<Vec<f64>, 
     let ds: Vec<f64> = q
         .windows(2)
         .map(|w| {
-            (0..DOF)
+            (0..dof)
                 .map(|j| (w[1][j] - w[0][j]).powi(2))
                 .sum::<f64>()
                 .sqrt()
         })
         .collect();
     // Tangent and curvature at each sample (one-sided at the ends).
-    let tangent = |k: usize| -> [f64; DOF] {
+    let tangent = |k: usize| -> Joints {
         let (a, b) = (k.saturating_sub(1), (k + 1).min(n - 1));
         let len: f64 = ds[a.min(n - 2)..b.min(n - 1)]
             .iter()
             .sum::<f64>()
             .max(f64::MIN_POSITIVE);
-        std::array::from_fn(|j| (q[b][j] - q[a][j]) / len)
+        Joints::from_fn(dof, |j| (q[b][j] - q[a][j]) / len)
     };
-    let curvature = |k: usize| -> [f64; DOF] {
+    let curvature = |k: usize| -> Joints {
         if k == 0 || k == n - 1 || ds[k - 1] == 0.0 || ds[k] == 0.0 {
-            return [0.0; DOF];
+            return Joints::zeros(dof);
         }
         let (h0, h1) = (ds[k - 1], ds[k]);
-        std::array::from_fn(|j| {
+        Joints::from_fn(dof, |j| {
             2.0 * ((q[k + 1][j] - q[k][j]) / h1 - (q[k][j] - q[k - 1][j]) / h0) / (h0 + h1)
         })
     };
-    let tangents: Vec<[f64; DOF]> = (0..n).map(tangent).collect();
-    let curvatures: Vec<[f64; DOF]> = (0..n).map(curvature).collect();
+    let tangents: Vec<Joints> = (0..n).map(tangent).collect();
+    let curvatures: Vec<Joints> = (0..n).map(curvature).collect();
 
     // The velocity limit curve: b ≤ (vⱼ / |dⱼ|)² for the directions d of both adjacent
     // segments (so that the speed on every segment, the mean of its end speeds, keeps every
@@ -220,7 +223,7 @@ pub fn time_optimal(q: &[[f64; DOF]], limits: &JointLimits) -> Result<Vec<f64>, 
     let mut b: Vec<f64> = (0..n)
         .map(|k| {
             let mut m = f64::INFINITY;
-            for j in 0..DOF {
+            for j in 0..dof {
                 let mut t = tangents[k][j].abs();
                 if k > 0 {
                     t = t.max(direction(k - 1, j));
@@ -244,7 +247,7 @@ pub fn time_optimal(q: &[[f64; DOF]], limits: &JointLimits) -> Result<Vec<f64>, 
     // Largest |s̈| at sample k for the given b (sign: +1 accelerate, −1 brake).
     let accel = |k: usize, bk: f64, sign: f64| -> f64 {
         let mut m = f64::INFINITY;
-        for j in 0..DOF {
+        for j in 0..dof {
             let (t, c) = (tangents[k][j], curvatures[k][j]);
             if t.abs() < 1e-12 {
                 continue;
@@ -299,7 +302,8 @@ pub fn time_optimal(q: &[[f64; DOF]], limits: &JointLimits) -> Result<Vec<f64>, 
 /// Finite-difference joint velocities (per segment) and accelerations (per interior sample,
 /// from the neighbouring segment velocities; the first and last from rest) of the timed samples
 /// `q` at times `t`. Samples sharing a time are skipped.
-pub fn finite_differences(q: &[[f64; DOF]], t: &[f64]) -> (Vec<[f64; DOF]>, Vec<[f64; DOF]>) {
+pub fn finite_differences(q: &[Joints], t: &[f64]) -> (Vec<Joints>, Vec<Joints>) {
+    let dof = q.first().map_or(0, |q| q.len());
     let mut v = Vec::with_capacity(q.len());
     let mut mid = Vec::with_capacity(q.len());
     for (w, tt) in q.windows(2).zip(t.windows(2)) {
@@ -307,11 +311,11 @@ pub fn finite_differences(q: &[[f64; DOF]], t: &[f64]) -> (Vec<[f64; DOF]>, Vec<
         if dt <= 0.0 {
             continue;
         }
-        v.push(std::array::from_fn(|j| (w[1][j] - w[0][j]) / dt));
+        v.push(Joints::from_fn(dof, |j| (w[1][j] - w[0][j]) / dt));
         mid.push(0.5 * (tt[0] + tt[1]));
     }
     let mut a = Vec::with_capacity(v.len() + 1);
-    let zero = [0.0; DOF];
+    let zero = Joints::zeros(dof);
     let t_end = t.last().copied().unwrap_or(0.0);
     for k in 0..=v.len() {
         let (v0, t0) = if k == 0 {
@@ -326,9 +330,9 @@ pub fn finite_differences(q: &[[f64; DOF]], t: &[f64]) -> (Vec<[f64; DOF]>, Vec<
         };
         let dt = t1 - t0;
         a.push(if dt > 0.0 {
-            std::array::from_fn(|j| (v1[j] - v0[j]) / dt)
+            Joints::from_fn(dof, |j| (v1[j] - v0[j]) / dt)
         } else {
-            [0.0; DOF]
+            Joints::zeros(dof)
         });
     }
     (v, a)
@@ -336,11 +340,11 @@ pub fn finite_differences(q: &[[f64; DOF]], t: &[f64]) -> (Vec<[f64; DOF]>, Vec<
 
 /// The largest ratio of finite-difference joint velocity and acceleration to the limits
 /// (≤ 1 means within them).
-pub fn limit_ratios(q: &[[f64; DOF]], t: &[f64], limits: &JointLimits) -> (f64, f64) {
+pub fn limit_ratios(q: &[Joints], t: &[f64], limits: &JointLimits) -> (f64, f64) {
     let (v, a) = finite_differences(q, t);
-    let ratio = |xs: &[[f64; DOF]], l: &[f64; DOF]| {
+    let ratio = |xs: &[Joints], l: &Joints| {
         xs.iter()
-            .flat_map(|x| (0..DOF).map(move |j| x[j].abs() / l[j]))
+            .flat_map(|x| x.iter().zip(l.iter()).map(|(x, l)| x.abs() / l))
             .fold(0.0, f64::max)
     };
     (
@@ -355,8 +359,8 @@ mod tests {
 
     fn limits() -> JointLimits {
         JointLimits {
-            velocity_rad_s: [1.0, 2.0, 1.0, 3.0, 3.0, 4.0],
-            acceleration_rad_s2: [2.0, 4.0, 2.0, 6.0, 6.0, 8.0],
+            velocity_rad_s: Joints::from([1.0, 2.0, 1.0, 3.0, 3.0, 4.0]),
+            acceleration_rad_s2: Joints::from([2.0, 4.0, 2.0, 6.0, 6.0, 8.0]),
         }
     }
 
@@ -364,9 +368,9 @@ mod tests {
     fn a_straight_joint_move_is_a_bang_bang_profile_within_the_limits() {
         // J1 moves 2 rad in 200 samples: with v 1 rad/s and a 2 rad/s², the optimum is
         // 0.5 s accelerating, 1.5 s cruising, 0.5 s braking = 2.5 s.
-        let q: Vec<[f64; DOF]> = (0..=200)
+        let q: Vec<Joints> = (0..=200)
             .map(|k| {
-                let mut x = [0.0; DOF];
+                let mut x = Joints::zeros(6);
                 x[0] = 2.0 * k as f64 / 200.0;
                 x
             })
@@ -381,17 +385,17 @@ mod tests {
 
     #[test]
     fn a_curved_path_respects_every_joint() {
-        let q: Vec<[f64; DOF]> = (0..=300)
+        let q: Vec<Joints> = (0..=300)
             .map(|k| {
                 let s = k as f64 / 300.0 * std::f64::consts::PI;
-                [
+                Joints::from([
                     s.sin(),
                     0.5 * s,
                     (2.0 * s).cos() - 1.0,
                     0.2 * s,
                     -0.3 * s.sin(),
                     s,
-                ]
+                ])
             })
             .collect();
         let t = time_optimal(&q, &limits()).expect("times");
@@ -404,7 +408,7 @@ mod tests {
             time_optimal(
                 &q,
                 &JointLimits {
-                    velocity_rad_s: [0.0; DOF],
+                    velocity_rad_s: Joints::zeros(6),
                     ..limits()
                 }
             )

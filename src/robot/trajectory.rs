@@ -13,7 +13,7 @@
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 
 use super::ik::{IkError, IkOptions};
-use super::{DOF, Robot};
+use super::{Joints, Robot};
 use crate::plan::{PlanContext, Stage};
 
 /// Settings of the conversion.
@@ -31,6 +31,7 @@ impl Default for PathOptions {
         Self {
             ik: IkOptions {
                 restarts: 0,
+                settle: false,
                 diagnose: false,
                 ..IkOptions::default()
             },
@@ -62,7 +63,7 @@ pub enum PathError {
 /// Joint positions along a path, with the TCP position and time of every sample.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JointPath {
-    pub q: Vec<[f64; DOF]>,
+    pub q: Vec<Joints>,
     pub tcp: Vec<Point3<f64>>,
     pub t_s: Vec<f64>,
     /// For each sample, the index of the input waypoint it reaches or precedes.
@@ -80,7 +81,7 @@ pub fn to_joint_path(
     path: &[Point3<f64>],
     times_s: &[f64],
     orientation: &UnitQuaternion<f64>,
-    q0: [f64; DOF],
+    q0: Joints,
     opts: &PathOptions,
 ) -> Result<JointPath, PathError> {
     to_joint_path_within(
@@ -101,7 +102,7 @@ pub fn to_joint_path_within(
     path: &[Point3<f64>],
     times_s: &[f64],
     orientation: &UnitQuaternion<f64>,
-    q0: [f64; DOF],
+    q0: Joints,
     opts: &PathOptions,
     ctx: &PlanContext,
 ) -> Result<JointPath, PathError> {
@@ -164,7 +165,7 @@ pub fn to_joint_path_within(
 
 /// A segment solved in equal pieces, or the first joint step over the threshold.
 enum Pieces {
-    Solved(Vec<([f64; DOF], Point3<f64>, f64)>),
+    Solved(Vec<(Joints, Point3<f64>, f64)>),
     Jump {
         joint: usize,
         jump_rad: f64,
@@ -185,7 +186,7 @@ fn solve_pieces(
     robot: &Robot,
     pose: &dyn Fn(&Point3<f64>) -> Isometry3<f64>,
     segment: &Segment,
-    q: [f64; DOF],
+    q: Joints,
     pieces: u32,
     opts: &PathOptions,
 ) -> Result<Pieces, PathError> {
@@ -224,8 +225,8 @@ fn solve_pieces(
 }
 
 /// The joint that changes most between `a` and `b`, and by how much.
-pub fn largest_step(a: &[f64; DOF], b: &[f64; DOF]) -> (usize, f64) {
-    (0..DOF)
+pub fn largest_step(a: &Joints, b: &Joints) -> (usize, f64) {
+    (0..a.len())
         .map(|j| (j, (a[j] - b[j]).abs()))
         .fold((0, 0.0), |m, x| if x.1 > m.1 { x } else { m })
 }
@@ -238,7 +239,7 @@ mod tests {
     #[test]
     fn a_straight_line_becomes_small_joint_steps() {
         let r = Robot::bundled().expect("loads");
-        let start = r.tcp_pose(&HOME_RAD);
+        let start = r.tcp_pose(&Joints::from(HOME_RAD));
         let a = Point3::from(start.translation.vector);
         let b = a + nalgebra::Vector3::new(0.0, 0.25, -0.1);
         let jp = to_joint_path(
@@ -246,7 +247,7 @@ mod tests {
             &[a, b],
             &[0.0, 2.0],
             &start.rotation,
-            HOME_RAD,
+            Joints::from(HOME_RAD),
             &PathOptions::default(),
         )
         .expect("converts");
@@ -264,14 +265,14 @@ mod tests {
     #[test]
     fn an_unreachable_waypoint_is_named() {
         let r = Robot::bundled().expect("loads");
-        let start = r.tcp_pose(&HOME_RAD);
+        let start = r.tcp_pose(&Joints::from(HOME_RAD));
         let a = Point3::from(start.translation.vector);
         let e = to_joint_path(
             &r,
             &[a, Point3::new(2.0, 0.0, 0.5)],
             &[0.0, 1.0],
             &start.rotation,
-            HOME_RAD,
+            Joints::from(HOME_RAD),
             &PathOptions::default(),
         );
         assert!(

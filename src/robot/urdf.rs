@@ -44,8 +44,8 @@ use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::mesh::{self, Resolver};
 use super::{
-    DOF, JointInfo, LinkInfo, MAX_FRAMES, Robot, RobotError, Segment, Shape, TcpLimits,
-    self_collision,
+    JointInfo, Joints, LinkInfo, MAX_DOF, MAX_FRAMES, MIN_DOF, Robot, RobotError, Segment, Shape,
+    TcpLimits, self_collision,
 };
 
 /// A joint without an acceleration limit in the side file may accelerate this many times its
@@ -506,14 +506,14 @@ pub fn from_str_embedded(
             ));
         }
     }
-    if joints.len() != DOF {
+    if !(MIN_DOF..=MAX_DOF).contains(&joints.len()) {
         return Err(unsupported(format!(
-            "the chain from `{base_name}` to `{tool_name}` has {} movable joints; armplan plans for {DOF}{}",
+            "the chain from `{base_name}` to `{tool_name}` has {} movable joints; armplan plans for {MIN_DOF} or {MAX_DOF}{}",
             joints.len(),
-            if joints.len() > DOF {
+            if joints.len() > MAX_DOF {
                 format!(
                     " (hold {} of them with the side file's `[locked_joints]`, e.g. `{} = 0.0`)",
-                    joints.len() - DOF,
+                    joints.len() - MAX_DOF,
                     joints.get(2).map_or("joint", |j| j.name.as_str())
                 )
             } else {
@@ -694,13 +694,13 @@ pub fn from_str_embedded(
     };
     let safety_margin_m = margin("collision.safety_margin", collision.safety_margin)?;
     let self_margin_m = margin("collision.self_margin", collision.self_margin)?;
-    let home_rad: [f64; DOF] = match &side.home_rad {
-        None => [0.0; DOF],
+    let home_rad: Joints = match &side.home_rad {
+        None => Joints::zeros(joints.len()),
         Some(v) => {
-            let Ok(home) = <[f64; DOF]>::try_from(v.as_slice()) else {
+            let Some(home) = Joints::from_slice(v).filter(|h| h.len() == joints.len()) else {
                 return Err(side_invalid(
                     "home_rad",
-                    format!("needs {DOF} joint positions, got {}", v.len()),
+                    format!("needs {} joint positions, got {}", joints.len(), v.len()),
                 ));
             };
             if let Some((j, q)) = home
@@ -718,6 +718,17 @@ pub fn from_str_embedded(
             }
             home
         }
+    };
+    let preferred_rad = match &side.home_rad {
+        Some(_) => home_rad,
+        None => Joints::from_fn(joints.len(), |j| {
+            let (lo, hi) = (joints[j].lower_rad, joints[j].upper_rad);
+            if lo.is_finite() && hi.is_finite() {
+                0.5 * (lo + hi)
+            } else {
+                0.0
+            }
+        }),
     };
     let srdf = match (&options.srdf, &collision.srdf) {
         (Some(p), _) => Some(p.clone()),
@@ -748,7 +759,8 @@ pub fn from_str_embedded(
         safety_margin_m,
         self_margin_m,
         home_rad,
-        sweep_radius_m: [0.0; DOF],
+        preferred_rad,
+        sweep_radius_m: Joints::zeros(0),
         wrist_reach_m: 0.0,
         tcp_limits: TcpLimits::default(),
         warnings,

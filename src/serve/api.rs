@@ -14,7 +14,7 @@ use utoipa::ToSchema;
 use super::error::ApiError;
 use crate::plan::PlannerKind;
 use crate::robot::arm::ArmOptions;
-use crate::robot::{DOF, Robot};
+use crate::robot::{Joints, Robot};
 use crate::scenario::Scenario;
 use crate::scenario::runner::Run;
 
@@ -80,7 +80,8 @@ pub struct StartSpec {
     #[serde(default)]
     pub tcp_mm: Option<[f64; 3]>,
     #[serde(default)]
-    pub joints_rad: Option<[f64; DOF]>,
+    #[schema(value_type = Option<Vec<f64>>)]
+    pub joints_rad: Option<Joints>,
 }
 
 /// `"keep"` or a quaternion.
@@ -278,9 +279,12 @@ pub struct JointTrajectoryBody {
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct TrajectoryPointBody {
     pub t_s: f64,
-    pub positions_rad: [f64; DOF],
-    pub velocities_rad_s: [f64; DOF],
-    pub accelerations_rad_s2: [f64; DOF],
+    #[schema(value_type = Vec<f64>)]
+    pub positions_rad: Joints,
+    #[schema(value_type = Vec<f64>)]
+    pub velocities_rad_s: Joints,
+    #[schema(value_type = Vec<f64>)]
+    pub accelerations_rad_s2: Joints,
     pub tcp_mm: [f64; 3],
     /// Whole arm, every link, to the nearest obstacle or the floor (`null`: nothing in reach).
     pub clearance_mm: Option<f64>,
@@ -305,7 +309,8 @@ pub struct RobotBody {
     pub safety_margin_mm: f64,
     pub self_margin_mm: f64,
     /// The reference configuration: IK seed of `tcp_mm` starts, default tool orientation.
-    pub home_rad: [f64; DOF],
+    #[schema(value_type = Vec<f64>)]
+    pub home_rad: Joints,
     pub links: Vec<LinkBody>,
     pub self_collision: SelfCollisionBody,
     /// What loading could not check or had to assume (also in every plan for this robot).
@@ -621,6 +626,17 @@ impl PlanRequest {
                 (*p, None)
             }
             (None, Some(q)) => {
+                if q.len() != robot.dof() {
+                    return Err(invalid(
+                        "/start/joints_rad",
+                        format!(
+                            "must have {} numbers, one per joint of robot `{}`, got {}",
+                            robot.dof(),
+                            robot.name,
+                            q.len()
+                        ),
+                    ));
+                }
                 finite("/start/joints_rad", q)?;
                 for (j, joint) in robot.joints.iter().enumerate() {
                     if !joint.contains(q[j]) {

@@ -190,7 +190,7 @@ pub struct Arrival(pub std::time::Instant);
 #[openapi(
     info(
         title = "armplan",
-        description = "Collision-free, dynamically re-planned motion for 6-DOF arms (SDS + FC-DWA). Lengths in mm, angles in rad, times in s unless a field name says otherwise. Errors are application/problem+json."
+        description = "Collision-free, dynamically re-planned motion for 6- and 7-joint arms (SDS + FC-DWA). Lengths in mm, angles in rad, times in s unless a field name says otherwise. Errors are application/problem+json."
     ),
     paths(
         create_plan,

@@ -39,7 +39,7 @@ use crate::online::{
     CreateError, OnlinePlanner, Session, SessionOptions, Status, StepError, StepInput, StepOutput,
 };
 use crate::plan::Code;
-use crate::robot::DOF;
+use crate::robot::Joints;
 
 /// `POST /v1/sessions`: a plan request's fields (obstacles static, or with a known motion in
 /// session time) and the session's options.
@@ -238,6 +238,8 @@ pub struct SessionState {
 struct Slot {
     session: Mutex<Session>,
     robot_id: String,
+    /// The robot's joint count (what `joints_rad` must have).
+    dof: usize,
     last_used: Mutex<Instant>,
 }
 
@@ -457,9 +459,11 @@ pub(super) async fn create_session(
             idle_timeout_s: state.sessions.idle.as_secs_f64(),
             step_deadline_ms: state.config.step_deadline_ms,
         };
+        let dof = session.robot().dof();
         let session_id = state.sessions.insert(Slot {
             session: Mutex::new(session),
             robot_id,
+            dof,
             last_used: Mutex::new(Instant::now()),
         })?;
         let body = SessionCreated {
@@ -478,14 +482,17 @@ pub(super) async fn create_session(
 
 /// A step request in the session's SI terms, validated where the session does not (the
 /// joints' length, the robot's limits on ids).
-fn to_input(r: &StepRequest) -> Result<StepInput, ApiError> {
+fn to_input(r: &StepRequest, dof: usize) -> Result<StepInput, ApiError> {
     let joints_rad = match &r.joints_rad {
         None => None,
-        Some(q) if q.len() == DOF => Some(std::array::from_fn(|j| q[j])),
+        Some(q) if q.len() == dof => Joints::from_slice(q),
         Some(q) => {
             return Err(ApiError::invalid(
                 "/joints_rad",
-                format!("{} values; the robot has {DOF} joints", q.len()),
+                format!(
+                    "must have {dof} numbers, one per joint of the session's robot, got {}",
+                    q.len()
+                ),
             ));
         }
     };
@@ -540,7 +547,7 @@ async fn run_step(
     slot: Arc<Slot>,
     request: StepRequest,
 ) -> Result<Vec<u8>, ApiError> {
-    let input = to_input(&request)?;
+    let input = to_input(&request, slot.dof)?;
     let work = move || {
         let started = Instant::now();
         let mut session = slot.session.lock().unwrap_or_else(|p| p.into_inner());

@@ -7,7 +7,7 @@
 use serde_json::Value;
 
 use super::error::ApiError;
-use crate::robot::DOF;
+use crate::robot::MAX_DOF;
 
 /// `POST /v1/plans`.
 pub fn plan_request(body: &Value) -> Result<(), ApiError> {
@@ -15,7 +15,8 @@ pub fn plan_request(body: &Value) -> Result<(), ApiError> {
     if let Some(start) = present(body, "start") {
         object(Some(start), "/start")?;
         fixed(start.get("tcp_mm"), "/start/tcp_mm", 3)?;
-        fixed(start.get("joints_rad"), "/start/joints_rad", DOF)?;
+        // Its exact length is the robot's joint count, checked once the robot is known.
+        at_most(start.get("joints_rad"), "/start/joints_rad", MAX_DOF)?;
     }
     fixed(body.get("goal_mm"), "/goal_mm", 3)?;
     if let Some(o) = present(body, "orientation")
@@ -109,6 +110,20 @@ fn fixed(v: Option<&Value>, pointer: &str, n: usize) -> Result<(), ApiError> {
     }
 }
 
+/// An array of at most `n` numbers (one per joint of the largest robot armplan plans for).
+fn at_most(v: Option<&Value>, pointer: &str, n: usize) -> Result<(), ApiError> {
+    match v {
+        Some(Value::Array(a)) if a.len() > n => Err(ApiError::invalid(
+            pointer,
+            format!(
+                "must have one number per joint (at most {n}), got {}",
+                a.len()
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -128,7 +143,7 @@ mod tests {
             Some("/goal_mm".into())
         );
         assert_eq!(
-            pointer_of(json!({"start": {"joints_rad": [0, 0, 0, 0, 0, 0, 0]}})),
+            pointer_of(json!({"start": {"joints_rad": [0, 0, 0, 0, 0, 0, 0, 0]}})),
             Some("/start/joints_rad".into())
         );
         assert_eq!(

@@ -1,5 +1,6 @@
 //! The `armplan` binary end to end: exit codes, messages, the JSON report.
 
+use armplan::robot::Joints;
 use std::process::{Command, Output};
 
 use serde_json::Value;
@@ -211,7 +212,7 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
     let margin_m = robot.safety_margin_m;
     assert!(margin_m > 0.0, "the bundled robot keeps a margin");
     for row in &rows {
-        let q: [f64; 6] = std::array::from_fn(|j| row[1 + j]);
+        let q = Joints::from_fn(6, |j| row[1 + j]);
         for (j, joint) in robot.joints.iter().enumerate() {
             assert!(joint.contains(q[j]), "{} out of limits", joint.name);
             assert!(
@@ -251,7 +252,7 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
             .all(|v| v.abs() < 1e-9)
     );
     let goal_mm = [405.0, 185.0, 325.0];
-    let q_end: [f64; 6] = std::array::from_fn(|j| last[1 + j]);
+    let q_end = Joints::from_fn(6, |j| last[1 + j]);
     let tcp_end = robot.tcp_pose(&q_end).translation.vector * 1e3;
     let off_mm = (0..3)
         .map(|k| (tcp_end[k] - goal_mm[k]).powi(2))
@@ -259,7 +260,7 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
         .sqrt();
     assert!(off_mm <= 0.1, "ends {off_mm} mm from the goal");
     // ... with the start's (kept) orientation.
-    let q_start: [f64; 6] = std::array::from_fn(|j| first[1 + j]);
+    let q_start = Joints::from_fn(6, |j| first[1 + j]);
     let turned =
         (robot.tcp_pose(&q_start).rotation.inverse() * robot.tcp_pose(&q_end).rotation).angle();
     assert!(turned < 1e-4, "orientation kept: {turned} rad");

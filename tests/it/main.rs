@@ -53,7 +53,7 @@ pub fn sampled_min_clearance(
 /// robots/README.md says), point–segment distances by hand. The floor counts for every link
 /// a joint can lower (not the base, nor one moved only by turns about the vertical). Returns
 /// (clearance m, link name).
-pub fn independent_arm_clearance(q: &[f64; 6], scene: &Scene, t_s: f64) -> (f64, String) {
+pub fn independent_arm_clearance(q: &[f64], scene: &Scene, t_s: f64) -> (f64, String) {
     use k::nalgebra as na;
     let urdf = urdf_rs::read_from_string(armplan::robot::BUNDLED_URDF).expect("bundled URDF");
     let chain = k::Chain::<f64>::from(&urdf);

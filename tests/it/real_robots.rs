@@ -2,6 +2,7 @@
 //! unmodified, and judged by an oracle that measures distance to the **raw triangles** (not
 //! the hulls armplan checks), with link poses from `k`.
 
+use armplan::robot::Joints;
 use std::path::{Path, PathBuf};
 
 use armplan::plan::{PlanContext, PlannerKind};
@@ -77,7 +78,7 @@ impl RawArm {
     }
 
     /// The triangles of every link in the world at joint positions `q`.
-    fn posed(&self, q: &[f64; 6]) -> Vec<(String, Vec<[Point3<f64>; 3]>)> {
+    fn posed(&self, q: &[f64]) -> Vec<(String, Vec<[Point3<f64>; 3]>)> {
         self.chain.set_joint_positions_clamped(q);
         self.chain.update_transforms();
         self.links
@@ -167,7 +168,7 @@ fn inside(p: &Point3<f64>, tris: &[[Point3<f64>; 3]]) -> bool {
 
 /// Signed clearance of a sphere to every link's raw mesh at `q` (negative: penetrating), with
 /// the nearest link's name.
-fn raw_sphere_clearance(raw: &RawArm, q: &[f64; 6], c: &Point3<f64>, r: f64) -> (f64, String) {
+fn raw_sphere_clearance(raw: &RawArm, q: &[f64], c: &Point3<f64>, r: f64) -> (f64, String) {
     let mut best = (f64::INFINITY, String::new());
     for (name, tris) in raw.posed(q) {
         if tris.is_empty() {
@@ -371,7 +372,7 @@ goal_tolerance = 15
                     let steps = if i + 1 < q.len() { 4 } else { 1 };
                     for k in 0..steps {
                         let s = k as f64 / steps as f64;
-                        let qi: [f64; 6] = std::array::from_fn(|j| {
+                        let qi = Joints::from_fn(q[i].len(), |j| {
                             let next = q.get(i + 1).map_or(q[i][j], |n| n[j]);
                             q[i][j] + (next - q[i][j]) * s
                         });
@@ -430,6 +431,7 @@ fn floor_and_self_collision_poses_are_refused_naming_the_links() {
         obstacles: vec![],
     };
     let refuse = |q: [f64; 6]| {
+        let q = Joints::from(q);
         let tcp = Point3::from(r.tcp_pose(&q).translation.vector);
         let options = ArmOptions {
             start_joints_rad: Some(q),
@@ -745,8 +747,8 @@ fn the_certification_bound_covers_every_mesh_vertex() {
     let r = ur5e();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     for _ in 0..300 {
-        let qa: [f64; 6] = std::array::from_fn(|_| rng.random_range(-3.0..3.0));
-        let qb: [f64; 6] = std::array::from_fn(|j| qa[j] + rng.random_range(-0.2..0.2));
+        let qa = Joints::from_fn(6, |_| rng.random_range(-3.0..3.0));
+        let qb = Joints::from_fn(6, |j| qa[j] + rng.random_range(-0.2..0.2));
         let bound: f64 = (0..6)
             .map(|j| (qb[j] - qa[j]).abs() * r.sweep_radius_m[j])
             .sum();
@@ -764,26 +766,29 @@ fn the_certification_bound_covers_every_mesh_vertex() {
     }
 }
 
+fn panda_dir() -> PathBuf {
+    fixture("panda")
+}
+
+fn panda_options() -> LoadOptions {
+    LoadOptions::with_package_paths(vec![panda_dir().join("packages")])
+}
+
 /// Franka's Panda as published (seven joints, STL collision meshes and the `*_sc` capsule
-/// links fixed to each link), with joint 3 held by its side file's `[locked_joints]`.
+/// links fixed to each link), with its side file: all seven joints planned.
+fn panda() -> Robot {
+    Robot::load_with(&panda_dir().join("panda.urdf"), &panda_options()).expect("Panda loads")
+}
+
 #[test]
-fn the_panda_plans_with_a_locked_joint_and_without_the_lock_is_refused_saying_how() {
-    let panda = fixture("panda");
-    let options = LoadOptions::with_package_paths(vec![panda.join("packages")]);
-    let r = Robot::load_with(&panda.join("panda.urdf"), &options).expect("Panda loads");
-    assert_eq!(r.locked_joints, vec![("panda_joint3".to_owned(), 0.0)]);
+fn the_panda_loads_with_seven_joints_and_its_kinematics_match_k() {
+    use rand::SeedableRng;
+    let r = panda();
+    assert!(r.locked_joints.is_empty());
     let names: Vec<&str> = r.joints.iter().map(|j| j.name.as_str()).collect();
-    assert_eq!(
-        names,
-        [
-            "panda_joint1",
-            "panda_joint2",
-            "panda_joint4",
-            "panda_joint5",
-            "panda_joint6",
-            "panda_joint7"
-        ]
-    );
+    let expected: Vec<String> = (1..=7).map(|j| format!("panda_joint{j}")).collect();
+    assert_eq!(names, expected);
+    assert_eq!(r.dof(), 7);
     // The chain ends at the flange frame `panda_link8`, not at a `*_sc` collision sub-link;
     // the sub-links' capsules move with their links.
     assert_eq!(r.links[r.tcp_link].name, "panda_link8");
@@ -794,29 +799,152 @@ fn the_panda_plans_with_a_locked_joint_and_without_the_lock_is_refused_saying_ho
         .expect("sc");
     assert_eq!(sc.attached_to.as_deref(), Some("panda_link5"));
     assert!(!sc.shapes.is_empty());
-    // Joint 3 held at 0: FK through the fixed joint equals `k`'s with joint 3 at 0.
-    let urdf = urdf_rs::read_file(panda.join("panda.urdf")).expect("urdf");
+    // FK of every link equals k's at random configurations; the Jacobian's seven columns
+    // equal finite differences of the TCP pose.
+    let urdf = urdf_rs::read_file(panda_dir().join("panda.urdf")).expect("urdf");
     let chain = k::Chain::<f64>::from(&urdf);
+    assert_eq!(chain.dof(), 7);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    for _ in 0..50 {
+        let q = r.random_configuration(&mut rng);
+        chain.set_joint_positions(&q).expect("within limits");
+        chain.update_transforms();
+        for (l, link) in r.links.iter().enumerate() {
+            let theirs = chain
+                .find_link(&link.name)
+                .and_then(|n| n.world_transform())
+                .expect("k has the link");
+            let ours = r.link_pose(&q, l).translation.vector;
+            let gap = (0..3)
+                .map(|i| (theirs.translation.vector[i] - ours[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            assert!(gap < 1e-9, "{}: {gap}", link.name);
+        }
+        let (tcp, jac) = r.jacobian(&q);
+        for j in 0..7 {
+            let mut qp = q;
+            qp[j] += 1e-7;
+            let v = (r.tcp_pose(&qp).translation.vector - tcp.translation.vector) / 1e-7;
+            assert!(
+                (v - jac.fixed_view::<3, 1>(0, j)).norm() < 1e-5,
+                "joint {j}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_panda_ik_steers_the_elbow_home_and_follows_a_path_without_self_motion_jumps() {
+    use armplan::robot::ik::IkOptions;
+    use rand::SeedableRng;
+    let r = panda();
     let home = r.home();
-    let mut seven = vec![home[0], home[1], 0.0, home[2], home[3], home[4], home[5]];
-    seven.truncate(chain.dof());
-    chain.set_joint_positions(&seven).expect("7 positions");
-    chain.update_transforms();
-    let flange = chain
-        .find_link("panda_link8")
-        .expect("flange")
-        .world_transform()
-        .expect("pose");
-    let ours = r.tcp_pose(&home).translation.vector;
-    let theirs = flange.translation.vector;
-    let gap = (0..3)
-        .map(|i| (theirs[i] - ours[i]).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    assert!(gap < 1e-9, "{theirs:?} vs {ours:?}");
-    // A request around a sphere in front of the arm plans, and the trajectory passes the
-    // independent check (goal, rest, limits on the interpolation, whole-arm clearance).
-    let robot = std::sync::Arc::new(r);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let targets: Vec<Isometry3<f64>> = (0..200)
+        .map(|_| r.tcp_pose(&r.random_configuration(&mut rng)))
+        .collect();
+    // How far a solution is from the best elbow for its pose: the part of the way to the
+    // reference configuration that the self-motion could still go, `|(I − J⁺J)(q_ref − q)|`.
+    let swivel_left = |q: &Joints| {
+        let (_, jac) = r.jacobian(q);
+        let z = nalgebra::SVector::<f64, 7>::from_fn(|j, _| r.preferred_rad[j] - q[j]);
+        let jjt = (jac * jac.transpose()).try_inverse().expect("regular");
+        (z - jac.transpose() * jjt * (jac * z)).norm()
+    };
+    let (mut with, mut without) = (Vec::new(), Vec::new());
+    for t in &targets {
+        let free = IkOptions {
+            null_space_gain: 0.0,
+            ..IkOptions::default()
+        };
+        let (Ok(a), Ok(b)) = (
+            r.solve_ik(t, &home, &IkOptions::default()),
+            r.solve_ik(t, &home, &free),
+        ) else {
+            continue;
+        };
+        for s in [&a, &b] {
+            let got = r.tcp_pose(&s.q);
+            assert!((got.translation.vector - t.translation.vector).norm() < 1e-5);
+            assert!((got.rotation.inverse() * t.rotation).angle() < 1e-5);
+            assert!(r.within_limits(&s.q));
+        }
+        with.push(swivel_left(&a.q));
+        without.push(swivel_left(&b.q));
+    }
+    assert!(
+        with.len() >= 190,
+        "{} of 200 random poses solved",
+        with.len()
+    );
+    // The null-space term settles the elbow: what is left of the way along the self-motion
+    // is small, and far smaller than without it.
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (with, without) = (median(with), median(without));
+    assert!(with < 0.01 && with < 0.1 * without, "{with} vs {without}");
+    // Warm-started along a 300 mm line in 1 mm steps: each step moves every joint a little
+    // (no swivel jump between neighbouring waypoints).
+    let start = r.tcp_pose(&home);
+    let mut q = home;
+    let warm = IkOptions {
+        restarts: 0,
+        ..IkOptions::default()
+    };
+    for k in 1..=300 {
+        let t = Isometry3::from_parts(
+            Translation3::from(start.translation.vector + Vector3::new(0.0, 0.001, 0.0) * k as f64),
+            start.rotation,
+        );
+        let s = r.solve_ik(&t, &q, &warm).expect("the next waypoint");
+        let step = q
+            .iter()
+            .zip(s.q.iter())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(step < 0.02, "waypoint {k}: a joint moved {step} rad");
+        q = s.q;
+    }
+}
+
+#[test]
+fn the_panda_plans_the_readme_example_and_random_requests_with_all_seven_joints() {
+    let dir = panda_dir();
+    let file = dir.join("example.toml");
+    let text = std::fs::read_to_string(&file).expect("example");
+    let scenario =
+        Scenario::parse_with(&file.display().to_string(), &text, &panda_options()).expect("parses");
+    let run = runner::run(&scenario, PlannerKind::SdsFcDwa, PlanContext::new(0, None));
+    let done = run.outcome().expect("the README example plans");
+    let arm = done.arm.as_ref().expect("an arm plan");
+    assert_eq!(arm.trajectory.joint_names.len(), 7);
+    assert!(arm.trajectory.positions_rad.iter().all(|q| q.len() == 7));
+    let robot = std::sync::Arc::new(panda());
+    let c = armplan::bench::random_arm::check(
+        &robot,
+        &arm.trajectory,
+        &scenario.problem.goal,
+        scenario.arm.orientation.as_ref(),
+        Some((&scenario.problem.scene, scenario.arm.safety_margin_m)),
+    );
+    assert!(c.passes(), "{c:?}");
+    // The raw-triangle oracle agrees: no link's mesh meets the sphere anywhere on the motion.
+    let raw = RawArm::load(&dir.join("panda.urdf"), &dir.join("packages"));
+    let obstacle = &scenario.problem.scene.obstacles[0];
+    let q = &arm.trajectory.positions_rad;
+    for i in 0..q.len() {
+        let next = q.get(i + 1).unwrap_or(&q[i]);
+        for k in 0..4 {
+            let qi = q[i].zip_map(next, |a, b| a + (b - a) * k as f64 / 4.0);
+            let (c, link) =
+                raw_sphere_clearance(&raw, &qi, &obstacle.center_at(0.0), obstacle.radius_m);
+            assert!(c > 0.0, "{link} {c} m at point {i}");
+        }
+    }
+    // Random requests: some plan, and every plan passes the independent check.
     let suite = armplan::bench::random_arm::RandomArmSuite {
         count: 12,
         seed: 3,
@@ -838,27 +966,111 @@ fn the_panda_plans_with_a_locked_joint_and_without_the_lock_is_refused_saying_ho
         planned += 1;
     }
     assert!(planned > 0, "some Panda requests are planned");
-    // Without its side file the Panda is refused, and the reason says what to do.
+}
+
+#[test]
+fn a_sphere_in_the_pandas_forearm_sweep_is_avoided_or_refused_never_passed_through() {
+    let r = panda();
+    let raw = RawArm::load(
+        &panda_dir().join("panda.urdf"),
+        &panda_dir().join("packages"),
+    );
+    let p = r.tcp_pose(&r.home()).translation.vector;
+    let (dir, options) = (panda_dir(), panda_options());
+    let arm = ArmUnderTest {
+        robot: &r,
+        raw: &raw,
+        dir: &dir,
+        options: &options,
+        urdf_name: "panda.urdf",
+    };
+    let outcomes = sweep_through_the_forearm(
+        &arm,
+        "panda_link6",
+        Point3::new(p.x + 0.1, p.y - 0.3, p.z - 0.15),
+        Point3::new(p.x + 0.1, p.y + 0.3, p.z - 0.15),
+    );
+    assert!(
+        outcomes.iter().any(|o| o.ends_with("success")),
+        "{outcomes:?}"
+    );
+}
+
+#[test]
+fn the_panda_with_a_locked_joint_plans_as_six_and_bad_joint_counts_are_refused() {
+    // The side file's `[locked_joints]` holds joint 3: six planned joints, FK through the
+    // fixed joint equal to k's with joint 3 at its value.
     let dir = tempfile::tempdir().expect("tmp");
-    let bare = dir.path().join("panda.urdf");
-    std::fs::copy(panda.join("panda.urdf"), &bare).expect("copy");
-    let e = Robot::load_with(&bare, &options).expect_err("7 joints");
+    let urdf_text = std::fs::read_to_string(panda_dir().join("panda.urdf")).expect("urdf");
+    let urdf = dir.path().join("panda.urdf");
+    std::fs::write(&urdf, &urdf_text).expect("copy");
+    let side = |text: &str| std::fs::write(dir.path().join("panda.toml"), text).expect("side");
+    side("[locked_joints]\npanda_joint3 = 0.3\n");
+    let r = Robot::load_with(&urdf, &panda_options()).expect("loads with a lock");
+    assert_eq!(r.locked_joints, vec![("panda_joint3".to_owned(), 0.3)]);
+    assert_eq!(r.dof(), 6);
+    assert!(r.joints.iter().all(|j| j.name != "panda_joint3"));
+    let chain = k::Chain::<f64>::from(&urdf_rs::read_file(&urdf).expect("urdf"));
+    let q = Joints::from([0.2, -0.5, -2.0, 0.1, 1.6, 0.7]);
+    chain
+        .set_joint_positions(&[q[0], q[1], 0.3, q[2], q[3], q[4], q[5]])
+        .expect("7 positions");
+    chain.update_transforms();
+    let theirs = chain
+        .find_link("panda_link8")
+        .and_then(|n| n.world_transform())
+        .expect("flange");
+    let ours = r.tcp_pose(&q).translation.vector;
+    let gap = (0..3)
+        .map(|i| (theirs.translation.vector[i] - ours[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(gap < 1e-9, "{gap}");
+    // Without a side file all seven are planned (with the default accelerations, warned).
+    std::fs::remove_file(dir.path().join("panda.toml")).expect("rm");
+    let bare = Robot::load_with(&urdf, &panda_options()).expect("loads bare");
+    assert_eq!(bare.dof(), 7);
+    assert!(bare.warnings.iter().any(|w| w.contains("acceleration")));
+    // Its IK reference is then the middle of each joint's range.
+    let mid = (bare.joints[3].lower_rad + bare.joints[3].upper_rad) / 2.0;
+    assert!((bare.preferred_rad[3] - mid).abs() < 1e-12);
+    // Two locks leave five joints, and a revolute flange makes eight: both refused, saying
+    // what armplan plans for and how to get there.
+    side("[locked_joints]\npanda_joint3 = 0.0\npanda_joint5 = 0.0\n");
+    let e = Robot::load_with(&urdf, &panda_options()).expect_err("5 joints");
+    assert!(
+        e.to_string()
+            .contains("has 5 movable joints; armplan plans for 6 or 7"),
+        "{e}"
+    );
+    std::fs::remove_file(dir.path().join("panda.toml")).expect("rm");
+    let eight = urdf_text.replace(
+        r#"<joint name="panda_joint8" type="fixed">"#,
+        r#"<joint name="panda_joint8" type="revolute"><axis xyz="0 0 1"/><limit effort="1" lower="-1" upper="1" velocity="1"/>"#,
+    );
+    std::fs::write(&urdf, eight).expect("eight");
+    let e = Robot::load_with(&urdf, &panda_options()).expect_err("8 joints");
     let msg = e.to_string();
     assert!(
-        msg.contains("from `panda_link0` to `panda_link8` has 7 movable joints")
+        msg.contains("has 8 movable joints; armplan plans for 6 or 7")
             && msg.contains("[locked_joints]"),
         "{msg}"
     );
     // A lock outside the joint's limits, or of no chain joint, names the field.
-    for (side, needle) in [
+    std::fs::write(&urdf, &urdf_text).expect("copy");
+    for (text, needle) in [
         (
             "[locked_joints]\npanda_joint4 = 0.5\n",
             "locked_joints.panda_joint4",
         ),
         ("[locked_joints]\nelbow = 0.0\n", "locked_joints.elbow"),
+        (
+            "home_rad = [0.0, 0.0, 0.0, -1.0, 0.0, 1.0]\n",
+            "needs 7 joint positions, got 6",
+        ),
     ] {
-        std::fs::write(dir.path().join("panda.toml"), side).expect("side");
-        let e = Robot::load_with(&bare, &options).expect_err(needle);
+        side(text);
+        let e = Robot::load_with(&urdf, &panda_options()).expect_err(needle);
         assert!(e.to_string().contains(needle), "{e}");
     }
 }

@@ -6,7 +6,7 @@ use nalgebra::{Isometry3, Translation3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use armplan::robot::HOME_RAD as HOME;
+use armplan::robot::{HOME_RAD, Joints};
 
 #[test]
 fn ik_solves_at_least_99_5_percent_of_10000_random_reachable_poses() {
@@ -16,12 +16,16 @@ fn ik_solves_at_least_99_5_percent_of_10000_random_reachable_poses() {
     let n = 10_000;
     let mut solved = 0;
     for k in 0..n {
-        let q: [f64; 6] = std::array::from_fn(|j| {
+        let q = Joints::from_fn(6, |j| {
             let (lo, hi) = (r.joints[j].lower_rad, r.joints[j].upper_rad);
             rng.random_range(lo.max(-3.1)..=hi.min(3.1))
         });
         let target = r.tcp_pose(&q);
-        match r.solve_ik(&target, &HOME, &IkOptions { seed: k, ..opts }) {
+        match r.solve_ik(
+            &target,
+            &Joints::from(HOME_RAD),
+            &IkOptions { seed: k, ..opts },
+        ) {
             Ok(s) => {
                 let got = r.tcp_pose(&s.q);
                 let dp = (got.translation.vector - target.translation.vector).norm();
@@ -43,8 +47,8 @@ fn ik_solves_at_least_99_5_percent_of_10000_random_reachable_poses() {
 #[test]
 fn warm_started_ik_follows_a_millimetre_line_without_jumps() {
     let r = Robot::bundled().expect("loads");
-    let start = r.tcp_pose(&HOME);
-    let mut q = HOME;
+    let start = r.tcp_pose(&Joints::from(HOME_RAD));
+    let mut q = Joints::from(HOME_RAD);
     let opts = IkOptions {
         restarts: 0,
         ..IkOptions::default()
@@ -81,17 +85,17 @@ fn arm_paper_setup() -> (
     armplan::scenario::Scenario,
     Robot,
     nalgebra::UnitQuaternion<f64>,
-    [f64; 6],
+    Joints,
 ) {
     let s = match armplan::scenario::Scenario::bundled("arm-paper") {
         Some(Ok(s)) => s,
         other => panic!("{other:?}"),
     };
     let r = Robot::bundled().expect("loads");
-    let down = r.tcp_pose(&HOME).rotation;
+    let down = r.tcp_pose(&Joints::from(HOME_RAD)).rotation;
     let start = Isometry3::from_parts(Translation3::from(s.problem.start.coords), down);
     let q0 = r
-        .solve_ik(&start, &HOME, &IkOptions::default())
+        .solve_ik(&start, &Joints::from(HOME_RAD), &IkOptions::default())
         .expect("start pose")
         .q;
     (s, r, down, q0)
@@ -321,8 +325,8 @@ fn a_static_arm_plan_is_timed_within_the_joint_limits_from_rest_to_rest() {
         trajectory::to_joint_path(&r, &plan.path, &untimed, &down, q0, &PathOptions::default())
             .expect("joint path");
     let limits = JointLimits {
-        velocity_rad_s: std::array::from_fn(|j| r.joints[j].velocity_rad_s),
-        acceleration_rad_s2: std::array::from_fn(|j| {
+        velocity_rad_s: Joints::from_fn(6, |j| r.joints[j].velocity_rad_s),
+        acceleration_rad_s2: Joints::from_fn(6, |j| {
             r.joints[j].acceleration_rad_s2.expect("side file")
         }),
     };
@@ -560,7 +564,7 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
                 // margin everywhere on a fine resampling.
                 let (q0, v0, a0, t0) = (&qs[k - 1], &vs[k - 1], &accs[k - 1], ts[k - 1]);
                 let h = t - t0;
-                let jerk: [f64; 6] = std::array::from_fn(|j| (accs[k][j] - a0[j]) / h);
+                let jerk = Joints::from_fn(6, |j| (accs[k][j] - a0[j]) / h);
                 let at = |s: f64| -> ([f64; 6], [f64; 6], [f64; 6]) {
                     (
                         std::array::from_fn(|j| {

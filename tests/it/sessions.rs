@@ -375,3 +375,107 @@ async fn reqwest_free_post(addr: std::net::SocketAddr, path: &str, body: &str) -
         .map(|(_, b)| b.to_owned())
         .unwrap_or_default()
 }
+
+/// Franka's Panda (seven joints) served next to the bundled arm.
+fn with_panda() -> axum::Router {
+    let dir = crate::fixture("panda");
+    let options = armplan::robot::LoadOptions::with_package_paths(vec![dir.join("packages")]);
+    let panda =
+        armplan::robot::Robot::load_with(&dir.join("panda.urdf"), &options).expect("Panda loads");
+    router(Arc::new(
+        AppState::new(ServeConfig::default(), vec![("panda".to_owned(), panda)]).expect("state"),
+    ))
+}
+
+#[tokio::test]
+async fn a_seven_joint_arm_plans_and_steps_with_seven_joints_and_names_the_expected_length() {
+    let app = with_panda();
+    let (status, _, robot) = call(&app, "GET", "/v1/robots/panda", None).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(robot["joints"].as_array().map(Vec::len), Some(7));
+    let home = robot["home_rad"].clone();
+    assert_eq!(home.as_array().map(Vec::len), Some(7));
+    // A plan from the joints: seven per point.
+    let plan = json!({
+        "robot": "panda",
+        "start": {"joints_rad": home},
+        "goal_mm": [400, 150, 450],
+    });
+    let (status, _, done) = call(&app, "POST", "/v1/plans", Some(plan.clone())).await;
+    assert_eq!(status, StatusCode::OK, "{done}");
+    let points = done["joint_trajectory"]["points"]
+        .as_array()
+        .expect("points");
+    assert!(
+        points
+            .iter()
+            .all(|p| p["positions_rad"].as_array().map(Vec::len) == Some(7))
+    );
+    assert_eq!(
+        done["joint_trajectory"]["joint_names"][2],
+        json!("panda_joint3")
+    );
+    // Six joints for a seven-joint robot: 422 naming the field and the expected length.
+    let mut six = plan.clone();
+    six["start"]["joints_rad"] = json!([0.0, -0.78, 0.0, -2.35, 0.0, 1.57]);
+    let (status, _, p) = call(&app, "POST", "/v1/plans", Some(six)).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    assert_eq!(p["pointer"], "/start/joints_rad");
+    assert!(
+        p["detail"]
+            .as_str()
+            .expect("detail")
+            .contains("must have 7 numbers"),
+        "{p}"
+    );
+    // Eight is more than any robot armplan plans for: refused before the robot is looked up.
+    let mut eight = plan.clone();
+    eight["start"]["joints_rad"] = json!(vec![0.0; 8]);
+    let (status, _, p) = call(&app, "POST", "/v1/plans", Some(eight)).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    assert_eq!(p["pointer"], "/start/joints_rad");
+    // A session: seven joints in and out; a step with six is a 422 with the pointer.
+    let (status, _, created) = call(&app, "POST", "/v1/sessions", Some(plan)).await;
+    assert_eq!(status, StatusCode::CREATED, "{created}");
+    assert_eq!(created["joint_names"].as_array().map(Vec::len), Some(7));
+    let id = created["session_id"].as_str().expect("id").to_owned();
+    let step = format!("/v1/sessions/{id}/step");
+    let (status, _, p) = call(
+        &app,
+        "POST",
+        &step,
+        Some(json!({"t_s": 0.0, "joints_rad": vec![0.0; 6]})),
+    )
+    .await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    assert_eq!(p["pointer"], "/joints_rad");
+    assert!(
+        p["detail"]
+            .as_str()
+            .expect("detail")
+            .contains("must have 7 numbers"),
+        "{p}"
+    );
+    let mut joints = created["joints_rad"].clone();
+    let mut t = 0.0;
+    let mut last = Value::Null;
+    for _ in 0..1500 {
+        let (status, _, out) = call(
+            &app,
+            "POST",
+            &step,
+            Some(json!({"t_s": t, "joints_rad": joints})),
+        )
+        .await;
+        assert_eq!(status, StatusCode::OK, "{out}");
+        assert_eq!(out["velocities_rad_s"].as_array().map(Vec::len), Some(7));
+        joints = out["joints_rad"].clone();
+        t += created["period_s"].as_f64().expect("period");
+        let arrived = out["status"] == "arrived";
+        last = out;
+        if arrived {
+            break;
+        }
+    }
+    assert_eq!(last["status"], "arrived", "{last}");
+}

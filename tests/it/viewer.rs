@@ -35,10 +35,17 @@ fn chromium() -> Option<PathBuf> {
 
 /// `armplan serve` on a free port, its log drained so that it never blocks on a full pipe.
 fn server() -> (crate::Server, String) {
-    let urdf = crate::fixture("ur5e/ur5e.urdf").display().to_string();
-    let packages = crate::fixture("ur5e/packages").display().to_string();
-    let (child, addr, log) =
-        crate::spawn_server_with(&["--robot", &urdf, "--package-path", &packages]);
+    let path = |p: &str| crate::fixture(p).display().to_string();
+    let (child, addr, log) = crate::spawn_server_with(&[
+        "--robot",
+        &path("ur5e/ur5e.urdf"),
+        "--package-path",
+        &path("ur5e/packages"),
+        "--robot",
+        &path("panda/panda.urdf"),
+        "--package-path",
+        &path("panda/packages"),
+    ]);
     std::thread::spawn(move || for _ in log.lines() {});
     (child, addr)
 }
@@ -107,7 +114,7 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
     let (mut server, addr) = server();
     // The live session steps over HTTP here: headless Chromium's virtual time waits for
     // fetches, not for WebSocket messages (the WebSocket is tested in `sessions`).
-    let url = format!("http://{addr}/?selftest=1&mesh_robot=ur5e&live_transport=http");
+    let url = format!("http://{addr}/?selftest=1&mesh_robot=ur5e,panda&live_transport=http");
     let dom = headless(&chromium, &url, &["--dump-dom"]);
     let start = dom
         .find("<pre id=\"selftest-result\"")
@@ -162,12 +169,17 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
         r["live"]["drawn"]["spheres"].as_u64().unwrap_or(0) >= 1,
         "{r}"
     );
-    // The UR5e, a mesh robot, is drawn from its hulls' triangles.
-    assert_eq!(r["mesh_robot"]["planned"], true, "{r}");
-    assert!(
-        r["mesh_robot"]["drawn"]["triangles"].as_u64().unwrap_or(0) > 1000,
-        "{r}"
-    );
+    // The UR5e and the seven-joint Panda, mesh robots, plan and are drawn from their hulls'
+    // triangles.
+    for (robot, joints) in [("ur5e", 6), ("panda", 7)] {
+        let m = &r["mesh_robots"][robot];
+        assert_eq!(m["planned"], true, "{robot}: {r}");
+        assert_eq!(m["joints"], joints, "{robot}: {r}");
+        assert!(
+            m["drawn"]["triangles"].as_u64().unwrap_or(0) > 1000,
+            "{robot}: {r}"
+        );
+    }
 
     // The screenshot, kept as an artifact.
     let shot = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("viewer.png");

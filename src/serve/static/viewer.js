@@ -602,20 +602,37 @@ async function selftest() {
       holds: session ? session.holds : 0,
       drawn: { ...probe.drawn },
     };
-    // A mesh robot (`?selftest=1&mesh_robot=ID`): its plan drawn from its convex pieces.
-    const meshRobot = new URLSearchParams(location.search).get('mesh_robot');
-    if (meshRobot) {
+    // Mesh robots (`?selftest=1&mesh_robot=ID[,ID...]`): each plans a sideways move from its
+    // home joints and is drawn from its convex pieces, whatever its joint count.
+    const meshRobots = (new URLSearchParams(location.search).get('mesh_robot') || '').split(',').filter(Boolean);
+    out.mesh_robots = {};
+    for (const meshRobot of meshRobots) {
+      const robot = await call(`/v1/robots/${encodeURIComponent(meshRobot)}`);
+      const tcpFrame = robot.links.find((l) => l.name === robot.tcp_link).frame;
+      const home = forwardKinematics(robot, robot.home_rad)[tcpFrame].p;
       const request = {
-        robot: meshRobot, planner: 'sds', start: { tcp_mm: [440, -150, 280] }, goal_mm: [440, 350, 280],
-        obstacles: [{ center_mm: [440, 100, 300], radius_mm: 50 }],
+        robot: meshRobot, planner: 'sds', start: { joints_rad: robot.home_rad },
+        goal_mm: [home[0], home[1] + 200, home[2] - 100],
+        obstacles: [{ center_mm: [home[0] + 150, home[1] + 100, home[2] - 50], radius_mm: 30 }],
       };
       $('request').value = JSON.stringify(request);
+      view.plan = null;
+      showMessage('', 'ok');
       $('plan-request').click();
-      for (let i = 0; i < 600 && !(view.plan && view.plan.robot === meshRobot); i++) await sleep(50);
-      view.t = view.duration / 2;
-      render();
-      out.mesh_robot = { planned: view.plan !== null && view.plan.robot === meshRobot, drawn: { ...probe.drawn } };
+      for (let i = 0; i < 600 && !(view.plan && view.plan.robot === meshRobot) && $('message').className !== 'error'; i++) await sleep(50);
+      const planned = view.plan !== null && view.plan.robot === meshRobot;
+      if (planned) {
+        view.t = view.duration / 2;
+        render();
+      }
+      out.mesh_robots[meshRobot] = {
+        planned,
+        message: planned ? null : $('message').textContent,
+        joints: planned ? view.plan.joint_trajectory.points[0].positions_rad.length : 0,
+        drawn: { ...probe.drawn },
+      };
     }
+    out.mesh_robot = out.mesh_robots[meshRobots[0]] || null;
     out.ok = true;
   } catch (e) {
     out.exception = String(e && e.stack || e);
