@@ -111,13 +111,19 @@ pub struct Endpoints {
     pub orientation: UnitQuaternion<f64>,
 }
 
+/// The swivel steps a seven-joint arm's goal pose may take along its self-motion to find a
+/// clear elbow ([`check_endpoints`]): 0.1 rad each, up to 15 each way.
+const GOAL_SWIVEL_STEP_RAD: f64 = 0.1;
+const GOAL_SWIVEL_STEPS: usize = 15;
+
 /// Before any planning: the arm at the start keeps the safety margin from every obstacle (at
 /// t = 0) and the floor — else [`ArmError::Collision`] at t = 0 (`START_IN_COLLISION`) — and is
 /// free of self-collision, as at the goal ([`ArmError::SelfCollision`]); the
 /// goal can be reached with the kept tool orientation (IK with restarts from the start
 /// configuration) — else [`ArmError::Goal`]; and the arm there keeps the margin from the static
 /// obstacles — else [`ArmError::GoalCollision`] (`GOAL_IN_COLLISION`). The goal pose checked is
-/// the IK solution nearest the start configuration, the branch a warm-started path follows.
+/// the IK solution nearest the start configuration, the branch a warm-started path follows; for
+/// a seven-joint arm whose elbow there collides, the nearest clear pose on its self-motion.
 pub fn check_endpoints(
     robot: &Robot,
     scene: &Scene,
@@ -153,21 +159,42 @@ pub fn check_endpoints(
     {
         return Err(self_collision(robot, &s, &q0, 0.0, false));
     }
-    let qg = robot
-        .solve_ik(
-            &Isometry3::from_parts(Translation3::from(goal.coords), orientation),
-            &q0,
-            &IkOptions::default(),
-        )
+    let goal_pose = Isometry3::from_parts(Translation3::from(goal.coords), orientation);
+    let mut qg = robot
+        .solve_ik(&goal_pose, &q0, &IkOptions::default())
         .map_err(ArmError::Goal)?
         .q;
+    // Only the static obstacles: a moving one may pass the goal pose before or after.
+    let fixed = scene.static_only();
+    let clear_at = |q: &Joints, scratch: &mut Vec<ArmClearance>| {
+        let c = shapes.clearances(robot, q, &fixed, 0.0, scratch);
+        c.distance_m >= options.safety_margin_m
+            && c.distance_m > 0.0
+            && shapes
+                .self_clearance(robot, q)
+                .is_none_or(|s| self_clear(robot, &s))
+    };
+    // A redundant arm whose goal elbow collides may have a clear one elsewhere on its
+    // self-motion: the nearest clear swivel is the goal instead.
+    if !clear_at(&qg, &mut scratch)
+        && let Some(q) = robot
+            .self_motion(
+                &goal_pose,
+                &qg,
+                GOAL_SWIVEL_STEP_RAD,
+                GOAL_SWIVEL_STEPS,
+                &IkOptions::default(),
+            )
+            .into_iter()
+            .find(|q| clear_at(q, &mut scratch))
+    {
+        qg = q;
+    }
     if let Some(s) = shapes.self_clearance(robot, &qg)
         && !self_clear(robot, &s)
     {
         return Err(self_collision(robot, &s, &qg, 0.0, true));
     }
-    // Only the static obstacles: a moving one may pass the goal pose before or after.
-    let fixed = scene.static_only();
     let at_goal = shapes.clearances(robot, &qg, &fixed, 0.0, &mut scratch);
     if !(at_goal.distance_m >= options.safety_margin_m && at_goal.distance_m > 0.0) {
         // Index into the full scene's obstacles.

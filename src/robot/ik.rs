@@ -325,6 +325,76 @@ impl Robot {
         solution
     }
 
+    /// Other solutions for `target` of a redundant arm, along its self-motion from the solution
+    /// `q`: up to `steps` each way, each about `step_rad` of joint motion past the last
+    /// (nearest first, alternating sides), each re-converged on the pose within the limits. A
+    /// side ends where the self-motion meets a limit or a singularity. Empty for six joints.
+    /// For callers that need a solution some other check accepts (a goal pose whose elbow is
+    /// in an obstacle, when another swivel is clear).
+    pub fn self_motion(
+        &self,
+        target: &Isometry3<f64>,
+        q: &Joints,
+        step_rad: f64,
+        steps: usize,
+        opts: &IkOptions,
+    ) -> Vec<Joints> {
+        let mut out = Vec::new();
+        if self.dof() <= MIN_DOF || !(step_rad > 0.0) {
+            return out;
+        }
+        let exact = IkOptions {
+            null_space_gain: 0.0,
+            max_iterations: SETTLE_DESCENT_ITERATIONS,
+            ..*opts
+        };
+        let mut sides: [Option<(Joints, SVector<f64, MAX_DOF>)>; 2] = [None, None];
+        for (k, side) in sides.iter_mut().enumerate() {
+            let sign = if k == 0 { 1.0 } else { -1.0 };
+            *side = self.null_direction(q).map(|n| (*q, n * sign));
+        }
+        for _ in 0..steps {
+            for side in &mut sides {
+                let Some((from, direction)) = side.take() else {
+                    continue;
+                };
+                let moved = self.clamp(&from.map_indexed(|j, v| v + direction[j] * step_rad));
+                let (next, _, ep, er) = self.descend(target, moved, &exact);
+                let converged = ep <= opts.tolerance_m
+                    && (opts.mode == IkMode::Position || er <= opts.tolerance_rad);
+                let travelled = largest_difference(&next, &from);
+                if !converged || travelled < 0.25 * step_rad {
+                    continue;
+                }
+                // Keep walking the same way: the null direction's sign is arbitrary.
+                let Some(mut n) = self.null_direction(&next) else {
+                    continue;
+                };
+                if n.dot(&direction) < 0.0 {
+                    n = -n;
+                }
+                out.push(next);
+                *side = Some((next, n));
+            }
+        }
+        out
+    }
+
+    /// The unit direction of the Jacobian's null space at `q` (one dimension for seven joints
+    /// and a full-rank Jacobian): the largest projection `(I − J⁺J) e_j` of a joint axis.
+    fn null_direction(&self, q: &Joints) -> Option<SVector<f64, MAX_DOF>> {
+        let (_, jac) = self.jacobian(q);
+        let chol = (jac * jac.transpose()).cholesky()?;
+        (0..self.dof())
+            .map(|j| {
+                let mut e = SVector::<f64, MAX_DOF>::zeros();
+                e[j] = 1.0;
+                e - jac.transpose() * chol.solve(&(jac * e))
+            })
+            .max_by(|a, b| a.norm().total_cmp(&b.norm()))
+            .and_then(|n| n.try_normalize(1e-9))
+    }
+
     /// Why `target` has no solution: solves the position alone within the limits, then the
     /// pose with the limits lifted, from `seed` with the same restarts ([`IkFailure`]). Only
     /// called after a failed solve.
@@ -584,6 +654,14 @@ const SETTLE_FLOOR_RAD: f64 = 1e-4;
 /// Damping `λ²` of the null-space projector: small, so the projection is near exact away from
 /// singularities and bounded at them.
 const NULL_SPACE_DAMPING: f64 = 1e-6;
+
+/// The largest change of any joint between `a` and `b` (rad).
+fn largest_difference(a: &Joints, b: &Joints) -> f64 {
+    a.iter()
+        .zip(b.iter())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
 
 /// Whether a descent keeps the joints within their limits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -886,6 +886,28 @@ fn the_panda_ik_steers_the_elbow_home_and_follows_a_path_without_self_motion_jum
     };
     let (with, without) = (median(with), median(without));
     assert!(with < 0.01 && with < 0.1 * without, "{with} vs {without}");
+    // The self-motion: other solutions of one pose, every one on the pose within the limits,
+    // spread along the swivel (a goal whose settled elbow collides tries these).
+    let target = &targets[0];
+    let solved = r
+        .solve_ik(target, &home, &IkOptions::default())
+        .expect("solves");
+    let others = r.self_motion(target, &solved.q, 0.1, 10, &IkOptions::default());
+    assert!(others.len() >= 6, "{} swivel poses", others.len());
+    let mut farthest: f64 = 0.0;
+    for q in &others {
+        let got = r.tcp_pose(q);
+        assert!((got.translation.vector - target.translation.vector).norm() < 1e-5);
+        assert!((got.rotation.inverse() * target.rotation).angle() < 1e-5);
+        assert!(r.within_limits(q));
+        farthest = farthest.max(
+            q.iter()
+                .zip(solved.q.iter())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max),
+        );
+    }
+    assert!(farthest > 0.4, "the swivel reaches {farthest} rad away");
     // Warm-started along a 300 mm line in 1 mm steps: each step moves every joint a little
     // (no swivel jump between neighbouring waypoints).
     let start = r.tcp_pose(&home);
@@ -986,7 +1008,7 @@ fn a_sphere_in_the_pandas_forearm_sweep_is_avoided_or_refused_never_passed_throu
     };
     let outcomes = sweep_through_the_forearm(
         &arm,
-        "panda_link6",
+        "panda_link5",
         Point3::new(p.x + 0.1, p.y - 0.3, p.z - 0.15),
         Point3::new(p.x + 0.1, p.y + 0.3, p.z - 0.15),
     );
