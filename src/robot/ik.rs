@@ -340,7 +340,7 @@ impl Robot {
         opts: &IkOptions,
     ) -> Vec<Joints> {
         let mut out = Vec::new();
-        if self.dof() <= MIN_DOF || !(step_rad > 0.0) {
+        if self.dof() <= MIN_DOF || step_rad.is_nan() || step_rad <= 0.0 {
             return out;
         }
         let exact = IkOptions {
