@@ -6,15 +6,30 @@
 //! [`IkMode::Position`]). The damping grows near singularities (Nakamura–Hanafusa): with the
 //! manipulability `w = sqrt(det(J Jᵀ))`, `λ² = λ_max² (1 − w/w₀)²` below `w₀` and a small floor
 //! above, scaled down as the error falls below 1 cm (as Levenberg–Marquardt scales its damping
-//! with the error) so that the final steps converge quadratically. The step is clamped to `max_step_rad` per joint (scaled as a whole, so the direction is
-//! kept) and joint limits are enforced after every step. It starts from a seed (warm start, e.g.
-//! the previous waypoint's solution) and, if that does not converge, restarts from random
-//! configurations within the limits drawn from `ChaCha8Rng` seeded with [`IkOptions::seed`].
+//! with the error) so that the final steps converge quadratically. The step is clamped to
+//! `max_step_rad` per joint (scaled as a whole, so the direction is kept) and joint limits are
+//! enforced after every step. It starts from a seed (warm start, e.g. the previous waypoint's
+//! solution) and, if that does not converge, restarts from random configurations within the
+//! limits drawn from `ChaCha8Rng` seeded with [`IkOptions::seed`].
+//!
+//! # Seven joints: the redundancy
+//!
+//! `J` is 6 × 7 (a six-joint arm's seventh column is zero, so the same algebra serves both,
+//! and `J Jᵀ` stays 6 × 6). The pose leaves one degree of freedom, the elbow's swivel, and
+//! the least-norm step alone would leave it wherever the seed had it. So a redundant arm adds
+//! the gradient projection of Liégeois (1977), `(I − J⁺J) k (q_pref − q)`, towards
+//! [`Robot::preferred_rad`] (the side file's `home_rad`, else mid-range) while the error is
+//! above 1 mm ([`IkOptions::null_space_gain`]), and a converged cold solve then *settles*:
+//! null-space steps, each re-converged on the pose, until the swivel is at the reference's
+//! nearest ([`IkOptions::settle`]). Warm-started steps along a path (which turn settling off)
+//! take only the least-norm step, so the elbow follows the seed without self-motion jumps.
+//! [`Robot::self_motion`] walks the swivel for callers that need another solution of the
+//! same pose (a goal whose elbow is in an obstacle).
 //!
 //! # Caps
 //!
-//! `max_iterations` per attempt, `restarts` random restarts. Allocation-free (6×6 fixed-size
-//! matrices on the stack).
+//! `max_iterations` per attempt, `restarts` random restarts, 30 settling steps.
+//! Allocation-free (6 × 7 fixed-size matrices on the stack).
 
 use nalgebra::{Isometry3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 use rand::{Rng, SeedableRng};

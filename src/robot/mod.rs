@@ -384,7 +384,7 @@ impl Robot {
 
     /// The TCP limits of [`Robot::tcp_limits`]. At 1024 seeded configurations uniform within
     /// the joint limits, the largest TCP speed along each of ±x, ±y, ±z with the orientation
-    /// held that keeps every joint velocity within its limit — `min_j ω_j / |(J⁻¹ [d; 0])_j|`
+    /// held that keeps every joint velocity within its limit — `min_j ω_j / |(J⁺ [d; 0])_j|`
     /// over the six directions `d` — and likewise for the acceleration with the joint
     /// acceleration limits (the velocity-product term `J̇ q̇` left out: it vanishes at rest).
     /// The limit is half the median over the configurations: a planning assumption, not a
@@ -415,7 +415,8 @@ impl Robot {
 
     /// The TCP speed and acceleration along each of ±x, ±y, ±z with the orientation held that
     /// keep every joint within its velocity and acceleration limits at `q` (the least over the
-    /// three axes: `min_j ω_j / |(J⁻¹ [d; 0])_j|`); `None` at a singularity.
+    /// three axes: `min_j ω_j / |(J⁺ [d; 0])_j|`, with `J⁺` the least-norm inverse of
+    /// [`kinematics::JointRates`]); `None` at a singularity.
     pub fn tcp_limits_at(&self, q: &Joints) -> Option<TcpLimits> {
         let (_, jac) = self.jacobian(q);
         let rates = kinematics::JointRates::new(&jac, self.dof())?;
