@@ -387,6 +387,14 @@ fn with_panda() -> axum::Router {
     ))
 }
 
+/// A 422 at `pointer` saying seven joint values were expected.
+fn wants_seven(status: StatusCode, p: &Value, pointer: &str) {
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    assert_eq!(p["pointer"], pointer);
+    let detail = p["detail"].as_str().expect("detail");
+    assert!(detail.contains("must have 7 numbers"), "{p}");
+}
+
 #[tokio::test]
 async fn a_seven_joint_arm_plans_and_steps_with_seven_joints_and_names_the_expected_length() {
     let app = with_panda();
@@ -419,15 +427,7 @@ async fn a_seven_joint_arm_plans_and_steps_with_seven_joints_and_names_the_expec
     let mut six = plan.clone();
     six["start"]["joints_rad"] = json!([0.0, -0.78, 0.0, -2.35, 0.0, 1.57]);
     let (status, _, p) = call(&app, "POST", "/v1/plans", Some(six)).await;
-    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
-    assert_eq!(p["pointer"], "/start/joints_rad");
-    assert!(
-        p["detail"]
-            .as_str()
-            .expect("detail")
-            .contains("must have 7 numbers"),
-        "{p}"
-    );
+    wants_seven(status, &p, "/start/joints_rad");
     // Eight is more than any robot armplan plans for: refused before the robot is looked up.
     let mut eight = plan.clone();
     eight["start"]["joints_rad"] = json!(vec![0.0; 8]);
@@ -447,15 +447,7 @@ async fn a_seven_joint_arm_plans_and_steps_with_seven_joints_and_names_the_expec
         Some(json!({"t_s": 0.0, "joints_rad": vec![0.0; 6]})),
     )
     .await;
-    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
-    assert_eq!(p["pointer"], "/joints_rad");
-    assert!(
-        p["detail"]
-            .as_str()
-            .expect("detail")
-            .contains("must have 7 numbers"),
-        "{p}"
-    );
+    wants_seven(status, &p, "/joints_rad");
     let mut joints = created["joints_rad"].clone();
     let mut t = 0.0;
     let mut last = Value::Null;
