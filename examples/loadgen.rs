@@ -11,8 +11,11 @@
 //! **Sessions mode** (`--sessions N --hz H`): N online sessions (`POST /v1/sessions`), each
 //! stepped at H Hz on its own keep-alive HTTP connection — or its own WebSocket with `--ws` —
 //! with the measured joints of its last command and one sphere circling through the arm's
-//! workspace as an observed obstacle. Latency is measured from each step's scheduled time;
-//! the server's own step time (`compute_us`) is reported too.
+//! workspace as an observed obstacle. Latency is measured from each step's scheduled time
+//! (which includes the client's own timer lateness, up to a millisecond with tokio's timer) and
+//! as the round trip from the send (from the tick instead when the previous reply came after
+//! it, so that a slow server is not hidden); the server's own step time (`compute_us`) is
+//! reported too.
 //!
 //! ```sh
 //! cargo run --release --example loadgen -- --addr 127.0.0.1:8080 --concurrency 8 --seconds 10
@@ -376,6 +379,9 @@ struct SessionResults {
     /// Steps scheduled in the first second (the sessions' creation still running) apart.
     warmup_latency_s: Vec<f64>,
     latency_s: Vec<f64>,
+    /// From the step's send, or from its scheduled tick when the previous reply came after
+    /// it (a late server delays the next step; a late client timer is not the server's).
+    round_trip_s: Vec<f64>,
     compute_us: Vec<f64>,
     status: BTreeMap<u16, usize>,
     session_status: BTreeMap<String, usize>,
@@ -442,11 +448,13 @@ async fn sessions_mode(args: &Args, n: usize) {
             };
             let mut k = 0u64;
             let mut last_status = String::new();
+            let mut last_reply = Instant::now();
             loop {
                 tokio::time::sleep_until(next.into()).await;
                 if Instant::now() >= end {
                     break;
                 }
+                let sent = if last_reply > next { next } else { Instant::now() };
                 let t = k as f64 / (1.0 / period.as_secs_f64());
                 let body = step_body(t, &joints);
                 let answer: Option<(u16, Vec<u8>)> = match (&mut socket, &mut http) {
@@ -467,7 +475,9 @@ async fn sessions_mode(args: &Args, n: usize) {
                         .ok(),
                     (None, None) => None,
                 };
+                last_reply = Instant::now();
                 let latency = next.elapsed().as_secs_f64();
+                let round_trip = sent.elapsed().as_secs_f64();
                 let warming = next < started + Duration::from_secs(1);
                 let mut r = results.lock().await;
                 match answer {
@@ -480,6 +490,7 @@ async fn sessions_mode(args: &Args, n: usize) {
                             r.warmup_latency_s.push(latency);
                         } else {
                             r.latency_s.push(latency);
+                            r.round_trip_s.push(round_trip);
                             if let Some(us) = v["compute_us"].as_f64() {
                                 r.compute_us.push(us);
                             }
@@ -560,6 +571,14 @@ async fn sessions_mode(args: &Args, n: usize) {
         lat.last().copied().unwrap_or(f64::NAN) * 1e3,
         percentile(&us, 0.5),
         percentile(&us, 0.99)
+    );
+    let mut rtt = r.round_trip_s.clone();
+    rtt.sort_by(f64::total_cmp);
+    println!(
+        "  round trip (from the send, or from the tick when the previous reply was late): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        percentile(&rtt, 0.5) * 1e3,
+        percentile(&rtt, 0.99) * 1e3,
+        rtt.last().copied().unwrap_or(f64::NAN) * 1e3
     );
     println!(
         "  first second ({} steps, the sessions being created): p50 {:.3} ms, p99 {:.3} ms",

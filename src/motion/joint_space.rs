@@ -290,9 +290,15 @@ fn connect(
     let mut a_is_start = true;
     for _ in 0..params.max_samples {
         ctx.check().map_err(JointSpaceError::Stopped)?;
+        // Over each joint's range; an unbounded (continuous) joint over one turn about 0.
         let sample: Joints = Joints::from_fn(robot.dof(), |j| {
             let joint = &robot.joints[j];
-            rng.random_range(joint.lower_rad..=joint.upper_rad)
+            let (lo, hi) = if joint.lower_rad.is_finite() && joint.upper_rad.is_finite() {
+                (joint.lower_rad, joint.upper_rad)
+            } else {
+                (-std::f64::consts::PI, std::f64::consts::PI)
+            };
+            rng.random_range(lo..=hi)
         });
         if let Extend::Reached(i) | Extend::Advanced(i) =
             extend(checker, &mut a, &sample, params.step_m)

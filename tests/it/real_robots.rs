@@ -1150,3 +1150,51 @@ fn hostile_files_name_what_is_wrong() {
     .expect_err("garbage mesh");
     assert!(e.to_string().contains("link `forearm_link`"), "{e}");
 }
+
+#[test]
+fn a_seven_joint_arm_with_continuous_joints_solves_and_plans_within_the_checks() {
+    // Ours, not a vendor's: the iiwa 14's link lengths with joints 1, 3, 5 and 7 continuous
+    // (unbounded, as on Kinova's Gen3), cylinder links, a side file with a bent-elbow home.
+    use armplan::robot::ik::IkOptions;
+    use rand::SeedableRng;
+    let r = Robot::load(&fixture("seven-continuous/seven.urdf")).expect("loads");
+    assert_eq!(r.dof(), 7);
+    assert!(r.joints[0].lower_rad.is_infinite() && r.joints[6].upper_rad.is_infinite());
+    // Unbounded joints prefer 0 (there is no middle); the side file's home is the reference.
+    assert_eq!(r.preferred_rad, r.home_rad);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let mut solved = 0;
+    for _ in 0..200 {
+        let t = r.tcp_pose(&r.random_configuration(&mut rng));
+        if let Ok(s) = r.solve_ik(&t, &r.home(), &IkOptions::default()) {
+            let got = r.tcp_pose(&s.q);
+            assert!((got.translation.vector - t.translation.vector).norm() < 1e-5);
+            assert!((got.rotation.inverse() * t.rotation).angle() < 1e-5);
+            solved += 1;
+        }
+    }
+    assert!(solved >= 195, "{solved} of 200");
+    let robot = std::sync::Arc::new(r);
+    let suite = armplan::bench::random_arm::RandomArmSuite {
+        count: 16,
+        seed: 5,
+        moving_share: 0.25,
+    };
+    let mut planned = 0;
+    for s in armplan::bench::random_arm::generate_for(&suite, &robot) {
+        let run = runner::run(&s, PlannerKind::SdsFcDwa, PlanContext::new(0, None));
+        let Ok(done) = run.outcome() else { continue };
+        let arm = done.arm.as_ref().expect("an arm plan");
+        assert!(arm.trajectory.positions_rad.iter().all(|q| q.len() == 7));
+        let c = armplan::bench::random_arm::check(
+            &robot,
+            &arm.trajectory,
+            &s.problem.goal,
+            s.arm.orientation.as_ref(),
+            Some((&s.problem.scene, s.arm.safety_margin_m)),
+        );
+        assert!(c.passes(), "{}: {c:?}", s.name);
+        planned += 1;
+    }
+    assert!(planned >= 4, "{planned} of 16 random requests planned");
+}
