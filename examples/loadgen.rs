@@ -11,7 +11,8 @@
 //! **Sessions mode** (`--sessions N --hz H`): N online sessions (`POST /v1/sessions`), each
 //! stepped at H Hz on its own keep-alive HTTP connection — or its own WebSocket with `--ws` —
 //! with the measured joints of its last command and one sphere circling through the arm's
-//! workspace as an observed obstacle. Latency is measured from each step's scheduled time
+//! workspace as an observed obstacle — each session's at its own phase of the orbit, as in
+//! independent cells (`--in-phase`: all at once, so that their re-plans coincide). Latency is measured from each step's scheduled time
 //! (which includes the client's own timer lateness, up to a millisecond with tokio's timer) and
 //! as the round trip from the send (from the tick instead when the previous reply came after
 //! it, so that a slow server is not hidden); the server's own step time (`compute_us`) is
@@ -86,6 +87,9 @@ struct Args {
     sessions: Option<usize>,
     hz: f64,
     ws: bool,
+    /// Every session sees the same obstacle at the same time (a worst case of correlated
+    /// re-planning); default: each cell's obstacle at its own phase.
+    in_phase: bool,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -104,6 +108,7 @@ fn parse_args() -> Result<Args, String> {
         sessions: None,
         hz: 50.0,
         ws: false,
+        in_phase: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -141,6 +146,7 @@ fn parse_args() -> Result<Args, String> {
             }
             "--hz" => args.hz = value()?.parse().map_err(|e| format!("--hz: {e}"))?,
             "--ws" => args.ws = true,
+            "--in-phase" => args.in_phase = true,
             other => return Err(format!("unknown flag `{other}`")),
         }
     }
@@ -363,9 +369,9 @@ async fn main() {
 }
 
 /// A step body at session time `t`: the joints of the last command, a sphere circling in front
-/// of the arm.
-fn step_body(t: f64, joints: &serde_json::Value) -> String {
-    let (s, c) = (t * 1.5).sin_cos();
+/// of the arm, `phase` (rad) into its orbit.
+fn step_body(t: f64, phase: f64, joints: &serde_json::Value) -> String {
+    let (s, c) = (t * 1.5 + phase).sin_cos();
     serde_json::json!({
         "t_s": t,
         "joints_rad": joints,
@@ -382,6 +388,8 @@ struct SessionResults {
     /// From the step's send, or from its scheduled tick when the previous reply came after
     /// it (a late server delays the next step; a late client timer is not the server's).
     round_trip_s: Vec<f64>,
+    /// Steps that re-planned (`replanned`), and their server step times.
+    replan_us: Vec<f64>,
     compute_us: Vec<f64>,
     status: BTreeMap<u16, usize>,
     session_status: BTreeMap<String, usize>,
@@ -399,11 +407,19 @@ async fn sessions_mode(args: &Args, n: usize) {
     for i in 0..n {
         let results = results.clone();
         let (addr, ws) = (args.addr, args.ws);
+        // Independent cells: each session's obstacle at its own point of the orbit.
+        let phase = if args.in_phase {
+            0.0
+        } else {
+            std::f64::consts::TAU * i as f64 / n as f64
+        };
         tasks.push(tokio::spawn(async move {
             let Ok(stream) = TcpStream::connect(addr).await else {
                 results.lock().await.errors += 1;
                 return;
             };
+            // As a controller's socket: small messages go out at once (no Nagle delay).
+            let _ = stream.set_nodelay(true);
             let mut conn = BufReader::new(stream);
             let create = serde_json::json!({
                 "start": {"tcp_mm": [380, -250, 220 + (i % 10) * 10]},
@@ -442,7 +458,10 @@ async fn sessions_mode(args: &Args, n: usize) {
                 None
             } else {
                 match TcpStream::connect(addr).await {
-                    Ok(s) => Some(BufReader::new(s)),
+                    Ok(s) => {
+                        let _ = s.set_nodelay(true);
+                        Some(BufReader::new(s))
+                    }
                     Err(_) => None,
                 }
             };
@@ -456,7 +475,7 @@ async fn sessions_mode(args: &Args, n: usize) {
                 }
                 let sent = if last_reply > next { next } else { Instant::now() };
                 let t = k as f64 / (1.0 / period.as_secs_f64());
-                let body = step_body(t, &joints);
+                let body = step_body(t, phase, &joints);
                 let answer: Option<(u16, Vec<u8>)> = match (&mut socket, &mut http) {
                     (Some(s), _) => {
                         use futures_util::{SinkExt, StreamExt};
@@ -493,6 +512,9 @@ async fn sessions_mode(args: &Args, n: usize) {
                             r.round_trip_s.push(round_trip);
                             if let Some(us) = v["compute_us"].as_f64() {
                                 r.compute_us.push(us);
+                                if v["replanned"] == true {
+                                    r.replan_us.push(us);
+                                }
                             }
                         }
                         if latency > period.as_secs_f64() {
@@ -571,6 +593,16 @@ async fn sessions_mode(args: &Args, n: usize) {
         lat.last().copied().unwrap_or(f64::NAN) * 1e3,
         percentile(&us, 0.5),
         percentile(&us, 0.99)
+    );
+    let mut replans = r.replan_us.clone();
+    replans.sort_by(f64::total_cmp);
+    println!(
+        "  re-planning steps: {} ({:.2} % of steps), server step p50 {:.0} µs, p99 {:.0} µs, total {:.2} s of CPU",
+        replans.len(),
+        100.0 * replans.len() as f64 / us.len().max(1) as f64,
+        percentile(&replans, 0.5),
+        percentile(&replans, 0.99),
+        replans.iter().sum::<f64>() * 1e-6
     );
     let mut rtt = r.round_trip_s.clone();
     rtt.sort_by(f64::total_cmp);

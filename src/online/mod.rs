@@ -47,11 +47,15 @@
 //!    go on — held by the robot itself (IK, a position limit, self-collision), no SDS path, or
 //!    no progress after a re-plan — the arm brakes to rest and follows a joint-space path to
 //!    the goal planned around everywhere the tracks may be within [`JOINT_PATH_AVOID_S`]
-//!    (else around the slow ones where they are), slowed so that no point of the arm moves faster than
-//!    [`JOINT_PATH_SPEED_FACTOR`] times the TCP's limit, with the same checks each period; the
+//!    (else around the slow ones where they are), slowed so that no point of the arm moves
+//!    faster than [`JOINT_PATH_SPEED_FACTOR`] times the TCP's limit, with the same checks each period; the
 //!    tool orientation is then held at the path's ends only (as the offline fallback, and only
 //!    when [`ArmOptions::fallback`] allows). A path that is interrupted is planned again from
-//!    where the arm comes to rest.
+//!    where the arm comes to rest. The plan (the costly part of a session) is asked for by the
+//!    step that finds the arm at rest, which holds, and made between the steps
+//!    ([`Session::plan_deferred`]: the server's planner thread, after answering) or else by
+//!    the next step before it reads its input; that step follows the path if the arm is still
+//!    where it was planned from. Either way the commands are the same.
 //! 7. After `give_up_s` without progress the session stops (`stopped`, with the reason) until
 //!    it is given a new goal.
 //!
@@ -291,7 +295,8 @@ pub struct StepOutput {
     /// The least whole-arm clearance (m) predicted over the checked motion: the period and
     /// the protective stop after it.
     pub clearance_m: f64,
-    /// Whether SDS re-planned the global path this step.
+    /// Whether this step re-planned: SDS's global path, or a joint-space path (the costly
+    /// steps).
     pub replanned: bool,
     /// Obstacles tracked now.
     pub tracked: usize,
@@ -401,6 +406,11 @@ pub struct Session {
     next_joint_plan_s: f64,
     /// Joint-space plans that failed in a row.
     joint_failures: u32,
+    /// A joint-space plan asked for at a step (its time and the joints at rest then), to be
+    /// made before the next step ([`Session::plan_deferred`]).
+    joint_plan_wanted: Option<(f64, Joints)>,
+    /// Its result, for the next step to adopt.
+    joint_plan_made: Option<(Joints, Result<crate::robot::spline::Spline, String>)>,
 
     state: AgentState,
     q: Joints,
@@ -546,6 +556,8 @@ impl Session {
             joint_pending: false,
             next_joint_plan_s: 0.0,
             joint_failures: 0,
+            joint_plan_wanted: None,
+            joint_plan_made: None,
             state: AgentState::at_rest_facing(
                 problem.start,
                 &problem.goal,
@@ -690,6 +702,25 @@ impl Session {
             .collect()
     }
 
+    /// Whether a step asked for a plan to be made before the next step
+    /// ([`Session::plan_deferred`]).
+    pub fn wants_planning(&self) -> bool {
+        self.joint_plan_wanted.is_some()
+    }
+
+    /// Makes the plan the last step asked for (a joint-space path; the costly part of a
+    /// session), if any. A server calls it after answering a step, so that planning is not in
+    /// the step's latency; otherwise the next step makes it first. Either way the commands are
+    /// the same (the plan is made from the state the asking step left). Whether it planned.
+    pub fn plan_deferred(&mut self) -> bool {
+        let Some((t, q)) = self.joint_plan_wanted.take() else {
+            return false;
+        };
+        let made = self.plan_joint_path(t);
+        self.joint_plan_made = Some((q, made));
+        true
+    }
+
     /// One control period (module docs).
     ///
     /// # Errors
@@ -697,6 +728,11 @@ impl Session {
     /// or an invalid field; the session is then unchanged.
     pub fn step(&mut self, input: &StepInput) -> Result<StepOutput, StepError> {
         self.validate(input)?;
+        let replans_before = self.stats.replans;
+        // A plan the last step asked for and nobody made since: made now, before anything of
+        // this step is known, so the commands are the same whether or not it was made between
+        // the steps.
+        self.plan_deferred();
         let t = input.t_s;
         self.last_step_s = Some(t);
         for o in &input.observed {
@@ -709,6 +745,8 @@ impl Session {
             && goal != self.problem.goal
         {
             self.problem.goal = goal;
+            self.joint_plan_wanted = None;
+            self.joint_plan_made = None;
             self.dwa.set_goal(goal);
             self.approach.clear();
             self.best_goal_m = (goal - self.state.position).norm();
@@ -754,7 +792,7 @@ impl Session {
             self.stats.holding_steps += 1;
         }
         Ok(StepOutput {
-            replanned,
+            replanned: replanned || self.stats.replans > replans_before,
             tracked: self.tracker.len(),
             ..out
         })
@@ -1267,21 +1305,28 @@ impl Session {
         }
         let at_rest = self.v.iter().all(|x| *x == 0.0);
         if at_rest && t >= self.next_joint_plan_s {
-            match self.plan_joint_path(t) {
-                Ok(spline) => {
+            // The plan is made between the steps (module docs, 6): adopted here when it was
+            // made from where the arm still is.
+            match self.joint_plan_made.take() {
+                Some((from, Ok(spline))) if from == self.q => {
                     self.joint_path = Some(JointPath { spline, t0_s: t });
                     self.joint_pending = false;
                     self.joint_failures = 0;
                     self.stats.replans += 1;
                     return self.drive_joint(t, keep);
                 }
-                Err(why) => {
+                Some((from, Err(why))) if from == self.q => {
                     // Each failure in a row doubles the wait (planning is the costly part of
                     // a session: a blocked arm must not spend the server on it).
                     let wait = JOINT_REPLAN_WAIT_S * f64::from(1u32 << self.joint_failures.min(3));
                     self.joint_failures += 1;
                     self.next_joint_plan_s = t + wait;
                     let h = Hazard::kinematic(format!("no joint-space path from here yet: {why}"));
+                    return self.hold(t, keep, Some(h), None);
+                }
+                _ => {
+                    self.joint_plan_wanted = Some((t, self.q));
+                    let h = Hazard::kinematic("at rest, planning a joint-space path".into());
                     return self.hold(t, keep, Some(h), None);
                 }
             }

@@ -328,3 +328,51 @@ fn a_session_is_not_started_where_the_arm_is_in_collision_or_with_a_bad_option()
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn plans_made_between_the_steps_give_the_same_commands_as_plans_made_by_the_next_step() {
+    // The bundled arm sweeping its tool across its front while a sphere circles through it
+    // (the load generator's cell): joint-space paths are asked for on the way.
+    let robot = Arc::new(crate::robot::Robot::bundled().expect("bundled"));
+    let s = bundled("arm-wrist");
+    let mut problem = s.problem.clone();
+    problem.start = Point3::new(0.38, -0.25, 0.22);
+    problem.goal = Point3::new(0.38, 0.25, 0.22);
+    problem.scene.obstacles.clear();
+    let make = || {
+        Session::new(
+            Arc::clone(&robot),
+            &problem,
+            &s.arm,
+            SessionOptions::default(),
+        )
+    };
+    let (mut between, mut inline) = (make().expect("starts"), make().expect("starts"));
+    let mut asked = 0;
+    for k in 0..600 {
+        let t = k as f64 * 0.02;
+        let (sn, cs) = (t * 1.5 + 2.0).sin_cos();
+        let input = StepInput {
+            t_s: t,
+            observed: vec![seen(
+                "orbit",
+                t,
+                Point3::new(0.45 + 0.15 * cs, 0.3 * sn, 0.45),
+                0.04,
+            )],
+            ..StepInput::default()
+        };
+        let a = between.step(&input).expect("step");
+        if between.wants_planning() {
+            asked += 1;
+            assert!(between.plan_deferred());
+            assert!(!between.wants_planning());
+        }
+        let b = inline.step(&input).expect("step");
+        assert_eq!(a.positions_rad, b.positions_rad, "at {t}");
+        assert_eq!(a.status, b.status, "at {t}");
+        assert_eq!(a.replanned, b.replanned, "at {t}");
+    }
+    assert!(asked > 0, "a joint-space plan was asked for");
+    assert_eq!(between.executed(), inline.executed());
+}

@@ -1030,6 +1030,11 @@ pub async fn serve(
             },
             _ = &mut shutdown => break,
         };
+        // Small request–response messages (a session step is one WebSocket frame each way):
+        // Nagle's algorithm would hold a reply back until the previous segment's ACK.
+        if let Err(e) = stream.set_nodelay(true) {
+            tracing::debug!(%peer, "TCP_NODELAY not set: {e}");
+        }
         let Ok(permit) = connections.clone().try_acquire_owned() else {
             metrics_state.metrics.connections_refused.inc();
             tracing::warn!(%peer, max = config.max_connections, "connection refused: at the connection cap");
