@@ -780,6 +780,35 @@ fn panda() -> Robot {
     Robot::load_with(&panda_dir().join("panda.urdf"), &panda_options()).expect("Panda loads")
 }
 
+/// Plans `count` requests of the random arm suite (`seed`) for `robot` with `sds-fcdwa`:
+/// every plan has the robot's joint count and passes the suite's independent check. How many
+/// planned.
+fn plan_random_requests(robot: &std::sync::Arc<Robot>, count: usize, seed: u64) -> usize {
+    let suite = armplan::bench::random_arm::RandomArmSuite {
+        count,
+        seed,
+        moving_share: 0.25,
+    };
+    let mut planned = 0;
+    for s in armplan::bench::random_arm::generate_for(&suite, robot) {
+        let run = runner::run(&s, PlannerKind::SdsFcDwa, PlanContext::new(0, None));
+        let Ok(done) = run.outcome() else { continue };
+        let arm = done.arm.as_ref().expect("an arm plan");
+        let dof = robot.dof();
+        assert!(arm.trajectory.positions_rad.iter().all(|q| q.len() == dof));
+        let c = armplan::bench::random_arm::check(
+            robot,
+            &arm.trajectory,
+            &s.problem.goal,
+            s.arm.orientation.as_ref(),
+            Some((&s.problem.scene, s.arm.safety_margin_m)),
+        );
+        assert!(c.passes(), "{}: {c:?}", s.name);
+        planned += 1;
+    }
+    planned
+}
+
 #[test]
 fn the_panda_loads_with_seven_joints_and_its_kinematics_match_k() {
     use rand::SeedableRng;
@@ -967,26 +996,7 @@ fn the_panda_plans_the_readme_example_and_random_requests_with_all_seven_joints(
         }
     }
     // Random requests: some plan, and every plan passes the independent check.
-    let suite = armplan::bench::random_arm::RandomArmSuite {
-        count: 12,
-        seed: 3,
-        moving_share: 0.25,
-    };
-    let mut planned = 0;
-    for s in armplan::bench::random_arm::generate_for(&suite, &robot) {
-        let run = runner::run(&s, PlannerKind::SdsFcDwa, PlanContext::new(0, None));
-        let Ok(done) = run.outcome() else { continue };
-        let arm = done.arm.as_ref().expect("an arm plan");
-        let c = armplan::bench::random_arm::check(
-            &robot,
-            &arm.trajectory,
-            &s.problem.goal,
-            s.arm.orientation.as_ref(),
-            Some((&s.problem.scene, s.arm.safety_margin_m)),
-        );
-        assert!(c.passes(), "{}: {c:?}", s.name);
-        planned += 1;
-    }
+    let planned = plan_random_requests(&robot, 12, 3);
     assert!(planned > 0, "some Panda requests are planned");
 }
 
@@ -1174,27 +1184,6 @@ fn a_seven_joint_arm_with_continuous_joints_solves_and_plans_within_the_checks()
         }
     }
     assert!(solved >= 195, "{solved} of 200");
-    let robot = std::sync::Arc::new(r);
-    let suite = armplan::bench::random_arm::RandomArmSuite {
-        count: 16,
-        seed: 5,
-        moving_share: 0.25,
-    };
-    let mut planned = 0;
-    for s in armplan::bench::random_arm::generate_for(&suite, &robot) {
-        let run = runner::run(&s, PlannerKind::SdsFcDwa, PlanContext::new(0, None));
-        let Ok(done) = run.outcome() else { continue };
-        let arm = done.arm.as_ref().expect("an arm plan");
-        assert!(arm.trajectory.positions_rad.iter().all(|q| q.len() == 7));
-        let c = armplan::bench::random_arm::check(
-            &robot,
-            &arm.trajectory,
-            &s.problem.goal,
-            s.arm.orientation.as_ref(),
-            Some((&s.problem.scene, s.arm.safety_margin_m)),
-        );
-        assert!(c.passes(), "{}: {c:?}", s.name);
-        planned += 1;
-    }
+    let planned = plan_random_requests(&std::sync::Arc::new(r), 16, 5);
     assert!(planned >= 4, "{planned} of 16 random requests planned");
 }
