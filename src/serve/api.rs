@@ -340,8 +340,10 @@ pub struct ChainSegment {
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct JointBody {
     pub name: String,
-    pub lower_rad: f64,
-    pub upper_rad: f64,
+    /// `null` for an unbounded (continuous) joint.
+    pub lower_rad: Option<f64>,
+    /// `null` for an unbounded (continuous) joint.
+    pub upper_rad: Option<f64>,
     pub velocity_rad_s: f64,
     /// The acceleration limit used (rad/s²).
     pub acceleration_rad_s2: f64,
@@ -975,8 +977,8 @@ impl RobotBody {
                     let (a, default) = robot.acceleration_limit(i);
                     JointBody {
                         name: j.name.clone(),
-                        lower_rad: j.lower_rad,
-                        upper_rad: j.upper_rad,
+                        lower_rad: j.lower_rad.is_finite().then_some(j.lower_rad),
+                        upper_rad: j.upper_rad.is_finite().then_some(j.upper_rad),
                         velocity_rad_s: j.velocity_rad_s,
                         acceleration_rad_s2: a,
                         acceleration_source: if default { "default" } else { "side_file" }.into(),
