@@ -215,6 +215,13 @@ struct Results {
     errors: usize,
 }
 
+/// `v` sorted ascending (for [`percentile`]).
+fn sorted(v: &[f64]) -> Vec<f64> {
+    let mut out = v.to_vec();
+    out.sort_by(f64::total_cmp);
+    out
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -566,10 +573,8 @@ async fn sessions_mode(args: &Args, n: usize) {
         let _ = t.await;
     }
     let r = results.lock().await;
-    let mut lat = r.latency_s.clone();
-    lat.sort_by(f64::total_cmp);
-    let mut us = r.compute_us.clone();
-    us.sort_by(f64::total_cmp);
+    let lat = sorted(&r.latency_s);
+    let us = sorted(&r.compute_us);
     println!(
         "{n} sessions at {} Hz over {} for {} s: {} steps ({:.0}/s), {} later than a period, transport errors {}",
         args.hz,
@@ -584,8 +589,7 @@ async fn sessions_mode(args: &Args, n: usize) {
         r.late,
         r.errors
     );
-    let mut warm = r.warmup_latency_s.clone();
-    warm.sort_by(f64::total_cmp);
+    let warm = sorted(&r.warmup_latency_s);
     println!(
         "  after the first second: step latency p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; server step p50 {:.0} µs, p99 {:.0} µs",
         percentile(&lat, 0.5) * 1e3,
@@ -594,18 +598,16 @@ async fn sessions_mode(args: &Args, n: usize) {
         percentile(&us, 0.5),
         percentile(&us, 0.99)
     );
-    let mut replans = r.replan_us.clone();
-    replans.sort_by(f64::total_cmp);
+    let replans = sorted(&r.replan_us);
     println!(
-        "  re-planning steps: {} ({:.2} % of steps), server step p50 {:.0} µs, p99 {:.0} µs, total {:.2} s of CPU",
+        "  re-planning steps: {} ({:.2} % of steps), server step p50 {:.0} µs, p99 {:.0} µs, {:.2} s of step time in all",
         replans.len(),
         100.0 * replans.len() as f64 / us.len().max(1) as f64,
         percentile(&replans, 0.5),
         percentile(&replans, 0.99),
         replans.iter().sum::<f64>() * 1e-6
     );
-    let mut rtt = r.round_trip_s.clone();
-    rtt.sort_by(f64::total_cmp);
+    let rtt = sorted(&r.round_trip_s);
     println!(
         "  round trip (from the send, or from the tick when the previous reply was late): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
         percentile(&rtt, 0.5) * 1e3,

@@ -35,6 +35,7 @@ use nalgebra::{Isometry3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::trajectory::largest_step;
 use super::{Jacobian, Joints, MAX_DOF, MIN_DOF, Robot};
 
 /// What the solver matches.
@@ -81,6 +82,23 @@ pub struct IkOptions {
     /// Default true; off for warm-started steps along a path, which diagnose only their final
     /// failure.
     pub diagnose: bool,
+}
+
+impl IkOptions {
+    /// Whether residuals `ep` (m) and `er` (rad) meet the tolerances of this mode.
+    pub fn met(&self, ep: f64, er: f64) -> bool {
+        ep <= self.tolerance_m && (self.mode == IkMode::Position || er <= self.tolerance_rad)
+    }
+
+    /// These options for re-converging onto a pose from next to it: no null-space term, a
+    /// short descent (the settling and self-motion steps).
+    fn exact(&self) -> IkOptions {
+        IkOptions {
+            null_space_gain: 0.0,
+            max_iterations: SETTLE_DESCENT_ITERATIONS,
+            ..*self
+        }
+    }
 }
 
 impl Default for IkOptions {
@@ -237,8 +255,7 @@ impl Robot {
             };
             let (q, its, ep, er) = self.descend(target, start, opts);
             iterations += its;
-            if ep <= opts.tolerance_m && (opts.mode == IkMode::Position || er <= opts.tolerance_rad)
-            {
+            if opts.met(ep, er) {
                 return Ok(self.settled(
                     target,
                     IkSolution {
@@ -271,8 +288,7 @@ impl Robot {
             };
             let (q, its, ep, er) = self.descend(target, best.2, &polish);
             iterations += its;
-            if ep <= opts.tolerance_m && (opts.mode == IkMode::Position || er <= opts.tolerance_rad)
-            {
+            if opts.met(ep, er) {
                 return Ok(self.settled(
                     target,
                     IkSolution {
@@ -312,11 +328,7 @@ impl Robot {
         if self.dof() <= MIN_DOF || !opts.settle || opts.null_space_gain <= 0.0 {
             return solution;
         }
-        let exact = IkOptions {
-            null_space_gain: 0.0,
-            max_iterations: SETTLE_DESCENT_ITERATIONS,
-            ..*opts
-        };
+        let exact = opts.exact();
         for _ in 0..SETTLE_STEPS {
             let (_, jac) = self.jacobian(&solution.q);
             let dn = null_space_step(&jac, &solution.q, &self.preferred_rad, opts.null_space_gain);
@@ -328,9 +340,7 @@ impl Robot {
             let moved = self.clamp(&solution.q.map_indexed(|j, q| q + dn[j] * scale));
             let (q, its, ep, er) = self.descend(target, moved, &exact);
             solution.iterations += its;
-            if !(ep <= opts.tolerance_m
-                && (opts.mode == IkMode::Position || er <= opts.tolerance_rad))
-            {
+            if !opts.met(ep, er) {
                 break;
             }
             solution.q = q;
@@ -358,11 +368,7 @@ impl Robot {
         if self.dof() <= MIN_DOF || step_rad.is_nan() || step_rad <= 0.0 {
             return out;
         }
-        let exact = IkOptions {
-            null_space_gain: 0.0,
-            max_iterations: SETTLE_DESCENT_ITERATIONS,
-            ..*opts
-        };
+        let exact = opts.exact();
         let mut sides: [Option<(Joints, SVector<f64, MAX_DOF>)>; 2] = [None, None];
         for (k, side) in sides.iter_mut().enumerate() {
             let sign = if k == 0 { 1.0 } else { -1.0 };
@@ -375,10 +381,8 @@ impl Robot {
                 };
                 let moved = self.clamp(&from.map_indexed(|j, v| v + direction[j] * step_rad));
                 let (next, _, ep, er) = self.descend(target, moved, &exact);
-                let converged = ep <= opts.tolerance_m
-                    && (opts.mode == IkMode::Position || er <= opts.tolerance_rad);
-                let travelled = largest_difference(&next, &from);
-                if !converged || travelled < 0.25 * step_rad {
+                let travelled = largest_step(&next, &from).1;
+                if !opts.met(ep, er) || travelled < 0.25 * step_rad {
                     continue;
                 }
                 // Keep walking the same way: the null direction's sign is arbitrary.
@@ -484,8 +488,7 @@ impl Robot {
                 self.random_start(&mut rng)
             };
             let (q, _, ep, er) = self.descend_within(target, start, opts, limits);
-            if ep <= opts.tolerance_m && (opts.mode == IkMode::Position || er <= opts.tolerance_rad)
-            {
+            if opts.met(ep, er) {
                 return Some(q);
             }
         }
@@ -536,8 +539,7 @@ impl Robot {
             let (tcp, jac) = self.jacobian(&q);
             let (dp, dr) = error(&tcp, target);
             let (ep, er) = (dp.norm(), dr.norm());
-            let done = ep <= opts.tolerance_m
-                && (opts.mode == IkMode::Position || er <= opts.tolerance_rad);
+            let done = opts.met(ep, er);
             if done {
                 return (q, it, ep, er);
             }
@@ -669,14 +671,6 @@ const SETTLE_FLOOR_RAD: f64 = 1e-4;
 /// Damping `λ²` of the null-space projector: small, so the projection is near exact away from
 /// singularities and bounded at them.
 const NULL_SPACE_DAMPING: f64 = 1e-6;
-
-/// The largest change of any joint between `a` and `b` (rad).
-fn largest_difference(a: &Joints, b: &Joints) -> f64 {
-    a.iter()
-        .zip(b.iter())
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
-}
 
 /// Whether a descent keeps the joints within their limits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

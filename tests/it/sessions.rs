@@ -255,6 +255,19 @@ async fn the_session_limit_answers_503_and_idle_sessions_are_removed() {
     assert_eq!(status, StatusCode::NOT_FOUND);
 }
 
+/// Sends `message` as a WebSocket text message; the JSON reply.
+async fn ws_exchange<S>(ws: &mut tokio_tungstenite::WebSocketStream<S>, message: Value) -> Value
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+{
+    use tokio_tungstenite::tungstenite::Message;
+    ws.send(Message::Text(message.to_string().into()))
+        .await
+        .expect("send");
+    let reply = ws.next().await.expect("a reply").expect("ok");
+    serde_json::from_str(reply.to_text().expect("text")).expect("JSON")
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_controller_streams_steps_over_a_websocket() {
     let (tx, rx) = tokio::sync::oneshot::channel();
@@ -272,46 +285,19 @@ async fn a_controller_streams_steps_over_a_websocket() {
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/v1/sessions/{id}/ws"))
         .await
         .expect("upgrade");
-    use tokio_tungstenite::tungstenite::Message;
     let mut t = 0.0;
     let mut last = Value::Null;
     for _ in 0..60 {
-        ws.send(Message::Text(json!({"t_s": t}).to_string().into()))
-            .await
-            .expect("send");
-        let reply = ws.next().await.expect("a reply").expect("ok");
-        last = serde_json::from_str(reply.to_text().expect("text")).expect("JSON");
+        last = ws_exchange(&mut ws, json!({"t_s": t})).await;
         assert!(last["joints_rad"].is_array(), "{last}");
         t += 0.02;
     }
     assert_eq!(last["status"], "moving");
     // A bad message gets a problem document on the same socket, which stays open.
-    ws.send(Message::Text(json!({"t_s": 0.0}).to_string().into()))
-        .await
-        .expect("send");
-    let p: Value = serde_json::from_str(
-        ws.next()
-            .await
-            .expect("reply")
-            .expect("ok")
-            .to_text()
-            .expect("text"),
-    )
-    .expect("JSON");
+    let p = ws_exchange(&mut ws, json!({"t_s": 0.0})).await;
     assert_eq!(p["status"], 422);
     assert_eq!(p["pointer"], "/t_s");
-    ws.send(Message::Text(json!({"t_s": t}).to_string().into()))
-        .await
-        .expect("send");
-    let ok: Value = serde_json::from_str(
-        ws.next()
-            .await
-            .expect("reply")
-            .expect("ok")
-            .to_text()
-            .expect("text"),
-    )
-    .expect("JSON");
+    let ok = ws_exchange(&mut ws, json!({"t_s": t})).await;
     assert!(ok["joints_rad"].is_array(), "{ok}");
     // No more sockets than the server keeps sessions: on a server keeping one, a second
     // socket is refused until the first closes.
