@@ -114,6 +114,9 @@ const SELF_BISECTIONS: u32 = 3;
 /// Time between attempts at a joint-space path after one failed (s), doubled after each
 /// further failure up to eight times as long.
 pub const JOINT_REPLAN_WAIT_S: f64 = 0.5;
+/// Time between looks at a goal (or an arm) found blocked now, before a joint-space path is
+/// searched for (s).
+pub const JOINT_RECHECK_S: f64 = 0.1;
 /// Most commands a session keeps (10 minutes at 50 Hz); beyond, the older half is dropped.
 pub const MAX_EXECUTED_POINTS: usize = 30_000;
 /// Most status changes a session keeps (the older half dropped beyond).
@@ -129,6 +132,10 @@ const MAX_ALTERNATIVES: usize = 2;
 /// Longest time an arm at rest after its protective stop is checked against the predicted
 /// obstacles (s).
 pub const MAX_DWELL_S: f64 = 0.5;
+/// Distance (m) within which a link is pushed away by the joint-space evasion reflex.
+pub const EVASION_REACH_M: f64 = 0.08;
+/// Shares of the acceleration limits the evasion reflexes try.
+const EVASION_SHARES: [f64; 3] = [1.0, 0.5, 0.25];
 /// Candidates tried for an evasion when not even stopping is safe.
 const MAX_EVASIVE: usize = 8;
 /// Shortenings of the TCP's step tried when the joints cannot follow it within their limits.
@@ -410,7 +417,7 @@ pub struct Session {
     /// made before the next step ([`Session::plan_deferred`]).
     joint_plan_wanted: Option<(f64, Joints)>,
     /// Its result, for the next step to adopt.
-    joint_plan_made: Option<(Joints, Result<crate::robot::spline::Spline, String>)>,
+    joint_plan_made: Option<(Joints, Result<crate::robot::spline::Spline, NoJointPath>)>,
 
     state: AgentState,
     q: Joints,
@@ -432,6 +439,65 @@ pub struct Session {
     poses: Vec<(Joints, f64)>,
     /// This step's clearance to keep from the arm itself ([`Session::self_margin_m`]).
     self_keep_m: f64,
+    /// Scratch for per-link clearances.
+    per_link: Vec<crate::robot::collision::ArmClearance>,
+}
+
+/// A motion considered for an evasion: its least checked clearance ([`Session::score`]),
+/// the period's segment and the TCP's state after it.
+#[derive(Debug, Clone)]
+struct Evasion {
+    clearance_m: f64,
+    seg: Segment,
+    next: AgentState,
+}
+
+/// The evasion to make (module docs, 4), of `evasions`: of those whose checked clearance
+/// keeps `keep` (m, ≥ 0, and contact-free), the gentlest — the least bound on the speed of any
+/// point of the arm at the period's end, by the joints' sweep radii `sweep_m`; the clearer of
+/// equals — else the clearest, if clearer than the protective stop's `stop_m`. An evasion is
+/// as fast as it must be, not as fast as the arm can go.
+fn choose_evasion(evasions: &[Evasion], keep: f64, stop_m: f64, sweep_m: &Joints) -> Option<usize> {
+    let speed = |e: &Evasion| -> f64 {
+        e.seg
+            .v1
+            .iter()
+            .zip(sweep_m.iter())
+            .map(|(v, r)| v.abs() * r)
+            .sum()
+    };
+    let passing = (0..evasions.len())
+        .filter(|&i| evasions[i].clearance_m > 0.0 && evasions[i].clearance_m >= keep)
+        .min_by(|&a, &b| {
+            let (ea, eb) = (&evasions[a], &evasions[b]);
+            speed(ea)
+                .total_cmp(&speed(eb))
+                .then(eb.clearance_m.total_cmp(&ea.clearance_m))
+        });
+    passing.or_else(|| {
+        (0..evasions.len())
+            .filter(|&i| evasions[i].clearance_m > stop_m)
+            .max_by(|&a, &b| evasions[a].clearance_m.total_cmp(&evasions[b].clearance_m))
+    })
+}
+
+/// Why no joint-space path was made.
+#[derive(Debug, Clone, PartialEq)]
+struct NoJointPath {
+    why: String,
+    /// Whether the path was searched for (the costly part) — else the arm or the goal was
+    /// found blocked now, which is cheap to look at again soon.
+    searched: bool,
+}
+
+impl NoJointPath {
+    /// Found before any search.
+    fn blocked(why: String) -> NoJointPath {
+        NoJointPath {
+            why,
+            searched: false,
+        }
+    }
 }
 
 /// A joint-space path being replayed: its spline (from rest to rest) and when it started.
@@ -592,6 +658,7 @@ impl Session {
             },
             poses: Vec::with_capacity(MAX_STOP_POSES + 2),
             self_keep_m: robot.self_margin_m.max(MIN_SELF_MARGIN_M),
+            per_link: crate::robot::collision::ArmShapes::scratch(&robot),
             problem,
             robot,
         };
@@ -1142,28 +1209,38 @@ impl Session {
             // Its least clearance over the whole check, to compare the evasions with.
             Err(_) => self.score(&stop, t),
         };
-        // Not even stopping is: evade — the reflex away from where the obstacles are
-        // predicted to be, or one of the window's candidates with the most room (its `dist`
-        // term) — whichever keeps the checked motion clearest, if clearer than the stop.
-        let mut best: Option<(f64, Segment, AgentState)> = self.reflex(t);
+        // Not even stopping is: evade — the reflexes away from where the obstacles are
+        // predicted to be (of the TCP, of the joints), or one of the window's candidates with
+        // the most room (its `dist` term); the gentlest that passes the check, else the
+        // clearest, if clearer than the stop.
+        let mut evasions = Vec::with_capacity(2 * EVASION_SHARES.len() + MAX_EVASIVE);
+        self.reflex(t, &mut evasions);
+        self.joint_reflex(t, &mut evasions);
         for c in self.evasive_candidates() {
             let (next, velocity) = self.advance(c);
             let Ok(seg) = self.follow(&next.position, &velocity) else {
                 continue;
             };
-            let c_min = self.score(&seg, t);
-            if best.as_ref().is_none_or(|b| c_min > b.0) {
-                best = Some((c_min, seg, next));
-            }
+            let clearance_m = self.score(&seg, t);
+            evasions.push(Evasion {
+                clearance_m,
+                seg,
+                next,
+            });
         }
-        match best.filter(|b| b.0 > stop_c) {
-            Some((c, seg, next)) => {
+        let chosen = choose_evasion(&evasions, keep.max(0.0), stop_c, &self.robot.sweep_radius_m);
+        match chosen.map(|i| evasions.swap_remove(i)) {
+            Some(Evasion {
+                clearance_m,
+                seg,
+                next,
+            }) => {
                 self.state = next;
                 self.reason = Some(format!(
                     "evading: {}",
                     self.reason.as_deref().unwrap_or("no safe command")
                 ));
-                self.execute(seg, t, c, weights)
+                self.execute(seg, t, clearance_m, weights)
             }
             None => {
                 let out = self.execute(stop, t, stop_c, weights);
@@ -1176,12 +1253,14 @@ impl Session {
     /// The evasion reflex: the TCP accelerated (at the arm's TCP acceleration, or half or a
     /// quarter of it) along the gradient of the arm's clearance from everywhere the obstacles
     /// are predicted to be over the dwell ([`Session::dwell_s`]) — finite differences of the
-    /// exact clearance along the Jacobian inverse's columns. The clearest of those that the
-    /// joints can follow, with its least checked clearance.
-    fn reflex(&mut self, t: f64) -> Option<(f64, Segment, AgentState)> {
+    /// exact clearance along the Jacobian inverse's columns. Those that the joints can
+    /// follow, with their least checked clearance, into `out`.
+    fn reflex(&mut self, t: f64, out: &mut Vec<Evasion>) {
         const STEP_M: f64 = 0.005;
         let (_, jac) = self.robot.jacobian(&self.q);
-        let rates = JointRates::new(&jac, self.robot.dof())?;
+        let Some(rates) = JointRates::new(&jac, self.robot.dof()) else {
+            return;
+        };
         // The clearance from where the obstacles may be, and from the arm itself.
         let objective = |q: &Joints| {
             let own = self
@@ -1203,14 +1282,15 @@ impl Session {
             let q = self.q.zip_map(&dq, |q, d| q + d);
             gradient[k] = (objective(&q) - c0) / STEP_M;
         }
-        let direction = gradient.try_normalize(1e-9)?;
+        let Some(direction) = gradient.try_normalize(1e-9) else {
+            return;
+        };
         let period = self.options.period_s;
         let v_now = self.state.velocity();
         let tcp = self.robot.tcp_limits;
         let speed_max = tcp.speed_m_s * self.arm.velocity_scaling;
         let accel_max = tcp.accel_m_s2 * self.arm.acceleration_scaling;
-        let mut best: Option<(f64, Segment, AgentState)> = None;
-        for share in [1.0, 0.5, 0.25] {
+        for share in EVASION_SHARES {
             let mut v_next = v_now + direction * (accel_max * share * period);
             if v_next.norm() > speed_max {
                 v_next *= speed_max / v_next.norm();
@@ -1219,14 +1299,98 @@ impl Session {
             let Ok(seg) = self.follow(&p_next, &v_next) else {
                 continue;
             };
-            let c_min = self.score(&seg, t);
-            if best.as_ref().is_none_or(|b| c_min > b.0) {
-                let limit = self.problem.params.dwa.pitch_limit_rad;
-                let next = self.state.moving_along(p_next, &v_next, limit);
-                best = Some((c_min, seg, next));
+            let clearance_m = self.score(&seg, t);
+            let limit = self.problem.params.dwa.pitch_limit_rad;
+            let next = self.state.moving_along(p_next, &v_next, limit);
+            out.push(Evasion {
+                clearance_m,
+                seg,
+                next,
+            });
+        }
+    }
+
+    /// The evasion reflex in joint space, for what the TCP cannot move away (a link far from
+    /// the tool, an arm at the reach's edge): the joints accelerated (at their limits, or half
+    /// or a quarter of them) along the gradient of a penalty on every link within
+    /// [`EVASION_REACH_M`] of where the obstacles are predicted to be over the dwell, or of
+    /// the arm itself — `Σ (EVASION_REACH_M − c)²`, so that a link is pushed from all that is
+    /// near it at once, the nearest most — by finite differences of the exact clearances. The
+    /// tool's orientation is free; the TCP plan turns it back afterwards
+    /// ([`Session::follow`]). Those within the joint limits, with their least checked
+    /// clearance, into `out`.
+    fn joint_reflex(&mut self, t: f64, out: &mut Vec<Evasion>) {
+        const STEP_RAD: f64 = 0.002;
+        let dof = self.robot.dof();
+        let mut per_link = std::mem::take(&mut self.per_link);
+        let p0 = self.crowding(&self.q, &self.dwell, t, &mut per_link);
+        let mut gradient = self.robot.zeros();
+        for j in 0..dof {
+            let mut q = self.q;
+            q[j] += STEP_RAD;
+            // Downhill: away from what is near.
+            gradient[j] = -(self.crowding(&q, &self.dwell, t, &mut per_link) - p0) / STEP_RAD;
+        }
+        self.per_link = per_link;
+        if p0 == 0.0 {
+            return;
+        }
+        let period = self.options.period_s;
+        let accel = self.limits.acceleration_rad_s2;
+        let speed = self.limits.velocity_rad_s;
+        let (lower, upper) = (self.lower, self.upper);
+        for share in EVASION_SHARES {
+            let mut direction = gradient;
+            // Up to one pass per joint: a joint that would pass a position limit (by the
+            // period or the stop after it) keeps out of the evasion.
+            for _ in 0..dof {
+                let scale = (0..dof)
+                    .filter(|&j| direction[j] != 0.0)
+                    .map(|j| accel[j] / direction[j].abs())
+                    .fold(f64::INFINITY, f64::min);
+                if !scale.is_finite() {
+                    break;
+                }
+                let mut v1 =
+                    Joints::from_fn(dof, |j| self.v[j] + direction[j] * scale * share * period);
+                // Within the joints' speed limits (a slower speed reached within the
+                // acceleration limits).
+                let over = (0..dof).map(|j| v1[j].abs() / speed[j]).fold(0.0, f64::max);
+                if over > 1.0 {
+                    v1 = Joints::from_fn(dof, |j| {
+                        let reach = accel[j] * period;
+                        (v1[j] / over).clamp(self.v[j] - reach, self.v[j] + reach)
+                    });
+                }
+                let seg = Segment {
+                    q0: self.q,
+                    v0: self.v,
+                    q1: Joints::from_fn(dof, |j| self.q[j] + (self.v[j] + v1[j]) * period / 2.0),
+                    v1,
+                    period_s: period,
+                };
+                let (end, _) = segment::stop_position(&seg.q1, &seg.v1, &accel, f64::INFINITY);
+                let outside = (0..dof)
+                    .find(|&j| direction[j] != 0.0 && (end[j] < lower[j] || end[j] > upper[j]));
+                if let Some(j) = outside {
+                    direction[j] = 0.0;
+                    continue;
+                }
+                let (rv, ra) = seg.limit_ratios(&speed, &accel);
+                if rv > 1.0 + 1e-9 || ra > 1.0 + 1e-9 || seg.position_excess(&lower, &upper).0 > 0.0
+                {
+                    break;
+                }
+                let clearance_m = self.score(&seg, t);
+                let next = self.tcp_state(&seg.q1, &seg.v1);
+                out.push(Evasion {
+                    clearance_m,
+                    seg,
+                    next,
+                });
+                break;
             }
         }
-        best
     }
 
     /// Up to [`MAX_EVASIVE`] admissible candidates of the window's last step, most room
@@ -1315,13 +1479,20 @@ impl Session {
                     self.stats.replans += 1;
                     return self.drive_joint(t, keep);
                 }
-                Some((from, Err(why))) if from == self.q => {
-                    // Each failure in a row doubles the wait (planning is the costly part of
-                    // a session: a blocked arm must not spend the server on it).
-                    let wait = JOINT_REPLAN_WAIT_S * f64::from(1u32 << self.joint_failures.min(3));
-                    self.joint_failures += 1;
-                    self.next_joint_plan_s = t + wait;
-                    let h = Hazard::kinematic(format!("no joint-space path from here yet: {why}"));
+                Some((from, Err(failed))) if from == self.q => {
+                    // Each failed search in a row doubles the wait (planning is the costly
+                    // part of a session: a blocked arm must not spend the server on it); a
+                    // goal or an arm blocked now is looked at again soon.
+                    self.next_joint_plan_s = t + if failed.searched {
+                        self.joint_failures += 1;
+                        JOINT_REPLAN_WAIT_S * f64::from(1u32 << (self.joint_failures - 1).min(3))
+                    } else {
+                        JOINT_RECHECK_S
+                    };
+                    let h = Hazard::kinematic(format!(
+                        "no joint-space path from here yet: {}",
+                        failed.why
+                    ));
                     return self.hold(t, keep, Some(h), None);
                 }
                 _ => {
@@ -1338,7 +1509,7 @@ impl Session {
     /// A joint-space path from the arm at rest now to the goal (the offline fallback,
     /// [`crate::motion::fallback`]) among the known static obstacles and the slow tracks where
     /// they are; the tool orientation is held at both ends only.
-    fn plan_joint_path(&mut self, t: f64) -> Result<crate::robot::spline::Spline, String> {
+    fn plan_joint_path(&mut self, t: f64) -> Result<crate::robot::spline::Spline, NoJointPath> {
         // Around everywhere the obstacles are predicted to be for a while; if that leaves no
         // way, around the static ones and the slow tracks where they are.
         let around = self.scene.swept(t, t + JOINT_PATH_AVOID_S, 4);
@@ -1355,7 +1526,7 @@ impl Session {
         &self,
         scene: &Scene,
         t: f64,
-    ) -> Result<crate::robot::spline::Spline, String> {
+    ) -> Result<crate::robot::spline::Spline, NoJointPath> {
         let scene = scene.clone();
         // The arm starts where it is, in whatever orientation it has; the goal is reached with
         // the kept one. Where an obstacle has come within the margin, the path keeps what
@@ -1367,7 +1538,9 @@ impl Session {
             .map_or(f64::INFINITY, |s| s.distance_m);
         let margin = self.arm.safety_margin_m.min(now / 2.0);
         if now <= 0.0 || own <= self.robot.self_margin_m.max(0.0) {
-            return Err("the arm is too close to something to plan from here".into());
+            return Err(NoJointPath::blocked(
+                "the arm is too close to something to plan from here".into(),
+            ));
         }
         let goal = Isometry3::from_parts(
             Translation3::from(self.problem.goal.coords),
@@ -1376,14 +1549,14 @@ impl Session {
         let goal_rad = self
             .robot
             .solve_ik(&goal, &self.q, &IkOptions::default())
-            .map_err(|e| e.to_string())?
+            .map_err(|e| NoJointPath::blocked(e.to_string()))?
             .q;
         let at_goal = shapes.min_clearance(&self.robot, &goal_rad, &scene, t);
         if at_goal < margin {
-            return Err(format!(
+            return Err(NoJointPath::blocked(format!(
                 "the arm at the goal would be {:.1} mm from an obstacle",
                 at_goal * 1e3
-            ));
+            )));
         }
         let ends = arm::Endpoints {
             start_rad: self.q,
@@ -1401,7 +1574,10 @@ impl Session {
             Some(Duration::from_millis(self.options.replan_budget_ms)),
         );
         let (_, plan) = crate::motion::fallback(&self.robot, &scene, &ends, &options, &ctx)
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| NoJointPath {
+                why: e.to_string(),
+                searched: true,
+            })?;
         // Time-optimal offline, it would move the arm faster than anything the session can
         // react to: no point of the arm faster than [`JOINT_PATH_SPEED_FACTOR`] times the
         // TCP's speed limit (bound by the joints' sweep radii, at the spline's knots and
@@ -1650,6 +1826,32 @@ impl Session {
         );
         self.poses = poses;
         least
+    }
+
+    /// How crowded the arm at `q` is by `scene` at `t` and by itself: `Σ (EVASION_REACH_M −
+    /// c)²` over every link's clearance `c` within [`EVASION_REACH_M`], and the arm's from
+    /// itself (m²). `per_link` is scratch.
+    fn crowding(
+        &self,
+        q: &Joints,
+        scene: &Scene,
+        t: f64,
+        per_link: &mut [crate::robot::collision::ArmClearance],
+    ) -> f64 {
+        self.robot
+            .collision
+            .clearances(&self.robot, q, scene, t, per_link);
+        let own = self
+            .robot
+            .collision
+            .self_clearance(&self.robot, q)
+            .map_or(f64::INFINITY, |s| s.distance_m);
+        per_link
+            .iter()
+            .map(|c| c.distance_m)
+            .chain(std::iter::once(own))
+            .map(|c| (EVASION_REACH_M - c).max(0.0).powi(2))
+            .sum()
     }
 
     /// Whether the arm stays clear of itself between `a` and `b` (self distances `da`, `db`):
@@ -1910,16 +2112,19 @@ impl Session {
 
     /// After a protective stop's period: the TCP's state follows the joints.
     fn follow_joints(&mut self) {
-        let pose = self.robot.tcp_pose(&self.q);
-        let (_, jac) = self.robot.jacobian(&self.q);
-        let qd =
-            nalgebra::SVector::<f64, { crate::robot::MAX_DOF }>::from_column_slice(self.v.padded());
+        self.state = self.tcp_state(&self.q.clone(), &self.v.clone());
+    }
+
+    /// The TCP's state with the arm at `q` moving at `v`.
+    fn tcp_state(&self, q: &Joints, v: &Joints) -> AgentState {
+        let pose = self.robot.tcp_pose(q);
+        let (_, jac) = self.robot.jacobian(q);
+        let qd = nalgebra::SVector::<f64, { crate::robot::MAX_DOF }>::from_column_slice(v.padded());
         let twist = jac * qd;
         let lin = Vector3::new(twist[0], twist[1], twist[2]);
         let limit = self.problem.params.dwa.pitch_limit_rad;
-        self.state = self
-            .state
-            .moving_along(Point3::from(pose.translation.vector), &lin, limit);
+        self.state
+            .moving_along(Point3::from(pose.translation.vector), &lin, limit)
     }
 
     fn note_progress(&mut self, t: f64) {
