@@ -441,6 +441,8 @@ pub struct Session {
     self_keep_m: f64,
     /// Scratch for per-link clearances.
     per_link: Vec<crate::robot::collision::ArmClearance>,
+    /// Why the session stopped ([`Status::Stopped`]).
+    stop_reason: Option<String>,
 }
 
 /// A motion considered for an evasion: its least checked clearance ([`Session::score`]),
@@ -659,6 +661,7 @@ impl Session {
             poses: Vec::with_capacity(MAX_STOP_POSES + 2),
             self_keep_m: robot.self_margin_m.max(MIN_SELF_MARGIN_M),
             per_link: crate::robot::collision::ArmShapes::scratch(&robot),
+            stop_reason: None,
             problem,
             robot,
         };
@@ -763,7 +766,7 @@ impl Session {
                     id.clone(),
                     t.center_at(self.t_s),
                     t.velocity_m_s,
-                    t.obstacle(self.t_s).radius_m,
+                    t.obstacle(self.t_s, self.options.period_s).radius_m,
                 )
             })
             .collect()
@@ -969,9 +972,11 @@ impl Session {
     fn rebuild_scene(&mut self, t: f64) {
         self.scene.obstacles.truncate(0);
         self.scene.obstacles.extend_from_slice(&self.known);
-        self.scene
-            .obstacles
-            .extend(self.tracker.iter().map(|(_, tr)| tr.obstacle(t)));
+        self.scene.obstacles.extend(
+            self.tracker
+                .iter()
+                .map(|(_, tr)| tr.obstacle(t, self.options.period_s)),
+        );
         self.agent_scene.obstacles.clear();
         let r = self.agent.radius_m;
         self.agent_scene
@@ -1011,7 +1016,10 @@ impl Session {
             .filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self.self_margin_m()))
     }
 
-    /// At rest (arrived or stopped): brake to rest if still moving, then stay.
+    /// At rest (arrived or stopped): brake to rest if still moving, then stay — unless
+    /// something is coming at the arm: it evades as a holding arm does ([`Session::evade`]).
+    /// An arrived arm then holds until it is clear and goes back to its goal; a stopped one
+    /// stays stopped, the evasion in its reason.
     fn rest(&mut self, t: f64, keep: f64) -> StepOutput {
         let (seg, _) = segment::braking(
             &self.q,
@@ -1019,10 +1027,37 @@ impl Session {
             &self.limits.acceleration_rad_s2,
             self.options.period_s,
         );
-        let c = self
-            .check_stop(&seg, t, keep)
-            .unwrap_or_else(|h| h.clearance_m);
-        self.execute(seg, t, c, None)
+        let hazard = match self.check_stop(&seg, t, keep) {
+            Ok(c) => {
+                if self.status == Status::Stopped {
+                    self.reason.clone_from(&self.stop_reason);
+                }
+                return self.execute(seg, t, c, None);
+            }
+            // The robot's own (its kinematics, itself): moving does not help.
+            Err(h) if h.own => return self.execute(seg, t, h.clearance_m, None),
+            Err(h) => h,
+        };
+        if self.status == Status::Arrived {
+            self.status = Status::Holding;
+            self.stats.holds += 1;
+            self.reason = Some(hazard.what);
+            // Back to the goal from wherever the evasion ends, on fresh clocks.
+            self.best_goal_m = f64::INFINITY;
+            self.progress_s = t;
+            self.progressed_s = t;
+            self.futile_replans = 0;
+        } else {
+            self.reason = Some(format!(
+                "{}; stopped: {}",
+                hazard.what,
+                self.stop_reason.as_deref().unwrap_or("")
+            ));
+        }
+        let stop_c = self.score(&seg, t);
+        let out = self.evade(t, keep, seg, stop_c, None);
+        self.follow_joints();
+        out
     }
 
     /// Moving or holding: the window's command if it is safe, else the protective stop.
@@ -1209,14 +1244,31 @@ impl Session {
             // Its least clearance over the whole check, to compare the evasions with.
             Err(_) => self.score(&stop, t),
         };
-        // Not even stopping is: evade — the reflexes away from where the obstacles are
-        // predicted to be (of the TCP, of the joints), or one of the window's candidates with
-        // the most room (its `dist` term); the gentlest that passes the check, else the
-        // clearest, if clearer than the stop.
+        self.evade(t, keep, stop, stop_c, weights)
+    }
+
+    /// Not even the protective stop `stop` (its least checked clearance `stop_c`) is safe:
+    /// evade — the reflexes away from where the obstacles are predicted to be (of the TCP,
+    /// of the joints), or, with `weights` (the window ran this step), one of the window's
+    /// candidates with the most room (its `dist` term); the gentlest that passes the check,
+    /// else the clearest, if clearer than the stop; else the stop.
+    fn evade(
+        &mut self,
+        t: f64,
+        keep: f64,
+        stop: Segment,
+        stop_c: f64,
+        weights: Option<Weights>,
+    ) -> StepOutput {
         let mut evasions = Vec::with_capacity(2 * EVASION_SHARES.len() + MAX_EVASIVE);
         self.reflex(t, &mut evasions);
         self.joint_reflex(t, &mut evasions);
-        for c in self.evasive_candidates() {
+        let candidates = if weights.is_some() {
+            self.evasive_candidates()
+        } else {
+            Vec::new()
+        };
+        for c in candidates {
             let (next, velocity) = self.advance(c);
             let Ok(seg) = self.follow(&next.position, &velocity) else {
                 continue;
@@ -1614,7 +1666,7 @@ impl Session {
                 .filter(|(_, tr)| tr.velocity_m_s.norm() < FROZEN_SPEED_M_S)
                 .map(|(_, tr)| {
                     Obstacle::sphere(
-                        tr.obstacle(t).radius_m,
+                        tr.obstacle(t, self.options.period_s).radius_m,
                         Motion::Static {
                             center: tr.center_at(t),
                         },
@@ -2153,6 +2205,7 @@ impl Session {
                 "no progress towards the goal for {:.1} s ({} re-plans)",
                 self.options.give_up_s, self.futile_replans
             ));
+            self.stop_reason.clone_from(&self.reason);
             return false;
         }
         if t - self.progress_s >= self.options.stall_s {

@@ -252,7 +252,7 @@ pub fn run(
 }
 
 /// The least true clearance over one period, or the collision (module docs).
-fn true_clearance(
+pub(crate) fn true_clearance(
     robot: &Robot,
     truth: &crate::geometry::Scene,
     seg: &Segment,

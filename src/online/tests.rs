@@ -376,3 +376,159 @@ fn plans_made_between_the_steps_give_the_same_commands_as_plans_made_by_the_next
     assert!(asked > 0, "a joint-space plan was asked for");
     assert_eq!(between.executed(), inline.executed());
 }
+
+/// Steps `session` from `t0` for at most `steps` periods, until `done` says so of the outputs
+/// so far, observing `truth` (its moving obstacles, each as `obstacle-J`) without noise or
+/// latency; checks every period against the truth ([`simulate::true_clearance`]). The
+/// outputs, or the contact.
+fn run_observed(
+    session: &mut Session,
+    truth: &Scene,
+    t0: f64,
+    steps: usize,
+    done: impl Fn(&[StepOutput]) -> bool,
+) -> Result<Vec<StepOutput>, String> {
+    let period = session.options().period_s;
+    let robot = Arc::clone(session.robot());
+    let speed = truth.max_speed_m_s();
+    let mut out = Vec::new();
+    for k in 0..steps {
+        let t = t0 + k as f64 * period;
+        let observed = truth
+            .obstacles
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| !o.is_static())
+            .map(|(j, o)| seen(&format!("obstacle-{j}"), t, o.center_at(t), o.radius_m))
+            .collect();
+        let (_, q0, v0) = session.commanded();
+        let o = session
+            .step(&StepInput {
+                t_s: t,
+                joints_rad: Some(q0),
+                observed,
+                goal: None,
+            })
+            .map_err(|e| e.to_string())?;
+        let seg = Segment {
+            q0,
+            v0,
+            q1: o.positions_rad,
+            v1: o.velocities_rad_s,
+            period_s: period,
+        };
+        simulate::true_clearance(&robot, truth, &seg, t, speed).map_err(|(_, _, what)| what)?;
+        out.push(o);
+        if done(&out) {
+            break;
+        }
+    }
+    Ok(out)
+}
+
+#[test]
+fn an_arm_at_its_goal_evades_what_comes_at_its_forearm_and_goes_back() {
+    // Arrived, the arm is still watched: a 40 mm sphere comes at the middle of its forearm
+    // (a link the tool cannot pull away with the orientation kept) at 250 mm/s, across the
+    // arm, and goes on. The arm moves out of its way in joint space, touching nothing, and
+    // returns to its goal.
+    let s = bundled("arm-wrist");
+    let mut session = session(&s);
+    let arrived = run_free(&mut session, 0.0, 2_000);
+    assert_eq!(arrived.last().map(|o| o.status), Some(Status::Arrived));
+    let (t0, q, _) = session.commanded();
+    let robot = Arc::clone(session.robot());
+    let mut frames = vec![nalgebra::Isometry3::identity(); robot.frame_count()];
+    robot.frames(&q, &mut frames);
+    let frame_of = |name: &str| {
+        let link = robot.links.iter().find(|l| l.name == name).expect("link");
+        Point3::from(frames[link.frame].translation.vector)
+    };
+    let aim = nalgebra::center(&frame_of("forearm"), &frame_of("wrist"));
+    // Across the forearm, horizontally.
+    let along = frame_of("wrist") - frame_of("forearm");
+    let across = along
+        .cross(&Vector3::z())
+        .try_normalize(1e-9)
+        .expect("a forearm that is not vertical");
+    let speed = 0.25;
+    let truth = Scene {
+        workspace: s.problem.scene.workspace,
+        obstacles: s
+            .problem
+            .scene
+            .obstacles
+            .iter()
+            .cloned()
+            .chain(std::iter::once(Obstacle::sphere(
+                0.04,
+                Motion::ConstantVelocity {
+                    start: aim - across * 0.35 - across * speed * t0,
+                    velocity_m_s: across * speed,
+                },
+            )))
+            .collect(),
+    };
+    let evading = |o: &StepOutput| {
+        o.reason
+            .as_deref()
+            .is_some_and(|r| r.starts_with("evading"))
+    };
+    // Until it is back at the goal, at rest, after evading.
+    let out = run_observed(&mut session, &truth, t0, 3_000, |out| {
+        out.iter().any(evading)
+            && out.last().is_some_and(|o| {
+                o.status == Status::Arrived && o.velocities_rad_s.iter().all(|v| *v == 0.0)
+            })
+    })
+    .expect("no contact");
+    assert!(out.iter().any(evading), "the arm evaded");
+    let moved = out
+        .iter()
+        .map(|o| largest_step(&q, &o.positions_rad).1)
+        .fold(0.0, f64::max);
+    assert!(moved > 0.05, "the arm moved out of the way ({moved} rad)");
+    let last = out.last().expect("steps");
+    assert_eq!(last.status, Status::Arrived, "{:?}", last.reason);
+    assert!(
+        (last.tcp_m - s.problem.goal).norm() < 1e-4,
+        "{:?}",
+        last.tcp_m
+    );
+}
+
+#[test]
+fn the_gentlest_evasion_that_passes_is_chosen_else_the_clearest_better_than_the_stop() {
+    let zeros = Joints::from_slice(&[0.0; 6]).expect("6 joints");
+    let evasion = |clearance_m: f64, speed: f64| Evasion {
+        clearance_m,
+        seg: Segment {
+            q0: zeros,
+            v0: zeros,
+            q1: zeros,
+            v1: Joints::from_slice(&[speed, 0.0, 0.0, 0.0, 0.0, 0.0]).expect("6 joints"),
+            period_s: 0.02,
+        },
+        next: AgentState::at_rest_facing(Point3::origin(), &Point3::new(1.0, 0.0, 0.0), 1.0),
+    };
+    let sweep = Joints::from_slice(&[0.5; 6]).expect("6 joints");
+    // Two pass (≥ 5 mm): the slower; the fastest is clearest but not needed.
+    let some = [
+        evasion(0.020, 3.0),
+        evasion(0.006, 1.0),
+        evasion(0.004, 0.2),
+        evasion(0.007, 2.0),
+    ];
+    assert_eq!(choose_evasion(&some, 0.005, -0.01, &sweep), Some(1));
+    // None keeps 5 mm: the clearest, if clearer than the stop.
+    let none = [
+        evasion(-0.002, 0.5),
+        evasion(0.001, 3.0),
+        evasion(-0.004, 0.1),
+    ];
+    assert_eq!(choose_evasion(&none, 0.005, -0.01, &sweep), Some(1));
+    assert_eq!(choose_evasion(&none, 0.005, 0.002, &sweep), None);
+    // A contact is never "passing", whatever is kept.
+    assert_eq!(choose_evasion(&[evasion(0.0, 0.1)], 0.0, 0.0, &sweep), None);
+    assert_eq!(choose_evasion(&[], 0.005, -1.0, &sweep), None);
+}

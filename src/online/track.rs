@@ -11,7 +11,9 @@
 //! **Uncertainty.** The track's radius is grown by twice the running mean of the residual's
 //! size (the noise it has seen, at most [`MAX_NOISE_M`]) — what the filter's position may be
 //! off by — and, for a track whose velocity is estimated, by the speed it might have that the
-//! estimate has not caught yet, over the time since it was last seen.
+//! estimate has not caught yet (up to half the speed seen: a turn, a stop), over the time
+//! since it was last seen and until it is next looked at (the session's next step: a reversal
+//! just after an observation is not seen before then).
 //!
 //! **Ageing.** An id that is no longer observed is kept, predicted along its velocity, for
 //! `forget_after_s`, then dropped. An observation older than the track's last one is ignored
@@ -108,15 +110,15 @@ impl Track {
     }
 
     /// The track as an obstacle moving at its velocity from now on (`now_s`), its radius grown
-    /// by its uncertainty (module docs).
-    pub fn obstacle(&self, now_s: f64) -> Obstacle {
+    /// by its uncertainty until the next observation, `next_look_s` from now (module docs).
+    pub fn obstacle(&self, now_s: f64, next_look_s: f64) -> Obstacle {
         let age = (now_s - self.seen_s).max(0.0);
         // What the estimate may miss: a change of speed of up to half the speed seen, for as
         // long as it has not been observed.
         let unseen = if self.velocity_given {
             0.0
         } else {
-            0.5 * self.velocity_m_s.norm() * age
+            0.5 * self.velocity_m_s.norm() * (age + next_look_s)
         };
         let radius = self.radius_m + 2.0 * self.noise_m + unseen;
         let motion = if self.velocity_m_s == Vector3::zeros() {
@@ -196,9 +198,12 @@ mod tests {
         let t = 0.38 + 0.5;
         assert!((track.center_at(t).x - (0.1 + 0.6 * t)).abs() < 1e-9);
         // The obstacle follows it, grown only by what the estimate may miss since seen.
-        let o = track.obstacle(t);
+        let o = track.obstacle(t, 0.0);
         assert!((o.center_at(t).x - (0.1 + 0.6 * t)).abs() < 1e-9);
         assert!((o.radius_m - (0.05 + 0.5 * 0.6 * 0.5)).abs() < 1e-9);
+        // ... and until the next look.
+        let o = track.obstacle(t, 0.02);
+        assert!((o.radius_m - (0.05 + 0.5 * 0.6 * 0.52)).abs() < 1e-9);
     }
 
     #[test]
@@ -211,7 +216,7 @@ mod tests {
         }
         let track = tracker.iter().next().expect("one track").1.clone();
         assert!(track.noise_m > 0.001 && track.noise_m < 0.01, "{track:?}");
-        assert!(track.obstacle(track.seen_s).radius_m > 0.05 + 0.002);
+        assert!(track.obstacle(track.seen_s, 0.0).radius_m > 0.05 + 0.002);
         // A packet from before the last observation changes nothing.
         tracker.observe(&seen("ball", 0.5, 2.0));
         assert_eq!(tracker.iter().next().expect("kept").1, &track);
