@@ -35,10 +35,16 @@
 //!    [`MAX_DWELL_S`]). A command that fails is replaced by the window's next best candidates,
 //!    then by the protective stop; the session says `holding` with the reason, and resumes by
 //!    itself once a candidate passes again. When not even stopping is safe (something is
-//!    coming at the arm), it **evades**: of a reflex along the gradient of the arm's clearance
-//!    from the predicted obstacles and the window's candidates with the most room, the motion
-//!    whose checked clearance is largest — never one into the arm itself or a static obstacle,
-//!    which are certain, unlike a prediction.
+//!    coming at the arm), it **evades** (`Session::evade`). The motions considered: the TCP
+//!    reflex along the gradient of the arm's clearance from the predicted obstacles
+//!    (`Session::reflex`, the orientation kept); the joint reflex down the gradient of how
+//!    crowded every link is (`Session::joint_reflex`: for what the tool cannot pull away —
+//!    a forearm, an upper arm, an arm at its reach's edge — the orientation free); the
+//!    window's candidates with the most room. Of those whose checked clearance keeps the
+//!    margin, the gentlest (least arm speed); else the clearest, if clearer than the stop
+//!    (`choose_evasion`) — never one into the arm itself or a static obstacle, which are
+//!    certain, unlike a prediction. An arm that has arrived (or stopped) is checked the same
+//!    way each step and evades too; an arrived one then goes back to its goal.
 //! 5. **Re-planning** (the hybrid): SDS is run again from the arm's TCP when the local planner
 //!    makes no progress for `stall_s`, when a key node ahead is inside a tracked obstacle (one
 //!    that moves slower than [`FROZEN_SPEED_M_S`] is then planned around as static), or when a
@@ -56,6 +62,9 @@
 //!    ([`Session::plan_deferred`]: the server's planner thread, after answering) or else by
 //!    the next step before it reads its input; that step follows the path if the arm is still
 //!    where it was planned from. Either way the commands are the same.
+//!    A goal found blocked now (the arm there would touch a track) is looked at again every
+//!    [`JOINT_RECHECK_S`]; a search that failed waits [`JOINT_REPLAN_WAIT_S`], doubled after
+//!    each further failure.
 //! 7. After `give_up_s` without progress the session stops (`stopped`, with the reason) until
 //!    it is given a new goal.
 //!
@@ -1017,7 +1026,7 @@ impl Session {
     }
 
     /// At rest (arrived or stopped): brake to rest if still moving, then stay — unless
-    /// something is coming at the arm: it evades as a holding arm does ([`Session::evade`]).
+    /// something is coming at the arm: it evades as a holding arm does (`Session::evade`).
     /// An arrived arm then holds until it is clear and goes back to its goal; a stopped one
     /// stays stopped, the evasion in its reason.
     fn rest(&mut self, t: f64, keep: f64) -> StepOutput {
