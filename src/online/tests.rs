@@ -29,6 +29,13 @@ fn seen(id: &str, t: f64, c: Point3<f64>, r: f64) -> Observation {
     }
 }
 
+/// The last of `out` says arrived, with the TCP at `goal` (within 0.1 mm).
+fn assert_arrived_at(out: &[StepOutput], goal: &Point3<f64>) {
+    let last = out.last().expect("steps");
+    assert_eq!(last.status, Status::Arrived, "{:?}", last.reason);
+    assert!((last.tcp_m - goal).norm() < 1e-4, "{:?}", last.tcp_m);
+}
+
 /// Steps `s` with no observations until it arrives or `limit` steps pass; the outputs.
 fn run_free(s: &mut Session, t0: f64, limit: usize) -> Vec<StepOutput> {
     let period = s.options().period_s;
@@ -57,13 +64,7 @@ fn a_session_arrives_at_the_goal_at_rest_within_the_limits_on_the_interpolation_
     let limits = s.arm.limits(&robot);
     let (_, mut q, mut v) = session.commanded();
     let out = run_free(&mut session, 0.0, 2_000);
-    let last = out.last().expect("steps");
-    assert_eq!(last.status, Status::Arrived, "{:?}", last.reason);
-    assert!(
-        (last.tcp_m - s.problem.goal).norm() < 1e-4,
-        "{:?}",
-        last.tcp_m
-    );
+    assert_arrived_at(&out, &s.problem.goal);
     for o in &out {
         // Each period's Hermite curve keeps the limits, and what a command reports is the
         // curve's: its end position, velocity and acceleration.
@@ -488,13 +489,7 @@ fn an_arm_at_its_goal_evades_what_comes_at_its_forearm_and_goes_back() {
         .map(|o| largest_step(&q, &o.positions_rad).1)
         .fold(0.0, f64::max);
     assert!(moved > 0.05, "the arm moved out of the way ({moved} rad)");
-    let last = out.last().expect("steps");
-    assert_eq!(last.status, Status::Arrived, "{:?}", last.reason);
-    assert!(
-        (last.tcp_m - s.problem.goal).norm() < 1e-4,
-        "{:?}",
-        last.tcp_m
-    );
+    assert_arrived_at(&out, &s.problem.goal);
 }
 
 #[test]
