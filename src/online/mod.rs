@@ -113,8 +113,12 @@ pub const PROGRESS_M: f64 = 0.005;
 /// long (s), if it can be.
 pub const JOINT_PATH_AVOID_S: f64 = 0.5;
 /// A joint-space path moves no point of the arm faster than this times the TCP's speed
-/// limit.
-pub const JOINT_PATH_SPEED_FACTOR: f64 = 2.0;
+/// limit, by the bound `Σ |q̇ⱼ| rⱼ` (each joint's speed times its sweep radius, as if every
+/// joint's contribution were aligned at one point), so the arm's fastest point is slower than
+/// that. At 2 the paths were slow enough that a shuttle crossing them came back before they
+/// were done: `bench --random-arm 300 --online`, seeds 1–3, went from 647 to 666 arrivals of
+/// 697 with 3, with no more contacts (4 gave no more).
+pub const JOINT_PATH_SPEED_FACTOR: f64 = 3.0;
 /// Least clearance (m) an online session keeps the arm from itself.
 pub const MIN_SELF_MARGIN_M: f64 = 0.002;
 /// Bisections of the joint motion between two checked poses before the arm is not certified
