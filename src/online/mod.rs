@@ -2241,13 +2241,17 @@ impl Session {
             return false;
         }
         let margin = self.agent.radius_m + self.arm.safety_margin_m;
+        // Only by a track a re-plan plans around (a slow one, frozen where it is): around a
+        // fast one it would find the same path, blocked again at the next step — the window
+        // steers round those.
         let blocked = self.targets.points()[self.targets.index()..]
             .iter()
             .take(3)
             .any(|p| {
-                self.tracker
-                    .iter()
-                    .any(|(_, tr)| (tr.center_at(t) - p).norm() < tr.radius_m + margin)
+                self.tracker.iter().any(|(_, tr)| {
+                    tr.velocity_m_s.norm() < FROZEN_SPEED_M_S
+                        && (tr.center_at(t) - p).norm() < tr.radius_m + margin
+                })
             });
         blocked && self.try_replan(t, "a key node ahead is blocked")
     }
