@@ -2177,7 +2177,7 @@ impl Session {
 
     /// After a protective stop's period: the TCP's state follows the joints.
     fn follow_joints(&mut self) {
-        self.state = self.tcp_state(&self.q.clone(), &self.v.clone());
+        self.state = self.tcp_state(&self.q, &self.v);
     }
 
     /// The TCP's state with the arm at `q` moving at `v`.

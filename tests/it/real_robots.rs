@@ -13,16 +13,41 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
 use crate::fixture;
 
-fn ur5e_dir() -> PathBuf {
-    fixture("ur5e")
-}
+/// A robot as its vendor publishes it, in `tests/fixtures/NAME/`: `NAME.urdf` (with its
+/// side file) and its meshes under `packages/`.
+struct Vendor(&'static str);
 
-fn ur5e_options() -> LoadOptions {
-    LoadOptions::with_package_paths(vec![ur5e_dir().join("packages")])
+/// Universal Robots' UR5e.
+const UR5E: Vendor = Vendor("ur5e");
+/// Franka's Panda (seven joints, STL collision meshes and the `*_sc` capsule links fixed to
+/// each link), with its side file: all seven joints planned.
+const PANDA: Vendor = Vendor("panda");
+
+impl Vendor {
+    fn dir(&self) -> PathBuf {
+        fixture(self.0)
+    }
+
+    fn urdf(&self) -> PathBuf {
+        self.dir().join(format!("{}.urdf", self.0))
+    }
+
+    fn packages(&self) -> PathBuf {
+        self.dir().join("packages")
+    }
+
+    fn options(&self) -> LoadOptions {
+        LoadOptions::with_package_paths(vec![self.packages()])
+    }
+
+    fn robot(&self) -> Robot {
+        Robot::load_with(&self.urdf(), &self.options())
+            .unwrap_or_else(|e| panic!("{} loads: {e}", self.0))
+    }
 }
 
 fn ur5e() -> Robot {
-    Robot::load_with(&ur5e_dir().join("ur5e.urdf"), &ur5e_options()).expect("UR5e loads")
+    UR5E.robot()
 }
 
 /// The raw collision triangles of every link of a URDF, in each link's frame (metres),
@@ -240,7 +265,7 @@ fn hulls_contain_the_raw_meshes() {
     // exceed the distance to the real mesh.
     use parry3d_f64::query::PointQuery;
     let r = ur5e();
-    let raw = RawArm::load(&ur5e_dir().join("ur5e.urdf"), &ur5e_dir().join("packages"));
+    let raw = RawArm::load(&UR5E.urdf(), &UR5E.packages());
     for (name, tris) in &raw.links {
         let Some(link) = r.links.iter().find(|l| &l.name == name) else {
             continue;
@@ -395,10 +420,10 @@ goal_tolerance = 15
 #[test]
 fn a_sphere_in_the_forearms_straight_sweep_is_avoided_or_refused_never_passed_through() {
     let r = ur5e();
-    let raw = RawArm::load(&ur5e_dir().join("ur5e.urdf"), &ur5e_dir().join("packages"));
+    let raw = RawArm::load(&UR5E.urdf(), &UR5E.packages());
     // A sideways sweep of the tool, pointing down, 200 mm below and in front of home.
     let p = r.tcp_pose(&r.home()).translation.vector;
-    let (dir, options) = (ur5e_dir(), ur5e_options());
+    let (dir, options) = (UR5E.dir(), UR5E.options());
     let arm = ArmUnderTest {
         robot: &r,
         raw: &raw,
@@ -422,7 +447,7 @@ fn a_sphere_in_the_forearms_straight_sweep_is_avoided_or_refused_never_passed_th
 #[test]
 fn floor_and_self_collision_poses_are_refused_naming_the_links() {
     let r = ur5e();
-    let raw = RawArm::load(&ur5e_dir().join("ur5e.urdf"), &ur5e_dir().join("packages"));
+    let raw = RawArm::load(&UR5E.urdf(), &UR5E.packages());
     let scene = armplan::geometry::Scene {
         workspace: armplan::geometry::Workspace::new(
             Point3::new(-1.0, -1.0, -1.0),
@@ -483,7 +508,7 @@ fn floor_and_self_collision_poses_are_refused_naming_the_links() {
 fn a_missing_mesh_is_a_load_error_naming_the_link_and_file_unless_allowed() {
     let dir = tempfile::tempdir().expect("tmp");
     let urdf = dir.path().join("ur5e.urdf");
-    std::fs::copy(ur5e_dir().join("ur5e.urdf"), &urdf).expect("copy");
+    std::fs::copy(UR5E.urdf(), &urdf).expect("copy");
     // No package path, no packages beside it: nothing resolves.
     let e = Robot::load_with(&urdf, &LoadOptions::default()).expect_err("refused");
     let msg = e.to_string();
@@ -496,8 +521,11 @@ fn a_missing_mesh_is_a_load_error_naming_the_link_and_file_unless_allowed() {
     // An empty mesh file is refused too.
     let pkg = dir.path().join("pkgs/ur_description/meshes/ur5e/collision");
     std::fs::create_dir_all(&pkg).expect("mkdir");
-    for entry in std::fs::read_dir(ur5e_dir().join("packages/ur_description/meshes/ur5e/collision"))
-        .expect("meshes")
+    for entry in std::fs::read_dir(
+        UR5E.dir()
+            .join("packages/ur_description/meshes/ur5e/collision"),
+    )
+    .expect("meshes")
     {
         let entry = entry.expect("entry");
         std::fs::copy(entry.path(), pkg.join(entry.file_name())).expect("copy mesh");
@@ -766,18 +794,8 @@ fn the_certification_bound_covers_every_mesh_vertex() {
     }
 }
 
-fn panda_dir() -> PathBuf {
-    fixture("panda")
-}
-
-fn panda_options() -> LoadOptions {
-    LoadOptions::with_package_paths(vec![panda_dir().join("packages")])
-}
-
-/// Franka's Panda as published (seven joints, STL collision meshes and the `*_sc` capsule
-/// links fixed to each link), with its side file: all seven joints planned.
 fn panda() -> Robot {
-    Robot::load_with(&panda_dir().join("panda.urdf"), &panda_options()).expect("Panda loads")
+    PANDA.robot()
 }
 
 /// Plans `count` requests of the random arm suite (`seed`) for `robot` with `sds-fcdwa`:
@@ -830,7 +848,7 @@ fn the_panda_loads_with_seven_joints_and_its_kinematics_match_k() {
     assert!(!sc.shapes.is_empty());
     // FK of every link equals k's at random configurations; the Jacobian's seven columns
     // equal finite differences of the TCP pose.
-    let urdf = urdf_rs::read_file(panda_dir().join("panda.urdf")).expect("urdf");
+    let urdf = urdf_rs::read_file(PANDA.urdf()).expect("urdf");
     let chain = k::Chain::<f64>::from(&urdf);
     assert_eq!(chain.dof(), 7);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
@@ -963,11 +981,11 @@ fn the_panda_ik_steers_the_elbow_home_and_follows_a_path_without_self_motion_jum
 
 #[test]
 fn the_panda_plans_the_readme_example_and_random_requests_with_all_seven_joints() {
-    let dir = panda_dir();
+    let dir = PANDA.dir();
     let file = dir.join("example.toml");
     let text = std::fs::read_to_string(&file).expect("example");
     let scenario =
-        Scenario::parse_with(&file.display().to_string(), &text, &panda_options()).expect("parses");
+        Scenario::parse_with(&file.display().to_string(), &text, &PANDA.options()).expect("parses");
     let run = runner::run(&scenario, PlannerKind::SdsFcDwa, PlanContext::new(0, None));
     let done = run.outcome().expect("the README example plans");
     let arm = done.arm.as_ref().expect("an arm plan");
@@ -1003,12 +1021,9 @@ fn the_panda_plans_the_readme_example_and_random_requests_with_all_seven_joints(
 #[test]
 fn a_sphere_in_the_pandas_forearm_sweep_is_avoided_or_refused_never_passed_through() {
     let r = panda();
-    let raw = RawArm::load(
-        &panda_dir().join("panda.urdf"),
-        &panda_dir().join("packages"),
-    );
+    let raw = RawArm::load(&PANDA.urdf(), &PANDA.packages());
     let p = r.tcp_pose(&r.home()).translation.vector;
-    let (dir, options) = (panda_dir(), panda_options());
+    let (dir, options) = (PANDA.dir(), PANDA.options());
     let arm = ArmUnderTest {
         robot: &r,
         raw: &raw,
@@ -1033,12 +1048,12 @@ fn the_panda_with_a_locked_joint_plans_as_six_and_bad_joint_counts_are_refused()
     // The side file's `[locked_joints]` holds joint 3: six planned joints, FK through the
     // fixed joint equal to k's with joint 3 at its value.
     let dir = tempfile::tempdir().expect("tmp");
-    let urdf_text = std::fs::read_to_string(panda_dir().join("panda.urdf")).expect("urdf");
+    let urdf_text = std::fs::read_to_string(PANDA.urdf()).expect("urdf");
     let urdf = dir.path().join("panda.urdf");
     std::fs::write(&urdf, &urdf_text).expect("copy");
     let side = |text: &str| std::fs::write(dir.path().join("panda.toml"), text).expect("side");
     side("[locked_joints]\npanda_joint3 = 0.3\n");
-    let r = Robot::load_with(&urdf, &panda_options()).expect("loads with a lock");
+    let r = Robot::load_with(&urdf, &PANDA.options()).expect("loads with a lock");
     assert_eq!(r.locked_joints, vec![("panda_joint3".to_owned(), 0.3)]);
     assert_eq!(r.dof(), 6);
     assert!(r.joints.iter().all(|j| j.name != "panda_joint3"));
@@ -1060,7 +1075,7 @@ fn the_panda_with_a_locked_joint_plans_as_six_and_bad_joint_counts_are_refused()
     assert!(gap < 1e-9, "{gap}");
     // Without a side file all seven are planned (with the default accelerations, warned).
     std::fs::remove_file(dir.path().join("panda.toml")).expect("rm");
-    let bare = Robot::load_with(&urdf, &panda_options()).expect("loads bare");
+    let bare = Robot::load_with(&urdf, &PANDA.options()).expect("loads bare");
     assert_eq!(bare.dof(), 7);
     assert!(bare.warnings.iter().any(|w| w.contains("acceleration")));
     // Its IK reference is then the middle of each joint's range.
@@ -1069,7 +1084,7 @@ fn the_panda_with_a_locked_joint_plans_as_six_and_bad_joint_counts_are_refused()
     // Two locks leave five joints, and a revolute flange makes eight: both refused, saying
     // what armplan plans for and how to get there.
     side("[locked_joints]\npanda_joint3 = 0.0\npanda_joint5 = 0.0\n");
-    let e = Robot::load_with(&urdf, &panda_options()).expect_err("5 joints");
+    let e = Robot::load_with(&urdf, &PANDA.options()).expect_err("5 joints");
     assert!(
         e.to_string()
             .contains("has 5 movable joints; armplan plans for 6 or 7"),
@@ -1081,7 +1096,7 @@ fn the_panda_with_a_locked_joint_plans_as_six_and_bad_joint_counts_are_refused()
         r#"<joint name="panda_joint8" type="revolute"><axis xyz="0 0 1"/><limit effort="1" lower="-1" upper="1" velocity="1"/>"#,
     );
     std::fs::write(&urdf, eight).expect("eight");
-    let e = Robot::load_with(&urdf, &panda_options()).expect_err("8 joints");
+    let e = Robot::load_with(&urdf, &PANDA.options()).expect_err("8 joints");
     let msg = e.to_string();
     assert!(
         msg.contains("has 8 movable joints; armplan plans for 6 or 7")
@@ -1102,7 +1117,7 @@ fn the_panda_with_a_locked_joint_plans_as_six_and_bad_joint_counts_are_refused()
         ),
     ] {
         side(text);
-        let e = Robot::load_with(&urdf, &panda_options()).expect_err(needle);
+        let e = Robot::load_with(&urdf, &PANDA.options()).expect_err(needle);
         assert!(e.to_string().contains(needle), "{e}");
     }
 }
@@ -1110,7 +1125,7 @@ fn the_panda_with_a_locked_joint_plans_as_six_and_bad_joint_counts_are_refused()
 #[test]
 fn hostile_files_name_what_is_wrong() {
     // Hostile variants of the UR5e: each a load error naming the joint or link and the reason.
-    let text = std::fs::read_to_string(ur5e_dir().join("ur5e.urdf")).expect("urdf");
+    let text = std::fs::read_to_string(UR5E.urdf()).expect("urdf");
     let cases = [
         (
             text.replace(r#"xyz="-0.425 0 0""#, r#"xyz="NaN 0 0""#),
@@ -1135,14 +1150,17 @@ fn hostile_files_name_what_is_wrong() {
     for (i, (urdf, needle)) in cases.iter().enumerate() {
         let path = dir.path().join(format!("hostile{i}.urdf"));
         std::fs::write(&path, urdf).expect("write");
-        let e = Robot::load_with(&path, &ur5e_options()).expect_err(needle);
+        let e = Robot::load_with(&path, &UR5E.options()).expect_err(needle);
         assert!(e.to_string().contains(needle), "{e}");
     }
     // A mesh file of random bytes.
     let pkg = dir.path().join("pkgs/ur_description/meshes/ur5e/collision");
     std::fs::create_dir_all(&pkg).expect("mkdir");
-    for entry in std::fs::read_dir(ur5e_dir().join("packages/ur_description/meshes/ur5e/collision"))
-        .expect("meshes")
+    for entry in std::fs::read_dir(
+        UR5E.dir()
+            .join("packages/ur_description/meshes/ur5e/collision"),
+    )
+    .expect("meshes")
     {
         let entry = entry.expect("entry");
         std::fs::copy(entry.path(), pkg.join(entry.file_name())).expect("copy");
