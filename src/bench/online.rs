@@ -3,10 +3,11 @@
 //! For every valid request with a moving obstacle (the offline `sds-fcdwa` run did not end in
 //! an invalid-request code), a closed-loop online session ([`crate::online::simulate`]) with
 //! every moving obstacle hidden — observed each period, with the given noise and latency —
-//! against the offline plan that knew their motion. A run that ends in a contact no motion of
-//! the arm could have avoided (an obstacle running into the base or a link that only turns
-//! about the vertical, [`crate::online::simulate::SimReport::unavoidable`]) is counted apart:
-//! the offline check covers only its own motion's duration, so it never sees those.
+//! against the offline plan that knew their motion. A request one of whose obstacles runs into
+//! the robot's base or shoulder within the run's time limit
+//! ([`crate::online::simulate::runs_into_the_base`]: a contact whatever the arm does) is left
+//! out of both columns before anything runs, and counted: no planner serves it safely, and the
+//! offline check covers only its own motion's duration, so it never sees it.
 
 use rayon::prelude::*;
 use serde::Serialize;
@@ -20,15 +21,14 @@ use crate::scenario::Scenario;
 #[derive(Debug, Clone, Serialize)]
 pub struct OnlineRow {
     pub valid_moving: usize,
-    /// Of those, planned offline (motion known).
+    /// Of those not left out, planned offline (motion known).
     pub offline_planned: usize,
     /// Arrived online (motion hidden), with no contact.
     pub online_arrived: usize,
     pub collisions: usize,
-    /// Of the collisions, unavoidable ones (module docs).
-    pub unavoidable: usize,
-    /// Offline planned, of the requests without an unavoidable contact online.
-    pub offline_planned_avoidable: usize,
+    /// Valid moving requests left out of both columns: an obstacle runs into the base (module
+    /// docs). The other counts are of the rest.
+    pub into_the_base: usize,
     pub stopped: usize,
     pub timeouts: usize,
     /// Sessions that could not start.
@@ -73,30 +73,35 @@ pub fn compare(
         .par_iter()
         .map(|(s, offline)| {
             let scenario = &scenarios[*s];
-            let result = scenario.robot.as_ref().and_then(|robot| {
-                let o = SimOptions {
-                    hidden: true,
-                    ..*options
-                };
-                simulate::run(
-                    robot,
-                    &scenario.problem,
-                    &scenario.hidden,
-                    &scenario.arm,
-                    &o,
-                )
-                .ok()
-            });
-            (*offline, result)
+            let Some(robot) = scenario.robot.as_ref() else {
+                return (*offline, Sim::NotStarted);
+            };
+            let truth = &scenario.problem.scene;
+            if simulate::runs_into_the_base(robot, truth, options.max_duration_s).is_some() {
+                return (*offline, Sim::IntoTheBase);
+            }
+            let o = SimOptions {
+                hidden: true,
+                ..*options
+            };
+            match simulate::run(
+                robot,
+                &scenario.problem,
+                &scenario.hidden,
+                &scenario.arm,
+                &o,
+            ) {
+                Ok(r) => (*offline, Sim::Ran(Box::new(r))),
+                Err(_) => (*offline, Sim::NotStarted),
+            }
         })
         .collect();
     let mut row = OnlineRow {
         valid_moving: cases.len(),
-        offline_planned: cases.iter().filter(|c| c.1).count(),
+        offline_planned: 0,
         online_arrived: 0,
         collisions: 0,
-        unavoidable: 0,
-        offline_planned_avoidable: 0,
+        into_the_base: 0,
         stopped: 0,
         timeouts: 0,
         not_started: 0,
@@ -112,17 +117,20 @@ pub fn compare(
     let mut durations = Vec::new();
     let mut holds = Vec::new();
     for (offline, sim) in &sims {
-        let Some(r) = sim else {
-            row.not_started += 1;
-            row.offline_planned_avoidable += usize::from(*offline);
-            continue;
+        let r = match sim {
+            Sim::IntoTheBase => {
+                row.into_the_base += 1;
+                continue;
+            }
+            Sim::NotStarted => {
+                row.not_started += 1;
+                row.offline_planned += usize::from(*offline);
+                continue;
+            }
+            Sim::Ran(r) => r,
         };
+        row.offline_planned += usize::from(*offline);
         steps.extend_from_slice(&r.step_us);
-        if r.unavoidable() {
-            row.unavoidable += 1;
-        } else {
-            row.offline_planned_avoidable += usize::from(*offline);
-        }
         match r.ending {
             Ending::Arrived => {
                 row.online_arrived += 1;
@@ -143,6 +151,15 @@ pub fn compare(
     row
 }
 
+/// What became of one request online.
+enum Sim {
+    /// Left out: an obstacle runs into the base (module docs).
+    IntoTheBase,
+    /// The session could not be created.
+    NotStarted,
+    Ran(Box<simulate::SimReport>),
+}
+
 /// The comparison as a Markdown section.
 pub fn markdown(row: &OnlineRow) -> String {
     let pct = |a: usize, b: usize| {
@@ -152,23 +169,24 @@ pub fn markdown(row: &OnlineRow) -> String {
             format!("{a}/{b} ({:.0} %)", 100.0 * a as f64 / b as f64)
         }
     };
-    let avoidable = row.valid_moving - row.unavoidable;
+    let served = row.valid_moving - row.into_the_base;
     format!(
         "\n## Online (moving obstacles hidden; noise {} mm, latency {} ms) against offline (motion known)\n\n\
+         {} valid moving requests; {} left out of both columns because an obstacle runs into the robot's base \
+         or shoulder (a contact whatever the arm does).\n\n\
          | | offline `sds-fcdwa` | online `sds-fcdwa` |\n| --- | --- | --- |\n\
-         | valid moving requests | {} | {} |\n\
-         | without an unavoidable contact | {} | {} |\n\n\
-         Online: {} collisions ({} unavoidable: an obstacle into a link no joint motion moves away), \
-         {} stopped, {} timed out, {} not started; least true whole-arm clearance of the arrived runs {}; \
-         duration median {}; holds per run median {}; step {:.0} µs median, {:.0} µs p99 (one request at a time: `RAYON_NUM_THREADS=1`).\n",
+         | arrived, of {} | {} | {} |\n\n\
+         Online: {} collisions, {} stopped, {} timed out, {} not started; least true whole-arm clearance of the \
+         arrived runs {}; duration median {}; holds per run median {}; step {:.0} µs median, {:.0} µs p99 \
+         (one request at a time: `RAYON_NUM_THREADS=1`).\n",
         row.noise_mm,
         row.latency_ms,
-        pct(row.offline_planned, row.valid_moving),
-        pct(row.online_arrived, row.valid_moving),
-        pct(row.offline_planned_avoidable, avoidable),
-        pct(row.online_arrived, avoidable),
+        row.valid_moving,
+        row.into_the_base,
+        served,
+        pct(row.offline_planned, served),
+        pct(row.online_arrived, served),
         row.collisions,
-        row.unavoidable,
         row.stopped,
         row.timeouts,
         row.not_started,

@@ -25,6 +25,7 @@ use rand_chacha::ChaCha8Rng;
 use super::segment::Segment;
 use super::track::Observation;
 use super::{CreateError, Session, SessionOptions, SessionStats, Status, StepInput};
+use crate::geometry::Scene;
 use crate::plan::Problem;
 use crate::robot::Robot;
 use crate::robot::arm::ArmOptions;
@@ -315,6 +316,73 @@ fn unavoidable(
             .clearances(robot, &turned, truth, t_s, &mut per_link);
         per_link[link].distance_m <= 0.0
     })
+}
+
+/// A moving obstacle that runs into the robot where no arm motion can move out of its way.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaseContact {
+    /// Index into the scene's obstacles.
+    pub obstacle: usize,
+    /// When it first touches (s).
+    pub t_s: f64,
+    /// The link it touches.
+    pub link: String,
+}
+
+/// Least time step of [`runs_into_the_base`]'s walk along an obstacle's motion (as the
+/// distance the obstacle covers, m): where it is already touching the fixed links' pose.
+const BASE_WALK_MIN_STEP_M: f64 = 1e-3;
+
+/// The first moving obstacle of `truth` that, at some time in `[0, until_s]`, touches a link
+/// that only turns about the vertical (the base, a shoulder only J1 moves:
+/// [`Robot::floor_level_frame`]) at every angle of J1 — so a contact whatever the arm does, a
+/// request no planner can serve safely. Decided from the obstacles' motion alone, before any
+/// run: the random arm suite's online comparison leaves such requests out, like a start in
+/// collision, for offline and online alike.
+///
+/// Walks each obstacle's motion in steps of its clearance from those links at one J1 angle
+/// over its top speed (it cannot touch sooner), at least [`BASE_WALK_MIN_STEP_M`] of its
+/// travel; where it touches there, tries every J1 angle ([`unavoidable`]).
+pub fn runs_into_the_base(robot: &Robot, truth: &Scene, until_s: f64) -> Option<BaseContact> {
+    let fixed: Vec<usize> = (0..robot.links.len())
+        .filter(|l| robot.links[*l].frame <= robot.floor_level_frame())
+        .collect();
+    let q = robot.home();
+    let mut per_link = crate::robot::collision::ArmShapes::scratch(robot);
+    for (j, o) in truth.obstacles.iter().enumerate() {
+        let speed = o.motion.max_speed_m_s();
+        if o.is_static() || !(speed > 0.0) {
+            continue;
+        }
+        let one = Scene {
+            workspace: truth.workspace.clone(),
+            obstacles: vec![o.clone()],
+        };
+        let mut t = 0.0;
+        while t <= until_s {
+            robot
+                .collision
+                .clearances(robot, &q, &one, t, &mut per_link);
+            let c = fixed
+                .iter()
+                .map(|l| per_link[*l].distance_m)
+                .fold(f64::INFINITY, f64::min);
+            if c <= 0.0 {
+                let touched = fixed.iter().find(|l| {
+                    per_link[**l].distance_m <= 0.0 && unavoidable(robot, &q, &one, t, **l)
+                });
+                if let Some(l) = touched {
+                    return Some(BaseContact {
+                        obstacle: j,
+                        t_s: t,
+                        link: robot.links[*l].name.clone(),
+                    });
+                }
+            }
+            t += c.max(BASE_WALK_MIN_STEP_M) / speed;
+        }
+    }
+    None
 }
 
 /// The independent check of one period against the true world.

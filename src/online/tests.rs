@@ -527,3 +527,49 @@ fn the_gentlest_evasion_that_passes_is_chosen_else_the_clearest_better_than_the_
     assert_eq!(choose_evasion(&[evasion(0.0, 0.1)], 0.0, 0.0, &sweep), None);
     assert_eq!(choose_evasion(&[], 0.005, -1.0, &sweep), None);
 }
+
+#[test]
+fn an_obstacle_that_runs_into_the_base_is_found_from_its_motion_alone() {
+    let robot = crate::robot::Robot::bundled().expect("bundled arm");
+    // The base is a cylinder of radius 110 mm up to z = 190 mm (ROBOT.md). A 50 mm sphere
+    // shuttling towards its axis at 200 mm/s touches it once its centre is within 160 mm:
+    // after (600 − 160) / 200 = 2.2 s.
+    let scene = |to_x: f64| crate::geometry::Scene {
+        workspace: crate::geometry::Workspace::new(
+            Point3::new(-1.0, -1.0, 0.0),
+            Point3::new(1.0, 1.0, 1.0),
+        ),
+        obstacles: vec![
+            crate::geometry::Obstacle::fixed(Point3::new(0.0, 0.6, 0.5), 0.05),
+            crate::geometry::Obstacle::sphere(
+                0.05,
+                crate::geometry::Motion::Shuttle {
+                    from: Point3::new(0.6, 0.0, 0.1),
+                    to: Point3::new(to_x, 0.0, 0.1),
+                    speed_m_s: 0.2,
+                    phase_m: 0.0,
+                },
+            ),
+        ],
+    };
+    let hit = simulate::runs_into_the_base(&robot, &scene(0.14), 60.0).expect("runs into it");
+    assert_eq!(hit.obstacle, 1);
+    assert!((hit.t_s - 2.2).abs() < 0.01, "{hit:?}");
+    // The base's link, not the shoulder's.
+    assert!(
+        robot
+            .links
+            .iter()
+            .any(|l| l.name == hit.link && l.frame == 0),
+        "{hit:?}"
+    );
+    // Not within the time given; and not at all when it turns back 10 mm short.
+    assert_eq!(
+        simulate::runs_into_the_base(&robot, &scene(0.14), 2.1),
+        None
+    );
+    assert_eq!(
+        simulate::runs_into_the_base(&robot, &scene(0.17), 60.0),
+        None
+    );
+}
