@@ -913,7 +913,7 @@ fn simulate_command(a: SimulateArgs) -> Result<ExitCode> {
     )
     .map_err(|e| anyhow::anyhow!("{}: the session cannot start: {e}", scenario.name))?;
     let summary = format!(
-        "{} · online {} · {} observed{}{}{}\n{}: {:.2} s, least whole-arm clearance {}, {} holds ({} steps), {} re-plans, step {:.0} µs median / {:.0} µs p99{}\n",
+        "{} · online {} · {} observed{}{}{}\n{}: {:.2} s, least whole-arm clearance {}, {} holds ({} steps), {} re-plans, step {:.0} µs median / {:.0} µs p99{}{}\n",
         scenario.name,
         planner.name(),
         report.observed,
@@ -948,6 +948,16 @@ fn simulate_command(a: SimulateArgs) -> Result<ExitCode> {
         report.stats.replans,
         report.step_percentile_us(50.0),
         report.step_percentile_us(99.0),
+        if report.plan_us.is_empty() {
+            String::new()
+        } else {
+            format!(
+                ", {} plans between steps (SDS re-plans, joint-space paths) ({:.0} µs median / {:.0} µs p99)",
+                report.plan_us.len(),
+                armplan::online::simulate::percentile(&report.plan_us, 50.0),
+                armplan::online::simulate::percentile(&report.plan_us, 99.0)
+            )
+        },
         report
             .reason
             .as_deref()

@@ -38,6 +38,12 @@ pub struct OnlineRow {
     /// Step times over every step of every run (µs).
     pub step_us_p50: f64,
     pub step_us_p99: f64,
+    /// The plans made between steps over every run (SDS re-plans, joint-space paths): how
+    /// many, and their
+    /// times (µs).
+    pub plans_between_steps: usize,
+    pub plan_us_p50: f64,
+    pub plan_us_p99: f64,
     /// Median duration of the arrived runs (s) and median holds per run.
     pub duration_median_s: Option<f64>,
     pub holds_median: Option<f64>,
@@ -108,12 +114,16 @@ pub fn compare(
         min_clearance_mm: None,
         step_us_p50: f64::NAN,
         step_us_p99: f64::NAN,
+        plans_between_steps: 0,
+        plan_us_p50: f64::NAN,
+        plan_us_p99: f64::NAN,
         duration_median_s: None,
         holds_median: None,
         noise_mm: options.noise_m * 1e3,
         latency_ms: options.latency_s * 1e3,
     };
     let mut steps = Vec::new();
+    let mut plans = Vec::new();
     let mut durations = Vec::new();
     let mut holds = Vec::new();
     for (offline, sim) in &sims {
@@ -131,6 +141,7 @@ pub fn compare(
         };
         row.offline_planned += usize::from(*offline);
         steps.extend_from_slice(&r.step_us);
+        plans.extend_from_slice(&r.plan_us);
         match r.ending {
             Ending::Arrived => {
                 row.online_arrived += 1;
@@ -146,6 +157,9 @@ pub fn compare(
     }
     row.step_us_p50 = percentile(&steps, 50.0);
     row.step_us_p99 = percentile(&steps, 99.0);
+    row.plans_between_steps = plans.len();
+    row.plan_us_p50 = percentile(&plans, 50.0);
+    row.plan_us_p99 = percentile(&plans, 99.0);
     row.duration_median_s = (!durations.is_empty()).then(|| percentile(&durations, 50.0));
     row.holds_median = (!holds.is_empty()).then(|| percentile(&holds, 50.0));
     row
@@ -177,7 +191,8 @@ pub fn markdown(row: &OnlineRow) -> String {
          | | offline `sds-fcdwa` | online `sds-fcdwa` |\n| --- | --- | --- |\n\
          | arrived, of {} | {} | {} |\n\n\
          Online: {} collisions, {} stopped, {} timed out, {} not started; least true whole-arm clearance of the \
-         arrived runs {}; duration median {}; holds per run median {}; step {:.0} µs median, {:.0} µs p99 \
+         arrived runs {}; duration median {}; holds per run median {}; step {:.0} µs median, {:.0} µs p99; \
+         {} plans made between steps as the server does (SDS re-plans, joint-space paths), {:.0} µs median, {:.0} µs p99 \
          (one request at a time: `RAYON_NUM_THREADS=1`).\n",
         row.noise_mm,
         row.latency_ms,
@@ -198,5 +213,8 @@ pub fn markdown(row: &OnlineRow) -> String {
             .map_or("—".to_owned(), |h| format!("{h:.0}")),
         row.step_us_p50,
         row.step_us_p99,
+        row.plans_between_steps,
+        row.plan_us_p50,
+        row.plan_us_p99,
     )
 }

@@ -48,7 +48,11 @@
 //! 5. **Re-planning** (the hybrid): SDS is run again from the arm's TCP when the local planner
 //!    makes no progress for `stall_s`, when a key node ahead is inside a tracked obstacle (one
 //!    that moves slower than [`FROZEN_SPEED_M_S`] is then planned around as static), or when a
-//!    step carries a new goal.
+//!    step carries a new goal (the TCP then heads straight for it until the path is made).
+//!    Like a joint-space path (6), the re-plan is made between the steps
+//!    ([`Session::plan_deferred`]) and adopted by the next step; one for a blocked key node
+//!    that finds no path waits [`KEY_NODE_REPLAN_WAIT_S`] before asking again, and none is
+//!    asked for while a joint-space path is on.
 //! 6. **Joint-space paths**, as offline ([`crate::motion::fallback`]): when the TCP plan cannot
 //!    go on — held by the robot itself (IK, a position limit, self-collision), no SDS path, or
 //!    no progress after a re-plan — the arm brakes to rest and follows a joint-space path to
@@ -93,7 +97,7 @@ use crate::plan::guard::BodyGuard;
 use crate::plan::guided::Targets;
 use crate::plan::local::{self, Guidance, Weighting};
 use crate::plan::params::Aim;
-use crate::plan::{AgentParams, PlanContext, PlanError, PlannerKind, Problem};
+use crate::plan::{AgentParams, PlanContext, PlanError, PlannerKind, Problem, sds};
 use crate::robot::arm::{self, ArmOptions};
 use crate::robot::collision::SelfClearance;
 use crate::robot::ik::IkOptions;
@@ -130,6 +134,10 @@ pub const JOINT_REPLAN_WAIT_S: f64 = 0.5;
 /// Time between looks at a goal (or an arm) found blocked now, before a joint-space path is
 /// searched for (s).
 pub const JOINT_RECHECK_S: f64 = 0.1;
+/// After an SDS re-plan for a blocked key node found no path, the wait before a blocked key
+/// node asks again (s): the tracks it was blocked by move little in that time, and a search
+/// that fails costs up to [`SessionOptions::replan_budget_ms`].
+pub const KEY_NODE_REPLAN_WAIT_S: f64 = 0.25;
 /// Most commands a session keeps (10 minutes at 50 Hz); beyond, the older half is dropped.
 pub const MAX_EXECUTED_POINTS: usize = 30_000;
 /// Most status changes a session keeps (the older half dropped beyond).
@@ -315,8 +323,8 @@ pub struct StepOutput {
     /// The least whole-arm clearance (m) predicted over the checked motion: the period and
     /// the protective stop after it.
     pub clearance_m: f64,
-    /// Whether this step re-planned: SDS's global path, or a joint-space path (the costly
-    /// steps).
+    /// Whether this step adopted a new plan: SDS's global path, or a joint-space path (made
+    /// since the step that asked for it, [`Session::plan_deferred`]).
     pub replanned: bool,
     /// Obstacles tracked now.
     pub tracked: usize,
@@ -431,6 +439,13 @@ pub struct Session {
     joint_plan_wanted: Option<(f64, Joints)>,
     /// Its result, for the next step to adopt.
     joint_plan_made: Option<(Joints, Result<crate::robot::spline::Spline, NoJointPath>)>,
+    /// An SDS re-plan asked for at a step (module docs, 5), to be made before the next step
+    /// ([`Session::plan_deferred`]).
+    sds_wanted: Option<SdsWanted>,
+    /// Its result, for the next step to adopt.
+    sds_made: Option<(SdsWanted, Result<sds::SdsResult, PlanError>)>,
+    /// No re-plan for a blocked key node before this time (after one found no path).
+    next_key_node_replan_s: f64,
 
     state: AgentState,
     q: Joints,
@@ -456,6 +471,15 @@ pub struct Session {
     per_link: Vec<crate::robot::collision::ArmClearance>,
     /// Why the session stopped ([`Status::Stopped`]).
     stop_reason: Option<String>,
+}
+
+/// An SDS re-plan asked for: when, why, and whether a joint-space path is to follow if it
+/// finds none.
+#[derive(Debug, Clone, Copy)]
+struct SdsWanted {
+    t_s: f64,
+    why: &'static str,
+    fallback: bool,
 }
 
 /// A motion considered for an evasion: its least checked clearance ([`Session::score`]),
@@ -639,6 +663,9 @@ impl Session {
             joint_failures: 0,
             joint_plan_wanted: None,
             joint_plan_made: None,
+            sds_wanted: None,
+            sds_made: None,
+            next_key_node_replan_s: 0.0,
             state: AgentState::at_rest_facing(
                 problem.start,
                 &problem.goal,
@@ -679,7 +706,9 @@ impl Session {
             robot,
         };
         if options.planner.guidance() == Guidance::SdsKeyNodes
-            && let Err(e) = session.replan(false)
+            && let Err(e) = session
+                .global_path_from(false)
+                .map(|g| session.adopt_global_path(g))
         {
             // As offline: no global path in Cartesian space — a joint-space path, if the
             // request allows one (`ArmOptions::fallback`).
@@ -788,20 +817,27 @@ impl Session {
     /// Whether a step asked for a plan to be made before the next step
     /// ([`Session::plan_deferred`]).
     pub fn wants_planning(&self) -> bool {
-        self.joint_plan_wanted.is_some()
+        self.joint_plan_wanted.is_some() || self.sds_wanted.is_some()
     }
 
-    /// Makes the plan the last step asked for (a joint-space path; the costly part of a
-    /// session), if any. A server calls it after answering a step, so that planning is not in
-    /// the step's latency; otherwise the next step makes it first. Either way the commands are
-    /// the same (the plan is made from the state the asking step left). Whether it planned.
+    /// Makes the plans the last step asked for (an SDS re-plan, a joint-space path: the
+    /// costly part of a session), if any. A server calls it after answering a step, so that
+    /// planning is not in the step's latency; otherwise the next step makes them first. Either
+    /// way the commands are the same (the plans are made from the state the asking step
+    /// left). Whether it planned.
     pub fn plan_deferred(&mut self) -> bool {
-        let Some((t, q)) = self.joint_plan_wanted.take() else {
-            return false;
-        };
-        let made = self.plan_joint_path(t);
-        self.joint_plan_made = Some((q, made));
-        true
+        let mut planned = false;
+        if let Some(wanted) = self.sds_wanted.take() {
+            let made = self.global_path_from(true);
+            self.sds_made = Some((wanted, made));
+            planned = true;
+        }
+        if let Some((t, q)) = self.joint_plan_wanted.take() {
+            let made = self.plan_joint_path(t);
+            self.joint_plan_made = Some((q, made));
+            planned = true;
+        }
+        planned
     }
 
     /// One control period (module docs).
@@ -823,13 +859,15 @@ impl Session {
         }
         self.tracker.forget(t, self.options.forget_after_s);
         self.rebuild_scene(t);
-        let mut replanned = false;
+        let replanned = self.adopt_replan(t);
         if let Some(goal) = input.goal
             && goal != self.problem.goal
         {
             self.problem.goal = goal;
             self.joint_plan_wanted = None;
             self.joint_plan_made = None;
+            self.sds_made = None;
+            self.next_key_node_replan_s = 0.0;
             self.dwa.set_goal(goal);
             self.approach.clear();
             self.best_goal_m = (goal - self.state.position).norm();
@@ -838,10 +876,9 @@ impl Session {
             self.futile_replans = 0;
             self.status = Status::Moving;
             self.reason = None;
-            replanned = self.try_replan(t, "the goal changed");
-            if !replanned {
-                self.targets = Targets::new(vec![goal], &self.state.position);
-            }
+            // Straight for the goal until the path to it is made (before the next step).
+            self.targets = Targets::new(vec![goal], &self.state.position);
+            self.ask_replan(t, "the goal changed", false);
         }
         self.t_s = t;
         let now_q = input.joints_rad.unwrap_or(self.q);
@@ -860,9 +897,7 @@ impl Session {
         let out = match self.status {
             Status::Arrived | Status::Stopped => self.rest(t, keep),
             Status::Moving | Status::Holding => {
-                if !replanned {
-                    replanned = self.replan_if_needed(t);
-                }
+                self.replan_if_needed(t);
                 if self.status == Status::Stopped {
                     self.rest(t, keep)
                 } else {
@@ -2202,9 +2237,9 @@ impl Session {
         }
     }
 
-    /// Re-plans when the local planner stalls or a key node ahead is blocked (module docs,
-    /// 5); whether it did.
-    fn replan_if_needed(&mut self, t: f64) -> bool {
+    /// Asks for a re-plan when the local planner stalls or a key node ahead is blocked
+    /// (module docs, 5), or stops after `give_up_s` without progress.
+    fn replan_if_needed(&mut self, t: f64) {
         let d = (self.state.position - self.problem.goal).norm();
         if d < self.best_goal_m - PROGRESS_M {
             self.best_goal_m = d;
@@ -2219,26 +2254,28 @@ impl Session {
                 self.options.give_up_s, self.futile_replans
             ));
             self.stop_reason.clone_from(&self.reason);
-            return false;
+            return;
         }
         if t - self.progress_s >= self.options.stall_s {
             self.progress_s = t;
             self.futile_replans += 1;
-            // First SDS again from here; then, as offline, a joint-space path.
-            if self.futile_replans == 1
-                && self.options.planner.guidance() == Guidance::SdsKeyNodes
-                && self.try_replan(t, "no progress")
-            {
-                return true;
+            // First SDS again from here (a joint-space path if it finds none); then, as
+            // offline, a joint-space path.
+            if self.futile_replans == 1 && self.ask_replan(t, "no progress", true) {
+                return;
             }
-            if self.arm.fallback {
-                self.joint_pending = true;
-                self.joint_path = None;
-            }
-            return false;
+            self.fall_back_to_joints();
+            return;
         }
-        if self.options.planner.guidance() != Guidance::SdsKeyNodes || self.global_path.is_empty() {
-            return false;
+        // Not while a joint-space path is on (key nodes are not followed then), nor soon
+        // after a re-plan found no way round.
+        if self.options.planner.guidance() != Guidance::SdsKeyNodes
+            || self.global_path.is_empty()
+            || self.joint_path.is_some()
+            || self.joint_pending
+            || t < self.next_key_node_replan_s
+        {
+            return;
         }
         let margin = self.agent.radius_m + self.arm.safety_margin_m;
         // Only by a track a re-plan plans around (a slow one, frozen where it is): around a
@@ -2253,27 +2290,72 @@ impl Session {
                         && (tr.center_at(t) - p).norm() < tr.radius_m + margin
                 })
             });
-        blocked && self.try_replan(t, "a key node ahead is blocked")
+        if blocked {
+            self.ask_replan(t, "a key node ahead is blocked", false);
+        }
     }
 
-    /// SDS again from the TCP now; keeps the old path when it fails. Whether it re-planned.
-    fn try_replan(&mut self, t: f64, why: &str) -> bool {
+    /// Asks for SDS again from the TCP, made before the next step ([`Session::plan_deferred`])
+    /// and adopted by it ([`Session::adopt_replan`]); `fallback`: if it finds no path, a
+    /// joint-space path. Whether the planner re-plans at all (SDS guidance).
+    fn ask_replan(&mut self, t: f64, why: &'static str, fallback: bool) -> bool {
         if self.options.planner.guidance() != Guidance::SdsKeyNodes {
             return false;
         }
-        match self.replan(true) {
-            Ok(()) => {
+        self.sds_wanted = Some(SdsWanted {
+            t_s: t,
+            why,
+            fallback,
+        });
+        true
+    }
+
+    /// Adopts the SDS re-plan the last step asked for, if one was made: its key nodes become
+    /// the targets; one that found no path keeps the old path and, if asked, turns to a
+    /// joint-space path, or waits [`KEY_NODE_REPLAN_WAIT_S`] before a blocked key node asks
+    /// again. Whether it re-planned.
+    fn adopt_replan(&mut self, t: f64) -> bool {
+        let Some((wanted, made)) = self.sds_made.take() else {
+            return false;
+        };
+        match made {
+            Ok(g) => {
+                self.adopt_global_path(g);
                 self.stats.replans += 1;
-                self.reason = Some(format!("re-planned at t = {t:.2} s: {why}"));
+                self.reason = Some(format!(
+                    "re-planned at t = {:.2} s: {}",
+                    wanted.t_s, wanted.why
+                ));
                 true
             }
-            Err(_) => false,
+            Err(_) => {
+                if wanted.fallback {
+                    self.fall_back_to_joints();
+                } else {
+                    self.next_key_node_replan_s = t + KEY_NODE_REPLAN_WAIT_S;
+                }
+                false
+            }
         }
+    }
+
+    /// A joint-space path to the goal instead of the TCP plan, if the request allows it.
+    fn fall_back_to_joints(&mut self) {
+        if self.arm.fallback {
+            self.joint_pending = true;
+            self.joint_path = None;
+        }
+    }
+
+    /// The SDS result's key nodes as the targets from the TCP now, and its path.
+    fn adopt_global_path(&mut self, g: sds::SdsResult) {
+        self.targets = Targets::new(g.key_nodes, &self.state.position);
+        self.global_path = g.path;
     }
 
     /// The SDS global path from the TCP now (`from_now`) or the start, over the known static
     /// obstacles and, from now, the slow tracks frozen where they are.
-    fn replan(&mut self, from_now: bool) -> Result<(), PlanError> {
+    fn global_path_from(&self, from_now: bool) -> Result<sds::SdsResult, PlanError> {
         let t = self.t_s;
         let mut problem = self.problem.clone();
         problem.start = self.state.position;
@@ -2298,10 +2380,7 @@ impl Session {
             self.arm.safety_margin_m,
             problem.scene.clone(),
         )));
-        let g = local::global_path(&problem, &mut ctx)?;
-        self.targets = Targets::new(g.key_nodes, &problem.start);
-        self.global_path = g.path;
-        Ok(())
+        local::global_path(&problem, &mut ctx)
     }
 }
 

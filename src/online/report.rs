@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use super::Status;
-use super::simulate::{SimOptions, SimReport};
+use super::simulate::{SimOptions, SimReport, percentile};
 
 /// What `armplan simulate --json` writes.
 #[derive(Debug, Clone, Serialize)]
@@ -34,6 +34,12 @@ pub struct SimJson {
     /// Wall-clock time of one step (µs): median and 99th percentile.
     pub step_us_p50: f64,
     pub step_us_p99: f64,
+    /// Plans made between steps (SDS re-plans, joint-space paths,
+    /// [`crate::online::Session::plan_deferred`]):
+    /// how many, and their wall-clock time (µs), median and 99th percentile (`null` if none).
+    pub plans_between_steps: usize,
+    pub plan_us_p50: Option<f64>,
+    pub plan_us_p99: Option<f64>,
     /// Each change of status: time, status, reason.
     pub events: Vec<Event>,
     /// The SDS global path and its key nodes (mm; empty without SDS guidance).
@@ -80,6 +86,9 @@ impl SimJson {
             replans: report.stats.replans,
             step_us_p50: report.step_percentile_us(50.0),
             step_us_p99: report.step_percentile_us(99.0),
+            plans_between_steps: report.plan_us.len(),
+            plan_us_p50: (!report.plan_us.is_empty()).then(|| percentile(&report.plan_us, 50.0)),
+            plan_us_p99: (!report.plan_us.is_empty()).then(|| percentile(&report.plan_us, 99.0)),
             events: report
                 .session
                 .executed()

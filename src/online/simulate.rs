@@ -84,8 +84,13 @@ pub struct SimReport {
     /// Session time to arrival (or to the end).
     pub duration_s: f64,
     pub stats: SessionStats,
-    /// Wall-clock time of each step (µs).
+    /// Wall-clock time of each step (µs), as a server answers it: without the plan a step
+    /// asks to be made before the next ([`Session::plan_deferred`]), which the simulation
+    /// makes between the steps, as the server does.
     pub step_us: Vec<f64>,
+    /// Wall-clock time of each of those plans made between steps (µs): SDS re-plans and
+    /// joint-space paths.
+    pub plan_us: Vec<f64>,
     /// How many obstacles were observed rather than known.
     pub observed: usize,
     /// The session at the end (its executed motion, global path...).
@@ -161,6 +166,7 @@ pub fn run(
     let obstacle_speed = truth.max_speed_m_s();
     let (mut min_c, mut min_at) = (f64::INFINITY, 0.0);
     let mut step_us = Vec::new();
+    let mut plan_us = Vec::new();
     let mut ending = Ending::Timeout;
     let mut reason = None;
     let steps = (options.max_duration_s / period).ceil() as usize;
@@ -205,6 +211,10 @@ pub fn run(
             }
         };
         step_us.push(started.elapsed().as_secs_f64() * 1e6);
+        let planning = Instant::now();
+        if session.plan_deferred() {
+            plan_us.push(planning.elapsed().as_secs_f64() * 1e6);
+        }
         let seg = Segment {
             q0,
             v0,
@@ -247,6 +257,7 @@ pub fn run(
         duration_s,
         stats: session.stats(),
         step_us,
+        plan_us,
         observed: observed.len(),
         session,
     })

@@ -218,9 +218,11 @@ fn a_new_goal_in_a_step_is_planned_for_and_reached() {
             ..StepInput::default()
         })
         .expect("step");
-    assert!(o.replanned, "{o:?}");
+    // Asked for with the new goal, made before the next step, adopted by it.
+    assert!(!o.replanned && session.wants_planning(), "{o:?}");
     assert_eq!(session.goal(), goal);
     let out = run_free(&mut session, t + 0.02, 2_000);
+    assert!(out[0].replanned, "{:?}", out[0]);
     let last = out.last().expect("steps");
     assert_eq!(last.status, Status::Arrived, "{:?}", last.reason);
     assert!((last.tcp_m - goal).norm() < 1e-4);
@@ -340,14 +342,13 @@ fn plans_made_between_the_steps_give_the_same_commands_as_plans_made_by_the_next
     problem.start = Point3::new(0.38, -0.25, 0.22);
     problem.goal = Point3::new(0.38, 0.25, 0.22);
     problem.scene.obstacles.clear();
-    let make = || {
-        Session::new(
-            Arc::clone(&robot),
-            &problem,
-            &s.arm,
-            SessionOptions::default(),
-        )
+    // A budget no plan here runs out of, even on a loaded machine: a plan cut short by the
+    // clock is the one thing that may differ (module docs), and not what this test is about.
+    let options = SessionOptions {
+        replan_budget_ms: 5_000,
+        ..SessionOptions::default()
     };
+    let make = || Session::new(Arc::clone(&robot), &problem, &s.arm, options);
     let (mut between, mut inline) = (make().expect("starts"), make().expect("starts"));
     let mut asked = 0;
     for k in 0..600 {

@@ -310,7 +310,8 @@ const MAX_APPROACH_STEPS: usize = 100_000;
 /// time on a cubic, so largest at an end — stays within `accel` and whose speed stays within
 /// `v_max` at every control step. Returned as the points after `state`, one per control step,
 /// the last exactly `goal`; each step is checked exactly against the obstacles over the time
-/// it takes (as every executed step is), else [`PlanError::GoalApproachBlocked`].
+/// it takes (as every executed step is), else [`PlanError::GoalApproachBlocked`]; where no
+/// duration within [`MAX_APPROACH_STEPS`] keeps the limits, [`PlanError::StepCap`].
 ///
 /// The curve leaves the dynamic window's heading model (it is a short Cartesian blend inside
 /// the goal tolerance); the arm pipeline checks its joint limits like the rest of the motion.
@@ -346,9 +347,18 @@ pub(crate) fn final_approach(
             && a_end <= agent.accel_m_s2 + tol
             && (1..steps).all(|k| speed(k as f64 / steps as f64, big_t) <= agent.v_max_m_s + tol)
     };
-    let steps = (1..=MAX_APPROACH_STEPS)
-        .find(|&k| feasible(k))
-        .unwrap_or(MAX_APPROACH_STEPS);
+    // None within the cap: no approach, rather than one that breaks the limits. A TCP
+    // already faster than `v_max` (online, after an evasion; never from the window) is the
+    // window's to brake first: its approach would be one that breaks them at once.
+    let too_fast = v0.norm() > agent.v_max_m_s * (1.0 + 1e-9);
+    let steps = if too_fast {
+        None
+    } else {
+        (1..=MAX_APPROACH_STEPS).find(|&k| feasible(k))
+    }
+    .ok_or(PlanError::StepCap {
+        steps: MAX_APPROACH_STEPS,
+    })?;
     let big_t = steps as f64 * dt;
     let mut out = Vec::with_capacity(steps);
     let (mut prev, mut t_prev) = (p0, t0);
@@ -457,5 +467,21 @@ mod tests {
             "{e}"
         );
         assert_eq!(e.reason(), "GOAL_APPROACH_BLOCKED");
+    }
+
+    #[test]
+    fn no_final_approach_breaks_the_limits() {
+        let agent = AgentParams::default();
+        let goal = Point3::new(5.01, 5.0, 5.0);
+        let clear = scene(vec![]);
+        // Within the limits: an approach, every step within the speed limit.
+        let ok = moving_at([5.0, 5.0, 5.0], agent.v_max_m_s);
+        let points = final_approach(&ok, 0.0, &goal, &agent, &clear).expect("feasible");
+        assert_eq!(points.last().map(|p| p.0), Some(goal));
+        // Faster than the TCP may go (an arm that just evaded): none, not a 100 000-step
+        // curve that starts above the speed limit.
+        let fast = moving_at([5.0, 5.0, 5.0], 3.0 * agent.v_max_m_s);
+        let e = final_approach(&fast, 0.0, &goal, &agent, &clear).expect_err("infeasible");
+        assert!(matches!(e, PlanError::StepCap { .. }), "{e}");
     }
 }

@@ -170,7 +170,8 @@ pub struct StepResponse {
     /// The least whole-arm clearance predicted over the checked motion (`null`: nothing in
     /// reach).
     pub clearance_mm: Option<f64>,
-    /// This step re-planned: the SDS global path, or a joint-space path.
+    /// This step adopted a new plan: the SDS global path, or a joint-space path (made since
+    /// the step that asked for it, between the steps).
     pub replanned: bool,
     /// Obstacles tracked now.
     pub tracked: usize,
