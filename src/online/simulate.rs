@@ -362,11 +362,11 @@ pub fn runs_into_the_base(robot: &Robot, truth: &Scene, until_s: f64) -> Option<
     let mut per_link = crate::robot::collision::ArmShapes::scratch(robot);
     for (j, o) in truth.obstacles.iter().enumerate() {
         let speed = o.motion.max_speed_m_s();
-        if o.is_static() || !(speed > 0.0) {
+        if o.is_static() || speed.is_nan() || speed <= 0.0 {
             continue;
         }
         let one = Scene {
-            workspace: truth.workspace.clone(),
+            workspace: truth.workspace,
             obstacles: vec![o.clone()],
         };
         let mut t = 0.0;
