@@ -352,8 +352,8 @@ const BASE_WALK_MIN_STEP_M: f64 = 1e-3;
 /// collision, for offline and online alike.
 ///
 /// Walks each obstacle's motion in steps of its clearance from those links at one J1 angle
-/// over its top speed (it cannot touch sooner), at least [`BASE_WALK_MIN_STEP_M`] of its
-/// travel; where it touches there, tries every J1 angle ([`unavoidable`]).
+/// over its top speed (it cannot touch sooner), at least 1 mm of its
+/// travel; where it touches there, tries every J1 angle (`unavoidable`).
 pub fn runs_into_the_base(robot: &Robot, truth: &Scene, until_s: f64) -> Option<BaseContact> {
     let fixed: Vec<usize> = (0..robot.links.len())
         .filter(|l| robot.links[*l].frame <= robot.floor_level_frame())
