@@ -79,13 +79,13 @@
 //!
 //! Memory is bounded: a session keeps its last [`MAX_EXECUTED_POINTS`] commands.
 
+pub mod planning;
 pub mod report;
 pub mod segment;
 pub mod simulate;
 pub mod track;
 
 use std::sync::Arc;
-use std::time::Duration;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
 
@@ -97,7 +97,7 @@ use crate::plan::guard::BodyGuard;
 use crate::plan::guided::Targets;
 use crate::plan::local::{self, Guidance, Weighting};
 use crate::plan::params::Aim;
-use crate::plan::{AgentParams, PlanContext, PlanError, PlannerKind, Problem, sds};
+use crate::plan::{AgentParams, PlanError, PlannerKind, Problem, sds};
 use crate::robot::arm::{self, ArmOptions};
 use crate::robot::collision::SelfClearance;
 use crate::robot::ik::IkOptions;
@@ -446,6 +446,12 @@ pub struct Session {
     sds_made: Option<(SdsWanted, Result<sds::SdsResult, PlanError>)>,
     /// No re-plan for a blocked key node before this time (after one found no path).
     next_key_node_replan_s: f64,
+    /// Plans handed out ([`Session::take_plans`]) and not yet taken back.
+    plans_out: bool,
+    /// The goal's generation (one more at each new goal): plans for an older one are dropped.
+    plan_epoch: u64,
+    /// Steps make no plans themselves ([`Session::plan_elsewhere`]).
+    plans_elsewhere: bool,
 
     state: AgentState,
     q: Joints,
@@ -666,6 +672,9 @@ impl Session {
             sds_wanted: None,
             sds_made: None,
             next_key_node_replan_s: 0.0,
+            plans_out: false,
+            plan_epoch: 0,
+            plans_elsewhere: false,
             state: AgentState::at_rest_facing(
                 problem.start,
                 &problem.goal,
@@ -707,7 +716,8 @@ impl Session {
         };
         if options.planner.guidance() == Guidance::SdsKeyNodes
             && let Err(e) = session
-                .global_path_from(false)
+                .sds_job(false)
+                .run()
                 .map(|g| session.adopt_global_path(g))
         {
             // As offline: no global path in Cartesian space — a joint-space path, if the
@@ -821,23 +831,64 @@ impl Session {
     }
 
     /// Makes the plans the last step asked for (an SDS re-plan, a joint-space path: the
-    /// costly part of a session), if any. A server calls it after answering a step, so that
-    /// planning is not in the step's latency; otherwise the next step makes them first. Either
-    /// way the commands are the same (the plans are made from the state the asking step
-    /// left). Whether it planned.
+    /// costly part of a session), if any. A caller that steps the session itself may call it
+    /// after a step, so that planning is not in the next step's latency; otherwise the next
+    /// step makes them first. Either way the commands are the same (the plans are made from
+    /// the state the asking step left). Whether it planned.
     pub fn plan_deferred(&mut self) -> bool {
-        let mut planned = false;
-        if let Some(wanted) = self.sds_wanted.take() {
-            let made = self.global_path_from(true);
-            self.sds_made = Some((wanted, made));
-            planned = true;
+        match self.take_plans() {
+            Some(job) => {
+                let made = job.run();
+                self.adopt_plans(made);
+                true
+            }
+            None => false,
         }
-        if let Some((t, q)) = self.joint_plan_wanted.take() {
-            let made = self.plan_joint_path(t);
-            self.joint_plan_made = Some((q, made));
-            planned = true;
+    }
+
+    /// The plans the last step asked for, as a job that owns its inputs (`None` if none), to
+    /// be made without holding the session ([`planning::PlanJob::run`]) and handed back with
+    /// [`Session::adopt_plans`]. Until then the session asks for no other plan: a step holds
+    /// at rest for a joint-space path, or goes on along the old global path.
+    pub fn take_plans(&mut self) -> Option<planning::PlanJob> {
+        if self.sds_wanted.is_none() && self.joint_plan_wanted.is_none() {
+            return None;
         }
-        planned
+        let sds = self.sds_wanted.take().map(|w| (w, self.sds_job(true)));
+        let joint = self
+            .joint_plan_wanted
+            .take()
+            .map(|(t, q)| (q, self.joint_job(t)));
+        self.plans_out = true;
+        Some(planning::PlanJob {
+            epoch: self.plan_epoch,
+            sds,
+            joint,
+        })
+    }
+
+    /// Takes back the plans of [`Session::take_plans`], for the next step to adopt; plans
+    /// made for a goal the session no longer has are dropped.
+    pub fn adopt_plans(&mut self, made: planning::PlansMade) {
+        if made.epoch != self.plan_epoch {
+            return;
+        }
+        self.plans_out = false;
+        if let Some(sds) = made.sds {
+            self.sds_made = Some(sds);
+        }
+        if let Some(joint) = made.joint {
+            self.joint_plan_made = Some(joint);
+        }
+    }
+
+    /// Lets steps never make a plan themselves: a server whose planner thread makes them
+    /// ([`Session::take_plans`]) calls it, so that no step waits for a plan, even with the
+    /// planner behind. Steps then go on without a plan until it is adopted — as the library's
+    /// steps, when each plan is adopted by the step after the one that asked; later under
+    /// load (the arm holds at rest meanwhile for a joint-space path).
+    pub fn plan_elsewhere(&mut self) {
+        self.plans_elsewhere = true;
     }
 
     /// One control period (module docs).
@@ -850,8 +901,10 @@ impl Session {
         let replans_before = self.stats.replans;
         // A plan the last step asked for and nobody made since: made now, before anything of
         // this step is known, so the commands are the same whether or not it was made between
-        // the steps.
-        self.plan_deferred();
+        // the steps (not where a planner thread makes them, `plan_elsewhere`).
+        if !self.plans_elsewhere {
+            self.plan_deferred();
+        }
         let t = input.t_s;
         self.last_step_s = Some(t);
         for o in &input.observed {
@@ -866,7 +919,10 @@ impl Session {
             self.problem.goal = goal;
             self.joint_plan_wanted = None;
             self.joint_plan_made = None;
+            self.sds_wanted = None;
             self.sds_made = None;
+            self.plan_epoch += 1;
+            self.plans_out = false;
             self.next_key_node_replan_s = 0.0;
             self.dwa.set_goal(goal);
             self.approach.clear();
@@ -1596,7 +1652,9 @@ impl Session {
                     return self.hold(t, keep, Some(h), None);
                 }
                 _ => {
-                    self.joint_plan_wanted = Some((t, self.q));
+                    if !self.plans_out {
+                        self.joint_plan_wanted = Some((t, self.q));
+                    }
                     let h = Hazard::kinematic("at rest, planning a joint-space path".into());
                     return self.hold(t, keep, Some(h), None);
                 }
@@ -1606,97 +1664,25 @@ impl Session {
         self.hold(t, keep, Some(h), None)
     }
 
-    /// A joint-space path from the arm at rest now to the goal (the offline fallback,
-    /// [`crate::motion::fallback`]) among the known static obstacles and the slow tracks where
-    /// they are; the tool orientation is held at both ends only.
-    fn plan_joint_path(&mut self, t: f64) -> Result<crate::robot::spline::Spline, NoJointPath> {
-        // Around everywhere the obstacles are predicted to be for a while; if that leaves no
-        // way, around the static ones and the slow tracks where they are.
-        let around = self.scene.swept(t, t + JOINT_PATH_AVOID_S, 4);
-        self.plan_joint_path_in(&around, t).or_else(|first| {
-            let frozen = Scene {
+    /// The joint-space path to plan from the arm at rest now to the goal (module docs, 6):
+    /// around everywhere the obstacles are predicted to be for a while; if that leaves no way,
+    /// around the static ones and the slow tracks where they are.
+    fn joint_job(&self, t: f64) -> planning::JointJob {
+        planning::JointJob {
+            robot: Arc::clone(&self.robot),
+            around: self.scene.swept(t, t + JOINT_PATH_AVOID_S, 4),
+            frozen: Scene {
                 workspace: self.scene.workspace,
                 obstacles: self.frozen_obstacles(t),
-            };
-            self.plan_joint_path_in(&frozen, t).map_err(|_| first)
-        })
-    }
-
-    fn plan_joint_path_in(
-        &self,
-        scene: &Scene,
-        t: f64,
-    ) -> Result<crate::robot::spline::Spline, NoJointPath> {
-        let scene = scene.clone();
-        // The arm starts where it is, in whatever orientation it has; the goal is reached with
-        // the kept one. Where an obstacle has come within the margin, the path keeps what
-        // there is now.
-        let shapes = &self.robot.collision;
-        let now = shapes.min_clearance(&self.robot, &self.q, &scene, t);
-        let own = shapes
-            .self_clearance(&self.robot, &self.q)
-            .map_or(f64::INFINITY, |s| s.distance_m);
-        let margin = self.arm.safety_margin_m.min(now / 2.0);
-        if now <= 0.0 || own <= self.robot.self_margin_m.max(0.0) {
-            return Err(NoJointPath::blocked(
-                "the arm is too close to something to plan from here".into(),
-            ));
-        }
-        let goal = Isometry3::from_parts(
-            Translation3::from(self.problem.goal.coords),
-            self.orientation,
-        );
-        let goal_rad = self
-            .robot
-            .solve_ik(&goal, &self.q, &IkOptions::default())
-            .map_err(|e| NoJointPath::blocked(e.to_string()))?
-            .q;
-        let at_goal = shapes.min_clearance(&self.robot, &goal_rad, &scene, t);
-        if at_goal < margin {
-            return Err(NoJointPath::blocked(format!(
-                "the arm at the goal would be {:.1} mm from an obstacle",
-                at_goal * 1e3
-            )));
-        }
-        let ends = arm::Endpoints {
-            start_rad: self.q,
-            goal_rad,
+            },
+            t_s: t,
+            q: self.q,
+            goal: self.problem.goal,
             orientation: self.orientation,
-        };
-        let options = ArmOptions {
-            start_joints_rad: Some(self.q),
-            orientation: Some(self.orientation),
-            safety_margin_m: margin,
-            ..self.arm
-        };
-        let ctx = PlanContext::new(
-            0,
-            Some(Duration::from_millis(self.options.replan_budget_ms)),
-        );
-        let (_, plan) = crate::motion::fallback(&self.robot, &scene, &ends, &options, &ctx)
-            .map_err(|e| NoJointPath {
-                why: e.to_string(),
-                searched: true,
-            })?;
-        // Time-optimal offline, it would move the arm faster than anything the session can
-        // react to: no point of the arm faster than [`JOINT_PATH_SPEED_FACTOR`] times the
-        // TCP's speed limit (bound by the joints' sweep radii, at the spline's knots and
-        // between them at the largest knot speeds).
-        let motion = plan.motion;
-        let peak_m_s = (0..motion.len())
-            .map(|k| {
-                let v = motion.at_knot(k).v;
-                (0..self.robot.dof())
-                    .map(|j| v[j].abs() * self.robot.sweep_radius_m[j])
-                    .sum::<f64>()
-            })
-            .fold(0.0, f64::max);
-        let cap = JOINT_PATH_SPEED_FACTOR * self.agent.v_max_m_s;
-        Ok(if peak_m_s > cap {
-            motion.slowed(peak_m_s / cap)
-        } else {
-            motion
-        })
+            arm: self.arm,
+            budget_ms: self.options.replan_budget_ms,
+            tcp_speed_m_s: self.agent.v_max_m_s,
+        }
     }
 
     /// The known static obstacles and, where they are now, the tracks slower than
@@ -2302,6 +2288,10 @@ impl Session {
         if self.options.planner.guidance() != Guidance::SdsKeyNodes {
             return false;
         }
+        if self.plans_out {
+            // One plan at a time: this one is asked again if it is still wanted then.
+            return true;
+        }
         self.sds_wanted = Some(SdsWanted {
             t_s: t,
             why,
@@ -2353,13 +2343,13 @@ impl Session {
         self.global_path = g.path;
     }
 
-    /// The SDS global path from the TCP now (`from_now`) or the start, over the known static
-    /// obstacles and, from now, the slow tracks frozen where they are.
-    fn global_path_from(&self, from_now: bool) -> Result<sds::SdsResult, PlanError> {
+    /// SDS from the TCP now, over the known static obstacles and, `from_now`, the slow tracks
+    /// frozen where they are.
+    fn sds_job(&self, from_now: bool) -> planning::SdsJob {
         let t = self.t_s;
         let mut problem = self.problem.clone();
         problem.start = self.state.position;
-        let obstacles = if from_now {
+        problem.scene.obstacles = if from_now {
             self.frozen_obstacles(t)
         } else {
             self.known
@@ -2368,19 +2358,14 @@ impl Session {
                 .cloned()
                 .collect()
         };
-        problem.scene.obstacles = obstacles;
-        let mut ctx = PlanContext::new(
-            0,
-            Some(Duration::from_millis(self.options.replan_budget_ms)),
-        );
-        ctx.body = Some(Arc::new(ArmBody::new(
-            Arc::clone(&self.robot),
-            self.q,
-            self.orientation,
-            self.arm.safety_margin_m,
-            problem.scene.clone(),
-        )));
-        local::global_path(&problem, &mut ctx)
+        planning::SdsJob {
+            problem,
+            robot: Arc::clone(&self.robot),
+            q: self.q,
+            orientation: self.orientation,
+            margin_m: self.arm.safety_margin_m,
+            budget_ms: self.options.replan_budget_ms,
+        }
     }
 }
 

@@ -258,34 +258,61 @@ pub struct SessionStore {
     /// The planner thread's queue: sessions whose last step asked for a plan
     /// ([`Session::plan_deferred`]).
     planner: std::sync::mpsc::SyncSender<Arc<Slot>>,
+    /// Whether the planner thread started (else steps make the plans, [`Session::step`]).
+    planner_running: bool,
 }
 
-/// Sessions waiting for the planner thread at most; beyond, a session's next step makes
-/// its plan itself.
+/// Sessions waiting for the planner thread at most; beyond, a session asks again at its next
+/// step.
 const PLANNER_QUEUE: usize = 64;
 
 /// The planner thread: one at a time, the plans sessions asked for, between their steps —
 /// so a plan (up to the step deadline) is neither in a step's latency nor on more than one
-/// core while steps wait. It ends when the store is dropped.
+/// core while steps wait. The session is held only to take the job and to hand back its
+/// result ([`Session::take_plans`], [`Session::adopt_plans`]): its steps go on meanwhile
+/// (holding, for a joint-space path) instead of waiting for the plan. It ends when the store
+/// is dropped.
 fn planner_thread(queue: std::sync::mpsc::Receiver<Arc<Slot>>) {
     while let Ok(slot) = queue.recv() {
-        let mut session = slot.session.lock().unwrap_or_else(|p| p.into_inner());
-        session.plan_deferred();
+        let job = slot
+            .session
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take_plans();
+        if let Some(job) = job {
+            // A plan that panics (a bug) loses that plan, not the thread: the session is
+            // given nothing back and asks again.
+            let epoch = job.epoch();
+            let made = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job.run()))
+                .unwrap_or_else(|_| {
+                    tracing::error!("a session's plan panicked");
+                    crate::online::planning::PlansMade::nothing(epoch)
+                });
+            slot.session
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .adopt_plans(made);
+        }
     }
 }
 
 impl SessionStore {
     pub fn new(max: usize, idle_s: f64) -> SessionStore {
         let (planner, queue) = std::sync::mpsc::sync_channel(PLANNER_QUEUE);
-        if let Err(e) = std::thread::Builder::new()
+        let planner_running = match std::thread::Builder::new()
             .name("armplan-planner".into())
             .spawn(move || planner_thread(queue))
         {
-            // Without the thread every plan is made by the step after the one asking.
-            tracing::warn!("no planner thread: {e}");
-        }
+            Ok(_) => true,
+            Err(e) => {
+                // Without the thread every plan is made by the step after the one asking.
+                tracing::warn!("no planner thread: {e}");
+                false
+            }
+        };
         SessionStore {
             planner,
+            planner_running,
             max: max.max(1),
             sockets: std::sync::atomic::AtomicUsize::new(0),
             idle: Duration::from_secs_f64(idle_s.max(0.001)),
@@ -460,7 +487,13 @@ pub(super) async fn create_session(
             Session::new(Arc::clone(&robot), &scenario.problem, &scenario.arm, options)
         });
         let session = match task.await {
-            Ok(Ok(s)) => s,
+            Ok(Ok(mut s)) => {
+                // Its plans are the planner thread's (`planner_thread`): no step waits for one.
+                if state.sessions.planner_running {
+                    s.plan_elsewhere();
+                }
+                s
+            }
             Ok(Err(CreateError::Invalid(e))) => {
                 return Err(ApiError::invalid(&format!("/{}", e.field), e.reason));
             }
@@ -601,7 +634,7 @@ async fn run_step(
         Ok(Ok((json, us, wants))) => {
             state.metrics.stage("session_step", us * 1e-6);
             if wants {
-                // A full queue leaves the plan to the session's next step.
+                // A full queue: the session asks again at its next step.
                 let _ = state.sessions.planner.try_send(slot);
             }
             Ok(json)
