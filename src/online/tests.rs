@@ -574,3 +574,85 @@ fn an_obstacle_that_runs_into_the_base_is_found_from_its_motion_alone() {
         None
     );
 }
+
+#[test]
+fn plans_made_elsewhere_never_hold_up_a_step_and_are_adopted_when_handed_back() {
+    // The cell of the test above, its plans handed out as a server's planner thread takes
+    // them: the steps go on while a plan is out, ask for no other, and adopt it once back.
+    let robot = Arc::new(crate::robot::Robot::bundled().expect("bundled"));
+    let s = bundled("arm-wrist");
+    let mut problem = s.problem.clone();
+    problem.start = Point3::new(0.38, -0.25, 0.22);
+    problem.goal = Point3::new(0.38, 0.25, 0.22);
+    problem.scene.obstacles.clear();
+    let mut session =
+        Session::new(robot, &problem, &s.arm, SessionOptions::default()).expect("starts");
+    session.plan_elsewhere();
+    let input = |t: f64| {
+        let (sn, cs) = (t * 1.5 + 2.0).sin_cos();
+        StepInput {
+            t_s: t,
+            observed: vec![seen(
+                "orbit",
+                t,
+                Point3::new(0.45 + 0.15 * cs, 0.3 * sn, 0.45),
+                0.04,
+            )],
+            ..StepInput::default()
+        }
+    };
+    let mut k = 0;
+    let job = loop {
+        assert!(k < 600, "no plan was asked for");
+        session.step(&input(k as f64 * 0.02)).expect("step");
+        k += 1;
+        if let Some(job) = session.take_plans() {
+            break job;
+        }
+    };
+    let stats = session.stats();
+    // Out: five steps, none of which plans, asks again or adopts anything.
+    for _ in 0..5 {
+        let o = session.step(&input(k as f64 * 0.02)).expect("step");
+        k += 1;
+        assert!(!o.replanned, "{o:?}");
+        assert!(!session.wants_planning());
+    }
+    assert_eq!(session.stats().replans, stats.replans);
+    // Back: adopted (a joint-space path, if the arm is still where it was planned from), or,
+    // where the arm has moved since (an evasion while it was out), asked for again.
+    session.adopt_plans(job.run());
+    let taken_up = (0..100).any(|_| {
+        let o = session.step(&input(k as f64 * 0.02)).expect("step");
+        k += 1;
+        o.replanned || session.wants_planning()
+    });
+    assert!(
+        taken_up,
+        "the plan handed back was neither adopted nor asked for again"
+    );
+    // A plan handed back for a goal the session no longer has is dropped.
+    let job = loop {
+        k += 1;
+        assert!(k < 1_200, "no second plan was asked for");
+        session.step(&input(k as f64 * 0.02)).expect("step");
+        if let Some(job) = session.take_plans() {
+            break job;
+        }
+    };
+    k += 1;
+    let goal = Point3::new(0.40, 0.0, 0.30);
+    session
+        .step(&StepInput {
+            goal: Some(goal),
+            ..input(k as f64 * 0.02)
+        })
+        .expect("step");
+    let before = session.stats().replans;
+    session.adopt_plans(job.run());
+    k += 1;
+    let o = session.step(&input(k as f64 * 0.02)).expect("step");
+    assert!(!o.replanned && session.stats().replans == before, "{o:?}");
+    // ...and the new goal's own plan is asked for.
+    assert!(session.wants_planning());
+}

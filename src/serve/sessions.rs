@@ -273,6 +273,13 @@ const PLANNER_QUEUE: usize = 64;
 /// (holding, for a joint-space path) instead of waiting for the plan. It ends when the store
 /// is dropped.
 fn planner_thread(queue: std::sync::mpsc::Receiver<Arc<Slot>>) {
+    // Below the steps: a plan waits for the CPU a step needs, not the other way round (on
+    // Linux, the lowest niceness; where that is refused, as it is, with a warning).
+    if let Err(e) =
+        thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min)
+    {
+        tracing::warn!("the planner thread keeps its priority: {e:?}");
+    }
     while let Ok(slot) = queue.recv() {
         let job = slot
             .session
