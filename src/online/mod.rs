@@ -63,9 +63,13 @@
 //!    when [`ArmOptions::fallback`] allows). A path that is interrupted is planned again from
 //!    where the arm comes to rest. The plan (the costly part of a session) is asked for by the
 //!    step that finds the arm at rest, which holds, and made between the steps
-//!    ([`Session::plan_deferred`]: the server's planner thread, after answering) or else by
-//!    the next step before it reads its input; that step follows the path if the arm is still
-//!    where it was planned from. Either way the commands are the same.
+//!    ([`Session::plan_deferred`]) or else by the next step before it reads its input; that
+//!    step follows the path if the arm is still where it was planned from. Either way the
+//!    commands are the same. A server's planner thread instead takes the job out
+//!    ([`Session::take_plans`], [`Session::plan_elsewhere`]) and hands the result back
+//!    ([`Session::adopt_plans`]) without holding the session: its steps never wait for a
+//!    plan; they hold (or go on along the old global path) until it is back, which under load
+//!    may be some steps later.
 //!    A goal found blocked now (the arm there would touch a track) is looked at again every
 //!    [`JOINT_RECHECK_S`]; a search that failed waits [`JOINT_REPLAN_WAIT_S`], doubled after
 //!    each further failure.
