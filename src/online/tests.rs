@@ -332,38 +332,46 @@ fn a_session_is_not_started_where_the_arm_is_in_collision_or_with_a_bad_option()
     }
 }
 
-#[test]
-fn plans_made_between_the_steps_give_the_same_commands_as_plans_made_by_the_next_step() {
-    // The bundled arm sweeping its tool across its front while a sphere circles through it
-    // (the load generator's cell): joint-space paths are asked for on the way.
+/// The bundled arm sweeping its tool across its front while a sphere circles through it
+/// (the load generator's cell): joint-space paths are asked for on the way. A session there
+/// with `options`, and the step at `t` observing the sphere.
+fn orbit_cell(options: SessionOptions) -> Session {
     let robot = Arc::new(crate::robot::Robot::bundled().expect("bundled"));
     let s = bundled("arm-wrist");
     let mut problem = s.problem.clone();
     problem.start = Point3::new(0.38, -0.25, 0.22);
     problem.goal = Point3::new(0.38, 0.25, 0.22);
     problem.scene.obstacles.clear();
+    Session::new(robot, &problem, &s.arm, options).expect("starts")
+}
+
+fn orbit_step(t: f64) -> StepInput {
+    let (sn, cs) = (t * 1.5 + 2.0).sin_cos();
+    StepInput {
+        t_s: t,
+        observed: vec![seen(
+            "orbit",
+            t,
+            Point3::new(0.45 + 0.15 * cs, 0.3 * sn, 0.45),
+            0.04,
+        )],
+        ..StepInput::default()
+    }
+}
+
+#[test]
+fn plans_made_between_the_steps_give_the_same_commands_as_plans_made_by_the_next_step() {
     // A budget no plan here runs out of, even on a loaded machine: a plan cut short by the
     // clock is the one thing that may differ (module docs), and not what this test is about.
     let options = SessionOptions {
         replan_budget_ms: 5_000,
         ..SessionOptions::default()
     };
-    let make = || Session::new(Arc::clone(&robot), &problem, &s.arm, options);
-    let (mut between, mut inline) = (make().expect("starts"), make().expect("starts"));
+    let (mut between, mut inline) = (orbit_cell(options), orbit_cell(options));
     let mut asked = 0;
     for k in 0..600 {
         let t = k as f64 * 0.02;
-        let (sn, cs) = (t * 1.5 + 2.0).sin_cos();
-        let input = StepInput {
-            t_s: t,
-            observed: vec![seen(
-                "orbit",
-                t,
-                Point3::new(0.45 + 0.15 * cs, 0.3 * sn, 0.45),
-                0.04,
-            )],
-            ..StepInput::default()
-        };
+        let input = orbit_step(t);
         let a = between.step(&input).expect("step");
         if between.wants_planning() {
             asked += 1;
@@ -577,30 +585,11 @@ fn an_obstacle_that_runs_into_the_base_is_found_from_its_motion_alone() {
 
 #[test]
 fn plans_made_elsewhere_never_hold_up_a_step_and_are_adopted_when_handed_back() {
-    // The cell of the test above, its plans handed out as a server's planner thread takes
-    // them: the steps go on while a plan is out, ask for no other, and adopt it once back.
-    let robot = Arc::new(crate::robot::Robot::bundled().expect("bundled"));
-    let s = bundled("arm-wrist");
-    let mut problem = s.problem.clone();
-    problem.start = Point3::new(0.38, -0.25, 0.22);
-    problem.goal = Point3::new(0.38, 0.25, 0.22);
-    problem.scene.obstacles.clear();
-    let mut session =
-        Session::new(robot, &problem, &s.arm, SessionOptions::default()).expect("starts");
+    // The orbit cell, its plans handed out as a server's planner thread takes them: the
+    // steps go on while a plan is out, ask for no other, and adopt it once back.
+    let mut session = orbit_cell(SessionOptions::default());
     session.plan_elsewhere();
-    let input = |t: f64| {
-        let (sn, cs) = (t * 1.5 + 2.0).sin_cos();
-        StepInput {
-            t_s: t,
-            observed: vec![seen(
-                "orbit",
-                t,
-                Point3::new(0.45 + 0.15 * cs, 0.3 * sn, 0.45),
-                0.04,
-            )],
-            ..StepInput::default()
-        }
-    };
+    let input = orbit_step;
     let mut k = 0;
     let job = loop {
         assert!(k < 600, "no plan was asked for");
