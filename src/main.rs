@@ -948,15 +948,15 @@ fn simulate_command(a: SimulateArgs) -> Result<ExitCode> {
         report.stats.replans,
         report.step_percentile_us(50.0),
         report.step_percentile_us(99.0),
-        if report.plan_us.is_empty() {
-            String::new()
-        } else {
-            format!(
-                ", {} plans between steps (SDS re-plans, joint-space paths) ({:.0} µs median / {:.0} µs p99)",
-                report.plan_us.len(),
-                armplan::online::simulate::percentile(&report.plan_us, 50.0),
-                armplan::online::simulate::percentile(&report.plan_us, 99.0)
-            )
+        match (
+            report.plan_percentile_us(50.0),
+            report.plan_percentile_us(99.0)
+        ) {
+            (Some(p50), Some(p99)) => format!(
+                ", {} plans between steps (SDS re-plans, joint-space paths: {p50:.0} µs median / {p99:.0} µs p99)",
+                report.plan_us.len()
+            ),
+            _ => String::new(),
         },
         report
             .reason

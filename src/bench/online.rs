@@ -39,8 +39,7 @@ pub struct OnlineRow {
     pub step_us_p50: f64,
     pub step_us_p99: f64,
     /// The plans made between steps over every run (SDS re-plans, joint-space paths): how
-    /// many, and their
-    /// times (µs).
+    /// many, and their times (µs).
     pub plans_between_steps: usize,
     pub plan_us_p50: f64,
     pub plan_us_p99: f64,

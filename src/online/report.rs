@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use super::Status;
-use super::simulate::{SimOptions, SimReport, percentile};
+use super::simulate::{SimOptions, SimReport};
 
 /// What `armplan simulate --json` writes.
 #[derive(Debug, Clone, Serialize)]
@@ -87,8 +87,8 @@ impl SimJson {
             step_us_p50: report.step_percentile_us(50.0),
             step_us_p99: report.step_percentile_us(99.0),
             plans_between_steps: report.plan_us.len(),
-            plan_us_p50: (!report.plan_us.is_empty()).then(|| percentile(&report.plan_us, 50.0)),
-            plan_us_p99: (!report.plan_us.is_empty()).then(|| percentile(&report.plan_us, 99.0)),
+            plan_us_p50: report.plan_percentile_us(50.0),
+            plan_us_p99: report.plan_percentile_us(99.0),
             events: report
                 .session
                 .executed()

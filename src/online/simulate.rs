@@ -112,6 +112,12 @@ impl SimReport {
                 .is_some_and(|r| r.contains("(unavoidable"))
     }
 
+    /// A percentile (0–100) of the times of the plans made between steps (µs); `None` if
+    /// none was.
+    pub fn plan_percentile_us(&self, p: f64) -> Option<f64> {
+        (!self.plan_us.is_empty()).then(|| percentile(&self.plan_us, p))
+    }
+
     /// A percentile (0–100) of the step times (µs).
     pub fn step_percentile_us(&self, p: f64) -> f64 {
         percentile(&self.step_us, p)
