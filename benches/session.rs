@@ -1,7 +1,7 @@
 //! Online sessions (issue: one step server side p50 ≤ 200 µs, p99 ≤ 2 ms): a step of the
 //! library session over the first 2 s of `arm-hand-crossing` (the hand hidden, observed each
 //! period), and the same steps as `POST /v1/sessions/{id}/step` through the router (JSON in
-//! and out, the blocking pool hop). Run with `cargo bench --bench session`.
+//! and out; the step runs on the async worker, its plans on the planner thread). Run with `cargo bench --bench session`.
 
 use std::hint::black_box;
 use std::sync::Arc;

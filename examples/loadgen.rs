@@ -376,15 +376,32 @@ async fn main() {
 }
 
 /// A step body at session time `t`: the joints of the last command, a sphere circling in front
-/// of the arm, `phase` (rad) into its orbit.
-fn step_body(t: f64, phase: f64, joints: &serde_json::Value) -> String {
+/// of the arm, `phase` (rad) into its orbit. Written directly (no JSON tree): the load
+/// generator shares the machine with the server and should take as little of it as it can.
+fn step_body(t: f64, phase: f64, joints: &[f64]) -> String {
     let (s, c) = (t * 1.5 + phase).sin_cos();
-    serde_json::json!({
-        "t_s": t,
-        "joints_rad": joints,
-        "obstacles": [{"id": "orbit", "center_mm": [450.0 + 150.0 * c, 300.0 * s, 450.0], "radius_mm": 40.0}],
-    })
-    .to_string()
+    let joints: Vec<String> = joints.iter().map(|q| format!("{q:?}")).collect();
+    format!(
+        r#"{{"t_s":{t:?},"joints_rad":[{}],"obstacles":[{{"id":"orbit","center_mm":[{:?},{:?},450.0],"radius_mm":40.0}}]}}"#,
+        joints.join(","),
+        450.0 + 150.0 * c,
+        300.0 * s
+    )
+}
+
+/// What the load generator reads of a step's answer (a step response or a problem document;
+/// the rest is skipped unparsed).
+#[derive(serde::Deserialize)]
+struct StepReply {
+    /// A step's status (a string), or a problem document's HTTP status (a number).
+    #[serde(default)]
+    status: Option<serde_json::Value>,
+    #[serde(default)]
+    compute_us: Option<f64>,
+    #[serde(default)]
+    replanned: bool,
+    #[serde(default)]
+    joints_rad: Option<Vec<f64>>,
 }
 
 #[derive(Default)]
@@ -442,7 +459,10 @@ async fn sessions_mode(args: &Args, n: usize) {
                 return;
             };
             let id = created["session_id"].as_str().unwrap_or_default().to_owned();
-            let mut joints = created["joints_rad"].clone();
+            let mut joints: Vec<f64> = created["joints_rad"]
+                .as_array()
+                .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+                .unwrap_or_default();
             // Spread the sessions' phases over one period.
             let mut next = started + period.mul_f64(i as f64 / n as f64);
             let mut socket = if ws {
@@ -508,18 +528,23 @@ async fn sessions_mode(args: &Args, n: usize) {
                 let mut r = results.lock().await;
                 match answer {
                     Some((status, bytes)) => {
-                        let v: serde_json::Value =
-                            serde_json::from_slice(&bytes).unwrap_or_default();
-                        let status = v["status"].as_u64().map_or(status, |s| s as u16);
-                        *r.status.entry(status).or_default() += 1;
+                        let v = serde_json::from_slice::<StepReply>(&bytes).ok();
+                        let (code, step_status) = match v.as_ref().and_then(|v| v.status.as_ref()) {
+                            Some(serde_json::Value::Number(n)) => {
+                                (n.as_u64().map_or(status, |s| s as u16), None)
+                            }
+                            Some(serde_json::Value::String(s)) => (status, Some(s.clone())),
+                            _ => (status, None),
+                        };
+                        *r.status.entry(code).or_default() += 1;
                         if warming {
                             r.warmup_latency_s.push(latency);
                         } else {
                             r.latency_s.push(latency);
                             r.round_trip_s.push(round_trip);
-                            if let Some(us) = v["compute_us"].as_f64() {
+                            if let Some(us) = v.as_ref().and_then(|v| v.compute_us) {
                                 r.compute_us.push(us);
-                                if v["replanned"] == true {
+                                if v.as_ref().is_some_and(|v| v.replanned) {
                                     r.replan_us.push(us);
                                 }
                             }
@@ -527,11 +552,11 @@ async fn sessions_mode(args: &Args, n: usize) {
                         if latency > period.as_secs_f64() {
                             r.late += 1;
                         }
-                        if v["joints_rad"].is_array() {
-                            joints = v["joints_rad"].clone();
+                        if let Some(q) = v.and_then(|v| v.joints_rad) {
+                            joints = q;
                         }
-                        if let Some(s) = v["status"].as_str() {
-                            last_status = s.to_owned();
+                        if let Some(s) = step_status {
+                            last_status = s;
                         }
                     }
                     None => {
@@ -591,12 +616,14 @@ async fn sessions_mode(args: &Args, n: usize) {
     );
     let warm = sorted(&r.warmup_latency_s);
     println!(
-        "  after the first second: step latency p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; server step p50 {:.0} µs, p99 {:.0} µs",
+        "  after the first second: step latency p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; server step p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs",
         percentile(&lat, 0.5) * 1e3,
         percentile(&lat, 0.99) * 1e3,
         lat.last().copied().unwrap_or(f64::NAN) * 1e3,
         percentile(&us, 0.5),
-        percentile(&us, 0.99)
+        percentile(&us, 0.99),
+        percentile(&us, 0.999),
+        us.last().copied().unwrap_or(f64::NAN)
     );
     let replans = sorted(&r.replan_us);
     println!(

@@ -9,8 +9,10 @@
 //! WebSockets (`503 OVERLOADED` beyond; an upgraded connection leaves the connection cap);
 //! a session not stepped for [`super::ServeConfig::session_idle_s`] is removed (404 after);
 //! each step's re-plans get at most [`super::ServeConfig::step_deadline_ms`]; a step's body is
-//! as small as a plan request's limit allows. Steps run off the async workers, one at a time
-//! per session (a second concurrent step of the same session waits for the first).
+//! as small as a plan request's limit allows. Steps run one at a time per session (a second
+//! concurrent step of the same session waits for the first); the plans they ask for are made
+//! between them by the planner thread, below the steps' priority (`planner_thread`), so a
+//! step is short and runs on the async worker that read it.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -273,13 +275,7 @@ const PLANNER_QUEUE: usize = 64;
 /// (holding, for a joint-space path) instead of waiting for the plan. It ends when the store
 /// is dropped.
 fn planner_thread(queue: std::sync::mpsc::Receiver<Arc<Slot>>) {
-    // Below the steps: a plan waits for the CPU a step needs, not the other way round (on
-    // Linux, the lowest niceness; where that is refused, as it is, with a warning).
-    if let Err(e) =
-        thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min)
-    {
-        tracing::warn!("the planner thread keeps its priority: {e:?}");
-    }
+    lower_below_steps();
     while let Ok(slot) = queue.recv() {
         let job = slot
             .session
@@ -300,6 +296,28 @@ fn planner_thread(queue: std::sync::mpsc::Receiver<Arc<Slot>>) {
                 .unwrap_or_else(|p| p.into_inner())
                 .adopt_plans(made);
         }
+    }
+}
+
+/// Puts the calling (planner) thread below the steps: a plan waits for the CPU a step needs,
+/// not the other way round. On Linux, `SCHED_IDLE` — a waking step preempts it at once, where
+/// the lowest niceness (the fallback elsewhere) still lets it finish a time slice first;
+/// where both are refused, with a warning.
+fn lower_below_steps() {
+    use thread_priority::{ThreadPriority, set_current_thread_priority};
+    #[cfg(target_os = "linux")]
+    {
+        use thread_priority::{
+            NormalThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy,
+            thread_native_id,
+        };
+        let idle = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle);
+        if set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Min, idle).is_ok() {
+            return;
+        }
+    }
+    if let Err(e) = set_current_thread_priority(ThreadPriority::Min) {
+        tracing::warn!("the planner thread keeps its priority: {e:?}");
     }
 }
 
@@ -610,7 +628,7 @@ fn to_response(o: &StepOutput, compute_us: f64) -> StepResponse {
     }
 }
 
-/// One step of `slot`, off the async workers; the serialised response.
+/// One step of `slot`; the serialised response.
 async fn run_step(
     state: &Arc<AppState>,
     slot: Arc<Slot>,
@@ -633,10 +651,18 @@ async fn run_step(
             )
         })
     };
-    // Off the async workers (a re-plan may take up to the step deadline). Measured with
-    // `examples/loadgen.rs` (100 sessions at 50 Hz on two cores): running steps on the async
-    // worker itself, or with `block_in_place`, made the p99 latency 3–4 times worse.
-    let done = tokio::task::spawn_blocking(work).await;
+    // With the planner thread, a step never plans (`Session::plan_elsewhere`): it is bounded
+    // (IK, the window, the whole-arm check over the horizon; p99 under a millisecond) and runs
+    // on the async worker itself — measured with `examples/loadgen.rs` (100 sessions at 50 Hz
+    // on two cores), handing it to the blocking pool cost two thread switches per step, 10–20 %
+    // more server CPU and a worse p99. Without the thread a step may make a plan (up to the
+    // step deadline) and runs off the async workers: on them, such steps made the p99 latency
+    // 3–4 times worse.
+    let done = if state.sessions.planner_running {
+        Ok(work())
+    } else {
+        tokio::task::spawn_blocking(work).await
+    };
     match done {
         Ok(Ok((json, us, wants))) => {
             state.metrics.stage("session_step", us * 1e-6);
