@@ -19,8 +19,11 @@
 //! margin is split at its midpoint, to [`EDGE_DEPTH`] levels, and refused beyond.
 //!
 //! **Caps.** At most [`JointSpaceParams::max_samples`] samples, [`JointSpaceParams::shortcuts`]
-//! shortcut attempts; the context's deadline is checked every sample. Deterministic: samples
-//! come from `ChaCha8Rng` seeded with the context's seed.
+//! shortcut attempts; the context's deadline is checked before every pose check — one edge may
+//! take up to 2¹¹ of them, and with meshes and a 7-joint self-collision matrix one pose check
+//! can take a tenth of a millisecond, so checking between samples only let a 50 ms search run
+//! for seconds. Deterministic: samples come from `ChaCha8Rng` seeded with the context's seed
+//! (a search cut by its deadline fails, whatever it had found).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -89,9 +92,32 @@ struct Checker<'a> {
     /// margin, nor by the points between nodes).
     extra_margin_m: f64,
     scratch: Vec<ArmClearance>,
+    /// Whose deadline (or cancellation) stops the checks.
+    ctx: Option<&'a PlanContext>,
+    /// Why the checks stopped: from then on every pose is refused.
+    stopped: Option<PlanError>,
 }
 
-impl Checker<'_> {
+impl<'a> Checker<'a> {
+    fn new(
+        robot: &'a Robot,
+        scene: &'a Scene,
+        margin_m: f64,
+        extra_margin_m: f64,
+        ctx: Option<&'a PlanContext>,
+    ) -> Self {
+        Checker {
+            robot,
+            shapes: &robot.collision,
+            scene,
+            margin_m,
+            extra_margin_m,
+            scratch: ArmShapes::scratch(robot),
+            ctx,
+            stopped: None,
+        }
+    }
+
     /// The pose's clearances if it keeps the margin plus the extra margin (a tree node).
     fn node(&mut self, q: &Joints) -> Option<Clear> {
         self.pose(q)
@@ -100,6 +126,13 @@ impl Checker<'_> {
 
     /// The pose's clearances if it keeps the margin (and the robot's self margin).
     fn pose(&mut self, q: &Joints) -> Option<Clear> {
+        if self.stopped.is_some() {
+            return None;
+        }
+        if let Some(Err(e)) = self.ctx.map(PlanContext::check) {
+            self.stopped = Some(e);
+            return None;
+        }
         if !self.robot.within_limits(q) {
             return None;
         }
@@ -243,22 +276,21 @@ pub fn rrt_connect(
     params: &JointSpaceParams,
     ctx: &PlanContext,
 ) -> Result<Vec<Joints>, JointSpaceError> {
-    let mut checker = Checker {
-        robot,
-        shapes: &robot.collision,
-        scene,
-        margin_m,
-        extra_margin_m: params.extra_margin_m,
-        scratch: ArmShapes::scratch(robot),
-    };
-    let cs = checker
-        .pose(start)
-        .ok_or(JointSpaceError::Blocked { which: "start" })?;
-    let cg = checker
-        .pose(goal)
-        .ok_or(JointSpaceError::Blocked { which: "goal" })?;
+    let mut checker = Checker::new(robot, scene, margin_m, params.extra_margin_m, Some(ctx));
+    let stopped = |c: &mut Checker<'_>| c.stopped.take().map(JointSpaceError::Stopped);
+    let cs = checker.pose(start);
+    let cg = checker.pose(goal);
+    if let Some(e) = stopped(&mut checker) {
+        return Err(e);
+    }
+    let cs = cs.ok_or(JointSpaceError::Blocked { which: "start" })?;
+    let cg = cg.ok_or(JointSpaceError::Blocked { which: "goal" })?;
     let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed);
-    let mut path = if checker.edge(start, cs, goal, cg, EDGE_DEPTH) {
+    let direct = checker.edge(start, cs, goal, cg, EDGE_DEPTH);
+    if let Some(e) = stopped(&mut checker) {
+        return Err(e);
+    }
+    let mut path = if direct {
         vec![(*start, cs), (*goal, cg)]
     } else {
         connect(
@@ -271,6 +303,9 @@ pub fn rrt_connect(
         )?
     };
     shortcut(&mut checker, &mut path, params.shortcuts, &mut rng);
+    if let Some(e) = stopped(&mut checker) {
+        return Err(e);
+    }
     Ok(path.into_iter().map(|(q, _)| q).collect())
 }
 
@@ -340,7 +375,7 @@ fn shortcut(
     rng: &mut ChaCha8Rng,
 ) {
     for _ in 0..attempts {
-        if path.len() < 3 {
+        if path.len() < 3 || checker.stopped.is_some() {
             return;
         }
         let i = rng.random_range(0..path.len() - 2);
@@ -383,14 +418,7 @@ mod tests {
         let (r, a, b, s) = blocked_turn();
         let ctx = PlanContext::new(3, None);
         let params = JointSpaceParams::default();
-        let mut checker = Checker {
-            robot: &r,
-            shapes: &r.collision,
-            scene: &s,
-            margin_m: 0.005,
-            extra_margin_m: 0.0,
-            scratch: ArmShapes::scratch(&r),
-        };
+        let mut checker = Checker::new(&r, &s, 0.005, 0.0, None);
         let (ca, cb) = (
             checker.pose(&a).expect("a clear"),
             checker.pose(&b).expect("b clear"),
@@ -427,5 +455,30 @@ mod tests {
         let e = rrt_connect(&r, &s, &a, &b, 0.005, &JointSpaceParams::default(), &ctx)
             .expect_err("blocked");
         assert_eq!(e, JointSpaceError::Blocked { which: "start" });
+    }
+
+    #[test]
+    fn a_search_past_its_deadline_checks_no_pose_and_finds_nothing() {
+        // A free, direct turn: without a deadline the straight segment is the path.
+        let (r, a, b, _) = blocked_turn();
+        let free = scene(Vec::new());
+        let params = JointSpaceParams::default();
+        let unbounded = PlanContext::new(0, None);
+        let path = rrt_connect(&r, &free, &a, &b, 0.005, &params, &unbounded).expect("a path");
+        assert_eq!(path, vec![a, b]);
+        // Its budget spent before it starts, the same search stops at its first pose check —
+        // not after the end checks and the edge, as when the deadline was only looked at
+        // between samples (a direct edge then came back as a path, however long it took).
+        let spent = PlanContext::new(0, Some(std::time::Duration::ZERO));
+        match rrt_connect(&r, &free, &a, &b, 0.005, &params, &spent) {
+            Err(JointSpaceError::Stopped(PlanError::TimedOut { .. })) => {}
+            other => panic!("expected a time-out, got {other:?}"),
+        }
+        // And the checker refuses every pose once stopped.
+        let mut checker = Checker::new(&r, &free, 0.005, 0.0, Some(&spent));
+        assert!(checker.pose(&a).is_none());
+        assert!(matches!(checker.stopped, Some(PlanError::TimedOut { .. })));
+        let mut unchecked = Checker::new(&r, &free, 0.005, 0.0, None);
+        assert!(unchecked.pose(&a).is_some());
     }
 }

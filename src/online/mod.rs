@@ -229,7 +229,9 @@ pub struct SessionOptions {
     pub stall_s: f64,
     /// Time without progress towards the goal after which the session stops (s). Default 20.
     pub give_up_s: f64,
-    /// Wall-clock budget of one re-plan (ms). Default 50.
+    /// Wall-clock budget of one re-plan (ms): an SDS re-plan, or each of a joint-space
+    /// path's two searches (around where the tracks go, then around the slow ones where they
+    /// are). Default 50.
     pub replan_budget_ms: u64,
 }
 
