@@ -422,7 +422,23 @@ struct SessionResults {
 }
 
 /// `--sessions N --hz H [--ws]` (module docs).
+/// The machine's CPU time so far (jiffies, all CPUs, from Linux's `/proc/stat`): in all, and
+/// stolen by the hypervisor (time the virtual CPUs were ready but the host ran something
+/// else). `None` elsewhere.
+fn cpu_jiffies() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let fields: Vec<u64> = stat
+        .lines()
+        .next()?
+        .split_whitespace()
+        .skip(1)
+        .filter_map(|x| x.parse().ok())
+        .collect();
+    Some((fields.iter().take(8).sum(), *fields.get(7)?))
+}
+
 async fn sessions_mode(args: &Args, n: usize) {
+    let cpu_before = cpu_jiffies();
     let results = Arc::new(Mutex::new(SessionResults::default()));
     let period = Duration::from_secs_f64(1.0 / args.hz);
     let mut tasks = Vec::new();
@@ -651,6 +667,15 @@ async fn sessions_mode(args: &Args, n: usize) {
         "  statuses {:?}; sessions ended {:?}",
         r.status, r.session_status
     );
+    // A virtual machine's host may take CPU time away from it: latency measured then is not
+    // the server's alone.
+    if let (Some((all0, stolen0)), Some((all1, stolen1))) = (cpu_before, cpu_jiffies()) {
+        let all = all1.saturating_sub(all0).max(1);
+        println!(
+            "  CPU time stolen by the host during the run: {:.1} %",
+            100.0 * stolen1.saturating_sub(stolen0) as f64 / all as f64
+        );
+    }
     let bad: usize = r
         .status
         .iter()
