@@ -104,11 +104,26 @@ pub(super) struct JointJob {
 
 impl JointJob {
     pub(super) fn run(&self) -> Result<Spline, NoJointPath> {
-        self.run_in(&self.around)
-            .or_else(|first| self.run_in(&self.frozen).map_err(|_| first))
+        // What does not depend on the scene, worked out once for both searches: the arm's
+        // clearance from itself now, and the goal's joints (asked for only by a search that
+        // gets that far).
+        let own = self
+            .robot
+            .collision
+            .self_clearance(&self.robot, &self.q)
+            .map_or(f64::INFINITY, |s| s.distance_m);
+        let goal_rad = std::cell::OnceCell::new();
+        self.run_in(&self.around, own, &goal_rad)
+            .or_else(|first| self.run_in(&self.frozen, own, &goal_rad).map_err(|_| first))
     }
 
-    fn run_in(&self, scene: &Scene) -> Result<Spline, NoJointPath> {
+    /// One search in `scene`, the arm `own_m` from itself; `goal_rad` keeps the goal's IK.
+    fn run_in(
+        &self,
+        scene: &Scene,
+        own_m: f64,
+        goal_rad: &std::cell::OnceCell<Result<Joints, String>>,
+    ) -> Result<Spline, NoJointPath> {
         let robot = &self.robot;
         let t = self.t_s;
         // The arm starts where it is, in whatever orientation it has; the goal is reached with
@@ -116,20 +131,23 @@ impl JointJob {
         // there is now.
         let shapes = &robot.collision;
         let now = shapes.min_clearance(robot, &self.q, scene, t);
-        let own = shapes
-            .self_clearance(robot, &self.q)
-            .map_or(f64::INFINITY, |s| s.distance_m);
         let margin = self.arm.safety_margin_m.min(now / 2.0);
-        if now <= 0.0 || own <= robot.self_margin_m.max(0.0) {
+        if now <= 0.0 || own_m <= robot.self_margin_m.max(0.0) {
             return Err(NoJointPath::blocked(
                 "the arm is too close to something to plan from here".into(),
             ));
         }
-        let goal = Isometry3::from_parts(Translation3::from(self.goal.coords), self.orientation);
-        let goal_rad = robot
-            .solve_ik(&goal, &self.q, &IkOptions::default())
-            .map_err(|e| NoJointPath::blocked(e.to_string()))?
-            .q;
+        let goal_rad = goal_rad
+            .get_or_init(|| {
+                let goal =
+                    Isometry3::from_parts(Translation3::from(self.goal.coords), self.orientation);
+                robot
+                    .solve_ik(&goal, &self.q, &IkOptions::default())
+                    .map(|s| s.q)
+                    .map_err(|e| e.to_string())
+            })
+            .clone()
+            .map_err(NoJointPath::blocked)?;
         let at_goal = shapes.min_clearance(robot, &goal_rad, scene, t);
         if at_goal < margin {
             return Err(NoJointPath::blocked(format!(
