@@ -628,6 +628,10 @@ fn to_response(o: &StepOutput, compute_us: f64) -> StepResponse {
     }
 }
 
+/// Most obstacles a step may report and still run on the async worker ([`run_step`]): a
+/// cell's hands, tools and people; beyond, it runs on the blocking pool.
+const INLINE_MAX_OBSERVED: usize = 16;
+
 /// One step of `slot`; the serialised response.
 async fn run_step(
     state: &Arc<AppState>,
@@ -635,6 +639,7 @@ async fn run_step(
     request: StepRequest,
 ) -> Result<Vec<u8>, ApiError> {
     let input = to_input(&request, slot.dof)?;
+    let small = input.observed.len() <= INLINE_MAX_OBSERVED;
     let stepped = Arc::clone(&slot);
     let work = move || {
         let started = Instant::now();
@@ -657,8 +662,9 @@ async fn run_step(
     // on two cores), handing it to the blocking pool cost two thread switches per step, 10–20 %
     // more server CPU and a worse p99. Without the thread a step may make a plan (up to the
     // step deadline) and runs off the async workers: on them, such steps made the p99 latency
-    // 3–4 times worse.
-    let done = if state.sessions.planner_running {
+    // 3–4 times worse. A step with many obstacles (its checks grow with them) runs there too,
+    // so that a client cannot hold an async worker with them.
+    let done = if state.sessions.planner_running && small {
         Ok(work())
     } else {
         tokio::task::spawn_blocking(work).await
