@@ -412,6 +412,12 @@ struct SessionResults {
     /// From the step's send, or from its scheduled tick when the previous reply came after
     /// it (a late server delays the next step; a late client timer is not the server's).
     round_trip_s: Vec<f64>,
+    /// Each round trip's second of the run (from the start), to show where the tail is.
+    round_trip_second: Vec<usize>,
+    /// Server step times by second of the run, as the round trips.
+    compute_second: Vec<usize>,
+    /// When each session's creation answered, in seconds from the steps' start (negative: before).
+    created_at_s: Vec<f64>,
     /// Steps that re-planned (`replanned`), and their server step times.
     replan_us: Vec<f64>,
     compute_us: Vec<f64>,
@@ -474,6 +480,15 @@ async fn sessions_mode(args: &Args, n: usize) {
                 results.lock().await.errors += 1;
                 return;
             };
+            {
+                let now = Instant::now();
+                let at = if now >= started {
+                    (now - started).as_secs_f64()
+                } else {
+                    -(started - now).as_secs_f64()
+                };
+                results.lock().await.created_at_s.push(at);
+            }
             let id = created["session_id"].as_str().unwrap_or_default().to_owned();
             let mut joints: Vec<f64> = created["joints_rad"]
                 .as_array()
@@ -558,8 +573,13 @@ async fn sessions_mode(args: &Args, n: usize) {
                         } else {
                             r.latency_s.push(latency);
                             r.round_trip_s.push(round_trip);
+                            r.round_trip_second
+                                .push(next.saturating_duration_since(started).as_secs() as usize);
                             if let Some(us) = v.as_ref().and_then(|v| v.compute_us) {
                                 r.compute_us.push(us);
+                                r.compute_second.push(
+                                    next.saturating_duration_since(started).as_secs() as usize,
+                                );
                                 if v.as_ref().is_some_and(|v| v.replanned) {
                                     r.replan_us.push(us);
                                 }
@@ -656,6 +676,49 @@ async fn sessions_mode(args: &Args, n: usize) {
         percentile(&rtt, 0.5) * 1e3,
         percentile(&rtt, 0.99) * 1e3,
         rtt.last().copied().unwrap_or(f64::NAN) * 1e3
+    );
+    let seconds = r.round_trip_second.iter().max().map_or(0, |m| m + 1);
+    let by_second: Vec<String> = (1..seconds)
+        .map(|sec| {
+            let v: Vec<f64> = r
+                .round_trip_s
+                .iter()
+                .zip(&r.round_trip_second)
+                .filter(|(_, s)| **s == sec)
+                .map(|(x, _)| *x)
+                .collect();
+            format!("{:.1}", percentile(&sorted(&v), 0.99) * 1e3)
+        })
+        .collect();
+    let by_second_us: Vec<String> = (0..seconds)
+        .map(|sec| {
+            let v: Vec<f64> = r
+                .compute_us
+                .iter()
+                .zip(&r.compute_second)
+                .filter(|(_, s)| **s == sec)
+                .map(|(x, _)| *x)
+                .collect();
+            let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+            let v = sorted(&v);
+            format!(
+                "{mean:.0}/{:.0}/{:.0}",
+                percentile(&v, 0.99),
+                v.last().copied().unwrap_or(0.0)
+            )
+        })
+        .collect();
+    println!(
+        "  server step mean/p99/max by second (µs, from second 0): {}; sessions created by {:.3} s",
+        by_second_us.join(" "),
+        r.created_at_s
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max)
+    );
+    println!(
+        "  round trip p99 by second of the run (ms, from second 1): {}",
+        by_second.join(" ")
     );
     println!(
         "  first second ({} steps, the sessions being created): p50 {:.3} ms, p99 {:.3} ms",

@@ -477,6 +477,8 @@ pub struct Session {
     executed: Executed,
     /// Scratch for checked poses.
     poses: Vec<(Joints, f64)>,
+    /// Where the arm's clearance from itself was last worked out by [`Session::certify`].
+    self_anchor: Option<crate::robot::collision::SelfAnchor>,
     /// This step's clearance to keep from the arm itself ([`Session::self_margin_m`]).
     self_keep_m: f64,
     /// Scratch for per-link clearances.
@@ -714,6 +716,7 @@ impl Session {
                 dropped: 0,
             },
             poses: Vec::with_capacity(MAX_STOP_POSES + 2),
+            self_anchor: None,
             self_keep_m: robot.self_margin_m.max(MIN_SELF_MARGIN_M),
             per_link: crate::robot::collision::ArmShapes::scratch(&robot),
             stop_reason: None,
@@ -2024,13 +2027,29 @@ impl Session {
     /// Every pose after the first keeps `keep`, and between consecutive poses the arm is
     /// contact-free: `c_a + c_b` exceeds how far any point of the arm and of an obstacle can
     /// move between them.
-    fn certify(&self, poses: &[(Joints, f64)], seg: &Segment, keep: f64) -> Result<f64, Hazard> {
+    ///
+    /// The arm's clearance from itself may be a lower bound from the last pose where it was
+    /// worked out ([`crate::robot::collision::ArmShapes::self_clearance_near`], at least
+    /// [`crate::robot::collision::SELF_EXACT_M`] and the self margin), and is worked out
+    /// exactly wherever a bound would not decide.
+    fn certify(
+        &mut self,
+        poses: &[(Joints, f64)],
+        seg: &Segment,
+        keep: f64,
+    ) -> Result<f64, Hazard> {
         let obstacle_speed = self.scene.max_speed_m_s();
         let seg_travel = seg.travel();
         let mut least = f64::INFINITY;
         let mut prev: Option<(f64, f64)> = None;
+        let self_margin = self.self_margin_m();
         for (k, (q, tq)) in poses.iter().enumerate() {
-            let own = self.robot.collision.self_clearance(&self.robot, q);
+            let own = self.robot.collision.self_clearance_near(
+                &self.robot,
+                q,
+                &mut self.self_anchor,
+                self_margin,
+            );
             if let Some(s) =
                 own.filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self.self_margin_m()))
             {
@@ -2091,7 +2110,17 @@ impl Session {
                 }
                 // Two links of one chain close in on each other only by the joints between
                 // them: by no more than the arm's travel bound.
-                if !self.self_clear_between(&q_prev, own_p, q, own_m, SELF_BISECTIONS) {
+                let clear_between = |own_p: f64, own_m: f64| {
+                    self.self_clear_between(&q_prev, own_p, q, own_m, SELF_BISECTIONS)
+                };
+                // Bounds that do not decide: the exact clearances at both ends.
+                let exact = |q: &Joints| {
+                    self.robot
+                        .collision
+                        .self_clearance(&self.robot, q)
+                        .map_or(f64::INFINITY, |s| s.distance_m)
+                };
+                if !clear_between(own_p, own_m) && !clear_between(exact(&q_prev), exact(q)) {
                     return Err(Hazard {
                         what: format!(
                             "self-collision: the arm cannot be certified clear of itself between t = {t_prev:.2} and {tq:.2} s"

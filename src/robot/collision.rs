@@ -47,6 +47,15 @@ pub struct SelfClearance {
     pub link_b: usize,
 }
 
+/// A self-clearance worked out at one configuration, which bounds it at every other: two
+/// links of one chain close in on each other only by the joints between them, so by no more
+/// than the arm's travel bound `Σ_j |Δq_j| R_j` (`Robot::sweep_radius_m`).
+#[derive(Debug, Clone, Copy)]
+pub struct SelfAnchor {
+    q: Joints,
+    clearance: Option<SelfClearance>,
+}
+
 /// A convex hull with its vertex graph, for hill-climbing support queries (module docs).
 #[derive(Debug)]
 struct Hull {
@@ -438,6 +447,40 @@ impl ArmShapes {
         best
     }
 
+    /// [`ArmShapes::self_clearance`] at `q`, or, where `anchor`'s clearance less the arm's
+    /// travel bound from it to `q` is still at least `floor`, that lower bound (same pair).
+    /// Otherwise it works it out and anchors there. `floor` is the least a caller may be
+    /// given as a bound: above [`SELF_EXACT_M`] and above what it must keep, a bound decides
+    /// as the exact value would (a step's poses are millimetres apart, and most of the arm
+    /// is far from itself: most poses cost no query).
+    pub fn self_clearance_near(
+        &self,
+        robot: &Robot,
+        q: &Joints,
+        anchor: &mut Option<SelfAnchor>,
+        floor: f64,
+    ) -> Option<SelfClearance> {
+        if let Some(a) = anchor.as_ref().filter(|a| a.q.len() == q.len()) {
+            let Some(c) = a.clearance else {
+                // No pair is checked: none ever is.
+                return None;
+            };
+            let travel: f64 = (0..q.len())
+                .map(|j| (q[j] - a.q[j]).abs() * robot.sweep_radius_m[j])
+                .sum();
+            let bound = c.distance_m - travel;
+            if bound >= floor.max(SELF_EXACT_M) {
+                return Some(SelfClearance {
+                    distance_m: bound,
+                    ..c
+                });
+            }
+        }
+        let clearance = self.self_clearance(robot, q);
+        *anchor = Some(SelfAnchor { q: *q, clearance });
+        clearance
+    }
+
     /// The signed distance between links `la` and `lb` posed by `frames`.
     pub fn pair_distance(&self, frames: &[Isometry3<f64>], la: usize, lb: usize) -> f64 {
         self.pair_distance_below(frames, la, lb, PREDICTION_M)
@@ -613,5 +656,59 @@ pub(crate) mod tests {
             &mut per_link,
         );
         assert!(c.distance_m < 0.0, "{c:?}");
+    }
+
+    #[test]
+    fn an_anchored_self_clearance_is_a_lower_bound_that_saves_most_queries() {
+        use rand::{Rng, SeedableRng};
+        let r = Robot::bundled().expect("loads");
+        let shapes = ArmShapes::new(&r);
+        // The true self-distance: every checked pair, exactly.
+        let exact = |q: &Joints| {
+            let mut frames = [Isometry3::identity(); super::super::MAX_FRAMES];
+            let n = r.frame_count();
+            r.frames(q, &mut frames[..n]);
+            r.self_collision
+                .checked
+                .iter()
+                .map(|&(a, b)| shapes.pair_distance(&frames[..n], a, b))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut anchor = None;
+        let mut q = r.home();
+        let (mut queried, mut close) = (0, 0);
+        let steps = 600;
+        for k in 0..steps {
+            // A walk of a few milliradians a step, and, every 150 steps, the elbow folding in
+            // towards the upper arm and back.
+            for j in 0..r.dof() {
+                let step = match (j, k % 150) {
+                    (2, 0..60) => 0.03,
+                    (2, 60..120) => -0.03,
+                    _ => 0.0,
+                };
+                q[j] = (q[j] + step + rng.random_range(-0.004..0.004))
+                    .clamp(r.joints[j].lower_rad, r.joints[j].upper_rad);
+            }
+            let near = shapes
+                .self_clearance_near(&r, &q, &mut anchor, 0.0)
+                .expect("the bundled arm checks pairs")
+                .distance_m;
+            let truth = exact(&q);
+            assert!(near <= truth + 1e-9, "step {k}: {near} > {truth}");
+            // It anchors where it works the clearance out (the walk never returns to a pose).
+            if anchor.is_some_and(|a: SelfAnchor| a.q == q) {
+                queried += 1;
+            }
+            if near < SELF_EXACT_M {
+                close += 1;
+                // Below where a bound may be given: exact.
+                let direct = shapes.self_clearance(&r, &q).expect("pairs").distance_m;
+                assert_eq!(near, direct, "step {k}");
+            }
+        }
+        assert!(close > 0, "the walk comes near the arm itself");
+        assert!(queried < steps / 2, "{queried} of {steps} poses queried");
     }
 }

@@ -203,6 +203,11 @@ impl Robot {
     /// Distance from the J2 axis origin (the shoulder) beyond which nothing is reachable: the
     /// sum of the chain's link lengths after the first joint. A quick, conservative reach test.
     pub fn reach_bound(&self) -> (Vector3<f64>, f64) {
+        self.reach
+    }
+
+    /// [`Robot::reach_bound`] worked out from the chain (at load).
+    pub(super) fn shoulder_and_reach(&self) -> (Vector3<f64>, f64) {
         let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
         let n = self.frame_count().min(frames.len());
         let q = self.zeros();

@@ -155,6 +155,9 @@ pub struct Robot {
     /// the joint limits (m), sampled at load: how far the wrist centre can get from the
     /// shoulder ([`arm::reach`]).
     pub wrist_reach_m: f64,
+    /// The shoulder and the reach beyond which nothing is reachable ([`Robot::reach_bound`]),
+    /// worked out at load: every IK solve tests it first.
+    reach: (nalgebra::Vector3<f64>, f64),
     /// The TCP speed (m/s) and acceleration (m/s²) the joint limits allow in every direction
     /// with the tool orientation held, conservatively over the joint space
     /// ([`Robot::sampled_tcp_limits`]): what the arm's local planner is timed by.
@@ -275,6 +278,7 @@ impl Robot {
     fn finish(&mut self) {
         self.sweep_radius_m = sweep_radii(&self.segments, &self.links, self.dof());
         self.wrist_reach_m = self.sampled_wrist_reach_m();
+        self.reach = self.shoulder_and_reach();
         self.tcp_limits = self.sampled_tcp_limits();
         self.collision = std::sync::Arc::new(collision::ArmShapes::build(self));
     }

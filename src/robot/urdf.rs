@@ -762,6 +762,7 @@ pub fn from_str_embedded(
         preferred_rad,
         sweep_radius_m: Joints::zeros(0),
         wrist_reach_m: 0.0,
+        reach: (nalgebra::Vector3::zeros(), 0.0),
         tcp_limits: TcpLimits::default(),
         warnings,
         locked_joints: locked,

@@ -36,6 +36,7 @@ use super::api::{
 };
 use super::error::ApiError;
 use super::{AppState, ProblemPath, RequestId, json_body};
+use crate::online::planning::{PlanJob, PlansMade};
 use crate::online::track::Observation;
 use crate::online::{
     CreateError, OnlinePlanner, Session, SessionOptions, Status, StepError, StepInput, StepOutput,
@@ -242,6 +243,11 @@ pub struct SessionState {
 /// A session and what the server keeps with it.
 struct Slot {
     session: Mutex<Session>,
+    /// The plans the planner thread made for this session, for its next step to adopt
+    /// (`planner_thread`). Only steps lock it, with the session held.
+    made: Mutex<std::sync::mpsc::Receiver<PlansMade>>,
+    /// Where the planner thread sends them.
+    made_to: std::sync::mpsc::Sender<PlansMade>,
     robot_id: String,
     /// The robot's joint count (what `joints_rad` must have).
     dof: usize,
@@ -257,9 +263,10 @@ pub struct SessionStore {
     next: AtomicU64,
     last_sweep: Mutex<Instant>,
     slots: Mutex<HashMap<String, Arc<Slot>>>,
-    /// The planner thread's queue: sessions whose last step asked for a plan
-    /// ([`Session::plan_deferred`]).
-    planner: std::sync::mpsc::SyncSender<Arc<Slot>>,
+    /// The planner thread's queue: the plans steps asked for ([`Session::take_plans`]).
+    planner: std::sync::mpsc::Sender<Errand>,
+    /// Errands sent to the planner thread and not yet taken up: at most [`PLANNER_QUEUE`].
+    queued: Arc<std::sync::atomic::AtomicUsize>,
     /// Whether the planner thread started (else steps make the plans, [`Session::step`]).
     planner_running: bool,
 }
@@ -268,34 +275,37 @@ pub struct SessionStore {
 /// step.
 const PLANNER_QUEUE: usize = 64;
 
-/// The planner thread: one at a time, the plans sessions asked for, between their steps —
-/// so a plan (up to the step deadline) is neither in a step's latency nor on more than one
-/// core while steps wait. The session is held only to take the job and to hand back its
-/// result ([`Session::take_plans`], [`Session::adopt_plans`]): its steps go on meanwhile
-/// (holding, for a joint-space path) instead of waiting for the plan. It ends when the store
-/// is dropped.
-fn planner_thread(queue: std::sync::mpsc::Receiver<Arc<Slot>>) {
+/// A session's plans, taken by its step for the planner thread, and where to send them.
+struct Errand {
+    job: PlanJob,
+    back: std::sync::mpsc::Sender<PlansMade>,
+}
+
+/// The planner thread: one at a time, the plans steps took from their sessions
+/// ([`Session::take_plans`]), sent back for the session's next step to adopt
+/// ([`Session::adopt_plans`]). A plan (up to the step deadline) is thus neither in a step's
+/// latency nor on more than one core while steps wait; the session's steps go on meanwhile
+/// (holding, for a joint-space path). It never holds a session: running below the steps'
+/// priority, a lock it held when a step preempted it would keep that step — and the async
+/// worker running it — waiting until a core fell idle (a priority inversion). It ends when the
+/// store is dropped.
+fn planner_thread(
+    queue: std::sync::mpsc::Receiver<Errand>,
+    queued: Arc<std::sync::atomic::AtomicUsize>,
+) {
     lower_below_steps();
-    while let Ok(slot) = queue.recv() {
-        let job = slot
-            .session
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .take_plans();
-        if let Some(job) = job {
-            // A plan that panics (a bug) loses that plan, not the thread: the session is
-            // given nothing back and asks again.
-            let epoch = job.epoch();
-            let made = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job.run()))
-                .unwrap_or_else(|_| {
-                    tracing::error!("a session's plan panicked");
-                    crate::online::planning::PlansMade::nothing(epoch)
-                });
-            slot.session
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .adopt_plans(made);
-        }
+    while let Ok(Errand { job, back }) = queue.recv() {
+        queued.fetch_sub(1, Ordering::Relaxed);
+        // A plan that panics (a bug) loses that plan, not the thread: the session is given
+        // nothing back and asks again.
+        let epoch = job.epoch();
+        let made = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job.run()))
+            .unwrap_or_else(|_| {
+                tracing::error!("a session's plan panicked");
+                PlansMade::nothing(epoch)
+            });
+        // A session ended meanwhile has no one to take them.
+        let _ = back.send(made);
     }
 }
 
@@ -323,10 +333,12 @@ fn lower_below_steps() {
 
 impl SessionStore {
     pub fn new(max: usize, idle_s: f64) -> SessionStore {
-        let (planner, queue) = std::sync::mpsc::sync_channel(PLANNER_QUEUE);
+        let (planner, queue) = std::sync::mpsc::channel();
+        let queued = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let taken_up = Arc::clone(&queued);
         let planner_running = match std::thread::Builder::new()
             .name("armplan-planner".into())
-            .spawn(move || planner_thread(queue))
+            .spawn(move || planner_thread(queue, taken_up))
         {
             Ok(_) => true,
             Err(e) => {
@@ -337,6 +349,7 @@ impl SessionStore {
         };
         SessionStore {
             planner,
+            queued,
             planner_running,
             max: max.max(1),
             sockets: std::sync::atomic::AtomicUsize::new(0),
@@ -396,6 +409,21 @@ impl SessionStore {
         let id = format!("session-{:08}", self.next.fetch_add(1, Ordering::Relaxed));
         slots.insert(id.clone(), Arc::new(slot));
         Ok(id)
+    }
+
+    /// A place in the planner thread's queue, if one is free (give it back with
+    /// [`SessionStore::unreserve`] if nothing is sent).
+    fn reserve(&self) -> bool {
+        if self.queued.fetch_add(1, Ordering::Relaxed) < PLANNER_QUEUE {
+            true
+        } else {
+            self.unreserve();
+            false
+        }
+    }
+
+    fn unreserve(&self) {
+        self.queued.fetch_sub(1, Ordering::Relaxed);
     }
 
     fn get(&self, id: &str) -> Result<Arc<Slot>, ApiError> {
@@ -547,8 +575,11 @@ pub(super) async fn create_session(
             step_deadline_ms: state.config.step_deadline_ms,
         };
         let dof = session.robot().dof();
+        let (made_to, made) = std::sync::mpsc::channel();
         let session_id = state.sessions.insert(Slot {
             session: Mutex::new(session),
+            made: Mutex::new(made),
+            made_to,
             robot_id,
             dof,
             last_used: Mutex::new(Instant::now()),
@@ -641,19 +672,39 @@ async fn run_step(
     let input = to_input(&request, slot.dof)?;
     let small = input.observed.len() <= INLINE_MAX_OBSERVED;
     let stepped = Arc::clone(&slot);
+    let store = Arc::clone(state);
     let work = move || {
         let started = Instant::now();
         let mut session = stepped.session.lock().unwrap_or_else(|p| p.into_inner());
+        for made in stepped
+            .made
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .try_iter()
+        {
+            session.adopt_plans(made);
+        }
         let out = session.step(&input);
+        // The plans it asked for, for the planner thread (a full queue: the session asks
+        // again at its next step).
+        if store.sessions.planner_running && session.wants_planning() && store.sessions.reserve() {
+            match session.take_plans() {
+                Some(job) => {
+                    let back = stepped.made_to.clone();
+                    if let Err(unsent) = store.sessions.planner.send(Errand { job, back }) {
+                        store.sessions.unreserve();
+                        tracing::error!("the planner thread has ended");
+                        session.adopt_plans(PlansMade::nothing(unsent.0.job.epoch()));
+                    }
+                }
+                None => store.sessions.unreserve(),
+            }
+        }
         let compute_us = started.elapsed().as_secs_f64() * 1e6;
-        let wants = session.wants_planning();
+        drop(session);
         out.map(|o| {
             let body = to_response(&o, compute_us);
-            (
-                serde_json::to_vec(&body).unwrap_or_default(),
-                compute_us,
-                wants,
-            )
+            (serde_json::to_vec(&body).unwrap_or_default(), compute_us)
         })
     };
     // With the planner thread, a step never plans (`Session::plan_elsewhere`): it is bounded
@@ -670,12 +721,8 @@ async fn run_step(
         tokio::task::spawn_blocking(work).await
     };
     match done {
-        Ok(Ok((json, us, wants))) => {
+        Ok(Ok((json, us))) => {
             state.metrics.stage("session_step", us * 1e-6);
-            if wants {
-                // A full queue: the session asks again at its next step.
-                let _ = state.sessions.planner.try_send(slot);
-            }
             Ok(json)
         }
         Ok(Err(e)) => Err(step_error(&e)),

@@ -147,6 +147,49 @@ async fn a_session_is_created_stepped_to_the_goal_described_and_ended() {
     assert_eq!(p["code"], "NOT_FOUND");
 }
 
+/// A new goal halfway, behind a box observed on the way to it for good: the session asks for
+/// a new global path, made by the server's planner thread between the steps and adopted by a
+/// later step, and arrives at the new goal clear of the box.
+#[tokio::test]
+async fn a_new_goal_is_replanned_by_the_planner_thread_and_reached() {
+    let app = router(state(ServeConfig::default()));
+    let (status, _, created) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
+    assert_eq!(status, StatusCode::CREATED, "{created}");
+    let id = created["session_id"].as_str().expect("id").to_owned();
+    let period = created["period_s"].as_f64().expect("period");
+    let mut joints = created["joints_rad"].clone();
+    let (mut t, mut replans, mut last) = (0.0, 0, Value::Null);
+    let goal = [300.0, 250.0, 400.0];
+    for k in 0..3000 {
+        let obstacles = json!([{"id": "box", "center_mm": [340, 125, 330], "radius_mm": 50}]);
+        let mut body = json!({"t_s": t, "joints_rad": joints, "obstacles": obstacles});
+        if k == 25 {
+            body["goal_mm"] = json!(goal);
+        }
+        let (status, _, step) =
+            call(&app, "POST", &format!("/v1/sessions/{id}/step"), Some(body)).await;
+        assert_eq!(status, StatusCode::OK, "{step}");
+        replans += usize::from(step["replanned"] == true);
+        joints = step["joints_rad"].clone();
+        t += period;
+        let arrived = step["status"] == "arrived";
+        last = step;
+        if arrived {
+            break;
+        }
+        // Wall-clock time for the planner thread, as a controller's period would give it.
+        tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+    }
+    assert_eq!(last["status"], "arrived", "{last}");
+    assert!(replans > 0, "a step adopted the planner thread's plan");
+    let tcp = last["tcp_mm"].as_array().expect("tcp");
+    for (k, goal) in goal.iter().enumerate() {
+        assert!((tcp[k].as_f64().expect("mm") - goal).abs() < 0.1, "{tcp:?}");
+    }
+    let c = last["clearance_mm"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(c > 0.0, "{last}");
+}
+
 #[tokio::test]
 async fn bad_sessions_and_steps_are_problems_with_pointers() {
     let app = router(state(ServeConfig::default()));
