@@ -171,9 +171,14 @@ struct ServeArgs {
     /// Seconds a session may go without a step before it is removed.
     #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
     session_idle_s: f64,
-    /// Wall-clock budget of a session step's re-plans (ms).
+    /// Wall-clock budget of a session step's re-plans when steps make them (no planner
+    /// thread) (ms).
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=5_000))]
     step_deadline_ms: u64,
+    /// Wall-clock budget of a session's re-plans made between its steps by the planner thread
+    /// (ms; a session request's `replan_budget_ms` overrides it, up to 1000).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=5_000))]
+    replan_budget_ms: u64,
 }
 
 /// A timeout in seconds: finite, above 0 and at most a day.
@@ -245,6 +250,10 @@ struct BenchArgs {
     /// With --online: age of each observation (ms).
     #[arg(long, default_value_t = 0.0, value_name = "MS", requires = "online")]
     latency_ms: f64,
+    /// With --online: each re-plan's wall-clock budget (ms; the server's --replan-budget-ms).
+    #[arg(long, default_value_t = 50, value_name = "MS", requires = "online",
+          value_parser = clap::value_parser!(u64).range(1..=5_000))]
+    replan_budget_ms: u64,
     /// With --random-arm: the robot the requests are for, a URDF (with its optional
     /// `<stem>.toml` side file; meshes found by --package-path) instead of the bundled arm.
     #[arg(long, value_name = "URDF", requires = "random_arm")]
@@ -332,6 +341,7 @@ fn serve(args: ServeArgs) -> Result<ExitCode> {
         max_sessions: args.max_sessions as usize,
         session_idle_s: args.session_idle_s,
         step_deadline_ms: args.step_deadline_ms,
+        replan_budget_ms: args.replan_budget_ms,
         ..defaults
     };
     let state = std::sync::Arc::new(AppState::new(config, extra).map_err(|e| anyhow::anyhow!(e))?);
@@ -640,11 +650,16 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
                 anyhow::bail!("{flag}: give 0 … 1000, got {v}");
             }
         }
+        let defaults = armplan::online::simulate::SimOptions::default();
         let options = armplan::online::simulate::SimOptions {
             noise_m: args.noise_mm * 1e-3,
             latency_s: args.latency_ms * 1e-3,
             seed: args.seed,
-            ..Default::default()
+            session: armplan::online::SessionOptions {
+                replan_budget_ms: args.replan_budget_ms,
+                ..defaults.session
+            },
+            ..defaults
         };
         Some(bench::online::compare(&scenarios, &jobs, &runs, &options))
     } else {
@@ -836,6 +851,10 @@ struct SimulateArgs {
     /// Control period (ms).
     #[arg(long, default_value_t = 20.0, value_name = "MS")]
     period_ms: f64,
+    /// Each re-plan's wall-clock budget (ms; the server's --replan-budget-ms).
+    #[arg(long, default_value_t = 50, value_name = "MS",
+          value_parser = clap::value_parser!(u64).range(1..=5_000))]
+    replan_budget_ms: u64,
     /// Local planner: sds-fcdwa (default), fcdwa or dwa.
     #[arg(long)]
     planner: Option<String>,
@@ -892,6 +911,7 @@ fn simulate_command(a: SimulateArgs) -> Result<ExitCode> {
         session: SessionOptions {
             planner,
             period_s: a.period_ms * 1e-3,
+            replan_budget_ms: a.replan_budget_ms,
             ..SessionOptions::default()
         },
         hidden: a.hidden,

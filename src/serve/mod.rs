@@ -75,8 +75,14 @@ pub struct ServeConfig {
     pub max_sessions: usize,
     /// A session not stepped for this long is removed, s. Default 60.
     pub session_idle_s: f64,
-    /// Wall-clock budget of a session step's re-plans, ms. Default 20.
+    /// Wall-clock budget of a session step's re-plans when the step makes them itself (no
+    /// planner thread: it could not be started), ms. Default 20.
     pub step_deadline_ms: u64,
+    /// Wall-clock budget of a session's re-plans made by the planner thread, between its
+    /// steps ([`crate::online::SessionOptions::replan_budget_ms`]), ms; a session request may
+    /// ask for up to [`sessions::MAX_REQUEST_REPLAN_BUDGET_MS`]. Default 50, the library's
+    /// (what `bench --random-arm --online` measures).
+    pub replan_budget_ms: u64,
     /// Test hook: every planning task panics (to exercise the `INTERNAL` path).
     #[doc(hidden)]
     pub panic_in_planning: bool,
@@ -105,6 +111,7 @@ impl Default for ServeConfig {
             max_sessions: 256,
             session_idle_s: 60.0,
             step_deadline_ms: 20,
+            replan_budget_ms: crate::online::SessionOptions::default().replan_budget_ms,
             panic_in_planning: false,
             planning_delay_ms: 0,
         }

@@ -8,7 +8,9 @@
 //! Limits: at most [`super::ServeConfig::max_sessions`] at once, and as many session
 //! WebSockets (`503 OVERLOADED` beyond; an upgraded connection leaves the connection cap);
 //! a session not stepped for [`super::ServeConfig::session_idle_s`] is removed (404 after);
-//! each step's re-plans get at most [`super::ServeConfig::step_deadline_ms`]; a step's body is
+//! each re-plan gets [`super::ServeConfig::replan_budget_ms`] (or the request's
+//! `replan_budget_ms`), and [`super::ServeConfig::step_deadline_ms`] at most where steps make
+//! them (no planner thread); a step's body is
 //! as small as a plan request's limit allows. Steps run one at a time per session (a second
 //! concurrent step of the same session waits for the first); the plans they ask for are made
 //! between them by the planner thread, below the steps' priority (`planner_thread`), so a
@@ -90,7 +92,18 @@ pub struct SessionRequest {
     /// Time without progress after which the session stops (s). Default 20.
     #[serde(default)]
     pub give_up_s: Option<f64>,
+    /// Wall-clock budget of each of the session's re-plans (ms; 1 …
+    /// [`MAX_REQUEST_REPLAN_BUDGET_MS`]). Default: the server's `--replan-budget-ms` (50). A
+    /// robot with mesh geometry checks a pose in about 0.1 ms, ten times the bundled arm's:
+    /// its joint-space re-plans find more paths with 200–300 ms.
+    #[serde(default)]
+    pub replan_budget_ms: Option<u64>,
 }
+
+/// The most a session request may ask for as its re-plans' budget (ms): the plans of every
+/// session are made one at a time by the planner thread, so one session's budget delays the
+/// others' plans.
+pub const MAX_REQUEST_REPLAN_BUDGET_MS: u64 = 1_000;
 
 /// 201 to `POST /v1/sessions`.
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -112,6 +125,8 @@ pub struct SessionCreated {
     pub interpolation: &'static str,
     pub idle_timeout_s: f64,
     pub step_deadline_ms: u64,
+    /// Each re-plan's wall-clock budget (ms).
+    pub replan_budget_ms: u64,
 }
 
 /// One observed obstacle of a step.
@@ -475,6 +490,25 @@ fn step_shape(body: &Value) -> Result<(), ApiError> {
     super::shape::step_request(body)
 }
 
+/// A session's re-plan budget (ms): the request's, else the server's; where steps make the
+/// plans themselves (no planner thread), at most the step deadline.
+fn replan_budget_ms(state: &AppState, asked: Option<u64>) -> Result<u64, ApiError> {
+    if let Some(ms) = asked
+        && !(1..=MAX_REQUEST_REPLAN_BUDGET_MS).contains(&ms)
+    {
+        return Err(ApiError::invalid(
+            "/replan_budget_ms",
+            format!("must be 1 … {MAX_REQUEST_REPLAN_BUDGET_MS} ms, got {ms}"),
+        ));
+    }
+    let ms = asked.unwrap_or(state.config.replan_budget_ms).max(1);
+    Ok(if state.sessions.planner_running {
+        ms
+    } else {
+        ms.min(state.config.step_deadline_ms.max(1))
+    })
+}
+
 /// `POST /v1/sessions`.
 #[utoipa::path(
     post,
@@ -531,7 +565,7 @@ pub(super) async fn create_session(
                 .unwrap_or(defaults.max_joint_deviation_rad),
             stall_s: r.stall_s.unwrap_or(defaults.stall_s),
             give_up_s: r.give_up_s.unwrap_or(defaults.give_up_s),
-            replan_budget_ms: state.config.step_deadline_ms.max(1),
+            replan_budget_ms: replan_budget_ms(&state, r.replan_budget_ms)?,
         };
         options
             .validate()
@@ -573,6 +607,7 @@ pub(super) async fn create_session(
             interpolation: "per joint, the cubic Hermite curve through consecutive commands' positions and velocities",
             idle_timeout_s: state.sessions.idle.as_secs_f64(),
             step_deadline_ms: state.config.step_deadline_ms,
+            replan_budget_ms: options.replan_budget_ms,
         };
         let dof = session.robot().dof();
         let (made_to, made) = std::sync::mpsc::channel();

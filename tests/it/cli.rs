@@ -813,4 +813,9 @@ fn simulate_runs_an_online_session_in_closed_loop_and_refuses_what_it_cannot_run
     assert!(stderr(&o).contains("--planner"), "{}", stderr(&o));
     let o = armplan(&["simulate", "arm-wrist", "--noise-mm", "NaN"]);
     assert_eq!(o.status.code(), Some(2));
+    for ms in ["0", "5001", "fast"] {
+        let o = armplan(&["simulate", "arm-wrist", "--replan-budget-ms", ms]);
+        assert_eq!(o.status.code(), Some(2), "{ms}");
+        assert!(stderr(&o).contains("--replan-budget-ms"), "{}", stderr(&o));
+    }
 }

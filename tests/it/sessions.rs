@@ -214,6 +214,21 @@ async fn bad_sessions_and_steps_are_problems_with_pointers() {
     bad["period_s"] = json!(5);
     let (_, _, p) = call(&app, "POST", "/v1/sessions", Some(bad)).await;
     assert_eq!(p["pointer"], "/period_s", "{p}");
+    for ms in [0, 1001] {
+        let mut bad = sweep();
+        bad["replan_budget_ms"] = json!(ms);
+        let (status, _, p) = call(&app, "POST", "/v1/sessions", Some(bad)).await;
+        assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{ms}: {p}");
+        assert_eq!(p["pointer"], "/replan_budget_ms", "{p}");
+    }
+    // The server's default budget, and a request's own.
+    let (_, _, created) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
+    assert_eq!(created["replan_budget_ms"], 50, "{created}");
+    let mut longer = sweep();
+    longer["replan_budget_ms"] = json!(250);
+    let (status, _, created) = call(&app, "POST", "/v1/sessions", Some(longer)).await;
+    assert_eq!(status, StatusCode::CREATED, "{created}");
+    assert_eq!(created["replan_budget_ms"], 250, "{created}");
     let mut backwards = sweep();
     backwards["obstacles"] = json!([{"center_mm": [600, 0, 300], "radius_mm": 30,
         "motion": {"kind": "waypoints", "times_s": [1.0, 0.5], "points_mm": [[500, 0, 300], [400, 0, 300]]}}]);
