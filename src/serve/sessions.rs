@@ -923,11 +923,10 @@ async fn stream_steps(state: Arc<AppState>, session_id: String, mut socket: WebS
         .await;
         let sent = match answer {
             Ok(json) => {
-                socket
-                    .send(Message::Text(
-                        String::from_utf8_lossy(&json).into_owned().into(),
-                    ))
-                    .await
+                // serde_json writes UTF-8: taken as it is, not copied.
+                let text = String::from_utf8(json)
+                    .unwrap_or_else(|e| String::from_utf8_lossy(e.as_bytes()).into_owned());
+                socket.send(Message::Text(text.into())).await
             }
             Err(e) => {
                 let gone = e.status == StatusCode::NOT_FOUND;
