@@ -222,6 +222,17 @@ fn sorted(v: &[f64]) -> Vec<f64> {
     out
 }
 
+/// The `values` of second `sec` of the run (`second_of` each), sorted.
+fn in_second(values: &[f64], second_of: &[usize], sec: usize) -> Vec<f64> {
+    let v: Vec<f64> = values
+        .iter()
+        .zip(second_of)
+        .filter(|(_, s)| **s == sec)
+        .map(|(x, _)| *x)
+        .collect();
+    sorted(&v)
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -678,29 +689,17 @@ async fn sessions_mode(args: &Args, n: usize) {
         rtt.last().copied().unwrap_or(f64::NAN) * 1e3
     );
     let seconds = r.round_trip_second.iter().max().map_or(0, |m| m + 1);
+    // The first second is the sessions' creation (apart above).
     let by_second: Vec<String> = (1..seconds)
         .map(|sec| {
-            let v: Vec<f64> = r
-                .round_trip_s
-                .iter()
-                .zip(&r.round_trip_second)
-                .filter(|(_, s)| **s == sec)
-                .map(|(x, _)| *x)
-                .collect();
-            format!("{:.1}", percentile(&sorted(&v), 0.99) * 1e3)
+            let v = in_second(&r.round_trip_s, &r.round_trip_second, sec);
+            format!("{:.1}", percentile(&v, 0.99) * 1e3)
         })
         .collect();
-    let by_second_us: Vec<String> = (0..seconds)
+    let by_second_us: Vec<String> = (1..seconds)
         .map(|sec| {
-            let v: Vec<f64> = r
-                .compute_us
-                .iter()
-                .zip(&r.compute_second)
-                .filter(|(_, s)| **s == sec)
-                .map(|(x, _)| *x)
-                .collect();
+            let v = in_second(&r.compute_us, &r.compute_second, sec);
             let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
-            let v = sorted(&v);
             format!(
                 "{mean:.0}/{:.0}/{:.0}",
                 percentile(&v, 0.99),
@@ -709,7 +708,7 @@ async fn sessions_mode(args: &Args, n: usize) {
         })
         .collect();
     println!(
-        "  server step mean/p99/max by second (µs, from second 0): {}; sessions created by {:.3} s",
+        "  server step mean/p99/max by second (µs, from second 1): {}; sessions created by {:.3} s",
         by_second_us.join(" "),
         r.created_at_s
             .iter()
