@@ -177,9 +177,12 @@ struct ServeArgs {
     step_deadline_ms: u64,
     /// Wall-clock budget of a session's re-plans made between its steps by the planner thread
     /// (ms; a session request's `replan_budget_ms` overrides it, up to 1000).
-    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=5_000))]
+    #[arg(long, default_value_t = REPLAN_BUDGET_MS, value_parser = clap::value_parser!(u64).range(1..=5_000))]
     replan_budget_ms: u64,
 }
+
+/// The re-plan budget flags' default (ms).
+const REPLAN_BUDGET_MS: u64 = armplan::online::DEFAULT_REPLAN_BUDGET_MS;
 
 /// A timeout in seconds: finite, above 0 and at most a day.
 fn positive_seconds(s: &str) -> Result<f64, String> {
@@ -251,7 +254,7 @@ struct BenchArgs {
     #[arg(long, default_value_t = 0.0, value_name = "MS", requires = "online")]
     latency_ms: f64,
     /// With --online: each re-plan's wall-clock budget (ms; the server's --replan-budget-ms).
-    #[arg(long, default_value_t = 50, value_name = "MS", requires = "online",
+    #[arg(long, default_value_t = REPLAN_BUDGET_MS, value_name = "MS", requires = "online",
           value_parser = clap::value_parser!(u64).range(1..=5_000))]
     replan_budget_ms: u64,
     /// With --random-arm: the robot the requests are for, a URDF (with its optional
@@ -852,7 +855,7 @@ struct SimulateArgs {
     #[arg(long, default_value_t = 20.0, value_name = "MS")]
     period_ms: f64,
     /// Each re-plan's wall-clock budget (ms; the server's --replan-budget-ms).
-    #[arg(long, default_value_t = 50, value_name = "MS",
+    #[arg(long, default_value_t = REPLAN_BUDGET_MS, value_name = "MS",
           value_parser = clap::value_parser!(u64).range(1..=5_000))]
     replan_budget_ms: u64,
     /// Local planner: sds-fcdwa (default), fcdwa or dwa.

@@ -153,7 +153,7 @@ impl<'a> Checker<'a> {
     /// Whether the joint-space segment between two checked poses is certified clear (module
     /// docs).
     fn edge(&mut self, a: &Joints, ca: Clear, b: &Joints, cb: Clear, depth: u32) -> bool {
-        let d = travel_m(self.robot, a, b);
+        let d = self.robot.travel_bound_m(a, b);
         let env_ok = (ca.env_m + cb.env_m - d) / 2.0 >= self.margin_m;
         let self_ok = (ca.self_m + cb.self_m - 2.0 * d) / 2.0 > 0.0;
         if env_ok && self_ok {
@@ -170,13 +170,6 @@ impl<'a> Checker<'a> {
             None => false,
         }
     }
-}
-
-/// The arm-travel bound `D = Σ_j R_j |Δq_j|` between two configurations (m).
-pub fn travel_m(robot: &Robot, a: &Joints, b: &Joints) -> f64 {
-    (0..robot.dof())
-        .map(|j| robot.sweep_radius_m[j] * (a[j] - b[j]).abs())
-        .sum()
 }
 
 /// One tree of RRT-Connect.
@@ -198,7 +191,7 @@ impl Tree {
     fn nearest(&self, robot: &Robot, q: &Joints) -> usize {
         let mut best = (0, f64::INFINITY);
         for (i, n) in self.q.iter().enumerate() {
-            let d = travel_m(robot, n, q);
+            let d = robot.travel_bound_m(n, q);
             if d < best.1 {
                 best = (i, d);
             }
@@ -228,7 +221,7 @@ enum Extend {
 fn extend(checker: &mut Checker<'_>, tree: &mut Tree, target: &Joints, step_m: f64) -> Extend {
     let near = tree.nearest(checker.robot, target);
     let from = tree.q[near];
-    let d = travel_m(checker.robot, &from, target);
+    let d = checker.robot.travel_bound_m(&from, target);
     let (q, reached) = if d <= step_m {
         (*target, true)
     } else {

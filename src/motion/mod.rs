@@ -179,7 +179,7 @@ pub struct Fallback {
 }
 
 /// Longest joint-space step between the points the fallback's path is timed through, as the
-/// arm-travel bound of [`joint_space::travel_m`] (m): the joint spline through them stays
+/// arm-travel bound of [`Robot::travel_bound_m`] (m): the joint spline through them stays
 /// close to the certified straight segments.
 const TIMING_STEP_M: f64 = 0.01;
 
@@ -362,7 +362,7 @@ fn densified(robot: &Robot, path: &[Joints]) -> Vec<Joints> {
     let mut out = Vec::with_capacity(path.len());
     for pair in path.windows(2) {
         let (a, b) = (pair[0], pair[1]);
-        let pieces = (joint_space::travel_m(robot, &a, &b) / TIMING_STEP_M)
+        let pieces = (robot.travel_bound_m(&a, &b) / TIMING_STEP_M)
             .ceil()
             .max(1.0) as usize;
         for k in 0..pieces {

@@ -142,6 +142,9 @@ pub const JOINT_RECHECK_S: f64 = 0.1;
 /// node asks again (s): the tracks it was blocked by move little in that time, and a search
 /// that fails costs up to [`SessionOptions::replan_budget_ms`].
 pub const KEY_NODE_REPLAN_WAIT_S: f64 = 0.25;
+/// [`SessionOptions::replan_budget_ms`]'s default (ms): what the suite's online figures
+/// were measured with, and the server's `--replan-budget-ms` default.
+pub const DEFAULT_REPLAN_BUDGET_MS: u64 = 50;
 /// Most commands a session keeps (10 minutes at 50 Hz); beyond, the older half is dropped.
 pub const MAX_EXECUTED_POINTS: usize = 30_000;
 /// Most status changes a session keeps (the older half dropped beyond).
@@ -244,7 +247,7 @@ impl Default for SessionOptions {
             max_joint_deviation_rad: 0.1,
             stall_s: 1.5,
             give_up_s: 20.0,
-            replan_budget_ms: 50,
+            replan_budget_ms: DEFAULT_REPLAN_BUDGET_MS,
         }
     }
 }
@@ -1953,9 +1956,7 @@ impl Session {
     /// their sum exceeds the travel bound, or, bisecting the joint motion up to `depth` times,
     /// each half's does.
     fn self_clear_between(&self, a: &Joints, da: f64, b: &Joints, db: f64, depth: u32) -> bool {
-        let travel: f64 = (0..self.robot.dof())
-            .map(|j| (b[j] - a[j]).abs() * self.robot.sweep_radius_m[j])
-            .sum();
+        let travel = self.robot.travel_bound_m(a, b);
         if da + db > travel {
             return true;
         }
@@ -1982,9 +1983,7 @@ impl Session {
         poses.push((seg.q0, t));
         poses.push((seg.q1, t + period));
         let (end, to_rest) = segment::stop_position(&seg.q1, &seg.v1, &accel, f64::INFINITY);
-        let stop_travel: f64 = (0..self.robot.dof())
-            .map(|j| (end[j] - seg.q1[j]).abs() * self.robot.sweep_radius_m[j])
-            .sum();
+        let stop_travel = self.robot.travel_bound_m(&end, &seg.q1);
         let n = ((stop_travel / STOP_SPACING_M).ceil() as usize).clamp(1, MAX_STOP_POSES);
         if to_rest > 0.0 {
             for k in 1..=n {
@@ -2050,9 +2049,7 @@ impl Session {
                 &mut self.self_anchor,
                 self_margin,
             );
-            if let Some(s) =
-                own.filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self.self_margin_m()))
-            {
+            if let Some(s) = own.filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self_margin)) {
                 return Err(Hazard {
                     what: format!(
                         "self-collision: {} and {} would come within {:.1} mm",
@@ -2094,9 +2091,7 @@ impl Session {
                         .map(|j| seg_travel[j] * self.robot.sweep_radius_m[j])
                         .sum()
                 } else {
-                    (0..self.robot.dof())
-                        .map(|j| (q[j] - q_prev[j]).abs() * self.robot.sweep_radius_m[j])
-                        .sum()
+                    self.robot.travel_bound_m(q, &q_prev)
                 };
                 let bound = travel + obstacle_speed * (tq - t_prev);
                 if cp + c <= bound {

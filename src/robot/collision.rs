@@ -465,10 +465,7 @@ impl ArmShapes {
                 // No pair is checked: none ever is.
                 return None;
             };
-            let travel: f64 = (0..q.len())
-                .map(|j| (q[j] - a.q[j]).abs() * robot.sweep_radius_m[j])
-                .sum();
-            let bound = c.distance_m - travel;
+            let bound = c.distance_m - robot.travel_bound_m(&a.q, q);
             if bound >= floor.max(SELF_EXACT_M) {
                 return Some(SelfClearance {
                     distance_m: bound,

@@ -283,6 +283,15 @@ impl Robot {
         self.collision = std::sync::Arc::new(collision::ArmShapes::build(self));
     }
 
+    /// The arm-travel bound `D = Σ_j R_j |Δq_j|` between configurations `a` and `b` (m, with
+    /// [`Robot::sweep_radius_m`]): under the joint-space line between them no point of the arm
+    /// moves farther, and no two of its links close in on each other by more.
+    pub fn travel_bound_m(&self, a: &Joints, b: &Joints) -> f64 {
+        (0..self.dof())
+            .map(|j| self.sweep_radius_m[j] * (a[j] - b[j]).abs())
+            .sum()
+    }
+
     /// The home configuration within the limits: the IK seed for TCP starts and the pose whose
     /// tool orientation is the default.
     pub fn home(&self) -> Joints {

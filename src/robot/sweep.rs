@@ -351,9 +351,7 @@ mod tests {
             let qb: Joints = Joints::from_fn(qa.len(), |j| qa[j] + rng.random_range(-0.2..0.2));
             r.frames(&qa, &mut frames_a[..n]);
             r.frames(&qb, &mut frames_b[..n]);
-            let bound: f64 = (0..r.dof())
-                .map(|j| (qb[j] - qa[j]).abs() * r.sweep_radius_m[j])
-                .sum();
+            let bound = r.travel_bound_m(&qa, &qb);
             for link in &r.links {
                 for shape in &link.shapes {
                     // The shape's far points: out along the radius in every axis direction,

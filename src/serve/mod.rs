@@ -111,7 +111,7 @@ impl Default for ServeConfig {
             max_sessions: 256,
             session_idle_s: 60.0,
             step_deadline_ms: 20,
-            replan_budget_ms: crate::online::SessionOptions::default().replan_budget_ms,
+            replan_budget_ms: crate::online::DEFAULT_REPLAN_BUDGET_MS,
             panic_in_planning: false,
             planning_delay_ms: 0,
         }

@@ -426,19 +426,28 @@ impl SessionStore {
         Ok(id)
     }
 
-    /// A place in the planner thread's queue, if one is free (give it back with
-    /// [`SessionStore::unreserve`] if nothing is sent).
-    fn reserve(&self) -> bool {
-        if self.queued.fetch_add(1, Ordering::Relaxed) < PLANNER_QUEUE {
-            true
-        } else {
-            self.unreserve();
-            false
+    /// Hands the plans `session`'s last step asked for to the planner thread, which sends
+    /// what it made to `back` (`planner_thread`). With the queue full, nothing: the session
+    /// asks again at its next step. Without the thread, nothing either: the steps make them.
+    fn hand_plans(&self, session: &mut Session, back: &std::sync::mpsc::Sender<PlansMade>) {
+        if !(self.planner_running && session.wants_planning()) {
+            return;
         }
-    }
-
-    fn unreserve(&self) {
-        self.queued.fetch_sub(1, Ordering::Relaxed);
+        // A place in the queue first, so that a job is taken only when it can be sent.
+        if self.queued.fetch_add(1, Ordering::Relaxed) >= PLANNER_QUEUE {
+            self.queued.fetch_sub(1, Ordering::Relaxed);
+            return;
+        }
+        let Some(job) = session.take_plans() else {
+            self.queued.fetch_sub(1, Ordering::Relaxed);
+            return;
+        };
+        let back = back.clone();
+        if let Err(unsent) = self.planner.send(Errand { job, back }) {
+            self.queued.fetch_sub(1, Ordering::Relaxed);
+            tracing::error!("the planner thread has ended");
+            session.adopt_plans(PlansMade::nothing(unsent.0.job.epoch()));
+        }
     }
 
     fn get(&self, id: &str) -> Result<Arc<Slot>, ApiError> {
@@ -720,21 +729,7 @@ async fn run_step(
             session.adopt_plans(made);
         }
         let out = session.step(&input);
-        // The plans it asked for, for the planner thread (a full queue: the session asks
-        // again at its next step).
-        if store.sessions.planner_running && session.wants_planning() && store.sessions.reserve() {
-            match session.take_plans() {
-                Some(job) => {
-                    let back = stepped.made_to.clone();
-                    if let Err(unsent) = store.sessions.planner.send(Errand { job, back }) {
-                        store.sessions.unreserve();
-                        tracing::error!("the planner thread has ended");
-                        session.adopt_plans(PlansMade::nothing(unsent.0.job.epoch()));
-                    }
-                }
-                None => store.sessions.unreserve(),
-            }
-        }
+        store.sessions.hand_plans(&mut session, &stepped.made_to);
         let compute_us = started.elapsed().as_secs_f64() * 1e6;
         drop(session);
         out.map(|o| {
