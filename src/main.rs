@@ -179,6 +179,12 @@ struct ServeArgs {
     /// (ms; a session request's `replan_budget_ms` overrides it, up to 1000).
     #[arg(long, default_value_t = REPLAN_BUDGET_MS, value_parser = clap::value_parser!(u64).range(1..=5_000))]
     replan_budget_ms: u64,
+    /// Leave the async workers free to move between CPUs. By default, when the server may
+    /// run on as many CPUs as it has workers, each is kept on its own: steps run on them,
+    /// and two stacked on one CPU queue steps behind each other
+    /// (`armplan::serve::runtime`).
+    #[arg(long)]
+    no_pin_workers: bool,
 }
 
 /// The re-plan budget flags' default (ms).
@@ -349,10 +355,17 @@ fn serve(args: ServeArgs) -> Result<ExitCode> {
     };
     let state = std::sync::Arc::new(AppState::new(config, extra).map_err(|e| anyhow::anyhow!(e))?);
     let robots: Vec<String> = state.robots.keys().cloned().collect();
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
+    use armplan::serve::runtime::Pinning;
+    let (runtime, placement) = armplan::serve::runtime::build(if args.no_pin_workers {
+        Pinning::Off
+    } else {
+        Pinning::Auto
+    })?;
     runtime.block_on(armplan::serve::serve(args.addr, state, |addr| {
+        match &placement.unpinned {
+            None => tracing::info!(workers = placement.workers, cpus = ?placement.cpus, "async workers kept one per CPU"),
+            Some(why) => tracing::info!(workers = placement.workers, "async workers not kept on CPUs: {why}"),
+        }
         tracing::info!(%addr, robots = %robots.join(","), "armplan listening: open http://{addr}/healthz or http://{addr}/openapi.json");
     }))?;
     Ok(ExitCode::SUCCESS)

@@ -11,6 +11,7 @@
 pub mod api;
 pub mod error;
 pub mod metrics;
+pub mod runtime;
 pub mod sessions;
 pub mod shape;
 pub mod store;
