@@ -955,13 +955,15 @@ impl Session {
             .collision
             .min_clearance(&self.robot, &now_q, &self.scene, t);
         let keep = self.arm.safety_margin_m.min(now_c);
-        // Likewise from the arm itself: its margin, or no closer than it is.
+        // Likewise from the arm itself: its margin, or no closer than it is. A lower bound
+        // of at least the margin decides as the exact value would.
+        let self_margin = self.robot.self_margin_m.max(MIN_SELF_MARGIN_M);
         let own_now = self
             .robot
             .collision
-            .self_clearance(&self.robot, &now_q)
+            .self_clearance_near(&self.robot, &now_q, &mut self.self_anchor, self_margin)
             .map_or(f64::INFINITY, |s| s.distance_m);
-        self.self_keep_m = self.robot.self_margin_m.max(MIN_SELF_MARGIN_M).min(own_now);
+        self.self_keep_m = self_margin.min(own_now);
         let out = match self.status {
             Status::Arrived | Status::Stopped => self.rest(t, keep),
             Status::Moving | Status::Holding => {
@@ -1874,47 +1876,67 @@ impl Session {
     fn score(&mut self, seg: &Segment, t: f64) -> f64 {
         let mut poses = std::mem::take(&mut self.poses);
         self.stop_poses(seg, t, &mut poses);
+        let margin = self.self_margin_m();
         let mut least = f64::INFINITY;
-        let mut own_prev: Option<f64> = None;
+        // The arm's clearance from itself at the last pose: whether it is exact, and (m).
+        let mut own_prev: Option<(bool, f64)> = None;
         for (k, (q, tq)) in poses.iter().enumerate() {
-            let own = self
-                .robot
-                .collision
-                .self_clearance(&self.robot, q)
-                .map_or(f64::INFINITY, |s| s.distance_m - self.self_margin_m());
-            // The arm into itself is certain, unlike a prediction: never an evasion.
-            let between = |p: f64| {
-                let a = &poses[k - 1].0;
-                self.self_clear_between(
-                    a,
-                    p + self.self_margin_m(),
-                    q,
-                    own + self.self_margin_m(),
-                    SELF_BISECTIONS,
-                )
+            // A static obstacle, or the floor, is certain: never an evasion.
+            let c = if k == 0 {
+                f64::INFINITY
+            } else {
+                let fixed = self
+                    .robot
+                    .collision
+                    .min_clearance(&self.robot, q, &self.fixed, *tq);
+                if fixed <= 0.0 {
+                    least = f64::NEG_INFINITY;
+                    break;
+                }
+                self.robot
+                    .collision
+                    .min_clearance(&self.robot, q, &self.scene, *tq)
             };
-            if own <= 0.0 || own_prev.is_some_and(|p| !between(p)) {
+            // So is the arm into itself. Its clearance may be a lower bound wherever that is
+            // above the margin and the least clearance so far (it then changes neither the
+            // score nor the test below); otherwise it is exact.
+            let floor = margin + if k == 0 { 0.0 } else { least.min(c).max(0.0) } + 1e-9;
+            let anchored = self.robot.collision.self_clearance_near(
+                &self.robot,
+                q,
+                &mut self.self_anchor,
+                floor,
+            );
+            let exact_here = self.self_anchor.as_ref().is_some_and(|a| a.is_at(q));
+            let own = anchored.map_or(f64::INFINITY, |s| s.distance_m);
+            let exact = |q: &Joints| {
+                self.robot
+                    .collision
+                    .self_clearance(&self.robot, q)
+                    .map_or(f64::INFINITY, |s| s.distance_m)
+            };
+            // Between two poses the test only passes more easily with larger clearances: a
+            // bound that fails it is tried again with the exact values.
+            let clear_from_prev = own_prev.is_none_or(|(prev_exact, p)| {
+                let a = &poses[k - 1].0;
+                self.self_clear_between(a, p, q, own, SELF_BISECTIONS)
+                    || (!(prev_exact && exact_here)
+                        && self.self_clear_between(
+                            a,
+                            if prev_exact { p } else { exact(a) },
+                            q,
+                            if exact_here { own } else { exact(q) },
+                            SELF_BISECTIONS,
+                        ))
+            });
+            if own <= margin || !clear_from_prev {
                 least = f64::NEG_INFINITY;
                 break;
             }
-            own_prev = Some(own);
-            if k == 0 {
-                continue;
+            own_prev = Some((exact_here, own));
+            if k > 0 {
+                least = least.min(c).min(own - margin);
             }
-            // So is a static obstacle, or the floor.
-            let fixed = self
-                .robot
-                .collision
-                .min_clearance(&self.robot, q, &self.fixed, *tq);
-            if fixed <= 0.0 {
-                least = f64::NEG_INFINITY;
-                break;
-            }
-            let c = self
-                .robot
-                .collision
-                .min_clearance(&self.robot, q, &self.scene, *tq);
-            least = least.min(c).min(own);
         }
         let rest = poses.last().map_or(seg.q1, |p| p.0);
         least = least.min(

@@ -56,6 +56,14 @@ pub struct SelfAnchor {
     clearance: Option<SelfClearance>,
 }
 
+impl SelfAnchor {
+    /// Whether the clearance was worked out at `q` (what [`ArmShapes::self_clearance_near`]
+    /// gave there is then exact, not a bound).
+    pub fn is_at(&self, q: &Joints) -> bool {
+        self.q == *q
+    }
+}
+
 /// A convex hull with its vertex graph, for hill-climbing support queries (module docs).
 #[derive(Debug)]
 struct Hull {
