@@ -154,11 +154,65 @@ pub struct StepRequest {
     /// The joints measured now (the robot's length).
     #[serde(default)]
     pub joints_rad: Option<Vec<f64>>,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "objects_only")]
     pub obstacles: Vec<ObservedSpec>,
     /// A new goal for the TCP.
     #[serde(default)]
     pub goal_mm: Option<[f64; 3]>,
+}
+
+/// `T` from a JSON object only — not from an array of its fields in order, which a derived
+/// `Deserialize` also takes and the step shape ([`super::shape::step_request`]) refuses.
+struct ObjectOnly<T>(T);
+
+impl<'de, T: Deserialize<'de>> Deserialize<'de> for ObjectOnly<T> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Fields<T>(std::marker::PhantomData<T>);
+        impl<'de, T: Deserialize<'de>> serde::de::Visitor<'de> for Fields<T> {
+            type Value = ObjectOnly<T>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an object")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                map: A,
+            ) -> Result<Self::Value, A::Error> {
+                T::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(ObjectOnly)
+            }
+        }
+        d.deserialize_map(Fields(std::marker::PhantomData))
+    }
+}
+
+fn objects_only<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<ObservedSpec>, D::Error> {
+    Vec::<ObjectOnly<ObservedSpec>>::deserialize(d).map(|v| v.into_iter().map(|o| o.0).collect())
+}
+
+/// A WebSocket step message. Straight into [`StepRequest`] when it is well formed (the
+/// shape check's refusals — arrays for objects, wrong lengths — fail there too); otherwise
+/// through a JSON tree for the error with its pointer. The tree cost 10 % of the async
+/// workers' CPU under `examples/loadgen.rs`.
+fn step_message(text: &str) -> Result<StepRequest, ApiError> {
+    if let Ok(ObjectOnly(request)) = serde_json::from_str::<ObjectOnly<StepRequest>>(text) {
+        return Ok(request);
+    }
+    let value: Value = serde_json::from_str(text).map_err(|e| {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            Code::InvalidRequest,
+            format!("malformed JSON: {e}"),
+        )
+    })?;
+    step_shape(&value)?;
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let pointer = if path == "." {
+            String::new()
+        } else {
+            format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
+        };
+        ApiError::invalid(&pointer, e.into_inner().to_string())
+    })
 }
 
 /// The evaluation weights of eq. 16.
@@ -896,23 +950,7 @@ async fn stream_steps(state: Arc<AppState>, session_id: String, mut socket: WebS
         };
         let answer = async {
             let slot = state.sessions.get(&session_id)?;
-            let value: Value = serde_json::from_str(text.as_str()).map_err(|e| {
-                ApiError::new(
-                    StatusCode::BAD_REQUEST,
-                    Code::InvalidRequest,
-                    format!("malformed JSON: {e}"),
-                )
-            })?;
-            step_shape(&value)?;
-            let request: StepRequest = serde_path_to_error::deserialize(value).map_err(|e| {
-                let path = e.path().to_string();
-                let pointer = if path == "." {
-                    String::new()
-                } else {
-                    format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
-                };
-                ApiError::invalid(&pointer, e.into_inner().to_string())
-            })?;
+            let request = step_message(text.as_str())?;
             run_step(&state, slot, request).await
         }
         .await;

@@ -357,6 +357,39 @@ async fn a_controller_streams_steps_over_a_websocket() {
     assert_eq!(p["pointer"], "/t_s");
     let ok = ws_exchange(&mut ws, json!({"t_s": t})).await;
     assert!(ok["joints_rad"].is_array(), "{ok}");
+    t += 0.02;
+    // Messages are read straight into a step where they are well formed; what the step's
+    // shape refuses is refused on the socket as over HTTP, with the pointer.
+    for (bad, pointer) in [
+        (
+            json!({"t_s": t, "obstacles": [["hand", [400.0, 0.0, 300.0], 40.0]]}),
+            "/obstacles/0",
+        ),
+        (
+            json!({"t_s": t, "obstacles": [{"id": "hand", "center_mm": [400.0, 0.0], "radius_mm": 40.0}]}),
+            "/obstacles/0/center_mm",
+        ),
+        (
+            json!({"t_s": t, "goal_mm": [400.0, 0.0, 300.0, 1.0]}),
+            "/goal_mm",
+        ),
+        (json!([t]), ""),
+        (
+            json!({"t_s": t, "obstacles": [{"id": "hand", "center_mm": [400.0, 0.0, 300.0], "radius_mm": 40.0, "colour": "red"}]}),
+            "/obstacles/0/colour",
+        ),
+    ] {
+        let p = ws_exchange(&mut ws, bad.clone()).await;
+        assert_eq!(p["status"], 422, "{bad}: {p}");
+        assert_eq!(p["pointer"], pointer, "{bad}: {p}");
+    }
+    let seen = ws_exchange(
+        &mut ws,
+        json!({"t_s": t, "obstacles": [{"id": "hand", "center_mm": [900.0, 900.0, 900.0], "radius_mm": 40.0, "velocity_mm_s": [0.0, 0.0, 0.0]}]}),
+    )
+    .await;
+    assert!(seen["joints_rad"].is_array(), "{seen}");
+    assert_eq!(seen["tracked"], 1, "{seen}");
     // No more sockets than the server keeps sessions: on a server keeping one, a second
     // socket is refused until the first closes.
     let (tx, rx) = tokio::sync::oneshot::channel();
