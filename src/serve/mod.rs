@@ -453,6 +453,16 @@ fn json_body<T: serde::de::DeserializeOwned>(
     optional: bool,
     shape: fn(&serde_json::Value) -> Result<(), ApiError>,
 ) -> Result<Option<T>, ApiError> {
+    json_body_with(headers, body, optional, |bytes| from_json(bytes, shape))
+}
+
+/// [`json_body`], the checked bytes read by `read`.
+fn json_body_with<T>(
+    headers: &HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+    optional: bool,
+    read: impl FnOnce(&[u8]) -> Result<T, ApiError>,
+) -> Result<Option<T>, ApiError> {
     let bytes = body.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             ApiError::new(
@@ -485,7 +495,16 @@ fn json_body<T: serde::de::DeserializeOwned>(
             "the body must be JSON (Content-Type: application/json)",
         ));
     }
-    let value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
+    read(&bytes).map(Some)
+}
+
+/// JSON text as `T`: the syntax checked, then `shape` on its tree, then deserialised with the
+/// JSON pointer of the first bad field (an unknown one included).
+fn from_json<T: serde::de::DeserializeOwned>(
+    bytes: &[u8],
+    shape: fn(&serde_json::Value) -> Result<(), ApiError>,
+) -> Result<T, ApiError> {
+    let value: serde_json::Value = serde_json::from_slice(bytes).map_err(|e| {
         ApiError::new(
             StatusCode::BAD_REQUEST,
             Code::InvalidRequest,
@@ -493,19 +512,15 @@ fn json_body<T: serde::de::DeserializeOwned>(
         )
     })?;
     shape(&value)?;
-    match serde_path_to_error::deserialize::<_, T>(value) {
-        Ok(v) => Ok(Some(v)),
-        Err(e) => {
-            // The path names the bad field (an unknown one included).
-            let path = e.path().to_string();
-            let pointer = if path == "." {
-                String::new()
-            } else {
-                format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
-            };
-            Err(ApiError::invalid(&pointer, e.into_inner().to_string()))
-        }
-    }
+    serde_path_to_error::deserialize::<_, T>(value).map_err(|e| {
+        let path = e.path().to_string();
+        let pointer = if path == "." {
+            String::new()
+        } else {
+            format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
+        };
+        ApiError::invalid(&pointer, e.into_inner().to_string())
+    })
 }
 
 /// Whether the client asked for CSV.

@@ -188,31 +188,15 @@ fn objects_only<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<ObservedSp
     Vec::<ObjectOnly<ObservedSpec>>::deserialize(d).map(|v| v.into_iter().map(|o| o.0).collect())
 }
 
-/// A WebSocket step message. Straight into [`StepRequest`] when it is well formed (the
-/// shape check's refusals — arrays for objects, wrong lengths — fail there too); otherwise
-/// through a JSON tree for the error with its pointer. The tree cost 10 % of the async
-/// workers' CPU under `examples/loadgen.rs`.
-fn step_message(text: &str) -> Result<StepRequest, ApiError> {
-    if let Ok(ObjectOnly(request)) = serde_json::from_str::<ObjectOnly<StepRequest>>(text) {
-        return Ok(request);
+/// A step's JSON (a WebSocket message, an HTTP body). Straight into [`StepRequest`] when it
+/// is well formed (the shape check's refusals — arrays for objects, wrong lengths — fail
+/// there too); otherwise through a JSON tree for the error with its pointer. The tree cost
+/// 10 % of the async workers' CPU under `examples/loadgen.rs`.
+fn step_json(bytes: &[u8]) -> Result<StepRequest, ApiError> {
+    match serde_json::from_slice::<ObjectOnly<StepRequest>>(bytes) {
+        Ok(ObjectOnly(request)) => Ok(request),
+        Err(_) => super::from_json(bytes, step_shape),
     }
-    let value: Value = serde_json::from_str(text).map_err(|e| {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            Code::InvalidRequest,
-            format!("malformed JSON: {e}"),
-        )
-    })?;
-    step_shape(&value)?;
-    serde_path_to_error::deserialize(value).map_err(|e| {
-        let path = e.path().to_string();
-        let pointer = if path == "." {
-            String::new()
-        } else {
-            format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
-        };
-        ApiError::invalid(&pointer, e.into_inner().to_string())
-    })
 }
 
 /// The evaluation weights of eq. 16.
@@ -838,7 +822,7 @@ pub(super) async fn step_session(
 ) -> Response {
     let result = async {
         let slot = state.sessions.get(&session_id)?;
-        let request: StepRequest = json_body(&headers, body, false, step_shape)?
+        let request = super::json_body_with(&headers, body, false, step_json)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
         let json = run_step(&state, slot, request).await?;
         Ok::<_, ApiError>(([(header::CONTENT_TYPE, "application/json")], json).into_response())
@@ -950,7 +934,7 @@ async fn stream_steps(state: Arc<AppState>, session_id: String, mut socket: WebS
         };
         let answer = async {
             let slot = state.sessions.get(&session_id)?;
-            let request = step_message(text.as_str())?;
+            let request = step_json(text.as_bytes())?;
             run_step(&state, slot, request).await
         }
         .await;

@@ -271,6 +271,12 @@ async fn bad_sessions_and_steps_are_problems_with_pointers() {
         ),
         (json!({"t_s": 0.02, "goal_mm": [1, 2]}), "/goal_mm"),
         (json!({"t_s": 0.02, "surprise": 1}), "/surprise"),
+        // Positional objects: what a derived reader would take in field order.
+        (
+            json!({"t_s": 0.02, "obstacles": [["a", [1, 2, 3], 5]]}),
+            "/obstacles/0",
+        ),
+        (json!([0.02]), ""),
     ] {
         let (status, _, p) = step(body.clone()).await;
         assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}: {p}");
