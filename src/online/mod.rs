@@ -1878,8 +1878,8 @@ impl Session {
         self.stop_poses(seg, t, &mut poses);
         let margin = self.self_margin_m();
         let mut least = f64::INFINITY;
-        // The arm's clearance from itself at the last pose: whether it is exact, and (m).
-        let mut own_prev: Option<(bool, f64)> = None;
+        // The arm's clearance from itself at the last pose (m), and whether it is exact.
+        let mut own_prev: Option<(f64, bool)> = None;
         for (k, (q, tq)) in poses.iter().enumerate() {
             // A static obstacle, or the floor, is certain: never an evasion.
             let c = if k == 0 {
@@ -1909,31 +1909,14 @@ impl Session {
             );
             let exact_here = self.self_anchor.as_ref().is_some_and(|a| a.is_at(q));
             let own = anchored.map_or(f64::INFINITY, |s| s.distance_m);
-            let exact = |q: &Joints| {
-                self.robot
-                    .collision
-                    .self_clearance(&self.robot, q)
-                    .map_or(f64::INFINITY, |s| s.distance_m)
-            };
-            // Between two poses the test only passes more easily with larger clearances: a
-            // bound that fails it is tried again with the exact values.
-            let clear_from_prev = own_prev.is_none_or(|(prev_exact, p)| {
-                let a = &poses[k - 1].0;
-                self.self_clear_between(a, p, q, own, SELF_BISECTIONS)
-                    || (!(prev_exact && exact_here)
-                        && self.self_clear_between(
-                            a,
-                            if prev_exact { p } else { exact(a) },
-                            q,
-                            if exact_here { own } else { exact(q) },
-                            SELF_BISECTIONS,
-                        ))
+            let clear_from_prev = own_prev.is_none_or(|prev| {
+                self.self_clear_between_bounds(&poses[k - 1].0, prev, q, (own, exact_here))
             });
             if own <= margin || !clear_from_prev {
                 least = f64::NEG_INFINITY;
                 break;
             }
-            own_prev = Some((exact_here, own));
+            own_prev = Some((own, exact_here));
             if k > 0 {
                 least = least.min(c).min(own - margin);
             }
@@ -1994,6 +1977,37 @@ impl Session {
         dm > 0.0
             && self.self_clear_between(a, da, &mid, dm, depth - 1)
             && self.self_clear_between(&mid, dm, b, db, depth - 1)
+    }
+
+    /// [`Session::self_clear_between`] on clearances that may be lower bounds (each with
+    /// whether it is exact): the test only passes more easily with larger clearances, so one
+    /// the bounds fail is tried again with the exact values.
+    fn self_clear_between_bounds(
+        &self,
+        a: &Joints,
+        (da, a_exact): (f64, bool),
+        b: &Joints,
+        (db, b_exact): (f64, bool),
+    ) -> bool {
+        let exact = |q: &Joints, d: f64, is_exact: bool| {
+            if is_exact {
+                d
+            } else {
+                self.robot
+                    .collision
+                    .self_clearance(&self.robot, q)
+                    .map_or(f64::INFINITY, |s| s.distance_m)
+            }
+        };
+        self.self_clear_between(a, da, b, db, SELF_BISECTIONS)
+            || (!(a_exact && b_exact)
+                && self.self_clear_between(
+                    a,
+                    exact(a, da, a_exact),
+                    b,
+                    exact(b, db, b_exact),
+                    SELF_BISECTIONS,
+                ))
     }
 
     /// The poses [`Session::check_stop`] checks: now, the end of the period, and the
@@ -2062,7 +2076,7 @@ impl Session {
         let obstacle_speed = self.scene.max_speed_m_s();
         let seg_travel = seg.travel();
         let mut least = f64::INFINITY;
-        let mut prev: Option<(f64, f64)> = None;
+        let mut prev: Option<(f64, (f64, bool))> = None;
         let self_margin = self.self_margin_m();
         for (k, (q, tq)) in poses.iter().enumerate() {
             let own = self.robot.collision.self_clearance_near(
@@ -2084,6 +2098,7 @@ impl Session {
                 });
             }
             let own_m = own.map_or(f64::INFINITY, |s| s.distance_m);
+            let own_exact = self.self_anchor.as_ref().is_some_and(|a| a.is_at(q));
             // The fast minimum; the names only for a failure.
             let c = self
                 .robot
@@ -2127,27 +2142,17 @@ impl Session {
                 }
                 // Two links of one chain close in on each other only by the joints between
                 // them: by no more than the arm's travel bound.
-                let clear_between = |own_p: f64, own_m: f64| {
-                    self.self_clear_between(&q_prev, own_p, q, own_m, SELF_BISECTIONS)
-                };
-                // Bounds that do not decide: the exact clearances at both ends.
-                let exact = |q: &Joints| {
-                    self.robot
-                        .collision
-                        .self_clearance(&self.robot, q)
-                        .map_or(f64::INFINITY, |s| s.distance_m)
-                };
-                if !clear_between(own_p, own_m) && !clear_between(exact(&q_prev), exact(q)) {
+                if !self.self_clear_between_bounds(&q_prev, own_p, q, (own_m, own_exact)) {
                     return Err(Hazard {
                         what: format!(
                             "self-collision: the arm cannot be certified clear of itself between t = {t_prev:.2} and {tq:.2} s"
                         ),
-                        clearance_m: (own_p + own_m - travel) / 2.0,
+                        clearance_m: (own_p.0 + own_m - travel) / 2.0,
                         own: true,
                     });
                 }
             }
-            prev = Some((c, own_m));
+            prev = Some((c, (own_m, own_exact)));
         }
         Ok(least)
     }
