@@ -171,6 +171,10 @@ struct ServeArgs {
     /// Seconds a session may go without a step before it is removed.
     #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
     session_idle_s: f64,
+    /// Most bytes all online sessions may hold: each reserves what it may grow to when it is
+    /// created (503 beyond). Default: 256 sessions of the bundled arm at their caps.
+    #[arg(long, default_value_t = armplan::serve::ServeConfig::default().session_bytes, value_parser = clap::value_parser!(usize))]
+    session_bytes: usize,
     /// Wall-clock budget of a session step's re-plans when steps make them (no planner
     /// thread) (ms).
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=5_000))]
@@ -349,6 +353,7 @@ fn serve(args: ServeArgs) -> Result<ExitCode> {
         body_timeout_s: args.body_timeout_s,
         max_sessions: args.max_sessions as usize,
         session_idle_s: args.session_idle_s,
+        session_bytes: args.session_bytes,
         step_deadline_ms: args.step_deadline_ms,
         replan_budget_ms: args.replan_budget_ms,
         ..defaults

@@ -120,10 +120,14 @@ pub fn count_in_range(
     }
 }
 
-/// Three finite coordinates.
+/// Largest magnitude of a coordinate (m) anywhere in a problem: far beyond any scene, small
+/// enough that no square or sum of them overflows.
+pub const MAX_COORDINATE_M: f64 = 1e6;
+
+/// Three finite coordinates within ±[`MAX_COORDINATE_M`].
 pub fn point(field: &str, xyz: [f64; 3]) -> Result<Point3<f64>, FieldError> {
     for (k, v) in xyz.iter().enumerate() {
-        finite(&format!("{field}[{k}]"), *v)?;
+        in_range(&format!("{field}[{k}]"), *v, -MAX_COORDINATE_M, MAX_COORDINATE_M)?;
     }
     Ok(Point3::from(xyz))
 }
@@ -134,7 +138,10 @@ pub fn direction(
     field: &str,
     xyz: [f64; 3],
 ) -> Result<nalgebra::Unit<nalgebra::Vector3<f64>>, FieldError> {
-    let v = point(field, xyz)?.coords;
+    for (k, v) in xyz.iter().enumerate() {
+        finite(&format!("{field}[{k}]"), *v)?;
+    }
+    let v = nalgebra::Vector3::from(xyz);
     let scale = v.amax();
     if scale == 0.0 {
         return Err(FieldError::new(field, "must not be the zero vector"));

@@ -253,6 +253,12 @@ impl Default for SessionOptions {
 }
 
 impl SessionOptions {
+    /// The steps after which an unobserved track is forgotten whatever the client's clock
+    /// says ([`track`] module docs): the control periods `forget_after_s` holds, at least 1.
+    pub fn forget_after_steps(&self) -> u64 {
+        (self.forget_after_s / self.period_s).ceil().max(1.0) as u64
+    }
+
     /// Checks the options; errors name the field.
     pub fn validate(&self) -> Result<(), FieldError> {
         let within = |field: &str, v: f64, lo: f64, hi: f64, unit: &str| {
@@ -822,6 +828,11 @@ impl Session {
 
     /// The tracks now, by id: centre and velocity (m, m/s) at their last observation, and
     /// their radius grown by their uncertainty now.
+    /// Obstacles tracked now (at most [`track::MAX_TRACKS`]).
+    pub fn tracked(&self) -> usize {
+        self.tracker.len()
+    }
+
     pub fn tracks(&self) -> Vec<(String, Point3<f64>, Vector3<f64>, f64)> {
         self.tracker
             .iter()
@@ -919,10 +930,12 @@ impl Session {
         }
         let t = input.t_s;
         self.last_step_s = Some(t);
+        self.tracker.begin_step();
         for o in &input.observed {
             self.tracker.observe(o);
         }
-        self.tracker.forget(t, self.options.forget_after_s);
+        self.tracker
+            .forget(t, self.options.forget_after_s, self.options.forget_after_steps());
         self.rebuild_scene(t);
         let replanned = self.adopt_replan(t);
         if let Some(goal) = input.goal
@@ -1037,7 +1050,7 @@ impl Session {
         }
         for (i, o) in input.observed.iter().enumerate() {
             let at = |f: &str| format!("obstacles/{i}/{f}");
-            if o.id.is_empty() || o.id.len() > 64 {
+            if o.id.is_empty() || o.id.chars().count() > 64 {
                 return Err(invalid(at("id"), "must be 1 … 64 characters".into()));
             }
             if input.observed[..i].iter().any(|p| p.id == o.id) {
@@ -1078,10 +1091,16 @@ impl Session {
                 ));
             }
         }
-        if let Some(g) = input.goal
-            && !g.coords.iter().all(|x| x.is_finite())
-        {
-            return Err(invalid("goal_mm".into(), "must be finite".into()));
+        if let Some(g) = input.goal {
+            if !g.coords.iter().all(|x| x.is_finite()) {
+                return Err(invalid("goal_mm".into(), "must be finite".into()));
+            }
+            if !self.problem.scene.workspace.contains(&g) {
+                return Err(invalid(
+                    "goal_mm".into(),
+                    "is outside the session's workspace".into(),
+                ));
+            }
         }
         Ok(())
     }

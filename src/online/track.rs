@@ -18,6 +18,14 @@
 //! **Ageing.** An id that is no longer observed is kept, predicted along its velocity, for
 //! `forget_after_s`, then dropped. An observation older than the track's last one is ignored
 //! (a late packet), one at the same time replaces it.
+//!
+//! **Bounds.** The session's clock is the client's: steps a microsecond apart would keep
+//! every id ever sent for `forget_after_s`. A track is therefore also forgotten once as many
+//! steps have passed without it as `forget_after_s` holds control periods
+//! ([`Tracker::forget`]), and a tracker holds at most [`MAX_TRACKS`]: beyond, the tracks
+//! seen longest ago are forgotten first (never one observed in the step that adds them —
+//! a step observes at most that many obstacles). What a step costs and what a session holds
+//! are thus bounded whatever ids a client sends.
 
 use std::collections::BTreeMap;
 
@@ -31,6 +39,8 @@ pub const SMOOTHING: f64 = 0.7;
 pub const MAX_NOISE_M: f64 = 0.05;
 /// Weight of a new residual in the running mean of its size.
 const NOISE_WEIGHT: f64 = 0.2;
+/// Most tracks one session holds (module docs): as many as a step may observe.
+pub const MAX_TRACKS: usize = 256;
 
 /// One observation of an obstacle (SI units).
 #[derive(Debug, Clone, PartialEq)]
@@ -58,6 +68,8 @@ pub struct Track {
     /// Whether the velocity came with the observations.
     pub velocity_given: bool,
     observations: usize,
+    /// The tracker's step count when it was last observed.
+    seen_step: u64,
 }
 
 impl Track {
@@ -70,6 +82,7 @@ impl Track {
             noise_m: 0.0,
             velocity_given: o.velocity_m_s.is_some(),
             observations: 1,
+            seen_step: 0,
         }
     }
 
@@ -139,23 +152,57 @@ impl Track {
 #[derive(Debug, Clone, Default)]
 pub struct Tracker {
     tracks: BTreeMap<String, Track>,
+    /// Steps begun ([`Tracker::begin_step`]).
+    step: u64,
 }
 
 impl Tracker {
-    /// Folds in one observation.
-    pub fn observe(&mut self, o: &Observation) {
-        match self.tracks.get_mut(&o.id) {
-            Some(t) => t.update(o),
-            None => {
-                self.tracks.insert(o.id.clone(), Track::new(o));
-            }
-        }
+    /// Starts a step: the observations folded in from now on are this step's.
+    pub fn begin_step(&mut self) {
+        self.step += 1;
     }
 
-    /// Drops the tracks not seen for more than `forget_after_s` at `now_s`.
-    pub fn forget(&mut self, now_s: f64, forget_after_s: f64) {
-        self.tracks
-            .retain(|_, t| now_s - t.seen_s <= forget_after_s);
+    /// Folds in one observation (of the current step). A new id beyond [`MAX_TRACKS`] makes
+    /// room by forgetting the track seen longest ago that this step has not observed; when
+    /// every track was observed in this step, the observation is not tracked (a step
+    /// observes at most [`MAX_TRACKS`] obstacles, so this does not happen to a valid step).
+    pub fn observe(&mut self, o: &Observation) {
+        let step = self.step;
+        if let Some(t) = self.tracks.get_mut(&o.id) {
+            t.update(o);
+            t.seen_step = step;
+            return;
+        }
+        if self.tracks.len() >= MAX_TRACKS {
+            let oldest = self
+                .tracks
+                .iter()
+                .filter(|(_, t)| t.seen_step != step)
+                .min_by(|a, b| {
+                    (a.1.seen_step, a.1.seen_s)
+                        .partial_cmp(&(b.1.seen_step, b.1.seen_s))
+                        .unwrap_or(std::cmp::Ordering::Equal)
+                })
+                .map(|(id, _)| id.clone());
+            match oldest {
+                Some(id) => {
+                    self.tracks.remove(&id);
+                }
+                None => return,
+            }
+        }
+        let mut track = Track::new(o);
+        track.seen_step = step;
+        self.tracks.insert(o.id.clone(), track);
+    }
+
+    /// Drops the tracks not seen for more than `forget_after_s` at `now_s`, or for more than
+    /// `forget_after_steps` steps (module docs).
+    pub fn forget(&mut self, now_s: f64, forget_after_s: f64, forget_after_steps: u64) {
+        let step = self.step;
+        self.tracks.retain(|_, t| {
+            now_s - t.seen_s <= forget_after_s && step - t.seen_step <= forget_after_steps
+        });
     }
 
     pub fn len(&self) -> usize {
@@ -221,8 +268,34 @@ mod tests {
         tracker.observe(&seen("ball", 0.5, 2.0));
         assert_eq!(tracker.iter().next().expect("kept").1, &track);
         tracker.observe(&seen("other", 1.2, 0.0));
-        tracker.forget(1.5, 0.4);
+        tracker.forget(1.5, 0.4, u64::MAX);
         assert_eq!(tracker.len(), 1);
         assert_eq!(tracker.iter().next().expect("kept").0, "other");
+    }
+
+    #[test]
+    fn fresh_ids_on_a_fast_client_clock_stay_bounded_by_steps_and_by_the_cap() {
+        let mut tracker = Tracker::default();
+        // Steps a microsecond apart, 256 fresh ids each: the clock alone forgets nothing.
+        for k in 0..100u64 {
+            tracker.begin_step();
+            let t = k as f64 * 1e-6;
+            for i in 0..MAX_TRACKS {
+                tracker.observe(&seen(&format!("{k}-{i}"), t, i as f64 * 0.01));
+            }
+            tracker.forget(t, 0.5, 25);
+            assert!(tracker.len() <= MAX_TRACKS, "{}", tracker.len());
+        }
+        // The cap keeps this step's observations, forgetting the older ones first.
+        assert!(tracker.iter().all(|(id, _)| id.starts_with("99-")));
+        // Unobserved, they go after `forget_after_steps` steps even though no time passes.
+        for _ in 0..25 {
+            tracker.begin_step();
+            tracker.forget(1e-4, 0.5, 25);
+        }
+        assert_eq!(tracker.len(), MAX_TRACKS, "kept up to the bound");
+        tracker.begin_step();
+        tracker.forget(1e-4, 0.5, 25);
+        assert!(tracker.is_empty());
     }
 }

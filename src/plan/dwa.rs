@@ -460,16 +460,11 @@ impl Dwa {
             .floor()
             .max(1.0) as usize;
         let n = scene.obstacles.len();
-        let per_axis = |span: f64, res: f64| ((span / res) + 1e-9).floor() as usize + 1;
-        let max_candidates = per_axis(2.0 * agent.accel_m_s2 * agent.dt_s, agent.v_resolution_m_s)
-            * per_axis(
-                2.0 * agent.yaw_accel_rad_s2 * agent.dt_s,
-                agent.rate_resolution_rad_s,
-            )
-            * per_axis(
-                2.0 * agent.pitch_accel_rad_s2 * agent.dt_s,
-                agent.rate_resolution_rad_s,
-            );
+        // Bounded by validation ([`AgentParams::validate`]: at most
+        // `MAX_WINDOW_CANDIDATES`); capped here too, so that an unvalidated agent reserves
+        // no more (the buffers still grow if it has more).
+        let max_candidates = (agent.window_samples().iter().product::<f64>())
+            .min(super::problem::MAX_WINDOW_CANDIDATES as f64) as usize;
         let dist_cap_m = params.dist_cap_for(&scene);
         let (dist_length_m, ds_m) = params.dist_path_for(&scene);
         Self {

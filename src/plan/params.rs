@@ -78,6 +78,13 @@ impl Default for SdsParams {
     }
 }
 
+/// Largest gain or weight a parameter may set (ζ, η, APF's gains).
+pub const MAX_GAIN: f64 = 1e6;
+
+/// Largest length a parameter may set (m): far beyond any scene, small enough that no
+/// square of it overflows.
+pub const MAX_LENGTH_M: f64 = 1e6;
+
 /// Largest accepted segment count.
 pub const MAX_SEGMENTS: usize = 4096;
 /// Largest accepted iteration cap.
@@ -102,13 +109,13 @@ impl SdsParams {
             validate::in_range("anneal.start", a.start, self.temperature, 100.0)?;
             validate::in_range("anneal.factor", a.factor, 1e-3, 1.0 - 1e-9)?;
         }
-        validate::non_negative("zeta", self.zeta)?;
-        validate::non_negative("eta", self.eta)?;
+        validate::in_range("zeta", self.zeta, 0.0, MAX_GAIN)?;
+        validate::in_range("eta", self.eta, 0.0, MAX_GAIN)?;
         if self.zeta == 0.0 && self.eta == 0.0 {
             return Err(FieldError::new("zeta", "zeta and eta must not both be 0"));
         }
         validate::count_in_range("max_iterations", self.max_iterations, 1, MAX_ITERATIONS)?;
-        validate::non_negative("safety_margin", self.safety_margin_m)?;
+        validate::in_range("safety_margin", self.safety_margin_m, 0.0, MAX_LENGTH_M)?;
         validate::in_range("key_node_spacing", self.key_node_spacing, 1e-3, 1e6)?;
         validate::count_in_range("escape_stages", self.escape_stages, 0, 16)?;
         validate::in_range("escape_eta_factor", self.escape_eta_factor, 1e-6, 1.0)?;
@@ -266,24 +273,21 @@ impl DwaParams {
         ] {
             validate::in_range(field, w, 0.0, 1.0)?;
         }
-        if let Some(v) = self.dist_cap_m {
-            validate::positive("dist_cap", v)?;
-        }
-        if let Some(v) = self.d_sense_m {
-            validate::positive("d_sense", v)?;
-        }
-        if let Some(v) = self.dist_length_m {
-            validate::positive("dist_length", v)?;
-        }
-        if let Some(v) = self.ds_m {
-            validate::positive("ds", v)?;
+        for (field, v) in [
+            ("dist_cap", self.dist_cap_m),
+            ("d_sense", self.d_sense_m),
+            ("dist_length", self.dist_length_m),
+            ("ds", self.ds_m),
+            ("subgoal_tolerance", self.subgoal_tolerance_m),
+        ] {
+            if let Some(v) = v {
+                validate::positive(field, v)?;
+                validate::in_range(field, v, 0.0, MAX_LENGTH_M)?;
+            }
         }
         if let (Some(ds), Some(length)) = (self.ds_m, self.dist_length_m) {
             // Bounds the points a candidate traces.
             validate::in_range("ds", ds, length / MAX_PATH_POINTS as f64, length)?;
-        }
-        if let Some(v) = self.subgoal_tolerance_m {
-            validate::positive("subgoal_tolerance", v)?;
         }
         validate::count_in_range("max_steps", self.max_steps, 1, MAX_STEPS)?;
         validate::count_in_range("stuck_steps", self.stuck_steps, 1, MAX_STEPS)?;
@@ -354,7 +358,8 @@ impl ApfParams {
     pub fn validate(&self) -> Result<(), FieldError> {
         validate::in_range("step", self.step, 1e-6, 10.0)?;
         validate::positive("k_att", self.k_att)?;
-        validate::non_negative("k_rep", self.k_rep)?;
+        validate::in_range("k_att", self.k_att, 0.0, MAX_GAIN)?;
+        validate::in_range("k_rep", self.k_rep, 0.0, MAX_GAIN)?;
         validate::in_range("influence", self.influence, 1e-6, 1e3)?;
         validate::count_in_range("stall_window", self.stall_window, 1, 1_000_000)?;
         validate::count_in_range("max_steps", self.max_steps, 1, 1_000_000)?;

@@ -74,12 +74,55 @@ impl AgentParams {
         }
     }
 
-    /// Checks every field; errors name the field (without a parent prefix).
+    /// The samples of the dynamic window (eqs. 12–13) along each axis — speed, yaw rate,
+    /// pitch rate — at most: the window spans `2 · accel · dt` about the current value,
+    /// clipped to the admissible range, sampled at the resolution. Their product bounds the
+    /// candidates of one control step ([`MAX_WINDOW_CANDIDATES`]).
+    pub fn window_samples(&self) -> [f64; 3] {
+        let axis = |accel: f64, range: f64, res: f64| {
+            ((2.0 * accel * self.dt_s).min(range) / res + 1e-9).floor() + 1.0
+        };
+        [
+            axis(
+                self.accel_m_s2,
+                self.v_max_m_s - self.v_min_m_s,
+                self.v_resolution_m_s,
+            ),
+            axis(
+                self.yaw_accel_rad_s2,
+                2.0 * self.yaw_rate_max_rad_s,
+                self.rate_resolution_rad_s,
+            ),
+            axis(
+                self.pitch_accel_rad_s2,
+                2.0 * self.pitch_rate_max_rad_s,
+                self.rate_resolution_rad_s,
+            ),
+        ]
+    }
+
+    /// Checks every field against its stated range ([`AGENT_RANGES`]) and the counts they
+    /// give (window samples, prediction steps); errors name the field (without a parent
+    /// prefix).
     pub fn validate(&self) -> Result<(), FieldError> {
-        validate::non_negative("radius", self.radius_m)?;
-        validate::positive("goal_tolerance", self.goal_tolerance_m)?;
-        validate::non_negative("v_min", self.v_min_m_s)?;
-        validate::positive("v_max", self.v_max_m_s)?;
+        let fields = [
+            self.radius_m,
+            self.goal_tolerance_m,
+            self.v_min_m_s,
+            self.v_max_m_s,
+            self.accel_m_s2,
+            self.yaw_rate_max_rad_s,
+            self.yaw_accel_rad_s2,
+            self.pitch_rate_max_rad_s,
+            self.pitch_accel_rad_s2,
+            self.v_resolution_m_s,
+            self.rate_resolution_rad_s,
+            self.dt_s,
+            self.predict_time_s,
+        ];
+        for (range, value) in AGENT_RANGES.iter().zip(fields) {
+            range.check(value)?;
+        }
         if self.v_min_m_s > self.v_max_m_s {
             return Err(FieldError::new(
                 "v_min",
@@ -89,15 +132,6 @@ impl AgentParams {
                 ),
             ));
         }
-        validate::positive("accel", self.accel_m_s2)?;
-        validate::positive("yaw_rate_max", self.yaw_rate_max_rad_s)?;
-        validate::positive("yaw_accel", self.yaw_accel_rad_s2)?;
-        validate::positive("pitch_rate_max", self.pitch_rate_max_rad_s)?;
-        validate::positive("pitch_accel", self.pitch_accel_rad_s2)?;
-        validate::positive("v_resolution", self.v_resolution_m_s)?;
-        validate::positive("rate_resolution", self.rate_resolution_rad_s)?;
-        validate::positive("dt", self.dt_s)?;
-        validate::positive("predict_time", self.predict_time_s)?;
         if self.predict_time_s < self.dt_s {
             return Err(FieldError::new(
                 "predict_time",
@@ -126,23 +160,130 @@ impl AgentParams {
                 (self.v_max_m_s - self.v_min_m_s) / self.v_resolution_m_s,
             ),
             (
-                "rate_resolution",
+                "rate_resolution_deg",
                 2.0 * self.yaw_rate_max_rad_s.max(self.pitch_rate_max_rad_s)
                     / self.rate_resolution_rad_s,
             ),
             ("predict_time", self.predict_time_s / self.dt_s),
         ];
         for (field, n) in per_axis {
-            if n > 10_000.0 {
+            if n > MAX_AXIS_SAMPLES {
                 return Err(FieldError::new(
                     field,
-                    format!("gives {n:.0} samples; at most 10000 are allowed"),
+                    format!("gives {n:.0} samples; at most {MAX_AXIS_SAMPLES} are allowed"),
                 ));
             }
+        }
+        // The window's candidates (the product of its axes) size the evaluator's buffers and
+        // the work of every control step.
+        let [v, r, q] = self.window_samples();
+        let candidates = v * r * q;
+        if candidates > MAX_WINDOW_CANDIDATES as f64 {
+            let field = if v >= r && v >= q {
+                "accel"
+            } else if r >= q {
+                "yaw_accel_deg"
+            } else {
+                "pitch_accel_deg"
+            };
+            return Err(FieldError::new(
+                field,
+                format!(
+                    "gives a dynamic window of {v:.0} × {r:.0} × {q:.0} = {candidates:.0} \
+                     candidates; at most {MAX_WINDOW_CANDIDATES} are allowed (lower the \
+                     accelerations, or coarsen v_resolution / rate_resolution_deg)"
+                ),
+            ));
         }
         Ok(())
     }
 }
+
+/// Most samples along one axis of the window, or prediction steps of one candidate.
+pub const MAX_AXIS_SAMPLES: f64 = 10_000.0;
+
+/// Most candidates of one dynamic window (Table 3 gives 36 in mid-flight).
+pub const MAX_WINDOW_CANDIDATES: usize = 100_000;
+
+/// The stated range of one agent field, as its file field is named (`yaw_accel_deg`); the
+/// bounds are SI, shown in `unit` (degrees for the `_deg` fields, metres for lengths whatever
+/// the file's or request's units).
+#[derive(Debug, Clone, Copy)]
+pub struct FieldRange {
+    pub field: &'static str,
+    pub unit: &'static str,
+    /// SI value × `display` = the value in `unit`.
+    pub display: f64,
+    /// Whether the lower bound itself is allowed (`0 ≤ radius`) or not (`0 < v_max`).
+    pub lo_inclusive: bool,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+impl FieldRange {
+    /// `value` within the range, or the error naming the field and the range.
+    pub fn check(&self, value: f64) -> Result<f64, FieldError> {
+        let above = if self.lo_inclusive {
+            value >= self.lo
+        } else {
+            value > self.lo
+        };
+        if value.is_finite() && above && value <= self.hi {
+            return Ok(value);
+        }
+        let open = if self.lo_inclusive { "[" } else { "(" };
+        let (k, unit) = (self.display, self.unit);
+        Err(FieldError::new(
+            self.field,
+            format!(
+                "must be a finite number in {open}{}, {}] {unit}, got {} {unit}",
+                self.lo * k,
+                self.hi * k,
+                value * k
+            ),
+        ))
+    }
+}
+
+const DEG: f64 = 180.0 / std::f64::consts::PI;
+
+const fn range(field: &'static str, unit: &'static str, lo: f64, hi: f64) -> FieldRange {
+    let deg = matches!(unit.as_bytes()[0], b'd');
+    FieldRange {
+        field,
+        unit,
+        display: if deg { DEG } else { 1.0 },
+        lo_inclusive: false,
+        lo,
+        hi,
+    }
+}
+
+/// The agent's fields and their ranges (SI: m, m/s, m/s², rad/s, rad/s², s), in the order of
+/// [`AgentParams::validate`]. Wide enough for any arm's tool and the paper's scenes at any
+/// scale, narrow enough that no product of them overflows or sizes an allocation: the counts
+/// they give are bounded separately ([`MAX_AXIS_SAMPLES`], [`MAX_WINDOW_CANDIDATES`]).
+pub const AGENT_RANGES: [FieldRange; 13] = [
+    FieldRange {
+        lo_inclusive: true,
+        ..range("radius", "m", 0.0, 1e3)
+    },
+    range("goal_tolerance", "m", 0.0, 1e4),
+    FieldRange {
+        lo_inclusive: true,
+        ..range("v_min", "m/s", 0.0, 1e4)
+    },
+    range("v_max", "m/s", 0.0, 1e4),
+    range("accel", "m/s²", 0.0, 1e6),
+    range("yaw_rate_max_deg", "deg/s", 0.0, 1e3),
+    range("yaw_accel_deg", "deg/s²", 0.0, 1e6),
+    range("pitch_rate_max_deg", "deg/s", 0.0, 1e3),
+    range("pitch_accel_deg", "deg/s²", 0.0, 1e6),
+    range("v_resolution", "m/s", 0.0, 1e4),
+    range("rate_resolution_deg", "deg/s", 0.0, 1e3),
+    range("dt", "s", 1e-6, 1e3),
+    range("predict_time", "s", 0.0, 1e5),
+];
 
 /// Everything a planner needs, validated and in SI units.
 #[derive(Debug, Clone, PartialEq)]
@@ -191,6 +332,8 @@ impl Problem {
         for (j, o) in scene.obstacles.iter().enumerate() {
             let within = |e: FieldError| e.within(&format!("obstacles[{j}]"));
             validate::positive("radius", o.radius_m).map_err(within)?;
+            validate::in_range("radius", o.radius_m, 0.0, validate::MAX_COORDINATE_M)
+                .map_err(within)?;
             validate::point("center", o.center_at(0.0).into()).map_err(within)?;
             validate::point("axis", o.axis_m.into()).map_err(within)?;
             let speed_field = match o.motion {

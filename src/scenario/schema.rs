@@ -502,6 +502,9 @@ impl RawMotion {
 /// A [`Motion::Waypoints`] from `center` at t = 0 through `points` at `times` (s): as many
 /// of each, 1 … 1000, times finite, above 0 and increasing. Errors name `times[i]` or
 /// `points`.
+/// Latest waypoint time (s): a day.
+pub const MAX_WAYPOINT_TIME_S: f64 = 86_400.0;
+
 pub fn waypoints(
     center: Point3<f64>,
     times: &[f64],
@@ -519,10 +522,12 @@ pub fn waypoints(
     }
     let mut last = 0.0;
     for (i, t) in times.iter().enumerate() {
-        if !(t.is_finite() && *t > last) {
+        if !(t.is_finite() && *t > last && *t <= MAX_WAYPOINT_TIME_S) {
             return Err(FieldError::new(
                 format!("times[{i}]"),
-                format!("must be finite and later than {last} s, got {t}"),
+                format!(
+                    "must be finite, later than {last} s and at most {MAX_WAYPOINT_TIME_S} s, got {t}"
+                ),
             ));
         }
         last = *t;

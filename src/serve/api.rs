@@ -461,13 +461,53 @@ fn invalid(pointer: &str, reason: impl Into<String>) -> ApiError {
     ApiError::invalid(pointer, reason)
 }
 
+/// Largest magnitude of a coordinate, length or other number a request gives in an array
+/// (mm for positions: 10 km, far beyond any cell, small enough that no square or sum of
+/// them overflows).
+pub const MAX_COORDINATE_MM: f64 = 1e7;
+
+/// Largest safety margin a request may ask for (mm).
+pub const MAX_SAFETY_MARGIN_MM: f64 = 1_000.0;
+
+/// Every number of `v` finite and of magnitude at most [`MAX_COORDINATE_MM`].
 fn finite(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
+    match v
+        .iter()
+        .position(|x| !(x.is_finite() && x.abs() <= MAX_COORDINATE_MM))
+    {
+        Some(i) => Err(invalid(
+            &format!("{pointer}/{i}"),
+            format!(
+                "must be a finite number within ±{MAX_COORDINATE_MM:e}, got {:e}",
+                v[i]
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Every number of `v` finite (what is bounded is a norm of them, checked by the caller).
+fn finite_only(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
     match v.iter().position(|x| !x.is_finite()) {
         Some(i) => Err(invalid(
             &format!("{pointer}/{i}"),
             "must be a finite number",
         )),
         None => Ok(()),
+    }
+}
+
+/// A length of the request (mm): finite, above 0 and at most [`MAX_COORDINATE_MM`].
+fn length_mm(pointer: &str, v: f64) -> Result<f64, ApiError> {
+    if v.is_finite() && v > 0.0 && v <= MAX_COORDINATE_MM {
+        Ok(v)
+    } else {
+        Err(invalid(
+            pointer,
+            format!(
+                "must be a finite number above 0 and at most {MAX_COORDINATE_MM:e} mm, got {v:e}"
+            ),
+        ))
     }
 }
 
@@ -478,12 +518,7 @@ impl ObstacleSpec {
         use crate::validate;
         finite(&format!("{at}/center_mm"), &self.center_mm)?;
         let center = Point3::from(self.center_mm) * 1e-3;
-        if !(self.radius_mm.is_finite() && self.radius_mm > 0.0) {
-            return Err(invalid(
-                &format!("{at}/radius_mm"),
-                format!("must be a finite number above 0 mm, got {}", self.radius_mm),
-            ));
-        }
+        length_mm(&format!("{at}/radius_mm"), self.radius_mm)?;
         let speed = |field: &str, v: f64| {
             if v.is_finite() && v > 0.0 && v <= MAX_OBSTACLE_SPEED_MM_S {
                 Ok(v * 1e-3)
@@ -500,7 +535,7 @@ impl ObstacleSpec {
             None => Motion::Static { center },
             Some(MotionSpec::Velocity { velocity_mm_s }) => {
                 let pointer = format!("{at}/motion/velocity_mm_s");
-                finite(&pointer, velocity_mm_s)?;
+                finite_only(&pointer, velocity_mm_s)?;
                 let v = nalgebra::Vector3::from(*velocity_mm_s);
                 if v.norm() > MAX_OBSTACLE_SPEED_MM_S {
                     return Err(invalid(
@@ -549,12 +584,7 @@ impl ObstacleSpec {
                     (Some(axis), Some(amplitude), None) => {
                         let axis = validate::direction("", *axis)
                             .map_err(|e| invalid(&format!("{at}/motion/axis"), e.reason))?;
-                        if !(amplitude.is_finite() && *amplitude > 0.0) {
-                            return Err(invalid(
-                                &format!("{at}/motion/amplitude_mm"),
-                                format!("must be a finite number above 0 mm, got {amplitude}"),
-                            ));
-                        }
+                        length_mm(&format!("{at}/motion/amplitude_mm"), *amplitude)?;
                         Motion::shuttle_about(
                             center,
                             axis.into_inner(),
@@ -674,7 +704,8 @@ impl PlanRequest {
                 ));
             }
             Some(OrientationSpec::Quaternion { quaternion_xyzw: q }) => {
-                finite("/orientation/quaternion_xyzw", q)?;
+                // Any finite components: the rotation they denote, normalised without overflow.
+                finite_only("/orientation/quaternion_xyzw", q)?;
                 Some(
                     crate::validate::unit_quaternion("", *q)
                         .map_err(|e| invalid("/orientation/quaternion_xyzw", e.reason))?,
@@ -691,11 +722,11 @@ impl PlanRequest {
         let acceleration_scaling = scaling("acceleration_scaling", self.acceleration_scaling)?;
         let margin_m = match self.safety_margin_mm {
             None => robot.safety_margin_m,
-            Some(v) if v.is_finite() && v >= 0.0 => v * 1e-3,
+            Some(v) if v.is_finite() && (0.0..=MAX_SAFETY_MARGIN_MM).contains(&v) => v * 1e-3,
             Some(v) => {
                 return Err(invalid(
                     "/safety_margin_mm",
-                    format!("must be 0 or more, got {v}"),
+                    format!("must be 0 … {MAX_SAFETY_MARGIN_MM} mm, got {v}"),
                 ));
             }
         };

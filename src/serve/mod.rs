@@ -9,7 +9,9 @@
 //! ([`error`]).
 
 pub mod api;
+pub mod deadline;
 pub mod error;
+pub mod json;
 pub mod metrics;
 pub mod runtime;
 pub mod sessions;
@@ -19,8 +21,8 @@ pub mod wire;
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use axum::body::Bytes;
@@ -76,6 +78,11 @@ pub struct ServeConfig {
     pub max_sessions: usize,
     /// A session not stepped for this long is removed, s. Default 60.
     pub session_idle_s: f64,
+    /// The most memory all sessions may hold, bytes: each session reserves what it may grow
+    /// to ([`sessions::session_bytes`]: its executed commands, tracks and events at their
+    /// caps) when it is created, and a creation beyond the budget is `503 OVERLOADED`.
+    /// Default 8 GiB: 256 sessions of the bundled arm at their caps.
+    pub session_bytes: usize,
     /// Wall-clock budget of a session step's re-plans when the step makes them itself (no
     /// planner thread: it could not be started), ms. Default 20.
     pub step_deadline_ms: u64,
@@ -111,6 +118,7 @@ impl Default for ServeConfig {
             shutdown_grace_s: 30.0,
             max_sessions: 256,
             session_idle_s: 60.0,
+            session_bytes: 8 << 30,
             step_deadline_ms: 20,
             replan_budget_ms: crate::online::DEFAULT_REPLAN_BUDGET_MS,
             panic_in_planning: false,
@@ -152,7 +160,11 @@ impl AppState {
             robots,
             scenarios,
             store: PlanStore::new(config.store_capacity, config.store_bytes),
-            sessions: sessions::SessionStore::new(config.max_sessions, config.session_idle_s),
+            sessions: sessions::SessionStore::new(
+                config.max_sessions,
+                config.session_idle_s,
+                config.session_bytes,
+            ),
             admission: Arc::new(Semaphore::new(concurrency + config.queue)),
             workers: Arc::new(Semaphore::new(concurrency)),
             next_request: AtomicU64::new(1),
@@ -498,18 +510,22 @@ fn json_body_with<T>(
     read(&bytes).map(Some)
 }
 
-/// JSON text as `T`: the syntax checked, then `shape` on its tree, then deserialised with the
-/// JSON pointer of the first bad field (an unknown one included).
+/// JSON text as `T`: the syntax checked and duplicate keys refused ([`json`]), then `shape`
+/// on its tree, then deserialised with the JSON pointer of the first bad field (an unknown
+/// one included).
 fn from_json<T: serde::de::DeserializeOwned>(
     bytes: &[u8],
     shape: fn(&serde_json::Value) -> Result<(), ApiError>,
 ) -> Result<T, ApiError> {
-    let value: serde_json::Value = serde_json::from_slice(bytes).map_err(|e| {
-        ApiError::new(
+    let value = json::read_unique(bytes).map_err(|e| match e {
+        json::ReadError::Syntax(e) => ApiError::new(
             StatusCode::BAD_REQUEST,
             Code::InvalidRequest,
             format!("malformed JSON: {e}"),
-        )
+        ),
+        json::ReadError::Duplicate { pointer } => {
+            ApiError::invalid(&pointer, "is given twice: each key at most once per object")
+        }
     })?;
     shape(&value)?;
     serde_path_to_error::deserialize::<_, T>(value).map_err(|e| {
@@ -556,6 +572,56 @@ struct Job {
     sample_period_s: Option<f64>,
 }
 
+/// A planning slot: a place among the running plans and their queue (an admission ticket)
+/// and a worker (a running plan), both held until the work ends.
+pub(crate) struct PlanPermit {
+    _ticket: tokio::sync::OwnedSemaphorePermit,
+    _worker: tokio::sync::OwnedSemaphorePermit,
+}
+
+/// A planning slot for work that arrived at `arrival` with `budget_ms`: `503 OVERLOADED` at
+/// once when every slot and queue place is taken, `TIMED_OUT` (stage `queue`) when no slot
+/// frees within the budget. Plans and session creations (which plan their global path)
+/// share these slots, so neither can crowd the other out beyond them.
+pub(crate) async fn admit(
+    state: &AppState,
+    arrival: std::time::Instant,
+    budget_ms: u64,
+) -> Result<PlanPermit, ApiError> {
+    let Ok(ticket) = state.admission.clone().try_acquire_owned() else {
+        return Err(ApiError::overloaded(1));
+    };
+    let deadline = arrival + Duration::from_millis(budget_ms);
+    let queued = GaugeGuard::new(&state.metrics.queue_depth);
+    let waited = std::time::Instant::now();
+    let worker = tokio::time::timeout_at(
+        tokio::time::Instant::from_std(deadline),
+        state.workers.clone().acquire_owned(),
+    )
+    .await;
+    drop(queued);
+    state.metrics.stage("queue", waited.elapsed().as_secs_f64());
+    match worker {
+        Ok(Ok(worker)) => Ok(PlanPermit {
+            _ticket: ticket,
+            _worker: worker,
+        }),
+        Ok(Err(_)) => Err(ApiError::internal()),
+        Err(_) => Err(timed_out_at(arrival, crate::plan::Stage::Queue)),
+    }
+}
+
+/// `TIMED_OUT` at `stage` for work that arrived at `arrival`.
+fn timed_out_at(arrival: std::time::Instant, stage: crate::plan::Stage) -> ApiError {
+    ApiError::plan_failed(
+        &crate::plan::PlanError::TimedOut {
+            after_ms: arrival.elapsed().as_secs_f64() * 1e3,
+            stage,
+        }
+        .into(),
+    )
+}
+
 async fn plan_and_store(
     state: &Arc<AppState>,
     request_id: &str,
@@ -570,37 +636,17 @@ async fn plan_and_store(
         budget_ms,
         sample_period_s,
     } = job;
-    let Ok(_ticket) = state.admission.clone().try_acquire_owned() else {
-        return Err(ApiError::overloaded(1));
+    let permit = match admit(state, arrival, budget_ms).await {
+        Ok(permit) => permit,
+        Err(e) => {
+            if e.problem.code == Code::TimedOut {
+                state.metrics.plan(planner.name(), "TIMED_OUT");
+            }
+            return Err(e);
+        }
     };
     let budget = Duration::from_millis(budget_ms);
     let deadline = arrival + budget;
-    let timed_out = |stage: crate::plan::Stage| {
-        ApiError::plan_failed(
-            &crate::plan::PlanError::TimedOut {
-                after_ms: arrival.elapsed().as_secs_f64() * 1e3,
-                stage,
-            }
-            .into(),
-        )
-    };
-    let queued = GaugeGuard::new(&state.metrics.queue_depth);
-    let waited = std::time::Instant::now();
-    let permit = tokio::time::timeout_at(
-        tokio::time::Instant::from_std(deadline),
-        state.workers.clone().acquire_owned(),
-    )
-    .await;
-    drop(queued);
-    state.metrics.stage("queue", waited.elapsed().as_secs_f64());
-    let permit = match permit {
-        Ok(Ok(permit)) => permit,
-        Ok(Err(_)) => return Err(ApiError::internal()),
-        Err(_) => {
-            state.metrics.plan(planner.name(), "TIMED_OUT");
-            return Err(timed_out(crate::plan::Stage::Queue));
-        }
-    };
     let running = GaugeGuard::new(&state.metrics.plans_running);
     let planning = std::time::Instant::now();
     let cancel = Arc::new(AtomicBool::new(false));
@@ -608,6 +654,11 @@ async fn plan_and_store(
     let panic_in_planning = state.config.panic_in_planning;
     let planning_delay_ms = state.config.planning_delay_ms;
     let max_response_bytes = state.config.max_response_bytes;
+    let plan_id = state.store.next_id();
+    let ids = (plan_id.clone(), request_id.to_owned());
+    let task_state = Arc::clone(state);
+    // Planning, resampling and serialisation all run here, off the async workers, and all
+    // count against the deadline (serialisation through [`deadline::DeadlineWriter`]).
     let task = tokio::task::spawn_blocking(move || {
         let _permit = permit;
         assert!(!panic_in_planning, "injected planning failure");
@@ -631,10 +682,34 @@ async fn plan_and_store(
             }
             arm.trajectory = arm.resampled(robot, &scenario.problem.scene, period);
         }
-        Ok((run, scenario))
+        task_state
+            .metrics
+            .stage("plan", planning.elapsed().as_secs_f64());
+        task_state.metrics.plan(
+            planner.name(),
+            run.outcome().err().map_or("OK", |e| e.code().as_str()),
+        );
+        let serialising = std::time::Instant::now();
+        let stored = serialise(
+            &run,
+            &scenario,
+            robot_id.as_deref(),
+            ids,
+            (arrival, deadline),
+            max_response_bytes,
+        )?;
+        task_state
+            .metrics
+            .stage("serialisation", serialising.elapsed().as_secs_f64());
+        Ok(stored)
     });
-    let (run, scenario): (Run, Scenario) = match task.await {
-        Ok(done) => done?,
+    let stored = match task.await {
+        Ok(done) => done.map_err(|e| {
+            if e.problem.code != Code::TimedOut || e.problem.stage.is_some() {
+                tracing::info!(request_id, code = %e.problem.code, detail = %e.problem.detail, "plan failed");
+            }
+            e
+        })?,
         Err(e) => {
             tracing::error!(request_id, error = %e, "planning task failed");
             return Err(ApiError::internal());
@@ -642,22 +717,38 @@ async fn plan_and_store(
     };
     armed.1 = false;
     drop(running);
-    state
-        .metrics
-        .stage("plan", planning.elapsed().as_secs_f64());
-    state.metrics.plan(
-        planner.name(),
-        run.outcome().err().map_or("OK", |e| e.code().as_str()),
-    );
-    let serialising = std::time::Instant::now();
-    let scene = scenario.problem.scene;
-    let plan_id = state.store.next_id();
+    let stored = state.store.insert(plan_id.clone(), stored);
+    state.metrics.store_bytes.set(state.store.bytes() as i64);
+    state.metrics.store_plans.set(state.store.len() as i64);
+    Ok((stored, plan_id))
+}
+
+/// The stored form of a finished run — its JSON response and, for an arm plan, its CSV — or
+/// the error to answer: the plan's failure, `TIMED_OUT` at stage `serialisation` once the
+/// deadline passes while writing, `RESPONSE_TOO_LARGE` beyond the response limit.
+fn serialise(
+    run: &Run,
+    scenario: &Scenario,
+    robot_id: Option<&str>,
+    (plan_id, request_id): (String, String),
+    (arrival, deadline): (std::time::Instant, std::time::Instant),
+    max_response_bytes: usize,
+) -> Result<StoredPlan, ApiError> {
+    let arrival_late = |stage| timed_out_at(arrival, stage);
+    let stop = |e: &std::io::Error, done: usize| match deadline::WriteStop::from(e) {
+        deadline::WriteStop::Late => arrival_late(crate::plan::Stage::Serialisation),
+        deadline::WriteStop::TooLarge => too_large(done.max(max_response_bytes + 1), max_response_bytes),
+        deadline::WriteStop::Failed => {
+            tracing::error!(request_id = %request_id, error = %e, "serialising a plan");
+            ApiError::internal()
+        }
+    };
     let Some(response) = PlanResponse::from_run(
-        &run,
-        &scene,
-        robot_id.as_deref(),
-        plan_id.clone(),
-        request_id.to_owned(),
+        run,
+        &scenario.problem.scene,
+        robot_id,
+        plan_id,
+        request_id.clone(),
     ) else {
         let mut e = run
             .outcome()
@@ -667,39 +758,32 @@ async fn plan_and_store(
         if let Some(r) = &run.robot {
             e.problem.warnings = r.warnings.clone();
         }
-        tracing::info!(request_id, code = %e.problem.code, detail = %e.problem.detail, "plan failed");
         return Err(e);
     };
-    let json = serde_json::to_vec(&response).map_err(|e| {
-        tracing::error!(request_id, error = %e, "serialising a plan");
-        ApiError::internal()
+    let mut json = deadline::DeadlineWriter::new(deadline, max_response_bytes);
+    serde_json::to_writer(&mut json, &response).map_err(|e| {
+        let io = std::io::Error::from(e);
+        stop(&io, max_response_bytes)
     })?;
+    let json = json.into_inner();
     let csv = match run.outcome().ok().and_then(|d| d.arm.as_ref()) {
         Some(arm) => {
-            let mut out = Vec::new();
-            crate::export::csv::write(&arm.trajectory, &mut out).map_err(|e| {
-                tracing::error!(request_id, error = %e, "writing CSV");
-                ApiError::internal()
-            })?;
-            Some(String::from_utf8_lossy(&out).into_owned())
+            let room = max_response_bytes.saturating_sub(json.len());
+            let mut out = deadline::DeadlineWriter::new(deadline, room);
+            crate::export::csv::write(&arm.trajectory, &mut out)
+                .map_err(|e| stop(&e, json.len() + room))?;
+            Some(Bytes::from(out.into_inner()))
         }
         None => None,
     };
-    // Serialisation counts too: an answer past the deadline is a TIMED_OUT, not a late 200.
+    // An answer past the deadline is a TIMED_OUT, not a late 200.
     if std::time::Instant::now() > deadline {
-        return Err(timed_out(crate::plan::Stage::Serialisation));
+        return Err(arrival_late(crate::plan::Stage::Serialisation));
     }
-    let stored = StoredPlan { json, csv };
-    if stored.bytes() > state.config.max_response_bytes {
-        return Err(too_large(stored.bytes(), state.config.max_response_bytes));
-    }
-    let stored = state.store.insert(plan_id.clone(), stored);
-    state
-        .metrics
-        .stage("serialisation", serialising.elapsed().as_secs_f64());
-    state.metrics.store_bytes.set(state.store.bytes() as i64);
-    state.metrics.store_plans.set(state.store.len() as i64);
-    Ok((stored, plan_id))
+    Ok(StoredPlan {
+        json: Bytes::from(json),
+        csv,
+    })
 }
 
 /// A safe upper estimate of what one trajectory point costs in a response (JSON point and CSV
@@ -723,7 +807,7 @@ fn too_large(bytes: usize, limit: usize) -> ApiError {
 fn plan_response(stored: &StoredPlan, csv: bool, plan_id: &str) -> Response {
     if csv {
         return match &stored.csv {
-            Some(text) => csv_response(text),
+            Some(text) => csv_response(text.clone()),
             None => ApiError::new(
                 StatusCode::NOT_ACCEPTABLE,
                 Code::InvalidRequest,
@@ -739,12 +823,8 @@ fn plan_response(stored: &StoredPlan, csv: bool, plan_id: &str) -> Response {
         .into_response()
 }
 
-fn csv_response(text: &str) -> Response {
-    (
-        [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
-        text.to_owned(),
-    )
-        .into_response()
+fn csv_response(text: Bytes) -> Response {
+    ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], text).into_response()
 }
 
 /// Plan a TCP motion for an arm.
@@ -1039,6 +1119,8 @@ pub async fn serve(
     let metrics_state = state.clone();
     let app = router(state);
     let connections = Arc::new(Semaphore::new(config.max_connections.max(1)));
+    let heads = HeadWaiters::default();
+    let mut refusals = RefusalLog::default();
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let mut shutdown = std::pin::pin!(signals.shutdown());
     loop {
@@ -1058,13 +1140,35 @@ pub async fn serve(
         if let Err(e) = stream.set_nodelay(true) {
             tracing::debug!(%peer, "TCP_NODELAY not set: {e}");
         }
-        let Ok(permit) = connections.clone().try_acquire_owned() else {
+        // At the cap, the connection that has waited longest without sending a whole request
+        // head makes room (`heads`): a slow client cannot hold the slots of prompt ones.
+        let permit = match connections.clone().try_acquire_owned() {
+            Ok(permit) => Some(permit),
+            Err(_) if heads.evict_oldest() => {
+                refusals.evicted();
+                tokio::time::timeout(EVICTION_WAIT, connections.clone().acquire_owned())
+                    .await
+                    .ok()
+                    .and_then(Result::ok)
+            }
+            Err(_) => None,
+        };
+        let Some(permit) = permit else {
             metrics_state.metrics.connections_refused.inc();
-            tracing::warn!(%peer, max = config.max_connections, "connection refused: at the connection cap");
+            refusals.refused(config.max_connections);
             tokio::spawn(refuse_connection(stream));
             continue;
         };
-        let service = hyper_util::service::TowerToHyperService::new(app.clone());
+        let (head, evicted) = heads.waiting();
+        let service = hyper_util::service::TowerToHyperService::new(
+            tower::ServiceExt::map_request(
+                app.clone(),
+                move |req: axum::http::Request<hyper::body::Incoming>| {
+                    head.arrived();
+                    req
+                },
+            ),
+        );
         let mut builder = hyper::server::conn::http1::Builder::new();
         builder
             .timer(TokioTimer::new())
@@ -1082,6 +1186,8 @@ pub async fn serve(
             let mut connection = std::pin::pin!(connection);
             let done = tokio::select! {
                 done = connection.as_mut() => done,
+                // Made room for a newer connection before sending a whole head: dropped.
+                () = evicted => Ok(()),
                 // Shutdown: the request in flight finishes, then the connection closes (a
                 // WebSocket is dropped).
                 _ = async { let _ = stop.wait_for(|s| *s).await; } => {
@@ -1112,6 +1218,128 @@ pub async fn serve(
         );
     }
     Ok(())
+}
+
+/// How long a connection admitted by evicting another waits for the evicted one's slot.
+const EVICTION_WAIT: Duration = Duration::from_millis(100);
+
+/// The open connections that have not yet sent a whole request head, oldest first, each with
+/// the means to drop it. At the connection cap the oldest of them is dropped to make room
+/// for a new connection ([`serve`]): a client that sends its request promptly is served
+/// while slow clients hold the other connections, and a slow client's connection lives only
+/// until the next ones push it out.
+#[derive(Clone, Default)]
+struct HeadWaiters {
+    inner: Arc<Mutex<HeadWaitersInner>>,
+}
+
+#[derive(Default)]
+struct HeadWaitersInner {
+    next: u64,
+    waiting: BTreeMap<u64, tokio::sync::oneshot::Sender<()>>,
+}
+
+/// One connection's place among the [`HeadWaiters`], left when its first head arrives.
+#[derive(Clone)]
+struct HeadWaiting {
+    id: u64,
+    arrived: Arc<AtomicBool>,
+    waiters: HeadWaiters,
+}
+
+impl HeadWaiting {
+    /// A request head arrived: the connection is no longer evictable.
+    fn arrived(&self) {
+        if !self.arrived.swap(true, Ordering::AcqRel) {
+            self.waiters.lock().waiting.remove(&self.id);
+        }
+    }
+}
+
+impl HeadWaiters {
+    fn lock(&self) -> std::sync::MutexGuard<'_, HeadWaitersInner> {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// A new connection's place, and the future that resolves if it is evicted.
+    fn waiting(&self) -> (HeadWaiting, impl std::future::Future<Output = ()> + use<>) {
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let id = {
+            let mut inner = self.lock();
+            inner.next += 1;
+            let id = inner.next;
+            inner.waiting.insert(id, tx);
+            id
+        };
+        let place = HeadWaiting {
+            id,
+            arrived: Arc::new(AtomicBool::new(false)),
+            waiters: self.clone(),
+        };
+        // Resolves only when told to go (a dropped sender — the head arrived — never does).
+        let evicted = async move {
+            if rx.await.is_err() {
+                std::future::pending::<()>().await;
+            }
+        };
+        (place, evicted)
+    }
+
+    /// Drops the connection that has waited longest for its first head; false if none waits.
+    fn evict_oldest(&self) -> bool {
+        let oldest = self.lock().waiting.pop_first();
+        oldest.is_some_and(|(_, tx)| tx.send(()).is_ok())
+    }
+}
+
+/// Connection refusals and evictions, logged as a summary at most every
+/// [`REFUSAL_LOG_EVERY`] (a flood of refusals must not become a flood of log lines).
+struct RefusalLog {
+    refused: u64,
+    evicted: u64,
+    since: std::time::Instant,
+}
+
+/// How often [`RefusalLog`] writes its summary, at most.
+const REFUSAL_LOG_EVERY: Duration = Duration::from_secs(10);
+
+impl Default for RefusalLog {
+    fn default() -> Self {
+        Self {
+            refused: 0,
+            evicted: 0,
+            since: std::time::Instant::now(),
+        }
+    }
+}
+
+impl RefusalLog {
+    fn refused(&mut self, max: usize) {
+        self.refused += 1;
+        self.maybe_log(max);
+    }
+
+    fn evicted(&mut self) {
+        self.evicted += 1;
+        self.maybe_log(0);
+    }
+
+    fn maybe_log(&mut self, max: usize) {
+        let elapsed = self.since.elapsed();
+        if elapsed < REFUSAL_LOG_EVERY && self.refused + self.evicted > 1 {
+            return;
+        }
+        tracing::warn!(
+            refused = self.refused,
+            evicted_before_their_head = self.evicted,
+            seconds = elapsed.as_secs_f64(),
+            max,
+            "connections at the connection cap"
+        );
+        self.refused = 0;
+        self.evicted = 0;
+        self.since = std::time::Instant::now();
+    }
 }
 
 /// Largest request head (request line and headers): beyond it hyper answers `431`, made a

@@ -25,6 +25,7 @@ use axum::Extension;
 use axum::body::Bytes;
 use axum::extract::State;
 use axum::extract::rejection::BytesRejection;
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -287,29 +288,87 @@ pub struct SessionState {
     pub global_path_mm: Vec<[f64; 3]>,
     pub key_nodes_mm: Vec<[f64; 3]>,
     pub joint_names: Vec<String>,
-    /// The executed commands, the start first (the oldest dropped beyond the session's cap:
-    /// `dropped_points`).
+    /// A page of the executed commands (`?from=K&limit=N`; by default the first
+    /// [`DEFAULT_STATE_POINTS`] kept), the start first; the oldest are dropped beyond the
+    /// session's cap (`dropped_points`).
     pub trajectory: Vec<ExecutedPoint>,
     pub dropped_points: usize,
+    /// The number of the page's first command, counted from the session's start.
+    pub trajectory_from: u64,
+    /// The `from` of the next page; `null` when this page reaches the last command.
+    pub trajectory_next: Option<u64>,
+    /// Commands recorded since the start, dropped ones included.
+    pub trajectory_total: u64,
+}
+
+/// A session and the plans the planner thread made for it, for its next step to adopt
+/// (`planner_thread`).
+struct Held {
+    session: Session,
+    made: std::sync::mpsc::Receiver<PlansMade>,
 }
 
 /// A session and what the server keeps with it.
 struct Slot {
-    session: Mutex<Session>,
-    /// The plans the planner thread made for this session, for its next step to adopt
-    /// (`planner_thread`). Only steps lock it, with the session held.
-    made: Mutex<std::sync::mpsc::Receiver<PlansMade>>,
-    /// Where the planner thread sends them.
+    /// Steps, state documents and CSV take it in turn. An async lock: a step waiting for
+    /// another step of the same session waits without holding an async worker, and nothing
+    /// that holds it on an async worker awaits (steps there run to their end at once; the
+    /// longer readers hold it on the blocking pool).
+    held: Arc<tokio::sync::Mutex<Held>>,
+    /// Steps of this session waiting for `held` or running: at most [`MAX_PENDING_STEPS`].
+    pending: std::sync::atomic::AtomicUsize,
+    /// Where the planner thread sends the plans it made.
     made_to: std::sync::mpsc::Sender<PlansMade>,
     robot_id: String,
     /// The robot's joint count (what `joints_rad` must have).
     dof: usize,
     last_used: Mutex<Instant>,
+    /// Obstacles the session tracked after its last step (which steps run inline).
+    tracked: std::sync::atomic::AtomicUsize,
+    /// The socket serving this session: the number of the latest upgrade, or [`ENDED`] once
+    /// the session is gone. A socket whose number is no longer the latest closes.
+    socket: tokio::sync::watch::Sender<u64>,
+    /// What the session may hold at most ([`session_bytes`]), reserved against the server's
+    /// `--session-bytes` while it lives.
+    reserved_bytes: usize,
+}
+
+/// [`Slot::socket`] once the session has ended.
+const ENDED: u64 = u64::MAX;
+
+/// Steps of one session that may wait for each other; beyond, `503 OVERLOADED`: a client
+/// steps its session one period at a time, so more than a few at once is a fault.
+pub const MAX_PENDING_STEPS: usize = 4;
+
+impl Slot {
+    /// Ends the session's socket (the session was removed).
+    fn end(&self) {
+        self.socket.send_replace(ENDED);
+    }
+}
+
+/// The most one session with `known` announced obstacles and `executed_points` recorded
+/// commands may hold, bytes: its executed commands and window trace at that cap, its tracks
+/// at theirs, its events, and a fixed part for its scenes, plans and evaluator.
+pub fn session_bytes(known: usize, executed_points: usize) -> usize {
+    let joints = std::mem::size_of::<Joints>();
+    let point = 8 + 3 * joints + 24 + 8 + std::mem::size_of::<Status>();
+    let trace = std::mem::size_of::<crate::plan::local::StepRecord>();
+    let track = 64 + 2 * 64 + std::mem::size_of::<crate::online::track::Track>();
+    let obstacle = 4 * std::mem::size_of::<crate::geometry::Obstacle>();
+    const FIXED: usize = 2 << 20;
+    FIXED
+        + executed_points * (point + trace)
+        + crate::online::track::MAX_TRACKS * (track + obstacle)
+        + known * obstacle
+        + crate::online::MAX_EVENTS * 160
 }
 
 /// The live sessions.
 pub struct SessionStore {
     max: usize,
+    /// The most bytes all sessions may hold ([`session_bytes`] of each, summed).
+    max_bytes: usize,
     /// Session WebSockets open now (at most `max`).
     sockets: std::sync::atomic::AtomicUsize,
     idle: Duration,
@@ -385,7 +444,7 @@ fn lower_below_steps() {
 }
 
 impl SessionStore {
-    pub fn new(max: usize, idle_s: f64) -> SessionStore {
+    pub fn new(max: usize, idle_s: f64, max_bytes: usize) -> SessionStore {
         let (planner, queue) = std::sync::mpsc::channel();
         let queued = Arc::new(std::sync::atomic::AtomicUsize::new(0));
         let taken_up = Arc::clone(&queued);
@@ -405,6 +464,7 @@ impl SessionStore {
             queued,
             planner_running,
             max: max.max(1),
+            max_bytes,
             sockets: std::sync::atomic::AtomicUsize::new(0),
             idle: Duration::from_secs_f64(idle_s.max(0.001)),
             next: AtomicU64::new(1),
@@ -436,12 +496,27 @@ impl SessionStore {
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .retain(|_, slot| {
-                slot.last_used
+                let live = slot
+                    .last_used
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
                     .elapsed()
-                    <= idle
+                    <= idle;
+                if !live {
+                    slot.end();
+                }
+                live
             });
+    }
+
+    /// Bytes reserved by the live sessions.
+    pub fn reserved_bytes(&self) -> usize {
+        self.slots
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .values()
+            .map(|s| s.reserved_bytes)
+            .sum()
     }
 
     fn insert(&self, slot: Slot) -> Result<String, ApiError> {
@@ -454,6 +529,22 @@ impl SessionStore {
                 format!(
                     "{} sessions are open, the most this server keeps; end one (DELETE) or retry when one has timed out",
                     self.max
+                ),
+            );
+            e.retry_after_s = Some(self.idle.as_secs().max(1));
+            return Err(e);
+        }
+        let reserved: usize = slots.values().map(|s| s.reserved_bytes).sum();
+        if reserved + slot.reserved_bytes > self.max_bytes {
+            let mib = |b: usize| b as f64 / (1 << 20) as f64;
+            let mut e = ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                Code::Overloaded,
+                format!(
+                    "the open sessions may hold {:.0} MiB and this one {:.1} MiB more, over the server's session memory of {:.0} MiB (--session-bytes); end one (DELETE) or retry when one has timed out",
+                    mib(reserved),
+                    mib(slot.reserved_bytes),
+                    mib(self.max_bytes)
                 ),
             );
             e.retry_after_s = Some(self.idle.as_secs().max(1));
@@ -507,11 +598,12 @@ impl SessionStore {
     }
 
     fn remove(&self, id: &str) -> bool {
-        self.slots
+        let removed = self
+            .slots
             .lock()
             .unwrap_or_else(|p| p.into_inner())
-            .remove(id)
-            .is_some()
+            .remove(id);
+        removed.inspect(|slot| slot.end()).is_some()
     }
 }
 
@@ -570,6 +662,7 @@ fn replan_budget_ms(state: &AppState, asked: Option<u64>) -> Result<u64, ApiErro
 pub(super) async fn create_session(
     State(state): State<Arc<AppState>>,
     Extension(id): Extension<RequestId>,
+    Extension(super::Arrival(arrival)): Extension<super::Arrival>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
@@ -617,7 +710,13 @@ pub(super) async fn create_session(
         options
             .validate()
             .map_err(|e| ApiError::invalid(&format!("/{}", e.field), e.reason))?;
+        let known = scenario.problem.scene.obstacles.len();
+        let reserved_bytes = session_bytes(known, crate::online::MAX_EXECUTED_POINTS);
+        // Admitted like a plan (its global path is one): a place among the planning slots
+        // and their queue, or 503 at once; a slot within the default budget, or TIMED_OUT.
+        let permit = super::admit(&state, arrival, state.config.default_time_budget_ms).await?;
         let task = tokio::task::spawn_blocking(move || {
+            let _permit = permit;
             Session::new(Arc::clone(&robot), &scenario.problem, &scenario.arm, options)
         });
         let session = match task.await {
@@ -659,12 +758,15 @@ pub(super) async fn create_session(
         let dof = session.robot().dof();
         let (made_to, made) = std::sync::mpsc::channel();
         let session_id = state.sessions.insert(Slot {
-            session: Mutex::new(session),
-            made: Mutex::new(made),
+            held: Arc::new(tokio::sync::Mutex::new(Held { session, made })),
+            pending: std::sync::atomic::AtomicUsize::new(0),
             made_to,
             robot_id,
             dof,
             last_used: Mutex::new(Instant::now()),
+            tracked: std::sync::atomic::AtomicUsize::new(0),
+            socket: tokio::sync::watch::Sender::new(0),
+            reserved_bytes,
         })?;
         let body = SessionCreated {
             session_id: session_id.clone(),
@@ -741,9 +843,60 @@ fn to_response(o: &StepOutput, compute_us: f64) -> StepResponse {
     }
 }
 
-/// Most obstacles a step may report and still run on the async worker ([`run_step`]): a
-/// cell's hands, tools and people; beyond, it runs on the blocking pool.
+/// Most obstacles a step may report, and its session track, and still run on the async
+/// worker ([`run_step`]): a cell's hands, tools and people; beyond, it runs on the blocking
+/// pool.
 const INLINE_MAX_OBSERVED: usize = 16;
+
+/// A step of a slot counted in [`Slot::pending`] until dropped.
+struct Pending(Arc<Slot>);
+
+impl Pending {
+    fn enter(slot: &Arc<Slot>) -> Result<Pending, ApiError> {
+        if slot.pending.fetch_add(1, Ordering::AcqRel) >= MAX_PENDING_STEPS {
+            slot.pending.fetch_sub(1, Ordering::AcqRel);
+            let mut e = ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                Code::Overloaded,
+                format!(
+                    "{MAX_PENDING_STEPS} steps of this session are already waiting: step it one period at a time"
+                ),
+            );
+            e.retry_after_s = Some(1);
+            return Err(e);
+        }
+        Ok(Pending(Arc::clone(slot)))
+    }
+}
+
+impl Drop for Pending {
+    fn drop(&mut self) {
+        self.0.pending.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+/// One step of the session `held` (of `slot`): the plans made for it adopted, the step, the
+/// plans it asks for handed on; the serialised response and the step's time (µs).
+fn step_held(
+    store: &SessionStore,
+    slot: &Slot,
+    held: &mut Held,
+    input: &StepInput,
+) -> Result<(Vec<u8>, f64), StepError> {
+    let started = Instant::now();
+    let Held { session, made } = held;
+    for plans in made.try_iter() {
+        session.adopt_plans(plans);
+    }
+    let out = session.step(input);
+    store.hand_plans(session, &slot.made_to);
+    slot.tracked.store(session.tracked(), Ordering::Relaxed);
+    let compute_us = started.elapsed().as_secs_f64() * 1e6;
+    out.map(|o| {
+        let body = to_response(&o, compute_us);
+        (serde_json::to_vec(&body).unwrap_or_default(), compute_us)
+    })
+}
 
 /// One step of `slot`; the serialised response.
 async fn run_step(
@@ -752,29 +905,9 @@ async fn run_step(
     request: StepRequest,
 ) -> Result<Vec<u8>, ApiError> {
     let input = to_input(&request, slot.dof)?;
-    let small = input.observed.len() <= INLINE_MAX_OBSERVED;
-    let stepped = Arc::clone(&slot);
-    let store = Arc::clone(state);
-    let work = move || {
-        let started = Instant::now();
-        let mut session = stepped.session.lock().unwrap_or_else(|p| p.into_inner());
-        for made in stepped
-            .made
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .try_iter()
-        {
-            session.adopt_plans(made);
-        }
-        let out = session.step(&input);
-        store.sessions.hand_plans(&mut session, &stepped.made_to);
-        let compute_us = started.elapsed().as_secs_f64() * 1e6;
-        drop(session);
-        out.map(|o| {
-            let body = to_response(&o, compute_us);
-            (serde_json::to_vec(&body).unwrap_or_default(), compute_us)
-        })
-    };
+    let _pending = Pending::enter(&slot)?;
+    let small = input.observed.len() <= INLINE_MAX_OBSERVED
+        && slot.tracked.load(Ordering::Relaxed) <= INLINE_MAX_OBSERVED;
     // With the planner thread, a step never plans (`Session::plan_elsewhere`): it is bounded
     // (IK, the window, the whole-arm check over the horizon; p99 under a millisecond) and runs
     // on the async worker itself — measured with `examples/loadgen.rs` (100 sessions at 50 Hz
@@ -784,9 +917,13 @@ async fn run_step(
     // 3–4 times worse. A step with many obstacles (its checks grow with them) runs there too,
     // so that a client cannot hold an async worker with them.
     let done = if state.sessions.planner_running && small {
-        Ok(work())
+        let mut held = slot.held.lock().await;
+        Ok(step_held(&state.sessions, &slot, &mut held, &input))
     } else {
-        tokio::task::spawn_blocking(work).await
+        let mut held = Arc::clone(&slot.held).lock_owned().await;
+        let store = Arc::clone(state);
+        tokio::task::spawn_blocking(move || step_held(&store.sessions, &slot, &mut held, &input))
+            .await
     };
     match done {
         Ok(Ok((json, us))) => {
@@ -846,42 +983,74 @@ pub(super) async fn session_ws(
     State(state): State<Arc<AppState>>,
     Extension(id): Extension<RequestId>,
     ProblemPath(session_id): ProblemPath<String>,
-    ws: WebSocketUpgrade,
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Response {
-    match state.sessions.get(&session_id) {
-        Ok(_) => {
-            // An upgraded connection leaves the server's connection cap: the sockets have
-            // their own, one per session that may be open.
-            let Some(ticket) = SocketTicket::take(&state) else {
-                let mut e = ApiError::new(
-                    StatusCode::SERVICE_UNAVAILABLE,
-                    Code::Overloaded,
-                    format!(
-                        "{} session sockets are open, the most this server keeps",
-                        state.sessions.max
-                    ),
-                );
-                e.retry_after_s = Some(1);
-                return e.with_request_id(&id.0).into_response();
-            };
-            let limit = state.config.max_body_bytes;
-            // A step is a few hundred bytes: tungstenite's default 128 KiB read buffer is
-            // zeroed for every frame read (measured: 6 % of the server's CPU with 100
-            // sessions at 50 Hz). Larger messages are read in several chunks.
-            ws.max_message_size(limit)
-                .max_frame_size(limit)
-                .read_buffer_size(WS_READ_BUFFER_BYTES)
-                .on_upgrade(move |socket| async move {
-                    let _ticket = ticket;
-                    stream_steps(state, session_id, socket).await;
-                })
+    let result = (|| {
+        // The session first: an unknown one is 404 whatever the request's headers.
+        let slot = state.sessions.get(&session_id)?;
+        let ws = ws.map_err(|e| {
+            ApiError::new(
+                e.status(),
+                Code::InvalidRequest,
+                format!("not a WebSocket upgrade: {}", e.body_text()),
+            )
+        })?;
+        // An upgraded connection leaves the server's connection cap: the sockets have their
+        // own, one per session (a new socket replaces the session's last one).
+        let Some(ticket) = SocketTicket::take(&state) else {
+            let mut e = ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                Code::Overloaded,
+                format!(
+                    "{} session sockets are open, the most this server keeps",
+                    state.sessions.max
+                ),
+            );
+            e.retry_after_s = Some(1);
+            return Err(e);
+        };
+        let mut ended = slot.socket.subscribe();
+        let mut mine = ENDED;
+        slot.socket.send_if_modified(|n| {
+            if *n == ENDED {
+                return false;
+            }
+            *n += 1;
+            mine = *n;
+            true
+        });
+        if mine == ENDED {
+            return Err(ApiError::not_found(format!("no session `{session_id}`")));
         }
-        Err(e) => e.with_request_id(&id.0).into_response(),
-    }
+        ended.mark_unchanged();
+        drop(slot);
+        let limit = state.config.max_body_bytes;
+        // A step is a few hundred bytes: tungstenite's default 128 KiB read buffer is zeroed
+        // for every frame read (measured: 6 % of the server's CPU with 100 sessions at 50
+        // Hz). Larger messages are read in several chunks.
+        Ok(ws
+            .max_message_size(limit)
+            .max_frame_size(limit)
+            .read_buffer_size(WS_READ_BUFFER_BYTES)
+            .max_write_buffer_size(WS_MAX_WRITE_BUFFER_BYTES)
+            .on_upgrade(move |socket| async move {
+                let _ticket = ticket;
+                stream_steps(state, session_id, socket, ended, mine).await;
+            }))
+    })();
+    result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
 }
 
 /// The WebSocket read buffer (bytes): what one read takes from the socket.
 const WS_READ_BUFFER_BYTES: usize = 4096;
+
+/// Most bytes of replies a socket may have waiting to be sent; a client that does not read
+/// its replies has its socket closed once they reach it (or once one send waits
+/// [`WS_SEND_TIMEOUT`]).
+const WS_MAX_WRITE_BUFFER_BYTES: usize = 1 << 20;
+
+/// Longest a reply may wait to be written to a session socket.
+const WS_SEND_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// One open session socket, counted until dropped (at most one per session the server keeps).
 struct SocketTicket(Arc<AppState>);
@@ -908,17 +1077,52 @@ impl Drop for SocketTicket {
     }
 }
 
-async fn stream_steps(state: Arc<AppState>, session_id: String, mut socket: WebSocket) {
+/// Why a session socket closes (its close frame's reason).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Closing {
+    /// The session was deleted or timed out.
+    Ended,
+    /// A newer socket serves the session.
+    Replaced,
+    /// No step for the session's idle time (pings do not count).
+    Idle,
+    /// The client closed it, or it broke.
+    Peer,
+}
+
+/// Steps read from `socket` until it closes, the session ends, a newer socket takes over, or
+/// no step comes for the session's idle time. Every send has a deadline
+/// ([`WS_SEND_TIMEOUT`]): a client that does not read its replies loses its socket.
+async fn stream_steps(
+    state: Arc<AppState>,
+    session_id: String,
+    mut socket: WebSocket,
+    mut ended: tokio::sync::watch::Receiver<u64>,
+    mine: u64,
+) {
     let idle = state.sessions.idle;
-    loop {
-        let message = match tokio::time::timeout(idle, socket.recv()).await {
-            Ok(Some(Ok(m))) => m,
-            // Idle, closed or broken.
-            _ => break,
+    let mut quiet_until = tokio::time::Instant::now() + idle;
+    let closing = loop {
+        let message = tokio::select! {
+            m = socket.recv() => match m {
+                Some(Ok(m)) => m,
+                _ => break Closing::Peer,
+            },
+            changed = ended.changed() => {
+                let now = *ended.borrow_and_update();
+                if changed.is_err() || now == ENDED {
+                    break Closing::Ended;
+                }
+                if now != mine {
+                    break Closing::Replaced;
+                }
+                continue;
+            }
+            () = tokio::time::sleep_until(quiet_until) => break Closing::Idle,
         };
         let text = match message {
             Message::Text(t) => t,
-            Message::Close(_) => break,
+            Message::Close(_) => break Closing::Peer,
             Message::Ping(_) | Message::Pong(_) => continue,
             Message::Binary(_) => {
                 let e = ApiError::new(
@@ -927,11 +1131,12 @@ async fn stream_steps(state: Arc<AppState>, session_id: String, mut socket: WebS
                     "send steps as JSON text messages",
                 );
                 if send_problem(&mut socket, e).await.is_err() {
-                    break;
+                    break Closing::Peer;
                 }
                 continue;
             }
         };
+        quiet_until = tokio::time::Instant::now() + idle;
         let answer = async {
             let slot = state.sessions.get(&session_id)?;
             let request = step_json(text.as_bytes())?;
@@ -943,58 +1148,167 @@ async fn stream_steps(state: Arc<AppState>, session_id: String, mut socket: WebS
                 // serde_json writes UTF-8: taken as it is, not copied.
                 let text = String::from_utf8(json)
                     .unwrap_or_else(|e| String::from_utf8_lossy(e.as_bytes()).into_owned());
-                socket.send(Message::Text(text.into())).await
+                send_within(&mut socket, Message::Text(text.into())).await
             }
             Err(e) => {
                 let gone = e.status == StatusCode::NOT_FOUND;
                 let sent = send_problem(&mut socket, e).await;
                 if gone {
-                    break;
+                    break Closing::Ended;
                 }
                 sent
             }
         };
         if sent.is_err() {
-            break;
+            break Closing::Peer;
         }
+    };
+    let reason = match closing {
+        Closing::Peer => return,
+        Closing::Ended => "the session has ended",
+        Closing::Replaced => "a newer socket serves this session",
+        Closing::Idle => "no step for the session's idle time",
+    };
+    let frame = axum::extract::ws::CloseFrame {
+        code: axum::extract::ws::close_code::NORMAL,
+        reason: reason.into(),
+    };
+    let _ = send_within(&mut socket, Message::Close(Some(frame))).await;
+}
+
+/// Sends `message` within [`WS_SEND_TIMEOUT`].
+async fn send_within(socket: &mut WebSocket, message: Message) -> Result<(), axum::Error> {
+    match tokio::time::timeout(WS_SEND_TIMEOUT, socket.send(message)).await {
+        Ok(sent) => sent,
+        Err(_) => Err(axum::Error::new("the client does not read its replies")),
     }
 }
 
 async fn send_problem(socket: &mut WebSocket, e: ApiError) -> Result<(), axum::Error> {
     let text = serde_json::to_string(&e.problem).unwrap_or_default();
-    socket.send(Message::Text(text.into())).await
+    send_within(socket, Message::Text(text.into())).await
+}
+
+/// `GET /v1/sessions/{id}`'s query: a page of the executed commands.
+#[derive(Debug, Clone, Copy, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct StatePage {
+    /// The first command to list, counted from the session's start (the start is 0),
+    /// dropped ones included; default 0 (from the oldest kept).
+    pub from: Option<u64>,
+    /// Most commands to list: 1 … 10000; default 2000.
+    pub limit: Option<u64>,
+}
+
+/// Commands a state document lists by default.
+pub const DEFAULT_STATE_POINTS: usize = 2_000;
+/// Most commands one state document lists (about 2.6 MB of JSON for six joints).
+pub const MAX_STATE_POINTS: usize = 10_000;
+
+/// The page of a state request's query (`from=K&limit=N`: unsigned integers, each at most
+/// once, nothing else): its first command and length, or the 422 naming the parameter
+/// (`/from`, `/limit`).
+fn state_page(query: Option<&str>) -> Result<(u64, usize), ApiError> {
+    let mut page = StatePage::default();
+    for pair in query.unwrap_or("").split('&').filter(|p| !p.is_empty()) {
+        let (key, value) = pair.split_once('=').unwrap_or((pair, ""));
+        let key = crate::validate::truncated(key, 40);
+        let pointer = format!("/{key}");
+        let slot = match &*key {
+            "from" => &mut page.from,
+            "limit" => &mut page.limit,
+            _ => {
+                return Err(ApiError::invalid(
+                    &pointer,
+                    "is not a parameter of a state request (known: from, limit)",
+                ));
+            }
+        };
+        let n: u64 = value.parse().map_err(|_| {
+            ApiError::invalid(
+                &pointer,
+                format!(
+                    "must be an unsigned integer, got `{}`",
+                    crate::validate::truncated(value, 40)
+                ),
+            )
+        })?;
+        if slot.replace(n).is_some() {
+            return Err(ApiError::invalid(&pointer, "is given twice"));
+        }
+    }
+    let limit = match page.limit {
+        None => DEFAULT_STATE_POINTS,
+        Some(n) if (1..=MAX_STATE_POINTS as u64).contains(&n) => n as usize,
+        Some(n) => {
+            return Err(ApiError::invalid(
+                "/limit",
+                format!("must be 1 … {MAX_STATE_POINTS} commands, got {n}"),
+            ));
+        }
+    };
+    Ok((page.from.unwrap_or(0), limit))
 }
 
 /// `GET /v1/sessions/{id}`.
 #[utoipa::path(
     get,
     path = "/v1/sessions/{session_id}",
-    params(("session_id" = String, Path)),
+    params(("session_id" = String, Path), StatePage),
     responses(
-        (status = 200, description = "The session's state and executed trajectory", body = SessionState),
+        (status = 200, description = "The session's state and a page of its executed commands (`trajectory_from`, `trajectory_next`)", body = SessionState),
         (status = 404, description = "No such session", body = super::error::Problem, content_type = "application/problem+json"),
+        (status = 422, description = "A bad page (`from`, `limit`)", body = super::error::Problem, content_type = "application/problem+json"),
     )
 )]
 pub(super) async fn get_session(
     State(state): State<Arc<AppState>>,
     Extension(id): Extension<RequestId>,
     ProblemPath(session_id): ProblemPath<String>,
+    axum::extract::RawQuery(query): axum::extract::RawQuery,
 ) -> Response {
-    match state.sessions.get(&session_id) {
-        Ok(slot) => {
-            let session = slot.session.lock().unwrap_or_else(|p| p.into_inner());
-            let body = describe(&session_id, &slot.robot_id, &session);
-            axum::Json(body).into_response()
+    let result = async {
+        let (from, limit) = state_page(query.as_deref())?;
+        let slot = state.sessions.get(&session_id)?;
+        // Read and written off the async workers (a page is up to a few MB of JSON); the
+        // session's own steps wait meanwhile, no other session's.
+        let held = Arc::clone(&slot.held).lock_owned().await;
+        let json = tokio::task::spawn_blocking(move || {
+            let page = Page { from, limit };
+            let body = describe(&session_id, &slot.robot_id, &held.session, page);
+            drop(held);
+            serde_json::to_vec(&body)
+        })
+        .await;
+        match json {
+            Ok(Ok(json)) => {
+                Ok(([(header::CONTENT_TYPE, "application/json")], json).into_response())
+            }
+            _ => Err(ApiError::internal()),
         }
-        Err(e) => e.with_request_id(&id.0).into_response(),
     }
+    .await;
+    result.unwrap_or_else(|e: ApiError| e.with_request_id(&id.0).into_response())
 }
 
-fn describe(session_id: &str, robot_id: &str, s: &Session) -> SessionState {
+/// Which executed commands a state document lists.
+#[derive(Debug, Clone, Copy)]
+struct Page {
+    from: u64,
+    limit: usize,
+}
+
+fn describe(session_id: &str, robot_id: &str, s: &Session, page: Page) -> SessionState {
     let ex = s.executed();
     let tr = &ex.trajectory;
     let (global, nodes) = s.global_path();
     let stats = s.stats();
+    let kept = tr.t_s.len();
+    let dropped = ex.dropped as u64;
+    let total = dropped + kept as u64;
+    let first = page.from.clamp(dropped, total);
+    let start = (first - dropped) as usize;
+    let end = start.saturating_add(page.limit).min(kept);
     SessionState {
         session_id: session_id.to_owned(),
         robot: robot_id.to_owned(),
@@ -1030,7 +1344,7 @@ fn describe(session_id: &str, robot_id: &str, s: &Session) -> SessionState {
         global_path_mm: global.iter().map(mm).collect(),
         key_nodes_mm: nodes.iter().map(mm).collect(),
         joint_names: tr.joint_names.clone(),
-        trajectory: (0..tr.t_s.len())
+        trajectory: (start..end)
             .map(|k| ExecutedPoint {
                 t_s: tr.t_s[k],
                 positions_rad: tr.positions_rad[k].to_vec(),
@@ -1042,6 +1356,9 @@ fn describe(session_id: &str, robot_id: &str, s: &Session) -> SessionState {
             })
             .collect(),
         dropped_points: ex.dropped,
+        trajectory_from: dropped + start as u64,
+        trajectory_next: (end < kept).then_some(dropped + end as u64),
+        trajectory_total: total,
     }
 }
 
@@ -1060,20 +1377,25 @@ pub(super) async fn get_session_csv(
     Extension(id): Extension<RequestId>,
     ProblemPath(session_id): ProblemPath<String>,
 ) -> Response {
-    match state.sessions.get(&session_id) {
-        Ok(slot) => {
+    let result = async {
+        let slot = state.sessions.get(&session_id)?;
+        let held = Arc::clone(&slot.held).lock_owned().await;
+        // Copied under the session (its steps wait for a copy), written without it; both
+        // off the async workers.
+        let csv = tokio::task::spawn_blocking(move || {
+            let trajectory = held.session.executed().trajectory.clone();
+            drop(held);
             let mut out = Vec::new();
-            let written = {
-                let session = slot.session.lock().unwrap_or_else(|p| p.into_inner());
-                crate::export::csv::write(&session.executed().trajectory, &mut out)
-            };
-            match written {
-                Ok(()) => super::csv_response(&String::from_utf8_lossy(&out)),
-                Err(_) => ApiError::internal().with_request_id(&id.0).into_response(),
-            }
+            crate::export::csv::write(&trajectory, &mut out).map(|()| out)
+        })
+        .await;
+        match csv {
+            Ok(Ok(out)) => Ok(super::csv_response(Bytes::from(out))),
+            _ => Err(ApiError::internal()),
         }
-        Err(e) => e.with_request_id(&id.0).into_response(),
     }
+    .await;
+    result.unwrap_or_else(|e: ApiError| e.with_request_id(&id.0).into_response())
 }
 
 /// `DELETE /v1/sessions/{id}`.

@@ -4,11 +4,15 @@ use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
 use std::sync::Mutex;
 
-/// What is kept of a plan: its JSON response and, for arm plans, its CSV.
+use axum::body::Bytes;
+
+/// What is kept of a plan: its JSON response and, for arm plans, its CSV. Shared bytes: a
+/// response body is the stored text itself, not a copy (a 17 MB plan copied for every GET
+/// held an async worker for tens of milliseconds).
 #[derive(Debug)]
 pub struct StoredPlan {
-    pub json: Vec<u8>,
-    pub csv: Option<String>,
+    pub json: Bytes,
+    pub csv: Option<Bytes>,
 }
 
 /// A bounded store, safe to share between requests.
@@ -31,7 +35,7 @@ struct Inner {
 impl StoredPlan {
     /// What it holds in memory (JSON and CSV text).
     pub fn bytes(&self) -> usize {
-        self.json.len() + self.csv.as_ref().map_or(0, String::len)
+        self.json.len() + self.csv.as_ref().map_or(0, Bytes::len)
     }
 }
 
@@ -108,7 +112,7 @@ mod tests {
             store.insert(
                 id.clone(),
                 StoredPlan {
-                    json: id.as_bytes().to_vec(),
+                    json: Bytes::from(id.as_bytes().to_vec()),
                     csv: None,
                 },
             );
@@ -122,8 +126,8 @@ mod tests {
     fn the_store_is_bounded_in_bytes_too() {
         let store = PlanStore::new(100, 250);
         let plan = |n: usize| StoredPlan {
-            json: vec![b'x'; n],
-            csv: Some("y".repeat(n / 2)),
+            json: Bytes::from(vec![b'x'; n]),
+            csv: Some(Bytes::from("y".repeat(n / 2))),
         };
         let ids: Vec<String> = (0..4).map(|_| store.next_id()).collect();
         for id in &ids {

@@ -7,6 +7,7 @@ mod real_robots;
 mod robot;
 mod scenarios;
 mod sds;
+mod hostile;
 mod serve;
 mod sessions;
 mod viewer;

@@ -1033,11 +1033,17 @@ async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
     })
     .await;
     let connect = || async move { tokio::net::TcpStream::connect(addr).await.expect("connect") };
+    // Held by clients that sent a request and keep the connection alive: a connection still
+    // waiting for its first head would make room instead (issue 31; `hostile.rs`).
     let mut held = Vec::new();
     for _ in 0..12 {
-        held.push(connect().await);
+        let mut s = connect().await;
+        s.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .expect("write");
+        held.push(s);
     }
-    tokio::time::sleep(Duration::from_millis(100)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
     let started = Instant::now();
     let (status, body) = http_once(addr, "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n").await;
     assert!(status.starts_with("HTTP/1.1 503"), "{status}");
