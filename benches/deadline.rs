@@ -98,9 +98,14 @@ async fn post(addr: SocketAddr, body: &str) -> String {
     let _ = stream.read_to_end(&mut out).await;
     let text = String::from_utf8_lossy(&out);
     let status = text.get(9..12).unwrap_or("???").to_owned();
-    match text.split_once("\"code\":\"") {
-        Some((_, rest)) => format!("{status} {}", rest.split('"').next().unwrap_or("")),
-        None => status,
+    let field = |name: &str| {
+        text.split_once(&format!("\"{name}\":\""))
+            .map(|(_, rest)| rest.split('"').next().unwrap_or("").to_owned())
+    };
+    match (field("code"), field("stage")) {
+        (Some(code), Some(stage)) => format!("{status} {code} ({stage})"),
+        (Some(code), None) => format!("{status} {code}"),
+        _ => status,
     }
 }
 
@@ -142,7 +147,9 @@ fn main() {
         for budget_ms in [5u64, 20, 100] {
             let mut overruns = Vec::new();
             let mut statuses = std::collections::BTreeMap::new();
+            let mut worst = Vec::new();
             for planner in ["sds-fcdwa", "sds", "fcdwa", "rrt-star"] {
+                let before = overruns.len();
                 let bodies: Vec<String> = (0..runs)
                     .map(|seed| hard_request(planner, budget_ms, seed, &arm).to_string())
                     .collect();
@@ -165,6 +172,8 @@ fn main() {
                         }
                     }
                 }
+                let most = overruns[before..].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                worst.push(format!("{planner} {most:+.1}"));
             }
             overruns.sort_by(f64::total_cmp);
             let allowed = (0.1 * budget_ms as f64).max(5.0);
@@ -177,6 +186,7 @@ fn main() {
                 overruns.last().copied().unwrap_or(0.0),
                 overruns.len(),
             );
+            println!("    worst by planner (ms): {}", worst.join(", "));
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     });

@@ -41,6 +41,9 @@ struct Node {
     cost: f64,
 }
 
+/// Samples between two looks at the deadline.
+const SAMPLES_PER_CHECK: usize = 16;
+
 impl Planner for Rrt {
     fn name(&self) -> &'static str {
         if self.star { "rrt-star" } else { "rrt" }
@@ -80,7 +83,9 @@ impl Planner for Rrt {
         let mut budget = params.max_samples;
         let mut samples = 0;
         while samples < budget {
-            if samples % 256 == 0 {
+            // RRT*'s rewiring checks a segment per neighbour against every obstacle: with
+            // hundreds of them, 256 samples took milliseconds past a deadline.
+            if samples % SAMPLES_PER_CHECK == 0 {
                 ctx.check()?;
             }
             samples += 1;

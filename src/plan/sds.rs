@@ -154,6 +154,9 @@ pub fn check_endpoints(problem: &Problem, scene: &Scene, t_s: f64) -> Result<(),
 /// [`PlanError::StartInCollision`] / [`PlanError::GoalInCollision`] when an endpoint is inside
 /// an (agent-inflated) obstacle; [`PlanError::PathInCollision`] when the converged path fails
 /// the exact check; [`PlanError::TimedOut`] / [`PlanError::Cancelled`] from the context.
+/// Nodes evaluated between two looks at the deadline within a sweep ([`Chain::sweep`]).
+const NODES_PER_CHECK: usize = 8;
+
 pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, PlanError> {
     let params = &problem.params.sds;
     // Exact checks use the agent-inflated radii; the energy also adds the safety margin.
@@ -239,7 +242,7 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
         while iterations < params.max_iterations {
             ctx.check()?;
             chain.set_temperature(temperature_at(iterations));
-            let moved = chain.sweep(delta);
+            let moved = chain.sweep(delta, ctx)?;
             iterations += 1;
             energy.push(chain.total());
             if !moved {
@@ -571,14 +574,21 @@ impl<'a> Chain<'a> {
 
     /// One Gauss–Seidel sweep at step `delta`: every interior node, in order, takes the best of
     /// its six moves if that lowers its local energy. Returns whether any node moved.
-    /// Allocation-free.
-    fn sweep(&mut self, delta: f64) -> bool {
+    /// Allocation-free. With hundreds of obstacles and the arm's body term a sweep takes
+    /// milliseconds, so `ctx`'s deadline is looked at every [`NODES_PER_CHECK`] nodes
+    /// evaluated (an abort is an error, never a different path).
+    fn sweep(&mut self, delta: f64, ctx: &PlanContext) -> Result<bool, PlanError> {
         let s = self.nodes.len() - 1;
         let (zeta, w) = (self.zeta, self.w);
         let mut moved = false;
+        let mut evaluated = 0usize;
         for i in 1..s {
             if !self.dirty[i] {
                 continue;
+            }
+            evaluated += 1;
+            if evaluated % NODES_PER_CHECK == 0 {
+                ctx.check()?;
             }
             self.dirty[i] = false;
             let prev = self.nodes[i - 1];
@@ -682,7 +692,7 @@ impl<'a> Chain<'a> {
                 moved = true;
             }
         }
-        moved
+        Ok(moved)
     }
 }
 

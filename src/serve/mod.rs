@@ -81,7 +81,7 @@ pub struct ServeConfig {
     /// The most memory all sessions may hold, bytes: each session reserves what it may grow
     /// to ([`sessions::session_bytes`]: its executed commands, tracks and events at their
     /// caps) when it is created, and a creation beyond the budget is `503 OVERLOADED`.
-    /// Default 8 GiB: 256 sessions of the bundled arm at their caps.
+    /// Default 4 GiB: the default 256 sessions at their caps (about 14 MiB each).
     pub session_bytes: usize,
     /// Wall-clock budget of a session step's re-plans when the step makes them itself (no
     /// planner thread: it could not be started), ms. Default 20.
@@ -118,7 +118,7 @@ impl Default for ServeConfig {
             shutdown_grace_s: 30.0,
             max_sessions: 256,
             session_idle_s: 60.0,
-            session_bytes: 8 << 30,
+            session_bytes: 4 << 30,
             step_deadline_ms: 20,
             replan_budget_ms: crate::online::DEFAULT_REPLAN_BUDGET_MS,
             panic_in_planning: false,

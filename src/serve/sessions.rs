@@ -357,8 +357,9 @@ pub fn session_bytes(known: usize, executed_points: usize) -> usize {
     let track = 64 + 2 * 64 + std::mem::size_of::<crate::online::track::Track>();
     let obstacle = 4 * std::mem::size_of::<crate::geometry::Obstacle>();
     const FIXED: usize = 2 << 20;
+    // A vector grown by pushes holds up to the next power of two.
     FIXED
-        + executed_points * (point + trace)
+        + executed_points.next_power_of_two() * (point + trace)
         + crate::online::track::MAX_TRACKS * (track + obstacle)
         + known * obstacle
         + crate::online::MAX_EVENTS * 160
