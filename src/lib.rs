@@ -7,6 +7,7 @@ pub mod geometry;
 pub mod motion;
 pub mod online;
 pub mod plan;
+pub mod preempt;
 pub mod robot;
 pub mod scenario;
 pub mod serve;

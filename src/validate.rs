@@ -127,7 +127,12 @@ pub const MAX_COORDINATE_M: f64 = 1e6;
 /// Three finite coordinates within ±[`MAX_COORDINATE_M`].
 pub fn point(field: &str, xyz: [f64; 3]) -> Result<Point3<f64>, FieldError> {
     for (k, v) in xyz.iter().enumerate() {
-        in_range(&format!("{field}[{k}]"), *v, -MAX_COORDINATE_M, MAX_COORDINATE_M)?;
+        in_range(
+            &format!("{field}[{k}]"),
+            *v,
+            -MAX_COORDINATE_M,
+            MAX_COORDINATE_M,
+        )?;
     }
     Ok(Point3::from(xyz))
 }

@@ -934,8 +934,11 @@ impl Session {
         for o in &input.observed {
             self.tracker.observe(o);
         }
-        self.tracker
-            .forget(t, self.options.forget_after_s, self.options.forget_after_steps());
+        self.tracker.forget(
+            t,
+            self.options.forget_after_s,
+            self.options.forget_after_steps(),
+        );
         self.rebuild_scene(t);
         let replanned = self.adopt_replan(t);
         if let Some(goal) = input.goal

@@ -464,7 +464,8 @@ impl Dwa {
         // `MAX_WINDOW_CANDIDATES`); capped here too, so that an unvalidated agent reserves
         // no more (the buffers still grow if it has more).
         let max_candidates = (agent.window_samples().iter().product::<f64>())
-            .min(super::problem::MAX_WINDOW_CANDIDATES as f64) as usize;
+            .min(super::problem::MAX_WINDOW_CANDIDATES as f64)
+            as usize;
         let dist_cap_m = params.dist_cap_for(&scene);
         let (dist_length_m, ds_m) = params.dist_path_for(&scene);
         Self {

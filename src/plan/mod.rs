@@ -144,8 +144,10 @@ impl PlanContext {
         })
     }
 
-    /// `Err` once the deadline has passed or the cancel flag is set.
+    /// `Err` once the deadline has passed or the cancel flag is set. Also a preemption point
+    /// of heavy server work ([`crate::preempt::point`]).
     pub fn check(&self) -> Result<(), PlanError> {
+        crate::preempt::point();
         if let Some(flag) = &self.cancel
             && flag.load(Ordering::Relaxed)
         {

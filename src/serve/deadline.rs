@@ -48,6 +48,7 @@ impl io::Write for DeadlineWriter {
         self.out.extend_from_slice(buf);
         if self.out.len() >= self.next_check {
             self.next_check = self.out.len() + CHECK_EVERY_BYTES;
+            crate::preempt::point();
             if Instant::now() > self.deadline {
                 return Err(io::Error::new(io::ErrorKind::TimedOut, "past the deadline"));
             }

@@ -142,8 +142,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn duplicate_keys_are_refused_by_their_pointer_and_everything_else_reads_as_serde_json_does()
-    {
+    fn duplicate_keys_are_refused_by_their_pointer_and_everything_else_reads_as_serde_json_does() {
         assert_eq!(
             read_unique(br#"{"t_s": 0.02, "t_s": 5}"#),
             Err(ReadError::Duplicate {
@@ -161,7 +160,10 @@ mod tests {
             read_unique(text),
             Ok(serde_json::from_slice::<Value>(text).expect("JSON"))
         );
-        assert!(matches!(read_unique(b"{\"a\": 1"), Err(ReadError::Syntax(_))));
+        assert!(matches!(
+            read_unique(b"{\"a\": 1"),
+            Err(ReadError::Syntax(_))
+        ));
         assert!(matches!(read_unique(b"{} {}"), Err(ReadError::Syntax(_))));
         let deep = "[".repeat(1000) + &"]".repeat(1000);
         assert!(

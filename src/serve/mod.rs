@@ -137,6 +137,8 @@ pub struct AppState {
     pub metrics: metrics::Metrics,
     admission: Arc<Semaphore>,
     workers: Arc<Semaphore>,
+    /// Large request bodies being read off the async workers ([`read_off_worker`]).
+    readers: Arc<Semaphore>,
     next_request: AtomicU64,
 }
 
@@ -167,6 +169,7 @@ impl AppState {
             ),
             admission: Arc::new(Semaphore::new(concurrency + config.queue)),
             workers: Arc::new(Semaphore::new(concurrency)),
+            readers: Arc::new(Semaphore::new(concurrency)),
             next_request: AtomicU64::new(1),
             metrics: metrics::Metrics::default(),
             config,
@@ -475,6 +478,19 @@ fn json_body_with<T>(
     optional: bool,
     read: impl FnOnce(&[u8]) -> Result<T, ApiError>,
 ) -> Result<Option<T>, ApiError> {
+    match checked_body(headers, body, optional)? {
+        Some(bytes) => read(&bytes).map(Some),
+        None => Ok(None),
+    }
+}
+
+/// A JSON request's body once its arrival, size and content type are checked (`None`: an
+/// optional body left empty).
+fn checked_body(
+    headers: &HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+    optional: bool,
+) -> Result<Option<Bytes>, ApiError> {
     let bytes = body.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             ApiError::new(
@@ -507,7 +523,39 @@ fn json_body_with<T>(
             "the body must be JSON (Content-Type: application/json)",
         ));
     }
-    read(&bytes).map(Some)
+    Ok(Some(bytes))
+}
+
+/// Bodies up to this size are read on the async worker (tens of microseconds); larger ones —
+/// up to the body limit, hundreds of obstacles: milliseconds of parsing and validation — on
+/// the blocking pool ([`read_off_worker`]).
+pub const INLINE_BODY_BYTES: usize = 16 * 1024;
+
+/// `read()` of a body of `bytes`: at once when it is small ([`INLINE_BODY_BYTES`]), else on
+/// the blocking pool within one of the reading slots (as many as planning slots; `503` when
+/// none frees within a second), so that no client's large bodies hold an async worker.
+async fn read_off_worker<T: Send + 'static>(
+    state: &AppState,
+    bytes: usize,
+    read: impl FnOnce() -> Result<T, ApiError> + Send + 'static,
+) -> Result<T, ApiError> {
+    if bytes <= INLINE_BODY_BYTES {
+        return read();
+    }
+    let permit = tokio::time::timeout(
+        Duration::from_secs(1),
+        state.readers.clone().acquire_owned(),
+    )
+    .await;
+    let Ok(Ok(permit)) = permit else {
+        return Err(ApiError::overloaded(1));
+    };
+    runtime::spawn_heavy(move || {
+        let _permit = permit;
+        read()
+    })
+    .await
+    .map_err(|_| ApiError::internal())?
 }
 
 /// JSON text as `T`: the syntax checked and duplicate keys refused ([`json`]), then `shape`
@@ -659,7 +707,7 @@ async fn plan_and_store(
     let task_state = Arc::clone(state);
     // Planning, resampling and serialisation all run here, off the async workers, and all
     // count against the deadline (serialisation through [`deadline::DeadlineWriter`]).
-    let task = tokio::task::spawn_blocking(move || {
+    let task = runtime::spawn_heavy(move || {
         let _permit = permit;
         assert!(!panic_in_planning, "injected planning failure");
         std::thread::sleep(Duration::from_millis(planning_delay_ms));
@@ -737,7 +785,9 @@ fn serialise(
     let arrival_late = |stage| timed_out_at(arrival, stage);
     let stop = |e: &std::io::Error, done: usize| match deadline::WriteStop::from(e) {
         deadline::WriteStop::Late => arrival_late(crate::plan::Stage::Serialisation),
-        deadline::WriteStop::TooLarge => too_large(done.max(max_response_bytes + 1), max_response_bytes),
+        deadline::WriteStop::TooLarge => {
+            too_large(done.max(max_response_bytes + 1), max_response_bytes)
+        }
         deadline::WriteStop::Failed => {
             tracing::error!(request_id = %request_id, error = %e, "serialising a plan");
             ApiError::internal()
@@ -849,20 +899,25 @@ async fn create_plan(
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
     let result = async {
-        let request: PlanRequest = json_body(&headers, body, false, shape::plan_request)?
+        let bytes = checked_body(&headers, body, false)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
-        let (robot_id, robot) = state.robot(request.robot.as_deref())?;
-        let (scenario, planner, seed, budget) =
-            request.to_scenario(robot_id, robot, &state.limits())?;
-        let robot_id = Some(robot_id.to_owned());
-        let job = Job {
-            arrival,
-            scenario,
-            planner,
-            seed,
-            budget_ms: budget,
-            sample_period_s: request.sample_period_s,
-        };
+        let reading = Arc::clone(&state);
+        let (job, robot_id) = read_off_worker(&state, bytes.len(), move || {
+            let request: PlanRequest = from_json(&bytes, shape::plan_request)?;
+            let (robot_id, robot) = reading.robot(request.robot.as_deref())?;
+            let (scenario, planner, seed, budget) =
+                request.to_scenario(robot_id, robot, &reading.limits())?;
+            let job = Job {
+                arrival,
+                scenario,
+                planner,
+                seed,
+                budget_ms: budget,
+                sample_period_s: request.sample_period_s,
+            };
+            Ok((job, Some(robot_id.to_owned())))
+        })
+        .await?;
         let (stored, plan_id) = plan_and_store(&state, &id.0, robot_id, job).await?;
         Ok::<_, ApiError>(plan_response(&stored, wants_csv(&headers), &plan_id))
     }
@@ -1140,6 +1195,13 @@ pub async fn serve(
         if let Err(e) = stream.set_nodelay(true) {
             tracing::debug!(%peer, "TCP_NODELAY not set: {e}");
         }
+        // A bounded send buffer: writing a large body (a stored plan of megabytes) copies at
+        // most this much into the kernel per write before the connection yields its async
+        // worker to the others (the kernel's autotuned buffer took up to 4 MB a write, a
+        // millisecond of copying with session steps waiting).
+        if let Err(e) = socket2::SockRef::from(&stream).set_send_buffer_size(SEND_BUFFER_BYTES) {
+            tracing::debug!(%peer, "SO_SNDBUF not set: {e}");
+        }
         // At the cap, the connection that has waited longest without sending a whole request
         // head makes room (`heads`): a slow client cannot hold the slots of prompt ones.
         let permit = match connections.clone().try_acquire_owned() {
@@ -1160,15 +1222,14 @@ pub async fn serve(
             continue;
         };
         let (head, evicted) = heads.waiting();
-        let service = hyper_util::service::TowerToHyperService::new(
-            tower::ServiceExt::map_request(
+        let service =
+            hyper_util::service::TowerToHyperService::new(tower::ServiceExt::map_request(
                 app.clone(),
                 move |req: axum::http::Request<hyper::body::Incoming>| {
                     head.arrived();
                     req
                 },
-            ),
-        );
+            ));
         let mut builder = hyper::server::conn::http1::Builder::new();
         builder
             .timer(TokioTimer::new())
@@ -1219,6 +1280,10 @@ pub async fn serve(
     }
     Ok(())
 }
+
+/// The send buffer of every connection (bytes): 256 KiB, 256 MB/s at a millisecond's round
+/// trip (a cell's network), while one write copies at most that much.
+pub const SEND_BUFFER_BYTES: usize = 256 * 1024;
 
 /// How long a connection admitted by evicting another waits for the evicted one's slot.
 const EVICTION_WAIT: Duration = Duration::from_millis(100);

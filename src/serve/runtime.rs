@@ -10,9 +10,62 @@
 //! worker over (a CPU running an idle-class thread never goes idle, and the periodic load
 //! balance runs every few ticks). Kept one per CPU, the workers never queue behind each
 //! other; the planner thread still takes whatever CPU time they leave.
+//!
+//! Heavy work — plans, session creations, state documents, CSV, steps with many obstacles —
+//! runs on the blocking pool through [`spawn_heavy`], whose threads run below the async
+//! workers' priority ([`HEAVY_NICE`]): measured with `scripts/attacks.sh`, a worker that has a
+//! step to run while a blocking thread serialises a state document on its CPU otherwise waits
+//! for the rest of that thread's time slice (round-trip p99 of four 50 Hz sessions 0.4 →
+//! 5–7 ms). A waking worker now preempts such a thread at once, and heavy work still gets every
+//! CPU cycle the steps leave.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The niceness of the blocking pool's threads while they run [`spawn_heavy`] work: nine
+/// steps below the async workers (about a tenth of their CPU share when both want a CPU).
+pub const HEAVY_NICE: i32 = 9;
+
+/// Most blocking-pool threads: plans, creations and large bodies are bounded by their own
+/// slots; state documents, CSV and large steps queue for a thread beyond this (tokio's
+/// default, 512, let 32 clients creating sessions raise the server's threads 5 → 51).
+pub const MAX_BLOCKING_THREADS: usize = 32;
+
+/// Runs `f` on the blocking pool, below the async workers' priority (module docs). Where the
+/// priority cannot be lowered, `f` runs at the workers' own (logged once per thread).
+pub fn spawn_heavy<F, R>(f: F) -> tokio::task::JoinHandle<R>
+where
+    F: FnOnce() -> R + Send + 'static,
+    R: Send + 'static,
+{
+    tokio::task::spawn_blocking(move || {
+        lower_once();
+        crate::preempt::mark_heavy();
+        f()
+    })
+}
+
+/// Lowers the calling thread to [`HEAVY_NICE`], once per thread.
+fn lower_once() {
+    thread_local! {
+        static LOWERED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    }
+    if LOWERED.get() {
+        return;
+    }
+    LOWERED.set(true);
+    use thread_priority::{ThreadPriority, ThreadPriorityValue, set_current_thread_priority};
+    // thread-priority maps 0 … 99 onto niceness 19 … −20: 23 is niceness 9.
+    let lowered = ThreadPriorityValue::try_from(23u8)
+        .map_err(|e| format!("{e:?}"))
+        .and_then(|p| {
+            set_current_thread_priority(ThreadPriority::Crossplatform(p))
+                .map_err(|e| format!("{e:?}"))
+        });
+    if let Err(e) = lowered {
+        tracing::debug!("a blocking thread keeps the workers' priority: {e}");
+    }
+}
 
 /// Whether the workers are kept one per CPU ([`build`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,7 +106,10 @@ pub fn build(pinning: Pinning) -> std::io::Result<(tokio::runtime::Runtime, Plac
         Pinning::Auto => None,
     };
     let mut builder = tokio::runtime::Builder::new_multi_thread();
-    builder.worker_threads(workers).enable_all();
+    builder
+        .worker_threads(workers)
+        .max_blocking_threads(MAX_BLOCKING_THREADS)
+        .enable_all();
     let cpus: Vec<usize> = if unpinned.is_none() {
         let next = Arc::new(AtomicUsize::new(0));
         let cores = allowed.clone();
@@ -92,6 +148,33 @@ pub fn build(pinning: Pinning) -> std::io::Result<(tokio::runtime::Runtime, Plac
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Heavy work runs below the async workers: its thread's niceness is [`HEAVY_NICE`]
+    /// (where the OS lets a thread lower itself, as Linux always does).
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn heavy_work_runs_below_the_workers() {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .build()
+            .expect("runtime");
+        // The calling thread's niceness: field 19 of its stat line, the 17th after the name.
+        let nice = || -> i32 {
+            let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("stat");
+            let after_name = stat.rsplit_once(')').expect("a name").1;
+            after_name
+                .split_whitespace()
+                .nth(16)
+                .and_then(|n| n.parse().ok())
+                .expect("niceness")
+        };
+        let (worker, heavy) = runtime.block_on(async {
+            let worker = nice();
+            let heavy = spawn_heavy(nice).await.expect("heavy work");
+            (worker, heavy)
+        });
+        assert_eq!(heavy, worker + HEAVY_NICE, "heavy {heavy}, worker {worker}");
+    }
 
     /// Each worker, once it has waited for work, runs on one CPU of its own; unpinned, a
     /// worker may run on every CPU the process may.

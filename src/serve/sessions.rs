@@ -38,7 +38,7 @@ use super::api::{
     ObstacleSpec, OrientationSpec, ParamOverrides, PlanRequest, StartSpec, WorkspaceSpec,
 };
 use super::error::ApiError;
-use super::{AppState, ProblemPath, RequestId, json_body};
+use super::{AppState, ProblemPath, RequestId};
 use crate::online::planning::{PlanJob, PlansMade};
 use crate::online::track::Observation;
 use crate::online::{
@@ -668,55 +668,62 @@ pub(super) async fn create_session(
     body: Result<Bytes, BytesRejection>,
 ) -> Response {
     let result = async {
-        let r: SessionRequest = json_body(&headers, body, false, session_shape)?
+        let bytes = super::checked_body(&headers, body, false)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
-        let (robot_id, robot) = state.robot(r.robot.as_deref())?;
-        let (robot_id, robot) = (robot_id.to_owned(), Arc::clone(robot));
-        let as_plan = PlanRequest {
-            robot: r.robot.clone(),
-            start: r.start.clone(),
-            goal_mm: r.goal_mm,
-            orientation: r.orientation.clone(),
-            obstacles: r.obstacles.clone(),
-            planner: r.planner.clone(),
-            seed: None,
-            time_budget_ms: None,
-            safety_margin_mm: r.safety_margin_mm,
-            fallback: r.fallback,
-            velocity_scaling: r.velocity_scaling,
-            acceleration_scaling: r.acceleration_scaling,
-            workspace: r.workspace.clone(),
-            params: r.params.clone(),
-            sample_period_s: None,
-        };
-        let (scenario, kind, _, _) = as_plan.to_scenario(&robot_id, &robot, &state.limits())?;
-        let planner = OnlinePlanner::from_kind(kind).ok_or_else(|| {
-            ApiError::invalid(
-                "/planner",
-                format!("a session runs sds-fcdwa, fcdwa or dwa, not {}", kind.name()),
-            )
-        })?;
-        let defaults = SessionOptions::default();
-        let options = SessionOptions {
-            planner,
-            period_s: r.period_s.unwrap_or(defaults.period_s),
-            forget_after_s: r.forget_after_s.unwrap_or(defaults.forget_after_s),
-            max_joint_deviation_rad: r
-                .max_joint_deviation_rad
-                .unwrap_or(defaults.max_joint_deviation_rad),
-            stall_s: r.stall_s.unwrap_or(defaults.stall_s),
-            give_up_s: r.give_up_s.unwrap_or(defaults.give_up_s),
-            replan_budget_ms: replan_budget_ms(&state, r.replan_budget_ms)?,
-        };
-        options
-            .validate()
-            .map_err(|e| ApiError::invalid(&format!("/{}", e.field), e.reason))?;
+        let reading = Arc::clone(&state);
+        let (robot_id, robot, scenario, planner, options) =
+            super::read_off_worker(&state, bytes.len(), move || {
+                let r: SessionRequest = super::from_json(&bytes, session_shape)?;
+            let (robot_id, robot) = reading.robot(r.robot.as_deref())?;
+            let (robot_id, robot) = (robot_id.to_owned(), Arc::clone(robot));
+            let as_plan = PlanRequest {
+                robot: r.robot.clone(),
+                start: r.start.clone(),
+                goal_mm: r.goal_mm,
+                orientation: r.orientation.clone(),
+                obstacles: r.obstacles.clone(),
+                planner: r.planner.clone(),
+                seed: None,
+                time_budget_ms: None,
+                safety_margin_mm: r.safety_margin_mm,
+                fallback: r.fallback,
+                velocity_scaling: r.velocity_scaling,
+                acceleration_scaling: r.acceleration_scaling,
+                workspace: r.workspace.clone(),
+                params: r.params.clone(),
+                sample_period_s: None,
+            };
+            let (scenario, kind, _, _) = as_plan.to_scenario(&robot_id, &robot, &reading.limits())?;
+            let planner = OnlinePlanner::from_kind(kind).ok_or_else(|| {
+                ApiError::invalid(
+                    "/planner",
+                    format!("a session runs sds-fcdwa, fcdwa or dwa, not {}", kind.name()),
+                )
+            })?;
+            let defaults = SessionOptions::default();
+            let options = SessionOptions {
+                planner,
+                period_s: r.period_s.unwrap_or(defaults.period_s),
+                forget_after_s: r.forget_after_s.unwrap_or(defaults.forget_after_s),
+                max_joint_deviation_rad: r
+                    .max_joint_deviation_rad
+                    .unwrap_or(defaults.max_joint_deviation_rad),
+                stall_s: r.stall_s.unwrap_or(defaults.stall_s),
+                give_up_s: r.give_up_s.unwrap_or(defaults.give_up_s),
+                replan_budget_ms: replan_budget_ms(&reading, r.replan_budget_ms)?,
+            };
+            options
+                .validate()
+                .map_err(|e| ApiError::invalid(&format!("/{}", e.field), e.reason))?;
+                Ok((robot_id, robot, scenario, planner, options))
+            })
+            .await?;
         let known = scenario.problem.scene.obstacles.len();
         let reserved_bytes = session_bytes(known, crate::online::MAX_EXECUTED_POINTS);
         // Admitted like a plan (its global path is one): a place among the planning slots
         // and their queue, or 503 at once; a slot within the default budget, or TIMED_OUT.
         let permit = super::admit(&state, arrival, state.config.default_time_budget_ms).await?;
-        let task = tokio::task::spawn_blocking(move || {
+        let task = super::runtime::spawn_heavy(move || {
             let _permit = permit;
             Session::new(Arc::clone(&robot), &scenario.problem, &scenario.arm, options)
         });
@@ -923,7 +930,7 @@ async fn run_step(
     } else {
         let mut held = Arc::clone(&slot.held).lock_owned().await;
         let store = Arc::clone(state);
-        tokio::task::spawn_blocking(move || step_held(&store.sessions, &slot, &mut held, &input))
+        super::runtime::spawn_heavy(move || step_held(&store.sessions, &slot, &mut held, &input))
             .await
     };
     match done {
@@ -1274,11 +1281,12 @@ pub(super) async fn get_session(
         // Read and written off the async workers (a page is up to a few MB of JSON); the
         // session's own steps wait meanwhile, no other session's.
         let held = Arc::clone(&slot.held).lock_owned().await;
-        let json = tokio::task::spawn_blocking(move || {
+        let json = super::runtime::spawn_heavy(move || {
             let page = Page { from, limit };
             let body = describe(&session_id, &slot.robot_id, &held.session, page);
             drop(held);
-            serde_json::to_vec(&body)
+            let mut out = crate::preempt::Writer::default();
+            serde_json::to_writer(&mut out, &body).map(|()| out.out)
         })
         .await;
         match json {
@@ -1346,6 +1354,9 @@ fn describe(session_id: &str, robot_id: &str, s: &Session, page: Page) -> Sessio
         key_nodes_mm: nodes.iter().map(mm).collect(),
         joint_names: tr.joint_names.clone(),
         trajectory: (start..end)
+            .inspect(|_| {
+                crate::preempt::point();
+            })
             .map(|k| ExecutedPoint {
                 t_s: tr.t_s[k],
                 positions_rad: tr.positions_rad[k].to_vec(),
@@ -1381,13 +1392,11 @@ pub(super) async fn get_session_csv(
     let result = async {
         let slot = state.sessions.get(&session_id)?;
         let held = Arc::clone(&slot.held).lock_owned().await;
-        // Copied under the session (its steps wait for a copy), written without it; both
-        // off the async workers.
-        let csv = tokio::task::spawn_blocking(move || {
-            let trajectory = held.session.executed().trajectory.clone();
-            drop(held);
-            let mut out = Vec::new();
-            crate::export::csv::write(&trajectory, &mut out).map(|()| out)
+        // Written off the async workers, under the session (its own steps wait meanwhile).
+        let csv = super::runtime::spawn_heavy(move || {
+            let mut out = crate::preempt::Writer::default();
+            crate::export::csv::write(&held.session.executed().trajectory, &mut out)
+                .map(|()| out.out)
         })
         .await;
         match csv {

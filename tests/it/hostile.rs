@@ -116,7 +116,11 @@ fn assert_answered(r: &Reply, what: &str) {
         r.body
     );
     if !r.status.is_success() {
-        assert_eq!(r.content_type, "application/problem+json", "{what}: {}", r.body);
+        assert_eq!(
+            r.content_type, "application/problem+json",
+            "{what}: {}",
+            r.body
+        );
         assert!(r.body["code"].is_string(), "{what}: {}", r.body);
         if r.status == StatusCode::UNPROCESSABLE_ENTITY && r.body["code"] == "INVALID_REQUEST" {
             assert!(r.body["pointer"].is_string(), "{what}: {}", r.body);
@@ -136,10 +140,19 @@ async fn window_sizing_accelerations_are_refused_by_name() {
         ("pitch_accel_deg", 9.2e18),
     ] {
         for uri in ["/v1/plans", "/v1/sessions"] {
-            let mut body = if uri == "/v1/plans" { arm_paper() } else { sweep() };
+            let mut body = if uri == "/v1/plans" {
+                arm_paper()
+            } else {
+                sweep()
+            };
             body["params"] = json!({"agent": {field: value}});
             let r = call(&app, "POST", uri, Some(body)).await;
-            assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", short(&r.body));
+            assert_eq!(
+                r.status,
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "{}",
+                short(&r.body)
+            );
             let pointer = r.body["pointer"].as_str().expect("pointer");
             assert!(pointer.starts_with("/params/agent/"), "{pointer}");
         }
@@ -154,7 +167,10 @@ async fn window_sizing_accelerations_are_refused_by_name() {
     let r = call(&app, "POST", "/v1/plans", Some(body)).await;
     assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", r.body);
     assert!(
-        r.body["detail"].as_str().expect("detail").contains("candidates"),
+        r.body["detail"]
+            .as_str()
+            .expect("detail")
+            .contains("candidates"),
         "{}",
         r.body
     );
@@ -355,7 +371,9 @@ fn mutate(rng: &mut rand_chacha::ChaCha8Rng, body: &[u8]) -> Vec<u8> {
             }
             3 => {
                 // A number replaced by an extreme one.
-                let digits: Vec<usize> = (0..out.len()).filter(|&i| out[i].is_ascii_digit()).collect();
+                let digits: Vec<usize> = (0..out.len())
+                    .filter(|&i| out[i].is_ascii_digit())
+                    .collect();
                 if let Some(&i) = digits.get(rng.random_range(0..digits.len().max(1))) {
                     let mut j = i;
                     while j < out.len() && (out[j].is_ascii_digit() || out[j] == b'.') {
@@ -493,7 +511,11 @@ async fn huge_coordinates_and_long_ids_are_named_as_the_request_names_them() {
     body["obstacles"] = json!([{"center_mm": [400, 0, 300], "radius_mm": 30,
         "motion": {"kind": "shuttle", "to_mm": [-1e300, 0, 0], "speed_mm_s": 100}}]);
     let r = call(&app, "POST", "/v1/plans", Some(body)).await;
-    assert_eq!(r.body["pointer"], "/obstacles/0/motion/to_mm/0", "{}", r.body);
+    assert_eq!(
+        r.body["pointer"], "/obstacles/0/motion/to_mm/0",
+        "{}",
+        r.body
+    );
     let mut body = arm_paper();
     body["safety_margin_mm"] = json!(1e308);
     let r = call(&app, "POST", "/v1/plans", Some(body)).await;
@@ -553,10 +575,18 @@ async fn the_state_document_is_paged() {
     let mut t = 0.0;
     for _ in 0..30 {
         t += 0.02;
-        let r = call(&app, "POST", &format!("/v1/sessions/{id}/step"), Some(json!({"t_s": t}))).await;
+        let r = call(
+            &app,
+            "POST",
+            &format!("/v1/sessions/{id}/step"),
+            Some(json!({"t_s": t})),
+        )
+        .await;
         assert_eq!(r.status, StatusCode::OK, "{}", r.body);
     }
-    let all = call(&app, "GET", &format!("/v1/sessions/{id}"), None).await.body;
+    let all = call(&app, "GET", &format!("/v1/sessions/{id}"), None)
+        .await
+        .body;
     assert_eq!(all["trajectory_total"], 31);
     assert_eq!(all["trajectory"].as_array().map(Vec::len), Some(31));
     assert!(all["trajectory_next"].is_null());
@@ -572,7 +602,13 @@ async fn the_state_document_is_paged() {
         .await
         .body;
         assert_eq!(page["trajectory_from"], from);
-        seen.extend(page["trajectory"].as_array().expect("points").iter().cloned());
+        seen.extend(
+            page["trajectory"]
+                .as_array()
+                .expect("points")
+                .iter()
+                .cloned(),
+        );
         match page["trajectory_next"].as_u64() {
             Some(next) => from = next,
             None => break,
@@ -607,7 +643,12 @@ async fn session_creations_are_admitted_by_memory_and_planning_slots() {
     assert_eq!(r.status, StatusCode::SERVICE_UNAVAILABLE, "{}", r.body);
     assert_eq!(r.body["code"], "OVERLOADED");
     assert!(r.retry_after.is_some());
-    assert!(r.body["detail"].as_str().expect("detail").contains("--session-bytes"));
+    assert!(
+        r.body["detail"]
+            .as_str()
+            .expect("detail")
+            .contains("--session-bytes")
+    );
     // One planning slot, no queue, held by a slow plan: a creation is refused at once.
     let app = router(state(ServeConfig {
         concurrency: 1,
@@ -693,7 +734,10 @@ async fn a_session_has_one_socket_closed_when_it_ends() {
         .await
         .expect("send");
     let reply = second.next().await.expect("a reply").expect("ok");
-    assert!(reply.to_text().expect("text").contains("\"status\""), "{reply:?}");
+    assert!(
+        reply.to_text().expect("text").contains("\"status\""),
+        "{reply:?}"
+    );
     let (status, _) = raw_http(
         addr,
         &format!("DELETE /v1/sessions/{id} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"),
@@ -732,7 +776,10 @@ async fn raw_http(addr: std::net::SocketAddr, request: &str) -> (String, String)
     let _ = tokio::time::timeout(Duration::from_secs(10), stream.read_to_end(&mut out)).await;
     let text = String::from_utf8_lossy(&out).into_owned();
     let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
-    (head.lines().next().unwrap_or("").to_owned(), body.to_owned())
+    (
+        head.lines().next().unwrap_or("").to_owned(),
+        body.to_owned(),
+    )
 }
 
 async fn reqwest_free_post(addr: std::net::SocketAddr, uri: &str, body: &Value) -> Value {
@@ -798,5 +845,8 @@ async fn prompt_clients_are_served_beside_reconnecting_slow_clients() {
     for a in attackers {
         let _ = a.await;
     }
-    assert!(served >= 36, "{served} of 40 probes served beside the slow clients");
+    assert!(
+        served >= 36,
+        "{served} of 40 probes served beside the slow clients"
+    );
 }

@@ -3,11 +3,11 @@
 mod bench;
 mod cli;
 mod dwa;
+mod hostile;
 mod real_robots;
 mod robot;
 mod scenarios;
 mod sds;
-mod hostile;
 mod serve;
 mod sessions;
 mod viewer;
