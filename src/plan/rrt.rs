@@ -85,7 +85,7 @@ impl Planner for Rrt {
         while samples < budget {
             // RRT*'s rewiring checks a segment per neighbour against every obstacle: with
             // hundreds of them, 256 samples took milliseconds past a deadline.
-            if samples % SAMPLES_PER_CHECK == 0 {
+            if samples.is_multiple_of(SAMPLES_PER_CHECK) {
                 ctx.check()?;
             }
             samples += 1;

@@ -587,7 +587,7 @@ impl<'a> Chain<'a> {
                 continue;
             }
             evaluated += 1;
-            if evaluated % NODES_PER_CHECK == 0 {
+            if evaluated.is_multiple_of(NODES_PER_CHECK) {
                 ctx.check()?;
             }
             self.dirty[i] = false;

@@ -587,6 +587,18 @@ fn from_json<T: serde::de::DeserializeOwned>(
     })
 }
 
+/// A plan request's body read as the service reads it (duplicate keys, shape, fields), or
+/// its problem document: the entry point of the `plan_request` fuzz target (`fuzz/`).
+pub fn read_plan_request(bytes: &[u8]) -> Result<PlanRequest, ApiError> {
+    from_json(bytes, shape::plan_request)
+}
+
+/// A session step's body (an HTTP body or a WebSocket message) read as the service reads
+/// it: the entry point of the `session_step` fuzz target (`fuzz/`).
+pub fn read_step_request(bytes: &[u8]) -> Result<sessions::StepRequest, ApiError> {
+    sessions::step_json(bytes)
+}
+
 /// Whether the client asked for CSV.
 fn wants_csv(headers: &HeaderMap) -> bool {
     headers
@@ -752,11 +764,8 @@ async fn plan_and_store(
         Ok(stored)
     });
     let stored = match task.await {
-        Ok(done) => done.map_err(|e| {
-            if e.problem.code != Code::TimedOut || e.problem.stage.is_some() {
-                tracing::info!(request_id, code = %e.problem.code, detail = %e.problem.detail, "plan failed");
-            }
-            e
+        Ok(done) => done.inspect_err(|e| {
+            tracing::info!(request_id, code = %e.problem.code, detail = %e.problem.detail, "plan failed");
         })?,
         Err(e) => {
             tracing::error!(request_id, error = %e, "planning task failed");

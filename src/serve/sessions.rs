@@ -193,7 +193,7 @@ fn objects_only<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<ObservedSp
 /// is well formed (the shape check's refusals — arrays for objects, wrong lengths — fail
 /// there too); otherwise through a JSON tree for the error with its pointer. The tree cost
 /// 10 % of the async workers' CPU under `examples/loadgen.rs`.
-fn step_json(bytes: &[u8]) -> Result<StepRequest, ApiError> {
+pub(super) fn step_json(bytes: &[u8]) -> Result<StepRequest, ApiError> {
     match serde_json::from_slice::<ObjectOnly<StepRequest>>(bytes) {
         Ok(ObjectOnly(request)) => Ok(request),
         Err(_) => super::from_json(bytes, step_shape),

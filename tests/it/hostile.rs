@@ -850,3 +850,91 @@ async fn prompt_clients_are_served_beside_reconnecting_slow_clients() {
         "{served} of 40 probes served beside the slow clients"
     );
 }
+
+/// Item 4: pings do not keep a session's socket: without a step for the session's idle time
+/// it is closed, and its slot freed for the next upgrade.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_socket_kept_alive_by_pings_alone_is_closed_after_the_idle_time() {
+    use tokio_tungstenite::tungstenite::Message;
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    tokio::spawn(armplan::serve::serve(
+        "127.0.0.1:0".parse().expect("addr"),
+        state(ServeConfig {
+            session_idle_s: 0.6,
+            max_sessions: 1,
+            ..quick()
+        }),
+        move |addr| {
+            let _ = tx.send(addr);
+        },
+    ));
+    let addr = rx.await.expect("bound");
+    let created = reqwest_free_post(addr, "/v1/sessions", &sweep()).await;
+    let id = created["session_id"].as_str().expect("id").to_owned();
+    let mut socket = ws_connect(addr, &id).await;
+    let started = std::time::Instant::now();
+    let pinging = async {
+        loop {
+            if socket.send(Message::Ping(vec![1].into())).await.is_err() {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    };
+    let _ = tokio::time::timeout(Duration::from_millis(300), pinging).await;
+    let reason = closed_because(&mut socket).await;
+    assert!(
+        reason.contains("idle") || reason.contains("ended"),
+        "{reason}"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(4),
+        "{:?}",
+        started.elapsed()
+    );
+    // The one slot is free: a new session and its socket are served.
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    let created = reqwest_free_post(addr, "/v1/sessions", &sweep()).await;
+    let id = created["session_id"].as_str().expect("id").to_owned();
+    let mut socket = ws_connect(addr, &id).await;
+    socket
+        .send(Message::Text(json!({"t_s": 0.02}).to_string().into()))
+        .await
+        .expect("send");
+    let reply = socket.next().await.expect("a reply").expect("ok");
+    assert!(reply.to_text().expect("text").contains("\"status\""));
+}
+
+/// Mutations of the bundled scenario files and of the bundled URDF: parsed, or an error
+/// naming what is wrong — never a panic (the stable toolchain's share of `fuzz/`).
+#[test]
+fn mutated_scenario_files_and_urdfs_are_refused_or_read_never_a_panic() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(34);
+    for (name, text) in armplan::scenario::BUNDLED {
+        for _ in 0..40 {
+            let bytes = mutate(&mut rng, text.as_bytes());
+            let Ok(mutated) = std::str::from_utf8(&bytes) else {
+                continue;
+            };
+            let parsed = std::panic::catch_unwind(|| {
+                armplan::scenario::Scenario::parse(&format!("{name}.toml"), mutated).map(|_| ())
+            });
+            let Ok(result) = parsed else {
+                panic!("parsing a mutation of {name} panicked:\n{mutated}");
+            };
+            if let Err(e) = result {
+                assert!(!e.to_string().is_empty());
+            }
+        }
+    }
+    for _ in 0..60 {
+        let bytes = mutate(&mut rng, armplan::robot::BUNDLED_URDF.as_bytes());
+        let Ok(mutated) = std::str::from_utf8(&bytes) else {
+            continue;
+        };
+        let loaded = std::panic::catch_unwind(|| {
+            armplan::robot::Robot::from_urdf_str("mutated.urdf", mutated, None).map(|_| ())
+        });
+        assert!(loaded.is_ok(), "loading a mutated URDF panicked");
+    }
+}
