@@ -8,7 +8,7 @@ use std::time::Instant;
 
 /// Bytes written between two looks at the clock: a few tens of microseconds of serde_json's
 /// output, so a budget is overrun by at most that much in serialisation.
-const CHECK_EVERY_BYTES: usize = 64 * 1024;
+pub const CHECK_EVERY_BYTES: usize = 64 * 1024;
 
 /// A `Vec<u8>` writer that fails with [`io::ErrorKind::TimedOut`] once `deadline` has passed
 /// (looked at every [`CHECK_EVERY_BYTES`]), or once it holds more than `max_bytes`

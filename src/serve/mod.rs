@@ -528,7 +528,7 @@ fn checked_body(
 
 /// Bodies up to this size are read on the async worker (tens of microseconds); larger ones —
 /// up to the body limit, hundreds of obstacles: milliseconds of parsing and validation — on
-/// the blocking pool ([`read_off_worker`]).
+/// the blocking pool (`read_off_worker`).
 pub const INLINE_BODY_BYTES: usize = 16 * 1024;
 
 /// `read()` of a body of `bytes`: at once when it is small ([`INLINE_BODY_BYTES`]), else on
