@@ -345,7 +345,7 @@ async fn attack(addr: SocketAddr, kind: &str, seconds: f64) {
             tokio::spawn(async move {
                 let (mut ok, mut refused, mut failed) = (0, 0, 0);
                 let mut took = Vec::new();
-                let end = Instant::now() + Duration::from_secs_f64(seconds);
+                let end = Instant::now() + Duration::from_secs_f64((seconds - 3.0).max(1.0));
                 tokio::time::sleep(Duration::from_millis(500)).await;
                 while Instant::now() < end {
                     let started = Instant::now();

@@ -46,11 +46,16 @@ fn main() {
         }
         sessions.push(s);
         if (i + 1) % 32 == 0 {
-            eprintln!("{} sessions: {:.0} MiB", i + 1, (rss_bytes() - before) as f64 / (1 << 20) as f64);
+            eprintln!(
+                "{} sessions: {:.0} MiB",
+                i + 1,
+                (rss_bytes() - before) as f64 / (1 << 20) as f64
+            );
         }
     }
     let used = rss_bytes().saturating_sub(before);
-    let reserved = n * armplan::serve::sessions::session_bytes(scenario.problem.scene.obstacles.len(), points);
+    let reserved =
+        n * armplan::serve::sessions::session_bytes(scenario.problem.scene.obstacles.len(), points);
     println!(
         "{n} sessions at {points} commands: resident {:.0} MiB ({:.1} MiB each), reserved {:.0} MiB ({:.1} MiB each); default --session-bytes {:.0} MiB",
         used as f64 / (1 << 20) as f64,

@@ -375,6 +375,9 @@ impl ArmShapes {
         per_link: &mut [ArmClearance],
         single: bool,
     ) -> ArmClearance {
+        // Every whole-arm check is a preemption point of heavy server work (a thread-local
+        // read elsewhere; `crate::preempt`).
+        crate::preempt::point();
         let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
         let n = robot.frame_count().min(frames.len());
         robot.frames(q, &mut frames[..n]);

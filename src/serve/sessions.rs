@@ -967,8 +967,10 @@ pub(super) async fn step_session(
 ) -> Response {
     let result = async {
         let slot = state.sessions.get(&session_id)?;
-        let request = super::json_body_with(&headers, body, false, step_json)?
+        let bytes = super::checked_body(&headers, body, false)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
+        let request =
+            super::read_off_worker(&state, bytes.len(), move || step_json(&bytes)).await?;
         let json = run_step(&state, slot, request).await?;
         Ok::<_, ApiError>(([(header::CONTENT_TYPE, "application/json")], json).into_response())
     }
@@ -1147,7 +1149,9 @@ async fn stream_steps(
         quiet_until = tokio::time::Instant::now() + idle;
         let answer = async {
             let slot = state.sessions.get(&session_id)?;
-            let request = step_json(text.as_bytes())?;
+            let request =
+                super::read_off_worker(&state, text.len(), move || step_json(text.as_bytes()))
+                    .await?;
             run_step(&state, slot, request).await
         }
         .await;

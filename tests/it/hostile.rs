@@ -336,9 +336,93 @@ proptest! {
     }
 }
 
-/// One mutation of a valid JSON body (deterministic in `rng`): a byte changed, a range
-/// dropped or doubled, a number made extreme, a key doubled, or tokens inserted.
+/// Every leaf of `v` by its path (object keys and array indices).
+fn leaves(v: &Value, path: &mut Vec<Value>, out: &mut Vec<Vec<Value>>) {
+    match v {
+        Value::Object(m) => {
+            for (k, x) in m {
+                path.push(json!(k));
+                leaves(x, path, out);
+                path.pop();
+            }
+        }
+        Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                path.push(json!(i));
+                leaves(x, path, out);
+                path.pop();
+            }
+        }
+        _ => out.push(path.clone()),
+    }
+}
+
+/// One mutation of a valid JSON body that stays JSON: a leaf replaced by an extreme or
+/// mistyped value, removed, or its object given an unknown key.
+fn mutate_json(rng: &mut rand_chacha::ChaCha8Rng, body: &[u8]) -> Vec<u8> {
+    let mut v: Value = serde_json::from_slice(body).expect("a valid body");
+    let mut all = Vec::new();
+    leaves(&v, &mut Vec::new(), &mut all);
+    let values = [
+        json!(1e308),
+        json!(-1e308),
+        json!(5e-324),
+        json!(0),
+        json!(-0.0),
+        json!(u64::MAX),
+        json!(i64::MIN),
+        json!(-1),
+        json!(1e19),
+        json!("x"),
+        json!(null),
+        json!([]),
+        json!({}),
+        json!(true),
+        json!("é".repeat(70)),
+        json!(vec![0.5; 300]),
+    ];
+    for _ in 0..rng.random_range(1..4) {
+        let Some(path) = all.get(rng.random_range(0..all.len().max(1))) else {
+            break;
+        };
+        let mut at = &mut v;
+        for step in &path[..path.len().saturating_sub(1)] {
+            at = match step {
+                Value::String(k) => &mut at[k.as_str()],
+                Value::Number(i) => &mut at[i.as_u64().unwrap_or(0) as usize],
+                _ => at,
+            };
+        }
+        let choice = rng.random_range(0..values.len() + 2);
+        match (path.last(), at) {
+            (Some(Value::String(k)), Value::Object(m)) if choice == values.len() => {
+                m.remove(k);
+            }
+            (Some(_), Value::Object(m)) if choice == values.len() + 1 => {
+                m.insert("unknown_field".into(), json!(1));
+            }
+            (Some(Value::String(k)), Value::Object(m)) => {
+                m.insert(k.clone(), values[choice % values.len()].clone());
+            }
+            (Some(Value::Number(i)), Value::Array(a)) => {
+                let i = i.as_u64().unwrap_or(0) as usize;
+                if i < a.len() {
+                    a[i] = values[choice % values.len()].clone();
+                }
+            }
+            _ => {}
+        }
+    }
+    v.to_string().into_bytes()
+}
+
+/// One mutation of a valid JSON body (deterministic in `rng`): half the time one that stays
+/// JSON ([`mutate_json`]), else a byte changed, a range dropped or doubled, a number made
+/// extreme, a key doubled, or tokens inserted.
 fn mutate(rng: &mut rand_chacha::ChaCha8Rng, body: &[u8]) -> Vec<u8> {
+    if serde_json::from_slice::<Value>(body).is_ok() && rng.random_bool(0.5) {
+        return mutate_json(rng, body);
+    }
     let mut out = body.to_vec();
     let tokens: [&[u8]; 12] = [
         b"1e308",
@@ -412,13 +496,23 @@ async fn mutated_bodies_of_every_endpoint_get_answers_never_server_errors() {
     let step_uri = format!("/v1/sessions/{id}/step");
     let joints = created.body["joints_rad"].clone();
     let mut t = 0.0;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
     let plan = arm_paper().to_string().into_bytes();
     let session = sweep().to_string().into_bytes();
     let scenario = json!({"planner": "sds", "seed": 3, "time_budget_ms": 200})
         .to_string()
         .into_bytes();
-    for case in 0..240 {
+    // `ARMPLAN_FUZZ_CASES` runs a longer campaign (`ARMPLAN_FUZZ_SEED` another one).
+    let cases: usize = std::env::var("ARMPLAN_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(240);
+    let seed: u64 = std::env::var("ARMPLAN_FUZZ_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(31);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut statuses = std::collections::BTreeMap::new();
+    for case in 0..cases {
         let (uri, body) = match case % 4 {
             0 => ("/v1/plans".to_owned(), mutate(&mut rng, &plan)),
             1 => ("/v1/sessions".to_owned(), mutate(&mut rng, &session)),
@@ -438,7 +532,13 @@ async fn mutated_bodies_of_every_endpoint_get_answers_never_server_errors() {
         };
         let r = call_raw(&app, "POST", &uri, Some(body.clone())).await;
         assert_answered(&r, &format!("{uri} {}", String::from_utf8_lossy(&body)));
+        *statuses.entry(r.status.as_u16()).or_insert(0usize) += 1;
     }
+    // The mutations reach past the JSON reader: some are planned, some refused by field.
+    eprintln!("statuses of {cases} mutated requests: {statuses:?}");
+    assert!(statuses.get(&200).is_some_and(|n| *n > 0), "{statuses:?}");
+    assert!(statuses.get(&422).is_some_and(|n| *n > 0), "{statuses:?}");
+    assert!(statuses.get(&400).is_some_and(|n| *n > 0), "{statuses:?}");
     // Paths and queries too.
     for uri in [
         format!("/v1/sessions/{id}?limit=0"),
