@@ -8,6 +8,7 @@
 #
 #   bash scripts/attacks.sh [SECONDS] [ATTACK ...]
 #   ATTACK: state csv tracks same-session big-plan creations slow-clients (default: all)
+#   SERVER=path/to/armplan measures another build of the server (another revision's, say)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds="${1:-10}"
@@ -19,7 +20,7 @@ fi
 port="${PORT:-18182}"
 cargo build --release --quiet --bin armplan --example attacks
 log="$(mktemp)"
-${SERVER_ENV:+env $SERVER_ENV} ./target/release/armplan serve --addr "127.0.0.1:$port" 2>"$log" &
+"${SERVER:-./target/release/armplan}" serve --addr "127.0.0.1:$port" 2>"$log" &
 server=$!
 out="$(mktemp)"
 trap 'kill $server 2>/dev/null || true; rm -f "$log" "$out"' EXIT
