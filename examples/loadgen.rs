@@ -24,12 +24,15 @@
 //! cargo run --release --example loadgen -- --addr 127.0.0.1:8080 --sessions 100 --hz 50 --ws --seconds 10
 //! ```
 
+#[path = "support/http.rs"]
+mod http;
+
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 use tokio::sync::Mutex;
 
@@ -173,38 +176,11 @@ async fn exchange(
 /// One POST of `body` to `path` on a keep-alive connection: the status and the body.
 async fn exchange_at(
     conn: &mut BufReader<TcpStream>,
-    addr: SocketAddr,
+    _addr: SocketAddr,
     path: &str,
     body: &str,
 ) -> std::io::Result<(u16, Vec<u8>)> {
-    let request = format!(
-        "POST {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    );
-    conn.get_mut().write_all(request.as_bytes()).await?;
-    let mut line = String::new();
-    conn.read_line(&mut line).await?;
-    let status: u16 = line
-        .split_whitespace()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .ok_or_else(|| std::io::Error::other(format!("bad status line `{line}`")))?;
-    let mut length = 0usize;
-    loop {
-        line.clear();
-        conn.read_line(&mut line).await?;
-        if line == "\r\n" || line.is_empty() {
-            break;
-        }
-        if let Some((k, v)) = line.split_once(':')
-            && k.eq_ignore_ascii_case("content-length")
-        {
-            length = v.trim().parse().map_err(std::io::Error::other)?;
-        }
-    }
-    let mut body = vec![0; length];
-    conn.read_exact(&mut body).await?;
-    Ok((status, body))
+    http::exchange(conn, "POST", path, Some(body)).await
 }
 
 #[derive(Default)]
