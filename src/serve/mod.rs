@@ -791,9 +791,8 @@ fn serialise(
     (arrival, deadline): (std::time::Instant, std::time::Instant),
     max_response_bytes: usize,
 ) -> Result<StoredPlan, ApiError> {
-    let arrival_late = |stage| timed_out_at(arrival, stage);
     let stop = |e: &std::io::Error, done: usize| match deadline::WriteStop::from(e) {
-        deadline::WriteStop::Late => arrival_late(crate::plan::Stage::Serialisation),
+        deadline::WriteStop::Late => timed_out_at(arrival, crate::plan::Stage::Serialisation),
         deadline::WriteStop::TooLarge => {
             too_large(done.max(max_response_bytes + 1), max_response_bytes)
         }
@@ -837,7 +836,7 @@ fn serialise(
     };
     // An answer past the deadline is a TIMED_OUT, not a late 200.
     if std::time::Instant::now() > deadline {
-        return Err(arrival_late(crate::plan::Stage::Serialisation));
+        return Err(timed_out_at(arrival, crate::plan::Stage::Serialisation));
     }
     Ok(StoredPlan {
         json: Bytes::from(json),

@@ -510,16 +510,6 @@ impl SessionStore {
             });
     }
 
-    /// Bytes reserved by the live sessions.
-    pub fn reserved_bytes(&self) -> usize {
-        self.slots
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .values()
-            .map(|s| s.reserved_bytes)
-            .sum()
-    }
-
     fn insert(&self, slot: Slot) -> Result<String, ApiError> {
         self.sweep(true);
         let mut slots = self.slots.lock().unwrap_or_else(|p| p.into_inner());
@@ -677,20 +667,20 @@ pub(super) async fn create_session(
             let (robot_id, robot) = reading.robot(r.robot.as_deref())?;
             let (robot_id, robot) = (robot_id.to_owned(), Arc::clone(robot));
             let as_plan = PlanRequest {
-                robot: r.robot.clone(),
-                start: r.start.clone(),
+                robot: r.robot,
+                start: r.start,
                 goal_mm: r.goal_mm,
-                orientation: r.orientation.clone(),
-                obstacles: r.obstacles.clone(),
-                planner: r.planner.clone(),
+                orientation: r.orientation,
+                obstacles: r.obstacles,
+                planner: r.planner,
                 seed: None,
                 time_budget_ms: None,
                 safety_margin_mm: r.safety_margin_mm,
                 fallback: r.fallback,
                 velocity_scaling: r.velocity_scaling,
                 acceleration_scaling: r.acceleration_scaling,
-                workspace: r.workspace.clone(),
-                params: r.params.clone(),
+                workspace: r.workspace,
+                params: r.params,
                 sample_period_s: None,
             };
             let (scenario, kind, _, _) = as_plan.to_scenario(&robot_id, &robot, &reading.limits())?;

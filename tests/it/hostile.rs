@@ -808,16 +808,8 @@ async fn closed_because(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_has_one_socket_closed_when_it_ends() {
     use tokio_tungstenite::tungstenite::Message;
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    tokio::spawn(armplan::serve::serve(
-        "127.0.0.1:0".parse().expect("addr"),
-        state(quick()),
-        move |addr| {
-            let _ = tx.send(addr);
-        },
-    ));
-    let addr = rx.await.expect("bound");
-    let client = reqwest_free_post(addr, "/v1/sessions", &sweep()).await;
+    let addr = crate::real_server(quick()).await;
+    let client = post_once(addr, "/v1/sessions", &sweep()).await;
     let id = client["session_id"].as_str().expect("id").to_owned();
     let mut first = ws_connect(addr, &id).await;
     first
@@ -838,7 +830,7 @@ async fn a_session_has_one_socket_closed_when_it_ends() {
         reply.to_text().expect("text").contains("\"status\""),
         "{reply:?}"
     );
-    let (status, _) = raw_http(
+    let (status, _) = crate::http_once(
         addr,
         &format!("DELETE /v1/sessions/{id} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"),
     )
@@ -847,9 +839,9 @@ async fn a_session_has_one_socket_closed_when_it_ends() {
     assert!(closed_because(&mut second).await.contains("ended"));
     // Without the upgrade's headers: a problem document with the upgrade's status; an
     // unknown session: 404 whatever the headers.
-    let created = reqwest_free_post(addr, "/v1/sessions", &sweep()).await;
+    let created = post_once(addr, "/v1/sessions", &sweep()).await;
     let id = created["session_id"].as_str().expect("id").to_owned();
-    let (status, body) = raw_http(
+    let (status, body) = crate::http_once(
         addr,
         &format!("GET /v1/sessions/{id}/ws HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"),
     )
@@ -857,7 +849,7 @@ async fn a_session_has_one_socket_closed_when_it_ends() {
     assert!(status.starts_with("HTTP/1.1 4"), "{status}");
     let p: Value = serde_json::from_str(&body).expect("a problem document");
     assert_eq!(p["code"], "INVALID_REQUEST", "{p}");
-    let (status, body) = raw_http(
+    let (status, body) = crate::http_once(
         addr,
         "GET /v1/sessions/nope/ws HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
     )
@@ -867,24 +859,9 @@ async fn a_session_has_one_socket_closed_when_it_ends() {
     assert_eq!(p["code"], "NOT_FOUND", "{p}");
 }
 
-/// One request on a fresh connection: the status line and the body.
-async fn raw_http(addr: std::net::SocketAddr, request: &str) -> (String, String) {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut stream = tokio::net::TcpStream::connect(addr).await.expect("connect");
-    stream.write_all(request.as_bytes()).await.expect("write");
-    let mut out = Vec::new();
-    let _ = tokio::time::timeout(Duration::from_secs(10), stream.read_to_end(&mut out)).await;
-    let text = String::from_utf8_lossy(&out).into_owned();
-    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
-    (
-        head.lines().next().unwrap_or("").to_owned(),
-        body.to_owned(),
-    )
-}
-
-async fn reqwest_free_post(addr: std::net::SocketAddr, uri: &str, body: &Value) -> Value {
+async fn post_once(addr: std::net::SocketAddr, uri: &str, body: &Value) -> Value {
     let body = body.to_string();
-    let (status, text) = raw_http(
+    let (status, text) = crate::http_once(
         addr,
         &format!(
             "POST {uri} HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
@@ -901,19 +878,12 @@ async fn reqwest_free_post(addr: std::net::SocketAddr, uri: &str, body: &Value) 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn prompt_clients_are_served_beside_reconnecting_slow_clients() {
     use tokio::io::AsyncWriteExt;
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    tokio::spawn(armplan::serve::serve(
-        "127.0.0.1:0".parse().expect("addr"),
-        state(ServeConfig {
-            max_connections: 16,
-            header_timeout_s: 30.0,
-            ..quick()
-        }),
-        move |addr| {
-            let _ = tx.send(addr);
-        },
-    ));
-    let addr = rx.await.expect("bound");
+    let addr = crate::real_server(ServeConfig {
+        max_connections: 16,
+        header_timeout_s: 30.0,
+        ..quick()
+    })
+    .await;
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     // Four attackers, each opening a connection every 2 ms, sending half a head and never
     // closing it: more than the cap, all the time.
@@ -934,7 +904,7 @@ async fn prompt_clients_are_served_beside_reconnecting_slow_clients() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let mut served = 0;
     for _ in 0..40 {
-        let (status, _) = raw_http(
+        let (status, _) = crate::http_once(
             addr,
             "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
         )
@@ -956,20 +926,13 @@ async fn prompt_clients_are_served_beside_reconnecting_slow_clients() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_socket_kept_alive_by_pings_alone_is_closed_after_the_idle_time() {
     use tokio_tungstenite::tungstenite::Message;
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    tokio::spawn(armplan::serve::serve(
-        "127.0.0.1:0".parse().expect("addr"),
-        state(ServeConfig {
-            session_idle_s: 0.6,
-            max_sessions: 1,
-            ..quick()
-        }),
-        move |addr| {
-            let _ = tx.send(addr);
-        },
-    ));
-    let addr = rx.await.expect("bound");
-    let created = reqwest_free_post(addr, "/v1/sessions", &sweep()).await;
+    let addr = crate::real_server(ServeConfig {
+        session_idle_s: 0.6,
+        max_sessions: 1,
+        ..quick()
+    })
+    .await;
+    let created = post_once(addr, "/v1/sessions", &sweep()).await;
     let id = created["session_id"].as_str().expect("id").to_owned();
     let mut socket = ws_connect(addr, &id).await;
     let started = std::time::Instant::now();
@@ -994,7 +957,7 @@ async fn a_socket_kept_alive_by_pings_alone_is_closed_after_the_idle_time() {
     );
     // The one slot is free: a new session and its socket are served.
     tokio::time::sleep(Duration::from_millis(700)).await;
-    let created = reqwest_free_post(addr, "/v1/sessions", &sweep()).await;
+    let created = post_once(addr, "/v1/sessions", &sweep()).await;
     let id = created["session_id"].as_str().expect("id").to_owned();
     let mut socket = ws_connect(addr, &id).await;
     socket

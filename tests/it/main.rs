@@ -19,6 +19,37 @@ use std::process::{Child, ChildStderr, Command, Stdio};
 use armplan::geometry::Scene;
 use nalgebra::Point3;
 
+/// Starts a real server with `config` on an ephemeral port.
+pub async fn real_server(config: armplan::serve::ServeConfig) -> std::net::SocketAddr {
+    let state =
+        std::sync::Arc::new(armplan::serve::AppState::new(config, Vec::new()).expect("state"));
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    tokio::spawn(armplan::serve::serve(
+        "127.0.0.1:0".parse().expect("addr"),
+        state,
+        move |addr| {
+            let _ = tx.send(addr);
+        },
+    ));
+    rx.await.expect("the server binds")
+}
+
+/// One request on a fresh connection (read for at most 10 s); the status line and the body.
+pub async fn http_once(addr: std::net::SocketAddr, request: &str) -> (String, String) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut stream = tokio::net::TcpStream::connect(addr).await.expect("connect");
+    stream.write_all(request.as_bytes()).await.expect("write");
+    let mut out = Vec::new();
+    let read = stream.read_to_end(&mut out);
+    let _ = tokio::time::timeout(std::time::Duration::from_secs(10), read).await;
+    let text = String::from_utf8_lossy(&out).into_owned();
+    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    (
+        head.lines().next().unwrap_or("").to_owned(),
+        body.to_owned(),
+    )
+}
+
 /// Path of a file under `tests/fixtures/`.
 pub fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -3,6 +3,7 @@
 
 use std::sync::Arc;
 
+use crate::{http_once, real_server};
 use armplan::serve::{AppState, ServeConfig, router};
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
@@ -898,34 +899,6 @@ async fn a_plan_resampled_at_the_controller_period_is_the_same_motion() {
         .await
         .problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
     assert_eq!(problem["pointer"], "/sample_period_s");
-}
-
-/// Starts a real server with `config` on an ephemeral port.
-async fn real_server(config: ServeConfig) -> std::net::SocketAddr {
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    tokio::spawn(armplan::serve::serve(
-        "127.0.0.1:0".parse().expect("addr"),
-        state(config),
-        move |addr| {
-            let _ = tx.send(addr);
-        },
-    ));
-    rx.await.expect("the server binds")
-}
-
-/// One request on a fresh connection; the status line and the body.
-async fn http_once(addr: std::net::SocketAddr, request: &str) -> (String, String) {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut stream = tokio::net::TcpStream::connect(addr).await.expect("connect");
-    stream.write_all(request.as_bytes()).await.expect("write");
-    let mut out = Vec::new();
-    let _ = stream.read_to_end(&mut out).await;
-    let text = String::from_utf8_lossy(&out).into_owned();
-    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
-    (
-        head.lines().next().unwrap_or("").to_owned(),
-        body.to_owned(),
-    )
 }
 
 /// Whether the server closes `stream` within `within` (reads EOF or a reset), collecting what
