@@ -175,6 +175,10 @@ struct ServeArgs {
     /// created (503 beyond). Default: 256 sessions of the bundled arm at their caps.
     #[arg(long, default_value_t = armplan::serve::ServeConfig::default().session_bytes, value_parser = clap::value_parser!(usize))]
     session_bytes: usize,
+    /// Total rate at which large response bodies (stored plans, CSV, session state) are sent,
+    /// shared by every client downloading one, MiB/s (1 to 1048576).
+    #[arg(long, default_value_t = 128.0, value_parser = bulk_rate)]
+    bulk_mib_per_s: f64,
     /// Wall-clock budget of a session step's re-plans when steps make them (no planner
     /// thread) (ms).
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=5_000))]
@@ -203,6 +207,23 @@ fn positive_seconds(s: &str) -> Result<f64, String> {
         Ok(v)
     } else {
         Err(format!("{v} s: give a time above 0 and at most 86400 s"))
+    }
+}
+
+/// The bulk lane's rate in MiB/s: within [`armplan::serve::bulk::RATE_RANGE_MIB_PER_S`].
+fn bulk_rate(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|e| format!("`{s}` is not a number: {e}"))?;
+    let range = armplan::serve::bulk::RATE_RANGE_MIB_PER_S;
+    if range.contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{v} MiB/s: give a rate from {} to {} MiB/s",
+            range.start(),
+            range.end()
+        ))
     }
 }
 
@@ -354,6 +375,7 @@ fn serve(args: ServeArgs) -> Result<ExitCode> {
         max_sessions: args.max_sessions as usize,
         session_idle_s: args.session_idle_s,
         session_bytes: args.session_bytes,
+        bulk_mib_per_s: args.bulk_mib_per_s,
         step_deadline_ms: args.step_deadline_ms,
         replan_budget_ms: args.replan_budget_ms,
         ..defaults

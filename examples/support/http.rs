@@ -3,6 +3,9 @@
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
+/// The most one read of a response body takes (bytes).
+const READ_CHUNK_BYTES: usize = 64 * 1024;
+
 /// One request on a keep-alive connection: the status and the body.
 pub async fn exchange(
     conn: &mut BufReader<TcpStream>,
@@ -38,7 +41,13 @@ pub async fn exchange(
             length = v.trim().parse().map_err(std::io::Error::other)?;
         }
     }
+    // Read as a typical client does, a bounded buffer at a time (curl reads 16 KiB, hyper at
+    // most 400 KiB): one read of a whole multi-megabyte body is one long copy in the kernel,
+    // which on this machine would delay the control loops it is run beside, a cost of the
+    // measuring client's own and not of the server.
     let mut out = vec![0; length];
-    conn.read_exact(&mut out).await?;
+    for chunk in out.chunks_mut(READ_CHUNK_BYTES) {
+        conn.read_exact(chunk).await?;
+    }
     Ok((status, out))
 }

@@ -933,6 +933,7 @@ impl Session {
         self.tracker.begin_step();
         for o in &input.observed {
             self.tracker.observe(o);
+            crate::preempt::point();
         }
         self.tracker.forget(
             t,

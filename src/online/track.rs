@@ -154,6 +154,12 @@ pub struct Tracker {
     tracks: BTreeMap<String, Track>,
     /// Steps begun ([`Tracker::begin_step`]).
     step: u64,
+    /// The tracks this step may evict, the one seen longest ago last (so `pop` takes it):
+    /// sorted once, at the step's first eviction, so that a step of [`MAX_TRACKS`] fresh ids
+    /// costs `n log n`, not `n²`. Entries observed later in the step are skipped.
+    evictable: Vec<String>,
+    /// The step `evictable` was sorted in.
+    evictable_step: u64,
 }
 
 impl Tracker {
@@ -174,17 +180,7 @@ impl Tracker {
             return;
         }
         if self.tracks.len() >= MAX_TRACKS {
-            let oldest = self
-                .tracks
-                .iter()
-                .filter(|(_, t)| t.seen_step != step)
-                .min_by(|a, b| {
-                    (a.1.seen_step, a.1.seen_s)
-                        .partial_cmp(&(b.1.seen_step, b.1.seen_s))
-                        .unwrap_or(std::cmp::Ordering::Equal)
-                })
-                .map(|(id, _)| id.clone());
-            match oldest {
+            match self.oldest_evictable() {
                 Some(id) => {
                     self.tracks.remove(&id);
                 }
@@ -194,6 +190,34 @@ impl Tracker {
         let mut track = Track::new(o);
         track.seen_step = step;
         self.tracks.insert(o.id.clone(), track);
+    }
+
+    /// The id of the track seen longest ago (by step, then time, then id) among those this
+    /// step has not observed, taken off the step's eviction order.
+    fn oldest_evictable(&mut self) -> Option<String> {
+        let step = self.step;
+        if self.evictable_step != step || self.evictable.is_empty() {
+            self.evictable_step = step;
+            let mut order: Vec<(&String, &Track)> = self
+                .tracks
+                .iter()
+                .filter(|(_, t)| t.seen_step != step)
+                .collect();
+            // Oldest first, a stable sort keeping the map's id order among equal ages (the
+            // earliest id first, as a scan for the minimum would find); reversed for `pop`.
+            order.sort_by(|a, b| {
+                (a.1.seen_step, a.1.seen_s)
+                    .partial_cmp(&(b.1.seen_step, b.1.seen_s))
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            });
+            self.evictable = order.iter().rev().map(|(id, _)| (*id).clone()).collect();
+        }
+        while let Some(id) = self.evictable.pop() {
+            if self.tracks.get(&id).is_some_and(|t| t.seen_step != step) {
+                return Some(id);
+            }
+        }
+        None
     }
 
     /// Drops the tracks not seen for more than `forget_after_s` at `now_s`, or for more than
@@ -297,5 +321,47 @@ mod tests {
         tracker.begin_step();
         tracker.forget(1e-4, 0.5, 25);
         assert!(tracker.is_empty());
+    }
+
+    /// The eviction order is the one a scan for the least (step, time, id) among the tracks
+    /// not observed this step gives, whatever the mix of ages, ties and re-observations.
+    #[test]
+    fn eviction_takes_the_track_seen_longest_ago_as_a_scan_would() {
+        let mut tracker = Tracker::default();
+        // Reference: id -> (step, time) with the scan the eviction replaces.
+        let mut model: BTreeMap<String, (u64, f64)> = BTreeMap::new();
+        let mut rng = 12345u64;
+        let mut next = || {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (rng >> 33) as usize
+        };
+        for step in 1..=40u64 {
+            tracker.begin_step();
+            let t = (step / 3) as f64 * 0.02; // equal times across steps, ties within steps
+            for _ in 0..(next() % 300) {
+                let id = format!("o{}", next() % 600);
+                tracker.observe(&seen(&id, t, 0.1));
+                if !model.contains_key(&id) && model.len() >= MAX_TRACKS {
+                    let oldest = model
+                        .iter()
+                        .filter(|(_, (s, _))| *s != step)
+                        .min_by(|a, b| a.1.partial_cmp(b.1).unwrap_or(std::cmp::Ordering::Equal))
+                        .map(|(id, _)| id.clone());
+                    match oldest {
+                        Some(o) => {
+                            model.remove(&o);
+                        }
+                        None => continue,
+                    }
+                }
+                let seen_s = model.get(&id).map_or(t, |&(_, s)| s.max(t));
+                model.insert(id, (step, seen_s));
+            }
+            let ids: Vec<&String> = tracker.iter().map(|(id, _)| id).collect();
+            let expected: Vec<&String> = model.keys().collect();
+            assert_eq!(ids, expected, "step {step}");
+        }
     }
 }

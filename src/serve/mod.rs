@@ -9,6 +9,7 @@
 //! ([`error`]).
 
 pub mod api;
+pub mod bulk;
 pub mod deadline;
 pub mod error;
 pub mod json;
@@ -91,6 +92,9 @@ pub struct ServeConfig {
     /// ask for up to [`sessions::MAX_REQUEST_REPLAN_BUDGET_MS`]. Default 50, the library's
     /// (what `bench --random-arm --online` measures).
     pub replan_budget_ms: u64,
+    /// Total rate of the bulk lane ([`bulk`]) that large response bodies (stored plans, CSV,
+    /// session state) are paced on, MiB/s, in [`bulk::RATE_RANGE_MIB_PER_S`]. Default 128.
+    pub bulk_mib_per_s: f64,
     /// Test hook: every planning task panics (to exercise the `INTERNAL` path).
     #[doc(hidden)]
     pub panic_in_planning: bool,
@@ -119,6 +123,7 @@ impl Default for ServeConfig {
             max_sessions: 256,
             session_idle_s: 60.0,
             session_bytes: 4 << 30,
+            bulk_mib_per_s: 128.0,
             step_deadline_ms: 20,
             replan_budget_ms: crate::online::DEFAULT_REPLAN_BUDGET_MS,
             panic_in_planning: false,
@@ -135,6 +140,8 @@ pub struct AppState {
     pub sessions: sessions::SessionStore,
     pub config: ServeConfig,
     pub metrics: metrics::Metrics,
+    /// The timeline large response bodies are paced on.
+    pub bulk: Arc<bulk::BulkLane>,
     admission: Arc<Semaphore>,
     workers: Arc<Semaphore>,
     /// Large request bodies being read off the async workers ([`read_off_worker`]).
@@ -167,6 +174,7 @@ impl AppState {
                 config.session_idle_s,
                 config.session_bytes,
             ),
+            bulk: bulk::BulkLane::new(config.bulk_mib_per_s),
             admission: Arc::new(Semaphore::new(concurrency + config.queue)),
             workers: Arc::new(Semaphore::new(concurrency)),
             readers: Arc::new(Semaphore::new(concurrency)),
@@ -862,10 +870,10 @@ fn too_large(bytes: usize, limit: usize) -> ApiError {
     )
 }
 
-fn plan_response(stored: &StoredPlan, csv: bool, plan_id: &str) -> Response {
+fn plan_response(state: &AppState, stored: &StoredPlan, csv: bool, plan_id: &str) -> Response {
     if csv {
         return match &stored.csv {
-            Some(text) => csv_response(text.clone()),
+            Some(text) => csv_response(state, text.clone()),
             None => ApiError::new(
                 StatusCode::NOT_ACCEPTABLE,
                 Code::InvalidRequest,
@@ -874,15 +882,25 @@ fn plan_response(stored: &StoredPlan, csv: bool, plan_id: &str) -> Response {
             .into_response(),
         };
     }
+    json_response(state, stored.json.clone())
+}
+
+/// A JSON body, paced on the bulk lane when large.
+fn json_response(state: &AppState, json: Bytes) -> Response {
     (
         [(header::CONTENT_TYPE, "application/json")],
-        stored.json.clone(),
+        state.bulk.body(json),
     )
         .into_response()
 }
 
-fn csv_response(text: Bytes) -> Response {
-    ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], text).into_response()
+/// A CSV body, paced on the bulk lane when large.
+fn csv_response(state: &AppState, text: Bytes) -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
+        state.bulk.body(text),
+    )
+        .into_response()
 }
 
 /// Plan a TCP motion for an arm.
@@ -927,7 +945,12 @@ async fn create_plan(
         })
         .await?;
         let (stored, plan_id) = plan_and_store(&state, &id.0, robot_id, job).await?;
-        Ok::<_, ApiError>(plan_response(&stored, wants_csv(&headers), &plan_id))
+        Ok::<_, ApiError>(plan_response(
+            &state,
+            &stored,
+            wants_csv(&headers),
+            &plan_id,
+        ))
     }
     .await;
     result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
@@ -936,7 +959,7 @@ async fn create_plan(
 /// The stored plan `plan_id` as JSON or CSV, or 404.
 fn stored_plan(state: &AppState, id: &RequestId, plan_id: &str, csv: bool) -> Response {
     match state.store.get(plan_id) {
-        Some(stored) => plan_response(&stored, csv, plan_id),
+        Some(stored) => plan_response(state, &stored, csv, plan_id),
         None => ApiError::not_found(format!("no plan `{plan_id}` (unknown, or evicted)"))
             .with_request_id(&id.0)
             .into_response(),
@@ -1095,7 +1118,12 @@ async fn plan_scenario(
             sample_period_s: None,
         };
         let (stored, plan_id) = plan_and_store(&state, &id.0, robot_id, job).await?;
-        Ok::<_, ApiError>(plan_response(&stored, wants_csv(&headers), &plan_id))
+        Ok::<_, ApiError>(plan_response(
+            &state,
+            &stored,
+            wants_csv(&headers),
+            &plan_id,
+        ))
     }
     .await;
     result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())

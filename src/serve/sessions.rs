@@ -1284,9 +1284,7 @@ pub(super) async fn get_session(
         })
         .await;
         match json {
-            Ok(Ok(json)) => {
-                Ok(([(header::CONTENT_TYPE, "application/json")], json).into_response())
-            }
+            Ok(Ok(json)) => Ok(super::json_response(&state, Bytes::from(json))),
             _ => Err(ApiError::internal()),
         }
     }
@@ -1394,7 +1392,7 @@ pub(super) async fn get_session_csv(
         })
         .await;
         match csv {
-            Ok(Ok(out)) => Ok(super::csv_response(Bytes::from(out))),
+            Ok(Ok(out)) => Ok(super::csv_response(&state, Bytes::from(out))),
             _ => Err(ApiError::internal()),
         }
     }

@@ -1001,3 +1001,56 @@ fn mutated_scenario_files_and_urdfs_are_refused_or_read_never_a_panic() {
         assert!(loaded.is_ok(), "loading a mutated URDF panicked");
     }
 }
+
+/// Large bodies go out on the bulk lane: whole, with their `Content-Length`, and two
+/// concurrent downloads together no faster than the lane's rate (so that clients downloading
+/// megabytes cannot take the CPU from the control loops).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn large_bodies_are_paced_on_the_bulk_lane_and_arrive_whole() {
+    let addr = crate::real_server(ServeConfig {
+        bulk_mib_per_s: 8.0,
+        ..quick()
+    })
+    .await;
+    let mut body = arm_paper();
+    body["sample_period_s"] = json!(0.001);
+    body["velocity_scaling"] = json!(0.1);
+    let plan = post_once(addr, "/v1/plans", &body).await;
+    let plan_id = plan["plan_id"].as_str().expect("plan_id").to_owned();
+    let get = |addr, plan_id: String| async move {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let mut stream = tokio::net::TcpStream::connect(addr).await.expect("connect");
+        let request =
+            format!("GET /v1/plans/{plan_id} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+        stream.write_all(request.as_bytes()).await.expect("write");
+        let mut out = Vec::new();
+        stream.read_to_end(&mut out).await.expect("read");
+        String::from_utf8(out).expect("UTF-8")
+    };
+    let started = std::time::Instant::now();
+    let (a, b) = tokio::join!(get(addr, plan_id.clone()), get(addr, plan_id));
+    let took_s = started.elapsed().as_secs_f64();
+    let mut total = 0;
+    for reply in [a, b] {
+        let (head, text) = reply.split_once("\r\n\r\n").expect("a head");
+        assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+        let length: usize = head
+            .lines()
+            .find_map(|l| l.strip_prefix("content-length: "))
+            .and_then(|v| v.parse().ok())
+            .expect("a Content-Length, not chunked encoding");
+        assert_eq!(text.len(), length);
+        let got: Value = serde_json::from_str(text).expect("the whole JSON");
+        assert_eq!(got["plan_id"], plan["plan_id"]);
+        assert_eq!(got["trajectory"], plan["trajectory"]);
+        total += length;
+    }
+    // Beyond the lane's banked burst, the bytes go at its rate (and a lane this slow is
+    // seconds behind what loopback would do unpaced).
+    let paid = total.saturating_sub(armplan::serve::bulk::BURST_BYTES) as f64;
+    assert!(total > 3 << 20, "a large plan: {total} bytes");
+    assert!(
+        took_s >= 0.9 * paid / (8.0 * 1048576.0),
+        "{total} bytes in {took_s:.2} s"
+    );
+}
