@@ -8,7 +8,9 @@
 //! thread's niceness, `SCHED_IDLE` included. Heavy work therefore offers its CPU
 //! ([`point`]: `sched_yield`, which returns at once when nothing else waits) at least every
 //! [`OFFER_EVERY`] of its running time: the deadline checks of the planners
-//! ([`crate::plan::PlanContext::check`]) and the writers of large responses call it. Only
+//! ([`crate::plan::PlanContext::check`]), each iteration of inverse kinematics (a session's
+//! endpoints took 1–2.5 ms of IK restarts without one), the whole-arm distance, the session
+//! step's observations and the writers of large responses call it. Only
 //! threads marked heavy ([`mark_heavy`], the server's blocking pool) offer; elsewhere — the
 //! command line, the bench, the tests — [`point`] does nothing.
 
@@ -61,7 +63,7 @@ pub struct Writer {
 }
 
 /// Bytes written between two preemption points of a [`Writer`].
-pub const CHECK_EVERY_BYTES: usize = 64 * 1024;
+pub const CHECK_EVERY_BYTES: usize = 16 * 1024;
 
 impl std::io::Write for Writer {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {

@@ -541,6 +541,7 @@ impl Robot {
         };
         let mut checkpoint = f64::INFINITY;
         for it in 0..opts.max_iterations {
+            crate::preempt::point();
             let (tcp, jac) = self.jacobian(&q);
             let (dp, dr) = error(&tcp, target);
             let (ep, er) = (dp.norm(), dr.norm());
