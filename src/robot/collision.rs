@@ -375,12 +375,36 @@ impl ArmShapes {
         per_link: &mut [ArmClearance],
         single: bool,
     ) -> ArmClearance {
-        // Every whole-arm check is a preemption point of heavy server work (a thread-local
-        // read elsewhere; `crate::preempt`).
-        crate::preempt::point();
         let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
         let n = robot.frame_count().min(frames.len());
         robot.frames(q, &mut frames[..n]);
+        self.nearest_posed(&frames[..n], scene, t_s, per_link, single)
+    }
+
+    /// [`ArmShapes::clearances`] of the arm posed by `frames` ([`Robot::frames`] of the
+    /// configuration): for a caller that also needs the frames for something else (the self
+    /// check of the same pose), so they are worked out once. Allocation-free.
+    pub fn clearances_posed(
+        &self,
+        frames: &[Isometry3<f64>],
+        scene: &Scene,
+        t_s: f64,
+        per_link: &mut [ArmClearance],
+    ) -> ArmClearance {
+        self.nearest_posed(frames, scene, t_s, per_link, false)
+    }
+
+    fn nearest_posed(
+        &self,
+        frames: &[Isometry3<f64>],
+        scene: &Scene,
+        t_s: f64,
+        per_link: &mut [ArmClearance],
+        single: bool,
+    ) -> ArmClearance {
+        // Every whole-arm check is a preemption point of heavy server work (a thread-local
+        // read elsewhere; `crate::preempt`).
+        crate::preempt::point();
         for (l, c) in per_link.iter_mut().enumerate() {
             *c = ArmClearance {
                 distance_m: PREDICTION_M,

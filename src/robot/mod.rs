@@ -151,6 +151,10 @@ pub struct Robot {
     /// For each joint, an upper bound on the distance from its axis to any point of the
     /// collision shapes it moves (m; `sweep_radii`).
     pub sweep_radius_m: Joints,
+    /// [`Robot::sweep_radius_m`] link by link (`link_sweep_radii`): link `l` moves at most
+    /// `Σ_j |Δq_j| · R_l,j`, two links relative to each other only by the joints between them
+    /// ([`Robot::pair_sweep_m`]).
+    pub link_sweep_m: Vec<Joints>,
     /// The shoulder (J2's frame) to wrist centre (J5's frame) distance's largest value over
     /// the joint limits (m), sampled at load: how far the wrist centre can get from the
     /// shoulder ([`arm::reach`]).
@@ -201,6 +205,33 @@ fn sweep_radii(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Joints {
                 .map(|shape| shape.extent_from(&Point3::origin()))
                 .fold(0.0, f64::max);
             out[j] = f64::max(out[j], offsets + extent);
+        }
+    }
+    out
+}
+
+/// [`sweep_radii`] link by link: entry `l` holds, for each joint, the bound on the distance
+/// from its axis to any point of link `l`'s shapes (0 for a joint that does not move the link,
+/// and for a link without shapes).
+fn link_sweep_radii(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Vec<Joints> {
+    let mut out = vec![Joints::zeros(dof); links.len()];
+    for (k, s) in segments.iter().enumerate() {
+        let Some((_, j)) = s.axis else { continue };
+        // The joint's axis passes through the origin of frame k + 1.
+        for (l, link) in links.iter().enumerate().filter(|(_, l)| l.frame > k) {
+            if link.shapes.is_empty() {
+                continue;
+            }
+            let offsets: f64 = segments[k + 1..link.frame]
+                .iter()
+                .map(|s| s.origin.translation.vector.norm())
+                .sum();
+            let extent = link
+                .shapes
+                .iter()
+                .map(|shape| shape.extent_from(&Point3::origin()))
+                .fold(0.0, f64::max);
+            out[l][j] = offsets + extent;
         }
     }
     out
@@ -277,6 +308,7 @@ impl Robot {
     /// and the posable collision shapes.
     fn finish(&mut self) {
         self.sweep_radius_m = sweep_radii(&self.segments, &self.links, self.dof());
+        self.link_sweep_m = link_sweep_radii(&self.segments, &self.links, self.dof());
         self.wrist_reach_m = self.sampled_wrist_reach_m();
         self.reach = self.shoulder_and_reach();
         self.tcp_limits = self.sampled_tcp_limits();
@@ -290,6 +322,26 @@ impl Robot {
         (0..self.dof())
             .map(|j| self.sweep_radius_m[j] * (a[j] - b[j]).abs())
             .sum()
+    }
+
+    /// For links `la` and `lb`, each joint's weight in the bound on how much their distance
+    /// can change (m/rad): a joint that moves both turns them together (a serial chain: both
+    /// hang beyond it) and changes nothing between them; one that moves only one of them
+    /// moves its points by at most that link's radius about it ([`Robot::link_sweep_m`]).
+    /// So the base's first joint, which carries the whole arm, never changes a distance
+    /// between two links it carries.
+    pub fn pair_sweep_m(&self, la: usize, lb: usize) -> Joints {
+        let (fa, fb) = (self.links[la].frame, self.links[lb].frame);
+        let mut out = Joints::zeros(self.dof());
+        for (k, s) in self.segments.iter().enumerate() {
+            let Some((_, j)) = s.axis else { continue };
+            match (fa > k, fb > k) {
+                (true, false) => out[j] = self.link_sweep_m[la][j],
+                (false, true) => out[j] = self.link_sweep_m[lb][j],
+                _ => {}
+            }
+        }
+        out
     }
 
     /// The home configuration within the limits: the IK seed for TCP starts and the pose whose

@@ -148,6 +148,34 @@ impl Spline {
         }
     }
 
+    /// The position at `t`: [`Spline::at`]'s `q` (the same expression, so the same bits)
+    /// without the velocity and acceleration — the continuous check's midpoints.
+    pub fn position_at(&self, t: f64) -> Joints {
+        let n = self.len();
+        if n < 2 || t <= self.t[0] {
+            return self.at_knot(0).q;
+        }
+        if t >= self.t[n - 1] {
+            return self.at_knot(n - 1).q;
+        }
+        match self.t.binary_search_by(|x| x.total_cmp(&t)) {
+            Ok(k) => self.q[k],
+            Err(k) => {
+                let k = k - 1;
+                let s = t - self.t[k];
+                let h = (self.t[k + 1] - self.t[k]).max(1e-12);
+                let (m0, m1, q0, q1) = (self.m[k], self.m[k + 1], self.q[k], self.q[k + 1]);
+                let r = h - s;
+                Joints::from_fn(m0.len(), |j| {
+                    m0[j] * r * r * r / (6.0 * h)
+                        + m1[j] * s * s * s / (6.0 * h)
+                        + (q0[j] / h - m0[j] * h / 6.0) * r
+                        + (q1[j] / h - m1[j] * h / 6.0) * s
+                })
+            }
+        }
+    }
+
     fn on_interval(&self, k: usize, s: f64) -> State {
         let h = (self.t[k + 1] - self.t[k]).max(1e-12);
         let (m0, m1, q0, q1) = (self.m[k], self.m[k + 1], self.q[k], self.q[k + 1]);
@@ -172,16 +200,32 @@ impl Spline {
     fn max_speed_on(&self, k: usize, sa: f64, sb: f64, j: usize) -> f64 {
         let h = (self.t[k + 1] - self.t[k]).max(1e-12);
         let (m0, m1) = (self.m[k][j], self.m[k + 1][j]);
-        let mut best = self.on_interval(k, sa).v[j]
+        let mut best = self
+            .velocity_on(k, sa, j)
             .abs()
-            .max(self.on_interval(k, sb).v[j].abs());
+            .max(self.velocity_on(k, sb, j).abs());
         if m0 != m1 {
             let s = h * m0 / (m0 - m1);
             if s > sa && s < sb {
-                best = best.max(self.on_interval(k, s).v[j].abs());
+                best = best.max(self.velocity_on(k, s, j).abs());
             }
         }
         best
+    }
+
+    /// Joint `j`'s velocity at `s` into interval `k`: [`Spline::on_interval`]'s `v[j]` (the
+    /// same expression, so the same bits) without the other joints' positions, velocities and
+    /// accelerations — the continuous check asks for it millions of times.
+    fn velocity_on(&self, k: usize, s: f64, j: usize) -> f64 {
+        let h = (self.t[k + 1] - self.t[k]).max(1e-12);
+        let (m0, m1, q0, q1) = (
+            self.m[k][j],
+            self.m[k + 1][j],
+            self.q[k][j],
+            self.q[k + 1][j],
+        );
+        let r = h - s;
+        -m0 * r * r / (2.0 * h) + m1 * s * s / (2.0 * h) + (q1 - q0) / h - (m1 - m0) * h / 6.0
     }
 
     /// The largest ratios of |velocity| and |acceleration| to the limits over the whole motion
@@ -303,6 +347,46 @@ mod tests {
             .map(|_| Joints::from_fn(7, |_| rng.random_range(-1.0..1.0)))
             .collect();
         (q, t)
+    }
+
+    #[test]
+    fn the_position_alone_is_the_whole_states_to_the_bit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        for _ in 0..50 {
+            let (q, t) = random_samples(&mut rng, 8);
+            let spline = Spline::through(&q, &t);
+            let (t0, t1) = (t[0], t[t.len() - 1]);
+            for k in -2..=102 {
+                let at = t0 + (t1 - t0) * k as f64 / 100.0;
+                let (a, b) = (spline.at(at).q, spline.position_at(at));
+                assert!(
+                    a.iter()
+                        .zip(b.iter())
+                        .all(|(x, y)| x.to_bits() == y.to_bits())
+                );
+            }
+            for &at in &t {
+                assert_eq!(spline.position_at(at).to_vec(), spline.at(at).q.to_vec());
+            }
+        }
+    }
+
+    #[test]
+    fn one_joints_velocity_is_the_whole_states_to_the_bit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..50 {
+            let (q, t) = random_samples(&mut rng, 8);
+            let spline = Spline::through(&q, &t);
+            for k in 0..t.len() - 1 {
+                let h = t[k + 1] - t[k];
+                for s in [0.0, 0.25 * h, 0.5 * h, 0.9 * h, h] {
+                    let v = spline.on_interval(k, s).v;
+                    for (j, vj) in v.iter().enumerate() {
+                        assert_eq!(spline.velocity_on(k, s, j).to_bits(), vj.to_bits());
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -5,7 +5,7 @@
 use nalgebra::Point3;
 
 use super::arm::{ArmError, ArmOptions, ArmPlan};
-use super::collision::{ArmClearance, ArmShapes, Nearest, PREDICTION_M, SelfClearance};
+use super::collision::{ArmClearance, ArmShapes, Nearest, SELF_EXACT_M, SelfClearance};
 use super::spline::Spline;
 use super::timing::JointTrajectory;
 use super::{Joints, Robot};
@@ -81,13 +81,21 @@ pub fn checked_motion(
     let shapes = ArmShapes::new(robot);
     let mut scratch = ArmShapes::scratch(robot);
     let mut per_link = ArmShapes::scratch(robot);
+    let links = per_link.len();
+    let pairs = &robot.self_collision.checked;
+    let mut frames = [nalgebra::Isometry3::identity(); super::MAX_FRAMES];
+    let nf = robot.frame_count().min(frames.len());
     let mut clearance = Vec::with_capacity(path_q.len());
-    let mut sampled = Vec::with_capacity(path_q.len());
+    // Each point's clearance link by link and each checked pair's distance (a lower bound at
+    // or above `SELF_EXACT_M`), for the link-by-link bounds between the points.
+    let mut env = Vec::with_capacity(path_q.len() * links);
+    let mut own = Vec::with_capacity(path_q.len() * pairs.len());
     let mut worst: Option<(ArmClearance, f64, Joints)> = None;
     ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
     for (q, t_s) in path_q.iter().zip(&t) {
         ctx.check_at(Stage::ArmCheck).map_err(ArmError::Stopped)?;
-        let c = shapes.clearances(robot, q, scene, *t_s, &mut scratch);
+        robot.frames(q, &mut frames[..nf]);
+        let c = shapes.clearances_posed(&frames[..nf], scene, *t_s, &mut scratch);
         for (best, now) in per_link.iter_mut().zip(&scratch) {
             if now.distance_m < best.distance_m {
                 *best = *now;
@@ -96,14 +104,20 @@ pub fn checked_motion(
         if worst.is_none_or(|(w, _, _)| c.distance_m < w.distance_m) {
             worst = Some((c, *t_s, *q));
         }
-        let own = shapes.self_clearance(robot, q);
-        if let Some(s) = own
+        let before = own.len();
+        own.extend(
+            pairs
+                .iter()
+                .map(|&(la, lb)| shapes.pair_distance_below(&frames[..nf], la, lb, SELF_EXACT_M)),
+        );
+        let nearest_pair = nearest_pair(pairs, &own[before..]);
+        if let Some(s) = nearest_pair
             && !self_clear(robot, &s)
         {
             return Err(self_collision(robot, &s, q, *t_s, false));
         }
         clearance.push(c.distance_m);
-        sampled.push((c, own.map_or(PREDICTION_M, |s| s.distance_m)));
+        env.extend_from_slice(&scratch);
     }
     let collision =
         |c: ArmClearance, t_s: f64, q: Joints| collision_error(robot, options, c, t_s, q);
@@ -112,6 +126,10 @@ pub fn checked_motion(
         return Err(collision(min_clearance, at, at_q));
     }
     // Between trajectory points: certified contact-free (module docs of `Sweep`).
+    let pair_sweep: Vec<Joints> = pairs
+        .iter()
+        .map(|&(la, lb)| robot.pair_sweep_m(la, lb))
+        .collect();
     let sweep = Sweep {
         robot,
         shapes: &shapes,
@@ -119,22 +137,29 @@ pub fn checked_motion(
         motion: &motion,
         margin_m: options.safety_margin_m,
         obstacle_speed_m_s: scene.max_speed_m_s(),
+        pair_sweep: &pair_sweep,
+        frame_count: nf,
     };
+    // The midpoints' tables, one level of the bisection after another.
+    let levels = SWEEP_DEPTH as usize + 1;
+    let mut mid_env = vec![scratch[0]; levels * links];
+    let mut mid_own = vec![0.0; levels * pairs.len()];
     let mut continuous = min_clearance;
     for i in 1..path_q.len() {
         ctx.check_at(Stage::ArmCheck).map_err(ArmError::Stopped)?;
         let pose = |k: usize| Pose {
             q: path_q[k],
             t_s: t[k],
-            clearance: sampled[k].0,
-            self_m: sampled[k].1,
+            env: &env[k * links..(k + 1) * links],
+            own: &own[k * pairs.len()..(k + 1) * pairs.len()],
         };
         sweep
             .certify(
                 &pose(i - 1),
                 &pose(i),
                 SWEEP_DEPTH,
-                &mut scratch,
+                &mut mid_env,
+                &mut mid_own,
                 &mut continuous,
             )
             .map_err(|hit| match hit {
@@ -160,6 +185,22 @@ pub fn checked_motion(
 /// Whether a self-clearance keeps the robot's self margin (and is contact-free).
 pub(super) fn self_clear(robot: &Robot, s: &SelfClearance) -> bool {
     s.distance_m > 0.0 && s.distance_m >= robot.self_margin_m
+}
+
+/// The nearest of the checked `pairs` by their distances `d` (the first of equals; `None`
+/// when no pair is checked) — [`ArmShapes::self_clearance`] from distances already known.
+fn nearest_pair(pairs: &[(usize, usize)], d: &[f64]) -> Option<SelfClearance> {
+    let mut best: Option<SelfClearance> = None;
+    for (&(link_a, link_b), &distance_m) in pairs.iter().zip(d) {
+        if best.is_none_or(|b| distance_m < b.distance_m) {
+            best = Some(SelfClearance {
+                distance_m,
+                link_a,
+                link_b,
+            });
+        }
+    }
+    best
 }
 
 pub(super) fn self_collision(
@@ -208,12 +249,14 @@ fn collision_error(
 }
 
 /// A trajectory point for the continuous check.
-struct Pose {
+struct Pose<'a> {
     q: Joints,
     t_s: f64,
-    clearance: ArmClearance,
-    /// The self-clearance (m; [`PREDICTION_M`] when no pair is checked).
-    self_m: f64,
+    /// Link by link ([`ArmShapes::clearances`]' table).
+    env: &'a [ArmClearance],
+    /// Each checked self pair's distance, in `robot.self_collision.checked`'s order (exact
+    /// below [`SELF_EXACT_M`], a lower bound of at least that above).
+    own: &'a [f64],
 }
 
 /// What the continuous check could not certify.
@@ -227,18 +270,27 @@ enum Hit {
 /// replays (the joint spline, [`Spline`]).
 ///
 /// Between two times `t_a` and `t_b`, joint `j` travels at most `T_j` (the spline's largest
-/// speed there times the duration, [`Spline::travel`]), so no point of the arm moves farther
-/// than `D_arm = Σ_j T_j · R_j` ([`Robot::sweep_radius_m`]) and no obstacle farther than
-/// `D_obs = v_max · Δt`; the clearance anywhere between is at least
-/// `max(c_a − s·D, c_b − (1 − s)·D)` with `D = D_arm + D_obs`, whose minimum over `s` is
-/// `(c_a + c_b − D) / 2`. Two links move at most `2·D_arm` relative to each other, so the
-/// self-clearance is bounded the same way with `D = 2·D_arm`. A piece is certified when its
-/// obstacle bound keeps the **safety margin** (the margin holds on the whole motion, not only at
-/// the points) and its self bound is positive; otherwise it is split at its midpoint (real
-/// queries at the spline's pose there) and both halves are certified, to [`SWEEP_DEPTH`]
-/// levels. A piece that cannot be certified is reported as a collision with its bound —
-/// conservative, never silently accepted. The smallest certified bound is a lower bound on the
-/// clearance over the whole motion (what `min_arm_clearance` reports).
+/// speed there times the duration, [`Spline::travel`]). So no point of link `l` moves farther
+/// than `D_l = Σ_j T_j · R_l,j` ([`Robot::link_sweep_m`]) and no obstacle farther than
+/// `D_obs = v_max · Δt`. Link `l`'s clearance anywhere between is at least
+/// `max(c_a,l − s·D, c_b,l − (1 − s)·D)` with `D = D_l + D_obs`, whose minimum over `s` is
+/// `(c_a,l + c_b,l − D) / 2`; the arm's is at least the least of its links'. A pair of links
+/// changes its distance only by the joints that move one of them and not the other, by at
+/// most `Σ_j T_j · W_j` ([`Robot::pair_sweep_m`]: the joints that carry both, the base's first
+/// among them, change nothing between them), so its distance is bounded the same way.
+///
+/// Link by link and pair by pair, the bounds are those of the whole arm's (`Σ_j T_j · max_l
+/// R_l,j` against the nearest link, twice that between two links) at their tightest: a static
+/// plan of the bundled arm over the paper's scene needed 116 midpoint checks between its 26
+/// points with those, and needs far fewer with these.
+///
+/// A piece is certified when its obstacle bound keeps the **safety margin** (the margin holds
+/// on the whole motion, not only at the points) and its self bound is positive; otherwise it is
+/// split at its midpoint (real queries at the spline's pose there) and both halves are
+/// certified, to [`SWEEP_DEPTH`] levels. A piece that cannot be certified is reported as a
+/// collision with its bound — conservative, never silently accepted. The smallest certified
+/// bound is a lower bound on the clearance over the whole motion (what `min_arm_clearance`
+/// reports).
 struct Sweep<'a> {
     robot: &'a Robot,
     shapes: &'a ArmShapes,
@@ -246,76 +298,102 @@ struct Sweep<'a> {
     motion: &'a Spline,
     margin_m: f64,
     obstacle_speed_m_s: f64,
+    /// [`Robot::pair_sweep_m`] of each checked self pair.
+    pair_sweep: &'a [Joints],
+    frame_count: usize,
 }
 
 impl Sweep<'_> {
+    /// Certifies the motion from `a` to `b`, with `mid_env` and `mid_own` the tables of the
+    /// midpoints (a level of the bisection each, this one's first).
     fn certify(
         &self,
         a: &Pose,
         b: &Pose,
         depth: u32,
-        scratch: &mut [ArmClearance],
+        mid_env: &mut [ArmClearance],
+        mid_own: &mut [f64],
         lowest: &mut ArmClearance,
     ) -> Result<(), Hit> {
         let travel = self.motion.travel(a.t_s, b.t_s);
-        let arm_m: f64 = (0..self.robot.dof())
-            .map(|j| travel[j] * self.robot.sweep_radius_m[j])
-            .sum();
-        let reach = arm_m + self.obstacle_speed_m_s * (b.t_s - a.t_s).abs();
-        let bound = 0.5 * (a.clearance.distance_m + b.clearance.distance_m - reach);
-        let self_bound = 0.5 * (a.self_m + b.self_m - 2.0 * arm_m);
-        let nearer = if a.clearance.distance_m <= b.clearance.distance_m {
-            a
-        } else {
-            b
+        let moved = |weights: &Joints| -> f64 {
+            travel.iter().zip(weights.iter()).map(|(t, w)| t * w).sum()
         };
+        let obstacles_m = self.obstacle_speed_m_s * (b.t_s - a.t_s).abs();
+        // The environment, link by link: the least bound, its link and the nearer end.
+        let mut bound = f64::INFINITY;
+        let mut at = (0, a);
+        for (l, weights) in self.robot.link_sweep_m.iter().enumerate() {
+            let (ca, cb) = (a.env[l].distance_m, b.env[l].distance_m);
+            let b_l = 0.5 * (ca + cb - moved(weights) - obstacles_m);
+            if b_l < bound {
+                bound = b_l;
+                at = (l, if ca <= cb { a } else { b });
+            }
+        }
+        let nearer_clearance = || at.1.env[at.0];
+        // Each self pair.
+        let mut self_bound = f64::INFINITY;
+        let mut self_at = 0;
+        for (p, weights) in self.pair_sweep.iter().enumerate() {
+            let b_p = 0.5 * (a.own[p] + b.own[p] - moved(weights));
+            if b_p < self_bound {
+                self_bound = b_p;
+                self_at = p;
+            }
+        }
         if bound >= self.margin_m && bound > 0.0 && self_bound > 0.0 {
             if bound < lowest.distance_m {
                 *lowest = ArmClearance {
                     distance_m: bound,
-                    ..nearer.clearance
+                    ..nearer_clearance()
                 };
             }
             return Ok(());
         }
         let t_mid = 0.5 * (a.t_s + b.t_s);
-        let q = self.motion.at(t_mid).q;
+        let q = self.motion.position_at(t_mid);
         if depth == 0 {
             if !(bound >= self.margin_m && bound > 0.0) {
                 return Err(Hit::Environment(
                     ArmClearance {
                         distance_m: bound,
-                        ..nearer.clearance
+                        ..nearer_clearance()
                     },
                     t_mid,
-                    nearer.q,
+                    at.1.q,
                 ));
             }
-            let s = self
-                .shapes
-                .self_clearance(self.robot, &q)
-                .unwrap_or(SelfClearance {
-                    distance_m: self_bound,
-                    link_a: 0,
-                    link_b: 0,
-                });
+            let (link_a, link_b) = self.robot.self_collision.checked[self_at];
             return Err(Hit::SelfPair(
                 SelfClearance {
                     distance_m: self_bound,
-                    ..s
+                    link_a,
+                    link_b,
                 },
                 t_mid,
                 q,
             ));
         }
+        let links = a.env.len();
+        let pairs = a.own.len();
+        let (here_env, deeper_env) = mid_env.split_at_mut(links);
+        let (here_own, deeper_own) = mid_own.split_at_mut(pairs);
+        let mut frames = [nalgebra::Isometry3::identity(); super::MAX_FRAMES];
+        let frames = &mut frames[..self.frame_count];
+        self.robot.frames(&q, frames);
         let clearance = self
             .shapes
-            .clearances(self.robot, &q, self.scene, t_mid, scratch);
+            .clearances_posed(frames, self.scene, t_mid, here_env);
         if !(clearance.distance_m >= self.margin_m && clearance.distance_m > 0.0) {
             return Err(Hit::Environment(clearance, t_mid, q));
         }
-        let own = self.shapes.self_clearance(self.robot, &q);
-        if let Some(s) = own
+        for (d, &(la, lb)) in here_own.iter_mut().zip(&self.robot.self_collision.checked) {
+            *d = self
+                .shapes
+                .pair_distance_below(frames, la, lb, SELF_EXACT_M);
+        }
+        if let Some(s) = nearest_pair(&self.robot.self_collision.checked, here_own)
             && s.distance_m <= 0.0
         {
             return Err(Hit::SelfPair(s, t_mid, q));
@@ -323,11 +401,11 @@ impl Sweep<'_> {
         let mid = Pose {
             q,
             t_s: t_mid,
-            clearance,
-            self_m: own.map_or(PREDICTION_M, |s| s.distance_m),
+            env: here_env,
+            own: here_own,
         };
-        self.certify(a, &mid, depth - 1, scratch, lowest)?;
-        self.certify(&mid, b, depth - 1, scratch, lowest)
+        self.certify(a, &mid, depth - 1, deeper_env, deeper_own, lowest)?;
+        self.certify(&mid, b, depth - 1, deeper_env, deeper_own, lowest)
     }
 }
 
@@ -377,11 +455,169 @@ mod tests {
         }
     }
 
+    /// Link by link and pair by pair, on the bundled arm and on two vendors' robots (meshes):
+    /// no point of a link moves farther than `Σ_j |Δq_j| R_l,j`, and none of a link moves
+    /// farther, seen from the other link of a checked pair up the chain, than `Σ_j |Δq_j| W_j`
+    /// (which bounds how much their distance changes).
+    #[test]
+    fn links_and_pairs_move_within_their_own_sweep_bounds() {
+        let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+        let vendor = |name: &str, urdf: &str| {
+            let dir = fixtures.join(name);
+            Robot::load_with(
+                &dir.join(urdf),
+                &crate::robot::LoadOptions::with_package_paths(vec![dir.join("packages")]),
+            )
+            .expect("the fixture loads")
+        };
+        let robots = [
+            Robot::bundled().expect("loads"),
+            vendor("ur5e", "ur5e.urdf"),
+            vendor("panda", "panda.urdf"),
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+        for r in &robots {
+            let n = r.frame_count();
+            let mut frames_a = vec![Isometry3::identity(); n];
+            let mut frames_b = frames_a.clone();
+            let far = |l: usize| -> Vec<Point3<f64>> {
+                r.links[l]
+                    .shapes
+                    .iter()
+                    .flat_map(|shape| match shape {
+                        super::super::Shape::Capsule { a, b, radius_m } => [a, b]
+                            .into_iter()
+                            .flat_map(|p| {
+                                [Vector3::x(), Vector3::y(), Vector3::z()]
+                                    .map(|d| p + d * *radius_m)
+                            })
+                            .collect::<Vec<_>>(),
+                        super::super::Shape::Sphere { center, radius_m } => {
+                            [Vector3::x(), Vector3::y(), Vector3::z()]
+                                .map(|d| center + d * *radius_m)
+                                .to_vec()
+                        }
+                        super::super::Shape::Convex { piece, .. } => piece.points.clone(),
+                    })
+                    .collect()
+            };
+            for _ in 0..300 {
+                let qa = Joints::from_fn(r.dof(), |_| rng.random_range(-2.0..2.0));
+                let qb = Joints::from_fn(qa.len(), |j| qa[j] + rng.random_range(-0.3..0.3));
+                r.frames(&qa, &mut frames_a);
+                r.frames(&qb, &mut frames_b);
+                let along = |w: &Joints| -> f64 {
+                    (0..r.dof()).map(|j| w[j] * (qa[j] - qb[j]).abs()).sum()
+                };
+                for (l, link) in r.links.iter().enumerate() {
+                    let bound = along(&r.link_sweep_m[l]);
+                    for p in far(l) {
+                        let moved = (frames_b[link.frame] * p - frames_a[link.frame] * p).norm();
+                        assert!(moved <= bound + 1e-12, "{}: {moved} > {bound}", link.name);
+                    }
+                }
+                for &(la, lb) in &r.self_collision.checked {
+                    let bound = along(&r.pair_sweep_m(la, lb));
+                    let (fa, fb) = (r.links[la].frame, r.links[lb].frame);
+                    // Their distance changes by at most how far the link farther down the
+                    // chain moves as seen from the other's frame.
+                    let (f_from, to, f_to) = if fa <= fb { (fa, lb, fb) } else { (fb, la, fa) };
+                    {
+                        for p in far(to) {
+                            // The point of `to` seen from `from`'s frame, before and after.
+                            let before = frames_a[f_from].inverse() * (frames_a[f_to] * p);
+                            let after = frames_b[f_from].inverse() * (frames_b[f_to] * p);
+                            let moved = (after - before).norm();
+                            assert!(
+                                moved <= bound + 1e-12,
+                                "{} – {}: {moved} > {bound}",
+                                r.links[la].name,
+                                r.links[lb].name
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Whatever the motion and the obstacles, a motion the check accepts keeps its reported
+    /// lower bound, the margin and the self margin at every instant (sampled 64 times between
+    /// each two points, far finer than the bisection stops), static and moving spheres alike.
+    #[test]
+    fn an_accepted_motion_keeps_its_bound_everywhere_between_its_points() {
+        let r = Robot::bundled().expect("loads");
+        let shapes = ArmShapes::new(&r);
+        let mut scratch = ArmShapes::scratch(&r);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let options = ArmOptions {
+            safety_margin_m: 0.005,
+            ..ArmOptions::default()
+        };
+        let mut accepted = 0;
+        for case in 0..300 {
+            let home = r.home();
+            let knots = rng.random_range(2..6);
+            let q: Vec<Joints> = (0..knots)
+                .map(|_| Joints::from_fn(r.dof(), |j| home[j] + rng.random_range(-0.6..0.6)))
+                .collect();
+            let t: Vec<f64> = (0..knots).map(|k| k as f64 * 0.8).collect();
+            let tcp = vec![Point3::origin(); knots];
+            let obstacles = (0..rng.random_range(2..9))
+                .map(|_| {
+                    let c = Point3::new(
+                        rng.random_range(-0.6..0.6),
+                        rng.random_range(-0.6..0.6),
+                        rng.random_range(0.1..1.0),
+                    );
+                    let radius = rng.random_range(0.02..0.08);
+                    if rng.random_bool(0.5) {
+                        Obstacle::fixed(c, radius)
+                    } else {
+                        let v = Vector3::new(rng.random_range(-0.3..0.3), 0.0, 0.0);
+                        Obstacle::sphere(
+                            radius,
+                            crate::geometry::Motion::ConstantVelocity {
+                                start: c,
+                                velocity_m_s: v,
+                            },
+                        )
+                    }
+                })
+                .collect();
+            let s = scene(obstacles);
+            let ctx = PlanContext::default();
+            let Ok(plan) = checked_motion(&r, &s, &q, &t, &tcp, false, &options, &ctx) else {
+                continue;
+            };
+            accepted += 1;
+            let times = plan.motion.times().to_vec();
+            for w in times.windows(2) {
+                for k in 0..=64 {
+                    let at = w[0] + (w[1] - w[0]) * k as f64 / 64.0;
+                    let qk = plan.motion.at(at).q;
+                    let c = shapes.clearances(&r, &qk, &s, at, &mut scratch).distance_m;
+                    assert!(
+                        c >= plan.min_clearance.distance_m - 1e-9 && c >= options.safety_margin_m,
+                        "case {case}: {c} m at {at} s under the bound {} m",
+                        plan.min_clearance.distance_m
+                    );
+                    if let Some(own) = shapes.self_clearance(&r, &qk) {
+                        assert!(own.distance_m > 0.0, "case {case}: self {own:?} at {at} s");
+                    }
+                }
+            }
+        }
+        assert!(
+            accepted >= 20,
+            "only {accepted} of 300 random motions were accepted"
+        );
+    }
+
     #[test]
     fn a_collision_between_two_clear_samples_is_caught() {
         let r = Robot::bundled().expect("loads");
         let shapes = ArmShapes::new(&r);
-        let mut scratch = ArmShapes::scratch(&r);
         // Home: the forearm reaches out along +x. Turning J1 from −30° to +30° sweeps it through
         // a sphere at azimuth 0 that neither end pose touches.
         let a_q = Joints::from([
@@ -401,19 +637,19 @@ mod tests {
             0.0,
         ]);
         let s = scene(vec![Obstacle::fixed(Point3::new(0.2, 0.0, 0.66), 0.03)]);
-        let pose = |q: Joints, t_s: f64, scratch: &mut [ArmClearance]| Pose {
-            q,
-            t_s,
-            clearance: shapes.clearances(&r, &q, &s, t_s, scratch),
-            self_m: PREDICTION_M,
-        };
-        let a = pose(a_q, 0.0, &mut scratch);
-        let b = pose(b_q, 1.0, &mut scratch);
-        assert!(a.clearance.distance_m > 0.0 && b.clearance.distance_m > 0.0);
+        let a = tables(&r, &shapes, &s, &a_q, 0.0);
+        let b = tables(&r, &shapes, &s, &b_q, 1.0);
+        assert!(a.2.distance_m > 0.0 && b.2.distance_m > 0.0);
         let mid_q: Joints = Joints::from_fn(a_q.len(), |j| 0.5 * (a_q[j] + b_q[j]));
-        assert!(pose(mid_q, 0.5, &mut scratch).clearance.distance_m < 0.0);
+        assert!(tables(&r, &shapes, &s, &mid_q, 0.5).2.distance_m < 0.0);
         // The replayed motion between the two poses (its midpoint is their mean).
         let motion = Spline::through(&[a_q, b_q], &[0.0, 1.0]);
+        let pair_sweep: Vec<Joints> = r
+            .self_collision
+            .checked
+            .iter()
+            .map(|&(la, lb)| r.pair_sweep_m(la, lb))
+            .collect();
         let sweep = Sweep {
             robot: &r,
             shapes: &shapes,
@@ -421,9 +657,31 @@ mod tests {
             motion: &motion,
             margin_m: 0.0,
             obstacle_speed_m_s: 0.0,
+            pair_sweep: &pair_sweep,
+            frame_count: r.frame_count(),
         };
-        let mut lowest = a.clearance;
-        let hit = sweep.certify(&a, &b, SWEEP_DEPTH, &mut scratch, &mut lowest);
+        let levels = SWEEP_DEPTH as usize + 1;
+        let mut mid_env = vec![a.0[0]; levels * a.0.len()];
+        let mut mid_own = vec![0.0; levels * a.1.len()];
+        let mut lowest = a.2;
+        let hit = sweep.certify(
+            &Pose {
+                q: a_q,
+                t_s: 0.0,
+                env: &a.0,
+                own: &a.1,
+            },
+            &Pose {
+                q: b_q,
+                t_s: 1.0,
+                env: &b.0,
+                own: &b.1,
+            },
+            SWEEP_DEPTH,
+            &mut mid_env,
+            &mut mid_own,
+            &mut lowest,
+        );
         assert!(
             matches!(hit, Err(Hit::Environment(c, _, _)) if c.distance_m <= 0.0),
             "{hit:?}"
@@ -434,21 +692,53 @@ mod tests {
             scene: &free,
             ..sweep
         };
-        let a = Pose {
-            clearance: shapes.clearances(&r, &a_q, &free, 0.0, &mut scratch),
-            ..a
-        };
-        let b = Pose {
-            clearance: shapes.clearances(&r, &b_q, &free, 1.0, &mut scratch),
-            ..b
-        };
-        let mut lowest = a.clearance;
+        let a = tables(&r, &shapes, &free, &a_q, 0.0);
+        let b = tables(&r, &shapes, &free, &b_q, 1.0);
+        let mut lowest = a.2;
         assert!(
             sweep
-                .certify(&a, &b, SWEEP_DEPTH, &mut scratch, &mut lowest)
+                .certify(
+                    &Pose {
+                        q: a_q,
+                        t_s: 0.0,
+                        env: &a.0,
+                        own: &a.1
+                    },
+                    &Pose {
+                        q: b_q,
+                        t_s: 1.0,
+                        env: &b.0,
+                        own: &b.1
+                    },
+                    SWEEP_DEPTH,
+                    &mut mid_env,
+                    &mut mid_own,
+                    &mut lowest,
+                )
                 .is_ok()
         );
         // The certified lower bound is below both end clearances and positive.
-        assert!(lowest.distance_m > 0.0 && lowest.distance_m <= a.clearance.distance_m);
+        assert!(lowest.distance_m > 0.0 && lowest.distance_m <= a.2.distance_m);
+    }
+
+    /// A pose's link-by-link clearances, its self pairs' distances and the arm's clearance.
+    fn tables(
+        r: &Robot,
+        shapes: &ArmShapes,
+        s: &Scene,
+        q: &Joints,
+        t_s: f64,
+    ) -> (Vec<ArmClearance>, Vec<f64>, ArmClearance) {
+        let mut per_link = ArmShapes::scratch(r);
+        let c = shapes.clearances(r, q, s, t_s, &mut per_link);
+        let mut frames = vec![nalgebra::Isometry3::identity(); r.frame_count()];
+        r.frames(q, &mut frames);
+        let own = r
+            .self_collision
+            .checked
+            .iter()
+            .map(|&(la, lb)| shapes.pair_distance_below(&frames, la, lb, SELF_EXACT_M))
+            .collect();
+        (per_link, own, c)
     }
 }
