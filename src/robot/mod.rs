@@ -195,19 +195,26 @@ fn sweep_radii(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Joints {
         let Some((_, j)) = s.axis else { continue };
         // The joint's axis passes through the origin of frame k + 1.
         for link in links.iter().filter(|l| l.frame > k) {
-            let offsets: f64 = segments[k + 1..link.frame]
-                .iter()
-                .map(|s| s.origin.translation.vector.norm())
-                .sum();
-            let extent = link
-                .shapes
-                .iter()
-                .map(|shape| shape.extent_from(&Point3::origin()))
-                .fold(0.0, f64::max);
-            out[j] = f64::max(out[j], offsets + extent);
+            out[j] = f64::max(out[j], radius_about(segments, k, link));
         }
     }
     out
+}
+
+/// The bound on the distance from the axis of segment `k`'s joint (through the origin of
+/// frame `k + 1`) to any point of `link`'s shapes: the fixed offsets from that frame to the
+/// link's, plus the farthest point of its shapes in its frame.
+fn radius_about(segments: &[Segment], k: usize, link: &LinkInfo) -> f64 {
+    let offsets: f64 = segments[k + 1..link.frame]
+        .iter()
+        .map(|s| s.origin.translation.vector.norm())
+        .sum();
+    let extent = link
+        .shapes
+        .iter()
+        .map(|shape| shape.extent_from(&Point3::origin()))
+        .fold(0.0, f64::max);
+    offsets + extent
 }
 
 /// [`sweep_radii`] link by link: entry `l` holds, for each joint, the bound on the distance
@@ -219,19 +226,9 @@ fn link_sweep_radii(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Vec
         let Some((_, j)) = s.axis else { continue };
         // The joint's axis passes through the origin of frame k + 1.
         for (l, link) in links.iter().enumerate().filter(|(_, l)| l.frame > k) {
-            if link.shapes.is_empty() {
-                continue;
+            if !link.shapes.is_empty() {
+                out[l][j] = radius_about(segments, k, link);
             }
-            let offsets: f64 = segments[k + 1..link.frame]
-                .iter()
-                .map(|s| s.origin.translation.vector.norm())
-                .sum();
-            let extent = link
-                .shapes
-                .iter()
-                .map(|shape| shape.extent_from(&Point3::origin()))
-                .fold(0.0, f64::max);
-            out[l][j] = offsets + extent;
         }
     }
     out
