@@ -832,23 +832,19 @@ fn serialise(
         stop(&io, max_response_bytes)
     })?;
     let json = json.into_inner();
-    let csv = match run.outcome().ok().and_then(|d| d.arm.as_ref()) {
-        Some(arm) => {
-            let room = max_response_bytes.saturating_sub(json.len());
-            let mut out = deadline::DeadlineWriter::new(deadline, room);
-            crate::export::csv::write(&arm.trajectory, &mut out)
-                .map_err(|e| stop(&e, json.len() + room))?;
-            Some(Bytes::from(out.into_inner()))
-        }
-        None => None,
-    };
+    // The CSV is written when it is asked for ([`plan_response`]), from this copy.
+    let trajectory = run
+        .outcome()
+        .ok()
+        .and_then(|d| d.arm.as_ref())
+        .map(|arm| Arc::new(arm.trajectory.clone()));
     // An answer past the deadline is a TIMED_OUT, not a late 200.
     if std::time::Instant::now() > deadline {
         return Err(timed_out_at(arrival, crate::plan::Stage::Serialisation));
     }
     Ok(StoredPlan {
         json: Bytes::from(json),
-        csv,
+        trajectory,
     })
 }
 
@@ -870,19 +866,36 @@ fn too_large(bytes: usize, limit: usize) -> ApiError {
     )
 }
 
-fn plan_response(state: &AppState, stored: &StoredPlan, csv: bool, plan_id: &str) -> Response {
-    if csv {
-        return match &stored.csv {
-            Some(text) => csv_response(state, text.clone()),
-            None => ApiError::new(
-                StatusCode::NOT_ACCEPTABLE,
-                Code::InvalidRequest,
-                format!("plan {plan_id} has no joint trajectory (not an arm plan): no CSV"),
-            )
-            .into_response(),
-        };
+/// The stored plan as JSON, or as CSV: written from its trajectory on the blocking pool (a
+/// long trajectory's CSV is megabytes of formatted numbers), within the server's response
+/// limit.
+async fn plan_response(
+    state: &AppState,
+    stored: &StoredPlan,
+    csv: bool,
+    plan_id: &str,
+) -> Result<Response, ApiError> {
+    if !csv {
+        return Ok(json_response(state, stored.json.clone()));
     }
-    json_response(state, stored.json.clone())
+    let Some(trajectory) = stored.trajectory.clone() else {
+        return Err(ApiError::new(
+            StatusCode::NOT_ACCEPTABLE,
+            Code::InvalidRequest,
+            format!("plan {plan_id} has no joint trajectory (not an arm plan): no CSV"),
+        ));
+    };
+    let limit = state.config.max_response_bytes;
+    let text = runtime::spawn_heavy(move || {
+        let mut out = crate::preempt::Writer::default();
+        crate::export::csv::write(&trajectory, &mut out).map(|()| out.out)
+    })
+    .await;
+    match text {
+        Ok(Ok(text)) if text.len() <= limit => Ok(csv_response(state, Bytes::from(text))),
+        Ok(Ok(text)) => Err(too_large(text.len(), limit)),
+        _ => Err(ApiError::internal()),
+    }
 }
 
 /// A JSON body, paced on the bulk lane when large.
@@ -945,25 +958,21 @@ async fn create_plan(
         })
         .await?;
         let (stored, plan_id) = plan_and_store(&state, &id.0, robot_id, job).await?;
-        Ok::<_, ApiError>(plan_response(
-            &state,
-            &stored,
-            wants_csv(&headers),
-            &plan_id,
-        ))
+        plan_response(&state, &stored, wants_csv(&headers), &plan_id).await
     }
     .await;
     result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
 }
 
 /// The stored plan `plan_id` as JSON or CSV, or 404.
-fn stored_plan(state: &AppState, id: &RequestId, plan_id: &str, csv: bool) -> Response {
-    match state.store.get(plan_id) {
-        Some(stored) => plan_response(state, &stored, csv, plan_id),
-        None => ApiError::not_found(format!("no plan `{plan_id}` (unknown, or evicted)"))
-            .with_request_id(&id.0)
-            .into_response(),
-    }
+async fn stored_plan(state: &AppState, id: &RequestId, plan_id: &str, csv: bool) -> Response {
+    let answer = match state.store.get(plan_id) {
+        Some(stored) => plan_response(state, &stored, csv, plan_id).await,
+        None => Err(ApiError::not_found(format!(
+            "no plan `{plan_id}` (unknown, or evicted)"
+        ))),
+    };
+    answer.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
 }
 
 /// A stored plan.
@@ -982,7 +991,7 @@ async fn get_plan(
     headers: HeaderMap,
     ProblemPath(plan_id): ProblemPath<String>,
 ) -> Response {
-    stored_plan(&state, &id, &plan_id, wants_csv(&headers))
+    stored_plan(&state, &id, &plan_id, wants_csv(&headers)).await
 }
 
 /// A stored plan's joint trajectory as CSV.
@@ -1000,7 +1009,7 @@ async fn get_plan_csv(
     Extension(id): Extension<RequestId>,
     ProblemPath(plan_id): ProblemPath<String>,
 ) -> Response {
-    stored_plan(&state, &id, &plan_id, true)
+    stored_plan(&state, &id, &plan_id, true).await
 }
 
 /// The robots this server plans for.
@@ -1118,12 +1127,7 @@ async fn plan_scenario(
             sample_period_s: None,
         };
         let (stored, plan_id) = plan_and_store(&state, &id.0, robot_id, job).await?;
-        Ok::<_, ApiError>(plan_response(
-            &state,
-            &stored,
-            wants_csv(&headers),
-            &plan_id,
-        ))
+        plan_response(&state, &stored, wants_csv(&headers), &plan_id).await
     }
     .await;
     result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())

@@ -6,13 +6,17 @@ use std::sync::Mutex;
 
 use axum::body::Bytes;
 
-/// What is kept of a plan: its JSON response and, for arm plans, its CSV. Shared bytes: a
-/// response body is the stored text itself, not a copy (a 17 MB plan copied for every GET
-/// held an async worker for tens of milliseconds).
+use crate::robot::timing::JointTrajectory;
+
+/// What is kept of a plan: its JSON response and, for arm plans, the joint trajectory its CSV
+/// is written from when asked for (`trajectory.csv`, or `Accept: text/csv`) — not for every
+/// plan: formatting the CSV's numbers took ~5 % of a loaded server's CPU for answers that were
+/// almost never asked for. Shared bytes: a response body is the stored text itself, not a copy
+/// (a 17 MB plan copied for every GET held an async worker for tens of milliseconds).
 #[derive(Debug)]
 pub struct StoredPlan {
     pub json: Bytes,
-    pub csv: Option<Bytes>,
+    pub trajectory: Option<Arc<JointTrajectory>>,
 }
 
 /// A bounded store, safe to share between requests.
@@ -33,10 +37,22 @@ struct Inner {
 }
 
 impl StoredPlan {
-    /// What it holds in memory (JSON and CSV text).
+    /// What it holds in memory (its JSON text and its trajectory's arrays).
     pub fn bytes(&self) -> usize {
-        self.json.len() + self.csv.as_ref().map_or(0, Bytes::len)
+        self.json.len() + self.trajectory.as_deref().map_or(0, trajectory_bytes)
     }
+}
+
+/// The bytes a trajectory's arrays hold.
+fn trajectory_bytes(t: &JointTrajectory) -> usize {
+    use std::mem::size_of;
+    let names: usize = t.joint_names.iter().map(String::len).sum();
+    names
+        + t.t_s.len() * size_of::<f64>()
+        + (t.positions_rad.len() + t.velocities_rad_s.len() + t.accelerations_rad_s2.len())
+            * size_of::<crate::robot::Joints>()
+        + t.tcp_m.len() * size_of::<nalgebra::Point3<f64>>()
+        + t.clearance_m.len() * size_of::<f64>()
 }
 
 impl PlanStore {
@@ -113,7 +129,7 @@ mod tests {
                 id.clone(),
                 StoredPlan {
                     json: Bytes::from(id.as_bytes().to_vec()),
-                    csv: None,
+                    trajectory: None,
                 },
             );
         }
@@ -124,22 +140,37 @@ mod tests {
 
     #[test]
     fn the_store_is_bounded_in_bytes_too() {
-        let store = PlanStore::new(100, 250);
+        let store = PlanStore::new(100, 700);
+        // `n` bytes in all: JSON and a trajectory of one point (its arrays and a name).
+        let point = JointTrajectory {
+            joint_names: vec!["j1".to_owned()],
+            t_s: vec![0.0],
+            positions_rad: vec![crate::robot::Joints::zeros(1)],
+            velocities_rad_s: vec![crate::robot::Joints::zeros(1)],
+            accelerations_rad_s2: vec![crate::robot::Joints::zeros(1)],
+            tcp_m: vec![nalgebra::Point3::origin()],
+            clearance_m: vec![0.0],
+        };
+        let extra = trajectory_bytes(&point);
+        assert_eq!(
+            extra,
+            2 + 8 + 3 * std::mem::size_of::<crate::robot::Joints>() + 24 + 8
+        );
         let plan = |n: usize| StoredPlan {
-            json: Bytes::from(vec![b'x'; n]),
-            csv: Some(Bytes::from("y".repeat(n / 2))),
+            json: Bytes::from(vec![b'x'; n.saturating_sub(extra)]),
+            trajectory: Some(Arc::new(point.clone())),
         };
         let ids: Vec<String> = (0..4).map(|_| store.next_id()).collect();
         for id in &ids {
-            store.insert(id.clone(), plan(60)); // 90 bytes each
+            store.insert(id.clone(), plan(300));
         }
-        assert_eq!(store.len(), 2, "two of 90 bytes fit in 250");
-        assert_eq!(store.bytes(), 180);
+        assert_eq!(store.len(), 2, "two of 300 bytes fit in 700");
+        assert_eq!(store.bytes(), 600);
         assert!(store.get(&ids[1]).is_none() && store.get(&ids[3]).is_some());
         // One larger than the whole budget is handed back but not kept, and evicts nothing.
         let big = store.next_id();
-        let back = store.insert(big.clone(), plan(400));
-        assert_eq!(back.json.len(), 400);
+        let back = store.insert(big.clone(), plan(800));
+        assert_eq!(back.bytes(), 800);
         assert!(store.get(&big).is_none());
         assert_eq!(store.len(), 2);
     }
