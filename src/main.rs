@@ -147,7 +147,8 @@ struct ServeArgs {
     /// Plans kept for GET /v1/plans/{id}.
     #[arg(long, default_value_t = 256)]
     store: usize,
-    /// Most bytes of plan text (JSON + CSV) kept for GET /v1/plans/{id} (the oldest evicted).
+    /// Most bytes of plans (JSON text and joint trajectories) kept for GET /v1/plans/{id} (the
+    /// oldest evicted).
     #[arg(long, default_value_t = 256 << 20)]
     store_bytes: usize,
     /// Largest plan response in bytes (JSON + CSV); a larger plan is answered RESPONSE_TOO_LARGE.

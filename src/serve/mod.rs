@@ -61,9 +61,10 @@ pub struct ServeConfig {
     pub max_time_budget_ms: u64,
     pub max_body_bytes: usize,
     pub store_capacity: usize,
-    /// Most bytes of plan text (JSON and CSV) the store keeps. Default 256 MiB.
+    /// Most bytes of plans the store keeps (their JSON text and joint trajectories, from which
+    /// a CSV is written when asked for). Default 256 MiB.
     pub store_bytes: usize,
-    /// Largest plan response (JSON plus CSV text): a plan that would be larger is answered
+    /// Largest plan response (its JSON, or its CSV): a plan that would be larger is answered
     /// `RESPONSE_TOO_LARGE` (predicted before resampling for `sample_period_s`). Default 32 MiB.
     pub max_response_bytes: usize,
     /// Most open connections; beyond them a new one gets `503` and is closed. Default 512.
