@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!-- armplan's stand-in for the paper's Mitsubishi MELFA arm: an RV-4FL-class 6-DOF arm built
-     from the published kinematics in ROBOT.md. Metres and radians. Where each number comes
+     from the published kinematics in robots/README.md. Metres and radians. Where each number comes
      from: robots/README.md. Collision cylinders are capsules in armplan (see README). -->
 <robot name="melfa-rv4fl">
   <link name="base">
@@ -93,7 +93,7 @@
     <axis xyz="0 0 1"/>
     <limit lower="-6.28319" upper="6.28319" velocity="12.56637" effort="0"/>
   </joint>
-  <!-- The tool centre point: 100 mm along the flange z-axis (ROBOT.md, "Tool"). -->
+  <!-- The tool centre point: 100 mm along the flange z-axis (robots/README.md, "Tool"). -->
   <joint name="tcp" type="fixed">
     <parent link="flange"/>
     <child link="tool"/>

@@ -762,7 +762,7 @@ fn bench(args: BenchArgs) -> Result<ExitCode> {
                 "# armplan bench\n\n{} runs ({} scenarios × {} planners, {} seeds for RRT/RRT*) in {:.1} s.\n\
                  Median (p90): iterations, path length and min clearance over successful runs, plan time over all.\n\
                  Paper columns: Table 4 and Table 1 were measured on the paper's own §4.1/§3.3 scene, which it does not give; \
-                 `dense-static` is ours in that spirit (SPEC §7), so they are a reference, not a target.\n\n",
+                 `dense-static` is ours in that spirit (design §7), so they are a reference, not a target.\n\n",
                 samples.len(),
                 scenarios.len(),
                 planners.len(),

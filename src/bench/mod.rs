@@ -1,5 +1,5 @@
 //! `armplan bench`: planners × scenarios × seeds, summarised per planner beside the paper's
-//! Tables 1 and 4 (SPEC §8), and the paper's comparative claims checked against our runs.
+//! Tables 1 and 4 (design §8), and the paper's comparative claims checked against our runs.
 //!
 //! Metrics are computed by the same runner and safety gate as `armplan run`
 //! ([`crate::scenario::runner`]). Per group (a scenario, or the whole random suite) and planner:
@@ -114,7 +114,7 @@ impl Stat {
     }
 }
 
-/// The paper's figures for one planner (SPEC §8).
+/// The paper's figures for one planner (design §8).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PaperFigures {
     pub iterations: Option<f64>,

@@ -193,7 +193,7 @@ impl Scene {
     }
 
     /// The same scene with every obstacle radius grown by `extra_m` (the agent's radius plus any
-    /// safety margin, SPEC §1): clearance to the inflated scene is the clearance of the agent's
+    /// safety margin, design §1): clearance to the inflated scene is the clearance of the agent's
     /// surface.
     pub fn inflated(&self, extra_m: f64) -> Scene {
         Scene {

@@ -38,7 +38,7 @@ pub enum Motion {
 impl Motion {
     /// A shuttle centred on `center` that goes `amplitude_m` either way along `axis` (a unit
     /// vector), starting at `center` and heading to `+axis` — the paper's "back and forth
-    /// vertically" about a listed centre (SPEC §7).
+    /// vertically" about a listed centre (design §7).
     pub fn shuttle_about(
         center: Point3<f64>,
         axis: Vector3<f64>,

@@ -317,7 +317,7 @@ pub fn fallback(
     Err(first_checked.unwrap_or(last))
 }
 
-/// The paper's agent at the `arm-paper` scene's scale (SPEC §7: Table 3 with its lengths
+/// The paper's agent at the `arm-paper` scene's scale (design §7: Table 3 with its lengths
 /// times 0.03 — 60 mm/s, 24 mm/s², 1.5 mm/s resolution, angles and times unchanged), the
 /// tool radius as its radius and a 15 mm goal tolerance.
 pub fn arm_paper_agent(robot: &Robot) -> AgentParams {
@@ -334,7 +334,7 @@ pub fn arm_paper_agent(robot: &Robot) -> AgentParams {
     }
 }
 
-/// The local planner's limits for an arm (SPEC §7): the `arm-paper` agent
+/// The local planner's limits for an arm (design §7): the `arm-paper` agent
 /// ([`arm_paper_agent`]) made `k` times faster — speeds and turn rates × k, accelerations × k²,
 /// the control step, the prediction horizon and the grids' spacing in time ÷ k
 /// ([`AgentParams::time_scaled`]) — with `k` the largest factor that keeps the TCP within the

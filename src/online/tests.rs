@@ -540,7 +540,7 @@ fn the_gentlest_evasion_that_passes_is_chosen_else_the_clearest_better_than_the_
 #[test]
 fn an_obstacle_that_runs_into_the_base_is_found_from_its_motion_alone() {
     let robot = crate::robot::Robot::bundled().expect("bundled arm");
-    // The base is a cylinder of radius 110 mm up to z = 190 mm (ROBOT.md). A 50 mm sphere
+    // The base is a cylinder of radius 110 mm up to z = 190 mm (robots/README.md). A 50 mm sphere
     // shuttling towards its axis at 200 mm/s touches it once its centre is within 160 mm:
     // after (600 − 160) / 200 = 2.2 s.
     let scene = |to_x: f64| crate::geometry::Scene {

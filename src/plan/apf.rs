@@ -1,4 +1,4 @@
-//! Artificial potential field (Khatib), the baseline `apf` of Table 4 (SPEC §6).
+//! Artificial potential field (Khatib), the baseline `apf` of Table 4 (design §6).
 //!
 //! The agent descends `U = U_att + U_rep` in fixed steps along `−∇U`:
 //!

@@ -1,4 +1,4 @@
-//! The 3D dynamic window of §3.1–3.2 (eqs. 7–16), as SPEC §3 reads it.
+//! The 3D dynamic window of §3.1–3.2 (eqs. 7–16), as design §3 reads it.
 //!
 //! **State**: position, yaw φ, pitch θ, speed v, yaw rate r, pitch rate q; z is up and roll is
 //! held at 0. One step of `dt` (eq. 7 with eq. 8 reduced to roll 0, eqs. 9–11):
@@ -230,7 +230,7 @@ pub fn arrival_speed_cap(state: &AgentState, goal: &Point3<f64>, agent: &AgentPa
     let yaw_error = wrap(yaw - state.yaw_rad).abs();
     let pitch_error = (pitch - state.pitch_rad).abs();
     // Only while the goal is farther than the tolerance horizontally: a goal almost straight
-    // above or below would otherwise pin the speed at its lowest (SPEC §3).
+    // above or below would otherwise pin the speed at its lowest (design §3).
     let by_yaw = if horizontal > agent.goal_tolerance_m.max(1e-12) {
         cap(horizontal, yaw_error, agent.yaw_rate_max_rad_s)
     } else {
@@ -571,7 +571,7 @@ impl Dwa {
         self.prepare_obstacles(state, t_s);
         let mut window = dynamic_window(state, &agent);
         let towards_goal = self.goal.filter(|g| g == target);
-        // Ours (SPEC §3 leaves it open): the `dist` path is traced no farther than the current
+        // Ours (design §3 leaves it open): the `dist` path is traced no farther than the current
         // target — there the agent stops (the goal) or turns to the next target (a key node),
         // so what lies straight beyond it is not its path. Without this, near a goal by an
         // obstacle every candidate heading at the goal scores a low `dist` from what lies behind
@@ -688,7 +688,7 @@ impl Dwa {
         self.choose(target, weights)
     }
 
-    /// The clearance along the path of `command` from `state` (SPEC §3, Fox et al. 1997): the
+    /// The clearance along the path of `command` from `state` (design §3, Fox et al. 1997): the
     /// curve traced by arc length every `ds` up to `dist_length` (no farther than the final
     /// goal), yaw and pitch advancing by `(r / v̂) ds` and `(q / v̂) ds` with
     /// `v̂ = max(v, v_resolution)` (the curvature of the command), the pitch limit applied, obstacles where they are now; a
@@ -774,7 +774,7 @@ impl Dwa {
                 self.moves.push(moves);
             }
         }
-        // The `dist` path sees the obstacles where they are now (SPEC §3).
+        // The `dist` path sees the obstacles where they are now (design §3).
         self.path_centres.clear();
         self.path_radii.clear();
         self.path_axes.clear();
@@ -963,7 +963,7 @@ impl Dwa {
 
     /// The command when the last [`Dwa::step`] (at this `state`) found nothing admissible.
     ///
-    /// SPEC §3: brake at full deceleration and keep heading ([`Dwa::brake`]). Ours: that is
+    /// design §3: brake at full deceleration and keep heading ([`Dwa::brake`]). Ours: that is
     /// right whenever braking is itself safe — but a moving obstacle may be predicted to run
     /// into the braking agent, which would then wait for it at rest. So the braking motion is
     /// predicted over the horizon first (obstacles at the times they are reached, as for
@@ -1035,7 +1035,7 @@ impl Dwa {
     }
 
     /// Full deceleration, angular rates brought towards zero within their acceleration limits
-    /// (SPEC §3: brake and keep heading).
+    /// (design §3: brake and keep heading).
     pub fn brake(&self, state: &AgentState) -> Command {
         let dt = self.agent.dt_s;
         let towards_zero = |x: f64, acc: f64| x.signum() * (x.abs() - acc * dt).max(0.0);
@@ -1106,7 +1106,7 @@ mod tests {
         for (_, d) in &path {
             assert!((d - 0.3).abs() < 1e-9, "{path:?}");
         }
-        // Over the timed rollout, faster is nearer: the speed penalty SPEC §3 removed.
+        // Over the timed rollout, faster is nearer: the speed penalty design §3 removed.
         let rollout = straight(DistMode::Rollout);
         let (slow, fast) = (rollout[0], rollout[rollout.len() - 1]);
         assert!(fast.0 > slow.0 && fast.1 < slow.1, "{rollout:?}");
@@ -1242,7 +1242,7 @@ mod tests {
         assert_ne!(evade, brake);
         let evading = dwa.contact(&state, evade, false);
         assert!(evading.0 > braking.0, "{evading:?} vs {braking:?}");
-        // Where braking stops short of everything, the fallback is braking (SPEC §3).
+        // Where braking stops short of everything, the fallback is braking (design §3).
         let mut calm = Dwa::new(empty(), AgentParams::default(), DwaParams::default());
         calm.step(
             &state,

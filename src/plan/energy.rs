@@ -1,4 +1,4 @@
-//! The obstacle energy network of §2.1 (eqs. 1–3), as SPEC §1 reads it.
+//! The obstacle energy network of §2.1 (eqs. 1–3), as design §1 reads it.
 //!
 //! A point `p` is the input layer. Each sphere obstacle `j` (already inflated by the agent's
 //! radius and the safety margin) is one **first-layer** neuron, the dimensionless constraint

@@ -1,4 +1,4 @@
-//! The fuzzy weight controller of FC-DWA (§3.3.1, Table 2), as SPEC §4 reads it.
+//! The fuzzy weight controller of FC-DWA (§3.3.1, Table 2), as design §4 reads it.
 //!
 //! Inputs, normalised to [0, 1]: `DistGoal = min(1, d_target / d_ref)` (`d_ref` the distance
 //! from where the agent began towards its current target) and `DistObstacle = min(1,
@@ -32,7 +32,7 @@ const PEAKS: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
 const HALF_WIDTH: f64 = 0.25;
 
 /// Table 2, **as printed**: `(DistGoal, DistObstacle) → (α, β, γ, μ)`. Rule 5 gives speed PB
-/// although the text's rule (4) says to slow down; α = β in every rule (SPEC §4).
+/// although the text's rule (4) says to slow down; α = β in every rule (design §4).
 pub const RULES: [(Term, Term, [Term; 4]); 25] = [
     (Zs, Zs, [Zs, Zs, Pb, Zs]),
     (Zs, Ps, [Ps, Ps, Pb, Zs]),

@@ -1,4 +1,4 @@
-//! Global guidance (§3.3.3, eq. 17; SPEC §5): the SDS key nodes become the local planner's
+//! Global guidance (§3.3.3, eq. 17; design §5): the SDS key nodes become the local planner's
 //! targets in order. The heading terms of eq. 17 point at the current target
 //! (`Gheading_yaw`, `Gheading_pitch`) and `DistGoal` is measured to it.
 //!
@@ -14,7 +14,7 @@ pub struct Targets {
     points: Vec<Point3<f64>>,
     current: usize,
     /// Distance from where the agent was when the current target became current (`d_ref` of
-    /// `DistGoal`, SPEC §4).
+    /// `DistGoal`, design §4).
     reference_m: f64,
 }
 
@@ -45,7 +45,7 @@ impl Targets {
         &self.points
     }
 
-    /// `DistGoal` (SPEC §4): distance to the current target over `d_ref`, capped at 1.
+    /// `DistGoal` (design §4): distance to the current target over `d_ref`, capped at 1.
     pub fn dist_goal(&self, at: &Point3<f64>) -> f64 {
         let d = (self.current() - at).norm();
         if self.reference_m > 0.0 {

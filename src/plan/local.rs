@@ -2,7 +2,7 @@
 //! primary-weight variants, FC-DWA (fuzzy weights, §3.3.2) and FC-DWA guided by SDS key nodes
 //! (§3.3.3, eq. 17 — armplan's default planner).
 //!
-//! A run (SPEC §3–5): the agent starts at rest at the start, facing its first target, and takes
+//! A run (design §3–5): the agent starts at rest at the start, facing its first target, and takes
 //! control steps of `dt` with the moving obstacles moving, until it is within the goal tolerance
 //! of the goal. Each executed step is checked exactly against the obstacles over the time it
 //! takes ([`crate::geometry::Scene::swept_clearance`]). A run ends in success or in a named
@@ -275,7 +275,7 @@ pub fn simulate(
             };
             return fail(ctx, plan, times, step, e);
         }
-        // At rest: not moving and not turning (rotating in place is progress, SPEC §3).
+        // At rest: not moving and not turning (rotating in place is progress, design §3).
         let at_rest = next.v_m_s == 0.0
             && next.position == state.position
             && next.yaw_rad == state.yaw_rad

@@ -1,4 +1,4 @@
-//! The metrics every planner is judged by (SPEC §6), computed the same way for all of them.
+//! The metrics every planner is judged by (design §6), computed the same way for all of them.
 //!
 //! - **Path length**: length of the polyline.
 //! - **Minimum clearance**: the smallest distance between the agent's surface and any obstacle

@@ -5,7 +5,7 @@
 //! | --- | --- | --- |
 //! | `sds-fcdwa` (default) | [`local`], [`guided`] | §3.3.3, eq. 17: FC-DWA towards the SDS key nodes |
 //! | `fcdwa` | [`local`], [`fuzzy`] | §3.3.2: DWA with the fuzzy weights of Table 2 |
-//! | `dwa` | [`local`], [`dwa`] | §3.2, eqs. 7–16: fixed weights (SPEC §3) |
+//! | `dwa` | [`local`], [`dwa`] | §3.2, eqs. 7–16: fixed weights (design §3) |
 //! | `dwa-yaw`, `dwa-pitch`, `dwa-obstacle`, `dwa-speed` | [`local`] | Table 1: one term primary |
 //! | `sds` | [`sds`] | §2, eqs. 1–6 (global, static: obstacles at t = 0) |
 //! | `apf` | [`apf`] | Table 4 baseline (static) |

@@ -25,7 +25,7 @@ pub struct SdsParams {
     pub step0: f64,
     /// Final step `δ_min / ℓ`: the search stops when the step falls below it. Default 0.01.
     pub step_min: f64,
-    /// Temperature `T` of the penalty neurons (SPEC §1). Default 0.25: at the surface the
+    /// Temperature `T` of the penalty neurons (design §1). Default 0.25: at the surface the
     /// energy's slope is `1 / (8 T² R)`, steep enough at 0.25 to push a node out against the
     /// path energy's pull; at 0.1 a node deep inside sees an almost flat field and stays stuck,
     /// at 0.5 the field spreads beyond 2 R and bends paths around obstacles they would clear.
@@ -132,7 +132,7 @@ pub enum ObstaclePrediction {
     None,
 }
 
-/// How the `dist` term of the score is measured (SPEC §3).
+/// How the `dist` term of the score is measured (design §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DistMode {
     /// Along the candidate's **path** (Fox et al. 1997): the curve of the constant command
@@ -144,7 +144,7 @@ pub enum DistMode {
     Rollout,
 }
 
-/// How the yaw heading term treats a target far above or below the agent (SPEC §3 leaves it
+/// How the yaw heading term treats a target far above or below the agent (design §3 leaves it
 /// open; the issue measures them). Near the vertical the bearing's yaw is ill-defined: a small
 /// move swings it by up to π, and the paper's term then pulls the agent round in circles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -160,14 +160,14 @@ pub enum YawHeading {
     Spherical,
 }
 
-/// What the heading terms of eq. 16 point at (SPEC §5 reads eq. 17 as the current target).
+/// What the heading terms of eq. 16 point at (design §5 reads eq. 17 as the current target).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Aim {
-    /// The current target: the key node, or the goal (SPEC §5; default).
+    /// The current target: the key node, or the goal (design §5; default).
     Target,
     /// Ours, for arms: the point one prediction's reach at full speed (`v_max ·
     /// predict_time`) ahead along the remaining targets' polyline (the goal when that is
-    /// nearer), sub-goals still switching as SPEC §5 says. The heading is measured from a
+    /// nearer), sub-goals still switching as design §5 says. The heading is measured from a
     /// candidate's predicted end, so a target nearer than the prediction reaches makes every
     /// fast candidate end past it, facing away: with SDS key nodes a few centimetres apart the
     /// arm's tip crawled at a fifth of its speed limit (seed 1 of the random arm suite: 450
@@ -179,11 +179,11 @@ pub enum Aim {
 /// Local-planner parameters beyond the agent's Table 3 limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DwaParams {
-    /// Fixed weights of traditional DWA (SPEC §3): α = β = 0.05, γ = 0.2, μ = 0.1.
+    /// Fixed weights of traditional DWA (design §3): α = β = 0.05, γ = 0.2, μ = 0.1.
     pub weights: Weights,
-    /// Cap of the `dist` term (m); `None`: twice the smallest obstacle radius (SPEC §3).
+    /// Cap of the `dist` term (m); `None`: twice the smallest obstacle radius (design §3).
     pub dist_cap_m: Option<f64>,
-    /// Sensing range that normalises `DistObstacle` (m); `None`: the dist cap (SPEC §4).
+    /// Sensing range that normalises `DistObstacle` (m); `None`: the dist cap (design §4).
     pub d_sense_m: Option<f64>,
     /// How `dist` is measured. Default [`DistMode::Path`].
     pub dist_mode: DistMode,
@@ -216,7 +216,7 @@ pub struct DwaParams {
     pub arrival_limit: bool,
 }
 
-/// Traditional DWA's fixed weights (SPEC §3).
+/// Traditional DWA's fixed weights (design §3).
 pub const TRADITIONAL_WEIGHTS: Weights = Weights {
     alpha: 0.05,
     beta: 0.05,
@@ -308,7 +308,7 @@ impl DwaParams {
             .unwrap_or_else(|| 2.0 * scene.min_radius_m().unwrap_or(0.5))
     }
 
-    /// The `dist` path's length and point spacing for a scene (SPEC §3): `dist_length`
+    /// The `dist` path's length and point spacing for a scene (design §3): `dist_length`
     /// (default the dist cap) and `ds` (default a sixteenth of it, at most
     /// [`MAX_PATH_POINTS`] points).
     pub fn dist_path_for(&self, scene: &Scene) -> (f64, f64) {

@@ -9,13 +9,13 @@ pub use crate::plan::params::PlannerParams;
 use crate::validate::{self, FieldError};
 
 /// The mobile agent of the paper's simulations (Table 3) — for the arm, the tool tip.
-/// Defaults are Table 3 at the paper's scale (metres); SPEC §7 gives the arm-scale values,
+/// Defaults are Table 3 at the paper's scale (metres); design §7 gives the arm-scale values,
 /// which the arm scenarios set explicitly.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AgentParams {
-    /// Radius of the agent itself; obstacles are inflated by it (SPEC §1). Default 0 (a point).
+    /// Radius of the agent itself; obstacles are inflated by it (design §1). Default 0 (a point).
     pub radius_m: f64,
-    /// Distance at which the final goal counts as reached (SPEC §3; default 0.5 m).
+    /// Distance at which the final goal counts as reached (design §3; default 0.5 m).
     pub goal_tolerance_m: f64,
     pub v_min_m_s: f64,
     pub v_max_m_s: f64,

@@ -1,4 +1,4 @@
-//! RRT and RRT*, the sampling baselines `rrt` and `rrt-star` of Table 4 (SPEC §6).
+//! RRT and RRT*, the sampling baselines `rrt` and `rrt-star` of Table 4 (design §6).
 //!
 //! Both grow a tree from the start by sampling the workspace uniformly (the goal itself with
 //! probability `goal_bias`), steering from the nearest node by at most `step`, and keeping the

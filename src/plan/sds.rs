@@ -1,9 +1,9 @@
-//! The six-direction search (SDS) of §2.2–2.3 (eqs. 4–6), as SPEC §2 reads it.
+//! The six-direction search (SDS) of §2.2–2.3 (eqs. 4–6), as design §2 reads it.
 //!
 //! The initial path is the straight start–goal segment split into `s` segments (`s + 1`
 //! nodes, endpoints fixed). One **iteration** is one Gauss–Seidel sweep over the interior
 //! nodes: node `i` (seeing the already moved node `i − 1`) tries the six moves `±δx̂, ±δŷ,
-//! ±δẑ` (eq. 4 reduced, SPEC §2) and keeps the best one if it lowers its local energy
+//! ±δẑ` (eq. 4 reduced, design §2) and keeps the best one if it lowers its local energy
 //!
 //! ```text
 //! E_i(p) = ζ q(p) + η (|p − p_{i−1}|² + |p_{i+1} − p|²) / L₀²
@@ -71,7 +71,7 @@ use crate::geometry::{Clearance, Scene};
 
 pub use super::params::{Anneal, MAX_ITERATIONS, MAX_SEGMENTS, SdsParams};
 
-/// The six moves of eq. 4 (SPEC §2), in a fixed order: ties go to the earlier move.
+/// The six moves of eq. 4 (design §2), in a fixed order: ties go to the earlier move.
 const MOVES: [Vector3<f64>; 6] = [
     Vector3::new(1.0, 0.0, 0.0),
     Vector3::new(-1.0, 0.0, 0.0),
@@ -532,7 +532,7 @@ impl<'a> Chain<'a> {
         self.invalidate();
     }
 
-    /// Total energy `Q` (eq. 6 as SPEC §2 fixes it).
+    /// Total energy `Q` (eq. 6 as design §2 fixes it).
     fn total(&self) -> f64 {
         let s = self.nodes.len() - 1;
         let collision: f64 = self.q[1..s].iter().sum();

@@ -4,7 +4,7 @@
 //! sampled every `dt_s` like the local planners.
 //!
 //! It is not a planner users select: it is what a controller without a planner would do, and a
-//! scene that claims "the straight motion collides" (SPEC §7 asks that the moving sphere really
+//! scene that claims "the straight motion collides" (design §7 asks that the moving sphere really
 //! crosses it) is tested against it.
 
 use nalgebra::Point3;

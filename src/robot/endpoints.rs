@@ -232,7 +232,7 @@ mod tests {
     #[test]
     fn the_reach_ball_keeps_the_tcp_where_the_arm_can_follow() {
         let r = Robot::bundled().expect("loads");
-        // ROBOT.md: shoulder to wrist centre at most a2 + sqrt(a3² + d4²).
+        // robots/README.md: shoulder to wrist centre at most a2 + sqrt(a3² + d4²).
         let full = 0.31 + (0.05f64 * 0.05 + 0.335 * 0.335).sqrt();
         assert!((r.wrist_reach_m - full).abs() < 1e-4, "{}", r.wrist_reach_m);
         let start = Point3::new(0.11, -0.155, 0.23);

@@ -1,5 +1,5 @@
 //! Damped-least-squares inverse kinematics, armplan's own (k's Jacobian solver takes undamped
-//! Newton steps and flips wrist branches near singularities; ROBOT.md).
+//! Newton steps and flips wrist branches near singularities; robots/README.md).
 //!
 //! Each iteration takes `Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e` with `e` the pose error at the TCP
 //! (position, then the rotation vector of `R_target R⁻¹`; position only in

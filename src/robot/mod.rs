@@ -234,7 +234,7 @@ fn link_sweep_radii(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Vec
     out
 }
 
-/// The bundled arm's home configuration (ROBOT.md): elbow and wrist at 90°, the flange
+/// The bundled arm's home configuration (robots/README.md): elbow and wrist at 90°, the flange
 /// pointing down at (0.335, 0, 0.625).
 pub const HOME_RAD: [f64; 6] = [
     0.0,

@@ -193,7 +193,7 @@ struct RawDwa {
     aim: Option<RawAim>,
 }
 
-/// `[dwa] aim`: `"target"` (SPEC §5; the default for point scenes) or `"lookahead"` (the
+/// `[dwa] aim`: `"target"` (design §5; the default for point scenes) or `"lookahead"` (the
 /// default for arm scenes and requests; see `Aim`).
 #[derive(Debug, Clone, Copy, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -232,7 +232,7 @@ enum RawPrediction {
     None,
 }
 
-/// `[dwa] dist_mode`: `"path"` (default, SPEC §3) or `"rollout"` (the earlier reading).
+/// `[dwa] dist_mode`: `"path"` (default, design §3) or `"rollout"` (the earlier reading).
 #[derive(Debug, Clone, Copy, Deserialize)]
 #[serde(rename_all = "lowercase")]
 enum RawDistMode {
@@ -333,7 +333,7 @@ impl RawScenario {
         }
         let velocity_scaling = self.arm.velocity_scaling.unwrap_or(1.0);
         let acceleration_scaling = self.arm.acceleration_scaling.unwrap_or(1.0);
-        // An arm's agent is derived from the robot (SPEC §7, `motion::arm_agent`); `[agent]`
+        // An arm's agent is derived from the robot (design §7, `motion::arm_agent`); `[agent]`
         // overrides it field by field (`arm-paper` sets the paper's proportions).
         let agent = match &robot {
             Some(r) => self.agent.over_agent(

@@ -755,7 +755,7 @@ impl PlanRequest {
             .enumerate()
             .map(|(i, o)| o.to_obstacle(&format!("/obstacles/{i}")))
             .collect::<Result<Vec<_>, _>>()?;
-        // The arm's agent (SPEC §7: the TCP speed and acceleration the joint limits allow,
+        // The arm's agent (design §7: the TCP speed and acceleration the joint limits allow,
         // scaled; `motion::arm_agent`), the request's `params` over it, in mm.
         let base_agent = crate::motion::arm_agent(robot, velocity_scaling, acceleration_scaling);
         let mut agent = json!({});

@@ -297,7 +297,7 @@ fn the_primary_weight_test_judges_table_1s_claims() {
             .expect("every planner arrived: a figure");
         assert_eq!(verdict == "supported", ours > 0.0, "{c}");
     }
-    // With `dist` along the path (SPEC §3) every primary-weight planner arrives, as Table 1 says.
+    // With `dist` along the path (design §3) every primary-weight planner arrives, as Table 1 says.
     assert_eq!(claims[0]["claim"], "every primary-weight planner arrives");
     assert_eq!(claims[0]["verdict"], "supported");
 }

@@ -320,7 +320,7 @@ fn the_arrival_limit_turns_the_orbit_of_traditional_dwa_into_an_arrival() {
     let s = bundled("paper-dynamic");
     let p = plan(&s, PlannerKind::Dwa).expect("arrives");
     assert_safe_arrival(&s, &p);
-    // ... and, while the goal is farther than the tolerance horizontally (SPEC §3), never
+    // ... and, while the goal is farther than the tolerance horizontally (design §3), never
     // chooses a speed above what can still turn into it (or what braking leaves).
     let agent = &s.problem.agent;
     for pair in p.trace.windows(2) {

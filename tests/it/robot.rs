@@ -132,7 +132,7 @@ fn on_arm_paper_the_straight_motion_hits_the_tool_and_the_runner_re_plans_around
     use armplan::scenario::runner;
 
     let (s, r, _, _) = arm_paper_setup();
-    // SPEC §7: the moving sphere must really cross the straight-line motion.
+    // design §7: the moving sphere must really cross the straight-line motion.
     let straight = straight_motion(s.problem.start, s.problem.goal, &s.problem.agent);
     let tip = crate::sampled_min_clearance(
         &s.problem.scene,
