@@ -169,14 +169,7 @@ fn waited(
 /// The name the joint-space fallback goes by in responses and reports.
 pub const FALLBACK_PLANNER: &str = "rrt-connect";
 
-/// How a plan was made when the requested planner's was not usable.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct Fallback {
-    /// The planner that made the plan ([`FALLBACK_PLANNER`]).
-    pub planner: &'static str,
-    /// Why the requested planner's plan could not be used (its failure's message).
-    pub cause: String,
-}
+pub use crate::robot::arm::Fallback;
 
 /// Longest joint-space step between the points the fallback's path is timed through, as the
 /// arm-travel bound of [`Robot::travel_bound_m`] (m): the joint spline through them stays

@@ -88,11 +88,22 @@ pub struct ArmPlan {
     /// slowed down for the joint limits).
     pub replanned: bool,
     /// Set by the arm-motion pipeline when the requested planner's plan could not be used and
-    /// the joint-space fallback made this one ([`crate::motion::Fallback`]).
-    pub fallback: Option<crate::motion::Fallback>,
+    /// the joint-space fallback made this one.
+    pub fallback: Option<Fallback>,
     /// The motion itself: the joint spline through the trajectory's points (what a controller
     /// replays between them).
     pub motion: Spline,
+}
+
+/// How an arm plan was made when the requested planner's was not usable: set by the
+/// arm-motion pipeline (`crate::motion`, which makes the joint-space fallback) on the plan it
+/// returns. It lives with the plan it describes, so that `robot` does not depend on `motion`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Fallback {
+    /// The planner that made the plan (`crate::motion::FALLBACK_PLANNER`).
+    pub planner: &'static str,
+    /// Why the requested planner's plan could not be used (its failure's message).
+    pub cause: String,
 }
 
 /// Most points a resampled trajectory may have.

@@ -35,7 +35,7 @@ use nalgebra::{Isometry3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::trajectory::largest_step;
+use super::joints::largest_step;
 use super::{Jacobian, Joints, MAX_DOF, MIN_DOF, Robot};
 
 /// What the solver matches.

@@ -224,12 +224,7 @@ fn solve_pieces(
     Ok(Pieces::Solved(samples))
 }
 
-/// The joint that changes most between `a` and `b`, and by how much.
-pub fn largest_step(a: &Joints, b: &Joints) -> (usize, f64) {
-    (0..a.len())
-        .map(|j| (j, (a[j] - b[j]).abs()))
-        .fold((0, 0.0), |m, x| if x.1 > m.1 { x } else { m })
-}
+pub use super::joints::largest_step;
 
 #[cfg(test)]
 mod tests {
