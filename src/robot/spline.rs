@@ -148,8 +148,8 @@ impl Spline {
         }
     }
 
-    /// The position at `t`: [`Spline::at`]'s `q` (the same expression, so the same bits)
-    /// without the velocity and acceleration — the continuous check's midpoints.
+    /// The position at `t`: [`Spline::at`]'s `q` without the velocity and acceleration — the
+    /// continuous check's midpoints.
     pub fn position_at(&self, t: f64) -> Joints {
         let n = self.len();
         if n < 2 || t <= self.t[0] {
@@ -160,37 +160,30 @@ impl Spline {
         }
         match self.t.binary_search_by(|x| x.total_cmp(&t)) {
             Ok(k) => self.q[k],
-            Err(k) => {
-                let k = k - 1;
-                let s = t - self.t[k];
-                let h = (self.t[k + 1] - self.t[k]).max(1e-12);
-                let (m0, m1, q0, q1) = (self.m[k], self.m[k + 1], self.q[k], self.q[k + 1]);
-                let r = h - s;
-                Joints::from_fn(m0.len(), |j| {
-                    m0[j] * r * r * r / (6.0 * h)
-                        + m1[j] * s * s * s / (6.0 * h)
-                        + (q0[j] / h - m0[j] * h / 6.0) * r
-                        + (q1[j] / h - m1[j] * h / 6.0) * s
-                })
-            }
+            Err(k) => self.position_on(k - 1, t - self.t[k - 1]),
         }
+    }
+
+    /// The positions at `s` into interval `k` (the module docs' `q(t)`).
+    fn position_on(&self, k: usize, s: f64) -> Joints {
+        let h = (self.t[k + 1] - self.t[k]).max(1e-12);
+        let (m0, m1, q0, q1) = (self.m[k], self.m[k + 1], self.q[k], self.q[k + 1]);
+        let r = h - s;
+        Joints::from_fn(m0.len(), |j| {
+            m0[j] * r * r * r / (6.0 * h)
+                + m1[j] * s * s * s / (6.0 * h)
+                + (q0[j] / h - m0[j] * h / 6.0) * r
+                + (q1[j] / h - m1[j] * h / 6.0) * s
+        })
     }
 
     fn on_interval(&self, k: usize, s: f64) -> State {
         let h = (self.t[k + 1] - self.t[k]).max(1e-12);
-        let (m0, m1, q0, q1) = (self.m[k], self.m[k + 1], self.q[k], self.q[k + 1]);
+        let (m0, m1) = (self.m[k], self.m[k + 1]);
         let r = h - s;
         State {
-            q: Joints::from_fn(m0.len(), |j| {
-                m0[j] * r * r * r / (6.0 * h)
-                    + m1[j] * s * s * s / (6.0 * h)
-                    + (q0[j] / h - m0[j] * h / 6.0) * r
-                    + (q1[j] / h - m1[j] * h / 6.0) * s
-            }),
-            v: Joints::from_fn(m0.len(), |j| {
-                -m0[j] * r * r / (2.0 * h) + m1[j] * s * s / (2.0 * h) + (q1[j] - q0[j]) / h
-                    - (m1[j] - m0[j]) * h / 6.0
-            }),
+            q: self.position_on(k, s),
+            v: Joints::from_fn(m0.len(), |j| self.velocity_on(k, s, j)),
             a: Joints::from_fn(m0.len(), |j| (m0[j] * r + m1[j] * s) / h),
         }
     }
@@ -213,9 +206,8 @@ impl Spline {
         best
     }
 
-    /// Joint `j`'s velocity at `s` into interval `k`: [`Spline::on_interval`]'s `v[j]` (the
-    /// same expression, so the same bits) without the other joints' positions, velocities and
-    /// accelerations — the continuous check asks for it millions of times.
+    /// Joint `j`'s velocity at `s` into interval `k` (what [`Spline::on_interval`] gives for
+    /// every joint), alone — the continuous check asks for it millions of times.
     fn velocity_on(&self, k: usize, s: f64, j: usize) -> f64 {
         let h = (self.t[k + 1] - self.t[k]).max(1e-12);
         let (m0, m1, q0, q1) = (
