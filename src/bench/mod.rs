@@ -9,6 +9,7 @@
 //! says (more seeds would repeat the same run).
 
 pub mod online;
+pub mod provenance;
 pub mod random;
 pub mod random_arm;
 

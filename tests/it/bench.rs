@@ -71,6 +71,17 @@ fn the_bench_table_has_all_six_planners_beside_the_paper() {
     let o = armplan(&["bench", "--seeds", "2", "--format", "json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r: Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    let commit = r["provenance"]["commit"].as_str().unwrap_or_default();
+    assert!(
+        !commit.is_empty(),
+        "the commit measured: {}",
+        r["provenance"]
+    );
+    assert!(
+        r["provenance"]["date_utc"]
+            .as_str()
+            .is_some_and(|d| d.ends_with(" UTC"))
+    );
     let rows = r["rows"].as_array().expect("rows");
     for group in ["dense-static", "paper-dynamic"] {
         let planners: Vec<&str> = rows
@@ -143,6 +154,18 @@ fn bench_writes_csv_and_markdown_and_rejects_bad_options() {
         "{md}"
     );
     assert!(md.contains("solved by no planner"), "{md}");
+    // Every Markdown report is headed by its provenance: the date, the commit and the host.
+    let head = md.lines().nth(2).unwrap_or_default();
+    assert!(
+        head.starts_with("Measured 2")
+            && head.contains(" UTC at commit `")
+            && head.contains(" CPUs"),
+        "{md}"
+    );
+    assert!(
+        md.contains("Command: `armplan bench --random 3 --seed 5 --planners sds-fcdwa,rrt`"),
+        "{md}"
+    );
 
     for (args, needle) in [
         (&["bench", "--planners", "astar"][..], "unknown planner"),

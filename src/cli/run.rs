@@ -1,0 +1,262 @@
+//! `armplan run`, `check`, `scenarios` and `robot`: plan scenarios, check their `[expect]`
+//! tables, list the bundled ones, describe a robot file.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+
+use armplan::export::json::Report;
+use armplan::plan::{PlanContext, PlannerKind};
+use armplan::scenario::runner::{self, Run};
+use armplan::scenario::{BUNDLED, Scenario};
+
+use super::{EXIT_FAILED, RobotArgs};
+
+/// `armplan run`'s arguments.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Scenario file, or the name of a bundled scenario (see `armplan scenarios`).
+    scenario: String,
+    /// Planner name (default: the scenario's `planner`).
+    #[arg(long)]
+    planner: Option<String>,
+    /// Seed for planners that sample.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Write the JSON report to PATH, or to standard output with `-`.
+    #[arg(long, value_name = "PATH|-")]
+    json: Option<String>,
+    /// Wall-clock budget for planning, in milliseconds.
+    #[arg(long, value_name = "MS")]
+    time_budget_ms: Option<u64>,
+    /// Arm scenarios: write the joint trajectory as CSV to PATH.
+    #[arg(long, value_name = "PATH")]
+    csv: Option<PathBuf>,
+    /// Arm scenarios: resample the joint trajectory uniformly at this period (s, e.g. 0.008
+    /// for a 125 Hz controller) from the same interpolation, for the CSV and the JSON.
+    #[arg(long, value_name = "S")]
+    sample_period: Option<f64>,
+    /// Write SVG plots into DIR: weights.svg (Fig. 6), speed.svg (Fig. 10),
+    /// clearance.svg, energy.svg (Fig. 8), path.svg (three projections).
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
+    #[command(flatten)]
+    robots: RobotArgs,
+}
+
+/// `armplan run`: plan one scenario, print its summary, write what was asked for.
+pub fn run(args: RunArgs) -> Result<ExitCode> {
+    let RunArgs {
+        scenario,
+        planner,
+        seed,
+        json,
+        time_budget_ms,
+        csv,
+        sample_period,
+        plot,
+        robots,
+    } = args;
+    if let Some(p) = sample_period
+        && !(p.is_finite() && (1e-4..=10.0).contains(&p))
+    {
+        anyhow::bail!("--sample-period: {p} s is not a controller period: give 0.0001 … 10 s");
+    }
+    let scenario = Scenario::resolve_with(&scenario, &robots.options())?;
+    if let Some(r) = &scenario.robot {
+        for w in &r.warnings {
+            eprintln!("warning: robot {}: {w}", r.name);
+        }
+    }
+    if csv.is_some() && scenario.robot.is_none() {
+        anyhow::bail!(
+            "--csv needs an arm scenario (with `robot = ...`); `{}` has no robot",
+            scenario.name
+        );
+    }
+    let planner = match planner {
+        Some(name) => name.parse::<PlannerKind>()?,
+        None => scenario.planner,
+    };
+    let budget = time_budget_ms.map(Duration::from_millis);
+    let mut run = runner::run(&scenario, planner, PlanContext::new(seed, budget));
+    if let (Some(period), Ok(done), Some(robot)) =
+        (sample_period, run.result.as_mut(), scenario.robot.as_ref())
+        && let Some(arm) = done.arm.as_mut()
+    {
+        arm.trajectory = arm.resampled(robot, &scenario.problem.scene, period);
+    }
+    let to_stdout = json.as_deref() == Some("-");
+    let summary = summary(&run);
+    if to_stdout {
+        eprint!("{summary}");
+    } else {
+        print!("{summary}");
+    }
+    if let Some(target) = json {
+        let text = serde_json::to_string_pretty(&Report::new(&run))?;
+        if to_stdout {
+            let mut out = std::io::stdout().lock();
+            writeln!(out, "{text}")?;
+        } else {
+            let path = PathBuf::from(&target);
+            std::fs::write(&path, text + "\n")
+                .with_context(|| format!("cannot write the JSON report to {target}"))?;
+        }
+    }
+    if let (Some(path), Ok(done)) = (&csv, run.outcome())
+        && let Some(arm) = &done.arm
+    {
+        let mut file = std::io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("cannot create {}", path.display()))?,
+        );
+        armplan::export::csv::write(&arm.trajectory, &mut file)
+            .and_then(|()| file.flush())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if let Some(dir) = &plot {
+        let nothing = armplan::plan::Plan::default();
+        let (plan, trajectory) = match run.outcome() {
+            Ok(done) => (&done.plan, done.arm.as_ref().map(|a| &a.trajectory)),
+            Err(_) => (run.partial.as_deref().unwrap_or(&nothing), None),
+        };
+        let plot = armplan::export::plot::RunPlot {
+            title: format!("{} · {}", run.scenario, run.planner),
+            plan,
+            trajectory,
+            scene: &scenario.problem.scene,
+            units: scenario.units,
+        };
+        let files = armplan::export::plot::write_run_plots(dir, &plot)?;
+        eprintln!("plots: {} files in {}", files.len(), dir.display());
+    }
+    Ok(if run.result.is_ok() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(EXIT_FAILED)
+    })
+}
+
+/// `armplan scenarios`: the bundled scenarios, one per line.
+pub fn scenarios() -> Result<ExitCode> {
+    for (name, _) in BUNDLED {
+        let s = Scenario::resolve(name)?;
+        println!("{name:<20} {:<3} {}", s.units.symbol(), s.description);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `armplan robot`: load a robot file and describe what armplan will check.
+pub fn robot(path: &Path, robots: &RobotArgs) -> Result<ExitCode> {
+    let started = std::time::Instant::now();
+    let robot = armplan::robot::Robot::load_with(path, &robots.options())?;
+    print!("{}", armplan::robot::describe(&robot, started.elapsed()));
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `armplan check`: run scenarios (default: every bundled one) against their `[expect]` tables.
+pub fn check(scenarios: &[String], seed: u64, robots: &RobotArgs) -> Result<ExitCode> {
+    let scenarios = if scenarios.is_empty() {
+        Scenario::all_bundled()?
+    } else {
+        scenarios
+            .iter()
+            .map(|s| Scenario::resolve_with(s, &robots.options()))
+            .collect::<Result<Vec<_>, _>>()?
+    };
+    let mut failed = 0;
+    let mut checked = 0;
+    for s in &scenarios {
+        if s.expectations.is_empty() {
+            println!("SKIP {} (no [expect] table)", s.name);
+        }
+        for (planner, expectation) in &s.expectations {
+            let run = runner::run(s, *planner, PlanContext::new(seed, None));
+            let misses = expectation.check(&run);
+            checked += 1;
+            let head = format!("{} · {}", s.name, planner);
+            if misses.is_empty() {
+                println!("PASS {head}: {}", one_line(&run));
+            } else {
+                failed += 1;
+                println!("FAIL {head}: {}", one_line(&run));
+                for m in misses {
+                    println!("     {m}");
+                }
+            }
+        }
+    }
+    println!("{} checked, {} failed", checked, failed);
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(EXIT_FAILED)
+    })
+}
+
+fn summary(run: &Run) -> String {
+    let u = run.units.symbol();
+    let k = 1.0 / run.units.to_si();
+    let mut s = format!("{} · {}: ", run.scenario, run.planner);
+    match &run.result {
+        Err(e) => s += &format!("FAILED ({}): {e}\n", e.code()),
+        Ok(done) => {
+            s += "success\n";
+            let m = &done.metrics;
+            s += &format!(
+                "  iterations      {}{}\n",
+                done.plan.iterations,
+                if done.plan.converged {
+                    ""
+                } else {
+                    " (iteration cap)"
+                }
+            );
+            s += &format!("  path length     {:.3} {u}\n", m.path_length_m * k);
+            if let Some(arm) = &done.arm {
+                s += &format!(
+                    "  arm clearance   {:.1} mm ({}), {} trajectory points over {:.2} s\n",
+                    arm.min_clearance.distance_m * 1e3,
+                    run.robot_link_name(arm.min_clearance.link).unwrap_or("?"),
+                    arm.trajectory.t_s.len(),
+                    arm.trajectory.t_s.last().copied().unwrap_or(0.0)
+                );
+            }
+            match m.min_clearance.obstacle {
+                Some(j) => {
+                    s += &format!(
+                        "  min clearance   {:.3} {u} (obstacle {j})\n",
+                        m.min_clearance.distance_m * k
+                    )
+                }
+                None => s += "  min clearance   no obstacles\n",
+            }
+        }
+    }
+    s += &format!(
+        "  planning time   {:.3} ms\n",
+        run.plan_time.as_secs_f64() * 1e3
+    );
+    if run.planner.is_static() {
+        s += "  obstacles       frozen at t = 0 (static planner)\n";
+    }
+    s
+}
+
+fn one_line(run: &Run) -> String {
+    let k = 1.0 / run.units.to_si();
+    match &run.result {
+        Err(e) => format!("failed ({}): {e}", e.code()),
+        Ok(done) => format!(
+            "success, {} iterations, length {:.3} {u}, min clearance {:.3} {u}",
+            done.plan.iterations,
+            done.metrics.path_length_m * k,
+            done.metrics.min_clearance.distance_m * k,
+            u = run.units.symbol()
+        ),
+    }
+}
