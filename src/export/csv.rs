@@ -3,7 +3,7 @@
 //! then the TCP `x_mm,y_mm,z_mm`, then `clearance_mm` (whole arm: the minimum over links and
 //! obstacles at that point's time), then `<joint>_rad_s2` (appended last so that the older
 //! columns keep their places). Between rows the motion is the clamped cubic joint spline of
-//! README's "The trajectory a controller replays": each interval is the cubic Hermite of its
+//! `docs/api.md`'s "The trajectory a controller replays": each interval is the cubic Hermite of its
 //! end rows' positions and velocities, whose accelerations are the rows' `_rad_s2`.
 
 use std::io::{self, Write};
