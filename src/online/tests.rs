@@ -2,6 +2,7 @@ use std::sync::Arc;
 
 use nalgebra::{Point3, Vector3};
 
+use super::evasion::choose_evasion;
 use super::simulate::{self, Ending, SimOptions};
 use super::*;
 use crate::scenario::Scenario;

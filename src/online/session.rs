@@ -1,0 +1,466 @@
+//! Creating a session, reading its state, and the step: the input checked, the tracks
+//! updated, the scene rebuilt, then the drive, the hold or the evasion (module docs, 1–7).
+
+use super::*;
+
+impl Session {
+    /// A session for `robot` at `problem`'s start (its TCP; the start joints and the kept
+    /// orientation are `arm`'s when given) towards its goal, among its obstacles (static, or
+    /// with a known motion in session time).
+    ///
+    /// # Errors
+    /// A field of the options ([`CreateError::Invalid`]), or the arm's endpoint checks (start
+    /// in collision, goal out of reach...) and SDS's failure ([`CreateError::Motion`]).
+    pub fn new(
+        robot: Arc<Robot>,
+        problem: &Problem,
+        arm: &ArmOptions,
+        options: SessionOptions,
+    ) -> Result<Session, CreateError> {
+        use crate::motion::MotionError;
+        options.validate().map_err(CreateError::Invalid)?;
+        let ends = arm::check_endpoints(&robot, &problem.scene, &problem.start, &problem.goal, arm)
+            .map_err(|e| CreateError::Motion(MotionError::from(e)))?;
+        let mut agent = problem.agent;
+        let ratio = options.period_s / agent.dt_s;
+        agent.dt_s = options.period_s;
+        agent.v_resolution_m_s *= ratio;
+        agent.rate_resolution_rad_s *= ratio;
+        let mut problem = problem.clone();
+        problem.agent = agent;
+        let limits = arm.limits(&robot);
+        let known = problem.scene.obstacles.clone();
+        let agent_scene = problem.agent_scene();
+        let mut dwa = Dwa::new(agent_scene.clone(), agent, problem.params.dwa);
+        dwa.set_goal(problem.goal);
+        let body = Arc::new(ArmBody::new(
+            Arc::clone(&robot),
+            ends.start_rad,
+            ends.orientation,
+            arm.safety_margin_m,
+            problem.scene.clone(),
+        ));
+        let guard = BodyGuard::watching(body, problem.scene.moving_only());
+        let mut session = Session {
+            lower: Joints::from_fn(robot.dof(), |j| robot.joints[j].lower_rad),
+            upper: Joints::from_fn(robot.dof(), |j| robot.joints[j].upper_rad),
+            orientation: ends.orientation,
+            ik: IkOptions {
+                restarts: 0,
+                settle: false,
+                diagnose: false,
+                max_iterations: 30,
+                ..IkOptions::default()
+            },
+            limits,
+            arm: ArmOptions {
+                start_joints_rad: Some(ends.start_rad),
+                orientation: Some(ends.orientation),
+                ..*arm
+            },
+            options,
+            agent,
+            known,
+            tracker: Tracker::default(),
+            scene: problem.scene.clone(),
+            dwell: problem.scene.clone(),
+            fixed: problem.scene.static_only(),
+            agent_scene,
+            dwa,
+            guard,
+            targets: Targets::new(vec![problem.goal], &problem.start),
+            global_path: Vec::new(),
+            approach: Vec::new(),
+            joint_path: None,
+            joint_pending: false,
+            next_joint_plan_s: 0.0,
+            joint_failures: 0,
+            joint_plan_wanted: None,
+            joint_plan_made: None,
+            sds_wanted: None,
+            sds_made: None,
+            next_key_node_replan_s: 0.0,
+            plans_out: false,
+            plan_epoch: 0,
+            plans_elsewhere: false,
+            state: AgentState::at_rest_facing(
+                problem.start,
+                &problem.goal,
+                problem.params.dwa.pitch_limit_rad,
+            ),
+            q: ends.start_rad,
+            v: robot.zeros(),
+            a: robot.zeros(),
+            t_s: 0.0,
+            last_step_s: None,
+            status: Status::Moving,
+            reason: None,
+            best_goal_m: (problem.goal - problem.start).norm(),
+            progress_s: 0.0,
+            progressed_s: 0.0,
+            futile_replans: 0,
+            stats: SessionStats::default(),
+            executed: Executed {
+                trajectory: JointTrajectory {
+                    joint_names: robot.joints.iter().map(|j| j.name.clone()).collect(),
+                    t_s: Vec::new(),
+                    positions_rad: Vec::new(),
+                    velocities_rad_s: Vec::new(),
+                    accelerations_rad_s2: Vec::new(),
+                    tcp_m: Vec::new(),
+                    clearance_m: Vec::new(),
+                },
+                status: Vec::new(),
+                events: Vec::new(),
+                trace: Vec::new(),
+                dropped: 0,
+            },
+            poses: Vec::with_capacity(MAX_STOP_POSES + 2),
+            self_anchor: None,
+            self_keep_m: robot.self_margin_m.max(MIN_SELF_MARGIN_M),
+            per_link: crate::robot::collision::ArmShapes::scratch(&robot),
+            stop_reason: None,
+            problem,
+            robot,
+        };
+        if options.planner.guidance() == Guidance::SdsKeyNodes
+            && let Err(e) = session
+                .sds_job(false)
+                .run()
+                .map(|g| session.adopt_global_path(g))
+        {
+            // As offline: no global path in Cartesian space — a joint-space path, if the
+            // request allows one (`ArmOptions::fallback`).
+            if !session.arm.fallback
+                || matches!(
+                    e,
+                    PlanError::StartInCollision { .. } | PlanError::GoalInCollision { .. }
+                )
+            {
+                return Err(CreateError::Motion(MotionError::from(e)));
+            }
+            session.joint_pending = true;
+        }
+        session.state = AgentState::at_rest_facing(
+            session.problem.start,
+            &session.targets.current(),
+            session.problem.params.dwa.pitch_limit_rad,
+        );
+        let c = session.clearance(&session.q.clone(), 0.0);
+        session.record(0.0, session.problem.start, c.unwrap_or(f64::INFINITY));
+        Ok(session)
+    }
+
+    pub fn robot(&self) -> &Arc<Robot> {
+        &self.robot
+    }
+
+    pub fn options(&self) -> &SessionOptions {
+        &self.options
+    }
+
+    pub fn status(&self) -> Status {
+        self.status
+    }
+
+    pub fn reason(&self) -> Option<&str> {
+        self.reason.as_deref()
+    }
+
+    pub fn stats(&self) -> SessionStats {
+        self.stats
+    }
+
+    /// The commanded state now: its time, joints and velocities.
+    pub fn commanded(&self) -> (f64, Joints, Joints) {
+        (self.t_s, self.q, self.v)
+    }
+
+    /// The TCP now (m).
+    pub fn tcp(&self) -> Point3<f64> {
+        self.state.position
+    }
+
+    pub fn goal(&self) -> Point3<f64> {
+        self.problem.goal
+    }
+
+    /// The SDS global path and its key nodes (empty without SDS guidance).
+    pub fn global_path(&self) -> (&[Point3<f64>], &[Point3<f64>]) {
+        let nodes = if self.global_path.is_empty() {
+            &[][..]
+        } else {
+            self.targets.points()
+        };
+        (&self.global_path, nodes)
+    }
+
+    /// Every command so far (the first point is the start).
+    pub fn executed(&self) -> &Executed {
+        &self.executed
+    }
+
+    /// What was executed as a TCP plan (path and times by forward kinematics of the
+    /// commands, the global path and key nodes, the window's trace), for reports and plots.
+    pub fn plan(&self) -> crate::plan::Plan {
+        let (global, nodes) = self.global_path();
+        crate::plan::Plan {
+            path: self.executed.trajectory.tcp_m.clone(),
+            times_s: Some(self.executed.trajectory.t_s.clone()),
+            iterations: self.stats.steps,
+            converged: self.status == Status::Arrived,
+            energy: Vec::new(),
+            key_nodes: nodes.to_vec(),
+            global_path: global.to_vec(),
+            global_iterations: 0,
+            trace: self.executed.trace.clone(),
+        }
+    }
+
+    /// The tracks now, by id: centre and velocity (m, m/s) at their last observation, and
+    /// their radius grown by their uncertainty now.
+    /// Obstacles tracked now (at most [`track::MAX_TRACKS`]).
+    pub fn tracked(&self) -> usize {
+        self.tracker.len()
+    }
+
+    pub fn tracks(&self) -> Vec<(String, Point3<f64>, Vector3<f64>, f64)> {
+        self.tracker
+            .iter()
+            .map(|(id, t)| {
+                (
+                    id.clone(),
+                    t.center_at(self.t_s),
+                    t.velocity_m_s,
+                    t.obstacle(self.t_s, self.options.period_s).radius_m,
+                )
+            })
+            .collect()
+    }
+
+    /// One control period (module docs).
+    ///
+    /// # Errors
+    /// A step at or before the last one's time, measured joints far from the last command,
+    /// or an invalid field; the session is then unchanged.
+    pub fn step(&mut self, input: &StepInput) -> Result<StepOutput, StepError> {
+        self.validate(input)?;
+        let replans_before = self.stats.replans;
+        // A plan the last step asked for and nobody made since: made now, before anything of
+        // this step is known, so the commands are the same whether or not it was made between
+        // the steps (not where a planner thread makes them, `plan_elsewhere`).
+        if !self.plans_elsewhere {
+            self.plan_deferred();
+        }
+        let t = input.t_s;
+        self.last_step_s = Some(t);
+        self.tracker.begin_step();
+        for o in &input.observed {
+            self.tracker.observe(o);
+            crate::preempt::point();
+        }
+        self.tracker.forget(
+            t,
+            self.options.forget_after_s,
+            self.options.forget_after_steps(),
+        );
+        self.rebuild_scene(t);
+        let replanned = self.adopt_replan(t);
+        if let Some(goal) = input.goal
+            && goal != self.problem.goal
+        {
+            self.problem.goal = goal;
+            self.joint_plan_wanted = None;
+            self.joint_plan_made = None;
+            self.sds_wanted = None;
+            self.sds_made = None;
+            self.plan_epoch += 1;
+            self.plans_out = false;
+            self.next_key_node_replan_s = 0.0;
+            self.dwa.set_goal(goal);
+            self.approach.clear();
+            self.best_goal_m = (goal - self.state.position).norm();
+            self.progress_s = t;
+            self.progressed_s = t;
+            self.futile_replans = 0;
+            self.status = Status::Moving;
+            self.reason = None;
+            // Straight for the goal until the path to it is made (before the next step).
+            self.targets = Targets::new(vec![goal], &self.state.position);
+            self.ask_replan(t, "the goal changed", false);
+        }
+        self.t_s = t;
+        let now_q = input.joints_rad.unwrap_or(self.q);
+        let now_c = self
+            .robot
+            .collision
+            .min_clearance(&self.robot, &now_q, &self.scene, t);
+        let keep = self.arm.safety_margin_m.min(now_c);
+        // Likewise from the arm itself: its margin, or no closer than it is. A lower bound
+        // of at least the margin decides as the exact value would.
+        let self_margin = self.robot.self_margin_m.max(MIN_SELF_MARGIN_M);
+        let own_now = self
+            .robot
+            .collision
+            .self_clearance_near(&self.robot, &now_q, &mut self.self_anchor, self_margin)
+            .map_or(f64::INFINITY, |s| s.distance_m);
+        self.self_keep_m = self_margin.min(own_now);
+        let out = match self.status {
+            Status::Arrived | Status::Stopped => self.rest(t, keep),
+            Status::Moving | Status::Holding => {
+                self.replan_if_needed(t);
+                if self.status == Status::Stopped {
+                    self.rest(t, keep)
+                } else {
+                    self.drive(t, keep)
+                }
+            }
+        };
+        self.stats.steps += 1;
+        if self.status == Status::Holding {
+            self.stats.holding_steps += 1;
+        }
+        Ok(StepOutput {
+            replanned: replanned || self.stats.replans > replans_before,
+            tracked: self.tracker.len(),
+            ..out
+        })
+    }
+
+    pub(super) fn validate(&self, input: &StepInput) -> Result<(), StepError> {
+        let invalid =
+            |field: String, reason: String| StepError::Invalid(FieldError::new(field, reason));
+        if !input.t_s.is_finite() {
+            return Err(invalid("t_s".into(), "must be a finite number".into()));
+        }
+        let last = self.last_step_s.unwrap_or(self.t_s - f64::EPSILON);
+        if input.t_s <= last {
+            return Err(StepError::InThePast {
+                t_s: input.t_s,
+                last_s: last,
+            });
+        }
+        if input.t_s - last > 3600.0 {
+            return Err(invalid(
+                "t_s".into(),
+                format!(
+                    "{} s after the last step: at most an hour",
+                    input.t_s - last
+                ),
+            ));
+        }
+        if let Some(q) = &input.joints_rad {
+            for (j, x) in q.iter().enumerate() {
+                if !x.is_finite() {
+                    return Err(invalid(
+                        format!("joints_rad/{j}"),
+                        "must be a finite number".into(),
+                    ));
+                }
+                let d = (x - self.q[j]).abs();
+                if d > self.options.max_joint_deviation_rad {
+                    return Err(StepError::JointsFar {
+                        joint: j,
+                        deviation_rad: d,
+                        limit_rad: self.options.max_joint_deviation_rad,
+                    });
+                }
+            }
+        }
+        if input.observed.len() > MAX_OBSERVED {
+            return Err(invalid(
+                "obstacles".into(),
+                format!(
+                    "{} obstacles; at most {MAX_OBSERVED} per step",
+                    input.observed.len()
+                ),
+            ));
+        }
+        for (i, o) in input.observed.iter().enumerate() {
+            let at = |f: &str| format!("obstacles/{i}/{f}");
+            if o.id.is_empty() || o.id.chars().count() > 64 {
+                return Err(invalid(at("id"), "must be 1 … 64 characters".into()));
+            }
+            if input.observed[..i].iter().any(|p| p.id == o.id) {
+                return Err(invalid(
+                    at("id"),
+                    format!("`{}` is observed twice in one step", o.id),
+                ));
+            }
+            if !o
+                .center
+                .coords
+                .iter()
+                .all(|x| x.is_finite() && x.abs() < 1e3)
+            {
+                return Err(invalid(
+                    at("center_mm"),
+                    "must be finite and within 1000 km".into(),
+                ));
+            }
+            if !(o.radius_m.is_finite() && o.radius_m > 0.0 && o.radius_m < 10.0) {
+                return Err(invalid(
+                    at("radius_mm"),
+                    format!("must be above 0 and below 10 m, got {} m", o.radius_m),
+                ));
+            }
+            if let Some(v) = o.velocity_m_s
+                && !(v.iter().all(|x| x.is_finite()) && v.norm() <= 10.0)
+            {
+                return Err(invalid(
+                    at("velocity_mm_s"),
+                    "must be finite and at most 10000 mm/s".into(),
+                ));
+            }
+            if !o.t_s.is_finite() || o.t_s > input.t_s + 1e-9 {
+                return Err(invalid(
+                    at("t_s"),
+                    "an observation cannot be from after the step".into(),
+                ));
+            }
+        }
+        if let Some(g) = input.goal {
+            if !g.coords.iter().all(|x| x.is_finite()) {
+                return Err(invalid("goal_mm".into(), "must be finite".into()));
+            }
+            if !self.problem.scene.workspace.contains(&g) {
+                return Err(invalid(
+                    "goal_mm".into(),
+                    "is outside the session's workspace".into(),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// This step's scenes: the known obstacles and the tracks as obstacles from now.
+    pub(super) fn rebuild_scene(&mut self, t: f64) {
+        self.scene.obstacles.truncate(0);
+        self.scene.obstacles.extend_from_slice(&self.known);
+        self.scene.obstacles.extend(
+            self.tracker
+                .iter()
+                .map(|(_, tr)| tr.obstacle(t, self.options.period_s)),
+        );
+        self.agent_scene.obstacles.clear();
+        let r = self.agent.radius_m;
+        self.agent_scene
+            .obstacles
+            .extend(self.scene.obstacles.iter().map(|o| Obstacle {
+                radius_m: o.radius_m + r,
+                ..o.clone()
+            }));
+        self.dwa.set_scene(&self.agent_scene);
+        let to_rest = (0..self.robot.dof())
+            .map(|j| self.v[j].abs() / self.limits.acceleration_rad_s2[j])
+            .fold(0.0, f64::max);
+        let from = t + self.options.period_s;
+        self.dwell = self.scene.swept(
+            from,
+            from + to_rest + 2.0 * self.options.period_s + self.dwell_s(),
+            4,
+        );
+        self.guard
+            .observe(self.scene.obstacles.iter().filter(|o| !o.is_static()));
+    }
+}
