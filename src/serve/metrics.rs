@@ -170,6 +170,22 @@ impl Metrics {
     }
 }
 
+/// Adds 1 to a gauge until dropped (requests queued, plans running, connections open).
+pub struct GaugeGuard(prometheus_client::metrics::gauge::Gauge);
+
+impl GaugeGuard {
+    pub fn new(g: &prometheus_client::metrics::gauge::Gauge) -> GaugeGuard {
+        g.inc();
+        GaugeGuard(g.clone())
+    }
+}
+
+impl Drop for GaugeGuard {
+    fn drop(&mut self) {
+        self.0.dec();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

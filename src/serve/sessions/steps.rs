@@ -1,0 +1,194 @@
+//! `POST /v1/sessions/{id}/step`: one control period, read, run on the async worker that
+//! read it (or the blocking pool for large steps), answered.
+
+use super::*;
+
+/// A step request in the session's SI terms, validated where the session does not (the
+/// joints' length, the robot's limits on ids).
+pub(super) fn to_input(r: &StepRequest, dof: usize) -> Result<StepInput, ApiError> {
+    let joints_rad = match &r.joints_rad {
+        None => None,
+        Some(q) if q.len() == dof => Joints::from_slice(q),
+        Some(q) => {
+            return Err(ApiError::invalid(
+                "/joints_rad",
+                format!(
+                    "must have {dof} numbers, one per joint of the session's robot, got {}",
+                    q.len()
+                ),
+            ));
+        }
+    };
+    let observed = r
+        .obstacles
+        .iter()
+        .map(|o| Observation {
+            id: o.id.clone(),
+            t_s: o.t_s.unwrap_or(r.t_s),
+            center: Point3::from(o.center_mm) * 1e-3,
+            radius_m: o.radius_mm * 1e-3,
+            velocity_m_s: o.velocity_mm_s.map(|v| Vector3::from(v) * 1e-3),
+        })
+        .collect();
+    Ok(StepInput {
+        t_s: r.t_s,
+        joints_rad,
+        observed,
+        goal: r.goal_mm.map(|g| Point3::from(g) * 1e-3),
+    })
+}
+
+pub(super) fn step_error(e: &StepError) -> ApiError {
+    ApiError::invalid(&format!("/{}", e.field()), e.to_string())
+}
+
+pub(super) fn to_response(o: &StepOutput, compute_us: f64) -> StepResponse {
+    StepResponse {
+        t_s: o.t_s,
+        joints_rad: o.positions_rad.to_vec(),
+        velocities_rad_s: o.velocities_rad_s.to_vec(),
+        accelerations_rad_s2: o.accelerations_rad_s2.to_vec(),
+        tcp_mm: mm(&o.tcp_m),
+        status: o.status,
+        reason: o.reason.clone(),
+        weights: o.weights.map(|w| WeightsBody {
+            alpha: w.alpha,
+            beta: w.beta,
+            gamma: w.gamma,
+            mu: w.mu,
+        }),
+        clearance_mm: finite_mm(o.clearance_m),
+        replanned: o.replanned,
+        tracked: o.tracked,
+        compute_us,
+    }
+}
+
+/// Most obstacles a step may report, and its session track, and still run on the async
+/// worker ([`run_step`]): a cell's hands, tools and people; beyond, it runs on the blocking
+/// pool.
+pub(super) const INLINE_MAX_OBSERVED: usize = 16;
+
+/// A step of a slot counted in [`Slot::pending`] until dropped.
+pub(super) struct Pending(Arc<Slot>);
+
+impl Pending {
+    fn enter(slot: &Arc<Slot>) -> Result<Pending, ApiError> {
+        if slot.pending.fetch_add(1, Ordering::AcqRel) >= MAX_PENDING_STEPS {
+            slot.pending.fetch_sub(1, Ordering::AcqRel);
+            let mut e = ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                Code::Overloaded,
+                format!(
+                    "{MAX_PENDING_STEPS} steps of this session are already waiting: step it one period at a time"
+                ),
+            );
+            e.retry_after_s = Some(1);
+            return Err(e);
+        }
+        Ok(Pending(Arc::clone(slot)))
+    }
+}
+
+impl Drop for Pending {
+    fn drop(&mut self) {
+        self.0.pending.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+/// One step of the session `held` (of `slot`): the plans made for it adopted, the step, the
+/// plans it asks for handed on; the serialised response and the step's time (µs).
+pub(super) fn step_held(
+    store: &SessionStore,
+    slot: &Slot,
+    held: &mut Held,
+    input: &StepInput,
+) -> Result<(Vec<u8>, f64), StepError> {
+    let started = Instant::now();
+    let Held { session, made } = held;
+    for plans in made.try_iter() {
+        session.adopt_plans(plans);
+    }
+    let out = session.step(input);
+    store.hand_plans(session, &slot.made_to);
+    slot.tracked.store(session.tracked(), Ordering::Relaxed);
+    let compute_us = started.elapsed().as_secs_f64() * 1e6;
+    out.map(|o| {
+        let body = to_response(&o, compute_us);
+        (serde_json::to_vec(&body).unwrap_or_default(), compute_us)
+    })
+}
+
+/// One step of `slot`; the serialised response.
+pub(super) async fn run_step(
+    state: &Arc<AppState>,
+    slot: Arc<Slot>,
+    request: StepRequest,
+) -> Result<Vec<u8>, ApiError> {
+    let input = to_input(&request, slot.dof)?;
+    let _pending = Pending::enter(&slot)?;
+    let small = input.observed.len() <= INLINE_MAX_OBSERVED
+        && slot.tracked.load(Ordering::Relaxed) <= INLINE_MAX_OBSERVED;
+    // With the planner thread, a step never plans (`Session::plan_elsewhere`): it is bounded
+    // (IK, the window, the whole-arm check over the horizon; p99 under a millisecond) and runs
+    // on the async worker itself — measured with `examples/loadgen.rs` (100 sessions at 50 Hz
+    // on two cores), handing it to the blocking pool cost two thread switches per step, 10–20 %
+    // more server CPU and a worse p99. Without the thread a step may make a plan (up to the
+    // step deadline) and runs off the async workers: on them, such steps made the p99 latency
+    // 3–4 times worse. A step with many obstacles (its checks grow with them) runs there too,
+    // so that a client cannot hold an async worker with them.
+    let done = if state.sessions.planner_running && small {
+        let mut held = slot.held.lock().await;
+        Ok(step_held(&state.sessions, &slot, &mut held, &input))
+    } else {
+        let mut held = Arc::clone(&slot.held).lock_owned().await;
+        let store = Arc::clone(state);
+        crate::serve::runtime::spawn_heavy(move || {
+            step_held(&store.sessions, &slot, &mut held, &input)
+        })
+        .await
+    };
+    match done {
+        Ok(Ok((json, us))) => {
+            state.metrics.stage("session_step", us * 1e-6);
+            Ok(json)
+        }
+        Ok(Err(e)) => Err(step_error(&e)),
+        Err(e) => {
+            tracing::error!(error = %e, "session step failed");
+            Err(ApiError::internal())
+        }
+    }
+}
+
+/// `POST /v1/sessions/{id}/step`.
+#[utoipa::path(
+    post,
+    path = "/v1/sessions/{session_id}/step",
+    request_body = StepRequest,
+    params(("session_id" = String, Path)),
+    responses(
+        (status = 200, description = "The command for the end of the period", body = StepResponse),
+        (status = 404, description = "No such session (or it timed out)", body = crate::serve::error::Problem, content_type = "application/problem+json"),
+        (status = 422, description = "INVALID_REQUEST with `pointer`: a step in the past (/t_s), joints far from the last command (/joints_rad/j), the wrong number of joints, a bad obstacle", body = crate::serve::error::Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(in crate::serve) async fn step_session(
+    State(state): State<Arc<AppState>>,
+    Extension(id): Extension<RequestId>,
+    ProblemPath(session_id): ProblemPath<String>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let result = async {
+        let slot = state.sessions.get(&session_id)?;
+        let bytes = crate::serve::checked_body(&headers, body, false)?
+            .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
+        let request =
+            crate::serve::read_off_worker(&state, bytes.len(), move || step_json(&bytes)).await?;
+        let json = run_step(&state, slot, request).await?;
+        Ok::<_, ApiError>(([(header::CONTENT_TYPE, "application/json")], json).into_response())
+    }
+    .await;
+    result.unwrap_or_else(|e| e.with_request_id(&id.0).into_response())
+}
