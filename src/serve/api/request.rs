@@ -1,0 +1,484 @@
+//! A plan request validated once, in its own terms (mm, JSON pointers), into a
+//! [`Scenario`]: the ranges every field must keep and the conversion to SI.
+
+use super::*;
+
+/// The server's limits on requests.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    pub max_obstacles: usize,
+    pub default_time_budget_ms: u64,
+    pub max_time_budget_ms: u64,
+}
+
+impl Limits {
+    /// The time budget of a request: its own (1 ..= the maximum) or the default.
+    pub fn budget_ms(&self, requested: Option<u64>) -> Result<u64, ApiError> {
+        let budget = requested.unwrap_or(self.default_time_budget_ms);
+        if budget == 0 || budget > self.max_time_budget_ms {
+            return Err(invalid(
+                "/time_budget_ms",
+                format!("must be 1 ..= {} ms, got {budget}", self.max_time_budget_ms),
+            ));
+        }
+        Ok(budget)
+    }
+}
+
+/// Fastest obstacle a request may describe (10 m/s: faster than anything an arm could avoid).
+pub const MAX_OBSTACLE_SPEED_MM_S: f64 = 10_000.0;
+
+fn invalid(pointer: &str, reason: impl Into<String>) -> ApiError {
+    ApiError::invalid(pointer, reason)
+}
+
+/// Largest magnitude of a coordinate, length or other number a request gives in an array
+/// (mm for positions: 10 km, far beyond any cell, small enough that no square or sum of
+/// them overflows).
+pub const MAX_COORDINATE_MM: f64 = 1e7;
+
+/// Largest safety margin a request may ask for (mm).
+pub const MAX_SAFETY_MARGIN_MM: f64 = 1_000.0;
+
+/// Every number of `v` finite and of magnitude at most [`MAX_COORDINATE_MM`].
+fn finite(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
+    match v
+        .iter()
+        .position(|x| !(x.is_finite() && x.abs() <= MAX_COORDINATE_MM))
+    {
+        Some(i) => Err(invalid(
+            &format!("{pointer}/{i}"),
+            format!(
+                "must be a finite number within ±{MAX_COORDINATE_MM:e}, got {:e}",
+                v[i]
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Every number of `v` finite (what is bounded is a norm of them, checked by the caller).
+fn finite_only(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(invalid(
+            &format!("{pointer}/{i}"),
+            "must be a finite number",
+        )),
+        None => Ok(()),
+    }
+}
+
+/// A length of the request (mm): finite, above 0 and at most [`MAX_COORDINATE_MM`].
+fn length_mm(pointer: &str, v: f64) -> Result<f64, ApiError> {
+    if v.is_finite() && v > 0.0 && v <= MAX_COORDINATE_MM {
+        Ok(v)
+    } else {
+        Err(invalid(
+            pointer,
+            format!(
+                "must be a finite number above 0 and at most {MAX_COORDINATE_MM:e} mm, got {v:e}"
+            ),
+        ))
+    }
+}
+
+impl ObstacleSpec {
+    /// The obstacle in SI, validated in the request's terms (mm, pointers under `at`).
+    fn to_obstacle(&self, at: &str) -> Result<crate::geometry::Obstacle, ApiError> {
+        use crate::geometry::{Motion, Obstacle};
+        use crate::validate;
+        finite(&format!("{at}/center_mm"), &self.center_mm)?;
+        let center = Point3::from(self.center_mm) * 1e-3;
+        length_mm(&format!("{at}/radius_mm"), self.radius_mm)?;
+        let speed = |field: &str, v: f64| {
+            if v.is_finite() && v > 0.0 && v <= MAX_OBSTACLE_SPEED_MM_S {
+                Ok(v * 1e-3)
+            } else {
+                Err(invalid(
+                    &format!("{at}/motion/{field}"),
+                    format!(
+                        "{v} mm/s: give a speed above 0 and at most {MAX_OBSTACLE_SPEED_MM_S} mm/s"
+                    ),
+                ))
+            }
+        };
+        let motion = match &self.motion {
+            None => Motion::Static { center },
+            Some(MotionSpec::Velocity { velocity_mm_s }) => {
+                let pointer = format!("{at}/motion/velocity_mm_s");
+                finite_only(&pointer, velocity_mm_s)?;
+                let v = nalgebra::Vector3::from(*velocity_mm_s);
+                if v.norm() > MAX_OBSTACLE_SPEED_MM_S {
+                    return Err(invalid(
+                        &pointer,
+                        format!("{} mm/s: at most {MAX_OBSTACLE_SPEED_MM_S} mm/s", v.norm()),
+                    ));
+                }
+                Motion::ConstantVelocity {
+                    start: center,
+                    velocity_m_s: v * 1e-3,
+                }
+            }
+            Some(MotionSpec::Waypoints { times_s, points_mm }) => {
+                for (i, p) in points_mm.iter().enumerate() {
+                    finite(&format!("{at}/motion/points_mm/{i}"), p)?;
+                }
+                let points = points_mm.iter().map(|p| Point3::from(*p) * 1e-3).collect();
+                let motion = crate::scenario::waypoints(center, times_s, points).map_err(|e| {
+                    let field = e.field.replace('[', "/").replace(']', "");
+                    let field = if field == "points" {
+                        "points_mm".into()
+                    } else {
+                        field.replace("times", "times_s")
+                    };
+                    invalid(&format!("{at}/motion/{field}"), e.reason)
+                })?;
+                if motion.max_speed_m_s() * 1e3 > MAX_OBSTACLE_SPEED_MM_S {
+                    return Err(invalid(
+                        &format!("{at}/motion"),
+                        format!(
+                            "{} mm/s between waypoints: at most {MAX_OBSTACLE_SPEED_MM_S} mm/s",
+                            motion.max_speed_m_s() * 1e3
+                        ),
+                    ));
+                }
+                motion
+            }
+            Some(MotionSpec::Shuttle {
+                speed_mm_s,
+                to_mm,
+                axis,
+                amplitude_mm,
+            }) => {
+                let speed_m_s = speed("speed_mm_s", *speed_mm_s)?;
+                match (axis, amplitude_mm, to_mm) {
+                    (Some(axis), Some(amplitude), None) => {
+                        let axis = validate::direction("", *axis)
+                            .map_err(|e| invalid(&format!("{at}/motion/axis"), e.reason))?;
+                        length_mm(&format!("{at}/motion/amplitude_mm"), *amplitude)?;
+                        Motion::shuttle_about(
+                            center,
+                            axis.into_inner(),
+                            amplitude * 1e-3,
+                            speed_m_s,
+                        )
+                    }
+                    (None, None, Some(to)) => {
+                        let pointer = format!("{at}/motion/to_mm");
+                        finite(&pointer, to)?;
+                        if *to == self.center_mm {
+                            return Err(invalid(&pointer, "must differ from center_mm"));
+                        }
+                        Motion::Shuttle {
+                            from: center,
+                            to: Point3::from(*to) * 1e-3,
+                            speed_m_s,
+                            phase_m: 0.0,
+                        }
+                    }
+                    _ => {
+                        return Err(invalid(
+                            &format!("{at}/motion"),
+                            "a shuttle needs either `axis` and `amplitude_mm`, or `to_mm` (not both)",
+                        ));
+                    }
+                }
+            }
+        };
+        Ok(Obstacle::sphere(self.radius_mm * 1e-3, motion))
+    }
+}
+
+impl PlanRequest {
+    /// The validated scenario, the planner, the seed and the time budget of this request for
+    /// `robot` (id `robot_id`).
+    pub fn to_scenario(
+        &self,
+        robot_id: &str,
+        robot: &Arc<Robot>,
+        limits: &Limits,
+    ) -> Result<(Scenario, PlannerKind, u64, u64), ApiError> {
+        if self.obstacles.len() > limits.max_obstacles {
+            return Err(invalid(
+                "/obstacles",
+                format!(
+                    "{} obstacles; at most {} are accepted",
+                    self.obstacles.len(),
+                    limits.max_obstacles
+                ),
+            ));
+        }
+        let budget = limits.budget_ms(self.time_budget_ms)?;
+        if let Some(p) = self.sample_period_s
+            && !(p.is_finite() && (1e-4..=10.0).contains(&p))
+        {
+            return Err(invalid(
+                "/sample_period_s",
+                format!("{p} s is not a controller period: give 0.0001 … 10 s"),
+            ));
+        }
+        let planner = match &self.planner {
+            None => PlannerKind::DEFAULT,
+            Some(name) => name
+                .parse()
+                .map_err(|e: crate::plan::UnknownPlanner| invalid("/planner", e.to_string()))?,
+        };
+        let (start_mm, start_joints) = match (&self.start.tcp_mm, &self.start.joints_rad) {
+            (Some(p), None) => {
+                finite("/start/tcp_mm", p)?;
+                (*p, None)
+            }
+            (None, Some(q)) => {
+                if q.len() != robot.dof() {
+                    return Err(invalid(
+                        "/start/joints_rad",
+                        format!(
+                            "must have {} numbers, one per joint of robot `{}`, got {}",
+                            robot.dof(),
+                            robot.name,
+                            q.len()
+                        ),
+                    ));
+                }
+                finite("/start/joints_rad", q)?;
+                for (j, joint) in robot.joints.iter().enumerate() {
+                    if !joint.contains(q[j]) {
+                        return Err(invalid(
+                            &format!("/start/joints_rad/{j}"),
+                            format!(
+                                "{} = {} rad is outside its limits {} ..= {} rad",
+                                joint.name, q[j], joint.lower_rad, joint.upper_rad
+                            ),
+                        ));
+                    }
+                }
+                let p = robot.tcp_pose(q).translation.vector * 1e3;
+                ([p.x, p.y, p.z], Some(*q))
+            }
+            _ => {
+                return Err(invalid(
+                    "/start",
+                    "give exactly one of `tcp_mm` and `joints_rad`",
+                ));
+            }
+        };
+        finite("/goal_mm", &self.goal_mm)?;
+        let orientation = match &self.orientation {
+            None => None,
+            Some(OrientationSpec::Keyword(k)) if k == "keep" => None,
+            Some(OrientationSpec::Keyword(k)) => {
+                return Err(invalid(
+                    "/orientation",
+                    format!(
+                        "`{k}` is not an orientation: use \"keep\" or {{\"quaternion_xyzw\": [x, y, z, w]}}"
+                    ),
+                ));
+            }
+            Some(OrientationSpec::Quaternion { quaternion_xyzw: q }) => {
+                // Any finite components: the rotation they denote, normalised without overflow.
+                finite_only("/orientation/quaternion_xyzw", q)?;
+                Some(
+                    crate::validate::unit_quaternion("", *q)
+                        .map_err(|e| invalid("/orientation/quaternion_xyzw", e.reason))?,
+                )
+            }
+        };
+        let scaling = |field: &str, v: Option<f64>| match v {
+            None => Ok(1.0),
+            Some(f) => {
+                crate::validate::scaling("", f).map_err(|e| invalid(&format!("/{field}"), e.reason))
+            }
+        };
+        let velocity_scaling = scaling("velocity_scaling", self.velocity_scaling)?;
+        let acceleration_scaling = scaling("acceleration_scaling", self.acceleration_scaling)?;
+        let margin_m = match self.safety_margin_mm {
+            None => robot.safety_margin_m,
+            Some(v) if v.is_finite() && (0.0..=MAX_SAFETY_MARGIN_MM).contains(&v) => v * 1e-3,
+            Some(v) => {
+                return Err(invalid(
+                    "/safety_margin_mm",
+                    format!("must be 0 … {MAX_SAFETY_MARGIN_MM} mm, got {v}"),
+                ));
+            }
+        };
+        let (min, max) = match &self.workspace {
+            Some(w) => {
+                finite("/workspace/min_mm", &w.min_mm)?;
+                finite("/workspace/max_mm", &w.max_mm)?;
+                for k in 0..3 {
+                    if w.min_mm[k] >= w.max_mm[k] {
+                        return Err(invalid(
+                            &format!("/workspace/max_mm/{k}"),
+                            format!(
+                                "must be greater than min_mm[{k}] ({} mm <= {} mm)",
+                                w.max_mm[k], w.min_mm[k]
+                            ),
+                        ));
+                    }
+                }
+                (w.min_mm, w.max_mm)
+            }
+            None => reach_box_mm(robot),
+        };
+        let obstacles = self
+            .obstacles
+            .iter()
+            .enumerate()
+            .map(|(i, o)| o.to_obstacle(&format!("/obstacles/{i}")))
+            .collect::<Result<Vec<_>, _>>()?;
+        // The arm's agent (design §7: the TCP speed and acceleration the joint limits allow,
+        // scaled; `motion::arm_agent`), the request's `params` over it, in mm.
+        let base_agent = crate::motion::arm_agent(robot, velocity_scaling, acceleration_scaling);
+        let mut agent = json!({});
+        let params = self.params.clone().unwrap_or_default();
+        if let Some(overrides) = &params.agent {
+            if overrides.contains_key("radius") {
+                return Err(invalid(
+                    "/params/agent/radius",
+                    "is the robot's tool radius and cannot be overridden",
+                ));
+            }
+            for (k, v) in overrides {
+                agent[k] = v.clone();
+            }
+        }
+        let mut tables = json!({"units": "mm", "agent": agent});
+        for (key, table) in [
+            ("sds", &params.sds),
+            ("dwa", &params.dwa),
+            ("apf", &params.apf),
+            ("rrt", &params.rrt),
+        ] {
+            if let Some(t) = table {
+                tables[key] = Value::Object(t.clone());
+            }
+        }
+        let params_pointer = |field: &str| format!("/params/{}", field.replace('.', "/"));
+        let (agent, planner_params) = crate::scenario::Overrides::from_json(tables)
+            .map_err(|e| invalid(&params_pointer(&e.field), e.reason))?
+            .over(&base_agent, &crate::plan::PlannerParams::arm());
+        let mm_to_m = |p: [f64; 3]| Point3::from(p) * 1e-3;
+        let scene = crate::geometry::Scene {
+            workspace: crate::geometry::Workspace::new(mm_to_m(min), mm_to_m(max)),
+            obstacles,
+        };
+        let start_pointer = if start_joints.is_some() {
+            "/start/joints_rad"
+        } else {
+            "/start/tcp_mm"
+        };
+        // Everything the request says was checked above in its own terms; what the problem's
+        // own validation still finds is named here: the endpoints and the parameter tables.
+        let problem = crate::plan::Problem::new(
+            scene,
+            mm_to_m(start_mm),
+            mm_to_m(self.goal_mm),
+            agent,
+            planner_params,
+        )
+        .map_err(|e| {
+            let pointer = match e.field.split(['.', '[']).next().unwrap_or("") {
+                "start" => start_pointer.to_owned(),
+                "goal" => "/goal_mm".to_owned(),
+                "agent" | "sds" | "dwa" | "apf" | "rrt" => params_pointer(&e.field),
+                _ => format!("/{}", e.field.replace(['.', '['], "/").replace(']', "")),
+            };
+            invalid(&pointer, e.reason)
+        })?;
+        let scenario = Scenario {
+            name: "request".to_owned(),
+            description: format!("a plan request for {robot_id}"),
+            units: crate::scenario::Units::Millimetres,
+            problem,
+            planner,
+            expectations: Vec::new(),
+            source: format!("request for {robot_id}"),
+            robot: Some(robot.clone()),
+            hidden: Vec::new(),
+            arm: ArmOptions {
+                safety_margin_m: margin_m,
+                orientation,
+                start_joints_rad: start_joints,
+                fallback: self.fallback.unwrap_or(true),
+                velocity_scaling,
+                acceleration_scaling,
+            },
+        };
+        Ok((scenario, planner, self.seed.unwrap_or(0), budget))
+    }
+}
+
+/// The default workspace: the robot's reach about its base, above the floor (mm).
+pub(super) fn reach_box_mm(robot: &Robot) -> ([f64; 3], [f64; 3]) {
+    let reach_mm = robot.sweep_radius_m[0] * 1e3;
+    ([-reach_mm, -reach_mm, 0.0], [reach_mm, reach_mm, reach_mm])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every field is validated in the request's own terms: the pointer and the reason come
+    /// straight from the check, no mapping back from a scenario file's names.
+    #[test]
+    fn invalid_fields_are_named_by_their_request_pointer() {
+        let robot = Arc::new(Robot::bundled().expect("bundled"));
+        let limits = Limits {
+            max_obstacles: 16,
+            default_time_budget_ms: 1000,
+            max_time_budget_ms: 1000,
+        };
+        let base = json!({"start": {"tcp_mm": [110, -155, 230]}, "goal_mm": [405, 185, 325]});
+        let pointer_of = |patch: Value| {
+            let mut body = base.clone();
+            for (k, v) in patch.as_object().expect("patch") {
+                body[k] = v.clone();
+            }
+            let request: PlanRequest = serde_json::from_value(body).expect("shape");
+            match request.to_scenario("melfa-rv4fl", &robot, &limits) {
+                Ok(_) => panic!("accepted"),
+                Err(e) => (
+                    e.problem.pointer.clone().unwrap_or_default(),
+                    e.problem.detail.clone(),
+                ),
+            }
+        };
+        let sphere = |extra: Value| {
+            let mut o = json!({"center_mm": [0, 0, 500], "radius_mm": 10});
+            for (k, v) in extra.as_object().expect("extra") {
+                o[k] = v.clone();
+            }
+            json!({"obstacles": [{"center_mm": [0, 0, 900], "radius_mm": 5}, o]})
+        };
+        assert_eq!(
+            pointer_of(sphere(json!({"radius_mm": -3}))).0,
+            "/obstacles/1/radius_mm"
+        );
+        let (p, detail) = pointer_of(sphere(
+            json!({"motion": {"kind": "shuttle", "to_mm": [0, 0, 600], "speed_mm_s": 0}}),
+        ));
+        assert_eq!(p, "/obstacles/1/motion/speed_mm_s");
+        assert!(detail.contains("mm/s"), "{detail}");
+        assert_eq!(
+            pointer_of(sphere(
+                json!({"motion": {"kind": "shuttle", "axis": [0, 0, 0], "amplitude_mm": 5, "speed_mm_s": 9}})
+            ))
+            .0,
+            "/obstacles/1/motion/axis"
+        );
+        assert_eq!(
+            pointer_of(json!({"workspace": {"min_mm": [0, 0, 0], "max_mm": [500, 500, 500]}})).0,
+            "/start/tcp_mm",
+            "the start is outside the given workspace"
+        );
+        assert_eq!(pointer_of(json!({"goal_mm": [405, 185, -5]})).0, "/goal_mm");
+        assert_eq!(
+            pointer_of(json!({"params": {"dwa": {"nope": 1}}})).0,
+            "/params/dwa/nope"
+        );
+        assert_eq!(
+            pointer_of(json!({"params": {"agent": {"v_max": -5}}})).0,
+            "/params/agent/v_max"
+        );
+    }
+}
