@@ -37,6 +37,7 @@ pub mod motion;
 pub mod online;
 pub mod plan;
 pub mod preempt;
+pub mod request;
 pub mod robot;
 pub mod scenario;
 pub mod serve;

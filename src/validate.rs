@@ -5,38 +5,200 @@ use std::fmt;
 
 use nalgebra::Point3;
 
-/// A field that failed validation: `field` is a dotted path (`obstacles[2].radius`), `reason`
-/// says what is wrong in words a user can act on.
+/// One step of a field's path: a key of a table (an object) or an index into an array.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Segment {
+    Key(String),
+    Index(usize),
+}
+
+/// Where a field is, from the root of what was read (a file, a request body): typed, so that
+/// a scenario file's error names it as `obstacles[2].radius` and an HTTP error as the JSON
+/// pointer `/obstacles/2/radius` (RFC 6901) from the same path — never by rewriting one
+/// string into the other.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct FieldPath(Vec<Segment>);
+
+impl FieldPath {
+    /// The root (an empty path).
+    pub fn root() -> FieldPath {
+        FieldPath(Vec::new())
+    }
+
+    /// The path of a top-level key.
+    pub fn key(key: impl Into<String>) -> FieldPath {
+        FieldPath(vec![Segment::Key(key.into())])
+    }
+
+    /// This path followed by `key`.
+    pub fn and(mut self, key: impl Into<String>) -> FieldPath {
+        self.0.push(Segment::Key(key.into()));
+        self
+    }
+
+    /// This path followed by the index `i`.
+    pub fn at(mut self, i: usize) -> FieldPath {
+        self.0.push(Segment::Index(i));
+        self
+    }
+
+    /// A dotted path as scenario files name fields: keys joined by `.`, indices in brackets
+    /// (`obstacles[2].radius`); the empty string is the root.
+    pub fn parse_dotted(dotted: &str) -> FieldPath {
+        let mut out = Vec::new();
+        for part in dotted.split('.').filter(|p| !p.is_empty()) {
+            let mut rest = part;
+            if let Some(open) = rest.find('[') {
+                if open > 0 {
+                    out.push(Segment::Key(rest[..open].to_owned()));
+                }
+                rest = &rest[open..];
+                while let Some(inner) = rest.strip_prefix('[') {
+                    let Some(close) = inner.find(']') else {
+                        out.push(Segment::Key(rest.to_owned()));
+                        rest = "";
+                        break;
+                    };
+                    match inner[..close].parse::<usize>() {
+                        Ok(i) => out.push(Segment::Index(i)),
+                        Err(_) => out.push(Segment::Key(inner[..close].to_owned())),
+                    }
+                    rest = &inner[close + 1..];
+                }
+                if !rest.is_empty() {
+                    out.push(Segment::Key(rest.to_owned()));
+                }
+            } else {
+                out.push(Segment::Key(rest.to_owned()));
+            }
+        }
+        FieldPath(out)
+    }
+
+    /// A JSON pointer (RFC 6901) as a path: `/obstacles/2/radius_mm`; segments of digits are
+    /// indices. The empty string is the root.
+    pub fn parse_pointer(pointer: &str) -> FieldPath {
+        FieldPath(
+            pointer
+                .split('/')
+                .skip(1)
+                .map(|seg| match seg.parse::<usize>() {
+                    Ok(i) if !seg.starts_with('+') => Segment::Index(i),
+                    _ => Segment::Key(seg.replace("~1", "/").replace("~0", "~")),
+                })
+                .collect(),
+        )
+    }
+
+    /// `parent` followed by this path.
+    pub fn within(mut self, parent: FieldPath) -> FieldPath {
+        let mut p = parent.0;
+        p.append(&mut self.0);
+        FieldPath(p)
+    }
+
+    /// The segments, from the root.
+    pub fn segments(&self) -> &[Segment] {
+        &self.0
+    }
+
+    /// The first key, if the path starts with one.
+    pub fn first_key(&self) -> Option<&str> {
+        match self.0.first() {
+            Some(Segment::Key(k)) => Some(k),
+            _ => None,
+        }
+    }
+
+    /// The path without its first segment.
+    pub fn tail(&self) -> FieldPath {
+        FieldPath(self.0.iter().skip(1).cloned().collect())
+    }
+
+    /// As scenario files name fields: `obstacles[2].radius`.
+    pub fn dotted(&self) -> String {
+        let mut s = String::new();
+        for seg in &self.0 {
+            match seg {
+                Segment::Key(k) => {
+                    if !s.is_empty() {
+                        s.push('.');
+                    }
+                    s.push_str(k);
+                }
+                Segment::Index(i) => {
+                    s.push('[');
+                    s.push_str(&i.to_string());
+                    s.push(']');
+                }
+            }
+        }
+        s
+    }
+
+    /// As a JSON pointer (RFC 6901: `~` written `~0`, `/` written `~1`): `/obstacles/2/radius`.
+    pub fn pointer(&self) -> String {
+        let mut s = String::new();
+        for seg in &self.0 {
+            s.push('/');
+            match seg {
+                Segment::Key(k) => s.push_str(&k.replace('~', "~0").replace('/', "~1")),
+                Segment::Index(i) => s.push_str(&i.to_string()),
+            }
+        }
+        s
+    }
+}
+
+impl From<&str> for FieldPath {
+    /// A dotted path ([`FieldPath::parse_dotted`]).
+    fn from(dotted: &str) -> FieldPath {
+        FieldPath::parse_dotted(dotted)
+    }
+}
+
+impl From<String> for FieldPath {
+    fn from(dotted: String) -> FieldPath {
+        FieldPath::parse_dotted(&dotted)
+    }
+}
+
+/// A field that failed validation: where it is ([`FieldPath`]) and, in words a user can act
+/// on, what is wrong with it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub struct FieldError {
-    pub field: String,
+    pub path: FieldPath,
     pub reason: String,
 }
 
 impl fmt::Display for FieldError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "`{}`: {}", self.field, self.reason)
+        write!(f, "`{}`: {}", self.path.dotted(), self.reason)
     }
 }
 
 impl FieldError {
-    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
+    pub fn new(path: impl Into<FieldPath>, reason: impl Into<String>) -> Self {
         Self {
-            field: field.into(),
+            path: path.into(),
             reason: reason.into(),
         }
     }
 
     /// The same error under a parent field (`sds` + `temperature` → `sds.temperature`).
-    pub fn within(mut self, parent: &str) -> Self {
-        self.field = if self.field.is_empty() {
-            parent.to_owned()
-        } else if self.field.starts_with('[') {
-            format!("{parent}{}", self.field)
-        } else {
-            format!("{parent}.{}", self.field)
-        };
+    pub fn within(mut self, parent: impl Into<FieldPath>) -> Self {
+        self.path = self.path.within(parent.into());
         self
+    }
+
+    /// The field as scenario files name it (`obstacles[2].radius`).
+    pub fn field(&self) -> String {
+        self.path.dotted()
+    }
+
+    /// The field as a JSON pointer (`/obstacles/2/radius`).
+    pub fn pointer(&self) -> String {
+        self.path.pointer()
     }
 }
 
@@ -215,11 +377,31 @@ mod tests {
     #[test]
     fn errors_name_the_field_and_the_reason() {
         let e = positive("radius", -1.0).unwrap_err().within("obstacles[2]");
-        assert_eq!(e.field, "obstacles[2].radius");
+        assert_eq!(e.field(), "obstacles[2].radius");
+        assert_eq!(e.pointer(), "/obstacles/2/radius");
         assert!(e.reason.contains("greater than 0"), "{e}");
         let e = point("start", [0.0, f64::NAN, 1.0]).unwrap_err();
-        assert_eq!(e.field, "start[1]");
+        assert_eq!(e.field(), "start[1]");
+        assert_eq!(e.pointer(), "/start/1");
         assert!(e.to_string().contains("finite"));
         assert!(count_in_range("segments", 1_000_000, 2, 4096).is_err());
+    }
+
+    #[test]
+    fn a_path_reads_dotted_and_writes_both_ways() {
+        let p = FieldPath::parse_dotted("obstacles[12].motion.points[0][2]");
+        assert_eq!(p.dotted(), "obstacles[12].motion.points[0][2]");
+        assert_eq!(p.pointer(), "/obstacles/12/motion/points/0/2");
+        assert_eq!(FieldPath::parse_dotted("").pointer(), "");
+        let built = FieldPath::key("params").and("sds").and("a/b~c").at(3);
+        assert_eq!(built.pointer(), "/params/sds/a~1b~0c/3");
+        let e = FieldError::new("temperature", "x")
+            .within("sds")
+            .within("params");
+        assert_eq!(e.pointer(), "/params/sds/temperature");
+        assert_eq!(e.path.first_key(), Some("params"));
+        assert_eq!(e.path.tail().pointer(), "/sds/temperature");
+        let back = FieldPath::parse_pointer("/params/sds/a~1b~0c/3");
+        assert_eq!(back, built);
     }
 }

@@ -24,11 +24,11 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::plan::{Code, Reason};
+use crate::request::{Limits, PlanRequest};
 use crate::robot::ik::IkOptions;
 use crate::robot::timing::JointTrajectory;
 use crate::robot::{Joints, Robot, arm};
 use crate::scenario::Scenario;
-use crate::serve::api::{Limits, PlanRequest};
 use std::sync::Arc;
 
 /// Options of the random arm suite.
@@ -128,7 +128,10 @@ pub fn scene(suite: &RandomArmSuite, robot: &Arc<Robot>, i: usize) -> Scenario {
             default_time_budget_ms: 60_000,
             max_time_budget_ms: 60_000,
         };
-        if let Ok((mut s, _, _, _)) = request.to_scenario(&robot.name, robot, &limits) {
+        if let Ok(crate::request::ArmRequest {
+            scenario: mut s, ..
+        }) = request.validate(&robot.name, robot, &limits)
+        {
             let moving = s
                 .problem
                 .scene

@@ -186,7 +186,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
                 .map(|s| {
                     overrides
                         .apply(s)
-                        .map_err(|e| anyhow::anyhow!("{file}: `{}`: {}", e.field, e.reason))
+                        .map_err(|e| anyhow::anyhow!("{file}: `{}`: {}", e.field(), e.reason))
                 })
                 .collect::<Result<_>>()?
         }

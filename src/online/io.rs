@@ -208,12 +208,13 @@ pub enum StepError {
 }
 
 impl StepError {
-    /// The field the error is about (JSON-pointer-like, without the leading slash).
-    pub fn field(&self) -> String {
+    /// The field the error is about, as a path in the step's input.
+    pub fn path(&self) -> crate::validate::FieldPath {
+        use crate::validate::FieldPath;
         match self {
-            StepError::Invalid(e) => e.field.clone(),
-            StepError::InThePast { .. } => "t_s".to_owned(),
-            StepError::JointsFar { joint, .. } => format!("joints_rad/{joint}"),
+            StepError::Invalid(e) => e.path.clone(),
+            StepError::InThePast { .. } => FieldPath::key("t_s"),
+            StepError::JointsFar { joint, .. } => FieldPath::key("joints_rad").at(*joint),
         }
     }
 }

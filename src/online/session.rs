@@ -328,10 +328,14 @@ impl Session {
     }
 
     pub(super) fn validate(&self, input: &StepInput) -> Result<(), StepError> {
+        use crate::validate::FieldPath;
         let invalid =
-            |field: String, reason: String| StepError::Invalid(FieldError::new(field, reason));
+            |field: FieldPath, reason: String| StepError::Invalid(FieldError::new(field, reason));
         if !input.t_s.is_finite() {
-            return Err(invalid("t_s".into(), "must be a finite number".into()));
+            return Err(invalid(
+                FieldPath::key("t_s"),
+                "must be a finite number".into(),
+            ));
         }
         let last = self.last_step_s.unwrap_or(self.t_s - f64::EPSILON);
         if input.t_s <= last {
@@ -342,7 +346,7 @@ impl Session {
         }
         if input.t_s - last > 3600.0 {
             return Err(invalid(
-                "t_s".into(),
+                FieldPath::key("t_s"),
                 format!(
                     "{} s after the last step: at most an hour",
                     input.t_s - last
@@ -353,7 +357,7 @@ impl Session {
             for (j, x) in q.iter().enumerate() {
                 if !x.is_finite() {
                     return Err(invalid(
-                        format!("joints_rad/{j}"),
+                        FieldPath::key("joints_rad").at(j),
                         "must be a finite number".into(),
                     ));
                 }
@@ -369,7 +373,7 @@ impl Session {
         }
         if input.observed.len() > MAX_OBSERVED {
             return Err(invalid(
-                "obstacles".into(),
+                FieldPath::key("obstacles"),
                 format!(
                     "{} obstacles; at most {MAX_OBSERVED} per step",
                     input.observed.len()
@@ -377,7 +381,7 @@ impl Session {
             ));
         }
         for (i, o) in input.observed.iter().enumerate() {
-            let at = |f: &str| format!("obstacles/{i}/{f}");
+            let at = |f: &str| FieldPath::key("obstacles").at(i).and(f);
             if o.id.is_empty() || o.id.chars().count() > 64 {
                 return Err(invalid(at("id"), "must be 1 … 64 characters".into()));
             }
@@ -421,11 +425,11 @@ impl Session {
         }
         if let Some(g) = input.goal {
             if !g.coords.iter().all(|x| x.is_finite()) {
-                return Err(invalid("goal_mm".into(), "must be finite".into()));
+                return Err(invalid(FieldPath::key("goal_mm"), "must be finite".into()));
             }
             if !self.problem.scene.workspace.contains(&g) {
                 return Err(invalid(
-                    "goal_mm".into(),
+                    FieldPath::key("goal_mm"),
                     "is outside the session's workspace".into(),
                 ));
             }

@@ -241,7 +241,7 @@ fn bad_steps_are_refused_with_the_field_and_change_nothing() {
         ..StepInput::default()
     });
     assert!(matches!(past, Err(StepError::InThePast { .. })), "{past:?}");
-    assert_eq!(past.expect_err("refused").field(), "t_s");
+    assert_eq!(past.expect_err("refused").path().pointer(), "/t_s");
     let mut far = q;
     far[2] += 0.5;
     let e = session
@@ -251,14 +251,14 @@ fn bad_steps_are_refused_with_the_field_and_change_nothing() {
             ..StepInput::default()
         })
         .expect_err("far joints");
-    assert_eq!(e.field(), "joints_rad/2");
+    assert_eq!(e.path().pointer(), "/joints_rad/2");
     let nan = session
         .step(&StepInput {
             t_s: f64::NAN,
             ..StepInput::default()
         })
         .expect_err("NaN time");
-    assert_eq!(nan.field(), "t_s");
+    assert_eq!(nan.path().pointer(), "/t_s");
     let twice = session
         .step(&StepInput {
             t_s: t,
@@ -269,7 +269,7 @@ fn bad_steps_are_refused_with_the_field_and_change_nothing() {
             ..StepInput::default()
         })
         .expect_err("one id twice");
-    assert_eq!(twice.field(), "obstacles/1/id");
+    assert_eq!(twice.path().pointer(), "/obstacles/1/id");
     let bad_radius = session
         .step(&StepInput {
             t_s: t,
@@ -277,7 +277,7 @@ fn bad_steps_are_refused_with_the_field_and_change_nothing() {
             ..StepInput::default()
         })
         .expect_err("negative radius");
-    assert_eq!(bad_radius.field(), "obstacles/0/radius_mm");
+    assert_eq!(bad_radius.path().pointer(), "/obstacles/0/radius_mm");
     let future = session
         .step(&StepInput {
             t_s: t,
@@ -285,7 +285,7 @@ fn bad_steps_are_refused_with_the_field_and_change_nothing() {
             ..StepInput::default()
         })
         .expect_err("an observation from the future");
-    assert_eq!(future.field(), "obstacles/0/t_s");
+    assert_eq!(future.path().pointer(), "/obstacles/0/t_s");
     let many = session
         .step(&StepInput {
             t_s: t,
@@ -295,7 +295,7 @@ fn bad_steps_are_refused_with_the_field_and_change_nothing() {
             ..StepInput::default()
         })
         .expect_err("too many");
-    assert_eq!(many.field(), "obstacles");
+    assert_eq!(many.path().pointer(), "/obstacles");
     assert_eq!(session.executed(), &before);
     // And a good step still works.
     assert!(
@@ -318,7 +318,7 @@ fn a_session_is_not_started_where_the_arm_is_in_collision_or_with_a_bad_option()
         ..SessionOptions::default()
     };
     match Session::new(Arc::clone(&robot), &s.problem, &s.arm, bad) {
-        Err(CreateError::Invalid(e)) => assert_eq!(e.field, "period_s"),
+        Err(CreateError::Invalid(e)) => assert_eq!(e.field(), "period_s"),
         other => panic!("{other:?}"),
     }
     s.problem

@@ -330,7 +330,7 @@ impl Problem {
             ));
         }
         for (j, o) in scene.obstacles.iter().enumerate() {
-            let within = |e: FieldError| e.within(&format!("obstacles[{j}]"));
+            let within = |e: FieldError| e.within(validate::FieldPath::key("obstacles").at(j));
             validate::positive("radius", o.radius_m).map_err(within)?;
             validate::in_range("radius", o.radius_m, 0.0, validate::MAX_COORDINATE_M)
                 .map_err(within)?;
@@ -412,7 +412,7 @@ mod tests {
             ..ok
         };
         let e = coarse.validate().expect_err("refused");
-        assert_eq!(e.field, "v_resolution");
+        assert_eq!(e.field(), "v_resolution");
         assert!(e.reason.contains("accel"), "{}", e.reason);
     }
 }

@@ -146,3 +146,10 @@ impl IntoResponse for ApiError {
         response
     }
 }
+
+impl From<crate::validate::FieldError> for ApiError {
+    /// A request field that failed validation: 422 with the field's JSON pointer.
+    fn from(e: crate::validate::FieldError) -> ApiError {
+        ApiError::invalid(&e.pointer(), e.reason)
+    }
+}

@@ -332,8 +332,12 @@ pub(super) async fn create_plan(
         let (job, robot_id) = read_off_worker(&state, bytes.len(), move || {
             let request: PlanRequest = from_json(&bytes, shape::plan_request)?;
             let (robot_id, robot) = reading.robot(request.robot.as_deref())?;
-            let (scenario, planner, seed, budget) =
-                request.to_scenario(robot_id, robot, &reading.limits())?;
+            let crate::request::ArmRequest {
+                scenario,
+                planner,
+                seed,
+                time_budget_ms: budget,
+            } = request.validate(robot_id, robot, &reading.limits())?;
             let job = Job {
                 arrival,
                 scenario,

@@ -4,7 +4,7 @@
 
 use nalgebra::{Unit, UnitQuaternion, Vector3};
 
-use super::geometry::pose;
+use super::origin::pose;
 use super::{
     Errors, JointInfo, MAX_DOF, MAX_FRAMES, MIN_DOF, RobotError, Segment, SideFile, movable,
 };

@@ -4,10 +4,11 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 
 use super::chain::Chain;
 use super::mesh::{self, Resolver};
+use super::origin::{finite_pose, pose};
 use super::tree::{Base, Tree};
 use super::{Errors, LinkInfo, LoadOptions, MAX_COORDINATE_M, RobotError, Shape};
 
@@ -129,23 +130,6 @@ fn link_shapes(
         }
     }
     Ok(shapes)
-}
-
-/// Whether a URDF origin is finite and within [`MAX_COORDINATE_M`].
-pub(super) fn finite_pose(p: &urdf_rs::Pose) -> bool {
-    p.xyz
-        .iter()
-        .chain(p.rpy.iter())
-        .all(|v| v.is_finite() && v.abs() <= MAX_COORDINATE_M)
-}
-
-pub(super) fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
-    let [x, y, z] = p.xyz.0;
-    let [r, pi, ya] = p.rpy.0;
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(r, pi, ya),
-    )
 }
 
 /// The shapes of one collision element in the frame `to_frame` maps its link's frame into.

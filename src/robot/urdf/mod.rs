@@ -48,6 +48,7 @@ use super::{
 
 mod chain;
 mod geometry;
+mod origin;
 mod side;
 mod tree;
 

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use nalgebra::Isometry3;
 
-use super::geometry::{finite_pose, pose};
+use super::origin::{finite_pose, pose};
 use super::{Errors, MAX_COORDINATE_M, RobotError, movable};
 
 /// The parsed tree: links by name, each child's parent joint.

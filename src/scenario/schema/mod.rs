@@ -174,7 +174,7 @@ impl RawScenario {
             .enumerate()
             .map(|(j, o)| {
                 o.to_obstacle(k)
-                    .map_err(|e| e.within(&format!("obstacles[{j}]")))
+                    .map_err(|e| e.within(validate::FieldPath::key("obstacles").at(j)))
             })
             .collect::<Result<Vec<_>, _>>()?;
         let hidden: Vec<usize> = self
@@ -258,7 +258,7 @@ impl RawScenario {
                 .parse::<PlannerKind>()
                 .map_err(|err| FieldError::new(format!("expect.{name}"), err.to_string()))?;
             e.validate()
-                .map_err(|err| err.within(&format!("expect.{name}")))?;
+                .map_err(|err| err.within(validate::FieldPath::key("expect").and(name.as_str())))?;
             expectations.push((kind, e));
         }
         expectations.sort_by_key(|(k, _)| *k);

@@ -22,7 +22,7 @@ fn invalid_field(text: &str) -> (String, String) {
     match parse(text) {
         Err(ScenarioError::Invalid { file, error }) => {
             assert_eq!(file, "t.toml");
-            (error.field, error.reason)
+            (error.field(), error.reason)
         }
         other => panic!("expected a validation error, got {other:?}"),
     }

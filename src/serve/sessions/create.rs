@@ -88,7 +88,11 @@ pub(in crate::serve) async fn create_session(
                 params: r.params,
                 sample_period_s: None,
             };
-            let (scenario, kind, _, _) = as_plan.to_scenario(&robot_id, &robot, &reading.limits())?;
+            let crate::request::ArmRequest {
+                scenario,
+                planner: kind,
+                ..
+            } = as_plan.validate(&robot_id, &robot, &reading.limits())?;
             let planner = OnlinePlanner::from_kind(kind).ok_or_else(|| {
                 ApiError::invalid(
                     "/planner",
@@ -109,7 +113,7 @@ pub(in crate::serve) async fn create_session(
             };
             options
                 .validate()
-                .map_err(|e| ApiError::invalid(&format!("/{}", e.field), e.reason))?;
+                .map_err(ApiError::from)?;
                 Ok((robot_id, robot, scenario, planner, options))
             })
             .await?;
@@ -131,7 +135,7 @@ pub(in crate::serve) async fn create_session(
                 s
             }
             Ok(Err(CreateError::Invalid(e))) => {
-                return Err(ApiError::invalid(&format!("/{}", e.field), e.reason));
+                return Err(ApiError::from(e));
             }
             Ok(Err(CreateError::Motion(e))) => return Err(ApiError::plan_failed(&e)),
             Err(e) => {

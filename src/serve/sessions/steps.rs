@@ -39,7 +39,7 @@ pub(super) fn to_input(r: &StepRequest, dof: usize) -> Result<StepInput, ApiErro
 }
 
 pub(super) fn step_error(e: &StepError) -> ApiError {
-    ApiError::invalid(&format!("/{}", e.field()), e.to_string())
+    ApiError::invalid(&e.path().pointer(), e.to_string())
 }
 
 pub(super) fn to_response(o: &StepOutput, compute_us: f64) -> StepResponse {

@@ -1,5 +1,5 @@
-//! A plan request validated once, in its own terms (mm, JSON pointers), into a
-//! [`Scenario`]: the ranges every field must keep and the conversion to SI.
+//! A plan request validated once, in its own terms (mm, JSON pointers), into an
+//! [`ArmRequest`]: the ranges every field must keep and the conversion to SI.
 
 use super::*;
 
@@ -13,7 +13,7 @@ pub struct Limits {
 
 impl Limits {
     /// The time budget of a request: its own (1 ..= the maximum) or the default.
-    pub fn budget_ms(&self, requested: Option<u64>) -> Result<u64, ApiError> {
+    pub fn budget_ms(&self, requested: Option<u64>) -> Result<u64, FieldError> {
         let budget = requested.unwrap_or(self.default_time_budget_ms);
         if budget == 0 || budget > self.max_time_budget_ms {
             return Err(invalid(
@@ -28,8 +28,9 @@ impl Limits {
 /// Fastest obstacle a request may describe (10 m/s: faster than anything an arm could avoid).
 pub const MAX_OBSTACLE_SPEED_MM_S: f64 = 10_000.0;
 
-fn invalid(pointer: &str, reason: impl Into<String>) -> ApiError {
-    ApiError::invalid(pointer, reason)
+/// The error of the field at `pointer`, a JSON pointer made of the request's own field names.
+fn invalid(pointer: &str, reason: impl Into<String>) -> FieldError {
+    FieldError::new(FieldPath::parse_pointer(pointer), reason)
 }
 
 /// Largest magnitude of a coordinate, length or other number a request gives in an array
@@ -41,7 +42,7 @@ pub const MAX_COORDINATE_MM: f64 = 1e7;
 pub const MAX_SAFETY_MARGIN_MM: f64 = 1_000.0;
 
 /// Every number of `v` finite and of magnitude at most [`MAX_COORDINATE_MM`].
-fn finite(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
+fn finite(pointer: &str, v: &[f64]) -> Result<(), FieldError> {
     match v
         .iter()
         .position(|x| !(x.is_finite() && x.abs() <= MAX_COORDINATE_MM))
@@ -58,7 +59,7 @@ fn finite(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
 }
 
 /// Every number of `v` finite (what is bounded is a norm of them, checked by the caller).
-fn finite_only(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
+fn finite_only(pointer: &str, v: &[f64]) -> Result<(), FieldError> {
     match v.iter().position(|x| !x.is_finite()) {
         Some(i) => Err(invalid(
             &format!("{pointer}/{i}"),
@@ -69,7 +70,7 @@ fn finite_only(pointer: &str, v: &[f64]) -> Result<(), ApiError> {
 }
 
 /// A length of the request (mm): finite, above 0 and at most [`MAX_COORDINATE_MM`].
-fn length_mm(pointer: &str, v: f64) -> Result<f64, ApiError> {
+fn length_mm(pointer: &str, v: f64) -> Result<f64, FieldError> {
     if v.is_finite() && v > 0.0 && v <= MAX_COORDINATE_MM {
         Ok(v)
     } else {
@@ -84,7 +85,7 @@ fn length_mm(pointer: &str, v: f64) -> Result<f64, ApiError> {
 
 impl ObstacleSpec {
     /// The obstacle in SI, validated in the request's terms (mm, pointers under `at`).
-    fn to_obstacle(&self, at: &str) -> Result<crate::geometry::Obstacle, ApiError> {
+    fn to_obstacle(&self, at: &str) -> Result<crate::geometry::Obstacle, FieldError> {
         use crate::geometry::{Motion, Obstacle};
         use crate::validate;
         finite(&format!("{at}/center_mm"), &self.center_mm)?;
@@ -125,13 +126,19 @@ impl ObstacleSpec {
                 }
                 let points = points_mm.iter().map(|p| Point3::from(*p) * 1e-3).collect();
                 let motion = crate::scenario::waypoints(center, times_s, points).map_err(|e| {
-                    let field = e.field.replace('[', "/").replace(']', "");
-                    let field = if field == "points" {
-                        "points_mm".into()
-                    } else {
-                        field.replace("times", "times_s")
+                    // The file's names of the motion's fields, as the request names them.
+                    let key = match e.path.first_key() {
+                        Some("points") => "points_mm",
+                        Some("times") => "times_s",
+                        _ => "",
                     };
-                    invalid(&format!("{at}/motion/{field}"), e.reason)
+                    let motion = FieldPath::parse_pointer(&format!("{at}/motion"));
+                    let path = if key.is_empty() {
+                        e.path.within(motion)
+                    } else {
+                        e.path.tail().within(motion.and(key))
+                    };
+                    FieldError::new(path, e.reason)
                 })?;
                 if motion.max_speed_m_s() * 1e3 > MAX_OBSTACLE_SPEED_MM_S {
                     return Err(invalid(
@@ -190,14 +197,17 @@ impl ObstacleSpec {
 }
 
 impl PlanRequest {
-    /// The validated scenario, the planner, the seed and the time budget of this request for
-    /// `robot` (id `robot_id`).
-    pub fn to_scenario(
+    /// This request for `robot` (id `robot_id`) validated into the SI [`ArmRequest`]: the
+    /// scenario it poses, the planner, the seed and the time budget.
+    ///
+    /// # Errors
+    /// The first field that is wrong, with its path in the request and the reason.
+    pub fn validate(
         &self,
         robot_id: &str,
         robot: &Arc<Robot>,
         limits: &Limits,
-    ) -> Result<(Scenario, PlannerKind, u64, u64), ApiError> {
+    ) -> Result<ArmRequest, FieldError> {
         if self.obstacles.len() > limits.max_obstacles {
             return Err(invalid(
                 "/obstacles",
@@ -353,9 +363,9 @@ impl PlanRequest {
                 tables[key] = Value::Object(t.clone());
             }
         }
-        let params_pointer = |field: &str| format!("/params/{}", field.replace('.', "/"));
+        // The tables' own paths (`sds.temperature`) under `params`.
         let (agent, planner_params) = crate::scenario::Overrides::from_json(tables)
-            .map_err(|e| invalid(&params_pointer(&e.field), e.reason))?
+            .map_err(|e| e.within(FieldPath::key("params")))?
             .over(&base_agent, &crate::plan::PlannerParams::arm());
         let mm_to_m = |p: [f64; 3]| Point3::from(p) * 1e-3;
         let scene = crate::geometry::Scene {
@@ -376,14 +386,12 @@ impl PlanRequest {
             agent,
             planner_params,
         )
-        .map_err(|e| {
-            let pointer = match e.field.split(['.', '[']).next().unwrap_or("") {
-                "start" => start_pointer.to_owned(),
-                "goal" => "/goal_mm".to_owned(),
-                "agent" | "sds" | "dwa" | "apf" | "rrt" => params_pointer(&e.field),
-                _ => format!("/{}", e.field.replace(['.', '['], "/").replace(']', "")),
-            };
-            invalid(&pointer, e.reason)
+        .map_err(|e| match e.path.first_key() {
+            // The problem's names of the request's own fields.
+            Some("start") => invalid(start_pointer, e.reason),
+            Some("goal") => invalid("/goal_mm", e.reason),
+            Some("agent" | "sds" | "dwa" | "apf" | "rrt") => e.within(FieldPath::key("params")),
+            _ => e,
         })?;
         let scenario = Scenario {
             name: "request".to_owned(),
@@ -404,7 +412,12 @@ impl PlanRequest {
                 acceleration_scaling,
             },
         };
-        Ok((scenario, planner, self.seed.unwrap_or(0), budget))
+        Ok(ArmRequest {
+            scenario,
+            planner,
+            seed: self.seed.unwrap_or(0),
+            time_budget_ms: budget,
+        })
     }
 }
 
@@ -435,12 +448,9 @@ mod tests {
                 body[k] = v.clone();
             }
             let request: PlanRequest = serde_json::from_value(body).expect("shape");
-            match request.to_scenario("melfa-rv4fl", &robot, &limits) {
+            match request.validate("melfa-rv4fl", &robot, &limits) {
                 Ok(_) => panic!("accepted"),
-                Err(e) => (
-                    e.problem.pointer.clone().unwrap_or_default(),
-                    e.problem.detail.clone(),
-                ),
+                Err(e) => (e.pointer(), e.reason),
             }
         };
         let sphere = |extra: Value| {
