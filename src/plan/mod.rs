@@ -68,12 +68,11 @@ pub struct PlanContext {
     started: Option<Instant>,
 }
 
-/// The stage of a request that was running when its deadline passed (`TIMED_OUT`'s `stage`).
+/// The stage of an arm plan that was running when its deadline passed (`TIMED_OUT`'s `stage`;
+/// the HTTP service adds its own, the queue and serialisation: `serve::error::RequestStage`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Stage {
-    /// Waiting for a planning slot.
-    Queue,
     /// The TCP planner.
     #[default]
     Planning,
@@ -85,33 +84,27 @@ pub enum Stage {
     ArmCheck,
     /// A TCP re-plan with the links taken into account.
     Replan,
-    /// Writing the response.
-    Serialisation,
 }
 
 impl Stage {
     pub fn name(self) -> &'static str {
         match self {
-            Stage::Queue => "queue wait",
             Stage::Planning => "planning",
             Stage::Ik => "inverse kinematics",
             Stage::Timing => "timing",
             Stage::ArmCheck => "the whole-arm check",
             Stage::Replan => "re-planning",
-            Stage::Serialisation => "serialisation",
         }
     }
 
     /// The stable name (`queue`, `planning`, `ik`, ...).
     pub fn code(self) -> &'static str {
         match self {
-            Stage::Queue => "queue",
             Stage::Planning => "planning",
             Stage::Ik => "ik",
             Stage::Timing => "timing",
             Stage::ArmCheck => "arm_check",
             Stage::Replan => "replan",
-            Stage::Serialisation => "serialisation",
         }
     }
 }

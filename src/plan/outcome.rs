@@ -7,7 +7,8 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-/// The stable, machine-readable class of a failure (a problem document's `code`).
+/// The stable, machine-readable class of a failed plan or arm request (the HTTP service adds
+/// its own classes — overload, unknown resources — in `serve::error::ProblemCode`).
 #[derive(
     Debug,
     Clone,
@@ -31,11 +32,6 @@ pub enum Code {
     PlanningFailed,
     TimedOut,
     Cancelled,
-    Overloaded,
-    NotFound,
-    MethodNotAllowed,
-    ResponseTooLarge,
-    Internal,
 }
 
 /// The finer reason of a failed plan (a problem document's `reason`).
@@ -109,11 +105,6 @@ names!(Code,
     PlanningFailed => "PLANNING_FAILED",
     TimedOut => "TIMED_OUT",
     Cancelled => "CANCELLED",
-    Overloaded => "OVERLOADED",
-    NotFound => "NOT_FOUND",
-    MethodNotAllowed => "METHOD_NOT_ALLOWED",
-    ResponseTooLarge => "RESPONSE_TOO_LARGE",
-    Internal => "INTERNAL",
 );
 
 names!(Reason,

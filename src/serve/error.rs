@@ -8,6 +8,101 @@ use utoipa::ToSchema;
 use crate::motion::MotionError;
 use crate::plan::{Code, PlanError, Reason};
 
+/// A problem document's `code`: a failed plan's [`Code`], or one of the service's own
+/// classes. Serialised as the stable `SCREAMING_SNAKE_CASE` names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, ToSchema)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum ProblemCode {
+    InvalidRequest,
+    StartInCollision,
+    GoalInCollision,
+    GoalUnreachable,
+    NoIkSolution,
+    PlanningFailed,
+    TimedOut,
+    Cancelled,
+    /// Every planning slot, queue place, session or connection is taken (503).
+    Overloaded,
+    /// No such plan, robot, scenario, session or route (404).
+    NotFound,
+    /// The route exists, not with this method (405).
+    MethodNotAllowed,
+    /// The response would exceed `--max-response-bytes` (422).
+    ResponseTooLarge,
+    /// A fault of the service's own (500; the details in the log only).
+    Internal,
+}
+
+impl ProblemCode {
+    /// The stable name (`PLANNING_FAILED`, `OVERLOADED`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ProblemCode::InvalidRequest => Code::InvalidRequest.as_str(),
+            ProblemCode::StartInCollision => Code::StartInCollision.as_str(),
+            ProblemCode::GoalInCollision => Code::GoalInCollision.as_str(),
+            ProblemCode::GoalUnreachable => Code::GoalUnreachable.as_str(),
+            ProblemCode::NoIkSolution => Code::NoIkSolution.as_str(),
+            ProblemCode::PlanningFailed => Code::PlanningFailed.as_str(),
+            ProblemCode::TimedOut => Code::TimedOut.as_str(),
+            ProblemCode::Cancelled => Code::Cancelled.as_str(),
+            ProblemCode::Overloaded => "OVERLOADED",
+            ProblemCode::NotFound => "NOT_FOUND",
+            ProblemCode::MethodNotAllowed => "METHOD_NOT_ALLOWED",
+            ProblemCode::ResponseTooLarge => "RESPONSE_TOO_LARGE",
+            ProblemCode::Internal => "INTERNAL",
+        }
+    }
+}
+
+impl From<Code> for ProblemCode {
+    fn from(c: Code) -> ProblemCode {
+        match c {
+            Code::InvalidRequest => ProblemCode::InvalidRequest,
+            Code::StartInCollision => ProblemCode::StartInCollision,
+            Code::GoalInCollision => ProblemCode::GoalInCollision,
+            Code::GoalUnreachable => ProblemCode::GoalUnreachable,
+            Code::NoIkSolution => ProblemCode::NoIkSolution,
+            Code::PlanningFailed => ProblemCode::PlanningFailed,
+            Code::TimedOut => ProblemCode::TimedOut,
+            Code::Cancelled => ProblemCode::Cancelled,
+        }
+    }
+}
+
+impl std::fmt::Display for ProblemCode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// The stages of a request the service runs itself, around the arm plan's own
+/// ([`crate::plan::Stage`]): `TIMED_OUT`'s `stage` when the deadline passes in one of them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RequestStage {
+    /// Waiting for a planning slot.
+    Queue,
+    /// Writing the response.
+    Serialisation,
+}
+
+impl RequestStage {
+    /// As the message says it (`queue wait`, `serialisation`).
+    pub fn name(self) -> &'static str {
+        match self {
+            RequestStage::Queue => "queue wait",
+            RequestStage::Serialisation => "serialisation",
+        }
+    }
+
+    /// The stable name (`queue`, `serialisation`).
+    pub fn code(self) -> &'static str {
+        match self {
+            RequestStage::Queue => "queue",
+            RequestStage::Serialisation => "serialisation",
+        }
+    }
+}
+
 /// The problem document.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct Problem {
@@ -20,7 +115,7 @@ pub struct Problem {
     /// Stable, machine-readable: `INVALID_REQUEST`, `START_IN_COLLISION`, `GOAL_IN_COLLISION`,
     /// `GOAL_UNREACHABLE`, `NO_IK_SOLUTION`, `PLANNING_FAILED`, `TIMED_OUT`, `OVERLOADED`,
     /// `NOT_FOUND`, `INTERNAL`.
-    pub code: Code,
+    pub code: ProblemCode,
     /// `PLANNING_FAILED`: the planner's finer reason (`STUCK`, `ARM_COLLISION`, ...).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<Reason>,
@@ -53,7 +148,12 @@ pub struct ApiError {
 }
 
 impl ApiError {
-    pub fn new(status: StatusCode, code: Code, detail: impl Into<String>) -> ApiError {
+    pub fn new(
+        status: StatusCode,
+        code: impl Into<ProblemCode>,
+        detail: impl Into<String>,
+    ) -> ApiError {
+        let code = code.into();
         let detail = detail.into();
         let detail = crate::validate::truncated(&detail, MAX_DETAIL_CHARS).into_owned();
         ApiError {
@@ -87,13 +187,13 @@ impl ApiError {
     }
 
     pub fn not_found(what: impl Into<String>) -> ApiError {
-        ApiError::new(StatusCode::NOT_FOUND, Code::NotFound, what)
+        ApiError::new(StatusCode::NOT_FOUND, ProblemCode::NotFound, what)
     }
 
     pub fn overloaded(retry_after_s: u64) -> ApiError {
         let mut e = ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,
-            Code::Overloaded,
+            ProblemCode::Overloaded,
             "every planning slot and queue place is taken; retry later",
         );
         e.retry_after_s = Some(retry_after_s);
@@ -104,9 +204,21 @@ impl ApiError {
     pub fn internal() -> ApiError {
         ApiError::new(
             StatusCode::INTERNAL_SERVER_ERROR,
-            Code::Internal,
+            ProblemCode::Internal,
             "internal error (see the server log for the request id)",
         )
+    }
+
+    /// `TIMED_OUT` in one of the service's own stages, for work that arrived at `arrival`.
+    pub fn timed_out(arrival: std::time::Instant, stage: RequestStage) -> ApiError {
+        let after_ms = arrival.elapsed().as_secs_f64() * 1e3;
+        let mut e = ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            Code::TimedOut,
+            format!("timed out after {after_ms:.1} ms, during {}", stage.name()),
+        );
+        e.problem.stage = Some(stage.code().to_owned());
+        e
     }
 
     /// A plan that failed: 422 with the plan error's code (and reason).

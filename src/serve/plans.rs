@@ -2,6 +2,7 @@
 //! blocking pool within the request's deadline, serialisation, the plan store.
 
 use super::*;
+use crate::serve::error::{ProblemCode, RequestStage};
 
 /// Raises the cancel flag when dropped before [`Armed::disarm`]: a client that goes away
 /// cancels its plan.
@@ -63,19 +64,8 @@ pub(crate) async fn admit(
             _worker: worker,
         }),
         Ok(Err(_)) => Err(ApiError::internal()),
-        Err(_) => Err(timed_out_at(arrival, crate::plan::Stage::Queue)),
+        Err(_) => Err(ApiError::timed_out(arrival, RequestStage::Queue)),
     }
-}
-
-/// `TIMED_OUT` at `stage` for work that arrived at `arrival`.
-pub(super) fn timed_out_at(arrival: std::time::Instant, stage: crate::plan::Stage) -> ApiError {
-    ApiError::plan_failed(
-        &crate::plan::PlanError::TimedOut {
-            after_ms: arrival.elapsed().as_secs_f64() * 1e3,
-            stage,
-        }
-        .into(),
-    )
 }
 
 pub(super) async fn plan_and_store(
@@ -95,7 +85,7 @@ pub(super) async fn plan_and_store(
     let permit = match admit(state, arrival, budget_ms).await {
         Ok(permit) => permit,
         Err(e) => {
-            if e.problem.code == Code::TimedOut {
+            if e.problem.code == ProblemCode::TimedOut {
                 state.metrics.plan(planner.name(), "TIMED_OUT");
             }
             return Err(e);
@@ -188,7 +178,7 @@ pub(super) fn serialise(
     max_response_bytes: usize,
 ) -> Result<StoredPlan, ApiError> {
     let stop = |e: &std::io::Error, done: usize| match deadline::WriteStop::from(e) {
-        deadline::WriteStop::Late => timed_out_at(arrival, crate::plan::Stage::Serialisation),
+        deadline::WriteStop::Late => ApiError::timed_out(arrival, RequestStage::Serialisation),
         deadline::WriteStop::TooLarge => {
             too_large(done.max(max_response_bytes + 1), max_response_bytes)
         }
@@ -228,7 +218,7 @@ pub(super) fn serialise(
         .map(|arm| Arc::new(arm.trajectory.clone()));
     // An answer past the deadline is a TIMED_OUT, not a late 200.
     if std::time::Instant::now() > deadline {
-        return Err(timed_out_at(arrival, crate::plan::Stage::Serialisation));
+        return Err(ApiError::timed_out(arrival, RequestStage::Serialisation));
     }
     Ok(StoredPlan {
         json: Bytes::from(json),
@@ -245,7 +235,7 @@ pub(super) fn too_large(bytes: usize, limit: usize) -> ApiError {
     let mib = |b: usize| b as f64 / (1 << 20) as f64;
     ApiError::new(
         StatusCode::UNPROCESSABLE_ENTITY,
-        Code::ResponseTooLarge,
+        ProblemCode::ResponseTooLarge,
         format!(
             "the plan would take {:.1} MiB, over the server's response limit of {:.1} MiB: ask for a longer sample_period_s (or fewer points)",
             mib(bytes),
