@@ -154,14 +154,28 @@ impl Scene {
     /// (conservative). At most `max_pieces` capsules per obstacle: a shuttle that turns more
     /// often is covered by its whole track.
     pub fn swept(&self, t_a_s: f64, t_b_s: f64, max_pieces: usize) -> Scene {
-        let mut obstacles = Vec::with_capacity(self.obstacles.len());
+        let mut out = Scene {
+            workspace: self.workspace,
+            obstacles: Vec::with_capacity(self.obstacles.len()),
+        };
+        self.swept_into(t_a_s, t_b_s, max_pieces, &mut out);
+        out
+    }
+
+    /// [`Scene::swept`] into `out`, reusing its obstacles' buffer (a session's step makes
+    /// one each period: allocation-free once the buffer has grown).
+    pub fn swept_into(&self, t_a_s: f64, t_b_s: f64, max_pieces: usize, out: &mut Scene) {
+        out.workspace = self.workspace;
+        let obstacles = &mut out.obstacles;
+        obstacles.clear();
         for o in &self.obstacles {
             if o.is_static() || t_b_s <= t_a_s {
                 obstacles.push(Obstacle {
+                    radius_m: o.radius_m,
                     motion: Motion::Static {
                         center: o.center_at(t_a_s),
                     },
-                    ..o.clone()
+                    axis_m: o.axis_m,
                 });
                 continue;
             }
@@ -185,10 +199,6 @@ impl Scene {
                 obstacles.push(piece(last, next));
                 last = next;
             }
-        }
-        Scene {
-            workspace: self.workspace,
-            obstacles,
         }
     }
 

@@ -30,18 +30,18 @@ impl Session {
         if self.status == Status::Arrived {
             self.status = Status::Holding;
             self.stats.holds += 1;
-            self.reason = Some(hazard.what);
+            self.say(&hazard.what);
             // Back to the goal from wherever the evasion ends, on fresh clocks.
             self.best_goal_m = f64::INFINITY;
             self.progress_s = t;
             self.progressed_s = t;
             self.futile_replans = 0;
         } else {
-            self.reason = Some(format!(
-                "{}; stopped: {}",
-                hazard.what,
-                self.stop_reason.as_deref().unwrap_or("")
-            ));
+            self.say(&hazard.what);
+            let stop = self.stop_reason.as_deref().unwrap_or("");
+            let text = self.reason.write_more();
+            text.push_str("; stopped: ");
+            text.push_str(stop);
         }
         let stop_c = self.score(&seg, t);
         let out = self.evade(t, keep, seg, stop_c, None);
@@ -70,7 +70,7 @@ impl Session {
             }
             if self.approach.is_empty() && self.v.iter().all(|x| *x == 0.0) {
                 self.status = Status::Arrived;
-                self.reason = None;
+                self.reason.clear();
                 return self.rest(t, keep);
             }
         }
@@ -94,7 +94,7 @@ impl Session {
                     self.state = s;
                     if self.approach.is_empty() {
                         self.status = Status::Arrived;
-                        self.reason = None;
+                        self.reason.clear();
                     } else {
                         self.status = Status::Moving;
                     }
@@ -165,7 +165,7 @@ impl Session {
                     Ok((seg, c_min, next)) => {
                         self.state = next;
                         self.status = Status::Moving;
-                        self.reason = None;
+                        self.reason.clear();
                         self.note_progress(t);
                         return self.execute(seg, t, c_min, weights);
                     }
@@ -223,7 +223,10 @@ impl Session {
         {
             self.joint_pending = true;
         }
-        self.reason = hazard.map(|h| h.what);
+        match &hazard {
+            Some(h) => self.say(&h.what),
+            None => self.reason.clear(),
+        }
         let stop_c = match stopped {
             Ok(c) => {
                 let out = self.execute(stop, t, c, weights);
@@ -286,7 +289,7 @@ impl Session {
                 }
             }
         }
-        Err(first_err.unwrap_or_else(|| Hazard::kinematic("no command".into())))
+        Err(first_err.unwrap_or(Hazard::kinematic(What::NoCommand)))
     }
 
     /// The arm's segment to the TCP at `tip` moving at `velocity`, within the joint limits
@@ -322,24 +325,15 @@ impl Session {
         let q1 = self
             .robot
             .solve_ik(&target, &self.q, &self.ik)
-            .map_err(|_| {
-                Hazard::kinematic(format!(
-                    "joint motion: no IK solution near the arm for the TCP at ({:.0}, {:.0}, {:.0}) mm",
-                    tip.x * 1e3,
-                    tip.y * 1e3,
-                    tip.z * 1e3
-                ))
-            })?
+            .map_err(|_| Hazard::kinematic(What::NoIk { tip_m: *tip }))?
             .q;
         if largest_step(&self.q, &q1).1 > crate::motion::body::MAX_PLACE_STEP_RAD {
-            return Err(Hazard::kinematic(
-                "joint motion: the IK solution jumps (a singularity or the reach's edge)".into(),
-            ));
+            return Err(Hazard::kinematic(What::IkJump));
         }
         let (_, jac) = self.robot.jacobian(&q1);
         let twist = Vector6::new(velocity.x, velocity.y, velocity.z, 0.0, 0.0, 0.0);
         let v1 = JointRates::new(&jac, self.robot.dof())
-            .ok_or_else(|| Hazard::kinematic("joint motion: the arm is at a singularity".into()))?
+            .ok_or(Hazard::kinematic(What::Singular))?
             .solve(&twist);
         let seg = Segment {
             q0: self.q,
@@ -353,18 +347,17 @@ impl Session {
             &self.limits.acceleration_rad_s2,
         );
         if rv > 1.0 + 1e-9 || ra > 1.0 + 1e-9 {
-            return Err(Hazard::limits(format!(
-                "joint limits: the TCP's step needs {:.0} % of a velocity and {:.0} % of an acceleration limit",
-                rv * 100.0,
-                ra * 100.0
-            )));
+            return Err(Hazard::limits(What::StepLimits {
+                velocity: rv,
+                acceleration: ra,
+            }));
         }
         let (excess, j) = seg.position_excess(&self.lower, &self.upper);
         if excess > 0.0 {
-            return Err(Hazard::kinematic(format!(
-                "joint limits: {} would pass its limit by {excess:.4} rad",
-                self.robot.joints[j].name
-            )));
+            return Err(Hazard::kinematic(What::PastLimit {
+                joint: j,
+                excess_rad: excess,
+            }));
         }
         Ok(seg)
     }
@@ -453,7 +446,8 @@ impl Session {
             accelerations_rad_s2: self.a,
             tcp_m: tcp,
             status: self.status,
-            reason: self.reason.clone(),
+            // The session's reason is copied into the caller's output by the step.
+            reason: ReasonText::default(),
             weights,
             clearance_m,
             replanned: false,
@@ -497,7 +491,7 @@ impl Session {
         if changed {
             self.executed
                 .events
-                .push((t, self.status, self.reason.clone()));
+                .push((t, self.status, self.reason.as_deref().map(str::to_owned)));
         }
     }
 

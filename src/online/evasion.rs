@@ -51,15 +51,17 @@ impl Session {
         stop_c: f64,
         weights: Option<Weights>,
     ) -> StepOutput {
-        let mut evasions = Vec::with_capacity(2 * EVASION_SHARES.len() + MAX_EVASIVE);
+        // The session's scratch, taken for the step and put back (allocation-free once grown).
+        let mut evasions = std::mem::take(&mut self.evasion_scratch);
+        evasions.clear();
         self.reflex(t, &mut evasions);
         self.joint_reflex(t, &mut evasions);
-        let candidates = if weights.is_some() {
-            self.evasive_candidates()
-        } else {
-            Vec::new()
-        };
-        for c in candidates {
+        let mut candidates = std::mem::take(&mut self.command_scratch);
+        candidates.clear();
+        if weights.is_some() {
+            self.evasive_candidates(&mut candidates);
+        }
+        for &c in &candidates {
             let (next, velocity) = self.advance(c);
             let Ok(seg) = self.follow(&next.position, &velocity) else {
                 continue;
@@ -71,18 +73,24 @@ impl Session {
                 next,
             });
         }
+        self.command_scratch = candidates;
         let chosen = choose_evasion(&evasions, keep.max(0.0), stop_c, &self.robot.sweep_radius_m);
-        match chosen.map(|i| evasions.swap_remove(i)) {
+        let chosen = chosen.map(|i| evasions.swap_remove(i));
+        self.evasion_scratch = evasions;
+        match chosen {
             Some(Evasion {
                 clearance_m,
                 seg,
                 next,
             }) => {
                 self.state = next;
-                self.reason = Some(format!(
-                    "evading: {}",
-                    self.reason.as_deref().unwrap_or("no safe command")
-                ));
+                let mut was = std::mem::take(&mut self.reason_scratch);
+                was.clear();
+                was.push_str(self.reason.as_deref().unwrap_or("no safe command"));
+                let text = self.reason.write();
+                text.push_str("evading: ");
+                text.push_str(&was);
+                self.reason_scratch = was;
                 self.execute(seg, t, clearance_m, weights)
             }
             None => {
@@ -238,18 +246,19 @@ impl Session {
 
     /// Up to [`MAX_EVASIVE`] admissible candidates of the window's last step, most room
     /// (`dist` term) first.
-    pub(super) fn evasive_candidates(&self) -> Vec<Command> {
+    pub(super) fn evasive_candidates(&mut self, out: &mut Vec<Command>) {
         let (terms, scores) = self.dwa.terms();
-        let mut order: Vec<usize> = (0..scores.len())
-            .filter(|&i| scores[i] > f64::NEG_INFINITY)
-            .collect();
+        let order = &mut self.order_scratch;
+        order.clear();
+        order.extend((0..scores.len()).filter(|&i| scores[i] > f64::NEG_INFINITY));
         order.sort_by(|&a, &b| terms[b][2].total_cmp(&terms[a][2]).then(a.cmp(&b)));
         let candidates = self.dwa.candidates();
-        order
-            .into_iter()
-            .take(MAX_EVASIVE)
-            .map(|i| candidates[i].command)
-            .collect()
+        out.extend(
+            order
+                .iter()
+                .take(MAX_EVASIVE)
+                .map(|&i| candidates[i].command),
+        );
     }
 
     /// How crowded the arm at `q` is by `scene` at `t` and by itself: `Σ (EVASION_REACH_M −

@@ -166,7 +166,7 @@ pub struct StepOutput {
     pub tcp_m: Point3<f64>,
     pub status: Status,
     /// Why the session is holding or stopped, or what changed (a re-plan).
-    pub reason: Option<String>,
+    pub reason: ReasonText,
     /// The evaluation weights the window used (eq. 16; the fuzzy controller's for FC-DWA).
     pub weights: Option<Weights>,
     /// The least whole-arm clearance (m) predicted over the checked motion: the period and
@@ -177,6 +177,25 @@ pub struct StepOutput {
     pub replanned: bool,
     /// Obstacles tracked now.
     pub tracked: usize,
+}
+
+impl Default for StepOutput {
+    /// An output to step into ([`Session::step_into`]): no command yet.
+    fn default() -> Self {
+        StepOutput {
+            t_s: 0.0,
+            positions_rad: Joints::zeros(0),
+            velocities_rad_s: Joints::zeros(0),
+            accelerations_rad_s2: Joints::zeros(0),
+            tcp_m: Point3::origin(),
+            status: Status::Moving,
+            reason: ReasonText::default(),
+            weights: None,
+            clearance_m: f64::INFINITY,
+            replanned: false,
+            tracked: 0,
+        }
+    }
 }
 
 /// Why a session could not be created.
@@ -241,4 +260,78 @@ pub struct Executed {
     pub trace: Vec<local::StepRecord>,
     /// Commands dropped from the front to bound memory ([`MAX_EXECUTED_POINTS`]).
     pub dropped: usize,
+}
+
+/// A session's reason (why it holds or stopped, or what changed), in words: kept in a buffer
+/// that is rewritten in place, so that saying it again each step allocates nothing once the
+/// buffer has grown to the longest reason.
+#[derive(Debug, Default)]
+pub struct ReasonText {
+    text: String,
+    set: bool,
+}
+
+impl ReasonText {
+    /// The reason, if there is one.
+    pub fn as_deref(&self) -> Option<&str> {
+        self.set.then_some(self.text.as_str())
+    }
+
+    /// No reason.
+    pub fn clear(&mut self) {
+        self.text.clear();
+        self.set = false;
+    }
+
+    /// The reason `text`.
+    pub fn set(&mut self, text: &str) {
+        self.text.clear();
+        self.text.push_str(text);
+        self.set = true;
+    }
+
+    /// The buffer, emptied, to write the reason into.
+    pub fn write(&mut self) -> &mut String {
+        self.text.clear();
+        self.set = true;
+        &mut self.text
+    }
+
+    /// The buffer, kept, to add to the reason.
+    pub fn write_more(&mut self) -> &mut String {
+        self.set = true;
+        &mut self.text
+    }
+
+    /// Whether there is a reason.
+    pub fn is_some(&self) -> bool {
+        self.set
+    }
+}
+
+impl Clone for ReasonText {
+    fn clone(&self) -> Self {
+        ReasonText {
+            text: self.text.clone(),
+            set: self.set,
+        }
+    }
+
+    /// Reuses this buffer.
+    fn clone_from(&mut self, source: &Self) {
+        self.text.clone_from(&source.text);
+        self.set = source.set;
+    }
+}
+
+impl PartialEq for ReasonText {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_deref() == other.as_deref()
+    }
+}
+
+impl serde::Serialize for ReasonText {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.as_deref().serialize(s)
+    }
 }

@@ -85,6 +85,7 @@
 
 mod drive;
 mod evasion;
+mod hazard;
 mod io;
 pub mod planning;
 mod replan;
@@ -119,6 +120,7 @@ use crate::validate::FieldError;
 use segment::Segment;
 use track::{Observation, Tracker};
 
+use hazard::{Hazard, What};
 pub use io::*;
 
 /// A tracked obstacle slower than this (m/s) is planned around as static by a re-plan.
@@ -244,7 +246,7 @@ pub struct Session {
     t_s: f64,
     last_step_s: Option<f64>,
     status: Status,
-    reason: Option<String>,
+    reason: ReasonText,
     best_goal_m: f64,
     /// Last progress towards the goal, or the last re-plan since (s).
     progress_s: f64,
@@ -262,7 +264,15 @@ pub struct Session {
     /// Scratch for per-link clearances.
     per_link: Vec<crate::robot::collision::ArmClearance>,
     /// Why the session stopped ([`Status::Stopped`]).
-    stop_reason: Option<String>,
+    stop_reason: ReasonText,
+    /// Why the last joint-space search found no path (for [`What::NoJointPathYet`]).
+    joint_failure_why: String,
+    /// Scratch for composing a reason from another.
+    reason_scratch: String,
+    /// Scratch of an evasion: the motions considered, the window's candidates, their order.
+    evasion_scratch: Vec<Evasion>,
+    command_scratch: Vec<Command>,
+    order_scratch: Vec<usize>,
 }
 
 /// An SDS re-plan asked for: when, why, and whether a joint-space path is to follow if it
@@ -307,49 +317,6 @@ impl NoJointPath {
 struct JointPath {
     spline: crate::robot::spline::Spline,
     t0_s: f64,
-}
-
-/// A safety check that failed: what, where, when.
-#[derive(Debug, Clone, PartialEq)]
-struct Hazard {
-    what: String,
-    clearance_m: f64,
-    /// Whether it is the robot's own (its kinematics or itself): waiting does not help.
-    own: bool,
-}
-
-impl Hazard {
-    /// A motion the joints cannot make (IK, limits): no clearance was measured.
-    fn kinematic(what: String) -> Hazard {
-        Hazard {
-            what,
-            clearance_m: f64::NEG_INFINITY,
-            own: true,
-        }
-    }
-
-    /// A step beyond the joints' velocity or acceleration limits: a slower one may do, so it
-    /// is not the robot's own for re-planning.
-    fn limits(what: String) -> Hazard {
-        Hazard {
-            what,
-            clearance_m: f64::NEG_INFINITY,
-            own: false,
-        }
-    }
-
-    fn obstacle(what: String, clearance_m: f64) -> Hazard {
-        Hazard {
-            what,
-            clearance_m,
-            own: false,
-        }
-    }
-
-    /// No clearance was measured: the joints could not make the motion.
-    fn is_kinematic(&self) -> bool {
-        self.clearance_m == f64::NEG_INFINITY
-    }
 }
 
 #[cfg(test)]

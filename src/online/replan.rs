@@ -1,6 +1,8 @@
 //! Re-planning (module docs, 5–6): SDS re-plans and joint-space paths asked for by a step,
 //! made between steps (here or by a server's planner thread) and adopted by the next.
 
+use std::fmt::Write as _;
+
 use super::*;
 
 impl Session {
@@ -95,11 +97,10 @@ impl Session {
                 &self.limits.acceleration_rad_s2,
             );
             let checked = if rv > 1.0 + 1e-6 || ra > 1.0 + 1e-6 {
-                Err(Hazard::kinematic(format!(
-                    "joint limits: the joint-space path needs {:.0} % of a velocity and {:.0} % of an acceleration limit",
-                    rv * 100.0,
-                    ra * 100.0
-                )))
+                Err(Hazard::kinematic(What::JointPathLimits {
+                    velocity: rv,
+                    acceleration: ra,
+                }))
             } else {
                 self.check_stop(&seg, t, keep)
             };
@@ -113,10 +114,10 @@ impl Session {
                     } else {
                         Status::Moving
                     };
-                    self.reason = Some("following a joint-space path".into());
+                    self.reason.set("following a joint-space path");
                     if arrived {
                         self.joint_path = None;
-                        self.reason = None;
+                        self.reason.clear();
                     }
                     let out = self.execute(seg, t, c, None);
                     self.follow_joints();
@@ -151,22 +152,21 @@ impl Session {
                     } else {
                         JOINT_RECHECK_S
                     };
-                    let h = Hazard::kinematic(format!(
-                        "no joint-space path from here yet: {}",
-                        failed.why
-                    ));
+                    self.joint_failure_why.clear();
+                    self.joint_failure_why.push_str(&failed.why);
+                    let h = Hazard::kinematic(What::NoJointPathYet);
                     return self.hold(t, keep, Some(h), None);
                 }
                 _ => {
                     if !self.plans_out {
                         self.joint_plan_wanted = Some((t, self.q));
                     }
-                    let h = Hazard::kinematic("at rest, planning a joint-space path".into());
+                    let h = Hazard::kinematic(What::PlanningJointPath);
                     return self.hold(t, keep, Some(h), None);
                 }
             }
         }
-        let h = Hazard::kinematic("braking for a joint-space path".into());
+        let h = Hazard::kinematic(What::BrakingForJointPath);
         self.hold(t, keep, Some(h), None)
     }
 
@@ -228,10 +228,12 @@ impl Session {
         }
         if t - self.progressed_s >= self.options.give_up_s {
             self.status = Status::Stopped;
-            self.reason = Some(format!(
+            let _ = write!(
+                self.reason.write(),
                 "no progress towards the goal for {:.1} s ({} re-plans)",
-                self.options.give_up_s, self.futile_replans
-            ));
+                self.options.give_up_s,
+                self.futile_replans
+            );
             self.stop_reason.clone_from(&self.reason);
             return;
         }
@@ -305,10 +307,12 @@ impl Session {
             Ok(g) => {
                 self.adopt_global_path(g);
                 self.stats.replans += 1;
-                self.reason = Some(format!(
+                let _ = write!(
+                    self.reason.write(),
                     "re-planned at t = {:.2} s: {}",
-                    wanted.t_s, wanted.why
-                ));
+                    wanted.t_s,
+                    wanted.why
+                );
                 true
             }
             Err(_) => {

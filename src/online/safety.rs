@@ -129,14 +129,16 @@ impl Session {
             let rest = poses.last().map_or(seg.q1, |p| p.0);
             // Contact-free suffices there: the margin is kept by the poses the arm will
             // pass, the dwell is a prediction of where the obstacles may go.
-            let c = self.robot.collision.min_clearance(&self.robot, &rest, &self.dwell, t);
+            let c = self
+                .robot
+                .collision
+                .min_clearance(&self.robot, &rest, &self.dwell, t);
             if c <= keep.min(0.0) {
                 Err(Hazard::obstacle(
-                    format!(
-                        "an obstacle is predicted to come within {:.1} mm of the arm within {:.2} s of it stopping",
-                        c * 1e3,
-                        self.dwell_s()
-                    ),
+                    What::Dwell {
+                        clearance_m: c,
+                        dwell_s: self.dwell_s(),
+                    },
                     c,
                 ))
             } else {
@@ -174,16 +176,14 @@ impl Session {
                 self_margin,
             );
             if let Some(s) = own.filter(|s| !(s.distance_m > 0.0 && s.distance_m >= self_margin)) {
-                return Err(Hazard {
-                    what: format!(
-                        "self-collision: {} and {} would come within {:.1} mm",
-                        self.robot.links[s.link_a].name,
-                        self.robot.links[s.link_b].name,
-                        s.distance_m * 1e3
-                    ),
-                    clearance_m: s.distance_m,
-                    own: true,
-                });
+                return Err(Hazard::own(
+                    What::SelfNear {
+                        link_a: s.link_a,
+                        link_b: s.link_b,
+                        distance_m: s.distance_m,
+                    },
+                    s.distance_m,
+                ));
             }
             let own_m = own.map_or(f64::INFINITY, |s| s.distance_m);
             let own_exact = self.self_anchor.as_ref().is_some_and(|a| a.is_at(q));
@@ -197,14 +197,13 @@ impl Session {
                 if c < keep {
                     let (_, link, nearest) = self.nearest(q, *tq);
                     return Err(Hazard::obstacle(
-                        format!(
-                            "{} would come within {:.1} mm of {} at t = {:.2} s (keeps {:.1} mm)",
+                        What::Near {
                             link,
-                            c * 1e3,
+                            clearance_m: c,
                             nearest,
-                            tq,
-                            keep.max(0.0) * 1e3
-                        ),
+                            t_s: *tq,
+                            keep_m: keep,
+                        },
                         c,
                     ));
                 }
@@ -222,22 +221,25 @@ impl Session {
                 if cp + c <= bound {
                     let (_, link, nearest) = self.nearest(q, *tq);
                     return Err(Hazard::obstacle(
-                        format!(
-                            "{link} cannot be certified clear of {nearest} between t = {t_prev:.2} and {tq:.2} s"
-                        ),
+                        What::Uncertified {
+                            link,
+                            nearest,
+                            from_s: t_prev,
+                            to_s: *tq,
+                        },
                         (cp + c - bound) / 2.0,
                     ));
                 }
                 // Two links of one chain close in on each other only by the joints between
                 // them: by no more than the arm's travel bound.
                 if !self.self_clear_between_bounds(&q_prev, own_p, q, (own_m, own_exact)) {
-                    return Err(Hazard {
-                        what: format!(
-                            "self-collision: the arm cannot be certified clear of itself between t = {t_prev:.2} and {tq:.2} s"
-                        ),
-                        clearance_m: (own_p.0 + own_m - travel) / 2.0,
-                        own: true,
-                    });
+                    return Err(Hazard::own(
+                        What::SelfUncertified {
+                            from_s: t_prev,
+                            to_s: *tq,
+                        },
+                        (own_p.0 + own_m - travel) / 2.0,
+                    ));
                 }
             }
             prev = Some((c, (own_m, own_exact)));
@@ -245,29 +247,18 @@ impl Session {
         Ok(least)
     }
 
-    /// The whole-arm clearance at `q` at `t`, the nearest link's name and what it is near.
-    pub(super) fn nearest(&self, q: &Joints, t: f64) -> (f64, String, String) {
-        let mut per_link = crate::robot::collision::ArmShapes::scratch(&self.robot);
+    /// The whole-arm clearance at `q` at `t`, the nearest link and what it is near.
+    pub(super) fn nearest(
+        &mut self,
+        q: &Joints,
+        t: f64,
+    ) -> (f64, usize, crate::robot::collision::Nearest) {
+        let mut per_link = std::mem::take(&mut self.per_link);
         let c = self
             .robot
             .collision
             .clearances(&self.robot, q, &self.scene, t, &mut per_link);
-        let link = self.robot.links[c.link].name.clone();
-        let nearest = match c.nearest {
-            crate::robot::collision::Nearest::Floor => "the floor".to_owned(),
-            crate::robot::collision::Nearest::Obstacle(j) => self.obstacle_name(j),
-        };
-        (c.distance_m, link, nearest)
-    }
-
-    pub(super) fn obstacle_name(&self, j: usize) -> String {
-        if j < self.known.len() {
-            format!("obstacle {j}")
-        } else {
-            self.tracker
-                .iter()
-                .nth(j - self.known.len())
-                .map_or_else(|| format!("obstacle {j}"), |(id, _)| format!("`{id}`"))
-        }
+        self.per_link = per_link;
+        (c.distance_m, c.link, c.nearest)
     }
 }

@@ -94,7 +94,7 @@ impl Session {
             t_s: 0.0,
             last_step_s: None,
             status: Status::Moving,
-            reason: None,
+            reason: ReasonText::default(),
             best_goal_m: (problem.goal - problem.start).norm(),
             progress_s: 0.0,
             progressed_s: 0.0,
@@ -119,7 +119,12 @@ impl Session {
             self_anchor: None,
             self_keep_m: robot.self_margin_m.max(MIN_SELF_MARGIN_M),
             per_link: crate::robot::collision::ArmShapes::scratch(&robot),
-            stop_reason: None,
+            stop_reason: ReasonText::default(),
+            joint_failure_why: String::new(),
+            reason_scratch: String::new(),
+            evasion_scratch: Vec::new(),
+            command_scratch: Vec::new(),
+            order_scratch: Vec::new(),
             problem,
             robot,
         };
@@ -238,12 +243,24 @@ impl Session {
             .collect()
     }
 
-    /// One control period (module docs).
+    /// One control period (module docs): [`Session::step_into`] with a fresh output.
+    ///
+    /// # Errors
+    /// As [`Session::step_into`].
+    pub fn step(&mut self, input: &StepInput) -> Result<StepOutput, StepError> {
+        let mut out = StepOutput::default();
+        self.step_into(input, &mut out)?;
+        Ok(out)
+    }
+
+    /// One control period (module docs), its command written into the caller's `out`: a
+    /// controller that keeps one output (and its input) from step to step makes a steady-state
+    /// step allocate nothing (`tests/step_allocations.rs`).
     ///
     /// # Errors
     /// A step at or before the last one's time, measured joints far from the last command,
-    /// or an invalid field; the session is then unchanged.
-    pub fn step(&mut self, input: &StepInput) -> Result<StepOutput, StepError> {
+    /// or an invalid field; the session (and `out`) are then unchanged.
+    pub fn step_into(&mut self, input: &StepInput, out: &mut StepOutput) -> Result<(), StepError> {
         self.validate(input)?;
         let replans_before = self.stats.replans;
         // A plan the last step asked for and nobody made since: made now, before anything of
@@ -284,7 +301,7 @@ impl Session {
             self.progressed_s = t;
             self.futile_replans = 0;
             self.status = Status::Moving;
-            self.reason = None;
+            self.reason.clear();
             // Straight for the goal until the path to it is made (before the next step).
             self.targets = Targets::new(vec![goal], &self.state.position);
             self.ask_replan(t, "the goal changed", false);
@@ -305,7 +322,7 @@ impl Session {
             .self_clearance_near(&self.robot, &now_q, &mut self.self_anchor, self_margin)
             .map_or(f64::INFINITY, |s| s.distance_m);
         self.self_keep_m = self_margin.min(own_now);
-        let out = match self.status {
+        let made = match self.status {
             Status::Arrived | Status::Stopped => self.rest(t, keep),
             Status::Moving | Status::Holding => {
                 self.replan_if_needed(t);
@@ -320,11 +337,18 @@ impl Session {
         if self.status == Status::Holding {
             self.stats.holding_steps += 1;
         }
-        Ok(StepOutput {
-            replanned: replanned || self.stats.replans > replans_before,
-            tracked: self.tracker.len(),
-            ..out
-        })
+        out.t_s = made.t_s;
+        out.positions_rad = made.positions_rad;
+        out.velocities_rad_s = made.velocities_rad_s;
+        out.accelerations_rad_s2 = made.accelerations_rad_s2;
+        out.tcp_m = made.tcp_m;
+        out.status = made.status;
+        out.reason.clone_from(&self.reason);
+        out.weights = made.weights;
+        out.clearance_m = made.clearance_m;
+        out.replanned = replanned || self.stats.replans > replans_before;
+        out.tracked = self.tracker.len();
+        Ok(())
     }
 
     pub(super) fn validate(&self, input: &StepInput) -> Result<(), StepError> {
@@ -459,10 +483,11 @@ impl Session {
             .map(|j| self.v[j].abs() / self.limits.acceleration_rad_s2[j])
             .fold(0.0, f64::max);
         let from = t + self.options.period_s;
-        self.dwell = self.scene.swept(
+        self.scene.swept_into(
             from,
             from + to_rest + 2.0 * self.options.period_s + self.dwell_s(),
             4,
+            &mut self.dwell,
         );
         self.guard
             .observe(self.scene.obstacles.iter().filter(|o| !o.is_static()));

@@ -248,7 +248,7 @@ pub fn run(
             }
             Status::Stopped => {
                 ending = Ending::Stopped;
-                reason = out.reason.clone();
+                reason = out.reason.as_deref().map(str::to_owned);
                 break;
             }
             _ => {}

@@ -50,7 +50,7 @@ pub(super) fn to_response(o: &StepOutput, compute_us: f64) -> StepResponse {
         accelerations_rad_s2: o.accelerations_rad_s2.to_vec(),
         tcp_mm: mm(&o.tcp_m),
         status: o.status,
-        reason: o.reason.clone(),
+        reason: o.reason.as_deref().map(str::to_owned),
         weights: o.weights.map(|w| WeightsBody {
             alpha: w.alpha,
             beta: w.beta,
