@@ -98,11 +98,17 @@ fn a_session_arrives_at_the_goal_at_rest_within_the_limits_on_the_interpolation_
 #[test]
 fn the_same_steps_give_the_same_commands() {
     let s = bundled("arm-hand-crossing");
+    // Re-plan budgets no plan here runs out of, even on a loaded machine: a plan cut short by
+    // the clock is the one thing that may differ (module docs), not what this test is about.
     let options = SimOptions {
         noise_m: 0.002,
         latency_s: 0.02,
         seed: 7,
         max_duration_s: 6.0,
+        session: SessionOptions {
+            replan_budget_ms: 5_000,
+            ..SessionOptions::default()
+        },
         ..SimOptions::default()
     };
     let robot = s.robot.clone().expect("arm");

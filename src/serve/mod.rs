@@ -12,6 +12,7 @@ pub mod api;
 pub mod bulk;
 pub mod deadline;
 pub mod error;
+pub mod hooks;
 pub mod json;
 pub mod metrics;
 pub mod runtime;
@@ -110,13 +111,6 @@ pub struct ServeConfig {
     /// Total rate of the bulk lane ([`bulk`]) that large response bodies (stored plans, CSV,
     /// session state) are paced on, MiB/s, in [`bulk::RATE_RANGE_MIB_PER_S`]. Default 128.
     pub bulk_mib_per_s: f64,
-    /// Test hook: every planning task panics (to exercise the `INTERNAL` path).
-    #[doc(hidden)]
-    pub panic_in_planning: bool,
-    /// Test hook: every planning task holds its worker this long first (a slow plan, to
-    /// exercise the queue's share of the deadline).
-    #[doc(hidden)]
-    pub planning_delay_ms: u64,
 }
 
 impl Default for ServeConfig {
@@ -141,8 +135,6 @@ impl Default for ServeConfig {
             bulk_mib_per_s: 128.0,
             step_deadline_ms: 20,
             replan_budget_ms: crate::online::DEFAULT_REPLAN_BUDGET_MS,
-            panic_in_planning: false,
-            planning_delay_ms: 0,
         }
     }
 }
@@ -157,6 +149,8 @@ pub struct AppState {
     pub metrics: metrics::Metrics,
     /// The timeline large response bodies are paced on.
     pub bulk: Arc<bulk::BulkLane>,
+    /// Fault injection for tests ([`hooks`]); none by default.
+    pub hooks: hooks::PlanningHooks,
     admission: Arc<Semaphore>,
     workers: Arc<Semaphore>,
     /// Large request bodies being read off the async workers ([`read_off_worker`]).
@@ -195,6 +189,7 @@ impl AppState {
             readers: Arc::new(Semaphore::new(concurrency)),
             next_request: AtomicU64::new(1),
             metrics: metrics::Metrics::default(),
+            hooks: hooks::PlanningHooks::default(),
             config,
         })
     }

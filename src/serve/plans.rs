@@ -97,8 +97,7 @@ pub(super) async fn plan_and_store(
     let planning = std::time::Instant::now();
     let cancel = Arc::new(AtomicBool::new(false));
     let mut armed = Armed(cancel.clone(), true);
-    let panic_in_planning = state.config.panic_in_planning;
-    let planning_delay_ms = state.config.planning_delay_ms;
+    let hooks = state.hooks.clone();
     let max_response_bytes = state.config.max_response_bytes;
     let plan_id = state.store.next_id();
     let ids = (plan_id.clone(), request_id.to_owned());
@@ -107,8 +106,10 @@ pub(super) async fn plan_and_store(
     // count against the deadline (serialisation through [`deadline::DeadlineWriter`]).
     let task = runtime::spawn_heavy(move || {
         let _permit = permit;
-        assert!(!panic_in_planning, "injected planning failure");
-        std::thread::sleep(Duration::from_millis(planning_delay_ms));
+        assert!(!hooks.panic, "injected planning failure");
+        if let Some(gate) = &hooks.gate {
+            gate.pass();
+        }
         let mut ctx = PlanContext::since(seed, arrival, Some(budget));
         ctx.cancel = Some(cancel);
         let mut run = runner::run(&scenario, planner, ctx);

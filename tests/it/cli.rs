@@ -52,7 +52,10 @@ fn run_prints_a_summary_and_a_json_report_on_stdout() {
     assert_eq!(path[path.len() - 1], serde_json::json!([6.0, 6.0, 6.0]));
     assert!(report["path_length"].as_f64().expect("length") > 8.66);
     assert!(report["min_clearance"].as_f64().expect("clearance") > 0.0);
-    assert!(report["plan_time_ms"].as_f64().expect("time") >= 0.0);
+    assert!(
+        report["plan_time_ms"].as_f64().is_some_and(f64::is_finite),
+        "{report}"
+    );
     assert!(
         !report["key_nodes"]
             .as_array()

@@ -749,23 +749,32 @@ async fn session_creations_are_admitted_by_memory_and_planning_slots() {
             .expect("detail")
             .contains("--session-bytes")
     );
-    // One planning slot, no queue, held by a slow plan: a creation is refused at once.
-    let app = router(state(ServeConfig {
-        concurrency: 1,
-        queue: 0,
-        planning_delay_ms: 1500,
-        default_time_budget_ms: 5_000,
-        ..ServeConfig::default()
-    }));
+    // One planning slot, no queue, held by a plan at a closed gate: a creation is refused
+    // while the gate is closed (it does not wait for the slot: a wait would never end here).
+    let gate = armplan::serve::hooks::Gate::new();
+    let mut held = AppState::new(
+        ServeConfig {
+            concurrency: 1,
+            queue: 0,
+            default_time_budget_ms: 30_000,
+            ..ServeConfig::default()
+        },
+        Vec::new(),
+    )
+    .expect("state");
+    held.hooks.gate = Some(gate.clone());
+    let app = router(Arc::new(held));
     let slow = {
         let app = app.clone();
         tokio::spawn(async move { call(&app, "POST", "/v1/plans", Some(arm_paper())).await })
     };
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let started = std::time::Instant::now();
+    while gate.reached() < 1 {
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
     let r = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
     assert_eq!(r.status, StatusCode::SERVICE_UNAVAILABLE, "{}", r.body);
-    assert!(started.elapsed() < Duration::from_millis(500));
+    assert_eq!(gate.reached(), 1, "the creation did not plan");
+    gate.open();
     assert_eq!(slow.await.expect("slow plan").status, StatusCode::OK);
 }
 

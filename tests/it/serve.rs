@@ -4,6 +4,7 @@
 use std::sync::Arc;
 
 use crate::{http_once, real_server};
+use armplan::serve::hooks::{Gate, PlanningHooks};
 use armplan::serve::{AppState, ServeConfig, router};
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
@@ -12,7 +13,21 @@ use serde_json::{Value, json};
 use tower::ServiceExt;
 
 fn state(config: ServeConfig) -> Arc<AppState> {
-    Arc::new(AppState::new(config, Vec::new()).expect("state"))
+    with_hooks(config, PlanningHooks::default())
+}
+
+/// A state whose planning tasks do what `hooks` say first.
+fn with_hooks(config: ServeConfig, hooks: PlanningHooks) -> Arc<AppState> {
+    let mut state = AppState::new(config, Vec::new()).expect("state");
+    state.hooks = hooks;
+    Arc::new(state)
+}
+
+/// Until `n` planning tasks wait at `gate` (a condition, however long the machine takes).
+async fn reached(gate: &Gate, n: usize) {
+    while gate.reached() < n {
+        tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+    }
 }
 
 fn app() -> axum::Router {
@@ -610,31 +625,35 @@ async fn impossible_plans_have_their_own_codes() {
 /// queue behind a slow one times out there (stage `queue`) instead of being answered late.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_time_budget_counts_the_queue_wait() {
-    let app = router(state(ServeConfig {
-        concurrency: 1,
-        queue: 4,
-        planning_delay_ms: 900,
-        ..ServeConfig::default()
-    }));
+    // The first plan holds the only slot at a closed gate until the second has its answer.
+    let gate = Gate::new();
+    let app = router(with_hooks(
+        ServeConfig {
+            concurrency: 1,
+            queue: 4,
+            ..ServeConfig::default()
+        },
+        PlanningHooks {
+            gate: Some(gate.clone()),
+            ..PlanningHooks::default()
+        },
+    ));
     let mut slow = arm_paper_request("sds");
-    slow["time_budget_ms"] = json!(10_000);
+    slow["time_budget_ms"] = json!(30_000);
     let mut quick = arm_paper_request("sds");
     quick["time_budget_ms"] = json!(300);
-    let first = send(&app, post_json("/v1/plans", &slow));
-    let second = async {
-        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-        let started = std::time::Instant::now();
-        let r = send(&app, post_json("/v1/plans", &quick)).await;
-        (r, started.elapsed())
-    };
-    let (first, (second, waited)) = tokio::join!(first, second);
-    assert_eq!(first.status, StatusCode::OK);
+    let first = tokio::spawn({
+        let app = app.clone();
+        async move { send(&app, post_json("/v1/plans", &slow)).await }
+    });
+    reached(&gate, 1).await;
+    let second = send(&app, post_json("/v1/plans", &quick)).await;
+    // Answered at its deadline, while the slow plan still held the slot.
+    assert_eq!(gate.reached(), 1, "the quick plan never got a slot");
     let p = second.problem(StatusCode::UNPROCESSABLE_ENTITY, "TIMED_OUT");
     assert_eq!(p["stage"], "queue", "{p}");
-    assert!(
-        waited < std::time::Duration::from_millis(850),
-        "answered at its deadline, not after the slow plan: {waited:?}"
-    );
+    gate.open();
+    assert_eq!(first.await.expect("slow plan").status, StatusCode::OK);
 }
 
 #[tokio::test]
@@ -757,10 +776,13 @@ async fn a_real_server_plans_the_arm_scene_and_serves_its_csv() {
 
 #[tokio::test]
 async fn a_failure_inside_the_server_is_a_500_without_details_and_the_server_carries_on() {
-    let app = router(state(ServeConfig {
-        panic_in_planning: true,
-        ..ServeConfig::default()
-    }));
+    let app = router(with_hooks(
+        ServeConfig::default(),
+        PlanningHooks {
+            panic: true,
+            ..PlanningHooks::default()
+        },
+    ));
     let p = send(&app, post_json("/v1/plans", &arm_paper_request("sds")))
         .await
         .problem(StatusCode::INTERNAL_SERVER_ERROR, "INTERNAL");
