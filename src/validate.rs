@@ -336,6 +336,22 @@ pub fn unit_quaternion(
     ))
 }
 
+/// Controller periods a trajectory may be resampled at (s): 0.1 ms (a 10 kHz servo loop) to
+/// 10 s.
+pub const SAMPLE_PERIOD_RANGE_S: std::ops::RangeInclusive<f64> = 1e-4..=10.0;
+
+/// A controller period to resample a trajectory at, within [`SAMPLE_PERIOD_RANGE_S`].
+pub fn sample_period(field: impl Into<FieldPath>, period_s: f64) -> Result<f64, FieldError> {
+    if period_s.is_finite() && SAMPLE_PERIOD_RANGE_S.contains(&period_s) {
+        Ok(period_s)
+    } else {
+        Err(FieldError::new(
+            field,
+            format!("{period_s} s is not a controller period: give 0.0001 … 10 s"),
+        ))
+    }
+}
+
 /// `text` cut to at most `max` characters for a message, saying how long it was.
 pub fn truncated(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
     match text.char_indices().nth(max) {

@@ -60,10 +60,9 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         plot,
         robots,
     } = args;
-    if let Some(p) = sample_period
-        && !(p.is_finite() && (1e-4..=10.0).contains(&p))
-    {
-        anyhow::bail!("--sample-period: {p} s is not a controller period: give 0.0001 … 10 s");
+    if let Some(p) = sample_period {
+        armplan::validate::sample_period("", p)
+            .map_err(|e| anyhow::anyhow!("--sample-period: {}", e.reason))?;
     }
     let scenario = Scenario::resolve_with(&scenario, &robots.options())?;
     if let Some(r) = &scenario.robot {
@@ -83,11 +82,8 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     };
     let budget = time_budget_ms.map(Duration::from_millis);
     let mut run = runner::run(&scenario, planner, PlanContext::new(seed, budget));
-    if let (Some(period), Ok(done), Some(robot)) =
-        (sample_period, run.result.as_mut(), scenario.robot.as_ref())
-        && let Some(arm) = done.arm.as_mut()
-    {
-        arm.trajectory = arm.resampled(robot, &scenario.problem.scene, period);
+    if let Some(period) = sample_period {
+        runner::resample(&mut run, &scenario, period);
     }
     let to_stdout = json.as_deref() == Some("-");
     let summary = summary(&run);

@@ -1,8 +1,10 @@
 //! The arm-motion pipeline above the point planners (`plan`) and the robot (`robot`): what is
 //! tried, in which order, to turn an arm request into a checked joint trajectory.
 //!
-//! 0. The endpoints are checked once ([`arm::check_endpoints`]): the start configuration, the
-//!    goal's IK solution and the kept orientation found there are used by every later stage.
+//! 0. The endpoints are checked once ([`prepare`], by [`arm::check_endpoints`]): the start
+//!    configuration, the goal's IK solution and the kept orientation found there are used by
+//!    every later stage — of this pipeline, and of an online session, which starts from the
+//!    same preparation.
 //! 1. The requested planner plans the tool tip (TCP), the plan passes the point gate
 //!    ([`crate::plan::metrics::gate`]) and the arm follows by IK with the tool orientation kept
 //!    ([`crate::robot::arm::arm_plan`]), re-planned with the links taken into account when a
@@ -57,20 +59,7 @@ pub fn plan_arm(
     ctx: &mut PlanContext,
 ) -> Result<ArmMotion, MotionError> {
     ctx.stage = Stage::Ik;
-    let ends = arm::check_endpoints(
-        robot,
-        &problem.scene,
-        &problem.start,
-        &problem.goal,
-        options,
-    )
-    .map_err(MotionError::from)?;
-    // Every later stage starts from the configuration and orientation found here.
-    let options = ArmOptions {
-        start_joints_rad: Some(ends.start_rad),
-        orientation: Some(ends.orientation),
-        ..*options
-    };
+    let Prepared { ends, options } = prepare(problem, robot, options)?;
     ctx.check_at(Stage::Ik)?;
     ctx.stage = Stage::Planning;
     // The TCP is planned within the arm's reach with the kept orientation.
@@ -118,6 +107,42 @@ pub fn plan_arm(
         }
         result => result,
     }
+}
+
+/// What the pipeline's first stage found: the endpoints, and the options every later stage
+/// starts from.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub ends: arm::Endpoints,
+    /// The request's options with the start configuration and the kept orientation found.
+    pub options: ArmOptions,
+}
+
+/// The pipeline's first stage, shared by every arm request and every online session
+/// (module docs, 0): the endpoints checked for the whole arm ([`arm::check_endpoints`]).
+///
+/// # Errors
+/// `START_IN_COLLISION`, `GOAL_IN_COLLISION`, `GOAL_UNREACHABLE`, `NO_IK_SOLUTION`, ... with
+/// the reason.
+pub fn prepare(
+    problem: &Problem,
+    robot: &Arc<Robot>,
+    options: &ArmOptions,
+) -> Result<Prepared, MotionError> {
+    let ends = arm::check_endpoints(
+        robot,
+        &problem.scene,
+        &problem.start,
+        &problem.goal,
+        options,
+    )?;
+    // Every later stage starts from the configuration and orientation found here.
+    let options = ArmOptions {
+        start_joints_rad: Some(ends.start_rad),
+        orientation: Some(ends.orientation),
+        ..*options
+    };
+    Ok(Prepared { ends, options })
 }
 
 /// The waits (s) after which the fallback plans around where the moving obstacles go next.

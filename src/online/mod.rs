@@ -109,7 +109,7 @@ use crate::plan::guided::Targets;
 use crate::plan::local::{self, Guidance, Weighting};
 use crate::plan::params::Aim;
 use crate::plan::{AgentParams, PlanError, PlannerKind, Problem, sds};
-use crate::robot::arm::{self, ArmOptions};
+use crate::robot::arm::ArmOptions;
 use crate::robot::collision::SelfClearance;
 use crate::robot::ik::IkOptions;
 use crate::robot::kinematics::JointRates;

@@ -17,10 +17,12 @@ impl Session {
         arm: &ArmOptions,
         options: SessionOptions,
     ) -> Result<Session, CreateError> {
-        use crate::motion::MotionError;
         options.validate().map_err(CreateError::Invalid)?;
-        let ends = arm::check_endpoints(&robot, &problem.scene, &problem.start, &problem.goal, arm)
-            .map_err(|e| CreateError::Motion(MotionError::from(e)))?;
+        // The arm pipeline's own first stage: the same endpoints, the same start.
+        let crate::motion::Prepared {
+            ends,
+            options: prepared,
+        } = crate::motion::prepare(problem, &robot, arm).map_err(CreateError::Motion)?;
         let mut agent = problem.agent;
         let ratio = options.period_s / agent.dt_s;
         agent.dt_s = options.period_s;
@@ -53,11 +55,7 @@ impl Session {
                 ..IkOptions::default()
             },
             limits,
-            arm: ArmOptions {
-                start_joints_rad: Some(ends.start_rad),
-                orientation: Some(ends.orientation),
-                ..*arm
-            },
+            arm: prepared,
             options,
             agent,
             known,
@@ -142,7 +140,7 @@ impl Session {
                     PlanError::StartInCollision { .. } | PlanError::GoalInCollision { .. }
                 )
             {
-                return Err(CreateError::Motion(MotionError::from(e)));
+                return Err(CreateError::Motion(crate::motion::MotionError::from(e)));
             }
             session.joint_pending = true;
         }

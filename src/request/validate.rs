@@ -219,13 +219,8 @@ impl PlanRequest {
             ));
         }
         let budget = limits.budget_ms(self.time_budget_ms)?;
-        if let Some(p) = self.sample_period_s
-            && !(p.is_finite() && (1e-4..=10.0).contains(&p))
-        {
-            return Err(invalid(
-                "/sample_period_s",
-                format!("{p} s is not a controller period: give 0.0001 … 10 s"),
-            ));
+        if let Some(p) = self.sample_period_s {
+            crate::validate::sample_period(FieldPath::key("sample_period_s"), p)?;
         }
         let planner = match &self.planner {
             None => PlannerKind::DEFAULT,

@@ -89,3 +89,14 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
         plan_time: started.elapsed(),
     }
 }
+
+/// The pipeline's last stage before a response: a run's joint trajectory resampled uniformly
+/// at the controller period `period_s` from the same spline (a period checked by
+/// [`crate::validate::sample_period`]). A failed run, or one without an arm, is left as it is.
+pub fn resample(run: &mut Run, scenario: &Scenario, period_s: f64) {
+    if let (Ok(done), Some(robot)) = (run.result.as_mut(), scenario.robot.as_ref())
+        && let Some(arm) = done.arm.as_mut()
+    {
+        arm.trajectory = arm.resampled(robot, &scenario.problem.scene, period_s);
+    }
+}

@@ -113,21 +113,21 @@ pub(super) async fn plan_and_store(
         let mut ctx = PlanContext::since(seed, arrival, Some(budget));
         ctx.cancel = Some(cancel);
         let mut run = runner::run(&scenario, planner, ctx);
-        if let (Some(period), Ok(done), Some(robot)) = (
-            sample_period_s,
-            run.result.as_mut(),
-            scenario.robot.as_ref(),
-        ) && let Some(arm) = done.arm.as_mut()
-        {
+        if let Some(period) = sample_period_s {
             // Refused before the points exist when they could not be sent.
-            let times = arm.motion.times();
-            let span = times.last().copied().unwrap_or(0.0) - times.first().copied().unwrap_or(0.0);
-            let points = (span / period).floor() + 2.0;
-            let predicted = points * RESPONSE_BYTES_PER_POINT as f64;
-            if predicted > max_response_bytes as f64 {
-                return Err(too_large(predicted as usize, max_response_bytes));
+            if let Ok(done) = run.outcome()
+                && let Some(arm) = &done.arm
+            {
+                let times = arm.motion.times();
+                let span =
+                    times.last().copied().unwrap_or(0.0) - times.first().copied().unwrap_or(0.0);
+                let points = (span / period).floor() + 2.0;
+                let predicted = points * RESPONSE_BYTES_PER_POINT as f64;
+                if predicted > max_response_bytes as f64 {
+                    return Err(too_large(predicted as usize, max_response_bytes));
+                }
             }
-            arm.trajectory = arm.resampled(robot, &scenario.problem.scene, period);
+            runner::resample(&mut run, &scenario, period);
         }
         task_state
             .metrics
