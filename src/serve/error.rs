@@ -9,18 +9,18 @@ use crate::motion::MotionError;
 use crate::plan::{Code, PlanError, Reason};
 
 /// A problem document's `code`: a failed plan's [`Code`], or one of the service's own
-/// classes. Serialised as the stable `SCREAMING_SNAKE_CASE` names.
+/// classes ([`ServiceCode`]); either serialises as its stable `SCREAMING_SNAKE_CASE` name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, ToSchema)]
+#[serde(untagged)]
+pub enum ProblemCode {
+    Plan(Code),
+    Service(ServiceCode),
+}
+
+/// The service's own classes of a problem, beside a plan's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, ToSchema)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
-pub enum ProblemCode {
-    InvalidRequest,
-    StartInCollision,
-    GoalInCollision,
-    GoalUnreachable,
-    NoIkSolution,
-    PlanningFailed,
-    TimedOut,
-    Cancelled,
+pub enum ServiceCode {
     /// Every planning slot, queue place, session or connection is taken (503).
     Overloaded,
     /// No such plan, robot, scenario, session or route (404).
@@ -37,35 +37,25 @@ impl ProblemCode {
     /// The stable name (`PLANNING_FAILED`, `OVERLOADED`, ...).
     pub fn as_str(self) -> &'static str {
         match self {
-            ProblemCode::InvalidRequest => Code::InvalidRequest.as_str(),
-            ProblemCode::StartInCollision => Code::StartInCollision.as_str(),
-            ProblemCode::GoalInCollision => Code::GoalInCollision.as_str(),
-            ProblemCode::GoalUnreachable => Code::GoalUnreachable.as_str(),
-            ProblemCode::NoIkSolution => Code::NoIkSolution.as_str(),
-            ProblemCode::PlanningFailed => Code::PlanningFailed.as_str(),
-            ProblemCode::TimedOut => Code::TimedOut.as_str(),
-            ProblemCode::Cancelled => Code::Cancelled.as_str(),
-            ProblemCode::Overloaded => "OVERLOADED",
-            ProblemCode::NotFound => "NOT_FOUND",
-            ProblemCode::MethodNotAllowed => "METHOD_NOT_ALLOWED",
-            ProblemCode::ResponseTooLarge => "RESPONSE_TOO_LARGE",
-            ProblemCode::Internal => "INTERNAL",
+            ProblemCode::Plan(c) => c.as_str(),
+            ProblemCode::Service(ServiceCode::Overloaded) => "OVERLOADED",
+            ProblemCode::Service(ServiceCode::NotFound) => "NOT_FOUND",
+            ProblemCode::Service(ServiceCode::MethodNotAllowed) => "METHOD_NOT_ALLOWED",
+            ProblemCode::Service(ServiceCode::ResponseTooLarge) => "RESPONSE_TOO_LARGE",
+            ProblemCode::Service(ServiceCode::Internal) => "INTERNAL",
         }
     }
 }
 
 impl From<Code> for ProblemCode {
     fn from(c: Code) -> ProblemCode {
-        match c {
-            Code::InvalidRequest => ProblemCode::InvalidRequest,
-            Code::StartInCollision => ProblemCode::StartInCollision,
-            Code::GoalInCollision => ProblemCode::GoalInCollision,
-            Code::GoalUnreachable => ProblemCode::GoalUnreachable,
-            Code::NoIkSolution => ProblemCode::NoIkSolution,
-            Code::PlanningFailed => ProblemCode::PlanningFailed,
-            Code::TimedOut => ProblemCode::TimedOut,
-            Code::Cancelled => ProblemCode::Cancelled,
-        }
+        ProblemCode::Plan(c)
+    }
+}
+
+impl From<ServiceCode> for ProblemCode {
+    fn from(c: ServiceCode) -> ProblemCode {
+        ProblemCode::Service(c)
     }
 }
 
@@ -187,13 +177,13 @@ impl ApiError {
     }
 
     pub fn not_found(what: impl Into<String>) -> ApiError {
-        ApiError::new(StatusCode::NOT_FOUND, ProblemCode::NotFound, what)
+        ApiError::new(StatusCode::NOT_FOUND, ServiceCode::NotFound, what)
     }
 
     pub fn overloaded(retry_after_s: u64) -> ApiError {
         let mut e = ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,
-            ProblemCode::Overloaded,
+            ServiceCode::Overloaded,
             "every planning slot and queue place is taken; retry later",
         );
         e.retry_after_s = Some(retry_after_s);
@@ -204,7 +194,7 @@ impl ApiError {
     pub fn internal() -> ApiError {
         ApiError::new(
             StatusCode::INTERNAL_SERVER_ERROR,
-            ProblemCode::Internal,
+            ServiceCode::Internal,
             "internal error (see the server log for the request id)",
         )
     }

@@ -117,7 +117,7 @@ pub(super) async fn method_not_allowed(
 ) -> ApiError {
     ApiError::new(
         StatusCode::METHOD_NOT_ALLOWED,
-        crate::serve::error::ProblemCode::MethodNotAllowed,
+        crate::serve::error::ServiceCode::MethodNotAllowed,
         format!("{} is not allowed on {}", req.method(), req.uri().path()),
     )
     .with_request_id(&id.0)

@@ -2,7 +2,7 @@
 //! blocking pool within the request's deadline, serialisation, the plan store.
 
 use super::*;
-use crate::serve::error::{ProblemCode, RequestStage};
+use crate::serve::error::{ProblemCode, RequestStage, ServiceCode};
 
 /// Raises the cancel flag when dropped before [`Armed::disarm`]: a client that goes away
 /// cancels its plan.
@@ -85,7 +85,7 @@ pub(super) async fn plan_and_store(
     let permit = match admit(state, arrival, budget_ms).await {
         Ok(permit) => permit,
         Err(e) => {
-            if e.problem.code == ProblemCode::TimedOut {
+            if e.problem.code == ProblemCode::Plan(Code::TimedOut) {
                 state.metrics.plan(planner.name(), "TIMED_OUT");
             }
             return Err(e);
@@ -236,7 +236,7 @@ pub(super) fn too_large(bytes: usize, limit: usize) -> ApiError {
     let mib = |b: usize| b as f64 / (1 << 20) as f64;
     ApiError::new(
         StatusCode::UNPROCESSABLE_ENTITY,
-        ProblemCode::ResponseTooLarge,
+        ServiceCode::ResponseTooLarge,
         format!(
             "the plan would take {:.1} MiB, over the server's response limit of {:.1} MiB: ask for a longer sample_period_s (or fewer points)",
             mib(bytes),

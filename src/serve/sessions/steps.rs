@@ -78,7 +78,7 @@ impl Pending {
             slot.pending.fetch_sub(1, Ordering::AcqRel);
             let mut e = ApiError::new(
                 StatusCode::SERVICE_UNAVAILABLE,
-                crate::serve::error::ProblemCode::Overloaded,
+                crate::serve::error::ServiceCode::Overloaded,
                 format!(
                     "{MAX_PENDING_STEPS} steps of this session are already waiting: step it one period at a time"
                 ),

@@ -219,7 +219,7 @@ impl SessionStore {
         if slots.len() >= self.max {
             let mut e = ApiError::new(
                 StatusCode::SERVICE_UNAVAILABLE,
-                crate::serve::error::ProblemCode::Overloaded,
+                crate::serve::error::ServiceCode::Overloaded,
                 format!(
                     "{} sessions are open, the most this server keeps; end one (DELETE) or retry when one has timed out",
                     self.max
@@ -233,7 +233,7 @@ impl SessionStore {
             let mib = |b: usize| b as f64 / (1 << 20) as f64;
             let mut e = ApiError::new(
                 StatusCode::SERVICE_UNAVAILABLE,
-                crate::serve::error::ProblemCode::Overloaded,
+                crate::serve::error::ServiceCode::Overloaded,
                 format!(
                     "the open sessions may hold {:.0} MiB and this one {:.1} MiB more, over the server's session memory of {:.0} MiB (--session-bytes); end one (DELETE) or retry when one has timed out",
                     mib(reserved),

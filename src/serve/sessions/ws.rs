@@ -35,7 +35,7 @@ pub(in crate::serve) async fn session_ws(
         let Some(ticket) = SocketTicket::take(&state) else {
             let mut e = ApiError::new(
                 StatusCode::SERVICE_UNAVAILABLE,
-                crate::serve::error::ProblemCode::Overloaded,
+                crate::serve::error::ServiceCode::Overloaded,
                 format!(
                     "{} session sockets are open, the most this server keeps",
                     state.sessions.max
