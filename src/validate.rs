@@ -90,6 +90,22 @@ impl FieldPath {
         )
     }
 
+    /// The path serde reached when it failed (`serde_path_to_error`): its map keys and
+    /// sequence indices, from the root. An enum's variant is not a field of the document and
+    /// is left out.
+    pub fn from_serde(path: &serde_path_to_error::Path) -> FieldPath {
+        use serde_path_to_error::Segment as S;
+        FieldPath(
+            path.iter()
+                .filter_map(|s| match s {
+                    S::Seq { index } => Some(Segment::Index(*index)),
+                    S::Map { key } => Some(Segment::Key(key.clone())),
+                    S::Enum { .. } | S::Unknown => None,
+                })
+                .collect(),
+        )
+    }
+
     /// `parent` followed by this path.
     pub fn within(mut self, parent: FieldPath) -> FieldPath {
         let mut p = parent.0;

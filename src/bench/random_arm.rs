@@ -120,7 +120,7 @@ pub fn scene(suite: &RandomArmSuite, robot: &Arc<Robot>, i: usize) -> Scenario {
             "goal_mm": mm(&goal),
             "obstacles": obstacles,
         });
-        let Ok(request) = serde_json::from_value::<PlanRequest>(body) else {
+        let Ok(request) = PlanRequest::from_value(body) else {
             continue;
         };
         let limits = Limits {

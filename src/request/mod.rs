@@ -9,8 +9,11 @@ use std::sync::Arc;
 
 use nalgebra::Point3;
 use serde::Deserialize;
+use serde::de::DeserializeOwned;
 use serde_json::{Map, Value, json};
-use utoipa::ToSchema;
+use utoipa::openapi::RefOr;
+use utoipa::openapi::schema::{Object, Schema, SchemaType, Type};
+use utoipa::{PartialSchema, ToSchema};
 
 use crate::plan::PlannerKind;
 use crate::robot::arm::ArmOptions;
@@ -32,10 +35,12 @@ pub struct ArmRequest {
     pub time_budget_ms: u64,
 }
 
-/// `POST /v1/plans`.
+/// The problem a plan request and a session's creation both pose: the robot, the ends, the
+/// obstacles, the planner and how the arm is checked. It is a part of [`PlanRequest`] and of
+/// [`SessionRequest`] (its fields sit at the top level of their bodies, beside theirs).
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct PlanRequest {
+pub struct ProblemSpec {
     /// Robot id (`GET /v1/robots`); default the bundled arm.
     #[serde(default)]
     pub robot: Option<String>,
@@ -48,15 +53,10 @@ pub struct PlanRequest {
     pub orientation: Option<OrientationSpec>,
     #[serde(default)]
     pub obstacles: Vec<ObstacleSpec>,
-    /// Any planner name of the CLI; default `sds-fcdwa`.
+    /// Any planner name of the CLI (a session's: `sds-fcdwa`, `fcdwa` or `dwa`); default
+    /// `sds-fcdwa`.
     #[serde(default)]
     pub planner: Option<String>,
-    /// Seed of the sampling planners; default 0.
-    #[serde(default)]
-    pub seed: Option<u64>,
-    /// Wall-clock budget; default and maximum are the server's (`GET /healthz` shows them).
-    #[serde(default)]
-    pub time_budget_ms: Option<u64>,
     /// Whole-arm clearance every trajectory point keeps; default the robot's.
     #[serde(default)]
     pub safety_margin_mm: Option<f64>,
@@ -80,11 +80,185 @@ pub struct PlanRequest {
     /// units: `agent` (Table 3 at arm scale by default), `sds`, `dwa`, `apf`, `rrt`.
     #[serde(default)]
     pub params: Option<ParamOverrides>,
+}
+
+/// How one plan of `POST /v1/plans` is made, beside its problem.
+#[derive(Debug, Clone, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlanSpec {
+    /// Seed of the sampling planners; default 0.
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Wall-clock budget; default and maximum are the server's (`GET /healthz` shows them).
+    #[serde(default)]
+    pub time_budget_ms: Option<u64>,
     /// Resample the joint trajectory uniformly at this period (s; e.g. 0.008 for a 125 Hz
     /// controller), from the same interpolation, plus the final point: 0.0001 … 10, and at
     /// most 1,000,000 points.
     #[serde(default)]
     pub sample_period_s: Option<f64>,
+}
+
+/// `POST /v1/plans`: a problem and how its plan is made, side by side in one object (its
+/// schema is the two parts' fields in one object: [`merged_schema`]).
+#[derive(Debug, Clone)]
+pub struct PlanRequest {
+    pub problem: ProblemSpec,
+    pub plan: PlanSpec,
+}
+
+/// `POST /v1/sessions`: a problem (obstacles static, or with a known motion in session
+/// time) and the session's options, side by side in one object.
+#[derive(Debug, Clone)]
+pub struct SessionRequest {
+    pub problem: ProblemSpec,
+    pub session: SessionSpec,
+}
+
+/// The schema of a body made of the parts `A` and `B` side by side: one object with both
+/// parts' properties and required fields, as clients write it.
+fn merged_schema<A: PartialSchema, B: PartialSchema>(description: &str) -> RefOr<Schema> {
+    let mut merged = Object::new();
+    for part in [A::schema(), B::schema()] {
+        if let RefOr::T(Schema::Object(o)) = part {
+            merged.properties.extend(o.properties);
+            merged.required.extend(o.required);
+            // Both parts deny unknown fields; so does the whole.
+            merged.additional_properties = o.additional_properties;
+        }
+    }
+    merged.schema_type = SchemaType::Type(Type::Object);
+    merged.description = Some(description.to_owned());
+    RefOr::T(Schema::Object(merged))
+}
+
+impl PartialSchema for PlanRequest {
+    fn schema() -> RefOr<Schema> {
+        merged_schema::<ProblemSpec, PlanSpec>(
+            "`POST /v1/plans`: a problem and how its plan is made",
+        )
+    }
+}
+
+impl ToSchema for PlanRequest {
+    fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
+        <ProblemSpec as ToSchema>::schemas(schemas);
+        <PlanSpec as ToSchema>::schemas(schemas);
+    }
+}
+
+impl PartialSchema for SessionRequest {
+    fn schema() -> RefOr<Schema> {
+        merged_schema::<ProblemSpec, SessionSpec>(
+            "`POST /v1/sessions`: a problem and the session's options",
+        )
+    }
+}
+
+impl ToSchema for SessionRequest {
+    fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
+        <ProblemSpec as ToSchema>::schemas(schemas);
+        <SessionSpec as ToSchema>::schemas(schemas);
+    }
+}
+
+/// A session's own options, beside its problem (defaults: [`crate::online::SessionOptions`]).
+#[derive(Debug, Clone, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SessionSpec {
+    /// Control period (s): each step commands the state one period ahead. Default 0.02.
+    #[serde(default)]
+    pub period_s: Option<f64>,
+    /// How long an obstacle no longer observed is kept, predicted (s). Default 0.5.
+    #[serde(default)]
+    pub forget_after_s: Option<f64>,
+    /// Largest difference between a step's measured joints and the last command (rad).
+    /// Default 0.1.
+    #[serde(default)]
+    pub max_joint_deviation_rad: Option<f64>,
+    /// Time without progress after which the session re-plans (s). Default 1.5.
+    #[serde(default)]
+    pub stall_s: Option<f64>,
+    /// Time without progress after which the session stops (s). Default 20.
+    #[serde(default)]
+    pub give_up_s: Option<f64>,
+    /// Wall-clock budget of each of the session's re-plans (ms; 1 … the server's
+    /// `MAX_REQUEST_REPLAN_BUDGET_MS`, 1,000). Default: the server's `--replan-budget-ms`
+    /// (50). A robot with mesh geometry checks a pose in about 0.1 ms, ten times the bundled
+    /// arm's: its joint-space re-plans find more paths with 200–300 ms.
+    #[serde(default)]
+    pub replan_budget_ms: Option<u64>,
+}
+
+/// A value deserialised as `T`; an error names the field by its typed path (unknown fields
+/// included, where `T` denies them).
+///
+/// # Errors
+/// The first field that does not fit `T`.
+pub fn read<T: DeserializeOwned>(value: Value) -> Result<T, FieldError> {
+    serde_path_to_error::deserialize(value)
+        .map_err(|e| FieldError::new(FieldPath::from_serde(e.path()), e.into_inner().to_string()))
+}
+
+/// Two parts side by side in one JSON object, each its own struct that denies unknown fields
+/// (serde's `flatten` cannot deny them): each key goes to the part that names it; a key
+/// neither names is an error at its path listing both parts' fields.
+fn read_parts<A, B>(value: Value) -> Result<(A, B), FieldError>
+where
+    A: DeserializeOwned,
+    B: DeserializeOwned,
+{
+    let Value::Object(map) = value else {
+        return Err(FieldError::new(FieldPath::root(), "must be a JSON object"));
+    };
+    let (a_fields, b_fields) = (
+        serde_aux::serde_introspection::serde_introspect::<A>(),
+        serde_aux::serde_introspection::serde_introspect::<B>(),
+    );
+    let (mut a, mut b) = (Map::new(), Map::new());
+    for (key, v) in map {
+        if b_fields.contains(&key.as_str()) {
+            b.insert(key, v);
+        } else if a_fields.contains(&key.as_str()) {
+            a.insert(key, v);
+        } else {
+            let known: Vec<String> = a_fields
+                .iter()
+                .chain(b_fields)
+                .map(|f| format!("`{f}`"))
+                .collect();
+            return Err(FieldError::new(
+                FieldPath::key(key.clone()),
+                format!(
+                    "unknown field `{key}`, expected one of {}",
+                    known.join(", ")
+                ),
+            ));
+        }
+    }
+    Ok((read(Value::Object(a))?, read(Value::Object(b))?))
+}
+
+impl PlanRequest {
+    /// A plan request from its JSON body ([`read`]'s errors).
+    ///
+    /// # Errors
+    /// The first field that is unknown or does not fit.
+    pub fn from_value(value: Value) -> Result<PlanRequest, FieldError> {
+        let (problem, plan) = read_parts(value)?;
+        Ok(PlanRequest { problem, plan })
+    }
+}
+
+impl SessionRequest {
+    /// A session request from its JSON body ([`read`]'s errors).
+    ///
+    /// # Errors
+    /// The first field that is unknown or does not fit.
+    pub fn from_value(value: Value) -> Result<SessionRequest, FieldError> {
+        let (problem, session) = read_parts(value)?;
+        Ok(SessionRequest { problem, session })
+    }
 }
 
 /// Where the arm starts: exactly one of the two.
@@ -166,4 +340,79 @@ pub struct ParamOverrides {
     #[serde(default)]
     #[schema(value_type = Option<Object>)]
     pub rrt: Option<Map<String, Value>>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn base() -> Value {
+        json!({"start": {"tcp_mm": [110, -155, 230]}, "goal_mm": [405, 185, 325]})
+    }
+
+    fn with(mut body: Value, key: &str, v: Value) -> Value {
+        body[key] = v;
+        body
+    }
+
+    /// Each key goes to the part that names it: a plan's and a session's bodies share the
+    /// problem's fields, and each refuses the other's own.
+    #[test]
+    fn the_problem_is_shared_and_each_body_refuses_the_others_fields() {
+        let plan = PlanRequest::from_value(with(base(), "seed", json!(7))).expect("plan");
+        assert_eq!(plan.plan.seed, Some(7));
+        assert_eq!(plan.problem.goal_mm, [405.0, 185.0, 325.0]);
+        let session =
+            SessionRequest::from_value(with(base(), "period_s", json!(0.01))).expect("session");
+        assert_eq!(session.session.period_s, Some(0.01));
+        assert_eq!(session.problem.start.tcp_mm, Some([110.0, -155.0, 230.0]));
+
+        let e = SessionRequest::from_value(with(base(), "sample_period_s", json!(0.008)))
+            .expect_err("a plan's own field");
+        assert_eq!(e.pointer(), "/sample_period_s");
+        assert!(
+            e.reason.contains("`period_s`") && e.reason.contains("`goal_mm`"),
+            "{}",
+            e.reason
+        );
+        let e = PlanRequest::from_value(with(base(), "stall_s", json!(1)))
+            .expect_err("a session's own field");
+        assert_eq!(e.pointer(), "/stall_s");
+        assert!(e.reason.contains("`seed`"), "{}", e.reason);
+        let e = PlanRequest::from_value(json!([1, 2])).expect_err("not an object");
+        assert_eq!(e.pointer(), "");
+    }
+
+    /// A field of the wrong type deep in either part is named by its typed path, as a JSON
+    /// pointer, and so is an unknown field of a nested object.
+    #[test]
+    fn type_errors_name_their_nested_field() {
+        let obstacles = json!([{"center_mm": [0, 0, 500], "radius_mm": 5},
+                               {"center_mm": [0, 0, 500], "radius_mm": "big"}]);
+        let e = PlanRequest::from_value(with(base(), "obstacles", obstacles)).expect_err("type");
+        assert_eq!(e.pointer(), "/obstacles/1/radius_mm");
+        let e = SessionRequest::from_value(with(base(), "start", json!({"tcp": [0, 0, 0]})))
+            .expect_err("unknown nested");
+        assert_eq!(e.pointer(), "/start/tcp");
+        let e = SessionRequest::from_value(with(base(), "give_up_s", json!("soon")))
+            .expect_err("session part");
+        assert_eq!(e.pointer(), "/give_up_s");
+        let e =
+            PlanRequest::from_value(with(base(), "goal_mm", json!([1, 2, "x"]))).expect_err("x");
+        assert_eq!(e.pointer(), "/goal_mm/2");
+    }
+
+    /// The schema of a two-part body is one object with both parts' fields, closed to others.
+    #[test]
+    fn a_two_part_body_has_one_flat_schema() {
+        let RefOr::T(Schema::Object(o)) = <SessionRequest as PartialSchema>::schema() else {
+            panic!("an object schema");
+        };
+        for key in ["goal_mm", "obstacles", "period_s", "replan_budget_ms"] {
+            assert!(o.properties.contains_key(key), "{key}");
+        }
+        assert!(!o.properties.contains_key("seed"));
+        assert_eq!(o.required, ["start", "goal_mm"]);
+        assert!(o.additional_properties.is_some());
+    }
 }

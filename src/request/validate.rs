@@ -208,6 +208,24 @@ impl PlanRequest {
         robot: &Arc<Robot>,
         limits: &Limits,
     ) -> Result<ArmRequest, FieldError> {
+        self.problem.check_count(limits)?;
+        let budget = limits.budget_ms(self.plan.time_budget_ms)?;
+        if let Some(p) = self.plan.sample_period_s {
+            crate::validate::sample_period(FieldPath::key("sample_period_s"), p)?;
+        }
+        let scenario = self.problem.validate(robot_id, robot, limits)?;
+        Ok(ArmRequest {
+            planner: scenario.planner,
+            scenario,
+            seed: self.plan.seed.unwrap_or(0),
+            time_budget_ms: budget,
+        })
+    }
+}
+
+impl ProblemSpec {
+    /// At most the server's number of obstacles.
+    fn check_count(&self, limits: &Limits) -> Result<(), FieldError> {
         if self.obstacles.len() > limits.max_obstacles {
             return Err(invalid(
                 "/obstacles",
@@ -218,10 +236,21 @@ impl PlanRequest {
                 ),
             ));
         }
-        let budget = limits.budget_ms(self.time_budget_ms)?;
-        if let Some(p) = self.sample_period_s {
-            crate::validate::sample_period(FieldPath::key("sample_period_s"), p)?;
-        }
+        Ok(())
+    }
+
+    /// This problem for `robot` (id `robot_id`) validated into the SI [`Scenario`] it poses
+    /// (its `planner` the one asked for, else the default).
+    ///
+    /// # Errors
+    /// The first field that is wrong, with its path in the request and the reason.
+    pub fn validate(
+        &self,
+        robot_id: &str,
+        robot: &Arc<Robot>,
+        limits: &Limits,
+    ) -> Result<Scenario, FieldError> {
+        self.check_count(limits)?;
         let planner = match &self.planner {
             None => PlannerKind::DEFAULT,
             Some(name) => name
@@ -388,7 +417,7 @@ impl PlanRequest {
             Some("agent" | "sds" | "dwa" | "apf" | "rrt") => e.within(FieldPath::key("params")),
             _ => e,
         })?;
-        let scenario = Scenario {
+        Ok(Scenario {
             name: "request".to_owned(),
             description: format!("a plan request for {robot_id}"),
             units: crate::scenario::Units::Millimetres,
@@ -406,12 +435,6 @@ impl PlanRequest {
                 velocity_scaling,
                 acceleration_scaling,
             },
-        };
-        Ok(ArmRequest {
-            scenario,
-            planner,
-            seed: self.seed.unwrap_or(0),
-            time_budget_ms: budget,
         })
     }
 }
@@ -442,7 +465,7 @@ mod tests {
             for (k, v) in patch.as_object().expect("patch") {
                 body[k] = v.clone();
             }
-            let request: PlanRequest = serde_json::from_value(body).expect("shape");
+            let request = PlanRequest::from_value(body).expect("shape");
             match request.validate("melfa-rv4fl", &robot, &limits) {
                 Ok(_) => panic!("accepted"),
                 Err(e) => (e.pointer(), e.reason),

@@ -147,6 +147,16 @@ pub(super) fn from_json<T: serde::de::DeserializeOwned>(
     bytes: &[u8],
     shape: fn(&serde_json::Value) -> Result<(), ApiError>,
 ) -> Result<T, ApiError> {
+    from_json_with(bytes, shape, crate::request::read)
+}
+
+/// As [`from_json`], with `read` making the `T` from the checked tree (a body of several
+/// parts: [`PlanRequest::from_value`]).
+pub(super) fn from_json_with<T>(
+    bytes: &[u8],
+    shape: fn(&serde_json::Value) -> Result<(), ApiError>,
+    read: fn(serde_json::Value) -> Result<T, crate::validate::FieldError>,
+) -> Result<T, ApiError> {
     let value = json::read_unique(bytes).map_err(|e| match e {
         json::ReadError::Syntax(e) => ApiError::new(
             StatusCode::BAD_REQUEST,
@@ -158,21 +168,13 @@ pub(super) fn from_json<T: serde::de::DeserializeOwned>(
         }
     })?;
     shape(&value)?;
-    serde_path_to_error::deserialize::<_, T>(value).map_err(|e| {
-        let path = e.path().to_string();
-        let pointer = if path == "." {
-            String::new()
-        } else {
-            format!("/{}", path.replace(['.', '['], "/").replace(']', ""))
-        };
-        ApiError::invalid(&pointer, e.into_inner().to_string())
-    })
+    Ok(read(value)?)
 }
 
 /// A plan request's body read as the service reads it (duplicate keys, shape, fields), or
 /// its problem document: the entry point of the `plan_request` fuzz target (`fuzz/`).
 pub fn read_plan_request(bytes: &[u8]) -> Result<PlanRequest, ApiError> {
-    from_json(bytes, shape::plan_request)
+    from_json_with(bytes, shape::plan_request, PlanRequest::from_value)
 }
 
 /// A session step's body (an HTTP body or a WebSocket message) read as the service reads

@@ -321,8 +321,8 @@ pub(super) async fn create_plan(
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
         let reading = Arc::clone(&state);
         let (job, robot_id) = read_off_worker(&state, bytes.len(), move || {
-            let request: PlanRequest = from_json(&bytes, shape::plan_request)?;
-            let (robot_id, robot) = reading.robot(request.robot.as_deref())?;
+            let request = read_plan_request(&bytes)?;
+            let (robot_id, robot) = reading.robot(request.problem.robot.as_deref())?;
             let crate::request::ArmRequest {
                 scenario,
                 planner,
@@ -335,7 +335,7 @@ pub(super) async fn create_plan(
                 planner,
                 seed,
                 budget_ms: budget,
-                sample_period_s: request.sample_period_s,
+                sample_period_s: request.plan.sample_period_s,
             };
             Ok((job, Some(robot_id.to_owned())))
         })

@@ -308,13 +308,7 @@ impl Overrides {
     /// Overrides from a JSON object with the same tables (the HTTP API's `params`, with its
     /// `units`). Errors name the field as in a file (`agent.v_max`).
     pub fn from_json(value: serde_json::Value) -> Result<Overrides, FieldError> {
-        serde_path_to_error::deserialize(value).map_err(|e| {
-            let field = e.path().to_string();
-            FieldError::new(
-                if field == "." { String::new() } else { field },
-                e.into_inner().to_string(),
-            )
-        })
+        crate::request::read(value)
     }
 
     /// The agent and planner parameters with the overrides applied over the defaults (not yet

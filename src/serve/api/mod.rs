@@ -17,7 +17,8 @@ pub use self::response::*;
 pub use self::robots::*;
 pub use crate::request::{
     Limits, MAX_COORDINATE_MM, MAX_OBSTACLE_SPEED_MM_S, MAX_SAFETY_MARGIN_MM, MotionSpec,
-    ObstacleSpec, OrientationSpec, ParamOverrides, PlanRequest, StartSpec, WorkspaceSpec,
+    ObstacleSpec, OrientationSpec, ParamOverrides, PlanRequest, PlanSpec, ProblemSpec,
+    SessionRequest, SessionSpec, StartSpec, WorkspaceSpec,
 };
 
 /// `POST /v1/scenarios/{name}/plan` (the body is optional).

@@ -68,31 +68,15 @@ pub(in crate::serve) async fn create_session(
         let reading = Arc::clone(&state);
         let (robot_id, robot, scenario, planner, options) =
             crate::serve::read_off_worker(&state, bytes.len(), move || {
-                let r: SessionRequest = crate::serve::from_json(&bytes, session_shape)?;
-            let (robot_id, robot) = reading.robot(r.robot.as_deref())?;
+                let r: SessionRequest = crate::serve::from_json_with(
+                    &bytes,
+                    session_shape,
+                    SessionRequest::from_value,
+                )?;
+            let (robot_id, robot) = reading.robot(r.problem.robot.as_deref())?;
             let (robot_id, robot) = (robot_id.to_owned(), Arc::clone(robot));
-            let as_plan = PlanRequest {
-                robot: r.robot,
-                start: r.start,
-                goal_mm: r.goal_mm,
-                orientation: r.orientation,
-                obstacles: r.obstacles,
-                planner: r.planner,
-                seed: None,
-                time_budget_ms: None,
-                safety_margin_mm: r.safety_margin_mm,
-                fallback: r.fallback,
-                velocity_scaling: r.velocity_scaling,
-                acceleration_scaling: r.acceleration_scaling,
-                workspace: r.workspace,
-                params: r.params,
-                sample_period_s: None,
-            };
-            let crate::request::ArmRequest {
-                scenario,
-                planner: kind,
-                ..
-            } = as_plan.validate(&robot_id, &robot, &reading.limits())?;
+            let scenario = r.problem.validate(&robot_id, &robot, &reading.limits())?;
+            let kind = scenario.planner;
             let planner = OnlinePlanner::from_kind(kind).ok_or_else(|| {
                 ApiError::invalid(
                     "/planner",
@@ -102,14 +86,15 @@ pub(in crate::serve) async fn create_session(
             let defaults = SessionOptions::default();
             let options = SessionOptions {
                 planner,
-                period_s: r.period_s.unwrap_or(defaults.period_s),
-                forget_after_s: r.forget_after_s.unwrap_or(defaults.forget_after_s),
+                period_s: r.session.period_s.unwrap_or(defaults.period_s),
+                forget_after_s: r.session.forget_after_s.unwrap_or(defaults.forget_after_s),
                 max_joint_deviation_rad: r
+                    .session
                     .max_joint_deviation_rad
                     .unwrap_or(defaults.max_joint_deviation_rad),
-                stall_s: r.stall_s.unwrap_or(defaults.stall_s),
-                give_up_s: r.give_up_s.unwrap_or(defaults.give_up_s),
-                replan_budget_ms: replan_budget_ms(&reading, r.replan_budget_ms)?,
+                stall_s: r.session.stall_s.unwrap_or(defaults.stall_s),
+                give_up_s: r.session.give_up_s.unwrap_or(defaults.give_up_s),
+                replan_budget_ms: replan_budget_ms(&reading, r.session.replan_budget_ms)?,
             };
             options
                 .validate()

@@ -34,9 +34,6 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use utoipa::ToSchema;
 
-use super::api::{
-    ObstacleSpec, OrientationSpec, ParamOverrides, PlanRequest, StartSpec, WorkspaceSpec,
-};
 use super::error::ApiError;
 use super::{AppState, ProblemPath, RequestId};
 use crate::online::planning::{PlanJob, PlansMade};
@@ -60,59 +57,7 @@ pub(in crate::serve) use self::steps::*;
 pub use self::store::*;
 pub(in crate::serve) use self::ws::*;
 
-/// `POST /v1/sessions`: a plan request's fields (obstacles static, or with a known motion in
-/// session time) and the session's options.
-#[derive(Debug, Clone, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct SessionRequest {
-    #[serde(default)]
-    pub robot: Option<String>,
-    pub start: StartSpec,
-    pub goal_mm: [f64; 3],
-    #[serde(default)]
-    pub orientation: Option<OrientationSpec>,
-    #[serde(default)]
-    pub obstacles: Vec<ObstacleSpec>,
-    /// `sds-fcdwa` (default), `fcdwa` or `dwa`.
-    #[serde(default)]
-    pub planner: Option<String>,
-    #[serde(default)]
-    pub safety_margin_mm: Option<f64>,
-    /// Whether the session may change to a joint-space path when the TCP plan cannot go on
-    /// (the tool orientation is then held at its ends only). Default `true`.
-    #[serde(default)]
-    pub fallback: Option<bool>,
-    #[serde(default)]
-    pub velocity_scaling: Option<f64>,
-    #[serde(default)]
-    pub acceleration_scaling: Option<f64>,
-    #[serde(default)]
-    pub workspace: Option<WorkspaceSpec>,
-    #[serde(default)]
-    pub params: Option<ParamOverrides>,
-    /// Control period (s): each step commands the state one period ahead. Default 0.02.
-    #[serde(default)]
-    pub period_s: Option<f64>,
-    /// How long an obstacle no longer observed is kept, predicted (s). Default 0.5.
-    #[serde(default)]
-    pub forget_after_s: Option<f64>,
-    /// Largest difference between a step's measured joints and the last command (rad).
-    /// Default 0.1.
-    #[serde(default)]
-    pub max_joint_deviation_rad: Option<f64>,
-    /// Time without progress after which the session re-plans (s). Default 1.5.
-    #[serde(default)]
-    pub stall_s: Option<f64>,
-    /// Time without progress after which the session stops (s). Default 20.
-    #[serde(default)]
-    pub give_up_s: Option<f64>,
-    /// Wall-clock budget of each of the session's re-plans (ms; 1 …
-    /// [`MAX_REQUEST_REPLAN_BUDGET_MS`]). Default: the server's `--replan-budget-ms` (50). A
-    /// robot with mesh geometry checks a pose in about 0.1 ms, ten times the bundled arm's:
-    /// its joint-space re-plans find more paths with 200–300 ms.
-    #[serde(default)]
-    pub replan_budget_ms: Option<u64>,
-}
+pub use crate::request::{SessionRequest, SessionSpec};
 
 /// The most a session request may ask for as its re-plans' budget (ms): the plans of every
 /// session are made one at a time by the planner thread, so one session's budget delays the
