@@ -95,6 +95,8 @@ pub fn plan_arm(
                     arm.fallback = Some(Fallback {
                         planner: FALLBACK_PLANNER,
                         cause: first.to_string(),
+                        code: first.code(),
+                        reason: first.reason(),
                     });
                     Ok(ArmMotion { plan, metrics, arm })
                 }

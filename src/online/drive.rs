@@ -39,7 +39,7 @@ impl Session {
         } else {
             self.say(&hazard.what);
             let stop = self.stop_reason.as_deref().unwrap_or("");
-            let text = self.reason.write_more();
+            let text = self.reason.write_more(hazard.what.code());
             text.push_str("; stopped: ");
             text.push_str(stop);
         }

@@ -87,7 +87,8 @@ impl Session {
                 let mut was = std::mem::take(&mut self.reason_scratch);
                 was.clear();
                 was.push_str(self.reason.as_deref().unwrap_or("no safe command"));
-                let text = self.reason.write();
+                let code = self.reason.code().unwrap_or(ReasonCode::NoCommand);
+                let text = self.reason.write(code);
                 text.push_str("evading: ");
                 text.push_str(&was);
                 self.reason_scratch = was;

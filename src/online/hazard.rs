@@ -110,12 +110,35 @@ impl Hazard {
     }
 }
 
+impl What {
+    /// Its class, as a session's reason.
+    pub(super) fn code(&self) -> ReasonCode {
+        match self {
+            What::NoCommand => ReasonCode::NoCommand,
+            What::NoIk { .. } => ReasonCode::NoIkSolution,
+            What::IkJump => ReasonCode::IkJump,
+            What::Singular => ReasonCode::Singular,
+            What::StepLimits { .. } | What::JointPathLimits { .. } => ReasonCode::JointLimits,
+            What::PastLimit { .. } => ReasonCode::PositionLimit,
+            What::Dwell { .. } => ReasonCode::ObstacleDwell,
+            What::Near { .. } => ReasonCode::ObstacleNear,
+            What::Uncertified { .. } => ReasonCode::ObstacleUncertified,
+            What::SelfNear { .. } => ReasonCode::SelfNear,
+            What::SelfUncertified { .. } => ReasonCode::SelfUncertified,
+            What::NoJointPathYet => ReasonCode::NoJointPathYet,
+            What::PlanningJointPath => ReasonCode::PlanningJointPath,
+            What::BrakingForJointPath => ReasonCode::BrakingForJointPath,
+        }
+    }
+}
+
 impl Session {
     /// `what` becomes the session's reason.
     pub(super) fn say(&mut self, what: &What) {
-        let mut text = std::mem::take(self.reason.write());
+        let code = what.code();
+        let mut text = std::mem::take(self.reason.write(code));
         self.write_what(what, &mut text);
-        *self.reason.write() = text;
+        *self.reason.write(code) = text;
     }
 
     /// Writes `what` in words (the text the API reports), naming links and obstacles as the

@@ -262,50 +262,98 @@ pub struct Executed {
     pub dropped: usize,
 }
 
-/// A session's reason (why it holds or stopped, or what changed), in words: kept in a buffer
-/// that is rewritten in place, so that saying it again each step allocates nothing once the
-/// buffer has grown to the longest reason.
+/// The class of a session's reason: a closed vocabulary a client branches on, beside the
+/// words (`reason_code` beside `reason` in the HTTP step). It serialises as its stable
+/// `SCREAMING_SNAKE_CASE` name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum ReasonCode {
+    /// The window had no candidate at all.
+    NoCommand,
+    /// No IK solution near the arm for the TCP's next point.
+    NoIkSolution,
+    /// The IK solution jumps (a singularity or the reach's edge).
+    IkJump,
+    /// The arm is at a singularity.
+    Singular,
+    /// The TCP's step, or the joint-space path's, needs more than a velocity or an
+    /// acceleration limit.
+    JointLimits,
+    /// A joint would pass its position limit.
+    PositionLimit,
+    /// An obstacle is predicted to come within the margin of the arm at rest.
+    ObstacleDwell,
+    /// A link would come within the margin of an obstacle or the floor.
+    ObstacleNear,
+    /// A link cannot be certified clear of an obstacle between two checked times.
+    ObstacleUncertified,
+    /// Two links would come within the self margin.
+    SelfNear,
+    /// The arm cannot be certified clear of itself between two checked times.
+    SelfUncertified,
+    /// No joint-space path from here yet.
+    NoJointPathYet,
+    /// At rest, planning a joint-space path.
+    PlanningJointPath,
+    /// Braking for a joint-space path.
+    BrakingForJointPath,
+    /// Following a joint-space path.
+    FollowingJointPath,
+    /// A new global path was adopted.
+    Replanned,
+    /// No progress towards the goal for the session's `give_up_s`: stopped.
+    NoProgress,
+}
+
+/// A session's reason (why it holds or stopped, or what changed): its [`ReasonCode`] and its
+/// words, kept in a buffer that is rewritten in place, so that saying it again each step
+/// allocates nothing once the buffer has grown to the longest reason.
 #[derive(Debug, Default)]
 pub struct ReasonText {
     text: String,
-    set: bool,
+    code: Option<ReasonCode>,
 }
 
 impl ReasonText {
     /// The reason, if there is one.
     pub fn as_deref(&self) -> Option<&str> {
-        self.set.then_some(self.text.as_str())
+        self.code.is_some().then_some(self.text.as_str())
+    }
+
+    /// The reason's class, if there is one.
+    pub fn code(&self) -> Option<ReasonCode> {
+        self.code
     }
 
     /// No reason.
     pub fn clear(&mut self) {
         self.text.clear();
-        self.set = false;
+        self.code = None;
     }
 
-    /// The reason `text`.
-    pub fn set(&mut self, text: &str) {
+    /// The reason `code`, in the words `text`.
+    pub fn set(&mut self, code: ReasonCode, text: &str) {
         self.text.clear();
         self.text.push_str(text);
-        self.set = true;
+        self.code = Some(code);
     }
 
-    /// The buffer, emptied, to write the reason into.
-    pub fn write(&mut self) -> &mut String {
+    /// The buffer, emptied, to write the words of a reason of class `code` into.
+    pub fn write(&mut self, code: ReasonCode) -> &mut String {
         self.text.clear();
-        self.set = true;
+        self.code = Some(code);
         &mut self.text
     }
 
-    /// The buffer, kept, to add to the reason.
-    pub fn write_more(&mut self) -> &mut String {
-        self.set = true;
+    /// The buffer, kept, to add to the reason's words (its class kept; `code` if it had none).
+    pub fn write_more(&mut self, code: ReasonCode) -> &mut String {
+        self.code.get_or_insert(code);
         &mut self.text
     }
 
     /// Whether there is a reason.
     pub fn is_some(&self) -> bool {
-        self.set
+        self.code.is_some()
     }
 }
 
@@ -313,20 +361,20 @@ impl Clone for ReasonText {
     fn clone(&self) -> Self {
         ReasonText {
             text: self.text.clone(),
-            set: self.set,
+            code: self.code,
         }
     }
 
     /// Reuses this buffer.
     fn clone_from(&mut self, source: &Self) {
         self.text.clone_from(&source.text);
-        self.set = source.set;
+        self.code = source.code;
     }
 }
 
 impl PartialEq for ReasonText {
     fn eq(&self, other: &Self) -> bool {
-        self.as_deref() == other.as_deref()
+        self.code == other.code && self.as_deref() == other.as_deref()
     }
 }
 

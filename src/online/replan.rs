@@ -114,7 +114,10 @@ impl Session {
                     } else {
                         Status::Moving
                     };
-                    self.reason.set("following a joint-space path");
+                    self.reason.set(
+                        ReasonCode::FollowingJointPath,
+                        "following a joint-space path",
+                    );
                     if arrived {
                         self.joint_path = None;
                         self.reason.clear();
@@ -229,7 +232,7 @@ impl Session {
         if t - self.progressed_s >= self.options.give_up_s {
             self.status = Status::Stopped;
             let _ = write!(
-                self.reason.write(),
+                self.reason.write(ReasonCode::NoProgress),
                 "no progress towards the goal for {:.1} s ({} re-plans)",
                 self.options.give_up_s,
                 self.futile_replans
@@ -308,7 +311,7 @@ impl Session {
                 self.adopt_global_path(g);
                 self.stats.replans += 1;
                 let _ = write!(
-                    self.reason.write(),
+                    self.reason.write(ReasonCode::Replanned),
                     "re-planned at t = {:.2} s: {}",
                     wanted.t_s,
                     wanted.why

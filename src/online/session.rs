@@ -170,6 +170,11 @@ impl Session {
         self.reason.as_deref()
     }
 
+    /// The reason's class ([`ReasonCode`]).
+    pub fn reason_code(&self) -> Option<ReasonCode> {
+        self.reason.code()
+    }
+
     pub fn stats(&self) -> SessionStats {
         self.stats
     }

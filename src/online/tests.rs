@@ -202,7 +202,19 @@ fn an_obstacle_in_the_way_holds_the_arm_and_it_resumes_when_it_is_gone() {
         }
     }
     let held = held.expect("the arm holds for an obstacle on it");
-    assert!(held.reason.is_some());
+    // Held for the obstacle: its class says so beside the words.
+    assert!(
+        matches!(
+            held.reason.code(),
+            Some(
+                ReasonCode::ObstacleNear
+                    | ReasonCode::ObstacleDwell
+                    | ReasonCode::ObstacleUncertified
+            )
+        ),
+        "{:?}",
+        held.reason
+    );
     assert_eq!(held.tracked, 1);
     // Gone (no longer observed): forgotten after `forget_after_s`, and the arm goes on.
     let (t_now, _, _) = session.commanded();
@@ -500,6 +512,12 @@ fn an_arm_at_its_goal_evades_what_comes_at_its_forearm_and_goes_back() {
     })
     .expect("no contact");
     assert!(out.iter().any(evading), "the arm evaded");
+    // An evasion keeps the class of what held the arm (the words after "evading: ").
+    assert!(
+        out.iter()
+            .filter(|o| evading(o))
+            .all(|o| o.reason.code().is_some())
+    );
     let moved = out
         .iter()
         .map(|o| largest_step(&q, &o.positions_rad).1)

@@ -102,8 +102,14 @@ pub struct ArmPlan {
 pub struct Fallback {
     /// The planner that made the plan (`crate::motion::FALLBACK_PLANNER`).
     pub planner: &'static str,
-    /// Why the requested planner's plan could not be used (its failure's message).
+    /// Why the requested planner's plan could not be used, in words (its failure's message).
     pub cause: String,
+    /// The same failure's class and finer reason, in the planners' closed vocabulary
+    /// (`PLANNING_FAILED` / `ARM_COLLISION`, ...): what a client branches on.
+    #[serde(rename = "cause_code")]
+    pub code: Code,
+    #[serde(rename = "cause_reason")]
+    pub reason: Reason,
 }
 
 /// Most points a resampled trajectory may have.

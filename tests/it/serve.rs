@@ -577,6 +577,9 @@ async fn impossible_plans_have_their_own_codes() {
     assert_eq!(r["fallback"]["planner"], "rrt-connect", "{}", r["fallback"]);
     let cause = r["fallback"]["cause"].as_str().expect("cause");
     assert!(cause.contains("step cap"), "{cause}");
+    // The same failure's code and reason as the problem document without the fallback.
+    assert_eq!(r["fallback"]["cause_code"], p["code"]);
+    assert_eq!(r["fallback"]["cause_reason"], p["reason"]);
     let points = r["joint_trajectory"]["points"].as_array().expect("points");
     let last = points.last().expect("a point");
     let tcp = last["tcp_mm"].as_array().expect("tcp");

@@ -100,6 +100,11 @@ async fn a_session_is_created_stepped_to_the_goal_described_and_ended() {
         assert_eq!(status, StatusCode::OK, "{step}");
         assert!((step["t_s"].as_f64().expect("t") - (t + period)).abs() < 1e-12);
         seen_hold |= step["status"] == "holding";
+        // A reason always comes with its class, and a hold always with a reason.
+        assert_eq!(step["reason"].is_null(), step["reason_code"].is_null(), "{step}");
+        if step["status"] == "holding" {
+            assert!(step["reason_code"].is_string(), "{step}");
+        }
         joints = step["joints_rad"].clone();
         t += period;
         let done = step["status"] == "arrived"

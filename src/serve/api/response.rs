@@ -51,8 +51,13 @@ pub struct PlanResponse {
 pub struct FallbackBody {
     /// `rrt-connect`.
     pub planner: String,
-    /// The requested planner's failure.
+    /// The requested planner's failure, in words.
     pub cause: String,
+    /// Its class and finer reason (the problem documents' `code` and `reason` names).
+    #[schema(value_type = String)]
+    pub cause_code: crate::plan::Code,
+    #[schema(value_type = String)]
+    pub cause_reason: crate::plan::Reason,
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -239,6 +244,8 @@ impl PlanResponse {
             fallback: arm.and_then(|a| a.fallback.as_ref()).map(|f| FallbackBody {
                 planner: f.planner.to_owned(),
                 cause: f.cause.clone(),
+                cause_code: f.code,
+                cause_reason: f.reason,
             }),
             joint_trajectory: arm.map(|a| {
                 let t = &a.trajectory;

@@ -39,7 +39,8 @@ use super::{AppState, ProblemPath, RequestId};
 use crate::online::planning::{PlanJob, PlansMade};
 use crate::online::track::Observation;
 use crate::online::{
-    CreateError, OnlinePlanner, Session, SessionOptions, Status, StepError, StepInput, StepOutput,
+    CreateError, OnlinePlanner, ReasonCode, Session, SessionOptions, Status, StepError, StepInput,
+    StepOutput,
 };
 use crate::plan::Code;
 use crate::robot::Joints;
@@ -180,7 +181,10 @@ pub struct StepResponse {
     /// `moving`, `arrived`, `holding` or `stopped`.
     #[schema(value_type = String)]
     pub status: Status,
+    /// Why the session holds or stopped, or what changed, in words.
     pub reason: Option<String>,
+    /// The same reason's class (`OBSTACLE_NEAR`, `POSITION_LIMIT`, `REPLANNED`, ...).
+    pub reason_code: Option<ReasonCode>,
     pub weights: Option<WeightsBody>,
     /// The least whole-arm clearance predicted over the checked motion (`null`: nothing in
     /// reach).
@@ -234,6 +238,7 @@ pub struct SessionState {
     #[schema(value_type = String)]
     pub status: Status,
     pub reason: Option<String>,
+    pub reason_code: Option<ReasonCode>,
     pub t_s: f64,
     pub tcp_mm: [f64; 3],
     pub goal_mm: [f64; 3],

@@ -127,6 +127,7 @@ pub(super) fn describe(session_id: &str, robot_id: &str, s: &Session, page: Page
         planner: s.options().planner.name(),
         status: s.status(),
         reason: s.reason().map(str::to_owned),
+        reason_code: s.reason_code(),
         t_s: s.commanded().0,
         tcp_mm: mm(&s.tcp()),
         goal_mm: mm(&s.goal()),

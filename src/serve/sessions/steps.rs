@@ -51,6 +51,7 @@ pub(super) fn to_response(o: &StepOutput, compute_us: f64) -> StepResponse {
         tcp_mm: mm(&o.tcp_m),
         status: o.status,
         reason: o.reason.as_deref().map(str::to_owned),
+        reason_code: o.reason.code(),
         weights: o.weights.map(|w| WeightsBody {
             alpha: w.alpha,
             beta: w.beta,
