@@ -940,20 +940,22 @@ async fn closed_within(
     }
 }
 
-/// Issue 13, item 1: idle, trickled-header and half-sent-body connections are closed after the
-/// header and body timeouts, `/healthz` stays responsive while they are open, and beyond the
-/// connection cap a new connection gets a quick 503 problem document.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
-    use std::time::{Duration, Instant};
+/// Whether the server still holds `stream` open: what it sent is drained, and no end came.
+fn still_open(stream: &tokio::net::TcpStream) -> bool {
+    let mut buf = [0u8; 4096];
+    loop {
+        match stream.try_read(&mut buf) {
+            Ok(0) => return false,
+            Ok(_) => continue,
+            Err(e) => return e.kind() == std::io::ErrorKind::WouldBlock,
+        }
+    }
+}
+
+/// Slow clients at `addr`: 4 idle connections, 3 with half a request head, 3 with half a
+/// body.
+async fn slow_clients(addr: std::net::SocketAddr) -> [Vec<tokio::net::TcpStream>; 3] {
     use tokio::io::AsyncWriteExt;
-    let addr = real_server(ServeConfig {
-        max_connections: 12,
-        header_timeout_s: 0.5,
-        body_timeout_s: 0.5,
-        ..ServeConfig::default()
-    })
-    .await;
     let connect = || async move { tokio::net::TcpStream::connect(addr).await.expect("connect") };
     let mut idle = Vec::new();
     for _ in 0..4 {
@@ -977,16 +979,28 @@ async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
         .expect("write");
         half_body.push(s);
     }
-    // 10 of 12 connections held: /healthz still answers at once.
-    let started = Instant::now();
+    [idle, trickled, half_body]
+}
+
+/// Issue 13, item 1: `/healthz` and plans are answered while 10 of 12 connections are held by
+/// slow clients — while all of them are still open, so not by waiting for any to time out.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_clients_do_not_hold_up_the_others() {
+    // Timeouts far beyond the test: every slow client is still held when the answers come.
+    let addr = real_server(ServeConfig {
+        max_connections: 12,
+        header_timeout_s: 600.0,
+        body_timeout_s: 600.0,
+        ..ServeConfig::default()
+    })
+    .await;
+    let slow = slow_clients(addr).await;
     let (status, _) = http_once(
         addr,
         "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
     )
     .await;
     assert!(status.starts_with("HTTP/1.1 200"), "{status}");
-    assert!(started.elapsed() < Duration::from_secs(2));
-    // ... and so does a plan.
     let body = arm_paper_request("sds").to_string();
     let (status, _) = http_once(
         addr,
@@ -997,6 +1011,27 @@ async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
     )
     .await;
     assert!(status.starts_with("HTTP/1.1 200"), "{status}");
+    assert!(
+        slow.iter().flatten().all(still_open),
+        "answered while every slow client was held"
+    );
+}
+
+/// Issue 13, item 1: idle, trickled-header and half-sent-body connections are closed after the
+/// header and body timeouts; beyond the connection cap a new connection gets a 503 problem
+/// document while the held ones are still open.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
+    use std::time::Duration;
+    use tokio::io::AsyncWriteExt;
+    let addr = real_server(ServeConfig {
+        max_connections: 12,
+        header_timeout_s: 0.5,
+        body_timeout_s: 0.5,
+        ..ServeConfig::default()
+    })
+    .await;
+    let [mut idle, mut trickled, mut half_body] = slow_clients(addr).await;
     // One byte more does not restart the head's timeout.
     for s in &mut trickled {
         s.write_all(b"s").await.expect("write");
@@ -1042,10 +1077,13 @@ async fn slow_clients_are_timed_out_and_the_connection_cap_answers_503() {
         held.push(s);
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let started = Instant::now();
     let (status, body) = http_once(addr, "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n").await;
     assert!(status.starts_with("HTTP/1.1 503"), "{status}");
-    assert!(started.elapsed() < Duration::from_secs(2));
+    // Refused while every held connection still was: not by waiting for a slot to free.
+    assert!(
+        held.iter().all(still_open),
+        "the 503 came before any held one ended"
+    );
     let problem: Value = serde_json::from_str(&body).expect("problem JSON");
     assert_eq!(problem["code"], "OVERLOADED");
     // Once the held connections time out, the server takes new ones again.

@@ -14,6 +14,14 @@ fn state(config: ServeConfig) -> Arc<AppState> {
     Arc::new(AppState::new(config, Vec::new()).expect("state"))
 }
 
+/// Until the planner thread has answered every plan the steps asked for (a condition,
+/// however long the machine takes).
+async fn settled(state: &AppState) {
+    while state.sessions.plans_unanswered() > 0 {
+        tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+    }
+}
+
 async fn call(
     app: &axum::Router,
     method: &str,
@@ -101,7 +109,11 @@ async fn a_session_is_created_stepped_to_the_goal_described_and_ended() {
         assert!((step["t_s"].as_f64().expect("t") - (t + period)).abs() < 1e-12);
         seen_hold |= step["status"] == "holding";
         // A reason always comes with its class, and a hold always with a reason.
-        assert_eq!(step["reason"].is_null(), step["reason_code"].is_null(), "{step}");
+        assert_eq!(
+            step["reason"].is_null(),
+            step["reason_code"].is_null(),
+            "{step}"
+        );
         if step["status"] == "holding" {
             assert!(step["reason_code"].is_string(), "{step}");
         }
@@ -157,7 +169,8 @@ async fn a_session_is_created_stepped_to_the_goal_described_and_ended() {
 /// later step, and arrives at the new goal clear of the box.
 #[tokio::test]
 async fn a_new_goal_is_replanned_by_the_planner_thread_and_reached() {
-    let app = router(state(ServeConfig::default()));
+    let state = state(ServeConfig::default());
+    let app = router(Arc::clone(&state));
     let (status, _, created) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
     assert_eq!(status, StatusCode::CREATED, "{created}");
     let id = created["session_id"].as_str().expect("id").to_owned();
@@ -182,8 +195,9 @@ async fn a_new_goal_is_replanned_by_the_planner_thread_and_reached() {
         if arrived {
             break;
         }
-        // Wall-clock time for the planner thread, as a controller's period would give it.
-        tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+        // The plans this step asked for made before the next step, however long the
+        // machine takes: the step after adopts them.
+        settled(&state).await;
     }
     assert_eq!(last["status"], "arrived", "{last}");
     assert!(replans > 0, "a step adopted the planner thread's plan");

@@ -83,6 +83,8 @@ pub struct SessionStore {
     pub(super) planner: std::sync::mpsc::Sender<Errand>,
     /// Errands sent to the planner thread and not yet taken up: at most [`PLANNER_QUEUE`].
     pub(super) queued: Arc<std::sync::atomic::AtomicUsize>,
+    /// Errands sent to the planner thread and not yet answered (queued or being made).
+    pub(super) unanswered: Arc<std::sync::atomic::AtomicUsize>,
     /// Whether the planner thread started (else steps make the plans, [`Session::step`]).
     pub(super) planner_running: bool,
 }
@@ -108,6 +110,7 @@ pub(super) struct Errand {
 pub(super) fn planner_thread(
     queue: std::sync::mpsc::Receiver<Errand>,
     queued: Arc<std::sync::atomic::AtomicUsize>,
+    unanswered: Arc<std::sync::atomic::AtomicUsize>,
 ) {
     lower_below_steps();
     while let Ok(Errand { job, back }) = queue.recv() {
@@ -122,6 +125,7 @@ pub(super) fn planner_thread(
             });
         // A session ended meanwhile has no one to take them.
         let _ = back.send(made);
+        unanswered.fetch_sub(1, Ordering::AcqRel);
     }
 }
 
@@ -152,9 +156,11 @@ impl SessionStore {
         let (planner, queue) = std::sync::mpsc::channel();
         let queued = Arc::new(std::sync::atomic::AtomicUsize::new(0));
         let taken_up = Arc::clone(&queued);
+        let unanswered = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let answered = Arc::clone(&unanswered);
         let planner_running = match std::thread::Builder::new()
             .name("armplan-planner".into())
-            .spawn(move || planner_thread(queue, taken_up))
+            .spawn(move || planner_thread(queue, taken_up, answered))
         {
             Ok(_) => true,
             Err(e) => {
@@ -166,6 +172,7 @@ impl SessionStore {
         SessionStore {
             planner,
             queued,
+            unanswered,
             planner_running,
             max: max.max(1),
             max_bytes,
@@ -175,6 +182,13 @@ impl SessionStore {
             last_sweep: Mutex::new(Instant::now()),
             slots: Mutex::new(HashMap::new()),
         }
+    }
+
+    /// Plans handed to the planner thread and not yet sent back (queued or being made): 0
+    /// once every plan the steps asked for so far is ready for their sessions' next steps —
+    /// what a test waits for instead of a time.
+    pub fn plans_unanswered(&self) -> usize {
+        self.unanswered.load(Ordering::Acquire)
     }
 
     pub fn len(&self) -> usize {
@@ -270,8 +284,10 @@ impl SessionStore {
             return;
         };
         let back = back.clone();
+        self.unanswered.fetch_add(1, Ordering::AcqRel);
         if let Err(unsent) = self.planner.send(Errand { job, back }) {
             self.queued.fetch_sub(1, Ordering::Relaxed);
+            self.unanswered.fetch_sub(1, Ordering::AcqRel);
             tracing::error!("the planner thread has ended");
             session.adopt_plans(PlansMade::nothing(unsent.0.job.epoch()));
         }
