@@ -380,6 +380,16 @@ pub fn truncated(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
     }
 }
 
+/// A value deserialised as `T`; an error names the field by its typed path (unknown fields
+/// included, where `T` denies them).
+///
+/// # Errors
+/// The first field that does not fit `T`.
+pub fn read<T: serde::de::DeserializeOwned>(value: serde_json::Value) -> Result<T, FieldError> {
+    serde_path_to_error::deserialize(value)
+        .map_err(|e| FieldError::new(FieldPath::from_serde(e.path()), e.into_inner().to_string()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -19,6 +19,7 @@ use crate::plan::PlannerKind;
 use crate::robot::arm::ArmOptions;
 use crate::robot::{Joints, Robot};
 use crate::scenario::Scenario;
+pub use crate::validate::read;
 use crate::validate::{FieldError, FieldPath};
 
 mod validate;
@@ -188,16 +189,6 @@ pub struct SessionSpec {
     /// arm's: its joint-space re-plans find more paths with 200–300 ms.
     #[serde(default)]
     pub replan_budget_ms: Option<u64>,
-}
-
-/// A value deserialised as `T`; an error names the field by its typed path (unknown fields
-/// included, where `T` denies them).
-///
-/// # Errors
-/// The first field that does not fit `T`.
-pub fn read<T: DeserializeOwned>(value: Value) -> Result<T, FieldError> {
-    serde_path_to_error::deserialize(value)
-        .map_err(|e| FieldError::new(FieldPath::from_serde(e.path()), e.into_inner().to_string()))
 }
 
 /// Two parts side by side in one JSON object, each its own struct that denies unknown fields

@@ -308,7 +308,7 @@ impl Overrides {
     /// Overrides from a JSON object with the same tables (the HTTP API's `params`, with its
     /// `units`). Errors name the field as in a file (`agent.v_max`).
     pub fn from_json(value: serde_json::Value) -> Result<Overrides, FieldError> {
-        crate::request::read(value)
+        crate::validate::read(value)
     }
 
     /// The agent and planner parameters with the overrides applied over the defaults (not yet
