@@ -31,7 +31,7 @@ fn cruising(at: Point3<f64>, towards: &Point3<f64>) -> AgentState {
 
 fn bench_step(c: &mut Criterion) {
     let s = bundled("paper-dynamic");
-    let p = &s.problem;
+    let p = &s.request.problem;
     let mut dwa = Dwa::new(p.agent_scene(), p.agent, p.params.dwa);
     let state = cruising(Point3::new(2.5, 2.0, 2.0), &p.goal);
     let w = fuzzy::weights(0.8, 0.5);
@@ -91,7 +91,9 @@ fn bench_run(c: &mut Criterion) {
     let s = bundled("paper-dynamic");
     let planner = PlannerKind::SdsFcDwa.planner();
     c.bench_function("run/sds-fcdwa/paper-dynamic", |b| {
-        b.iter(|| black_box(planner.plan(black_box(&s.problem), &mut PlanContext::default())))
+        b.iter(|| {
+            black_box(planner.plan(black_box(&s.request.problem), &mut PlanContext::default()))
+        })
     });
 }
 

@@ -19,7 +19,7 @@ fn bench_sds(c: &mut Criterion) {
         group.bench_function(name, |b| {
             b.iter(|| {
                 let mut ctx = PlanContext::default();
-                black_box(sds::search(black_box(&scenario.problem), &mut ctx))
+                black_box(sds::search(black_box(&scenario.request.problem), &mut ctx))
             })
         });
     }
@@ -33,6 +33,7 @@ fn bench_energy(c: &mut Criterion) {
     };
     let net = armplan::plan::energy::EnergyNetwork::new(
         scenario
+            .request
             .problem
             .scene
             .obstacles

@@ -29,10 +29,11 @@ fn inputs(s: &Scenario) -> Vec<StepInput> {
             StepInput {
                 t_s: t,
                 observed: s
+                    .request
                     .hidden
                     .iter()
                     .map(|j| {
-                        let o = &s.problem.scene.obstacles[*j];
+                        let o = &s.request.problem.scene.obstacles[*j];
                         Observation {
                             id: format!("obstacle-{j}"),
                             t_s: t,
@@ -49,13 +50,13 @@ fn inputs(s: &Scenario) -> Vec<StepInput> {
 }
 
 fn session(s: &Scenario) -> Session {
-    let robot = Arc::clone(s.robot.as_ref().expect("arm"));
-    let mut known = s.problem.clone();
-    known.scene.obstacles = (0..s.problem.scene.obstacles.len())
-        .filter(|j| !s.hidden.contains(j))
-        .map(|j| s.problem.scene.obstacles[j].clone())
+    let robot = Arc::clone(s.request.robot.as_ref().expect("arm"));
+    let mut known = s.request.problem.clone();
+    known.scene.obstacles = (0..s.request.problem.scene.obstacles.len())
+        .filter(|j| !s.request.hidden.contains(j))
+        .map(|j| s.request.problem.scene.obstacles[j].clone())
         .collect();
-    Session::new(robot, &known, &s.arm, SessionOptions::default()).expect("session")
+    Session::new(robot, &known, &s.request.arm, SessionOptions::default()).expect("session")
 }
 
 fn bench_library(c: &mut Criterion) {

@@ -30,8 +30,8 @@ fn main() {
     for i in 0..n {
         let mut s = armplan::online::Session::new(
             Arc::clone(&robot),
-            &scenario.problem,
-            &scenario.arm,
+            &scenario.request.problem,
+            &scenario.request.arm,
             armplan::online::SessionOptions::default(),
         )
         .expect("session");
@@ -54,8 +54,10 @@ fn main() {
         }
     }
     let used = rss_bytes().saturating_sub(before);
-    let reserved =
-        n * armplan::serve::sessions::session_bytes(scenario.problem.scene.obstacles.len(), points);
+    let reserved = n * armplan::serve::sessions::session_bytes(
+        scenario.request.problem.scene.obstacles.len(),
+        points,
+    );
     println!(
         "{n} sessions at {points} commands: resident {:.0} MiB ({:.1} MiB each), reserved {:.0} MiB ({:.1} MiB each); default --session-bytes {:.0} MiB",
         used as f64 / (1 << 20) as f64,

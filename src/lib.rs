@@ -23,10 +23,10 @@
 //! let arm = done.arm.as_ref().expect("an arm scenario gives a joint trajectory");
 //! // The motion ends at the goal, at rest, and keeps the safety margin everywhere on it.
 //! let tcp_end = arm.trajectory.tcp_m.last().expect("points");
-//! assert!((tcp_end - scenario.problem.goal).norm() < 1e-4);
+//! assert!((tcp_end - scenario.request.problem.goal).norm() < 1e-4);
 //! let rest = arm.trajectory.velocities_rad_s.last().expect("points");
 //! assert!(rest.iter().all(|v| v.abs() < 1e-9));
-//! assert!(arm.min_clearance.distance_m >= scenario.arm.safety_margin_m);
+//! assert!(arm.min_clearance.distance_m >= scenario.request.arm.safety_margin_m);
 //! ```
 #![forbid(unsafe_code)]
 

@@ -62,14 +62,14 @@ fn a_steady_state_step_allocates_nothing() {
         Some(Ok(s)) => s,
         other => panic!("bundled scenario: {other:?}"),
     };
-    let robot = Arc::clone(s.robot.as_ref().expect("an arm scenario"));
-    let mut known = s.problem.clone();
-    known.scene.obstacles = (0..s.problem.scene.obstacles.len())
-        .filter(|j| !s.hidden.contains(j))
-        .map(|j| s.problem.scene.obstacles[j].clone())
+    let robot = Arc::clone(s.request.robot.as_ref().expect("an arm scenario"));
+    let mut known = s.request.problem.clone();
+    known.scene.obstacles = (0..s.request.problem.scene.obstacles.len())
+        .filter(|j| !s.request.hidden.contains(j))
+        .map(|j| s.request.problem.scene.obstacles[j].clone())
         .collect();
     let mut session =
-        Session::new(robot, &known, &s.arm, SessionOptions::default()).expect("session");
+        Session::new(robot, &known, &s.request.arm, SessionOptions::default()).expect("session");
     let mut input = StepInput::default();
     let mut per_step = Vec::with_capacity(400);
     let mut out = armplan::online::StepOutput::default();
@@ -88,15 +88,17 @@ fn a_steady_state_step_allocates_nothing() {
         let t = k as f64 * 0.02;
         input.t_s = t;
         // The caller's input is reused: its observations are rewritten in place.
-        input.observed.resize_with(s.hidden.len(), || Observation {
-            id: String::with_capacity(16),
-            t_s: 0.0,
-            center: nalgebra::Point3::origin(),
-            radius_m: 0.0,
-            velocity_m_s: None,
-        });
-        for (o, j) in input.observed.iter_mut().zip(&s.hidden) {
-            let obstacle = &s.problem.scene.obstacles[*j];
+        input
+            .observed
+            .resize_with(s.request.hidden.len(), || Observation {
+                id: String::with_capacity(16),
+                t_s: 0.0,
+                center: nalgebra::Point3::origin(),
+                radius_m: 0.0,
+                velocity_m_s: None,
+            });
+        for (o, j) in input.observed.iter_mut().zip(&s.request.hidden) {
+            let obstacle = &s.request.problem.scene.obstacles[*j];
             if o.id.is_empty() {
                 o.id.push_str("hand");
             }

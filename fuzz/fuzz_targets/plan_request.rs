@@ -18,6 +18,6 @@ fuzz_target!(|data: &[u8]| {
         max_time_budget_ms: 100,
     };
     if let Ok(request) = armplan::serve::read_plan_request(data) {
-        let _ = request.validate("melfa-rv4fl", robot(), &limits);
+        let _ = request.validate(robot(), &limits);
     }
 });

@@ -17,8 +17,8 @@ fn session() -> &'static Mutex<Session> {
             .expect("valid");
         let session = Session::new(
             robot,
-            &scenario.problem,
-            &scenario.arm,
+            &scenario.request.problem,
+            &scenario.request.arm,
             SessionOptions::default(),
         )
         .expect("session");

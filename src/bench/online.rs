@@ -67,7 +67,7 @@ pub fn compare(
         .iter()
         .zip(runs)
         .filter(|((s, p, _), _)| {
-            *p == PlannerKind::SdsFcDwa && scenarios[*s].problem.scene.has_moving()
+            *p == PlannerKind::SdsFcDwa && scenarios[*s].request.problem.scene.has_moving()
         })
         .filter_map(|((s, _, _), run)| match run.outcome() {
             Err(e) if invalid.contains(&e.code()) => None,
@@ -78,10 +78,10 @@ pub fn compare(
         .par_iter()
         .map(|(s, offline)| {
             let scenario = &scenarios[*s];
-            let Some(robot) = scenario.robot.as_ref() else {
+            let Some(robot) = scenario.request.robot.as_ref() else {
                 return (*offline, Sim::NotStarted);
             };
-            let truth = &scenario.problem.scene;
+            let truth = &scenario.request.problem.scene;
             if simulate::runs_into_the_base(robot, truth, options.max_duration_s).is_some() {
                 return (*offline, Sim::IntoTheBase);
             }
@@ -91,9 +91,9 @@ pub fn compare(
             };
             match simulate::run(
                 robot,
-                &scenario.problem,
-                &scenario.hidden,
-                &scenario.arm,
+                &scenario.request.problem,
+                &scenario.request.hidden,
+                &scenario.request.arm,
                 &o,
             ) {
                 Ok(r) => (*offline, Sim::Ran(Box::new(r))),

@@ -113,14 +113,16 @@ pub fn scene(suite: &RandomSuite, i: usize) -> Scenario {
                     "random suite seed {}, scene {i}: {} spheres, {moving} moving",
                     suite.seed, suite.obstacles
                 ),
-                units: Units::Metres,
-                problem,
-                planner: PlannerKind::DEFAULT,
                 expectations: Vec::new(),
                 source: format!("random:{}:{i}", suite.seed),
-                robot: None,
-                arm: Default::default(),
-                hidden: Vec::new(),
+                request: crate::scenario::Request {
+                    units: Units::Metres,
+                    problem,
+                    planner: PlannerKind::DEFAULT,
+                    robot: None,
+                    arm: Default::default(),
+                    hidden: Vec::new(),
+                },
             };
         }
     }
@@ -185,11 +187,11 @@ mod tests {
         let a = generate(&suite);
         assert_eq!(a, generate(&suite), "same seed, same scenes");
         assert_ne!(
-            a[0].problem,
-            scene(&RandomSuite { seed: 2, ..suite }, 0).problem
+            a[0].request.problem,
+            scene(&RandomSuite { seed: 2, ..suite }, 0).request.problem
         );
         for s in &a {
-            let p = &s.problem;
+            let p = &s.request.problem;
             assert!((p.goal - p.start).norm() >= 6.0);
             assert!(p.scene.clearance_at(&p.start, 0.0).distance_m >= 0.5);
             assert!(p.scene.clearance_at(&p.goal, 0.0).distance_m >= 0.5);

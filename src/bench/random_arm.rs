@@ -128,25 +128,20 @@ pub fn scene(suite: &RandomArmSuite, robot: &Arc<Robot>, i: usize) -> Scenario {
             default_time_budget_ms: 60_000,
             max_time_budget_ms: 60_000,
         };
-        if let Ok(crate::request::ArmRequest {
-            scenario: mut s, ..
-        }) = request.validate(&robot.name, robot, &limits)
-        {
-            let moving = s
-                .problem
-                .scene
-                .obstacles
-                .iter()
-                .filter(|o| !o.is_static())
-                .count();
-            s.name = format!("random-arm-{}-{i}", suite.seed);
-            s.description = format!(
-                "random arm suite seed {}, request {i}: {} spheres, {moving} moving",
-                suite.seed,
-                s.problem.scene.obstacles.len()
-            );
-            s.source = format!("random-arm:{}:{i}", suite.seed);
-            return s;
+        if let Ok((request, _)) = request.validate(robot, &limits) {
+            let obstacles = &request.problem.scene.obstacles;
+            let moving = obstacles.iter().filter(|o| !o.is_static()).count();
+            return Scenario {
+                name: format!("random-arm-{}-{i}", suite.seed),
+                description: format!(
+                    "random arm suite seed {}, request {i}: {} spheres, {moving} moving",
+                    suite.seed,
+                    obstacles.len()
+                ),
+                expectations: Vec::new(),
+                source: format!("random-arm:{}:{i}", suite.seed),
+                request,
+            };
         }
     }
 }
@@ -449,7 +444,7 @@ pub fn report(
                 }
                 let scenario = &scenarios[*s];
                 times.push(run.plan_time.as_secs_f64() * 1e3);
-                let moving = scenario.problem.scene.has_moving();
+                let moving = scenario.request.problem.scene.has_moving();
                 let (valid, planned) = if moving {
                     (&mut row.valid_moving, &mut row.planned_moving)
                 } else {
@@ -475,9 +470,12 @@ pub fn report(
                         let c = check(
                             robot,
                             &arm.trajectory,
-                            &scenario.problem.goal,
-                            scenario.arm.orientation.as_ref(),
-                            Some((&scenario.problem.scene, scenario.arm.safety_margin_m)),
+                            &scenario.request.problem.goal,
+                            scenario.request.arm.orientation.as_ref(),
+                            Some((
+                                &scenario.request.problem.scene,
+                                scenario.request.arm.safety_margin_m,
+                            )),
                         );
                         if let Some(m) = c.min_clearance_mm {
                             row.min_resampled_clearance_mm =
@@ -587,15 +585,15 @@ mod tests {
         let b = generate(&suite).expect("bundled");
         assert_eq!(a.len(), 6);
         for (x, y) in a.iter().zip(&b) {
-            assert_eq!(x.problem.start, y.problem.start);
+            assert_eq!(x.request.problem.start, y.request.problem.start);
             assert_eq!(
-                x.problem.scene.obstacles.len(),
-                y.problem.scene.obstacles.len()
+                x.request.problem.scene.obstacles.len(),
+                y.request.problem.scene.obstacles.len()
             );
-            assert!(x.robot.is_some(), "an arm scene");
-            assert!((1..=6).contains(&x.problem.scene.obstacles.len()));
+            assert!(x.request.robot.is_some(), "an arm scene");
+            assert!((1..=6).contains(&x.request.problem.scene.obstacles.len()));
         }
-        assert_ne!(a[0].problem.start, a[1].problem.start);
+        assert_ne!(a[0].request.problem.start, a[1].request.problem.start);
     }
 
     #[test]

@@ -319,7 +319,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
                 s += "\n";
                 let robot = scenarios
                     .first()
-                    .and_then(|s| s.robot.as_ref())
+                    .and_then(|s| s.request.robot.as_ref())
                     .map_or("?", |r| r.name.as_str());
                 s += &bench::random_arm::markdown(rows, suite, robot);
             }

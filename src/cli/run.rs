@@ -65,12 +65,12 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             .map_err(|e| anyhow::anyhow!("--sample-period: {}", e.reason))?;
     }
     let scenario = Scenario::resolve_with(&scenario, &robots.options())?;
-    if let Some(r) = &scenario.robot {
+    if let Some(r) = &scenario.request.robot {
         for w in &r.warnings {
             eprintln!("warning: robot {}: {w}", r.name);
         }
     }
-    if csv.is_some() && scenario.robot.is_none() {
+    if csv.is_some() && scenario.request.robot.is_none() {
         anyhow::bail!(
             "--csv needs an arm scenario (with `robot = ...`); `{}` has no robot",
             scenario.name
@@ -78,12 +78,12 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     }
     let planner = match planner {
         Some(name) => name.parse::<PlannerKind>()?,
-        None => scenario.planner,
+        None => scenario.request.planner,
     };
     let budget = time_budget_ms.map(Duration::from_millis);
     let mut run = runner::run(&scenario, planner, PlanContext::new(seed, budget));
     if let Some(period) = sample_period {
-        runner::resample(&mut run, &scenario, period);
+        runner::resample(&mut run, &scenario.request, period);
     }
     let to_stdout = json.as_deref() == Some("-");
     let summary = summary(&run);
@@ -124,8 +124,8 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             title: format!("{} · {}", run.scenario, run.planner),
             plan,
             trajectory,
-            scene: &scenario.problem.scene,
-            units: scenario.units,
+            scene: &scenario.request.problem.scene,
+            units: scenario.request.units,
         };
         let files = armplan::export::plot::write_run_plots(dir, &plot)?;
         eprintln!("plots: {} files in {}", files.len(), dir.display());
@@ -141,7 +141,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
 pub fn scenarios() -> Result<ExitCode> {
     for (name, _) in BUNDLED {
         let s = Scenario::resolve(name)?;
-        println!("{name:<20} {:<3} {}", s.units.symbol(), s.description);
+        println!(
+            "{name:<20} {:<3} {}",
+            s.request.units.symbol(),
+            s.description
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -58,7 +58,7 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
     use armplan::online::simulate::{self, SimOptions};
     use armplan::online::{OnlinePlanner, SessionOptions};
     let scenario = Scenario::resolve_with(&a.scenario, &a.robots.options())?;
-    let Some(robot) = scenario.robot.clone() else {
+    let Some(robot) = scenario.request.robot.clone() else {
         anyhow::bail!(
             "`{}` has no robot: an online session moves an arm (give an arm scenario, with `robot = ...`)",
             scenario.name
@@ -103,9 +103,9 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
         .map_err(|e| anyhow::anyhow!("--period-ms: {}", e.reason))?;
     let report = simulate::run(
         &robot,
-        &scenario.problem,
-        &scenario.hidden,
-        &scenario.arm,
+        &scenario.request.problem,
+        &scenario.request.hidden,
+        &scenario.request.arm,
         &options,
     )
     .map_err(|e| anyhow::anyhow!("{}: the session cannot start: {e}", scenario.name))?;
@@ -190,8 +190,8 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
             title: format!("{} · online {}", scenario.name, planner.name()),
             plan: &plan,
             trajectory: Some(&report.session.executed().trajectory),
-            scene: &scenario.problem.scene,
-            units: scenario.units,
+            scene: &scenario.request.problem.scene,
+            units: scenario.request.units,
         };
         let files = armplan::export::plot::write_run_plots(dir, &plot)?;
         eprintln!("plots: {} files in {}", files.len(), dir.display());

@@ -14,10 +14,10 @@ fn bundled(name: &str) -> Scenario {
 }
 
 fn session(s: &Scenario) -> Session {
-    let robot = s.robot.clone().expect("arm scenario");
-    let mut known = s.problem.clone();
+    let robot = s.request.robot.clone().expect("arm scenario");
+    let mut known = s.request.problem.clone();
     known.scene.obstacles.retain(|o| o.is_static());
-    Session::new(robot, &known, &s.arm, SessionOptions::default()).expect("session starts")
+    Session::new(robot, &known, &s.request.arm, SessionOptions::default()).expect("session starts")
 }
 
 fn seen(id: &str, t: f64, c: Point3<f64>, r: f64) -> Observation {
@@ -62,10 +62,10 @@ fn a_session_arrives_at_the_goal_at_rest_within_the_limits_on_the_interpolation_
     let s = bundled("arm-wrist");
     let mut session = session(&s);
     let robot = Arc::clone(session.robot());
-    let limits = s.arm.limits(&robot);
+    let limits = s.request.arm.limits(&robot);
     let (_, mut q, mut v) = session.commanded();
     let out = run_free(&mut session, 0.0, 2_000);
-    assert_arrived_at(&out, &s.problem.goal);
+    assert_arrived_at(&out, &s.request.problem.goal);
     for o in &out {
         // Each period's Hermite curve keeps the limits, and what a command reports is the
         // curve's: its end position, velocity and acceleration.
@@ -111,9 +111,23 @@ fn the_same_steps_give_the_same_commands() {
         },
         ..SimOptions::default()
     };
-    let robot = s.robot.clone().expect("arm");
-    let a = simulate::run(&robot, &s.problem, &s.hidden, &s.arm, &options).expect("runs");
-    let b = simulate::run(&robot, &s.problem, &s.hidden, &s.arm, &options).expect("runs");
+    let robot = s.request.robot.clone().expect("arm");
+    let a = simulate::run(
+        &robot,
+        &s.request.problem,
+        &s.request.hidden,
+        &s.request.arm,
+        &options,
+    )
+    .expect("runs");
+    let b = simulate::run(
+        &robot,
+        &s.request.problem,
+        &s.request.hidden,
+        &s.request.arm,
+        &options,
+    )
+    .expect("runs");
     assert_eq!(a.session.executed(), b.session.executed());
     assert_eq!(a.ending, b.ending);
 }
@@ -122,28 +136,38 @@ fn the_same_steps_give_the_same_commands() {
 fn unannounced_crossings_are_survived_with_noise_and_latency_and_the_arm_holds_for_them() {
     for name in ["arm-hand-crossing", "arm-two-crossing", "arm-stops-in-way"] {
         let s = bundled(name);
-        assert!(!s.hidden.is_empty(), "{name} hides its moving obstacles");
-        let robot = s.robot.clone().expect("arm");
+        assert!(
+            !s.request.hidden.is_empty(),
+            "{name} hides its moving obstacles"
+        );
+        let robot = s.request.robot.clone().expect("arm");
         for (noise_m, latency_s) in [(0.0, 0.0), (0.002, 0.02)] {
             let options = SimOptions {
                 noise_m,
                 latency_s,
                 ..SimOptions::default()
             };
-            let r = simulate::run(&robot, &s.problem, &s.hidden, &s.arm, &options).expect("runs");
+            let r = simulate::run(
+                &robot,
+                &s.request.problem,
+                &s.request.hidden,
+                &s.request.arm,
+                &options,
+            )
+            .expect("runs");
             assert_eq!(r.ending, Ending::Arrived, "{name}: {:?}", r.reason);
             assert!(r.min_clearance_m > 0.0, "{name}: {}", r.min_clearance_m);
-            assert_eq!(r.observed, s.hidden.len());
+            assert_eq!(r.observed, s.request.hidden.len());
         }
     }
     // The hand reaches across the middle of the sweep: the arm had to wait or give way.
     let s = bundled("arm-hand-crossing");
-    let robot = s.robot.clone().expect("arm");
+    let robot = s.request.robot.clone().expect("arm");
     let r = simulate::run(
         &robot,
-        &s.problem,
-        &s.hidden,
-        &s.arm,
+        &s.request.problem,
+        &s.request.hidden,
+        &s.request.arm,
         &SimOptions::default(),
     )
     .expect("runs");
@@ -330,20 +354,29 @@ fn bad_steps_are_refused_with_the_field_and_change_nothing() {
 #[test]
 fn a_session_is_not_started_where_the_arm_is_in_collision_or_with_a_bad_option() {
     let mut s = bundled("arm-wrist");
-    let robot = s.robot.clone().expect("arm");
+    let robot = s.request.robot.clone().expect("arm");
     let bad = SessionOptions {
         period_s: 0.0,
         ..SessionOptions::default()
     };
-    match Session::new(Arc::clone(&robot), &s.problem, &s.arm, bad) {
+    match Session::new(Arc::clone(&robot), &s.request.problem, &s.request.arm, bad) {
         Err(CreateError::Invalid(e)) => assert_eq!(e.field(), "period_s"),
         other => panic!("{other:?}"),
     }
-    s.problem
+    s.request
+        .problem
         .scene
         .obstacles
-        .push(crate::geometry::Obstacle::fixed(s.problem.start, 0.05));
-    match Session::new(robot, &s.problem, &s.arm, SessionOptions::default()) {
+        .push(crate::geometry::Obstacle::fixed(
+            s.request.problem.start,
+            0.05,
+        ));
+    match Session::new(
+        robot,
+        &s.request.problem,
+        &s.request.arm,
+        SessionOptions::default(),
+    ) {
         Err(CreateError::Motion(e)) => {
             assert_eq!(e.code(), crate::plan::Code::StartInCollision, "{e}")
         }
@@ -357,11 +390,11 @@ fn a_session_is_not_started_where_the_arm_is_in_collision_or_with_a_bad_option()
 fn orbit_cell(options: SessionOptions) -> Session {
     let robot = Arc::new(crate::robot::Robot::bundled().expect("bundled"));
     let s = bundled("arm-wrist");
-    let mut problem = s.problem.clone();
+    let mut problem = s.request.problem.clone();
     problem.start = Point3::new(0.38, -0.25, 0.22);
     problem.goal = Point3::new(0.38, 0.25, 0.22);
     problem.scene.obstacles.clear();
-    Session::new(robot, &problem, &s.arm, options).expect("starts")
+    Session::new(robot, &problem, &s.request.arm, options).expect("starts")
 }
 
 fn orbit_step(t: f64) -> StepInput {
@@ -482,8 +515,9 @@ fn an_arm_at_its_goal_evades_what_comes_at_its_forearm_and_goes_back() {
         .expect("a forearm that is not vertical");
     let speed = 0.25;
     let truth = Scene {
-        workspace: s.problem.scene.workspace,
+        workspace: s.request.problem.scene.workspace,
         obstacles: s
+            .request
             .problem
             .scene
             .obstacles
@@ -523,7 +557,7 @@ fn an_arm_at_its_goal_evades_what_comes_at_its_forearm_and_goes_back() {
         .map(|o| largest_step(&q, &o.positions_rad).1)
         .fold(0.0, f64::max);
     assert!(moved > 0.05, "the arm moved out of the way ({moved} rad)");
-    assert_arrived_at(&out, &s.problem.goal);
+    assert_arrived_at(&out, &s.request.problem.goal);
 }
 
 #[test]

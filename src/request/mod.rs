@@ -1,6 +1,6 @@
 //! The one request boundary: a plan request as clients write it (JSON over HTTP, the body
 //! of a session's creation, the random arm suite's draws), in millimetres with units in the
-//! field names, and its one validation into the SI [`ArmRequest`] every planner takes. Every
+//! field names, and its one validation into the SI [`Request`] every planner takes (with the [`Attempt`] a plan is made with). Every
 //! field is checked in the request's own terms and an error carries the field's typed path
 //! ([`FieldPath`]), which HTTP reports as the JSON pointer (`/obstacles/0/radius_mm`); the
 //! parameter tables (`params`) are the scenario files' tables, named `/params/<table>/<key>`.
@@ -18,7 +18,7 @@ use utoipa::{PartialSchema, ToSchema};
 use crate::plan::PlannerKind;
 use crate::robot::arm::ArmOptions;
 use crate::robot::{Joints, Robot};
-use crate::scenario::Scenario;
+pub use crate::scenario::Request;
 pub use crate::validate::read;
 use crate::validate::{FieldError, FieldPath};
 
@@ -26,12 +26,10 @@ mod validate;
 
 pub use self::validate::*;
 
-/// A validated arm request in SI units: the scenario it poses (the robot, the problem, how the
-/// arm is checked), the planner, the seed and the time budget.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ArmRequest {
-    pub scenario: Scenario,
-    pub planner: PlannerKind,
+/// How one plan of a [`Request`] is made: the seed of the sampling planners and the wall-clock
+/// budget (ms).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Attempt {
     pub seed: u64,
     pub time_budget_ms: u64,
 }
@@ -101,7 +99,7 @@ pub struct PlanSpec {
 }
 
 /// `POST /v1/plans`: a problem and how its plan is made, side by side in one object (its
-/// schema is the two parts' fields in one object: [`merged_schema`]).
+/// schema is the two parts' fields in one object, `merged_schema`).
 #[derive(Debug, Clone)]
 pub struct PlanRequest {
     pub problem: ProblemSpec,

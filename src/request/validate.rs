@@ -1,5 +1,5 @@
 //! A plan request validated once, in its own terms (mm, JSON pointers), into an
-//! [`ArmRequest`]: the ranges every field must keep and the conversion to SI.
+//! [`Request`]: the ranges every field must keep and the conversion to SI.
 
 use super::*;
 
@@ -197,29 +197,29 @@ impl ObstacleSpec {
 }
 
 impl PlanRequest {
-    /// This request for `robot` (id `robot_id`) validated into the SI [`ArmRequest`]: the
-    /// scenario it poses, the planner, the seed and the time budget.
+    /// This request for `robot` validated into the SI [`Request`] it poses and the
+    /// [`Attempt`] (seed, time budget) its plan is made with.
     ///
     /// # Errors
     /// The first field that is wrong, with its path in the request and the reason.
     pub fn validate(
         &self,
-        robot_id: &str,
         robot: &Arc<Robot>,
         limits: &Limits,
-    ) -> Result<ArmRequest, FieldError> {
+    ) -> Result<(Request, Attempt), FieldError> {
         self.problem.check_count(limits)?;
         let budget = limits.budget_ms(self.plan.time_budget_ms)?;
         if let Some(p) = self.plan.sample_period_s {
             crate::validate::sample_period(FieldPath::key("sample_period_s"), p)?;
         }
-        let scenario = self.problem.validate(robot_id, robot, limits)?;
-        Ok(ArmRequest {
-            planner: scenario.planner,
-            scenario,
-            seed: self.plan.seed.unwrap_or(0),
-            time_budget_ms: budget,
-        })
+        let request = self.problem.validate(robot, limits)?;
+        Ok((
+            request,
+            Attempt {
+                seed: self.plan.seed.unwrap_or(0),
+                time_budget_ms: budget,
+            },
+        ))
     }
 }
 
@@ -239,17 +239,12 @@ impl ProblemSpec {
         Ok(())
     }
 
-    /// This problem for `robot` (id `robot_id`) validated into the SI [`Scenario`] it poses
-    /// (its `planner` the one asked for, else the default).
+    /// This problem for `robot` validated into the SI [`Request`] it poses (its `planner` the
+    /// one asked for, else the default).
     ///
     /// # Errors
     /// The first field that is wrong, with its path in the request and the reason.
-    pub fn validate(
-        &self,
-        robot_id: &str,
-        robot: &Arc<Robot>,
-        limits: &Limits,
-    ) -> Result<Scenario, FieldError> {
+    pub fn validate(&self, robot: &Arc<Robot>, limits: &Limits) -> Result<Request, FieldError> {
         self.check_count(limits)?;
         let planner = match &self.planner {
             None => PlannerKind::DEFAULT,
@@ -417,14 +412,10 @@ impl ProblemSpec {
             Some("agent" | "sds" | "dwa" | "apf" | "rrt") => e.within(FieldPath::key("params")),
             _ => e,
         })?;
-        Ok(Scenario {
-            name: "request".to_owned(),
-            description: format!("a plan request for {robot_id}"),
+        Ok(Request {
             units: crate::scenario::Units::Millimetres,
             problem,
             planner,
-            expectations: Vec::new(),
-            source: format!("request for {robot_id}"),
             robot: Some(robot.clone()),
             hidden: Vec::new(),
             arm: ArmOptions {
@@ -466,7 +457,7 @@ mod tests {
                 body[k] = v.clone();
             }
             let request = PlanRequest::from_value(body).expect("shape");
-            match request.validate("melfa-rv4fl", &robot, &limits) {
+            match request.validate(&robot, &limits) {
                 Ok(_) => panic!("accepted"),
                 Err(e) => (e.pointer(), e.reason),
             }

@@ -55,29 +55,38 @@ use crate::validate::FieldError;
 pub use expect::Expectation;
 pub use schema::{Overrides, Units};
 
-/// A validated scenario.
+/// A validated request in SI units: the problem, the planner asked for, the arm it is for and
+/// how the arm is checked. Every edge converts into it once — HTTP plans and session creation
+/// ([`crate::request::ProblemSpec::validate`]), scenario files (a [`Scenario`] is one plus the
+/// file's metadata), the bench's generators — and every later stage takes it.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Scenario {
-    pub name: String,
-    pub description: String,
-    /// The units the file speaks (reports are given back in them).
+pub struct Request {
+    /// The units the request speaks (reports are given back in them).
     pub units: Units,
     /// The problem, in SI units.
     pub problem: Problem,
     /// Planner used when none is asked for.
     pub planner: PlannerKind,
+    /// The arm whose TCP the problem is for; `None` for point-agent scenes.
+    pub robot: Option<std::sync::Arc<crate::robot::Robot>>,
+    /// How the arm plan is checked (the robot's defaults unless asked otherwise).
+    pub arm: crate::robot::arm::ArmOptions,
+    /// Obstacles an online session only observes (`known = false` in a file; indices into the
+    /// problem's obstacles). Offline planners know every motion.
+    pub hidden: Vec<usize>,
+}
+
+/// A validated scenario: the [`Request`] a file poses, and the file's own metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
     /// What each planner's run must show (`[expect.<planner>]`), in planner order.
     pub expectations: Vec<(PlannerKind, Expectation)>,
     /// Where it came from (file path or `bundled:<name>`).
     pub source: String,
-    /// The arm whose TCP the problem is for (`robot = "bundled"` or a URDF path relative to the
-    /// file); `None` for point-agent scenes.
-    pub robot: Option<std::sync::Arc<crate::robot::Robot>>,
-    /// How the arm plan is checked (`[arm]`; the robot's defaults).
-    pub arm: crate::robot::arm::ArmOptions,
-    /// Obstacles an online session only observes (`known = false`; indices into the
-    /// problem's obstacles). Offline planners know every motion.
-    pub hidden: Vec<usize>,
+    /// What it asks for (`robot = "bundled"` or a URDF path relative to the file; `[arm]`).
+    pub request: Request,
 }
 
 /// Why a scenario could not be loaded.

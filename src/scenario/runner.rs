@@ -2,7 +2,7 @@
 
 use std::time::{Duration, Instant};
 
-use super::{Scenario, Units};
+use super::{Request, Scenario, Units};
 use crate::motion;
 use crate::motion::MotionError;
 use crate::plan::metrics::{self, Metrics};
@@ -53,10 +53,20 @@ impl Run {
 /// success). An arm scenario goes through the arm-motion pipeline ([`motion::plan_arm`]): its
 /// TCP plan becomes a timed joint trajectory checked link by link, re-planned or planned in
 /// joint space when it must be; its failure is the run's.
-pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> Run {
+pub fn run(scenario: &Scenario, planner: PlannerKind, ctx: PlanContext) -> Run {
+    run_request(&scenario.name, &scenario.request, planner, ctx)
+}
+
+/// As [`run`], for a request that is not a file's (`name` names the run in reports).
+pub fn run_request(
+    name: &str,
+    request: &Request,
+    planner: PlannerKind,
+    mut ctx: PlanContext,
+) -> Run {
     let started = Instant::now();
-    let result = match &scenario.robot {
-        Some(robot) => motion::plan_arm(&scenario.problem, robot, &scenario.arm, planner, &mut ctx)
+    let result = match &request.robot {
+        Some(robot) => motion::plan_arm(&request.problem, robot, &request.arm, planner, &mut ctx)
             .map(|m| Done {
                 plan: m.plan,
                 metrics: m.metrics,
@@ -64,9 +74,9 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
             }),
         None => ctx
             .check()
-            .and_then(|()| planner.planner().plan(&scenario.problem, &mut ctx))
+            .and_then(|()| planner.planner().plan(&request.problem, &mut ctx))
             .and_then(|plan| {
-                metrics::gate(&scenario.problem, &plan).map(|metrics| Done {
+                metrics::gate(&request.problem, &plan).map(|metrics| Done {
                     plan,
                     metrics,
                     arm: None,
@@ -75,16 +85,16 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
             .map_err(MotionError::from),
     };
     Run {
-        scenario: scenario.name.clone(),
+        scenario: name.to_owned(),
         planner,
         seed: ctx.seed,
-        units: scenario.units,
+        units: request.units,
         partial: if result.is_err() {
             ctx.partial.take()
         } else {
             None
         },
-        robot: scenario.robot.clone(),
+        robot: request.robot.clone(),
         result,
         plan_time: started.elapsed(),
     }
@@ -93,10 +103,10 @@ pub fn run(scenario: &Scenario, planner: PlannerKind, mut ctx: PlanContext) -> R
 /// The pipeline's last stage before a response: a run's joint trajectory resampled uniformly
 /// at the controller period `period_s` from the same spline (a period checked by
 /// [`crate::validate::sample_period`]). A failed run, or one without an arm, is left as it is.
-pub fn resample(run: &mut Run, scenario: &Scenario, period_s: f64) {
-    if let (Ok(done), Some(robot)) = (run.result.as_mut(), scenario.robot.as_ref())
+pub fn resample(run: &mut Run, request: &Request, period_s: f64) {
+    if let (Ok(done), Some(robot)) = (run.result.as_mut(), request.robot.as_ref())
         && let Some(arm) = done.arm.as_mut()
     {
-        arm.trajectory = arm.resampled(robot, &scenario.problem.scene, period_s);
+        arm.trajectory = arm.resampled(robot, &request.problem.scene, period_s);
     }
 }

@@ -54,9 +54,9 @@ pub(super) async fn list_scenarios(
             .map(|s| ScenarioSummary {
                 name: s.name.clone(),
                 description: s.description.clone(),
-                units: s.units.symbol().to_owned(),
-                planner: s.planner.name().to_owned(),
-                arm: s.robot.is_some(),
+                units: s.request.units.symbol().to_owned(),
+                planner: s.request.planner.name().to_owned(),
+                arm: s.request.robot.is_some(),
             })
             .collect(),
     )
@@ -102,7 +102,7 @@ pub(super) async fn plan_scenario(
         let request: ScenarioPlanRequest =
             json_body(&headers, body, true, shape::scenario_request)?.unwrap_or_default();
         let planner = match &request.planner {
-            None => scenario.planner,
+            None => scenario.request.planner,
             Some(p) => p.parse().map_err(|e: crate::plan::UnknownPlanner| {
                 ApiError::invalid("/planner", e.to_string())
             })?,
@@ -110,10 +110,15 @@ pub(super) async fn plan_scenario(
         let budget = state.limits().budget_ms(request.time_budget_ms)?;
         let seed = request.seed.unwrap_or(0);
         // Bundled arm scenarios use the bundled arm.
-        let robot_id = scenario.robot.as_ref().map(|_| BUNDLED_ROBOT_ID.to_owned());
+        let robot_id = scenario
+            .request
+            .robot
+            .as_ref()
+            .map(|_| BUNDLED_ROBOT_ID.to_owned());
         let job = Job {
             arrival,
-            scenario,
+            name: scenario.name.clone(),
+            request: scenario.request.clone(),
             planner,
             seed,
             budget_ms: budget,

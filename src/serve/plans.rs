@@ -22,7 +22,9 @@ impl Drop for Armed {
 pub(super) struct Job {
     /// When the request arrived (its budget starts there).
     pub(super) arrival: std::time::Instant,
-    pub(super) scenario: Scenario,
+    /// The run's name in reports (`request`, or the bundled scenario's).
+    pub(super) name: String,
+    pub(super) request: crate::scenario::Request,
     pub(super) planner: PlannerKind,
     pub(super) seed: u64,
     pub(super) budget_ms: u64,
@@ -76,7 +78,8 @@ pub(super) async fn plan_and_store(
 ) -> Result<(Arc<StoredPlan>, String), ApiError> {
     let Job {
         arrival,
-        scenario,
+        name,
+        request,
         planner,
         seed,
         budget_ms,
@@ -112,7 +115,7 @@ pub(super) async fn plan_and_store(
         }
         let mut ctx = PlanContext::since(seed, arrival, Some(budget));
         ctx.cancel = Some(cancel);
-        let mut run = runner::run(&scenario, planner, ctx);
+        let mut run = runner::run_request(&name, &request, planner, ctx);
         if let Some(period) = sample_period_s {
             // Refused before the points exist when they could not be sent.
             if let Ok(done) = run.outcome()
@@ -127,7 +130,7 @@ pub(super) async fn plan_and_store(
                     return Err(too_large(predicted as usize, max_response_bytes));
                 }
             }
-            runner::resample(&mut run, &scenario, period);
+            runner::resample(&mut run, &request, period);
         }
         task_state
             .metrics
@@ -139,7 +142,7 @@ pub(super) async fn plan_and_store(
         let serialising = std::time::Instant::now();
         let stored = serialise(
             &run,
-            &scenario,
+            &request,
             robot_id.as_deref(),
             ids,
             (arrival, deadline),
@@ -172,7 +175,7 @@ pub(super) async fn plan_and_store(
 /// deadline passes while writing, `RESPONSE_TOO_LARGE` beyond the response limit.
 pub(super) fn serialise(
     run: &Run,
-    scenario: &Scenario,
+    request: &crate::scenario::Request,
     robot_id: Option<&str>,
     (plan_id, request_id): (String, String),
     (arrival, deadline): (std::time::Instant, std::time::Instant),
@@ -190,7 +193,7 @@ pub(super) fn serialise(
     };
     let Some(response) = PlanResponse::from_run(
         run,
-        &scenario.problem.scene,
+        &request.problem.scene,
         robot_id,
         plan_id,
         request_id.clone(),
@@ -323,18 +326,14 @@ pub(super) async fn create_plan(
         let (job, robot_id) = read_off_worker(&state, bytes.len(), move || {
             let request = read_plan_request(&bytes)?;
             let (robot_id, robot) = reading.robot(request.problem.robot.as_deref())?;
-            let crate::request::ArmRequest {
-                scenario,
-                planner,
-                seed,
-                time_budget_ms: budget,
-            } = request.validate(robot_id, robot, &reading.limits())?;
+            let (validated, attempt) = request.validate(robot, &reading.limits())?;
             let job = Job {
                 arrival,
-                scenario,
-                planner,
-                seed,
-                budget_ms: budget,
+                planner: validated.planner,
+                name: "request".to_owned(),
+                request: validated,
+                seed: attempt.seed,
+                budget_ms: attempt.time_budget_ms,
                 sample_period_s: request.plan.sample_period_s,
             };
             Ok((job, Some(robot_id.to_owned())))

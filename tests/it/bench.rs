@@ -19,7 +19,7 @@ fn no_planner_reports_a_colliding_success_on_a_random_suite() {
     };
     let mut successes = 0;
     for s in bench::random::generate(&suite) {
-        let scene = s.problem.agent_scene();
+        let scene = s.request.problem.agent_scene();
         for planner in PlannerKind::ALL {
             let run = runner::run(&s, planner, PlanContext::new(1, None));
             let Ok(done) = run.outcome() else { continue };
@@ -291,9 +291,9 @@ proptest::proptest! {
                 let c = random_arm::check(
                     &robot,
                     &arm.trajectory,
-                    &s.problem.goal,
-                    s.arm.orientation.as_ref(),
-                    Some((&s.problem.scene, s.arm.safety_margin_m)),
+                    &s.request.problem.goal,
+                    s.request.arm.orientation.as_ref(),
+                    Some((&s.request.problem.scene, s.request.arm.safety_margin_m)),
                 );
                 proptest::prop_assert!(c.passes(), "{c:?}");
             }

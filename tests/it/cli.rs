@@ -210,6 +210,7 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
     assert_eq!(rows.len(), points.len());
     let scene = armplan::scenario::Scenario::load(std::path::Path::new(scenario))
         .expect("scenario")
+        .request
         .problem
         .scene;
     let margin_m = robot.safety_margin_m;

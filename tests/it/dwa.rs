@@ -21,7 +21,7 @@ fn bundled(name: &str) -> Scenario {
 fn plan(s: &Scenario, planner: PlannerKind) -> Result<Plan, PlanError> {
     planner
         .planner()
-        .plan(&s.problem, &mut PlanContext::default())
+        .plan(&s.request.problem, &mut PlanContext::default())
 }
 
 fn assert_safe_arrival(s: &Scenario, p: &Plan) {
@@ -31,12 +31,13 @@ fn assert_safe_arrival(s: &Scenario, p: &Plan) {
     // The final approach ends at the goal itself (not just within the tolerance), at rest: the
     // last step is the shortest of the approach, and no step accelerates beyond the limit.
     assert!(
-        (last - s.problem.goal).norm() <= 1e-12 * s.problem.agent.goal_tolerance_m.max(1.0),
+        (last - s.request.problem.goal).norm()
+            <= 1e-12 * s.request.problem.agent.goal_tolerance_m.max(1.0),
         "{}: {}",
         s.name,
-        (last - s.problem.goal).norm()
+        (last - s.request.problem.goal).norm()
     );
-    let a = &s.problem.agent;
+    let a = &s.request.problem.agent;
     let n = p.path.len();
     if n >= 3 {
         let (step_in, step_last) = (
@@ -55,7 +56,12 @@ fn assert_safe_arrival(s: &Scenario, p: &Plan) {
             s.name
         );
     }
-    let c = sampled_min_clearance(&s.problem.scene, &p.path, times, s.problem.agent.radius_m);
+    let c = sampled_min_clearance(
+        &s.request.problem.scene,
+        &p.path,
+        times,
+        s.request.problem.agent.radius_m,
+    );
     assert!(c > 0.0, "{}: clearance {c}", s.name);
     assert!(
         p.trace.iter().all(|r| r.clearance_m > 0.0),
@@ -80,7 +86,7 @@ fn sds_fcdwa_reaches_the_goal_of_the_dynamic_scenes_safely() {
             !p.global_path.is_empty() && !p.key_nodes.is_empty(),
             "{name}: guided"
         );
-        assert_eq!(p.key_nodes.last(), Some(&s.problem.goal));
+        assert_eq!(p.key_nodes.last(), Some(&s.request.problem.goal));
         // The weights come from the fuzzy controller and stay in range.
         for r in &p.trace {
             for w in [
@@ -105,7 +111,7 @@ fn fcdwa_and_dwa_succeed_safely_or_fail_with_a_named_reason() {
         let s = bundled(name);
         for planner in [PlannerKind::FcDwa, PlannerKind::Dwa] {
             let mut ctx = PlanContext::default();
-            match planner.planner().plan(&s.problem, &mut ctx) {
+            match planner.planner().plan(&s.request.problem, &mut ctx) {
                 Ok(p) => assert_safe_arrival(&s, &p),
                 Err(e) => {
                     assert!(
@@ -120,7 +126,8 @@ fn fcdwa_and_dwa_succeed_safely_or_fail_with_a_named_reason() {
                     // What it did before failing is kept, and was safe.
                     let partial = ctx.partial.expect("a failed run keeps its partial plan");
                     let times = partial.times_s.as_ref().expect("timed");
-                    let c = sampled_min_clearance(&s.problem.scene, &partial.path, times, 0.0);
+                    let c =
+                        sampled_min_clearance(&s.request.problem.scene, &partial.path, times, 0.0);
                     assert!(c > 0.0, "{name} · {planner}: clearance {c}");
                 }
             }
@@ -131,7 +138,7 @@ fn fcdwa_and_dwa_succeed_safely_or_fail_with_a_named_reason() {
 /// The agent driving the straight line from rest at its limits (full acceleration up to
 /// v_max), sampled at dt until it reaches the goal.
 fn straight_line_motion(s: &Scenario) -> (Vec<Point3<f64>>, Vec<f64>) {
-    let p = &s.problem;
+    let p = &s.request.problem;
     let dir = (p.goal - p.start).normalize();
     let length = (p.goal - p.start).norm();
     let (mut d, mut v, mut t) = (0.0, 0.0, 0.0);
@@ -150,7 +157,7 @@ fn straight_line_motion(s: &Scenario) -> (Vec<Point3<f64>>, Vec<f64>) {
 fn the_agent_avoids_a_sphere_that_would_hit_the_straight_line_motion() {
     let s = bundled("crossing");
     let (path, times) = straight_line_motion(&s);
-    let straight = sampled_min_clearance(&s.problem.scene, &path, &times, 0.0);
+    let straight = sampled_min_clearance(&s.request.problem.scene, &path, &times, 0.0);
     assert!(
         straight < 0.0,
         "the straight-line motion collides ({straight})"
@@ -182,7 +189,7 @@ fn every_planner_name_runs_end_to_end() {
     let s = bundled("arm-paper");
     for planner in PlannerKind::ALL {
         let mut ctx = PlanContext::default();
-        match planner.planner().plan(&s.problem, &mut ctx) {
+        match planner.planner().plan(&s.request.problem, &mut ctx) {
             Ok(p) => assert!(p.path.len() >= 2, "{planner}"),
             Err(e) => assert!(
                 matches!(
@@ -199,7 +206,9 @@ fn every_planner_name_runs_end_to_end() {
 fn an_exhausted_budget_stops_a_run_with_timed_out() {
     let s = bundled("paper-dynamic");
     let mut ctx = PlanContext::new(0, Some(std::time::Duration::ZERO));
-    let e = PlannerKind::FcDwa.planner().plan(&s.problem, &mut ctx);
+    let e = PlannerKind::FcDwa
+        .planner()
+        .plan(&s.request.problem, &mut ctx);
     assert!(matches!(e, Err(PlanError::TimedOut { .. })), "{e:?}");
 }
 
@@ -311,7 +320,7 @@ fn the_arrival_limit_turns_the_orbit_of_traditional_dwa_into_an_arrival() {
     // The paper's plain window: traditional DWA arrives off-heading, cannot turn in at speed
     // and circles until the step cap.
     let mut s = bundled("paper-dynamic");
-    s.problem.params.dwa.arrival_limit = false;
+    s.request.problem.params.dwa.arrival_limit = false;
     match plan(&s, PlannerKind::Dwa) {
         Err(PlanError::StepCap { .. }) => {}
         other => panic!("the plain window orbits: {other:?}"),
@@ -322,14 +331,14 @@ fn the_arrival_limit_turns_the_orbit_of_traditional_dwa_into_an_arrival() {
     assert_safe_arrival(&s, &p);
     // ... and, while the goal is farther than the tolerance horizontally (design §3), never
     // chooses a speed above what can still turn into it (or what braking leaves).
-    let agent = &s.problem.agent;
+    let agent = &s.request.problem.agent;
     for pair in p.trace.windows(2) {
         let (before, after) = (&pair[0].state, &pair[1].state);
-        let d = s.problem.goal - before.position;
+        let d = s.request.problem.goal - before.position;
         if d.x.hypot(d.y) <= agent.goal_tolerance_m {
             continue;
         }
-        let cap = armplan::plan::dwa::arrival_speed_cap(before, &s.problem.goal, agent);
+        let cap = armplan::plan::dwa::arrival_speed_cap(before, &s.request.problem.goal, agent);
         let floor = (before.v_m_s - agent.accel_m_s2 * agent.dt_s).max(agent.v_resolution_m_s);
         assert!(
             after.v_m_s <= cap.max(floor) + 1e-9,

@@ -328,7 +328,7 @@ proptest! {
             Ok(s) => {
                 let ctx = armplan::plan::PlanContext::new(1, Some(Duration::from_millis(200)));
                 let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    armplan::scenario::runner::run(&s, s.planner, ctx)
+                    armplan::scenario::runner::run(&s, s.request.planner, ctx)
                 }));
                 prop_assert!(run.is_ok(), "planning {file} panicked");
             }

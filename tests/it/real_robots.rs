@@ -380,7 +380,7 @@ goal_tolerance = 15
         .display()
         .to_string();
     let scenario = Scenario::parse_with(&file, &text, options).expect("scenario");
-    let obstacle = scenario.problem.scene.obstacles[0].center_at(0.0);
+    let obstacle = scenario.request.problem.scene.obstacles[0].center_at(0.0);
     let mut outcomes = Vec::new();
     for planner in [
         PlannerKind::Sds,
@@ -817,9 +817,9 @@ fn plan_random_requests(robot: &std::sync::Arc<Robot>, count: usize, seed: u64) 
         let c = armplan::bench::random_arm::check(
             robot,
             &arm.trajectory,
-            &s.problem.goal,
-            s.arm.orientation.as_ref(),
-            Some((&s.problem.scene, s.arm.safety_margin_m)),
+            &s.request.problem.goal,
+            s.request.arm.orientation.as_ref(),
+            Some((&s.request.problem.scene, s.request.arm.safety_margin_m)),
         );
         assert!(c.passes(), "{}: {c:?}", s.name);
         planned += 1;
@@ -995,14 +995,17 @@ fn the_panda_plans_the_readme_example_and_random_requests_with_all_seven_joints(
     let c = armplan::bench::random_arm::check(
         &robot,
         &arm.trajectory,
-        &scenario.problem.goal,
-        scenario.arm.orientation.as_ref(),
-        Some((&scenario.problem.scene, scenario.arm.safety_margin_m)),
+        &scenario.request.problem.goal,
+        scenario.request.arm.orientation.as_ref(),
+        Some((
+            &scenario.request.problem.scene,
+            scenario.request.arm.safety_margin_m,
+        )),
     );
     assert!(c.passes(), "{c:?}");
     // The raw-triangle oracle agrees: no link's mesh meets the sphere anywhere on the motion.
     let raw = RawArm::load(&dir.join("panda.urdf"), &dir.join("packages"));
-    let obstacle = &scenario.problem.scene.obstacles[0];
+    let obstacle = &scenario.request.problem.scene.obstacles[0];
     let q = &arm.trajectory.positions_rad;
     for i in 0..q.len() {
         let next = q.get(i + 1).unwrap_or(&q[i]);

@@ -93,7 +93,7 @@ fn arm_paper_setup() -> (
     };
     let r = Robot::bundled().expect("loads");
     let down = r.tcp_pose(&Joints::from(HOME_RAD)).rotation;
-    let start = Isometry3::from_parts(Translation3::from(s.problem.start.coords), down);
+    let start = Isometry3::from_parts(Translation3::from(s.request.problem.start.coords), down);
     let q0 = r
         .solve_ik(&start, &Joints::from(HOME_RAD), &IkOptions::default())
         .expect("start pose")
@@ -109,7 +109,7 @@ fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances()
     let (s, r, down, q0) = arm_paper_setup();
     let plan = PlannerKind::SdsFcDwa
         .planner()
-        .plan(&s.problem, &mut PlanContext::default())
+        .plan(&s.request.problem, &mut PlanContext::default())
         .expect("the TCP plan");
     let times = plan.times_s.as_ref().expect("timed");
     let jp = trajectory::to_joint_path(&r, &plan.path, times, &down, q0, &PathOptions::default())
@@ -133,15 +133,19 @@ fn on_arm_paper_the_straight_motion_hits_the_tool_and_the_runner_re_plans_around
 
     let (s, r, _, _) = arm_paper_setup();
     // design §7: the moving sphere must really cross the straight-line motion.
-    let straight = straight_motion(s.problem.start, s.problem.goal, &s.problem.agent);
+    let straight = straight_motion(
+        s.request.problem.start,
+        s.request.problem.goal,
+        &s.request.problem.agent,
+    );
     let tip = crate::sampled_min_clearance(
-        &s.problem.scene,
+        &s.request.problem.scene,
         &straight.path,
         straight.times_s.as_deref().expect("timed"),
-        s.problem.agent.radius_m,
+        s.request.problem.agent.radius_m,
     );
     assert!(tip > 0.0, "the tip passes below the sphere: {tip}");
-    match arm::arm_plan(&r, &s.problem.scene, &straight, &s.arm) {
+    match arm::arm_plan(&r, &s.request.problem.scene, &straight, &s.request.arm) {
         Err(ArmError::Collision {
             link,
             obstacle,
@@ -157,16 +161,16 @@ fn on_arm_paper_the_straight_motion_hits_the_tool_and_the_runner_re_plans_around
         other => panic!("the straight motion must hit the arm: {other:?}"),
     }
     // The default planner's run: re-planned, every link clear by the margin at every point.
-    let run = runner::run(&s, s.planner, PlanContext::default());
+    let run = runner::run(&s, s.request.planner, PlanContext::default());
     let done = run.outcome().expect("a plan");
     let a = done.arm.as_ref().expect("arm plan");
     assert!(a.replanned);
-    assert!(a.min_clearance.distance_m >= s.arm.safety_margin_m);
+    assert!(a.min_clearance.distance_m >= s.request.arm.safety_margin_m);
     let jt = &a.trajectory;
     for (q, t) in jt.positions_rad.iter().zip(&jt.t_s) {
-        let (c, link) = crate::independent_arm_clearance(q, &s.problem.scene, *t);
+        let (c, link) = crate::independent_arm_clearance(q, &s.request.problem.scene, *t);
         assert!(
-            c >= s.arm.safety_margin_m - 1e-9,
+            c >= s.request.arm.safety_margin_m - 1e-9,
             "{link} at {c} m, t = {t}"
         );
     }
@@ -183,11 +187,15 @@ fn the_forearm_scene_collides_on_the_straight_motion_and_its_plan_does_not() {
         Some(Ok(s)) => s,
         other => panic!("{other:?}"),
     };
-    let r = s.robot.clone().expect("arm scene");
-    let straight = straight_motion(s.problem.start, s.problem.goal, &s.problem.agent);
+    let r = s.request.robot.clone().expect("arm scene");
+    let straight = straight_motion(
+        s.request.problem.start,
+        s.request.problem.goal,
+        &s.request.problem.agent,
+    );
     // The tip and the distal links are clear of the sphere on the straight motion...
     let (derived, _) =
-        armplan::robot::distal::with_distal_links(&r, &s.problem, &Default::default())
+        armplan::robot::distal::with_distal_links(&r, &s.request.problem, &Default::default())
             .expect("derived");
     let distal = crate::sampled_min_clearance(
         &derived.scene,
@@ -200,7 +208,7 @@ fn the_forearm_scene_collides_on_the_straight_motion_and_its_plan_does_not() {
         "tip, tool, flange and wrist are clear: {distal}"
     );
     // ... the forearm is not.
-    match arm::arm_plan(&r, &s.problem.scene, &straight, &s.arm) {
+    match arm::arm_plan(&r, &s.request.problem.scene, &straight, &s.request.arm) {
         Err(ArmError::Collision { link, obstacle, .. }) => {
             assert_eq!(link, "forearm");
             assert_eq!(obstacle, Some(0));
@@ -229,14 +237,14 @@ fn the_forearm_scene_collides_on_the_straight_motion_and_its_plan_does_not() {
             .position(|l| l.name == "forearm")
             .expect("forearm");
         assert!(
-            a.per_link[forearm].distance_m >= s.arm.safety_margin_m,
+            a.per_link[forearm].distance_m >= s.request.arm.safety_margin_m,
             "{planner}"
         );
         let jt = &a.trajectory;
         for (q, t) in jt.positions_rad.iter().zip(&jt.t_s) {
-            let (c, link) = crate::independent_arm_clearance(q, &s.problem.scene, *t);
+            let (c, link) = crate::independent_arm_clearance(q, &s.request.problem.scene, *t);
             assert!(
-                c >= s.arm.safety_margin_m - 1e-9,
+                c >= s.request.arm.safety_margin_m - 1e-9,
                 "{planner}: {link} at {c} m"
             );
         }
@@ -269,7 +277,7 @@ fn the_wrist_scene_turns_the_wrist_past_90_degrees_without_a_jump() {
         }
     }
     // The tool keeps its orientation at every point.
-    let r = s.robot.clone().expect("arm");
+    let r = s.request.robot.clone().expect("arm");
     let down = r.tcp_pose(first).rotation;
     for q in &jt.positions_rad {
         assert!((r.tcp_pose(q).rotation.inverse() * down).angle() < 1e-3);
@@ -318,7 +326,7 @@ fn a_static_arm_plan_is_timed_within_the_joint_limits_from_rest_to_rest() {
     let (s, r, down, q0) = arm_paper_setup();
     let plan = PlannerKind::Sds
         .planner()
-        .plan(&s.problem, &mut PlanContext::default())
+        .plan(&s.request.problem, &mut PlanContext::default())
         .expect("SDS path");
     let untimed = vec![0.0; plan.path.len()];
     let jp =
@@ -359,25 +367,26 @@ fn a_tool_hit_that_the_tip_misses_is_re_planned_with_the_distal_links() {
     use armplan::scenario::{Scenario, runner};
 
     let s = Scenario::load(&crate::fixture("tool-under-sphere.toml")).expect("fixture");
-    let r = s.robot.clone().expect("an arm scenario");
+    let r = s.request.robot.clone().expect("an arm scenario");
     // The straight tip path is clear, but the tool above it is not.
     let straight = PlannerKind::Sds
         .planner()
-        .plan(&s.problem, &mut PlanContext::default())
+        .plan(&s.request.problem, &mut PlanContext::default())
         .expect("SDS keeps the straight line");
     let straight_length = armplan::plan::metrics::path_length(&straight.path);
     assert!(
         (straight_length - 0.3).abs() < 1e-3,
         "straight: {straight_length}"
     );
-    let first = arm::arm_plan(&r, &s.problem.scene, &straight, &s.arm);
+    let first = arm::arm_plan(&r, &s.request.problem.scene, &straight, &s.request.arm);
     assert!(
         matches!(&first, Err(arm::ArmError::Collision { link, .. }) if link == "tool" || link == "flange" || link == "wrist"),
         "{first:?}"
     );
     // The distal links: the tool, flange and wrist, all above the tip.
     let distal =
-        armplan::robot::distal::distal_shapes(&r, &s.problem.start, &s.arm).expect("start pose");
+        armplan::robot::distal::distal_shapes(&r, &s.request.problem.start, &s.request.arm)
+            .expect("start pose");
     assert!(distal.len() >= 3);
     for d in &distal {
         assert!(d.a.z >= -1e-9 && d.b.z >= -1e-9, "above the tip: {d:?}");
@@ -395,7 +404,7 @@ fn a_tool_hit_that_the_tip_misses_is_re_planned_with_the_distal_links() {
     let done = run.outcome().expect("planned");
     let arm_plan = done.arm.as_ref().expect("arm plan");
     assert!(!arm_plan.replanned && arm_plan.fallback.is_none());
-    assert!(arm_plan.min_clearance.distance_m >= s.arm.safety_margin_m);
+    assert!(arm_plan.min_clearance.distance_m >= s.request.arm.safety_margin_m);
     assert!(done.metrics.path_length_m > 0.3 + 1e-3, "the tip detours");
 }
 
@@ -433,7 +442,7 @@ fn a_dynamic_plan_too_fast_for_the_joints_is_slowed_down_and_redone() {
         .last()
         .copied()
         .expect("points");
-    s.robot = Some(std::sync::Arc::new(slow.clone()));
+    s.request.robot = Some(std::sync::Arc::new(slow.clone()));
     let run = runner::run(&s, PlannerKind::FcDwa, PlanContext::default());
     let done = run.outcome().expect("re-planned slower");
     let a = done.arm.as_ref().expect("arm plan");
@@ -522,7 +531,7 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
             };
             successes += 1;
             let jt = &done.arm.as_ref().expect("an arm plan").trajectory;
-            let margin = s.arm.safety_margin_m;
+            let margin = s.request.arm.safety_margin_m;
             let limits = arm::joint_limits(&done_robot(&run));
             let (qs, vs, accs, ts) = (
                 &jt.positions_rad,
@@ -550,7 +559,7 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
                 "scene {i} {planner}: orientation kept"
             );
             for (k, (q, t)) in qs.iter().zip(ts).enumerate() {
-                let (c, link) = crate::independent_arm_clearance(q, &s.problem.scene, *t);
+                let (c, link) = crate::independent_arm_clearance(q, &s.request.problem.scene, *t);
                 assert!(
                     c >= margin - 1e-9,
                     "scene {i} {planner}: {link} at {c} m, t = {t}"
@@ -592,7 +601,8 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
                         assert!(am[j].abs() <= limits.acceleration_rad_s2[j] * (1.0 + 1e-6));
                     }
                     let tm = t0 + h * f as f64 / 8.0;
-                    let (c, link) = crate::independent_arm_clearance(&qm, &s.problem.scene, tm);
+                    let (c, link) =
+                        crate::independent_arm_clearance(&qm, &s.request.problem.scene, tm);
                     assert!(
                         c >= margin - 1e-6,
                         "scene {i} {planner}: {link} at {c} m between points (margin {margin})"

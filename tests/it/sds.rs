@@ -34,7 +34,7 @@ fn bundled(name: &str) -> Scenario {
 fn sds_solves_the_paper_scenes_with_a_non_increasing_energy() {
     for name in ["paper-dynamic", "dense-static", "arm-paper"] {
         let s = bundled(name);
-        let p = &s.problem;
+        let p = &s.request.problem;
         let r =
             sds::search(p, &mut PlanContext::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(r.iterations > 0, "{name}: iterations reported");
@@ -128,7 +128,7 @@ fn an_exhausted_time_budget_is_a_timeout_not_a_path() {
     let s = bundled("dense-static");
     let mut ctx = PlanContext::new(0, Some(Duration::ZERO));
     assert!(matches!(
-        sds::search(&s.problem, &mut ctx),
+        sds::search(&s.request.problem, &mut ctx),
         Err(PlanError::TimedOut { .. })
     ));
 }

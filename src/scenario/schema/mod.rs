@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use nalgebra::Point3;
 use serde::Deserialize;
 
-use super::{Expectation, Scenario};
+use super::{Expectation, Request, Scenario};
 use crate::geometry::{Motion, Obstacle, Scene, Workspace};
 use crate::plan::apf::ApfParams;
 use crate::plan::dwa::{Aim, DistMode, DwaParams, ObstaclePrediction, YawHeading};
@@ -300,16 +300,18 @@ impl RawScenario {
             },
         };
         Ok(Scenario {
-            robot,
-            arm,
             name: self.name,
             description: self.description,
-            units: self.units,
-            problem,
-            planner,
             expectations,
             source: file.to_owned(),
-            hidden,
+            request: Request {
+                units: self.units,
+                problem,
+                planner,
+                robot,
+                arm,
+                hidden,
+            },
         })
     }
 }

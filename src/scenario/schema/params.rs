@@ -341,7 +341,7 @@ impl Overrides {
     /// The field an override makes invalid (`dwa.ds`, `agent.v_max`, ...).
     pub fn apply(&self, scenario: &Scenario) -> Result<Scenario, FieldError> {
         let k = self.units.unwrap_or(Units::Metres).to_si();
-        let p = &scenario.problem;
+        let p = &scenario.request.problem;
         let agent = self.agent.over_agent(&p.agent, k);
         let params = PlannerParams {
             sds: self.sds.over(&p.params.sds, k),
@@ -350,9 +350,8 @@ impl Overrides {
             rrt: self.rrt.over(&p.params.rrt),
         };
         let problem = Problem::new(p.scene.clone(), p.start, p.goal, agent, params)?;
-        Ok(Scenario {
-            problem,
-            ..scenario.clone()
-        })
+        let mut changed = scenario.clone();
+        changed.request.problem = problem;
+        Ok(changed)
     }
 }

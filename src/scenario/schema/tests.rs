@@ -31,10 +31,10 @@ fn invalid_field(text: &str) -> (String, String) {
 #[test]
 fn millimetres_become_metres() {
     let s = parse(BASE).expect("valid");
-    assert_eq!(s.units, Units::Millimetres);
-    assert!((s.problem.start.x - 0.1).abs() < 1e-15);
-    assert!((s.problem.scene.obstacles[0].radius_m - 0.05).abs() < 1e-15);
-    assert_eq!(s.planner, PlannerKind::SdsFcDwa);
+    assert_eq!(s.request.units, Units::Millimetres);
+    assert!((s.request.problem.start.x - 0.1).abs() < 1e-15);
+    assert!((s.request.problem.scene.obstacles[0].radius_m - 0.05).abs() < 1e-15);
+    assert_eq!(s.request.planner, PlannerKind::SdsFcDwa);
 }
 
 #[test]
@@ -133,14 +133,14 @@ fn shuttles_read_both_ways() {
             "radius = 50\nmotion = { kind = \"shuttle\", axis = [0, 0, 2], amplitude = 100, speed = 50 }",
         ))
         .expect("valid");
-    let m = &about.problem.scene.obstacles[0].motion;
+    let m = &about.request.problem.scene.obstacles[0].motion;
     assert!((m.center_at(2.0).z - 0.6).abs() < 1e-12, "up 100 mm in 2 s");
     let to = parse(&BASE.replace(
         "radius = 50",
         "radius = 50\nmotion = { kind = \"shuttle\", to = [300, 500, 500], speed = 100 }",
     ))
     .expect("valid");
-    let m = &to.problem.scene.obstacles[0].motion;
+    let m = &to.request.problem.scene.obstacles[0].motion;
     assert!((m.center_at(2.0).x - 0.3).abs() < 1e-12);
     assert!((m.center_at(4.0).x - 0.5).abs() < 1e-12);
 }

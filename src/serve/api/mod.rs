@@ -1,6 +1,6 @@
 //! The HTTP API's bodies (JSON; units in the field names). A plan request is the library's
 //! [`crate::request::PlanRequest`] (re-exported here), validated once into the SI
-//! [`crate::request::ArmRequest`]; the responses are converted once from a run. The OpenAPI
+//! [`crate::request::Request`] (with its [`crate::request::Attempt`]); the responses are converted once from a run. The OpenAPI
 //! description is generated from these same types.
 
 use nalgebra::Point3;

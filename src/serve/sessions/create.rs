@@ -66,7 +66,7 @@ pub(in crate::serve) async fn create_session(
         let bytes = crate::serve::checked_body(&headers, body, false)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
         let reading = Arc::clone(&state);
-        let (robot_id, robot, scenario, planner, options) =
+        let (robot_id, robot, request, planner, options) =
             crate::serve::read_off_worker(&state, bytes.len(), move || {
                 let r: SessionRequest = crate::serve::from_json_with(
                     &bytes,
@@ -75,8 +75,8 @@ pub(in crate::serve) async fn create_session(
                 )?;
             let (robot_id, robot) = reading.robot(r.problem.robot.as_deref())?;
             let (robot_id, robot) = (robot_id.to_owned(), Arc::clone(robot));
-            let scenario = r.problem.validate(&robot_id, &robot, &reading.limits())?;
-            let kind = scenario.planner;
+            let request = r.problem.validate(&robot, &reading.limits())?;
+            let kind = request.planner;
             let planner = OnlinePlanner::from_kind(kind).ok_or_else(|| {
                 ApiError::invalid(
                     "/planner",
@@ -99,17 +99,17 @@ pub(in crate::serve) async fn create_session(
             options
                 .validate()
                 .map_err(ApiError::from)?;
-                Ok((robot_id, robot, scenario, planner, options))
+                Ok((robot_id, robot, request, planner, options))
             })
             .await?;
-        let known = scenario.problem.scene.obstacles.len();
+        let known = request.problem.scene.obstacles.len();
         let reserved_bytes = session_bytes(known, crate::online::MAX_EXECUTED_POINTS);
         // Admitted like a plan (its global path is one): a place among the planning slots
         // and their queue, or 503 at once; a slot within the default budget, or TIMED_OUT.
         let permit = crate::serve::admit(&state, arrival, state.config.default_time_budget_ms).await?;
         let task = crate::serve::runtime::spawn_heavy(move || {
             let _permit = permit;
-            Session::new(Arc::clone(&robot), &scenario.problem, &scenario.arm, options)
+            Session::new(Arc::clone(&robot), &request.problem, &request.arm, options)
         });
         let session = match task.await {
             Ok(Ok(mut s)) => {
