@@ -48,6 +48,9 @@ pub struct OnlineRow {
     pub holds_median: Option<f64>,
     pub noise_mm: f64,
     pub latency_ms: f64,
+    /// Runs with a command past a joint's position limit, and the largest excess (rad).
+    pub runs_past_limits: usize,
+    pub max_limit_excess_rad: f64,
 }
 
 /// Runs the comparison over `scenarios`, whose offline runs are `runs` for `jobs`
@@ -118,6 +121,8 @@ pub fn compare(
         plan_us_p99: f64::NAN,
         duration_median_s: None,
         holds_median: None,
+        runs_past_limits: 0,
+        max_limit_excess_rad: 0.0,
         noise_mm: options.noise_m * 1e3,
         latency_ms: options.latency_s * 1e3,
     };
@@ -139,6 +144,11 @@ pub fn compare(
             Sim::Ran(r) => r,
         };
         row.offline_planned += usize::from(*offline);
+        let (excess, _) = r.limit_excess_rad();
+        if excess > 0.0 {
+            row.runs_past_limits += 1;
+            row.max_limit_excess_rad = row.max_limit_excess_rad.max(excess);
+        }
         steps.extend_from_slice(&r.step_us);
         plans.extend_from_slice(&r.plan_us);
         match r.ending {
@@ -189,7 +199,8 @@ pub fn markdown(row: &OnlineRow) -> String {
          or shoulder (a contact whatever the arm does).\n\n\
          | | offline `sds-fcdwa` | online `sds-fcdwa` |\n| --- | --- | --- |\n\
          | arrived, of {} | {} | {} |\n\n\
-         Online: {} collisions, {} stopped, {} timed out, {} not started; least true whole-arm clearance of the \
+         Online: {} collisions, {} stopped, {} timed out, {} not started; {} runs with a command past a \
+         position limit (at most {:.4} rad); least true whole-arm clearance of the \
          arrived runs {}; duration median {}; holds per run median {}; step {:.0} µs median, {:.0} µs p99; \
          {} plans made between steps as the server does (SDS re-plans, joint-space paths), {:.0} µs median, {:.0} µs p99 \
          (one request at a time: `RAYON_NUM_THREADS=1`).\n",
@@ -204,6 +215,8 @@ pub fn markdown(row: &OnlineRow) -> String {
         row.stopped,
         row.timeouts,
         row.not_started,
+        row.runs_past_limits,
+        row.max_limit_excess_rad,
         row.min_clearance_mm
             .map_or("—".to_owned(), |c| format!("{c:.1} mm")),
         row.duration_median_s

@@ -4,6 +4,9 @@
 
 use super::*;
 
+/// How far past a position limit a period and its stop may go (rad): rounding, not motion.
+pub(super) const STOP_LIMIT_TOLERANCE_RAD: f64 = 1e-9;
+
 impl Session {
     /// The whole-arm clearance at `q` at `t` from the scene and the floor (m); `None` when
     /// the robot itself is in the way (self-collision), with the pair.
@@ -121,6 +124,15 @@ impl Session {
     /// Checks the period's segment and the protective stop after it (module docs, 4); the
     /// least clearance, or what fails.
     pub(super) fn check_stop(&mut self, seg: &Segment, t: f64, keep: f64) -> Result<f64, Hazard> {
+        // Within the position limits, the stop included (`Segment::stop_excess`).
+        let (excess, joint) =
+            seg.stop_excess(&self.lower, &self.upper, &self.limits.acceleration_rad_s2);
+        if excess > STOP_LIMIT_TOLERANCE_RAD {
+            return Err(Hazard::kinematic(What::PastLimit {
+                joint,
+                excess_rad: excess,
+            }));
+        }
         let mut poses = std::mem::take(&mut self.poses);
         self.stop_poses(seg, t, &mut poses);
         let result = self.certify(&poses, seg, keep).and_then(|least| {

@@ -113,6 +113,40 @@ impl Segment {
         worst
     }
 
+    /// How far the period and the protective stop after it go beyond the position limits —
+    /// never counting what the start is already beyond them (a measured position a little
+    /// outside is not made a reason to stay there) — in rad (≤ 0 within them), and the joint
+    /// where they do most. A step whose stop could not be made within a joint's range must not
+    /// start: the stop is what every later step falls back on.
+    ///
+    /// The stop is executed period by period by [`braking`], whose last period, shorter to
+    /// rest than a period, is spread over the whole period (up to `a T² / 8` farther than
+    /// [`stop_position`]'s `v τ / 2`): its end is bounded by `q + v (τ + T) / 2`, which covers
+    /// both.
+    pub fn stop_excess(
+        &self,
+        lower: &Joints,
+        upper: &Joints,
+        acceleration: &Joints,
+    ) -> (f64, usize) {
+        let n = self.q0.len();
+        let lower = Joints::from_fn(n, |j| lower[j].min(self.q0[j]));
+        let upper = Joints::from_fn(n, |j| upper[j].max(self.q0[j]));
+        let mut worst = self.position_excess(&lower, &upper);
+        // Each joint decelerates to rest without turning back: its stop ends at its extreme.
+        let to_rest_s = (0..n)
+            .map(|j| self.v1[j].abs() / acceleration[j])
+            .fold(0.0, f64::max);
+        for j in 0..n {
+            let end = self.q1[j] + self.v1[j] * (to_rest_s + self.period_s) / 2.0;
+            let e = (end - upper[j]).max(lower[j] - end);
+            if e > worst.0 {
+                worst = (e, j);
+            }
+        }
+        worst
+    }
+
     /// An upper bound on each joint's travel over the period (rad): the integral of |v|,
     /// bounded by its samples at the ends and the extreme.
     pub fn travel(&self) -> Joints {
@@ -250,5 +284,64 @@ mod tests {
             1.0,
         );
         assert!((to_rest - 0.2).abs() < 1e-12 && (end[0] - q_now[0]).abs() < 1e-9);
+    }
+
+    /// A period within the limits whose stop is not: refused by its stop; a start already past
+    /// a limit is not held against a motion that comes back.
+    #[test]
+    fn the_stop_after_a_period_counts_against_the_position_limits() {
+        let accel = Joints::splat(6, 10.0);
+        let (lo, hi) = (Joints::splat(6, -1.0), Joints::splat(6, 0.05));
+        // 0 → 0.03 rad at 2 rad/s: within 0.05, but the stop needs 2² / (2·10) = 0.2 rad more
+        // (bounded by 2 · (0.2 + 0.02) / 2 = 0.22).
+        let s = seg(0.03, 1.0, 2.0);
+        assert!(s.position_excess(&lo, &hi).0 <= 0.0);
+        let (excess, _) = s.stop_excess(&lo, &hi, &accel);
+        assert!((excess - (0.03 + 0.22 - 0.05)).abs() < 1e-9, "{excess}");
+        // Slow enough to stop in time: within.
+        let slow = seg(0.002, 0.1, 0.1);
+        assert!(slow.stop_excess(&lo, &hi, &accel).0 <= 0.0);
+        // Starting 0.01 rad past the upper limit and moving back down: within.
+        let back = Segment {
+            q0: Joints::splat(6, 0.06),
+            v0: Joints::splat(6, -0.1),
+            q1: Joints::splat(6, 0.058),
+            v1: Joints::splat(6, -0.1),
+            period_s: 0.02,
+        };
+        assert!(back.stop_excess(&lo, &hi, &accel).0 <= 0.0);
+    }
+
+    /// The bound of `stop_excess` covers the stop as `braking` executes it, period by period,
+    /// whether it takes many periods or less than one.
+    #[test]
+    fn the_stop_bound_covers_the_executed_braking() {
+        let accel = Joints::splat(6, 10.0);
+        for v in [0.01, 0.05, 0.1, 0.15, 0.2, 0.5, 1.3, 3.0] {
+            let (mut q, mut vel) = (Joints::splat(6, 0.0), Joints::splat(6, v));
+            let bound = Segment {
+                q0: q,
+                v0: vel,
+                q1: q,
+                v1: vel,
+                period_s: 0.02,
+            };
+            // Limits exactly at the bound: the executed stop never goes past them.
+            let to_rest = v / 10.0;
+            let hi = Joints::splat(6, v * (to_rest + 0.02) / 2.0);
+            assert!(bound.stop_excess(&Joints::splat(6, -1.0), &hi, &accel).0 <= 1e-12);
+            for _ in 0..1000 {
+                let (step, _) = braking(&q, &vel, &accel, 0.02);
+                assert!(
+                    step.position_excess(&Joints::splat(6, -1.0), &hi).0 <= 1e-12,
+                    "v {v}"
+                );
+                (q, vel) = (step.q1, step.v1);
+                if vel[0] == 0.0 {
+                    break;
+                }
+            }
+            assert_eq!(vel[0], 0.0, "at rest");
+        }
     }
 }

@@ -98,6 +98,22 @@ pub struct SimReport {
 }
 
 impl SimReport {
+    /// How far any executed command went past a joint's position limit (rad; 0 when none
+    /// did), and the joint.
+    pub fn limit_excess_rad(&self) -> (f64, usize) {
+        let robot = self.session.robot();
+        let mut worst = (0.0, 0);
+        for q in &self.session.executed().trajectory.positions_rad {
+            for (j, joint) in robot.joints.iter().enumerate() {
+                let e = (q[j] - joint.upper_rad).max(joint.lower_rad - q[j]);
+                if e > worst.0 {
+                    worst = (e, j);
+                }
+            }
+        }
+        worst
+    }
+
     pub fn success(&self) -> bool {
         self.ending == Ending::Arrived
     }
