@@ -73,13 +73,7 @@ impl ArmBody {
             start: start_rad,
             margin_m,
             scene,
-            ik: IkOptions {
-                restarts: 0,
-                settle: false,
-                diagnose: false,
-                max_iterations: 30,
-                ..IkOptions::default()
-            },
+            ik: IkOptions::warm_step(),
             probes,
         }
     }

@@ -512,6 +512,8 @@ impl Session {
             .moving_along(Point3::from(pose.translation.vector), &lin, limit)
     }
 
+    /// A new best distance to the goal (by more than [`PROGRESS_M`]) restarts the stall and
+    /// give-up clocks.
     pub(super) fn note_progress(&mut self, t: f64) {
         let d = (self.state.position - self.problem.goal).norm();
         if d < self.best_goal_m - PROGRESS_M {

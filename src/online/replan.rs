@@ -222,13 +222,7 @@ impl Session {
     /// Asks for a re-plan when the local planner stalls or a key node ahead is blocked
     /// (module docs, 5), or stops after `give_up_s` without progress.
     pub(super) fn replan_if_needed(&mut self, t: f64) {
-        let d = (self.state.position - self.problem.goal).norm();
-        if d < self.best_goal_m - PROGRESS_M {
-            self.best_goal_m = d;
-            self.progress_s = t;
-            self.progressed_s = t;
-            self.futile_replans = 0;
-        }
+        self.note_progress(t);
         if t - self.progressed_s >= self.options.give_up_s {
             self.status = Status::Stopped;
             let _ = write!(

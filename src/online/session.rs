@@ -47,13 +47,7 @@ impl Session {
             lower: Joints::from_fn(robot.dof(), |j| robot.joints[j].lower_rad),
             upper: Joints::from_fn(robot.dof(), |j| robot.joints[j].upper_rad),
             orientation: ends.orientation,
-            ik: IkOptions {
-                restarts: 0,
-                settle: false,
-                diagnose: false,
-                max_iterations: 30,
-                ..IkOptions::default()
-            },
+            ik: IkOptions::warm_step(),
             limits,
             arm: prepared,
             options,

@@ -101,6 +101,21 @@ impl IkOptions {
     }
 }
 
+impl IkOptions {
+    /// For warm-started steps along a path, one period or one probe from the last solution:
+    /// the seeded attempt only, at most 30 iterations, no settling along the self-motion and no
+    /// diagnosis (the caller reports its own reason).
+    pub fn warm_step() -> IkOptions {
+        IkOptions {
+            restarts: 0,
+            settle: false,
+            diagnose: false,
+            max_iterations: 30,
+            ..IkOptions::default()
+        }
+    }
+}
+
 impl Default for IkOptions {
     fn default() -> Self {
         Self {
