@@ -84,6 +84,11 @@ impl PenaltyNeuron {
     /// Distance from the segment `a`–`b` to the core.
     #[inline]
     fn core_dist_to_segment(&self, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+        if self.inv_axis_sq == 0.0 {
+            // A sphere's core is its centre: the point's distance to the segment (what the
+            // general case comes to for a zero axis, without its set-up).
+            return crate::geometry::point_segment_distance(&self.center, a, b);
+        }
         crate::geometry::segment_segment_distance(a, b, &self.center, &(self.center + self.axis))
     }
 

@@ -18,15 +18,28 @@ impl Robot {
     }
 
     /// The first `out.len()` frames of [`Robot::frames`] (at most [`Robot::frame_count`]).
+    ///
+    /// Each frame is its parent's composed with the segment's origin and then its joint's
+    /// rotation; the two rotations are composed as one (`Segment::turned`), which leaves one
+    /// quaternion product and one rotated vector per segment.
     pub fn frames_to(&self, q: &Joints, out: &mut [Isometry3<f64>]) {
         out[0] = Isometry3::identity();
         let n = out.len().saturating_sub(1).min(self.segments.len());
         for (k, s) in self.segments.iter().enumerate().take(n) {
-            let mut t = out[k] * s.origin;
-            if let Some((axis, j)) = s.axis {
-                t *= UnitQuaternion::from_axis_angle(&axis, q[j]);
-            }
-            out[k + 1] = t;
+            let parent = out[k];
+            let local = match s.axis {
+                Some((_, j)) => {
+                    let (sin, cos) = (0.5 * q[j]).sin_cos();
+                    UnitQuaternion::new_unchecked(
+                        s.origin.rotation.quaternion() * cos + s.turned * sin,
+                    )
+                }
+                None => s.origin.rotation,
+            };
+            out[k + 1] = Isometry3::from_parts(
+                (parent.translation.vector + parent.rotation * s.origin.translation.vector).into(),
+                parent.rotation * local,
+            );
         }
     }
 

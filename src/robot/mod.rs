@@ -121,6 +121,27 @@ pub struct LinkInfo {
 struct Segment {
     origin: Isometry3<f64>,
     axis: Option<(Unit<Vector3<f64>>, usize)>,
+    /// `r ⊗ (0, a)` for the origin's rotation `r` and the axis `a` (zero for a fixed joint):
+    /// the rotation of origin and joint together at angle `θ` is
+    /// `cos(θ/2) r + sin(θ/2) (r ⊗ (0, a))`, one quaternion product fewer per joint
+    /// ([`Robot::frames_to`]).
+    turned: nalgebra::Quaternion<f64>,
+}
+
+impl Segment {
+    fn new(origin: Isometry3<f64>, axis: Option<(Unit<Vector3<f64>>, usize)>) -> Self {
+        let turned = match axis {
+            Some((a, _)) => {
+                *origin.rotation.quaternion() * nalgebra::Quaternion::from_imag(a.into_inner())
+            }
+            None => nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0),
+        };
+        Self {
+            origin,
+            axis,
+            turned,
+        }
+    }
 }
 
 /// One step of [`Robot::chain`]: the fixed transform, then the joint's axis and index.

@@ -514,7 +514,8 @@ impl<'a> Chain<'a> {
                     // node is looked at again.
                     let solved = b.place(&p, &predicted);
                     let exact = solved.map(|posture| {
-                        let tip = qp - b.energy(&predicted);
+                        // The tip's part of the candidate's energy, as it was computed for it.
+                        let tip = self.net.energy(&p);
                         (posture, tip + b.energy(&posture))
                     });
                     match exact {

@@ -73,10 +73,7 @@ impl Chain {
                         ));
                     }
                     let held = origin * UnitQuaternion::from_axis_angle(&axis, at);
-                    self.segments.push(Segment {
-                        origin: held,
-                        axis: None,
-                    });
+                    self.segments.push(Segment::new(held, None));
                     self.links
                         .push((joint.child.link.clone(), self.segments.len()));
                     self.locked.push((joint.name.clone(), at));
@@ -108,7 +105,7 @@ impl Chain {
                 )));
             }
         };
-        self.segments.push(Segment { origin, axis });
+        self.segments.push(Segment::new(origin, axis));
         self.links
             .push((joint.child.link.clone(), self.segments.len()));
         Ok(())
