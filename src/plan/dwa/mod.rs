@@ -169,7 +169,8 @@ pub struct Dwa {
     near_axes: Vec<Vector3<f64>>,
     /// `1 / |axis|²` of each nearby capsule (0 for a sphere: its axis is the zero vector).
     near_axis_inv: Vec<f64>,
-    near_capsules: bool,
+    /// How many of the nearby obstacles are spheres: they come first ([`Dwa::predict`]).
+    near_spheres: usize,
     /// Per-candidate scratch: squared centre distance below which each active obstacle is
     /// nearer than the clearance found so far.
     thresholds: std::cell::RefCell<Vec<f64>>,
@@ -227,7 +228,7 @@ impl Dwa {
             near_speed_m_s: 0.0,
             near_axes: Vec::with_capacity(n),
             near_axis_inv: Vec::with_capacity(n),
-            near_capsules: false,
+            near_spheres: 0,
             thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
             terms: Vec::with_capacity(max_candidates),
@@ -365,9 +366,17 @@ impl Dwa {
             // this speed are left out of this speed's candidates (exact: see `predict`).
             let relevant = self.dist_cap_m.max(braking);
             self.nearby.clear();
-            for (a, (gap, moves)) in self.gaps.iter().zip(&self.moves).enumerate() {
-                if gap - v * horizon_s - moves <= relevant {
-                    self.nearby.push(a);
+            // Spheres first (their distance needs no projection on an axis), then capsules.
+            let (scene, active) = (&self.scene, &self.active);
+            let is_capsule = |a: usize| scene.obstacles[active[a]].axis_m != Vector3::zeros();
+            for capsules in [false, true] {
+                for (a, (gap, moves)) in self.gaps.iter().zip(&self.moves).enumerate() {
+                    if is_capsule(a) == capsules && gap - v * horizon_s - moves <= relevant {
+                        self.nearby.push(a);
+                    }
+                }
+                if !capsules {
+                    self.near_spheres = self.nearby.len();
                 }
             }
             // Their centres at every predicted step, contiguous, and their radii.
@@ -387,7 +396,6 @@ impl Dwa {
                     .iter()
                     .map(|&a| self.scene.obstacles[self.active[a]].axis_m),
             );
-            self.near_capsules = self.near_axes.iter().any(|a| *a != Vector3::zeros());
             self.near_speed_m_s = match self.params.obstacle_prediction {
                 ObstaclePrediction::Predicted => self
                     .nearby

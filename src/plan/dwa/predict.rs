@@ -180,24 +180,8 @@ impl Dwa {
         }
     }
 
-    /// Simulates one candidate over the horizon (monomorphised for sphere-only neighbourhoods,
-    /// the common case, and for ones with capsules).
+    /// Simulates one candidate over the horizon.
     pub(super) fn predict(
-        &self,
-        state: &AgentState,
-        command: Command,
-        rotations: Rotations,
-        braking: f64,
-        pitch_limit: f64,
-    ) -> Candidate {
-        if !self.near_capsules {
-            self.predict_with::<false>(state, command, rotations, braking, pitch_limit)
-        } else {
-            self.predict_with::<true>(state, command, rotations, braking, pitch_limit)
-        }
-    }
-
-    pub(super) fn predict_with<const CAPSULES: bool>(
         &self,
         state: &AgentState,
         command: Command,
@@ -242,15 +226,15 @@ impl Dwa {
             let row = &self.near_centres[k * m..(k + 1) * m];
             for (i, c) in row.iter().enumerate() {
                 // Squared compare against the threshold; a square root only when this sphere
-                // is nearer than everything seen so far (rare). Capsules measure to their axis.
+                // is nearer than everything seen so far (rare). Capsules (after the spheres)
+                // measure to their axis. The least clearance does not depend on the order.
                 let w = p - c;
-                let d_sq = if CAPSULES {
-                    // Branch-free: a sphere's axis is zero, so its s is 0.
+                let d_sq = if i < self.near_spheres {
+                    w.norm_squared()
+                } else {
                     let axis = &self.near_axes[i];
                     let s = (w.dot(axis) * self.near_axis_inv[i]).clamp(0.0, 1.0);
                     (w - axis * s).norm_squared()
-                } else {
-                    w.norm_squared()
                 };
                 if d_sq < thresholds[i] {
                     clearance = d_sq.sqrt() - self.near_radii[i];

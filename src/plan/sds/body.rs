@@ -103,10 +103,6 @@ impl<'a> BodyTerm<'a> {
     /// (tip positions `path`, metres) at least the smallest clearance it has at the nodes the
     /// shortcut replaces — the tip's key-node rule, for the body: sampled as densely as the
     /// nodes, each posture placed from the one before.
-    ///
-    /// A sample's clearance is at least the one before it less the body's travel between them
-    /// ([`Body::travel_bound_m`]); it is measured exactly only where that bound does not
-    /// already keep the clearance asked for (the answer is the same as measuring every one).
     pub(super) fn shortcut_ok(
         &self,
         path: &[Point3<f64>],
@@ -120,22 +116,16 @@ impl<'a> BodyTerm<'a> {
             .fold(f64::INFINITY, f64::min);
         let (a, b) = (path[anchor], path[j]);
         let mut posture = self.postures[anchor];
-        // A lower bound on the clearance at `posture` (exact at the anchor).
-        let mut known = node_clearance[anchor];
         let n = j - anchor;
         (1..=n).all(|k| {
             let tip = a + (b - a) * (k as f64 / n as f64);
-            let Some(p) = self.body.place(&tip, &posture) else {
-                return false;
-            };
-            let bound = known - self.body.travel_bound_m(&posture, &p);
-            posture = p;
-            known = if bound >= replaced {
-                bound
-            } else {
-                self.body.clearance(&p, &self.scene, 0.0)
-            };
-            known >= replaced
+            match self.body.place(&tip, &posture) {
+                Some(p) => {
+                    posture = p;
+                    self.body.clearance(&p, &self.scene, 0.0) >= replaced
+                }
+                None => false,
+            }
         })
     }
 
