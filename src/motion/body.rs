@@ -19,10 +19,10 @@
 
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector6};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
 
 use crate::geometry::Scene;
-use crate::plan::body::{Body, MAX_BODY_JOINTS, Posture, Probe};
+use crate::plan::body::{Body, MAX_BODY_JOINTS, Posture, Probe, ProbeRates};
 use crate::robot::ik::IkOptions;
 use crate::robot::kinematics::JointRates;
 use crate::robot::trajectory::largest_step;
@@ -131,6 +131,39 @@ impl Body for ArmBody {
         );
     }
 
+    /// A point `x` of frame `f` moves at `Σ_k q̇_j(k) z_k × (x − o_k)` over the joints `k`
+    /// before `f` (axis `z_k` through `o_k`, both in the base frame).
+    fn probe_rates(
+        &self,
+        posture: &Posture,
+        rates: &[Posture; 3],
+        near: &[bool],
+        out: &mut Vec<ProbeRates>,
+    ) {
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        let n = self.robot.frame_count().min(MAX_FRAMES);
+        self.robot.frames(&self.joints(posture), &mut frames[..n]);
+        out.resize(self.probes.len(), [[Vector3::zeros(); 2]; 3]);
+        for ((frame, a, b, _), (rates_out, near)) in
+            self.probes.iter().zip(out.iter_mut().zip(near))
+        {
+            if !*near {
+                continue;
+            }
+            let ends = [frames[*frame] * a, frames[*frame] * b];
+            *rates_out = [[Vector3::zeros(); 2]; 3];
+            for (k, axis, j) in self.robot.joint_axes(&frames[..=*frame]) {
+                let (z, o) = (frames[k] * axis, frames[k].translation.vector);
+                for (e, end) in ends.iter().enumerate() {
+                    let turn = z.cross(&(end.coords - o));
+                    for (m, rate) in rates.iter().enumerate() {
+                        rates_out[m][e] += turn * rate.0[j];
+                    }
+                }
+            }
+        }
+    }
+
     fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64 {
         self.robot
             .collision
@@ -184,6 +217,51 @@ mod tests {
         // Behind the base: reachable only by swinging the whole arm round, not from here.
         let behind = Point3::new(-tcp.x, -tcp.y, tcp.z);
         assert!(body.place(&behind, &start).is_none());
+    }
+
+    #[test]
+    fn probe_rates_are_the_probes_derivatives_along_the_tip_rates() {
+        let body = bundled();
+        let mut q = body.robot.home();
+        q[1] += 0.3;
+        q[2] -= 0.4;
+        q[4] += 0.5;
+        let posture = ArmBody::posture(&q);
+        let rates = body.tip_rates(&posture).expect("away from singularities");
+        let mut at = Vec::new();
+        body.probes(&posture, &mut at);
+        let near: Vec<bool> = (0..at.len()).map(|i| i % 2 == 0).collect();
+        let mut v = Vec::new();
+        body.probe_rates(&posture, &rates, &near, &mut v);
+        assert_eq!(v.len(), at.len());
+        let h = 1e-6;
+        let mut moved = Vec::new();
+        let mut checked = 0;
+        for (k, rate) in rates.iter().enumerate() {
+            let mut p = posture;
+            for (x, r) in p.0.iter_mut().zip(rate.0) {
+                *x += r * h;
+            }
+            body.probes(&p, &mut moved);
+            for (i, ((a0, b0, _), (a1, b1, _))) in at.iter().zip(&moved).enumerate() {
+                if !near[i] {
+                    continue;
+                }
+                let (da, db) = ((a1 - a0) / h, (b1 - b0) / h);
+                assert!(
+                    (da - v[i][k][0]).norm() < 1e-4,
+                    "probe {i} axis {k}: {da} vs {}",
+                    v[i][k][0]
+                );
+                assert!(
+                    (db - v[i][k][1]).norm() < 1e-4,
+                    "probe {i} axis {k}: {db} vs {}",
+                    v[i][k][1]
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked >= 3);
     }
 
     #[test]

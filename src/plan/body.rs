@@ -35,7 +35,7 @@
 
 use std::fmt::Debug;
 
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 
 use crate::geometry::Scene;
 
@@ -48,6 +48,10 @@ pub struct Posture(pub [f64; MAX_BODY_JOINTS]);
 
 /// One probe capsule of the body: the ends of its axis and its radius (m, world frame).
 pub type Probe = (Point3<f64>, Point3<f64>, f64);
+
+/// A probe's axis ends' velocities under each of three posture changes ([`Body::probe_rates`]):
+/// `[k][0]` the first end's under change `k`, `[k][1]` the second's.
+pub type ProbeRates = [[Vector3<f64>; 2]; 3];
 
 /// The body behind the tip (module docs). Implemented by the arm-motion pipeline for a robot
 /// (`crate::motion::ArmBody`).
@@ -70,6 +74,18 @@ pub trait Body: Debug + Send + Sync {
     /// covering the parts of the body that move, at `posture`, into `out` (cleared first).
     fn probes(&self, posture: &Posture, out: &mut Vec<Probe>);
 
+    /// How the probes of [`Body::probes`] at `posture` move, to first order, along each of
+    /// the posture changes `rates` (per unit of each): for probe `i` with `near[i]`, `out[i][k]`
+    /// is the velocity of its two axis ends under `rates[k]` (m per unit); entries of probes
+    /// not near are left as they are. `out` is resized to the probe count. SDS prices its
+    /// candidate moves with it ([`super::sds`]) instead of posing the body at each of them.
+    fn probe_rates(
+        &self,
+        posture: &Posture,
+        rates: &[Posture; 3],
+        near: &[bool],
+        out: &mut Vec<ProbeRates>,
+    );
     /// The whole body's signed clearance (m, negative inside) from the obstacles of `scene`
     /// at `t_s` and from the floor, with the body's exact geometry.
     fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64;
@@ -92,7 +108,7 @@ pub trait Body: Debug + Send + Sync {
 pub(crate) mod testing {
     use nalgebra::{Point3, Vector3};
 
-    use super::{Body, MAX_BODY_JOINTS, Posture, Probe};
+    use super::{Body, MAX_BODY_JOINTS, Posture, Probe, ProbeRates};
     use crate::geometry::Scene;
 
     /// A rod of length [`Rod::LENGTH_M`] and radius [`Rod::RADIUS_M`] hanging straight below
@@ -142,6 +158,18 @@ pub(crate) mod testing {
             let (a, b) = Self::ends(posture);
             out.clear();
             out.push((a, b, Self::RADIUS_M));
+        }
+        fn probe_rates(
+            &self,
+            _: &Posture,
+            rates: &[Posture; 3],
+            _: &[bool],
+            out: &mut Vec<ProbeRates>,
+        ) {
+            // Both ends move with the tip, which is the posture.
+            let v = |k: usize| Vector3::new(rates[k].0[0], rates[k].0[1], rates[k].0[2]);
+            out.clear();
+            out.push([[v(0), v(0)], [v(1), v(1)], [v(2), v(2)]]);
         }
         fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64 {
             let (a, b) = Self::ends(posture);

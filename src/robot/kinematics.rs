@@ -78,6 +78,21 @@ impl Robot {
         (tcp, jac)
     }
 
+    /// The movable joints that move the last of `frames` (a prefix of [`Robot::frames`]):
+    /// for each, the frame its axis turns in (its segment's child frame), the axis in that
+    /// frame, and the joint's index.
+    pub fn joint_axes<'a>(
+        &'a self,
+        frames: &[Isometry3<f64>],
+    ) -> impl Iterator<Item = (usize, Vector3<f64>, usize)> + 'a {
+        let last = frames.len().saturating_sub(1);
+        self.segments
+            .iter()
+            .take(last)
+            .enumerate()
+            .filter_map(|(k, s)| s.axis.map(|(axis, j)| (k + 1, axis.into_inner(), j)))
+    }
+
     /// The frame index of the last movable joint's child link.
     pub fn last_joint_frame(&self) -> usize {
         self.segments

@@ -23,6 +23,9 @@ pub(super) struct BodyTerm<'a> {
     pub(super) probes: Vec<Probe>,
     /// Which probes a candidate move can bring within range ([`BodyTerm::mark_near`]).
     pub(super) near: Vec<bool>,
+    /// The near probes' ends' velocities along the node's three posture rates
+    /// ([`BodyTerm::mark_moves`]).
+    pub(super) probe_rates: Vec<ProbeRates>,
 }
 
 impl<'a> BodyTerm<'a> {
@@ -43,6 +46,7 @@ impl<'a> BodyTerm<'a> {
             candidate_postures: Vec::new(),
             probes: Vec::new(),
             near: Vec::new(),
+            probe_rates: Vec::new(),
         }
     }
 
@@ -72,18 +76,30 @@ impl<'a> BodyTerm<'a> {
         self.near.iter().filter(|n| **n).count()
     }
 
-    /// [`BodyTerm::energy`] with the probes not marked near taken at their floor.
-    pub(super) fn energy_near(&mut self, posture: &Posture) -> f64 {
-        self.body.probes(posture, &mut self.probes);
+    /// After [`BodyTerm::mark_near`] at `posture`: how the near probes move along `rates`
+    /// ([`Body::probe_rates`]), for [`BodyTerm::energy_moved`].
+    pub(super) fn mark_moves(&mut self, posture: &Posture, rates: &[Posture; 3]) {
+        self.body
+            .probe_rates(posture, rates, &self.near, &mut self.probe_rates);
+    }
+
+    /// The body's energy at the posture `rates[axis] × d` (normalised length) away from the
+    /// one [`BodyTerm::mark_moves`] was given, with the probes moved to first order (each
+    /// axis end by its velocity times the step) and those not near at their floor: SDS's
+    /// candidate moves, priced without posing the body at each (a move that is taken is
+    /// solved and priced exactly).
+    pub(super) fn energy_moved(&self, axis: usize, d: f64) -> f64 {
         let (start, ell) = (self.start, self.ell);
+        let step_m = d * ell;
         let norm = |p: &Point3<f64>| Point3::from((p - start) / ell);
         let floor = self.net.probe_floor();
         self.probes
             .iter()
-            .zip(&self.near)
-            .map(|((a, b, r), near)| {
+            .zip(self.near.iter().zip(&self.probe_rates))
+            .map(|((a, b, r), (near, v))| {
                 if *near {
-                    self.net.energy_grown(&norm(a), &norm(b), r / ell)
+                    let (a, b) = (a + v[axis][0] * step_m, b + v[axis][1] * step_m);
+                    self.net.energy_grown(&norm(&a), &norm(&b), r / ell)
                 } else {
                     floor
                 }

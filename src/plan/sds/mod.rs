@@ -46,7 +46,8 @@
 //! and its collision energy is the tip's plus the network's output summed over the body's probe
 //! capsules at that posture (each first-layer neuron measuring from the capsule's axis, its
 //! radius grown by the capsule's: [`EnergyNetwork::energy_grown`]), so the global path is shaped
-//! by every link. A candidate's posture is predicted to first order from the node's ([`Body::tip_rates`]); a
+//! by every link. A candidate's posture is predicted to first order from the node's ([`Body::tip_rates`]), and
+//! so are its probes ([`Body::probe_rates`]: priced without posing the body there); a
 //! node that moves is solved exactly ([`Body::place`]) and moves only if the exact energy is
 //! still lower, so `Q` stays non-increasing from there. Probes no move can bring within a
 //! neuron's range contribute a constant and are not evaluated. The search with the body stops
@@ -64,7 +65,7 @@
 
 use nalgebra::{Point3, Vector3};
 
-use super::body::{Body, Posture, Probe};
+use super::body::{Body, Posture, Probe, ProbeRates};
 use super::energy::EnergyNetwork;
 use super::{Plan, PlanContext, PlanError, Planner, Problem};
 use crate::geometry::{Clearance, Scene};
@@ -466,6 +467,9 @@ impl<'a> Chain<'a> {
                             })
                             .fold(0.0, f64::max);
                         near = b.mark_near(&here_posture, reach_m);
+                        if near > 0 {
+                            b.mark_moves(&here_posture, &rates);
+                        }
                     }
                     let floor = self
                         .body
@@ -484,7 +488,7 @@ impl<'a> Chain<'a> {
                             b.candidate_postures[i][k] = predicted;
                             cq[k] = match predicted {
                                 Some(_) if near == 0 => cq[k] + floor,
-                                Some(posture) => cq[k] + b.energy_near(&posture),
+                                Some(_) => cq[k] + b.energy_moved(k / 2, MOVE_SIGN[k] * delta),
                                 None => f64::INFINITY,
                             };
                         }
