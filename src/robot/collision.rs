@@ -415,7 +415,12 @@ impl ArmShapes {
         for s in &self.shapes {
             let posed = s.core.posed(&frames[s.frame]);
             let entry = &mut per_link[if single { 0 } else { s.link }];
-            let (bound_a, bound_b) = (frames[s.frame] * s.bound_a, frames[s.frame] * s.bound_b);
+            // The bounding capsule, posed only for the shapes that have one (hulls).
+            let (bound_a, bound_b) = if s.bounded {
+                (frames[s.frame] * s.bound_a, frames[s.frame] * s.bound_b)
+            } else {
+                (s.bound_a, s.bound_b)
+            };
             for (j, o) in scene.obstacles.iter().enumerate() {
                 let c = o.center_at(t_s);
                 let end = c + o.axis_m;
@@ -534,9 +539,10 @@ impl ArmShapes {
         let mut best = PREDICTION_M;
         for a in &self.shapes[ra.clone()] {
             let (a0, a1) = (frames[a.frame] * a.bound_a, frames[a.frame] * a.bound_b);
+            let a_posed = a.core.posed(&frames[a.frame]);
             for b in &self.shapes[rb.clone()] {
-                let (b0, b1) = (frames[b.frame] * b.bound_a, frames[b.frame] * b.bound_b);
                 if a.bounded || b.bounded {
+                    let (b0, b1) = (frames[b.frame] * b.bound_a, frames[b.frame] * b.bound_b);
                     let lower = segment_segment_distance(&a0, &a1, &b0, &b1)
                         - a.bound_radius_m
                         - b.bound_radius_m;
@@ -545,10 +551,8 @@ impl ArmShapes {
                         continue;
                     }
                 }
-                let d = core_distance(
-                    a.core.posed(&frames[a.frame]),
-                    b.core.posed(&frames[b.frame]),
-                ) - a.radius_m
+                let d = core_distance(a_posed, b.core.posed(&frames[b.frame]))
+                    - a.radius_m
                     - b.radius_m;
                 best = best.min(d);
             }
