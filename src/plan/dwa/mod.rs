@@ -149,6 +149,8 @@ pub struct Dwa {
     path_centres: Vec<Point3<f64>>,
     path_radii: Vec<f64>,
     path_axes: Vec<Vector3<f64>>,
+    /// `1 / |axis|²` of each (0 for a sphere).
+    path_axis_inv: Vec<f64>,
     horizon: usize,
     /// Obstacle indices in reach this step.
     active: Vec<usize>,
@@ -216,6 +218,7 @@ impl Dwa {
             path_centres: Vec::with_capacity(n),
             path_radii: Vec::with_capacity(n),
             path_axes: Vec::with_capacity(n),
+            path_axis_inv: Vec::with_capacity(n),
             horizon,
             active: Vec::with_capacity(n),
             centres: Vec::with_capacity(n * (horizon + 1)),
@@ -405,10 +408,8 @@ impl Dwa {
                 ObstaclePrediction::None => 0.0,
             };
             self.near_axis_inv.clear();
-            self.near_axis_inv.extend(self.near_axes.iter().map(|a| {
-                let l2 = a.norm_squared();
-                if l2 > 0.0 { 1.0 / l2 } else { 0.0 }
-            }));
+            self.near_axis_inv
+                .extend(self.near_axes.iter().map(predict::inverse_square));
             for r in window.r.samples(agent.rate_resolution_rad_s) {
                 let dyaw = (r * dt).sin_cos();
                 for q in window.q.samples(agent.rate_resolution_rad_s) {

@@ -95,22 +95,25 @@ impl Dwa {
             if !self.scene.workspace.contains(&p) {
                 return 0.0;
             }
-            for ((c, r), axis) in self
+            for (((c, r), axis), inv) in self
                 .path_centres
                 .iter()
                 .zip(&self.path_radii)
                 .zip(&self.path_axes)
+                .zip(&self.path_axis_inv)
             {
+                // Squared against the best so far (`best > 0` here); a square root only
+                // for a nearer one.
                 let w = p - c;
-                let l2 = axis.norm_squared();
-                let s = if l2 > 0.0 {
-                    (w.dot(axis) / l2).clamp(0.0, 1.0)
+                let d_sq = if *inv == 0.0 {
+                    w.norm_squared()
                 } else {
-                    0.0
+                    let s = (w.dot(axis) * inv).clamp(0.0, 1.0);
+                    (w - axis * s).norm_squared()
                 };
-                let d = (w - axis * s).norm() - r;
-                if d < best {
-                    best = d;
+                let reach = best + r;
+                if d_sq < reach * reach {
+                    best = d_sq.sqrt() - r;
                 }
             }
             if best <= 0.0 {
@@ -154,6 +157,7 @@ impl Dwa {
         self.path_centres.clear();
         self.path_radii.clear();
         self.path_axes.clear();
+        self.path_axis_inv.clear();
         if self.params.dist_mode == DistMode::Path {
             for &j in &self.active {
                 let o = &self.scene.obstacles[j];
@@ -162,6 +166,7 @@ impl Dwa {
                     self.path_centres.push(o.center_at(t_s));
                     self.path_radii.push(o.radius_m);
                     self.path_axes.push(o.axis_m);
+                    self.path_axis_inv.push(inverse_square(&o.axis_m));
                 }
             }
         }
@@ -304,4 +309,11 @@ impl Dwa {
         }
         (self.horizon + 1, clearance)
     }
+}
+
+/// `1 / |axis|²`, or 0 where that is not finite (a sphere's zero axis, or one too short to
+/// matter): the projection on the axis is then 0.
+pub(super) fn inverse_square(axis: &Vector3<f64>) -> f64 {
+    let inv = 1.0 / axis.norm_squared();
+    if inv.is_finite() { inv } else { 0.0 }
 }
