@@ -7,13 +7,20 @@ use super::*;
 /// keeps `keep` (m, ≥ 0, and contact-free), the gentlest — the least bound on the speed of any
 /// point of the arm at the period's end, by the joints' sweep radii `sweep_m`; the clearer of
 /// equals — else the clearest, if clearer than the protective stop's `stop_m`. An evasion is
-/// as fast as it must be, not as fast as the arm can go.
+/// as fast as it must be, not as fast as the arm can go. None whose protective stop would
+/// leave a joint's position range (`range`: lower and upper limits and the accelerations the
+/// stop brakes at, [`Segment::stop_excess`]) is made: the rule of every step
+/// (`Session::check_stop`).
 pub(super) fn choose_evasion(
     evasions: &[Evasion],
     keep: f64,
     stop_m: f64,
     sweep_m: &Joints,
+    range: (&Joints, &Joints, &Joints),
 ) -> Option<usize> {
+    let (lower, upper, accel) = range;
+    let startable =
+        |e: &Evasion| e.seg.stop_excess(lower, upper, accel).0 <= safety::STOP_LIMIT_TOLERANCE_RAD;
     let speed = |e: &Evasion| -> f64 {
         e.seg
             .v1
@@ -23,6 +30,7 @@ pub(super) fn choose_evasion(
             .sum()
     };
     let passing = (0..evasions.len())
+        .filter(|&i| startable(&evasions[i]))
         .filter(|&i| evasions[i].clearance_m > 0.0 && evasions[i].clearance_m >= keep)
         .min_by(|&a, &b| {
             let (ea, eb) = (&evasions[a], &evasions[b]);
@@ -32,6 +40,7 @@ pub(super) fn choose_evasion(
         });
     passing.or_else(|| {
         (0..evasions.len())
+            .filter(|&i| startable(&evasions[i]))
             .filter(|&i| evasions[i].clearance_m > stop_m)
             .max_by(|&a, &b| evasions[a].clearance_m.total_cmp(&evasions[b].clearance_m))
     })
@@ -74,7 +83,14 @@ impl Session {
             });
         }
         self.command_scratch = candidates;
-        let chosen = choose_evasion(&evasions, keep.max(0.0), stop_c, &self.robot.sweep_radius_m);
+        let range = (&self.lower, &self.upper, &self.limits.acceleration_rad_s2);
+        let chosen = choose_evasion(
+            &evasions,
+            keep.max(0.0),
+            stop_c,
+            &self.robot.sweep_radius_m,
+            range,
+        );
         let chosen = chosen.map(|i| evasions.swap_remove(i));
         self.evasion_scratch = evasions;
         match chosen {
@@ -203,8 +219,15 @@ impl Session {
                 if !scale.is_finite() {
                     break;
                 }
-                let mut v1 =
-                    Joints::from_fn(dof, |j| self.v[j] + direction[j] * scale * share * period);
+                // A joint kept out of the evasion brakes (rather than coasting on).
+                let mut v1 = Joints::from_fn(dof, |j| {
+                    if direction[j] == 0.0 {
+                        let reach = accel[j] * period;
+                        self.v[j] - self.v[j].clamp(-reach, reach)
+                    } else {
+                        self.v[j] + direction[j] * scale * share * period
+                    }
+                });
                 // Within the joints' speed limits (a slower speed reached within the
                 // acceleration limits).
                 let over = (0..dof).map(|j| v1[j].abs() / speed[j]).fold(0.0, f64::max);

@@ -575,6 +575,14 @@ fn the_gentlest_evasion_that_passes_is_chosen_else_the_clearest_better_than_the_
         next: AgentState::at_rest_facing(Point3::origin(), &Point3::new(1.0, 0.0, 0.0), 1.0),
     };
     let sweep = Joints::from_slice(&[0.5; 6]).expect("6 joints");
+    let (lower, upper, accel) = (
+        Joints::from_slice(&[-3.0; 6]).expect("6 joints"),
+        Joints::from_slice(&[3.0; 6]).expect("6 joints"),
+        Joints::from_slice(&[10.0; 6]).expect("6 joints"),
+    );
+    let range = (&lower, &upper, &accel);
+    let choose =
+        |e: &[Evasion], keep: f64, stop_m: f64| choose_evasion(e, keep, stop_m, &sweep, range);
     // Two pass (≥ 5 mm): the slower; the fastest is clearest but not needed.
     let some = [
         evasion(0.020, 3.0),
@@ -582,18 +590,30 @@ fn the_gentlest_evasion_that_passes_is_chosen_else_the_clearest_better_than_the_
         evasion(0.004, 0.2),
         evasion(0.007, 2.0),
     ];
-    assert_eq!(choose_evasion(&some, 0.005, -0.01, &sweep), Some(1));
+    assert_eq!(choose(&some, 0.005, -0.01), Some(1));
     // None keeps 5 mm: the clearest, if clearer than the stop.
     let none = [
         evasion(-0.002, 0.5),
         evasion(0.001, 3.0),
         evasion(-0.004, 0.1),
     ];
-    assert_eq!(choose_evasion(&none, 0.005, -0.01, &sweep), Some(1));
-    assert_eq!(choose_evasion(&none, 0.005, 0.002, &sweep), None);
+    assert_eq!(choose(&none, 0.005, -0.01), Some(1));
+    assert_eq!(choose(&none, 0.005, 0.002), None);
     // A contact is never "passing", whatever is kept.
-    assert_eq!(choose_evasion(&[evasion(0.0, 0.1)], 0.0, 0.0, &sweep), None);
-    assert_eq!(choose_evasion(&[], 0.005, -1.0, &sweep), None);
+    assert_eq!(choose(&[evasion(0.0, 0.1)], 0.0, 0.0), None);
+    assert_eq!(choose(&[], 0.005, -1.0), None);
+    // At 3 rad/s a joint stops 0.45 rad on at 10 rad/s²: one 0.2 rad from its upper limit
+    // cannot be stopped within it, so that evasion is not made, however clear; the slower one
+    // (0.05 rad on at 1 rad/s) is.
+    let near_limit = |clearance_m: f64, speed: f64| {
+        let mut e = evasion(clearance_m, speed);
+        e.seg.q1[0] = 2.8;
+        e
+    };
+    let past = [near_limit(0.030, 3.0), near_limit(0.010, 1.0)];
+    assert_eq!(choose(&past, 0.005, -0.01), Some(1));
+    assert_eq!(choose(&past[..1], 0.005, -0.01), None);
+    assert_eq!(choose(&past[..1], 0.05, -0.01), None, "nor as the clearest");
 }
 
 #[test]
