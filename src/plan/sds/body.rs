@@ -26,6 +26,8 @@ pub(super) struct BodyTerm<'a> {
     /// The near probes' ends' velocities along the node's three posture rates
     /// ([`BodyTerm::mark_moves`]).
     pub(super) probe_rates: Vec<ProbeRates>,
+    /// Each node's posture rates and the posture they are for ([`BodyTerm::rates`]).
+    rates_at: Vec<Option<(Posture, Option<[Posture; 3]>)>>,
 }
 
 impl<'a> BodyTerm<'a> {
@@ -47,6 +49,7 @@ impl<'a> BodyTerm<'a> {
             probes: Vec::new(),
             near: Vec::new(),
             probe_rates: Vec::new(),
+            rates_at: Vec::new(),
         }
     }
 
@@ -151,9 +154,21 @@ impl<'a> BodyTerm<'a> {
     }
 
     /// The posture rates of node `i` along the three axes, per normalised length (`None` at a
-    /// singularity).
-    pub(super) fn rates(&self, i: usize) -> Option<[Posture; 3]> {
-        self.body.tip_rates(&self.postures[i])
+    /// singularity). Kept with the posture they were worked out at: a node looked at again
+    /// after the step was halved, without having moved, reuses them.
+    pub(super) fn rates(&mut self, i: usize) -> Option<[Posture; 3]> {
+        if self.rates_at.len() < self.postures.len() {
+            self.rates_at.resize(self.postures.len(), None);
+        }
+        let posture = self.postures[i];
+        match self.rates_at[i] {
+            Some((at, rates)) if at == posture => rates,
+            _ => {
+                let rates = self.body.tip_rates(&posture);
+                self.rates_at[i] = Some((posture, rates));
+                rates
+            }
+        }
     }
 
     /// Node `i`'s posture moved by `rate × d` (normalised length `d`).

@@ -454,7 +454,7 @@ impl<'a> Chain<'a> {
                 None => {
                     let mut cq = [f64::INFINITY; 6];
                     // The body's postures at the candidates, to first order from the node's.
-                    let rates = self.body.as_ref().map(|b| b.rates(i));
+                    let rates = self.body.as_mut().map(|b| b.rates(i));
                     // Only the probes the moves can bring into range are evaluated; with none,
                     // the body's energy is the same constant at every candidate.
                     let mut near = 0;
