@@ -112,22 +112,17 @@ fn the_same_steps_give_the_same_commands() {
         ..SimOptions::default()
     };
     let robot = s.request.robot.clone().expect("arm");
-    let a = simulate::run(
-        &robot,
-        &s.request.problem,
-        &s.request.hidden,
-        &s.request.arm,
-        &options,
-    )
-    .expect("runs");
-    let b = simulate::run(
-        &robot,
-        &s.request.problem,
-        &s.request.hidden,
-        &s.request.arm,
-        &options,
-    )
-    .expect("runs");
+    let run = || {
+        simulate::run(
+            &robot,
+            &s.request.problem,
+            &s.request.hidden,
+            &s.request.arm,
+            &options,
+        )
+        .expect("runs")
+    };
+    let (a, b) = (run(), run());
     assert_eq!(a.session.executed(), b.session.executed());
     assert_eq!(a.ending, b.ending);
 }

@@ -102,8 +102,8 @@ impl Dwa {
                 .zip(&self.path_axes)
                 .zip(&self.path_axis_inv)
             {
-                // Squared against the best so far (`best > 0` here); a square root only
-                // for a nearer one.
+                // Squared against the best so far (`best + r ≥ 0`: no distance is below
+                // `−r`); a square root only for a nearer one.
                 let w = p - c;
                 let d_sq = if *inv == 0.0 {
                     w.norm_squared()

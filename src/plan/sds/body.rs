@@ -27,7 +27,7 @@ pub(super) struct BodyTerm<'a> {
     /// ([`BodyTerm::mark_moves`]).
     pub(super) probe_rates: Vec<ProbeRates>,
     /// Each node's posture rates and the posture they are for ([`BodyTerm::rates`]).
-    rates_at: Vec<Option<(Posture, Option<[Posture; 3]>)>>,
+    pub(super) rates_at: Vec<Option<(Posture, Option<[Posture; 3]>)>>,
 }
 
 impl<'a> BodyTerm<'a> {
@@ -157,9 +157,6 @@ impl<'a> BodyTerm<'a> {
     /// singularity). Kept with the posture they were worked out at: a node looked at again
     /// after the step was halved, without having moved, reuses them.
     pub(super) fn rates(&mut self, i: usize) -> Option<[Posture; 3]> {
-        if self.rates_at.len() < self.postures.len() {
-            self.rates_at.resize(self.postures.len(), None);
-        }
         let posture = self.postures[i];
         match self.rates_at[i] {
             Some((at, rates)) if at == posture => rates,

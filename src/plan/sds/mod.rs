@@ -378,6 +378,7 @@ impl<'a> Chain<'a> {
             b.postures.push(posture);
         }
         b.candidate_postures = vec![[None; 6]; s + 1];
+        b.rates_at = vec![None; s + 1];
         self.body = Some(b);
         self.invalidate();
     }
