@@ -121,7 +121,9 @@ impl<'a> BodyTerm<'a> {
     /// Whether the body keeps along the straight shortcut from node `anchor` to node `j`
     /// (tip positions `path`, metres) at least the smallest clearance it has at the nodes the
     /// shortcut replaces — the tip's key-node rule, for the body: sampled as densely as the
-    /// nodes, each posture placed from the one before.
+    /// nodes. The `k`-th sample is placed from the posture of the node it stands for
+    /// (`anchor + k`, on the path's branch and a few millimetres away: one or two iterations
+    /// of IK); the last sample is node `j` itself, whose clearance is among those replaced.
     pub(super) fn shortcut_ok(
         &self,
         path: &[Point3<f64>],
@@ -134,17 +136,12 @@ impl<'a> BodyTerm<'a> {
             .copied()
             .fold(f64::INFINITY, f64::min);
         let (a, b) = (path[anchor], path[j]);
-        let mut posture = self.postures[anchor];
         let n = j - anchor;
-        (1..=n).all(|k| {
+        (1..n).all(|k| {
             let tip = a + (b - a) * (k as f64 / n as f64);
-            match self.body.place(&tip, &posture) {
-                Some(p) => {
-                    posture = p;
-                    self.body.clearance(&p, &self.scene, 0.0) >= replaced
-                }
-                None => false,
-            }
+            self.body
+                .place(&tip, &self.postures[anchor + k])
+                .is_some_and(|p| self.body.clearance(&p, &self.scene, 0.0) >= replaced)
         })
     }
 
