@@ -69,11 +69,7 @@ pub fn scene(suite: &RandomSuite, i: usize) -> Scenario {
                 } else {
                     Motion::Static { center }
                 };
-                Obstacle {
-                    axis_m: nalgebra::Vector3::zeros(),
-                    radius_m: RADIUS_M,
-                    motion,
-                }
+                Obstacle::sphere(RADIUS_M, motion)
             })
             .collect();
         let scene = Scene {

@@ -1,4 +1,5 @@
-//! The scene model: a workspace box and sphere obstacles, static or moving, with exact
+//! The scene model: a workspace box and obstacles (spheres, capsules, boxes, cylinders), static
+//! or moving, with exact
 //! clearance queries used by every planner and every metric.
 //!
 //! Everything here is in SI units (metres, seconds). A moving obstacle's centre is a pure
@@ -9,8 +10,12 @@
 //! see [`Scene::inflated`]) and the nearest obstacle surface: positive outside, negative inside.
 
 mod motion;
+pub mod solid;
 
 pub use motion::Motion;
+pub use solid::{Solid, SolidKind};
+
+use std::sync::Arc;
 
 use nalgebra::{Point3, Vector3};
 
@@ -55,15 +60,26 @@ impl Workspace {
     }
 }
 
-/// An obstacle: a sphere of `radius_m` about its moving centre, or, with a non-zero `axis_m`,
-/// a capsule (the segment from the centre to centre + `axis_m`, swept by the radius) that moves
-/// with it. Scenario files give spheres; capsules are what a sphere becomes for the TCP of an
-/// arm whose tool hangs below its wrist ([`crate::robot::arm`]).
+/// What an obstacle is grown from: a point (a sphere), a segment from the centre to centre +
+/// the axis (a capsule: what a sphere becomes for the TCP of an arm whose tool hangs below its
+/// wrist, [`crate::robot::distal`], or a capsule a cell describes), or a convex [`Solid`] about
+/// the centre (a box, a cylinder). The core moves with the centre; its orientation stays.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Core {
+    Point,
+    Segment(Vector3<f64>),
+    Solid(Arc<Solid>),
+}
+
+/// An obstacle: its [`Core`] about a moving centre, grown by `radius_m` (a sphere's or a
+/// capsule's radius; 0 for a box or a cylinder until it is inflated, [`Scene::inflated`]).
+/// Distances are exact for every core: closed form for points, segments and unswept solids at
+/// a point, GJK otherwise ([`solid`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Obstacle {
     pub radius_m: f64,
     pub motion: Motion,
-    pub axis_m: Vector3<f64>,
+    pub core: Core,
 }
 
 impl Obstacle {
@@ -77,7 +93,70 @@ impl Obstacle {
         Self {
             radius_m,
             motion,
-            axis_m: Vector3::zeros(),
+            core: Core::Point,
+        }
+    }
+
+    /// A capsule: the segment from the centre to centre + `axis_m`, grown by `radius_m`.
+    pub fn capsule(radius_m: f64, axis_m: Vector3<f64>, motion: Motion) -> Self {
+        Self {
+            radius_m,
+            motion,
+            core: if axis_m == Vector3::zeros() {
+                Core::Point
+            } else {
+                Core::Segment(axis_m)
+            },
+        }
+    }
+
+    /// A convex solid about the moving centre (not grown).
+    pub fn solid(solid: Solid, motion: Motion) -> Self {
+        Self {
+            radius_m: 0.0,
+            motion,
+            core: Core::Solid(Arc::new(solid)),
+        }
+    }
+
+    /// The capsule axis (zero for any other core).
+    pub fn axis_m(&self) -> Vector3<f64> {
+        match &self.core {
+            Core::Segment(axis) => *axis,
+            _ => Vector3::zeros(),
+        }
+    }
+
+    /// The solid, if the core is one.
+    pub fn as_solid(&self) -> Option<&Solid> {
+        match &self.core {
+            Core::Solid(s) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// A sphere that holds the core: its centre's offset from the obstacle's centre and its
+    /// radius (the obstacle's own radius not included).
+    pub fn core_bound(&self) -> (Vector3<f64>, f64) {
+        match &self.core {
+            Core::Point => (Vector3::zeros(), 0.0),
+            Core::Segment(axis) => (axis / 2.0, axis.norm() / 2.0),
+            Core::Solid(s) => s.bounding_sphere(),
+        }
+    }
+
+    /// A sphere that holds the whole obstacle at time `t_s`: centre and radius.
+    pub fn bounding_sphere_at(&self, t_s: f64) -> (Point3<f64>, f64) {
+        let (offset, r) = self.core_bound();
+        (self.center_at(t_s) + offset, r + self.radius_m)
+    }
+
+    /// The radius of the largest ball inside the obstacle (its radius for spheres and
+    /// capsules; a solid's inscribed radius plus its growth).
+    pub fn inscribed_radius_m(&self) -> f64 {
+        match &self.core {
+            Core::Solid(s) => s.inscribed_m() + self.radius_m,
+            _ => self.radius_m,
         }
     }
 
@@ -90,29 +169,43 @@ impl Obstacle {
         matches!(self.motion, Motion::Static { .. })
     }
 
-    /// The point of the obstacle's core (centre, or axis segment) nearest to `p` at time `t_s`.
+    /// The point of the obstacle's core nearest to `p` at time `t_s` (`p` itself inside a
+    /// solid).
     pub fn core_point_nearest(&self, p: &Point3<f64>, t_s: f64) -> Point3<f64> {
         let c = self.center_at(t_s);
-        let len_sq = self.axis_m.norm_squared();
-        if len_sq == 0.0 {
-            return c;
+        match &self.core {
+            Core::Point => c,
+            Core::Segment(axis) => {
+                let s = ((p - c).dot(axis) / axis.norm_squared()).clamp(0.0, 1.0);
+                c + axis * s
+            }
+            Core::Solid(solid) => solid.nearest_point(&c, p),
         }
-        let s = ((p - c).dot(&self.axis_m) / len_sq).clamp(0.0, 1.0);
-        c + self.axis_m * s
+    }
+
+    /// Signed distance from `p` to the core at time `t_s` (negative inside a solid).
+    pub fn core_distance_to_point(&self, p: &Point3<f64>, t_s: f64) -> f64 {
+        let c = self.center_at(t_s);
+        match &self.core {
+            Core::Point => (p - c).norm(),
+            Core::Segment(axis) => point_segment_distance(p, &c, &(c + axis)),
+            Core::Solid(solid) => solid.distance_to_point(&c, p),
+        }
     }
 
     /// Signed distance from `p` to this obstacle's surface at time `t_s`.
     pub fn clearance_at(&self, p: &Point3<f64>, t_s: f64) -> f64 {
-        (p - self.core_point_nearest(p, t_s)).norm() - self.radius_m
+        self.core_distance_to_point(p, t_s) - self.radius_m
     }
 
-    /// Distance from the segment `a`–`b` to the obstacle's core at time `t_s`.
+    /// Distance from the segment `a`–`b` to the obstacle's core at time `t_s` (signed for a
+    /// solid).
     pub fn core_distance_to_segment(&self, a: &Point3<f64>, b: &Point3<f64>, t_s: f64) -> f64 {
         let c = self.center_at(t_s);
-        if self.axis_m == Vector3::zeros() {
-            point_segment_distance(&c, a, b)
-        } else {
-            segment_segment_distance(a, b, &c, &(c + self.axis_m))
+        match &self.core {
+            Core::Point => point_segment_distance(&c, a, b),
+            Core::Segment(axis) => segment_segment_distance(a, b, &c, &(c + axis)),
+            Core::Solid(solid) => solid.distance_to_segment(&c, a, b),
         }
     }
 }
@@ -175,16 +268,25 @@ impl Scene {
                     motion: Motion::Static {
                         center: o.center_at(t_a_s),
                     },
-                    axis_m: o.axis_m,
+                    core: o.core.clone(),
                 });
                 continue;
             }
-            // A capsule's bounding sphere: centred on its axis, half the axis more radius.
-            let (offset, radius) = (o.axis_m / 2.0, o.radius_m + o.axis_m.norm() / 2.0);
-            let piece = |a: Point3<f64>, b: Point3<f64>| Obstacle {
-                radius_m: radius,
-                motion: Motion::Static { center: a + offset },
-                axis_m: b - a,
+            // A moving sphere sweeps exact capsules. Any other core: a solid sweeps its own
+            // hull along each straight piece (exact: the Minkowski sum with the piece); a
+            // capsule sweeps its bounding sphere's (conservative).
+            let (offset, radius) = o.core_bound();
+            let piece = |a: Point3<f64>, b: Point3<f64>| match &o.core {
+                Core::Solid(solid) => Obstacle {
+                    radius_m: o.radius_m,
+                    motion: Motion::Static { center: a },
+                    core: Core::Solid(Arc::new(solid.swept_by(b - a))),
+                },
+                _ => Obstacle::capsule(
+                    o.radius_m + radius,
+                    b - a,
+                    Motion::Static { center: a + offset },
+                ),
             };
             let turns = o.motion.breakpoints(t_a_s, t_b_s);
             if turns.count_remaining() + 1.0 > max_pieces.max(1) as f64
@@ -276,8 +378,12 @@ impl Scene {
             .fold(0.0, f64::max)
     }
 
+    /// (Inscribed radius for a solid, [`Obstacle::inscribed_radius_m`].)
     pub fn min_radius_m(&self) -> Option<f64> {
-        self.obstacles.iter().map(|o| o.radius_m).reduce(f64::min)
+        self.obstacles
+            .iter()
+            .map(Obstacle::inscribed_radius_m)
+            .reduce(f64::min)
     }
 
     /// Nearest obstacle surface to the point `p` at time `t_s` (exact).
@@ -325,9 +431,11 @@ impl Scene {
                 // distance between the agent's segment and the track is a lower bound of the
                 // true closest approach (conservative, never optimistic).
                 if let Motion::Shuttle { from, to, .. } = &o.motion {
-                    // The capsule's core sweeps the parallelogram of its track and axis; its
-                    // distance is bounded below by the track's minus the axis length.
-                    let d = segment_segment_distance(a, b, from, to) - o.axis_m.norm();
+                    // The core sweeps its track: its distance is bounded below by the
+                    // track's less the core's bounding radius about its offset centre.
+                    let (offset, bound) = o.core_bound();
+                    let d =
+                        segment_segment_distance(a, b, &(from + offset), &(to + offset)) - bound;
                     best.keep_min(d - o.radius_m, j);
                     continue;
                 }
@@ -344,16 +452,15 @@ impl Scene {
                 let rel0 = p0 - o.center_at(t0);
                 let rel1 = p1 - o.center_at(t1);
                 // In the obstacle's frame the point moves linearly from rel0 to rel1: its
-                // closest approach to the core (the centre, or the axis segment) is exact.
-                d = d.min(if o.axis_m == Vector3::zeros() {
-                    closest_approach(&rel0, &rel1)
-                } else {
-                    segment_segment_distance(
-                        &Point3::from(rel0),
-                        &Point3::from(rel1),
-                        &Point3::origin(),
-                        &Point3::from(o.axis_m),
-                    )
+                // closest approach to the core (the centre, the axis segment or the solid,
+                // which translates without turning) is exact.
+                let (r0, r1) = (Point3::from(rel0), Point3::from(rel1));
+                d = d.min(match &o.core {
+                    Core::Point => closest_approach(&rel0, &rel1),
+                    Core::Segment(axis) => {
+                        segment_segment_distance(&r0, &r1, &Point3::origin(), &Point3::from(*axis))
+                    }
+                    Core::Solid(solid) => solid.distance_to_segment(&Point3::origin(), &r0, &r1),
                 });
                 t0 = t1;
             }
@@ -478,6 +585,7 @@ mod tests {
     }
 
     use super::*;
+    use std::f64::consts::FRAC_PI_2;
 
     fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {
@@ -519,14 +627,13 @@ mod tests {
     fn swept_clearance_catches_a_crossing_that_endpoint_checks_miss() {
         // An obstacle moving along +y crosses the agent's x-line at t = 1 s, exactly when the
         // agent passes x = 5; at t = 0 and t = 2 both are far apart.
-        let mover = Obstacle {
-            axis_m: Vector3::zeros(),
-            radius_m: 0.5,
-            motion: Motion::ConstantVelocity {
+        let mover = Obstacle::sphere(
+            0.5,
+            Motion::ConstantVelocity {
                 start: Point3::new(5.0, 3.0, 5.0),
                 velocity_m_s: Vector3::new(0.0, 2.0, 0.0),
             },
-        };
+        );
         let s = scene(vec![mover]);
         let a = Point3::new(3.0, 5.0, 5.0);
         let b = Point3::new(7.0, 5.0, 5.0);
@@ -542,16 +649,15 @@ mod tests {
     #[test]
     fn swept_clearance_splits_a_shuttle_at_its_turning_point() {
         // Shuttle between y = 0 and y = 4 at 2 m/s: at y = 4 at t = 2 s, back at y = 2 at t = 3 s.
-        let shuttle = Obstacle {
-            axis_m: Vector3::zeros(),
-            radius_m: 0.25,
-            motion: Motion::Shuttle {
+        let shuttle = Obstacle::sphere(
+            0.25,
+            Motion::Shuttle {
                 from: Point3::new(5.0, 0.0, 5.0),
                 to: Point3::new(5.0, 4.0, 5.0),
                 speed_m_s: 2.0,
                 phase_m: 0.0,
             },
-        };
+        );
         let s = scene(vec![shuttle]);
         // A point resting at (5, 4.5, 5) from t = 1 to t = 3: the sphere touches 0.5 away at t = 2.
         let p = Point3::new(5.0, 4.5, 5.0);
@@ -594,16 +700,15 @@ mod tests {
 
     #[test]
     fn swept_clearance_of_an_absurdly_fast_shuttle_is_conservative() {
-        let fast = Obstacle {
-            axis_m: Vector3::zeros(),
-            radius_m: 0.1,
-            motion: Motion::Shuttle {
+        let fast = Obstacle::sphere(
+            0.1,
+            Motion::Shuttle {
                 from: Point3::new(5.0, 0.0, 5.0),
                 to: Point3::new(5.0, 10.0, 5.0),
                 speed_m_s: 1e9,
                 phase_m: 0.0,
             },
-        };
+        );
         let s = scene(vec![fast]);
         let c = s.swept_clearance(
             &Point3::new(4.0, 5.0, 5.0),
@@ -616,10 +721,13 @@ mod tests {
 
     #[test]
     fn capsule_obstacles_measure_to_their_axis() {
-        let capsule = Obstacle {
-            axis_m: Vector3::new(0.0, 0.0, -2.0),
-            ..Obstacle::fixed(Point3::new(5.0, 5.0, 5.0), 0.5)
-        };
+        let capsule = Obstacle::capsule(
+            0.5,
+            Vector3::new(0.0, 0.0, -2.0),
+            Motion::Static {
+                center: Point3::new(5.0, 5.0, 5.0),
+            },
+        );
         let s = scene(vec![capsule]);
         // Beside the middle of the axis (z 3 … 5).
         let c = s.clearance_at(&Point3::new(6.0, 5.0, 4.0), 0.0);
@@ -639,9 +747,96 @@ mod tests {
         let c = s.swept_clearance(&p, 0.0, &p, 1.0);
         assert!((c.distance_m - 0.3).abs() < 1e-12, "{c:?}");
         assert_eq!(
-            s.frozen_at(1.0).obstacles[0].axis_m,
+            s.frozen_at(1.0).obstacles[0].axis_m(),
             Vector3::new(0.0, 0.0, -2.0)
         );
+    }
+
+    #[test]
+    fn a_box_and_a_cylinder_are_measured_exactly_and_inflate_with_rounded_edges() {
+        let table = Obstacle::solid(
+            Solid::cuboid(
+                Vector3::new(2.0, 1.0, 0.1),
+                nalgebra::UnitQuaternion::identity(),
+            ),
+            Motion::Static {
+                center: Point3::new(5.0, 5.0, 1.0),
+            },
+        );
+        let post = Obstacle::solid(
+            Solid::cylinder(
+                2.0,
+                0.2,
+                nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), FRAC_PI_2),
+            ),
+            Motion::Static {
+                center: Point3::new(2.0, 5.0, 3.0),
+            },
+        );
+        let s = scene(vec![table, post]);
+        // Above the table top (z 0.95 … 1.05), inside it, beyond its corner edge.
+        let c = s.clearance_at(&Point3::new(5.5, 5.2, 1.55), 0.0);
+        assert!(
+            (c.distance_m - 0.5).abs() < 1e-12 && c.obstacle == Some(0),
+            "{c:?}"
+        );
+        let c = s.clearance_at(&Point3::new(5.5, 5.2, 1.02), 0.0);
+        assert!((c.distance_m + 0.03).abs() < 1e-12, "{c:?}");
+        let corner = Point3::new(6.0 + 0.3, 5.5 + 0.4, 1.0);
+        assert!((s.clearance_at(&corner, 0.0).distance_m - 0.5).abs() < 1e-12);
+        // The cylinder lies along y (its z turned about x): beside its side, beyond its cap.
+        let c = s.clearance_at(&Point3::new(2.0, 5.5, 3.5), 0.0);
+        assert!(
+            (c.distance_m - 0.3).abs() < 1e-12 && c.obstacle == Some(1),
+            "{c:?}"
+        );
+        let c = s.clearance_at(&Point3::new(2.0, 6.5, 3.0), 0.0);
+        assert!((c.distance_m - 0.5).abs() < 1e-12, "{c:?}");
+        // Inflated by 0.1: 0.1 less everywhere outside, corners rounded (not a bigger box).
+        let grown = s.inflated(0.1);
+        assert!((grown.clearance_at(&corner, 0.0).distance_m - 0.4).abs() < 1e-12);
+        // A segment over the table top, under it and through it.
+        let over = s.segment_clearance(
+            &Point3::new(4.0, 5.0, 1.25),
+            &Point3::new(6.0, 5.0, 1.25),
+            0.0,
+        );
+        assert!((over.distance_m - 0.2).abs() < 2e-6, "{over:?}");
+        let through = s.segment_clearance(
+            &Point3::new(5.0, 5.0, 0.5),
+            &Point3::new(5.0, 5.0, 1.5),
+            0.0,
+        );
+        assert!(through.distance_m < 0.0, "{through:?}");
+        // Smallest inscribed radius: the table's half thickness.
+        assert!((s.min_radius_m().expect("two") - 0.05).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_moving_box_is_swept_exactly_and_met_by_a_resting_point() {
+        let cart = Obstacle::solid(
+            Solid::cuboid(
+                Vector3::new(0.4, 0.4, 0.4),
+                nalgebra::UnitQuaternion::identity(),
+            ),
+            Motion::ConstantVelocity {
+                start: Point3::new(0.0, 5.0, 5.0),
+                velocity_m_s: Vector3::new(1.0, 0.0, 0.0),
+            },
+        );
+        let s = scene(vec![cart]);
+        let p = Point3::new(5.0, 5.5, 5.0);
+        // At t = 5 the box's face is 0.3 from the point; before and after it is far.
+        let c = s.swept_clearance(&p, 0.0, &p, 10.0);
+        assert!((c.distance_m - 0.3).abs() < 2e-6, "{c:?}");
+        assert!(s.clearance_at(&p, 0.0).distance_m > 4.0);
+        // The swept scene holds the box wherever it is in the interval.
+        let swept = s.swept(0.0, 10.0, 8);
+        for t in [0.0, 2.5, 5.0, 10.0] {
+            let inside = s.obstacles[0].center_at(t);
+            assert!(swept.clearance_at(&inside, 0.0).distance_m < 0.0, "t = {t}");
+        }
+        assert!((swept.clearance_at(&p, 0.0).distance_m - 0.3).abs() < 2e-6);
     }
 
     #[test]

@@ -20,6 +20,27 @@
 //! Because `u_j` is dimensionless, the energy field of a scene scaled by any factor is the same
 //! field scaled: metres and millimetres give the same energies.
 //!
+//! # Obstacles that are not spheres (design §1b)
+//!
+//! A capsule is k = 1 with the distance to its segment in place of `|p − C|`. A box or a
+//! cylinder is the paper's **k-input neuron** ([`SolidNeuron`]): one first-layer constraint per
+//! face, `u_k(p) = (d_k − n_k·p) / s` (box: k = 6; cylinder: k = 3, its radial constraint
+//! `1 − r²/R²` as a sphere's and its two caps as planes), each face pushed out by the
+//! obstacle's growth (inflation), and the second layer exactly eq. 2 with threshold `k − 0.5`:
+//! `o(p) = sig((Σ_k sig(u_k / T) − (k − 0.5)) / T)` — 0.5 on a face, towards 1 inside.
+//! The length scale `s` is half the grown obstacle's inscribed radius, so that the energy's
+//! slope at a face (`−1/s` in `u`) is a sphere's of that radius (`−2/R`).
+//!
+//! Ours, where §1b is silent: (1) beyond an edge or a corner two or three constraints are
+//! violated and eq. 2's sum falls to `sig(−1.5/T)` and below, under the far-field floor
+//! `sig(−0.5/T)` a sphere keeps everywhere outside: the regions off the corners would be a
+//! basin that pulls nodes towards the diagonals, so the output is held at the floor from
+//! below. (2) A swept solid (a moving box's sweep, or a box folded with the distal links) has
+//! no face list kept: it is a k = 1 neuron on its exact signed clearance `c`, as a sphere of
+//! radius `L` (its inscribed radius) whose surface is at `c = 0` — `u = 1 − (c + L)²/L²`, 1
+//! deeper than `L`. (3) A body probe (a capsule, [`EnergyNetwork::energy_grown`]) sees every
+//! solid through that same k = 1 neuron on its exact segment clearance.
+//!
 //! # Performance
 //!
 //! Far from a sphere `sig(u_j / T)` is below `e^−30 ≈ 1e−13`, so `o_j` is within `1e−13` of
@@ -29,6 +50,8 @@
 //! comparison between nearby positions by more than `1e−13` per obstacle.
 
 use nalgebra::{Point3, Vector3};
+
+use crate::geometry::{Obstacle, Solid, SolidKind};
 
 /// The logistic function.
 #[inline]
@@ -105,11 +128,111 @@ pub fn second_layer(u: f64, t: f64) -> f64 {
     sig((sig(u / t) - 0.5) / t)
 }
 
-/// The whole network: one [`PenaltyNeuron`] per obstacle and the temperature `T`.
+/// A box or cylinder obstacle's neurons (module docs, §1b), in the network's coordinates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolidNeuron {
+    center: Point3<f64>,
+    solid: Solid,
+    /// How far the faces are pushed out (the obstacle's growth).
+    grow: f64,
+    /// The grown obstacle's inscribed radius.
+    inscribed: f64,
+}
+
+impl SolidNeuron {
+    /// The second layer's output at `p` (module docs), at least `floor`.
+    fn output(&self, p: &Point3<f64>, t: f64, floor: f64) -> f64 {
+        if self.solid.sweep_m != Vector3::zeros() {
+            let c = self.solid.distance_to_point(&self.center, p) - self.grow;
+            return distance_neuron(c, self.inscribed, t, CUTOFF_U_OVER_T).unwrap_or(floor);
+        }
+        let w = self
+            .solid
+            .rotation
+            .inverse_transform_vector(&(p - self.center));
+        let s = 0.5 * self.inscribed;
+        let g = self.grow;
+        let mut sum = 0.0;
+        let mut k = 0.0;
+        let mut face = |u: f64| {
+            sum += sig(u / t);
+            k += 1.0;
+            u
+        };
+        let worst = match self.solid.kind {
+            SolidKind::Cuboid { half_m } => (0..3)
+                .map(|i| {
+                    let a = face((half_m[i] + g - w[i]) / s);
+                    let b = face((half_m[i] + g + w[i]) / s);
+                    a.min(b)
+                })
+                .fold(f64::INFINITY, f64::min),
+            SolidKind::Cylinder {
+                half_length_m,
+                radius_m,
+            } => {
+                let big = radius_m + g;
+                let radial = face(1.0 - (w.x * w.x + w.y * w.y) / (big * big));
+                let top = face((half_length_m + g - w.z) / s);
+                let bottom = face((half_length_m + g + w.z) / s);
+                radial.min(top).min(bottom)
+            }
+        };
+        if worst / t < CUTOFF_U_OVER_T {
+            return floor;
+        }
+        sig((sum - (k - 0.5)) / t).max(floor)
+    }
+
+    /// The k = 1 neuron of a probe capsule `a`–`b` grown by `grow` (module docs, (3)).
+    fn probe_output(&self, a: &Point3<f64>, b: &Point3<f64>, grow: f64, t: f64) -> Option<f64> {
+        let l = self.inscribed + grow;
+        let reach = (1.0 - PROBE_CUTOFF_U_OVER_T * t).sqrt();
+        // Farther than the neuron's range from the solid's bounding sphere: its floor,
+        // without the exact (GJK) query.
+        if self.segment_distance_lower(a, b) - self.grow - grow > l * (reach - 1.0) {
+            return None;
+        }
+        let c = self.solid.distance_to_segment(&self.center, a, b) - self.grow - grow;
+        distance_neuron(c, l, t, PROBE_CUTOFF_U_OVER_T)
+    }
+
+    /// A lower bound of the distance from the segment `a`–`b` to the solid
+    /// ([`Solid::segment_distance_lower`]).
+    #[inline]
+    fn segment_distance_lower(&self, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+        self.solid.segment_distance_lower(&self.center, a, b)
+    }
+
+    /// How far the probe `a`–`b` grown by `grow` may move before this neuron leaves its floor
+    /// ([`EnergyNetwork::probe_slack`]; the bounding sphere's where that is already in range).
+    fn probe_slack(&self, a: &Point3<f64>, b: &Point3<f64>, grow: f64, reach: f64) -> f64 {
+        let l = self.inscribed + grow;
+        let beyond = l * (reach - 1.0) + self.grow + grow;
+        let lower = self.segment_distance_lower(a, b) - beyond;
+        if lower <= 0.0 {
+            return self.solid.distance_to_segment(&self.center, a, b) - beyond;
+        }
+        lower
+    }
+}
+
+/// A k = 1 neuron on a signed clearance `c` to a surface, as a sphere of radius `l` whose
+/// surface is at `c = 0` (module docs, (2)); `None` where `u / T` is below `cutoff` (the floor).
+#[inline]
+fn distance_neuron(c: f64, l: f64, t: f64, cutoff: f64) -> Option<f64> {
+    let rho = (c + l).max(0.0);
+    let u = 1.0 - rho * rho / (l * l);
+    (u / t >= cutoff).then(|| second_layer(u, t))
+}
+
+/// The whole network: one [`PenaltyNeuron`] per sphere or capsule obstacle, one
+/// [`SolidNeuron`] per box or cylinder, and the temperature `T`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnergyNetwork {
     neurons: Vec<PenaltyNeuron>,
     radii: Vec<f64>,
+    solids: Vec<SolidNeuron>,
     temperature: f64,
     floor: f64,
 }
@@ -138,9 +261,42 @@ impl EnergyNetwork {
         Self {
             neurons,
             radii,
+            solids: Vec::new(),
             temperature,
             floor: second_layer(f64::NEG_INFINITY, temperature),
         }
+    }
+
+    /// A network over `obstacles` (grown as they are) at time 0, in coordinates `(p − origin)
+    /// / scale`: spheres and capsules as [`EnergyNetwork::with_capsules`], solids as
+    /// [`SolidNeuron`]s.
+    pub fn over(obstacles: &[Obstacle], origin: Point3<f64>, scale: f64, temperature: f64) -> Self {
+        let norm = |p: Point3<f64>| Point3::from((p - origin) / scale);
+        let mut net = Self::with_capsules(
+            obstacles
+                .iter()
+                .filter(|o| o.as_solid().is_none())
+                .map(|o| {
+                    (
+                        norm(o.center_at(0.0)),
+                        o.axis_m() / scale,
+                        o.radius_m / scale,
+                    )
+                }),
+            temperature,
+        );
+        net.solids = obstacles
+            .iter()
+            .filter_map(|o| {
+                o.as_solid().map(|solid| SolidNeuron {
+                    center: norm(o.center_at(0.0)),
+                    solid: solid.scaled(1.0 / scale),
+                    grow: o.radius_m / scale,
+                    inscribed: o.inscribed_radius_m() / scale,
+                })
+            })
+            .collect();
+        net
     }
 
     pub fn temperature(&self) -> f64 {
@@ -182,6 +338,9 @@ impl EnergyNetwork {
                 second_layer(1.0 - d_sq * n.inv_radius_sq, t)
             };
         }
+        for n in &self.solids {
+            q += n.output(p, t, self.floor);
+        }
         q
     }
 
@@ -194,12 +353,14 @@ impl EnergyNetwork {
             .iter()
             .zip(&self.radii)
             .map(|(n, r)| n.core_dist_to_segment(a, b) - (r + grow) * reach)
+            // A solid's k = 1 neuron leaves its floor where `c + L < L·reach`.
+            .chain(self.solids.iter().map(|n| n.probe_slack(a, b, grow, reach)))
             .fold(f64::INFINITY, f64::min)
     }
 
     /// What a probe far from every obstacle contributes: `neurons × floor`.
     pub fn probe_floor(&self) -> f64 {
-        self.neurons.len() as f64 * self.floor
+        (self.neurons.len() + self.solids.len()) as f64 * self.floor
     }
 
     /// The collision energy of a capsule (axis `a`–`b`, radius `grow`; a sphere when `a = b`)
@@ -227,6 +388,9 @@ impl EnergyNetwork {
             } else {
                 second_layer(1.0 - d_sq / big_sq, t)
             };
+        }
+        for n in &self.solids {
+            q += n.probe_output(a, b, grow, t).unwrap_or(self.floor);
         }
         q
     }

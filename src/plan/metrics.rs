@@ -98,14 +98,13 @@ mod tests {
     fn timed_paths_see_obstacles_where_they_are_when_reached() {
         let scene = Scene {
             workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
-            obstacles: vec![Obstacle {
-                axis_m: nalgebra::Vector3::zeros(),
-                radius_m: 0.5,
-                motion: Motion::ConstantVelocity {
+            obstacles: vec![Obstacle::sphere(
+                0.5,
+                Motion::ConstantVelocity {
                     start: Point3::new(5.0, 0.0, 5.0),
                     velocity_m_s: Vector3::new(0.0, 1.0, 0.0),
                 },
-            }],
+            )],
         };
         let path = [Point3::new(0.0, 5.0, 5.0), Point3::new(10.0, 5.0, 5.0)];
         assert!((path_length(&path) - 10.0).abs() < 1e-12);

@@ -4,7 +4,7 @@
 
 use nalgebra::Point3;
 
-use crate::geometry::{Scene, Workspace};
+use crate::geometry::{Core, Scene, Solid, SolidKind, Workspace};
 pub use crate::plan::params::PlannerParams;
 use crate::validate::{self, FieldError};
 
@@ -331,11 +331,21 @@ impl Problem {
         }
         for (j, o) in scene.obstacles.iter().enumerate() {
             let within = |e: FieldError| e.within(validate::FieldPath::key("obstacles").at(j));
-            validate::positive("radius", o.radius_m).map_err(within)?;
-            validate::in_range("radius", o.radius_m, 0.0, validate::MAX_COORDINATE_M)
-                .map_err(within)?;
+            match &o.core {
+                // A solid's size is its own; it may be grown by any radius, 0 included.
+                Core::Solid(solid) => {
+                    validate::in_range("radius", o.radius_m, 0.0, validate::MAX_COORDINATE_M)
+                        .map_err(within)?;
+                    validate_solid(solid).map_err(within)?;
+                }
+                Core::Point | Core::Segment(_) => {
+                    validate::positive("radius", o.radius_m).map_err(within)?;
+                    validate::in_range("radius", o.radius_m, 0.0, validate::MAX_COORDINATE_M)
+                        .map_err(within)?;
+                }
+            }
             validate::point("center", o.center_at(0.0).into()).map_err(within)?;
-            validate::point("axis", o.axis_m.into()).map_err(within)?;
+            validate::point("axis", o.axis_m().into()).map_err(within)?;
             let speed_field = match o.motion {
                 crate::geometry::Motion::ConstantVelocity { .. } => "motion.velocity",
                 _ => "motion.speed",
@@ -396,6 +406,38 @@ fn validate_workspace(w: &Workspace) -> Result<(), FieldError> {
             ));
         }
     }
+    Ok(())
+}
+
+/// A solid's sizes: finite, above 0 and at most the coordinate range (m); its orientation a
+/// unit quaternion and its sweep finite.
+fn validate_solid(solid: &Solid) -> Result<(), FieldError> {
+    let size = |field: &str, v: f64| {
+        validate::positive(field, v)?;
+        validate::in_range(field, v, 0.0, validate::MAX_COORDINATE_M)
+    };
+    match solid.kind {
+        SolidKind::Cuboid { half_m } => {
+            for (k, h) in half_m.iter().enumerate() {
+                size(&format!("size[{k}]"), 2.0 * h)?;
+            }
+        }
+        SolidKind::Cylinder {
+            half_length_m,
+            radius_m,
+        } => {
+            size("length", 2.0 * half_length_m)?;
+            size("radius", radius_m)?;
+        }
+    }
+    let q = solid.rotation.coords;
+    if !(q.iter().all(|v| v.is_finite()) && (q.norm() - 1.0).abs() < 1e-9) {
+        return Err(FieldError::new(
+            "quaternion_xyzw",
+            "must be a finite unit quaternion",
+        ));
+    }
+    validate::point("sweep", solid.sweep_m.into())?;
     Ok(())
 }
 

@@ -273,7 +273,21 @@ pub enum OrientationSpec {
 #[serde(deny_unknown_fields)]
 pub struct ObstacleSpec {
     pub center_mm: [f64; 3],
-    pub radius_mm: f64,
+    /// `sphere` (default), `box`, `cylinder` or `capsule`.
+    #[serde(default)]
+    pub shape: Option<String>,
+    /// A sphere's, cylinder's or capsule's radius.
+    #[serde(default)]
+    pub radius_mm: Option<f64>,
+    /// A box's full sizes along its own x, y, z.
+    #[serde(default)]
+    pub size_mm: Option<[f64; 3]>,
+    /// A cylinder's length (or a capsule's between its cap centres) along its own z.
+    #[serde(default)]
+    pub length_mm: Option<f64>,
+    /// The shape's orientation (identity when absent).
+    #[serde(default)]
+    pub quaternion_xyzw: Option<[f64; 4]>,
     #[serde(default)]
     pub motion: Option<MotionSpec>,
 }

@@ -86,11 +86,20 @@ fn length_mm(pointer: &str, v: f64) -> Result<f64, FieldError> {
 impl ObstacleSpec {
     /// The obstacle in SI, validated in the request's terms (mm, pointers under `at`).
     fn to_obstacle(&self, at: &str) -> Result<crate::geometry::Obstacle, FieldError> {
-        use crate::geometry::{Motion, Obstacle};
+        use crate::geometry::Motion;
         use crate::validate;
         finite(&format!("{at}/center_mm"), &self.center_mm)?;
         let center = Point3::from(self.center_mm) * 1e-3;
-        length_mm(&format!("{at}/radius_mm"), self.radius_mm)?;
+        for (field, v) in [("radius_mm", self.radius_mm), ("length_mm", self.length_mm)] {
+            if let Some(v) = v {
+                length_mm(&format!("{at}/{field}"), v)?;
+            }
+        }
+        if let Some(size) = &self.size_mm {
+            for (i, v) in size.iter().enumerate() {
+                length_mm(&format!("{at}/size_mm/{i}"), *v)?;
+            }
+        }
         let speed = |field: &str, v: f64| {
             if v.is_finite() && v > 0.0 && v <= MAX_OBSTACLE_SPEED_MM_S {
                 Ok(v * 1e-3)
@@ -192,7 +201,24 @@ impl ObstacleSpec {
                 }
             }
         };
-        Ok(Obstacle::sphere(self.radius_mm * 1e-3, motion))
+        let fields = crate::scenario::ShapeFields {
+            shape: self.shape.as_deref(),
+            radius: self.radius_mm,
+            size: self.size_mm,
+            length: self.length_mm,
+            quaternion_xyzw: self.quaternion_xyzw,
+        };
+        crate::scenario::shaped(&fields, motion, 1e-3).map_err(|e| {
+            // The request's names of the shape's fields (lengths in mm).
+            let key = |k: &str| match k {
+                "radius" => "radius_mm".to_owned(),
+                "length" => "length_mm".to_owned(),
+                k if k.starts_with("size") => "size_mm".to_owned(),
+                k => k.to_owned(),
+            };
+            let field = e.path.first_key().map(key).unwrap_or_default();
+            FieldError::new(FieldPath::parse_pointer(&format!("{at}/{field}")), e.reason)
+        })
     }
 }
 

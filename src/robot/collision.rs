@@ -22,7 +22,9 @@ use parry3d_f64::query::details::contact_support_map_support_map;
 use parry3d_f64::shape::{Ball, Segment, SupportMap};
 
 use super::{Joints, Robot, Shape};
-use crate::geometry::{Scene, point_segment_distance, segment_segment_distance};
+use crate::geometry::{
+    Core as ObstacleCore, Scene, point_segment_distance, segment_segment_distance,
+};
 
 /// What a link is nearest to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -176,6 +178,20 @@ enum Posed<'a> {
     Point(Point3<f64>),
     Segment(Point3<f64>, Point3<f64>),
     Hull(&'a Hull, Isometry3<f64>),
+}
+
+/// An obstacle's core at one time, for one query against a link's posed core: signed
+/// distance (a solid's by GJK, [`crate::geometry::Solid`]).
+fn obstacle_distance(link: Posed<'_>, obstacle: &ObstacleCore, c: Point3<f64>) -> f64 {
+    match obstacle {
+        ObstacleCore::Point => core_distance(link, Posed::Point(c)),
+        ObstacleCore::Segment(axis) => core_distance(link, Posed::Segment(c, c + axis)),
+        ObstacleCore::Solid(solid) => match link {
+            Posed::Point(p) => solid.distance_to_point(&c, &p),
+            Posed::Segment(a, b) => solid.distance_to_segment(&c, &a, &b),
+            Posed::Hull(h, pose) => solid.distance_to(&c, h, &pose),
+        },
+    }
 }
 
 impl Core {
@@ -423,23 +439,25 @@ impl ArmShapes {
             };
             for (j, o) in scene.obstacles.iter().enumerate() {
                 let c = o.center_at(t_s);
-                let end = c + o.axis_m;
-                // A lower bound from the bounding capsule (hulls only: for a capsule or a
-                // sphere it is the exact query): skip what cannot be nearer.
-                if s.bounded
-                    && segment_segment_distance(&bound_a, &bound_b, &c, &end)
-                        - s.bound_radius_m
-                        - o.radius_m
-                        >= entry.distance_m
-                {
-                    continue;
+                // A lower bound from the link's bounding capsule (hulls only: for a capsule or
+                // a sphere it is the exact query) and the obstacle's core — a solid's bounding
+                // sphere: skip what cannot be nearer.
+                if s.bounded {
+                    let lower = match &o.core {
+                        ObstacleCore::Point => point_segment_distance(&c, &bound_a, &bound_b),
+                        ObstacleCore::Segment(axis) => {
+                            segment_segment_distance(&bound_a, &bound_b, &c, &(c + axis))
+                        }
+                        ObstacleCore::Solid(solid) => {
+                            let (offset, r) = solid.bounding_sphere();
+                            point_segment_distance(&(c + offset), &bound_a, &bound_b) - r
+                        }
+                    };
+                    if lower - s.bound_radius_m - o.radius_m >= entry.distance_m {
+                        continue;
+                    }
                 }
-                let obstacle = if o.axis_m == Vector3::zeros() {
-                    Posed::Point(c)
-                } else {
-                    Posed::Segment(c, end)
-                };
-                let d = core_distance(posed, obstacle) - s.radius_m - o.radius_m;
+                let d = obstacle_distance(posed, &o.core, c) - s.radius_m - o.radius_m;
                 if d < entry.distance_m {
                     entry.distance_m = d;
                     entry.nearest = Nearest::Obstacle(j);

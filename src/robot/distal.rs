@@ -13,13 +13,15 @@
 //! sphere for the TCP from the linearised clearance ([`keep_out`]). The whole-arm check still
 //! covers every link.
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use super::arm::{ArmError, ArmOptions, start_configuration};
 use super::collision::ArmShapes;
 use super::ik::IkOptions;
 use super::{Joints, Robot};
-use crate::geometry::{Obstacle, Scene};
+use crate::geometry::{Core, Obstacle, Scene, Solid};
 use crate::plan::Problem;
 
 /// A shape that moves rigidly with the TCP: the segment `a`–`b` (offsets from the TCP in the
@@ -70,14 +72,13 @@ pub fn distal_shapes(
     Ok(out)
 }
 
-/// `problem` for the TCP point with the distal links taken into account: every sphere becomes
+/// `problem` for the TCP point with the distal links taken into account: every obstacle becomes
 /// one capsule obstacle per distal shape (module docs), plus itself inflated by the agent
 /// radius; the agent radius becomes 0. Every new obstacle is inflated by the safety margin too.
 /// Shapes contained in others (the tip's own sphere inside the tool's capsule) are dropped and
 /// collinear touching shapes of one radius (tool and flange) merged first ([`simplify`]):
-/// fewer obstacles, the same free space. Scene obstacles must be spheres (as scenario files
-/// and requests make them): a capsule obstacle against a capsule shape is not a capsule. Returns the problem and, for each new obstacle, the
-/// index of the sphere it came from.
+/// fewer obstacles, the same free space. Every core folds exactly ([`folded`]). Returns the
+/// problem and, for each new obstacle, the index of the obstacle it came from.
 pub fn with_distal_links(
     robot: &Robot,
     problem: &Problem,
@@ -96,11 +97,7 @@ pub fn with_distal_links(
     let mut origin = Vec::new();
     for (j, o) in problem.scene.obstacles.iter().enumerate() {
         for d in &shapes {
-            obstacles.push(Obstacle {
-                radius_m: o.radius_m + d.radius_m + margin,
-                motion: o.motion.shifted(&-d.a),
-                axis_m: o.axis_m + d.a - d.b,
-            });
+            obstacles.push(folded(o, d, o.radius_m + d.radius_m + margin));
             origin.push(j);
         }
     }
@@ -108,6 +105,40 @@ pub fn with_distal_links(
     derived.scene.obstacles = obstacles;
     derived.agent.radius_m = 0.0;
     Ok((derived, origin))
+}
+
+/// Obstacle `o` folded with the distal shape `d` (its segment `tcp + a … tcp + b`) for the
+/// TCP, grown to `radius_m`: the TCP at `p` brings `d` within the radius of `o`'s core exactly
+/// when `p` is within it of the core `C ⊕ [−a, −b]` — `C` moved by `−a` and swept along
+/// `a − b`. A point becomes a segment; a segment a parallelogram (a flat box along it,
+/// swept); a solid the solid swept ([`Solid::swept_by`]). Exact for every core.
+fn folded(o: &Obstacle, d: &DistalShape, radius_m: f64) -> Obstacle {
+    let sweep = d.a - d.b;
+    let motion = o.motion.shifted(&-d.a);
+    match &o.core {
+        Core::Point => Obstacle::capsule(radius_m, sweep, motion),
+        Core::Segment(axis) if sweep == Vector3::zeros() => {
+            Obstacle::capsule(radius_m, *axis, motion)
+        }
+        Core::Segment(axis) => {
+            // The segment as a box of zero width and height about its middle.
+            let rotation =
+                UnitQuaternion::rotation_between(&Vector3::x(), axis).unwrap_or_else(|| {
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+                });
+            let flat = Solid::cuboid(Vector3::new(axis.norm(), 0.0, 0.0), rotation);
+            Obstacle {
+                radius_m,
+                motion: motion.shifted(&(axis / 2.0)),
+                core: Core::Solid(Arc::new(flat.swept_by(sweep))),
+            }
+        }
+        Core::Solid(solid) => Obstacle {
+            radius_m,
+            motion,
+            core: Core::Solid(Arc::new(solid.swept_by(sweep))),
+        },
+    }
 }
 
 /// `shapes` without those contained in another, and with collinear, touching or overlapping
@@ -242,14 +273,13 @@ pub fn keep_out(
                     scratch[*link_index].distance_m
                 },
                 options.safety_margin_m + 0.01,
-                obstacle.radius_m + thickness(*link_index),
+                obstacle.inscribed_radius_m() + thickness(*link_index),
             )?;
             let now = obstacle.center_at(*t_s);
-            Some(Obstacle {
-                radius_m: radius,
-                motion: obstacle.motion.shifted(&(center - now)),
-                axis_m: Vector3::zeros(),
-            })
+            Some(Obstacle::sphere(
+                radius,
+                obstacle.motion.shifted(&(center - now)),
+            ))
         }
         // Two links too close: the same construction on their distance, a static keep-out
         // (self-collision does not depend on time).

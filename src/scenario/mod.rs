@@ -45,7 +45,7 @@
 pub mod expect;
 pub mod runner;
 mod schema;
-pub use schema::waypoints;
+pub use schema::{SHAPES, ShapeFields, shaped, waypoints};
 
 use std::path::{Path, PathBuf};
 
@@ -139,6 +139,8 @@ pub const BUNDLED: &[(&str, &str)] = &[
     ),
     ("arm-wrist", include_str!("../../scenarios/arm-wrist.toml")),
     ("crossing", include_str!("../../scenarios/crossing.toml")),
+    ("arm-cell", include_str!("../../scenarios/arm-cell.toml")),
+    ("table", include_str!("../../scenarios/table.toml")),
 ];
 
 fn bundled_names() -> String {

@@ -253,13 +253,14 @@ prop_compose! {
             workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
             obstacles: spheres
                 .into_iter()
-                .map(|((x, y, z), radius_m, (vx, vy, vz))| Obstacle {
- axis_m: nalgebra::Vector3::zeros(),
-                    radius_m,
-                    motion: Motion::ConstantVelocity {
-                        start: Point3::new(x, y, z),
-                        velocity_m_s: Vector3::new(vx, vy, vz),
-                    },
+                .map(|((x, y, z), radius_m, (vx, vy, vz))| {
+                    Obstacle::sphere(
+                        radius_m,
+                        Motion::ConstantVelocity {
+                            start: Point3::new(x, y, z),
+                            velocity_m_s: Vector3::new(vx, vy, vz),
+                        },
+                    )
                 })
                 .collect(),
         };

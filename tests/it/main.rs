@@ -72,11 +72,66 @@ pub fn sampled_min_clearance(
             let p = path[i - 1] + (path[i] - path[i - 1]) * s;
             let t = times[i - 1] + (times[i] - times[i - 1]) * s;
             for o in &scene.obstacles {
-                min = min.min((p - o.center_at(t)).norm() - o.radius_m - extra);
+                min = min.min(independent_core_distance(o, &p, &p, t) - o.radius_m - extra);
             }
         }
     }
     min
+}
+
+/// Distance from the segment `a`–`b` (a point when they are equal) to obstacle `ob`'s core at
+/// time `t_s`, independently of armplan's geometry: a sphere's by hand, a capsule's, box's or
+/// cylinder's by parry's own shapes and `query::distance` (0 where they touch or overlap).
+pub fn independent_core_distance(
+    ob: &armplan::geometry::Obstacle,
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    t_s: f64,
+) -> f64 {
+    use armplan::geometry::{Core, SolidKind};
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    use parry3d_f64::query::distance;
+    use parry3d_f64::shape::{Cuboid, Cylinder, Segment};
+    let c = ob.center_at(t_s);
+    let segment = Segment::new(*a, *b);
+    let at = Isometry3::identity();
+    match &ob.core {
+        Core::Point => {
+            let ab = b - a;
+            let s = if ab.norm_squared() > 0.0 {
+                ((c - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (a + ab * s - c).norm()
+        }
+        Core::Segment(axis) => {
+            let core = Segment::new(c, c + axis);
+            distance(&at, &segment, &at, &core).expect("supported")
+        }
+        Core::Solid(solid) => {
+            // The bundled cells' solids are as written: not swept.
+            assert_eq!(solid.sweep_m, Vector3::zeros());
+            let pose = Isometry3::from_parts(Translation3::from(c.coords), solid.rotation);
+            match solid.kind {
+                SolidKind::Cuboid { half_m } => {
+                    distance(&at, &segment, &pose, &Cuboid::new(half_m)).expect("supported")
+                }
+                SolidKind::Cylinder {
+                    half_length_m,
+                    radius_m,
+                } => {
+                    // parry's cylinder runs along its own y: turned onto armplan's z.
+                    let y_to_z = UnitQuaternion::from_axis_angle(
+                        &Vector3::x_axis(),
+                        std::f64::consts::FRAC_PI_2,
+                    );
+                    let shape = Cylinder::new(half_length_m, radius_m);
+                    distance(&at, &segment, &(pose * y_to_z), &shape).expect("supported")
+                }
+            }
+        }
+    }
 }
 
 /// Whole-arm clearance of the bundled arm at joint positions `q`, obstacles at time `t_s`,
@@ -130,16 +185,7 @@ pub fn independent_arm_clearance(q: &[f64], scene: &Scene, t_s: f64) -> (f64, St
             let a = Point3::new(a.x, a.y, a.z);
             let b = Point3::new(b.x, b.y, b.z);
             for ob in &scene.obstacles {
-                let c = ob.center_at(t_s);
-                // Obstacles of the bundled scenes are spheres (no capsule axis).
-                assert_eq!(ob.axis_m, nalgebra::Vector3::zeros());
-                let ab = b - a;
-                let s = if ab.norm_squared() > 0.0 {
-                    ((c - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                let d = (a + ab * s - c).norm() - r - ob.radius_m;
+                let d = independent_core_distance(ob, &a, &b, t_s) - r - ob.radius_m;
                 if d < best.0 {
                     best = (d, link.name.clone());
                 }

@@ -139,14 +139,13 @@ fn moving_obstacles_are_taken_where_they_are_at_t0() {
     // of the static plan at t = 0; one that leaves later is.
     use armplan::geometry::Motion;
     use nalgebra::Vector3;
-    let arriving = Obstacle {
-        axis_m: nalgebra::Vector3::zeros(),
-        radius_m: 1.0,
-        motion: Motion::ConstantVelocity {
+    let arriving = Obstacle::sphere(
+        1.0,
+        Motion::ConstantVelocity {
             start: Point3::new(5.0, 8.0, 5.0),
             velocity_m_s: Vector3::new(0.0, -1.0, 0.0),
         },
-    };
+    );
     let p = cube_problem(
         vec![arriving],
         Point3::new(1.0, 5.0, 5.0),

@@ -159,6 +159,18 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
             "{plot} has data: {r}"
         );
     }
+    // The cell's two boxes and cylinder are drawn from their triangles (12, 12 and 96), the
+    // arm's capsules beside them.
+    assert_eq!(r["cell"]["planned"], true, "{r}");
+    assert_eq!(
+        r["cell"]["shapes"],
+        serde_json::json!(["box", "cylinder", "box"]),
+        "{r}"
+    );
+    assert!(
+        r["cell"]["drawn"]["triangles"].as_u64().unwrap_or(0) >= 12 + 12 + 96,
+        "{r}"
+    );
     assert_eq!(r["failure_shown"], true, "{r}");
     let message = r["failure_message"].as_str().expect("message");
     assert!(message.contains("GOAL_IN_COLLISION"), "{message}");

@@ -38,7 +38,7 @@ use nalgebra::{Point3, Vector3};
 
 use super::fuzzy::Weights;
 use super::problem::AgentParams;
-use crate::geometry::{Motion, Scene};
+use crate::geometry::{Core, Motion, Scene};
 
 mod predict;
 mod window;
@@ -151,6 +151,8 @@ pub struct Dwa {
     path_axes: Vec<Vector3<f64>>,
     /// `1 / |axis|²` of each (0 for a sphere).
     path_axis_inv: Vec<f64>,
+    /// Active solids (boxes, cylinders) that can lower it: their centres now and indices.
+    path_solids: Vec<(Point3<f64>, usize)>,
     horizon: usize,
     /// Obstacle indices in reach this step.
     active: Vec<usize>,
@@ -171,8 +173,10 @@ pub struct Dwa {
     near_axes: Vec<Vector3<f64>>,
     /// `1 / |axis|²` of each nearby capsule (0 for a sphere: its axis is the zero vector).
     near_axis_inv: Vec<f64>,
-    /// How many of the nearby obstacles are spheres: they come first ([`Dwa::predict`]).
+    /// How many of the nearby obstacles are spheres: they come first ([`Dwa::predict`]);
+    /// then capsules, up to `near_round`; then solids, measured exactly ([`Solid`]).
     near_spheres: usize,
+    near_round: usize,
     /// Per-candidate scratch: squared centre distance below which each active obstacle is
     /// nearer than the clearance found so far.
     thresholds: std::cell::RefCell<Vec<f64>>,
@@ -219,6 +223,7 @@ impl Dwa {
             path_radii: Vec::with_capacity(n),
             path_axes: Vec::with_capacity(n),
             path_axis_inv: Vec::with_capacity(n),
+            path_solids: Vec::new(),
             horizon,
             active: Vec::with_capacity(n),
             centres: Vec::with_capacity(n * (horizon + 1)),
@@ -232,6 +237,7 @@ impl Dwa {
             near_axes: Vec::with_capacity(n),
             near_axis_inv: Vec::with_capacity(n),
             near_spheres: 0,
+            near_round: 0,
             thresholds: std::cell::RefCell::new(Vec::with_capacity(n)),
             candidates: Vec::with_capacity(max_candidates),
             terms: Vec::with_capacity(max_candidates),
@@ -369,17 +375,24 @@ impl Dwa {
             // this speed are left out of this speed's candidates (exact: see `predict`).
             let relevant = self.dist_cap_m.max(braking);
             self.nearby.clear();
-            // Spheres first (their distance needs no projection on an axis), then capsules.
+            // Spheres first (their distance needs no projection on an axis), then capsules,
+            // then solids.
             let (scene, active) = (&self.scene, &self.active);
-            let is_capsule = |a: usize| scene.obstacles[active[a]].axis_m != Vector3::zeros();
-            for capsules in [false, true] {
+            let class = |a: usize| match scene.obstacles[active[a]].core {
+                Core::Point => 0,
+                Core::Segment(_) => 1,
+                Core::Solid(_) => 2,
+            };
+            for kind in 0..3 {
                 for (a, (gap, moves)) in self.gaps.iter().zip(&self.moves).enumerate() {
-                    if is_capsule(a) == capsules && gap - v * horizon_s - moves <= relevant {
+                    if class(a) == kind && gap - v * horizon_s - moves <= relevant {
                         self.nearby.push(a);
                     }
                 }
-                if !capsules {
-                    self.near_spheres = self.nearby.len();
+                match kind {
+                    0 => self.near_spheres = self.nearby.len(),
+                    1 => self.near_round = self.nearby.len(),
+                    _ => {}
                 }
             }
             // Their centres at every predicted step, contiguous, and their radii.
@@ -397,7 +410,7 @@ impl Dwa {
             self.near_axes.extend(
                 self.nearby
                     .iter()
-                    .map(|&a| self.scene.obstacles[self.active[a]].axis_m),
+                    .map(|&a| self.scene.obstacles[self.active[a]].axis_m()),
             );
             self.near_speed_m_s = match self.params.obstacle_prediction {
                 ObstaclePrediction::Predicted => self

@@ -116,6 +116,12 @@ impl Dwa {
                     best = d_sq.sqrt() - r;
                 }
             }
+            for (c, j) in &self.path_solids {
+                let o = &self.scene.obstacles[*j];
+                if let Core::Solid(solid) = &o.core {
+                    best = best.min(solid.distance_to_point(c, &p) - o.radius_m);
+                }
+            }
             if best <= 0.0 {
                 return best.max(0.0);
             }
@@ -143,8 +149,8 @@ impl Dwa {
                 ObstaclePrediction::Predicted => o.motion.max_speed_m_s() * horizon_s,
                 ObstaclePrediction::None => 0.0,
             };
-            // For a capsule, a lower bound: the centre's distance less the axis length.
-            let gap = (o.center_at(t_s) - state.position).norm() - o.radius_m - o.axis_m.norm();
+            // A lower bound: the distance to the obstacle's bounding sphere.
+            let gap = bound_gap(o, t_s, &state.position);
             let on_path = gap - self.dist_length_m <= self.dist_cap_m;
             if gap - reach - moves <= matters || on_path {
                 self.active.push(j);
@@ -158,15 +164,21 @@ impl Dwa {
         self.path_radii.clear();
         self.path_axes.clear();
         self.path_axis_inv.clear();
+        self.path_solids.clear();
         if self.params.dist_mode == DistMode::Path {
             for &j in &self.active {
                 let o = &self.scene.obstacles[j];
-                let gap = (o.center_at(t_s) - state.position).norm() - o.radius_m - o.axis_m.norm();
+                let gap = bound_gap(o, t_s, &state.position);
                 if gap - self.dist_length_m <= self.dist_cap_m {
+                    if let Core::Solid(_) = o.core {
+                        self.path_solids.push((o.center_at(t_s), j));
+                        continue;
+                    }
+                    let axis = o.axis_m();
                     self.path_centres.push(o.center_at(t_s));
                     self.path_radii.push(o.radius_m);
-                    self.path_axes.push(o.axis_m);
-                    self.path_axis_inv.push(inverse_square(&o.axis_m));
+                    self.path_axes.push(axis);
+                    self.path_axis_inv.push(inverse_square(&axis));
                 }
             }
         }
@@ -230,6 +242,21 @@ impl Dwa {
             }
             let row = &self.near_centres[k * m..(k + 1) * m];
             for (i, c) in row.iter().enumerate() {
+                if i >= self.near_round {
+                    // A solid (after the spheres and capsules): its exact signed distance.
+                    let o = &self.scene.obstacles[self.active[self.nearby[i]]];
+                    if let Core::Solid(solid) = &o.core {
+                        let d = solid.distance_to_point(c, &p) - o.radius_m;
+                        if d < clearance.min(relevant) {
+                            clearance = d;
+                            for (t, r) in thresholds.iter_mut().zip(&self.near_radii) {
+                                let reach = (clearance + r).max(0.0);
+                                *t = reach * reach;
+                            }
+                        }
+                    }
+                    continue;
+                }
                 // Squared compare against the threshold; a square root only when this sphere
                 // is nearer than everything seen so far (rare). Capsules (after the spheres)
                 // measure to their axis. The least clearance does not depend on the order.
@@ -293,7 +320,12 @@ impl Dwa {
             }
             let row = &self.centres[k * n..(k + 1) * n];
             for (a, c) in row.iter().enumerate() {
-                let axis = self.scene.obstacles[self.active[a]].axis_m;
+                let o = &self.scene.obstacles[self.active[a]];
+                if let Core::Solid(solid) = &o.core {
+                    clearance = clearance.min(solid.distance_to_point(c, &s.position) - o.radius_m);
+                    continue;
+                }
+                let axis = o.axis_m();
                 let w = s.position - c;
                 let l2 = axis.norm_squared();
                 let t = if l2 > 0.0 {
@@ -309,6 +341,13 @@ impl Dwa {
         }
         (self.horizon + 1, clearance)
     }
+}
+
+/// The distance from `p` to the sphere that holds obstacle `o` at time `t_s` (a lower bound of
+/// its clearance).
+fn bound_gap(o: &crate::geometry::Obstacle, t_s: f64, p: &Point3<f64>) -> f64 {
+    let (centre, radius) = o.bounding_sphere_at(t_s);
+    (centre - p).norm() - radius
 }
 
 /// `1 / |axis|²`, or 0 where that is not finite (a sphere's zero axis, or one too short to

@@ -198,13 +198,7 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
         Some(a) => (a.start * a.factor.powi(k.min(100_000) as i32)).max(t_final),
         None => t_final,
     };
-    let net = EnergyNetwork::with_capsules(
-        energised
-            .obstacles
-            .iter()
-            .map(|o| (to_norm(&o.center_at(0.0)), o.axis_m / ell, o.radius_m / ell)),
-        temperature_at(0),
-    );
+    let net = EnergyNetwork::over(&energised.obstacles, start, ell, temperature_at(0));
 
     let goal_n = to_norm(&goal);
     let seg_n = straight / ell / s as f64;
@@ -213,13 +207,7 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
     let body = ctx.body.as_deref().map(|body| {
         let frozen = body.scene().frozen_at(0.0);
         let grown = frozen.inflated(body.margin_m() + params.safety_margin_m);
-        let net = EnergyNetwork::with_capsules(
-            grown
-                .obstacles
-                .iter()
-                .map(|o| (to_norm(&o.center_at(0.0)), o.axis_m / ell, o.radius_m / ell)),
-            temperature_at(0),
-        );
+        let net = EnergyNetwork::over(&grown.obstacles, start, ell, temperature_at(0));
         BodyTerm::new(body, net, start, ell, frozen)
     });
     let mut chain = Chain::new(

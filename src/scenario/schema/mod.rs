@@ -17,9 +17,11 @@ use crate::plan::{AgentParams, PlannerKind, PlannerParams, Problem};
 use crate::validate::{self, FieldError};
 
 mod params;
+mod shape;
 
 pub use self::params::Overrides;
 use self::params::*;
+pub use self::shape::{SHAPES, ShapeFields, shaped};
 
 /// Units of every length in a scenario file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -104,7 +106,19 @@ struct RawWorkspace {
 #[serde(deny_unknown_fields)]
 struct RawObstacle {
     center: [f64; 3],
-    radius: f64,
+    /// `sphere` (default), `box`, `cylinder` or `capsule` ([`shaped`]).
+    #[serde(default)]
+    shape: Option<String>,
+    #[serde(default)]
+    radius: Option<f64>,
+    /// A box's full sizes.
+    #[serde(default)]
+    size: Option<[f64; 3]>,
+    /// A cylinder's or capsule's length along its own z.
+    #[serde(default)]
+    length: Option<f64>,
+    #[serde(default)]
+    quaternion_xyzw: Option<[f64; 4]>,
     #[serde(default)]
     motion: Option<RawMotion>,
     /// Whether its motion is known to the planner (default); `false`: an online session
@@ -319,12 +333,18 @@ impl RawScenario {
 impl RawObstacle {
     fn to_obstacle(&self, k: f64) -> Result<Obstacle, FieldError> {
         let center = validate::point("center", self.center)? * k;
-        let radius_m = validate::positive("radius", self.radius)? * k;
         let motion = match &self.motion {
             None => Motion::Static { center },
             Some(m) => m.to_motion(center, k).map_err(|e| e.within("motion"))?,
         };
-        Ok(Obstacle::sphere(radius_m, motion))
+        let fields = ShapeFields {
+            shape: self.shape.as_deref(),
+            radius: self.radius,
+            size: self.size,
+            length: self.length,
+            quaternion_xyzw: self.quaternion_xyzw,
+        };
+        shaped(&fields, motion, k)
     }
 }
 
@@ -383,12 +403,12 @@ impl RawMotion {
     }
 }
 
-/// A [`Motion::Waypoints`] from `center` at t = 0 through `points` at `times` (s): as many
-/// of each, 1 … 1000, times finite, above 0 and increasing. Errors name `times[i]` or
-/// `points`.
 /// Latest waypoint time (s): a day.
 pub const MAX_WAYPOINT_TIME_S: f64 = 86_400.0;
 
+/// A [`Motion::Waypoints`] from `center` at t = 0 through `points` at `times` (s): as many
+/// of each, 1 … 1000, times finite, above 0 and increasing. Errors name `times[i]` or
+/// `points`.
 pub fn waypoints(
     center: Point3<f64>,
     times: &[f64],

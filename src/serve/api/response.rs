@@ -66,11 +66,85 @@ pub struct WorkspaceBody {
     pub max_mm: [f64; 3],
 }
 
+/// An obstacle as the plan saw it: its shape, growth and centre over time.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct ObstacleTrack {
+    /// `sphere`, `capsule`, `box` or `cylinder`.
+    pub shape: &'static str,
+    /// A sphere's or capsule's radius; a box's or cylinder's growth (0 as described).
     pub radius_mm: f64,
     pub moving: bool,
     pub centers_mm: Vec<[f64; 3]>,
+    /// A capsule's segment, from the centre (the segment's first end).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub axis_mm: Option<[f64; 3]>,
+    /// A box's full sizes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub size_mm: Option<[f64; 3]>,
+    /// A cylinder's length along its own z and radius.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub length_mm: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cylinder_radius_mm: Option<f64>,
+    /// A solid's orientation.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quaternion_xyzw: Option<[f64; 4]>,
+    /// A solid's surface for drawing: vertices from the centre (world axes, a cylinder's side
+    /// as 24 facets) and triangles by vertex index.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub vertices_mm: Vec<[f64; 3]>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub triangles: Vec<[u32; 3]>,
+}
+
+impl ObstacleTrack {
+    /// The track of `o` with its centres `centers_mm`.
+    pub fn of(o: &crate::geometry::Obstacle, centers_mm: Vec<[f64; 3]>) -> Self {
+        use crate::geometry::{Core, SolidKind};
+        let mm3 = |v: nalgebra::Vector3<f64>| [v.x * 1e3, v.y * 1e3, v.z * 1e3];
+        let mut track = ObstacleTrack {
+            shape: "sphere",
+            radius_mm: o.radius_m * 1e3,
+            moving: !o.is_static(),
+            centers_mm,
+            axis_mm: None,
+            size_mm: None,
+            length_mm: None,
+            cylinder_radius_mm: None,
+            quaternion_xyzw: None,
+            vertices_mm: Vec::new(),
+            triangles: Vec::new(),
+        };
+        match &o.core {
+            Core::Point => {}
+            Core::Segment(axis) => {
+                track.shape = "capsule";
+                track.axis_mm = Some(mm3(*axis));
+            }
+            Core::Solid(solid) => {
+                let q = solid.rotation.coords;
+                track.quaternion_xyzw = Some([q.x, q.y, q.z, q.w]);
+                let (vertices, triangles) = solid.surface(24);
+                track.vertices_mm = vertices.into_iter().map(|v| mm3(v.coords)).collect();
+                track.triangles = triangles;
+                match solid.kind {
+                    SolidKind::Cuboid { half_m } => {
+                        track.shape = "box";
+                        track.size_mm = Some(mm3(half_m * 2.0));
+                    }
+                    SolidKind::Cylinder {
+                        half_length_m,
+                        radius_m,
+                    } => {
+                        track.shape = "cylinder";
+                        track.length_mm = Some(2e3 * half_length_m);
+                        track.cylinder_radius_mm = Some(1e3 * radius_m);
+                    }
+                }
+            }
+        }
+        track
+    }
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -175,20 +249,21 @@ impl PlanResponse {
         let obstacles = scene
             .obstacles
             .iter()
-            .map(|o| ObstacleTrack {
-                radius_mm: o.radius_m * 1e3,
-                moving: !o.is_static(),
-                centers_mm: if o.is_static() {
-                    vec![mm(&o.center_at(0.0), 1e3)]
-                } else {
-                    // To the micrometre: half the text of full precision, far below what a
-                    // viewer shows.
-                    let um = |v: f64| (v * 1e3).round() / 1e3;
-                    times
-                        .iter()
-                        .map(|t| mm(&o.center_at(*t), 1e3).map(um))
-                        .collect()
-                },
+            .map(|o| {
+                ObstacleTrack::of(
+                    o,
+                    if o.is_static() {
+                        vec![mm(&o.center_at(0.0), 1e3)]
+                    } else {
+                        // To the micrometre: half the text of full precision, far below what a
+                        // viewer shows.
+                        let um = |v: f64| (v * 1e3).round() / 1e3;
+                        times
+                            .iter()
+                            .map(|t| mm(&o.center_at(*t), 1e3).map(um))
+                            .collect()
+                    },
+                )
             })
             .collect();
         // Everything in the API is in millimetres, whatever the scenario's units.

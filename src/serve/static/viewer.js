@@ -205,7 +205,13 @@ function render() {
       }
     }
   }
-  for (const o of plan.obstacles) sphere(obstacleAt(plan, o, t), o.radius_mm, o.moving ? [200, 120, 120] : [150, 155, 165], 0.85);
+  for (const o of plan.obstacles) {
+    const c = obstacleAt(plan, o, t);
+    const rgb = o.moving ? [200, 120, 120] : [150, 155, 165];
+    if (o.shape === 'capsule') capsule(c, [c[0] + o.axis_mm[0], c[1] + o.axis_mm[1], c[2] + o.axis_mm[2]], o.radius_mm, rgb);
+    else if (o.vertices_mm && o.triangles) convex({ q: [0, 0, 0, 1], p: c }, o, rgb);
+    else sphere(c, o.radius_mm, rgb, 0.85);
+  }
   polyline(plan.global_path_mm, '#ff7f0e', 2);
   polyline(plan.tcp_path_mm, '#1f77b4', 2.5);
   for (const k of plan.key_nodes_mm) sphere(k, 6, [44, 160, 44], 1);
@@ -583,6 +589,13 @@ async function selftest() {
     out.canvas_pixels = nonBackgroundPixels();
     out.drawn = probe.drawn;
     out.plots = { ...probe.plots };
+    // A cell of boxes and a cylinder (the bundled `arm-cell`): its shapes drawn as triangles.
+    $('scenario').value = 'arm-cell';
+    $('plan-scenario').click();
+    for (let i = 0; i < 600 && !(view.plan && view.plan.scenario === 'arm-cell'); i++) await sleep(50);
+    const cell = view.plan !== null && view.plan.scenario === 'arm-cell';
+    if (cell) render();
+    out.cell = { planned: cell, shapes: cell ? view.plan.obstacles.map((o) => o.shape) : [], drawn: { ...probe.drawn } };
     // A failing request: the goal inside a sphere.
     const failing = { ...EXAMPLE, planner: 'sds', obstacles: [{ center_mm: [405, 185, 325], radius_mm: 30 }] };
     $('request').value = JSON.stringify(failing);
