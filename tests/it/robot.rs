@@ -472,7 +472,8 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
     let mut successes = 0;
     let mut runs = 0;
-    for i in 0..24 {
+    // Scenes 24 … 35: boxes, cylinders and capsules, turned at random, beside spheres.
+    for i in 0..36 {
         let mut p = |lo: f64, hi: f64| rng.random_range(lo..hi);
         let start = [p(150.0, 450.0), p(-300.0, 300.0), p(150.0, 400.0)];
         let goal = [p(150.0, 450.0), p(-300.0, 300.0), p(150.0, 400.0)];
@@ -480,8 +481,30 @@ fn random_arm_scenes_return_safe_plans_or_named_failures() {
         for k in 0..(1 + i % 4) {
             let c = [p(100.0, 550.0), p(-350.0, 350.0), p(100.0, 600.0)];
             let r = p(20.0, 50.0);
+            let turn = [p(-1.0, 1.0), p(-1.0, 1.0), p(-1.0, 1.0), p(0.2, 1.0)];
+            let quaternion = format!(
+                "quaternion_xyzw = [{}, {}, {}, {}]\n",
+                turn[0], turn[1], turn[2], turn[3]
+            );
+            let shape = match (i >= 24).then_some(k % 3) {
+                Some(0) => format!(
+                    "shape = \"box\"\nsize = [{}, {}, {}]\n{quaternion}",
+                    p(30.0, 160.0),
+                    p(30.0, 160.0),
+                    p(20.0, 100.0)
+                ),
+                Some(1) => format!(
+                    "shape = \"cylinder\"\nlength = {}\nradius = {r}\n{quaternion}",
+                    p(60.0, 300.0)
+                ),
+                Some(_) => format!(
+                    "shape = \"capsule\"\nlength = {}\nradius = {r}\n{quaternion}",
+                    p(40.0, 200.0)
+                ),
+                None => format!("radius = {r}\n"),
+            };
             obstacles += &format!(
-                "[[obstacles]]\ncenter = [{}, {}, {}]\nradius = {r}\n",
+                "[[obstacles]]\ncenter = [{}, {}, {}]\n{shape}",
                 c[0], c[1], c[2]
             );
             if k == 0 && i % 2 == 0 {
