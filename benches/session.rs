@@ -39,6 +39,7 @@ fn inputs(s: &Scenario) -> Vec<StepInput> {
                             t_s: t,
                             center: o.center_at(t),
                             radius_m: o.radius_m,
+                            core: o.core.clone(),
                             velocity_m_s: None,
                         }
                     })

@@ -95,6 +95,7 @@ fn a_steady_state_step_allocates_nothing() {
                 t_s: 0.0,
                 center: nalgebra::Point3::origin(),
                 radius_m: 0.0,
+                core: armplan::geometry::Core::Point,
                 velocity_m_s: None,
             });
         for (o, j) in input.observed.iter_mut().zip(&s.request.hidden) {

@@ -208,12 +208,13 @@ impl Session {
                 .iter()
                 .filter(|(_, tr)| tr.velocity_m_s.norm() < FROZEN_SPEED_M_S)
                 .map(|(_, tr)| {
-                    Obstacle::sphere(
-                        tr.obstacle(t, self.options.period_s).radius_m,
-                        Motion::Static {
+                    let grown = tr.obstacle(t, self.options.period_s);
+                    Obstacle {
+                        motion: Motion::Static {
                             center: tr.center_at(t),
                         },
-                    )
+                        ..grown
+                    }
                 }),
         );
         obstacles
@@ -265,7 +266,7 @@ impl Session {
             .any(|p| {
                 self.tracker.iter().any(|(_, tr)| {
                     tr.velocity_m_s.norm() < FROZEN_SPEED_M_S
-                        && (tr.center_at(t) - p).norm() < tr.radius_m + margin
+                        && tr.shape_at(t).clearance_at(p, t) < margin
                 })
             });
         if blocked {

@@ -423,10 +423,23 @@ impl Session {
                     "must be finite and within 1000 km".into(),
                 ));
             }
-            if !(o.radius_m.is_finite() && o.radius_m > 0.0 && o.radius_m < 10.0) {
+            // A sphere's or capsule's radius is above 0; a solid's growth may be 0.
+            let solid = matches!(o.core, crate::geometry::Core::Solid(_));
+            if !(o.radius_m.is_finite() && (o.radius_m > 0.0 || solid) && o.radius_m < 10.0) {
                 return Err(invalid(
                     at("radius_mm"),
                     format!("must be above 0 and below 10 m, got {} m", o.radius_m),
+                ));
+            }
+            let (_, bound) = match &o.core {
+                crate::geometry::Core::Solid(s) => s.bounding_sphere(),
+                crate::geometry::Core::Segment(axis) => (*axis, axis.norm()),
+                crate::geometry::Core::Point => (nalgebra::Vector3::zeros(), 0.0),
+            };
+            if !(bound.is_finite() && bound < 10.0) {
+                return Err(invalid(
+                    at("shape"),
+                    format!("must fit within a 10 m sphere, got {bound} m"),
                 ));
             }
             if let Some(v) = o.velocity_m_s

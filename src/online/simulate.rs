@@ -212,6 +212,7 @@ pub fn run(
                     t_s: seen_at,
                     center: o.center_at(seen_at) + noise,
                     radius_m: o.radius_m,
+                    core: o.core.clone(),
                     velocity_m_s: None,
                 }
             })

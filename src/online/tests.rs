@@ -26,6 +26,7 @@ fn seen(id: &str, t: f64, c: Point3<f64>, r: f64) -> Observation {
         t_s: t,
         center: c,
         radius_m: r,
+        core: crate::geometry::Core::Point,
         velocity_m_s: None,
     }
 }
@@ -174,6 +175,49 @@ fn unannounced_crossings_are_survived_with_noise_and_latency_and_the_arm_holds_f
             .any(|(_, st, why)| *st == Status::Holding && why.is_some()),
         "{events:?}"
     );
+}
+
+#[test]
+fn an_unannounced_moving_box_is_tracked_as_a_box_and_survived() {
+    // The hand of `arm-hand-crossing` as a turned box of about its size, observed (with noise
+    // and latency) as a box: the session arrives, and the truth check — the real box, exact —
+    // never finds a contact.
+    let mut s = bundled("arm-hand-crossing");
+    let turned = nalgebra::UnitQuaternion::from_euler_angles(0.4, 0.2, 0.7);
+    for &j in &s.request.hidden {
+        let o = &mut s.request.problem.scene.obstacles[j];
+        let side = 1.6 * o.radius_m;
+        *o = crate::geometry::Obstacle::solid(
+            crate::geometry::Solid::cuboid(Vector3::new(side, side, side), turned),
+            o.motion.clone(),
+        );
+    }
+    let robot = s.request.robot.clone().expect("arm");
+    for (noise_m, latency_s) in [(0.0, 0.0), (0.002, 0.02)] {
+        let options = SimOptions {
+            noise_m,
+            latency_s,
+            ..SimOptions::default()
+        };
+        let r = simulate::run(
+            &robot,
+            &s.request.problem,
+            &s.request.hidden,
+            &s.request.arm,
+            &options,
+        )
+        .expect("runs");
+        assert_eq!(r.ending, Ending::Arrived, "{:?}", r.reason);
+        assert!(r.min_clearance_m > 0.0, "{}", r.min_clearance_m);
+        assert_eq!(r.observed, s.request.hidden.len());
+        assert!(
+            r.session
+                .tracker
+                .iter()
+                .all(|(_, t)| matches!(t.core, crate::geometry::Core::Solid(_))),
+            "tracked as boxes"
+        );
+    }
 }
 
 #[test]

@@ -31,7 +31,7 @@ use std::collections::BTreeMap;
 
 use nalgebra::{Point3, Vector3};
 
-use crate::geometry::{Motion, Obstacle};
+use crate::geometry::{Core, Motion, Obstacle};
 
 /// θ of the critically damped α–β gains (smaller follows faster, larger smooths more).
 pub const SMOOTHING: f64 = 0.7;
@@ -49,7 +49,10 @@ pub struct Observation {
     /// When it was seen (s, session time).
     pub t_s: f64,
     pub center: Point3<f64>,
+    /// A sphere's radius, or the growth of another shape (0 as described).
     pub radius_m: f64,
+    /// Its shape about the centre ([`Core::Point`] for a sphere).
+    pub core: Core,
     /// Its velocity, when the observer knows it.
     pub velocity_m_s: Option<Vector3<f64>>,
 }
@@ -63,6 +66,8 @@ pub struct Track {
     pub center: Point3<f64>,
     pub velocity_m_s: Vector3<f64>,
     pub radius_m: f64,
+    /// Its shape about the centre, as last observed.
+    pub core: Core,
     /// Running mean of the residual's size (m).
     pub noise_m: f64,
     /// Whether the velocity came with the observations.
@@ -79,6 +84,7 @@ impl Track {
             center: o.center,
             velocity_m_s: o.velocity_m_s.unwrap_or_else(Vector3::zeros),
             radius_m: o.radius_m,
+            core: o.core.clone(),
             noise_m: 0.0,
             velocity_given: o.velocity_m_s.is_some(),
             observations: 1,
@@ -92,6 +98,9 @@ impl Track {
             return;
         }
         self.radius_m = o.radius_m;
+        if self.core != o.core {
+            self.core.clone_from(&o.core);
+        }
         if let Some(v) = o.velocity_m_s {
             self.center = o.center;
             self.velocity_m_s = v;
@@ -144,7 +153,22 @@ impl Track {
                 velocity_m_s: self.velocity_m_s,
             }
         };
-        Obstacle::sphere(radius, motion)
+        Obstacle {
+            radius_m: radius,
+            motion,
+            core: self.core.clone(),
+        }
+    }
+
+    /// The track's shape as observed (not grown), static where it is predicted at `t_s`.
+    pub fn shape_at(&self, t_s: f64) -> Obstacle {
+        Obstacle {
+            radius_m: self.radius_m,
+            motion: Motion::Static {
+                center: self.center_at(t_s),
+            },
+            core: self.core.clone(),
+        }
     }
 }
 
@@ -253,6 +277,7 @@ mod tests {
             t_s: t,
             center: Point3::new(x, 0.0, 0.5),
             radius_m: 0.05,
+            core: Core::Point,
             velocity_m_s: None,
         }
     }

@@ -440,6 +440,35 @@ async fn malformed_and_invalid_requests_name_the_field() {
             "/params/agent/radius",
         ),
         (json!({"goal_mm": [5000, 0, 300]}), "/goal_mm"),
+        // Shapes: an unknown one, a missing or bad size, a zero quaternion, a field the shape
+        // does not have, a sphere without its radius.
+        (
+            json!({"obstacles": [{"center_mm": [0, 0, 900], "shape": "cone", "radius_mm": 5}]}),
+            "/obstacles/0/shape",
+        ),
+        (
+            json!({"obstacles": [{"center_mm": [0, 0, 900], "shape": "box"}]}),
+            "/obstacles/0/size_mm",
+        ),
+        (
+            json!({"obstacles": [{"center_mm": [0, 0, 900], "shape": "box",
+                "size_mm": [100, 0, 100]}]}),
+            "/obstacles/0/size_mm/1",
+        ),
+        (
+            json!({"obstacles": [{"center_mm": [0, 0, 900], "shape": "cylinder",
+                "length_mm": 100, "radius_mm": 10, "quaternion_xyzw": [0, 0, 0, 0]}]}),
+            "/obstacles/0/quaternion_xyzw",
+        ),
+        (
+            json!({"obstacles": [{"center_mm": [0, 0, 900], "shape": "box",
+                "size_mm": [100, 100, 100], "length_mm": 100}]}),
+            "/obstacles/0/length_mm",
+        ),
+        (
+            json!({"obstacles": [{"center_mm": [0, 0, 900]}]}),
+            "/obstacles/0/radius_mm",
+        ),
     ];
     for (patch, pointer) in cases {
         let r = send(&app, post_json("/v1/plans", &patched(&patch))).await;
@@ -462,6 +491,57 @@ async fn malformed_and_invalid_requests_name_the_field() {
         assert!(r.status.is_client_error(), "{raw}: {}", r.status);
         assert_eq!(r.json()["code"], "INVALID_REQUEST");
     }
+}
+
+#[tokio::test]
+async fn boxes_and_cylinders_are_planned_around_and_returned_with_their_shapes() {
+    // The bundled `arm-cell` as a request: a fixture block, a post and a turned panel.
+    let app = app();
+    let body = json!({
+        "start": {"tcp_mm": [110, -155, 230]},
+        "goal_mm": [405, 185, 325],
+        "planner": "sds",
+        "obstacles": [
+            {"center_mm": [290, 10, 120], "shape": "box", "size_mm": [140, 120, 240]},
+            {"center_mm": [420, 60, 250], "shape": "cylinder", "length_mm": 500, "radius_mm": 25},
+            {"center_mm": [330, -40, 420], "shape": "box", "size_mm": [200, 10, 160],
+             "quaternion_xyzw": [0, 0, 0.3826834, 0.9238795]}
+        ]
+    });
+    let r = send(&app, post_json("/v1/plans", &body)).await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
+    let v = r.json();
+    assert!(
+        v["metrics"]["min_arm_clearance_mm"].as_f64().expect("arm") >= 5.0 - 1e-6,
+        "{}",
+        v["metrics"]
+    );
+    let shapes: Vec<&str> = v["obstacles"]
+        .as_array()
+        .expect("obstacles")
+        .iter()
+        .map(|o| o["shape"].as_str().expect("shape"))
+        .collect();
+    assert_eq!(shapes, ["box", "cylinder", "box"]);
+    assert_eq!(v["obstacles"][0]["size_mm"], json!([140.0, 120.0, 240.0]));
+    assert_eq!(
+        v["obstacles"][0]["triangles"].as_array().map(Vec::len),
+        Some(12)
+    );
+    // The same cell with the panel moved onto the start pose's upper arm: refused at the start.
+    let mut blocked = body.clone();
+    blocked["obstacles"][2]["center_mm"] = json!([110, -155, 230]);
+    let r = send(&app, post_json("/v1/plans", &blocked)).await;
+    let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "START_IN_COLLISION");
+    assert!(
+        p["detail"].as_str().unwrap_or("").contains("obstacle 2"),
+        "{p}"
+    );
 }
 
 #[tokio::test]

@@ -290,6 +290,21 @@ async fn bad_sessions_and_steps_are_problems_with_pointers() {
         ),
         (json!({"t_s": 0.02, "goal_mm": [1, 2]}), "/goal_mm"),
         (json!({"t_s": 0.02, "surprise": 1}), "/surprise"),
+        // Observed shapes: as a plan's obstacles are.
+        (
+            json!({"t_s": 0.02, "obstacles": [{"id": "a", "center_mm": [1, 2, 3], "shape": "box"}]}),
+            "/obstacles/0/size_mm",
+        ),
+        (
+            json!({"t_s": 0.02, "obstacles": [{"id": "a", "center_mm": [1, 2, 3], "shape": "disc",
+                "radius_mm": 5}]}),
+            "/obstacles/0/shape",
+        ),
+        (
+            json!({"t_s": 0.02, "obstacles": [{"id": "a", "center_mm": [1, 2, 3], "shape": "box",
+                "size_mm": [20000, 100, 100]}]}),
+            "/obstacles/0/shape",
+        ),
         // Positional objects: what a derived reader would take in field order.
         (
             json!({"t_s": 0.02, "obstacles": [["a", [1, 2, 3], 5]]}),
@@ -302,6 +317,16 @@ async fn bad_sessions_and_steps_are_problems_with_pointers() {
         assert_eq!(p["code"], "INVALID_REQUEST");
         assert_eq!(p["pointer"], pointer, "{body}: {p}");
     }
+    // A box seen at the arm's tool holds it (tracked as the box it is), and the session
+    // reports it as a track.
+    let (_, _, now) = step(json!({"t_s": 0.02})).await;
+    let tcp = now["tcp_mm"].clone();
+    let (status, _, out) = step(json!({"t_s": 0.04, "obstacles": [{"id": "crate",
+        "center_mm": [tcp[0], tcp[1], tcp[2].as_f64().expect("z") + 60.0], "shape": "box",
+        "size_mm": [80, 80, 80], "quaternion_xyzw": [0, 0, 0.38268343, 0.92387953]}]}))
+    .await;
+    assert_eq!(status, StatusCode::OK, "{out}");
+    assert_ne!(out["status"], "moving", "{out}");
     // NaN is not JSON: a malformed body.
     let (status, _, _) = call(
         &app,

@@ -96,7 +96,21 @@ pub struct ObservedSpec {
     /// Stable per obstacle across steps (1 … 64 characters).
     pub id: String,
     pub center_mm: [f64; 3],
-    pub radius_mm: f64,
+    /// `sphere` (default), `box`, `cylinder` or `capsule`, as in a plan's obstacles.
+    #[serde(default)]
+    pub shape: Option<String>,
+    /// A sphere's, cylinder's or capsule's radius.
+    #[serde(default)]
+    pub radius_mm: Option<f64>,
+    /// A box's full sizes.
+    #[serde(default)]
+    pub size_mm: Option<[f64; 3]>,
+    /// A cylinder's or capsule's length along its own z.
+    #[serde(default)]
+    pub length_mm: Option<f64>,
+    /// The shape's orientation (identity when absent).
+    #[serde(default)]
+    pub quaternion_xyzw: Option<[f64; 4]>,
     /// Its velocity when the observer knows it; else estimated from the observations.
     #[serde(default)]
     pub velocity_mm_s: Option<[f64; 3]>,

@@ -22,14 +22,41 @@ pub(super) fn to_input(r: &StepRequest, dof: usize) -> Result<StepInput, ApiErro
     let observed = r
         .obstacles
         .iter()
-        .map(|o| Observation {
-            id: o.id.clone(),
-            t_s: o.t_s.unwrap_or(r.t_s),
-            center: Point3::from(o.center_mm) * 1e-3,
-            radius_m: o.radius_mm * 1e-3,
-            velocity_m_s: o.velocity_mm_s.map(|v| Vector3::from(v) * 1e-3),
+        .enumerate()
+        .map(|(i, o)| {
+            let center = Point3::from(o.center_mm) * 1e-3;
+            let fields = crate::scenario::ShapeFields {
+                shape: o.shape.as_deref(),
+                radius: o.radius_mm,
+                size: o.size_mm,
+                length: o.length_mm,
+                quaternion_xyzw: o.quaternion_xyzw,
+            };
+            // The shape in metres about the centre (its own checks; the session checks the
+            // centre, the growth and the rest).
+            let shape =
+                crate::scenario::shaped(&fields, crate::geometry::Motion::Static { center }, 1e-3)
+                    .map_err(|e| {
+                        let field = match e.path.first_key() {
+                            Some("radius") => "radius_mm",
+                            Some("length") => "length_mm",
+                            Some(k) if k.starts_with("size") => "size_mm",
+                            Some(k) => k,
+                            None => "",
+                        };
+                        ApiError::invalid(&format!("/obstacles/{i}/{field}"), e.reason)
+                    })?;
+            Ok(Observation {
+                id: o.id.clone(),
+                t_s: o.t_s.unwrap_or(r.t_s),
+                // A capsule's core starts at one end: its centre is the segment's start.
+                center: shape.center_at(0.0),
+                radius_m: shape.radius_m,
+                core: shape.core,
+                velocity_m_s: o.velocity_mm_s.map(|v| Vector3::from(v) * 1e-3),
+            })
         })
-        .collect();
+        .collect::<Result<_, ApiError>>()?;
     Ok(StepInput {
         t_s: r.t_s,
         joints_rad,
