@@ -1,7 +1,7 @@
 //! An obstacle's shape as scenario files and requests give it: `shape` (`sphere`, the default,
 //! `box`, `cylinder` or `capsule`), its sizes and its orientation, into an [`Obstacle`].
 
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::geometry::{Motion, Obstacle, Solid};
 use crate::validate::{self, FieldError};
@@ -44,19 +44,12 @@ pub fn shaped(fields: &ShapeFields, motion: Motion, k: f64) -> Result<Obstacle, 
             Ok(())
         }
     };
+    // Any finite components but all zero: the rotation they denote, normalised without
+    // overflow.
     let rotation = match fields.quaternion_xyzw {
         None => UnitQuaternion::identity(),
-        Some(q) => {
-            let v = Quaternion::new(q[3], q[0], q[1], q[2]);
-            let n = v.norm();
-            if !(q.iter().all(|x| x.is_finite()) && n > 1e-9) {
-                return Err(FieldError::new(
-                    "quaternion_xyzw",
-                    format!("must be a finite quaternion of non-zero length, got {q:?}"),
-                ));
-            }
-            UnitQuaternion::from_quaternion(v)
-        }
+        Some(q) => validate::unit_quaternion("quaternion_xyzw", q)
+            .map_err(|e| FieldError::new("quaternion_xyzw", e.reason))?,
     };
     match shape {
         "sphere" => {
