@@ -62,6 +62,29 @@ pub fn plan_arm(
     let Prepared { ends, options } = prepare(problem, robot, options)?;
     ctx.check_at(Stage::Ik)?;
     ctx.stage = Stage::Planning;
+    if planner == PlannerKind::RrtConnect {
+        // The joint-space planner asked for by name (a joint-space goal's default): the plan
+        // the others fall back to, with no fallback of its own.
+        return match fallback(robot, &problem.scene, &ends, &options, ctx) {
+            Ok((plan, arm)) => {
+                let mut metrics =
+                    metrics::evaluate(&problem.scene, &plan.path, plan.times_s.as_deref());
+                metrics.goal_error_m = plan.path.last().map(|p| (p - problem.goal).norm());
+                Ok(ArmMotion { plan, metrics, arm })
+            }
+            Err(ArmError::Stopped(e)) => Err(e.into()),
+            Err(e) => Err(e.into()),
+        };
+    }
+    if options.goal_joints_rad.is_some() {
+        // A TCP planner keeps the tool's orientation and ends where the IK puts the joints:
+        // a joint-space goal is planned in joint space.
+        return Err(ArmError::NoJointPath(format!(
+            "a joint-space goal is planned by `{FALLBACK_PLANNER}`, not by `{planner}` (which \
+             plans the tool tip)"
+        ))
+        .into());
+    }
     // The TCP is planned within the arm's reach with the kept orientation.
     let mut tip = problem.clone();
     tip.scene.workspace.ball = arm::reach(robot, &ends.start_rad, &problem.start, &problem.goal);

@@ -230,6 +230,8 @@ pub enum PlanError {
     TimedOut { after_ms: f64, stage: Stage },
     #[error("cancelled")]
     Cancelled,
+    #[error("`rrt-connect` plans an arm's joints: this problem has no robot")]
+    NeedsArm,
 }
 
 impl PlanError {
@@ -257,6 +259,7 @@ impl PlanError {
             | PlanError::GoalApproachBlocked { .. } => Code::PlanningFailed,
             PlanError::TimedOut { .. } => Code::TimedOut,
             PlanError::Cancelled => Code::Cancelled,
+            PlanError::NeedsArm => Code::InvalidRequest,
         }
     }
 
@@ -277,6 +280,7 @@ impl PlanError {
             PlanError::GoalApproachBlocked { .. } => Reason::GoalApproachBlocked,
             PlanError::TimedOut { .. } => Reason::TimedOut,
             PlanError::Cancelled => Reason::Cancelled,
+            PlanError::NeedsArm => Reason::NoJointPath,
         }
     }
 }
@@ -295,9 +299,43 @@ pub enum PlannerKind {
     Apf,
     Rrt,
     RrtStar,
+    /// RRT-Connect in the arm's joint space (`motion::joint_space`): the arm pipeline's own
+    /// planner — the default for a joint-space goal, and the fallback of the others. Not a
+    /// point planner: not in [`PlannerKind::ALL`].
+    RrtConnect,
+}
+
+/// Stands for `rrt-connect` where a point planner is asked for: it plans joints, and a point
+/// problem has none ([`PlanError::NeedsArm`]).
+struct JointSpace;
+
+impl Planner for JointSpace {
+    fn name(&self) -> &'static str {
+        "rrt-connect"
+    }
+
+    fn plan(&self, _: &Problem, _: &mut PlanContext) -> Result<Plan, PlanError> {
+        Err(PlanError::NeedsArm)
+    }
 }
 
 impl PlannerKind {
+    /// Every planner a request or a file may name: the point planners and `rrt-connect`.
+    pub const NAMED: [PlannerKind; 12] = [
+        PlannerKind::SdsFcDwa,
+        PlannerKind::FcDwa,
+        PlannerKind::Dwa,
+        PlannerKind::DwaYaw,
+        PlannerKind::DwaPitch,
+        PlannerKind::DwaObstacle,
+        PlannerKind::DwaSpeed,
+        PlannerKind::Sds,
+        PlannerKind::Apf,
+        PlannerKind::Rrt,
+        PlannerKind::RrtStar,
+        PlannerKind::RrtConnect,
+    ];
+
     pub const ALL: [PlannerKind; 11] = [
         PlannerKind::SdsFcDwa,
         PlannerKind::FcDwa,
@@ -385,6 +423,7 @@ impl PlannerKind {
             PlannerKind::Apf => &apf::Apf,
             PlannerKind::Rrt => &rrt::Rrt { star: false },
             PlannerKind::RrtStar => &rrt::Rrt { star: true },
+            PlannerKind::RrtConnect => &JointSpace,
         }
     }
 
@@ -415,13 +454,13 @@ impl FromStr for PlannerKind {
     type Err = UnknownPlanner;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        PlannerKind::ALL
+        PlannerKind::NAMED
             .into_iter()
             .find(|k| k.name() == s)
             .ok_or_else(|| UnknownPlanner {
                 // An input echoed in a message is cut (a 200 KB name stays a short message).
                 name: crate::validate::truncated(s, 64).into_owned(),
-                known: PlannerKind::ALL
+                known: PlannerKind::NAMED
                     .iter()
                     .map(|k| k.name())
                     .collect::<Vec<_>>()
@@ -436,7 +475,7 @@ mod tests {
 
     #[test]
     fn planner_names_round_trip_and_unknown_names_list_the_known() {
-        for k in PlannerKind::ALL {
+        for k in PlannerKind::NAMED {
             assert_eq!(k.name().parse::<PlannerKind>(), Ok(k));
         }
         let e = "astar".parse::<PlannerKind>().unwrap_err();

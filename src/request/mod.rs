@@ -44,8 +44,14 @@ pub struct ProblemSpec {
     #[serde(default)]
     pub robot: Option<String>,
     pub start: StartSpec,
-    /// TCP goal in the robot's base frame.
-    pub goal_mm: [f64; 3],
+    /// TCP goal in the robot's base frame (or `goal`: exactly one of the two).
+    #[serde(default)]
+    pub goal_mm: Option<[f64; 3]>,
+    /// The goal as a configuration (`{"joints_rad": [...]}`, planned by `rrt-connect`, the
+    /// default for it) or a pose (`{"pose": {"position_mm", "quaternion_xyzw"}}`: `goal_mm`
+    /// with that tool orientation, kept along the path).
+    #[serde(default)]
+    pub goal: Option<GoalSpec>,
     /// `"keep"` (default: the start's tool orientation — the home orientation, pointing down,
     /// for a `tcp_mm` start) or `{"quaternion_xyzw": [x, y, z, w]}` in the base frame.
     #[serde(default)]
@@ -261,6 +267,26 @@ pub struct StartSpec {
     pub joints_rad: Option<Joints>,
 }
 
+/// A goal other than a TCP position: exactly one of the two.
+#[derive(Debug, Clone, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct GoalSpec {
+    /// One angle per joint of the robot, within its limits.
+    #[serde(default)]
+    #[schema(value_type = Option<Vec<f64>>)]
+    pub joints_rad: Option<Joints>,
+    #[serde(default)]
+    pub pose: Option<PoseSpec>,
+}
+
+/// A TCP pose in the robot's base frame.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PoseSpec {
+    pub position_mm: [f64; 3],
+    pub quaternion_xyzw: [f64; 4],
+}
+
 /// `"keep"` or a quaternion.
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(untagged)]
@@ -364,7 +390,7 @@ mod tests {
     fn the_problem_is_shared_and_each_body_refuses_the_others_fields() {
         let plan = PlanRequest::from_value(with(base(), "seed", json!(7))).expect("plan");
         assert_eq!(plan.plan.seed, Some(7));
-        assert_eq!(plan.problem.goal_mm, [405.0, 185.0, 325.0]);
+        assert_eq!(plan.problem.goal_mm, Some([405.0, 185.0, 325.0]));
         let session =
             SessionRequest::from_value(with(base(), "period_s", json!(0.01))).expect("session");
         assert_eq!(session.session.period_s, Some(0.01));
@@ -411,11 +437,12 @@ mod tests {
         let RefOr::T(Schema::Object(o)) = <SessionRequest as PartialSchema>::schema() else {
             panic!("an object schema");
         };
-        for key in ["goal_mm", "obstacles", "period_s", "replan_budget_ms"] {
+        for key in ["goal_mm", "goal", "obstacles", "period_s", "replan_budget_ms"] {
             assert!(o.properties.contains_key(key), "{key}");
         }
         assert!(!o.properties.contains_key("seed"));
-        assert_eq!(o.required, ["start", "goal_mm"]);
+        // The goal is `goal_mm` or `goal`: neither is required by itself.
+        assert_eq!(o.required, ["start"]);
         assert!(o.additional_properties.is_some());
     }
 }

@@ -278,38 +278,39 @@ impl ProblemSpec {
                 .parse()
                 .map_err(|e: crate::plan::UnknownPlanner| invalid("/planner", e.to_string()))?,
         };
+        let configuration = |pointer: &str, q: &Joints| -> Result<[f64; 3], FieldError> {
+            if q.len() != robot.dof() {
+                return Err(invalid(
+                    pointer,
+                    format!(
+                        "must have {} numbers, one per joint of robot `{}`, got {}",
+                        robot.dof(),
+                        robot.name,
+                        q.len()
+                    ),
+                ));
+            }
+            finite(pointer, q)?;
+            for (j, joint) in robot.joints.iter().enumerate() {
+                if !joint.contains(q[j]) {
+                    return Err(invalid(
+                        &format!("{pointer}/{j}"),
+                        format!(
+                            "{} = {} rad is outside its limits {} ..= {} rad",
+                            joint.name, q[j], joint.lower_rad, joint.upper_rad
+                        ),
+                    ));
+                }
+            }
+            let p = robot.tcp_pose(q).translation.vector * 1e3;
+            Ok([p.x, p.y, p.z])
+        };
         let (start_mm, start_joints) = match (&self.start.tcp_mm, &self.start.joints_rad) {
             (Some(p), None) => {
                 finite("/start/tcp_mm", p)?;
                 (*p, None)
             }
-            (None, Some(q)) => {
-                if q.len() != robot.dof() {
-                    return Err(invalid(
-                        "/start/joints_rad",
-                        format!(
-                            "must have {} numbers, one per joint of robot `{}`, got {}",
-                            robot.dof(),
-                            robot.name,
-                            q.len()
-                        ),
-                    ));
-                }
-                finite("/start/joints_rad", q)?;
-                for (j, joint) in robot.joints.iter().enumerate() {
-                    if !joint.contains(q[j]) {
-                        return Err(invalid(
-                            &format!("/start/joints_rad/{j}"),
-                            format!(
-                                "{} = {} rad is outside its limits {} ..= {} rad",
-                                joint.name, q[j], joint.lower_rad, joint.upper_rad
-                            ),
-                        ));
-                    }
-                }
-                let p = robot.tcp_pose(q).translation.vector * 1e3;
-                ([p.x, p.y, p.z], Some(*q))
-            }
+            (None, Some(q)) => (configuration("/start/joints_rad", q)?, Some(*q)),
             _ => {
                 return Err(invalid(
                     "/start",
@@ -317,7 +318,69 @@ impl ProblemSpec {
                 ));
             }
         };
-        finite("/goal_mm", &self.goal_mm)?;
+        // The goal: a TCP position, a configuration or a pose (its orientation the kept one).
+        let (goal_mm, goal_joints, goal_orientation, goal_pointer) =
+            match (&self.goal_mm, &self.goal) {
+                (Some(g), None) => {
+                    finite("/goal_mm", g)?;
+                    (*g, None, None, "/goal_mm")
+                }
+                (
+                    None,
+                    Some(GoalSpec {
+                        joints_rad: Some(q),
+                        pose: None,
+                    }),
+                ) => {
+                    let p = configuration("/goal/joints_rad", q)?;
+                    (p, Some(*q), None, "/goal/joints_rad")
+                }
+                (
+                    None,
+                    Some(GoalSpec {
+                        joints_rad: None,
+                        pose: Some(pose),
+                    }),
+                ) => {
+                    finite("/goal/pose/position_mm", &pose.position_mm)?;
+                    let q = crate::validate::unit_quaternion("", pose.quaternion_xyzw)
+                        .map_err(|e| invalid("/goal/pose/quaternion_xyzw", e.reason))?;
+                    if self.orientation.is_some() {
+                        return Err(invalid(
+                            "/orientation",
+                            "a pose goal gives the orientation: leave `orientation` out",
+                        ));
+                    }
+                    (pose.position_mm, None, Some(q), "/goal/pose/position_mm")
+                }
+                (None, Some(_)) => {
+                    return Err(invalid(
+                        "/goal",
+                        "give exactly one of `joints_rad` and `pose`",
+                    ));
+                }
+                _ => {
+                    return Err(invalid(
+                        "/goal_mm",
+                        "give exactly one of `goal_mm` and `goal`",
+                    ));
+                }
+            };
+        // A joint-space goal is planned in joint space: `rrt-connect` by default, and no TCP
+        // planner (which keeps the tool's orientation and ends where the IK puts the joints).
+        let planner = match (&self.planner, goal_joints) {
+            (None, Some(_)) => PlannerKind::RrtConnect,
+            (Some(_), Some(_)) if planner != PlannerKind::RrtConnect => {
+                return Err(invalid(
+                    "/planner",
+                    format!(
+                        "`{planner}` plans the tool tip; a joint-space goal is planned by \
+                         `rrt-connect` (its default)"
+                    ),
+                ));
+            }
+            _ => planner,
+        };
         let orientation = match &self.orientation {
             None => None,
             Some(OrientationSpec::Keyword(k)) if k == "keep" => None,
@@ -427,14 +490,14 @@ impl ProblemSpec {
         let problem = crate::plan::Problem::new(
             scene,
             mm_to_m(start_mm),
-            mm_to_m(self.goal_mm),
+            mm_to_m(goal_mm),
             agent,
             planner_params,
         )
         .map_err(|e| match e.path.first_key() {
             // The problem's names of the request's own fields.
             Some("start") => invalid(start_pointer, e.reason),
-            Some("goal") => invalid("/goal_mm", e.reason),
+            Some("goal") => invalid(goal_pointer, e.reason),
             Some("agent" | "sds" | "dwa" | "apf" | "rrt") => e.within(FieldPath::key("params")),
             _ => e,
         })?;
@@ -446,8 +509,9 @@ impl ProblemSpec {
             hidden: Vec::new(),
             arm: ArmOptions {
                 safety_margin_m: margin_m,
-                orientation,
+                orientation: orientation.or(goal_orientation),
                 start_joints_rad: start_joints,
+                goal_joints_rad: goal_joints,
                 fallback: self.fallback.unwrap_or(true),
                 velocity_scaling,
                 acceleration_scaling,

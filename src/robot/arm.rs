@@ -40,6 +40,9 @@ pub struct ArmOptions {
     pub orientation: Option<UnitQuaternion<f64>>,
     /// The arm's start configuration; `None`: solved by IK from the home configuration.
     pub start_joints_rad: Option<Joints>,
+    /// The goal as a configuration (a joint-space goal, planned by `rrt-connect`); `None`: the
+    /// TCP goal's IK solution with the kept orientation.
+    pub goal_joints_rad: Option<Joints>,
     /// Whether the joint-space fallback may make the plan when the requested planner's cannot
     /// be used ([`crate::motion::fallback`]); it holds the tool orientation at the start and
     /// the goal only. Default `true`; `false` when the orientation must hold all the way.
@@ -57,6 +60,7 @@ impl Default for ArmOptions {
             safety_margin_m: 0.0,
             orientation: None,
             start_joints_rad: None,
+            goal_joints_rad: None,
             fallback: true,
             velocity_scaling: 1.0,
             acceleration_scaling: 1.0,

@@ -159,37 +159,13 @@ pub fn check_endpoints(
     {
         return Err(self_collision(robot, &s, &q0, 0.0, false));
     }
-    let goal_pose = Isometry3::from_parts(Translation3::from(goal.coords), orientation);
-    let mut qg = robot
-        .solve_ik(&goal_pose, &q0, &IkOptions::default())
-        .map_err(ArmError::Goal)?
-        .q;
     // Only the static obstacles: a moving one may pass the goal pose before or after.
     let fixed = scene.static_only();
-    let clear_at = |q: &Joints, scratch: &mut Vec<ArmClearance>| {
-        let c = shapes.clearances(robot, q, &fixed, 0.0, scratch);
-        c.distance_m >= options.safety_margin_m
-            && c.distance_m > 0.0
-            && shapes
-                .self_clearance(robot, q)
-                .is_none_or(|s| self_clear(robot, &s))
+    let qg = match options.goal_joints_rad {
+        // A joint-space goal is the configuration itself (its TCP is `goal`).
+        Some(qg) => qg,
+        None => goal_configuration(robot, &shapes, &fixed, goal, orientation, &q0, options)?,
     };
-    // A redundant arm whose goal elbow collides may have a clear one elsewhere on its
-    // self-motion: the nearest clear swivel is the goal instead.
-    if !clear_at(&qg, &mut scratch)
-        && let Some(q) = robot
-            .self_motion(
-                &goal_pose,
-                &qg,
-                GOAL_SWIVEL_STEP_RAD,
-                GOAL_SWIVEL_STEPS,
-                &IkOptions::default(),
-            )
-            .into_iter()
-            .find(|q| clear_at(q, &mut scratch))
-    {
-        qg = q;
-    }
     if let Some(s) = shapes.self_clearance(robot, &qg)
         && !self_clear(robot, &s)
     {
@@ -223,6 +199,48 @@ pub fn check_endpoints(
         goal_rad: qg,
         orientation,
     })
+}
+
+/// The goal configuration of a TCP goal: its IK solution with the kept `orientation` nearest
+/// the start `q0`; for a redundant arm whose elbow there is not clear of the static obstacles
+/// `fixed` (or of itself), the nearest clear swivel along its self-motion.
+fn goal_configuration(
+    robot: &Robot,
+    shapes: &ArmShapes,
+    fixed: &Scene,
+    goal: &Point3<f64>,
+    orientation: UnitQuaternion<f64>,
+    q0: &Joints,
+    options: &ArmOptions,
+) -> Result<Joints, ArmError> {
+    let goal_pose = Isometry3::from_parts(Translation3::from(goal.coords), orientation);
+    let qg = robot
+        .solve_ik(&goal_pose, q0, &IkOptions::default())
+        .map_err(ArmError::Goal)?
+        .q;
+    let mut scratch = ArmShapes::scratch(robot);
+    let mut clear_at = |q: &Joints| {
+        let c = shapes.clearances(robot, q, fixed, 0.0, &mut scratch);
+        c.distance_m >= options.safety_margin_m
+            && c.distance_m > 0.0
+            && shapes
+                .self_clearance(robot, q)
+                .is_none_or(|s| self_clear(robot, &s))
+    };
+    if clear_at(&qg) {
+        return Ok(qg);
+    }
+    Ok(robot
+        .self_motion(
+            &goal_pose,
+            &qg,
+            GOAL_SWIVEL_STEP_RAD,
+            GOAL_SWIVEL_STEPS,
+            &IkOptions::default(),
+        )
+        .into_iter()
+        .find(|q| clear_at(q))
+        .unwrap_or(qg))
 }
 
 #[cfg(test)]

@@ -19,6 +19,15 @@ pub fn plan_request(body: &Value) -> Result<(), ApiError> {
         at_most(start.get("joints_rad"), "/start/joints_rad", MAX_DOF)?;
     }
     fixed(body.get("goal_mm"), "/goal_mm", 3)?;
+    if let Some(goal) = present(body, "goal") {
+        object(Some(goal), "/goal")?;
+        at_most(goal.get("joints_rad"), "/goal/joints_rad", MAX_DOF)?;
+        if let Some(pose) = present(goal, "pose") {
+            object(Some(pose), "/goal/pose")?;
+            fixed(pose.get("position_mm"), "/goal/pose/position_mm", 3)?;
+            fixed(pose.get("quaternion_xyzw"), "/goal/pose/quaternion_xyzw", 4)?;
+        }
+    }
     if let Some(o) = present(body, "orientation")
         && !o.is_string()
     {
@@ -30,6 +39,12 @@ pub fn plan_request(body: &Value) -> Result<(), ApiError> {
             let at = format!("/obstacles/{i}");
             object(Some(o), &at)?;
             fixed(o.get("center_mm"), &format!("{at}/center_mm"), 3)?;
+            fixed(o.get("size_mm"), &format!("{at}/size_mm"), 3)?;
+            fixed(
+                o.get("quaternion_xyzw"),
+                &format!("{at}/quaternion_xyzw"),
+                4,
+            )?;
             if let Some(m) = present(o, "motion") {
                 object(Some(m), &format!("{at}/motion"))?;
                 for key in ["to_mm", "axis", "velocity_mm_s"] {
@@ -64,6 +79,12 @@ pub fn step_request(body: &Value) -> Result<(), ApiError> {
             object(Some(o), &at)?;
             fixed(o.get("center_mm"), &format!("{at}/center_mm"), 3)?;
             fixed(o.get("velocity_mm_s"), &format!("{at}/velocity_mm_s"), 3)?;
+            fixed(o.get("size_mm"), &format!("{at}/size_mm"), 3)?;
+            fixed(
+                o.get("quaternion_xyzw"),
+                &format!("{at}/quaternion_xyzw"),
+                4,
+            )?;
         }
     }
     Ok(())

@@ -545,6 +545,97 @@ async fn boxes_and_cylinders_are_planned_around_and_returned_with_their_shapes()
 }
 
 #[tokio::test]
+async fn a_joint_space_goal_is_planned_by_rrt_connect_and_reached_exactly() {
+    let app = app();
+    let goal = [1.0, 0.3, 0.2, 0.5, -0.4, 0.8];
+    let body = json!({
+        "start": {"joints_rad": [0, 0, 0, 0, 0, 0]},
+        "goal": {"joints_rad": goal},
+        "obstacles": [{"center_mm": [300, 0, 300], "shape": "box", "size_mm": [100, 100, 100]}],
+        "seed": 3
+    });
+    let r = send(&app, post_json("/v1/plans", &body)).await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
+    let v = r.json();
+    assert_eq!(v["planner"], "rrt-connect", "the default for a joint goal");
+    assert_eq!(v["fallback"], Value::Null, "asked for, not fallen back to");
+    let points = v["joint_trajectory"]["points"].as_array().expect("points");
+    let last: Vec<f64> = points[points.len() - 1]["positions_rad"]
+        .as_array()
+        .expect("joints")
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect();
+    for (q, g) in last.iter().zip(goal) {
+        assert!((q - g).abs() <= 1e-6, "{last:?} vs {goal:?}");
+    }
+    assert!(v["metrics"]["min_arm_clearance_mm"].as_f64().expect("arm") >= 5.0 - 1e-6);
+    // The same request again: the same plan.
+    let again = send(&app, post_json("/v1/plans", &body)).await.json();
+    assert_eq!(again["joint_trajectory"], v["joint_trajectory"]);
+    // `rrt-connect` by name for a TCP goal: the joint-space planner, ending at the goal's
+    // position with the kept orientation.
+    let tcp = json!({"start": {"tcp_mm": [110, -155, 230]}, "goal_mm": [405, 185, 325],
+        "planner": "rrt-connect"});
+    let v = send(&app, post_json("/v1/plans", &tcp)).await.json();
+    assert_eq!(v["success"], true, "{v}");
+    assert!(
+        v["metrics"]["goal_error_mm"].as_f64().expect("error") <= 0.1,
+        "{v}"
+    );
+    // A pose goal: `goal_mm` with that orientation.
+    let pose = json!({"start": {"tcp_mm": [110, -155, 230]}, "planner": "sds",
+        "goal": {"pose": {"position_mm": [405, 185, 325], "quaternion_xyzw": [1, 0, 0, 0]}}});
+    let v = send(&app, post_json("/v1/plans", &pose)).await.json();
+    assert_eq!(v["success"], true, "{v}");
+    // Refusals, by pointer.
+    for (patch, pointer) in [
+        (
+            json!({"goal": {"joints_rad": [0, 0, 0]}}),
+            "/goal/joints_rad",
+        ),
+        (
+            json!({"goal": {"joints_rad": [9, 0, 0, 0, 0, 0]}}),
+            "/goal/joints_rad/0",
+        ),
+        (
+            json!({"goal": {"joints_rad": [0, 0, 0, 0, 0, 0]}, "planner": "sds"}),
+            "/planner",
+        ),
+        (json!({"goal": {}}), "/goal"),
+        (
+            json!({"goal": {"pose": {"position_mm": [405, 185, 325],
+                "quaternion_xyzw": [0, 0, 0, 0]}}}),
+            "/goal/pose/quaternion_xyzw",
+        ),
+        (
+            json!({"goal": {"pose": {"position_mm": [405, 185, 325],
+                "quaternion_xyzw": [1, 0, 0, 0]}}, "orientation": "keep"}),
+            "/orientation",
+        ),
+    ] {
+        let mut body = json!({"start": {"tcp_mm": [110, -155, 230]}});
+        for (k, v) in patch.as_object().expect("patch") {
+            body[k] = v.clone();
+        }
+        let r = send(&app, post_json("/v1/plans", &body)).await;
+        let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+        assert_eq!(p["pointer"], pointer, "{patch}: {p}");
+    }
+    // Both goals at once.
+    let both = json!({"start": {"tcp_mm": [110, -155, 230]}, "goal_mm": [405, 185, 325],
+        "goal": {"joints_rad": [0, 0, 0, 0, 0, 0]}});
+    let r = send(&app, post_json("/v1/plans", &both)).await;
+    let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+    assert_eq!(p["pointer"], "/goal_mm", "{p}");
+}
+
+#[tokio::test]
 async fn limits_on_obstacles_and_body_size_are_enforced() {
     let app = router(state(ServeConfig {
         max_obstacles: 3,

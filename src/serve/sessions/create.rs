@@ -76,6 +76,12 @@ pub(in crate::serve) async fn create_session(
             let (robot_id, robot) = reading.robot(r.problem.robot.as_deref())?;
             let (robot_id, robot) = (robot_id.to_owned(), Arc::clone(robot));
             let request = r.problem.validate(&robot, &reading.limits())?;
+            if request.arm.goal_joints_rad.is_some() {
+                return Err(ApiError::invalid(
+                    "/goal/joints_rad",
+                    "a session steers the tool tip: its goal is `goal_mm` or a `goal.pose`",
+                ));
+            }
             let kind = request.planner;
             let planner = OnlinePlanner::from_kind(kind).ok_or_else(|| {
                 ApiError::invalid(
