@@ -437,7 +437,13 @@ mod tests {
         let RefOr::T(Schema::Object(o)) = <SessionRequest as PartialSchema>::schema() else {
             panic!("an object schema");
         };
-        for key in ["goal_mm", "goal", "obstacles", "period_s", "replan_budget_ms"] {
+        for key in [
+            "goal_mm",
+            "goal",
+            "obstacles",
+            "period_s",
+            "replan_budget_ms",
+        ] {
             assert!(o.properties.contains_key(key), "{key}");
         }
         assert!(!o.properties.contains_key("seed"));
