@@ -128,16 +128,13 @@ fn the_same_steps_give_the_same_commands() {
     assert_eq!(a.ending, b.ending);
 }
 
-#[test]
-fn unannounced_crossings_are_survived_with_noise_and_latency_and_the_arm_holds_for_them() {
-    for name in ["arm-hand-crossing", "arm-two-crossing", "arm-stops-in-way"] {
-        let s = bundled(name);
-        assert!(
-            !s.request.hidden.is_empty(),
-            "{name} hides its moving obstacles"
-        );
-        let robot = s.request.robot.clone().expect("arm");
-        for (noise_m, latency_s) in [(0.0, 0.0), (0.002, 0.02)] {
+/// Runs `s`'s session against its hidden obstacles without and with noise (2 mm) and latency
+/// (20 ms): each run arrives, never touches them and observes every one. Returns the runs.
+fn survived(name: &str, s: &Scenario) -> Vec<simulate::SimReport> {
+    let robot = s.request.robot.clone().expect("arm");
+    [(0.0, 0.0), (0.002, 0.02)]
+        .into_iter()
+        .map(|(noise_m, latency_s)| {
             let options = SimOptions {
                 noise_m,
                 latency_s,
@@ -154,7 +151,20 @@ fn unannounced_crossings_are_survived_with_noise_and_latency_and_the_arm_holds_f
             assert_eq!(r.ending, Ending::Arrived, "{name}: {:?}", r.reason);
             assert!(r.min_clearance_m > 0.0, "{name}: {}", r.min_clearance_m);
             assert_eq!(r.observed, s.request.hidden.len());
-        }
+            r
+        })
+        .collect()
+}
+
+#[test]
+fn unannounced_crossings_are_survived_with_noise_and_latency_and_the_arm_holds_for_them() {
+    for name in ["arm-hand-crossing", "arm-two-crossing", "arm-stops-in-way"] {
+        let s = bundled(name);
+        assert!(
+            !s.request.hidden.is_empty(),
+            "{name} hides its moving obstacles"
+        );
+        survived(name, &s);
     }
     // The hand reaches across the middle of the sweep: the arm had to wait or give way.
     let s = bundled("arm-hand-crossing");
@@ -192,24 +202,7 @@ fn an_unannounced_moving_box_is_tracked_as_a_box_and_survived() {
             o.motion.clone(),
         );
     }
-    let robot = s.request.robot.clone().expect("arm");
-    for (noise_m, latency_s) in [(0.0, 0.0), (0.002, 0.02)] {
-        let options = SimOptions {
-            noise_m,
-            latency_s,
-            ..SimOptions::default()
-        };
-        let r = simulate::run(
-            &robot,
-            &s.request.problem,
-            &s.request.hidden,
-            &s.request.arm,
-            &options,
-        )
-        .expect("runs");
-        assert_eq!(r.ending, Ending::Arrived, "{:?}", r.reason);
-        assert!(r.min_clearance_m > 0.0, "{}", r.min_clearance_m);
-        assert_eq!(r.observed, s.request.hidden.len());
+    for r in survived("the box crossing", &s) {
         assert!(
             r.session
                 .tracker

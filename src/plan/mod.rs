@@ -320,21 +320,16 @@ impl Planner for JointSpace {
 }
 
 impl PlannerKind {
-    /// Every planner a request or a file may name: the point planners and `rrt-connect`.
-    pub const NAMED: [PlannerKind; 12] = [
-        PlannerKind::SdsFcDwa,
-        PlannerKind::FcDwa,
-        PlannerKind::Dwa,
-        PlannerKind::DwaYaw,
-        PlannerKind::DwaPitch,
-        PlannerKind::DwaObstacle,
-        PlannerKind::DwaSpeed,
-        PlannerKind::Sds,
-        PlannerKind::Apf,
-        PlannerKind::Rrt,
-        PlannerKind::RrtStar,
-        PlannerKind::RrtConnect,
-    ];
+    /// Every planner a request or a file may name: [`PlannerKind::ALL`] and `rrt-connect`.
+    pub const NAMED: [PlannerKind; 12] = {
+        let mut named = [PlannerKind::RrtConnect; 12];
+        let mut i = 0;
+        while i < PlannerKind::ALL.len() {
+            named[i] = PlannerKind::ALL[i];
+            i += 1;
+        }
+        named
+    };
 
     pub const ALL: [PlannerKind; 11] = [
         PlannerKind::SdsFcDwa,

@@ -208,18 +208,28 @@ impl ObstacleSpec {
             length: self.length_mm,
             quaternion_xyzw: self.quaternion_xyzw,
         };
-        crate::scenario::shaped(&fields, motion, 1e-3).map_err(|e| {
-            // The request's names of the shape's fields (lengths in mm).
-            let key = |k: &str| match k {
-                "radius" => "radius_mm".to_owned(),
-                "length" => "length_mm".to_owned(),
-                k if k.starts_with("size") => "size_mm".to_owned(),
-                k => k.to_owned(),
-            };
-            let field = e.path.first_key().map(key).unwrap_or_default();
-            FieldError::new(FieldPath::parse_pointer(&format!("{at}/{field}")), e.reason)
-        })
+        shaped_mm(&fields, motion, at)
     }
+}
+
+/// [`crate::scenario::shaped`] of a request's shape fields (lengths in mm), its errors under
+/// `at` with the request's names (`radius_mm`, `size_mm`, ...): plan obstacles and the
+/// obstacles a session step observes.
+pub(crate) fn shaped_mm(
+    fields: &crate::scenario::ShapeFields,
+    motion: crate::geometry::Motion,
+    at: &str,
+) -> Result<crate::geometry::Obstacle, FieldError> {
+    crate::scenario::shaped(fields, motion, 1e-3).map_err(|e| {
+        let field = match e.path.first_key() {
+            Some("radius") => "radius_mm",
+            Some("length") => "length_mm",
+            Some(k) if k.starts_with("size") => "size_mm",
+            Some(k) => k,
+            None => "",
+        };
+        invalid(&format!("{at}/{field}"), e.reason)
+    })
 }
 
 impl PlanRequest {

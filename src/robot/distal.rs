@@ -77,7 +77,8 @@ pub fn distal_shapes(
 /// radius; the agent radius becomes 0. Every new obstacle is inflated by the safety margin too.
 /// Shapes contained in others (the tip's own sphere inside the tool's capsule) are dropped and
 /// collinear touching shapes of one radius (tool and flange) merged first ([`simplify`]):
-/// fewer obstacles, the same free space. Every core folds exactly ([`folded`]). Returns the
+/// fewer obstacles, the same free space. Every core folds exactly (a point into a segment, a
+/// segment into a flat box swept, a solid swept). Returns the
 /// problem and, for each new obstacle, the index of the obstacle it came from.
 pub fn with_distal_links(
     robot: &Robot,

@@ -34,18 +34,11 @@ pub(super) fn to_input(r: &StepRequest, dof: usize) -> Result<StepInput, ApiErro
             };
             // The shape in metres about the centre (its own checks; the session checks the
             // centre, the growth and the rest).
-            let shape =
-                crate::scenario::shaped(&fields, crate::geometry::Motion::Static { center }, 1e-3)
-                    .map_err(|e| {
-                        let field = match e.path.first_key() {
-                            Some("radius") => "radius_mm",
-                            Some("length") => "length_mm",
-                            Some(k) if k.starts_with("size") => "size_mm",
-                            Some(k) => k,
-                            None => "",
-                        };
-                        ApiError::invalid(&format!("/obstacles/{i}/{field}"), e.reason)
-                    })?;
+            let shape = crate::request::shaped_mm(
+                &fields,
+                crate::geometry::Motion::Static { center },
+                &format!("/obstacles/{i}"),
+            )?;
             Ok(Observation {
                 id: o.id.clone(),
                 t_s: o.t_s.unwrap_or(r.t_s),
