@@ -112,9 +112,27 @@ pub fn with_distal_links(
 /// TCP, grown to `radius_m`: the TCP at `p` brings `d` within the radius of `o`'s core exactly
 /// when `p` is within it of the core `C ⊕ [−a, −b]` — `C` moved by `−a` and swept along
 /// `a − b`. A point becomes a segment; a segment a parallelogram (a flat box along it,
-/// swept); a solid the solid swept ([`Solid::swept_by`]). Exact for every core.
+/// swept); a box the box swept ([`Solid::swept_by`]). Exact for those; a cylinder folds as
+/// its capsule (its axis grown by its radius: over by at most the radius beyond each cap),
+/// whose fold's distance to a point has a closed form — a swept cylinder's is GJK's, and the
+/// local planner asks it at every predicted point.
 fn folded(o: &Obstacle, d: &DistalShape, radius_m: f64) -> Obstacle {
     let sweep = d.a - d.b;
+    if let Core::Solid(solid) = &o.core
+        && let crate::geometry::SolidKind::Cylinder {
+            half_length_m,
+            radius_m: r,
+        } = solid.kind
+        && solid.sweep_m == Vector3::zeros()
+    {
+        let axis = solid.rotation * Vector3::new(0.0, 0.0, 2.0 * half_length_m);
+        let capsule = Obstacle {
+            radius_m: o.radius_m,
+            motion: o.motion.shifted(&(-axis / 2.0)),
+            core: Core::Segment(axis),
+        };
+        return folded(&capsule, d, radius_m + r);
+    }
     let motion = o.motion.shifted(&-d.a);
     match &o.core {
         Core::Point => Obstacle::capsule(radius_m, sweep, motion),

@@ -119,7 +119,10 @@ impl Dwa {
             for (c, j) in &self.path_solids {
                 let o = &self.scene.obstacles[*j];
                 if let Core::Solid(solid) = &o.core {
-                    best = best.min(solid.distance_to_point(c, &p) - o.radius_m);
+                    let (offset, bound) = solid.bounding_sphere();
+                    if (p - (c + offset)).norm() - bound - o.radius_m < best {
+                        best = best.min(solid.distance_to_point(c, &p) - o.radius_m);
+                    }
                 }
             }
             if best <= 0.0 {
@@ -246,8 +249,15 @@ impl Dwa {
                     // A solid (after the spheres and capsules): its exact signed distance.
                     let o = &self.scene.obstacles[self.active[self.nearby[i]]];
                     if let Core::Solid(solid) = &o.core {
+                        // Its bounding sphere first: the exact query only when it may be
+                        // nearer than what is known.
+                        let limit = clearance.min(relevant);
+                        let (offset, bound) = solid.bounding_sphere();
+                        if (p - (c + offset)).norm() - bound - o.radius_m >= limit {
+                            continue;
+                        }
                         let d = solid.distance_to_point(c, &p) - o.radius_m;
-                        if d < clearance.min(relevant) {
+                        if d < limit {
                             clearance = d;
                             for (t, r) in thresholds.iter_mut().zip(&self.near_radii) {
                                 let reach = (clearance + r).max(0.0);
