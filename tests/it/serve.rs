@@ -84,17 +84,6 @@ impl Reply {
             .unwrap_or_else(|e| panic!("JSON body ({e}): {}", String::from_utf8_lossy(&self.body)))
     }
 
-    /// A 200 answer's JSON body.
-    fn planned(&self) -> Value {
-        assert_eq!(
-            self.status,
-            StatusCode::OK,
-            "{}",
-            String::from_utf8_lossy(&self.body)
-        );
-        self.json()
-    }
-
     /// A problem document with `code`; returns it.
     fn problem(&self, status: StatusCode, code: &str) -> Value {
         assert_eq!(
@@ -519,7 +508,7 @@ async fn boxes_and_cylinders_are_planned_around_and_returned_with_their_shapes()
              "quaternion_xyzw": [0, 0, 0.3826834, 0.9238795]}
         ]
     });
-    let v = send(&app, post_json("/v1/plans", &body)).await.planned();
+    let v = send(&app, post_json("/v1/plans", &body)).await.ok();
     assert!(
         v["metrics"]["min_arm_clearance_mm"].as_f64().expect("arm") >= 5.0 - 1e-6,
         "{}",
@@ -558,7 +547,7 @@ async fn a_joint_space_goal_is_planned_by_rrt_connect_and_reached_exactly() {
         "obstacles": [{"center_mm": [300, 0, 300], "shape": "box", "size_mm": [100, 100, 100]}],
         "seed": 3
     });
-    let v = send(&app, post_json("/v1/plans", &body)).await.planned();
+    let v = send(&app, post_json("/v1/plans", &body)).await.ok();
     assert_eq!(v["planner"], "rrt-connect", "the default for a joint goal");
     assert_eq!(v["fallback"], Value::Null, "asked for, not fallen back to");
     let points = v["joint_trajectory"]["points"].as_array().expect("points");
