@@ -153,6 +153,23 @@ impl Solid {
         if outside > 0.0 { outside } else { inside }
     }
 
+    /// [`Solid::distance_to_point`] where it is below `limit`; otherwise some value of at
+    /// least `limit` (the bounding sphere's distance: the exact query is left out where that
+    /// is already `limit` or more). For the inner loops that only want a nearer distance.
+    pub fn distance_to_point_below(
+        &self,
+        center: &Point3<f64>,
+        p: &Point3<f64>,
+        limit: f64,
+    ) -> f64 {
+        let (offset, bound) = self.bounding_sphere();
+        let lower = (p - (center + offset)).norm() - bound;
+        if lower >= limit {
+            return lower;
+        }
+        self.distance_to_point(center, p)
+    }
+
     /// The point of the solid centred on `center` nearest to `p` (`p` itself inside).
     pub fn nearest_point(&self, center: &Point3<f64>, p: &Point3<f64>) -> Point3<f64> {
         if self.sweep_m != Vector3::zeros() {

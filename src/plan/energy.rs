@@ -185,9 +185,16 @@ impl SolidNeuron {
     }
 
     /// The k = 1 neuron of a probe capsule `a`–`b` grown by `grow` (module docs, (3)).
-    fn probe_output(&self, a: &Point3<f64>, b: &Point3<f64>, grow: f64, t: f64) -> Option<f64> {
+    /// `reach` is `√(1 − cutoff·T)` ([`EnergyNetwork::probe_slack`]'s), worked out by the
+    /// caller once for all solids.
+    fn probe_output(
+        &self,
+        (a, b): (&Point3<f64>, &Point3<f64>),
+        grow: f64,
+        t: f64,
+        reach: f64,
+    ) -> Option<f64> {
         let l = self.inscribed + grow;
-        let reach = (1.0 - PROBE_CUTOFF_U_OVER_T * t).sqrt();
         // Farther than the neuron's range from the solid's bounding sphere: its floor,
         // without the exact (GJK) query.
         if self.segment_distance_lower(a, b) - self.grow - grow > l * (reach - 1.0) {
@@ -389,8 +396,11 @@ impl EnergyNetwork {
                 second_layer(1.0 - d_sq / big_sq, t)
             };
         }
-        for n in &self.solids {
-            q += n.probe_output(a, b, grow, t).unwrap_or(self.floor);
+        if !self.solids.is_empty() {
+            let reach = (1.0 - PROBE_CUTOFF_U_OVER_T * t).sqrt();
+            for n in &self.solids {
+                q += n.probe_output((a, b), grow, t, reach).unwrap_or(self.floor);
+            }
         }
         q
     }

@@ -119,10 +119,8 @@ impl Dwa {
             for (c, j) in &self.path_solids {
                 let o = &self.scene.obstacles[*j];
                 if let Core::Solid(solid) = &o.core {
-                    let (offset, bound) = solid.bounding_sphere();
-                    if (p - (c + offset)).norm() - bound - o.radius_m < best {
-                        best = best.min(solid.distance_to_point(c, &p) - o.radius_m);
-                    }
+                    let d = solid.distance_to_point_below(c, &p, best + o.radius_m);
+                    best = best.min(d - o.radius_m);
                 }
             }
             if best <= 0.0 {
@@ -249,14 +247,10 @@ impl Dwa {
                     // A solid (after the spheres and capsules): its exact signed distance.
                     let o = &self.scene.obstacles[self.active[self.nearby[i]]];
                     if let Core::Solid(solid) = &o.core {
-                        // Its bounding sphere first: the exact query only when it may be
-                        // nearer than what is known.
+                        // Exact only where it may be nearer than what is known.
                         let limit = clearance.min(relevant);
-                        let (offset, bound) = solid.bounding_sphere();
-                        if (p - (c + offset)).norm() - bound - o.radius_m >= limit {
-                            continue;
-                        }
-                        let d = solid.distance_to_point(c, &p) - o.radius_m;
+                        let d =
+                            solid.distance_to_point_below(c, &p, limit + o.radius_m) - o.radius_m;
                         if d < limit {
                             clearance = d;
                             for (t, r) in thresholds.iter_mut().zip(&self.near_radii) {
@@ -332,7 +326,8 @@ impl Dwa {
             for (a, c) in row.iter().enumerate() {
                 let o = &self.scene.obstacles[self.active[a]];
                 if let Core::Solid(solid) = &o.core {
-                    clearance = clearance.min(solid.distance_to_point(c, &s.position) - o.radius_m);
+                    let d = solid.distance_to_point_below(c, &s.position, clearance + o.radius_m);
+                    clearance = clearance.min(d - o.radius_m);
                     continue;
                 }
                 let axis = o.axis_m();
