@@ -8,7 +8,8 @@
 //! kinematics, IK, collision geometry, timing, the continuous whole-arm check), [`motion`]
 //! (the arm pipeline: a TCP plan made into a checked joint trajectory, re-planned or planned
 //! in joint space when it must be), [`scenario`] (files and their runner), [`online`]
-//! (sessions stepped once per control period), [`export`], [`bench`](mod@bench) and [`serve`] (the HTTP
+//! (sessions stepped once per control period), [`moveit`] (MoveIt's scene and request
+//! messages), [`export`], [`bench`](mod@bench) and [`serve`] (the HTTP
 //! service).
 //!
 //! Plan the paper's §5 scene for the bundled arm and check what comes back:
@@ -34,6 +35,7 @@ pub mod bench;
 pub mod export;
 pub mod geometry;
 pub mod motion;
+pub mod moveit;
 pub mod online;
 pub mod plan;
 pub mod preempt;

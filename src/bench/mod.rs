@@ -8,7 +8,9 @@
 //! Planners that do not sample are deterministic and run once per scenario whatever `--seeds`
 //! says (more seeds would repeat the same run).
 
+pub mod mbm;
 pub mod online;
+pub mod oracle;
 pub mod provenance;
 pub mod random;
 pub mod random_arm;

@@ -75,8 +75,18 @@ pub struct BenchArgs {
     replan_budget_ms: u64,
     /// With --random-arm: the robot the requests are for, a URDF (with its optional
     /// `<stem>.toml` side file; meshes found by --package-path) instead of the bundled arm.
-    #[arg(long, value_name = "URDF", requires = "random_arm")]
+    #[arg(long, value_name = "URDF")]
     robot: Option<PathBuf>,
+    /// Run MotionBenchMaker's problems under DIR (one directory per family of
+    /// `sceneNNNN.yaml` + `requestNNNN.yaml`, or one family's directory) for `--robot` (with
+    /// `--srdf`, `--package-path`), one at a time, each returned motion checked by an
+    /// independent oracle; prints VAMP's columns per family.
+    #[arg(long, value_name = "DIR", requires = "robot",
+          conflicts_with_all = ["random", "random_arm", "scenarios", "table1"])]
+    mbm: Option<PathBuf>,
+    /// With --mbm: at most N problems per family (the first N in name order).
+    #[arg(long, value_name = "N", requires = "mbm")]
+    per_family: Option<usize>,
     /// Write bar charts into DIR: path_length.svg, min_clearance.svg, iterations.svg.
     #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
@@ -85,6 +95,13 @@ pub struct BenchArgs {
 pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     use armplan::bench::{self, PaperTable, Sample, random::RandomSuite};
     use std::io::IsTerminal;
+
+    if let Some(dir) = &args.mbm {
+        return mbm(&args, dir);
+    }
+    if args.robot.is_some() && args.random_arm.is_none() {
+        anyhow::bail!("--robot goes with --random-arm or --mbm");
+    }
 
     let planners: Vec<PlannerKind> = if !args.planners.is_empty() {
         args.planners
@@ -359,3 +376,66 @@ enum Format {
 
 /// Largest random suite (a guard against typos that would run for hours).
 const MAX_RANDOM_SCENES: usize = 100_000;
+
+/// `armplan bench --mbm DIR`: every problem under DIR, one at a time (module docs of
+/// `armplan::bench::mbm`).
+fn mbm(args: &BenchArgs, dir: &std::path::Path) -> Result<ExitCode> {
+    use armplan::bench::mbm;
+    let urdf = args.robot.as_ref().context("--mbm needs --robot")?;
+    let planner = match args.planners.as_slice() {
+        [] => None,
+        [one] => Some(one.parse::<PlannerKind>()?),
+        _ => anyhow::bail!("--mbm runs one planner (--planners P)"),
+    };
+    let robot = std::sync::Arc::new(
+        armplan::robot::Robot::load_with(urdf, &args.robots.options())
+            .map_err(|e| anyhow::anyhow!("{e}"))?,
+    );
+    let mut problems = mbm::problems(dir).map_err(|e| anyhow::anyhow!(e))?;
+    if let Some(n) = args.per_family {
+        let mut kept: Vec<(String, std::path::PathBuf, std::path::PathBuf)> = Vec::new();
+        for p in problems {
+            if kept.iter().filter(|k| k.0 == p.0).count() < n {
+                kept.push(p);
+            }
+        }
+        problems = kept;
+    }
+    let started = std::time::Instant::now();
+    let mut runs = Vec::with_capacity(problems.len());
+    for (family, scene, request) in &problems {
+        let run = mbm::run_problem(&robot, family, scene, request, planner, args.seed);
+        if run.oracle.is_some_and(|o| o.colliding()) {
+            eprintln!(
+                "COLLIDING SUCCESS: {family}/{} (oracle: obstacles {:.2} mm, self {:.2} mm)",
+                run.name,
+                run.oracle.map_or(0.0, |o| o.obstacle_m * 1e3),
+                run.oracle.map_or(0.0, |o| o.self_m * 1e3)
+            );
+        }
+        runs.push(run);
+    }
+    let mut text = format!(
+        "# armplan bench --mbm\n\n{}\nRobot `{}` · {} problems in {:.1} s, one at a time. Plan time: planning and simplification (one figure). Every returned motion checked by the independent oracle every {} rad of joint motion.\n\n",
+        armplan::bench::provenance::Provenance::here(
+            std::env::args().collect::<Vec<_>>().join(" ")
+        )
+        .markdown(),
+        robot.name,
+        runs.len(),
+        started.elapsed().as_secs_f64(),
+        mbm::ORACLE_STEP_RAD
+    );
+    text.push_str(&mbm::report(&runs));
+    match &args.out {
+        Some(path) => std::fs::write(path, &text)
+            .with_context(|| format!("cannot write {}", path.display()))?,
+        None => print!("{text}"),
+    }
+    let colliding = runs.iter().any(|r| r.oracle.is_some_and(|o| o.colliding()));
+    Ok(if colliding {
+        ExitCode::from(super::EXIT_FAILED)
+    } else {
+        ExitCode::SUCCESS
+    })
+}

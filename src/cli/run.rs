@@ -19,7 +19,19 @@ use super::{EXIT_FAILED, RobotArgs};
 #[derive(clap::Args)]
 pub struct RunArgs {
     /// Scenario file, or the name of a bundled scenario (see `armplan scenarios`).
-    scenario: String,
+    #[arg(required_unless_present = "planning_scene")]
+    scenario: Option<String>,
+    /// A MoveIt `PlanningScene` (YAML or JSON, as MotionBenchMaker's `sceneN.yaml`) to plan
+    /// in, with `--motion-plan-request` and `--robot` instead of a scenario.
+    #[arg(long, value_name = "PATH", requires_all = ["motion_plan_request", "robot"], conflicts_with = "scenario")]
+    planning_scene: Option<PathBuf>,
+    /// A MoveIt `MotionPlanRequest` (YAML or JSON, as MotionBenchMaker's `requestN.yaml`).
+    #[arg(long, value_name = "PATH", requires = "planning_scene")]
+    motion_plan_request: Option<PathBuf>,
+    /// The robot's URDF for `--planning-scene` (its side file, `--srdf` and `--package-path`
+    /// as for `armplan robot`).
+    #[arg(long, value_name = "URDF", requires = "planning_scene")]
+    robot: Option<PathBuf>,
     /// Planner name (default: the scenario's `planner`).
     #[arg(long)]
     planner: Option<String>,
@@ -51,6 +63,9 @@ pub struct RunArgs {
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     let RunArgs {
         scenario,
+        planning_scene,
+        motion_plan_request,
+        robot,
         planner,
         seed,
         json,
@@ -64,7 +79,32 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         armplan::validate::sample_period("", p)
             .map_err(|e| anyhow::anyhow!("--sample-period: {}", e.reason))?;
     }
-    let scenario = Scenario::resolve_with(&scenario, &robots.options())?;
+    let (scenario, moveit) = match (scenario, planning_scene, motion_plan_request, robot) {
+        (Some(name), ..) => (Scenario::resolve_with(&name, &robots.options())?, None),
+        (None, Some(scene), Some(request), Some(urdf)) => {
+            let robot = armplan::robot::Robot::load_with(&urdf, &robots.options())
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let read = moveit_request(&scene, &request, std::sync::Arc::new(robot))?;
+            let scenario = Scenario {
+                name: request
+                    .file_stem()
+                    .map_or("moveit".into(), |s| s.to_string_lossy().into_owned()),
+                description: String::new(),
+                expectations: Vec::new(),
+                source: request.display().to_string(),
+                request: read.request.clone(),
+            };
+            (scenario, Some(read))
+        }
+        _ => anyhow::bail!(
+            "give a scenario, or --planning-scene with --motion-plan-request and --robot"
+        ),
+    };
+    if let Some(m) = &moveit {
+        for w in &m.warnings {
+            eprintln!("warning: {w}");
+        }
+    }
     if let Some(r) = &scenario.request.robot {
         for w in &r.warnings {
             eprintln!("warning: robot {}: {w}", r.name);
@@ -80,7 +120,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         Some(name) => name.parse::<PlannerKind>()?,
         None => scenario.request.planner,
     };
-    let budget = time_budget_ms.map(Duration::from_millis);
+    let budget = time_budget_ms
+        .or(moveit
+            .as_ref()
+            .map(|m| m.budget_ms.unwrap_or(armplan::moveit::DEFAULT_BUDGET_MS)))
+        .map(Duration::from_millis);
     let mut run = runner::run(&scenario, planner, PlanContext::new(seed, budget));
     if let Some(period) = sample_period {
         runner::resample(&mut run, &scenario.request, period);
@@ -93,7 +137,16 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         print!("{summary}");
     }
     if let Some(target) = json {
-        let text = serde_json::to_string_pretty(&Report::new(&run))?;
+        let report = serde_json::to_value(Report::new(&run))?;
+        let text = serde_json::to_string_pretty(&match &moveit {
+            // MoveIt's response, and armplan's own report beside it.
+            Some(m) => serde_json::json!({
+                "motion_plan_response": armplan::moveit::response::motion_plan_response(&run, &m.group_name),
+                "plan": report,
+                "warnings": m.warnings,
+            }),
+            None => report,
+        })?;
         if to_stdout {
             let mut out = std::io::stdout().lock();
             writeln!(out, "{text}")?;
@@ -135,6 +188,17 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     } else {
         ExitCode::from(EXIT_FAILED)
     })
+}
+
+/// A MotionBenchMaker-style pair of files read for `robot`; an input error naming the file
+/// and the field.
+pub(super) fn moveit_request(
+    scene: &Path,
+    request: &Path,
+    robot: std::sync::Arc<armplan::robot::Robot>,
+) -> Result<armplan::moveit::MoveItRequest> {
+    armplan::moveit::read_files(scene, request, &robot, &armplan::moveit::FILE_LIMITS)
+        .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// `armplan scenarios`: the bundled scenarios, one per line.

@@ -13,10 +13,19 @@
 //! the farthest collision geometry from joint `j`'s axis ([`Robot::sweep_radius_m`]), in
 //! metres. Trees grow by at most [`JointSpaceParams::step_m`] of it.
 //!
-//! **Edges** are certified, not sampled: with clearances `c_a`, `c_b` at the ends, the arm's
-//! clearance anywhere on the segment is at least `(c_a + c_b − D) / 2` (and the
-//! self-clearance at least `(s_a + s_b − 2D) / 2`); a segment whose bound does not keep the
-//! margin is split at its midpoint, to [`EDGE_DEPTH`] levels, and refused beyond.
+//! **Edges** are certified, not sampled: body by body (the links of one frame), with
+//! clearances `c_a`, `c_b` at the ends and the body's own travel bound
+//! `D_f = Σ_j R_f,j |Δq_j|` ([`Robot::link_sweep_m`]: the shoulder moves far less than the
+//! gripper), the body's clearance anywhere on the segment is at least `(c_a + c_b − D_f) / 2`
+//! (and the self-clearance at least `(s_a + s_b − 2D) / 2`, `D` the whole arm's); a segment
+//! whose bound does not keep the margin for every body is split at its midpoint, to
+//! [`EDGE_DEPTH`] levels, and refused beyond. A pose's clearances are exact up to
+//! [`CLEARANCE_CAP_M`] beyond the margin and that cap above it (a lower bound: obstacles
+//! beyond it are never measured exactly, most of a cluttered cell's).
+//!
+//! Ours: the whole-arm bound `(min c_a + min c_b − D) / 2` with one `D` for the whole arm, as
+//! before, certified the same edges only after many more splits in a cluttered cell (a
+//! MotionBenchMaker shelf: seconds instead of tens of milliseconds).
 //!
 //! **Caps.** At most [`JointSpaceParams::max_samples`] samples, [`JointSpaceParams::shortcuts`]
 //! shortcut attempts; the context's deadline is checked before every pose check — one edge may
@@ -31,10 +40,13 @@ use rand_chacha::ChaCha8Rng;
 use crate::geometry::Scene;
 use crate::plan::{PlanContext, PlanError};
 use crate::robot::collision::{ArmClearance, ArmShapes, PREDICTION_M};
-use crate::robot::{Joints, Robot};
+use crate::robot::{Joints, MAX_FRAMES, Robot};
 
 /// Bisection depth of an edge check (a segment is split into at most 2¹⁰ pieces).
 pub const EDGE_DEPTH: u32 = 10;
+
+/// Beyond the margin, a pose's clearances are exact up to this (m) and reported as it above.
+pub const CLEARANCE_CAP_M: f64 = 0.05;
 
 /// Parameters of the joint-space planner.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,10 +87,12 @@ pub enum JointSpaceError {
     Stopped(PlanError),
 }
 
-/// A pose's clearances: to the obstacles and floor, and to the robot itself.
+/// A pose's clearances: to the obstacles and floor (the least, and each body's: the links of
+/// one frame), and to the robot itself.
 #[derive(Debug, Clone, Copy)]
 struct Clear {
     env_m: f64,
+    by_frame: [f64; MAX_FRAMES],
     self_m: f64,
 }
 
@@ -92,6 +106,11 @@ struct Checker<'a> {
     /// margin, nor by the points between nodes).
     extra_margin_m: f64,
     scratch: Vec<ArmClearance>,
+    /// Each frame's travel bound per unit of each joint's motion: the largest of its links'
+    /// ([`Robot::link_sweep_m`]); frames without shapes are not listed.
+    frame_sweep: Vec<(usize, Joints)>,
+    /// The pieces of the segment [`Checker::edge`] is certifying (kept for its buffer).
+    pieces: std::collections::VecDeque<(Joints, Clear, Joints, Clear, u32)>,
     /// Whose deadline (or cancellation) stops the checks.
     ctx: Option<&'a PlanContext>,
     /// Why the checks stopped: from then on every pose is refused.
@@ -106,6 +125,21 @@ impl<'a> Checker<'a> {
         extra_margin_m: f64,
         ctx: Option<&'a PlanContext>,
     ) -> Self {
+        let mut frame_sweep: Vec<(usize, Joints)> = Vec::new();
+        for (l, link) in robot.links.iter().enumerate() {
+            if link.shapes.is_empty() || link.frame >= MAX_FRAMES {
+                continue;
+            }
+            let r = &robot.link_sweep_m[l];
+            match frame_sweep.iter_mut().find(|(f, _)| *f == link.frame) {
+                Some((_, bound)) => {
+                    for j in 0..bound.len() {
+                        bound[j] = bound[j].max(r[j]);
+                    }
+                }
+                None => frame_sweep.push((link.frame, *r)),
+            }
+        }
         Checker {
             robot,
             shapes: &robot.collision,
@@ -113,6 +147,8 @@ impl<'a> Checker<'a> {
             margin_m,
             extra_margin_m,
             scratch: ArmShapes::scratch(robot),
+            frame_sweep,
+            pieces: std::collections::VecDeque::new(),
             ctx,
             stopped: None,
         }
@@ -136,39 +172,73 @@ impl<'a> Checker<'a> {
         if !self.robot.within_limits(q) {
             return None;
         }
+        let cap = self.margin_m + CLEARANCE_CAP_M;
         let env_m = self
             .shapes
-            .clearances(self.robot, q, self.scene, 0.0, &mut self.scratch)
+            .clearances_capped(self.robot, q, self.scene, cap, &mut self.scratch)
             .distance_m;
         if env_m < self.margin_m {
             return None;
+        }
+        let mut by_frame = [cap; MAX_FRAMES];
+        for (c, link) in self.scratch.iter().zip(&self.robot.links) {
+            if let Some(f) = by_frame.get_mut(link.frame) {
+                *f = f.min(c.distance_m);
+            }
         }
         let self_m = self
             .shapes
             .self_clearance(self.robot, q)
             .map_or(PREDICTION_M, |s| s.distance_m);
-        (self_m > 0.0 && self_m >= self.robot.self_margin_m).then_some(Clear { env_m, self_m })
+        (self_m > 0.0 && self_m >= self.robot.self_margin_m).then_some(Clear {
+            env_m,
+            by_frame,
+            self_m,
+        })
     }
 
     /// Whether the joint-space segment between two checked poses is certified clear (module
-    /// docs).
+    /// docs). The pieces are taken coarsest first (breadth first: the midpoint, then the
+    /// quarter points, ...), so that a segment through an obstacle is refused after a few
+    /// pose checks instead of after certifying everything on one side of it first (shortcut
+    /// attempts across a cluttered cell are mostly such segments: 18 times fewer pose checks
+    /// on a MotionBenchMaker box problem). The same segments are certified either way.
     fn edge(&mut self, a: &Joints, ca: Clear, b: &Joints, cb: Clear, depth: u32) -> bool {
-        let d = self.robot.travel_bound_m(a, b);
-        let env_ok = (ca.env_m + cb.env_m - d) / 2.0 >= self.margin_m;
-        let self_ok = (ca.self_m + cb.self_m - 2.0 * d) / 2.0 > 0.0;
-        if env_ok && self_ok {
-            return true;
-        }
-        if depth == 0 {
-            return false;
-        }
-        let mid: Joints = Joints::from_fn(a.len(), |j| 0.5 * (a[j] + b[j]));
-        match self.pose(&mid) {
-            Some(cm) => {
-                self.edge(a, ca, &mid, cm, depth - 1) && self.edge(&mid, cm, b, cb, depth - 1)
+        let mut pieces = std::mem::take(&mut self.pieces);
+        pieces.clear();
+        pieces.push_back((*a, ca, *b, cb, depth));
+        let certified = loop {
+            let Some((a, ca, b, cb, depth)) = pieces.pop_front() else {
+                break true;
+            };
+            if self.piece_clear(&a, &ca, &b, &cb) {
+                continue;
             }
-            None => false,
-        }
+            if depth == 0 {
+                break false;
+            }
+            let mid: Joints = Joints::from_fn(a.len(), |j| 0.5 * (a[j] + b[j]));
+            match self.pose(&mid) {
+                Some(cm) => {
+                    pieces.push_back((a, ca, mid, cm, depth - 1));
+                    pieces.push_back((mid, cm, b, cb, depth - 1));
+                }
+                None => break false,
+            }
+        };
+        self.pieces = pieces;
+        certified
+    }
+
+    /// Whether the bounds of the module docs certify the segment `a`–`b` as it is.
+    fn piece_clear(&self, a: &Joints, ca: &Clear, b: &Joints, cb: &Clear) -> bool {
+        let d = self.robot.travel_bound_m(a, b);
+        let env_ok = (ca.env_m + cb.env_m - d) / 2.0 >= self.margin_m
+            || self.frame_sweep.iter().all(|(f, r)| {
+                let d_f: f64 = (0..a.len()).map(|j| (b[j] - a[j]).abs() * r[j]).sum();
+                (ca.by_frame[*f] + cb.by_frame[*f] - d_f) / 2.0 >= self.margin_m
+            });
+        env_ok && (ca.self_m + cb.self_m - 2.0 * d) / 2.0 > 0.0
     }
 }
 

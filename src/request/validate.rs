@@ -530,10 +530,35 @@ impl ProblemSpec {
     }
 }
 
-/// The default workspace: the robot's reach about its base, above the floor (mm).
+/// The default workspace: the robot's reach about its first joint (the bound `R_1` of
+/// [`Robot::sweep_radius_m`] on every point's distance from that joint's frame origin, which
+/// stands with the base), above the floor (mm). A robot on a pedestal (MotionBenchMaker's
+/// UR5 stands 0.91 m up) reaches about its shoulder, not about the root's origin.
 pub(super) fn reach_box_mm(robot: &Robot) -> ([f64; 3], [f64; 3]) {
-    let reach_mm = robot.sweep_radius_m[0] * 1e3;
-    ([-reach_mm, -reach_mm, 0.0], [reach_mm, reach_mm, reach_mm])
+    let (o, reach_mm) = reach_about_first_joint_mm(robot);
+    (
+        [o[0] - reach_mm, o[1] - reach_mm, 0.0],
+        [
+            o[0] + reach_mm,
+            o[1] + reach_mm,
+            (o[2] + reach_mm).max(reach_mm),
+        ],
+    )
+}
+
+/// The first joint's frame origin (it stands with the base) and the robot's reach about it
+/// (mm): no point of the arm is farther from it.
+pub(crate) fn reach_about_first_joint_mm(robot: &Robot) -> ([f64; 3], f64) {
+    let n = robot.frame_count().min(crate::robot::MAX_FRAMES);
+    let mut frames = [nalgebra::Isometry3::identity(); crate::robot::MAX_FRAMES];
+    robot.frames(&robot.home(), &mut frames[..n]);
+    // The first joint's axis passes through the origin of the frame after it, about which
+    // `sweep_radius_m[0]` bounds every point.
+    let o = frames[(robot.base_rigid_frame() + 1).min(n.saturating_sub(1))]
+        .translation
+        .vector
+        * 1e3;
+    ([o.x, o.y, o.z], robot.sweep_radius_m[0] * 1e3)
 }
 
 #[cfg(test)]

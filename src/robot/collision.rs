@@ -274,6 +274,9 @@ pub struct ArmShapes {
     shapes: Vec<Posable>,
     /// For each link, the range of its shapes in `shapes`.
     by_link: Vec<std::ops::Range<usize>>,
+    /// For each link, a sphere in its frame holding all its shapes (centre, radius; a zero
+    /// sphere for a link without shapes): one test skips every shape of the link.
+    link_spheres: Vec<(Point3<f64>, f64)>,
     /// Frames at or below this index keep their height: exempt from the floor check
     /// ([`Robot::floor_level_frame`]).
     floor_level_frame: usize,
@@ -303,6 +306,15 @@ impl ArmShapes {
     /// The robot's shapes, as built when it loaded (a cheap clone: the shapes are shared).
     pub fn new(robot: &Robot) -> Self {
         (*robot.collision).clone()
+    }
+
+    /// These shapes with no floor: no link is kept above z = 0 (a MoveIt planning scene has
+    /// no implicit floor; its objects are the world).
+    pub fn without_floor(&self) -> Self {
+        Self {
+            floor_level_frame: usize::MAX,
+            ..self.clone()
+        }
     }
 
     /// Builds the posable shapes of `robot`'s links.
@@ -335,9 +347,31 @@ impl ArmShapes {
             }
             by_link.push(first..shapes.len());
         }
+        let link_spheres = by_link
+            .iter()
+            .map(|range| {
+                let pieces = &shapes[range.clone()];
+                if pieces.is_empty() {
+                    return (Point3::origin(), 0.0);
+                }
+                let sum = pieces.iter().fold(Vector3::zeros(), |s, p| {
+                    s + p.bound_a.coords + p.bound_b.coords
+                });
+                let centre = Point3::from(sum / (2 * pieces.len()) as f64);
+                let radius = pieces
+                    .iter()
+                    .map(|p| {
+                        (p.bound_a - centre).norm().max((p.bound_b - centre).norm())
+                            + p.bound_radius_m
+                    })
+                    .fold(0.0, f64::max);
+                (centre, radius)
+            })
+            .collect();
         Self {
             shapes,
             by_link,
+            link_spheres,
             floor_level_frame: robot.floor_level_frame(),
         }
     }
@@ -366,6 +400,24 @@ impl ArmShapes {
         per_link: &mut [ArmClearance],
     ) -> ArmClearance {
         self.nearest(robot, q, scene, t_s, per_link, false)
+    }
+
+    /// [`ArmShapes::clearances`] capped at `cap_m`: each link's clearance exactly where it is
+    /// below `cap_m`, else `cap_m` (a lower bound). Obstacles whose bound keeps a link beyond
+    /// the cap are never measured exactly, which is most of them in a cluttered cell: the
+    /// joint-space planner's pose checks need no more ([`crate::motion`]). Allocation-free.
+    pub fn clearances_capped(
+        &self,
+        robot: &Robot,
+        q: &Joints,
+        scene: &Scene,
+        cap_m: f64,
+        per_link: &mut [ArmClearance],
+    ) -> ArmClearance {
+        let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
+        let n = robot.frame_count().min(frames.len());
+        robot.frames(q, &mut frames[..n]);
+        self.nearest_within(&frames[..n], scene, 0.0, per_link, false, cap_m)
     }
 
     /// The smallest clearance of the whole arm at `q` (obstacles at `t_s`, and the floor) —
@@ -418,56 +470,93 @@ impl ArmShapes {
         per_link: &mut [ArmClearance],
         single: bool,
     ) -> ArmClearance {
+        self.nearest_within(frames, scene, t_s, per_link, single, PREDICTION_M)
+    }
+
+    /// [`ArmShapes::nearest_posed`] with every entry starting at `cap_m` (what is beyond it
+    /// is reported as `cap_m`).
+    fn nearest_within(
+        &self,
+        frames: &[Isometry3<f64>],
+        scene: &Scene,
+        t_s: f64,
+        per_link: &mut [ArmClearance],
+        single: bool,
+        cap_m: f64,
+    ) -> ArmClearance {
         // Every whole-arm check is a preemption point of heavy server work (a thread-local
         // read elsewhere; `crate::preempt`).
         crate::preempt::point();
         for (l, c) in per_link.iter_mut().enumerate() {
             *c = ArmClearance {
-                distance_m: PREDICTION_M,
+                distance_m: cap_m,
                 link: l,
                 nearest: Nearest::Floor,
             };
         }
-        for s in &self.shapes {
-            let posed = s.core.posed(&frames[s.frame]);
-            let entry = &mut per_link[if single { 0 } else { s.link }];
-            // The bounding capsule, posed only for the shapes that have one (hulls).
-            let (bound_a, bound_b) = if s.bounded {
-                (frames[s.frame] * s.bound_a, frames[s.frame] * s.bound_b)
-            } else {
-                (s.bound_a, s.bound_b)
+        // Link by link: the link's bounding sphere first, then its shapes, for each obstacle
+        // (a gripper's finger is fifteen convex pieces, and most obstacles are nowhere near it).
+        for (l, range) in self.by_link.iter().enumerate() {
+            let Some(first) = self.shapes.get(range.start) else {
+                continue;
             };
+            let frame = &frames[first.frame];
+            let (sphere_centre, sphere_radius) = self.link_spheres[l];
+            let centre = frame * sphere_centre;
+            let entry = &mut per_link[if single { 0 } else { l }];
             for (j, o) in scene.obstacles.iter().enumerate() {
                 let c = o.center_at(t_s);
-                // A lower bound from the link's bounding capsule (hulls only: for a capsule or
-                // a sphere it is the exact query) and the obstacle's core — a solid's bounding
-                // sphere: skip what cannot be nearer.
-                if s.bounded {
-                    let lower = match &o.core {
-                        ObstacleCore::Point => point_segment_distance(&c, &bound_a, &bound_b),
-                        ObstacleCore::Segment(axis) => {
-                            segment_segment_distance(&bound_a, &bound_b, &c, &(c + axis))
+                let reach = entry.distance_m + sphere_radius + o.radius_m;
+                let to_centre = match &o.core {
+                    ObstacleCore::Point => (centre - c).norm(),
+                    ObstacleCore::Segment(axis) => point_segment_distance(&centre, &c, &(c + axis)),
+                    ObstacleCore::Solid(solid) => solid.distance_to_point_below(&c, &centre, reach),
+                };
+                if to_centre >= reach {
+                    continue;
+                }
+                for s in &self.shapes[range.clone()] {
+                    let posed = s.core.posed(frame);
+                    // The bounding capsule (hulls only: for a capsule or a sphere it is the
+                    // exact query) and the obstacle's core — a solid's bounding sphere, then
+                    // the slab test along its axes (a table's thin top is far from most links
+                    // that its sphere holds): skip what cannot be nearer.
+                    if s.bounded {
+                        let (bound_a, bound_b) = (frame * s.bound_a, frame * s.bound_b);
+                        let lower = match &o.core {
+                            ObstacleCore::Point => point_segment_distance(&c, &bound_a, &bound_b),
+                            ObstacleCore::Segment(axis) => {
+                                segment_segment_distance(&bound_a, &bound_b, &c, &(c + axis))
+                            }
+                            ObstacleCore::Solid(solid) => {
+                                let (offset, r) = solid.bounding_sphere();
+                                let sphere =
+                                    point_segment_distance(&(c + offset), &bound_a, &bound_b) - r;
+                                if sphere - s.bound_radius_m - o.radius_m >= entry.distance_m {
+                                    sphere
+                                } else {
+                                    sphere.max(solid.segment_distance_lower(&c, &bound_a, &bound_b))
+                                }
+                            }
+                        };
+                        if lower - s.bound_radius_m - o.radius_m >= entry.distance_m {
+                            continue;
                         }
-                        ObstacleCore::Solid(solid) => {
-                            let (offset, r) = solid.bounding_sphere();
-                            point_segment_distance(&(c + offset), &bound_a, &bound_b) - r
-                        }
-                    };
-                    if lower - s.bound_radius_m - o.radius_m >= entry.distance_m {
-                        continue;
+                    }
+                    let d = obstacle_distance(posed, &o.core, c) - s.radius_m - o.radius_m;
+                    if d < entry.distance_m {
+                        entry.distance_m = d;
+                        entry.nearest = Nearest::Obstacle(j);
                     }
                 }
-                let d = obstacle_distance(posed, &o.core, c) - s.radius_m - o.radius_m;
-                if d < entry.distance_m {
-                    entry.distance_m = d;
-                    entry.nearest = Nearest::Obstacle(j);
-                }
             }
-            if s.frame > self.floor_level_frame {
-                let d = s.core.lowest_z(&frames[s.frame]) - s.radius_m;
-                if d < entry.distance_m {
-                    entry.distance_m = d;
-                    entry.nearest = Nearest::Floor;
+            if first.frame > self.floor_level_frame {
+                for s in &self.shapes[range.clone()] {
+                    let d = s.core.lowest_z(frame) - s.radius_m;
+                    if d < entry.distance_m {
+                        entry.distance_m = d;
+                        entry.nearest = Nearest::Floor;
+                    }
                 }
             }
         }

@@ -25,6 +25,7 @@ pub mod mesh;
 pub mod self_collision;
 mod shape;
 pub mod spline;
+pub mod srdf;
 pub mod sweep;
 pub mod timing;
 pub mod trajectory;
@@ -195,6 +196,8 @@ pub struct Robot {
     pub locked_joints: Vec<(String, f64)>,
     /// Which link pairs are checked for self-collision.
     pub self_collision: self_collision::Matrix,
+    /// The SRDF's chain groups ([`srdf`]; none without an SRDF).
+    pub planning_groups: Vec<srdf::PlanningGroup>,
     /// The collision shapes ready to pose (built once at load).
     pub collision: Arc<collision::ArmShapes>,
     /// Frames 1..: one per segment (frame 0 is the base).
@@ -366,6 +369,29 @@ impl Robot {
     /// tool orientation is the default.
     pub fn home(&self) -> Joints {
         self.clamp(&self.home_rad)
+    }
+
+    /// The planning frame: the name of the base link (frame 0), in which every position of a
+    /// request is given.
+    pub fn root_link_name(&self) -> &str {
+        self.links
+            .iter()
+            .find(|l| l.frame == 0)
+            .map_or("", |l| l.name.as_str())
+    }
+
+    /// Whether `group`'s chain is the one this robot plans: its base stands with the base
+    /// and its tip is moved by every joint of the chain (the TCP link, or a link fixed to
+    /// the last joint's link or beyond it).
+    pub fn plans_group(&self, group: &srdf::PlanningGroup) -> bool {
+        let frame = |name: &str| self.links.iter().find(|l| l.name == name).map(|l| l.frame);
+        let last_joint_frame = self
+            .segments
+            .iter()
+            .rposition(|s| s.axis.is_some())
+            .map_or(0, |k| k + 1);
+        matches!(frame(&group.base_link), Some(f) if f <= self.base_rigid_frame())
+            && matches!(frame(&group.tip_link), Some(f) if f >= last_joint_frame)
     }
 
     /// The largest frame index rigid with the base (no movable joint before it): links with

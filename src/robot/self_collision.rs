@@ -45,6 +45,8 @@ pub enum Allowed {
     Never,
     /// Listed in the SRDF.
     Srdf,
+    /// Allowed by a request's planning scene (MoveIt's allowed collision matrix).
+    Scene,
 }
 
 /// Where the matrix came from.
@@ -96,6 +98,17 @@ impl Matrix {
             .iter()
             .map(|&(a, b)| (name(a), name(b)))
             .collect()
+    }
+
+    /// This matrix with the link pairs `pairs` (`a < b`) allowed too ([`Allowed::Scene`]):
+    /// those of them it checks are no longer checked.
+    pub fn allowing(&self, pairs: &[(usize, usize)]) -> Matrix {
+        let mut m = self.clone();
+        m.checked.retain(|p| !pairs.contains(p));
+        for p in self.checked.iter().filter(|p| pairs.contains(p)) {
+            m.allowed.push((p.0, p.1, Allowed::Scene));
+        }
+        m
     }
 
     /// The matrix from an SRDF's `disable_collisions`; also returns the link names it gave

@@ -118,6 +118,9 @@ pub struct Problem {
     pub pointer: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub request_id: Option<String>,
+    /// `POST /v1/moveit/plan`: MoveIt's `MoveItErrorCodes` value of the failure.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub moveit_error_code: Option<i32>,
     /// A failed plan for a robot loaded with warnings (geometry not checked, default limits):
     /// the robot's warnings, as a successful plan would carry them.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -159,6 +162,7 @@ impl ApiError {
                 pointer: None,
                 request_id: None,
                 warnings: Vec::new(),
+                moveit_error_code: None,
             }),
             retry_after_s: None,
         }

@@ -24,6 +24,7 @@ pub mod wire;
 mod catalogue;
 mod extract;
 mod middleware;
+mod moveit;
 mod plans;
 mod server;
 
@@ -235,6 +236,7 @@ pub struct Arrival(pub std::time::Instant);
     ),
     paths(
         create_plan,
+        moveit::plan_moveit,
         get_plan,
         get_plan_csv,
         list_robots,
@@ -274,6 +276,7 @@ pub fn router(state: Arc<AppState>) -> Router {
     let body_timeout_s = state.config.body_timeout_s;
     Router::new()
         .route("/v1/plans", post(create_plan))
+        .route("/v1/moveit/plan", post(moveit::plan_moveit))
         .route("/v1/plans/{plan_id}", get(get_plan))
         .route("/v1/plans/{plan_id}/trajectory.csv", get(get_plan_csv))
         .route("/v1/robots", get(list_robots))

@@ -4,6 +4,7 @@ mod bench;
 mod cli;
 mod dwa;
 mod hostile;
+mod moveit;
 mod real_robots;
 mod robot;
 mod scenarios;

@@ -3,7 +3,8 @@
 //!
 //! **The chain.** armplan plans for the serial chain from the root link (or the side file's
 //! `base_link`) to the tool link (side
-//! file `[tool] link`, else the deepest link below the deepest movable joint, reached through
+//! file `[tool] link`, else the tip of the SRDF's first `<chain>` planning group —
+//! [`super::srdf`] — else the deepest link below the deepest movable joint, reached through
 //! fixed joints only; ties go to the link first in the file). Fixed side branches — ROS-
 //! Industrial's `base`, `flange` and `tool0`, UR's `ft_frame`, sensor frames, Panda's `*_sc`
 //! links — are not part of the chain, but they move rigidly with the chain link they hang
@@ -235,7 +236,24 @@ pub fn from_str_embedded(
     };
     let (tree, root) = Tree::build(&err, &robot)?;
     let tool_side = side.tool.clone().unwrap_or_default();
-    let tool_name = tree.tool_link(&err, root, tool_side.link.as_deref())?;
+    let collision = side.collision.clone().unwrap_or_default();
+    let srdf_text = side::srdf_text(options, collision.srdf.as_deref(), dir, embedded_srdf)?;
+    let planning_groups = match &srdf_text {
+        Some((name, text)) => {
+            super::srdf::chain_groups(text).map_err(|reason| RobotError::Invalid {
+                file: name.clone(),
+                field: "group".into(),
+                reason,
+            })?
+        }
+        None => Vec::new(),
+    };
+    // The tool link: the side file's, else the first SRDF chain group's tip.
+    let srdf_tip = planning_groups
+        .iter()
+        .map(|g| g.tip_link.as_str())
+        .find(|tip| robot.links.iter().any(|l| l.name == *tip));
+    let tool_name = tree.tool_link(&err, root, tool_side.link.as_deref().or(srdf_tip))?;
     let base = tree.base(&err, root, side.base_link.as_deref(), tool_name)?;
     let chain = chain::build(&err, base.name, &base.joints, &side)?;
     chain.check(&err, &robot, &side, base.name, tool_name)?;
@@ -254,7 +272,6 @@ pub fn from_str_embedded(
         .map(|s| s.origin.translation.vector.norm())
         .sum();
     let tool_radius_m = side::tool_radius(&err, tool_side.radius, reach_m)?;
-    let collision = side.collision.clone().unwrap_or_default();
     let safety_margin_m = side::margin(
         &err,
         "collision.safety_margin",
@@ -268,7 +285,6 @@ pub fn from_str_embedded(
         reach_m,
     )?;
     let (home_rad, preferred_rad) = side::home(&err, side.home_rad.as_deref(), &joints)?;
-    let srdf_text = side::srdf_text(options, collision.srdf.as_deref(), dir, embedded_srdf)?;
 
     let mut loaded = Robot {
         name: robot.name.clone(),
@@ -289,6 +305,7 @@ pub fn from_str_embedded(
         warnings,
         locked_joints: locked,
         self_collision: self_collision::Matrix::default(),
+        planning_groups,
         collision: Arc::default(),
         segments,
     };
