@@ -65,7 +65,11 @@ pub fn plan_arm(
     if planner == PlannerKind::RrtConnect {
         // The joint-space planner asked for by name (a joint-space goal's default): the plan
         // the others fall back to, with no fallback of its own.
-        return match fallback(robot, &problem.scene, &ends, &options, ctx) {
+        let params = JointSpaceParams {
+            max_samples: NAMED_MAX_SAMPLES,
+            ..JointSpaceParams::default()
+        };
+        return match fallback_with(robot, &problem.scene, &ends, &options, ctx, &params) {
             Ok((plan, arm)) => {
                 let mut metrics =
                     metrics::evaluate(&problem.scene, &plan.path, plan.times_s.as_deref());
@@ -257,6 +261,35 @@ pub fn fallback(
     options: &ArmOptions,
     ctx: &PlanContext,
 ) -> Result<(Plan, ArmPlan), ArmError> {
+    fallback_with(
+        robot,
+        scene,
+        ends,
+        options,
+        ctx,
+        &JointSpaceParams::default(),
+    )
+}
+
+/// Most samples of `rrt-connect` asked for by name (a joint-space goal's planner, every MoveIt
+/// request's): four times the fallback's. It is then the request's only planner, and a
+/// cluttered cell's narrow passages need the samples (MotionBenchMaker's Panda `cage`
+/// problems: 4 of 10 solved within 4,000, 8 of 10 within 16,000); the deadline still bounds
+/// the search, and a search cut by it fails whatever it had found.
+pub const NAMED_MAX_SAMPLES: usize = 16_000;
+
+/// [`fallback`] with the joint-space planner's parameters `params`.
+///
+/// # Errors
+/// As [`fallback`].
+pub fn fallback_with(
+    robot: &Robot,
+    scene: &Scene,
+    ends: &arm::Endpoints,
+    options: &ArmOptions,
+    ctx: &PlanContext,
+    params: &JointSpaceParams,
+) -> Result<(Plan, ArmPlan), ArmError> {
     ctx.check_at(Stage::Ik).map_err(ArmError::Stopped)?;
     let (q_start, q_goal) = (&ends.start_rad, ends.goal_rad);
     let limits = options.limits(robot);
@@ -267,7 +300,7 @@ pub fn fallback(
             .unwrap_or(0.0)
     };
     let window_s = 1.5 * duration(&densified(robot, &[*q_start, q_goal])) + 0.2;
-    let params = JointSpaceParams::default();
+    let params = *params;
     let moving = scene.has_moving();
     // (window, timings): around where the moving obstacles go during the window
     // and shorter ones; `None`: around the static ones only, the path then timed at its
