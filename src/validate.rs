@@ -179,6 +179,19 @@ impl From<String> for FieldPath {
     }
 }
 
+/// What a JSON value is, as an error message says it (`a number`, `an object`, ...).
+pub fn json_kind(v: &serde_json::Value) -> &'static str {
+    use serde_json::Value;
+    match v {
+        Value::Null => "null",
+        Value::Bool(_) => "a boolean",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a string",
+        Value::Array(_) => "an array",
+        Value::Object(_) => "an object",
+    }
+}
+
 /// A field that failed validation: where it is ([`FieldPath`]) and, in words a user can act
 /// on, what is wrong with it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

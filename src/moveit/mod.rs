@@ -240,14 +240,15 @@ pub fn read_parts(
             }
         }
     }
-    // The allowed collision matrix: robot pairs it allows are not self-checked.
-    let robot = match scene.get("allowed_collision_matrix") {
-        Some(acm) => with_matrix(robot, &acm, &object_ids, &mut warnings).map_err(&invalid)?,
-        None => robot.clone(),
-    };
-    // No floor: MoveIt's world is the scene's objects (a robot may reach below its base).
+    // The robot as the scene has it: the pairs its allowed collision matrix allows are not
+    // self-checked, and no floor (MoveIt's world is the scene's objects; a robot may reach
+    // below its base).
     let robot = {
-        let mut r = (*robot).clone();
+        let mut r = (**robot).clone();
+        if let Some(acm) = scene.get("allowed_collision_matrix") {
+            r.self_collision =
+                scene_matrix(robot, &acm, &object_ids, &mut warnings).map_err(&invalid)?;
+        }
         r.collision = Arc::new(r.collision.without_floor());
         Arc::new(r)
     };
@@ -459,32 +460,38 @@ fn planning_frames(scene: &Owned<'_>, robot: &Robot) -> Result<Vec<String>, Fiel
                 ));
             }
         }
-        if let Some(tf) = t.get("transform") {
-            tf.object(&["translation", "rotation"])?;
-            let p = match tf.get("translation") {
-                Some(p) => p.components(["x", "y", "z"])?,
-                None => [0.0; 3],
-            };
-            let q = match tf.get("rotation") {
-                Some(q) => q.components(["x", "y", "z", "w"])?,
-                None => [0.0, 0.0, 0.0, 1.0],
-            };
-            let rotation = crate::validate::unit_quaternion("", q)
-                .map_err(|e| error(&format!("{}/rotation", tf.pointer), e.reason))?;
-            if p.iter().any(|v| v.abs() > 1e-9) || rotation.angle() > 1e-9 {
-                return Err(error(
-                    &tf.pointer,
-                    format!(
-                        "frame `{child}` is not the planning frame: armplan takes every object \
+        if let Some(tf) = t.get("transform")
+            && !is_identity(&tf)?
+        {
+            return Err(error(
+                &tf.pointer,
+                format!(
+                    "frame `{child}` is not the planning frame: armplan takes every object \
                          in the robot's root frame `{}`",
-                        robot.root_link_name()
-                    ),
-                ));
-            }
+                    robot.root_link_name()
+                ),
+            ));
         }
         frames.push(child.to_owned());
     }
     Ok(frames)
+}
+
+/// Whether a ROS `Transform` (`translation`, `rotation`; either absent is the identity's) is
+/// the identity, to a nanometre and a nanoradian.
+fn is_identity(t: &Owned<'_>) -> Result<bool, FieldError> {
+    t.object(&["translation", "rotation"])?;
+    let p = match t.get("translation") {
+        Some(p) => p.components(["x", "y", "z"])?,
+        None => [0.0; 3],
+    };
+    let q = match t.get("rotation") {
+        Some(q) => q.components(["x", "y", "z", "w"])?,
+        None => [0.0, 0.0, 0.0, 1.0],
+    };
+    let rotation = crate::validate::unit_quaternion("", q)
+        .map_err(|e| error(&format!("{}/rotation", t.pointer), e.reason))?;
+    Ok(p.iter().all(|v| v.abs() <= 1e-9) && rotation.angle() <= 1e-9)
 }
 
 fn header_frame<'a>(h: &Owned<'a>) -> Result<&'a str, FieldError> {
@@ -740,14 +747,14 @@ fn primitive(
     Ok(spec)
 }
 
-/// `robot` with the pairs of its links that the scene's allowed collision matrix allows left
-/// out of the self-collision check.
-fn with_matrix(
-    robot: &Arc<Robot>,
+/// `robot`'s self-collision matrix with the pairs of its links that the scene's allowed
+/// collision matrix `acm` allows left out.
+fn scene_matrix(
+    robot: &Robot,
     acm: &Owned<'_>,
     objects: &[String],
     warnings: &mut Vec<String>,
-) -> Result<Arc<Robot>, FieldError> {
+) -> Result<crate::robot::self_collision::Matrix, FieldError> {
     acm.object(&[
         "entry_names",
         "entry_values",
@@ -849,13 +856,7 @@ fn with_matrix(
             if object_pairs.len() > 3 { ", ..." } else { "" }
         ));
     }
-    let matrix = robot.self_collision.allowing(&allowed);
-    if matrix == robot.self_collision {
-        return Ok(robot.clone());
-    }
-    let mut r = (**robot).clone();
-    r.self_collision = matrix;
-    Ok(Arc::new(r))
+    Ok(robot.self_collision.allowing(&allowed))
 }
 
 /// Reads a `RobotState`'s joint positions of the chain into `q` (other joints ignored).
@@ -880,18 +881,7 @@ fn joint_state(
         m.object(&["header", "joint_names", "transforms", "twist", "wrench"])?;
         if let Some(ts) = m.get("transforms") {
             for t in ts.array()? {
-                t.object(&["translation", "rotation"])?;
-                let p = match t.get("translation") {
-                    Some(p) => p.components(["x", "y", "z"])?,
-                    None => [0.0; 3],
-                };
-                let q = match t.get("rotation") {
-                    Some(q) => q.components(["x", "y", "z", "w"])?,
-                    None => [0.0, 0.0, 0.0, 1.0],
-                };
-                let r = crate::validate::unit_quaternion("", q)
-                    .map_err(|e| error(&format!("{}/rotation", t.pointer), e.reason))?;
-                if p.iter().any(|v| v.abs() > 1e-9) || r.angle() > 1e-9 {
+                if !is_identity(&t)? {
                     return Err(error(
                         &t.pointer,
                         "a multi-DOF joint away from the identity is not supported: the robot's \

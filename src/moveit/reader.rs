@@ -6,7 +6,7 @@
 
 use serde_json::{Map, Value};
 
-use crate::validate::{FieldError, FieldPath};
+use crate::validate::{FieldError, FieldPath, json_kind};
 
 /// Most entries an array of a MoveIt message may have (objects, primitives, joints, ACM
 /// rows): far beyond any cell, small enough that nothing sized by it is large.
@@ -15,17 +15,6 @@ pub const MAX_ENTRIES: usize = 10_000;
 /// A field error at `pointer`.
 pub fn error(pointer: &str, reason: impl Into<String>) -> FieldError {
     FieldError::new(FieldPath::parse_pointer(pointer), reason)
-}
-
-fn kind(v: &Value) -> &'static str {
-    match v {
-        Value::Null => "null",
-        Value::Bool(_) => "a boolean",
-        Value::Number(_) => "a number",
-        Value::String(_) => "a string",
-        Value::Array(_) => "an array",
-        Value::Object(_) => "an object",
-    }
 }
 
 /// A node and the pointer string it owns (children borrow from it).
@@ -48,7 +37,7 @@ impl<'a> Owned<'a> {
         let Value::Object(map) = self.value else {
             return Err(error(
                 &self.pointer,
-                format!("must be an object, got {}", kind(self.value)),
+                format!("must be an object, got {}", json_kind(self.value)),
             ));
         };
         if let Some(k) = map.keys().find(|k| !known.contains(&k.as_str())) {
@@ -83,7 +72,7 @@ impl<'a> Owned<'a> {
         let Value::Array(items) = self.value else {
             return Err(error(
                 &self.pointer,
-                format!("must be an array, got {}", kind(self.value)),
+                format!("must be an array, got {}", json_kind(self.value)),
             ));
         };
         if items.len() > MAX_ENTRIES {
@@ -118,7 +107,7 @@ impl<'a> Owned<'a> {
         self.value.as_str().ok_or_else(|| {
             error(
                 &self.pointer,
-                format!("must be a string, got {}", kind(self.value)),
+                format!("must be a string, got {}", json_kind(self.value)),
             )
         })
     }
@@ -166,7 +155,7 @@ impl<'a> Owned<'a> {
                     format!(
                         "must be [{}] or an object with those keys, got {}",
                         names.join(", "),
-                        kind(other)
+                        json_kind(other)
                     ),
                 ));
             }

@@ -399,7 +399,7 @@ impl ArmShapes {
         t_s: f64,
         per_link: &mut [ArmClearance],
     ) -> ArmClearance {
-        self.nearest(robot, q, scene, t_s, per_link, false)
+        self.nearest(robot, q, scene, t_s, per_link, false, PREDICTION_M)
     }
 
     /// [`ArmShapes::clearances`] capped at `cap_m`: each link's clearance exactly where it is
@@ -414,10 +414,7 @@ impl ArmShapes {
         cap_m: f64,
         per_link: &mut [ArmClearance],
     ) -> ArmClearance {
-        let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
-        let n = robot.frame_count().min(frames.len());
-        robot.frames(q, &mut frames[..n]);
-        self.nearest_within(&frames[..n], scene, 0.0, per_link, false, cap_m)
+        self.nearest(robot, q, scene, 0.0, per_link, false, cap_m)
     }
 
     /// The smallest clearance of the whole arm at `q` (obstacles at `t_s`, and the floor) —
@@ -428,12 +425,14 @@ impl ArmShapes {
             link: 0,
             nearest: Nearest::Floor,
         }];
-        self.nearest(robot, q, scene, t_s, &mut one, true)
+        self.nearest(robot, q, scene, t_s, &mut one, true, PREDICTION_M)
             .distance_m
     }
 
     /// [`ArmShapes::clearances`] into `per_link`, or, `single`, into its first entry for
-    /// every link (the overall minimum only; the bounding-capsule skip then uses it).
+    /// every link (the overall minimum only; the bounding-capsule skip then uses it); what is
+    /// beyond `cap_m` reported as `cap_m`.
+    #[allow(clippy::too_many_arguments)]
     fn nearest(
         &self,
         robot: &Robot,
@@ -442,11 +441,12 @@ impl ArmShapes {
         t_s: f64,
         per_link: &mut [ArmClearance],
         single: bool,
+        cap_m: f64,
     ) -> ArmClearance {
         let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
         let n = robot.frame_count().min(frames.len());
         robot.frames(q, &mut frames[..n]);
-        self.nearest_posed(&frames[..n], scene, t_s, per_link, single)
+        self.nearest_posed(&frames[..n], scene, t_s, per_link, single, cap_m)
     }
 
     /// [`ArmShapes::clearances`] of the arm posed by `frames` ([`Robot::frames`] of the
@@ -459,23 +459,11 @@ impl ArmShapes {
         t_s: f64,
         per_link: &mut [ArmClearance],
     ) -> ArmClearance {
-        self.nearest_posed(frames, scene, t_s, per_link, false)
+        self.nearest_posed(frames, scene, t_s, per_link, false, PREDICTION_M)
     }
 
+    /// [`ArmShapes::nearest`] of the arm posed by `frames`: every entry starts at `cap_m`.
     fn nearest_posed(
-        &self,
-        frames: &[Isometry3<f64>],
-        scene: &Scene,
-        t_s: f64,
-        per_link: &mut [ArmClearance],
-        single: bool,
-    ) -> ArmClearance {
-        self.nearest_within(frames, scene, t_s, per_link, single, PREDICTION_M)
-    }
-
-    /// [`ArmShapes::nearest_posed`] with every entry starting at `cap_m` (what is beyond it
-    /// is reported as `cap_m`).
-    fn nearest_within(
         &self,
         frames: &[Isometry3<f64>],
         scene: &Scene,

@@ -157,7 +157,14 @@ pub(super) fn from_json_with<T>(
     shape: fn(&serde_json::Value) -> Result<(), ApiError>,
     read: fn(serde_json::Value) -> Result<T, crate::validate::FieldError>,
 ) -> Result<T, ApiError> {
-    let value = json::read_unique(bytes).map_err(|e| match e {
+    let value = json_tree(bytes)?;
+    shape(&value)?;
+    Ok(read(value)?)
+}
+
+/// JSON text as a tree, the syntax checked and duplicate keys refused ([`json`]).
+pub(super) fn json_tree(bytes: &[u8]) -> Result<serde_json::Value, ApiError> {
+    json::read_unique(bytes).map_err(|e| match e {
         json::ReadError::Syntax(e) => ApiError::new(
             StatusCode::BAD_REQUEST,
             Code::InvalidRequest,
@@ -166,9 +173,7 @@ pub(super) fn from_json_with<T>(
         json::ReadError::Duplicate { pointer } => {
             ApiError::invalid(&pointer, "is given twice: each key at most once per object")
         }
-    })?;
-    shape(&value)?;
-    Ok(read(value)?)
+    })
 }
 
 /// A plan request's body read as the service reads it (duplicate keys, shape, fields), or

@@ -47,16 +47,7 @@ pub(super) async fn plan_moveit(
         let robot_name = query.robot.clone();
         let seed = query.seed.unwrap_or(0);
         let (job, robot_id, read) = read_off_worker(&state, bytes.len(), move || {
-            let value = json::read_unique(&bytes).map_err(|e| match e {
-                json::ReadError::Syntax(e) => ApiError::new(
-                    StatusCode::BAD_REQUEST,
-                    Code::InvalidRequest,
-                    format!("malformed JSON: {e}"),
-                ),
-                json::ReadError::Duplicate { pointer } => {
-                    ApiError::invalid(&pointer, "is given twice: each key at most once per object")
-                }
-            })?;
+            let value = json_tree(&bytes)?;
             let (robot_id, robot) = reading.robot(robot_name.as_deref()).map_err(|mut e| {
                 e.problem.pointer = Some("?robot".into());
                 e
@@ -95,25 +86,26 @@ pub(super) async fn plan_moveit(
                 return Err(e);
             }
         };
-        let plan: serde_json::Value =
-            serde_json::from_slice(&stored.json).map_err(|_| ApiError::internal())?;
-        let planning_time_s = plan
-            .pointer("/metrics/plan_time_ms")
-            .and_then(serde_json::Value::as_f64)
-            .unwrap_or(0.0)
-            / 1e3;
-        let body = serde_json::json!({
-            "motion_plan_response": moveit::response::of_trajectory(
+        // Off the async workers like every serialisation: the response's trajectory in
+        // MoveIt's form, then the stored plan's text as it is (not parsed back).
+        let text = runtime::spawn_heavy(move || {
+            let response = moveit::response::of_trajectory(
                 stored.trajectory.as_deref(),
                 &frame,
                 &read.group_name,
-                planning_time_s,
+                stored.plan_time_s,
                 moveit::codes::SUCCESS,
-            ),
-            "plan": plan,
-            "warnings": read.warnings,
-        });
-        let text = serde_json::to_vec(&body).map_err(|_| ApiError::internal())?;
+            );
+            let head = format!("{{\"motion_plan_response\":{response},\"plan\":");
+            let tail = format!(",\"warnings\":{}}}", serde_json::Value::from(read.warnings));
+            let mut text = Vec::with_capacity(head.len() + stored.json.len() + tail.len());
+            text.extend_from_slice(head.as_bytes());
+            text.extend_from_slice(&stored.json);
+            text.extend_from_slice(tail.as_bytes());
+            text
+        })
+        .await
+        .map_err(|_| ApiError::internal())?;
         Ok(json_response(&state, Bytes::from(text)))
     }
     .await;

@@ -227,6 +227,7 @@ pub(super) fn serialise(
     Ok(StoredPlan {
         json: Bytes::from(json),
         trajectory,
+        plan_time_s: run.plan_time.as_secs_f64(),
     })
 }
 

@@ -8,6 +8,7 @@ use serde_json::Value;
 
 use super::error::ApiError;
 use crate::robot::MAX_DOF;
+use crate::validate::json_kind;
 
 /// `POST /v1/plans`.
 pub fn plan_request(body: &Value) -> Result<(), ApiError> {
@@ -100,23 +101,12 @@ fn present<'a>(value: &'a Value, key: &str) -> Option<&'a Value> {
     value.get(key).filter(|v| !v.is_null())
 }
 
-fn kind(v: &Value) -> &'static str {
-    match v {
-        Value::Null => "null",
-        Value::Bool(_) => "a boolean",
-        Value::Number(_) => "a number",
-        Value::String(_) => "a string",
-        Value::Array(_) => "an array",
-        Value::Object(_) => "an object",
-    }
-}
-
 fn object(v: Option<&Value>, pointer: &str) -> Result<(), ApiError> {
     match v {
         Some(Value::Object(_)) | None => Ok(()),
         Some(other) => Err(ApiError::invalid(
             pointer,
-            format!("must be an object, got {}", kind(other)),
+            format!("must be an object, got {}", json_kind(other)),
         )),
     }
 }

@@ -17,6 +17,9 @@ use crate::robot::timing::JointTrajectory;
 pub struct StoredPlan {
     pub json: Bytes,
     pub trajectory: Option<Arc<JointTrajectory>>,
+    /// The plan's planning time (s; its `metrics.plan_time_ms`), for answers that wrap the
+    /// stored text (MoveIt's `planning_time`) without reading it back.
+    pub plan_time_s: f64,
 }
 
 /// A bounded store, safe to share between requests.
@@ -130,6 +133,7 @@ mod tests {
                 StoredPlan {
                     json: Bytes::from(id.as_bytes().to_vec()),
                     trajectory: None,
+                    plan_time_s: 0.0,
                 },
             );
         }
@@ -159,6 +163,7 @@ mod tests {
         let plan = |n: usize| StoredPlan {
             json: Bytes::from(vec![b'x'; n.saturating_sub(extra)]),
             trajectory: Some(Arc::new(point.clone())),
+            plan_time_s: 0.0,
         };
         let ids: Vec<String> = (0..4).map(|_| store.next_id()).collect();
         for id in &ids {

@@ -309,3 +309,61 @@ fn the_command_line_plans_motion_bench_maker_files_and_names_a_bad_field() {
         "{err}"
     );
 }
+
+#[tokio::test]
+async fn hostile_numbers_and_counts_are_refused_or_bounded_never_followed() {
+    let app = app();
+    let goal = [1.0, 0.3, 0.2, 0.5, -0.4, 0.8];
+    // A dimension of 1e308 m: refused by name.
+    let mut b = body(goal);
+    b["planning_scene"]["world"]["collision_objects"][0]["primitives"][0]["dimensions"][0] =
+        json!(1e308);
+    let (status, p) = post(&app, "/v1/moveit/plan", &b).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    assert_eq!(
+        p["pointer"],
+        "/planning_scene/world/collision_objects/0/primitives/0/dimensions/0"
+    );
+    // A position of 1e308 m: refused by name.
+    let mut b = body(goal);
+    b["planning_scene"]["world"]["collision_objects"][1]["primitive_poses"][0]["position"] =
+        json!([1e308, 0, 0]);
+    let (status, p) = post(&app, "/v1/moveit/plan", &b).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    assert_eq!(
+        p["pointer"],
+        "/planning_scene/world/collision_objects/1/primitive_poses/0/position/0"
+    );
+    // 1e308 s to plan: the service's own maximum, said in the warnings.
+    let mut b = body(goal);
+    b["motion_plan_request"]["allowed_planning_time"] = json!(1e308);
+    let (status, v) = post(&app, "/v1/moveit/plan", &b).await;
+    assert_eq!(status, StatusCode::OK, "{v}");
+    assert!(
+        v["warnings"].as_array().expect("warnings").iter().any(|w| w
+            .as_str()
+            .is_some_and(|w| w.contains("allowed_planning_time"))),
+        "{v}"
+    );
+    // More objects than the server takes, and an allowed collision matrix of 20,000 names:
+    // refused before anything is built from them.
+    let mut b = body(goal);
+    let object = b["planning_scene"]["world"]["collision_objects"][1].clone();
+    let too_many = ServeConfig::default().max_obstacles + 1;
+    b["planning_scene"]["world"]["collision_objects"] = json!(vec![object; too_many]);
+    let (status, p) = post(&app, "/v1/moveit/plan", &b).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    assert_eq!(
+        p["pointer"], "/planning_scene/world/collision_objects",
+        "{p}"
+    );
+    let mut b = body(goal);
+    b["planning_scene"]["allowed_collision_matrix"] =
+        json!({"entry_names": vec!["x"; 20_000], "entry_values": []});
+    let (status, p) = post(&app, "/v1/moveit/plan", &b).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{p}");
+    assert_eq!(
+        p["pointer"], "/planning_scene/allowed_collision_matrix/entry_names",
+        "{p}"
+    );
+}
