@@ -76,6 +76,22 @@ impl Oracle {
                             SharedShape::capsule(*a, *b, *radius_m),
                             Isometry3::identity(),
                         )),
+                        Shape::Cylinder { a, b, radius_m } => {
+                            let axis = b - a;
+                            // parry's cylinder stands on its local y axis.
+                            let turn = UnitQuaternion::rotation_between(&Vector3::y(), &axis)
+                                .unwrap_or_else(|| {
+                                    UnitQuaternion::from_axis_angle(
+                                        &Vector3::x_axis(),
+                                        std::f64::consts::PI,
+                                    )
+                                });
+                            let mid = nalgebra::center(a, b);
+                            Some(Piece::new(
+                                SharedShape::cylinder(axis.norm() / 2.0, *radius_m),
+                                Isometry3::from_parts(Translation3::from(mid.coords), turn),
+                            ))
+                        }
                         Shape::Sphere { center, radius_m } => Some(Piece::new(
                             SharedShape::ball(*radius_m),
                             Isometry3::translation(center.x, center.y, center.z),

@@ -513,6 +513,19 @@ pub fn segment_segment_distance(
     ((p0 + d1 * s) - (q0 + d2 * t)).norm()
 }
 
+/// Whether the capsule `inner` (segment ends, radius) lies inside the capsule `outer` (to
+/// `1e-9` m): both of its ends within `r_outer − r_inner` of `outer`'s segment (the distance to
+/// a segment is convex along a segment, so the whole of `inner`'s segment is).
+pub fn capsule_inside(
+    inner: (&Point3<f64>, &Point3<f64>, f64),
+    outer: (&Point3<f64>, &Point3<f64>, f64),
+) -> bool {
+    let room = outer.2 - inner.2 + 1e-9;
+    room >= 0.0
+        && point_segment_distance(inner.0, outer.0, outer.1) <= room
+        && point_segment_distance(inner.1, outer.0, outer.1) <= room
+}
+
 /// Distance from `p` to the segment `a`–`b`.
 pub fn point_segment_distance(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
     let ab = b - a;

@@ -56,7 +56,7 @@ impl ArmBody {
         scene: Scene,
     ) -> Self {
         let base = robot.base_rigid_frame();
-        let probes = robot
+        let probes: Vec<(usize, Point3<f64>, Point3<f64>, f64)> = robot
             .links
             .iter()
             .filter(|l| l.frame > base)
@@ -66,6 +66,21 @@ impl ArmBody {
                     (link.frame, a, b, r)
                 })
             })
+            .collect();
+        // A probe inside another of its frame adds nothing (the tool's ball about the TCP is
+        // inside the tool cylinder's capsule): left out, the earlier of two equal ones kept.
+        let probes = probes
+            .iter()
+            .enumerate()
+            .filter(|&(i, &(f, a, b, r))| {
+                !probes.iter().enumerate().any(|(k, &(g, c, d, s))| {
+                    k != i
+                        && g == f
+                        && crate::geometry::capsule_inside((&a, &b, r), (&c, &d, s))
+                        && (k < i || !crate::geometry::capsule_inside((&c, &d, s), (&a, &b, r)))
+                })
+            })
+            .map(|(_, p)| *p)
             .collect();
         Self {
             robot,

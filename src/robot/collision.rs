@@ -3,11 +3,15 @@
 //! (z = 0; links rigid with the base, which stands on it, are exempt), and against each other
 //! for the link pairs of the self-collision matrix ([`super::self_collision`]).
 //!
-//! Every shape is a **core** — a point (sphere), a segment (capsule) or a convex hull — swept by
-//! a radius, and so is every obstacle (a sphere, or the capsule a moving sphere sweeps). The
-//! signed distance (negative: penetration depth) of two such shapes is the distance of their
-//! cores minus both radii: closed form for points and segments, parry's GJK/EPA
-//! (`contact_support_map_support_map`) where a hull is involved — exact for all of them. A hull
+//! Every shape is a **core** — a point (sphere), a segment (capsule), a convex hull or a
+//! cylinder — swept by a radius (a cylinder's and a hull's is zero), and so is every obstacle (a
+//! sphere, or the capsule a moving sphere sweeps). The signed distance (negative: penetration
+//! depth) of two such shapes is the distance of their cores minus both radii: closed form for
+//! points and segments and for a point against a cylinder, parry's GJK/EPA
+//! (`contact_support_map_support_map`) where a hull or a cylinder meets anything else — exact
+//! for all of them (against a cylinder's curved rim GJK stops within its tolerance above the
+//! truth, so its separation is taken from the support planes along its direction: a lower
+//! bound, tight to second order, [`gjk_below`]). A hull
 //! answers GJK's support queries by hill climbing on its vertex graph from the best of fourteen
 //! extreme seeds along the axes and diagonals (a local maximum of a linear function over a convex polytope's skeleton is
 //! the global one), instead of parry's scan over every vertex: the meshes' hulls have hundreds
@@ -164,12 +168,117 @@ impl SupportMap for Hull {
     }
 }
 
-/// What a shape is around its radius: a point, a segment or a convex hull, in its link frame.
+/// A cylinder by its caps' centres and its radius, in whatever frame its points are given:
+/// a support map for GJK (the cap rim's point farthest along a direction).
+#[derive(Debug, Clone, Copy)]
+struct Cylinder {
+    a: Point3<f64>,
+    b: Point3<f64>,
+    radius_m: f64,
+}
+
+impl Cylinder {
+    fn posed(&self, pose: &Isometry3<f64>) -> Cylinder {
+        Cylinder {
+            a: pose * self.a,
+            b: pose * self.b,
+            radius_m: self.radius_m,
+        }
+    }
+
+    /// Signed distance from `p` (exact, closed form): beyond a cap or the side, the distance
+    /// to the nearest rim or face point; inside, minus the depth below the nearest face.
+    fn distance_to_point(&self, p: &Point3<f64>) -> f64 {
+        let axis = self.b - self.a;
+        let len = axis.norm();
+        let w = p - self.a;
+        let (along, radial) = if len > 0.0 {
+            let t = w.dot(&axis) / len;
+            (t, (w - axis * (t / len)).norm())
+        } else {
+            (0.0, w.norm())
+        };
+        let dz = (along - len / 2.0).abs() - len / 2.0;
+        let dr = radial - self.radius_m;
+        if dz > 0.0 || dr > 0.0 {
+            dz.max(0.0).hypot(dr.max(0.0))
+        } else {
+            dz.max(dr)
+        }
+    }
+
+    /// Signed distance from the segment `q0`–`q1`, never above the truth by more than
+    /// rounding: the least of the point distance along it (crossing, the deepest point's
+    /// depth, as for a segment in a box, `geometry::solid`). The signed distance to a convex
+    /// body is convex, so along a segment it is a convex function of the parameter, whose
+    /// least value golden-section search brackets to [`SEGMENT_TOLERANCE_M`]; the bracket's
+    /// best less its length (the function is 1-Lipschitz in space) is a lower bound. Exact
+    /// inside as outside (GJK would need EPA there, which allocates), allocation-free.
+    fn distance_to_segment(&self, q0: &Point3<f64>, q1: &Point3<f64>) -> f64 {
+        const INV_PHI: f64 = 0.618_033_988_749_894_8;
+        let d = q1 - q0;
+        let len = d.norm();
+        let f = |s: f64| self.distance_to_point(&(q0 + d * s));
+        let ends = f(0.0).min(f(1.0));
+        if len <= SEGMENT_TOLERANCE_M {
+            return ends - len;
+        }
+        let (mut lo, mut hi) = (0.0, 1.0);
+        let (mut x1, mut x2) = (hi - INV_PHI * (hi - lo), lo + INV_PHI * (hi - lo));
+        let (mut f1, mut f2) = (f(x1), f(x2));
+        // Each step keeps 0.618 of the bracket: 120 steps reach 1e-25 of it, below any
+        // tolerance for a segment shorter than the server's largest coordinate.
+        for _ in 0..120 {
+            if (hi - lo) * len <= SEGMENT_TOLERANCE_M {
+                break;
+            }
+            if f1 <= f2 {
+                hi = x2;
+                (x2, f2) = (x1, f1);
+                x1 = hi - INV_PHI * (hi - lo);
+                f1 = f(x1);
+            } else {
+                lo = x1;
+                (x1, f1) = (x2, f2);
+                x2 = lo + INV_PHI * (hi - lo);
+                f2 = f(x2);
+            }
+        }
+        ends.min(f1.min(f2) - (hi - lo) * len)
+    }
+}
+
+/// How closely a cylinder's distance to a segment is bracketed along it (m).
+const SEGMENT_TOLERANCE_M: f64 = 1e-10;
+
+impl SupportMap for Cylinder {
+    fn local_support_point(&self, dir: &Vector3<f64>) -> Point3<f64> {
+        let axis = self.b - self.a;
+        let along = dir.dot(&axis);
+        let end = if along >= 0.0 { self.b } else { self.a };
+        let len_sq = axis.norm_squared();
+        let radial = if len_sq > 0.0 {
+            dir - axis * (along / len_sq)
+        } else {
+            *dir
+        };
+        let n = radial.norm();
+        if n > 1e-12 * dir.norm() {
+            end + radial * (self.radius_m / n)
+        } else {
+            end
+        }
+    }
+}
+
+/// What a shape is around its radius: a point, a segment, a convex hull or a cylinder, in its
+/// link frame.
 #[derive(Debug, Clone)]
 enum Core {
     Point(Point3<f64>),
     Segment(Point3<f64>, Point3<f64>),
     Hull(Arc<Hull>),
+    Cylinder(Cylinder),
 }
 
 /// A core posed in the world, borrowed for one query.
@@ -178,6 +287,7 @@ enum Posed<'a> {
     Point(Point3<f64>),
     Segment(Point3<f64>, Point3<f64>),
     Hull(&'a Hull, Isometry3<f64>),
+    Cylinder(Cylinder),
 }
 
 /// An obstacle's core at one time, for one query against a link's posed core: signed
@@ -190,6 +300,7 @@ fn obstacle_distance(link: Posed<'_>, obstacle: &ObstacleCore, c: Point3<f64>) -
             Posed::Point(p) => solid.distance_to_point(&c, &p),
             Posed::Segment(a, b) => solid.distance_to_segment(&c, &a, &b),
             Posed::Hull(h, pose) => solid.distance_to(&c, h, &pose),
+            Posed::Cylinder(cylinder) => solid.distance_to(&c, &cylinder, &Isometry3::identity()),
         },
     }
 }
@@ -205,6 +316,9 @@ impl Core {
                 let down = frame.rotation.inverse() * -Vector3::z();
                 (frame * h.local_support_point(&down)).z
             }
+            Core::Cylinder(c) => {
+                super::shape::cylinder_lowest_z(&(frame * c.a), &(frame * c.b), c.radius_m)
+            }
         }
     }
 
@@ -213,6 +327,7 @@ impl Core {
             Core::Point(p) => Posed::Point(frame * p),
             Core::Segment(a, b) => Posed::Segment(frame * a, frame * b),
             Core::Hull(h) => Posed::Hull(h, *frame),
+            Core::Cylinder(c) => Posed::Cylinder(c.posed(frame)),
         }
     }
 }
@@ -240,6 +355,35 @@ fn core_distance(a: Posed<'_>, b: Posed<'_>) -> f64 {
             gjk(&Isometry3::identity(), h, &segment)
         }
         (Posed::Hull(h1, p1), Posed::Hull(h2, p2)) => gjk(&(p1.inverse() * p2), h1, h2),
+        (Posed::Cylinder(c), Posed::Point(p)) | (Posed::Point(p), Posed::Cylinder(c)) => {
+            c.distance_to_point(&p)
+        }
+        (Posed::Cylinder(c), Posed::Segment(q0, q1))
+        | (Posed::Segment(q0, q1), Posed::Cylinder(c)) => c.distance_to_segment(&q0, &q1),
+        (Posed::Cylinder(c), Posed::Hull(h, pose)) | (Posed::Hull(h, pose), Posed::Cylinder(c)) => {
+            gjk_below(&Isometry3::identity(), h, &c.posed(&pose.inverse()))
+        }
+        (Posed::Cylinder(c1), Posed::Cylinder(c2)) => gjk_below(&Isometry3::identity(), &c1, &c2),
+    }
+}
+
+/// [`gjk`] where either shape is curved: apart, the separation of the support planes normal
+/// to GJK's direction (never above the truth, tight to second order in the direction's error;
+/// GJK's own distance stops within its tolerance above it on a cylinder's rim).
+fn gjk_below<A: SupportMap + ?Sized, B: SupportMap + ?Sized>(
+    pos12: &Isometry3<f64>,
+    a: &A,
+    b: &B,
+) -> f64 {
+    match contact_support_map_support_map(pos12, a, b, PREDICTION_M) {
+        None => PREDICTION_M,
+        Some(c) if c.dist > 0.0 => {
+            let n = c.normal1.into_inner();
+            let nearest_b = b.support_point(pos12, &-n);
+            let farthest_a = a.local_support_point(&n);
+            (n.dot(&nearest_b.coords) - n.dot(&farthest_a.coords)).min(c.dist)
+        }
+        Some(c) => c.dist,
     }
 }
 
@@ -326,6 +470,14 @@ impl ArmShapes {
             for s in &link.shapes {
                 let (core, radius_m) = match s {
                     Shape::Capsule { a, b, radius_m } => (Core::Segment(*a, *b), *radius_m),
+                    Shape::Cylinder { a, b, radius_m } => (
+                        Core::Cylinder(Cylinder {
+                            a: *a,
+                            b: *b,
+                            radius_m: *radius_m,
+                        }),
+                        0.0,
+                    ),
                     Shape::Sphere { center, radius_m } => (Core::Point(*center), *radius_m),
                     Shape::Convex { piece, .. } => (
                         Core::Hull(Arc::new(Hull::new(&piece.points, &piece.triangles))),
@@ -342,7 +494,7 @@ impl ArmShapes {
                     bound_a,
                     bound_b,
                     bound_radius_m,
-                    bounded: matches!(s, Shape::Convex { .. }),
+                    bounded: matches!(s, Shape::Convex { .. } | Shape::Cylinder { .. }),
                 });
             }
             by_link.push(first..shapes.len());
@@ -505,8 +657,8 @@ impl ArmShapes {
                 }
                 for s in &self.shapes[range.clone()] {
                     let posed = s.core.posed(frame);
-                    // The bounding capsule (hulls only: for a capsule or a sphere it is the
-                    // exact query) and the obstacle's core — a solid's bounding sphere, then
+                    // The bounding capsule (hulls and cylinders: for a capsule or a sphere it
+                    // is the exact query) and the obstacle's core — a solid's bounding sphere, then
                     // the slab test along its axes (a table's thin top is far from most links
                     // that its sphere holds): skip what cannot be nearer.
                     if s.bounded {
@@ -764,6 +916,153 @@ pub(crate) mod tests {
             let want = reference(&pa, &theirs, &pb, &theirs);
             assert!((d - want).abs() < 5e-5, "hull {d} vs {want}");
         }
+    }
+
+    #[test]
+    fn cylinder_distances_match_parrys_and_never_exceed_them() {
+        use parry3d_f64::query;
+        use parry3d_f64::shape::{Capsule, ConvexPolyhedron, Cylinder as ParryCylinder};
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let v = |rng: &mut rand_chacha::ChaCha8Rng, s: f64| {
+            Vector3::new(
+                rng.random_range(-s..s),
+                rng.random_range(-s..s),
+                rng.random_range(-s..s),
+            )
+        };
+        // parry's cylinder stands on its y axis, centred: posed onto our caps.
+        let theirs = |c: &Cylinder| {
+            let axis = c.b - c.a;
+            let turn = nalgebra::UnitQuaternion::rotation_between(&Vector3::y(), &axis)
+                .expect("not opposite");
+            (
+                Isometry3::from_parts(nalgebra::center(&c.a, &c.b).coords.into(), turn),
+                ParryCylinder::new(axis.norm() / 2.0, c.radius_m),
+            )
+        };
+        let reference = |a: &Isometry3<f64>,
+                         sa: &dyn parry3d_f64::shape::Shape,
+                         b: &Isometry3<f64>,
+                         sb: &dyn parry3d_f64::shape::Shape| {
+            query::contact(a, sa, b, sb, PREDICTION_M)
+                .expect("supported")
+                .map_or(PREDICTION_M, |c| c.dist)
+        };
+        let cube = crate::robot::mesh::box_mesh(Vector3::zeros(), Vector3::new(0.04, 0.03, 0.05));
+        let hull = Hull::new(&cube.0, &cube.1);
+        let parry_hull = ConvexPolyhedron::from_convex_mesh(cube.0.clone(), &cube.1).expect("hull");
+        for _ in 0..400 {
+            let a = Point3::from(v(&mut rng, 0.2));
+            let cyl = Cylinder {
+                a,
+                b: a + v(&mut rng, 0.2),
+                radius_m: rng.random_range(0.01..0.12),
+            };
+            let (pose, parry_cyl) = theirs(&cyl);
+            // A point, outside or inside: exact.
+            let p = Point3::from(v(&mut rng, 0.3));
+            let d = core_distance(Posed::Cylinder(cyl), Posed::Point(p));
+            let want = reference(
+                &pose,
+                &parry_cyl,
+                &Isometry3::translation(p.x, p.y, p.z),
+                &Ball::new(0.0),
+            );
+            assert!((d - want).abs() < 1e-6, "point {d} vs {want}");
+            // A segment (a capsule of radius r), another cylinder, a hull: within GJK's
+            // tolerance, and never above the truth where apart.
+            let (q0, q1) = (
+                Point3::from(v(&mut rng, 0.3)),
+                Point3::from(v(&mut rng, 0.3)),
+            );
+            let r = rng.random_range(0.0..0.05);
+            let d = core_distance(Posed::Cylinder(cyl), Posed::Segment(q0, q1)) - r;
+            let want = reference(
+                &pose,
+                &parry_cyl,
+                &Isometry3::identity(),
+                &Capsule::new(q0, q1, r.max(1e-9)),
+            );
+            // Apart: the distance (GJK's is within its tolerance above the truth; ours never
+            // is). Crossing: ours is the deepest point's depth, as a segment's in a box
+            // (`geometry::solid`), which EPA's depth — how far to move it out — bounds.
+            if want > 0.0 {
+                assert!((d - want).abs() < 1e-4, "segment {d} vs {want}");
+                assert!(d <= want + 1e-12, "segment above the truth: {d} vs {want}");
+            } else {
+                assert!(d <= 1e-9 && d >= want - 1e-9, "crossing {d} vs {want}");
+            }
+            let b = Point3::from(v(&mut rng, 0.2));
+            let other = Cylinder {
+                a: b,
+                b: b + v(&mut rng, 0.2),
+                radius_m: rng.random_range(0.01..0.1),
+            };
+            let (other_pose, other_parry) = theirs(&other);
+            let d = core_distance(Posed::Cylinder(cyl), Posed::Cylinder(other));
+            let want = reference(&pose, &parry_cyl, &other_pose, &other_parry);
+            assert!((d - want).abs() < 1e-4, "cylinders {d} vs {want}");
+            let hull_pose = Isometry3::new(v(&mut rng, 0.2), v(&mut rng, 3.0));
+            let d = core_distance(Posed::Hull(&hull, hull_pose), Posed::Cylinder(cyl));
+            let want = reference(&hull_pose, &parry_hull, &pose, &parry_cyl);
+            assert!((d - want).abs() < 1e-4, "hull {d} vs {want}");
+            // The lowest point: parry's support point towards −z.
+            let core = Core::Cylinder(cyl);
+            let lowest = core.lowest_z(&Isometry3::identity());
+            let want = parry_cyl.support_point(&pose, &-Vector3::z()).z;
+            assert!((lowest - want).abs() < 1e-9, "lowest {lowest} vs {want}");
+        }
+    }
+
+    #[test]
+    fn the_bundled_shoulder_is_a_flat_topped_cylinder() {
+        let r = Robot::bundled().expect("loads");
+        let shapes = ArmShapes::new(&r);
+        let mut per_link = ArmShapes::scratch(&r);
+        let shoulder = r
+            .links
+            .iter()
+            .position(|l| l.name == "shoulder")
+            .expect("shoulder");
+        let Some(Shape::Cylinder { a, b, radius_m }) = r.links[shoulder].shapes.first() else {
+            panic!("the URDF's cylinder: {:?}", r.links[shoulder].shapes);
+        };
+        // A small sphere 30 mm above the middle of its flat top: 30 mm clear (as a capsule
+        // it was inside, the cap's dome reaching the radius, 120 mm, above the top).
+        let mut frames = [Isometry3::identity(); super::super::MAX_FRAMES];
+        let q = Joints::zeros(6);
+        r.frames(&q, &mut frames[..r.frame_count()]);
+        let frame = frames[r.links[shoulder].frame];
+        let (top, bottom) = if (frame * a).z > (frame * b).z {
+            (a, b)
+        } else {
+            (b, a)
+        };
+        let up = (frame * top - frame * bottom).normalize();
+        let above = frame * top + up * 0.04;
+        let s = scene(vec![Obstacle::fixed(above, 0.01)]);
+        let c = shapes.clearances(&r, &q, &s, 0.0, &mut per_link);
+        assert!(c.distance_m <= 0.03 + 1e-9, "{c:?}");
+        assert!(
+            (per_link[shoulder].distance_m - 0.03).abs() < 1e-9,
+            "{:?}",
+            per_link[shoulder]
+        );
+        // Beside the rim, level with the top: the distance to the rim edge.
+        let across = if up.cross(&Vector3::x()).norm() > 0.5 {
+            up.cross(&Vector3::x()).normalize()
+        } else {
+            up.cross(&Vector3::y()).normalize()
+        };
+        let side = frame * top + across * (radius_m + 0.05);
+        let s = scene(vec![Obstacle::fixed(side, 0.01)]);
+        shapes.clearances(&r, &q, &s, 0.0, &mut per_link);
+        assert!(
+            (per_link[shoulder].distance_m - 0.04).abs() < 1e-9,
+            "{:?}",
+            per_link[shoulder]
+        );
     }
 
     #[test]

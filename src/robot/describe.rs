@@ -42,12 +42,14 @@ pub fn describe(robot: &Robot, load_time: std::time::Duration) -> String {
     let _ = writeln!(out, "links:");
     for link in &robot.links {
         let mut capsules = 0;
+        let mut cylinders = 0;
         let mut spheres = 0;
         let mut pieces = 0;
         let mut vertices = 0;
         for s in &link.shapes {
             match s {
                 Shape::Capsule { .. } => capsules += 1,
+                Shape::Cylinder { .. } => cylinders += 1,
                 Shape::Sphere { .. } => spheres += 1,
                 Shape::Convex { piece, .. } => {
                     pieces += 1;
@@ -57,7 +59,7 @@ pub fn describe(robot: &Robot, load_time: std::time::Duration) -> String {
         }
         let _ = writeln!(
             out,
-            "  {:<24} frame {:>2}{} · {capsules} capsules, {spheres} spheres, {pieces} convex pieces ({vertices} vertices)",
+            "  {:<24} frame {:>2}{} · {cylinders} cylinders, {capsules} capsules, {spheres} spheres, {pieces} convex pieces ({vertices} vertices)",
             link.name,
             link.frame,
             link.attached_to

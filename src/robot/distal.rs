@@ -166,14 +166,11 @@ fn folded(o: &Obstacle, d: &DistalShape, radius_m: f64) -> Obstacle {
 /// Capsule `A` lies inside capsule `B` when both of `A`'s end points are within
 /// `r_B − r_A` of `B`'s segment (the distance to a segment is convex along a segment).
 pub fn simplify(mut shapes: Vec<DistalShape>) -> Vec<DistalShape> {
-    const EPS: f64 = 1e-9;
     let inside = |x: &DistalShape, y: &DistalShape| {
-        let room = y.radius_m - x.radius_m + EPS;
-        room >= 0.0
-            && crate::geometry::point_segment_distance(&x.a.into(), &y.a.into(), &y.b.into())
-                <= room
-            && crate::geometry::point_segment_distance(&x.b.into(), &y.a.into(), &y.b.into())
-                <= room
+        crate::geometry::capsule_inside(
+            (&x.a.into(), &x.b.into(), x.radius_m),
+            (&y.a.into(), &y.b.into(), y.radius_m),
+        )
     };
     loop {
         let mut changed = false;

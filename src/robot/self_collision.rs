@@ -296,13 +296,20 @@ mod tests {
         // Neighbours across one joint are never checked.
         assert!(!checked.contains(&("base", "shoulder")));
         assert!(!checked.contains(&("forearm", "wrist")));
-        // Sampling is seeded: the same matrix every time; it also finds the pairs the SRDF
-        // allows because they always overlap.
+        // Sampling is seeded: the same matrix every time. With the URDF's cylinders as
+        // cylinders it finds what the SRDF says of two pairs: the upper arm and the forearm
+        // overlap at the elbow housing in the home pose, and the J3 limit keeps the elbow
+        // away from the shoulder.
         let sampled = Matrix::sampled(&r);
         assert_eq!(Matrix::sampled(&r).checked, sampled.checked);
-        assert!(sampled.allowed.iter().any(
-            |&(a, b, why)| (name(a), name(b), why) == ("upper_arm", "forearm", Allowed::Always)
-        ));
+        let allowed = |pair: (&str, &str), reason: Allowed| {
+            sampled
+                .allowed
+                .iter()
+                .any(|&(a, b, why)| (name(a), name(b), why) == (pair.0, pair.1, reason))
+        };
+        assert!(allowed(("upper_arm", "forearm"), Allowed::Default));
+        assert!(allowed(("shoulder", "elbow"), Allowed::Never));
     }
 
     #[test]

@@ -6,12 +6,19 @@ use nalgebra::{Isometry3, Point3, Vector3};
 
 use super::ConvexPiece;
 
-/// A collision primitive in its link's frame (URDF cylinders are treated as capsules: the
-/// segment between the end-cap centres, swept by the radius; boxes and meshes are convex
-/// pieces).
+/// A collision primitive in its link's frame: a URDF `<cylinder>` is a cylinder (flat caps; it
+/// was read as its capsule, which reaches the radius beyond each cap — 120 mm above the
+/// bundled arm's shoulder), a URDF `<capsule>` a capsule, boxes and meshes convex pieces.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Shape {
+    /// The segment `a`–`b` swept by the radius.
     Capsule {
+        a: Point3<f64>,
+        b: Point3<f64>,
+        radius_m: f64,
+    },
+    /// The cylinder whose flat caps are centred on `a` and `b`.
+    Cylinder {
         a: Point3<f64>,
         b: Point3<f64>,
         radius_m: f64,
@@ -32,7 +39,8 @@ impl Shape {
     /// The largest distance from `origin` (link frame) of any point of the shape (m).
     pub fn extent_from(&self, origin: &Point3<f64>) -> f64 {
         match self {
-            Shape::Capsule { a, b, radius_m } => {
+            // A cylinder's rim is within its capsule's reach.
+            Shape::Capsule { a, b, radius_m } | Shape::Cylinder { a, b, radius_m } => {
                 (a - origin).norm().max((b - origin).norm()) + radius_m
             }
             Shape::Sphere { center, radius_m } => (center - origin).norm() + radius_m,
@@ -45,6 +53,9 @@ impl Shape {
     pub fn lowest_z(&self, frame: &Isometry3<f64>) -> f64 {
         match self {
             Shape::Capsule { a, b, radius_m } => (frame * a).z.min((frame * b).z) - radius_m,
+            Shape::Cylinder { a, b, radius_m } => {
+                cylinder_lowest_z(&(frame * a), &(frame * b), *radius_m)
+            }
             Shape::Sphere { center, radius_m } => (frame * center).z - radius_m,
             Shape::Convex { piece, .. } => piece
                 .points
@@ -55,12 +66,14 @@ impl Shape {
     }
 
     /// A capsule (segment `a`–`b`, radius) that contains the shape, in the link frame: the
-    /// shape itself for capsules and spheres; for a convex piece, the segment along the
+    /// shape itself for capsules and spheres, a cylinder's own axis and radius; for a convex piece, the segment along the
     /// longest side of its bounding box through its middle, with the largest vertex distance
     /// from that segment as radius.
     pub fn bounding_capsule(&self) -> (Point3<f64>, Point3<f64>, f64) {
         match self {
-            Shape::Capsule { a, b, radius_m } => (*a, *b, *radius_m),
+            Shape::Capsule { a, b, radius_m } | Shape::Cylinder { a, b, radius_m } => {
+                (*a, *b, *radius_m)
+            }
             Shape::Sphere { center, radius_m } => (*center, *center, *radius_m),
             Shape::Convex { piece, .. } => {
                 let (lo, hi) = piece.points.iter().fold(
@@ -88,11 +101,13 @@ impl Shape {
         }
     }
 
-    /// A typical thickness (m): the radius of a capsule or sphere, the smallest half-side of a
+    /// A typical thickness (m): the radius of a capsule, cylinder or sphere, the smallest half-side of a
     /// convex piece's bounding box (for the re-plan's keep-out size, a heuristic).
     pub fn thickness_m(&self) -> f64 {
         match self {
-            Shape::Capsule { radius_m, .. } | Shape::Sphere { radius_m, .. } => *radius_m,
+            Shape::Capsule { radius_m, .. }
+            | Shape::Cylinder { radius_m, .. }
+            | Shape::Sphere { radius_m, .. } => *radius_m,
             Shape::Convex { piece, .. } => {
                 let (lo, hi) = piece.points.iter().fold(
                     (
@@ -105,4 +120,14 @@ impl Shape {
             }
         }
     }
+}
+
+/// Height of the lowest point of the cylinder with cap centres `a`, `b` (world) and radius
+/// `radius_m`: the lower cap's centre less the radius times the sine of the axis' tilt from
+/// the vertical (a cap's rim reaches `r √(1 − u_z²)` below its centre).
+pub(crate) fn cylinder_lowest_z(a: &Point3<f64>, b: &Point3<f64>, radius_m: f64) -> f64 {
+    let axis = b - a;
+    let len = axis.norm();
+    let uz = if len > 0.0 { axis.z / len } else { 1.0 };
+    a.z.min(b.z) - radius_m * (1.0 - uz * uz).max(0.0).sqrt()
 }

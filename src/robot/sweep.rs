@@ -436,6 +436,7 @@ mod tests {
                     // or a convex piece's vertices.
                     let far: Vec<Point3<f64>> = match shape {
                         super::super::Shape::Capsule { b: p, radius_m, .. }
+                        | super::super::Shape::Cylinder { b: p, radius_m, .. }
                         | super::super::Shape::Sphere {
                             center: p,
                             radius_m,
@@ -485,7 +486,8 @@ mod tests {
                     .shapes
                     .iter()
                     .flat_map(|shape| match shape {
-                        super::super::Shape::Capsule { a, b, radius_m } => [a, b]
+                        super::super::Shape::Capsule { a, b, radius_m }
+                        | super::super::Shape::Cylinder { a, b, radius_m } => [a, b]
                             .into_iter()
                             .flat_map(|p| {
                                 [Vector3::x(), Vector3::y(), Vector3::z()]

@@ -135,10 +135,73 @@ pub fn independent_core_distance(
     }
 }
 
+/// A link shape's distance to an obstacle (m).
+type ObstacleDistance = Box<dyn Fn(&armplan::geometry::Obstacle) -> f64>;
+
+/// Distance from the URDF cylinder posed by `pose` (its axis the local z, `half` either side of
+/// the origin, radius `r`) to obstacle `ob` at `t_s`: a sphere's by hand (signed: inside is
+/// negative), in the cylinder's frame; anything else by parry's `distance` (0 when touching).
+fn cylinder_obstacle_distance(
+    pose: &nalgebra::Isometry3<f64>,
+    half: f64,
+    r: f64,
+    ob: &armplan::geometry::Obstacle,
+    t_s: f64,
+) -> f64 {
+    use armplan::geometry::{Core, SolidKind};
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    use parry3d_f64::query::distance;
+    use parry3d_f64::shape::{Capsule, Cuboid, Cylinder};
+    let c = ob.center_at(t_s);
+    // parry's cylinder runs along its own y: turned onto the URDF's z.
+    let y_to_z = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
+    let link = Cylinder::new(half, r);
+    let link_pose = pose * y_to_z;
+    match &ob.core {
+        Core::Point => {
+            let local = pose.inverse() * c;
+            let dz = local.z.abs() - half;
+            let dr = local.x.hypot(local.y) - r;
+            let d = if dz > 0.0 || dr > 0.0 {
+                dz.max(0.0).hypot(dr.max(0.0))
+            } else {
+                dz.max(dr)
+            };
+            d - ob.radius_m
+        }
+        Core::Segment(axis) => {
+            let capsule = Capsule::new(c, c + axis, ob.radius_m);
+            distance(&link_pose, &link, &Isometry3::identity(), &capsule).expect("supported")
+        }
+        Core::Solid(solid) => {
+            assert_eq!(solid.sweep_m, Vector3::zeros());
+            let at = Isometry3::from_parts(Translation3::from(c.coords), solid.rotation);
+            let d = match solid.kind {
+                SolidKind::Cuboid { half_m } => {
+                    distance(&link_pose, &link, &at, &Cuboid::new(half_m)).expect("supported")
+                }
+                SolidKind::Cylinder {
+                    half_length_m,
+                    radius_m,
+                } => distance(
+                    &link_pose,
+                    &link,
+                    &(at * y_to_z),
+                    &Cylinder::new(half_length_m, radius_m),
+                )
+                .expect("supported"),
+            };
+            d - ob.radius_m
+        }
+    }
+}
+
 /// Whole-arm clearance of the bundled arm at joint positions `q`, obstacles at time `t_s`,
 /// computed independently of armplan's robot module: link frames from `k` (the URDF's own
-/// chain), collision geometry read from the URDF by `urdf-rs` (cylinders as capsules, as
-/// robots/README.md says), point–segment distances by hand. The floor counts for every link
+/// chain), collision geometry read from the URDF by `urdf-rs` (cylinders as cylinders, flat
+/// caps), a sphere's distance to a cylinder by hand in the cylinder's frame, other obstacles'
+/// by parry's generic queries (unsigned: 0 when touching or inside), and the side file's tool
+/// ball about the TCP. The floor counts for every link
 /// a joint can lower (not the base, nor one moved only by turns about the vertical). Returns
 /// (clearance m, link name).
 pub fn independent_arm_clearance(q: &[f64], scene: &Scene, t_s: f64) -> (f64, String) {
@@ -164,29 +227,65 @@ pub fn independent_arm_clearance(q: &[f64], scene: &Scene, t_s: f64) -> (f64, St
                 .world_transform()
                 .expect("updated"),
         };
-        for c in &link.collision {
+        // The side file's tool radius: a ball about the TCP (the tool link's origin).
+        let mut collision = link.collision.clone();
+        if link.name == "tool" {
+            let radius = armplan::robot::Robot::bundled()
+                .expect("loads")
+                .tool_radius_m;
+            collision.push(urdf_rs::Collision {
+                name: None,
+                origin: urdf_rs::Pose::default(),
+                geometry: urdf_rs::Geometry::Sphere { radius },
+            });
+        }
+        for c in &collision {
             let o = &c.origin;
             let local = na::Isometry3::from_parts(
                 na::Translation3::new(o.xyz[0], o.xyz[1], o.xyz[2]),
                 na::UnitQuaternion::from_euler_angles(o.rpy[0], o.rpy[1], o.rpy[2]),
             );
             let pose = frame * local;
-            let (a, b, r) = match &c.geometry {
-                urdf_rs::Geometry::Cylinder { radius, length } => (
-                    pose * na::Point3::new(0.0, 0.0, -length / 2.0),
-                    pose * na::Point3::new(0.0, 0.0, length / 2.0),
-                    *radius,
+            let pose = nalgebra::Isometry3::from_parts(
+                nalgebra::Translation3::new(
+                    pose.translation.x,
+                    pose.translation.y,
+                    pose.translation.z,
                 ),
+                nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+                    pose.rotation.w,
+                    pose.rotation.i,
+                    pose.rotation.j,
+                    pose.rotation.k,
+                )),
+            );
+            // (lowest point's height, distance to an obstacle)
+            let (lowest, distance): (f64, ObstacleDistance) = match &c.geometry {
+                urdf_rs::Geometry::Cylinder { radius, length } => {
+                    let (r, half) = (*radius, length / 2.0);
+                    let axis = pose.rotation * nalgebra::Vector3::z();
+                    let lowest = pose.translation.z
+                        - half * axis.z.abs()
+                        - r * (1.0 - axis.z * axis.z).max(0.0).sqrt();
+                    (
+                        lowest,
+                        Box::new(move |ob| cylinder_obstacle_distance(&pose, half, r, ob, t_s)),
+                    )
+                }
                 urdf_rs::Geometry::Sphere { radius } => {
-                    let p = pose * na::Point3::origin();
-                    (p, p, *radius)
+                    let p = Point3::from(pose.translation.vector);
+                    let r = *radius;
+                    (
+                        p.z - r,
+                        Box::new(move |ob| {
+                            independent_core_distance(ob, &p, &p, t_s) - r - ob.radius_m
+                        }),
+                    )
                 }
                 other => panic!("unexpected geometry {other:?}"),
             };
-            let a = Point3::new(a.x, a.y, a.z);
-            let b = Point3::new(b.x, b.y, b.z);
             for ob in &scene.obstacles {
-                let d = independent_core_distance(ob, &a, &b, t_s) - r - ob.radius_m;
+                let d = distance(ob);
                 if d < best.0 {
                     best = (d, link.name.clone());
                 }
@@ -212,7 +311,7 @@ pub fn independent_arm_clearance(q: &[f64], scene: &Scene, t_s: f64) -> (f64, St
                 at = j.parent.link.clone();
             }
             if lowers {
-                let d = a.z.min(b.z) - r;
+                let d = lowest;
                 if d < best.0 {
                     best = (d, format!("{} (floor)", link.name));
                 }

@@ -177,7 +177,8 @@ async fn health_robots_and_scenarios_describe_the_server() {
         .iter()
         .find(|l| l["name"] == "forearm")
         .expect("forearm");
-    assert_eq!(forearm["shapes"][0]["kind"], "capsule");
+    // The URDF's cylinder, flat caps and all.
+    assert_eq!(forearm["shapes"][0]["kind"], "cylinder");
     assert!((forearm["shapes"][0]["radius_mm"].as_f64().expect("r") - 70.0).abs() < 1e-9);
     send(&app, get("/v1/robots/nope"))
         .await

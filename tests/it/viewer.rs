@@ -137,10 +137,11 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
         r["played_to_s"].as_f64().expect("time") > 1.0,
         "played back: {r}"
     );
-    // The 3D canvas is not blank: the arm (8 link shapes), the spheres and the paths drawn.
+    // The 3D canvas is not blank: the arm (7 cylinders, the elbow's sphere and the tool's
+    // ball), the spheres and the paths drawn.
     assert!(r["canvas_pixels"].as_u64().expect("pixels") > 5000, "{r}");
     assert!(
-        r["drawn"]["capsules"].as_u64().expect("capsules") >= 7,
+        r["drawn"]["cylinders"].as_u64().expect("cylinders") >= 7,
         "{r}"
     );
     assert!(r["drawn"]["spheres"].as_u64().expect("spheres") >= 3, "{r}");
@@ -160,7 +161,7 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
         );
     }
     // The cell's two boxes and cylinder are drawn from their triangles (12, 12 and 96), the
-    // arm's capsules beside them.
+    // arm's cylinders beside them.
     assert_eq!(r["cell"]["planned"], true, "{r}");
     assert_eq!(
         r["cell"]["shapes"],

@@ -164,8 +164,15 @@ pub(super) fn collision_shapes(
     }
     let o = to_frame * pose(&c.origin);
     Ok(match &c.geometry {
-        urdf_rs::Geometry::Cylinder { radius, length }
-        | urdf_rs::Geometry::Capsule { radius, length } => {
+        urdf_rs::Geometry::Cylinder { radius, length } => {
+            let half = Vector3::new(0.0, 0.0, length / 2.0);
+            vec![Shape::Cylinder {
+                a: o * Point3::from(-half),
+                b: o * Point3::from(half),
+                radius_m: *radius,
+            }]
+        }
+        urdf_rs::Geometry::Capsule { radius, length } => {
             let half = Vector3::new(0.0, 0.0, length / 2.0);
             vec![Shape::Capsule {
                 a: o * Point3::from(-half),

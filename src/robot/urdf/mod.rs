@@ -272,6 +272,19 @@ pub fn from_str_embedded(
         .map(|s| s.origin.translation.vector.norm())
         .sum();
     let tool_radius_m = side::tool_radius(&err, tool_side.radius, reach_m)?;
+    // The declared tool radius is a ball about the TCP, part of the tool link's geometry: the
+    // point planners plan the TCP as that ball, and every check holds the arm's real shapes
+    // and it to the margin (a tool cylinder ending at the TCP has a flat end; the ball is what
+    // the side file says reaches beyond it).
+    let mut links = links;
+    if tool_radius_m > 0.0
+        && let Some(tool) = links.get_mut(tcp_link)
+    {
+        tool.shapes.push(Shape::Sphere {
+            center: nalgebra::Point3::origin(),
+            radius_m: tool_radius_m,
+        });
+    }
     let safety_margin_m = side::margin(
         &err,
         "collision.safety_margin",

@@ -99,6 +99,12 @@ pub enum ShapeBody {
         b_mm: [f64; 3],
         radius_mm: f64,
     },
+    /// Flat caps centred on `a_mm` and `b_mm`.
+    Cylinder {
+        a_mm: [f64; 3],
+        b_mm: [f64; 3],
+        radius_mm: f64,
+    },
     Sphere {
         center_mm: [f64; 3],
         radius_mm: f64,
@@ -190,6 +196,13 @@ impl RobotBody {
                                 b_mm: mm(b),
                                 radius_mm: radius_m * 1e3,
                             },
+                            crate::robot::Shape::Cylinder { a, b, radius_m } => {
+                                ShapeBody::Cylinder {
+                                    a_mm: mm(a),
+                                    b_mm: mm(b),
+                                    radius_mm: radius_m * 1e3,
+                                }
+                            }
                             crate::robot::Shape::Sphere { center, radius_m } => ShapeBody::Sphere {
                                 center_mm: mm(center),
                                 radius_mm: radius_m * 1e3,

@@ -121,7 +121,7 @@ function render() {
   ctx.fillRect(0, 0, canvas.width, canvas.height);
   const project = camera();
   const items = [];
-  const drawn = { spheres: 0, capsules: 0, segments: 0, triangles: 0 };
+  const drawn = { spheres: 0, capsules: 0, cylinders: 0, segments: 0, triangles: 0 };
   // The floor: a 100 mm grid around the base.
   ctx.strokeStyle = '#e1e4ea';
   ctx.lineWidth = 1;
@@ -150,11 +150,12 @@ function render() {
     } });
     drawn.spheres += 1;
   };
-  const capsule = (a, b, r, rgb) => {
+  // A capsule (round ends) or, `flat`, a cylinder (its caps cut square in the picture).
+  const capsule = (a, b, r, rgb, flat) => {
     const pa = project(a), pb = project(b);
     if (!pa || !pb) return;
     items.push({ z: (pa.z + pb.z) / 2, draw: () => {
-      ctx.lineCap = 'round';
+      ctx.lineCap = flat ? 'butt' : 'round';
       ctx.strokeStyle = shade(rgb, 0.8);
       ctx.lineWidth = Math.max(2, r * (pa.f + pb.f));
       ctx.beginPath(); ctx.moveTo(pa.x, pa.y); ctx.lineTo(pb.x, pb.y); ctx.stroke();
@@ -162,7 +163,7 @@ function render() {
       ctx.lineWidth = Math.max(1, r * (pa.f + pb.f) * 0.35);
       ctx.beginPath(); ctx.moveTo(pa.x, pa.y); ctx.lineTo(pb.x, pb.y); ctx.stroke();
     } });
-    drawn.capsules += 1;
+    if (flat) drawn.cylinders += 1; else drawn.capsules += 1;
   };
   // A convex mesh piece: its triangles posed by frame `f`, flat-shaded by their normal.
   const convex = (f, s, rgb) => {
@@ -223,6 +224,7 @@ function render() {
       const rgb = link.name === robot.tcp_link ? [230, 150, 40] : [90, 110, 160];
       for (const s of link.shapes) {
         if (s.kind === 'capsule') capsule(apply(f, s.a_mm), apply(f, s.b_mm), s.radius_mm, rgb);
+        else if (s.kind === 'cylinder') capsule(apply(f, s.a_mm), apply(f, s.b_mm), s.radius_mm, rgb, true);
         else if (s.kind === 'convex') convex(f, s, rgb);
         else sphere(apply(f, s.center_mm), s.radius_mm, rgb, 1);
       }
