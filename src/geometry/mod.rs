@@ -482,6 +482,19 @@ pub fn segment_segment_distance(
     q0: &Point3<f64>,
     q1: &Point3<f64>,
 ) -> f64 {
+    segment_segment_closest(p0, p1, q0, q1).2
+}
+
+/// The closest points of the segments `p0`–`p1` and `q0`–`q1` as parameters `(s, t)` along
+/// each (0 … 1), and their distance. Both strictly between 0 and 1 only at the stationary
+/// point of the squared distance: the separation is then perpendicular to both segments (a
+/// degenerate or parallel pair reports an end).
+pub fn segment_segment_closest(
+    p0: &Point3<f64>,
+    p1: &Point3<f64>,
+    q0: &Point3<f64>,
+    q1: &Point3<f64>,
+) -> (f64, f64, f64) {
     let d1 = p1 - p0;
     let d2 = q1 - q0;
     let r = p0 - q0;
@@ -489,10 +502,10 @@ pub fn segment_segment_distance(
     let e = d2.norm_squared();
     let f = d2.dot(&r);
     if a == 0.0 {
-        return point_segment_distance(p0, q0, q1);
+        return (0.0, 0.0, point_segment_distance(p0, q0, q1));
     }
     if e == 0.0 {
-        return point_segment_distance(q0, p0, p1);
+        return (0.0, 0.0, point_segment_distance(q0, p0, p1));
     }
     let c = d1.dot(&r);
     let b = d1.dot(&d2);
@@ -510,7 +523,7 @@ pub fn segment_segment_distance(
         t = 1.0;
         s = ((b - c) / a).clamp(0.0, 1.0);
     }
-    ((p0 + d1 * s) - (q0 + d2 * t)).norm()
+    (s, t, ((p0 + d1 * s) - (q0 + d2 * t)).norm())
 }
 
 /// Whether the capsule `inner` (segment ends, radius) lies inside the capsule `outer` (to

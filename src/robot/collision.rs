@@ -201,7 +201,8 @@ impl Cylinder {
         let dz = (along - len / 2.0).abs() - len / 2.0;
         let dr = radial - self.radius_m;
         if dz > 0.0 || dr > 0.0 {
-            dz.max(0.0).hypot(dr.max(0.0))
+            let (z, r) = (dz.max(0.0), dr.max(0.0));
+            (z * z + r * r).sqrt()
         } else {
             dz.max(dr)
         }
@@ -250,6 +251,34 @@ impl Cylinder {
 
 /// How closely a cylinder's distance to a segment is bracketed along it (m).
 const SEGMENT_TOLERANCE_M: f64 = 1e-10;
+
+impl Cylinder {
+    /// A lower bound of the distance to `other` from the caps' planes: how far beyond either
+    /// cap's plane (outwards) the whole of `other` lies, either way round (a cylinder's lowest
+    /// point along a direction `u` is its lower end's less `r √(1 − (u·v)²)`, `v` its axis).
+    /// Where capsules' domes make two cylinders look near end to end, the planes see them apart.
+    fn cap_plane_bound(&self, other: &Cylinder) -> f64 {
+        let beyond = |a: &Cylinder, b: &Cylinder| -> f64 {
+            let axis = a.b - a.a;
+            let len = axis.norm();
+            if len == 0.0 {
+                return f64::NEG_INFINITY;
+            }
+            let u = axis / len;
+            let v = b.b - b.a;
+            let lv = v.norm();
+            let cos = if lv > 0.0 { u.dot(&v) / lv } else { 1.0 };
+            let spread = b.radius_m * (1.0 - cos * cos).max(0.0).sqrt();
+            let (pb, qb) = (u.dot(&b.a.coords), u.dot(&b.b.coords));
+            let (ta, tb) = (u.dot(&a.a.coords), u.dot(&a.b.coords));
+            // Beyond the cap at `b` (along +u), or beyond the one at `a` (along −u).
+            let above = pb.min(qb) - spread - tb;
+            let below = ta - (pb.max(qb) + spread);
+            above.max(below)
+        };
+        beyond(self, other).max(beyond(other, self))
+    }
+}
 
 impl SupportMap for Cylinder {
     fn local_support_point(&self, dir: &Vector3<f64>) -> Point3<f64> {
@@ -359,12 +388,28 @@ fn core_distance(a: Posed<'_>, b: Posed<'_>) -> f64 {
             c.distance_to_point(&p)
         }
         (Posed::Cylinder(c), Posed::Segment(q0, q1))
-        | (Posed::Segment(q0, q1), Posed::Cylinder(c)) => c.distance_to_segment(&q0, &q1),
+        | (Posed::Segment(q0, q1), Posed::Cylinder(c)) => {
+            side_by_side(&c, &q0, &q1, 0.0).unwrap_or_else(|| c.distance_to_segment(&q0, &q1))
+        }
         (Posed::Cylinder(c), Posed::Hull(h, pose)) | (Posed::Hull(h, pose), Posed::Cylinder(c)) => {
             gjk_below(&Isometry3::identity(), h, &c.posed(&pose.inverse()))
         }
-        (Posed::Cylinder(c1), Posed::Cylinder(c2)) => gjk_below(&Isometry3::identity(), &c1, &c2),
+        (Posed::Cylinder(c1), Posed::Cylinder(c2)) => side_by_side(&c1, &c2.a, &c2.b, c2.radius_m)
+            .unwrap_or_else(|| gjk_below(&Isometry3::identity(), &c1, &c2)),
     }
+}
+
+/// The distance from cylinder `c` to a cylinder of axis `q0`–`q1` and radius `radius_m` (0: a
+/// segment) when they are apart side by side — the axes' closest points strictly inside both,
+/// so that the separation is perpendicular to both axes and the two nearest points, one radius
+/// out along it from each axis, lie on both lateral surfaces: the capsules' distance, which
+/// bounds the cylinders' from below, is reached. `None` otherwise (an end or a cap nearest,
+/// or touching).
+fn side_by_side(c: &Cylinder, q0: &Point3<f64>, q1: &Point3<f64>, radius_m: f64) -> Option<f64> {
+    let (s, t, d) = crate::geometry::segment_segment_closest(&c.a, &c.b, q0, q1);
+    let gap = d - c.radius_m - radius_m;
+    let inside = |x: f64| x > 0.0 && x < 1.0;
+    (gap > 0.0 && inside(s) && inside(t)).then_some(gap)
 }
 
 /// [`gjk`] where either shape is curved: apart, the separation of the support planes normal
@@ -408,7 +453,8 @@ struct Posable {
     bound_a: Point3<f64>,
     bound_b: Point3<f64>,
     bound_radius_m: f64,
-    /// Whether the bound is cheaper than the shape (a hull), so worth testing first.
+    /// Whether the bound is cheaper than the shape (a hull, or a cylinder against anything
+    /// but a point), so worth testing first.
     bounded: bool,
 }
 
@@ -661,7 +707,10 @@ impl ArmShapes {
                     // is the exact query) and the obstacle's core — a solid's bounding sphere, then
                     // the slab test along its axes (a table's thin top is far from most links
                     // that its sphere holds): skip what cannot be nearer.
-                    if s.bounded {
+                    // A sphere's distance to a cylinder is as cheap as to its capsule.
+                    let point_to_cylinder =
+                        matches!((&s.core, &o.core), (Core::Cylinder(_), ObstacleCore::Point));
+                    if s.bounded && !point_to_cylinder {
                         let (bound_a, bound_b) = (frame * s.bound_a, frame * s.bound_b);
                         let lower = match &o.core {
                             ObstacleCore::Point => point_segment_distance(&c, &bound_a, &bound_b),
@@ -790,9 +839,17 @@ impl ArmShapes {
             for b in &self.shapes[rb.clone()] {
                 if a.bounded || b.bounded {
                     let (b0, b1) = (frames[b.frame] * b.bound_a, frames[b.frame] * b.bound_b);
-                    let lower = segment_segment_distance(&a0, &a1, &b0, &b1)
+                    let mut lower = segment_segment_distance(&a0, &a1, &b0, &b1)
                         - a.bound_radius_m
                         - b.bound_radius_m;
+                    // Two cylinders end to end: their caps' planes bound them apart where the
+                    // capsules' domes do not.
+                    if let (Core::Cylinder(ca), Core::Cylinder(cb)) = (&a.core, &b.core)
+                        && lower < best.min(cutoff)
+                    {
+                        let pa = ca.posed(&frames[a.frame]);
+                        lower = lower.max(pa.cap_plane_bound(&cb.posed(&frames[b.frame])));
+                    }
                     if lower >= best.min(cutoff) {
                         best = best.min(lower.max(cutoff));
                         continue;
@@ -1003,6 +1060,26 @@ pub(crate) mod tests {
             let d = core_distance(Posed::Cylinder(cyl), Posed::Cylinder(other));
             let want = reference(&pose, &parry_cyl, &other_pose, &other_parry);
             assert!((d - want).abs() < 1e-4, "cylinders {d} vs {want}");
+            // The caps' planes bound the distance from below (they skip GJK on it).
+            let bound = cyl.cap_plane_bound(&other);
+            assert!(
+                bound <= want.max(0.0) + 1e-9,
+                "cap planes {bound} vs {want}"
+            );
+            // End to end along one axis, `gap` apart: the bound is the gap.
+            let u = (cyl.b - cyl.a).normalize();
+            let gap = rng.random_range(0.001..0.1);
+            let after = Cylinder {
+                a: cyl.b + u * gap,
+                b: cyl.b + u * (gap + 0.1),
+                radius_m: rng.random_range(0.01..0.2),
+            };
+            // (√(1 − cos²) amplifies rounding near parallel: the bound errs low, by ~r·1e-8.)
+            let end_to_end = cyl.cap_plane_bound(&after);
+            assert!(
+                end_to_end <= gap + 1e-12 && end_to_end > gap - 1e-6,
+                "{end_to_end} vs {gap}"
+            );
             let hull_pose = Isometry3::new(v(&mut rng, 0.2), v(&mut rng, 3.0));
             let d = core_distance(Posed::Hull(&hull, hull_pose), Posed::Cylinder(cyl));
             let want = reference(&hull_pose, &parry_hull, &pose, &parry_cyl);
