@@ -11,7 +11,7 @@
 //! (`contact_support_map_support_map`) where a hull or a cylinder meets anything else — exact
 //! for all of them (against a cylinder's curved rim GJK stops within its tolerance above the
 //! truth, so its separation is taken from the support planes along its direction: a lower
-//! bound, tight to second order, [`gjk_below`]). A hull
+//! bound, tight to second order, `gjk_below`). A hull
 //! answers GJK's support queries by hill climbing on its vertex graph from the best of fourteen
 //! extreme seeds along the axes and diagonals (a local maximum of a linear function over a convex polytope's skeleton is
 //! the global one), instead of parry's scan over every vertex: the meshes' hulls have hundreds
@@ -903,9 +903,20 @@ pub(crate) mod tests {
         assert!(c.distance_m < 0.0, "{c:?}");
     }
 
+    /// parry's own signed distance (its generic contact query) between two posed shapes.
+    fn reference(
+        a: &Isometry3<f64>,
+        sa: &dyn parry3d_f64::shape::Shape,
+        b: &Isometry3<f64>,
+        sb: &dyn parry3d_f64::shape::Shape,
+    ) -> f64 {
+        parry3d_f64::query::contact(a, sa, b, sb, PREDICTION_M)
+            .expect("supported")
+            .map_or(PREDICTION_M, |c| c.dist)
+    }
+
     #[test]
     fn hull_distances_match_parrys_generic_queries() {
-        use parry3d_f64::query;
         use parry3d_f64::shape::{Capsule, ConvexPolyhedron};
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
@@ -940,14 +951,6 @@ pub(crate) mod tests {
                 ),
             )
         };
-        let reference = |a: &Isometry3<f64>,
-                         sa: &dyn parry3d_f64::shape::Shape,
-                         b: &Isometry3<f64>,
-                         sb: &dyn parry3d_f64::shape::Shape| {
-            query::contact(a, sa, b, sb, PREDICTION_M)
-                .expect("supported")
-                .map_or(PREDICTION_M, |c| c.dist)
-        };
         for _ in 0..300 {
             let pa = random_pose(&mut rng);
             let pb = random_pose(&mut rng);
@@ -977,7 +980,6 @@ pub(crate) mod tests {
 
     #[test]
     fn cylinder_distances_match_parrys_and_never_exceed_them() {
-        use parry3d_f64::query;
         use parry3d_f64::shape::{Capsule, ConvexPolyhedron, Cylinder as ParryCylinder};
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
@@ -997,14 +999,6 @@ pub(crate) mod tests {
                 Isometry3::from_parts(nalgebra::center(&c.a, &c.b).coords.into(), turn),
                 ParryCylinder::new(axis.norm() / 2.0, c.radius_m),
             )
-        };
-        let reference = |a: &Isometry3<f64>,
-                         sa: &dyn parry3d_f64::shape::Shape,
-                         b: &Isometry3<f64>,
-                         sb: &dyn parry3d_f64::shape::Shape| {
-            query::contact(a, sa, b, sb, PREDICTION_M)
-                .expect("supported")
-                .map_or(PREDICTION_M, |c| c.dist)
         };
         let cube = crate::robot::mesh::box_mesh(Vector3::zeros(), Vector3::new(0.04, 0.03, 0.05));
         let hull = Hull::new(&cube.0, &cube.1);

@@ -164,20 +164,14 @@ pub(super) fn collision_shapes(
     }
     let o = to_frame * pose(&c.origin);
     Ok(match &c.geometry {
-        urdf_rs::Geometry::Cylinder { radius, length } => {
+        urdf_rs::Geometry::Cylinder { radius, length }
+        | urdf_rs::Geometry::Capsule { radius, length } => {
+            // The caps' centres, along the element's own z.
             let half = Vector3::new(0.0, 0.0, length / 2.0);
-            vec![Shape::Cylinder {
-                a: o * Point3::from(-half),
-                b: o * Point3::from(half),
-                radius_m: *radius,
-            }]
-        }
-        urdf_rs::Geometry::Capsule { radius, length } => {
-            let half = Vector3::new(0.0, 0.0, length / 2.0);
-            vec![Shape::Capsule {
-                a: o * Point3::from(-half),
-                b: o * Point3::from(half),
-                radius_m: *radius,
+            let (a, b, radius_m) = (o * Point3::from(-half), o * Point3::from(half), *radius);
+            vec![match c.geometry {
+                urdf_rs::Geometry::Cylinder { .. } => Shape::Cylinder { a, b, radius_m },
+                _ => Shape::Capsule { a, b, radius_m },
             }]
         }
         urdf_rs::Geometry::Sphere { radius } => vec![Shape::Sphere {
