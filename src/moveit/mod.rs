@@ -637,14 +637,8 @@ fn collision_object(
         Some(p) => pose(&p)?,
         None => Isometry3::identity(),
     };
-    let primitives = match o.get("primitives") {
-        Some(p) => p.array()?,
-        None => Vec::new(),
-    };
-    let poses = match o.get("primitive_poses") {
-        Some(p) => p.array()?,
-        None => Vec::new(),
-    };
+    let primitives = o.entries("primitives")?;
+    let poses = o.entries("primitive_poses")?;
     if poses.len() != primitives.len() {
         return Err(error(
             &format!("{}/primitive_poses", o.pointer),
@@ -761,14 +755,8 @@ fn scene_matrix(
         "default_entry_names",
         "default_entry_values",
     ])?;
-    let names = match acm.get("entry_names") {
-        Some(n) => n.strings()?,
-        None => Vec::new(),
-    };
-    let rows = match acm.get("entry_values") {
-        Some(v) => v.array()?,
-        None => Vec::new(),
-    };
+    let names = acm.entry_strings("entry_names")?;
+    let rows = acm.entries("entry_values")?;
     if rows.len() != names.len() {
         return Err(error(
             &format!("{}/entry_values", acm.pointer),
@@ -895,14 +883,8 @@ fn joint_state(
         return Ok(());
     };
     js.object(JOINT_STATE_FIELDS)?;
-    let names = match js.get("name") {
-        Some(n) => n.strings()?,
-        None => Vec::new(),
-    };
-    let positions = match js.get("position") {
-        Some(p) => p.array()?,
-        None => Vec::new(),
-    };
+    let names = js.entry_strings("name")?;
+    let positions = js.entries("position")?;
     if positions.len() != names.len() {
         return Err(error(
             &format!("{}/position", js.pointer),

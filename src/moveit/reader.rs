@@ -122,6 +122,17 @@ impl<'a> Owned<'a> {
         self.array()?.iter().map(Owned::string).collect()
     }
 
+    /// Field `key`'s entries ([`Owned::array`]); none when it is absent (ROS messages leave
+    /// empty arrays out).
+    pub fn entries(&self, key: &str) -> Result<Vec<Owned<'a>>, FieldError> {
+        self.get(key).map_or(Ok(Vec::new()), |v| v.array())
+    }
+
+    /// Field `key`'s strings ([`Owned::strings`]); none when it is absent.
+    pub fn entry_strings(&self, key: &str) -> Result<Vec<&'a str>, FieldError> {
+        self.get(key).map_or(Ok(Vec::new()), |v| v.strings())
+    }
+
     /// `N` numbers, given either as an array or as an object with the keys `names` (a ROS
     /// `Point`'s `x, y, z`, a `Quaternion`'s `x, y, z, w`: rosbridge's JSON writes objects,
     /// MotionBenchMaker's YAML arrays).

@@ -11,7 +11,6 @@ use armplan::serve::{AppState, ServeConfig, router};
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
 use futures_util::{SinkExt, StreamExt};
-use http_body_util::BodyExt;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use serde_json::{Value, json};
@@ -62,12 +61,7 @@ async fn call_raw(app: &axum::Router, method: &str, uri: &str, body: Option<Vec<
     let content_type = get(header::CONTENT_TYPE).unwrap_or_default();
     let retry_after = get(header::RETRY_AFTER);
     drop(headers);
-    let bytes = response
-        .into_body()
-        .collect()
-        .await
-        .expect("body")
-        .to_bytes();
+    let bytes = crate::body_bytes(response).await;
     let body = serde_json::from_slice(&bytes)
         .unwrap_or_else(|_| Value::String(String::from_utf8_lossy(&bytes).into_owned()));
     Reply {

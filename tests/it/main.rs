@@ -35,6 +35,17 @@ pub async fn real_server(config: armplan::serve::ServeConfig) -> std::net::Socke
     rx.await.expect("the server binds")
 }
 
+/// The whole body of an in-process (`oneshot`) response.
+pub async fn body_bytes(response: axum::response::Response) -> axum::body::Bytes {
+    use http_body_util::BodyExt;
+    response
+        .into_body()
+        .collect()
+        .await
+        .expect("body")
+        .to_bytes()
+}
+
 /// One request on a fresh connection (read for at most 10 s); the status line and the body.
 pub async fn http_once(addr: std::net::SocketAddr, request: &str) -> (String, String) {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};

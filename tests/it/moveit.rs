@@ -8,7 +8,6 @@ use std::sync::Arc;
 use armplan::serve::{AppState, ServeConfig, router};
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
-use http_body_util::BodyExt;
 use serde_json::{Value, json};
 use tower::ServiceExt;
 
@@ -27,12 +26,7 @@ async fn post(app: &axum::Router, uri: &str, body: &Value) -> (StatusCode, Value
         .expect("request");
     let response = app.clone().oneshot(request).await.expect("infallible");
     let status = response.status();
-    let bytes = response
-        .into_body()
-        .collect()
-        .await
-        .expect("body")
-        .to_bytes();
+    let bytes = crate::body_bytes(response).await;
     (status, serde_json::from_slice(&bytes).expect("JSON"))
 }
 

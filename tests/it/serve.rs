@@ -8,7 +8,6 @@ use armplan::serve::hooks::{Gate, PlanningHooks};
 use armplan::serve::{AppState, ServeConfig, router};
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
-use http_body_util::BodyExt;
 use serde_json::{Value, json};
 use tower::ServiceExt;
 
@@ -110,13 +109,7 @@ async fn send(app: &axum::Router, req: Request<Body>) -> Reply {
     let response = app.clone().oneshot(req).await.expect("infallible");
     let status = response.status();
     let headers = response.headers().clone();
-    let body = response
-        .into_body()
-        .collect()
-        .await
-        .expect("body")
-        .to_bytes()
-        .to_vec();
+    let body = crate::body_bytes(response).await.to_vec();
     let get = |h: header::HeaderName| {
         headers
             .get(h)
