@@ -106,42 +106,58 @@ impl Oracle {
         let obstacles = scene
             .obstacles
             .iter()
-            .map(|o| {
+            .flat_map(|o| {
                 let c = o.center_at(0.0);
                 let at =
                     |r: UnitQuaternion<f64>| Isometry3::from_parts(Translation3::from(c.coords), r);
                 let r = o.radius_m;
                 match &o.core {
-                    Core::Point => Piece::new(SharedShape::ball(r), at(UnitQuaternion::identity())),
-                    Core::Segment(axis) => Piece::new(
+                    Core::Point => vec![Piece::new(
+                        SharedShape::ball(r),
+                        at(UnitQuaternion::identity()),
+                    )],
+                    Core::Segment(axis) => vec![Piece::new(
                         SharedShape::capsule(Point3::origin(), Point3::from(*axis), r),
                         at(UnitQuaternion::identity()),
-                    ),
-                    Core::Solid(solid) => match solid.kind {
-                        SolidKind::Cuboid { half_m } => Piece::new(
+                    )],
+                    // A mesh: parry's hull of each piece's vertices (grown by the radius).
+                    Core::Solid(solid) => match &solid.kind {
+                        SolidKind::Hulls(hulls) => hulls
+                            .pieces
+                            .iter()
+                            .filter_map(|piece| {
+                                let shape = if r > 0.0 {
+                                    SharedShape::round_convex_hull(&piece.points, r)
+                                } else {
+                                    SharedShape::convex_hull(&piece.points)
+                                };
+                                shape.map(|s| Piece::new(s, at(solid.rotation)))
+                            })
+                            .collect(),
+                        SolidKind::Cuboid { half_m } => vec![Piece::new(
                             if r > 0.0 {
                                 SharedShape::round_cuboid(half_m.x, half_m.y, half_m.z, r)
                             } else {
                                 SharedShape::cuboid(half_m.x, half_m.y, half_m.z)
                             },
                             at(solid.rotation),
-                        ),
+                        )],
                         // parry's cylinders stand along their y axis, ours along z.
                         SolidKind::Cylinder {
                             half_length_m,
                             radius_m,
-                        } => Piece::new(
+                        } => vec![Piece::new(
                             if r > 0.0 {
-                                SharedShape::round_cylinder(half_length_m, radius_m, r)
+                                SharedShape::round_cylinder(*half_length_m, *radius_m, r)
                             } else {
-                                SharedShape::cylinder(half_length_m, radius_m)
+                                SharedShape::cylinder(*half_length_m, *radius_m)
                             },
                             at(solid.rotation
                                 * UnitQuaternion::from_axis_angle(
                                     &Vector3::x_axis(),
                                     std::f64::consts::FRAC_PI_2,
                                 )),
-                        ),
+                        )],
                     },
                 }
             })

@@ -1,5 +1,7 @@
-//! Convex solids an obstacle's core can be: boxes and cylinders (a real cell's tables, shelves,
-//! posts and bins), oriented, and optionally swept along a segment.
+//! Solids an obstacle's core can be: boxes and cylinders (a real cell's tables, shelves, posts
+//! and bins) and meshes as convex pieces ([`Hulls`]: a mesh's hull or its decomposition, as the
+//! robot's links are made, [`crate::robot::mesh`]), oriented, and optionally swept along a
+//! segment.
 //!
 //! An obstacle is a *core* grown by a radius ([`super::Obstacle`]): a sphere is a point grown
 //! by its radius, a capsule a segment grown by its radius, a box a [`Solid`] grown by zero. The
@@ -11,7 +13,11 @@
 //! Distances to a point are closed-form for an unswept box or cylinder; distances to a
 //! segment, and to a point for a swept solid, are GJK's (parry's support-map queries, EPA for
 //! the depth inside); a separation is returned as the certified lower bound of the support
-//! planes along GJK's direction, never above the truth.
+//! planes along GJK's direction, never above the truth. A mesh's distance is the least over its
+//! convex pieces, each exact (its faces' planes inside, GJK outside); a piece whose bounding
+//! sphere is already farther than the nearest piece so far is not queried.
+
+use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use parry3d_f64::query::details::contact_support_map_support_map;
@@ -20,18 +26,233 @@ use parry3d_f64::shape::{Ball, Segment, SupportMap};
 /// Beyond this distance (m) a GJK query is not refined: nothing in a cell is farther apart.
 const FAR_M: f64 = 1e6;
 
-/// A solid's shape in its own frame, centred on its origin.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A solid's shape in its own frame: a box or a cylinder centred on its origin, or a mesh's
+/// convex pieces in the mesh's own coordinates (about the origin its pose places).
+#[derive(Debug, Clone, PartialEq)]
 pub enum SolidKind {
     /// A box with half its full sizes along its own x, y, z (each > 0).
     Cuboid { half_m: Vector3<f64> },
     /// A cylinder along its own z: half its length and its radius (each > 0).
     Cylinder { half_length_m: f64, radius_m: f64 },
+    /// A mesh as the union of convex pieces (shared: a scene's copies do not copy the pieces).
+    Hulls(Arc<Hulls>),
 }
 
-/// A convex solid: its shape, the orientation of its own axes in the world, and a sweep (the
+/// At most this many vertices in one convex piece of a mesh obstacle (a hull's support point
+/// is a scan over them).
+pub const MAX_HULL_VERTICES: usize = 4096;
+
+/// At most this many convex pieces in one mesh obstacle.
+pub const MAX_HULL_PIECES: usize = 64;
+
+/// One convex piece of a mesh, in the mesh's frame (m): its vertices, its outward triangles
+/// (for drawing), its faces' planes `n·x ≤ d` (unit `n`), and the balls that hold it and that
+/// it holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hull {
+    pub points: Vec<Point3<f64>>,
+    pub triangles: Vec<[u32; 3]>,
+    planes: Vec<(Vector3<f64>, f64)>,
+    /// Each triangle's plane (`n·x ≤ d`, outward; a zero `n` for a degenerate triangle).
+    facets: Vec<(Vector3<f64>, f64)>,
+    /// The centre of its bounding box and the largest distance of a vertex from it.
+    bound: (Point3<f64>, f64),
+    /// The radius of a ball about the vertices' mean that lies inside the piece.
+    inscribed_m: f64,
+}
+
+impl Hull {
+    /// The convex piece of these hull vertices and triangles (a convex hull's, oriented
+    /// either way). Refused (with the reason) with fewer than 4 vertices, more than
+    /// [`MAX_HULL_VERTICES`], a vertex that is not finite, a triangle naming a vertex that
+    /// does not exist, or no volume.
+    pub fn new(points: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> Result<Hull, String> {
+        if points.len() < 4 || points.len() > MAX_HULL_VERTICES {
+            return Err(format!(
+                "a convex piece has {} vertices; it needs 4 to {MAX_HULL_VERTICES}",
+                points.len()
+            ));
+        }
+        if !points
+            .iter()
+            .all(|p| p.coords.iter().all(|c| c.is_finite()))
+        {
+            return Err("a vertex is not finite".into());
+        }
+        if triangles
+            .iter()
+            .flatten()
+            .any(|&i| i as usize >= points.len())
+        {
+            return Err("a triangle names a vertex that does not exist".into());
+        }
+        let mean = Point3::from(
+            points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len() as f64,
+        );
+        let mut planes: Vec<(Vector3<f64>, f64)> = Vec::with_capacity(triangles.len());
+        let mut facets = Vec::with_capacity(triangles.len());
+        for t in &triangles {
+            let [a, b, c] = t.map(|i| points[i as usize]);
+            let Some(n) = (b - a).cross(&(c - a)).try_normalize(1e-15) else {
+                facets.push((Vector3::zeros(), 0.0));
+                continue;
+            };
+            // Outward: the mean is inside, on the plane's inner side.
+            let n = if n.dot(&(mean - a)) > 0.0 { -n } else { n };
+            let d = n.dot(&a.coords);
+            facets.push((n, d));
+            if !planes
+                .iter()
+                .any(|(m, e)| (m - n).norm() < 1e-9 && (e - d).abs() < 1e-12)
+            {
+                planes.push((n, d));
+            }
+        }
+        let inscribed_m = planes
+            .iter()
+            .map(|(n, d)| d - n.dot(&mean.coords))
+            .fold(f64::INFINITY, f64::min);
+        if planes.len() < 4 || inscribed_m.is_nan() || inscribed_m <= 0.0 {
+            return Err("a convex piece has no volume (it is flat)".into());
+        }
+        let (lo, hi) = points.iter().fold(
+            (
+                Vector3::repeat(f64::INFINITY),
+                Vector3::repeat(f64::NEG_INFINITY),
+            ),
+            |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+        );
+        let centre = Point3::from((lo + hi) / 2.0);
+        let radius = points
+            .iter()
+            .map(|p| (p - centre).norm())
+            .fold(0.0, f64::max);
+        Ok(Hull {
+            points,
+            triangles,
+            planes,
+            facets,
+            bound: (centre, radius),
+            inscribed_m,
+        })
+    }
+
+    /// The faces' planes `n·x ≤ d` (outward unit normals), in the mesh's frame.
+    pub fn planes(&self) -> &[(Vector3<f64>, f64)] {
+        &self.planes
+    }
+
+    /// The piece with every coordinate times `k` (> 0).
+    fn scaled(&self, k: f64) -> Hull {
+        Hull {
+            points: self.points.iter().map(|p| p * k).collect(),
+            triangles: self.triangles.clone(),
+            planes: self.planes.iter().map(|(n, d)| (*n, d * k)).collect(),
+            facets: self.facets.iter().map(|(n, d)| (*n, d * k)).collect(),
+            bound: (self.bound.0 * k, self.bound.1 * k),
+            inscribed_m: self.inscribed_m * k,
+        }
+    }
+
+    /// Signed distance from the local point `p` to the piece where it is inside or touching
+    /// (the deepest face plane's, ≤ 0), else `None`.
+    fn depth(&self, p: &Vector3<f64>) -> Option<f64> {
+        let m = self
+            .planes
+            .iter()
+            .map(|(n, d)| n.dot(p) - d)
+            .fold(f64::NEG_INFINITY, f64::max);
+        (m <= 0.0).then_some(m)
+    }
+
+    /// A lower bound of the distance from the local segment `a`–`b` to the piece: the larger
+    /// of its bounding ball's and the best separating face plane's.
+    fn segment_lower(&self, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+        let ball = super::point_segment_distance(&self.bound.0, a, b) - self.bound.1;
+        let plane = self
+            .planes
+            .iter()
+            .map(|(n, d)| (n.dot(&a.coords) - d).min(n.dot(&b.coords) - d))
+            .fold(f64::NEG_INFINITY, f64::max);
+        ball.max(plane)
+    }
+
+    /// Distance from the local point `p` outside the piece to it: the nearest point of the
+    /// triangles that face `p` (the nearest point of a convex solid from outside lies on a
+    /// face seen from there), in closed form.
+    fn outside_distance(&self, p: &Point3<f64>) -> f64 {
+        let mut best_sq = f64::INFINITY;
+        for (t, (n, d)) in self.triangles.iter().zip(&self.facets) {
+            if n.dot(&p.coords) - d <= 0.0 && *n != Vector3::zeros() {
+                continue;
+            }
+            let [a, b, c] = t.map(|i| &self.points[i as usize]);
+            best_sq = best_sq.min((p - closest_on_triangle(p, a, b, c)).norm_squared());
+        }
+        best_sq.sqrt()
+    }
+
+    fn local_support(&self, d: &Vector3<f64>) -> Vector3<f64> {
+        let mut best = self.points[0].coords;
+        let mut most = best.dot(d);
+        for p in &self.points[1..] {
+            let v = p.coords.dot(d);
+            if v > most {
+                most = v;
+                best = p.coords;
+            }
+        }
+        best
+    }
+}
+
+/// A mesh obstacle's convex pieces ([`Hull`]), at least one, at most [`MAX_HULL_PIECES`],
+/// and the ball about the mesh's origin that holds them all.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hulls {
+    pub pieces: Vec<Hull>,
+    bound: (Point3<f64>, f64),
+}
+
+impl Hulls {
+    /// The union of `pieces` (1 … [`MAX_HULL_PIECES`]).
+    pub fn new(pieces: Vec<Hull>) -> Result<Hulls, String> {
+        if pieces.is_empty() || pieces.len() > MAX_HULL_PIECES {
+            return Err(format!(
+                "a mesh has {} convex pieces; it needs 1 to {MAX_HULL_PIECES}",
+                pieces.len()
+            ));
+        }
+        let (lo, hi) = pieces.iter().flat_map(|h| &h.points).fold(
+            (
+                Vector3::repeat(f64::INFINITY),
+                Vector3::repeat(f64::NEG_INFINITY),
+            ),
+            |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+        );
+        let centre = Point3::from((lo + hi) / 2.0);
+        let radius = pieces
+            .iter()
+            .flat_map(|h| &h.points)
+            .map(|p| (p - centre).norm())
+            .fold(0.0, f64::max);
+        Ok(Hulls {
+            pieces,
+            bound: (centre, radius),
+        })
+    }
+
+    fn scaled(&self, k: f64) -> Hulls {
+        Hulls {
+            pieces: self.pieces.iter().map(|h| h.scaled(k)).collect(),
+            bound: (self.bound.0 * k, self.bound.1 * k),
+        }
+    }
+}
+
+/// A solid: its shape, the orientation of its own axes in the world, and a sweep (the
 /// Minkowski sum with the segment from 0 to `sweep_m`, world frame; zero for the solid itself).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Solid {
     pub kind: SolidKind,
     pub rotation: UnitQuaternion<f64>,
@@ -62,19 +283,52 @@ impl Solid {
         }
     }
 
+    /// A mesh's convex pieces (in the mesh's coordinates), oriented by `rotation`.
+    pub fn hulls(hulls: Hulls, rotation: UnitQuaternion<f64>) -> Self {
+        Self {
+            kind: SolidKind::Hulls(Arc::new(hulls)),
+            rotation,
+            sweep_m: Vector3::zeros(),
+        }
+    }
+
     /// The same solid swept further along `extra_m` (world frame).
     pub fn swept_by(&self, extra_m: Vector3<f64>) -> Self {
         Self {
             sweep_m: self.sweep_m + extra_m,
-            ..*self
+            ..self.clone()
+        }
+    }
+
+    /// How many convex pieces the solid is (1 but for a mesh).
+    pub fn piece_count(&self) -> usize {
+        match &self.kind {
+            SolidKind::Hulls(h) => h.pieces.len(),
+            _ => 1,
+        }
+    }
+
+    /// Piece `i` of a mesh as a solid of its own (the same orientation and sweep); the solid
+    /// itself for a box or a cylinder.
+    pub fn piece(&self, i: usize) -> Solid {
+        match &self.kind {
+            SolidKind::Hulls(h) => Solid {
+                kind: SolidKind::Hulls(Arc::new(Hulls {
+                    pieces: vec![h.pieces[i].clone()],
+                    bound: h.pieces[i].bound,
+                })),
+                ..self.clone()
+            },
+            _ => self.clone(),
         }
     }
 
     /// The solid with every length times `k` (> 0), about its centre.
     pub fn scaled(&self, k: f64) -> Self {
         Self {
-            kind: match self.kind {
+            kind: match &self.kind {
                 SolidKind::Cuboid { half_m } => SolidKind::Cuboid { half_m: half_m * k },
+                SolidKind::Hulls(h) => SolidKind::Hulls(Arc::new(h.scaled(k))),
                 SolidKind::Cylinder {
                     half_length_m,
                     radius_m,
@@ -88,34 +342,36 @@ impl Solid {
         }
     }
 
-    /// The radius of the smallest sphere about the solid's centre that holds the unswept shape.
-    fn shape_bound_m(&self) -> f64 {
-        match self.kind {
-            SolidKind::Cuboid { half_m } => half_m.norm(),
+    /// A sphere that holds the unswept shape: its centre's offset from the solid's centre
+    /// (world axes) and its radius.
+    fn shape_bound(&self) -> (Vector3<f64>, f64) {
+        match &self.kind {
+            SolidKind::Cuboid { half_m } => (Vector3::zeros(), half_m.norm()),
             SolidKind::Cylinder {
                 half_length_m,
                 radius_m,
-            } => half_length_m.hypot(radius_m),
+            } => (Vector3::zeros(), half_length_m.hypot(*radius_m)),
+            SolidKind::Hulls(h) => (self.rotation * h.bound.0.coords, h.bound.1),
         }
     }
 
     /// A sphere that holds the solid (sweep included): its centre's offset from the obstacle's
     /// centre and its radius.
     pub fn bounding_sphere(&self) -> (Vector3<f64>, f64) {
-        (
-            self.sweep_m / 2.0,
-            self.shape_bound_m() + self.sweep_m.norm() / 2.0,
-        )
+        let (offset, r) = self.shape_bound();
+        (offset + self.sweep_m / 2.0, r + self.sweep_m.norm() / 2.0)
     }
 
-    /// The radius of the largest ball inside the unswept shape (the §1b length scale).
+    /// The radius of the largest ball inside the unswept shape (the §1b length scale); for a
+    /// mesh, the largest of its pieces' inscribed balls about their vertices' means.
     pub fn inscribed_m(&self) -> f64 {
-        match self.kind {
+        match &self.kind {
+            SolidKind::Hulls(h) => h.pieces.iter().map(|p| p.inscribed_m).fold(0.0, f64::max),
             SolidKind::Cuboid { half_m } => half_m.min(),
             SolidKind::Cylinder {
                 half_length_m,
                 radius_m,
-            } => half_length_m.min(radius_m),
+            } => half_length_m.min(*radius_m),
         }
     }
 
@@ -124,10 +380,10 @@ impl Solid {
         if self.sweep_m != Vector3::zeros() {
             // `p` is within the box swept along `v` exactly where the segment `p … p − v` is
             // within the box: the closed form of a segment.
-            if let SolidKind::Cuboid { half_m } = self.kind {
+            if let SolidKind::Cuboid { half_m } = &self.kind {
                 let local = self.rotation.inverse_transform_vector(&(p - center));
                 let back = self.rotation.inverse_transform_vector(&-self.sweep_m);
-                return segment_box_distance(&local, &back, &half_m);
+                return segment_box_distance(&local, &back, half_m);
             }
             return self.gjk_distance(
                 center,
@@ -136,7 +392,8 @@ impl Solid {
             );
         }
         let local = self.rotation.inverse_transform_vector(&(p - center));
-        let (outside, inside) = match self.kind {
+        let (outside, inside) = match &self.kind {
+            SolidKind::Hulls(h) => return Self::hulls_distance_to_point(h, &local),
             SolidKind::Cuboid { half_m } => {
                 let q = local.abs() - half_m;
                 (q.map(|v| v.max(0.0)).norm(), q.max().min(0.0))
@@ -151,6 +408,25 @@ impl Solid {
             }
         };
         if outside > 0.0 { outside } else { inside }
+    }
+
+    /// An unswept mesh's signed distance to a point (`local`, in the mesh's frame): the least
+    /// over its pieces — the deepest face plane's inside, the nearest facing triangle's
+    /// outside, both in closed form — skipping a piece
+    /// whose bounding ball is farther than the nearest so far.
+    fn hulls_distance_to_point(h: &Hulls, local: &Vector3<f64>) -> f64 {
+        let mut best = f64::INFINITY;
+        for piece in &h.pieces {
+            if (local - piece.bound.0.coords).norm() - piece.bound.1 >= best {
+                continue;
+            }
+            let d = match piece.depth(local) {
+                Some(inside) => inside,
+                None => piece.outside_distance(&Point3::from(*local)),
+            };
+            best = best.min(d);
+        }
+        best
     }
 
     /// [`Solid::distance_to_point`] where it is below `limit`; otherwise some value of at
@@ -172,17 +448,27 @@ impl Solid {
 
     /// The point of the solid centred on `center` nearest to `p` (`p` itself inside).
     pub fn nearest_point(&self, center: &Point3<f64>, p: &Point3<f64>) -> Point3<f64> {
-        if self.sweep_m != Vector3::zeros() {
-            // GJK's witness point on the solid (no closed form for the sum).
+        if self.sweep_m != Vector3::zeros() || matches!(self.kind, SolidKind::Hulls(_)) {
+            // GJK's witness point on the nearest piece (no closed form for the sum or a hull).
             let ball = Ball::new(0.0);
             let pos12 = Isometry3::translation(p.x - center.x, p.y - center.y, p.z - center.z);
-            return match contact_support_map_support_map(&pos12, &Oriented(self), &ball, FAR_M) {
-                Some(c) if c.dist > 0.0 => center + c.point1.coords,
-                _ => *p,
-            };
+            let mut nearest = (f64::INFINITY, *p);
+            for piece in 0..self.piece_count() {
+                let me = Oriented { solid: self, piece };
+                match contact_support_map_support_map(&pos12, &me, &ball, FAR_M) {
+                    Some(c) if c.dist > 0.0 => {
+                        if c.dist < nearest.0 {
+                            nearest = (c.dist, center + c.point1.coords);
+                        }
+                    }
+                    _ => return *p,
+                }
+            }
+            return nearest.1;
         }
         let local = self.rotation.inverse_transform_vector(&(p - center));
-        let clamped = match self.kind {
+        let clamped = match &self.kind {
+            SolidKind::Hulls(_) => unreachable!("answered above"),
             SolidKind::Cuboid { half_m } => Vector3::new(
                 local.x.clamp(-half_m.x, half_m.x),
                 local.y.clamp(-half_m.y, half_m.y),
@@ -193,11 +479,11 @@ impl Solid {
                 radius_m,
             } => {
                 let r = local.x.hypot(local.y);
-                let k = if r > radius_m { radius_m / r } else { 1.0 };
+                let k = if r > *radius_m { radius_m / r } else { 1.0 };
                 Vector3::new(
                     local.x * k,
                     local.y * k,
-                    local.z.clamp(-half_length_m, half_length_m),
+                    local.z.clamp(-half_length_m, *half_length_m),
                 )
             }
         };
@@ -209,7 +495,17 @@ impl Solid {
     /// pieces (3 … 256).
     pub fn surface(&self, facets: usize) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
         let turn = |v: Vector3<f64>| Point3::from(self.rotation * v);
-        match self.kind {
+        match &self.kind {
+            SolidKind::Hulls(h) => {
+                let mut vertices = Vec::new();
+                let mut triangles = Vec::new();
+                for piece in &h.pieces {
+                    let base = vertices.len() as u32;
+                    vertices.extend(piece.points.iter().map(|p| turn(p.coords)));
+                    triangles.extend(piece.triangles.iter().map(|t| t.map(|i| base + i)));
+                }
+                (vertices, triangles)
+            }
             SolidKind::Cuboid { half_m } => {
                 let corner = |i: usize| {
                     let pick = |bit: usize, h: f64| if i & bit != 0 { h } else { -h };
@@ -239,6 +535,7 @@ impl Solid {
                 half_length_m,
                 radius_m,
             } => {
+                let (half_length_m, radius_m) = (*half_length_m, *radius_m);
                 let n = facets.clamp(3, 256);
                 let mut vertices = Vec::with_capacity(2 * n + 2);
                 for k in 0..n {
@@ -286,7 +583,13 @@ impl Solid {
             let (lo, hi) = (la[i].min(lb[i]), la[i].max(lb[i]));
             (lo - h).max(-h - hi)
         };
-        match self.kind {
+        match &self.kind {
+            // The nearest piece's bound (its ball's or a face plane's).
+            SolidKind::Hulls(h) => h
+                .pieces
+                .iter()
+                .map(|piece| piece.segment_lower(&Point3::from(la), &Point3::from(lb)))
+                .fold(f64::INFINITY, f64::min),
             SolidKind::Cuboid { half_m } => slab(0, half_m.x)
                 .max(slab(1, half_m.y))
                 .max(slab(2, half_m.z)),
@@ -294,7 +597,7 @@ impl Solid {
                 half_length_m,
                 radius_m,
             } => {
-                let h = half_length_m;
+                let h = *half_length_m;
                 let axis = super::segment_segment_distance(
                     &Point3::from(la),
                     &Point3::from(lb),
@@ -316,11 +619,14 @@ impl Solid {
         if a == b {
             return self.distance_to_point(center, a);
         }
-        if let (SolidKind::Cuboid { half_m }, true) = (self.kind, self.sweep_m == Vector3::zeros())
+        if let (SolidKind::Cuboid { half_m }, true) = (&self.kind, self.sweep_m == Vector3::zeros())
         {
             let la = self.rotation.inverse_transform_vector(&(a - center));
             let lb = self.rotation.inverse_transform_vector(&(b - center));
-            return segment_box_distance(&la, &(lb - la), &half_m);
+            return segment_box_distance(&la, &(lb - la), half_m);
+        }
+        if let (SolidKind::Hulls(h), true) = (&self.kind, self.sweep_m == Vector3::zeros()) {
+            return self.hulls_distance_to_segment(h, center, a, b);
         }
         let segment = Segment::new(Point3::from(a - center), Point3::from(b - center));
         self.gjk_distance(
@@ -341,15 +647,94 @@ impl Solid {
         self.gjk_distance(center, other, pose)
     }
 
+    /// The least over the solid's pieces of [`Solid::piece_gjk_distance`]: a mesh's pieces
+    /// nearest first by a lower bound (each piece's bounding ball against `other`'s support
+    /// plane facing it, a separating axis), stopping at the first whose bound is no nearer
+    /// than the nearest found.
     fn gjk_distance<S: SupportMap + ?Sized>(
         &self,
         center: &Point3<f64>,
         other: &S,
         pose: &Isometry3<f64>,
     ) -> f64 {
+        let SolidKind::Hulls(h) = &self.kind else {
+            return self.piece_gjk_distance(0, center, other, pose);
+        };
+        let from = Point3::from(pose.translation.vector);
+        let mut order = [(0.0f64, 0usize); MAX_HULL_PIECES];
+        let n = h.pieces.len().min(MAX_HULL_PIECES);
+        for (i, piece) in h.pieces.iter().take(n).enumerate() {
+            let (c, r) = self.piece_ball(piece, center);
+            let lower = match (c - from).try_normalize(1e-12) {
+                Some(dir) => dir.dot(&(c - other.support_point(pose, &dir))) - r,
+                None => f64::NEG_INFINITY,
+            };
+            order[i] = (lower, i);
+        }
+        let order = &mut order[..n];
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let mut best = f64::INFINITY;
+        for &(lower, i) in order.iter() {
+            if lower >= best {
+                break;
+            }
+            best = best.min(self.piece_gjk_distance(i, center, other, pose));
+        }
+        best
+    }
+
+    /// An unswept mesh's signed distance to the segment `a`–`b`: its pieces nearest first by
+    /// a lower bound — the larger of the bounding ball's and the best face plane's (a plane
+    /// with both ends beyond it by `m` keeps the whole segment `m` from the piece) — and
+    /// GJK's only where that bound is below the nearest found.
+    fn hulls_distance_to_segment(
+        &self,
+        h: &Hulls,
+        center: &Point3<f64>,
+        a: &Point3<f64>,
+        b: &Point3<f64>,
+    ) -> f64 {
+        let la = Point3::from(self.rotation.inverse_transform_vector(&(a - center)));
+        let lb = Point3::from(self.rotation.inverse_transform_vector(&(b - center)));
+        let mut order = [(0.0f64, 0usize); MAX_HULL_PIECES];
+        let n = h.pieces.len().min(MAX_HULL_PIECES);
+        for (i, piece) in h.pieces.iter().take(n).enumerate() {
+            order[i] = (piece.segment_lower(&la, &lb), i);
+        }
+        let order = &mut order[..n];
+        order.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
+        let segment = Segment::new(Point3::from(a - center), Point3::from(b - center));
+        let pose = Isometry3::translation(center.x, center.y, center.z);
+        let mut best = f64::INFINITY;
+        for &(lower, i) in order.iter() {
+            if lower >= best {
+                break;
+            }
+            best = best.min(self.piece_gjk_distance(i, center, &segment, &pose));
+        }
+        best
+    }
+
+    /// A ball (world) that holds `piece` of this solid centred on `center`, sweep included.
+    fn piece_ball(&self, piece: &Hull, center: &Point3<f64>) -> (Point3<f64>, f64) {
+        (
+            center + self.rotation * piece.bound.0.coords + self.sweep_m / 2.0,
+            piece.bound.1 + self.sweep_m.norm() / 2.0,
+        )
+    }
+
+    /// GJK / EPA's signed distance between piece `piece` of this solid (centred on `center`)
+    /// and `other` posed by `pose` (world); apart, the certified support-plane bound.
+    fn piece_gjk_distance<S: SupportMap + ?Sized>(
+        &self,
+        piece: usize,
+        center: &Point3<f64>,
+        other: &S,
+        pose: &Isometry3<f64>,
+    ) -> f64 {
         // The solid's frame: its centre, world axes (`Oriented` applies the rotation).
         let pos12 = Isometry3::translation(-center.x, -center.y, -center.z) * pose;
-        let me = Oriented(self);
+        let me = Oriented { solid: self, piece };
         match contact_support_map_support_map(&pos12, &me, other, FAR_M) {
             None => FAR_M,
             // Apart: GJK's distance is within its tolerance above the truth (on a curved
@@ -365,6 +750,53 @@ impl Solid {
             Some(c) => c.dist,
         }
     }
+}
+
+/// The point of the triangle `a b c` nearest to `p` (Ericson, *Real-Time Collision
+/// Detection*, 5.1.5: by the Voronoi regions of its vertices, edges and face).
+fn closest_on_triangle(
+    p: &Point3<f64>,
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    c: &Point3<f64>,
+) -> Point3<f64> {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return *a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return *b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return *c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = va + vb + vc;
+    if denom <= 0.0 {
+        // Degenerate (zero area): its nearest edge end.
+        return [a, b, c]
+            .into_iter()
+            .min_by(|x, y| (p - *x).norm_squared().total_cmp(&(p - *y).norm_squared()))
+            .copied()
+            .unwrap_or(*a);
+    }
+    a + ab * (vb / denom) + ac * (vc / denom)
 }
 
 /// Signed distance from the segment `a + s·d` (`s` in 0 … 1) to the box of half extents `h`
@@ -449,14 +881,19 @@ fn segment_box_distance(a: &Vector3<f64>, d: &Vector3<f64>, h: &Vector3<f64>) ->
     least.min(0.0)
 }
 
-/// The solid as a support map about its centre, in world axes (rotation and sweep applied).
-struct Oriented<'a>(&'a Solid);
+/// One convex piece of the solid (the solid itself but for a mesh) as a support map about
+/// the solid's centre, in world axes (rotation and sweep applied).
+struct Oriented<'a> {
+    solid: &'a Solid,
+    piece: usize,
+}
 
 impl SupportMap for Oriented<'_> {
     fn local_support_point(&self, dir: &Vector3<f64>) -> Point3<f64> {
-        let s = self.0;
+        let s = self.solid;
         let d = s.rotation.inverse_transform_vector(dir);
-        let local = match s.kind {
+        let local = match &s.kind {
+            SolidKind::Hulls(h) => h.pieces[self.piece].local_support(&d),
             SolidKind::Cuboid { half_m } => Vector3::new(
                 half_m.x.copysign(d.x),
                 half_m.y.copysign(d.y),
@@ -472,6 +909,7 @@ impl SupportMap for Oriented<'_> {
                 } else {
                     (0.0, 0.0)
                 };
+                let half_length_m = *half_length_m;
                 Vector3::new(x, y, half_length_m.copysign(d.z))
             }
         };
@@ -548,6 +986,7 @@ mod tests {
                     }
                 }
             }
+            SolidKind::Hulls(_) => unreachable!("meshes are checked against parry's"),
         }
         if inside { -depth } else { best }
     }
@@ -632,6 +1071,122 @@ mod tests {
                 "{closed} vs {sampled}"
             );
         }
+    }
+
+    /// Two convex pieces of random points (an L of two blocks' worth), as a mesh solid.
+    fn two_hulls() -> Solid {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        let mut piece = |lo: Vector3<f64>, hi: Vector3<f64>| {
+            let points: Vec<Point3<f64>> = (0..40)
+                .map(|_| Point3::from(Vector3::from_fn(|i, _| rng.random_range(lo[i]..hi[i]))))
+                .collect();
+            let (p, t) = parry3d_f64::transformation::convex_hull(&points);
+            Hull::new(p, t).expect("a hull")
+        };
+        let a = piece(Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.4, 0.1, 0.1));
+        let b = piece(Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.1, 0.1, 0.3));
+        Solid::hulls(Hulls::new(vec![a, b]).expect("two pieces"), tilted())
+    }
+
+    #[test]
+    fn mesh_distances_are_the_nearest_pieces_as_parry_measures_them() {
+        use parry3d_f64::query::distance;
+        use parry3d_f64::shape::ConvexPolyhedron;
+        let s = two_hulls();
+        let c = Point3::new(0.2, -0.1, 0.4);
+        let SolidKind::Hulls(h) = &s.kind else {
+            unreachable!()
+        };
+        let pose = Isometry3::from_parts(c.coords.into(), s.rotation);
+        let parry: Vec<ConvexPolyhedron> = h
+            .pieces
+            .iter()
+            .map(|p| ConvexPolyhedron::from_convex_hull(&p.points).expect("parry's hull"))
+            .collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let (mut inside, mut outside) = (0, 0);
+        for k in 0..300 {
+            // Every other point among the pieces (in the mesh's frame), many of them inside.
+            let a = if k % 2 == 0 {
+                c + Vector3::from_fn(|_, _| rng.random_range(-0.5..0.5))
+            } else {
+                let hi = [0.4, 0.1, 0.3];
+                c + s.rotation * Vector3::from_fn(|i, _| rng.random_range(0.0..hi[i]))
+            };
+            let b = a + Vector3::from_fn(|_, _| rng.random_range(-0.2..0.2));
+            let ball = Ball::new(0.0);
+            let at = |p: &Point3<f64>| Isometry3::translation(p.x, p.y, p.z);
+            let want_point = parry
+                .iter()
+                .map(|h| distance(&pose, h, &at(&a), &ball).expect("supported"))
+                .fold(f64::INFINITY, f64::min);
+            let got = s.distance_to_point(&c, &a);
+            if want_point > 0.0 {
+                outside += 1;
+                assert!(
+                    got <= want_point + 1e-9 && want_point - got < 1e-6,
+                    "point {a}: {got} vs parry {want_point}"
+                );
+                let q = s.nearest_point(&c, &a);
+                assert!(((a - q).norm() - want_point).abs() < 1e-6);
+            } else {
+                inside += 1;
+                assert!(got <= 0.0, "a point inside is at {got}");
+            }
+            let seg = Segment::new(a, b);
+            let want = parry
+                .iter()
+                .map(|h| distance(&pose, h, &Isometry3::identity(), &seg).expect("supported"))
+                .fold(f64::INFINITY, f64::min);
+            let got = s.distance_to_segment(&c, &a, &b);
+            assert!(s.segment_distance_lower(&c, &a, &b) <= got.max(0.0) + 1e-8);
+            if want > 0.0 {
+                assert!(
+                    got <= want + 1e-9 && want - got < 1e-6,
+                    "{got} vs parry {want}"
+                );
+            } else {
+                assert!(got <= 1e-9, "a segment through the mesh is at {got}");
+            }
+        }
+        assert!(
+            inside > 20 && outside > 100,
+            "{inside} inside, {outside} outside"
+        );
+        // The bounding sphere holds every vertex; the inscribed ball is inside a piece.
+        let (offset, r) = s.bounding_sphere();
+        for p in h.pieces.iter().flat_map(|p| &p.points) {
+            assert!((s.rotation * p.coords - offset).norm() <= r + 1e-12);
+        }
+        assert!(s.inscribed_m() > 0.0 && s.inscribed_m() < 0.06);
+        // A piece of its own is the same shape: its distance is never below the union's.
+        let one = s.piece(1);
+        assert_eq!(s.piece_count(), 2);
+        assert_eq!(one.piece_count(), 1);
+        let far = c + Vector3::new(0.3, 0.3, 0.3);
+        assert!(one.distance_to_point(&c, &far) >= s.distance_to_point(&c, &far));
+    }
+
+    #[test]
+    fn bad_hulls_are_refused_with_the_reason() {
+        let flat = vec![
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+            Point3::new(1.0, 1.0, 0.0),
+        ];
+        let e = Hull::new(flat, vec![[0, 1, 2], [1, 3, 2]]).expect_err("flat");
+        assert!(e.contains("no volume"), "{e}");
+        let e = Hull::new(vec![Point3::origin(); 3], vec![[0, 1, 2]]).expect_err("too few");
+        assert!(e.contains("4 to"), "{e}");
+        let mut nan = vec![Point3::origin(); 4];
+        nan[2].x = f64::NAN;
+        assert!(Hull::new(nan, vec![[0, 1, 2]]).is_err());
+        let cube =
+            |i: u32| Point3::new(f64::from(i & 1), f64::from((i >> 1) & 1), f64::from(i >> 2));
+        let e = Hull::new((0..8).map(cube).collect(), vec![[0, 1, 9]]).expect_err("index");
+        assert!(e.contains("does not exist"), "{e}");
+        assert!(Hulls::new(Vec::new()).is_err());
     }
 
     #[test]

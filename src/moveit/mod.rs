@@ -620,23 +620,36 @@ fn collision_object(
             ));
         }
     }
-    for key in ["meshes", "planes"] {
-        if let Some(list) = o.get(key)
-            && !list.array()?.is_empty()
-        {
-            return Err(error(
-                &list.pointer,
-                format!(
-                    "{key} are not supported in a MoveIt scene yet: give the shape as box, \
-                         sphere, cylinder or cone primitives"
-                ),
-            ));
-        }
+    if let Some(list) = o.get("planes")
+        && !list.array()?.is_empty()
+    {
+        return Err(error(
+            &list.pointer,
+            "planes are not supported in a MoveIt scene: an infinite plane is no obstacle a \
+             plan can go around; give the surface as a thin box",
+        ));
     }
     let object_pose = match o.get("pose") {
         Some(p) => pose(&p)?,
         None => Isometry3::identity(),
     };
+    let meshes = o.entries("meshes")?;
+    let mesh_poses = o.entries("mesh_poses")?;
+    if mesh_poses.len() != meshes.len() {
+        return Err(error(
+            &format!("{}/mesh_poses", o.pointer),
+            format!(
+                "has {} poses for {} meshes: give one pose per mesh",
+                mesh_poses.len(),
+                meshes.len()
+            ),
+        ));
+    }
+    for (m, at) in meshes.iter().zip(&mesh_poses) {
+        let placed = object_pose * pose(at)?;
+        obstacles.push(mesh(m, &placed)?);
+        origins.push(m.pointer.clone());
+    }
     let primitives = o.entries("primitives")?;
     let poses = o.entries("primitive_poses")?;
     if poses.len() != primitives.len() {
@@ -656,6 +669,70 @@ fn collision_object(
         origins.push(p.pointer.clone());
     }
     Ok(id)
+}
+
+/// A `shape_msgs/Mesh` (`vertices` as points in metres, `triangles` as `vertex_indices`)
+/// placed at `placed` (m) as an armplan mesh obstacle (mm); the counts are bounded as a
+/// request's inline mesh ([`crate::scenario::schema::shape`]'s limits), the indices checked
+/// when the obstacle is built.
+fn mesh(m: &Owned<'_>, placed: &Isometry3<f64>) -> Result<ObstacleSpec, FieldError> {
+    use crate::scenario::{MAX_MESH_TRIANGLES, MAX_MESH_VERTICES};
+    m.object(&["triangles", "vertices"])?;
+    let list = |key: &str, cap: usize| -> Result<&[Value], FieldError> {
+        let node = m.required(key)?;
+        let Value::Array(items) = node.value else {
+            return Err(error(&node.pointer, "must be an array"));
+        };
+        if items.len() > cap {
+            return Err(error(
+                &node.pointer,
+                format!("has {} entries; at most {cap} are accepted", items.len()),
+            ));
+        }
+        Ok(items)
+    };
+    let mut vertices_mm = Vec::new();
+    for (i, v) in list("vertices", MAX_MESH_VERTICES)?.iter().enumerate() {
+        let p = Owned::new(v, format!("{}/vertices/{i}", m.pointer)).components(["x", "y", "z"])?;
+        vertices_mm.push(p.map(|c| c * 1e3));
+    }
+    let mut triangles = Vec::new();
+    for (i, t) in list("triangles", MAX_MESH_TRIANGLES)?.iter().enumerate() {
+        let t = Owned::new(t, format!("{}/triangles/{i}", m.pointer));
+        t.object(&["vertex_indices"])?;
+        let idx = t.required("vertex_indices")?;
+        let n = idx.numbers()?;
+        let mut tri = [0u32; 3];
+        if n.len() != 3 {
+            return Err(error(
+                &idx.pointer,
+                format!("a triangle has 3 vertex indices, got {}", n.len()),
+            ));
+        }
+        for (k, v) in n.iter().enumerate() {
+            if !(v.fract() == 0.0 && *v >= 0.0 && *v < f64::from(u32::MAX)) {
+                return Err(error(
+                    &format!("{}/{k}", idx.pointer),
+                    format!("must be a vertex index (a whole number from 0), got {v}"),
+                ));
+            }
+            tri[k] = *v as u32;
+        }
+        triangles.push(tri);
+    }
+    let c = placed.translation.vector * 1e3;
+    let q = placed.rotation.quaternion();
+    Ok(ObstacleSpec {
+        center_mm: [c.x, c.y, c.z],
+        shape: Some("mesh".into()),
+        radius_mm: None,
+        size_mm: None,
+        length_mm: None,
+        quaternion_xyzw: Some([q.i, q.j, q.k, q.w]),
+        vertices_mm: Some(vertices_mm),
+        triangles: Some(triangles),
+        motion: None,
+    })
 }
 
 /// A `SolidPrimitive` placed at `placed` (m) as an armplan obstacle (mm).
@@ -719,6 +796,8 @@ fn primitive(
         size_mm: None,
         length_mm: None,
         quaternion_xyzw: Some([q.i, q.j, q.k, q.w]),
+        vertices_mm: None,
+        triangles: None,
         motion: None,
     };
     match kind.as_str() {

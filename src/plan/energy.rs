@@ -159,7 +159,14 @@ impl SolidNeuron {
             k += 1.0;
             u
         };
-        let worst = match self.solid.kind {
+        let worst = match &self.solid.kind {
+            // One inequality per face of a convex piece (a neuron is one piece, `over`).
+            SolidKind::Hulls(h) => h
+                .pieces
+                .iter()
+                .flat_map(|piece| piece.planes())
+                .map(|(n, d)| face((d + g - n.dot(&w)) / s))
+                .fold(f64::INFINITY, f64::min),
             SolidKind::Cuboid { half_m } => (0..3)
                 .map(|i| {
                     let a = face((half_m[i] + g - w[i]) / s);
@@ -171,7 +178,7 @@ impl SolidNeuron {
                 half_length_m,
                 radius_m,
             } => {
-                let big = radius_m + g;
+                let (half_length_m, big) = (*half_length_m, radius_m + g);
                 let radial = face(1.0 - (w.x * w.x + w.y * w.y) / (big * big));
                 let top = face((half_length_m + g - w.z) / s);
                 let bottom = face((half_length_m + g + w.z) / s);
@@ -292,14 +299,19 @@ impl EnergyNetwork {
                 }),
             temperature,
         );
+        // One neuron per convex piece (§1b: a mesh's pieces are one obstacle neuron each).
         net.solids = obstacles
             .iter()
-            .filter_map(|o| {
-                o.as_solid().map(|solid| SolidNeuron {
-                    center: norm(o.center_at(0.0)),
-                    solid: solid.scaled(1.0 / scale),
-                    grow: o.radius_m / scale,
-                    inscribed: o.inscribed_radius_m() / scale,
+            .filter_map(|o| o.as_solid().map(|solid| (o, solid)))
+            .flat_map(|(o, solid)| {
+                (0..solid.piece_count()).map(move |i| {
+                    let piece = solid.piece(i);
+                    SolidNeuron {
+                        center: norm(o.center_at(0.0)),
+                        inscribed: (piece.inscribed_m() + o.radius_m) / scale,
+                        solid: piece.scaled(1.0 / scale),
+                        grow: o.radius_m / scale,
+                    }
                 })
             })
             .collect();

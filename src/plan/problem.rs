@@ -416,7 +416,13 @@ fn validate_solid(solid: &Solid) -> Result<(), FieldError> {
         validate::positive(field, v)?;
         validate::in_range(field, v, 0.0, validate::MAX_COORDINATE_M)
     };
-    match solid.kind {
+    match &solid.kind {
+        // Pieces are checked when they are built (finite, with volume); the whole mesh must
+        // lie within the coordinate range.
+        SolidKind::Hulls(_) => {
+            let (offset, r) = solid.bounding_sphere();
+            validate::in_range("mesh", offset.norm() + r, 0.0, validate::MAX_COORDINATE_M)?;
+        }
         SolidKind::Cuboid { half_m } => {
             for (k, h) in half_m.iter().enumerate() {
                 size(&format!("size[{k}]"), 2.0 * h)?;
@@ -427,7 +433,7 @@ fn validate_solid(solid: &Solid) -> Result<(), FieldError> {
             radius_m,
         } => {
             size("length", 2.0 * half_length_m)?;
-            size("radius", radius_m)?;
+            size("radius", *radius_m)?;
         }
     }
     let q = solid.rotation.coords;

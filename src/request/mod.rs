@@ -299,7 +299,7 @@ pub enum OrientationSpec {
 #[serde(deny_unknown_fields)]
 pub struct ObstacleSpec {
     pub center_mm: [f64; 3],
-    /// `sphere` (default), `box`, `cylinder` or `capsule`.
+    /// `sphere` (default), `box`, `cylinder`, `capsule` or `mesh`.
     #[serde(default)]
     pub shape: Option<String>,
     /// A sphere's, cylinder's or capsule's radius.
@@ -314,8 +314,32 @@ pub struct ObstacleSpec {
     /// The shape's orientation (identity when absent).
     #[serde(default)]
     pub quaternion_xyzw: Option<[f64; 4]>,
+    /// A mesh's vertices in its own frame (mm; at most 30,000), posed by `center_mm` and
+    /// `quaternion_xyzw`.
+    #[serde(default)]
+    pub vertices_mm: Option<Vec<[f64; 3]>>,
+    /// A mesh's triangles as indices into `vertices_mm` (at most 20,000).
+    #[serde(default)]
+    pub triangles: Option<Vec<[u32; 3]>>,
     #[serde(default)]
     pub motion: Option<MotionSpec>,
+}
+
+impl ObstacleSpec {
+    /// The shape fields (lengths in mm) of this obstacle.
+    pub fn shape_fields(&self) -> crate::scenario::ShapeFields<'_> {
+        crate::scenario::ShapeFields {
+            shape: self.shape.as_deref(),
+            radius: self.radius_mm,
+            size: self.size_mm,
+            length: self.length_mm,
+            quaternion_xyzw: self.quaternion_xyzw,
+            mesh: crate::scenario::inline_mesh(
+                self.vertices_mm.as_deref(),
+                self.triangles.as_deref(),
+            ),
+        }
+    }
 }
 
 /// Obstacle motion, as in scenario files.

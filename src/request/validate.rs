@@ -201,14 +201,7 @@ impl ObstacleSpec {
                 }
             }
         };
-        let fields = crate::scenario::ShapeFields {
-            shape: self.shape.as_deref(),
-            radius: self.radius_mm,
-            size: self.size_mm,
-            length: self.length_mm,
-            quaternion_xyzw: self.quaternion_xyzw,
-        };
-        shaped_mm(&fields, motion, at)
+        shaped_mm(&self.shape_fields(), motion, at)
     }
 }
 
@@ -224,11 +217,14 @@ pub(crate) fn shaped_mm(
         let field = match e.path.first_key() {
             Some("radius") => "radius_mm",
             Some("length") => "length_mm",
+            Some(k) if k.starts_with("vertices") => "vertices_mm",
             Some(k) if k.starts_with("size") => "size_mm",
             Some(k) => k,
             None => "",
         };
-        invalid(&format!("{at}/{field}"), e.reason)
+        // The indices after the field (`size_mm/1`, `vertices_mm/3/1`, `triangles/7`).
+        let tail = e.path.tail().pointer();
+        invalid(&format!("{at}/{field}{tail}"), e.reason)
     })
 }
 

@@ -10,7 +10,11 @@
 //! [`VHACD_RESOLUTION`]) into convex pieces built from the voxels it occupies. Those pieces
 //! cover every voxel the surface or the interior touches, so their union still contains the
 //! mesh (the over-cover is at most one voxel, `extent / VHACD_RESOLUTION`); the decomposition
-//! is kept only when it is tighter than the hull (its volume at most 0.9 × the hull's).
+//! is kept only when it is tighter than the hull (its volume at most 0.9 × the hull's). Two
+//! pieces whose joint hull is (nearly) their union are merged ([`MERGE_SLACK`]): V-HACD cuts a
+//! box into several, each another narrow-phase query for every check. (The over-cover of one
+//! voxel holds for the voxels; a piece's hull can bulge further where a piece holds voxels of
+//! two arms of a concave corner.)
 //!
 //! **Cache.** Processing is a pure function of the mesh bytes, the scale and this module's
 //! [`CACHE_VERSION`]; its result is cached on disk (`ARMPLAN_CACHE_DIR`, else
@@ -60,7 +64,7 @@ pub const VHACD_RESOLUTION: u32 = 48;
 pub const MAX_PIECES: u32 = 24;
 
 /// Bumped whenever the processing changes, so stale cache entries are not used.
-pub const CACHE_VERSION: u32 = 2;
+pub const CACHE_VERSION: u32 = 3;
 
 /// Largest vertex coordinate accepted after scaling (m).
 pub const MAX_EXTENT_M: f64 = 1000.0;
@@ -226,6 +230,59 @@ pub fn process(
     Ok(out)
 }
 
+/// Processed meshes kept in memory ([`process_memoized`]): at most this many.
+const MEMO_ENTRIES: usize = 32;
+
+/// [`process`] of a mesh given inline (metres, unscaled) — an obstacle a request or a session
+/// step gives — remembered by content for the next request or step with the same mesh (at
+/// most [`MEMO_ENTRIES`], the least recently used dropped first), so a session that observes
+/// the same mesh every period processes it once.
+///
+/// # Errors
+/// As [`process`].
+pub fn process_memoized(
+    label: &str,
+    points: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+) -> Result<std::sync::Arc<Processed>, MeshError> {
+    use std::sync::{Arc, Mutex};
+    // (content key, the content itself — a key's collision must not return another mesh —,
+    // the pieces).
+    type Memo = Vec<(String, Vec<u8>, Arc<Processed>)>;
+    static MEMO: Mutex<Memo> = Mutex::new(Vec::new());
+    let mut bytes = Vec::with_capacity(points.len() * 24 + triangles.len() * 12 + 4);
+    bytes.extend_from_slice(&CACHE_VERSION.to_le_bytes());
+    for p in points {
+        for c in p.coords.iter() {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    for t in triangles {
+        for i in t {
+            bytes.extend_from_slice(&i.to_le_bytes());
+        }
+    }
+    let key = content_key(&bytes);
+    let lookup = |memo: &mut Memo| {
+        let i = memo.iter().position(|(k, b, _)| *k == key && *b == bytes)?;
+        let hit = memo.remove(i);
+        let found = hit.2.clone();
+        memo.push(hit);
+        Some(found)
+    };
+    if let Some(hit) = lookup(&mut MEMO.lock().unwrap_or_else(|e| e.into_inner())) {
+        return Ok(hit);
+    }
+    // Processed outside the lock: another request's mesh is not held up by this one.
+    let processed = Arc::new(process(label, points, triangles, [1.0; 3])?);
+    let mut memo = MEMO.lock().unwrap_or_else(|e| e.into_inner());
+    if memo.len() >= MEMO_ENTRIES {
+        memo.remove(0);
+    }
+    memo.push((key, bytes, processed.clone()));
+    Ok(processed)
+}
+
 /// V-HACD into voxel-built convex pieces (module docs); `None` if it yields nothing usable.
 fn decompose(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Option<Vec<ConvexPiece>> {
     use parry3d_f64::transformation::vhacd::{VHACD, VHACDParameters};
@@ -244,7 +301,41 @@ fn decompose(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Option<Vec<Conve
         .map(|(points, triangles)| ConvexPiece { points, triangles })
         .filter(|p| p.volume_m3() > 0.0)
         .collect();
-    (!pieces.is_empty()).then_some(pieces)
+    (!pieces.is_empty()).then(|| merged(pieces))
+}
+
+/// Two pieces whose joint hull holds at most this much more than their volumes together are
+/// one piece ([`merged`]).
+pub const MERGE_SLACK: f64 = 0.01;
+
+/// The pieces with every pair whose hull is (nearly) their union made one, greedily, the
+/// tightest merge first: V-HACD splits a voxelised box into several boxes, each another
+/// narrow-phase query for every check. The merged hull contains both pieces, so the union
+/// still contains the mesh; it over-covers by at most [`MERGE_SLACK`] of their volume.
+fn merged(mut pieces: Vec<ConvexPiece>) -> Vec<ConvexPiece> {
+    loop {
+        let mut best: Option<(f64, usize, usize, ConvexPiece)> = None;
+        for i in 0..pieces.len() {
+            for j in i + 1..pieces.len() {
+                let (a, b) = (&pieces[i], &pieces[j]);
+                let both: Vec<Point3<f64>> = a.points.iter().chain(&b.points).copied().collect();
+                let Ok((points, triangles)) = parry3d_f64::transformation::try_convex_hull(&both)
+                else {
+                    continue;
+                };
+                let hull = ConvexPiece { points, triangles };
+                let excess = hull.volume_m3() / (a.volume_m3() + b.volume_m3()) - 1.0;
+                if excess <= MERGE_SLACK && best.as_ref().is_none_or(|(e, ..)| excess < *e) {
+                    best = Some((excess, i, j, hull));
+                }
+            }
+        }
+        let Some((_, i, j, hull)) = best else {
+            return pieces;
+        };
+        pieces.swap_remove(j);
+        pieces[i] = hull;
+    }
 }
 
 /// Signed volume enclosed by a triangle surface (positive for outward orientation).

@@ -45,7 +45,10 @@
 pub mod expect;
 pub mod runner;
 mod schema;
-pub use schema::{SHAPES, ShapeFields, shaped, waypoints};
+pub use schema::{
+    MAX_MESH_TRIANGLES, MAX_MESH_VERTICES, MeshFields, SHAPES, ShapeFields, inline_mesh, shaped,
+    waypoints,
+};
 
 use std::path::{Path, PathBuf};
 

@@ -46,6 +46,7 @@ pub fn plan_request(body: &Value) -> Result<(), ApiError> {
                 &format!("{at}/quaternion_xyzw"),
                 4,
             )?;
+            mesh(o, &at)?;
             if let Some(m) = present(o, "motion") {
                 object(Some(m), &format!("{at}/motion"))?;
                 for key in ["to_mm", "axis", "velocity_mm_s"] {
@@ -86,6 +87,31 @@ pub fn step_request(body: &Value) -> Result<(), ApiError> {
                 &format!("{at}/quaternion_xyzw"),
                 4,
             )?;
+            mesh(o, &at)?;
+        }
+    }
+    Ok(())
+}
+
+/// A mesh obstacle's `vertices_mm` and `triangles`: at most their caps of rows
+/// ([`crate::scenario::MAX_MESH_VERTICES`], [`crate::scenario::MAX_MESH_TRIANGLES`]), each of
+/// exactly 3 numbers.
+fn mesh(o: &Value, at: &str) -> Result<(), ApiError> {
+    use crate::scenario::{MAX_MESH_TRIANGLES, MAX_MESH_VERTICES};
+    for (key, cap) in [
+        ("vertices_mm", MAX_MESH_VERTICES),
+        ("triangles", MAX_MESH_TRIANGLES),
+    ] {
+        if let Some(Value::Array(rows)) = o.get(key) {
+            if rows.len() > cap {
+                return Err(ApiError::invalid(
+                    &format!("{at}/{key}"),
+                    format!("has {} rows; a mesh has at most {cap}", rows.len()),
+                ));
+            }
+            for (i, row) in rows.iter().enumerate() {
+                fixed(Some(row), &format!("{at}/{key}/{i}"), 3)?;
+            }
         }
     }
     Ok(())

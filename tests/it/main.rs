@@ -125,9 +125,10 @@ pub fn independent_core_distance(
             // The bundled cells' solids are as written: not swept.
             assert_eq!(solid.sweep_m, Vector3::zeros());
             let pose = Isometry3::from_parts(Translation3::from(c.coords), solid.rotation);
-            match solid.kind {
+            match &solid.kind {
+                SolidKind::Hulls(hulls) => mesh_distance(hulls, &pose, &at, &segment),
                 SolidKind::Cuboid { half_m } => {
-                    distance(&at, &segment, &pose, &Cuboid::new(half_m)).expect("supported")
+                    distance(&at, &segment, &pose, &Cuboid::new(*half_m)).expect("supported")
                 }
                 SolidKind::Cylinder {
                     half_length_m,
@@ -138,12 +139,31 @@ pub fn independent_core_distance(
                         &Vector3::x_axis(),
                         std::f64::consts::FRAC_PI_2,
                     );
-                    let shape = Cylinder::new(half_length_m, radius_m);
+                    let shape = Cylinder::new(*half_length_m, *radius_m);
                     distance(&at, &segment, &(pose * y_to_z), &shape).expect("supported")
                 }
             }
         }
     }
+}
+
+/// Distance from `shape` posed by `shape_pose` to a mesh obstacle's pieces posed by `pose`:
+/// parry's own convex hull of each piece's vertices, the least of parry's distances.
+fn mesh_distance(
+    hulls: &armplan::geometry::solid::Hulls,
+    pose: &nalgebra::Isometry3<f64>,
+    shape_pose: &nalgebra::Isometry3<f64>,
+    shape: &dyn parry3d_f64::shape::Shape,
+) -> f64 {
+    hulls
+        .pieces
+        .iter()
+        .map(|piece| {
+            let hull = parry3d_f64::shape::ConvexPolyhedron::from_convex_hull(&piece.points)
+                .expect("a piece with volume");
+            parry3d_f64::query::distance(shape_pose, shape, pose, &hull).expect("supported")
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// A link shape's distance to an obstacle (m).
@@ -187,9 +207,10 @@ fn cylinder_obstacle_distance(
         Core::Solid(solid) => {
             assert_eq!(solid.sweep_m, Vector3::zeros());
             let at = Isometry3::from_parts(Translation3::from(c.coords), solid.rotation);
-            let d = match solid.kind {
+            let d = match &solid.kind {
+                SolidKind::Hulls(hulls) => mesh_distance(hulls, &at, &link_pose, &link),
                 SolidKind::Cuboid { half_m } => {
-                    distance(&link_pose, &link, &at, &Cuboid::new(half_m)).expect("supported")
+                    distance(&link_pose, &link, &at, &Cuboid::new(*half_m)).expect("supported")
                 }
                 SolidKind::Cylinder {
                     half_length_m,
@@ -198,7 +219,7 @@ fn cylinder_obstacle_distance(
                     &link_pose,
                     &link,
                     &(at * y_to_z),
-                    &Cylinder::new(half_length_m, radius_m),
+                    &Cylinder::new(*half_length_m, *radius_m),
                 )
                 .expect("supported"),
             };

@@ -122,6 +122,41 @@ async fn a_moveit_request_is_planned_and_answered_as_a_motion_plan_response() {
 }
 
 #[tokio::test]
+async fn a_scene_mesh_is_placed_by_its_object_and_mesh_poses_and_planned_around() {
+    let app = app();
+    let goal = [1.0, 0.3, 0.2, 0.5, -0.4, 0.8];
+    let mut b = body(goal);
+    // A tetrahedron (shape_msgs/Mesh, metres) at the object's pose ∘ its mesh pose.
+    b["planning_scene"]["world"]["collision_objects"][1]["meshes"] = json!([{
+        "vertices": [{"x": 0, "y": 0, "z": 0}, {"x": 0.1, "y": 0, "z": 0},
+                     {"x": 0, "y": 0.1, "z": 0}, {"x": 0, "y": 0, "z": 0.1}],
+        "triangles": [{"vertex_indices": [0, 2, 1]}, {"vertex_indices": [0, 1, 3]},
+                      {"vertex_indices": [0, 3, 2]}, {"vertex_indices": [1, 2, 3]}]
+    }]);
+    b["planning_scene"]["world"]["collision_objects"][1]["pose"] =
+        json!({"position": {"x": -0.2, "y": -0.3, "z": 0.0}});
+    b["planning_scene"]["world"]["collision_objects"][1]["mesh_poses"] =
+        json!([{"position": {"x": 0.0, "y": 0.0, "z": 0.5}}]);
+    let (status, v) = post(&app, "/v1/moveit/plan?seed=2", &b).await;
+    assert_eq!(status, StatusCode::OK, "{v}");
+    assert_eq!(v["motion_plan_response"]["error_code"]["val"], 1);
+    let obstacles = v["plan"]["obstacles"].as_array().expect("obstacles");
+    let mesh = obstacles
+        .iter()
+        .find(|o| o["shape"] == "mesh")
+        .expect("the mesh is an obstacle");
+    let c = &mesh["centers_mm"][0];
+    assert_eq!(c, &json!([-200.0, -300.0, 500.0]), "{mesh}");
+    assert_eq!(mesh["triangles"].as_array().map(Vec::len), Some(4));
+    assert!(
+        v["plan"]["metrics"]["min_arm_clearance_mm"]
+            .as_f64()
+            .expect("clearance")
+            >= 0.0
+    );
+}
+
+#[tokio::test]
 async fn bad_moveit_messages_are_refused_by_their_pointer_and_moveit_code() {
     let app = app();
     let goal = [1.0, 0.3, 0.2, 0.5, -0.4, 0.8];
@@ -177,7 +212,28 @@ async fn bad_moveit_messages_are_refused_by_their_pointer_and_moveit_code() {
                 b["planning_scene"]["world"]["collision_objects"][0]["meshes"] =
                     json!([{"vertices": [], "triangles": []}])
             }),
-            format!("{objects}/0/meshes"),
+            format!("{objects}/0/mesh_poses"),
+            -19,
+        ),
+        (
+            refused(|b| {
+                let o = &mut b["planning_scene"]["world"]["collision_objects"][0];
+                o["meshes"] = json!([{"vertices": [{"x": 0, "y": 0, "z": 0}, {"x": 0.1, "y": 0, "z": 0}],
+                                      "triangles": [{"vertex_indices": [0, 1]}]}]);
+                o["mesh_poses"] = json!([{}]);
+            }),
+            format!("{objects}/0/meshes/0/triangles/0/vertex_indices"),
+            -19,
+        ),
+        (
+            refused(|b| {
+                let o = &mut b["planning_scene"]["world"]["collision_objects"][0];
+                o["meshes"] = json!([{"vertices": [{"x": 0, "y": 0, "z": 0}, {"x": 0.1, "y": 0, "z": 0},
+                                                   {"x": 0, "y": 0.1, "z": 0}],
+                                      "triangles": [{"vertex_indices": [0, 1, 2.5]}]}]);
+                o["mesh_poses"] = json!([{}]);
+            }),
+            format!("{objects}/0/meshes/0/triangles/0/vertex_indices/2"),
             -19,
         ),
         (

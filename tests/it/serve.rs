@@ -531,6 +531,105 @@ async fn boxes_and_cylinders_are_planned_around_and_returned_with_their_shapes()
     );
 }
 
+/// An L bracket (mm, its own frame: the plate's floor centre) as inline vertices and
+/// triangles: a 140 × 120 × 30 plate and a 20 mm upright 300 mm tall at its −x edge.
+fn bracket_mesh() -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
+    let mut vertices = Vec::new();
+    let mut triangles = Vec::new();
+    for (lo, hi) in [
+        ([-70.0, -60.0, 0.0], [70.0, 60.0, 30.0]),
+        ([-70.0, -60.0, 0.0], [-50.0, 60.0, 300.0]),
+    ] {
+        let base = vertices.len() as u32;
+        for i in 0..8 {
+            let pick = |k: usize, bit: usize| if i & bit != 0 { hi[k] } else { lo[k] };
+            vertices.push([pick(0, 1), pick(1, 2), pick(2, 4)]);
+        }
+        for [a, b, c, d] in [
+            [0, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ] {
+            triangles.push([base + a, base + b, base + c]);
+            triangles.push([base + a, base + c, base + d]);
+        }
+    }
+    (vertices, triangles)
+}
+
+#[tokio::test]
+async fn a_mesh_obstacle_is_planned_around_and_returned_as_its_convex_pieces() {
+    // The arm-cell with its fixture block replaced by an L bracket given inline.
+    let app = app();
+    let (vertices, triangles) = bracket_mesh();
+    let body = json!({
+        "start": {"tcp_mm": [110, -155, 230]},
+        "goal_mm": [405, 185, 325],
+        "obstacles": [
+            {"center_mm": [290, 10, 0], "shape": "mesh", "vertices_mm": vertices,
+             "triangles": triangles},
+            {"center_mm": [420, 60, 250], "shape": "cylinder", "length_mm": 500, "radius_mm": 25},
+            {"center_mm": [330, -40, 420], "shape": "box", "size_mm": [200, 10, 160],
+             "quaternion_xyzw": [0, 0, 0.3826834, 0.9238795]}
+        ]
+    });
+    for planner in ["sds", "rrt-star"] {
+        let mut b = body.clone();
+        b["planner"] = json!(planner);
+        let v = send(&app, post_json("/v1/plans", &b)).await.ok();
+        assert!(
+            v["metrics"]["min_arm_clearance_mm"].as_f64().expect("arm") >= 5.0 - 1e-6,
+            "{planner}: {}",
+            v["metrics"]
+        );
+        let mesh = &v["obstacles"][0];
+        assert_eq!(mesh["shape"], "mesh");
+        // Drawn as the pieces it is checked as: the plate and the upright (each a box).
+        assert_eq!(
+            mesh["triangles"].as_array().map(Vec::len),
+            Some(24),
+            "{mesh}"
+        );
+    }
+    // The bracket moved onto the start pose's tool: refused at the start, naming it.
+    let mut blocked = body.clone();
+    blocked["obstacles"][0]["center_mm"] = json!([110, -155, 100]);
+    let r = send(&app, post_json("/v1/plans", &blocked)).await;
+    let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "START_IN_COLLISION");
+    assert!(
+        p["detail"].as_str().unwrap_or("").contains("obstacle 0"),
+        "{p}"
+    );
+    // A triangle naming a vertex that does not exist; a flat mesh; rows of 2 numbers.
+    for (patch, pointer) in [
+        (
+            json!({"triangles": [[0, 1, 16]]}),
+            "/obstacles/0/triangles/0",
+        ),
+        (
+            json!({"vertices_mm": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
+                   "triangles": [[0, 1, 2], [1, 3, 2]]}),
+            "/obstacles/0/triangles",
+        ),
+        (
+            json!({"vertices_mm": [[0, 0], [1, 0]]}),
+            "/obstacles/0/vertices_mm/0",
+        ),
+        (json!({"radius_mm": 5}), "/obstacles/0/radius_mm"),
+    ] {
+        let mut bad = body.clone();
+        for (k, v) in patch.as_object().expect("patch") {
+            bad["obstacles"][0][k] = v.clone();
+        }
+        let r = send(&app, post_json("/v1/plans", &bad)).await;
+        let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+        assert_eq!(p["pointer"], pointer, "{patch}: {p}");
+    }
+}
+
 #[tokio::test]
 async fn a_joint_space_goal_is_planned_by_rrt_connect_and_reached_exactly() {
     let app = app();

@@ -299,6 +299,18 @@ async fn bad_sessions_and_steps_are_problems_with_pointers() {
                 "size_mm": [20000, 100, 100]}]}),
             "/obstacles/0/shape",
         ),
+        // A mesh's rows are 3 numbers; a triangle names existing vertices.
+        (
+            json!({"t_s": 0.02, "obstacles": [{"id": "m", "center_mm": [1, 2, 3], "shape": "mesh",
+                "vertices_mm": [[0, 0, 0], [1, 0]], "triangles": [[0, 1, 2]]}]}),
+            "/obstacles/0/vertices_mm/1",
+        ),
+        (
+            json!({"t_s": 0.02, "obstacles": [{"id": "m", "center_mm": [1, 2, 3], "shape": "mesh",
+                "vertices_mm": [[0, 0, 0], [100, 0, 0], [0, 100, 0], [0, 0, 100]],
+                "triangles": [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 4]]}]}),
+            "/obstacles/0/triangles/3",
+        ),
         // Positional objects: what a derived reader would take in field order.
         (
             json!({"t_s": 0.02, "obstacles": [["a", [1, 2, 3], 5]]}),
@@ -318,6 +330,14 @@ async fn bad_sessions_and_steps_are_problems_with_pointers() {
     let (status, _, out) = step(json!({"t_s": 0.04, "obstacles": [{"id": "crate",
         "center_mm": [tcp[0], tcp[1], tcp[2].as_f64().expect("z") + 60.0], "shape": "box",
         "size_mm": [80, 80, 80], "quaternion_xyzw": [0, 0, 0.38268343, 0.92387953]}]}))
+    .await;
+    assert_eq!(status, StatusCode::OK, "{out}");
+    assert_ne!(out["status"], "moving", "{out}");
+    // The same crate seen as a mesh (a tetrahedron about the tool) holds it too.
+    let (status, _, out) = step(json!({"t_s": 0.06, "obstacles": [{"id": "crate",
+        "center_mm": [tcp[0], tcp[1], tcp[2].as_f64().expect("z") + 60.0], "shape": "mesh",
+        "vertices_mm": [[-80, -80, -60], [80, -80, -60], [0, 90, -60], [0, 0, 80]],
+        "triangles": [[0, 1, 2], [0, 1, 3], [1, 2, 3], [0, 2, 3]]}]}))
     .await;
     assert_eq!(status, StatusCode::OK, "{out}");
     assert_ne!(out["status"], "moving", "{out}");

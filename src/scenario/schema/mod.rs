@@ -21,7 +21,9 @@ mod shape;
 
 pub use self::params::Overrides;
 use self::params::*;
-pub use self::shape::{SHAPES, ShapeFields, shaped};
+pub use self::shape::{
+    MAX_MESH_TRIANGLES, MAX_MESH_VERTICES, MeshFields, SHAPES, ShapeFields, inline_mesh, shaped,
+};
 
 /// Units of every length in a scenario file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -106,7 +108,7 @@ struct RawWorkspace {
 #[serde(deny_unknown_fields)]
 struct RawObstacle {
     center: [f64; 3],
-    /// `sphere` (default), `box`, `cylinder` or `capsule` ([`shaped`]).
+    /// `sphere` (default), `box`, `cylinder`, `capsule` or `mesh` ([`shaped`]).
     #[serde(default)]
     shape: Option<String>,
     #[serde(default)]
@@ -119,6 +121,18 @@ struct RawObstacle {
     length: Option<f64>,
     #[serde(default)]
     quaternion_xyzw: Option<[f64; 4]>,
+    /// A mesh file (STL, OBJ, COLLADA): a path relative to the scenario file, `file://` or
+    /// `package://` (the robot's package paths); its coordinates in metres, as a URDF's.
+    #[serde(default)]
+    mesh: Option<String>,
+    /// The mesh file's scale along its x, y, z (default 1).
+    #[serde(default)]
+    scale: Option<[f64; 3]>,
+    /// An inline mesh's vertices (file units, the mesh's own frame) and triangles.
+    #[serde(default)]
+    vertices: Option<Vec<[f64; 3]>>,
+    #[serde(default)]
+    triangles: Option<Vec<[u32; 3]>>,
     #[serde(default)]
     motion: Option<RawMotion>,
     /// Whether its motion is known to the planner (default); `false`: an online session
@@ -187,7 +201,7 @@ impl RawScenario {
             .iter()
             .enumerate()
             .map(|(j, o)| {
-                o.to_obstacle(k)
+                o.to_obstacle(k, file, robot_options)
                     .map_err(|e| e.within(validate::FieldPath::key("obstacles").at(j)))
             })
             .collect::<Result<Vec<_>, _>>()?;
@@ -331,11 +345,59 @@ impl RawScenario {
 }
 
 impl RawObstacle {
-    fn to_obstacle(&self, k: f64) -> Result<Obstacle, FieldError> {
+    /// The obstacle in SI; a `mesh` file is found from the scenario `file`'s directory or
+    /// the robot options' package paths and read (with the mesh cache).
+    fn to_obstacle(
+        &self,
+        k: f64,
+        file: &str,
+        options: &crate::robot::LoadOptions,
+    ) -> Result<Obstacle, FieldError> {
         let center = validate::point("center", self.center)? * k;
         let motion = match &self.motion {
             None => Motion::Static { center },
             Some(m) => m.to_motion(center, k).map_err(|e| e.within("motion"))?,
+        };
+        let read;
+        let mesh = match (&self.mesh, &self.vertices, &self.triangles) {
+            (Some(_), Some(_), _) => {
+                return Err(FieldError::new(
+                    "vertices",
+                    "give a mesh either as a `mesh` file or as `vertices` and `triangles`",
+                ));
+            }
+            (Some(uri), None, _) => {
+                if self.triangles.is_some() {
+                    return Err(FieldError::new(
+                        "triangles",
+                        "give a mesh either as a `mesh` file or as `vertices` and `triangles`",
+                    ));
+                }
+                let scale = match self.scale {
+                    None => [1.0; 3],
+                    Some(s) => {
+                        for (i, v) in s.iter().enumerate() {
+                            validate::positive(&format!("scale[{i}]"), *v)?;
+                            validate::in_range(&format!("scale[{i}]"), *v, 0.0, 1e6)?;
+                        }
+                        s
+                    }
+                };
+                let dir = std::path::Path::new(file).parent();
+                let path = options
+                    .resolver
+                    .resolve(uri, dir)
+                    .map_err(|reason| FieldError::new("mesh", reason))?;
+                read = crate::robot::mesh::load(&path, scale)
+                    .map_err(|e| FieldError::new("mesh", e.to_string()))?;
+                Some(MeshFields::Processed(&read))
+            }
+            (None, v, t) => {
+                if self.scale.is_some() {
+                    return Err(FieldError::new("scale", "only a `mesh` file has a scale"));
+                }
+                inline_mesh(v.as_deref(), t.as_deref())
+            }
         };
         let fields = ShapeFields {
             shape: self.shape.as_deref(),
@@ -343,6 +405,7 @@ impl RawObstacle {
             size: self.size,
             length: self.length,
             quaternion_xyzw: self.quaternion_xyzw,
+            mesh,
         };
         shaped(&fields, motion, k)
     }

@@ -1,13 +1,40 @@
 //! An obstacle's shape as scenario files and requests give it: `shape` (`sphere`, the default,
-//! `box`, `cylinder` or `capsule`), its sizes and its orientation, into an [`Obstacle`].
+//! `box`, `cylinder`, `capsule` or `mesh`), its sizes and its orientation, into an [`Obstacle`].
+//!
+//! A mesh is a triangle soup in its own frame (posed by the obstacle's centre and quaternion):
+//! inline vertices and triangles, or a file the caller has read ([`MeshFields`]). It becomes
+//! what a robot's link mesh becomes ([`crate::robot::mesh::process`]): its convex hull, or —
+//! a closed mesh its hull over-covers — its convex decomposition, whose union contains it;
+//! each piece is checked exactly and is one §1b neuron.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
+use crate::geometry::solid::{Hull, Hulls};
 use crate::geometry::{Motion, Obstacle, Solid};
+use crate::robot::mesh::Processed;
 use crate::validate::{self, FieldError};
 
 /// The shape names [`shaped`] takes.
-pub const SHAPES: [&str; 4] = ["sphere", "box", "cylinder", "capsule"];
+pub const SHAPES: [&str; 5] = ["sphere", "box", "cylinder", "capsule", "mesh"];
+
+/// At most this many triangles in a mesh given inline (a request's body bounds them too).
+pub const MAX_MESH_TRIANGLES: usize = 20_000;
+
+/// At most this many vertices in a mesh given inline.
+pub const MAX_MESH_VERTICES: usize = 30_000;
+
+/// A mesh obstacle's geometry.
+#[derive(Debug, Clone, Copy)]
+pub enum MeshFields<'a> {
+    /// Vertices in the caller's length unit (in the mesh's frame) and triangles by vertex
+    /// index (0-based), at most [`MAX_MESH_VERTICES`] and [`MAX_MESH_TRIANGLES`].
+    Inline {
+        vertices: &'a [[f64; 3]],
+        triangles: &'a [[u32; 3]],
+    },
+    /// A mesh file already read and made convex pieces (metres, scaled).
+    Processed(&'a Processed),
+}
 
 /// The shape fields of one obstacle, in the caller's length unit (`k` metres each).
 #[derive(Debug, Clone, Copy, Default)]
@@ -22,11 +49,14 @@ pub struct ShapeFields<'a> {
     pub length: Option<f64>,
     /// The shape's orientation, `[x, y, z, w]` (normalised; identity when absent).
     pub quaternion_xyzw: Option<[f64; 4]>,
+    /// A mesh's geometry.
+    pub mesh: Option<MeshFields<'a>>,
 }
 
 /// The obstacle `fields` describe about the centre `motion` moves (lengths times `k` to
 /// metres). Errors name the field: an unknown shape, a size not above 0 or not finite, a
-/// field the shape does not have, a quaternion of zero length.
+/// field the shape does not have, a quaternion of zero length, a mesh with too many vertices
+/// or triangles, a vertex not finite or out of range, a triangle naming no vertex, a flat mesh.
 pub fn shaped(fields: &ShapeFields, motion: Motion, k: f64) -> Result<Obstacle, FieldError> {
     let shape = fields.shape.unwrap_or("sphere");
     let length = |field: &str, v: Option<f64>| -> Result<f64, FieldError> {
@@ -51,7 +81,20 @@ pub fn shaped(fields: &ShapeFields, motion: Motion, k: f64) -> Result<Obstacle, 
         Some(q) => validate::unit_quaternion("quaternion_xyzw", q)
             .map_err(|e| FieldError::new("quaternion_xyzw", e.reason))?,
     };
+    if shape != "mesh" {
+        refuse("vertices", fields.mesh.is_some())?;
+    }
     match shape {
+        "mesh" => {
+            refuse("radius", fields.radius.is_some())?;
+            refuse("size", fields.size.is_some())?;
+            refuse("length", fields.length.is_some())?;
+            let mesh = fields.mesh.ok_or_else(|| {
+                FieldError::new("vertices", "a mesh needs `vertices` and `triangles`")
+            })?;
+            let hulls = mesh_hulls(&mesh, k)?;
+            Ok(Obstacle::solid(Solid::hulls(hulls, rotation), motion))
+        }
         "sphere" => {
             refuse("size", fields.size.is_some())?;
             refuse("length", fields.length.is_some())?;
@@ -87,6 +130,91 @@ pub fn shaped(fields: &ShapeFields, motion: Motion, k: f64) -> Result<Obstacle, 
             "shape",
             format!("unknown shape {other:?}: give one of {}", SHAPES.join(", ")),
         )),
+    }
+}
+
+/// The inline mesh of a request's or a file's `vertices` and `triangles` (either given makes
+/// one; the one missing is empty, and refused as such by [`shaped`]).
+pub fn inline_mesh<'a>(
+    vertices: Option<&'a [[f64; 3]]>,
+    triangles: Option<&'a [[u32; 3]]>,
+) -> Option<MeshFields<'a>> {
+    (vertices.is_some() || triangles.is_some()).then(|| MeshFields::Inline {
+        vertices: vertices.unwrap_or(&[]),
+        triangles: triangles.unwrap_or(&[]),
+    })
+}
+
+/// The convex pieces of a mesh (vertices times `k` to metres for an inline one).
+fn mesh_hulls(mesh: &MeshFields, k: f64) -> Result<Hulls, FieldError> {
+    let processed;
+    let pieces = match *mesh {
+        MeshFields::Processed(p) => p,
+        MeshFields::Inline {
+            vertices,
+            triangles,
+        } => {
+            if vertices.len() > MAX_MESH_VERTICES {
+                return Err(FieldError::new(
+                    "vertices",
+                    format!(
+                        "has {} vertices; at most {MAX_MESH_VERTICES} are allowed",
+                        vertices.len()
+                    ),
+                ));
+            }
+            if triangles.is_empty() || triangles.len() > MAX_MESH_TRIANGLES {
+                return Err(FieldError::new(
+                    "triangles",
+                    format!(
+                        "has {} triangles; a mesh has 1 to {MAX_MESH_TRIANGLES}",
+                        triangles.len()
+                    ),
+                ));
+            }
+            let mut points = Vec::with_capacity(vertices.len());
+            for (i, v) in vertices.iter().enumerate() {
+                let field = format!("vertices[{i}]");
+                let p = validate::point(&field, *v)? * k;
+                validate::point(&field, p.coords.into())?;
+                points.push(p);
+            }
+            if let Some((i, t)) = triangles
+                .iter()
+                .enumerate()
+                .find(|(_, t)| t.iter().any(|&v| v as usize >= vertices.len()))
+            {
+                return Err(FieldError::new(
+                    format!("triangles[{i}]"),
+                    format!(
+                        "{t:?} names a vertex that does not exist (there are {})",
+                        vertices.len()
+                    ),
+                ));
+            }
+            processed = crate::robot::mesh::process_memoized("the mesh", &points, triangles)
+                .map_err(|e| FieldError::new("triangles", e.to_string()))?;
+            &*processed
+        }
+    };
+    let hulls = pieces
+        .pieces
+        .iter()
+        .map(|p| Hull::new(p.points.clone(), p.triangles.clone()))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|reason| FieldError::new("triangles", reason))?;
+    let hulls = Hulls::new(hulls).map_err(|reason| FieldError::new("triangles", reason))?;
+    Ok(hulls)
+}
+
+/// The vertices of a mesh's convex pieces, for a test's independent distance.
+#[cfg(test)]
+pub(crate) fn piece_points(o: &Obstacle) -> Vec<Vec<nalgebra::Point3<f64>>> {
+    match o.as_solid().map(|s| &s.kind) {
+        Some(crate::geometry::SolidKind::Hulls(h)) => {
+            h.pieces.iter().map(|p| p.points.clone()).collect()
+        }
+        _ => Vec::new(),
     }
 }
 
@@ -131,6 +259,150 @@ mod tests {
         // Centred: the caps' centres at z 0.8 and 1.2, the surface 0.05 beyond them.
         assert!((o.clearance_at(&Point3::new(0.0, 0.0, 1.35), 0.0) - 0.1).abs() < 1e-12);
         assert!((o.clearance_at(&Point3::new(0.0, 0.0, 0.65), 0.0) - 0.1).abs() < 1e-12);
+    }
+
+    /// An L of two boxes (mm), as inline vertices and triangles: 600 mm along x, 600 mm up z.
+    fn l_bracket() -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
+        let mut vertices = Vec::new();
+        let mut triangles = Vec::new();
+        for (c, h) in [
+            (
+                Vector3::new(300.0, 50.0, 50.0),
+                Vector3::new(300.0, 50.0, 50.0),
+            ),
+            (
+                Vector3::new(50.0, 50.0, 350.0),
+                Vector3::new(50.0, 50.0, 250.0),
+            ),
+        ] {
+            let (p, t) = crate::robot::mesh::box_mesh(c, h);
+            let base = vertices.len() as u32;
+            vertices.extend(p.iter().map(|p| [p.x, p.y, p.z]));
+            triangles.extend(t.iter().map(|t| t.map(|i| base + i)));
+        }
+        (vertices, triangles)
+    }
+
+    #[test]
+    fn a_mesh_is_its_convex_pieces_posed_by_the_centre_and_quaternion() {
+        let mm = 1e-3;
+        // A cube as 8 vertices and 12 triangles is the box of the same size.
+        let (p, t) =
+            crate::robot::mesh::box_mesh(Vector3::zeros(), Vector3::new(200.0, 100.0, 50.0));
+        let vertices: Vec<[f64; 3]> = p.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let q = Some([0.2, -0.3, 0.1, 0.9]);
+        let cube = ShapeFields {
+            shape: Some("mesh"),
+            quaternion_xyzw: q,
+            mesh: inline_mesh(Some(&vertices), Some(&t)),
+            ..ShapeFields::default()
+        };
+        let boxed = ShapeFields {
+            shape: Some("box"),
+            size: Some([400.0, 200.0, 100.0]),
+            quaternion_xyzw: q,
+            ..ShapeFields::default()
+        };
+        let (m, b) = (
+            shaped(&cube, at(), mm).expect("a mesh"),
+            shaped(&boxed, at(), mm).expect("a box"),
+        );
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(2);
+        for _ in 0..200 {
+            let p = Point3::new(0.0, 0.0, 1.0)
+                + Vector3::from_fn(|_, _| rand::Rng::random_range(&mut rng, -0.4..0.4));
+            let (dm, db) = (m.clearance_at(&p, 0.0), b.clearance_at(&p, 0.0));
+            assert!((dm - db).abs() < 1e-6, "{p}: mesh {dm} vs box {db}");
+        }
+        // An L: decomposed (its hull holds twice its volume), so the notch is clear.
+        let (vertices, triangles) = l_bracket();
+        let l = ShapeFields {
+            shape: Some("mesh"),
+            mesh: inline_mesh(Some(&vertices), Some(&triangles)),
+            ..ShapeFields::default()
+        };
+        let o = shaped(&l, at(), mm).expect("an L");
+        assert!(piece_points(&o).len() >= 2, "decomposed into pieces");
+        let notch = Point3::new(0.35, 0.05, 1.35);
+        assert!(
+            o.clearance_at(&notch, 0.0) > 0.1,
+            "{}",
+            o.clearance_at(&notch, 0.0)
+        );
+        // Inside either arm is inside; a piece's hull over-covers its voxels a little (here
+        // 16 mm above the horizontal arm, near the corner: a piece holds voxels of both arms).
+        assert!(o.clearance_at(&Point3::new(0.5, 0.05, 1.05), 0.0) < 0.0);
+        assert!(o.clearance_at(&Point3::new(0.05, 0.05, 1.5), 0.0) < 0.0);
+        let above = o.clearance_at(&Point3::new(0.3, 0.05, 1.2), 0.0);
+        assert!(above > 0.06 && above <= 0.1 + 1e-9, "{above}");
+    }
+
+    #[test]
+    fn bad_meshes_are_refused_naming_the_field() {
+        let check = |vertices: &[[f64; 3]], triangles: &[[u32; 3]], field: &str| {
+            let f = ShapeFields {
+                shape: Some("mesh"),
+                mesh: inline_mesh(Some(vertices), Some(triangles)),
+                ..ShapeFields::default()
+            };
+            let e = shaped(&f, at(), 1e-3).expect_err("refused");
+            assert_eq!(e.path.dotted(), field, "{e}");
+            e.reason
+        };
+        let (v, t) = l_bracket();
+        check(&v, &[], "triangles");
+        check(&v, &[[0, 1, 99]], "triangles[0]");
+        let mut bad = v.clone();
+        bad[3][1] = f64::NAN;
+        check(&bad, &t, "vertices[3][1]");
+        bad[3][1] = 1e308;
+        check(&bad, &t, "vertices[3][1]");
+        let flat = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [1.0, 1.0, 0.0],
+        ];
+        let reason = check(&flat, &[[0, 1, 2], [1, 3, 2]], "triangles");
+        assert!(reason.contains("flat"), "{reason}");
+        let many = vec![[0u32, 1, 2]; MAX_MESH_TRIANGLES + 1];
+        check(&v, &many, "triangles");
+        let lots = vec![[0.0; 3]; MAX_MESH_VERTICES + 1];
+        check(&lots, &t, "vertices");
+        // A mesh without its geometry, geometry on another shape, a size on a mesh.
+        let e = shaped(
+            &ShapeFields {
+                shape: Some("mesh"),
+                ..ShapeFields::default()
+            },
+            at(),
+            1e-3,
+        )
+        .expect_err("no geometry");
+        assert_eq!(e.path.dotted(), "vertices");
+        let e = shaped(
+            &ShapeFields {
+                radius: Some(10.0),
+                mesh: inline_mesh(Some(&v), Some(&t)),
+                ..ShapeFields::default()
+            },
+            at(),
+            1e-3,
+        )
+        .expect_err("a sphere has no vertices");
+        assert_eq!(e.path.dotted(), "vertices");
+        let e = shaped(
+            &ShapeFields {
+                shape: Some("mesh"),
+                radius: Some(10.0),
+                mesh: inline_mesh(Some(&v), Some(&t)),
+                ..ShapeFields::default()
+            },
+            at(),
+            1e-3,
+        )
+        .expect_err("a mesh has no radius");
+        assert_eq!(e.path.dotted(), "radius");
     }
 
     #[test]

@@ -127,7 +127,8 @@ impl ObstacleTrack {
                 let (vertices, triangles) = solid.surface(24);
                 track.vertices_mm = vertices.into_iter().map(|v| mm3(v.coords)).collect();
                 track.triangles = triangles;
-                match solid.kind {
+                match &solid.kind {
+                    SolidKind::Hulls(_) => track.shape = "mesh",
                     SolidKind::Cuboid { half_m } => {
                         track.shape = "box";
                         track.size_mm = Some(mm3(half_m * 2.0));
@@ -137,8 +138,8 @@ impl ObstacleTrack {
                         radius_m,
                     } => {
                         track.shape = "cylinder";
-                        track.length_mm = Some(2e3 * half_length_m);
-                        track.cylinder_radius_mm = Some(1e3 * radius_m);
+                        track.length_mm = Some(2e3 * *half_length_m);
+                        track.cylinder_radius_mm = Some(1e3 * *radius_m);
                     }
                 }
             }

@@ -96,7 +96,7 @@ pub struct ObservedSpec {
     /// Stable per obstacle across steps (1 … 64 characters).
     pub id: String,
     pub center_mm: [f64; 3],
-    /// `sphere` (default), `box`, `cylinder` or `capsule`, as in a plan's obstacles.
+    /// `sphere` (default), `box`, `cylinder`, `capsule` or `mesh`, as in a plan's obstacles.
     #[serde(default)]
     pub shape: Option<String>,
     /// A sphere's, cylinder's or capsule's radius.
@@ -111,6 +111,12 @@ pub struct ObservedSpec {
     /// The shape's orientation (identity when absent).
     #[serde(default)]
     pub quaternion_xyzw: Option<[f64; 4]>,
+    /// A mesh's vertices (mm, its own frame), as in a plan's obstacles.
+    #[serde(default)]
+    pub vertices_mm: Option<Vec<[f64; 3]>>,
+    /// A mesh's triangles (indices into `vertices_mm`).
+    #[serde(default)]
+    pub triangles: Option<Vec<[u32; 3]>>,
     /// Its velocity when the observer knows it; else estimated from the observations.
     #[serde(default)]
     pub velocity_mm_s: Option<[f64; 3]>,

@@ -31,6 +31,10 @@ pub(super) fn to_input(r: &StepRequest, dof: usize) -> Result<StepInput, ApiErro
                 size: o.size_mm,
                 length: o.length_mm,
                 quaternion_xyzw: o.quaternion_xyzw,
+                mesh: crate::scenario::inline_mesh(
+                    o.vertices_mm.as_deref(),
+                    o.triangles.as_deref(),
+                ),
             };
             // The shape in metres about the centre (its own checks; the session checks the
             // centre, the growth and the rest).
