@@ -59,6 +59,10 @@ pub struct Hull {
     bound: (Point3<f64>, f64),
     /// The radius of a ball about the vertices' mean that lies inside the piece.
     inscribed_m: f64,
+    /// When the piece is a box (8 vertices, 3 pairs of opposite faces at right angles — a
+    /// voxel decomposition's pieces often are, and a cell's meshed tables and shelves): its
+    /// axes and centre in the mesh's frame and its half sizes, for the closed forms.
+    cuboid: Option<(Isometry3<f64>, Vector3<f64>)>,
 }
 
 impl Hull {
@@ -103,7 +107,7 @@ impl Hull {
             facets.push((n, d));
             if !planes
                 .iter()
-                .any(|(m, e)| (m - n).norm() < 1e-9 && (e - d).abs() < 1e-12)
+                .any(|(m, e)| (m - n).norm() < 1e-9 && (e - d).abs() < 1e-9)
             {
                 planes.push((n, d));
             }
@@ -127,6 +131,7 @@ impl Hull {
             .iter()
             .map(|p| (p - centre).norm())
             .fold(0.0, f64::max);
+        let cuboid = as_cuboid(&points, &planes);
         Ok(Hull {
             points,
             triangles,
@@ -134,7 +139,13 @@ impl Hull {
             facets,
             bound: (centre, radius),
             inscribed_m,
+            cuboid,
         })
+    }
+
+    /// The box the piece is, if it is one: its frame in the mesh's and its half sizes.
+    pub fn cuboid(&self) -> Option<&(Isometry3<f64>, Vector3<f64>)> {
+        self.cuboid.as_ref()
     }
 
     /// The faces' planes `n·x ≤ d` (outward unit normals), in the mesh's frame.
@@ -151,6 +162,12 @@ impl Hull {
             facets: self.facets.iter().map(|(n, d)| (*n, d * k)).collect(),
             bound: (self.bound.0 * k, self.bound.1 * k),
             inscribed_m: self.inscribed_m * k,
+            cuboid: self.cuboid.map(|(frame, half)| {
+                (
+                    Isometry3::from_parts((frame.translation.vector * k).into(), frame.rotation),
+                    half * k,
+                )
+            }),
         }
     }
 
@@ -204,6 +221,65 @@ impl Hull {
         }
         best
     }
+}
+
+/// The box a convex piece is, if it is one: 8 vertices and 6 face planes in 3 opposite pairs
+/// at right angles (to 1e-9), as its frame in the mesh's (axes along the faces' normals, origin
+/// at its centre) and its half sizes.
+fn as_cuboid(
+    points: &[Point3<f64>],
+    planes: &[(Vector3<f64>, f64)],
+) -> Option<(Isometry3<f64>, Vector3<f64>)> {
+    if points.len() != 8 || planes.len() != 6 {
+        return None;
+    }
+    let mut axes = [(Vector3::zeros(), 0.0, 0.0); 3];
+    let mut found = 0;
+    for (i, (n, d)) in planes.iter().enumerate() {
+        let Some((_, e)) = planes[i + 1..].iter().find(|(m, _)| (m + n).norm() < 1e-9) else {
+            continue;
+        };
+        if found == 3 {
+            return None;
+        }
+        // Along `n`: the piece spans −e … d.
+        axes[found] = (*n, *d, *e);
+        found += 1;
+    }
+    if found != 3 {
+        return None;
+    }
+    for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+        if axes[i].0.dot(&axes[j].0).abs() > 1e-9 {
+            return None;
+        }
+    }
+    let (x, y) = (axes[0].0, axes[1].0);
+    let z = x.cross(&y);
+    // A right-handed frame: the third axis is ±`axes[2]`, its span flipped with it.
+    let (lo_z, hi_z) = if z.dot(&axes[2].0) > 0.0 {
+        (-axes[2].2, axes[2].1)
+    } else {
+        (-axes[2].1, axes[2].2)
+    };
+    let spans = [
+        (-axes[0].2, axes[0].1),
+        (-axes[1].2, axes[1].1),
+        (lo_z, hi_z),
+    ];
+    let half = Vector3::new(
+        (spans[0].1 - spans[0].0) / 2.0,
+        (spans[1].1 - spans[1].0) / 2.0,
+        (spans[2].1 - spans[2].0) / 2.0,
+    );
+    if half.min() <= 0.0 {
+        return None;
+    }
+    let rotation = UnitQuaternion::from_matrix(&nalgebra::Matrix3::from_columns(&[x, y, z]));
+    let centre = x * (spans[0].0 + spans[0].1) / 2.0
+        + y * (spans[1].0 + spans[1].1) / 2.0
+        + z * (spans[2].0 + spans[2].1) / 2.0;
+    Some((Isometry3::from_parts(centre.into(), rotation), half))
 }
 
 /// A mesh obstacle's convex pieces ([`Hull`]), at least one, at most [`MAX_HULL_PIECES`],
@@ -385,6 +461,10 @@ impl Solid {
                 let back = self.rotation.inverse_transform_vector(&-self.sweep_m);
                 return segment_box_distance(&local, &back, half_m);
             }
+            // The same for a mesh: the segment's distance to the unswept pieces.
+            if let SolidKind::Hulls(h) = &self.kind {
+                return self.hulls_distance_to_segment(h, center, &(p - self.sweep_m), p);
+            }
             return self.gjk_distance(
                 center,
                 &Ball::new(0.0),
@@ -454,7 +534,11 @@ impl Solid {
             let pos12 = Isometry3::translation(p.x - center.x, p.y - center.y, p.z - center.z);
             let mut nearest = (f64::INFINITY, *p);
             for piece in 0..self.piece_count() {
-                let me = Oriented { solid: self, piece };
+                let me = Oriented {
+                    solid: self,
+                    piece,
+                    swept: true,
+                };
                 match contact_support_map_support_map(&pos12, &me, &ball, FAR_M) {
                     Some(c) if c.dist > 0.0 => {
                         if c.dist < nearest.0 {
@@ -683,7 +767,9 @@ impl Solid {
         best
     }
 
-    /// An unswept mesh's signed distance to the segment `a`–`b`: its pieces nearest first by
+    /// The mesh's pieces' signed distance to the segment `a`–`b`, unswept (a swept mesh's
+    /// distance to a point is this of the segment back along the sweep): its pieces nearest
+    /// first by
     /// a lower bound — the larger of the bounding ball's and the best face plane's (a plane
     /// with both ends beyond it by `m` keeps the whole segment `m` from the piece) — and
     /// GJK's only where that bound is below the nearest found.
@@ -710,7 +796,18 @@ impl Solid {
             if lower >= best {
                 break;
             }
-            best = best.min(self.piece_gjk_distance(i, center, &segment, &pose));
+            let d = match &h.pieces[i].cuboid {
+                // A box: the closed form in its own frame.
+                Some((frame, half)) => {
+                    let (pa, pb) = (
+                        frame.inverse_transform_point(&la),
+                        frame.inverse_transform_point(&lb),
+                    );
+                    segment_box_distance(&pa.coords, &(pb - pa), half)
+                }
+                None => self.piece_gjk(i, false, center, &segment, &pose),
+            };
+            best = best.min(d);
         }
         best
     }
@@ -732,9 +829,25 @@ impl Solid {
         other: &S,
         pose: &Isometry3<f64>,
     ) -> f64 {
+        self.piece_gjk(piece, true, center, other, pose)
+    }
+
+    /// [`Solid::piece_gjk_distance`] of the piece swept (`swept`) or as it is unswept.
+    fn piece_gjk<S: SupportMap + ?Sized>(
+        &self,
+        piece: usize,
+        swept: bool,
+        center: &Point3<f64>,
+        other: &S,
+        pose: &Isometry3<f64>,
+    ) -> f64 {
         // The solid's frame: its centre, world axes (`Oriented` applies the rotation).
         let pos12 = Isometry3::translation(-center.x, -center.y, -center.z) * pose;
-        let me = Oriented { solid: self, piece };
+        let me = Oriented {
+            solid: self,
+            piece,
+            swept,
+        };
         match contact_support_map_support_map(&pos12, &me, other, FAR_M) {
             None => FAR_M,
             // Apart: GJK's distance is within its tolerance above the truth (on a curved
@@ -886,6 +999,8 @@ fn segment_box_distance(a: &Vector3<f64>, d: &Vector3<f64>, h: &Vector3<f64>) ->
 struct Oriented<'a> {
     solid: &'a Solid,
     piece: usize,
+    /// Whether the solid's sweep is applied (else the piece as it is, unswept).
+    swept: bool,
 }
 
 impl SupportMap for Oriented<'_> {
@@ -914,7 +1029,7 @@ impl SupportMap for Oriented<'_> {
             }
         };
         let p = s.rotation * local;
-        Point3::from(if s.sweep_m.dot(dir) > 0.0 {
+        Point3::from(if self.swept && s.sweep_m.dot(dir) > 0.0 {
             p + s.sweep_m
         } else {
             p
@@ -1159,6 +1274,20 @@ mod tests {
             assert!((s.rotation * p.coords - offset).norm() <= r + 1e-12);
         }
         assert!(s.inscribed_m() > 0.0 && s.inscribed_m() < 0.06);
+        // Swept, it is the union of its copies along the sweep.
+        let swept = s.swept_by(Vector3::new(0.15, -0.1, 0.05));
+        for _ in 0..60 {
+            let p = c + Vector3::from_fn(|_, _| rng.random_range(-0.5..0.5));
+            let copies = (0..=400)
+                .map(|k| s.distance_to_point(&(c + swept.sweep_m * (k as f64 / 400.0)), &p))
+                .fold(f64::INFINITY, f64::min);
+            let d = swept.distance_to_point(&c, &p);
+            if copies > 1e-3 {
+                assert!(d <= copies + 1e-9 && copies - d < 2e-3, "{d} vs {copies}");
+            } else {
+                assert!(d < 2e-3, "{d} vs {copies}");
+            }
+        }
         // A piece of its own is the same shape: its distance is never below the union's.
         let one = s.piece(1);
         assert_eq!(s.piece_count(), 2);

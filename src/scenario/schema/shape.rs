@@ -313,6 +313,21 @@ mod tests {
                 + Vector3::from_fn(|_, _| rand::Rng::random_range(&mut rng, -0.4..0.4));
             let (dm, db) = (m.clearance_at(&p, 0.0), b.clearance_at(&p, 0.0));
             assert!((dm - db).abs() < 1e-6, "{p}: mesh {dm} vs box {db}");
+            // Segments too, unswept and swept (a box piece is measured in closed form).
+            let q = p + Vector3::from_fn(|_, _| rand::Rng::random_range(&mut rng, -0.2..0.2));
+            let (dm, db) = (
+                m.core_distance_to_segment(&p, &q, 0.0),
+                b.core_distance_to_segment(&p, &q, 0.0),
+            );
+            assert!((dm - db).abs() < 1e-6, "{p}–{q}: mesh {dm} vs box {db}");
+            let v = q - p;
+            let (sm, sb) = (
+                m.as_solid().expect("solid").swept_by(v),
+                b.as_solid().expect("solid").swept_by(v),
+            );
+            let c = m.center_at(0.0);
+            let (dm, db) = (sm.distance_to_point(&c, &q), sb.distance_to_point(&c, &q));
+            assert!((dm - db).abs() < 1e-6, "swept: mesh {dm} vs box {db}");
         }
         // An L: decomposed (its hull holds twice its volume), so the notch is clear.
         let (vertices, triangles) = l_bracket();
@@ -323,6 +338,26 @@ mod tests {
         };
         let o = shaped(&l, at(), mm).expect("an L");
         assert!(piece_points(&o).len() >= 2, "decomposed into pieces");
+        // The cube is known for the box it is (its closed forms), as are voxel boxes of the L.
+        let boxes = |o: &Obstacle| match o.as_solid().map(|s| &s.kind) {
+            Some(crate::geometry::SolidKind::Hulls(h)) => {
+                h.pieces.iter().filter(|p| p.cuboid().is_some()).count()
+            }
+            _ => 0,
+        };
+        assert_eq!(boxes(&m), 1);
+        let (frame, half) = m
+            .as_solid()
+            .and_then(|s| match &s.kind {
+                crate::geometry::SolidKind::Hulls(h) => h.pieces[0].cuboid().copied(),
+                _ => None,
+            })
+            .expect("a box");
+        let mut sizes = [half.x, half.y, half.z];
+        sizes.sort_by(f64::total_cmp);
+        assert!((sizes[0] - 0.05).abs() < 1e-12 && (sizes[2] - 0.2).abs() < 1e-12);
+        assert!(frame.translation.vector.norm() < 1e-12);
+        assert!(boxes(&o) >= 1);
         let notch = Point3::new(0.35, 0.05, 1.35);
         assert!(
             o.clearance_at(&notch, 0.0) > 0.1,
