@@ -71,6 +71,20 @@ pub enum Core {
     Solid(Arc<Solid>),
 }
 
+impl Core {
+    /// What one query against this core costs, in units of a sphere's, box's or cylinder's:
+    /// a mesh's pieces by their vertices (a box piece's 8 are one unit), at least 1 each.
+    pub fn query_cost(&self) -> usize {
+        match self {
+            Core::Solid(s) => match &s.kind {
+                SolidKind::Hulls(h) => h.pieces.iter().map(|p| p.points.len().div_ceil(8)).sum(),
+                _ => 1,
+            },
+            _ => 1,
+        }
+    }
+}
+
 /// An obstacle: its [`Core`] about a moving centre, grown by `radius_m` (a sphere's or a
 /// capsule's radius; 0 for a box or a cylinder until it is inflated, [`Scene::inflated`]).
 /// Distances are exact for every core: closed form for points, segments and unswept solids at

@@ -226,6 +226,12 @@ impl Session {
         self.tracker.len()
     }
 
+    /// What the tracks cost a step's queries, in spheres' worth
+    /// ([`crate::geometry::Core::query_cost`]: a mesh's by its pieces' vertices).
+    pub fn tracked_cost(&self) -> usize {
+        self.tracker.iter().map(|(_, t)| t.core.query_cost()).sum()
+    }
+
     pub fn tracks(&self) -> Vec<(String, Point3<f64>, Vector3<f64>, f64)> {
         self.tracker
             .iter()

@@ -113,15 +113,22 @@ pub(super) fn checked_body(
 /// the blocking pool (`read_off_worker`).
 pub const INLINE_BODY_BYTES: usize = 16 * 1024;
 
-/// `read()` of a body of `bytes`: at once when it is small ([`INLINE_BODY_BYTES`]), else on
-/// the blocking pool within one of the reading slots (as many as planning slots; `503` when
-/// none frees within a second), so that no client's large bodies hold an async worker.
+/// Whether a body is read on the async worker: small ([`INLINE_BODY_BYTES`]) and naming no
+/// mesh (`"triangles"`: reading one makes its convex pieces — a hull, perhaps a decomposition,
+/// milliseconds — even from a few kilobytes).
+pub fn reads_inline(body: &[u8]) -> bool {
+    body.len() <= INLINE_BODY_BYTES && !body.windows(11).any(|w| w == b"\"triangles\"")
+}
+
+/// `read()` of a body: at once when [`reads_inline`] says so, else on the blocking pool
+/// within one of the reading slots (as many as planning slots; `503` when none frees within a
+/// second), so that no client's large bodies or meshes hold an async worker.
 pub(super) async fn read_off_worker<T: Send + 'static>(
     state: &AppState,
-    bytes: usize,
+    inline: bool,
     read: impl FnOnce() -> Result<T, ApiError> + Send + 'static,
 ) -> Result<T, ApiError> {
-    if bytes <= INLINE_BODY_BYTES {
+    if inline {
         return read();
     }
     let permit = tokio::time::timeout(
@@ -194,4 +201,22 @@ pub(super) fn wants_csv(headers: &HeaderMap) -> bool {
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())
         .is_some_and(|v| v.split(',').any(|t| t.trim().starts_with("text/csv")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_bodies_read_inline_unless_they_carry_a_mesh() {
+        assert!(reads_inline(br#"{"goal_mm": [1, 2, 3]}"#));
+        assert!(!reads_inline(
+            br#"{"obstacles": [{"shape": "mesh", "triangles": [[0, 1, 2]]}]}"#
+        ));
+        // MoveIt's meshes name their triangles too.
+        assert!(!reads_inline(
+            br#"{"meshes": [{"triangles": [{"vertex_indices": [0, 1, 2]}]}]}"#
+        ));
+        assert!(!reads_inline(&vec![b' '; INLINE_BODY_BYTES + 1]));
+    }
 }

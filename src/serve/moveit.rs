@@ -46,7 +46,7 @@ pub(super) async fn plan_moveit(
         let reading = Arc::clone(&state);
         let robot_name = query.robot.clone();
         let seed = query.seed.unwrap_or(0);
-        let (job, robot_id, read) = read_off_worker(&state, bytes.len(), move || {
+        let (job, robot_id, read) = read_off_worker(&state, reads_inline(&bytes), move || {
             let value = json_tree(&bytes)?;
             let (robot_id, robot) = reading.robot(robot_name.as_deref()).map_err(|mut e| {
                 e.problem.pointer = Some("?robot".into());

@@ -324,7 +324,7 @@ pub(super) async fn create_plan(
         let bytes = checked_body(&headers, body, false)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
         let reading = Arc::clone(&state);
-        let (job, robot_id) = read_off_worker(&state, bytes.len(), move || {
+        let (job, robot_id) = read_off_worker(&state, reads_inline(&bytes), move || {
             let request = read_plan_request(&bytes)?;
             let (robot_id, robot) = reading.robot(request.problem.robot.as_deref())?;
             let (validated, attempt) = request.validate(robot, &reading.limits())?;

@@ -67,7 +67,7 @@ pub(in crate::serve) async fn create_session(
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
         let reading = Arc::clone(&state);
         let (robot_id, robot, request, planner, options) =
-            crate::serve::read_off_worker(&state, bytes.len(), move || {
+            crate::serve::read_off_worker(&state, crate::serve::reads_inline(&bytes), move || {
                 let r: SessionRequest = crate::serve::from_json_with(
                     &bytes,
                     session_shape,
@@ -162,7 +162,7 @@ pub(in crate::serve) async fn create_session(
             robot_id,
             dof,
             last_used: Mutex::new(Instant::now()),
-            tracked: std::sync::atomic::AtomicUsize::new(0),
+            track_cost: std::sync::atomic::AtomicUsize::new(0),
             socket: tokio::sync::watch::Sender::new(0),
             reserved_bytes,
         })?;

@@ -91,7 +91,8 @@ pub(super) fn to_response(o: &StepOutput, compute_us: f64) -> StepResponse {
 
 /// Most obstacles a step may report, and its session track, and still run on the async
 /// worker ([`run_step`]): a cell's hands, tools and people; beyond, it runs on the blocking
-/// pool.
+/// pool. Counted in spheres' worth of queries ([`crate::geometry::Core::query_cost`]): a mesh
+/// of two box pieces is 2.
 pub(super) const INLINE_MAX_OBSERVED: usize = 16;
 
 /// A step of a slot counted in [`Slot::pending`] until dropped.
@@ -136,7 +137,8 @@ pub(super) fn step_held(
     }
     let out = session.step(input);
     store.hand_plans(session, &slot.made_to);
-    slot.tracked.store(session.tracked(), Ordering::Relaxed);
+    slot.track_cost
+        .store(session.tracked_cost(), Ordering::Relaxed);
     let compute_us = started.elapsed().as_secs_f64() * 1e6;
     out.map(|o| {
         let body = to_response(&o, compute_us);
@@ -150,10 +152,28 @@ pub(super) async fn run_step(
     slot: Arc<Slot>,
     request: StepRequest,
 ) -> Result<Vec<u8>, ApiError> {
-    let input = to_input(&request, slot.dof)?;
+    // A mesh is made convex pieces as it is read (hull, decomposition: milliseconds the first
+    // time a session sees it): off the async workers.
+    let meshes = request
+        .obstacles
+        .iter()
+        .any(|o| o.vertices_mm.is_some() || o.triangles.is_some());
+    let input = if meshes {
+        let dof = slot.dof;
+        crate::serve::runtime::spawn_heavy(move || to_input(&request, dof))
+            .await
+            .map_err(|e| {
+                tracing::error!(error = %e, "reading a step failed");
+                ApiError::internal()
+            })??
+    } else {
+        to_input(&request, slot.dof)?
+    };
     let _pending = Pending::enter(&slot)?;
-    let small = input.observed.len() <= INLINE_MAX_OBSERVED
-        && slot.tracked.load(Ordering::Relaxed) <= INLINE_MAX_OBSERVED;
+    // What the step's queries cost, in spheres' worth (a mesh by its pieces' vertices).
+    let observed: usize = input.observed.iter().map(|o| o.core.query_cost()).sum();
+    let small = observed <= INLINE_MAX_OBSERVED
+        && slot.track_cost.load(Ordering::Relaxed) <= INLINE_MAX_OBSERVED;
     // With the planner thread, a step never plans (`Session::plan_elsewhere`): it is bounded
     // (IK, the window, the whole-arm check over the horizon; p99 under a millisecond) and runs
     // on the async worker itself — measured with `examples/loadgen.rs` (100 sessions at 50 Hz
@@ -210,7 +230,10 @@ pub(in crate::serve) async fn step_session(
         let bytes = crate::serve::checked_body(&headers, body, false)?
             .ok_or_else(|| ApiError::invalid("", "a body is required"))?;
         let request =
-            crate::serve::read_off_worker(&state, bytes.len(), move || step_json(&bytes)).await?;
+            crate::serve::read_off_worker(&state, crate::serve::reads_inline(&bytes), move || {
+                step_json(&bytes)
+            })
+            .await?;
         let json = run_step(&state, slot, request).await?;
         Ok::<_, ApiError>(([(header::CONTENT_TYPE, "application/json")], json).into_response())
     }

@@ -26,8 +26,9 @@ pub(super) struct Slot {
     /// The robot's joint count (what `joints_rad` must have).
     pub(super) dof: usize,
     pub(super) last_used: Mutex<Instant>,
-    /// Obstacles the session tracked after its last step (which steps run inline).
-    pub(super) tracked: std::sync::atomic::AtomicUsize,
+    /// What the session's tracks cost a step's queries after its last step, in spheres'
+    /// worth (which steps run inline).
+    pub(super) track_cost: std::sync::atomic::AtomicUsize,
     /// The socket serving this session: the number of the latest upgrade, or [`ENDED`] once
     /// the session is gone. A socket whose number is no longer the latest closes.
     pub(super) socket: tokio::sync::watch::Sender<u64>,

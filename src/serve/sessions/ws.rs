@@ -174,9 +174,11 @@ pub(super) async fn stream_steps(
         quiet_until = tokio::time::Instant::now() + idle;
         let answer = async {
             let slot = state.sessions.get(&session_id)?;
-            let request = crate::serve::read_off_worker(&state, text.len(), move || {
-                step_json(text.as_bytes())
-            })
+            let request = crate::serve::read_off_worker(
+                &state,
+                crate::serve::reads_inline(text.as_bytes()),
+                move || step_json(text.as_bytes()),
+            )
             .await?;
             run_step(&state, slot, request).await
         }
