@@ -66,10 +66,10 @@
 //!    ([`Session::plan_deferred`]) or else by the next step before it reads its input; that
 //!    step follows the path if the arm is still where it was planned from. Either way the
 //!    commands are the same. A server's planner thread instead takes the job out
-//!    ([`Session::take_plans`], [`Session::plan_elsewhere`]) and hands the result back
-//!    ([`Session::adopt_plans`]) without holding the session: its steps never wait for a
-//!    plan; they hold (or go on along the old global path) until it is back, which under load
-//!    may be some steps later.
+//!    ([`Session::take_plans`]) and hands the result back ([`Session::adopt_plans`]) without
+//!    holding the session; the next step waits for it (off the async workers), and where it
+//!    is not back in time the step makes the plan itself ([`Session::reclaim_plans`]) — the
+//!    same plan, from the same state — so the commands are the same under any load.
 //!    A goal found blocked now (the arm there would touch a track) is looked at again every
 //!    [`JOINT_RECHECK_S`]; a search that failed waits [`JOINT_REPLAN_WAIT_S`], doubled after
 //!    each further failure.
@@ -77,9 +77,13 @@
 //!    it is given a new goal.
 //!
 //! Deterministic: the same creation and the same sequence of steps give the same commands
-//! (the tracks are kept in id order; the planners sample with fixed seeds). A re-plan is given
-//! [`SessionOptions::replan_budget_ms`] of wall-clock time; one that runs out keeps the path it
-//! had, which is the only way wall-clock time can change what a session does.
+//! (the tracks are kept in id order; the planners sample with fixed seeds; every plan is
+//! adopted by the step after the one that asked, wherever it was made). A re-plan is bounded
+//! by its work (SDS's sweeps, the joint-space search's samples) and given
+//! [`SessionOptions::replan_budget_ms`] of wall-clock time as an abort: one that runs out is
+//! a failed re-plan (said in the step's `reason`) — the only way wall-clock time can change
+//! what a session does; the default budget is far above what the work bounds let a re-plan
+//! take on this project's host (`bench --random-arm --online`: p99 about 11 ms).
 //!
 //! Memory is bounded: a session keeps its last [`MAX_EXECUTED_POINTS`] commands.
 
@@ -152,9 +156,12 @@ pub const JOINT_RECHECK_S: f64 = 0.1;
 /// node asks again (s): the tracks it was blocked by move little in that time, and a search
 /// that fails costs up to [`SessionOptions::replan_budget_ms`].
 pub const KEY_NODE_REPLAN_WAIT_S: f64 = 0.25;
-/// [`SessionOptions::replan_budget_ms`]'s default (ms): what the suite's online figures
-/// were measured with, and the server's `--replan-budget-ms` default.
-pub const DEFAULT_REPLAN_BUDGET_MS: u64 = 50;
+/// [`SessionOptions::replan_budget_ms`]'s default (ms), and the server's `--replan-budget-ms`
+/// default: an abort, far above what a re-plan's work bounds let it take (module docs), so
+/// that a loaded host does not change a session's commands; at 50 ms, one of the random arm
+/// suite's 1,564 online re-plans ran out (`bench --random-arm 300 --seed 1 --online`: 1,530
+/// re-plans made against 1,564 with 5,000 ms).
+pub const DEFAULT_REPLAN_BUDGET_MS: u64 = 250;
 /// Most commands a session keeps (10 minutes at 50 Hz); beyond, the older half is dropped.
 pub const MAX_EXECUTED_POINTS: usize = 30_000;
 /// Most status changes a session keeps (the older half dropped beyond).
@@ -234,10 +241,12 @@ pub struct Session {
     next_key_node_replan_s: f64,
     /// Plans handed out ([`Session::take_plans`]) and not yet taken back.
     plans_out: bool,
-    /// The goal's generation (one more at each new goal): plans for an older one are dropped.
+    /// What the handed-out plans were asked for, to ask again if they are not handed back
+    /// before the next step ([`Session::reclaim_plans`]).
+    plans_taken: Option<TakenPlans>,
+    /// The plans' generation (one more at each new goal, and at each reclaim): plans of an
+    /// older one are dropped.
     plan_epoch: u64,
-    /// Steps make no plans themselves ([`Session::plan_elsewhere`]).
-    plans_elsewhere: bool,
 
     state: AgentState,
     q: Joints,
@@ -274,6 +283,10 @@ pub struct Session {
     command_scratch: Vec<Command>,
     order_scratch: Vec<usize>,
 }
+
+/// What handed-out plans were asked for: the SDS re-plan and the joint-space path (when, from
+/// where).
+type TakenPlans = (Option<SdsWanted>, Option<(f64, Joints)>);
 
 /// An SDS re-plan asked for: when, why, and whether a joint-space path is to follow if it
 /// finds none.

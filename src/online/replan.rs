@@ -36,6 +36,7 @@ impl Session {
         if self.sds_wanted.is_none() && self.joint_plan_wanted.is_none() {
             return None;
         }
+        self.plans_taken = Some((self.sds_wanted, self.joint_plan_wanted));
         let sds = self.sds_wanted.take().map(|w| (w, self.sds_job(true)));
         let joint = self
             .joint_plan_wanted
@@ -56,6 +57,7 @@ impl Session {
             return;
         }
         self.plans_out = false;
+        self.plans_taken = None;
         if let Some(sds) = made.sds {
             self.sds_made = Some(sds);
         }
@@ -64,13 +66,23 @@ impl Session {
         }
     }
 
-    /// Lets steps never make a plan themselves: a server whose planner thread makes them
-    /// ([`Session::take_plans`]) calls it, so that no step waits for a plan, even with the
-    /// planner behind. Steps then go on without a plan until it is adopted — as the library's
-    /// steps, when each plan is adopted by the step after the one that asked; later under
-    /// load (the arm holds at rest meanwhile for a joint-space path).
-    pub fn plan_elsewhere(&mut self) {
-        self.plans_elsewhere = true;
+    /// Whether plans are handed out ([`Session::take_plans`]) and not yet handed back: the
+    /// next step adopts them, if they are back by then ([`Session::adopt_plans`]), or makes
+    /// them itself.
+    pub fn plans_taken(&self) -> bool {
+        self.plans_taken.is_some()
+    }
+
+    /// Gives up on the plans handed out: asked for again as they were (the session has not
+    /// stepped since, so they are made from the same state, the same plans), and whatever is
+    /// handed back for them later dropped. The next step calls it when they are not back.
+    pub fn reclaim_plans(&mut self) {
+        if let Some((sds, joint)) = self.plans_taken.take() {
+            self.sds_wanted = sds;
+            self.joint_plan_wanted = joint;
+            self.plans_out = false;
+            self.plan_epoch += 1;
+        }
     }
 
     /// The joint-space path (module docs, 6): replayed while its motion is safe; interrupted,

@@ -74,7 +74,7 @@ impl Session {
             next_key_node_replan_s: 0.0,
             plans_out: false,
             plan_epoch: 0,
-            plans_elsewhere: false,
+            plans_taken: None,
             state: AgentState::at_rest_facing(
                 problem.start,
                 &problem.goal,
@@ -266,12 +266,13 @@ impl Session {
     pub fn step_into(&mut self, input: &StepInput, out: &mut StepOutput) -> Result<(), StepError> {
         self.validate(input)?;
         let replans_before = self.stats.replans;
-        // A plan the last step asked for and nobody made since: made now, before anything of
-        // this step is known, so the commands are the same whether or not it was made between
-        // the steps (not where a planner thread makes them, `plan_elsewhere`).
-        if !self.plans_elsewhere {
-            self.plan_deferred();
+        // A plan the last step asked for and nobody made since (or handed out and not back):
+        // made now, before anything of this step is known, so the commands are the same
+        // whether it was made between the steps, by a planner thread, or here.
+        if self.plans_taken.is_some() {
+            self.reclaim_plans();
         }
+        self.plan_deferred();
         let t = input.t_s;
         self.last_step_s = Some(t);
         self.tracker.begin_step();
@@ -296,6 +297,7 @@ impl Session {
             self.sds_made = None;
             self.plan_epoch += 1;
             self.plans_out = false;
+            self.plans_taken = None;
             self.next_key_node_replan_s = 0.0;
             self.dwa.set_goal(goal);
             self.approach.clear();

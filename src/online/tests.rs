@@ -695,64 +695,44 @@ fn an_obstacle_that_runs_into_the_base_is_found_from_its_motion_alone() {
 }
 
 #[test]
-fn plans_made_elsewhere_never_hold_up_a_step_and_are_adopted_when_handed_back() {
-    // The orbit cell, its plans handed out as a server's planner thread takes them: the
-    // steps go on while a plan is out, ask for no other, and adopt it once back.
-    let mut session = orbit_cell(SessionOptions::default());
-    session.plan_elsewhere();
-    let input = orbit_step;
-    let mut k = 0;
-    let job = loop {
-        assert!(k < 600, "no plan was asked for");
-        session.step(&input(k as f64 * 0.02)).expect("step");
-        k += 1;
-        if let Some(job) = session.take_plans() {
-            break job;
+fn plans_made_by_the_steps_or_a_planner_thread_ahead_or_behind_give_the_same_commands() {
+    // The orbit cell three times over: its plans made by the steps themselves (the library's
+    // way), handed out and back before the next step (a planner thread that keeps up), and
+    // handed out and back only after the next step (a thread far behind: that step makes them
+    // itself, and what comes back late is dropped). Every command is the same.
+    let mut own = orbit_cell(SessionOptions::default());
+    let mut ahead = orbit_cell(SessionOptions::default());
+    let mut behind = orbit_cell(SessionOptions::default());
+    let (mut handed, mut late) = (0, None);
+    for k in 0..600 {
+        let input = orbit_step(k as f64 * 0.02);
+        let a = own.step(&input).expect("step");
+        let b = ahead.step(&input).expect("step");
+        let c = behind.step(&input).expect("step");
+        assert!(!behind.plans_taken(), "the step made the plans itself");
+        for (other, name) in [(&b, "ahead"), (&c, "behind")] {
+            assert_eq!(a.positions_rad, other.positions_rad, "{name}, step {k}");
+            assert_eq!(
+                a.velocities_rad_s, other.velocities_rad_s,
+                "{name}, step {k}"
+            );
+            assert_eq!(a.status, other.status, "{name}, step {k}");
         }
-    };
-    let stats = session.stats();
-    // Out: five steps, none of which plans, asks again or adopts anything.
-    for _ in 0..5 {
-        let o = session.step(&input(k as f64 * 0.02)).expect("step");
-        k += 1;
-        assert!(!o.replanned, "{o:?}");
-        assert!(!session.wants_planning());
+        if let Some(job) = ahead.take_plans() {
+            assert!(ahead.plans_taken());
+            ahead.adopt_plans(job.run());
+            assert!(!ahead.plans_taken());
+            handed += 1;
+        }
+        // Handed back a step late (after the step that made them again): dropped.
+        if let Some(job) = late.take() {
+            behind.adopt_plans(job);
+        }
+        if let Some(job) = behind.take_plans() {
+            late = Some(job.run());
+        }
     }
-    assert_eq!(session.stats().replans, stats.replans);
-    // Back: adopted (a joint-space path, if the arm is still where it was planned from), or,
-    // where the arm has moved since (an evasion while it was out), asked for again.
-    session.adopt_plans(job.run());
-    let taken_up = (0..100).any(|_| {
-        let o = session.step(&input(k as f64 * 0.02)).expect("step");
-        k += 1;
-        o.replanned || session.wants_planning()
-    });
-    assert!(
-        taken_up,
-        "the plan handed back was neither adopted nor asked for again"
-    );
-    // A plan handed back for a goal the session no longer has is dropped.
-    let job = loop {
-        k += 1;
-        assert!(k < 1_200, "no second plan was asked for");
-        session.step(&input(k as f64 * 0.02)).expect("step");
-        if let Some(job) = session.take_plans() {
-            break job;
-        }
-    };
-    k += 1;
-    let goal = Point3::new(0.40, 0.0, 0.30);
-    session
-        .step(&StepInput {
-            goal: Some(goal),
-            ..input(k as f64 * 0.02)
-        })
-        .expect("step");
-    let before = session.stats().replans;
-    session.adopt_plans(job.run());
-    k += 1;
-    let o = session.step(&input(k as f64 * 0.02)).expect("step");
-    assert!(!o.replanned && session.stats().replans == before, "{o:?}");
-    // ...and the new goal's own plan is asked for.
-    assert!(session.wants_planning());
+    assert!(handed >= 2, "the orbit asks for plans ({handed})");
+    assert_eq!(own.stats().replans, ahead.stats().replans);
+    assert_eq!(own.stats().replans, behind.stats().replans);
 }

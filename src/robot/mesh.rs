@@ -231,7 +231,7 @@ pub fn process(
 }
 
 /// Processed meshes kept in memory ([`process_memoized`]): at most this many.
-const MEMO_ENTRIES: usize = 32;
+pub const MEMO_ENTRIES: usize = 32;
 
 /// [`process`] of a mesh given inline (metres, unscaled) — an obstacle a request or a session
 /// step gives — remembered by content for the next request or step with the same mesh (at
@@ -305,7 +305,7 @@ fn decompose(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Option<Vec<Conve
 }
 
 /// Two pieces whose joint hull holds at most this much more than their volumes together are
-/// one piece ([`merged`]).
+/// one piece (the decomposition's last step).
 pub const MERGE_SLACK: f64 = 0.01;
 
 /// The pieces with every pair whose hull is (nearly) their union made one, greedily, the

@@ -203,6 +203,52 @@ async fn a_new_goal_is_replanned_by_the_planner_thread_and_reached() {
     assert!(c > 0.0, "{last}");
 }
 
+/// The commands of the goal-change session above, stepped as fast as the client can
+/// (`settle`: false) or waiting for the planner thread after each step (true).
+async fn goal_change_commands(settle: bool) -> Vec<Value> {
+    let state = state(ServeConfig::default());
+    let app = router(Arc::clone(&state));
+    let (_, _, created) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
+    let id = created["session_id"].as_str().expect("id").to_owned();
+    let period = created["period_s"].as_f64().expect("period");
+    let mut joints = created["joints_rad"].clone();
+    let mut commands = Vec::new();
+    let mut t = 0.0;
+    for k in 0..400 {
+        let obstacles = json!([{"id": "box", "center_mm": [340, 125, 330], "radius_mm": 50}]);
+        let mut body = json!({"t_s": t, "joints_rad": joints, "obstacles": obstacles});
+        if k == 25 {
+            body["goal_mm"] = json!([300.0, 250.0, 400.0]);
+        }
+        let (status, _, step) =
+            call(&app, "POST", &format!("/v1/sessions/{id}/step"), Some(body)).await;
+        assert_eq!(status, StatusCode::OK, "{step}");
+        joints = step["joints_rad"].clone();
+        t += period;
+        commands.push(json!([
+            step["joints_rad"],
+            step["status"],
+            step["replanned"]
+        ]));
+        if settle {
+            settled(&state).await;
+        }
+    }
+    commands
+}
+
+#[tokio::test]
+async fn the_same_steps_give_the_same_commands_however_the_planner_thread_keeps_up() {
+    // Every plan a step asks for is adopted by the next step: waited for, or made by that
+    // step itself when the planner thread has not got to it.
+    let waited = goal_change_commands(true).await;
+    let raced = goal_change_commands(false).await;
+    assert!(waited.iter().any(|c| c[2] == true), "a plan was adopted");
+    for (k, (a, b)) in waited.iter().zip(&raced).enumerate() {
+        assert_eq!(a, b, "step {k}");
+    }
+}
+
 #[tokio::test]
 async fn bad_sessions_and_steps_are_problems_with_pointers() {
     let app = router(state(ServeConfig::default()));
@@ -236,12 +282,12 @@ async fn bad_sessions_and_steps_are_problems_with_pointers() {
     }
     // The server's default budget, and a request's own.
     let (_, _, created) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
-    assert_eq!(created["replan_budget_ms"], 50, "{created}");
+    assert_eq!(created["replan_budget_ms"], 250, "{created}");
     let mut longer = sweep();
-    longer["replan_budget_ms"] = json!(250);
+    longer["replan_budget_ms"] = json!(500);
     let (status, _, created) = call(&app, "POST", "/v1/sessions", Some(longer)).await;
     assert_eq!(status, StatusCode::CREATED, "{created}");
-    assert_eq!(created["replan_budget_ms"], 250, "{created}");
+    assert_eq!(created["replan_budget_ms"], 500, "{created}");
     let mut backwards = sweep();
     backwards["obstacles"] = json!([{"center_mm": [600, 0, 300], "radius_mm": 30,
         "motion": {"kind": "waypoints", "times_s": [1.0, 0.5], "points_mm": [[500, 0, 300], [400, 0, 300]]}}]);

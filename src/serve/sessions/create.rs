@@ -118,13 +118,7 @@ pub(in crate::serve) async fn create_session(
             Session::new(Arc::clone(&robot), &request.problem, &request.arm, options)
         });
         let session = match task.await {
-            Ok(Ok(mut s)) => {
-                // Its plans are the planner thread's (`planner_thread`): no step waits for one.
-                if state.sessions.planner_running {
-                    s.plan_elsewhere();
-                }
-                s
-            }
+            Ok(Ok(s)) => s,
             Ok(Err(CreateError::Invalid(e))) => {
                 return Err(ApiError::from(e));
             }
@@ -163,6 +157,8 @@ pub(in crate::serve) async fn create_session(
             dof,
             last_used: Mutex::new(Instant::now()),
             track_cost: std::sync::atomic::AtomicUsize::new(0),
+            planning: std::sync::atomic::AtomicBool::new(false),
+            plan_wait_ms: options.replan_budget_ms,
             socket: tokio::sync::watch::Sender::new(0),
             reserved_bytes,
         })?;

@@ -135,10 +135,26 @@ pub(super) fn step_held(
     for plans in made.try_iter() {
         session.adopt_plans(plans);
     }
+    // Plans the planner thread took and has not handed back: waited for (this step runs off
+    // the async workers, `run_step`), up to the re-plan budget; not back by then, the step
+    // makes them itself (`Session::step`: the same plans from the same state). Either way
+    // this step adopts them, as a step of the library's sessions does.
+    let wait_until = started + Duration::from_millis(slot.plan_wait_ms);
+    while session.plans_taken() {
+        let left = wait_until.saturating_duration_since(Instant::now());
+        match made.recv_timeout(left) {
+            Ok(plans) => session.adopt_plans(plans),
+            Err(_) => break,
+        }
+    }
     let out = session.step(input);
     store.hand_plans(session, &slot.made_to);
     slot.track_cost
         .store(session.tracked_cost(), Ordering::Relaxed);
+    slot.planning.store(
+        session.wants_planning() || session.plans_taken(),
+        Ordering::Relaxed,
+    );
     let compute_us = started.elapsed().as_secs_f64() * 1e6;
     out.map(|o| {
         let body = to_response(&o, compute_us);
@@ -173,15 +189,18 @@ pub(super) async fn run_step(
     // What the step's queries cost, in spheres' worth (a mesh by its pieces' vertices).
     let observed: usize = input.observed.iter().map(|o| o.core.query_cost()).sum();
     let small = observed <= INLINE_MAX_OBSERVED
-        && slot.track_cost.load(Ordering::Relaxed) <= INLINE_MAX_OBSERVED;
-    // With the planner thread, a step never plans (`Session::plan_elsewhere`): it is bounded
-    // (IK, the window, the whole-arm check over the horizon; p99 under a millisecond) and runs
-    // on the async worker itself — measured with `examples/loadgen.rs` (100 sessions at 50 Hz
+        && slot.track_cost.load(Ordering::Relaxed) <= INLINE_MAX_OBSERVED
+        && !slot.planning.load(Ordering::Relaxed);
+    // With the planner thread, a step that adopts no plan is bounded (IK, the window, the
+    // whole-arm check over the horizon; p99 under a millisecond) and runs on the async worker
+    // itself — measured with `examples/loadgen.rs` (100 sessions at 50 Hz
     // on two cores), handing it to the blocking pool cost two thread switches per step, 10–20 %
     // more server CPU and a worse p99. Without the thread a step may make a plan (up to the
     // step deadline) and runs off the async workers: on them, such steps made the p99 latency
     // 3–4 times worse. A step with many obstacles (its checks grow with them) runs there too,
-    // so that a client cannot hold an async worker with them.
+    // so that a client cannot hold an async worker with them, and so does a step after one
+    // that asked for a plan: it adopts that plan, waiting for the planner thread or making it
+    // itself (`step_held`), so that the commands do not depend on when the thread got to it.
     let done = if state.sessions.planner_running && small {
         let mut held = slot.held.lock().await;
         Ok(step_held(&state.sessions, &slot, &mut held, &input))

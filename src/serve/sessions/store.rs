@@ -29,6 +29,12 @@ pub(super) struct Slot {
     /// What the session's tracks cost a step's queries after its last step, in spheres'
     /// worth (which steps run inline).
     pub(super) track_cost: std::sync::atomic::AtomicUsize,
+    /// Whether the session's last step left a plan to make or to wait for (the next step
+    /// adopts it: it then runs off the async workers, [`super::steps::run_step`]).
+    pub(super) planning: std::sync::atomic::AtomicBool,
+    /// How long a step waits for the planner thread's plans before making them itself (the
+    /// session's re-plan budget, ms).
+    pub(super) plan_wait_ms: u64,
     /// The socket serving this session: the number of the latest upgrade, or [`ENDED`] once
     /// the session is gone. A socket whose number is no longer the latest closes.
     pub(super) socket: tokio::sync::watch::Sender<u64>,
