@@ -301,6 +301,9 @@ pub enum ReasonCode {
     FollowingJointPath,
     /// A new global path was adopted.
     Replanned,
+    /// A re-plan ran past its wall-clock budget and was given up (the only way the host's
+    /// speed changes what a session does).
+    ReplanAborted,
     /// No progress towards the goal for the session's `give_up_s`: stopped.
     NoProgress,
 }

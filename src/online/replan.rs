@@ -325,7 +325,16 @@ impl Session {
                 );
                 true
             }
-            Err(_) => {
+            Err(e) => {
+                if let PlanError::TimedOut { after_ms, .. } = e {
+                    let _ = write!(
+                        self.reason.write(ReasonCode::ReplanAborted),
+                        "the re-plan asked for at t = {:.2} s ({}) was given up after its \
+                         wall-clock budget ({after_ms:.0} ms)",
+                        wanted.t_s,
+                        wanted.why
+                    );
+                }
                 if wanted.fallback {
                     self.fall_back_to_joints();
                 } else {
