@@ -554,6 +554,34 @@ pub fn capsule_inside(
 }
 
 /// Distance from `p` to the segment `a`–`b`.
+/// The axis-aligned box of `points`: its least and greatest corners (infinite, inside out,
+/// for none).
+pub fn bounds<'a>(
+    points: impl IntoIterator<Item = &'a Point3<f64>>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    points.into_iter().fold(
+        (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        ),
+        |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+    )
+}
+
+/// A ball that holds `points`: the centre of their box and the largest distance from it.
+pub fn bounding_ball<'a, I>(points: I) -> (Point3<f64>, f64)
+where
+    I: IntoIterator<Item = &'a Point3<f64>> + Clone,
+{
+    let (lo, hi) = bounds(points.clone());
+    let centre = Point3::from((lo + hi) / 2.0);
+    let radius = points
+        .into_iter()
+        .map(|p| (p - centre).norm())
+        .fold(0.0, f64::max);
+    (centre, radius)
+}
+
 pub fn point_segment_distance(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
     let ab = b - a;
     let len_sq = ab.norm_squared();

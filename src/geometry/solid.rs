@@ -119,25 +119,14 @@ impl Hull {
         if planes.len() < 4 || inscribed_m.is_nan() || inscribed_m <= 0.0 {
             return Err("a convex piece has no volume (it is flat)".into());
         }
-        let (lo, hi) = points.iter().fold(
-            (
-                Vector3::repeat(f64::INFINITY),
-                Vector3::repeat(f64::NEG_INFINITY),
-            ),
-            |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
-        );
-        let centre = Point3::from((lo + hi) / 2.0);
-        let radius = points
-            .iter()
-            .map(|p| (p - centre).norm())
-            .fold(0.0, f64::max);
+        let bound = super::bounding_ball(&points);
         let cuboid = as_cuboid(&points, &planes);
         Ok(Hull {
             points,
             triangles,
             planes,
             facets,
-            bound: (centre, radius),
+            bound,
             inscribed_m,
             cuboid,
         })
@@ -299,23 +288,8 @@ impl Hulls {
                 pieces.len()
             ));
         }
-        let (lo, hi) = pieces.iter().flat_map(|h| &h.points).fold(
-            (
-                Vector3::repeat(f64::INFINITY),
-                Vector3::repeat(f64::NEG_INFINITY),
-            ),
-            |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
-        );
-        let centre = Point3::from((lo + hi) / 2.0);
-        let radius = pieces
-            .iter()
-            .flat_map(|h| &h.points)
-            .map(|p| (p - centre).norm())
-            .fold(0.0, f64::max);
-        Ok(Hulls {
-            pieces,
-            bound: (centre, radius),
-        })
+        let bound = super::bounding_ball(pieces.iter().flat_map(|h| &h.points));
+        Ok(Hulls { pieces, bound })
     }
 
     fn scaled(&self, k: f64) -> Hulls {
@@ -359,10 +333,10 @@ impl Solid {
         }
     }
 
-    /// A mesh's convex pieces (in the mesh's coordinates), oriented by `rotation`.
-    pub fn hulls(hulls: Hulls, rotation: UnitQuaternion<f64>) -> Self {
+    /// A mesh's convex pieces (in the mesh's coordinates, shared), oriented by `rotation`.
+    pub fn hulls(hulls: Arc<Hulls>, rotation: UnitQuaternion<f64>) -> Self {
         Self {
-            kind: SolidKind::Hulls(Arc::new(hulls)),
+            kind: SolidKind::Hulls(hulls),
             rotation,
             sweep_m: Vector3::zeros(),
         }
@@ -1200,7 +1174,10 @@ mod tests {
         };
         let a = piece(Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.4, 0.1, 0.1));
         let b = piece(Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.1, 0.1, 0.3));
-        Solid::hulls(Hulls::new(vec![a, b]).expect("two pieces"), tilted())
+        Solid::hulls(
+            Arc::new(Hulls::new(vec![a, b]).expect("two pieces")),
+            tilted(),
+        )
     }
 
     #[test]

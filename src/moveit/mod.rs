@@ -633,42 +633,42 @@ fn collision_object(
         Some(p) => pose(&p)?,
         None => Isometry3::identity(),
     };
-    let meshes = o.entries("meshes")?;
-    let mesh_poses = o.entries("mesh_poses")?;
-    if mesh_poses.len() != meshes.len() {
-        return Err(error(
-            &format!("{}/mesh_poses", o.pointer),
-            format!(
-                "has {} poses for {} meshes: give one pose per mesh",
-                mesh_poses.len(),
-                meshes.len()
-            ),
-        ));
-    }
-    for (m, at) in meshes.iter().zip(&mesh_poses) {
-        let placed = object_pose * pose(at)?;
-        obstacles.push(mesh(m, &placed)?);
+    for (m, placed) in placed_shapes(o, "meshes", "mesh_poses", &object_pose)? {
+        obstacles.push(mesh(&m, &placed)?);
         origins.push(m.pointer.clone());
     }
-    let primitives = o.entries("primitives")?;
-    let poses = o.entries("primitive_poses")?;
-    if poses.len() != primitives.len() {
-        return Err(error(
-            &format!("{}/primitive_poses", o.pointer),
-            format!(
-                "has {} poses for {} primitives: give one pose per primitive",
-                poses.len(),
-                primitives.len()
-            ),
-        ));
-    }
-    for (p, at) in primitives.iter().zip(&poses) {
-        let placed = object_pose * pose(at)?;
-        let spec = primitive(p, &placed, &id, warnings)?;
-        obstacles.push(spec);
+    for (p, placed) in placed_shapes(o, "primitives", "primitive_poses", &object_pose)? {
+        obstacles.push(primitive(&p, &placed, &id, warnings)?);
         origins.push(p.pointer.clone());
     }
     Ok(id)
+}
+
+/// The shapes of list `shapes` of collision object `o`, each with its pose of list `poses`
+/// placed by the object's pose (one pose per shape, else refused naming `poses`).
+fn placed_shapes<'a>(
+    o: &Owned<'a>,
+    shapes: &str,
+    poses: &str,
+    object_pose: &Isometry3<f64>,
+) -> Result<Vec<(Owned<'a>, Isometry3<f64>)>, FieldError> {
+    let items = o.entries(shapes)?;
+    let at = o.entries(poses)?;
+    if at.len() != items.len() {
+        return Err(error(
+            &format!("{}/{poses}", o.pointer),
+            format!(
+                "has {} poses for {} {shapes}: give one pose per entry of `{shapes}`",
+                at.len(),
+                items.len()
+            ),
+        ));
+    }
+    items
+        .into_iter()
+        .zip(&at)
+        .map(|(item, p)| Ok((item, object_pose * pose(p)?)))
+        .collect()
 }
 
 /// A `shape_msgs/Mesh` (`vertices` as points in metres, `triangles` as `vertex_indices`)

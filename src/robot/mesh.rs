@@ -230,59 +230,6 @@ pub fn process(
     Ok(out)
 }
 
-/// Processed meshes kept in memory ([`process_memoized`]): at most this many.
-pub const MEMO_ENTRIES: usize = 32;
-
-/// [`process`] of a mesh given inline (metres, unscaled) — an obstacle a request or a session
-/// step gives — remembered by content for the next request or step with the same mesh (at
-/// most [`MEMO_ENTRIES`], the least recently used dropped first), so a session that observes
-/// the same mesh every period processes it once.
-///
-/// # Errors
-/// As [`process`].
-pub fn process_memoized(
-    label: &str,
-    points: &[Point3<f64>],
-    triangles: &[[u32; 3]],
-) -> Result<std::sync::Arc<Processed>, MeshError> {
-    use std::sync::{Arc, Mutex};
-    // (content key, the content itself — a key's collision must not return another mesh —,
-    // the pieces).
-    type Memo = Vec<(String, Vec<u8>, Arc<Processed>)>;
-    static MEMO: Mutex<Memo> = Mutex::new(Vec::new());
-    let mut bytes = Vec::with_capacity(points.len() * 24 + triangles.len() * 12 + 4);
-    bytes.extend_from_slice(&CACHE_VERSION.to_le_bytes());
-    for p in points {
-        for c in p.coords.iter() {
-            bytes.extend_from_slice(&c.to_le_bytes());
-        }
-    }
-    for t in triangles {
-        for i in t {
-            bytes.extend_from_slice(&i.to_le_bytes());
-        }
-    }
-    let key = content_key(&bytes);
-    let lookup = |memo: &mut Memo| {
-        let i = memo.iter().position(|(k, b, _)| *k == key && *b == bytes)?;
-        let hit = memo.remove(i);
-        let found = hit.2.clone();
-        memo.push(hit);
-        Some(found)
-    };
-    if let Some(hit) = lookup(&mut MEMO.lock().unwrap_or_else(|e| e.into_inner())) {
-        return Ok(hit);
-    }
-    // Processed outside the lock: another request's mesh is not held up by this one.
-    let processed = Arc::new(process(label, points, triangles, [1.0; 3])?);
-    let mut memo = MEMO.lock().unwrap_or_else(|e| e.into_inner());
-    if memo.len() >= MEMO_ENTRIES {
-        memo.remove(0);
-    }
-    memo.push((key, bytes, processed.clone()));
-    Ok(processed)
-}
-
 /// V-HACD into voxel-built convex pieces (module docs); `None` if it yields nothing usable.
 fn decompose(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Option<Vec<ConvexPiece>> {
     use parry3d_f64::transformation::vhacd::{VHACD, VHACDParameters};

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3};
 
 use super::ConvexPiece;
 
@@ -76,13 +76,7 @@ impl Shape {
             }
             Shape::Sphere { center, radius_m } => (*center, *center, *radius_m),
             Shape::Convex { piece, .. } => {
-                let (lo, hi) = piece.points.iter().fold(
-                    (
-                        Vector3::repeat(f64::INFINITY),
-                        Vector3::repeat(f64::NEG_INFINITY),
-                    ),
-                    |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
-                );
+                let (lo, hi) = crate::geometry::bounds(&piece.points);
                 let mid = (lo + hi) / 2.0;
                 let size = hi - lo;
                 let axis = size.imax();
@@ -109,13 +103,7 @@ impl Shape {
             | Shape::Cylinder { radius_m, .. }
             | Shape::Sphere { radius_m, .. } => *radius_m,
             Shape::Convex { piece, .. } => {
-                let (lo, hi) = piece.points.iter().fold(
-                    (
-                        Vector3::repeat(f64::INFINITY),
-                        Vector3::repeat(f64::NEG_INFINITY),
-                    ),
-                    |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
-                );
+                let (lo, hi) = crate::geometry::bounds(&piece.points);
                 (hi - lo).min() / 2.0
             }
         }

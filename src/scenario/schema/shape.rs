@@ -7,6 +7,8 @@
 //! a closed mesh its hull over-covers — its convex decomposition, whose union contains it;
 //! each piece is checked exactly and is one §1b neuron.
 
+use std::sync::Arc;
+
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::geometry::solid::{Hull, Hulls};
@@ -145,11 +147,15 @@ pub fn inline_mesh<'a>(
     })
 }
 
-/// The convex pieces of a mesh (vertices times `k` to metres for an inline one).
-fn mesh_hulls(mesh: &MeshFields, k: f64) -> Result<Hulls, FieldError> {
-    let processed;
-    let pieces = match *mesh {
-        MeshFields::Processed(p) => p,
+/// Inline meshes' pieces kept in memory ([`mesh_hulls`]): at most this many.
+pub const MEMO_ENTRIES: usize = 32;
+
+/// The convex pieces of a mesh (vertices times `k` to metres for an inline one). An inline
+/// mesh's are remembered by content (at most [`MEMO_ENTRIES`], the least recently used
+/// dropped first), so a session that observes the same mesh every period makes them once.
+fn mesh_hulls(mesh: &MeshFields, k: f64) -> Result<Arc<Hulls>, FieldError> {
+    match *mesh {
+        MeshFields::Processed(p) => hulls_of(p),
         MeshFields::Inline {
             vertices,
             triangles,
@@ -192,18 +198,70 @@ fn mesh_hulls(mesh: &MeshFields, k: f64) -> Result<Hulls, FieldError> {
                     ),
                 ));
             }
-            processed = crate::robot::mesh::process_memoized("the mesh", &points, triangles)
-                .map_err(|e| FieldError::new("triangles", e.to_string()))?;
-            &*processed
+            memoized(&points, triangles, || {
+                let processed =
+                    crate::robot::mesh::process("the mesh", &points, triangles, [1.0; 3])
+                        .map_err(|e| FieldError::new("triangles", e.to_string()))?;
+                hulls_of(&processed)
+            })
         }
-    };
-    let hulls = pieces
+    }
+}
+
+/// The pieces of a processed mesh.
+fn hulls_of(processed: &Processed) -> Result<Arc<Hulls>, FieldError> {
+    let hulls = processed
         .pieces
         .iter()
         .map(|p| Hull::new(p.points.clone(), p.triangles.clone()))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|reason| FieldError::new("triangles", reason))?;
     let hulls = Hulls::new(hulls).map_err(|reason| FieldError::new("triangles", reason))?;
+    Ok(Arc::new(hulls))
+}
+
+/// `build()`'s pieces of the mesh `points`, `triangles` (metres), or the remembered ones of
+/// the same content ([`mesh_hulls`]).
+fn memoized(
+    points: &[nalgebra::Point3<f64>],
+    triangles: &[[u32; 3]],
+    build: impl FnOnce() -> Result<Arc<Hulls>, FieldError>,
+) -> Result<Arc<Hulls>, FieldError> {
+    use std::sync::Mutex;
+    // (content key, the content itself — a key's collision must not return another mesh —,
+    // the pieces).
+    type Memo = Vec<(String, Vec<u8>, Arc<Hulls>)>;
+    static MEMO: Mutex<Memo> = Mutex::new(Vec::new());
+    let mut bytes = Vec::with_capacity(points.len() * 24 + triangles.len() * 12 + 4);
+    bytes.extend_from_slice(&crate::robot::mesh::CACHE_VERSION.to_le_bytes());
+    for p in points {
+        for c in p.coords.iter() {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    for t in triangles {
+        for i in t {
+            bytes.extend_from_slice(&i.to_le_bytes());
+        }
+    }
+    let key = crate::robot::mesh::content_key(&bytes);
+    let lookup = |memo: &mut Memo| {
+        let i = memo.iter().position(|(k, b, _)| *k == key && *b == bytes)?;
+        let hit = memo.remove(i);
+        let found = hit.2.clone();
+        memo.push(hit);
+        Some(found)
+    };
+    if let Some(hit) = lookup(&mut MEMO.lock().unwrap_or_else(|e| e.into_inner())) {
+        return Ok(hit);
+    }
+    // Made outside the lock: another request's mesh is not held up by this one.
+    let hulls = build()?;
+    let mut memo = MEMO.lock().unwrap_or_else(|e| e.into_inner());
+    if memo.len() >= MEMO_ENTRIES {
+        memo.remove(0);
+    }
+    memo.push((key, bytes, hulls.clone()));
     Ok(hulls)
 }
 
