@@ -91,6 +91,53 @@ fn bench_real_robots(c: &mut Criterion) {
             })
         });
     }
+    // A cell of 480 boxes (a shelf of bins): the broad phase's tree against the same cell as
+    // 24 scenes of 20 (each below the tree's threshold: a list), the peer in one run.
+    let boxes: Vec<Obstacle> = (0..480)
+        .map(|i| {
+            let k = f64::from(i);
+            let centre = Point3::new(
+                -0.8 + 0.1 * (k % 16.0),
+                0.35 + 0.1 * ((k / 16.0).floor() % 5.0),
+                0.1 + 0.1 * (k / 80.0).floor(),
+            );
+            Obstacle::solid(
+                armplan::geometry::Solid::cuboid(
+                    nalgebra::Vector3::new(0.08, 0.08, 0.01),
+                    nalgebra::UnitQuaternion::identity(),
+                ),
+                armplan::geometry::Motion::Static { center: centre },
+            )
+        })
+        .collect();
+    let workspace = Workspace::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(1.0, 1.0, 1.5));
+    let cell = Scene {
+        workspace,
+        obstacles: boxes.clone().into(),
+    };
+    let parts: Vec<Scene> = boxes
+        .chunks(20)
+        .map(|c| Scene {
+            workspace,
+            obstacles: c.to_vec().into(),
+        })
+        .collect();
+    let shapes = armplan::robot::collision::ArmShapes::new(&bundled);
+    let mut scratch = armplan::robot::collision::ArmShapes::scratch(&bundled);
+    let q = bundled.home();
+    c.bench_function("arm/pose-check/bundled/cell-of-480-boxes/tree", |b| {
+        b.iter(|| shapes.clearances(&bundled, black_box(&q), &cell, 0.0, &mut scratch))
+    });
+    c.bench_function("arm/pose-check/bundled/cell-of-480-boxes/lists", |b| {
+        b.iter(|| {
+            let mut least = f64::INFINITY;
+            for part in &parts {
+                let c = shapes.clearances(&bundled, black_box(&q), part, 0.0, &mut scratch);
+                least = least.min(c.distance_m);
+            }
+            black_box(least)
+        })
+    });
     let mut group = c.benchmark_group("robot/load");
     group.sample_size(10);
     group.bench_function("ur5e-cold", |b| {

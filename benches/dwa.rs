@@ -77,7 +77,7 @@ fn bench_step(c: &mut Criterion) {
     .collect();
     let scene = Scene {
         workspace: Workspace::new(Point3::origin(), Point3::new(100.0, 100.0, 100.0)),
-        obstacles,
+        obstacles: obstacles.into(),
     };
     let mut dwa = Dwa::new(scene, AgentParams::default(), p.params.dwa);
     let goal = Point3::new(90.0, 90.0, 90.0);

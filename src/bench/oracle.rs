@@ -262,7 +262,8 @@ mod tests {
                 Motion::Static {
                     center: Point3::from(at),
                 },
-            )],
+            )]
+            .into(),
         };
         let near = Oracle::new(&robot, &scene(tcp)).at(&robot, &q);
         assert_eq!(near.0, 0.0);

@@ -74,7 +74,7 @@ pub fn scene(suite: &RandomSuite, i: usize) -> Scenario {
             .collect();
         let scene = Scene {
             workspace,
-            obstacles,
+            obstacles: obstacles.into(),
         };
         let statics = scene.static_only();
         let free = |p: &Point3<f64>| scene.clearance_at(p, 0.0).distance_m >= 0.5;
@@ -208,7 +208,7 @@ mod tests {
         }
         let scene = Scene {
             workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
-            obstacles,
+            obstacles: obstacles.into(),
         };
         assert!(!connected(
             &scene,

@@ -631,7 +631,8 @@ mod tests {
             obstacles: vec![crate::geometry::Obstacle::sphere(
                 0.02,
                 crate::geometry::Motion::Static { center },
-            )],
+            )]
+            .into(),
         };
         let far = scene_with(Point3::new(-1.5, -1.5, 1.5));
         let clear = check(&robot, &traj, &goal, Some(&turned), Some((&far, 0.005)));

@@ -9,9 +9,11 @@
 //! Clearance is the signed distance between a point (or the surface of an agent of some radius,
 //! see [`Scene::inflated`]) and the nearest obstacle surface: positive outside, negative inside.
 
+pub mod broad;
 mod motion;
 pub mod solid;
 
+pub use broad::{ObstacleTree, Obstacles};
 pub use motion::Motion;
 pub use solid::{Solid, SolidKind};
 
@@ -250,7 +252,8 @@ impl Clearance {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
     pub workspace: Workspace,
-    pub obstacles: Vec<Obstacle>,
+    /// The obstacles, with their broad phase ([`Obstacles`]: read like a `Vec`).
+    pub obstacles: Obstacles,
 }
 
 impl Scene {
@@ -263,7 +266,7 @@ impl Scene {
     pub fn swept(&self, t_a_s: f64, t_b_s: f64, max_pieces: usize) -> Scene {
         let mut out = Scene {
             workspace: self.workspace,
-            obstacles: Vec::with_capacity(self.obstacles.len()),
+            obstacles: Vec::with_capacity(self.obstacles.len()).into(),
         };
         self.swept_into(t_a_s, t_b_s, max_pieces, &mut out);
         out
@@ -626,7 +629,8 @@ mod tests {
                         velocity_m_s: Vector3::new(0.4, 0.0, 0.0),
                     },
                 ),
-            ],
+            ]
+            .into(),
         };
         let swept = scene.swept(0.0, 5.0, 16);
         assert!(swept.obstacles.iter().all(Obstacle::is_static));
@@ -658,7 +662,7 @@ mod tests {
     fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {
             workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
-            obstacles,
+            obstacles: obstacles.into(),
         }
     }
 

@@ -211,7 +211,7 @@ mod tests {
         let orientation = robot.tcp_pose(&home).rotation;
         let scene = Scene {
             workspace: Workspace::new(Point3::new(-2.0, -2.0, 0.0), Point3::new(2.0, 2.0, 2.0)),
-            obstacles: Vec::new(),
+            obstacles: Vec::new().into(),
         };
         ArmBody::new(robot, home, orientation, 0.005, scene)
     }
@@ -291,7 +291,7 @@ mod tests {
         let (c, _, r) = probes[probes.len() / 3];
         let scene = |center: Point3<f64>| Scene {
             workspace: Workspace::new(Point3::new(-2.0, -2.0, -2.0), Point3::new(2.0, 2.0, 2.0)),
-            obstacles: vec![Obstacle::fixed(center, 0.02)],
+            obstacles: vec![Obstacle::fixed(center, 0.02)].into(),
         };
         assert!(body.clearance(&start, &scene(c), 0.0) < -r);
         // Far from everything, what is nearest is the floor.

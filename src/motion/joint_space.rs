@@ -459,7 +459,7 @@ mod tests {
     fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {
             workspace: Workspace::new(Point3::new(-2.0, -2.0, 0.0), Point3::new(2.0, 2.0, 2.0)),
-            obstacles,
+            obstacles: obstacles.into(),
         }
     }
 

@@ -194,7 +194,7 @@ impl Session {
             around: self.scene.swept(t, t + JOINT_PATH_AVOID_S, 4),
             frozen: Scene {
                 workspace: self.scene.workspace,
-                obstacles: self.frozen_obstacles(t),
+                obstacles: self.frozen_obstacles(t).into(),
             },
             t_s: t,
             q: self.q,
@@ -366,7 +366,7 @@ impl Session {
         let mut problem = self.problem.clone();
         problem.start = self.state.position;
         problem.scene.obstacles = if from_now {
-            self.frozen_obstacles(t)
+            self.frozen_obstacles(t).into()
         } else {
             self.known
                 .iter()

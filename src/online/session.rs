@@ -31,7 +31,7 @@ impl Session {
         let mut problem = problem.clone();
         problem.agent = agent;
         let limits = arm.limits(&robot);
-        let known = problem.scene.obstacles.clone();
+        let known = problem.scene.obstacles.to_vec();
         let agent_scene = problem.agent_scene();
         let mut dwa = Dwa::new(agent_scene.clone(), agent, problem.params.dwa);
         dwa.set_goal(problem.goal);

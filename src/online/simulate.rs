@@ -390,7 +390,7 @@ pub fn runs_into_the_base(robot: &Robot, truth: &Scene, until_s: f64) -> Option<
         }
         let one = Scene {
             workspace: truth.workspace,
-            obstacles: vec![o.clone()],
+            obstacles: vec![o.clone()].into(),
         };
         let mut t = 0.0;
         while t <= until_s {

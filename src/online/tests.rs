@@ -670,7 +670,8 @@ fn an_obstacle_that_runs_into_the_base_is_found_from_its_motion_alone() {
                     phase_m: 0.0,
                 },
             ),
-        ],
+        ]
+        .into(),
     };
     let hit = simulate::runs_into_the_base(&robot, &scene(0.14), 60.0).expect("runs into it");
     assert_eq!(hit.obstacle, 1);

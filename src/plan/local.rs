@@ -93,7 +93,7 @@ fn static_only(problem: &Problem) -> (Problem, Vec<usize>) {
         .map(|(j, o)| (j, o.clone()))
         .unzip();
     let mut p = problem.clone();
-    p.scene.obstacles = obstacles;
+    p.scene.obstacles = obstacles.into();
     (p, index)
 }
 
@@ -390,7 +390,7 @@ mod tests {
     fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {
             workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
-            obstacles,
+            obstacles: obstacles.into(),
         }
     }
 

@@ -104,7 +104,8 @@ mod tests {
                     start: Point3::new(5.0, 0.0, 5.0),
                     velocity_m_s: Vector3::new(0.0, 1.0, 0.0),
                 },
-            )],
+            )]
+            .into(),
         };
         let path = [Point3::new(0.0, 5.0, 5.0), Point3::new(10.0, 5.0, 5.0)];
         assert!((path_length(&path) - 10.0).abs() < 1e-12);

@@ -376,7 +376,7 @@ impl Problem {
         Problem::new(
             Scene {
                 workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
-                obstacles,
+                obstacles: obstacles.into(),
             },
             start,
             goal,

@@ -484,7 +484,7 @@ impl ProblemSpec {
         let mm_to_m = |p: [f64; 3]| Point3::from(p) * 1e-3;
         let scene = crate::geometry::Scene {
             workspace: crate::geometry::Workspace::new(mm_to_m(min), mm_to_m(max)),
-            obstacles,
+            obstacles: obstacles.into(),
         };
         let start_pointer = if start_joints.is_some() {
             "/start/joints_rad"

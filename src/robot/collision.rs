@@ -81,7 +81,87 @@ struct Hull {
     seeds: [u32; 14],
 }
 
+/// A link's hull of more vertices than this is queried as a coarser hull, rounded
+/// ([`Hull::coarse`]).
+const COARSE_VERTICES: usize = 128;
+
+/// The rounding a coarse hull may take (m): it covers its piece to within this.
+const COARSE_ROUNDING_M: f64 = 0.000_5;
+
 impl Hull {
+    /// The hull of `points` (a convex piece's vertices and triangles) as the whole-arm check
+    /// queries it, and the rounding radius (m) to add: a piece of at most [`COARSE_VERTICES`]
+    /// vertices is itself (radius 0); a finer one — a sensor's 4,094-vertex cylinder, whose
+    /// support queries walk its rim — becomes the hull of a subset of its vertices, grown
+    /// until every vertex lies within [`COARSE_ROUNDING_M`] of it, rounded by the farthest
+    /// vertex's distance (a subset of twice [`COARSE_VERTICES`] that leaves a vertex more than
+    /// four roundings out keeps the exact hull). The rounded hull
+    /// contains the piece (every vertex is within the radius of the subset's hull, which is
+    /// convex, so their hull is too), so its distances are lower bounds on the piece's, at
+    /// most the radius below them.
+    fn coarse(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> (Hull, f64) {
+        if points.len() <= COARSE_VERTICES {
+            return (Hull::new(points, triangles), 0.0);
+        }
+        use parry3d_f64::query::PointQuery;
+        // Start from the support points of 64 directions spread over the sphere.
+        let mut chosen = vec![false; points.len()];
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        for k in 0..64 {
+            let z = 1.0 - (2.0 * k as f64 + 1.0) / 64.0;
+            let r = (1.0 - z * z).sqrt();
+            let dir = Vector3::new(
+                r * (golden * k as f64).cos(),
+                r * (golden * k as f64).sin(),
+                z,
+            );
+            let best = (0..points.len())
+                .max_by(|&i, &j| {
+                    points[i]
+                        .coords
+                        .dot(&dir)
+                        .total_cmp(&points[j].coords.dot(&dir))
+                })
+                .unwrap_or(0);
+            chosen[best] = true;
+        }
+        loop {
+            let subset: Vec<Point3<f64>> = points
+                .iter()
+                .zip(&chosen)
+                .filter_map(|(p, c)| c.then_some(*p))
+                .collect();
+            let Some((hp, ht)) = parry3d_f64::transformation::try_convex_hull(&subset).ok() else {
+                return (Hull::new(points, triangles), 0.0);
+            };
+            let Some(solid) =
+                parry3d_f64::shape::ConvexPolyhedron::from_convex_mesh(hp.clone(), &ht)
+            else {
+                return (Hull::new(points, triangles), 0.0);
+            };
+            let mut outside: Vec<(f64, usize)> = points
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !chosen[*i])
+                .map(|(i, p)| (solid.distance_to_local_point(p, true), i))
+                .filter(|(d, _)| *d > 0.0)
+                .collect();
+            outside.sort_unstable_by(|a, b| b.0.total_cmp(&a.0));
+            let worst = outside.first().map_or(0.0, |w| w.0);
+            if subset.len() >= 2 * COARSE_VERTICES && worst > 4.0 * COARSE_ROUNDING_M {
+                // Not coarsened within a few roundings: the exact hull.
+                return (Hull::new(points, triangles), 0.0);
+            }
+            if worst <= COARSE_ROUNDING_M || subset.len() >= 2 * COARSE_VERTICES {
+                // A little over the farthest, for the rounding of the distance itself.
+                return (Hull::new(&hp, &ht), worst * (1.0 + 1e-9) + 1e-12);
+            }
+            for &(_, i) in outside.iter().take(16) {
+                chosen[i] = true;
+            }
+        }
+    }
+
     fn new(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Hull {
         let n = points.len();
         let mut edges: Vec<(u32, u32)> = Vec::with_capacity(triangles.len() * 6);
@@ -525,12 +605,18 @@ impl ArmShapes {
                         0.0,
                     ),
                     Shape::Sphere { center, radius_m } => (Core::Point(*center), *radius_m),
-                    Shape::Convex { piece, .. } => (
-                        Core::Hull(Arc::new(Hull::new(&piece.points, &piece.triangles))),
-                        0.0,
-                    ),
+                    Shape::Convex { piece, .. } => {
+                        let (hull, radius_m) = Hull::coarse(&piece.points, &piece.triangles);
+                        (Core::Hull(Arc::new(hull)), radius_m)
+                    }
                 };
                 let (bound_a, bound_b, bound_radius_m) = s.bounding_capsule();
+                // A coarsened hull's rounding may reach past the piece by up to its radius.
+                let bound_radius_m = bound_radius_m
+                    + match core {
+                        Core::Hull(_) => radius_m,
+                        _ => 0.0,
+                    };
                 shapes.push(Posable {
                     link: l,
                     frame: link.frame,
@@ -690,52 +776,18 @@ impl ArmShapes {
             let (sphere_centre, sphere_radius) = self.link_spheres[l];
             let centre = frame * sphere_centre;
             let entry = &mut per_link[if single { 0 } else { l }];
-            for (j, o) in scene.obstacles.iter().enumerate() {
-                let c = o.center_at(t_s);
-                let reach = entry.distance_m + sphere_radius + o.radius_m;
-                let to_centre = match &o.core {
-                    ObstacleCore::Point => (centre - c).norm(),
-                    ObstacleCore::Segment(axis) => point_segment_distance(&centre, &c, &(c + axis)),
-                    ObstacleCore::Solid(solid) => solid.distance_to_point_below(&c, &centre, reach),
-                };
-                if to_centre >= reach {
-                    continue;
-                }
-                for s in &self.shapes[range.clone()] {
-                    let posed = s.core.posed(frame);
-                    // The bounding capsule (hulls and cylinders: for a capsule or a sphere it
-                    // is the exact query) and the obstacle's core — a solid's bounding sphere, then
-                    // the slab test along its axes (a table's thin top is far from most links
-                    // that its sphere holds): skip what cannot be nearer.
-                    // A sphere's distance to a cylinder is as cheap as to its capsule.
-                    let point_to_cylinder =
-                        matches!((&s.core, &o.core), (Core::Cylinder(_), ObstacleCore::Point));
-                    if s.bounded && !point_to_cylinder {
-                        let (bound_a, bound_b) = (frame * s.bound_a, frame * s.bound_b);
-                        let lower = match &o.core {
-                            ObstacleCore::Point => point_segment_distance(&c, &bound_a, &bound_b),
-                            ObstacleCore::Segment(axis) => {
-                                segment_segment_distance(&bound_a, &bound_b, &c, &(c + axis))
-                            }
-                            ObstacleCore::Solid(solid) => {
-                                let (offset, r) = solid.bounding_sphere();
-                                let sphere =
-                                    point_segment_distance(&(c + offset), &bound_a, &bound_b) - r;
-                                if sphere - s.bound_radius_m - o.radius_m >= entry.distance_m {
-                                    sphere
-                                } else {
-                                    sphere.max(solid.segment_distance_lower(&c, &bound_a, &bound_b))
-                                }
-                            }
-                        };
-                        if lower - s.bound_radius_m - o.radius_m >= entry.distance_m {
-                            continue;
-                        }
-                    }
-                    let d = obstacle_distance(posed, &o.core, c) - s.radius_m - o.radius_m;
-                    if d < entry.distance_m {
-                        entry.distance_m = d;
-                        entry.nearest = Nearest::Obstacle(j);
+            // The broad phase where the scene has one (many obstacles), else the list; the
+            // tree visits a superset of what the list's first test keeps, so the result is the
+            // list's (on an exact tie of two obstacles, the one reported may differ).
+            match scene.obstacles.tree() {
+                Some(tree) => tree.visit(&centre, entry.distance_m + sphere_radius, |j| {
+                    let o = &scene.obstacles[j];
+                    self.link_obstacle(range, frame, &centre, sphere_radius, j, o, t_s, entry);
+                    entry.distance_m + sphere_radius
+                }),
+                None => {
+                    for (j, o) in scene.obstacles.iter().enumerate() {
+                        self.link_obstacle(range, frame, &centre, sphere_radius, j, o, t_s, entry);
                     }
                 }
             }
@@ -758,6 +810,70 @@ impl ArmShapes {
                 link: 0,
                 nearest: Nearest::Floor,
             })
+    }
+
+    /// The clearance of link shapes `range` (posed by `frame`, inside the sphere `centre`,
+    /// `sphere_radius`) from obstacle `j` (`o`) at `t_s`, lowered into `entry` where nearer:
+    /// the link's sphere first, then each shape's bounding capsule, then the exact query.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn link_obstacle(
+        &self,
+        range: &std::ops::Range<usize>,
+        frame: &Isometry3<f64>,
+        centre: &Point3<f64>,
+        sphere_radius: f64,
+        j: usize,
+        o: &crate::geometry::Obstacle,
+        t_s: f64,
+        entry: &mut ArmClearance,
+    ) {
+        let c = o.center_at(t_s);
+        let reach = entry.distance_m + sphere_radius + o.radius_m;
+        let to_centre = match &o.core {
+            ObstacleCore::Point => (centre - c).norm(),
+            ObstacleCore::Segment(axis) => point_segment_distance(centre, &c, &(c + axis)),
+            ObstacleCore::Solid(solid) => solid.distance_to_point_below(&c, centre, reach),
+        };
+        if to_centre >= reach {
+            return;
+        }
+        for s in &self.shapes[range.clone()] {
+            let posed = s.core.posed(frame);
+            // The bounding capsule (hulls and cylinders: for a capsule or a sphere it
+            // is the exact query) and the obstacle's core — a solid's bounding sphere, then
+            // the slab test along its axes (a table's thin top is far from most links
+            // that its sphere holds): skip what cannot be nearer.
+            // A sphere's distance to a cylinder is as cheap as to its capsule.
+            let point_to_cylinder =
+                matches!((&s.core, &o.core), (Core::Cylinder(_), ObstacleCore::Point));
+            if s.bounded && !point_to_cylinder {
+                let (bound_a, bound_b) = (frame * s.bound_a, frame * s.bound_b);
+                let lower = match &o.core {
+                    ObstacleCore::Point => point_segment_distance(&c, &bound_a, &bound_b),
+                    ObstacleCore::Segment(axis) => {
+                        segment_segment_distance(&bound_a, &bound_b, &c, &(c + axis))
+                    }
+                    ObstacleCore::Solid(solid) => {
+                        let (offset, r) = solid.bounding_sphere();
+                        let sphere = point_segment_distance(&(c + offset), &bound_a, &bound_b) - r;
+                        if sphere - s.bound_radius_m - o.radius_m >= entry.distance_m {
+                            sphere
+                        } else {
+                            sphere.max(solid.segment_distance_lower(&c, &bound_a, &bound_b))
+                        }
+                    }
+                };
+                if lower - s.bound_radius_m - o.radius_m >= entry.distance_m {
+                    continue;
+                }
+            }
+            let d = obstacle_distance(posed, &o.core, c) - s.radius_m - o.radius_m;
+            if d < entry.distance_m {
+                entry.distance_m = d;
+                entry.nearest = Nearest::Obstacle(j);
+            }
+        }
     }
 
     /// The smallest distance between the link pairs `robot.self_collision` checks, at joint
@@ -832,9 +948,37 @@ impl ArmShapes {
         let (Some(ra), Some(rb)) = (self.by_link.get(la), self.by_link.get(lb)) else {
             return PREDICTION_M;
         };
+        let (Some(first_a), Some(first_b)) = (self.shapes.get(ra.start), self.shapes.get(rb.start))
+        else {
+            return PREDICTION_M;
+        };
+        // Links of several pieces (a gripper's finger, a decomposed forearm): the links'
+        // bounding spheres, then each piece against the other link's sphere, bound every pair
+        // of pieces at once — most are nowhere near each other. (A pair of few shapes keeps
+        // the pieces' tighter capsule bounds: the self anchors live on them.)
+        let many = ra.len() * rb.len() >= 4;
+        let (centre_b, radius_b) = {
+            let (c, r) = self.link_spheres[lb];
+            (frames[first_b.frame] * c, r)
+        };
+        if many {
+            let (c, r) = self.link_spheres[la];
+            let lower = (frames[first_a.frame] * c - centre_b).norm() - r - radius_b;
+            if lower >= cutoff {
+                return lower.min(PREDICTION_M);
+            }
+        }
         let mut best = PREDICTION_M;
         for a in &self.shapes[ra.clone()] {
             let (a0, a1) = (frames[a.frame] * a.bound_a, frames[a.frame] * a.bound_b);
+            if many {
+                let lower =
+                    point_segment_distance(&centre_b, &a0, &a1) - a.bound_radius_m - radius_b;
+                if lower >= best.min(cutoff) {
+                    best = best.min(lower.max(cutoff));
+                    continue;
+                }
+            }
             let a_posed = a.core.posed(&frames[a.frame]);
             for b in &self.shapes[rb.clone()] {
                 if a.bounded || b.bounded {
@@ -875,7 +1019,77 @@ pub(crate) mod tests {
     pub(crate) fn scene(obstacles: Vec<Obstacle>) -> Scene {
         Scene {
             workspace: Workspace::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(1.0, 1.0, 1.5)),
-            obstacles,
+            obstacles: obstacles.into(),
+        }
+    }
+
+    #[test]
+    fn a_cell_of_hundreds_of_shapes_is_checked_through_its_tree_as_each_alone_would_be() {
+        use crate::geometry::{Motion, Solid};
+        use rand::{Rng, SeedableRng};
+        let r = Robot::bundled().expect("loads");
+        let shapes = ArmShapes::new(&r);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        // Boxes, cylinders, spheres and capsules all over the arm's space, one of them moving.
+        let obstacles: Vec<Obstacle> = (0..300)
+            .map(|k| {
+                let c = Point3::new(
+                    rng.random_range(-0.9..0.9),
+                    rng.random_range(-0.9..0.9),
+                    rng.random_range(0.05..1.2),
+                );
+                match k % 4 {
+                    0 => Obstacle::solid(
+                        Solid::cuboid(
+                            nalgebra::Vector3::new(0.04, 0.06, 0.02),
+                            nalgebra::UnitQuaternion::identity(),
+                        ),
+                        Motion::Static { center: c },
+                    ),
+                    1 => Obstacle::fixed(c, rng.random_range(0.005..0.03)),
+                    2 => Obstacle::capsule(
+                        0.01,
+                        nalgebra::Vector3::new(0.0, 0.05, 0.02),
+                        Motion::Static { center: c },
+                    ),
+                    _ if k == 3 => Obstacle::sphere(
+                        0.02,
+                        Motion::ConstantVelocity {
+                            start: c,
+                            velocity_m_s: nalgebra::Vector3::new(0.0, 0.1, 0.0),
+                        },
+                    ),
+                    _ => Obstacle::fixed(c, 0.01),
+                }
+            })
+            .collect();
+        let all = scene(obstacles.clone());
+        assert!(all.obstacles.tree().is_some(), "a tree from this many");
+        let mut per_link = ArmShapes::scratch(&r);
+        let mut alone = ArmShapes::scratch(&r);
+        for _ in 0..40 {
+            let q = Joints::from_fn(r.dof(), |j| {
+                rng.random_range(r.joints[j].lower_rad..r.joints[j].upper_rad)
+            });
+            let t_s = rng.random_range(0.0..2.0);
+            let got = shapes.clearances(&r, &q, &all, t_s, &mut per_link);
+            // Each obstacle in a scene of its own (a list), the least per link.
+            let mut want = vec![f64::INFINITY; per_link.len()];
+            for o in &obstacles {
+                shapes.clearances(&r, &q, &scene(vec![o.clone()]), t_s, &mut alone);
+                for (w, a) in want.iter_mut().zip(&alone) {
+                    *w = w.min(a.distance_m);
+                }
+            }
+            for (l, (g, w)) in per_link.iter().zip(&want).enumerate() {
+                assert!(
+                    (g.distance_m - w).abs() < 1e-12,
+                    "link {l}: {} vs {w}",
+                    g.distance_m
+                );
+            }
+            let least = want.iter().copied().fold(f64::INFINITY, f64::min);
+            assert!((got.distance_m - least).abs() < 1e-12);
         }
     }
 

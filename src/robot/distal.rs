@@ -103,7 +103,7 @@ pub fn with_distal_links(
         }
     }
     let mut derived = problem.clone();
-    derived.scene.obstacles = obstacles;
+    derived.scene.obstacles = obstacles.into();
     derived.agent.radius_m = 0.0;
     Ok((derived, origin))
 }
@@ -277,7 +277,7 @@ pub fn keep_out(
             let obstacle = scene.obstacles.get(*j)?;
             let one = Scene {
                 workspace: scene.workspace,
-                obstacles: vec![obstacle.clone()],
+                obstacles: vec![obstacle.clone()].into(),
             };
             let mut scratch = ArmShapes::scratch(robot);
             let (center, radius) = linearised_keep_out(

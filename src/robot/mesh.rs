@@ -4,17 +4,23 @@
 //!
 //! **Hull or decomposition.** A mesh becomes its convex hull, which contains it: every distance
 //! to the hull is a lower bound on the distance to the mesh, so a check that passes on the hull
-//! passes on the mesh. A hull over-covers a concave link; where it does so badly — the hull's
-//! volume more than [`OVER_COVER_MAX`] times the mesh's (closed meshes only; an open mesh has
-//! no volume and keeps its hull) — the mesh is decomposed (parry's V-HACD, voxel resolution
-//! [`VHACD_RESOLUTION`]) into convex pieces built from the voxels it occupies. Those pieces
-//! cover every voxel the surface or the interior touches, so their union still contains the
-//! mesh (the over-cover is at most one voxel, `extent / VHACD_RESOLUTION`); the decomposition
-//! is kept only when it is tighter than the hull (its volume at most 0.9 × the hull's). Two
-//! pieces whose joint hull is (nearly) their union are merged ([`MERGE_SLACK`]): V-HACD cuts a
-//! box into several, each another narrow-phase query for every check. (The over-cover of one
-//! voxel holds for the voxels; a piece's hull can bulge further where a piece holds voxels of
-//! two arms of a concave corner.)
+//! passes on the mesh. A hull over-covers a concave link; where it does so badly, the mesh is
+//! decomposed (parry's V-HACD, voxel resolutions [`VHACD_RESOLUTIONS`]) into convex pieces built
+//! from the voxels it occupies. "Badly" is measured two ways (closed meshes only; an open mesh
+//! has no inside and keeps its hull): the hull's volume more than [`OVER_COVER_MAX`] times the
+//! mesh's, or the hull's surface reaching more than [`OVER_COVER_MAX_M`] past the mesh's
+//! (`over_cover_m`: the farthest of points sampled on the hull's faces from the mesh's
+//! surface). The second is what a check feels: a UR5's forearm hull holds only 1.55 × the
+//! forearm but bulges 37 mm past it at the wrist end, where the wrist folds back to within a
+//! few millimetres — a start MoveIt's mesh check accepts was "in self-collision" on the hull.
+//! The pieces cover every voxel the surface or the interior touches, so their union still
+//! contains the mesh (the over-cover is about one voxel, `extent / resolution`); the
+//! decomposition is kept only when it is tighter than the hull — in volume (at most 0.9 × the
+//! hull's) or in reach past the mesh (at most 0.8 × the hull's, measured on the pieces' faces
+//! that lie outside the mesh). Two pieces whose joint hull is (nearly) their union are merged
+//! ([`MERGE_SLACK`]): V-HACD cuts a box into several, each another narrow-phase query for
+//! every check. (The over-cover of one voxel holds for the voxels; a piece's hull can bulge
+//! further where a piece holds voxels of two arms of a concave corner.)
 //!
 //! **Cache.** Processing is a pure function of the mesh bytes, the scale and this module's
 //! [`CACHE_VERSION`]; its result is cached on disk (`ARMPLAN_CACHE_DIR`, else
@@ -57,14 +63,21 @@ pub type TriangleMesh = (Vec<Point3<f64>>, Vec<[u32; 3]>);
 /// A hull may hold at most this many times the mesh's volume before the mesh is decomposed.
 pub const OVER_COVER_MAX: f64 = 1.6;
 
-/// Voxels along the longest side of a decomposed mesh's bounding box.
-pub const VHACD_RESOLUTION: u32 = 48;
+/// A hull whose surface reaches more than this past the mesh's (m) is decomposed: about a
+/// fifth of a UR5 wrist's radius, and more than any link of the bundled arm's needs.
+pub const OVER_COVER_MAX_M: f64 = 0.010;
+
+/// Voxels along the longest side of a decomposed mesh's bounding box, coarsest first: a
+/// finer one is tried when the pieces still reach more than [`OVER_COVER_MAX_M`] past the
+/// mesh (48 left 19 mm of a UR5 forearm hull's 37; 96, about 5 mm voxels there, leaves 13),
+/// and the pieces that reach least are kept.
+pub const VHACD_RESOLUTIONS: [u32; 2] = [48, 96];
 
 /// At most this many pieces per decomposed mesh.
 pub const MAX_PIECES: u32 = 24;
 
 /// Bumped whenever the processing changes, so stale cache entries are not used.
-pub const CACHE_VERSION: u32 = 3;
+pub const CACHE_VERSION: u32 = 5;
 
 /// Largest vertex coordinate accepted after scaling (m).
 pub const MAX_EXTENT_M: f64 = 1000.0;
@@ -216,13 +229,35 @@ pub fn process(
         hull_volume_m3,
         decomposed: false,
     };
-    if let Some(v) = mesh_volume_m3
-        && v > 0.0
-        && hull_volume_m3 > OVER_COVER_MAX * v
-        && let Some(pieces) = decompose(&scaled, triangles)
-    {
+    let Some(v) = mesh_volume_m3.filter(|v| *v > 0.0) else {
+        return Ok(out);
+    };
+    let surface = Surface::new(&scaled, triangles);
+    let bulky = hull_volume_m3 > OVER_COVER_MAX * v;
+    let hull_reach_m = surface
+        .as_ref()
+        .map_or(0.0, |s| over_cover_m(&out.pieces, s, false));
+    if !(bulky || hull_reach_m > OVER_COVER_MAX_M) {
+        return Ok(out);
+    }
+    let mut best: Option<(f64, Vec<ConvexPiece>)> = None;
+    for resolution in VHACD_RESOLUTIONS {
+        let Some(pieces) = decompose(&scaled, triangles, resolution) else {
+            continue;
+        };
+        let reach_m = surface
+            .as_ref()
+            .map_or(0.0, |s| over_cover_m(&pieces, s, true));
+        if best.as_ref().is_none_or(|(r, _)| reach_m < *r) {
+            best = Some((reach_m, pieces));
+        }
+        if reach_m <= OVER_COVER_MAX_M {
+            break;
+        }
+    }
+    if let Some((reach_m, pieces)) = best {
         let total: f64 = pieces.iter().map(ConvexPiece::volume_m3).sum();
-        if total <= 0.9 * hull_volume_m3 {
+        if total <= 0.9 * hull_volume_m3 || reach_m <= 0.8 * hull_reach_m {
             out.pieces = pieces;
             out.decomposed = true;
         }
@@ -230,11 +265,89 @@ pub fn process(
     Ok(out)
 }
 
-/// V-HACD into voxel-built convex pieces (module docs); `None` if it yields nothing usable.
-fn decompose(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Option<Vec<ConvexPiece>> {
+/// Sample points per piece face for [`over_cover_m`] (barycentric: the centroid, the edges'
+/// midpoints and three points between), and at most this many faces in all (a coarser
+/// sampling of a mesh with more).
+const COVER_SAMPLES: [(f64, f64); 7] = [
+    (1.0 / 3.0, 1.0 / 3.0),
+    (0.5, 0.5),
+    (0.5, 0.0),
+    (0.0, 0.5),
+    (0.25, 0.25),
+    (0.5, 0.25),
+    (0.25, 0.5),
+];
+const COVER_MAX_FACES: usize = 4_000;
+
+/// A closed mesh's surface for distance and inside queries (parry's `TriMesh`, with its BVH).
+struct Surface(parry3d_f64::shape::TriMesh);
+
+impl Surface {
+    fn new(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Option<Self> {
+        parry3d_f64::shape::TriMesh::new(points.to_vec(), triangles.to_vec())
+            .ok()
+            .map(Self)
+    }
+
+    /// Distance (m) from `x` to the surface.
+    fn distance_m(&self, x: &Point3<f64>) -> f64 {
+        use parry3d_f64::query::PointQuery;
+        let p = self.0.project_local_point(x, false);
+        (p.point - x).norm()
+    }
+
+    /// Whether `x` is inside the closed surface: the parity of the crossings of a ray (in a
+    /// direction no mesh of axis-aligned or symmetric faces meets edge-on), counted by casting
+    /// again just past each hit; at most 256 crossings.
+    fn contains(&self, x: &Point3<f64>) -> bool {
+        use parry3d_f64::query::{Ray, RayCast};
+        let dir = Vector3::new(0.573_1, 0.577_9, 0.581_3).normalize();
+        let mut origin = *x;
+        let mut crossings = 0;
+        while crossings < 256 {
+            let Some(toi) = self.0.cast_local_ray(&Ray::new(origin, dir), 1e3, false) else {
+                break;
+            };
+            crossings += 1;
+            origin += dir * (toi + 1e-9);
+        }
+        crossings % 2 == 1
+    }
+}
+
+/// How far (m) the pieces' surfaces reach past the mesh's: the largest distance from the
+/// mesh's surface of points sampled on the pieces' faces ([`COVER_SAMPLES`]); with
+/// `skip_inside`, points inside the mesh are left out (a decomposition's cut faces lie inside
+/// it; a hull's faces never do, and the test is skipped for them).
+fn over_cover_m(pieces: &[ConvexPiece], surface: &Surface, skip_inside: bool) -> f64 {
+    let faces: usize = pieces.iter().map(|p| p.triangles.len()).sum();
+    let stride = faces.div_ceil(COVER_MAX_FACES).max(1);
+    let mut reach: f64 = 0.0;
+    for piece in pieces {
+        for t in piece.triangles.iter().step_by(stride) {
+            let [a, b, c] = t.map(|i| piece.points[i as usize]);
+            for (u, v) in COVER_SAMPLES {
+                let x = a + (b - a) * u + (c - a) * v;
+                let d = surface.distance_m(&x);
+                if d > reach && !(skip_inside && surface.contains(&x)) {
+                    reach = d;
+                }
+            }
+        }
+    }
+    reach
+}
+
+/// V-HACD into voxel-built convex pieces at `resolution` (module docs); `None` if it yields
+/// nothing usable.
+fn decompose(
+    points: &[Point3<f64>],
+    triangles: &[[u32; 3]],
+    resolution: u32,
+) -> Option<Vec<ConvexPiece>> {
     use parry3d_f64::transformation::vhacd::{VHACD, VHACDParameters};
     let params = VHACDParameters {
-        resolution: VHACD_RESOLUTION,
+        resolution,
         max_convex_hulls: MAX_PIECES,
         ..VHACDParameters::default()
     };
@@ -600,17 +713,7 @@ mod tests {
         );
         // Every mesh vertex lies in (or on) some piece.
         use parry3d_f64::query::PointQuery;
-        let shapes: Vec<_> = out
-            .pieces
-            .iter()
-            .map(|c| {
-                parry3d_f64::shape::ConvexPolyhedron::from_convex_mesh(
-                    c.points.clone(),
-                    &c.triangles,
-                )
-                .expect("convex")
-            })
-            .collect();
+        let shapes = solids(&out);
         for v in &p {
             let d = shapes
                 .iter()
@@ -625,6 +728,80 @@ mod tests {
             .map(|s| s.distance_to_local_point(&notch, true))
             .fold(f64::INFINITY, f64::min);
         assert!(d > 0.02, "notch {d}");
+    }
+
+    /// Convex pieces as parry shapes, for the tests' own distance queries.
+    fn solids(out: &Processed) -> Vec<parry3d_f64::shape::ConvexPolyhedron> {
+        out.pieces
+            .iter()
+            .map(|c| {
+                parry3d_f64::shape::ConvexPolyhedron::from_convex_mesh(
+                    c.points.clone(),
+                    &c.triangles,
+                )
+                .expect("convex")
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_hull_reaching_far_past_a_compact_mesh_is_decomposed_by_its_reach() {
+        // A slab with a block on one corner: the hull holds only ~1.3 × the mesh (under the
+        // volume rule's 1.6) but its slanted faces stand tens of millimetres above the slab.
+        let (mut p, mut t) = box_mesh(Vector3::zeros(), Vector3::new(0.15, 0.15, 0.05));
+        let (p2, t2) = box_mesh(Vector3::new(0.1, 0.1, 0.1), Vector3::new(0.05, 0.05, 0.05));
+        let base = p.len() as u32;
+        p.extend(p2);
+        t.extend(t2.into_iter().map(|f| f.map(|i| i + base)));
+        let out = process("slab", &p, &t, [1.0; 3]).expect("slab");
+        let mesh = out.mesh_volume_m3.expect("closed");
+        assert!(out.hull_volume_m3 < OVER_COVER_MAX * mesh, "{out:?}");
+        let surface = Surface::new(&p, &t).expect("surface");
+        let (hp, ht) = parry3d_f64::transformation::convex_hull(&p);
+        let hull_reach = over_cover_m(
+            &[ConvexPiece {
+                points: hp,
+                triangles: ht,
+            }],
+            &surface,
+            false,
+        );
+        assert!(
+            hull_reach > 2.0 * OVER_COVER_MAX_M,
+            "the hull reaches {hull_reach} m"
+        );
+        assert!(out.decomposed, "{} pieces", out.pieces.len());
+        let reach = over_cover_m(&out.pieces, &surface, true);
+        assert!(
+            reach <= 0.8 * hull_reach,
+            "{reach} vs the hull's {hull_reach}"
+        );
+        // Still a cover: every mesh vertex in (or on) a piece; and a point 30 mm above the
+        // slab's far corner, inside the hull, is clear of every piece.
+        use parry3d_f64::query::PointQuery;
+        let shapes = solids(&out);
+        let nearest = |x: &Point3<f64>| {
+            shapes
+                .iter()
+                .map(|s| s.distance_to_local_point(x, true))
+                .fold(f64::INFINITY, f64::min)
+        };
+        for v in &p {
+            assert!(nearest(v) <= 1e-9, "vertex {v:?} is outside every piece");
+        }
+        let above = Point3::new(-0.12, -0.12, 0.08);
+        assert!(nearest(&above) > 0.01, "{}", nearest(&above));
+    }
+
+    #[test]
+    fn the_inside_test_counts_crossings_of_closed_surfaces() {
+        let (p, t) = l_shape();
+        let s = Surface::new(&p, &t).expect("surface");
+        assert!(s.contains(&Point3::new(0.1, 0.0, 0.0)));
+        assert!(s.contains(&Point3::new(-0.02, 0.0, 0.15)));
+        assert!(!s.contains(&Point3::new(0.1, 0.0, 0.12)), "the notch");
+        assert!(!s.contains(&Point3::new(0.5, 0.5, 0.5)));
+        assert!((s.distance_m(&Point3::new(0.1, 0.0, 0.12)) - 0.1).abs() < 1e-9);
     }
 
     #[test]

@@ -453,7 +453,7 @@ fn floor_and_self_collision_poses_are_refused_naming_the_links() {
             Point3::new(-1.0, -1.0, -1.0),
             Point3::new(1.0, 1.0, 1.5),
         ),
-        obstacles: vec![],
+        obstacles: vec![].into(),
     };
     let refuse = |q: [f64; 6]| {
         let q = Joints::from(q);

@@ -70,7 +70,8 @@ fn a_cell_of_meshes_from_a_file_and_inline_is_planned_around_by_every_planner() 
                 Solid::cuboid(Vector3::new(0.2, 0.01, 0.16), turned),
                 fixed([0.33, -0.04, 0.42]),
             ),
-        ],
+        ]
+        .into(),
     };
     let margin = s.request.arm.safety_margin_m;
     for (planner, expectation) in &s.expectations {

@@ -83,7 +83,7 @@ fn cube_problem(
     Problem::new(
         Scene {
             workspace: Workspace::new(Point3::origin(), Point3::new(10.0 * k, 10.0 * k, 10.0 * k)),
-            obstacles,
+            obstacles: obstacles.into(),
         },
         start,
         goal,

@@ -15,7 +15,7 @@ fn rest(p: [f64; 3]) -> AgentState {
 fn empty() -> Scene {
     Scene {
         workspace: Workspace::new(Point3::origin(), Point3::new(10.0, 10.0, 10.0)),
-        obstacles: vec![],
+        obstacles: vec![].into(),
     }
 }
 
@@ -24,7 +24,7 @@ fn along_the_path_dist_does_not_penalise_speed_and_the_rollout_reading_does() {
     // A sphere (radius 1, dist cap 2 m) beside the way: the straight line passes 0.3 m from
     // it 1.5 m ahead.
     let scene = Scene {
-        obstacles: vec![Obstacle::fixed(Point3::new(6.5, 6.3, 5.0), 1.0)],
+        obstacles: vec![Obstacle::fixed(Point3::new(6.5, 6.3, 5.0), 1.0)].into(),
         ..empty()
     };
     let state = AgentState {
@@ -170,7 +170,8 @@ fn a_sphere_running_into_the_braking_agent_makes_it_evade() {
                 start: Point3::new(5.05, 7.5, 5.0),
                 velocity_m_s: Vector3::new(0.0, -1.0, 0.0),
             },
-        )],
+        )]
+        .into(),
         ..empty()
     };
     let state = AgentState {
@@ -242,7 +243,7 @@ fn near_a_goal_by_an_obstacle_clearance_beyond_the_goals_own_is_not_rewarded() {
     // The goal 0.5 m from a sphere's surface, 1.5 m ahead: every candidate's `dist` is
     // capped at 0.5, so the heading decides and the agent keeps straight on.
     let scene = Scene {
-        obstacles: vec![Obstacle::fixed(Point3::new(7.0, 5.0, 5.0), 1.0)],
+        obstacles: vec![Obstacle::fixed(Point3::new(7.0, 5.0, 5.0), 1.0)].into(),
         ..empty()
     };
     let goal = Point3::new(5.5, 5.0, 5.0);
@@ -274,7 +275,8 @@ fn a_sphere_that_passes_between_two_predicted_points_makes_them_inadmissible() {
                 start: Point3::new(4.85, 5.0, 5.0),
                 velocity_m_s: Vector3::new(3.0, 0.0, 0.0),
             },
-        )],
+        )]
+        .into(),
         ..empty()
     };
     let mut dwa = Dwa::new(scene, AgentParams::default(), DwaParams::default());

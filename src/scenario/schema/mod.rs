@@ -267,7 +267,7 @@ impl RawScenario {
         let problem = Problem::new(
             Scene {
                 workspace,
-                obstacles,
+                obstacles: obstacles.into(),
             },
             si("start", self.start)?,
             si("goal", self.goal)?,
