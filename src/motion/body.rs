@@ -31,6 +31,14 @@ use crate::robot::{Joints, MAX_FRAMES, Robot};
 /// Largest joint change (rad) a placement may make from the posture it starts from.
 pub const MAX_PLACE_STEP_RAD: f64 = 0.3;
 
+/// How close (m) a placement's TCP comes to the tip it is placed at: a tenth of a millimetre
+/// (the arm's own trajectory solves to 1e-5 m; a placement is a planning estimate, and its
+/// clearances are read against millimetres of margin).
+pub const PLACE_TOLERANCE_M: f64 = 1e-4;
+
+/// How close (rad) a placement's TCP comes to the kept orientation.
+pub const PLACE_TOLERANCE_RAD: f64 = 1e-4;
+
 /// An arm with its tool held at one orientation, as the body behind its TCP.
 #[derive(Debug, Clone)]
 pub struct ArmBody {
@@ -88,7 +96,11 @@ impl ArmBody {
             start: start_rad,
             margin_m,
             scene,
-            ik: IkOptions::warm_step(),
+            ik: IkOptions {
+                tolerance_m: PLACE_TOLERANCE_M,
+                tolerance_rad: PLACE_TOLERANCE_RAD,
+                ..IkOptions::warm_step()
+            },
             probes,
         }
     }

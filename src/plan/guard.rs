@@ -19,7 +19,14 @@
 //!    the load generator's cell; at predicted points no more than
 //!    [`CERTIFY_SPACING_M`] of relative motion apart and the last,
 //!    [`super::body::Body::place`]) and its probes' clearance taken from the moving obstacles
-//!    at the time each position is reached. The candidates are taken best score first
+//!    at the time each position is reached. Between two placements (and from the posture now
+//!    to the first) the clearance is bounded below by the mean of the two less half the
+//!    relative travel between them — the probes' farthest travel between the two placements
+//!    times [`ARC_FACTOR`] plus the fastest obstacle's ([`between_m`]): with the control
+//!    step's 0.1 s between placements a tool and a sphere can close in by 2–3 cm, and a
+//!    candidate kept at 5 mm at every placement dipped to 3.5 mm between two (the bundled
+//!    `arm-paper` scene's first plans, which the whole-arm check then refused and re-planned
+//!    at twice the cost). The candidates are taken best score first
 //!    ([`super::dwa::Dwa::best_excluding`]), up to [`MAX_CERTIFIED`] of them, then the
 //!    window's own fallback (brake, or evade: [`super::dwa::Dwa::fallback`]). The first whose
 //!    body keeps `min(margin, clearance now)` — the margin, or, where an obstacle has already
@@ -69,6 +76,12 @@ pub const SCREEN_HOLD_STEPS: usize = 5;
 /// first-order bound is exact only for an infinitesimal motion; doubled, it covers the
 /// curvature of the arm's motion over a horizon of the window).
 pub const TRAVEL_SAFETY_FACTOR: f64 = 2.0;
+
+/// Factor on the probes' straight travel between two neighbouring placements for their travel
+/// along the arcs the links take between them (ours: placements a control step apart turn a
+/// joint by a few hundredths of a radian, over which an arc is longer than its chord by well
+/// under a per cent; a tenth covers it many times over).
+pub const ARC_FACTOR: f64 = 1.1;
 
 /// What the guard did over a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -137,6 +150,9 @@ pub struct BodyGuard {
     probes: Vec<Probe>,
     /// Probes at postures moved along each tip axis (the screen's finite differences).
     moved: Vec<Probe>,
+    /// The probes at the posture now and at the last placement of a certification.
+    now: Vec<Probe>,
+    before: Vec<Probe>,
     /// Each probe's squared first-order travel per metre of tip travel.
     gains_sq: Vec<f64>,
     points: Vec<(Point3<f64>, f64)>,
@@ -173,6 +189,8 @@ impl BodyGuard {
             gain: 0.0,
             probes: Vec::new(),
             moved: Vec::new(),
+            now: Vec::new(),
+            before: Vec::new(),
             gains_sq: Vec::new(),
             points: Vec::new(),
             stats: GuardStats::default(),
@@ -258,7 +276,8 @@ impl BodyGuard {
             }
         }
         self.certificate = None;
-        let keep = self.body.margin_m().min(self.clearance_now(t_s));
+        let now_m = self.clearance_now(t_s);
+        let keep = self.body.margin_m().min(now_m);
         let prediction = (steps, agent.dt_s, pitch_limit_rad);
         let mut tried = [0; MAX_CERTIFIED];
         let mut clearest = (f64::NEG_INFINITY, best);
@@ -277,7 +296,13 @@ impl BodyGuard {
                     None => break,
                 },
             };
-            let least = self.certify(state, command, t_s, prediction, keep.min(clearest.0));
+            let least = self.certify(
+                state,
+                command,
+                (t_s, now_m),
+                prediction,
+                keep.min(clearest.0),
+            );
             if least >= keep {
                 self.certificate = Some(Certificate {
                     command,
@@ -359,8 +384,8 @@ impl BodyGuard {
 
     /// The clearance of the body's probes now (time `t_s`) from the moving obstacles.
     fn clearance_now(&mut self, t_s: f64) -> f64 {
-        self.body.probes(&self.posture, &mut self.probes);
-        moving_clearance(&self.probes, &self.moving, t_s)
+        self.body.probes(&self.posture, &mut self.now);
+        moving_clearance(&self.now, &self.moving, t_s)
     }
 
     /// The smallest clearance of the body's probes from the moving obstacles along `command`
@@ -372,7 +397,7 @@ impl BodyGuard {
         &mut self,
         state: &AgentState,
         command: Command,
-        t_s: f64,
+        (t_s, now_m): (f64, f64),
         (steps, dt_s, pitch_limit_rad): (usize, f64, f64),
         stop_below_m: f64,
     ) -> f64 {
@@ -395,6 +420,10 @@ impl BodyGuard {
         let mut last: Option<(Point3<f64>, Posture)> = None;
         let mut tip = state.position;
         let mut least = f64::INFINITY;
+        // The clearance and time at the last placement (now, first) and its probes, for the
+        // bound between placements.
+        let mut before = (now_m, t_s);
+        self.before.clone_from(&self.now);
         for &(p, t) in &self.points {
             let seed = match last {
                 Some((before, change)) => {
@@ -418,13 +447,36 @@ impl BodyGuard {
             tip = p;
             posture = next;
             self.body.probes(&posture, &mut self.probes);
-            least = least.min(moving_clearance(&self.probes, &self.moving, t));
+            let here_m = moving_clearance(&self.probes, &self.moving, t);
+            let travel_m = ARC_FACTOR * largest_travel_m(&self.before, &self.probes)
+                + self.moving_speed_m_s * (t - before.1);
+            least = least.min(here_m).min(between_m(before.0, here_m, travel_m));
+            before = (here_m, t);
+            std::mem::swap(&mut self.before, &mut self.probes);
             if least < stop_below_m {
                 break;
             }
         }
         least
     }
+}
+
+/// The least clearance (m) a motion can have between two placements of clearance `a_m` and
+/// `b_m` over which the body and the obstacles close in by at most `travel_m`: the clearance
+/// changes by no more than the relative travel, so it cannot fall below `(a + b − travel) / 2`
+/// (the two cones meet there), nor below the lesser end.
+fn between_m(a_m: f64, b_m: f64, travel_m: f64) -> f64 {
+    a_m.min(b_m).min((a_m + b_m - travel_m) / 2.0)
+}
+
+/// The farthest any probe's end moved (m) from `from` to `to` (the same probes at two
+/// postures): on a capsule's axis no point moves farther than the farther of its ends under
+/// the ends' straight motion, and [`ARC_FACTOR`] covers the links' arcs between.
+fn largest_travel_m(from: &[Probe], to: &[Probe]) -> f64 {
+    from.iter()
+        .zip(to)
+        .map(|(a, b)| (b.0 - a.0).norm().max((b.1 - a.1).norm()))
+        .fold(0.0, f64::max)
 }
 
 /// The smallest surface distance (m) between `probes` and the obstacles of `scene` at `t_s`.

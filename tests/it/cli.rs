@@ -171,8 +171,8 @@ fn run_writes_the_json_report_and_the_joint_csv_of_an_arm_scene() {
     assert_eq!(report["path"][0], serde_json::json!([110.0, -155.0, 230.0]));
     assert!(report["path_length"].as_f64().expect("length") > 400.0);
     assert_eq!(
-        report["arm_replanned"], true,
-        "the first plan hits the tool"
+        report["arm_replanned"], false,
+        "the first plan keeps the tool clear"
     );
     let jt = &report["joint_trajectory"];
     assert_eq!(

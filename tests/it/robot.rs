@@ -160,11 +160,13 @@ fn on_arm_paper_the_straight_motion_hits_the_tool_and_the_runner_re_plans_around
         }
         other => panic!("the straight motion must hit the arm: {other:?}"),
     }
-    // The default planner's run: re-planned, every link clear by the margin at every point.
+    // The default planner's run: its first plan gets the tool out of the way (the body's
+    // guard keeps the window's choices clear of the moving sphere at and between its
+    // placements), every link clear by the margin at every point.
     let run = runner::run(&s, s.request.planner, PlanContext::default());
     let done = run.outcome().expect("a plan");
     let a = done.arm.as_ref().expect("arm plan");
-    assert!(a.replanned);
+    assert!(!a.replanned);
     assert!(a.min_clearance.distance_m >= s.request.arm.safety_margin_m);
     let jt = &a.trajectory;
     for (q, t) in jt.positions_rad.iter().zip(&jt.t_s) {
