@@ -197,6 +197,16 @@ impl Body for ArmBody {
             .min_clearance(&self.robot, &self.joints(posture), scene, t_s)
     }
 
+    fn clearance_capped(&self, posture: &Posture, scene: &Scene, t_s: f64, cap_m: f64) -> f64 {
+        self.robot.collision.min_clearance_capped(
+            &self.robot,
+            &self.joints(posture),
+            scene,
+            t_s,
+            cap_m,
+        )
+    }
+
     fn travel_bound_m(&self, a: &Posture, b: &Posture) -> f64 {
         (0..self.robot.dof())
             .map(|j| (b.0[j] - a.0[j]).abs() * self.robot.sweep_radius_m[j])

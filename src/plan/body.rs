@@ -90,6 +90,12 @@ pub trait Body: Debug + Send + Sync {
     /// at `t_s` and from the floor, with the body's exact geometry.
     fn clearance(&self, posture: &Posture, scene: &Scene, t_s: f64) -> f64;
 
+    /// [`Body::clearance`], or `cap_m` where it is more (a body may answer faster: what is
+    /// farther than `cap_m` need not be measured).
+    fn clearance_capped(&self, posture: &Posture, scene: &Scene, t_s: f64, cap_m: f64) -> f64 {
+        self.clearance(posture, scene, t_s).min(cap_m)
+    }
+
     /// An upper bound (m) on how far any point of the body moves on the motion from `a` to
     /// `b` that the body's own checks interpolate.
     fn travel_bound_m(&self, a: &Posture, b: &Posture) -> f64;

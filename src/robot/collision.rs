@@ -704,12 +704,26 @@ impl ArmShapes {
     /// The smallest clearance of the whole arm at `q` (obstacles at `t_s`, and the floor) —
     /// [`ArmShapes::clearances`]' minimum without the per-link table. Allocation-free.
     pub fn min_clearance(&self, robot: &Robot, q: &Joints, scene: &Scene, t_s: f64) -> f64 {
+        self.min_clearance_capped(robot, q, scene, t_s, PREDICTION_M)
+    }
+
+    /// [`ArmShapes::min_clearance`], or `cap_m` where it is more: what cannot come nearer than
+    /// `cap_m` is skipped by its bounds, so a question "is the arm at least this clear?" costs
+    /// only the queries near that answer.
+    pub fn min_clearance_capped(
+        &self,
+        robot: &Robot,
+        q: &Joints,
+        scene: &Scene,
+        t_s: f64,
+        cap_m: f64,
+    ) -> f64 {
         let mut one = [ArmClearance {
-            distance_m: PREDICTION_M,
+            distance_m: cap_m,
             link: 0,
             nearest: Nearest::Floor,
         }];
-        self.nearest(robot, q, scene, t_s, &mut one, true, PREDICTION_M)
+        self.nearest(robot, q, scene, t_s, &mut one, true, cap_m)
             .distance_m
     }
 
@@ -1091,6 +1105,47 @@ pub(crate) mod tests {
             let least = want.iter().copied().fold(f64::INFINITY, f64::min);
             assert!((got.distance_m - least).abs() < 1e-12);
         }
+    }
+
+    /// A capped clearance is the exact one where that is below the cap and the cap above it,
+    /// for caps around the answer (the question SDS's key nodes ask: "at least this clear?").
+    #[test]
+    fn a_capped_clearance_is_the_clearance_or_the_cap() {
+        use rand::{Rng, SeedableRng};
+        let r = Robot::bundled().expect("loads");
+        let shapes = ArmShapes::new(&r);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let obstacles: Vec<Obstacle> = (0..12)
+            .map(|_| {
+                let c = Point3::new(
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(0.05..0.9),
+                );
+                Obstacle::fixed(c, rng.random_range(0.02..0.08))
+            })
+            .collect();
+        let cell = scene(obstacles);
+        let (mut below, mut above) = (0, 0);
+        for _ in 0..200 {
+            let q = Joints::from_fn(r.dof(), |j| {
+                rng.random_range(r.joints[j].lower_rad..r.joints[j].upper_rad)
+            });
+            let exact = shapes.min_clearance(&r, &q, &cell, 0.0);
+            for cap in [exact - 0.01, exact - 1e-6, exact + 1e-6, exact + 0.05] {
+                let got = shapes.min_clearance_capped(&r, &q, &cell, 0.0, cap);
+                assert!(
+                    (got - exact.min(cap)).abs() < 1e-12,
+                    "cap {cap}: {got} vs {exact}"
+                );
+                if cap < exact {
+                    below += 1;
+                } else {
+                    above += 1;
+                }
+            }
+        }
+        assert!(below > 0 && above > 0);
     }
 
     #[test]

@@ -91,8 +91,12 @@ pub fn checked_motion(
     let mut env = Vec::with_capacity(path_q.len() * links);
     let mut own = Vec::with_capacity(path_q.len() * pairs.len());
     let mut worst: Option<(ArmClearance, f64, Joints)> = None;
+    let pair_sweep: Vec<Joints> = pairs
+        .iter()
+        .map(|&(la, lb)| robot.pair_sweep_m(la, lb))
+        .collect();
     ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
-    for (q, t_s) in path_q.iter().zip(&t) {
+    for (k, (q, t_s)) in path_q.iter().zip(&t).enumerate() {
         ctx.check_at(Stage::ArmCheck).map_err(ArmError::Stopped)?;
         robot.frames(q, &mut frames[..nf]);
         let c = shapes.clearances_posed(&frames[..nf], scene, *t_s, &mut scratch);
@@ -104,12 +108,21 @@ pub fn checked_motion(
         if worst.is_none_or(|(w, _, _)| c.distance_m < w.distance_m) {
             worst = Some((c, *t_s, *q));
         }
+        // A pair that the last point's distance, less the most the motion since can have
+        // changed it, still keeps the self margin is that far apart here too: the lower bound
+        // is kept and no query is made (it keeps the margin, and the check between points
+        // needs only a positive bound).
         let before = own.len();
-        own.extend(
-            pairs
-                .iter()
-                .map(|&(la, lb)| shapes.pair_distance_below(&frames[..nf], la, lb, SELF_EXACT_M)),
-        );
+        let since = (k > 0).then(|| motion.travel(t[k - 1], *t_s));
+        for (p, &(la, lb)) in pairs.iter().enumerate() {
+            let chained = since
+                .as_ref()
+                .map(|travel| own[before - pairs.len() + p] - weighted(travel, &pair_sweep[p]));
+            own.push(match chained {
+                Some(d) if d > 0.0 && d >= robot.self_margin_m => d,
+                _ => shapes.pair_distance_below(&frames[..nf], la, lb, SELF_EXACT_M),
+            });
+        }
         let nearest_pair = nearest_pair(pairs, &own[before..]);
         if let Some(s) = nearest_pair
             && !self_clear(robot, &s)
@@ -126,10 +139,6 @@ pub fn checked_motion(
         return Err(collision(min_clearance, at, at_q));
     }
     // Between trajectory points: certified contact-free (module docs of `Sweep`).
-    let pair_sweep: Vec<Joints> = pairs
-        .iter()
-        .map(|&(la, lb)| robot.pair_sweep_m(la, lb))
-        .collect();
     let sweep = Sweep {
         robot,
         shapes: &shapes,
@@ -248,14 +257,24 @@ fn collision_error(
     }
 }
 
+/// `Σ_j travel_j · weight_j`: how far (m) joint travels `travel` move a point (or change a
+/// pair's distance) whose lever arms per joint are `weights` ([`Robot::link_sweep_m`],
+/// [`Robot::pair_sweep_m`]).
+fn weighted(travel: &Joints, weights: &Joints) -> f64 {
+    travel.iter().zip(weights.iter()).map(|(t, w)| t * w).sum()
+}
+
 /// A trajectory point for the continuous check.
 struct Pose<'a> {
     q: Joints,
     t_s: f64,
     /// Link by link ([`ArmShapes::clearances`]' table).
     env: &'a [ArmClearance],
-    /// Each checked self pair's distance, in `robot.self_collision.checked`'s order (exact
-    /// below [`SELF_EXACT_M`], a lower bound of at least that above).
+    /// Each checked self pair's distance, in `robot.self_collision.checked`'s order, as a
+    /// lower bound: at a trajectory point the last point's bound less the motion since, where
+    /// that still keeps the self margin, else queried (exact below [`SELF_EXACT_M`], at least
+    /// that above); at a midpoint queried where the piece's pairs were not certified, else
+    /// bounded from the piece's ends.
     own: &'a [f64],
 }
 
@@ -316,9 +335,7 @@ impl Sweep<'_> {
         lowest: &mut ArmClearance,
     ) -> Result<(), Hit> {
         let travel = self.motion.travel(a.t_s, b.t_s);
-        let moved = |weights: &Joints| -> f64 {
-            travel.iter().zip(weights.iter()).map(|(t, w)| t * w).sum()
-        };
+        let moved = |weights: &Joints| weighted(&travel, weights);
         let obstacles_m = self.obstacle_speed_m_s * (b.t_s - a.t_s).abs();
         // The environment, link by link: the least bound, its link and the nearer end.
         let mut bound = f64::INFINITY;
@@ -388,15 +405,29 @@ impl Sweep<'_> {
         if !(clearance.distance_m >= self.margin_m && clearance.distance_m > 0.0) {
             return Err(Hit::Environment(clearance, t_mid, q));
         }
-        for (d, &(la, lb)) in here_own.iter_mut().zip(&self.robot.self_collision.checked) {
-            *d = self
-                .shapes
-                .pair_distance_below(frames, la, lb, SELF_EXACT_M);
-        }
-        if let Some(s) = nearest_pair(&self.robot.self_collision.checked, here_own)
-            && s.distance_m <= 0.0
-        {
-            return Err(Hit::SelfPair(s, t_mid, q));
+        if self_bound > 0.0 {
+            // The pairs are certified apart over the whole piece: the midpoint's distances
+            // are bounded from the ends (each less the most the motion to or from it can
+            // change it), which keeps both halves' bounds at least this piece's — no query.
+            let (to_mid, from_mid) = (
+                self.motion.travel(a.t_s, t_mid),
+                self.motion.travel(t_mid, b.t_s),
+            );
+            for (p, (d, weights)) in here_own.iter_mut().zip(self.pair_sweep).enumerate() {
+                *d = (a.own[p] - weighted(&to_mid, weights))
+                    .max(b.own[p] - weighted(&from_mid, weights));
+            }
+        } else {
+            for (d, &(la, lb)) in here_own.iter_mut().zip(&self.robot.self_collision.checked) {
+                *d = self
+                    .shapes
+                    .pair_distance_below(frames, la, lb, SELF_EXACT_M);
+            }
+            if let Some(s) = nearest_pair(&self.robot.self_collision.checked, here_own)
+                && s.distance_m <= 0.0
+            {
+                return Err(Hit::SelfPair(s, t_mid, q));
+            }
         }
         let mid = Pose {
             q,

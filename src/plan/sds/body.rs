@@ -141,7 +141,9 @@ impl<'a> BodyTerm<'a> {
             let tip = a + (b - a) * (k as f64 / n as f64);
             self.body
                 .place(&tip, &self.postures[anchor + k])
-                .is_some_and(|p| self.body.clearance(&p, &self.scene, 0.0) >= replaced)
+                .is_some_and(|p| {
+                    self.body.clearance_capped(&p, &self.scene, 0.0, replaced) >= replaced
+                })
         })
     }
 
