@@ -22,7 +22,7 @@
 //!    at the time each position is reached. Between two placements (and from the posture now
 //!    to the first) the clearance is bounded below by the mean of the two less half the
 //!    relative travel between them — the probes' farthest travel between the two placements
-//!    times [`ARC_FACTOR`] plus the fastest obstacle's ([`between_m`]): with the control
+//!    times [`ARC_FACTOR`] plus the fastest obstacle's (`between_m`): with the control
 //!    step's 0.1 s between placements a tool and a sphere can close in by 2–3 cm, and a
 //!    candidate kept at 5 mm at every placement dipped to 3.5 mm between two (the bundled
 //!    `arm-paper` scene's first plans, which the whole-arm check then refused and re-planned
