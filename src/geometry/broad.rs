@@ -261,12 +261,9 @@ impl ObstacleTree {
             let d2 = n.aabb.distance_sq(p);
             (reach > 0.0 && d2 < reach * reach) || d2 == 0.0
         };
+        // The root first, tested as every node is when it is taken off the stack.
         let mut stack = [0u32; STACK];
-        let mut top = 0;
-        if within(&self.nodes[0], reach_m) {
-            stack[0] = 0;
-            top = 1;
-        }
+        let mut top = 1;
         while top > 0 {
             top -= 1;
             let node = &self.nodes[stack[top] as usize];
