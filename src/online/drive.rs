@@ -5,6 +5,14 @@
 use super::*;
 
 impl Session {
+    /// Nothing to say of an ordinary step: the reason is cleared, unless it is this step's
+    /// news from the plans it adopted (a re-plan made or given up), which it reports.
+    fn moving_on(&mut self) {
+        if !self.planning_news {
+            self.reason.clear();
+        }
+    }
+
     /// At rest (arrived or stopped): brake to rest if still moving, then stay — unless
     /// something is coming at the arm: it evades as a holding arm does (`Session::evade`).
     /// An arrived arm then holds until it is clear and goes back to its goal; a stopped one
@@ -165,7 +173,7 @@ impl Session {
                     Ok((seg, c_min, next)) => {
                         self.state = next;
                         self.status = Status::Moving;
-                        self.reason.clear();
+                        self.moving_on();
                         self.note_progress(t);
                         return self.execute(seg, t, c_min, weights);
                     }
@@ -225,7 +233,7 @@ impl Session {
         }
         match &hazard {
             Some(h) => self.say(&h.what),
-            None => self.reason.clear(),
+            None => self.moving_on(),
         }
         let stop_c = match stopped {
             Ok(c) => {

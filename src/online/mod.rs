@@ -256,6 +256,10 @@ pub struct Session {
     last_step_s: Option<f64>,
     status: Status,
     reason: ReasonText,
+    /// Whether this step's reason is news from the plans it adopted (`REPLANNED`,
+    /// `REPLAN_ABORTED`): an ordinary step then keeps it rather than clearing it
+    /// ([`Session::moving_on`]).
+    planning_news: bool,
     best_goal_m: f64,
     /// Last progress towards the goal, or the last re-plan since (s).
     progress_s: f64,

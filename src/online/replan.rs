@@ -317,6 +317,7 @@ impl Session {
             Ok(g) => {
                 self.adopt_global_path(g);
                 self.stats.replans += 1;
+                self.planning_news = true;
                 let _ = write!(
                     self.reason.write(ReasonCode::Replanned),
                     "re-planned at t = {:.2} s: {}",
@@ -327,6 +328,7 @@ impl Session {
             }
             Err(e) => {
                 if let PlanError::TimedOut { after_ms, .. } = e {
+                    self.planning_news = true;
                     let _ = write!(
                         self.reason.write(ReasonCode::ReplanAborted),
                         "the re-plan asked for at t = {:.2} s ({}) was given up after its \

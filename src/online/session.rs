@@ -87,6 +87,7 @@ impl Session {
             last_step_s: None,
             status: Status::Moving,
             reason: ReasonText::default(),
+            planning_news: false,
             best_goal_m: (problem.goal - problem.start).norm(),
             progress_s: 0.0,
             progressed_s: 0.0,
@@ -286,6 +287,7 @@ impl Session {
             self.options.forget_after_steps(),
         );
         self.rebuild_scene(t);
+        self.planning_news = false;
         let replanned = self.adopt_replan(t);
         if let Some(goal) = input.goal
             && goal != self.problem.goal

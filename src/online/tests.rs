@@ -303,6 +303,51 @@ fn a_new_goal_in_a_step_is_planned_for_and_reached() {
     assert!((last.tcp_m - goal).norm() < 1e-4);
 }
 
+/// The one way the host's speed may change what a session does: a re-plan given up at its
+/// wall-clock budget. It is said (`REPLAN_ABORTED`) by the step that would have adopted it,
+/// and the session goes on to the goal.
+#[test]
+fn a_replan_given_up_at_its_budget_says_so_and_the_session_goes_on() {
+    let s = bundled("arm-forearm");
+    let mut session = session(&s);
+    run_free(&mut session, 0.0, 20);
+    let (t, _, _) = session.commanded();
+    let period = session.options().period_s;
+    let goal = Point3::new(0.30, 0.25, 0.30);
+    session
+        .step(&StepInput {
+            t_s: t,
+            goal: Some(goal),
+            ..StepInput::default()
+        })
+        .expect("step");
+    let mut job = session.take_plans().expect("a re-plan asked for");
+    // No time at all: the search gives up at its first look at the clock, on any host.
+    job.sds.as_mut().expect("an SDS re-plan").1.budget_ms = 0;
+    let made = job.run();
+    assert!(
+        matches!(made.sds, Some((_, Err(PlanError::TimedOut { .. })))),
+        "given up"
+    );
+    session.adopt_plans(made);
+    let o = session
+        .step(&StepInput {
+            t_s: t + period,
+            ..StepInput::default()
+        })
+        .expect("step");
+    assert_eq!(
+        o.reason.code(),
+        Some(ReasonCode::ReplanAborted),
+        "{:?}",
+        o.reason.as_deref()
+    );
+    assert!(!o.replanned);
+    // It goes on for the goal (straight for it, as before any path to it was made).
+    let out = run_free(&mut session, t + 2.0 * period, 5_000);
+    assert_arrived_at(&out, &goal);
+}
+
 #[test]
 fn bad_steps_are_refused_with_the_field_and_change_nothing() {
     let s = bundled("arm-wrist");
