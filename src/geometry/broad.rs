@@ -387,6 +387,81 @@ mod tests {
         );
     }
 
+    /// The scene's point, segment and swept clearances (what the tip planners ask) through the
+    /// tree are the list's: the same distance and, among equals (a duplicated obstacle), the
+    /// same lowest index.
+    #[test]
+    fn a_scene_answers_points_segments_and_sweeps_through_its_tree_as_its_list_does() {
+        use crate::geometry::{Clearance, Scene, Solid, Workspace};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let mut obstacles = scattered(600, 12);
+        for _ in 0..60 {
+            let c = Point3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(0.0..1.5),
+            );
+            let half = Vector3::new(0.03, 0.08, 0.01);
+            let turn =
+                nalgebra::UnitQuaternion::from_euler_angles(0.3, rng.random_range(0.0..3.0), 0.0);
+            obstacles.push(Obstacle::solid(
+                Solid::cuboid(half, turn),
+                Motion::Static { center: c },
+            ));
+        }
+        let twin = obstacles.len();
+        obstacles.push(obstacles[5].clone());
+        let scene = Scene {
+            workspace: Workspace::new(Point3::new(-2.0, -2.0, -1.0), Point3::new(2.0, 2.0, 3.0)),
+            obstacles: obstacles.clone().into(),
+        };
+        assert!(scene.obstacles.tree().is_some());
+        let listed = |d: &dyn Fn(&Obstacle) -> f64| {
+            let mut best = Clearance::NONE;
+            for (j, o) in obstacles.iter().enumerate() {
+                let dj = d(o);
+                if dj < best.distance_m {
+                    best = Clearance {
+                        distance_m: dj,
+                        obstacle: Some(j),
+                    };
+                }
+            }
+            best
+        };
+        let point = |rng: &mut rand_chacha::ChaCha8Rng| {
+            Point3::new(
+                rng.random_range(-1.2..1.2),
+                rng.random_range(-1.2..1.2),
+                rng.random_range(-0.2..1.7),
+            )
+        };
+        let mut near_twin = 0;
+        for k in 0..400 {
+            let t = rng.random_range(0.0..2.0);
+            let p = if k % 10 == 0 {
+                // Next to obstacle 5 and its twin.
+                obstacles[5].center_at(t) + Vector3::new(0.0, 0.0, 0.06)
+            } else {
+                point(&mut rng)
+            };
+            let got = scene.clearance_at(&p, t);
+            assert_eq!(got, listed(&|o| o.clearance_at(&p, t)), "at {p:?}");
+            near_twin += usize::from(got.obstacle == Some(5));
+            assert_ne!(got.obstacle, Some(twin));
+            let q = p + (point(&mut rng) - p) * if k % 2 == 0 { 0.05 } else { 1.0 };
+            let got = scene.segment_clearance(&p, &q, t);
+            let want = listed(&|o| o.core_distance_to_segment(&p, &q, t) - o.radius_m);
+            assert_eq!(got, want, "{p:?} to {q:?}");
+            // The same segment run over 0.1 s, the moving obstacles moving meanwhile.
+            let got = scene.swept_clearance(&p, t, &q, t + 0.1);
+            let velocity = (q - p) / ((t + 0.1) - t);
+            let want = listed(&|o| o.swept_clearance((&p, t), (&q, t + 0.1), &velocity));
+            assert_eq!(got, want, "{p:?} to {q:?} over 0.1 s");
+        }
+        assert!(near_twin > 0, "the duplicate's tie was met");
+    }
+
     #[test]
     fn a_mutated_list_drops_its_tree_and_small_lists_have_none() {
         let mut obstacles: Obstacles = scattered(100, 4).into();

@@ -226,6 +226,11 @@ impl Obstacle {
     }
 }
 
+/// How much farther (m) than the nearest surface found a broad-phase query still looks: an
+/// obstacle exactly as near (a duplicate, or a box face at the same distance) is visited, so
+/// that the lowest index among equals is reported, as a list reports it.
+const TIE_M: f64 = 1e-9;
+
 /// The nearest obstacle surface: signed distance and which obstacle (index into
 /// [`Scene::obstacles`]); `obstacle` is `None` (and `distance_m` infinite) in an empty scene.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -242,6 +247,17 @@ impl Clearance {
 
     fn keep_min(&mut self, distance_m: f64, obstacle: usize) {
         if distance_m < self.distance_m {
+            self.distance_m = distance_m;
+            self.obstacle = Some(obstacle);
+        }
+    }
+
+    /// [`Clearance::keep_min`] for obstacles visited in any order: of equal distances, the
+    /// lowest index is kept, as a visit in list order keeps it.
+    fn keep_min_any_order(&mut self, distance_m: f64, obstacle: usize) {
+        let tie_first =
+            distance_m == self.distance_m && self.obstacle.is_some_and(|j| obstacle < j);
+        if distance_m < self.distance_m || tie_first {
             self.distance_m = distance_m;
             self.obstacle = Some(obstacle);
         }
@@ -404,20 +420,59 @@ impl Scene {
     }
 
     /// Nearest obstacle surface to the point `p` at time `t_s` (exact).
+    ///
+    /// Through the broad phase where the scene has one ([`Obstacles::tree`]: it visits every
+    /// obstacle whose box is nearer than the nearest surface found so far); the same answer.
     pub fn clearance_at(&self, p: &Point3<f64>, t_s: f64) -> Clearance {
         let mut best = Clearance::NONE;
-        for (j, o) in self.obstacles.iter().enumerate() {
-            best.keep_min(o.clearance_at(p, t_s), j);
+        match self.obstacles.tree() {
+            Some(tree) => tree.visit(p, f64::INFINITY, |j| {
+                best.keep_min_any_order(self.obstacles[j].clearance_at(p, t_s), j);
+                best.distance_m + TIE_M
+            }),
+            None => {
+                for (j, o) in self.obstacles.iter().enumerate() {
+                    best.keep_min(o.clearance_at(p, t_s), j);
+                }
+            }
         }
         best
     }
 
     /// Nearest obstacle surface to the straight segment `a`–`b`, every obstacle frozen at time
-    /// `t_s` (exact: point–segment distance to each centre, minus the radius).
+    /// `t_s` (exact: point–segment distance to each centre, minus the radius). Through the
+    /// broad phase where the scene has one, from the segment's midpoint with half its length
+    /// added to the reach; the same answer.
     pub fn segment_clearance(&self, a: &Point3<f64>, b: &Point3<f64>, t_s: f64) -> Clearance {
+        self.nearest_to_segment(a, b, |o| o.core_distance_to_segment(a, b, t_s) - o.radius_m)
+    }
+
+    /// The obstacle of least `distance` (each obstacle's from the segment `a`–`b`, or from a
+    /// motion along it) and that distance: through the broad phase where the scene has one,
+    /// from the segment's midpoint with half its length added to the reach (a static
+    /// obstacle's distance from anything on the segment is at least its box's from the
+    /// midpoint less that), else over the list; the same answer.
+    fn nearest_to_segment(
+        &self,
+        a: &Point3<f64>,
+        b: &Point3<f64>,
+        distance: impl Fn(&Obstacle) -> f64,
+    ) -> Clearance {
         let mut best = Clearance::NONE;
-        for (j, o) in self.obstacles.iter().enumerate() {
-            best.keep_min(o.core_distance_to_segment(a, b, t_s) - o.radius_m, j);
+        match self.obstacles.tree() {
+            Some(tree) => {
+                let middle = nalgebra::center(a, b);
+                let half_m = 0.5 * (b - a).norm();
+                tree.visit(&middle, f64::INFINITY, |j| {
+                    best.keep_min_any_order(distance(&self.obstacles[j]), j);
+                    best.distance_m + half_m + TIE_M
+                });
+            }
+            None => {
+                for (j, o) in self.obstacles.iter().enumerate() {
+                    best.keep_min(distance(o), j);
+                }
+            }
         }
         best
     }
@@ -440,50 +495,62 @@ impl Scene {
             return self.segment_clearance(a, b, t_a_s);
         }
         let velocity = (b - a) / duration;
-        let mut best = Clearance::NONE;
-        for (j, o) in self.obstacles.iter().enumerate() {
-            let breakpoints = o.motion.breakpoints(t_a_s, t_b_s);
-            if breakpoints.count_remaining() > MAX_SWEPT_PIECES {
-                // The obstacle runs its whole track many times within the interval: the
-                // distance between the agent's segment and the track is a lower bound of the
-                // true closest approach (conservative, never optimistic).
-                if let Motion::Shuttle { from, to, .. } = &o.motion {
-                    // The core sweeps its track: its distance is bounded below by the
-                    // track's less the core's bounding radius about its offset centre.
-                    let (offset, bound) = o.core_bound();
-                    let d =
-                        segment_segment_distance(a, b, &(from + offset), &(to + offset)) - bound;
-                    best.keep_min(d - o.radius_m, j);
-                    continue;
-                }
+        // A static obstacle's swept distance is the segment's, pruned by the broad phase as
+        // [`Scene::segment_clearance`]'s is; the moving ones are visited every time.
+        self.nearest_to_segment(a, b, |o| {
+            o.swept_clearance((a, t_a_s), (b, t_b_s), &velocity)
+        })
+    }
+}
+
+impl Obstacle {
+    /// The nearest approach (m, to the surface) of a point moving at `velocity` from `a` at
+    /// `t_a_s` to `b` at `t_b_s` ([`Scene::swept_clearance`] for this obstacle alone).
+    fn swept_clearance(
+        &self,
+        (a, t_a_s): (&Point3<f64>, f64),
+        (b, t_b_s): (&Point3<f64>, f64),
+        velocity: &Vector3<f64>,
+    ) -> f64 {
+        let o = self;
+        let breakpoints = o.motion.breakpoints(t_a_s, t_b_s);
+        if breakpoints.count_remaining() > MAX_SWEPT_PIECES {
+            // The obstacle runs its whole track many times within the interval: the
+            // distance between the agent's segment and the track is a lower bound of the
+            // true closest approach (conservative, never optimistic).
+            if let Motion::Shuttle { from, to, .. } = &o.motion {
+                // The core sweeps its track: its distance is bounded below by the
+                // track's less the core's bounding radius about its offset centre.
+                let (offset, bound) = o.core_bound();
+                let d = segment_segment_distance(a, b, &(from + offset), &(to + offset)) - bound;
+                return d - o.radius_m;
             }
-            let mut t0 = t_a_s;
-            let mut d = f64::INFINITY;
-            // Pieces between consecutive breakpoints; the last piece ends at t_b_s.
-            for t1 in breakpoints.chain(std::iter::once(t_b_s)) {
-                if t1 <= t0 {
-                    continue;
-                }
-                let p0 = a + velocity * (t0 - t_a_s);
-                let p1 = a + velocity * (t1 - t_a_s);
-                let rel0 = p0 - o.center_at(t0);
-                let rel1 = p1 - o.center_at(t1);
-                // In the obstacle's frame the point moves linearly from rel0 to rel1: its
-                // closest approach to the core (the centre, the axis segment or the solid,
-                // which translates without turning) is exact.
-                let (r0, r1) = (Point3::from(rel0), Point3::from(rel1));
-                d = d.min(match &o.core {
-                    Core::Point => closest_approach(&rel0, &rel1),
-                    Core::Segment(axis) => {
-                        segment_segment_distance(&r0, &r1, &Point3::origin(), &Point3::from(*axis))
-                    }
-                    Core::Solid(solid) => solid.distance_to_segment(&Point3::origin(), &r0, &r1),
-                });
-                t0 = t1;
-            }
-            best.keep_min(d - o.radius_m, j);
         }
-        best
+        let mut t0 = t_a_s;
+        let mut d = f64::INFINITY;
+        // Pieces between consecutive breakpoints; the last piece ends at t_b_s.
+        for t1 in breakpoints.chain(std::iter::once(t_b_s)) {
+            if t1 <= t0 {
+                continue;
+            }
+            let p0 = a + velocity * (t0 - t_a_s);
+            let p1 = a + velocity * (t1 - t_a_s);
+            let rel0 = p0 - o.center_at(t0);
+            let rel1 = p1 - o.center_at(t1);
+            // In the obstacle's frame the point moves linearly from rel0 to rel1: its
+            // closest approach to the core (the centre, the axis segment or the solid,
+            // which translates without turning) is exact.
+            let (r0, r1) = (Point3::from(rel0), Point3::from(rel1));
+            d = d.min(match &o.core {
+                Core::Point => closest_approach(&rel0, &rel1),
+                Core::Segment(axis) => {
+                    segment_segment_distance(&r0, &r1, &Point3::origin(), &Point3::from(*axis))
+                }
+                Core::Solid(solid) => solid.distance_to_segment(&Point3::origin(), &r0, &r1),
+            });
+            t0 = t1;
+        }
+        d - o.radius_m
     }
 }
 
