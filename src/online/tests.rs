@@ -279,8 +279,9 @@ fn an_obstacle_in_the_way_holds_the_arm_and_it_resumes_when_it_is_gone() {
     assert!(rest.iter().any(|o| o.tracked == 0));
 }
 
-#[test]
-fn a_new_goal_in_a_step_is_planned_for_and_reached() {
+/// A session in `arm-forearm` 20 steps under way, then given a new goal in the step at `t`:
+/// the session, `t`, the goal and that step's output.
+fn given_a_new_goal() -> (Session, f64, Point3<f64>, StepOutput) {
     let s = bundled("arm-forearm");
     let mut session = session(&s);
     run_free(&mut session, 0.0, 20);
@@ -293,6 +294,12 @@ fn a_new_goal_in_a_step_is_planned_for_and_reached() {
             ..StepInput::default()
         })
         .expect("step");
+    (session, t, goal, o)
+}
+
+#[test]
+fn a_new_goal_in_a_step_is_planned_for_and_reached() {
+    let (mut session, t, goal, o) = given_a_new_goal();
     // Asked for with the new goal, made before the next step, adopted by it.
     assert!(!o.replanned && session.wants_planning(), "{o:?}");
     assert_eq!(session.goal(), goal);
@@ -308,19 +315,8 @@ fn a_new_goal_in_a_step_is_planned_for_and_reached() {
 /// and the session goes on to the goal.
 #[test]
 fn a_replan_given_up_at_its_budget_says_so_and_the_session_goes_on() {
-    let s = bundled("arm-forearm");
-    let mut session = session(&s);
-    run_free(&mut session, 0.0, 20);
-    let (t, _, _) = session.commanded();
+    let (mut session, t, goal, _) = given_a_new_goal();
     let period = session.options().period_s;
-    let goal = Point3::new(0.30, 0.25, 0.30);
-    session
-        .step(&StepInput {
-            t_s: t,
-            goal: Some(goal),
-            ..StepInput::default()
-        })
-        .expect("step");
     let mut job = session.take_plans().expect("a re-plan asked for");
     // No time at all: the search gives up at its first look at the clock, on any host.
     job.sds.as_mut().expect("an SDS re-plan").1.budget_ms = 0;

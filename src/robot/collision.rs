@@ -1037,6 +1037,16 @@ pub(crate) mod tests {
         }
     }
 
+    /// A point drawn uniformly in the box `lo`–`hi`.
+    fn point_in(rng: &mut rand_chacha::ChaCha8Rng, lo: [f64; 3], hi: [f64; 3]) -> Point3<f64> {
+        use rand::Rng;
+        Point3::new(
+            rng.random_range(lo[0]..hi[0]),
+            rng.random_range(lo[1]..hi[1]),
+            rng.random_range(lo[2]..hi[2]),
+        )
+    }
+
     #[test]
     fn a_cell_of_hundreds_of_shapes_is_checked_through_its_tree_as_each_alone_would_be() {
         use crate::geometry::{Motion, Solid};
@@ -1047,11 +1057,7 @@ pub(crate) mod tests {
         // Boxes, cylinders, spheres and capsules all over the arm's space, one of them moving.
         let obstacles: Vec<Obstacle> = (0..300)
             .map(|k| {
-                let c = Point3::new(
-                    rng.random_range(-0.9..0.9),
-                    rng.random_range(-0.9..0.9),
-                    rng.random_range(0.05..1.2),
-                );
+                let c = point_in(&mut rng, [-0.9, -0.9, 0.05], [0.9, 0.9, 1.2]);
                 match k % 4 {
                     0 => Obstacle::solid(
                         Solid::cuboid(
@@ -1117,11 +1123,7 @@ pub(crate) mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let obstacles: Vec<Obstacle> = (0..12)
             .map(|_| {
-                let c = Point3::new(
-                    rng.random_range(-0.6..0.6),
-                    rng.random_range(-0.6..0.6),
-                    rng.random_range(0.05..0.9),
-                );
+                let c = point_in(&mut rng, [-0.6, -0.6, 0.05], [0.6, 0.6, 0.9]);
                 Obstacle::fixed(c, rng.random_range(0.02..0.08))
             })
             .collect();
