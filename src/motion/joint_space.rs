@@ -16,12 +16,23 @@
 //! **Edges** are certified, not sampled: body by body (the links of one frame), with
 //! clearances `c_a`, `c_b` at the ends and the body's own travel bound
 //! `D_f = Σ_j R_f,j |Δq_j|` ([`Robot::link_sweep_m`]: the shoulder moves far less than the
-//! gripper), the body's clearance anywhere on the segment is at least `(c_a + c_b − D_f) / 2`
-//! (and the self-clearance at least `(s_a + s_b − 2D) / 2`, `D` the whole arm's); a segment
-//! whose bound does not keep the margin for every body is split at its midpoint, to
-//! [`EDGE_DEPTH`] levels, and refused beyond. A pose's clearances are exact up to
-//! [`CLEARANCE_CAP_M`] beyond the margin and that cap above it (a lower bound: obstacles
-//! beyond it are never measured exactly, most of a cluttered cell's).
+//! gripper), the body's clearance anywhere on the segment is at least `(c_a + c_b − D_f) / 2`.
+//! Self pair by self pair, with distances `s_a`, `s_b` at the ends, the pair's distance is at
+//! least `(s_a + s_b − D_p) / 2` with `D_p = Σ_j W_p,j |Δq_j|` ([`Robot::pair_sweep_m`]: only
+//! the joints that move one link of the pair and not the other change its distance; the
+//! whole arm's `(min s_a + min s_b − 2D) / 2` is tried first). A segment whose bounds do not
+//! keep the margin for every body and a positive distance for every pair is split at its
+//! midpoint, to [`EDGE_DEPTH`] levels, and refused beyond. At a midpoint only what the piece's
+//! bounds leave uncertified is queried — the obstacles, or one pair — and the rest bounded
+//! from the ends (`max(c_a, c_b) − D / 2`, which keeps it certified on both halves). A pose's
+//! clearances are exact up to [`CLEARANCE_CAP_M`] beyond the margin and that cap above it (a
+//! lower bound: obstacles beyond it are never measured exactly, most of a cluttered cell's).
+//!
+//! Ours, measured on MotionBenchMaker's UR5 cage: with the whole arm's self bound, 91 % of the
+//! splits were asked for by one pair — the base and the upper arm, 6 mm apart in every pose,
+//! whose distance only the first two joints change while the whole arm's bound charged it
+//! twice the gripper's travel — and a plan took 92,000 pose checks; pair by pair it takes
+//! 13,000, and a midpoint queries only that pair.
 //!
 //! Ours: the whole-arm bound `(min c_a + min c_b − D) / 2` with one `D` for the whole arm, as
 //! before, certified the same edges only after many more splits in a cluttered cell (a
@@ -39,7 +50,11 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::geometry::Scene;
 use crate::plan::{PlanContext, PlanError};
-use crate::robot::collision::{ArmClearance, ArmShapes, PREDICTION_M};
+use std::rc::Rc;
+
+use nalgebra::Isometry3;
+
+use crate::robot::collision::{ArmClearance, ArmShapes, PREDICTION_M, SELF_EXACT_M};
 use crate::robot::{Joints, MAX_FRAMES, Robot};
 
 /// Bisection depth of an edge check (a segment is split into at most 2¹⁰ pieces).
@@ -53,7 +68,10 @@ pub const CLEARANCE_CAP_M: f64 = 0.05;
 pub struct JointSpaceParams {
     /// Most random samples. Default 4000.
     pub max_samples: usize,
-    /// Largest extension of a tree, as the arm-travel bound `D` (m). Default 0.1.
+    /// Largest extension of a tree, as the arm-travel bound `D` (m). Default 0.2 (on
+    /// MotionBenchMaker's UR5, 21 problems: median plan 619 ms at 0.1, 503 at 0.2, 534 at 0.4,
+    /// the slowest 2,325 / 1,984 / 796 ms; Panda's median 110 / 95 / 95 ms, one Panda problem
+    /// unsolved at 0.1; online sessions of the random arm suite arrive as often at each).
     pub step_m: f64,
     /// Shortcut attempts on the found path. Default 200.
     pub shortcuts: usize,
@@ -67,7 +85,7 @@ impl Default for JointSpaceParams {
     fn default() -> Self {
         Self {
             max_samples: 4000,
-            step_m: 0.1,
+            step_m: 0.2,
             shortcuts: 200,
             extra_margin_m: 0.002,
         }
@@ -88,12 +106,16 @@ pub enum JointSpaceError {
 }
 
 /// A pose's clearances: to the obstacles and floor (the least, and each body's: the links of
-/// one frame), and to the robot itself.
-#[derive(Debug, Clone, Copy)]
+/// one frame), and to the robot itself (the least, and each checked pair's).
+#[derive(Debug, Clone)]
 struct Clear {
     env_m: f64,
     by_frame: [f64; MAX_FRAMES],
     self_m: f64,
+    /// Each checked self pair's distance, in `robot.self_collision.checked`'s order: exact
+    /// below [`SELF_EXACT_M`], a lower bound of at least that above. Shared by the tree node
+    /// and the pieces that end at it.
+    own: Rc<[f64]>,
 }
 
 /// The whole-arm validity checks of a static scene.
@@ -109,10 +131,14 @@ struct Checker<'a> {
     /// Each frame's travel bound per unit of each joint's motion: the largest of its links'
     /// ([`Robot::link_sweep_m`]); frames without shapes are not listed.
     frame_sweep: Vec<(usize, Joints)>,
+    /// [`Robot::pair_sweep_m`] of each checked self pair (`robot.self_collision.checked`).
+    pair_sweep: Vec<Joints>,
     /// The pieces of the segment [`Checker::edge`] is certifying (kept for its buffer).
     pieces: std::collections::VecDeque<(Joints, Clear, Joints, Clear, u32)>,
     /// Whose deadline (or cancellation) stops the checks.
     ctx: Option<&'a PlanContext>,
+    /// Obstacle queries made (a pose's clearances from the scene and the floor).
+    env_queries: usize,
     /// Why the checks stopped: from then on every pose is refused.
     stopped: Option<PlanError>,
 }
@@ -140,6 +166,12 @@ impl<'a> Checker<'a> {
                 None => frame_sweep.push((link.frame, *r)),
             }
         }
+        let pair_sweep = robot
+            .self_collision
+            .checked
+            .iter()
+            .map(|&(la, lb)| robot.pair_sweep_m(la, lb))
+            .collect();
         Checker {
             robot,
             shapes: &robot.collision,
@@ -148,8 +180,10 @@ impl<'a> Checker<'a> {
             extra_margin_m,
             scratch: ArmShapes::scratch(robot),
             frame_sweep,
+            pair_sweep,
             pieces: std::collections::VecDeque::new(),
             ctx,
+            env_queries: 0,
             stopped: None,
         }
     }
@@ -172,6 +206,156 @@ impl<'a> Checker<'a> {
         if !self.robot.within_limits(q) {
             return None;
         }
+        let (env_m, by_frame) = self.env_at(q)?;
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        let n = self.robot.frame_count().min(MAX_FRAMES);
+        self.robot.frames(q, &mut frames[..n]);
+        let own: Rc<[f64]> = self
+            .robot
+            .self_collision
+            .checked
+            .iter()
+            .map(|&(la, lb)| {
+                self.shapes
+                    .pair_distance_below(&frames[..n], la, lb, SELF_EXACT_M)
+            })
+            .collect();
+        let self_m = own.iter().copied().fold(PREDICTION_M, f64::min);
+        (self_m > 0.0 && self_m >= self.robot.self_margin_m).then_some(Clear {
+            env_m,
+            by_frame,
+            self_m,
+            own,
+        })
+    }
+
+    /// Whether the joint-space segment between two checked poses is certified clear (module
+    /// docs). The pieces are taken coarsest first (breadth first: the midpoint, then the
+    /// quarter points, ...), so that a segment through an obstacle is refused after a few
+    /// pose checks instead of after certifying everything on one side of it first (shortcut
+    /// attempts across a cluttered cell are mostly such segments: 18 times fewer pose checks
+    /// on a MotionBenchMaker box problem). The same segments are certified either way.
+    fn edge(&mut self, a: &Joints, ca: &Clear, b: &Joints, cb: &Clear, depth: u32) -> bool {
+        let mut pieces = std::mem::take(&mut self.pieces);
+        pieces.clear();
+        pieces.push_back((*a, ca.clone(), *b, cb.clone(), depth));
+        let certified = loop {
+            let Some((a, ca, b, cb, depth)) = pieces.pop_front() else {
+                break true;
+            };
+            if self.piece_clear(&a, &ca, &b, &cb) {
+                continue;
+            }
+            if depth == 0 {
+                break false;
+            }
+            let mid: Joints = Joints::from_fn(a.len(), |j| 0.5 * (a[j] + b[j]));
+            match self.midpoint(&a, &ca, &b, &cb, &mid) {
+                Some(cm) => {
+                    pieces.push_back((a, ca, mid, cm.clone(), depth - 1));
+                    pieces.push_back((mid, cm, b, cb, depth - 1));
+                }
+                None => break false,
+            }
+        };
+        self.pieces = pieces;
+        certified
+    }
+
+    /// Whether the bounds of the module docs certify the segment `a`–`b` as it is.
+    fn piece_clear(&self, a: &Joints, ca: &Clear, b: &Joints, cb: &Clear) -> bool {
+        let travel = a.zip_map(b, |x, y| (y - x).abs());
+        let d = self.robot.travel_bound_m(a, b);
+        // The whole arm's self bound first (both links moving by `d`), then pair by pair.
+        let self_ok = (ca.self_m + cb.self_m - 2.0 * d) / 2.0 > 0.0
+            || (0..self.pair_sweep.len()).all(|p| self.pair_certified(p, &travel, ca, cb));
+        self_ok && self.env_certified(&travel, d, ca, cb)
+    }
+
+    /// Whether the obstacle bound keeps the margin on the piece whose joints travel `travel`
+    /// (arm-travel bound `d`) between ends of clearances `ca` and `cb`: the whole arm's, or
+    /// body by body.
+    fn env_certified(&self, travel: &Joints, d: f64, ca: &Clear, cb: &Clear) -> bool {
+        (ca.env_m + cb.env_m - d) / 2.0 >= self.margin_m
+            || self.frame_sweep.iter().all(|(f, r)| {
+                (ca.by_frame[*f] + cb.by_frame[*f] - travel.dot(r)) / 2.0 >= self.margin_m
+            })
+    }
+
+    /// Whether self pair `p`'s bound stays positive on the piece whose joints travel `travel`.
+    fn pair_certified(&self, p: usize, travel: &Joints, ca: &Clear, cb: &Clear) -> bool {
+        (ca.own[p] + cb.own[p] - travel.dot(&self.pair_sweep[p])) / 2.0 > 0.0
+    }
+
+    /// The clearances at `mid`, the midpoint of the piece `a`–`b` that [`Checker::piece_clear`]
+    /// did not certify: what the piece's bounds do certify — the obstacles, a self pair — is
+    /// bounded from the ends instead of queried (`max(c_a, c_b) − D / 2`: the midpoint is at
+    /// most half the piece's travel `D` from either end), which keeps it certified on both
+    /// halves (`c_a + (c_b − D/2) − D/2 ≥ c_a + c_b − D`); the rest is queried as
+    /// [`Checker::pose`] does. `None` when a queried part does not keep the margin (the
+    /// obstacles') or the self margin. The midpoint of two configurations within the limits is
+    /// within them.
+    fn midpoint(
+        &mut self,
+        a: &Joints,
+        ca: &Clear,
+        b: &Joints,
+        cb: &Clear,
+        mid: &Joints,
+    ) -> Option<Clear> {
+        if self.stopped.is_some() {
+            return None;
+        }
+        if let Some(Err(e)) = self.ctx.map(PlanContext::check) {
+            self.stopped = Some(e);
+            return None;
+        }
+        let travel = a.zip_map(b, |x, y| (y - x).abs());
+        let d = self.robot.travel_bound_m(a, b);
+        let cap = self.margin_m + CLEARANCE_CAP_M;
+        let (env_m, by_frame) = if self.env_certified(&travel, d, ca, cb) {
+            let mut by_frame = [cap; MAX_FRAMES];
+            let mut least = f64::INFINITY;
+            for (f, r) in &self.frame_sweep {
+                by_frame[*f] = ca.by_frame[*f].max(cb.by_frame[*f]) - travel.dot(r) / 2.0;
+                least = least.min(by_frame[*f]);
+            }
+            (least.max(ca.env_m.max(cb.env_m) - d / 2.0), by_frame)
+        } else {
+            self.env_at(mid)?
+        };
+        let mut frames: Option<[Isometry3<f64>; MAX_FRAMES]> = None;
+        let n = self.robot.frame_count().min(MAX_FRAMES);
+        let mut own = Vec::with_capacity(self.pair_sweep.len());
+        for (p, &(la, lb)) in self.robot.self_collision.checked.iter().enumerate() {
+            if self.pair_certified(p, &travel, ca, cb) {
+                own.push(ca.own[p].max(cb.own[p]) - travel.dot(&self.pair_sweep[p]) / 2.0);
+                continue;
+            }
+            let frames = frames.get_or_insert_with(|| {
+                let mut f = [Isometry3::identity(); MAX_FRAMES];
+                self.robot.frames(mid, &mut f[..n]);
+                f
+            });
+            let s = self
+                .shapes
+                .pair_distance_below(&frames[..n], la, lb, SELF_EXACT_M);
+            if s <= 0.0 || s < self.robot.self_margin_m {
+                return None;
+            }
+            own.push(s);
+        }
+        Some(Clear {
+            env_m,
+            by_frame,
+            self_m: own.iter().copied().fold(PREDICTION_M, f64::min),
+            own: own.into(),
+        })
+    }
+
+    /// The obstacle clearances at `q` (the least, and body by body) if it keeps the margin.
+    fn env_at(&mut self, q: &Joints) -> Option<(f64, [f64; MAX_FRAMES])> {
+        self.env_queries += 1;
         let cap = self.margin_m + CLEARANCE_CAP_M;
         let env_m = self
             .shapes
@@ -186,59 +370,7 @@ impl<'a> Checker<'a> {
                 *f = f.min(c.distance_m);
             }
         }
-        let self_m = self
-            .shapes
-            .self_clearance(self.robot, q)
-            .map_or(PREDICTION_M, |s| s.distance_m);
-        (self_m > 0.0 && self_m >= self.robot.self_margin_m).then_some(Clear {
-            env_m,
-            by_frame,
-            self_m,
-        })
-    }
-
-    /// Whether the joint-space segment between two checked poses is certified clear (module
-    /// docs). The pieces are taken coarsest first (breadth first: the midpoint, then the
-    /// quarter points, ...), so that a segment through an obstacle is refused after a few
-    /// pose checks instead of after certifying everything on one side of it first (shortcut
-    /// attempts across a cluttered cell are mostly such segments: 18 times fewer pose checks
-    /// on a MotionBenchMaker box problem). The same segments are certified either way.
-    fn edge(&mut self, a: &Joints, ca: Clear, b: &Joints, cb: Clear, depth: u32) -> bool {
-        let mut pieces = std::mem::take(&mut self.pieces);
-        pieces.clear();
-        pieces.push_back((*a, ca, *b, cb, depth));
-        let certified = loop {
-            let Some((a, ca, b, cb, depth)) = pieces.pop_front() else {
-                break true;
-            };
-            if self.piece_clear(&a, &ca, &b, &cb) {
-                continue;
-            }
-            if depth == 0 {
-                break false;
-            }
-            let mid: Joints = Joints::from_fn(a.len(), |j| 0.5 * (a[j] + b[j]));
-            match self.pose(&mid) {
-                Some(cm) => {
-                    pieces.push_back((a, ca, mid, cm, depth - 1));
-                    pieces.push_back((mid, cm, b, cb, depth - 1));
-                }
-                None => break false,
-            }
-        };
-        self.pieces = pieces;
-        certified
-    }
-
-    /// Whether the bounds of the module docs certify the segment `a`–`b` as it is.
-    fn piece_clear(&self, a: &Joints, ca: &Clear, b: &Joints, cb: &Clear) -> bool {
-        let d = self.robot.travel_bound_m(a, b);
-        let env_ok = (ca.env_m + cb.env_m - d) / 2.0 >= self.margin_m
-            || self.frame_sweep.iter().all(|(f, r)| {
-                let d_f: f64 = (0..a.len()).map(|j| (b[j] - a[j]).abs() * r[j]).sum();
-                (ca.by_frame[*f] + cb.by_frame[*f] - d_f) / 2.0 >= self.margin_m
-            });
-        env_ok && (ca.self_m + cb.self_m - 2.0 * d) / 2.0 > 0.0
+        Some((env_m, by_frame))
     }
 }
 
@@ -271,10 +403,10 @@ impl Tree {
 
     /// The root-to-node path of node `i`.
     fn branch(&self, mut i: usize) -> Vec<(Joints, Clear)> {
-        let mut out = vec![(self.q[i], self.clear[i])];
+        let mut out = vec![(self.q[i], self.clear[i].clone())];
         while i != 0 {
             i = self.parent[i];
-            out.push((self.q[i], self.clear[i]));
+            out.push((self.q[i], self.clear[i].clone()));
         }
         out.reverse();
         out
@@ -309,7 +441,7 @@ fn extend(checker: &mut Checker<'_>, tree: &mut Tree, target: &Joints, step_m: f
     let Some(c) = node else {
         return Extend::Trapped;
     };
-    if !checker.edge(&from, tree.clear[near], &q, c, EDGE_DEPTH) {
+    if !checker.edge(&from, &tree.clear[near], &q, &c, EDGE_DEPTH) {
         return Extend::Trapped;
     }
     tree.q.push(q);
@@ -349,7 +481,7 @@ pub fn rrt_connect(
     let cs = cs.ok_or(JointSpaceError::Blocked { which: "start" })?;
     let cg = cg.ok_or(JointSpaceError::Blocked { which: "goal" })?;
     let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed);
-    let direct = checker.edge(start, cs, goal, cg, EDGE_DEPTH);
+    let direct = checker.edge(start, &cs, goal, &cg, EDGE_DEPTH);
     if let Some(e) = stopped(&mut checker) {
         return Err(e);
     }
@@ -443,8 +575,8 @@ fn shortcut(
         }
         let i = rng.random_range(0..path.len() - 2);
         let j = rng.random_range(i + 2..path.len());
-        let ((qa, ca), (qb, cb)) = (path[i], path[j]);
-        if checker.edge(&qa, ca, &qb, cb, EDGE_DEPTH) {
+        let ((qa, ca), (qb, cb)) = (&path[i], &path[j]);
+        if checker.edge(qa, ca, qb, cb, EDGE_DEPTH) {
             path.drain(i + 1..j);
         }
     }
@@ -487,7 +619,7 @@ mod tests {
             checker.pose(&b).expect("b clear"),
         );
         assert!(
-            !checker.edge(&a, ca, &b, cb, EDGE_DEPTH),
+            !checker.edge(&a, &ca, &b, &cb, EDGE_DEPTH),
             "the straight turn is blocked"
         );
         let path = rrt_connect(&r, &s, &a, &b, 0.005, &params, &ctx).expect("a path");
@@ -507,6 +639,111 @@ mod tests {
         // Deterministic: the same seed gives the same path.
         let again = rrt_connect(&r, &s, &a, &b, 0.005, &params, &ctx).expect("a path");
         assert_eq!(path, again);
+    }
+
+    /// Random clear configurations of the bundled arm among spheres: every edge the checker
+    /// certifies — its midpoints partly bounded from the ends, self pairs one by one — keeps
+    /// the margin from the obstacles and stays contact-free with itself when sampled finely;
+    /// and an edge whose obstacle bound holds at its ends queries no obstacle in between.
+    #[test]
+    fn every_certified_edge_is_clear_when_sampled_and_what_its_ends_certify_is_not_queried() {
+        let r = Robot::bundled().expect("loads");
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let spheres: Vec<Obstacle> = (0..12)
+            .map(|_| {
+                let c = Point3::new(
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(0.1..0.9),
+                );
+                Obstacle::fixed(c, rng.random_range(0.03..0.08))
+            })
+            .collect();
+        let s = scene(spheres);
+        let margin = 0.005;
+        let mut checker = Checker::new(&r, &s, margin, 0.0, None);
+        let mut clear = Vec::new();
+        while clear.len() < 40 {
+            let q = Joints::from_fn(r.dof(), |j| {
+                let joint = &r.joints[j];
+                rng.random_range(joint.lower_rad.max(-3.0)..=joint.upper_rad.min(3.0))
+            });
+            if let Some(c) = checker.pose(&q) {
+                clear.push((q, c));
+            }
+        }
+        let mut scratch = ArmShapes::scratch(&r);
+        let (mut certified, mut refused) = (0, 0);
+        for w in clear.windows(2) {
+            let ((a, ca), (b, _)) = (&w[0], &w[1]);
+            // Short edges, like the trees' and the shortcuts' that certify.
+            let near = Joints::from_fn(r.dof(), |j| a[j] + 0.15 * (b[j] - a[j]));
+            let Some(cn) = checker.pose(&near) else {
+                continue;
+            };
+            if !checker.edge(a, ca, &near, &cn, EDGE_DEPTH) {
+                refused += 1;
+                continue;
+            }
+            certified += 1;
+            for k in 0..=100 {
+                let u = k as f64 / 100.0;
+                let q: Joints = a.zip_map(&near, |x, y| x + (y - x) * u);
+                let c = r.collision.clearances(&r, &q, &s, 0.0, &mut scratch);
+                assert!(c.distance_m >= margin - 1e-12, "{} at {u}", c.distance_m);
+                let own = r
+                    .collision
+                    .self_clearance(&r, &q)
+                    .map_or(1.0, |c| c.distance_m);
+                assert!(own > 0.0, "self {own} at {u}");
+            }
+        }
+        assert!(certified >= 10 && refused >= 1, "{certified} / {refused}");
+
+        // A midpoint of a piece whose obstacle bound holds: its clearances are bounded from
+        // the ends, not queried, and they are lower bounds of the exact ones; with the ends
+        // said to be at the margin, the obstacles are queried.
+        let a = r.home();
+        let b = Joints::from_fn(r.dof(), |j| a[j] + 0.005 * (j as f64 + 1.0));
+        let mid = a.zip_map(&b, |x, y| 0.5 * (x + y));
+        let s = scene(vec![Obstacle::fixed(Point3::new(0.6, 0.0, 0.3), 0.1)]);
+        let mut checker = Checker::new(&r, &s, margin, 0.0, None);
+        let (ca, cb) = (
+            checker.pose(&a).expect("clear"),
+            checker.pose(&b).expect("clear"),
+        );
+        assert_eq!(checker.env_queries, 2);
+        let cm = checker.midpoint(&a, &ca, &b, &cb, &mid).expect("clear");
+        assert_eq!(checker.env_queries, 2, "certified: not queried");
+        let exact = r.collision.clearances(&r, &mid, &s, 0.0, &mut scratch);
+        assert!(cm.env_m >= margin && cm.env_m <= exact.distance_m + 1e-12);
+        for (c, link) in scratch.iter().zip(&r.links) {
+            assert!(
+                cm.by_frame[link.frame] <= c.distance_m + 1e-12,
+                "{}",
+                link.name
+            );
+        }
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        let n = r.frame_count();
+        r.frames(&mid, &mut frames[..n]);
+        for (p, &(la, lb)) in r.self_collision.checked.iter().enumerate() {
+            let d = r
+                .collision
+                .pair_distance_below(&frames[..n], la, lb, PREDICTION_M);
+            assert!(cm.own[p] > 0.0 && cm.own[p] <= d + 1e-12, "pair {p}");
+        }
+        let at_margin = |c: &Clear| Clear {
+            env_m: margin,
+            by_frame: [margin; MAX_FRAMES],
+            ..c.clone()
+        };
+        let queried = checker.midpoint(&a, &at_margin(&ca), &b, &at_margin(&cb), &mid);
+        assert_eq!(checker.env_queries, 3, "not certified: queried");
+        assert!(
+            (queried.expect("clear").env_m - exact.distance_m.min(margin + CLEARANCE_CAP_M)).abs()
+                < 1e-12
+        );
     }
 
     #[test]

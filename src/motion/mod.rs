@@ -227,8 +227,11 @@ pub use crate::robot::arm::Fallback;
 
 /// Longest joint-space step between the points the fallback's path is timed through, as the
 /// arm-travel bound of [`Robot::travel_bound_m`] (m): the joint spline through them stays
-/// close to the certified straight segments.
-const TIMING_STEP_M: f64 = 0.01;
+/// close to the certified straight segments. Every point costs an exact whole-arm query: on
+/// MotionBenchMaker (21 problems per robot), 10 mm made the points' check half the UR5's plan
+/// time, 30 mm takes the median from 533 to 340 ms (Panda 95 to 68 ms) with the same problems
+/// solved, and 100 mm lost one to a spline that strayed into a shelf.
+const TIMING_STEP_M: f64 = 0.03;
 
 /// Most capsules one moving obstacle's sweep may take ([`Scene::swept`]).
 const SWEEP_PIECES: usize = 32;

@@ -85,6 +85,13 @@ impl Joints {
         &self.values
     }
 
+    /// `Σ_j self_j · other_j`: with joint travels and lever arms (m/rad), how far the motion
+    /// moves a point ([`crate::robot::Robot::link_sweep_m`]) or changes a pair's distance
+    /// ([`crate::robot::Robot::pair_sweep_m`]).
+    pub fn dot(&self, other: &Joints) -> f64 {
+        self.iter().zip(other.iter()).map(|(a, b)| a * b).sum()
+    }
+
     /// The largest absolute value (0 for none).
     pub fn max_abs(&self) -> f64 {
         self.iter().fold(0.0, |m, v| m.max(v.abs()))

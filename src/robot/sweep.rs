@@ -117,7 +117,7 @@ pub fn checked_motion(
         for (p, &(la, lb)) in pairs.iter().enumerate() {
             let chained = since
                 .as_ref()
-                .map(|travel| own[before - pairs.len() + p] - weighted(travel, &pair_sweep[p]));
+                .map(|travel| own[before - pairs.len() + p] - travel.dot(&pair_sweep[p]));
             own.push(match chained {
                 Some(d) if d > 0.0 && d >= robot.self_margin_m => d,
                 _ => shapes.pair_distance_below(&frames[..nf], la, lb, SELF_EXACT_M),
@@ -257,13 +257,6 @@ fn collision_error(
     }
 }
 
-/// `Σ_j travel_j · weight_j`: how far (m) joint travels `travel` move a point (or change a
-/// pair's distance) whose lever arms per joint are `weights` ([`Robot::link_sweep_m`],
-/// [`Robot::pair_sweep_m`]).
-fn weighted(travel: &Joints, weights: &Joints) -> f64 {
-    travel.iter().zip(weights.iter()).map(|(t, w)| t * w).sum()
-}
-
 /// A trajectory point for the continuous check.
 struct Pose<'a> {
     q: Joints,
@@ -335,7 +328,7 @@ impl Sweep<'_> {
         lowest: &mut ArmClearance,
     ) -> Result<(), Hit> {
         let travel = self.motion.travel(a.t_s, b.t_s);
-        let moved = |weights: &Joints| weighted(&travel, weights);
+        let moved = |weights: &Joints| travel.dot(weights);
         let obstacles_m = self.obstacle_speed_m_s * (b.t_s - a.t_s).abs();
         // The environment, link by link: the least bound, its link and the nearer end.
         let mut bound = f64::INFINITY;
@@ -414,8 +407,7 @@ impl Sweep<'_> {
                 self.motion.travel(t_mid, b.t_s),
             );
             for (p, (d, weights)) in here_own.iter_mut().zip(self.pair_sweep).enumerate() {
-                *d = (a.own[p] - weighted(&to_mid, weights))
-                    .max(b.own[p] - weighted(&from_mid, weights));
+                *d = (a.own[p] - to_mid.dot(weights)).max(b.own[p] - from_mid.dot(weights));
             }
         } else {
             for (d, &(la, lb)) in here_own.iter_mut().zip(&self.robot.self_collision.checked) {
