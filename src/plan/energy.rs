@@ -48,10 +48,21 @@
 //! that holds and returns the floor there without evaluating either exponential (the two
 //! exponentials are most of SDS's run time). The floor is a constant, so this changes no
 //! comparison between nearby positions by more than `1e−13` per obstacle.
+//!
+//! From [`TREE_MIN_OBSTACLES`] sphere and capsule neurons on, a bounding-volume hierarchy over
+//! each neuron's range (the ball beyond which it is at its floor for the tip and for every
+//! probe, [`NeuronIndex`]) finds the few neurons a point or a probe is in range of; the rest
+//! contribute the floor each, counted instead of visited. The sums then add the same terms in
+//! another order (equal to the list's within rounding, ~1e−15 relative), minima are the
+//! list's exactly. `arm-paper` among 300 extra spheres spent 44 % of its SDS plan in the
+//! probes' neurons, one segment distance per obstacle per probe.
+
+use std::sync::Arc;
 
 use nalgebra::{Point3, Vector3};
 
-use crate::geometry::{Obstacle, Solid, SolidKind};
+use crate::geometry::broad::TREE_MIN_OBSTACLES;
+use crate::geometry::{Obstacle, ObstacleTree, Solid, SolidKind};
 
 /// The logistic function.
 #[inline]
@@ -231,6 +242,11 @@ impl SolidNeuron {
     }
 }
 
+/// Whether every coordinate of `p` is finite.
+fn finite(p: &Point3<f64>) -> bool {
+    p.coords.iter().all(|v| v.is_finite())
+}
+
 /// A k = 1 neuron on a signed clearance `c` to a surface, as a sphere of radius `l` whose
 /// surface is at `c = 0` (module docs, (2)); `None` where `u / T` is below `cutoff` (the floor).
 #[inline]
@@ -249,6 +265,44 @@ pub struct EnergyNetwork {
     solids: Vec<SolidNeuron>,
     temperature: f64,
     floor: f64,
+    /// The sphere and capsule neurons' broad phase, from [`TREE_MIN_OBSTACLES`] of them on.
+    index: Option<NeuronIndex>,
+}
+
+/// A bounding-volume hierarchy over the sphere and capsule neurons' ranges at one
+/// temperature (module docs): neuron `j`'s range is the ball about its core's midpoint of
+/// radius `|axis| / 2 + R·√(1 − CUTOFF·T)`, beyond which its tip output is the floor; a probe
+/// of radius `g` along `a`–`b` leaves a neuron at its floor unless the ball comes within
+/// `g·√(1 − PROBE_CUTOFF·T) + |b − a| / 2` of the probe's midpoint (the probe's cutoff is the
+/// nearer one). A function of the neurons, so it takes no part in comparing networks.
+#[derive(Debug, Clone)]
+struct NeuronIndex(Arc<ObstacleTree>);
+
+impl PartialEq for NeuronIndex {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl NeuronIndex {
+    /// The index of `neurons` (radii `radii`) at `temperature`, or `None` below
+    /// [`TREE_MIN_OBSTACLES`] (a list is as fast).
+    fn over(neurons: &[PenaltyNeuron], radii: &[f64], temperature: f64) -> Option<Self> {
+        if neurons.len() < TREE_MIN_OBSTACLES {
+            return None;
+        }
+        let tip = (1.0 - CUTOFF_U_OVER_T * temperature).sqrt();
+        let ranges: Vec<Obstacle> = neurons
+            .iter()
+            .zip(radii)
+            .map(|(n, r)| {
+                let range = 0.5 * n.axis.norm() + r * tip;
+                // A hair wider, so that rounding never leaves out a neuron at its boundary.
+                Obstacle::fixed(n.center + 0.5 * n.axis, range * (1.0 + 1e-9) + 1e-12)
+            })
+            .collect();
+        Some(Self(Arc::new(ObstacleTree::new(&ranges))))
+    }
 }
 
 impl EnergyNetwork {
@@ -272,13 +326,22 @@ impl EnergyNetwork {
             neurons.push(PenaltyNeuron::new(c, axis, r, temperature));
             radii.push(r);
         }
+        let index = NeuronIndex::over(&neurons, &radii, temperature);
         Self {
             neurons,
             radii,
             solids: Vec::new(),
             temperature,
             floor: second_layer(f64::NEG_INFINITY, temperature),
+            index,
         }
+    }
+
+    /// The same network answering every query from its list (for comparing the two).
+    #[cfg(test)]
+    fn listed(mut self) -> Self {
+        self.index = None;
+        self
     }
 
     /// A network over `obstacles` (grown as they are) at time 0, in coordinates `(p − origin)
@@ -336,6 +399,7 @@ impl EnergyNetwork {
         }
         self.temperature = temperature;
         self.floor = second_layer(f64::NEG_INFINITY, temperature);
+        self.index = NeuronIndex::over(&self.neurons, &self.radii, temperature);
     }
 
     /// Output of neuron `j`'s second layer at `p` (eq. 2).
@@ -348,14 +412,31 @@ impl EnergyNetwork {
     #[inline]
     pub fn energy(&self, p: &Point3<f64>) -> f64 {
         let t = self.temperature;
-        let mut q = 0.0;
-        for n in &self.neurons {
+        let output = |n: &PenaltyNeuron| {
             let d_sq = n.core_dist_sq(p);
-            q += if d_sq > n.cutoff_dist_sq {
+            if d_sq > n.cutoff_dist_sq {
                 self.floor
             } else {
                 second_layer(1.0 - d_sq * n.inv_radius_sq, t)
-            };
+            }
+        };
+        let mut q = 0.0;
+        // A point that is not finite is no place: the list makes every term NaN, as it should.
+        match self.index.as_ref().filter(|_| finite(p)) {
+            Some(index) => {
+                let mut visited = 0;
+                index.0.visit(p, 0.0, |j| {
+                    visited += 1;
+                    q += output(&self.neurons[j]);
+                    0.0
+                });
+                q += (self.neurons.len() - visited) as f64 * self.floor;
+            }
+            None => {
+                for n in &self.neurons {
+                    q += output(n);
+                }
+            }
         }
         for n in &self.solids {
             q += n.output(p, t, self.floor);
@@ -368,13 +449,29 @@ impl EnergyNetwork {
     /// has). Beyond it the probe contributes exactly [`EnergyNetwork::probe_floor`].
     pub fn probe_slack(&self, a: &Point3<f64>, b: &Point3<f64>, grow: f64) -> f64 {
         let reach = (1.0 - PROBE_CUTOFF_U_OVER_T * self.temperature).sqrt();
-        self.neurons
+        let slack =
+            |j: usize| self.neurons[j].core_dist_to_segment(a, b) - (self.radii[j] + grow) * reach;
+        // A solid's k = 1 neuron leaves its floor where `c + L < L·reach`.
+        let solids = self
+            .solids
             .iter()
-            .zip(&self.radii)
-            .map(|(n, r)| n.core_dist_to_segment(a, b) - (r + grow) * reach)
-            // A solid's k = 1 neuron leaves its floor where `c + L < L·reach`.
-            .chain(self.solids.iter().map(|n| n.probe_slack(a, b, grow, reach)))
-            .fold(f64::INFINITY, f64::min)
+            .map(|n| n.probe_slack(a, b, grow, reach))
+            .fold(f64::INFINITY, f64::min);
+        match &self.index {
+            // A neuron whose range ball is `e` from the probe's midpoint has a slack of at
+            // least `e − g·reach − |b − a| / 2` (its range radius holds `R·√(1 − CUTOFF·T)`
+            // ≥ `R·reach`): the search narrows to what can still beat the least found.
+            Some(index) => {
+                let spread = grow * reach + 0.5 * (b - a).norm();
+                let mut least = solids;
+                index.0.visit(&nalgebra::center(a, b), least + spread, |j| {
+                    least = least.min(slack(j));
+                    least + spread
+                });
+                least
+            }
+            None => (0..self.neurons.len()).map(slack).fold(solids, f64::min),
+        }
     }
 
     /// What a probe far from every obstacle contributes: `neurons × floor`.
@@ -396,17 +493,38 @@ impl EnergyNetwork {
     pub fn energy_grown(&self, a: &Point3<f64>, b: &Point3<f64>, grow: f64) -> f64 {
         let t = self.temperature;
         let cutoff = 1.0 - PROBE_CUTOFF_U_OVER_T * t;
-        let mut q = 0.0;
-        for (n, r) in self.neurons.iter().zip(&self.radii) {
-            let big = r + grow;
+        let output = |j: usize| {
+            let big = self.radii[j] + grow;
             let big_sq = big * big;
-            let d = n.core_dist_to_segment(a, b);
+            let d = self.neurons[j].core_dist_to_segment(a, b);
             let d_sq = d * d;
-            q += if d_sq > big_sq * cutoff {
+            if d_sq > big_sq * cutoff {
                 self.floor
             } else {
                 second_layer(1.0 - d_sq / big_sq, t)
-            };
+            }
+        };
+        let mut q = 0.0;
+        match self
+            .index
+            .as_ref()
+            .filter(|_| finite(a) && finite(b) && grow.is_finite())
+        {
+            Some(index) => {
+                let reach = grow * cutoff.sqrt() + 0.5 * (b - a).norm();
+                let mut visited = 0;
+                index.0.visit(&nalgebra::center(a, b), reach, |j| {
+                    visited += 1;
+                    q += output(j);
+                    reach
+                });
+                q += (self.neurons.len() - visited) as f64 * self.floor;
+            }
+            None => {
+                for j in 0..self.neurons.len() {
+                    q += output(j);
+                }
+            }
         }
         if !self.solids.is_empty() {
             let reach = (1.0 - PROBE_CUTOFF_U_OVER_T * t).sqrt();
@@ -497,6 +615,83 @@ mod tests {
         let (a, b) = (Point3::new(13.5, -5.0, 3.0), Point3::new(13.5, 9.0, 3.0));
         assert!(net.probe_slack(&a, &b, 0.5) > 0.0);
         assert!((net.energy_grown(&a, &b, 0.5) - net.probe_floor()).abs() < 1e-15);
+    }
+
+    /// 300 spheres and capsules: through the index, the energy of points and probes is the
+    /// list's within rounding and the probes' slack is the list's exactly — at two
+    /// temperatures (the index is rebuilt with the ranges).
+    #[test]
+    fn the_index_answers_as_the_list_does() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let capsules: Vec<(Point3<f64>, Vector3<f64>, f64)> = (0..300)
+            .map(|k| {
+                let c = Point3::new(
+                    rng.random_range(-20.0..20.0),
+                    rng.random_range(-20.0..20.0),
+                    rng.random_range(-20.0..20.0),
+                );
+                let axis = if k % 3 == 0 {
+                    Vector3::new(
+                        rng.random_range(-2.0..2.0),
+                        rng.random_range(-2.0..2.0),
+                        0.5,
+                    )
+                } else {
+                    Vector3::zeros()
+                };
+                (c, axis, rng.random_range(0.3..2.0))
+            })
+            .collect();
+        let mut indexed = EnergyNetwork::with_capsules(capsules.clone(), 0.25);
+        assert!(indexed.index.is_some());
+        let mut listed = EnergyNetwork::with_capsules(capsules, 0.25).listed();
+        let (mut in_range, mut slack_below) = (0, 0);
+        for t in [0.25, 0.05] {
+            indexed.set_temperature(t);
+            listed.set_temperature(t);
+            for _ in 0..2000 {
+                let mut point = || {
+                    Point3::new(
+                        rng.random_range(-22.0..22.0),
+                        rng.random_range(-22.0..22.0),
+                        rng.random_range(-22.0..22.0),
+                    )
+                };
+                let (p, a) = (point(), point());
+                let b = a + Vector3::new(
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                    1.0,
+                );
+                let grow = rng.random_range(0.0..1.5);
+                let (e, f) = (indexed.energy(&p), listed.energy(&p));
+                assert!((e - f).abs() <= 1e-12 * f.abs(), "{e} vs {f}");
+                let (e, f) = (
+                    indexed.energy_grown(&a, &b, grow),
+                    listed.energy_grown(&a, &b, grow),
+                );
+                assert!((e - f).abs() <= 1e-12 * f.abs(), "{e} vs {f}");
+                if f > listed.probe_floor() + 1e-9 {
+                    in_range += 1;
+                }
+                let (e, f) = (
+                    indexed.probe_slack(&a, &b, grow),
+                    listed.probe_slack(&a, &b, grow),
+                );
+                assert_eq!(e, f);
+                if f < 0.0 {
+                    slack_below += 1;
+                }
+            }
+        }
+        // Both sides of the cutoffs were exercised.
+        assert!(
+            in_range > 100 && slack_below > 100,
+            "{in_range} {slack_below}"
+        );
+        let nan = Point3::new(f64::NAN, 0.0, 0.0);
+        assert!(indexed.energy(&nan).is_nan());
     }
 
     #[test]
