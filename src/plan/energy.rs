@@ -51,7 +51,7 @@
 //!
 //! From [`TREE_MIN_OBSTACLES`] sphere and capsule neurons on, a bounding-volume hierarchy over
 //! each neuron's range (the ball beyond which it is at its floor for the tip and for every
-//! probe, [`NeuronIndex`]) finds the few neurons a point or a probe is in range of; the rest
+//! probe, `NeuronIndex`) finds the few neurons a point or a probe is in range of; the rest
 //! contribute the floor each, counted instead of visited. The sums then add the same terms in
 //! another order (equal to the list's within rounding, ~1e−15 relative), minima are the
 //! list's exactly. `arm-paper` among 300 extra spheres spent 44 % of its SDS plan in the
