@@ -383,6 +383,7 @@ pub fn fallback_with(
                         global_path: Vec::new(),
                         global_iterations: 0,
                         trace: Vec::new(),
+                        postures: Vec::new(),
                     };
                     return Ok((plan, a));
                 }

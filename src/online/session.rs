@@ -217,6 +217,7 @@ impl Session {
             global_path: global.to_vec(),
             global_iterations: 0,
             trace: self.executed.trace.clone(),
+            postures: Vec::new(),
         }
     }
 

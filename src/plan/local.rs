@@ -191,6 +191,7 @@ pub fn simulate(
         global_path: global,
         global_iterations: sds_iterations,
         trace: Vec::new(),
+        postures: Vec::new(),
     };
     let mut times = vec![0.0];
     let mut braked_for = 0;

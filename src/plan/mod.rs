@@ -186,6 +186,10 @@ pub struct Plan {
     pub global_iterations: usize,
     /// Local planners: one record per control step.
     pub trace: Vec<local::StepRecord>,
+    /// SDS planning for a body ([`body`]): the body's posture at each point of `path`, solved
+    /// as the search placed it (the arm's path IK starts each point from it); empty
+    /// otherwise.
+    pub postures: Vec<body::Posture>,
 }
 
 /// Why a plan failed. [`PlanError::code`] is stable and machine-readable.

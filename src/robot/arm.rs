@@ -343,38 +343,31 @@ pub fn arm_plan_within(
     // path is timed as fast as the joints allow, like a static plan's (ours: the dynamic
     // window's own speed profile slows down near obstacles and sub-goals for the TCP's sake).
     let dynamic = plan.times_s.is_some() && scene.has_moving();
-    let (path, t) = match plan.times_s.as_ref().filter(|_| dynamic) {
-        Some(times) => {
-            let jp = trajectory::to_joint_path_within(
-                robot,
-                &plan.path,
-                times,
-                &orientation,
-                q0,
-                &PathOptions::default(),
-                ctx,
-            )
-            .map_err(stopped)?;
-            let t = jp.t_s.clone();
-            (jp, t)
-        }
-        None => {
-            let zeros = vec![0.0; plan.path.len()];
-            let jp = trajectory::to_joint_path_within(
-                robot,
-                &plan.path,
-                &zeros,
-                &orientation,
-                q0,
-                &PathOptions::default(),
-                ctx,
-            )
-            .map_err(stopped)?;
-            ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
-            // Limits are validated when the robot loads, so timing cannot fail here.
-            let t = timing::time_optimal(&jp.q, &limits).unwrap_or(zeros);
-            (jp, t)
-        }
+    // SDS's postures at its nodes, where it planned for the arm: the IK's seeds.
+    let seeds: Vec<Joints> = plan
+        .postures
+        .iter()
+        .filter_map(|p| Joints::from_slice(&p.0[..robot.dof().min(p.0.len())]))
+        .collect();
+    let zeros = vec![0.0; plan.path.len()];
+    let times = plan.times_s.as_deref().filter(|_| dynamic);
+    let path = trajectory::to_joint_path_within(
+        robot,
+        &plan.path,
+        times.unwrap_or(&zeros),
+        &orientation,
+        q0,
+        &PathOptions::default(),
+        &seeds,
+        ctx,
+    )
+    .map_err(stopped)?;
+    let t = if dynamic {
+        path.t_s.clone()
+    } else {
+        ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
+        // Limits are validated when the robot loads, so timing cannot fail here.
+        timing::time_optimal(&path.q, &limits).unwrap_or(zeros)
     };
     checked_motion(robot, scene, &path.q, &t, &path.tcp, dynamic, options, ctx)
 }

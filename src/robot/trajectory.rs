@@ -91,12 +91,18 @@ pub fn to_joint_path(
         orientation,
         q0,
         opts,
+        &[],
         &PlanContext::default(),
     )
 }
 
 /// [`to_joint_path`] within `ctx`'s deadline and cancel flag (checked at every waypoint;
-/// [`PathError::Stopped`] with the stage [`Stage::Ik`]).
+/// [`PathError::Stopped`] with the stage [`Stage::Ik`]), and with `seeds[i]` (when there is
+/// one per waypoint, else none) the IK's start at waypoint `i` instead of the configuration
+/// before it: a posture already solved there (SDS's, [`crate::plan::Plan::postures`])
+/// converges in an iteration or two. The result is held to the same tolerance and the same
+/// joint-jump guard either way.
+#[allow(clippy::too_many_arguments)]
 pub fn to_joint_path_within(
     robot: &Robot,
     path: &[Point3<f64>],
@@ -104,8 +110,14 @@ pub fn to_joint_path_within(
     orientation: &UnitQuaternion<f64>,
     q0: Joints,
     opts: &PathOptions,
+    seeds: &[Joints],
     ctx: &PlanContext,
 ) -> Result<JointPath, PathError> {
+    let seeds = if seeds.len() == path.len() {
+        seeds
+    } else {
+        &[]
+    };
     let pose = |p: &Point3<f64>| Isometry3::from_parts(Translation3::from(p.coords), *orientation);
     let mut out = JointPath {
         q: vec![q0],
@@ -126,7 +138,9 @@ pub fn to_joint_path_within(
                 from: (a, ta),
                 to: (b, tb),
             };
-            match solve_pieces(robot, &pose, &segment, q, pieces, opts)? {
+            // The seed serves the waypoint itself, solved in one piece.
+            let seed = seeds.get(i).filter(|_| pieces == 1);
+            match solve_pieces(robot, &pose, &segment, q, seed, pieces, opts)? {
                 Pieces::Solved(samples) => break samples,
                 Pieces::Jump { .. }
                     if pieces >= 1 << opts.max_subdivisions && unsolved.is_some() =>
@@ -180,13 +194,14 @@ struct Segment {
     to: (Point3<f64>, f64),
 }
 
-/// Solves `segment` in `pieces` equal steps from `q`, stopping at the first joint step over
-/// the threshold.
+/// Solves `segment` in `pieces` equal steps from `q` (the last from `seed` where one is
+/// given), stopping at the first joint step over the threshold.
 fn solve_pieces(
     robot: &Robot,
     pose: &dyn Fn(&Point3<f64>) -> Isometry3<f64>,
     segment: &Segment,
     q: Joints,
+    seed: Option<&Joints>,
     pieces: u32,
     opts: &PathOptions,
 ) -> Result<Pieces, PathError> {
@@ -197,7 +212,11 @@ fn solve_pieces(
         let f = k as f64 / pieces as f64;
         let p = a + (b - a) * f;
         let target = pose(&p);
-        let s = match robot.solve_ik(&target, &qk, &opts.ik) {
+        let start = match seed {
+            Some(seed) if k == pieces => seed,
+            _ => &qk,
+        };
+        let s = match robot.solve_ik(&target, start, &opts.ik) {
             Ok(s) => s,
             // The warm start missed: a cold solve with the default restarts, diagnosed when it
             // fails too (so NO_IK_SOLUTION says why); a solution it finds is still held to
@@ -255,6 +274,49 @@ mod tests {
         }
         assert!(jp.t_s.windows(2).all(|t| t[1] > t[0]));
         assert_eq!(jp.t_s.last(), Some(&2.0));
+    }
+
+    /// A path of 10 mm steps solved once, then again with its own solutions as seeds: the
+    /// same configurations (to the IK's tolerance); with seeds from another IK branch (the
+    /// elbow flipped), every waypoint is still reached within the tolerance and no step jumps —
+    /// a bad seed is held to the same guard.
+    #[test]
+    fn seeds_start_the_ik_but_the_tolerance_and_the_jump_guard_still_hold() {
+        let r = Robot::bundled().expect("loads");
+        let home = Joints::from(HOME_RAD);
+        let start = r.tcp_pose(&home);
+        let a = Point3::from(start.translation.vector);
+        let path: Vec<Point3<f64>> = (0..=10)
+            .map(|k| a + nalgebra::Vector3::new(0.0, 0.01 * k as f64, -0.004 * k as f64))
+            .collect();
+        let times = vec![0.0; path.len()];
+        let opts = PathOptions::default();
+        let ctx = PlanContext::default();
+        let solve = |seeds: &[Joints]| {
+            to_joint_path_within(&r, &path, &times, &start.rotation, home, &opts, seeds, &ctx)
+        };
+        let plain = to_joint_path(&r, &path, &times, &start.rotation, home, &opts).expect("solves");
+        assert_eq!(plain.q.len(), path.len(), "no subdivision");
+        let seeded = solve(&plain.q).expect("solves");
+        for (x, y) in plain.q.iter().zip(&seeded.q) {
+            assert!(largest_step(x, y).1 < 1e-4);
+        }
+        let flipped: Vec<Joints> = plain
+            .q
+            .iter()
+            .map(|q| q.map_indexed(|j, v| if j == 2 { -v } else { v }))
+            .collect();
+        if let Ok(jp) = solve(&flipped) {
+            for w in jp.q.windows(2) {
+                assert!(largest_step(&w[0], &w[1]).1 <= opts.max_joint_step_rad);
+            }
+            for (q, p) in jp.q.iter().zip(&jp.tcp) {
+                assert!((r.tcp_pose(q).translation.vector - p.coords).norm() < 1e-5);
+            }
+        }
+        // Seeds that do not match the waypoints one to one are not used.
+        let few = solve(&flipped[..3]).expect("solves");
+        assert_eq!(few, plain);
     }
 
     #[test]

@@ -115,6 +115,7 @@ impl Planner for Sds {
             global_path: Vec::new(),
             global_iterations: 0,
             trace: Vec::new(),
+            postures: result.postures,
         })
     }
 }
@@ -132,6 +133,8 @@ pub struct SdsResult {
     pub converged: bool,
     /// Escape stages used ([`SdsParams::escape_stages`]).
     pub escape_stages: usize,
+    /// With a body: its posture at each point of `path` ([`Plan::postures`]); empty otherwise.
+    pub postures: Vec<Posture>,
 }
 
 /// Checks that the start and goal are outside every (agent-inflated) obstacle at time `t_s`.
@@ -184,6 +187,7 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
             iterations: 0,
             converged: true,
             escape_stages: 0,
+            postures: Vec::new(),
         });
     }
     let s = params
@@ -274,6 +278,11 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
                 }
                 None => key_nodes(&checked, &path, &clearances, spacing, |_, _| true),
             };
+            let postures = chain
+                .body
+                .as_ref()
+                .map(|b| b.postures.clone())
+                .unwrap_or_default();
             return Ok(SdsResult {
                 path,
                 key_nodes,
@@ -281,6 +290,7 @@ pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, Pla
                 iterations,
                 converged,
                 escape_stages: stage,
+                postures,
             });
         };
         if stage == params.escape_stages || iterations >= params.max_iterations {
