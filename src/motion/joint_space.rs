@@ -195,12 +195,19 @@ impl<'a> Checker<'a> {
     }
 
     /// The pose's clearances if it keeps the margin (and the robot's self margin).
-    fn pose(&mut self, q: &Joints) -> Option<Clear> {
-        if self.stopped.is_some() {
-            return None;
-        }
-        if let Some(Err(e)) = self.ctx.map(PlanContext::check) {
+    /// Whether the checks have stopped (the context's deadline passed or it was cancelled,
+    /// now or before): from then on every pose is refused.
+    fn halted(&mut self) -> bool {
+        if self.stopped.is_none()
+            && let Some(Err(e)) = self.ctx.map(PlanContext::check)
+        {
             self.stopped = Some(e);
+        }
+        self.stopped.is_some()
+    }
+
+    fn pose(&mut self, q: &Joints) -> Option<Clear> {
+        if self.halted() {
             return None;
         }
         if !self.robot.within_limits(q) {
@@ -243,14 +250,17 @@ impl<'a> Checker<'a> {
             let Some((a, ca, b, cb, depth)) = pieces.pop_front() else {
                 break true;
             };
-            if self.piece_clear(&a, &ca, &b, &cb) {
+            // The piece's joint travels and arm-travel bound, for its bounds and its midpoint's.
+            let travel = a.zip_map(&b, |x, y| (y - x).abs());
+            let d = self.robot.travel_bound_m(&a, &b);
+            if self.piece_clear(&travel, d, &ca, &cb) {
                 continue;
             }
             if depth == 0 {
                 break false;
             }
             let mid: Joints = Joints::from_fn(a.len(), |j| 0.5 * (a[j] + b[j]));
-            match self.midpoint(&a, &ca, &b, &cb, &mid) {
+            match self.midpoint(&travel, d, &ca, &cb, &mid) {
                 Some(cm) => {
                     pieces.push_back((a, ca, mid, cm.clone(), depth - 1));
                     pieces.push_back((mid, cm, b, cb, depth - 1));
@@ -262,14 +272,13 @@ impl<'a> Checker<'a> {
         certified
     }
 
-    /// Whether the bounds of the module docs certify the segment `a`–`b` as it is.
-    fn piece_clear(&self, a: &Joints, ca: &Clear, b: &Joints, cb: &Clear) -> bool {
-        let travel = a.zip_map(b, |x, y| (y - x).abs());
-        let d = self.robot.travel_bound_m(a, b);
+    /// Whether the bounds of the module docs certify a piece as it is: its ends' clearances
+    /// `ca`, `cb`, its joints' travels `travel` and its arm-travel bound `d`.
+    fn piece_clear(&self, travel: &Joints, d: f64, ca: &Clear, cb: &Clear) -> bool {
         // The whole arm's self bound first (both links moving by `d`), then pair by pair.
         let self_ok = (ca.self_m + cb.self_m - 2.0 * d) / 2.0 > 0.0
-            || (0..self.pair_sweep.len()).all(|p| self.pair_certified(p, &travel, ca, cb));
-        self_ok && self.env_certified(&travel, d, ca, cb)
+            || (0..self.pair_sweep.len()).all(|p| self.pair_certified(p, travel, ca, cb));
+        self_ok && self.env_certified(travel, d, ca, cb)
     }
 
     /// Whether the obstacle bound keeps the margin on the piece whose joints travel `travel`
@@ -287,8 +296,8 @@ impl<'a> Checker<'a> {
         (ca.own[p] + cb.own[p] - travel.dot(&self.pair_sweep[p])) / 2.0 > 0.0
     }
 
-    /// The clearances at `mid`, the midpoint of the piece `a`–`b` that [`Checker::piece_clear`]
-    /// did not certify: what the piece's bounds do certify — the obstacles, a self pair — is
+    /// The clearances at `mid`, the midpoint of a piece (joint travels `travel`, arm-travel
+    /// bound `d`, ends' clearances `ca`, `cb`) that [`Checker::piece_clear`] did not certify: what the piece's bounds do certify — the obstacles, a self pair — is
     /// bounded from the ends instead of queried (`max(c_a, c_b) − D / 2`: the midpoint is at
     /// most half the piece's travel `D` from either end), which keeps it certified on both
     /// halves (`c_a + (c_b − D/2) − D/2 ≥ c_a + c_b − D`); the rest is queried as
@@ -297,23 +306,17 @@ impl<'a> Checker<'a> {
     /// within them.
     fn midpoint(
         &mut self,
-        a: &Joints,
+        travel: &Joints,
+        d: f64,
         ca: &Clear,
-        b: &Joints,
         cb: &Clear,
         mid: &Joints,
     ) -> Option<Clear> {
-        if self.stopped.is_some() {
+        if self.halted() {
             return None;
         }
-        if let Some(Err(e)) = self.ctx.map(PlanContext::check) {
-            self.stopped = Some(e);
-            return None;
-        }
-        let travel = a.zip_map(b, |x, y| (y - x).abs());
-        let d = self.robot.travel_bound_m(a, b);
         let cap = self.margin_m + CLEARANCE_CAP_M;
-        let (env_m, by_frame) = if self.env_certified(&travel, d, ca, cb) {
+        let (env_m, by_frame) = if self.env_certified(travel, d, ca, cb) {
             let mut by_frame = [cap; MAX_FRAMES];
             let mut least = f64::INFINITY;
             for (f, r) in &self.frame_sweep {
@@ -328,7 +331,7 @@ impl<'a> Checker<'a> {
         let n = self.robot.frame_count().min(MAX_FRAMES);
         let mut own = Vec::with_capacity(self.pair_sweep.len());
         for (p, &(la, lb)) in self.robot.self_collision.checked.iter().enumerate() {
-            if self.pair_certified(p, &travel, ca, cb) {
+            if self.pair_certified(p, travel, ca, cb) {
                 own.push(ca.own[p].max(cb.own[p]) - travel.dot(&self.pair_sweep[p]) / 2.0);
                 continue;
             }
@@ -713,7 +716,9 @@ mod tests {
             checker.pose(&b).expect("clear"),
         );
         assert_eq!(checker.env_queries, 2);
-        let cm = checker.midpoint(&a, &ca, &b, &cb, &mid).expect("clear");
+        let travel = a.zip_map(&b, |x, y| (y - x).abs());
+        let d = r.travel_bound_m(&a, &b);
+        let cm = checker.midpoint(&travel, d, &ca, &cb, &mid).expect("clear");
         assert_eq!(checker.env_queries, 2, "certified: not queried");
         let exact = r.collision.clearances(&r, &mid, &s, 0.0, &mut scratch);
         assert!(cm.env_m >= margin && cm.env_m <= exact.distance_m + 1e-12);
@@ -738,7 +743,7 @@ mod tests {
             by_frame: [margin; MAX_FRAMES],
             ..c.clone()
         };
-        let queried = checker.midpoint(&a, &at_margin(&ca), &b, &at_margin(&cb), &mid);
+        let queried = checker.midpoint(&travel, d, &at_margin(&ca), &at_margin(&cb), &mid);
         assert_eq!(checker.env_queries, 3, "not certified: queried");
         assert!(
             (queried.expect("clear").env_m - exact.distance_m.min(margin + CLEARANCE_CAP_M)).abs()
