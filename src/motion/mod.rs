@@ -8,7 +8,9 @@
 //! 1. The requested planner plans the tool tip (TCP), the plan passes the point gate
 //!    ([`crate::plan::metrics::gate`]) and the arm follows by IK with the tool orientation kept
 //!    ([`crate::robot::arm::arm_plan`]), re-planned with the links taken into account when a
-//!    link hits something (`replan`).
+//!    link hits something (`replan`). The point planners plan for the whole arm behind the
+//!    tip ([`body`]); `sds` first tries the tip alone and keeps that plan when the arm follows
+//!    it within every check (`tip_first`).
 //! 2. When that fails for any reason but an invalid request (an end in collision or out of
 //!    reach) or the deadline, the **joint-space fallback** ([`fallback`]) is tried within the
 //!    same deadline: RRT-Connect in configuration space ([`joint_space`]), timed within the
@@ -28,7 +30,7 @@ use nalgebra::Point3;
 
 use crate::geometry::Scene;
 use crate::plan::metrics::{self, Metrics};
-use crate::plan::{AgentParams, Plan, PlanContext, PlannerKind, Problem, Stage};
+use crate::plan::{AgentParams, Plan, PlanContext, Planner, PlannerKind, Problem, Stage};
 use crate::robot::arm::{self, ArmError, ArmOptions, ArmPlan};
 use crate::robot::timing;
 use crate::robot::{Joints, Robot};
@@ -93,6 +95,11 @@ pub fn plan_arm(
     let mut tip = problem.clone();
     tip.scene.workspace.ball = arm::reach(robot, &ends.start_rad, &problem.start, &problem.goal);
     let problem = &tip;
+    if planner == PlannerKind::Sds
+        && let Some(done) = tip_first(problem, robot, &options, ctx)
+    {
+        return done;
+    }
     // The point planners plan for the whole arm behind the TCP ([`body`]).
     let outer = ctx.body.replace(Arc::new(ArmBody::new(
         Arc::clone(robot),
@@ -135,6 +142,49 @@ pub fn plan_arm(
             }
         }
         result => result,
+    }
+}
+
+/// SDS for the tool tip alone, and the arm's motion along it (stage 1 before the body's
+/// term): the plan when the arm follows it within every check at once; `None` when it does
+/// not (any arm failure, or SDS's), and the pipeline plans again for the whole arm.
+///
+/// Ours: SDS's body term ([`crate::plan::sds`]: every node's posture solved and the links'
+/// probes priced at every candidate move) is what makes the global path go round what the
+/// links would hit, and it costs several times the tip's search. Where the tip's own path
+/// already takes the whole arm through with the margin — certified by the same whole-arm
+/// check every plan gets — that cost buys nothing, so the tip is tried first. The result is
+/// deterministic (the same request takes the same branch); a request it does not settle is
+/// planned exactly as without it, at the price of the tip's search and the check's way to its
+/// first failure.
+fn tip_first(
+    problem: &Problem,
+    robot: &Arc<Robot>,
+    options: &ArmOptions,
+    ctx: &mut PlanContext,
+) -> Option<Result<ArmMotion, MotionError>> {
+    use crate::plan::PlanError;
+    let outer = ctx.body.take();
+    let planned = Planner::plan(&crate::plan::sds::Sds, problem, ctx)
+        .and_then(|plan| metrics::gate(problem, &plan).map(|m| (plan, m)));
+    ctx.body = outer;
+    let (plan, metrics) = match planned {
+        Ok(done) => done,
+        Err(e @ (PlanError::TimedOut { .. } | PlanError::Cancelled)) => return Some(Err(e.into())),
+        Err(_) => return None,
+    };
+    ctx.stage = Stage::Ik;
+    match arm::arm_plan_within(robot, &problem.scene, &plan, options, ctx) {
+        Ok(arm) => Some(Ok(ArmMotion {
+            plan: replan::as_executed(&problem.scene, plan),
+            metrics,
+            arm,
+        })),
+        Err(e @ ArmError::Stopped(_)) => Some(Err(e.into())),
+        Err(_) => {
+            ctx.stage = Stage::Planning;
+            None
+        }
     }
 }
 

@@ -141,7 +141,7 @@ pub(super) fn arm_stage(
 /// The TCP plan as the arm executes it: among static obstacles the arm times a local planner's
 /// path as fast as the joints allow ([`arm::arm_plan_within`]), so the planner's own times no
 /// longer say when the TCP is where; they are dropped from the path (the trace keeps them).
-fn as_executed(scene: &crate::geometry::Scene, mut plan: Plan) -> Plan {
+pub(super) fn as_executed(scene: &crate::geometry::Scene, mut plan: Plan) -> Plan {
     if !scene.has_moving() {
         plan.times_s = None;
     }

@@ -760,6 +760,37 @@ impl ArmShapes {
         self.nearest_posed(frames, scene, t_s, per_link, false, PREDICTION_M)
     }
 
+    /// [`ArmShapes::clearances_posed`] for the links `query` marks only (the others' entries
+    /// are left as they are): the least of those, `None` when none is marked.
+    pub fn clearances_posed_of(
+        &self,
+        frames: &[Isometry3<f64>],
+        scene: &Scene,
+        t_s: f64,
+        per_link: &mut [ArmClearance],
+        query: &[bool],
+    ) -> Option<ArmClearance> {
+        crate::preempt::point();
+        let mut least: Option<ArmClearance> = None;
+        for (l, (entry, _)) in per_link
+            .iter_mut()
+            .zip(query)
+            .enumerate()
+            .filter(|(_, (_, q))| **q)
+        {
+            *entry = ArmClearance {
+                distance_m: PREDICTION_M,
+                link: l,
+                nearest: Nearest::Floor,
+            };
+            self.link_clearance_posed(l, frames, scene, t_s, entry);
+            if least.is_none_or(|c| entry.distance_m < c.distance_m) {
+                least = Some(*entry);
+            }
+        }
+        least
+    }
+
     /// [`ArmShapes::nearest`] of the arm posed by `frames`: every entry starts at `cap_m`.
     fn nearest_posed(
         &self,
@@ -782,38 +813,9 @@ impl ArmShapes {
         }
         // Link by link: the link's bounding sphere first, then its shapes, for each obstacle
         // (a gripper's finger is fifteen convex pieces, and most obstacles are nowhere near it).
-        for (l, range) in self.by_link.iter().enumerate() {
-            let Some(first) = self.shapes.get(range.start) else {
-                continue;
-            };
-            let frame = &frames[first.frame];
-            let (sphere_centre, sphere_radius) = self.link_spheres[l];
-            let centre = frame * sphere_centre;
+        for l in 0..self.by_link.len() {
             let entry = &mut per_link[if single { 0 } else { l }];
-            // The broad phase where the scene has one (many obstacles), else the list; the
-            // tree visits a superset of what the list's first test keeps, so the result is the
-            // list's (on an exact tie of two obstacles, the one reported may differ).
-            match scene.obstacles.tree() {
-                Some(tree) => tree.visit(&centre, entry.distance_m + sphere_radius, |j| {
-                    let o = &scene.obstacles[j];
-                    self.link_obstacle(range, frame, &centre, sphere_radius, j, o, t_s, entry);
-                    entry.distance_m + sphere_radius
-                }),
-                None => {
-                    for (j, o) in scene.obstacles.iter().enumerate() {
-                        self.link_obstacle(range, frame, &centre, sphere_radius, j, o, t_s, entry);
-                    }
-                }
-            }
-            if first.frame > self.floor_level_frame {
-                for s in &self.shapes[range.clone()] {
-                    let d = s.core.lowest_z(frame) - s.radius_m;
-                    if d < entry.distance_m {
-                        entry.distance_m = d;
-                        entry.nearest = Nearest::Floor;
-                    }
-                }
-            }
+            self.link_clearance_posed(l, frames, scene, t_s, entry);
         }
         per_link
             .iter()
@@ -824,6 +826,51 @@ impl ArmShapes {
                 link: 0,
                 nearest: Nearest::Floor,
             })
+    }
+
+    /// Link `l`'s clearance (posed by `frames`) from the scene's obstacles and the floor at
+    /// `t_s`, lowered into `entry` where nearer (`entry` starts at the cap the caller sets):
+    /// the link's bounding sphere first, then its shapes, for each obstacle (a gripper's finger
+    /// is fifteen convex pieces, and most obstacles are nowhere near it).
+    fn link_clearance_posed(
+        &self,
+        l: usize,
+        frames: &[Isometry3<f64>],
+        scene: &Scene,
+        t_s: f64,
+        entry: &mut ArmClearance,
+    ) {
+        let range = &self.by_link[l];
+        let Some(first) = self.shapes.get(range.start) else {
+            return;
+        };
+        let frame = &frames[first.frame];
+        let (sphere_centre, sphere_radius) = self.link_spheres[l];
+        let centre = frame * sphere_centre;
+        // The broad phase where the scene has one (many obstacles), else the list; the
+        // tree visits a superset of what the list's first test keeps, so the result is the
+        // list's (on an exact tie of two obstacles, the one reported may differ).
+        match scene.obstacles.tree() {
+            Some(tree) => tree.visit(&centre, entry.distance_m + sphere_radius, |j| {
+                let o = &scene.obstacles[j];
+                self.link_obstacle(range, frame, &centre, sphere_radius, j, o, t_s, entry);
+                entry.distance_m + sphere_radius
+            }),
+            None => {
+                for (j, o) in scene.obstacles.iter().enumerate() {
+                    self.link_obstacle(range, frame, &centre, sphere_radius, j, o, t_s, entry);
+                }
+            }
+        }
+        if first.frame > self.floor_level_frame {
+            for s in &self.shapes[range.clone()] {
+                let d = s.core.lowest_z(frame) - s.radius_m;
+                if d < entry.distance_m {
+                    entry.distance_m = d;
+                    entry.nearest = Nearest::Floor;
+                }
+            }
+        }
     }
 
     /// The clearance of link shapes `range` (posed by `frame`, inside the sphere `centre`,

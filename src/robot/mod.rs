@@ -177,6 +177,9 @@ pub struct Robot {
     /// `Σ_j |Δq_j| · R_l,j`, two links relative to each other only by the joints between them
     /// ([`Robot::pair_sweep_m`]).
     pub link_sweep_m: Vec<Joints>,
+    /// Link by link, for each joint beyond the link, a bound on the distance from its axis to
+    /// any of the link's points (`link_reach_beyond`): the other half of a pair's weights.
+    pub link_reach_m: Vec<Joints>,
     /// The shoulder (J2's frame) to wrist centre (J5's frame) distance's largest value over
     /// the joint limits (m), sampled at load: how far the wrist centre can get from the
     /// shoulder ([`arm::reach`]).
@@ -258,6 +261,66 @@ fn link_sweep_radii(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Vec
     out
 }
 
+/// For each link, each joint *beyond* it (one that does not move it) and for every
+/// configuration, an upper bound on the distance from the joint's axis to any point of the
+/// link's shapes (0 for the joints that move the link, and for a link without shapes): the
+/// first joint past the link (and the fixed joints before it) has its axis fixed in the
+/// link's frame, so that distance is measured exactly; each later one's axis passes through
+/// its frame's origin, no farther from the first's than the fixed offsets in between.
+///
+/// Turning joint `j` changes the distance between a link before it and one after it at a
+/// rate of at most `|q̇_j|` times the distance from the axis of *either* link's nearest
+/// point (the two links' witness points close in along their normal, and the normal
+/// component of their relative velocity is the same seen from either link), so a pair's
+/// weight for `j` is the smaller of the two links' ([`Robot::pair_sweep_m`]): the base, a
+/// cylinder about the first joint's axis, is its radius from that axis, not the tool's reach.
+fn link_reach_beyond(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Vec<Joints> {
+    let mut out = vec![Joints::zeros(dof); links.len()];
+    for (l, link) in links.iter().enumerate() {
+        if link.shapes.is_empty() {
+            continue;
+        }
+        let extent_from_line = |o: &Point3<f64>, d: &Vector3<f64>| {
+            link.shapes
+                .iter()
+                .map(|s| s.extent_from_line(o, d))
+                .fold(0.0, f64::max)
+        };
+        // The link's frame to frame `k`, while no joint lies between them.
+        let mut fixed = Some(Isometry3::identity());
+        // Past the first joint: its axis' point (link frame), the link's extent from it and
+        // the fixed offsets since.
+        let mut beyond = (0.0, 0.0);
+        for s in segments.iter().skip(link.frame) {
+            match fixed {
+                Some(t) => {
+                    if let Some((axis, j)) = s.axis {
+                        let o = t * Point3::from(s.origin.translation.vector);
+                        let d = t.rotation * (s.origin.rotation * axis.into_inner());
+                        out[l][j] = extent_from_line(&o, &d);
+                        let extent = link
+                            .shapes
+                            .iter()
+                            .map(|shape| shape.extent_from(&o))
+                            .fold(0.0, f64::max);
+                        beyond = (extent, 0.0);
+                        fixed = None;
+                    } else {
+                        fixed = Some(t * s.origin);
+                    }
+                }
+                None => {
+                    beyond.1 += s.origin.translation.vector.norm();
+                    if let Some((_, j)) = s.axis {
+                        out[l][j] = beyond.0 + beyond.1;
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
 /// The bundled arm's home configuration (robots/README.md): elbow and wrist at 90°, the flange
 /// pointing down at (0.335, 0, 0.625).
 pub const HOME_RAD: [f64; 6] = [
@@ -330,6 +393,7 @@ impl Robot {
     fn finish(&mut self) {
         self.sweep_radius_m = sweep_radii(&self.segments, &self.links, self.dof());
         self.link_sweep_m = link_sweep_radii(&self.segments, &self.links, self.dof());
+        self.link_reach_m = link_reach_beyond(&self.segments, &self.links, self.dof());
         self.wrist_reach_m = self.sampled_wrist_reach_m();
         self.reach = self.shoulder_and_reach();
         self.tcp_limits = self.sampled_tcp_limits();
@@ -357,8 +421,8 @@ impl Robot {
         for (k, s) in self.segments.iter().enumerate() {
             let Some((_, j)) = s.axis else { continue };
             match (fa > k, fb > k) {
-                (true, false) => out[j] = self.link_sweep_m[la][j],
-                (false, true) => out[j] = self.link_sweep_m[lb][j],
+                (true, false) => out[j] = self.link_sweep_m[la][j].min(self.link_reach_m[lb][j]),
+                (false, true) => out[j] = self.link_sweep_m[lb][j].min(self.link_reach_m[la][j]),
                 _ => {}
             }
         }

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Point3, Vector3};
 
 use super::ConvexPiece;
 
@@ -45,6 +45,24 @@ impl Shape {
             }
             Shape::Sphere { center, radius_m } => (center - origin).norm() + radius_m,
             Shape::Convex { piece, .. } => piece.extent_from(origin),
+        }
+    }
+
+    /// The largest distance of any point of the shape (link frame) from the line through
+    /// `origin` along the unit `direction` (m): exact for spheres, capsules, convex pieces (a
+    /// distance from a line is convex, so its largest is at a vertex) and cylinders on that
+    /// line; for other cylinders their capsule's, which holds them.
+    pub fn extent_from_line(&self, origin: &Point3<f64>, direction: &Vector3<f64>) -> f64 {
+        let from_line = |p: &Point3<f64>| {
+            let v = p - origin;
+            (v - direction * v.dot(direction)).norm()
+        };
+        match self {
+            Shape::Capsule { a, b, radius_m } | Shape::Cylinder { a, b, radius_m } => {
+                from_line(a).max(from_line(b)) + radius_m
+            }
+            Shape::Sphere { center, radius_m } => from_line(center) + radius_m,
+            Shape::Convex { piece, .. } => piece.points.iter().map(from_line).fold(0.0, f64::max),
         }
     }
 

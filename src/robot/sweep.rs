@@ -153,6 +153,7 @@ pub fn checked_motion(
     let levels = SWEEP_DEPTH as usize + 1;
     let mut mid_env = vec![scratch[0]; levels * links];
     let mut mid_own = vec![0.0; levels * pairs.len()];
+    let mut query = vec![true; links];
     let mut continuous = min_clearance;
     for i in 1..path_q.len() {
         ctx.check_at(Stage::ArmCheck).map_err(ArmError::Stopped)?;
@@ -169,6 +170,7 @@ pub fn checked_motion(
                 SWEEP_DEPTH,
                 &mut mid_env,
                 &mut mid_own,
+                &mut query,
                 &mut continuous,
             )
             .map_err(|hit| match hit {
@@ -317,7 +319,9 @@ struct Sweep<'a> {
 
 impl Sweep<'_> {
     /// Certifies the motion from `a` to `b`, with `mid_env` and `mid_own` the tables of the
-    /// midpoints (a level of the bisection each, this one's first).
+    /// midpoints (a level of the bisection each, this one's first) and `query` the links a
+    /// midpoint is measured for (scratch, set piece by piece).
+    #[allow(clippy::too_many_arguments)]
     fn certify(
         &self,
         a: &Pose,
@@ -325,17 +329,22 @@ impl Sweep<'_> {
         depth: u32,
         mid_env: &mut [ArmClearance],
         mid_own: &mut [f64],
+        query: &mut [bool],
         lowest: &mut ArmClearance,
     ) -> Result<(), Hit> {
         let travel = self.motion.travel(a.t_s, b.t_s);
         let moved = |weights: &Joints| travel.dot(weights);
         let obstacles_m = self.obstacle_speed_m_s * (b.t_s - a.t_s).abs();
-        // The environment, link by link: the least bound, its link and the nearer end.
+        // The environment, link by link: the least bound, its link and the nearer end. A link
+        // whose bound keeps the margin over the whole piece, and is no lower than the least
+        // clearance certified so far (so that it cannot be what the plan reports), is not
+        // queried again.
         let mut bound = f64::INFINITY;
         let mut at = (0, a);
         for (l, weights) in self.robot.link_sweep_m.iter().enumerate() {
             let (ca, cb) = (a.env[l].distance_m, b.env[l].distance_m);
             let b_l = 0.5 * (ca + cb - moved(weights) - obstacles_m);
+            query[l] = !(b_l >= self.margin_m && b_l > 0.0 && b_l >= lowest.distance_m);
             if b_l < bound {
                 bound = b_l;
                 at = (l, if ca <= cb { a } else { b });
@@ -343,10 +352,11 @@ impl Sweep<'_> {
         }
         let nearer_clearance = || at.1.env[at.0];
         // Each self pair.
+        let pair_bound = |p: usize| 0.5 * (a.own[p] + b.own[p] - moved(&self.pair_sweep[p]));
         let mut self_bound = f64::INFINITY;
         let mut self_at = 0;
-        for (p, weights) in self.pair_sweep.iter().enumerate() {
-            let b_p = 0.5 * (a.own[p] + b.own[p] - moved(weights));
+        for p in 0..self.pair_sweep.len() {
+            let b_p = pair_bound(p);
             if b_p < self_bound {
                 self_bound = b_p;
                 self_at = p;
@@ -392,34 +402,61 @@ impl Sweep<'_> {
         let mut frames = [nalgebra::Isometry3::identity(); super::MAX_FRAMES];
         let frames = &mut frames[..self.frame_count];
         self.robot.frames(&q, frames);
-        let clearance = self
+        // What the piece certifies is bounded at the midpoint from the ends, each less the
+        // most the motion to or from it can change it: `max(c_a − D_a, c_b − D_b)`. With
+        // `D_a + D_b ≤ D` (a half's largest speed is at most the whole's) both halves' bounds
+        // are then at least this piece's — certified again, with no query.
+        let (to_mid, from_mid) = (
+            self.motion.travel(a.t_s, t_mid),
+            self.motion.travel(t_mid, b.t_s),
+        );
+        let (obstacles_to_mid, obstacles_from_mid) = (
+            self.obstacle_speed_m_s * (t_mid - a.t_s).abs(),
+            self.obstacle_speed_m_s * (b.t_s - t_mid).abs(),
+        );
+        for (l, weights) in self.robot.link_sweep_m.iter().enumerate() {
+            if query[l] {
+                continue;
+            }
+            let da = a.env[l].distance_m - to_mid.dot(weights) - obstacles_to_mid;
+            let db = b.env[l].distance_m - from_mid.dot(weights) - obstacles_from_mid;
+            here_env[l] = if da >= db {
+                ArmClearance {
+                    distance_m: da,
+                    ..a.env[l]
+                }
+            } else {
+                ArmClearance {
+                    distance_m: db,
+                    ..b.env[l]
+                }
+            };
+        }
+        // The rest is queried at the midpoint (the links the piece leaves uncertified).
+        if let Some(clearance) = self
             .shapes
-            .clearances_posed(frames, self.scene, t_mid, here_env);
-        if !(clearance.distance_m >= self.margin_m && clearance.distance_m > 0.0) {
+            .clearances_posed_of(frames, self.scene, t_mid, here_env, query)
+            && !(clearance.distance_m >= self.margin_m && clearance.distance_m > 0.0)
+        {
             return Err(Hit::Environment(clearance, t_mid, q));
         }
-        if self_bound > 0.0 {
-            // The pairs are certified apart over the whole piece: the midpoint's distances
-            // are bounded from the ends (each less the most the motion to or from it can
-            // change it), which keeps both halves' bounds at least this piece's — no query.
-            let (to_mid, from_mid) = (
-                self.motion.travel(a.t_s, t_mid),
-                self.motion.travel(t_mid, b.t_s),
-            );
-            for (p, (d, weights)) in here_own.iter_mut().zip(self.pair_sweep).enumerate() {
-                *d = (a.own[p] - to_mid.dot(weights)).max(b.own[p] - from_mid.dot(weights));
-            }
-        } else {
-            for (d, &(la, lb)) in here_own.iter_mut().zip(&self.robot.self_collision.checked) {
-                *d = self
-                    .shapes
-                    .pair_distance_below(frames, la, lb, SELF_EXACT_M);
-            }
-            if let Some(s) = nearest_pair(&self.robot.self_collision.checked, here_own)
-                && s.distance_m <= 0.0
-            {
-                return Err(Hit::SelfPair(s, t_mid, q));
-            }
+        for (p, (d, &(la, lb))) in here_own
+            .iter_mut()
+            .zip(&self.robot.self_collision.checked)
+            .enumerate()
+        {
+            *d = if pair_bound(p) > 0.0 {
+                let weights = &self.pair_sweep[p];
+                (a.own[p] - to_mid.dot(weights)).max(b.own[p] - from_mid.dot(weights))
+            } else {
+                self.shapes
+                    .pair_distance_below(frames, la, lb, SELF_EXACT_M)
+            };
+        }
+        if let Some(s) = nearest_pair(&self.robot.self_collision.checked, here_own)
+            && s.distance_m <= 0.0
+        {
+            return Err(Hit::SelfPair(s, t_mid, q));
         }
         let mid = Pose {
             q,
@@ -427,8 +464,8 @@ impl Sweep<'_> {
             env: here_env,
             own: here_own,
         };
-        self.certify(a, &mid, depth - 1, deeper_env, deeper_own, lowest)?;
-        self.certify(&mid, b, depth - 1, deeper_env, deeper_own, lowest)
+        self.certify(a, &mid, depth - 1, deeper_env, deeper_own, query, lowest)?;
+        self.certify(&mid, b, depth - 1, deeper_env, deeper_own, query, lowest)
     }
 }
 
@@ -480,9 +517,9 @@ mod tests {
     }
 
     /// Link by link and pair by pair, on the bundled arm and on two vendors' robots (meshes):
-    /// no point of a link moves farther than `Σ_j |Δq_j| R_l,j`, and none of a link moves
-    /// farther, seen from the other link of a checked pair up the chain, than `Σ_j |Δq_j| W_j`
-    /// (which bounds how much their distance changes).
+    /// no point of a link moves farther than `Σ_j |Δq_j| R_l,j`, no checked pair's distance
+    /// changes by more than `Σ_j |Δq_j| W_j`, and no point of a link is farther from the axis
+    /// of a joint beyond it than its reach bound.
     #[test]
     fn links_and_pairs_move_within_their_own_sweep_bounds() {
         let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
@@ -541,23 +578,39 @@ mod tests {
                         assert!(moved <= bound + 1e-12, "{}: {moved} > {bound}", link.name);
                     }
                 }
+                // A pair's distance changes by at most its weights' bound (either link's
+                // distance from each joint's axis between them, the smaller).
+                let shapes = ArmShapes::new(r);
                 for &(la, lb) in &r.self_collision.checked {
                     let bound = along(&r.pair_sweep_m(la, lb));
-                    let (fa, fb) = (r.links[la].frame, r.links[lb].frame);
-                    // Their distance changes by at most how far the link farther down the
-                    // chain moves as seen from the other's frame.
-                    let (f_from, to, f_to) = if fa <= fb { (fa, lb, fb) } else { (fb, la, fa) };
-                    {
-                        for p in far(to) {
-                            // The point of `to` seen from `from`'s frame, before and after.
-                            let before = frames_a[f_from].inverse() * (frames_a[f_to] * p);
-                            let after = frames_b[f_from].inverse() * (frames_b[f_to] * p);
-                            let moved = (after - before).norm();
+                    let da = shapes.pair_distance(&frames_a, la, lb);
+                    let db = shapes.pair_distance(&frames_b, la, lb);
+                    assert!(
+                        (da - db).abs() <= bound + 1e-9,
+                        "{} – {}: {da} → {db}, bound {bound}",
+                        r.links[la].name,
+                        r.links[lb].name
+                    );
+                }
+                // The reach bound: no point of a link is farther from the axis of a joint
+                // beyond it (through its frame's origin, along its axis turned into the
+                // world) than the bound says, in any configuration.
+                for (l, link) in r.links.iter().enumerate() {
+                    for (k, seg) in r.segments.iter().enumerate() {
+                        let Some((axis, j)) = seg.axis else { continue };
+                        if k < link.frame {
+                            continue;
+                        }
+                        let o = frames_a[k + 1].translation.vector;
+                        let d = frames_a[k + 1].rotation * axis.into_inner();
+                        for p in far(l) {
+                            let v = (frames_a[link.frame] * p).coords - o;
+                            let off = (v - d * v.dot(&d)).norm();
                             assert!(
-                                moved <= bound + 1e-12,
-                                "{} – {}: {moved} > {bound}",
-                                r.links[la].name,
-                                r.links[lb].name
+                                off <= r.link_reach_m[l][j] + 1e-9,
+                                "{} from joint {j}'s axis: {off} > {}",
+                                link.name,
+                                r.link_reach_m[l][j]
                             );
                         }
                     }
@@ -705,6 +758,7 @@ mod tests {
             SWEEP_DEPTH,
             &mut mid_env,
             &mut mid_own,
+            &mut vec![true; a.0.len()],
             &mut lowest,
         );
         assert!(
@@ -738,6 +792,7 @@ mod tests {
                     SWEEP_DEPTH,
                     &mut mid_env,
                     &mut mid_own,
+                    &mut vec![true; a.0.len()],
                     &mut lowest,
                 )
                 .is_ok()

@@ -1022,6 +1022,46 @@ fn the_panda_plans_the_readme_example_and_random_requests_with_all_seven_joints(
 }
 
 #[test]
+fn the_ur5e_readme_example_loads_and_plans_with_both_planners_clear_of_its_sphere() {
+    // The example the robots guide runs (`docs/robots.md`): it must load as published (its
+    // `[agent]` over the robot-derived speeds validates) and plan, for the mesh oracle too.
+    let dir = UR5E.dir();
+    let file = dir.join("example.toml");
+    let text = std::fs::read_to_string(&file).expect("example");
+    let scenario =
+        Scenario::parse_with(&file.display().to_string(), &text, &UR5E.options()).expect("parses");
+    let robot = std::sync::Arc::new(ur5e());
+    let raw = RawArm::load(&UR5E.urdf(), &UR5E.packages());
+    let obstacle = &scenario.request.problem.scene.obstacles[0];
+    for planner in [PlannerKind::Sds, PlannerKind::SdsFcDwa] {
+        let run = runner::run(&scenario, planner, PlanContext::new(0, None));
+        let done = run.outcome().expect("the example plans");
+        let arm = done.arm.as_ref().expect("an arm plan");
+        let c = armplan::bench::random_arm::check(
+            &robot,
+            &arm.trajectory,
+            &scenario.request.problem.goal,
+            scenario.request.arm.orientation.as_ref(),
+            Some((
+                &scenario.request.problem.scene,
+                scenario.request.arm.safety_margin_m,
+            )),
+        );
+        assert!(c.passes(), "{planner}: {c:?}");
+        let q = &arm.trajectory.positions_rad;
+        for i in 0..q.len() {
+            let next = q.get(i + 1).unwrap_or(&q[i]);
+            for k in 0..4 {
+                let qi = q[i].zip_map(next, |a, b| a + (b - a) * k as f64 / 4.0);
+                let (c, link) =
+                    raw_sphere_clearance(&raw, &qi, &obstacle.center_at(0.0), obstacle.radius_m);
+                assert!(c > 0.0, "{planner}: {link} {c} m at point {i}");
+            }
+        }
+    }
+}
+
+#[test]
 fn a_sphere_in_the_pandas_forearm_sweep_is_avoided_or_refused_never_passed_through() {
     let r = panda();
     let raw = RawArm::load(&PANDA.urdf(), &PANDA.packages());

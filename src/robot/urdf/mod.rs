@@ -312,6 +312,7 @@ pub fn from_str_embedded(
         preferred_rad,
         sweep_radius_m: Joints::zeros(0),
         link_sweep_m: Vec::new(),
+        link_reach_m: Vec::new(),
         wrist_reach_m: 0.0,
         reach: (nalgebra::Vector3::zeros(), 0.0),
         tcp_limits: TcpLimits::default(),
