@@ -156,15 +156,15 @@ pub fn check_endpoints(problem: &Problem, scene: &Scene, t_s: f64) -> Result<(),
     Ok(())
 }
 
+/// Nodes evaluated between two looks at the deadline within a sweep ([`Chain::sweep`]).
+const NODES_PER_CHECK: usize = 8;
+
 /// Runs SDS on `problem` against its obstacles at t = 0.
 ///
 /// # Errors
 /// [`PlanError::StartInCollision`] / [`PlanError::GoalInCollision`] when an endpoint is inside
 /// an (agent-inflated) obstacle; [`PlanError::PathInCollision`] when the converged path fails
 /// the exact check; [`PlanError::TimedOut`] / [`PlanError::Cancelled`] from the context.
-/// Nodes evaluated between two looks at the deadline within a sweep ([`Chain::sweep`]).
-const NODES_PER_CHECK: usize = 8;
-
 pub fn search(problem: &Problem, ctx: &mut PlanContext) -> Result<SdsResult, PlanError> {
     let params = &problem.params.sds;
     // Exact checks use the agent-inflated radii; the energy also adds the safety margin.
