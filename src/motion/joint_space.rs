@@ -137,8 +137,11 @@ struct Checker<'a> {
     pieces: std::collections::VecDeque<(Joints, Clear, Joints, Clear, u32)>,
     /// Whose deadline (or cancellation) stops the checks.
     ctx: Option<&'a PlanContext>,
-    /// Obstacle queries made (a pose's clearances from the scene and the floor).
+    /// Obstacle queries made (a pose's clearances from the scene and the floor, whole or for
+    /// the bodies a midpoint leaves uncertified).
     env_queries: usize,
+    /// Which links a midpoint queries (scratch, one entry per link).
+    query: Vec<bool>,
     /// Why the checks stopped: from then on every pose is refused.
     stopped: Option<PlanError>,
 }
@@ -184,6 +187,7 @@ impl<'a> Checker<'a> {
             pieces: std::collections::VecDeque::new(),
             ctx,
             env_queries: 0,
+            query: vec![false; robot.links.len()],
             stopped: None,
         }
     }
@@ -301,7 +305,9 @@ impl<'a> Checker<'a> {
     /// bounded from the ends instead of queried (`max(c_a, c_b) − D / 2`: the midpoint is at
     /// most half the piece's travel `D` from either end), which keeps it certified on both
     /// halves (`c_a + (c_b − D/2) − D/2 ≥ c_a + c_b − D`); the rest is queried as
-    /// [`Checker::pose`] does. `None` when a queried part does not keep the margin (the
+    /// [`Checker::pose`] does — body by body for the obstacles: where the whole arm's bound
+    /// fails, a body (the links of one frame) whose own bound holds is bounded too, and only
+    /// the other bodies' links are queried. `None` when a queried part does not keep the margin (the
     /// obstacles') or the self margin. The midpoint of two configurations within the limits is
     /// within them.
     fn midpoint(
@@ -316,6 +322,8 @@ impl<'a> Checker<'a> {
             return None;
         }
         let cap = self.margin_m + CLEARANCE_CAP_M;
+        let mut frames: Option<[Isometry3<f64>; MAX_FRAMES]> = None;
+        let n = self.robot.frame_count().min(MAX_FRAMES);
         let (env_m, by_frame) = if self.env_certified(travel, d, ca, cb) {
             let mut by_frame = [cap; MAX_FRAMES];
             let mut least = f64::INFINITY;
@@ -325,10 +333,49 @@ impl<'a> Checker<'a> {
             }
             (least.max(ca.env_m.max(cb.env_m) - d / 2.0), by_frame)
         } else {
-            self.env_at(mid)?
+            // Body by body: a body the piece certifies is bounded from the ends; only the
+            // others' links are queried.
+            let mut by_frame = [cap; MAX_FRAMES];
+            let mut certified = [false; MAX_FRAMES];
+            for (f, r) in &self.frame_sweep {
+                let moved = travel.dot(r);
+                if (ca.by_frame[*f] + cb.by_frame[*f] - moved) / 2.0 >= self.margin_m {
+                    certified[*f] = true;
+                    by_frame[*f] = ca.by_frame[*f].max(cb.by_frame[*f]) - moved / 2.0;
+                }
+            }
+            for (q, link) in self.query.iter_mut().zip(&self.robot.links) {
+                *q = certified.get(link.frame).is_none_or(|c| !c);
+            }
+            self.env_queries += 1;
+            let posed = frames.get_or_insert_with(|| {
+                let mut f = [Isometry3::identity(); MAX_FRAMES];
+                self.robot.frames(mid, &mut f[..n]);
+                f
+            });
+            if let Some(c) = self.shapes.clearances_posed_of(
+                &posed[..n],
+                self.scene,
+                0.0,
+                &mut self.scratch,
+                &self.query,
+                cap,
+            ) && c.distance_m < self.margin_m
+            {
+                return None;
+            }
+            for ((c, q), link) in self.scratch.iter().zip(&self.query).zip(&self.robot.links) {
+                if *q && let Some(f) = by_frame.get_mut(link.frame) {
+                    *f = f.min(c.distance_m);
+                }
+            }
+            let least = self
+                .frame_sweep
+                .iter()
+                .map(|(f, _)| by_frame[*f])
+                .fold(cap, f64::min);
+            (least, by_frame)
         };
-        let mut frames: Option<[Isometry3<f64>; MAX_FRAMES]> = None;
-        let n = self.robot.frame_count().min(MAX_FRAMES);
         let mut own = Vec::with_capacity(self.pair_sweep.len());
         for (p, &(la, lb)) in self.robot.self_collision.checked.iter().enumerate() {
             if self.pair_certified(p, travel, ca, cb) {
@@ -743,12 +790,30 @@ mod tests {
             by_frame: [margin; MAX_FRAMES],
             ..c.clone()
         };
-        let queried = checker.midpoint(&travel, d, &at_margin(&ca), &at_margin(&cb), &mid);
+        let queried = checker
+            .midpoint(&travel, d, &at_margin(&ca), &at_margin(&cb), &mid)
+            .expect("clear");
         assert_eq!(checker.env_queries, 3, "not certified: queried");
-        assert!(
-            (queried.expect("clear").env_m - exact.distance_m.min(margin + CLEARANCE_CAP_M)).abs()
-                < 1e-12
-        );
+        // Body by body: each body the piece moves is queried (exactly, up to the cap); one it
+        // does not move (the base) keeps what both ends certify, the margin.
+        let cap = margin + CLEARANCE_CAP_M;
+        let mut queried_frames = 0;
+        for (f, weights) in &checker.frame_sweep {
+            let exact_f = scratch
+                .iter()
+                .zip(&r.links)
+                .filter(|(_, link)| link.frame == *f)
+                .map(|(c, _)| c.distance_m.min(cap))
+                .fold(cap, f64::min);
+            if travel.dot(weights) > 0.0 {
+                queried_frames += 1;
+                assert!((queried.by_frame[*f] - exact_f).abs() < 1e-12, "frame {f}");
+            } else {
+                assert!((queried.by_frame[*f] - margin).abs() < 1e-12, "frame {f}");
+            }
+        }
+        assert!(queried_frames >= 5, "{queried_frames} bodies queried");
+        assert!(queried.env_m >= margin && queried.env_m <= exact.distance_m + 1e-12);
     }
 
     #[test]

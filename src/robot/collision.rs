@@ -761,7 +761,8 @@ impl ArmShapes {
     }
 
     /// [`ArmShapes::clearances_posed`] for the links `query` marks only (the others' entries
-    /// are left as they are): the least of those, `None` when none is marked.
+    /// are left as they are), each capped at `cap_m`: the least of those, `None` when none is
+    /// marked.
     pub fn clearances_posed_of(
         &self,
         frames: &[Isometry3<f64>],
@@ -769,6 +770,7 @@ impl ArmShapes {
         t_s: f64,
         per_link: &mut [ArmClearance],
         query: &[bool],
+        cap_m: f64,
     ) -> Option<ArmClearance> {
         crate::preempt::point();
         let mut least: Option<ArmClearance> = None;
@@ -779,7 +781,7 @@ impl ArmShapes {
             .filter(|(_, (_, q))| **q)
         {
             *entry = ArmClearance {
-                distance_m: PREDICTION_M,
+                distance_m: cap_m,
                 link: l,
                 nearest: Nearest::Floor,
             };

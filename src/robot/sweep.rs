@@ -433,10 +433,14 @@ impl Sweep<'_> {
             };
         }
         // The rest is queried at the midpoint (the links the piece leaves uncertified).
-        if let Some(clearance) = self
-            .shapes
-            .clearances_posed_of(frames, self.scene, t_mid, here_env, query)
-            && !(clearance.distance_m >= self.margin_m && clearance.distance_m > 0.0)
+        if let Some(clearance) = self.shapes.clearances_posed_of(
+            frames,
+            self.scene,
+            t_mid,
+            here_env,
+            query,
+            super::collision::PREDICTION_M,
+        ) && !(clearance.distance_m >= self.margin_m && clearance.distance_m > 0.0)
         {
             return Err(Hit::Environment(clearance, t_mid, q));
         }
