@@ -412,9 +412,11 @@ impl Robot {
     /// For links `la` and `lb`, each joint's weight in the bound on how much their distance
     /// can change (m/rad): a joint that moves both turns them together (a serial chain: both
     /// hang beyond it) and changes nothing between them; one that moves only one of them
-    /// moves its points by at most that link's radius about it ([`Robot::link_sweep_m`]).
-    /// So the base's first joint, which carries the whole arm, never changes a distance
-    /// between two links it carries.
+    /// changes their distance at most at its rate times the distance from its axis of either
+    /// link — the smaller of the moved link's radius about it ([`Robot::link_sweep_m`]) and
+    /// the other link's reach from it ([`Robot::link_reach_m`], `link_reach_beyond`). So the
+    /// base's first joint, which carries the whole arm, never changes a distance between two
+    /// links it carries, and changes one between the base and a link by the base's radius.
     pub fn pair_sweep_m(&self, la: usize, lb: usize) -> Joints {
         let (fa, fb) = (self.links[la].frame, self.links[lb].frame);
         let mut out = Joints::zeros(self.dof());
