@@ -982,40 +982,15 @@ fn the_panda_ik_steers_the_elbow_home_and_follows_a_path_without_self_motion_jum
 #[test]
 fn the_panda_plans_the_readme_example_and_random_requests_with_all_seven_joints() {
     let dir = PANDA.dir();
-    let file = dir.join("example.toml");
-    let text = std::fs::read_to_string(&file).expect("example");
-    let scenario =
-        Scenario::parse_with(&file.display().to_string(), &text, &PANDA.options()).expect("parses");
+    let scenario = load_example(&PANDA);
     let run = runner::run(&scenario, PlannerKind::SdsFcDwa, PlanContext::new(0, None));
     let done = run.outcome().expect("the README example plans");
     let arm = done.arm.as_ref().expect("an arm plan");
     assert_eq!(arm.trajectory.joint_names.len(), 7);
     assert!(arm.trajectory.positions_rad.iter().all(|q| q.len() == 7));
     let robot = std::sync::Arc::new(panda());
-    let c = armplan::bench::random_arm::check(
-        &robot,
-        &arm.trajectory,
-        &scenario.request.problem.goal,
-        scenario.request.arm.orientation.as_ref(),
-        Some((
-            &scenario.request.problem.scene,
-            scenario.request.arm.safety_margin_m,
-        )),
-    );
-    assert!(c.passes(), "{c:?}");
-    // The raw-triangle oracle agrees: no link's mesh meets the sphere anywhere on the motion.
     let raw = RawArm::load(&dir.join("panda.urdf"), &dir.join("packages"));
-    let obstacle = &scenario.request.problem.scene.obstacles[0];
-    let q = &arm.trajectory.positions_rad;
-    for i in 0..q.len() {
-        let next = q.get(i + 1).unwrap_or(&q[i]);
-        for k in 0..4 {
-            let qi = q[i].zip_map(next, |a, b| a + (b - a) * k as f64 / 4.0);
-            let (c, link) =
-                raw_sphere_clearance(&raw, &qi, &obstacle.center_at(0.0), obstacle.radius_m);
-            assert!(c > 0.0, "{link} {c} m at point {i}");
-        }
-    }
+    assert_example_motion_is_clear(&robot, &raw, &scenario, &arm.trajectory, "sds-fcdwa");
     // Random requests: some plan, and every plan passes the independent check.
     let planned = plan_random_requests(&robot, 12, 3);
     assert!(planned > 0, "some Panda requests are planned");
@@ -1025,38 +1000,52 @@ fn the_panda_plans_the_readme_example_and_random_requests_with_all_seven_joints(
 fn the_ur5e_readme_example_loads_and_plans_with_both_planners_clear_of_its_sphere() {
     // The example the robots guide runs (`docs/robots.md`): it must load as published (its
     // `[agent]` over the robot-derived speeds validates) and plan, for the mesh oracle too.
-    let dir = UR5E.dir();
-    let file = dir.join("example.toml");
-    let text = std::fs::read_to_string(&file).expect("example");
-    let scenario =
-        Scenario::parse_with(&file.display().to_string(), &text, &UR5E.options()).expect("parses");
+    let scenario = load_example(&UR5E);
     let robot = std::sync::Arc::new(ur5e());
     let raw = RawArm::load(&UR5E.urdf(), &UR5E.packages());
-    let obstacle = &scenario.request.problem.scene.obstacles[0];
     for planner in [PlannerKind::Sds, PlannerKind::SdsFcDwa] {
         let run = runner::run(&scenario, planner, PlanContext::new(0, None));
         let done = run.outcome().expect("the example plans");
         let arm = done.arm.as_ref().expect("an arm plan");
-        let c = armplan::bench::random_arm::check(
-            &robot,
-            &arm.trajectory,
-            &scenario.request.problem.goal,
-            scenario.request.arm.orientation.as_ref(),
-            Some((
-                &scenario.request.problem.scene,
-                scenario.request.arm.safety_margin_m,
-            )),
-        );
-        assert!(c.passes(), "{planner}: {c:?}");
-        let q = &arm.trajectory.positions_rad;
-        for i in 0..q.len() {
-            let next = q.get(i + 1).unwrap_or(&q[i]);
-            for k in 0..4 {
-                let qi = q[i].zip_map(next, |a, b| a + (b - a) * k as f64 / 4.0);
-                let (c, link) =
-                    raw_sphere_clearance(&raw, &qi, &obstacle.center_at(0.0), obstacle.radius_m);
-                assert!(c > 0.0, "{planner}: {link} {c} m at point {i}");
-            }
+        assert_example_motion_is_clear(&robot, &raw, &scenario, &arm.trajectory, planner.name());
+    }
+}
+
+/// A vendor's README example scenario (`example.toml` beside its URDF), parsed as published.
+fn load_example(vendor: &Vendor) -> Scenario {
+    let file = vendor.dir().join("example.toml");
+    let text = std::fs::read_to_string(&file).expect("example");
+    Scenario::parse_with(&file.display().to_string(), &text, &vendor.options()).expect("parses")
+}
+
+/// An example's motion passes the independent check (goal, limits, whole-arm clearance at the
+/// margin), and the raw-triangle oracle agrees: no link's mesh meets the example's sphere at
+/// four samples per interval.
+fn assert_example_motion_is_clear(
+    robot: &std::sync::Arc<Robot>,
+    raw: &RawArm,
+    scenario: &Scenario,
+    trajectory: &armplan::robot::timing::JointTrajectory,
+    label: &str,
+) {
+    let request = &scenario.request;
+    let c = armplan::bench::random_arm::check(
+        robot,
+        trajectory,
+        &request.problem.goal,
+        request.arm.orientation.as_ref(),
+        Some((&request.problem.scene, request.arm.safety_margin_m)),
+    );
+    assert!(c.passes(), "{label}: {c:?}");
+    let obstacle = &request.problem.scene.obstacles[0];
+    let q = &trajectory.positions_rad;
+    for i in 0..q.len() {
+        let next = q.get(i + 1).unwrap_or(&q[i]);
+        for k in 0..4 {
+            let qi = q[i].zip_map(next, |a, b| a + (b - a) * k as f64 / 4.0);
+            let (c, link) =
+                raw_sphere_clearance(raw, &qi, &obstacle.center_at(0.0), obstacle.radius_m);
+            assert!(c > 0.0, "{label}: {link} {c} m at point {i}");
         }
     }
 }
