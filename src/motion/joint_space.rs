@@ -144,6 +144,8 @@ struct Checker<'a> {
     query: Vec<bool>,
     /// Why the checks stopped: from then on every pose is refused.
     stopped: Option<PlanError>,
+    /// The link that refused the last refused pose: the next pose's query starts there.
+    refusing_link: usize,
 }
 
 impl<'a> Checker<'a> {
@@ -189,6 +191,7 @@ impl<'a> Checker<'a> {
             env_queries: 0,
             query: vec![false; robot.links.len()],
             stopped: None,
+            refusing_link: 0,
         }
     }
 
@@ -403,17 +406,29 @@ impl<'a> Checker<'a> {
         })
     }
 
-    /// The obstacle clearances at `q` (the least, and body by body) if it keeps the margin.
+    /// The obstacle clearances at `q` (the least, and body by body) if it keeps the margin:
+    /// the query stops at the first link that does not ([`ArmShapes::clearances_capped_unless`],
+    /// starting from the link that refused the last pose).
     fn env_at(&mut self, q: &Joints) -> Option<(f64, [f64; MAX_FRAMES])> {
         self.env_queries += 1;
         let cap = self.margin_m + CLEARANCE_CAP_M;
-        let env_m = self
-            .shapes
-            .clearances_capped(self.robot, q, self.scene, cap, &mut self.scratch)
-            .distance_m;
-        if env_m < self.margin_m {
-            return None;
-        }
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        let n = self.robot.frame_count().min(MAX_FRAMES);
+        self.robot.frames(q, &mut frames[..n]);
+        let env_m = match self.shapes.clearances_capped_unless(
+            &frames[..n],
+            self.scene,
+            cap,
+            self.margin_m,
+            self.refusing_link,
+            &mut self.scratch,
+        ) {
+            Ok(c) => c.distance_m,
+            Err(link) => {
+                self.refusing_link = link;
+                return None;
+            }
+        };
         let mut by_frame = [cap; MAX_FRAMES];
         for (c, link) in self.scratch.iter().zip(&self.robot.links) {
             if let Some(f) = by_frame.get_mut(link.frame) {
@@ -611,23 +626,54 @@ fn connect(
     })
 }
 
-/// Random shortcuts: a pair of path points whose straight segment is certified clear replaces
-/// the points between them.
+/// Random shortcuts, `attempts` of them: a pair of path points whose straight segment is
+/// certified clear replaces the points between them. A pair refused on the path as it stands
+/// is not tried again (it would be refused again: the same segment), and the pass ends once
+/// every pair of the path's points has been refused.
+///
+/// Ours, measured on MotionBenchMaker's UR5 (14 problems): the shortcut pass took as long as
+/// the search (22–295 ms, 600–12,800 obstacle queries), most of it the same refused pair of a
+/// three-point path tried again and again.
 fn shortcut(
     checker: &mut Checker<'_>,
     path: &mut Vec<(Joints, Clear)>,
     attempts: usize,
     rng: &mut ChaCha8Rng,
 ) {
+    // The pairs `(i, j)` refused on the path as it stands: at most `attempts` of them.
+    let mut refused: Vec<(usize, usize)> = Vec::new();
     for _ in 0..attempts {
-        if path.len() < 3 || checker.stopped.is_some() {
+        let n = path.len();
+        if n < 3 || checker.stopped.is_some() {
             return;
         }
-        let i = rng.random_range(0..path.len() - 2);
-        let j = rng.random_range(i + 2..path.len());
+        // Pairs (i, j) with j ≥ i + 2.
+        let pairs = (n - 1) * (n - 2) / 2;
+        if refused.len() >= pairs {
+            // Every pair of the path's points refused: the path is as short as these
+            // shortcuts make it.
+            return;
+        }
+        let i = rng.random_range(0..n - 2);
+        let j = rng.random_range(i + 2..n);
+        // A refused draw takes the next pair not refused yet (in the order (0, 2), (0, 3),
+        // ..., (1, 3), ..., cyclically), so that every attempt checks a new segment.
+        let all = (0..n - 2).flat_map(|a| (a + 2..n).map(move |b| (a, b)));
+        let Some((i, j)) = all
+            .clone()
+            .chain(all)
+            .skip_while(|p| *p != (i, j))
+            .take(pairs)
+            .find(|p| !refused.contains(p))
+        else {
+            return;
+        };
         let ((qa, ca), (qb, cb)) = (&path[i], &path[j]);
         if checker.edge(qa, ca, qb, cb, EDGE_DEPTH) {
             path.drain(i + 1..j);
+            refused.clear();
+        } else {
+            refused.push((i, j));
         }
     }
 }
@@ -850,5 +896,33 @@ mod tests {
         assert!(matches!(checker.stopped, Some(PlanError::TimedOut { .. })));
         let mut unchecked = Checker::new(&r, &free, 0.005, 0.0, None);
         assert!(unchecked.pose(&a).is_some());
+    }
+
+    #[test]
+    fn a_shortcut_pass_tries_each_refused_pair_once_and_ends_when_all_are_refused() {
+        let (r, a, b, s) = blocked_turn();
+        let ctx = PlanContext::new(3, None);
+        let params = JointSpaceParams::default();
+        let path = rrt_connect(&r, &s, &a, &b, 0.005, &params, &ctx).expect("a path");
+        assert!(path.len() > 2, "the straight turn is blocked");
+        // The returned path is shortcut: shortcutting it again changes nothing, and what it
+        // costs does not depend on the attempts allowed (each pair is refused once, then the
+        // pass ends) — before, every attempt re-checked a refused pair.
+        let mut cost = Vec::new();
+        for attempts in [200, 2000] {
+            let mut checker = Checker::new(&r, &s, 0.005, 0.0, None);
+            let mut with_clear: Vec<(Joints, Clear)> = path
+                .iter()
+                .map(|q| (*q, checker.pose(q).expect("a path point is clear")))
+                .collect();
+            let before = checker.env_queries;
+            let mut rng = ChaCha8Rng::seed_from_u64(7);
+            shortcut(&mut checker, &mut with_clear, attempts, &mut rng);
+            let after: Vec<Joints> = with_clear.iter().map(|(q, _)| *q).collect();
+            assert_eq!(after, path, "{attempts} attempts");
+            cost.push(checker.env_queries - before);
+        }
+        assert!(cost[0] > 0, "the pairs were checked");
+        assert_eq!(cost[0], cost[1], "the same work whatever the budget");
     }
 }

@@ -86,7 +86,8 @@ pub struct ArmPlan {
     pub trajectory: JointTrajectory,
     /// The smallest whole-arm clearance over the trajectory.
     pub min_clearance: ArmClearance,
-    /// The smallest clearance of each link over the trajectory (index: link).
+    /// The smallest clearance of each link at the trajectory points (index: link): exact
+    /// below the margin plus [`super::sweep::POINT_CAP_M`], that lower bound above it.
     pub per_link: Vec<ArmClearance>,
     /// Whether the TCP plan had to be redone with the distal links taken into account (or
     /// slowed down for the joint limits).

@@ -760,6 +760,42 @@ impl ArmShapes {
         self.nearest_posed(frames, scene, t_s, per_link, false, PREDICTION_M)
     }
 
+    /// [`ArmShapes::clearances_posed`] capped at `cap_m`, except that the least clearance
+    /// returned is exact (the per-link entries at `cap_m` are lower bounds): when every link is
+    /// beyond the cap, the least is found by a second query that skips whatever cannot be
+    /// nearer than the nearest found so far. For a check that certifies with the per-link
+    /// bounds and reports the least clearance: far obstacles are not measured link by link.
+    pub fn clearances_posed_capped(
+        &self,
+        frames: &[Isometry3<f64>],
+        scene: &Scene,
+        t_s: f64,
+        per_link: &mut [ArmClearance],
+        cap_m: f64,
+    ) -> ArmClearance {
+        let least = self.nearest_posed(frames, scene, t_s, per_link, false, cap_m);
+        if least.distance_m < cap_m {
+            return least;
+        }
+        let mut best = ArmClearance {
+            distance_m: PREDICTION_M,
+            link: 0,
+            nearest: Nearest::Floor,
+        };
+        for l in 0..self.by_link.len() {
+            let mut entry = ArmClearance {
+                distance_m: best.distance_m,
+                link: l,
+                nearest: Nearest::Floor,
+            };
+            self.link_clearance_posed(l, frames, scene, t_s, &mut entry);
+            if entry.distance_m < best.distance_m {
+                best = entry;
+            }
+        }
+        best
+    }
+
     /// [`ArmShapes::clearances_posed`] for the links `query` marks only (the others' entries
     /// are left as they are), each capped at `cap_m`: the least of those, `None` when none is
     /// marked.
@@ -791,6 +827,46 @@ impl ArmShapes {
             }
         }
         least
+    }
+
+    /// [`ArmShapes::clearances_capped`] of the arm posed by `frames`, or, as soon as one link
+    /// is found nearer than `refuse_below_m`, `Err` with that link: a pose that will be refused
+    /// costs only the queries up to its first offending link. The links are taken from
+    /// `first` on (cyclically): the link that refused the last pose is the likeliest to refuse
+    /// the next. `per_link` holds every link's capped clearance when the result is `Ok`.
+    pub fn clearances_capped_unless(
+        &self,
+        frames: &[Isometry3<f64>],
+        scene: &Scene,
+        cap_m: f64,
+        refuse_below_m: f64,
+        first: usize,
+        per_link: &mut [ArmClearance],
+    ) -> Result<ArmClearance, usize> {
+        crate::preempt::point();
+        let n = self.by_link.len().min(per_link.len());
+        let mut least = ArmClearance {
+            distance_m: cap_m,
+            link: 0,
+            nearest: Nearest::Floor,
+        };
+        for k in 0..n {
+            let l = (first + k) % n;
+            let entry = &mut per_link[l];
+            *entry = ArmClearance {
+                distance_m: cap_m,
+                link: l,
+                nearest: Nearest::Floor,
+            };
+            self.link_clearance_posed(l, frames, scene, 0.0, entry);
+            if entry.distance_m < refuse_below_m {
+                return Err(l);
+            }
+            if entry.distance_m < least.distance_m {
+                least = *entry;
+            }
+        }
+        Ok(least)
     }
 
     /// [`ArmShapes::nearest`] of the arm posed by `frames`: every entry starts at `cap_m`.
@@ -1197,6 +1273,72 @@ pub(crate) mod tests {
             }
         }
         assert!(below > 0 && above > 0);
+    }
+
+    #[test]
+    fn capped_link_tables_are_exact_below_the_cap_and_an_early_refusal_names_a_link_below() {
+        use rand::{Rng, SeedableRng};
+        let r = Robot::bundled().expect("loads");
+        let shapes = ArmShapes::new(&r);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let obstacles: Vec<Obstacle> = (0..4)
+            .map(|_| {
+                let c = point_in(&mut rng, [-0.6, -0.6, 0.05], [0.6, 0.6, 0.9]);
+                Obstacle::fixed(c, rng.random_range(0.02..0.08))
+            })
+            .collect();
+        let cell = scene(obstacles);
+        let n = r.frame_count();
+        let mut frames = vec![Isometry3::identity(); n];
+        let (mut exact, mut capped) = (ArmShapes::scratch(&r), ArmShapes::scratch(&r));
+        let (mut refused, mut kept, mut all_beyond) = (0, 0, 0);
+        for _ in 0..300 {
+            let q = Joints::from_fn(r.dof(), |j| {
+                rng.random_range(r.joints[j].lower_rad..r.joints[j].upper_rad)
+            });
+            r.frames(&q, &mut frames);
+            let least = shapes.clearances_posed(&frames, &cell, 0.0, &mut exact);
+            let cap = least.distance_m.max(0.01) * rng.random_range(0.5..1.5);
+            // The table: each link exact below the cap, the cap above; the least exact.
+            let got = shapes.clearances_posed_capped(&frames, &cell, 0.0, &mut capped, cap);
+            assert!((got.distance_m - least.distance_m).abs() < 1e-12);
+            assert_eq!(got.link, least.link);
+            if least.distance_m >= cap {
+                all_beyond += 1;
+            }
+            for (c, e) in capped.iter().zip(&exact) {
+                assert!((c.distance_m - e.distance_m.min(cap)).abs() < 1e-12);
+            }
+            // The early refusal: `Err` exactly when some link is below the threshold, and
+            // then with a link that is; `Ok` with the capped table otherwise.
+            let threshold = rng.random_range(-0.05..0.05);
+            let first = rng.random_range(0..r.links.len());
+            match shapes.clearances_capped_unless(
+                &frames,
+                &cell,
+                cap,
+                threshold,
+                first,
+                &mut capped,
+            ) {
+                Err(l) => {
+                    refused += 1;
+                    assert!(exact[l].distance_m.min(cap) < threshold, "link {l}");
+                }
+                Ok(c) => {
+                    kept += 1;
+                    assert!(least.distance_m.min(cap) >= threshold);
+                    assert!((c.distance_m - least.distance_m.min(cap)).abs() < 1e-12);
+                    for (c, e) in capped.iter().zip(&exact) {
+                        assert!((c.distance_m - e.distance_m.min(cap)).abs() < 1e-12);
+                    }
+                }
+            }
+        }
+        assert!(
+            refused > 0 && kept > 0 && all_beyond > 0,
+            "{refused} {kept} {all_beyond}"
+        );
     }
 
     #[test]
