@@ -17,11 +17,14 @@ use crate::plan::{PlanContext, Stage};
 const SWEEP_DEPTH: u32 = 12;
 
 /// Beyond the safety margin, a trajectory point's clearances are measured link by link up to
-/// this (m), and are lower bounds at it above; the point's least clearance (what the
-/// trajectory reports) is exact, and so is each link's least over the motion where it is
-/// below the cap. Between two points at most a few tens of millimetres of travel apart, the
-/// link-by-link bounds certify a link this far from everything without its exact distance. Ours, measured on MotionBenchMaker's UR5 (14 problems): uncapped,
-/// the points' exact queries against every obstacle of the cell were 37 % of a plan.
+/// this (m) at least, and are lower bounds at the point's cap above it; the point's least
+/// clearance (what the trajectory reports) is exact, and so is each link's least over the
+/// motion where it is below this cap. A point's cap is also above the nearest the arm can be
+/// there (the last point's least plus how far the arm and the obstacles can have come since),
+/// so the capped query finds the least itself. Between two points a few tens of millimetres
+/// of travel apart, the link-by-link bounds certify a link this far from everything without
+/// its exact distance. Ours, measured on MotionBenchMaker's UR5 (14 problems): uncapped, the
+/// points' exact queries against every obstacle of the cell were 37 % of a plan.
 pub const POINT_CAP_M: f64 = 0.05;
 
 /// The checked arm plan of a joint path `q` at times `t` (TCP positions `tcp`): the joint
@@ -104,16 +107,22 @@ pub fn checked_motion(
         .map(|&(la, lb)| robot.pair_sweep_m(la, lb))
         .collect();
     ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
+    // Each point's cap: at least the margin plus `POINT_CAP_M`, and above the nearest the
+    // arm can be there — the last point's least clearance plus how far the arm and the
+    // obstacles can have come nearer since — so that the least is found by the capped query
+    // itself, without a second, uncapped one.
+    let least_cap_m = options.safety_margin_m.max(0.0) + POINT_CAP_M;
+    let obstacle_speed_m_s = scene.max_speed_m_s();
+    let mut last: Option<(f64, usize)> = None;
     for (k, (q, t_s)) in path_q.iter().zip(&t).enumerate() {
         ctx.check_at(Stage::ArmCheck).map_err(ArmError::Stopped)?;
         robot.frames(q, &mut frames[..nf]);
-        let c = shapes.clearances_posed_capped(
-            &frames[..nf],
-            scene,
-            *t_s,
-            &mut scratch,
-            options.safety_margin_m.max(0.0) + POINT_CAP_M,
-        );
+        let cap_m = last.map_or(least_cap_m, |(c, i)| {
+            let came = robot.travel_bound_m(&path_q[i], q) + obstacle_speed_m_s * (t_s - t[i]);
+            least_cap_m.max(c + came + 1e-9)
+        });
+        let c = shapes.clearances_posed_capped(&frames[..nf], scene, *t_s, &mut scratch, cap_m);
+        last = Some((c.distance_m, k));
         for (best, now) in per_link.iter_mut().zip(&scratch) {
             if now.distance_m < best.distance_m {
                 *best = *now;
@@ -688,6 +697,27 @@ mod tests {
             };
             accepted += 1;
             let times = plan.motion.times().to_vec();
+            // Each point's reported clearance is exact (its links measured only to a cap), and
+            // each link's least over the points is exact below the margin plus the cap.
+            let jt = &plan.trajectory;
+            let mut exact_link = vec![f64::INFINITY; r.links.len()];
+            for ((qk, at), reported) in jt.positions_rad.iter().zip(&jt.t_s).zip(&jt.clearance_m) {
+                let c = shapes.clearances(&r, qk, &s, *at, &mut scratch).distance_m;
+                assert!(
+                    (c - reported).abs() < 1e-12,
+                    "case {case}: {reported} for {c}"
+                );
+                for (e, now) in exact_link.iter_mut().zip(&scratch) {
+                    *e = e.min(now.distance_m);
+                }
+            }
+            let cap = options.safety_margin_m + POINT_CAP_M;
+            for (l, (got, e)) in plan.per_link.iter().zip(&exact_link).enumerate() {
+                assert!(got.distance_m <= e + 1e-12, "case {case}: link {l}");
+                if *e < cap {
+                    assert!((got.distance_m - e).abs() < 1e-12, "case {case}: link {l}");
+                }
+            }
             for w in times.windows(2) {
                 for k in 0..=64 {
                     let at = w[0] + (w[1] - w[0]) * k as f64 / 64.0;
