@@ -479,6 +479,19 @@ fn core_distance(a: Posed<'_>, b: Posed<'_>) -> f64 {
     }
 }
 
+/// [`core_distance`] where it is below `below`, else `below` or more (a lower bound): two
+/// hulls farther apart than that are told so by GJK's first separating direction that shows
+/// it, without converging on their exact distance.
+fn core_distance_below(a: Posed<'_>, b: Posed<'_>, below: f64) -> f64 {
+    match (a, b) {
+        (Posed::Hull(h1, p1), Posed::Hull(h2, p2)) if below > 0.0 && below < PREDICTION_M => {
+            contact_support_map_support_map(&(p1.inverse() * p2), h1, h2, below)
+                .map_or(below, |c| c.dist)
+        }
+        _ => core_distance(a, b),
+    }
+}
+
 /// The distance from cylinder `c` to a cylinder of axis `q0`–`q1` and radius `radius_m` (0: a
 /// segment) when they are apart side by side — the axes' closest points strictly inside both,
 /// so that the separation is perpendicular to both axes and the two nearest points, one radius
@@ -1138,9 +1151,14 @@ impl ArmShapes {
                         continue;
                     }
                 }
-                let d = core_distance(a_posed, b.core.posed(&frames[b.frame]))
-                    - a.radius_m
-                    - b.radius_m;
+                // Only what could lower the least (or come under the cutoff) is worked out
+                // exactly.
+                let radii = a.radius_m + b.radius_m;
+                let d = core_distance_below(
+                    a_posed,
+                    b.core.posed(&frames[b.frame]),
+                    best.min(cutoff) + radii,
+                ) - radii;
                 best = best.min(d);
             }
         }
@@ -1397,6 +1415,7 @@ pub(crate) mod tests {
         let (points, triangles) =
             parry3d_f64::transformation::try_convex_hull(&cloud).expect("hull");
         let ours = Hull::new(&points, &triangles);
+        let mut far = 0;
         let theirs =
             ConvexPolyhedron::from_convex_mesh(points.clone(), &triangles).expect("convex");
         let random_pose = |rng: &mut rand_chacha::ChaCha8Rng| {
@@ -1437,7 +1456,20 @@ pub(crate) mod tests {
             let d = core_distance(Posed::Hull(&ours, pa), Posed::Hull(&ours, pb));
             let want = reference(&pa, &theirs, &pb, &theirs);
             assert!((d - want).abs() < 5e-5, "hull {d} vs {want}");
+            // Below a bound: exact under it, a lower bound of at least it over it.
+            let below = rng.random_range(0.0..0.3);
+            let cut = core_distance_below(Posed::Hull(&ours, pa), Posed::Hull(&ours, pb), below);
+            if d < below - 1e-6 {
+                assert!((cut - d).abs() < 1e-9, "below {below}: {cut} vs {d}");
+            } else if d > below + 1e-6 {
+                assert!(
+                    cut >= below - 1e-9 && cut <= d + 1e-9,
+                    "{below}: {cut} vs {d}"
+                );
+                far += 1;
+            }
         }
+        assert!(far > 0, "some pairs are beyond the bound");
     }
 
     #[test]
