@@ -1190,6 +1190,19 @@ pub(crate) mod tests {
         )
     }
 
+    /// `count` spheres of 20–80 mm drawn around the bundled arm.
+    fn random_spheres(rng: &mut rand_chacha::ChaCha8Rng, count: usize) -> Scene {
+        use rand::Rng;
+        scene(
+            (0..count)
+                .map(|_| {
+                    let c = point_in(rng, [-0.6, -0.6, 0.05], [0.6, 0.6, 0.9]);
+                    Obstacle::fixed(c, rng.random_range(0.02..0.08))
+                })
+                .collect(),
+        )
+    }
+
     #[test]
     fn a_cell_of_hundreds_of_shapes_is_checked_through_its_tree_as_each_alone_would_be() {
         use crate::geometry::{Motion, Solid};
@@ -1264,13 +1277,7 @@ pub(crate) mod tests {
         let r = Robot::bundled().expect("loads");
         let shapes = ArmShapes::new(&r);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let obstacles: Vec<Obstacle> = (0..12)
-            .map(|_| {
-                let c = point_in(&mut rng, [-0.6, -0.6, 0.05], [0.6, 0.6, 0.9]);
-                Obstacle::fixed(c, rng.random_range(0.02..0.08))
-            })
-            .collect();
-        let cell = scene(obstacles);
+        let cell = random_spheres(&mut rng, 12);
         let (mut below, mut above) = (0, 0);
         for _ in 0..200 {
             let q = Joints::from_fn(r.dof(), |j| {
@@ -1299,13 +1306,7 @@ pub(crate) mod tests {
         let r = Robot::bundled().expect("loads");
         let shapes = ArmShapes::new(&r);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let obstacles: Vec<Obstacle> = (0..4)
-            .map(|_| {
-                let c = point_in(&mut rng, [-0.6, -0.6, 0.05], [0.6, 0.6, 0.9]);
-                Obstacle::fixed(c, rng.random_range(0.02..0.08))
-            })
-            .collect();
-        let cell = scene(obstacles);
+        let cell = random_spheres(&mut rng, 4);
         let n = r.frame_count();
         let mut frames = vec![Isometry3::identity(); n];
         let (mut exact, mut capped) = (ArmShapes::scratch(&r), ArmShapes::scratch(&r));
