@@ -2,7 +2,8 @@
 //! dynamic window ask about the links, answered with the robot's kinematics and its real
 //! collision geometry.
 //!
-//! - **Placing** the tip is the damped-least-squares IK with the kept tool orientation, warm
+//! - **Placing** the tip is the damped-least-squares IK with the tool's orientation there
+//!   (kept, or turned by the tip's share of the way, [`ToolOrientation::at`]), warm
 //!   started from the nearby posture, without restarts (a placement that needs one is a
 //!   different branch of the IK, not a neighbour), and refused when a joint would jump more
 //!   than [`MAX_PLACE_STEP_RAD`] (the same kind of guard as the conversion of a whole path,
@@ -19,14 +20,14 @@
 
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3, Vector6};
 
 use crate::geometry::Scene;
 use crate::plan::body::{Body, MAX_BODY_JOINTS, Posture, Probe, ProbeRates};
 use crate::robot::ik::IkOptions;
 use crate::robot::kinematics::JointRates;
 use crate::robot::trajectory::largest_step;
-use crate::robot::{Joints, MAX_FRAMES, Robot};
+use crate::robot::{Joints, MAX_FRAMES, Robot, ToolOrientation};
 
 /// Largest joint change (rad) a placement may make from the posture it starts from.
 pub const MAX_PLACE_STEP_RAD: f64 = 0.3;
@@ -36,14 +37,15 @@ pub const MAX_PLACE_STEP_RAD: f64 = 0.3;
 /// clearances are read against millimetres of margin).
 pub const PLACE_TOLERANCE_M: f64 = 1e-4;
 
-/// How close (rad) a placement's TCP comes to the kept orientation.
+/// How close (rad) a placement's TCP comes to the tool's orientation there.
 pub const PLACE_TOLERANCE_RAD: f64 = 1e-4;
 
-/// An arm with its tool held at one orientation, as the body behind its TCP.
+/// An arm with its tool held at one orientation (or turned along the way), as the body behind
+/// its TCP.
 #[derive(Debug, Clone)]
 pub struct ArmBody {
     robot: Arc<Robot>,
-    orientation: UnitQuaternion<f64>,
+    orientation: ToolOrientation,
     start: Joints,
     margin_m: f64,
     /// The obstacles the arm must keep clear of (true radii).
@@ -54,12 +56,12 @@ pub struct ArmBody {
 }
 
 impl ArmBody {
-    /// `robot` starting at `start_rad`, the tool held at `orientation`, clearances from the
+    /// `robot` starting at `start_rad`, the tool at `orientation`, clearances from the
     /// obstacles of `scene` held to `margin_m`.
     pub fn new(
         robot: Arc<Robot>,
         start_rad: Joints,
-        orientation: UnitQuaternion<f64>,
+        orientation: ToolOrientation,
         margin_m: f64,
         scene: Scene,
     ) -> Self {
@@ -130,7 +132,8 @@ impl Body for ArmBody {
 
     fn place(&self, tip: &Point3<f64>, from: &Posture) -> Option<Posture> {
         let q = self.joints(from);
-        let target = Isometry3::from_parts(Translation3::from(tip.coords), self.orientation);
+        let target =
+            Isometry3::from_parts(Translation3::from(tip.coords), self.orientation.at(tip));
         let s = self.robot.solve_ik(&target, &q, &self.ik).ok()?;
         (largest_step(&q, &s.q).1 <= MAX_PLACE_STEP_RAD).then(|| Self::posture(&s.q))
     }
@@ -235,7 +238,13 @@ mod tests {
             workspace: Workspace::new(Point3::new(-2.0, -2.0, 0.0), Point3::new(2.0, 2.0, 2.0)),
             obstacles: Vec::new().into(),
         };
-        ArmBody::new(robot, home, orientation, 0.005, scene)
+        ArmBody::new(
+            robot,
+            home,
+            ToolOrientation::kept(orientation),
+            0.005,
+            scene,
+        )
     }
 
     #[test]

@@ -82,18 +82,15 @@ pub fn plan_arm(
             Err(e) => Err(e.into()),
         };
     }
-    if options.goal_joints_rad.is_some() {
-        // A TCP planner keeps the tool's orientation and ends where the IK puts the joints:
-        // a joint-space goal is planned in joint space.
-        return Err(ArmError::NoJointPath(format!(
-            "a joint-space goal is planned by `{FALLBACK_PLANNER}`, not by `{planner}` (which \
-             plans the tool tip)"
-        ))
-        .into());
-    }
     // The TCP is planned within the arm's reach with the kept orientation.
     let mut tip = problem.clone();
-    tip.scene.workspace.ball = arm::reach(robot, &ends.start_rad, &problem.start, &problem.goal);
+    tip.scene.workspace.ball = arm::reach(
+        robot,
+        &ends.start_rad,
+        &ends.orientation,
+        &problem.start,
+        &problem.goal,
+    );
     let problem = &tip;
     if planner == PlannerKind::Sds
         && let Some(done) = tip_first(problem, robot, &options, ctx)
@@ -218,7 +215,7 @@ pub fn prepare(
     // Every later stage starts from the configuration and orientation found here.
     let options = ArmOptions {
         start_joints_rad: Some(ends.start_rad),
-        orientation: Some(ends.orientation),
+        orientation: Some(ends.orientation.start),
         ..*options
     };
     Ok(Prepared { ends, options })

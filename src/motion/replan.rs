@@ -88,7 +88,7 @@ pub(super) fn arm_stage(
         };
         if let Some(e) = hit.take()
             && needs_keep_out(&e)
-            && let Some(mut k) = distal::keep_out(robot, scene, &e, &problem.start, options)
+            && let Some(mut k) = distal::keep_out(robot, scene, &e, options)
         {
             let c = k.center_at(0.0);
             let room = (c - derived.start).norm().min((c - derived.goal).norm()) - 1e-3;

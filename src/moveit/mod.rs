@@ -292,8 +292,9 @@ pub fn read_parts(
         {
             return Err(refused(codes::INVALID_GOAL_CONSTRAINTS)(error(
                 &c.pointer,
-                "constraints along the path are not supported: armplan keeps the tool \
-                     orientation of a pose goal along the path, and no other",
+                "constraints along the path are not supported: armplan turns the tool \
+                     from the start's orientation to a pose goal's along the path, and keeps \
+                     no other",
             )));
         }
     }
@@ -1332,7 +1333,7 @@ mod tests {
         let kept = read
             .request
             .arm
-            .orientation
+            .goal_orientation
             .expect("the goal's orientation");
         assert!(kept.angle_to(&tcp.rotation) < 1e-9);
         assert!(read.request.arm.goal_joints_rad.is_none());

@@ -76,7 +76,7 @@ impl SdsJob {
         ctx.body = Some(Arc::new(ArmBody::new(
             Arc::clone(&self.robot),
             self.q,
-            self.orientation,
+            crate::robot::ToolOrientation::kept(self.orientation),
             self.margin_m,
             self.problem.scene.clone(),
         )));
@@ -158,7 +158,7 @@ impl JointJob {
         let ends = arm::Endpoints {
             start_rad: self.q,
             goal_rad,
-            orientation: self.orientation,
+            orientation: crate::robot::ToolOrientation::kept(self.orientation),
         };
         let options = ArmOptions {
             start_joints_rad: Some(self.q),

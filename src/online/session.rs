@@ -23,6 +23,19 @@ impl Session {
             ends,
             options: prepared,
         } = crate::motion::prepare(problem, &robot, arm).map_err(CreateError::Motion)?;
+        // A session steers the tool tip with its orientation held (its evasions and guard
+        // model the arm so): a goal that turns the tool is planned offline.
+        if ends.orientation.turns() {
+            return Err(CreateError::Invalid(FieldError::new(
+                "goal.pose.quaternion_xyzw",
+                format!(
+                    "a session holds the tool's orientation: the goal's is {:.4} rad from the \
+                     start's (plan it with POST /v1/plans, or give a start at the goal's \
+                     orientation)",
+                    ends.orientation.turn_rad()
+                ),
+            )));
+        }
         let mut agent = problem.agent;
         let ratio = options.period_s / agent.dt_s;
         agent.dt_s = options.period_s;
@@ -46,7 +59,7 @@ impl Session {
         let mut session = Session {
             lower: Joints::from_fn(robot.dof(), |j| robot.joints[j].lower_rad),
             upper: Joints::from_fn(robot.dof(), |j| robot.joints[j].upper_rad),
-            orientation: ends.orientation,
+            orientation: ends.orientation.start,
             ik: IkOptions::warm_step(),
             limits,
             arm: prepared,

@@ -47,9 +47,11 @@ pub struct ProblemSpec {
     /// TCP goal in the robot's base frame (or `goal`: exactly one of the two).
     #[serde(default)]
     pub goal_mm: Option<[f64; 3]>,
-    /// The goal as a configuration (`{"joints_rad": [...]}`, planned by `rrt-connect`, the
-    /// default for it) or a pose (`{"pose": {"position_mm", "quaternion_xyzw"}}`: `goal_mm`
-    /// with that tool orientation, kept along the path).
+    /// The goal as a configuration (`{"joints_rad": [...]}`: planned by `rrt-connect` by
+    /// default; a TCP planner plans the tool to its pose and ends at its joints) or a pose
+    /// (`{"pose": {"position_mm", "quaternion_xyzw"}}`: `goal_mm` with that tool orientation —
+    /// kept along the path from a `tcp_mm` start, turned to from a `joints_rad` start's,
+    /// [`crate::robot::orientation`]).
     #[serde(default)]
     pub goal: Option<GoalSpec>,
     /// `"keep"` (default: the start's tool orientation — the home orientation, pointing down,

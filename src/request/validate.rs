@@ -339,7 +339,9 @@ impl ProblemSpec {
                     }),
                 ) => {
                     let p = configuration("/goal/joints_rad", q)?;
-                    (p, Some(*q), None, "/goal/joints_rad")
+                    // A TCP planner plans the tool to the configuration's pose.
+                    let at_goal = robot.tcp_pose(q).rotation;
+                    (p, Some(*q), Some(at_goal), "/goal/joints_rad")
                 }
                 (
                     None,
@@ -372,19 +374,11 @@ impl ProblemSpec {
                     ));
                 }
             };
-        // A joint-space goal is planned in joint space: `rrt-connect` by default, and no TCP
-        // planner (which keeps the tool's orientation and ends where the IK puts the joints).
+        // A joint-space goal is planned in joint space by default (`rrt-connect`); a TCP
+        // planner asked for by name plans the tool to the goal's pose, turning it there, and
+        // ends at the goal's joints.
         let planner = match (&self.planner, goal_joints) {
             (None, Some(_)) => PlannerKind::RrtConnect,
-            (Some(_), Some(_)) if planner != PlannerKind::RrtConnect => {
-                return Err(invalid(
-                    "/planner",
-                    format!(
-                        "`{planner}` plans the tool tip; a joint-space goal is planned by \
-                         `rrt-connect` (its default)"
-                    ),
-                ));
-            }
             _ => planner,
         };
         let orientation = match &self.orientation {
@@ -515,7 +509,14 @@ impl ProblemSpec {
             hidden: Vec::new(),
             arm: ArmOptions {
                 safety_margin_m: margin_m,
-                orientation: orientation.or(goal_orientation),
+                // From a TCP start the tool starts at the goal's orientation (kept); from
+                // start joints at theirs, turned to the goal's along the path.
+                orientation: if start_joints.is_some() {
+                    orientation
+                } else {
+                    orientation.or(goal_orientation)
+                },
+                goal_orientation,
                 start_joints_rad: start_joints,
                 goal_joints_rad: goal_joints,
                 fallback: self.fallback.unwrap_or(true),

@@ -34,14 +34,19 @@ pub struct ArmOptions {
     /// floor; between trajectory points the arm must be contact-free (certified, see
     /// [`arm_plan`]). The re-plan with the distal links inflates the obstacles by it.
     pub safety_margin_m: f64,
-    /// The tool orientation kept along the path (base frame); `None`: the orientation at the
-    /// start joints if given, else the robot's home orientation (pointing down for the bundled
-    /// arm).
+    /// The tool orientation at the start, kept along the path unless `goal_orientation` turns
+    /// it (base frame); `None`: the orientation at the start joints if given, else the
+    /// robot's home orientation (pointing down for the bundled arm).
     pub orientation: Option<UnitQuaternion<f64>>,
+    /// The tool orientation at the goal where it may differ from the start's — a pose goal
+    /// from start joints, a joint-space goal planned by a TCP planner: the tool turns to it
+    /// along the path ([`super::orientation`]); `None`: the start's is kept.
+    pub goal_orientation: Option<UnitQuaternion<f64>>,
     /// The arm's start configuration; `None`: solved by IK from the home configuration.
     pub start_joints_rad: Option<Joints>,
-    /// The goal as a configuration (a joint-space goal, planned by `rrt-connect`); `None`: the
-    /// TCP goal's IK solution with the kept orientation.
+    /// The goal as a configuration (a joint-space goal: `rrt-connect` by default, or a TCP
+    /// planner that plans the tool to its pose and ends at these joints); `None`: the TCP
+    /// goal's IK solution with the goal's orientation.
     pub goal_joints_rad: Option<Joints>,
     /// Whether the joint-space fallback may make the plan when the requested planner's cannot
     /// be used ([`crate::motion::fallback`]); it holds the tool orientation at the start and
@@ -59,6 +64,7 @@ impl Default for ArmOptions {
         Self {
             safety_margin_m: 0.0,
             orientation: None,
+            goal_orientation: None,
             start_joints_rad: None,
             goal_joints_rad: None,
             fallback: true,
@@ -194,6 +200,15 @@ pub enum ArmError {
     #[error(transparent)]
     Path(#[from] PathError),
     #[error(
+        "the tool's path reaches the goal's pose in another configuration than the goal's joints \
+         (joint {joint} {off_rad:.3} rad off, more than the {limit_rad:.3} rad a step may take)"
+    )]
+    GoalConfiguration {
+        joint: String,
+        off_rad: f64,
+        limit_rad: f64,
+    },
+    #[error(
         "the timed plan exceeds the joint limits (velocity {velocity_ratio:.2}×, acceleration {acceleration_ratio:.2}× the limit)"
     )]
     JointLimits {
@@ -280,7 +295,9 @@ impl ArmError {
             ArmError::StartMismatch { .. } => Reason::StartMismatch,
             ArmError::GoalCollision { .. } => Reason::GoalInCollision,
             ArmError::Path(PathError::NoIkSolution { .. }) => Reason::NoIkSolution,
-            ArmError::Path(PathError::JointJump { .. }) => Reason::JointJump,
+            ArmError::Path(PathError::JointJump { .. }) | ArmError::GoalConfiguration { .. } => {
+                Reason::JointJump
+            }
             ArmError::JointLimits { .. } | ArmError::PositionLimits { .. } => Reason::JointLimits,
             ArmError::Collision { .. } => Reason::ArmCollision,
             ArmError::SelfCollision { .. } => Reason::SelfCollision,
@@ -298,6 +315,36 @@ pub fn joint_limits(robot: &Robot) -> JointLimits {
         velocity_rad_s: Joints::from_fn(robot.dof(), |j| robot.joints[j].velocity_rad_s),
         acceleration_rad_s2: Joints::from_fn(robot.dof(), |j| robot.acceleration_limit(j).0),
     }
+}
+
+/// A joint-space goal reached by a TCP plan: the path's last configuration — the IK's, at the
+/// goal's pose within its tolerance — becomes the goal's own joints exactly, when it is the
+/// same configuration (no joint more than the path's joint-step guard `max_step_rad` away);
+/// the whole-arm check then certifies the motion into it like any other.
+///
+/// # Errors
+/// [`ArmError::GoalConfiguration`] when the IK reached the goal's pose on another branch (an
+/// elbow or wrist flipped): the TCP plan cannot end there.
+fn end_at_goal_joints(
+    robot: &Robot,
+    path: &mut trajectory::JointPath,
+    goal_rad: &Joints,
+    max_step_rad: f64,
+) -> Result<(), ArmError> {
+    let (Some(last), Some(tcp)) = (path.q.last_mut(), path.tcp.last_mut()) else {
+        return Ok(());
+    };
+    let (joint, off_rad) = trajectory::largest_step(last, goal_rad);
+    if off_rad > max_step_rad {
+        return Err(ArmError::GoalConfiguration {
+            joint: robot.joints[joint].name.clone(),
+            off_rad,
+            limit_rad: max_step_rad,
+        });
+    }
+    *last = *goal_rad;
+    *tcp = Point3::from(robot.tcp_pose(goal_rad).translation.vector);
+    Ok(())
 }
 
 /// Turns `plan` (TCP positions in the base frame, SI) into a checked arm plan. `scene` has the
@@ -338,7 +385,9 @@ pub fn arm_plan_within(
     };
     ctx.check_at(Stage::Ik).map_err(ArmError::Stopped)?;
     let start = plan.path.first().copied().unwrap_or_default();
-    let (q0, orientation) = start_configuration(robot, &start, options)?;
+    let goal = plan.path.last().copied().unwrap_or_default();
+    let (q0, at_start) = start_configuration(robot, &start, options)?;
+    let orientation = super::endpoints::tool_orientation(at_start, options, &start, &goal);
     let limits = options.limits(robot);
     // A local planner's timing matters only where something moves: among static obstacles its
     // path is timed as fast as the joints allow, like a static plan's (ours: the dynamic
@@ -352,17 +401,21 @@ pub fn arm_plan_within(
         .collect();
     let zeros = vec![0.0; plan.path.len()];
     let times = plan.times_s.as_deref().filter(|_| dynamic);
-    let path = trajectory::to_joint_path_within(
+    let path_options = PathOptions::default();
+    let mut path = trajectory::to_joint_path_within(
         robot,
         &plan.path,
         times.unwrap_or(&zeros),
         &orientation,
         q0,
-        &PathOptions::default(),
+        &path_options,
         &seeds,
         ctx,
     )
     .map_err(stopped)?;
+    if let Some(goal_rad) = options.goal_joints_rad {
+        end_at_goal_joints(robot, &mut path, &goal_rad, path_options.max_joint_step_rad)?;
+    }
     let t = if dynamic {
         path.t_s.clone()
     } else {

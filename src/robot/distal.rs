@@ -243,7 +243,7 @@ pub fn is_distal(robot: &Robot, link: usize) -> bool {
 /// with an obstacle or its clearance cannot be differentiated there.
 ///
 /// The link's clearance to the obstacle, `f(p)`, as a function of the TCP position `p` (IK
-/// warm-started from the colliding pose, the tool kept at `orientation`), is linearised at
+/// warm-started from the colliding pose, the tool at its orientation there), is linearised at
 /// the colliding TCP point `p₀` by central differences (`h` = 2 mm): the TCP must move
 /// `ρ = (m − f(p₀)) / |∇f|` along `∇f` to clear by the margin `m` (at least 10 mm more than
 /// the safety margin). The keep-out sphere has the obstacle's size seen through that gain,
@@ -254,10 +254,8 @@ pub fn keep_out(
     robot: &Robot,
     scene: &Scene,
     hit: &ArmError,
-    start: &Point3<f64>,
     options: &ArmOptions,
 ) -> Option<Obstacle> {
-    let (_, orientation) = start_configuration(robot, start, options).ok()?;
     let shapes = ArmShapes::new(robot);
     let thickness = |link: usize| {
         robot.links[link]
@@ -280,6 +278,8 @@ pub fn keep_out(
                 obstacles: vec![obstacle.clone()].into(),
             };
             let mut scratch = ArmShapes::scratch(robot);
+            // The tool as it is at the hit (the kept orientation, or where a turn has got to).
+            let orientation = robot.tcp_pose(q_rad).rotation;
             let (center, radius) = linearised_keep_out(
                 robot,
                 &orientation,
@@ -308,6 +308,8 @@ pub fn keep_out(
         } => {
             let mut frames = [Isometry3::identity(); super::MAX_FRAMES];
             let n = robot.frame_count();
+            // The tool as it is at the hit (the kept orientation, or where a turn has got to).
+            let orientation = robot.tcp_pose(q_rad).rotation;
             let (center, radius) = linearised_keep_out(
                 robot,
                 &orientation,

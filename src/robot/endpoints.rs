@@ -8,6 +8,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use super::arm::{ArmError, ArmOptions};
 use super::collision::{ArmClearance, ArmShapes, Nearest};
 use super::ik::IkOptions;
+use super::orientation::ToolOrientation;
 use super::sweep::{self_clear, self_collision};
 use super::{Joints, Robot};
 use crate::geometry::Scene;
@@ -50,12 +51,27 @@ pub fn start_configuration(
     Ok((q0, orientation))
 }
 
+/// The tool's orientation along a motion from `start` to `goal` (TCP positions) that starts
+/// at `start_orientation` ([`start_configuration`]): turned to `options.goal_orientation`
+/// where one is given, else kept.
+pub fn tool_orientation(
+    start_orientation: UnitQuaternion<f64>,
+    options: &ArmOptions,
+    start: &Point3<f64>,
+    goal: &Point3<f64>,
+) -> ToolOrientation {
+    match options.goal_orientation {
+        Some(g) => ToolOrientation::turning(start_orientation, g, *start, *goal),
+        None => ToolOrientation::kept(start_orientation),
+    }
+}
+
 /// How far inside the wrist's full stretch the TCP is kept (m): the last centimetres are an
 /// elbow singularity where the IK converges slowly and joint speeds blow up.
 pub const REACH_BACKOFF_M: f64 = 0.01;
 
-/// The ball the TCP must stay in for the arm (at `q0` at the start) to reach it with the kept
-/// orientation, or `None` when the robot's geometry does not make it one.
+/// The ball the TCP must stay in for the arm (at `q0` at the start) to reach it with the tool
+/// at `orientation`, or `None` when the robot's geometry does not make it one.
 ///
 /// With the tool orientation fixed, the wrist centre (the last-but-one joint's frame origin —
 /// J5's of six, J6's of seven — on the last axis for a spherical wrist) is rigid with the TCP: `w = p + o`. It cannot get farther than
@@ -64,9 +80,16 @@ pub const REACH_BACKOFF_M: f64 = 0.01;
 /// contain `start` and `goal` if they are (reachably) in the back-off band. The local planners
 /// and the baselines keep every point they predict or sample in the workspace, so with this
 /// ball they no longer drive the TCP to where the arm is stretched out or cannot follow.
+///
+/// A turning tool ([`ToolOrientation`]) turns the wrist offset `o` about one fixed axis, so
+/// the centres `s − o(f)` lie on a circular arc: the ball is centred at the middle `m` of
+/// [`REACH_TURN_SAMPLES`] centres along it and shrunk by the farthest centre from `m` (plus
+/// how far the arc strays between samples, `|o|·θ/(2N)`): every point of it is then within
+/// reach at every orientation of the turn.
 pub fn reach(
     robot: &Robot,
     q0: &Joints,
+    orientation: &ToolOrientation,
     start: &Point3<f64>,
     goal: &Point3<f64>,
 ) -> Option<crate::geometry::Ball> {
@@ -94,21 +117,45 @@ pub fn reach(
         return None;
     }
     let tcp = frames[robot.links[robot.tcp_link].frame].translation.vector;
-    let center = Point3::from(shoulder - (wrist - tcp));
-    let radius_m = (robot.wrist_reach_m - REACH_BACKOFF_M)
+    let offset = wrist - tcp;
+    let (center, spread_m) = if orientation.turns() {
+        // The offset at the start's orientation, turned with the tool.
+        let at_start = frames[robot.links[robot.tcp_link].frame].rotation;
+        let centers: Vec<Vector3<f64>> = (0..=REACH_TURN_SAMPLES)
+            .map(|k| {
+                let o = orientation.at_fraction(k as f64 / REACH_TURN_SAMPLES as f64);
+                shoulder - (o * at_start.inverse()) * offset
+            })
+            .collect();
+        let mid = (centers[0] + centers[REACH_TURN_SAMPLES]) / 2.0;
+        let farthest = centers.iter().map(|c| (c - mid).norm()).fold(0.0, f64::max);
+        let between = offset.norm() * orientation.turn_rad() / (2.0 * REACH_TURN_SAMPLES as f64);
+        (Point3::from(mid), farthest + between)
+    } else {
+        (Point3::from(shoulder - offset), 0.0)
+    };
+    let inner_m = robot.wrist_reach_m - REACH_BACKOFF_M - spread_m;
+    if inner_m <= 0.0 {
+        return None;
+    }
+    let radius_m = inner_m
         .max((start - center).norm() + 1e-9)
         .max((goal - center).norm() + 1e-9);
     Some(crate::geometry::Ball { center, radius_m })
 }
 
+/// Centres sampled along a turning tool's arc of wrist centres ([`reach`]).
+pub const REACH_TURN_SAMPLES: usize = 64;
+
 /// The arm at the checked start and goal ([`check_endpoints`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Endpoints {
     pub start_rad: Joints,
-    /// The goal's IK solution nearest the start configuration.
+    /// The goal's IK solution nearest the start configuration (a joint-space goal's own
+    /// configuration).
     pub goal_rad: Joints,
-    /// The tool orientation kept.
-    pub orientation: UnitQuaternion<f64>,
+    /// The tool's orientation along the motion: the start's, kept or turned to the goal's.
+    pub orientation: ToolOrientation,
 }
 
 /// The swivel steps a seven-joint arm's goal pose may take along its self-motion to find a
@@ -119,7 +166,7 @@ const GOAL_SWIVEL_STEPS: usize = 15;
 /// Before any planning: the arm at the start keeps the safety margin from every obstacle (at
 /// t = 0) and the floor — else [`ArmError::Collision`] at t = 0 (`START_IN_COLLISION`) — and is
 /// free of self-collision, as at the goal ([`ArmError::SelfCollision`]); the
-/// goal can be reached with the kept tool orientation (IK with restarts from the start
+/// goal can be reached with the goal's tool orientation (IK with restarts from the start
 /// configuration) — else [`ArmError::Goal`]; and the arm there keeps the margin from the static
 /// obstacles — else [`ArmError::GoalCollision`] (`GOAL_IN_COLLISION`). The goal pose checked is
 /// the IK solution nearest the start configuration, the branch a warm-started path follows; for
@@ -131,7 +178,8 @@ pub fn check_endpoints(
     goal: &Point3<f64>,
     options: &ArmOptions,
 ) -> Result<Endpoints, ArmError> {
-    let (q0, orientation) = start_configuration(robot, start, options)?;
+    let (q0, at_start) = start_configuration(robot, start, options)?;
+    let orientation = tool_orientation(at_start, options, start, goal);
     let shapes = ArmShapes::new(robot);
     let mut scratch = ArmShapes::scratch(robot);
     let name = |c: &ArmClearance| match c.nearest {
@@ -164,7 +212,15 @@ pub fn check_endpoints(
     let qg = match options.goal_joints_rad {
         // A joint-space goal is the configuration itself (its TCP is `goal`).
         Some(qg) => qg,
-        None => goal_configuration(robot, &shapes, &fixed, goal, orientation, &q0, options)?,
+        None => goal_configuration(
+            robot,
+            &shapes,
+            &fixed,
+            goal,
+            orientation.goal(),
+            &q0,
+            options,
+        )?,
     };
     if let Some(s) = shapes.self_clearance(robot, &qg)
         && !self_clear(robot, &s)
@@ -201,7 +257,7 @@ pub fn check_endpoints(
     })
 }
 
-/// The goal configuration of a TCP goal: its IK solution with the kept `orientation` nearest
+/// The goal configuration of a TCP goal: its IK solution with the goal's `orientation` nearest
 /// the start `q0`; for a redundant arm whose elbow there is not clear of the static obstacles
 /// `fixed` (or of itself), the nearest clear swivel along its self-motion.
 fn goal_configuration(
@@ -248,6 +304,47 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_turning_tools_reach_ball_is_within_reach_at_every_orientation_of_the_turn() {
+        let r = Robot::bundled().expect("loads");
+        let start = Point3::new(0.3, -0.15, 0.25);
+        let goal = Point3::new(0.35, 0.2, 0.3);
+        let (q0, down) = start_configuration(&r, &start, &ArmOptions::default()).expect("start");
+        let turned = down * UnitQuaternion::from_euler_angles(0.9, -0.6, 1.3);
+        let turn = ToolOrientation::turning(down, turned, start, goal);
+        let ball = reach(&r, &q0, &turn, &start, &goal).expect("a spherical wrist");
+        let held = reach(&r, &q0, &ToolOrientation::kept(down), &start, &goal).expect("held");
+        assert!(ball.radius_m < held.radius_m, "a turn narrows the ball");
+        // The wrist centre (rigid with the tool) of a TCP on the ball's surface, at every
+        // orientation of the turn, is within the wrist's reach of the shoulder.
+        let mut frames = [Isometry3::identity(); crate::robot::MAX_FRAMES];
+        let n = r.frame_count();
+        r.frames(&q0, &mut frames[..n]);
+        let shoulder = frames[r.joint_frame(1).expect("J2")].translation.vector;
+        let wrist = frames[r.joint_frame(r.dof() - 2).expect("J5")]
+            .translation
+            .vector;
+        let tcp = r.tcp_pose(&q0);
+        let offset_tool = tcp.rotation.inverse() * (wrist - tcp.translation.vector);
+        // The farthest TCP of the ball from `s − o·offset` is its centre's distance plus the
+        // radius.
+        let farthest = (0..=1000)
+            .map(|k| {
+                let o = turn.at_fraction(k as f64 / 1000.0);
+                (ball.center.coords + o * offset_tool - shoulder).norm() + ball.radius_m
+            })
+            .fold(0.0, f64::max);
+        assert!(
+            farthest <= r.wrist_reach_m - REACH_BACKOFF_M + 1e-9,
+            "{farthest}"
+        );
+        // And it is not needlessly small: some orientation and direction come close.
+        assert!(
+            farthest > r.wrist_reach_m - REACH_BACKOFF_M - 0.005,
+            "{farthest}"
+        );
+    }
+
+    #[test]
     fn the_reach_ball_keeps_the_tcp_where_the_arm_can_follow() {
         let r = Robot::bundled().expect("loads");
         // robots/README.md: shoulder to wrist centre at most a2 + sqrt(a3² + d4²).
@@ -256,7 +353,9 @@ mod tests {
         let start = Point3::new(0.11, -0.155, 0.23);
         let goal = Point3::new(0.405, 0.185, 0.325);
         let (q0, _) = start_configuration(&r, &start, &ArmOptions::default()).expect("reachable");
-        let ball = reach(&r, &q0, &start, &goal).expect("a spherical wrist");
+        let (_, down) = start_configuration(&r, &start, &ArmOptions::default()).expect("start");
+        let held = ToolOrientation::kept(down);
+        let ball = reach(&r, &q0, &held, &start, &goal).expect("a spherical wrist");
         assert!((ball.radius_m - (full - REACH_BACKOFF_M)).abs() < 1e-4);
         // The tool points down: the wrist centre is 185 mm above the TCP, so the ball's centre
         // is 185 mm below the shoulder.

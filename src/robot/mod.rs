@@ -22,6 +22,7 @@ pub mod ik;
 mod joints;
 pub mod kinematics;
 pub mod mesh;
+pub mod orientation;
 pub mod self_collision;
 mod shape;
 pub mod spline;
@@ -38,6 +39,7 @@ use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
 pub use describe::describe;
 pub use mesh::ConvexPiece;
+pub use orientation::ToolOrientation;
 pub use shape::Shape;
 pub use urdf::LoadOptions;
 

@@ -10,9 +10,10 @@
 //! waypoint without any solution fails with the IK's diagnosis ([`super::ik::IkFailure`]: out
 //! of reach within the limits, a named joint limit, or the orientation).
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, Translation3};
 
 use super::ik::{IkError, IkOptions};
+use super::orientation::ToolOrientation;
 use super::{Joints, Robot};
 use crate::plan::{PlanContext, Stage};
 
@@ -71,7 +72,8 @@ pub struct JointPath {
 }
 
 /// Converts `path` (TCP positions, m, base frame; `times_s` when each is reached) with the tool
-/// at `orientation` throughout, starting from `q0` (which must reach `path[0]`).
+/// at `orientation` — held, or turned by the fraction of the path's length travelled
+/// ([`ToolOrientation::path_fractions`]) — starting from `q0` (which must reach `path[0]`).
 ///
 /// # Errors
 /// [`PathError::NoIkSolution`] with the waypoint and the IK's reason, [`PathError::JointJump`]
@@ -80,7 +82,7 @@ pub fn to_joint_path(
     robot: &Robot,
     path: &[Point3<f64>],
     times_s: &[f64],
-    orientation: &UnitQuaternion<f64>,
+    orientation: &ToolOrientation,
     q0: Joints,
     opts: &PathOptions,
 ) -> Result<JointPath, PathError> {
@@ -107,7 +109,7 @@ pub fn to_joint_path_within(
     robot: &Robot,
     path: &[Point3<f64>],
     times_s: &[f64],
-    orientation: &UnitQuaternion<f64>,
+    orientation: &ToolOrientation,
     q0: Joints,
     opts: &PathOptions,
     seeds: &[Joints],
@@ -118,7 +120,14 @@ pub fn to_joint_path_within(
     } else {
         &[]
     };
-    let pose = |p: &Point3<f64>| Isometry3::from_parts(Translation3::from(p.coords), *orientation);
+    let fractions = if orientation.turns() {
+        ToolOrientation::path_fractions(path)
+    } else {
+        vec![0.0; path.len()]
+    };
+    let pose = |p: &Point3<f64>, f: f64| {
+        Isometry3::from_parts(Translation3::from(p.coords), orientation.at_fraction(f))
+    };
     let mut out = JointPath {
         q: vec![q0],
         tcp: vec![path[0]],
@@ -137,6 +146,7 @@ pub fn to_joint_path_within(
             let segment = Segment {
                 from: (a, ta),
                 to: (b, tb),
+                turned: (fractions[i - 1], fractions[i]),
             };
             // The seed serves the waypoint itself, solved in one piece.
             let seed = seeds.get(i).filter(|_| pieces == 1);
@@ -188,17 +198,19 @@ enum Pieces {
     NoSolution(IkError),
 }
 
-/// One Cartesian segment: its end points with their times.
+/// One Cartesian segment: its end points with their times, and the fractions of the tool's
+/// turn made at them.
 struct Segment {
     from: (Point3<f64>, f64),
     to: (Point3<f64>, f64),
+    turned: (f64, f64),
 }
 
 /// Solves `segment` in `pieces` equal steps from `q` (the last from `seed` where one is
 /// given), stopping at the first joint step over the threshold.
 fn solve_pieces(
     robot: &Robot,
-    pose: &dyn Fn(&Point3<f64>) -> Isometry3<f64>,
+    pose: &dyn Fn(&Point3<f64>, f64) -> Isometry3<f64>,
     segment: &Segment,
     q: Joints,
     seed: Option<&Joints>,
@@ -206,12 +218,13 @@ fn solve_pieces(
     opts: &PathOptions,
 ) -> Result<Pieces, PathError> {
     let ((a, ta), (b, tb)) = (segment.from, segment.to);
+    let (fa, fb) = segment.turned;
     let mut samples = Vec::with_capacity(pieces as usize);
     let mut qk = q;
     for k in 1..=pieces {
         let f = k as f64 / pieces as f64;
         let p = a + (b - a) * f;
-        let target = pose(&p);
+        let target = pose(&p, fa + (fb - fa) * f);
         let start = match seed {
             Some(seed) if k == pieces => seed,
             _ => &qk,
@@ -260,7 +273,7 @@ mod tests {
             &r,
             &[a, b],
             &[0.0, 2.0],
-            &start.rotation,
+            &ToolOrientation::kept(start.rotation),
             Joints::from(HOME_RAD),
             &PathOptions::default(),
         )
@@ -293,9 +306,18 @@ mod tests {
         let opts = PathOptions::default();
         let ctx = PlanContext::default();
         let solve = |seeds: &[Joints]| {
-            to_joint_path_within(&r, &path, &times, &start.rotation, home, &opts, seeds, &ctx)
+            to_joint_path_within(
+                &r,
+                &path,
+                &times,
+                &ToolOrientation::kept(start.rotation),
+                home,
+                &opts,
+                seeds,
+                &ctx,
+            )
         };
-        let plain = to_joint_path(&r, &path, &times, &start.rotation, home, &opts).expect("solves");
+        let plain = solve(&[]).expect("solves");
         assert_eq!(plain.q.len(), path.len(), "no subdivision");
         let seeded = solve(&plain.q).expect("solves");
         for (x, y) in plain.q.iter().zip(&seeded.q) {
@@ -328,7 +350,7 @@ mod tests {
             &r,
             &[a, Point3::new(2.0, 0.0, 0.5)],
             &[0.0, 1.0],
-            &start.rotation,
+            &ToolOrientation::kept(start.rotation),
             Joints::from(HOME_RAD),
             &PathOptions::default(),
         );

@@ -157,6 +157,61 @@ async fn a_scene_mesh_is_placed_by_its_object_and_mesh_poses_and_planned_around(
 }
 
 #[tokio::test]
+async fn a_pose_goal_from_a_start_state_at_another_orientation_turns_the_tool_there() {
+    // MoveIt's everyday request: the robot where it stands, the tool to a pose.
+    let app = app();
+    let robot = armplan::robot::Robot::bundled().expect("loads");
+    let start = [-0.4, 0.3, 1.4, 0.0, 1.2, 0.0];
+    let target = robot.tcp_pose(
+        &armplan::robot::Joints::from_slice(&[0.9, 0.4, 1.0, 0.6, 0.8, -0.5]).expect("six"),
+    );
+    let at_start = robot.tcp_pose(&armplan::robot::Joints::from_slice(&start).expect("six"));
+    assert!(
+        at_start.rotation.angle_to(&target.rotation) > 0.5,
+        "a real turn"
+    );
+    let (p, q) = (target.translation.vector, target.rotation.quaternion());
+    let mut b = body([0.0; 6]);
+    let request = &mut b["motion_plan_request"];
+    request["planner_id"] = json!("");
+    request["start_state"]["joint_state"]["position"] = json!(start);
+    request["goal_constraints"] = json!([{
+        "position_constraints": [{"link_name": robot.links[robot.tcp_link].name,
+            "constraint_region": {"primitive_poses": [{"position": {"x": p.x, "y": p.y, "z": p.z}}]}}],
+        "orientation_constraints": [{"orientation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w}}]
+    }]);
+    let (status, v) = post(&app, "/v1/moveit/plan", &b).await;
+    assert_eq!(status, StatusCode::OK, "{v}");
+    assert_eq!(v["motion_plan_response"]["error_code"]["val"], 1, "{v}");
+    assert_ne!(v["plan"]["planner"], "rrt-connect", "a TCP planner's plan");
+    assert_eq!(
+        v["plan"]["fallback"],
+        Value::Null,
+        "its own, not the fallback's"
+    );
+    let points = v["motion_plan_response"]["trajectory"]["joint_trajectory"]["points"]
+        .as_array()
+        .expect("points");
+    let joints = |k: usize| {
+        let q: Vec<f64> = points[k]["positions"]
+            .as_array()
+            .expect("positions")
+            .iter()
+            .map(|x| x.as_f64().expect("number"))
+            .collect();
+        armplan::robot::Joints::from_slice(&q).expect("six")
+    };
+    let first = joints(0);
+    assert!(
+        (0..6).all(|j| (first[j] - start[j]).abs() < 1e-9),
+        "{first:?}"
+    );
+    let end = robot.tcp_pose(&joints(points.len() - 1));
+    assert!((end.translation.vector - p).norm() <= 1e-4, "0.1 mm");
+    assert!(end.rotation.angle_to(&target.rotation) <= 1e-4);
+}
+
+#[tokio::test]
 async fn bad_moveit_messages_are_refused_by_their_pointer_and_moveit_code() {
     let app = app();
     let goal = [1.0, 0.3, 0.2, 0.5, -0.4, 0.8];

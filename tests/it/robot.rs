@@ -112,8 +112,15 @@ fn the_arm_paper_tcp_plan_becomes_a_smooth_joint_path_with_per_link_clearances()
         .plan(&s.request.problem, &mut PlanContext::default())
         .expect("the TCP plan");
     let times = plan.times_s.as_ref().expect("timed");
-    let jp = trajectory::to_joint_path(&r, &plan.path, times, &down, q0, &PathOptions::default())
-        .expect("converts");
+    let jp = trajectory::to_joint_path(
+        &r,
+        &plan.path,
+        times,
+        &armplan::robot::ToolOrientation::kept(down),
+        q0,
+        &PathOptions::default(),
+    )
+    .expect("converts");
     assert!(jp.q.len() >= plan.path.len());
     for (q, p) in jp.q.iter().zip(&jp.tcp) {
         assert!(r.within_limits(q));
@@ -331,9 +338,15 @@ fn a_static_arm_plan_is_timed_within_the_joint_limits_from_rest_to_rest() {
         .plan(&s.request.problem, &mut PlanContext::default())
         .expect("SDS path");
     let untimed = vec![0.0; plan.path.len()];
-    let jp =
-        trajectory::to_joint_path(&r, &plan.path, &untimed, &down, q0, &PathOptions::default())
-            .expect("joint path");
+    let jp = trajectory::to_joint_path(
+        &r,
+        &plan.path,
+        &untimed,
+        &armplan::robot::ToolOrientation::kept(down),
+        q0,
+        &PathOptions::default(),
+    )
+    .expect("joint path");
     let limits = JointLimits {
         velocity_rad_s: Joints::from_fn(6, |j| r.joints[j].velocity_rad_s),
         acceleration_rad_s2: Joints::from_fn(6, |j| {

@@ -682,10 +682,6 @@ async fn a_joint_space_goal_is_planned_by_rrt_connect_and_reached_exactly() {
             json!({"goal": {"joints_rad": [9, 0, 0, 0, 0, 0]}}),
             "/goal/joints_rad/0",
         ),
-        (
-            json!({"goal": {"joints_rad": [0, 0, 0, 0, 0, 0]}, "planner": "sds"}),
-            "/planner",
-        ),
         (json!({"goal": {}}), "/goal"),
         (
             json!({"goal": {"pose": {"position_mm": [405, 185, 325],
@@ -712,6 +708,126 @@ async fn a_joint_space_goal_is_planned_by_rrt_connect_and_reached_exactly() {
     let r = send(&app, post_json("/v1/plans", &both)).await;
     let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
     assert_eq!(p["pointer"], "/goal_mm", "{p}");
+}
+
+/// The joint positions of every point of a plan's trajectory.
+fn trajectory_joints(v: &Value) -> Vec<armplan::robot::Joints> {
+    v["joint_trajectory"]["points"]
+        .as_array()
+        .expect("points")
+        .iter()
+        .map(|p| {
+            let q: Vec<f64> = p["positions_rad"]
+                .as_array()
+                .expect("joints")
+                .iter()
+                .map(|x| x.as_f64().expect("number"))
+                .collect();
+            armplan::robot::Joints::from_slice(&q).expect("six joints")
+        })
+        .collect()
+}
+
+/// The tool turns from `start` to `goal` monotonically along `qs`, by the shortest turn.
+fn assert_turns_steadily(
+    robot: &armplan::robot::Robot,
+    qs: &[armplan::robot::Joints],
+    start: &nalgebra::UnitQuaternion<f64>,
+    goal: &nalgebra::UnitQuaternion<f64>,
+) {
+    let turn = start.angle_to(goal);
+    let mut last = 0.0;
+    for (k, q) in qs.iter().enumerate() {
+        let r = robot.tcp_pose(q).rotation;
+        let (from, to) = (r.angle_to(start), r.angle_to(goal));
+        // On the shortest turn: the angles from both ends add up to it.
+        assert!(
+            (from + to - turn).abs() < 1e-3,
+            "point {k}: {from} + {to} vs {turn}"
+        );
+        assert!(
+            from >= last - 1e-4,
+            "point {k} turns back: {from} after {last}"
+        );
+        last = from;
+    }
+}
+
+#[tokio::test]
+async fn a_tcp_planner_given_a_joint_goal_turns_the_tool_to_its_pose_and_ends_at_its_joints() {
+    let app = app();
+    let robot = armplan::robot::Robot::bundled().expect("loads");
+    let goal = [0.6, 0.5, 1.2, 0.3, 1.0, 0.4];
+    let goal_q = armplan::robot::Joints::from_slice(&goal).expect("six");
+    let start = [-0.4, 0.3, 1.4, 0.0, 1.2, 0.0];
+    let start_q = armplan::robot::Joints::from_slice(&start).expect("six");
+    for planner in ["sds", "sds-fcdwa", "apf", "rrt"] {
+        let body = json!({
+            "start": {"joints_rad": start},
+            "goal": {"joints_rad": goal},
+            "obstacles": [{"center_mm": [330, 30, 250], "radius_mm": 40}],
+            "planner": planner, "seed": 1
+        });
+        let v = send(&app, post_json("/v1/plans", &body)).await.ok();
+        assert_eq!(v["planner"], planner);
+        assert_eq!(v["fallback"], Value::Null, "{planner}: its own plan");
+        let qs = trajectory_joints(&v);
+        let (first, last) = (qs[0], qs[qs.len() - 1]);
+        for j in 0..6 {
+            assert!((first[j] - start[j]).abs() <= 1e-9, "{planner}: {first:?}");
+            assert!(
+                (last[j] - goal[j]).abs() <= 1e-6,
+                "{planner}: {last:?} vs {goal:?}"
+            );
+        }
+        assert!(v["metrics"]["goal_error_mm"].as_f64().expect("error") <= 0.1);
+        assert!(v["metrics"]["min_arm_clearance_mm"].as_f64().expect("arm") >= 5.0 - 1e-6);
+        assert_turns_steadily(
+            &robot,
+            &qs,
+            &robot.tcp_pose(&start_q).rotation,
+            &robot.tcp_pose(&goal_q).rotation,
+        );
+    }
+}
+
+#[tokio::test]
+async fn a_pose_goal_from_start_joints_turns_the_tool_from_theirs_to_the_goals() {
+    let app = app();
+    let robot = armplan::robot::Robot::bundled().expect("loads");
+    let start = [-0.4, 0.3, 1.4, 0.0, 1.2, 0.0];
+    let start_q = armplan::robot::Joints::from_slice(&start).expect("six");
+    let at_start = robot.tcp_pose(&start_q).rotation;
+    // 2.7 rad from the start's orientation.
+    let xyzw = [0.9238795, 0.0, 0.0, 0.3826834];
+    let goal_r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        xyzw[3], xyzw[0], xyzw[1], xyzw[2],
+    ));
+    assert!(at_start.angle_to(&goal_r) > 2.0);
+    for planner in ["sds", "sds-fcdwa"] {
+        let body = json!({
+            "start": {"joints_rad": start},
+            "goal": {"pose": {"position_mm": [350, 200, 300], "quaternion_xyzw": xyzw}},
+            "obstacles": [{"center_mm": [380, 0, 280], "radius_mm": 40}],
+            "planner": planner
+        });
+        let v = send(&app, post_json("/v1/plans", &body)).await.ok();
+        assert_eq!(v["fallback"], Value::Null, "{planner}: its own plan");
+        let qs = trajectory_joints(&v);
+        let end = robot.tcp_pose(&qs[qs.len() - 1]);
+        let off_mm = (end.translation.vector - nalgebra::Vector3::new(0.35, 0.2, 0.3)).norm() * 1e3;
+        assert!(off_mm <= 0.1, "{planner}: {off_mm} mm");
+        assert!(end.rotation.angle_to(&goal_r) <= 1e-4, "{planner}");
+        assert_turns_steadily(&robot, &qs, &at_start, &goal_r);
+    }
+    // A session holds the tool's orientation: such a goal is refused by its field.
+    let session = json!({
+        "start": {"joints_rad": start},
+        "goal": {"pose": {"position_mm": [350, 200, 300], "quaternion_xyzw": xyzw}}
+    });
+    let r = send(&app, post_json("/v1/sessions", &session)).await;
+    let p = r.problem(StatusCode::UNPROCESSABLE_ENTITY, "INVALID_REQUEST");
+    assert_eq!(p["pointer"], "/goal/pose/quaternion_xyzw", "{p}");
 }
 
 #[tokio::test]

@@ -1,5 +1,6 @@
 //! The web viewer in a real headless Chromium, served by a real `armplan serve`: plan
-//! `arm-paper` from the form, play it back, run a live online session over its WebSocket, and
+//! `arm-paper` from the form, play it back, plan a MoveIt request pasted in it, run a live
+//! online session over its WebSocket, and
 //! check the 3D canvas, the four plots, the
 //! JavaScript error log and a failing request's message. Saves a screenshot
 //! (`target/tmp/viewer.png`).
@@ -170,6 +171,24 @@ fn the_viewer_plans_plays_back_and_shows_failures_in_headless_chromium() {
     );
     assert!(
         r["cell"]["drawn"]["triangles"].as_u64().unwrap_or(0) >= 12 + 12 + 96,
+        "{r}"
+    );
+    // A MoveIt request pasted in the form: planned by POST /v1/moveit/plan, its primitives
+    // and mesh drawn from their triangles (12, 96 and 4).
+    assert_eq!(r["moveit"]["planned"], true, "{r}");
+    assert!(
+        r["moveit"]["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("error_code 1")),
+        "{r}"
+    );
+    assert_eq!(
+        r["moveit"]["shapes"],
+        serde_json::json!(["box", "cylinder", "mesh"]),
+        "{r}"
+    );
+    assert!(
+        r["moveit"]["drawn"]["triangles"].as_u64().unwrap_or(0) >= 12 + 96 + 4,
         "{r}"
     );
     assert_eq!(r["failure_shown"], true, "{r}");

@@ -421,9 +421,25 @@ async function planScenario() {
     await show(plan);
   } catch (e) { showMessage(String(e.message || e), 'error'); }
 }
+// A request in the form is armplan's (POST /v1/plans) or MoveIt's: `planning_scene` and
+// `motion_plan_request` (POST /v1/moveit/plan; a top-level `robot` names the robot served).
 async function planRequest() {
   showMessage('planning the request…', '');
   try {
+    let parsed = null;
+    try { parsed = JSON.parse($('request').value); } catch (_) { /* the server names the error */ }
+    if (parsed && typeof parsed === 'object' && ('planning_scene' in parsed || 'motion_plan_request' in parsed)) {
+      const { robot, ...moveit } = parsed;
+      const query = robot ? `?robot=${encodeURIComponent(robot)}` : '';
+      const answer = await call(`/v1/moveit/plan${query}`, {
+        method: 'POST', headers: { 'content-type': 'application/json' }, body: JSON.stringify(moveit),
+      });
+      await show(answer.plan);
+      const code = answer.motion_plan_response.error_code.val;
+      const warnings = answer.warnings || [];
+      showMessage([`MoveIt error_code ${code}`, ...warnings].join('\n'), 'ok');
+      return;
+    }
     const plan = await call('/v1/plans', {
       method: 'POST', headers: { 'content-type': 'application/json' }, body: $('request').value,
     });
@@ -598,6 +614,34 @@ async function selftest() {
     const cell = view.plan !== null && view.plan.scenario === 'arm-cell';
     if (cell) render();
     out.cell = { planned: cell, shapes: cell ? view.plan.obstacles.map((o) => o.shape) : [], drawn: { ...probe.drawn } };
+    // A MoveIt request through the same form: a box and a cylinder primitive and a mesh, a
+    // joint goal; the cell drawn as armplan checks it.
+    $('request').value = JSON.stringify({
+      planning_scene: { world: { collision_objects: [
+        { id: 'crate', primitives: [{ type: 1, dimensions: [0.12, 0.12, 0.12] }], primitive_poses: [{ position: { x: 0.3, y: 0.0, z: 0.3 } }] },
+        { id: 'post', primitives: [{ type: 3, dimensions: [0.4, 0.03] }], primitive_poses: [{ position: { x: -0.3, y: 0.3, z: 0.2 } }] },
+        { id: 'wedge', pose: { position: { x: -0.2, y: -0.3, z: 0.5 } },
+          meshes: [{ vertices: [{ x: 0, y: 0, z: 0 }, { x: 0.1, y: 0, z: 0 }, { x: 0, y: 0.1, z: 0 }, { x: 0, y: 0, z: 0.1 }],
+            triangles: [{ vertex_indices: [0, 2, 1] }, { vertex_indices: [0, 1, 3] }, { vertex_indices: [0, 3, 2] }, { vertex_indices: [1, 2, 3] }] }],
+          mesh_poses: [{ position: { x: 0, y: 0, z: 0 } }] },
+      ] } },
+      motion_plan_request: {
+        start_state: { joint_state: { name: ['J1', 'J2', 'J3', 'J4', 'J5', 'J6'], position: [0, 0, 0, 0, 0, 0] } },
+        goal_constraints: [{ joint_constraints: [1.0, 0.3, 0.2, 0.5, -0.4, 0.8].map((q, j) => ({ joint_name: `J${j + 1}`, position: q })) }],
+      },
+    });
+    view.plan = null;
+    showMessage('', 'ok');
+    $('plan-request').click();
+    for (let i = 0; i < 600 && !(view.plan && view.plan.joint_trajectory) && $('message').className !== 'error'; i++) await sleep(50);
+    const moveit = view.plan !== null && Boolean(view.plan.joint_trajectory);
+    if (moveit) render();
+    out.moveit = {
+      planned: moveit,
+      message: $('message').textContent,
+      shapes: moveit ? view.plan.obstacles.map((o) => o.shape) : [],
+      drawn: { ...probe.drawn },
+    };
     // A failing request: the goal inside a sphere.
     const failing = { ...EXAMPLE, planner: 'sds', obstacles: [{ center_mm: [405, 185, 325], radius_mm: 30 }] };
     $('request').value = JSON.stringify(failing);
