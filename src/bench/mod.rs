@@ -10,6 +10,7 @@
 
 pub mod mbm;
 pub mod online;
+pub mod online_suite;
 pub mod oracle;
 pub mod provenance;
 pub mod random;

@@ -71,26 +71,10 @@ pub fn generate_for(suite: &RandomArmSuite, robot: &Arc<Robot>) -> Vec<Scenario>
 pub fn scene(suite: &RandomArmSuite, robot: &Arc<Robot>, i: usize) -> Scenario {
     let mut rng =
         ChaCha8Rng::seed_from_u64(suite.seed ^ (i as u64).wrapping_mul(0xD1B5_4A32_D192_ED03));
-    let home = robot.home();
-    let down = robot.tcp_pose(&home).rotation;
-    let (_, reach_m) = robot.reach_bound();
-    let reach_mm = reach_m * 1e3;
-    let reachable = |p: &Point3<f64>| {
-        let pose =
-            nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(p.coords * 1e-3), down);
-        robot.solve_ik(&pose, &home, &IkOptions::default()).is_ok()
-    };
     loop {
-        let pick = |rng: &mut ChaCha8Rng| {
-            let rho = rng.random_range(0.3..0.75) * reach_mm;
-            let phi = rng.random_range(-100f64..100.0).to_radians();
-            let z = rng.random_range(0.15..0.7) * reach_mm;
-            Point3::new(rho * phi.cos(), rho * phi.sin(), z)
-        };
-        let (start, goal) = (pick(&mut rng), pick(&mut rng));
-        if (goal - start).norm() < 0.25 * reach_mm || !reachable(&start) || !reachable(&goal) {
+        let Some((start, goal)) = draw_ends(&mut rng, robot) else {
             continue;
-        }
+        };
         let mut obstacles = Vec::new();
         let count = rng.random_range(1..=6);
         for _ in 0..count * 20 {
@@ -146,16 +130,40 @@ pub fn scene(suite: &RandomArmSuite, robot: &Arc<Robot>, i: usize) -> Scenario {
     }
 }
 
+/// One draw of a request's TCP start and goal (mm) for `robot`: in front of it (within
+/// ±100° of its x axis, 0.3–0.75 of its reach out and 0.15–0.7 of it up), at least a quarter
+/// of its reach apart, both reachable with the home tool orientation; `None` when this draw is
+/// not (draw again).
+pub(super) fn draw_ends(rng: &mut ChaCha8Rng, robot: &Robot) -> Option<(Point3<f64>, Point3<f64>)> {
+    let home = robot.home();
+    let down = robot.tcp_pose(&home).rotation;
+    let reach_mm = robot.reach_bound().1 * 1e3;
+    let reachable = |p: &Point3<f64>| {
+        let pose =
+            nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(p.coords * 1e-3), down);
+        robot.solve_ik(&pose, &home, &IkOptions::default()).is_ok()
+    };
+    let pick = |rng: &mut ChaCha8Rng| {
+        let rho = rng.random_range(0.3..0.75) * reach_mm;
+        let phi = rng.random_range(-100f64..100.0).to_radians();
+        let z = rng.random_range(0.15..0.7) * reach_mm;
+        Point3::new(rho * phi.cos(), rho * phi.sin(), z)
+    };
+    let (start, goal) = (pick(rng), pick(rng));
+    ((goal - start).norm() >= 0.25 * reach_mm && reachable(&start) && reachable(&goal))
+        .then_some((start, goal))
+}
+
 /// A point in mm rounded to 0.1 mm (as a user would write it).
-fn mm(p: &Point3<f64>) -> [f64; 3] {
+pub(super) fn mm(p: &Point3<f64>) -> [f64; 3] {
     [round(p.x), round(p.y), round(p.z)]
 }
 
-fn round(v: f64) -> f64 {
+pub(super) fn round(v: f64) -> f64 {
     (v * 10.0).round() / 10.0
 }
 
-fn random_unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+pub(super) fn random_unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
     loop {
         let v = Vector3::new(
             rng.random_range(-1.0..1.0),

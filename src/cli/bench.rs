@@ -63,14 +63,24 @@ pub struct BenchArgs {
     /// session with the moving obstacles hidden) and compare with offline `sds-fcdwa`.
     #[arg(long, requires = "random_arm")]
     online: bool,
-    /// With --online: observation noise, standard deviation per axis (mm).
-    #[arg(long, default_value_t = 0.0, value_name = "MM", requires = "online")]
+    /// Run N seeded online session cases of the kinds sessions are judged on (spheres that
+    /// cross the way at up to 800 mm/s, stop in it, or come at the arm at its goal), hidden
+    /// from the session and judged against the true obstacles every period; prints contacts,
+    /// margin breaches, commands past a limit and arrival time by kind (`--robot` for another
+    /// arm, `--seed`, `--noise-mm`, `--latency-ms`).
+    #[arg(long, value_name = "N",
+          conflicts_with_all = ["random", "random_arm", "scenarios", "table1", "mbm"],
+          value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    online_suite: Option<u64>,
+    /// With --online or --online-suite: observation noise, standard deviation per axis (mm).
+    #[arg(long, default_value_t = 0.0, value_name = "MM")]
     noise_mm: f64,
-    /// With --online: age of each observation (ms).
-    #[arg(long, default_value_t = 0.0, value_name = "MS", requires = "online")]
+    /// With --online or --online-suite: age of each observation (ms).
+    #[arg(long, default_value_t = 0.0, value_name = "MS")]
     latency_ms: f64,
-    /// With --online: each re-plan's wall-clock budget (ms; the server's --replan-budget-ms).
-    #[arg(long, default_value_t = REPLAN_BUDGET_MS, value_name = "MS", requires = "online",
+    /// With --online or --online-suite: each re-plan's wall-clock budget (ms; the server's
+    /// --replan-budget-ms). It only aborts a re-plan (reported), never changes one.
+    #[arg(long, default_value_t = REPLAN_BUDGET_MS, value_name = "MS",
           value_parser = clap::value_parser!(u64).range(1..=5_000))]
     replan_budget_ms: u64,
     /// With --random-arm: the robot the requests are for, a URDF (with its optional
@@ -96,11 +106,25 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     use armplan::bench::{self, PaperTable, Sample, random::RandomSuite};
     use std::io::IsTerminal;
 
+    for (flag, v) in [
+        ("--noise-mm", args.noise_mm),
+        ("--latency-ms", args.latency_ms),
+    ] {
+        if !(v.is_finite() && (0.0..=1000.0).contains(&v)) {
+            anyhow::bail!("{flag}: give 0 … 1000, got {v}");
+        }
+        if v != 0.0 && !args.online && args.online_suite.is_none() {
+            anyhow::bail!("{flag} goes with --online or --online-suite");
+        }
+    }
     if let Some(dir) = &args.mbm {
         return mbm(&args, dir);
     }
+    if let Some(n) = args.online_suite {
+        return online_suite(&args, n);
+    }
     if args.robot.is_some() && args.random_arm.is_none() {
-        anyhow::bail!("--robot goes with --random-arm or --mbm");
+        anyhow::bail!("--robot goes with --random-arm, --online-suite or --mbm");
     }
 
     let planners: Vec<PlannerKind> = if !args.planners.is_empty() {
@@ -230,26 +254,12 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         .as_ref()
         .map(|_| bench::random_arm::report(&scenarios, &jobs, &runs, &planners));
     let online = if args.online {
-        for (flag, v) in [
-            ("--noise-mm", args.noise_mm),
-            ("--latency-ms", args.latency_ms),
-        ] {
-            if !(v.is_finite() && (0.0..=1000.0).contains(&v)) {
-                anyhow::bail!("{flag}: give 0 … 1000, got {v}");
-            }
-        }
-        let defaults = armplan::online::simulate::SimOptions::default();
-        let options = armplan::online::simulate::SimOptions {
-            noise_m: args.noise_mm * 1e-3,
-            latency_s: args.latency_ms * 1e-3,
-            seed: args.seed,
-            session: armplan::online::SessionOptions {
-                replan_budget_ms: args.replan_budget_ms,
-                ..defaults.session
-            },
-            ..defaults
-        };
-        Some(bench::online::compare(&scenarios, &jobs, &runs, &options))
+        Some(bench::online::compare(
+            &scenarios,
+            &jobs,
+            &runs,
+            &sim_options(&args),
+        ))
     } else {
         None
     };
@@ -379,6 +389,66 @@ const MAX_RANDOM_SCENES: usize = 100_000;
 
 /// `armplan bench --mbm DIR`: every problem under DIR, one at a time (module docs of
 /// `armplan::bench::mbm`).
+/// The simulated sessions' options from the arguments (--online, --online-suite).
+fn sim_options(args: &BenchArgs) -> armplan::online::simulate::SimOptions {
+    let defaults = armplan::online::simulate::SimOptions::default();
+    armplan::online::simulate::SimOptions {
+        noise_m: args.noise_mm * 1e-3,
+        latency_s: args.latency_ms * 1e-3,
+        seed: args.seed,
+        session: armplan::online::SessionOptions {
+            replan_budget_ms: args.replan_budget_ms,
+            ..defaults.session
+        },
+        ..defaults
+    }
+}
+
+/// `armplan bench --online-suite N`: the cases run and reported by kind; fails (exit code)
+/// when a run touched an obstacle it could have avoided or commanded a joint past a limit.
+fn online_suite(args: &BenchArgs, n: u64) -> Result<ExitCode> {
+    use armplan::bench::online_suite::{self, OnlineSuite};
+    let robot = match &args.robot {
+        Some(urdf) => armplan::robot::Robot::load_with(urdf, &args.robots.options())
+            .map_err(|e| anyhow::anyhow!("{e}"))?,
+        None => armplan::robot::Robot::bundled().map_err(|e| anyhow::anyhow!("{e}"))?,
+    };
+    let robot = std::sync::Arc::new(robot);
+    let suite = OnlineSuite {
+        count: n as usize,
+        seed: args.seed,
+    };
+    let options = sim_options(args);
+    let started = std::time::Instant::now();
+    let cases = online_suite::cases(&suite, &robot);
+    let rows = online_suite::run(&cases, &options);
+    let text = match args.format {
+        Format::Json => serde_json::to_string_pretty(&rows)? + "\n",
+        _ => format!(
+            "# armplan bench --online-suite\n\n{}\n{} cases in {:.1} s.\n\n{}",
+            armplan::bench::provenance::Provenance::here(
+                std::env::args().collect::<Vec<_>>().join(" ")
+            )
+            .markdown(),
+            cases.len(),
+            started.elapsed().as_secs_f64(),
+            online_suite::markdown(&rows, &suite, &robot.name, &options)
+        ),
+    };
+    match &args.out {
+        Some(path) => std::fs::write(path, &text)
+            .with_context(|| format!("cannot write {}", path.display()))?,
+        None => print!("{text}"),
+    }
+    let all = rows.last();
+    let failed = all.is_some_and(|r| r.contacts > r.unavoidable_contacts || r.runs_past_limits > 0);
+    Ok(if failed {
+        ExitCode::from(super::EXIT_FAILED)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
 fn mbm(args: &BenchArgs, dir: &std::path::Path) -> Result<ExitCode> {
     use armplan::bench::mbm;
     let urdf = args.robot.as_ref().context("--mbm needs --robot")?;

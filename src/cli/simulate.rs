@@ -96,6 +96,7 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
         latency_s: a.latency_ms * 1e-3,
         seed: a.seed,
         max_duration_s: a.max_duration,
+        ..SimOptions::default()
     };
     options
         .session

@@ -47,6 +47,10 @@ pub struct SimOptions {
     pub seed: u64,
     /// Longest run (s of session time). Default 60.
     pub max_duration_s: f64,
+    /// How long the run goes on after the arm arrives (s): an arm at rest at its goal is
+    /// guarded like a moving one, and an obstacle that comes at it then is part of the run
+    /// (the run still ends by `max_duration_s`). Default 0: the run ends on arrival.
+    pub watch_after_arrival_s: f64,
 }
 
 impl Default for SimOptions {
@@ -58,6 +62,7 @@ impl Default for SimOptions {
             latency_s: 0.0,
             seed: 0,
             max_duration_s: 60.0,
+            watch_after_arrival_s: 0.0,
         }
     }
 }
@@ -193,8 +198,13 @@ pub fn run(
     let mut reason = None;
     let steps = (options.max_duration_s / period).ceil() as usize;
     let names: Vec<String> = observed.iter().map(|j| format!("obstacle-{j}")).collect();
+    // When the arm first came to rest at its goal, while the run watches on.
+    let mut arrived_at: Option<f64> = None;
     for k in 0..steps {
         let t = k as f64 * period;
+        if arrived_at.is_some_and(|a| t >= a + options.watch_after_arrival_s) {
+            break;
+        }
         let seen_at = (t - options.latency_s).max(0.0);
         let observations = observed
             .iter()
@@ -261,8 +271,14 @@ pub fn run(
         match out.status {
             Status::Arrived if out.velocities_rad_s.iter().all(|v| *v == 0.0) => {
                 ending = Ending::Arrived;
-                break;
+                if options.watch_after_arrival_s <= 0.0 {
+                    break;
+                }
+                arrived_at.get_or_insert(t + period);
             }
+            // Once arrived, the watch goes on whatever the session says (a later stop is the
+            // arm at rest, still checked).
+            _ if arrived_at.is_some() => {}
             Status::Stopped => {
                 ending = Ending::Stopped;
                 reason = out.reason.as_deref().map(str::to_owned);
@@ -271,7 +287,8 @@ pub fn run(
             _ => {}
         }
     }
-    let duration_s = session.commanded().0;
+    // The time to arrival, not to the end of the watch.
+    let duration_s = arrived_at.unwrap_or_else(|| session.commanded().0);
     Ok(SimReport {
         ending,
         reason,

@@ -324,3 +324,38 @@ fn the_primary_weight_test_judges_table_1s_claims() {
     assert_eq!(claims[0]["claim"], "every primary-weight planner arrives");
     assert_eq!(claims[0]["verdict"], "supported");
 }
+
+#[test]
+fn the_online_suite_reports_each_kind_and_fails_on_a_contact_or_a_limit() {
+    let out = armplan(&[
+        "bench",
+        "--online-suite",
+        "6",
+        "--seed",
+        "4",
+        "--format",
+        "json",
+    ]);
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
+    let rows = rows.as_array().expect("rows");
+    let kinds: Vec<&str> = rows
+        .iter()
+        .map(|r| r["kind"].as_str().expect("kind"))
+        .collect();
+    assert_eq!(kinds, ["crossing", "stop in the way", "at the goal", "all"]);
+    let all = &rows[3];
+    assert_eq!(all["cases"], 6);
+    let n = |k: &str| all[k].as_u64().expect(k);
+    // The exit code says whether any run touched what it could have avoided or passed a limit.
+    let failed = n("contacts") > n("unavoidable_contacts") || n("runs_past_limits") > 0;
+    assert_eq!(out.status.success(), !failed, "{all}");
+    // The noise and latency belong to the online modes only, and are bounded.
+    let bad = armplan(&["bench", "--noise-mm", "2"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--online or --online-suite"));
+    let bad = armplan(&["bench", "--online-suite", "3", "--latency-ms", "1e9"]);
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--latency-ms"));
+    let bad = armplan(&["bench", "--online-suite", "0"]);
+    assert!(!bad.status.success());
+}
