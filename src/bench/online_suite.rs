@@ -29,10 +29,9 @@ use serde::Serialize;
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::random_arm::{draw_ends, mm, random_unit, round};
+use super::random_arm::{draw_ends, mm, random_unit, round, validated};
 use crate::online::simulate::{self, Ending, SimOptions, percentile};
 use crate::plan::{PlanContext, PlannerKind};
-use crate::request::{Limits, PlanRequest};
 use crate::robot::Robot;
 use crate::scenario::Scenario;
 
@@ -129,20 +128,7 @@ pub fn case(suite: &OnlineSuite, robot: &Arc<Robot>, i: usize) -> Case {
             continue;
         }
         obstacles.extend(moving);
-        let body = serde_json::json!({
-            "start": {"tcp_mm": mm(&start)},
-            "goal_mm": mm(&goal),
-            "obstacles": obstacles,
-        });
-        let Ok(request) = PlanRequest::from_value(body) else {
-            continue;
-        };
-        let limits = Limits {
-            max_obstacles: 16,
-            default_time_budget_ms: 60_000,
-            max_time_budget_ms: 60_000,
-        };
-        let Ok((request, _)) = request.validate(robot, &limits) else {
+        let Some(request) = validated(robot, &start, &goal, obstacles) else {
             continue;
         };
         // Valid: the arm clear at the start (the spheres where they are then) and at the goal.

@@ -99,20 +99,7 @@ pub fn scene(suite: &RandomArmSuite, robot: &Arc<Robot>, i: usize) -> Scenario {
             }
             obstacles.push(o);
         }
-        let body = serde_json::json!({
-            "start": {"tcp_mm": mm(&start)},
-            "goal_mm": mm(&goal),
-            "obstacles": obstacles,
-        });
-        let Ok(request) = PlanRequest::from_value(body) else {
-            continue;
-        };
-        let limits = Limits {
-            max_obstacles: 16,
-            default_time_budget_ms: 60_000,
-            max_time_budget_ms: 60_000,
-        };
-        if let Ok((request, _)) = request.validate(robot, &limits) {
+        if let Some(request) = validated(robot, &start, &goal, obstacles) {
             let obstacles = &request.problem.scene.obstacles;
             let moving = obstacles.iter().filter(|o| !o.is_static()).count();
             return Scenario {
@@ -152,6 +139,29 @@ pub(super) fn draw_ends(rng: &mut ChaCha8Rng, robot: &Robot) -> Option<(Point3<f
     let (start, goal) = (pick(rng), pick(rng));
     ((goal - start).norm() >= 0.25 * reach_mm && reachable(&start) && reachable(&goal))
         .then_some((start, goal))
+}
+
+/// The HTTP request from `start` to `goal` (mm) among `obstacles` (its JSON form), as the
+/// service reads and validates it for `robot` (its defaults; up to 16 obstacles, a minute's
+/// budget); `None` when it is not a valid request.
+pub(super) fn validated(
+    robot: &Arc<Robot>,
+    start: &Point3<f64>,
+    goal: &Point3<f64>,
+    obstacles: Vec<serde_json::Value>,
+) -> Option<crate::scenario::Request> {
+    let body = serde_json::json!({
+        "start": {"tcp_mm": mm(start)},
+        "goal_mm": mm(goal),
+        "obstacles": obstacles,
+    });
+    let limits = Limits {
+        max_obstacles: 16,
+        default_time_budget_ms: 60_000,
+        max_time_budget_ms: 60_000,
+    };
+    let request = PlanRequest::from_value(body).ok()?;
+    request.validate(robot, &limits).ok().map(|(r, _)| r)
 }
 
 /// A point in mm rounded to 0.1 mm (as a user would write it).
