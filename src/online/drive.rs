@@ -373,7 +373,9 @@ impl Session {
     /// How clear the checked motion of `seg` stays, for comparing evasions: the least
     /// clearance (m) over the poses of [`Session::check_stop`] (a self-collision counts as
     /// its pair's distance) and at rest against the dwell, without stopping at the first
-    /// that fails.
+    /// that fails. What is certain is never traded for a prediction: a pose nearer the static
+    /// obstacles or the floor than the safety margin (or, where the arm is nearer now, than
+    /// now), or within the self margin, scores −∞ — an evasion keeps those margins.
     pub(super) fn score(&mut self, seg: &Segment, t: f64) -> f64 {
         let mut poses = std::mem::take(&mut self.poses);
         self.stop_poses(seg, t, &mut poses);
@@ -381,16 +383,21 @@ impl Session {
         let mut least = f64::INFINITY;
         // The arm's clearance from itself at the last pose (m), and whether it is exact.
         let mut own_prev: Option<(f64, bool)> = None;
+        // The clearance from what is certain (the static obstacles, the floor) every pose
+        // must keep: the safety margin, or where the arm is nearer now, no less than now.
+        let mut keep_fixed = 0.0;
         for (k, (q, tq)) in poses.iter().enumerate() {
-            // A static obstacle, or the floor, is certain: never an evasion.
+            // A static obstacle, or the floor, is certain: never an evasion into it, nor
+            // into its margin.
+            let fixed = self
+                .robot
+                .collision
+                .min_clearance(&self.robot, q, &self.fixed, *tq);
             let c = if k == 0 {
+                keep_fixed = self.arm.safety_margin_m.min(fixed).max(0.0);
                 f64::INFINITY
             } else {
-                let fixed = self
-                    .robot
-                    .collision
-                    .min_clearance(&self.robot, q, &self.fixed, *tq);
-                if fixed <= 0.0 {
+                if fixed <= 0.0 || fixed < keep_fixed - 1e-9 {
                     least = f64::NEG_INFINITY;
                     break;
                 }

@@ -42,8 +42,8 @@
 //!    a forearm, an upper arm, an arm at its reach's edge — the orientation free); the
 //!    window's candidates with the most room. Of those whose checked clearance keeps the
 //!    margin, the gentlest (least arm speed); else the clearest, if clearer than the stop
-//!    (`choose_evasion`) — never one into the arm itself or a static obstacle, which are
-//!    certain, unlike a prediction. An arm that has arrived (or stopped) is checked the same
+//!    (`choose_evasion`) — never one into the margin of the arm itself, a static obstacle or
+//!    the floor, which are certain, unlike a prediction. An arm that has arrived (or stopped) is checked the same
 //!    way each step and evades too; an arrived one then goes back to its goal.
 //! 5. **Re-planning** (the hybrid): SDS is run again from the arm's TCP when the local planner
 //!    makes no progress for `stall_s`, when a key node ahead is inside a tracked obstacle (one

@@ -778,3 +778,76 @@ fn plans_made_by_the_steps_or_a_planner_thread_ahead_or_behind_give_the_same_com
     assert_eq!(own.stats().replans, ahead.stats().replans);
     assert_eq!(own.stats().replans, behind.stats().replans);
 }
+
+#[test]
+fn an_evasion_never_goes_into_the_margin_of_a_static_obstacle() {
+    // A static sphere 3 mm from the arm at `q1`, one small joint step from the start `q0`
+    // that keeps the 5 mm margin: the motion to `q1` scores −∞ (certain, not predicted), and
+    // the same motion short of the margin scores its clearance.
+    let s = bundled("arm-paper");
+    let robot = s.request.robot.clone().expect("arm");
+    let probe = session(&s);
+    let (_, q0, _) = probe.commanded();
+    let mut q1 = q0;
+    q1[1] += 0.05;
+    let tcp = |q: &Joints| Point3::from(robot.tcp_pose(q).translation.vector);
+    let way = (tcp(&q1) - tcp(&q0)).normalize();
+    let radius = 0.02;
+    let sphere = |x: f64| Obstacle::fixed(tcp(&q1) + way * x, radius);
+    let only = |o: Obstacle| Scene {
+        workspace: s.request.problem.scene.workspace,
+        obstacles: vec![o].into(),
+    };
+    let clearance = |q: &Joints, x: f64| {
+        robot
+            .collision
+            .min_clearance(&robot, q, &only(sphere(x)), 0.0)
+    };
+    // Where along the way the sphere is 3 mm from the arm at q1 (bisection).
+    let (mut near, mut far) = (0.0, 0.1);
+    for _ in 0..60 {
+        let mid = 0.5 * (near + far);
+        if clearance(&q1, mid) < 0.003 {
+            near = mid;
+        } else {
+            far = mid;
+        }
+    }
+    let x = far;
+    assert!((clearance(&q1, x) - 0.003).abs() < 1e-6);
+    let margin = s.request.arm.safety_margin_m;
+    assert!(
+        margin > 0.003 && clearance(&q0, x) > margin,
+        "q0 keeps the margin: {} (x {x})",
+        clearance(&q0, x)
+    );
+    let mut cell = s.request.problem.clone();
+    cell.scene.obstacles.retain(|o| o.is_static());
+    let mut with = cell.scene.obstacles.to_vec();
+    with.push(sphere(x));
+    cell.scene.obstacles = with.into();
+    let mut session = Session::new(
+        Arc::clone(&robot),
+        &cell,
+        &s.request.arm,
+        SessionOptions::default(),
+    )
+    .expect("starts");
+    let period = session.options().period_s;
+    let seg = |q1: Joints| Segment {
+        q0,
+        v0: Joints::zeros(robot.dof()),
+        q1,
+        v1: Joints::zeros(robot.dof()),
+        period_s: period,
+    };
+    session.rebuild_scene(0.0);
+    assert_eq!(session.score(&seg(q1), 0.0), f64::NEG_INFINITY);
+    // Half the step: outside the margin, scored by its clearance.
+    let mut half = q0;
+    half[1] += 0.025;
+    let c = clearance(&half, x);
+    assert!(c > margin, "{c}");
+    let scored = session.score(&seg(half), 0.0);
+    assert!(scored.is_finite() && scored <= c + 1e-9, "{scored} vs {c}");
+}
