@@ -121,14 +121,14 @@ pub fn reach(
     let (center, spread_m) = if orientation.turns() {
         // The offset at the start's orientation, turned with the tool.
         let at_start = frames[robot.links[robot.tcp_link].frame].rotation;
-        let centers: Vec<Vector3<f64>> = (0..=REACH_TURN_SAMPLES)
-            .map(|k| {
-                let o = orientation.at_fraction(k as f64 / REACH_TURN_SAMPLES as f64);
-                shoulder - (o * at_start.inverse()) * offset
-            })
-            .collect();
-        let mid = (centers[0] + centers[REACH_TURN_SAMPLES]) / 2.0;
-        let farthest = centers.iter().map(|c| (c - mid).norm()).fold(0.0, f64::max);
+        let center_at = |k: usize| {
+            let o = orientation.at_fraction(k as f64 / REACH_TURN_SAMPLES as f64);
+            shoulder - (o * at_start.inverse()) * offset
+        };
+        let mid = (center_at(0) + center_at(REACH_TURN_SAMPLES)) / 2.0;
+        let farthest = (0..=REACH_TURN_SAMPLES)
+            .map(|k| (center_at(k) - mid).norm())
+            .fold(0.0, f64::max);
         let between = offset.norm() * orientation.turn_rad() / (2.0 * REACH_TURN_SAMPLES as f64);
         (Point3::from(mid), farthest + between)
     } else {

@@ -120,11 +120,11 @@ pub fn to_joint_path_within(
     } else {
         &[]
     };
-    let fractions = if orientation.turns() {
-        ToolOrientation::path_fractions(path)
-    } else {
-        vec![0.0; path.len()]
-    };
+    // The fraction of the turn made at each waypoint; none to work out for a held tool.
+    let fractions = orientation
+        .turns()
+        .then(|| ToolOrientation::path_fractions(path));
+    let turned = |i: usize| fractions.as_ref().map_or(0.0, |f| f[i]);
     let pose = |p: &Point3<f64>, f: f64| {
         Isometry3::from_parts(Translation3::from(p.coords), orientation.at_fraction(f))
     };
@@ -146,7 +146,7 @@ pub fn to_joint_path_within(
             let segment = Segment {
                 from: (a, ta),
                 to: (b, tb),
-                turned: (fractions[i - 1], fractions[i]),
+                turned: (turned(i - 1), turned(i)),
             };
             // The seed serves the waypoint itself, solved in one piece.
             let seed = seeds.get(i).filter(|_| pieces == 1);
