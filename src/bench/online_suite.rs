@@ -323,10 +323,23 @@ pub struct KindRow {
     pub offline_planned: usize,
     pub step_us_p50: f64,
     pub step_us_p99: f64,
+    /// The runs that touched something: the case's index (`bench --online-suite` replays it
+    /// at the same seed), the least clearance (mm), when (s) and the session's reason.
+    pub contact_cases: Vec<ContactCase>,
+}
+
+/// One run that touched a true obstacle, the floor or the arm itself.
+#[derive(Debug, Clone, Serialize)]
+pub struct ContactCase {
+    pub case: usize,
+    pub least_clearance_mm: f64,
+    pub at_s: f64,
+    pub reason: Option<String>,
 }
 
 /// What became of one case.
 struct Outcome {
+    case: usize,
     kind: Kind,
     margin_m: f64,
     offline_s: Option<f64>,
@@ -336,7 +349,11 @@ struct Outcome {
 
 /// Runs every case (in parallel) and sums them up by kind, then over all.
 pub fn run(cases: &[Case], options: &SimOptions) -> Vec<KindRow> {
-    let outcomes: Vec<Outcome> = cases.par_iter().map(|c| run_case(c, options)).collect();
+    let outcomes: Vec<Outcome> = cases
+        .par_iter()
+        .enumerate()
+        .map(|(i, c)| run_case(i, c, options))
+        .collect();
     let mut rows: Vec<KindRow> = Kind::ALL
         .iter()
         .map(|k| {
@@ -348,9 +365,10 @@ pub fn run(cases: &[Case], options: &SimOptions) -> Vec<KindRow> {
     rows
 }
 
-fn run_case(case: &Case, options: &SimOptions) -> Outcome {
+fn run_case(i: usize, case: &Case, options: &SimOptions) -> Outcome {
     let request = &case.scenario.request;
     let mut outcome = Outcome {
+        case: i,
         kind: case.kind,
         margin_m: request.arm.safety_margin_m,
         offline_s: None,
@@ -408,6 +426,7 @@ fn row(kind: &'static str, outcomes: &[&Outcome]) -> KindRow {
         offline_planned: 0,
         step_us_p50: f64::NAN,
         step_us_p99: f64::NAN,
+        contact_cases: Vec::new(),
     };
     let (mut arrivals, mut offline, mut ratios, mut steps) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -433,6 +452,12 @@ fn row(kind: &'static str, outcomes: &[&Outcome]) -> KindRow {
             Ending::Collision => {
                 row.contacts += 1;
                 row.unavoidable_contacts += usize::from(r.unavoidable());
+                row.contact_cases.push(ContactCase {
+                    case: o.case,
+                    least_clearance_mm: c,
+                    at_s: r.min_clearance_at_s,
+                    reason: r.reason.clone(),
+                });
                 continue;
             }
             Ending::Arrived => {
@@ -504,6 +529,20 @@ pub fn markdown(
             r.step_us_p50,
             r.step_us_p99,
         );
+    }
+    if let Some(all) = rows.iter().find(|r| r.kind == "all")
+        && !all.contact_cases.is_empty()
+    {
+        s += "\nRuns with a contact (case index, least clearance, when, the session's reason):\n\n";
+        for c in &all.contact_cases {
+            s += &format!(
+                "- case {}: {:.1} mm at {:.2} s — {}\n",
+                c.case,
+                c.least_clearance_mm,
+                c.at_s,
+                c.reason.as_deref().unwrap_or("no reason")
+            );
+        }
     }
     s
 }

@@ -51,7 +51,7 @@ impl Session {
             text.push_str("; stopped: ");
             text.push_str(stop);
         }
-        let stop_c = self.score(&seg, t);
+        let stop_c = self.score(&seg, t).clearance_m;
         let out = self.evade(t, keep, seg, stop_c, None);
         self.follow_joints();
         out
@@ -242,7 +242,7 @@ impl Session {
                 return out;
             }
             // Its least clearance over the whole check, to compare the evasions with.
-            Err(_) => self.score(&stop, t),
+            Err(_) => self.score(&stop, t).clearance_m,
         };
         self.evade(t, keep, stop, stop_c, weights)
     }
@@ -373,10 +373,18 @@ impl Session {
     /// How clear the checked motion of `seg` stays, for comparing evasions: the least
     /// clearance (m) over the poses of [`Session::check_stop`] (a self-collision counts as
     /// its pair's distance) and at rest against the dwell, without stopping at the first
-    /// that fails. What is certain is never traded for a prediction: a pose nearer the static
-    /// obstacles or the floor than the safety margin (or, where the arm is nearer now, than
-    /// now), or within the self margin, scores −∞ — an evasion keeps those margins.
-    pub(super) fn score(&mut self, seg: &Segment, t: f64) -> f64 {
+    /// that fails, and whether every pose keeps the margin from what is certain — the static
+    /// obstacles and the floor: the safety margin, or where the arm is nearer now, no less
+    /// than now ([`Scored::keeps_fixed`]). A pose within [`FIXED_FLOOR_M`] of them (or, where
+    /// the arm is nearer now, nearer than now), or within the self margin, scores −∞: no
+    /// evasion goes there, whatever is coming.
+    ///
+    /// Ours: an evasion into a static obstacle's margin (never to [`FIXED_FLOOR_M`]) is the
+    /// clearest of last resort only (`choose_evasion`). Refusing every such pose — as this did
+    /// before — froze an arm that had come 4 mm from a static sphere while a hidden one came
+    /// at its forearm from the other side: every way out went nearer the static sphere, so
+    /// the arm held still and was hit (online suite seed 2, case 15).
+    pub(super) fn score(&mut self, seg: &Segment, t: f64) -> Scored {
         let mut poses = std::mem::take(&mut self.poses);
         self.stop_poses(seg, t, &mut poses);
         let margin = self.self_margin_m();
@@ -384,8 +392,10 @@ impl Session {
         // The arm's clearance from itself at the last pose (m), and whether it is exact.
         let mut own_prev: Option<(f64, bool)> = None;
         // The clearance from what is certain (the static obstacles, the floor) every pose
-        // must keep: the safety margin, or where the arm is nearer now, no less than now.
-        let mut keep_fixed = 0.0;
+        // keeps to keep its margin (the safety margin, or where the arm is nearer now, no
+        // less than now), and the least it may come to at all.
+        let (mut keep_fixed, mut floor_fixed) = (0.0, 0.0);
+        let mut keeps_fixed = true;
         for (k, (q, tq)) in poses.iter().enumerate() {
             // A static obstacle, or the floor, is certain: never an evasion into it, nor
             // into its margin.
@@ -395,12 +405,14 @@ impl Session {
                 .min_clearance(&self.robot, q, &self.fixed, *tq);
             let c = if k == 0 {
                 keep_fixed = self.arm.safety_margin_m.min(fixed).max(0.0);
+                floor_fixed = FIXED_FLOOR_M.min(keep_fixed);
                 f64::INFINITY
             } else {
-                if fixed <= 0.0 || fixed < keep_fixed - 1e-9 {
+                if fixed <= 0.0 || fixed < floor_fixed - 1e-9 {
                     least = f64::NEG_INFINITY;
                     break;
                 }
+                keeps_fixed &= fixed >= keep_fixed - 1e-9;
                 self.robot
                     .collision
                     .min_clearance(&self.robot, q, &self.scene, *tq)
@@ -436,7 +448,10 @@ impl Session {
                 .min_clearance(&self.robot, &rest, &self.dwell, t),
         );
         self.poses = poses;
-        least
+        Scored {
+            clearance_m: least,
+            keeps_fixed: keeps_fixed && least > f64::NEG_INFINITY,
+        }
     }
 
     /// Commits `seg` as the command.

@@ -70,6 +70,13 @@ pub struct SessionOptions {
     /// path's two searches (around where the tracks go, then around the slow ones where they
     /// are). Default 50.
     pub replan_budget_ms: u64,
+    /// How fast a tracked obstacle may move that its estimate has not caught (m/s): until the
+    /// next step looks again, each track is grown by what it could cover at this speed (less
+    /// its own; or at the fastest it has been seen to move, if faster) — so that a sphere at
+    /// rest in the arm's way may set off without reaching the margin before the arm can
+    /// react. Default 0.5 (ISO 13855 takes 1.6 m/s for a walking person, 2 m/s for a
+    /// hand: a cell with people sets that); 0 … 5.
+    pub track_speed_bound_m_s: f64,
 }
 
 impl Default for SessionOptions {
@@ -82,6 +89,7 @@ impl Default for SessionOptions {
             stall_s: 1.5,
             give_up_s: 20.0,
             replan_budget_ms: DEFAULT_REPLAN_BUDGET_MS,
+            track_speed_bound_m_s: DEFAULT_TRACK_SPEED_BOUND_M_S,
         }
     }
 }
@@ -116,6 +124,14 @@ impl SessionOptions {
         )?;
         within("stall_s", self.stall_s, 0.1, 60.0, "s")?;
         within("give_up_s", self.give_up_s, self.stall_s, 3600.0, "s")?;
+        // As a request names it (mm/s).
+        within(
+            "track_speed_bound_mm_s",
+            self.track_speed_bound_m_s * 1e3,
+            0.0,
+            MAX_TRACK_SPEED_BOUND_M_S * 1e3,
+            "mm/s",
+        )?;
         if !(1..=5_000).contains(&self.replan_budget_ms) {
             return Err(FieldError::new(
                 "replan_budget_ms",

@@ -40,10 +40,15 @@
 //!    (`Session::reflex`, the orientation kept); the joint reflex down the gradient of how
 //!    crowded every link is (`Session::joint_reflex`: for what the tool cannot pull away —
 //!    a forearm, an upper arm, an arm at its reach's edge — the orientation free); the
-//!    window's candidates with the most room. Of those whose checked clearance keeps the
-//!    margin, the gentlest (least arm speed); else the clearest, if clearer than the stop
-//!    (`choose_evasion`) — never one into the margin of the arm itself, a static obstacle or
-//!    the floor, which are certain, unlike a prediction. An arm that has arrived (or stopped) is checked the same
+//!    window's candidates with the most room; and, when none of those gets out of the way
+//!    with the margin to spare, a search: the first three joints accelerated at their limits
+//!    in every combination of directions (`Session::searched_escapes`). Of those whose
+//!    checked clearance keeps the margin (from the static obstacles and the floor too), the
+//!    gentlest (least arm speed); else the one whose escape — its acceleration kept up for
+//!    [`ESCAPE_HORIZON_S`], then the stop (`Session::escape_score`) — stays clearest, if
+//!    clearer than the stop (`choose_evasion`); never one within the self margin, nor within
+//!    [`FIXED_FLOOR_M`] of a static obstacle or the floor, which are certain, unlike a
+//!    prediction. An arm that has arrived (or stopped) is checked the same
 //!    way each step and evades too; an arrived one then goes back to its goal.
 //! 5. **Re-planning** (the hybrid): SDS is run again from the arm's TCP when the local planner
 //!    makes no progress for `stall_s`, when a key node ahead is inside a tracked obstacle (one
@@ -162,6 +167,16 @@ pub const KEY_NODE_REPLAN_WAIT_S: f64 = 0.25;
 /// suite's 1,564 online re-plans ran out (`bench --random-arm 300 --seed 1 --online`: 1,530
 /// re-plans made against 1,564 with 5,000 ms).
 pub const DEFAULT_REPLAN_BUDGET_MS: u64 = 250;
+/// A session's default speed bound for tracks (m/s, [`SessionOptions::track_speed_bound_m_s`]).
+///
+/// Ours, measured with `bench --online-suite 300` (seeds 2, 3, 4): without it, a sphere seen
+/// at rest from the start was grown by nothing, so the arm waited 5 mm from it — and was
+/// touched when it set off (1 run of 900); at 0.5 m/s (as at 1 m/s), no contact in the 900
+/// runs, arrival 96 / 95 / 93 %; `bench --random-arm 100 --seed 1 --online` arrives 44 of 48
+/// at 0.5 m/s as without, 41 at 1 m/s (more holds beside tracks at rest).
+pub const DEFAULT_TRACK_SPEED_BOUND_M_S: f64 = 0.5;
+/// Largest speed bound for tracks a session takes (m/s).
+pub const MAX_TRACK_SPEED_BOUND_M_S: f64 = 5.0;
 /// Most commands a session keeps (10 minutes at 50 Hz); beyond, the older half is dropped.
 pub const MAX_EXECUTED_POINTS: usize = 30_000;
 /// Most status changes a session keeps (the older half dropped beyond).
@@ -183,6 +198,17 @@ pub const EVASION_REACH_M: f64 = 0.08;
 const EVASION_SHARES: [f64; 3] = [1.0, 0.5, 0.25];
 /// Candidates tried for an evasion when not even stopping is safe.
 const MAX_EVASIVE: usize = 8;
+/// How long an escape is followed when evasions are compared (s): the acceleration it
+/// starts with kept up this long, then the protective stop (`Session::escape_score`).
+pub const ESCAPE_HORIZON_S: f64 = 0.3;
+/// The escape's poses are scored every this many periods (and at its last one).
+const ESCAPE_STRIDE: usize = 2;
+/// The joints whose directions the escape search combines (the arm's first three place the
+/// wrist; the others brake): every sign combination of them, `3^n − 1` escapes.
+const ESCAPE_JOINTS: usize = 3;
+/// Halvings of the way between two scored poses of an escape, to tell the arm's distance from
+/// itself without querying a pose that may be into itself (`Session::escape_self`).
+const ESCAPE_SELF_SPLITS: u32 = 4;
 /// Shortenings of the TCP's step tried when the joints cannot follow it within their limits.
 const SHORTENINGS: [f64; 5] = [1.0, 0.7, 0.5, 0.35, 0.25];
 
@@ -306,9 +332,29 @@ struct SdsWanted {
 #[derive(Debug, Clone)]
 struct Evasion {
     clearance_m: f64,
+    /// Whether it keeps the margin from the static obstacles and the floor.
+    keeps_fixed: bool,
+    /// The least clearance of the escape it begins, kept up over the escape horizon
+    /// ([`Session::escape_score`]; −∞ where that goes into what is certain).
+    escape_m: f64,
     seg: Segment,
     next: AgentState,
 }
+
+/// An evasion's score ([`Session::score`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Scored {
+    /// The least clearance over its checked motion (m; −∞ where it may not be made).
+    clearance_m: f64,
+    /// Whether every pose keeps the margin from the static obstacles and the floor (or, where
+    /// the arm is nearer now, no less than now).
+    keeps_fixed: bool,
+}
+
+/// The nearest (m) an evasion comes to a static obstacle or the floor when nothing that keeps
+/// the margin from them is clearer (`Session::score`; nearer only where the arm is nearer
+/// already, and then no nearer than it is).
+pub const FIXED_FLOOR_M: f64 = 0.001;
 
 /// Why no joint-space path was made.
 #[derive(Debug, Clone, PartialEq)]

@@ -220,7 +220,8 @@ impl Session {
                 .iter()
                 .filter(|(_, tr)| tr.velocity_m_s.norm() < FROZEN_SPEED_M_S)
                 .map(|(_, tr)| {
-                    let grown = tr.obstacle(t, self.options.period_s);
+                    let grown =
+                        tr.obstacle(t, self.options.period_s, self.options.track_speed_bound_m_s);
                     Obstacle {
                         motion: Motion::Static {
                             center: tr.center_at(t),

@@ -109,13 +109,14 @@ impl Session {
         poses.clear();
         poses.push((seg.q0, t));
         poses.push((seg.q1, t + period));
-        let (end, to_rest) = segment::stop_position(&seg.q1, &seg.v1, &accel, f64::INFINITY);
+        let (end, to_rest) =
+            segment::stop_position(&seg.q1, &seg.v1, &accel, period, f64::INFINITY);
         let stop_travel = self.robot.travel_bound_m(&end, &seg.q1);
         let n = ((stop_travel / STOP_SPACING_M).ceil() as usize).clamp(1, MAX_STOP_POSES);
         if to_rest > 0.0 {
             for k in 1..=n {
                 let tau = to_rest * k as f64 / n as f64;
-                let (q, _) = segment::stop_position(&seg.q1, &seg.v1, &accel, tau);
+                let (q, _) = segment::stop_position(&seg.q1, &seg.v1, &accel, period, tau);
                 poses.push((q, t + period + tau));
             }
         }

@@ -119,10 +119,8 @@ impl Segment {
     /// where they do most. A step whose stop could not be made within a joint's range must not
     /// start: the stop is what every later step falls back on.
     ///
-    /// The stop is executed period by period by [`braking`], whose last period, shorter to
-    /// rest than a period, is spread over the whole period (up to `a T² / 8` farther than
-    /// [`stop_position`]'s `v τ / 2`): its end is bounded by `q + v (τ + T) / 2`, which covers
-    /// both.
+    /// The stop is the one [`braking`] executes, period by period ([`stop_position`]); each
+    /// joint decelerates to rest without turning back, so its stop ends at its extreme.
     pub fn stop_excess(
         &self,
         lower: &Joints,
@@ -133,13 +131,15 @@ impl Segment {
         let lower = Joints::from_fn(n, |j| lower[j].min(self.q0[j]));
         let upper = Joints::from_fn(n, |j| upper[j].max(self.q0[j]));
         let mut worst = self.position_excess(&lower, &upper);
-        // Each joint decelerates to rest without turning back: its stop ends at its extreme.
-        let to_rest_s = (0..n)
-            .map(|j| self.v1[j].abs() / acceleration[j])
-            .fold(0.0, f64::max);
+        let (end, _) = stop_position(
+            &self.q1,
+            &self.v1,
+            acceleration,
+            self.period_s,
+            f64::INFINITY,
+        );
         for j in 0..n {
-            let end = self.q1[j] + self.v1[j] * (to_rest_s + self.period_s) / 2.0;
-            let e = (end - upper[j]).max(lower[j] - end);
+            let e = (end[j] - upper[j]).max(lower[j] - end[j]);
             if e > worst.0 {
                 worst = (e, j);
             }
@@ -164,6 +164,9 @@ impl Segment {
     }
 }
 
+/// A stop within this share of a whole number of periods ends with them ([`braking`]).
+const REST_TOLERANCE: f64 = 1e-9;
+
 /// The protective stop's next period from `(q, v)`: every joint decelerates at the same rate
 /// relative to its speed, the largest at its acceleration limit, so the arm keeps to its path
 /// in joint space and all joints come to rest together (the stop of shortest duration that
@@ -172,7 +175,9 @@ pub fn braking(q: &Joints, v: &Joints, acceleration: &Joints, period_s: f64) -> 
     let to_rest_s = (0..v.len())
         .map(|j| v[j].abs() / acceleration[j])
         .fold(0.0, f64::max);
-    let keep = if to_rest_s > period_s {
+    // Within rounding of one period counts as one (so that the stop ends when
+    // [`stop_position`] says, not a period of a rounding's speed later).
+    let keep = if to_rest_s > period_s * (1.0 + REST_TOLERANCE) {
         1.0 - period_s / to_rest_s
     } else {
         0.0
@@ -193,21 +198,47 @@ pub fn braking(q: &Joints, v: &Joints, acceleration: &Joints, period_s: f64) -> 
     )
 }
 
-/// The stop from `(q, v)` at the same deceleration as [`braking`] over its whole duration:
-/// the positions `q + v τ − v τ² / (2 τ_stop)` at `τ`, and the duration `τ_stop`.
-pub fn stop_position(q: &Joints, v: &Joints, acceleration: &Joints, tau_s: f64) -> (Joints, f64) {
+/// The protective stop from `(q, v)` as [`braking`] executes it, period by period: every
+/// joint at the deceleration `v / τ` (`τ` the time to rest at the limits) for the whole
+/// periods while more than a period remains, then the last, `τ_r ≤ T` short of rest, spread
+/// over a whole period `T` (its deceleration `v_r / T`, gentler). The positions at `τ_s` into
+/// the stop, and the stop's duration (a whole number of periods; 0 at rest).
+///
+/// Ours: the stop used to be checked as if made at the limits to its end, `v τ / 2` long —
+/// but a last period that brakes gently goes up to twice as far as that when the stop takes
+/// less than a period (`v T / 2`): an evasion's checked stop ended 2.2 mm from the arm itself,
+/// the executed one 0.6 mm (online suite seed 2, case 19), past the 2 mm self margin.
+pub fn stop_position(
+    q: &Joints,
+    v: &Joints,
+    acceleration: &Joints,
+    period_s: f64,
+    tau_s: f64,
+) -> (Joints, f64) {
     let to_rest_s = (0..v.len())
         .map(|j| v[j].abs() / acceleration[j])
         .fold(0.0, f64::max);
-    let tau = tau_s.clamp(0.0, to_rest_s);
+    if to_rest_s <= 0.0 || period_s.is_nan() || period_s <= 0.0 {
+        return (*q, 0.0);
+    }
+    // The whole periods before the last: [`braking`] keeps `1 − T / τ` of the speed while
+    // `τ > T`, which leaves `τ − T` to rest.
+    let before = ((to_rest_s / period_s * (1.0 - REST_TOLERANCE)).ceil() - 1.0).max(0.0);
+    let last_from_s = (before * period_s).min(to_rest_s);
+    let last_to_rest_s = to_rest_s - last_from_s;
+    let duration_s = last_from_s + period_s;
+    let tau = tau_s.clamp(0.0, duration_s);
+    let early = tau.min(last_from_s);
+    let late = (tau - last_from_s).max(0.0);
     let q_at = Joints::from_fn(q.len(), |j| {
-        if to_rest_s > 0.0 {
-            q[j] + v[j] * tau - v[j] * tau * tau / (2.0 * to_rest_s)
-        } else {
-            q[j]
+        let mut x = q[j] + v[j] * early - v[j] * early * early / (2.0 * to_rest_s);
+        if late > 0.0 {
+            let v_last = v[j] * last_to_rest_s / to_rest_s;
+            x += v_last * late - v_last * late * late / (2.0 * period_s);
         }
+        x
     });
-    (q_at, to_rest_s)
+    (q_at, duration_s)
 }
 
 #[cfg(test)]
@@ -277,13 +308,57 @@ mod tests {
         // 0.2 s to rest at 10 rad/s² from 2 rad/s: 0.2 rad for the fastest joint.
         assert!((10..=11).contains(&periods), "{periods}");
         assert!((q_now[0] - 0.2).abs() < 1e-9 && (q_now[1] + 0.1).abs() < 1e-9);
-        let (end, to_rest) = stop_position(
+        let (end, duration) = stop_position(
             &q,
             &Joints::from([2.0, -1.0, 0.5, 0.0, 0.0, 0.0]),
             &accel,
+            0.02,
             1.0,
         );
-        assert!((to_rest - 0.2).abs() < 1e-12 && (end[0] - q_now[0]).abs() < 1e-9);
+        assert!(
+            (duration - periods as f64 * 0.02).abs() < 1e-9 && (end[0] - q_now[0]).abs() < 1e-9,
+            "{duration} s, {periods} periods"
+        );
+    }
+
+    /// The stop checked is the stop executed: at the end of every period of [`braking`]'s
+    /// stop, `stop_position` gives its positions, and its duration is the executed one —
+    /// whether the stop takes many periods or less than one (whose last period brakes
+    /// gently, up to twice as far as a stop at the limits would go).
+    #[test]
+    fn the_checked_stop_is_the_executed_braking_period_by_period() {
+        let accel = Joints::from([10.0, 20.0, 5.0, 40.0, 10.0, 10.0]);
+        let period = 0.02;
+        for speed in [0.01, 0.05, 0.1, 0.2, 0.21, 0.5, 1.3, 3.0] {
+            let v0 = Joints::from([speed, -0.5 * speed, 0.2 * speed, speed, 0.0, -speed]);
+            let q0 = Joints::from([0.1, -0.2, 0.3, 0.0, 0.5, -0.6]);
+            let (mut q, mut v) = (q0, v0);
+            let mut k = 0;
+            while v.iter().any(|x| *x != 0.0) && k < 1000 {
+                let (s, _) = braking(&q, &v, &accel, period);
+                (q, v) = (s.q1, s.v1);
+                k += 1;
+                let (checked, _) = stop_position(&q0, &v0, &accel, period, k as f64 * period);
+                for j in 0..6 {
+                    assert!(
+                        (checked[j] - q[j]).abs() < 1e-9,
+                        "{speed} rad/s, period {k}, joint {j}: {} vs {}",
+                        checked[j],
+                        q[j]
+                    );
+                }
+            }
+            let (end, duration) = stop_position(&q0, &v0, &accel, period, f64::INFINITY);
+            assert!(
+                (duration - k as f64 * period).abs() < 1e-9,
+                "{speed}: {duration} s vs {k} periods"
+            );
+            assert!((0..6).all(|j| (end[j] - q[j]).abs() < 1e-9));
+        }
+        // Half a period to rest at the limit: the executed stop goes v T / 2, twice v τ / 2.
+        let v0 = Joints::from([0.1, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let (end, _) = stop_position(&Joints::zeros(6), &v0, &Joints::splat(6, 10.0), 0.02, 1.0);
+        assert!((end[0] - 0.1 * 0.02 / 2.0).abs() < 1e-12, "{}", end[0]);
     }
 
     /// A period within the limits whose stop is not: refused by its stop; a start already past
@@ -293,11 +368,11 @@ mod tests {
         let accel = Joints::splat(6, 10.0);
         let (lo, hi) = (Joints::splat(6, -1.0), Joints::splat(6, 0.05));
         // 0 → 0.03 rad at 2 rad/s: within 0.05, but the stop needs 2² / (2·10) = 0.2 rad more
-        // (bounded by 2 · (0.2 + 0.02) / 2 = 0.22).
+        // (ten whole periods at the limit, as executed).
         let s = seg(0.03, 1.0, 2.0);
         assert!(s.position_excess(&lo, &hi).0 <= 0.0);
         let (excess, _) = s.stop_excess(&lo, &hi, &accel);
-        assert!((excess - (0.03 + 0.22 - 0.05)).abs() < 1e-9, "{excess}");
+        assert!((excess - (0.03 + 0.2 - 0.05)).abs() < 1e-9, "{excess}");
         // Slow enough to stop in time: within.
         let slow = seg(0.002, 0.1, 0.1);
         assert!(slow.stop_excess(&lo, &hi, &accel).0 <= 0.0);

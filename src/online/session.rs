@@ -255,7 +255,12 @@ impl Session {
                     id.clone(),
                     t.center_at(self.t_s),
                     t.velocity_m_s,
-                    t.obstacle(self.t_s, self.options.period_s).radius_m,
+                    t.obstacle(
+                        self.t_s,
+                        self.options.period_s,
+                        self.options.track_speed_bound_m_s,
+                    )
+                    .radius_m,
                 )
             })
             .collect()
@@ -499,11 +504,11 @@ impl Session {
     pub(super) fn rebuild_scene(&mut self, t: f64) {
         self.scene.obstacles.truncate(0);
         self.scene.obstacles.extend_from_slice(&self.known);
-        self.scene.obstacles.extend(
-            self.tracker
-                .iter()
-                .map(|(_, tr)| tr.obstacle(t, self.options.period_s)),
-        );
+        self.scene
+            .obstacles
+            .extend(self.tracker.iter().map(|(_, tr)| {
+                tr.obstacle(t, self.options.period_s, self.options.track_speed_bound_m_s)
+            }));
         self.agent_scene.obstacles.clear();
         let r = self.agent.radius_m;
         self.agent_scene

@@ -634,10 +634,13 @@ fn an_arm_at_its_goal_evades_what_comes_at_its_forearm_and_goes_back() {
 }
 
 #[test]
-fn the_gentlest_evasion_that_passes_is_chosen_else_the_clearest_better_than_the_stop() {
+fn the_gentlest_evasion_that_passes_is_chosen_else_the_clearest_escape_better_than_the_stop() {
     let zeros = Joints::from_slice(&[0.0; 6]).expect("6 joints");
+    // Its escape as clear as its period and stop, keeping the static margin, unless set.
     let evasion = |clearance_m: f64, speed: f64| Evasion {
         clearance_m,
+        keeps_fixed: true,
+        escape_m: clearance_m,
         seg: Segment {
             q0: zeros,
             v0: zeros,
@@ -687,6 +690,38 @@ fn the_gentlest_evasion_that_passes_is_chosen_else_the_clearest_better_than_the_
     assert_eq!(choose(&past, 0.005, -0.01), Some(1));
     assert_eq!(choose(&past[..1], 0.005, -0.01), None);
     assert_eq!(choose(&past[..1], 0.05, -0.01), None, "nor as the clearest");
+    // None passes: the clearest escape wins over the clearest period-and-stop — unless its
+    // own stop goes into what is certain (−∞), or it is no clearer than the stop.
+    let escaping = |clearance_m: f64, escape_m: f64| {
+        let mut e = evasion(clearance_m, 1.0);
+        e.escape_m = escape_m;
+        e
+    };
+    let ways = [
+        escaping(0.003, -0.02),
+        escaping(-0.001, 0.004),
+        escaping(f64::NEG_INFINITY, 0.03),
+    ];
+    assert_eq!(choose(&ways, 0.005, -0.01), Some(1));
+    assert_eq!(
+        choose(&ways[..1], 0.005, -0.01),
+        None,
+        "its escape is worse than the stop"
+    );
+    // Clear enough, but into a static obstacle's margin: not passing, only a last resort.
+    let mut into_static = evasion(0.008, 0.1);
+    into_static.keeps_fixed = false;
+    let pair = [into_static.clone(), evasion(0.006, 2.0)];
+    assert_eq!(
+        choose(&pair, 0.005, -0.01),
+        Some(1),
+        "the one that keeps both passes"
+    );
+    assert_eq!(
+        choose(&pair[..1], 0.005, -0.01),
+        Some(0),
+        "the clearest escape"
+    );
 }
 
 #[test]
@@ -780,10 +815,12 @@ fn plans_made_by_the_steps_or_a_planner_thread_ahead_or_behind_give_the_same_com
 }
 
 #[test]
-fn an_evasion_never_goes_into_the_margin_of_a_static_obstacle() {
+fn an_evasion_into_a_static_obstacles_margin_is_marked_and_never_goes_within_a_millimetre() {
     // A static sphere 3 mm from the arm at `q1`, one small joint step from the start `q0`
-    // that keeps the 5 mm margin: the motion to `q1` scores −∞ (certain, not predicted), and
-    // the same motion short of the margin scores its clearance.
+    // that keeps the 5 mm margin: the motion to `q1` scores its clearance but is marked as
+    // not keeping the margin from what is certain (an evasion of last resort); the motion on
+    // to within half a millimetre of it scores −∞; the same motion short of the margin scores
+    // its clearance, marked as keeping it.
     let s = bundled("arm-paper");
     let robot = s.request.robot.clone().expect("arm");
     let probe = session(&s);
@@ -842,12 +879,39 @@ fn an_evasion_never_goes_into_the_margin_of_a_static_obstacle() {
         period_s: period,
     };
     session.rebuild_scene(0.0);
-    assert_eq!(session.score(&seg(q1), 0.0), f64::NEG_INFINITY);
+    let into = session.score(&seg(q1), 0.0);
+    assert!(
+        !into.keeps_fixed && into.clearance_m.is_finite() && into.clearance_m <= 0.003 + 1e-6,
+        "{into:?}"
+    );
+    // On along the way to 0.5 mm of it (bisection of the joint step): never.
+    let (mut short, mut long) = (0.05, 0.2);
+    let at = |step: f64| {
+        let mut q = q0;
+        q[1] += step;
+        q
+    };
+    assert!(clearance(&at(long), x) < 0.0005, "the way runs into it");
+    for _ in 0..60 {
+        let mid = 0.5 * (short + long);
+        if clearance(&at(mid), x) > 0.0005 {
+            short = mid;
+        } else {
+            long = mid;
+        }
+    }
+    assert!(clearance(&at(long), x) <= 0.0005 + 1e-6 && FIXED_FLOOR_M > 0.0005);
+    let within = session.score(&seg(at(long)), 0.0);
+    assert_eq!(within.clearance_m, f64::NEG_INFINITY, "{within:?}");
+    assert!(!within.keeps_fixed);
     // Half the step: outside the margin, scored by its clearance.
     let mut half = q0;
     half[1] += 0.025;
     let c = clearance(&half, x);
     assert!(c > margin, "{c}");
     let scored = session.score(&seg(half), 0.0);
-    assert!(scored.is_finite() && scored <= c + 1e-9, "{scored} vs {c}");
+    assert!(
+        scored.keeps_fixed && scored.clearance_m.is_finite() && scored.clearance_m <= c + 1e-9,
+        "{scored:?} vs {c}"
+    );
 }

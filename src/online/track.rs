@@ -11,7 +11,10 @@
 //! **Uncertainty.** The track's radius is grown by twice the running mean of the residual's
 //! size (the noise it has seen, at most [`MAX_NOISE_M`]) — what the filter's position may be
 //! off by — and, for a track whose velocity is estimated, by the speed it might have that the
-//! estimate has not caught yet (up to half the speed seen: a turn, a stop), over the time
+//! estimate has not caught yet — up to half the speed seen (a turn, a stop), or up to the
+//! session's speed bound for tracks (`SessionOptions::track_speed_bound_m_s`, 0.5 m/s; or the
+//! fastest it has been seen to move, if faster) less its speed: one at rest in the way may set
+//! off at once — over the time
 //! since it was last seen and until it is next looked at (the session's next step: a reversal
 //! just after an observation is not seen before then).
 //!
@@ -72,6 +75,8 @@ pub struct Track {
     pub noise_m: f64,
     /// Whether the velocity came with the observations.
     pub velocity_given: bool,
+    /// The fastest it has been seen to move (m/s, the filter's speed): what it may do again.
+    pub fastest_m_s: f64,
     observations: usize,
     /// The tracker's step count when it was last observed.
     seen_step: u64,
@@ -87,6 +92,7 @@ impl Track {
             core: o.core.clone(),
             noise_m: 0.0,
             velocity_given: o.velocity_m_s.is_some(),
+            fastest_m_s: o.velocity_m_s.map_or(0.0, |v| v.norm()),
             observations: 1,
             seen_step: 0,
         }
@@ -124,6 +130,10 @@ impl Track {
         }
         self.seen_s = o.t_s;
         self.observations += 1;
+        let speed = self.velocity_m_s.norm();
+        if speed.is_finite() {
+            self.fastest_m_s = self.fastest_m_s.max(speed);
+        }
     }
 
     /// The centre predicted at `t_s`.
@@ -132,15 +142,20 @@ impl Track {
     }
 
     /// The track as an obstacle moving at its velocity from now on (`now_s`), its radius grown
-    /// by its uncertainty until the next observation, `next_look_s` from now (module docs).
-    pub fn obstacle(&self, now_s: f64, next_look_s: f64) -> Obstacle {
+    /// by its uncertainty until the next observation, `next_look_s` from now (module docs):
+    /// what it may do at up to `speed_bound_m_s` — or the fastest it has been seen to move,
+    /// if faster — that the estimate would not have caught.
+    pub fn obstacle(&self, now_s: f64, next_look_s: f64, speed_bound_m_s: f64) -> Obstacle {
         let age = (now_s - self.seen_s).max(0.0);
-        // What the estimate may miss: a change of speed of up to half the speed seen, for as
-        // long as it has not been observed.
+        // What the estimate may miss, for as long as it has not been observed: a change of
+        // speed of up to half the speed seen, or up to the speed bound (or the fastest it has
+        // moved): a sphere at rest in the way may set off at once.
         let unseen = if self.velocity_given {
             0.0
         } else {
-            0.5 * self.velocity_m_s.norm() * (age + next_look_s)
+            let speed = self.velocity_m_s.norm();
+            let bound = self.fastest_m_s.max(speed_bound_m_s);
+            (0.5 * speed).max(bound - speed) * (age + next_look_s)
         };
         let radius = self.radius_m + 2.0 * self.noise_m + unseen;
         let motion = if self.velocity_m_s == Vector3::zeros() {
@@ -294,12 +309,48 @@ mod tests {
         let t = 0.38 + 0.5;
         assert!((track.center_at(t).x - (0.1 + 0.6 * t)).abs() < 1e-9);
         // The obstacle follows it, grown only by what the estimate may miss since seen.
-        let o = track.obstacle(t, 0.0);
+        let o = track.obstacle(t, 0.0, 0.0);
         assert!((o.center_at(t).x - (0.1 + 0.6 * t)).abs() < 1e-9);
         assert!((o.radius_m - (0.05 + 0.5 * 0.6 * 0.5)).abs() < 1e-9);
         // ... and until the next look.
-        let o = track.obstacle(t, 0.02);
+        let o = track.obstacle(t, 0.02, 0.0);
         assert!((o.radius_m - (0.05 + 0.5 * 0.6 * 0.52)).abs() < 1e-9);
+        // Under a speed bound of 1 m/s it may speed up by 0.4 m/s: more than half its 0.6.
+        let o = track.obstacle(t, 0.02, 1.0);
+        assert!((o.radius_m - (0.05 + 0.4 * 0.52)).abs() < 1e-9);
+    }
+
+    /// A sphere seen at rest from the start may set off at the speed bound; one seen moving
+    /// keeps the fastest it moved as its own bound when it stops.
+    #[test]
+    fn a_track_at_rest_is_grown_by_what_it_may_cover_at_the_speed_bound_until_the_next_look() {
+        let mut tracker = Tracker::default();
+        for k in 0..10 {
+            tracker.observe(&seen("still", k as f64 * 0.02, 0.3));
+        }
+        let (_, still) = tracker.iter().next().expect("one track");
+        assert_eq!(still.fastest_m_s, 0.0);
+        let t = still.seen_s;
+        assert!((still.obstacle(t, 0.02, 0.0).radius_m - 0.05).abs() < 1e-12);
+        assert!((still.obstacle(t, 0.02, 1.0).radius_m - (0.05 + 1.0 * 0.02)).abs() < 1e-12);
+        // Moving at 2 m/s, then stopped: 2 m/s is its bound, above the session's 1 m/s.
+        let mut tracker = Tracker::default();
+        let mut x = 0.0;
+        for k in 0..80 {
+            if k < 10 {
+                x += 2.0 * 0.02;
+            }
+            tracker.observe(&seen("runner", k as f64 * 0.02, x));
+        }
+        let (_, runner) = tracker.iter().next().expect("one track");
+        assert!(runner.fastest_m_s > 1.9, "{runner:?}");
+        let speed = runner.velocity_m_s.norm();
+        let grown = runner.obstacle(runner.seen_s, 0.02, 1.0).radius_m - 0.05;
+        let expected = 2.0 * runner.noise_m + (0.5 * speed).max(runner.fastest_m_s - speed) * 0.02;
+        assert!(
+            (grown - expected).abs() < 1e-12 && grown > 1.5 * 0.02,
+            "{grown}"
+        );
     }
 
     #[test]
@@ -312,7 +363,7 @@ mod tests {
         }
         let track = tracker.iter().next().expect("one track").1.clone();
         assert!(track.noise_m > 0.001 && track.noise_m < 0.01, "{track:?}");
-        assert!(track.obstacle(track.seen_s, 0.0).radius_m > 0.05 + 0.002);
+        assert!(track.obstacle(track.seen_s, 0.0, 0.0).radius_m > 0.05 + 0.002);
         // A packet from before the last observation changes nothing.
         tracker.observe(&seen("ball", 0.5, 2.0));
         assert_eq!(tracker.iter().next().expect("kept").1, &track);

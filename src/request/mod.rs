@@ -195,6 +195,11 @@ pub struct SessionSpec {
     /// arm's: its joint-space re-plans find more paths with 200–300 ms.
     #[serde(default)]
     pub replan_budget_ms: Option<u64>,
+    /// How fast a tracked obstacle may move that its estimate has not caught (mm/s; 0 …
+    /// 5000): each track is grown by what it could cover at this speed until the next step
+    /// (a sphere at rest in the way may set off at once). Default 500.
+    #[serde(default)]
+    pub track_speed_bound_mm_s: Option<f64>,
 }
 
 /// Two parts side by side in one JSON object, each its own struct that denies unknown fields

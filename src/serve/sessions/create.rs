@@ -101,6 +101,10 @@ pub(in crate::serve) async fn create_session(
                 stall_s: r.session.stall_s.unwrap_or(defaults.stall_s),
                 give_up_s: r.session.give_up_s.unwrap_or(defaults.give_up_s),
                 replan_budget_ms: replan_budget_ms(&reading, r.session.replan_budget_ms)?,
+                track_speed_bound_m_s: r
+                    .session
+                    .track_speed_bound_mm_s
+                    .map_or(defaults.track_speed_bound_m_s, |v| v / 1e3),
             };
             options
                 .validate()
