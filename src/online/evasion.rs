@@ -281,13 +281,7 @@ impl Session {
                         (v1[j] / over).clamp(self.v[j] - reach, self.v[j] + reach)
                     });
                 }
-                let seg = Segment {
-                    q0: self.q,
-                    v0: self.v,
-                    q1: Joints::from_fn(dof, |j| self.q[j] + (self.v[j] + v1[j]) * period / 2.0),
-                    v1,
-                    period_s: period,
-                };
+                let seg = Segment::reaching(&self.q, &self.v, v1, period);
                 let (end, _) =
                     segment::stop_position(&seg.q1, &seg.v1, &accel, period, f64::INFINITY);
                 let outside = (0..dof)
@@ -351,13 +345,7 @@ impl Session {
                     _ => brake,
                 }
             });
-            let seg = Segment {
-                q0: self.q,
-                v0: self.v,
-                q1: Joints::from_fn(dof, |j| self.q[j] + (self.v[j] + v1[j]) * period / 2.0),
-                v1,
-                period_s: period,
-            };
+            let seg = Segment::reaching(&self.q, &self.v, v1, period);
             let (rv, ra) = seg.limit_ratios(&speed, &accel);
             if rv > 1.0 + 1e-9
                 || ra > 1.0 + 1e-9
@@ -441,13 +429,7 @@ impl Session {
             }
             let v_next =
                 Joints::from_fn(dof, |j| (v[j] + a[j] * period).clamp(-speed[j], speed[j]));
-            let next = Segment {
-                q0: q,
-                v0: v,
-                q1: Joints::from_fn(dof, |j| q[j] + (v[j] + v_next[j]) * period / 2.0),
-                v1: v_next,
-                period_s: period,
-            };
+            let next = Segment::reaching(&q, &v, v_next, period);
             if next.stop_excess(&lower, &upper, &accel).0 > safety::STOP_LIMIT_TOLERANCE_RAD {
                 break;
             }

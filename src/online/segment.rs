@@ -147,6 +147,18 @@ impl Segment {
         worst
     }
 
+    /// The period from `(q0, v0)` that reaches `v1` at a constant acceleration (each joint
+    /// moves by the mean of its two speeds; the Hermite curve reproduces the quadratic).
+    pub fn reaching(q0: &Joints, v0: &Joints, v1: Joints, period_s: f64) -> Segment {
+        Segment {
+            q0: *q0,
+            v0: *v0,
+            q1: Joints::from_fn(q0.len(), |j| q0[j] + (v0[j] + v1[j]) * period_s / 2.0),
+            v1,
+            period_s,
+        }
+    }
+
     /// An upper bound on each joint's travel over the period (rad): the integral of |v|,
     /// bounded by its samples at the ends and the extreme.
     pub fn travel(&self) -> Joints {
