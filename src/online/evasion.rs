@@ -111,15 +111,16 @@ impl Session {
         self.command_scratch = candidates;
         // The escape each one begins, then the searched ones (bounded by the best so far).
         let mut best = stop_c;
+        let start = self.escape_start(t);
         for e in evasions.iter_mut() {
-            e.escape_m = self.escape_score(&e.seg, t, f64::NEG_INFINITY);
+            e.escape_m = self.escape_score(&e.seg, t, start, f64::NEG_INFINITY);
             if e.clearance_m > f64::NEG_INFINITY {
                 best = best.max(e.escape_m);
             }
         }
         // The search only when none of those gets out of the way with the margin to spare.
         if best < self.arm.safety_margin_m {
-            self.searched_escapes(t, best, &mut evasions);
+            self.searched_escapes(t, start, best, &mut evasions);
         }
         let range = (&self.lower, &self.upper, &self.limits.acceleration_rad_s2);
         let chosen = choose_evasion(
@@ -319,7 +320,13 @@ impl Session {
     /// one that cannot beat it is given up at its first pose that shows it; one that beats
     /// it is scored as an evasion too ([`Session::score`]) and added to `out`. Those whose
     /// period leaves the joints' limits are not made.
-    pub(super) fn searched_escapes(&mut self, t: f64, mut best: f64, out: &mut Vec<Evasion>) {
+    pub(super) fn searched_escapes(
+        &mut self,
+        t: f64,
+        start: EscapeStart,
+        mut best: f64,
+        out: &mut Vec<Evasion>,
+    ) {
         let dof = self.robot.dof();
         let n = ESCAPE_JOINTS.min(dof);
         let period = self.options.period_s;
@@ -354,7 +361,7 @@ impl Session {
             {
                 continue;
             }
-            let escape_m = self.escape_score(&seg, t, best);
+            let escape_m = self.escape_score(&seg, t, start, best);
             if escape_m <= best {
                 continue;
             }
@@ -386,7 +393,13 @@ impl Session {
     /// [`FIXED_FLOOR_M`] of a static obstacle or the floor (or nearer than now where the arm
     /// is nearer), or within the self margin, makes it −∞. Given up, with the least so far,
     /// once that is no more than `bound`.
-    pub(super) fn escape_score(&mut self, seg: &Segment, t: f64, bound: f64) -> f64 {
+    pub(super) fn escape_score(
+        &mut self,
+        seg: &Segment,
+        t: f64,
+        start: EscapeStart,
+        bound: f64,
+    ) -> f64 {
         let period = seg.period_s;
         if period.is_nan() || period <= 0.0 {
             return f64::NEG_INFINITY;
@@ -396,22 +409,12 @@ impl Session {
         let speed = self.limits.velocity_rad_s;
         let (lower, upper) = (self.lower, self.upper);
         let a = Joints::from_fn(dof, |j| (seg.v1[j] - seg.v0[j]) / period);
-        let fixed_now = self
-            .robot
-            .collision
-            .min_clearance(&self.robot, &seg.q0, &self.fixed, t);
-        let floor_fixed = FIXED_FLOOR_M.min(self.arm.safety_margin_m.min(fixed_now).max(0.0));
+        let floor_fixed = start.floor_fixed_m;
         let margin = self.self_margin_m();
         // The arm's distance from itself at the last scored pose, and that pose: a pose the
         // travel from there could bring within the margin ends the escape (−∞) before it is
         // queried — so no pose queried is one where the arm may be into itself.
-        let mut own_at = (
-            seg.q0,
-            self.robot
-                .collision
-                .self_clearance(&self.robot, &seg.q0)
-                .map_or(f64::INFINITY, |s| s.distance_m),
-        );
+        let mut own_at = (seg.q0, start.own_m);
         let mut least = f64::INFINITY;
         let periods = (ESCAPE_HORIZON_S / period).ceil().max(1.0) as usize;
         let (mut q, mut v) = (seg.q1, seg.v1);
@@ -453,6 +456,24 @@ impl Session {
                 .collision
                 .min_clearance(&self.robot, &end, &self.dwell, t),
         )
+    }
+
+    /// What every escape of this step starts from (the arm now, `self.q`), worked out once:
+    /// the nearest it may come to a static obstacle or the floor, and its distance from
+    /// itself.
+    pub(super) fn escape_start(&self, t: f64) -> EscapeStart {
+        let fixed_now = self
+            .robot
+            .collision
+            .min_clearance(&self.robot, &self.q, &self.fixed, t);
+        EscapeStart {
+            floor_fixed_m: FIXED_FLOOR_M.min(self.arm.safety_margin_m.min(fixed_now).max(0.0)),
+            own_m: self
+                .robot
+                .collision
+                .self_clearance(&self.robot, &self.q)
+                .map_or(f64::INFINITY, |s| s.distance_m),
+        }
     }
 
     /// [`Session::escape_score`]'s pose `q` at `tq`: `least` lowered by its clearance from

@@ -341,6 +341,15 @@ struct Evasion {
     next: AgentState,
 }
 
+/// What the escapes of one step start from ([`Session::escape_start`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct EscapeStart {
+    /// The nearest (m) an escape may come to a static obstacle or the floor.
+    floor_fixed_m: f64,
+    /// The arm's distance from itself now (m).
+    own_m: f64,
+}
+
 /// An evasion's score ([`Session::score`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Scored {

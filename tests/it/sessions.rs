@@ -280,6 +280,22 @@ async fn bad_sessions_and_steps_are_problems_with_pointers() {
         assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{ms}: {p}");
         assert_eq!(p["pointer"], "/replan_budget_ms", "{p}");
     }
+    // The speed bound for tracks: out of range, not finite or the wrong type, refused by name.
+    for v in [json!(-1.0), json!(5001.0), json!(1e308), json!("fast")] {
+        let mut bad = sweep();
+        bad["track_speed_bound_mm_s"] = v.clone();
+        let (status, _, p) = call(&app, "POST", "/v1/sessions", Some(bad)).await;
+        assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{v}: {p}");
+        assert!(
+            p["pointer"] == "/track_speed_bound_mm_s"
+                || p["detail"].to_string().contains("track_speed_bound_mm_s"),
+            "{v}: {p}"
+        );
+    }
+    let mut bounded = sweep();
+    bounded["track_speed_bound_mm_s"] = json!(1600.0);
+    let (status, _, created) = call(&app, "POST", "/v1/sessions", Some(bounded)).await;
+    assert_eq!(status, StatusCode::CREATED, "{created}");
     // The server's default budget, and a request's own.
     let (_, _, created) = call(&app, "POST", "/v1/sessions", Some(sweep())).await;
     assert_eq!(created["replan_budget_ms"], 250, "{created}");
