@@ -11,6 +11,9 @@
 //!   150–400 mm/s to a point within half their radius of the goal TCP — a contact for an arm
 //!   that stays where it is — stay there 1 s and go back.
 //!
+//! Every hidden sphere begins at least [`START_CLEAR_M`] beyond the safety margin from the arm
+//! at its start configuration (a draw that does not is drawn again).
+//!
 //! Each case runs as a session ([`crate::online::simulate`]: the hidden spheres observed every
 //! period, with the given noise and latency; every period's commanded motion checked against
 //! the true obstacles, certified between samples) that goes on [`WATCH_AFTER_ARRIVAL_S`] after
@@ -131,8 +134,12 @@ pub fn case(suite: &OnlineSuite, robot: &Arc<Robot>, i: usize) -> Case {
         let Some(request) = validated(robot, &start, &goal, obstacles) else {
             continue;
         };
-        // Valid: the arm clear at the start (the spheres where they are then) and at the goal.
-        if crate::motion::prepare(&request.problem, robot, &request.arm).is_err() {
+        // Valid: the arm clear at the start (the spheres where they are then) and at the goal,
+        // and no hidden sphere begins where the arm could not get away in time.
+        let Ok(prepared) = crate::motion::prepare(&request.problem, robot, &request.arm) else {
+            continue;
+        };
+        if starts_on_the_arm(robot, &request, &prepared.ends.start_rad) {
             continue;
         }
         return Case {
@@ -150,6 +157,37 @@ pub fn case(suite: &OnlineSuite, robot: &Arc<Robot>, i: usize) -> Case {
             },
         };
     }
+}
+
+/// How far (m, beyond the safety margin) every hidden sphere begins from the arm at its start
+/// configuration: the TCP line rule (a moving sphere begins 250 mm beyond its radius from the
+/// start–goal line) leaves a link out of the TCP's way — a UR5e's forearm — free to begin
+/// against one, a contact no reaction can avoid.
+pub const START_CLEAR_M: f64 = 0.1;
+
+/// Whether a moving sphere of `request` begins within [`START_CLEAR_M`] beyond the margin of
+/// the arm at `start` (draw again).
+fn starts_on_the_arm(
+    robot: &Robot,
+    request: &crate::scenario::Request,
+    start: &crate::robot::Joints,
+) -> bool {
+    let scene = &request.problem.scene;
+    let shapes = robot.collision.without_floor();
+    let mut per_link = crate::robot::collision::ArmShapes::scratch(robot);
+    scene.obstacles.iter().any(|o| {
+        if o.is_static() {
+            return false;
+        }
+        let alone = crate::geometry::Scene {
+            obstacles: vec![o.clone()].into(),
+            ..scene.clone()
+        };
+        shapes
+            .clearances(robot, start, &alone, 0.0, &mut per_link)
+            .distance_m
+            < request.arm.safety_margin_m + START_CLEAR_M
+    })
 }
 
 /// The column above the robot's base (mm): a sphere's path that enters it is drawn again (no

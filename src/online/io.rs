@@ -71,7 +71,8 @@ pub struct SessionOptions {
     /// are). Default 50.
     pub replan_budget_ms: u64,
     /// How fast a tracked obstacle may move that its estimate has not caught (m/s): until the
-    /// next step looks again, each track is grown by what it could cover at this speed (less
+    /// arm can have reacted (the next step's look and the stop after it), each track is grown
+    /// by what it could cover at this speed (less
     /// its own; or at the fastest it has been seen to move, if faster) — so that a sphere at
     /// rest in the arm's way may set off without reaching the margin before the arm can
     /// react. Default 0.5 (ISO 13855 takes 1.6 m/s for a walking person, 2 m/s for a

@@ -234,8 +234,6 @@ impl Session {
         }
     }
 
-    /// The tracks now, by id: centre and velocity (m, m/s) at their last observation, and
-    /// their radius grown by their uncertainty now.
     /// Obstacles tracked now (at most [`track::MAX_TRACKS`]).
     pub fn tracked(&self) -> usize {
         self.tracker.len()
@@ -247,6 +245,8 @@ impl Session {
         self.tracker.iter().map(|(_, t)| t.core.query_cost()).sum()
     }
 
+    /// The tracks now, by id: centre and velocity (m, m/s) at their last observation, and
+    /// their radius grown by their uncertainty now, as the step's checks take it.
     pub fn tracks(&self) -> Vec<(String, Point3<f64>, Vector3<f64>, f64)> {
         self.tracker
             .iter()
@@ -257,7 +257,7 @@ impl Session {
                     t.velocity_m_s,
                     t.obstacle(
                         self.t_s,
-                        self.options.period_s,
+                        self.reaction_s(),
                         self.options.track_speed_bound_m_s,
                     )
                     .radius_m,
@@ -500,15 +500,29 @@ impl Session {
         Ok(())
     }
 
+    /// How long from now (s) until the arm can have reacted to what a track does next and be
+    /// at rest: its next look (a period), then the stop that may follow this step's command —
+    /// one period of speed-up at most, then to rest at the joints' acceleration limits from
+    /// the speed now. The tracks are grown by what they may do unseen over it
+    /// ([`track::Track::obstacle`]).
+    pub(super) fn reaction_s(&self) -> f64 {
+        let to_rest = (0..self.robot.dof())
+            .map(|j| self.v[j].abs() / self.limits.acceleration_rad_s2[j])
+            .fold(0.0, f64::max);
+        2.0 * self.options.period_s + to_rest
+    }
+
     /// This step's scenes: the known obstacles and the tracks as obstacles from now.
     pub(super) fn rebuild_scene(&mut self, t: f64) {
         self.scene.obstacles.truncate(0);
         self.scene.obstacles.extend_from_slice(&self.known);
-        self.scene
-            .obstacles
-            .extend(self.tracker.iter().map(|(_, tr)| {
-                tr.obstacle(t, self.options.period_s, self.options.track_speed_bound_m_s)
-            }));
+        let period = self.options.period_s;
+        let reaction = self.reaction_s();
+        self.scene.obstacles.extend(
+            self.tracker
+                .iter()
+                .map(|(_, tr)| tr.obstacle(t, reaction, self.options.track_speed_bound_m_s)),
+        );
         self.agent_scene.obstacles.clear();
         let r = self.agent.radius_m;
         self.agent_scene
@@ -518,16 +532,9 @@ impl Session {
                 ..o.clone()
             }));
         self.dwa.set_scene(&self.agent_scene);
-        let to_rest = (0..self.robot.dof())
-            .map(|j| self.v[j].abs() / self.limits.acceleration_rad_s2[j])
-            .fold(0.0, f64::max);
-        let from = t + self.options.period_s;
-        self.scene.swept_into(
-            from,
-            from + to_rest + 2.0 * self.options.period_s + self.dwell_s(),
-            4,
-            &mut self.dwell,
-        );
+        let from = t + period;
+        self.scene
+            .swept_into(from, from + reaction + self.dwell_s(), 4, &mut self.dwell);
         self.guard
             .observe(self.scene.obstacles.iter().filter(|o| !o.is_static()));
     }

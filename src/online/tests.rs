@@ -915,3 +915,40 @@ fn an_evasion_into_a_static_obstacles_margin_is_marked_and_never_goes_within_a_m
         "{scored:?} vs {c}"
     );
 }
+
+#[test]
+fn a_track_is_grown_until_the_arm_can_have_reacted_and_be_at_rest() {
+    // A sphere at rest far from the arm's way: grown by what the speed bound covers over the
+    // next look and the stop after it — more the faster the arm moves.
+    let mut session = orbit_cell(SessionOptions::default());
+    let (r, bound, period) = (0.03, session.options().track_speed_bound_m_s, 0.02);
+    let accel = session.limits.acceleration_rad_s2;
+    let mut grown_while_moving = 0.0_f64;
+    for k in 0..40 {
+        let t = k as f64 * period;
+        let input = StepInput {
+            t_s: t,
+            observed: vec![seen("still", t, Point3::new(-0.4, -0.4, 0.6), r)],
+            ..StepInput::default()
+        };
+        session.step(&input).expect("step");
+        // Reported at the command's time, a period after the observation.
+        let (now, _, v) = session.commanded();
+        let age = now - t;
+        let to_rest = (0..v.len())
+            .map(|j| v[j].abs() / accel[j])
+            .fold(0.0, f64::max);
+        let tracks = session.tracks();
+        let (_, _, _, radius) = tracks.first().expect("tracked");
+        let expected = r + bound * (age + 2.0 * period + to_rest);
+        assert!(
+            (radius - expected).abs() < 1e-9,
+            "at {t}: {radius} against {expected}"
+        );
+        grown_while_moving = grown_while_moving.max(radius - r - bound * age);
+    }
+    assert!(
+        grown_while_moving > bound * 2.0 * period + 1e-3,
+        "the arm moved: {grown_while_moving}"
+    );
+}

@@ -15,8 +15,10 @@
 //! session's speed bound for tracks (`SessionOptions::track_speed_bound_m_s`, 0.5 m/s; or the
 //! fastest it has been seen to move, if faster) less its speed: one at rest in the way may set
 //! off at once — over the time
-//! since it was last seen and until it is next looked at (the session's next step: a reversal
-//! just after an observation is not seen before then).
+//! since it was last seen and until the arm can have reacted to what it does next: the
+//! session's next look (a reversal just after an observation is not seen before then) and the
+//! protective stop the arm may have to make then (one period of speed-up at most, then to rest
+//! at the joints' acceleration limits).
 //!
 //! **Ageing.** An id that is no longer observed is kept, predicted along its velocity, for
 //! `forget_after_s`, then dropped. An observation older than the track's last one is ignored
@@ -142,10 +144,11 @@ impl Track {
     }
 
     /// The track as an obstacle moving at its velocity from now on (`now_s`), its radius grown
-    /// by its uncertainty until the next observation, `next_look_s` from now (module docs):
-    /// what it may do at up to `speed_bound_m_s` — or the fastest it has been seen to move,
-    /// if faster — that the estimate would not have caught.
-    pub fn obstacle(&self, now_s: f64, next_look_s: f64, speed_bound_m_s: f64) -> Obstacle {
+    /// by its uncertainty until the arm can have reacted to what it does next, `reaction_s`
+    /// from now (module docs; a session passes its next look and the stop after it): what it
+    /// may do at up to `speed_bound_m_s` — or the fastest it has been seen to move, if faster
+    /// — that the estimate would not have caught.
+    pub fn obstacle(&self, now_s: f64, reaction_s: f64, speed_bound_m_s: f64) -> Obstacle {
         let age = (now_s - self.seen_s).max(0.0);
         // What the estimate may miss, for as long as it has not been observed: a change of
         // speed of up to half the speed seen, or up to the speed bound (or the fastest it has
@@ -155,7 +158,7 @@ impl Track {
         } else {
             let speed = self.velocity_m_s.norm();
             let bound = self.fastest_m_s.max(speed_bound_m_s);
-            (0.5 * speed).max(bound - speed) * (age + next_look_s)
+            (0.5 * speed).max(bound - speed) * (age + reaction_s)
         };
         let radius = self.radius_m + 2.0 * self.noise_m + unseen;
         let motion = if self.velocity_m_s == Vector3::zeros() {
