@@ -22,7 +22,10 @@
 //! compared with. A case one of whose spheres runs into the robot's base or shoulder (a contact
 //! whatever the arm does, [`simulate::runs_into_the_base`]) is left out and counted — a draw
 //! whose sphere would enter the column above the base is drawn again — and a contact the base
-//! check finds unavoidable at the time is counted apart from the others.
+//! check finds unavoidable at the time is counted apart from the others; every other contact
+//! is judged by witness evasions from the commands half a second before it
+//! ([`simulate::witness_clearance`]: the first three joints accelerated at their limits every
+//! way, then a stop) — one that keeps clear makes it an **avoidable** contact.
 
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -342,8 +345,11 @@ pub struct KindRow {
     pub arrived: usize,
     /// Runs that touched a true obstacle (or the floor, or itself)...
     pub contacts: usize,
-    /// ...of which the base check found no arm motion could have avoided at the time.
+    /// ...of which the base check found no arm motion could have avoided at the time...
     pub unavoidable_contacts: usize,
+    /// ...and of which a witness evasion from the commands half a second before keeps clear
+    /// ([`simulate::witness_clearance`]): contacts the session could have avoided.
+    pub avoidable_contacts: usize,
     /// Runs without contact that came within the safety margin.
     pub margin_breaches: usize,
     pub stopped: usize,
@@ -373,6 +379,9 @@ pub struct ContactCase {
     pub least_clearance_mm: f64,
     pub at_s: f64,
     pub reason: Option<String>,
+    /// The least true clearance the clearest witness evasion keeps (mm; positive: the
+    /// contact was avoidable), where the base check did not find it unavoidable.
+    pub witness_mm: Option<f64>,
 }
 
 /// What became of one case.
@@ -452,6 +461,7 @@ fn row(kind: &'static str, outcomes: &[&Outcome]) -> KindRow {
         arrived: 0,
         contacts: 0,
         unavoidable_contacts: 0,
+        avoidable_contacts: 0,
         margin_breaches: 0,
         stopped: 0,
         timeouts: 0,
@@ -490,11 +500,13 @@ fn row(kind: &'static str, outcomes: &[&Outcome]) -> KindRow {
             Ending::Collision => {
                 row.contacts += 1;
                 row.unavoidable_contacts += usize::from(r.unavoidable());
+                row.avoidable_contacts += usize::from(r.avoidable());
                 row.contact_cases.push(ContactCase {
                     case: o.case,
                     least_clearance_mm: c,
                     at_s: r.min_clearance_at_s,
                     reason: r.reason.clone(),
+                    witness_mm: r.witness_m.map(|w| w * 1e3),
                 });
                 continue;
             }
@@ -538,7 +550,7 @@ pub fn markdown(
          Every period's commanded motion checked against the true obstacles (certified between samples); runs \
          go on {WATCH_AFTER_ARRIVAL_S} s after arrival. Left out: a sphere runs into the base. Arrival ratio: \
          online arrival over the offline `sds-fcdwa` plan's duration (motion known), per case.\n\n\
-         | kind | cases | left out | arrived | contacts (unavoidable) | margin breaches | stopped / timed out | past a position limit (max rad) | least clearance mm | arrival median s | offline median s | arrival ratio median | step µs p50 / p99 |\n\
+         | kind | cases | left out | arrived | contacts (avoidable / unavoidable) | margin breaches | stopped / timed out | past a position limit (max rad) | least clearance mm | arrival median s | offline median s | arrival ratio median | step µs p50 / p99 |\n\
          | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
         suite.count,
         suite.seed,
@@ -548,12 +560,13 @@ pub fn markdown(
     for r in rows {
         let served = r.cases - r.into_the_base;
         s += &format!(
-            "| {} | {} | {} | {}/{served} | {} ({}) | {} | {} / {} | {} ({:.3}) | {} | {} | {} | {} | {:.0} / {:.0} |\n",
+            "| {} | {} | {} | {}/{served} | {} ({} / {}) | {} | {} / {} | {} ({:.3}) | {} | {} | {} | {} | {:.0} / {:.0} |\n",
             r.kind,
             r.cases,
             r.into_the_base,
             r.arrived,
             r.contacts,
+            r.avoidable_contacts,
             r.unavoidable_contacts,
             r.margin_breaches,
             r.stopped,
@@ -571,10 +584,13 @@ pub fn markdown(
     if let Some(all) = rows.iter().find(|r| r.kind == "all")
         && !all.contact_cases.is_empty()
     {
-        s += "\nRuns with a contact (case index, least clearance, when, the session's reason):\n\n";
+        s += "\nRuns with a contact (case index, least clearance, when, the session's reason; the clearest witness evasion's least clearance from the commands 0.5 s before — positive: avoidable):\n\n";
         for c in &all.contact_cases {
+            let witness = c
+                .witness_mm
+                .map_or_else(|| "no witness".to_owned(), |w| format!("witness {w:.1} mm"));
             s += &format!(
-                "- case {}: {:.1} mm at {:.2} s — {}\n",
+                "- case {}: {:.1} mm at {:.2} s — {} — {witness}\n",
                 c.case,
                 c.least_clearance_mm,
                 c.at_s,

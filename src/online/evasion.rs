@@ -388,7 +388,8 @@ impl Session {
     /// joint's speed held at its limit once reached, for [`ESCAPE_HORIZON_S`] (less where a
     /// joint's protective stop would leave its position range), then the protective stop as
     /// [`segment::braking`] makes it — scored every [`ESCAPE_STRIDE`] periods and along the
-    /// stop against the obstacles where they are predicted to be then, the arm itself less
+    /// stop against the obstacles where they are predicted to be then (the tracks grown only
+    /// until the next look, not by a stop after it: the escape is scored again then), the arm itself less
     /// its margin, and at rest against the dwell, as [`Session::score`] does. A pose within
     /// [`FIXED_FLOOR_M`] of a static obstacle or the floor (or nearer than now where the arm
     /// is nearer), or within the self margin, makes it −∞. Given up, with the least so far,
@@ -494,7 +495,7 @@ impl Session {
         let c = self
             .robot
             .collision
-            .min_clearance(&self.robot, q, &self.scene, tq);
+            .min_clearance(&self.robot, q, &self.escape_scene, tq);
         if c < floor_fixed {
             let fixed = self
                 .robot

@@ -146,6 +146,11 @@ pub const JOINT_PATH_AVOID_S: f64 = 0.5;
 /// were done: `bench --random-arm 300 --online`, seeds 1–3, went from 647 to 666 arrivals of
 /// 697 with 3, with no more contacts (4 gave no more).
 pub const JOINT_PATH_SPEED_FACTOR: f64 = 3.0;
+/// Least clearance (m) an online session keeps the arm from the obstacles and the floor,
+/// whatever the request's safety margin (a vendor robot's default is 0): the tracks are
+/// estimates, and with no margin at all every millimetre the estimate or the certification
+/// is off by is a contact (the UR5e in the online suite, seed 3: contacts of 0.1–1.4 mm).
+pub const MIN_SAFETY_MARGIN_M: f64 = 0.002;
 /// Least clearance (m) an online session keeps the arm from itself.
 pub const MIN_SELF_MARGIN_M: f64 = 0.002;
 /// Bisections of the joint motion between two checked poses before the arm is not certified
@@ -235,6 +240,10 @@ pub struct Session {
     agent_scene: Scene,
     /// The known static obstacles alone (true radii).
     fixed: Scene,
+    /// The scene as escapes are scored in it (`Session::escape_score`): the tracks grown
+    /// only until the next look, not by the stop after it — an escape does not stop then,
+    /// it is scored again.
+    escape_scene: Scene,
     /// Everywhere the scene's obstacles are predicted to be from the end of this period
     /// until [`Session::dwell_s`] after the arm could be at rest: where a stopped arm must
     /// not be.

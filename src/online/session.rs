@@ -70,6 +70,7 @@ impl Session {
             scene: problem.scene.clone(),
             dwell: problem.scene.clone(),
             fixed: problem.scene.static_only(),
+            escape_scene: problem.scene.clone(),
             agent_scene,
             dwa,
             guard,
@@ -338,7 +339,9 @@ impl Session {
             .robot
             .collision
             .min_clearance(&self.robot, &now_q, &self.scene, t);
-        let keep = self.arm.safety_margin_m.min(now_c);
+        // The safety margin, at least MIN_SAFETY_MARGIN_M (the tracks are estimates), or no
+        // closer than the arm is now.
+        let keep = self.arm.safety_margin_m.max(MIN_SAFETY_MARGIN_M).min(now_c);
         // Likewise from the arm itself: its margin, or no closer than it is. A lower bound
         // of at least the margin decides as the exact value would.
         let self_margin = self.robot.self_margin_m.max(MIN_SELF_MARGIN_M);
@@ -522,6 +525,13 @@ impl Session {
             self.tracker
                 .iter()
                 .map(|(_, tr)| tr.obstacle(t, reaction, self.options.track_speed_bound_m_s)),
+        );
+        self.escape_scene.obstacles.truncate(0);
+        self.escape_scene.obstacles.extend_from_slice(&self.known);
+        self.escape_scene.obstacles.extend(
+            self.tracker
+                .iter()
+                .map(|(_, tr)| tr.obstacle(t, period, self.options.track_speed_bound_m_s)),
         );
         self.agent_scene.obstacles.clear();
         let r = self.agent.radius_m;

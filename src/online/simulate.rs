@@ -27,8 +27,10 @@ use super::track::Observation;
 use super::{CreateError, Session, SessionOptions, SessionStats, Status, StepInput};
 use crate::geometry::Scene;
 use crate::plan::Problem;
+use crate::robot::Joints;
 use crate::robot::Robot;
 use crate::robot::arm::ArmOptions;
+use crate::robot::timing::JointLimits;
 
 /// Times per period the true clearance is taken.
 pub const SAMPLES_PER_PERIOD: usize = 4;
@@ -83,6 +85,10 @@ pub struct SimReport {
     pub ending: Ending,
     /// The session's reason when it stopped, or where the collision was.
     pub reason: Option<String>,
+    /// After a contact the base check does not find unavoidable: the least true clearance
+    /// (m) the clearest witness evasion keeps ([`witness_clearance`], from the commands
+    /// [`WITNESS_LEAD_S`] before the contact) — positive: the contact was avoidable.
+    pub witness_m: Option<f64>,
     /// The least true whole-arm clearance (m) over the run, and when.
     pub min_clearance_m: f64,
     pub min_clearance_at_s: f64,
@@ -121,6 +127,11 @@ impl SimReport {
 
     pub fn success(&self) -> bool {
         self.ending == Ending::Arrived
+    }
+
+    /// Whether the run ended in a contact that a witness evasion avoids ([`witness_clearance`]).
+    pub fn avoidable(&self) -> bool {
+        self.ending == Ending::Collision && self.witness_m.is_some_and(|w| w > 0.0)
     }
 
     /// Whether the run ended in a contact that no motion of the arm could have avoided (an
@@ -200,6 +211,11 @@ pub fn run(
     let names: Vec<String> = observed.iter().map(|j| format!("obstacle-{j}")).collect();
     // When the arm first came to rest at its goal, while the run watches on.
     let mut arrived_at: Option<f64> = None;
+    // The commands of the last WITNESS_LEAD_S, for the witness evasions of a contact.
+    let lead_steps = (WITNESS_LEAD_S / period).ceil() as usize + 1;
+    let mut history: std::collections::VecDeque<(f64, Joints, Joints)> =
+        std::collections::VecDeque::with_capacity(lead_steps + 1);
+    let mut witness_m = None;
     for k in 0..steps {
         let t = k as f64 * period;
         if arrived_at.is_some_and(|a| t >= a + options.watch_after_arrival_s) {
@@ -228,6 +244,10 @@ pub fn run(
             })
             .collect();
         let (_, q0, v0) = session.commanded();
+        if history.len() == lead_steps {
+            history.pop_front();
+        }
+        history.push_back((t, q0, v0));
         let input = StepInput {
             t_s: t,
             joints_rad: Some(q0),
@@ -264,6 +284,23 @@ pub fn run(
             Err((c, at, what)) => {
                 (min_c, min_at) = (c.min(min_c), at);
                 ending = Ending::Collision;
+                if !what.contains("(unavoidable")
+                    && let Some((t0, q, v)) = history.front()
+                {
+                    let start = WitnessStart {
+                        q: *q,
+                        v: *v,
+                        t_s: *t0,
+                    };
+                    witness_m = Some(witness_clearance(
+                        robot,
+                        &truth,
+                        &session.limits,
+                        &start,
+                        at + WITNESS_AFTER_S,
+                        period,
+                    ));
+                }
                 reason = Some(what);
                 break;
             }
@@ -292,6 +329,7 @@ pub fn run(
     Ok(SimReport {
         ending,
         reason,
+        witness_m,
         min_clearance_m: min_c,
         min_clearance_at_s: min_at,
         duration_s,
@@ -341,6 +379,107 @@ pub(crate) fn true_clearance(
         prev = Some((s, c));
     }
     Ok(least)
+}
+
+/// How long before a contact the witness evasions start (s): the commands then are where
+/// they start from (an independent review of online sessions moved the arm away 0.3–0.5 s
+/// from when the obstacle was seen).
+pub const WITNESS_LEAD_S: f64 = 0.5;
+
+/// How long the witness evasions keep accelerating before they brake (s).
+pub const WITNESS_PUSH_S: [f64; 2] = [0.3, 0.5];
+
+/// How long after the contact's time a witness evasion must keep clear (s).
+pub const WITNESS_AFTER_S: f64 = 0.5;
+
+/// Where witness evasions start: the arm's commanded state at a time.
+#[derive(Debug, Clone, Copy)]
+pub struct WitnessStart {
+    pub q: Joints,
+    pub v: Joints,
+    pub t_s: f64,
+}
+
+/// The least true clearance (m) of the clearest witness evasion from `start` until
+/// `until_s`: the first three joints accelerated at their limits in every combination of
+/// directions (each `+`, `−` or braking; 27, one of them the plain stop) for each of
+/// [`WITNESS_PUSH_S`], the other joints braking, then every joint braking to rest and staying
+/// there — each joint within its velocity and acceleration limits, and braking in time for its
+/// position limits. Every period is checked against the true obstacles as a run's are
+/// (the module docs); one that leaves the position limits or whose end is into the robot
+/// itself does not count (−∞). Independent of the session's own evasions: the judge of
+/// whether a contact was avoidable (`SimReport::avoidable`).
+pub fn witness_clearance(
+    robot: &Robot,
+    truth: &Scene,
+    limits: &JointLimits,
+    start: &WitnessStart,
+    until_s: f64,
+    period_s: f64,
+) -> f64 {
+    let dof = start.q.len();
+    let pushed = dof.min(3);
+    let obstacle_speed = truth.max_speed_m_s();
+    let mut best = f64::NEG_INFINITY;
+    // Bounded: 2 × 27 candidates × the periods to `until_s` (a second or so).
+    let periods = ((until_s - start.t_s) / period_s).ceil().clamp(0.0, 1e4) as usize;
+    for push_s in WITNESS_PUSH_S {
+        for combo in 0..3usize.pow(pushed as u32) {
+            let mut signs = [0.0; 3];
+            let mut c = combo;
+            for s in signs.iter_mut().take(pushed) {
+                *s = [0.0, 1.0, -1.0][c % 3];
+                c /= 3;
+            }
+            let (mut q, mut v) = (start.q, start.v);
+            let mut least = f64::INFINITY;
+            for k in 0..periods {
+                let t = start.t_s + k as f64 * period_s;
+                let pushing = t - start.t_s < push_s;
+                let v1 = Joints::from_fn(dof, |j| {
+                    let (a, vmax) = (limits.acceleration_rad_s2[j], limits.velocity_rad_s[j]);
+                    let brake = v[j] - v[j].signum() * (a * period_s).min(v[j].abs());
+                    let sign = match signs.get(j) {
+                        Some(s) if pushing => *s,
+                        _ => 0.0,
+                    };
+                    if sign == 0.0 {
+                        return brake;
+                    }
+                    let faster = (v[j] + sign * a * period_s).clamp(-vmax, vmax);
+                    // Only while it can still stop within the position limit after.
+                    let q1 = q[j] + (v[j] + faster) * period_s / 2.0;
+                    let stop = q1 + faster * faster.abs() / (2.0 * a);
+                    let joint = &robot.joints[j];
+                    if stop < joint.lower_rad || stop > joint.upper_rad {
+                        brake
+                    } else {
+                        faster
+                    }
+                });
+                let seg = Segment::reaching(&q, &v, v1, period_s);
+                if !robot.within_limits(&seg.q1)
+                    || robot
+                        .collision
+                        .self_clearance(robot, &seg.q1)
+                        .is_some_and(|s| s.distance_m <= 0.0)
+                {
+                    least = f64::NEG_INFINITY;
+                    break;
+                }
+                match true_clearance(robot, truth, &seg, t, obstacle_speed) {
+                    Ok((c, _)) => least = least.min(c),
+                    Err((c, _, _)) => {
+                        least = least.min(c);
+                        break;
+                    }
+                }
+                (q, v) = (seg.q1, v1);
+            }
+            best = best.max(least);
+        }
+    }
+    best
 }
 
 /// Whether a contact of link `link` at `q` at `t_s` happens whatever the arm does: the link

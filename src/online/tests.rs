@@ -952,3 +952,46 @@ fn a_track_is_grown_until_the_arm_can_have_reacted_and_be_at_rest() {
         "the arm moved: {grown_while_moving}"
     );
 }
+
+#[test]
+fn a_witness_evasion_gets_out_of_the_way_of_a_sphere_that_would_hit_the_arm_at_rest() {
+    use crate::geometry::{Core, Motion, Obstacle};
+    let s = bundled("arm-wrist");
+    let session = session(&s);
+    let robot = session.robot();
+    let (_, q, v) = session.commanded();
+    let tcp = session.tcp();
+    // Coming in level from beyond the tool towards the base at 0.5 m/s: at the tool 0.8 s
+    // in, and on through where the arm was.
+    let inwards = -Vector3::new(tcp.x, tcp.y, 0.0).normalize();
+    let incoming = Obstacle {
+        radius_m: 0.04,
+        motion: Motion::ConstantVelocity {
+            start: tcp - inwards * 0.4,
+            velocity_m_s: inwards * 0.5,
+        },
+        core: Core::Point,
+    };
+    let truth = crate::geometry::Scene {
+        obstacles: vec![incoming].into(),
+        ..s.request.problem.scene.clone()
+    };
+    let period = 0.02;
+    // Staying at rest is a contact...
+    let rest = Segment {
+        q0: q,
+        v0: v,
+        q1: q,
+        v1: v,
+        period_s: period,
+    };
+    assert!(simulate::true_clearance(robot, &truth, &rest, 0.8, 0.5).is_err());
+    // ...that a witness from rest at 0.3 s avoids, clear until 1.3 s.
+    let start = simulate::WitnessStart { q, v, t_s: 0.3 };
+    let w = simulate::witness_clearance(robot, &truth, &session.limits, &start, 1.3, period);
+    assert!(w > 0.0, "{w}");
+    // Too late (from rest at 0.78 s) no witness keeps clear.
+    let late = simulate::WitnessStart { t_s: 0.78, ..start };
+    let w = simulate::witness_clearance(robot, &truth, &session.limits, &late, 1.3, period);
+    assert!(w <= 0.0, "{w}");
+}
