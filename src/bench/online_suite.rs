@@ -671,6 +671,27 @@ mod tests {
                 let s = ((q - start).dot(&u) / u.norm_squared()).clamp(0.0, 1.0);
                 (q - (start + u * s)).norm()
             };
+            // Every mover begins clear of the whole arm at its start by the margin and more.
+            let request = &c.scenario.request;
+            let at_start = crate::motion::prepare(p, &robot, &request.arm)
+                .expect("a valid case")
+                .ends
+                .start_rad;
+            let shapes = robot.collision.without_floor();
+            let mut per_link = crate::robot::collision::ArmShapes::scratch(&robot);
+            for o in &movers {
+                let alone = crate::geometry::Scene {
+                    obstacles: vec![(*o).clone()].into(),
+                    ..p.scene.clone()
+                };
+                let gap = shapes
+                    .clearances(&robot, &at_start, &alone, 0.0, &mut per_link)
+                    .distance_m;
+                assert!(
+                    gap >= request.arm.safety_margin_m + START_CLEAR_M,
+                    "case {i}: a mover begins {gap} m from the arm"
+                );
+            }
             for o in movers {
                 let samples: Vec<(f64, Point3<f64>)> = (0..=4000)
                     .map(|k| {
