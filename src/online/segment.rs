@@ -176,6 +176,14 @@ impl Segment {
     }
 }
 
+/// How long the coordinated stop from joint velocities `v` takes (s): the joint slowest to
+/// stop at its acceleration limit sets it ([`braking`]).
+pub fn time_to_rest(v: &Joints, acceleration: &Joints) -> f64 {
+    (0..v.len())
+        .map(|j| v[j].abs() / acceleration[j])
+        .fold(0.0, f64::max)
+}
+
 /// A stop within this share of a whole number of periods ends with them ([`braking`]).
 const REST_TOLERANCE: f64 = 1e-9;
 
@@ -184,9 +192,7 @@ const REST_TOLERANCE: f64 = 1e-9;
 /// in joint space and all joints come to rest together (the stop of shortest duration that
 /// keeps the path). Returns the segment and the time to rest from its start.
 pub fn braking(q: &Joints, v: &Joints, acceleration: &Joints, period_s: f64) -> (Segment, f64) {
-    let to_rest_s = (0..v.len())
-        .map(|j| v[j].abs() / acceleration[j])
-        .fold(0.0, f64::max);
+    let to_rest_s = time_to_rest(v, acceleration);
     // Within rounding of one period counts as one (so that the stop ends when
     // [`stop_position`] says, not a period of a rounding's speed later).
     let keep = if to_rest_s > period_s * (1.0 + REST_TOLERANCE) {
@@ -227,9 +233,7 @@ pub fn stop_position(
     period_s: f64,
     tau_s: f64,
 ) -> (Joints, f64) {
-    let to_rest_s = (0..v.len())
-        .map(|j| v[j].abs() / acceleration[j])
-        .fold(0.0, f64::max);
+    let to_rest_s = time_to_rest(v, acceleration);
     if to_rest_s <= 0.0 || period_s.is_nan() || period_s <= 0.0 {
         return (*q, 0.0);
     }

@@ -509,10 +509,8 @@ impl Session {
     /// the speed now. The tracks are grown by what they may do unseen over it
     /// ([`track::Track::obstacle`]).
     pub(super) fn reaction_s(&self) -> f64 {
-        let to_rest = (0..self.robot.dof())
-            .map(|j| self.v[j].abs() / self.limits.acceleration_rad_s2[j])
-            .fold(0.0, f64::max);
-        2.0 * self.options.period_s + to_rest
+        2.0 * self.options.period_s
+            + segment::time_to_rest(&self.v, &self.limits.acceleration_rad_s2)
     }
 
     /// This step's scenes: the known obstacles and the tracks as obstacles from now.
