@@ -25,8 +25,18 @@
 //! midpoint, to [`EDGE_DEPTH`] levels, and refused beyond. At a midpoint only what the piece's
 //! bounds leave uncertified is queried — the obstacles, or one pair — and the rest bounded
 //! from the ends (`max(c_a, c_b) − D / 2`, which keeps it certified on both halves). A pose's
-//! clearances are exact up to [`CLEARANCE_CAP_M`] beyond the margin and that cap above it (a
-//! lower bound: obstacles beyond it are never measured exactly, most of a cluttered cell's).
+//! clearances are lower bounds: exact where below what the pose must keep (the margin, plus
+//! the extra margin at a node, [`EXACT_BAND_M`] beyond), at most [`CLEARANCE_CAP_M`] beyond the
+//! margin (obstacles beyond it are never measured exactly, most of a cluttered cell's), and in
+//! between a link of several convex pieces may be bounded by the hull of all of them — one
+//! query instead of one per piece (a gripper's fingers are thirteen each), while whether a
+//! pose is accepted is still decided exactly.
+//!
+//! Ours, measured on MotionBenchMaker's UR5 (3 problems per family, 21): the hulls cut the
+//! median plan from 79 to 69 ms, with the same pose checks to within 1 %; the links of the
+//! gripper had taken 80 % of the exact piece queries. The same hull bound between two links'
+//! self pairs made it slower (the near pairs are near as hulls too), so pairs keep their
+//! pieces' bounds.
 //!
 //! Ours, measured on MotionBenchMaker's UR5 cage: with the whole arm's self bound, 91 % of the
 //! splits were asked for by one pair — the base and the upper arm, 6 mm apart in every pose,
@@ -63,15 +73,23 @@ pub const EDGE_DEPTH: u32 = 10;
 /// Beyond the margin, a pose's clearances are exact up to this (m) and reported as it above.
 pub const CLEARANCE_CAP_M: f64 = 0.05;
 
+/// How far beyond what a pose must keep its clearances are still exact (m); beyond that a
+/// link of several convex pieces may be answered by the hull of them all
+/// ([`ArmShapes::clearances_capped_unless`]).
+pub const EXACT_BAND_M: f64 = 0.0;
+
 /// Parameters of the joint-space planner.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointSpaceParams {
     /// Most random samples. Default 4000.
     pub max_samples: usize,
-    /// Largest extension of a tree, as the arm-travel bound `D` (m). Default 0.2 (on
-    /// MotionBenchMaker's UR5, 21 problems: median plan 619 ms at 0.1, 503 at 0.2, 534 at 0.4,
-    /// the slowest 2,325 / 1,984 / 796 ms; Panda's median 110 / 95 / 95 ms, one Panda problem
-    /// unsolved at 0.1; online sessions of the random arm suite arrive as often at each).
+    /// Largest extension of a tree, as the arm-travel bound `D` (m). Default 0.8. On
+    /// MotionBenchMaker's UR5, 21 problems, before the pose checks stopped early: median plan
+    /// 619 ms at 0.1, 503 at 0.2, 534 at 0.4, the slowest 2,325 / 1,984 / 796 ms. With them and
+    /// the links' hulls: median 70 / 61 / 43 / 37 ms at 0.2 / 0.4 / 0.8 / 1.6, p95 723 / 193 /
+    /// 133 / 142 ms, the slowest 862 / 207 / 287 / 691 ms (the same 21 solved; pose checks
+    /// 121k / 67k / 49k / 60k in all). A refused long step does not try a shorter one: that
+    /// made both robots slower (UR5 median 43 → 49 ms, Panda's box family 13 → 16 ms).
     pub step_m: f64,
     /// Shortcut attempts on the found path. Default 200.
     pub shortcuts: usize,
@@ -85,7 +103,7 @@ impl Default for JointSpaceParams {
     fn default() -> Self {
         Self {
             max_samples: 4000,
-            step_m: 0.2,
+            step_m: 0.8,
             shortcuts: 200,
             extra_margin_m: 0.002,
         }
@@ -356,6 +374,7 @@ impl<'a> Checker<'a> {
                 self.robot.frames(mid, &mut f[..n]);
                 f
             });
+            let exact_below_m = self.exact_below_m();
             if let Some(c) = self.shapes.clearances_posed_of(
                 &posed[..n],
                 self.scene,
@@ -363,6 +382,7 @@ impl<'a> Checker<'a> {
                 &mut self.scratch,
                 &self.query,
                 cap,
+                exact_below_m,
             ) && c.distance_m < self.margin_m
             {
                 return None;
@@ -406,6 +426,14 @@ impl<'a> Checker<'a> {
         })
     }
 
+    /// Below this, a pose's clearances are exact; at or above it they may be lower bounds (a
+    /// link of several pieces bounded by their hull): what a node or a midpoint is accepted
+    /// at is decided exactly, and the edges are certified with lower bounds, as the module
+    /// docs' bounds allow.
+    fn exact_below_m(&self) -> f64 {
+        self.margin_m + self.extra_margin_m + EXACT_BAND_M
+    }
+
     /// The obstacle clearances at `q` (the least, and body by body) if it keeps the margin:
     /// the query stops at the first link that does not ([`ArmShapes::clearances_capped_unless`],
     /// starting from the link that refused the last pose).
@@ -415,11 +443,13 @@ impl<'a> Checker<'a> {
         let mut frames = [Isometry3::identity(); MAX_FRAMES];
         let n = self.robot.frame_count().min(MAX_FRAMES);
         self.robot.frames(q, &mut frames[..n]);
+        let exact_below_m = self.exact_below_m();
         let env_m = match self.shapes.clearances_capped_unless(
             &frames[..n],
             self.scene,
             cap,
             self.margin_m,
+            exact_below_m,
             self.refusing_link,
             &mut self.scratch,
         ) {
@@ -562,6 +592,7 @@ pub fn rrt_connect(
             ctx,
         )?
     };
+    merge_collinear(&mut path);
     shortcut(&mut checker, &mut path, params.shortcuts, &mut rng);
     if let Some(e) = stopped(&mut checker) {
         return Err(e);
@@ -624,6 +655,38 @@ fn connect(
     Err(JointSpaceError::NoPath {
         samples: params.max_samples,
     })
+}
+
+/// Drops the path's points that lie on the straight segment between their neighbours (a
+/// tree's connect steps towards one target, a run of extensions): the segment between the
+/// neighbours is the two certified segments end to end, so it needs no check, and the
+/// shortcut pass that follows has fewer points to pair (on MotionBenchMaker's UR5 the trees'
+/// paths are 30–180 points, mostly such runs).
+fn merge_collinear(path: &mut Vec<(Joints, Clear)>) {
+    let mut kept: Vec<(Joints, Clear)> = Vec::with_capacity(path.len());
+    for (q, c) in path.drain(..) {
+        if kept.len() >= 2 {
+            let (a, b) = (&kept[kept.len() - 2].0, &kept[kept.len() - 1].0);
+            if between(a, b, &q) {
+                kept.pop();
+            }
+        }
+        kept.push((q, c));
+    }
+    *path = kept;
+}
+
+/// Whether `b` lies on the segment from `a` to `c`, strictly between them (the two steps
+/// along it, and off it by at most 1e-8 of its distance from `a`: rounding, not a turn).
+fn between(a: &Joints, b: &Joints, c: &Joints) -> bool {
+    let (u, d) = (b.zip_map(a, |x, y| x - y), c.zip_map(a, |x, y| x - y));
+    let dd = d.dot(&d);
+    if dd <= 0.0 {
+        return false;
+    }
+    let along = u.dot(&d) / dd;
+    let off = u.zip_map(&d, |x, y| x - along * y);
+    along > 0.0 && along < 1.0 && off.dot(&off) <= 1e-16 * u.dot(&u)
 }
 
 /// Random shortcuts, `attempts` of them: a pair of path points whose straight segment is
@@ -860,6 +923,50 @@ mod tests {
         }
         assert!(queried_frames >= 5, "{queried_frames} bodies queried");
         assert!(queried.env_m >= margin && queried.env_m <= exact.distance_m + 1e-12);
+    }
+
+    #[test]
+    fn points_on_the_segment_between_their_neighbours_are_merged_and_turns_are_kept() {
+        let c = || Clear {
+            env_m: 0.0,
+            by_frame: [0.0; MAX_FRAMES],
+            self_m: 0.0,
+            own: Rc::from(Vec::new()),
+        };
+        let q = |x: f64, y: f64| Joints::from([x, y, 0.5 * x]);
+        // A run of steps along one line, a turn, a step back along the new line (a reversal,
+        // not between its neighbours), and a repeated point.
+        let points = [
+            q(0.0, 0.0),
+            q(0.1, 0.1),
+            q(0.3, 0.3),
+            q(0.6, 0.6),
+            q(0.6, 1.0),
+            q(0.6, 0.8),
+            q(0.6, 0.8),
+            q(1.0, 0.8),
+        ];
+        let mut path: Vec<(Joints, Clear)> = points.iter().map(|p| (*p, c())).collect();
+        merge_collinear(&mut path);
+        let kept: Vec<Joints> = path.iter().map(|(q, _)| *q).collect();
+        assert_eq!(
+            kept,
+            vec![
+                q(0.0, 0.0),
+                q(0.6, 0.6),
+                q(0.6, 1.0),
+                q(0.6, 0.8),
+                q(0.6, 0.8),
+                q(1.0, 0.8)
+            ]
+        );
+        // Off the line by more than rounding: kept.
+        let mut bent: Vec<(Joints, Clear)> = [q(0.0, 0.0), q(0.5, 0.5 + 1e-6), q(1.0, 1.0)]
+            .iter()
+            .map(|p| (*p, c()))
+            .collect();
+        merge_collinear(&mut bent);
+        assert_eq!(bent.len(), 3);
     }
 
     #[test]

@@ -272,13 +272,17 @@ pub const FALLBACK_PLANNER: &str = "rrt-connect";
 
 pub use crate::robot::arm::Fallback;
 
-/// Longest joint-space step between the points the fallback's path is timed through, as the
-/// arm-travel bound of [`Robot::travel_bound_m`] (m): the joint spline through them stays
-/// close to the certified straight segments. Every point costs an exact whole-arm query: on
+/// Longest joint-space steps between the points the fallback's path is timed through, as
+/// the arm-travel bound of [`Robot::travel_bound_m`] (m): the joint spline through them stays
+/// close to the certified straight segments — the first, and where its spline strays into an
+/// obstacle or the arm, the next. Every point costs an exact whole-arm query: on
 /// MotionBenchMaker (21 problems per robot), 10 mm made the points' check half the UR5's plan
-/// time, 30 mm takes the median from 533 to 340 ms (Panda 95 to 68 ms) with the same problems
-/// solved, and 100 mm lost one to a spline that strayed into a shelf.
-const TIMING_STEP_M: f64 = 0.03;
+/// time, 30 mm took the median from 533 to 340 ms (Panda 95 to 68 ms) with the same problems
+/// solved, and 100 mm lost one to a spline that strayed into a shelf. At 60 mm (with the
+/// hulls' bounds and 0.8 m tree steps) the UR5's check takes 11 instead of 16 ms at the median
+/// and the motions are no longer; one Panda spline of 350 strayed into a box, which the 15 mm
+/// timing of the same path clears.
+const TIMING_STEPS_M: [f64; 2] = [0.06, 0.015];
 
 /// Most capsules one moving obstacle's sweep may take ([`Scene::swept`]).
 const SWEEP_PIECES: usize = 32;
@@ -349,7 +353,7 @@ pub fn fallback_with(
             .and_then(|t| t.last().copied())
             .unwrap_or(0.0)
     };
-    let window_s = 1.5 * duration(&densified(robot, &[*q_start, q_goal])) + 0.2;
+    let window_s = 1.5 * duration(&densified(robot, &[*q_start, q_goal], TIMING_STEPS_M[0])) + 0.2;
     let params = *params;
     let moving = scene.has_moving();
     // (window, timings): around where the moving obstacles go during the window
@@ -408,36 +412,49 @@ pub fn fallback_with(
                 continue;
             }
         };
-        ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
-        let q = densified(robot, &path);
-        let t = timing::time_optimal(&q, &limits)
-            .map_err(|e| ArmError::NoJointPath(format!("timing failed: {e}")))?;
-        let tcp: Vec<Point3<f64>> = q
-            .iter()
-            .map(|q| Point3::from(robot.tcp_pose(q).translation.vector))
-            .collect();
-        for &(slowdown, wait_s) in slowdowns {
-            let (q, t_slow, tcp) = waited(&q, &t, &tcp, slowdown, wait_s);
-            match arm::checked_motion(robot, scene, &q, &t_slow, &tcp, false, options, ctx) {
-                Ok(a) => {
-                    let plan = Plan {
-                        path: a.trajectory.tcp_m.clone(),
-                        times_s: Some(a.trajectory.t_s.clone()),
-                        iterations: path.len(),
-                        converged: true,
-                        energy: Vec::new(),
-                        key_nodes: Vec::new(),
-                        global_path: Vec::new(),
-                        global_iterations: 0,
-                        trace: Vec::new(),
-                        postures: Vec::new(),
-                    };
-                    return Ok((plan, a));
+        // Timed through points `TIMING_STEPS_M[0]` apart; where the spline through them strays
+        // into an obstacle or the arm itself, again through points closer together (the
+        // spline then keeps closer to the certified segments).
+        for &step_m in &TIMING_STEPS_M {
+            ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
+            let q = densified(robot, &path, step_m);
+            let t = timing::time_optimal(&q, &limits)
+                .map_err(|e| ArmError::NoJointPath(format!("timing failed: {e}")))?;
+            let tcp: Vec<Point3<f64>> = q
+                .iter()
+                .map(|q| Point3::from(robot.tcp_pose(q).translation.vector))
+                .collect();
+            let mut strayed = false;
+            for &(slowdown, wait_s) in slowdowns {
+                let (q, t_slow, tcp) = waited(&q, &t, &tcp, slowdown, wait_s);
+                match arm::checked_motion(robot, scene, &q, &t_slow, &tcp, false, options, ctx) {
+                    Ok(a) => {
+                        let plan = Plan {
+                            path: a.trajectory.tcp_m.clone(),
+                            times_s: Some(a.trajectory.t_s.clone()),
+                            iterations: path.len(),
+                            converged: true,
+                            energy: Vec::new(),
+                            key_nodes: Vec::new(),
+                            global_path: Vec::new(),
+                            global_iterations: 0,
+                            trace: Vec::new(),
+                            postures: Vec::new(),
+                        };
+                        return Ok((plan, a));
+                    }
+                    Err(e @ ArmError::Stopped(_)) => return Err(e),
+                    Err(e) => {
+                        strayed |= matches!(
+                            e,
+                            ArmError::Collision { .. } | ArmError::SelfCollision { .. }
+                        );
+                        first_checked.get_or_insert(e);
+                    }
                 }
-                Err(e @ ArmError::Stopped(_)) => return Err(e),
-                Err(e) => {
-                    first_checked.get_or_insert(e);
-                }
+            }
+            if !strayed {
+                break;
             }
         }
     }
@@ -484,14 +501,12 @@ pub fn arm_agent(robot: &Robot, velocity_scaling: f64, acceleration_scaling: f64
     }
 }
 
-/// `path` with points inserted so that no step moves the arm more than [`TIMING_STEP_M`].
-fn densified(robot: &Robot, path: &[Joints]) -> Vec<Joints> {
+/// `path` with points inserted so that no step moves the arm more than `step_m`.
+fn densified(robot: &Robot, path: &[Joints], step_m: f64) -> Vec<Joints> {
     let mut out = Vec::with_capacity(path.len());
     for pair in path.windows(2) {
         let (a, b) = (pair[0], pair[1]);
-        let pieces = (robot.travel_bound_m(&a, &b) / TIMING_STEP_M)
-            .ceil()
-            .max(1.0) as usize;
+        let pieces = (robot.travel_bound_m(&a, &b) / step_m).ceil().max(1.0) as usize;
         for k in 0..pieces {
             let s = k as f64 / pieces as f64;
             out.push(Joints::from_fn(a.len(), |j| a[j] + (b[j] - a[j]) * s));

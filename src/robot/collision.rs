@@ -551,6 +551,50 @@ struct Posable {
     bounded: bool,
 }
 
+/// The convex hull of a link's convex pieces, in the link's frame, rounded by `radius_m` so
+/// that it contains every piece as the checks model it (a coarsened piece's rounding
+/// included): its distance from anything is a lower bound on every piece's.
+#[derive(Debug, Clone)]
+struct LinkHull {
+    hull: Arc<Hull>,
+    radius_m: f64,
+    /// How many pieces it stands for.
+    pieces: usize,
+}
+
+impl LinkHull {
+    /// The hull of `shapes` (one link's), `None` unless every one is a convex piece.
+    fn of(shapes: &[Posable]) -> Option<LinkHull> {
+        let mut points = Vec::new();
+        let mut rounding = 0.0f64;
+        for s in shapes {
+            let Shape::Convex { piece, .. } = &s.primitive else {
+                return None;
+            };
+            points.extend_from_slice(&piece.points);
+            rounding = rounding.max(s.radius_m);
+        }
+        let (hp, ht) = parry3d_f64::transformation::try_convex_hull(&points).ok()?;
+        let (hull, radius_m) = Hull::coarse(&hp, &ht);
+        Some(LinkHull {
+            hull: Arc::new(hull),
+            radius_m: radius_m + rounding,
+            pieces: shapes.len(),
+        })
+    }
+}
+
+/// One link's query against the obstacles: its shapes, its frame's pose, its bounding sphere
+/// posed, its hull (of several pieces) and where its clearance must be exact.
+struct LinkQuery<'a> {
+    range: &'a std::ops::Range<usize>,
+    frame: &'a Isometry3<f64>,
+    centre: Point3<f64>,
+    sphere_radius: f64,
+    hull: Option<&'a LinkHull>,
+    exact_below_m: f64,
+}
+
 /// The arm's collision shapes, built once per robot.
 #[derive(Debug, Clone, Default)]
 pub struct ArmShapes {
@@ -560,6 +604,11 @@ pub struct ArmShapes {
     /// For each link, a sphere in its frame holding all its shapes (centre, radius; a zero
     /// sphere for a link without shapes): one test skips every shape of the link.
     link_spheres: Vec<(Point3<f64>, f64)>,
+    /// For each link made only of convex pieces, the hull of all of them and its rounding
+    /// (every piece's checked shape lies within that radius of the hull): one query bounds
+    /// every piece of the link from below — a gripper finger's thirteen pieces, a decomposed
+    /// forearm's five ([`LinkHull`]).
+    link_hulls: Vec<Option<LinkHull>>,
     /// Frames at or below this index keep their height: exempt from the floor check
     /// ([`Robot::floor_level_frame`]).
     floor_level_frame: usize,
@@ -665,10 +714,15 @@ impl ArmShapes {
                 (centre, radius)
             })
             .collect();
+        let link_hulls = by_link
+            .iter()
+            .map(|range| LinkHull::of(&shapes[range.clone()]))
+            .collect();
         Self {
             shapes,
             by_link,
             link_spheres,
+            link_hulls,
             floor_level_frame: robot.floor_level_frame(),
         }
     }
@@ -801,7 +855,7 @@ impl ArmShapes {
                 link: l,
                 nearest: Nearest::Floor,
             };
-            self.link_clearance_posed(l, frames, scene, t_s, &mut entry);
+            self.link_clearance_posed(l, frames, scene, t_s, &mut entry, f64::INFINITY);
             if entry.distance_m < best.distance_m {
                 best = entry;
             }
@@ -811,7 +865,9 @@ impl ArmShapes {
 
     /// [`ArmShapes::clearances_posed`] for the links `query` marks only (the others' entries
     /// are left as they are), each capped at `cap_m`: the least of those, `None` when none is
-    /// marked.
+    /// marked. Each is exact below `exact_below_m` and a lower bound at or above it (a link's
+    /// pieces bounded by their hull: [`ArmShapes::clearances_capped_unless`]).
+    #[allow(clippy::too_many_arguments)]
     pub fn clearances_posed_of(
         &self,
         frames: &[Isometry3<f64>],
@@ -820,6 +876,7 @@ impl ArmShapes {
         per_link: &mut [ArmClearance],
         query: &[bool],
         cap_m: f64,
+        exact_below_m: f64,
     ) -> Option<ArmClearance> {
         crate::preempt::point();
         let mut least: Option<ArmClearance> = None;
@@ -834,7 +891,7 @@ impl ArmShapes {
                 link: l,
                 nearest: Nearest::Floor,
             };
-            self.link_clearance_posed(l, frames, scene, t_s, entry);
+            self.link_clearance_posed(l, frames, scene, t_s, entry, exact_below_m);
             if least.is_none_or(|c| entry.distance_m < c.distance_m) {
                 least = Some(*entry);
             }
@@ -846,17 +903,24 @@ impl ArmShapes {
     /// is found nearer than `refuse_below_m`, `Err` with that link: a pose that will be refused
     /// costs only the queries up to its first offending link. The links are taken from
     /// `first` on (cyclically): the link that refused the last pose is the likeliest to refuse
-    /// the next. `per_link` holds every link's capped clearance when the result is `Ok`.
+    /// the next. `per_link` holds every link's capped clearance when the result is `Ok`:
+    /// exact below `exact_below_m` (at least `refuse_below_m`, so that the refusal is exact),
+    /// and at or above it a lower bound — a link of several convex pieces is then bounded by
+    /// the hull of all of them, one query instead of one per piece (a check that only
+    /// certifies with the clearances needs no more).
+    #[allow(clippy::too_many_arguments)]
     pub fn clearances_capped_unless(
         &self,
         frames: &[Isometry3<f64>],
         scene: &Scene,
         cap_m: f64,
         refuse_below_m: f64,
+        exact_below_m: f64,
         first: usize,
         per_link: &mut [ArmClearance],
     ) -> Result<ArmClearance, usize> {
         crate::preempt::point();
+        let exact_below_m = exact_below_m.max(refuse_below_m);
         let n = self.by_link.len().min(per_link.len());
         let mut least = ArmClearance {
             distance_m: cap_m,
@@ -871,7 +935,7 @@ impl ArmShapes {
                 link: l,
                 nearest: Nearest::Floor,
             };
-            self.link_clearance_posed(l, frames, scene, 0.0, entry);
+            self.link_clearance_posed(l, frames, scene, 0.0, entry, exact_below_m);
             if entry.distance_m < refuse_below_m {
                 return Err(l);
             }
@@ -906,7 +970,7 @@ impl ArmShapes {
         // (a gripper's finger is fifteen convex pieces, and most obstacles are nowhere near it).
         for l in 0..self.by_link.len() {
             let entry = &mut per_link[if single { 0 } else { l }];
-            self.link_clearance_posed(l, frames, scene, t_s, entry);
+            self.link_clearance_posed(l, frames, scene, t_s, entry, f64::INFINITY);
         }
         per_link
             .iter()
@@ -921,8 +985,10 @@ impl ArmShapes {
 
     /// Link `l`'s clearance (posed by `frames`) from the scene's obstacles and the floor at
     /// `t_s`, lowered into `entry` where nearer (`entry` starts at the cap the caller sets):
-    /// the link's bounding sphere first, then its shapes, for each obstacle (a gripper's finger
-    /// is fifteen convex pieces, and most obstacles are nowhere near it).
+    /// the link's bounding sphere first, then the hull of its pieces, then its shapes, for each
+    /// obstacle (a gripper's finger is thirteen convex pieces, and most obstacles are nowhere
+    /// near it). Exact where below `exact_below_m`; at or above it, the entry may be the
+    /// link hull's distance, a lower bound (`f64::INFINITY`: exact everywhere below the cap).
     fn link_clearance_posed(
         &self,
         l: usize,
@@ -930,6 +996,7 @@ impl ArmShapes {
         scene: &Scene,
         t_s: f64,
         entry: &mut ArmClearance,
+        exact_below_m: f64,
     ) {
         let range = &self.by_link[l];
         let Some(first) = self.shapes.get(range.start) else {
@@ -937,19 +1004,30 @@ impl ArmShapes {
         };
         let frame = &frames[first.frame];
         let (sphere_centre, sphere_radius) = self.link_spheres[l];
-        let centre = frame * sphere_centre;
+        let link = LinkQuery {
+            range,
+            frame,
+            centre: frame * sphere_centre,
+            sphere_radius,
+            hull: self
+                .link_hulls
+                .get(l)
+                .and_then(Option::as_ref)
+                .filter(|h| h.pieces > 1),
+            exact_below_m,
+        };
         // The broad phase where the scene has one (many obstacles), else the list; the
         // tree visits a superset of what the list's first test keeps, so the result is the
         // list's (on an exact tie of two obstacles, the one reported may differ).
         match scene.obstacles.tree() {
-            Some(tree) => tree.visit(&centre, entry.distance_m + sphere_radius, |j| {
+            Some(tree) => tree.visit(&link.centre, entry.distance_m + sphere_radius, |j| {
                 let o = &scene.obstacles[j];
-                self.link_obstacle(range, frame, &centre, sphere_radius, j, o, t_s, entry);
+                self.link_obstacle(&link, j, o, t_s, entry);
                 entry.distance_m + sphere_radius
             }),
             None => {
                 for (j, o) in scene.obstacles.iter().enumerate() {
-                    self.link_obstacle(range, frame, &centre, sphere_radius, j, o, t_s, entry);
+                    self.link_obstacle(&link, j, o, t_s, entry);
                 }
             }
         }
@@ -964,31 +1042,48 @@ impl ArmShapes {
         }
     }
 
-    /// The clearance of link shapes `range` (posed by `frame`, inside the sphere `centre`,
-    /// `sphere_radius`) from obstacle `j` (`o`) at `t_s`, lowered into `entry` where nearer:
-    /// the link's sphere first, then each shape's bounding capsule, then the exact query.
-    #[allow(clippy::too_many_arguments)]
+    /// The clearance of `link`'s shapes from obstacle `j` (`o`) at `t_s`, lowered into `entry`
+    /// where nearer: the link's sphere first, then the hull of its pieces (which may answer
+    /// at or above `link.exact_below_m`), then each shape's bounding capsule, then the exact
+    /// query.
     #[inline]
     fn link_obstacle(
         &self,
-        range: &std::ops::Range<usize>,
-        frame: &Isometry3<f64>,
-        centre: &Point3<f64>,
-        sphere_radius: f64,
+        link: &LinkQuery<'_>,
         j: usize,
         o: &crate::geometry::Obstacle,
         t_s: f64,
         entry: &mut ArmClearance,
     ) {
+        let LinkQuery {
+            range,
+            frame,
+            centre,
+            sphere_radius,
+            ..
+        } = *link;
         let c = o.center_at(t_s);
         let reach = entry.distance_m + sphere_radius + o.radius_m;
         let to_centre = match &o.core {
             ObstacleCore::Point => (centre - c).norm(),
-            ObstacleCore::Segment(axis) => point_segment_distance(centre, &c, &(c + axis)),
-            ObstacleCore::Solid(solid) => solid.distance_to_point_below(&c, centre, reach),
+            ObstacleCore::Segment(axis) => point_segment_distance(&centre, &c, &(c + axis)),
+            ObstacleCore::Solid(solid) => solid.distance_to_point_below(&c, &centre, reach),
         };
         if to_centre >= reach {
             return;
+        }
+        if let Some(h) = link.hull {
+            let d = obstacle_distance(Posed::Hull(&h.hull, *frame), &o.core, c)
+                - h.radius_m
+                - o.radius_m;
+            if d >= entry.distance_m {
+                return;
+            }
+            if d >= link.exact_below_m {
+                entry.distance_m = d;
+                entry.nearest = Nearest::Obstacle(j);
+                return;
+            }
         }
         for s in &self.shapes[range.clone()] {
             let posed = s.core.posed(frame);
@@ -1337,6 +1432,7 @@ pub(crate) mod tests {
                 &cell,
                 cap,
                 threshold,
+                f64::INFINITY,
                 first,
                 &mut capped,
             ) {
@@ -1357,6 +1453,146 @@ pub(crate) mod tests {
         assert!(
             refused > 0 && kept > 0 && all_beyond > 0,
             "{refused} {kept} {all_beyond}"
+        );
+    }
+
+    /// On two vendors' robots (links of several convex pieces): a link's hull is a lower
+    /// bound on every one of its pieces, so a table whose links may be answered by their hulls
+    /// at or above `exact_below_m` is the exact table below it and a lower bound of at least it
+    /// above — and the hulls do answer some links (the test would pass vacuously otherwise).
+    #[test]
+    fn link_hulls_bound_their_pieces_and_answer_only_at_or_above_the_exact_band() {
+        use crate::geometry::{Motion, Solid};
+        use rand::{Rng, SeedableRng};
+        let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        let (mut by_hull, mut exact_below, mut checked) = (0, 0, 0);
+        let mut several = 0;
+        // A two-joint arm whose links are a non-convex bracket (decomposed into pieces).
+        let bracket = fixtures.join("meshes/bracket.obj");
+        let link = |name: &str, z: f64| {
+            format!(
+                r#"<link name="{name}"><collision><origin xyz="0 0 {z}"/><geometry>
+                <mesh filename="{}"/></geometry></collision></link>"#,
+                bracket.display()
+            )
+        };
+        let joint = |name: &str, parent: &str, child: &str, z: f64, axis: &str| {
+            format!(
+                r#"<joint name="{name}" type="revolute"><parent link="{parent}"/>
+                <child link="{child}"/><origin xyz="0 0 {z}"/><axis xyz="{axis}"/>
+                <limit lower="-3" upper="3" velocity="1" effort="1"/></joint>"#
+            )
+        };
+        let mut urdf = String::from(r#"<robot name="brackets"><link name="base"/>"#);
+        let mut parent = "base".to_owned();
+        for (k, axis) in ["0 0 1", "0 1 0", "0 1 0", "0 0 1", "0 1 0", "0 0 1"]
+            .iter()
+            .enumerate()
+        {
+            let child = format!("l{k}");
+            urdf += &link(&child, 0.0);
+            urdf += &joint(&format!("j{k}"), &parent, &child, 0.32, axis);
+            parent = child;
+        }
+        urdf += "</robot>";
+        let brackets = Robot::from_urdf_str("brackets.urdf", &urdf, None).expect("loads");
+        let vendor = |name: &str, urdf: &str, packages: &str| {
+            Robot::load_with(
+                &fixtures.join(name).join(urdf),
+                &crate::robot::LoadOptions::with_package_paths(vec![fixtures.join(packages)]),
+            )
+            .expect("the fixture loads")
+        };
+        for (name, r) in [
+            ("brackets", brackets),
+            ("ur5e", vendor("ur5e", "ur5e.urdf", "ur5e/packages")),
+            ("mbm/panda", vendor("mbm/panda", "panda.urdf", "mbm/panda")),
+        ] {
+            let shapes = ArmShapes::new(&r);
+            several += shapes
+                .link_hulls
+                .iter()
+                .flatten()
+                .filter(|h| h.pieces > 1)
+                .count();
+            let n = r.frame_count();
+            let mut frames = vec![Isometry3::identity(); n];
+            let (mut exact, mut bounded) = (ArmShapes::scratch(&r), ArmShapes::scratch(&r));
+            for _ in 0..150 {
+                let q = Joints::from_fn(r.dof(), |j| {
+                    let joint = &r.joints[j];
+                    rng.random_range(joint.lower_rad.max(-3.0)..joint.upper_rad.min(3.0))
+                });
+                r.frames(&q, &mut frames);
+                // Boxes and spheres around the arm's links, some within centimetres of them.
+                let obstacles: Vec<Obstacle> = (0..6)
+                    .map(|k| {
+                        let link = rng.random_range(0..r.links.len());
+                        let at = Point3::from(r.link_pose(&q, link).translation.vector);
+                        let c = at + Vector3::from_fn(|_, _| rng.random_range(-0.15..0.15));
+                        if k % 2 == 0 {
+                            Obstacle::solid(
+                                Solid::cuboid(
+                                    Vector3::new(0.03, 0.05, 0.02),
+                                    nalgebra::UnitQuaternion::identity(),
+                                ),
+                                Motion::Static { center: c },
+                            )
+                        } else {
+                            Obstacle::fixed(c, 0.02)
+                        }
+                    })
+                    .collect();
+                let cell = scene(obstacles);
+                let cap = 0.08;
+                let band = rng.random_range(0.0..0.04);
+                let all = shapes.clearances_capped_unless(
+                    &frames,
+                    &cell,
+                    cap,
+                    -1.0,
+                    f64::INFINITY,
+                    0,
+                    &mut exact,
+                );
+                let some = shapes.clearances_capped_unless(
+                    &frames,
+                    &cell,
+                    cap,
+                    -1.0,
+                    band,
+                    0,
+                    &mut bounded,
+                );
+                let (Ok(_), Ok(_)) = (all, some) else {
+                    panic!("nothing is refused below −1 m");
+                };
+                for (l, (e, b)) in exact.iter().zip(&bounded).enumerate() {
+                    checked += 1;
+                    assert!(
+                        b.distance_m <= e.distance_m + 1e-9,
+                        "{name} link {l}: {} above the exact {}",
+                        b.distance_m,
+                        e.distance_m
+                    );
+                    if (b.distance_m - e.distance_m).abs() > 1e-9 {
+                        by_hull += 1;
+                        assert!(
+                            b.distance_m >= band,
+                            "{name} link {l}: a bound {} below the band {band}",
+                            b.distance_m
+                        );
+                    } else if e.distance_m < band {
+                        exact_below += 1;
+                    }
+                }
+            }
+        }
+        assert!(several > 0, "some link is several pieces");
+        assert!(
+            by_hull > 0 && exact_below > 0,
+            "{by_hull} by hulls, {exact_below} exact below the band of {checked}"
         );
     }
 

@@ -455,7 +455,9 @@ impl Sweep<'_> {
                 }
             };
         }
-        // The rest is queried at the midpoint (the links the piece leaves uncertified).
+        // The rest is queried at the midpoint (the links the piece leaves uncertified): exact
+        // where it would not keep the margin, a lower bound (a link's hull) beyond, which is
+        // all the certification needs.
         if let Some(clearance) = self.shapes.clearances_posed_of(
             frames,
             self.scene,
@@ -463,6 +465,7 @@ impl Sweep<'_> {
             here_env,
             query,
             super::collision::PREDICTION_M,
+            self.margin_m,
         ) && !(clearance.distance_m >= self.margin_m && clearance.distance_m > 0.0)
         {
             return Err(Hit::Environment(clearance, t_mid, q));
