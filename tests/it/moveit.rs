@@ -336,8 +336,15 @@ async fn bad_moveit_messages_are_refused_by_their_pointer_and_moveit_code() {
 }
 
 fn mbm_problem(family: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    mbm_problem_number(family, 1)
+}
+
+fn mbm_problem_number(family: &str, n: u32) -> (std::path::PathBuf, std::path::PathBuf) {
     let dir = fixture(&format!("mbm/problems/panda/{family}"));
-    (dir.join("scene0001.yaml"), dir.join("request0001.yaml"))
+    (
+        dir.join(format!("scene{n:04}.yaml")),
+        dir.join(format!("request{n:04}.yaml")),
+    )
 }
 
 #[test]
@@ -354,18 +361,26 @@ fn motion_bench_maker_problems_are_solved_and_every_motion_passes_the_oracle() {
     );
     // The SRDF's group ends the chain at the flange.
     assert_eq!(robot.links[robot.tcp_link].name, "panda_link8");
-    for family in ["box_panda", "table_pick_panda", "bookshelf_small_panda"] {
-        let (scene, request) = mbm_problem(family);
-        let run = armplan::bench::mbm::run_problem(&robot, family, &scene, &request, None, 0);
-        assert!(run.valid && run.solved, "{family}: {:?}", run.failure);
+    // Problem 51 of the box family, with `bench --mbm`'s default seed: its path timed through
+    // points 60 mm apart makes a spline that strays into the box (it failed as ARM_COLLISION
+    // before the fallback timed it again through points 15 mm apart).
+    for (family, n, seed) in [
+        ("box_panda", 1, 0),
+        ("table_pick_panda", 1, 0),
+        ("bookshelf_small_panda", 1, 0),
+        ("box_panda", 51, 1),
+    ] {
+        let (scene, request) = mbm_problem_number(family, n);
+        let run = armplan::bench::mbm::run_problem(&robot, family, &scene, &request, None, seed);
+        assert!(run.valid && run.solved, "{family} {n}: {:?}", run.failure);
         assert!(
             run.goal_error_rad <= 1e-6,
-            "{family}: {}",
+            "{family} {n}: {}",
             run.goal_error_rad
         );
         let oracle = run.oracle.expect("checked");
-        assert!(!oracle.colliding(), "{family}: {oracle:?}");
-        assert!(oracle.samples > 100, "{family}: {oracle:?}");
+        assert!(!oracle.colliding(), "{family} {n}: {oracle:?}");
+        assert!(oracle.samples > 100, "{family} {n}: {oracle:?}");
     }
 }
 
