@@ -558,13 +558,15 @@ struct Posable {
 struct LinkHull {
     hull: Arc<Hull>,
     radius_m: f64,
-    /// How many pieces it stands for.
-    pieces: usize,
 }
 
 impl LinkHull {
-    /// The hull of `shapes` (one link's), `None` unless every one is a convex piece.
+    /// The hull of `shapes` (one link's), `None` unless they are several and every one is a
+    /// convex piece (a single piece is its own hull: it would be queried twice).
     fn of(shapes: &[Posable]) -> Option<LinkHull> {
+        if shapes.len() < 2 {
+            return None;
+        }
         let mut points = Vec::new();
         let mut rounding = 0.0f64;
         for s in shapes {
@@ -579,7 +581,6 @@ impl LinkHull {
         Some(LinkHull {
             hull: Arc::new(hull),
             radius_m: radius_m + rounding,
-            pieces: shapes.len(),
         })
     }
 }
@@ -1009,11 +1010,7 @@ impl ArmShapes {
             frame,
             centre: frame * sphere_centre,
             sphere_radius,
-            hull: self
-                .link_hulls
-                .get(l)
-                .and_then(Option::as_ref)
-                .filter(|h| h.pieces > 1),
+            hull: self.link_hulls.get(l).and_then(Option::as_ref),
             exact_below_m,
         };
         // The broad phase where the scene has one (many obstacles), else the list; the
@@ -1510,12 +1507,7 @@ pub(crate) mod tests {
             ("mbm/panda", vendor("mbm/panda", "panda.urdf", "mbm/panda")),
         ] {
             let shapes = ArmShapes::new(&r);
-            several += shapes
-                .link_hulls
-                .iter()
-                .flatten()
-                .filter(|h| h.pieces > 1)
-                .count();
+            several += shapes.link_hulls.iter().flatten().count();
             let n = r.frame_count();
             let mut frames = vec![Isometry3::identity(); n];
             let (mut exact, mut bounded) = (ArmShapes::scratch(&r), ArmShapes::scratch(&r));
