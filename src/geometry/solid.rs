@@ -439,10 +439,11 @@ impl Solid {
             if let SolidKind::Hulls(h) = &self.kind {
                 return self.hulls_distance_to_segment(h, center, &(p - self.sweep_m), p);
             }
-            return self.gjk_distance(
+            return self.gjk_distance_below(
                 center,
                 &Ball::new(0.0),
                 &Isometry3::translation(p.x, p.y, p.z),
+                f64::INFINITY,
             );
         }
         let local = self.rotation.inverse_transform_vector(&(p - center));
@@ -687,10 +688,11 @@ impl Solid {
             return self.hulls_distance_to_segment(h, center, a, b);
         }
         let segment = Segment::new(Point3::from(a - center), Point3::from(b - center));
-        self.gjk_distance(
+        self.gjk_distance_below(
             center,
             &segment,
             &Isometry3::translation(center.x, center.y, center.z),
+            f64::INFINITY,
         )
     }
 
@@ -702,21 +704,40 @@ impl Solid {
         other: &S,
         pose: &Isometry3<f64>,
     ) -> f64 {
-        self.gjk_distance(center, other, pose)
+        self.gjk_distance_below(center, other, pose, f64::INFINITY)
     }
 
-    /// The least over the solid's pieces of [`Solid::piece_gjk_distance`]: a mesh's pieces
-    /// nearest first by a lower bound (each piece's bounding ball against `other`'s support
-    /// plane facing it, a separating axis), stopping at the first whose bound is no nearer
-    /// than the nearest found.
-    fn gjk_distance<S: SupportMap + ?Sized>(
+    /// [`Solid::distance_to`] where it is below `limit` (m, positive); at or above it, a value
+    /// of at least `limit` (a lower bound): GJK stops at the first separating direction that
+    /// shows the shapes at least that far apart, and a mesh's pieces whose bounds are beyond
+    /// it are not queried. For a caller that only keeps what is nearer than what it has.
+    pub fn distance_to_below<S: SupportMap + ?Sized>(
         &self,
         center: &Point3<f64>,
         other: &S,
         pose: &Isometry3<f64>,
+        limit: f64,
+    ) -> f64 {
+        if !(limit > 0.0 && limit < FAR_M) {
+            return self.gjk_distance_below(center, other, pose, f64::INFINITY);
+        }
+        self.gjk_distance_below(center, other, pose, limit)
+    }
+
+    /// The least over the solid's pieces of [`Solid::piece_gjk`] (swept), exact below `limit`
+    /// and at least `limit` at or above it (`f64::INFINITY`: exact; a positive limit): a
+    /// mesh's pieces nearest first by a lower bound (each piece's bounding ball against
+    /// `other`'s support plane facing it, a separating axis), stopping at the first whose
+    /// bound is no nearer than the nearest found.
+    fn gjk_distance_below<S: SupportMap + ?Sized>(
+        &self,
+        center: &Point3<f64>,
+        other: &S,
+        pose: &Isometry3<f64>,
+        limit: f64,
     ) -> f64 {
         let SolidKind::Hulls(h) = &self.kind else {
-            return self.piece_gjk_distance(0, center, other, pose);
+            return self.piece_gjk(0, true, center, other, pose, limit);
         };
         let from = Point3::from(pose.translation.vector);
         let mut order = [(0.0f64, 0usize); MAX_HULL_PIECES];
@@ -731,12 +752,12 @@ impl Solid {
         }
         let order = &mut order[..n];
         order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-        let mut best = f64::INFINITY;
+        let mut best = limit;
         for &(lower, i) in order.iter() {
             if lower >= best {
                 break;
             }
-            best = best.min(self.piece_gjk_distance(i, center, other, pose));
+            best = best.min(self.piece_gjk(i, true, center, other, pose, best));
         }
         best
     }
@@ -779,7 +800,7 @@ impl Solid {
                     );
                     segment_box_distance(&pa.coords, &(pb - pa), half)
                 }
-                None => self.piece_gjk(i, false, center, &segment, &pose),
+                None => self.piece_gjk(i, false, center, &segment, &pose, best),
             };
             best = best.min(d);
         }
@@ -796,17 +817,10 @@ impl Solid {
 
     /// GJK / EPA's signed distance between piece `piece` of this solid (centred on `center`)
     /// and `other` posed by `pose` (world); apart, the certified support-plane bound.
-    fn piece_gjk_distance<S: SupportMap + ?Sized>(
-        &self,
-        piece: usize,
-        center: &Point3<f64>,
-        other: &S,
-        pose: &Isometry3<f64>,
-    ) -> f64 {
-        self.piece_gjk(piece, true, center, other, pose)
-    }
-
-    /// [`Solid::piece_gjk_distance`] of the piece swept (`swept`) or as it is unswept.
+    /// GJK / EPA's signed distance between piece `piece` of this solid (centred on `center`),
+    /// swept (`swept`) or as it is unswept, and `other` posed by `pose` (world); apart, the
+    /// certified support-plane bound. Exact below `limit`, at least `limit` at or above it (GJK stops at a separating
+    /// direction that shows it; `f64::INFINITY` or a limit not above zero: exact).
     fn piece_gjk<S: SupportMap + ?Sized>(
         &self,
         piece: usize,
@@ -814,6 +828,7 @@ impl Solid {
         center: &Point3<f64>,
         other: &S,
         pose: &Isometry3<f64>,
+        limit: f64,
     ) -> f64 {
         // The solid's frame: its centre, world axes (`Oriented` applies the rotation).
         let pos12 = Isometry3::translation(-center.x, -center.y, -center.z) * pose;
@@ -822,8 +837,13 @@ impl Solid {
             piece,
             swept,
         };
-        match contact_support_map_support_map(&pos12, &me, other, FAR_M) {
-            None => FAR_M,
+        let prediction = if limit > 0.0 && limit < FAR_M {
+            limit
+        } else {
+            FAR_M
+        };
+        match contact_support_map_support_map(&pos12, &me, other, prediction) {
+            None => prediction,
             // Apart: GJK's distance is within its tolerance above the truth (on a curved
             // support map such as a cylinder's rim, ~1e-5 relative). The support planes
             // normal to its direction are a certified lower bound — exact for any unit
@@ -1151,7 +1171,12 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             if closed > 0.0 {
                 let seg = Segment::new(Point3::from(a - c), Point3::from(b - c));
-                let gjk = s.gjk_distance(&c, &seg, &Isometry3::translation(c.x, c.y, c.z));
+                let gjk = s.gjk_distance_below(
+                    &c,
+                    &seg,
+                    &Isometry3::translation(c.x, c.y, c.z),
+                    f64::INFINITY,
+                );
                 assert!((closed - gjk).abs() < 1e-9, "{closed} vs GJK {gjk}");
             }
             // The sampled minimum is within the sampling step of the exact one, never below.
@@ -1271,6 +1296,61 @@ mod tests {
         assert_eq!(one.piece_count(), 1);
         let far = c + Vector3::new(0.3, 0.3, 0.3);
         assert!(one.distance_to_point(&c, &far) >= s.distance_to_point(&c, &far));
+    }
+
+    #[test]
+    fn a_distance_below_a_limit_is_exact_under_it_and_a_lower_bound_of_at_least_it_above() {
+        use parry3d_f64::shape::Cuboid;
+        let solids = [
+            two_hulls(),
+            Solid::cuboid(
+                Vector3::new(0.3, 0.1, 0.2),
+                UnitQuaternion::from_euler_angles(0.3, -0.2, 0.7),
+            ),
+            Solid::cylinder(0.4, 0.06, UnitQuaternion::from_euler_angles(1.0, 0.2, 0.0)),
+        ];
+        let other = Cuboid::new(Vector3::new(0.05, 0.02, 0.08));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let (mut under, mut over, mut early) = (0, 0, 0);
+        for s in &solids {
+            let c = Point3::new(0.2, -0.1, 0.4);
+            for _ in 0..300 {
+                let at = c + Vector3::from_fn(|_, _| rng.random_range(-0.6..0.6));
+                let pose = Isometry3::from_parts(
+                    at.coords.into(),
+                    UnitQuaternion::from_euler_angles(
+                        rng.random_range(-3.0..3.0),
+                        rng.random_range(-1.5..1.5),
+                        rng.random_range(-3.0..3.0),
+                    ),
+                );
+                let exact = s.distance_to(&c, &other, &pose);
+                let limit = rng.random_range(0.001..0.4);
+                let got = s.distance_to_below(&c, &other, &pose, limit);
+                if exact < limit {
+                    under += 1;
+                    assert!(
+                        (got - exact).abs() < 1e-9,
+                        "{got} for {exact} under {limit}"
+                    );
+                } else {
+                    over += 1;
+                    assert!(
+                        got >= limit - 1e-12 && got <= exact + 1e-9,
+                        "{got} for {exact} at or over {limit}"
+                    );
+                    // Stopped short of the exact distance (what the limit saves).
+                    early += usize::from(got < exact - 1e-6);
+                }
+                // No limit (or one not above zero): exact.
+                assert_eq!(s.distance_to_below(&c, &other, &pose, f64::INFINITY), exact);
+                assert_eq!(s.distance_to_below(&c, &other, &pose, -0.1), exact);
+            }
+        }
+        assert!(
+            under > 100 && over > 100 && early > over / 2,
+            "{under} under, {over} over ({early} stopped early)"
+        );
     }
 
     #[test]

@@ -92,8 +92,10 @@ pub struct ArmPlan {
     pub trajectory: JointTrajectory,
     /// The smallest whole-arm clearance over the trajectory.
     pub min_clearance: ArmClearance,
-    /// The smallest clearance of each link at the trajectory points (index: link): exact
-    /// below the margin plus [`super::sweep::POINT_CAP_M`], that lower bound above it.
+    /// The smallest clearance of each link at the trajectory points (index: link), a lower
+    /// bound: capped at the margin plus [`super::sweep::POINT_CAP_M`], and below it exact
+    /// where the link was the nearest at a point or nearer than the links before it (the
+    /// others may be bounded by their hulls: [`super::sweep::POINT_CAP_M`]).
     pub per_link: Vec<ArmClearance>,
     /// Whether the TCP plan had to be redone with the distal links taken into account (or
     /// slowed down for the joint limits).

@@ -15,7 +15,12 @@
 //! answers GJK's support queries by hill climbing on its vertex graph from the best of fourteen
 //! extreme seeds along the axes and diagonals (a local maximum of a linear function over a convex polytope's skeleton is
 //! the global one), instead of parry's scan over every vertex: the meshes' hulls have hundreds
-//! of vertices. Bounding capsules skip exact queries that cannot lower a minimum. The floor
+//! of vertices. Bounding capsules skip exact queries that cannot lower a minimum, and a query
+//! that only keeps what is nearer than what it has gives GJK that limit: it stops at the
+//! first separating direction that shows the shapes at least that far apart. A link of
+//! several pieces is bounded first by their hull (`LinkHull`), and a body of several links
+//! (a gripper's base, knuckles and fingers on the flange) by the hull of all of theirs
+//! (`BodyBound`), where the caller accepts a lower bound. The floor
 //! clearance is the height of a shape's lowest point (exact). The shapes are built once per
 //! robot, when it loads ([`ArmShapes::build`]), and only posed per query.
 
@@ -401,15 +406,28 @@ enum Posed<'a> {
 
 /// An obstacle's core at one time, for one query against a link's posed core: signed
 /// distance (a solid's by GJK, [`crate::geometry::Solid`]).
-fn obstacle_distance(link: Posed<'_>, obstacle: &ObstacleCore, c: Point3<f64>) -> f64 {
+/// Where it is below `limit` (m), the exact signed distance; at or above it, a value of at least
+/// `limit` (a lower bound): the queries by GJK stop at the first separating direction that
+/// shows that much (`f64::INFINITY`, or a limit not above zero: exact). For a caller that
+/// keeps only what is nearer than what it has.
+fn obstacle_distance_below(
+    link: Posed<'_>,
+    obstacle: &ObstacleCore,
+    c: Point3<f64>,
+    limit: f64,
+) -> f64 {
     match obstacle {
-        ObstacleCore::Point => core_distance(link, Posed::Point(c)),
-        ObstacleCore::Segment(axis) => core_distance(link, Posed::Segment(c, c + axis)),
+        ObstacleCore::Point => core_distance_below(link, Posed::Point(c), limit),
+        ObstacleCore::Segment(axis) => {
+            core_distance_below(link, Posed::Segment(c, c + axis), limit)
+        }
         ObstacleCore::Solid(solid) => match link {
             Posed::Point(p) => solid.distance_to_point(&c, &p),
             Posed::Segment(a, b) => solid.distance_to_segment(&c, &a, &b),
-            Posed::Hull(h, pose) => solid.distance_to(&c, h, &pose),
-            Posed::Cylinder(cylinder) => solid.distance_to(&c, &cylinder, &Isometry3::identity()),
+            Posed::Hull(h, pose) => solid.distance_to_below(&c, h, &pose, limit),
+            Posed::Cylinder(cylinder) => {
+                solid.distance_to_below(&c, &cylinder, &Isometry3::identity(), limit)
+            }
         },
     }
 }
@@ -483,10 +501,28 @@ fn core_distance(a: Posed<'_>, b: Posed<'_>) -> f64 {
 /// hulls farther apart than that are told so by GJK's first separating direction that shows
 /// it, without converging on their exact distance.
 fn core_distance_below(a: Posed<'_>, b: Posed<'_>, below: f64) -> f64 {
+    if !(below > 0.0 && below < PREDICTION_M) {
+        return core_distance(a, b);
+    }
+    fn within<B: SupportMap>(pos12: &Isometry3<f64>, h: &Hull, other: &B, below: f64) -> f64 {
+        contact_support_map_support_map(pos12, h, other, below).map_or(below, |c| c.dist)
+    }
+    let origin = Ball::new(0.0);
     match (a, b) {
-        (Posed::Hull(h1, p1), Posed::Hull(h2, p2)) if below > 0.0 && below < PREDICTION_M => {
-            contact_support_map_support_map(&(p1.inverse() * p2), h1, h2, below)
-                .map_or(below, |c| c.dist)
+        (Posed::Hull(h1, p1), Posed::Hull(h2, p2)) => within(&(p1.inverse() * p2), h1, h2, below),
+        (Posed::Hull(h, pose), Posed::Point(p)) | (Posed::Point(p), Posed::Hull(h, pose)) => {
+            let pos12 = pose.inverse() * Isometry3::translation(p.x, p.y, p.z);
+            within(&pos12, h, &origin, below)
+        }
+        (Posed::Hull(h, pose), Posed::Segment(q0, q1))
+        | (Posed::Segment(q0, q1), Posed::Hull(h, pose)) => {
+            let inv = pose.inverse();
+            within(
+                &Isometry3::identity(),
+                h,
+                &Segment::new(inv * q0, inv * q1),
+                below,
+            )
         }
         _ => core_distance(a, b),
     }
@@ -533,6 +569,23 @@ fn gjk<A: SupportMap + ?Sized, B: SupportMap + ?Sized>(
     contact_support_map_support_map(pos12, a, b, PREDICTION_M).map_or(PREDICTION_M, |c| c.dist)
 }
 
+/// An iterator of a known length (for [`LinkHull::of`] over a body's links).
+struct ExactLen<I>(I, usize);
+
+impl<I: Iterator> Iterator for ExactLen<I> {
+    type Item = I::Item;
+    fn next(&mut self) -> Option<I::Item> {
+        let x = self.0.next();
+        self.1 = self.1.saturating_sub(usize::from(x.is_some()));
+        x
+    }
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (self.1, Some(self.1))
+    }
+}
+
+impl<I: Iterator> ExactSizeIterator for ExactLen<I> {}
+
 /// One posable shape: its link, the link's frame, its core and radius, and the primitive.
 #[derive(Debug, Clone)]
 struct Posable {
@@ -561,9 +614,9 @@ struct LinkHull {
 }
 
 impl LinkHull {
-    /// The hull of `shapes` (one link's), `None` unless they are several and every one is a
-    /// convex piece (a single piece is its own hull: it would be queried twice).
-    fn of(shapes: &[Posable]) -> Option<LinkHull> {
+    /// The hull of `shapes` (one link's, or one body's), `None` unless they are several and
+    /// every one is a convex piece (a single piece is its own hull: it would be queried twice).
+    fn of<'s>(shapes: impl ExactSizeIterator<Item = &'s Posable>) -> Option<LinkHull> {
         if shapes.len() < 2 {
             return None;
         }
@@ -583,6 +636,37 @@ impl LinkHull {
             radius_m: radius_m + rounding,
         })
     }
+}
+
+/// The links of one frame — one rigid body — when several of them have shapes (a gripper's
+/// base, knuckles, fingers and tips, all fixed to the flange): a sphere holding them all and
+/// the hull of all their convex pieces (`LinkHull`). One query of the hull bounds every
+/// link of the body from below, where a query link by link costs a sphere test, a hull and
+/// pieces for each ([`ArmShapes::body_clearance_posed`]).
+#[derive(Debug, Clone)]
+struct BodyBound {
+    frame: usize,
+    /// Centre (in the frame) and radius of a sphere holding every link's sphere.
+    centre: Point3<f64>,
+    radius_m: f64,
+    hull: LinkHull,
+}
+
+/// A body's hull answers for its links only this far (m) beyond where they must be exact:
+/// nearer, a hull's lower bound (a gripper's hull spans the gap between its fingers) would
+/// leave too little to certify the motion near a contact, a grasp's.
+const BODY_BAND_M: f64 = 0.01;
+
+/// What one body's bound gave in one whole-arm query ([`ArmShapes::body_clearance_posed`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum BodyAnswer {
+    /// Not asked yet.
+    Unknown,
+    /// Every link of the body is at least this clear (a lower bound, at least the query's
+    /// `exact_below_m`), nearest this.
+    Clear(f64, Nearest),
+    /// Something is nearer than `exact_below_m` to the hull: the links answer one by one.
+    Near,
 }
 
 /// One link's query against the obstacles: its shapes, its frame's pose, its bounding sphere
@@ -608,8 +692,11 @@ pub struct ArmShapes {
     /// For each link made only of convex pieces, the hull of all of them and its rounding
     /// (every piece's checked shape lies within that radius of the hull): one query bounds
     /// every piece of the link from below — a gripper finger's thirteen pieces, a decomposed
-    /// forearm's five ([`LinkHull`]).
+    /// forearm's five (`LinkHull`).
     link_hulls: Vec<Option<LinkHull>>,
+    /// The bodies of several links with shapes (`BodyBound`), and each link's body among them.
+    bodies: Vec<BodyBound>,
+    body_of_link: Vec<Option<usize>>,
     /// Frames at or below this index keep their height: exempt from the floor check
     /// ([`Robot::floor_level_frame`]).
     floor_level_frame: usize,
@@ -694,7 +781,7 @@ impl ArmShapes {
             }
             by_link.push(first..shapes.len());
         }
-        let link_spheres = by_link
+        let link_spheres: Vec<(Point3<f64>, f64)> = by_link
             .iter()
             .map(|range| {
                 let pieces = &shapes[range.clone()];
@@ -717,15 +804,183 @@ impl ArmShapes {
             .collect();
         let link_hulls = by_link
             .iter()
-            .map(|range| LinkHull::of(&shapes[range.clone()]))
+            .map(|range| LinkHull::of(shapes[range.clone()].iter()))
             .collect();
+        let (bodies, body_of_link) = Self::bodies(&shapes, &by_link, &link_spheres);
         Self {
             shapes,
             by_link,
             link_spheres,
             link_hulls,
+            bodies,
+            body_of_link,
             floor_level_frame: robot.floor_level_frame(),
         }
+    }
+
+    /// The bodies of several links with shapes, all of convex pieces (`BodyBound`), and
+    /// each link's body.
+    fn bodies(
+        shapes: &[Posable],
+        by_link: &[std::ops::Range<usize>],
+        link_spheres: &[(Point3<f64>, f64)],
+    ) -> (Vec<BodyBound>, Vec<Option<usize>>) {
+        let mut bodies = Vec::new();
+        let mut body_of_link = vec![None; by_link.len()];
+        let mut frames: Vec<usize> = shapes.iter().map(|s| s.frame).collect();
+        frames.sort_unstable();
+        frames.dedup();
+        for frame in frames {
+            let links: Vec<usize> = (0..by_link.len())
+                .filter(|&l| {
+                    shapes
+                        .get(by_link[l].start)
+                        .is_some_and(|s| s.frame == frame)
+                })
+                .collect();
+            if links.len() < 2 {
+                continue;
+            }
+            let pieces = links
+                .iter()
+                .flat_map(|&l| shapes[by_link[l].clone()].iter());
+            let count = links.iter().map(|&l| by_link[l].len()).sum();
+            let Some(hull) = LinkHull::of(ExactLen(pieces, count)) else {
+                continue;
+            };
+            let centre = Point3::from(
+                links
+                    .iter()
+                    .fold(Vector3::zeros(), |s, &l| s + link_spheres[l].0.coords)
+                    / links.len() as f64,
+            );
+            let radius_m = links
+                .iter()
+                .map(|&l| (link_spheres[l].0 - centre).norm() + link_spheres[l].1)
+                .fold(0.0, f64::max);
+            for &l in &links {
+                body_of_link[l] = Some(bodies.len());
+            }
+            bodies.push(BodyBound {
+                frame,
+                centre,
+                radius_m,
+                hull,
+            });
+        }
+        (bodies, body_of_link)
+    }
+
+    /// A lower bound on the clearance of every link of `body` (posed by `frames`) from the
+    /// scene's obstacles at `t_s` and the floor, capped at `cap_m`, if it is at least
+    /// `exact_below_m`: the body's sphere, then its hull, against each obstacle within reach.
+    /// [`BodyAnswer::Near`] as soon as one is nearer than that.
+    fn body_clearance_posed(
+        &self,
+        body: &BodyBound,
+        frames: &[Isometry3<f64>],
+        scene: &Scene,
+        t_s: f64,
+        cap_m: f64,
+        exact_below_m: f64,
+    ) -> BodyAnswer {
+        let frame = &frames[body.frame];
+        let centre = frame * body.centre;
+        let mut best = (cap_m, Nearest::Floor);
+        let mut near = false;
+        if body.frame > self.floor_level_frame {
+            let down = frame.rotation.inverse() * -Vector3::z();
+            let z = (frame * body.hull.hull.local_support_point(&down)).z - body.hull.radius_m;
+            if z < exact_below_m {
+                return BodyAnswer::Near;
+            }
+            best.0 = best.0.min(z);
+        }
+        let hull = Posed::Hull(&body.hull.hull, *frame);
+        let visit = |j: usize, best: &mut (f64, Nearest), near: &mut bool| {
+            let o = &scene.obstacles[j];
+            let c = o.center_at(t_s);
+            let reach = best.0 + body.radius_m + o.radius_m;
+            let to_centre = match &o.core {
+                ObstacleCore::Point => (centre - c).norm(),
+                ObstacleCore::Segment(axis) => point_segment_distance(&centre, &c, &(c + axis)),
+                ObstacleCore::Solid(solid) => solid.distance_to_point_below(&c, &centre, reach),
+            };
+            if to_centre >= reach {
+                return;
+            }
+            let limit = best.0 + body.hull.radius_m + o.radius_m;
+            let d =
+                obstacle_distance_below(hull, &o.core, c, limit) - body.hull.radius_m - o.radius_m;
+            if d < exact_below_m {
+                *near = true;
+            } else if d < best.0 {
+                *best = (d, Nearest::Obstacle(j));
+            }
+        };
+        match scene.obstacles.tree() {
+            Some(tree) => tree.visit(&centre, best.0 + body.radius_m, |j| {
+                if !near {
+                    visit(j, &mut best, &mut near);
+                }
+                if near {
+                    f64::NEG_INFINITY
+                } else {
+                    best.0 + body.radius_m
+                }
+            }),
+            None => {
+                for j in 0..scene.obstacles.len() {
+                    visit(j, &mut best, &mut near);
+                    if near {
+                        break;
+                    }
+                }
+            }
+        }
+        if near {
+            BodyAnswer::Near
+        } else {
+            BodyAnswer::Clear(best.0, best.1)
+        }
+    }
+
+    /// Link `l`'s clearance at `t_s` into `entry`, which starts at `cap_m`: its body's bound
+    /// where that answers (asked once per body and query, kept in `answers` by frame; not
+    /// when everything must be exact, `exact_below_m` infinite), else the link's own query
+    /// ([`ArmShapes::link_clearance_posed`]); exact below `exact_below_m`.
+    #[allow(clippy::too_many_arguments)]
+    fn link_entry(
+        &self,
+        l: usize,
+        frames: &[Isometry3<f64>],
+        scene: &Scene,
+        t_s: f64,
+        cap_m: f64,
+        exact_below_m: f64,
+        answers: &mut [BodyAnswer; super::MAX_FRAMES],
+        entry: &mut ArmClearance,
+    ) {
+        *entry = ArmClearance {
+            distance_m: cap_m,
+            link: l,
+            nearest: Nearest::Floor,
+        };
+        let body = self.body_of_link.get(l).copied().flatten();
+        if let (Some(body), true) = (body.map(|b| &self.bodies[b]), exact_below_m.is_finite())
+            && let Some(answer) = answers.get_mut(body.frame)
+        {
+            if *answer == BodyAnswer::Unknown {
+                let exact_below_m = exact_below_m + BODY_BAND_M;
+                *answer = self.body_clearance_posed(body, frames, scene, t_s, cap_m, exact_below_m);
+            }
+            if let BodyAnswer::Clear(d, nearest) = *answer {
+                entry.distance_m = d.min(cap_m);
+                entry.nearest = nearest;
+                return;
+            }
+        }
+        self.link_clearance_posed(l, frames, scene, t_s, entry, exact_below_m);
     }
 
     /// A per-link buffer for [`ArmShapes::clearances`].
@@ -829,10 +1084,12 @@ impl ArmShapes {
     }
 
     /// [`ArmShapes::clearances_posed`] capped at `cap_m`, except that the least clearance
-    /// returned is exact (the per-link entries at `cap_m` are lower bounds): when every link is
-    /// beyond the cap, the least is found by a second query that skips whatever cannot be
-    /// nearer than the nearest found so far. For a check that certifies with the per-link
-    /// bounds and reports the least clearance: far obstacles are not measured link by link.
+    /// returned is exact; the per-link entries are lower bounds, exact below the least found
+    /// before them (a link at or above it is not the least, so its hull's distance, or its
+    /// body's, may stand for it: `LinkHull`, `BodyBound`). When every link is beyond the
+    /// cap, the least is found by a second query that skips whatever cannot be nearer than
+    /// the nearest found so far. For a check that certifies with the per-link bounds and
+    /// reports the least clearance: far obstacles are not measured link by link.
     pub fn clearances_posed_capped(
         &self,
         frames: &[Isometry3<f64>],
@@ -841,7 +1098,30 @@ impl ArmShapes {
         per_link: &mut [ArmClearance],
         cap_m: f64,
     ) -> ArmClearance {
-        let least = self.nearest_posed(frames, scene, t_s, per_link, false, cap_m);
+        crate::preempt::point();
+        let mut least = ArmClearance {
+            distance_m: cap_m,
+            link: 0,
+            nearest: Nearest::Floor,
+        };
+        let mut answers = [BodyAnswer::Unknown; super::MAX_FRAMES];
+        for (l, entry) in per_link.iter_mut().enumerate().take(self.by_link.len()) {
+            // Exact below the least so far: a link at or above it is not the least.
+            let exact_below_m = least.distance_m;
+            self.link_entry(
+                l,
+                frames,
+                scene,
+                t_s,
+                cap_m,
+                exact_below_m,
+                &mut answers,
+                entry,
+            );
+            if entry.distance_m < least.distance_m {
+                least = *entry;
+            }
+        }
         if least.distance_m < cap_m {
             return least;
         }
@@ -881,18 +1161,23 @@ impl ArmShapes {
     ) -> Option<ArmClearance> {
         crate::preempt::point();
         let mut least: Option<ArmClearance> = None;
+        let mut answers = [BodyAnswer::Unknown; super::MAX_FRAMES];
         for (l, (entry, _)) in per_link
             .iter_mut()
             .zip(query)
             .enumerate()
             .filter(|(_, (_, q))| **q)
         {
-            *entry = ArmClearance {
-                distance_m: cap_m,
-                link: l,
-                nearest: Nearest::Floor,
-            };
-            self.link_clearance_posed(l, frames, scene, t_s, entry, exact_below_m);
+            self.link_entry(
+                l,
+                frames,
+                scene,
+                t_s,
+                cap_m,
+                exact_below_m,
+                &mut answers,
+                entry,
+            );
             if least.is_none_or(|c| entry.distance_m < c.distance_m) {
                 least = Some(*entry);
             }
@@ -928,15 +1213,20 @@ impl ArmShapes {
             link: 0,
             nearest: Nearest::Floor,
         };
+        let mut answers = [BodyAnswer::Unknown; super::MAX_FRAMES];
         for k in 0..n {
             let l = (first + k) % n;
             let entry = &mut per_link[l];
-            *entry = ArmClearance {
-                distance_m: cap_m,
-                link: l,
-                nearest: Nearest::Floor,
-            };
-            self.link_clearance_posed(l, frames, scene, 0.0, entry, exact_below_m);
+            self.link_entry(
+                l,
+                frames,
+                scene,
+                0.0,
+                cap_m,
+                exact_below_m,
+                &mut answers,
+                entry,
+            );
             if entry.distance_m < refuse_below_m {
                 return Err(l);
             }
@@ -1070,7 +1360,8 @@ impl ArmShapes {
             return;
         }
         if let Some(h) = link.hull {
-            let d = obstacle_distance(Posed::Hull(&h.hull, *frame), &o.core, c)
+            let limit = entry.distance_m + h.radius_m + o.radius_m;
+            let d = obstacle_distance_below(Posed::Hull(&h.hull, *frame), &o.core, c, limit)
                 - h.radius_m
                 - o.radius_m;
             if d >= entry.distance_m {
@@ -1112,7 +1403,8 @@ impl ArmShapes {
                     continue;
                 }
             }
-            let d = obstacle_distance(posed, &o.core, c) - s.radius_m - o.radius_m;
+            let limit = entry.distance_m + s.radius_m + o.radius_m;
+            let d = obstacle_distance_below(posed, &o.core, c, limit) - s.radius_m - o.radius_m;
             if d < entry.distance_m {
                 entry.distance_m = d;
                 entry.nearest = Nearest::Obstacle(j);
@@ -1458,13 +1750,13 @@ pub(crate) mod tests {
     /// at or above `exact_below_m` is the exact table below it and a lower bound of at least it
     /// above — and the hulls do answer some links (the test would pass vacuously otherwise).
     #[test]
-    fn link_hulls_bound_their_pieces_and_answer_only_at_or_above_the_exact_band() {
+    fn link_and_body_hulls_bound_their_pieces_and_answer_only_at_or_above_the_exact_band() {
         use crate::geometry::{Motion, Solid};
         use rand::{Rng, SeedableRng};
         let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
         let (mut by_hull, mut exact_below, mut checked) = (0, 0, 0);
-        let mut several = 0;
+        let (mut several, mut by_body, mut near_body) = (0, 0, 0);
         // A two-joint arm whose links are a non-convex bracket (decomposed into pieces).
         let bracket = fixtures.join("meshes/bracket.obj");
         let link = |name: &str, z: f64| {
@@ -1511,6 +1803,7 @@ pub(crate) mod tests {
             let n = r.frame_count();
             let mut frames = vec![Isometry3::identity(); n];
             let (mut exact, mut bounded) = (ArmShapes::scratch(&r), ArmShapes::scratch(&r));
+            let mut capped = ArmShapes::scratch(&r);
             for _ in 0..150 {
                 let q = Joints::from_fn(r.dof(), |j| {
                     let joint = &r.joints[j];
@@ -1560,6 +1853,43 @@ pub(crate) mod tests {
                 let (Ok(_), Ok(_)) = (all, some) else {
                     panic!("nothing is refused below −1 m");
                 };
+                // A trajectory point's query: the least exact, every link's a lower bound.
+                let least = shapes.clearances_posed_capped(&frames, &cell, 0.0, &mut capped, cap);
+                let exact_least = exact.iter().map(|e| e.distance_m).fold(cap, f64::min);
+                if exact_least < cap {
+                    assert!(
+                        (least.distance_m - exact_least).abs() < 1e-9,
+                        "{name}: least {} for {exact_least}",
+                        least.distance_m
+                    );
+                }
+                for (l, (c, e)) in capped.iter().zip(&exact).enumerate() {
+                    assert!(c.distance_m <= e.distance_m + 1e-9, "{name} link {l}");
+                }
+                // A body of several links: its hull's answer bounds every one of them and is
+                // given only at or above what it is asked to keep exact.
+                for body in &shapes.bodies {
+                    let links: Vec<usize> = (0..r.links.len())
+                        .filter(|&l| shapes.body_of_link[l].is_some())
+                        .filter(|&l| shapes.shapes[shapes.by_link[l].start].frame == body.frame)
+                        .collect();
+                    assert!(links.len() >= 2, "{name}: a body of one link");
+                    match shapes.body_clearance_posed(body, &frames, &cell, 0.0, cap, band) {
+                        BodyAnswer::Clear(d, _) => {
+                            by_body += 1;
+                            assert!(d >= band, "{name}: body bound {d} below the band {band}");
+                            for &l in &links {
+                                assert!(
+                                    d <= exact[l].distance_m + 1e-9,
+                                    "{name} link {l}: body bound {d} above {}",
+                                    exact[l].distance_m
+                                );
+                            }
+                        }
+                        BodyAnswer::Near => near_body += 1,
+                        BodyAnswer::Unknown => panic!("an answer is asked for"),
+                    }
+                }
                 for (l, (e, b)) in exact.iter().zip(&bounded).enumerate() {
                     checked += 1;
                     assert!(
@@ -1582,6 +1912,10 @@ pub(crate) mod tests {
             }
         }
         assert!(several > 0, "some link is several pieces");
+        assert!(
+            by_body > 0 && near_body > 0,
+            "bodies: {by_body} answered, {near_body} near"
+        );
         assert!(
             by_hull > 0 && exact_below > 0,
             "{by_hull} by hulls, {exact_below} exact below the band of {checked}"

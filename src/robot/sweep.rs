@@ -18,8 +18,10 @@ const SWEEP_DEPTH: u32 = 12;
 
 /// Beyond the safety margin, a trajectory point's clearances are measured link by link up to
 /// this (m) at least, and are lower bounds at the point's cap above it; the point's least
-/// clearance (what the trajectory reports) is exact, and so is each link's least over the
-/// motion where it is below this cap. A point's cap is also above the nearest the arm can be
+/// clearance (what the trajectory reports) is exact. Each link's is exact below the least
+/// found before it, and a lower bound at or above that (a link of several pieces bounded by
+/// their hull, a body of several links by theirs; a robot of single shapes has every link's
+/// least over the motion exact below this cap). A point's cap is also above the nearest the arm can be
 /// there (the last point's least plus how far the arm and the obstacles can have come since),
 /// so the capped query finds the least itself. Between two points a few tens of millimetres
 /// of travel apart, the link-by-link bounds certify a link this far from everything without
@@ -456,8 +458,8 @@ impl Sweep<'_> {
             };
         }
         // The rest is queried at the midpoint (the links the piece leaves uncertified): exact
-        // where it would not keep the margin, a lower bound (a link's hull) beyond, which is
-        // all the certification needs.
+        // where it would not keep the margin, a lower bound (a link's hull, a body's) beyond,
+        // which is all the certification needs.
         if let Some(clearance) = self.shapes.clearances_posed_of(
             frames,
             self.scene,
@@ -701,7 +703,8 @@ mod tests {
             accepted += 1;
             let times = plan.motion.times().to_vec();
             // Each point's reported clearance is exact (its links measured only to a cap), and
-            // each link's least over the points is exact below the margin plus the cap.
+            // each link's least over the points is exact below the margin plus the cap (the
+            // bundled arm's links are single shapes: no hull stands for one).
             let jt = &plan.trajectory;
             let mut exact_link = vec![f64::INFINITY; r.links.len()];
             for ((qk, at), reported) in jt.positions_rad.iter().zip(&jt.t_s).zip(&jt.clearance_m) {
