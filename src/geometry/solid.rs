@@ -718,17 +718,14 @@ impl Solid {
         pose: &Isometry3<f64>,
         limit: f64,
     ) -> f64 {
-        if !(limit > 0.0 && limit < FAR_M) {
-            return self.gjk_distance_below(center, other, pose, f64::INFINITY);
-        }
         self.gjk_distance_below(center, other, pose, limit)
     }
 
     /// The least over the solid's pieces of [`Solid::piece_gjk`] (swept), exact below `limit`
-    /// and at least `limit` at or above it (`f64::INFINITY`: exact; a positive limit): a
-    /// mesh's pieces nearest first by a lower bound (each piece's bounding ball against
-    /// `other`'s support plane facing it, a separating axis), stopping at the first whose
-    /// bound is no nearer than the nearest found.
+    /// and at least `limit` at or above it (`f64::INFINITY`, or a limit not above zero:
+    /// exact): a mesh's pieces nearest first by a lower bound (each piece's bounding ball
+    /// against `other`'s support plane facing it, a separating axis), stopping at the first
+    /// whose bound is no nearer than the nearest found.
     fn gjk_distance_below<S: SupportMap + ?Sized>(
         &self,
         center: &Point3<f64>,
@@ -736,6 +733,7 @@ impl Solid {
         pose: &Isometry3<f64>,
         limit: f64,
     ) -> f64 {
+        let limit = if limit > 0.0 { limit } else { f64::INFINITY };
         let SolidKind::Hulls(h) = &self.kind else {
             return self.piece_gjk(0, true, center, other, pose, limit);
         };
@@ -815,12 +813,11 @@ impl Solid {
         )
     }
 
-    /// GJK / EPA's signed distance between piece `piece` of this solid (centred on `center`)
-    /// and `other` posed by `pose` (world); apart, the certified support-plane bound.
     /// GJK / EPA's signed distance between piece `piece` of this solid (centred on `center`),
     /// swept (`swept`) or as it is unswept, and `other` posed by `pose` (world); apart, the
-    /// certified support-plane bound. Exact below `limit`, at least `limit` at or above it (GJK stops at a separating
-    /// direction that shows it; `f64::INFINITY` or a limit not above zero: exact).
+    /// certified support-plane bound. Exact below `limit`, at least `limit` at or above it
+    /// (GJK stops at a separating direction that shows it; `f64::INFINITY` or a limit not
+    /// above zero: exact).
     fn piece_gjk<S: SupportMap + ?Sized>(
         &self,
         piece: usize,

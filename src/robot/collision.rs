@@ -432,6 +432,23 @@ fn obstacle_distance_below(
     }
 }
 
+/// The distance from `centre` (a link's or a body's bounding sphere) to obstacle `o`'s core
+/// centred on `c`, where it is below `reach`; at or above it, at least `reach` (a solid is
+/// bounded by its own sphere first). A sphere of radius `r` is skipped when this is at least
+/// `r` plus the obstacle's radius plus the best so far.
+fn centre_to_obstacle(
+    centre: &Point3<f64>,
+    o: &crate::geometry::Obstacle,
+    c: Point3<f64>,
+    reach: f64,
+) -> f64 {
+    match &o.core {
+        ObstacleCore::Point => (centre - c).norm(),
+        ObstacleCore::Segment(axis) => point_segment_distance(centre, &c, &(c + axis)),
+        ObstacleCore::Solid(solid) => solid.distance_to_point_below(&c, centre, reach),
+    }
+}
+
 impl Core {
     /// Height of the core's lowest point posed by `frame` (a hull's is its support point
     /// towards −z, found by climbing, not by posing every vertex).
@@ -569,23 +586,6 @@ fn gjk<A: SupportMap + ?Sized, B: SupportMap + ?Sized>(
     contact_support_map_support_map(pos12, a, b, PREDICTION_M).map_or(PREDICTION_M, |c| c.dist)
 }
 
-/// An iterator of a known length (for [`LinkHull::of`] over a body's links).
-struct ExactLen<I>(I, usize);
-
-impl<I: Iterator> Iterator for ExactLen<I> {
-    type Item = I::Item;
-    fn next(&mut self) -> Option<I::Item> {
-        let x = self.0.next();
-        self.1 = self.1.saturating_sub(usize::from(x.is_some()));
-        x
-    }
-    fn size_hint(&self) -> (usize, Option<usize>) {
-        (self.1, Some(self.1))
-    }
-}
-
-impl<I: Iterator> ExactSizeIterator for ExactLen<I> {}
-
 /// One posable shape: its link, the link's frame, its core and radius, and the primitive.
 #[derive(Debug, Clone)]
 struct Posable {
@@ -616,18 +616,20 @@ struct LinkHull {
 impl LinkHull {
     /// The hull of `shapes` (one link's, or one body's), `None` unless they are several and
     /// every one is a convex piece (a single piece is its own hull: it would be queried twice).
-    fn of<'s>(shapes: impl ExactSizeIterator<Item = &'s Posable>) -> Option<LinkHull> {
-        if shapes.len() < 2 {
-            return None;
-        }
+    fn of<'s>(shapes: impl IntoIterator<Item = &'s Posable>) -> Option<LinkHull> {
         let mut points = Vec::new();
         let mut rounding = 0.0f64;
+        let mut count = 0;
         for s in shapes {
+            count += 1;
             let Shape::Convex { piece, .. } = &s.primitive else {
                 return None;
             };
             points.extend_from_slice(&piece.points);
             rounding = rounding.max(s.radius_m);
+        }
+        if count < 2 {
+            return None;
         }
         let (hp, ht) = parry3d_f64::transformation::try_convex_hull(&points).ok()?;
         let (hull, radius_m) = Hull::coarse(&hp, &ht);
@@ -667,6 +669,28 @@ enum BodyAnswer {
     Clear(f64, Nearest),
     /// Something is nearer than `exact_below_m` to the hull: the links answer one by one.
     Near,
+}
+
+/// One whole-arm query link by link: the arm posed by `frames`, the scene at `t_s`, the cap
+/// every link's clearance starts at, and what each body's bound gave (by frame).
+struct BodyQuery<'a> {
+    frames: &'a [Isometry3<f64>],
+    scene: &'a Scene,
+    t_s: f64,
+    cap_m: f64,
+    answers: [BodyAnswer; super::MAX_FRAMES],
+}
+
+impl<'a> BodyQuery<'a> {
+    fn new(frames: &'a [Isometry3<f64>], scene: &'a Scene, t_s: f64, cap_m: f64) -> Self {
+        Self {
+            frames,
+            scene,
+            t_s,
+            cap_m,
+            answers: [BodyAnswer::Unknown; super::MAX_FRAMES],
+        }
+    }
 }
 
 /// One link's query against the obstacles: its shapes, its frame's pose, its bounding sphere
@@ -844,8 +868,7 @@ impl ArmShapes {
             let pieces = links
                 .iter()
                 .flat_map(|&l| shapes[by_link[l].clone()].iter());
-            let count = links.iter().map(|&l| by_link[l].len()).sum();
-            let Some(hull) = LinkHull::of(ExactLen(pieces, count)) else {
+            let Some(hull) = LinkHull::of(pieces) else {
                 continue;
             };
             let centre = Point3::from(
@@ -901,12 +924,7 @@ impl ArmShapes {
             let o = &scene.obstacles[j];
             let c = o.center_at(t_s);
             let reach = best.0 + body.radius_m + o.radius_m;
-            let to_centre = match &o.core {
-                ObstacleCore::Point => (centre - c).norm(),
-                ObstacleCore::Segment(axis) => point_segment_distance(&centre, &c, &(c + axis)),
-                ObstacleCore::Solid(solid) => solid.distance_to_point_below(&c, &centre, reach),
-            };
-            if to_centre >= reach {
+            if centre_to_obstacle(&centre, o, c, reach) >= reach {
                 return;
             }
             let limit = best.0 + body.hull.radius_m + o.radius_m;
@@ -945,22 +963,24 @@ impl ArmShapes {
         }
     }
 
-    /// Link `l`'s clearance at `t_s` into `entry`, which starts at `cap_m`: its body's bound
-    /// where that answers (asked once per body and query, kept in `answers` by frame; not
-    /// when everything must be exact, `exact_below_m` infinite), else the link's own query
+    /// Link `l`'s clearance in `query` into `entry`, which starts at the query's cap: its
+    /// body's bound where that answers (asked once per body and query; not when everything
+    /// must be exact, `exact_below_m` infinite), else the link's own query
     /// ([`ArmShapes::link_clearance_posed`]); exact below `exact_below_m`.
-    #[allow(clippy::too_many_arguments)]
     fn link_entry(
         &self,
+        query: &mut BodyQuery<'_>,
         l: usize,
-        frames: &[Isometry3<f64>],
-        scene: &Scene,
-        t_s: f64,
-        cap_m: f64,
         exact_below_m: f64,
-        answers: &mut [BodyAnswer; super::MAX_FRAMES],
         entry: &mut ArmClearance,
     ) {
+        let BodyQuery {
+            frames,
+            scene,
+            t_s,
+            cap_m,
+            ..
+        } = *query;
         *entry = ArmClearance {
             distance_m: cap_m,
             link: l,
@@ -968,7 +988,7 @@ impl ArmShapes {
         };
         let body = self.body_of_link.get(l).copied().flatten();
         if let (Some(body), true) = (body.map(|b| &self.bodies[b]), exact_below_m.is_finite())
-            && let Some(answer) = answers.get_mut(body.frame)
+            && let Some(answer) = query.answers.get_mut(body.frame)
         {
             if *answer == BodyAnswer::Unknown {
                 let exact_below_m = exact_below_m + BODY_BAND_M;
@@ -1104,20 +1124,11 @@ impl ArmShapes {
             link: 0,
             nearest: Nearest::Floor,
         };
-        let mut answers = [BodyAnswer::Unknown; super::MAX_FRAMES];
+        let mut posed = BodyQuery::new(frames, scene, t_s, cap_m);
         for (l, entry) in per_link.iter_mut().enumerate().take(self.by_link.len()) {
             // Exact below the least so far: a link at or above it is not the least.
             let exact_below_m = least.distance_m;
-            self.link_entry(
-                l,
-                frames,
-                scene,
-                t_s,
-                cap_m,
-                exact_below_m,
-                &mut answers,
-                entry,
-            );
+            self.link_entry(&mut posed, l, exact_below_m, entry);
             if entry.distance_m < least.distance_m {
                 least = *entry;
             }
@@ -1161,23 +1172,14 @@ impl ArmShapes {
     ) -> Option<ArmClearance> {
         crate::preempt::point();
         let mut least: Option<ArmClearance> = None;
-        let mut answers = [BodyAnswer::Unknown; super::MAX_FRAMES];
+        let mut posed = BodyQuery::new(frames, scene, t_s, cap_m);
         for (l, (entry, _)) in per_link
             .iter_mut()
             .zip(query)
             .enumerate()
             .filter(|(_, (_, q))| **q)
         {
-            self.link_entry(
-                l,
-                frames,
-                scene,
-                t_s,
-                cap_m,
-                exact_below_m,
-                &mut answers,
-                entry,
-            );
+            self.link_entry(&mut posed, l, exact_below_m, entry);
             if least.is_none_or(|c| entry.distance_m < c.distance_m) {
                 least = Some(*entry);
             }
@@ -1213,20 +1215,11 @@ impl ArmShapes {
             link: 0,
             nearest: Nearest::Floor,
         };
-        let mut answers = [BodyAnswer::Unknown; super::MAX_FRAMES];
+        let mut posed = BodyQuery::new(frames, scene, 0.0, cap_m);
         for k in 0..n {
             let l = (first + k) % n;
             let entry = &mut per_link[l];
-            self.link_entry(
-                l,
-                frames,
-                scene,
-                0.0,
-                cap_m,
-                exact_below_m,
-                &mut answers,
-                entry,
-            );
+            self.link_entry(&mut posed, l, exact_below_m, entry);
             if entry.distance_m < refuse_below_m {
                 return Err(l);
             }
@@ -1351,12 +1344,7 @@ impl ArmShapes {
         } = *link;
         let c = o.center_at(t_s);
         let reach = entry.distance_m + sphere_radius + o.radius_m;
-        let to_centre = match &o.core {
-            ObstacleCore::Point => (centre - c).norm(),
-            ObstacleCore::Segment(axis) => point_segment_distance(&centre, &c, &(c + axis)),
-            ObstacleCore::Solid(solid) => solid.distance_to_point_below(&c, &centre, reach),
-        };
-        if to_centre >= reach {
+        if centre_to_obstacle(&centre, o, c, reach) >= reach {
             return;
         }
         if let Some(h) = link.hull {
