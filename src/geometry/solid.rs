@@ -302,52 +302,71 @@ impl Hulls {
 
 /// A solid: its shape, the orientation of its own axes in the world, and a sweep (the
 /// Minkowski sum with the segment from 0 to `sweep_m`, world frame; zero for the solid itself).
+/// Built by its constructors only, which also work out its bounding sphere once (every
+/// whole-arm query tests it against each link piece near the solid: on MotionBenchMaker's
+/// Panda, worked out per test it was 4 % of a plan's instructions).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Solid {
     pub kind: SolidKind,
     pub rotation: UnitQuaternion<f64>,
     pub sweep_m: Vector3<f64>,
+    /// [`Solid::bounding_sphere`], worked out by [`Solid::bounded`].
+    bound: (Vector3<f64>, f64),
+}
+
+/// `√(x² + y²)`: the lengths here are within the scene's range (kilometres at most, checked
+/// where obstacles are read), so the squares cannot overflow, and it costs a few instructions
+/// where `f64::hypot`, which guards against that, costs a library call (a cylinder's support
+/// point in every GJK step).
+fn planar_norm(x: f64, y: f64) -> f64 {
+    (x * x + y * y).sqrt()
 }
 
 impl Solid {
     /// A box of full sizes `size_m`, oriented by `rotation`.
     pub fn cuboid(size_m: Vector3<f64>, rotation: UnitQuaternion<f64>) -> Self {
-        Self {
-            kind: SolidKind::Cuboid {
+        Self::bounded(
+            SolidKind::Cuboid {
                 half_m: size_m / 2.0,
             },
             rotation,
-            sweep_m: Vector3::zeros(),
-        }
+            Vector3::zeros(),
+        )
+    }
+
+    /// The solid of `kind`, `rotation` and `sweep_m`, with its bounding sphere worked out.
+    fn bounded(kind: SolidKind, rotation: UnitQuaternion<f64>, sweep_m: Vector3<f64>) -> Self {
+        let mut solid = Self {
+            kind,
+            rotation,
+            sweep_m,
+            bound: (Vector3::zeros(), 0.0),
+        };
+        let (offset, r) = solid.shape_bound();
+        solid.bound = (offset + sweep_m / 2.0, r + sweep_m.norm() / 2.0);
+        solid
     }
 
     /// A cylinder of `length_m` along its own z and `radius_m`, oriented by `rotation`.
     pub fn cylinder(length_m: f64, radius_m: f64, rotation: UnitQuaternion<f64>) -> Self {
-        Self {
-            kind: SolidKind::Cylinder {
+        Self::bounded(
+            SolidKind::Cylinder {
                 half_length_m: length_m / 2.0,
                 radius_m,
             },
             rotation,
-            sweep_m: Vector3::zeros(),
-        }
+            Vector3::zeros(),
+        )
     }
 
     /// A mesh's convex pieces (in the mesh's coordinates, shared), oriented by `rotation`.
     pub fn hulls(hulls: Arc<Hulls>, rotation: UnitQuaternion<f64>) -> Self {
-        Self {
-            kind: SolidKind::Hulls(hulls),
-            rotation,
-            sweep_m: Vector3::zeros(),
-        }
+        Self::bounded(SolidKind::Hulls(hulls), rotation, Vector3::zeros())
     }
 
     /// The same solid swept further along `extra_m` (world frame).
     pub fn swept_by(&self, extra_m: Vector3<f64>) -> Self {
-        Self {
-            sweep_m: self.sweep_m + extra_m,
-            ..self.clone()
-        }
+        Self::bounded(self.kind.clone(), self.rotation, self.sweep_m + extra_m)
     }
 
     /// How many convex pieces the solid is (1 but for a mesh).
@@ -362,21 +381,22 @@ impl Solid {
     /// itself for a box or a cylinder.
     pub fn piece(&self, i: usize) -> Solid {
         match &self.kind {
-            SolidKind::Hulls(h) => Solid {
-                kind: SolidKind::Hulls(Arc::new(Hulls {
+            SolidKind::Hulls(h) => Solid::bounded(
+                SolidKind::Hulls(Arc::new(Hulls {
                     pieces: vec![h.pieces[i].clone()],
                     bound: h.pieces[i].bound,
                 })),
-                ..self.clone()
-            },
+                self.rotation,
+                self.sweep_m,
+            ),
             _ => self.clone(),
         }
     }
 
     /// The solid with every length times `k` (> 0), about its centre.
     pub fn scaled(&self, k: f64) -> Self {
-        Self {
-            kind: match &self.kind {
+        Self::bounded(
+            match &self.kind {
                 SolidKind::Cuboid { half_m } => SolidKind::Cuboid { half_m: half_m * k },
                 SolidKind::Hulls(h) => SolidKind::Hulls(Arc::new(h.scaled(k))),
                 SolidKind::Cylinder {
@@ -387,9 +407,9 @@ impl Solid {
                     radius_m: radius_m * k,
                 },
             },
-            rotation: self.rotation,
-            sweep_m: self.sweep_m * k,
-        }
+            self.rotation,
+            self.sweep_m * k,
+        )
     }
 
     /// A sphere that holds the unswept shape: its centre's offset from the solid's centre
@@ -400,7 +420,7 @@ impl Solid {
             SolidKind::Cylinder {
                 half_length_m,
                 radius_m,
-            } => (Vector3::zeros(), half_length_m.hypot(*radius_m)),
+            } => (Vector3::zeros(), planar_norm(*half_length_m, *radius_m)),
             SolidKind::Hulls(h) => (self.rotation * h.bound.0.coords, h.bound.1),
         }
     }
@@ -408,8 +428,7 @@ impl Solid {
     /// A sphere that holds the solid (sweep included): its centre's offset from the obstacle's
     /// centre and its radius.
     pub fn bounding_sphere(&self) -> (Vector3<f64>, f64) {
-        let (offset, r) = self.shape_bound();
-        (offset + self.sweep_m / 2.0, r + self.sweep_m.norm() / 2.0)
+        self.bound
     }
 
     /// The radius of the largest ball inside the unswept shape (the §1b length scale); for a
@@ -457,9 +476,9 @@ impl Solid {
                 half_length_m,
                 radius_m,
             } => {
-                let dr = local.x.hypot(local.y) - radius_m;
+                let dr = planar_norm(local.x, local.y) - radius_m;
                 let dz = local.z.abs() - half_length_m;
-                (dr.max(0.0).hypot(dz.max(0.0)), dr.max(dz).min(0.0))
+                (planar_norm(dr.max(0.0), dz.max(0.0)), dr.max(dz).min(0.0))
             }
         };
         if outside > 0.0 { outside } else { inside }
@@ -537,7 +556,7 @@ impl Solid {
                 half_length_m,
                 radius_m,
             } => {
-                let r = local.x.hypot(local.y);
+                let r = planar_norm(local.x, local.y);
                 let k = if r > *radius_m { radius_m / r } else { 1.0 };
                 Vector3::new(
                     local.x * k,
@@ -1009,7 +1028,7 @@ impl SupportMap for Oriented<'_> {
                 half_length_m,
                 radius_m,
             } => {
-                let r = d.x.hypot(d.y);
+                let r = planar_norm(d.x, d.y);
                 let (x, y) = if r > 0.0 {
                     (d.x / r * radius_m, d.y / r * radius_m)
                 } else {
@@ -1074,7 +1093,7 @@ mod tests {
                 half_length_m,
                 radius_m,
             } => {
-                let r = local.x.hypot(local.y);
+                let r = planar_norm(local.x, local.y);
                 inside = r < radius_m && local.z.abs() < half_length_m;
                 depth = (radius_m - r).min(half_length_m - local.z.abs());
                 for i in 0..=n {
@@ -1370,6 +1389,39 @@ mod tests {
         let e = Hull::new((0..8).map(cube).collect(), vec![[0, 1, 9]]).expect_err("index");
         assert!(e.contains("does not exist"), "{e}");
         assert!(Hulls::new(Vec::new()).is_err());
+    }
+
+    #[test]
+    fn every_solid_lies_in_the_bounding_sphere_its_constructor_worked_out() {
+        let c = Point3::new(0.1, 0.2, 0.3);
+        let mesh = two_hulls();
+        let solids = [
+            Solid::cuboid(Vector3::new(0.1, 0.2, 0.3), tilted()),
+            Solid::cylinder(0.4, 0.05, tilted()),
+            mesh.clone(),
+            mesh.piece(1),
+            mesh.scaled(2.5),
+            Solid::cylinder(0.4, 0.05, tilted()).swept_by(Vector3::new(0.3, 0.0, -0.2)),
+            Solid::cuboid(Vector3::new(0.1, 0.2, 0.3), tilted())
+                .swept_by(Vector3::new(0.2, -0.1, 0.05))
+                .scaled(0.5),
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for (k, solid) in solids.iter().enumerate() {
+            let (offset, r) = solid.bounding_sphere();
+            for _ in 0..400 {
+                let p = c + Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+                let d = solid.distance_to_point(&c, &p);
+                let sphere = (p - (c + offset)).norm() - r;
+                assert!(
+                    sphere <= d + 1e-9,
+                    "solid {k}: the sphere cuts it ({sphere} > {d})"
+                );
+                // The solid's nearest point to `p` is inside the sphere too.
+                let q = solid.nearest_point(&c, &p);
+                assert!((q - (c + offset)).norm() <= r + 1e-9, "solid {k}");
+            }
+        }
     }
 
     #[test]

@@ -17,10 +17,14 @@
 //! clearances `c_a`, `c_b` at the ends and the body's own travel bound
 //! `D_f = Σ_j R_f,j |Δq_j|` ([`Robot::link_sweep_m`]: the shoulder moves far less than the
 //! gripper), the body's clearance anywhere on the segment is at least `(c_a + c_b − D_f) / 2`.
+//! Where that does not certify the body, `R_f,j` is bounded by where the body is at the
+//! segment's ends ([`BodySweep`]: a folded arm's gripper is much nearer the shoulder's axes
+//! than the arm's reach) and the bound tried again.
 //! Self pair by self pair, with distances `s_a`, `s_b` at the ends, the pair's distance is at
 //! least `(s_a + s_b − D_p) / 2` with `D_p = Σ_j W_p,j |Δq_j|` ([`Robot::pair_sweep_m`]: only
 //! the joints that move one link of the pair and not the other change its distance; the
-//! whole arm's `(min s_a + min s_b − 2D) / 2` is tried first). A segment whose bounds do not
+//! whole arm's `(min s_a + min s_b − 2D) / 2` is tried first, and where `D_p` fails, each
+//! `W_p,j` at most the moved link's body's pose-bounded rate). A segment whose bounds do not
 //! keep the margin for every body and a positive distance for every pair is split at its
 //! midpoint, to [`EDGE_DEPTH`] levels, and refused beyond. At a midpoint only what the piece's
 //! bounds leave uncertified is queried — the obstacles, or one pair — and the rest bounded
@@ -31,6 +35,13 @@
 //! between a link of several convex pieces may be bounded by the hull of all of them — one
 //! query instead of one per piece (a gripper's fingers are thirteen each), while whether a
 //! pose is accepted is still decided exactly.
+//!
+//! Ours, measured on MotionBenchMaker (3 problems per family, 21 per robot, callgrind): the
+//! pose-bounded rates took a quarter to a third of the midpoints away (Panda 49,000 → 36,400)
+//! and 3.6 % of the UR5's plan instructions (the radii cost a distance per body and joint at
+//! every pose; the Panda, whose queries are cheaper, broke even). Worked out only where the
+//! configuration-free bound fails and from one sphere per body: with every piece's bounds
+//! and every link's sphere, both robots were slower (UR5 +2 %, Panda +8 %).
 //!
 //! Ours, measured on MotionBenchMaker's UR5 (3 problems per family, 21): the hulls cut the
 //! median plan from 79 to 69 ms, with the same pose checks to within 1 %; the links of the
@@ -64,8 +75,9 @@ use std::rc::Rc;
 
 use nalgebra::Isometry3;
 
+use crate::robot::body_sweep::BodySweep;
 use crate::robot::collision::{ArmClearance, ArmShapes, PREDICTION_M, SELF_EXACT_M};
-use crate::robot::{Joints, MAX_FRAMES, Robot};
+use crate::robot::{Joints, MAX_DOF, MAX_FRAMES, Robot};
 
 /// Bisection depth of an edge check (a segment is split into at most 2¹⁰ pieces).
 pub const EDGE_DEPTH: u32 = 10;
@@ -134,6 +146,16 @@ struct Clear {
     /// below [`SELF_EXACT_M`], a lower bound of at least that above. Shared by the tree node
     /// and the pieces that end at it.
     own: Rc<[f64]>,
+    /// Each body's distances from the joints' axes ([`BodySweep::radii_at`], in its order):
+    /// upper bounds, for the pose-dependent travel bounds of the pieces that end here.
+    radii: Rc<[Joints]>,
+}
+
+/// A piece of a segment being certified: its joints' travels and the arm-travel bound (body
+/// by body, [`Checker::piece`] leaves the rest in the checker's tables).
+struct Piece {
+    travel: Joints,
+    d: f64,
 }
 
 /// The whole-arm validity checks of a static scene.
@@ -146,11 +168,21 @@ struct Checker<'a> {
     /// margin, nor by the points between nodes).
     extra_margin_m: f64,
     scratch: Vec<ArmClearance>,
-    /// Each frame's travel bound per unit of each joint's motion: the largest of its links'
-    /// ([`Robot::link_sweep_m`]); frames without shapes are not listed.
-    frame_sweep: Vec<(usize, Joints)>,
+    /// The bodies (the links with shapes on one frame) and their travel bounds.
+    bodies: BodySweep,
     /// [`Robot::pair_sweep_m`] of each checked self pair (`robot.self_collision.checked`).
     pair_sweep: Vec<Joints>,
+    /// For each checked self pair, the body of the link its joints move (the one farther
+    /// along the chain: every joint that moves one link of the pair and not the other moves
+    /// that one), whose rates bound the pair's; `None` where the joints move different ones.
+    pair_moved: Vec<Option<usize>>,
+    /// On the piece being certified ([`Checker::piece`]): each checked pair's change bound,
+    /// each body's travel bound and its joints' rates ([`BodySweep::travel_m`]).
+    pair_change: Vec<f64>,
+    body_m: Vec<f64>,
+    rates: Vec<[f64; MAX_DOF]>,
+    /// Scratch for a pose's radii.
+    radii: Vec<Joints>,
     /// The pieces of the segment [`Checker::edge`] is certifying (kept for its buffer).
     pieces: std::collections::VecDeque<(Joints, Clear, Joints, Clear, u32)>,
     /// Whose deadline (or cancellation) stops the checks.
@@ -174,22 +206,31 @@ impl<'a> Checker<'a> {
         extra_margin_m: f64,
         ctx: Option<&'a PlanContext>,
     ) -> Self {
-        let mut frame_sweep: Vec<(usize, Joints)> = Vec::new();
-        for (l, link) in robot.links.iter().enumerate() {
-            if link.shapes.is_empty() || link.frame >= MAX_FRAMES {
-                continue;
-            }
-            let r = &robot.link_sweep_m[l];
-            match frame_sweep.iter_mut().find(|(f, _)| *f == link.frame) {
-                Some((_, bound)) => {
-                    for j in 0..bound.len() {
-                        bound[j] = bound[j].max(r[j]);
+        let bodies = BodySweep::new(robot);
+        let n_bodies = bodies.len();
+        let body_of =
+            |l: usize| (0..bodies.len()).find(|&i| bodies.frame(i) == robot.links[l].frame);
+        let pair_moved = robot
+            .self_collision
+            .checked
+            .iter()
+            .map(|&(la, lb)| {
+                let moved = (0..robot.dof()).filter_map(|j| {
+                    match (
+                        robot.link_sweep_m[la][j] > 0.0,
+                        robot.link_sweep_m[lb][j] > 0.0,
+                    ) {
+                        (true, false) => Some(la),
+                        (false, true) => Some(lb),
+                        _ => None,
                     }
-                }
-                None => frame_sweep.push((link.frame, *r)),
-            }
-        }
-        let pair_sweep = robot
+                });
+                let mut moved = moved.map(body_of);
+                let first = moved.next().flatten();
+                moved.all(|b| b == first).then_some(first).flatten()
+            })
+            .collect();
+        let pair_sweep: Vec<Joints> = robot
             .self_collision
             .checked
             .iter()
@@ -202,8 +243,13 @@ impl<'a> Checker<'a> {
             margin_m,
             extra_margin_m,
             scratch: ArmShapes::scratch(robot),
-            frame_sweep,
+            bodies,
+            pair_change: vec![0.0; pair_sweep.len()],
+            body_m: vec![0.0; n_bodies],
+            rates: vec![[0.0; MAX_DOF]; n_bodies],
+            radii: vec![Joints::zeros(robot.dof()); n_bodies],
             pair_sweep,
+            pair_moved,
             pieces: std::collections::VecDeque::new(),
             ctx,
             env_queries: 0,
@@ -238,10 +284,10 @@ impl<'a> Checker<'a> {
         if !self.robot.within_limits(q) {
             return None;
         }
-        let (env_m, by_frame) = self.env_at(q)?;
         let mut frames = [Isometry3::identity(); MAX_FRAMES];
         let n = self.robot.frame_count().min(MAX_FRAMES);
         self.robot.frames(q, &mut frames[..n]);
+        let (env_m, by_frame) = self.env_at(&frames[..n])?;
         let own: Rc<[f64]> = self
             .robot
             .self_collision
@@ -253,12 +299,69 @@ impl<'a> Checker<'a> {
             })
             .collect();
         let self_m = own.iter().copied().fold(PREDICTION_M, f64::min);
-        (self_m > 0.0 && self_m >= self.robot.self_margin_m).then_some(Clear {
+        if !(self_m > 0.0 && self_m >= self.robot.self_margin_m) {
+            return None;
+        }
+        Some(Clear {
             env_m,
             by_frame,
             self_m,
             own,
+            radii: self.radii_at(&frames[..n]),
         })
+    }
+
+    /// Each body's radii at the pose of `frames` ([`BodySweep::radii_at`]).
+    fn radii_at(&mut self, frames: &[Isometry3<f64>]) -> Rc<[Joints]> {
+        self.bodies.radii_at(frames, &mut self.radii);
+        Rc::from(&self.radii[..])
+    }
+
+    /// The piece from `a` to `b`: its travels and arm-travel bound. The bodies' and the
+    /// pairs' bounds on it are worked out when first asked for ([`Checker::body_travel_m`],
+    /// [`Checker::pair_change_m`]).
+    fn piece(&mut self, a: &Joints, b: &Joints) -> Piece {
+        self.body_m.fill(f64::NAN);
+        self.pair_change.fill(f64::NAN);
+        Piece {
+            travel: a.zip_map(b, |x, y| (y - x).abs()),
+            d: self.robot.travel_bound_m(a, b),
+        }
+    }
+
+    /// Body `i`'s travel bound on the piece ([`BodySweep::travel_m`], from the radii at its
+    /// ends), and its joints' rates into `rates[i]`.
+    fn body_travel_m(&mut self, i: usize, piece: &Piece, ca: &Clear, cb: &Clear) -> f64 {
+        if self.body_m[i].is_nan() {
+            self.body_m[i] = self.bodies.travel_m(
+                i,
+                &piece.travel,
+                &ca.radii[i],
+                &cb.radii[i],
+                &mut self.rates[i],
+            );
+        }
+        self.body_m[i]
+    }
+
+    /// How much self pair `p`'s distance can change along the piece: each joint that moves
+    /// one of its links and not the other at the pair's weight ([`Robot::pair_sweep_m`]), or
+    /// at the moved link's body's rate where that is less ([`BodySweep`]).
+    fn pair_change_m(&mut self, p: usize, piece: &Piece, ca: &Clear, cb: &Clear) -> f64 {
+        if self.pair_change[p].is_nan() {
+            let w = self.pair_sweep[p];
+            self.pair_change[p] = match self.pair_moved[p] {
+                Some(i) => {
+                    self.body_travel_m(i, piece, ca, cb);
+                    let rate = &self.rates[i];
+                    (0..w.len())
+                        .map(|j| piece.travel[j] * w[j].min(rate[j]))
+                        .sum()
+                }
+                None => piece.travel.dot(&w),
+            };
+        }
+        self.pair_change[p]
     }
 
     /// Whether the joint-space segment between two checked poses is certified clear (module
@@ -275,17 +378,16 @@ impl<'a> Checker<'a> {
             let Some((a, ca, b, cb, depth)) = pieces.pop_front() else {
                 break true;
             };
-            // The piece's joint travels and arm-travel bound, for its bounds and its midpoint's.
-            let travel = a.zip_map(&b, |x, y| (y - x).abs());
-            let d = self.robot.travel_bound_m(&a, &b);
-            if self.piece_clear(&travel, d, &ca, &cb) {
+            // The piece's joint travels and travel bounds, for its bounds and its midpoint's.
+            let piece = self.piece(&a, &b);
+            if self.piece_clear(&piece, &ca, &cb) {
                 continue;
             }
             if depth == 0 {
                 break false;
             }
             let mid: Joints = Joints::from_fn(a.len(), |j| 0.5 * (a[j] + b[j]));
-            match self.midpoint(&travel, d, &ca, &cb, &mid) {
+            match self.midpoint(&piece, &ca, &cb, &mid) {
                 Some(cm) => {
                     pieces.push_back((a, ca, mid, cm.clone(), depth - 1));
                     pieces.push_back((mid, cm, b, cb, depth - 1));
@@ -298,27 +400,35 @@ impl<'a> Checker<'a> {
     }
 
     /// Whether the bounds of the module docs certify a piece as it is: its ends' clearances
-    /// `ca`, `cb`, its joints' travels `travel` and its arm-travel bound `d`.
-    fn piece_clear(&self, travel: &Joints, d: f64, ca: &Clear, cb: &Clear) -> bool {
+    /// `ca`, `cb`, its joints' travels and its arm-travel bound.
+    fn piece_clear(&mut self, piece: &Piece, ca: &Clear, cb: &Clear) -> bool {
         // The whole arm's self bound first (both links moving by `d`), then pair by pair.
-        let self_ok = (ca.self_m + cb.self_m - 2.0 * d) / 2.0 > 0.0
-            || (0..self.pair_sweep.len()).all(|p| self.pair_certified(p, travel, ca, cb));
-        self_ok && self.env_certified(travel, d, ca, cb)
+        let self_ok = (ca.self_m + cb.self_m - 2.0 * piece.d) / 2.0 > 0.0
+            || (0..self.pair_sweep.len()).all(|p| self.pair_certified(p, piece, ca, cb));
+        self_ok && self.env_certified(piece, ca, cb)
     }
 
-    /// Whether the obstacle bound keeps the margin on the piece whose joints travel `travel`
-    /// (arm-travel bound `d`) between ends of clearances `ca` and `cb`: the whole arm's, or
-    /// body by body.
-    fn env_certified(&self, travel: &Joints, d: f64, ca: &Clear, cb: &Clear) -> bool {
-        (ca.env_m + cb.env_m - d) / 2.0 >= self.margin_m
-            || self.frame_sweep.iter().all(|(f, r)| {
-                (ca.by_frame[*f] + cb.by_frame[*f] - travel.dot(r)) / 2.0 >= self.margin_m
-            })
+    /// Whether the obstacle bound keeps the margin on the piece between ends of clearances
+    /// `ca` and `cb`: the whole arm's, or body by body (each body's configuration-free bound
+    /// first, then its pose-dependent one).
+    fn env_certified(&mut self, piece: &Piece, ca: &Clear, cb: &Clear) -> bool {
+        if (ca.env_m + cb.env_m - piece.d) / 2.0 >= self.margin_m {
+            return true;
+        }
+        (0..self.bodies.len()).all(|i| {
+            let f = self.bodies.frame(i);
+            let ends = ca.by_frame[f] + cb.by_frame[f];
+            (ends - piece.travel.dot(self.bodies.sweep(i))) / 2.0 >= self.margin_m
+                || (ends - self.body_travel_m(i, piece, ca, cb)) / 2.0 >= self.margin_m
+        })
     }
 
-    /// Whether self pair `p`'s bound stays positive on the piece whose joints travel `travel`.
-    fn pair_certified(&self, p: usize, travel: &Joints, ca: &Clear, cb: &Clear) -> bool {
-        (ca.own[p] + cb.own[p] - travel.dot(&self.pair_sweep[p])) / 2.0 > 0.0
+    /// Whether self pair `p`'s bound stays positive on the piece (its configuration-free
+    /// bound first, then [`Checker::pair_change_m`]).
+    fn pair_certified(&mut self, p: usize, piece: &Piece, ca: &Clear, cb: &Clear) -> bool {
+        let ends = ca.own[p] + cb.own[p];
+        (ends - piece.travel.dot(&self.pair_sweep[p])) / 2.0 > 0.0
+            || (ends - self.pair_change_m(p, piece, ca, cb)) / 2.0 > 0.0
     }
 
     /// The clearances at `mid`, the midpoint of a piece (joint travels `travel`, arm-travel
@@ -331,52 +441,41 @@ impl<'a> Checker<'a> {
     /// the other bodies' links are queried. `None` when a queried part does not keep the margin (the
     /// obstacles') or the self margin. The midpoint of two configurations within the limits is
     /// within them.
-    fn midpoint(
-        &mut self,
-        travel: &Joints,
-        d: f64,
-        ca: &Clear,
-        cb: &Clear,
-        mid: &Joints,
-    ) -> Option<Clear> {
+    fn midpoint(&mut self, piece: &Piece, ca: &Clear, cb: &Clear, mid: &Joints) -> Option<Clear> {
         if self.halted() {
             return None;
         }
         let cap = self.margin_m + CLEARANCE_CAP_M;
-        let mut frames: Option<[Isometry3<f64>; MAX_FRAMES]> = None;
+        // Every midpoint queries something (what certified everything was not split).
         let n = self.robot.frame_count().min(MAX_FRAMES);
-        let (env_m, by_frame) = if self.env_certified(travel, d, ca, cb) {
-            let mut by_frame = [cap; MAX_FRAMES];
-            let mut least = f64::INFINITY;
-            for (f, r) in &self.frame_sweep {
-                by_frame[*f] = ca.by_frame[*f].max(cb.by_frame[*f]) - travel.dot(r) / 2.0;
-                least = least.min(by_frame[*f]);
+        let mut frames = [Isometry3::identity(); MAX_FRAMES];
+        self.robot.frames(mid, &mut frames[..n]);
+        let frames = &frames[..n];
+        // Body by body: a body the piece certifies is bounded from the ends; only the others'
+        // links are queried (none where the whole arm's bound certifies the piece).
+        let whole = self.env_certified(piece, ca, cb);
+        let mut by_frame = [cap; MAX_FRAMES];
+        let mut certified = [false; MAX_FRAMES];
+        for i in 0..self.bodies.len() {
+            let (f, moved) = (self.bodies.frame(i), self.body_travel_m(i, piece, ca, cb));
+            if whole || (ca.by_frame[f] + cb.by_frame[f] - moved) / 2.0 >= self.margin_m {
+                certified[f] = true;
+                by_frame[f] = ca.by_frame[f].max(cb.by_frame[f]) - moved / 2.0;
             }
-            (least.max(ca.env_m.max(cb.env_m) - d / 2.0), by_frame)
+        }
+        let env_m = if whole {
+            let least = (0..self.bodies.len())
+                .map(|i| by_frame[self.bodies.frame(i)])
+                .fold(f64::INFINITY, f64::min);
+            least.max(ca.env_m.max(cb.env_m) - piece.d / 2.0)
         } else {
-            // Body by body: a body the piece certifies is bounded from the ends; only the
-            // others' links are queried.
-            let mut by_frame = [cap; MAX_FRAMES];
-            let mut certified = [false; MAX_FRAMES];
-            for (f, r) in &self.frame_sweep {
-                let moved = travel.dot(r);
-                if (ca.by_frame[*f] + cb.by_frame[*f] - moved) / 2.0 >= self.margin_m {
-                    certified[*f] = true;
-                    by_frame[*f] = ca.by_frame[*f].max(cb.by_frame[*f]) - moved / 2.0;
-                }
-            }
             for (q, link) in self.query.iter_mut().zip(&self.robot.links) {
                 *q = certified.get(link.frame).is_none_or(|c| !c);
             }
             self.env_queries += 1;
-            let posed = frames.get_or_insert_with(|| {
-                let mut f = [Isometry3::identity(); MAX_FRAMES];
-                self.robot.frames(mid, &mut f[..n]);
-                f
-            });
             let exact_below_m = self.exact_below_m();
             if let Some(c) = self.shapes.clearances_posed_of(
-                &posed[..n],
+                frames,
                 self.scene,
                 0.0,
                 &mut self.scratch,
@@ -392,27 +491,20 @@ impl<'a> Checker<'a> {
                     *f = f.min(c.distance_m);
                 }
             }
-            let least = self
-                .frame_sweep
-                .iter()
-                .map(|(f, _)| by_frame[*f])
-                .fold(cap, f64::min);
-            (least, by_frame)
+            (0..self.bodies.len())
+                .map(|i| by_frame[self.bodies.frame(i)])
+                .fold(cap, f64::min)
         };
         let mut own = Vec::with_capacity(self.pair_sweep.len());
         for (p, &(la, lb)) in self.robot.self_collision.checked.iter().enumerate() {
-            if self.pair_certified(p, travel, ca, cb) {
-                own.push(ca.own[p].max(cb.own[p]) - travel.dot(&self.pair_sweep[p]) / 2.0);
+            let change = self.pair_change_m(p, piece, ca, cb);
+            if (ca.own[p] + cb.own[p] - change) / 2.0 > 0.0 {
+                own.push(ca.own[p].max(cb.own[p]) - change / 2.0);
                 continue;
             }
-            let frames = frames.get_or_insert_with(|| {
-                let mut f = [Isometry3::identity(); MAX_FRAMES];
-                self.robot.frames(mid, &mut f[..n]);
-                f
-            });
             let s = self
                 .shapes
-                .pair_distance_below(&frames[..n], la, lb, SELF_EXACT_M);
+                .pair_distance_below(frames, la, lb, SELF_EXACT_M);
             if s <= 0.0 || s < self.robot.self_margin_m {
                 return None;
             }
@@ -423,6 +515,7 @@ impl<'a> Checker<'a> {
             by_frame,
             self_m: own.iter().copied().fold(PREDICTION_M, f64::min),
             own: own.into(),
+            radii: self.radii_at(frames),
         })
     }
 
@@ -437,15 +530,12 @@ impl<'a> Checker<'a> {
     /// The obstacle clearances at `q` (the least, and body by body) if it keeps the margin:
     /// the query stops at the first link that does not ([`ArmShapes::clearances_capped_unless`],
     /// starting from the link that refused the last pose).
-    fn env_at(&mut self, q: &Joints) -> Option<(f64, [f64; MAX_FRAMES])> {
+    fn env_at(&mut self, frames: &[Isometry3<f64>]) -> Option<(f64, [f64; MAX_FRAMES])> {
         self.env_queries += 1;
         let cap = self.margin_m + CLEARANCE_CAP_M;
-        let mut frames = [Isometry3::identity(); MAX_FRAMES];
-        let n = self.robot.frame_count().min(MAX_FRAMES);
-        self.robot.frames(q, &mut frames[..n]);
         let exact_below_m = self.exact_below_m();
         let env_m = match self.shapes.clearances_capped_unless(
-            &frames[..n],
+            frames,
             self.scene,
             cap,
             self.margin_m,
@@ -872,9 +962,9 @@ mod tests {
             checker.pose(&b).expect("clear"),
         );
         assert_eq!(checker.env_queries, 2);
-        let travel = a.zip_map(&b, |x, y| (y - x).abs());
-        let d = r.travel_bound_m(&a, &b);
-        let cm = checker.midpoint(&travel, d, &ca, &cb, &mid).expect("clear");
+        let piece = checker.piece(&a, &b);
+        let travel = piece.travel;
+        let cm = checker.midpoint(&piece, &ca, &cb, &mid).expect("clear");
         assert_eq!(checker.env_queries, 2, "certified: not queried");
         let exact = r.collision.clearances(&r, &mid, &s, 0.0, &mut scratch);
         assert!(cm.env_m >= margin && cm.env_m <= exact.distance_m + 1e-12);
@@ -899,26 +989,28 @@ mod tests {
             by_frame: [margin; MAX_FRAMES],
             ..c.clone()
         };
+        let piece = checker.piece(&a, &b);
         let queried = checker
-            .midpoint(&travel, d, &at_margin(&ca), &at_margin(&cb), &mid)
+            .midpoint(&piece, &at_margin(&ca), &at_margin(&cb), &mid)
             .expect("clear");
         assert_eq!(checker.env_queries, 3, "not certified: queried");
         // Body by body: each body the piece moves is queried (exactly, up to the cap); one it
         // does not move (the base) keeps what both ends certify, the margin.
         let cap = margin + CLEARANCE_CAP_M;
         let mut queried_frames = 0;
-        for (f, weights) in &checker.frame_sweep {
+        for i in 0..checker.bodies.len() {
+            let (f, weights) = (checker.bodies.frame(i), checker.bodies.sweep(i));
             let exact_f = scratch
                 .iter()
                 .zip(&r.links)
-                .filter(|(_, link)| link.frame == *f)
+                .filter(|(_, link)| link.frame == f)
                 .map(|(c, _)| c.distance_m.min(cap))
                 .fold(cap, f64::min);
             if travel.dot(weights) > 0.0 {
                 queried_frames += 1;
-                assert!((queried.by_frame[*f] - exact_f).abs() < 1e-12, "frame {f}");
+                assert!((queried.by_frame[f] - exact_f).abs() < 1e-12, "frame {f}");
             } else {
-                assert!((queried.by_frame[*f] - margin).abs() < 1e-12, "frame {f}");
+                assert!((queried.by_frame[f] - margin).abs() < 1e-12, "frame {f}");
             }
         }
         assert!(queried_frames >= 5, "{queried_frames} bodies queried");
@@ -932,6 +1024,7 @@ mod tests {
             by_frame: [0.0; MAX_FRAMES],
             self_m: 0.0,
             own: Rc::from(Vec::new()),
+            radii: Rc::from(Vec::new()),
         };
         let q = |x: f64, y: f64| Joints::from([x, y, 0.5 * x]);
         // A run of steps along one line, a turn, a step back along the new line (a reversal,

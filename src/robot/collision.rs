@@ -1003,6 +1003,15 @@ impl ArmShapes {
         self.link_clearance_posed(l, frames, scene, t_s, entry, exact_below_m);
     }
 
+    /// Link `l`'s bounding sphere in its frame (centre, radius): it holds all the link's
+    /// shapes. `None` for a link without shapes.
+    pub fn link_sphere(&self, l: usize) -> Option<(Point3<f64>, f64)> {
+        self.by_link
+            .get(l)
+            .filter(|r| !r.is_empty())
+            .and_then(|_| self.link_spheres.get(l).copied())
+    }
+
     /// A per-link buffer for [`ArmShapes::clearances`].
     pub fn scratch(robot: &Robot) -> Vec<ArmClearance> {
         vec![

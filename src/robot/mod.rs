@@ -14,6 +14,7 @@
 //! allocates).
 
 pub mod arm;
+pub mod body_sweep;
 pub mod collision;
 mod describe;
 pub mod distal;
