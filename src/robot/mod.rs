@@ -407,8 +407,12 @@ impl Robot {
     /// [`Robot::sweep_radius_m`]): under the joint-space line between them no point of the arm
     /// moves farther, and no two of its links close in on each other by more.
     pub fn travel_bound_m(&self, a: &Joints, b: &Joints) -> f64 {
-        (0..self.dof())
-            .map(|j| self.sweep_radius_m[j] * (a[j] - b[j]).abs())
+        // Zipped slices, not indices: no bounds check per joint (the trees' nearest-node scan
+        // calls this once per node and extension).
+        self.sweep_radius_m
+            .iter()
+            .zip(a.iter().zip(b.iter()))
+            .map(|(r, (x, y))| r * (x - y).abs())
             .sum()
     }
 
