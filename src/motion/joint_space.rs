@@ -208,8 +208,7 @@ impl<'a> Checker<'a> {
     ) -> Self {
         let bodies = BodySweep::new(robot);
         let n_bodies = bodies.len();
-        let body_of =
-            |l: usize| (0..bodies.len()).find(|&i| bodies.frame(i) == robot.links[l].frame);
+        let body_of = |l: usize| bodies.body_of_frame(robot.links[l].frame);
         let pair_moved = robot
             .self_collision
             .checked
@@ -333,8 +332,9 @@ impl<'a> Checker<'a> {
     /// ends), and its joints' rates into `rates[i]`.
     fn body_travel_m(&mut self, i: usize, piece: &Piece, ca: &Clear, cb: &Clear) -> f64 {
         if self.body_m[i].is_nan() {
-            self.body_m[i] = self.bodies.travel_m(
-                i,
+            let bodies = &self.bodies;
+            self.body_m[i] = bodies.travel_m(
+                bodies.sweep(i),
                 &piece.travel,
                 &ca.radii[i],
                 &cb.radii[i],

@@ -158,18 +158,26 @@ impl BodySweep {
         }
     }
 
-    /// The bound on how far body `i` moves along the segment whose joints travel `travel`,
-    /// from its radii `ra`, `rb` at the ends ([`BodySweep::radii_at`]): `Σ_j T_j ρ_j` of the
-    /// module docs (m), and each joint's `ρ_j` into `rate`.
+    /// Body `i`'s index among the bodies of frame `frame`, if it has shapes.
+    pub fn body_of_frame(&self, frame: usize) -> Option<usize> {
+        self.bodies.binary_search_by_key(&frame, |b| b.frame).ok()
+    }
+
+    /// The bound on how far the points of a body move along a joint path whose joints travel
+    /// at most `travel` (each joint's total motion: a straight segment's `|Δq_j|`, or a
+    /// spline's [`crate::robot::spline::Spline::travel`]), from the body's radii `ra`, `rb` at
+    /// the ends ([`BodySweep::radii_at`]) and `sweep`, the configuration-free bounds of the
+    /// points concerned (the body's own, [`BodySweep::sweep`], or one of its links',
+    /// [`Robot::link_sweep_m`]): `Σ_j T_j ρ_j` of the module docs (m), and each joint's `ρ_j`
+    /// into `rate`.
     pub fn travel_m(
         &self,
-        i: usize,
+        sweep: &Joints,
         travel: &Joints,
         ra: &Joints,
         rb: &Joints,
         rate: &mut [f64; MAX_DOF],
     ) -> f64 {
-        let sweep = &self.bodies[i].sweep;
         let (mut after, mut d) = (0.0, 0.0);
         for j in (0..self.dof).rev() {
             rate[j] = sweep[j].min(ra[j].min(rb[j]) + after);
@@ -235,13 +243,36 @@ mod tests {
         out
     }
 
+    /// The bundled arm and two vendors' robots as published (meshes; the Panda's seven joints).
+    fn robots() -> Vec<Robot> {
+        let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+        let vendor = |name: &str| {
+            let dir = fixtures.join(name);
+            Robot::load_with(
+                &dir.join(format!("{name}.urdf")),
+                &crate::robot::LoadOptions::with_package_paths(vec![dir.join("packages")]),
+            )
+            .expect("the fixture loads")
+        };
+        vec![
+            Robot::bundled().expect("the bundled arm"),
+            vendor("ur5e"),
+            vendor("panda"),
+        ]
+    }
+
     #[test]
     fn no_point_of_a_body_moves_farther_than_its_pose_bound_which_is_often_far_tighter() {
-        let robot = Robot::bundled().expect("the bundled arm");
-        let bodies = BodySweep::new(&robot);
+        for robot in robots() {
+            body_bounds_hold(&robot);
+        }
+    }
+
+    fn body_bounds_hold(robot: &Robot) {
+        let bodies = BodySweep::new(robot);
         assert!(bodies.len() >= 6, "{} bodies", bodies.len());
         let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let points = shape_points(&robot, &mut rng);
+        let points = shape_points(robot, &mut rng);
         let body_of = |f: usize| (0..bodies.len()).find(|&i| bodies.frame(i) == f);
         let mut frames = vec![Isometry3::identity(); robot.frame_count()];
         let zeros = vec![Joints::zeros(robot.dof()); bodies.len()];
@@ -253,7 +284,7 @@ mod tests {
                 rng.random_range(joint.lower_rad.max(-3.0)..=joint.upper_rad.min(3.0))
             })
         };
-        for _ in 0..200 {
+        for _ in 0..60 {
             let a = within(&mut rng);
             let step = rng.random_range(0.01..0.6);
             let b = Joints::from_fn(robot.dof(), |j| a[j] + step * rng.random_range(-1.0..1.0));
@@ -281,7 +312,7 @@ mod tests {
             robot.frames(&at(0.5), &mut frames);
             let mut rate = [0.0; MAX_DOF];
             for i in 0..bodies.len() {
-                let d = bodies.travel_m(i, &travel, &ra[i], &rb[i], &mut rate);
+                let d = bodies.travel_m(bodies.sweep(i), &travel, &ra[i], &rb[i], &mut rate);
                 let free = travel.dot(bodies.sweep(i));
                 assert!(
                     d <= free + 1e-12,
@@ -321,8 +352,9 @@ mod tests {
             }
         }
         assert!(
-            tighter * 4 > trials,
-            "{tighter} of {trials} bounds 20 % tighter"
+            tighter * 8 > trials,
+            "{}: {tighter} of {trials} bounds 20 % tighter (random poses; MotionBenchMaker's are often folded)",
+            robot.name
         );
     }
 }

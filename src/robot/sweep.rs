@@ -5,6 +5,7 @@
 use nalgebra::Point3;
 
 use super::arm::{ArmError, ArmOptions, ArmPlan};
+use super::body_sweep::BodySweep;
 use super::collision::{ArmClearance, ArmShapes, Nearest, SELF_EXACT_M, SelfClearance};
 use super::spline::Spline;
 use super::timing::JointTrajectory;
@@ -104,6 +105,16 @@ pub fn checked_motion(
     let mut env = Vec::with_capacity(path_q.len() * links);
     let mut own = Vec::with_capacity(path_q.len() * pairs.len());
     let mut worst: Option<(ArmClearance, f64, Joints)> = None;
+    // Each point's bodies' distances from the joints' axes, for the pose-bounded travels
+    // between the points (`Sweep`).
+    let bodies = BodySweep::new(robot);
+    let link_body: Vec<Option<usize>> = robot
+        .links
+        .iter()
+        .map(|link| bodies.body_of_frame(link.frame))
+        .collect();
+    let nb = bodies.len();
+    let mut radii = vec![Joints::zeros(robot.dof()); path_q.len() * nb];
     let pair_sweep: Vec<Joints> = pairs
         .iter()
         .map(|&(la, lb)| robot.pair_sweep_m(la, lb))
@@ -119,6 +130,7 @@ pub fn checked_motion(
     for (k, (q, t_s)) in path_q.iter().zip(&t).enumerate() {
         ctx.check_at(Stage::ArmCheck).map_err(ArmError::Stopped)?;
         robot.frames(q, &mut frames[..nf]);
+        bodies.radii_at(&frames[..nf], &mut radii[k * nb..(k + 1) * nb]);
         let cap_m = last.map_or(least_cap_m, |(c, i)| {
             let came = robot.travel_bound_m(&path_q[i], q) + obstacle_speed_m_s * (t_s - t[i]);
             least_cap_m.max(c + came + 1e-9)
@@ -173,9 +185,12 @@ pub fn checked_motion(
         obstacle_speed_m_s: scene.max_speed_m_s(),
         pair_sweep: &pair_sweep,
         frame_count: nf,
+        bodies: &bodies,
+        link_body: &link_body,
     };
     // The midpoints' tables, one level of the bisection after another.
     let levels = SWEEP_DEPTH as usize + 1;
+    let mut mid_radii = vec![Joints::zeros(robot.dof()); levels * nb];
     let mut mid_env = vec![scratch[0]; levels * links];
     let mut mid_own = vec![0.0; levels * pairs.len()];
     let mut query = vec![true; links];
@@ -187,6 +202,7 @@ pub fn checked_motion(
             t_s: t[k],
             env: &env[k * links..(k + 1) * links],
             own: &own[k * pairs.len()..(k + 1) * pairs.len()],
+            radii: &radii[k * nb..(k + 1) * nb],
         };
         sweep
             .certify(
@@ -195,6 +211,7 @@ pub fn checked_motion(
                 SWEEP_DEPTH,
                 &mut mid_env,
                 &mut mid_own,
+                &mut mid_radii,
                 &mut query,
                 &mut continuous,
             )
@@ -296,6 +313,8 @@ struct Pose<'a> {
     /// that above); at a midpoint queried where the piece's pairs were not certified, else
     /// bounded from the piece's ends.
     own: &'a [f64],
+    /// Each body's distances from the joints' axes ([`BodySweep::radii_at`]).
+    radii: &'a [Joints],
 }
 
 /// What the continuous check could not certify.
@@ -317,6 +336,11 @@ enum Hit {
 /// changes its distance only by the joints that move one of them and not the other, by at
 /// most `Σ_j T_j · W_j` ([`Robot::pair_sweep_m`]: the joints that carry both, the base's first
 /// among them, change nothing between them), so its distance is bounded the same way.
+///
+/// Where a link's bound with `R_l,j` does not certify it, its body's pose-bounded rates are
+/// tried ([`BodySweep`]: `T_j` bounds each joint's total motion on the spline, which is all
+/// they need); whether a midpoint bounds the link from the ends or queries it is still decided
+/// by the configuration-free bound, whose halves stay certified.
 ///
 /// Link by link and pair by pair, the bounds are those of the whole arm's (`Σ_j T_j · max_l
 /// R_l,j` against the nearest link, twice that between two links) at their tightest: a static
@@ -340,12 +364,15 @@ struct Sweep<'a> {
     /// [`Robot::pair_sweep_m`] of each checked self pair.
     pair_sweep: &'a [Joints],
     frame_count: usize,
+    /// The bodies' pose-bounded travels, and each link's body among them.
+    bodies: &'a BodySweep,
+    link_body: &'a [Option<usize>],
 }
 
 impl Sweep<'_> {
-    /// Certifies the motion from `a` to `b`, with `mid_env` and `mid_own` the tables of the
-    /// midpoints (a level of the bisection each, this one's first) and `query` the links a
-    /// midpoint is measured for (scratch, set piece by piece).
+    /// Certifies the motion from `a` to `b`, with `mid_env`, `mid_own` and `mid_radii` the
+    /// tables of the midpoints (a level of the bisection each, this one's first) and `query`
+    /// the links a midpoint is measured for (scratch, set piece by piece).
     #[allow(clippy::too_many_arguments)]
     fn certify(
         &self,
@@ -354,6 +381,7 @@ impl Sweep<'_> {
         depth: u32,
         mid_env: &mut [ArmClearance],
         mid_own: &mut [f64],
+        mid_radii: &mut [Joints],
         query: &mut [bool],
         lowest: &mut ArmClearance,
     ) -> Result<(), Hit> {
@@ -366,10 +394,23 @@ impl Sweep<'_> {
         // queried again.
         let mut bound = f64::INFINITY;
         let mut at = (0, a);
+        let keeps = |b_l: f64| b_l >= self.margin_m && b_l > 0.0 && b_l >= lowest.distance_m;
+        let mut rate = [0.0; super::MAX_DOF];
         for (l, weights) in self.robot.link_sweep_m.iter().enumerate() {
             let (ca, cb) = (a.env[l].distance_m, b.env[l].distance_m);
-            let b_l = 0.5 * (ca + cb - moved(weights) - obstacles_m);
-            query[l] = !(b_l >= self.margin_m && b_l > 0.0 && b_l >= lowest.distance_m);
+            let mut b_l = 0.5 * (ca + cb - moved(weights) - obstacles_m);
+            // What a midpoint bounds from the ends instead of querying is decided by the
+            // configuration-free bound (whose halves it keeps certified); whether the piece
+            // is certified as it is, also by the one from where the link's body is at the
+            // ends where that is higher (`BodySweep`).
+            query[l] = !keeps(b_l);
+            if query[l]
+                && let Some(i) = self.link_body.get(l).copied().flatten()
+                && let (Some(ra), Some(rb)) = (a.radii.get(i), b.radii.get(i))
+            {
+                let tight = self.bodies.travel_m(weights, &travel, ra, rb, &mut rate);
+                b_l = b_l.max(0.5 * (ca + cb - tight - obstacles_m));
+            }
             if b_l < bound {
                 bound = b_l;
                 at = (l, if ca <= cb { a } else { b });
@@ -424,9 +465,11 @@ impl Sweep<'_> {
         let pairs = a.own.len();
         let (here_env, deeper_env) = mid_env.split_at_mut(links);
         let (here_own, deeper_own) = mid_own.split_at_mut(pairs);
+        let (here_radii, deeper_radii) = mid_radii.split_at_mut(a.radii.len());
         let mut frames = [nalgebra::Isometry3::identity(); super::MAX_FRAMES];
         let frames = &mut frames[..self.frame_count];
         self.robot.frames(&q, frames);
+        self.bodies.radii_at(frames, here_radii);
         // What the piece certifies is bounded at the midpoint from the ends, each less the
         // most the motion to or from it can change it: `max(c_a − D_a, c_b − D_b)`. With
         // `D_a + D_b ≤ D` (a half's largest speed is at most the whole's) both halves' bounds
@@ -495,9 +538,29 @@ impl Sweep<'_> {
             t_s: t_mid,
             env: here_env,
             own: here_own,
+            radii: here_radii,
         };
-        self.certify(a, &mid, depth - 1, deeper_env, deeper_own, query, lowest)?;
-        self.certify(&mid, b, depth - 1, deeper_env, deeper_own, query, lowest)
+        let deeper = (deeper_env, deeper_own, deeper_radii);
+        self.certify(
+            a,
+            &mid,
+            depth - 1,
+            deeper.0,
+            deeper.1,
+            deeper.2,
+            query,
+            lowest,
+        )?;
+        self.certify(
+            &mid,
+            b,
+            depth - 1,
+            deeper.0,
+            deeper.1,
+            deeper.2,
+            query,
+            lowest,
+        )
     }
 }
 
@@ -776,6 +839,20 @@ mod tests {
         assert!(tables(&r, &shapes, &s, &mid_q, 0.5).2.distance_m < 0.0);
         // The replayed motion between the two poses (its midpoint is their mean).
         let motion = Spline::through(&[a_q, b_q], &[0.0, 1.0]);
+        let bodies = BodySweep::new(&r);
+        let link_body: Vec<Option<usize>> = r
+            .links
+            .iter()
+            .map(|l| bodies.body_of_frame(l.frame))
+            .collect();
+        let radii = |q: &Joints| {
+            let mut frames = vec![Isometry3::identity(); r.frame_count()];
+            r.frames(q, &mut frames);
+            let mut out = vec![Joints::zeros(r.dof()); bodies.len()];
+            bodies.radii_at(&frames, &mut out);
+            out
+        };
+        let (radii_a, radii_b) = (radii(&a_q), radii(&b_q));
         let pair_sweep: Vec<Joints> = r
             .self_collision
             .checked
@@ -791,10 +868,13 @@ mod tests {
             obstacle_speed_m_s: 0.0,
             pair_sweep: &pair_sweep,
             frame_count: r.frame_count(),
+            bodies: &bodies,
+            link_body: &link_body,
         };
         let levels = SWEEP_DEPTH as usize + 1;
         let mut mid_env = vec![a.0[0]; levels * a.0.len()];
         let mut mid_own = vec![0.0; levels * a.1.len()];
+        let mut mid_radii = vec![Joints::zeros(r.dof()); levels * bodies.len()];
         let mut lowest = a.2;
         let hit = sweep.certify(
             &Pose {
@@ -802,16 +882,19 @@ mod tests {
                 t_s: 0.0,
                 env: &a.0,
                 own: &a.1,
+                radii: &radii_a,
             },
             &Pose {
                 q: b_q,
                 t_s: 1.0,
                 env: &b.0,
                 own: &b.1,
+                radii: &radii_b,
             },
             SWEEP_DEPTH,
             &mut mid_env,
             &mut mid_own,
+            &mut mid_radii,
             &mut vec![true; a.0.len()],
             &mut lowest,
         );
@@ -835,17 +918,20 @@ mod tests {
                         q: a_q,
                         t_s: 0.0,
                         env: &a.0,
-                        own: &a.1
+                        own: &a.1,
+                        radii: &radii_a,
                     },
                     &Pose {
                         q: b_q,
                         t_s: 1.0,
                         env: &b.0,
-                        own: &b.1
+                        own: &b.1,
+                        radii: &radii_b,
                     },
                     SWEEP_DEPTH,
                     &mut mid_env,
                     &mut mid_own,
+                    &mut mid_radii,
                     &mut vec![true; a.0.len()],
                     &mut lowest,
                 )
