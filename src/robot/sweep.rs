@@ -540,27 +540,19 @@ impl Sweep<'_> {
             own: here_own,
             radii: here_radii,
         };
-        let deeper = (deeper_env, deeper_own, deeper_radii);
-        self.certify(
-            a,
-            &mid,
-            depth - 1,
-            deeper.0,
-            deeper.1,
-            deeper.2,
-            query,
-            lowest,
-        )?;
-        self.certify(
-            &mid,
-            b,
-            depth - 1,
-            deeper.0,
-            deeper.1,
-            deeper.2,
-            query,
-            lowest,
-        )
+        for (from, to) in [(a, &mid), (&mid, b)] {
+            self.certify(
+                from,
+                to,
+                depth - 1,
+                deeper_env,
+                deeper_own,
+                deeper_radii,
+                query,
+                lowest,
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -853,6 +845,16 @@ mod tests {
             out
         };
         let (radii_a, radii_b) = (radii(&a_q), radii(&b_q));
+        type Tables = (Vec<ArmClearance>, Vec<f64>, ArmClearance);
+        fn pose<'a>(q: Joints, t_s: f64, tables: &'a Tables, radii: &'a [Joints]) -> Pose<'a> {
+            Pose {
+                q,
+                t_s,
+                env: &tables.0,
+                own: &tables.1,
+                radii,
+            }
+        }
         let pair_sweep: Vec<Joints> = r
             .self_collision
             .checked
@@ -877,20 +879,8 @@ mod tests {
         let mut mid_radii = vec![Joints::zeros(r.dof()); levels * bodies.len()];
         let mut lowest = a.2;
         let hit = sweep.certify(
-            &Pose {
-                q: a_q,
-                t_s: 0.0,
-                env: &a.0,
-                own: &a.1,
-                radii: &radii_a,
-            },
-            &Pose {
-                q: b_q,
-                t_s: 1.0,
-                env: &b.0,
-                own: &b.1,
-                radii: &radii_b,
-            },
+            &pose(a_q, 0.0, &a, &radii_a),
+            &pose(b_q, 1.0, &b, &radii_b),
             SWEEP_DEPTH,
             &mut mid_env,
             &mut mid_own,
@@ -914,20 +904,8 @@ mod tests {
         assert!(
             sweep
                 .certify(
-                    &Pose {
-                        q: a_q,
-                        t_s: 0.0,
-                        env: &a.0,
-                        own: &a.1,
-                        radii: &radii_a,
-                    },
-                    &Pose {
-                        q: b_q,
-                        t_s: 1.0,
-                        env: &b.0,
-                        own: &b.1,
-                        radii: &radii_b,
-                    },
+                    &pose(a_q, 0.0, &a, &radii_a),
+                    &pose(b_q, 1.0, &b, &radii_b),
                     SWEEP_DEPTH,
                     &mut mid_env,
                     &mut mid_own,
