@@ -463,6 +463,7 @@ impl Solid {
                 &Ball::new(0.0),
                 &Isometry3::translation(p.x, p.y, p.z),
                 f64::INFINITY,
+                f64::NEG_INFINITY,
             );
         }
         let local = self.rotation.inverse_transform_vector(&(p - center));
@@ -712,6 +713,7 @@ impl Solid {
             &segment,
             &Isometry3::translation(center.x, center.y, center.z),
             f64::INFINITY,
+            f64::NEG_INFINITY,
         )
     }
 
@@ -723,7 +725,7 @@ impl Solid {
         other: &S,
         pose: &Isometry3<f64>,
     ) -> f64 {
-        self.gjk_distance_below(center, other, pose, f64::INFINITY)
+        self.gjk_distance_below(center, other, pose, f64::INFINITY, f64::NEG_INFINITY)
     }
 
     /// [`Solid::distance_to`] where it is below `limit` (m, positive); at or above it, a value
@@ -737,7 +739,23 @@ impl Solid {
         pose: &Isometry3<f64>,
         limit: f64,
     ) -> f64 {
-        self.gjk_distance_below(center, other, pose, limit)
+        self.gjk_distance_below(center, other, pose, limit, f64::NEG_INFINITY)
+    }
+
+    /// [`Solid::distance_to_below`] where that is at least `floor_m`; where it is below a
+    /// `floor_m` of at least 0, some value below it: a piece found intersecting `other` (or
+    /// touching it) gives a value just below 0, and how deep it reaches (EPA, a tenth of the
+    /// Panda's pose checks on MotionBenchMaker) is not worked out — a caller that refuses
+    /// what is below the floor never needs it.
+    pub fn distance_to_above<S: SupportMap + ?Sized>(
+        &self,
+        center: &Point3<f64>,
+        other: &S,
+        pose: &Isometry3<f64>,
+        floor_m: f64,
+        limit: f64,
+    ) -> f64 {
+        self.gjk_distance_below(center, other, pose, limit, floor_m)
     }
 
     /// The least over the solid's pieces of [`Solid::piece_gjk`] (swept), exact below `limit`
@@ -751,10 +769,11 @@ impl Solid {
         other: &S,
         pose: &Isometry3<f64>,
         limit: f64,
+        floor_m: f64,
     ) -> f64 {
         let limit = if limit > 0.0 { limit } else { f64::INFINITY };
         let SolidKind::Hulls(h) = &self.kind else {
-            return self.piece_gjk(0, true, center, other, pose, limit);
+            return self.piece_gjk(0, true, center, other, pose, limit, floor_m);
         };
         let from = Point3::from(pose.translation.vector);
         let mut order = [(0.0f64, 0usize); MAX_HULL_PIECES];
@@ -771,10 +790,10 @@ impl Solid {
         order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
         let mut best = limit;
         for &(lower, i) in order.iter() {
-            if lower >= best {
+            if lower >= best || best < floor_m {
                 break;
             }
-            best = best.min(self.piece_gjk(i, true, center, other, pose, best));
+            best = best.min(self.piece_gjk(i, true, center, other, pose, best, floor_m));
         }
         best
     }
@@ -817,7 +836,7 @@ impl Solid {
                     );
                     segment_box_distance(&pa.coords, &(pb - pa), half)
                 }
-                None => self.piece_gjk(i, false, center, &segment, &pose, best),
+                None => self.piece_gjk(i, false, center, &segment, &pose, best, f64::NEG_INFINITY),
             };
             best = best.min(d);
         }
@@ -836,7 +855,10 @@ impl Solid {
     /// swept (`swept`) or as it is unswept, and `other` posed by `pose` (world); apart, the
     /// certified support-plane bound. Exact below `limit`, at least `limit` at or above it
     /// (GJK stops at a separating direction that shows it; `f64::INFINITY` or a limit not
-    /// above zero: exact).
+    /// above zero: exact). Intersecting (or touching), EPA's depth — or just below 0 where
+    /// `floor_m` is at least 0 (the caller only needs to know that it is below that), or
+    /// where EPA finds none (the shapes do intersect: never reported as apart).
+    #[allow(clippy::too_many_arguments)]
     fn piece_gjk<S: SupportMap + ?Sized>(
         &self,
         piece: usize,
@@ -845,7 +867,10 @@ impl Solid {
         other: &S,
         pose: &Isometry3<f64>,
         limit: f64,
+        floor_m: f64,
     ) -> f64 {
+        use parry3d_f64::query::epa::EPA;
+        use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
         // The solid's frame: its centre, world axes (`Oriented` applies the rotation).
         let pos12 = Isometry3::translation(-center.x, -center.y, -center.z) * pose;
         let me = Oriented {
@@ -858,19 +883,33 @@ impl Solid {
         } else {
             FAR_M
         };
-        match contact_support_map_support_map(&pos12, &me, other, prediction) {
-            None => prediction,
+        // GJK from the centres' direction (as parry's contact query starts it).
+        let dir = nalgebra::Unit::try_new(pos12.translation.vector, 1e-12)
+            .unwrap_or_else(Vector3::x_axis);
+        let mut simplex = VoronoiSimplex::new();
+        simplex.reset(CSOPoint::from_shapes(&pos12, &me, other, &dir));
+        match gjk::closest_points(&pos12, &me, other, prediction, true, &mut simplex) {
             // Apart: GJK's distance is within its tolerance above the truth (on a curved
             // support map such as a cylinder's rim, ~1e-5 relative). The support planes
             // normal to its direction are a certified lower bound — exact for any unit
             // direction, and tight to second order in the direction's error.
-            Some(c) if c.dist > 0.0 => {
-                let n = c.normal1.into_inner();
+            GJKResult::ClosestPoints(p1, p2, normal) => {
+                let n = normal.into_inner();
+                let dist = (p2 - p1).dot(&n);
+                if dist <= 0.0 {
+                    return dist;
+                }
                 let nearest_other = other.support_point(&pos12, &-n);
                 let farthest_mine = me.local_support_point(&n);
-                (n.dot(&nearest_other.coords) - n.dot(&farthest_mine.coords)).min(c.dist)
+                (n.dot(&nearest_other.coords) - n.dot(&farthest_mine.coords)).min(dist)
             }
-            Some(c) => c.dist,
+            GJKResult::NoIntersection(_) | GJKResult::Proximity(_) => prediction,
+            GJKResult::Intersection if floor_m >= 0.0 => -f64::MIN_POSITIVE,
+            GJKResult::Intersection => EPA::new()
+                .closest_points(&pos12, &me, other, &simplex)
+                .map_or(-f64::MIN_POSITIVE, |(p1, p2, n)| {
+                    (p2 - p1).dot(&n).min(-f64::MIN_POSITIVE)
+                }),
         }
     }
 }
@@ -1192,6 +1231,7 @@ mod tests {
                     &seg,
                     &Isometry3::translation(c.x, c.y, c.z),
                     f64::INFINITY,
+                    f64::NEG_INFINITY,
                 );
                 assert!((closed - gjk).abs() < 1e-9, "{closed} vs GJK {gjk}");
             }
@@ -1315,7 +1355,7 @@ mod tests {
     }
 
     #[test]
-    fn a_distance_below_a_limit_is_exact_under_it_and_a_lower_bound_of_at_least_it_above() {
+    fn a_distance_is_exact_under_its_limit_a_bound_above_it_and_below_its_floor_only_below() {
         use parry3d_f64::shape::Cuboid;
         let solids = [
             two_hulls(),
@@ -1327,7 +1367,7 @@ mod tests {
         ];
         let other = Cuboid::new(Vector3::new(0.05, 0.02, 0.08));
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
-        let (mut under, mut over, mut early) = (0, 0, 0);
+        let (mut under, mut over, mut early, mut inside) = (0, 0, 0, 0);
         for s in &solids {
             let c = Point3::new(0.2, -0.1, 0.4);
             for _ in 0..300 {
@@ -1361,11 +1401,29 @@ mod tests {
                 // No limit (or one not above zero): exact.
                 assert_eq!(s.distance_to_below(&c, &other, &pose, f64::INFINITY), exact);
                 assert_eq!(s.distance_to_below(&c, &other, &pose, -0.1), exact);
+                // With a floor: the same at or above it; below it, only below it (where the
+                // shapes intersect, no depth worked out).
+                let floor = rng.random_range(0.0..0.05);
+                let above = s.distance_to_above(&c, &other, &pose, floor, limit);
+                if exact >= floor + 1e-9 {
+                    assert_eq!(above, got, "{above} for {exact} above the floor {floor}");
+                } else {
+                    // Some piece's distance (or its bound at the limit), or just below 0 for
+                    // one that intersects: never below the solid's, nor below the limit.
+                    assert!(
+                        above < floor && above >= exact.min(limit) - 1e-9,
+                        "{above} for {exact} below the floor {floor}"
+                    );
+                    inside += usize::from(exact < 0.0);
+                }
+                // No floor: exact below the limit, depth included.
+                let unfloored = s.distance_to_above(&c, &other, &pose, f64::NEG_INFINITY, limit);
+                assert_eq!(unfloored, got);
             }
         }
         assert!(
-            under > 100 && over > 100 && early > over / 2,
-            "{under} under, {over} over ({early} stopped early)"
+            under > 100 && over > 100 && early > over / 2 && inside >= 10,
+            "{under} under, {over} over ({early} stopped early), {inside} intersecting"
         );
     }
 

@@ -482,6 +482,7 @@ impl<'a> Checker<'a> {
                 &self.query,
                 cap,
                 exact_below_m,
+                self.margin_m,
             ) && c.distance_m < self.margin_m
             {
                 return None;

@@ -409,12 +409,15 @@ enum Posed<'a> {
 /// Where it is below `limit` (m), the exact signed distance; at or above it, a value of at least
 /// `limit` (a lower bound): the queries by GJK stop at the first separating direction that
 /// shows that much (`f64::INFINITY`, or a limit not above zero: exact). For a caller that
-/// keeps only what is nearer than what it has.
+/// keeps only what is nearer than what it has. Below a `floor_m` of at least 0 (the caller's
+/// refusal threshold plus the radii), a solid's may be any value below it
+/// ([`crate::geometry::Solid::distance_to_above`]: no penetration depth).
 fn obstacle_distance_below(
     link: Posed<'_>,
     obstacle: &ObstacleCore,
     c: Point3<f64>,
     limit: f64,
+    floor_m: f64,
 ) -> f64 {
     match obstacle {
         ObstacleCore::Point => core_distance_below(link, Posed::Point(c), limit),
@@ -424,9 +427,9 @@ fn obstacle_distance_below(
         ObstacleCore::Solid(solid) => match link {
             Posed::Point(p) => solid.distance_to_point(&c, &p),
             Posed::Segment(a, b) => solid.distance_to_segment(&c, &a, &b),
-            Posed::Hull(h, pose) => solid.distance_to_below(&c, h, &pose, limit),
+            Posed::Hull(h, pose) => solid.distance_to_above(&c, h, &pose, floor_m, limit),
             Posed::Cylinder(cylinder) => {
-                solid.distance_to_below(&c, &cylinder, &Isometry3::identity(), limit)
+                solid.distance_to_above(&c, &cylinder, &Isometry3::identity(), floor_m, limit)
             }
         },
     }
@@ -678,6 +681,9 @@ struct BodyQuery<'a> {
     scene: &'a Scene,
     t_s: f64,
     cap_m: f64,
+    /// Below this (m), a link's clearance need not be exact, only below it: the caller
+    /// refuses the pose (`f64::NEG_INFINITY`: exact everywhere).
+    refuse_below_m: f64,
     answers: [BodyAnswer; super::MAX_FRAMES],
 }
 
@@ -688,6 +694,7 @@ impl<'a> BodyQuery<'a> {
             scene,
             t_s,
             cap_m,
+            refuse_below_m: f64::NEG_INFINITY,
             answers: [BodyAnswer::Unknown; super::MAX_FRAMES],
         }
     }
@@ -702,6 +709,8 @@ struct LinkQuery<'a> {
     sphere_radius: f64,
     hull: Option<&'a LinkHull>,
     exact_below_m: f64,
+    /// [`BodyQuery`]'s: below it, not exact.
+    refuse_below_m: f64,
 }
 
 /// The arm's collision shapes, built once per robot.
@@ -897,7 +906,9 @@ impl ArmShapes {
     /// A lower bound on the clearance of every link of `body` (posed by `frames`) from the
     /// scene's obstacles at `t_s` and the floor, capped at `cap_m`, if it is at least
     /// `exact_below_m`: the body's sphere, then its hull, against each obstacle within reach.
-    /// [`BodyAnswer::Near`] as soon as one is nearer than that.
+    /// [`BodyAnswer::Near`] as soon as one is nearer than that (below `refuse_below_m`, the
+    /// hull's depth in an obstacle is not worked out).
+    #[allow(clippy::too_many_arguments)]
     fn body_clearance_posed(
         &self,
         body: &BodyBound,
@@ -906,6 +917,7 @@ impl ArmShapes {
         t_s: f64,
         cap_m: f64,
         exact_below_m: f64,
+        refuse_below_m: f64,
     ) -> BodyAnswer {
         let frame = &frames[body.frame];
         let centre = frame * body.centre;
@@ -928,8 +940,10 @@ impl ArmShapes {
                 return;
             }
             let limit = best.0 + body.hull.radius_m + o.radius_m;
-            let d =
-                obstacle_distance_below(hull, &o.core, c, limit) - body.hull.radius_m - o.radius_m;
+            let floor = refuse_below_m + body.hull.radius_m + o.radius_m;
+            let d = obstacle_distance_below(hull, &o.core, c, limit, floor)
+                - body.hull.radius_m
+                - o.radius_m;
             if d < exact_below_m {
                 *near = true;
             } else if d < best.0 {
@@ -979,6 +993,7 @@ impl ArmShapes {
             scene,
             t_s,
             cap_m,
+            refuse_below_m,
             ..
         } = *query;
         *entry = ArmClearance {
@@ -992,7 +1007,15 @@ impl ArmShapes {
         {
             if *answer == BodyAnswer::Unknown {
                 let exact_below_m = exact_below_m + BODY_BAND_M;
-                *answer = self.body_clearance_posed(body, frames, scene, t_s, cap_m, exact_below_m);
+                *answer = self.body_clearance_posed(
+                    body,
+                    frames,
+                    scene,
+                    t_s,
+                    cap_m,
+                    exact_below_m,
+                    refuse_below_m,
+                );
             }
             if let BodyAnswer::Clear(d, nearest) = *answer {
                 entry.distance_m = d.min(cap_m);
@@ -1000,7 +1023,7 @@ impl ArmShapes {
                 return;
             }
         }
-        self.link_clearance_posed(l, frames, scene, t_s, entry, exact_below_m);
+        self.link_clearance_posed(l, frames, scene, t_s, entry, exact_below_m, refuse_below_m);
     }
 
     /// Link `l`'s bounding sphere in its frame (centre, radius): it holds all the link's
@@ -1156,7 +1179,8 @@ impl ArmShapes {
                 link: l,
                 nearest: Nearest::Floor,
             };
-            self.link_clearance_posed(l, frames, scene, t_s, &mut entry, f64::INFINITY);
+            let exact = f64::INFINITY;
+            self.link_clearance_posed(l, frames, scene, t_s, &mut entry, exact, f64::NEG_INFINITY);
             if entry.distance_m < best.distance_m {
                 best = entry;
             }
@@ -1167,7 +1191,9 @@ impl ArmShapes {
     /// [`ArmShapes::clearances_posed`] for the links `query` marks only (the others' entries
     /// are left as they are), each capped at `cap_m`: the least of those, `None` when none is
     /// marked. Each is exact below `exact_below_m` and a lower bound at or above it (a link's
-    /// pieces bounded by their hull: [`ArmShapes::clearances_capped_unless`]).
+    /// pieces bounded by their hull: [`ArmShapes::clearances_capped_unless`]); below
+    /// `refuse_below_m`, only below it (the caller refuses the pose: how deep a link reaches
+    /// into an obstacle is not worked out).
     #[allow(clippy::too_many_arguments)]
     pub fn clearances_posed_of(
         &self,
@@ -1178,10 +1204,12 @@ impl ArmShapes {
         query: &[bool],
         cap_m: f64,
         exact_below_m: f64,
+        refuse_below_m: f64,
     ) -> Option<ArmClearance> {
         crate::preempt::point();
         let mut least: Option<ArmClearance> = None;
         let mut posed = BodyQuery::new(frames, scene, t_s, cap_m);
+        posed.refuse_below_m = refuse_below_m;
         for (l, (entry, _)) in per_link
             .iter_mut()
             .zip(query)
@@ -1225,6 +1253,7 @@ impl ArmShapes {
             nearest: Nearest::Floor,
         };
         let mut posed = BodyQuery::new(frames, scene, 0.0, cap_m);
+        posed.refuse_below_m = refuse_below_m;
         for k in 0..n {
             let l = (first + k) % n;
             let entry = &mut per_link[l];
@@ -1263,7 +1292,8 @@ impl ArmShapes {
         // (a gripper's finger is fifteen convex pieces, and most obstacles are nowhere near it).
         for l in 0..self.by_link.len() {
             let entry = &mut per_link[if single { 0 } else { l }];
-            self.link_clearance_posed(l, frames, scene, t_s, entry, f64::INFINITY);
+            let exact = f64::INFINITY;
+            self.link_clearance_posed(l, frames, scene, t_s, entry, exact, f64::NEG_INFINITY);
         }
         per_link
             .iter()
@@ -1281,7 +1311,10 @@ impl ArmShapes {
     /// the link's bounding sphere first, then the hull of its pieces, then its shapes, for each
     /// obstacle (a gripper's finger is thirteen convex pieces, and most obstacles are nowhere
     /// near it). Exact where below `exact_below_m`; at or above it, the entry may be the
-    /// link hull's distance, a lower bound (`f64::INFINITY`: exact everywhere below the cap).
+    /// link hull's distance, a lower bound (`f64::INFINITY`: exact everywhere below the cap);
+    /// below `refuse_below_m` (where the caller refuses the pose), only below it
+    /// (`f64::NEG_INFINITY`: exact however deep).
+    #[allow(clippy::too_many_arguments)]
     fn link_clearance_posed(
         &self,
         l: usize,
@@ -1290,6 +1323,7 @@ impl ArmShapes {
         t_s: f64,
         entry: &mut ArmClearance,
         exact_below_m: f64,
+        refuse_below_m: f64,
     ) {
         let range = &self.by_link[l];
         let Some(first) = self.shapes.get(range.start) else {
@@ -1304,6 +1338,7 @@ impl ArmShapes {
             sphere_radius,
             hull: self.link_hulls.get(l).and_then(Option::as_ref),
             exact_below_m,
+            refuse_below_m,
         };
         // The broad phase where the scene has one (many obstacles), else the list; the
         // tree visits a superset of what the list's first test keeps, so the result is the
@@ -1358,9 +1393,10 @@ impl ArmShapes {
         }
         if let Some(h) = link.hull {
             let limit = entry.distance_m + h.radius_m + o.radius_m;
-            let d = obstacle_distance_below(Posed::Hull(&h.hull, *frame), &o.core, c, limit)
-                - h.radius_m
-                - o.radius_m;
+            let hull = Posed::Hull(&h.hull, *frame);
+            let floor = link.refuse_below_m + h.radius_m + o.radius_m;
+            let d =
+                obstacle_distance_below(hull, &o.core, c, limit, floor) - h.radius_m - o.radius_m;
             if d >= entry.distance_m {
                 return;
             }
@@ -1401,7 +1437,9 @@ impl ArmShapes {
                 }
             }
             let limit = entry.distance_m + s.radius_m + o.radius_m;
-            let d = obstacle_distance_below(posed, &o.core, c, limit) - s.radius_m - o.radius_m;
+            let floor = link.refuse_below_m + s.radius_m + o.radius_m;
+            let d =
+                obstacle_distance_below(posed, &o.core, c, limit, floor) - s.radius_m - o.radius_m;
             if d < entry.distance_m {
                 entry.distance_m = d;
                 entry.nearest = Nearest::Obstacle(j);
@@ -1871,7 +1909,15 @@ pub(crate) mod tests {
                         .filter(|&l| shapes.shapes[shapes.by_link[l].start].frame == body.frame)
                         .collect();
                     assert!(links.len() >= 2, "{name}: a body of one link");
-                    match shapes.body_clearance_posed(body, &frames, &cell, 0.0, cap, band) {
+                    match shapes.body_clearance_posed(
+                        body,
+                        &frames,
+                        &cell,
+                        0.0,
+                        cap,
+                        band,
+                        f64::NEG_INFINITY,
+                    ) {
                         BodyAnswer::Clear(d, _) => {
                             by_body += 1;
                             assert!(d >= band, "{name}: body bound {d} below the band {band}");

@@ -264,12 +264,20 @@ fn link_sweep_radii(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Vec
     out
 }
 
+/// Angles of the first joint past a link at which the second's axis is placed to measure the
+/// link's reach from it ([`link_reach_beyond`]).
+const REACH_ANGLES: usize = 360;
+
 /// For each link, each joint *beyond* it (one that does not move it) and for every
 /// configuration, an upper bound on the distance from the joint's axis to any point of the
 /// link's shapes (0 for the joints that move the link, and for a link without shapes): the
 /// first joint past the link (and the fixed joints before it) has its axis fixed in the
-/// link's frame, so that distance is measured exactly; each later one's axis passes through
-/// its frame's origin, no farther from the first's than the fixed offsets in between.
+/// link's frame, so that distance is measured exactly; the second's axis turns with the first
+/// only, so it is measured at [`REACH_ANGLES`] angles of the first, the largest plus what the
+/// angles in between can add; each later one's axis passes through its frame's origin, no
+/// farther from the first's than the fixed offsets in between (the second's too, where that
+/// is less). On MotionBenchMaker's UR5, the base's reach from the shoulder's lift axis, which
+/// meets the base's axis, is its distance from that axis, not from a point on it.
 ///
 /// Turning joint `j` changes the distance between a link before it and one after it at a
 /// rate of at most `|q̇_j|` times the distance from the axis of *either* link's nearest
@@ -294,6 +302,10 @@ fn link_reach_beyond(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Ve
         // Past the first joint: its axis' point (link frame), the link's extent from it and
         // the fixed offsets since.
         let mut beyond = (0.0, 0.0);
+        // The first joint's frame at angle 0 (link frame), its axis and the link's extent
+        // from it, and the fixed segments since, until the second joint.
+        let mut first: Option<(Isometry3<f64>, Unit<Vector3<f64>>, f64)> = None;
+        let mut since = Isometry3::identity();
         for s in segments.iter().skip(link.frame) {
             match fixed {
                 Some(t) => {
@@ -307,6 +319,7 @@ fn link_reach_beyond(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Ve
                             .map(|shape| shape.extent_from(&o))
                             .fold(0.0, f64::max);
                         beyond = (extent, 0.0);
+                        first = Some((t * s.origin, axis, out[l][j]));
                         fixed = None;
                     } else {
                         fixed = Some(t * s.origin);
@@ -314,8 +327,36 @@ fn link_reach_beyond(segments: &[Segment], links: &[LinkInfo], dof: usize) -> Ve
                 }
                 None => {
                     beyond.1 += s.origin.translation.vector.norm();
-                    if let Some((_, j)) = s.axis {
-                        out[l][j] = beyond.0 + beyond.1;
+                    match (s.axis, first.take()) {
+                        (Some((axis, j)), Some((frame, first_axis, radius_m))) => {
+                            // The second joint: its axis turns with the first about the
+                            // first's, so its distance from the link is measured at every
+                            // angle of the first (`REACH_ANGLES` of them) — the distance moves
+                            // by at most the link's radius about the first axis times the
+                            // angle, so half a step's worth bounds it in between.
+                            let line = since * s.origin;
+                            let (o, d) = (
+                                Point3::from(line.translation.vector),
+                                line.rotation * axis.into_inner(),
+                            );
+                            let step = std::f64::consts::TAU / REACH_ANGLES as f64;
+                            let sampled = (0..REACH_ANGLES)
+                                .map(|i| {
+                                    let turned = frame
+                                        * nalgebra::UnitQuaternion::from_axis_angle(
+                                            &first_axis,
+                                            i as f64 * step,
+                                        );
+                                    extent_from_line(&(turned * o), &(turned * d))
+                                })
+                                .fold(0.0, f64::max);
+                            out[l][j] = (beyond.0 + beyond.1).min(sampled + radius_m * step / 2.0);
+                        }
+                        (Some((_, j)), None) => out[l][j] = beyond.0 + beyond.1,
+                        (None, first_joint) => {
+                            since *= s.origin;
+                            first = first_joint;
+                        }
                     }
                 }
             }

@@ -511,6 +511,7 @@ impl Sweep<'_> {
             query,
             super::collision::PREDICTION_M,
             self.margin_m,
+            f64::NEG_INFINITY,
         ) && !(clearance.distance_m >= self.margin_m && clearance.distance_m > 0.0)
         {
             return Err(Hit::Environment(clearance, t_mid, q));
@@ -704,6 +705,95 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The second joint past a link turns with the first only: the link's reach bound from
+    /// its axis is the link's farthest distance from it over the first joint's whole turn, to
+    /// within the sampling's slack (vendors' meshes) — for two of the Panda's links, less
+    /// than half the bound through the first joint's origin plus the offsets between.
+    #[test]
+    fn a_links_reach_from_the_second_joint_past_it_is_its_farthest_over_the_first_joints_turn() {
+        let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+        let mut tighter = Vec::new();
+        for (name, urdf) in [("ur5e", "ur5e.urdf"), ("panda", "panda.urdf")] {
+            let dir = fixtures.join(name);
+            let r = Robot::load_with(
+                &dir.join(urdf),
+                &crate::robot::LoadOptions::with_package_paths(vec![dir.join("packages")]),
+            )
+            .expect("the fixture loads");
+            let mut frames = vec![Isometry3::identity(); r.frame_count()];
+            for (l, link) in r.links.iter().enumerate() {
+                let points: Vec<Point3<f64>> = link
+                    .shapes
+                    .iter()
+                    .filter_map(|shape| match shape {
+                        super::super::Shape::Convex { piece, .. } => Some(piece.points.clone()),
+                        _ => None,
+                    })
+                    .flatten()
+                    .collect();
+                let mut joints = r
+                    .segments
+                    .iter()
+                    .enumerate()
+                    .skip(link.frame)
+                    .filter_map(|(k, s)| s.axis.map(|(axis, j)| (k, axis, j)));
+                let (Some((k1, _, j1)), Some((k2, axis2, j2))) = (joints.next(), joints.next())
+                else {
+                    continue;
+                };
+                let all_convex = link
+                    .shapes
+                    .iter()
+                    .all(|s| matches!(s, super::super::Shape::Convex { .. }));
+                if points.is_empty() || !all_convex {
+                    continue;
+                }
+                let turns = 2000;
+                let farthest = (0..turns)
+                    .map(|i| {
+                        let mut q = Joints::zeros(r.dof());
+                        q[j1] = std::f64::consts::TAU * i as f64 / turns as f64;
+                        r.frames(&q, &mut frames);
+                        let o = frames[k2 + 1].translation.vector;
+                        let d = frames[k2 + 1].rotation * axis2.into_inner();
+                        points
+                            .iter()
+                            .map(|p| {
+                                let v = (frames[link.frame] * p).coords - o;
+                                (v - d * v.dot(&d)).norm()
+                            })
+                            .fold(0.0, f64::max)
+                    })
+                    .fold(0.0, f64::max);
+                let reach = r.link_reach_m[l][j2];
+                let radius = r.link_reach_m[l][j1];
+                let slack = radius * std::f64::consts::PI * (1.0 / 360.0 + 1.0 / turns as f64);
+                assert!(
+                    farthest <= reach + 1e-9 && reach <= farthest + slack + 1e-9,
+                    "{name} {}: reach {reach}, farthest {farthest} (slack {slack})",
+                    link.name
+                );
+                // The bound through the first joint's origin and the offsets since.
+                r.frames(&Joints::zeros(r.dof()), &mut frames);
+                let o1 = Point3::from(frames[k1 + 1].translation.vector);
+                let through = points
+                    .iter()
+                    .map(|p| (frames[link.frame] * p - o1).norm())
+                    .fold(0.0, f64::max)
+                    + (k1 + 1..=k2)
+                        .map(|k| r.segments[k].origin.translation.vector.norm())
+                        .sum::<f64>();
+                tighter.push((format!("{name} {}", link.name), reach / through));
+            }
+        }
+        // Never looser (the lesser of the two), and on the Panda's first links less than half.
+        assert!(
+            tighter.iter().all(|(_, ratio)| *ratio <= 1.0 + 1e-9)
+                && tighter.iter().filter(|(_, ratio)| *ratio < 0.5).count() >= 2,
+            "{tighter:?}"
+        );
     }
 
     /// Whatever the motion and the obstacles, a motion the check accepts keeps its reported
