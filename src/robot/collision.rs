@@ -84,6 +84,8 @@ struct Hull {
     adjacency: Vec<u32>,
     /// The vertices extreme along ±x, ±y, ±z and the eight diagonals: where climbs start.
     seeds: [u32; 14],
+    /// The centre of its box: GJK between two hulls starts along the line of their centres.
+    centre: Point3<f64>,
 }
 
 /// A link's hull of more vertices than this is queried as a coarser hull, rounded
@@ -208,11 +210,23 @@ impl Hull {
             let sign = |bit: usize| if k & bit != 0 { -1.0 } else { 1.0 };
             *seed = extreme(Vector3::new(sign(1), sign(2), sign(4)));
         }
+        let mid = |lo: u32, hi: u32, k: usize| {
+            points
+                .get(lo as usize)
+                .zip(points.get(hi as usize))
+                .map_or(0.0, |(a, b)| (a[k] + b[k]) / 2.0)
+        };
+        let centre = Point3::new(
+            mid(seeds[1], seeds[0], 0),
+            mid(seeds[3], seeds[2], 1),
+            mid(seeds[5], seeds[4], 2),
+        );
         Hull {
             points: points.to_vec(),
             offsets,
             adjacency,
             seeds,
+            centre,
         }
     }
 }
@@ -524,15 +538,40 @@ fn core_distance_below(a: Posed<'_>, b: Posed<'_>, below: f64) -> f64 {
     if !(below > 0.0 && below < PREDICTION_M) {
         return core_distance(a, b);
     }
-    fn within<B: SupportMap>(pos12: &Isometry3<f64>, h: &Hull, other: &B, below: f64) -> f64 {
-        contact_support_map_support_map(pos12, h, other, below).map_or(below, |c| c.dist)
+    /// GJK from direction `dir` (the line from `h`'s centre towards the other's), stopped
+    /// at `below`; intersecting, EPA's depth, or just below 0 where EPA finds none (never
+    /// "apart").
+    fn within<B: SupportMap>(
+        pos12: &Isometry3<f64>,
+        h: &Hull,
+        other: &B,
+        below: f64,
+        dir: Vector3<f64>,
+    ) -> f64 {
+        use parry3d_f64::query::epa::EPA;
+        use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
+        let dir = nalgebra::Unit::try_new(dir, 1e-12).unwrap_or_else(Vector3::x_axis);
+        let mut simplex = VoronoiSimplex::new();
+        simplex.reset(CSOPoint::from_shapes(pos12, h, other, &dir));
+        match gjk::closest_points(pos12, h, other, below, true, &mut simplex) {
+            GJKResult::ClosestPoints(p1, p2, n) => (p2 - p1).dot(&n),
+            GJKResult::NoIntersection(_) | GJKResult::Proximity(_) => below,
+            GJKResult::Intersection => EPA::new()
+                .closest_points(pos12, h, other, &simplex)
+                .map_or(-f64::MIN_POSITIVE, |(p1, p2, n)| {
+                    (p2 - p1).dot(&n).min(-f64::MIN_POSITIVE)
+                }),
+        }
     }
     let origin = Ball::new(0.0);
     match (a, b) {
-        (Posed::Hull(h1, p1), Posed::Hull(h2, p2)) => within(&(p1.inverse() * p2), h1, h2, below),
+        (Posed::Hull(h1, p1), Posed::Hull(h2, p2)) => {
+            let pos12 = p1.inverse() * p2;
+            within(&pos12, h1, h2, below, pos12 * h2.centre - h1.centre)
+        }
         (Posed::Hull(h, pose), Posed::Point(p)) | (Posed::Point(p), Posed::Hull(h, pose)) => {
             let pos12 = pose.inverse() * Isometry3::translation(p.x, p.y, p.z);
-            within(&pos12, h, &origin, below)
+            within(&pos12, h, &origin, below, pos12.translation.vector)
         }
         (Posed::Hull(h, pose), Posed::Segment(q0, q1))
         | (Posed::Segment(q0, q1), Posed::Hull(h, pose)) => {
@@ -542,6 +581,7 @@ fn core_distance_below(a: Posed<'_>, b: Posed<'_>, below: f64) -> f64 {
                 h,
                 &Segment::new(inv * q0, inv * q1),
                 below,
+                Vector3::x(),
             )
         }
         _ => core_distance(a, b),
