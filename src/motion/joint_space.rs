@@ -169,20 +169,20 @@ struct Checker<'a> {
     extra_margin_m: f64,
     scratch: Vec<ArmClearance>,
     /// The bodies (the links with shapes on one frame) and their travel bounds.
-    bodies: BodySweep,
+    bodies: &'a BodySweep,
     /// [`Robot::pair_sweep_m`] of each checked self pair (`robot.self_collision.checked`).
     pair_sweep: Vec<Joints>,
     /// For each checked self pair, the body of the link its joints move (the one farther
     /// along the chain: every joint that moves one link of the pair and not the other moves
     /// that one), whose rates bound the pair's; `None` where the joints move different ones.
     pair_moved: Vec<Option<usize>>,
+    /// Scratch for a pose's radii.
+    radii: Vec<Joints>,
     /// On the piece being certified ([`Checker::piece`]): each checked pair's change bound,
     /// each body's travel bound and its joints' rates ([`BodySweep::travel_m`]).
     pair_change: Vec<f64>,
     body_m: Vec<f64>,
     rates: Vec<[f64; MAX_DOF]>,
-    /// Scratch for a pose's radii.
-    radii: Vec<Joints>,
     /// The pieces of the segment [`Checker::edge`] is certifying (kept for its buffer).
     pieces: std::collections::VecDeque<(Joints, Clear, Joints, Clear, u32)>,
     /// Whose deadline (or cancellation) stops the checks.
@@ -206,9 +206,8 @@ impl<'a> Checker<'a> {
         extra_margin_m: f64,
         ctx: Option<&'a PlanContext>,
     ) -> Self {
-        let bodies = BodySweep::new(robot);
+        let bodies = &*robot.body_sweep;
         let n_bodies = bodies.len();
-        let body_of = |l: usize| bodies.body_of_frame(robot.links[l].frame);
         let pair_moved = robot
             .self_collision
             .checked
@@ -224,7 +223,7 @@ impl<'a> Checker<'a> {
                         _ => None,
                     }
                 });
-                let mut moved = moved.map(body_of);
+                let mut moved = moved.map(|l| bodies.body_of_link(l));
                 let first = moved.next().flatten();
                 moved.all(|b| b == first).then_some(first).flatten()
             })

@@ -33,7 +33,7 @@ use super::{Joints, MAX_DOF, MAX_FRAMES, Robot};
 type FrameLinks = (usize, Vec<(Point3<f64>, f64)>, Joints);
 
 /// A body: the links with shapes on one frame.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 struct Body {
     frame: usize,
     /// A sphere holding all its links' bounding spheres, in the frame (centre, radius): one
@@ -45,10 +45,12 @@ struct Body {
 }
 
 /// The bodies of a robot and where its joints' axes are, for the pose-dependent travel bounds
-/// of the module docs.
-#[derive(Debug, Clone)]
+/// of the module docs. Built once per robot, at load ([`Robot::body_sweep`]).
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct BodySweep {
     bodies: Vec<Body>,
+    /// Each link's body: its frame's (`None` for a frame without shapes).
+    link_body: Vec<Option<usize>>,
     /// For each joint, the frame whose origin its axis passes through and the axis in it.
     axes: Vec<(usize, Vector3<f64>)>,
     dof: usize,
@@ -78,7 +80,7 @@ impl BodySweep {
             }
         }
         frames.sort_by_key(|(f, _, _)| *f);
-        let bodies = frames
+        let bodies: Vec<Body> = frames
             .into_iter()
             .map(|(frame, spheres, sweep)| {
                 let centre = spheres
@@ -104,11 +106,24 @@ impl BodySweep {
                 *a = (frame, axis);
             }
         }
+        let body_of_frame =
+            |frame: usize| bodies.binary_search_by_key(&frame, |b: &Body| b.frame).ok();
+        let link_body = robot
+            .links
+            .iter()
+            .map(|link| body_of_frame(link.frame))
+            .collect();
         Self {
             bodies,
+            link_body,
             axes,
             dof: robot.dof(),
         }
+    }
+
+    /// Link `l`'s body: its frame's (`None` for a frame without shapes).
+    pub fn body_of_link(&self, l: usize) -> Option<usize> {
+        self.link_body.get(l).copied().flatten()
     }
 
     /// How many bodies.

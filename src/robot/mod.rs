@@ -206,6 +206,10 @@ pub struct Robot {
     pub planning_groups: Vec<srdf::PlanningGroup>,
     /// The collision shapes ready to pose (built once at load).
     pub collision: Arc<collision::ArmShapes>,
+    /// The bodies (the links with shapes on one frame) and the joints' axes, for the
+    /// pose-dependent travel bounds of the continuous checks (built once at load, after
+    /// `collision`).
+    pub body_sweep: Arc<body_sweep::BodySweep>,
     /// Frames 1..: one per segment (frame 0 is the base).
     segments: Vec<Segment>,
     /// The segment whose frame is the TCP.
@@ -442,6 +446,7 @@ impl Robot {
         self.reach = self.shoulder_and_reach();
         self.tcp_limits = self.sampled_tcp_limits();
         self.collision = std::sync::Arc::new(collision::ArmShapes::build(self));
+        self.body_sweep = Arc::new(body_sweep::BodySweep::new(self));
     }
 
     /// The arm-travel bound `D = Σ_j R_j |Δq_j|` between configurations `a` and `b` (m, with

@@ -107,12 +107,7 @@ pub fn checked_motion(
     let mut worst: Option<(ArmClearance, f64, Joints)> = None;
     // Each point's bodies' distances from the joints' axes, for the pose-bounded travels
     // between the points (`Sweep`).
-    let bodies = BodySweep::new(robot);
-    let link_body: Vec<Option<usize>> = robot
-        .links
-        .iter()
-        .map(|link| bodies.body_of_frame(link.frame))
-        .collect();
+    let bodies = &*robot.body_sweep;
     let nb = bodies.len();
     let mut radii = vec![Joints::zeros(robot.dof()); path_q.len() * nb];
     let pair_sweep: Vec<Joints> = pairs
@@ -185,8 +180,7 @@ pub fn checked_motion(
         obstacle_speed_m_s: scene.max_speed_m_s(),
         pair_sweep: &pair_sweep,
         frame_count: nf,
-        bodies: &bodies,
-        link_body: &link_body,
+        bodies,
     };
     // The midpoints' tables, one level of the bisection after another.
     let levels = SWEEP_DEPTH as usize + 1;
@@ -366,7 +360,6 @@ struct Sweep<'a> {
     frame_count: usize,
     /// The bodies' pose-bounded travels, and each link's body among them.
     bodies: &'a BodySweep,
-    link_body: &'a [Option<usize>],
 }
 
 impl Sweep<'_> {
@@ -405,7 +398,7 @@ impl Sweep<'_> {
             // ends where that is higher (`BodySweep`).
             query[l] = !keeps(b_l);
             if query[l]
-                && let Some(i) = self.link_body.get(l).copied().flatten()
+                && let Some(i) = self.bodies.body_of_link(l)
                 && let (Some(ra), Some(rb)) = (a.radii.get(i), b.radii.get(i))
             {
                 let tight = self.bodies.travel_m(weights, &travel, ra, rb, &mut rate);
@@ -921,12 +914,7 @@ mod tests {
         assert!(tables(&r, &shapes, &s, &mid_q, 0.5).2.distance_m < 0.0);
         // The replayed motion between the two poses (its midpoint is their mean).
         let motion = Spline::through(&[a_q, b_q], &[0.0, 1.0]);
-        let bodies = BodySweep::new(&r);
-        let link_body: Vec<Option<usize>> = r
-            .links
-            .iter()
-            .map(|l| bodies.body_of_frame(l.frame))
-            .collect();
+        let bodies = &*r.body_sweep;
         let radii = |q: &Joints| {
             let mut frames = vec![Isometry3::identity(); r.frame_count()];
             r.frames(q, &mut frames);
@@ -960,8 +948,7 @@ mod tests {
             obstacle_speed_m_s: 0.0,
             pair_sweep: &pair_sweep,
             frame_count: r.frame_count(),
-            bodies: &bodies,
-            link_body: &link_body,
+            bodies,
         };
         let levels = SWEEP_DEPTH as usize + 1;
         let mut mid_env = vec![a.0[0]; levels * a.0.len()];

@@ -321,6 +321,7 @@ pub fn from_str_embedded(
         self_collision: self_collision::Matrix::default(),
         planning_groups,
         collision: Arc::default(),
+        body_sweep: Arc::default(),
         segments,
     };
     loaded.finish();
