@@ -55,6 +55,17 @@
 //! twice the gripper's travel — and a plan took 92,000 pose checks; pair by pair it takes
 //! 13,000, and a midpoint queries only that pair.
 //!
+//! **Pairs two joints apart** (the base and the upper arm across the shoulder's two joints,
+//! the forearm and the second wrist link) are bounded by cells of those two joints' angles
+//! ([`crate::robot::pair_cells`]): a pose by its cell's bound, a piece by the bounds of every
+//! cell its line crosses in those two joints, however far the others move — tried after the
+//! travel bounds fail, and queried exactly only where a cell's bound is not above zero and the
+//! self margin. Ours, measured on MotionBenchMaker's UR5 (21 problems, callgrind): the pairs'
+//! exact queries 1.79 → 0.65 G instructions, the plans 5.05 → 4.46 G with the cells worked out
+//! as the plans first ask for them (32 a turn; 24 gave 4.41 G but queried the pairs more,
+//! 0.83 G, which no warm table takes back; 64 gave 5.40 G, the cells' first computation
+//! eating the gain).
+//!
 //! Ours: the whole-arm bound `(min c_a + min c_b − D) / 2` with one `D` for the whole arm, as
 //! before, certified the same edges only after many more splits in a cluttered cell (a
 //! MotionBenchMaker shelf: seconds instead of tens of milliseconds).
@@ -77,6 +88,7 @@ use nalgebra::Isometry3;
 
 use crate::robot::body_sweep::BodySweep;
 use crate::robot::collision::{ArmClearance, ArmShapes, PREDICTION_M, SELF_EXACT_M};
+use crate::robot::pair_cells::PairTable;
 use crate::robot::{Joints, MAX_DOF, MAX_FRAMES, Robot};
 
 /// Bisection depth of an edge check (a segment is split into at most 2¹⁰ pieces).
@@ -154,6 +166,8 @@ struct Clear {
 /// A piece of a segment being certified: its joints' travels and the arm-travel bound (body
 /// by body, [`Checker::piece`] leaves the rest in the checker's tables).
 struct Piece {
+    a: Joints,
+    b: Joints,
     travel: Joints,
     d: f64,
 }
@@ -176,6 +190,8 @@ struct Checker<'a> {
     /// along the chain: every joint that moves one link of the pair and not the other moves
     /// that one), whose rates bound the pair's; `None` where the joints move different ones.
     pair_moved: Vec<Option<usize>>,
+    /// For each checked self pair two joints apart, its cells ([`PairTable`]).
+    pair_tables: Vec<Option<&'a PairTable>>,
     /// Scratch for a pose's radii.
     radii: Vec<Joints>,
     /// On the piece being certified ([`Checker::piece`]): each checked pair's change bound,
@@ -234,6 +250,12 @@ impl<'a> Checker<'a> {
             .iter()
             .map(|&(la, lb)| robot.pair_sweep_m(la, lb))
             .collect();
+        let pair_tables = robot
+            .self_collision
+            .checked
+            .iter()
+            .map(|&(la, lb)| robot.pair_cells.table(la, lb))
+            .collect();
         Checker {
             robot,
             shapes: &robot.collision,
@@ -248,6 +270,7 @@ impl<'a> Checker<'a> {
             radii: vec![Joints::zeros(robot.dof()); n_bodies],
             pair_sweep,
             pair_moved,
+            pair_tables,
             pieces: std::collections::VecDeque::new(),
             ctx,
             env_queries: 0,
@@ -286,14 +309,21 @@ impl<'a> Checker<'a> {
         let n = self.robot.frame_count().min(MAX_FRAMES);
         self.robot.frames(q, &mut frames[..n]);
         let (env_m, by_frame) = self.env_at(&frames[..n])?;
+        let floor = self.self_floor_m();
         let own: Rc<[f64]> = self
             .robot
             .self_collision
             .checked
             .iter()
-            .map(|&(la, lb)| {
-                self.shapes
-                    .pair_distance_below(&frames[..n], la, lb, SELF_EXACT_M)
+            .zip(&self.pair_tables)
+            .map(|(&(la, lb), table)| {
+                table
+                    .map(|t| t.at(self.robot, q))
+                    .filter(|&m| m > floor)
+                    .unwrap_or_else(|| {
+                        self.shapes
+                            .pair_distance_below(&frames[..n], la, lb, SELF_EXACT_M)
+                    })
             })
             .collect();
         let self_m = own.iter().copied().fold(PREDICTION_M, f64::min);
@@ -322,6 +352,8 @@ impl<'a> Checker<'a> {
         self.body_m.fill(f64::NAN);
         self.pair_change.fill(f64::NAN);
         Piece {
+            a: *a,
+            b: *b,
             travel: a.zip_map(b, |x, y| (y - x).abs()),
             d: self.robot.travel_bound_m(a, b),
         }
@@ -428,6 +460,13 @@ impl<'a> Checker<'a> {
         let ends = ca.own[p] + cb.own[p];
         (ends - piece.travel.dot(&self.pair_sweep[p])) / 2.0 > 0.0
             || (ends - self.pair_change_m(p, piece, ca, cb)) / 2.0 > 0.0
+            || self.pair_tables[p]
+                .is_some_and(|t| t.along(self.robot, &piece.a, &piece.b, self.self_floor_m()))
+    }
+
+    /// What a self pair's distance must stay above: zero and the robot's self margin.
+    fn self_floor_m(&self) -> f64 {
+        self.robot.self_margin_m.max(0.0)
     }
 
     /// The clearances at `mid`, the midpoint of a piece (joint travels `travel`, arm-travel
@@ -500,6 +539,13 @@ impl<'a> Checker<'a> {
             let change = self.pair_change_m(p, piece, ca, cb);
             if (ca.own[p] + cb.own[p] - change) / 2.0 > 0.0 {
                 own.push(ca.own[p].max(cb.own[p]) - change / 2.0);
+                continue;
+            }
+            if let Some(m) = self.pair_tables[p]
+                .map(|t| t.at(self.robot, mid))
+                .filter(|&m| m > self.self_floor_m())
+            {
+                own.push(m);
                 continue;
             }
             let s = self

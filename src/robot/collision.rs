@@ -409,6 +409,56 @@ enum Core {
     Cylinder(Cylinder),
 }
 
+/// A core's support map in its own frame (its radius aside): what GJK needs of a link's
+/// piece that stays where it is ([`ArmShapes::swept_pair_lower_m`]).
+struct CoreSupport<'a>(&'a Core);
+
+impl SupportMap for CoreSupport<'_> {
+    fn local_support_point(&self, dir: &Vector3<f64>) -> Point3<f64> {
+        core_support(self.0, dir)
+    }
+}
+
+fn core_support(core: &Core, dir: &Vector3<f64>) -> Point3<f64> {
+    match core {
+        Core::Point(p) => *p,
+        Core::Segment(a, b) => {
+            if a.coords.dot(dir) >= b.coords.dot(dir) {
+                *a
+            } else {
+                *b
+            }
+        }
+        Core::Hull(h) => h.local_support_point(dir),
+        Core::Cylinder(c) => c.local_support_point(dir),
+    }
+}
+
+/// The convex hull of one core at four poses: its support along a direction is the farthest
+/// of the four posed supports ([`ArmShapes::swept_pair_lower_m`]).
+struct Corners<'a> {
+    core: &'a Core,
+    poses: &'a [Isometry3<f64>; 4],
+}
+
+impl SupportMap for Corners<'_> {
+    fn local_support_point(&self, dir: &Vector3<f64>) -> Point3<f64> {
+        let mut best = (f64::NEG_INFINITY, Point3::origin());
+        for pose in self.poses {
+            let p = pose * core_support(self.core, &pose.rotation.inverse_transform_vector(dir));
+            let d = p.coords.dot(dir);
+            if d > best.0 {
+                best = (d, p);
+            }
+        }
+        best.1
+    }
+}
+
+/// GJK's distances are within this of the true one (m); what is certified from them is
+/// taken this much lower.
+const GJK_SLACK_M: f64 = 1e-6;
+
 /// A core posed in the world, borrowed for one query.
 #[derive(Clone, Copy)]
 enum Posed<'a> {
@@ -1539,6 +1589,66 @@ impl ArmShapes {
         let clearance = self.self_clearance(robot, q);
         *anchor = Some(SelfAnchor { q: *q, clearance });
         clearance
+    }
+
+    /// A lower bound (m, at most `cap_m`; `-∞` where the hulls meet) on the distance between
+    /// links `la` and `lb` over
+    /// a set of relative poses of `lb` in `la`'s frame: every pose whose placement of each
+    /// of `lb`'s pieces lies within `slack(c, r)` of the hull of that piece at the four
+    /// `poses` (`c`, `r`: the piece's bounding sphere in `lb`'s frame). Each piece pair's
+    /// bounding spheres first, then GJK between `la`'s piece and the hull of `lb`'s four
+    /// ([`super::pair_cells`]).
+    pub(crate) fn swept_pair_lower_m(
+        &self,
+        la: usize,
+        lb: usize,
+        poses: &[Isometry3<f64>; 4],
+        slack: impl Fn(&Point3<f64>, f64) -> f64,
+        cap_m: f64,
+    ) -> f64 {
+        let (Some(ra), Some(rb)) = (self.by_link.get(la), self.by_link.get(lb)) else {
+            return cap_m;
+        };
+        let (Some(pa), Some(pb)) = (self.shapes.get(ra.clone()), self.shapes.get(rb.clone()))
+        else {
+            return cap_m;
+        };
+        let sphere = |s: &Posable| {
+            (
+                nalgebra::center(&s.bound_a, &s.bound_b),
+                0.5 * (s.bound_b - s.bound_a).norm() + s.bound_radius_m,
+            )
+        };
+        let mut best = cap_m;
+        for b in pb {
+            let (cb, rb) = sphere(b);
+            let slack_m = slack(&cb, rb);
+            let placed = poses.map(|p| p * cb);
+            let mean =
+                Point3::from(placed.iter().fold(Vector3::zeros(), |s, c| s + c.coords) / 4.0);
+            let spread = placed.iter().map(|c| (c - mean).norm()).fold(0.0, f64::max);
+            let corners = Corners {
+                core: &b.core,
+                poses,
+            };
+            for a in pa {
+                let (ca, r_a) = sphere(a);
+                if (ca - mean).norm() - r_a - rb - spread - slack_m >= best {
+                    continue;
+                }
+                let d = parry3d_f64::query::details::distance_support_map_support_map(
+                    &Isometry3::identity(),
+                    &CoreSupport(&a.core),
+                    &corners,
+                );
+                if d <= 0.0 {
+                    // The hulls meet: no bound (the depth of the motion's overlap is unknown).
+                    return f64::NEG_INFINITY;
+                }
+                best = best.min(d - a.radius_m - b.radius_m - slack_m - GJK_SLACK_M);
+            }
+        }
+        best
     }
 
     /// The signed distance between links `la` and `lb` posed by `frames`.

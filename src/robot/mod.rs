@@ -24,6 +24,7 @@ mod joints;
 pub mod kinematics;
 pub mod mesh;
 pub mod orientation;
+pub mod pair_cells;
 pub mod self_collision;
 mod shape;
 pub mod spline;
@@ -210,6 +211,9 @@ pub struct Robot {
     /// pose-dependent travel bounds of the continuous checks (built once at load, after
     /// `collision`).
     pub body_sweep: Arc<body_sweep::BodySweep>,
+    /// The self pairs two joints apart, bounded by cells of those joints' angles
+    /// ([`pair_cells`]), worked out as the checks ask.
+    pub pair_cells: Arc<pair_cells::PairCells>,
     /// Frames 1..: one per segment (frame 0 is the base).
     segments: Vec<Segment>,
     /// The segment whose frame is the TCP.
@@ -447,6 +451,7 @@ impl Robot {
         self.tcp_limits = self.sampled_tcp_limits();
         self.collision = std::sync::Arc::new(collision::ArmShapes::build(self));
         self.body_sweep = Arc::new(body_sweep::BodySweep::new(self));
+        self.pair_cells = Arc::new(pair_cells::PairCells::new(self));
     }
 
     /// The arm-travel bound `D = Σ_j R_j |Δq_j|` between configurations `a` and `b` (m, with

@@ -322,6 +322,7 @@ pub fn from_str_embedded(
         planning_groups,
         collision: Arc::default(),
         body_sweep: Arc::default(),
+        pair_cells: Arc::default(),
         segments,
     };
     loaded.finish();
