@@ -114,6 +114,13 @@ pub fn checked_motion(
         .iter()
         .map(|&(la, lb)| robot.pair_sweep_m(la, lb))
         .collect();
+    // The pairs two joints apart: a point's cell bound where it keeps the self margin
+    // ([`super::pair_cells`]).
+    let tables: Vec<_> = pairs
+        .iter()
+        .map(|&(la, lb)| robot.pair_cells.table(la, lb))
+        .collect();
+    let self_floor_m = robot.self_margin_m.max(0.0);
     ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
     // Each point's cap: at least the margin plus `POINT_CAP_M`, and above the nearest the
     // arm can be there — the last point's least clearance plus how far the arm and the
@@ -143,7 +150,7 @@ pub fn checked_motion(
         // A pair that the last point's distance, less the most the motion since can have
         // changed it, still keeps the self margin is that far apart here too: the lower bound
         // is kept and no query is made (it keeps the margin, and the check between points
-        // needs only a positive bound).
+        // needs only a positive bound); so is a pair whose cell's bound keeps it.
         let before = own.len();
         let since = (k > 0).then(|| motion.travel(t[k - 1], *t_s));
         for (p, &(la, lb)) in pairs.iter().enumerate() {
@@ -152,7 +159,12 @@ pub fn checked_motion(
                 .map(|travel| own[before - pairs.len() + p] - travel.dot(&pair_sweep[p]));
             own.push(match chained {
                 Some(d) if d > 0.0 && d >= robot.self_margin_m => d,
-                _ => shapes.pair_distance_below(&frames[..nf], la, lb, SELF_EXACT_M),
+                _ => tables[p]
+                    .map(|t| t.at(robot, q))
+                    .filter(|&m| m > self_floor_m)
+                    .unwrap_or_else(|| {
+                        shapes.pair_distance_below(&frames[..nf], la, lb, SELF_EXACT_M)
+                    }),
             });
         }
         let nearest_pair = nearest_pair(pairs, &own[before..]);
