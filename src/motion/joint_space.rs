@@ -380,16 +380,19 @@ impl<'a> Checker<'a> {
     /// at the moved link's body's rate where that is less ([`BodySweep`]).
     fn pair_change_m(&mut self, p: usize, piece: &Piece, ca: &Clear, cb: &Clear) -> f64 {
         if self.pair_change[p].is_nan() {
-            let w = self.pair_sweep[p];
             self.pair_change[p] = match self.pair_moved[p] {
                 Some(i) => {
                     self.body_travel_m(i, piece, ca, cb);
-                    let rate = &self.rates[i];
-                    (0..w.len())
-                        .map(|j| piece.travel[j] * w[j].min(rate[j]))
+                    // Zipped slices, not indices: no bounds checks (a midpoint asks every pair).
+                    piece
+                        .travel
+                        .iter()
+                        .zip(self.pair_sweep[p].iter())
+                        .zip(self.rates[i].iter())
+                        .map(|((t, w), r)| t * w.min(*r))
                         .sum()
                 }
-                None => piece.travel.dot(&w),
+                None => piece.travel.dot(&self.pair_sweep[p]),
             };
         }
         self.pair_change[p]
