@@ -903,7 +903,9 @@ impl Solid {
                 let farthest_mine = me.local_support_point(&n);
                 (n.dot(&nearest_other.coords) - n.dot(&farthest_mine.coords)).min(dist)
             }
-            GJKResult::NoIntersection(_) | GJKResult::Proximity(_) => prediction,
+            GJKResult::NoIntersection(dir) | GJKResult::Proximity(dir) => {
+                beyond_or_gap(&pos12, &me, other, &dir, prediction)
+            }
             GJKResult::Intersection if floor_m >= 0.0 => -f64::MIN_POSITIVE,
             GJKResult::Intersection => EPA::new()
                 .closest_points(&pos12, &me, other, &simplex)
@@ -911,6 +913,46 @@ impl Solid {
                     (p2 - p1).dot(&n).min(-f64::MIN_POSITIVE)
                 }),
         }
+    }
+}
+
+/// The gap (m) between shape `a` and shape `b` (placed by `pos12`) along `n` or along `-n`,
+/// the larger: the distance between their support planes normal to it, a lower bound on
+/// their distance for any direction (not above 0 where it separates nothing).
+pub(crate) fn support_gap<A: SupportMap + ?Sized, B: SupportMap + ?Sized>(
+    pos12: &Isometry3<f64>,
+    a: &A,
+    b: &B,
+    n: &Vector3<f64>,
+) -> f64 {
+    let along = |n: Vector3<f64>| {
+        n.dot(&b.support_point(pos12, &-n).coords) - n.dot(&a.local_support_point(&n).coords)
+    };
+    along(*n).max(along(-*n))
+}
+
+/// What GJK's "farther than `limit`" answer (direction `dir`) certifies. Stopped at the
+/// limit, its direction's support planes were found that far apart: `limit`. But parry's GJK
+/// gives the same answer, along the x axis, when it gives up after 100 iterations: then the
+/// direction is checked ([`support_gap`]) — at least `limit` apart, or only the gap, or, where
+/// it separates nothing, just below 0, as if the shapes met (refused, never passed as apart).
+pub(crate) fn beyond_or_gap<A: SupportMap + ?Sized, B: SupportMap + ?Sized>(
+    pos12: &Isometry3<f64>,
+    a: &A,
+    b: &B,
+    dir: &nalgebra::Unit<Vector3<f64>>,
+    limit: f64,
+) -> f64 {
+    if *dir != Vector3::x_axis() {
+        return limit;
+    }
+    let gap = support_gap(pos12, a, b, dir);
+    if gap >= limit {
+        limit
+    } else if gap > 0.0 {
+        gap
+    } else {
+        -f64::MIN_POSITIVE
     }
 }
 
@@ -1088,6 +1130,27 @@ impl SupportMap for Oriented<'_> {
 
 #[cfg(test)]
 mod tests {
+
+    /// GJK's "farther than the limit" is taken at its word unless it came along the x axis
+    /// (parry's answer when it gives up): then the support planes decide — at least the
+    /// limit, the gap they show, or, where they separate nothing, just below 0.
+    #[test]
+    fn gjks_give_up_answer_is_checked_never_passed_as_apart() {
+        let ball = Ball::new(0.5);
+        let apart = Isometry3::translation(3.0, 0.0, 0.0); // 2 m gap along x
+        let x = Vector3::x_axis();
+        let y = Vector3::y_axis();
+        assert_eq!(beyond_or_gap(&apart, &ball, &ball, &y, 0.1), 0.1);
+        assert_eq!(beyond_or_gap(&apart, &ball, &ball, &x, 0.1), 0.1);
+        let gap = beyond_or_gap(&apart, &ball, &ball, &x, 5.0);
+        assert!((gap - 2.0).abs() < 1e-9, "{gap}");
+        let touching = Isometry3::translation(0.5, 0.0, 0.0);
+        assert!(beyond_or_gap(&touching, &ball, &ball, &x, 0.1) < 0.0);
+        // Apart along y only: the x axis separates nothing.
+        let beside = Isometry3::translation(0.0, 3.0, 0.0);
+        assert!(beyond_or_gap(&beside, &ball, &ball, &x, 0.1) < 0.0);
+        assert_eq!(beyond_or_gap(&beside, &ball, &ball, &y, 0.1), 0.1);
+    }
     use super::*;
     use rand::{Rng, SeedableRng};
 

@@ -31,6 +31,7 @@ use parry3d_f64::query::details::contact_support_map_support_map;
 use parry3d_f64::shape::{Ball, Segment, SupportMap};
 
 use super::{Joints, Robot, Shape};
+use crate::geometry::solid::beyond_or_gap;
 use crate::geometry::{
     Core as ObstacleCore, Scene, point_segment_distance, segment_segment_distance,
 };
@@ -455,9 +456,35 @@ impl SupportMap for Corners<'_> {
     }
 }
 
-/// GJK's distances are within this of the true one (m); what is certified from them is
-/// taken this much lower.
-const GJK_SLACK_M: f64 = 1e-6;
+/// What is certified from a GJK separation is taken this much lower (m): rounding.
+const GJK_SLACK_M: f64 = 1e-9;
+
+/// A certified lower bound on the distance between two support-mapped shapes in one frame,
+/// when it is below `limit` (else some value at least `limit`); `None` when they meet.
+/// GJK stopped at `limit`, then its separating direction's support planes: a lower bound
+/// for any direction, where GJK's own distance is within its tolerance above the truth.
+fn separation_below<A: SupportMap, B: SupportMap>(a: &A, b: &B, limit: f64) -> Option<f64> {
+    use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
+    let id = Isometry3::identity();
+    let mut simplex = VoronoiSimplex::new();
+    simplex.reset(CSOPoint::from_shapes(&id, a, b, &Vector3::x_axis()));
+    match gjk::closest_points(&id, a, b, limit.max(0.0), true, &mut simplex) {
+        GJKResult::ClosestPoints(p1, p2, normal) => {
+            let n = normal.into_inner();
+            let dist = (p2 - p1).dot(&n);
+            if dist <= 0.0 {
+                return None;
+            }
+            let planes = n.dot(&b.local_support_point(&-n).coords)
+                - n.dot(&a.local_support_point(&n).coords);
+            (planes > 0.0).then_some(planes.min(dist))
+        }
+        GJKResult::NoIntersection(dir) | GJKResult::Proximity(dir) => {
+            Some(beyond_or_gap(&id, a, b, &dir, limit)).filter(|&g| g > 0.0)
+        }
+        GJKResult::Intersection => None,
+    }
+}
 
 /// A core posed in the world, borrowed for one query.
 #[derive(Clone, Copy)]
@@ -605,7 +632,9 @@ fn core_distance_below(a: Posed<'_>, b: Posed<'_>, below: f64) -> f64 {
         simplex.reset(CSOPoint::from_shapes(pos12, h, other, &dir));
         match gjk::closest_points(pos12, h, other, below, true, &mut simplex) {
             GJKResult::ClosestPoints(p1, p2, n) => (p2 - p1).dot(&n),
-            GJKResult::NoIntersection(_) | GJKResult::Proximity(_) => below,
+            GJKResult::NoIntersection(dir) | GJKResult::Proximity(dir) => {
+                beyond_or_gap(pos12, h, other, &dir, below)
+            }
             GJKResult::Intersection => EPA::new()
                 .closest_points(pos12, h, other, &simplex)
                 .map_or(-f64::MIN_POSITIVE, |(p1, p2, n)| {
@@ -1636,16 +1665,13 @@ impl ArmShapes {
                 if (ca - mean).norm() - r_a - rb - spread - slack_m >= best {
                     continue;
                 }
-                let d = parry3d_f64::query::details::distance_support_map_support_map(
-                    &Isometry3::identity(),
-                    &CoreSupport(&a.core),
-                    &corners,
-                );
-                if d <= 0.0 {
+                let widen = a.radius_m + b.radius_m + slack_m + GJK_SLACK_M;
+                let Some(d) = separation_below(&CoreSupport(&a.core), &corners, best + widen)
+                else {
                     // The hulls meet: no bound (the depth of the motion's overlap is unknown).
                     return f64::NEG_INFINITY;
-                }
-                best = best.min(d - a.radius_m - b.radius_m - slack_m - GJK_SLACK_M);
+                };
+                best = best.min(d - widen);
             }
         }
         best
