@@ -309,7 +309,6 @@ impl<'a> Checker<'a> {
         let n = self.robot.frame_count().min(MAX_FRAMES);
         self.robot.frames(q, &mut frames[..n]);
         let (env_m, by_frame) = self.env_at(&frames[..n])?;
-        let floor = self.self_floor_m();
         let own: Rc<[f64]> = self
             .robot
             .self_collision
@@ -318,8 +317,7 @@ impl<'a> Checker<'a> {
             .zip(&self.pair_tables)
             .map(|(&(la, lb), table)| {
                 table
-                    .map(|t| t.at(self.robot, q))
-                    .filter(|&m| m > floor)
+                    .and_then(|t| t.clear_at(self.robot, q))
                     .unwrap_or_else(|| {
                         self.shapes
                             .pair_distance_below(&frames[..n], la, lb, SELF_EXACT_M)
@@ -463,13 +461,7 @@ impl<'a> Checker<'a> {
         let ends = ca.own[p] + cb.own[p];
         (ends - piece.travel.dot(&self.pair_sweep[p])) / 2.0 > 0.0
             || (ends - self.pair_change_m(p, piece, ca, cb)) / 2.0 > 0.0
-            || self.pair_tables[p]
-                .is_some_and(|t| t.along(self.robot, &piece.a, &piece.b, self.self_floor_m()))
-    }
-
-    /// What a self pair's distance must stay above: zero and the robot's self margin.
-    fn self_floor_m(&self) -> f64 {
-        self.robot.self_margin_m.max(0.0)
+            || self.pair_tables[p].is_some_and(|t| t.clear_along(self.robot, &piece.a, &piece.b))
     }
 
     /// The clearances at `mid`, the midpoint of a piece (joint travels `travel`, arm-travel
@@ -544,10 +536,7 @@ impl<'a> Checker<'a> {
                 own.push(ca.own[p].max(cb.own[p]) - change / 2.0);
                 continue;
             }
-            if let Some(m) = self.pair_tables[p]
-                .map(|t| t.at(self.robot, mid))
-                .filter(|&m| m > self.self_floor_m())
-            {
+            if let Some(m) = self.pair_tables[p].and_then(|t| t.clear_at(self.robot, mid)) {
                 own.push(m);
                 continue;
             }

@@ -31,7 +31,7 @@ use parry3d_f64::query::details::contact_support_map_support_map;
 use parry3d_f64::shape::{Ball, Segment, SupportMap};
 
 use super::{Joints, Robot, Shape};
-use crate::geometry::solid::beyond_or_gap;
+use crate::geometry::solid::{beyond_or_gap, support_gap};
 use crate::geometry::{
     Core as ObstacleCore, Scene, point_segment_distance, segment_segment_distance,
 };
@@ -475,8 +475,7 @@ fn separation_below<A: SupportMap, B: SupportMap>(a: &A, b: &B, limit: f64) -> O
             if dist <= 0.0 {
                 return None;
             }
-            let planes = n.dot(&b.local_support_point(&-n).coords)
-                - n.dot(&a.local_support_point(&n).coords);
+            let planes = support_gap(&id, a, b, &n);
             (planes > 0.0).then_some(planes.min(dist))
         }
         GJKResult::NoIntersection(dir) | GJKResult::Proximity(dir) => {

@@ -54,6 +54,11 @@ fn within(q: f64) -> bool {
     q.abs() <= MAX_ANGLE_RAD
 }
 
+/// What a self pair's distance must stay above: zero and the robot's self margin.
+fn self_floor_m(robot: &Robot) -> f64 {
+    robot.self_margin_m.max(0.0)
+}
+
 /// The cells of one pair of links (`la`'s frame upstream of `lb`'s) and two joints.
 pub struct PairTable {
     pub la: usize,
@@ -193,6 +198,17 @@ impl PairTable {
             return f64::NEG_INFINITY;
         }
         self.cell(robot, Self::index(qu), Self::index(qv))
+    }
+
+    /// [`PairTable::at`] where it keeps the pair apart by the robot's self margin (and more
+    /// than zero): what a check may take instead of the pair's exact distance.
+    pub fn clear_at(&self, robot: &Robot, q: &Joints) -> Option<f64> {
+        Some(self.at(robot, q)).filter(|&m| m > self_floor_m(robot))
+    }
+
+    /// [`PairTable::along`] above the robot's self margin (and zero).
+    pub fn clear_along(&self, robot: &Robot, a: &Joints, b: &Joints) -> bool {
+        self.along(robot, a, b, self_floor_m(robot))
     }
 
     /// Whether every cell the line from `a` to `b` touches (in `(q_u, q_v)`) is bounded above

@@ -120,7 +120,6 @@ pub fn checked_motion(
         .iter()
         .map(|&(la, lb)| robot.pair_cells.table(la, lb))
         .collect();
-    let self_floor_m = robot.self_margin_m.max(0.0);
     ctx.check_at(Stage::Timing).map_err(ArmError::Stopped)?;
     // Each point's cap: at least the margin plus `POINT_CAP_M`, and above the nearest the
     // arm can be there — the last point's least clearance plus how far the arm and the
@@ -160,8 +159,7 @@ pub fn checked_motion(
             own.push(match chained {
                 Some(d) if d > 0.0 && d >= robot.self_margin_m => d,
                 _ => tables[p]
-                    .map(|t| t.at(robot, q))
-                    .filter(|&m| m > self_floor_m)
+                    .and_then(|t| t.clear_at(robot, q))
                     .unwrap_or_else(|| {
                         shapes.pair_distance_below(&frames[..nf], la, lb, SELF_EXACT_M)
                     }),
